@@ -1,0 +1,29 @@
+# Two entry points: `make demo` and `make test`. Both install into .venv first.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+PIP := $(BIN)/python -m pip
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	$(PIP) install --quiet -c constraints.txt -e ".[all,dev]"
+	$(BIN)/python -c "import importlib.metadata as m, sys; bad=[d for d in ('opencv-python','opencv-python-headless','opencv-contrib-python') if any(x.metadata['Name']==d for x in m.distributions())]; sys.exit('conflicting OpenCV wheels installed: '+', '.join(bad)) if bad else None"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install
+	$(BIN)/tralign demo
+
+test: install
+	$(BIN)/python -m pytest -q
+
+bench: install
+	$(BIN)/python benchmarks/run.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info src/*.egg-info

@@ -1,0 +1,43 @@
+"""``tralign demo``: a few aligners on the bundled real sample, with the summary."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import console, load_datasets
+from tralign.cli.evaluate import run_with_progress
+from tralign.datasets import sample_path
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.runner import load_results
+from tralign.registry import METHODS
+from tralign.reporting.tables import format_summary
+
+DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
+#: added when present (they come from other modules that may be optional)
+OPTIONAL_DEMO_METHODS = ["sift+sky", "snn"]
+
+
+@app.command("demo")
+def demo_command(
+    out: Path = typer.Option(None, help="Run folder (default: a fresh temporary folder)."),
+    method: list[str] = typer.Option(None, "--method", "-m", help="Methods to run instead of the demo set."),
+) -> None:
+    """Evaluate a few aligners on the bundled Stromovka summer/winter sample."""
+    from tralign.methods import MODIFIERS
+
+    methods = list(method or DEMO_METHODS)
+    if not method:
+        for spec in OPTIONAL_DEMO_METHODS:
+            base, *mods = spec.split("+")
+            if base in METHODS and all(m in MODIFIERS for m in mods):
+                methods.append(spec)
+    out = out or Path(tempfile.mkdtemp(prefix="tralign-demo-"))
+    datasets = load_datasets([sample_path()])
+    console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
+    run_with_progress(datasets, methods, out)
+    print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
+    console.print(f"results: {out}  (try: tralign summary {out} --format markdown)")

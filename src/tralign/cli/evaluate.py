@@ -1,0 +1,54 @@
+"""``tralign evaluate``: run methods on data sets into a resumable run folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from tralign.cli.app import app
+from tralign.cli.common import command_line, console, load_datasets
+from tralign.evaluation.runner import evaluate
+
+
+def run_with_progress(datasets, methods, out: Path, threads: int = 1, quiet: bool = False):  # noqa: ANN001, ANN201
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
+        task = bar.add_task("evaluating", total=None)
+
+        def on_start(total: int) -> None:
+            bar.update(task, total=total)
+
+        def progress(done: int, total: int, what: str) -> None:
+            bar.update(task, completed=done, description=what)
+
+        report = evaluate(datasets, methods, out, command=command_line(), threads=threads, progress=progress, on_start=on_start)
+    if report.skipped:
+        console.print(f"skipped {report.skipped} pairs already finished in {out}")
+    for line in report.errors:
+        console.print(f"[red]input error:[/] {line}", highlight=False)
+    if report.interrupted:
+        console.print(f"[yellow]interrupted[/]: {report.attempted} pairs saved in {out}; run the same command again to resume")
+        raise typer.Exit(130)
+    return report
+
+
+@app.command("evaluate")
+def evaluate_command(
+    datasets: list[Path] = typer.Argument(..., help="Data-set folders or manifest files (layout detected unless --loader)."),
+    method: list[str] = typer.Option(..., "--method", "-m", help="Method spec; repeat for several (see `tralign list`)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder (created; re-running resumes)."),
+    protocol: str = typer.Option(None, help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs."),
+    loader: str = typer.Option(None, help="grief-seasons | grief-places | manifest (default: detect)."),
+    reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
+    include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
+    threads: int = typer.Option(1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
+    loaded = load_datasets(datasets, loader=loader, protocol=protocol, reference=reference, include_uncertain=include_uncertain)
+    for ds in loaded:
+        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(ds.options.get('protocol')) if ds.options.get('protocol') else ''})")
+    report = run_with_progress(loaded, method, out, threads=threads, quiet=quiet)
+    console.print(f"done: {report.attempted} pairs evaluated, results in {out}")

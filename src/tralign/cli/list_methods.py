@@ -1,0 +1,46 @@
+"""``tralign list``: the registered methods, loaders and modifiers with their parameters."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from tralign.cli.app import app
+from tralign.registry import LOADERS, METHODS
+
+
+@app.command("list")
+def list_command(
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Show every parameter of every method."),
+    as_json: bool = typer.Option(False, "--json", help="Print methods and their parameters as JSON."),
+) -> None:
+    """List methods (with their parameters) and data-set loaders."""
+    from tralign.methods import MODIFIERS, make_method
+
+    configs = {}
+    for name in METHODS.names():
+        try:
+            configs[name] = make_method(name).config()
+        except Exception as err:  # an optional dependency may be missing
+            configs[name] = {"unavailable": str(err)}
+    if as_json:
+        print(json.dumps({"methods": configs, "loaders": LOADERS.names(), "modifiers": MODIFIERS.names()}, indent=2, default=str))
+        return
+    console = Console(width=200)
+    table = Table(title="methods (use NAME or NAME:key=value,... ; modifiers join with +)")
+    table.add_column("name")
+    table.add_column("description")
+    table.add_column("parameters")
+    for name, config in configs.items():
+        shown = {k: v for k, v in config.items() if k != "class"}
+        text = ", ".join(f"{k}={v}" for k, v in shown.items())
+        if not verbose and len(text) > 90:
+            text = text[:87] + "..."
+        table.add_row(name, METHODS.doc(name), text)
+    console.print(table)
+    console.print("modifiers: " + (", ".join(MODIFIERS.names()) or "none"))
+    for name in LOADERS.names():
+        console.print(f"loader [bold]{name}[/]: {LOADERS.doc(name)}", highlight=False)

@@ -1,0 +1,27 @@
+"""Entry point: imports every command module of ``tralign.cli`` so each registers itself."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+
+import tralign.cli
+from tralign.cli.app import app
+from tralign.errors import TralignError
+
+for _module in pkgutil.iter_modules(tralign.cli.__path__):
+    if _module.name not in ("app", "main", "common"):
+        importlib.import_module(f"tralign.cli.{_module.name}")
+
+
+def main() -> None:
+    try:
+        app()
+    except TralignError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,55 @@
+"""Data-set loaders. Each file registers ``(detect, load)`` in ``tralign.registry.LOADERS``.
+
+Ground truth everywhere is ``x_live - x_map`` in pixels (see ``tralign.types``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+from pathlib import Path
+from typing import Any
+
+from tralign.datasets.base import Dataset
+from tralign.errors import ConfigError, DataError
+from tralign.registry import LOADERS
+
+for _module in pkgutil.iter_modules(__path__):
+    if _module.name not in ("base",) and not _module.name.startswith("_"):
+        importlib.import_module(f"{__name__}.{_module.name}")
+
+
+def detect_loader(path: Path) -> str:
+    for name in LOADERS.names():
+        detect, _ = LOADERS.get(name)
+        if detect(path):
+            return name
+    raise DataError("cannot tell the data-set layout; name it with --loader (" + ", ".join(LOADERS.names()) + ")", path=path)
+
+
+def open_dataset(path: str | Path, loader: str | None = None, **options: Any) -> Dataset:
+    """Load a data set, detecting its layout unless ``loader`` is named.
+
+    Options a loader does not take (e.g. ``protocol`` for a manifest) are ignored, so one
+    command line can name several data sets of different layouts.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DataError("data set not found", path=path)
+    name = loader or detect_loader(path)
+    _, load = LOADERS.get(name)
+    accepted = inspect.signature(load).parameters
+    kwargs = {k: v for k, v in options.items() if k in accepted and v is not None}
+    dataset = load(path, **kwargs)
+    if not isinstance(dataset, Dataset):
+        raise ConfigError(f"loader {name!r} returned {type(dataset).__name__}, not Dataset")
+    return dataset
+
+
+def sample_path() -> Path:
+    """The small real sample shipped inside the package (Stromovka summer/winter pairs)."""
+    return Path(__file__).parent / "sample" / "stromovka"
+
+
+__all__ = ["Dataset", "detect_loader", "open_dataset", "sample_path"]

@@ -1,0 +1,263 @@
+"""Evaluate methods on data sets, resumably.
+
+Every method runs on every pair. The per-image part of a method (features, embeddings)
+is computed once per image and reused by all pairs containing that image; its time is
+still charged to each pair (``runtime_ms = prepare(map) + prepare(live) + compare``), so
+``ms_per_pair`` is what one standalone alignment costs. Finished pairs already in the run
+folder are skipped, so re-running the same command resumes an interrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from tralign.datasets import Dataset
+from tralign.errors import ConfigError, DataError, TralignError
+from tralign.evaluation.store import RunStore
+from tralign.methods import make_method
+from tralign.methods.base import Aligner
+from tralign.types import ImageRef, Pair
+
+PACKAGES = ("tralign", "numpy", "scipy", "pandas", "pyarrow", "opencv-contrib-python-headless", "mahotas", "torch", "onnxruntime")
+
+
+@dataclass
+class RunReport:
+    attempted: int = 0
+    skipped: int = 0
+    errors: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM turned into an interrupt so the same flush-and-stop path runs."""
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class _ImageCache:
+    """Prepared images of one method, keyed by the image's key; errors are cached too."""
+
+    def __init__(self, aligner: Aligner):
+        self.aligner = aligner
+        self.items: dict[str, tuple[Any, float] | DataError] = {}
+
+    def get(self, ref: ImageRef) -> tuple[Any, float]:
+        if ref.key not in self.items:
+            try:
+                img = ref.load(color=self.aligner.color)
+            except DataError as err:
+                self.items[ref.key] = err
+            else:
+                start = time.perf_counter()
+                prepared = self.aligner.prepare(img)
+                self.items[ref.key] = (prepared, (time.perf_counter() - start) * 1000)
+        item = self.items[ref.key]
+        if isinstance(item, DataError):
+            raise item
+        return item
+
+
+def _row(dataset: Dataset, method: str, pair: Pair) -> dict[str, Any]:
+    return {
+        "dataset": dataset.name,
+        "method": method,
+        "pair_id": pair.id,
+        "condition": pair.condition,
+        "sequence": pair.sequence,
+        "position": pair.position,
+        "tags": ";".join(pair.tags),
+        "gt": pair.gt_shift,
+        "map_path": str(pair.map_image.key),
+        "live_path": str(pair.live_image.key),
+    }
+
+
+def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset: Dataset, pair: Pair) -> dict[str, Any]:
+    row = _row(dataset, aligner.name, pair)
+    try:
+        map_prep, map_ms = cache.get(pair.map_image)
+        live_prep, live_ms = cache.get(pair.live_image)
+    except DataError as err:
+        row.update(status="error", reason=str(err), finished_at=time.time())
+        return row
+    except Exception as err:  # a method that crashes on an image has failed on this pair
+        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
+        return row
+    start = time.perf_counter()
+    try:
+        estimate = aligner.compare(map_prep, live_prep)
+    except Exception as err:
+        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
+        return row
+    compare_ms = (time.perf_counter() - start) * 1000
+    error = None
+    if estimate.shift is not None and pair.gt_shift is not None:
+        error = abs(estimate.shift - pair.gt_shift)
+    row.update(
+        estimate=estimate.shift,
+        abs_error=error,
+        status="ok" if estimate.found else "no-estimate",
+        reason=estimate.reason,
+        matches=estimate.n_matches,
+        inliers=estimate.n_inliers,
+        score=estimate.score,
+        runtime_ms=map_ms + live_ms + compare_ms,
+        prepare_map_ms=map_ms,
+        prepare_live_ms=live_ms,
+        compare_ms=compare_ms,
+        backend=str(estimate.info.get("backend", "")),
+        finished_at=time.time(),
+    )
+    return row
+
+
+def _check_configs(meta: dict[str, Any], aligners: dict[str, Aligner]) -> None:
+    stored = meta.get("methods", {})
+    for spec, aligner in aligners.items():
+        config = json.loads(json.dumps(aligner.config(), default=str))
+        if spec in stored and stored[spec] != config:
+            raise ConfigError(
+                f"method {spec!r} has a different configuration than the results already in this run folder "
+                "(the code or its defaults changed); use a new --out folder"
+            )
+
+
+def evaluate(
+    datasets: Iterable[Dataset],
+    methods: Iterable[str],
+    out: str | Path,
+    command: str | None = None,
+    threads: int = 1,
+    flush_seconds: float = 2.0,
+    progress: Callable[[int, int, str], None] | None = None,
+    on_start: Callable[[int], None] | None = None,
+) -> RunReport:
+    """Run every method on every pair of every data set, storing results under ``out``."""
+    datasets = list(datasets)
+    cv2.setNumThreads(threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+    aligners = {spec: make_method(spec) for spec in methods}
+    store = RunStore(out)
+    meta = store.read_meta()
+    _check_configs(meta, aligners)
+    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    meta.setdefault("created", now)
+    meta.setdefault("methods", {}).update({s: json.loads(json.dumps(a.config(), default=str)) for s, a in aligners.items()})
+    meta.setdefault("datasets", {})
+    for ds in datasets:
+        meta["datasets"][ds.name] = {
+            "root": str(ds.root),
+            "loader": ds.loader,
+            "options": ds.options,
+            "pairs": len(ds),
+            "sha256": ds.checksum(),
+            "problems": [str(p) for p in ds.problems],
+        }
+    meta.setdefault("invocations", []).append(
+        {
+            "command": command or " ".join(sys.argv),
+            "started": now,
+            "git_commit": git_commit(),
+            "versions": package_versions(),
+            "threads": threads,
+            "host": platform.node(),
+        }
+    )
+    store.write_meta(meta)
+
+    done = store.finished_keys()
+    report = RunReport()
+    todo: list[tuple[str, Dataset, Pair]] = []
+    for spec in aligners:
+        for ds in datasets:
+            for pair in sorted(ds.pairs, key=lambda p: p.map_image.key):
+                if (ds.name, spec, pair.id) in done:
+                    report.skipped += 1
+                else:
+                    todo.append((spec, ds, pair))
+    if on_start:
+        on_start(len(todo))
+
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum: int, frame: Any) -> None:
+        raise _Terminated()
+
+    try:
+        signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not in the main thread
+        previous = None
+    buffer: list[dict[str, Any]] = []
+    last_flush = time.monotonic()
+    caches: dict[str, _ImageCache] = {}
+    try:
+        for index, (spec, ds, pair) in enumerate(todo):
+            # One method's cache at a time: memory stays bounded by one method's features.
+            if spec not in caches:
+                caches.clear()
+                caches[spec] = _ImageCache(aligners[spec])
+            row = evaluate_pair(aligners[spec], caches[spec], ds, pair)
+            if row["status"] == "error":
+                report.errors.append(f"{ds.name} {pair.id}: {row['reason']}")
+            buffer.append(row)
+            report.attempted += 1
+            if time.monotonic() - last_flush >= flush_seconds:
+                store.append(buffer)
+                buffer, last_flush = [], time.monotonic()
+            if progress:
+                progress(index + 1, len(todo), f"{spec} on {ds.name}")
+    except KeyboardInterrupt:
+        report.interrupted = True
+    finally:
+        store.append(buffer)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    if not report.interrupted:
+        store.compact()
+    return report
+
+
+def load_results(run_dir: str | Path):  # -> pandas.DataFrame
+    store = RunStore(run_dir)
+    if not store.exists():
+        raise TralignError(f"{run_dir}: not a run folder (no meta.json or results/)")
+    return store.read()

@@ -1,0 +1,64 @@
+"""Normalised cross-correlation of the map's centre strip against the live image."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tralign.errors import ConfigError
+from tralign.images import to_gray
+from tralign.methods.base import Aligner
+from tralign.registry import METHODS
+from tralign.types import Estimate
+
+
+class CentreStripNCC(Aligner):
+    """Slide the map image's centre strip over the live image (``cv2.TM_CCOEFF_NORMED``).
+
+    The strip is ``strip_width`` of the map's width wide and leaves ``v_margin`` of its
+    height at top and bottom, so vertical misalignment up to that margin is searched too.
+    The best column gives ``shift = x_live - x_map`` (refined to sub-pixel by a parabola);
+    shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found. No estimate when
+    the peak correlation is below ``min_score``.
+    """
+
+    def __init__(self, strip_width: float = 0.5, v_margin: float = 0.1, min_score: float = -1.0):
+        if not 0 < strip_width < 1 or not 0 <= v_margin < 0.5:
+            raise ConfigError("strip_width must be in (0, 1) and v_margin in [0, 0.5)")
+        self.name = "ncc"
+        self.strip_width = strip_width
+        self.v_margin = v_margin
+        self.min_score = min_score
+
+    def config(self) -> dict[str, Any]:
+        return {"class": "CentreStripNCC", "strip_width": self.strip_width, "v_margin": self.v_margin, "min_score": self.min_score}
+
+    def prepare(self, img: np.ndarray) -> np.ndarray:
+        return to_gray(img).astype(np.float32)
+
+    def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
+        h, w = map_img.shape
+        sw, margin = int(round(w * self.strip_width)), int(round(h * self.v_margin))
+        x0 = (w - sw) // 2
+        strip = map_img[margin : h - margin, x0 : x0 + sw]
+        if live_img.shape[0] < strip.shape[0] or live_img.shape[1] < strip.shape[1]:
+            return Estimate.none("live image smaller than the map strip")
+        result = cv2.matchTemplate(live_img, strip, cv2.TM_CCOEFF_NORMED)
+        column_score = result.max(axis=0)
+        best = int(np.argmax(column_score))
+        peak = float(column_score[best])
+        if not np.isfinite(peak) or peak < self.min_score:
+            return Estimate.none(f"peak correlation {peak:.3f} < {self.min_score}", score=peak)
+        offset = 0.0
+        if 0 < best < len(column_score) - 1:
+            left, centre, right = column_score[best - 1 : best + 2]
+            denom = left - 2 * centre + right
+            if denom < 0:
+                offset = float(0.5 * (left - right) / denom)
+        shifts = np.arange(len(column_score)) - x0
+        return Estimate(shift=float(best + offset - x0), score=peak, curve=(shifts.astype(float), column_score))
+
+
+METHODS.register("ncc", CentreStripNCC)

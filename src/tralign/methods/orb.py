@@ -1,0 +1,8 @@
+"""ORB (oriented FAST + rotated BRIEF, binary, Hamming)."""
+
+from tralign.methods.features import GRIEF, THESIS, feature_preset
+from tralign.registry import METHODS
+
+METHODS.register("orb", feature_preset("orb", detector="orb", descriptor="orb", **THESIS))
+# GRIEF's tool lets ORB cap itself at N (per pyramid level) and keeps its order.
+METHODS.register("grief-orb", feature_preset("grief-orb", detector="orb", descriptor="orb", native_limit=True, **GRIEF))

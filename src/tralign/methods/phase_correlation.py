@@ -1,0 +1,45 @@
+"""Phase correlation of the whole images (OpenCV ``phaseCorrelate``), a non-feature baseline."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tralign.images import to_gray
+from tralign.methods.base import Aligner
+from tralign.registry import METHODS
+from tralign.types import Estimate
+
+
+class PhaseCorrelation(Aligner):
+    """Translation from the normalised cross-power spectrum of the two images.
+
+    Shifts wrap around the image width, so only ``|shift| < width / 2`` is recoverable.
+    ``min_response`` (the normalised peak height, 0..1) below which there is no estimate.
+    """
+
+    def __init__(self, window: bool = True, min_response: float = 0.0):
+        self.name = "phase-correlation"
+        self.window = window
+        self.min_response = min_response
+
+    def config(self) -> dict[str, Any]:
+        return {"class": "PhaseCorrelation", "window": self.window, "min_response": self.min_response}
+
+    def prepare(self, img: np.ndarray) -> np.ndarray:
+        return to_gray(img).astype(np.float32)
+
+    def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
+        if map_img.shape != live_img.shape:
+            return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")
+        window = cv2.createHanningWindow(map_img.shape[::-1], cv2.CV_32F) if self.window else None
+        (dx, _dy), response = cv2.phaseCorrelate(map_img, live_img, window)
+        if not np.isfinite(dx) or response < self.min_response:
+            return Estimate.none(f"peak response {response:.3f} < {self.min_response}", score=float(response))
+        # phaseCorrelate(a, b) returns the translation that maps a onto b: x_b - x_a.
+        return Estimate(shift=float(dx), score=float(response))
+
+
+METHODS.register("phase-correlation", PhaseCorrelation)

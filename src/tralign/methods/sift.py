@@ -1,0 +1,9 @@
+"""SIFT detector + SIFT descriptor (float, L2)."""
+
+from tralign.methods.features import GRIEF, THESIS, feature_preset
+from tralign.registry import METHODS
+
+METHODS.register("sift", feature_preset("sift", detector="sift", descriptor="sift", **THESIS))
+# The paper's SIFT/SIFT row keeps SIFT's orientation; GRIEF's tool calls that `norm-sift`.
+METHODS.register("grief-sift", feature_preset("grief-sift", detector="sift", descriptor="sift", **{**GRIEF, "upright": False}))
+METHODS.register("grief-usift", feature_preset("grief-usift", detector="sift", descriptor="sift", **GRIEF))

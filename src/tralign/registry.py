@@ -1,0 +1,65 @@
+"""Name -> factory registries, so that a new method, data-set loader or transform is one
+file that calls ``register`` plus its test."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+from tralign.errors import ConfigError
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._items: dict[str, T] = {}
+        self._docs: dict[str, str] = {}
+
+    def register(self, name: str, item: T | None = None, doc: str = "") -> Any:
+        def add(obj: T) -> T:
+            if name in self._items:
+                raise ConfigError(f"{self.kind} {name!r} registered twice")
+            self._items[name] = obj
+            first_doc_line = ((getattr(obj, "__doc__", None) or "").strip().splitlines() or [""])[0]
+            self._docs[name] = doc or first_doc_line
+            return obj
+
+        return add(item) if item is not None else add
+
+    def get(self, name: str) -> T:
+        _load_builtins()
+        try:
+            return self._items[name]
+        except KeyError:
+            known = ", ".join(sorted(self._items))
+            raise ConfigError(f"unknown {self.kind} {name!r}; known: {known}") from None
+
+    def names(self) -> list[str]:
+        _load_builtins()
+        return sorted(self._items)
+
+    def doc(self, name: str) -> str:
+        return self._docs.get(name, "")
+
+    def __contains__(self, name: str) -> bool:
+        _load_builtins()
+        return name in self._items
+
+
+METHODS: Registry[Callable[..., Any]] = Registry("method")
+LOADERS: Registry[Any] = Registry("data-set loader")
+TRANSFORMS: Registry[Callable[..., Any]] = Registry("image transform")
+
+_loaded = False
+
+
+def _load_builtins() -> None:
+    """Import the built-in plug-in modules once; each registers itself on import."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    import tralign.datasets  # noqa: F401
+    import tralign.methods  # noqa: F401

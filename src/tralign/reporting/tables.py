@@ -1,0 +1,87 @@
+"""Summary tables as text: a terminal table, JSON, CSV or Markdown."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from typing import Any
+
+import pandas as pd
+
+FORMATS = ("table", "json", "csv", "markdown")
+_DISPLAY = {
+    "n": "N",
+    "n_estimated": "est.",
+    "mean": "mean px",
+    "median": "median px",
+    "rmse": "RMSE px",
+    "std": "std px",
+    "fail_rate": "fail %",
+    "coverage": "coverage %",
+    "ms_per_pair": "ms/pair",
+}
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if hasattr(value, "item"):
+        return value.item()
+    return value
+
+
+def records(summary: pd.DataFrame) -> list[dict[str, Any]]:
+    return [{k: _clean(v) for k, v in row.items()} for row in summary.to_dict(orient="records")]
+
+
+def _cell(column: str, value: Any) -> str:
+    value = _clean(value)
+    if value is None:
+        return "–"
+    if column in ("n", "n_estimated"):
+        return str(int(value))
+    if column in ("fail_rate", "coverage"):
+        return f"{100 * value:.1f}"
+    if column == "ms_per_pair":
+        return f"{value:.0f}"
+    if column in ("mean", "median", "rmse", "std"):
+        return f"{value:.1f}"
+    return str(value)
+
+
+def display_frame(summary: pd.DataFrame, threshold: float | None = None) -> pd.DataFrame:
+    columns = ["dataset", "method", "group"] + [c for c in _DISPLAY if c in summary.columns]
+    shown = pd.DataFrame({c: [_cell(c, v) for v in summary[c]] for c in columns})
+    names = dict(_DISPLAY)
+    if threshold is not None:
+        names["fail_rate"] = f"fail % (>{threshold:g} px)"
+    return shown.rename(columns=names)
+
+
+def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None) -> str:
+    if fmt == "json":
+        return json.dumps(records(summary), indent=2)
+    if fmt == "csv":
+        buffer = io.StringIO()
+        summary.to_csv(buffer, index=False)
+        return buffer.getvalue()
+    shown = display_frame(summary, threshold)
+    if fmt == "markdown":
+        header = "| " + " | ".join(shown.columns) + " |"
+        rule = "|" + "|".join("---" if i < 3 else "---:" for i in range(len(shown.columns))) + "|"
+        lines = ["| " + " | ".join(str(v) for v in row) + " |" for row in shown.itertuples(index=False)]
+        return "\n".join([header, rule, *lines])
+    if fmt == "table":
+        from rich.console import Console
+        from rich.table import Table
+
+        table = Table(show_lines=False)
+        for i, column in enumerate(shown.columns):
+            table.add_column(column, justify="left" if i < 3 else "right")
+        for row in shown.itertuples(index=False):
+            table.add_row(*[str(v) for v in row])
+        console = Console(record=True, width=160, file=io.StringIO())
+        console.print(table)
+        return console.export_text()
+    raise ValueError(f"format must be one of {', '.join(FORMATS)}")

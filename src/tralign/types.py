@@ -1,0 +1,112 @@
+"""The small typed core shared by every concern: image references, pairs and estimates.
+
+Sign convention (used everywhere in tralign): a shift is ``x_live - x_map`` in pixels of
+the images as given. A scene point at column ``x`` in the map image appears at column
+``x + shift`` in the live image, so a positive shift means the scene moved right in the
+live image. Ground truth follows the same convention (``gt = d_live - d_map`` for the GRIEF
+layouts, see ``tralign.datasets``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ImageRef:
+    """Where an image comes from, plus what is done to it on load.
+
+    ``crop`` is ``(x, y, width, height)`` in source pixels, applied before ``transforms``.
+    ``transforms`` is a tuple of ``(name, params)`` entries looked up in
+    ``tralign.registry.TRANSFORMS``; ``seed`` makes random transforms deterministic.
+    The ``key`` identifies the loaded pixels, so caches can share work between pairs.
+    """
+
+    path: Path
+    crop: tuple[int, int, int, int] | None = None
+    transforms: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+    seed: int = 0
+
+    @property
+    def key(self) -> str:
+        if self.crop is None and not self.transforms:
+            return str(self.path)
+        extra = json.dumps([self.crop, self.transforms, self.seed], default=str)
+        return f"{self.path}#{hashlib.sha1(extra.encode()).hexdigest()[:12]}"
+
+    def load(self, color: bool = False) -> np.ndarray:
+        from tralign.images import load_image  # local import keeps types.py dependency-light
+
+        img = load_image(self.path, color=color)
+        if self.crop is not None:
+            x, y, w, h = self.crop
+            if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+                from tralign.errors import DataError
+
+                raise DataError(f"crop {self.crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=self.path)
+            img = img[y : y + h, x : x + w].copy()
+        if self.transforms:
+            from tralign.registry import TRANSFORMS
+
+            rng = np.random.default_rng(self.seed)
+            for name, params in self.transforms:
+                img = TRANSFORMS.get(name)(img, rng=rng, **dict(params))
+        return img
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One map/live image pair to align.
+
+    ``gt_shift`` is the ground-truth ``x_live - x_map`` in pixels, or ``None`` when unknown.
+    ``condition`` is a label such as ``day``, ``night``, ``season_01`` or ``night(synthetic)``;
+    ``sequence`` identifies the traversal/session of the live image and ``position`` the place.
+    ``tags`` carry flags such as ``uncertain`` (annotator not confident).
+    """
+
+    id: str
+    map_image: ImageRef
+    live_image: ImageRef
+    gt_shift: float | None = None
+    condition: str = "all"
+    sequence: str = ""
+    position: int | None = None
+    tags: tuple[str, ...] = ()
+
+    def load(self, color: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        return self.map_image.load(color), self.live_image.load(color)
+
+
+@dataclass
+class Estimate:
+    """The result of aligning a live image against a map image.
+
+    ``shift`` is ``x_live - x_map`` in pixels (float), or ``None`` when the method found no
+    answer ("no estimate"); such a pair counts as a failure in every statistic.
+    ``score`` is the method's own confidence (matches in the winning bin, correlation
+    peak, similarity...). ``histogram`` optionally holds ``(bin_edges, counts)`` of the vote
+    and ``curve`` a ``(shifts, similarity)`` pair for neural methods, for plotting.
+    """
+
+    shift: float | None
+    score: float = 0.0
+    n_matches: int = 0
+    n_inliers: int = 0
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    histogram: tuple[np.ndarray, np.ndarray] | None = None
+    curve: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def found(self) -> bool:
+        return self.shift is not None
+
+    @classmethod
+    def none(cls, reason: str, **kwargs: Any) -> "Estimate":
+        return cls(shift=None, reason=reason, **kwargs)
