@@ -1,0 +1,45 @@
+"""Shared fixtures. Real-data tests find the full sets through TRALIGN_DATA (default
+../shared/data next to the repository) and skip, with the reason shown, when absent."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DATA_ROOT = Path(os.environ.get("TRALIGN_DATA", REPO.parent / "shared" / "data"))
+
+cv2.setNumThreads(1)
+
+
+@pytest.fixture(scope="session")
+def data_root() -> Path:
+    if not (DATA_ROOT / "michigan").is_dir() or not (DATA_ROOT / "stromovka").is_dir():
+        pytest.skip(f"full data sets not found at {DATA_ROOT} (set TRALIGN_DATA)")
+    return DATA_ROOT
+
+
+def textured_image(width: int = 1400, height: int = 384, seed: int = 0) -> np.ndarray:
+    """Multi-scale smooth noise: rich in corners and blobs at every scale, no repetition."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((height, width), np.float32)
+    for step in (2, 5, 11, 25):
+        coarse = rng.random((height // step + 1, width // step + 1)).astype(np.float32)
+        img += cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def shifted_pair(shift: int, width: int = 1024, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Map and live crops of one texture such that x_live - x_map == shift."""
+    base = textured_image() if base is None else base
+    x0 = (base.shape[1] - width) // 2
+    return base[:, x0 : x0 + width].copy(), base[:, x0 - shift : x0 - shift + width].copy()
+
+
+@pytest.fixture(scope="session")
+def texture() -> np.ndarray:
+    return textured_image()
