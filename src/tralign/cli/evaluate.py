@@ -45,9 +45,18 @@ def evaluate_command(
     include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
     threads: int = typer.Option(1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    condition: list[str] = typer.Option(
+        [], "--condition", help="Render live images under a synthetic condition (night, transition, fog, motion-blur, glare, jpeg); "
+        "repeat for several; 'clean' keeps the real pairs too. Pairs are labelled e.g. night(synthetic)."),
+    severity: float = typer.Option(None, help="Severity in [0, 1] of the --condition renditions (default 0.6)."),
+    condition_seed: int = typer.Option(0, help="Seed of the --condition renditions (per pair, deterministic)."),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
     loaded = load_datasets(datasets, loader=loader, protocol=protocol, reference=reference, include_uncertain=include_uncertain)
+    if condition:
+        from tralign.datasets.conditions import apply_conditions
+
+        loaded = [apply_conditions(ds, condition, severity=severity, seed=condition_seed) for ds in loaded]
     for ds in loaded:
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(ds.options.get('protocol')) if ds.options.get('protocol') else ''})")
     report = run_with_progress(loaded, method, out, threads=threads, quiet=quiet)
