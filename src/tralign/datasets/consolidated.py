@@ -1,0 +1,214 @@
+"""The thesis's "Consolidated" layout: traversals x positions with day/transition/night labels.
+
+The thesis evaluated on 179 traversals of one ~30 m path, 32 positions each (768x480
+grayscale), hand-annotated with the horizontal displacement of each image relative to a base
+image, a day/transition/night label and an "annotator not confident" flag. That data set is
+not public; this preset defines a plain layout for it (or any data shaped like it)::
+
+    ROOT/consolidated.csv                 the marker file and ground truth (header required)
+    ROOT/images/<traversal>/<position>.<ext>   e.g. images/A000/000.jpg (any image extension;
+                                          the position may be zero-padded or not)
+
+``consolidated.csv`` columns (extra columns are ignored):
+
+============  ================================================================================
+traversal     traversal id, e.g. ``A000`` (required)
+position      place index along the path, integer (required)
+displacement  the image's horizontal offset in px relative to the common reference (required;
+              empty = not annotated, the pairs using it are left out and reported)
+condition     ``day`` | ``transition`` | ``night`` (any label is kept as given; default ``day``)
+uncertain     annotator not confident: ``1``/``true``/``yes`` (default no)
+image         image path relative to ROOT (optional; default the images/ layout above)
+============  ================================================================================
+
+Pairs (protocol ``reference``, the thesis's Algorithm 1): at every position, the image of
+the reference traversal (``reference``, default the first traversal in sorted order; the
+thesis used A000 or A002) is the map and every other traversal's image is the live image;
+``gt = displacement_live - displacement_map`` (tralign's ``x_live - x_map``). As in the
+thesis, pairs whose live or map annotation is marked uncertain are left out of the
+statistics unless ``include_uncertain=True`` (they are then tagged ``uncertain``, so
+``tralign summary --by tag`` can separate them). The CSV can also be passed directly.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+from tralign.datasets.base import Dataset
+from tralign.errors import ConfigError, DataError
+from tralign.images import find_image
+from tralign.registry import LOADERS
+from tralign.types import ImageRef, Pair
+
+MARKER = "consolidated.csv"
+REQUIRED = ("traversal", "position", "displacement")
+TRUE = {"1", "true", "yes", "y", "x", "uncertain"}
+FALSE = {"", "0", "false", "no", "n"}
+
+
+@dataclass(frozen=True)
+class Entry:
+    traversal: str
+    position: int
+    displacement: float | None
+    condition: str
+    uncertain: bool
+    image: Path | None
+    line: int
+
+
+def _csv_path(path: Path) -> Path:
+    return path / MARKER if path.is_dir() else path
+
+
+def _header(path: Path) -> list[str]:
+    with path.open(newline="") as f:
+        return [c.strip() for c in (next(csv.reader(f), None) or [])]
+
+
+def detect(path: Path) -> bool:
+    csv_path = _csv_path(path)
+    if not csv_path.is_file() or csv_path.suffix.lower() != ".csv":
+        return False
+    try:
+        header = _header(csv_path)
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False
+    # A generic manifest names map/live columns; this layout names traversal/position.
+    return all(c in header for c in REQUIRED) and "map" not in header and "live" not in header
+
+
+def _image_for(root: Path, traversal: str, position: int) -> Path | None:
+    folder = root / "images" / traversal
+    for stem in (f"{position:03d}", f"{position:09d}", f"{position}", f"{position:02d}", f"{position:04d}"):
+        found = find_image(folder / stem)
+        if found is not None:
+            return found
+    return None
+
+
+def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataError]]:
+    """Rows of ``consolidated.csv``; each bad row becomes a DataError with its line."""
+    entries: list[Entry] = []
+    problems: list[DataError] = []
+    with csv_path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None:
+            raise DataError("empty ground-truth file", path=csv_path)
+        fields = [c.strip() for c in reader.fieldnames]
+        missing = [c for c in REQUIRED if c not in fields]
+        if missing:
+            raise DataError(f"header lacks column(s) {', '.join(missing)}", path=csv_path, line=1)
+        reader.fieldnames = fields
+        for row in reader:
+            line = reader.line_num
+            try:
+                traversal = (row.get("traversal") or "").strip()
+                if not traversal:
+                    raise DataError("empty traversal", path=csv_path, line=line)
+                try:
+                    position = int((row.get("position") or "").strip())
+                except ValueError:
+                    raise DataError(f"position {row.get('position')!r} is not an integer", path=csv_path, line=line) from None
+                text = (row.get("displacement") or "").strip()
+                try:
+                    displacement = float(text) if text else None
+                except ValueError:
+                    raise DataError(f"displacement {text!r} is not a number", path=csv_path, line=line) from None
+                flag = (row.get("uncertain") or "").strip().lower()
+                if flag not in TRUE | FALSE:
+                    raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)
+                image_text = (row.get("image") or "").strip()
+                if image_text:
+                    image = (root / image_text).resolve()
+                    if not image.is_relative_to(root.resolve()):
+                        raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
+                    if not image.is_file():
+                        raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
+                else:
+                    image = _image_for(root, traversal, position)
+                    if image is None:
+                        raise DataError(f"no image for traversal {traversal} position {position} under images/{traversal}/", path=csv_path, line=line)
+            except DataError as err:
+                problems.append(err)
+                continue
+            entries.append(
+                Entry(traversal, position, displacement, (row.get("condition") or "day").strip() or "day", flag in TRUE, image, line)
+            )
+    seen: dict[tuple[str, int], int] = {}
+    unique: list[Entry] = []
+    for e in entries:
+        key = (e.traversal, e.position)
+        if key in seen:
+            problems.append(DataError(f"traversal {e.traversal} position {e.position} already given on line {seen[key]}", path=csv_path, line=e.line))
+            continue
+        seen[key] = e.line
+        unique.append(e)
+    return unique, problems
+
+
+def load(
+    path: Path,
+    protocol: str = "reference",
+    reference: str | None = None,
+    include_uncertain: bool = False,
+    name: str | None = None,
+) -> Dataset:
+    path = Path(path)
+    csv_path = _csv_path(path)
+    root = csv_path.parent
+    if not csv_path.is_file():
+        raise DataError(f"{MARKER} not found", path=csv_path)
+    if protocol not in ("reference", "first-session"):
+        raise ConfigError(f"consolidated protocol must be 'reference', not {protocol!r}")
+    entries, problems = read_entries(csv_path, root)
+    traversals = sorted({e.traversal for e in entries})
+    if not traversals:
+        raise DataError("no usable rows", path=csv_path)
+    ref = reference or traversals[0]
+    if ref not in traversals:
+        raise ConfigError(f"reference traversal {ref!r} not among {traversals[:10]}{'...' if len(traversals) > 10 else ''}")
+    by_key = {(e.traversal, e.position): e for e in entries}
+    pairs: list[Pair] = []
+    for e in sorted(entries, key=lambda e: (e.traversal, e.position)):
+        if e.traversal == ref:
+            continue
+        base = by_key.get((ref, e.position))
+        if base is None:
+            problems.append(DataError(f"position {e.position} has no image in reference traversal {ref}", path=csv_path, line=e.line))
+            continue
+        if e.displacement is None or base.displacement is None:
+            problems.append(DataError(f"{e.traversal}/{e.position}: displacement not annotated", path=csv_path, line=e.line))
+            continue
+        uncertain = e.uncertain or base.uncertain
+        if uncertain and not include_uncertain:
+            continue
+        pairs.append(
+            Pair(
+                id=f"{ref}-{e.traversal}/{e.position:03d}",
+                map_image=ImageRef(base.image),
+                live_image=ImageRef(e.image),
+                gt_shift=e.displacement - base.displacement,
+                condition=e.condition,
+                sequence=e.traversal,
+                position=e.position,
+                tags=("uncertain",) if uncertain else (),
+            )
+        )
+    return Dataset(
+        name=name or (root.name if path.is_dir() else csv_path.stem),
+        root=root,
+        pairs=pairs,
+        loader="consolidated",
+        options={"protocol": "reference", "reference": ref, "include_uncertain": include_uncertain},
+        problems=problems,
+    )
+
+
+LOADERS.register(
+    "consolidated",
+    (detect, load),
+    doc="thesis layout: consolidated.csv (traversal, position, displacement, condition, uncertain) + images/<traversal>/<position>",
+)
