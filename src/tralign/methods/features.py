@@ -346,6 +346,7 @@ def vote_histogram(
     vote_range: float,
     n_offsets: int = 1,
     inlier_radius: float | None = None,
+    weights: np.ndarray | None = None,
 ) -> Vote:
     """Histogram voting on horizontal displacements ``dx`` (``x_live - x_map``).
 
@@ -354,17 +355,25 @@ def vote_histogram(
     time, and the fullest bin over all offsets wins (the first one on ties). The estimate
     is the mean of the winning bin's votes or, with ``inlier_radius``, of the votes within
     that radius of the bin centre. Votes outside the range are ignored.
+
+    ``weights`` (optional, one per vote, >= 0) make each vote count by its weight in the
+    histogram and in the mean; votes of weight 0 are not inliers. Without weights the
+    result is exactly the unweighted vote.
     """
     dx = np.asarray(dx, dtype=np.float64)
+    if weights is not None:
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.shape != dx.shape:
+            raise ConfigError(f"vote weights have shape {weights.shape}, votes {dx.shape}")
     n_bins = int(np.ceil(2 * vote_range / bin_width))
     best_count, best_edges, best_counts, best_bin = -1, None, None, 0
     for k in range(n_offsets):
         start = -vote_range + k * bin_width / n_offsets
         edges = start + bin_width * np.arange(n_bins + 1)
-        counts, _ = np.histogram(dx, edges)
+        counts, _ = np.histogram(dx, edges, weights=weights)
         i = int(np.argmax(counts)) if len(counts) else 0
         if counts[i] > best_count:
-            best_count, best_edges, best_counts, best_bin = int(counts[i]), edges, counts, i
+            best_count, best_edges, best_counts, best_bin = counts[i] if weights is not None else int(counts[i]), edges, counts, i
     assert best_edges is not None and best_counts is not None
     if best_count <= 0:
         return Vote(None, np.zeros(len(dx), bool), best_edges, best_counts)
@@ -373,6 +382,11 @@ def vote_histogram(
         inliers = (dx >= lo) & (dx < hi)
     else:
         inliers = np.abs(dx - (lo + hi) / 2) <= inlier_radius
+    if weights is not None:
+        inliers &= weights > 0
+        if not inliers.any():
+            return Vote(None, inliers, best_edges, best_counts)
+        return Vote(float(np.average(dx[inliers], weights=weights[inliers])), inliers, best_edges, best_counts)
     return Vote(float(dx[inliers].mean()), inliers, best_edges, best_counts)
 
 
