@@ -1,0 +1,446 @@
+"""Statistics the thesis judges methods by (§5.3–5.5), beyond the summary of ``metrics``.
+
+All errors are absolute errors ``e = |estimate - gt|`` in px, where estimates and ground
+truth are shifts ``x_live - x_map`` (tralign's sign convention). A pair with no estimate is a
+*failure*: it counts against every failure rate and threshold curve, but has no error, so it
+is left out of moments and of paired tests (which then report how many such pairs there were).
+
+* :func:`moments` / :func:`normality`: skewness and excess kurtosis with population moments
+  (the thesis's formulas), plus a plain-words verdict using the thesis's rule of thumb.
+* :func:`paired_test`, :func:`compare_methods`: one-sided Wilcoxon signed-rank test on the
+  pairs where both methods produced an estimate, a paired t-test only where the differences
+  look normal, the matched-pairs rank-biserial effect size, Holm correction across rows.
+* :func:`select_best`: the best method of a set by mean error (or another statistic).
+* :func:`threshold_curve`: share of pairs with ``e <= t`` for ``t = 0..200`` px.
+* :func:`run_lengths`: per traversal, the longest run of consecutive failures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+from tralign.errors import ConfigError
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, summarize
+
+#: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
+ALTERNATIVES = {
+    "method-smaller": "less",  # the method (second) has smaller errors: the thesis's h1
+    "less": "less",
+    "method-larger": "greater",
+    "greater": "greater",
+    "two-sided": "two-sided",
+}
+#: thesis §5.4: |skew| > 1 is highly skewed, |skew| < 0.5 approximately symmetric
+SKEW_SYMMETRIC, SKEW_HIGH = 0.5, 1.0
+#: excess kurtosis beyond this is called heavy- (or light-) tailed
+KURTOSIS_NORMAL = 1.0
+
+
+# --- grouping ----------------------------------------------------------------------------
+
+
+def scored(results: pd.DataFrame) -> pd.DataFrame:
+    """Attempted pairs with ground truth: input errors are not attempts (as in ``metrics``)."""
+    return results[(results["status"] != "error") & results["gt"].notna()]
+
+
+def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.DataFrame]]:
+    """``("all", frame)`` then one sub-frame per value of ``by``, as ``metrics.summarize`` groups."""
+    yield "all", frame
+    if by is None:
+        return
+    if by not in GROUPINGS:
+        raise ConfigError(f"cannot group by {by!r}; use one of {', '.join(GROUPINGS)}")
+    if by == "tag":
+        tags = frame["tags"].fillna("").astype(str).str.split(";")
+        for tag in sorted({t for ts in tags for t in ts if t}):
+            yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
+        return
+    keys = frame[by].astype(str)
+    # numeric positions sort as numbers, not as strings ("10" after "9")
+    values = sorted(keys.unique(), key=lambda v: (0, float(v), v) if _is_number(v) else (1, 0.0, v))
+    for value in values:
+        yield value, frame[keys == value]
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def errors_of(frame: pd.DataFrame) -> np.ndarray:
+    """Absolute errors of the pairs with an estimate (failures by no-estimate are excluded)."""
+    ok = frame[(frame["status"] == "ok") & frame["abs_error"].notna()]
+    return ok["abs_error"].astype(float).to_numpy()
+
+
+def failures(frame: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+    """Boolean per row: no estimate, or ``e > threshold`` (the ``metrics`` definition)."""
+    err = frame["abs_error"].astype(float).to_numpy()
+    has = (frame["status"] == "ok").to_numpy() & ~np.isnan(err)
+    return ~has | (np.where(has, err, 0.0) > threshold)
+
+
+# --- distribution shape ------------------------------------------------------------------
+
+
+def moments(x: Sequence[float] | np.ndarray) -> tuple[float | None, float | None]:
+    """Skewness and excess kurtosis with population moments (thesis §5.4).
+
+    ``skew = m3 / m2**1.5`` and ``kurtosis = m4 / m2**2 - 3`` with ``m_k = mean((x - mean)**k)``,
+    i.e. scipy's ``bias=True`` estimators. ``None`` for fewer than 3 values or constant data.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) < 3 or np.ptp(x) == 0:
+        return None, None
+    return float(sps.skew(x, bias=True)), float(sps.kurtosis(x, fisher=True, bias=True))
+
+
+@dataclass
+class Normality:
+    n: int
+    skew: float | None
+    kurtosis: float | None
+    plausible: bool
+    verdict: str
+
+
+def normality(x: Sequence[float] | np.ndarray) -> Normality:
+    """Skewness, excess kurtosis and a plain-words verdict on normality.
+
+    Normality is called *plausible* when the distribution is approximately symmetric
+    (``|skew| < 0.5``, the thesis's rule) and its tails are close to a normal's
+    (``|excess kurtosis| < 1``). This is a rule of thumb for choosing a test, not a test.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    skew, kurt = moments(x)
+    if skew is None or kurt is None:
+        return Normality(len(x), None, None, False, f"cannot judge: {len(x)} values" + (" (all equal)" if len(x) >= 3 else ""))
+    if abs(skew) > SKEW_HIGH:
+        shape = f"highly skewed ({'right' if skew > 0 else 'left'}, |skew| > {SKEW_HIGH:g})"
+    elif abs(skew) >= SKEW_SYMMETRIC:
+        shape = f"moderately skewed ({'right' if skew > 0 else 'left'})"
+    else:
+        shape = "approximately symmetric"
+    if kurt > KURTOSIS_NORMAL:
+        tails = "heavy tails"
+    elif kurt < -KURTOSIS_NORMAL:
+        tails = "light tails"
+    else:
+        tails = "normal-like tails"
+    plausible = abs(skew) < SKEW_SYMMETRIC and abs(kurt) < KURTOSIS_NORMAL
+    verdict = f"{shape}, {tails}: " + ("normality plausible" if plausible else "not normal")
+    return Normality(len(x), skew, kurt, plausible, verdict)
+
+
+def distribution_table(results: pd.DataFrame, by: str | None = None) -> pd.DataFrame:
+    """Per (dataset, method, group): number of errors, skewness, excess kurtosis, verdict."""
+    rows = []
+    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
+        for group, sub in iter_groups(frame, by):
+            norm = normality(errors_of(sub))
+            rows.append({"dataset": dataset, "method": method, "group": group, "n_estimated": norm.n,
+                         "skew": norm.skew, "kurtosis": norm.kurtosis, "verdict": norm.verdict})
+    return pd.DataFrame(rows, columns=["dataset", "method", "group", "n_estimated", "skew", "kurtosis", "verdict"])
+
+
+# --- paired tests ------------------------------------------------------------------------
+
+
+@dataclass
+class PairedResult:
+    """A paired comparison of ``method`` against ``baseline`` on one group of pairs.
+
+    ``n`` pairs where both have an estimate (the test's sample); ``only_baseline`` /
+    ``only_method``: pairs where just one of them has one; ``neither``: where both failed.
+    ``d = e_method - e_baseline``; ``w`` and ``p`` are scipy's Wilcoxon statistic and p-value
+    (for a one-sided test ``w`` is the sum of ranks of positive ``d``, for two-sided the
+    smaller rank sum); ``effect`` is the matched-pairs rank-biserial correlation
+    ``(R+ - R-) / (R+ + R-)`` in [-1, 1], negative when the method's errors are smaller.
+    """
+
+    dataset: str
+    group: str
+    baseline: str
+    method: str
+    alternative: str
+    n: int
+    only_baseline: int
+    only_method: int
+    neither: int
+    n_zero: int
+    median_baseline: float | None
+    median_method: float | None
+    median_diff: float | None
+    w: float | None
+    p: float | None
+    effect: float | None
+    diff_normal: bool
+    diff_verdict: str
+    t: float | None
+    p_t: float | None
+    cohen_dz: float | None
+    p_holm: float | None = None
+    note: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def rank_biserial(d: np.ndarray) -> float | None:
+    """Matched-pairs rank-biserial correlation of differences ``d`` (zeros dropped)."""
+    d = np.asarray(d, dtype=np.float64)
+    d = d[d != 0]
+    if len(d) == 0:
+        return None
+    ranks = sps.rankdata(np.abs(d))
+    r_plus, r_minus = ranks[d > 0].sum(), ranks[d < 0].sum()
+    return float((r_plus - r_minus) / (r_plus + r_minus))
+
+
+def paired_test(e_baseline: np.ndarray, e_method: np.ndarray, alternative: str = "method-smaller") -> dict[str, Any]:
+    """Wilcoxon signed-rank (and, where plausible, paired t) on matched error vectors.
+
+    ``alternative`` is about ``d = e_method - e_baseline``: ``method-smaller`` (default, the
+    thesis's h1: the second method improves on the reference) tests ``median(d) < 0``,
+    ``method-larger`` tests ``median(d) > 0``; scipy's ``less``/``greater``/``two-sided`` work too.
+    Zero differences are dropped (Wilcoxon's original treatment) and counted in ``n_zero``.
+    """
+    if alternative not in ALTERNATIVES:
+        raise ConfigError(f"alternative must be one of {', '.join(ALTERNATIVES)}, not {alternative!r}")
+    alt = ALTERNATIVES[alternative]
+    a, b = np.asarray(e_baseline, np.float64), np.asarray(e_method, np.float64)
+    if a.shape != b.shape:
+        raise ValueError("paired error vectors must have the same length")
+    d = b - a
+    out: dict[str, Any] = {
+        "n": int(len(d)), "n_zero": int(np.sum(d == 0)),
+        "median_baseline": float(np.median(a)) if len(a) else None,
+        "median_method": float(np.median(b)) if len(b) else None,
+        "median_diff": float(np.median(d)) if len(d) else None,
+        "w": None, "p": None, "effect": rank_biserial(d), "t": None, "p_t": None, "cohen_dz": None, "note": "",
+    }
+    norm = normality(d)
+    out["diff_normal"], out["diff_verdict"] = norm.plausible, f"differences: {norm.verdict}"
+    if np.count_nonzero(d) == 0:
+        out["note"] = "no non-zero differences: Wilcoxon test not defined"
+        return out
+    res = sps.wilcoxon(b, a, zero_method="wilcox", alternative=alt)
+    out["w"], out["p"] = float(res.statistic), float(res.pvalue)
+    if norm.plausible and len(d) >= 3 and np.std(d) > 0:
+        t = sps.ttest_rel(b, a, alternative=alt)
+        out["t"], out["p_t"] = float(t.statistic), float(t.pvalue)
+        out["cohen_dz"] = float(np.mean(d) / np.std(d, ddof=1))
+    return out
+
+
+def holm(pvalues: Sequence[float | None]) -> list[float | None]:
+    """Holm–Bonferroni adjusted p-values (step-down, monotone, capped at 1); ``None`` kept."""
+    idx = [i for i, p in enumerate(pvalues) if p is not None and not np.isnan(p)]
+    m = len(idx)
+    adjusted: list[float | None] = [None] * len(pvalues)
+    running = 0.0
+    for rank, i in enumerate(sorted(idx, key=lambda i: pvalues[i])):  # type: ignore[arg-type, return-value]
+        running = max(running, min(1.0, (m - rank) * float(pvalues[i])))  # type: ignore[arg-type]
+        adjusted[i] = running
+    return adjusted
+
+
+def _keyed(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.set_index("pair_id")
+
+
+def compare_pair(
+    results: pd.DataFrame,
+    baseline: str,
+    method: str,
+    by: str | None = None,
+    alternative: str = "method-smaller",
+) -> list[PairedResult]:
+    """Paired comparison of two methods, per dataset and group, on the pairs both attempted."""
+    data = scored(results)
+    out: list[PairedResult] = []
+    for dataset, frame in data.groupby("dataset", sort=False):
+        base = frame[frame["method"] == baseline]
+        meth = frame[frame["method"] == method]
+        if base.empty or meth.empty:
+            continue
+        common = base[["pair_id"]].merge(meth[["pair_id"]], on="pair_id")["pair_id"]
+        # grouping follows the baseline's rows; the pair's condition/position is the same for both
+        base = _keyed(base).loc[common].reset_index()
+        meth_k = _keyed(meth)
+        groups = list(iter_groups(base, by))
+        if len(groups) == 2:
+            groups = groups[:1]  # a single group is "all" again: testing it twice would only weaken Holm
+        for group, sub in groups:
+            m = meth_k.loc[sub["pair_id"]]
+            has_a = (sub["status"] == "ok").to_numpy() & sub["abs_error"].notna().to_numpy()
+            has_b = (m["status"] == "ok").to_numpy() & m["abs_error"].notna().to_numpy()
+            both = has_a & has_b
+            res = paired_test(sub["abs_error"].to_numpy(float)[both], m["abs_error"].to_numpy(float)[both], alternative)
+            out.append(PairedResult(
+                dataset=str(dataset), group=group, baseline=baseline, method=method, alternative=alternative,
+                only_baseline=int(np.sum(has_a & ~has_b)), only_method=int(np.sum(has_b & ~has_a)),
+                neither=int(np.sum(~has_a & ~has_b)), **res,
+            ))
+    return out
+
+
+def select_best(
+    results: pd.DataFrame,
+    candidates: Sequence[str],
+    statistic: str = "mean",
+    threshold: float = DEFAULT_THRESHOLD,
+) -> dict[str, str]:
+    """Per dataset, the candidate with the lowest ``statistic`` over all pairs (thesis §1.2).
+
+    ``statistic`` is a column of ``metrics.summarize`` (``mean``, ``median``, ``rmse``,
+    ``std``, ``fail_rate``). Ties go to the earlier candidate; methods without errors lose.
+    """
+    summary = summarize(results[results["method"].isin(candidates)], threshold=threshold)
+    if statistic not in summary.columns or statistic in ("dataset", "method", "group"):
+        raise ConfigError(f"cannot select by {statistic!r}; use mean, median, rmse, std or fail_rate")
+    order = {m: i for i, m in enumerate(candidates)}
+    best: dict[str, str] = {}
+    for dataset, frame in summary.groupby("dataset", sort=False):
+        frame = frame.assign(_v=frame[statistic].astype(float).fillna(np.inf), _o=frame["method"].map(order))
+        best[str(dataset)] = str(frame.sort_values(["_v", "_o"]).iloc[0]["method"])
+    return best
+
+
+def compare_methods(
+    results: pd.DataFrame,
+    baselines: Sequence[str],
+    methods: Sequence[str],
+    by: str | None = None,
+    alternative: str = "method-smaller",
+    select: str = "mean",
+    best_method_only: bool = False,
+    threshold: float = DEFAULT_THRESHOLD,
+) -> list[PairedResult]:
+    """Compare methods against a baseline, with Holm correction across all rows returned.
+
+    Several ``baselines``: the best of them per dataset by ``select`` is the reference (the
+    thesis's "best reference"); several ``methods``: each is compared, or with
+    ``best_method_only`` only the best one ("best proposed vs best reference").
+    """
+    known = set(results["method"].unique())
+    missing = [m for m in [*baselines, *methods] if m not in known]
+    if missing:
+        raise ConfigError(f"method(s) not in this run: {', '.join(missing)}; the run has: {', '.join(sorted(known))}")
+    if not baselines or not methods:
+        raise ConfigError("name at least one baseline and one method")
+    best_base = select_best(results, list(baselines), select, threshold)
+    best_meth = select_best(results, list(methods), select, threshold) if best_method_only else None
+    rows: list[PairedResult] = []
+    for dataset, frame in results.groupby("dataset", sort=False):
+        base = best_base.get(str(dataset))
+        if base is None:
+            continue
+        chosen = [best_meth[str(dataset)]] if best_meth else [m for m in methods if m != base]
+        for meth in chosen:
+            rows.extend(compare_pair(frame, base, meth, by=by, alternative=alternative))
+    for row, adj in zip(rows, holm([r.p for r in rows])):
+        row.p_holm = adj
+    return rows
+
+
+def paired_frame(rows: Sequence[PairedResult]) -> pd.DataFrame:
+    return pd.DataFrame([r.as_dict() for r in rows], columns=list(PairedResult.__dataclass_fields__))
+
+
+# --- curves and sequences ----------------------------------------------------------------
+
+DEFAULT_THRESHOLDS = np.arange(0, 201, 1.0)
+
+
+def threshold_curve(results: pd.DataFrame, thresholds: Sequence[float] | np.ndarray = DEFAULT_THRESHOLDS) -> pd.DataFrame:
+    """Per (dataset, method, threshold ``t``): share of pairs with an estimate and ``e <= t``.
+
+    ``fail_rate = 1 - success`` matches ``metrics``' failure at that threshold; pairs
+    without an estimate never succeed, so a curve may stay below 1 (BearNav's plots).
+    """
+    t = np.asarray(thresholds, dtype=np.float64)
+    rows = []
+    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
+        e = errors_of(frame)
+        n = len(frame)
+        if n == 0:
+            continue
+        success = np.searchsorted(np.sort(e), t, side="right") / n
+        rows.append(pd.DataFrame({"dataset": dataset, "method": method, "threshold": t, "success": success,
+                                  "fail_rate": 1 - success, "n": n}))
+    if not rows:
+        return pd.DataFrame(columns=["dataset", "method", "threshold", "success", "fail_rate", "n"])
+    return pd.concat(rows, ignore_index=True)
+
+
+def longest_run(flags: Sequence[bool] | np.ndarray) -> int:
+    """Length of the longest run of consecutive ``True`` values."""
+    best = cur = 0
+    for f in flags:
+        cur = cur + 1 if f else 0
+        best = max(best, cur)
+    return best
+
+
+def run_lengths(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
+    """Per (dataset, method, traversal): pairs, failures and the longest run of consecutive failures.
+
+    A traversal is a ``sequence``; its pairs are taken in ``position`` order (pair id when no
+    position is known). Failure is ``metrics``' definition: no estimate or ``e > threshold``.
+    """
+    rows = []
+    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
+        for seq, sub in frame.groupby(frame["sequence"].fillna("").astype(str), sort=True):
+            sub = sub.assign(_p=pd.to_numeric(sub["position"], errors="coerce")).sort_values(["_p", "pair_id"])
+            fail = failures(sub, threshold)
+            rows.append({"dataset": dataset, "method": method, "sequence": seq or "(none)", "n": len(sub),
+                         "failures": int(fail.sum()), "longest_run": longest_run(fail)})
+    return pd.DataFrame(rows, columns=["dataset", "method", "sequence", "n", "failures", "longest_run"])
+
+
+def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, ks: Sequence[int] = (1, 2, 3, 5)) -> pd.DataFrame:
+    """Per (dataset, method): traversals, the longest failure run over all traversals and the
+    share of traversals with a run of at least ``k`` consecutive failures, for each ``k``."""
+    runs = run_lengths(results, threshold)
+    rows = []
+    for (dataset, method), frame in runs.groupby(["dataset", "method"], sort=False):
+        row: dict[str, Any] = {"dataset": dataset, "method": method, "traversals": len(frame),
+                               "max_run": int(frame["longest_run"].max()),
+                               "mean_longest_run": float(frame["longest_run"].mean())}
+        for k in ks:
+            row[f"share_run_ge_{k}"] = float((frame["longest_run"] >= k).mean())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
+    """The thesis's table layout: rows N, Mean, RMSE, Std dev, Skew, Kurtosis, Fail %; one
+    column per group of ``by`` plus ``All``; one block per (dataset, method)."""
+    summary = summarize(results, by=by, threshold=threshold)
+    dist = distribution_table(results, by=by)
+    merged = summary.merge(dist[["dataset", "method", "group", "skew", "kurtosis"]], on=["dataset", "method", "group"], how="left")
+    blocks = []
+    for (dataset, method), frame in merged.groupby(["dataset", "method"], sort=False):
+        groups = [g for g in frame["group"] if g != "all"] + ["all"]
+        frame = frame.set_index("group").loc[groups]
+        block = pd.DataFrame({
+            "N": frame["n"], "Mean": frame["mean"], "RMSE": frame["rmse"], "Std dev": frame["std"],
+            "Skew": frame["skew"], "Kurtosis": frame["kurtosis"], "Fail %": 100 * frame["fail_rate"].astype(float),
+        }).T
+        block.columns = ["All" if g == "all" else g for g in groups]
+        block.insert(0, "statistic", block.index)
+        block.insert(0, "method", method)
+        block.insert(0, "dataset", dataset)
+        blocks.append(block.reset_index(drop=True))
+    return pd.concat(blocks, ignore_index=True) if blocks else pd.DataFrame()

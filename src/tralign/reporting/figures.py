@@ -1,0 +1,284 @@
+"""Figures of a run (matplotlib, saved as PNG and SVG).
+
+Errors are absolute errors of shifts ``x_live - x_map`` in px (tralign's sign convention);
+a pair with no estimate is a failure: it never counts as correct in the CDF and threshold
+curves (so they may stay below 1) and it has no error to draw in box plots.
+
+Every ``*_figure`` function returns a ``matplotlib.figure.Figure``; :func:`save` writes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: figures are files, never windows
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD  # noqa: E402
+from tralign.evaluation.stats import errors_of, failures, iter_groups, scored, threshold_curve  # noqa: E402
+from tralign.types import Estimate  # noqa: E402
+
+#: beyond this many conditions, box plots show only "all" (otherwise they are unreadable)
+MAX_BOX_GROUPS = 6
+
+
+def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 110) -> list[Path]:
+    """Write ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (or other formats); close it."""
+    stem = Path(path_stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        path = stem.with_suffix(f".{fmt}")
+        # a fixed hash salt and no date keep SVG files identical between runs of the same data
+        with plt.rc_context({"svg.hashsalt": "tralign"}):
+            fig.savefig(path, dpi=dpi, bbox_inches="tight", metadata={"Date": None} if fmt in ("svg", "pdf") else None)
+        paths.append(path)
+    plt.close(fig)
+    return paths
+
+
+def _colors(methods: Sequence[str]) -> dict[str, Any]:
+    cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
+    return {m: cmap(i % cmap.N) for i, m in enumerate(methods)}
+
+
+def _methods(frame: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(frame["method"]))
+
+
+def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFAULT_THRESHOLD) -> Figure:
+    """Empirical CDF of |error| per method over all attempted pairs (log x); failures by
+    no-estimate sit at infinity, so each curve ends at that method's coverage."""
+    data = scored(results[results["dataset"] == dataset])
+    methods = _methods(data)
+    colors = _colors(methods)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for method in methods:
+        frame = data[data["method"] == method]
+        e = np.sort(errors_of(frame))
+        if len(frame) == 0 or len(e) == 0:
+            continue
+        y = np.arange(1, len(e) + 1) / len(frame)
+        ax.step(np.maximum(e, 0.1), y, where="post", label=method, color=colors[method])
+    ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
+    ax.text(threshold, 0.02, f" {threshold:g} px", color="0.3", fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlim(0.1, None)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("|error| (px, log scale)")
+    ax.set_ylabel("share of pairs with |error| ≤ x")
+    ax.set_title(f"{dataset}: error CDF")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2, loc="upper left")
+    return fig
+
+
+def threshold_curve_figure(results: pd.DataFrame, dataset: str, max_threshold: float = 200.0,
+                           threshold: float = DEFAULT_THRESHOLD) -> Figure:
+    """Failure rate vs error threshold ``t = 0..max_threshold`` px per method (BearNav style)."""
+    curve = threshold_curve(results[results["dataset"] == dataset], np.arange(0, max_threshold + 1, 1.0))
+    methods = _methods(curve)
+    colors = _colors(methods)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for method in methods:
+        c = curve[curve["method"] == method]
+        ax.plot(c["threshold"], 100 * c["fail_rate"], label=method, color=colors[method])
+    ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
+    ax.set_xlim(0, max_threshold)
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("error threshold t (px)")
+    ax.set_ylabel("failure rate (%): no estimate or |error| > t")
+    ax.set_title(f"{dataset}: failure rate vs threshold")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2, loc="upper right")
+    return fig
+
+
+def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "condition", kind: str = "box") -> Figure:
+    """Box (or violin) plots of |error| per method, one box per group of ``by`` (symlog y)."""
+    if kind not in ("box", "violin"):
+        raise ValueError("kind must be 'box' or 'violin'")
+    data = scored(results[results["dataset"] == dataset])
+    methods = _methods(data)
+    groups = [(g, f) for g, f in iter_groups(data, by)]
+    note = ""
+    if len(groups) - 1 > MAX_BOX_GROUPS:
+        note = f" ({len(groups) - 1} {by} values: all pairs shown)"
+        groups = groups[:1]
+    elif len(groups) == 2:
+        groups = groups[1:]  # one group only: it is the same as "all"
+    width = 0.8 / len(groups)
+    cmap = plt.get_cmap("Set2")
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.7 * len(methods) * len(groups) + 2), 4.2))
+    handles = []
+    for gi, (group, frame) in enumerate(groups):
+        pos = np.arange(len(methods)) + (gi - (len(groups) - 1) / 2) * width
+        values = [errors_of(frame[frame["method"] == m]) for m in methods]
+        keep = [i for i, v in enumerate(values) if len(v)]
+        if not keep:
+            continue
+        vals, where = [values[i] for i in keep], pos[keep]
+        color = cmap(gi % cmap.N)
+        if kind == "box":
+            art = ax.boxplot(vals, positions=where, widths=width * 0.85, patch_artist=True, showfliers=True,
+                             flierprops={"markersize": 2}, medianprops={"color": "black"})
+            for patch in art["boxes"]:
+                patch.set_facecolor(color)
+        else:
+            art = ax.violinplot(vals, positions=where, widths=width * 0.9, showmedians=True)
+            for body in art["bodies"]:
+                body.set_facecolor(color)
+                body.set_alpha(0.7)
+        handles.append(plt.Rectangle((0, 0), 1, 1, color=color, label=group))
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xticks(np.arange(len(methods)), methods, rotation=30, ha="right")
+    ax.set_ylabel("|error| (px, symlog)")
+    ax.set_title(f"{dataset}: |error| per {by}{note} (pairs with an estimate)")
+    ax.grid(axis="y", alpha=0.3)
+    if len(handles) > 1:
+        ax.legend(handles=handles, fontsize=8, title=by)
+    return fig
+
+
+def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFAULT_THRESHOLD) -> Figure:
+    """Which places are hard: failure rate per position for each method (heat map), and
+    averaged over methods (bars on top). Failure = no estimate or |error| > threshold."""
+    data = scored(results[results["dataset"] == dataset])
+    data = data.assign(_fail=failures(data, threshold), _pos=pd.to_numeric(data["position"], errors="coerce"))
+    methods = _methods(data)
+    table = data.pivot_table(index="method", columns="_pos", values="_fail", aggfunc="mean").reindex(methods)
+    positions = list(table.columns)
+    fig, (top, ax) = plt.subplots(2, 1, figsize=(max(6.4, 0.09 * len(positions) + 3), 1.2 + 0.32 * len(methods) + 1.4),
+                                  sharex=True, gridspec_kw={"height_ratios": [1, max(1.5, 0.25 * len(methods))]})
+    x = np.arange(len(positions))
+    top.bar(x, 100 * table.mean(axis=0).to_numpy(), color="0.45", width=0.9)
+    top.set_ylabel("mean\nfail %", fontsize=8)
+    top.set_ylim(0, 100)
+    top.set_title(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)")
+    im = ax.imshow(100 * table.to_numpy(float), aspect="auto", cmap="Reds", vmin=0, vmax=100, interpolation="nearest",
+                   extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5))
+    ax.set_yticks(np.arange(len(methods)), methods, fontsize=8)
+    step = max(1, len(positions) // 20)
+    ax.set_xticks(x[::step], [f"{p:g}" for p in positions[::step]], fontsize=8)
+    ax.set_xlabel("position along the path")
+    fig.colorbar(im, ax=[top, ax], label="fail %", fraction=0.025, pad=0.01)
+    return fig
+
+
+def match_view_figure(
+    map_img: np.ndarray,
+    live_img: np.ndarray,
+    map_xy: np.ndarray,
+    live_xy: np.ndarray,
+    estimate: Estimate,
+    gt: float | None = None,
+    title: str = "",
+    max_lines: int = 400,
+) -> Figure:
+    """Map image above the live image with the matches drawn between them (inliers green,
+    outliers red), and the histogram of votes ``dx = x_live - x_map`` below (thesis Figure 1).
+
+    ``estimate.info["match_idx"]`` holds the matches after the dy gate and
+    ``estimate.info["inliers"]`` their inlier mask (as ``FeatureAligner`` sets them).
+    """
+    i_map, i_live = estimate.info.get("match_idx", (np.zeros(0, int), np.zeros(0, int)))
+    inliers = np.asarray(estimate.info.get("inliers", np.zeros(len(i_map), bool)), bool)
+    h1, w1 = map_img.shape[:2]
+    h2, w2 = live_img.shape[:2]
+    canvas_w = max(w1, w2)
+    gap = 10
+
+    def rgb(img: np.ndarray) -> np.ndarray:
+        if img.ndim == 2:
+            return np.repeat(img[:, :, None], 3, axis=2)
+        return img[:, :, ::-1]  # images are loaded BGR (OpenCV)
+
+    canvas = np.full((h1 + gap + h2, canvas_w, 3), 255, np.uint8)
+    canvas[:h1, :w1] = rgb(map_img)
+    canvas[h1 + gap:, :w2] = rgb(live_img)
+    fig = plt.figure(figsize=(8, 8 * (h1 + h2 + gap) / canvas_w * 0.75 + 2.4))
+    grid = fig.add_gridspec(2, 1, height_ratios=[(h1 + h2 + gap) / canvas_w * 3, 1])
+    ax = fig.add_subplot(grid[0])
+    ax.imshow(canvas, interpolation="nearest")
+    order = np.r_[np.flatnonzero(~inliers), np.flatnonzero(inliers)]  # inliers drawn on top
+    if len(order) > max_lines:  # keep every inlier; thin the outliers
+        n_in = int(inliers.sum())
+        out = np.flatnonzero(~inliers)
+        keep_out = out[np.linspace(0, len(out) - 1, max(0, max_lines - n_in)).astype(int)] if len(out) else out
+        order = np.r_[keep_out, np.flatnonzero(inliers)]
+    for k in order:
+        (x1, y1), (x2, y2) = map_xy[i_map[k]], live_xy[i_live[k]]
+        good = bool(inliers[k])
+        ax.plot([x1, x2], [y1, y2 + h1 + gap], color="#1a9850" if good else "#d73027", lw=0.7 if good else 0.4,
+                alpha=0.9 if good else 0.5)
+    ax.set_axis_off()
+    shift = "no estimate" if estimate.shift is None else f"estimate {estimate.shift:+.1f} px"
+    truth = "" if gt is None else f", gt {gt:+.1f} px"
+    ax.set_title(f"{title}\nmap (top) / live (bottom): {int(inliers.sum())} inliers of {len(i_map)} matches; {shift}{truth}",
+                 fontsize=9)
+    hx = fig.add_subplot(grid[1])
+    if estimate.histogram is not None:
+        edges, counts = (np.asarray(a, float) for a in estimate.histogram)
+        hx.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="0.55")
+        if estimate.shift is not None:
+            hx.axvline(estimate.shift, color="#1a9850", lw=1.2, label="estimate")
+        if gt is not None:
+            hx.axvline(gt, color="#2166ac", lw=1.2, ls="--", label="ground truth")
+        hx.legend(fontsize=8)
+        used = edges[:-1][counts > 0]
+        if len(used):
+            pad = 3 * float(np.median(np.diff(edges)))
+            lo, hi = min(used.min(), gt if gt is not None else used.min()), max(used.max(), gt if gt is not None else used.max())
+            hx.set_xlim(lo - pad, hi + pad)
+    else:
+        hx.text(0.5, 0.5, "this method has no vote histogram", ha="center", va="center", transform=hx.transAxes)
+    hx.set_xlabel("dx = x_live − x_map (px)")
+    hx.set_ylabel("votes")
+    fig.tight_layout()
+    return fig
+
+
+def similarity_curve_figure(
+    shifts: np.ndarray,
+    similarity: np.ndarray,
+    transformed: dict[str, np.ndarray] | None = None,
+    gt: float | None = None,
+    estimate: float | None = None,
+    title: str = "",
+    note: str = "",
+) -> Figure:
+    """The similarity of each candidate shift ``x_live - x_map`` (thesis Figure 9), with the
+    transformed curves (spline, Gaussian, top-hat...) where given; each is scaled to [0, 1]
+    so their peaks can be compared."""
+
+    def unit(y: np.ndarray) -> np.ndarray:
+        y = np.asarray(y, float)
+        span = np.nanmax(y) - np.nanmin(y)
+        return (y - np.nanmin(y)) / span if span > 0 else np.zeros_like(y)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    shifts = np.asarray(shifts, float)
+    ax.plot(shifts, unit(similarity), color="black", lw=1.4, label="similarity (raw)")
+    for name, curve in (transformed or {}).items():
+        curve = np.asarray(curve, float)
+        xs = shifts if len(curve) == len(shifts) else np.linspace(shifts[0], shifts[-1], len(curve))
+        ax.plot(xs, unit(curve), lw=1.0, label=name)
+        ax.plot(xs[int(np.nanargmax(curve))], 1.0, "v", ms=5, color=ax.lines[-1].get_color())
+    if estimate is not None:
+        ax.axvline(estimate, color="#1a9850", lw=1.0, label=f"estimate {estimate:+.1f}")
+    if gt is not None:
+        ax.axvline(gt, color="#2166ac", ls="--", lw=1.0, label=f"ground truth {gt:+.1f}")
+    ax.set_xlabel("shift x_live − x_map (px)")
+    ax.set_ylabel("similarity (scaled to [0, 1])")
+    ax.set_title(title + (f"\n{note}" if note else ""), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    return fig

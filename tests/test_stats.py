@@ -1,0 +1,226 @@
+"""Statistics against scipy or hand-computed values on fixed vectors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from tralign.errors import ConfigError
+from tralign.evaluation import stats
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.store import COLUMNS
+
+
+def results_frame(rows: list[dict]) -> pd.DataFrame:
+    """Rows with defaults for the columns a test does not care about."""
+    full = []
+    for r in rows:
+        row = {c: None for c in COLUMNS}
+        row.update(dataset="d", condition="all", sequence="s", tags="", gt=0.0, status="ok", runtime_ms=1.0)
+        row.update(r)
+        if row["status"] != "ok":
+            row["estimate"] = row["abs_error"] = None
+        full.append(row)
+    return pd.DataFrame(full, columns=COLUMNS)
+
+
+def two_methods(e_a: list[float | None], e_b: list[float | None], **extra) -> pd.DataFrame:
+    rows = []
+    for method, errs in (("A", e_a), ("B", e_b)):
+        for i, e in enumerate(errs):
+            rows.append({"method": method, "pair_id": f"p{i}", "position": i, "abs_error": e, "estimate": e,
+                         "status": "ok" if e is not None else "no-estimate", **{k: v[i] for k, v in extra.items()}})
+    return results_frame(rows)
+
+
+# --- moments -----------------------------------------------------------------------------
+
+
+def test_moments_match_hand_computed_population_formulas():
+    # x = [1, 2, 3, 4, 10]: mean 4, m2 = 10, m3 = 36, m4 = 278.8
+    skew, kurt = stats.moments([1, 2, 3, 4, 10])
+    assert skew == pytest.approx(36 / 10**1.5)
+    assert kurt == pytest.approx(278.8 / 100 - 3)
+
+
+def test_moments_match_scipy_biased_estimators_and_handle_degenerate_input():
+    x = np.random.default_rng(1).exponential(10, 200)
+    skew, kurt = stats.moments(x)
+    assert skew == pytest.approx(sps.skew(x, bias=True))
+    assert kurt == pytest.approx(sps.kurtosis(x, fisher=True, bias=True))
+    assert skew != pytest.approx(sps.skew(x, bias=False))  # the thesis uses population moments
+    assert stats.moments([1.0, 2.0]) == (None, None)
+    assert stats.moments([3.0, 3.0, 3.0]) == (None, None)
+
+
+def test_normality_verdicts():
+    symmetric = sps.norm.ppf(np.linspace(0.02, 0.98, 49))
+    n = stats.normality(symmetric)
+    assert n.plausible and "normality plausible" in n.verdict
+    skewed = stats.normality(np.random.default_rng(0).exponential(1, 500))
+    assert not skewed.plausible and "highly skewed (right" in skewed.verdict
+    assert "cannot judge" in stats.normality([1.0]).verdict
+
+
+# --- paired tests ------------------------------------------------------------------------
+
+BASE = np.array([10.0, 12, 15, 20, 30, 8, 9, 40])
+BETTER = BASE - np.array([1.0, 2, 3, 4, 5, 6, 7, 8])  # every difference negative, all ranks distinct
+
+
+def test_wilcoxon_direction_both_ways_hand_computed():
+    # All 8 differences negative: W+ = 0 and the exact one-sided p is 1 / 2^8.
+    smaller = stats.paired_test(BASE, BETTER, "method-smaller")
+    assert smaller["w"] == 0 and smaller["p"] == pytest.approx(1 / 256)
+    assert smaller["effect"] == pytest.approx(-1.0)
+    larger = stats.paired_test(BASE, BETTER, "method-larger")
+    assert larger["w"] == 0 and larger["p"] == pytest.approx(1.0)  # W+ = 0 is the least extreme for "greater"
+    # swapping the roles flips the direction
+    swapped = stats.paired_test(BETTER, BASE, "method-larger")
+    assert swapped["w"] == 36 and swapped["p"] == pytest.approx(1 / 256)
+    two = stats.paired_test(BASE, BETTER, "two-sided")
+    assert two["p"] == pytest.approx(2 / 256)
+
+
+def test_wilcoxon_matches_scipy_on_mixed_signs_with_zeros():
+    a = np.array([5.0, 7, 3, 9, 12, 4, 6, 8, 30, 2, 11, 5])
+    b = np.array([4.0, 8, 3, 5, 10, 5, 2, 8, 10, 3, 7, 1])
+    res = stats.paired_test(a, b, "less")
+    ref = sps.wilcoxon(b, a, zero_method="wilcox", alternative="less")
+    assert res["w"] == pytest.approx(ref.statistic) and res["p"] == pytest.approx(ref.pvalue)
+    assert res["n"] == 12 and res["n_zero"] == 2
+    d = (b - a)[b != a]
+    ranks = sps.rankdata(np.abs(d))
+    assert res["effect"] == pytest.approx((ranks[d > 0].sum() - ranks[d < 0].sum()) / ranks.sum())
+
+
+def test_rank_biserial_hand_value():
+    # |d| ranks 1, 2, 3; R+ = 2, R- = 4
+    assert stats.rank_biserial(np.array([-1.0, 2.0, -3.0])) == pytest.approx(-1 / 3)
+    assert stats.rank_biserial(np.zeros(3)) is None
+
+
+def test_t_test_only_where_differences_look_normal():
+    rng = np.random.default_rng(3)
+    a = rng.uniform(20, 40, 41)
+    d = sps.norm.ppf(np.linspace(0.02, 0.98, 41)) * 3 - 1.0
+    b = a + rng.permutation(d)
+    res = stats.paired_test(a, b, "method-smaller")
+    ref = sps.ttest_rel(b, a, alternative="less")
+    assert res["diff_normal"] and res["t"] == pytest.approx(ref.statistic) and res["p_t"] == pytest.approx(ref.pvalue)
+    assert res["cohen_dz"] == pytest.approx(np.mean(b - a) / np.std(b - a, ddof=1))
+    skewed = stats.paired_test(BASE, BASE - np.array([0.1, 0.2, 0.1, 0.3, 40, 0.2, 0.1, 0.2]))
+    assert not skewed["diff_normal"] and skewed["t"] is None and skewed["p"] is not None
+
+
+def test_paired_test_rejects_unknown_alternative_and_no_differences():
+    with pytest.raises(ConfigError):
+        stats.paired_test(BASE, BETTER, "smaller")
+    res = stats.paired_test(BASE, BASE)
+    assert res["p"] is None and "not defined" in res["note"]
+
+
+def test_holm_hand_computed():
+    # sorted 0.005, 0.01, 0.03, 0.04 -> 4*0.005, 3*0.01, 2*0.03, max(0.06, 1*0.04)
+    adj = stats.holm([0.01, 0.04, 0.03, 0.005, None])
+    assert adj[:4] == pytest.approx([0.03, 0.06, 0.06, 0.02]) and adj[4] is None
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_compare_pair_uses_pairs_both_estimated_and_counts_the_rest():
+    e_a = [10, 12, 15, 20, 30, 8, 9, 40, None, 5, None]
+    e_b = [9, 10, 12, 16, 25, 2, 2, 32, 3, None, None]
+    cond = ["day"] * 5 + ["night"] * 6
+    rows = stats.compare_pair(two_methods(e_a, e_b, condition=cond), "A", "B", by="condition")
+    overall, day, night = rows
+    assert (overall.group, day.group, night.group) == ("all", "day", "night")
+    assert (overall.n, overall.only_baseline, overall.only_method, overall.neither) == (8, 1, 1, 1)
+    assert overall.w == 0 and overall.p == pytest.approx(1 / 256)
+    assert (day.n, night.n, night.only_baseline, night.only_method) == (5, 3, 1, 1)
+    assert day.p == pytest.approx(1 / 32)
+
+
+def test_compare_pair_ignores_input_errors_and_missing_gt():
+    frame = two_methods([10, 12, 15, 20], [9, 10, 12, 16])
+    frame.loc[(frame["method"] == "B") & (frame["pair_id"] == "p0"), "status"] = "error"
+    frame.loc[frame["pair_id"] == "p1", "gt"] = None
+    (row,) = stats.compare_pair(frame, "A", "B")
+    assert row.n == 2 and row.only_baseline == 0  # p0 is not an attempt of B: left out, not "only baseline"
+
+
+def test_select_best_and_best_vs_best():
+    frame = pd.concat([
+        two_methods([10, 12, 15, 20, 30, 8, 9, 40], [9, 10, 12, 16, 25, 2, 2, 32]),
+        two_methods([50] * 8, [1, 2, 3, 4, 5, 6, 7, 200]).replace({"method": {"A": "C", "B": "D"}}),
+    ], ignore_index=True)
+    assert stats.select_best(frame, ["A", "C"]) == {"d": "A"}
+    assert stats.select_best(frame, ["B", "D"]) == {"d": "B"}  # mean 13.5 < 28.5
+    assert stats.select_best(frame, ["B", "D"], statistic="median") == {"d": "D"}  # 4.5 < 11
+    rows = stats.compare_methods(frame, ["A", "C"], ["B", "D"], best_method_only=True)
+    assert [(r.baseline, r.method) for r in rows] == [("A", "B")]
+    rows = stats.compare_methods(frame, ["A"], ["B", "D"])
+    assert [r.method for r in rows] == ["B", "D"]
+    assert [r.p_holm for r in rows] == pytest.approx(stats.holm([r.p for r in rows]))
+    with pytest.raises(ConfigError, match="not in this run"):
+        stats.compare_methods(frame, ["A"], ["nope"])
+    with pytest.raises(ConfigError):
+        stats.select_best(frame, ["A"], statistic="dataset")
+
+
+# --- curves and runs ---------------------------------------------------------------------
+
+
+def test_threshold_curve_counts_no_estimate_as_failure():
+    frame = results_frame([
+        {"method": "m", "pair_id": f"p{i}", "abs_error": e, "estimate": e, "status": "ok" if e is not None else "no-estimate"}
+        for i, e in enumerate([0.0, 5.0, 10.0, 50.0, None])
+    ])
+    curve = stats.threshold_curve(frame, [0, 4.9, 5, 10, 49, 200])
+    assert curve["success"].tolist() == pytest.approx([0.2, 0.2, 0.4, 0.6, 0.6, 0.8])
+    assert (curve["n"] == 5).all()
+    # at 35 px the curve agrees with summarize's failure rate
+    assert 1 - stats.threshold_curve(frame, [35])["success"].iloc[0] == pytest.approx(summarize(frame)["fail_rate"].iloc[0])
+
+
+def test_longest_run_and_sequence_kpis():
+    assert stats.longest_run([False, True, True, False, True, True, True, False]) == 3
+    assert stats.longest_run([]) == 0
+    # traversal s1 in shuffled row order: positions 0..5 fail at 1, 2, 3 (one by no estimate)
+    errs = {0: 1.0, 1: 100.0, 2: None, 3: 36.0, 4: 2.0, 5: 50.0}
+    rows = [{"method": "m", "sequence": "s1", "pair_id": f"s1/{p}", "position": p, "abs_error": e, "estimate": e,
+             "status": "ok" if e is not None else "no-estimate"} for p, e in errs.items()]
+    rows += [{"method": "m", "sequence": "s2", "pair_id": f"s2/{p}", "position": p, "abs_error": e, "estimate": e}
+             for p, e in {0: 1.0, 1: 80.0, 2: 3.0}.items()]
+    frame = results_frame(rows).sample(frac=1.0, random_state=0)
+    runs = stats.run_lengths(frame).set_index("sequence")
+    assert runs.loc["s1", "longest_run"] == 3 and runs.loc["s1", "failures"] == 4
+    assert runs.loc["s2", "longest_run"] == 1
+    kpi = stats.sequence_kpis(frame, ks=(1, 2, 3, 4)).iloc[0]
+    assert kpi["traversals"] == 2 and kpi["max_run"] == 3
+    assert (kpi["share_run_ge_1"], kpi["share_run_ge_2"], kpi["share_run_ge_3"], kpi["share_run_ge_4"]) == (1.0, 0.5, 0.5, 0.0)
+
+
+def test_iter_groups_sorts_positions_numerically_and_splits_tags():
+    frame = results_frame([{"method": "m", "pair_id": f"p{i}", "position": p, "tags": t, "abs_error": 1.0}
+                           for i, (p, t) in enumerate([(10, "a;b"), (9, ""), (2, "b")])])
+    assert [g for g, _ in stats.iter_groups(frame, "position")] == ["all", "2", "9", "10"]
+    assert [(g, len(f)) for g, f in stats.iter_groups(frame, "tag")] == [("all", 3), ("a", 1), ("b", 2)]
+    with pytest.raises(ConfigError):
+        list(stats.iter_groups(frame, "colour"))
+
+
+def test_thesis_table_agrees_with_summarize_and_moments():
+    e = [1.0, 2.0, 3.0, 4.0, 10.0, 50.0, 7.0, None]
+    frame = two_methods(e, e, condition=["day"] * 5 + ["night"] * 3)
+    table = stats.thesis_table(frame[frame["method"] == "A"]).set_index("statistic")
+    assert list(table.columns) == ["dataset", "method", "day", "night", "All"]
+    assert table.loc["N", "All"] == 8 and table.loc["N", "night"] == 3
+    assert table.loc["Mean", "day"] == pytest.approx(4.0)
+    assert table.loc["Skew", "day"] == pytest.approx(36 / 10**1.5)
+    assert table.loc["RMSE", "night"] == pytest.approx(math.sqrt((50**2 + 7**2) / 2))
+    assert table.loc["Fail %", "night"] == pytest.approx(100 * 2 / 3)  # 50 px and the no-estimate
+    assert stats.distribution_table(frame, "condition")["n_estimated"].tolist() == [7, 5, 2, 7, 5, 2]
