@@ -14,9 +14,10 @@ not public; this preset defines a plain layout for it (or any data shaped like i
 ============  ================================================================================
 traversal     traversal id, e.g. ``A000`` (required)
 position      place index along the path, integer (required)
-displacement  the image's horizontal offset in px relative to the common reference (required;
-              empty = not annotated, the pairs using it are left out and reported)
-condition     ``day`` | ``transition`` | ``night`` (any label is kept as given; default ``day``)
+displacement  the image's horizontal offset in px relative to the common reference (required
+              column; an empty value = not annotated: its pairs load with unknown gt, which
+              ``tralign validate`` reports, e.g. frames fresh from ``tralign import-bag``)
+condition     ``day`` | ``transition`` | ``night`` (any label is kept as given; default ``all``)
 uncertain     annotator not confident: ``1``/``true``/``yes`` (default no)
 image         image path relative to ROOT (optional; default the images/ layout above)
 ============  ================================================================================
@@ -82,7 +83,7 @@ def detect(path: Path) -> bool:
 
 def _image_for(root: Path, traversal: str, position: int) -> Path | None:
     folder = root / "images" / traversal
-    for stem in (f"{position:03d}", f"{position:09d}", f"{position}", f"{position:02d}", f"{position:04d}"):
+    for stem in (f"{position:03d}", f"{position:06d}", f"{position:09d}", f"{position}", f"{position:02d}", f"{position:04d}"):
         found = find_image(folder / stem)
         if found is not None:
             return found
@@ -135,7 +136,7 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
                 problems.append(err)
                 continue
             entries.append(
-                Entry(traversal, position, displacement, (row.get("condition") or "day").strip() or "day", flag in TRUE, image, line)
+                Entry(traversal, position, displacement, (row.get("condition") or "").strip() or "all", flag in TRUE, image, line)
             )
     seen: dict[tuple[str, int], int] = {}
     unique: list[Entry] = []
@@ -179,9 +180,6 @@ def load(
         if base is None:
             problems.append(DataError(f"position {e.position} has no image in reference traversal {ref}", path=csv_path, line=e.line))
             continue
-        if e.displacement is None or base.displacement is None:
-            problems.append(DataError(f"{e.traversal}/{e.position}: displacement not annotated", path=csv_path, line=e.line))
-            continue
         uncertain = e.uncertain or base.uncertain
         if uncertain and not include_uncertain:
             continue
@@ -190,7 +188,7 @@ def load(
                 id=f"{ref}-{e.traversal}/{e.position:03d}",
                 map_image=ImageRef(base.image),
                 live_image=ImageRef(e.image),
-                gt_shift=e.displacement - base.displacement,
+                gt_shift=None if e.displacement is None or base.displacement is None else e.displacement - base.displacement,
                 condition=e.condition,
                 sequence=e.traversal,
                 position=e.position,

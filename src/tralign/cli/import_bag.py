@@ -1,0 +1,34 @@
+"""``tralign import-bag``: frames of a ROS 1/ROS 2 bag into a data set tralign can load."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import console
+
+
+@app.command("import-bag")
+def import_bag_command(
+    bag: Path = typer.Argument(..., help="ROS 1 .bag file or ROS 2 bag folder."),
+    topic: str = typer.Option(..., "--topic", "-t", help="Image topic (sensor_msgs/Image or CompressedImage)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Data-set folder (Consolidated layout; created, other traversals kept)."),
+    every: str = typer.Option(None, help="Keep a frame every 0.5m of odometry distance or every 2s (default: every frame)."),
+    name: str = typer.Option(None, help="Traversal name (default: the bag's name)."),
+    condition: str = typer.Option("", help="Label of this traversal, e.g. day, transition, night."),
+    odom_topic: str = typer.Option(None, help="nav_msgs/Odometry topic (default: the first one in the bag)."),
+    overwrite: bool = typer.Option(False, help="Replace a traversal of the same name already in OUT."),
+) -> None:
+    """Extract frames of TOPIC from BAG with timestamps and travelled distance; ground truth stays empty."""
+    from tralign.datasets.rosbag import import_bag
+
+    info = import_bag(bag, topic, out, every=every, traversal=name, condition=condition, odom_topic=odom_topic, overwrite=overwrite)
+    for problem in info["problems"]:
+        console.print(f"[yellow]skipped frame:[/] {problem}", highlight=False)
+    odometry = f"distance from {info['odometry']}" if info["odometry"] else "no odometry in the bag"
+    console.print(
+        f"{info['traversal']}: kept {info['kept']} of {info['messages']} frames from {topic} ({odometry}) -> {info['csv']}",
+        highlight=False,
+    )

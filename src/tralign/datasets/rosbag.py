@@ -1,0 +1,249 @@
+"""Frames from ROS 1 and ROS 2 bags (via the pure-Python ``rosbags`` package).
+
+``import_bag`` reads one camera topic (``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage``)
+and, when the bag has ``nav_msgs/Odometry``, the distance travelled (the sum of the
+odometry positions' steps in x, y, z, interpolated at each image's bag time). It keeps a frame
+every ``0.5m`` of travel, every ``2s``, or every frame, and writes them in the thesis's
+Consolidated layout (``tralign.datasets.consolidated``), one traversal per bag::
+
+    OUT/images/<traversal>/<position:06d>.png     lossless copies of the kept frames
+    OUT/consolidated.csv                          traversal, position, displacement (empty),
+                                                  condition, uncertain, image, stamp_ns,
+                                                  time_s, distance_m, topic, bag
+
+With ``--every 0.5m`` the position is the index of the 0.5 m step along the path, so the
+traversals of several bags imported into one OUT line up by distance, and
+``tralign evaluate OUT`` pairs every traversal with the first (the map). The ground truth is
+left empty (unknown) until someone annotates the ``displacement`` column.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tralign.errors import ConfigError, DataError
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
+EVERY = re.compile(r"^\s*(?P<value>\d+(?:\.\d+)?)\s*(?P<unit>m|s)\s*$")
+CSV_COLUMNS = ["traversal", "position", "displacement", "condition", "uncertain", "image", "stamp_ns", "time_s", "distance_m", "topic", "bag"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A kept frame: bag time and header stamp in ns, travelled distance in m (or None)."""
+
+    position: int
+    bag_time_ns: int
+    stamp_ns: int
+    distance_m: float | None
+    image: np.ndarray
+
+
+def parse_every(text: str | None) -> tuple[float, str] | None:
+    """``"0.5m"`` -> ``(0.5, "m")``, ``"2s"`` -> ``(2.0, "s")``, None/``"all"`` -> None."""
+    if text is None or text.strip().lower() in ("", "all", "every"):
+        return None
+    m = EVERY.match(text.lower())
+    if not m or float(m.group("value")) <= 0:
+        raise ConfigError(f"--every must look like 0.5m or 2s (a positive number of metres or seconds), not {text!r}")
+    return float(m.group("value")), m.group("unit")
+
+
+_CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4, "rgba8": 4, "8uc4": 4, "mono16": 1, "16uc1": 1}
+
+
+def decode_image(msg: object, msgtype: str) -> np.ndarray:
+    """A ROS image message as a uint8 grayscale or BGR array."""
+    if msgtype.endswith("CompressedImage"):
+        img = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise DataError(f"cannot decode compressed image (format {msg.format!r})")
+        if img.dtype == np.uint16:
+            img = (img >> 8).astype(np.uint8)
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR) if img.ndim == 3 and img.shape[2] == 4 else img
+    encoding = msg.encoding.lower()
+    if encoding not in _CHANNELS:
+        raise DataError(f"unsupported image encoding {msg.encoding!r} (supported: {', '.join(sorted(_CHANNELS))})")
+    channels = _CHANNELS[encoding]
+    sixteen = encoding in ("mono16", "16uc1")
+    dtype = np.dtype(">u2" if msg.is_bigendian else "<u2") if sixteen else np.dtype(np.uint8)
+    row_bytes = msg.width * channels * dtype.itemsize
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if msg.step < row_bytes or data.size < msg.step * msg.height:
+        raise DataError(f"image data of {data.size} bytes too short for {msg.width}x{msg.height} {msg.encoding} (step {msg.step})")
+    # Rows may be padded to ``step`` bytes: cut the padding before reinterpreting.
+    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row_bytes]
+    img = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width, channels)
+    if sixteen:
+        img = (img.astype(np.uint16) >> 8).astype(np.uint8)
+    if channels == 1:
+        return img[:, :, 0].copy()
+    if encoding.startswith("rgb"):
+        return cv2.cvtColor(img, cv2.COLOR_RGBA2BGR if channels == 4 else cv2.COLOR_RGB2BGR)
+    return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR) if channels == 4 else img.copy()
+
+
+def _stamp_ns(msg: object) -> int:
+    stamp = getattr(getattr(msg, "header", None), "stamp", None)
+    if stamp is None:
+        return 0
+    nanos = getattr(stamp, "nanosec", getattr(stamp, "nsec", 0))
+    return int(stamp.sec) * 1_000_000_000 + int(nanos)
+
+
+def _reader(bag: Path):  # noqa: ANN202
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:  # pragma: no cover - rosbags is an optional dependency
+        raise ConfigError("reading bags needs the 'rosbags' package: pip install 'tralign[bags]'") from None
+    if not bag.exists():
+        raise DataError("bag not found", path=bag)
+    # ROS 1 bags carry their message definitions; ROS 2 bags may not, so default to a
+    # typestore with the standard messages.
+    return AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+
+
+def read_frames(bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None) -> tuple[list[Frame], dict[str, object]]:
+    """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
+
+    Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
+    """
+    bag = Path(bag)
+    step = parse_every(every)
+    try:
+        reader_cm = _reader(bag)
+        with reader_cm as reader:
+            topics = {c.topic: c.msgtype for c in reader.connections}
+            if topic not in topics:
+                images = [t for t, m in topics.items() if m in IMAGE_TYPES]
+                raise DataError(f"no topic {topic!r} in the bag; image topics: {', '.join(images) or 'none'}", path=bag)
+            if topics[topic] not in IMAGE_TYPES:
+                raise DataError(f"topic {topic!r} is {topics[topic]}, not an image topic", path=bag)
+            if odom_topic is None:
+                odom_topic = next((t for t, m in topics.items() if m == ODOMETRY_TYPE), None)
+            elif topics.get(odom_topic) != ODOMETRY_TYPE:
+                raise DataError(f"odometry topic {odom_topic!r} is not nav_msgs/Odometry in this bag", path=bag)
+            odo_t, odo_d = _odometry(reader, odom_topic) if odom_topic else (np.array([]), np.array([]))
+            if step is not None and step[1] == "m" and odo_t.size < 2:
+                raise DataError("--every in metres needs nav_msgs/Odometry in the bag (none found)", path=bag)
+            frames, problems, seen = _select(reader, topic, step, odo_t, odo_d)
+    except DataError:
+        raise
+    except Exception as err:  # rosbags raises its own reader errors for corrupt or unknown files
+        raise DataError(f"cannot read bag: {type(err).__name__}: {err}", path=bag) from None
+    info = {"topics": topics, "odometry": odom_topic, "messages": seen, "kept": len(frames), "problems": problems}
+    return frames, info
+
+
+def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    times, points = [], []
+    for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
+        msg = reader.deserialize(raw, connection.msgtype)
+        p = msg.pose.pose.position
+        times.append(t)
+        points.append((p.x, p.y, p.z))
+    if not times:
+        return np.array([]), np.array([])
+    order = np.argsort(times, kind="stable")
+    xyz = np.asarray(points, float)[order]
+    steps = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
+    return np.asarray(times, np.int64)[order], np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):  # noqa: ANN001, ANN202
+    frames: list[Frame] = []
+    problems: list[str] = []
+    seen = 0
+    start_ns: int | None = None
+    next_mark = 0.0
+    for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
+        seen += 1
+        start_ns = t if start_ns is None else start_ns
+        distance = float(np.interp(t, odo_t, odo_d)) if odo_t.size >= 2 else None
+        if step is None:
+            position = seen - 1
+        else:
+            value = distance if step[1] == "m" else (t - start_ns) / 1e9
+            if value + 1e-9 < next_mark:
+                continue
+            position = int(np.floor(value / step[0] + 1e-9))
+            next_mark = (position + 1) * step[0]
+        try:
+            msg = reader.deserialize(raw, connection.msgtype)
+            image = decode_image(msg, connection.msgtype)
+        except Exception as err:
+            problems.append(f"message {seen} at {t} ns: {err}")
+            continue
+        frames.append(Frame(position, int(t), _stamp_ns(msg) or int(t), distance, image))
+    return frames, problems, seen
+
+
+def import_bag(
+    bag: str | Path,
+    topic: str,
+    out: str | Path,
+    every: str | None = None,
+    traversal: str | None = None,
+    condition: str = "",
+    odom_topic: str | None = None,
+    overwrite: bool = False,
+) -> dict[str, object]:
+    """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
+    (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
+    ``read_frames`` info plus ``traversal`` and ``csv``."""
+    bag, out = Path(bag), Path(out)
+    if traversal is None:
+        traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders
+    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
+        raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
+    frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic)
+    if not frames:
+        raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
+    csv_path = out / "consolidated.csv"
+    kept_rows: list[dict[str, str]] = []
+    if csv_path.is_file():
+        with csv_path.open(newline="") as f:
+            existing = list(csv.DictReader(f))
+        if any(r.get("traversal") == traversal for r in existing) and not overwrite:
+            raise DataError(f"traversal {traversal!r} already imported here; pass --overwrite or --name", path=csv_path)
+        kept_rows = [r for r in existing if r.get("traversal") != traversal]
+    folder = out / "images" / traversal
+    if folder.exists() and overwrite:
+        for old in folder.glob("*.png"):
+            old.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for frame in frames:
+        name = f"{frame.position:06d}.png"
+        if not cv2.imwrite(str(folder / name), frame.image):
+            raise DataError("cannot write image", path=folder / name)
+        rows.append(
+            {
+                "traversal": traversal,
+                "position": str(frame.position),
+                "displacement": "",
+                "condition": condition,
+                "uncertain": "0",
+                "image": f"images/{traversal}/{name}",
+                "stamp_ns": str(frame.stamp_ns),
+                "time_s": f"{(frame.bag_time_ns - frames[0].bag_time_ns) / 1e9:.6f}",
+                "distance_m": "" if frame.distance_m is None else f"{frame.distance_m:.4f}",
+                "topic": topic,
+                "bag": bag.name,
+            }
+        )
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows([*kept_rows, *rows])
+    tmp.replace(csv_path)
+    return {**info, "traversal": traversal, "csv": csv_path}

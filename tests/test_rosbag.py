@@ -1,0 +1,161 @@
+"""ROS 1 and ROS 2 bags written here with rosbags' own writers, then imported."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from conftest import textured_image
+
+pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
+
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from tralign.cli.main import app  # noqa: E402
+from tralign.datasets import detect_loader, open_dataset  # noqa: E402
+from tralign.datasets.rosbag import import_bag, parse_every, read_frames  # noqa: E402
+from tralign.errors import ConfigError, DataError  # noqa: E402
+
+SEC = 1_000_000_000
+T0 = 1_700_000_000 * SEC
+
+
+def frame(k: int) -> np.ndarray:
+    return textured_image(width=64, height=40, seed=k)
+
+
+def _msgs(ts, ros1: bool):  # noqa: ANN001, ANN202
+    T = ts.types
+    Time = T["builtin_interfaces/msg/Time"]
+
+    def header(t: int) -> object:
+        kwargs = {"stamp": Time(sec=t // SEC, nanosec=t % SEC), "frame_id": "cam"}
+        if ros1:
+            kwargs["seq"] = 0
+        return T["std_msgs/msg/Header"](**kwargs)
+
+    def raw(t: int, img: np.ndarray, encoding: str, pad: int = 0) -> object:
+        channels = 1 if img.ndim == 2 else 3
+        step = img.shape[1] * channels + pad
+        rows = np.zeros((img.shape[0], step), np.uint8)
+        rows[:, : img.shape[1] * channels] = img.reshape(img.shape[0], -1)
+        return T["sensor_msgs/msg/Image"](header=header(t), height=img.shape[0], width=img.shape[1], encoding=encoding, is_bigendian=0, step=step, data=rows.ravel())
+
+    def compressed(t: int, img: np.ndarray) -> object:
+        ok, data = cv2.imencode(".png", img)
+        return T["sensor_msgs/msg/CompressedImage"](header=header(t), format="png", data=np.frombuffer(data.tobytes(), np.uint8))
+
+    def odom(t: int, x: float) -> object:
+        g = T
+        pose = g["geometry_msgs/msg/PoseWithCovariance"](
+            pose=g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0), orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+            covariance=np.zeros(36),
+        )
+        twist = g["geometry_msgs/msg/TwistWithCovariance"](
+            twist=g["geometry_msgs/msg/Twist"](linear=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0), angular=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+            covariance=np.zeros(36),
+        )
+        return T["nav_msgs/msg/Odometry"](header=header(t), child_frame_id="base", pose=pose, twist=twist)
+
+    return raw, compressed, odom
+
+
+def write_bag(path: Path, ros1: bool, n: int = 10, speed: float = 0.25, fps: float = 2.0) -> Path:
+    """n frames at fps on /camera/image (mono8, row padding) and /camera/color (rgb8) and
+    /camera/compressed; odometry at 10 Hz moving +x at speed m/s."""
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    raw, compressed, odom = _msgs(ts, ros1)
+    if ros1:
+        from rosbags.rosbag1 import Writer
+
+        writer, serialize = Writer(path), ts.serialize_ros1
+    else:
+        from rosbags.rosbag2 import Writer
+
+        writer, serialize = Writer(path, version=9), ts.serialize_cdr
+    events = []
+    for k in range(n):
+        t = T0 + int(k / fps * SEC)
+        img = frame(k)
+        events += [(t, "/camera/image", raw(t, img, "mono8", pad=3), "sensor_msgs/msg/Image")]
+        events += [(t, "/camera/color", raw(t, cv2.cvtColor(img, cv2.COLOR_GRAY2RGB), "rgb8"), "sensor_msgs/msg/Image")]
+        events += [(t, "/camera/compressed", compressed(t, img), "sensor_msgs/msg/CompressedImage")]
+    for k in range(int(n / fps * 10) + 1):
+        t = T0 + int(k / 10 * SEC)
+        events.append((t, "/odom", odom(t, speed * k / 10), "nav_msgs/msg/Odometry"))
+    with writer:
+        conns = {}
+        for t, topic, msg, msgtype in sorted(events, key=lambda e: e[0]):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
+            writer.write(conns[topic], t, serialize(msg, msgtype))
+    return path
+
+
+@pytest.fixture(params=["ros1", "ros2"])
+def bag(request, tmp_path: Path) -> Path:
+    ros1 = request.param == "ros1"
+    return write_bag(tmp_path / ("run1.bag" if ros1 else "run1"), ros1=ros1)
+
+
+@pytest.mark.parametrize("topic", ["/camera/image", "/camera/color", "/camera/compressed"])
+def test_every_frame_pixels_and_stamps(bag: Path, topic: str) -> None:
+    frames, info = read_frames(bag, topic)
+    assert info["odometry"] == "/odom" and info["kept"] == 10 and not info["problems"]
+    for k, f in enumerate(frames):
+        assert f.position == k and f.stamp_ns == T0 + k * SEC // 2
+        img = f.image if f.image.ndim == 2 else cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+        np.testing.assert_array_equal(img, frame(k))
+        assert f.distance_m == pytest.approx(0.125 * k, abs=1e-6)  # 0.25 m/s, 2 fps
+
+
+def test_every_distance_and_time(bag: Path) -> None:
+    by_distance, _ = read_frames(bag, "/camera/image", every="0.5m")
+    # frames at 0, 0.125, ..., 1.125 m: kept at 0, 0.5, 1.0 m (frames 0, 4, 8).
+    assert [f.position for f in by_distance] == [0, 1, 2]
+    assert [f.stamp_ns for f in by_distance] == [T0 + k * SEC // 2 for k in (0, 4, 8)]
+    by_time, _ = read_frames(bag, "/camera/image", every="1.5s")
+    assert [f.stamp_ns for f in by_time] == [T0 + k * SEC // 2 for k in (0, 3, 6, 9)]
+
+
+def test_import_makes_a_loadable_data_set(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    a = write_bag(tmp_path / "day.bag", ros1=True)
+    b = write_bag(tmp_path / "night", ros1=False)
+    import_bag(a, "/camera/image", out, every="0.5m", condition="day")
+    import_bag(b, "/camera/compressed", out, every="0.5m", condition="night")
+    assert (out / "images" / "day" / "000002.png").is_file()
+    assert detect_loader(out) == "consolidated"
+    ds = open_dataset(out)
+    assert [p.id for p in ds] == ["day-night/000", "day-night/001", "day-night/002"]
+    assert all(p.gt_shift is None and p.condition == "night" for p in ds)
+    assert not ds.problems
+    with pytest.raises(DataError, match="already imported"):
+        import_bag(b, "/camera/compressed", out, every="0.5m")
+    import_bag(b, "/camera/compressed", out, every="1s", overwrite=True, traversal="night")
+    assert len(open_dataset(out)) == 3  # positions 0..4 by time; 3 of them exist in "day"
+
+
+def test_cli(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=4)
+    result = CliRunner().invoke(app, ["import-bag", str(bag), "--topic", "/camera/color", "--every", "0.5s", "--out", str(tmp_path / "ds")])
+    assert result.exit_code == 0, result.output
+    assert len(list((tmp_path / "ds" / "images" / "run").glob("*.png"))) == 4
+
+
+def test_clear_errors(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=2)
+    with pytest.raises(DataError, match="image topics: /camera/image"):
+        read_frames(bag, "/nope")
+    with pytest.raises(DataError, match="not an image topic"):
+        read_frames(bag, "/odom")
+    with pytest.raises(ConfigError, match="0.5m or 2s"):
+        parse_every("5 furlongs")
+    with pytest.raises(DataError, match="bag not found"):
+        read_frames(tmp_path / "missing.bag", "/camera/image")
+    (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n garbage")
+    with pytest.raises(DataError, match="junk.bag"):
+        read_frames(tmp_path / "junk.bag", "/camera/image")
