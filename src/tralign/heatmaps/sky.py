@@ -15,7 +15,8 @@ The algorithm, per image:
 4. the image has *no sky* when the border is too close to the top on average
    (mean < ``H * no_sky_frac``), or close to the top and zig-zagging (mean <
    ``H * zigzag_frac`` and mean absolute difference of adjacent positions >
-   ``zigzag_diff``);
+   ``zigzag_diff``), or — a check of ours, not the paper's — when the region above the
+   border is not smoother than the ground (mean gradient ratio > ``max_texture_ratio``);
 5. *partial sky* (the border jumps by more than ``H * partial_jump_frac`` rows between
    neighbouring columns, e.g. a building filling some columns) is refined: the pixels
    above the border are split in two clusters by k-means, the larger cluster is
@@ -55,6 +56,12 @@ class SkyConfig:
     refine: bool = True
     #: the detector runs on a copy this wide (None or 0: full size); the border is scaled back
     work_width: int | None = 512
+    #: borders leaving less than this share of the image to the sky or to the ground are
+    #: not candidates: a few pixels have almost no covariance, so their energy is spuriously high
+    min_region_frac: float = 0.01
+    #: the sky's mean gradient must be below this share of the ground's (not in the paper:
+    #: without it a fully textured image splits at an arbitrary row into "sky" and ground)
+    max_texture_ratio: float = 0.5
     #: a refined column with fewer sky rows than this has no sky
     min_sky_rows: int = 2
 
@@ -125,7 +132,7 @@ def _cov_terms(n: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> tuple[np.ndarra
     return det, top, mean
 
 
-def _energies(values: np.ndarray, borders: np.ndarray, gamma: float) -> np.ndarray:
+def _energies(values: np.ndarray, borders: np.ndarray, gamma: float, min_region: float = 2) -> np.ndarray:
     h, w, _ = values.shape
     s1, s2 = _region_stats(values)
     cols = np.arange(w)[None, :]
@@ -138,17 +145,24 @@ def _energies(values: np.ndarray, borders: np.ndarray, gamma: float) -> np.ndarr
     det_g, top_g, _ = _cov_terms(n_ground, all1[None] - sky1, all2[None] - sky2)
     energy = 1.0 / (gamma * det_s + det_g + gamma * top_s + top_g + 1e-9)
     # A border with (almost) no sky or no ground has no covariance to speak of.
-    energy[(n_sky < 2) | (n_ground < 2)] = 0.0
+    energy[(n_sky < min_region) | (n_ground < min_region)] = 0.0
     return energy
 
 
-def _has_sky(border: np.ndarray, h: int, cfg: SkyConfig) -> tuple[bool, str]:
+def _has_sky(border: np.ndarray, grad: np.ndarray, cfg: SkyConfig) -> tuple[bool, str]:
+    h = grad.shape[0]
     mean = float(border.mean())
     zigzag = float(np.abs(np.diff(border)).mean()) if len(border) > 1 else 0.0
     if mean < h * cfg.no_sky_frac:
         return False, f"border too close to the top (mean row {mean:.1f} < {h * cfg.no_sky_frac:.1f})"
     if mean < h * cfg.zigzag_frac and zigzag > cfg.zigzag_diff:
         return False, f"border zig-zags near the top (mean row {mean:.1f}, mean |step| {zigzag:.1f})"
+    sky = np.arange(h)[:, None] < border[None, :]
+    if sky.all():
+        return False, "no ground below the border"
+    ratio = float(grad[sky].mean() / max(float(grad[~sky].mean()), 1e-9))
+    if ratio > cfg.max_texture_ratio:
+        return False, f"the region above the border is textured like the ground (gradient ratio {ratio:.2f})"
     return True, ""
 
 
@@ -211,18 +225,23 @@ def _detect(img: np.ndarray, cfg: SkyConfig) -> SkyResult:
     grad = gradient_magnitude(img)
     thresholds = np.linspace(cfg.t_min, cfg.t_max, cfg.n_thresholds)
     borders = _borders(grad, thresholds)
-    energy = _energies(values, borders, cfg.gamma)
+    energy = _energies(values, borders, cfg.gamma, max(2.0, cfg.min_region_frac * h * w))
     ones = np.ones((h, w), np.uint8)
     if not np.any(energy > 0):
         return SkyResult(ones, np.zeros(w, int), False, None, "no threshold splits the image into sky and ground")
     best = int(np.argmax(energy))
     border = borders[best].astype(int)
-    has_sky, reason = _has_sky(border, h, cfg)
+    has_sky, reason = _has_sky(border, grad, cfg)
     if not has_sky:
         return SkyResult(ones, np.zeros(w, int), False, float(thresholds[best]), reason)
     refined = False
     if cfg.refine and len(border) > 1 and np.abs(np.diff(border)).max() > h * cfg.partial_jump_frac:
         border, refined = _refine(values, border, cfg), True
+        # What refinement leaves must pass the same test: a "sky" the clustering took apart
+        # (a textured scene split at an arbitrary row) is no sky.
+        has_sky, reason = _has_sky(border, grad, cfg)
+        if not has_sky:
+            return SkyResult(ones, np.zeros(w, int), False, float(thresholds[best]), "after refinement: " + reason, True)
     mask = (np.arange(h)[:, None] >= border[None, :]).astype(np.uint8)
     return SkyResult(mask, border, True, float(thresholds[best]), refined=refined)
 

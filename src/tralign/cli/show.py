@@ -1,0 +1,106 @@
+"""``tralign show``: PNGs of heat maps / sky masks over images, and of the matches a masked
+aligner keeps and drops (like the thesis's Figures 2 and 3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import console
+from tralign.errors import ConfigError, DataError
+from tralign.images import load_image
+from tralign.methods import make_method
+from tralign.methods.masked import MaskedAligner
+
+
+def overlay(img: np.ndarray, heat: np.ndarray, kind: str) -> np.ndarray:
+    """BGR picture of ``img`` with its map: sky tinted red (thesis Fig. 3), density in JET (Fig. 2)."""
+    bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+    if kind == "sky":
+        sky = heat < 0.5
+        tint = np.zeros_like(bgr)
+        tint[:] = (40, 40, 230)
+        bgr[sky] = cv2.addWeighted(bgr, 0.45, tint, 0.55, 0)[sky]
+        edges = cv2.morphologyEx(sky.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
+        bgr[edges] = (0, 255, 255)
+        return bgr
+    colours = cv2.applyColorMap(np.clip(heat * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_JET)
+    return cv2.addWeighted(bgr, 0.5, colours, 0.5, 0)
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    cv2.putText(img, text, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 4, cv2.LINE_AA)
+    cv2.putText(img, text, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
+    """Map image above the live image, both with their maps; kept matches green, dropped red."""
+    map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
+    est = aligner.compare(map_prep, live_prep)
+    top = overlay(map_img, aligner.heat_map(map_img), aligner.kind)
+    bottom = overlay(live_img, aligner.heat_map(live_img), aligner.kind)
+    width = max(top.shape[1], bottom.shape[1])
+    pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
+    canvas = np.vstack([pad(top), pad(bottom)])
+    i_all, l_all = est.info.get("match_idx_all", (np.zeros(0, int), np.zeros(0, int)))
+    kept = est.info.get("kept", np.ones(len(i_all), bool))
+    mxy, lxy = map_prep.features.xy, live_prep.features.xy
+    dy = top.shape[0]
+    for i, j, keep in zip(i_all, l_all, kept):
+        p = tuple(int(v) for v in np.rint(mxy[i]))
+        q = (int(round(lxy[j][0])), int(round(lxy[j][1])) + dy)
+        cv2.line(canvas, p, q, (60, 220, 60) if keep else (40, 40, 255), 1, cv2.LINE_AA)
+    shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
+    summary = f"{aligner.name}: {int(kept.sum())} kept, {int((~kept).sum())} dropped, shift {shift}"
+    _label(canvas, "map: " + summary)
+    _label(canvas[dy:], "live")
+    return canvas, summary
+
+
+def _scaled(img: np.ndarray, width: int | None) -> np.ndarray:
+    if not width or img.shape[1] <= width:
+        return img
+    return cv2.resize(img, (width, int(round(img.shape[0] * width / img.shape[1]))), interpolation=cv2.INTER_AREA)
+
+
+@app.command("show")
+def show_command(
+    images: list[Path] = typer.Argument(..., help="One image (map overlay) or MAP LIVE (overlays and matches)."),
+    method: str = typer.Option("sift+sky", "--method", "-m", help="A masked method spec, e.g. sift+sky, orb+selsearch:blur=5."),
+    out: Path = typer.Option(Path("."), "--out", "-o", help="Folder for the PNGs (created)."),
+    width: int = typer.Option(0, help="Scale the PNGs down to this width (0: as is)."),
+    color: bool = typer.Option(True, help="Draw on the colour image (the map itself uses what the method loads)."),
+) -> None:
+    """Write PNGs of an image with its heat map / sky mask, and of the matches kept and dropped."""
+    aligner = make_method(method)
+    if not isinstance(aligner, MaskedAligner):
+        raise ConfigError(f"show needs a method with a map modifier (+sky, +selsearch), not {method!r}")
+    if len(images) not in (1, 2):
+        raise ConfigError("show takes one image, or a map image and a live image")
+    out.mkdir(parents=True, exist_ok=True)
+    loaded = []
+    for path in images:
+        src = load_image(path, color=aligner.color)
+        shown = load_image(path, color=True) if color else src
+        loaded.append((path, src, shown))
+    # Same-named images from two folders (season_00/0060.jpg, season_01/0060.jpg) get the
+    # folder in their file name so that one does not overwrite the other.
+    clash = len(images) == 2 and images[0].stem == images[1].stem
+    stems = [f"{p.parent.name}-{p.stem}" if clash else p.stem for p in images]
+    for stem, (path, src, shown) in zip(stems, loaded):
+        heat = aligner.heat_map(src)
+        target = out / f"{stem}-{aligner.kind}.png"
+        cv2.imwrite(str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width))
+        console.print(f"wrote {target}")
+    if len(loaded) == 2:
+        (_, map_src, _), (_, live_src, _) = loaded
+        canvas, summary = matches_figure(aligner, map_src, live_src)
+        target = out / f"{stems[0]}-{stems[1]}-{aligner.kind}-matches.png"
+        if not cv2.imwrite(str(target), _scaled(canvas, width)):
+            raise DataError("cannot write PNG", path=target)
+        console.print(f"wrote {target}: {summary}")
