@@ -1,0 +1,68 @@
+"""``tralign validate`` on good and broken data sets."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import pytest
+from conftest import textured_image
+from typer.testing import CliRunner
+
+from tralign.cli.main import app
+from tralign.cli.validate import validate_dataset
+from tralign.datasets import open_dataset, sample_path
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def broken_seasons(tmp_path: Path) -> Path:
+    root = tmp_path / "broken"
+    shutil.copytree(sample_path(), root)
+    (root / "season_01" / "000000020.jpg").write_bytes(b"\xff\xd8 not really a jpeg")
+    (root / "season_01" / "000000050.jpg").unlink()
+    lines = (root / "season_01" / "displacements.txt").read_text().splitlines()
+    lines[3] = "12 abc"
+    (root / "season_01" / "displacements.txt").write_text("\n".join(lines) + "\n")
+    return root
+
+
+def test_sample_is_valid() -> None:
+    result = runner.invoke(app, ["validate", str(sample_path())])
+    assert result.exit_code == 0, result.output
+    report = validate_dataset(open_dataset(sample_path()))
+    assert report.ok and report.images == 20 and report.sizes == {(1024, 384): 20} and report.missing_gt == 0
+
+
+def test_broken_seasons_are_reported(broken_seasons: Path) -> None:
+    report = validate_dataset(open_dataset(broken_seasons))
+    text = "\n".join(report.errors)
+    assert not report.ok
+    assert "000000020.jpg" in text and "cannot decode" in text
+    assert "000000050 missing" in text
+    assert "displacements.txt:4" in text and "non-numeric" in text
+    result = runner.invoke(app, ["validate", str(broken_seasons)])
+    assert result.exit_code == 1
+    flat = result.output.replace("\n", "")  # rich wraps long paths
+    assert "000000020.jpg: cannot decode" in flat and "3 error(s)" in flat
+
+
+def test_sizes_and_ground_truth(tmp_path: Path) -> None:
+    cv2.imwrite(str(tmp_path / "a.png"), textured_image(width=80, height=40))
+    cv2.imwrite(str(tmp_path / "b.png"), textured_image(width=90, height=40))
+    manifest = tmp_path / "pairs.csv"
+    manifest.write_text("map,live,gt\na.png,a.png,1\na.png,b.png,\n")
+    report = validate_dataset(open_dataset(manifest))
+    text = "\n".join(report.errors)
+    assert "map and live sizes differ" in text and "80x40" in text and "90x40" in text
+    assert "ground truth incomplete: 1 of 2" in text
+    assert any("2 different image sizes" in w for w in report.warnings)
+
+
+def test_unloadable_is_an_error(tmp_path: Path) -> None:
+    manifest = tmp_path / "pairs.csv"
+    manifest.write_text("left,right\n")
+    result = runner.invoke(app, ["validate", str(manifest)])
+    assert result.exit_code == 1 and "lacks column" in result.output
