@@ -1,0 +1,153 @@
+"""Loaders on small fixtures: pairs, ground-truth sign, and errors that name file and line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tralign.datasets import detect_loader, open_dataset, sample_path
+from tralign.errors import DataError
+
+
+def _img(path: Path, value: int = 100) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.full((8, 16), value, np.uint8))
+
+
+def _places(root: Path, angles: str, sessions: int = 3, places: int = 2) -> Path:
+    for s in range(1, sessions + 1):
+        for p in range(1, places + 1):
+            _img(root / "images" / f"{s:02d}{p:02d}.png")
+    (root / "ground_truth").mkdir(parents=True)
+    (root / "ground_truth" / "angles.txt").write_text(angles)
+    return root
+
+
+def _seasons(root: Path, displacements: dict[str, str], places: int = 3) -> Path:
+    for season, text in displacements.items():
+        for i in range(places):
+            _img(root / season / f"{i:09d}.jpg")
+        (root / season / "displacements.txt").write_text(text)
+    return root
+
+
+def test_grief_places_all_pairs_and_sign(tmp_path):
+    root = _places(tmp_path / "m", "0 10 -5\n0 -20 7 99\n")  # stray 4th value on row 2
+    ds = open_dataset(root, protocol="all-pairs")
+    assert ds.loader == "grief-places" and len(ds) == 2 * 3
+    by_id = {p.id: p for p in ds}
+    assert by_id["p01/s01-s02"].gt_shift == 10  # angle[live] - angle[map]
+    assert by_id["p01/s02-s03"].gt_shift == -15
+    assert by_id["p02/s01-s03"].gt_shift == 7
+    assert any("using the first 3" in str(p) and ":2:" in str(p) for p in ds.problems)
+
+
+def test_grief_places_first_session(tmp_path):
+    ds = open_dataset(_places(tmp_path / "m", "0 10 -5\n0 -20 7\n"), protocol="first-session")
+    assert sorted(p.id for p in ds) == ["p01/s01-s02", "p01/s01-s03", "p02/s01-s02", "p02/s01-s03"]
+
+
+def test_grief_places_malformed_row_is_reported_with_line(tmp_path):
+    ds = open_dataset(_places(tmp_path / "m", "0 10 -5\n0 x 7\n"))
+    assert len(ds) == 3  # place 2 left out, place 1 kept
+    problem = next(p for p in ds.problems if "non-numeric" in str(p))
+    assert problem.line == 2 and problem.path.name == "angles.txt"
+
+
+def test_grief_places_short_row_is_an_error(tmp_path):
+    ds = open_dataset(_places(tmp_path / "m", "0 10\n0 -20 7\n"))
+    assert any(p.line == 1 and "expected 3 values" in p.message for p in ds.problems)
+
+
+def test_grief_seasons_reference_and_all_pairs(tmp_path):
+    root = _seasons(tmp_path / "s", {"season_00": "0 0\n0 0\n0 0\n", "season_01": "5 1\n-7 0\n3 2\n", "season_02": "1 0\n2 0\n3 0\n"})
+    ref = open_dataset(root)
+    assert ref.loader == "grief-seasons" and len(ref) == 6
+    assert {p.id: p.gt_shift for p in ref}["season_00-season_01/000000001"] == -7
+    allp = open_dataset(root, protocol="all-pairs")
+    assert len(allp) == 9
+    assert {p.id: p.gt_shift for p in allp}["season_01-season_02/000000000"] == 1 - 5
+    assert open_dataset(root, reference="season_01").pairs[0].id.startswith("season_01-")
+
+
+def test_grief_seasons_missing_image_and_bad_line(tmp_path):
+    root = _seasons(tmp_path / "s", {"season_00": "0 0\n0 0\n0 0\n", "season_01": "5 1\n-7\n3 2\n"})
+    (root / "season_01" / "000000002.jpg").unlink()
+    ds = open_dataset(root)
+    assert [p.id for p in ds] == ["season_00-season_01/000000000"]
+    messages = [str(p) for p in ds.problems]
+    assert any("displacements.txt:2" in m and "expected 2 values" in m for m in messages)
+    assert any("000000002 missing in season_01" in m for m in messages)
+
+
+def test_manifest_csv(tmp_path):
+    _img(tmp_path / "a.png")
+    _img(tmp_path / "b.png")
+    (tmp_path / "pairs.csv").write_text(
+        "map,live,gt,condition,sequence,position,tags\n"
+        "a.png,b.png,12.5,night,t01,3,\n"
+        "a.png,b.png,-4,day,t02,4,uncertain\n"
+        "a.png,b.png,,day,t03,5,\n"
+    )
+    ds = open_dataset(tmp_path / "pairs.csv")
+    assert ds.loader == "manifest" and len(ds) == 2  # 'uncertain' left out by default
+    assert ds.pairs[0].gt_shift == 12.5 and ds.pairs[0].condition == "night" and ds.pairs[0].position == 3
+    assert ds.pairs[1].gt_shift is None
+    assert len(open_dataset(tmp_path / "pairs.csv", include_uncertain=True)) == 3
+
+
+def test_manifest_yaml(tmp_path):
+    _img(tmp_path / "x" / "a.png")
+    (tmp_path / "m.yaml").write_text("pairs:\n  - {map: x/a.png, live: x/a.png, gt: 3, tags: [uncertain, blur]}\n")
+    ds = open_dataset(tmp_path / "m.yaml", include_uncertain=True)
+    assert ds.pairs[0].tags == ("uncertain", "blur")
+
+
+def test_manifest_errors_name_the_line(tmp_path):
+    _img(tmp_path / "root" / "a.png")
+    _img(tmp_path / "outside.png")
+    (tmp_path / "root" / "m.csv").write_text(
+        "map,live,gt\n"
+        "a.png,a.png,1\n"
+        "a.png,missing.png,1\n"
+        "a.png,a.png,abc\n"
+        "../outside.png,a.png,1\n"
+    )
+    ds = open_dataset(tmp_path / "root" / "m.csv")
+    assert len(ds) == 1
+    lines = {p.line: p.message for p in ds.problems}
+    assert "not found" in lines[3] and "not a number" in lines[4] and "leaves the data-set root" in lines[5]
+
+
+def test_manifest_wrong_column_count_is_an_error(tmp_path):
+    (tmp_path / "m.csv").write_text("map,live,gt\na.png,b.png,1,extra\n")
+    with pytest.raises(DataError, match=r"m.csv:2"):
+        open_dataset(tmp_path / "m.csv")
+
+
+def test_unknown_layout_and_missing_path(tmp_path):
+    with pytest.raises(DataError, match="cannot tell"):
+        detect_loader(tmp_path)
+    with pytest.raises(DataError, match="not found"):
+        open_dataset(tmp_path / "nope")
+
+
+def test_corrupt_image_error_names_the_file(tmp_path):
+    from tralign.types import ImageRef
+
+    bad = tmp_path / "bad.jpg"
+    bad.write_bytes(b"not a jpeg")
+    with pytest.raises(DataError, match="bad.jpg: cannot decode"):
+        ImageRef(bad).load()
+
+
+def test_bundled_sample_is_small_and_real():
+    ds = open_dataset(sample_path())
+    assert len(ds) == 10 and not ds.problems
+    total = sum(p.stat().st_size for p in sample_path().rglob("*") if p.is_file())
+    assert total < 5 * 2**20
+    map_img, live_img = ds.pairs[0].load()
+    assert map_img.shape == live_img.shape == (384, 1024)

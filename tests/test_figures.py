@@ -1,0 +1,111 @@
+"""Figures draw what the statistics say, and save as PNG and SVG."""
+
+from __future__ import annotations
+
+import matplotlib.colors as mcolors
+import numpy as np
+import pytest
+from conftest import shifted_pair
+from test_stats import results_frame
+
+import tralign
+from tralign.evaluation import stats
+from tralign.reporting import figures
+
+
+def run_frame():
+    rng = np.random.default_rng(0)
+    rows = []
+    for method, scale in (("good", 5.0), ("bad", 60.0)):
+        for i in range(40):
+            e = float(rng.exponential(scale))
+            missing = method == "bad" and i % 10 == 0
+            rows.append({"method": method, "pair_id": f"p{i}", "position": i % 8, "sequence": f"t{i // 8}",
+                         "condition": ["day", "night"][i % 2], "abs_error": None if missing else e, "estimate": e,
+                         "status": "no-estimate" if missing else "ok"})
+    return results_frame(rows)
+
+
+def test_threshold_curve_figure_plots_the_failure_rates():
+    frame = run_frame()
+    fig = figures.threshold_curve_figure(frame, "d", max_threshold=200)
+    curve = stats.threshold_curve(frame, np.arange(0, 201, 1.0))
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")}
+    assert set(lines) == {"good", "bad"}
+    for method, line in lines.items():
+        expected = 100 * curve[curve["method"] == method]["fail_rate"].to_numpy()
+        assert np.allclose(line.get_ydata(), expected)
+    assert lines["bad"].get_ydata()[-1] >= 10.0  # the 4 no-estimate pairs never succeed
+
+
+def test_error_cdf_ends_at_coverage():
+    fig = figures.error_cdf_figure(run_frame(), "d")
+    ends = {ln.get_label(): ln.get_ydata()[-1] for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")}
+    assert ends == pytest.approx({"good": 1.0, "bad": 0.9})
+
+
+def test_condition_box_and_violin():
+    frame = run_frame()
+    fig = figures.condition_box_figure(frame, "d")
+    # 2 methods x (all, day, night), as the thesis's Day / Night / All columns
+    assert len(fig.axes[0].patches) == 6
+    assert fig.axes[0].get_legend() is not None
+    violin = figures.condition_box_figure(frame, "d", kind="violin")
+    assert len(violin.axes[0].collections) >= 4
+    many = frame.assign(condition=[f"c{i % 9}" for i in range(len(frame))])
+    fig = figures.condition_box_figure(many, "d")
+    assert len(fig.axes[0].patches) == 2 and "all pairs shown" in fig.axes[0].get_title()
+
+
+def test_position_figure_heat_map_values():
+    frame = run_frame()
+    fig = figures.position_figure(frame, "d", threshold=35)
+    image = fig.axes[1].images[0].get_array()
+    fails = frame.assign(f=stats.failures(frame, 35)).pivot_table(index="method", columns="position", values="f").loc[["good", "bad"]]
+    assert np.allclose(np.asarray(image), 100 * fails.to_numpy())
+
+
+def test_match_view_colours_inliers(texture, tmp_path):
+    map_img, live_img = shifted_pair(37, base=texture)
+    aligner = tralign.get_method("orb")
+    mp, lp = aligner.prepare(map_img), aligner.prepare(live_img)
+    est = aligner.compare(mp, lp)
+    assert est.shift == pytest.approx(37, abs=2)
+    thinned = figures.match_view_figure(map_img, live_img, mp.xy, lp.xy, est, max_lines=10)
+    counts = {c.get_label(): len(c.get_segments()) for c in thinned.axes[0].collections}
+    assert counts == {"inliers": est.n_inliers, "outliers": 0}  # thinning drops outliers, never inliers
+    fig = figures.match_view_figure(map_img, live_img, mp.xy, lp.xy, est, gt=37.0, title="orb", max_lines=10_000)
+    by_label = {c.get_label(): c for c in fig.axes[0].collections}
+    assert len(by_label["inliers"].get_segments()) == est.n_inliers
+    assert len(by_label["outliers"].get_segments()) == est.n_matches - est.n_inliers
+    assert mcolors.to_hex(by_label["inliers"].get_colors()[0]) == figures.INLIER_COLOR
+    # a segment joins a map keypoint to its live match drawn below the map (offset h + gap)
+    seg = by_label["inliers"].get_segments()[0]
+    assert seg[1][1] - seg[0][1] == pytest.approx(map_img.shape[0] + 10, abs=50)
+    assert len(fig.axes[1].patches) == len(est.histogram[1])  # one bar per vote bin
+    paths = figures.save(fig, tmp_path / "match")
+    assert [p.suffix for p in paths] == [".png", ".svg"] and all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_similarity_curve_with_transforms(texture, tmp_path):
+    map_img, live_img = shifted_pair(-25, base=texture)
+    est = tralign.get_method("ncc").align(map_img[:, ::2], live_img[:, ::2])
+    assert est.curve is not None
+    from tralign.nn.peaks import transform_curve
+
+    shifts, sim = est.curve
+    fig = figures.similarity_curve_figure(shifts, sim, {"spline": transform_curve(shifts, sim, "spline"),
+                                                        "gauss": transform_curve(shifts, sim, "gauss")[1]},
+                                          gt=-12.5, estimate=est.shift)
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert {"similarity (raw)", "spline", "gauss"} <= set(labels)
+    raw = fig.axes[0].get_lines()[0]
+    assert raw.get_ydata().max() == pytest.approx(1.0) and raw.get_ydata().min() == pytest.approx(0.0)
+    assert shifts[np.argmax(raw.get_ydata())] == pytest.approx(-12.5, abs=1)
+
+
+def test_svg_output_is_reproducible(tmp_path):
+    frame = run_frame()
+    a = figures.save(figures.threshold_curve_figure(frame, "d"), tmp_path / "a", formats=("svg",))[0]
+    b = figures.save(figures.threshold_curve_figure(frame, "d"), tmp_path / "b", formats=("svg",))[0]
+    assert a.read_bytes() == b.read_bytes()

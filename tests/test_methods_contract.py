@@ -1,0 +1,23 @@
+"""Every registered aligner recovers a known synthetic shift in both directions."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import shifted_pair
+
+from tralign.registry import METHODS
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_every_method_recovers_a_known_shift(name, texture):
+    from tralign.methods import make_method
+
+    try:
+        aligner = make_method(name)
+    except ImportError as err:  # an optional dependency (e.g. a pretrained-weights package)
+        pytest.skip(f"{name}: {err}")
+    for shift in (-37, 23):
+        map_img, live_img = shifted_pair(shift, base=texture)
+        estimate = aligner.align(map_img, live_img)
+        assert estimate.shift is not None, f"{name}: no estimate ({estimate.reason})"
+        assert estimate.shift == pytest.approx(shift, abs=2), f"{name}: {estimate.shift} for {shift}"

@@ -1,0 +1,86 @@
+"""Training: a few steps on synthetic shifted crops recover a known shift; a fixed seed
+gives the same weights; an interrupted run resumes to exactly the same result."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import shifted_pair, textured_image
+from nn_helpers import tiny_model_dir, write_shifted_seasons
+from tralign.errors import ConfigError
+from tralign.methods.snn import SNNAligner
+from tralign.nn.train import TrainConfig, train
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def seasons(tmp_path_factory):
+    return write_shifted_seasons(tmp_path_factory.mktemp("seasons"), [-150, -60, 45, 160])
+
+
+def config(seasons, **kw):
+    base = dict(datasets=[str(seasons)], protocol="reference", epochs=2, batch_size=8, lr=3e-3, seed=0, synthetic_ratio=0.5)
+    return TrainConfig(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def trained(seasons, tmp_path_factory):
+    out = tmp_path_factory.mktemp("trained")
+    info = train(config(seasons), out)
+    return out, info
+
+
+def test_training_writes_model_curves_and_metadata(trained):
+    out, info = trained
+    for name in ("weights.pt", "config.json", "training.json", "history.csv", "curves.png", "checkpoint.pt"):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / "training.json").read_text())
+    assert meta["trained_on"] and meta["epochs_done"] == 2 and "val_fail_rate" in meta["validation"]
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["epoch"] == 1
+
+
+def _far_median(est, gt):
+    shifts, sim = est.curve
+    return float(np.median(sim[np.abs(shifts - gt) > 40]))
+
+
+def test_trained_model_recovers_a_known_shift_on_an_unseen_texture(trained, tmp_path):
+    out, _ = trained
+    map_img, live_img = shifted_pair(-90, base=textured_image(seed=99))
+    est = SNNAligner(str(out)).align(map_img, live_img)
+    assert est.shift is not None and abs(est.shift - (-90)) < 20
+    # Even random features find a clean shift by template matching; what training adds is a
+    # calibrated similarity: high at the true shift, low elsewhere (the thesis's labels).
+    assert est.score > 0.5 and _far_median(est, -90) < 0.3
+    untrained = SNNAligner(str(tiny_model_dir(tmp_path, seed=0))).align(map_img, live_img)
+    assert _far_median(untrained, -90) > 0.3
+
+
+def test_same_seed_same_weights_and_interrupted_run_resumes_identically(seasons, trained, tmp_path):
+    reference, _ = trained
+
+    class Stop(Exception):
+        pass
+
+    def stop_in_epoch_2(what, done, total):
+        if what.startswith("epoch 2/"):
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(config(seasons), tmp_path, progress=stop_in_epoch_2)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["epoch"] == 0
+    train(config(seasons), tmp_path)  # resumes at epoch 2
+    a = torch.load(reference / "weights.pt", weights_only=True)
+    b = torch.load(tmp_path / "weights.pt", weights_only=True)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_resume_refuses_another_configuration(seasons, trained):
+    out, _ = trained
+    with pytest.raises(ConfigError, match="another training configuration"):
+        train(config(seasons, lr=1e-2), out)

@@ -1,0 +1,133 @@
+"""The report: tables in HTML/Markdown/LaTeX, escaping, embedded figures, and the CLI."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from test_stats import results_frame
+from typer.testing import CliRunner
+
+from tralign.cli.main import app
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.runner import evaluate
+from tralign.evaluation.store import RunStore
+from tralign.reporting import report
+
+EVIL = '<script>alert("x")</script>&amp'
+
+
+def write_run(tmp_path, n=24):
+    rng = np.random.default_rng(5)
+    rows = []
+    for method, scale in (("ref", 30.0), (EVIL, 10.0), ("third", 20.0)):
+        for i in range(n):
+            e = float(rng.exponential(scale))
+            rows.append({"dataset": "set<1>", "method": method, "pair_id": f"p{i}", "position": i % 6, "sequence": f"t{i // 6}",
+                         "condition": ["day", "night", "transition"][i % 3], "tags": "uncertain;<b>bold</b>" if i % 4 == 0 else "",
+                         "abs_error": e, "estimate": e, "gt": 0.0, "status": "ok", "runtime_ms": 5.0})
+    run = tmp_path / "run"
+    store = RunStore(run)
+    store.append(results_frame(rows).to_dict(orient="records"))
+    store.write_meta({"created": "2026-01-01T00:00:00+00:00",
+                      "datasets": {"set<1>": {"root": "/data/<root>", "loader": "manifest", "options": {}, "pairs": n,
+                                              "sha256": "abc123", "problems": ["line 3: <bad>"]}},
+                      "invocations": [{"command": "tralign evaluate --method '<script>'", "git_commit": "deadbeef",
+                                       "versions": {"numpy": "2"}, "started": "2026-01-01", "threads": 1, "host": "h"}],
+                      "methods": {}})
+    return run
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A synthetic run with hostile names, reported once through the CLI."""
+    tmp = tmp_path_factory.mktemp("rep")
+    run = write_run(tmp)
+    res = CliRunner().invoke(app, ["report", str(run), "--out", str(tmp / "out"), "--no-match-views"])
+    assert res.exit_code == 0, res.output
+    return run, tmp / "out"
+
+
+def test_report_escapes_user_strings_and_embeds_figures(built):
+    _, out = built
+    page = (out / "index.html").read_text()
+    assert "<script>alert" not in page and "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;&amp;amp" in page
+    assert "<b>bold</b>" not in page and "&lt;b&gt;bold&lt;/b&gt;" in page
+    assert "/data/&lt;root&gt;" in page and "deadbeef" in page and "abc123" in page
+    assert page.count("<script>") == 1  # only the page's own sorting script
+    # four figures per data set, each embedded and saved as PNG and SVG
+    assert len(re.findall(r'src="data:image/png;base64,[A-Za-z0-9+/=]{1000,}"', page)) == 4
+    assert len(list((out / "figures").glob("*.svg"))) == 4
+    for heading in ("Summary", "Thesis layout by condition", "Breakdowns", "Distribution shape", "Paired tests",
+                    "Consecutive failures", "Run metadata"):
+        assert f">{heading}</h2>" in page
+
+
+def test_report_tables_markdown_and_latex(built):
+    _, out = built
+    md = (out / "tables.md").read_text()
+    tex = (out / "tables.tex").read_text()
+    assert "| method | N | est. | mean px |" in md
+    # default comparison: the best method by mean (the EVIL one, scale 10) against each other one
+    paired = md.split("paired comparison")[1]
+    assert paired.count("| all |") == 2
+    assert r"\textless{}script\textgreater{}" in tex and "<script>" not in tex and r"\&amp" in tex
+    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") > 5
+
+
+def test_report_numbers_match_summary(built):
+    run, _ = built
+    from tralign.evaluation.metrics import summarize
+    from tralign.evaluation.runner import load_results
+
+    summary = summarize(load_results(run)).set_index("method")
+    (table,) = report.summary_tables(load_results(run), None, 35.0)
+    shown = table.frame.set_index("method")
+    assert shown.loc["ref", "mean px"] == summary.loc["ref", "mean"]
+    assert table.cell("mean px", shown.loc["ref", "mean px"]) == f"{summary.loc['ref', 'mean']:.1f}"
+
+
+def test_latex_escape():
+    assert report.latex_escape("a_b & 50% $x$ #1 {y} ~ ^ \\") == (
+        r"a\_b \& 50\% \$x\$ \#1 \{y\} \textasciitilde{} \textasciicircum{} \textbackslash{}")
+
+
+@pytest.fixture(scope="module")
+def sample_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("sample") / "run"
+    evaluate([open_dataset(sample_path())], ["orb", "ncc"], run, command="test")
+    return run
+
+
+@pytest.fixture(scope="module")
+def sample_report(sample_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("samplerep")
+    return report.build_report(sample_run, out)
+
+
+def test_report_match_view_and_similarity_curve_on_sample(sample_report):
+    figs = {p.name for p in (sample_report.parent / "figures").glob("*.png")}
+    # orb is the only feature matcher: its match views; ncc (method 1) sets Estimate.curve
+    assert {"stromovka-match-0.png", "stromovka-m1-curve.png"} <= figs and "stromovka-m0-curve.png" not in figs
+    page = sample_report.read_text()
+    assert page.count("Stored estimate") == len([f for f in figs if "-match-" in f])
+    assert "curve transforms unavailable" not in page  # tralign.nn.peaks is there: transforms drawn
+
+
+def test_cli_compare_json(sample_run):
+    runner = CliRunner()
+    res = runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert rows and all({"n", "w", "p", "group", "dataset"} <= set(r) for r in rows)
+    first = rows[0]
+    assert first["group"] == "all" and first["n"] + first["only_baseline"] + first["only_method"] + first["neither"] == 10
+    flipped = json.loads(runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc",
+                                             "--alternative", "method-larger", "-f", "json"]).stdout)
+    assert first["p"] is not None and first["p"] != flipped[0]["p"]
+    table = runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc"])
+    assert table.exit_code == 0 and "stromovka" in table.stdout
+    bad = runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "nope"])
+    assert bad.exit_code != 0

@@ -1,0 +1,121 @@
+"""The runner: per-pair results, feature reuse, bad input kept apart, and resuming."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.runner import evaluate, load_results
+from tralign.evaluation.store import RunStore
+from tralign.methods import make_method
+
+
+def _sample_copy(tmp_path: Path) -> Path:
+    dest = tmp_path / "sample"
+    shutil.copytree(sample_path(), dest)
+    return dest
+
+
+def test_results_have_every_column_and_reuse_features(tmp_path, monkeypatch):
+    ds = open_dataset(sample_path())
+    calls = []
+    aligner_cls = type(make_method("orb"))
+    original = aligner_cls.prepare
+    monkeypatch.setattr(aligner_cls, "prepare", lambda self, img: calls.append(1) or original(self, img))
+    # Two protocols over the same images: each image is still prepared only once.
+    twice = open_dataset(sample_path(), name="again")
+    evaluate([ds, twice], ["orb"], tmp_path / "run", flush_seconds=0)
+    assert len(calls) == 20
+    frame = load_results(tmp_path / "run")
+    assert len(frame) == 20 and set(frame["status"]) <= {"ok", "no-estimate"}
+    row = frame.iloc[0]
+    for column in ("pair_id", "dataset", "method", "condition", "sequence", "position", "gt", "estimate", "abs_error",
+                   "status", "matches", "inliers", "runtime_ms"):
+        assert column in frame.columns
+    assert row["runtime_ms"] >= row["compare_ms"]
+    ok = frame[frame["status"] == "ok"]
+    assert (ok["abs_error"] - (ok["estimate"] - ok["gt"]).abs()).abs().max() < 1e-9
+    meta = RunStore(tmp_path / "run").read_meta()
+    assert "orb" in meta["methods"] and meta["datasets"]["stromovka"]["sha256"]
+    assert meta["invocations"][0]["versions"]["numpy"]
+
+
+def test_rerun_skips_finished_pairs(tmp_path):
+    ds = open_dataset(sample_path())
+    evaluate([ds], ["phase-correlation"], tmp_path / "run")
+    report = evaluate([ds], ["phase-correlation", "ncc"], tmp_path / "run")
+    assert report.skipped == 10 and report.attempted == 10
+    assert len(load_results(tmp_path / "run")) == 20
+
+
+def test_corrupt_image_is_reported_and_the_rest_go_on(tmp_path):
+    root = _sample_copy(tmp_path)
+    (root / "season_01" / "000000030.jpg").write_bytes(b"broken")
+    report = evaluate([open_dataset(root)], ["ncc"], tmp_path / "run")
+    assert len(report.errors) == 1 and "000000030.jpg" in report.errors[0]
+    frame = load_results(tmp_path / "run")
+    assert (frame["status"] == "error").sum() == 1 and (frame["status"] != "error").sum() == 9
+    summary = summarize(frame)
+    assert summary.loc[0, "n"] == 9 and summary.loc[0, "n_input_errors"] == 1
+    # Fixed input is retried on the next run; finished pairs are not.
+    shutil.copy(sample_path() / "season_01" / "000000030.jpg", root / "season_01" / "000000030.jpg")
+    again = evaluate([open_dataset(root)], ["ncc"], tmp_path / "run")
+    assert again.attempted == 1 and again.skipped == 9
+    assert (load_results(tmp_path / "run")["status"] == "error").sum() == 0
+
+
+def test_interrupt_keeps_results_and_resumes(tmp_path):
+    ds = open_dataset(sample_path())
+
+    def stop_after_four(done: int, total: int, what: str) -> None:
+        if done == 4:
+            raise KeyboardInterrupt
+
+    report = evaluate([ds], ["ncc"], tmp_path / "run", progress=stop_after_four)
+    assert report.interrupted and len(load_results(tmp_path / "run")) == 4
+    resumed = evaluate([ds], ["ncc"], tmp_path / "run")
+    assert resumed.skipped == 4 and resumed.attempted == 6
+    assert len(load_results(tmp_path / "run")) == 10
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_killed_cli_run_resumes(tmp_path, sig):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "--method", "orb", "--out", str(out), "-q", "--flush-seconds", "0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    parts_dir = RunStore(out).parts_dir
+    deadline = time.time() + 120
+    # Wait until the first results are on disk, then interrupt mid-run.
+    while proc.poll() is None and time.time() < deadline and not list(parts_dir.glob("part-*.parquet")):
+        time.sleep(0.1)
+    proc.send_signal(sig)
+    proc.communicate(timeout=60)
+    partial = len(load_results(out))
+    assert partial >= 1
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    frame = load_results(out)
+    assert len(frame) == 10 and frame["pair_id"].is_unique
+    if partial < 10:
+        assert f"skipped {partial} pairs" in done.stderr.replace("\n", " ")
+
+
+def test_changed_method_config_is_refused(tmp_path):
+    from tralign.errors import ConfigError
+
+    ds = open_dataset(sample_path())
+    evaluate([ds], ["ncc"], tmp_path / "run")
+    meta = RunStore(tmp_path / "run").read_meta()
+    meta["methods"]["ncc"]["strip_width"] = 0.3
+    RunStore(tmp_path / "run").write_meta(meta)
+    with pytest.raises(ConfigError, match="different configuration"):
+        evaluate([ds], ["ncc"], tmp_path / "run")

@@ -1,0 +1,96 @@
+"""Selective Search density maps: range, counts, blur, and the on-disk box cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import textured_image
+from tralign.errors import ConfigError
+from tralign.heatmaps.cache import ArrayCache, cache_root
+from tralign.heatmaps.selective_search import SelectiveSearchConfig, density_map, selective_search_boxes, selective_search_map
+
+
+def test_density_counts_boxes_and_normalises_to_unit_range() -> None:
+    boxes = np.array([[0, 0, 10, 10], [5, 5, 10, 10]], np.float32)  # x, y, w, h
+    m = density_map(boxes, (20, 20))
+    assert m.dtype == np.float32 and m.shape == (20, 20)
+    assert m.min() == 0.0 and m.max() == 1.0
+    assert m[7, 7] == 1.0  # covered by both
+    assert m[2, 2] == pytest.approx(0.5)  # covered by one
+    assert m[17, 17] == 0.0 and m[2, 17] == 0.0  # by none
+    # The count is exactly the brute-force one.
+    brute = np.zeros((20, 20))
+    for x, y, w, h in boxes.astype(int):
+        brute[y : y + h, x : x + w] += 1
+    assert np.allclose(m, brute / brute.max())
+
+
+def test_no_contrast_gives_ones_not_zeros() -> None:
+    assert np.all(density_map(np.zeros((0, 4), np.float32), (8, 9)) == 1.0)
+    assert np.all(density_map(np.array([[0, 0, 9, 8]], np.float32), (8, 9)) == 1.0)
+
+
+def test_blur_zero_is_none_and_blur_smooths_within_range() -> None:
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 180, (60, 2))
+    wh = rng.uniform(5, 60, (60, 2))
+    boxes = np.hstack([xy, wh]).astype(np.float32)
+    sharp = density_map(boxes, (200, 240), blur_sigma=0)
+    assert np.array_equal(sharp, density_map(boxes, (200, 240)))
+    blurred = density_map(boxes, (200, 240), blur_sigma=6)
+    assert blurred.min() >= 0.0 and blurred.max() <= 1.0
+    assert blurred.max() == pytest.approx(1.0) and blurred.min() == pytest.approx(0.0)
+    steepest = lambda m: float(np.abs(np.diff(m, axis=1)).max())  # noqa: E731
+    assert steepest(blurred) < 0.5 * steepest(sharp)
+
+
+def test_selective_search_boxes_are_in_input_pixels() -> None:
+    img = textured_image(width=400, height=150, seed=1)
+    boxes = selective_search_boxes(img, SelectiveSearchConfig(width=200))
+    assert len(boxes) > 10
+    assert boxes[:, 0].min() >= 0 and boxes[:, 1].min() >= 0
+    assert (boxes[:, 0] + boxes[:, 2]).max() <= 400 + 1e-3 and (boxes[:, 1] + boxes[:, 3]).max() <= 150 + 1e-3
+    # At least one box spans (nearly) the whole image: the last merge covers everything.
+    assert (boxes[:, 2] * boxes[:, 3]).max() >= 0.9 * 400 * 150
+
+
+def test_single_mode_uses_the_thesis_strategies() -> None:
+    img = textured_image(width=240, height=100, seed=2)
+    cfg = SelectiveSearchConfig(mode="single", width=None, strategies=("color", "texture", "size", "fill"))
+    assert len(selective_search_boxes(img, cfg)) > 5
+    with pytest.raises(ConfigError):
+        SelectiveSearchConfig(strategies=("colour",))
+    with pytest.raises(ConfigError):
+        SelectiveSearchConfig(mode="slow")
+
+
+def test_maps_are_cached_on_disk_and_reused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path))
+    assert cache_root() == tmp_path
+    img = textured_image(width=300, height=120, seed=4)
+    cfg = SelectiveSearchConfig(width=150)
+    first = selective_search_map(img, cfg, blur_sigma=3)
+    files = list(tmp_path.glob("selsearch/*/*/*.npy"))
+    assert len(files) == 1
+    calls = []
+    store = ArrayCache("selsearch", cfg.as_dict())
+    again = store.get_or_compute(img, lambda im: calls.append(1) or selective_search_boxes(im, cfg))
+    assert calls == [] and store.hits == 1
+    assert np.allclose(density_map(again, img.shape, 3), first)
+    # Another blur reuses the boxes; another search configuration does not.
+    selective_search_map(img, cfg, blur_sigma=0)
+    assert len(list(tmp_path.glob("selsearch/*/*/*.npy"))) == 1
+    selective_search_map(img, SelectiveSearchConfig(width=100))
+    assert len(list(tmp_path.glob("selsearch/*/*/*.npy"))) == 2
+
+
+def test_corrupt_cache_entry_is_recomputed(tmp_path: Path) -> None:
+    store = ArrayCache("demo", {"a": 1}, root=tmp_path)
+    img = np.arange(12, dtype=np.uint8).reshape(3, 4)
+    store.get_or_compute(img, lambda im: np.ones(3))
+    store.path(img).write_bytes(b"not a numpy file")
+    value = store.get_or_compute(img, lambda im: np.full(3, 7.0))
+    assert np.array_equal(value, np.full(3, 7.0)) and store.misses == 2
