@@ -107,6 +107,7 @@ def sample_report(sample_run, tmp_path_factory):
     return report.build_report(sample_run, out)
 
 
+@pytest.mark.slow
 def test_report_match_view_and_similarity_curve_on_sample(sample_report):
     figs = {p.name for p in (sample_report.parent / "figures").glob("*.png")}
     # orb is the only feature matcher: its match views; ncc (method 1) sets Estimate.curve

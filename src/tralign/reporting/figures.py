@@ -20,6 +20,7 @@ matplotlib.use("Agg")  # headless: figures are files, never windows
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD  # noqa: E402
@@ -28,6 +29,7 @@ from tralign.types import Estimate  # noqa: E402
 
 #: beyond this many conditions, box plots show only "all" (otherwise they are unreadable)
 MAX_BOX_GROUPS = 6
+INLIER_COLOR, OUTLIER_COLOR = "#1a9850", "#d73027"
 
 
 def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 110) -> list[Path]:
@@ -208,17 +210,19 @@ def match_view_figure(
     grid = fig.add_gridspec(2, 1, height_ratios=[(h1 + h2 + gap) / canvas_w * 3, 1])
     ax = fig.add_subplot(grid[0])
     ax.imshow(canvas, interpolation="nearest")
-    order = np.r_[np.flatnonzero(~inliers), np.flatnonzero(inliers)]  # inliers drawn on top
-    if len(order) > max_lines:  # keep every inlier; thin the outliers
-        n_in = int(inliers.sum())
-        out = np.flatnonzero(~inliers)
-        keep_out = out[np.linspace(0, len(out) - 1, max(0, max_lines - n_in)).astype(int)] if len(out) else out
-        order = np.r_[keep_out, np.flatnonzero(inliers)]
-    for k in order:
-        (x1, y1), (x2, y2) = map_xy[i_map[k]], live_xy[i_live[k]]
-        good = bool(inliers[k])
-        ax.plot([x1, x2], [y1, y2 + h1 + gap], color="#1a9850" if good else "#d73027", lw=0.7 if good else 0.4,
-                alpha=0.9 if good else 0.5)
+    out_idx, in_idx = np.flatnonzero(~inliers), np.flatnonzero(inliers)
+    if len(out_idx) + len(in_idx) > max_lines:  # keep every inlier; thin the outliers evenly
+        room = max(0, max_lines - len(in_idx))
+        out_idx = out_idx[np.linspace(0, len(out_idx) - 1, room).astype(int)] if room and len(out_idx) else out_idx[:0]
+
+    def segments(idx: np.ndarray) -> np.ndarray:
+        a = np.asarray(map_xy, float)[i_map[idx]]
+        b = np.asarray(live_xy, float)[i_live[idx]] + [0.0, h1 + gap]
+        return np.stack([a, b], axis=1) if len(idx) else np.zeros((0, 2, 2))
+
+    # one collection per class (drawing hundreds of Line2D is slow); inliers on top
+    ax.add_collection(LineCollection(segments(out_idx), colors=OUTLIER_COLOR, linewidths=0.4, alpha=0.5, label="outliers"))
+    ax.add_collection(LineCollection(segments(in_idx), colors=INLIER_COLOR, linewidths=0.7, alpha=0.9, label="inliers"))
     ax.set_axis_off()
     shift = "no estimate" if estimate.shift is None else f"estimate {estimate.shift:+.1f} px"
     truth = "" if gt is None else f", gt {gt:+.1f} px"
@@ -229,7 +233,7 @@ def match_view_figure(
         edges, counts = (np.asarray(a, float) for a in estimate.histogram)
         hx.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="0.55")
         if estimate.shift is not None:
-            hx.axvline(estimate.shift, color="#1a9850", lw=1.2, label="estimate")
+            hx.axvline(estimate.shift, color=INLIER_COLOR, lw=1.2, label="estimate")
         if gt is not None:
             hx.axvline(gt, color="#2166ac", lw=1.2, ls="--", label="ground truth")
         hx.legend(fontsize=8)
@@ -249,15 +253,16 @@ def match_view_figure(
 def similarity_curve_figure(
     shifts: np.ndarray,
     similarity: np.ndarray,
-    transformed: dict[str, np.ndarray] | None = None,
+    transformed: dict[str, np.ndarray | tuple[np.ndarray, np.ndarray]] | None = None,
     gt: float | None = None,
     estimate: float | None = None,
     title: str = "",
     note: str = "",
 ) -> Figure:
     """The similarity of each candidate shift ``x_live - x_map`` (thesis Figure 9), with the
-    transformed curves (spline, Gaussian, top-hat...) where given; each is scaled to [0, 1]
-    so their peaks can be compared."""
+    transformed curves (spline, Gaussian, top-hat...) where given, as values on ``shifts``
+    or ``(shifts, values)`` tuples; each is scaled to [0, 1] so their peaks (triangles)
+    can be compared."""
 
     def unit(y: np.ndarray) -> np.ndarray:
         y = np.asarray(y, float)
@@ -267,9 +272,12 @@ def similarity_curve_figure(
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     shifts = np.asarray(shifts, float)
     ax.plot(shifts, unit(similarity), color="black", lw=1.4, label="similarity (raw)")
-    for name, curve in (transformed or {}).items():
-        curve = np.asarray(curve, float)
-        xs = shifts if len(curve) == len(shifts) else np.linspace(shifts[0], shifts[-1], len(curve))
+    for name, item in (transformed or {}).items():
+        if isinstance(item, tuple):  # (shifts, values): a transform may resample (the spline's 1-px grid)
+            xs, curve = np.asarray(item[0], float), np.asarray(item[1], float)
+        else:
+            curve = np.asarray(item, float)
+            xs = shifts if len(curve) == len(shifts) else np.linspace(shifts[0], shifts[-1], len(curve))
         ax.plot(xs, unit(curve), lw=1.0, label=name)
         ax.plot(xs[int(np.nanargmax(curve))], 1.0, "v", ms=5, color=ax.lines[-1].get_color())
     if estimate is not None:

@@ -380,28 +380,16 @@ def match_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureItem |
     return FigureItem(title, stem.name, caption)
 
 
-def _peaks_transforms() -> tuple[Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None, str]:
-    """The thesis's curve transforms from ``tralign.nn.peaks`` when that module exists."""
+def _peaks_transforms() -> tuple[Callable[[np.ndarray, np.ndarray], dict[str, tuple[np.ndarray, np.ndarray]]] | None, str]:
+    """The thesis's curve transforms (spline, Gaussian, top-hat, top-hat + Gaussian) from
+    ``tralign.nn.peaks``; without that module only the raw curve is drawn, and the note says so."""
     try:
-        from tralign.nn import peaks  # type: ignore[attr-defined]
-    except ImportError:
-        return None, "tralign.nn.peaks is not available: only the raw curve is drawn"
-    names = [n for n in ("spline", "gaussian", "tophat", "tophat_gaussian", "top-hat", "top-hat+gaussian")]
-    apply = getattr(peaks, "transform_curve", None) or getattr(peaks, "apply_transform", None)
-    if apply is None:
-        return None, "tralign.nn.peaks has no transform_curve(): only the raw curve is drawn"
+        from tralign.nn.peaks import PEAK_TRANSFORMS, transform_curve
+    except ImportError as err:
+        return None, f"curve transforms unavailable ({err}): only the raw curve is drawn"
 
-    def run(shifts: np.ndarray, sim: np.ndarray) -> dict[str, np.ndarray]:
-        out = {}
-        for name in getattr(peaks, "TRANSFORMS", names):
-            if name in ("none", "raw"):
-                continue
-            try:
-                res = apply(name, np.asarray(shifts, float), np.asarray(sim, float))
-            except Exception:  # a transform the module does not know under this name
-                continue
-            out[name] = res[1] if isinstance(res, tuple) else res
-        return out
+    def run(shifts: np.ndarray, sim: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {name: transform_curve(shifts, sim, name) for name in PEAK_TRANSFORMS if name != "none"}
 
     return run, ""
 
@@ -607,7 +595,9 @@ def build_report(
         figs.append((str(dataset), items))
     if match_views:
         views: list[FigureItem] = []
-        best = stats.select_best(results, all_methods, select, threshold)
+        # the match view needs matches: the best feature matcher, which need not be the best method
+        matchers = [m for m in all_methods if "Feature" in str((meta.get("methods", {}).get(m) or {}).get("class", "Feature"))]
+        best = stats.select_best(results, matchers, select, threshold) if matchers else {}
         for dataset, method in best.items():
             for k, row in enumerate(_pick_pairs(results, method, dataset)):
                 item = match_view(meta, row, fig_dir / f"{_slug(dataset)}-match-{k}")
@@ -615,7 +605,7 @@ def build_report(
                     notes.append(item)
                 else:
                     views.append(item)
-        figs.append(("Match views (best method per data set: a typical pair and its worst one)", views))
+        figs.append(("Match views (best feature matcher per data set: a typical pair and its worst one)", views))
         curves: list[FigureItem] = []
         for method in all_methods:
             cls = (meta.get("methods", {}).get(method) or {}).get("class")
