@@ -15,7 +15,7 @@ from tralign.methods.features import FeatureAligner, vote_histogram
 from tralign.methods.masked import MaskedAligner, sample_map
 from tralign.registry import METHODS
 
-BAND = 230  # rows above it hold a distractor scene with another shift
+BAND = 280  # rows above it hold a distractor scene with another shift
 
 
 def _ones(img: np.ndarray) -> np.ndarray:

@@ -1,0 +1,46 @@
+"""``tralign show``: overlay and match PNGs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from typer.testing import CliRunner
+
+from tralign.cli.main import app
+from tralign.cli.show import overlay
+from tralign.datasets import sample_path
+
+runner = CliRunner()
+
+
+def test_show_writes_overlays_and_matches(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path / "cache"))
+    a = sample_path() / "season_00" / "000000050.jpg"
+    b = sample_path() / "season_01" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb+selsearch:width=128", "-o", str(tmp_path / "out"), "--width", "400"])
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
+    assert names == [
+        "season_00-000000050-season_01-000000050-selsearch-matches.png",
+        "season_00-000000050-selsearch.png",
+        "season_01-000000050-selsearch.png",
+    ]
+    for path in (tmp_path / "out").glob("*.png"):
+        img = cv2.imread(str(path))
+        assert img is not None and img.shape[1] == 400
+
+
+def test_show_rejects_a_method_without_map(tmp_path):
+    a = sample_path() / "season_00" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), "-m", "orb", "-o", str(tmp_path)])
+    assert result.exit_code != 0
+
+
+def test_sky_overlay_tints_only_the_sky():
+    img = np.full((40, 50), 128, np.uint8)
+    heat = np.ones((40, 50), np.float32)
+    heat[:10] = 0
+    out = overlay(img, heat, "sky")
+    assert out.shape == (40, 50, 3)
+    assert np.all(out[30:] == 128)  # ground untouched
+    assert out[3, 25, 2] > out[3, 25, 0]  # sky reddened (BGR)
