@@ -16,7 +16,7 @@ from tralign.evaluation.runner import evaluate
 from tralign.evaluation.store import RunStore
 from tralign.reporting import report
 
-EVIL = '<script>alert("x")</script>&amp'
+EVIL = '<script>alert("x")</script>&amp $\\bad_1$'  # unescaped, "$\bad$" would crash matplotlib's mathtext
 
 
 def write_run(tmp_path, n=24):
@@ -73,7 +73,7 @@ def test_report_tables_markdown_and_latex(built):
     # default comparison: the best method by mean (the EVIL one, scale 10) against each other one
     paired = md.split("paired comparison")[1]
     assert paired.count("| all |") == 2
-    assert r"\textless{}script\textgreater{}" in tex and "<script>" not in tex and r"\&amp" in tex
+    assert r"\textless{}script\textgreater{}" in tex and "<script>" not in tex and r"\&amp \$\textbackslash{}bad\_1\$" in tex
     assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") > 5
 
 

@@ -47,6 +47,11 @@ def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "s
     return paths
 
 
+def _label(text: object) -> str:
+    """User text for a matplotlib label: a ``$`` would otherwise start mathtext (and may fail to parse)."""
+    return str(text).replace("$", r"\$")
+
+
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
     cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
     return {m: cmap(i % cmap.N) for i, m in enumerate(methods)}
@@ -69,7 +74,7 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
         if len(frame) == 0 or len(e) == 0:
             continue
         y = np.arange(1, len(e) + 1) / len(frame)
-        ax.step(np.maximum(e, 0.1), y, where="post", label=method, color=colors[method])
+        ax.step(np.maximum(e, 0.1), y, where="post", label=_label(method), color=colors[method])
     ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
     ax.text(threshold, 0.02, f" {threshold:g} px", color="0.3", fontsize=8)
     ax.set_xscale("log")
@@ -77,7 +82,7 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
     ax.set_ylim(0, 1)
     ax.set_xlabel("|error| (px, log scale)")
     ax.set_ylabel("share of pairs with |error| ≤ x")
-    ax.set_title(f"{dataset}: error CDF")
+    ax.set_title(_label(f"{dataset}: error CDF"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2, loc="upper left")
     return fig
@@ -92,13 +97,13 @@ def threshold_curve_figure(results: pd.DataFrame, dataset: str, max_threshold: f
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for method in methods:
         c = curve[curve["method"] == method]
-        ax.plot(c["threshold"], 100 * c["fail_rate"], label=method, color=colors[method])
+        ax.plot(c["threshold"], 100 * c["fail_rate"], label=_label(method), color=colors[method])
     ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
     ax.set_xlim(0, max_threshold)
     ax.set_ylim(0, 100)
     ax.set_xlabel("error threshold t (px)")
     ax.set_ylabel("failure rate (%): no estimate or |error| > t")
-    ax.set_title(f"{dataset}: failure rate vs threshold")
+    ax.set_title(_label(f"{dataset}: failure rate vs threshold"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2, loc="upper right")
     return fig
@@ -139,11 +144,11 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
             for body in art["bodies"]:
                 body.set_facecolor(color)
                 body.set_alpha(0.7)
-        handles.append(plt.Rectangle((0, 0), 1, 1, color=color, label=group))
+        handles.append(plt.Rectangle((0, 0), 1, 1, color=color, label=_label(group)))
     ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_xticks(np.arange(len(methods)), methods, rotation=30, ha="right")
+    ax.set_xticks(np.arange(len(methods)), [_label(m) for m in methods], rotation=30, ha="right")
     ax.set_ylabel("|error| (px, symlog)")
-    ax.set_title(f"{dataset}: |error| per {by}{note} (pairs with an estimate)")
+    ax.set_title(_label(f"{dataset}: |error| per {by}{note} (pairs with an estimate)"))
     ax.grid(axis="y", alpha=0.3)
     if len(handles) > 1:
         ax.legend(handles=handles, fontsize=8, title=by)
@@ -164,10 +169,10 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     top.bar(x, 100 * table.mean(axis=0).to_numpy(), color="0.45", width=0.9)
     top.set_ylabel("mean\nfail %", fontsize=8)
     top.set_ylim(0, 100)
-    top.set_title(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)")
+    top.set_title(_label(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)"))
     im = ax.imshow(100 * table.to_numpy(float), aspect="auto", cmap="Reds", vmin=0, vmax=100, interpolation="nearest",
                    extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5))
-    ax.set_yticks(np.arange(len(methods)), methods, fontsize=8)
+    ax.set_yticks(np.arange(len(methods)), [_label(m) for m in methods], fontsize=8)
     step = max(1, len(positions) // 20)
     ax.set_xticks(x[::step], [f"{p:g}" for p in positions[::step]], fontsize=8)
     ax.set_xlabel("position along the path")
@@ -226,7 +231,7 @@ def match_view_figure(
     ax.set_axis_off()
     shift = "no estimate" if estimate.shift is None else f"estimate {estimate.shift:+.1f} px"
     truth = "" if gt is None else f", gt {gt:+.1f} px"
-    ax.set_title(f"{title}\nmap (top) / live (bottom): {int(inliers.sum())} inliers of {len(i_map)} matches; {shift}{truth}",
+    ax.set_title(_label(title) + f"\nmap (top) / live (bottom): {int(inliers.sum())} inliers of {len(i_map)} matches; {shift}{truth}",
                  fontsize=9)
     hx = fig.add_subplot(grid[1])
     if estimate.histogram is not None:
@@ -278,15 +283,15 @@ def similarity_curve_figure(
         else:
             curve = np.asarray(item, float)
             xs = shifts if len(curve) == len(shifts) else np.linspace(shifts[0], shifts[-1], len(curve))
-        ax.plot(xs, unit(curve), lw=1.0, label=name)
+        ax.plot(xs, unit(curve), lw=1.0, label=_label(name))
         ax.plot(xs[int(np.nanargmax(curve))], 1.0, "v", ms=5, color=ax.lines[-1].get_color())
     if estimate is not None:
-        ax.axvline(estimate, color="#1a9850", lw=1.0, label=f"estimate {estimate:+.1f}")
+        ax.axvline(estimate, color=INLIER_COLOR, lw=1.0, label=f"estimate {estimate:+.1f}")
     if gt is not None:
         ax.axvline(gt, color="#2166ac", ls="--", lw=1.0, label=f"ground truth {gt:+.1f}")
     ax.set_xlabel("shift x_live − x_map (px)")
     ax.set_ylabel("similarity (scaled to [0, 1])")
-    ax.set_title(title + (f"\n{note}" if note else ""), fontsize=9)
+    ax.set_title(_label(title) + (f"\n{_label(note)}" if note else ""), fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     return fig

@@ -291,7 +291,7 @@ def kpi_tables(results: pd.DataFrame, threshold: float) -> list[Table]:
         frame = frame.drop(columns=["dataset"])
         names = {"traversals": "traversals", "max_run": "longest failure run",
                  "mean_longest_run": "mean longest run"}
-        names.update({c: f"traversals with run ≥ {c.rsplit('_', 1)[1]} %" for c in frame.columns if c.startswith("share_run_ge_")})
+        names.update({c: f"% traversals with run ≥ {c.rsplit('_', 1)[1]}" for c in frame.columns if c.startswith("share_run_ge_")})
         fmts: dict[str, Formatter] = {"traversals": fmt_int, "longest failure run": fmt_int, "mean longest run": fmt_2}
         fmts.update({v: fmt_pct for k, v in names.items() if k.startswith("share_run_ge_")})
         out.append(Table(f"{dataset}: consecutive failures per traversal", frame.rename(columns=names).reset_index(drop=True),
