@@ -62,6 +62,9 @@ def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.nda
     return canvas, summary
 
 
+PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 9]
+
+
 def _scaled(img: np.ndarray, width: int | None) -> np.ndarray:
     if not width or img.shape[1] <= width:
         return img
@@ -95,12 +98,12 @@ def show_command(
     for stem, (path, src, shown) in zip(stems, loaded):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
-        cv2.imwrite(str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width))
+        cv2.imwrite(str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), PNG_OPTIONS)
         console.print(f"wrote {target}")
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = matches_figure(aligner, map_src, live_src)
         target = out / f"{stems[0]}-{stems[1]}-{aligner.kind}-matches.png"
-        if not cv2.imwrite(str(target), _scaled(canvas, width)):
+        if not cv2.imwrite(str(target), _scaled(canvas, width), PNG_OPTIONS):
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")
