@@ -1,0 +1,237 @@
+"""Training loop for the Siamese aligner: deterministic for a fixed seed, resumable,
+a checkpoint per epoch (loaded with ``weights_only=True``), loss/accuracy curves as CSV and PNG."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from tralign.errors import ConfigError
+from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb, synthetic_pair
+from tralign.nn.model import ModelConfig, SiameseModel, standardize
+
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainConfig:
+    datasets: list[str]
+    protocol: str = "all-pairs"
+    backbone: str = "small"
+    backbone_args: dict[str, Any] = field(default_factory=dict)
+    epochs: int = 10
+    batch_size: int = 16
+    lr: float = 2e-3
+    val_split: float = 0.2
+    seed: int = 0
+    threshold: float = 12.0  # px of the image: positive when |gt - offset| < threshold
+    pos_weight: float = 8.0  # positives are ~3 of ~80 offsets; the thesis did not balance
+    synthetic_ratio: float = 1.0  # synthetic exact-gt pairs per annotated training pair
+    max_synthetic_shift: float = 300.0  # px of the image
+    fail_px: float = 35.0
+
+
+def _split(pairs: list[TrainPair], val_split: float, seed: int) -> tuple[list[TrainPair], list[TrainPair]]:
+    # Split by unordered image pair so a pair and its swapped copy stay on the same side.
+    keys = sorted({tuple(sorted((str(p.map_path), str(p.live_path)))) for p in pairs})
+    rng = np.random.default_rng(seed)
+    rng.shuffle(keys)
+    n_val = int(round(len(keys) * val_split))
+    val_keys = set(keys[:n_val])
+    train = [p for p in pairs if tuple(sorted((str(p.map_path), str(p.live_path)))) not in val_keys]
+    val = [p for p in pairs if tuple(sorted((str(p.map_path), str(p.live_path)))) in val_keys]
+    return train, val
+
+
+def _batches(items: list[Any], size: int) -> list[list[Any]]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def _samples(
+    bank: ImageBank, pairs: list[TrainPair], cfg: TrainConfig, rng: np.random.Generator | None
+) -> list[tuple[np.ndarray, np.ndarray, float, float, bool]]:
+    """``(map, live, gt_input_px, input_px_per_image_px, synthetic)``; ``rng`` None: no augmentation."""
+    out = []
+    for p in pairs:
+        m, scale = bank.get(p.map_path)
+        l, scale_l = bank.get(p.live_path)
+        if m.shape != l.shape:
+            raise ConfigError(f"{p.map_path} and {p.live_path} differ in size")
+        gt = p.gt_shift * scale
+        if rng is not None:
+            m, l = perturb(m, rng, 0.5), perturb(l, rng, 0.5)
+            if rng.random() < 0.5:  # mirroring both images negates the shift
+                m, l, gt = m[:, ::-1].copy(), l[:, ::-1].copy(), -gt
+        out.append((m, l, gt, scale, False))
+    if rng is not None and cfg.synthetic_ratio > 0:
+        images = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
+        for _ in range(int(round(len(pairs) * cfg.synthetic_ratio))):
+            img, scale = bank.get(images[int(rng.integers(len(images)))])
+            shift = float(rng.uniform(-cfg.max_synthetic_shift, cfg.max_synthetic_shift)) * scale
+            m, l = synthetic_pair(img, shift, rng)
+            out.append((m, l, shift, scale, True))
+    return out
+
+
+def _run_batch(model: SiameseModel, batch: list[Any], cfg: TrainConfig) -> tuple[torch.Tensor, dict[str, float]]:
+    map_x = torch.from_numpy(np.stack([standardize(b[0]) for b in batch]))[:, None]
+    live_x = torch.from_numpy(np.stack([standardize(b[1]) for b in batch]))[:, None]
+    logits, shifts = model.dense_logits(model.embed(map_x), model.embed(live_x), map_x.shape[-1])
+    target = torch.from_numpy(np.stack([labels(shifts / b[3], b[2] / b[3], cfg.threshold) for b in batch]))
+    loss = F.binary_cross_entropy_with_logits(logits, target, pos_weight=torch.tensor(cfg.pos_weight))
+    with torch.no_grad():
+        acc = float(((logits > 0).float() == target).float().mean())
+        best = shifts[logits.argmax(dim=1).numpy()]
+        err = np.abs(best / np.array([b[3] for b in batch]) - np.array([b[2] / b[3] for b in batch]))
+    return loss, {"acc": acc, "n": len(batch), "errs": err.tolist()}
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+
+def train(
+    cfg: TrainConfig,
+    out: str | Path,
+    command: str = "",
+    progress: Callable[[str, int, int], None] | None = None,
+    resume: bool = True,
+) -> dict[str, Any]:
+    """Train into ``out``; an existing checkpoint there (same config) is resumed."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    # CPU kernels on one thread are deterministic; torch.use_deterministic_algorithms would
+    # import the compiler stack (~20 s) for nothing. The resume test checks bit-identity.
+    _seed_everything(cfg.seed)
+    model = SiameseModel(ModelConfig(backbone=cfg.backbone, backbone_args=cfg.backbone_args))
+    params = [p for p in model.parameters() if p.requires_grad]
+    optim = torch.optim.Adam(params, lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=max(1, cfg.epochs))
+    history: list[dict[str, float]] = []
+    start_epoch = 0
+    ckpt_path = out / CHECKPOINT
+    if resume and ckpt_path.is_file():
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if ckpt.get("config") != json.loads(json.dumps(asdict(cfg))):
+            raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
+        model.load_state_dict(ckpt["model"], strict=False)
+        optim.load_state_dict(ckpt["optim"])
+        sched.load_state_dict(ckpt["sched"])
+        history = list(ckpt["history"])
+        start_epoch = int(ckpt["epoch"]) + 1
+
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
+    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    bank = ImageBank(model.input_height, model.stride)
+    val_samples = _samples(bank, val_pairs, cfg, None)
+    started = time.time()
+    for epoch in range(start_epoch, cfg.epochs):
+        # every epoch's randomness comes from (seed, epoch): a resumed run repeats it exactly
+        rng = np.random.default_rng([cfg.seed, epoch])
+        samples = _samples(bank, train_pairs, cfg, rng)
+        order = rng.permutation(len(samples))
+        batches = _batches([samples[i] for i in order], cfg.batch_size)
+        model.train()
+        tot_loss = tot_acc = n = 0.0
+        for i, batch in enumerate(batches):
+            loss, stats = _run_batch(model, batch, cfg)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            tot_loss += loss.item() * stats["n"]
+            tot_acc += stats["acc"] * stats["n"]
+            n += stats["n"]
+            if progress:
+                progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
+        sched.step()
+        row = {"epoch": epoch + 1, "train_loss": tot_loss / n, "train_acc": tot_acc / n, **evaluate_samples(model, val_samples, cfg)}
+        history.append(row)
+        torch.save(
+            {"model": model.state_dict(), "optim": optim.state_dict(), "sched": sched.state_dict(), "epoch": epoch, "history": history, "config": asdict(cfg)},
+            ckpt_path,
+        )
+        _write_csv(out, history)
+    if history:
+        _plot_curves(out, history)
+    model.eval()
+    # epochs=0 saves the initial model (a frozen pretrained backbone needs no training);
+    # its validation numbers are still measured
+    final = history[-1] if history else evaluate_samples(model, val_samples, cfg)
+    sources = ", ".join(sorted({p.source for p in pairs}))
+    extra_info = {
+        "command": command,
+        "training": asdict(cfg),
+        "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
+        "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "validation": {k: v for k, v in final.items() if k.startswith("val")},
+        "epochs_done": len(history),
+        "train_seconds_this_run": round(time.time() - started, 1),
+        "torch": torch.__version__,
+    }
+    model.save(out)
+    extra_info["weights_sha256"] = hashlib.sha256((out / "weights.pt").read_bytes()).hexdigest()
+    (out / "training.json").write_text(json.dumps(extra_info, indent=2, default=str))
+    return extra_info
+
+
+def evaluate_samples(model: SiameseModel, samples: list[Any], cfg: TrainConfig) -> dict[str, float]:
+    """Validation loss, label accuracy (thesis metric), and the peak's error on whole pairs."""
+    if not samples:
+        return {}
+    model.eval()
+    tot_loss = tot_acc = 0.0
+    errs: list[float] = []
+    with torch.no_grad():
+        for batch in _batches(samples, cfg.batch_size):
+            loss, stats = _run_batch(model, batch, cfg)
+            tot_loss += loss.item() * stats["n"]
+            tot_acc += stats["acc"] * stats["n"]
+            errs += stats["errs"]
+    e = np.asarray(errs)
+    return {
+        "val_loss": tot_loss / len(samples),
+        "val_acc": tot_acc / len(samples),
+        "val_median_err_px": float(np.median(e)),
+        "val_fail_rate": float(np.mean(e > cfg.fail_px)),
+    }
+
+
+def _write_csv(out: Path, history: list[dict[str, float]]) -> None:
+    with open(out / "history.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+
+
+def _plot_curves(out: Path, history: list[dict[str, float]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] for h in history]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3))
+    for key in ("train_loss", "val_loss"):
+        axes[0].plot(epochs, [h.get(key, math.nan) for h in history], marker=".", label=key)
+    for key in ("train_acc", "val_acc"):
+        axes[1].plot(epochs, [h.get(key, math.nan) for h in history], marker=".", label=key)
+    axes[2].plot(epochs, [h.get("val_fail_rate", math.nan) for h in history], marker=".", label="val failure rate (>35 px)")
+    for ax, title in zip(axes, ("BCE loss", "label accuracy", "peak failure rate")):
+        ax.set_title(title)
+        ax.set_xlabel("epoch")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=80)
+    plt.close(fig)
