@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Re-measures the README's foundation tables on the full data sets (TRALIGN_DATA, default ../shared/data).
+# Takes about 30-60 min of one core; results land in runs/ and are resumable (re-run to continue).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${TRALIGN_DATA:-../shared/data}
+T=.venv/bin/tralign
+N500=(sift surf orb kaze akaze brisk star-brief agast-brief beblid teblid bearnav phase-correlation ncc)
+args=(); for m in "${N500[@]}"; do args+=(--method "$m"); done
+# GRIEF protocol: Michigan, all 330 session pairs, 1600 features, 35 px
+$T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/grief-michigan \
+  --method grief-sift --method grief-usift --method grief-surf --method grief-orb --method grief-brisk --method grief-star-brief
+# Thesis-like settings (N = 500) on Michigan (both protocols) and Stromovka (season_00 vs season_01, 101 pairs)
+$T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/n500-michigan-all "${args[@]}"
+$T evaluate "$DATA/michigan" --protocol first-session -q --out runs/n500-michigan-first "${args[@]}"
+$T evaluate "$DATA/stromovka" -q --out runs/n500-stromovka "${args[@]}"
+for r in grief-michigan n500-michigan-all n500-michigan-first n500-stromovka; do
+  echo "## $r"; $T summary "runs/$r" --format markdown; echo
+done

@@ -1,0 +1,48 @@
+"""``tralign nav``: simulate a robot steering by each method's estimates along each traversal."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+
+
+@app.command("nav")
+def nav_command(
+    run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
+    step_m: float = typer.Option(0.5, help="Distance between map images (m)."),
+    hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
+    width_px: int = typer.Option(1024, help="Image width (px)."),
+    depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m)."),
+    gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step."),
+    corridor_m: float = typer.Option(1.0, help="Lateral offset at which the robot counts as lost (m)."),
+    fmt: str = typer.Option("table", "--format", "-f", help="table | json | csv | markdown"),
+) -> None:
+    """Replay each traversal (places in position order) with a bearing-only steering model.
+
+    See tralign.nav.steering for the model and its assumptions. Per method: traversals,
+    share of them that left the corridor, and the median and worst lateral offset.
+    """
+    import json
+
+    from tralign.evaluation.runner import load_results
+    from tralign.nav.steering import SteeringModel, simulate_run
+
+    model = SteeringModel(step_m=step_m, width_px=width_px, hfov_deg=hfov_deg, depth_m=depth_m, gain=gain, corridor_m=corridor_m)
+    per_traversal = simulate_run(load_results(run_dir), model)
+    table = (
+        per_traversal.groupby(["dataset", "method"], sort=False)
+        .agg(traversals=("sequence", "size"), lost_share=("lost", "mean"), median_max_offset_m=("max_offset_m", "median"),
+             worst_offset_m=("max_offset_m", "max"))
+        .reset_index()
+    )
+    if fmt == "json":
+        print(json.dumps(table.to_dict(orient="records"), indent=2))
+    elif fmt == "csv":
+        print(table.to_csv(index=False), end="")
+    elif fmt == "markdown":
+        print(table.to_markdown(index=False, floatfmt=".2f") if hasattr(table, "to_markdown") else table.to_string(index=False))
+    else:
+        print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))

@@ -1,0 +1,97 @@
+"""What alignment errors would do to a robot that steers by them (a bearing-only VT&R model).
+
+The model is deliberately small and its assumptions are explicit, so its numbers are a
+comparison between methods, not a prediction for a particular robot:
+
+* the robot repeats a taught path in steps of ``step_m`` metres; its state is the lateral
+  offset ``y`` (m, positive to the left) and heading error ``phi`` (rad, positive to the
+  left) relative to the path;
+* the true image shift seen at a step is ``s = (phi + y / depth_m) * width_px / hfov_rad``
+  px: turning left (or standing left of the path, for scenery at ``depth_m``) moves the
+  scene right in the live image, i.e. a positive ``x_live - x_map``;
+* the aligner reports ``s + e`` where ``e`` is its error at that place (from a run:
+  ``estimate - gt``); with no estimate the robot keeps its heading (BearNav repeats the
+  taught command);
+* the heading is corrected by ``-gain * (s + e) * hfov_rad / width_px`` each step, as in
+  BearNav's ``angular = taught + pixelTurnGain * shift``, then the robot moves ``step_m``.
+
+Krajník et al. (2010) show that this loop converges to the path when the estimate is
+right; a burst of large errors turns the robot away and it can leave its corridor (the
+thesis: "the robot gets lost after a few large errors in a row").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SteeringModel:
+    step_m: float = 0.5
+    width_px: int = 1024
+    hfov_deg: float = 70.0
+    depth_m: float = 10.0
+    gain: float = 0.5
+    corridor_m: float = 1.0  # |y| above this: the robot has left the path ("lost")
+
+    @property
+    def rad_per_px(self) -> float:
+        return math.radians(self.hfov_deg) / self.width_px
+
+
+@dataclass
+class Trajectory:
+    lateral_m: np.ndarray  # offset after each step
+    heading_rad: np.ndarray
+    lost_at: int | None  # first step outside the corridor, or None
+
+    @property
+    def max_abs_offset_m(self) -> float:
+        return float(np.max(np.abs(self.lateral_m))) if len(self.lateral_m) else 0.0
+
+
+def simulate(errors_px: np.ndarray, model: SteeringModel = SteeringModel(), y0: float = 0.0, phi0: float = 0.0) -> Trajectory:
+    """Repeat a path whose k-th alignment has error ``errors_px[k]`` (NaN: no estimate)."""
+    y, phi = y0, phi0
+    ys, phis, lost_at = [], [], None
+    for k, error in enumerate(np.asarray(errors_px, dtype=float)):
+        true_shift = (phi + y / model.depth_m) / model.rad_per_px
+        if not math.isnan(error):
+            phi -= model.gain * (true_shift + error) * model.rad_per_px
+        y += model.step_m * math.sin(phi)
+        ys.append(y)
+        phis.append(phi)
+        if lost_at is None and abs(y) > model.corridor_m:
+            lost_at = k
+    return Trajectory(np.array(ys), np.array(phis), lost_at)
+
+
+def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: pandas.DataFrame -> DataFrame
+    """One simulated repeat per (dataset, method, sequence), places in ``position`` order.
+
+    Returns a frame with the maximum lateral offset, whether and where the robot left its
+    corridor, and the number of steps, per traversal.
+    """
+    import pandas as pd
+
+    rows = []
+    scored = results[(results["status"] != "error") & results["gt"].notna()]
+    for (dataset, method, sequence), frame in scored.groupby(["dataset", "method", "sequence"], sort=True):
+        frame = frame.sort_values("position", kind="stable")
+        errors = (frame["estimate"].astype(float) - frame["gt"].astype(float)).to_numpy()
+        traj = simulate(errors, model)
+        rows.append(
+            {
+                "dataset": dataset,
+                "method": method,
+                "sequence": sequence,
+                "steps": len(errors),
+                "max_offset_m": traj.max_abs_offset_m,
+                "lost": traj.lost_at is not None,
+                "lost_at_position": None if traj.lost_at is None else frame["position"].iloc[traj.lost_at],
+            }
+        )
+    return pd.DataFrame(rows)

@@ -1,0 +1,43 @@
+"""The steering model: right estimates converge, error bursts push the robot off its path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from tralign.nav.steering import SteeringModel, simulate, simulate_run
+
+
+def test_correct_estimates_bring_a_displaced_robot_back():
+    traj = simulate(np.zeros(60), y0=0.8, phi0=0.1)
+    assert traj.lost_at is None
+    assert abs(traj.lateral_m[-1]) < 0.05 < 0.8
+
+
+def test_a_burst_of_large_errors_gets_the_robot_lost_and_its_sign_matters():
+    errors = np.zeros(40)
+    errors[10:22] = 250.0  # the aligner keeps saying the scene moved right: the robot turns right
+    traj = simulate(errors)
+    assert traj.lost_at is not None and traj.lost_at >= 10
+    assert traj.lateral_m[traj.lost_at] < 0  # turned right, i.e. negative offset
+    mirrored = simulate(-errors)
+    assert np.allclose(mirrored.lateral_m, -traj.lateral_m)
+
+
+def test_no_estimate_keeps_the_heading():
+    traj = simulate(np.full(5, np.nan), phi0=0.02, model=SteeringModel(step_m=1.0))
+    assert np.allclose(np.diff(traj.lateral_m), np.sin(0.02))
+
+
+def test_small_errors_stay_within_the_corridor():
+    rng = np.random.default_rng(0)
+    assert simulate(rng.normal(0, 10, 200)).lost_at is None
+
+
+def test_simulate_run_groups_traversals():
+    frame = pd.DataFrame({
+        "dataset": "d", "method": "m", "sequence": ["a"] * 3 + ["b"] * 3, "position": [2, 1, 3] * 2,
+        "status": "ok", "gt": 0.0, "estimate": [0.0, 0.0, 0.0, 300.0, 300.0, 300.0],
+    })
+    out = simulate_run(frame, SteeringModel(corridor_m=0.05)).set_index("sequence")
+    assert not out.loc["a", "lost"] and out.loc["b", "lost"] and out.loc["a", "steps"] == 3
