@@ -104,3 +104,20 @@ def test_apply_conditions_keeps_ids_unique() -> None:
     assert heavy.pairs[0].id.endswith("@transition-s0.9")
     with pytest.raises(ConfigError, match="unknown condition"):
         with_condition(ds, "snowstorm")
+
+
+def test_evaluate_cli_condition_option(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+    from tralign.evaluation.runner import load_results
+
+    args = ["evaluate", str(sample_path()), "-m", "orb", "--condition", "clean", "--condition", "night", "-o", str(tmp_path / "run"), "-q"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    res = load_results(tmp_path / "run")
+    assert len(res) == 20 and res["pair_id"].is_unique
+    night = res[res["condition"] == "night(synthetic)"]
+    assert len(night) == 10 and night["pair_id"].str.endswith("@night").all()
+    again = CliRunner().invoke(app, args)  # same command resumes: nothing left to do
+    assert again.exit_code == 0 and "skipped 20" in again.output.replace("\n", " ")
