@@ -12,7 +12,6 @@ import subprocess
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 from test_report import write_run
 

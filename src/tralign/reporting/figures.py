@@ -102,7 +102,7 @@ def threshold_curve_figure(results: pd.DataFrame, dataset: str, max_threshold: f
     ax.set_xlim(0, max_threshold)
     ax.set_ylim(0, 100)
     ax.set_xlabel("error threshold t (px)")
-    ax.set_ylabel("failure rate (%): no estimate or |error| > t")
+    ax.set_ylabel("fail % (|error| > t or no estimate)")
     ax.set_title(_label(f"{dataset}: failure rate vs threshold"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2, loc="upper right")
@@ -170,7 +170,8 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     top.set_ylabel("mean\nfail %", fontsize=8)
     top.set_ylim(0, 100)
     top.set_title(_label(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)"))
-    im = ax.imshow(100 * table.to_numpy(float), aspect="auto", cmap="Reds", vmin=0, vmax=100, interpolation="nearest",
+    cmap = plt.get_cmap("Reds").with_extremes(bad="0.8")  # grey: that method has no pair at that position
+    im = ax.imshow(np.ma.masked_invalid(100 * table.to_numpy(float)), aspect="auto", cmap=cmap, vmin=0, vmax=100, interpolation="nearest",
                    extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5))
     ax.set_yticks(np.arange(len(methods)), [_label(m) for m in methods], fontsize=8)
     step = max(1, len(positions) // 20)

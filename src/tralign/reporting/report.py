@@ -244,6 +244,8 @@ def distribution_tables(results: pd.DataFrame, by: str | None) -> list[Table]:
     dist = stats.distribution_table(results, by=by)
     out = []
     for dataset, frame in dist.groupby("dataset", sort=False):
+        if frame.loc[frame["group"] != "all", "group"].nunique() < 2:
+            frame = frame[frame["group"] == "all"]  # one group only: its rows would repeat "all"
         frame = frame.drop(columns=["dataset"]).rename(columns={"n_estimated": "est.", "kurtosis": "excess kurtosis"})
         out.append(Table(f"{dataset}: distribution shape of |error| (population moments)", frame.reset_index(drop=True),
                          {"est.": fmt_int, "skew": fmt_2, "excess kurtosis": fmt_2},
@@ -588,9 +590,16 @@ def build_report(
             ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
             ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
         ):
+            subset = results[results["dataset"] == dataset]
+            if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
+                continue  # the data set does not say where along the path its pairs are
             stem = fig_dir / f"{slug}-{name}"
             kwargs = {"threshold": threshold} if name != "box" else {}
-            figures.save(make(results, dataset, **kwargs), stem)
+            try:
+                figures.save(make(results, dataset, **kwargs), stem)
+            except Exception as err:  # one odd figure must not cost the whole report
+                notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
+                continue
             items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
         figs.append((str(dataset), items))
     if match_views:
