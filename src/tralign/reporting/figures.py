@@ -287,7 +287,7 @@ def similarity_curve_figure(
         ax.plot(xs, unit(curve), lw=1.0, label=_label(name))
         ax.plot(xs[int(np.nanargmax(curve))], 1.0, "v", ms=5, color=ax.lines[-1].get_color())
     if estimate is not None:
-        ax.axvline(estimate, color=INLIER_COLOR, lw=1.0, label=f"estimate {estimate:+.1f}")
+        ax.axvline(estimate, color="0.2", ls=":", lw=1.2, label=f"estimate {estimate:+.1f}")
     if gt is not None:
         ax.axvline(gt, color="#2166ac", ls="--", lw=1.0, label=f"ground truth {gt:+.1f}")
     ax.set_xlabel("shift x_live − x_map (px)")
