@@ -2,6 +2,7 @@
 std, plus failure rate and median) and a paired one-sided Wilcoxon test per comparison.
 
     python docs/heatmaps_eval.py RUN_DIR [RUN_DIR ...] > tables.md
+    python docs/heatmaps_eval.py --sky DATA_FOLDER ...   # how often the detector finds sky
 
 Statistics come from tralign.evaluation.metrics.summarize and
 tralign.evaluation.stats.compare_pair (H1: the map variant has smaller errors, on the
@@ -16,10 +17,7 @@ import pandas as pd
 
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
-from tralign.evaluation.stats import compare_pair
-
-MAPS = ("sky", "selsearch")
-
+from tralign.evaluation.stats import compare_pair, holm
 
 def _fmt(value: object, pct: bool = False) -> str:
     if value is None or (isinstance(value, float) and pd.isna(value)):
@@ -34,8 +32,8 @@ def main(run_dirs: list[str]) -> None:
     datasets = list(dict.fromkeys(results["dataset"]))
     bases = [m for m in dict.fromkeys(results["method"]) if "+" not in m]
     for base in bases:
-        variants = [base] + [f"{base}+{m}" for m in MAPS if f"{base}+{m}" in set(results["method"])]
-        header = [f"{ds} {v.replace(base, 'plain') if v == base else '+' + v.split('+', 1)[1]}" for ds in datasets for v in variants]
+        variants = [base] + sorted(m for m in set(results["method"]) if m.startswith(base + "+"))
+        header = [f"{ds} {'plain' if v == base else '+' + v.split('+', 1)[1]}" for ds in datasets for v in variants]
         print(f"\n**{base}** (N = 500 features; errors in px; failure = no estimate or error > 35 px)\n")
         print("| | " + " | ".join(header) + " |")
         print("|---|" + "---:|" * len(header))
@@ -49,18 +47,41 @@ def main(run_dirs: list[str]) -> None:
                     cells.append(str(int(value)) if key in ("n", "n_estimated") and value is not None else _fmt(value, pct))
             print(f"| {label} | " + " | ".join(cells) + " |")
     print("\n**Paired one-sided Wilcoxon signed-rank tests** (H1: errors with the map are smaller; pairs where both "
-          "have an estimate; zero differences dropped)\n")
-    print("| data set | method | map | pairs (both) | equal | only plain | only map | median Δ (px) | W | p |")
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+          "have an estimate; zero differences dropped; Holm-adjusted over all rows)\n")
+    print("| data set | method | map | pairs (both) | equal | only plain | only map | median Δ (px) | W | p | p (Holm) |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    tests = []
     for base in bases:
-        for m in MAPS:
-            variant = f"{base}+{m}"
-            if variant not in set(results["method"]):
-                continue
-            for r in compare_pair(results, base, variant, alternative="method-smaller"):
-                print(f"| {r.dataset} | {base} | {m} | {r.n} | {r.n_zero} | {r.only_baseline} | {r.only_method} | "
-                      f"{_fmt(r.median_diff)} | {_fmt(r.w)} | {'–' if r.p is None else f'{r.p:.3g}'} |")
+        for variant in sorted(m for m in set(results["method"]) if m.startswith(base + "+")):
+            tests += [(base, variant, r) for r in compare_pair(results, base, variant, alternative="method-smaller")]
+    adjusted = holm([r.p for _, _, r in tests])
+    for (base, variant, r), p_holm in zip(tests, adjusted):
+        print(f"| {r.dataset} | {base} | +{variant.split('+', 1)[1]} | {r.n} | {r.n_zero} | {r.only_baseline} | {r.only_method} | "
+              f"{_fmt(r.median_diff)} | {_fmt(r.w)} | {'–' if r.p is None else f'{r.p:.3g}'} | "
+              f"{'–' if p_holm is None else f'{p_holm:.3g}'} |")
+
+
+def sky_stats(folders: list[str]) -> None:
+    import glob
+
+    import numpy as np
+
+    from tralign.heatmaps.sky import detect_sky
+    from tralign.images import load_image
+
+    print("| data set | images | with sky | mean sky share (images with sky) | refined |")
+    print("|---|---:|---:|---:|---:|")
+    for folder in folders:
+        files = sorted(f for f in glob.glob(f"{folder}/**/*.jpg", recursive=True))
+        found = [detect_sky(load_image(f)) for f in files]
+        with_sky = [r for r in found if r.has_sky]
+        share = np.mean([r.sky_fraction for r in with_sky]) if with_sky else float("nan")
+        print(f"| {folder.rstrip('/').split('/')[-1]} | {len(files)} | {len(with_sky)} | {100 * share:.1f} % | "
+              f"{sum(r.refined for r in with_sky)} |")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    if sys.argv[1:2] == ["--sky"]:
+        sky_stats(sys.argv[2:])
+    else:
+        main(sys.argv[1:])
