@@ -20,6 +20,8 @@ demo: install
 	$(BIN)/tralign demo
 
 test: install
+	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.
+	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
 	$(BIN)/python -m pytest -q
 
 bench: install

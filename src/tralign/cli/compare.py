@@ -11,7 +11,6 @@ from typing import Any
 import typer
 
 from tralign.cli.app import app
-from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS
 from tralign.evaluation.runner import load_results
 
@@ -54,6 +53,8 @@ def compare_command(
     group = None if by == "none" else by
     if group is not None and group not in GROUPINGS:
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)} or none")
+    from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
+
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
     results = load_results(run_dir)

@@ -8,7 +8,6 @@ import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import console
-from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 
 
@@ -28,6 +27,8 @@ def report_command(
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
     from tralign.reporting.report import build_report
+
+    from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")

@@ -64,7 +64,10 @@ def make_method(spec: str) -> Aligner:
         raise ConfigError(f"{name}: {err}") from None
     for part in parts[1:]:
         mod_name, mod_params = _split_part(part)
-        aligner = MODIFIERS.get(mod_name)(aligner, **mod_params)
+        try:
+            aligner = MODIFIERS.get(mod_name)(aligner, **mod_params)
+        except TypeError as err:
+            raise ConfigError(f"+{mod_name}: {err}") from None
     aligner.name = spec
     return aligner
 
