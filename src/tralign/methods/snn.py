@@ -127,7 +127,8 @@ class SNNAligner(Aligner):
     def config(self) -> dict[str, Any]:
         cfg = {
             "class": "SNNAligner",
-            "model": str(self.model_dir),
+            # a shipped model by name: run folders stay comparable across installs
+            "model": self.model_dir.name if self.model_dir.parent == MODELS_DIR else str(self.model_dir),
             "trained_on": self.info.get("trained_on", "unknown"),
             "variant": self.variant,
             "transform": self.transform,
