@@ -1,0 +1,40 @@
+"""`tralign train` and `tralign export` on the command line."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from nn_helpers import tiny_model_dir, write_shifted_seasons
+from tralign.cli.main import app
+
+runner = CliRunner()
+
+
+def test_train_help_lists_the_training_options():
+    result = runner.invoke(app, ["train", "--help"])
+    assert result.exit_code == 0
+    for option in ("--dataset", "--out", "--epochs", "--batch-size", "--lr", "--val-split", "--seed", "--backbone"):
+        assert option in result.output
+
+
+def test_train_with_zero_epochs_saves_an_untrained_model_and_says_so(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [30, -40, 80])
+    result = runner.invoke(app, ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(tmp_path / "m")])
+    assert result.exit_code == 0, result.output
+    meta = json.loads((tmp_path / "m" / "training.json").read_text())
+    assert meta["trained_on"].startswith("nothing") and meta["command"].startswith("tralign ")
+
+
+def test_export_writes_onnx(tmp_path):
+    folder = tiny_model_dir(tmp_path / "m")
+    result = runner.invoke(app, ["export", str(folder)])
+    assert result.exit_code == 0, result.output
+    assert (folder / "embed.onnx").stat().st_size > 1000
+
+
+def test_train_on_a_missing_data_set_is_a_clear_error(tmp_path):
+    result = runner.invoke(app, ["train", "--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "m")])
+    assert result.exit_code != 0
+    assert "nope" in (result.output + str(result.exception))
