@@ -62,9 +62,17 @@ def test_xfeat_preset_needs_the_package_or_says_so(texture):
     assert est.shift is not None and abs(est.shift - 40) < 16
 
 
-def test_vgg16_preset_needs_a_trained_folder():
-    with pytest.raises(ConfigError, match="model=FOLDER"):
-        make_method("snn-vgg16")
+def test_a_model_folder_brings_its_own_backbone(tmp_path, texture):
+    import torch
+
+    from tralign.nn.model import ModelConfig, SiameseModel
+
+    torch.manual_seed(0)
+    SiameseModel(ModelConfig(backbone="vgg16")).save(tmp_path)
+    aligner = make_method(f"snn:model={tmp_path}")
+    assert aligner.model.config.backbone == "vgg16"
+    est = aligner.align(*shifted_pair(64, base=texture))
+    assert est.shift is not None and len(est.curve[0]) > 10
 
 
 def test_bad_parameters_are_config_errors():
