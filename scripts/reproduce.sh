@@ -9,11 +9,22 @@ N500=(sift surf orb kaze akaze brisk star-brief agast-brief beblid teblid bearna
 args=(); for m in "${N500[@]}"; do args+=(--method "$m"); done
 # GRIEF protocol: Michigan, all 330 session pairs, 1600 features, 35 px
 $T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/grief-michigan \
-  --method grief-sift --method grief-usift --method grief-surf --method grief-orb --method grief-brisk --method grief-star-brief
+  --method grief-sift --method grief-usift --method grief-surf --method grief-orb --method grief-brisk --method grief-star-brief \
+  --method grief-sift:n_features=500 --method grief-usift:n_features=500 --method grief-surf:n_features=500 \
+  --method grief-orb:n_features=500 --method grief-brisk:n_features=500 --method grief-star-brief:n_features=500
+$T evaluate "$DATA/stromovka" -q --out runs/grief-stromovka \
+  --method grief-sift --method grief-usift --method grief-surf --method grief-orb --method grief-brisk --method grief-star-brief \
+  --method grief-usift:n_features=500 --method grief-star-brief:n_features=500 --method grief-orb:n_features=500
 # Thesis-like settings (N = 500) on Michigan (both protocols) and Stromovka (season_00 vs season_01, 101 pairs)
 $T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/n500-michigan-all "${args[@]}"
 $T evaluate "$DATA/michigan" --protocol first-session -q --out runs/n500-michigan-first "${args[@]}"
 $T evaluate "$DATA/stromovka" -q --out runs/n500-stromovka "${args[@]}"
-for r in grief-michigan n500-michigan-all n500-michigan-first n500-stromovka; do
+# Why the thesis-like STAR/BRIEF fails more often than GRIEF's protocol at N = 500
+$T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/star-ablation --method star-brief \
+  --method star-brief:n_offsets=20 --method star-brief:max_dy=100 --method star-brief:ratio=1.0 \
+  --method star-brief:n_offsets=20,max_dy=100 --method star-brief:n_offsets=20,max_dy=100,ratio=1.0
+for r in grief-michigan grief-stromovka star-ablation n500-michigan-all n500-michigan-first n500-stromovka; do
   echo "## $r"; $T summary "runs/$r" --format markdown; echo
 done
+.venv/bin/python scripts/foundation_tables.py runs
+$T nav runs/n500-stromovka --format markdown

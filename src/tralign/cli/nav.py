@@ -43,6 +43,8 @@ def nav_command(
     elif fmt == "csv":
         print(table.to_csv(index=False), end="")
     elif fmt == "markdown":
-        print(table.to_markdown(index=False, floatfmt=".2f") if hasattr(table, "to_markdown") else table.to_string(index=False))
+        from tralign.reporting.tables import markdown_table
+
+        print(markdown_table(table, n_text_columns=2))
     else:
         print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))

@@ -50,6 +50,21 @@ def _cell(column: str, value: Any) -> str:
     return str(value)
 
 
+def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: str = "{:.2f}") -> str:
+    """A GitHub-style Markdown table; columns after the first ``n_text_columns`` right-aligned."""
+
+    def text(value: Any) -> str:
+        value = _clean(value)
+        if value is None:
+            return "–"
+        return float_format.format(value) if isinstance(value, float) else str(value)
+
+    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
+    rule = "|" + "|".join("---" if i < n_text_columns else "---:" for i in range(len(frame.columns))) + "|"
+    lines = ["| " + " | ".join(text(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join([header, rule, *lines])
+
+
 def display_frame(summary: pd.DataFrame, threshold: float | None = None) -> pd.DataFrame:
     columns = ["dataset", "method", "group"] + [c for c in _DISPLAY if c in summary.columns]
     shown = pd.DataFrame({c: [_cell(c, v) for v in summary[c]] for c in columns})
@@ -68,10 +83,7 @@ def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float |
         return buffer.getvalue()
     shown = display_frame(summary, threshold)
     if fmt == "markdown":
-        header = "| " + " | ".join(shown.columns) + " |"
-        rule = "|" + "|".join("---" if i < 3 else "---:" for i in range(len(shown.columns))) + "|"
-        lines = ["| " + " | ".join(str(v) for v in row) + " |" for row in shown.itertuples(index=False)]
-        return "\n".join([header, rule, *lines])
+        return markdown_table(shown, n_text_columns=3)
     if fmt == "table":
         from rich.console import Console
         from rich.table import Table
