@@ -1,4 +1,4 @@
-"""Tables of docs/heatmaps.md from run folders: the thesis §5.3.1 layout (N, mean, RMSE,
+"""Tables of the README (heat-map section) from run folders: the thesis §5.3.1 layout (N, mean, RMSE,
 std, plus failure rate and median) and a paired one-sided Wilcoxon test per comparison.
 
     python docs/heatmaps_eval.py RUN_DIR [RUN_DIR ...] > tables.md

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -13,16 +12,9 @@ import typer
 from tralign.cli.app import app
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS
 from tralign.evaluation.runner import load_results
+from tralign.reporting.tables import clean_value
 
 FORMATS = ("table", "json", "csv", "markdown")
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if hasattr(value, "item"):
-        return value.item()
-    return value
 
 
 def _num(value: Any, spec: str) -> str:
@@ -60,7 +52,7 @@ def compare_command(
     results = load_results(run_dir)
     rows = stats.compare_methods(results, baseline, method, by=group, alternative=alternative, select=select,
                                  best_method_only=best, threshold=threshold)
-    records = [{k: _clean(v) for k, v in r.as_dict().items()} for r in rows]
+    records = [{k: clean_value(v) for k, v in r.as_dict().items()} for r in rows]
     if fmt == "json":
         print(json.dumps(records, indent=2))
         return

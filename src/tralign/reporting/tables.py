@@ -23,7 +23,8 @@ _DISPLAY = {
 }
 
 
-def _clean(value: Any) -> Any:
+def clean_value(value: Any) -> Any:
+    """A JSON-friendly Python scalar: NaN becomes None, numpy scalars plain numbers."""
     if isinstance(value, float) and math.isnan(value):
         return None
     if hasattr(value, "item"):
@@ -32,11 +33,11 @@ def _clean(value: Any) -> Any:
 
 
 def records(summary: pd.DataFrame) -> list[dict[str, Any]]:
-    return [{k: _clean(v) for k, v in row.items()} for row in summary.to_dict(orient="records")]
+    return [{k: clean_value(v) for k, v in row.items()} for row in summary.to_dict(orient="records")]
 
 
 def _cell(column: str, value: Any) -> str:
-    value = _clean(value)
+    value = clean_value(value)
     if value is None:
         return "–"
     if column in ("n", "n_estimated"):
@@ -54,7 +55,7 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
     """A GitHub-style Markdown table; columns after the first ``n_text_columns`` right-aligned."""
 
     def text(value: Any) -> str:
-        value = _clean(value)
+        value = clean_value(value)
         if value is None:
             return "–"
         return float_format.format(value) if isinstance(value, float) else str(value)
