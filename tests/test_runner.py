@@ -119,3 +119,29 @@ def test_changed_method_config_is_refused(tmp_path):
     RunStore(tmp_path / "run").write_meta(meta)
     with pytest.raises(ConfigError, match="different configuration"):
         evaluate([ds], ["ncc"], tmp_path / "run")
+
+
+def test_parallel_run_gives_the_serial_results(tmp_path):
+    ds = open_dataset(sample_path())
+    evaluate([ds], ["orb", "ncc"], tmp_path / "serial")
+    report = evaluate([ds], ["orb", "ncc"], tmp_path / "parallel", jobs=2)
+    assert report.attempted == 20 and not report.interrupted
+    key = ["method", "pair_id"]
+    serial = load_results(tmp_path / "serial").sort_values(key).reset_index(drop=True)
+    parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
+    assert serial[key + ["estimate", "status", "matches", "inliers"]].equals(parallel[key + ["estimate", "status", "matches", "inliers"]])
+    assert RunStore(tmp_path / "parallel").read_meta()["invocations"][0]["jobs"] == 2
+
+
+def test_parallel_run_interrupted_keeps_results_and_resumes(tmp_path):
+    ds = open_dataset(sample_path())
+
+    def stop_after_three(done: int, total: int, what: str) -> None:
+        if done == 3:
+            raise KeyboardInterrupt
+
+    report = evaluate([ds], ["ncc"], tmp_path / "run", progress=stop_after_three, jobs=2)
+    assert report.interrupted and len(load_results(tmp_path / "run")) == 3
+    resumed = evaluate([ds], ["ncc"], tmp_path / "run", jobs=2)
+    assert resumed.skipped == 3 and resumed.attempted == 7
+    assert load_results(tmp_path / "run")["pair_id"].is_unique

@@ -12,7 +12,9 @@ from tralign.cli.common import command_line, console, load_datasets
 from tralign.evaluation.runner import evaluate
 
 
-def run_with_progress(datasets, methods, out: Path, threads: int = 1, quiet: bool = False, flush_seconds: float = 2.0):  # noqa: ANN001, ANN201
+def run_with_progress(  # noqa: ANN201
+    datasets, methods, out: Path, threads: int = 1, quiet: bool = False, flush_seconds: float = 2.0, jobs: int = 1  # noqa: ANN001
+):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
         task = bar.add_task("evaluating", total=None)
@@ -24,7 +26,8 @@ def run_with_progress(datasets, methods, out: Path, threads: int = 1, quiet: boo
             bar.update(task, completed=done, description=what)
 
         report = evaluate(
-            datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start
+            datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start,
+            jobs=jobs,
         )
     if report.skipped:
         console.print(f"skipped {report.skipped} pairs already finished in {out}")
@@ -46,6 +49,7 @@ def evaluate_command(
     reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
     include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
     threads: int = typer.Option(1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (each prepares an image at most once)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     flush_seconds: float = typer.Option(2.0, help="Write results to disk at least this often (a kill loses at most this much)."),
     condition: list[str] = typer.Option(
@@ -62,5 +66,5 @@ def evaluate_command(
         loaded = [apply_conditions(ds, condition, severity=severity, seed=condition_seed) for ds in loaded]
     for ds in loaded:
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(ds.options.get('protocol')) if ds.options.get('protocol') else ''})")
-    report = run_with_progress(loaded, method, out, threads=threads, quiet=quiet, flush_seconds=flush_seconds)
+    report = run_with_progress(loaded, method, out, threads=threads, quiet=quiet, flush_seconds=flush_seconds, jobs=jobs)
     console.print(f"done: {report.attempted} pairs evaluated, results in {out}")

@@ -15,7 +15,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
@@ -91,9 +91,9 @@ class _ImageCache:
         return item
 
 
-def _row(dataset: Dataset, method: str, pair: Pair) -> dict[str, Any]:
+def _row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
     return {
-        "dataset": dataset.name,
+        "dataset": dataset_name,
         "method": method,
         "pair_id": pair.id,
         "condition": pair.condition,
@@ -106,8 +106,8 @@ def _row(dataset: Dataset, method: str, pair: Pair) -> dict[str, Any]:
     }
 
 
-def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset: Dataset, pair: Pair) -> dict[str, Any]:
-    row = _row(dataset, aligner.name, pair)
+def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset_name: str, pair: Pair) -> dict[str, Any]:
+    row = _row(dataset_name, aligner.name, pair)
     try:
         map_prep, map_ms = cache.get(pair.map_image)
         live_prep, live_ms = cache.get(pair.live_image)
@@ -165,8 +165,13 @@ def evaluate(
     flush_seconds: float = 2.0,
     progress: Callable[[int, int, str], None] | None = None,
     on_start: Callable[[int], None] | None = None,
+    jobs: int = 1,
 ) -> RunReport:
-    """Run every method on every pair of every data set, storing results under ``out``."""
+    """Run every method on every pair of every data set, storing results under ``out``.
+
+    ``jobs > 1`` spreads the pairs over that many worker processes (``threads`` each); an
+    image is then prepared at most once per worker rather than once per run.
+    """
     datasets = list(datasets)
     cv2.setNumThreads(threads)
     try:
@@ -199,6 +204,7 @@ def evaluate(
             "git_commit": git_commit(),
             "versions": package_versions(),
             "threads": threads,
+            "jobs": jobs,
             "host": platform.node(),
         }
     )
@@ -228,32 +234,89 @@ def evaluate(
         previous = None
     buffer: list[dict[str, Any]] = []
     last_flush = time.monotonic()
-    caches: dict[str, _ImageCache] = {}
+    rows = _serial_rows(todo, aligners) if jobs <= 1 else _parallel_rows(todo, jobs, threads)
     try:
-        for index, (spec, ds, pair) in enumerate(todo):
-            # One method's cache at a time: memory stays bounded by one method's features.
-            if spec not in caches:
-                caches.clear()
-                caches[spec] = _ImageCache(aligners[spec])
-            row = evaluate_pair(aligners[spec], caches[spec], ds, pair)
+        for index, row in enumerate(rows):
             if row["status"] == "error":
-                report.errors.append(f"{ds.name} {pair.id}: {row['reason']}")
+                report.errors.append(f"{row['dataset']} {row['pair_id']}: {row['reason']}")
             buffer.append(row)
             report.attempted += 1
             if time.monotonic() - last_flush >= flush_seconds:
                 store.append(buffer)
                 buffer, last_flush = [], time.monotonic()
             if progress:
-                progress(index + 1, len(todo), f"{spec} on {ds.name}")
+                progress(index + 1, len(todo), f"{row['method']} on {row['dataset']}")
     except KeyboardInterrupt:
         report.interrupted = True
     finally:
+        rows.close()  # stops the workers of a parallel run
         store.append(buffer)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     if not report.interrupted:
         store.compact()
     return report
+
+
+def _serial_rows(todo: list[tuple[str, Dataset, Pair]], aligners: dict[str, Aligner]) -> Iterator[dict[str, Any]]:
+    caches: dict[str, _ImageCache] = {}
+    for spec, ds, pair in todo:
+        # One method's cache at a time: memory stays bounded by one method's features.
+        if spec not in caches:
+            caches.clear()
+            caches[spec] = _ImageCache(aligners[spec])
+        yield evaluate_pair(aligners[spec], caches[spec], ds.name, pair)
+
+
+# --- parallel runs: persistent worker processes, each with its own per-image cache ---
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(threads: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    cv2.setNumThreads(threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+
+
+def _evaluate_chunk(spec: str, dataset_name: str, pairs: list[Pair]) -> list[dict[str, Any]]:
+    if _WORKER.get("spec") != spec:
+        aligner = make_method(spec)
+        _WORKER.update(spec=spec, aligner=aligner, cache=_ImageCache(aligner))
+    return [evaluate_pair(_WORKER["aligner"], _WORKER["cache"], dataset_name, pair) for pair in pairs]
+
+
+def _parallel_rows(todo: list[tuple[str, Dataset, Pair]], jobs: int, threads: int) -> Iterator[dict[str, Any]]:
+    """Rows from ``jobs`` worker processes, in completion order.
+
+    Work goes out in small chunks of one method and data set, in map-image order, so that
+    an interrupt loses little and each worker's cache sees the same images again; an image
+    is prepared at most once per worker.
+    """
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from itertools import groupby
+    from multiprocessing import get_context
+
+    chunk_size = max(1, min(16, len(todo) // (jobs * 8) or 1))
+    chunks: list[tuple[str, str, list[Pair]]] = []
+    for (spec, name), group in groupby(todo, key=lambda t: (t[0], t[1].name)):
+        pairs = [pair for _, _, pair in group]
+        chunks += [(spec, name, pairs[i : i + chunk_size]) for i in range(0, len(pairs), chunk_size)]
+    # spawn, not fork: forking a process that already started torch/OpenCV threads can hang.
+    executor = ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(threads,))
+    pending = {executor.submit(_evaluate_chunk, *chunk) for chunk in chunks}
+    try:
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield from future.result()
+    finally:
+        executor.shutdown(wait=False, cancel_futures=True)
 
 
 def load_results(run_dir: str | Path):  # -> pandas.DataFrame
