@@ -14,7 +14,8 @@ $T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/grief-michigan \
   --method grief-orb:n_features=500 --method grief-brisk:n_features=500 --method grief-star-brief:n_features=500
 $T evaluate "$DATA/stromovka" -q --out runs/grief-stromovka \
   --method grief-sift --method grief-usift --method grief-surf --method grief-orb --method grief-brisk --method grief-star-brief \
-  --method grief-usift:n_features=500 --method grief-star-brief:n_features=500 --method grief-orb:n_features=500
+  --method grief-usift:n_features=500 --method grief-star-brief:n_features=500 --method grief-orb:n_features=500 \
+  --method grief-sift:n_features=500 --method grief-surf:n_features=500 --method grief-brisk:n_features=500
 # Thesis-like settings (N = 500) on Michigan (both protocols) and Stromovka (season_00 vs season_01, 101 pairs)
 $T evaluate "$DATA/michigan" --protocol all-pairs -q --out runs/n500-michigan-all "${args[@]}"
 $T evaluate "$DATA/michigan" --protocol first-session -q --out runs/n500-michigan-first "${args[@]}"
