@@ -404,29 +404,36 @@ class FeatureAligner(Aligner):
         return extract_features(self.feature_config, img)
 
     def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
-        cfg = self.feature_config
         info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
+        dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
+        info["match_idx"] = (i_map, i_live)
+        return self.vote(dx, info)
+
+    def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map``."""
+        cfg = self.feature_config
         i_map, i_live = match_features(cfg, map_feats, live_feats)
         d = live_feats.xy[i_live] - map_feats.xy[i_map] if len(i_map) else np.zeros((0, 2))
         gate = np.abs(d[:, 1]) < cfg.max_dy
-        dx, i_map, i_live = d[gate, 0], i_map[gate], i_live[gate]
-        info["match_idx"] = (i_map, i_live)
+        return d[gate, 0], i_map[gate], i_live[gate]
+
+    def vote(self, dx: np.ndarray, info: dict[str, Any], weights: np.ndarray | None = None, after: str = "gating") -> Estimate:
+        """The histogram vote on gated displacements, or "no estimate" with the reason.
+
+        ``weights`` (one per vote) are used by heat-map modifiers; the score is then the
+        summed weight of the inliers instead of their count.
+        """
+        cfg = self.feature_config
         if len(dx) < cfg.min_matches or len(dx) == 0:
-            return Estimate.none(f"{len(dx)} matches after gating (< {max(cfg.min_matches, 1)})", n_matches=len(dx), info=info)
-        vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius)
+            return Estimate.none(f"{len(dx)} matches after {after} (< {max(cfg.min_matches, 1)})", n_matches=len(dx), info=info)
+        vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius, weights=weights)
         n_in = int(vote.inliers.sum())
         info["inliers"] = vote.inliers
         hist = (vote.edges, vote.counts)
         if vote.shift is None or n_in < cfg.min_inliers:
             return Estimate.none(f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
-        return Estimate(
-            shift=vote.shift,
-            score=float(n_in),
-            n_matches=len(dx),
-            n_inliers=n_in,
-            info=info,
-            histogram=hist,
-        )
+        score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
+        return Estimate(shift=vote.shift, score=score, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
 
 
 def feature_preset(name: str, **params: Any) -> Any:

@@ -37,7 +37,7 @@ from tralign.heatmaps.sky import SkyConfig, sky_mask
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.features import FeatureAligner, Features, match_features, vote_histogram
+from tralign.methods.features import FeatureAligner, Features
 from tralign.types import Estimate
 
 MapFn = Callable[[np.ndarray], np.ndarray]
@@ -90,7 +90,7 @@ class MaskedAligner(Aligner):
             raise ConfigError(f"+{kind}: stage must be 'matches' or 'features', not {stage!r}")
         if stage == "features" and mode == "weight":
             raise ConfigError(f"+{kind}: stage=features only works with mode=filter")
-        self.inner = inner
+        self.inner: FeatureAligner = inner
         self.kind = kind
         self.map_fn = map_fn
         self.map_config = map_config
@@ -129,7 +129,6 @@ class MaskedAligner(Aligner):
         return MappedFeatures(feats, values, info)
 
     def compare(self, map_prep: MappedFeatures, live_prep: MappedFeatures) -> Estimate:
-        cfg = self.inner.feature_config  # type: ignore[attr-defined]
         mf, lf = map_prep.features, live_prep.features
         mv, lv = map_prep.values, live_prep.values
         if self.stage == "features" and self.source != "both":
@@ -141,10 +140,7 @@ class MaskedAligner(Aligner):
                 keep = lv >= self.threshold
                 lf, lv = lf.subset(keep), lv[keep]
         info: dict[str, Any] = {"backend": mf.backend, "n_map": len(mf), "n_live": len(lf), "map": self.kind}
-        i_map, i_live = match_features(cfg, mf, lf)
-        d = lf.xy[i_live] - mf.xy[i_map] if len(i_map) else np.zeros((0, 2))
-        gate = np.abs(d[:, 1]) < cfg.max_dy
-        dx, i_map, i_live = d[gate, 0], i_map[gate], i_live[gate]
+        dx, i_map, i_live = self.inner.gated_matches(mf, lf)
         w_map, w_live = mv[i_map], lv[i_live]
         weights: np.ndarray | None = None
         kept = np.ones(len(dx), bool)
@@ -163,18 +159,7 @@ class MaskedAligner(Aligner):
         if weights is not None:
             weights = weights[kept]
         info["match_idx"] = (i_map, i_live)
-        if len(dx) < cfg.min_matches or len(dx) == 0:
-            return Estimate.none(
-                f"{len(dx)} matches after gating and {self.kind} map (< {max(cfg.min_matches, 1)})", n_matches=len(dx), info=info
-            )
-        vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius, weights=weights)
-        n_in = int(vote.inliers.sum())
-        info["inliers"] = vote.inliers
-        hist = (vote.edges, vote.counts)
-        if vote.shift is None or n_in < cfg.min_inliers:
-            return Estimate.none(f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
-        score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
-        return Estimate(shift=vote.shift, score=score, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
+        return self.inner.vote(dx, info, weights=weights, after=f"gating and {self.kind} map")
 
 
 def _common(params: dict[str, Any], threshold: float) -> dict[str, Any]:
