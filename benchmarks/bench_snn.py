@@ -15,10 +15,10 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
 import torch  # noqa: E402
 
 from tralign.datasets import open_dataset, sample_path  # noqa: E402
+from tralign.evaluation.runner import pin_threads  # noqa: E402
 from tralign.methods import make_method  # noqa: E402
 
 
@@ -34,8 +34,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--methods", nargs="*", default=["snn", "snn:runtime=onnx", "snn-slide", "snn-slide:offset_size=2", "snn-xfeat"])
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
+    pin_threads(1)
     pairs = [p.load() for p in list(open_dataset(sample_path()))[: args.pairs]]
     medians: dict[str, float] = {}
     for spec in args.methods:

@@ -18,9 +18,8 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
-
 from tralign.datasets import open_dataset, sample_path  # noqa: E402
+from tralign.evaluation.runner import pin_threads  # noqa: E402
 from tralign.methods import make_method  # noqa: E402
 from tralign.registry import METHODS  # noqa: E402
 
@@ -32,13 +31,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--json")
     args = parser.parse_args()
-    cv2.setNumThreads(1)
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+    pin_threads(1)
     pairs = [p.load() for p in open_dataset(sample_path())]
     results = {}
     for spec in args.methods.split(","):

@@ -42,6 +42,16 @@ class RunReport:
     interrupted: bool = False
 
 
+def pin_threads(threads: int) -> None:
+    """Limit OpenCV (and torch, when installed) to ``threads`` threads in this process."""
+    cv2.setNumThreads(threads)
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.set_num_threads(threads)
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM turned into an interrupt so the same flush-and-stop path runs."""
 
@@ -173,13 +183,7 @@ def evaluate(
     image is then prepared at most once per worker rather than once per run.
     """
     datasets = list(datasets)
-    cv2.setNumThreads(threads)
-    try:
-        import torch
-
-        torch.set_num_threads(threads)
-    except ImportError:
-        pass
+    pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
     store = RunStore(out)
     meta = store.read_meta()
@@ -275,13 +279,7 @@ _WORKER: dict[str, Any] = {}
 
 def _init_worker(threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-    cv2.setNumThreads(threads)
-    try:
-        import torch
-
-        torch.set_num_threads(threads)
-    except ImportError:
-        pass
+    pin_threads(threads)
 
 
 def _evaluate_chunk(spec: str, dataset_name: str, pairs: list[Pair]) -> list[dict[str, Any]]:
@@ -302,7 +300,7 @@ def _parallel_rows(todo: list[tuple[str, Dataset, Pair]], jobs: int, threads: in
     from itertools import groupby
     from multiprocessing import get_context
 
-    chunk_size = max(1, min(16, len(todo) // (jobs * 8) or 1))
+    chunk_size = min(16, max(1, len(todo) // (jobs * 8)))
     chunks: list[tuple[str, str, list[Pair]]] = []
     for (spec, name), group in groupby(todo, key=lambda t: (t[0], t[1].name)):
         pairs = [pair for _, _, pair in group]
