@@ -15,10 +15,13 @@ they are counted in ``n_input_errors`` and left out of everything else.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from tralign.errors import ConfigError
 
 DEFAULT_THRESHOLD = 35.0
 GROUPINGS = ("condition", "sequence", "position", "tag")
@@ -52,14 +55,34 @@ def summarize(results: pd.DataFrame, by: str | None = None, threshold: float = D
     """One row per (dataset, method, group); ``group == "all"`` is the row over all pairs."""
     rows: list[dict[str, Any]] = []
     for (dataset, method), frame in results.groupby(["dataset", "method"], sort=False):
-        rows.append({"dataset": dataset, "method": method, "group": "all", **_stats(frame, threshold)})
-        if by is None:
-            continue
-        if by == "tag":
-            tags = frame["tags"].fillna("").str.split(";")
-            for tag in sorted({t for ts in tags for t in ts if t}):
-                rows.append({"dataset": dataset, "method": method, "group": tag, **_stats(frame[tags.apply(lambda ts: tag in ts)], threshold)})
-        else:
-            for value, sub in frame.groupby(frame[by].astype(str), sort=True):
-                rows.append({"dataset": dataset, "method": method, "group": str(value), **_stats(sub, threshold)})
+        for group, sub in iter_groups(frame, by):
+            rows.append({"dataset": dataset, "method": method, "group": group, **_stats(sub, threshold)})
     return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+
+
+def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.DataFrame]]:
+    """``("all", frame)`` then one sub-frame per value of ``by`` (numbers in numeric order)."""
+    yield "all", frame
+    if by is None:
+        return
+    if by not in GROUPINGS:
+        raise ConfigError(f"cannot group by {by!r}; use one of {', '.join(GROUPINGS)}")
+    if by == "tag":
+        tags = frame["tags"].fillna("").astype(str).str.split(";")
+        for tag in sorted({t for ts in tags for t in ts if t}):
+            yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
+        return
+    keys = frame[by].astype(str)
+    # numeric positions sort as numbers, not as strings ("10" after "9")
+    values = sorted(keys.unique(), key=lambda v: (0, float(v), v) if _is_number(v) else (1, 0.0, v))
+    for value in values:
+        yield value, frame[keys == value]
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+

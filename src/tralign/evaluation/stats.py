@@ -26,7 +26,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from tralign.errors import ConfigError
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, summarize
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, iter_groups, summarize
 
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
@@ -48,33 +48,6 @@ KURTOSIS_NORMAL = 1.0
 def scored(results: pd.DataFrame) -> pd.DataFrame:
     """Attempted pairs with ground truth: input errors are not attempts (as in ``metrics``)."""
     return results[(results["status"] != "error") & results["gt"].notna()]
-
-
-def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.DataFrame]]:
-    """``("all", frame)`` then one sub-frame per value of ``by``, as ``metrics.summarize`` groups."""
-    yield "all", frame
-    if by is None:
-        return
-    if by not in GROUPINGS:
-        raise ConfigError(f"cannot group by {by!r}; use one of {', '.join(GROUPINGS)}")
-    if by == "tag":
-        tags = frame["tags"].fillna("").astype(str).str.split(";")
-        for tag in sorted({t for ts in tags for t in ts if t}):
-            yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
-        return
-    keys = frame[by].astype(str)
-    # numeric positions sort as numbers, not as strings ("10" after "9")
-    values = sorted(keys.unique(), key=lambda v: (0, float(v), v) if _is_number(v) else (1, 0.0, v))
-    for value in values:
-        yield value, frame[keys == value]
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def errors_of(frame: pd.DataFrame) -> np.ndarray:
