@@ -89,13 +89,17 @@ class Estimate:
 
     ``shift`` is ``x_live - x_map`` in pixels (float), or ``None`` when the method found no
     answer ("no estimate"); such a pair counts as a failure in every statistic.
-    ``score`` is the method's own confidence (matches in the winning bin, correlation
-    peak, similarity...). ``histogram`` optionally holds ``(bin_edges, counts)`` of the vote
+    ``score`` is the method's own raw strength of the answer (matches in the winning bin,
+    correlation peak, similarity...), on a scale that differs between methods.
+    ``confidence`` is the same idea mapped to ``[0, 1]`` so that methods can be compared and
+    thresholded; each method documents what it means (vote share, peak ratio...). ``None``
+    means the method does not report one. ``histogram`` optionally holds ``(bin_edges, counts)`` of the vote
     and ``curve`` a ``(shifts, similarity)`` pair for neural methods, for plotting.
     """
 
     shift: float | None
     score: float = 0.0
+    confidence: float | None = None
     n_matches: int = 0
     n_inliers: int = 0
     reason: str = ""

@@ -145,6 +145,7 @@ def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset_name: str, pair:
         matches=estimate.n_matches,
         inliers=estimate.n_inliers,
         score=estimate.score,
+        confidence=estimate.confidence,
         runtime_ms=map_ms + live_ms + compare_ms,
         prepare_map_ms=map_ms,
         prepare_live_ms=live_ms,

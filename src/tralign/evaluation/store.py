@@ -25,7 +25,7 @@ FINISHED = ("ok", "no-estimate")
 
 COLUMNS = [
     "dataset", "method", "pair_id", "condition", "sequence", "position", "tags", "gt", "estimate",
-    "abs_error", "status", "reason", "matches", "inliers", "score", "runtime_ms", "prepare_map_ms",
+    "abs_error", "status", "reason", "matches", "inliers", "score", "confidence", "runtime_ms", "prepare_map_ms",
     "prepare_live_ms", "compare_ms", "backend", "map_path", "live_path", "finished_at",
 ]
 
