@@ -6,6 +6,11 @@ Sign convention everywhere: a shift is ``x_live - x_map`` in pixels of the image
 >>> import tralign
 >>> est = tralign.align(map_img, live_img, method="sift")   # doctest: +SKIP
 >>> est.shift, est.n_inliers                                 # doctest: +SKIP
+
+In a robot's loop (map prepared once, one call per frame; see ``tralign.api``):
+
+>>> a = tralign.load_method("star-brief")                    # doctest: +SKIP
+>>> a.set_map(map_img); est = a.align(live_img)               # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -13,18 +18,19 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
+from tralign.api import Aligner, Map, load_method
 from tralign.types import Estimate, ImageRef, Pair
 
 if TYPE_CHECKING:
     import numpy as np
 
-    from tralign.methods.base import Aligner
+    from tralign.methods.base import Aligner as MethodAligner
 
 __version__ = "0.1.0"
 
 
 @lru_cache(maxsize=16)
-def get_method(spec: str) -> "Aligner":
+def get_method(spec: str) -> "MethodAligner":
     """The aligner named by ``spec`` (see ``tralign list``), built once and cached."""
     from tralign.methods import make_method
 
@@ -32,8 +38,17 @@ def get_method(spec: str) -> "Aligner":
 
 
 def align(map_img: "np.ndarray", live_img: "np.ndarray", method: str = "sift") -> Estimate:
-    """Estimate the shift ``x_live - x_map`` (pixels) between two images with one call."""
-    return get_method(method).align(map_img, live_img)
+    """Estimate the shift ``x_live - x_map`` (pixels) between two images with one call.
+
+    Both images must be uint8 grayscale or BGR of the same size (checked here, with a clear
+    :class:`~tralign.errors.DataError` otherwise; see ``tralign.api``).
+    """
+    from tralign.api import _for_method, check_image, check_same_size
+
+    map_img, live_img = check_image(map_img, "map image"), check_image(live_img, "live image")
+    check_same_size(map_img.shape, live_img.shape)
+    aligner = get_method(method)
+    return aligner.align(_for_method(map_img, aligner.color), _for_method(live_img, aligner.color))
 
 
-__all__ = ["Estimate", "ImageRef", "Pair", "align", "get_method", "__version__"]
+__all__ = ["Aligner", "Estimate", "ImageRef", "Map", "Pair", "align", "get_method", "load_method", "__version__"]

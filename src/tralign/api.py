@@ -1,0 +1,280 @@
+"""The streaming API: an aligner that a robot calls once per camera frame, and a map of places.
+
+Sign convention: every shift is ``x_live - x_map`` in pixels of the images as given (positive:
+the scene moved right in the live image, i.e. the robot is turned left of the taught heading).
+
+>>> import tralign
+>>> a = tralign.load_method("star-brief")          # doctest: +SKIP
+>>> a.set_map(map_img)                              # per-image work done once
+>>> est = a.align(live_img)                         # per frame: Estimate (shift None = no estimate)
+
+Input checks happen here, at the boundary, so that a wrong image gives a clear error instead
+of an OpenCV assertion or a silently wrong shift: images must be ``uint8`` numpy arrays,
+grayscale ``(H, W)`` / ``(H, W, 1)`` or BGR ``(H, W, 3)``; BGRA ``(H, W, 4)`` is converted to
+BGR (documented conversion, nothing is lost but alpha). Float images are rejected (their scale,
+``[0, 1]`` or ``[0, 255]``, cannot be told reliably); the message says how to convert. A live
+image must have the size of the map image it is aligned against: the methods measure shifts in
+pixels of the images as given, so a different size would give a shift in other units.
+
+Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
+``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
+not run in parallel. For parallel work use one ``load_method`` per thread.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import re
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tralign.errors import ConfigError, DataError
+from tralign.types import Estimate
+
+MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
+
+
+def check_image(img: Any, what: str = "image") -> np.ndarray:
+    """``img`` as a uint8 grayscale or BGR array, or a :class:`DataError` saying what is wrong."""
+    if not isinstance(img, np.ndarray):
+        raise DataError(f"{what} must be a numpy array, not {type(img).__name__}")
+    if img.dtype != np.uint8:
+        hint = ""
+        if np.issubdtype(img.dtype, np.floating):
+            hint = " (for a float image in [0, 1] use (img * 255).round().astype(np.uint8))"
+        elif img.dtype == np.uint16:
+            hint = " (for 16-bit use (img >> 8).astype(np.uint8))"
+        raise DataError(f"{what} must be uint8, not {img.dtype}{hint}")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
+        raise DataError(f"{what} must be grayscale (H, W) or BGR (H, W, 3), not shape {img.shape}")
+    height, width = img.shape[:2]
+    if width < MIN_SIZE[0] or height < MIN_SIZE[1]:
+        raise DataError(f"{what} is {width}x{height} px, smaller than {MIN_SIZE[0]}x{MIN_SIZE[1]}")
+    return np.ascontiguousarray(img)
+
+
+def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
+    """A :class:`DataError` unless the two images (given by their shapes) have the same size."""
+    if tuple(map_shape[:2]) != tuple(live_shape[:2]):
+        (mh, mw), (lh, lw) = map_shape[:2], live_shape[:2]
+        raise DataError(
+            f"live image is {lw}x{lh} px but the map image is {mw}x{mh} px: shifts are measured in pixels of the "
+            "images as given, so resize one of them the way the map was taught"
+        )
+
+
+def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
+    if color and img.ndim == 2:
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if not color and img.ndim == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    return img
+
+
+@dataclass(frozen=True)
+class PreparedMap:
+    """A map image after the method's per-image work, with the size live images must have."""
+
+    shape: tuple[int, int]  # (height, width)
+    prepared: Any
+
+
+class Aligner:
+    """A method in a robot's loop: prepare the map image once, then align frame after frame.
+
+    ``align(live)`` returns an :class:`~tralign.types.Estimate` with ``shift = x_live - x_map``
+    (pixels) or ``shift=None`` ("no estimate"). See the module docstring for input checks and
+    thread safety.
+    """
+
+    def __init__(self, method: Any, spec: str = ""):
+        self.method = method
+        self.spec = spec or getattr(method, "name", "")
+        self._map: PreparedMap | None = None
+        self._lock = threading.Lock()
+
+    def prepare_map(self, map_img: np.ndarray) -> PreparedMap:
+        """The per-image work on a map image, to keep and reuse with :meth:`use_map`."""
+        img = check_image(map_img, "map image")
+        return PreparedMap(img.shape[:2], self.method.prepare(_for_method(img, self.method.color)))
+
+    def use_map(self, prepared: PreparedMap) -> None:
+        with self._lock:
+            self._map = prepared
+
+    def set_map(self, map_img: np.ndarray) -> None:
+        """Prepare ``map_img`` (features, embedding...) once; later frames are aligned to it."""
+        self.use_map(self.prepare_map(map_img))
+
+    def align(self, live_img: np.ndarray) -> Estimate:
+        """Align one live frame against the current map image."""
+        with self._lock:
+            current = self._map
+            if current is None:
+                raise ConfigError("no map image: call set_map(img) before align(live)")
+            img = check_image(live_img, "live image")
+            check_same_size(current.shape, img.shape)
+            return self.method.compare(current.prepared, self.method.prepare(_for_method(img, self.method.color)))
+
+    def __repr__(self) -> str:
+        return f"<tralign.Aligner {self.spec}>"
+
+
+def load_method(spec: str) -> Aligner:
+    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them)."""
+    from tralign.methods import make_method
+
+    return Aligner(make_method(spec), spec)
+
+
+# --- maps of many places ------------------------------------------------------------------
+
+
+@dataclass
+class Place:
+    """One map place: the distance along the taught path (m) and its image (loaded lazily)."""
+
+    distance: float
+    path: Path | None = None
+    image: np.ndarray | None = field(default=None, repr=False)
+    index: int = 0
+
+    def load(self, color: bool = False) -> np.ndarray:
+        if self.image is not None:
+            return _for_method(check_image(self.image, f"map image at {self.distance:.3f} m"), color)
+        if self.path is None:
+            raise DataError(f"map place at {self.distance:.3f} m has neither an image nor a path")
+        from tralign.images import load_image
+
+        return load_image(self.path, color=color)
+
+
+class Map:
+    """Map places ordered by distance; :meth:`at` picks the nearest one (as BearNav's map
+    preprocessor does).
+
+    ``Map.from_folder`` reads:
+
+    * a folder written by ``tralign import-bag`` (``consolidated.csv`` with ``distance_m``);
+      ``traversal`` picks one (default: the first in the file);
+    * a stroll_bearnav map folder (``<prefix>_<distance>.yaml`` with an ``Image`` node);
+      ``traversal`` is the prefix (default: the first in sorted order);
+    * a GRIEF season folder (``season_00/000000000.jpg`` ...: image ``i`` at ``i * spacing_m``);
+      ``traversal`` is the season (default ``season_00``);
+    * any folder of images named by their distance in metres (``12.5.png``).
+    """
+
+    def __init__(self, places: list[Place]):
+        if not places:
+            raise DataError("a map needs at least one place")
+        self.places = sorted(places, key=lambda p: p.distance)
+        for i, place in enumerate(self.places):
+            place.index = i
+        self._distances = [p.distance for p in self.places]
+
+    def __len__(self) -> int:
+        return len(self.places)
+
+    @property
+    def length_m(self) -> float:
+        return self._distances[-1] - self._distances[0]
+
+    def at(self, distance: float) -> Place:
+        """The place nearest to ``distance`` (m); ties go to the earlier place."""
+        i = bisect.bisect_left(self._distances, distance)
+        if i == 0:
+            return self.places[0]
+        if i == len(self.places):
+            return self.places[-1]
+        before, after = self.places[i - 1], self.places[i]
+        return after if after.distance - distance < distance - before.distance else before
+
+    @classmethod
+    def from_images(cls, images: list[np.ndarray], spacing_m: float = 1.0) -> "Map":
+        return cls([Place(k * spacing_m, image=img) for k, img in enumerate(images)])
+
+    @classmethod
+    def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> "Map":
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise DataError("map folder not found", path=folder)
+        if (folder / "consolidated.csv").is_file():
+            return cls._from_consolidated(folder, traversal)
+        from tralign.datasets import bearnav
+
+        if bearnav.detect(folder):
+            return cls._from_bearnav(folder, traversal)
+        seasons = sorted(p for p in folder.iterdir() if p.is_dir() and re.fullmatch(r"season_\d+", p.name))
+        if seasons:
+            season = folder / (traversal or seasons[0].name)
+            return cls._numbered(season, spacing_m, index_names=True)
+        return cls._numbered(folder, spacing_m, index_names=False)
+
+    @classmethod
+    def _from_consolidated(cls, folder: Path, traversal: str | None) -> "Map":
+        csv_path = folder / "consolidated.csv"
+        with csv_path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows or "distance_m" not in rows[0]:
+            raise DataError("no distance_m column (write the map with `tralign import-bag`)", path=csv_path)
+        name = traversal or rows[0]["traversal"]
+        places = []
+        for line, row in enumerate(rows, start=2):
+            if row["traversal"] != name:
+                continue
+            try:
+                distance = float(row["distance_m"])
+            except ValueError:
+                raise DataError(f"distance_m {row['distance_m']!r} is not a number (bag without odometry?)", path=csv_path, line=line) from None
+            places.append(Place(distance, path=folder / row["image"]))
+        if not places:
+            raise DataError(f"no rows of traversal {name!r}", path=csv_path)
+        return cls(places)
+
+    @classmethod
+    def _from_bearnav(cls, folder: Path, prefix: str | None) -> "Map":
+        from tralign.datasets.bearnav import _map_files, read_map
+
+        groups = _map_files(folder)
+        prefix = sorted(groups)[0] if prefix is None else prefix
+        if prefix not in groups:
+            raise ConfigError(f"no BearNav map prefix {prefix!r} in {folder}; prefixes: {sorted(groups)}")
+        places = []
+        for path in groups[prefix]:
+            m = read_map(path, features=False)
+            if not m.has_image:
+                raise DataError("map file holds keypoints only, no image: the streaming API needs images", path=path)
+            places.append(Place(m.distance, path=path))
+        return cls(places)
+
+    @classmethod
+    def _numbered(cls, folder: Path, spacing_m: float, index_names: bool) -> "Map":
+        from tralign.images import IMAGE_EXTENSIONS
+
+        if not folder.is_dir():
+            raise DataError("map folder not found", path=folder)
+        places = []
+        for path in sorted(folder.iterdir()):
+            if path.suffix.lower() not in IMAGE_EXTENSIONS:
+                continue
+            try:
+                value = float(path.stem)
+            except ValueError:
+                raise DataError("image name is not a distance or place number", path=path) from None
+            places.append(Place(value * spacing_m if index_names else value, path=path))
+        if not places:
+            raise DataError("no images named by distance or place number", path=folder)
+        return cls(places)
+
+
+__all__ = ["Aligner", "Map", "Place", "PreparedMap", "check_image", "check_same_size", "load_method"]

@@ -1,0 +1,56 @@
+"""``tralign simulate``: closed-loop teach-and-repeat on real images (see tralign.nav.simulate)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import command_line, console, load_datasets
+
+
+@app.command("simulate")
+def simulate_command(
+    dataset: Path = typer.Argument(..., help="Data set folder (e.g. stromovka, michigan)."),
+    methods: list[str] = typer.Option(["star-brief"], "--method", "-m", help="Method spec; repeat for several."),
+    runs: int = typer.Option(5, "--runs", "-k", min=1, help="Monte-Carlo runs per method and condition."),
+    seed: int = typer.Option(0, help="Seed of the initial poses and noise (shared by all methods)."),
+    conditions: list[str] = typer.Option(["real"], "--condition", "-c", help="real, or a synthetic condition (night...); repeatable."),
+    severity: float = typer.Option(0.6, help="Severity of the synthetic condition."),
+    min_confidence: list[float] = typer.Option([], "--min-confidence", help="Also run with estimates below this confidence ignored; repeatable."),
+    places_per_run: int = typer.Option(40, help="Places driven per run (from a random start place)."),
+    place_spacing_m: float = typer.Option(1.0, help="Distance between the data set's places along the path (m)."),
+    frame_step_m: float = typer.Option(0.5, help="Travel between camera frames (m)."),
+    depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m), for the lateral-offset shift."),
+    hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
+    gain: float = typer.Option(0.001, help="pixelTurnGain: rad/s of correction per px of shift."),
+    out: Path = typer.Option(None, "--out", "-o", help="Run folder (default runs/simulate-<data set>)."),
+) -> None:
+    """Repeat a taught path from perturbed starts, seeing real images shifted by the robot's pose.
+
+    Writes frames.parquet, runs.csv, summary.json, trajectories.png and lateral.png to the run folder.
+    """
+    from tralign.nav.simulate import SimConfig, simulate_method, write_results
+
+    ds = load_datasets([dataset], protocol="first-session")[0]
+    out = out or Path("runs") / f"simulate-{ds.name}"
+    frame_rows, run_rows = [], []
+    for condition in conditions:
+        for threshold in [None, *min_confidence]:
+            cfg = SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m, frame_step_m=frame_step_m,
+                            depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain, condition=condition,
+                            severity=severity, min_confidence=threshold)
+            for method in methods:
+                console.print(f"{ds.name}: {method}, {condition}, min confidence {threshold}: {runs} runs", highlight=False)
+                frames, per_run = simulate_method(ds, method, cfg, runs, seed)
+                frame_rows += frames
+                run_rows += per_run
+    meta = {"command": command_line(), "dataset": str(dataset), "runs": runs, "seed": seed,
+            "config": {k: v for k, v in SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m,
+                       frame_step_m=frame_step_m, depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain).__dict__.items()
+                       if k not in ("condition", "min_confidence")}}
+    summary = write_results(out, frame_rows, run_rows, meta)
+    print(json.dumps(summary["summary"], indent=2, default=str))
+    console.print(f"results in {out}", highlight=False)

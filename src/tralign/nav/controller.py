@@ -1,0 +1,139 @@
+"""BearNav's repeat controller: steer by the image shift, drive at the taught speed.
+
+BearNav (stroll_bearnav) repeats a taught path by replaying the taught commands and adding a
+heading correction proportional to the horizontal offset between the map image of the current
+place and the live image::
+
+    angular = taught_angular + pixelTurnGain * bearnav_estimate     (pixelTurnGain ~ 0.001 rad/s per px)
+
+BearNav's estimate is the mean ``x_map - x_live`` of its inlier matches; tralign's shift is
+``x_live - x_map``, the opposite sign. The sign follows from the camera: when the robot has
+turned left of the taught heading (counter-clockwise, positive ROS ``angular.z``), the scene
+moves right in the live image, so tralign's shift is positive and the robot must turn right
+(negative angular) to correct. Hence, in tralign's terms::
+
+    angular = taught_angular - pixel_turn_gain * shift
+
+``forward`` is the taught speed at the current distance. "No estimate" (and, with
+``min_confidence``, an estimate whose confidence is below it) keeps the taught command, as
+BearNav does when it has too few matches.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from tralign.api import Aligner, Map, PreparedMap
+from tralign.errors import DataError
+from tralign.types import Estimate
+
+
+class TaughtProfile:
+    """The taught commands over distance: from each row's distance on, ``(forward, angular)``.
+
+    Rows are ``distance (m), forward (m/s), angular (rad/s)`` as in BearNav's path profile
+    (``<prefix>.yaml``'s ``Path`` node, whose 4th column, the flipper, is ignored here).
+    """
+
+    def __init__(self, rows: np.ndarray):
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] < 3 or len(rows) == 0:
+            raise DataError(f"a taught profile needs rows of (distance, forward, angular), not shape {rows.shape}")
+        order = np.argsort(rows[:, 0], kind="stable")
+        self.rows = rows[order, :3]
+        self._distances = list(self.rows[:, 0])
+
+    @classmethod
+    def constant(cls, forward: float, angular: float = 0.0) -> "TaughtProfile":
+        return cls(np.array([[0.0, forward, angular]]))
+
+    @classmethod
+    def from_bearnav(cls, path: str | Path) -> "TaughtProfile":
+        from tralign.datasets.bearnav import read_path_profile
+
+        return cls(read_path_profile(path))
+
+    def at(self, distance: float) -> tuple[float, float]:
+        i = max(0, bisect.bisect_right(self._distances, distance) - 1)
+        return float(self.rows[i, 1]), float(self.rows[i, 2])
+
+
+class Command(NamedTuple):
+    forward: float  # m/s
+    angular: float  # rad/s, positive = turn left (counter-clockwise), as ROS's angular.z
+    estimate: Estimate
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    pixel_turn_gain: float = 0.001  # rad/s per px of shift (BearNav's pixelTurnGain)
+    max_correction: float | None = None  # rad/s: clamp of the correction term (None: none)
+    min_confidence: float | None = None  # estimates below it are ignored (methods without confidence: not applied)
+
+
+class RepeatController:
+    """``step(live_image, distance)`` -> ``(forward, angular, estimate)`` along a taught map.
+
+    The map image used is the map place nearest to ``distance`` (odometry, metres); its
+    per-image work is done once and kept, so a frame costs the live image's preparation and one
+    comparison.
+    """
+
+    def __init__(self, aligner: Aligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()):
+        self.aligner = aligner
+        self.map = map_
+        self.profile = profile
+        self.config = config
+        self._prepared: dict[int, PreparedMap] = {}
+
+    def _use_place(self, distance: float) -> int:
+        place = self.map.at(distance)
+        if place.index not in self._prepared:
+            self._prepared[place.index] = self.aligner.prepare_map(place.load(color=self.aligner.method.color))
+        self.aligner.use_map(self._prepared[place.index])
+        return place.index
+
+    def _timed_align(self, live_image: np.ndarray) -> tuple[Estimate, float]:
+        start = time.perf_counter()
+        estimate = self.aligner.align(live_image)
+        return estimate, (time.perf_counter() - start) * 1000
+
+    def step(self, live_image: np.ndarray, distance: float) -> Command:
+        index = self._use_place(distance)
+        # Timed: the live frame's work only; a new map place's preparation is left out (a robot
+        # prepares the next place ahead of time).
+        estimate, latency_ms = self._timed_align(live_image)
+        estimate.info.update(map_place=index, latency_ms=latency_ms)
+        return self.command(estimate, distance)
+
+    def usable(self, estimate: Estimate) -> bool:
+        """Whether the estimate steers the robot: found, and confident enough when asked.
+
+        A method that reports no confidence cannot abstain: its estimates are used, and
+        ``estimate.info["abstain"]`` says ``"no confidence"`` so that results can tell.
+        """
+        if not estimate.found:
+            return False
+        threshold = self.config.min_confidence
+        if threshold is None:
+            return True
+        if estimate.confidence is None:
+            estimate.info["abstain"] = "no confidence"
+            return True
+        return estimate.confidence >= threshold
+
+    def command(self, estimate: Estimate, distance: float) -> Command:
+        """The control law alone (see the module docstring for the sign)."""
+        forward, angular = self.profile.at(distance)
+        if self.usable(estimate):
+            correction = -self.config.pixel_turn_gain * float(estimate.shift)
+            if self.config.max_correction is not None:
+                correction = float(np.clip(correction, -self.config.max_correction, self.config.max_correction))
+            angular += correction
+        return Command(forward, angular, estimate)

@@ -1,0 +1,113 @@
+"""The streaming API: set_map once, align per frame; input checks at the boundary; maps of places."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from conftest import shifted_pair
+
+import tralign
+from tralign.api import Map, check_image
+from tralign.datasets import sample_path
+from tralign.errors import ConfigError, DataError
+
+
+@pytest.mark.parametrize("shift", [-70, 35])
+def test_set_map_once_then_align_frames(texture: np.ndarray, shift: int) -> None:
+    a = tralign.load_method("star-brief")
+    map_img, live = shifted_pair(shift, base=texture)
+    a.set_map(map_img)
+    for frame in (live, cv2.cvtColor(live, cv2.COLOR_GRAY2BGR)):  # colour frames are converted for a grayscale method
+        est = a.align(frame)
+        assert est.found and est.shift == pytest.approx(shift, abs=2)
+    assert a.align(live).shift == pytest.approx(tralign.align(map_img, live, "star-brief").shift)
+
+
+def test_align_before_set_map_says_what_to_do(texture: np.ndarray) -> None:
+    with pytest.raises(ConfigError, match="set_map"):
+        tralign.load_method("star-brief").align(texture[:, :1024])
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (lambda img: img.astype(np.float64) / 255, r"uint8, not float64 \(for a float image in \[0, 1\]"),
+        (lambda img: img.astype(np.uint16) * 256, r"uint8, not uint16"),
+        (lambda img: np.stack([img] * 2, axis=2), r"grayscale \(H, W\) or BGR"),
+        (lambda img: img[:8, :8], r"smaller than"),
+        (lambda img: img.tolist(), r"numpy array, not list"),
+    ],
+)
+def test_bad_images_get_clear_errors(texture: np.ndarray, bad, message: str) -> None:  # noqa: ANN001
+    map_img, live = shifted_pair(10, base=texture)
+    a = tralign.load_method("star-brief")
+    a.set_map(map_img)
+    with pytest.raises(DataError, match=message):
+        a.align(bad(live))
+    with pytest.raises(DataError, match=message):
+        tralign.align(map_img, bad(live), method="star-brief")
+
+
+def test_size_mismatch_is_an_error_not_a_wrong_shift(texture: np.ndarray) -> None:
+    map_img, live = shifted_pair(10, base=texture)
+    a = tralign.load_method("star-brief")
+    a.set_map(map_img)
+    with pytest.raises(DataError, match="live image is 900x384 px but the map image is 1024x384"):
+        a.align(live[:, :900])
+    with pytest.raises(DataError, match="900x384"):
+        tralign.align(map_img, live[:, :900], method="star-brief")
+
+
+def test_single_channel_and_bgra_are_converted(texture: np.ndarray) -> None:
+    img = texture[:, :200]
+    assert check_image(img[:, :, None]).shape == img.shape
+    bgra = cv2.cvtColor(img, cv2.COLOR_GRAY2BGRA)
+    assert check_image(bgra).shape == (*img.shape, 3)
+
+
+def test_concurrent_use_gives_the_sequential_answers(texture: np.ndarray) -> None:
+    a = tralign.load_method("star-brief")
+    map_img, _ = shifted_pair(0, base=texture)
+    a.set_map(map_img)
+    lives = {s: shifted_pair(s, base=texture)[1] for s in (-40, -10, 20, 50)}
+    results: dict[int, float | None] = {}
+    threads = [threading.Thread(target=lambda s=s: results.__setitem__(s, a.align(lives[s]).shift)) for s in lives]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(results[s] == pytest.approx(s, abs=2) for s in lives)
+
+
+def test_map_at_picks_the_nearest_place() -> None:
+    m = Map.from_folder(sample_path(), spacing_m=0.5)  # season_00, images 0, 10, ... 90
+    assert len(m) == 10 and m.at(-3).distance == 0 and m.at(1e9).distance == 45.0
+    assert m.at(7.4).distance == 5.0 and m.at(7.6).distance == 10.0
+    assert m.at(7.5).distance == 5.0  # ties go to the earlier place
+    assert m.at(12).path.name == "000000020.jpg"
+    assert Map.from_folder(sample_path(), traversal="season_01").at(0).path.parent.name == "season_01"
+
+
+def test_map_from_distance_named_images(tmp_path: Path, texture: np.ndarray) -> None:
+    for d in ("0.0", "2.5", "5.0"):
+        cv2.imwrite(str(tmp_path / f"{d}.png"), texture[:64, :64])
+    (tmp_path / "notes.txt").write_text("ignored")
+    m = Map.from_folder(tmp_path)
+    assert [p.distance for p in m.places] == [0.0, 2.5, 5.0] and m.at(3.0).distance == 2.5
+    assert m.at(3.0).load().shape == (64, 64)
+    cv2.imwrite(str(tmp_path / "start.png"), texture[:64, :64])
+    with pytest.raises(DataError, match="start.png: image name is not a distance"):
+        Map.from_folder(tmp_path)
+
+
+def test_map_from_bearnav_folder(tmp_path: Path, texture: np.ndarray) -> None:
+    for d in (0.0, 1.5):
+        fs = cv2.FileStorage(str(tmp_path / f"route_{d:.3f}.yaml"), cv2.FILE_STORAGE_WRITE)
+        fs.write("Image", cv2.cvtColor(texture[:48, :64], cv2.COLOR_GRAY2BGR))
+        fs.release()
+    m = Map.from_folder(tmp_path)
+    assert [p.distance for p in m.places] == [0.0, 1.5] and m.at(1.0).load().shape == (48, 64)

@@ -1,0 +1,65 @@
+"""The repeat controller's law and sign, and the map/profile look-ups it relies on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import shifted_pair
+
+import tralign
+from tralign.api import Map
+from tralign.errors import DataError
+from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
+from tralign.types import Estimate
+
+
+def controller(profile: TaughtProfile | None = None, **cfg: float) -> RepeatController:
+    base, _ = shifted_pair(0)
+    return RepeatController(tralign.load_method("star-brief"), Map.from_images([base]), profile or TaughtProfile.constant(0.5, 0.1),
+                            ControllerConfig(**cfg))
+
+
+def test_positive_shift_turns_right() -> None:
+    # Robot turned left of the taught heading -> scene moved right (shift > 0) -> turn right.
+    c = controller(pixel_turn_gain=0.001)
+    forward, angular, _ = c.command(Estimate(shift=50.0), 3.0)
+    assert forward == 0.5 and angular == pytest.approx(0.1 - 0.05)
+    assert c.command(Estimate(shift=-50.0), 3.0).angular == pytest.approx(0.1 + 0.05)
+
+
+def test_no_estimate_keeps_taught_command() -> None:
+    c = controller()
+    assert c.command(Estimate.none("no matches"), 1.0)[:2] == (0.5, 0.1)
+
+
+def test_low_confidence_is_ignored_only_when_confidence_is_known() -> None:
+    c = controller(min_confidence=0.5)
+    assert c.command(Estimate(shift=80.0, confidence=0.2), 0.0).angular == pytest.approx(0.1)
+    assert c.command(Estimate(shift=80.0, confidence=0.9), 0.0).angular == pytest.approx(0.1 - 0.08)
+    unknown = Estimate(shift=80.0)
+    assert c.command(unknown, 0.0).angular == pytest.approx(0.1 - 0.08)
+    assert unknown.info["abstain"] == "no confidence"
+
+
+def test_correction_clamp() -> None:
+    c = controller(max_correction=0.02)
+    assert c.command(Estimate(shift=500.0), 0.0).angular == pytest.approx(0.08)
+
+
+@pytest.mark.parametrize("shift", [-60, 45])
+def test_step_aligns_against_the_nearest_map_place(texture: np.ndarray, shift: int) -> None:
+    map_a, live = shifted_pair(shift, base=texture)
+    other, _ = shifted_pair(0, base=np.ascontiguousarray(texture[::-1]))
+    m = Map.from_images([other, map_a], spacing_m=2.0)
+    c = RepeatController(tralign.load_method("star-brief"), m, TaughtProfile.constant(1.0), ControllerConfig(pixel_turn_gain=0.001))
+    forward, angular, est = c.step(live, distance=1.6)  # nearest place: the second, at 2 m
+    assert est.info["map_place"] == 1 and est.shift == pytest.approx(shift, abs=2)
+    assert angular == pytest.approx(-0.001 * est.shift)
+    assert est.info["latency_ms"] > 0
+
+
+def test_taught_profile_is_piecewise_constant() -> None:
+    p = TaughtProfile(np.array([[2.0, 0.3, -0.1], [0.0, 0.5, 0.0], [5.0, 0.4, 0.2]]))
+    assert p.at(-1.0) == (0.5, 0.0) and p.at(1.99) == (0.5, 0.0) and p.at(2.0) == (0.3, -0.1) and p.at(9.0) == (0.4, 0.2)
+    with pytest.raises(DataError, match="rows of"):
+        TaughtProfile(np.zeros((0, 3)))

@@ -1,0 +1,113 @@
+"""Closed-loop repeat: convergence with a perfect aligner, divergence on the predicted side
+with wrong or missing estimates (Krajník et al. 2010), and the image path on the real sample."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import tralign
+from tralign.api import Map
+from tralign.datasets import open_dataset, sample_path
+from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
+from tralign.nav.simulate import SimConfig, TaughtPath, render_live, run_closed_loop, shift_image, traversals, turning_profile
+from tralign.types import Estimate
+
+# No noise: the outcome is decided by the estimates alone. 80 places of 1 m, turning path.
+QUIET = SimConfig(places_per_run=80, odom_scale_sigma=0.0, odom_noise_m=0.0, angular_noise=0.0, y0_m=0.0, phi0_deg=0.0)
+RAD_PER_PX = math.radians(70.0) / 1024
+
+
+def drive(error_px: float | None, y0: float = 0.0, phi0: float = 0.0, cfg: SimConfig = QUIET) -> np.ndarray:
+    """Lateral offset per frame when every estimate is ``true shift + error_px`` (None: no estimate)."""
+    profile = turning_profile(cfg, 100.0)
+    path = TaughtPath(profile, 100.0)
+    blank = np.zeros((32, 32), np.uint8)
+    c = RepeatController(tralign.load_method("star-brief"), Map.from_images([blank]), profile,
+                         ControllerConfig(pixel_turn_gain=cfg.pixel_turn_gain))
+
+    def observe(true_shift: float, place: int, odom: float, rng: np.random.Generator):  # noqa: ANN202
+        est = Estimate.none("test") if error_px is None else Estimate(shift=true_shift + error_px)
+        return c.command(est, odom)
+
+    start = {"start_place": 0, "y0": y0, "phi0": phi0, "odom_scale": 0.0}
+    result = run_closed_loop(path, 81, observe, cfg, np.random.default_rng(0), RAD_PER_PX, start)
+    return np.array([f["lateral_m"] for f in result.frames])
+
+
+def test_the_taught_path_turns() -> None:
+    path = TaughtPath(turning_profile(QUIET, 60.0), 60.0)
+    assert np.ptp(path.heading) > 0.5  # radians: real turns, not a straight line
+
+
+@pytest.mark.parametrize("y0, phi0", [(0.6, 0.0), (-0.6, 0.05), (0.0, -0.1)])
+def test_perfect_aligner_converges_to_the_path(y0: float, phi0: float) -> None:
+    lateral = drive(0.0, y0=y0, phi0=phi0)
+    assert len(lateral) == 160  # never left the corridor
+    assert np.max(np.abs(lateral[-40:])) < 0.05 < np.max(np.abs(lateral[:10]))
+
+
+@pytest.mark.parametrize("bias_px, side", [(100.0, -1), (-100.0, +1)])
+def test_biased_estimates_drift_to_the_predicted_side(bias_px: float, side: int) -> None:
+    # An estimate too large says "turned left" -> the robot turns right until
+    # phi + y / depth = -bias * rad_per_px: it settles right of the path (y < 0), and the reverse.
+    lateral = drive(bias_px)
+    expected = -bias_px * RAD_PER_PX * QUIET.depth_m
+    assert abs(expected) > QUIET.corridor_m
+    assert np.sign(lateral[-1]) == side and abs(lateral[-1]) > QUIET.corridor_m  # left the corridor on that side
+    small = drive(bias_px / 4)  # inside the corridor: settles at the predicted offset
+    assert small[-1] == pytest.approx(expected / 4, rel=0.15)
+
+
+@pytest.mark.parametrize("phi0, side", [(0.08, +1), (-0.08, -1)])
+def test_without_estimates_the_initial_heading_error_persists(phi0: float, side: int) -> None:
+    lateral = drive(None, phi0=phi0)
+    assert np.sign(lateral[-1]) == side and abs(lateral[-1]) > QUIET.corridor_m
+    assert len(drive(0.0, phi0=phi0)) == 160  # the same start with estimates stays in
+
+
+@pytest.mark.parametrize("shift", [-37.5, 52.0])
+def test_shift_image_keeps_size_and_moves_content(shift: float) -> None:
+    from conftest import textured_image
+
+    img = textured_image(400, 120)
+    moved = shift_image(img, shift)
+    assert moved.shape == img.shape
+    est = tralign.align(img, moved, method="phase-correlation")
+    assert est.shift == pytest.approx(shift, abs=1.0)
+    fill = moved[:, :30] if shift > 0 else moved[:, -30:]
+    assert np.all(fill == np.median(img))  # uncovered columns: flat median grey
+
+
+def test_rendered_view_removes_the_annotated_offset() -> None:
+    trav = traversals(open_dataset(sample_path()))[0]
+    for index in (0, 4, 6):  # places where grief-star-brief finds the annotated shift of the raw pair
+        map_img, raw = trav.map_(1.0).places[index].load(), trav.live(index, color=False)
+        assert tralign.align(map_img, raw, method="grief-star-brief").shift == pytest.approx(trav.gt[index], abs=10)
+        for wanted in (-40.0, 40.0):
+            view = render_live(trav, index, wanted, SimConfig(), color=False, rng=np.random.default_rng(0))
+            assert tralign.align(map_img, view, method="grief-star-brief").shift == pytest.approx(wanted, abs=10)
+
+
+@pytest.mark.slow
+def test_cli_on_the_sample(tmp_path: Path) -> None:
+    from tralign.cli.main import app
+
+    out = tmp_path / "sim"
+    result = CliRunner().invoke(app, ["simulate", str(sample_path()), "-m", "star-brief", "-k", "2", "--places-per-run", "4",
+                                      "--place-spacing-m", "2", "-c", "real", "-c", "night", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    import json
+
+    summary = json.loads((out / "summary.json").read_text())["summary"]
+    assert [(r["condition"], r["runs"]) for r in summary] == [("real", 2), ("night", 2)]
+    assert all(0 <= r["in_corridor_share"] <= 1 and r["median_latency_ms"] > 0 for r in summary)
+    assert (out / "trajectories.png").stat().st_size > 1000 and (out / "frames.parquet").is_file()
+    from tralign.nav.simulate import simulate_section
+
+    assert "| stromovka | star-brief | night |" in simulate_section(out)
