@@ -1,0 +1,30 @@
+"""``tralign replay``: shift over distance of a repeat bag against its teach bag."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import console
+
+
+@app.command("replay")
+def replay_command(
+    teach_bag: Path = typer.Argument(..., help="Bag recorded while teaching (ROS 1 .bag or ROS 2 folder)."),
+    repeat_bag: Path = typer.Argument(..., help="Bag recorded while repeating."),
+    topic: str = typer.Option(..., "--topic", "-t", help="Image topic (sensor_msgs/Image or CompressedImage)."),
+    method: str = typer.Option("star-brief", "--method", "-m", help="Method spec."),
+    repeat_topic: str = typer.Option(None, help="Image topic of the repeat bag, if it differs."),
+    odom_topic: str = typer.Option(None, help="nav_msgs/Odometry topic (default: the first in each bag)."),
+    out: Path = typer.Option(Path("runs/replay"), "--out", "-o", help="Folder for replay.csv, summary.json, shift.png."),
+) -> None:
+    """Align every repeat frame against the taught frame nearest in odometry distance."""
+    from tralign.nav.replay import replay, write_replay
+
+    table, summary = replay(teach_bag, repeat_bag, topic, method, repeat_topic=repeat_topic, odom_topic=odom_topic)
+    write_replay(out, table, summary)
+    print(json.dumps(summary, indent=2))
+    console.print(f"shift over distance: {out / 'shift.png'}", highlight=False)
