@@ -99,17 +99,18 @@ class RepeatController:
         self.aligner.use_map(self._prepared[place.index])
         return place.index
 
-    def _timed_align(self, live_image: np.ndarray) -> tuple[Estimate, float]:
-        start = time.perf_counter()
+    def _timed_align(self, live_image: np.ndarray) -> tuple[Estimate, float, float]:
+        """The estimate, wall-clock ms and this thread's CPU ms (the cost without waiting for a core)."""
+        start, start_cpu = time.perf_counter(), time.thread_time()
         estimate = self.aligner.align(live_image)
-        return estimate, (time.perf_counter() - start) * 1000
+        return estimate, (time.perf_counter() - start) * 1000, (time.thread_time() - start_cpu) * 1000
 
     def step(self, live_image: np.ndarray, distance: float) -> Command:
         index = self._use_place(distance)
         # Timed: the live frame's work only; a new map place's preparation is left out (a robot
         # prepares the next place ahead of time).
-        estimate, latency_ms = self._timed_align(live_image)
-        estimate.info.update(map_place=index, latency_ms=latency_ms)
+        estimate, latency_ms, cpu_ms = self._timed_align(live_image)
+        estimate.info.update(map_place=index, latency_ms=latency_ms, cpu_ms=cpu_ms)
         return self.command(estimate, distance)
 
     def usable(self, estimate: Estimate) -> bool:

@@ -244,7 +244,7 @@ def run_closed_loop(
             "frame": k, "s_m": s, "odom_m": odom, "x_m": x, "y_m": y, "lateral_m": lateral, "heading_rad": phi,
             "place": place, "map_place": est.info.get("map_place"), "true_shift_px": true_shift,
             "estimate": est.shift, "confidence": est.confidence, "error_px": None if est.shift is None else est.shift - true_shift,
-            "angular": cmd.angular, "latency_ms": latency,
+            "angular": cmd.angular, "latency_ms": latency, "cpu_ms": est.info.get("cpu_ms", float("nan")),
         })
         if abs(lateral) > cfg.corridor_m:
             lost = True
@@ -322,6 +322,7 @@ def summarize(run_rows: list[dict[str, Any]], frame_rows: list[dict[str, Any]]) 
             "median_abs_error_px": float(abs_err.median()) if len(abs_err) else float("nan"),
             "median_latency_ms": float(f["latency_ms"].median()),
             "p95_latency_ms": float(f["latency_ms"].quantile(0.95)),
+            "median_cpu_ms": float(f["cpu_ms"].median()) if "cpu_ms" in f else float("nan"),
             "frames": int(len(f)),
             "has_confidence": bool(f["confidence"].notna().any()),
         })
