@@ -344,8 +344,10 @@ def write_results(out: Path, frame_rows: list[dict[str, Any]], run_rows: list[di
     pd.DataFrame(run_rows).to_csv(out / "runs.csv", index=False)
     summary = {"meta": meta, "summary": summarize(run_rows, frame_rows)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    plot_trajectories(frames, out / "trajectories.png")
-    plot_lateral(frames, out / "lateral.png")
+    cfg = SimConfig(**{k: v for k, v in meta.get("config", {}).items() if k in SimConfig.__dataclass_fields__})
+    length = float(frames["s_m"].max()) + 10
+    plot_trajectories(frames, out / "trajectories.png", TaughtPath(turning_profile(cfg, length), length), corridor_m=cfg.corridor_m)
+    plot_lateral(frames, out / "lateral.png", corridor_m=cfg.corridor_m)
     return summary
 
 
@@ -358,40 +360,58 @@ def _plt():  # noqa: ANN202
     return plt
 
 
-def plot_trajectories(frames: Any, path: Path, max_runs: int = 6, corridor_m: float = 1.0) -> None:
-    """Robot positions of the first runs, one panel per method and condition; x: left the corridor."""
+def _panels(frames: Any) -> list[tuple[str, Any]]:
+    """One panel per method, condition and confidence threshold, titled by them."""
+    panels = []
+    for (method, condition, threshold), g in frames.groupby(["method", "condition", frames["min_confidence"].fillna(-1)], sort=False):
+        suffix = "" if threshold == -1 else f", conf >= {threshold:g}"
+        panels.append((f"{method} / {condition}{suffix}", g))
+    return panels
+
+
+def plot_trajectories(frames: Any, path: Path, taught: TaughtPath | None = None, max_runs: int = 6, corridor_m: float = 1.0) -> None:
+    """Robot positions of the first runs, one panel per method and condition; taught path in grey,
+    x where a run left the corridor."""
     plt = _plt()
-    groups = list(frames.groupby(["method", "condition"], sort=False))
-    fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 4), squeeze=False)
-    for ax, ((method, condition), g) in zip(axes[0], groups):
+    panels = _panels(frames)
+    ncols = min(4, len(panels))
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 3.6 * nrows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, (title, g) in zip(axes.flat, panels):
+        if taught is not None:
+            lo, hi = g["s_m"].min() - 2, g["s_m"].max() + 2
+            keep = (taught.s >= lo) & (taught.s <= hi)
+            ax.plot(taught.xy[keep, 0], taught.xy[keep, 1], color="0.6", lw=3, alpha=0.5, label="taught path")
         for run, r in list(g.groupby("run"))[:max_runs]:
-            ax.plot(r["x_m"], r["y_m"], lw=1, label=f"run {run}")
-            if abs(r["lateral_m"].iloc[-1]) > corridor_m:  # left the corridor here
-                ax.plot(r["x_m"].iloc[-1], r["y_m"].iloc[-1], "x", color="k", ms=5)
-        ax.set_title(f"{method} / {condition}", fontsize=9)
+            ax.plot(r["x_m"], r["y_m"], lw=1)
+            if abs(r["lateral_m"].iloc[-1]) > corridor_m:
+                ax.plot(r["x_m"].iloc[-1], r["y_m"].iloc[-1], "x", color="k", ms=6)
+        ax.set_title(title, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
-    axes[0][0].set_ylabel("y (m)")
+        ax.set_ylabel("y (m)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
-def plot_lateral(frames: Any, path: Path) -> None:
+def plot_lateral(frames: Any, path: Path, corridor_m: float = 1.0) -> None:
     """Lateral error over travelled distance, every run, one panel per method and condition."""
     plt = _plt()
-    groups = list(frames.groupby(["method", "condition"], sort=False))
-    fig, axes = plt.subplots(len(groups), 1, figsize=(7, 2.2 * len(groups)), squeeze=False, sharex=True)
-    for ax, ((method, condition), g) in zip(axes[:, 0], groups):
+    panels = _panels(frames)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.0 * len(panels)), squeeze=False, sharex=True)
+    for ax, (title, g) in zip(axes[:, 0], panels):
         for _, r in g.groupby("run"):
             ax.plot(r["s_m"] - r["s_m"].iloc[0], r["lateral_m"], lw=0.8)
-        ax.axhline(1.0, color="r", lw=0.5, ls="--")
-        ax.axhline(-1.0, color="r", lw=0.5, ls="--")
+        for side in (-corridor_m, corridor_m):
+            ax.axhline(side, color="r", lw=0.5, ls="--")
         ax.set_ylabel("lateral (m)")
-        ax.set_title(f"{method} / {condition}", fontsize=9)
+        ax.set_title(title, fontsize=9)
     axes[-1, 0].set_xlabel("distance travelled (m)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
