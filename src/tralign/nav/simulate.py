@@ -344,11 +344,16 @@ def write_results(out: Path, frame_rows: list[dict[str, Any]], run_rows: list[di
     pd.DataFrame(run_rows).to_csv(out / "runs.csv", index=False)
     summary = {"meta": meta, "summary": summarize(run_rows, frame_rows)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    draw_figures(out, frames, meta)
+    return summary
+
+
+def draw_figures(out: Path, frames: Any, meta: dict[str, Any]) -> None:
+    """trajectories.png and lateral.png of a run folder (also to redraw them from frames.parquet)."""
     cfg = SimConfig(**{k: v for k, v in meta.get("config", {}).items() if k in SimConfig.__dataclass_fields__})
     length = float(frames["s_m"].max()) + 10
     plot_trajectories(frames, out / "trajectories.png", TaughtPath(turning_profile(cfg, length), length), corridor_m=cfg.corridor_m)
     plot_lateral(frames, out / "lateral.png", corridor_m=cfg.corridor_m)
-    return summary
 
 
 def _plt():  # noqa: ANN202
@@ -415,18 +420,27 @@ def plot_lateral(frames: Any, path: Path, corridor_m: float = 1.0) -> None:
     plt.close(fig)
 
 
+def summary_table(rows: list[dict[str, Any]]) -> str:
+    """The summary rows of a simulate run as a Markdown table."""
+    def number(value: Any, fmt: str) -> str:
+        return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, fmt)
+
+    lines = ["| data set | method | condition | min conf. | runs | in 1 m corridor | RMS lateral (m) | no estimate | median abs error (px) | latency ms (wall) | CPU ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['dataset']} | {r['method']} | {r['condition']} | {r['min_confidence']} | {r['runs']} | "
+                     f"{r['in_corridor_share']:.0%} | {r['rms_lateral_m']:.2f} | {r['no_estimate_share']:.0%} | "
+                     f"{number(r['median_abs_error_px'], '.0f')} | {number(r['median_latency_ms'], '.0f')} | {number(r.get('median_cpu_ms'), '.0f')} |")
+    return "\n".join(lines)
+
+
 def simulate_section(run_dir: str | Path) -> str:
     """A Markdown section (table + figures) for a ``tralign simulate`` run folder, for reports."""
     import json
 
     run_dir = Path(run_dir)
     data = json.loads((run_dir / "summary.json").read_text())
-    lines = ["## Closed-loop repeat (tralign simulate)", "",
-             "| data set | method | condition | min conf. | runs | in 1 m corridor | RMS lateral (m) | no estimate | latency (ms, median) |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r in data["summary"]:
-        lines.append(f"| {r['dataset']} | {r['method']} | {r['condition']} | {r['min_confidence']} | {r['runs']} | "
-                     f"{r['in_corridor_share']:.0%} | {r['rms_lateral_m']:.2f} | {r['no_estimate_share']:.0%} | {r['median_latency_ms']:.0f} |")
+    lines = ["## Closed-loop repeat (tralign simulate)", "", summary_table(data["summary"])]
     lines += ["", "![trajectories](trajectories.png)", "", "![lateral error](lateral.png)", ""]
     return "\n".join(lines)
 
