@@ -10,6 +10,7 @@ folder are skipped, so re-running the same command resumes an interrupted run.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import signal
 import subprocess
@@ -25,7 +26,7 @@ from typing import Any
 import cv2
 
 from tralign.datasets import Dataset
-from tralign.errors import ConfigError, DataError, TralignError
+from tralign.errors import DataError, TralignError
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
@@ -156,17 +157,6 @@ def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset_name: str, pair:
     return row
 
 
-def _check_configs(meta: dict[str, Any], aligners: dict[str, Aligner]) -> None:
-    stored = meta.get("methods", {})
-    for spec, aligner in aligners.items():
-        config = json.loads(json.dumps(aligner.config(), default=str))
-        if spec in stored and stored[spec] != config:
-            raise ConfigError(
-                f"method {spec!r} has a different configuration than the results already in this run folder "
-                "(the code or its defaults changed); use a new --out folder"
-            )
-
-
 def evaluate(
     datasets: Iterable[Dataset],
     methods: Iterable[str],
@@ -187,34 +177,50 @@ def evaluate(
     pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
     store = RunStore(out)
-    meta = store.read_meta()
-    _check_configs(meta, aligners)
-    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    meta.setdefault("created", now)
-    meta.setdefault("methods", {}).update({s: json.loads(json.dumps(a.config(), default=str)) for s, a in aligners.items()})
-    meta.setdefault("datasets", {})
-    for ds in datasets:
-        meta["datasets"][ds.name] = {
-            "root": str(ds.root),
-            "loader": ds.loader,
-            "options": ds.options,
-            "pairs": len(ds),
-            "sha256": ds.checksum(),
-            "problems": [str(p) for p in ds.problems],
-        }
-    meta.setdefault("invocations", []).append(
-        {
-            "command": command or " ".join(sys.argv),
-            "started": now,
-            "git_commit": git_commit(),
-            "versions": package_versions(),
-            "threads": threads,
-            "jobs": jobs,
-            "host": platform.node(),
-        }
-    )
-    store.write_meta(meta)
+    with store.locked():  # one writer per run folder: meta.json and the compaction are not shared
+        store.begin(
+            {ds.name: dataset_record(ds) for ds in datasets},
+            {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
+            invocation_record(command, threads, jobs),
+        )
+        return _run(store, datasets, aligners, threads, flush_seconds, progress, on_start, jobs)
 
+
+def dataset_record(ds: Dataset) -> dict[str, Any]:
+    """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
+    return {
+        "root": str(ds.root),
+        "loader": ds.loader,
+        "options": json.loads(json.dumps(ds.options, default=str)),
+        "pairs": len(ds),
+        "sha256": ds.checksum(),
+        "problems": [str(p) for p in ds.problems],
+    }
+
+
+def invocation_record(command: str | None, threads: int, jobs: int) -> dict[str, Any]:
+    return {
+        "command": command or " ".join(sys.argv),
+        "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "pid": os.getpid(),
+        "git_commit": git_commit(),
+        "versions": package_versions(),
+        "threads": threads,
+        "jobs": jobs,
+        "host": platform.node(),
+    }
+
+
+def _run(
+    store: RunStore,
+    datasets: list[Dataset],
+    aligners: dict[str, Aligner],
+    threads: int,
+    flush_seconds: float,
+    progress: Callable[[int, int, str], None] | None,
+    on_start: Callable[[int], None] | None,
+    jobs: int,
+) -> RunReport:
     done = store.finished_keys()
     report = RunReport()
     todo: list[tuple[str, Dataset, Pair]] = []

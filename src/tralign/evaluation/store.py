@@ -4,22 +4,33 @@ Results are appended as small Parquet files written atomically (temporary name, 
 ``os.replace``), so a crash or ``kill`` loses at most the rows since the last flush and
 never leaves a half-written file. Reading merges all parts and keeps the newest row per
 ``(dataset, method, pair_id)``, which is how a re-run that retries failed inputs wins.
+
+One run folder holds one experiment: ``meta.json`` records, per data set, the loader and
+its options (protocol, reference...), per method its configuration, and one record per
+invocation. A writer holds an exclusive lock on the folder (``lock``, ``fcntl.flock``) for
+its whole run, so a second ``evaluate`` on the same folder stops at once with the process id
+of the first instead of racing it on ``meta.json`` and on the compaction of the parts.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from tralign.errors import TralignError
+from tralign.errors import ConfigError, TralignError
 
 KEY = ["dataset", "method", "pair_id"]
+#: options of a synthetic-condition run; another invocation may add conditions to a run folder
+CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
 FINISHED = ("ok", "no-estimate")
 
@@ -30,11 +41,74 @@ COLUMNS = [
 ]
 
 
+class RunFolderBusy(TralignError):
+    """Another process is writing to the run folder."""
+
+
 class RunStore:
     def __init__(self, run_dir: str | Path):
         self.dir = Path(run_dir)
         self.parts_dir = self.dir / "results"
         self.meta_path = self.dir / "meta.json"
+        self.lock_path = self.dir / "lock"
+
+    @contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the run folder for one writer; a second one gets :class:`RunFolderBusy` at once.
+
+        The kernel drops an ``flock`` when its holder dies, so a killed run never leaves a
+        stale lock behind; the pid in the file is only there for the message.
+        """
+        self.dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunFolderBusy(
+                f"run folder {self.dir} is in use by process {holder}; wait for it to finish or use another --out folder"
+            ) from None
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    def begin(self, datasets: dict[str, dict[str, Any]], methods: dict[str, dict[str, Any]], invocation: dict[str, Any]) -> None:
+        """Check that this invocation belongs to the experiment in the folder, then record it.
+
+        ``datasets`` maps a data-set name to its record (``loader``, ``options``, ``pairs``,
+        ``sha256``...), ``methods`` a spec to its configuration. Call it holding :meth:`locked`.
+        """
+        meta = self.read_meta()
+        for name, record in datasets.items():
+            _check_same_dataset(self.dir, name, meta.get("datasets", {}).get(name), record)
+        for spec, config in methods.items():
+            stored = meta.get("methods", {}).get(spec)
+            if stored is not None and stored != config:
+                raise ConfigError(
+                    f"method {spec!r} has a different configuration than the results already in {self.dir} "
+                    "(the code or its defaults changed); use a new --out folder"
+                )
+        meta.setdefault("created", invocation.get("started"))
+        meta.setdefault("methods", {}).update(methods)
+        stored_sets = meta.setdefault("datasets", {})
+        for name, record in datasets.items():
+            merged = dict(record)
+            previous = stored_sets.get(name)
+            if previous is not None and "conditions" in {**previous.get("options", {}), **record["options"]}:
+                # an invocation without --condition evaluated the clean pairs
+                conditions = set(previous.get("options", {}).get("conditions", ["clean"])) | set(record["options"].get("conditions", ["clean"]))
+                merged["options"] = {**previous["options"], **record["options"], "conditions": sorted(conditions)}
+            stored_sets[name] = merged
+        invocation = {**invocation, "datasets": {n: {"pairs": r.get("pairs"), "sha256": r.get("sha256")} for n, r in datasets.items()},
+                      "methods": sorted(methods)}
+        meta.setdefault("invocations", []).append(invocation)
+        self.write_meta(meta)
 
     def exists(self) -> bool:
         return self.meta_path.is_file() or self.parts_dir.is_dir()
@@ -61,15 +135,19 @@ class RunStore:
         os.replace(tmp, self.parts_dir / name)
 
     def read(self) -> pd.DataFrame:
-        parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
-        if not parts:
-            return pd.DataFrame(columns=COLUMNS)
-        frames = []
-        for part in parts:
+        # A writer compacting the folder meanwhile (``tralign summary`` during a run) removes
+        # parts only after their merged copy is in place, so listing again finds every row.
+        for _ in range(5):
+            parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
             try:
-                frames.append(pd.read_parquet(part))
-            except Exception as err:  # a foreign or damaged file must not hide the rest
-                raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
+                frames = [_read_part(part) for part in parts]
+                break
+            except FileNotFoundError:
+                continue
+        else:
+            raise TralignError(f"{self.parts_dir}: result parts kept disappearing while reading; is another process compacting it?")
+        if not frames:
+            return pd.DataFrame(columns=COLUMNS)
         frame = pd.concat(frames, ignore_index=True)
         frame = frame.sort_values("finished_at", kind="stable").drop_duplicates(KEY, keep="last")
         return frame.reset_index(drop=True)
@@ -91,6 +169,41 @@ class RunStore:
         os.replace(tmp, self.parts_dir / name)
         for part in parts:
             part.unlink(missing_ok=True)
+
+
+def _read_part(part: Path) -> pd.DataFrame:
+    try:
+        return pd.read_parquet(part)
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # a foreign or damaged file must not hide the rest
+        raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
+
+
+def _identity(record: dict[str, Any]) -> dict[str, Any]:
+    """What makes two loads of a data set the same pairs: its loader and options
+    (protocol, reference, ...). Condition options are compared only when both runs name them."""
+    return {"loader": record.get("loader"), "options": {k: v for k, v in record.get("options", {}).items() if k not in CONDITION_OPTIONS}}
+
+
+def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None, new: dict[str, Any]) -> None:
+    if stored is None:
+        return
+    old_id, new_id = _identity(stored), _identity(new)
+    for key in ("condition_seed", "condition_severity"):
+        a, b = stored.get("options", {}).get(key), new.get("options", {}).get(key)
+        if a is not None and b is not None and a != b:
+            old_id["options"][key], new_id["options"][key] = a, b
+    if old_id != new_id:
+        raise ConfigError(
+            f"data set {name!r} is already in run folder {run_dir} as {_describe(old_id)}; this command asks for "
+            f"{_describe(new_id)}. One run folder holds one experiment: use the same options or a new --out folder"
+        )
+
+
+def _describe(identity: dict[str, Any]) -> str:
+    options = ", ".join(f"{k}={v}" for k, v in sorted(identity["options"].items())) or "default options"
+    return f"loader {identity['loader']} ({options})"
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:

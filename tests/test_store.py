@@ -1,0 +1,96 @@
+"""The run folder: atomic parts, one experiment per folder, one metadata record per invocation."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from tralign.errors import ConfigError, TralignError
+from tralign.evaluation.store import COLUMNS, RunStore
+
+
+def _record(**options):
+    return {"root": "/data/michigan", "loader": "grief-places", "options": options, "pairs": 55, "sha256": "abc"}
+
+
+def _inv(command: str) -> dict:
+    return {"command": command, "started": "2026-01-01T00:00:00+00:00"}
+
+
+def test_each_invocation_is_recorded_with_its_methods_and_data(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"michigan": _record(protocol="first-session")}, {"sift": {"n": 500}}, _inv("one"))
+    store.begin({"michigan": _record(protocol="first-session")}, {"ncc": {"w": 1}}, _inv("two"))
+    meta = store.read_meta()
+    assert [i["command"] for i in meta["invocations"]] == ["one", "two"]
+    assert [i["methods"] for i in meta["invocations"]] == [["sift"], ["ncc"]]
+    assert meta["invocations"][1]["datasets"] == {"michigan": {"pairs": 55, "sha256": "abc"}}
+    assert set(meta["methods"]) == {"sift", "ncc"} and meta["created"] == "2026-01-01T00:00:00+00:00"
+
+
+def test_another_protocol_for_a_data_set_in_the_folder_is_refused(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"michigan": _record(protocol="first-session")}, {"sift": {}}, _inv("one"))
+    with pytest.raises(ConfigError, match=r"'michigan' is already in run folder .*protocol=first-session.*protocol=all-pairs"):
+        store.begin({"michigan": _record(protocol="all-pairs")}, {"ncc": {}}, _inv("two"))
+    meta = store.read_meta()
+    assert meta["datasets"]["michigan"]["options"]["protocol"] == "first-session" and len(meta["invocations"]) == 1
+
+
+def test_another_loader_or_method_config_is_refused(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"michigan": _record(protocol="all-pairs")}, {"sift": {"n": 500}}, _inv("one"))
+    with pytest.raises(ConfigError, match="loader manifest"):
+        store.begin({"michigan": {**_record(), "loader": "manifest"}}, {}, _inv("two"))
+    with pytest.raises(ConfigError, match="different configuration"):
+        store.begin({}, {"sift": {"n": 1000}}, _inv("three"))
+
+
+def test_conditions_may_be_added_but_not_rendered_differently(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"s": _record()}, {}, _inv("clean"))
+    store.begin({"s": _record(conditions=["night"], condition_seed=0)}, {}, _inv("night"))
+    assert store.read_meta()["datasets"]["s"]["options"]["conditions"] == ["clean", "night"]
+    with pytest.raises(ConfigError, match="condition_seed=1"):
+        store.begin({"s": _record(conditions=["fog"], condition_seed=1)}, {}, _inv("fog"))
+
+
+def _row(pair: str, finished: float) -> dict:
+    return {c: None for c in COLUMNS} | {"dataset": "d", "method": "m", "pair_id": pair, "status": "ok", "finished_at": finished}
+
+
+def test_newest_row_wins_and_compaction_keeps_every_pair(tmp_path):
+    store = RunStore(tmp_path)
+    store.append([_row("a", 1.0), _row("b", 1.0)])
+    store.append([_row("a", 2.0) | {"status": "no-estimate"}])
+    store.compact()
+    assert len(list(store.parts_dir.glob("part-*.parquet"))) == 1
+    frame = store.read().set_index("pair_id")
+    assert frame.loc["a", "status"] == "no-estimate" and len(frame) == 2
+
+
+def test_a_part_removed_while_reading_is_not_reported_unreadable(tmp_path, monkeypatch):
+    store = RunStore(tmp_path)
+    store.append([_row("a", 1.0)])
+    store.append([_row("b", 1.0)])
+    original = pd.read_parquet
+    calls = []
+
+    def compacting_meanwhile(path, *args, **kwargs):
+        if not calls:  # another process merges the parts between our listing and our read
+            calls.append(path)
+            monkeypatch.setattr(pd, "read_parquet", original)
+            store.compact()
+            raise FileNotFoundError(path)
+        return original(path, *args, **kwargs)
+
+    monkeypatch.setattr(pd, "read_parquet", compacting_meanwhile)
+    assert sorted(store.read()["pair_id"]) == ["a", "b"]
+
+
+def test_a_damaged_part_is_named(tmp_path):
+    store = RunStore(tmp_path)
+    store.parts_dir.mkdir()
+    (store.parts_dir / "part-1-x.parquet").write_bytes(b"not parquet")
+    with pytest.raises(TralignError, match="part-1-x.parquet: unreadable result part"):
+        store.read()
