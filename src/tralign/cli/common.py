@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
+from enum import Enum
 from pathlib import Path
+from typing import Any, Literal
 
 from rich.console import Console
 
@@ -19,13 +22,39 @@ def load_datasets(paths: list[Path], loader: str | None = None, **options: objec
         for problem in ds.problems:
             console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
         datasets.append(ds)
-    names = [d.name for d in datasets]
-    if len(set(names)) != len(names):
-        # Two folders with the same name would share result keys: name them by path instead.
-        for ds, path in zip(datasets, paths):
-            ds.name = str(path)
+    from tralign.evaluation.experiment import unique_names
+
+    unique_names(datasets, paths)
     return datasets
 
 
 def command_line() -> str:
     return " ".join(["tralign", *sys.argv[1:]])
+
+
+def choices(values: Sequence[str]) -> Any:
+    """A ``Literal`` of ``values``: typer then lists them in ``--help`` and refuses anything else."""
+    return Literal[tuple(values)]  # type: ignore[valid-type]
+
+
+def _loader_names() -> list[str]:
+    from tralign.registry import LOADERS
+
+    return LOADERS.names()
+
+
+def _condition_names() -> list[str]:
+    from tralign.datasets.conditions import CLEAN_NAMES, CONDITIONS
+
+    return [*CLEAN_NAMES, *CONDITIONS]
+
+
+#: every registered data-set layout (built-in and plug-ins), so ``--loader`` help cannot fall behind
+LoaderName = choices(_loader_names())
+#: an Enum, not a Literal: typer takes no list of Literal (``--condition`` repeats)
+ConditionName = Enum("ConditionName", {name: name for name in _condition_names()}, type=str)
+#: every protocol of the built-in loaders; each loader says which of them it takes
+Protocol = Literal["all-pairs", "first-session", "reference"]
+OutputFormat = Literal["table", "json", "csv", "markdown"]
+Alternative = Literal["method-smaller", "method-larger", "two-sided"]
+Statistic = Literal["mean", "median", "rmse", "std", "fail_rate"]

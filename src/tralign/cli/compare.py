@@ -10,6 +10,7 @@ from typing import Any
 import typer
 
 from tralign.cli.app import app
+from tralign.cli.common import Alternative, Statistic, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import clean_value
@@ -28,14 +29,14 @@ def compare_command(
                                        "of them by --select is used (the thesis's 'best reference')."),
     method: list[str] = typer.Option(..., "--method", "-b", help="Method compared against the baseline; repeat for several "
                                      "(each is compared, Holm-corrected; with --best only the best one)."),
-    by: str = typer.Option("condition", "--by", help=f"Also test per group of: {', '.join(GROUPINGS)}, or 'none'."),
-    alternative: str = typer.Option("method-smaller", "--alternative", help="h1 about d = e_method - e_baseline: "
+    by: choices([*GROUPINGS, "none"]) = typer.Option("condition", "--by", help="Also test per group of these (none: only over all pairs)."),
+    alternative: Alternative = typer.Option("method-smaller", "--alternative", help="h1 about d = e_method - e_baseline: "
                                     "method-smaller (default), method-larger or two-sided."),
-    select: str = typer.Option("mean", "--select", help="Statistic that picks the best of several methods: mean, median, rmse, "
+    select: Statistic = typer.Option("mean", "--select", help="Statistic that picks the best of several methods: mean, median, rmse, "
                                "std or fail_rate."),
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (used by --select fail_rate)."),
-    fmt: str = typer.Option("table", "--format", "-f", help=f"One of: {', '.join(FORMATS)}."),
+    fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:
     """One-sided Wilcoxon signed-rank test of METHOD against BASELINE on the pairs where both
     produced an estimate (pairs where only one did are counted), with W, p, Holm-corrected p,

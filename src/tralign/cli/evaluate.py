@@ -8,12 +8,15 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, load_datasets
+from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console
+from tralign.errors import ConfigError
+from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.runner import evaluate
 
 
 def run_with_progress(  # noqa: ANN201
-    datasets, methods, out: Path, threads: int = 1, quiet: bool = False, flush_seconds: float = 2.0, jobs: int = 1  # noqa: ANN001
+    datasets, methods, out: Path, threads: int = 1, quiet: bool = False, flush_seconds: float = 2.0, jobs: int = 1,  # noqa: ANN001
+    provenance: dict | None = None,
 ):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
@@ -27,7 +30,7 @@ def run_with_progress(  # noqa: ANN201
 
         report = evaluate(
             datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start,
-            jobs=jobs,
+            jobs=jobs, provenance=provenance,
         )
     if report.skipped:
         console.print(f"skipped {report.skipped} pairs already finished in {out}")
@@ -41,30 +44,60 @@ def run_with_progress(  # noqa: ANN201
 
 @app.command("evaluate")
 def evaluate_command(
-    datasets: list[Path] = typer.Argument(..., help="Data-set folders or manifest files (layout detected unless --loader)."),
-    method: list[str] = typer.Option(..., "--method", "-m", help="Method spec; repeat for several (see `tralign list`)."),
-    out: Path = typer.Option(..., "--out", "-o", help="Run folder (created; re-running resumes)."),
-    protocol: str = typer.Option(None, help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs."),
-    loader: str = typer.Option(None, help="grief-seasons | grief-places | manifest (default: detect)."),
+    datasets: list[Path] = typer.Argument(None, help="Data-set folders or manifest files (layout detected unless --loader)."),
+    method: list[str] = typer.Option([], "--method", "-m", help="Method spec; repeat for several (see `tralign list`)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Run folder (created; re-running resumes)."),
+    config: Path = typer.Option(None, "--config", "-c", help="Experiment file (YAML: datasets, methods, out, ...) instead of "
+                                "data sets, --method and loader options; see experiments/ and docs/experiments.md."),
+    protocol: Protocol = typer.Option(None, help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs."),
+    loader: LoaderName = typer.Option(None, help="Data-set layout (default: detect)."),
     reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
     include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
-    threads: int = typer.Option(1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
-    jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (each prepares an image at most once)."),
+    limit: int = typer.Option(None, min=1, help="Only the first N pairs of each data set (try a method quickly)."),
+    sample: int = typer.Option(None, min=1, help="Only N pairs of each data set drawn at random (with --seed)."),
+    seed: int = typer.Option(None, help="Seed of --sample (default 0)."),
+    threads: int = typer.Option(None, min=1, help="Threads per worker for OpenCV/torch (default 1: keeps timings comparable)."),
+    jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default 1; each prepares an image at most once)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    flush_seconds: float = typer.Option(2.0, help="Write results to disk at least this often (a kill loses at most this much)."),
-    condition: list[str] = typer.Option(
-        [], "--condition", help="Render live images under a synthetic condition (night, transition, fog, motion-blur, glare, jpeg); "
-        "repeat for several; 'clean' keeps the real pairs too. Pairs are labelled e.g. night(synthetic)."),
-    severity: float = typer.Option(None, help="Severity in [0, 1] of the --condition renditions (default 0.6)."),
-    condition_seed: int = typer.Option(0, help="Seed of the --condition renditions (per pair, deterministic)."),
+    flush_seconds: float = typer.Option(None, help="Write results to disk at least this often (default 2 s; a kill loses at most this much)."),
+    condition: list[ConditionName] = typer.Option(
+        [], "--condition",
+        help="Render live images under a synthetic condition; repeat for several; 'clean' keeps the real pairs too. "
+        "Pairs are labelled e.g. night(synthetic)."),
+    severity: float = typer.Option(None, min=0.0, max=1.0, help="Severity in [0, 1] of the --condition renditions (default 0.6)."),
+    condition_seed: int = typer.Option(None, help="Seed of the --condition renditions (per pair, deterministic; default 0)."),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
-    loaded = load_datasets(datasets, loader=loader, protocol=protocol, reference=reference, include_uncertain=include_uncertain)
-    if condition:
-        from tralign.datasets.conditions import apply_conditions
+    if config is not None:
+        if datasets or method or protocol or loader or reference or include_uncertain or condition:
+            raise ConfigError("give data sets, methods and their options either in --config or on the command line, not both "
+                              "(--out, --limit, --sample, --seed, --jobs, --threads, --flush-seconds may override the file)")
+        experiment = Experiment.from_file(config)
+    else:
+        if not datasets or not method or out is None:
+            raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
+        spec = {"loader": loader, "protocol": protocol, "reference": reference, "include_uncertain": include_uncertain}
+        experiment = Experiment(
+            datasets=[DatasetSpec(path=path, **spec) for path in datasets], methods=list(method), out=out,
+            conditions=[c.value for c in condition], severity=severity, condition_seed=condition_seed or 0,
+        )
+        experiment.validate("command line")
+    experiment = experiment.with_overrides(out=out, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads,
+                                           flush_seconds=flush_seconds)
+    run_experiment(experiment, quiet=quiet)
 
-        loaded = [apply_conditions(ds, condition, severity=severity, seed=condition_seed) for ds in loaded]
+
+def run_experiment(experiment: Experiment, quiet: bool = False):  # noqa: ANN201
+    """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read."""
+    experiment.build_methods()
+    loaded = experiment.load()
     for ds in loaded:
-        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(ds.options.get('protocol')) if ds.options.get('protocol') else ''})")
-    report = run_with_progress(loaded, method, out, threads=threads, quiet=quiet, flush_seconds=flush_seconds, jobs=jobs)
-    console.print(f"done: {report.attempted} pairs evaluated, results in {out}")
+        for problem in ds.problems:
+            console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
+        protocol = ds.options.get("protocol")
+        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
+    report = run_with_progress(loaded, experiment.methods, experiment.out, threads=experiment.threads, quiet=quiet,
+                               flush_seconds=experiment.flush_seconds, jobs=experiment.jobs,
+                               provenance={"experiment": experiment.to_dict()})
+    console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
+    return report

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
+from tralign.cli.common import OutputFormat
 
 
 @app.command("nav")
@@ -18,7 +19,7 @@ def nav_command(
     depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m)."),
     gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step."),
     corridor_m: float = typer.Option(1.0, help="Lateral offset at which the robot counts as lost (m)."),
-    fmt: str = typer.Option("table", "--format", "-f", help="table | json | csv | markdown"),
+    fmt: OutputFormat = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:
     """Replay each traversal (places in position order) with a bearing-only steering model.
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
+from tralign.cli.common import Alternative, Statistic
 from tralign.cli.common import console
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 
@@ -18,9 +19,9 @@ def report_command(
     baseline: list[str] = typer.Option([], "--baseline", "-a", help="Reference method(s): the paired test is then best "
                                        "--method vs best baseline. Default: best method vs each other one."),
     method: list[str] = typer.Option([], "--method", "-b", help="Proposed method(s) (default: all but the baselines)."),
-    alternative: str = typer.Option("method-smaller", "--alternative", help="With --baseline: method-smaller, "
+    alternative: Alternative = typer.Option("method-smaller", "--alternative", help="With --baseline: method-smaller, "
                                     "method-larger or two-sided."),
-    select: str = typer.Option("mean", "--select", help="Statistic that picks the best method: mean, median, rmse, std, fail_rate."),
+    select: Statistic = typer.Option("mean", "--select", help="Statistic that picks the best method: mean, median, rmse, std, fail_rate."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best method on two pairs "
                                      "per data set to draw its matches (needs the images)."),

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
+from tralign.cli.common import choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, summarize
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, format_summary
@@ -15,8 +16,8 @@ from tralign.reporting.tables import FORMATS, format_summary
 @app.command("summary")
 def summary_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
-    by: str = typer.Option(None, "--by", help=f"Also break down by one of: {', '.join(GROUPINGS)}."),
-    fmt: str = typer.Option("table", "--format", "-f", help=f"One of: {', '.join(FORMATS)}."),
+    by: choices(GROUPINGS) = typer.Option(None, "--by", help="Also break down by this."),
+    fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
 ) -> None:
     """N, mean, median, RMSE, std of |error|, failure rate, coverage and ms per pair.

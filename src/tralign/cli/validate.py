@@ -17,7 +17,7 @@ import typer
 from rich.table import Table
 
 from tralign.cli.app import app
-from tralign.cli.common import console
+from tralign.cli.common import LoaderName, Protocol, console
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import DataError
 from tralign.types import ImageRef
@@ -107,8 +107,8 @@ def print_report(report: Validation, max_lines: int = 20) -> None:
 @app.command("validate")
 def validate_command(
     datasets: list[Path] = typer.Argument(..., help="Data-set folders or manifest files."),
-    loader: str = typer.Option(None, help="Layout (default: detect)."),
-    protocol: str = typer.Option(None, help="Pairing protocol, as for evaluate."),
+    loader: LoaderName = typer.Option(None, help="Layout (default: detect)."),
+    protocol: Protocol = typer.Option(None, help="Pairing protocol, as for evaluate."),
     reference: str = typer.Option(None, help="Reference season/traversal/map prefix, as for evaluate."),
     include_uncertain: bool = typer.Option(False, help="Keep pairs tagged 'uncertain'."),
     images: bool = typer.Option(True, help="Decode every image (--no-images: only the layout and ground truth)."),

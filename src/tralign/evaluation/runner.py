@@ -167,11 +167,13 @@ def evaluate(
     progress: Callable[[int, int, str], None] | None = None,
     on_start: Callable[[int], None] | None = None,
     jobs: int = 1,
+    provenance: dict[str, Any] | None = None,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
     ``jobs > 1`` spreads the pairs over that many worker processes (``threads`` each); an
-    image is then prepared at most once per worker rather than once per run.
+    image is then prepared at most once per worker rather than once per run. ``provenance``
+    (e.g. the experiment file's content) is kept with this invocation's record in ``meta.json``.
     """
     datasets = list(datasets)
     pin_threads(threads)
@@ -181,7 +183,7 @@ def evaluate(
         store.begin(
             {ds.name: dataset_record(ds) for ds in datasets},
             {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
-            invocation_record(command, threads, jobs),
+            {**invocation_record(command, threads, jobs), **(provenance or {})},
         )
         return _run(store, datasets, aligners, threads, flush_seconds, progress, on_start, jobs)
 

@@ -1,0 +1,48 @@
+"""``tralign run``: run several experiment files, one run folder each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import console
+from tralign.cli.evaluate import run_experiment
+from tralign.errors import TralignError
+from tralign.evaluation.experiment import Experiment
+
+
+@app.command("run")
+def run_command(
+    configs: list[Path] = typer.Argument(..., help="Experiment files (YAML), e.g. experiments/*.yaml."),
+    limit: int = typer.Option(None, min=1, help="Only the first N pairs of each data set."),
+    sample: int = typer.Option(None, min=1, help="Only N random pairs of each data set (with --seed)."),
+    seed: int = typer.Option(None, help="Seed of --sample."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    check: bool = typer.Option(False, "--check", help="Only read every file and build every method; run nothing."),
+) -> None:
+    """Run every experiment file in turn. All files and method specs are checked before the first run;
+    an input error in one run does not stop the others (the exit status is 1 if any failed)."""
+    experiments = []
+    for path in configs:
+        experiment = Experiment.from_file(path).with_overrides(limit=limit, sample=sample, seed=seed)
+        experiment.build_methods()
+        missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
+        if missing:
+            raise TralignError(f"{path}: data set not found: {', '.join(missing)}")
+        experiments.append((path, experiment))
+    if check:
+        console.print(f"{len(experiments)} experiment file(s) OK")
+        return
+    failed = []
+    for path, experiment in experiments:
+        console.rule(f"{path} -> {experiment.out}")
+        try:
+            run_experiment(experiment, quiet=quiet)
+        except TralignError as err:
+            console.print(f"[red]error:[/] {path}: {err}", highlight=False)
+            failed.append(str(path))
+    if failed:
+        console.print(f"[red]{len(failed)} of {len(experiments)} experiment(s) failed:[/] {', '.join(failed)}")
+        raise typer.Exit(1)

@@ -1,0 +1,226 @@
+"""An experiment as a file: which data sets (loader, protocol...), which methods, which
+conditions and where the run folder goes. ``tralign evaluate --config FILE`` and the flags
+of ``tralign evaluate`` build the same :class:`Experiment`; the one that ran is stored with
+its invocation in the run folder's ``meta.json``.
+
+.. code-block:: yaml
+
+    out: runs/n500-stromovka
+    datasets:
+      - path: ${TRALIGN_DATA}/stromovka     # $TRALIGN_DATA defaults to ../shared/data
+        protocol: reference                 # loader options: loader, protocol, reference, include_uncertain, name
+    methods: [sift, star-brief, ncc]
+    conditions: [clean, night]              # optional, as --condition
+    limit: 20                               # optional: the first 20 pairs of each data set
+
+Relative paths are relative to the current folder, as on the command line.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import random
+import re
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from tralign.datasets import Dataset, open_dataset
+from tralign.errors import ConfigError
+
+DEFAULT_DATA = "../shared/data"
+
+
+@dataclass
+class DatasetSpec:
+    """One data set of an experiment and the options of its loader."""
+
+    path: Path
+    loader: str | None = None
+    protocol: str | None = None
+    reference: str | None = None
+    include_uncertain: bool = False
+    name: str | None = None
+
+    def options(self) -> dict[str, Any]:
+        return {"protocol": self.protocol, "reference": self.reference, "include_uncertain": self.include_uncertain, "name": self.name}
+
+
+@dataclass
+class Experiment:
+    """Everything ``tralign evaluate`` needs; see the module docstring for the file form."""
+
+    datasets: list[DatasetSpec]
+    methods: list[str]
+    out: Path
+    conditions: list[str] = field(default_factory=list)
+    severity: float | None = None
+    condition_seed: int = 0
+    limit: int | None = None
+    sample: int | None = None
+    seed: int = 0
+    jobs: int = 1
+    threads: int = 1
+    flush_seconds: float = 2.0
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "Experiment":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise ConfigError(f"{path}: cannot read the experiment file ({err.strerror})") from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+            raise ConfigError(f"{where}: not valid YAML ({getattr(err, 'problem', None) or err})") from None
+        return cls.from_dict(data, source=path, lines=_key_lines(text))
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str | Path = "<experiment>", lines: dict[str, int] | None = None) -> "Experiment":
+        lines = lines or {}
+
+        def where(key: str) -> str:
+            return f"{source}:{lines[key]}" if key in lines else str(source)
+
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: an experiment is a mapping with keys datasets, methods, out, ...")
+        _reject_unknown(data, {f.name for f in fields(cls)}, where, "")
+        for required in ("datasets", "methods", "out"):
+            if not data.get(required):
+                raise ConfigError(f"{source}: {required!r} is missing")
+        specs = []
+        raw_sets = data["datasets"] if isinstance(data["datasets"], list) else [data["datasets"]]
+        for index, item in enumerate(raw_sets):
+            item = {"path": item} if isinstance(item, str) else item
+            if not isinstance(item, dict) or "path" not in item:
+                raise ConfigError(f"{where('datasets')}: data set {index + 1} needs a 'path'")
+            _reject_unknown(item, {f.name for f in fields(DatasetSpec)}, where, "datasets.")
+            specs.append(DatasetSpec(**{**item, "path": Path(expand(str(item["path"]), where("datasets")))}))
+        methods = data["methods"] if isinstance(data["methods"], list) else [data["methods"]]
+        rest = {k: v for k, v in data.items() if k not in ("datasets", "methods", "out")}
+        if isinstance(rest.get("conditions"), str):
+            rest["conditions"] = [rest["conditions"]]
+        experiment = cls(datasets=specs, methods=[str(m) for m in methods], out=Path(expand(str(data["out"]), where("out"))), **rest)
+        experiment.validate(str(source))
+        return experiment
+
+    def validate(self, source: str = "experiment") -> None:
+        for key in ("limit", "sample", "jobs", "threads"):
+            value = getattr(self, key)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+                raise ConfigError(f"{source}: {key} must be a whole number >= 1, not {value!r}")
+        if self.limit is not None and self.sample is not None:
+            raise ConfigError(f"{source}: give limit or sample, not both")
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"{source}: a method is named twice in methods")
+
+    def with_overrides(self, **overrides: Any) -> "Experiment":
+        """This experiment with the command-line options that were given (not None) replacing its own."""
+        given = {k: v for k, v in overrides.items() if v is not None}
+        if "limit" in given:
+            given.setdefault("sample", None)
+        elif "sample" in given:
+            given.setdefault("limit", None)
+        changed = replace(self, **given)
+        changed.validate()
+        return changed
+
+    def build_methods(self) -> None:
+        """Build every method once, so that a bad spec fails before any data set is read."""
+        from tralign.methods import make_method
+
+        for spec in self.methods:
+            make_method(spec)
+
+    def load(self) -> list[Dataset]:
+        """The data sets, cut to ``limit``/``sample`` pairs and rendered under ``conditions``."""
+        datasets = [open_dataset(spec.path, loader=spec.loader, **spec.options()) for spec in self.datasets]
+        unique_names(datasets, [spec.path for spec in self.datasets])
+        datasets = [self.subset(ds) for ds in datasets]
+        if self.conditions:
+            from tralign.datasets.conditions import apply_conditions
+
+            datasets = [apply_conditions(ds, self.conditions, severity=self.severity, seed=self.condition_seed) for ds in datasets]
+        return datasets
+
+    def subset(self, ds: Dataset) -> Dataset:
+        if self.limit is not None:
+            return replace(ds, pairs=ds.pairs[: self.limit])
+        if self.sample is not None and self.sample < len(ds.pairs):
+            keep = set(random.Random(self.seed).sample(range(len(ds.pairs)), self.sample))
+            return replace(ds, pairs=[p for i, p in enumerate(ds.pairs) if i in keep])
+        return ds
+
+    def to_dict(self) -> dict[str, Any]:
+        """The plain form, as written to a file and to ``meta.json`` (defaults left out)."""
+        out: dict[str, Any] = {
+            "datasets": [{k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items() if v not in (None, False)}
+                         for s in self.datasets],
+            "methods": list(self.methods),
+            "out": str(self.out),
+        }
+        defaults = Experiment(datasets=[], methods=[], out=Path())
+        for f in fields(self):
+            if f.name not in out and getattr(self, f.name) != getattr(defaults, f.name):
+                out[f.name] = getattr(self, f.name)
+        return out
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def unique_names(datasets: list[Dataset], paths: list[Path]) -> None:
+    """Two folders with the same name would share result keys: name them by path instead."""
+    names = [d.name for d in datasets]
+    if len(set(names)) != len(names):
+        for ds, path in zip(datasets, paths):
+            ds.name = str(path)
+
+
+_VARIABLE = re.compile(r"\$(\w+)|\$\{(\w+)\}")
+
+
+def expand(text: str, where: str = "experiment") -> str:
+    """``$VAR``/``${VAR}`` from the environment; ``TRALIGN_DATA`` defaults to ../shared/data as in the tests."""
+    env = {"TRALIGN_DATA": DEFAULT_DATA, **os.environ}
+
+    def value(match: re.Match[str]) -> str:
+        name = match.group(1) or match.group(2)
+        if name not in env:
+            raise ConfigError(f"{where}: environment variable {name} is not set")
+        return env[name]
+
+    return _VARIABLE.sub(value, text)
+
+
+def _reject_unknown(data: dict[str, Any], known: set[str], where: Any, prefix: str) -> None:
+    for key in data:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), sorted(known), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(sorted(known))}"
+            raise ConfigError(f"{where(prefix + str(key))}: unknown key {prefix}{key!r}{hint}")
+
+
+def _key_lines(text: str) -> dict[str, int]:
+    """1-based line of each top-level key and of each data-set key (``datasets.protocol``), for messages."""
+    try:
+        root = yaml.compose(text)
+    except yaml.YAMLError:
+        return {}
+    lines: dict[str, int] = {}
+    if not isinstance(root, yaml.MappingNode):
+        return lines
+    for key, value in root.value:
+        lines.setdefault(str(key.value), key.start_mark.line + 1)
+        if key.value == "datasets" and isinstance(value, yaml.SequenceNode):
+            for item in value.value:
+                if isinstance(item, yaml.MappingNode):
+                    for sub, _ in item.value:
+                        lines.setdefault(f"datasets.{sub.value}", sub.start_mark.line + 1)
+    return lines

@@ -1,0 +1,135 @@
+"""Experiment files: parsed with yaml.safe_load, errors with file and line, the same run as the flags."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from tralign.cli.main import app
+from tralign.datasets import open_dataset, sample_path
+from tralign.errors import ConfigError
+from tralign.evaluation.experiment import Experiment
+from tralign.evaluation.runner import load_results
+from tralign.evaluation.store import RunStore
+
+runner = CliRunner()
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _write(tmp_path: Path, text: str, name: str = "exp.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_a_file_gives_the_same_experiment_as_the_flags(tmp_path):
+    config = _write(tmp_path, f"out: {tmp_path / 'a'}\ndatasets:\n  - path: {sample_path()}\n    protocol: all-pairs\n"
+                              "methods: [ncc, phase-correlation]\nlimit: 4\n")
+    by_file = runner.invoke(app, ["evaluate", "--config", str(config), "-q"])
+    by_flags = runner.invoke(app, ["evaluate", str(sample_path()), "--protocol", "all-pairs", "-m", "ncc", "-m", "phase-correlation",
+                                   "--limit", "4", "-o", str(tmp_path / "b"), "-q"])
+    assert by_file.exit_code == 0 and by_flags.exit_code == 0, by_file.output + by_flags.output
+    a, b = (load_results(tmp_path / r).sort_values(["method", "pair_id"]).reset_index(drop=True) for r in "ab")
+    assert len(a) == 8 and a[["method", "pair_id", "estimate"]].equals(b[["method", "pair_id", "estimate"]])
+    recorded = [RunStore(tmp_path / r).read_meta()["invocations"][0]["experiment"] for r in "ab"]
+    assert {k: v for k, v in recorded[0].items() if k != "out"} == {k: v for k, v in recorded[1].items() if k != "out"}
+    assert recorded[0]["limit"] == 4 and recorded[0]["datasets"][0]["protocol"] == "all-pairs"
+
+
+def test_an_experiment_round_trips_through_its_yaml(tmp_path):
+    config = _write(tmp_path, "out: runs/x\ndatasets: [data/a, {path: data/b, loader: manifest}]\nmethods: sift\n"
+                              "conditions: night\nsample: 5\nseed: 3\n")
+    experiment = Experiment.from_file(config)
+    assert experiment.methods == ["sift"] and experiment.conditions == ["night"] and experiment.datasets[1].loader == "manifest"
+    again = Experiment.from_file(_write(tmp_path, experiment.to_yaml(), "again.yaml"))
+    assert again == experiment
+
+
+def test_unknown_key_is_named_with_its_line_and_a_suggestion(tmp_path):
+    config = _write(tmp_path, "out: runs/x\nmethods: [sift]\ndatasets:\n  - path: data\n    protocl: all-pairs\n")
+    with pytest.raises(ConfigError, match=r"exp.yaml:5: unknown key datasets.'protocl'; did you mean 'protocol'\?"):
+        Experiment.from_file(config)
+    with pytest.raises(ConfigError, match=r"exp.yaml:1: unknown key 'method'; did you mean 'methods'"):
+        Experiment.from_file(_write(tmp_path, "method: [sift]\nout: x\ndatasets: [d]\n"))
+
+
+def test_bad_yaml_and_missing_keys_are_clear(tmp_path):
+    with pytest.raises(ConfigError, match=r"exp.yaml:2: not valid YAML"):
+        Experiment.from_file(_write(tmp_path, "out: x\nmethods: [sift]]\n"))
+    with pytest.raises(ConfigError, match="'methods' is missing"):
+        Experiment.from_file(_write(tmp_path, "out: x\ndatasets: [d]\n"))
+    with pytest.raises(ConfigError, match="limit must be a whole number"):
+        Experiment.from_file(_write(tmp_path, "out: x\ndatasets: [d]\nmethods: [sift]\nlimit: 0\n"))
+    with pytest.raises(ConfigError, match="cannot read"):
+        Experiment.from_file(tmp_path / "absent.yaml")
+
+
+def test_data_paths_expand_environment_variables(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRALIGN_DATA", "/somewhere")
+    experiment = Experiment.from_file(_write(tmp_path, "out: $HOME/r\ndatasets: ['${TRALIGN_DATA}/michigan']\nmethods: [sift]\n"))
+    assert experiment.datasets[0].path == Path("/somewhere/michigan") and "$" not in str(experiment.out)
+    monkeypatch.delenv("TRALIGN_DATA")
+    assert Experiment.from_file(tmp_path / "exp.yaml").datasets[0].path == Path("../shared/data/michigan")
+    with pytest.raises(ConfigError, match="environment variable NOPE_NOT_SET is not set"):
+        Experiment.from_file(_write(tmp_path, "out: x\ndatasets: [$NOPE_NOT_SET/m]\nmethods: [sift]\n"))
+
+
+def test_limit_and_sample_pick_a_few_pairs():
+    ds = open_dataset(sample_path())
+    base = Experiment(datasets=[], methods=[], out=Path("x"))
+    assert [p.id for p in base.with_overrides(limit=3).subset(ds).pairs] == [p.id for p in ds.pairs[:3]]
+    first = [p.id for p in base.with_overrides(sample=4, seed=1).subset(ds).pairs]
+    assert len(first) == 4 and first == [p.id for p in base.with_overrides(sample=4, seed=1).subset(ds).pairs]
+    assert first != [p.id for p in base.with_overrides(sample=4, seed=2).subset(ds).pairs]
+    assert base.with_overrides(limit=3).with_overrides(sample=2).limit is None  # the later option wins
+
+
+def test_a_bad_method_fails_before_any_data_set_is_read(tmp_path):
+    result = runner.invoke(app, ["evaluate", str(tmp_path / "no-such-data"), "-m", "ncc", "-m", "nosuch", "-o", str(tmp_path / "r")])
+    assert result.exit_code != 0 and "unknown method 'nosuch'" in str(result.exception)
+
+
+def test_choices_are_refused_by_the_parser(tmp_path):
+    for args in (["nav", str(tmp_path), "--format", "xml"], ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--loader", "bogus"],
+                 ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--condition", "snow"], ["summary", str(tmp_path), "--by", "nope"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2 and "Invalid value" in result.output, args
+    from typing import get_args
+
+    from tralign.cli.common import LoaderName
+    from tralign.registry import LOADERS
+
+    assert set(get_args(LoaderName)) == set(LOADERS.names()) >= {"bearnav", "consolidated", "grief-places", "grief-seasons",
+                                                                 "known-shift", "manifest"}
+
+
+def test_config_and_data_set_flags_do_not_mix(tmp_path):
+    config = _write(tmp_path, f"out: {tmp_path / 'a'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n")
+    result = runner.invoke(app, ["evaluate", "--config", str(config), "-m", "sift"])
+    assert result.exit_code != 0 and "not both" in str(result.exception)
+
+
+def test_run_checks_every_file_first_then_goes_on_after_a_failed_one(tmp_path):
+    good = _write(tmp_path, f"out: {tmp_path / 'good'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nlimit: 2\n", "good.yaml")
+    typo = _write(tmp_path, f"out: {tmp_path / 'typo'}\ndatasets: [{sample_path()}]\nmethods: [ncx]\n", "typo.yaml")
+    result = runner.invoke(app, ["run", str(good), str(typo)])
+    assert result.exit_code != 0 and "unknown method 'ncx'" in str(result.exception)
+    assert not (tmp_path / "good").exists()  # nothing ran
+    clash = _write(tmp_path, f"out: {tmp_path / 'good'}\ndatasets: [{{path: {sample_path()}, protocol: all-pairs}}]\nmethods: [ncc]\n",
+                   "clash.yaml")
+    result = runner.invoke(app, ["run", str(good), str(clash), str(good), "-q"])
+    assert result.exit_code == 1 and "1 of 3 experiment(s) failed" in result.output and "already in run folder" in result.output
+    assert len(load_results(tmp_path / "good")) == 2
+
+
+def test_shipped_experiment_files_are_valid():
+    files = sorted((REPO / "experiments").glob("*.yaml"))
+    assert files
+    for path in files:
+        experiment = Experiment.from_file(path)
+        experiment.build_methods()
+        assert str(experiment.out).startswith("runs/"), path
+        json.dumps(experiment.to_dict())
