@@ -1,5 +1,19 @@
 """Name -> factory registries, so that a new method, data-set loader or transform is one
-file that calls ``register`` plus its test."""
+file that calls ``register`` plus its test.
+
+Other packages add methods and loaders through entry points, found on first use:
+
+.. code-block:: toml
+
+    [project.entry-points."tralign.methods"]
+    my-method = "my_package.aligners:MyAligner"      # a factory (class or function) -> Aligner
+    [project.entry-points."tralign.loaders"]
+    my-layout = "my_package.layout:LOADER"            # a (detect, load) pair
+
+An entry point may also name a module that calls ``register`` itself when imported. A plug-in
+that fails to import is left out and its error kept in ``PLUGIN_ERRORS`` (``tralign doctor``
+shows it); it never stops the built-in methods from working.
+"""
 
 from __future__ import annotations
 
@@ -52,6 +66,13 @@ METHODS: Registry[Callable[..., Any]] = Registry("method")
 LOADERS: Registry[Any] = Registry("data-set loader")
 TRANSFORMS: Registry[Callable[..., Any]] = Registry("image transform")
 
+#: entry-point group -> the registry it fills
+PLUGIN_GROUPS = {"tralign.methods": METHODS, "tralign.loaders": LOADERS}
+#: "group:name" -> why that plug-in could not be loaded
+PLUGIN_ERRORS: dict[str, str] = {}
+#: "group:name" -> the object path of each loaded plug-in
+PLUGINS: dict[str, str] = {}
+
 _loaded = False
 
 
@@ -63,3 +84,21 @@ def _load_builtins() -> None:
     _loaded = True
     import tralign.datasets  # noqa: F401
     import tralign.methods  # noqa: F401
+
+    _load_plugins()
+
+
+def _load_plugins() -> None:
+    from importlib.metadata import entry_points
+    from types import ModuleType
+
+    for group, registry in PLUGIN_GROUPS.items():
+        for entry in entry_points(group=group):
+            where = f"{group}:{entry.name}"
+            try:
+                item = entry.load()
+                if not isinstance(item, ModuleType):  # a module registered its items on import
+                    registry.register(entry.name, item)
+                PLUGINS[where] = entry.value
+            except Exception as err:  # a broken third-party package must not break tralign
+                PLUGIN_ERRORS[where] = f"{type(err).__name__}: {err}"

@@ -20,12 +20,14 @@ def list_command(
     """List methods (with their parameters) and data-set loaders."""
     from tralign.methods import MODIFIERS, make_method
 
+    from tralign.cli.doctor import fix_for
+
     configs = {}
     for name in METHODS.names():
         try:
             configs[name] = make_method(name).config()
         except Exception as err:  # an optional dependency may be missing
-            configs[name] = {"unavailable": str(err)}
+            configs[name] = {"unavailable": str(err), "fix": fix_for(err) or "see `tralign doctor`"}
     if as_json:
         print(json.dumps({"methods": configs, "loaders": LOADERS.names(), "modifiers": MODIFIERS.names()}, indent=2, default=str))
         return
@@ -35,12 +37,18 @@ def list_command(
     table.add_column("description")
     table.add_column("parameters")
     for name, config in configs.items():
+        if "unavailable" in config:
+            table.add_row(f"[red]{name} (unavailable)[/]", METHODS.doc(name), f"[red]{config['unavailable'][:120]}[/]; run: {config['fix']}")
+            continue
         shown = {k: v for k, v in config.items() if k != "class"}
         text = ", ".join(f"{k}={v}" for k, v in shown.items())
         if not verbose and len(text) > 90:
             text = text[:87] + "..."
         table.add_row(name, METHODS.doc(name), text)
     console.print(table)
+    unavailable = [n for n, c in configs.items() if "unavailable" in c]
+    if unavailable:
+        console.print(f"[red]{len(unavailable)} unavailable here[/] ({', '.join(unavailable)}): `tralign doctor` says what to install")
     console.print("modifiers: " + (", ".join(MODIFIERS.names()) or "none"))
     for name in LOADERS.names():
         console.print(f"loader [bold]{name}[/]: {LOADERS.doc(name)}", highlight=False)
