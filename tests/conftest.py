@@ -16,6 +16,13 @@ DATA_ROOT = Path(os.environ.get("TRALIGN_DATA", REPO.parent / "shared" / "data")
 cv2.setNumThreads(1)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # `-m "not realdata"` then runs exactly the tests that work without the full data sets.
+    for item in items:
+        if "data_root" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.realdata)
+
+
 @pytest.fixture(scope="session")
 def data_root() -> Path:
     if not (DATA_ROOT / "michigan").is_dir() or not (DATA_ROOT / "stromovka").is_dir():

@@ -87,6 +87,7 @@ def test_interrupt_keeps_results_and_resumes(tmp_path):
     assert len(load_results(tmp_path / "run")) == 10
 
 
+@pytest.mark.slow  # two CLI processes each
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_killed_cli_run_resumes(tmp_path, sig):
     out = tmp_path / "run"
@@ -121,6 +122,7 @@ def test_changed_method_config_is_refused(tmp_path):
         evaluate([ds], ["ncc"], tmp_path / "run")
 
 
+@pytest.mark.slow  # starts worker processes
 def test_parallel_run_gives_the_serial_results(tmp_path):
     ds = open_dataset(sample_path())
     evaluate([ds], ["orb", "ncc"], tmp_path / "serial")
@@ -133,6 +135,7 @@ def test_parallel_run_gives_the_serial_results(tmp_path):
     assert RunStore(tmp_path / "parallel").read_meta()["invocations"][0]["jobs"] == 2
 
 
+@pytest.mark.slow  # starts worker processes
 def test_parallel_run_interrupted_keeps_results_and_resumes(tmp_path):
     ds = open_dataset(sample_path())
 
