@@ -1,4 +1,4 @@
-"""Numbers and figures for the README (Siamese-network section) from `tralign evaluate` run folders.
+"""Numbers and figures for docs/snn.md from `tralign evaluate` run folders.
 
 * summary per method (N, mean, RMSE, std, median, failure rate at 35 px, ms/pair),
 * the one-sided Wilcoxon signed-rank test (thesis §5.4) of |error| of a network method

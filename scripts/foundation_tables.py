@@ -1,4 +1,4 @@
-"""Print the README's foundation result tables from the run folders of scripts/reproduce.sh.
+"""Print the foundation result tables of docs/results.md from the run folders of scripts/reproduce.sh.
 
 Usage: python scripts/foundation_tables.py [RUNS_DIR]
 """

@@ -1,10 +1,16 @@
 #!/usr/bin/env bash
-# Re-measures the README's foundation tables on the full data sets (TRALIGN_DATA, default ../shared/data).
+# Re-measures the result tables of docs/results.md on the full data sets (TRALIGN_DATA, default ../shared/data).
+# First the generated tables (experiments/*.yaml -> docs/results/*.json), then the older hand-kept
+# ("measured 2026-12-13") tables, which are still flags rather than experiment files.
 # Takes about 30-60 min of one core; results land in runs/ and are resumable (re-run to continue).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${TRALIGN_DATA:-../shared/data}
 T=.venv/bin/tralign
+export TRALIGN_DATA=$DATA
+$T run -q experiments/n500-stromovka.yaml experiments/n500-michigan-first.yaml experiments/michigan-all-pairs.yaml
+for r in n500-stromovka n500-michigan-first michigan-all-pairs; do $T summary "runs/$r" --format json > "docs/results/$r.json"; done
+.venv/bin/python scripts/docs_tables.py
 N500=(sift surf orb kaze akaze brisk star-brief agast-brief beblid teblid bearnav phase-correlation ncc)
 args=(); for m in "${N500[@]}"; do args+=(--method "$m"); done
 # GRIEF protocol: Michigan, all 330 session pairs, 1600 features, 35 px

@@ -43,7 +43,7 @@ def test_snn_recovers_synthetic_shifts_with_the_right_sign(spec, texture):
 
 
 def test_snn_on_the_bundled_stromovka_sample_gives_an_estimate_for_every_pair():
-    # The shipped model never saw Stromovka. Its accuracy there is measured in the README (Siamese-network section)
+    # The shipped model never saw Stromovka. Its accuracy there is measured in docs/snn.md
     # (about as good as STAR/BRIEF); these 10 sample pairs are too few to assert one.
     ds = open_dataset(sample_path())
     aligner = make_method("snn")

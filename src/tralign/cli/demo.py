@@ -42,5 +42,5 @@ def demo_command(
     console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
     run_with_progress(datasets, methods, out)
     print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
-    console.print("10 pairs only: these numbers illustrate the output; the README has the full-data results.")
+    console.print("10 pairs only: these numbers illustrate the output; docs/results.md has the full-data results.")
     console.print(f"results: {out}  (try: tralign summary {out} --format markdown)")

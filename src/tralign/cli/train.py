@@ -1,4 +1,4 @@
-"""``tralign train``: train a Siamese aligner model folder (see the README (Siamese-network section))."""
+"""``tralign train``: train a Siamese aligner model folder (see docs/snn.md)."""
 
 from __future__ import annotations
 

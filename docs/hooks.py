@@ -1,0 +1,123 @@
+"""MkDocs hook: result tables generated from committed run summaries, never typed by hand.
+
+A page (or the README, through ``scripts/docs_tables.py``) holds a marker
+
+    <!-- table: files=results/n500-stromovka.json | rows=star-brief=fastest, sift | columns=fail_rate,ms_per_pair -->
+
+optionally followed by generated text and ``<!-- /table -->``; at build time the text after
+the marker (up to the end marker, if any) becomes the table. Keys:
+
+``files``    JSON written by ``tralign summary RUN --format json``, relative to docs/; with
+             several files the metrics of each appear side by side, headed by ``names``
+             (default: the file names).
+``rows``     methods in the order wanted, each optionally ``method=label`` (a "use it for"
+             column then appears); default: every method of the first file.
+``columns``  summary keys: n, n_estimated, mean, median, rmse, std, fail_rate, coverage, ms_per_pair.
+``group``    which summary group (default ``all``).
+``names``    column-group titles for ``files``.
+
+A method missing from a file shows "–": the table never invents a number.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+DOCS = Path(__file__).resolve().parent
+# The generated body (optional) runs to the end marker, never across the next table's marker.
+MARKER = re.compile(r"^<!-- table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- table:).)*?)<!-- /table -->\n?)?", re.S | re.M)
+HEADERS = {
+    "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px", "std": "std px",
+    "fail_rate": "fail % (>35 px)", "coverage": "coverage %", "ms_per_pair": "ms/pair",
+}
+DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "coverage", "ms_per_pair"]
+
+
+class TableError(ValueError):
+    pass
+
+
+def parse_spec(spec: str) -> dict[str, str]:
+    out = {}
+    for item in filter(None, (p.strip() for p in spec.split("|"))):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise TableError(f"table marker item {item!r} is not key=value")
+        out[key.strip()] = value.strip()
+    unknown = set(out) - {"files", "rows", "columns", "group", "names"}
+    if unknown or "files" not in out:
+        raise TableError(f"table marker {spec!r}: needs files=...; unknown keys: {sorted(unknown)}")
+    return out
+
+
+def _cell(key: str, value: Any) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return "–"
+    if key in ("fail_rate", "coverage"):
+        return f"{100 * value:.1f}"
+    if key in ("n", "n_estimated"):
+        return str(int(value))
+    if key == "ms_per_pair":
+        return f"{value:.0f}"
+    return f"{value:.1f}"
+
+
+def render(spec_text: str, docs: Path = DOCS) -> str:
+    spec = parse_spec(spec_text)
+    files = [f.strip() for f in spec["files"].split(",")]
+    names = [n.strip() for n in spec["names"].split(",")] if "names" in spec else [Path(f).stem for f in files]
+    if len(names) != len(files):
+        raise TableError(f"table marker {spec_text!r}: {len(files)} files but {len(names)} names")
+    group = spec.get("group", "all")
+    columns = [c.strip() for c in spec.get("columns", ",".join(DEFAULT_COLUMNS)).split(",")]
+    for column in columns:
+        if column not in HEADERS:
+            raise TableError(f"table marker {spec_text!r}: unknown column {column!r} (known: {', '.join(HEADERS)})")
+    summaries = []
+    for name in files:
+        path = docs / name
+        try:
+            rows = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise TableError(f"{path}: cannot read the run summary ({err})") from None
+        summaries.append({r["method"]: r for r in rows if r.get("group", "all") == group})
+    if "rows" in spec:
+        wanted = [tuple(p.strip() for p in item.split("=", 1)) for item in spec["rows"].split(",")]
+    else:
+        wanted = [(m,) for m in summaries[0]]
+    labelled = any(len(w) == 2 for w in wanted)
+    head = ["method"] + (["use it for"] if labelled else [])
+    for name in names:
+        head += [HEADERS[c] if len(files) == 1 else f"{name} {HEADERS[c]}" for c in columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * (1 + labelled) + ["---:"] * (len(head) - 1 - labelled)) + "|"]
+    for item in wanted:
+        method = item[0]
+        cells = [f"`{method}`"] + ([item[1] if len(item) == 2 else ""] if labelled else [])
+        for summary in summaries:
+            row = summary.get(method, {})
+            cells += [_cell(c, row.get(c)) for c in columns]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = False) -> str:
+    """Every marker followed by its generated table (and the end marker when ``keep_end_marker``)."""
+
+    def table(match: re.Match[str]) -> str:
+        generated = render(match.group("spec"), docs)
+        end = "<!-- /table -->\n" if keep_end_marker or match.group("body") is not None else ""
+        return f"<!-- table: {match.group('spec')} -->\n{generated}{end}"
+
+    return MARKER.sub(table, markdown)
+
+
+def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:
+    from mkdocs.exceptions import PluginError
+
+    try:
+        return replace_tables(markdown)
+    except TableError as err:  # a clean build error naming the page, not a traceback
+        raise PluginError(f"{page.file.src_path}: {err}") from None

@@ -1,0 +1,107 @@
+"""The docs: a short README, the site builds offline with --strict, tables come from run summaries."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(name: str, path: Path):  # noqa: ANN202
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+hooks = _load("tralign_docs_hooks", REPO / "docs" / "hooks.py")
+docs_tables = _load("tralign_docs_tables", REPO / "scripts" / "docs_tables.py")
+
+SUMMARY = [
+    {"dataset": "d", "method": "sift", "group": "all", "n": 10, "n_estimated": 9, "mean": 12.34, "median": 5.0, "rmse": 20.0,
+     "std": 3.0, "fail_rate": 0.25, "coverage": 0.9, "ms_per_pair": 483.6},
+    {"dataset": "d", "method": "ncc", "group": "all", "n": 10, "n_estimated": 10, "mean": 1.0, "median": 1.0, "rmse": 1.0,
+     "std": 0.0, "fail_rate": 0.0, "coverage": 1.0, "ms_per_pair": 9.6},
+    {"dataset": "d", "method": "ncc", "group": "night", "n": 5, "n_estimated": 5, "mean": 9.0, "median": 9.0, "rmse": 9.0,
+     "std": 0.0, "fail_rate": 0.6, "coverage": 1.0, "ms_per_pair": 9.6},
+]
+
+
+@pytest.fixture
+def docs(tmp_path):
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "a.json").write_text(json.dumps(SUMMARY))
+    (tmp_path / "results" / "b.json").write_text(json.dumps(SUMMARY[1:2]))
+    return tmp_path
+
+
+def test_a_table_is_rendered_from_the_summary(docs):
+    table = hooks.render("files=results/a.json | columns=n,fail_rate,median,ms_per_pair", docs)
+    assert table.splitlines() == [
+        "| method | N | fail % (>35 px) | median px | ms/pair |",
+        "|---|---:|---:|---:|---:|",
+        "| `sift` | 10 | 25.0 | 5.0 | 484 |",
+        "| `ncc` | 10 | 0.0 | 1.0 | 10 |",
+    ]
+
+
+def test_several_files_labels_and_missing_methods(docs):
+    table = hooks.render("files=results/a.json,results/b.json | names=A,B | rows=ncc=cheap,sift | columns=fail_rate", docs)
+    lines = table.splitlines()
+    assert lines[0] == "| method | use it for | A fail % (>35 px) | B fail % (>35 px) |"
+    assert lines[2] == "| `ncc` | cheap | 0.0 | 0.0 |"
+    assert lines[3] == "| `sift` |  | 25.0 | – |"  # not in b.json: shown as missing, never invented
+    assert "60.0" in hooks.render("files=results/a.json | rows=ncc | group=night | columns=fail_rate", docs)
+
+
+def test_bad_markers_are_errors(docs):
+    for spec, message in (("rows=sift", "needs files"), ("files=results/a.json | colums=n", "unknown keys"),
+                          ("files=results/a.json | columns=speed", "unknown column 'speed'"),
+                          ("files=results/none.json", "cannot read the run summary")):
+        with pytest.raises(hooks.TableError, match=message):
+            hooks.render(spec, docs)
+
+
+def test_markers_are_replaced_up_to_their_own_end_marker(docs):
+    text = ("<!-- table: files=results/b.json | columns=n -->\nintro\n"
+            "<!-- table: files=results/a.json | columns=n -->\nstale\n<!-- /table -->\nafter\n")
+    out = hooks.replace_tables(text, docs, keep_end_marker=True)
+    assert "stale" not in out and out.endswith("<!-- /table -->\nafter\n") and "intro" in out
+    assert out.count("| `ncc` | 10 |") == 2 and hooks.replace_tables(out, docs, keep_end_marker=True) == out
+
+
+def test_readme_is_short_and_its_tables_match_the_committed_summaries():
+    readme = (REPO / "README.md").read_text()
+    assert len(readme.splitlines()) < 200
+    for section in ("## Two commands", "## Choose a method", "## Your own images", "## In a robot loop",
+                    "## What tralign does with bad input and faults"):
+        assert section in readme
+    assert "make demo" in readme and "make test" in readme and "docs/reliability.md" in readme
+    assert docs_tables.main(["--check"]) == 0, "README.md tables are stale: run python scripts/docs_tables.py"
+
+
+def test_every_result_summary_is_used_and_named_with_its_command():
+    pages = "".join(p.read_text() for p in (REPO / "docs").glob("*.md")) + (REPO / "README.md").read_text()
+    for summary in (REPO / "docs" / "results").glob("*.json"):
+        assert f"results/{summary.name}" in pages, f"{summary} is in no table"
+        assert f"docs/results/{summary.name}" in pages, f"the command that made {summary.name} is not written down"
+
+
+@pytest.mark.slow
+def test_the_site_builds_offline_with_strict_checks(tmp_path):
+    pytest.importorskip("mkdocs", reason="the [docs] extra is not installed")
+    pytest.importorskip("material", reason="mkdocs-material (the [docs] extra) is not installed")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "PYTHONPATH": str(REPO / "src")}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+                          cwd=REPO, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    index = (tmp_path / "site" / "index.html").read_text()
+    assert "fonts.googleapis.com" not in index  # theme.font: false
+    assert (tmp_path / "site" / "api" / "index.html").read_text().count("doc-object") > 5  # docstrings rendered
