@@ -15,6 +15,8 @@ the marker (up to the end marker, if any) becomes the table. Keys:
 ``columns``  summary keys: n, n_estimated, mean, median, rmse, std, fail_rate, coverage, ms_per_pair.
 ``group``    which summary group (default ``all``).
 ``names``    column-group titles for ``files``.
+``bench``    JSON written by ``python benchmarks/run.py --json FILE``: adds its median ms per pair
+             (one thread, raw images, the bundled pairs) and the ratio to its reference method.
 
 A method missing from a file shows "–": the table never invents a number.
 """
@@ -47,7 +49,7 @@ def parse_spec(spec: str) -> dict[str, str]:
         if not sep:
             raise TableError(f"table marker item {item!r} is not key=value")
         out[key.strip()] = value.strip()
-    unknown = set(out) - {"files", "rows", "columns", "group", "names"}
+    unknown = set(out) - {"files", "rows", "columns", "group", "names", "bench"}
     if unknown or "files" not in out:
         raise TableError(f"table marker {spec!r}: needs files=...; unknown keys: {sorted(unknown)}")
     return out
@@ -88,10 +90,18 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         wanted = [tuple(p.strip() for p in item.split("=", 1)) for item in spec["rows"].split(",")]
     else:
         wanted = [(m,) for m in summaries[0]]
+    bench: dict[str, Any] = {}
+    if "bench" in spec:
+        try:
+            bench = json.loads((docs / spec["bench"]).read_text())
+        except (OSError, ValueError) as err:
+            raise TableError(f"{docs / spec['bench']}: cannot read the benchmark ({err})") from None
     labelled = any(len(w) == 2 for w in wanted)
     head = ["method"] + (["use it for"] if labelled else [])
     for name in names:
         head += [HEADERS[c] if len(files) == 1 else f"{name} {HEADERS[c]}" for c in columns]
+    if bench:
+        head += ["benchmark ms/pair", f"× {bench['reference']}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * (1 + labelled) + ["---:"] * (len(head) - 1 - labelled)) + "|"]
     for item in wanted:
         method = item[0]
@@ -99,6 +109,10 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         for summary in summaries:
             row = summary.get(method, {})
             cells += [_cell(c, row.get(c)) for c in columns]
+        if bench:
+            times = bench["median_ms_per_pair"]
+            ms, ref = times.get(method), times.get(bench["reference"])
+            cells += [_cell("mean", ms), f"{ms / ref:.2f}" if ms is not None and ref else "–"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

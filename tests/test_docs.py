@@ -58,6 +58,10 @@ def test_several_files_labels_and_missing_methods(docs):
     assert lines[0] == "| method | use it for | A fail % (>35 px) | B fail % (>35 px) |"
     assert lines[2] == "| `ncc` | cheap | 0.0 | 0.0 |"
     assert lines[3] == "| `sift` |  | 25.0 | – |"  # not in b.json: shown as missing, never invented
+    (docs / "results" / "bench.json").write_text(json.dumps({"median_ms_per_pair": {"sift": 400.0, "ncc": 10.0}, "reference": "sift"}))
+    table = hooks.render("files=results/b.json | rows=ncc,sift | columns=n | bench=results/bench.json", docs).splitlines()
+    assert table[0] == "| method | N | benchmark ms/pair | × sift |"
+    assert table[2:] == ["| `ncc` | 10 | 10.0 | 0.03 |", "| `sift` | – | 400.0 | 1.00 |"]
     assert "60.0" in hooks.render("files=results/a.json | rows=ncc | group=night | columns=fail_rate", docs)
 
 
