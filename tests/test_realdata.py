@@ -10,6 +10,7 @@ from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import evaluate, load_results
 
 
+@pytest.mark.slow  # evaluates real Michigan pairs
 def test_ground_truth_sign_on_michigan(data_root, tmp_path):
     """SIFT agrees with gt = d_live - d_map; with the sign flipped the errors are large."""
     ds = open_dataset(data_root / "michigan", protocol="first-session")

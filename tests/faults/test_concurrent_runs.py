@@ -52,6 +52,7 @@ def test_the_folder_is_free_again_when_the_holder_dies(holder, tmp_path):
     assert report.attempted == 10 and len(load_results(run)) == 10
 
 
+@pytest.mark.slow  # starts the whole CLI in a second process
 def test_cli_names_the_busy_folder_instead_of_an_unreadable_part(holder):
     run, proc = holder
     done = subprocess.run([sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-m", "ncc", "-o", str(run), "-q"],
