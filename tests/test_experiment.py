@@ -39,6 +39,17 @@ def test_a_file_gives_the_same_experiment_as_the_flags(tmp_path):
     assert recorded[0]["limit"] == 4 and recorded[0]["datasets"][0]["protocol"] == "all-pairs"
 
 
+def test_the_run_folder_keeps_an_experiment_file_that_recreates_it(tmp_path):
+    out = tmp_path / "run"
+    for method in ("ncc", "phase-correlation"):
+        result = runner.invoke(app, ["evaluate", str(sample_path()), "-m", method, "--limit", "2", "-o", str(out), "-q"])
+        assert result.exit_code == 0, result.output
+    saved = Experiment.from_file(out / "experiment.yaml")
+    assert saved.methods == ["ncc", "phase-correlation"] and saved.out == out and saved.limit == 2
+    result = runner.invoke(app, ["evaluate", "--config", str(out / "experiment.yaml"), "-q"])
+    assert result.exit_code == 0 and "skipped 4 pairs" in result.output.replace("\n", " ")
+
+
 def test_an_experiment_round_trips_through_its_yaml(tmp_path):
     config = _write(tmp_path, "out: runs/x\ndatasets: [data/a, {path: data/b, loader: manifest}]\nmethods: sift\n"
                               "conditions: night\nsample: 5\nseed: 3\n")

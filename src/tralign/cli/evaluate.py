@@ -99,5 +99,23 @@ def run_experiment(experiment: Experiment, quiet: bool = False):  # noqa: ANN201
     report = run_with_progress(loaded, experiment.methods, experiment.out, threads=experiment.threads, quiet=quiet,
                                flush_seconds=experiment.flush_seconds, jobs=experiment.jobs,
                                provenance={"experiment": experiment.to_dict()})
+    save_folder_experiment(experiment)
     console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
     return report
+
+
+def save_folder_experiment(experiment: Experiment) -> Path:
+    """Write OUT/experiment.yaml: this experiment with the methods of every invocation in the
+    folder, so that ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
+    from dataclasses import replace
+
+    from tralign.evaluation.store import RunStore
+
+    store = RunStore(experiment.out)
+    methods: list[str] = []
+    for invocation in store.read_meta().get("invocations", []):
+        methods += [m for m in invocation.get("experiment", {}).get("methods", invocation.get("methods", [])) if m not in methods]
+    methods += [m for m in experiment.methods if m not in methods]
+    path = store.dir / "experiment.yaml"
+    store.write_text(path.name, replace(experiment, methods=methods).to_yaml())
+    return path

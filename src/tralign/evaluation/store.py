@@ -123,6 +123,11 @@ class RunStore:
         self.dir.mkdir(parents=True, exist_ok=True)
         _atomic_write_bytes(self.meta_path, json.dumps(meta, indent=2, default=str).encode())
 
+    def write_text(self, name: str, text: str) -> None:
+        """A small file beside ``meta.json``, written atomically."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        _atomic_write_bytes(self.dir / name, text.encode())
+
     # --- results ---
     def append(self, rows: list[dict[str, Any]]) -> None:
         if not rows:
