@@ -111,3 +111,11 @@ def test_cli_on_the_sample(tmp_path: Path) -> None:
     from tralign.nav.simulate import simulate_section
 
     assert "| stromovka | star-brief | night |" in simulate_section(out)
+
+
+def test_cli_rejects_an_unknown_condition_before_running(tmp_path: Path) -> None:
+    from tralign.cli.main import app
+
+    result = CliRunner().invoke(app, ["simulate", str(sample_path()), "-c", "moonlight", "-o", str(tmp_path / "sim")])
+    assert result.exit_code != 0 and "moonlight" in str(result.exception or result.output)
+    assert not (tmp_path / "sim").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import typer
@@ -26,6 +27,9 @@ def simulate_command(
     depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m), for the lateral-offset shift."),
     hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
     gain: float = typer.Option(0.001, help="pixelTurnGain: rad/s of correction per px of shift."),
+    odom_scale_sigma: float = typer.Option(0.02, help="Std of the per-run odometry scale error (0.02 = 2 %)."),
+    odom_noise_m: float = typer.Option(0.02, help="Odometry random walk, m per sqrt(m) travelled."),
+    angular_noise: float = typer.Option(0.01, help="Std of the actuation noise on the angular velocity (rad/s)."),
     out: Path = typer.Option(None, "--out", "-o", help="Run folder (default runs/simulate-<data set>)."),
 ) -> None:
     """Repeat a taught path from perturbed starts, seeing real images shifted by the robot's pose.
@@ -34,23 +38,27 @@ def simulate_command(
     """
     from tralign.nav.simulate import SimConfig, simulate_method, write_results
 
+    from tralign.registry import TRANSFORMS
+
+    for condition in conditions:
+        if condition != "real":
+            TRANSFORMS.get(condition)  # an unknown name fails here, naming the known ones, before any run
     ds = load_datasets([dataset], protocol="first-session")[0]
     out = out or Path("runs") / f"simulate-{ds.name}"
     frame_rows, run_rows = [], []
+    base = SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m, frame_step_m=frame_step_m,
+                     depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain, odom_scale_sigma=odom_scale_sigma,
+                     odom_noise_m=odom_noise_m, angular_noise=angular_noise, severity=severity)
     for condition in conditions:
         for threshold in [None, *min_confidence]:
-            cfg = SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m, frame_step_m=frame_step_m,
-                            depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain, condition=condition,
-                            severity=severity, min_confidence=threshold)
+            cfg = replace(base, condition=condition, min_confidence=threshold)
             for method in methods:
                 console.print(f"{ds.name}: {method}, {condition}, min confidence {threshold}: {runs} runs", highlight=False)
                 frames, per_run = simulate_method(ds, method, cfg, runs, seed)
                 frame_rows += frames
                 run_rows += per_run
     meta = {"command": command_line(), "dataset": str(dataset), "runs": runs, "seed": seed,
-            "config": {k: v for k, v in SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m,
-                       frame_step_m=frame_step_m, depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain).__dict__.items()
-                       if k not in ("condition", "min_confidence")}}
+            "config": {k: v for k, v in asdict(base).items() if k not in ("condition", "min_confidence")}}
     summary = write_results(out, frame_rows, run_rows, meta)
     print(json.dumps(summary["summary"], indent=2, default=str))
     console.print(f"results in {out}", highlight=False)
