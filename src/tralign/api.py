@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
@@ -54,6 +53,8 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
     if img.ndim == 3 and img.shape[2] == 4:
+        import cv2  # imported on use: `import tralign` stays light
+
         img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
     if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
         raise DataError(f"{what} must be grayscale (H, W) or BGR (H, W, 3), not shape {img.shape}")
@@ -74,6 +75,8 @@ def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> 
 
 
 def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
+    import cv2
+
     if color and img.ndim == 2:
         return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     if not color and img.ndim == 3:
