@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -19,18 +22,78 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
         raise DataError("image file not found", path=path)
     if path.suffix.lower() in FILESTORAGE_EXTENSIONS:
         return _load_filestorage_image(path, color)
-    data = np.fromfile(str(path), dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
-    if img is None:
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as err:  # permissions, I/O errors: the input's fault, not the method's
+        raise DataError(f"cannot read image: {err.strerror or err}", path=path) from None
+    if data.size == 0:
+        raise DataError("empty image file (0 bytes)", path=path)
+    try:
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
+    except cv2.error:
+        img = None
+    if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
     return img
 
 
+def freeze_arrays(value: Any) -> Any:
+    """Make every numpy array in ``value`` (nested in tuples, lists, dicts, dataclasses)
+    read-only and return ``value``: cached images are shared between pairs, so a method
+    that wrote into one would change the answers of later pairs."""
+    if isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    elif isinstance(value, (tuple, list)):
+        for item in value:
+            freeze_arrays(item)
+    elif isinstance(value, dict):
+        for item in value.values():
+            freeze_arrays(item)
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for item in vars(value).values():
+            freeze_arrays(item)
+    return value
+
+
 FILESTORAGE_EXTENSIONS = (".yaml", ".yml", ".xml")
+#: OpenCV's FileStorage parsers recurse once per nesting level and overflow the C stack
+#: (a segfault that kills the whole run) somewhere above a few thousand levels; files
+#: written by OpenCV nest a handful of levels, so anything deeper is refused unparsed.
+MAX_FILESTORAGE_NESTING = 200
+MAX_FILESTORAGE_BYTES = 1 << 30
+_BLOCK_PREFIX = re.compile(rb"^[ \t\-?:]*", re.MULTILINE)
+
+
+def check_filestorage(path: Path) -> None:
+    """Raise DataError when ``path`` is too large or nests too deeply to hand to OpenCV.
+
+    The depth is over-estimated (brackets inside quoted strings count too), which can only
+    refuse a strange file, never let a dangerous one through.
+    """
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILESTORAGE_BYTES:
+            raise DataError(f"OpenCV FileStorage file of {size} bytes is over the {MAX_FILESTORAGE_BYTES}-byte limit", path=path)
+        data = path.read_bytes()
+    except OSError as err:
+        raise DataError(f"cannot read file: {err.strerror or err}", path=path) from None
+    raw = np.frombuffer(data, np.uint8)
+    if path.suffix.lower() == ".xml":
+        opens = (raw[:-1] == ord("<")) & ((raw[1:] != ord("/")) & (raw[1:] != ord("?")) & (raw[1:] != ord("!")))
+        closes = ((raw[:-1] == ord("<")) & (raw[1:] == ord("/"))) | ((raw[:-1] == ord("/")) & (raw[1:] == ord(">")))
+        depth = int(np.cumsum(opens.astype(np.int64) - closes).max(initial=0))
+    else:
+        flow = (raw == ord("[")).astype(np.int64) + (raw == ord("{")) - (raw == ord("]")) - (raw == ord("}"))
+        # block nesting (indentation, compact "- - -") is bounded by the prefix of the line
+        block = max((len(m.group()) for m in _BLOCK_PREFIX.finditer(data)), default=0)
+        depth = max(int(np.cumsum(flow).max(initial=0)), block)
+    if depth > MAX_FILESTORAGE_NESTING:
+        raise DataError(f"OpenCV FileStorage file nests {depth} levels deep (limit {MAX_FILESTORAGE_NESTING}): refused unparsed", path=path)
 
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
     """The ``Image`` matrix of an OpenCV FileStorage file (e.g. a stroll_bearnav map)."""
+    check_filestorage(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as err:  # the parser's error surfaces as either

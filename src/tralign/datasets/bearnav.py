@@ -39,6 +39,7 @@ import numpy as np
 
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
+from tralign.images import check_filestorage
 from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
@@ -116,6 +117,7 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
 
 
 def _open(path: Path) -> cv2.FileStorage:
+    check_filestorage(path)  # a hostile file would crash OpenCV's parser, and the process with it
     try:
         return cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as err:  # the parser's error surfaces as either

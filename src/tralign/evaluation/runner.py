@@ -27,6 +27,7 @@ import cv2
 from tralign.datasets import Dataset
 from tralign.errors import ConfigError, DataError, TralignError
 from tralign.evaluation.store import RunStore
+from tralign.images import freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
@@ -93,7 +94,7 @@ class _ImageCache:
                 self.items[ref.key] = err
             else:
                 start = time.perf_counter()
-                prepared = self.aligner.prepare(img)
+                prepared = freeze_arrays(self.aligner.prepare(img))  # shared by many pairs: no method may write to it
                 self.items[ref.key] = (prepared, (time.perf_counter() - start) * 1000)
         item = self.items[ref.key]
         if isinstance(item, DataError):

@@ -34,8 +34,12 @@ class PhaseCorrelation(Aligner):
     def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
         if map_img.shape != live_img.shape:
             return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")
-        window = cv2.createHanningWindow(map_img.shape[::-1], cv2.CV_32F) if self.window else None
-        (dx, _dy), response = cv2.phaseCorrelate(map_img, live_img, window)
+        if self.window:
+            # Windowed here, not by phaseCorrelate's own window argument: OpenCV multiplies
+            # its inputs by the window in place, and they are images shared between pairs.
+            window = cv2.createHanningWindow(map_img.shape[::-1], cv2.CV_32F)
+            map_img, live_img = map_img * window, live_img * window
+        (dx, _dy), response = cv2.phaseCorrelate(map_img, live_img)
         if not np.isfinite(dx) or response < self.min_response:
             return Estimate.none(f"peak response {response:.3f} < {self.min_response}", score=float(response))
         # phaseCorrelate(a, b) returns the translation that maps a onto b: x_b - x_a.

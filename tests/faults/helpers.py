@@ -1,0 +1,33 @@
+"""Small builders shared by the fault-injection tests (real sample images, tiny manifests)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import cv2
+
+from tralign.datasets import sample_path
+
+
+def sample_images(dest: Path, n: int = 2, scale: float = 1.0) -> list[tuple[str, str]]:
+    """Copy ``n`` summer/winter pairs of the bundled sample to ``dest`` (resized by ``scale``
+    to keep slow methods quick); returns their relative paths."""
+    pairs = []
+    for i in range(n):
+        for season in ("season_00", "season_01"):
+            (dest / season).mkdir(parents=True, exist_ok=True)
+            source, target = sample_path() / season / f"{i * 10:09d}.jpg", dest / season / f"{i * 10:09d}.png"
+            img = cv2.imread(str(source))
+            cv2.imwrite(str(target), cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1 else img)
+        pairs.append((f"season_00/{i * 10:09d}.png", f"season_01/{i * 10:09d}.png"))
+    return pairs
+
+
+def write_csv(path: Path, rows: list[dict[str, object]], header: list[str] | None = None) -> Path:
+    header = header or list(rows[0])
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header)
+        writer.writeheader()
+        writer.writerows(rows)
+    return path

@@ -1,0 +1,102 @@
+"""Item 1: no method may change the images the runner shares between pairs.
+
+Black-box through ``evaluate`` (the cache may be rewritten): the same pair is listed twice
+after other pairs that reuse its map image, and every registered method must give the same
+answer both times, serially and with two worker processes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import sample_images, write_csv
+
+from tralign.datasets import open_dataset
+from tralign.evaluation.runner import evaluate, load_results
+from tralign.methods import make_method
+from tralign.methods.base import Aligner
+from tralign.registry import METHODS
+from tralign.types import Estimate
+
+COLUMNS = ["pair_id", "estimate", "status", "matches", "inliers"]
+
+
+def _available_methods() -> list[str]:
+    names = []
+    for name in METHODS.names():
+        try:
+            make_method(name)
+        except ImportError:  # an optional dependency is missing: nothing to run
+            continue
+        names.append(name)
+    return names
+
+
+@pytest.fixture
+def repeated_pair_manifest(tmp_path):
+    (a_map, a_live), (_, b_live) = sample_images(tmp_path, n=2, scale=0.5)
+    rows = [
+        {"id": "first", "map": a_map, "live": a_live, "gt": 0},
+        {"id": "reuse-map", "map": a_map, "live": b_live, "gt": 0},
+        {"id": "again", "map": a_map, "live": a_live, "gt": 0},
+    ]
+    return write_csv(tmp_path / "pairs.csv", rows)
+
+
+@pytest.mark.slow
+def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(repeated_pair_manifest, tmp_path):
+    methods = _available_methods()
+    evaluate([open_dataset(repeated_pair_manifest)], methods, tmp_path / "run")
+    frame = load_results(tmp_path / "run").sort_values("method")
+    first = frame[frame["pair_id"] == "first"].set_index("method")[COLUMNS[1:]]
+    again = frame[frame["pair_id"] == "again"].set_index("method")[COLUMNS[1:]]
+    assert len(first) == len(methods)
+    differ = first.index[~((first == again) | (first.isna() & again.isna())).all(axis=1)]
+    assert differ.empty, f"a second look at the same pair changed the answer of {list(differ)}"
+
+
+@pytest.mark.slow
+def test_serial_and_two_jobs_agree_for_every_method(repeated_pair_manifest, tmp_path):
+    methods = _available_methods()
+    ds = open_dataset(repeated_pair_manifest)
+    evaluate([ds], methods, tmp_path / "serial")
+    evaluate([ds], methods, tmp_path / "parallel", jobs=2)
+    key = ["method", "pair_id"]
+    serial = load_results(tmp_path / "serial").sort_values(key).reset_index(drop=True)
+    parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
+    assert serial[key + COLUMNS[1:]].equals(parallel[key + COLUMNS[1:]])
+
+
+def test_phase_correlation_leaves_its_inputs_alone():
+    rng = np.random.default_rng(0)
+    aligner = make_method("phase-correlation")
+    map_img, live_img = (aligner.prepare((rng.random((64, 128)) * 255).astype(np.uint8)) for _ in range(2))
+    before = map_img.copy(), live_img.copy()
+    first = aligner.compare(map_img, live_img)
+    assert np.array_equal(map_img, before[0]) and np.array_equal(live_img, before[1])
+    assert aligner.compare(map_img, live_img).shift == first.shift
+
+
+class _InPlaceWriter(Aligner):
+    """A deliberately bad method: it writes into the images it is given."""
+
+    name = "writes-its-input"
+
+    def config(self):
+        return {"class": "InPlaceWriter"}
+
+    def prepare(self, img):
+        return img.astype(np.float32)
+
+    def compare(self, map_img, live_img):
+        map_img *= 0.5
+        return Estimate(shift=float(map_img.mean()))
+
+
+def test_the_runner_hands_out_read_only_images(repeated_pair_manifest, tmp_path, monkeypatch):
+    monkeypatch.setitem(METHODS._items, "writes-its-input", _InPlaceWriter)
+    evaluate([open_dataset(repeated_pair_manifest)], ["writes-its-input"], tmp_path / "run")
+    frame = load_results(tmp_path / "run")
+    # the write fails loudly on every pair instead of silently changing later answers
+    assert (frame["status"] == "no-estimate").all()
+    assert frame["reason"].str.contains("read-only").all()
