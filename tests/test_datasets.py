@@ -122,10 +122,11 @@ def test_manifest_errors_name_the_line(tmp_path):
     assert "not found" in lines[3] and "not a number" in lines[4] and "leaves the data-set root" in lines[5]
 
 
-def test_manifest_wrong_column_count_is_an_error(tmp_path):
-    (tmp_path / "m.csv").write_text("map,live,gt\na.png,b.png,1,extra\n")
-    with pytest.raises(DataError, match=r"m.csv:2"):
-        open_dataset(tmp_path / "m.csv")
+def test_manifest_wrong_column_count_is_reported_and_the_rest_load(tmp_path):
+    _img(tmp_path / "a.png")
+    (tmp_path / "m.csv").write_text("map,live,gt\na.png,a.png,1,extra\na.png,a.png,2\n")
+    ds = open_dataset(tmp_path / "m.csv")
+    assert len(ds) == 1 and [(p.line, p.message) for p in ds.problems] == [(2, "4 columns, header has 3")]
 
 
 def test_unknown_layout_and_missing_path(tmp_path):

@@ -3,6 +3,7 @@ file that calls ``register`` plus its test."""
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -32,9 +33,14 @@ class Registry(Generic[T]):
         _load_builtins()
         try:
             return self._items[name]
-        except KeyError:
-            known = ", ".join(sorted(self._items))
-            raise ConfigError(f"unknown {self.kind} {name!r}; known: {known}") from None
+        except (KeyError, TypeError):  # TypeError: an unhashable name from a config file
+            raise ConfigError(self._unknown_message(name)) from None
+
+    def _unknown_message(self, name: object) -> str:
+        close = difflib.get_close_matches(str(name), self._items, n=3, cutoff=0.6)
+        if close:
+            return f"unknown {self.kind} {name!r}; did you mean {' or '.join(close)}?"
+        return f"unknown {self.kind} {name!r}; known: {', '.join(sorted(self._items))}"
 
     def names(self) -> list[str]:
         _load_builtins()

@@ -48,8 +48,8 @@ def evaluate_command(
     loader: str = typer.Option(None, help="grief-seasons | grief-places | manifest (default: detect)."),
     reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
     include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
-    threads: int = typer.Option(1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
-    jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (each prepares an image at most once)."),
+    threads: int = typer.Option(1, min=1, help="Threads per worker for OpenCV/torch (1 keeps timings comparable)."),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Worker processes (each prepares an image at most once)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     flush_seconds: float = typer.Option(2.0, help="Write results to disk at least this often (a kill loses at most this much)."),
     condition: list[str] = typer.Option(

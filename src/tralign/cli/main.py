@@ -21,6 +21,10 @@ def main() -> None:
     except TralignError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except OSError as err:  # the file system said no (disk full, read-only, a file where a folder should be)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{err.strerror or err}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

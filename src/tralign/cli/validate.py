@@ -19,7 +19,7 @@ from rich.table import Table
 from tralign.cli.app import app
 from tralign.cli.common import console
 from tralign.datasets import Dataset, open_dataset
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.types import ImageRef
 
 
@@ -44,8 +44,7 @@ def validate_dataset(ds: Dataset, check_images: bool = True) -> Validation:
     report = Validation(ds)
     for problem in ds.problems:
         (report.warnings if problem.message.startswith("warning") else report.errors).append(str(problem))
-    ids = Counter(p.id for p in ds)
-    report.duplicate_ids = sorted(i for i, n in ids.items() if n > 1)
+    report.duplicate_ids = ds.duplicate_ids()
     report.errors += [f"duplicate pair id {i!r}" for i in report.duplicate_ids]
     if not ds.pairs:
         report.errors.append("no pairs to evaluate")
@@ -119,7 +118,7 @@ def validate_command(
     for path in datasets:
         try:
             ds = open_dataset(path, loader=loader, protocol=protocol, reference=reference, include_uncertain=include_uncertain)
-        except DataError as err:
+        except (DataError, ConfigError) as err:  # this data set is unusable; check the others
             console.print(f"[red]error:[/] {err}", highlight=False)
             failed = True
             continue

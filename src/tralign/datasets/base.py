@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import math
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +35,10 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.pairs)
 
+    def duplicate_ids(self) -> list[str]:
+        """Pair ids used more than once (results are stored by id, so they would overwrite)."""
+        return sorted(i for i, n in Counter(p.id for p in self.pairs).items() if n > 1)
+
     def checksum(self) -> str:
         """SHA-256 over the ground truth and the bytes of every image file the pairs use."""
         digest = hashlib.sha256()
@@ -48,6 +54,16 @@ class Dataset:
         return digest.hexdigest()
 
 
+def check_unique_ids(datasets: list[Dataset]) -> None:
+    """Refuse a data set whose pair ids repeat: results are stored per id, so one pair's
+    result would silently replace another's."""
+    for ds in datasets:
+        duplicates = ds.duplicate_ids()
+        if duplicates:
+            shown = ", ".join(repr(i) for i in duplicates[:5]) + (" ..." if len(duplicates) > 5 else "")
+            raise DataError(f"data set {ds.name!r} uses {len(duplicates)} pair id(s) more than once: {shown}", path=ds.root)
+
+
 def read_number_rows(path: Path, min_columns: int, max_columns: int | None = None) -> tuple[list[list[float]], list[DataError]]:
     """Whitespace-separated numeric rows; each bad row becomes a DataError with its line.
 
@@ -59,7 +75,7 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
         raise DataError("ground-truth file not found", path=path)
     rows: list[list[float]] = []
     problems: list[DataError] = []
-    for number, text in enumerate(path.read_text().splitlines(), start=1):
+    for number, text in enumerate(read_text(path).splitlines(), start=1):
         fields = text.replace(",", " ").split()
         if not fields:
             continue
@@ -68,6 +84,11 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
         except ValueError:
             bad = next(v for v in fields if not _is_number(v))
             problems.append(DataError(f"non-numeric value {bad!r}", path=path, line=number))
+            rows.append([])
+            continue
+        if not all(math.isfinite(v) for v in values):
+            bad = next(v for v in fields if not math.isfinite(float(v)))
+            problems.append(DataError(f"non-finite value {bad!r}", path=path, line=number))
             rows.append([])
             continue
         if len(values) < min_columns:
@@ -81,6 +102,102 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
             values = values[:max_columns]
         rows.append(values)
     return rows, problems
+
+
+def read_text(path: Path) -> str:
+    """A text file as UTF-8 without its byte-order mark, or a DataError naming it."""
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except OSError as err:
+        raise DataError(f"cannot read file: {err.strerror or err}", path=path) from None
+    except UnicodeDecodeError as err:
+        raise DataError(f"not UTF-8 text (byte {err.start})", path=path) from None
+
+
+def finite_number(value: object, what: str, path: Path, line: int | None) -> float | None:
+    """``value`` as a finite float (None for empty), or a DataError naming the field and line.
+
+    NaN and infinities are refused: they pass every comparison silently and would turn
+    statistics into inf or NaN (and JSON output into ``Infinity``, which is not JSON).
+    """
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return None
+    if isinstance(value, bool):
+        raise DataError(f"{what} {value!r} is not a number", path=path, line=line)
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise DataError(f"{what} {value!r} is not a number", path=path, line=line) from None
+    if not math.isfinite(number):
+        raise DataError(f"{what} {value!r} is not a finite number", path=path, line=line)
+    return number
+
+
+#: nodes a YAML file may expand to through aliases, beyond the nodes written in it
+YAML_ALIAS_BUDGET = 100_000
+
+
+def load_yaml(path: Path) -> object:
+    """Parse a YAML file safely: plain data only, and no alias bombs.
+
+    Aliases let a few hundred bytes stand for billions of nodes ("billion laughs");
+    ``safe_load`` builds them as shared references, but anything that walks the data then
+    hangs. The expanded size is counted on the node graph before anything is built.
+    """
+    import yaml
+
+    text = read_text(path)
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is not None:
+            written, expanded = _yaml_sizes(node)
+            if expanded > written + YAML_ALIAS_BUDGET:
+                raise DataError(
+                    f"YAML aliases expand {written} nodes to {expanded} (more than {YAML_ALIAS_BUDGET} extra): refused", path=path
+                )
+        return loader.construct_document(node) if node is not None else None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        raise DataError(f"invalid YAML: {err}", path=path, line=mark.line + 1 if mark else None) from None
+    except RecursionError:
+        raise DataError("YAML nests too deeply", path=path) from None
+    finally:
+        loader.dispose()
+
+
+def _yaml_sizes(root: object) -> tuple[int, int]:
+    """(distinct nodes, nodes after expanding every alias) of a composed YAML node graph;
+    a recursive alias counts as infinitely many."""
+    infinite = 1 << 62
+    expanded: dict[int, int] = {}
+    active: set[int] = set()
+    stack: list[tuple[object, bool]] = [(root, False)]
+    while stack:  # iterative post-order: deep nesting must not hit Python's recursion limit
+        node, children_done = stack.pop()
+        key = id(node)
+        if children_done:
+            active.discard(key)
+            expanded[key] = min(infinite, 1 + sum(expanded[id(c)] for c in _yaml_children(node)))
+            continue
+        if key in expanded:
+            continue
+        if key in active:  # an alias inside its own anchor
+            return len(expanded), infinite
+        active.add(key)
+        stack.append((node, True))
+        stack.extend((child, False) for child in _yaml_children(node) if id(child) not in expanded)
+    return len(expanded), expanded[id(root)]
+
+
+def _yaml_children(node: object) -> list[object]:
+    import yaml
+
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [item for pair in node.value for item in pair]
+    return []
 
 
 def _is_number(text: str) -> bool:

@@ -207,7 +207,15 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
     for prefix in prefixes:
         if prefix == ref:
             continue
+        labels: dict[str, Path] = {}
         for j, live in enumerate(maps[prefix]):
+            # The id carries the distance as written in the file name, not rounded: maps at
+            # 1.0001 and 1.0004 m are two pairs and must not overwrite each other's results.
+            label = MAP_FILE.match(live.path.name).group("distance")
+            if label in labels:
+                problems.append(DataError(f"same distance as {labels[label].name}: left out", path=live.path))
+                continue
+            labels[label] = live.path
             i = int(np.argmin(np.abs(ref_distances - live.distance)))
             base = ref_maps[i]
             missing = [m.path.name for m in (base, live) if not m.has_image]
@@ -219,7 +227,7 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
                 gt = gts[prefix][j] - gts[ref][i]
             pairs.append(
                 Pair(
-                    id=f"{ref or 'map'}-{prefix}/{live.distance:.3f}",
+                    id=f"{ref or 'map'}-{prefix}/{label}",
                     map_image=ImageRef(base.path),
                     live_image=ImageRef(live.path),
                     gt_shift=gt,

@@ -37,7 +37,7 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from tralign.datasets.base import Dataset
+from tralign.datasets.base import Dataset, finite_number
 from tralign.errors import ConfigError, DataError
 from tralign.images import find_image
 from tralign.registry import LOADERS
@@ -65,7 +65,7 @@ def _csv_path(path: Path) -> Path:
 
 
 def _header(path: Path) -> list[str]:
-    with path.open(newline="") as f:
+    with path.open(newline="", encoding="utf-8-sig") as f:
         return [c.strip() for c in (next(csv.reader(f), None) or [])]
 
 
@@ -94,16 +94,34 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
     """Rows of ``consolidated.csv``; each bad row becomes a DataError with its line."""
     entries: list[Entry] = []
     problems: list[DataError] = []
-    with csv_path.open(newline="") as f:
+    try:
+        f = csv_path.open(newline="", encoding="utf-8-sig")  # a byte-order mark is not part of a column name
+    except OSError as err:
+        raise DataError(f"cannot read ground-truth file: {err.strerror or err}", path=csv_path) from None
+    with f:
         reader = csv.DictReader(f)
-        if reader.fieldnames is None:
+        try:
+            header = reader.fieldnames
+        except (csv.Error, UnicodeDecodeError) as err:
+            raise DataError(f"unreadable header: {err}", path=csv_path, line=1) from None
+        if header is None:
             raise DataError("empty ground-truth file", path=csv_path)
-        fields = [c.strip() for c in reader.fieldnames]
+        fields = [c.strip() for c in header]
         missing = [c for c in REQUIRED if c not in fields]
         if missing:
             raise DataError(f"header lacks column(s) {', '.join(missing)}", path=csv_path, line=1)
         reader.fieldnames = fields
-        for row in reader:
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except UnicodeDecodeError as err:
+                problems.append(DataError(f"not UTF-8 text: {err.reason}; the rest of the file is ignored", path=csv_path, line=reader.line_num + 1))
+                break
+            except csv.Error as err:  # e.g. a field over csv's size limit: that row only
+                problems.append(DataError(f"unreadable row: {err}", path=csv_path, line=reader.line_num))
+                continue
             line = reader.line_num
             try:
                 traversal = (row.get("traversal") or "").strip()
@@ -113,11 +131,7 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
                     position = int((row.get("position") or "").strip())
                 except ValueError:
                     raise DataError(f"position {row.get('position')!r} is not an integer", path=csv_path, line=line) from None
-                text = (row.get("displacement") or "").strip()
-                try:
-                    displacement = float(text) if text else None
-                except ValueError:
-                    raise DataError(f"displacement {text!r} is not a number", path=csv_path, line=line) from None
+                displacement = finite_number(row.get("displacement"), "displacement", csv_path, line)
                 flag = (row.get("uncertain") or "").strip().lower()
                 if flag not in TRUE | FALSE:
                     raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)

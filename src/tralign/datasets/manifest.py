@@ -24,7 +24,7 @@ import csv
 from pathlib import Path
 from typing import Any
 
-from tralign.datasets.base import Dataset
+from tralign.datasets.base import Dataset, finite_number, load_yaml
 from tralign.errors import DataError
 from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
@@ -37,28 +37,14 @@ def detect(path: Path) -> bool:
     return path.is_file() and path.suffix.lower() in SUFFIXES
 
 
-def _rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
-    if path.suffix.lower() == ".csv":
-        with path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            if reader.fieldnames is None:
-                raise DataError("empty manifest", path=path)
-            missing = [c for c in REQUIRED if c not in reader.fieldnames]
-            if missing:
-                raise DataError(f"header lacks column(s) {', '.join(missing)}", path=path, line=1)
-            rows = []
-            for row in reader:
-                if None in row:
-                    raise DataError(f"{len(reader.fieldnames) + len(row[None])} columns, header has {len(reader.fieldnames)}", path=path, line=reader.line_num)
-                rows.append((reader.line_num, row))
-            return rows
-    import yaml
+Row = tuple[int, "dict[str, Any] | DataError"]
 
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        raise DataError(f"invalid YAML: {err}", path=path, line=mark.line + 1 if mark else None) from None
+
+def _rows(path: Path) -> list[Row]:
+    """``(line, row)`` per entry; an entry that cannot be read is a DataError in its place."""
+    if path.suffix.lower() == ".csv":
+        return _csv_rows(path)
+    data = load_yaml(path)
     if isinstance(data, dict):
         data = data.get("pairs", [])
     if not isinstance(data, list):
@@ -66,63 +52,146 @@ def _rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
     return [(i + 1, row) for i, row in enumerate(data)]
 
 
-def _resolve(root: Path, text: str, path: Path, line: int) -> Path:
-    candidate = (root / str(text)).resolve()
-    if not candidate.is_relative_to(root.resolve()):
-        raise DataError(f"path {text!r} leaves the data-set root {root}", path=path, line=line)
-    if not candidate.is_file():
-        raise DataError(f"image {text!r} not found", path=path, line=line)
-    return candidate
+def _csv_rows(path: Path) -> list[Row]:
+    try:
+        # utf-8-sig: a byte-order mark (Excel writes one) must not become part of the first column's name
+        f = path.open(newline="", encoding="utf-8-sig")
+    except OSError as err:
+        raise DataError(f"cannot read manifest: {err.strerror or err}", path=path) from None
+    with f:
+        reader = csv.reader(f)
+        try:
+            header = [c.strip() for c in next(reader)]
+        except StopIteration:
+            raise DataError("empty manifest", path=path) from None
+        except (csv.Error, UnicodeDecodeError) as err:
+            raise DataError(f"unreadable header: {err}", path=path, line=1) from None
+        missing = [c for c in REQUIRED if c not in header]
+        if missing:
+            raise DataError(f"header lacks column(s) {', '.join(missing)}", path=path, line=1)
+        rows: list[Row] = []
+        while True:
+            try:
+                fields = next(reader)
+            except StopIteration:
+                break
+            except UnicodeDecodeError as err:
+                rows.append((reader.line_num + 1, DataError(f"not UTF-8 text: {err.reason}", path=path, line=reader.line_num + 1)))
+                break  # the decoder cannot resynchronise
+            except csv.Error as err:  # e.g. a field over csv's size limit: that row only
+                rows.append((reader.line_num, DataError(f"unreadable row: {err}", path=path, line=reader.line_num)))
+                continue
+            if not fields:
+                continue
+            if len(fields) != len(header):
+                problem = DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num)
+                rows.append((reader.line_num, problem))
+                continue
+            rows.append((reader.line_num, dict(zip(header, fields))))
+        return rows
+
+
+class _Resolver:
+    """Image paths relative to the data-set root, each checked once (big manifests name the
+    same map image on many rows)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.resolved_root = root.resolve()
+        self.known: dict[str, Path | str] = {}
+
+    def __call__(self, text: str, path: Path, line: int) -> Path:
+        if text not in self.known:
+            candidate = (self.root / text).resolve()
+            if not candidate.is_relative_to(self.resolved_root):
+                self.known[text] = f"path {text!r} leaves the data-set root {self.root}"
+            elif not candidate.is_file():
+                self.known[text] = f"image {text!r} not found"
+            else:
+                self.known[text] = candidate
+        found = self.known[text]
+        if isinstance(found, str):
+            raise DataError(found, path=path, line=line)
+        return found
+
+
+SCALARS = (str, int, float)
+TEXT_FIELDS = ("map", "live", "id", "condition", "sequence")
+
+
+def _text(row: dict[str, Any], column: str, path: Path, line: int) -> str:
+    value = row.get(column)
+    if value is None:
+        return ""
+    if not isinstance(value, SCALARS) or isinstance(value, bool):
+        raise DataError(f"{column!r} must be text, not {type(value).__name__} {str(value)[:40]!r}", path=path, line=line)
+    return str(value).strip()
+
+
+def _tags(value: Any, path: Path, line: int) -> tuple[str, ...]:
+    if value is None or value == "":
+        return ()
+    items = value if isinstance(value, list) else str(value).split(";") if isinstance(value, SCALARS) else None
+    if items is None or not all(isinstance(t, SCALARS) and not isinstance(t, bool) for t in items):
+        raise DataError(f"tags must be text (';'-separated) or a list of words, not {str(value)[:40]!r}", path=path, line=line)
+    return tuple(str(t).strip() for t in items if str(t).strip())
+
+
+def _pair(row: Any, line: int, path: Path, resolve: _Resolver, where: str) -> Pair:
+    if not isinstance(row, dict):
+        raise DataError(f"{where} is not a mapping", path=path, line=line)
+    texts = {column: _text(row, column, path, line) for column in TEXT_FIELDS}
+    for column in REQUIRED:
+        if not texts[column]:
+            raise DataError(f"empty {column!r}", path=path, line=line)
+    gt = finite_number(row.get("gt"), "gt", path, line)
+    position_value = row.get("position")
+    try:
+        position = None if position_value in (None, "") else _integer(position_value)
+    except (TypeError, ValueError):
+        raise DataError(f"position {position_value!r} is not an integer", path=path, line=line) from None
+    return Pair(
+        id=texts["id"] or f"row{line}",
+        map_image=ImageRef(resolve(texts["map"], path, line)),
+        live_image=ImageRef(resolve(texts["live"], path, line)),
+        gt_shift=gt,
+        condition=texts["condition"] or "all",
+        sequence=texts["sequence"],
+        position=position,
+        tags=_tags(row.get("tags"), path, line),
+    )
+
+
+def _integer(value: Any) -> int:
+    if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+        raise ValueError(value)
+    return int(value)
 
 
 def load(path: Path, include_uncertain: bool = False, root: str | Path | None = None, name: str | None = None) -> Dataset:
     path = Path(path)
     base = Path(root) if root is not None else path.parent
+    resolve = _Resolver(base)
+    where = "row" if path.suffix.lower() == ".csv" else "entry"
     pairs: list[Pair] = []
     problems: list[DataError] = []
+    lines: dict[str, list[int]] = {}
     for line, row in _rows(path):
-        where = "row" if path.suffix.lower() == ".csv" else "entry"
         try:
-            if not isinstance(row, dict):
-                raise DataError(f"{where} is not a mapping", path=path, line=line)
-            for column in REQUIRED:
-                if not row.get(column):
-                    raise DataError(f"empty {column!r}", path=path, line=line)
-            gt_text = row.get("gt")
-            try:
-                gt = None if gt_text in (None, "") else float(gt_text)
-            except (TypeError, ValueError):
-                raise DataError(f"gt {gt_text!r} is not a number", path=path, line=line) from None
-            position_text = row.get("position")
-            try:
-                position = None if position_text in (None, "") else int(position_text)
-            except (TypeError, ValueError):
-                raise DataError(f"position {position_text!r} is not an integer", path=path, line=line) from None
-            tags_value = row.get("tags") or ""
-            tags = tuple(tags_value) if isinstance(tags_value, list) else tuple(t.strip() for t in str(tags_value).split(";") if t.strip())
-            map_path = _resolve(base, row["map"], path, line)
-            live_path = _resolve(base, row["live"], path, line)
+            if isinstance(row, DataError):
+                raise row
+            pair = _pair(row, line, path, resolve, where)
         except DataError as err:
             problems.append(err)
             continue
-        if "uncertain" in tags and not include_uncertain:
+        if "uncertain" in pair.tags and not include_uncertain:
             continue
-        pairs.append(
-            Pair(
-                id=str(row.get("id") or f"row{line}"),
-                map_image=ImageRef(map_path),
-                live_image=ImageRef(live_path),
-                gt_shift=gt,
-                condition=str(row.get("condition") or "all"),
-                sequence=str(row.get("sequence") or ""),
-                position=position,
-                tags=tags,
-            )
-        )
-    ids = [p.id for p in pairs]
-    if len(set(ids)) != len(ids):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise DataError(f"duplicate pair id(s): {', '.join(dup[:5])}", path=path)
+        lines.setdefault(pair.id, []).append(line)
+        pairs.append(pair)
+    duplicates = {i: found for i, found in lines.items() if len(found) > 1}
+    if duplicates:
+        listing = "; ".join(f"{i!r} on lines {', '.join(map(str, found[:5]))}" for i, found in list(duplicates.items())[:5])
+        raise DataError(f"{len(duplicates)} duplicate pair id(s): {listing}", path=path)
     return Dataset(
         name=name or path.stem,
         root=base,

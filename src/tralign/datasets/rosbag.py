@@ -60,9 +60,17 @@ _CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4,
 
 
 def decode_image(msg: object, msgtype: str) -> np.ndarray:
-    """A ROS image message as a uint8 grayscale or BGR array."""
+    """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one)."""
+    img = _decode(msg, msgtype)
+    if img.size == 0:
+        raise DataError(f"empty {img.shape[1] if img.ndim > 1 else 0}x{img.shape[0]} image")
+    return img
+
+
+def _decode(msg: object, msgtype: str) -> np.ndarray:
     if msgtype.endswith("CompressedImage"):
-        img = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        data = np.asarray(msg.data, dtype=np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
         if img is None:
             raise DataError(f"cannot decode compressed image (format {msg.format!r})")
         if img.dtype == np.uint16:
@@ -221,10 +229,16 @@ def import_bag(
             old.unlink()
     folder.mkdir(parents=True, exist_ok=True)
     rows = []
+    problems = info["problems"]
     for frame in frames:
         name = f"{frame.position:06d}.png"
-        if not cv2.imwrite(str(folder / name), frame.image):
-            raise DataError("cannot write image", path=folder / name)
+        try:
+            written = cv2.imwrite(str(folder / name), frame.image)
+        except cv2.error:
+            written = False
+        if not written:  # this frame only: the CSV still lists every frame that was written
+            problems.append(f"frame at {frame.bag_time_ns} ns: cannot write {folder / name}")
+            continue
         rows.append(
             {
                 "traversal": traversal,
@@ -240,6 +254,8 @@ def import_bag(
                 "bag": bag.name,
             }
         )
+    if not rows:
+        raise DataError(f"no frame could be written to {folder}", path=bag)
     tmp = csv_path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")

@@ -25,6 +25,7 @@ from typing import Any
 import cv2
 
 from tralign.datasets import Dataset
+from tralign.datasets.base import check_unique_ids
 from tralign.errors import ConfigError, DataError, TralignError
 from tralign.evaluation.store import RunStore
 from tralign.images import freeze_arrays
@@ -185,6 +186,7 @@ def evaluate(
     image is then prepared at most once per worker rather than once per run.
     """
     datasets = list(datasets)
+    check_unique_ids(datasets)
     pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
     store = RunStore(out)
@@ -215,6 +217,7 @@ def evaluate(
         }
     )
     store.write_meta(meta)
+    store.check_writable()  # fail now, not at the first flush with pairs computed and lost
 
     done = store.finished_keys()
     report = RunReport()

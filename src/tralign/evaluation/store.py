@@ -8,6 +8,7 @@ never leaves a half-written file. Reading merges all parts and keeps the newest 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -43,10 +44,19 @@ class RunStore:
     def read_meta(self) -> dict[str, Any]:
         if not self.meta_path.is_file():
             return {}
-        return json.loads(self.meta_path.read_text())
+        try:
+            meta = json.loads(self.meta_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise TralignError(f"{self.meta_path}: unreadable run metadata ({err}); repair or move it away") from None
+        if not isinstance(meta, dict):
+            raise TralignError(f"{self.meta_path}: run metadata is not a JSON object; repair or move it away")
+        return meta
 
     def write_meta(self, meta: dict[str, Any]) -> None:
-        self.dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:  # e.g. --out names an existing file
+            raise TralignError(f"{self.dir}: cannot use as a run folder ({err.strerror or err})") from None
         _atomic_write_bytes(self.meta_path, json.dumps(meta, indent=2, default=str).encode())
 
     # --- results ---
@@ -56,9 +66,17 @@ class RunStore:
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         frame = pd.DataFrame(rows, columns=COLUMNS)
         name = f"part-{time.time_ns()}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
-        tmp = self.parts_dir / f".{name}.tmp"
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, self.parts_dir / name)
+        _write_parquet(frame, self.parts_dir / name)
+
+    def check_writable(self) -> None:
+        """Raise a TralignError naming the folder unless a result part can be written there."""
+        try:
+            self.parts_dir.mkdir(parents=True, exist_ok=True)
+            probe = self.parts_dir / f".probe-{os.getpid()}-{uuid.uuid4().hex[:6]}.tmp"
+            probe.write_bytes(b"tralign")
+            probe.unlink()
+        except OSError as err:
+            raise TralignError(f"{self.parts_dir}: cannot write results here ({err.strerror or err})") from None
 
     def read(self) -> pd.DataFrame:
         parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
@@ -86,14 +104,29 @@ class RunStore:
             return
         frame = self.read()
         name = f"part-{time.time_ns()}-{os.getpid()}-merged.parquet"
-        tmp = self.parts_dir / f".{name}.tmp"
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, self.parts_dir / name)
+        _write_parquet(frame, self.parts_dir / name)
         for part in parts:
             part.unlink(missing_ok=True)
 
 
+def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
+    """Write atomically; on failure (disk full, read-only) remove the partial file and say where."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        frame.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise TralignError(f"{path.parent}: cannot write results ({err.strerror or err}); {len(frame)} rows not saved") from None
+
+
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise TralignError(f"{path}: cannot write ({err.strerror or err})") from None

@@ -8,7 +8,11 @@ with ``+`` (``sift+sky``) that are looked up in ``MODIFIERS``.
 from __future__ import annotations
 
 import importlib
+import inspect
+import math
 import pkgutil
+import types
+import typing
 from typing import Any
 
 from tralign.errors import ConfigError
@@ -54,12 +58,64 @@ def _split_part(part: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), parse_params(params)
 
 
+def _parameter_types(factory: Any) -> dict[str, Any]:
+    """The declared type of each parameter of a method factory, where the code says it."""
+    target = factory
+    if hasattr(factory, "defaults"):  # a feature preset: its parameters are FeatureConfig's fields
+        from tralign.methods.features import FeatureConfig
+
+        target = FeatureConfig
+    try:
+        hints = typing.get_type_hints(target if hasattr(factory, "defaults") else target.__init__ if inspect.isclass(target) else target)
+    except Exception:  # unresolvable annotations: leave the values as parsed
+        return {}
+    hints.pop("return", None)
+    return hints
+
+
+_TYPE_WORDS = {bool: "true or false", int: "an integer", float: "a number", str: "text", type(None): "none"}
+
+
+def coerce_param(method: str, key: str, value: Any, hint: Any) -> Any:
+    """``value`` (as parsed from the spec) converted to the parameter's declared type, or a
+    ConfigError naming the parameter: ``sift:n_features=abc`` must not reach the code as a string."""
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    allowed = typing.get_args(hint) if union else (hint,)
+    if not all(a in _TYPE_WORDS for a in allowed):
+        return value  # Any, tuples, callables...: the method checks them itself
+    if float in allowed and isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{method}: parameter {key} must be a finite number, not {value}")
+    if type(value) in allowed:
+        return value
+    if bool in allowed and type(value) is int and value in (0, 1):
+        return bool(value)
+    if float in allowed and type(value) is int:
+        return float(value)
+    if int in allowed and type(value) is float and value.is_integer():
+        return int(value)
+    if str in allowed and value is not None:
+        return str(value)
+    wanted = " or ".join(_TYPE_WORDS[a] for a in allowed)
+    raise ConfigError(f"{method}: parameter {key} must be {wanted}, not {value!r}")
+
+
+def _coerced(name: str, factory: Any, params: dict[str, Any]) -> dict[str, Any]:
+    hints = _parameter_types(factory)
+    return {key: coerce_param(name, key, value, hints[key]) if key in hints else value for key, value in params.items()}
+
+
 def make_method(spec: str) -> Aligner:
-    """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``."""
+    """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``.
+
+    Parameter values are converted to the types the method declares (``n_features=1e3`` is
+    the integer 1000); a value that does not fit is a ConfigError naming the parameter.
+    """
     parts = spec.split("+")
     name, params = _split_part(parts[0])
+    factory = METHODS.get(name)
+    params = _coerced(name, factory, params)
     try:
-        aligner = METHODS.get(name)(**params)
+        aligner = factory(**params)
     except TypeError as err:
         raise ConfigError(f"{name}: {err}") from None
     for part in parts[1:]:

@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from tralign.errors import ConfigError
+from tralign.errors import ConfigError, DataError
 from tralign.images import to_gray
 from tralign.methods.base import Aligner
 from tralign.registry import METHODS
@@ -37,12 +37,27 @@ SHIPPED = {"small": MODELS_DIR / "snn-small-michigan", "xfeat": MODELS_DIR / "sn
 def _load_model(folder: str) -> Any:
     from tralign.nn.model import SiameseModel
 
-    return SiameseModel.load(folder)
+    try:
+        return SiameseModel.load(folder)
+    except (ConfigError, DataError) as err:
+        raise DataError(f"cannot load model: {err}", path=folder) from None
+    except Exception as err:  # truncated or foreign weights: the model folder is bad input, not a method failure
+        raise DataError(f"cannot load model: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}", path=folder) from None
 
 
 def model_info(folder: Path) -> dict[str, Any]:
     path = Path(folder) / "training.json"
-    return json.loads(path.read_text()) if path.is_file() else {}
+    return _read_json(path) if path.is_file() else {}
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{path}: unreadable model file ({err})") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: not a JSON object")
+    return value
 
 
 @dataclass
@@ -108,7 +123,7 @@ class SNNAligner(Aligner):
         self.model_dir = MODELS_DIR / model if "/" not in model and (MODELS_DIR / model).is_dir() else Path(model)
         if not (self.model_dir / "weights.pt").is_file():
             raise ConfigError(f"no trained model in {self.model_dir} (train one with `tralign train --out {self.model_dir}`)")
-        backbone_used = json.loads((self.model_dir / "config.json").read_text()).get("model", {}).get("backbone")
+        backbone_used = (_read_json(self.model_dir / "config.json").get("model") or {}).get("backbone")
         if backbone_used == "xfeat":
             from tralign.nn.backbones import xfeat_weights_path
 
