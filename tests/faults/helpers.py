@@ -11,16 +11,17 @@ from tralign.datasets import sample_path
 
 
 def sample_images(dest: Path, n: int = 2, scale: float = 1.0) -> list[tuple[str, str]]:
-    """Copy ``n`` summer/winter pairs of the bundled sample to ``dest`` (resized by ``scale``
-    to keep slow methods quick); returns their relative paths."""
+    """Copy ``n`` summer/winter pairs of the bundled sample to ``dest`` as places 0..n-1 of
+    a season-folder layout (resized by ``scale`` to keep slow methods quick); returns their
+    relative paths."""
     pairs = []
     for i in range(n):
         for season in ("season_00", "season_01"):
             (dest / season).mkdir(parents=True, exist_ok=True)
-            source, target = sample_path() / season / f"{i * 10:09d}.jpg", dest / season / f"{i * 10:09d}.png"
+            source, target = sample_path() / season / f"{i * 10:09d}.jpg", dest / season / f"{i:09d}.png"
             img = cv2.imread(str(source))
             cv2.imwrite(str(target), cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1 else img)
-        pairs.append((f"season_00/{i * 10:09d}.png", f"season_01/{i * 10:09d}.png"))
+        pairs.append((f"season_00/{i:09d}.png", f"season_01/{i:09d}.png"))
     return pairs
 
 
