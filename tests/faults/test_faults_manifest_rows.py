@@ -1,0 +1,130 @@
+"""Item 7: one bad row, field or frame gets a clear message with its line; the rest of the
+data goes on. Plus property-based tests of the manifest parser."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+import pytest
+from helpers import sample_images, write_csv
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tralign.datasets import open_dataset
+from tralign.errors import DataError
+from tralign.evaluation.runner import evaluate, load_results
+
+
+@pytest.fixture
+def images(tmp_path):
+    return tmp_path, sample_images(tmp_path, n=2, scale=0.5)
+
+
+def test_numeric_yaml_tags_are_words_and_evaluate_runs(images):
+    root, ((a, b), _) = images
+    (root / "m.yaml").write_text(f"- {{map: {a}, live: {b}, gt: 0, tags: [1, 2]}}\n- {{map: {a}, live: {b}, gt: 0, tags: [[x]]}}\n")
+    ds = open_dataset(root / "m.yaml")
+    assert [p.tags for p in ds] == [("1", "2")]
+    assert [(p.line, "tags must be text" in p.message) for p in ds.problems] == [(2, True)]
+    evaluate([ds], ["ncc"], root / "run")
+    assert load_results(root / "run")["tags"].tolist() == ["1;2"]
+
+
+def test_non_text_fields_are_reported(images):
+    root, ((a, b), _) = images
+    (root / "m.yaml").write_text(f"- {{map: {a}, live: {b}, id: {{x: 1}}}}\n- {{map: [{a}], live: {b}}}\n- {{map: {a}, live: {b}}}\n")
+    ds = open_dataset(root / "m.yaml")
+    assert len(ds) == 1 and [p.line for p in ds.problems] == [1, 2]
+
+
+def test_one_extra_field_rejects_only_its_row(images):
+    root, ((a, b), _) = images
+    (root / "m.csv").write_text(f"map,live,gt\n{a},{b},1\n{a},{b},2,surprise\n{a},{b},3\n")
+    ds = open_dataset(root / "m.csv")
+    assert [p.gt_shift for p in ds] == [1.0, 3.0] and [p.line for p in ds.problems] == [3]
+
+
+def test_a_huge_field_is_a_row_problem_not_a_traceback(images):
+    root, ((a, b), _) = images
+    (root / "m.csv").write_text(f"map,live,gt\n{a},{b},1\n{'x' * 200_000},{b},2\n{a},{b},3\n")
+    ds = open_dataset(root / "m.csv")
+    assert [p.gt_shift for p in ds] == [1.0, 3.0]
+    assert [(p.line, "field larger than field limit" in p.message) for p in ds.problems] == [(3, True)]
+
+
+def test_byte_order_mark_keeps_the_first_column(images):
+    root, ((a, b), _) = images
+    (root / "m.csv").write_bytes(f"\ufeffid,map,live,gt\nmine,{a},{b},1\n".encode())
+    assert [p.id for p in open_dataset(root / "m.csv")] == ["mine"]
+    (root / "n.csv").write_bytes(f"\ufeffmap,live,gt\n{a},{b},1\n".encode())
+    assert len(open_dataset(root / "n.csv")) == 1  # was "header lacks column map"
+
+
+def test_byte_order_mark_in_consolidated_and_ground_truth(images):
+    root, _ = images
+    (root / "season_00" / "displacements.txt").write_bytes("\ufeff0 0\n0 0\n".encode())
+    (root / "season_01" / "displacements.txt").write_bytes("\ufeff3 0\n4 0\n".encode())
+    assert [p.gt_shift for p in open_dataset(root)] == [3.0, 4.0]
+    cons = root / "cons"
+    (cons / "images" / "A000").mkdir(parents=True)
+    (cons / "images" / "A001").mkdir(parents=True)
+    for t in ("A000", "A001"):
+        (cons / "images" / t / "000.png").write_bytes((root / "season_00" / "000000000.png").read_bytes())
+    (cons / "consolidated.csv").write_bytes("\ufefftraversal,position,displacement\nA000,0,0\nA001,0,5\n".encode())
+    assert [p.gt_shift for p in open_dataset(cons)] == [5.0]
+
+
+def test_an_empty_frame_in_a_bag_is_skipped_and_the_csv_written(tmp_path):
+    pytest.importorskip("rosbags", reason="rosbags not installed")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tralign.datasets.rosbag import import_bag
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+
+    def image(t: int, width: int, height: int) -> object:
+        header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t, nanosec=0), frame_id="cam")
+        data = (np.arange(width * height) % 251).astype(np.uint8)
+        return T["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding="mono8", is_bigendian=0, step=width, data=data)
+
+    bag = tmp_path / "run1"
+    with Writer(bag, version=9) as writer:
+        conn = writer.add_connection("/cam", "sensor_msgs/msg/Image", typestore=ts)
+        for k, (w, h) in enumerate([(32, 16), (0, 0), (32, 16)]):
+            writer.write(conn, (k + 1) * 10**9, ts.serialize_cdr(image(k + 1, w, h), "sensor_msgs/msg/Image"))
+    info = import_bag(bag, "/cam", tmp_path / "out")
+    assert info["kept"] == 2 and any("empty" in p for p in info["problems"])
+    with (tmp_path / "out" / "consolidated.csv").open() as f:
+        assert [r["position"] for r in csv.DictReader(f)] == ["0", "2"]
+
+
+# --- property-based: any CSV content loads or is reported, never a traceback ---
+
+_cell = st.one_of(
+    st.text(max_size=12),
+    st.sampled_from(["", "nan", "inf", "1e400", "-3.5", "12", "a.png", "../x.png", '"', "\ufeff", "uncertain"]),
+)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.lists(_cell, min_size=0, max_size=6), max_size=6), st.booleans())
+def test_manifest_parser_never_raises_anything_but_data_errors(tmp_path, rows, bom):
+    (tmp_path / "a.png").write_bytes(b"only its existence is checked while loading")
+    out = io.StringIO()
+    csv.writer(out).writerows([["map", "live", "gt", "position", "tags", "id"], *rows])
+    path = tmp_path / "m.csv"
+    path.write_bytes(("\ufeff" if bom else "").encode() + out.getvalue().encode("utf-8", "surrogatepass"))
+    try:
+        ds = open_dataset(path, loader="manifest")
+    except DataError as err:
+        assert err.path == path
+        return
+    assert all(isinstance(p, DataError) and p.path == path for p in ds.problems)
+    assert len(ds) + len(ds.problems) <= len(rows)
+    for pair in ds:
+        assert pair.gt_shift is None or np.isfinite(pair.gt_shift)
+        assert all(isinstance(t, str) for t in pair.tags)
