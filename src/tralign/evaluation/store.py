@@ -53,6 +53,8 @@ class RunStore:
         return meta
 
     def write_meta(self, meta: dict[str, Any]) -> None:
+        if self.dir.exists() and not self.dir.is_dir():
+            raise TralignError(f"{self.dir}: is a file, not a run folder")
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as err:  # e.g. --out names an existing file

@@ -1,0 +1,132 @@
+"""Item 8: the command line answers bad options and unusable run folders with one
+``error:`` line (exit status 2), never a traceback; disk-full and read-only file systems
+are real ones (a small tmpfs) where the platform allows mounting, skipped otherwise."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from helpers import sample_images, write_csv
+
+from tralign.cli.main import main
+from tralign.evaluation.runner import load_results
+
+
+@pytest.fixture
+def manifest(tmp_path):
+    pairs = sample_images(tmp_path / "data", n=3, scale=0.25)
+    return write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0} for a, b in pairs])
+
+
+def tralign(monkeypatch, capsys, *args: str) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return exit_info.value.code, err
+
+
+def test_out_is_a_file(monkeypatch, capsys, manifest, tmp_path):
+    (tmp_path / "taken").write_text("x")
+    code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", tmp_path / "taken", "-q")
+    assert code == 2 and "\nerror: " in f"\n{err}" and "taken" in err
+
+
+@pytest.mark.parametrize("option", [["--threads", "0"], ["--jobs", "0"], ["--jobs", "-1"]])
+def test_non_positive_threads_and_jobs_are_refused(monkeypatch, capsys, manifest, tmp_path, option):
+    code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", tmp_path / "run", "-q", *option)
+    assert code == 2 and option[0] in err and not (tmp_path / "run").exists()
+
+
+def test_corrupt_meta_json(monkeypatch, capsys, manifest, tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "meta.json").write_text('{"methods": {')
+    code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", tmp_path / "run", "-q")
+    assert code == 2 and "meta.json" in err and "unreadable run metadata" in err
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [("sift:n_features=abc", "parameter n_features must be an integer, not 'abc'"),
+     ("sift:ratio=abc", "parameter ratio must be a number or none"),
+     ("star-brif", "did you mean star-brief"),
+     ("sift+skyy", "did you mean sky")],
+)
+def test_bad_method_specs(monkeypatch, capsys, manifest, tmp_path, spec, message):
+    code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", spec, "-o", tmp_path / "run", "-q")
+    assert code == 2 and message in err
+
+
+def test_unknown_loader_suggests_the_closest(monkeypatch, capsys, manifest):
+    code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "--loader", "manifets", "-m", "ncc", "-o", "unused", "-q")
+    assert code == 2 and "did you mean manifest" in err
+
+
+@contextlib.contextmanager
+def small_filesystem(path: Path, size: str):
+    path.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here ({mounted.stderr.decode().strip() or 'not root'})")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+def _leftovers(run: Path) -> list[str]:
+    return [p.name for p in run.rglob(".*.tmp")]
+
+
+def test_disk_full_is_an_error_line_and_leaves_no_temporary_files(monkeypatch, capsys, manifest, tmp_path):
+    with small_filesystem(tmp_path / "small", "1m") as fs:
+        _fill(fs)
+        code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", fs / "run", "-q", "--flush-seconds", "0")
+        assert code == 2 and "No space left on device" in err
+        assert _leftovers(fs / "run") == [] if (fs / "run").exists() else True
+        (fs / "ballast").unlink()
+        code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", fs / "run", "-q")
+        assert code == 0 and len(load_results(fs / "run")) == 3
+
+
+def test_read_only_run_folder_is_refused_before_any_work(monkeypatch, capsys, manifest, tmp_path):
+    with small_filesystem(tmp_path / "ro", "4m") as fs:
+        code, _ = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", fs / "run", "-q")
+        assert code == 0
+        remount = subprocess.run(["mount", "-o", "remount,ro", str(fs)], capture_output=True)
+        if remount.returncode != 0:
+            pytest.skip(f"cannot remount read-only: {remount.stderr.decode().strip()}")
+        code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-m", "phase-correlation", "-o", fs / "run", "-q")
+        assert code == 2 and "\nerror: " in f"\n{err}" and "run" in err
+        assert json.loads((fs / "run" / "meta.json").read_text())["methods"].keys() == {"ncc"}
+
+
+def _fill(fs: Path) -> None:
+    with contextlib.suppress(OSError), (fs / "ballast").open("ab") as f:
+        while True:
+            f.write(b"\0" * 4096)
+            f.flush()
+
+
+def test_disk_full_mid_run_keeps_the_saved_parts_and_no_partial_file(manifest, tmp_path):
+    from tralign.datasets import open_dataset
+    from tralign.errors import TralignError
+    from tralign.evaluation.runner import evaluate
+
+    with small_filesystem(tmp_path / "small", "2m") as fs:
+        def fill_after_first(done: int, total: int, what: str) -> None:
+            if done == 1:
+                _fill(fs)
+
+        with pytest.raises(TralignError, match="No space left on device"):
+            evaluate([open_dataset(manifest)], ["ncc"], fs / "run", flush_seconds=0, progress=fill_after_first)
+        assert _leftovers(fs / "run") == [] and len(load_results(fs / "run")) == 1
+        (fs / "ballast").unlink()
+        resumed = evaluate([open_dataset(manifest)], ["ncc"], fs / "run")
+        assert resumed.skipped == 1 and len(load_results(fs / "run")) == 3
