@@ -58,9 +58,10 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
         value = clean_value(value)
         if value is None:
             return "–"
-        return float_format.format(value) if isinstance(value, float) else str(value)
+        # user strings (data-set, method, condition names) must not break the table
+        return float_format.format(value) if isinstance(value, float) else str(value).replace("|", "\\|").replace("\n", " ")
 
-    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
+    header = "| " + " | ".join(text(str(c)) for c in frame.columns) + " |"
     rule = "|" + "|".join("---" if i < n_text_columns else "---:" for i in range(len(frame.columns))) + "|"
     lines = ["| " + " | ".join(text(v) for v in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join([header, rule, *lines])
