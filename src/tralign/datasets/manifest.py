@@ -21,8 +21,9 @@ A bad row is reported with the manifest's path and line and left out; the others
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from tralign.datasets.base import Dataset, finite_number, load_yaml
 from tralign.errors import DataError
@@ -40,76 +41,84 @@ def detect(path: Path) -> bool:
 Row = tuple[int, "dict[str, Any] | DataError"]
 
 
-def _rows(path: Path) -> list[Row]:
+def _rows(path: Path) -> Iterator[Row]:
     """``(line, row)`` per entry; an entry that cannot be read is a DataError in its place."""
     if path.suffix.lower() == ".csv":
-        return _csv_rows(path)
+        return _csv_rows(path, _open_csv(path))
     data = load_yaml(path)
     if isinstance(data, dict):
         data = data.get("pairs", [])
     if not isinstance(data, list):
         raise DataError("YAML manifest must be a list of pairs or {pairs: [...]}", path=path)
-    return [(i + 1, row) for i, row in enumerate(data)]
+    return iter([(i + 1, row) for i, row in enumerate(data)])
 
 
-def _csv_rows(path: Path) -> list[Row]:
+def _open_csv(path: Path) -> tuple[TextIO, Any, list[str]]:
+    """The open file, its reader past the header, and the header (checked)."""
     try:
         # utf-8-sig: a byte-order mark (Excel writes one) must not become part of the first column's name
         f = path.open(newline="", encoding="utf-8-sig")
     except OSError as err:
         raise DataError(f"cannot read manifest: {err.strerror or err}", path=path) from None
+    reader = csv.reader(f)
+    try:
+        header = [c.strip() for c in next(reader)]
+    except StopIteration:
+        f.close()
+        raise DataError("empty manifest", path=path) from None
+    except (csv.Error, UnicodeDecodeError) as err:
+        f.close()
+        raise DataError(f"unreadable header: {err}", path=path, line=1) from None
+    missing = [c for c in REQUIRED if c not in header]
+    if missing:
+        f.close()
+        raise DataError(f"header lacks column(s) {', '.join(missing)}", path=path, line=1)
+    return f, reader, header
+
+
+def _csv_rows(path: Path, opened: tuple[TextIO, Any, list[str]]) -> Iterator[Row]:
+    # a generator: a million-row manifest is never held as a million dicts
+    f, reader, header = opened
     with f:
-        reader = csv.reader(f)
-        try:
-            header = [c.strip() for c in next(reader)]
-        except StopIteration:
-            raise DataError("empty manifest", path=path) from None
-        except (csv.Error, UnicodeDecodeError) as err:
-            raise DataError(f"unreadable header: {err}", path=path, line=1) from None
-        missing = [c for c in REQUIRED if c not in header]
-        if missing:
-            raise DataError(f"header lacks column(s) {', '.join(missing)}", path=path, line=1)
-        rows: list[Row] = []
         while True:
             try:
                 fields = next(reader)
             except StopIteration:
-                break
+                return
             except UnicodeDecodeError as err:
-                rows.append((reader.line_num + 1, DataError(f"not UTF-8 text: {err.reason}", path=path, line=reader.line_num + 1)))
-                break  # the decoder cannot resynchronise
+                yield reader.line_num + 1, DataError(f"not UTF-8 text: {err.reason}; the rest is ignored", path=path, line=reader.line_num + 1)
+                return  # the decoder cannot resynchronise
             except csv.Error as err:  # e.g. a field over csv's size limit: that row only
-                rows.append((reader.line_num, DataError(f"unreadable row: {err}", path=path, line=reader.line_num)))
+                yield reader.line_num, DataError(f"unreadable row: {err}", path=path, line=reader.line_num)
                 continue
             if not fields:
                 continue
             if len(fields) != len(header):
-                problem = DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num)
-                rows.append((reader.line_num, problem))
+                yield reader.line_num, DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num)
                 continue
-            rows.append((reader.line_num, dict(zip(header, fields))))
-        return rows
+            yield reader.line_num, dict(zip(header, fields))
 
 
 class _Resolver:
-    """Image paths relative to the data-set root, each checked once (big manifests name the
-    same map image on many rows)."""
+    """Image references from paths relative to the data-set root, each path checked once
+    (big manifests name the same map image on many rows)."""
 
     def __init__(self, root: Path):
         self.root = root
         self.resolved_root = root.resolve()
-        self.known: dict[str, Path | str] = {}
+        self.known: dict[str, ImageRef | str] = {}
 
-    def __call__(self, text: str, path: Path, line: int) -> Path:
-        if text not in self.known:
+    def __call__(self, text: str, path: Path, line: int) -> ImageRef:
+        found = self.known.get(text)
+        if found is None:
             candidate = (self.root / text).resolve()
             if not candidate.is_relative_to(self.resolved_root):
-                self.known[text] = f"path {text!r} leaves the data-set root {self.root}"
+                found = f"path {text!r} leaves the data-set root {self.root}"
             elif not candidate.is_file():
-                self.known[text] = f"image {text!r} not found"
+                found = f"image {text!r} not found"
             else:
-                self.known[text] = candidate
-        found = self.known[text]
+                found = ImageRef(candidate)  # frozen: one instance can serve every row
+            self.known[text] = found
         if isinstance(found, str):
             raise DataError(found, path=path, line=line)
         return found
@@ -121,6 +130,8 @@ TEXT_FIELDS = ("map", "live", "id", "condition", "sequence")
 
 def _text(row: dict[str, Any], column: str, path: Path, line: int) -> str:
     value = row.get(column)
+    if type(value) is str:
+        return value.strip()
     if value is None:
         return ""
     if not isinstance(value, SCALARS) or isinstance(value, bool):
@@ -140,20 +151,24 @@ def _tags(value: Any, path: Path, line: int) -> tuple[str, ...]:
 def _pair(row: Any, line: int, path: Path, resolve: _Resolver, where: str) -> Pair:
     if not isinstance(row, dict):
         raise DataError(f"{where} is not a mapping", path=path, line=line)
-    texts = {column: _text(row, column, path, line) for column in TEXT_FIELDS}
+    texts = {}
+    for column in TEXT_FIELDS:
+        value = row.get(column)
+        texts[column] = value.strip() if type(value) is str else _text(row, column, path, line)
     for column in REQUIRED:
         if not texts[column]:
             raise DataError(f"empty {column!r}", path=path, line=line)
-    gt = finite_number(row.get("gt"), "gt", path, line)
+    gt_value = row.get("gt")
+    gt = None if gt_value is None or gt_value == "" else finite_number(gt_value, "gt", path, line)
     position_value = row.get("position")
     try:
-        position = None if position_value in (None, "") else _integer(position_value)
+        position = None if position_value is None or position_value == "" else _integer(position_value)
     except (TypeError, ValueError):
         raise DataError(f"position {position_value!r} is not an integer", path=path, line=line) from None
     return Pair(
         id=texts["id"] or f"row{line}",
-        map_image=ImageRef(resolve(texts["map"], path, line)),
-        live_image=ImageRef(resolve(texts["live"], path, line)),
+        map_image=resolve(texts["map"], path, line),
+        live_image=resolve(texts["live"], path, line),
         gt_shift=gt,
         condition=texts["condition"] or "all",
         sequence=texts["sequence"],
@@ -163,6 +178,8 @@ def _pair(row: Any, line: int, path: Path, resolve: _Resolver, where: str) -> Pa
 
 
 def _integer(value: Any) -> int:
+    if type(value) is str:
+        return int(value)
     if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
         raise ValueError(value)
     return int(value)
@@ -175,7 +192,8 @@ def load(path: Path, include_uncertain: bool = False, root: str | Path | None = 
     where = "row" if path.suffix.lower() == ".csv" else "entry"
     pairs: list[Pair] = []
     problems: list[DataError] = []
-    lines: dict[str, list[int]] = {}
+    first_line: dict[str, int] = {}
+    duplicates: dict[str, list[int]] = {}
     for line, row in _rows(path):
         try:
             if isinstance(row, DataError):
@@ -186,9 +204,11 @@ def load(path: Path, include_uncertain: bool = False, root: str | Path | None = 
             continue
         if "uncertain" in pair.tags and not include_uncertain:
             continue
-        lines.setdefault(pair.id, []).append(line)
+        if pair.id in first_line:  # one dict look-up per row: linear in the manifest's length
+            duplicates.setdefault(pair.id, [first_line[pair.id]]).append(line)
+        else:
+            first_line[pair.id] = line
         pairs.append(pair)
-    duplicates = {i: found for i, found in lines.items() if len(found) > 1}
     if duplicates:
         listing = "; ".join(f"{i!r} on lines {', '.join(map(str, found[:5]))}" for i, found in list(duplicates.items())[:5])
         raise DataError(f"{len(duplicates)} duplicate pair id(s): {listing}", path=path)
