@@ -1,6 +1,10 @@
 """How long ``tralign validate`` takes on a big manifest (issue 11, item 12).
 
 Usage: python benchmarks/manifest_scale.py [--rows 20000,1000000] [--images 1000] [--repeat 1] [--json out.json]
+       python benchmarks/manifest_scale.py --duplicates 20000
+
+``--duplicates N`` instead times the refusal of a manifest listing N ids twice each (2N
+rows): the case whose check was quadratic before issue 11.
 
 Writes, per size, a CSV manifest of ROWS pairs over IMAGES distinct small PNG files
 (every id unique, every image used by many rows, as in a long traversal against one map)
@@ -43,14 +47,33 @@ def write_manifest(folder: Path, rows: int, images: int) -> Path:
     return path
 
 
+def time_duplicates(rows: int, images: int) -> None:
+    from tralign.errors import DataError
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_manifest(Path(tmp), rows, images)
+        lines = path.read_text().splitlines()
+        path.write_text("\n".join(lines + lines[1:]) + "\n")
+        cpu = time.process_time()
+        try:
+            open_dataset(path)
+        except DataError as err:
+            print(str(err)[:100])
+        print(f"{2 * rows} rows, {rows} ids listed twice: refused after {time.process_time() - cpu:.2f} s CPU")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", default="20000,1000000")
     parser.add_argument("--images", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--duplicates", type=int, default=0)
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    if args.duplicates:
+        time_duplicates(args.duplicates, args.images)
+        return
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for rows in (int(r) for r in args.rows.split(",")):
