@@ -123,7 +123,8 @@ def test_vote_answer_lies_in_the_winning_bin_and_beats_every_other_bin(dx, bin_w
         assert not in_range
         return
     inliers = np.array(dx)[vote.inliers]
-    assert inliers.size == max(vote.counts) and inliers.min() <= vote.shift <= inliers.max()
+    slack = 1e-9 * max(1.0, abs(vote.shift))  # the mean of equal floats may round by one ulp
+    assert inliers.size == max(vote.counts) and inliers.min() - slack <= vote.shift <= inliers.max() + slack
     assert inliers.max() - inliers.min() < bin_width
     # no bin of any tried offset holds more votes than the winner
     for k in range(n_offsets):
