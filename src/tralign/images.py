@@ -40,7 +40,12 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
 def freeze_arrays(value: Any) -> Any:
     """Make every numpy array in ``value`` (nested in tuples, lists, dicts, dataclasses)
     read-only and return ``value``: cached images are shared between pairs, so a method
-    that wrote into one would change the answers of later pairs."""
+    that wrote into one would change the answers of later pairs.
+
+    This stops numpy writes only: OpenCV's Python binding ignores the flag on its input
+    arrays, so a cv2 call that works in place (``phaseCorrelate`` with a window) must be
+    avoided in the method itself; the every-method determinism test catches both.
+    """
     if isinstance(value, np.ndarray):
         value.setflags(write=False)
     elif isinstance(value, (tuple, list)):
@@ -50,8 +55,8 @@ def freeze_arrays(value: Any) -> Any:
         for item in value.values():
             freeze_arrays(item)
     elif dataclasses.is_dataclass(value) and not isinstance(value, type):
-        for item in vars(value).values():
-            freeze_arrays(item)
+        for f in dataclasses.fields(value):
+            freeze_arrays(getattr(value, f.name))
     return value
 
 

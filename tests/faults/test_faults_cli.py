@@ -130,3 +130,16 @@ def test_disk_full_mid_run_keeps_the_saved_parts_and_no_partial_file(manifest, t
         (fs / "ballast").unlink()
         resumed = evaluate([open_dataset(manifest)], ["ncc"], fs / "run")
         assert resumed.skipped == 1 and len(load_results(fs / "run")) == 3
+
+
+def test_parameter_values_take_the_declared_type():
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    config = make_method("sift:n_features=1e3,max_dy=50,upright=1").config()
+    assert (config["n_features"], type(config["n_features"])) == (1000, int)
+    assert (config["max_dy"], type(config["max_dy"])) == (50.0, float) and config["upright"] is True
+    for spec, message in (("sift:n_features=12.5", "n_features must be an integer"), ("ncc:strip_width=inf", "finite"),
+                          ("phase-correlation:window=maybe", "window must be true or false")):
+        with pytest.raises(ConfigError, match=message):
+            make_method(spec)

@@ -60,13 +60,14 @@ def _split_part(part: str) -> tuple[str, dict[str, Any]]:
 
 def _parameter_types(factory: Any) -> dict[str, Any]:
     """The declared type of each parameter of a method factory, where the code says it."""
-    target = factory
     if hasattr(factory, "defaults"):  # a feature preset: its parameters are FeatureConfig's fields
         from tralign.methods.features import FeatureConfig
 
-        target = FeatureConfig
+        annotated: Any = FeatureConfig
+    else:
+        annotated = factory.__init__ if inspect.isclass(factory) else factory
     try:
-        hints = typing.get_type_hints(target if hasattr(factory, "defaults") else target.__init__ if inspect.isclass(target) else target)
+        hints = typing.get_type_hints(annotated)
     except Exception:  # unresolvable annotations: leave the values as parsed
         return {}
     hints.pop("return", None)
