@@ -56,6 +56,7 @@ def test_real_filestorage_files_pass_the_check(tmp_path):
         assert (load_image(tmp_path / f"m{suffix}", color=True) == img).all()
 
 
+@pytest.mark.slow
 def test_validate_and_evaluate_survive_a_hostile_bearnav_map(tmp_path):
     img = cv2.cvtColor(textured_image(width=96, height=48), cv2.COLOR_GRAY2BGR)
     for name in ("a_0.000.yaml", "b_0.000.yaml", "b_1.000.yaml"):
@@ -71,6 +72,7 @@ def test_validate_and_evaluate_survive_a_hostile_bearnav_map(tmp_path):
     assert "done: 2 pairs evaluated" in run.stderr
 
 
+@pytest.mark.slow
 def test_evaluate_survives_a_hostile_image_in_a_manifest(tmp_path):
     (a, b), _ = sample_images(tmp_path, n=2, scale=0.25)
     (tmp_path / "bomb.yaml").write_text(HOSTILE["compact.yaml"])
