@@ -26,8 +26,10 @@ from typing import Any
 import cv2
 
 from tralign.datasets import Dataset
+from tralign.datasets.base import check_unique_ids
 from tralign.errors import DataError, TralignError
 from tralign.evaluation.store import RunStore
+from tralign.images import freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
@@ -94,7 +96,7 @@ class _ImageCache:
                 self.items[ref.key] = err
             else:
                 start = time.perf_counter()
-                prepared = self.aligner.prepare(img)
+                prepared = freeze_arrays(self.aligner.prepare(img))  # shared by many pairs: no method may write to it
                 self.items[ref.key] = (prepared, (time.perf_counter() - start) * 1000)
         item = self.items[ref.key]
         if isinstance(item, DataError):
@@ -176,6 +178,7 @@ def evaluate(
     (e.g. the experiment file's content) is kept with this invocation's record in ``meta.json``.
     """
     datasets = list(datasets)
+    check_unique_ids(datasets)
     pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
     store = RunStore(out)
@@ -185,6 +188,7 @@ def evaluate(
             {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
             {**invocation_record(command, threads, jobs), **(provenance or {})},
         )
+        store.check_writable()  # fail now, not at the first flush with pairs computed and lost
         return _run(store, datasets, aligners, threads, flush_seconds, progress, on_start, jobs)
 
 

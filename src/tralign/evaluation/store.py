@@ -15,6 +15,7 @@ of the first instead of racing it on ``meta.json`` and on the compaction of the 
 from __future__ import annotations
 
 import fcntl
+import contextlib
 import json
 import os
 import time
@@ -59,8 +60,11 @@ class RunStore:
         The kernel drops an ``flock`` when its holder dies, so a killed run never leaves a
         stale lock behind; the pid in the file is only there for the message.
         """
-        self.dir.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        self._ensure_dir()
+        try:
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:  # read-only folder: say so before any pair is computed
+            raise TralignError(f"{self.dir}: cannot write results here ({err.strerror or err})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -117,10 +121,24 @@ class RunStore:
     def read_meta(self) -> dict[str, Any]:
         if not self.meta_path.is_file():
             return {}
-        return json.loads(self.meta_path.read_text())
+        try:
+            meta = json.loads(self.meta_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise TralignError(f"{self.meta_path}: unreadable run metadata ({err}); repair or move it away") from None
+        if not isinstance(meta, dict):
+            raise TralignError(f"{self.meta_path}: run metadata is not a JSON object; repair or move it away")
+        return meta
+
+    def _ensure_dir(self) -> None:
+        if self.dir.exists() and not self.dir.is_dir():
+            raise TralignError(f"{self.dir}: is a file, not a run folder")
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:  # e.g. a parent of --out is a file
+            raise TralignError(f"{self.dir}: cannot use as a run folder ({err.strerror or err})") from None
 
     def write_meta(self, meta: dict[str, Any]) -> None:
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self._ensure_dir()
         _atomic_write_bytes(self.meta_path, json.dumps(meta, indent=2, default=str).encode())
 
     def write_text(self, name: str, text: str) -> None:
@@ -135,9 +153,17 @@ class RunStore:
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         frame = pd.DataFrame(rows, columns=COLUMNS)
         name = f"part-{time.time_ns()}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
-        tmp = self.parts_dir / f".{name}.tmp"
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, self.parts_dir / name)
+        _write_parquet(frame, self.parts_dir / name)
+
+    def check_writable(self) -> None:
+        """Raise a TralignError naming the folder unless a result part can be written there."""
+        try:
+            self.parts_dir.mkdir(parents=True, exist_ok=True)
+            probe = self.parts_dir / f".probe-{os.getpid()}-{uuid.uuid4().hex[:6]}.tmp"
+            probe.write_bytes(b"tralign")
+            probe.unlink()
+        except OSError as err:
+            raise TralignError(f"{self.parts_dir}: cannot write results here ({err.strerror or err})") from None
 
     def read(self) -> pd.DataFrame:
         # A writer compacting the folder meanwhile (``tralign summary`` during a run) removes
@@ -169,9 +195,7 @@ class RunStore:
             return
         frame = self.read()
         name = f"part-{time.time_ns()}-{os.getpid()}-merged.parquet"
-        tmp = self.parts_dir / f".{name}.tmp"
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, self.parts_dir / name)
+        _write_parquet(frame, self.parts_dir / name)
         for part in parts:
             part.unlink(missing_ok=True)
 
@@ -209,9 +233,24 @@ def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None,
 def _describe(identity: dict[str, Any]) -> str:
     options = ", ".join(f"{k}={v}" for k, v in sorted(identity["options"].items())) or "default options"
     return f"loader {identity['loader']} ({options})"
+def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
+    """Write atomically; on failure (disk full, read-only) remove the partial file and say where."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        frame.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise TralignError(f"{path.parent}: cannot write results ({err.strerror or err}); {len(frame)} rows not saved") from None
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise TralignError(f"{path}: cannot write ({err.strerror or err})") from None
