@@ -35,7 +35,7 @@ from tralign.images import to_gray
 from tralign.methods.base import Aligner
 from tralign.types import Estimate
 
-BINARY_DESCRIPTORS = {"orb", "brisk", "brief", "akaze", "beblid", "teblid", "freak", "latch"}
+BINARY_DESCRIPTORS = {"orb", "brisk", "brief", "akaze", "beblid", "teblid", "freak", "latch", "grief"}
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,7 @@ class FeatureConfig:
     upright: bool = False
     native_limit: bool = False  # let the detector pick its own n_features (ORB's per-level quota)
     surf_backend: str = "auto"  # "auto" | "mahotas" | "opencv"
+    comparisons: str | None = None  # descriptor "grief": a comparisons file, a shipped name, or "brief"
     # matching
     cross_check: bool = True
     ratio: float | None = None  # Lowe's ratio test on the 2 nearest neighbours; 1.0 rejects ties only
@@ -158,6 +159,12 @@ def _make_descriptor(cfg: FeatureConfig, detector: Any) -> Any:
         return create(scale)
     if name == "freak":
         return cv2.xfeatures2d.FREAK_create()
+    if name == "grief":
+        from tralign.methods.grief_descriptor import GriefExtractor, load_comparisons
+
+        if not cfg.comparisons:
+            raise ConfigError("descriptor 'grief' needs comparisons=FILE (x1 y1 x2 y2 per line), a shipped name or 'brief'")
+        return GriefExtractor(load_comparisons(cfg.comparisons)[0])
     raise ConfigError(f"descriptor {name!r} cannot be combined with detector {cfg.detector!r}")
 
 
