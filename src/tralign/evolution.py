@@ -74,7 +74,7 @@ class EvolveConfig:
 
 @dataclass
 class TrainingImage:
-    sums: np.ndarray  # 9x9 box sums (int32)
+    sums: np.ndarray  # 9x9 box sums (uint16)
     xy: np.ndarray  # (n, 2) keypoints inside the border of any comparison in the window
 
 

@@ -92,8 +92,14 @@ def file_sha256(path: Path) -> str:
 
 
 def box_sums(gray: np.ndarray) -> np.ndarray:
-    """9x9 box sums at every pixel (int32); outside the image the border is replicated."""
-    return cv2.boxFilter(gray, cv2.CV_32S, (KERNEL_SIZE, KERNEL_SIZE), normalize=False, borderType=cv2.BORDER_REPLICATE)
+    """9x9 box sums at every pixel; outside the image the border is replicated.
+
+    81 * 255 fits in uint16, and half the bytes of int32 make the random gathers of
+    ``describe_sums`` markedly faster (they are memory-bound).
+    """
+    if gray.dtype != np.uint8:
+        raise ConfigError(f"GRIEF describes 8-bit grayscale images, not {gray.dtype}")
+    return cv2.boxFilter(gray, cv2.CV_16U, (KERNEL_SIZE, KERNEL_SIZE), normalize=False, borderType=cv2.BORDER_REPLICATE)
 
 
 def border_for(comparisons: np.ndarray) -> int:
