@@ -199,4 +199,5 @@ def test_evolve_command_on_the_sample(tmp_path):
 
 
 def _pair_of_sample() -> tuple[np.ndarray, np.ndarray]:
-    return tuple(load_image(sample_path() / s / "000000040.jpg") for s in ("season_00", "season_01"))  # type: ignore[return-value]
+    season_00, season_01 = (load_image(sample_path() / s / "000000040.jpg") for s in ("season_00", "season_01"))
+    return season_00, season_01

@@ -104,7 +104,9 @@ def prepare_image(gray: np.ndarray, cfg: EvolveConfig) -> TrainingImage:
     return TrainingImage(box_sums(gray), xy)
 
 
-def training_set_from_images(grays: Sequence[np.ndarray], pairs: list[tuple[int, int, float]], cfg: EvolveConfig, source: str = "") -> TrainingSet:
+def training_set_from_images(
+    grays: Sequence[np.ndarray], pairs: list[tuple[int, int, float]], cfg: EvolveConfig, source: str = ""
+) -> TrainingSet:
     return TrainingSet([prepare_image(g, cfg) for g in grays], [(int(a), int(b), float(s)) for a, b, s in pairs], source)
 
 
@@ -257,7 +259,8 @@ def evolve(
         if state["config"] != json.loads(json.dumps(same)) or state["training_set"] != fingerprint:
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
     else:
-        state = {"config": same, "training_set": fingerprint, "next_generation": 0, "population": initial_population(cfg).tolist(), "history": [], "best": None}
+        population = initial_population(cfg).tolist()
+        state = {"config": same, "training_set": fingerprint, "next_generation": 0, "population": population, "history": [], "best": None}
     started = time.time()
     population = np.array(state["population"], dtype=np.int32)
     for generation in range(state["next_generation"], cfg.generations + 1):
@@ -309,7 +312,11 @@ def _plot(out: Path, history: list[dict[str, float]], best_generation: int) -> N
 
     gens = [h["generation"] for h in history]
     fig, axes = plt.subplots(1, 3, figsize=(11, 3))
-    panels = (("fitness", "correct matches per pair"), ("correct_share", "share of matches correct"), ("train_fail_rate", "training failure rate (>35 px)"))
+    panels = (
+        ("fitness", "correct matches per pair"),
+        ("correct_share", "share of matches correct"),
+        ("train_fail_rate", "training failure rate (>35 px)"),
+    )
     for ax, (key, title) in zip(axes, panels):
         ax.plot(gens, [h[key] for h in history], marker=".", markersize=3)
         ax.axvline(best_generation, color="grey", linestyle=":", linewidth=1)
