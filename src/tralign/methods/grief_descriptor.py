@@ -130,7 +130,14 @@ def describe_sums(sums: np.ndarray, xy: np.ndarray, comparisons: np.ndarray) -> 
     # A row-major image turns every (dx, dy) offset into one flat offset: two gathers do it all.
     first = (comparisons[:, 1] * w + comparisons[:, 0]).astype(index)
     second = (comparisons[:, 3] * w + comparisons[:, 2]).astype(index)
-    return np.take(flat, centre[:, None] + first[None, :]) < np.take(flat, centre[:, None] + second[None, :])
+    bits = np.empty((len(centre), len(comparisons)), bool)
+    # In chunks, so the temporaries stay under glibc's mmap threshold (128 KiB): larger ones
+    # are fresh mmaps, page-faulted on every call, which made this 1.4x slower.
+    step = max(1, 16384 // max(len(comparisons), 1))
+    for start in range(0, len(centre), step):
+        c = centre[start : start + step, None]
+        bits[start : start + step] = np.take(flat, c + first[None, :]) < np.take(flat, c + second[None, :])
+    return bits
 
 
 class GriefExtractor:
