@@ -51,4 +51,48 @@ def test_threshold_and_grouping():
 def test_a_method_with_no_estimates_fails_everywhere():
     frame = _frame([{"pair_id": "a", "gt": 0.0, "estimate": None, "abs_error": None, "status": "no-estimate"}])
     row = summarize(frame).iloc[0]
-    assert row["fail_rate"] == 1.0 and row["coverage"] == 0.0 and row["mean"] is None
+    assert row["fail_rate"] == 1.0 and row["coverage"] == 0.0 and pd.isna(row["mean"])
+
+
+def _toy_run():
+    """'quiet' answers 3 of 10 pairs, very accurately; 'steady' answers all with moderate error."""
+    rows = []
+    for i in range(10):
+        e_quiet = 1.0 if i < 3 else None
+        rows.append({"method": "quiet", "pair_id": f"p{i}", "position": i, "gt": 0.0, "estimate": e_quiet, "abs_error": e_quiet,
+                     "status": "ok" if e_quiet is not None else "no-estimate"})
+        rows.append({"method": "steady", "pair_id": f"p{i}", "position": i, "gt": 0.0, "estimate": 8.0 + i, "abs_error": 8.0 + i, "status": "ok"})
+    return _frame(rows)
+
+
+def test_a_low_mean_low_coverage_method_is_not_ranked_first():
+    from tralign.evaluation.metrics import RANKING_RULE, rank_methods
+
+    summary = summarize(_toy_run())
+    assert summary.set_index("method").loc["quiet", "mean"] < summary.set_index("method").loc["steady", "mean"]
+    ranked = rank_methods(summary).set_index("method")
+    assert ranked.loc["steady", "rank"] == 1 and ranked.loc["quiet", "rank"] == 2
+    assert "failure rate" in RANKING_RULE
+
+
+def test_rank_breaks_failure_ties_by_median_then_coverage():
+    from tralign.evaluation.metrics import rank_methods
+
+    summary = pd.DataFrame({"dataset": "d", "method": ["a", "b", "c"], "group": "all", "fail_rate": [0.1, 0.1, 0.1],
+                            "median": [5.0, 4.0, 4.0], "coverage": [1.0, 0.9, 1.0]})
+    assert rank_methods(summary).set_index("method")["rank"].to_dict() == {"a": 3, "b": 2, "c": 1}
+
+
+def test_summary_intervals_contain_the_point_estimates():
+    summary = summarize(_toy_run(), ci=True, n_resamples=199)
+    steady = summary.set_index("method").loc["steady"]
+    assert steady["median_lo"] <= steady["median"] <= steady["median_hi"]
+    assert steady["mean_lo"] < steady["mean"] < steady["mean_hi"]
+    assert steady["ci_clusters"] == "10 places"
+    quiet = summary.set_index("method").loc["quiet"]
+    assert quiet["fail_rate_lo"] < 0.7 < quiet["fail_rate_hi"]
+    one_place = summarize(_toy_run().assign(position=1), ci=True, n_resamples=199).set_index("method")
+    assert pd.isna(one_place.loc["quiet", "fail_rate_lo"])  # one place: nothing to resample
+    independent = summarize(_toy_run().assign(position=1), ci=True, cluster="none", n_resamples=199).set_index("method")
+    assert (independent.loc["quiet", "fail_rate_lo"], independent.loc["quiet", "fail_rate_hi"]) == pytest.approx(
+        (quiet["fail_rate_lo"], quiet["fail_rate_hi"]))

@@ -224,3 +224,63 @@ def test_thesis_table_agrees_with_summarize_and_moments():
     assert table.loc["RMSE", "night"] == pytest.approx(math.sqrt((50**2 + 7**2) / 2))
     assert table.loc["Fail %", "night"] == pytest.approx(100 * 2 / 3)  # 50 px and the no-estimate
     assert stats.distribution_table(frame, "condition")["n_estimated"].tolist() == [7, 5, 2, 7, 5, 2]
+
+
+# --- families, reachability, intervals ---------------------------------------------------
+
+
+def _sessions_run(n_sessions: int = 6, per_session: int = 5) -> pd.DataFrame:
+    """B is 3 px better than A on every pair; each session (condition) holds only 5 pairs."""
+    rng = np.random.default_rng(7)
+    n = n_sessions * per_session
+    e_a = list(rng.uniform(10, 30, n))
+    e_b = [e - 3.0 - 0.01 * i for i, e in enumerate(e_a)]
+    cond = [f"session_{i // per_session}" for i in range(n)]
+    return two_methods(e_a, e_b, condition=cond)
+
+
+def test_per_group_tests_form_their_own_family_and_small_n_cannot_reach_alpha():
+    rows = stats.compare_methods(_sessions_run(), ["A"], ["B"], by="condition")
+    overall = [r for r in rows if r.group == "all"]
+    groups = [r for r in rows if r.group != "all"]
+    assert len(overall) == 1 and len(groups) == 6
+    assert overall[0].family == "d: all pairs" and {r.family for r in groups} == {"d: by condition"}
+    # the overall test is its own family: its Holm p is its raw p, not six times more
+    assert overall[0].p_holm == pytest.approx(overall[0].p) and overall[0].p < 1e-6
+    for r in groups:
+        assert r.min_p == pytest.approx(1 / 32) and r.p == pytest.approx(1 / 32)
+        assert r.reachable and r.p_holm == pytest.approx(6 / 32)  # 0.031 <= 0.05: testable, Holm over 6
+    strict = stats.compare_methods(_sessions_run(), ["A"], ["B"], by="condition", alpha=0.01)
+    small = [r for r in strict if r.group != "all"]
+    assert all(not r.reachable and r.p_holm is None and "cannot reach alpha=0.01 with n=5" in r.note for r in small)
+    assert strict[0].reachable and strict[0].p_holm == pytest.approx(strict[0].p)
+    assert stats.min_p_value(5, "two-sided") == pytest.approx(1 / 16) and stats.min_p_value(0) is None
+
+
+def test_paired_intervals_and_the_verdict_claim_only_what_excludes_zero():
+    (better,) = stats.compare_methods(_sessions_run(), ["A"], ["B"], n_resamples=299)
+    assert better.median_diff_lo < better.median_diff < better.median_diff_hi < 0
+    assert better.fail_diff == 0 and better.verdict == "B: smaller errors"
+    assert better.ci_clusters == "30 places"
+    rng = np.random.default_rng(0)
+    noise = list(rng.uniform(10, 30, 40))
+    (same,) = stats.compare_methods(two_methods(noise, list(rng.permutation(noise))), ["A"], ["B"], n_resamples=299)
+    assert same.median_diff_lo < 0 < same.median_diff_hi and same.verdict == "no difference beyond noise"
+
+
+def test_paired_failure_difference_counts_missing_estimates():
+    e_a = [5.0] * 20
+    e_b = [5.0] * 8 + [None] * 12  # B abstains on 12 of 20 pairs
+    (row,) = stats.compare_methods(two_methods(e_a, e_b), ["A"], ["B"], n_resamples=299)
+    assert row.fail_baseline == 0 and row.fail_method == pytest.approx(0.6) and row.fail_diff == pytest.approx(0.6)
+    assert row.fail_diff_lo > 0 and "more failures" in row.verdict
+
+
+def test_select_best_default_counts_missing_estimates():
+    e_a = [20.0] * 10
+    e_b = [1.0, 2.0] + [None] * 8  # lower mean, but 80 % failures
+    frame = two_methods(e_a, e_b)
+    assert stats.select_best(frame, ["A", "B"], statistic="mean") == {"d": "B"}
+    assert stats.select_best(frame, ["A", "B"]) == {"d": "A"}
+    rows = stats.compare_methods(frame, ["A", "B"], ["A", "B"])
+    assert [(r.baseline, r.method) for r in rows] == [("A", "B")]

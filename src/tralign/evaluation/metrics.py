@@ -7,7 +7,10 @@ Per group of pairs with ground truth:
   ``rmse^2 = mean^2 + std^2``) of the absolute error ``e = |estimate - gt|`` over the pairs
   with an estimate;
 * ``fail_rate``: share of the ``n`` pairs that have no estimate or ``e > threshold``;
-* ``ms_per_pair``: mean standalone cost of one alignment.
+* ``ms_per_pair``: mean standalone cost of one alignment;
+* optionally (``ci=True``) bootstrap intervals of ``fail_rate``, ``median`` and ``mean``.
+
+Methods are ranked by :func:`rank_methods` (:data:`RANKING_RULE`), never by mean error alone.
 
 Pairs whose input could not be read (status ``error``) are not attempts of the method:
 they are counted in ``n_input_errors`` and left out of everything else.
@@ -16,7 +19,6 @@ they are counted in ``n_input_errors`` and left out of everything else.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -31,33 +33,150 @@ SUMMARY_COLUMNS = [
 ]
 
 
-def _stats(frame: pd.DataFrame, threshold: float) -> dict[str, Any]:
-    attempted = frame[frame["status"] != "error"]
-    scored = attempted[attempted["gt"].notna()]
-    errors = scored.loc[scored["status"] == "ok", "abs_error"].astype(float).to_numpy()
-    n = len(scored)
-    failures = (n - len(errors)) + int(np.sum(errors > threshold))
-    return {
-        "n": n,
-        "n_estimated": int(len(errors)),
-        "mean": float(np.mean(errors)) if len(errors) else None,
-        "median": float(np.median(errors)) if len(errors) else None,
-        "rmse": float(np.sqrt(np.mean(errors**2))) if len(errors) else None,
-        "std": float(np.std(errors)) if len(errors) else None,
-        "fail_rate": failures / n if n else None,
-        "coverage": len(errors) / n if n else None,
-        "ms_per_pair": float(attempted["runtime_ms"].astype(float).mean()) if attempted["runtime_ms"].notna().any() else None,
-        "n_input_errors": int((frame["status"] == "error").sum()),
-    }
+def _long_groups(results: pd.DataFrame, by: str | None) -> pd.DataFrame:
+    """``results`` with a ``group`` column: every row once as ``"all"``, and once per value of
+    ``by`` (a pair with several tags once per tag), so that one groupby makes every row."""
+    frames = [results.assign(group="all")]
+    if by is None:
+        return frames[0]
+    if by not in GROUPINGS:
+        raise ConfigError(f"cannot group by {by!r}; use one of {', '.join(GROUPINGS)}")
+    if by == "tag":
+        tags = results["tags"].fillna("").astype(str).str.split(";").rename("group")
+        exploded = results.join(tags).explode("group")
+        frames.append(exploded[exploded["group"].astype(str) != ""])
+    else:
+        frames.append(results.assign(group=results[by].astype(str)))
+    return pd.concat(frames, ignore_index=True)
 
 
-def summarize(results: pd.DataFrame, by: str | None = None, threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
-    """One row per (dataset, method, group); ``group == "all"`` is the row over all pairs."""
-    rows: list[dict[str, Any]] = []
-    for (dataset, method), frame in results.groupby(["dataset", "method"], sort=False):
-        for group, sub in iter_groups(frame, by):
-            rows.append({"dataset": dataset, "method": method, "group": group, **_stats(sub, threshold)})
-    return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)
+def _group_order(values: pd.Series) -> list[str]:
+    """``all`` first, then numbers in numeric order ("10" after "9"), then text."""
+    rest = [v for v in values.unique() if v != "all"]
+    return ["all", *sorted(rest, key=_sort_key)]
+
+
+def _sort_key(v: str) -> tuple[int, float, str]:
+    return (0, float(v), v) if _is_number(v) else (1, 0.0, v)
+
+
+def summarize(
+    results: pd.DataFrame,
+    by: str | None = None,
+    threshold: float = DEFAULT_THRESHOLD,
+    ci: bool = False,
+    cluster: str | None = "auto",
+    n_resamples: int | None = None,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """One row per (dataset, method, group); ``group == "all"`` is the row over all pairs.
+
+    All groups come from one vectorised groupby (a report on thousands of pairs has thousands
+    of groups). With ``ci``, bootstrap intervals of the failure rate, median and mean are
+    added per row (``*_lo`` / ``*_hi``, see :func:`add_intervals`).
+    """
+    long = _long_groups(results, by)
+    status = long["status"].astype(str)
+    attempted = status != "error"
+    is_scored = attempted & long["gt"].notna()
+    err = pd.to_numeric(long["abs_error"], errors="coerce")
+    est = is_scored & (status == "ok") & err.notna()
+    e = err.where(est)
+    cols = pd.DataFrame({
+        "dataset": long["dataset"], "method": long["method"], "group": long["group"].astype(str),
+        "scored": is_scored.astype(int), "est": est.astype(int), "e": e, "e2": e**2,
+        "fail": (is_scored & (~est | (e > threshold))).astype(int),
+        "ms": pd.to_numeric(long["runtime_ms"], errors="coerce").where(attempted),
+        "input_error": (status == "error").astype(int),
+    })
+    grouped = cols.groupby(["dataset", "method", "group"], sort=False)
+    agg = grouped.agg(n=("scored", "sum"), n_estimated=("est", "sum"), mean=("e", "mean"), median=("e", "median"),
+                      ms_per_pair=("ms", "mean"), n_input_errors=("input_error", "sum"), failures=("fail", "sum"),
+                      mean_e2=("e2", "mean"))
+    agg["std"] = grouped["e"].std(ddof=0)
+    agg = agg.reset_index()
+    n = agg["n"].astype(float).where(agg["n"] > 0)
+    agg["rmse"] = np.sqrt(agg["mean_e2"])
+    agg["fail_rate"] = agg["failures"] / n
+    agg["coverage"] = agg["n_estimated"] / n
+    # rows in first-appearance order of (dataset, method), groups "all" first then sorted
+    key = agg["dataset"].astype(str) + "\x1f" + agg["method"].astype(str)
+    first = {k: i for i, k in enumerate(dict.fromkeys(results["dataset"].astype(str) + "\x1f" + results["method"].astype(str)))}
+    rank = {g: i for i, g in enumerate(_group_order(agg["group"]))}
+    agg = agg.assign(_k=key.map(first), _g=agg["group"].map(rank)).sort_values(["_k", "_g"], kind="stable")
+    summary = agg[SUMMARY_COLUMNS].reset_index(drop=True)
+    if ci:
+        summary = add_intervals(summary, results, by, threshold, cluster=cluster, n_resamples=n_resamples, seed=seed,
+                                confidence=confidence)
+    return summary
+
+
+CI_COLUMNS = ["fail_rate_lo", "fail_rate_hi", "median_lo", "median_hi", "mean_lo", "mean_hi", "ci_clusters"]
+
+
+def add_intervals(
+    summary: pd.DataFrame,
+    results: pd.DataFrame,
+    by: str | None,
+    threshold: float = DEFAULT_THRESHOLD,
+    cluster: str | None = "auto",
+    n_resamples: int | None = None,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """``summary`` plus bootstrap intervals per row: failure rate over the ``n`` pairs, median and
+    mean |error| over the pairs with an estimate. ``cluster`` (default ``auto``: places where the
+    data set names them) is what is resampled; ``ci_clusters`` says how many were resampled."""
+    from tralign.evaluation import intervals as iv
+
+    reps = n_resamples or iv.DEFAULT_RESAMPLES
+    long = _long_groups(results, by)
+    long = long[(long["status"].astype(str) != "error") & long["gt"].notna()]
+    parts = {k: f for k, f in long.groupby(["dataset", "method", "group"], sort=False)}
+    out = {c: [] for c in CI_COLUMNS}
+    for row in summary.itertuples(index=False):
+        frame = parts.get((row.dataset, row.method, str(row.group)))
+        if frame is None or frame.empty:
+            for c in CI_COLUMNS:
+                out[c].append(None)
+            continue
+        labels, name = iv.cluster_labels(frame, cluster)
+        err = pd.to_numeric(frame["abs_error"], errors="coerce")
+        has = (frame["status"].astype(str) == "ok").to_numpy() & err.notna().to_numpy()
+        e = err.to_numpy(float)
+        fail = (~has | (np.where(has, e, 0.0) > threshold)).astype(float)
+        lab_est = None if labels is None else labels[has]
+        for stat, values, lab, what in (("fail_rate", fail, labels, "mean"), ("median", e[has], lab_est, "median"),
+                                        ("mean", e[has], lab_est, "mean")):
+            interval = iv.bootstrap_interval(values, what, lab, confidence=confidence, n_resamples=reps, seed=seed)
+            out[f"{stat}_lo"].append(interval.low)
+            out[f"{stat}_hi"].append(interval.high)
+        n_clusters = len(frame) if labels is None else len(pd.unique(labels))
+        out["ci_clusters"].append(f"{n_clusters} {name.split(' ')[0]}")
+    return summary.assign(**out)
+
+
+#: how :func:`rank_methods` orders methods, in words for every page that shows a ranking
+RANKING_RULE = ("methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
+                "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
+                "accurate on the few pairs it answers")
+
+
+def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
+    """The ``group == "all"`` rows of a summary with a ``rank`` column (1 = best) per dataset.
+
+    Coverage-aware: failure rate first (missing estimates count as failures), median |error|
+    second, higher coverage third, then the order the methods appear in.
+    """
+    rows = summary[summary["group"] == "all"].copy()
+    rows["_o"] = np.arange(len(rows))
+    rows["_f"] = rows["fail_rate"].astype(float).fillna(np.inf)
+    rows["_m"] = rows["median"].astype(float).fillna(np.inf)
+    rows["_c"] = -rows["coverage"].astype(float).fillna(0.0)
+    rows = rows.sort_values(["_f", "_m", "_c", "_o"], kind="stable")
+    rows["rank"] = rows.groupby("dataset", sort=False).cumcount() + 1
+    return rows.sort_values("_o").drop(columns=["_o", "_f", "_m", "_c"]).reset_index(drop=True)
 
 
 def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.DataFrame]]:
@@ -74,7 +193,7 @@ def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.D
         return
     keys = frame[by].astype(str)
     # numeric positions sort as numbers, not as strings ("10" after "9")
-    values = sorted(keys.unique(), key=lambda v: (0, float(v), v) if _is_number(v) else (1, 0.0, v))
+    values = sorted(keys.unique(), key=_sort_key)
     for value in values:
         yield value, frame[keys == value]
 

@@ -9,8 +9,10 @@ is left out of moments and of paired tests (which then report how many such pair
   (the thesis's formulas), plus a plain-words verdict using the thesis's rule of thumb.
 * :func:`paired_test`, :func:`compare_methods`: one-sided Wilcoxon signed-rank test on the
   pairs where both methods produced an estimate, a paired t-test only where the differences
-  look normal, the matched-pairs rank-biserial effect size, Holm correction across rows.
-* :func:`select_best`: the best method of a set by mean error (or another statistic).
+  look normal, the matched-pairs rank-biserial effect size, Holm correction per family, and
+  bootstrap intervals of the paired differences (``tralign.evaluation.intervals``).
+* :func:`select_best`: the best method of a set by the coverage-aware ranking (or a statistic).
+* :func:`adjust_families`: Holm within explicit families; tests that cannot reach alpha are marked.
 * :func:`threshold_curve`: share of pairs with ``e <= t`` for ``t = 0..200`` px.
 * :func:`run_lengths`: per traversal, the longest run of consecutive failures.
 """
@@ -26,7 +28,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from tralign.errors import ConfigError
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, iter_groups, summarize
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, iter_groups, rank_methods, summarize
 
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
@@ -139,6 +141,15 @@ class PairedResult:
     (for a one-sided test ``w`` is the sum of ranks of positive ``d``, for two-sided the
     smaller rank sum); ``effect`` is the matched-pairs rank-biserial correlation
     ``(R+ - R-) / (R+ + R-)`` in [-1, 1], negative when the method's errors are smaller.
+
+    ``family``: the Holm family the row was adjusted in (one per data set and grouping);
+    ``min_p``: the smallest p-value the exact test can give at this ``n`` (``0.5**n`` one-sided);
+    rows with ``min_p > alpha`` cannot reach significance, are marked ``reachable = False`` and
+    left out of their family (they can never be rejected, so leaving them out keeps the
+    family-wise error rate). ``fail_diff``: failure rate of the method minus the baseline's on
+    the pairs both attempted, ``[fail_diff_lo, fail_diff_hi]`` its bootstrap interval;
+    ``[median_diff_lo, median_diff_hi]`` the interval of ``median_diff``; ``verdict`` claims a
+    difference only where an interval excludes 0.
     """
 
     dataset: str
@@ -164,6 +175,18 @@ class PairedResult:
     cohen_dz: float | None
     p_holm: float | None = None
     note: str = ""
+    family: str = ""
+    min_p: float | None = None
+    reachable: bool = True
+    fail_baseline: float | None = None
+    fail_method: float | None = None
+    fail_diff: float | None = None
+    fail_diff_lo: float | None = None
+    fail_diff_hi: float | None = None
+    median_diff_lo: float | None = None
+    median_diff_hi: float | None = None
+    ci_clusters: str = ""
+    verdict: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -228,6 +251,49 @@ def holm(pvalues: Sequence[float | None]) -> list[float | None]:
     return adjusted
 
 
+def min_p_value(n_nonzero: int, alternative: str = "method-smaller") -> float | None:
+    """Smallest p the exact signed-rank test can give with ``n_nonzero`` differences: every
+    rank on one side, probability ``0.5**n`` (twice that two-sided). ``n = 5`` gives 0.031."""
+    if n_nonzero <= 0:
+        return None
+    one = 0.5**n_nonzero
+    return min(1.0, 2 * one) if ALTERNATIVES.get(alternative, alternative) == "two-sided" else one
+
+
+def adjust_families(rows: Sequence[PairedResult], alpha: float = 0.05) -> None:
+    """Holm-adjust ``p`` within each ``family``, in place; rows that cannot reach ``alpha`` at
+    their ``n`` are marked and kept out of the family's count."""
+    families: dict[str, list[PairedResult]] = {}
+    for row in rows:
+        families.setdefault(row.family, []).append(row)
+    for members in families.values():
+        testable = []
+        for row in members:
+            row.reachable = row.min_p is not None and row.min_p <= alpha
+            if row.reachable:
+                testable.append(row)
+            else:
+                row.p_holm = None
+                if row.min_p is not None:
+                    reason = f"cannot reach alpha={alpha:g} with n={row.n - row.n_zero} (smallest possible p {row.min_p:.2g})"
+                    row.note = f"{row.note}; {reason}" if row.note else reason
+        for row, adj in zip(testable, holm([r.p for r in testable])):
+            row.p_holm = adj
+
+
+def _verdict(row: PairedResult) -> str:
+    said = []
+    if row.fail_diff_hi is not None and row.fail_diff_hi < 0:
+        said.append("fewer failures")
+    elif row.fail_diff_lo is not None and row.fail_diff_lo > 0:
+        said.append("more failures")
+    if row.median_diff_hi is not None and row.median_diff_hi < 0:
+        said.append("smaller errors")
+    elif row.median_diff_lo is not None and row.median_diff_lo > 0:
+        said.append("larger errors")
+    return f"{row.method}: " + ", ".join(said) if said else "no difference beyond noise"
+
+
 def _keyed(frame: pd.DataFrame) -> pd.DataFrame:
     return frame.set_index("pair_id")
 
@@ -238,8 +304,21 @@ def compare_pair(
     method: str,
     by: str | None = None,
     alternative: str = "method-smaller",
+    threshold: float = DEFAULT_THRESHOLD,
+    cluster: str | None = "auto",
+    n_resamples: int | None = None,
+    seed: int = 0,
+    confidence: float = 0.95,
 ) -> list[PairedResult]:
-    """Paired comparison of two methods, per dataset and group, on the pairs both attempted."""
+    """Paired comparison of two methods, per dataset and group, on the pairs both attempted.
+
+    Besides the Wilcoxon test, bootstrap intervals (resampling ``cluster``, by default the
+    places where the data set names them) of the failure-rate difference and of the median
+    error difference; Holm families are set by :func:`compare_methods` / :func:`adjust_families`.
+    """
+    from tralign.evaluation import intervals as iv
+
+    reps = n_resamples or iv.DEFAULT_RESAMPLES
     data = scored(results)
     out: list[PairedResult] = []
     for dataset, frame in data.groupby("dataset", sort=False):
@@ -259,30 +338,55 @@ def compare_pair(
             has_a = (sub["status"] == "ok").to_numpy() & sub["abs_error"].notna().to_numpy()
             has_b = (m["status"] == "ok").to_numpy() & m["abs_error"].notna().to_numpy()
             both = has_a & has_b
-            res = paired_test(sub["abs_error"].to_numpy(float)[both], m["abs_error"].to_numpy(float)[both], alternative)
-            out.append(PairedResult(
+            e_a, e_b = sub["abs_error"].to_numpy(float), m["abs_error"].to_numpy(float)
+            res = paired_test(e_a[both], e_b[both], alternative)
+            row = PairedResult(
                 dataset=str(dataset), group=group, baseline=baseline, method=method, alternative=alternative,
                 only_baseline=int(np.sum(has_a & ~has_b)), only_method=int(np.sum(has_b & ~has_a)),
                 neither=int(np.sum(~has_a & ~has_b)), **res,
-            ))
+            )
+            row.family = f"{dataset}: all pairs" if group == "all" else f"{dataset}: by {by}"
+            row.min_p = min_p_value(row.n - row.n_zero, alternative)
+            labels, name = iv.cluster_labels(sub, cluster)
+            fail_a, fail_b = failures(sub, threshold), failures(m, threshold)
+            fail_d = fail_b.astype(float) - fail_a.astype(float)
+            if len(fail_d):
+                row.fail_baseline, row.fail_method = float(fail_a.mean()), float(fail_b.mean())
+                row.fail_diff = float(fail_d.mean())
+            f_ci = iv.bootstrap_interval(fail_d, "mean", labels, confidence=confidence, n_resamples=reps, seed=seed)
+            d_ci = iv.bootstrap_interval(e_b[both] - e_a[both], "median", None if labels is None else labels[both],
+                                         confidence=confidence, n_resamples=reps, seed=seed)
+            row.fail_diff_lo, row.fail_diff_hi = f_ci.low, f_ci.high
+            row.median_diff_lo, row.median_diff_hi = d_ci.low, d_ci.high
+            n_clusters = len(sub) if labels is None else len(pd.unique(labels))
+            row.ci_clusters = f"{n_clusters} {name.split(' ')[0]}"
+            row.verdict = _verdict(row)
+            out.append(row)
     return out
 
 
 def select_best(
     results: pd.DataFrame,
     candidates: Sequence[str],
-    statistic: str = "mean",
+    statistic: str = "rank",
     threshold: float = DEFAULT_THRESHOLD,
 ) -> dict[str, str]:
-    """Per dataset, the candidate with the lowest ``statistic`` over all pairs (thesis §1.2).
+    """Per dataset, the best candidate over all pairs (thesis §1.2's "best reference").
 
-    ``statistic`` is a column of ``metrics.summarize`` (``mean``, ``median``, ``rmse``,
-    ``std``, ``fail_rate``). Ties go to the earlier candidate; methods without errors lose.
+    ``rank`` (default): :func:`metrics.rank_methods`' coverage-aware rule (failure rate, then
+    median error; :data:`metrics.RANKING_RULE`). Or the lowest value of a column of
+    ``metrics.summarize`` (``mean``, ``median``, ``rmse``, ``std``, ``fail_rate``); those
+    error statistics ignore pairs without an estimate, so a method that abstains can win.
+    Ties go to the earlier candidate; methods without errors lose.
     """
     summary = summarize(results[results["method"].isin(candidates)], threshold=threshold)
-    if statistic not in summary.columns or statistic in ("dataset", "method", "group"):
-        raise ConfigError(f"cannot select by {statistic!r}; use mean, median, rmse, std or fail_rate")
     order = {m: i for i, m in enumerate(candidates)}
+    if statistic == "rank":
+        summary = summary.assign(_o=summary["method"].map(order)).sort_values("_o", kind="stable")
+        ranked = rank_methods(summary.drop(columns="_o"))
+        return {str(d): str(f.sort_values("rank").iloc[0]["method"]) for d, f in ranked.groupby("dataset", sort=False)}
+    if statistic not in summary.columns or statistic in ("dataset", "method", "group"):
+        raise ConfigError(f"cannot select by {statistic!r}; use rank, mean, median, rmse, std or fail_rate")
     best: dict[str, str] = {}
     for dataset, frame in summary.groupby("dataset", sort=False):
         frame = frame.assign(_v=frame[statistic].astype(float).fillna(np.inf), _o=frame["method"].map(order))
@@ -296,15 +400,21 @@ def compare_methods(
     methods: Sequence[str],
     by: str | None = None,
     alternative: str = "method-smaller",
-    select: str = "mean",
+    select: str = "rank",
     best_method_only: bool = False,
     threshold: float = DEFAULT_THRESHOLD,
+    alpha: float = 0.05,
+    cluster: str | None = "auto",
+    n_resamples: int | None = None,
+    seed: int = 0,
 ) -> list[PairedResult]:
-    """Compare methods against a baseline, with Holm correction across all rows returned.
+    """Compare methods against a baseline, with Holm correction within each family.
 
     Several ``baselines``: the best of them per dataset by ``select`` is the reference (the
     thesis's "best reference"); several ``methods``: each is compared, or with
-    ``best_method_only`` only the best one ("best proposed vs best reference").
+    ``best_method_only`` only the best one ("best proposed vs best reference"). A family is
+    one data set's overall rows, or one data set's rows of the ``by`` grouping: the per-group
+    tests never dilute the overall one (see :func:`adjust_families`).
     """
     known = set(results["method"].unique())
     missing = [m for m in [*baselines, *methods] if m not in known]
@@ -321,9 +431,9 @@ def compare_methods(
             continue
         chosen = [best_meth[str(dataset)]] if best_meth else [m for m in methods if m != base]
         for meth in chosen:
-            rows.extend(compare_pair(frame, base, meth, by=by, alternative=alternative))
-    for row, adj in zip(rows, holm([r.p for r in rows])):
-        row.p_holm = adj
+            rows.extend(compare_pair(frame, base, meth, by=by, alternative=alternative, threshold=threshold,
+                                     cluster=cluster, n_resamples=n_resamples, seed=seed))
+    adjust_families(rows, alpha)
     return rows
 
 
@@ -372,14 +482,31 @@ def run_lengths(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> 
     A traversal is a ``sequence``; its pairs are taken in ``position`` order (pair id when no
     position is known). Failure is ``metrics``' definition: no estimate or ``e > threshold``.
     """
-    rows = []
-    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
-        for seq, sub in frame.groupby(frame["sequence"].fillna("").astype(str), sort=True):
-            sub = sub.assign(_p=pd.to_numeric(sub["position"], errors="coerce")).sort_values(["_p", "pair_id"])
-            fail = failures(sub, threshold)
-            rows.append({"dataset": dataset, "method": method, "sequence": seq or "(none)", "n": len(sub),
-                         "failures": int(fail.sum()), "longest_run": longest_run(fail)})
-    return pd.DataFrame(rows, columns=["dataset", "method", "sequence", "n", "failures", "longest_run"])
+    frame = scored(results)
+    columns = ["dataset", "method", "sequence", "n", "failures", "longest_run"]
+    if frame.empty:
+        return pd.DataFrame(columns=columns)
+    # one sort and a few grouped cumulative sums instead of a Python loop per traversal
+    frame = pd.DataFrame({
+        "dataset": frame["dataset"].to_numpy(), "method": frame["method"].to_numpy(),
+        "sequence": frame["sequence"].fillna("").astype(str).to_numpy(),
+        "_p": pd.to_numeric(frame["position"], errors="coerce").to_numpy(), "pair_id": frame["pair_id"].to_numpy(),
+        "fail": failures(frame, threshold),
+    })
+    first = {k: i for i, k in enumerate(dict.fromkeys(zip(frame["dataset"], frame["method"])))}
+    frame["_dm"] = [first[k] for k in zip(frame["dataset"], frame["method"])]
+    frame = frame.sort_values(["_dm", "sequence", "_p", "pair_id"], kind="stable")
+    keys = ["_dm", "sequence"]
+    # a run is the failures after the last success: number the runs by counting successes
+    frame["_run"] = (~frame["fail"]).astype(int).groupby([frame[k] for k in keys]).cumsum()
+    lengths = frame[frame["fail"]].groupby([*keys, "_run"]).size().groupby(level=keys).max()
+    out = frame.groupby(keys, sort=True).agg(dataset=("dataset", "first"), method=("method", "first"), n=("fail", "size"),
+                                              failures=("fail", "sum"))
+    out["longest_run"] = lengths.reindex(out.index).fillna(0).astype(int)
+    out = out.reset_index()
+    out["sequence"] = out["sequence"].replace("", "(none)")
+    out["failures"] = out["failures"].astype(int)
+    return out[columns]
 
 
 def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, ks: Sequence[int] = (1, 2, 3, 5)) -> pd.DataFrame:

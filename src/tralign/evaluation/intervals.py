@@ -1,0 +1,142 @@
+"""Bootstrap confidence intervals that respect how the pairs of a data set hang together.
+
+Pairs are often not independent: on GRIEF's all-pairs protocol every image takes part in 11
+pairs and every place in 66, so an unlucky place moves dozens of pairs at once. Resampling
+pairs as if they were independent then gives intervals that are too narrow. The *cluster
+bootstrap* resamples whole clusters (places, or traversals) with replacement and keeps every
+pair of a drawn cluster; with one pair per cluster it is the ordinary bootstrap.
+
+Every interval here is :func:`scipy.stats.bootstrap` (BCa by default, seeded) over the
+cluster indices, with a vectorised statistic: a resample is a vector of cluster counts, and
+the statistic is a weighted mean or weighted median of the values with those counts. BCa
+falls back to the percentile interval where its jackknife is degenerate (few clusters).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+Statistic = Literal["mean", "median"]
+#: columns that may name the clusters of a data set; "auto" picks ``position`` (the place)
+CLUSTER_COLUMNS = ("position", "sequence", "condition")
+DEFAULT_RESAMPLES = 999
+DEFAULT_CONFIDENCE = 0.95
+DEFAULT_SEED = 0
+#: memory cap for one batch of resamples (values x resamples)
+_BATCH_CELLS = 2_000_000
+#: above this many clusters the percentile interval is used instead of BCa (see below)
+BCA_MAX_CLUSTERS = 1000
+
+
+@dataclass(frozen=True)
+class Interval:
+    low: float | None
+    high: float | None
+    method: str  # "BCa", "percentile", or why there is none
+
+    def excludes(self, value: float = 0.0) -> bool:
+        return self.low is not None and self.high is not None and (self.high < value or self.low > value)
+
+
+NO_INTERVAL = Interval(None, None, "none")
+
+
+def bootstrap_interval(
+    values: np.ndarray,
+    statistic: Statistic = "mean",
+    clusters: np.ndarray | None = None,
+    confidence: float = DEFAULT_CONFIDENCE,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    seed: int = DEFAULT_SEED,
+    method: str = "BCa",
+) -> Interval:
+    """Interval for the mean or median of ``values``, resampling ``clusters`` (default: each value alone).
+
+    A failure rate is the mean of 0/1 failure flags; a paired difference is the statistic of
+    per-pair differences. Fewer than two clusters give no interval; constant values give a
+    zero-width one (the bootstrap cannot vary them).
+    """
+    x = np.asarray(values, dtype=np.float64)
+    keep = ~np.isnan(x)
+    x = x[keep]
+    groups = np.arange(len(x)) if clusters is None else pd.factorize(np.asarray(clusters, dtype=object)[keep])[0]
+    n_clusters = int(groups.max()) + 1 if len(groups) else 0
+    if n_clusters < 2:
+        return Interval(None, None, f"{n_clusters} cluster(s): no interval")
+    if np.ptp(x) == 0:
+        return Interval(float(x[0]), float(x[0]), "constant values")
+    order = np.argsort(x, kind="stable")
+    xs, cs = x[order], groups[order]
+    sums = np.bincount(groups, weights=x, minlength=n_clusters)
+    sizes = np.bincount(groups, minlength=n_clusters).astype(np.float64)
+
+    def weighted(idx: np.ndarray, axis: int = -1) -> np.ndarray:
+        idx = np.moveaxis(np.asarray(idx), axis, -1)
+        flat = idx.reshape(-1, idx.shape[-1])
+        rows = flat.shape[0]
+        counts = np.bincount((flat + n_clusters * np.arange(rows)[:, None]).ravel(), minlength=rows * n_clusters)
+        counts = counts.reshape(rows, n_clusters).astype(np.float64)
+        if statistic == "mean":
+            out = (counts @ sums) / (counts @ sizes)
+        else:
+            w = counts[:, cs]  # weight of each sorted value
+            cum = np.cumsum(w, axis=1)
+            total = cum[:, -1]
+            # the k-th smallest of the resampled multiset is the first value whose cumulative weight reaches k
+            lo = np.argmax(cum >= np.floor((total + 1) / 2)[:, None], axis=1)
+            hi = np.argmax(cum >= (np.floor(total / 2) + 1)[:, None], axis=1)
+            out = (xs[lo] + xs[hi]) / 2
+        return out.reshape(idx.shape[:-1])
+
+    batch = max(1, _BATCH_CELLS // max(len(x), 1))
+    if method == "BCa" and n_clusters > BCA_MAX_CLUSTERS:
+        # BCa's jackknife costs clusters^2; with this many clusters its correction is negligible
+        method = "percentile"
+    for how in dict.fromkeys([method, "percentile"]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a degenerate BCa warns and returns NaN: handled below
+            res = _scipy_bootstrap(np.arange(n_clusters), weighted, n_resamples, batch, confidence, how, seed)
+        low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if np.isfinite(low) and np.isfinite(high):
+            return Interval(low, high, how)
+    return Interval(None, None, "bootstrap degenerate")
+
+
+def _scipy_bootstrap(data, statistic, n_resamples, batch, confidence, method, seed):  # noqa: ANN001, ANN202
+    from scipy import stats as sps  # slow to import: only when intervals are asked for
+
+    return sps.bootstrap((data,), statistic, n_resamples=n_resamples, batch=batch, vectorized=True, axis=-1,
+                         confidence_level=confidence, method=method, rng=np.random.default_rng(seed))
+
+
+def cluster_labels(frame: pd.DataFrame, cluster: str | None = "auto") -> tuple[np.ndarray | None, str]:
+    """Cluster label per row and its plain-words name.
+
+    ``auto``: the place (``position``) where the rows give one, else none (independent
+    pairs). ``none``: independent pairs. Otherwise a column of ``CLUSTER_COLUMNS``. Labels
+    include the data set, so places of two data sets never merge.
+    """
+    if cluster in (None, "none", "pair"):
+        return None, "pairs (independent)"
+    if cluster == "auto":
+        has_place = "position" in frame and frame["position"].notna().all() and len(frame) > 0
+        if not has_place:
+            return None, "pairs (independent; no places known)"
+        cluster = "position"
+    if cluster not in CLUSTER_COLUMNS:
+        from tralign.errors import ConfigError
+
+        raise ConfigError(f"cannot cluster by {cluster!r}; use auto, none or one of {', '.join(CLUSTER_COLUMNS)}")
+    labels = frame["dataset"].astype(str) + "\x1f" + frame[cluster].astype(str)
+    name = {"position": "places", "sequence": "traversals", "condition": "conditions"}[cluster]
+    return labels.to_numpy(), name
+
+
+def cluster_summary(clusters: np.ndarray | None, n: int) -> str:
+    """E.g. ``"5 places"`` for the note under a table."""
+    return f"{n} pairs" if clusters is None else f"{len(pd.unique(clusters))} clusters"
