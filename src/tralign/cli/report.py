@@ -5,34 +5,54 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
 from tralign.cli.common import console
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+
+CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 @app.command("report")
 def report_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
     out: Path = typer.Option(None, "--out", "-o", help="Output folder (default RUN_DIR/report); index.html goes there."),
-    baseline: list[str] = typer.Option([], "--baseline", "-a", help="Reference method(s): the paired test is then best "
-                                       "--method vs best baseline. Default: best method vs each other one."),
-    method: list[str] = typer.Option([], "--method", "-b", help="Proposed method(s) (default: all but the baselines)."),
+    baseline: list[str] = typer.Option([], "--baseline", "-a", help="The report's reference method: every other method "
+                                       "(or each --method) is tested against it. Repeat for several: the best of them by "
+                                       "--select is used. Default: the best-ranked method vs each other one."),
+    method: list[str] = typer.Option([], "--method", "-b", help="Method(s) tested against the baseline (default: all others)."),
     alternative: str = typer.Option("method-smaller", "--alternative", help="With --baseline: method-smaller, "
                                     "method-larger or two-sided."),
-    select: str = typer.Option("mean", "--select", help="Statistic that picks the best method: mean, median, rmse, std, fail_rate."),
+    select: str = typer.Option("rank", "--select", help="What picks the best method: rank (failure rate, then median "
+                               "error: counts missing estimates), or mean, median, rmse, std, fail_rate."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
-    match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best method on two pairs "
-                                     "per data set to draw its matches (needs the images)."),
+    alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
+    cluster: str = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
+                                "names them), none (independent pairs), position, sequence or condition."),
+    resamples: int = typer.Option(999, "--resamples", help="Bootstrap resamples per interval."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best feature matcher on two "
+                                     "pairs per data set to draw its matches (needs the images)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
-    from tralign.reporting.report import build_report
-
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
+    from tralign.reporting.report import build_report
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
-    index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
-                         threshold=threshold, match_views=match_views)
+    if cluster not in CLUSTERS:
+        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, disable=quiet, transient=True) as bar:
+        task = bar.add_task("report", total=None)
+
+        def progress(done: int, total: int, what: str) -> None:
+            bar.update(task, completed=done, total=total, description=what)
+
+        index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
+                             threshold=threshold, match_views=match_views, alpha=alpha, n_resamples=resamples, seed=seed,
+                             cluster=cluster, progress=progress)
     console.print(f"report written to {index}")
     print(index)

@@ -4,12 +4,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
 import typer
 
 from tralign.cli.app import app
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, summarize
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, format_summary
+
+CLUSTERS = ("auto", "none", "position", "sequence", "condition")
+
+
+def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
+    """``summary`` with the coverage-aware ``rank`` (per data set, on the ``all`` rows) after ``group``."""
+    ranked = rank_methods(summary)[["dataset", "method", "rank"]].assign(group="all")
+    out = summary.merge(ranked, on=["dataset", "method", "group"], how="left", sort=False)
+    out["rank"] = out["rank"].astype("Int64")
+    cols = list(summary.columns)
+    return out[cols[:3] + ["rank"] + cols[3:]]
 
 
 @app.command("summary")
@@ -18,14 +30,30 @@ def summary_command(
     by: str = typer.Option(None, "--by", help=f"Also break down by one of: {', '.join(GROUPINGS)}."),
     fmt: str = typer.Option("table", "--format", "-f", help=f"One of: {', '.join(FORMATS)}."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
+    cluster: str = typer.Option("auto", "--cluster", help="What --ci resamples: auto (places where the data set names "
+                                "them, else pairs), none (independent pairs), position, sequence or condition."),
+    resamples: int = typer.Option(999, "--resamples", help="Bootstrap resamples for --ci."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
+    confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
 ) -> None:
-    """N, mean, median, RMSE, std of |error|, failure rate, coverage and ms per pair.
+    """N, mean, median, RMSE, std of |error|, failure rate, coverage, ms per pair and the rank.
 
     Pairs without an estimate count as failures and are excluded from the error moments.
+    The rank is coverage-aware: failure rate first, then median |error|, then coverage.
     """
     if by is not None and by not in GROUPINGS:
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)}")
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
-    table = summarize(load_results(run_dir), by=by, threshold=threshold)
-    print(format_summary(table, fmt, threshold=threshold))
+    if cluster not in CLUSTERS:
+        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+    if not 0 < confidence < 1:
+        raise typer.BadParameter("--confidence must be between 0 and 1")
+    table = with_rank(summarize(load_results(run_dir), by=by, threshold=threshold, ci=ci, cluster=cluster,
+                                n_resamples=resamples, seed=seed, confidence=confidence))
+    note = f"Rank: {RANKING_RULE}."
+    if ci:
+        note += (f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "
+                 f"resampling {'independent pairs' if cluster == 'none' else 'clusters'} (count per row: ci_clusters).")
+    print(format_summary(table, fmt, threshold=threshold, note=note))

@@ -1,58 +1,266 @@
-"""Summary tables as text: a terminal table, JSON, CSV or Markdown."""
+"""One table model for every table tralign prints or writes, and its renderers.
+
+A :class:`Table` keeps the raw values of its cells (for sorting, JSON and CSV) and a formatter
+per column (for people). The same table renders to the terminal (rich), Markdown, LaTeX and
+HTML, so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
+Columns a table does not know (e.g. a new summary statistic) just appear, with the default
+formatter. Every string that comes from the user or the data is escaped by the renderer of
+its target (``html.escape``, :func:`latex_escape`, ``|`` in Markdown).
+"""
 
 from __future__ import annotations
 
+import html
 import io
 import json
 import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
+Formatter = Callable[[Any], str]
 FORMATS = ("table", "json", "csv", "markdown")
-_DISPLAY = {
-    "n": "N",
-    "n_estimated": "est.",
-    "mean": "mean px",
-    "median": "median px",
-    "rmse": "RMSE px",
-    "std": "std px",
-    "fail_rate": "fail %",
-    "coverage": "coverage %",
-    "ms_per_pair": "ms/pair",
-}
+
+
+# --- values ------------------------------------------------------------------------------
+
+
+def _missing(value: Any) -> bool:
+    return value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value))
 
 
 def clean_value(value: Any) -> Any:
     """A JSON-friendly Python scalar: NaN becomes None, numpy scalars plain numbers."""
     if isinstance(value, float) and math.isnan(value):
         return None
+    if value is pd.NA:
+        return None
     if hasattr(value, "item"):
         return value.item()
     return value
 
 
-def records(summary: pd.DataFrame) -> list[dict[str, Any]]:
-    return [{k: clean_value(v) for k, v in row.items()} for row in summary.to_dict(orient="records")]
+def records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    return [{k: clean_value(v) for k, v in row.items()} for row in frame.to_dict(orient="records")]
 
 
-def _cell(column: str, value: Any) -> str:
-    value = clean_value(value)
-    if value is None:
+@dataclass(frozen=True)
+class Span:
+    """A confidence interval as one cell; sorts by its lower end."""
+
+    low: float | None
+    high: float | None
+
+    @property
+    def known(self) -> bool:
+        return not (_missing(self.low) or _missing(self.high))
+
+
+def fmt_px(value: Any) -> str:
+    return "–" if _missing(value) else f"{float(value):.1f}"
+
+
+def fmt_pct(value: Any) -> str:
+    return "–" if _missing(value) else f"{100 * float(value):.1f}"
+
+
+def fmt_int(value: Any) -> str:
+    return "–" if _missing(value) else str(int(value))
+
+
+def fmt_2(value: Any) -> str:
+    return "–" if _missing(value) else f"{float(value):.2f}"
+
+
+def fmt_ms(value: Any) -> str:
+    return "–" if _missing(value) else f"{float(value):.0f}"
+
+
+def fmt_p(value: Any) -> str:
+    if _missing(value):
         return "–"
-    if column in ("n", "n_estimated"):
+    value = float(value)
+    return f"{value:.2g}" if value < 0.001 else f"{value:.3f}"
+
+
+def fmt_text(value: Any) -> str:
+    return "–" if _missing(value) else str(value)
+
+
+def fmt_w(value: Any) -> str:
+    return "–" if _missing(value) else f"{float(value):g}"
+
+
+def fmt_span(scale: float = 1.0, spec: str = ".1f") -> Formatter:
+    """``[low, high]`` of a :class:`Span`, values times ``scale`` (100 for percentages)."""
+
+    def text(value: Any) -> str:
+        if not isinstance(value, Span) or not value.known:
+            return "–"
+        return f"[{scale * float(value.low):{spec}}, {scale * float(value.high):{spec}}]"  # type: ignore[arg-type]
+
+    return text
+
+
+def default_format(value: Any) -> str:
+    if isinstance(value, Span):
+        return fmt_span()(value)
+    if _missing(value):
+        return "–"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
         return str(int(value))
-    if column in ("fail_rate", "coverage"):
-        return f"{100 * value:.1f}"
-    if column == "ms_per_pair":
-        return f"{value:.0f}"
-    if column in ("mean", "median", "rmse", "std"):
-        return f"{value:.1f}"
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.1f}" if abs(float(value)) >= 0.1 or value == 0 else f"{float(value):.3g}"
     return str(value)
 
 
+def numeric(value: Any) -> float | None:
+    """The number a cell sorts by, or None for text."""
+    if isinstance(value, Span):
+        return float(value.low) if value.known else None  # type: ignore[arg-type]
+    if _missing(value) or isinstance(value, (bool, np.bool_)):
+        return None
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return float(value)
+    return None
+
+
+# --- the model ---------------------------------------------------------------------------
+
+
+@dataclass
+class Table:
+    """A titled table; cells keep their raw values (for sorting) and a formatter per column."""
+
+    title: str
+    frame: pd.DataFrame
+    formats: dict[str, Formatter] = field(default_factory=dict)
+    note: str = ""
+    collapsed: bool = False
+    ident: str = ""
+    n_text_columns: int | None = None  # left-aligned leading columns in the terminal; None: by content
+
+    def cell(self, column: str, value: Any) -> str:
+        return self.formats.get(column, default_format)(value)
+
+    def rows(self) -> list[list[tuple[str, Any]]]:
+        return [[(self.cell(c, v), v) for c, v in zip(self.frame.columns, row)] for row in self.frame.itertuples(index=False)]
+
+    def numeric_columns(self) -> list[bool]:
+        rows = self.rows()
+        if self.n_text_columns is not None:
+            return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
+        return [any(numeric(r[i][1]) is not None for r in rows) for i in range(len(self.frame.columns))]
+
+
+# --- renderers ---------------------------------------------------------------------------
+
+
+def table_html(table: Table) -> str:
+    esc = html.escape
+    head = "".join(f"<th>{esc(str(c))}</th>" for c in table.frame.columns)
+    body = []
+    for row in table.rows():
+        cells = []
+        for text, raw in row:
+            num = numeric(raw)
+            attr = f' data-v="{num!r}" class="num"' if num is not None else ""
+            cells.append(f"<td{attr}>{esc(text)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
+    inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+    ident = f' id="{esc(table.ident)}"' if table.ident else ""
+    if table.collapsed:
+        return (f'<details{ident}><summary>{esc(table.title)} ({len(table.frame)} rows)</summary>{note}'
+                f'<div class="scroll">{inner}</div></details>')
+    return f'<section{ident}><h3>{esc(table.title)}</h3>{note}<div class="scroll">{inner}</div></section>'
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def table_markdown(table: Table, heading: bool = True) -> str:
+    cols = list(table.frame.columns)
+    numeric_cols = table.numeric_columns()
+    lines = [f"### {_md_cell(table.title)}", ""] if heading and table.title else []
+    if table.note and heading:
+        lines += [table.note, ""]
+    lines.append("| " + " | ".join(_md_cell(str(c)) for c in cols) + " |")
+    lines.append("|" + "|".join("---:" if n else "---" for n in numeric_cols) + "|")
+    lines += ["| " + " | ".join(_md_cell(text) for text, _ in row) + " |" for row in table.rows()]
+    if table.note and not heading:
+        lines += ["", table.note]
+    return "\n".join(lines) + "\n"
+
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "<": r"\textless{}", ">": r"\textgreater{}",
+}
+
+
+def latex_escape(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
+
+
+def table_latex(table: Table) -> str:
+    cols = list(table.frame.columns)
+    spec = "".join("r" if n else "l" for n in table.numeric_columns())
+    lines = [
+        "\\begin{table}[ht]", "\\centering", "\\small",
+        f"\\caption{{{latex_escape(table.title)}}}",
+        f"\\begin{{tabular}}{{{spec}}}", "\\hline",
+        " & ".join(latex_escape(str(c)) for c in cols) + " \\\\", "\\hline",
+    ]
+    lines += [" & ".join(latex_escape(text) for text, _ in row) + " \\\\" for row in table.rows()]
+    lines += ["\\hline", "\\end{tabular}", "\\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def table_terminal(table: Table, width: int = 160) -> str:
+    from rich.console import Console
+    from rich.table import Table as RichTable
+    from rich.text import Text
+
+    shown = RichTable(title=table.title or None, caption=table.note or None, show_lines=False)
+    for column, is_num in zip(table.frame.columns, table.numeric_columns()):
+        shown.add_column(str(column), justify="right" if is_num else "left")
+    for row in table.rows():
+        shown.add_row(*[Text(text) for text, _ in row])  # Text: data never read as rich markup
+    console = Console(record=True, width=width, file=io.StringIO())
+    console.print(shown)
+    return console.export_text()
+
+
+def table_records(table: Table) -> list[dict[str, Any]]:
+    return records(table.frame)
+
+
+def render(table: Table, fmt: str, raw: pd.DataFrame | None = None) -> str:
+    """``table`` as ``fmt`` (one of :data:`FORMATS`); JSON and CSV write ``raw`` (default: the
+    table's own frame) so machines get unformatted numbers."""
+    data = table.frame if raw is None else raw
+    if fmt == "json":
+        return json.dumps(records(data), indent=2, default=str)
+    if fmt == "csv":
+        buffer = io.StringIO()
+        data.to_csv(buffer, index=False)
+        return buffer.getvalue()
+    if fmt == "markdown":
+        return table_markdown(table, heading=False)
+    if fmt == "table":
+        return table_terminal(table)
+    raise ValueError(f"format must be one of {', '.join(FORMATS)}")
+
+
 def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: str = "{:.2f}") -> str:
-    """A GitHub-style Markdown table; columns after the first ``n_text_columns`` right-aligned."""
+    """A GitHub-style Markdown table of a plain frame; columns after the first ``n_text_columns`` right-aligned."""
 
     def text(value: Any) -> str:
         value = clean_value(value)
@@ -60,41 +268,66 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
             return "–"
         return float_format.format(value) if isinstance(value, float) else str(value)
 
-    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
-    rule = "|" + "|".join("---" if i < n_text_columns else "---:" for i in range(len(frame.columns))) + "|"
-    lines = ["| " + " | ".join(text(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join([header, rule, *lines])
+    table = Table("", frame, {c: text for c in frame.columns}, n_text_columns=n_text_columns)
+    return table_markdown(table, heading=False).rstrip("\n")
 
 
-def display_frame(summary: pd.DataFrame, threshold: float | None = None) -> pd.DataFrame:
-    columns = ["dataset", "method", "group"] + [c for c in _DISPLAY if c in summary.columns]
-    shown = pd.DataFrame({c: [_cell(c, v) for v in summary[c]] for c in columns})
-    names = dict(_DISPLAY)
+# --- the summary -------------------------------------------------------------------------
+
+SUMMARY_FORMATS: dict[str, Formatter] = {
+    "rank": fmt_int, "n": fmt_int, "n_estimated": fmt_int, "mean": fmt_px, "median": fmt_px, "rmse": fmt_px,
+    "std": fmt_px, "fail_rate": fmt_pct, "coverage": fmt_pct, "ms_per_pair": fmt_ms, "n_input_errors": fmt_int,
+}
+SUMMARY_NAMES = {
+    "rank": "rank", "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px",
+    "std": "std px", "fail_rate": "fail %", "coverage": "coverage %", "ms_per_pair": "ms/pair",
+    "n_input_errors": "input errors",
+}
+#: interval columns of ``metrics.summarize(ci=True)``, shown as one ``[low, high]`` cell after their statistic
+INTERVALS = {"mean": ("mean_lo", "mean_hi", 1.0), "median": ("median_lo", "median_hi", 1.0),
+             "fail_rate": ("fail_rate_lo", "fail_rate_hi", 100.0)}
+
+
+def summary_table(
+    summary: pd.DataFrame,
+    threshold: float | None = None,
+    title: str = "",
+    keep: Sequence[str] = ("dataset", "method", "group"),
+    rename_group: str | None = None,
+    confidence: float = 0.95,
+) -> Table:
+    """The summary of ``metrics.summarize`` as a :class:`Table`: known columns named and
+    formatted, intervals (when present) as ``[low, high]`` next to their statistic, and any
+    other column (e.g. one added by another module) shown as it is."""
+    hidden = {lo for lo, _, _ in INTERVALS.values()} | {hi for _, hi, _ in INTERVALS.values()} | {"dataset", "method", "group"}
+    columns: dict[str, Any] = {c: summary[c].to_numpy() for c in keep if c in summary}
+    formats: dict[str, Formatter] = {}
+    names = dict(SUMMARY_NAMES)
     if threshold is not None:
         names["fail_rate"] = f"fail % (>{threshold:g} px)"
-    return shown.rename(columns=names)
+    level = f"{100 * confidence:g}% CI"
+    for col in summary.columns:
+        if col in hidden or col in keep:
+            continue
+        name = names.get(col, col)
+        columns[name] = summary[col].to_numpy()
+        formats[name] = SUMMARY_FORMATS.get(col, default_format)
+        if col in INTERVALS and INTERVALS[col][0] in summary:
+            lo, hi, scale = INTERVALS[col]
+            ci_name = f"{'fail' if col == 'fail_rate' else col} {level}"
+            columns[ci_name] = [Span(clean_value(a), clean_value(b)) for a, b in zip(summary[lo], summary[hi])]
+            formats[ci_name] = fmt_span(scale)
+    frame = pd.DataFrame(columns)
+    if rename_group and "group" in frame:
+        frame = frame.rename(columns={"group": rename_group})
+    n_text = len([c for c in keep if c in summary])
+    return Table(title, frame, formats, n_text_columns=n_text)
 
 
-def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None) -> str:
-    if fmt == "json":
-        return json.dumps(records(summary), indent=2)
-    if fmt == "csv":
-        buffer = io.StringIO()
-        summary.to_csv(buffer, index=False)
-        return buffer.getvalue()
-    shown = display_frame(summary, threshold)
-    if fmt == "markdown":
-        return markdown_table(shown, n_text_columns=3)
-    if fmt == "table":
-        from rich.console import Console
-        from rich.table import Table
-
-        table = Table(show_lines=False)
-        for i, column in enumerate(shown.columns):
-            table.add_column(column, justify="left" if i < 3 else "right")
-        for row in shown.itertuples(index=False):
-            table.add_row(*[str(v) for v in row])
-        console = Console(record=True, width=160, file=io.StringIO())
-        console.print(table)
-        return console.export_text()
-    raise ValueError(f"format must be one of {', '.join(FORMATS)}")
+def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None, note: str = "") -> str:
+    """``summary`` as text; JSON and CSV keep every raw column (intervals as ``*_lo`` / ``*_hi``)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}")
+    table = summary_table(summary, threshold)
+    table.note = note
+    return render(table, fmt, raw=summary)
