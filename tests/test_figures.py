@@ -54,7 +54,9 @@ def test_condition_box_and_violin():
     assert len(violin.axes[0].collections) >= 4
     many = frame.assign(condition=[f"c{i % 9}" for i in range(len(frame))])
     fig = figures.condition_box_figure(many, "d")
-    assert len(fig.axes[0].patches) == 2 and "all pairs shown" in fig.axes[0].get_title()
+    title = fig.axes[0].get_title()
+    # one box per method over all pairs, and the title says exactly that (no "per condition")
+    assert len(fig.axes[0].patches) == 2 and "over all condition values (9" in title and "per condition" not in title
 
 
 def test_position_figure_heat_map_values():

@@ -44,3 +44,22 @@ def test_sky_overlay_tints_only_the_sky():
     assert out.shape == (40, 50, 3)
     assert np.all(out[30:] == 128)  # ground untouched
     assert out[3, 25, 2] > out[3, 25, 0]  # sky reddened (BGR)
+
+
+def test_show_draws_matches_of_a_plain_feature_method(tmp_path):
+    a = sample_path() / "season_00" / "000000050.jpg"
+    b = sample_path() / "season_01" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb", "-o", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    (png,) = (tmp_path / "out").glob("*.png")
+    assert png.name == "season_00-000000050-season_01-000000050-orb-matches.png"
+    img = cv2.imread(str(png))
+    green = (img[..., 1] > 200) & (img[..., 0] < 90) & (img[..., 2] < 90)
+    assert green.sum() > 50  # inlier lines drawn
+    assert "inliers of" in result.output
+
+
+def test_show_rejects_a_method_without_features(tmp_path):
+    a = sample_path() / "season_00" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), str(a), "-m", "ncc", "-o", str(tmp_path)])
+    assert result.exit_code != 0 and "feature method" in str(result.exception)

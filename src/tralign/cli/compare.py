@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
-from typing import Any
 
 import typer
 
 from tralign.cli.app import app
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
 from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import clean_value
+from tralign.reporting.tables import FORMATS, Table, render
 
-FORMATS = ("table", "json", "csv", "markdown")
-
-
-def _num(value: Any, spec: str) -> str:
-    return "–" if value is None else format(value, spec)
+CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 @app.command("compare")
@@ -27,64 +20,50 @@ def compare_command(
     baseline: list[str] = typer.Option(..., "--baseline", "-a", help="Reference method; repeat for several: the best "
                                        "of them by --select is used (the thesis's 'best reference')."),
     method: list[str] = typer.Option(..., "--method", "-b", help="Method compared against the baseline; repeat for several "
-                                     "(each is compared, Holm-corrected; with --best only the best one)."),
-    by: str = typer.Option("condition", "--by", help=f"Also test per group of: {', '.join(GROUPINGS)}, or 'none'."),
+                                     "(each is compared, Holm-corrected within its family; with --best only the best one)."),
+    by: str = typer.Option("condition", "--by", help=f"Also test per group of: {', '.join(GROUPINGS)}, or 'none'. "
+                           "The per-group tests form their own Holm family."),
     alternative: str = typer.Option("method-smaller", "--alternative", help="h1 about d = e_method - e_baseline: "
                                     "method-smaller (default), method-larger or two-sided."),
-    select: str = typer.Option("mean", "--select", help="Statistic that picks the best of several methods: mean, median, rmse, "
-                               "std or fail_rate."),
+    select: str = typer.Option("rank", "--select", help="What picks the best of several methods: rank (failure rate, "
+                               "then median error), or mean, median, rmse, std, fail_rate."),
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (used by --select fail_rate)."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank)."),
+    alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
+    cluster: str = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
+                                "names them), none (independent pairs), position, sequence or condition."),
+    resamples: int = typer.Option(999, "--resamples", help="Bootstrap resamples per interval."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
     fmt: str = typer.Option("table", "--format", "-f", help=f"One of: {', '.join(FORMATS)}."),
 ) -> None:
     """One-sided Wilcoxon signed-rank test of METHOD against BASELINE on the pairs where both
-    produced an estimate (pairs where only one did are counted), with W, p, Holm-corrected p,
-    the rank-biserial effect size and, where the differences look normal, a paired t-test."""
+    produced an estimate (pairs where only one did are counted), with W, raw and Holm p per
+    family, the rank-biserial effect size, bootstrap intervals of the paired differences
+    (median error, failure rate) and a verdict that claims only what an interval shows."""
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
     group = None if by == "none" else by
     if group is not None and group not in GROUPINGS:
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)} or none")
+    if cluster not in CLUSTERS:
+        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
+    from tralign.reporting.stats_tables import paired_display, paired_note
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
     results = load_results(run_dir)
     rows = stats.compare_methods(results, baseline, method, by=group, alternative=alternative, select=select,
-                                 best_method_only=best, threshold=threshold)
-    records = [{k: clean_value(v) for k, v in r.as_dict().items()} for r in rows]
-    if fmt == "json":
-        print(json.dumps(records, indent=2))
-        return
-    frame = stats.paired_frame(rows)
-    if fmt == "csv":
-        buffer = io.StringIO()
-        frame.to_csv(buffer, index=False)
-        print(buffer.getvalue(), end="")
-        return
-    columns = ["dataset", "group", "baseline", "method", "n", "only baseline", "only method", "median base", "median meth",
-               "W", "p", "p Holm", "r", "t-test p"]
-    lines = []
-    for r in records:
-        lines.append([r["dataset"], r["group"], r["baseline"], r["method"], str(r["n"]), str(r["only_baseline"]),
-                      str(r["only_method"]), _num(r["median_baseline"], ".1f"), _num(r["median_method"], ".1f"),
-                      _num(r["w"], "g"), _num(r["p"], ".3g"), _num(r["p_holm"], ".3g"), _num(r["effect"], ".2f"),
-                      _num(r["p_t"], ".3g") if r["p_t"] is not None else "not run"])
-    footer = (f"h1 ({alternative}): d = e_method - e_baseline; W = sum of ranks of positive d (one-sided). "
-              "r = rank-biserial correlation (< 0: method's errors smaller). t-test only where differences look normal.")
-    if fmt == "markdown":
-        print("| " + " | ".join(columns) + " |")
-        print("|" + "|".join("---" if i < 4 else "---:" for i in range(len(columns))) + "|")
-        for line in lines:
-            print("| " + " | ".join(s.replace("|", "\\|") for s in line) + " |")
-        print(f"\n{footer}")
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(caption=footer)
-    for i, c in enumerate(columns):
-        table.add_column(c, justify="left" if i < 4 else "right")
-    for line in lines:
-        table.add_row(*line)
-    Console(width=180).print(table)
+                                 best_method_only=best, threshold=threshold, alpha=alpha, cluster=cluster,
+                                 n_resamples=resamples, seed=seed)
+    shown, fmts = paired_display(rows, wide=False)
+    if "dataset" not in shown:
+        shown.insert(0, "dataset", [r.dataset for r in rows])
+    shown = shown.drop(columns=["note"]) if fmt == "table" else shown
+    note = paired_note(alternative, alpha)
+    if len(baseline) > 1 or best:
+        note += f" Best of several methods: {RANKING_RULE}." if select == "rank" else f" Best of several by {select}."
+    clusters = sorted({r.ci_clusters for r in rows if r.ci_clusters})
+    if clusters:
+        note += f" Intervals: {resamples} bootstrap resamples (seed {seed}) of {', '.join(clusters)}."
+    print(render(Table("", shown, fmts, note=note), fmt, raw=stats.paired_frame(rows)), end="" if fmt == "csv" else "\n")

@@ -25,8 +25,6 @@ def nav_command(
     See tralign.nav.steering for the model and its assumptions. Per method: traversals,
     share of them that left the corridor, and the median and worst lateral offset.
     """
-    import json
-
     from tralign.evaluation.runner import load_results
     from tralign.nav.steering import SteeringModel, simulate_run
 
@@ -38,13 +36,12 @@ def nav_command(
              worst_offset_m=("max_offset_m", "max"))
         .reset_index()
     )
-    if fmt == "json":
-        print(json.dumps(table.to_dict(orient="records"), indent=2))
-    elif fmt == "csv":
-        print(table.to_csv(index=False), end="")
-    elif fmt == "markdown":
-        from tralign.reporting.tables import markdown_table
+    from tralign.reporting.tables import FORMATS, Table, fmt_2, fmt_int, fmt_pct, render
 
-        print(markdown_table(table, n_text_columns=2))
-    else:
-        print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    if fmt not in FORMATS:
+        raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
+    shown = table.rename(columns={"traversals": "traversals", "lost_share": "lost %", "median_max_offset_m": "median max offset m",
+                                  "worst_offset_m": "worst offset m"})
+    formats = {"traversals": fmt_int, "lost %": fmt_pct, "median max offset m": fmt_2, "worst offset m": fmt_2}
+    note = f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal."
+    print(render(Table("", shown, formats, note=note, n_text_columns=2), fmt, raw=table), end="" if fmt == "csv" else "\n")

@@ -1,5 +1,6 @@
-"""``tralign show``: PNGs of heat maps / sky masks over images, and of the matches a masked
-aligner keeps and drops (like the thesis's Figures 2 and 3)."""
+"""``tralign show``: PNGs of heat maps / sky masks over images, of the matches a masked
+aligner keeps and drops (like the thesis's Figures 2 and 3), and of the matches of any
+feature method (inliers of the winning histogram bin green, the rest red)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from tralign.cli.common import console
 from tralign.errors import ConfigError, DataError
 from tralign.images import load_image
 from tralign.methods import make_method
+from tralign.methods.features import FeatureAligner
 from tralign.methods.masked import MaskedAligner
 
 
@@ -62,6 +64,31 @@ def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.nda
     return canvas, summary
 
 
+def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
+    """Map image above the live image; matches after the dy gate, inliers green, outliers red."""
+    map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
+    est = aligner.compare(map_prep, live_prep)
+    to_bgr = lambda im: cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) if im.ndim == 2 else im.copy()  # noqa: E731
+    top, bottom = to_bgr(map_img), to_bgr(live_img)
+    width = max(top.shape[1], bottom.shape[1])
+    pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
+    canvas = np.vstack([pad(top), pad(bottom)])
+    i_map, i_live = est.info.get("match_idx", (np.zeros(0, int), np.zeros(0, int)))
+    inliers = np.asarray(est.info.get("inliers", np.zeros(len(i_map), bool)), bool)
+    mxy, lxy = np.asarray(map_prep.xy, float), np.asarray(live_prep.xy, float)
+    dy = top.shape[0]
+    # outliers first so that the inliers are drawn on top
+    for i, j, keep in sorted(zip(i_map, i_live, inliers), key=lambda t: bool(t[2])):
+        p = (int(round(mxy[i][0])), int(round(mxy[i][1])))
+        q = (int(round(lxy[j][0])), int(round(lxy[j][1])) + dy)
+        cv2.line(canvas, p, q, (60, 220, 60) if keep else (40, 40, 255), 1, cv2.LINE_AA)
+    shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
+    summary = f"{aligner.name}: {int(inliers.sum())} inliers of {len(i_map)} matches, shift {shift}"
+    _label(canvas, "map: " + summary)
+    _label(canvas[dy:], "live")
+    return canvas, summary
+
+
 PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 9]
 
 
@@ -69,6 +96,10 @@ def _scaled(img: np.ndarray, width: int | None) -> np.ndarray:
     if not width or img.shape[1] <= width:
         return img
     return cv2.resize(img, (width, int(round(img.shape[0] * width / img.shape[1]))), interpolation=cv2.INTER_AREA)
+
+
+def _slug(text: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)[:60] or "method"
 
 
 @app.command("show")
@@ -79,12 +110,20 @@ def show_command(
     width: int = typer.Option(0, help="Scale the PNGs down to this width (0: as is)."),
     color: bool = typer.Option(True, help="Draw on the colour image (the map itself uses what the method loads)."),
 ) -> None:
-    """Write PNGs of an image with its heat map / sky mask, and of the matches kept and dropped."""
+    """Write PNGs of an image with its heat map / sky mask, and of the matches kept and dropped.
+
+    A method with a map modifier (``+sky``, ``+selsearch``) draws overlays and kept/dropped
+    matches; any other feature method draws its matches for MAP LIVE.
+    """
     aligner = make_method(method)
-    if not isinstance(aligner, MaskedAligner):
-        raise ConfigError(f"show needs a method with a map modifier (+sky, +selsearch), not {method!r}")
     if len(images) not in (1, 2):
         raise ConfigError("show takes one image, or a map image and a live image")
+    masked = isinstance(aligner, MaskedAligner)
+    if not masked and not isinstance(aligner, FeatureAligner):
+        raise ConfigError(f"show needs a feature method (e.g. orb, sift+sky), not {method!r}")
+    if not masked and len(images) == 1:
+        raise ConfigError(f"{method!r} has no map modifier (+sky, +selsearch) to overlay: give a map and a live image "
+                          "to draw its matches")
     out.mkdir(parents=True, exist_ok=True)
     loaded = []
     for path in images:
@@ -95,6 +134,14 @@ def show_command(
     # folder in their file name so that one does not overwrite the other.
     clash = len(images) == 2 and images[0].stem == images[1].stem
     stems = [f"{p.parent.name}-{p.stem}" if clash else p.stem for p in images]
+    if not masked:
+        (_, map_src, _), (_, live_src, _) = loaded
+        canvas, summary = feature_matches_figure(aligner, map_src, live_src)  # type: ignore[arg-type]
+        target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
+        if not cv2.imwrite(str(target), _scaled(canvas, width), PNG_OPTIONS):
+            raise DataError("cannot write PNG", path=target)
+        console.print(f"wrote {target}: {summary}")
+        return
     for stem, (path, src, shown) in zip(stems, loaded):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"

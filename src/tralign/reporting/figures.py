@@ -116,9 +116,10 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
     data = scored(results[results["dataset"] == dataset])
     methods = _methods(data)
     groups = [(g, f) for g, f in iter_groups(data, by)]
-    note = ""
+    what = f"per {by}"
     if len(groups) - 1 > MAX_BOX_GROUPS:
-        note = f" ({len(groups) - 1} {by} values: all pairs shown)"
+        # too many boxes to read: one box of all pairs per method, and the title says so
+        what = f"over all {by} values ({len(groups) - 1}: too many for one box each)"
         groups = groups[:1]
     elif len(groups) == 2:
         groups = groups[1:]  # one group only: it is the same as "all"
@@ -148,7 +149,7 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
     ax.set_yscale("symlog", linthresh=1.0)
     ax.set_xticks(np.arange(len(methods)), [_label(m) for m in methods], rotation=30, ha="right")
     ax.set_ylabel("|error| (px, symlog)")
-    ax.set_title(_label(f"{dataset}: |error| per {by}{note} (pairs with an estimate)"))
+    ax.set_title(_label(f"{dataset}: |error| {what}, pairs with an estimate"))
     ax.grid(axis="y", alpha=0.3)
     if len(handles) > 1:
         ax.legend(handles=handles, fontsize=8, title=by)
