@@ -96,3 +96,12 @@ def test_summary_intervals_contain_the_point_estimates():
     independent = summarize(_toy_run().assign(position=1), ci=True, cluster="none", n_resamples=199).set_index("method")
     assert (independent.loc["quiet", "fail_rate_lo"], independent.loc["quiet", "fail_rate_hi"]) == pytest.approx(
         (quiet["fail_rate_lo"], quiet["fail_rate_hi"]))
+
+
+def test_a_condition_called_all_is_not_merged_into_the_overall_row():
+    frame = _toy_run()
+    frame["condition"] = ["all" if p % 2 == 0 else "day" for p in frame["position"]]
+    table = summarize(frame, by="condition", ci=True, n_resamples=99)
+    steady = table[table["method"] == "steady"]
+    assert steady["group"].tolist() == ["all", "all", "day"] and steady["n"].tolist() == [10, 5, 5]
+    assert steady["fail_rate_lo"].notna().all()

@@ -132,3 +132,55 @@ def test_cli_compare_json(sample_run):
     assert table.exit_code == 0 and "stromovka" in table.stdout
     bad = runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "nope"])
     assert bad.exit_code != 0
+
+
+def test_cli_compare_shows_families_intervals_and_verdict(sample_run):
+    runner = CliRunner()
+    rows = json.loads(runner.invoke(app, ["compare", str(sample_run), "-a", "orb", "-b", "ncc", "--by", "none",
+                                          "--resamples", "199", "-f", "json"]).stdout)
+    (row,) = rows
+    assert row["family"] == "stromovka: all pairs" and row["p_holm"] == pytest.approx(row["p"])
+    assert row["ci_clusters"] == "10 places" and row["verdict"]
+    assert row["median_diff_lo"] <= row["median_diff"] <= row["median_diff_hi"]
+    md = runner.invoke(app, ["compare", str(sample_run), "-a", "orb", "-b", "ncc", "--resamples", "199", "-f", "markdown"]).stdout
+    assert "| family |" in md and "p (Holm)" in md and "median d 95% CI" in md and "Holm correction within each family" in md
+
+
+def _abstainer_run(tmp_path):
+    """'picky' answers 6 of 30 pairs with 2 px errors; 'solid' answers all with 10-20 px."""
+    rng = np.random.default_rng(1)
+    rows = []
+    for i in range(30):
+        e = 2.0 if i < 6 else None
+        rows.append({"dataset": "d", "method": "picky", "pair_id": f"p{i}", "position": i, "abs_error": e, "estimate": e,
+                     "status": "ok" if e is not None else "no-estimate"})
+        e2 = float(rng.uniform(10, 20))
+        rows.append({"dataset": "d", "method": "solid", "pair_id": f"p{i}", "position": i, "abs_error": e2, "estimate": e2})
+        rows.append({"dataset": "d", "method": "third", "pair_id": f"p{i}", "position": i, "abs_error": e2 + 5, "estimate": e2 + 5})
+    run = tmp_path / "abstain"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    RunStore(run).write_meta({"datasets": {}, "invocations": [], "methods": {}})
+    return run
+
+
+def test_report_ranks_by_failures_and_takes_a_named_baseline(tmp_path):
+    run = _abstainer_run(tmp_path)
+    report.build_report(run, tmp_path / "r1", match_views=False, n_resamples=99, by=())
+    md = (tmp_path / "r1" / "tables.md").read_text()
+    summary = md.split("### d: summary")[1]
+    first = [line for line in summary.splitlines() if line.startswith("| 1 |")][0]
+    assert "| solid |" in first  # not picky, whose mean error is lowest
+    assert "Rank: methods are ranked by failure rate" in md
+    paired = md.split("paired comparison")[1]
+    assert "| solid | picky |" in paired and "| solid | third |" in paired
+    report.build_report(run, tmp_path / "r2", baselines=["third"], match_views=False, n_resamples=99, by=())
+    paired = (tmp_path / "r2" / "tables.md").read_text().split("paired comparison")[1]
+    assert "| third | solid |" in paired and "| third | picky |" in paired
+
+
+def test_report_progress_reaches_its_total(tmp_path):
+    run = _abstainer_run(tmp_path)
+    seen = []
+    report.build_report(run, tmp_path / "r", match_views=False, n_resamples=99, by=(), progress=lambda d, t, w: seen.append((d, t)))
+    assert [d for d, _ in seen] == list(range(1, len(seen) + 1))
+    assert {t for _, t in seen} == {len(seen)}  # the bar ends full, never beyond

@@ -33,10 +33,14 @@ SUMMARY_COLUMNS = [
 ]
 
 
+#: the overall group while grouping: a condition may itself be called "all"
+_OVERALL = "\x00all"
+
+
 def _long_groups(results: pd.DataFrame, by: str | None) -> pd.DataFrame:
     """``results`` with a ``group`` column: every row once as ``"all"``, and once per value of
     ``by`` (a pair with several tags once per tag), so that one groupby makes every row."""
-    frames = [results.assign(group="all")]
+    frames = [results.assign(group=_OVERALL)]
     if by is None:
         return frames[0]
     if by not in GROUPINGS:
@@ -52,8 +56,8 @@ def _long_groups(results: pd.DataFrame, by: str | None) -> pd.DataFrame:
 
 def _group_order(values: pd.Series) -> list[str]:
     """``all`` first, then numbers in numeric order ("10" after "9"), then text."""
-    rest = [v for v in values.unique() if v != "all"]
-    return ["all", *sorted(rest, key=_sort_key)]
+    rest = [v for v in values.unique() if v != _OVERALL]
+    return [_OVERALL, *sorted(rest, key=_sort_key)]
 
 
 def _sort_key(v: str) -> tuple[int, float, str]:
@@ -106,6 +110,7 @@ def summarize(
     rank = {g: i for i, g in enumerate(_group_order(agg["group"]))}
     agg = agg.assign(_k=key.map(first), _g=agg["group"].map(rank)).sort_values(["_k", "_g"], kind="stable")
     summary = agg[SUMMARY_COLUMNS].reset_index(drop=True)
+    summary["group"] = summary["group"].replace(_OVERALL, "all")
     if ci:
         summary = add_intervals(summary, results, by, threshold, cluster=cluster, n_resamples=n_resamples, seed=seed,
                                 confidence=confidence)
@@ -134,9 +139,14 @@ def add_intervals(
     long = _long_groups(results, by)
     long = long[(long["status"].astype(str) != "error") & long["gt"].notna()]
     parts = {k: f for k, f in long.groupby(["dataset", "method", "group"], sort=False)}
-    out = {c: [] for c in CI_COLUMNS}
+    out: dict[str, list] = {c: [] for c in CI_COLUMNS}
+    seen: set[tuple] = set()
     for row in summary.itertuples(index=False):
-        frame = parts.get((row.dataset, row.method, str(row.group)))
+        # the first "all" row of a method is the overall one (a condition may be called "all" too)
+        key = (row.dataset, row.method, str(row.group))
+        overall = key[2] == "all" and (key[0], key[1]) not in seen
+        seen.add((key[0], key[1]))
+        frame = parts.get((row.dataset, row.method, _OVERALL if overall else str(row.group)))
         if frame is None or frame.empty:
             for c in CI_COLUMNS:
                 out[c].append(None)

@@ -529,16 +529,21 @@ def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float 
     column per group of ``by`` plus ``All``; one block per (dataset, method)."""
     summary = summarize(results, by=by, threshold=threshold)
     dist = distribution_table(results, by=by)
-    merged = summary.merge(dist[["dataset", "method", "group", "skew", "kurtosis"]], on=["dataset", "method", "group"], how="left")
+    # the k-th row of a (dataset, method, group) matches the k-th: a condition called "all" repeats the key
+    keys = ["dataset", "method", "group"]
+    summary = summary.assign(_k=summary.groupby(keys, sort=False).cumcount())
+    dist = dist.assign(_k=dist.groupby(keys, sort=False).cumcount())
+    merged = summary.merge(dist[[*keys, "_k", "skew", "kurtosis"]], on=[*keys, "_k"], how="left")
     blocks = []
     for (dataset, method), frame in merged.groupby(["dataset", "method"], sort=False):
-        groups = [g for g in frame["group"] if g != "all"] + ["all"]
-        frame = frame.set_index("group").loc[groups]
+        # the overall row comes first from summarize; by position, since a condition may be called "all"
+        groups = [*frame["group"].iloc[1:], "all"]
+        frame = pd.concat([frame.iloc[1:], frame.iloc[:1]])
         block = pd.DataFrame({
             "N": frame["n"], "Mean": frame["mean"], "RMSE": frame["rmse"], "Std dev": frame["std"],
             "Skew": frame["skew"], "Kurtosis": frame["kurtosis"], "Fail %": 100 * frame["fail_rate"].astype(float),
         }).T
-        block.columns = ["All" if g == "all" else g for g in groups]
+        block.columns = [*groups[:-1], "All"]
         block.insert(0, "statistic", block.index)
         block.insert(0, "method", method)
         block.insert(0, "dataset", dataset)

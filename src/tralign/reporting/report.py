@@ -261,7 +261,7 @@ def build_report(
     all_methods = list(dict.fromkeys(results["method"]))
     datasets = list(dict.fromkeys(results["dataset"]))
     has_curves = [m for m in all_methods if (meta.get("methods", {}).get(m) or {}).get("class") != "FeatureAligner"]
-    total = 3 + 4 * len(datasets) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
+    total = 4 + 4 * len(datasets) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
     done = 0
 
     def step(what: str) -> None:

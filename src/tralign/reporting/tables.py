@@ -233,7 +233,9 @@ def table_terminal(table: Table, width: int = 160) -> str:
         shown.add_column(str(column), justify="right" if is_num else "left")
     for row in table.rows():
         shown.add_row(*[Text(text) for text, _ in row])  # Text: data never read as rich markup
-    console = Console(record=True, width=width, file=io.StringIO())
+    # never cut a cell to "stro…": widen the console to the table's natural width (up to a cap)
+    natural = Console(width=10_000, file=io.StringIO()).measure(shown).maximum
+    console = Console(record=True, width=min(max(width, natural), 400), file=io.StringIO())
     console.print(shown)
     return console.export_text()
 
