@@ -34,6 +34,7 @@ def report_command(
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
     match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best feature matcher on two "
                                      "pairs per data set to draw its matches (needs the images)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures (most of the report's cost)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
@@ -52,7 +53,7 @@ def report_command(
             bar.update(task, completed=done, total=total, description=what)
 
         index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
-                             threshold=threshold, match_views=match_views, alpha=alpha, n_resamples=resamples, seed=seed,
+                             threshold=threshold, match_views=match_views, figures_too=figures, alpha=alpha, n_resamples=resamples, seed=seed,
                              cluster=cluster, progress=progress)
     console.print(f"report written to {index}")
     print(index)

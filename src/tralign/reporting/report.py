@@ -236,6 +236,7 @@ def build_report(
     threshold: float = DEFAULT_THRESHOLD,
     by: Sequence[str] = ("condition", "sequence", "position", "tag"),
     match_views: bool = True,
+    figures_too: bool = True,
     alpha: float = 0.05,
     n_resamples: int = 999,
     seed: int = 0,
@@ -249,6 +250,7 @@ def build_report(
     the report's reference outright. Without, the best-ranked method of each data set against
     every other method, testing whether the others have larger errors. Bootstrap intervals
     (``n_resamples``, ``seed``, resampling ``cluster``) are computed once per table row.
+    ``figures_too=False`` writes the tables only (figures are most of a report's cost).
     """
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
@@ -261,7 +263,8 @@ def build_report(
     all_methods = list(dict.fromkeys(results["method"]))
     datasets = list(dict.fromkeys(results["dataset"]))
     has_curves = [m for m in all_methods if (meta.get("methods", {}).get(m) or {}).get("class") != "FeatureAligner"]
-    total = 4 + 4 * len(datasets) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
+    match_views = match_views and figures_too
+    total = 4 + (4 * len(datasets) if figures_too else 0) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
     done = 0
 
     def step(what: str) -> None:
@@ -306,7 +309,7 @@ def build_report(
 
     figs: list[tuple[str, list[FigureItem]]] = []
     fig_dir = out / "figures"
-    for dataset in datasets:
+    for dataset in datasets if figures_too else []:
         items = []
         slug = _slug(str(dataset))
         for name, make, caption in (

@@ -149,7 +149,13 @@ class Table:
         return self.formats.get(column, default_format)(value)
 
     def rows(self) -> list[list[tuple[str, Any]]]:
-        return [[(self.cell(c, v), v) for c, v in zip(self.frame.columns, row)] for row in self.frame.itertuples(index=False)]
+        """(text, raw value) per cell; formatted once per frame, since a report renders each table three times."""
+        cached = self.__dict__.get("_rows")
+        if cached is not None and cached[0] is self.frame:
+            return cached[1]
+        rows = [[(self.cell(c, v), v) for c, v in zip(self.frame.columns, row)] for row in self.frame.itertuples(index=False)]
+        self.__dict__["_rows"] = (self.frame, rows)
+        return rows
 
     def numeric_columns(self) -> list[bool]:
         rows = self.rows()

@@ -1,0 +1,114 @@
+"""Cost of ``tralign report`` against ``tralign summary`` on a synthetic 5,000-pair run folder.
+
+Usage: python benchmarks/report_speed.py [--pairs 1000] [--methods 5] [--repeat 3] [--json out.json]
+
+Writes a run folder of ``methods x pairs`` synthetic results (positions, traversals,
+conditions and tags like a real run, some pairs without an estimate), then times in this
+one process, pinned to one thread:
+
+* ``summary``: load the run, summarise it, format the terminal table (what the command does);
+* ``summary --ci``: the same with bootstrap intervals;
+* ``report --no-figures``: every table (with intervals and paired tests) and the page;
+* ``report``: the whole report without match views (they re-run methods on images, which a
+  synthetic run has none of): tables, the four figures per data set, the page.
+
+It prints medians over ``repeat`` runs (wall and CPU seconds) and the ratios report /
+summary from the same run, since absolute numbers on a shared machine drift. The synthetic errors are random: the
+numbers in the tables mean nothing, only their cost does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from tralign.evaluation.metrics import summarize  # noqa: E402
+from tralign.evaluation.runner import load_results, pin_threads  # noqa: E402
+from tralign.evaluation.store import COLUMNS, RunStore  # noqa: E402
+
+
+def synthetic_run(run: Path, n_pairs: int, n_methods: int, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for m in range(n_methods):
+        scale = 10.0 + 8 * m
+        for i in range(n_pairs):
+            has = rng.random() > 0.1 * m
+            e = float(rng.exponential(scale)) if has else None
+            rows.append({c: None for c in COLUMNS} | {
+                "dataset": "synthetic", "method": f"method-{m}", "pair_id": f"p{i:05d}", "condition": f"c{i % 12}",
+                "sequence": f"t{i % 10}", "position": i // 10, "tags": "uncertain" if i % 7 == 0 else "", "gt": 0.0,
+                "estimate": e, "abs_error": e, "status": "ok" if has else "no-estimate", "reason": None if has else "few matches",
+                "runtime_ms": float(rng.uniform(5, 50)), "finished_at": float(i)})
+    store = RunStore(run)
+    store.append(rows)
+    store.write_meta({"created": "synthetic", "datasets": {}, "invocations": [], "methods": {}})
+
+
+CPU_TIMES: dict[int, float] = {}
+
+
+def median_s(fn, repeat: int) -> float:  # noqa: ANN001
+    """Median wall seconds; the median CPU seconds of the same calls go to ``CPU_TIMES`` (on a
+    shared, loaded machine CPU time is the steadier of the two)."""
+    times, cpu = [], []
+    for _ in range(repeat):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        fn()
+        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    CPU_TIMES[len(CPU_TIMES)] = statistics.median(cpu)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=1000, help="pairs per method")
+    parser.add_argument("--methods", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    pin_threads(1)
+    from tralign.reporting.report import build_report
+    from tralign.reporting.tables import format_summary
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = Path(tmp) / "run"
+        synthetic_run(run, args.pairs, args.methods)
+        n_rows = len(load_results(run))
+        n_groups = len(summarize(load_results(run), by="position"))
+        build_report(run, Path(tmp) / "warm", match_views=False)  # warm-up: imports, font cache
+        out: dict[str, float | int | None] = {"rows": n_rows, "groups_by_position": n_groups}
+        out["summary_s"] = median_s(lambda: format_summary(summarize(load_results(run)), "table"), args.repeat)
+        try:
+            out["summary_ci_s"] = median_s(lambda: format_summary(summarize(load_results(run), ci=True), "table"), args.repeat)
+            out["report_tables_s"] = median_s(lambda: build_report(run, Path(tmp) / "t", match_views=False, figures_too=False),
+                                              args.repeat)
+        except TypeError:  # an older tralign without intervals or --no-figures: time what it has
+            out["summary_ci_s"] = out["report_tables_s"] = None
+        out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False), args.repeat)
+    timed = [k for k in ("summary_s", "summary_ci_s", "report_tables_s", "report_s") if out.get(k) is not None]
+    for key, cpu in zip(timed, CPU_TIMES.values()):
+        out[key.replace("_s", "_cpu_s")] = cpu
+    for kind in ("_s", "_cpu_s"):
+        base = out[f"summary{kind}"]
+        for name in ("report", "report_tables"):
+            if out.get(f"{name}{kind}") is not None:
+                out[f"{name}_over_summary{kind.replace('_s', '')}"] = out[f"{name}{kind}"] / base
+    print(json.dumps(out, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
