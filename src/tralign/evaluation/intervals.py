@@ -135,8 +135,3 @@ def cluster_labels(frame: pd.DataFrame, cluster: str | None = "auto") -> tuple[n
     labels = frame["dataset"].astype(str) + "\x1f" + frame[cluster].astype(str)
     name = {"position": "places", "sequence": "traversals", "condition": "conditions"}[cluster]
     return labels.to_numpy(), name
-
-
-def cluster_summary(clusters: np.ndarray | None, n: int) -> str:
-    """E.g. ``"5 places"`` for the note under a table."""
-    return f"{n} pairs" if clusters is None else f"{len(pd.unique(clusters))} clusters"
