@@ -184,3 +184,16 @@ def test_report_progress_reaches_its_total(tmp_path):
     report.build_report(run, tmp_path / "r", match_views=False, n_resamples=99, by=(), progress=lambda d, t, w: seen.append((d, t)))
     assert [d for d, _ in seen] == list(range(1, len(seen) + 1))
     assert {t for _, t in seen} == {len(seen)}  # the bar ends full, never beyond
+
+
+def test_the_page_template_ships_as_package_data():
+    import fnmatch
+    import tomllib
+    from pathlib import Path
+
+    root = Path(report.__file__).resolve().parents[1]
+    template = root / "reporting" / "templates" / "report.html.j2"
+    assert template.is_file()
+    pyproject = tomllib.loads((root.parents[1] / "pyproject.toml").read_text())
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["tralign"]
+    assert any(fnmatch.fnmatch(str(template.relative_to(root)), p) for p in patterns)

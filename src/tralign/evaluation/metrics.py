@@ -64,6 +64,24 @@ def _sort_key(v: str) -> tuple[int, float, str]:
     return (0, float(v), v) if _is_number(v) else (1, 0.0, v)
 
 
+def long_groups(results: pd.DataFrame, by: str | None) -> pd.DataFrame:
+    """Every row once for the overall group and once per group of ``by`` (column ``group``);
+    aggregate it with one groupby, then put the rows in order with :func:`in_report_order`."""
+    return _long_groups(results, by)
+
+
+def in_report_order(agg: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
+    """Aggregated (dataset, method, group) rows in first-appearance order of (dataset, method),
+    the overall group first (named ``all``), then the groups in numeric/text order."""
+    key = agg["dataset"].astype(str) + "\x1f" + agg["method"].astype(str)
+    first = {k: i for i, k in enumerate(dict.fromkeys(results["dataset"].astype(str) + "\x1f" + results["method"].astype(str)))}
+    rank = {g: i for i, g in enumerate(_group_order(agg["group"].astype(str)))}
+    agg = agg.assign(_k=key.map(first), _g=agg["group"].astype(str).map(rank)).sort_values(["_k", "_g"], kind="stable")
+    agg = agg.drop(columns=["_k", "_g"]).reset_index(drop=True)
+    agg["group"] = agg["group"].astype(str).replace(_OVERALL, "all")
+    return agg
+
+
 def summarize(
     results: pd.DataFrame,
     by: str | None = None,
@@ -104,13 +122,7 @@ def summarize(
     agg["rmse"] = np.sqrt(agg["mean_e2"])
     agg["fail_rate"] = agg["failures"] / n
     agg["coverage"] = agg["n_estimated"] / n
-    # rows in first-appearance order of (dataset, method), groups "all" first then sorted
-    key = agg["dataset"].astype(str) + "\x1f" + agg["method"].astype(str)
-    first = {k: i for i, k in enumerate(dict.fromkeys(results["dataset"].astype(str) + "\x1f" + results["method"].astype(str)))}
-    rank = {g: i for i, g in enumerate(_group_order(agg["group"]))}
-    agg = agg.assign(_k=key.map(first), _g=agg["group"].map(rank)).sort_values(["_k", "_g"], kind="stable")
-    summary = agg[SUMMARY_COLUMNS].reset_index(drop=True)
-    summary["group"] = summary["group"].replace(_OVERALL, "all")
+    summary = in_report_order(agg, results)[SUMMARY_COLUMNS]
     if ci:
         summary = add_intervals(summary, results, by, threshold, cluster=cluster, n_resamples=n_resamples, seed=seed,
                                 confidence=confidence)

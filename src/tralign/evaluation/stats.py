@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import stats as sps
 
 from tralign.errors import ConfigError
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, iter_groups, rank_methods, summarize
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, in_report_order, iter_groups, long_groups, rank_methods, summarize
 
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
@@ -98,8 +98,12 @@ def normality(x: Sequence[float] | np.ndarray) -> Normality:
     """
     x = np.asarray(x, dtype=np.float64)
     skew, kurt = moments(x)
+    return _judge(len(x), skew, kurt)
+
+
+def _judge(n: int, skew: float | None, kurt: float | None) -> Normality:
     if skew is None or kurt is None:
-        return Normality(len(x), None, None, False, f"cannot judge: {len(x)} values" + (" (all equal)" if len(x) >= 3 else ""))
+        return Normality(n, None, None, False, f"cannot judge: {n} values" + (" (all equal)" if n >= 3 else ""))
     if abs(skew) > SKEW_HIGH:
         shape = f"highly skewed ({'right' if skew > 0 else 'left'}, |skew| > {SKEW_HIGH:g})"
     elif abs(skew) >= SKEW_SYMMETRIC:
@@ -114,18 +118,40 @@ def normality(x: Sequence[float] | np.ndarray) -> Normality:
         tails = "normal-like tails"
     plausible = abs(skew) < SKEW_SYMMETRIC and abs(kurt) < KURTOSIS_NORMAL
     verdict = f"{shape}, {tails}: " + ("normality plausible" if plausible else "not normal")
-    return Normality(len(x), skew, kurt, plausible, verdict)
+    return Normality(n, skew, kurt, plausible, verdict)
 
 
 def distribution_table(results: pd.DataFrame, by: str | None = None) -> pd.DataFrame:
-    """Per (dataset, method, group): number of errors, skewness, excess kurtosis, verdict."""
-    rows = []
-    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
-        for group, sub in iter_groups(frame, by):
-            norm = normality(errors_of(sub))
-            rows.append({"dataset": dataset, "method": method, "group": group, "n_estimated": norm.n,
-                         "skew": norm.skew, "kurtosis": norm.kurtosis, "verdict": norm.verdict})
-    return pd.DataFrame(rows, columns=["dataset", "method", "group", "n_estimated", "skew", "kurtosis", "verdict"])
+    """Per (dataset, method, group): number of errors, skewness, excess kurtosis, verdict.
+
+    Population central moments per group from one groupby (``m_k = mean((x - mean)**k)``),
+    the same estimators as :func:`moments`.
+    """
+    columns = ["dataset", "method", "group", "n_estimated", "skew", "kurtosis", "verdict"]
+    data = scored(results)
+    if data.empty:
+        return pd.DataFrame(columns=columns)
+    long = long_groups(data, by)
+    err = pd.to_numeric(long["abs_error"], errors="coerce")
+    e = err.where((long["status"].astype(str) == "ok") & err.notna())
+    frame = pd.DataFrame({"dataset": long["dataset"], "method": long["method"], "group": long["group"].astype(str), "e": e})
+    keys = ["dataset", "method", "group"]
+    dev = frame["e"] - frame.groupby(keys, sort=False)["e"].transform("mean")
+    frame = frame.assign(d2=dev**2, d3=dev**3, d4=dev**4)
+    agg = frame.groupby(keys, sort=False).agg(n_estimated=("e", "count"), lo=("e", "min"), hi=("e", "max"),
+                                               m2=("d2", "mean"), m3=("d3", "mean"), m4=("d4", "mean")).reset_index()
+    agg = in_report_order(agg, data)
+    judged = []
+    for n, lo, hi, m2, m3, m4 in zip(agg["n_estimated"], agg["lo"], agg["hi"], agg["m2"], agg["m3"], agg["m4"]):
+        if n < 3 or hi == lo:  # as moments(): too few values, or all equal
+            judged.append(_judge(int(n), None, None))
+        else:
+            judged.append(_judge(int(n), float(m3 / m2**1.5), float(m4 / m2**2 - 3)))
+    agg["n_estimated"] = agg["n_estimated"].astype(int)
+    agg["skew"] = [j.skew for j in judged]
+    agg["kurtosis"] = [j.kurtosis for j in judged]
+    agg["verdict"] = [j.verdict for j in judged]
+    return agg[columns]
 
 
 # --- paired tests ------------------------------------------------------------------------
