@@ -12,8 +12,10 @@ one process, pinned to one thread:
 * ``report``: the whole report without match views (they re-run methods on images, which a
   synthetic run has none of): tables, the four figures per data set, the page.
 
-It prints medians over ``repeat`` runs (wall and CPU seconds) and the ratios report /
-summary from the same run, since absolute numbers on a shared machine drift. The synthetic errors are random: the
+It also runs the same commands as a user does (``tralign summary RUN``, ``tralign report RUN
+--no-match-views``, each a fresh process, imports included: ``cli_*``). It prints medians over
+``repeat`` runs (wall and CPU seconds) and the ratios report / summary from the same run, since
+absolute numbers on a shared machine drift; on a loaded machine CPU seconds are the steadier. The synthetic errors are random: the
 numbers in the tables mean nothing, only their cost does.
 """
 
@@ -71,6 +73,44 @@ def median_s(fn, repeat: int) -> float:  # noqa: ANN001
     return statistics.median(times)
 
 
+def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
+    """The commands as a user runs them (a fresh process each: imports included), wall and
+    CPU seconds of the child, medians over ``repeat``."""
+    import resource
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("tralign", path=str(Path(sys.executable).parent)) or "tralign"
+    commands = {
+        "cli_summary": [exe, "summary", str(run)],
+        "cli_summary_ci": [exe, "summary", str(run), "--ci"],
+        "cli_report_tables": [exe, "report", str(run), "-o", str(out / "cli-t"), "--no-match-views", "--no-figures"],
+        "cli_report": [exe, "report", str(run), "-o", str(out / "cli"), "--no-match-views"],
+    }
+    times: dict[str, float | None] = {}
+    for name, cmd in commands.items():
+        walls, cpus = [], []
+        for _ in range(repeat):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            start = time.perf_counter()
+            done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+            walls.append(time.perf_counter() - start)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+            if done.returncode != 0:  # an older tralign without this option
+                walls, cpus = [], []
+                break
+        times[f"{name}_s"] = statistics.median(walls) if walls else None
+        times[f"{name}_cpu_s"] = statistics.median(cpus) if cpus else None
+    for kind in ("_s", "_cpu_s"):
+        base = times[f"cli_summary{kind}"]
+        for name in ("cli_report", "cli_report_tables"):
+            if base and times.get(f"{name}{kind}") is not None:
+                times[f"{name}_over_summary{kind.replace('_s', '')}"] = times[f"{name}{kind}"] / base  # type: ignore[operator]
+    return times
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=1000, help="pairs per method")
@@ -97,6 +137,7 @@ def main() -> None:
         except TypeError:  # an older tralign without intervals or --no-figures: time what it has
             out["summary_ci_s"] = out["report_tables_s"] = None
         out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False), args.repeat)
+        out.update(cli_times(run, Path(tmp), args.repeat))
     timed = [k for k in ("summary_s", "summary_ci_s", "report_tables_s", "report_s") if out.get(k) is not None]
     for key, cpu in zip(timed, CPU_TIMES.values()):
         out[key.replace("_s", "_cpu_s")] = cpu

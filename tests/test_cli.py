@@ -51,3 +51,37 @@ def test_demo_runs_on_the_bundled_sample(tmp_path):
     result = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--method", "star-brief", "--method", "ncc"])
     assert result.exit_code == 0, result.output
     assert "star-brief" in result.output and "stromovka" in result.output
+
+
+def _stored_run(tmp_path):
+    import numpy as np
+    from test_stats import results_frame
+
+    from tralign.evaluation.store import RunStore
+
+    rows = [{"method": m, "pair_id": f"p{i}", "position": i, "sequence": "t0", "gt": 0.0, "abs_error": e, "estimate": e}
+            for m, scale in (("a", 5.0), ("b", 30.0)) for i, e in enumerate(np.random.default_rng(0).exponential(scale, 20))]
+    run = tmp_path / "stored"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    return run
+
+
+def test_summary_ci_and_rank_in_every_format(tmp_path):
+    run = _stored_run(tmp_path)
+    rows = json.loads(runner.invoke(app, ["summary", str(run), "--ci", "--resamples", "199", "-f", "json"]).output)
+    a = next(r for r in rows if r["method"] == "a")
+    assert a["rank"] == 1 and a["fail_rate_lo"] <= a["fail_rate"] <= a["fail_rate_hi"] and a["ci_clusters"] == "20 places"
+    md = runner.invoke(app, ["summary", str(run), "--ci", "--resamples", "199", "-f", "markdown"]).output
+    assert "| rank |" in md and "median 95% CI" in md and "Rank: methods are ranked by failure rate" in md
+    bad = runner.invoke(app, ["summary", str(run), "--ci", "--cluster", "colour"])
+    assert bad.exit_code != 0
+
+
+def test_nav_prints_through_the_table_model(tmp_path):
+    run = _stored_run(tmp_path)
+    table = runner.invoke(app, ["nav", str(run)])
+    assert table.exit_code == 0 and "lost %" in table.output and "corridor" in table.output
+    md = runner.invoke(app, ["nav", str(run), "-f", "markdown"]).output
+    assert md.startswith("| dataset | method | traversals | lost % |")
+    rows = json.loads(runner.invoke(app, ["nav", str(run), "-f", "json"]).output)
+    assert {r["method"] for r in rows} == {"a", "b"} and "lost_share" in rows[0]
