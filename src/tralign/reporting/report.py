@@ -258,6 +258,7 @@ def build_report(
     if results.empty:
         raise TralignError(f"{run_dir}: the run has no results yet")
     meta = RunStore(run_dir).read_meta()
+    _pairs_of.cache_clear()  # once per report: the data set may have changed since the last one
     (out / "figures").mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
     all_methods = list(dict.fromkeys(results["method"]))
