@@ -2,7 +2,7 @@
 
 Usage: python benchmarks/report_speed.py [--pairs 1000] [--methods 5] [--repeat 3] [--json out.json]
 
-Writes a run folder of ``methods x pairs`` synthetic results (positions, traversals,
+Writes a run folder of ``methods x pairs`` synthetic results (500 positions of 2 pairs, traversals,
 conditions and tags like a real run, some pairs without an estimate), then times in this
 one process, pinned to one thread:
 
@@ -49,7 +49,7 @@ def synthetic_run(run: Path, n_pairs: int, n_methods: int, seed: int = 0) -> Non
             e = float(rng.exponential(scale)) if has else None
             rows.append({c: None for c in COLUMNS} | {
                 "dataset": "synthetic", "method": f"method-{m}", "pair_id": f"p{i:05d}", "condition": f"c{i % 12}",
-                "sequence": f"t{i % 10}", "position": i // 10, "tags": "uncertain" if i % 7 == 0 else "", "gt": 0.0,
+                "sequence": f"t{i % 10}", "position": i // 2, "tags": "uncertain" if i % 7 == 0 else "", "gt": 0.0,
                 "estimate": e, "abs_error": e, "status": "ok" if has else "no-estimate", "reason": None if has else "few matches",
                 "runtime_ms": float(rng.uniform(5, 50)), "finished_at": float(i)})
     store = RunStore(run)

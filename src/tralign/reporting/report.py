@@ -35,7 +35,6 @@ from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, RANKING_RULE
 from tralign.evaluation.runner import load_results
 from tralign.evaluation.store import RunStore
-from tralign.reporting import figures
 from tralign.reporting.stats_tables import (  # noqa: F401  (re-exported: the report's tables)
     distribution_tables,
     kpi_tables,
@@ -111,6 +110,8 @@ def match_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureItem |
     if stored_cfg is not None and json.loads(json.dumps(aligner.config(), default=str)) != stored_cfg:
         changed = " (the method's configuration changed since the run: re-computed with the current one)"
     title = f"{row['method']} on {row['dataset']} {row['pair_id']}"
+    from tralign.reporting import figures  # matplotlib is slow to import: only when drawing
+
     fig = figures.match_view_figure(map_img, live_img, map_prep.xy, live_prep.xy, est, gt=pair.gt_shift, title=title)
     figures.save(fig, stem)
     stored = row.get("estimate")
@@ -148,6 +149,8 @@ def similarity_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureI
     shifts, sim = est.curve
     extra = transform(shifts, sim) if transform else {}
     title = f"{row['method']} on {row['dataset']} {row['pair_id']}"
+    from tralign.reporting import figures
+
     fig = figures.similarity_curve_figure(shifts, sim, extra, gt=pair.gt_shift, estimate=est.shift, title=title, note=note)
     figures.save(fig, stem)
     return FigureItem(title, stem.name, note)
@@ -310,6 +313,8 @@ def build_report(
 
     figs: list[tuple[str, list[FigureItem]]] = []
     fig_dir = out / "figures"
+    if figures_too:
+        from tralign.reporting import figures  # matplotlib is slow to import: a tables-only report skips it
     for dataset in datasets if figures_too else []:
         items = []
         slug = _slug(str(dataset))
