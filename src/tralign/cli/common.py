@@ -57,4 +57,4 @@ ConditionName = Enum("ConditionName", {name: name for name in _condition_names()
 Protocol = Literal["all-pairs", "first-session", "reference"]
 OutputFormat = Literal["table", "json", "csv", "markdown"]
 Alternative = Literal["method-smaller", "method-larger", "two-sided"]
-Statistic = Literal["mean", "median", "rmse", "std", "fail_rate"]
+Statistic = Literal["rank", "mean", "median", "rmse", "std", "fail_rate"]
