@@ -8,7 +8,12 @@ from conftest import shifted_pair
 from tralign.registry import METHODS
 
 
-@pytest.mark.parametrize("name", METHODS.names())
+def _case(name: str) -> object:
+    # methods whose networks take seconds per image on a CPU (ALIKED, DISK) run with -m slow
+    return pytest.param(name, marks=pytest.mark.slow) if getattr(METHODS.get(name), "slow", False) else name
+
+
+@pytest.mark.parametrize("name", [_case(name) for name in METHODS.names()])
 def test_every_method_recovers_a_known_shift(name, texture):
     from tralign.methods import make_method
 

@@ -409,10 +409,14 @@ class FeatureAligner(Aligner):
         info["match_idx"] = (i_map, i_live)
         return self.vote(dx, info)
 
+    def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
+        """``(i_map, i_live)`` of the accepted matches; learned matchers (LightGlue) override it."""
+        return match_features(self.feature_config, map_feats, live_feats)
+
     def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map``."""
         cfg = self.feature_config
-        i_map, i_live = match_features(cfg, map_feats, live_feats)
+        i_map, i_live = self.match(map_feats, live_feats)
         d = live_feats.xy[i_live] - map_feats.xy[i_map] if len(i_map) else np.zeros((0, 2))
         gate = np.abs(d[:, 1]) < cfg.max_dy
         return d[gate, 0], i_map[gate], i_live[gate]
