@@ -28,6 +28,9 @@ def train_command(
     synthetic_ratio: float = typer.Option(1.0, help="Exact-ground-truth shifted-copy pairs per annotated training pair."),
     resume: bool = typer.Option(True, help="Continue from OUT/checkpoint.pt when present."),
     threads: int = typer.Option(1, help="torch threads."),
+    channels: int = typer.Option(None, min=1, help="xfeat: add a trained 1x1 projection head to this many channels."),
+    cache_features: bool = typer.Option(False, help="Frozen backbone (xfeat): cache its features per image and train only the head (minutes)."),
+    copies: int = typer.Option(2, min=1, help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored."),
 ) -> None:
     """Train a Siamese aligner on annotated pairs (plus synthetic shifted copies) into OUT."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
@@ -39,6 +42,8 @@ def train_command(
     args: dict[str, object] = {}
     if backbone == "vgg16" and vgg16_weights:
         args["weights"] = str(vgg16_weights.resolve())
+    if channels:
+        args["channels"] = channels
     cfg = TrainConfig(
         datasets=[str(d.resolve()) for d in dataset], protocol=protocol, backbone=backbone, backbone_args=args,
         epochs=epochs, batch_size=batch_size, lr=lr, val_split=val_split, seed=seed, threshold=threshold,
@@ -51,7 +56,12 @@ def train_command(
         def progress(what: str, done: int, total: int) -> None:
             bar.update(task, description=what, completed=done, total=total)
 
-        info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
+        if cache_features:
+            from tralign.nn.frozen import train_head
+
+            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress)
+        else:
+            info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
     val = info["validation"]
     console.print(f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "
                   f"validation: fail rate {val.get('val_fail_rate', float('nan')):.3f}, median error {val.get('val_median_err_px', float('nan')):.1f} px")  # fmt: skip

@@ -173,6 +173,10 @@ class XFeatBackbone(Backbone):
         return self
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.project(self.frozen_features(x))
+
+    def frozen_features(self, x: torch.Tensor) -> torch.Tensor:
+        """XFeat's fused 64-D features before the projection: fixed, so training can cache them."""
         m = self.xfeat
         with torch.no_grad():
             x = m["norm"](x)
@@ -183,8 +187,7 @@ class XFeatBackbone(Backbone):
             size = (x3.shape[-2], x3.shape[-1])
             x4 = nn.functional.interpolate(x4, size, mode="bilinear")
             x5 = nn.functional.interpolate(x5, size, mode="bilinear")
-            feats = m["block_fusion"](x3 + x4 + x5)
-        return self.project(feats)
+            return m["block_fusion"](x3 + x4 + x5)
 
 
 BACKBONES = {"small": SmallCNN, "vgg16": VGG16Backbone, "xfeat": XFeatBackbone}

@@ -1,0 +1,186 @@
+"""Training only the head of a Siamese model whose backbone is frozen (XFeat), from cached features.
+
+A frozen backbone gives the same features for the same input every epoch, so each training
+image goes through it once per *view* (the image, ``copies - 1`` randomly perturbed copies, and
+the mirror of each) and the epochs then touch only the 1x1 projection and the similarity's
+scale/bias: minutes on a CPU instead of hours. The price: no fresh appearance change per epoch
+and no synthetic shifted-copy pairs (a shift of the input is not a shift of the cached features
+at the borders); the training pairs are the annotated ones, both directions, mirrored at random.
+
+The output folder has the same files as ``tralign.nn.train.train`` writes (weights.pt holding
+only the trained part, config.json, training.json, history.csv, curves.png).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from tralign.errors import ConfigError
+from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
+from tralign.nn.model import ModelConfig, SiameseModel, standardize
+from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv
+
+#: (image path, copy index, mirrored)
+ViewKey = tuple[Path, int, bool]
+
+
+def cache_views(
+    model: SiameseModel, bank: ImageBank, paths: list[Path], copies: int, seed: int,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[ViewKey, torch.Tensor]:  # fmt: skip
+    """Frozen features ``(C, h, w)`` of every view of every image: copy 0 is the image itself,
+    the others are perturbed as in ``tralign.nn.train`` (strength 0.5); each also mirrored."""
+    frozen = getattr(model.backbone, "frozen_features", None)
+    if frozen is None:
+        raise ConfigError(f"backbone {model.config.backbone!r} is not frozen: its features cannot be cached")
+    cache: dict[ViewKey, torch.Tensor] = {}
+    model.eval()
+    for i, path in enumerate(paths):
+        img, _ = bank.get(path)
+        rng = np.random.default_rng([seed, i])  # per image: the cache does not depend on the order
+        views = [img] + [perturb(img, rng, 0.5) for _ in range(copies - 1)]
+        with torch.inference_mode():
+            for c, view in enumerate(views):
+                for mirrored in (False, True):
+                    x = view[:, ::-1] if mirrored else view
+                    cache[(path, c, mirrored)] = frozen(torch.from_numpy(standardize(np.ascontiguousarray(x)))[None, None])[0]
+        if progress:
+            progress("caching frozen features", i + 1, len(paths))
+    return cache
+
+
+def _embed(model: SiameseModel, feats: torch.Tensor) -> torch.Tensor:
+    # what SiameseModel.embed does after the frozen part
+    return F.normalize(model.backbone.project(feats), dim=1, eps=1e-6)
+
+
+def _head_batch(model: SiameseModel, batch: list[tuple[torch.Tensor, torch.Tensor, float, float, int]], cfg: TrainConfig) -> tuple[torch.Tensor, dict[str, Any]]:
+    """Loss and stats of ``(map_feats, live_feats, gt_input_px, input_px_per_image_px, input_width)`` items."""
+    map_f = _embed(model, torch.stack([b[0] for b in batch]))
+    live_f = _embed(model, torch.stack([b[1] for b in batch]))
+    logits, shifts = model.dense_logits(map_f, live_f, batch[0][4])
+    scales = np.array([b[3] for b in batch])
+    gts = np.array([b[2] for b in batch]) / scales
+    target = torch.from_numpy(np.stack([labels(shifts / s, g, cfg.threshold) for s, g in zip(scales, gts)]))
+    loss = F.binary_cross_entropy_with_logits(logits, target, pos_weight=torch.tensor(cfg.pos_weight))
+    with torch.no_grad():
+        acc = float(((logits > 0).float() == target).float().mean())
+        err = np.abs(shifts[logits.argmax(dim=1).numpy()] / scales - gts)
+    return loss, {"acc": acc, "n": len(batch), "errs": err.tolist()}
+
+
+def _items(pairs: list[TrainPair], bank: ImageBank, cache: dict[ViewKey, torch.Tensor], copies: int, rng: np.random.Generator | None) -> list[Any]:
+    """Training items; ``rng`` None: the plain views (validation)."""
+    out = []
+    for p in pairs:
+        _, scale = bank.get(p.map_path)
+        mirrored = bool(rng is not None and rng.random() < 0.5)  # mirroring both images negates the shift
+        c_map, c_live = (0, 0) if rng is None else (int(rng.integers(copies)), int(rng.integers(copies)))
+        m, live = cache[(p.map_path, c_map, mirrored)], cache[(p.live_path, c_live, mirrored)]
+        if m.shape != live.shape:
+            raise ConfigError(f"{p.map_path} and {p.live_path} differ in size")
+        gt = p.gt_shift * scale * (-1 if mirrored else 1)
+        out.append((m, live, gt, scale, bank.images[p.map_path].shape[1]))
+    return out
+
+
+def _same_shape_batches(items: list[Any], size: int) -> list[list[Any]]:
+    groups: dict[tuple[int, ...], list[Any]] = defaultdict(list)
+    for item in items:
+        groups[tuple(item[0].shape)].append(item)
+    return [b for key in sorted(groups) for b in _batches(groups[key], size)]
+
+
+def evaluate_items(model: SiameseModel, items: list[Any], cfg: TrainConfig) -> dict[str, float]:
+    if not items:
+        return {}
+    model.eval()
+    tot_loss = tot_acc = 0.0
+    errs: list[float] = []
+    with torch.no_grad():
+        for batch in _same_shape_batches(items, cfg.batch_size):
+            loss, stats = _head_batch(model, batch, cfg)
+            tot_loss += loss.item() * stats["n"]
+            tot_acc += stats["acc"] * stats["n"]
+            errs += stats["errs"]
+    e = np.asarray(errs)
+    return {"val_loss": tot_loss / len(items), "val_acc": tot_acc / len(items),
+            "val_median_err_px": float(np.median(e)), "val_fail_rate": float(np.mean(e > cfg.fail_px))}  # fmt: skip
+
+
+def train_head(
+    cfg: TrainConfig, out: str | Path, copies: int = 2, command: str = "", progress: Callable[[str, int, int], None] | None = None
+) -> dict[str, Any]:
+    """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``."""
+    if copies < 1:
+        raise ConfigError("copies must be >= 1")
+    cfg = replace(cfg, synthetic_ratio=0.0)  # not used here (see the module docstring): say so in training.json
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _seed_everything(cfg.seed)
+    model = SiameseModel(ModelConfig(backbone=cfg.backbone, backbone_args=cfg.backbone_args))
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not any(p.requires_grad for p in model.backbone.parameters()):
+        raise ConfigError("the model has no head to train: give the frozen backbone a projection (e.g. --channels 32)")
+    optim = torch.optim.Adam(params, lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=max(1, cfg.epochs))
+
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
+    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    bank = ImageBank(model.input_height, model.stride)
+    started = time.time()
+    paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
+    cache = cache_views(model, bank, paths, copies, cfg.seed, progress)
+    cache_seconds = time.time() - started
+    val_items = _items(val_pairs, bank, cache, copies, None)
+    history: list[dict[str, float]] = []
+    for epoch in range(cfg.epochs):
+        rng = np.random.default_rng([cfg.seed, epoch])
+        items = _items(train_pairs, bank, cache, copies, rng)
+        batches = _same_shape_batches([items[i] for i in rng.permutation(len(items))], cfg.batch_size)
+        model.train()
+        tot_loss = tot_acc = n = 0.0
+        for i, batch in enumerate(batches):
+            loss, stats = _head_batch(model, batch, cfg)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            tot_loss += loss.item() * stats["n"]
+            tot_acc += stats["acc"] * stats["n"]
+            n += stats["n"]
+            if progress:
+                progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
+        sched.step()
+        history.append({"epoch": epoch + 1, "train_loss": tot_loss / n, "train_acc": tot_acc / n, **evaluate_items(model, val_items, cfg)})
+        _write_csv(out, history)
+    if history:
+        _plot_curves(out, history)
+    model.eval()
+    final = history[-1] if history else evaluate_items(model, val_items, cfg)
+    sources = ", ".join(sorted({p.source for p in pairs}))
+    info = {
+        "command": command,
+        "training": asdict(cfg),
+        "feature_cache": {"copies": copies, "mirrored": True, "synthetic_pairs": 0, "cache_seconds": round(cache_seconds, 1)},
+        "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
+        "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "validation": {k: v for k, v in final.items() if k.startswith("val")},
+        "epochs_done": len(history),
+        "train_seconds_this_run": round(time.time() - started, 1),
+        "torch": torch.__version__,
+    }
+    model.save(out)
+    info["weights_sha256"] = hashlib.sha256((out / "weights.pt").read_bytes()).hexdigest()
+    (out / "training.json").write_text(json.dumps(info, indent=2, default=str))
+    return info
