@@ -60,9 +60,9 @@ _WEIGHTS = {
 }
 # LightGlue architectures of the shipped matcher weights (kornia's presets for these features)
 _GLUE_CONF: dict[str, dict[str, Any]] = {
-    "xfeat": dict(input_dim=64, descriptor_dim=96, n_layers=6, num_heads=1, depth_confidence=-1, width_confidence=0.95),
-    "aliked": dict(input_dim=128),
-    "disk": dict(input_dim=128),
+    "xfeat": {"input_dim": 64, "descriptor_dim": 96, "n_layers": 6, "num_heads": 1, "depth_confidence": -1, "width_confidence": 0.95},
+    "aliked": {"input_dim": 128},
+    "disk": {"input_dim": 128},
 }
 
 
