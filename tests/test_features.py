@@ -88,3 +88,120 @@ def test_unknown_parameters_and_bad_values_are_config_errors():
         make_method("sift:selection=magic")
     with pytest.raises(ConfigError, match="unknown method"):
         make_method("no-such-method")
+
+
+# --- single-matrix matching equals OpenCV's two-pass matching ---------------------------
+
+
+def _reference_match(cfg, map_feats, live_feats):
+    """tralign's matching before the single distance matrix: BFMatcher forward 2-NN + ratio, backward cross-check."""
+    import cv2
+
+    if len(map_feats) == 0 or len(live_feats) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING if map_feats.binary else cv2.NORM_L2)
+    a, b = map_feats.descriptors, live_feats.descriptors
+    k = 2 if cfg.ratio is not None and len(b) > 1 else 1
+    i_map, i_live = [], []
+    for candidates in matcher.knnMatch(a, b, k=k):
+        best = candidates[0]
+        if k == 2 and len(candidates) > 1 and not best.distance < cfg.ratio * candidates[1].distance:
+            continue
+        i_map.append(best.queryIdx)
+        i_live.append(best.trainIdx)
+    i_map, i_live = np.array(i_map, int), np.array(i_live, int)
+    if cfg.cross_check and len(i_map):
+        back = np.full(len(b), -1, int)
+        for m in matcher.match(b, a):
+            back[m.queryIdx] = m.trainIdx
+        mutual = back[i_live] == i_map
+        i_map, i_live = i_map[mutual], i_live[mutual]
+    return i_map, i_live
+
+
+@pytest.fixture(scope="module")
+def sample_images():
+    from tralign.datasets import open_dataset, sample_path
+
+    return [pair.load() for pair in open_dataset(sample_path()).pairs]
+
+
+# Float (SIFT) and binary (BRIEF, ORB, BRISK, AKAZE) descriptors, GRIEF's and the thesis's
+# matching rules, and the ratio / cross-check switches.
+MATCHING_SPECS = [
+    "grief-sift", "grief-star-brief", "sift", "orb", "brisk", "akaze",
+    "sift:ratio=0.8", "orb:ratio=0.8,cross_check=false", "star-brief:ratio=1.0",
+]
+
+
+@pytest.mark.parametrize("spec", MATCHING_SPECS)
+def test_single_matrix_matching_equals_two_pass_matching_on_real_pairs(spec, sample_images, monkeypatch):
+    import tralign.methods.features as features
+
+    def no_fallback(*args):
+        raise AssertionError("took the two-pass fallback")
+
+    monkeypatch.setattr(features, "_match_features_opencv", no_fallback)
+    aligner = make_method(spec)
+    cfg = aligner.feature_config
+    compared = 0
+    pairs = sample_images[:2] if spec.startswith(("brisk", "akaze")) else sample_images[:3]  # slow detectors: fewer pairs
+    for map_img, live_img in pairs:
+        mf, lf = aligner.prepare(map_img), aligner.prepare(live_img)
+        got, want = features.match_features(cfg, mf, lf), _reference_match(cfg, mf, lf)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        compared += len(want[0])
+    assert compared > 0
+
+
+def _features(desc, binary):
+    from tralign.methods.features import Features
+
+    n = len(desc)
+    return Features(np.zeros((n, 2)), np.zeros(n), desc, binary)
+
+
+@pytest.mark.parametrize("binary", [False, True])
+@pytest.mark.parametrize("ratio", [None, 1.0, 0.9])
+def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
+    # Few distinct values, many duplicate rows: exact ties everywhere, in both directions.
+    rng = np.random.default_rng(3)
+    if binary:
+        a = rng.choice([0, 1, 3, 255], size=(60, 32)).astype(np.uint8)
+        b = np.vstack([a[::3], rng.choice([0, 1, 3, 255], size=(40, 32)).astype(np.uint8)])
+    else:
+        a = rng.integers(0, 3, size=(60, 128)).astype(np.float32)
+        b = np.vstack([a[::3], rng.integers(0, 3, size=(40, 128)).astype(np.float32)])
+    from tralign.methods.features import match_features
+
+    cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=ratio)
+    fa, fb = _features(a, binary), _features(b, binary)
+    got, want = match_features(cfg, fa, fb), _reference_match(cfg, fa, fb)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert len(want[0]) > 0
+
+
+def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
+    from tralign.methods.features import _exact_distances, match_features
+
+    rng = np.random.default_rng(0)
+    a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
+    assert _exact_distances(a, b, binary=False) is None
+    cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=1.0)
+    got, want = match_features(cfg, _features(a, False), _features(b, False)), _reference_match(cfg, _features(a, False), _features(b, False))
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+@pytest.mark.parametrize("spec", ["grief-sift", "grief-star-brief"])
+def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_root):
+    from tralign.datasets import open_dataset
+    from tralign.methods.features import match_features
+
+    aligner = make_method(spec)
+    pairs = open_dataset(data_root / "michigan").pairs[::40]
+    for pair in pairs:
+        mf, lf = (aligner.prepare(img) for img in pair.load())
+        got, want = match_features(aligner.feature_config, mf, lf), _reference_match(aligner.feature_config, mf, lf)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

@@ -26,6 +26,10 @@ import cv2
 
 from tralign.datasets import Dataset
 from tralign.errors import ConfigError, DataError, TralignError
+from tralign.evaluation import graph
+from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_order
+from tralign.evaluation.executors import make_executor
+from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
@@ -40,16 +44,28 @@ class RunReport:
     skipped: int = 0
     errors: list[str] = field(default_factory=list)
     interrupted: bool = False
+    cache: GraphStats = field(default_factory=GraphStats)
 
 
 def pin_threads(threads: int) -> None:
-    """Limit OpenCV (and torch, when installed) to ``threads`` threads in this process."""
+    """Limit OpenCV (and torch, if a method has imported it) to ``threads`` threads in this process.
+
+    torch is not imported here: that alone costs seconds and ~400 MB per process, which
+    OpenCV-only methods never need. Methods that use torch call :func:`pin_torch_threads`
+    when they import it (and ``OMP_NUM_THREADS``, set here, reaches it anyway).
+    """
+    import os
+
     cv2.setNumThreads(threads)
-    try:
-        import torch
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    try:  # numpy's BLAS (the matching GEMM): its pool is already started, so limit it in place
+        from threadpoolctl import threadpool_limits
     except ImportError:
-        return
-    torch.set_num_threads(threads)
+        pass
+    else:
+        threadpool_limits(threads, user_api="blas")
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -78,29 +94,6 @@ def git_commit() -> str | None:
         return None
 
 
-class _ImageCache:
-    """Prepared images of one method, keyed by the image's key; errors are cached too."""
-
-    def __init__(self, aligner: Aligner):
-        self.aligner = aligner
-        self.items: dict[str, tuple[Any, float] | DataError] = {}
-
-    def get(self, ref: ImageRef) -> tuple[Any, float]:
-        if ref.key not in self.items:
-            try:
-                img = ref.load(color=self.aligner.color)
-            except DataError as err:
-                self.items[ref.key] = err
-            else:
-                start = time.perf_counter()
-                prepared = self.aligner.prepare(img)
-                self.items[ref.key] = (prepared, (time.perf_counter() - start) * 1000)
-        item = self.items[ref.key]
-        if isinstance(item, DataError):
-            raise item
-        return item
-
-
 def _row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
     return {
         "dataset": dataset_name,
@@ -114,46 +107,6 @@ def _row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
         "map_path": str(pair.map_image.key),
         "live_path": str(pair.live_image.key),
     }
-
-
-def evaluate_pair(aligner: Aligner, cache: _ImageCache, dataset_name: str, pair: Pair) -> dict[str, Any]:
-    row = _row(dataset_name, aligner.name, pair)
-    try:
-        map_prep, map_ms = cache.get(pair.map_image)
-        live_prep, live_ms = cache.get(pair.live_image)
-    except DataError as err:
-        row.update(status="error", reason=str(err), finished_at=time.time())
-        return row
-    except Exception as err:  # a method that crashes on an image has failed on this pair
-        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
-        return row
-    start = time.perf_counter()
-    try:
-        estimate = aligner.compare(map_prep, live_prep)
-    except Exception as err:
-        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
-        return row
-    compare_ms = (time.perf_counter() - start) * 1000
-    error = None
-    if estimate.shift is not None and pair.gt_shift is not None:
-        error = abs(estimate.shift - pair.gt_shift)
-    row.update(
-        estimate=estimate.shift,
-        abs_error=error,
-        status="ok" if estimate.found else "no-estimate",
-        reason=estimate.reason,
-        matches=estimate.n_matches,
-        inliers=estimate.n_inliers,
-        score=estimate.score,
-        confidence=estimate.confidence,
-        runtime_ms=map_ms + live_ms + compare_ms,
-        prepare_map_ms=map_ms,
-        prepare_live_ms=live_ms,
-        compare_ms=compare_ms,
-        backend=str(estimate.info.get("backend", "")),
-        finished_at=time.time(),
-    )
-    return row
 
 
 def _check_configs(meta: dict[str, Any], aligners: dict[str, Aligner]) -> None:
@@ -177,15 +130,24 @@ def evaluate(
     progress: Callable[[int, int, str], None] | None = None,
     on_start: Callable[[int], None] | None = None,
     jobs: int = 1,
+    dask: str | None = None,
+    cache_dir: str | Path | None = None,
+    memory_bytes: int = DEFAULT_MEMORY_BYTES,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
-    ``jobs > 1`` spreads the pairs over that many worker processes (``threads`` each); an
-    image is then prepared at most once per worker rather than once per run.
+    The work is a two-stage graph (:mod:`tralign.evaluation.graph`): each image is prepared
+    once per method, then pairs are compared. ``jobs > 1`` runs it on that many worker
+    processes (``threads`` each), ``dask`` (a scheduler address, or ``"local"``) on a Dask
+    cluster; the results are the same as a serial run's. Prepared images are kept in memory
+    up to ``memory_bytes`` and, with ``cache_dir``, on disk for later runs. Images above
+    ``max_pixels`` are refused as bad input.
     """
     datasets = list(datasets)
     pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
+    pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
     meta = store.read_meta()
     _check_configs(meta, aligners)
@@ -217,14 +179,14 @@ def evaluate(
 
     done = store.finished_keys()
     report = RunReport()
-    todo: list[tuple[str, Dataset, Pair]] = []
+    todo: list[tuple[str, str, Pair]] = []
     for spec in aligners:
         for ds in datasets:
-            for pair in sorted(ds.pairs, key=lambda p: p.map_image.key):
+            for pair in locality_order(ds.pairs, key=lambda p: (p.map_image.key, p.live_image.key)):
                 if (ds.name, spec, pair.id) in done:
                     report.skipped += 1
                 else:
-                    todo.append((spec, ds, pair))
+                    todo.append((spec, ds.name, pair))
     if on_start:
         on_start(len(todo))
 
@@ -239,7 +201,9 @@ def evaluate(
         previous = None
     buffer: list[dict[str, Any]] = []
     last_flush = time.monotonic()
-    rows = _serial_rows(todo, aligners) if jobs <= 1 else _parallel_rows(todo, jobs, threads)
+    executor = make_executor(jobs, threads, dask)
+    graph.register_aligners(aligners)
+    rows = graph.graph_rows(todo, executor, MemoryCache(memory_bytes), cache_dir, max_pixels, report.cache)
     try:
         for index, row in enumerate(rows):
             if row["status"] == "error":
@@ -254,68 +218,14 @@ def evaluate(
     except KeyboardInterrupt:
         report.interrupted = True
     finally:
-        rows.close()  # stops the workers of a parallel run
+        rows.close()
+        executor.close()  # stops the workers of a parallel run
         store.append(buffer)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     if not report.interrupted:
         store.compact()
     return report
-
-
-def _serial_rows(todo: list[tuple[str, Dataset, Pair]], aligners: dict[str, Aligner]) -> Iterator[dict[str, Any]]:
-    caches: dict[str, _ImageCache] = {}
-    for spec, ds, pair in todo:
-        # One method's cache at a time: memory stays bounded by one method's features.
-        if spec not in caches:
-            caches.clear()
-            caches[spec] = _ImageCache(aligners[spec])
-        yield evaluate_pair(aligners[spec], caches[spec], ds.name, pair)
-
-
-# --- parallel runs: persistent worker processes, each with its own per-image cache ---
-
-_WORKER: dict[str, Any] = {}
-
-
-def _init_worker(threads: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-    pin_threads(threads)
-
-
-def _evaluate_chunk(spec: str, dataset_name: str, pairs: list[Pair]) -> list[dict[str, Any]]:
-    if _WORKER.get("spec") != spec:
-        aligner = make_method(spec)
-        _WORKER.update(spec=spec, aligner=aligner, cache=_ImageCache(aligner))
-    return [evaluate_pair(_WORKER["aligner"], _WORKER["cache"], dataset_name, pair) for pair in pairs]
-
-
-def _parallel_rows(todo: list[tuple[str, Dataset, Pair]], jobs: int, threads: int) -> Iterator[dict[str, Any]]:
-    """Rows from ``jobs`` worker processes, in completion order.
-
-    Work goes out in small chunks of one method and data set, in map-image order, so that
-    an interrupt loses little and each worker's cache sees the same images again; an image
-    is prepared at most once per worker.
-    """
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from itertools import groupby
-    from multiprocessing import get_context
-
-    chunk_size = min(16, max(1, len(todo) // (jobs * 8)))
-    chunks: list[tuple[str, str, list[Pair]]] = []
-    for (spec, name), group in groupby(todo, key=lambda t: (t[0], t[1].name)):
-        pairs = [pair for _, _, pair in group]
-        chunks += [(spec, name, pairs[i : i + chunk_size]) for i in range(0, len(pairs), chunk_size)]
-    # spawn, not fork: forking a process that already started torch/OpenCV threads can hang.
-    executor = ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(threads,))
-    pending = {executor.submit(_evaluate_chunk, *chunk) for chunk in chunks}
-    try:
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield from future.result()
-    finally:
-        executor.shutdown(wait=False, cancel_futures=True)
 
 
 def load_results(run_dir: str | Path):  # -> pandas.DataFrame

@@ -303,10 +303,85 @@ def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
 
 
 def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
-    """Indices ``(i_map, i_live)`` of the accepted matches."""
+    """Indices ``(i_map, i_live)`` of the accepted matches.
+
+    Equal, index for index, to OpenCV's brute-force matcher run forward (2-NN and the ratio
+    test, ties to the lower index) and backward (cross-check), but from one distance matrix
+    per pair instead of two full passes: a GEMM that is exact for the descriptors of
+    :func:`_exact_distances` (see there). Other descriptors take OpenCV's two passes.
+    """
     empty = (np.zeros(0, int), np.zeros(0, int))
     if len(map_feats) == 0 or len(live_feats) == 0:
         return empty
+    a, b = map_feats.descriptors, live_feats.descriptors
+    dist = _exact_distances(a, b, map_feats.binary)
+    if dist is None:
+        return _match_features_opencv(cfg, map_feats, live_feats)
+    rows = np.arange(len(a))
+    best = np.argmin(dist, axis=1)  # first index among equal distances, as BFMatcher
+    keep = np.ones(len(a), bool)
+    if cfg.ratio is not None and len(b) > 1:
+        best_dist = dist[rows, best].astype(np.float64)
+        dist[rows, best] = np.inf  # the second neighbour is the row's minimum without the best
+        second = dist.min(axis=1).astype(np.float64)
+        dist[rows, best] = best_dist  # restore for the backward pass
+        keep = best_dist < cfg.ratio * second  # ties fail with ratio 1.0, as in the two-pass matcher
+    i_map, i_live = rows[keep], best[keep]
+    if cfg.cross_check and len(i_map):
+        back = np.argmin(dist, axis=0)
+        mutual = back[i_live] == i_map
+        i_map, i_live = i_map[mutual], i_live[mutual]
+    return i_map.astype(int), i_live.astype(int)
+
+
+# float32 holds every integer below 2**24 exactly; a GEMM whose every product and partial
+# sum is such an integer is therefore exact, in whatever order the BLAS adds.
+_FLOAT32_EXACT = 2.0**24
+
+
+def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> np.ndarray | None:
+    """All map-to-live distances, bit-identical to ``cv2.BFMatcher``'s, or None.
+
+    Binary descriptors: Hamming distance as ``|x| + |y| - 2 x.y`` on the unpacked bits.
+    Float descriptors qualify when they are integer-valued and small enough that squared
+    distances stay below 2**24 (SIFT's are: OpenCV rounds them to 0..255); the matrix is then
+    ``float32(sqrt(d^2))`` with ``d^2`` exact, which is what OpenCV computes too. Rounding
+    the square root can make distinct ``d^2`` equal, so ties are decided on this matrix.
+    """
+    if binary:
+        if a.dtype != np.uint8 or b.dtype != np.uint8:
+            return None
+        bits_a = np.unpackbits(a, axis=1).astype(np.float32)
+        bits_b = np.unpackbits(b, axis=1).astype(np.float32)
+        dist = bits_a @ bits_b.T
+        dist *= -2
+        dist += bits_a.sum(axis=1)[:, None]
+        dist += bits_b.sum(axis=1)[None, :]
+        return dist
+    if a.dtype != np.float32 or b.dtype != np.float32 or a.shape[1] != b.shape[1]:
+        return None
+    if not (_is_integral(a) and _is_integral(b)):
+        return None
+    dim = a.shape[1]
+    peak = max(float(np.abs(a).max()), float(np.abs(b).max()))
+    span = max(float(a.max()), float(b.max())) - min(float(a.min()), float(b.min()))
+    # Largest intermediates: 2 x.y (and |x|^2 + |y|^2) below 2 dim peak^2, d^2 below dim span^2.
+    if max(2 * dim * peak**2, dim * span**2) >= _FLOAT32_EXACT:
+        return None
+    sq = a @ b.T
+    sq *= -2
+    sq += np.einsum("ij,ij->i", a, a)[:, None]
+    sq += np.einsum("ij,ij->i", b, b)[None, :]
+    np.maximum(sq, 0, out=sq)
+    return np.sqrt(sq, out=sq)
+
+
+def _is_integral(x: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(x))) and bool(np.array_equal(x, np.round(x)))
+
+
+def _match_features_opencv(cfg: FeatureConfig, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
+    """The two-pass brute-force matching, for descriptors without an exact distance matrix."""
     norm = cv2.NORM_HAMMING if map_feats.binary else cv2.NORM_L2
     matcher = cv2.BFMatcher(norm)
     a, b = map_feats.descriptors, live_feats.descriptors

@@ -1,0 +1,234 @@
+"""An evaluation as a two-stage task graph: prepare each image once, then compare pairs.
+
+For one method, pairs are taken in blocks (in :func:`~tralign.evaluation.cache.locality_order`).
+Stage 1 prepares the block's images that are not in the driver's bounded memory cache
+(in parallel over images); stage 2 compares the block's pairs with those prepared images
+(in parallel over pairs, in chunks). The next block's images are submitted before this
+block's comparisons are collected, so the workers do not wait at block boundaries. Memory
+is bounded by the cache plus one block, not by the number of pairs.
+
+Each pair's ``runtime_ms`` is still ``prepare(map) + prepare(live) + compare``, with the
+prepare times measured when the image was prepared (also when it came from the disk cache),
+so ``ms_per_pair`` stays what one standalone alignment costs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tralign.errors import DataError
+from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache
+from tralign.evaluation.executors import Executor
+from tralign.methods import make_method
+from tralign.methods.base import Aligner
+from tralign.types import ImageRef, Pair
+
+#: pairs per block of the graph, and per comparison task
+BLOCK_PAIRS = 64
+CHUNK_PAIRS = 8
+
+
+@dataclass
+class PreparedImage:
+    """What ``Aligner.prepare`` returned for one image, how long it took, where it came from."""
+
+    value: Any
+    ms: float
+    source: str = "computed"  # "computed" | "disk"
+
+
+@dataclass(frozen=True)
+class FailedImage:
+    """An image that could not be prepared: bad input (``error``) or a method that raised (``no-estimate``)."""
+
+    status: str
+    reason: str
+
+
+ImageResult = PreparedImage | FailedImage
+
+# Aligners built in this process (a worker builds each spec once; the driver registers its own).
+_ALIGNERS: dict[str, Aligner] = {}
+
+
+def aligner_for(spec: str) -> Aligner:
+    if spec not in _ALIGNERS:
+        _ALIGNERS[spec] = make_method(spec)
+    return _ALIGNERS[spec]
+
+
+def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> None:
+    if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
+        raise DataError(
+            f"image is {img.shape[1]}x{img.shape[0]} ({img.shape[0] * img.shape[1] / 1e6:.1f} MP), above the limit of "
+            f"{max_pixels / 1e6:.1f} MP; downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
+            path=ref.path,
+        )
+
+
+def prepare_image(aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> ImageResult:
+    """Load, check and prepare one image; the image handed to the method is read-only."""
+    try:
+        img = ref.load(color=aligner.color)
+        check_image_size(img, ref, max_pixels)
+    except DataError as err:
+        return FailedImage("error", str(err))
+    img.setflags(write=False)  # every pair containing this image shares what is made from it
+    entry = config = None
+    if disk is not None:
+        config = json.loads(json.dumps(aligner.config(), default=str))
+        entry = disk.entry(config, img)
+        stored = disk.load(entry)
+        if isinstance(stored, PreparedImage):
+            return replace(stored, source="disk")
+    start = time.perf_counter()
+    try:
+        value = aligner.prepare(img)
+    except Exception as err:  # a method that crashes on an image has failed on its pairs
+        return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
+    item = PreparedImage(value, (time.perf_counter() - start) * 1000)
+    if disk is not None and entry is not None:
+        disk.store(entry, item, config or {})
+    return item
+
+
+def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: int | None) -> ImageResult:
+    return prepare_image(aligner_for(spec), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
+
+
+def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
+    from tralign.evaluation.runner import _row
+
+    row = _row(dataset_name, aligner.name, pair)
+    for item in (map_item, live_item):
+        if isinstance(item, FailedImage):
+            row.update(status=item.status, reason=item.reason, finished_at=time.time())
+            return row
+    assert isinstance(map_item, PreparedImage) and isinstance(live_item, PreparedImage)
+    start = time.perf_counter()
+    try:
+        estimate = aligner.compare(map_item.value, live_item.value)
+    except Exception as err:
+        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
+        return row
+    compare_ms = (time.perf_counter() - start) * 1000
+    error = None
+    if estimate.shift is not None and pair.gt_shift is not None:
+        error = abs(estimate.shift - pair.gt_shift)
+    row.update(
+        estimate=estimate.shift,
+        abs_error=error,
+        status="ok" if estimate.found else "no-estimate",
+        reason=estimate.reason,
+        matches=estimate.n_matches,
+        inliers=estimate.n_inliers,
+        score=estimate.score,
+        confidence=estimate.confidence,
+        runtime_ms=map_item.ms + live_item.ms + compare_ms,
+        prepare_map_ms=map_item.ms,
+        prepare_live_ms=live_item.ms,
+        compare_ms=compare_ms,
+        backend=str(estimate.info.get("backend", "")),
+        finished_at=time.time(),
+    )
+    return row
+
+
+def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, ImageResult]) -> list[dict[str, Any]]:
+    aligner = aligner_for(spec)
+    return [compare_pair(aligner, images[p.map_image.key], images[p.live_image.key], dataset_name, p) for p in pairs]
+
+
+@dataclass
+class GraphStats:
+    images_prepared: int = 0
+    images_from_disk: int = 0
+    image_failures: int = 0
+
+
+def graph_rows(
+    todo: list[tuple[str, str, Pair]],
+    executor: Executor,
+    memory: MemoryCache,
+    cache_dir: str | Path | None = None,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    stats: GraphStats | None = None,
+    block_pairs: int = BLOCK_PAIRS,
+) -> Iterator[dict[str, Any]]:
+    """Rows of ``todo`` (``(spec, dataset name, pair)``, in the order to run), as tasks finish.
+
+    ``memory`` holds prepared images keyed by ``(spec, image key)``; it is shared by the
+    data sets of a run, so two protocols over the same images prepare each image once.
+    """
+    stats = stats or GraphStats()
+    disk = str(cache_dir) if cache_dir else None
+    blocks = [todo[i : i + block_pairs] for i in range(0, len(todo), block_pairs)]
+    chunk = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
+
+    def submit_prepares(block: list[tuple[str, str, Pair]]) -> dict[Any, tuple[str, str]]:
+        futures: dict[Any, tuple[str, str]] = {}
+        wanted: set[tuple[str, str]] = set()
+        for spec, _, pair in block:
+            for ref in (pair.map_image, pair.live_image):
+                key = (spec, ref.key)
+                if key not in wanted and key not in memory:
+                    wanted.add(key)
+                    futures[executor.submit(prepare_task, spec, ref, disk, max_pixels)] = key
+        return futures
+
+    def collect_prepares(futures: dict[Any, tuple[str, str]], into: dict[tuple[str, str], ImageResult]) -> None:
+        pending = set(futures)
+        while pending:
+            done, pending = executor.wait_first(pending)
+            for future in done:
+                item = future.result()
+                into[futures[future]] = item
+                if isinstance(item, FailedImage):
+                    stats.image_failures += 1
+                elif item.source == "disk":
+                    stats.images_from_disk += 1
+                else:
+                    stats.images_prepared += 1
+                memory.put(futures[future], item)
+
+    next_prepares = submit_prepares(blocks[0]) if blocks else {}
+    for index, block in enumerate(blocks):
+        images: dict[tuple[str, str], ImageResult] = {}
+        collect_prepares(next_prepares, images)
+        for spec, _, pair in block:  # the rest of the block's images were in memory
+            for ref in (pair.map_image, pair.live_image):
+                key = (spec, ref.key)
+                if key not in images:
+                    cached = memory.get(key)
+                    if cached is None:  # evicted between blocks: prepare it again, here
+                        cached = prepare_task(spec, ref, disk, max_pixels)
+                        memory.put(key, cached)
+                    images[key] = cached
+        compares = []
+        for start in range(0, len(block), chunk):
+            part = block[start : start + chunk]
+            # A chunk holds one method and one data set, so a worker builds one aligner for it.
+            groups: dict[tuple[str, str], list[Pair]] = {}
+            for spec, name, pair in part:
+                groups.setdefault((spec, name), []).append(pair)
+            for (spec, name), pairs in groups.items():
+                needed = {ref.key: images[(spec, ref.key)] for p in pairs for ref in (p.map_image, p.live_image)}
+                compares.append(executor.submit(compare_task, spec, name, pairs, needed))
+        next_prepares = submit_prepares(blocks[index + 1]) if index + 1 < len(blocks) else {}
+        pending = set(compares)
+        while pending:
+            done, pending = executor.wait_first(pending)
+            for future in done:
+                yield from future.result()
+
+
+def register_aligners(aligners: dict[str, Aligner]) -> None:
+    """Let this process's tasks use the driver's own aligner objects (a serial run builds none)."""
+    _ALIGNERS.update(aligners)
