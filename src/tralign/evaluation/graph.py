@@ -151,6 +151,8 @@ class GraphStats:
     images_prepared: int = 0
     images_from_disk: int = 0
     image_failures: int = 0
+    memory_peak_bytes: int = 0  # of the in-memory cache of prepared images
+    memory_evictions: int = 0
 
 
 def graph_rows(
@@ -197,6 +199,7 @@ def graph_rows(
                 else:
                     stats.images_prepared += 1
                 memory.put(futures[future], item)
+                stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
 
     next_prepares = submit_prepares(blocks[0]) if blocks else {}
     for index, block in enumerate(blocks):

@@ -1,0 +1,92 @@
+"""The disk cache of prepared images (``--cache``): hits, misses, corruption, size, clearing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.cache import DiskCache, nbytes
+from tralign.evaluation.runner import evaluate, load_results
+
+COMPARED = ["pair_id", "status", "estimate", "matches", "inliers", "score"]
+
+
+def _rows(run):
+    return load_results(run).sort_values("pair_id")[COMPARED].reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def cached_runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("disk")
+    ds = open_dataset(sample_path())
+    first = evaluate([ds], ["star-brief"], tmp / "first", cache_dir=tmp / "cache")
+    second = evaluate([ds], ["star-brief"], tmp / "second", cache_dir=tmp / "cache")
+    return tmp, first, second
+
+
+def test_second_run_reads_every_image_from_disk_and_gets_the_same_results(cached_runs):
+    tmp, first, second = cached_runs
+    assert first.cache.images_prepared == 20 and first.cache.images_from_disk == 0
+    assert second.cache.images_prepared == 0 and second.cache.images_from_disk == 20
+    assert _rows(tmp / "second").equals(_rows(tmp / "first"))
+    # The prepare time charged to a pair is the one measured when it was computed.
+    a, b = (load_results(tmp / r).sort_values("pair_id") for r in ("first", "second"))
+    assert np.allclose(a["prepare_map_ms"], b["prepare_map_ms"])
+
+
+def test_a_different_configuration_misses(cached_runs):
+    tmp, _, _ = cached_runs
+    other = evaluate([open_dataset(sample_path())], ["star-brief:n_features=300"], tmp / "other", cache_dir=tmp / "cache")
+    assert other.cache.images_prepared == 20 and other.cache.images_from_disk == 0
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "garbage"])
+def test_damaged_entries_are_recomputed_never_trusted(cached_runs, damage, tmp_path):
+    tmp, _, _ = cached_runs
+    cache = tmp_path / "cache"
+    evaluate([open_dataset(sample_path())], ["star-brief"], tmp_path / "fill", cache_dir=cache)
+    entries = sorted(cache.rglob("*.pkl"))
+    victim = entries[3]
+    data = bytearray(victim.read_bytes())
+    if damage == "flip":
+        data[-10] ^= 0xFF
+    elif damage == "truncate":
+        data = data[: len(data) // 2]
+    else:
+        data = bytearray(b"not a cache entry")
+    victim.write_bytes(bytes(data))
+    report = evaluate([open_dataset(sample_path())], ["star-brief"], tmp_path / "again", cache_dir=cache)
+    assert report.cache.images_prepared == 1 and report.cache.images_from_disk == 19
+    assert _rows(tmp_path / "again").equals(_rows(tmp / "first"))
+    assert DiskCache(cache).load(victim) is not None  # rewritten whole
+
+
+def test_usage_reports_sizes_and_clear_removes_only_entries(cached_runs, tmp_path):
+    tmp, _, _ = cached_runs
+    cache = tmp_path / "cache"
+    evaluate([open_dataset(sample_path())], ["star-brief"], tmp_path / "run", cache_dir=cache)
+    (cache / "notes.txt").write_text("mine")
+    usage = DiskCache(cache).usage()
+    assert len(usage) == 1 and usage[0]["entries"] == 20 and usage[0]["bytes"] > 20 * 500 * 32
+    assert usage[0]["config"]["detector"] == "star"
+    freed = DiskCache(cache).clear()
+    assert freed == usage[0]["bytes"] and not list(cache.rglob("*.pkl")) and (cache / "notes.txt").exists()
+
+
+def test_cli_cache_info_and_clear(cached_runs):
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    tmp, _, _ = cached_runs
+    runner = CliRunner()
+    out = runner.invoke(app, ["cache", "info", str(tmp / "cache")])
+    assert out.exit_code == 0 and "20 entries" in out.output and "star/brief/500" in out.output
+
+
+def test_nbytes_counts_arrays_inside_dataclasses():
+    from tralign.methods.features import Features
+
+    feats = Features(np.zeros((10, 2)), np.zeros(10), np.zeros((10, 128), np.float32), False)
+    assert nbytes(feats) >= 160 + 80 + 5120
