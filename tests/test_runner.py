@@ -145,3 +145,16 @@ def test_parallel_run_interrupted_keeps_results_and_resumes(tmp_path):
     resumed = evaluate([ds], ["ncc"], tmp_path / "run", jobs=2)
     assert resumed.skipped == 3 and resumed.attempted == 7
     assert load_results(tmp_path / "run")["pair_id"].is_unique
+
+
+def test_an_opencv_only_run_does_not_import_torch(tmp_path):
+    script = (
+        "import sys\n"
+        "from tralign.datasets import open_dataset, sample_path\n"
+        "from tralign.evaluation.runner import evaluate\n"
+        f"evaluate([open_dataset(sample_path())], ['star-brief'], {str(tmp_path / 'run')!r})\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env={**os.environ})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "False"

@@ -70,9 +70,9 @@ class SerialExecutor(Executor):
         return future
 
 
-def die_with_parent(parent_pid: int, poll_seconds: float = 0.5) -> None:
+def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool = True) -> None:
     """Make this process exit when ``parent_pid`` goes away, however it went."""
-    if sys.platform.startswith("linux"):
+    if use_prctl and sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL("libc.so.6", use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)

@@ -1,0 +1,65 @@
+"""Reliability item 10: ``kill -9`` of the parent of ``--jobs 2`` leaves no worker (nor the
+resource tracker) behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+psutil = pytest.importorskip("psutil")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux; the watchdog is tested there too")
+def test_workers_die_with_a_killed_parent(tmp_path):
+    script = (
+        "from tralign.datasets import open_dataset, sample_path\n"
+        "from tralign.evaluation.runner import evaluate\n"
+        # Slow enough per image that the kill lands while the workers are busy.
+        f"evaluate([open_dataset(sample_path())] * 1, ['grief-sift', 'kaze'], {str(tmp_path / 'run')!r}, jobs=2)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], env={**os.environ})
+    children: list = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            children = psutil.Process(parent.pid).children(recursive=True)
+            workers = [c for c in children if "spawn_main" in " ".join(c.cmdline())]
+            if len(workers) >= 2:
+                break
+            time.sleep(0.2)
+        assert len(workers) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
+        time.sleep(1.0)  # let them pick up work
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(10)
+        gone, alive = psutil.wait_procs(children, timeout=10)
+        assert not alive, f"still running after the parent was killed: {[(p.pid, p.cmdline()) for p in alive]}"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for child in children:  # a failing run must not leave its orphans on the machine
+            if child.is_running():
+                child.kill()
+
+
+def test_die_with_parent_exits_when_the_parent_is_gone():
+    # The portable fallback alone: a grandchild whose parent exits at once must exit by itself.
+    code = (
+        "import os, subprocess, sys, time\n"
+        "child = subprocess.Popen([sys.executable, '-c', "
+        "'import os, time\\nfrom tralign.evaluation.executors import die_with_parent\\n"
+        "die_with_parent(os.getppid(), poll_seconds=0.1, use_prctl=False)\\ntime.sleep(30)'])\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(1.5)\n"
+        "os._exit(0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30, env={**os.environ})
+    pid = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+        time.sleep(0.1)
+    assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
