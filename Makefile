@@ -27,8 +27,10 @@ test: install
 	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
 	$(BIN)/python -m pytest -q
 
+# Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions.
 bench: install
 	$(BIN)/python benchmarks/run.py
+	$(BIN)/tralign bench all --json-dir docs/results $(if $(QUICK),--quick,)
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

@@ -104,6 +104,12 @@ class MemoryCache:
         self.stats.hits += 1
         return item[0]
 
+    def discard(self, key: Hashable) -> None:
+        """Forget ``key`` (e.g. an image that no remaining pair needs)."""
+        item = self._items.pop(key, None)
+        if item is not None:
+            self.stats.bytes -= item[1]
+
     def put(self, key: Hashable, value: Any) -> None:
         size = self.size_of(value)
         if key in self._items:

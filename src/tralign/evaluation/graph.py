@@ -5,7 +5,8 @@ Stage 1 prepares the block's images that are not in the driver's bounded memory 
 (in parallel over images); stage 2 compares the block's pairs with those prepared images
 (in parallel over pairs, in chunks). The next block's images are submitted before this
 block's comparisons are collected, so the workers do not wait at block boundaries. Memory
-is bounded by the cache plus one block, not by the number of pairs.
+is bounded by the cache plus one block, not by the number of pairs, and an image leaves the
+cache as soon as no later pair of the run needs it.
 
 Each pair's ``runtime_ms`` is still ``prepare(map) + prepare(live) + compare``, with the
 prepare times measured when the image was prepared (also when it came from the disk cache),
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,7 +33,7 @@ from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
 
 #: pairs per block of the graph, and per comparison task
-BLOCK_PAIRS = 64
+BLOCK_PAIRS = 32
 CHUNK_PAIRS = 8
 
 
@@ -201,6 +203,9 @@ def graph_rows(
                 memory.put(futures[future], item)
                 stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
 
+    # Uses left per image: an image no later pair needs leaves the cache at once, so a run
+    # whose images are all distinct (known-shift pairs) holds one block, not the bound.
+    uses_left = Counter((spec, ref.key) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image))
     next_prepares = submit_prepares(blocks[0]) if blocks else {}
     for index, block in enumerate(blocks):
         images: dict[tuple[str, str], ImageResult] = {}
@@ -224,6 +229,11 @@ def graph_rows(
             for (spec, name), pairs in groups.items():
                 needed = {ref.key: images[(spec, ref.key)] for p in pairs for ref in (p.map_image, p.live_image)}
                 compares.append(executor.submit(compare_task, spec, name, pairs, needed))
+        for spec, _, pair in block:
+            for ref in (pair.map_image, pair.live_image):
+                uses_left[(spec, ref.key)] -= 1
+                if uses_left[(spec, ref.key)] == 0:
+                    memory.discard((spec, ref.key))
         next_prepares = submit_prepares(blocks[index + 1]) if index + 1 < len(blocks) else {}
         pending = set(compares)
         while pending:
