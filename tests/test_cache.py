@@ -90,3 +90,18 @@ def test_nbytes_counts_arrays_inside_dataclasses():
 
     feats = Features(np.zeros((10, 2)), np.zeros(10), np.zeros((10, 128), np.float32), False)
     assert nbytes(feats) >= 160 + 80 + 5120
+
+
+def test_a_wrapped_method_reuses_its_base_features_from_disk(cached_runs, monkeypatch, tmp_path):
+    from tralign.methods.features import FeatureAligner
+
+    tmp, _, _ = cached_runs
+    ds = open_dataset(sample_path())
+    plain = evaluate([ds], ["star-brief+sky"], tmp_path / "plain")
+    calls = []
+    original = FeatureAligner.prepare
+    monkeypatch.setattr(FeatureAligner, "prepare", lambda self, img: calls.append(1) or original(self, img))
+    shared = evaluate([ds], ["star-brief+sky"], tmp_path / "shared", cache_dir=tmp / "cache")  # star-brief's entries
+    assert shared.cache.images_prepared == 20 and calls == []  # the sky maps are new, the features are not
+    assert _rows(tmp_path / "shared").equals(_rows(tmp_path / "plain"))
+    assert plain.attempted == 10

@@ -16,6 +16,7 @@ so ``ms_per_pair`` stays what one standalone alignment costs.
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -58,12 +59,46 @@ ImageResult = PreparedImage | FailedImage
 
 # Aligners built in this process (a worker builds each spec once; the driver registers its own).
 _ALIGNERS: dict[str, Aligner] = {}
+_SAVED = threading.local()  # prepare time of base features read from disk, per thread
 
 
-def aligner_for(spec: str) -> Aligner:
+def aligner_for(spec: str, cache_dir: str | None = None) -> Aligner:
     if spec not in _ALIGNERS:
         _ALIGNERS[spec] = make_method(spec)
-    return _ALIGNERS[spec]
+    aligner = _ALIGNERS[spec]
+    inner = getattr(aligner, "inner", None)
+    if cache_dir and isinstance(inner, Aligner) and not isinstance(inner, SharedBase):
+        # sift+sky, sift+selsearch... prepare the same base features as sift: share them on disk.
+        aligner.inner = SharedBase(inner, DiskCache(cache_dir))  # type: ignore[attr-defined]
+    return aligner
+
+
+class SharedBase:
+    """A wrapped method's base aligner whose ``prepare`` goes through the disk cache.
+
+    Entries are those ``sift`` itself writes (same key: pixels + the base configuration), so
+    ``sift``, ``sift+sky`` and ``sift+selsearch`` compute each image's features once. The
+    time the base features took when computed is added back to the pair's prepare time.
+    Everything else is the base aligner's own.
+    """
+
+    def __init__(self, base: Aligner, disk: DiskCache):
+        self._base, self._disk = base, disk
+
+    def prepare(self, img: np.ndarray) -> Any:
+        config = json.loads(json.dumps(self._base.config(), default=str))
+        entry = self._disk.entry(config, img)
+        stored = self._disk.load(entry)
+        if isinstance(stored, PreparedImage):
+            _SAVED.ms = getattr(_SAVED, "ms", 0.0) + stored.ms
+            return stored.value
+        start = time.perf_counter()
+        value = self._base.prepare(img)
+        self._disk.store(entry, PreparedImage(value, (time.perf_counter() - start) * 1000), config)
+        return value
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._base, name)
 
 
 def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> None:
@@ -90,19 +125,20 @@ def prepare_image(aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None
         stored = disk.load(entry)
         if isinstance(stored, PreparedImage):
             return replace(stored, source="disk")
+    _SAVED.ms = 0.0
     start = time.perf_counter()
     try:
         value = aligner.prepare(img)
     except Exception as err:  # a method that crashes on an image has failed on its pairs
         return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
-    item = PreparedImage(value, (time.perf_counter() - start) * 1000)
+    item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms)
     if disk is not None and entry is not None:
         disk.store(entry, item, config or {})
     return item
 
 
 def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: int | None) -> ImageResult:
-    return prepare_image(aligner_for(spec), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
+    return prepare_image(aligner_for(spec, cache_dir), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
 
 
 def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
