@@ -105,3 +105,16 @@ def test_a_wrapped_method_reuses_its_base_features_from_disk(cached_runs, monkey
     assert shared.cache.images_prepared == 20 and calls == []  # the sky maps are new, the features are not
     assert _rows(tmp_path / "shared").equals(_rows(tmp_path / "plain"))
     assert plain.attempted == 10
+
+
+def test_cli_evaluate_with_cache_reports_disk_hits(tmp_path):
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    runner = CliRunner()
+    args = ["evaluate", str(sample_path()), "-m", "phase-correlation", "--cache", str(tmp_path / "c"), "--memory-mb", "64", "-q"]
+    first = runner.invoke(app, [*args, "-o", str(tmp_path / "a")])
+    second = runner.invoke(app, [*args, "-o", str(tmp_path / "b")])
+    assert first.exit_code == 0 and second.exit_code == 0, first.output + second.output
+    assert "20 prepared" in first.output and "0 prepared, 20 from the disk cache" in second.output

@@ -186,7 +186,7 @@ def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
 
     rng = np.random.default_rng(0)
     a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
-    assert _exact_distances(a, b, binary=False) is None
+    assert _exact_distances(a, b, binary=False) is None  # noqa: not integral
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=1.0)
     got, want = match_features(cfg, _features(a, False), _features(b, False)), _reference_match(cfg, _features(a, False), _features(b, False))
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

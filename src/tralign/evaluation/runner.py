@@ -5,6 +5,10 @@ is computed once per image and reused by all pairs containing that image; its ti
 still charged to each pair (``runtime_ms = prepare(map) + prepare(live) + compare``), so
 ``ms_per_pair`` is what one standalone alignment costs. Finished pairs already in the run
 folder are skipped, so re-running the same command resumes an interrupted run.
+
+How the work runs (image-then-pair graph, serial / process pool / Dask, caches) is in
+:mod:`tralign.evaluation.graph`, :mod:`~tralign.evaluation.executors` and
+:mod:`~tralign.evaluation.cache`; this module keeps the run folder and its metadata.
 """
 
 from __future__ import annotations

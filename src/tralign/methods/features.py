@@ -314,22 +314,32 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
     if len(map_feats) == 0 or len(live_feats) == 0:
         return empty
     a, b = map_feats.descriptors, live_feats.descriptors
-    dist = _exact_distances(a, b, map_feats.binary)
-    if dist is None:
+    exact = _exact_distances(a, b, map_feats.binary)
+    if exact is None:
         return _match_features_opencv(cfg, map_feats, live_feats)
+    dist, to_distance = exact
     rows = np.arange(len(a))
     best = np.argmin(dist, axis=1)  # first index among equal distances, as BFMatcher
     keep = np.ones(len(a), bool)
     if cfg.ratio is not None and len(b) > 1:
-        best_dist = dist[rows, best].astype(np.float64)
+        best_value = dist[rows, best]
         dist[rows, best] = np.inf  # the second neighbour is the row's minimum without the best
-        second = dist.min(axis=1).astype(np.float64)
-        dist[rows, best] = best_dist  # restore for the backward pass
-        keep = best_dist < cfg.ratio * second  # ties fail with ratio 1.0, as in the two-pass matcher
+        second = to_distance(dist.min(axis=1))
+        dist[rows, best] = best_value  # restore for the backward pass
+        keep = to_distance(best_value) < cfg.ratio * second  # ties fail with ratio 1.0, as in the two-pass matcher
     i_map, i_live = rows[keep], best[keep]
     if cfg.cross_check and len(i_map):
-        back = np.argmin(dist, axis=0)
-        mutual = back[i_live] == i_map
+        # Backward best match of each live descriptor, without argmin along axis 0 (a strided
+        # scan, ~50x slower than a min): i is j's match when it attains the column minimum
+        # and, as BFMatcher keeps the lowest index among equals, no lower i' attains it too.
+        is_min = dist == dist.min(axis=0)
+        mutual = is_min[i_map, i_live]
+        tied = np.flatnonzero(np.count_nonzero(is_min, axis=0) > 1)
+        if len(tied):
+            first = np.full(len(b), -1)
+            first[tied] = np.argmax(is_min[:, tied], axis=0)
+            in_tie = mutual & (first[i_live] >= 0)
+            mutual[in_tie] = first[i_live[in_tie]] == i_map[in_tie]
         i_map, i_live = i_map[mutual], i_live[mutual]
     return i_map.astype(int), i_live.astype(int)
 
@@ -339,25 +349,25 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
 _FLOAT32_EXACT = 2.0**24
 
 
-def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> np.ndarray | None:
-    """All map-to-live distances, bit-identical to ``cv2.BFMatcher``'s, or None.
+def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.ndarray, Any] | None:
+    """``(matrix, to_distance)``: a map-to-live matrix that orders every row and column as
+    ``cv2.BFMatcher``'s distances do, ties included, and the map from its values to those
+    distances (as float64); None when no such exact matrix is available.
 
-    Binary descriptors: Hamming distance as ``|x| + |y| - 2 x.y`` on the unpacked bits.
-    Float descriptors qualify when they are integer-valued and small enough that squared
-    distances stay below 2**24 (SIFT's are: OpenCV rounds them to 0..255); the matrix is then
-    ``float32(sqrt(d^2))`` with ``d^2`` exact, which is what OpenCV computes too. Rounding
-    the square root can make distinct ``d^2`` equal, so ties are decided on this matrix.
+    Binary descriptors: with bits as +-1, ``x.(-y) = 2 hamming - bits``, an exact integer
+    GEMM, increasing in the Hamming distance. Float descriptors qualify when they are
+    integer-valued and small enough that squared distances stay below 2**24 (SIFT's are:
+    OpenCV rounds them to 0..255); the matrix is then ``float32(sqrt(d^2))`` with ``d^2``
+    exact, which is what OpenCV computes too. Rounding the square root can make distinct
+    ``d^2`` equal, so ties are decided on this matrix, not on ``d^2``.
     """
     if binary:
-        if a.dtype != np.uint8 or b.dtype != np.uint8:
+        if a.dtype != np.uint8 or b.dtype != np.uint8 or a.shape[1] != b.shape[1]:
             return None
-        bits_a = np.unpackbits(a, axis=1).astype(np.float32)
-        bits_b = np.unpackbits(b, axis=1).astype(np.float32)
-        dist = bits_a @ bits_b.T
-        dist *= -2
-        dist += bits_a.sum(axis=1)[:, None]
-        dist += bits_b.sum(axis=1)[None, :]
-        return dist
+        n_bits = 8 * a.shape[1]
+        signs_a = np.unpackbits(a, axis=1).astype(np.float32) * 2 - 1
+        neg_signs_b = 1 - np.unpackbits(b, axis=1).astype(np.float32) * 2
+        return signs_a @ neg_signs_b.T, lambda m: (np.asarray(m, np.float64) + n_bits) / 2
     if a.dtype != np.float32 or b.dtype != np.float32 or a.shape[1] != b.shape[1]:
         return None
     if not (_is_integral(a) and _is_integral(b)):
@@ -373,7 +383,7 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> np.ndarray |
     sq += np.einsum("ij,ij->i", a, a)[:, None]
     sq += np.einsum("ij,ij->i", b, b)[None, :]
     np.maximum(sq, 0, out=sq)
-    return np.sqrt(sq, out=sq)
+    return np.sqrt(sq, out=sq), lambda m: np.asarray(m, np.float64)
 
 
 def _is_integral(x: np.ndarray) -> bool:
