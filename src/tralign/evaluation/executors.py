@@ -19,9 +19,9 @@ import sys
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor
-from concurrent.futures import wait as futures_wait
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import as_completed as futures_as_completed
 from typing import Any
 
 from tralign.errors import ConfigError
@@ -30,7 +30,7 @@ _PR_SET_PDEATHSIG = 1
 
 
 class Executor(ABC):
-    """Submit ``fn(*args)`` somewhere; wait for any of the submitted tasks."""
+    """Submit ``fn(*args)`` somewhere; collect the submitted tasks as they finish."""
 
     #: how many tasks can run at once
     workers: int = 1
@@ -40,9 +40,9 @@ class Executor(ABC):
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         """A future with ``.result()``."""
 
-    def wait_first(self, pending: Iterable[Any]) -> tuple[set[Any], set[Any]]:
-        done, rest = futures_wait(set(pending), return_when=FIRST_COMPLETED)
-        return set(done), set(rest)
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        """The futures, each as soon as it is done."""
+        return futures_as_completed(list(futures))
 
     def close(self) -> None:
         pass
@@ -154,11 +154,10 @@ class DaskExecutor(Executor):
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
 
-    def wait_first(self, pending: Iterable[Any]) -> tuple[set[Any], set[Any]]:
-        from distributed import wait
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        from distributed import as_completed
 
-        done, rest = wait(list(pending), return_when="FIRST_COMPLETED")
-        return set(done), set(rest)
+        return iter(as_completed(list(futures)))
 
     def close(self) -> None:
         self._client.close()

@@ -141,6 +141,11 @@ def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: in
     return prepare_image(aligner_for(spec, cache_dir), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
 
 
+def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, max_pixels: int | None) -> list[ImageResult]:
+    # Several images per task: a Dask task costs milliseconds of scheduling on a busy machine.
+    return [prepare_task(spec, ref, cache_dir, max_pixels) for ref in refs]
+
+
 def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
     from tralign.evaluation.runner import _row
 
@@ -212,32 +217,38 @@ def graph_rows(
     blocks = [todo[i : i + block_pairs] for i in range(0, len(todo), block_pairs)]
     chunk = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
 
-    def submit_prepares(block: list[tuple[str, str, Pair]]) -> dict[Any, tuple[str, str]]:
-        futures: dict[Any, tuple[str, str]] = {}
-        wanted: set[tuple[str, str]] = set()
+    def submit_prepares(block: list[tuple[str, str, Pair]]) -> dict[Any, list[tuple[str, str]]]:
+        wanted: dict[tuple[str, str], ImageRef] = {}
         for spec, _, pair in block:
             for ref in (pair.map_image, pair.live_image):
                 key = (spec, ref.key)
                 if key not in wanted and key not in memory:
-                    wanted.add(key)
-                    futures[executor.submit(prepare_task, spec, ref, disk, max_pixels)] = key
+                    wanted[key] = ref
+        keys = list(wanted)
+        per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
+        futures: dict[Any, list[tuple[str, str]]] = {}
+        for start in range(0, len(keys), per_task):
+            batch = keys[start : start + per_task]
+            by_spec: dict[str, list[tuple[str, str]]] = {}
+            for key in batch:
+                by_spec.setdefault(key[0], []).append(key)
+            for spec, spec_keys in by_spec.items():
+                refs = [wanted[k] for k in spec_keys]
+                futures[executor.submit(prepare_batch_task, spec, refs, disk, max_pixels)] = spec_keys
         return futures
 
-    def collect_prepares(futures: dict[Any, tuple[str, str]], into: dict[tuple[str, str], ImageResult]) -> None:
-        pending = set(futures)
-        while pending:
-            done, pending = executor.wait_first(pending)
-            for future in done:
-                item = future.result()
-                into[futures[future]] = item
+    def collect_prepares(futures: dict[Any, list[tuple[str, str]]], into: dict[tuple[str, str], ImageResult]) -> None:
+        for future in executor.as_completed(futures):
+            for key, item in zip(futures[future], future.result()):
+                into[key] = item
                 if isinstance(item, FailedImage):
                     stats.image_failures += 1
                 elif item.source == "disk":
                     stats.images_from_disk += 1
                 else:
                     stats.images_prepared += 1
-                memory.put(futures[future], item)
-                stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+                memory.put(key, item)
+        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
 
     # Uses left per image: an image no later pair needs leaves the cache at once, so a run
     # whose images are all distinct (known-shift pairs) holds one block, not the bound.
@@ -271,11 +282,8 @@ def graph_rows(
                 if uses_left[(spec, ref.key)] == 0:
                     memory.discard((spec, ref.key))
         next_prepares = submit_prepares(blocks[index + 1]) if index + 1 < len(blocks) else {}
-        pending = set(compares)
-        while pending:
-            done, pending = executor.wait_first(pending)
-            for future in done:
-                yield from future.result()
+        for future in executor.as_completed(compares):
+            yield from future.result()
 
 
 def register_aligners(aligners: dict[str, Aligner]) -> None:
