@@ -24,6 +24,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_as_completed
 from typing import Any
 
+import cv2
+
 from tralign.errors import ConfigError
 
 _PR_SET_PDEATHSIG = 1
@@ -70,6 +72,25 @@ class SerialExecutor(Executor):
         return future
 
 
+def pin_threads(threads: int) -> None:
+    """Limit OpenCV (and torch, if a method has imported it) to ``threads`` threads in this process.
+
+    torch is not imported here: that alone costs seconds and ~400 MB per process, which
+    OpenCV-only methods never need. Methods that use torch call :func:`pin_torch_threads`
+    when they import it (and ``OMP_NUM_THREADS``, set here, reaches it anyway).
+    """
+    cv2.setNumThreads(threads)
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    try:  # numpy's BLAS (the matching GEMM): its pool is already started, so limit it in place
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:
+        threadpool_limits(threads, user_api="blas")
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+
+
 def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool = True) -> None:
     """Make this process exit when ``parent_pid`` goes away, however it went."""
     if use_prctl and sys.platform.startswith("linux"):
@@ -93,8 +114,6 @@ def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool 
 def _init_pool_worker(threads: int, parent_pid: int) -> None:
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-    from tralign.evaluation.runner import pin_threads
-
     pin_threads(threads)
 
 
@@ -145,8 +164,6 @@ class DaskExecutor(Executor):
             self._client = Client(self._cluster)
         else:
             self._client = Client(address)
-        from tralign.evaluation.runner import pin_threads
-
         self._client.run(pin_threads, threads)
         self.workers = max(1, sum(self._client.nthreads().values()))
         self.address = address

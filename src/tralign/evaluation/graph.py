@@ -146,10 +146,23 @@ def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, m
     return [prepare_task(spec, ref, cache_dir, max_pixels) for ref in refs]
 
 
-def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
-    from tralign.evaluation.runner import _row
+def pair_row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
+    return {
+        "dataset": dataset_name,
+        "method": method,
+        "pair_id": pair.id,
+        "condition": pair.condition,
+        "sequence": pair.sequence,
+        "position": pair.position,
+        "tags": ";".join(pair.tags),
+        "gt": pair.gt_shift,
+        "map_path": str(pair.map_image.key),
+        "live_path": str(pair.live_image.key),
+    }
 
-    row = _row(dataset_name, aligner.name, pair)
+
+def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
+    row = pair_row(dataset_name, aligner.name, pair)
     for item in (map_item, live_item):
         if isinstance(item, FailedImage):
             row.update(status=item.status, reason=item.reason, finished_at=time.time())

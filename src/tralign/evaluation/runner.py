@@ -19,25 +19,23 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import cv2
-
 from tralign.datasets import Dataset
-from tralign.errors import ConfigError, DataError, TralignError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation import graph
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_order
-from tralign.evaluation.executors import make_executor
+from tralign.evaluation.executors import make_executor, pin_threads  # noqa: F401 - pin_threads: public here too
 from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
-from tralign.types import ImageRef, Pair
+from tralign.types import Pair
 
 PACKAGES = ("tralign", "numpy", "scipy", "pandas", "pyarrow", "opencv-contrib-python-headless", "mahotas", "torch", "onnxruntime")
 
@@ -49,27 +47,6 @@ class RunReport:
     errors: list[str] = field(default_factory=list)
     interrupted: bool = False
     cache: GraphStats = field(default_factory=GraphStats)
-
-
-def pin_threads(threads: int) -> None:
-    """Limit OpenCV (and torch, if a method has imported it) to ``threads`` threads in this process.
-
-    torch is not imported here: that alone costs seconds and ~400 MB per process, which
-    OpenCV-only methods never need. Methods that use torch call :func:`pin_torch_threads`
-    when they import it (and ``OMP_NUM_THREADS``, set here, reaches it anyway).
-    """
-    import os
-
-    cv2.setNumThreads(threads)
-    os.environ["OMP_NUM_THREADS"] = str(threads)
-    try:  # numpy's BLAS (the matching GEMM): its pool is already started, so limit it in place
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        pass
-    else:
-        threadpool_limits(threads, user_api="blas")
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(threads)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -96,21 +73,6 @@ def git_commit() -> str | None:
         return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
-
-
-def _row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
-    return {
-        "dataset": dataset_name,
-        "method": method,
-        "pair_id": pair.id,
-        "condition": pair.condition,
-        "sequence": pair.sequence,
-        "position": pair.position,
-        "tags": ";".join(pair.tags),
-        "gt": pair.gt_shift,
-        "map_path": str(pair.map_image.key),
-        "live_path": str(pair.live_image.key),
-    }
 
 
 def _check_configs(meta: dict[str, Any], aligners: dict[str, Aligner]) -> None:
