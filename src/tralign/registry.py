@@ -1,8 +1,23 @@
 """Name -> factory registries, so that a new method, data-set loader or transform is one
-file that calls ``register`` plus its test."""
+file that calls ``register`` plus its test.
+
+Other packages add methods and loaders through entry points, found on first use:
+
+.. code-block:: toml
+
+    [project.entry-points."tralign.methods"]
+    my-method = "my_package.aligners:MyAligner"      # a factory (class or function) -> Aligner
+    [project.entry-points."tralign.loaders"]
+    my-layout = "my_package.layout:LOADER"            # a (detect, load) pair
+
+An entry point may also name a module that calls ``register`` itself when imported. A plug-in
+that fails to import is left out and its error kept in ``PLUGIN_ERRORS`` (``tralign doctor``
+shows it); it never stops the built-in methods from working.
+"""
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -32,9 +47,14 @@ class Registry(Generic[T]):
         _load_builtins()
         try:
             return self._items[name]
-        except KeyError:
-            known = ", ".join(sorted(self._items))
-            raise ConfigError(f"unknown {self.kind} {name!r}; known: {known}") from None
+        except (KeyError, TypeError):  # TypeError: an unhashable name from a config file
+            raise ConfigError(self._unknown_message(name)) from None
+
+    def _unknown_message(self, name: object) -> str:
+        close = difflib.get_close_matches(str(name), self._items, n=3, cutoff=0.6)
+        if close:
+            return f"unknown {self.kind} {name!r}; did you mean {' or '.join(close)}?"
+        return f"unknown {self.kind} {name!r}; known: {', '.join(sorted(self._items))}"
 
     def names(self) -> list[str]:
         _load_builtins()
@@ -52,6 +72,13 @@ METHODS: Registry[Callable[..., Any]] = Registry("method")
 LOADERS: Registry[Any] = Registry("data-set loader")
 TRANSFORMS: Registry[Callable[..., Any]] = Registry("image transform")
 
+#: entry-point group -> the registry it fills
+PLUGIN_GROUPS = {"tralign.methods": METHODS, "tralign.loaders": LOADERS}
+#: "group:name" -> why that plug-in could not be loaded
+PLUGIN_ERRORS: dict[str, str] = {}
+#: "group:name" -> the object path of each loaded plug-in
+PLUGINS: dict[str, str] = {}
+
 _loaded = False
 
 
@@ -63,3 +90,21 @@ def _load_builtins() -> None:
     _loaded = True
     import tralign.datasets  # noqa: F401
     import tralign.methods  # noqa: F401
+
+    _load_plugins()
+
+
+def _load_plugins() -> None:
+    from importlib.metadata import entry_points
+    from types import ModuleType
+
+    for group, registry in PLUGIN_GROUPS.items():
+        for entry in entry_points(group=group):
+            where = f"{group}:{entry.name}"
+            try:
+                item = entry.load()
+                if not isinstance(item, ModuleType):  # a module registered its items on import
+                    registry.register(entry.name, item)
+                PLUGINS[where] = entry.value
+            except Exception as err:  # a broken third-party package must not break tralign
+                PLUGIN_ERRORS[where] = f"{type(err).__name__}: {err}"

@@ -39,6 +39,7 @@ import numpy as np
 
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
+from tralign.images import check_filestorage
 from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
@@ -116,6 +117,7 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
 
 
 def _open(path: Path) -> cv2.FileStorage:
+    check_filestorage(path)  # a hostile file would crash OpenCV's parser, and the process with it
     try:
         return cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as err:  # the parser's error surfaces as either
@@ -205,7 +207,15 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
     for prefix in prefixes:
         if prefix == ref:
             continue
+        labels: dict[str, Path] = {}
         for j, live in enumerate(maps[prefix]):
+            # The id carries the distance as written in the file name, not rounded: maps at
+            # 1.0001 and 1.0004 m are two pairs and must not overwrite each other's results.
+            label = MAP_FILE.match(live.path.name).group("distance")
+            if label in labels:
+                problems.append(DataError(f"same distance as {labels[label].name}: left out", path=live.path))
+                continue
+            labels[label] = live.path
             i = int(np.argmin(np.abs(ref_distances - live.distance)))
             base = ref_maps[i]
             missing = [m.path.name for m in (base, live) if not m.has_image]
@@ -217,7 +227,7 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
                 gt = gts[prefix][j] - gts[ref][i]
             pairs.append(
                 Pair(
-                    id=f"{ref or 'map'}-{prefix}/{live.distance:.3f}",
+                    id=f"{ref or 'map'}-{prefix}/{label}",
                     map_image=ImageRef(base.path),
                     live_image=ImageRef(live.path),
                     gt_shift=gt,

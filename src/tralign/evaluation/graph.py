@@ -29,6 +29,7 @@ import numpy as np
 from tralign.errors import DataError
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache
 from tralign.evaluation.executors import Executor
+from tralign.images import freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
@@ -124,11 +125,13 @@ def prepare_image(aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None
         entry = disk.entry(config, img)
         stored = disk.load(entry)
         if isinstance(stored, PreparedImage):
-            return replace(stored, source="disk")
+            return replace(stored, value=freeze_arrays(stored.value), source="disk")
     _SAVED.ms = 0.0
     start = time.perf_counter()
     try:
-        value = aligner.prepare(img)
+        value = freeze_arrays(aligner.prepare(img))  # shared by many pairs: no method may write to it
+    except DataError as err:  # bad input found by the method (e.g. its model file): retried by the next run
+        return FailedImage("error", str(err))
     except Exception as err:  # a method that crashes on an image has failed on its pairs
         return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
     item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms)

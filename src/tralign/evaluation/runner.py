@@ -14,6 +14,7 @@ How the work runs (image-then-pair graph, serial / process pool / Dask, caches) 
 from __future__ import annotations
 
 import json
+import os
 import platform
 import signal
 import subprocess
@@ -27,7 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from tralign.datasets import Dataset
-from tralign.errors import ConfigError, TralignError
+from tralign.datasets.base import check_unique_ids
+from tralign.errors import TralignError
 from tralign.evaluation import graph
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_order
 from tralign.evaluation.executors import make_executor, pin_threads  # noqa: F401 - pin_threads: public here too
@@ -75,15 +77,6 @@ def git_commit() -> str | None:
         return None
 
 
-def _check_configs(meta: dict[str, Any], aligners: dict[str, Aligner]) -> None:
-    stored = meta.get("methods", {})
-    for spec, aligner in aligners.items():
-        config = json.loads(json.dumps(aligner.config(), default=str))
-        if spec in stored and stored[spec] != config:
-            raise ConfigError(
-                f"method {spec!r} has a different configuration than the results already in this run folder "
-                "(the code or its defaults changed); use a new --out folder"
-            )
 
 
 def evaluate(
@@ -100,6 +93,7 @@ def evaluate(
     cache_dir: str | Path | None = None,
     memory_bytes: int = DEFAULT_MEMORY_BYTES,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    provenance: dict[str, Any] | None = None,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
@@ -109,40 +103,72 @@ def evaluate(
     cluster; the results are the same as a serial run's. Prepared images are kept in memory
     up to ``memory_bytes`` and, with ``cache_dir``, on disk for later runs. Images above
     ``max_pixels`` are refused as bad input.
+    ``provenance`` (e.g. the experiment file's content) is kept with this invocation's record
+    in ``meta.json``.
     """
     datasets = list(datasets)
+    check_unique_ids(datasets)
     pin_threads(threads)
     aligners = {spec: make_method(spec) for spec in methods}
     pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
-    meta = store.read_meta()
-    _check_configs(meta, aligners)
-    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    meta.setdefault("created", now)
-    meta.setdefault("methods", {}).update({s: json.loads(json.dumps(a.config(), default=str)) for s, a in aligners.items()})
-    meta.setdefault("datasets", {})
-    for ds in datasets:
-        meta["datasets"][ds.name] = {
-            "root": str(ds.root),
-            "loader": ds.loader,
-            "options": ds.options,
-            "pairs": len(ds),
-            "sha256": ds.checksum(),
-            "problems": [str(p) for p in ds.problems],
-        }
-    meta.setdefault("invocations", []).append(
-        {
-            "command": command or " ".join(sys.argv),
-            "started": now,
-            "git_commit": git_commit(),
-            "versions": package_versions(),
-            "threads": threads,
-            "jobs": jobs,
-            "host": platform.node(),
-        }
-    )
-    store.write_meta(meta)
+    with store.locked():  # one writer per run folder: meta.json and the compaction are not shared
+        store.begin(
+            {ds.name: dataset_record(ds) for ds in datasets},
+            {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
+            {**invocation_record(command, threads, jobs), **(provenance or {})},
+        )
+        store.check_writable()  # fail now, not at the first flush with pairs computed and lost
+        execution = _Execution(jobs, threads, dask, cache_dir, memory_bytes, max_pixels)
+        return _run(store, datasets, aligners, flush_seconds, progress, on_start, execution)
 
+
+def dataset_record(ds: Dataset) -> dict[str, Any]:
+    """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
+    return {
+        "root": str(ds.root),
+        "loader": ds.loader,
+        "options": json.loads(json.dumps(ds.options, default=str)),
+        "pairs": len(ds),
+        "sha256": ds.checksum(),
+        "problems": [str(p) for p in ds.problems],
+    }
+
+
+def invocation_record(command: str | None, threads: int, jobs: int) -> dict[str, Any]:
+    return {
+        "command": command or " ".join(sys.argv),
+        "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "pid": os.getpid(),
+        "git_commit": git_commit(),
+        "versions": package_versions(),
+        "threads": threads,
+        "jobs": jobs,
+        "host": platform.node(),
+    }
+
+
+@dataclass(frozen=True)
+class _Execution:
+    """Where and how the graph runs: see :func:`evaluate`."""
+
+    jobs: int
+    threads: int
+    dask: str | None
+    cache_dir: str | Path | None
+    memory_bytes: int
+    max_pixels: int | None
+
+
+def _run(
+    store: RunStore,
+    datasets: list[Dataset],
+    aligners: dict[str, Aligner],
+    flush_seconds: float,
+    progress: Callable[[int, int, str], None] | None,
+    on_start: Callable[[int], None] | None,
+    execution: _Execution,
+) -> RunReport:
     done = store.finished_keys()
     report = RunReport()
     todo: list[tuple[str, str, Pair]] = []
@@ -167,9 +193,10 @@ def evaluate(
         previous = None
     buffer: list[dict[str, Any]] = []
     last_flush = time.monotonic()
-    executor = make_executor(jobs, threads, dask)
+    executor = make_executor(execution.jobs, execution.threads, execution.dask)
     graph.register_aligners(aligners)
-    rows = graph.graph_rows(todo, executor, MemoryCache(memory_bytes), cache_dir, max_pixels, report.cache)
+    memory = MemoryCache(execution.memory_bytes)
+    rows = graph.graph_rows(todo, executor, memory, execution.cache_dir, execution.max_pixels, report.cache)
     try:
         for index, row in enumerate(rows):
             if row["status"] == "error":
