@@ -17,6 +17,7 @@ from tralign.evaluation.runner import evaluate
 def run_with_progress(  # noqa: ANN201
     datasets, methods, out: Path, threads: int = 1, quiet: bool = False, flush_seconds: float = 2.0, jobs: int = 1,  # noqa: ANN001
     provenance: dict | None = None,
+    **execution,  # noqa: ANN003 - dask, cache_dir, memory_bytes, max_pixels: see runner.evaluate
 ):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
@@ -30,7 +31,7 @@ def run_with_progress(  # noqa: ANN201
 
         report = evaluate(
             datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start,
-            jobs=jobs, provenance=provenance,
+            jobs=jobs, provenance=provenance, **execution,
         )
     if report.skipped:
         console.print(f"skipped {report.skipped} pairs already finished in {out}")
@@ -58,6 +59,12 @@ def evaluate_command(
     seed: int = typer.Option(None, help="Seed of --sample (default 0)."),
     threads: int = typer.Option(None, min=1, help="Threads per worker for OpenCV/torch (default 1: keeps timings comparable)."),
     jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default 1; each prepares an image at most once)."),
+    dask: str = typer.Option(None, "--dask", help="Run on a Dask cluster: a scheduler address (tcp://host:8786) or 'local' "
+                             "(a LocalCluster of --jobs workers). Workers must see the data paths."),
+    cache: Path = typer.Option(None, "--cache", help="Keep prepared images (features...) in this folder for later runs; "
+                               "your own folder only (entries are pickles). See `tralign cache`."),
+    memory_mb: int = typer.Option(1024, "--memory-mb", min=1, help="Bound of the in-memory cache of prepared images, in MB."),
+    max_pixels: float = typer.Option(24e6, "--max-pixels", min=0, help="Refuse larger images (width x height) as bad input; 0: no limit."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     flush_seconds: float = typer.Option(None, help="Write results to disk at least this often (default 2 s; a kill loses at most this much)."),
     condition: list[ConditionName] = typer.Option(
@@ -84,11 +91,16 @@ def evaluate_command(
         experiment.validate("command line")
     experiment = experiment.with_overrides(out=out, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads,
                                            flush_seconds=flush_seconds)
-    run_experiment(experiment, quiet=quiet)
+    # Where and how to run, not what: not part of the experiment (its results do not depend on it).
+    execution = {"dask": dask, "cache_dir": cache, "memory_bytes": memory_mb << 20, "max_pixels": int(max_pixels) or None}
+    run_experiment(experiment, quiet=quiet, execution=execution)
 
 
-def run_experiment(experiment: Experiment, quiet: bool = False):  # noqa: ANN201
-    """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read."""
+def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict | None = None):  # noqa: ANN201
+    """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read.
+
+    ``execution``: ``dask``, ``cache_dir``, ``memory_bytes``, ``max_pixels`` of :func:`~tralign.evaluation.runner.evaluate`.
+    """
     experiment.build_methods()
     loaded = experiment.load()
     for ds in loaded:
@@ -98,7 +110,9 @@ def run_experiment(experiment: Experiment, quiet: bool = False):  # noqa: ANN201
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
     report = run_with_progress(loaded, experiment.methods, experiment.out, threads=experiment.threads, quiet=quiet,
                                flush_seconds=experiment.flush_seconds, jobs=experiment.jobs,
-                               provenance={"experiment": experiment.to_dict()})
+                               provenance={"experiment": experiment.to_dict()}, **(execution or {}))
+    stats = report.cache
+    console.print(f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed")
     save_folder_experiment(experiment)
     console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
     return report

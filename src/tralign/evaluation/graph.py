@@ -1,0 +1,307 @@
+"""An evaluation as a two-stage task graph: prepare each image once, then compare pairs.
+
+For one method, pairs are taken in blocks (in :func:`~tralign.evaluation.cache.locality_order`).
+Stage 1 prepares the block's images that are not in the driver's bounded memory cache
+(in parallel over images); stage 2 compares the block's pairs with those prepared images
+(in parallel over pairs, in chunks). The next block's images are submitted before this
+block's comparisons are collected, so the workers do not wait at block boundaries. Memory
+is bounded by the cache plus one block, not by the number of pairs, and an image leaves the
+cache as soon as no later pair of the run needs it.
+
+Each pair's ``runtime_ms`` is still ``prepare(map) + prepare(live) + compare``, with the
+prepare times measured when the image was prepared (also when it came from the disk cache),
+so ``ms_per_pair`` stays what one standalone alignment costs.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tralign.errors import DataError
+from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache
+from tralign.evaluation.executors import Executor
+from tralign.images import freeze_arrays
+from tralign.methods import make_method
+from tralign.methods.base import Aligner
+from tralign.types import ImageRef, Pair
+
+#: pairs per block of the graph, and per comparison task
+BLOCK_PAIRS = 32
+CHUNK_PAIRS = 8
+
+
+@dataclass
+class PreparedImage:
+    """What ``Aligner.prepare`` returned for one image, how long it took, where it came from."""
+
+    value: Any
+    ms: float
+    source: str = "computed"  # "computed" | "disk"
+
+
+@dataclass(frozen=True)
+class FailedImage:
+    """An image that could not be prepared: bad input (``error``) or a method that raised (``no-estimate``)."""
+
+    status: str
+    reason: str
+
+
+ImageResult = PreparedImage | FailedImage
+
+# Aligners built in this process (a worker builds each spec once; the driver registers its own).
+_ALIGNERS: dict[str, Aligner] = {}
+_SAVED = threading.local()  # prepare time of base features read from disk, per thread
+
+
+def aligner_for(spec: str, cache_dir: str | None = None) -> Aligner:
+    if spec not in _ALIGNERS:
+        _ALIGNERS[spec] = make_method(spec)
+    aligner = _ALIGNERS[spec]
+    inner = getattr(aligner, "inner", None)
+    if cache_dir and isinstance(inner, Aligner) and not isinstance(inner, SharedBase):
+        # sift+sky, sift+selsearch... prepare the same base features as sift: share them on disk.
+        aligner.inner = SharedBase(inner, DiskCache(cache_dir))  # type: ignore[attr-defined]
+    return aligner
+
+
+class SharedBase:
+    """A wrapped method's base aligner whose ``prepare`` goes through the disk cache.
+
+    Entries are those ``sift`` itself writes (same key: pixels + the base configuration), so
+    ``sift``, ``sift+sky`` and ``sift+selsearch`` compute each image's features once. The
+    time the base features took when computed is added back to the pair's prepare time.
+    Everything else is the base aligner's own.
+    """
+
+    def __init__(self, base: Aligner, disk: DiskCache):
+        self._base, self._disk = base, disk
+
+    def prepare(self, img: np.ndarray) -> Any:
+        config = json.loads(json.dumps(self._base.config(), default=str))
+        entry = self._disk.entry(config, img)
+        stored = self._disk.load(entry)
+        if isinstance(stored, PreparedImage):
+            _SAVED.ms = getattr(_SAVED, "ms", 0.0) + stored.ms
+            return stored.value
+        start = time.perf_counter()
+        value = self._base.prepare(img)
+        self._disk.store(entry, PreparedImage(value, (time.perf_counter() - start) * 1000), config)
+        return value
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._base, name)
+
+
+def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> None:
+    if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
+        raise DataError(
+            f"image is {img.shape[1]}x{img.shape[0]} ({img.shape[0] * img.shape[1] / 1e6:.1f} MP), above the limit of "
+            f"{max_pixels / 1e6:.1f} MP; downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
+            path=ref.path,
+        )
+
+
+def prepare_image(aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> ImageResult:
+    """Load, check and prepare one image; the image handed to the method is read-only."""
+    try:
+        img = ref.load(color=aligner.color)
+        check_image_size(img, ref, max_pixels)
+    except DataError as err:
+        return FailedImage("error", str(err))
+    img.setflags(write=False)  # every pair containing this image shares what is made from it
+    entry = config = None
+    if disk is not None:
+        config = json.loads(json.dumps(aligner.config(), default=str))
+        entry = disk.entry(config, img)
+        stored = disk.load(entry)
+        if isinstance(stored, PreparedImage):
+            return replace(stored, value=freeze_arrays(stored.value), source="disk")
+    _SAVED.ms = 0.0
+    start = time.perf_counter()
+    try:
+        value = freeze_arrays(aligner.prepare(img))  # shared by many pairs: no method may write to it
+    except DataError as err:  # bad input found by the method (e.g. its model file): retried by the next run
+        return FailedImage("error", str(err))
+    except Exception as err:  # a method that crashes on an image has failed on its pairs
+        return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
+    item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms)
+    if disk is not None and entry is not None:
+        disk.store(entry, item, config or {})
+    return item
+
+
+def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: int | None) -> ImageResult:
+    return prepare_image(aligner_for(spec, cache_dir), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
+
+
+def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, max_pixels: int | None) -> list[ImageResult]:
+    # Several images per task: a Dask task costs milliseconds of scheduling on a busy machine.
+    return [prepare_task(spec, ref, cache_dir, max_pixels) for ref in refs]
+
+
+def pair_row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
+    return {
+        "dataset": dataset_name,
+        "method": method,
+        "pair_id": pair.id,
+        "condition": pair.condition,
+        "sequence": pair.sequence,
+        "position": pair.position,
+        "tags": ";".join(pair.tags),
+        "gt": pair.gt_shift,
+        "map_path": str(pair.map_image.key),
+        "live_path": str(pair.live_image.key),
+    }
+
+
+def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
+    row = pair_row(dataset_name, aligner.name, pair)
+    for item in (map_item, live_item):
+        if isinstance(item, FailedImage):
+            row.update(status=item.status, reason=item.reason, finished_at=time.time())
+            return row
+    assert isinstance(map_item, PreparedImage) and isinstance(live_item, PreparedImage)
+    start = time.perf_counter()
+    try:
+        estimate = aligner.compare(map_item.value, live_item.value)
+    except Exception as err:
+        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
+        return row
+    compare_ms = (time.perf_counter() - start) * 1000
+    error = None
+    if estimate.shift is not None and pair.gt_shift is not None:
+        error = abs(estimate.shift - pair.gt_shift)
+    row.update(
+        estimate=estimate.shift,
+        abs_error=error,
+        status="ok" if estimate.found else "no-estimate",
+        reason=estimate.reason,
+        matches=estimate.n_matches,
+        inliers=estimate.n_inliers,
+        score=estimate.score,
+        confidence=estimate.confidence,
+        runtime_ms=map_item.ms + live_item.ms + compare_ms,
+        prepare_map_ms=map_item.ms,
+        prepare_live_ms=live_item.ms,
+        compare_ms=compare_ms,
+        backend=str(estimate.info.get("backend", "")),
+        finished_at=time.time(),
+    )
+    return row
+
+
+def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, ImageResult]) -> list[dict[str, Any]]:
+    aligner = aligner_for(spec)
+    return [compare_pair(aligner, images[p.map_image.key], images[p.live_image.key], dataset_name, p) for p in pairs]
+
+
+@dataclass
+class GraphStats:
+    images_prepared: int = 0
+    images_from_disk: int = 0
+    image_failures: int = 0
+    memory_peak_bytes: int = 0  # of the in-memory cache of prepared images
+    memory_evictions: int = 0
+
+
+def graph_rows(
+    todo: list[tuple[str, str, Pair]],
+    executor: Executor,
+    memory: MemoryCache,
+    cache_dir: str | Path | None = None,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    stats: GraphStats | None = None,
+    block_pairs: int = BLOCK_PAIRS,
+) -> Iterator[dict[str, Any]]:
+    """Rows of ``todo`` (``(spec, dataset name, pair)``, in the order to run), as tasks finish.
+
+    ``memory`` holds prepared images keyed by ``(spec, image key)``; it is shared by the
+    data sets of a run, so two protocols over the same images prepare each image once.
+    """
+    stats = stats or GraphStats()
+    disk = str(cache_dir) if cache_dir else None
+    blocks = [todo[i : i + block_pairs] for i in range(0, len(todo), block_pairs)]
+    chunk = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
+
+    def submit_prepares(block: list[tuple[str, str, Pair]]) -> dict[Any, list[tuple[str, str]]]:
+        wanted: dict[tuple[str, str], ImageRef] = {}
+        for spec, _, pair in block:
+            for ref in (pair.map_image, pair.live_image):
+                key = (spec, ref.key)
+                if key not in wanted and key not in memory:
+                    wanted[key] = ref
+        keys = list(wanted)
+        per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
+        futures: dict[Any, list[tuple[str, str]]] = {}
+        for start in range(0, len(keys), per_task):
+            batch = keys[start : start + per_task]
+            by_spec: dict[str, list[tuple[str, str]]] = {}
+            for key in batch:
+                by_spec.setdefault(key[0], []).append(key)
+            for spec, spec_keys in by_spec.items():
+                refs = [wanted[k] for k in spec_keys]
+                futures[executor.submit(prepare_batch_task, spec, refs, disk, max_pixels)] = spec_keys
+        return futures
+
+    def collect_prepares(futures: dict[Any, list[tuple[str, str]]], into: dict[tuple[str, str], ImageResult]) -> None:
+        for future in executor.as_completed(futures):
+            for key, item in zip(futures[future], future.result()):
+                into[key] = item
+                if isinstance(item, FailedImage):
+                    stats.image_failures += 1
+                elif item.source == "disk":
+                    stats.images_from_disk += 1
+                else:
+                    stats.images_prepared += 1
+                memory.put(key, item)
+        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+
+    # Uses left per image: an image no later pair needs leaves the cache at once, so a run
+    # whose images are all distinct (known-shift pairs) holds one block, not the bound.
+    uses_left = Counter((spec, ref.key) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image))
+    next_prepares = submit_prepares(blocks[0]) if blocks else {}
+    for index, block in enumerate(blocks):
+        images: dict[tuple[str, str], ImageResult] = {}
+        collect_prepares(next_prepares, images)
+        for spec, _, pair in block:  # the rest of the block's images were in memory
+            for ref in (pair.map_image, pair.live_image):
+                key = (spec, ref.key)
+                if key not in images:
+                    cached = memory.get(key)
+                    if cached is None:  # evicted between blocks: prepare it again, here
+                        cached = prepare_task(spec, ref, disk, max_pixels)
+                        memory.put(key, cached)
+                    images[key] = cached
+        compares = []
+        for start in range(0, len(block), chunk):
+            part = block[start : start + chunk]
+            # A chunk holds one method and one data set, so a worker builds one aligner for it.
+            groups: dict[tuple[str, str], list[Pair]] = {}
+            for spec, name, pair in part:
+                groups.setdefault((spec, name), []).append(pair)
+            for (spec, name), pairs in groups.items():
+                needed = {ref.key: images[(spec, ref.key)] for p in pairs for ref in (p.map_image, p.live_image)}
+                compares.append(executor.submit(compare_task, spec, name, pairs, needed))
+        for spec, _, pair in block:
+            for ref in (pair.map_image, pair.live_image):
+                uses_left[(spec, ref.key)] -= 1
+                if uses_left[(spec, ref.key)] == 0:
+                    memory.discard((spec, ref.key))
+        next_prepares = submit_prepares(blocks[index + 1]) if index + 1 < len(blocks) else {}
+        for future in executor.as_completed(compares):
+            yield from future.result()
+
+
+def register_aligners(aligners: dict[str, Aligner]) -> None:
+    """Let this process's tasks use the driver's own aligner objects (a serial run builds none)."""
+    _ALIGNERS.update(aligners)
