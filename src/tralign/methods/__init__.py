@@ -2,7 +2,8 @@
 
 A method is named by a *spec*: ``NAME`` or ``NAME:key=value,key=value`` to override preset
 parameters (``sift:n_features=1000,ratio=0.8``), optionally followed by modifiers joined
-with ``+`` (``sift+sky``) that are looked up in ``MODIFIERS``.
+with ``+`` (``sift+sky``) that are looked up in ``MODIFIERS``. ``min_confidence=C`` is
+accepted by every method: below that confidence it returns "no estimate" (``+abstain``).
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ def make_method(spec: str) -> Aligner:
     """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``."""
     parts = spec.split("+")
     name, params = _split_part(parts[0])
+    # every method may abstain below a confidence (tralign.methods.fusion.AbstainingAligner)
+    min_confidence = params.pop("min_confidence", None)
     try:
         aligner = METHODS.get(name)(**params)
     except TypeError as err:
@@ -68,6 +71,8 @@ def make_method(spec: str) -> Aligner:
             aligner = MODIFIERS.get(mod_name)(aligner, **mod_params)
         except TypeError as err:
             raise ConfigError(f"+{mod_name}: {err}") from None
+    if min_confidence is not None:
+        aligner = MODIFIERS.get("abstain")(aligner, min_confidence=min_confidence)
     aligner.name = spec
     return aligner
 

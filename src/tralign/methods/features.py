@@ -16,7 +16,12 @@ The pipeline for one pair is:
    ``bin_width``-px bins over ``[-vote_range, vote_range]``, tried at ``n_offsets``
    sub-bin offsets; the fullest bin wins;
 6. the estimate is the mean ``dx`` of the matches in the winning bin, or, with
-   ``inlier_radius`` set (BearNav), of the matches within that radius of the bin centre.
+   ``inlier_radius`` set (BearNav), of the matches within that radius of the bin centre;
+7. ``Estimate.confidence`` is the winner's distinctness ``1 - (R + 1) / (W + 1)``: ``W`` the
+   votes in the winning bin, ``R`` those in the fullest bin whose centre is more than 35 px
+   (the failure threshold) from the estimate, in the winning offset's histogram; the
+   pseudo-count 1 keeps a one- or two-vote winner from looking certain
+   (``tralign.evaluation.confidence.peak_distinctness``).
 
 The returned shift follows tralign's convention: ``x_live - x_map`` in pixels.
 """
@@ -433,7 +438,19 @@ class FeatureAligner(Aligner):
         if vote.shift is None or n_in < cfg.min_inliers:
             return Estimate.none(f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
         score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
-        return Estimate(shift=vote.shift, score=score, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
+        # kept for fusion, which re-votes every member's displacements on one shift axis
+        info["dx"], info["vote_weights"] = dx, weights
+        confidence = vote_confidence(vote)
+        return Estimate(shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
+
+
+def vote_confidence(vote: Vote) -> float:
+    """Distinctness of the winning bin against the fullest bin far from it (module docstring, step 7)."""
+    from tralign.evaluation.confidence import peak_distinctness
+
+    assert vote.shift is not None
+    centres = (vote.edges[:-1] + vote.edges[1:]) / 2
+    return peak_distinctness(centres, vote.counts, vote.shift, prior=1.0)
 
 
 def feature_preset(name: str, **params: Any) -> Any:

@@ -21,7 +21,9 @@ class CentreStripNCC(Aligner):
     height at top and bottom, so vertical misalignment up to that margin is searched too.
     The best column gives ``shift = x_live - x_map`` (refined to sub-pixel by a parabola);
     shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found. No estimate when
-    the peak correlation is below ``min_score``.
+    the peak correlation is below ``min_score``. ``confidence`` is the peak's distinctness on
+    the column-score curve: ``1 - F / P``, ``P`` the peak and ``F`` the best score farther than
+    35 px from the estimate, both above the curve's median.
     """
 
     def __init__(self, strip_width: float = 0.5, v_margin: float = 0.1, min_score: float = -1.0):
@@ -57,8 +59,12 @@ class CentreStripNCC(Aligner):
             denom = left - 2 * centre + right
             if denom < 0:
                 offset = float(0.5 * (left - right) / denom)
-        shifts = np.arange(len(column_score)) - x0
-        return Estimate(shift=float(best + offset - x0), score=peak, curve=(shifts.astype(float), column_score))
+        from tralign.evaluation.confidence import peak_distinctness
+
+        shifts = np.arange(len(column_score), dtype=float) - x0
+        shift = float(best + offset - x0)
+        confidence = peak_distinctness(shifts, column_score, shift)
+        return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score))
 
 
 METHODS.register("ncc", CentreStripNCC)

@@ -18,6 +18,7 @@ class PhaseCorrelation(Aligner):
 
     Shifts wrap around the image width, so only ``|shift| < width / 2`` is recoverable.
     ``min_response`` (the normalised peak height, 0..1) below which there is no estimate.
+    ``confidence`` is that peak height (OpenCV's response, already in [0, 1]).
     """
 
     def __init__(self, window: bool = True, min_response: float = 0.0):
@@ -39,7 +40,7 @@ class PhaseCorrelation(Aligner):
         if not np.isfinite(dx) or response < self.min_response:
             return Estimate.none(f"peak response {response:.3f} < {self.min_response}", score=float(response))
         # phaseCorrelate(a, b) returns the translation that maps a onto b: x_b - x_a.
-        return Estimate(shift=float(dx), score=float(response))
+        return Estimate(shift=float(dx), score=float(response), confidence=float(np.clip(response, 0.0, 1.0)))
 
 
 METHODS.register("phase-correlation", PhaseCorrelation)

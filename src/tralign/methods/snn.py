@@ -4,7 +4,10 @@ and ``snn-slide`` (the thesis's sliding window), plus one preset per shipped bac
 The shift is ``x_live - x_map`` in pixels of the images as given: the map's centre window
 is compared with live windows at every offset and the peak of the similarity curve (after
 the chosen transform, see ``tralign.nn.peaks``) is the estimate. ``Estimate.curve`` holds
-the raw ``(shifts_px, similarity)`` curve for plotting.
+the raw ``(shifts_px, similarity)`` curve for plotting. ``Estimate.confidence`` is the
+peak's distinctness on that (transformed) curve: ``1 - F / P`` with ``P`` the peak's and ``F``
+the best value farther than 35 px from the estimate, both above the curve's median
+(``tralign.evaluation.confidence.peak_distinctness``).
 
 The shipped models were trained on ONE data set (see ``trained_on`` in ``tralign list`` and
 in the model folder's ``training.json``): evaluating a model on its own training data says
@@ -187,12 +190,19 @@ class SNNAligner(Aligner):
     def _estimate(self, shifts: np.ndarray, sim: np.ndarray) -> Estimate:
         from tralign.nn.peaks import find_peak
 
+        from tralign.evaluation.confidence import peak_distinctness
+        from tralign.nn.peaks import transform_curve
+
         shift, _ = find_peak(shifts, sim, self.transform, self.subpixel, self.sigma, self.tophat_size)
         best = float(np.max(sim))
         curve = (shifts.astype(np.float32), sim.astype(np.float32))
         if best < self.min_similarity:
             return Estimate.none(f"peak similarity {best:.3f} < {self.min_similarity}", score=best, curve=curve)
-        return Estimate(shift=float(shift), score=best, curve=curve, info={"transform": self.transform})
+        # the curve the peak was taken on: fusion and the confidence use it too
+        peak_curve = transform_curve(shifts, sim, self.transform, sigma=self.sigma, tophat_size=self.tophat_size)
+        confidence = peak_distinctness(peak_curve[0], peak_curve[1], float(shift))
+        info = {"transform": self.transform, "peak_curve": peak_curve}
+        return Estimate(shift=float(shift), score=best, confidence=confidence, curve=curve, info=info)
 
     def _dense_curve(self, map_prep: _Dense, live_prep: _Dense) -> tuple[np.ndarray, np.ndarray]:
         import torch

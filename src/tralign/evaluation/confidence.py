@@ -1,0 +1,256 @@
+"""What a method's confidence is worth: risk-coverage, AURC, calibration (ECE).
+
+A method reports ``Estimate.confidence`` in ``[0, 1]`` (its meaning is documented per method,
+see ``docs/fusion-confidence.md``). An evaluation turns it into two questions:
+
+* **risk-coverage**: if the least confident pairs were dropped (the robot keeps its heading
+  there), how often would the kept pairs fail? Pairs are sorted by confidence, most
+  confident first; a pair without an estimate (or without a confidence) counts as a failure
+  *and* as the least confident. ``risk[k]`` is the failure rate among the ``k + 1`` most
+  confident pairs, ``coverage[k] = (k + 1) / n``. Equal confidences are one block: the
+  curve is only evaluated where a block ends, so the order inside a tie cannot matter.
+* **AURC**: the mean of ``risk`` over the ``n`` coverages ``1/n .. 1`` (ties use the
+  block-end risk for every member of the block), lower is better; a perfect ranking of
+  ``f`` failures among ``n`` pairs still has an AURC > 0.
+* **fail_at_90**: the risk at the smallest block end with coverage >= 90 %.
+* **calibration**: ``confidence`` vs the probability that ``|error| <= threshold``:
+  a reliability diagram (equal-width bins) and the expected calibration error
+  ``ECE = sum_b n_b / n * |accuracy_b - mean confidence_b|``. An isotonic (monotone) map
+  fitted on one data set and applied to another makes confidences comparable probabilities.
+
+``peak_distinctness`` is the shared definition behind most methods' confidence.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from tralign.errors import ConfigError, DataError
+
+#: a competing peak counts as "elsewhere" beyond this many px: the failure threshold, fixed a priori
+FAR_RADIUS = 35.0
+
+
+def peak_distinctness(xs: np.ndarray, ys: np.ndarray, peak_x: float, radius: float = FAR_RADIUS, prior: float = 0.0) -> float:
+    """``1 - (best evidence farther than radius from peak_x + prior) / (peak evidence + prior)``.
+
+    Evidence is ``ys`` minus its median, clipped at 0, so a curve's flat background counts
+    as nothing. ``prior`` (a pseudo-count, for vote histograms) keeps a winner of one or two
+    votes from looking certain. 0 when there is no positive evidence near the peak.
+    """
+    xs = np.asarray(xs, dtype=np.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    if len(ys) == 0:
+        return 0.0
+    evidence = np.clip(ys - np.median(ys), 0.0, None)
+    near = np.abs(xs - peak_x) <= radius
+    top = float(evidence[near].max()) if near.any() else 0.0
+    if top <= 0:
+        return 0.0
+    far = float(evidence[~near].max()) if (~near).any() else 0.0
+    return float(np.clip(1.0 - (far + prior) / (top + prior), 0.0, 1.0))
+
+
+# --- risk-coverage ------------------------------------------------------------------------
+
+
+@dataclass
+class RiskCoverage:
+    coverage: np.ndarray  # at each block end, ascending
+    risk: np.ndarray  # failure rate among the kept pairs there
+    thresholds: np.ndarray  # the confidence of the block (keep pairs with confidence >= it)
+    aurc: float
+    fail_at_90: float
+    n: int
+
+
+def _outcomes(frame: pd.DataFrame, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(confidence, failed)`` of the scored pairs of one run frame; missing -> -inf, failed."""
+    scored = frame[(frame["status"] != "error") & frame["gt"].notna()]
+    ok = (scored["status"] == "ok").to_numpy()
+    err = pd.to_numeric(scored["abs_error"], errors="coerce").to_numpy(dtype=np.float64)
+    conf_col = scored["confidence"] if "confidence" in scored else pd.Series(np.nan, index=scored.index)
+    conf = pd.to_numeric(conf_col, errors="coerce").to_numpy(dtype=np.float64)
+    failed = ~ok | ~(err <= threshold)
+    conf = np.where(ok & np.isfinite(conf), conf, -np.inf)
+    return conf, failed
+
+
+def risk_coverage(confidence: np.ndarray, failed: np.ndarray) -> RiskCoverage:
+    """The risk-coverage curve of pairs with ``confidence`` (-inf/NaN: no estimate) and outcome ``failed``."""
+    conf = np.asarray(confidence, dtype=np.float64)
+    failed = np.asarray(failed, dtype=bool)
+    if conf.shape != failed.shape:
+        raise ConfigError(f"confidence has shape {conf.shape}, failures {failed.shape}")
+    n = len(conf)
+    if n == 0:
+        empty = np.zeros(0)
+        return RiskCoverage(empty, empty, empty, float("nan"), float("nan"), 0)
+    conf = np.where(np.isfinite(conf), conf, -np.inf)
+    order = np.argsort(-conf, kind="stable")
+    conf, failed = conf[order], failed[order]
+    cum_fail = np.cumsum(failed)
+    # a block of equal confidences ends where the next confidence differs
+    ends = np.flatnonzero(np.append(conf[1:] != conf[:-1], True))
+    kept = ends + 1
+    risk = cum_fail[ends] / kept
+    coverage = kept / n
+    block_sizes = np.diff(np.concatenate([[0], kept]))
+    aurc = float(np.sum(risk * block_sizes) / n)
+    at_90 = int(np.searchsorted(coverage, 0.9 - 1e-12))
+    return RiskCoverage(coverage, risk, conf[ends], aurc, float(risk[at_90]), n)
+
+
+def run_risk_coverage(frame: pd.DataFrame, threshold: float) -> RiskCoverage:
+    conf, failed = _outcomes(frame, threshold)
+    return risk_coverage(conf, failed)
+
+
+def confidence_columns(frame: pd.DataFrame, threshold: float, calibration: "Calibration | None" = None) -> dict[str, Any]:
+    """The summary's ``aurc``, ``fail_at_90`` and ``ece`` for one group of a run (None when undefined)."""
+    conf, failed = _outcomes(frame, threshold)
+    has_conf = bool(np.isfinite(conf).any())
+    if not has_conf or len(conf) == 0:
+        return {"aurc": None, "fail_at_90": None, "ece": None}
+    if calibration is not None:
+        conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
+    rc = risk_coverage(conf, failed)
+    return {"aurc": rc.aurc, "fail_at_90": rc.fail_at_90, "ece": expected_calibration_error(conf, ~failed)}
+
+
+# --- calibration --------------------------------------------------------------------------
+
+
+@dataclass
+class ReliabilityBins:
+    edges: np.ndarray
+    mean_confidence: np.ndarray  # NaN for empty bins
+    accuracy: np.ndarray
+    counts: np.ndarray
+
+
+def reliability_bins(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 10) -> ReliabilityBins:
+    """Equal-width confidence bins on [0, 1]; a missing estimate (-inf/NaN) counts as confidence 0."""
+    if n_bins < 1:
+        raise ConfigError("n_bins must be >= 1")
+    conf = np.asarray(confidence, dtype=np.float64)
+    conf = np.clip(np.where(np.isfinite(conf), conf, 0.0), 0.0, 1.0)
+    correct = np.asarray(correct, dtype=np.float64)
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    idx = np.clip(np.searchsorted(edges, conf, side="right") - 1, 0, n_bins - 1)
+    counts = np.bincount(idx, minlength=n_bins)
+    with np.errstate(invalid="ignore"):
+        mean_conf = np.bincount(idx, weights=conf, minlength=n_bins) / counts
+        accuracy = np.bincount(idx, weights=correct, minlength=n_bins) / counts
+    return ReliabilityBins(edges, mean_conf, accuracy, counts)
+
+
+def expected_calibration_error(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 10) -> float:
+    bins = reliability_bins(confidence, correct, n_bins)
+    n = bins.counts.sum()
+    if n == 0:
+        return float("nan")
+    full = bins.counts > 0
+    gap = np.abs(bins.accuracy[full] - bins.mean_confidence[full])
+    return float(np.sum(bins.counts[full] * gap) / n)
+
+
+@dataclass
+class Calibration:
+    """A monotone map confidence -> P(|error| <= threshold), fitted by isotonic regression.
+
+    Stored as the fitted step points ``(x, y)``; ``apply`` interpolates linearly between
+    them and holds the end values outside.
+    """
+
+    method: str
+    threshold: float
+    x: np.ndarray
+    y: np.ndarray
+    fitted_on: str = ""
+    n: int = 0
+
+    def apply(self, confidence: np.ndarray) -> np.ndarray:
+        conf = np.asarray(confidence, dtype=np.float64)
+        out = np.interp(np.where(np.isfinite(conf), conf, 0.0), self.x, self.y)
+        return np.where(np.isfinite(conf), out, conf)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "method": self.method, "threshold": self.threshold, "fitted_on": self.fitted_on, "n": self.n,
+            "x": [float(v) for v in self.x], "y": [float(v) for v in self.y],
+        }
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Calibration":
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+            x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
+            cal = cls(str(data["method"]), float(data["threshold"]), x, y, str(data.get("fitted_on", "")), int(data.get("n", 0)))
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise DataError(f"not a calibration file ({type(err).__name__}: {err})", path=path) from None
+        if len(x) == 0 or len(x) != len(y) or np.any(np.diff(x) < 0):
+            raise DataError("calibration points must be non-empty, of equal length, with ascending x", path=path)
+        return cal
+
+
+def isotonic_fit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pool-adjacent-violators: the non-decreasing step function closest to ``y`` (least squares).
+
+    Returns one ``(x, y)`` point per distinct ``x`` (each pooled block keeps its points), so
+    ``np.interp`` between them gives a monotone map.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    order = np.argsort(x, kind="stable")
+    x, y = x[order], y[order]
+    ux, start = np.unique(x, return_index=True)
+    sums = np.add.reduceat(y, start)
+    counts = np.diff(np.append(start, len(x))).astype(np.float64)
+    # blocks: value, weight, how many distinct x they cover
+    values: list[float] = []
+    weights: list[float] = []
+    sizes: list[int] = []
+    for s, c in zip(sums, counts):
+        values.append(s / c)
+        weights.append(c)
+        sizes.append(1)
+        while len(values) > 1 and values[-2] > values[-1]:
+            w = weights[-2] + weights[-1]
+            v = (values[-2] * weights[-2] + values[-1] * weights[-1]) / w
+            size = sizes[-2] + sizes[-1]
+            del values[-1], weights[-1], sizes[-1]
+            values[-1], weights[-1], sizes[-1] = v, w, size
+    fitted = np.repeat(values, sizes)
+    return ux, fitted
+
+
+def fit_calibration(frame: pd.DataFrame, method: str, threshold: float, fitted_on: str = "") -> Calibration:
+    """Isotonic map of ``method``'s confidence to P(|error| <= threshold) on one run frame."""
+    sub = frame[frame["method"] == method]
+    if sub.empty:
+        known = ", ".join(sorted(frame["method"].unique()))
+        raise ConfigError(f"method {method!r} not in this run; known: {known}")
+    conf, failed = _outcomes(sub, threshold)
+    conf = np.where(np.isfinite(conf), conf, 0.0)
+    if len(conf) < 2:
+        raise ConfigError(f"{method}: {len(conf)} scored pairs, too few to calibrate")
+    x, y = isotonic_fit(conf, (~failed).astype(np.float64))
+    return Calibration(method, threshold, x, y, fitted_on=fitted_on, n=len(conf))
+
+
+def calibration_table(frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None, n_bins: int = 10) -> ReliabilityBins:
+    conf, failed = _outcomes(frame, threshold)
+    if calibration is not None:
+        conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
+    return reliability_bins(conf, ~failed, n_bins)

@@ -1,0 +1,275 @@
+"""Fusion of several aligners' evidence on one shift axis, and abstention by confidence.
+
+``fuse:members=grief-star-brief|snn-xfeat,weights=1|1`` runs every member on the pair and
+sums their *evidence*, not their answers, before taking one peak:
+
+* the shift axis is a set of windows ``bin_width`` px wide whose centres are
+  ``bin_width / n_offsets`` px apart over ``[-vote_range, vote_range]`` (GRIEF's histogram at
+  all its sub-bin offsets; by default the first feature member's settings);
+* a member that votes (feature aligners, heat-map variants, learned features: every
+  aligner whose estimate carries ``info["dx"]``) gives each window the *share* of its
+  (weighted) votes that fall in it, in [0, 1];
+* a member with a similarity curve (``snn*``, ``ncc``) gives the curve minus its median,
+  clipped at 0, as a density over shift (unit integral) times ``bin_width``: the share of
+  the curve's mass in a window, read at the window's centre;
+* any other member with an estimate (``phase-correlation``) puts its confidence into
+  the windows that contain its shift;
+* members are weighted (``weights``, default equal), summed and divided by the total
+  weight; a member with "no estimate" contributes nothing; all empty -> no estimate.
+
+The fused shift is the weighted mean, over the members with evidence at the winning window,
+of each member's refinement there: the mean ``dx`` of its votes in the window (or within
+``inlier_radius`` of its centre, BearNav-style) or the sub-pixel peak of its curve inside
+the window. The ties of the peak are broken as ``vote_histogram`` breaks them (first
+offset, then first bin), so fusing a feature aligner with itself gives exactly its vote.
+``Estimate.confidence`` is the distinctness of the fused evidence (1 - the best window
+farther than 35 px from the estimate / the winning window), so a member that disagrees
+lowers it. Shifts are ``x_live - x_map`` in pixels, as everywhere.
+
+Members are written with ``|`` between them; a member's own parameters use ``;``
+(``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``); a member cannot carry
+``+`` modifiers (the spec parser splits on ``+``), the fused method can (``fuse+abstain``).
+
+``+abstain:min_confidence=C`` (also written ``METHOD:min_confidence=C``) wraps any aligner
+and returns "no estimate" with the reason when its confidence is below ``C`` (or missing).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tralign.errors import ConfigError
+from tralign.evaluation.confidence import peak_distinctness
+from tralign.methods import MODIFIERS
+from tralign.methods.base import Aligner
+from tralign.methods.features import FeatureAligner
+from tralign.registry import METHODS
+from tralign.types import Estimate
+
+
+@dataclass
+class _Evidence:
+    density: np.ndarray  # (n_offsets, n_bins) window shares
+    refine: Any  # callable(lo, hi, centre) -> float | None
+
+
+def _split_list(value: Any, what: str) -> list[str]:
+    if isinstance(value, (list, tuple)):
+        return [str(v) for v in value]
+    items = [v.strip() for v in str(value).split("|")]
+    if not all(items):
+        raise ConfigError(f"fuse: empty entry in {what} {value!r} (separate entries with '|')")
+    return items
+
+
+class FusedAligner(Aligner):
+    """Sum of several aligners' normalised evidence on one shift axis (module docstring)."""
+
+    def __init__(
+        self,
+        members: Any = "grief-star-brief|snn-xfeat",
+        weights: Any = None,
+        bin_width: float | None = None,
+        n_offsets: int | None = None,
+        vote_range: float | None = None,
+        inlier_radius: float | None = None,
+    ):
+        specs = _split_list(members, "members")
+        if len(specs) < 1:
+            raise ConfigError("fuse: give at least one member (members=a|b)")
+        from tralign.methods import make_method  # the package imports this module while it loads
+
+        self.member_specs = [s.replace(";", ",") for s in specs]
+        self.members: list[Aligner] = []
+        for spec in self.member_specs:
+            member = make_method(spec)
+            if isinstance(member, FusedAligner):
+                raise ConfigError("fuse: a member cannot itself be a fusion")
+            self.members.append(member)
+        if weights is None:
+            w = [1.0] * len(self.members)
+        else:
+            try:
+                w = [float(v) for v in _split_list(weights, "weights")] if not isinstance(weights, (int, float)) else [float(weights)]
+            except ValueError:
+                raise ConfigError(f"fuse: weights must be numbers separated by '|', not {weights!r}") from None
+        if len(w) != len(self.members):
+            raise ConfigError(f"fuse: {len(w)} weight(s) for {len(self.members)} member(s)")
+        if any(not np.isfinite(v) or v < 0 for v in w) or sum(w) <= 0:
+            raise ConfigError(f"fuse: weights must be finite, >= 0 and not all 0, not {w}")
+        self.weights = np.asarray(w, dtype=np.float64)
+        first = next((m.feature_config for m in self.members if isinstance(m, FeatureAligner)), None)
+        self.bin_width = float(bin_width if bin_width is not None else (first.bin_width if first else 20.0))
+        self.n_offsets = int(n_offsets if n_offsets is not None else (first.n_offsets if first else 20))
+        self.vote_range = float(vote_range if vote_range is not None else (first.vote_range if first else 1000.0))
+        self.inlier_radius = inlier_radius if inlier_radius is not None else (first.inlier_radius if first else None)
+        if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
+            raise ConfigError("fuse: bin_width and vote_range must be > 0 and n_offsets >= 1")
+        self.color = any(m.color for m in self.members)
+        self.name = "fuse"
+        n_bins = int(np.ceil(2 * self.vote_range / self.bin_width))
+        starts = -self.vote_range + np.arange(self.n_offsets) * self.bin_width / self.n_offsets
+        self._edges = starts[:, None] + self.bin_width * np.arange(n_bins + 1)[None, :]  # (offsets, bins + 1)
+        self._centres = (self._edges[:, :-1] + self._edges[:, 1:]) / 2
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "class": "FusedAligner",
+            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members)},
+            "weights": self.weights.tolist(),
+            "bin_width": self.bin_width,
+            "n_offsets": self.n_offsets,
+            "vote_range": self.vote_range,
+            "inlier_radius": self.inlier_radius,
+        }
+
+    def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
+        # each member's own preparation; a member that wants gray gets gray
+        from tralign.images import to_gray
+
+        return tuple(m.prepare(img if m.color or not self.color else to_gray(img)) for m in self.members)
+
+    # -- evidence per member ----------------------------------------------------------
+    def _vote_evidence(self, dx: np.ndarray, weights: np.ndarray | None) -> _Evidence | None:
+        dx = np.asarray(dx, dtype=np.float64)
+        w = np.ones(len(dx)) if weights is None else np.asarray(weights, dtype=np.float64)
+        total = float(w.sum())
+        if len(dx) == 0 or total <= 0:
+            return None
+        density = np.stack([np.histogram(dx, e, weights=w)[0] for e in self._edges]).astype(np.float64) / total
+
+        def refine(lo: float, hi: float, centre: float) -> float | None:
+            sel = (dx >= lo) & (dx < hi) if self.inlier_radius is None else np.abs(dx - centre) <= self.inlier_radius
+            sel &= w > 0
+            return float(np.average(dx[sel], weights=w[sel])) if sel.any() else None
+
+        return _Evidence(density, refine)
+
+    def _curve_evidence(self, xs: np.ndarray, ys: np.ndarray) -> _Evidence | None:
+        xs = np.asarray(xs, dtype=np.float64)
+        ys = np.asarray(ys, dtype=np.float64)
+        if len(xs) < 2:
+            return None
+        mass = np.clip(ys - np.median(ys), 0.0, None)
+        step = float(np.median(np.diff(xs)))
+        total = float(mass.sum()) * step
+        if not np.isfinite(total) or total <= 0:
+            return None
+        density = np.interp(self._centres, xs, mass / total, left=0.0, right=0.0) * self.bin_width
+
+        def refine(lo: float, hi: float, centre: float) -> float | None:
+            inside = np.flatnonzero((xs >= lo) & (xs < hi))
+            if len(inside) == 0:
+                return None
+            j = int(inside[np.argmax(ys[inside])])
+            best = float(xs[j])
+            # the parabola of tralign.nn.peaks.peak through the window's best sample
+            if 0 < j < len(ys) - 1:
+                denom = ys[j - 1] - 2 * ys[j] + ys[j + 1]
+                if denom < 0:
+                    best += float(0.5 * (ys[j - 1] - ys[j + 1]) / denom) * float(xs[j + 1] - xs[j])
+            return best
+
+        return _Evidence(density, refine)
+
+    def _point_evidence(self, shift: float, confidence: float) -> _Evidence:
+        inside = (self._edges[:, :-1] <= shift) & (shift < self._edges[:, 1:])
+        return _Evidence(inside * float(confidence), lambda lo, hi, centre: shift)
+
+    def _evidence(self, est: Estimate) -> _Evidence | None:
+        if not est.found:
+            return None
+        if "dx" in est.info:
+            return self._vote_evidence(est.info["dx"], est.info.get("vote_weights"))
+        curve = est.info.get("peak_curve", est.curve)
+        if curve is not None:
+            return self._curve_evidence(*curve)
+        assert est.shift is not None
+        return self._point_evidence(est.shift, 1.0 if est.confidence is None else est.confidence)
+
+    # -- the pair ---------------------------------------------------------------------
+    def compare(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
+        estimates = [m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)]
+        info: dict[str, Any] = {
+            "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates)}
+        }
+        fused = np.zeros_like(self._centres)
+        used: list[tuple[float, _Evidence]] = []
+        for weight, est in zip(self.weights, estimates):
+            ev = self._evidence(est)
+            if ev is not None and weight > 0:
+                fused += weight * ev.density
+                used.append((float(weight), ev))
+        fused /= self.weights.sum()
+        n_matches = sum(e.n_matches for e in estimates)
+        if not used or fused.max() <= 0:
+            reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates))
+            return Estimate.none(f"no member has evidence ({reasons})", n_matches=n_matches, info=info)
+        # row-major argmax = first offset, then first bin: vote_histogram's tie order
+        k, i = np.unravel_index(int(np.argmax(fused)), fused.shape)
+        lo, hi, centre = float(self._edges[k, i]), float(self._edges[k, i + 1]), float(self._centres[k, i])
+        parts = [(w * ev.density[k, i], ev.refine(lo, hi, centre)) for w, ev in used]
+        parts = [(p, r) for p, r in parts if p > 0 and r is not None]
+        if not parts:
+            return Estimate.none("no member evidence to refine the fused peak", n_matches=n_matches, info=info)
+        mass = np.array([p for p, _ in parts])
+        shift = float(np.sum(mass * np.array([r for _, r in parts])) / mass.sum())
+        flat_x, flat_y = self._centres.ravel(), fused.ravel()
+        confidence = peak_distinctness(flat_x, flat_y, shift)
+        info["fused_peak"] = float(fused[k, i])
+        n_in = sum(e.n_inliers for e in estimates)
+        return Estimate(
+            shift=shift, score=float(fused[k, i]), confidence=confidence, n_matches=n_matches, n_inliers=n_in,
+            info=info, histogram=(self._edges[k], fused[k]),
+        )
+
+
+class AbstainingAligner(Aligner):
+    """Any aligner that says "no estimate" when its confidence is below ``min_confidence``."""
+
+    def __init__(self, inner: Aligner, min_confidence: float):
+        if not 0 <= float(min_confidence) <= 1:
+            raise ConfigError(f"min_confidence must be in [0, 1], not {min_confidence!r}")
+        self.inner = inner
+        self.min_confidence = float(min_confidence)
+        self.color = inner.color
+        self.name = f"{inner.name}+abstain"
+
+    def config(self) -> dict[str, Any]:
+        return {"class": "AbstainingAligner", "inner": self.inner.config(), "min_confidence": self.min_confidence}
+
+    def prepare(self, img: np.ndarray) -> Any:
+        return self.inner.prepare(img)
+
+    def compare(self, map_prep: Any, live_prep: Any) -> Estimate:
+        est = self.inner.compare(map_prep, live_prep)
+        if not est.found:
+            return est
+        if est.confidence is None or est.confidence < self.min_confidence:
+            got = "none" if est.confidence is None else f"{est.confidence:.3f}"
+            return Estimate.none(
+                f"confidence {got} < min_confidence {self.min_confidence} (abstained from shift {est.shift:.1f})",
+                score=est.score, confidence=est.confidence, n_matches=est.n_matches, n_inliers=est.n_inliers,
+                info={**est.info, "abstained_shift": est.shift}, histogram=est.histogram, curve=est.curve,
+            )
+        return est
+
+
+def abstain_modifier(aligner: Aligner, min_confidence: float = 0.5) -> AbstainingAligner:
+    """No estimate when the method's confidence is below min_confidence (default 0.5)."""
+    return AbstainingAligner(aligner, min_confidence)
+
+
+def _fuse_preset(members: str, doc: str) -> Any:
+    def factory(**params: Any) -> FusedAligner:
+        return FusedAligner(**{"members": members, **params})
+
+    factory.__doc__ = doc
+    return factory
+
+
+METHODS.register("fuse", _fuse_preset("grief-star-brief|snn-xfeat", "Fusion of GRIEF-protocol STAR/BRIEF votes and the XFeat SNN curve, equal weights"))
+MODIFIERS.register("abstain", abstain_modifier)
