@@ -18,8 +18,11 @@ def summary_command(
     by: str = typer.Option(None, "--by", help=f"Also break down by one of: {', '.join(GROUPINGS)}."),
     fmt: str = typer.Option("table", "--format", "-f", help=f"One of: {', '.join(FORMATS)}."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    calibration: list[Path] = typer.Option([], "--calibration", help="Calibration file(s) from `tralign calibrate`, "
+                                           "applied to their method's confidence before AURC and ECE (a monotone map: the ranking is kept up to ties)."),
 ) -> None:
-    """N, mean, median, RMSE, std of |error|, failure rate, coverage and ms per pair.
+    """N, mean, median, RMSE, std of |error|, failure rate, coverage and ms per pair, and the
+    confidence's AURC, failure rate at 90 % coverage and ECE (JSON/CSV).
 
     Pairs without an estimate count as failures and are excluded from the error moments.
     """
@@ -27,5 +30,9 @@ def summary_command(
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)}")
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
-    table = summarize(load_results(run_dir), by=by, threshold=threshold)
+    from tralign.evaluation.confidence import Calibration, add_confidence_columns
+
+    results = load_results(run_dir)
+    calibrations = {cal.method: cal for cal in map(Calibration.load, calibration)}
+    table = add_confidence_columns(summarize(results, by=by, threshold=threshold), results, by, threshold, calibrations)
     print(format_summary(table, fmt, threshold=threshold))

@@ -134,6 +134,15 @@ class ReliabilityBins:
     accuracy: np.ndarray
     counts: np.ndarray
 
+    @property
+    def ece(self) -> float:
+        """Expected calibration error: the count-weighted mean |accuracy - confidence| over the bins."""
+        n = self.counts.sum()
+        if n == 0:
+            return float("nan")
+        full = self.counts > 0
+        return float(np.sum(self.counts[full] * np.abs(self.accuracy[full] - self.mean_confidence[full])) / n)
+
 
 def reliability_bins(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 10) -> ReliabilityBins:
     """Equal-width confidence bins on [0, 1]; a missing estimate (-inf/NaN) counts as confidence 0."""
@@ -152,13 +161,7 @@ def reliability_bins(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 
 
 
 def expected_calibration_error(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 10) -> float:
-    bins = reliability_bins(confidence, correct, n_bins)
-    n = bins.counts.sum()
-    if n == 0:
-        return float("nan")
-    full = bins.counts > 0
-    gap = np.abs(bins.accuracy[full] - bins.mean_confidence[full])
-    return float(np.sum(bins.counts[full] * gap) / n)
+    return reliability_bins(confidence, correct, n_bins).ece
 
 
 @dataclass
@@ -254,3 +257,25 @@ def calibration_table(frame: pd.DataFrame, threshold: float, calibration: Calibr
     if calibration is not None:
         conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
     return reliability_bins(conf, ~failed, n_bins)
+
+
+def add_confidence_columns(
+    summary: pd.DataFrame, results: pd.DataFrame, by: str | None, threshold: float, calibrations: "dict[str, Calibration] | None" = None
+) -> pd.DataFrame:
+    """``summary`` (from ``metrics.summarize``) with ``aurc``, ``fail_at_90`` and ``ece`` per row.
+
+    ``calibrations`` maps a method to the calibration applied to its confidence first.
+    """
+    from tralign.evaluation.metrics import iter_groups
+
+    values: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for (dataset, method), frame in results.groupby(["dataset", "method"], sort=False):
+        cal = (calibrations or {}).get(str(method))
+        for group, sub in iter_groups(frame, by):
+            values[(str(dataset), str(method), str(group))] = confidence_columns(sub, threshold, cal)
+    out = summary.copy()
+    for column in ("aurc", "fail_at_90", "ece"):
+        out[column] = [
+            values.get((str(d), str(m), str(g)), {}).get(column) for d, m, g in zip(out["dataset"], out["method"], out["group"])
+        ]
+    return out

@@ -192,7 +192,10 @@ class FusedAligner(Aligner):
 
     # -- the pair ---------------------------------------------------------------------
     def compare(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
-        estimates = [m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)]
+        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)])
+
+    def fuse(self, estimates: list[Estimate]) -> Estimate:
+        """The fused estimate from the members' estimates of one pair (in member order)."""
         info: dict[str, Any] = {
             "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates)}
         }

@@ -5,9 +5,8 @@ The shift is ``x_live - x_map`` in pixels of the images as given: the map's cent
 is compared with live windows at every offset and the peak of the similarity curve (after
 the chosen transform, see ``tralign.nn.peaks``) is the estimate. ``Estimate.curve`` holds
 the raw ``(shifts_px, similarity)`` curve for plotting. ``Estimate.confidence`` is the
-peak's distinctness on that (transformed) curve: ``1 - F / P`` with ``P`` the peak's and ``F``
-the best value farther than 35 px from the estimate, both above the curve's median
-(``tralign.evaluation.confidence.peak_distinctness``).
+peak similarity of the raw curve (a sigmoid, in [0, 1]); it was chosen on Michigan over the
+peak's distinctness (``info["distinctness"]``, see ``tralign.evaluation.confidence``).
 
 The shipped models were trained on ONE data set (see ``trained_on`` in ``tralign list`` and
 in the model folder's ``training.json``): evaluating a model on its own training data says
@@ -198,11 +197,13 @@ class SNNAligner(Aligner):
         curve = (shifts.astype(np.float32), sim.astype(np.float32))
         if best < self.min_similarity:
             return Estimate.none(f"peak similarity {best:.3f} < {self.min_similarity}", score=best, curve=curve)
-        # the curve the peak was taken on: fusion and the confidence use it too
+        # the curve the peak was taken on: fusion uses it
         peak_curve = transform_curve(shifts, sim, self.transform, sigma=self.sigma, tophat_size=self.tophat_size)
-        confidence = peak_distinctness(peak_curve[0], peak_curve[1], float(shift))
-        info = {"transform": self.transform, "peak_curve": peak_curve}
-        return Estimate(shift=float(shift), score=best, confidence=confidence, curve=curve, info=info)
+        info = {"transform": self.transform, "peak_curve": peak_curve,
+                "distinctness": peak_distinctness(peak_curve[0], peak_curve[1], float(shift))}
+        # the peak similarity (a sigmoid, in [0, 1]) ranked the pairs better than the distinctness on
+        # Michigan (AURC 1.25 vs 1.53 %, benchmarks/fusion_choices.py), so it is the confidence
+        return Estimate(shift=float(shift), score=best, confidence=best, curve=curve, info=info)
 
     def _dense_curve(self, map_prep: _Dense, live_prep: _Dense) -> tuple[np.ndarray, np.ndarray]:
         import torch

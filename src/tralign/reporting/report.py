@@ -33,7 +33,7 @@ from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, summarize
 from tralign.evaluation.runner import load_results
 from tralign.evaluation.store import RunStore
-from tralign.reporting import figures
+from tralign.reporting import confidence_figures, figures
 
 Formatter = Callable[[Any], str]
 
@@ -589,10 +589,14 @@ def build_report(
             ("cdf", figures.error_cdf_figure, "Share of pairs with |error| ≤ x; curves end at the method's coverage."),
             ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
             ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
+            ("risk-coverage", confidence_figures.risk_coverage_figure, "Failure rate among the pairs kept when the least "
+             "confident are dropped (no estimate = failure and least confident); AURC in the legend."),
         ):
             subset = results[results["dataset"] == dataset]
             if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
                 continue  # the data set does not say where along the path its pairs are
+            if name == "risk-coverage" and ("confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()):
+                continue  # no method of this run reports a confidence
             stem = fig_dir / f"{slug}-{name}"
             kwargs = {"threshold": threshold} if name != "box" else {}
             try:

@@ -20,6 +20,8 @@ _DISPLAY = {
     "fail_rate": "fail %",
     "coverage": "coverage %",
     "ms_per_pair": "ms/pair",
+    "aurc": "AURC %",
+    "fail_at_90": "fail@90 %",
 }
 
 
@@ -42,7 +44,7 @@ def _cell(column: str, value: Any) -> str:
         return "–"
     if column in ("n", "n_estimated"):
         return str(int(value))
-    if column in ("fail_rate", "coverage"):
+    if column in ("fail_rate", "coverage", "aurc", "fail_at_90"):
         return f"{100 * value:.1f}"
     if column == "ms_per_pair":
         return f"{value:.0f}"

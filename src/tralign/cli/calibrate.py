@@ -1,0 +1,57 @@
+"""``tralign calibrate``: fit confidence -> P(success) on one run, check it on another."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+
+
+@app.command("calibrate")
+def calibrate_command(
+    run_dir: Path = typer.Argument(..., help="Run folder to fit on (e.g. the Michigan run)."),
+    method: str = typer.Option(..., "--method", "-m", help="Method (spec as in the run) whose confidence is calibrated."),
+    out: Path = typer.Option(..., "--out", "-o", help="Calibration file (JSON) to write."),
+    check: list[Path] = typer.Option([], "--check", help="Run folder(s) of OTHER data to measure the calibration on."),
+    dataset: str = typer.Option(None, "--dataset", help="Fit on this data set of the run only (default: all of it)."),
+    figure: Path = typer.Option(None, "--figure", help="Write a reliability diagram (PNG + SVG, this path stem)."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Success means |error| <= threshold px."),
+    bins: int = typer.Option(10, help="Equal-width confidence bins of the diagram and the ECE."),
+) -> None:
+    """Isotonic fit of METHOD's confidence to the probability that |error| <= threshold on RUN_DIR;
+    prints the ECE before and after, on the fitting run and on each --check run (one JSON object).
+    Apply the file with `tralign summary RUN --calibration FILE`."""
+    from tralign.evaluation.confidence import calibration_table, fit_calibration
+    from tralign.evaluation.runner import load_results
+
+    def frame_of(path: Path, ds: str | None = None):  # noqa: ANN202
+        frame = load_results(path)
+        frame = frame[frame["method"] == method]
+        return frame[frame["dataset"] == ds] if ds else frame
+
+    train = frame_of(run_dir, dataset)
+    if train.empty:
+        raise typer.BadParameter(f"no results of method {method!r}{' on ' + dataset if dataset else ''} in {run_dir}")
+    cal = fit_calibration(train, method, threshold, fitted_on=f"{run_dir}{':' + dataset if dataset else ''}")
+    cal.save(out)
+    report = {"method": method, "threshold": threshold, "fitted_on": cal.fitted_on, "n_fit": cal.n, "file": str(out), "runs": []}
+    panels = []
+    for label, path in [("fit", run_dir), *[("check", p) for p in check]]:
+        frame = train if label == "fit" else frame_of(path)
+        if frame.empty:
+            raise typer.BadParameter(f"no results of method {method!r} in {path}")
+        raw, fitted = calibration_table(frame, threshold, None, bins), calibration_table(frame, threshold, cal, bins)
+        report["runs"].append({"role": label, "run": str(path), "n": int(raw.counts.sum()), "ece_raw": raw.ece, "ece_calibrated": fitted.ece})
+        name = ", ".join(sorted(map(str, frame["dataset"].unique())))
+        panels += [(f"{name} raw", frame, None), (f"{name} calibrated", frame, cal)]
+    if figure is not None:
+        from tralign.reporting.confidence_figures import reliability_figure
+        from tralign.reporting.figures import save
+
+        save(reliability_figure(panels, threshold, bins, title=f"{method}: calibrated on {cal.fitted_on}"), figure)
+        report["figure"] = str(figure)
+    print(json.dumps(report, indent=2))

@@ -1,0 +1,111 @@
+"""Risk-coverage, AURC, calibration (ECE, isotonic) and confidence stored per pair."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from tralign.datasets import open_dataset, sample_path
+from tralign.errors import DataError
+from tralign.evaluation.confidence import (
+    Calibration,
+    add_confidence_columns,
+    expected_calibration_error,
+    fit_calibration,
+    isotonic_fit,
+    peak_distinctness,
+    risk_coverage,
+)
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.runner import evaluate, load_results
+
+
+def test_risk_coverage_of_a_toy_example_is_exact():
+    # sorted: 0.9 ok | 0.8 fail, 0.8 ok (one tie block) | 0.3 ok | no estimate (fail)
+    conf = np.array([0.8, 0.3, 0.9, np.nan, 0.8])
+    failed = np.array([True, False, False, True, False])
+    rc = risk_coverage(conf, failed)
+    assert rc.coverage.tolist() == pytest.approx([0.2, 0.6, 0.8, 1.0])
+    assert rc.risk.tolist() == pytest.approx([0.0, 1 / 3, 1 / 4, 2 / 5])
+    # mean risk over the 5 coverages 1/5..5/5, a tie block taking its end's risk
+    assert rc.aurc == pytest.approx((0 + 2 * (1 / 3) + 1 / 4 + 2 / 5) / 5)
+    assert rc.fail_at_90 == pytest.approx(2 / 5)
+
+
+def test_a_perfect_ranking_beats_a_reversed_one():
+    failed = np.array([False] * 8 + [True] * 2)
+    good = risk_coverage(np.linspace(1, 0.1, 10), failed)
+    bad = risk_coverage(np.linspace(0.1, 1, 10), failed)
+    assert good.fail_at_90 == pytest.approx(1 / 9) and bad.fail_at_90 == pytest.approx(2 / 9)
+    assert good.aurc < bad.aurc
+
+
+def test_ece_of_a_perfectly_calibrated_toy_is_zero_and_of_an_overconfident_one_is_not():
+    conf = np.repeat([0.25, 0.75], 400)
+    correct = np.concatenate([np.arange(400) < 100, np.arange(400) < 300])
+    assert expected_calibration_error(conf, correct) == pytest.approx(0.0, abs=1e-12)
+    assert expected_calibration_error(np.full(800, 0.95), correct) == pytest.approx(0.95 - 0.5)
+
+
+def test_isotonic_fit_is_monotone_and_pools_violators():
+    x, y = isotonic_fit(np.array([0.1, 0.2, 0.3, 0.4]), np.array([0.0, 1.0, 0.0, 1.0]))
+    assert x.tolist() == [0.1, 0.2, 0.3, 0.4]
+    assert y.tolist() == pytest.approx([0.0, 0.5, 0.5, 1.0])
+
+
+def test_calibration_round_trips_and_bad_files_name_their_path(tmp_path):
+    frame = pd.DataFrame({
+        "method": "m", "status": ["ok"] * 6 + ["no-estimate"], "gt": 0.0,
+        "abs_error": [1, 2, 50, 3, 60, 4, None], "confidence": [0.9, 0.8, 0.2, 0.7, 0.3, 0.85, None],
+    })
+    cal = fit_calibration(frame, "m", 35.0, fitted_on="toy")
+    cal.save(tmp_path / "cal.json")
+    again = Calibration.load(tmp_path / "cal.json")
+    assert again.apply(np.array([0.2, 0.9])).tolist() == pytest.approx(cal.apply(np.array([0.2, 0.9])).tolist())
+    assert again.apply(np.array([0.9]))[0] == pytest.approx(1.0) and again.apply(np.array([0.0]))[0] == pytest.approx(0.0)
+    (tmp_path / "bad.json").write_text("{nope")
+    with pytest.raises(DataError, match="bad.json"):
+        Calibration.load(tmp_path / "bad.json")
+
+
+def test_peak_distinctness_sees_a_competing_peak_and_ignores_the_background():
+    xs = np.arange(-100.0, 101.0)
+    one = 0.5 + np.exp(-0.5 * (xs / 5) ** 2)
+    two = one + 0.8 * np.exp(-0.5 * ((xs - 60) / 5) ** 2)
+    assert peak_distinctness(xs, one, 0.0) > 0.95
+    assert peak_distinctness(xs, two, 0.0) == pytest.approx(0.2, abs=0.02)
+    # votes: one vote alone is not certain
+    assert peak_distinctness(xs, (xs == 0).astype(float), 0.0, prior=1.0) == pytest.approx(0.5)
+
+
+def test_confidence_is_stored_and_summarised(tmp_path):
+    ds = open_dataset(sample_path())
+    evaluate([ds], ["ncc", "fuse:members=ncc|phase-correlation"], tmp_path / "run", flush_seconds=0)
+    frame = load_results(tmp_path / "run")
+    ok = frame[frame["status"] == "ok"]
+    assert len(ok) > 0 and ok["confidence"].notna().all()
+    assert ((ok["confidence"] >= 0) & (ok["confidence"] <= 1)).all()
+    table = add_confidence_columns(summarize(frame), frame, None, 35.0)
+    assert table["aurc"].notna().all() and table["fail_at_90"].notna().all()
+
+    from tralign.cli.main import app
+
+    runner = CliRunner()
+    out = runner.invoke(app, ["summary", str(tmp_path / "run"), "--format", "json"])
+    assert out.exit_code == 0, out.output
+    rows = json.loads(out.output)
+    assert {"aurc", "fail_at_90", "ece"} <= set(rows[0])
+    cal = tmp_path / "cal.json"
+    fig = tmp_path / "rel"
+    out = runner.invoke(app, ["calibrate", str(tmp_path / "run"), "-m", "ncc", "--out", str(cal),
+                              "--check", str(tmp_path / "run"), "--figure", str(fig)])
+    assert out.exit_code == 0, out.output
+    runs = json.loads(out.output)["runs"]
+    assert [r["role"] for r in runs] == ["fit", "check"] and all(0 <= r["ece_calibrated"] <= 1 for r in runs)
+    assert (tmp_path / "rel.png").is_file()
+    out = runner.invoke(app, ["summary", str(tmp_path / "run"), "--calibration", str(cal), "--format", "json"])
+    assert out.exit_code == 0, out.output
