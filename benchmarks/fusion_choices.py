@@ -39,11 +39,12 @@ def main() -> None:
     parser.add_argument("--protocol", default=None)
     parser.add_argument("--members", default="grief-star-brief|snn-xfeat")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--normalise", default="share")
     args = parser.parse_args()
     pin_threads(1)
     options = {"protocol": args.protocol} if args.protocol else {}
     ds = open_dataset(args.dataset, **options)
-    fused = make_method(f"fuse:members={args.members}")
+    fused = make_method(f"fuse:members={args.members},normalise={args.normalise}")
     specs = fused.member_specs
     prepared: dict[str, tuple] = {}
 

@@ -14,6 +14,8 @@ sums their *evidence*, not their answers, before taking one peak:
   the curve's mass in a window, read at the window's centre;
 * any other member with an estimate (``phase-correlation``) puts its confidence into
   the windows that contain its shift;
+* with ``normalise=peak`` (instead of the default ``share``) each member's evidence is
+  rescaled so that its maximum equals the member's own confidence;
 * members are weighted (``weights``, default equal), summed and divided by the total
   weight; a member with "no estimate" contributes nothing; all empty -> no estimate.
 
@@ -76,6 +78,7 @@ class FusedAligner(Aligner):
         n_offsets: int | None = None,
         vote_range: float | None = None,
         inlier_radius: float | None = None,
+        normalise: str = "share",
     ):
         specs = _split_list(members, "members")
         if len(specs) < 1:
@@ -108,6 +111,9 @@ class FusedAligner(Aligner):
         self.inlier_radius = inlier_radius if inlier_radius is not None else (first.inlier_radius if first else None)
         if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
             raise ConfigError("fuse: bin_width and vote_range must be > 0 and n_offsets >= 1")
+        if normalise not in ("share", "peak"):
+            raise ConfigError(f"fuse: normalise must be 'share' or 'peak', not {normalise!r}")
+        self.normalise = normalise
         self.color = any(m.color for m in self.members)
         self.name = "fuse"
         n_bins = int(np.ceil(2 * self.vote_range / self.bin_width))
@@ -124,6 +130,7 @@ class FusedAligner(Aligner):
             "n_offsets": self.n_offsets,
             "vote_range": self.vote_range,
             "inlier_radius": self.inlier_radius,
+            "normalise": self.normalise,
         }
 
     def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
@@ -203,6 +210,10 @@ class FusedAligner(Aligner):
         used: list[tuple[float, _Evidence]] = []
         for weight, est in zip(self.weights, estimates):
             ev = self._evidence(est)
+            if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
+                # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
+                conf = 1.0 if est.confidence is None else float(est.confidence)
+                ev = _Evidence(ev.density / ev.density.max() * conf, ev.refine)
             if ev is not None and weight > 0:
                 fused += weight * ev.density
                 used.append((float(weight), ev))
