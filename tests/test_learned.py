@@ -87,7 +87,7 @@ def test_config_names_the_options_and_weight_files():
     assert cfg["weights"] == ["xfeat.pt", "xfeat-lighterglue.pt"]
 
 
-@pytest.mark.parametrize("spec", ["xfeat:estimator=mode", "xfeat:scale=0", "xfeat:colour=1", "xfeat-lighterglue:min_confidence=1"])
+@pytest.mark.parametrize("spec", ["xfeat:estimator=mode", "xfeat:scale=0", "xfeat:colour=1", "xfeat-lighterglue:filter_threshold=1"])
 def test_bad_options_are_config_errors(spec):
     _available("xfeat")
     with pytest.raises(ConfigError):

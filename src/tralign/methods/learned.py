@@ -106,7 +106,7 @@ class LearnedOptions:
     matcher: str = "mnn"
     scale: float = 1.0  # the network sees the image resized by this factor; keypoints map back
     estimator: str = "vote"
-    min_confidence: float = 0.1  # LightGlue's filter threshold on match probability
+    filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
     detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
 
     def __post_init__(self) -> None:
@@ -118,8 +118,8 @@ class LearnedOptions:
             raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
         if not 0.05 <= self.scale <= 4:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
-        if not 0 <= self.min_confidence < 1:
-            raise ConfigError("min_confidence must be in [0, 1)")
+        if not 0 <= self.filter_threshold < 1:
+            raise ConfigError("filter_threshold must be in [0, 1)")
 
 
 # --- networks (loaded once per process) ---------------------------------------------------
@@ -260,7 +260,7 @@ class LearnedFeatureAligner(FeatureAligner):
         if len(map_feats) == 0 or len(live_feats) == 0:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
         glue = _lightglue(self.options.network)
-        glue.conf.filter_threshold = self.options.min_confidence
+        glue.conf.filter_threshold = self.options.filter_threshold
 
         def side(f: Features) -> dict[str, torch.Tensor]:
             return {
