@@ -1,0 +1,35 @@
+"""Markdown tables of docs/fusion-confidence.md from the saved summaries (docs/results/fusion-*.json).
+
+    python benchmarks/fusion_tables.py docs/results/fusion-michigan.json [more.json ...]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def pct(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.1f}"
+
+
+def px(v: float | None) -> str:
+    return "–" if v is None else f"{v:.1f}"
+
+
+def main() -> None:
+    for path in map(Path, sys.argv[1:]):
+        rows = [r for r in json.loads(path.read_text()) if r["group"] == "all"]
+        print(f"\n`{path}`\n")
+        print("| method | N | fail % | median px | AURC % | fail % at 90 % coverage | ECE | ms/pair |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            ece = "–" if r.get("ece") is None else f"{r['ece']:.3f}"
+            ms = "–" if r.get("ms_per_pair") is None else f"{r['ms_per_pair']:.0f}"
+            print(f"| `{r['method']}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {pct(r.get('aurc'))} | "
+                  f"{pct(r.get('fail_at_90'))} | {ece} | {ms} |")
+
+
+if __name__ == "__main__":
+    main()
