@@ -27,7 +27,8 @@ def main() -> None:
         for r in rows:
             ece = "–" if r.get("ece") is None else f"{r['ece']:.3f}"
             ms = "–" if r.get("ms_per_pair") is None else f"{r['ms_per_pair']:.0f}"
-            print(f"| `{r['method']}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {pct(r.get('aurc'))} | "
+            name = r["method"].replace("|", "\\|")  # a literal | would split the Markdown cell
+            print(f"| `{name}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {'–' if r.get('aurc') is None else f"{100 * r['aurc']:.2f}"} | "
                   f"{pct(r.get('fail_at_90'))} | {ece} | {ms} |")
 
 
