@@ -28,7 +28,8 @@ def main() -> None:
             ece = "–" if r.get("ece") is None else f"{r['ece']:.3f}"
             ms = "–" if r.get("ms_per_pair") is None else f"{r['ms_per_pair']:.0f}"
             name = r["method"].replace("|", "\\|")  # a literal | would split the Markdown cell
-            print(f"| `{name}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {'–' if r.get('aurc') is None else f"{100 * r['aurc']:.2f}"} | "
+            aurc = "–" if r.get("aurc") is None else f"{100 * r['aurc']:.2f}"
+            print(f"| `{name}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {aurc} | "
                   f"{pct(r.get('fail_at_90'))} | {ece} | {ms} |")
 
 

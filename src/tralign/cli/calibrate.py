@@ -46,12 +46,12 @@ def calibrate_command(
             raise typer.BadParameter(f"no results of method {method!r} in {path}")
         raw, fitted = calibration_table(frame, threshold, None, bins), calibration_table(frame, threshold, cal, bins)
         report["runs"].append({"role": label, "run": str(path), "n": int(raw.counts.sum()), "ece_raw": raw.ece, "ece_calibrated": fitted.ece})
-        name = ", ".join(sorted(map(str, frame["dataset"].unique())))
-        panels += [(f"{name} raw", frame, None), (f"{name} calibrated", frame, cal)]
+        # on the fitting run the isotonic map is calibrated by construction: only its raw curve is informative
+        panels += [(f"{path.name} raw", frame, None)] + ([(f"{path.name} calibrated", frame, cal)] if label == "check" else [])
     if figure is not None:
         from tralign.reporting.confidence_figures import reliability_figure
         from tralign.reporting.figures import save
 
-        save(reliability_figure(panels, threshold, bins, title=f"{method}: calibrated on {cal.fitted_on}"), figure)
+        save(reliability_figure(panels, threshold, bins, title=f"calibrated on {Path(cal.fitted_on).name}"), figure)
         report["figure"] = str(figure)
     print(json.dumps(report, indent=2))

@@ -61,5 +61,5 @@ def reliability_figure(
     ax.set_ylabel(f"share with |error| ≤ {threshold:g} px")
     ax.set_title(_label(title))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower right")
     return fig
