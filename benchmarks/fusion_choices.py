@@ -48,7 +48,7 @@ def main() -> None:
     specs = fused.member_specs
     prepared: dict[str, tuple] = {}
 
-    def prep(ref):  # noqa: ANN001, ANN202
+    def prep(ref):
         if ref.key not in prepared:
             prepared[ref.key] = fused.prepare(ref.load(color=fused.color))
         return prepared[ref.key]

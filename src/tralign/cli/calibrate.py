@@ -28,7 +28,7 @@ def calibrate_command(
     from tralign.evaluation.confidence import calibration_table, fit_calibration
     from tralign.evaluation.runner import load_results
 
-    def frame_of(path: Path, ds: str | None = None):  # noqa: ANN202
+    def frame_of(path: Path, ds: str | None = None):
         frame = load_results(path)
         frame = frame[frame["method"] == method]
         return frame[frame["dataset"] == ds] if ds else frame

@@ -112,7 +112,7 @@ def run_risk_coverage(frame: pd.DataFrame, threshold: float) -> RiskCoverage:
     return risk_coverage(conf, failed)
 
 
-def confidence_columns(frame: pd.DataFrame, threshold: float, calibration: "Calibration | None" = None) -> dict[str, Any]:
+def confidence_columns(frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None) -> dict[str, Any]:
     """The summary's ``aurc``, ``fail_at_90`` and ``ece`` for one group of a run (None when undefined)."""
     conf, failed = _outcomes(frame, threshold)
     has_conf = bool(np.isfinite(conf).any())
@@ -194,7 +194,7 @@ class Calibration:
         Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Calibration":
+    def load(cls, path: str | Path) -> Calibration:
         path = Path(path)
         try:
             data = json.loads(path.read_text())
@@ -260,7 +260,7 @@ def calibration_table(frame: pd.DataFrame, threshold: float, calibration: Calibr
 
 
 def add_confidence_columns(
-    summary: pd.DataFrame, results: pd.DataFrame, by: str | None, threshold: float, calibrations: "dict[str, Calibration] | None" = None
+    summary: pd.DataFrame, results: pd.DataFrame, by: str | None, threshold: float, calibrations: dict[str, Calibration] | None = None
 ) -> pd.DataFrame:
     """``summary`` (from ``metrics.summarize``) with ``aurc``, ``fail_at_90`` and ``ece`` per row.
 
