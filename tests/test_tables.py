@@ -42,10 +42,10 @@ def test_interval_cells_format_and_sort_by_their_lower_end():
 def test_summary_table_shows_intervals_beside_their_statistic_and_unknown_columns():
     summary = pd.DataFrame({"dataset": ["d"], "method": ["m"], "group": ["all"], "n": [10], "mean": [5.0], "mean_lo": [4.0],
                             "mean_hi": [6.5], "fail_rate": [0.2], "fail_rate_lo": [0.1], "fail_rate_hi": [0.3],
-                            "aurc": [0.0123]})
+                            "extra_score": [0.0123]})
     table = T.summary_table(summary, threshold=35)
     cols = list(table.frame.columns)
-    assert cols == ["dataset", "method", "group", "N", "mean px", "mean 95% CI", "fail % (>35 px)", "fail 95% CI", "aurc"]
+    assert cols == ["dataset", "method", "group", "N", "mean px", "mean 95% CI", "fail % (>35 px)", "fail 95% CI", "extra_score"]
     texts = [t for t, _ in table.rows()[0]]
     assert texts[5] == "[4.0, 6.5]" and texts[7] == "[10.0, 30.0]" and texts[8] == "0.0123"
     raw = json.loads(T.format_summary(summary, "json"))

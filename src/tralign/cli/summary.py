@@ -37,8 +37,11 @@ def summary_command(
     resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples for --ci."),
     seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
+    calibration: list[Path] = typer.Option([], "--calibration", help="Calibration file(s) from `tralign calibrate`, "
+                                           "applied to their method's confidence before AURC and ECE (a monotone map: the ranking is kept up to ties)."),
 ) -> None:
-    """N, mean, median, RMSE, std of |error|, failure rate, coverage, ms per pair and the rank.
+    """N, mean, median, RMSE, std of |error|, failure rate, coverage, ms per pair and the rank,
+    and the confidence's AURC, failure rate at 90 % coverage and ECE (JSON/CSV).
 
     Pairs without an estimate count as failures and are excluded from the error moments.
     The rank is coverage-aware: failure rate first, then median |error|, then coverage.
@@ -51,8 +54,13 @@ def summary_command(
         raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
     if not 0 < confidence < 1:
         raise typer.BadParameter("--confidence must be between 0 and 1")
-    table = with_rank(summarize(load_results(run_dir), by=by, threshold=threshold, ci=ci, cluster=cluster,
-                                n_resamples=resamples, seed=seed, confidence=confidence))
+    from tralign.evaluation.confidence import Calibration, add_confidence_columns
+
+    results = load_results(run_dir)
+    calibrations = {cal.method: cal for cal in map(Calibration.load, calibration)}
+    table = summarize(results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed,
+                      confidence=confidence)
+    table = with_rank(add_confidence_columns(table, results, by, threshold, calibrations))
     note = f"Rank: {RANKING_RULE}."
     if ci:
         note += (f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "

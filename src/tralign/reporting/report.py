@@ -268,7 +268,7 @@ def build_report(
     datasets = list(dict.fromkeys(results["dataset"]))
     has_curves = [m for m in all_methods if (meta.get("methods", {}).get(m) or {}).get("class") != "FeatureAligner"]
     match_views = match_views and figures_too
-    total = 4 + (4 * len(datasets) if figures_too else 0) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
+    total = 4 + (5 * len(datasets) if figures_too else 0) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
     done = 0
 
     def step(what: str) -> None:
@@ -314,7 +314,7 @@ def build_report(
     figs: list[tuple[str, list[FigureItem]]] = []
     fig_dir = out / "figures"
     if figures_too:
-        from tralign.reporting import figures  # matplotlib is slow to import: a tables-only report skips it
+        from tralign.reporting import confidence_figures, figures  # matplotlib is slow to import: a tables-only report skips it
     for dataset in datasets if figures_too else []:
         items = []
         slug = _slug(str(dataset))
@@ -323,11 +323,15 @@ def build_report(
             ("cdf", figures.error_cdf_figure, "Share of pairs with |error| ≤ x; curves end at the method's coverage."),
             ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
             ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
+            ("risk-coverage", confidence_figures.risk_coverage_figure, "Failure rate among the pairs kept when the least "
+             "confident are dropped (no estimate = failure and least confident); AURC in the legend."),
         ):
             step(f"{dataset}: {name} figure")
             subset = results[results["dataset"] == dataset]
             if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
                 continue  # the data set does not say where along the path its pairs are
+            if name == "risk-coverage" and ("confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()):
+                continue  # no method of this run reports a confidence
             stem = fig_dir / f"{slug}-{name}"
             kwargs = {"threshold": threshold} if name != "box" else {}
             try:

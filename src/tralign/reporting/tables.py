@@ -285,11 +285,12 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
 SUMMARY_FORMATS: dict[str, Formatter] = {
     "rank": fmt_int, "n": fmt_int, "n_estimated": fmt_int, "mean": fmt_px, "median": fmt_px, "rmse": fmt_px,
     "std": fmt_px, "fail_rate": fmt_pct, "coverage": fmt_pct, "ms_per_pair": fmt_ms, "n_input_errors": fmt_int,
+    "aurc": fmt_pct, "fail_at_90": fmt_pct,
 }
 SUMMARY_NAMES = {
     "rank": "rank", "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px",
     "std": "std px", "fail_rate": "fail %", "coverage": "coverage %", "ms_per_pair": "ms/pair",
-    "n_input_errors": "input errors",
+    "n_input_errors": "input errors", "aurc": "AURC %", "fail_at_90": "fail@90 %",
 }
 #: interval columns of ``metrics.summarize(ci=True)``, shown as one ``[low, high]`` cell after their statistic
 INTERVALS = {"mean": ("mean_lo", "mean_hi", 1.0), "median": ("median_lo", "median_hi", 1.0),
