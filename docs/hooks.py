@@ -11,8 +11,11 @@ the marker (up to the end marker, if any) becomes the table. Keys:
              several files the metrics of each appear side by side, headed by ``names``
              (default: the file names).
 ``rows``     methods in the order wanted, each optionally ``method=label`` (a "use it for"
-             column then appears); default: every method of the first file.
-``columns``  summary keys: n, n_estimated, mean, median, rmse, std, fail_rate, coverage, ms_per_pair.
+             column then appears); default: every method of the first file. A spec that holds
+             ``=``, ``,`` or ``|`` itself goes in braces, optionally with the name to show:
+             ``{fuse:members=a|b,weights=1|2 => fuse}=label``.
+``columns``  summary keys: n, n_estimated, mean, median, rmse, std, fail_rate, coverage, ms_per_pair,
+             aurc, fail_at_90, ece.
 ``group``    which summary group (default ``all``).
 ``names``    column-group titles for ``files``.
 ``bench``    JSON written by ``python benchmarks/run.py --json FILE``: adds its median ms per pair
@@ -34,6 +37,7 @@ MARKER = re.compile(r"^<!-- table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!--
 HEADERS = {
     "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px", "std": "std px",
     "fail_rate": "fail % (>35 px)", "coverage": "coverage %", "ms_per_pair": "ms/pair",
+    "aurc": "AURC %", "fail_at_90": "fail % at 90 % coverage", "ece": "ECE",
 }
 DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "coverage", "ms_per_pair"]
 
@@ -42,9 +46,41 @@ class TableError(ValueError):
     pass
 
 
+def _split_top(text: str, sep: str) -> list[str]:
+    """``text`` split at ``sep`` outside braces (a method spec in braces may hold ``sep``)."""
+    parts, depth, current = [], 0, []
+    for char in text:
+        depth += (char == "{") - (char == "}")
+        if char == sep and depth == 0:
+            parts.append("".join(current))
+            current = []
+        else:
+            current.append(char)
+    parts.append("".join(current))
+    return parts
+
+
+def parse_rows(text: str) -> list[tuple[str, str, str | None]]:
+    """``(method, shown name, label or None)`` for each item of a ``rows=`` value."""
+    rows = []
+    for item in filter(None, (p.strip() for p in _split_top(text, ","))):
+        if item.startswith("{"):
+            end = item.find("}")
+            if end < 0:
+                raise TableError(f"row {item!r}: unclosed brace")
+            method, _, shown = (p.strip() for p in item[1:end].partition("=>"))
+            rest = item[end + 1 :].strip()
+            label = rest[1:].strip() if rest.startswith("=") else None
+            rows.append((method, shown or method, label))
+        else:
+            method, sep, label = (p.strip() for p in item.partition("="))
+            rows.append((method, method, label if sep else None))
+    return rows
+
+
 def parse_spec(spec: str) -> dict[str, str]:
     out = {}
-    for item in filter(None, (p.strip() for p in spec.split("|"))):
+    for item in filter(None, (p.strip() for p in _split_top(spec, "|"))):
         key, sep, value = item.partition("=")
         if not sep:
             raise TableError(f"table marker item {item!r} is not key=value")
@@ -58,12 +94,16 @@ def parse_spec(spec: str) -> dict[str, str]:
 def _cell(key: str, value: Any) -> str:
     if value is None or (isinstance(value, float) and value != value):
         return "–"
-    if key in ("fail_rate", "coverage"):
+    if key == "aurc":  # areas of a few hundredths of a percent are common: keep two decimals
+        return f"{100 * value:.2f}"
+    if key in ("fail_rate", "coverage", "fail_at_90"):
         return f"{100 * value:.1f}"
     if key in ("n", "n_estimated"):
         return str(int(value))
     if key == "ms_per_pair":
         return f"{value:.0f}"
+    if key == "ece":
+        return f"{value:.3f}"
     return f"{value:.1f}"
 
 
@@ -86,32 +126,29 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         except (OSError, ValueError) as err:
             raise TableError(f"{path}: cannot read the run summary ({err})") from None
         summaries.append({r["method"]: r for r in rows if r.get("group", "all") == group})
-    if "rows" in spec:
-        wanted = [tuple(p.strip() for p in item.split("=", 1)) for item in spec["rows"].split(",")]
-    else:
-        wanted = [(m,) for m in summaries[0]]
+    wanted = parse_rows(spec["rows"]) if "rows" in spec else [(m, m, None) for m in summaries[0]]
     bench: dict[str, Any] = {}
     if "bench" in spec:
         try:
             bench = json.loads((docs / spec["bench"]).read_text())
         except (OSError, ValueError) as err:
             raise TableError(f"{docs / spec['bench']}: cannot read the benchmark ({err})") from None
-    labelled = any(len(w) == 2 for w in wanted)
+    labelled = any(label is not None for _, _, label in wanted)
     head = ["method"] + (["use it for"] if labelled else [])
     for name in names:
         head += [HEADERS[c] if len(files) == 1 else f"{name} {HEADERS[c]}" for c in columns]
     if bench:
         head += ["benchmark ms/pair", f"× {bench['reference']}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * (1 + labelled) + ["---:"] * (len(head) - 1 - labelled)) + "|"]
-    for item in wanted:
-        method = item[0]
-        cells = [f"`{method}`"] + ([item[1] if len(item) == 2 else ""] if labelled else [])
+    for method, shown, label in wanted:
+        # a pipe inside a spec (fuse members) would end the Markdown cell
+        cells = [f"`{shown}`".replace("|", "\\|")] + ([label or ""] if labelled else [])
         for summary in summaries:
             row = summary.get(method, {})
             cells += [_cell(c, row.get(c)) for c in columns]
         if bench:
             times = bench["median_ms_per_pair"]
-            ms, ref = times.get(method), times.get(bench["reference"])
+            ms, ref = times.get(method, times.get(shown)), times.get(bench["reference"])
             cells += [_cell("mean", ms), f"{ms / ref:.2f}" if ms is not None and ref else "–"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -91,11 +91,49 @@ def test_readme_is_short_and_its_tables_match_the_committed_summaries():
     assert docs_tables.main(["--check"]) == 0, "README.md tables are stale: run python scripts/docs_tables.py"
 
 
-def test_every_result_summary_is_used_and_named_with_its_command():
+def _named_patterns(text: str) -> list[str]:
+    """Every ``docs/results/...json`` a page names, as fnmatch patterns: shell loops and braces
+    (``fusion-$s.json``, ``x-{a,b}.json``) become wildcards and alternatives."""
+    import re
+
+    patterns = []
+    for token in re.findall(r"docs/results/([^\s`'\")]+?\.json)", text):
+        expanded = [token]
+        while any("{" in t for t in expanded):
+            nxt = []
+            for t in expanded:
+                m = re.search(r"\{([^{}]*)\}", t)
+                if m is None:
+                    nxt.append(t)
+                    continue
+                nxt += [t[: m.start()] + alt + t[m.end():] for alt in m.group(1).split(",")]
+            expanded = nxt
+        patterns += [re.sub(r"\$\{?\w+\}?", "*", t) for t in expanded]
+    return patterns
+
+
+def test_every_result_file_is_named_with_the_command_that_wrote_it():
+    import fnmatch
+
     pages = "".join(p.read_text() for p in (REPO / "docs").glob("*.md")) + (REPO / "README.md").read_text()
-    for summary in (REPO / "docs" / "results").glob("*.json"):
-        assert f"results/{summary.name}" in pages, f"{summary} is in no table"
-        assert f"docs/results/{summary.name}" in pages, f"the command that made {summary.name} is not written down"
+    patterns = _named_patterns(pages)
+    for result in (REPO / "docs" / "results").glob("*.json"):
+        assert any(fnmatch.fnmatch(result.name, pat) for pat in patterns), f"no page names the command that wrote {result.name}"
+
+
+def test_generated_tables_in_the_pages_match_the_committed_summaries():
+    pages = [p for p in (REPO / "docs").glob("*.md") if "<!-- /table -->" in p.read_text()]
+    assert pages, "no page keeps a generated table"
+    assert docs_tables.main(["--check", *map(str, pages)]) == 0, "docs tables are stale: run python scripts/docs_tables.py docs/*.md"
+
+
+def test_row_specs_in_braces_may_hold_separators(docs):
+    rows = [{"dataset": "d", "method": "fuse:members=a|b,weights=1|2", "group": "all", "fail_rate": 0.5, "aurc": 0.0004}]
+    (docs / "results" / "c.json").write_text(json.dumps(rows))
+    table = hooks.render("files=results/c.json | rows={fuse:members=a|b,weights=1|2 => fuse}=robust | columns=fail_rate,aurc", docs)
+    assert table.splitlines()[2] == "| `fuse` | robust | 50.0 | 0.04 |"
+    table = hooks.render("files=results/c.json | columns=fail_rate", docs)
+    assert "`fuse:members=a\\|b,weights=1\\|2`" in table  # the pipe must not end the Markdown cell
 
 
 @pytest.mark.slow

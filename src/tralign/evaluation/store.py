@@ -76,11 +76,19 @@ class RunStore:
         try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            self._remove_partial_writes()
             yield
         finally:
             os.ftruncate(fd, 0)
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
+
+    def _remove_partial_writes(self) -> None:
+        """Temporary files left by a writer killed mid-write (kill -9 runs no clean-up). Only
+        called holding the lock, so no live writer owns them."""
+        for tmp in list(self.parts_dir.glob(".*.tmp")) if self.parts_dir.is_dir() else []:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
     def begin(self, datasets: dict[str, dict[str, Any]], methods: dict[str, dict[str, Any]], invocation: dict[str, Any]) -> None:
         """Check that this invocation belongs to the experiment in the folder, then record it.
