@@ -4,7 +4,6 @@ with wrong or missing estimates (Krajník et al. 2010), and the image path on th
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from typer.testing import CliRunner
 import tralign
 from tralign.api import Map
 from tralign.datasets import open_dataset, sample_path
-from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
+from tralign.nav.controller import ControllerConfig, RepeatController
 from tralign.nav.simulate import SimConfig, TaughtPath, render_live, run_closed_loop, shift_image, traversals, turning_profile
 from tralign.types import Estimate
 

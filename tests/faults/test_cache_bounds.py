@@ -7,7 +7,6 @@ import shutil
 
 import cv2
 import numpy as np
-import pytest
 
 from tralign.datasets import open_dataset, sample_path
 from tralign.evaluation.cache import MemoryCache, locality_order

@@ -8,7 +8,7 @@ import io
 
 import numpy as np
 import pytest
-from helpers import sample_images, write_csv
+from helpers import sample_images
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -264,8 +264,8 @@ class LearnedFeatureAligner(FeatureAligner):
 
         def side(f: Features) -> dict[str, torch.Tensor]:
             return {
-                "keypoints": torch.from_numpy(f.extra["kpts"])[None],
-                "descriptors": torch.from_numpy(f.descriptors)[None],
+                "keypoints": torch.tensor(f.extra["kpts"])[None],
+                "descriptors": torch.tensor(f.descriptors)[None],
                 "image_size": torch.tensor([f.extra["size"]], dtype=torch.float32),
             }
 
