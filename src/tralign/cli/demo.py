@@ -17,7 +17,7 @@ from tralign.reporting.tables import format_summary
 
 DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
 #: added when present (they come from other modules that may be optional)
-OPTIONAL_DEMO_METHODS = ["sift+sky", "snn", "snn-xfeat"]
+OPTIONAL_DEMO_METHODS = ["sift+sky", "snn", "snn-xfeat", "grief-star-brief", "grief-xfeat:scale=0.5", "fuse"]
 
 
 @app.command("demo")
