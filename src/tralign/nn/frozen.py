@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from tralign.errors import ConfigError
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
-from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv
+from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv, evaluate_batches
 
 #: (image path, copy index, mirrored)
 ViewKey = tuple[Path, int, bool]
@@ -103,20 +103,7 @@ def _same_shape_batches(items: list[Any], size: int) -> list[list[Any]]:
 
 
 def evaluate_items(model: SiameseModel, items: list[Any], cfg: TrainConfig) -> dict[str, float]:
-    if not items:
-        return {}
-    model.eval()
-    tot_loss = tot_acc = 0.0
-    errs: list[float] = []
-    with torch.no_grad():
-        for batch in _same_shape_batches(items, cfg.batch_size):
-            loss, stats = _head_batch(model, batch, cfg)
-            tot_loss += loss.item() * stats["n"]
-            tot_acc += stats["acc"] * stats["n"]
-            errs += stats["errs"]
-    e = np.asarray(errs)
-    return {"val_loss": tot_loss / len(items), "val_acc": tot_acc / len(items),
-            "val_median_err_px": float(np.median(e)), "val_fail_rate": float(np.mean(e > cfg.fail_px))}  # fmt: skip
+    return evaluate_batches(model, _same_shape_batches(items, cfg.batch_size) if items else [], len(items), _head_batch, cfg)
 
 
 def train_head(

@@ -188,21 +188,29 @@ def train(
 
 def evaluate_samples(model: SiameseModel, samples: list[Any], cfg: TrainConfig) -> dict[str, float]:
     """Validation loss, label accuracy (thesis metric), and the peak's error on whole pairs."""
-    if not samples:
+    return evaluate_batches(model, _batches(samples, cfg.batch_size), len(samples), _run_batch, cfg)
+
+
+def evaluate_batches(
+    model: SiameseModel, batches: Any, n_items: int, run_batch: Callable[..., Any], cfg: TrainConfig
+) -> dict[str, float]:
+    """The validation metrics over ``batches`` scored by ``run_batch(model, batch, cfg) -> (loss, stats)``;
+    shared by full training and head-only training on cached features."""
+    if not n_items:
         return {}
     model.eval()
     tot_loss = tot_acc = 0.0
     errs: list[float] = []
     with torch.no_grad():
-        for batch in _batches(samples, cfg.batch_size):
-            loss, stats = _run_batch(model, batch, cfg)
+        for batch in batches:
+            loss, stats = run_batch(model, batch, cfg)
             tot_loss += loss.item() * stats["n"]
             tot_acc += stats["acc"] * stats["n"]
             errs += stats["errs"]
     e = np.asarray(errs)
     return {
-        "val_loss": tot_loss / len(samples),
-        "val_acc": tot_acc / len(samples),
+        "val_loss": tot_loss / n_items,
+        "val_acc": tot_acc / n_items,
         "val_median_err_px": float(np.median(e)),
         "val_fail_rate": float(np.mean(e > cfg.fail_px)),
     }
