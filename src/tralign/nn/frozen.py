@@ -13,8 +13,6 @@ only the trained part, config.json, training.json, history.csv, curves.png).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -29,7 +27,7 @@ import torch.nn.functional as F
 from tralign.errors import ConfigError
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
-from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv, evaluate_batches
+from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv, evaluate_batches, save_with_info, train_epoch
 
 #: (image path, copy index, mirrored)
 ViewKey = tuple[Path, int, bool]
@@ -136,20 +134,9 @@ def train_head(
         rng = np.random.default_rng([cfg.seed, epoch])
         items = _items(train_pairs, bank, cache, copies, rng)
         batches = _same_shape_batches([items[i] for i in rng.permutation(len(items))], cfg.batch_size)
-        model.train()
-        tot_loss = tot_acc = n = 0.0
-        for i, batch in enumerate(batches):
-            loss, stats = _head_batch(model, batch, cfg)
-            optim.zero_grad()
-            loss.backward()
-            optim.step()
-            tot_loss += loss.item() * stats["n"]
-            tot_acc += stats["acc"] * stats["n"]
-            n += stats["n"]
-            if progress:
-                progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
+        train_loss, train_acc = train_epoch(model, batches, _head_batch, optim, cfg, epoch, progress)
         sched.step()
-        history.append({"epoch": epoch + 1, "train_loss": tot_loss / n, "train_acc": tot_acc / n, **evaluate_items(model, val_items, cfg)})
+        history.append({"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_items(model, val_items, cfg)})
         _write_csv(out, history)
     if history:
         _plot_curves(out, history)
@@ -167,7 +154,5 @@ def train_head(
         "train_seconds_this_run": round(time.time() - started, 1),
         "torch": torch.__version__,
     }
-    model.save(out)
-    info["weights_sha256"] = hashlib.sha256((out / "weights.pt").read_bytes()).hexdigest()
-    (out / "training.json").write_text(json.dumps(info, indent=2, default=str))
+    save_with_info(model, out, info)
     return info

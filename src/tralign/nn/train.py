@@ -143,20 +143,9 @@ def train(
         samples = _samples(bank, train_pairs, cfg, rng)
         order = rng.permutation(len(samples))
         batches = _batches([samples[i] for i in order], cfg.batch_size)
-        model.train()
-        tot_loss = tot_acc = n = 0.0
-        for i, batch in enumerate(batches):
-            loss, stats = _run_batch(model, batch, cfg)
-            optim.zero_grad()
-            loss.backward()
-            optim.step()
-            tot_loss += loss.item() * stats["n"]
-            tot_acc += stats["acc"] * stats["n"]
-            n += stats["n"]
-            if progress:
-                progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
+        train_loss, train_acc = train_epoch(model, batches, _run_batch, optim, cfg, epoch, progress)
         sched.step()
-        row = {"epoch": epoch + 1, "train_loss": tot_loss / n, "train_acc": tot_acc / n, **evaluate_samples(model, val_samples, cfg)}
+        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_samples(model, val_samples, cfg)}
         history.append(row)
         torch.save(
             {"model": model.state_dict(), "optim": optim.state_dict(), "sched": sched.state_dict(), "epoch": epoch, "history": history, "config": asdict(cfg)},
@@ -180,10 +169,36 @@ def train(
         "train_seconds_this_run": round(time.time() - started, 1),
         "torch": torch.__version__,
     }
-    model.save(out)
-    extra_info["weights_sha256"] = hashlib.sha256((out / "weights.pt").read_bytes()).hexdigest()
-    (out / "training.json").write_text(json.dumps(extra_info, indent=2, default=str))
+    save_with_info(model, out, extra_info)
     return extra_info
+
+
+def train_epoch(
+    model: SiameseModel, batches: list[Any], run_batch: Callable[..., Any], optim: Any, cfg: TrainConfig, epoch: int,
+    progress: Callable[[str, int, int], None] | None,
+) -> tuple[float, float]:
+    """One optimisation pass over ``batches``; returns the epoch's mean loss and label accuracy.
+    Shared by full training and head-only training on cached features."""
+    model.train()
+    tot_loss = tot_acc = n = 0.0
+    for i, batch in enumerate(batches):
+        loss, stats = run_batch(model, batch, cfg)
+        optim.zero_grad()
+        loss.backward()
+        optim.step()
+        tot_loss += loss.item() * stats["n"]
+        tot_acc += stats["acc"] * stats["n"]
+        n += stats["n"]
+        if progress:
+            progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
+    return tot_loss / n, tot_acc / n
+
+
+def save_with_info(model: SiameseModel, out: Path, info: dict[str, Any]) -> None:
+    """The model folder: weights plus ``training.json`` (with the weights' checksum)."""
+    model.save(out)
+    info["weights_sha256"] = hashlib.sha256((out / "weights.pt").read_bytes()).hexdigest()
+    (out / "training.json").write_text(json.dumps(info, indent=2, default=str))
 
 
 def evaluate_samples(model: SiameseModel, samples: list[Any], cfg: TrainConfig) -> dict[str, float]:
