@@ -11,7 +11,7 @@ from conftest import textured_image
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from bag_helpers import open_bag, write_events  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
 from tralign.api import Map  # noqa: E402
@@ -32,16 +32,8 @@ def view(place: int, shift: int) -> np.ndarray:
 
 def write_bag(path: Path, shifts: list[int], ros1: bool, odometry: bool = True, width: int = 400) -> Path:
     """One frame per 0.5 m at 2 fps (1 m/s) on /cam, odometry at 10 Hz."""
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    ts, writer, serialize = open_bag(path, ros1)
     T = ts.types
-    if ros1:
-        from rosbags.rosbag1 import Writer
-
-        writer, serialize = Writer(path), ts.serialize_ros1
-    else:
-        from rosbags.rosbag2 import Writer
-
-        writer, serialize = Writer(path, version=9), ts.serialize_cdr
 
     def header(t: int) -> object:
         kwargs = {"stamp": T["builtin_interfaces/msg/Time"](sec=t // SEC, nanosec=t % SEC), "frame_id": "cam"}
@@ -65,12 +57,7 @@ def write_bag(path: Path, shifts: list[int], ros1: bool, odometry: bool = True, 
             zero = g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
             twist = g["geometry_msgs/msg/TwistWithCovariance"](twist=g["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36))
             events.append((t, "/odom", T["nav_msgs/msg/Odometry"](header=header(t), child_frame_id="base", pose=pose, twist=twist), "nav_msgs/msg/Odometry"))
-    with writer:
-        conns = {}
-        for t, topic, msg, msgtype in sorted(events, key=lambda e: e[0]):
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
-            writer.write(conns[topic], t, serialize(msg, msgtype))
+    write_events(writer, ts, serialize, events)
     return path
 
 

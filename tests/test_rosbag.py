@@ -11,7 +11,7 @@ from conftest import textured_image
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from bag_helpers import open_bag, write_events  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
 from tralign.cli.main import app  # noqa: E402
@@ -66,16 +66,8 @@ def _msgs(ts, ros1: bool):  # noqa: ANN001, ANN202
 def write_bag(path: Path, ros1: bool, n: int = 10, speed: float = 0.25, fps: float = 2.0) -> Path:
     """n frames at fps on /camera/image (mono8, row padding) and /camera/color (rgb8) and
     /camera/compressed; odometry at 10 Hz moving +x at speed m/s."""
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    ts, writer, serialize = open_bag(path, ros1)
     raw, compressed, odom = _msgs(ts, ros1)
-    if ros1:
-        from rosbags.rosbag1 import Writer
-
-        writer, serialize = Writer(path), ts.serialize_ros1
-    else:
-        from rosbags.rosbag2 import Writer
-
-        writer, serialize = Writer(path, version=9), ts.serialize_cdr
     events = []
     for k in range(n):
         t = T0 + int(k / fps * SEC)
@@ -86,12 +78,7 @@ def write_bag(path: Path, ros1: bool, n: int = 10, speed: float = 0.25, fps: flo
     for k in range(int(n / fps * 10) + 1):
         t = T0 + int(k / 10 * SEC)
         events.append((t, "/odom", odom(t, speed * k / 10), "nav_msgs/msg/Odometry"))
-    with writer:
-        conns = {}
-        for t, topic, msg, msgtype in sorted(events, key=lambda e: e[0]):
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
-            writer.write(conns[topic], t, serialize(msg, msgtype))
+    write_events(writer, ts, serialize, events)
     return path
 
 
