@@ -3,8 +3,9 @@
     python benchmarks/bench_growth.py [--quick] [--sizes 1000,10000,100000] [--method phase-correlation]
                                       [--json docs/results/bench-growth.json]
 
-Known-shift pairs (crops of Michigan's images at known offsets: every pair has its own two
-crops, so nothing is reused and everything passes through the bounded cache) are evaluated
+Known-shift pairs (crops of Michigan's images at known offsets; every image reference gets
+its own seed, which is part of its cache key, so no two pairs share a prepared image even
+where random crops coincide, and everything passes through the bounded cache) are evaluated
 by ``tralign.evaluation.runner.evaluate`` in a fresh process per size; the parent reads the
 child's peak RSS from ``wait4``. Time should grow linearly (constant ms per pair) and peak
 RSS stay flat (within 20 %). ``--quick``: 200 and 1,000 pairs.
@@ -15,10 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +37,15 @@ def child(n: int, method: str, out: str, memory_mb: int) -> None:
     images = sorted((DATA / "michigan" / "images").glob("*.jpg"))
     per_image = -(-n // len(images))
     ds = known_shift_pairs(images, crop_width=0.5, pairs_per_image=per_image, name="growth")
-    ds.pairs = ds.pairs[:n]
+    # 60 images hold ~500 crop positions each: at 100,000 pairs crops would repeat and be reused.
+    ds.pairs = [replace(p, map_image=replace(p.map_image, seed=2 * i + 1), live_image=replace(p.live_image, seed=2 * i + 2))
+                for i, p in enumerate(ds.pairs[:n])]
+    dataset_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # imports + the list of pairs
     start = time.perf_counter()
     report = evaluate([ds], [method], out, flush_seconds=5.0, memory_bytes=memory_mb << 20)
     seconds = time.perf_counter() - start
-    print(json.dumps({"pairs": report.attempted, "seconds": seconds, "cache_peak_mb": report.cache.memory_peak_bytes / 2**20}))
+    print(json.dumps({"pairs": report.attempted, "seconds": seconds, "cache_peak_mb": report.cache.memory_peak_bytes / 2**20,
+                      "rss_before_run_mb": dataset_mb}))
 
 
 def run(sizes: list[int], method: str, memory_mb: int) -> dict[str, Any]:
@@ -54,12 +61,15 @@ def run(sizes: list[int], method: str, memory_mb: int) -> dict[str, Any]:
                 raise SystemExit(f"{n} pairs: child failed with {proc.returncode}")
             result = json.loads(stdout.strip().splitlines()[-1])
             rows.append({"pairs": n, "seconds": result["seconds"], "ms_per_pair": 1000 * result["seconds"] / n,
-                         "peak_rss_mb": usage.ru_maxrss / 1024, "cache_peak_mb": result["cache_peak_mb"]})
+                         "peak_rss_mb": usage.ru_maxrss / 1024, "cache_peak_mb": result["cache_peak_mb"],
+                         "rss_before_run_mb": result["rss_before_run_mb"],
+                         "run_adds_mb": usage.ru_maxrss / 1024 - result["rss_before_run_mb"]})
             print(f"  {n} pairs: {result['seconds']:.1f} s, peak RSS {usage.ru_maxrss / 1024:.0f} MB", file=sys.stderr)
     first = rows[0]
     for r in rows:
         r["rss_vs_smallest"] = r["peak_rss_mb"] / first["peak_rss_mb"]
         r["ms_per_pair_vs_smallest"] = r["ms_per_pair"] / first["ms_per_pair"]
+        r["run_adds_vs_smallest"] = r["run_adds_mb"] / first["run_adds_mb"]
     return {"method": method, "memory_mb": memory_mb, "rows": rows}
 
 
@@ -79,7 +89,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     started = machine()
     sizes = [200, 1000] if args.quick else [int(s) for s in args.sizes.split(",")]
     result = run(sizes, args.method, args.memory_mb)
-    print(table(result["rows"], ["pairs", "seconds", "ms_per_pair", "ms_per_pair_vs_smallest", "peak_rss_mb", "rss_vs_smallest", "cache_peak_mb"]))
+    print(table(result["rows"], ["pairs", "seconds", "ms_per_pair", "ms_per_pair_vs_smallest", "peak_rss_mb", "rss_vs_smallest",
+                                 "rss_before_run_mb", "run_adds_mb", "run_adds_vs_smallest", "cache_peak_mb"]))
     print(f"{args.method}, in-memory cache bound {args.memory_mb} MB; load average {started['load_average']}")
     return finish("growth", result, args.json, started)
 

@@ -3,14 +3,20 @@
     python benchmarks/bench_parallel.py [--quick] [--method grief-star-brief] [--json docs/results/bench-parallel.json]
 
 Whole ``evaluate`` runs on Michigan (all-pairs; ``--quick``: places 1-2), each into a fresh
-run folder, the variants interleaved and repeated; wall-clock medians and their ratios. Also
-checks that every variant produced the same estimates as the serial run. The speed-up can
-only approach 2x on two idle cores: record and read the load average with the numbers.
+run folder and **in a fresh process** (as a user's command runs: the pool's or the cluster's
+start-up is paid every time, and no variant inherits another's threads), the variants
+interleaved and repeated; the time is that of the ``evaluate`` call (imports excluded: they
+are the same for every variant). Wall-clock medians and their ratios. Also checks that every
+variant produced the same estimates as the serial run, and records how the pool started its
+workers (fork / forkserver / spawn). The speed-up can only approach 2x on two idle cores:
+record and read the load average with the numbers.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
 import tempfile
 import time
@@ -21,26 +27,44 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, finish, machine, median, pin, table  # noqa: E402
 
-from tralign.datasets import open_dataset  # noqa: E402
-from tralign.evaluation.runner import evaluate, load_results  # noqa: E402
-
 VARIANTS = {"jobs=1": {"jobs": 1}, "jobs=2": {"jobs": 2}, "dask local x2": {"jobs": 2, "dask": "local"}}
 
 
-def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
+def child(variant: str, quick: bool, method: str, out: str) -> None:
+    pin()
+    from tralign.datasets import open_dataset
+    from tralign.evaluation.executors import start_method
+    from tralign.evaluation.runner import evaluate
+
     ds = open_dataset(DATA / "michigan")
     if quick:
         ds = replace(ds, pairs=[p for p in ds.pairs if p.position in (1, 2)])
+    started_as = start_method(1) if variant == "jobs=2" else ""  # what the pool is about to choose
+    start = time.perf_counter()
+    evaluate([ds], [method], out, **VARIANTS[variant])
+    print(json.dumps({"seconds": time.perf_counter() - start, "pairs": len(ds), "start_method": started_as}))
+
+
+def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
+    from tralign.evaluation.runner import load_results
+
     seconds: dict[str, list[float]] = {v: [] for v in VARIANTS}
     same: dict[str, bool] = {}
+    how: dict[str, str] = {}
+    n_pairs = 0
     with tempfile.TemporaryDirectory() as tmp:
         reference = None
         for rep in range(repeat):
-            for name, options in VARIANTS.items():
+            for name in VARIANTS:
                 out = Path(tmp) / f"{name}-{rep}".replace(" ", "_")
-                start = time.perf_counter()
-                evaluate([ds], [method], out, **options)
-                seconds[name].append(time.perf_counter() - start)
+                cmd = [sys.executable, __file__, "--child", name, "--method", method, "--out", str(out)] + (["--quick"] if quick else [])
+                done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+                if done.returncode != 0:
+                    raise SystemExit(f"{name}: child failed\n{done.stderr[-2000:]}")
+                result = json.loads(done.stdout.strip().splitlines()[-1])
+                seconds[name].append(result["seconds"])
+                n_pairs = result["pairs"]
+                how[name] = result["start_method"]
                 est = load_results(out).sort_values("pair_id")[["pair_id", "status", "estimate"]].reset_index(drop=True)
                 reference = est if reference is None else reference
                 same[name] = same.get(name, True) and est.equals(reference)
@@ -50,8 +74,8 @@ def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
     for name in VARIANTS:
         s = median(seconds[name])
         rows.append({"variant": name, "median_s": s, "speedup_vs_jobs1": base / s, "time_vs_pool": s / pool,
-                     "same_results": same[name], "samples_s": [round(x, 2) for x in seconds[name]]})
-    return {"method": method, "pairs": len(ds), "repeat": repeat, "quick": quick, "rows": rows}
+                     "same_results": same[name], "workers_start": how[name], "samples_s": [round(x, 2) for x in seconds[name]]})
+    return {"method": method, "pairs": n_pairs, "repeat": repeat, "quick": quick, "rows": rows}
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -60,11 +84,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--method", default="grief-star-brief")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--json")
+    parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--out", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.child:
+        child(args.child, args.quick, args.method, args.out)
+        return {}
     pin()
     started = machine()
     result = run(args.quick, args.method, args.repeat)
-    print(table(result["rows"], ["variant", "median_s", "speedup_vs_jobs1", "time_vs_pool", "same_results"]))
+    print(table(result["rows"], ["variant", "median_s", "speedup_vs_jobs1", "time_vs_pool", "same_results", "workers_start"]))
     print(f"{args.method}, {result['pairs']} pairs, medians of {args.repeat}; load average {started['load_average']}")
     return finish("parallel", result, args.json, started)
 

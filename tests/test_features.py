@@ -205,3 +205,9 @@ def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_
         mf, lf = (aligner.prepare(img) for img in pair.load())
         got, want = match_features(aligner.feature_config, mf, lf), _reference_match(aligner.feature_config, mf, lf)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_a_vote_on_the_range_edge_is_counted_and_is_the_answer():
+    # np.histogram's last bin is closed: the vote it counts there must be the bin's inlier too
+    vote = vote_histogram(np.array([1000.0]), 5.0, 1000.0)
+    assert vote.shift == 1000.0 and vote.inliers.tolist() == [True]

@@ -69,6 +69,27 @@ def test_newest_row_wins_and_compaction_keeps_every_pair(tmp_path):
     assert frame.loc["a", "status"] == "no-estimate" and len(frame) == 2
 
 
+def test_compaction_streams_parts_of_different_types_into_the_same_rows(tmp_path, monkeypatch):
+    store = RunStore(tmp_path)
+    # an error-only part (no estimate, no backend, int-free), then parts with ints and text
+    store.append([_row("a", 1.0) | {"status": "error", "reason": "bad file", "estimate": None, "matches": None}])
+    store.append([_row("a", 2.0) | {"matches": 12, "backend": "opencv"}, _row("b", 2.0) | {"matches": 3}])
+    store.append([_row("c", 3.0) | {"matches": 7.5, "tags": "uncertain"}])
+    before = store.read()
+    monkeypatch.setattr(RunStore, "read", lambda *a, **k: pytest.fail("compaction loaded the whole run"))
+    store.compact()
+    monkeypatch.undo()
+    assert len(list(store.parts_dir.glob("part-*.parquet"))) == 1
+    after = store.read()
+
+    def same_form(frame):  # missing text is None in one and NaN in another: the same for every reader
+        frame = frame.sort_values("pair_id").reset_index(drop=True).astype(object)
+        return frame.where(frame.notna(), None)
+
+    pd.testing.assert_frame_equal(same_form(after), same_form(before))
+    assert after.set_index("pair_id").loc["a", "backend"] == "opencv"
+
+
 def test_a_part_removed_while_reading_is_not_reported_unreadable(tmp_path, monkeypatch):
     store = RunStore(tmp_path)
     store.append([_row("a", 1.0)])

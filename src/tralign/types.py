@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # slots: a 100,000-pair data set is held in memory
 class ImageRef:
     """Where an image comes from, plus what is done to it on load.
 
@@ -60,7 +60,7 @@ class ImageRef:
         return img
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # slots: a 100,000-pair data set is held in memory
 class Pair:
     """One map/live image pair to align.
 

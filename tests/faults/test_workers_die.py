@@ -15,25 +15,25 @@ psutil = pytest.importorskip("psutil")
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux; the watchdog is tested there too")
-def test_workers_die_with_a_killed_parent(tmp_path):
+@pytest.mark.parametrize("start", ["fork", "forkserver", "spawn"])
+def test_workers_die_with_a_killed_parent(tmp_path, start):
     script = (
         "from tralign.datasets import open_dataset, sample_path\n"
         "from tralign.evaluation.runner import evaluate\n"
         # Slow enough per image that the kill lands while the workers are busy.
         f"evaluate([open_dataset(sample_path())] * 1, ['grief-sift', 'kaze'], {str(tmp_path / 'run')!r}, jobs=2)\n"
     )
-    parent = subprocess.Popen([sys.executable, "-c", script], env={**os.environ})
+    parent = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "TRALIGN_START_METHOD": start})
     children: list = []
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
+        busy: list = []
+        while time.monotonic() < deadline and len(busy) < 2:
             children = psutil.Process(parent.pid).children(recursive=True)
-            workers = [c for c in children if "spawn_main" in " ".join(c.cmdline())]
-            if len(workers) >= 2:
-                break
-            time.sleep(0.2)
-        assert len(workers) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
-        time.sleep(1.0)  # let them pick up work
+            # workers: descendants using CPU (not the fork server or the resource tracker, which wait)
+            busy = [c for c in children if _busy(c)]
+        assert len(busy) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
+        children = psutil.Process(parent.pid).children(recursive=True)
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)
         gone, alive = psutil.wait_procs(children, timeout=10)
@@ -44,6 +44,13 @@ def test_workers_die_with_a_killed_parent(tmp_path):
         for child in children:  # a failing run must not leave its orphans on the machine
             if child.is_running():
                 child.kill()
+
+
+def _busy(process) -> bool:  # noqa: ANN001
+    try:
+        return process.cpu_percent(interval=0.2) > 20
+    except psutil.NoSuchProcess:  # e.g. the git call that records the commit
+        return False
 
 
 def test_die_with_parent_exits_when_the_parent_is_gone():

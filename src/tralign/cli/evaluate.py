@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -20,14 +21,22 @@ def run_with_progress(  # noqa: ANN201
     **execution,  # noqa: ANN003 - dask, cache_dir, memory_bytes, max_pixels: see runner.evaluate
 ):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
+    # Refreshed from the progress callback, not by rich's refresh thread: with no other thread
+    # alive, --jobs can fork its workers (milliseconds) instead of starting fresh interpreters.
+    with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
         task = bar.add_task("evaluating", total=None)
+        last_refresh = 0.0
 
         def on_start(total: int) -> None:
-            bar.update(task, total=total)
+            bar.update(task, total=total, refresh=True)
 
         def progress(done: int, total: int, what: str) -> None:
-            bar.update(task, completed=done, description=what)
+            nonlocal last_refresh
+            now = time.monotonic()
+            refresh = done == total or now - last_refresh >= 0.1
+            bar.update(task, completed=done, description=what, refresh=refresh)
+            if refresh:
+                last_refresh = now
 
         report = evaluate(
             datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start,

@@ -5,9 +5,9 @@ compare pairs with the prepared images) and only submits tasks and waits for the
 the results do not depend on the executor. Results always come back to the driver, which
 is the only writer of the run folder.
 
-Worker processes of the pool die with their parent, even after ``kill -9`` of it: on Linux
-through ``prctl(PR_SET_PDEATHSIG)``, elsewhere (and as a second line) through a thread that
-polls the parent's pid.
+Worker processes of the pool die with the driver, even after ``kill -9`` of it: on Linux,
+when the driver is their parent (``fork``, ``spawn``), through ``prctl(PR_SET_PDEATHSIG)``;
+always (and as a second line) through a thread that polls the driver's pid.
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ import sys
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures import as_completed as futures_as_completed
 from typing import Any
 
 import cv2
@@ -32,7 +31,7 @@ _PR_SET_PDEATHSIG = 1
 
 
 class Executor(ABC):
-    """Submit ``fn(*args)`` somewhere; collect the submitted tasks as they finish."""
+    """Submit ``fn(*args)`` somewhere; be told when each submitted task has finished."""
 
     #: how many tasks can run at once
     workers: int = 1
@@ -42,9 +41,9 @@ class Executor(ABC):
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         """A future with ``.result()``."""
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        """The futures, each as soon as it is done."""
-        return futures_as_completed(list(futures))
+    def when_done(self, future: Any, callback: Callable[[Any], None]) -> None:
+        """Call ``callback(future)`` once ``future`` is done (at once if it already is), from any thread."""
+        future.add_done_callback(callback)
 
     def close(self) -> None:
         pass
@@ -92,47 +91,92 @@ def pin_threads(threads: int) -> None:
 
 
 def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool = True) -> None:
-    """Make this process exit when ``parent_pid`` goes away, however it went."""
-    if use_prctl and sys.platform.startswith("linux"):
+    """Make this process exit when ``parent_pid`` goes away, however it went.
+
+    ``parent_pid`` need not be the actual parent: a fork server's workers watch the driver,
+    since the server itself lives as long as any of them does.
+    """
+    is_parent = os.getppid() == parent_pid
+    if use_prctl and is_parent and sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL("libc.so.6", use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent_pid:  # the parent died before the line above took effect
+
+    def gone() -> bool:
+        if is_parent:
+            return os.getppid() != parent_pid
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:  # alive, someone else's: cannot be ours, but do not guess
+            return False
+        return False
+
+    if gone():  # the parent died before the lines above took effect
         os._exit(1)
 
     def watch() -> None:
         while True:
             time.sleep(poll_seconds)
-            if os.getppid() != parent_pid:
+            if gone():
                 os._exit(1)
 
     threading.Thread(target=watch, name="tralign-parent-watchdog", daemon=True).start()
 
 
-def _init_pool_worker(threads: int, parent_pid: int) -> None:
-    die_with_parent(parent_pid)
+def _init_pool_worker(threads: int, driver_pid: int) -> None:
+    die_with_parent(driver_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker would inherit the driver's handler
     pin_threads(threads)
 
 
+def start_method(threads: int = 1) -> str:
+    """How pool workers start: ``fork`` where that is safe, else ``forkserver``, else ``spawn``.
+
+    A forked worker starts in milliseconds with everything already imported; a spawned one
+    re-imports the driver's main module (the whole command line, ~1.4 s), which made
+    ``--jobs 2`` barely faster than one job on short runs. Forking is safe only while the
+    driver runs no other thread (a lock held by one is never released in the child), has not
+    started torch's thread pools, and the workers stay single-threaded (so they never touch
+    an OpenCV or BLAS pool inherited from the driver); Linux only (macOS frameworks forbid it).
+    Otherwise a fork server, which imports the main module once and forks clean workers from it.
+    ``TRALIGN_START_METHOD`` (fork, forkserver or spawn) overrides the choice.
+    """
+    import multiprocessing
+
+    available = multiprocessing.get_all_start_methods()
+    forced = os.environ.get("TRALIGN_START_METHOD")
+    if forced:
+        if forced not in available:
+            raise ConfigError(f"TRALIGN_START_METHOD={forced!r}: this platform offers {', '.join(available)}")
+        return forced
+    if (sys.platform.startswith("linux") and "fork" in available and threads == 1
+            and threading.active_count() == 1 and "torch" not in sys.modules):
+        return "fork"
+    return "forkserver" if "forkserver" in available else "spawn"
+
+
 class PoolExecutor(Executor):
-    """``jobs`` spawned worker processes on this machine."""
+    """``jobs`` worker processes on this machine, started as :func:`start_method` says."""
 
     name = "process-pool"
 
-    def __init__(self, jobs: int, threads: int = 1):
+    def __init__(self, jobs: int, threads: int = 1, method: str | None = None):
         from multiprocessing import get_context
 
         self.workers = jobs
         # One BLAS/OpenMP thread pool per worker from the start: set before the children import numpy.
         os.environ.setdefault("OMP_NUM_THREADS", str(threads))
         os.environ.setdefault("OPENBLAS_NUM_THREADS", str(threads))
-        # spawn, not fork: forking a process that already started torch/OpenCV threads can hang.
-        self._pool = ProcessPoolExecutor(
-            jobs, mp_context=get_context("spawn"), initializer=_init_pool_worker, initargs=(threads, os.getpid())
-        )
+        self.method = method or start_method(threads)
+        context = get_context(self.method)
+        if self.method == "forkserver":
+            context.set_forkserver_preload(["__main__", "tralign.evaluation.graph"])
+        self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_pool_worker, initargs=(threads, os.getpid()))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         return self._pool.submit(fn, *args)
@@ -170,11 +214,6 @@ class DaskExecutor(Executor):
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
-
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        from distributed import as_completed
-
-        return iter(as_completed(list(futures)))
 
     def close(self) -> None:
         self._client.close()

@@ -16,6 +16,7 @@ so ``ms_per_pair`` stays what one standalone alignment costs.
 from __future__ import annotations
 
 import json
+import queue
 import threading
 import time
 from collections import Counter
@@ -34,9 +35,10 @@ from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
 
-#: pairs per block of the graph, and per comparison task
+#: pairs per block of the graph, per comparison task, and blocks open at once
 BLOCK_PAIRS = 32
 CHUNK_PAIRS = 8
+LOOKAHEAD_BLOCKS = 2
 
 
 @dataclass
@@ -214,6 +216,16 @@ class GraphStats:
     memory_evictions: int = 0
 
 
+@dataclass
+class _Chunk:
+    """Pairs of one method and one data set compared in one task, and the images they need."""
+
+    spec: str
+    dataset: str
+    pairs: list[Pair]
+    keys: set[tuple[str, str]]
+
+
 def graph_rows(
     todo: list[tuple[str, str, Pair]],
     executor: Executor,
@@ -222,84 +234,120 @@ def graph_rows(
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
     stats: GraphStats | None = None,
     block_pairs: int = BLOCK_PAIRS,
+    lookahead_blocks: int = LOOKAHEAD_BLOCKS,
 ) -> Iterator[dict[str, Any]]:
     """Rows of ``todo`` (``(spec, dataset name, pair)``, in the order to run), as tasks finish.
 
     ``memory`` holds prepared images keyed by ``(spec, image key)``; it is shared by the
     data sets of a run, so two protocols over the same images prepare each image once.
+
+    The graph runs as a data flow, not block by block: up to ``lookahead_blocks`` blocks are
+    open at once, and a comparison is submitted as soon as its own images are prepared. A
+    barrier per block would leave workers idle while the block's slowest image finishes,
+    which cost a quarter of a two-worker run with SIFT.
     """
     stats = stats or GraphStats()
     disk = str(cache_dir) if cache_dir else None
     blocks = [todo[i : i + block_pairs] for i in range(0, len(todo), block_pairs)]
-    chunk = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
-
-    def submit_prepares(block: list[tuple[str, str, Pair]]) -> dict[Any, list[tuple[str, str]]]:
-        wanted: dict[tuple[str, str], ImageRef] = {}
-        for spec, _, pair in block:
-            for ref in (pair.map_image, pair.live_image):
-                key = (spec, ref.key)
-                if key not in wanted and key not in memory:
-                    wanted[key] = ref
-        keys = list(wanted)
-        per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
-        futures: dict[Any, list[tuple[str, str]]] = {}
-        for start in range(0, len(keys), per_task):
-            batch = keys[start : start + per_task]
-            by_spec: dict[str, list[tuple[str, str]]] = {}
-            for key in batch:
-                by_spec.setdefault(key[0], []).append(key)
-            for spec, spec_keys in by_spec.items():
-                refs = [wanted[k] for k in spec_keys]
-                futures[executor.submit(prepare_batch_task, spec, refs, disk, max_pixels)] = spec_keys
-        return futures
-
-    def collect_prepares(futures: dict[Any, list[tuple[str, str]]], into: dict[tuple[str, str], ImageResult]) -> None:
-        for future in executor.as_completed(futures):
-            for key, item in zip(futures[future], future.result()):
-                into[key] = item
-                if isinstance(item, FailedImage):
-                    stats.image_failures += 1
-                elif item.source == "disk":
-                    stats.images_from_disk += 1
-                else:
-                    stats.images_prepared += 1
-                memory.put(key, item)
-        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
-
+    chunk_size = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
+    finished: queue.SimpleQueue = queue.SimpleQueue()  # futures, as they finish (any thread)
+    kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("compare", chunk)
+    pending: set[tuple[str, str]] = set()  # keys being prepared
+    # Prepared images a waiting comparison needs, held here (not only in the bounded cache,
+    # which may evict them) until the last comparison needing them is submitted.
+    held: dict[tuple[str, str], ImageResult] = {}
+    needed_by = Counter[tuple[str, str]]()
+    waiting: list[_Chunk] = []
     # Uses left per image: an image no later pair needs leaves the cache at once, so a run
-    # whose images are all distinct (known-shift pairs) holds one block, not the bound.
+    # whose images are all distinct (known-shift pairs) holds a few blocks, not the bound.
     uses_left = Counter((spec, ref.key) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image))
-    next_prepares = submit_prepares(blocks[0]) if blocks else {}
-    for index, block in enumerate(blocks):
-        images: dict[tuple[str, str], ImageResult] = {}
-        collect_prepares(next_prepares, images)
-        for spec, _, pair in block:  # the rest of the block's images were in memory
-            for ref in (pair.map_image, pair.live_image):
-                key = (spec, ref.key)
-                if key not in images:
-                    cached = memory.get(key)
-                    if cached is None:  # evicted between blocks: prepare it again, here
-                        cached = prepare_task(spec, ref, disk, max_pixels)
-                        memory.put(key, cached)
-                    images[key] = cached
-        compares = []
-        for start in range(0, len(block), chunk):
-            part = block[start : start + chunk]
+    next_block, open_pairs = 0, 0
+
+    def submit(kind: str, payload: Any, fn: Any, *args: Any) -> None:
+        future = executor.submit(fn, *args)
+        kinds[future] = (kind, payload)
+        executor.when_done(future, finished.put)
+
+    def open_block(block: list[tuple[str, str, Pair]]) -> None:
+        wanted: dict[tuple[str, str], ImageRef] = {}
+        for start in range(0, len(block), chunk_size):
             # A chunk holds one method and one data set, so a worker builds one aligner for it.
             groups: dict[tuple[str, str], list[Pair]] = {}
-            for spec, name, pair in part:
+            for spec, name, pair in block[start : start + chunk_size]:
                 groups.setdefault((spec, name), []).append(pair)
             for (spec, name), pairs in groups.items():
-                needed = {ref.key: images[(spec, ref.key)] for p in pairs for ref in (p.map_image, p.live_image)}
-                compares.append(executor.submit(compare_task, spec, name, pairs, needed))
-        for spec, _, pair in block:
-            for ref in (pair.map_image, pair.live_image):
-                uses_left[(spec, ref.key)] -= 1
-                if uses_left[(spec, ref.key)] == 0:
-                    memory.discard((spec, ref.key))
-        next_prepares = submit_prepares(blocks[index + 1]) if index + 1 < len(blocks) else {}
-        for future in executor.as_completed(compares):
-            yield from future.result()
+                refs = {(spec, ref.key): ref for p in pairs for ref in (p.map_image, p.live_image)}
+                for key, ref in refs.items():
+                    needed_by[key] += 1
+                    if key in held or key in pending or key in wanted:
+                        continue
+                    cached = memory.get(key) if key in memory else None
+                    if cached is not None:
+                        held[key] = cached
+                    else:
+                        wanted[key] = ref
+                waiting.append(_Chunk(spec, name, pairs, set(refs)))
+        keys = list(wanted)
+        pending.update(keys)
+        per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
+        for start in range(0, len(keys), per_task):
+            by_spec: dict[str, list[tuple[str, str]]] = {}
+            for key in keys[start : start + per_task]:
+                by_spec.setdefault(key[0], []).append(key)
+            for spec, spec_keys in by_spec.items():
+                submit("prepare", spec_keys, prepare_batch_task, spec, [wanted[k] for k in spec_keys], disk, max_pixels)
+
+    def submit_ready() -> None:
+        still = []
+        for chunk in waiting:
+            if not all(key in held for key in chunk.keys):
+                still.append(chunk)
+                continue
+            images = {key[1]: held[key] for key in chunk.keys}
+            submit("compare", chunk, compare_task, chunk.spec, chunk.dataset, chunk.pairs, images)
+            for key in chunk.keys:
+                needed_by[key] -= 1
+                if needed_by[key] == 0:
+                    del needed_by[key], held[key]
+            for pair in chunk.pairs:
+                for ref in (pair.map_image, pair.live_image):
+                    key = (chunk.spec, ref.key)
+                    uses_left[key] -= 1
+                    if uses_left[key] == 0:
+                        memory.discard(key)
+        waiting[:] = still
+
+    def record_prepared(keys: list[tuple[str, str]], items: list[ImageResult]) -> None:
+        for key, item in zip(keys, items):
+            pending.discard(key)
+            if isinstance(item, FailedImage):
+                stats.image_failures += 1
+            elif item.source == "disk":
+                stats.images_from_disk += 1
+            else:
+                stats.images_prepared += 1
+            memory.put(key, item)
+            if needed_by[key] > 0:
+                held[key] = item
+        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+
+    while next_block < len(blocks) or kinds:
+        while next_block < len(blocks) and open_pairs < lookahead_blocks * block_pairs:
+            open_block(blocks[next_block])
+            open_pairs += len(blocks[next_block])
+            next_block += 1
+            submit_ready()  # images already in memory
+        if not kinds:  # a comparison waits for an image nobody prepares: a bug here, not a hang
+            raise RuntimeError(f"evaluation graph stalled with {len(waiting)} comparisons waiting")
+        future = finished.get()
+        kind, payload = kinds.pop(future)
+        if kind == "prepare":
+            record_prepared(payload, future.result())
+            submit_ready()
+        else:
+            rows = future.result()
+            open_pairs -= len(payload.pairs)
+            yield from rows
 
 
 def register_aligners(aligners: dict[str, Aligner]) -> None:

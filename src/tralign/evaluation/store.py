@@ -25,11 +25,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError, TralignError
 
 KEY = ["dataset", "method", "pair_id"]
+TEXT_COLUMNS = ["dataset", "method", "pair_id", "condition", "sequence", "tags", "status", "reason", "backend", "map_path", "live_path"]
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
@@ -40,6 +42,22 @@ COLUMNS = [
     "abs_error", "status", "reason", "matches", "inliers", "score", "confidence", "runtime_ms", "prepare_map_ms",
     "prepare_live_ms", "compare_ms", "backend", "map_path", "live_path", "finished_at",
 ]
+
+
+# Lock files this process holds. A forked pool worker inherits them; closing its copies keeps
+# the lock the driver's alone (closing one copy of an flock'ed descriptor does not unlock it).
+_HELD_LOCKS: set[int] = set()
+
+
+def _close_inherited_locks() -> None:
+    for fd in list(_HELD_LOCKS):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _HELD_LOCKS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_inherited_locks)
 
 
 class RunFolderBusy(TralignError):
@@ -73,6 +91,7 @@ class RunStore:
             raise RunFolderBusy(
                 f"run folder {self.dir} is in use by process {holder}; wait for it to finish or use another --out folder"
             ) from None
+        _HELD_LOCKS.add(fd)
         try:
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
@@ -81,6 +100,7 @@ class RunStore:
         finally:
             os.ftruncate(fd, 0)
             fcntl.flock(fd, fcntl.LOCK_UN)
+            _HELD_LOCKS.discard(fd)
             os.close(fd)
 
     def _remove_partial_writes(self) -> None:
@@ -160,6 +180,9 @@ class RunStore:
             return
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         frame = pd.DataFrame(rows, columns=COLUMNS)
+        for column in TEXT_COLUMNS:  # all missing: None (Arrow's null type), not pandas' float NaN, so parts merge
+            if not frame[column].notna().any():
+                frame[column] = None
         name = f"part-{time.time_ns()}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
         _write_parquet(frame, self.parts_dir / name)
 
@@ -173,44 +196,90 @@ class RunStore:
         except OSError as err:
             raise TralignError(f"{self.parts_dir}: cannot write results here ({err.strerror or err})") from None
 
-    def read(self) -> pd.DataFrame:
+    def read(self, columns: list[str] | None = None) -> pd.DataFrame:
+        """All results, one row per (dataset, method, pair): the last finished wins.
+        ``columns``: only these (plus what decides the winner), e.g. to list finished pairs cheaply."""
+        if columns is not None:
+            columns = list(dict.fromkeys([*KEY, "finished_at", *columns]))
         # A writer compacting the folder meanwhile (``tralign summary`` during a run) removes
         # parts only after their merged copy is in place, so listing again finds every row.
         for _ in range(5):
-            parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
+            parts = self._parts()
             try:
-                frames = [_read_part(part) for part in parts]
+                frames = [_read_part(part, columns) for part in parts]
                 break
             except FileNotFoundError:
                 continue
         else:
             raise TralignError(f"{self.parts_dir}: result parts kept disappearing while reading; is another process compacting it?")
         if not frames:
-            return pd.DataFrame(columns=COLUMNS)
+            return pd.DataFrame(columns=columns or COLUMNS)
         frame = pd.concat(frames, ignore_index=True)
         frame = frame.sort_values("finished_at", kind="stable").drop_duplicates(KEY, keep="last")
         return frame.reset_index(drop=True)
 
+    def _parts(self) -> list[Path]:
+        return sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
+
     def finished_keys(self) -> set[tuple[str, str, str]]:
-        frame = self.read()
+        frame = self.read(columns=["status"])
         done = frame[frame["status"].isin(FINISHED)]
         return set(zip(done["dataset"], done["method"], done["pair_id"]))
 
     def compact(self) -> None:
-        """Merge all parts into one (atomically), e.g. at the end of a run."""
-        parts = sorted(self.parts_dir.glob("part-*.parquet")) if self.parts_dir.is_dir() else []
+        """Merge all parts into one (atomically), e.g. at the end of a run.
+
+        Part by part, not through one table of the whole run: the winner of each key is found
+        from the key columns alone, then each part's winning rows are streamed to the merged
+        file, so memory stays at one part however long the run was (a whole 100,000-pair
+        table took ~100 MB more than the run itself).
+        """
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        parts = self._parts()
         if len(parts) <= 1:
             return
+        keys = []
+        for index, part in enumerate(parts):
+            frame = _read_part(part, [*KEY, "finished_at"])
+            keys.append(frame.assign(_part=index, _row=np.arange(len(frame))))
+        # The same winner as read(): part order, then a stable sort by finish time, the last wins.
+        winners = pd.concat(keys, ignore_index=True).sort_values("finished_at", kind="stable")
+        winners = winners.drop_duplicates(KEY, keep="last")
+        rows_of = {index: np.sort(group["_row"].to_numpy()) for index, group in winners.groupby("_part")}
+        del keys, winners
+        try:  # int64 in one part and double in another (a column with a None) become double, as in pandas.concat
+            schema = pa.unify_schemas([pq.read_schema(part).remove_metadata() for part in parts], promote_options="permissive")
+        except (pa.ArrowTypeError, pa.ArrowInvalid):  # parts of an older tralign whose types do not merge
+            self._compact_in_memory(parts)
+            return
+        path = self.parts_dir / f"part-{time.time_ns()}-{os.getpid()}-merged.parquet"
+        tmp = path.with_name(f".{path.name}.tmp")
+        try:
+            with pq.ParquetWriter(tmp, schema) as writer:
+                for index, part in enumerate(parts):
+                    if index in rows_of:
+                        table = pq.read_table(part).replace_schema_metadata(None)
+                        writer.write_table(table.take(pa.array(rows_of[index])).select(schema.names).cast(schema))
+            os.replace(tmp, path)
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            raise TralignError(f"{self.parts_dir}: cannot write results ({err.strerror or err}); the parts are kept") from None
+        for part in parts:
+            part.unlink(missing_ok=True)
+
+    def _compact_in_memory(self, parts: list[Path]) -> None:
         frame = self.read()
-        name = f"part-{time.time_ns()}-{os.getpid()}-merged.parquet"
-        _write_parquet(frame, self.parts_dir / name)
+        _write_parquet(frame, self.parts_dir / f"part-{time.time_ns()}-{os.getpid()}-merged.parquet")
         for part in parts:
             part.unlink(missing_ok=True)
 
 
-def _read_part(part: Path) -> pd.DataFrame:
+def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     try:
-        return pd.read_parquet(part)
+        return pd.read_parquet(part, columns=columns)
     except FileNotFoundError:
         raise
     except Exception as err:  # a foreign or damaged file must not hide the rest

@@ -477,6 +477,8 @@ def vote_histogram(
     lo, hi = best_edges[best_bin], best_edges[best_bin + 1]
     if inlier_radius is None:
         inliers = (dx >= lo) & (dx < hi)
+        if best_bin == len(best_counts) - 1:  # np.histogram's last bin is closed: it counted dx == hi
+            inliers |= dx == hi
     else:
         inliers = np.abs(dx - (lo + hi) / 2) <= inlier_radius
     if weights is not None:

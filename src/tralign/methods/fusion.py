@@ -44,7 +44,6 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import ConfigError
-from tralign.evaluation.confidence import peak_distinctness
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
 from tralign.methods.features import FeatureAligner
@@ -231,6 +230,8 @@ class FusedAligner(Aligner):
             return Estimate.none("no member evidence to refine the fused peak", n_matches=n_matches, info=info)
         mass = np.array([p for p, _ in parts])
         shift = float(np.sum(mass * np.array([r for _, r in parts])) / mass.sum())
+        from tralign.evaluation.confidence import peak_distinctness  # here: pandas stays out of a worker's start-up
+
         flat_x, flat_y = self._centres.ravel(), fused.ravel()
         confidence = peak_distinctness(flat_x, flat_y, shift)
         info["fused_peak"] = float(fused[k, i])
