@@ -136,6 +136,27 @@ def test_run_checks_every_file_first_then_goes_on_after_a_failed_one(tmp_path):
     assert len(load_results(tmp_path / "good")) == 2
 
 
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_each_method_is_built_once_per_run(tmp_path, monkeypatch, command):
+    import tralign.evaluation.runner as runner_module
+    import tralign.methods as methods
+
+    built = []
+    original = methods.make_method
+
+    def counting(spec, *args, **kwargs):
+        built.append(spec)
+        return original(spec, *args, **kwargs)
+
+    monkeypatch.setattr(methods, "make_method", counting)
+    monkeypatch.setattr(runner_module, "make_method", counting)
+    config = _write(tmp_path, f"out: {tmp_path / 'run'}\ndatasets: [{sample_path()}]\nmethods: [ncc, phase-correlation]\nlimit: 2\n")
+    args = ["evaluate", "--config", str(config), "-q"] if command == "evaluate" else ["run", str(config), "-q"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert sorted(built) == ["ncc", "phase-correlation"] and len(load_results(tmp_path / "run")) == 4
+
+
 def test_shipped_experiment_files_are_valid():
     files = sorted((REPO / "experiments").glob("*.yaml"))
     assert files

@@ -105,12 +105,13 @@ def evaluate_command(
     run_experiment(experiment, quiet=quiet, execution=execution)
 
 
-def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict | None = None):  # noqa: ANN201
+def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict | None = None, built: dict | None = None):  # noqa: ANN201
     """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read.
 
     ``execution``: ``dask``, ``cache_dir``, ``memory_bytes``, ``max_pixels`` of :func:`~tralign.evaluation.runner.evaluate`.
+    ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
     """
-    experiment.build_methods()
+    built = built or experiment.build_methods()
     loaded = experiment.load()
     for ds in loaded:
         for problem in ds.problems:
@@ -119,7 +120,7 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
     report = run_with_progress(loaded, experiment.methods, experiment.out, threads=experiment.threads, quiet=quiet,
                                flush_seconds=experiment.flush_seconds, jobs=experiment.jobs,
-                               provenance={"experiment": experiment.to_dict()}, **(execution or {}))
+                               provenance={"experiment": experiment.to_dict()}, built=built, **(execution or {}))
     stats = report.cache
     console.print(f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed")
     save_folder_experiment(experiment)

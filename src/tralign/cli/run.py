@@ -27,19 +27,19 @@ def run_command(
     experiments = []
     for path in configs:
         experiment = Experiment.from_file(path).with_overrides(limit=limit, sample=sample, seed=seed)
-        experiment.build_methods()
+        built = experiment.build_methods()
         missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
         if missing:
             raise TralignError(f"{path}: data set not found: {', '.join(missing)}")
-        experiments.append((path, experiment))
+        experiments.append((path, experiment, built))
     if check:
         console.print(f"{len(experiments)} experiment file(s) OK")
         return
     failed = []
-    for path, experiment in experiments:
+    for path, experiment, built in experiments:
         console.rule(f"{path} -> {experiment.out}")
         try:
-            run_experiment(experiment, quiet=quiet)
+            run_experiment(experiment, quiet=quiet, built=built)
         except TralignError as err:
             console.print(f"[red]error:[/] {path}: {err}", highlight=False)
             failed.append(str(path))

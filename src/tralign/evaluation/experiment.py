@@ -131,12 +131,12 @@ class Experiment:
         changed.validate()
         return changed
 
-    def build_methods(self) -> None:
-        """Build every method once, so that a bad spec fails before any data set is read."""
+    def build_methods(self) -> dict[str, Any]:
+        """Build every method once, so that a bad spec fails before any data set is read; the
+        built methods, by spec, for :func:`~tralign.evaluation.runner.evaluate` to use as they are."""
         from tralign.methods import make_method
 
-        for spec in self.methods:
-            make_method(spec)
+        return {spec: make_method(spec) for spec in self.methods}
 
     def load(self) -> list[Dataset]:
         """The data sets, cut to ``limit``/``sample`` pairs and rendered under ``conditions``."""

@@ -94,6 +94,7 @@ def evaluate(
     memory_bytes: int = DEFAULT_MEMORY_BYTES,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
     provenance: dict[str, Any] | None = None,
+    built: dict[str, Aligner] | None = None,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
@@ -104,12 +105,14 @@ def evaluate(
     up to ``memory_bytes`` and, with ``cache_dir``, on disk for later runs. Images above
     ``max_pixels`` are refused as bad input.
     ``provenance`` (e.g. the experiment file's content) is kept with this invocation's record
-    in ``meta.json``.
+    in ``meta.json``. ``built``: methods already built for some of the specs (e.g. by
+    ``Experiment.build_methods``), used as they are instead of being built (and their weights
+    loaded) again.
     """
     datasets = list(datasets)
     check_unique_ids(datasets)
     pin_threads(threads)
-    aligners = {spec: make_method(spec) for spec in methods}
+    aligners = {spec: (built or {}).get(spec) or make_method(spec) for spec in methods}
     pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
     with store.locked():  # one writer per run folder: meta.json and the compaction are not shared
