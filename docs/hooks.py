@@ -22,6 +22,16 @@ the marker (up to the end marker, if any) becomes the table. Keys:
              (one thread, raw images, the bundled pairs) and the ratio to its reference method.
 
 A method missing from a file shows "–": the table never invents a number.
+
+Speed benchmarks have their own marker, for the JSON that ``tralign bench NAME --json-dir``
+writes (its ``rows`` and ``machine``):
+
+    <!-- bench-table: file=results/bench-grief.json | columns=features,variant,ms_per_pair -->
+    ...
+    <!-- /bench-table -->
+
+``columns`` (default: every key of the first row) picks the row keys; a line naming the
+machine and its load average before and after follows the table.
 """
 
 from __future__ import annotations
@@ -40,6 +50,10 @@ HEADERS = {
     "aurc": "AURC %", "fail_at_90": "fail % at 90 % coverage", "ece": "ECE",
 }
 DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "coverage", "ms_per_pair"]
+
+
+BENCH_MARKER = re.compile(
+    r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M)
 
 
 class TableError(ValueError):
@@ -154,6 +168,46 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _bench_cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.2f}"
+    if isinstance(value, list):
+        return ", ".join(_bench_cell(v) for v in value)
+    return "–" if value is None or value == "" else str(value)
+
+
+def render_bench(spec: str, docs: Path = DOCS) -> str:
+    """The Markdown table (and machine line) of one ``bench-table`` marker."""
+    options = {}
+    for item in filter(None, (p.strip() for p in spec.split("|"))):
+        key, sep, value = item.partition("=")
+        if not sep or key.strip() not in ("file", "columns"):
+            raise TableError(f"bench-table marker item {item!r}: expected file=... or columns=...")
+        options[key.strip()] = value.strip()
+    if "file" not in options:
+        raise TableError(f"bench-table marker {spec!r}: needs file=...")
+    try:
+        result = json.loads((docs / options["file"]).read_text())
+        rows = result["rows"]
+    except (OSError, ValueError, KeyError) as err:
+        raise TableError(f"{docs / options['file']}: not a benchmark result ({err})") from None
+    columns = [c.strip() for c in options["columns"].split(",")] if "columns" in options else list(rows[0])
+    missing = [c for c in columns if all(c not in row for row in rows)]
+    if missing:
+        raise TableError(f"{options['file']}: no column {', '.join(missing)}; it has {', '.join(rows[0])}")
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(_bench_cell(row.get(c)) for c in columns) + " |" for row in rows]
+    machine = result.get("machine", {})
+    if machine:
+        load = ", ".join(f"{x:.1f}" for x in machine.get("load_average", []))
+        after = ", ".join(f"{x:.1f}" for x in machine.get("load_average_after", []))
+        lines += ["", f"Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores, load average {load} before / "
+                      f"{after} after; {machine.get('date', '?')}."]
+    return "\n".join(lines) + "\n\n"
+
+
 def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = False) -> str:
     """Every marker followed by its generated table (and the end marker when ``keep_end_marker``)."""
 
@@ -162,7 +216,12 @@ def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = Fal
         end = "<!-- /table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- table: {match.group('spec')} -->\n{generated}{end}"
 
-    return MARKER.sub(table, markdown)
+    def bench_table(match: re.Match[str]) -> str:
+        generated = render_bench(match.group("spec"), docs)
+        end = "<!-- /bench-table -->\n" if keep_end_marker or match.group("body") is not None else ""
+        return f"<!-- bench-table: {match.group('spec')} -->\n{generated}{end}"
+
+    return BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown))
 
 
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:

@@ -81,6 +81,21 @@ def test_markers_are_replaced_up_to_their_own_end_marker(docs):
     assert out.count("| `ncc` | 10 |") == 2 and hooks.replace_tables(out, docs, keep_end_marker=True) == out
 
 
+def test_benchmark_tables_come_from_the_benchmark_json(docs):
+    result = {"benchmark": "parallel", "rows": [{"variant": "jobs=1", "median_s": 5.0, "same": True, "samples_s": [5.0, 5.25]},
+                                                {"variant": "jobs=2", "median_s": 2.5, "same": False, "samples_s": [2.5]}],
+              "machine": {"cpu": "CPU", "cores": 2, "load_average": [1.0, 1.0, 1.0], "load_average_after": [2.0, 1.0, 1.0],
+                          "date": "2026-12-14"}}
+    (docs / "results" / "bench-x.json").write_text(json.dumps(result))
+    text = "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\nstale\n<!-- /bench-table -->\n"
+    out = hooks.replace_tables(text, docs, keep_end_marker=True)
+    assert "stale" not in out and "| jobs=1 | 5.00 | yes | 5.00, 5.25 |" in out and "| jobs=2 | 2.50 | no | 2.50 |" in out
+    assert "load average 1.0, 1.0, 1.0 before / 2.0, 1.0, 1.0 after" in out
+    assert hooks.replace_tables(out, docs, keep_end_marker=True) == out
+    with pytest.raises(hooks.TableError, match="no column speed"):
+        hooks.render_bench("file=results/bench-x.json | columns=variant,speed", docs)
+
+
 def test_readme_is_short_and_its_tables_match_the_committed_summaries():
     readme = (REPO / "README.md").read_text()
     assert len(readme.splitlines()) < 200
