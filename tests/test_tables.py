@@ -99,3 +99,21 @@ def test_every_format_renders_and_an_unknown_one_is_refused():
 def test_markdown_table_right_aligns_numbers():
     text = markdown_table(pd.DataFrame({"a": ["x"], "b": [1.234]}), n_text_columns=1)
     assert text.splitlines() == ["| a | b |", "|---|---:|", "| x | 1.23 |"]
+
+
+def test_rows_of_arrow_backed_and_numpy_columns_are_the_cells_iteration_gives():
+    # the rows are converted a column at a time; the cells must be what iterating the frame gives
+    frame = pd.DataFrame({
+        "text": pd.array(["a", None, "c<"], dtype="str"), "arrow": pd.array([1.5, None, 3.0], dtype="float64[pyarrow]"),
+        "ints": pd.array([1, None, 3], dtype="int64[pyarrow]"), "masked": pd.array([1, None, 3], dtype="Int64"),
+        "floats": [0.25, np.nan, 2.0], "objects": [T.Span(0.5, 1.0), None, "x"], "flags": [True, False, True],
+    })
+    table = T.Table("", frame)
+    expected = [[(T.default_format(v), v) for v in row] for row in frame.itertuples(index=False)]
+    got = table.rows()
+    assert [[text for text, _ in row] for row in got] == [[text for text, _ in row] for row in expected]
+    for row, want in zip(got, expected):
+        for (_, raw), (_, ref) in zip(row, want):
+            assert type(raw) is type(ref) and ((T._missing(raw) and T._missing(ref)) or raw == ref)
+    numbers = [T.numeric(v) for row in frame.itertuples(index=False) for v in row]
+    assert T.table_html(table).count('class="num"') == sum(n is not None for n in numbers) == 9

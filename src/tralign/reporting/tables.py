@@ -121,6 +121,11 @@ def default_format(value: Any) -> str:
 
 def numeric(value: Any) -> float | None:
     """The number a cell sorts by, or None for text."""
+    kind = type(value)
+    if kind is float:  # most cells: skip the checks below
+        return None if math.isnan(value) else value
+    if kind is str:
+        return None
     if isinstance(value, Span):
         return float(value.low) if value.known else None  # type: ignore[arg-type]
     if _missing(value) or isinstance(value, (bool, np.bool_)):
@@ -153,15 +158,36 @@ class Table:
         cached = self.__dict__.get("_rows")
         if cached is not None and cached[0] is self.frame:
             return cached[1]
-        rows = [[(self.cell(c, v), v) for c, v in zip(self.frame.columns, row)] for row in self.frame.itertuples(index=False)]
+        texts, raws = [], []
+        for k, column in enumerate(self.frame.columns):
+            values = column_values(self.frame.iloc[:, k])
+            fmt = self.formats.get(column, default_format)
+            texts.append([fmt(v) for v in values])
+            raws.append(values)
+        rows = [list(zip(*cells)) for cells in zip(zip(*texts), zip(*raws))] if raws else [[] for _ in range(len(self.frame))]
         self.__dict__["_rows"] = (self.frame, rows)
         return rows
 
     def numeric_columns(self) -> list[bool]:
-        rows = self.rows()
         if self.n_text_columns is not None:
             return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
+        rows = self.rows()
         return [any(numeric(r[i][1]) is not None for r in rows) for i in range(len(self.frame.columns))]
+
+
+def column_values(column: pd.Series) -> list[Any]:
+    """The cells of ``column`` as iterating it gives them, converted in one call: iterating an
+    Arrow-backed column boxes one cell at a time, which dominated the rendering of long tables."""
+    dtype = column.dtype
+    if isinstance(dtype, pd.ArrowDtype) or (isinstance(dtype, pd.StringDtype) and dtype.storage == "pyarrow"):
+        import pyarrow as pa
+
+        data = column.array.__arrow_array__()
+        if not (pa.types.is_timestamp(data.type) or pa.types.is_duration(data.type)):  # those iterate as pandas objects
+            return [dtype.na_value if v is None else v for v in data.to_pylist()]
+    if isinstance(dtype, np.dtype):
+        return column.to_numpy().tolist()  # Python scalars, as iteration gives (``ndarray.item``)
+    return list(column.array)
 
 
 # --- renderers ---------------------------------------------------------------------------
@@ -175,8 +201,7 @@ def table_html(table: Table) -> str:
         cells = []
         for text, raw in row:
             num = numeric(raw)
-            attr = f' data-v="{num!r}" class="num"' if num is not None else ""
-            cells.append(f"<td{attr}>{esc(text)}</td>")
+            cells.append(f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
     inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
@@ -211,8 +236,11 @@ _LATEX_SPECIAL = {
 }
 
 
+_LATEX_TABLE = str.maketrans(_LATEX_SPECIAL)
+
+
 def latex_escape(text: str) -> str:
-    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
+    return text.translate(_LATEX_TABLE)
 
 
 def table_latex(table: Table) -> str:
