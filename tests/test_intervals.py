@@ -70,3 +70,31 @@ def test_cluster_labels_auto_uses_places_and_keeps_data_sets_apart():
     assert iv.cluster_labels(frame, "sequence")[1] == "traversals"
     with pytest.raises(ConfigError):
         iv.cluster_labels(frame, "colour")
+
+
+def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch):
+    # the vectorised statistic sees cluster indices; it must give exactly (==) the mean or median
+    # of the values of the drawn clusters, for bootstrap resamples (n draws) and jackknife ones (n - 1)
+    rng = np.random.default_rng(7)
+    x = np.round(rng.exponential(10, 90), 1)  # ties too
+    clusters = rng.integers(0, 30, len(x))
+    seen = {}
+
+    def capture(data, statistic, *args):
+        seen["statistic"] = statistic
+        raise RuntimeError("captured")
+
+    monkeypatch.setattr(iv, "_scipy_bootstrap", capture)
+    labels = pd.factorize(clusters)[0]
+    n = labels.max() + 1
+    for name, ref in (("median", np.median), ("mean", np.mean)):
+        with pytest.raises(RuntimeError, match="captured"):
+            iv.bootstrap_interval(x, name, clusters)
+        for draws in (rng.integers(0, n, (40, n)), np.array([np.delete(np.arange(n), k) for k in range(n)])):
+            got = seen["statistic"](draws, axis=-1)
+            for row, value in zip(draws, got):
+                drawn = np.concatenate([x[labels == c] for c in row])
+                if name == "median":
+                    assert value == ref(drawn)
+                else:
+                    assert value == pytest.approx(ref(drawn), rel=1e-12)

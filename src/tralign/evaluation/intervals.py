@@ -74,22 +74,29 @@ def bootstrap_interval(
     xs, cs = x[order], groups[order]
     sums = np.bincount(groups, weights=x, minlength=n_clusters)
     sizes = np.bincount(groups, minlength=n_clusters).astype(np.float64)
+    n_values = len(xs)
 
     def weighted(idx: np.ndarray, axis: int = -1) -> np.ndarray:
         idx = np.moveaxis(np.asarray(idx), axis, -1)
         flat = idx.reshape(-1, idx.shape[-1])
         rows = flat.shape[0]
         counts = np.bincount((flat + n_clusters * np.arange(rows)[:, None]).ravel(), minlength=rows * n_clusters)
-        counts = counts.reshape(rows, n_clusters).astype(np.float64)
+        counts = counts.reshape(rows, n_clusters)
         if statistic == "mean":
+            counts = counts.astype(np.float64)
             out = (counts @ sums) / (counts @ sizes)
         else:
-            w = counts[:, cs]  # weight of each sorted value
-            cum = np.cumsum(w, axis=1)
-            total = cum[:, -1]
-            # the k-th smallest of the resampled multiset is the first value whose cumulative weight reaches k
-            lo = np.argmax(cum >= np.floor((total + 1) / 2)[:, None], axis=1)
-            hi = np.argmax(cum >= (np.floor(total / 2) + 1)[:, None], axis=1)
+            # the k-th smallest of the resampled multiset is the first sorted value whose cumulative
+            # weight (its cluster's count) reaches k. One running sum over all rows is nondecreasing,
+            # so one searchsorted finds that value in every row (row r starts after the weights of
+            # rows < r), instead of two comparisons and argmaxes over the whole rows x values array.
+            cum = np.cumsum(counts[:, cs], axis=None)
+            ends = cum[n_values - 1::n_values]
+            before = np.concatenate(([0], ends[:-1]))
+            total = ends - before
+            start = np.arange(rows) * n_values
+            lo = np.searchsorted(cum, before + (total + 1) // 2) - start
+            hi = np.searchsorted(cum, before + total // 2 + 1) - start
             out = (xs[lo] + xs[hi]) / 2
         return out.reshape(idx.shape[:-1])
 
