@@ -74,7 +74,7 @@ def in_report_order(agg: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
     """Aggregated (dataset, method, group) rows in first-appearance order of (dataset, method),
     the overall group first (named ``all``), then the groups in numeric/text order."""
     key = agg["dataset"].astype(str) + "\x1f" + agg["method"].astype(str)
-    first = {k: i for i, k in enumerate(dict.fromkeys(results["dataset"].astype(str) + "\x1f" + results["method"].astype(str)))}
+    first = {k: i for i, k in enumerate((results["dataset"].astype(str) + "\x1f" + results["method"].astype(str)).unique())}
     rank = {g: i for i, g in enumerate(_group_order(agg["group"].astype(str)))}
     agg = agg.assign(_k=key.map(first), _g=agg["group"].astype(str).map(rank)).sort_values(["_k", "_g"], kind="stable")
     agg = agg.drop(columns=["_k", "_g"]).reset_index(drop=True)

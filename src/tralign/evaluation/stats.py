@@ -519,8 +519,7 @@ def run_lengths(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> 
         "_p": pd.to_numeric(frame["position"], errors="coerce").to_numpy(), "pair_id": frame["pair_id"].to_numpy(),
         "fail": failures(frame, threshold),
     })
-    first = {k: i for i, k in enumerate(dict.fromkeys(zip(frame["dataset"], frame["method"])))}
-    frame["_dm"] = [first[k] for k in zip(frame["dataset"], frame["method"])]
+    frame["_dm"] = frame.groupby(["dataset", "method"], sort=False, dropna=False).ngroup()  # first-appearance order
     frame = frame.sort_values(["_dm", "sequence", "_p", "pair_id"], kind="stable")
     keys = ["_dm", "sequence"]
     # a run is the failures after the last success: number the runs by counting successes

@@ -264,8 +264,8 @@ def build_report(
     _pairs_of.cache_clear()  # once per report: the data set may have changed since the last one
     (out / "figures").mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
-    all_methods = list(dict.fromkeys(results["method"]))
-    datasets = list(dict.fromkeys(results["dataset"]))
+    all_methods = list(results["method"].unique())
+    datasets = list(results["dataset"].unique())
     has_curves = [m for m in all_methods if (meta.get("methods", {}).get(m) or {}).get("class") != "FeatureAligner"]
     match_views = match_views and figures_too
     total = 4 + (5 * len(datasets) if figures_too else 0) + (len(datasets) * (1 + len(has_curves)) if match_views else 0)
@@ -300,7 +300,7 @@ def build_report(
         alt = "method-larger"
         rows = []
         for dataset, frame in results.groupby("dataset", sort=False):
-            ms = list(dict.fromkeys(frame["method"]))
+            ms = list(frame["method"].unique())
             if len(ms) < 2:
                 continue
             rows += stats.compare_methods(frame, ms, ms, by=None, alternative=alt, select=select, **options)

@@ -38,7 +38,7 @@ def summary_tables(results: pd.DataFrame, by: str | None, threshold: float, ci: 
                         n_resamples=n_resamples, seed=seed)
     if by is None:
         ranked = rank_methods(summary)
-        order = {d: i for i, d in enumerate(dict.fromkeys(results["dataset"]))}
+        order = {d: i for i, d in enumerate(results["dataset"].unique())}
         ranked = ranked.assign(_d=ranked["dataset"].map(order)).sort_values(["_d", "rank"], kind="stable")
         summary = ranked[["rank", *summary.columns]]
     else:
@@ -149,7 +149,7 @@ def paired_note(alternative: str, alpha: float, how: str = "") -> str:
 def paired_tables(rows: Sequence[stats.PairedResult], alternative: str, how: str, alpha: float = 0.05) -> list[Table]:
     out = []
     frame = stats.paired_frame(rows)
-    for dataset in dict.fromkeys(frame["dataset"]):
+    for dataset in frame["dataset"].unique():
         sub = [r for r in rows if r.dataset == dataset]
         shown, fmts = paired_display(sub)
         out.append(Table(f"{dataset}: paired comparison ({how})", shown, fmts, note=paired_note(alternative, alpha),
