@@ -46,7 +46,9 @@ def report_command(
     if cluster not in CLUSTERS:
         raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, disable=quiet, transient=True) as bar:
+    # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there
+    with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True,
+                  refresh_per_second=4) as bar:
         task = bar.add_task("report", total=None)
 
         def progress(done: int, total: int, what: str) -> None:
