@@ -111,3 +111,31 @@ def test_svg_output_is_reproducible(tmp_path):
     a = figures.save(figures.threshold_curve_figure(frame, "d"), tmp_path / "a", formats=("svg",))[0]
     b = figures.save(figures.threshold_curve_figure(frame, "d"), tmp_path / "b", formats=("svg",))[0]
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_save_lays_out_once_and_grows_the_file_only_for_text_wider_than_the_figure(tmp_path):
+    from PIL import Image
+
+    frame = run_frame()
+    fig = figures.threshold_curve_figure(frame, "d")
+    width, height = (fig.get_size_inches() * figures.DPI).round().astype(int)
+    png, svg = figures.save(fig, tmp_path / "plain")
+    assert Image.open(png).size == (width, height) and fig.get_layout_engine() is None
+    assert svg.read_text().count("<svg") == 1
+    # a title far wider than the figure is kept whole, as bbox_inches="tight" kept it
+    wide = figures.threshold_curve_figure(frame.assign(dataset="a-very-long-data-set-name " * 6), "a-very-long-data-set-name " * 6)
+    (png,) = figures.save(wide, tmp_path / "wide", formats=("png",))
+    assert Image.open(png).size[0] > width * 1.5
+
+
+def test_log_axes_label_plain_numbers_and_positions_bars_are_one_path():
+    frame = run_frame()
+    fig = figures.error_cdf_figure(frame, "d")
+    fig.canvas.draw()
+    labels = [t.get_text() for t in fig.axes[0].get_xticklabels() if t.get_text()]
+    assert labels and all("$" not in t for t in labels) and {"1", "10"} <= set(labels)
+    fig = figures.position_figure(frame, "d", threshold=35)
+    (bars,) = fig.axes[0].patches
+    heights = bars.get_path().vertices.reshape(-1, 5, 2)[:, 1, 1]  # each rectangle: 4 corners and its close
+    expected = 100 * frame.assign(f=stats.failures(frame, 35)).groupby(["method", "position"])["f"].mean().groupby("position").mean()
+    assert np.allclose(heights, expected.to_numpy())

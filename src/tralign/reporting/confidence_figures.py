@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 
 from tralign.evaluation.confidence import Calibration, calibration_table, run_risk_coverage
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
-from tralign.reporting.figures import _colors, _label, _methods, plt
+from tralign.reporting.figures import _colors, _label, _methods, colormap, new_figure
 
 
 def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFAULT_THRESHOLD) -> Figure:
@@ -19,7 +19,7 @@ def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float =
     data = results[results["dataset"] == dataset]
     methods = [m for m in _methods(data) if pd.to_numeric(data.loc[data["method"] == m, "confidence"], errors="coerce").notna().any()]
     colors = _colors(methods)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_figure(figsize=(6.4, 4.0))
     for method in methods:
         rc = run_risk_coverage(data[data["method"] == method], threshold)
         if rc.n == 0:
@@ -44,9 +44,9 @@ def reliability_figure(
     """Accuracy (|error| <= threshold) per confidence bin against the bin's mean confidence,
     one line per ``(label, run frame of one method, calibration or None)``; the diagonal is
     perfect calibration. Marker area grows with the bin's number of pairs."""
-    fig, ax = plt.subplots(figsize=(4.8, 4.6))
+    fig, ax = new_figure(figsize=(4.8, 4.6))
     ax.plot([0, 1], [0, 1], color="0.5", ls="--", lw=0.8)
-    cmap = plt.get_cmap("tab10")
+    cmap = colormap("tab10")
     for k, (label, frame, cal) in enumerate(frames):
         bins = calibration_table(frame, threshold, cal, n_bins)
         full = bins.counts > 0

@@ -4,7 +4,8 @@ Errors are absolute errors of shifts ``x_live - x_map`` in px (tralign's sign co
 a pair with no estimate is a failure: it never counts as correct in the CDF and threshold
 curves (so they may stay below 1) and it has no error to draw in box plots.
 
-Every ``*_figure`` function returns a ``matplotlib.figure.Figure``; :func:`save` writes it.
+Every ``*_figure`` function returns a ``matplotlib.figure.Figure`` (made outside pyplot, see
+:func:`blank_figure`); :func:`save` lays it out once and writes it.
 """
 
 from __future__ import annotations
@@ -17,11 +18,14 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless: figures are files, never windows
 
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import PathPatch, Rectangle  # noqa: E402
+from matplotlib.path import Path as MplPath  # noqa: E402
+from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD  # noqa: E402
 from tralign.evaluation.stats import errors_of, failures, iter_groups, scored, threshold_curve  # noqa: E402
@@ -30,20 +34,75 @@ from tralign.types import Estimate  # noqa: E402
 #: beyond this many conditions, box plots show only "all" (otherwise they are unreadable)
 MAX_BOX_GROUPS = 6
 INLIER_COLOR, OUTLIER_COLOR = "#1a9850", "#d73027"
+#: resolution of the PNG files (and of the page's embedded figures)
+DPI = 110
 
 
-def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 110) -> list[Path]:
-    """Write ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (or other formats); close it."""
+def blank_figure(figsize: tuple[float, float]) -> Figure:
+    """A figure outside pyplot (no figure manager to leak or close) with a tight layout, which
+    :func:`save` computes once. Its dpi is the PNG's, so the text the layout measures is not
+    measured again for the PNG."""
+    fig = Figure(figsize=figsize, dpi=DPI, layout="tight")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], **subplots: Any) -> tuple[Figure, Any]:
+    """:func:`blank_figure` with a grid of axes, as ``plt.subplots`` gives them."""
+    fig = blank_figure(figsize)
+    return fig, fig.subplots(nrows, ncols, **subplots)
+
+
+class PlainLogFormatter(LogFormatter):
+    """Log-axis tick labels as plain numbers (0.1, 1, 10, 100) where matplotlib's default writes
+    powers of ten in mathtext: parsing those labels was the largest share of a figure's text cost."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        label = super().__call__(x, pos)  # decides which ticks get a label
+        return self.fix_minus(f"{x:g}") if label else label
+
+
+def plain_log_labels(axis: Any, minor: bool = True) -> None:
+    """Plain-number labels on a log or symlog ``axis`` (minor ticks too, where matplotlib labels them)."""
+    axis.set_major_formatter(PlainLogFormatter())
+    if minor:
+        axis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False))
+
+
+def colormap(name: str) -> Any:
+    return matplotlib.colormaps[name]
+
+
+def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = DPI) -> list[Path]:
+    """Write ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (or other formats); close it.
+
+    A figure with a layout engine is laid out once here and then drawn once per format, where
+    ``bbox_inches="tight"`` (still used for a figure without one) draws it twice per format.
+    """
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
+    bbox: Any = "tight"
+    engine, get_renderer = fig.get_layout_engine(), getattr(fig.canvas, "get_renderer", None)
+    if engine is not None and get_renderer is not None:
+        engine.execute(fig)
+        fig.set_layout_engine(None)  # else each savefig lays the figure out again, with a draw of its own
+        # a layout cannot shrink text wider than the figure (a long title or legend): the file
+        # then grows to show all of it, as bbox_inches="tight" did
+        tight = fig.get_tightbbox(get_renderer())
+        width, height = fig.get_size_inches()
+        inside = tight.x0 >= -0.01 and tight.y0 >= -0.01 and tight.x1 <= width + 0.01 and tight.y1 <= height + 0.01
+        bbox = None if inside else tight.padded(matplotlib.rcParams["savefig.pad_inches"])
     paths = []
     for fmt in formats:
         path = stem.with_suffix(f".{fmt}")
         # a fixed hash salt and no date keep SVG files identical between runs of the same data
-        with plt.rc_context({"svg.hashsalt": "tralign"}):
-            fig.savefig(path, dpi=dpi, bbox_inches="tight", metadata={"Date": None} if fmt in ("svg", "pdf") else None)
+        with matplotlib.rc_context({"svg.hashsalt": "tralign"}):
+            fig.savefig(path, dpi=dpi, bbox_inches=bbox, metadata={"Date": None} if fmt in ("svg", "pdf") else None)
         paths.append(path)
-    plt.close(fig)
+    if getattr(fig.canvas, "manager", None) is not None:  # a pyplot figure from a caller
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     return paths
 
 
@@ -53,12 +112,12 @@ def _label(text: object) -> str:
 
 
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
-    cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
+    cmap = colormap("tab10" if len(methods) <= 10 else "tab20")
     return {m: cmap(i % cmap.N) for i, m in enumerate(methods)}
 
 
 def _methods(frame: pd.DataFrame) -> list[str]:
-    return list(dict.fromkeys(frame["method"]))
+    return list(frame["method"].unique())
 
 
 def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFAULT_THRESHOLD) -> Figure:
@@ -67,7 +126,7 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
     data = scored(results[results["dataset"] == dataset])
     methods = _methods(data)
     colors = _colors(methods)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_figure(figsize=(6.4, 4.0))
     for method in methods:
         frame = data[data["method"] == method]
         e = np.sort(errors_of(frame))
@@ -78,6 +137,7 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
     ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
     ax.text(threshold, 0.02, f" {threshold:g} px", color="0.3", fontsize=8)
     ax.set_xscale("log")
+    plain_log_labels(ax.xaxis)
     ax.set_xlim(0.1, None)
     ax.set_ylim(0, 1)
     ax.set_xlabel("|error| (px, log scale)")
@@ -94,7 +154,7 @@ def threshold_curve_figure(results: pd.DataFrame, dataset: str, max_threshold: f
     curve = threshold_curve(results[results["dataset"] == dataset], np.arange(0, max_threshold + 1, 1.0))
     methods = _methods(curve)
     colors = _colors(methods)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = new_figure(figsize=(6.4, 4.0))
     for method in methods:
         c = curve[curve["method"] == method]
         ax.plot(c["threshold"], 100 * c["fail_rate"], label=_label(method), color=colors[method])
@@ -124,8 +184,8 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
     elif len(groups) == 2:
         groups = groups[1:]  # one group only: it is the same as "all"
     width = 0.8 / len(groups)
-    cmap = plt.get_cmap("Set2")
-    fig, ax = plt.subplots(figsize=(max(6.4, 0.7 * len(methods) * len(groups) + 2), 4.2))
+    cmap = colormap("Set2")
+    fig, ax = new_figure(figsize=(max(6.4, 0.7 * len(methods) * len(groups) + 2), 4.2))
     handles = []
     for gi, (group, frame) in enumerate(groups):
         pos = np.arange(len(methods)) + (gi - (len(groups) - 1) / 2) * width
@@ -145,8 +205,9 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
             for body in art["bodies"]:
                 body.set_facecolor(color)
                 body.set_alpha(0.7)
-        handles.append(plt.Rectangle((0, 0), 1, 1, color=color, label=_label(group)))
+        handles.append(Rectangle((0, 0), 1, 1, color=color, label=_label(group)))
     ax.set_yscale("symlog", linthresh=1.0)
+    plain_log_labels(ax.yaxis, minor=False)  # symlog labels no minor ticks
     ax.set_xticks(np.arange(len(methods)), [_label(m) for m in methods], rotation=30, ha="right")
     ax.set_ylabel("|error| (px, symlog)")
     ax.set_title(_label(f"{dataset}: |error| {what}, pairs with an estimate"))
@@ -164,21 +225,38 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     methods = _methods(data)
     table = data.pivot_table(index="method", columns="_pos", values="_fail", aggfunc="mean").reindex(methods)
     positions = list(table.columns)
-    fig, (top, ax) = plt.subplots(2, 1, figsize=(max(6.4, 0.09 * len(positions) + 3), 1.2 + 0.32 * len(methods) + 1.4),
-                                  sharex=True, gridspec_kw={"height_ratios": [1, max(1.5, 0.25 * len(methods))]})
+    # 0.07 in (8 px) per position: as wide as the heat map was before the layout stopped
+    # leaving matplotlib's default side margins for bbox_inches="tight" to crop
+    width, height = max(6.4, 0.07 * len(positions) + 3), 1.2 + 0.32 * len(methods) + 1.4
+    fig = blank_figure((width, height))
+    # the colour bar gets its own grid column, spanning both rows: tight layout then places all three axes
+    grid = fig.add_gridspec(2, 2, height_ratios=[1, max(1.5, 0.25 * len(methods))], width_ratios=[width - 0.6, 0.17])
+    top = fig.add_subplot(grid[0, 0])
+    ax = fig.add_subplot(grid[1, 0], sharex=top)
+    top.tick_params(labelbottom=False)
     x = np.arange(len(positions))
-    top.bar(x, 100 * table.mean(axis=0).to_numpy(), color="0.45", width=0.9)
+    # the bars as one path, not a Rectangle per position: hundreds of patches cost more to add
+    # and draw than the rest of the figure
+    heights = 100 * table.mean(axis=0).to_numpy(float)
+    drawn = np.isfinite(heights)
+    left, right, h = x[drawn] - 0.45, x[drawn] + 0.45, heights[drawn]
+    zero = np.zeros(len(h))
+    bars = np.stack([np.column_stack(c) for c in ((left, zero), (left, h), (right, h), (right, zero))], axis=1)
+    if len(bars):
+        top.add_patch(PathPatch(MplPath.make_compound_path_from_polys(bars), facecolor="0.45", edgecolor="none"))
+    top.set_xlim(-0.5, len(positions) - 0.5)
     top.set_ylabel("mean\nfail %", fontsize=8)
     top.set_ylim(0, 100)
     top.set_title(_label(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)"))
-    cmap = plt.get_cmap("Reds").with_extremes(bad="0.8")  # grey: that method has no pair at that position
-    im = ax.imshow(np.ma.masked_invalid(100 * table.to_numpy(float)), aspect="auto", cmap=cmap, vmin=0, vmax=100, interpolation="nearest",
+    cmap = colormap("Reds").with_extremes(bad="0.8")  # grey: that method has no pair at that position
+    # "none": the SVG embeds the methods x positions pixels as they are (the PNG is the same as with "nearest")
+    im = ax.imshow(np.ma.masked_invalid(100 * table.to_numpy(float)), aspect="auto", cmap=cmap, vmin=0, vmax=100, interpolation="none",
                    extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5))
     ax.set_yticks(np.arange(len(methods)), [_label(m) for m in methods], fontsize=8)
     step = max(1, len(positions) // 20)
     ax.set_xticks(x[::step], [f"{p:g}" for p in positions[::step]], fontsize=8)
     ax.set_xlabel("position along the path")
-    fig.colorbar(im, ax=[top, ax], label="fail %", fraction=0.025, pad=0.01)
+    fig.colorbar(im, cax=fig.add_subplot(grid[:, 1]), label="fail %")
     return fig
 
 
@@ -213,7 +291,7 @@ def match_view_figure(
     canvas = np.full((h1 + gap + h2, canvas_w, 3), 255, np.uint8)
     canvas[:h1, :w1] = rgb(map_img)
     canvas[h1 + gap:, :w2] = rgb(live_img)
-    fig = plt.figure(figsize=(8, 8 * (h1 + h2 + gap) / canvas_w * 0.75 + 2.4))
+    fig = blank_figure((8, 8 * (h1 + h2 + gap) / canvas_w * 0.75 + 2.4))
     grid = fig.add_gridspec(2, 1, height_ratios=[(h1 + h2 + gap) / canvas_w * 3, 1])
     ax = fig.add_subplot(grid[0])
     ax.imshow(canvas, interpolation="nearest")
@@ -253,7 +331,6 @@ def match_view_figure(
         hx.text(0.5, 0.5, "this method has no vote histogram", ha="center", va="center", transform=hx.transAxes)
     hx.set_xlabel("dx = x_live − x_map (px)")
     hx.set_ylabel("votes")
-    fig.tight_layout()
     return fig
 
 
@@ -276,7 +353,7 @@ def similarity_curve_figure(
         span = np.nanmax(y) - np.nanmin(y)
         return (y - np.nanmin(y)) / span if span > 0 else np.zeros_like(y)
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    fig, ax = new_figure(figsize=(6.4, 3.8))
     shifts = np.asarray(shifts, float)
     ax.plot(shifts, unit(similarity), color="black", lw=1.4, label="similarity (raw)")
     for name, item in (transformed or {}).items():
