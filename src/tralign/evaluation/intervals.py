@@ -74,7 +74,8 @@ def bootstrap_interval(
     xs, cs = x[order], groups[order]
     sums = np.bincount(groups, weights=x, minlength=n_clusters)
     sizes = np.bincount(groups, minlength=n_clusters).astype(np.float64)
-    n_values = len(xs)
+    # a row's running weight is at most (clusters drawn) x (largest cluster)
+    weight_type = np.int32 if n_clusters * sizes.max() < 2**31 else np.int64
 
     def weighted(idx: np.ndarray, axis: int = -1) -> np.ndarray:
         idx = np.moveaxis(np.asarray(idx), axis, -1)
@@ -86,17 +87,14 @@ def bootstrap_interval(
             counts = counts.astype(np.float64)
             out = (counts @ sums) / (counts @ sizes)
         else:
-            # the k-th smallest of the resampled multiset is the first sorted value whose cumulative
-            # weight (its cluster's count) reaches k. One running sum over all rows is nondecreasing,
-            # so one searchsorted finds that value in every row (row r starts after the weights of
-            # rows < r), instead of two comparisons and argmaxes over the whole rows x values array.
-            cum = np.cumsum(counts[:, cs], axis=None)
-            ends = cum[n_values - 1::n_values]
-            before = np.concatenate(([0], ends[:-1]))
-            total = ends - before
-            start = np.arange(rows) * n_values
-            lo = np.searchsorted(cum, before + (total + 1) // 2) - start
-            hi = np.searchsorted(cum, before + total // 2 + 1) - start
+            # each sorted value weighs its cluster's count in the resample; the k-th smallest of the
+            # resampled multiset is the first sorted value whose running weight reaches k, i.e. the
+            # number of values whose running weight is still below k. Integer weights (exact), 32 bits
+            # where they cannot overflow: half the memory traffic of the rows x values array.
+            cum = np.cumsum(counts.astype(weight_type)[:, cs], axis=1, dtype=weight_type)
+            total = cum[:, -1]
+            lo = (cum < ((total + 1) // 2)[:, None]).sum(axis=1)
+            hi = (cum < (total // 2 + 1)[:, None]).sum(axis=1)
             out = (xs[lo] + xs[hi]) / 2
         return out.reshape(idx.shape[:-1])
 
