@@ -5,12 +5,11 @@ per column (for people). The same table renders to the terminal (rich), Markdown
 HTML, so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
 Columns a table does not know (e.g. a new summary statistic) just appear, with the default
 formatter. Every string that comes from the user or the data is escaped by the renderer of
-its target (``html.escape``, :func:`latex_escape`, ``|`` in Markdown).
+its target (HTML entities, :func:`latex_escape`, ``|`` in Markdown).
 """
 
 from __future__ import annotations
 
-import html
 import io
 import json
 import math
@@ -155,24 +154,28 @@ class Table:
 
     def rows(self) -> list[list[tuple[str, Any]]]:
         """(text, raw value) per cell; formatted once per frame, since a report renders each table three times."""
-        cached = self.__dict__.get("_rows")
+        return self._cells()[1]
+
+    def numeric_columns(self) -> list[bool]:
+        if self.n_text_columns is not None:
+            return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
+        return [any(n is not None for n in column) for column in self._cells()[2]]
+
+    def _cells(self) -> tuple[pd.DataFrame, list[list[tuple[str, Any]]], list[list[float | None]]]:
+        """The frame they come from, the rows of (text, raw value) and, per column, the number each cell sorts by."""
+        cached = self.__dict__.get("_cells_cache")
         if cached is not None and cached[0] is self.frame:
-            return cached[1]
+            return cached
         texts, raws = [], []
         for k, column in enumerate(self.frame.columns):
             values = column_values(self.frame.iloc[:, k])
             fmt = self.formats.get(column, default_format)
             texts.append([fmt(v) for v in values])
             raws.append(values)
-        rows = [list(zip(*cells)) for cells in zip(zip(*texts), zip(*raws))] if raws else [[] for _ in range(len(self.frame))]
-        self.__dict__["_rows"] = (self.frame, rows)
-        return rows
-
-    def numeric_columns(self) -> list[bool]:
-        if self.n_text_columns is not None:
-            return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
-        rows = self.rows()
-        return [any(numeric(r[i][1]) is not None for r in rows) for i in range(len(self.frame.columns))]
+        rows = [list(zip(t, r)) for t, r in zip(zip(*texts), zip(*raws))] if raws else [[] for _ in range(len(self.frame))]
+        cached = (self.frame, rows, [[numeric(v) for v in column] for column in raws])
+        self.__dict__["_cells_cache"] = cached
+        return cached
 
 
 def column_values(column: pd.Series) -> list[Any]:
@@ -193,15 +196,22 @@ def column_values(column: pd.Series) -> list[Any]:
 # --- renderers ---------------------------------------------------------------------------
 
 
+_HTML_ESCAPES = str.maketrans({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#x27;"})
+
+
+def _html_escape(text: str) -> str:
+    """``html.escape(text)`` in one pass over the text (it is called for every cell)."""
+    return text.translate(_HTML_ESCAPES)
+
+
 def table_html(table: Table) -> str:
-    esc = html.escape
+    esc = _html_escape
     head = "".join(f"<th>{esc(str(c))}</th>" for c in table.frame.columns)
+    _, rows, nums = table._cells()
     body = []
-    for row in table.rows():
-        cells = []
-        for text, raw in row:
-            num = numeric(raw)
-            cells.append(f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>")
+    for row, row_nums in zip(rows, zip(*nums) if nums else [()] * len(rows)):
+        cells = [f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
+                 for (text, _), num in zip(row, row_nums)]
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
     inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
