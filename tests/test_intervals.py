@@ -72,12 +72,13 @@ def test_cluster_labels_auto_uses_places_and_keeps_data_sets_apart():
         iv.cluster_labels(frame, "colour")
 
 
-def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch):
+@pytest.mark.parametrize("n_values", [10, 64, 90])  # within one block of sorted values, whole blocks, a padded block
+def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch, n_values):
     # the vectorised statistic sees cluster indices; it must give exactly (==) the mean or median
     # of the values of the drawn clusters, for bootstrap resamples (n draws) and jackknife ones (n - 1)
     rng = np.random.default_rng(7)
-    x = np.round(rng.exponential(10, 90), 1)  # ties too
-    clusters = rng.integers(0, 30, len(x))
+    x = np.round(rng.exponential(10, n_values), 1)  # ties too
+    clusters = rng.integers(0, n_values // 3, len(x))
     seen = {}
 
     def capture(data, statistic, *args):

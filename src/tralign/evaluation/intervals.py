@@ -29,6 +29,8 @@ DEFAULT_CONFIDENCE = 0.95
 DEFAULT_SEED = 0
 #: memory cap for one batch of resamples (values x resamples)
 _BATCH_CELLS = 2_000_000
+#: sorted values per block in the weighted median (see ``bootstrap_interval``)
+_BLOCK = 32
 #: above this many clusters the percentile interval is used instead of BCa (see below)
 BCA_MAX_CLUSTERS = 1000
 
@@ -74,8 +76,20 @@ def bootstrap_interval(
     xs, cs = x[order], groups[order]
     sums = np.bincount(groups, weights=x, minlength=n_clusters)
     sizes = np.bincount(groups, minlength=n_clusters).astype(np.float64)
-    # a row's running weight is at most (clusters drawn) x (largest cluster)
-    weight_type = np.int32 if n_clusters * sizes.max() < 2**31 else np.int64
+    # a row's weights add up to at most (clusters drawn) x (largest cluster): the narrowest exact integer type
+    bound = n_clusters * sizes.max()
+    weight_type = np.int16 if bound < 2**15 else np.int32 if bound < 2**31 else np.int64
+    # the sorted values in blocks of _BLOCK, the last one padded with a cluster of weight 0
+    n_blocks = -(-len(xs) // _BLOCK)
+    padded = np.concatenate([cs, np.full(n_blocks * _BLOCK - len(xs), n_clusters)])
+
+    def kth(weights: np.ndarray, block_end: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Index (into the sorted values) of the k-th smallest value of each row's multiset."""
+        rows = np.arange(len(k))
+        block = (block_end < k[:, None]).sum(axis=1)  # the first block whose running weight reaches k
+        before = np.where(block > 0, block_end[rows, np.maximum(block - 1, 0)], 0)
+        inside = np.cumsum(weights[rows, block], axis=1, dtype=weight_type)
+        return block * _BLOCK + (inside < (k - before)[:, None]).sum(axis=1)
 
     def weighted(idx: np.ndarray, axis: int = -1) -> np.ndarray:
         idx = np.moveaxis(np.asarray(idx), axis, -1)
@@ -87,14 +101,16 @@ def bootstrap_interval(
             counts = counts.astype(np.float64)
             out = (counts @ sums) / (counts @ sizes)
         else:
-            # each sorted value weighs its cluster's count in the resample; the k-th smallest of the
-            # resampled multiset is the first sorted value whose running weight reaches k, i.e. the
-            # number of values whose running weight is still below k. Integer weights (exact), 32 bits
-            # where they cannot overflow: half the memory traffic of the rows x values array.
-            cum = np.cumsum(counts.astype(weight_type)[:, cs], axis=1, dtype=weight_type)
-            total = cum[:, -1]
-            lo = (cum < ((total + 1) // 2)[:, None]).sum(axis=1)
-            hi = (cum < (total // 2 + 1)[:, None]).sum(axis=1)
+            # each sorted value weighs its cluster's count in the resample; the k-th smallest of
+            # the resampled multiset is the first sorted value whose running weight reaches k.
+            # Exact integers throughout; the running weight is summed by block first, so only
+            # the block holding the k-th value is summed value by value.
+            with_zero = np.zeros((rows, n_clusters + 1), weight_type)
+            with_zero[:, :n_clusters] = counts
+            weights = with_zero[:, padded].reshape(rows, n_blocks, _BLOCK)
+            block_end = np.cumsum(weights.sum(axis=2, dtype=weight_type), axis=1, dtype=weight_type)
+            total = block_end[:, -1]
+            lo, hi = kth(weights, block_end, (total + 1) // 2), kth(weights, block_end, total // 2 + 1)
             out = (xs[lo] + xs[hi]) / 2
         return out.reshape(idx.shape[:-1])
 
