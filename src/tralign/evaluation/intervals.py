@@ -115,13 +115,16 @@ def bootstrap_interval(
         return out.reshape(idx.shape[:-1])
 
     batch = max(1, _BATCH_CELLS // max(len(x), 1))
+    # what scipy resamples: the cluster numbers, in a small type where they fit (its copies of
+    # them, resamples x clusters, are then a quarter of the memory)
+    cluster_ids = np.arange(n_clusters, dtype=np.int16 if n_clusters <= 2**15 else np.intp)
     if method == "BCa" and n_clusters > BCA_MAX_CLUSTERS:
         # BCa's jackknife costs clusters^2; with this many clusters its correction is negligible
         method = "percentile"
     for how in dict.fromkeys([method, "percentile"]):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # a degenerate BCa warns and returns NaN: handled below
-            res = _scipy_bootstrap(np.arange(n_clusters), weighted, n_resamples, batch, confidence, how, seed)
+            res = _scipy_bootstrap(cluster_ids, weighted, n_resamples, batch, confidence, how, seed)
         low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
         if np.isfinite(low) and np.isfinite(high):
             return Interval(low, high, how)
