@@ -154,17 +154,29 @@ class Table:
 
     def rows(self) -> list[list[tuple[str, Any]]]:
         """(text, raw value) per cell; formatted once per frame, since a report renders each table three times."""
-        return self._cells()[1]
+        cells = self._cells()
+        if cells.rows is None:
+            raws = zip(*cells.raws) if cells.raws else [()] * len(self.frame)
+            cells.rows = [list(zip(t, r)) for t, r in zip(self.row_texts(), raws)]
+        return cells.rows
+
+    def row_texts(self) -> list[tuple[str, ...]]:
+        """The formatted cells, row by row."""
+        texts = self._cells().texts
+        return list(zip(*texts)) if texts else [()] * len(self.frame)
+
+    def sort_numbers(self) -> list[list[float | None]]:
+        """Per column, the number each cell sorts by (see :func:`numeric`)."""
+        return self._cells().numbers
 
     def numeric_columns(self) -> list[bool]:
         if self.n_text_columns is not None:
             return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
-        return [any(n is not None for n in column) for column in self._cells()[2]]
+        return [any(n is not None for n in column) for column in self.sort_numbers()]
 
-    def _cells(self) -> tuple[pd.DataFrame, list[list[tuple[str, Any]]], list[list[float | None]]]:
-        """The frame they come from, the rows of (text, raw value) and, per column, the number each cell sorts by."""
+    def _cells(self) -> _Cells:
         cached = self.__dict__.get("_cells_cache")
-        if cached is not None and cached[0] is self.frame:
+        if cached is not None and cached.frame is self.frame:
             return cached
         texts, raws = [], []
         for k, column in enumerate(self.frame.columns):
@@ -172,10 +184,22 @@ class Table:
             fmt = self.formats.get(column, default_format)
             texts.append([fmt(v) for v in values])
             raws.append(values)
-        rows = [list(zip(t, r)) for t, r in zip(zip(*texts), zip(*raws))] if raws else [[] for _ in range(len(self.frame))]
-        cached = (self.frame, rows, [[numeric(v) for v in column] for column in raws])
+        cached = _Cells(self.frame, texts, raws, [[numeric(v) for v in column] for column in raws])
         self.__dict__["_cells_cache"] = cached
         return cached
+
+
+@dataclass
+class _Cells:
+    """A table's cells, kept by column: renderers walk the columns, and a table of thousands
+    of rows kept as (text, value) tuples per cell is tens of thousands of objects for the
+    garbage collector to scan again and again."""
+
+    frame: pd.DataFrame
+    texts: list[list[str]]
+    raws: list[list[Any]]
+    numbers: list[list[float | None]]
+    rows: list[list[tuple[str, Any]]] | None = None
 
 
 def column_values(column: pd.Series) -> list[Any]:
@@ -207,11 +231,11 @@ def _html_escape(text: str) -> str:
 def table_html(table: Table) -> str:
     esc = _html_escape
     head = "".join(f"<th>{esc(str(c))}</th>" for c in table.frame.columns)
-    _, rows, nums = table._cells()
+    numbers = table.sort_numbers()
     body = []
-    for row, row_nums in zip(rows, zip(*nums) if nums else [()] * len(rows)):
+    for texts, nums in zip(table.row_texts(), zip(*numbers) if numbers else [()] * len(table.frame)):
         cells = [f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
-                 for (text, _), num in zip(row, row_nums)]
+                 for text, num in zip(texts, nums)]
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
     inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
@@ -234,7 +258,7 @@ def table_markdown(table: Table, heading: bool = True) -> str:
         lines += [table.note, ""]
     lines.append("| " + " | ".join(_md_cell(str(c)) for c in cols) + " |")
     lines.append("|" + "|".join("---:" if n else "---" for n in numeric_cols) + "|")
-    lines += ["| " + " | ".join(_md_cell(text) for text, _ in row) + " |" for row in table.rows()]
+    lines += ["| " + " | ".join(map(_md_cell, texts)) + " |" for texts in table.row_texts()]
     if table.note and not heading:
         lines += ["", table.note]
     return "\n".join(lines) + "\n"
@@ -262,7 +286,7 @@ def table_latex(table: Table) -> str:
         f"\\begin{{tabular}}{{{spec}}}", "\\hline",
         " & ".join(latex_escape(str(c)) for c in cols) + " \\\\", "\\hline",
     ]
-    lines += [" & ".join(latex_escape(text) for text, _ in row) + " \\\\" for row in table.rows()]
+    lines += [" & ".join(map(latex_escape, texts)) + " \\\\" for texts in table.row_texts()]
     lines += ["\\hline", "\\end{tabular}", "\\end{table}"]
     return "\n".join(lines) + "\n"
 
