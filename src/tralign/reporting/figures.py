@@ -225,8 +225,8 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     methods = _methods(data)
     table = data.pivot_table(index="method", columns="_pos", values="_fail", aggfunc="mean").reindex(methods)
     positions = list(table.columns)
-    # 0.07 in (8 px) per position: as wide as the heat map was before the layout stopped
-    # leaving matplotlib's default side margins for bbox_inches="tight" to crop
+    # 0.07 in (8 px) per position, what the heat map had when the figure was 0.09 in per position
+    # wide and matplotlib's default side margins, cropped on saving, took the rest
     width, height = max(6.4, 0.07 * len(positions) + 3), 1.2 + 0.32 * len(methods) + 1.4
     fig = blank_figure((width, height))
     # the colour bar gets its own grid column, spanning both rows: tight layout then places all three axes
