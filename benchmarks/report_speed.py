@@ -13,9 +13,14 @@ one process, pinned to one thread:
   synthetic run has none of): tables, the four figures per data set, the page.
 
 It also runs the same commands as a user does (``tralign summary RUN``, ``tralign report RUN
---no-match-views``, each a fresh process, imports included: ``cli_*``). It prints medians over
-``repeat`` runs (wall and CPU seconds) and the ratios report / summary from the same run, since
-absolute numbers on a shared machine drift; on a loaded machine CPU seconds are the steadier. The synthetic errors are random: the
+--no-match-views``, each a fresh process, imports included: ``cli_*``). The children import the
+``tralign`` that this process imports (``PYTHONPATH`` is passed on, and checked), and read their
+bytecode from a cache in the temporary folder, written by one untimed run of each command first,
+as an installed tralign has its ``.pyc`` files (``PYTHONDONTWRITEBYTECODE`` would otherwise make
+every run compile tralign anew). It prints medians over ``repeat`` runs (wall and CPU seconds)
+and the ratios report / summary from the same run, since absolute numbers on a shared machine
+drift; on a loaded machine CPU seconds are the steadier. The load average (1, 5, 15 minutes)
+before and after the run is recorded with the timings. The synthetic errors are random: the
 numbers in the tables mean nothing, only their cost does.
 """
 
@@ -28,6 +33,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -82,6 +88,15 @@ def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
     import sys
 
     exe = shutil.which("tralign", path=str(Path(sys.executable).parent)) or "tralign"
+    env = os.environ.copy()
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env["PYTHONPYCACHEPREFIX"] = str(out / "pycache")
+    where = subprocess.run([sys.executable, "-c", "import tralign; print(tralign.__file__)"], env=env, capture_output=True,
+                           text=True, check=True).stdout.strip()
+    import tralign
+
+    if Path(where).resolve() != Path(tralign.__file__).resolve():
+        raise SystemExit(f"the child processes would import {where}, not {tralign.__file__}: set PYTHONPATH")
     commands = {
         "cli_summary": [exe, "summary", str(run)],
         "cli_summary_ci": [exe, "summary", str(run), "--ci"],
@@ -89,20 +104,27 @@ def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
         "cli_report": [exe, "report", str(run), "-o", str(out / "cli"), "--no-match-views"],
     }
     times: dict[str, float | None] = {}
-    for name, cmd in commands.items():
-        walls, cpus = [], []
-        for _ in range(repeat):
+    for cmd in commands.values():  # untimed: writes the bytecode cache, warms the file cache
+        subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, check=False)
+    walls: dict[str, list[float]] = {name: [] for name in commands}
+    cpus: dict[str, list[float]] = {name: [] for name in commands}
+    failed: set[str] = set()
+    # round-robin, so that a machine that speeds up or slows down does so for every command alike
+    for _ in range(repeat):
+        for name, cmd in commands.items():
+            if name in failed:
+                continue
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
-            done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
-            walls.append(time.perf_counter() - start)
+            done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, check=False)
+            walls[name].append(time.perf_counter() - start)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+            cpus[name].append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
             if done.returncode != 0:  # an older tralign without this option
-                walls, cpus = [], []
-                break
-        times[f"{name}_s"] = statistics.median(walls) if walls else None
-        times[f"{name}_cpu_s"] = statistics.median(cpus) if cpus else None
+                failed.add(name)
+    for name in commands:
+        times[f"{name}_s"] = statistics.median(walls[name]) if name not in failed else None
+        times[f"{name}_cpu_s"] = statistics.median(cpus[name]) if name not in failed else None
     for kind in ("_s", "_cpu_s"):
         base = times[f"cli_summary{kind}"]
         for name in ("cli_report", "cli_report_tables"):
@@ -128,7 +150,7 @@ def main() -> None:
         n_rows = len(load_results(run))
         n_groups = len(summarize(load_results(run), by="position"))
         build_report(run, Path(tmp) / "warm", match_views=False)  # warm-up: imports, font cache
-        out: dict[str, float | int | None] = {"rows": n_rows, "groups_by_position": n_groups}
+        out: dict[str, Any] = {"rows": n_rows, "groups_by_position": n_groups, "load_average_before": os.getloadavg()}
         out["summary_s"] = median_s(lambda: format_summary(summarize(load_results(run)), "table"), args.repeat)
         try:
             out["summary_ci_s"] = median_s(lambda: format_summary(summarize(load_results(run), ci=True), "table"), args.repeat)
@@ -138,6 +160,7 @@ def main() -> None:
             out["summary_ci_s"] = out["report_tables_s"] = None
         out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False), args.repeat)
         out.update(cli_times(run, Path(tmp), args.repeat))
+    out["load_average_after"] = os.getloadavg()
     timed = [k for k in ("summary_s", "summary_ci_s", "report_tables_s", "report_s") if out.get(k) is not None]
     for key, cpu in zip(timed, CPU_TIMES.values()):
         out[key.replace("_s", "_cpu_s")] = cpu
