@@ -5,12 +5,11 @@ per column (for people). The same table renders to the terminal (rich), Markdown
 HTML, so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
 Columns a table does not know (e.g. a new summary statistic) just appear, with the default
 formatter. Every string that comes from the user or the data is escaped by the renderer of
-its target (``html.escape``, :func:`latex_escape`, ``|`` in Markdown).
+its target (HTML entities, :func:`latex_escape`, ``|`` in Markdown).
 """
 
 from __future__ import annotations
 
-import html
 import io
 import json
 import math
@@ -121,6 +120,11 @@ def default_format(value: Any) -> str:
 
 def numeric(value: Any) -> float | None:
     """The number a cell sorts by, or None for text."""
+    kind = type(value)
+    if kind is float:  # most cells: skip the checks below
+        return None if math.isnan(value) else value
+    if kind is str:
+        return None
     if isinstance(value, Span):
         return float(value.low) if value.known else None  # type: ignore[arg-type]
     if _missing(value) or isinstance(value, (bool, np.bool_)):
@@ -150,33 +154,88 @@ class Table:
 
     def rows(self) -> list[list[tuple[str, Any]]]:
         """(text, raw value) per cell; formatted once per frame, since a report renders each table three times."""
-        cached = self.__dict__.get("_rows")
-        if cached is not None and cached[0] is self.frame:
-            return cached[1]
-        rows = [[(self.cell(c, v), v) for c, v in zip(self.frame.columns, row)] for row in self.frame.itertuples(index=False)]
-        self.__dict__["_rows"] = (self.frame, rows)
-        return rows
+        cells = self._cells()
+        if cells.rows is None:
+            raws = zip(*cells.raws) if cells.raws else [()] * len(self.frame)
+            cells.rows = [list(zip(t, r)) for t, r in zip(self.row_texts(), raws)]
+        return cells.rows
+
+    def row_texts(self) -> list[tuple[str, ...]]:
+        """The formatted cells, row by row."""
+        texts = self._cells().texts
+        return list(zip(*texts)) if texts else [()] * len(self.frame)
+
+    def sort_numbers(self) -> list[list[float | None]]:
+        """Per column, the number each cell sorts by (see :func:`numeric`)."""
+        return self._cells().numbers
 
     def numeric_columns(self) -> list[bool]:
-        rows = self.rows()
         if self.n_text_columns is not None:
             return [i >= self.n_text_columns for i in range(len(self.frame.columns))]
-        return [any(numeric(r[i][1]) is not None for r in rows) for i in range(len(self.frame.columns))]
+        return [any(n is not None for n in column) for column in self.sort_numbers()]
+
+    def _cells(self) -> _Cells:
+        cached = self.__dict__.get("_cells_cache")
+        if cached is not None and cached.frame is self.frame:
+            return cached
+        texts, raws = [], []
+        for k, column in enumerate(self.frame.columns):
+            values = column_values(self.frame.iloc[:, k])
+            fmt = self.formats.get(column, default_format)
+            texts.append([fmt(v) for v in values])
+            raws.append(values)
+        cached = _Cells(self.frame, texts, raws, [[numeric(v) for v in column] for column in raws])
+        self.__dict__["_cells_cache"] = cached
+        return cached
+
+
+@dataclass
+class _Cells:
+    """A table's cells, kept by column: renderers walk the columns, and a table of thousands
+    of rows kept as (text, value) tuples per cell is tens of thousands of objects for the
+    garbage collector to scan again and again."""
+
+    frame: pd.DataFrame
+    texts: list[list[str]]
+    raws: list[list[Any]]
+    numbers: list[list[float | None]]
+    rows: list[list[tuple[str, Any]]] | None = None
+
+
+def column_values(column: pd.Series) -> list[Any]:
+    """The cells of ``column`` as iterating it gives them, converted in one call: iterating an
+    Arrow-backed column boxes one cell at a time, which dominated the rendering of long tables."""
+    dtype = column.dtype
+    if isinstance(dtype, pd.ArrowDtype) or (isinstance(dtype, pd.StringDtype) and dtype.storage == "pyarrow"):
+        import pyarrow as pa
+
+        data = column.array.__arrow_array__()
+        if not (pa.types.is_timestamp(data.type) or pa.types.is_duration(data.type)):  # those iterate as pandas objects
+            return [dtype.na_value if v is None else v for v in data.to_pylist()]
+    if isinstance(dtype, np.dtype):
+        return column.to_numpy().tolist()  # Python scalars, as iteration gives (``ndarray.item``)
+    return list(column.array)
 
 
 # --- renderers ---------------------------------------------------------------------------
 
 
+_HTML_ESCAPES = str.maketrans({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#x27;"})
+
+
+def _html_escape(text: str) -> str:
+    """``html.escape(text)`` in one pass over the text (it is called for every cell)."""
+    return text.translate(_HTML_ESCAPES)
+
+
 def table_html(table: Table) -> str:
-    esc = html.escape
+    esc = _html_escape
     head = "".join(f"<th>{esc(str(c))}</th>" for c in table.frame.columns)
+    numbers = table.sort_numbers()
     body = []
-    for row in table.rows():
-        cells = []
-        for text, raw in row:
-            num = numeric(raw)
-            attr = f' data-v="{num!r}" class="num"' if num is not None else ""
-            cells.append(f"<td{attr}>{esc(text)}</td>")
+    for texts, nums in zip(table.row_texts(), zip(*numbers) if numbers else [()] * len(table.frame)):
+        cells = [f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
+                 for text, num in zip(texts, nums)]
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
     inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
@@ -199,7 +258,7 @@ def table_markdown(table: Table, heading: bool = True) -> str:
         lines += [table.note, ""]
     lines.append("| " + " | ".join(_md_cell(str(c)) for c in cols) + " |")
     lines.append("|" + "|".join("---:" if n else "---" for n in numeric_cols) + "|")
-    lines += ["| " + " | ".join(_md_cell(text) for text, _ in row) + " |" for row in table.rows()]
+    lines += ["| " + " | ".join(map(_md_cell, texts)) + " |" for texts in table.row_texts()]
     if table.note and not heading:
         lines += ["", table.note]
     return "\n".join(lines) + "\n"
@@ -211,8 +270,11 @@ _LATEX_SPECIAL = {
 }
 
 
+_LATEX_TABLE = str.maketrans(_LATEX_SPECIAL)
+
+
 def latex_escape(text: str) -> str:
-    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text)
+    return text.translate(_LATEX_TABLE)
 
 
 def table_latex(table: Table) -> str:
@@ -224,7 +286,7 @@ def table_latex(table: Table) -> str:
         f"\\begin{{tabular}}{{{spec}}}", "\\hline",
         " & ".join(latex_escape(str(c)) for c in cols) + " \\\\", "\\hline",
     ]
-    lines += [" & ".join(latex_escape(text) for text, _ in row) + " \\\\" for row in table.rows()]
+    lines += [" & ".join(map(latex_escape, texts)) + " \\\\" for texts in table.row_texts()]
     lines += ["\\hline", "\\end{tabular}", "\\end{table}"]
     return "\n".join(lines) + "\n"
 
