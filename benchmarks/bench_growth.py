@@ -38,8 +38,9 @@ def child(n: int, method: str, out: str, memory_mb: int) -> None:
     per_image = -(-n // len(images))
     ds = known_shift_pairs(images, crop_width=0.5, pairs_per_image=per_image, name="growth")
     # 60 images hold ~500 crop positions each: at 100,000 pairs crops would repeat and be reused.
-    ds.pairs = [replace(p, map_image=replace(p.map_image, seed=2 * i + 1), live_image=replace(p.live_image, seed=2 * i + 2))
-                for i, p in enumerate(ds.pairs[:n])]
+    del ds.pairs[n:]
+    for i, p in enumerate(ds.pairs):  # in place: a second list would inflate the memory measured before the run
+        ds.pairs[i] = replace(p, map_image=replace(p.map_image, seed=2 * i + 1), live_image=replace(p.live_image, seed=2 * i + 2))
     dataset_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # imports + the list of pairs
     start = time.perf_counter()
     report = evaluate([ds], [method], out, flush_seconds=5.0, memory_bytes=memory_mb << 20)

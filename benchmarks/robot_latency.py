@@ -66,6 +66,7 @@ def main() -> None:
     parser.add_argument("--json")
     args = parser.parse_args()
     pin_threads(1)
+    started_load = list(os.getloadavg())
     results = {}
     for spec in args.methods.split(","):
         try:
@@ -82,11 +83,23 @@ def main() -> None:
         ratio = f"{r['ratio_to_reference']:.2f}" if ref else "-"
         print(f"{spec:20s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} {ratio:>14s}")
     if args.json:
+        import sys
+        from pathlib import Path
+
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from common import machine
+
+        # rows and machine as the other benchmarks write them, for the docs' bench-table marker
+        rows = [{"method": spec, **{k: r.get(k) for k in ("cpu_median_ms", "cpu_p95_ms", "median_ms", "p95_ms", "ratio_to_reference")},
+                 "error": r.get("error", "")} for spec, r in results.items()]
+        described = machine()
+        described["load_average_after"] = list(os.getloadavg())
+        described["load_average"] = started_load
         meta = {"command": "python benchmarks/robot_latency.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),
                 "size": f"{SIZE[0]}x{SIZE[1]}", "threads": 1, "cpu": platform.processor() or platform.machine(),
                 "cv2": cv2.__version__, "reference": args.reference, "load_average": os.getloadavg()}
         with open(args.json, "w") as f:
-            json.dump({"meta": meta, "results": results}, f, indent=2)
+            json.dump({"benchmark": "robot-latency", "meta": meta, "results": results, "rows": rows, "machine": described}, f, indent=2)
 
 
 if __name__ == "__main__":

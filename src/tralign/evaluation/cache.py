@@ -213,27 +213,37 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def locality_order(pairs: Iterable[Any], key: Callable[[Any], tuple[str, str]]) -> list[Any]:
+def locality_order(pairs: Iterable[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> list[Any]:
     """Pairs reordered so that pairs sharing images are adjacent.
 
-    Pairs are grouped by connected component of the image graph (images are nodes, pairs
-    edges): all pairs of one place in an all-pairs protocol come together, so a bounded
-    cache sees each image while its pairs run and then never again. Within a component,
-    and between components, the order is by (map, live) key; it does not change results.
+    Pairs are grouped by connected component of the image graph (images are nodes, given by
+    ``key(pair) = (map node, live node)``; pairs are edges): all pairs of one place in an
+    all-pairs protocol come together, so a bounded cache sees each image while its pairs run
+    and then never again. Components come in the order of their first pair, and pairs keep
+    their order within a component; the order does not change results. Nodes become small
+    integers at once, so 100,000 pairs cost a few MB here, not a dict of their key strings.
     """
     pairs = list(pairs)
-    parent: dict[str, str] = {}
+    ids: dict[Hashable, int] = {}
+    ends = np.empty((len(pairs), 2), dtype=np.int64)
+    for i, pair in enumerate(pairs):
+        a, b = key(pair)
+        ends[i] = ids.setdefault(a, len(ids)), ids.setdefault(b, len(ids))
+    del ids
+    parent = list(range(int(ends.max()) + 1 if len(pairs) else 0))
 
-    def find(x: str) -> str:
-        parent.setdefault(x, x)
+    def find(x: int) -> int:
         while parent[x] != x:
             parent[x] = parent[parent[x]]
             x = parent[x]
         return x
 
-    for pair in pairs:
-        a, b = key(pair)
+    for a, b in ends.tolist():
         ra, rb = find(a), find(b)
         if ra != rb:
             parent[max(ra, rb)] = min(ra, rb)
-    return sorted(pairs, key=lambda p: (find(key(p)[0]), key(p)))
+    roots = np.array([find(a) for a in ends[:, 0].tolist()], dtype=np.int64)
+    index = np.arange(len(pairs))
+    first = np.full(len(parent), len(pairs), dtype=np.int64)
+    np.minimum.at(first, roots, index)
+    return [pairs[i] for i in np.lexsort((index, first[roots]))]

@@ -224,6 +224,7 @@ class _Chunk:
     dataset: str
     pairs: list[Pair]
     keys: set[tuple[str, str]]
+    indices: list[int]  # the pairs' places in the run's order
 
 
 def graph_rows(
@@ -248,7 +249,7 @@ def graph_rows(
     """
     stats = stats or GraphStats()
     disk = str(cache_dir) if cache_dir else None
-    blocks = [todo[i : i + block_pairs] for i in range(0, len(todo), block_pairs)]
+    blocks = [range(i, min(i + block_pairs, len(todo))) for i in range(0, len(todo), block_pairs)]
     chunk_size = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
     finished: queue.SimpleQueue = queue.SimpleQueue()  # futures, as they finish (any thread)
     kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("compare", chunk)
@@ -258,9 +259,17 @@ def graph_rows(
     held: dict[tuple[str, str], ImageResult] = {}
     needed_by = Counter[tuple[str, str]]()
     waiting: list[_Chunk] = []
-    # Uses left per image: an image no later pair needs leaves the cache at once, so a run
-    # whose images are all distinct (known-shift pairs) holds a few blocks, not the bound.
-    uses_left = Counter((spec, ref.key) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image))
+    # The last use of each image in the run: an image no later pair needs leaves the cache at
+    # once, so a run whose images are all distinct (known-shift pairs) holds a few blocks, not
+    # the bound. From 64-bit hashes of (spec, key), a few MB at 100,000 pairs where a Counter
+    # of the key strings held ~40 MB; a collision could only drop an image early (it is then
+    # prepared again) or leave it to the bound.
+    hashes = np.fromiter((hash((spec, ref.key)) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image)),
+                         dtype=np.int64, count=2 * len(todo))
+    _, last_from_end = np.unique(hashes[::-1], return_index=True)
+    is_last = np.zeros(len(hashes), dtype=bool)
+    is_last[len(hashes) - 1 - last_from_end] = True
+    del hashes, last_from_end
     next_block, open_pairs = 0, 0
 
     def submit(kind: str, payload: Any, fn: Any, *args: Any) -> None:
@@ -268,14 +277,16 @@ def graph_rows(
         kinds[future] = (kind, payload)
         executor.when_done(future, finished.put)
 
-    def open_block(block: list[tuple[str, str, Pair]]) -> None:
+    def open_block(block: range) -> None:
         wanted: dict[tuple[str, str], ImageRef] = {}
-        for start in range(0, len(block), chunk_size):
+        for start in range(block.start, block.stop, chunk_size):
             # A chunk holds one method and one data set, so a worker builds one aligner for it.
-            groups: dict[tuple[str, str], list[Pair]] = {}
-            for spec, name, pair in block[start : start + chunk_size]:
-                groups.setdefault((spec, name), []).append(pair)
-            for (spec, name), pairs in groups.items():
+            groups: dict[tuple[str, str], list[int]] = {}
+            for index in range(start, min(start + chunk_size, block.stop)):
+                spec, name, _ = todo[index]
+                groups.setdefault((spec, name), []).append(index)
+            for (spec, name), indices in groups.items():
+                pairs = [todo[i][2] for i in indices]
                 refs = {(spec, ref.key): ref for p in pairs for ref in (p.map_image, p.live_image)}
                 for key, ref in refs.items():
                     needed_by[key] += 1
@@ -286,7 +297,7 @@ def graph_rows(
                         held[key] = cached
                     else:
                         wanted[key] = ref
-                waiting.append(_Chunk(spec, name, pairs, set(refs)))
+                waiting.append(_Chunk(spec, name, pairs, set(refs), indices))
         keys = list(wanted)
         pending.update(keys)
         per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
@@ -309,12 +320,10 @@ def graph_rows(
                 needed_by[key] -= 1
                 if needed_by[key] == 0:
                     del needed_by[key], held[key]
-            for pair in chunk.pairs:
-                for ref in (pair.map_image, pair.live_image):
-                    key = (chunk.spec, ref.key)
-                    uses_left[key] -= 1
-                    if uses_left[key] == 0:
-                        memory.discard(key)
+            for index, pair in zip(chunk.indices, chunk.pairs):
+                for side, ref in enumerate((pair.map_image, pair.live_image)):
+                    if is_last[2 * index + side]:
+                        memory.discard((chunk.spec, ref.key))
         waiting[:] = still
 
     def record_prepared(keys: list[tuple[str, str]], items: list[ImageResult]) -> None:

@@ -177,7 +177,7 @@ def _run(
     todo: list[tuple[str, str, Pair]] = []
     for spec in aligners:
         for ds in datasets:
-            for pair in locality_order(ds.pairs, key=lambda p: (p.map_image.key, p.live_image.key)):
+            for pair in locality_order(ds.pairs, key=lambda p: (p.map_image, p.live_image)):
                 if (ds.name, spec, pair.id) in done:
                     report.skipped += 1
                 else:
