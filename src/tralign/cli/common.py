@@ -8,11 +8,27 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Literal
 
+import typer
 from rich.console import Console
 
 from tralign.datasets import Dataset, open_dataset
 
 console = Console(stderr=True)
+
+#: what a bootstrap may resample (``--cluster`` of summary, compare and report)
+CLUSTERS = ("auto", "none", "position", "sequence", "condition")
+
+
+# --cluster, --resamples and --seed as compare and report declare them (summary's speak of --ci)
+CLUSTER_OPTION = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
+                              "names them), none (independent pairs), position, sequence or condition.")
+RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval.")
+SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
+
+
+def check_cluster(cluster: str) -> None:
+    if cluster not in CLUSTERS:
+        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
 
 
 def load_datasets(paths: list[Path], loader: str | None = None, **options: object) -> list[Dataset]:

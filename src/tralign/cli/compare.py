@@ -7,12 +7,10 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import Alternative, choices
+from tralign.cli.common import CLUSTER_OPTION, CLUSTERS, RESAMPLES_OPTION, SEED_OPTION, Alternative, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, Table, render
-
-CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 @app.command("compare")
@@ -31,10 +29,9 @@ def compare_command(
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank)."),
     alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
-    cluster: choices(CLUSTERS) = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
-                                "names them), none (independent pairs), position, sequence or condition."),
-    resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    resamples: int = RESAMPLES_OPTION,
+    seed: int = SEED_OPTION,
     fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:
     """One-sided Wilcoxon signed-rank test of METHOD against BASELINE on the pairs where both
@@ -46,8 +43,7 @@ def compare_command(
     group = None if by == "none" else by
     if group is not None and group not in GROUPINGS:
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)} or none")
-    if cluster not in CLUSTERS:
-        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+    check_cluster(cluster)
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
     from tralign.reporting.stats_tables import paired_display, paired_note
 

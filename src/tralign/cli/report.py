@@ -8,10 +8,17 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import Alternative, choices, console
+from tralign.cli.common import (
+    CLUSTER_OPTION,
+    CLUSTERS,
+    RESAMPLES_OPTION,
+    SEED_OPTION,
+    Alternative,
+    check_cluster,
+    choices,
+    console,
+)
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
-
-CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 @app.command("report")
@@ -28,10 +35,9 @@ def report_command(
                                "error: counts missing estimates), or mean, median, rmse, std, fail_rate."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
-    cluster: choices(CLUSTERS) = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
-                                "names them), none (independent pairs), position, sequence or condition."),
-    resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    resamples: int = RESAMPLES_OPTION,
+    seed: int = SEED_OPTION,
     match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best feature matcher on two "
                                      "pairs per data set to draw its matches (needs the images)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures (most of the report's cost)."),
@@ -43,8 +49,7 @@ def report_command(
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
-    if cluster not in CLUSTERS:
-        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+    check_cluster(cluster)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there
     with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True,

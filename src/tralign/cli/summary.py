@@ -8,12 +8,10 @@ import pandas as pd
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import choices
+from tralign.cli.common import CLUSTERS, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, format_summary
-
-CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
@@ -32,7 +30,7 @@ def summary_command(
     fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
-    cluster: choices(("auto", "none", "position", "sequence", "condition")) = typer.Option("auto", "--cluster", help="What --ci resamples: auto (places where the data set names "
+    cluster: choices(CLUSTERS) = typer.Option("auto", "--cluster", help="What --ci resamples: auto (places where the data set names "
                                 "them, else pairs), none (independent pairs), position, sequence or condition."),
     resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples for --ci."),
     seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
@@ -50,8 +48,7 @@ def summary_command(
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)}")
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
-    if cluster not in CLUSTERS:
-        raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+    check_cluster(cluster)
     if not 0 < confidence < 1:
         raise typer.BadParameter("--confidence must be between 0 and 1")
     from tralign.evaluation.confidence import Calibration, add_confidence_columns
