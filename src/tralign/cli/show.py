@@ -4,6 +4,7 @@ feature method (inliers of the winning histogram bin green, the rest red)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import cv2
@@ -40,23 +41,30 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return img
 
 
+def _match_canvas(top: np.ndarray, bottom: np.ndarray, map_xy: np.ndarray, live_xy: np.ndarray,
+                  matches: Iterable[tuple[int, int, bool]]) -> tuple[np.ndarray, int]:
+    """Map image above the live image, one line per match ``(i_map, i_live, good)`` (green
+    when good, red otherwise) in the order given; the canvas and the live image's row offset."""
+    width = max(top.shape[1], bottom.shape[1])
+    pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
+    canvas = np.vstack([pad(top), pad(bottom)])
+    dy = top.shape[0]
+    for i, j, good in matches:
+        p = (int(round(map_xy[i][0])), int(round(map_xy[i][1])))
+        q = (int(round(live_xy[j][0])), int(round(live_xy[j][1])) + dy)
+        cv2.line(canvas, p, q, (60, 220, 60) if good else (40, 40, 255), 1, cv2.LINE_AA)
+    return canvas, dy
+
+
 def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
     """Map image above the live image, both with their maps; kept matches green, dropped red."""
     map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
     est = aligner.compare(map_prep, live_prep)
     top = overlay(map_img, aligner.heat_map(map_img), aligner.kind)
     bottom = overlay(live_img, aligner.heat_map(live_img), aligner.kind)
-    width = max(top.shape[1], bottom.shape[1])
-    pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
-    canvas = np.vstack([pad(top), pad(bottom)])
     i_all, l_all = est.info.get("match_idx_all", (np.zeros(0, int), np.zeros(0, int)))
     kept = est.info.get("kept", np.ones(len(i_all), bool))
-    mxy, lxy = map_prep.features.xy, live_prep.features.xy
-    dy = top.shape[0]
-    for i, j, keep in zip(i_all, l_all, kept):
-        p = tuple(int(v) for v in np.rint(mxy[i]))
-        q = (int(round(lxy[j][0])), int(round(lxy[j][1])) + dy)
-        cv2.line(canvas, p, q, (60, 220, 60) if keep else (40, 40, 255), 1, cv2.LINE_AA)
+    canvas, dy = _match_canvas(top, bottom, map_prep.features.xy, live_prep.features.xy, zip(i_all, l_all, kept))
     shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
     summary = f"{aligner.name}: {int(kept.sum())} kept, {int((~kept).sum())} dropped, shift {shift}"
     _label(canvas, "map: " + summary)
@@ -70,18 +78,11 @@ def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_im
     est = aligner.compare(map_prep, live_prep)
     to_bgr = lambda im: cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) if im.ndim == 2 else im.copy()  # noqa: E731
     top, bottom = to_bgr(map_img), to_bgr(live_img)
-    width = max(top.shape[1], bottom.shape[1])
-    pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
-    canvas = np.vstack([pad(top), pad(bottom)])
     i_map, i_live = est.info.get("match_idx", (np.zeros(0, int), np.zeros(0, int)))
     inliers = np.asarray(est.info.get("inliers", np.zeros(len(i_map), bool)), bool)
-    mxy, lxy = np.asarray(map_prep.xy, float), np.asarray(live_prep.xy, float)
-    dy = top.shape[0]
     # outliers first so that the inliers are drawn on top
-    for i, j, keep in sorted(zip(i_map, i_live, inliers), key=lambda t: bool(t[2])):
-        p = (int(round(mxy[i][0])), int(round(mxy[i][1])))
-        q = (int(round(lxy[j][0])), int(round(lxy[j][1])) + dy)
-        cv2.line(canvas, p, q, (60, 220, 60) if keep else (40, 40, 255), 1, cv2.LINE_AA)
+    matches = sorted(zip(i_map, i_live, inliers), key=lambda t: bool(t[2]))
+    canvas, dy = _match_canvas(top, bottom, np.asarray(map_prep.xy, float), np.asarray(live_prep.xy, float), matches)
     shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
     summary = f"{aligner.name}: {int(inliers.sum())} inliers of {len(i_map)} matches, shift {shift}"
     _label(canvas, "map: " + summary)
