@@ -5,7 +5,9 @@
 
 Known-shift pairs (crops of Michigan's images at known offsets; every image reference gets
 its own seed, which is part of its cache key, so no two pairs share a prepared image even
-where random crops coincide, and everything passes through the bounded cache) are evaluated
+where random crops coincide, and everything passes through the bounded cache; the data set
+makes each pair when it is read, as ``known_shift_pairs`` does, so the caller holds no list of
+100,000 pairs) are evaluated
 by ``tralign.evaluation.runner.evaluate`` in a fresh process per size; the parent reads the
 child's peak RSS from ``wait4``. Time should grow linearly (constant ms per pair) and peak
 RSS stay flat (within 20 %). ``--quick``: 200 and 1,000 pairs.
@@ -21,12 +23,34 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, finish, machine, pin, table  # noqa: E402
+
+
+class Seeded(Sequence):
+    """The first ``n`` pairs of ``pairs``, each image reference with a seed of its own (made on
+    access, like the pairs themselves): 60 images hold ~500 crop positions each, so at 100,000
+    pairs crops would repeat, and their prepared images would be reused from the cache."""
+
+    def __init__(self, pairs: Sequence, n: int):
+        self.pairs, self.n = pairs, min(n, len(pairs))
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):  # noqa: ANN001, ANN204
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(self.n))]
+        if not -self.n <= i < self.n:
+            raise IndexError(i)
+        i %= self.n
+        p = self.pairs[i]
+        return replace(p, map_image=replace(p.map_image, seed=2 * i + 1), live_image=replace(p.live_image, seed=2 * i + 2))
 
 
 def child(n: int, method: str, out: str, memory_mb: int) -> None:
@@ -37,11 +61,8 @@ def child(n: int, method: str, out: str, memory_mb: int) -> None:
     images = sorted((DATA / "michigan" / "images").glob("*.jpg"))
     per_image = -(-n // len(images))
     ds = known_shift_pairs(images, crop_width=0.5, pairs_per_image=per_image, name="growth")
-    # 60 images hold ~500 crop positions each: at 100,000 pairs crops would repeat and be reused.
-    del ds.pairs[n:]
-    for i, p in enumerate(ds.pairs):  # in place: a second list would inflate the memory measured before the run
-        ds.pairs[i] = replace(p, map_image=replace(p.map_image, seed=2 * i + 1), live_image=replace(p.live_image, seed=2 * i + 2))
-    dataset_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # imports + the list of pairs
+    ds = replace(ds, pairs=Seeded(ds.pairs, n))
+    dataset_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # imports + the data set
     start = time.perf_counter()
     report = evaluate([ds], [method], out, flush_seconds=5.0, memory_bytes=memory_mb << 20)
     seconds = time.perf_counter() - start

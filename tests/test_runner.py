@@ -8,15 +8,21 @@ import signal
 import subprocess
 import sys
 import time
+import weakref
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from tralign.datasets import open_dataset, sample_path
+from tralign.datasets.synthetic import known_shift_pairs
+from tralign.evaluation.graph import BLOCK_PAIRS
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
+from tralign.types import Pair
 
 
 def _sample_copy(tmp_path: Path) -> Path:
@@ -161,3 +167,39 @@ def test_an_opencv_only_run_does_not_import_torch(tmp_path):
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env={**os.environ})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+class _CountedPair(Pair):
+    __slots__ = ("__weakref__",)
+
+
+class _CountedPairs(Sequence):
+    """Pairs made when read, each one tracked while anything holds it."""
+
+    def __init__(self, pairs):
+        self.pairs, self.alive = pairs, weakref.WeakSet()
+
+    def __len__(self):
+        return len(self.pairs)
+
+    def __getitem__(self, i):
+        p = self.pairs[i]
+        made = _CountedPair(p.id, p.map_image, p.live_image, p.gt_shift, p.condition, p.sequence, p.position, p.tags)
+        self.alive.add(made)
+        return made
+
+
+def test_a_run_holds_a_few_blocks_of_a_generated_data_set_not_all_its_pairs(tmp_path):
+    images = sorted((sample_path()).rglob("*.jpg"))
+    ds = known_shift_pairs(images, crop_width=0.4, pairs_per_image=40, name="lazy")
+    counted = _CountedPairs(ds.pairs)
+    held: list[int] = []
+    report = evaluate([replace(ds, pairs=counted)], ["phase-correlation"], tmp_path / "lazy",
+                      progress=lambda done, total, what: held.append(len(counted.alive)))
+    assert report.attempted == len(ds) == 800
+    assert max(held) <= 4 * BLOCK_PAIRS, max(held)  # a list of pairs would hold all 800
+    listed = evaluate([replace(ds, pairs=list(ds.pairs))], ["phase-correlation"], tmp_path / "listed")
+    assert listed.attempted == 800
+    columns = ["pair_id", "estimate", "status", "gt"]
+    lazy = load_results(tmp_path / "lazy").sort_values("pair_id")[columns].reset_index(drop=True)
+    assert lazy.equals(load_results(tmp_path / "listed").sort_values("pair_id")[columns].reset_index(drop=True))

@@ -69,3 +69,14 @@ def test_as_a_loader() -> None:
     ds = open_dataset(sample_path() / "season_00", loader="known-shift", pairs_per_image=2)
     assert len(ds) == 20 and len({p.id for p in ds}) == 20
     assert all(p.gt_shift is not None and abs(p.gt_shift) <= 100 for p in ds)
+
+
+def test_pairs_are_made_when_read_and_equal_on_every_read(texture_file) -> None:
+    ds = known_shift_pairs([texture_file, texture_file], crop_width=600, pairs_per_image=6, seed=3)
+    assert not isinstance(ds.pairs, list) and len(ds) == 12
+    listed = list(ds)
+    assert [ds.pairs[i] for i in range(12)] == listed and ds.pairs[-1] == listed[-1]
+    assert ds.pairs[2:5] == listed[2:5] and ds.pairs[::-4] == listed[::-4]
+    assert len({p.id for p in listed}) == 12
+    with pytest.raises(IndexError):
+        ds.pairs[12]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,13 +17,17 @@ from tralign.types import Pair
 class Dataset:
     """Pairs of one data set. Images are not read until a pair is loaded.
 
+    ``pairs`` is usually a list; a generated data set may make each pair when it is asked for
+    (:class:`~tralign.datasets.synthetic.KnownShiftPairs`), which tralign's runner supports by
+    taking pairs by index.
+
     ``problems`` lists input errors that did not stop the loader (a malformed
     ground-truth line affects only its pairs, which are left out and reported here).
     """
 
     name: str
     root: Path
-    pairs: list[Pair]
+    pairs: Sequence[Pair]
     loader: str = ""
     options: dict[str, object] = field(default_factory=dict)
     problems: list[DataError] = field(default_factory=list)

@@ -16,8 +16,9 @@ single image, and makes ``pairs_per_image`` pairs from each.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from typing import overload
 
 import cv2
 import numpy as np
@@ -34,6 +35,47 @@ def _image_size(path: Path) -> tuple[int, int]:
     if img is None:
         raise DataError("cannot read image (missing, corrupt or unsupported)", path=path)
     return img.shape[1], img.shape[0]
+
+
+class KnownShiftPairs(Sequence[Pair]):
+    """The pairs of :func:`known_shift_pairs`, made when asked for from one row of integers each.
+
+    A list of 100,000 ``Pair`` objects holds ~60 MB; these rows hold 24 bytes a pair, so the
+    memory of a run over known-shift pairs does not grow with their number (the runner and
+    its graph take pairs by index, a block at a time). Equal pairs come back on every access.
+    """
+
+    def __init__(self, paths: list[Path], table: np.ndarray, sizes: np.ndarray, max_dy: int):
+        self._paths, self._table, self._sizes, self._max_dy = paths, table, sizes, max_dy
+
+    def __len__(self) -> int:
+        return len(self._table)
+
+    @overload
+    def __getitem__(self, index: int) -> Pair: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Pair]: ...
+
+    def __getitem__(self, index: int | slice) -> Pair | list[Pair]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        image_index, k, shift, x_map0, x_live0, dy = (int(v) for v in self._table[index])
+        path = self._paths[image_index]
+        w, h = (int(v) for v in self._sizes[image_index])
+        return Pair(
+            id=f"{image_index:04d}-{path.stem}/{k:03d}{shift:+d}px",
+            map_image=ImageRef(path, crop=(x_map0, self._max_dy, w, h)),
+            live_image=ImageRef(path, crop=(x_live0, self._max_dy + dy, w, h)),
+            gt_shift=float(shift),
+            condition="clean",
+            sequence=f"img{image_index:04d}",
+            position=image_index,
+            tags=("synthetic-shift",),
+        )
+
+    def __iter__(self) -> Iterator[Pair]:
+        return (self[i] for i in range(len(self)))
 
 
 def known_shift_pairs(
@@ -60,8 +102,11 @@ def known_shift_pairs(
     paths = [Path(p) for p in images]
     if not paths:
         raise ConfigError("known_shift_pairs needs at least one image")
-    pairs: list[Pair] = []
     problems: list[DataError] = []
+    # One row per pair: image, k, shift, x_map0, x_live0, dy (see KnownShiftPairs).
+    table = np.empty((len(paths) * pairs_per_image, 6), dtype=np.int32)
+    sizes = np.zeros((len(paths), 2), dtype=np.int32)  # crop width and height per image
+    n = 0
     for image_index, path in enumerate(paths):
         try:
             width, height = _image_size(path)
@@ -73,6 +118,7 @@ def known_shift_pairs(
         if w <= 0 or h <= 0 or w > width:
             problems.append(DataError(f"crop {w}x{h} does not fit an image of {width}x{height}", path=path))
             continue
+        sizes[image_index] = w, h
         for k in range(pairs_per_image):
             shift = int(shifts[k % len(shifts)]) if shifts else int(rng.integers(-max_shift, max_shift + 1))
             # Both crops must fit: x_map0 in [0, width - w] and x_live0 = x_map0 - shift too.
@@ -81,20 +127,10 @@ def known_shift_pairs(
                 problems.append(DataError(f"shift {shift} px does not fit a {w} px crop of a {width} px image", path=path))
                 continue
             x_map0 = int(rng.integers(lo, hi + 1))
-            x_live0 = x_map0 - shift
             dy = int(rng.integers(-max_dy, max_dy + 1)) if max_dy else 0
-            pairs.append(
-                Pair(
-                    id=f"{image_index:04d}-{path.stem}/{k:03d}{shift:+d}px",
-                    map_image=ImageRef(path, crop=(x_map0, max_dy, w, h)),
-                    live_image=ImageRef(path, crop=(x_live0, max_dy + dy, w, h)),
-                    gt_shift=float(shift),
-                    condition="clean",
-                    sequence=f"img{image_index:04d}",
-                    position=image_index,
-                    tags=("synthetic-shift",),
-                )
-            )
+            table[n] = image_index, k, shift, x_map0, x_map0 - shift, dy
+            n += 1
+    pairs = KnownShiftPairs(paths, table[:n].copy(), sizes, max_dy)
     root = paths[0].parent if len(paths) == 1 else Path(*_common_parts(paths))
     dataset = Dataset(
         name=name,

@@ -23,8 +23,9 @@ import os
 import pickle
 import shutil
 import tempfile
+from array import array
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -214,23 +215,31 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 
 def locality_order(pairs: Iterable[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> list[Any]:
-    """Pairs reordered so that pairs sharing images are adjacent.
+    """Pairs reordered so that pairs sharing images are adjacent: see :func:`locality_indices`."""
+    pairs = list(pairs)
+    return [pairs[i] for i in locality_indices(pairs, key)]
+
+
+def locality_indices(pairs: Sequence[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> np.ndarray:
+    """Indices into ``pairs`` in an order where pairs sharing images are adjacent.
 
     Pairs are grouped by connected component of the image graph (images are nodes, given by
     ``key(pair) = (map node, live node)``; pairs are edges): all pairs of one place in an
     all-pairs protocol come together, so a bounded cache sees each image while its pairs run
     and then never again. Components come in the order of their first pair, and pairs keep
-    their order within a component; the order does not change results. Nodes become small
-    integers at once, so 100,000 pairs cost a few MB here, not a dict of their key strings.
+    their order within a component; the order does not change results. Nodes are known by
+    their 64-bit hashes from the start, so 100,000 pairs cost a few MB here and no pair is
+    held (a generated data set makes each pair as it is read); a hash collision could only
+    join two components, which changes the order, never a result.
     """
-    pairs = list(pairs)
-    ids: dict[Hashable, int] = {}
-    ends = np.empty((len(pairs), 2), dtype=np.int64)
-    for i, pair in enumerate(pairs):
-        a, b = key(pair)
-        ends[i] = ids.setdefault(a, len(ids)), ids.setdefault(b, len(ids))
-    del ids
-    parent = list(range(int(ends.max()) + 1 if len(pairs) else 0))
+    n = len(pairs)
+    hashes = np.empty(2 * n, dtype=np.int64)
+    for i in range(n):
+        a, b = key(pairs[i])
+        hashes[2 * i], hashes[2 * i + 1] = hash(a), hash(b)
+    ends = np.unique(hashes, return_inverse=True)[1].reshape(n, 2) if n else np.empty((0, 2), dtype=np.int64)
+    del hashes
+    parent = array("q", range(int(ends.max()) + 1 if n else 0))  # 8 bytes a node, not a list of ints
 
     def find(x: int) -> int:
         while parent[x] != x:
@@ -238,12 +247,13 @@ def locality_order(pairs: Iterable[Any], key: Callable[[Any], tuple[Hashable, Ha
             x = parent[x]
         return x
 
-    for a, b in ends.tolist():
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    roots = np.array([find(a) for a in ends[:, 0].tolist()], dtype=np.int64)
-    index = np.arange(len(pairs))
-    first = np.full(len(parent), len(pairs), dtype=np.int64)
+    for start in range(0, n, 4096):  # in slices: the whole table as Python ints would be ~15 MB at 100,000 pairs
+        for a, b in ends[start : start + 4096].tolist():
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = np.fromiter((find(a) for a in ends[:, 0]), dtype=np.int64, count=n)
+    index = np.arange(n)
+    first = np.full(len(parent), n, dtype=np.int64)
     np.minimum.at(first, roots, index)
-    return [pairs[i] for i in np.lexsort((index, first[roots]))]
+    return np.lexsort((index, first[roots]))

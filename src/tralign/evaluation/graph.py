@@ -19,8 +19,9 @@ import json
 import queue
 import threading
 import time
+from bisect import bisect_right
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -207,6 +208,35 @@ def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[s
     return [compare_pair(aligner, images[p.map_image.key], images[p.live_image.key], dataset_name, p) for p in pairs]
 
 
+class WorkList(Sequence[tuple[str, str, Pair]]):
+    """The run's ``(spec, data set name, pair)`` in the order to run, held as indices into each
+    data set's pairs: a data set that makes its pairs when asked for is never held whole."""
+
+    def __init__(self) -> None:
+        self._parts: list[tuple[str, str, Sequence[Pair], np.ndarray]] = []
+        self._ends: list[int] = []
+
+    def add(self, spec: str, dataset: str, pairs: Sequence[Pair], indices: np.ndarray) -> None:
+        if len(indices):
+            self._parts.append((spec, dataset, pairs, np.asarray(indices, dtype=np.int64)))
+            self._ends.append(len(self) + len(indices))
+
+    def __len__(self) -> int:
+        return self._ends[-1] if self._ends else 0
+
+    def __getitem__(self, index: int) -> tuple[str, str, Pair]:  # type: ignore[override]
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        part = bisect_right(self._ends, index)
+        spec, dataset, pairs, indices = self._parts[part]
+        return spec, dataset, pairs[int(indices[index - (self._ends[part - 1] if part else 0)])]
+
+    def __iter__(self) -> Iterator[tuple[str, str, Pair]]:
+        for spec, dataset, pairs, indices in self._parts:
+            for i in indices.tolist():
+                yield spec, dataset, pairs[i]
+
+
 @dataclass
 class GraphStats:
     images_prepared: int = 0
@@ -228,7 +258,7 @@ class _Chunk:
 
 
 def graph_rows(
-    todo: list[tuple[str, str, Pair]],
+    todo: Sequence[tuple[str, str, Pair]],
     executor: Executor,
     memory: MemoryCache,
     cache_dir: str | Path | None = None,

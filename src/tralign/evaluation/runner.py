@@ -27,17 +27,18 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
 from tralign.errors import TralignError
 from tralign.evaluation import graph
-from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_order
+from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_indices
 from tralign.evaluation.executors import make_executor, pin_threads  # noqa: F401 - pin_threads: public here too
 from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
-from tralign.types import Pair
 
 PACKAGES = ("tralign", "numpy", "scipy", "pandas", "pyarrow", "opencv-contrib-python-headless", "mahotas", "torch", "onnxruntime")
 
@@ -174,14 +175,16 @@ def _run(
 ) -> RunReport:
     done = store.finished_keys()
     report = RunReport()
-    todo: list[tuple[str, str, Pair]] = []
+    todo = graph.WorkList()
+    orders = [locality_indices(ds.pairs, key=lambda p: (p.map_image, p.live_image)) for ds in datasets]
     for spec in aligners:
-        for ds in datasets:
-            for pair in locality_order(ds.pairs, key=lambda p: (p.map_image, p.live_image)):
-                if (ds.name, spec, pair.id) in done:
-                    report.skipped += 1
-                else:
-                    todo.append((spec, ds.name, pair))
+        for ds, order in zip(datasets, orders):
+            if done:
+                finished = np.fromiter(((ds.name, spec, ds.pairs[i].id) in done for i in order.tolist()), dtype=bool, count=len(order))
+                report.skipped += int(finished.sum())
+                todo.add(spec, ds.name, ds.pairs, order[~finished])
+            else:
+                todo.add(spec, ds.name, ds.pairs, order)
     if on_start:
         on_start(len(todo))
 
