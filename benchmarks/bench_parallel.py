@@ -39,7 +39,7 @@ def child(variant: str, quick: bool, method: str, out: str) -> None:
     ds = open_dataset(DATA / "michigan")
     if quick:
         ds = replace(ds, pairs=[p for p in ds.pairs if p.position in (1, 2)])
-    started_as = start_method(1) if variant == "jobs=2" else ""  # what the pool is about to choose
+    started_as = start_method(1) if variant != "jobs=1" else ""  # how the pool or the local cluster is about to start its workers
     start = time.perf_counter()
     evaluate([ds], [method], out, **VARIANTS[variant])
     print(json.dumps({"seconds": time.perf_counter() - start, "pairs": len(ds), "start_method": started_as}))

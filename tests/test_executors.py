@@ -6,6 +6,7 @@ import multiprocessing
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tralign.datasets import open_dataset, sample_path
@@ -48,6 +49,57 @@ def test_dask_local_cluster_equals_serial(serial_run, tmp_path, monkeypatch):
                         original(self, address, jobs=jobs, threads=threads, processes=False))
     report = evaluate([open_dataset(sample_path())], METHODS, tmp_path / "dask", jobs=2, dask="local")
     assert report.attempted == 20 and report.cache.images_prepared == 40
+    assert _rows(tmp_path / "dask").equals(_rows(serial_run))
+
+
+def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import tralign.evaluation.executors as executors
+    from tralign.evaluation import graph
+    from tralign.evaluation.cache import MemoryCache
+
+    original = executors.DaskExecutor.__init__
+    monkeypatch.setattr(executors.DaskExecutor, "__init__", lambda self, address, jobs=2, threads=1, processes=True:
+                        original(self, address, jobs=jobs, threads=threads, processes=False))
+    kept: list[object] = []
+    put = MemoryCache.put
+    monkeypatch.setattr(MemoryCache, "put", lambda self, key, value: kept.append(value) or put(self, key, value))
+    report = evaluate([open_dataset(sample_path())], METHODS, tmp_path / "dask", jobs=2, dask="local")
+    # the driver holds futures of prepared images (and failures, which are small), never their features
+    assert len(kept) >= 40 and all(isinstance(v, graph.RemoteImage | graph.FailedImage) for v in kept)
+    assert report.cache.images_prepared == 40
+    assert _rows(tmp_path / "dask").equals(_rows(serial_run))
+    # what the driver is told of a batch: no features, their size, failures as they are
+    failed = graph.FailedImage("error", "cannot read image")
+    described = graph.describe_batch([graph.PreparedImage(np.zeros((100, 32), np.uint8), 2.5), failed])
+    assert described == [(graph.PreparedImage(None, 2.5), 3200), (failed, 0)]
+
+
+@pytest.mark.slow  # starts a local cluster of two processes
+def test_dask_local_processes_start_as_the_pool_does_and_equal_serial(serial_run, tmp_path):
+    pytest.importorskip("distributed")
+    code = (
+        "import sys\n"
+        "from tralign.datasets import open_dataset, sample_path\n"
+        "from tralign.evaluation import executors\n"
+        "from tralign.evaluation.runner import evaluate\n"
+        "expected = executors.start_method(1)\n"
+        "made = []\n"
+        "class Recorded(executors.DaskExecutor):\n"
+        "    def __init__(self, *a, **k):\n"
+        "        super().__init__(*a, **k)\n"
+        "        made.append(self.method)\n"
+        "executors.DaskExecutor = Recorded\n"
+        "if __name__ == '__main__':\n"
+        f"    evaluate([open_dataset(sample_path())], {METHODS!r}, {str(tmp_path / 'dask')!r}, jobs=2, dask='local')\n"
+        "    print(expected, made[0])\n"
+    )
+    script = tmp_path / "run_dask.py"
+    script.write_text(code)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    expected, used = out.stdout.split()[-2:]
+    assert used == expected
     assert _rows(tmp_path / "dask").equals(_rows(serial_run))
 
 

@@ -3,7 +3,8 @@
 The runner builds the same two-stage work for all three (prepare each image once, then
 compare pairs with the prepared images) and only submits tasks and waits for them here, so
 the results do not depend on the executor. Results always come back to the driver, which
-is the only writer of the run folder.
+is the only writer of the run folder; on Dask, prepared images do not: they stay on the
+worker that made them and go from worker to worker (see ``Executor.keeps_results``).
 
 Worker processes of the pool die with the driver, even after ``kill -9`` of it: on Linux,
 when the driver is their parent (``fork``, ``spawn``), through ``prctl(PR_SET_PDEATHSIG)``;
@@ -36,6 +37,9 @@ class Executor(ABC):
     #: how many tasks can run at once
     workers: int = 1
     name: str = ""
+    #: a task's result can stay where it was computed, and a future of it be an argument of
+    #: later tasks (Dask): prepared images then never pass through the driver
+    keeps_results: bool = False
 
     @abstractmethod
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -194,6 +198,7 @@ class DaskExecutor(Executor):
     """
 
     name = "dask"
+    keeps_results = True
 
     def __init__(self, address: str, jobs: int = 2, threads: int = 1, processes: bool = True):
         try:
@@ -201,10 +206,18 @@ class DaskExecutor(Executor):
         except ImportError:
             raise ConfigError("--dask needs the 'distributed' package: pip install 'tralign[cluster]'") from None
         self._cluster = None
+        self.method = ""
         if address == "local":
-            self._cluster = LocalCluster(
-                n_workers=jobs, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
-            )
+            import dask
+
+            # The workers start as the pool's do (see start_method): a forked worker is ready in
+            # ~0.1 s, a spawned one re-imports tralign and distributed (~1.5 s on two cores),
+            # which was a fifth of a 330-pair run. Decided before the cluster starts its threads.
+            self.method = start_method(threads) if processes else ""
+            with dask.config.set({"distributed.worker.multiprocessing-method": self.method or "spawn"}):
+                self._cluster = LocalCluster(
+                    n_workers=jobs, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
+                )
             self._client = Client(self._cluster)
         else:
             self._client = Client(address)

@@ -8,6 +8,10 @@ block's comparisons are collected, so the workers do not wait at block boundarie
 is bounded by the cache plus one block, not by the number of pairs, and an image leaves the
 cache as soon as no later pair of the run needs it.
 
+On an executor that keeps results where they were computed (Dask), the driver receives only
+a description of each prepared image (its size, or why it failed) and passes the image's
+future to the comparisons, so features go from worker to worker, not through the driver.
+
 Each pair's ``runtime_ms`` is still ``prepare(map) + prepare(live) + compare``, with the
 prepare times measured when the image was prepared (also when it came from the disk cache),
 so ``ms_per_pair`` stays what one standalone alignment costs.
@@ -29,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import DataError
-from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache
+from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache, nbytes
 from tralign.evaluation.executors import Executor
 from tralign.images import freeze_arrays
 from tralign.methods import make_method
@@ -152,6 +156,28 @@ def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, m
     return [prepare_task(spec, ref, cache_dir, max_pixels) for ref in refs]
 
 
+@dataclass(frozen=True)
+class RemoteImage:
+    """A prepared image that stays on the worker that prepared it (Dask): item ``index`` of the
+    batch behind ``batch`` (a future). Comparisons receive the future, so the features travel
+    from worker to worker and never through the driver; ``nbytes`` is what the worker holds."""
+
+    batch: Any
+    index: int
+    nbytes: int
+
+
+def describe_batch(items: list[ImageResult]) -> list[tuple[ImageResult, int]]:
+    """What the driver needs to know of prepared images without receiving them: each one
+    without its value (failures as they are), and the bytes its value holds."""
+    return [(replace(item, value=None), nbytes(item.value)) if isinstance(item, PreparedImage) else (item, 0) for item in items]
+
+
+def held_bytes(item: Any) -> int:
+    """Bytes an entry of the graph's memory cache stands for (on a worker, for a remote image)."""
+    return item.nbytes if isinstance(item, RemoteImage) else nbytes(item)
+
+
 def pair_row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
     return {
         "dataset": dataset_name,
@@ -203,9 +229,12 @@ def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult
     return row
 
 
-def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, ImageResult]) -> list[dict[str, Any]]:
+def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, Any]) -> list[dict[str, Any]]:
+    """Compare ``pairs``; ``images`` by key: an ImageResult, or ``(batch, index)`` where Dask has
+    put the batch of a :class:`RemoteImage` in place of its future."""
     aligner = aligner_for(spec)
-    return [compare_pair(aligner, images[p.map_image.key], images[p.live_image.key], dataset_name, p) for p in pairs]
+    items = {key: item[0][item[1]] if isinstance(item, tuple) else item for key, item in images.items()}
+    return [compare_pair(aligner, items[p.map_image.key], items[p.live_image.key], dataset_name, p) for p in pairs]
 
 
 class WorkList(Sequence[tuple[str, str, Pair]]):
@@ -279,10 +308,11 @@ def graph_rows(
     """
     stats = stats or GraphStats()
     disk = str(cache_dir) if cache_dir else None
+    remote = executor.keeps_results
     blocks = [range(i, min(i + block_pairs, len(todo))) for i in range(0, len(todo), block_pairs)]
     chunk_size = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
     finished: queue.SimpleQueue = queue.SimpleQueue()  # futures, as they finish (any thread)
-    kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("compare", chunk)
+    kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("describe", (keys, batch)) | ("compare", chunk)
     pending: set[tuple[str, str]] = set()  # keys being prepared
     # Prepared images a waiting comparison needs, held here (not only in the bounded cache,
     # which may evict them) until the last comparison needing them is submitted.
@@ -336,7 +366,19 @@ def graph_rows(
             for key in keys[start : start + per_task]:
                 by_spec.setdefault(key[0], []).append(key)
             for spec, spec_keys in by_spec.items():
-                submit("prepare", spec_keys, prepare_batch_task, spec, [wanted[k] for k in spec_keys], disk, max_pixels)
+                args = (spec, [wanted[k] for k in spec_keys], disk, max_pixels)
+                if remote:
+                    # The batch stays on its worker. Its comparisons are submitted at once with its
+                    # future (the cluster runs them when it is ready, near its data, with no round
+                    # trip through the driver); the driver learns sizes and failures from describe_batch.
+                    batch = executor.submit(prepare_batch_task, *args)
+                    for index, key in enumerate(spec_keys):
+                        pending.discard(key)
+                        held[key] = RemoteImage(batch, index, 0)  # its size comes with its description
+                        memory.put(key, held[key])
+                    submit("describe", (spec_keys, batch), describe_batch, batch)
+                else:
+                    submit("prepare", spec_keys, prepare_batch_task, *args)
 
     def submit_ready() -> None:
         still = []
@@ -344,7 +386,8 @@ def graph_rows(
             if not all(key in held for key in chunk.keys):
                 still.append(chunk)
                 continue
-            images = {key[1]: held[key] for key in chunk.keys}
+            images = {key[1]: (held[key].batch, held[key].index) if isinstance(held[key], RemoteImage) else held[key]
+                      for key in chunk.keys}
             submit("compare", chunk, compare_task, chunk.spec, chunk.dataset, chunk.pairs, images)
             for key in chunk.keys:
                 needed_by[key] -= 1
@@ -356,18 +399,28 @@ def graph_rows(
                         memory.discard((chunk.spec, ref.key))
         waiting[:] = still
 
+    def count(item: ImageResult) -> None:
+        if isinstance(item, FailedImage):
+            stats.image_failures += 1
+        elif item.source == "disk":
+            stats.images_from_disk += 1
+        else:
+            stats.images_prepared += 1
+
     def record_prepared(keys: list[tuple[str, str]], items: list[ImageResult]) -> None:
         for key, item in zip(keys, items):
             pending.discard(key)
-            if isinstance(item, FailedImage):
-                stats.image_failures += 1
-            elif item.source == "disk":
-                stats.images_from_disk += 1
-            else:
-                stats.images_prepared += 1
+            count(item)
             memory.put(key, item)
             if needed_by[key] > 0:
                 held[key] = item
+        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+
+    def record_described(keys: list[tuple[str, str]], batch: Any, described: list[tuple[ImageResult, int]]) -> None:
+        for index, (key, (item, size)) in enumerate(zip(keys, described)):
+            count(item)
+            if key in memory:  # now with the bytes it holds on its worker (a failure: the failure itself)
+                memory.put(key, item if isinstance(item, FailedImage) else RemoteImage(batch, index, size))
         stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
 
     while next_block < len(blocks) or kinds:
@@ -383,6 +436,8 @@ def graph_rows(
         if kind == "prepare":
             record_prepared(payload, future.result())
             submit_ready()
+        elif kind == "describe":
+            record_described(*payload, future.result())
         else:
             rows = future.result()
             open_pairs -= len(payload.pairs)

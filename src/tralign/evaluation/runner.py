@@ -201,7 +201,7 @@ def _run(
     last_flush = time.monotonic()
     executor = make_executor(execution.jobs, execution.threads, execution.dask)
     graph.register_aligners(aligners)
-    memory = MemoryCache(execution.memory_bytes)
+    memory = MemoryCache(execution.memory_bytes, size_of=graph.held_bytes)
     rows = graph.graph_rows(todo, executor, memory, execution.cache_dir, execution.max_pixels, report.cache)
     try:
         for index, row in enumerate(rows):
