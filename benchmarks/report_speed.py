@@ -10,10 +10,14 @@ one process, pinned to one thread:
 * ``summary --ci``: the same with bootstrap intervals;
 * ``report --no-figures``: every table (with intervals and paired tests) and the page;
 * ``report``: the whole report without match views (they re-run methods on images, which a
-  synthetic run has none of): tables, the four figures per data set, the page.
+  synthetic run has none of): tables, the four figures per data set, the page; with
+  ``jobs=1``, so that everything runs in this process and its CPU time is all of the cost.
 
 It also runs the same commands as a user does (``tralign summary RUN``, ``tralign report RUN
---no-match-views``, each a fresh process, imports included: ``cli_*``). The children import the
+--no-match-views``, each a fresh process, imports included: ``cli_*``); the report both as it
+runs by default (where more than one core is free, the figures are drawn in a second process
+beside the tables) and with ``--jobs 1`` (``cli_report_jobs1``: all in one process). A child's
+CPU seconds include those of its worker process, which it waits for. The children import the
 ``tralign`` that this process imports (``PYTHONPATH`` is passed on, and checked), and read their
 bytecode from a cache in the temporary folder, written by one untimed run of each command first,
 as an installed tralign has its ``.pyc`` files (``PYTHONDONTWRITEBYTECODE`` would otherwise make
@@ -102,6 +106,7 @@ def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
         "cli_summary_ci": [exe, "summary", str(run), "--ci"],
         "cli_report_tables": [exe, "report", str(run), "-o", str(out / "cli-t"), "--no-match-views", "--no-figures"],
         "cli_report": [exe, "report", str(run), "-o", str(out / "cli"), "--no-match-views"],
+        "cli_report_jobs1": [exe, "report", str(run), "-o", str(out / "cli-1"), "--no-match-views", "--jobs", "1"],
     }
     times: dict[str, float | None] = {}
     for cmd in commands.values():  # untimed: writes the bytecode cache, warms the file cache
@@ -127,7 +132,7 @@ def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
         times[f"{name}_cpu_s"] = statistics.median(cpus[name]) if name not in failed else None
     for kind in ("_s", "_cpu_s"):
         base = times[f"cli_summary{kind}"]
-        for name in ("cli_report", "cli_report_tables"):
+        for name in ("cli_report", "cli_report_jobs1", "cli_report_tables"):
             if base and times.get(f"{name}{kind}") is not None:
                 times[f"{name}_over_summary{kind.replace('_s', '')}"] = times[f"{name}{kind}"] / base  # type: ignore[operator]
     return times
@@ -149,7 +154,12 @@ def main() -> None:
         synthetic_run(run, args.pairs, args.methods)
         n_rows = len(load_results(run))
         n_groups = len(summarize(load_results(run), by="position"))
-        build_report(run, Path(tmp) / "warm", match_views=False)  # warm-up: imports, font cache
+        try:
+            build_report(run, Path(tmp) / "warm", match_views=False, jobs=1)  # warm-up: imports, font cache
+            one_process = {"jobs": 1}
+        except TypeError:  # an older tralign, which has no worker process
+            build_report(run, Path(tmp) / "warm", match_views=False)
+            one_process = {}
         out: dict[str, Any] = {"rows": n_rows, "groups_by_position": n_groups, "load_average_before": os.getloadavg()}
         out["summary_s"] = median_s(lambda: format_summary(summarize(load_results(run)), "table"), args.repeat)
         try:
@@ -158,7 +168,7 @@ def main() -> None:
                                               args.repeat)
         except TypeError:  # an older tralign without intervals or --no-figures: time what it has
             out["summary_ci_s"] = out["report_tables_s"] = None
-        out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False), args.repeat)
+        out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False, **one_process), args.repeat)
         out.update(cli_times(run, Path(tmp), args.repeat))
     out["load_average_after"] = os.getloadavg()
     timed = [k for k in ("summary_s", "summary_ci_s", "report_tables_s", "report_s") if out.get(k) is not None]

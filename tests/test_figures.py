@@ -139,3 +139,12 @@ def test_log_axes_label_plain_numbers_and_positions_bars_are_one_path():
     heights = bars.get_path().vertices.reshape(-1, 5, 2)[:, 1, 1]  # each rectangle: 4 corners and its close
     expected = 100 * frame.assign(f=stats.failures(frame, 35)).groupby(["method", "position"])["f"].mean().groupby("position").mean()
     assert np.allclose(heights, expected.to_numpy())
+
+
+def test_save_lays_out_in_one_pass_what_the_tight_engine_lays_out_in_two(tmp_path):
+    frame = run_frame()
+    for make in (figures.threshold_curve_figure, figures.condition_box_figure, figures.position_figure):
+        engine_fig, saved_fig = make(frame, "d"), make(frame, "d")
+        engine_fig.get_layout_engine().execute(engine_fig)
+        figures.save(saved_fig, tmp_path / make.__name__, formats=("png",))
+        assert ([ax.get_position().bounds for ax in saved_fig.axes] == [ax.get_position().bounds for ax in engine_fig.axes])

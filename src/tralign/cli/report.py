@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -41,6 +42,9 @@ def report_command(
     match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best feature matcher on two "
                                      "pairs per data set to draw its matches (needs the images)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures (most of the report's cost)."),
+    jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Processes: with 2 or more, one worker draws the figures "
+                             "while this process computes the tables (more than 2 are not used). Default: 2 where more "
+                             "than one core is free to use, else 1 (everything in this process). Same files either way."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
@@ -51,16 +55,24 @@ def report_command(
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
     check_cluster(cluster)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there
+    # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there.
+    # Refreshed from the progress callback, not by rich's refresh thread: with no other thread
+    # alive, the figure worker can be forked (milliseconds) to draw beside the tables.
     with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True,
-                  refresh_per_second=4) as bar:
+                  auto_refresh=False) as bar:
         task = bar.add_task("report", total=None)
+        last_refresh = 0.0
 
         def progress(done: int, total: int, what: str) -> None:
-            bar.update(task, completed=done, total=total, description=what)
+            nonlocal last_refresh
+            now = time.monotonic()
+            refresh = done == total or now - last_refresh >= 0.25
+            bar.update(task, completed=done, total=total, description=what, refresh=refresh)
+            if refresh:
+                last_refresh = now
 
         index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
                              threshold=threshold, match_views=match_views, figures_too=figures, alpha=alpha, n_resamples=resamples, seed=seed,
-                             cluster=cluster, progress=progress)
+                             cluster=cluster, progress=progress, jobs=jobs)
     console.print(f"report written to {index}")
     print(index)

@@ -127,7 +127,9 @@ def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool 
     threading.Thread(target=watch, name="tralign-parent-watchdog", daemon=True).start()
 
 
-def _init_pool_worker(threads: int, driver_pid: int) -> None:
+def init_worker(threads: int, driver_pid: int) -> None:
+    """What every worker process of tralign does first: die with the driver, leave Ctrl-C to
+    it, and keep to ``threads`` threads."""
     die_with_parent(driver_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker would inherit the driver's handler
@@ -176,7 +178,7 @@ class PoolExecutor(Executor):
         context = get_context(self.method)
         if self.method == "forkserver":
             context.set_forkserver_preload(["__main__", "tralign.evaluation.graph"])
-        self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_pool_worker, initargs=(threads, os.getpid()))
+        self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=init_worker, initargs=(threads, os.getpid()))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         return self._pool.submit(fn, *args)

@@ -25,10 +25,18 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
 from tralign.errors import ConfigError
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, in_report_order, iter_groups, long_groups, rank_methods, summarize
+
+
+def _sps() -> Any:
+    """``scipy.stats``, imported on first use: the import costs about 0.8 s (scipy parses its
+    docstrings), which the figures of a report (the grouping and error helpers of this module)
+    never need: a worker that draws them runs without it."""
+    from scipy import stats as sps
+
+    return sps
 
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
@@ -77,7 +85,7 @@ def moments(x: Sequence[float] | np.ndarray) -> tuple[float | None, float | None
     x = np.asarray(x, dtype=np.float64)
     if len(x) < 3 or np.ptp(x) == 0:
         return None, None
-    return float(sps.skew(x, bias=True)), float(sps.kurtosis(x, fisher=True, bias=True))
+    return float(_sps().skew(x, bias=True)), float(_sps().kurtosis(x, fisher=True, bias=True))
 
 
 @dataclass
@@ -224,7 +232,7 @@ def rank_biserial(d: np.ndarray) -> float | None:
     d = d[d != 0]
     if len(d) == 0:
         return None
-    ranks = sps.rankdata(np.abs(d))
+    ranks = _sps().rankdata(np.abs(d))
     r_plus, r_minus = ranks[d > 0].sum(), ranks[d < 0].sum()
     return float((r_plus - r_minus) / (r_plus + r_minus))
 
@@ -256,10 +264,10 @@ def paired_test(e_baseline: np.ndarray, e_method: np.ndarray, alternative: str =
     if np.count_nonzero(d) == 0:
         out["note"] = "no non-zero differences: Wilcoxon test not defined"
         return out
-    res = sps.wilcoxon(b, a, zero_method="wilcox", alternative=alt)
+    res = _sps().wilcoxon(b, a, zero_method="wilcox", alternative=alt)
     out["w"], out["p"] = float(res.statistic), float(res.pvalue)
     if norm.plausible and len(d) >= 3 and np.std(d) > 0:
-        t = sps.ttest_rel(b, a, alternative=alt)
+        t = _sps().ttest_rel(b, a, alternative=alt)
         out["t"], out["p_t"] = float(t.statistic), float(t.pvalue)
         out["cohen_dz"] = float(np.mean(d) / np.std(d, ddof=1))
     return out

@@ -23,6 +23,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
 from matplotlib.patches import PathPatch, Rectangle  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 from matplotlib.ticker import LogFormatter  # noqa: E402
@@ -84,7 +85,14 @@ def save(fig: Figure, path_stem: str | Path, formats: Sequence[str] = ("png", "s
     bbox: Any = "tight"
     engine, get_renderer = fig.get_layout_engine(), getattr(fig.canvas, "get_renderer", None)
     if engine is not None and get_renderer is not None:
-        engine.execute(fig)
+        params = engine.get() if isinstance(engine, TightLayoutEngine) else {}
+        if params and tuple(params["rect"] or ()) in ((), (0, 0, 1, 1)):
+            # Figure.tight_layout measures every axes once; the engine's own execute() measures
+            # them twice, since its rect (0, 0, 1, 1) sends it through a second pass that only
+            # recomputes the margins the first pass found (same subplot parameters, same files)
+            fig.tight_layout(pad=params["pad"], h_pad=params["h_pad"], w_pad=params["w_pad"])
+        else:
+            engine.execute(fig)
         fig.set_layout_engine(None)  # else each savefig lays the figure out again, with a draw of its own
         # a layout cannot shrink text wider than the figure (a long title or legend): the file
         # then grows to show all of it, as bbox_inches="tight" did

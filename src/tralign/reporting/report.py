@@ -14,6 +14,9 @@ model of :mod:`tralign.reporting.tables`, which escapes every string from the us
 (method specs, tags, paths, reasons) for its target. Errors are absolute errors of shifts
 ``x_live - x_map`` in px; no-estimate pairs are failures. Methods are ranked by the
 coverage-aware rule of :func:`tralign.evaluation.metrics.rank_methods`.
+
+With more than one core free to use (``jobs``), the figures of each data set are drawn in a
+forked worker process while this one computes the tables; the files are the same either way.
 """
 
 from __future__ import annotations
@@ -21,16 +24,19 @@ from __future__ import annotations
 import base64
 import functools
 import json
+import os
+import signal
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import pandas as pd
 
-from tralign.errors import TralignError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, RANKING_RULE
 from tralign.evaluation.runner import load_results
@@ -168,6 +174,168 @@ def _pick_pairs(results: pd.DataFrame, method: str, dataset: str) -> list[pd.Ser
     return picks
 
 
+def dataset_figures(results: pd.DataFrame, datasets: Sequence[Any], fig_dir: Path, threshold: float,
+                    step: Callable[[str], None]) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
+    """Draw and save the figures of each data set; return them by data set, and notes on those not drawn."""
+    from tralign.reporting import confidence_figures, figures  # matplotlib is slow to import: a tables-only report skips it
+
+    figs: list[tuple[str, list[FigureItem]]] = []
+    notes: list[str] = []
+    for dataset in datasets:
+        items = []
+        slug = _slug(str(dataset))
+        for name, make, caption in (
+            ("threshold", figures.threshold_curve_figure, "Failure rate vs error threshold; failures include no-estimate pairs."),
+            ("cdf", figures.error_cdf_figure, "Share of pairs with |error| ≤ x; curves end at the method's coverage."),
+            ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
+            ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
+            ("risk-coverage", confidence_figures.risk_coverage_figure, "Failure rate among the pairs kept when the least "
+             "confident are dropped (no estimate = failure and least confident); AURC in the legend."),
+        ):
+            step(f"{dataset}: {name} figure")
+            subset = results[results["dataset"] == dataset]
+            if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
+                continue  # the data set does not say where along the path its pairs are
+            if name == "risk-coverage" and ("confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()):
+                continue  # no method of this run reports a confidence
+            stem = fig_dir / f"{slug}-{name}"
+            kwargs = {"threshold": threshold} if name != "box" else {}
+            try:
+                figures.save(make(results, dataset, **kwargs), stem)
+            except Exception as err:  # one odd figure must not cost the whole report
+                notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
+                continue
+            items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
+        figs.append((str(dataset), items))
+    return figs, notes
+
+
+def report_jobs(jobs: int | None = None) -> int:
+    """Processes a report is built with: ``jobs``, or by default 2 where this process may run
+    on more than one core (its CPU affinity, which a container or ``taskset`` narrows), else 1."""
+    if jobs is None:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            cores = os.cpu_count() or 1
+        return 2 if cores > 1 else 1
+    if jobs < 1:
+        raise ConfigError(f"jobs must be at least 1, not {jobs}")
+    return jobs
+
+
+class _WorkerTraceback(Exception):
+    """The figure worker's traceback, as the cause of the error raised here."""
+
+    def __init__(self, text: str):
+        super().__init__(text)
+        self.text = text
+
+    def __str__(self) -> str:
+        return f"\n\"\"\"\n{self.text}\"\"\""
+
+
+def _draw_in_worker(conn: Any, parent_pid: int, results: pd.DataFrame, datasets: list[Any], fig_dir: Path,
+                    threshold: float) -> None:
+    from tralign.evaluation.executors import init_worker
+
+    try:
+        init_worker(1, parent_pid)
+        figs, notes = dataset_figures(results, datasets, fig_dir, threshold, lambda what: conn.send(("step", what)))
+        conn.send(("done", figs, notes))
+    except BaseException as err:  # noqa: BLE001 - every failure goes to the parent, which raises it
+        conn.send(("error", f"{type(err).__name__}: {err}", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+class FigureWorker:
+    """A forked child that draws the data sets' figures (:func:`dataset_figures`) while this
+    process computes the tables: the two halves of a report take about as long, and each has a
+    slow import of its own (matplotlib there, scipy.stats here) that the other never pays.
+
+    It starts only where forking is safe (:func:`tralign.evaluation.executors.start_method`):
+    a fresh interpreter would spend longer importing tralign than the figures take to draw.
+    The child dies with this process (``init_worker``); if it dies first, or fails,
+    :meth:`result` raises a :class:`TralignError` that says so instead of waiting.
+    """
+
+    def __init__(self, process: Any, conn: Any):
+        self.process = process
+        self._conn = conn
+        self._outcome: tuple[Any, ...] | None = None
+
+    @classmethod
+    def start(cls, results: pd.DataFrame, datasets: list[Any], fig_dir: Path, threshold: float) -> FigureWorker | None:
+        """The running worker, or None where it cannot fork (the caller then draws the figures itself)."""
+        import multiprocessing
+
+        from tralign.evaluation.executors import start_method
+
+        if start_method(1) != "fork":
+            return None
+        context = multiprocessing.get_context("fork")
+        receiver, sender = context.Pipe(duplex=False)
+        process = context.Process(target=_draw_in_worker, args=(sender, os.getpid(), results, datasets, fig_dir, threshold),
+                                  name="tralign-report-figures", daemon=True)
+        try:
+            process.start()
+        except OSError:  # no process to be had (a limit on processes, or memory): draw them here
+            receiver.close()
+            return None
+        finally:
+            sender.close()  # the child's copy is its own: end of file here once the child is gone
+        return cls(process, receiver)
+
+    def poll(self, step: Callable[[str], None]) -> None:
+        """Pass on the progress the worker has reported so far, without waiting."""
+        while self._outcome is None and self._conn.poll():
+            self._receive(step)
+
+    def result(self, step: Callable[[str], None]) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
+        """Wait for the figures (passing on progress); what :func:`dataset_figures` returned there."""
+        from multiprocessing.connection import wait
+
+        while self._outcome is None:
+            wait([self._conn, self.process.sentinel])
+            if self._conn.poll():  # also true at end of file, which _receive reports
+                self._receive(step)
+            elif not self.process.is_alive():
+                self._died()
+        self.process.join()
+        if self._outcome[0] == "error":
+            raise TralignError(f"drawing the figures failed in the worker process: {self._outcome[1]}") from _WorkerTraceback(
+                self._outcome[2])
+        return self._outcome[1], self._outcome[2]
+
+    def close(self) -> None:
+        """Stop the worker if it still runs (an error or Ctrl-C here) and reap it."""
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(5)
+            if self.process.is_alive():
+                self.process.kill()
+        self.process.join()
+        self._conn.close()
+
+    def _receive(self, step: Callable[[str], None]) -> None:
+        try:
+            message = self._conn.recv()
+        except (EOFError, OSError):
+            self._died()
+        if message[0] == "step":
+            step(message[1])
+        else:
+            self._outcome = message
+
+    def _died(self) -> NoReturn:
+        self.process.join()
+        code = self.process.exitcode
+        how = f"was killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exited with status {code}"
+        raise TralignError(f"the figure worker process (pid {self.process.pid}) {how} before it finished the figures; "
+                           "--jobs 1 draws them in this process")
+
+
 # --- the page ----------------------------------------------------------------------------
 
 
@@ -189,9 +357,14 @@ def _template() -> Any:
     return env.get_template("report.html.j2")
 
 
-def render_html(content: ReportContent, out_dir: Path) -> str:
+def page_tables(sections: list[tuple[str, list[Table]]]) -> list[dict[str, Any]]:
+    """The page's sections of tables, each table as HTML (:func:`table_html` escapes it)."""
+    return [{"title": t, "tables": [table_html(x) for x in tabs]} for t, tabs in sections]
+
+
+def render_html(content: ReportContent, out_dir: Path, tables: list[dict[str, Any]] | None = None) -> str:
     """The page from ``templates/report.html.j2``; Jinja2 autoescapes every value, the tables
-    arrive escaped by :func:`table_html`."""
+    arrive escaped by :func:`table_html` (or as :func:`page_tables` of the content's sections)."""
     meta = content.meta
     datasets = [{"name": name, "root": info.get("root", ""), "loader": info.get("loader", ""),
                  "options": json.dumps(info.get("options", {})), "pairs": info.get("pairs", ""),
@@ -208,7 +381,7 @@ def render_html(content: ReportContent, out_dir: Path) -> str:
     return _template().render(
         run_name=content.run_dir.name, run_dir=str(content.run_dir), meta={"created": meta.get("created", "?")},
         generated=datetime.now(timezone.utc).isoformat(timespec="seconds"), ranking=f"Ranking: {RANKING_RULE}.",
-        notes=content.notes, sections=[{"title": t, "tables": [table_html(x) for x in tabs]} for t, tabs in content.sections],
+        notes=content.notes, sections=tables if tables is not None else page_tables(content.sections),
         figures=figs, datasets=datasets, invocations=invocations,
         methods=json.dumps(meta.get("methods", {}), indent=1) if meta.get("methods") else "",
     )
@@ -245,6 +418,7 @@ def build_report(
     seed: int = 0,
     cluster: str | None = "auto",
     progress: Progress | None = None,
+    jobs: int | None = None,
 ) -> Path:
     """Write the report of ``run_dir`` into ``out_dir`` (default ``run_dir/report``); return index.html's path.
 
@@ -254,16 +428,22 @@ def build_report(
     every other method, testing whether the others have larger errors. Bootstrap intervals
     (``n_resamples``, ``seed``, resampling ``cluster``) are computed once per table row.
     ``figures_too=False`` writes the tables only (figures are most of a report's cost).
+
+    ``jobs``: processes that build the report (see :func:`report_jobs`; default: 2 where more
+    than one core is free to use). With 2 or more, a forked worker draws the data sets' figures
+    while this process computes the tables (more than 2 are not used); 1 draws everything here.
+    The files are the same either way.
     """
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
+    jobs = report_jobs(jobs)
     results = load_results(run_dir)
     if results.empty:
         raise TralignError(f"{run_dir}: the run has no results yet")
     meta = RunStore(run_dir).read_meta()
     _pairs_of.cache_clear()  # once per report: the data set may have changed since the last one
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    notes: list[str] = []
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
     all_methods = list(results["method"].unique())
     datasets = list(results["dataset"].unique())
     has_curves = [m for m in all_methods if (meta.get("methods", {}).get(m) or {}).get("class") != "FeatureAligner"]
@@ -277,6 +457,43 @@ def build_report(
         if progress is not None:
             progress(done, total, what)
 
+    worker = FigureWorker.start(results, datasets, fig_dir, threshold) if figures_too and jobs > 1 else None
+
+    def own_step(what: str) -> None:
+        if worker is not None:  # the worker's progress first: it is older than this step
+            worker.poll(step)
+        step(what)
+
+    try:
+        sections = _report_tables(results, baselines, methods, alternative, select, threshold, by, alpha, n_resamples, seed,
+                                  cluster, all_methods, own_step)
+        # rendered now, while the worker may still be drawing: no table needs a figure
+        tables_only = ReportContent(run_dir, meta, sections, [], [])
+        html_tables, markdown, latex = page_tables(sections), render_markdown(tables_only), render_latex(tables_only)
+        figs: list[tuple[str, list[FigureItem]]] = []
+        notes: list[str] = []
+        if figures_too and worker is None:
+            figs, notes = dataset_figures(results, datasets, fig_dir, threshold, step)
+        view_figs, view_notes = (_match_views(results, meta, datasets, all_methods, has_curves, select, threshold, fig_dir, own_step)
+                                 if match_views else ([], []))
+        if worker is not None:  # the page embeds the figures: they must all be there
+            figs, notes = worker.result(step)
+    finally:
+        if worker is not None:
+            worker.close()
+
+    content = ReportContent(run_dir, meta, sections, figs + view_figs, notes + view_notes)
+    (out / "index.html").write_text(render_html(content, out, html_tables), encoding="utf-8")
+    (out / "tables.md").write_text(markdown, encoding="utf-8")
+    (out / "tables.tex").write_text(latex, encoding="utf-8")
+    step("page written")
+    return out / "index.html"
+
+
+def _report_tables(results: pd.DataFrame, baselines: Sequence[str], methods: Sequence[str], alternative: str, select: str,
+                   threshold: float, by: Sequence[str], alpha: float, n_resamples: int, seed: int, cluster: str | None,
+                   all_methods: list[Any], step: Callable[[str], None]) -> list[tuple[str, list[Table]]]:
+    """The report's sections of tables, in page order (empty sections left out)."""
     sections: list[tuple[str, list[Table]]] = [
         ("Summary", summary_tables(results, None, threshold, ci=True, n_resamples=n_resamples, seed=seed, cluster=cluster))]
     sections.append(("Thesis layout by condition", thesis_tables(results, "condition", threshold)))
@@ -308,75 +525,43 @@ def build_report(
     if rows:
         sections.append(("Paired tests", paired_tables(rows, alt, how, alpha)))
     sections.append(("Consecutive failures", kpi_tables(results, threshold)))
-    sections = [(t, tabs) for t, tabs in sections if tabs]
     step("paired tests")
+    return [(t, tabs) for t, tabs in sections if tabs]
 
-    figs: list[tuple[str, list[FigureItem]]] = []
-    fig_dir = out / "figures"
-    if figures_too:
-        from tralign.reporting import confidence_figures, figures  # matplotlib is slow to import: a tables-only report skips it
-    for dataset in datasets if figures_too else []:
-        items = []
-        slug = _slug(str(dataset))
-        for name, make, caption in (
-            ("threshold", figures.threshold_curve_figure, "Failure rate vs error threshold; failures include no-estimate pairs."),
-            ("cdf", figures.error_cdf_figure, "Share of pairs with |error| ≤ x; curves end at the method's coverage."),
-            ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
-            ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
-            ("risk-coverage", confidence_figures.risk_coverage_figure, "Failure rate among the pairs kept when the least "
-             "confident are dropped (no estimate = failure and least confident); AURC in the legend."),
-        ):
-            step(f"{dataset}: {name} figure")
-            subset = results[results["dataset"] == dataset]
-            if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
-                continue  # the data set does not say where along the path its pairs are
-            if name == "risk-coverage" and ("confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()):
-                continue  # no method of this run reports a confidence
-            stem = fig_dir / f"{slug}-{name}"
-            kwargs = {"threshold": threshold} if name != "box" else {}
-            try:
-                figures.save(make(results, dataset, **kwargs), stem)
-            except Exception as err:  # one odd figure must not cost the whole report
-                notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
-                continue
-            items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
-        figs.append((str(dataset), items))
-    if match_views:
-        views: list[FigureItem] = []
-        # the match view needs matches: the best-ranked feature matcher, which need not be the best method
-        matchers = [m for m in all_methods if "Feature" in str((meta.get("methods", {}).get(m) or {}).get("class", "Feature"))]
-        best = stats.select_best(results, matchers, select, threshold) if matchers else {}
+
+def _match_views(results: pd.DataFrame, meta: dict[str, Any], datasets: list[Any], all_methods: list[Any], has_curves: list[Any],
+                 select: str, threshold: float, fig_dir: Path,
+                 step: Callable[[str], None]) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
+    """Match views and similarity curves (methods re-run on their images), and notes on those not drawn."""
+    notes: list[str] = []
+    views: list[FigureItem] = []
+    # the match view needs matches: the best-ranked feature matcher, which need not be the best method
+    matchers = [m for m in all_methods if "Feature" in str((meta.get("methods", {}).get(m) or {}).get("class", "Feature"))]
+    best = stats.select_best(results, matchers, select, threshold) if matchers else {}
+    for dataset in datasets:
+        step(f"{dataset}: match views")
+        method = best.get(str(dataset))
+        if method is None:
+            continue
+        for k, row in enumerate(_pick_pairs(results, method, str(dataset))):
+            item = match_view(meta, row, fig_dir / f"{_slug(str(dataset))}-match-{k}")
+            if isinstance(item, str):
+                notes.append(item)
+            else:
+                views.append(item)
+    curves: list[FigureItem] = []
+    for method in has_curves:
         for dataset in datasets:
-            step(f"{dataset}: match views")
-            method = best.get(str(dataset))
-            if method is None:
-                continue
-            for k, row in enumerate(_pick_pairs(results, method, str(dataset))):
-                item = match_view(meta, row, fig_dir / f"{_slug(str(dataset))}-match-{k}")
-                if isinstance(item, str):
+            step(f"{dataset}: similarity curve of {method}")
+            picks = _pick_pairs(results, method, str(dataset))
+            if picks:
+                item = similarity_view(meta, picks[0], fig_dir / f"{_slug(str(dataset))}-m{all_methods.index(method)}-curve")
+                if isinstance(item, FigureItem):
+                    curves.append(item)
+                elif item:
                     notes.append(item)
-                else:
-                    views.append(item)
-        figs.append(("Match views (best-ranked feature matcher per data set: a typical pair and its worst one)", views))
-        curves: list[FigureItem] = []
-        for method in has_curves:
-            for dataset in datasets:
-                step(f"{dataset}: similarity curve of {method}")
-                picks = _pick_pairs(results, method, str(dataset))
-                if picks:
-                    item = similarity_view(meta, picks[0], fig_dir / f"{_slug(str(dataset))}-m{all_methods.index(method)}-curve")
-                    if isinstance(item, FigureItem):
-                        curves.append(item)
-                    elif item:
-                        notes.append(item)
-        figs.append(("Similarity curves", curves))
-
-    content = ReportContent(run_dir, meta, sections, figs, notes)
-    (out / "index.html").write_text(render_html(content, out), encoding="utf-8")
-    (out / "tables.md").write_text(render_markdown(content), encoding="utf-8")
-    (out / "tables.tex").write_text(render_latex(content), encoding="utf-8")
-    step("page written")
-    return out / "index.html"
+    return [("Match views (best-ranked feature matcher per data set: a typical pair and its worst one)", views),
+            ("Similarity curves", curves)], notes
 
 
 def _slug(text: str) -> str:
