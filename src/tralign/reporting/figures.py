@@ -251,7 +251,9 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     zero = np.zeros(len(h))
     bars = np.stack([np.column_stack(c) for c in ((left, zero), (left, h), (right, h), (right, zero))], axis=1)
     if len(bars):
-        top.add_patch(PathPatch(MplPath.make_compound_path_from_polys(bars), facecolor="0.45", edgecolor="none"))
+        # add_artist, not add_patch: both limits are set below, and add_patch would first walk
+        # the path's thousands of segments to widen the data limits they replace
+        top.add_artist(PathPatch(MplPath.make_compound_path_from_polys(bars), facecolor="0.45", edgecolor="none"))
     top.set_xlim(-0.5, len(positions) - 0.5)
     top.set_ylabel("mean\nfail %", fontsize=8)
     top.set_ylim(0, 100)

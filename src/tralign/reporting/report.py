@@ -255,7 +255,8 @@ class FigureWorker:
     slow import of its own (matplotlib there, scipy.stats here) that the other never pays.
 
     It starts only where forking is safe (:func:`tralign.evaluation.executors.start_method`):
-    a fresh interpreter would spend longer importing tralign than the figures take to draw.
+    a fresh interpreter would spend about as long importing tralign as the figures take to
+    draw, so where fork is unsafe the figures are drawn in this process instead.
     The child dies with this process (``init_worker``); if it dies first, or fails,
     :meth:`result` raises a :class:`TralignError` that says so instead of waiting.
     """
@@ -302,14 +303,16 @@ class FigureWorker:
                 self._receive(step)
             elif not self.process.is_alive():
                 self._died()
-        self.process.join()
         if self._outcome[0] == "error":
             raise TralignError(f"drawing the figures failed in the worker process: {self._outcome[1]}") from _WorkerTraceback(
                 self._outcome[2])
         return self._outcome[1], self._outcome[2]
 
     def close(self) -> None:
-        """Stop the worker if it still runs (an error or Ctrl-C here) and reap it."""
+        """Stop the worker if it still runs (an error or Ctrl-C here) and reap it (its CPU time
+        then counts among this process's children's)."""
+        if self._outcome is not None:  # it has said all it will: let it end by itself
+            self.process.join(5)
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(5)
@@ -331,7 +334,13 @@ class FigureWorker:
     def _died(self) -> NoReturn:
         self.process.join()
         code = self.process.exitcode
-        how = f"was killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exited with status {code}"
+        if code is not None and code < 0:
+            try:
+                how = f"was killed by {signal.Signals(-code).name}"
+            except ValueError:
+                how = f"was killed by signal {-code}"
+        else:
+            how = f"exited with status {code}"
         raise TralignError(f"the figure worker process (pid {self.process.pid}) {how} before it finished the figures; "
                            "--jobs 1 draws them in this process")
 
@@ -478,14 +487,13 @@ def build_report(
                                  if match_views else ([], []))
         if worker is not None:  # the page embeds the figures: they must all be there
             figs, notes = worker.result(step)
+        content = ReportContent(run_dir, meta, sections, figs + view_figs, notes + view_notes)
+        (out / "index.html").write_text(render_html(content, out, html_tables), encoding="utf-8")
+        (out / "tables.md").write_text(markdown, encoding="utf-8")
+        (out / "tables.tex").write_text(latex, encoding="utf-8")
     finally:
-        if worker is not None:
+        if worker is not None:  # reaped after the page is written: its exit is no one's wait
             worker.close()
-
-    content = ReportContent(run_dir, meta, sections, figs + view_figs, notes + view_notes)
-    (out / "index.html").write_text(render_html(content, out, html_tables), encoding="utf-8")
-    (out / "tables.md").write_text(markdown, encoding="utf-8")
-    (out / "tables.tex").write_text(latex, encoding="utf-8")
     step("page written")
     return out / "index.html"
 
