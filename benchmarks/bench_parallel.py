@@ -7,8 +7,8 @@ run folder and **in a fresh process** (as a user's command runs: the pool's or t
 start-up is paid every time, and no variant inherits another's threads), the variants
 interleaved and repeated; the time is that of the ``evaluate`` call (imports excluded: they
 are the same for every variant). Wall-clock medians and their ratios. Also checks that every
-variant produced the same estimates as the serial run, and records how the pool started its
-workers (fork / forkserver / spawn). The speed-up can only approach 2x on two idle cores:
+variant produced the same estimates as the serial run, and records how the pool or the local
+cluster started its workers (fork / forkserver / spawn). The speed-up can only approach 2x on two idle cores:
 record and read the load average with the numbers.
 """
 
