@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from enum import Enum
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import typer
 from rich.console import Console
 
 from tralign.datasets import Dataset, open_dataset
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 console = Console(stderr=True)
 
@@ -29,6 +33,26 @@ SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
 def check_cluster(cluster: str) -> None:
     if cluster not in CLUSTERS:
         raise typer.BadParameter(f"--cluster must be one of {', '.join(CLUSTERS)}")
+
+
+def throttled_progress(bar: Progress, task: TaskID, every: float) -> Callable[[int, int, str], None]:
+    """A ``(done, total, what)`` callback for ``bar`` (made with ``auto_refresh=False``) that
+    redraws it at most every ``every`` seconds, and once at the end.
+
+    The bar is drawn from the work, not by rich's refresh thread: with no other thread alive,
+    worker processes can be forked (milliseconds) instead of started as fresh interpreters.
+    """
+    last_refresh = 0.0
+
+    def progress(done: int, total: int, what: str) -> None:
+        nonlocal last_refresh
+        now = time.monotonic()
+        refresh = done == total or now - last_refresh >= every
+        bar.update(task, completed=done, total=total, description=what, refresh=refresh)
+        if refresh:
+            last_refresh = now
+
+    return progress
 
 
 def load_datasets(paths: list[Path], loader: str | None = None, **options: object) -> list[Dataset]:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console
+from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.runner import evaluate
@@ -21,25 +20,16 @@ def run_with_progress(  # noqa: ANN201
     **execution,  # noqa: ANN003 - dask, cache_dir, memory_bytes, max_pixels: see runner.evaluate
 ):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-    # Refreshed from the progress callback, not by rich's refresh thread: with no other thread
-    # alive, --jobs can fork its workers (milliseconds) instead of starting fresh interpreters.
+    # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
         task = bar.add_task("evaluating", total=None)
-        last_refresh = 0.0
 
         def on_start(total: int) -> None:
             bar.update(task, total=total, refresh=True)
 
-        def progress(done: int, total: int, what: str) -> None:
-            nonlocal last_refresh
-            now = time.monotonic()
-            refresh = done == total or now - last_refresh >= 0.1
-            bar.update(task, completed=done, description=what, refresh=refresh)
-            if refresh:
-                last_refresh = now
-
         report = evaluate(
-            datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds, progress=progress, on_start=on_start,
+            datasets, methods, out, command=command_line(), threads=threads, flush_seconds=flush_seconds,
+            progress=throttled_progress(bar, task, 0.1), on_start=on_start,
             jobs=jobs, provenance=provenance, **execution,
         )
     if report.skipped:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import typer
@@ -18,6 +17,7 @@ from tralign.cli.common import (
     check_cluster,
     choices,
     console,
+    throttled_progress,
 )
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 
@@ -56,23 +56,12 @@ def report_command(
     check_cluster(cluster)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there.
-    # Refreshed from the progress callback, not by rich's refresh thread: with no other thread
-    # alive, the figure worker can be forked (milliseconds) to draw beside the tables.
+    # Refreshed by the report (throttled_progress), so that the figure worker can be forked.
     with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True,
                   auto_refresh=False) as bar:
         task = bar.add_task("report", total=None)
-        last_refresh = 0.0
-
-        def progress(done: int, total: int, what: str) -> None:
-            nonlocal last_refresh
-            now = time.monotonic()
-            refresh = done == total or now - last_refresh >= 0.25
-            bar.update(task, completed=done, total=total, description=what, refresh=refresh)
-            if refresh:
-                last_refresh = now
-
         index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
                              threshold=threshold, match_views=match_views, figures_too=figures, alpha=alpha, n_resamples=resamples, seed=seed,
-                             cluster=cluster, progress=progress, jobs=jobs)
+                             cluster=cluster, progress=throttled_progress(bar, task, 0.25), jobs=jobs)
     console.print(f"report written to {index}")
     print(index)
