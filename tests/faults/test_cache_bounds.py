@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from tralign.datasets import open_dataset, sample_path
-from tralign.evaluation.cache import MemoryCache, locality_order
+from tralign.evaluation.cache import MemoryCache, locality_indices
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.methods import make_method
 
@@ -78,6 +78,6 @@ def test_oversized_images_are_refused_with_their_name_and_the_rest_go_on(tmp_pat
 def test_pairs_sharing_images_are_run_together():
     # Two places, all-pairs within each, listed interleaved: the order puts each place's pairs together.
     pairs = [("p1/a", "p1/b"), ("p2/a", "p2/b"), ("p1/a", "p1/c"), ("p2/b", "p2/c"), ("p1/b", "p1/c")]
-    ordered = locality_order(pairs, key=lambda p: p)
+    ordered = [pairs[i] for i in locality_indices(pairs, key=lambda p: p)]
     places = [p[0].split("/")[0] for p in ordered]
     assert places == sorted(places) and sorted(ordered) == sorted(pairs)

@@ -4,7 +4,7 @@ optionally on disk, content-addressed.
 * :class:`MemoryCache` is an LRU bounded by the bytes of what it holds (``max_bytes``,
   default :data:`DEFAULT_MEMORY_BYTES`), so that a run's memory stays flat however many
   pairs it has; the runner orders pairs so that an image's pairs come together (see
-  :func:`locality_order`), which keeps the hit rate high under that bound.
+  :func:`locality_indices`), which keeps the hit rate high under that bound.
 * :class:`DiskCache` (``tralign evaluate --cache DIR``) keeps what ``prepare`` returned under
   ``DIR/<config hash>/<pixel hash>.pkl``, keyed by the loaded pixels and the method's
   configuration, so another run, another method spelling or another data set that holds
@@ -25,7 +25,7 @@ import shutil
 import tempfile
 from array import array
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Iterable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -212,12 +212,6 @@ def _atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def locality_order(pairs: Iterable[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> list[Any]:
-    """Pairs reordered so that pairs sharing images are adjacent: see :func:`locality_indices`."""
-    pairs = list(pairs)
-    return [pairs[i] for i in locality_indices(pairs, key)]
 
 
 def locality_indices(pairs: Sequence[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> np.ndarray:

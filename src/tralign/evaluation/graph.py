@@ -1,6 +1,6 @@
 """An evaluation as a two-stage task graph: prepare each image once, then compare pairs.
 
-For one method, pairs are taken in blocks (in :func:`~tralign.evaluation.cache.locality_order`).
+For one method, pairs are taken in blocks (in :func:`~tralign.evaluation.cache.locality_indices`).
 Stage 1 prepares the block's images that are not in the driver's bounded memory cache
 (in parallel over images); stage 2 compares the block's pairs with those prepared images
 (in parallel over pairs, in chunks). The next block's images are submitted before this
