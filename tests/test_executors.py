@@ -76,7 +76,7 @@ def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeyp
 
 
 @pytest.mark.slow  # starts a local cluster of two processes
-def test_dask_local_processes_start_as_the_pool_does_and_equal_serial(serial_run, tmp_path):
+def test_dask_local_processes_start_as_the_pool_does_without_profiler_and_equal_serial(serial_run, tmp_path):
     pytest.importorskip("distributed")
     code = (
         "import sys\n"
@@ -88,18 +88,20 @@ def test_dask_local_processes_start_as_the_pool_does_and_equal_serial(serial_run
         "class Recorded(executors.DaskExecutor):\n"
         "    def __init__(self, *a, **k):\n"
         "        super().__init__(*a, **k)\n"
-        "        made.append(self.method)\n"
+        "        profiling = self._client.run(lambda dask_worker: 'profile' in dask_worker.periodic_callbacks)\n"
+        "        made.append((self.method, any(profiling.values())))\n"
         "executors.DaskExecutor = Recorded\n"
         "if __name__ == '__main__':\n"
         f"    evaluate([open_dataset(sample_path())], {METHODS!r}, {str(tmp_path / 'dask')!r}, jobs=2, dask='local')\n"
-        "    print(expected, made[0])\n"
+        "    print(expected, *made[0])\n"
     )
     script = tmp_path / "run_dask.py"
     script.write_text(code)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    expected, used = out.stdout.split()[-2:]
+    expected, used, profiling = out.stdout.split()[-3:]
     assert used == expected
+    assert profiling == "False"  # no dashboard, so no statistical profiler taking the workers' CPU
     assert _rows(tmp_path / "dask").equals(_rows(serial_run))
 
 

@@ -13,7 +13,7 @@ from tralign.errors import ConfigError
 
 BENCHMARKS = {
     "grief": "bench_grief.py",  # tralign vs GRIEF's match_all work and vs a bare OpenCV loop
-    "parallel": "bench_parallel.py",  # --jobs 2 vs --jobs 1, --dask local vs the pool
+    "parallel": "bench_parallel.py",  # --jobs 2 vs --jobs 1, --dask local vs as many workers without Dask
     "growth": "bench_growth.py",  # 1,000 to 100,000 pairs: time and peak RSS
 }
 

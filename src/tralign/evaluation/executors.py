@@ -191,6 +191,10 @@ class PoolExecutor(Executor):
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+#: Dask settings of the cluster that ``--dask local`` starts (a remote cluster keeps its own)
+LOCAL_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 class DaskExecutor(Executor):
     """Tasks on a Dask distributed cluster: ``address`` of a scheduler, or ``"local"``.
 
@@ -216,7 +220,9 @@ class DaskExecutor(Executor):
             # ~0.1 s, a spawned one re-imports tralign and distributed (~1.5 s on two cores),
             # which was a fifth of a 330-pair run. Decided before the cluster starts its threads.
             self.method = start_method(threads) if processes else ""
-            with dask.config.set({"distributed.worker.multiprocessing-method": self.method or "spawn"}):
+            # No dashboard is served, so nobody reads the workers' statistical profiles: sampling
+            # every task's stack 100 times a second is CPU the two workers need (LOCAL_CONFIG).
+            with dask.config.set(LOCAL_CONFIG | {"distributed.worker.multiprocessing-method": self.method or "spawn"}):
                 self._cluster = LocalCluster(
                     n_workers=jobs, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
                 )
