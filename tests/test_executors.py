@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
+import platform
 import subprocess
 import sys
 
@@ -76,7 +77,7 @@ def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeyp
 
 
 @pytest.mark.slow  # starts a local cluster of two processes
-def test_dask_local_processes_start_as_the_pool_does_without_profiler_and_equal_serial(serial_run, tmp_path):
+def test_dask_local_processes_start_as_the_pool_does_with_quiet_timers_and_equal_serial(serial_run, tmp_path):
     pytest.importorskip("distributed")
     code = (
         "import sys\n"
@@ -88,8 +89,9 @@ def test_dask_local_processes_start_as_the_pool_does_without_profiler_and_equal_
         "class Recorded(executors.DaskExecutor):\n"
         "    def __init__(self, *a, **k):\n"
         "        super().__init__(*a, **k)\n"
-        "        profiling = self._client.run(lambda dask_worker: 'profile' in dask_worker.periodic_callbacks)\n"
-        "        made.append((self.method, any(profiling.values())))\n"
+        "        timers = self._client.run(lambda dask_worker: ('profile' in dask_worker.periodic_callbacks,\n"
+        "                                                       dask_worker.periodic_callbacks['tick'].callback_time))\n"
+        "        made.append((self.method, any(p for p, _ in timers.values()), max(t for _, t in timers.values())))\n"
         "executors.DaskExecutor = Recorded\n"
         "if __name__ == '__main__':\n"
         f"    evaluate([open_dataset(sample_path())], {METHODS!r}, {str(tmp_path / 'dask')!r}, jobs=2, dask='local')\n"
@@ -99,9 +101,10 @@ def test_dask_local_processes_start_as_the_pool_does_without_profiler_and_equal_
     script.write_text(code)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    expected, used, profiling = out.stdout.split()[-3:]
+    expected, used, profiling, tick_ms = out.stdout.split()[-4:]
     assert used == expected
-    assert profiling == "False"  # no dashboard, so no statistical profiler taking the workers' CPU
+    # no dashboard: no statistical profiler, and slow timers, taking the GIL from the task threads
+    assert profiling == "False" and float(tick_ms) == 500
     assert _rows(tmp_path / "dask").equals(_rows(serial_run))
 
 
@@ -133,3 +136,35 @@ def test_start_method_can_be_forced_and_is_checked(monkeypatch):
     monkeypatch.setenv("TRALIGN_START_METHOD", "teleport")
     with pytest.raises(ConfigError, match="TRALIGN_START_METHOD"):
         start_method()
+
+
+_FAULTS_OF_REUSED_BLOCKS = """
+import ctypes, resource, sys
+from tralign.evaluation.executors import keep_freed_memory
+if sys.argv[1] == "tuned":
+    assert keep_freed_memory()
+libc = ctypes.CDLL("libc.so.6")
+libc.malloc.restype = ctypes.c_void_p
+libc.free.argtypes = [ctypes.c_void_p]
+size, faults = 40 << 20, []
+for _ in range(6):  # a 40 MB buffer written, freed and allocated again, as a detector's per image
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = libc.malloc(size)
+    ctypes.memset(block, 1, size)
+    libc.free(block)
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(min(faults[2:]))
+"""
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
+def test_keep_freed_memory_lets_a_process_reuse_large_blocks_without_faulting_them_in_again():
+    def faults(mode: str) -> int:
+        out = subprocess.run([sys.executable, "-c", _FAULTS_OF_REUSED_BLOCKS, mode], capture_output=True, text=True,
+                             check=False, timeout=120)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return int(out.stdout.split()[-1])
+
+    pages = (40 << 20) // 4096
+    assert faults("default") > pages // 2  # glibc maps a block this large anew at every allocation
+    assert faults("tuned") < pages // 20  # kept in the heap and reused

@@ -94,6 +94,32 @@ def pin_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+
+
+def keep_freed_memory(mmap_bytes: int = 64 << 20, trim_bytes: int = 256 << 20) -> bool:
+    """Let this process reuse the large blocks that preparing an image frees, instead of glibc
+    giving them back to the kernel and faulting them in again for the next image.
+
+    SIFT allocates and frees tens of MB per image. With glibc's adaptive defaults, a run in a
+    process's main thread (the serial run, the pool's workers) often ended up unmapping them at
+    every image: ~35,000 minor page faults and 10-25 % more time per SIFT image than the same
+    work in a Dask worker's thread (~2,000 faults). Blocks up to ``mmap_bytes`` now come from the
+    heap and up to ``trim_bytes`` of it stays mapped once free. The price is memory held, not
+    returned: the growth benchmark's peak rose from 256-265 to 269-303 MB (docs/speed.md,
+    section 4). Smaller bounds (``trim_bytes`` of 64 MB) brought the faults back. Linux with
+    glibc only (elsewhere nothing changes); returns whether it applied. Run by every evaluation process, not by ``tralign.load_method``: a robot's own
+    process keeps its allocator as it is.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):  # musl and others have no mallopt
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, mmap_bytes)) and bool(mallopt(_M_TRIM_THRESHOLD, trim_bytes))
+
+
 def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool = True) -> None:
     """Make this process exit when ``parent_pid`` goes away, however it went.
 
@@ -138,6 +164,7 @@ def init_worker(threads: int, driver_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker would inherit the driver's handler
     pin_threads(threads)
+    keep_freed_memory()
 
 
 def start_method(threads: int = 1) -> str:
@@ -191,8 +218,16 @@ class PoolExecutor(Executor):
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-#: Dask settings of the cluster that ``--dask local`` starts (a remote cluster keeps its own)
-LOCAL_CONFIG = {"distributed.worker.profile.enabled": False}
+#: Dask settings of the cluster that ``--dask local`` starts (a remote cluster keeps its own).
+#: Its scheduler, nannies and workers share this machine's cores with the tasks, so their
+#: background timers are slowed to what a run without a dashboard needs: each one wakes an
+#: event loop that takes the GIL from a task thread. An idle 2-worker cluster used 0.08 s of
+#: CPU per second with the defaults and 0.02 s with these (docs/speed.md).
+LOCAL_CONFIG = {
+    "distributed.worker.profile.enabled": False,  # stack samples 100 times a second, for the dashboard only
+    "distributed.admin.tick.interval": "500ms",  # event-loop lag check, 50 times a second; it warns after 3 s
+    "distributed.worker.memory.monitor-interval": "500ms",  # pause / spill / restart reacts within 0.5 s, not 0.1 s
+}
 
 
 class DaskExecutor(Executor):
@@ -220,8 +255,6 @@ class DaskExecutor(Executor):
             # ~0.1 s, a spawned one re-imports tralign and distributed (~1.5 s on two cores),
             # which was a fifth of a 330-pair run. Decided before the cluster starts its threads.
             self.method = start_method(threads) if processes else ""
-            # No dashboard is served, so nobody reads the workers' statistical profiles: sampling
-            # every task's stack 100 times a second is CPU the two workers need (LOCAL_CONFIG).
             with dask.config.set(LOCAL_CONFIG | {"distributed.worker.multiprocessing-method": self.method or "spawn"}):
                 self._cluster = LocalCluster(
                     n_workers=jobs, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
@@ -230,6 +263,7 @@ class DaskExecutor(Executor):
         else:
             self._client = Client(address)
         self._client.run(pin_threads, threads)
+        self._client.run(keep_freed_memory)
         self.workers = max(1, sum(self._client.nthreads().values()))
         self.address = address
 
