@@ -108,7 +108,8 @@ def keep_freed_memory(mmap_bytes: int = 64 << 20, trim_bytes: int = 256 << 20) -
     heap and up to ``trim_bytes`` of it stays mapped once free. The price is memory held, not
     returned: the growth benchmark's peak rose from 256-265 to 269-303 MB (docs/speed.md,
     section 4). Smaller bounds (``trim_bytes`` of 64 MB) brought the faults back. Linux with
-    glibc only (elsewhere nothing changes); returns whether it applied. Run by every evaluation process, not by ``tralign.load_method``: a robot's own
+    glibc only (elsewhere nothing changes); returns whether it applied. Run by every evaluation
+    process (:func:`set_up_evaluation_process`), not by ``tralign.load_method``: a robot's own
     process keeps its allocator as it is.
     """
     if not sys.platform.startswith("linux"):
@@ -118,6 +119,13 @@ def keep_freed_memory(mmap_bytes: int = 64 << 20, trim_bytes: int = 256 << 20) -
     except (OSError, AttributeError):  # musl and others have no mallopt
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, mmap_bytes)) and bool(mallopt(_M_TRIM_THRESHOLD, trim_bytes))
+
+
+def set_up_evaluation_process(threads: int) -> None:
+    """What every process that prepares and compares images does first, the driver of a serial
+    run included: keep to ``threads`` threads, and reuse freed large blocks."""
+    pin_threads(threads)
+    keep_freed_memory()
 
 
 def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool = True) -> None:
@@ -158,13 +166,12 @@ def die_with_parent(parent_pid: int, poll_seconds: float = 0.5, use_prctl: bool 
 
 
 def init_worker(threads: int, driver_pid: int) -> None:
-    """What every worker process of tralign does first: die with the driver, leave Ctrl-C to
-    it, and keep to ``threads`` threads."""
+    """What every worker process of tralign's pool does first: die with the driver, leave
+    Ctrl-C to it, and :func:`set_up_evaluation_process`."""
     die_with_parent(driver_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker would inherit the driver's handler
-    pin_threads(threads)
-    keep_freed_memory()
+    set_up_evaluation_process(threads)
 
 
 def start_method(threads: int = 1) -> str:
@@ -262,8 +269,7 @@ class DaskExecutor(Executor):
             self._client = Client(self._cluster)
         else:
             self._client = Client(address)
-        self._client.run(pin_threads, threads)
-        self._client.run(keep_freed_memory)
+        self._client.run(set_up_evaluation_process, threads)
         self.workers = max(1, sum(self._client.nthreads().values()))
         self.address = address
 

@@ -359,7 +359,6 @@ def graph_rows(
                         wanted[key] = ref
                 waiting.append(_Chunk(spec, name, pairs, set(refs), indices))
         keys = list(wanted)
-        pending.update(keys)
         per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
         for start in range(0, len(keys), per_task):
             by_spec: dict[str, list[tuple[str, str]]] = {}
@@ -373,11 +372,11 @@ def graph_rows(
                     # trip through the driver); the driver learns sizes and failures from describe_batch.
                     batch = executor.submit(prepare_batch_task, *args)
                     for index, key in enumerate(spec_keys):
-                        pending.discard(key)
                         held[key] = RemoteImage(batch, index, 0)  # its size comes with its description
                         memory.put(key, held[key])
                     submit("describe", (spec_keys, batch), describe_batch, batch)
                 else:
+                    pending.update(spec_keys)
                     submit("prepare", spec_keys, prepare_batch_task, *args)
 
     def submit_ready() -> None:

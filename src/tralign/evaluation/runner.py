@@ -34,7 +34,7 @@ from tralign.datasets.base import check_unique_ids
 from tralign.errors import TralignError
 from tralign.evaluation import graph
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_indices
-from tralign.evaluation.executors import keep_freed_memory, make_executor, pin_threads  # noqa: F401 - pin_threads: public here too
+from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process  # noqa: F401 - pin_threads: public here too
 from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
@@ -112,8 +112,7 @@ def evaluate(
     """
     datasets = list(datasets)
     check_unique_ids(datasets)
-    pin_threads(threads)
-    keep_freed_memory()  # the serial run prepares images in this process
+    set_up_evaluation_process(threads)  # the serial run prepares images in this process
     aligners = {spec: (built or {}).get(spec) or make_method(spec) for spec in methods}
     pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
