@@ -28,12 +28,12 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, median, pin, table, timed  # noqa: E402
+from common import DATA, finish, machine, median, pin, table, timed
 
-from tralign.datasets import open_dataset  # noqa: E402
-from tralign.images import load_image  # noqa: E402
-from tralign.methods import make_method  # noqa: E402
-from tralign.methods.features import vote_histogram  # noqa: E402
+from tralign.datasets import open_dataset
+from tralign.images import load_image
+from tralign.methods import make_method
+from tralign.methods.features import vote_histogram
 
 SPECS = {"sift": "grief-usift", "star-brief": "grief-star-brief"}
 
@@ -77,8 +77,11 @@ def grief_compare(kind: str, a: tuple, b: tuple) -> float | None:
     fwd = matcher.knnMatch(a[1], b[1], k=2)
     bwd = matcher.knnMatch(b[1], a[1], k=2)
     back = {m[0].queryIdx: m[0].trainIdx for m in bwd if len(m) > 1 and m[0].distance < m[1].distance}
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in fwd if len(m) > 1 and m[0].distance < m[1].distance
-             and back.get(m[0].trainIdx) == m[0].queryIdx]
+    pairs = [
+        (m[0].queryIdx, m[0].trainIdx)
+        for m in fwd
+        if len(m) > 1 and m[0].distance < m[1].distance and back.get(m[0].trainIdx) == m[0].queryIdx
+    ]
     if not pairs:
         return None
     i, j = np.array(pairs).T
@@ -132,9 +135,22 @@ def run(quick: bool, n: int, repeat: int, places: list[int] | None = None) -> di
             img, pair = median(prep_ms[v]), median(pair_ms[v])
             # The whole all-pairs run as the tool does it: every image once, every pair once.
             total_s = (len(images) * img + len(pairs) * pair) / 1000
-            agree = sum(1 for a, b in zip(estimates[v], estimates["tralign"]) if a == b or (a is not None and b is not None and abs(a - b) < 1e-9))
-            rows.append({"features": kind, "variant": v, "N": n, "ms_per_image": img, "ms_per_pair": pair,
-                         "run_s": total_s, "same_estimate_as_tralign": f"{agree}/{len(pairs)}"})
+            agree = sum(
+                1
+                for a, b in zip(estimates[v], estimates["tralign"])
+                if a == b or (a is not None and b is not None and abs(a - b) < 1e-9)
+            )
+            rows.append(
+                {
+                    "features": kind,
+                    "variant": v,
+                    "N": n,
+                    "ms_per_image": img,
+                    "ms_per_pair": pair,
+                    "run_s": total_s,
+                    "same_estimate_as_tralign": f"{agree}/{len(pairs)}",
+                }
+            )
         ref = {r["variant"]: r for r in rows if r["features"] == kind}
         for r in rows:
             if r["features"] == kind:
@@ -155,8 +171,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     started = machine()
     places = [int(p) for p in args.places.split(",")] if args.places else None
     result = run(args.quick, args.n, args.repeat, places)
-    print(table(result["rows"], ["features", "variant", "N", "ms_per_image", "ms_per_pair", "run_s", "tralign_speedup", "same_estimate_as_tralign"]))
-    print(f"{result['n_images']} images, {result['n_pairs']} pairs, medians of {args.repeat} repeats; load average {started['load_average']}")
+    print(
+        table(
+            result["rows"],
+            ["features", "variant", "N", "ms_per_image", "ms_per_pair", "run_s", "tralign_speedup", "same_estimate_as_tralign"],
+        )
+    )
+    print(
+        f"{result['n_images']} images, {result['n_pairs']} pairs, medians of {args.repeat} repeats; load average {started['load_average']}"
+    )
     return finish("grief", result, args.json, started)
 
 

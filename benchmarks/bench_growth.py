@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, pin, table  # noqa: E402
+from common import DATA, finish, machine, pin, table
 
 
 class Seeded(Sequence):
@@ -43,7 +43,7 @@ class Seeded(Sequence):
     def __len__(self) -> int:
         return self.n
 
-    def __getitem__(self, i):  # noqa: ANN001, ANN204
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return [self[k] for k in range(*i.indices(self.n))]
         if not -self.n <= i < self.n:
@@ -66,15 +66,34 @@ def child(n: int, method: str, out: str, memory_mb: int) -> None:
     start = time.perf_counter()
     report = evaluate([ds], [method], out, flush_seconds=5.0, memory_bytes=memory_mb << 20)
     seconds = time.perf_counter() - start
-    print(json.dumps({"pairs": report.attempted, "seconds": seconds, "cache_peak_mb": report.cache.memory_peak_bytes / 2**20,
-                      "rss_before_run_mb": dataset_mb}))
+    print(
+        json.dumps(
+            {
+                "pairs": report.attempted,
+                "seconds": seconds,
+                "cache_peak_mb": report.cache.memory_peak_bytes / 2**20,
+                "rss_before_run_mb": dataset_mb,
+            }
+        )
+    )
 
 
 def run(sizes: list[int], method: str, memory_mb: int) -> dict[str, Any]:
     rows = []
     for n in sizes:
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, __file__, "--child", str(n), "--method", method, "--out", f"{tmp}/run", "--memory-mb", str(memory_mb)]
+            cmd = [
+                sys.executable,
+                __file__,
+                "--child",
+                str(n),
+                "--method",
+                method,
+                "--out",
+                f"{tmp}/run",
+                "--memory-mb",
+                str(memory_mb),
+            ]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
             stdout = proc.stdout.read() if proc.stdout else ""
             _, status, usage = os.wait4(proc.pid, 0)
@@ -82,10 +101,17 @@ def run(sizes: list[int], method: str, memory_mb: int) -> dict[str, Any]:
             if proc.returncode != 0:
                 raise SystemExit(f"{n} pairs: child failed with {proc.returncode}")
             result = json.loads(stdout.strip().splitlines()[-1])
-            rows.append({"pairs": n, "seconds": result["seconds"], "ms_per_pair": 1000 * result["seconds"] / n,
-                         "peak_rss_mb": usage.ru_maxrss / 1024, "cache_peak_mb": result["cache_peak_mb"],
-                         "rss_before_run_mb": result["rss_before_run_mb"],
-                         "run_adds_mb": usage.ru_maxrss / 1024 - result["rss_before_run_mb"]})
+            rows.append(
+                {
+                    "pairs": n,
+                    "seconds": result["seconds"],
+                    "ms_per_pair": 1000 * result["seconds"] / n,
+                    "peak_rss_mb": usage.ru_maxrss / 1024,
+                    "cache_peak_mb": result["cache_peak_mb"],
+                    "rss_before_run_mb": result["rss_before_run_mb"],
+                    "run_adds_mb": usage.ru_maxrss / 1024 - result["rss_before_run_mb"],
+                }
+            )
             print(f"  {n} pairs: {result['seconds']:.1f} s, peak RSS {usage.ru_maxrss / 1024:.0f} MB", file=sys.stderr)
     first = rows[0]
     for r in rows:
@@ -111,8 +137,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     started = machine()
     sizes = [200, 1000] if args.quick else [int(s) for s in args.sizes.split(",")]
     result = run(sizes, args.method, args.memory_mb)
-    print(table(result["rows"], ["pairs", "seconds", "ms_per_pair", "ms_per_pair_vs_smallest", "peak_rss_mb", "rss_vs_smallest",
-                                 "rss_before_run_mb", "run_adds_mb", "run_adds_vs_smallest", "cache_peak_mb"]))
+    print(
+        table(
+            result["rows"],
+            [
+                "pairs",
+                "seconds",
+                "ms_per_pair",
+                "ms_per_pair_vs_smallest",
+                "peak_rss_mb",
+                "rss_vs_smallest",
+                "rss_before_run_mb",
+                "run_adds_mb",
+                "run_adds_vs_smallest",
+                "cache_peak_mb",
+            ],
+        )
+    )
     print(f"{args.method}, in-memory cache bound {args.memory_mb} MB; load average {started['load_average']}")
     return finish("growth", result, args.json, started)
 

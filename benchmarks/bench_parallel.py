@@ -26,10 +26,14 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, median, pin, table  # noqa: E402
+from common import DATA, finish, machine, median, pin, table
 
-VARIANTS = {"jobs=1": {"jobs": 1}, "jobs=2": {"jobs": 2}, "dask local x2": {"jobs": 2, "dask": "local"},
-            "dask local x1": {"jobs": 1, "dask": "local"}}
+VARIANTS = {
+    "jobs=1": {"jobs": 1},
+    "jobs=2": {"jobs": 2},
+    "dask local x2": {"jobs": 2, "dask": "local"},
+    "dask local x1": {"jobs": 1, "dask": "local"},
+}
 #: what each variant is compared with: the same number of workers without Dask. One Dask
 #: worker leaves the second core to the scheduler, nannies and client, which two workers share
 #: their cores with: the pair of ratios separates Dask's own cost from that contention.
@@ -50,6 +54,7 @@ def child(variant: str, quick: bool, method: str, out: str) -> None:
     if "dask" in VARIANTS[variant]:  # an import, excluded as all imports are; timed and reported on its own
         start = time.perf_counter()
         import distributed  # noqa: F401
+
         import_s = time.perf_counter() - start
     start = time.perf_counter()
     evaluate([ds], [method], out, **VARIANTS[variant])
@@ -70,7 +75,9 @@ def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
         for rep in range(repeat):
             for name in VARIANTS:
                 out = Path(tmp) / f"{name}-{rep}".replace(" ", "_")
-                cmd = [sys.executable, __file__, "--child", name, "--method", method, "--out", str(out)] + (["--quick"] if quick else [])
+                cmd = [sys.executable, __file__, "--child", name, "--method", method, "--out", str(out)] + (
+                    ["--quick"] if quick else []
+                )
                 done = subprocess.run(cmd, capture_output=True, text=True, check=False)
                 if done.returncode != 0:
                     raise SystemExit(f"{name}: child failed\n{done.stderr[-2000:]}")
@@ -86,9 +93,19 @@ def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
     base = median(seconds["jobs=1"])
     for name in VARIANTS:
         s, imported, same_jobs = median(seconds[name]), median(imports[name]), median(seconds[SAME_JOBS[name]])
-        rows.append({"variant": name, "median_s": s, "speedup_vs_jobs1": base / s, "vs_same_jobs": s / same_jobs,
-                     "import_s": imported, "with_import_vs_same_jobs": (s + imported) / same_jobs,
-                     "same_results": same[name], "workers_start": how[name], "samples_s": [round(x, 2) for x in seconds[name]]})
+        rows.append(
+            {
+                "variant": name,
+                "median_s": s,
+                "speedup_vs_jobs1": base / s,
+                "vs_same_jobs": s / same_jobs,
+                "import_s": imported,
+                "with_import_vs_same_jobs": (s + imported) / same_jobs,
+                "same_results": same[name],
+                "workers_start": how[name],
+                "samples_s": [round(x, 2) for x in seconds[name]],
+            }
+        )
     return {"method": method, "pairs": n_pairs, "repeat": repeat, "quick": quick, "rows": rows}
 
 
@@ -107,8 +124,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     pin()
     started = machine()
     result = run(args.quick, args.method, args.repeat)
-    columns = ["variant", "median_s", "speedup_vs_jobs1", "vs_same_jobs", "import_s", "with_import_vs_same_jobs", "same_results",
-               "workers_start"]
+    columns = [
+        "variant",
+        "median_s",
+        "speedup_vs_jobs1",
+        "vs_same_jobs",
+        "import_s",
+        "with_import_vs_same_jobs",
+        "same_results",
+        "workers_start",
+    ]
     print(table(result["rows"], columns))
     print(f"{args.method}, {result['pairs']} pairs, medians of {args.repeat}; load average {started['load_average']}")
     return finish("parallel", result, args.json, started)

@@ -15,14 +15,14 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import torch  # noqa: E402
+import torch
 
-from tralign.datasets import open_dataset, sample_path  # noqa: E402
-from tralign.evaluation.runner import pin_threads  # noqa: E402
-from tralign.methods import make_method  # noqa: E402
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.runner import pin_threads
+from tralign.methods import make_method
 
 
-def time_pair(aligner, map_img, live_img) -> float:  # noqa: ANN001
+def time_pair(aligner, map_img, live_img) -> float:
     start = time.perf_counter()
     aligner.compare(aligner.prepare(map_img), aligner.prepare(live_img))
     return (time.perf_counter() - start) * 1000
@@ -32,7 +32,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--pairs", type=int, default=10)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--methods", nargs="*", default=["snn", "snn:runtime=onnx", "snn-slide", "snn-slide:offset_size=2", "snn-xfeat"])
+    parser.add_argument(
+        "--methods", nargs="*", default=["snn", "snn:runtime=onnx", "snn-slide", "snn-slide:offset_size=2", "snn-xfeat"]
+    )
     args = parser.parse_args()
     pin_threads(1)
     pairs = [p.load() for p in list(open_dataset(sample_path()))[: args.pairs]]

@@ -55,7 +55,11 @@ def main() -> None:
 
     pairs = [p for p in ds.pairs if p.gt_shift is not None]
     member_rows = {s: [] for s in specs}
-    weight_sets = [w for w in itertools.product(GRID, repeat=len(specs)) if w[0] == 1.0 or (w[0] == 0.0 and any(w[1:]))] if len(specs) > 1 else [(1.0,)]
+    weight_sets = (
+        [w for w in itertools.product(GRID, repeat=len(specs)) if w[0] == 1.0 or (w[0] == 0.0 and any(w[1:]))]
+        if len(specs) > 1
+        else [(1.0,)]
+    )
     fused_fail = {w: 0 for w in weight_sets}
     fused_conf = {w: [] for w in weight_sets}
     for pair in pairs:
@@ -83,7 +87,9 @@ def main() -> None:
     for w in weight_sets:
         conf = np.array([c for c, _ in fused_conf[w]], float)
         failed = np.array([f for _, f in fused_conf[w]], bool)
-        result["weights"].append({"weights": list(w), "fail_rate": fused_fail[w] / len(pairs), "aurc": risk_coverage(conf, failed).aurc})
+        result["weights"].append(
+            {"weights": list(w), "fail_rate": fused_fail[w] / len(pairs), "aurc": risk_coverage(conf, failed).aurc}
+        )
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:

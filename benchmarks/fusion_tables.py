@@ -1,6 +1,6 @@
 """Markdown tables of docs/fusion-confidence.md from the saved summaries (docs/results/fusion-*.json).
 
-    python benchmarks/fusion_tables.py docs/results/fusion-michigan.json [more.json ...]
+python benchmarks/fusion_tables.py docs/results/fusion-michigan.json [more.json ...]
 """
 
 from __future__ import annotations
@@ -29,8 +29,10 @@ def main() -> None:
             ms = "–" if r.get("ms_per_pair") is None else f"{r['ms_per_pair']:.0f}"
             name = r["method"].replace("|", "\\|")  # a literal | would split the Markdown cell
             aurc = "–" if r.get("aurc") is None else f"{100 * r['aurc']:.2f}"
-            print(f"| `{name}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {aurc} | "
-                  f"{pct(r.get('fail_at_90'))} | {ece} | {ms} |")
+            print(
+                f"| `{name}` | {r['n']} | {pct(r['fail_rate'])} | {px(r['median'])} | {aurc} | "
+                f"{pct(r.get('fail_at_90'))} | {ece} | {ms} |"
+            )
 
 
 if __name__ == "__main__":

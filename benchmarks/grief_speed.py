@@ -18,12 +18,12 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
+import cv2
 
-from tralign.datasets import sample_path  # noqa: E402
-from tralign.evaluation.runner import pin_threads  # noqa: E402
-from tralign.images import load_image  # noqa: E402
-from tralign.methods.grief_descriptor import GriefExtractor, load_comparisons  # noqa: E402
+from tralign.datasets import sample_path
+from tralign.evaluation.runner import pin_threads
+from tralign.images import load_image
+from tralign.methods.grief_descriptor import GriefExtractor, load_comparisons
 
 
 def main() -> None:

@@ -23,7 +23,7 @@ from tralign.images import load_image
 cv2.setNumThreads(1)
 
 
-def median_ms(fn, images) -> float:  # noqa: ANN001
+def median_ms(fn, images) -> float:
     times = []
     for img in images:
         start = time.perf_counter()
@@ -39,8 +39,12 @@ def main(n: int) -> None:
     rows = {
         "sky, gray, work_width=512 (default)": median_ms(lambda im: detect_sky(im), gray),
         "sky, gray, full size": median_ms(lambda im: detect_sky(im, SkyConfig(work_width=None)), gray),
-        "selective search fast, width=256 (default)": median_ms(lambda im: selective_search_boxes(im, SelectiveSearchConfig()), gray),
-        "selective search fast, width=512": median_ms(lambda im: selective_search_boxes(im, SelectiveSearchConfig(width=512)), gray),
+        "selective search fast, width=256 (default)": median_ms(
+            lambda im: selective_search_boxes(im, SelectiveSearchConfig()), gray
+        ),
+        "selective search fast, width=512": median_ms(
+            lambda im: selective_search_boxes(im, SelectiveSearchConfig(width=512)), gray
+        ),
     }
     base = rows["sky, gray, work_width=512 (default)"]
     print(f"{len(gray)} images ({gray[0].shape[1]}x{gray[0].shape[0]}), one thread")

@@ -26,11 +26,11 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
-from tralign.cli.validate import validate_dataset  # noqa: E402
-from tralign.datasets import open_dataset  # noqa: E402
+from tralign.cli.validate import validate_dataset
+from tralign.datasets import open_dataset
 
 
 def write_manifest(folder: Path, rows: int, images: int) -> Path:
@@ -43,7 +43,9 @@ def write_manifest(folder: Path, rows: int, images: int) -> Path:
         f.write("id,map,live,gt,condition,sequence,position,tags\n")
         for r in range(rows):
             place, traversal = r % images, r // images
-            f.write(f"t{traversal}/p{place},img/{place:06d}.png,img/{(place + 1) % images:06d}.png,{r % 7 - 3},day,t{traversal},{place},\n")
+            f.write(
+                f"t{traversal}/p{place},img/{place:06d}.png,img/{(place + 1) % images:06d}.png,{r % 7 - 3},day,t{traversal},{place},\n"
+            )
     return path
 
 
@@ -90,11 +92,19 @@ def main() -> None:
                 validate_cpu_s.append(time.process_time() - cpu)
                 assert len(report.dataset) == rows and report.ok, report.errors[:3]
                 del report
-            row = {"rows": rows, "images": args.images, "load_s": statistics.median(load_s),
-                   "validate_s": statistics.median(validate_s), "validate_cpu_s": statistics.median(validate_cpu_s)}
+            row = {
+                "rows": rows,
+                "images": args.images,
+                "load_s": statistics.median(load_s),
+                "validate_s": statistics.median(validate_s),
+                "validate_cpu_s": statistics.median(validate_cpu_s),
+            }
             results.append(row)
-            print(f"{rows:>9} rows: load {row['load_s']:.2f} s, validate {row['validate_s']:.2f} s wall, "
-                  f"{row['validate_cpu_s']:.2f} s CPU (median of {args.repeat})", flush=True)
+            print(
+                f"{rows:>9} rows: load {row['load_s']:.2f} s, validate {row['validate_s']:.2f} s wall, "
+                f"{row['validate_cpu_s']:.2f} s CPU (median of {args.repeat})",
+                flush=True,
+            )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

@@ -41,12 +41,11 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
 
-from tralign.evaluation.metrics import summarize  # noqa: E402
-from tralign.evaluation.runner import load_results, pin_threads  # noqa: E402
-from tralign.evaluation.store import COLUMNS, RunStore  # noqa: E402
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.runner import load_results, pin_threads
+from tralign.evaluation.store import COLUMNS, RunStore
 
 
 def synthetic_run(run: Path, n_pairs: int, n_methods: int, seed: int = 0) -> None:
@@ -57,11 +56,25 @@ def synthetic_run(run: Path, n_pairs: int, n_methods: int, seed: int = 0) -> Non
         for i in range(n_pairs):
             has = rng.random() > 0.1 * m
             e = float(rng.exponential(scale)) if has else None
-            rows.append({c: None for c in COLUMNS} | {
-                "dataset": "synthetic", "method": f"method-{m}", "pair_id": f"p{i:05d}", "condition": f"c{i % 12}",
-                "sequence": f"t{i % 10}", "position": i // 2, "tags": "uncertain" if i % 7 == 0 else "", "gt": 0.0,
-                "estimate": e, "abs_error": e, "status": "ok" if has else "no-estimate", "reason": None if has else "few matches",
-                "runtime_ms": float(rng.uniform(5, 50)), "finished_at": float(i)})
+            rows.append(
+                {c: None for c in COLUMNS}
+                | {
+                    "dataset": "synthetic",
+                    "method": f"method-{m}",
+                    "pair_id": f"p{i:05d}",
+                    "condition": f"c{i % 12}",
+                    "sequence": f"t{i % 10}",
+                    "position": i // 2,
+                    "tags": "uncertain" if i % 7 == 0 else "",
+                    "gt": 0.0,
+                    "estimate": e,
+                    "abs_error": e,
+                    "status": "ok" if has else "no-estimate",
+                    "reason": None if has else "few matches",
+                    "runtime_ms": float(rng.uniform(5, 50)),
+                    "finished_at": float(i),
+                }
+            )
     store = RunStore(run)
     store.append(rows)
     store.write_meta({"created": "synthetic", "datasets": {}, "invocations": [], "methods": {}})
@@ -70,7 +83,7 @@ def synthetic_run(run: Path, n_pairs: int, n_methods: int, seed: int = 0) -> Non
 CPU_TIMES: dict[int, float] = {}
 
 
-def median_s(fn, repeat: int) -> float:  # noqa: ANN001
+def median_s(fn, repeat: int) -> float:
     """Median wall seconds; the median CPU seconds of the same calls go to ``CPU_TIMES`` (on a
     shared, loaded machine CPU time is the steadier of the two)."""
     times, cpu = [], []
@@ -95,8 +108,9 @@ def cli_times(run: Path, out: Path, repeat: int) -> dict[str, float | None]:
     env = os.environ.copy()
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     env["PYTHONPYCACHEPREFIX"] = str(out / "pycache")
-    where = subprocess.run([sys.executable, "-c", "import tralign; print(tralign.__file__)"], env=env, capture_output=True,
-                           text=True, check=True).stdout.strip()
+    where = subprocess.run(
+        [sys.executable, "-c", "import tralign; print(tralign.__file__)"], env=env, capture_output=True, text=True, check=True
+    ).stdout.strip()
     import tralign
 
     if Path(where).resolve() != Path(tralign.__file__).resolve():
@@ -164,8 +178,9 @@ def main() -> None:
         out["summary_s"] = median_s(lambda: format_summary(summarize(load_results(run)), "table"), args.repeat)
         try:
             out["summary_ci_s"] = median_s(lambda: format_summary(summarize(load_results(run), ci=True), "table"), args.repeat)
-            out["report_tables_s"] = median_s(lambda: build_report(run, Path(tmp) / "t", match_views=False, figures_too=False),
-                                              args.repeat)
+            out["report_tables_s"] = median_s(
+                lambda: build_report(run, Path(tmp) / "t", match_views=False, figures_too=False), args.repeat
+            )
         except TypeError:  # an older tralign without intervals or --no-figures: time what it has
             out["summary_ci_s"] = out["report_tables_s"] = None
         out["report_s"] = median_s(lambda: build_report(run, Path(tmp) / "out", match_views=False, **one_process), args.repeat)

@@ -22,13 +22,13 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
-from tralign.api import load_method  # noqa: E402
-from tralign.datasets import open_dataset, sample_path  # noqa: E402
-from tralign.evaluation.runner import pin_threads  # noqa: E402
-from tralign.registry import METHODS  # noqa: E402
+from tralign.api import load_method
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.runner import pin_threads
+from tralign.registry import METHODS
 
 SIZE = (768, 480)  # width, height
 
@@ -37,7 +37,9 @@ def frames(color: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     pairs = []
     for pair in open_dataset(sample_path()):
         map_img, live_img = pair.load(color=color)
-        pairs.append((cv2.resize(map_img, SIZE, interpolation=cv2.INTER_AREA), cv2.resize(live_img, SIZE, interpolation=cv2.INTER_AREA)))
+        pairs.append(
+            (cv2.resize(map_img, SIZE, interpolation=cv2.INTER_AREA), cv2.resize(live_img, SIZE, interpolation=cv2.INTER_AREA))
+        )
     return pairs
 
 
@@ -54,8 +56,13 @@ def measure(spec: str, n_frames: int) -> dict[str, float]:
         aligner.align(live_img)
         cpu.append((time.thread_time() - start_cpu) * 1000)
         wall.append((time.perf_counter() - start) * 1000)
-    return {"median_ms": float(np.median(wall)), "p95_ms": float(np.percentile(wall, 95)),
-            "cpu_median_ms": float(np.median(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95)), "frames": n_frames}
+    return {
+        "median_ms": float(np.median(wall)),
+        "p95_ms": float(np.percentile(wall, 95)),
+        "cpu_median_ms": float(np.median(cpu)),
+        "cpu_p95_ms": float(np.percentile(cpu, 95)),
+        "frames": n_frames,
+    }
 
 
 def main() -> None:
@@ -81,7 +88,9 @@ def main() -> None:
             continue
         r["ratio_to_reference"] = r["median_ms"] / ref if ref else None
         ratio = f"{r['ratio_to_reference']:.2f}" if ref else "-"
-        print(f"{spec:20s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} {ratio:>14s}")
+        print(
+            f"{spec:20s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} {ratio:>14s}"
+        )
     if args.json:
         import sys
         from pathlib import Path
@@ -90,16 +99,31 @@ def main() -> None:
         from common import machine
 
         # rows and machine as the other benchmarks write them, for the docs' bench-table marker
-        rows = [{"method": spec, **{k: r.get(k) for k in ("cpu_median_ms", "cpu_p95_ms", "median_ms", "p95_ms", "ratio_to_reference")},
-                 "error": r.get("error", "")} for spec, r in results.items()]
+        rows = [
+            {
+                "method": spec,
+                **{k: r.get(k) for k in ("cpu_median_ms", "cpu_p95_ms", "median_ms", "p95_ms", "ratio_to_reference")},
+                "error": r.get("error", ""),
+            }
+            for spec, r in results.items()
+        ]
         described = machine()
         described["load_average_after"] = list(os.getloadavg())
         described["load_average"] = started_load
-        meta = {"command": "python benchmarks/robot_latency.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),
-                "size": f"{SIZE[0]}x{SIZE[1]}", "threads": 1, "cpu": platform.processor() or platform.machine(),
-                "cv2": cv2.__version__, "reference": args.reference, "load_average": os.getloadavg()}
+        meta = {
+            "command": "python benchmarks/robot_latency.py "
+            + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),
+            "size": f"{SIZE[0]}x{SIZE[1]}",
+            "threads": 1,
+            "cpu": platform.processor() or platform.machine(),
+            "cv2": cv2.__version__,
+            "reference": args.reference,
+            "load_average": os.getloadavg(),
+        }
         with open(args.json, "w") as f:
-            json.dump({"benchmark": "robot-latency", "meta": meta, "results": results, "rows": rows, "machine": described}, f, indent=2)
+            json.dump(
+                {"benchmark": "robot-latency", "meta": meta, "results": results, "rows": rows, "machine": described}, f, indent=2
+            )
 
 
 if __name__ == "__main__":

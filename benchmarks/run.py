@@ -18,10 +18,10 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from tralign.datasets import open_dataset, sample_path  # noqa: E402
-from tralign.evaluation.runner import pin_threads  # noqa: E402
-from tralign.methods import make_method  # noqa: E402
-from tralign.registry import METHODS  # noqa: E402
+from tralign.datasets import open_dataset, sample_path
+from tralign.evaluation.runner import pin_threads
+from tralign.methods import make_method
+from tralign.registry import METHODS
 
 
 def main() -> None:

@@ -41,7 +41,9 @@ def main() -> None:
         with open(f"{prefix}-compare.json", "w") as fh:
             json.dump(records, fh, indent=2)
         for r in records:
-            print(f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}")
+            print(
+                f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
 from tralign.evaluation.stats import compare_pair, holm
 
+
 def _fmt(value: object, pct: bool = False) -> str:
     if value is None or (isinstance(value, float) and pd.isna(value)):
         return "–"
@@ -37,17 +38,25 @@ def main(run_dirs: list[str]) -> None:
         print(f"\n**{base}** (N = 500 features; errors in px; failure = no estimate or error > 35 px)\n")
         print("| | " + " | ".join(header) + " |")
         print("|---|" + "---:|" * len(header))
-        for label, key, pct in (("pairs", "n", False), ("estimated", "n_estimated", False), ("mean", "mean", False),
-                                ("RMSE", "rmse", False), ("std", "std", False), ("median", "median", False),
-                                ("failure rate", "fail_rate", True)):
+        for label, key, pct in (
+            ("pairs", "n", False),
+            ("estimated", "n_estimated", False),
+            ("mean", "mean", False),
+            ("RMSE", "rmse", False),
+            ("std", "std", False),
+            ("median", "median", False),
+            ("failure rate", "fail_rate", True),
+        ):
             cells = []
             for ds in datasets:
                 for v in variants:
                     value = summary.loc[(ds, v), key] if (ds, v) in summary.index else None
                     cells.append(str(int(value)) if key in ("n", "n_estimated") and value is not None else _fmt(value, pct))
             print(f"| {label} | " + " | ".join(cells) + " |")
-    print("\n**Paired one-sided Wilcoxon signed-rank tests** (H1: errors with the map are smaller; pairs where both "
-          "have an estimate; zero differences dropped; Holm-adjusted over all rows)\n")
+    print(
+        "\n**Paired one-sided Wilcoxon signed-rank tests** (H1: errors with the map are smaller; pairs where both "
+        "have an estimate; zero differences dropped; Holm-adjusted over all rows)\n"
+    )
     print("| data set | method | map | pairs (both) | equal | only plain | only map | median Δ (px) | W | p | p (Holm) |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     tests = []
@@ -56,9 +65,11 @@ def main(run_dirs: list[str]) -> None:
             tests += [(base, variant, r) for r in compare_pair(results, base, variant, alternative="method-smaller")]
     adjusted = holm([r.p for _, _, r in tests])
     for (base, variant, r), p_holm in zip(tests, adjusted):
-        print(f"| {r.dataset} | {base} | +{variant.split('+', 1)[1]} | {r.n} | {r.n_zero} | {r.only_baseline} | {r.only_method} | "
-              f"{_fmt(r.median_diff)} | {_fmt(r.w)} | {'–' if r.p is None else f'{r.p:.3g}'} | "
-              f"{'–' if p_holm is None else f'{p_holm:.3g}'} |")
+        print(
+            f"| {r.dataset} | {base} | +{variant.split('+', 1)[1]} | {r.n} | {r.n_zero} | {r.only_baseline} | {r.only_method} | "
+            f"{_fmt(r.median_diff)} | {_fmt(r.w)} | {'–' if r.p is None else f'{r.p:.3g}'} | "
+            f"{'–' if p_holm is None else f'{p_holm:.3g}'} |"
+        )
 
 
 def sky_stats(folders: list[str]) -> None:
@@ -76,8 +87,10 @@ def sky_stats(folders: list[str]) -> None:
         found = [detect_sky(load_image(f)) for f in files]
         with_sky = [r for r in found if r.has_sky]
         share = np.mean([r.sky_fraction for r in with_sky]) if with_sky else float("nan")
-        print(f"| {folder.rstrip('/').split('/')[-1]} | {len(files)} | {len(with_sky)} | {100 * share:.1f} % | "
-              f"{sum(r.refined for r in with_sky)} |")
+        print(
+            f"| {folder.rstrip('/').split('/')[-1]} | {len(files)} | {len(with_sky)} | {100 * share:.1f} % | "
+            f"{sum(r.refined for r in with_sky)} |"
+        )
 
 
 if __name__ == "__main__":

@@ -45,15 +45,25 @@ DOCS = Path(__file__).resolve().parent
 # The generated body (optional) runs to the end marker, never across the next table's marker.
 MARKER = re.compile(r"^<!-- table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- table:).)*?)<!-- /table -->\n?)?", re.S | re.M)
 HEADERS = {
-    "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px", "std": "std px",
-    "fail_rate": "fail % (>35 px)", "coverage": "coverage %", "ms_per_pair": "ms/pair",
-    "aurc": "AURC %", "fail_at_90": "fail % at 90 % coverage", "ece": "ECE",
+    "n": "N",
+    "n_estimated": "est.",
+    "mean": "mean px",
+    "median": "median px",
+    "rmse": "RMSE px",
+    "std": "std px",
+    "fail_rate": "fail % (>35 px)",
+    "coverage": "coverage %",
+    "ms_per_pair": "ms/pair",
+    "aurc": "AURC %",
+    "fail_at_90": "fail % at 90 % coverage",
+    "ece": "ECE",
 }
 DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "coverage", "ms_per_pair"]
 
 
 BENCH_MARKER = re.compile(
-    r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M)
+    r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M
+)
 
 
 class TableError(ValueError):
@@ -153,7 +163,10 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         head += [HEADERS[c] if len(files) == 1 else f"{name} {HEADERS[c]}" for c in columns]
     if bench:
         head += ["benchmark ms/pair", f"× {bench['reference']}"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * (1 + labelled) + ["---:"] * (len(head) - 1 - labelled)) + "|"]
+    lines = [
+        "| " + " | ".join(head) + " |",
+        "|" + "|".join(["---"] * (1 + labelled) + ["---:"] * (len(head) - 1 - labelled)) + "|",
+    ]
     for method, shown, label in wanted:
         # a pipe inside a spec (fuse members) would end the Markdown cell
         cells = [f"`{shown}`".replace("|", "\\|")] + ([label or ""] if labelled else [])
@@ -203,8 +216,11 @@ def render_bench(spec: str, docs: Path = DOCS) -> str:
     if machine:
         load = ", ".join(f"{x:.1f}" for x in machine.get("load_average", []))
         after = ", ".join(f"{x:.1f}" for x in machine.get("load_average_after", []))
-        lines += ["", f"Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores, load average {load} before / "
-                      f"{after} after; {machine.get('date', '?')}."]
+        lines += [
+            "",
+            f"Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores, load average {load} before / "
+            f"{after} after; {machine.get('date', '?')}.",
+        ]
     return "\n".join(lines) + "\n\n"
 
 

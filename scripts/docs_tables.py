@@ -15,7 +15,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _hooks():  # noqa: ANN202
+def _hooks():
     spec = importlib.util.spec_from_file_location("tralign_docs_hooks", REPO / "docs" / "hooks.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -37,14 +37,18 @@ def cell(value: float | None) -> str:
 def main() -> None:
     runs = Path(sys.argv[1] if len(sys.argv) > 1 else "runs")
     mich, strom = fail_rates(runs / "grief-michigan"), fail_rates(runs / "grief-stromovka")
-    print("| detector/descriptor | preset | paper, Michigan N=1600 | GRIEF tool, Michigan N=500 | **tralign, Michigan N=500** "
-          "| GRIEF tool, Michigan N=1600 | **tralign, Michigan N=1600** | GRIEF tool, Stromovka N=500 | **tralign, Stromovka N=500** "
-          "| GRIEF tool, Stromovka N=1600 | **tralign, Stromovka N=1600** |")
+    print(
+        "| detector/descriptor | preset | paper, Michigan N=1600 | GRIEF tool, Michigan N=500 | **tralign, Michigan N=500** "
+        "| GRIEF tool, Michigan N=1600 | **tralign, Michigan N=1600** | GRIEF tool, Stromovka N=500 | **tralign, Stromovka N=500** "
+        "| GRIEF tool, Stromovka N=1600 | **tralign, Stromovka N=1600** |"
+    )
     print("|---|---|" + "---:|" * 9)
     for label, preset, paper, m500, m1600, s500, s1600 in GRIEF_ROWS:
         ours = [mich.get(f"{preset}:n_features=500"), mich.get(preset), strom.get(f"{preset}:n_features=500"), strom.get(preset)]
-        print(f"| {label} | `{preset}` | {cell(paper)} | {cell(m500)} | **{cell(ours[0])}** | {cell(m1600)} | **{cell(ours[1])}** "
-              f"| {cell(s500)} | **{cell(ours[2])}** | {cell(s1600)} | **{cell(ours[3])}** |")
+        print(
+            f"| {label} | `{preset}` | {cell(paper)} | {cell(m500)} | **{cell(ours[0])}** | {cell(m1600)} | **{cell(ours[1])}** "
+            f"| {cell(s500)} | **{cell(ours[2])}** | {cell(s1600)} | **{cell(ours[3])}** |"
+        )
 
 
 if __name__ == "__main__":

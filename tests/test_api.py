@@ -8,9 +8,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import shifted_pair
 
 import tralign
+from conftest import shifted_pair
 from tralign.api import Map, check_image
 from tralign.datasets import sample_path
 from tralign.errors import ConfigError, DataError
@@ -42,7 +42,7 @@ def test_align_before_set_map_says_what_to_do(texture: np.ndarray) -> None:
         (lambda img: img.tolist(), r"numpy array, not list"),
     ],
 )
-def test_bad_images_get_clear_errors(texture: np.ndarray, bad, message: str) -> None:  # noqa: ANN001
+def test_bad_images_get_clear_errors(texture: np.ndarray, bad, message: str) -> None:
     map_img, live = shifted_pair(10, base=texture)
     a = tralign.load_method("star-brief")
     a.set_map(map_img)

@@ -7,8 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import shifted_pair, textured_image
 
+from conftest import shifted_pair, textured_image
 from tralign.datasets import detect_loader, open_dataset, sample_path
 from tralign.datasets.bearnav import read_map, read_path_profile
 from tralign.errors import DataError
@@ -35,7 +35,10 @@ def write_map(path: Path, image: np.ndarray | None, keypoints: list[cv2.KeyPoint
     if image is not None:
         fs.write("Image", image)
     write_keypoints(fs, list(keypoints), nested)
-    fs.write("Descriptors", np.arange(len(keypoints) * 4, dtype=np.float32).reshape(len(keypoints), 4) if keypoints else np.zeros((0, 4), np.float32))
+    fs.write(
+        "Descriptors",
+        np.arange(len(keypoints) * 4, dtype=np.float32).reshape(len(keypoints), 4) if keypoints else np.zeros((0, 4), np.float32),
+    )
     fs.release()
 
 

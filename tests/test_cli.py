@@ -16,8 +16,24 @@ def test_list_shows_methods_and_parameters():
     result = runner.invoke(app, ["list", "--json"])
     assert result.exit_code == 0, result.output
     listed = json.loads(result.output)
-    for name in ("sift", "surf", "orb", "kaze", "akaze", "brisk", "star-brief", "agast-brief", "beblid", "grief-sift",
-                 "grief-surf", "grief-orb", "grief-brisk", "grief-star-brief", "phase-correlation", "ncc"):
+    for name in (
+        "sift",
+        "surf",
+        "orb",
+        "kaze",
+        "akaze",
+        "brisk",
+        "star-brief",
+        "agast-brief",
+        "beblid",
+        "grief-sift",
+        "grief-surf",
+        "grief-orb",
+        "grief-brisk",
+        "grief-star-brief",
+        "phase-correlation",
+        "ncc",
+    ):
         assert name in listed["methods"], name
     assert listed["methods"]["grief-sift"]["n_features"] == 1600
     assert listed["methods"]["sift"]["n_features"] == 500
@@ -26,14 +42,28 @@ def test_list_shows_methods_and_parameters():
 
 def test_evaluate_then_summary_json(tmp_path):
     out = tmp_path / "run"
-    result = runner.invoke(app, ["evaluate", str(sample_path()), "--method", "ncc", "--method", "phase-correlation", "--out", str(out), "-q"])
+    result = runner.invoke(
+        app, ["evaluate", str(sample_path()), "--method", "ncc", "--method", "phase-correlation", "--out", str(out), "-q"]
+    )
     assert result.exit_code == 0, result.output
     result = runner.invoke(app, ["summary", str(out), "--format", "json"])
     rows = json.loads(result.output)
     assert {r["method"] for r in rows} == {"ncc", "phase-correlation"}
     for row in rows:
-        assert set(row) >= {"dataset", "method", "group", "n", "n_estimated", "mean", "median", "rmse", "std", "fail_rate",
-                            "coverage", "ms_per_pair"}
+        assert set(row) >= {
+            "dataset",
+            "method",
+            "group",
+            "n",
+            "n_estimated",
+            "mean",
+            "median",
+            "rmse",
+            "std",
+            "fail_rate",
+            "coverage",
+            "ms_per_pair",
+        }
         assert row["group"] == "all" and row["n"] == 10 and 0 <= row["fail_rate"] <= 1 and 0 <= row["coverage"] <= 1
     for fmt in ("table", "csv", "markdown"):
         shown = runner.invoke(app, ["summary", str(out), "--format", fmt, "--by", "position"])
@@ -55,12 +85,15 @@ def test_demo_runs_on_the_bundled_sample(tmp_path):
 
 def _stored_run(tmp_path):
     import numpy as np
-    from test_stats import results_frame
 
+    from test_stats import results_frame
     from tralign.evaluation.store import RunStore
 
-    rows = [{"method": m, "pair_id": f"p{i}", "position": i, "sequence": "t0", "gt": 0.0, "abs_error": e, "estimate": e}
-            for m, scale in (("a", 5.0), ("b", 30.0)) for i, e in enumerate(np.random.default_rng(0).exponential(scale, 20))]
+    rows = [
+        {"method": m, "pair_id": f"p{i}", "position": i, "sequence": "t0", "gt": 0.0, "abs_error": e, "estimate": e}
+        for m, scale in (("a", 5.0), ("b", 30.0))
+        for i, e in enumerate(np.random.default_rng(0).exponential(scale, 20))
+    ]
     run = tmp_path / "stored"
     RunStore(run).append(results_frame(rows).to_dict(orient="records"))
     return run

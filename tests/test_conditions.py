@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shifted_pair, textured_image
 
+from conftest import shifted_pair, textured_image
 from tralign.datasets import open_dataset, sample_path
 from tralign.datasets.conditions import CONDITIONS, apply_conditions, pair_seed, with_condition
 from tralign.errors import ConfigError
@@ -112,7 +112,19 @@ def test_evaluate_cli_condition_option(tmp_path) -> None:
     from tralign.cli.main import app
     from tralign.evaluation.runner import load_results
 
-    args = ["evaluate", str(sample_path()), "-m", "orb", "--condition", "clean", "--condition", "night", "-o", str(tmp_path / "run"), "-q"]
+    args = [
+        "evaluate",
+        str(sample_path()),
+        "-m",
+        "orb",
+        "--condition",
+        "clean",
+        "--condition",
+        "night",
+        "-o",
+        str(tmp_path / "run"),
+        "-q",
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     res = load_results(tmp_path / "run")

@@ -58,10 +58,15 @@ def test_isotonic_fit_is_monotone_and_pools_violators():
 
 
 def test_calibration_round_trips_and_bad_files_name_their_path(tmp_path):
-    frame = pd.DataFrame({
-        "method": "m", "status": ["ok"] * 6 + ["no-estimate"], "gt": 0.0,
-        "abs_error": [1, 2, 50, 3, 60, 4, None], "confidence": [0.9, 0.8, 0.2, 0.7, 0.3, 0.85, None],
-    })
+    frame = pd.DataFrame(
+        {
+            "method": "m",
+            "status": ["ok"] * 6 + ["no-estimate"],
+            "gt": 0.0,
+            "abs_error": [1, 2, 50, 3, 60, 4, None],
+            "confidence": [0.9, 0.8, 0.2, 0.7, 0.3, 0.85, None],
+        }
+    )
     cal = fit_calibration(frame, "m", 35.0, fitted_on="toy")
     cal.save(tmp_path / "cal.json")
     again = Calibration.load(tmp_path / "cal.json")
@@ -101,8 +106,21 @@ def test_confidence_is_stored_and_summarised(tmp_path):
     assert {"aurc", "fail_at_90", "ece"} <= set(rows[0])
     cal = tmp_path / "cal.json"
     fig = tmp_path / "rel"
-    out = runner.invoke(app, ["calibrate", str(tmp_path / "run"), "-m", "ncc", "--out", str(cal),
-                              "--check", str(tmp_path / "run"), "--figure", str(fig)])
+    out = runner.invoke(
+        app,
+        [
+            "calibrate",
+            str(tmp_path / "run"),
+            "-m",
+            "ncc",
+            "--out",
+            str(cal),
+            "--check",
+            str(tmp_path / "run"),
+            "--figure",
+            str(fig),
+        ],
+    )
     assert out.exit_code == 0, out.output
     runs = json.loads(out.output)["runs"]
     assert [r["role"] for r in runs] == ["fit", "check"] and all(0 <= r["ece_calibrated"] <= 1 for r in runs)

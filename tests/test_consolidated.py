@@ -6,8 +6,8 @@ from pathlib import Path
 
 import cv2
 import pytest
-from conftest import textured_image
 
+from conftest import textured_image
 from tralign.datasets import detect_loader, open_dataset, sample_path
 from tralign.errors import ConfigError, DataError
 

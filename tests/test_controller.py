@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shifted_pair
 
 import tralign
+from conftest import shifted_pair
 from tralign.api import Map
 from tralign.errors import DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
@@ -15,8 +15,12 @@ from tralign.types import Estimate
 
 def controller(profile: TaughtProfile | None = None, **cfg: float) -> RepeatController:
     base, _ = shifted_pair(0)
-    return RepeatController(tralign.load_method("star-brief"), Map.from_images([base]), profile or TaughtProfile.constant(0.5, 0.1),
-                            ControllerConfig(**cfg))
+    return RepeatController(
+        tralign.load_method("star-brief"),
+        Map.from_images([base]),
+        profile or TaughtProfile.constant(0.5, 0.1),
+        ControllerConfig(**cfg),
+    )
 
 
 def test_positive_shift_turns_right() -> None:
@@ -51,7 +55,9 @@ def test_step_aligns_against_the_nearest_map_place(texture: np.ndarray, shift: i
     map_a, live = shifted_pair(shift, base=texture)
     other, _ = shifted_pair(0, base=np.ascontiguousarray(texture[::-1]))
     m = Map.from_images([other, map_a], spacing_m=2.0)
-    c = RepeatController(tralign.load_method("star-brief"), m, TaughtProfile.constant(1.0), ControllerConfig(pixel_turn_gain=0.001))
+    c = RepeatController(
+        tralign.load_method("star-brief"), m, TaughtProfile.constant(1.0), ControllerConfig(pixel_turn_gain=0.001)
+    )
     forward, angular, est = c.step(live, distance=1.6)  # nearest place: the second, at 2 m
     assert est.info["map_place"] == 1 and est.shift == pytest.approx(shift, abs=2)
     assert angular == pytest.approx(-0.001 * est.shift)

@@ -63,7 +63,9 @@ def test_grief_places_short_row_is_an_error(tmp_path):
 
 
 def test_grief_seasons_reference_and_all_pairs(tmp_path):
-    root = _seasons(tmp_path / "s", {"season_00": "0 0\n0 0\n0 0\n", "season_01": "5 1\n-7 0\n3 2\n", "season_02": "1 0\n2 0\n3 0\n"})
+    root = _seasons(
+        tmp_path / "s", {"season_00": "0 0\n0 0\n0 0\n", "season_01": "5 1\n-7 0\n3 2\n", "season_02": "1 0\n2 0\n3 0\n"}
+    )
     ref = open_dataset(root)
     assert ref.loader == "grief-seasons" and len(ref) == 6
     assert {p.id: p.gt_shift for p in ref}["season_00-season_01/000000001"] == -7
@@ -110,11 +112,7 @@ def test_manifest_errors_name_the_line(tmp_path):
     _img(tmp_path / "root" / "a.png")
     _img(tmp_path / "outside.png")
     (tmp_path / "root" / "m.csv").write_text(
-        "map,live,gt\n"
-        "a.png,a.png,1\n"
-        "a.png,missing.png,1\n"
-        "a.png,a.png,abc\n"
-        "../outside.png,a.png,1\n"
+        "map,live,gt\na.png,a.png,1\na.png,missing.png,1\na.png,a.png,abc\n../outside.png,a.png,1\n"
     )
     ds = open_dataset(tmp_path / "root" / "m.csv")
     assert len(ds) == 1

@@ -14,7 +14,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _load(name: str, path: Path):  # noqa: ANN202
+def _load(name: str, path: Path):
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -25,12 +25,48 @@ hooks = _load("tralign_docs_hooks", REPO / "docs" / "hooks.py")
 docs_tables = _load("tralign_docs_tables", REPO / "scripts" / "docs_tables.py")
 
 SUMMARY = [
-    {"dataset": "d", "method": "sift", "group": "all", "n": 10, "n_estimated": 9, "mean": 12.34, "median": 5.0, "rmse": 20.0,
-     "std": 3.0, "fail_rate": 0.25, "coverage": 0.9, "ms_per_pair": 483.6},
-    {"dataset": "d", "method": "ncc", "group": "all", "n": 10, "n_estimated": 10, "mean": 1.0, "median": 1.0, "rmse": 1.0,
-     "std": 0.0, "fail_rate": 0.0, "coverage": 1.0, "ms_per_pair": 9.6},
-    {"dataset": "d", "method": "ncc", "group": "night", "n": 5, "n_estimated": 5, "mean": 9.0, "median": 9.0, "rmse": 9.0,
-     "std": 0.0, "fail_rate": 0.6, "coverage": 1.0, "ms_per_pair": 9.6},
+    {
+        "dataset": "d",
+        "method": "sift",
+        "group": "all",
+        "n": 10,
+        "n_estimated": 9,
+        "mean": 12.34,
+        "median": 5.0,
+        "rmse": 20.0,
+        "std": 3.0,
+        "fail_rate": 0.25,
+        "coverage": 0.9,
+        "ms_per_pair": 483.6,
+    },
+    {
+        "dataset": "d",
+        "method": "ncc",
+        "group": "all",
+        "n": 10,
+        "n_estimated": 10,
+        "mean": 1.0,
+        "median": 1.0,
+        "rmse": 1.0,
+        "std": 0.0,
+        "fail_rate": 0.0,
+        "coverage": 1.0,
+        "ms_per_pair": 9.6,
+    },
+    {
+        "dataset": "d",
+        "method": "ncc",
+        "group": "night",
+        "n": 5,
+        "n_estimated": 5,
+        "mean": 9.0,
+        "median": 9.0,
+        "rmse": 9.0,
+        "std": 0.0,
+        "fail_rate": 0.6,
+        "coverage": 1.0,
+        "ms_per_pair": 9.6,
+    },
 ]
 
 
@@ -58,7 +94,9 @@ def test_several_files_labels_and_missing_methods(docs):
     assert lines[0] == "| method | use it for | A fail % (>35 px) | B fail % (>35 px) |"
     assert lines[2] == "| `ncc` | cheap | 0.0 | 0.0 |"
     assert lines[3] == "| `sift` |  | 25.0 | – |"  # not in b.json: shown as missing, never invented
-    (docs / "results" / "bench.json").write_text(json.dumps({"median_ms_per_pair": {"sift": 400.0, "ncc": 10.0}, "reference": "sift"}))
+    (docs / "results" / "bench.json").write_text(
+        json.dumps({"median_ms_per_pair": {"sift": 400.0, "ncc": 10.0}, "reference": "sift"})
+    )
     table = hooks.render("files=results/b.json | rows=ncc,sift | columns=n | bench=results/bench.json", docs).splitlines()
     assert table[0] == "| method | N | benchmark ms/pair | × sift |"
     assert table[2:] == ["| `ncc` | 10 | 10.0 | 0.03 |", "| `sift` | – | 400.0 | 1.00 |"]
@@ -66,26 +104,41 @@ def test_several_files_labels_and_missing_methods(docs):
 
 
 def test_bad_markers_are_errors(docs):
-    for spec, message in (("rows=sift", "needs files"), ("files=results/a.json | colums=n", "unknown keys"),
-                          ("files=results/a.json | columns=speed", "unknown column 'speed'"),
-                          ("files=results/none.json", "cannot read the run summary")):
+    for spec, message in (
+        ("rows=sift", "needs files"),
+        ("files=results/a.json | colums=n", "unknown keys"),
+        ("files=results/a.json | columns=speed", "unknown column 'speed'"),
+        ("files=results/none.json", "cannot read the run summary"),
+    ):
         with pytest.raises(hooks.TableError, match=message):
             hooks.render(spec, docs)
 
 
 def test_markers_are_replaced_up_to_their_own_end_marker(docs):
-    text = ("<!-- table: files=results/b.json | columns=n -->\nintro\n"
-            "<!-- table: files=results/a.json | columns=n -->\nstale\n<!-- /table -->\nafter\n")
+    text = (
+        "<!-- table: files=results/b.json | columns=n -->\nintro\n"
+        "<!-- table: files=results/a.json | columns=n -->\nstale\n<!-- /table -->\nafter\n"
+    )
     out = hooks.replace_tables(text, docs, keep_end_marker=True)
     assert "stale" not in out and out.endswith("<!-- /table -->\nafter\n") and "intro" in out
     assert out.count("| `ncc` | 10 |") == 2 and hooks.replace_tables(out, docs, keep_end_marker=True) == out
 
 
 def test_benchmark_tables_come_from_the_benchmark_json(docs):
-    result = {"benchmark": "parallel", "rows": [{"variant": "jobs=1", "median_s": 5.0, "same": True, "samples_s": [5.0, 5.25]},
-                                                {"variant": "jobs=2", "median_s": 2.5, "same": False, "samples_s": [2.5]}],
-              "machine": {"cpu": "CPU", "cores": 2, "load_average": [1.0, 1.0, 1.0], "load_average_after": [2.0, 1.0, 1.0],
-                          "date": "2026-12-14"}}
+    result = {
+        "benchmark": "parallel",
+        "rows": [
+            {"variant": "jobs=1", "median_s": 5.0, "same": True, "samples_s": [5.0, 5.25]},
+            {"variant": "jobs=2", "median_s": 2.5, "same": False, "samples_s": [2.5]},
+        ],
+        "machine": {
+            "cpu": "CPU",
+            "cores": 2,
+            "load_average": [1.0, 1.0, 1.0],
+            "load_average_after": [2.0, 1.0, 1.0],
+            "date": "2026-12-14",
+        },
+    }
     (docs / "results" / "bench-x.json").write_text(json.dumps(result))
     text = "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\nstale\n<!-- /bench-table -->\n"
     out = hooks.replace_tables(text, docs, keep_end_marker=True)
@@ -99,8 +152,13 @@ def test_benchmark_tables_come_from_the_benchmark_json(docs):
 def test_readme_is_short_and_its_tables_match_the_committed_summaries():
     readme = (REPO / "README.md").read_text()
     assert len(readme.splitlines()) < 200
-    for section in ("## Two commands", "## Choose a method", "## Your own images", "## In a robot loop",
-                    "## What tralign does with bad input and faults"):
+    for section in (
+        "## Two commands",
+        "## Choose a method",
+        "## Your own images",
+        "## In a robot loop",
+        "## What tralign does with bad input and faults",
+    ):
         assert section in readme
     assert "make demo" in readme and "make test" in readme and "docs/reliability.md" in readme
     assert docs_tables.main(["--check"]) == 0, "README.md tables are stale: run python scripts/docs_tables.py"
@@ -121,7 +179,7 @@ def _named_patterns(text: str) -> list[str]:
                 if m is None:
                     nxt.append(t)
                     continue
-                nxt += [t[: m.start()] + alt + t[m.end():] for alt in m.group(1).split(",")]
+                nxt += [t[: m.start()] + alt + t[m.end() :] for alt in m.group(1).split(",")]
             expanded = nxt
         patterns += [re.sub(r"\$\{?\w+\}?", "*", t) for t in expanded]
     return patterns
@@ -139,13 +197,17 @@ def test_every_result_file_is_named_with_the_command_that_wrote_it():
 def test_generated_tables_in_the_pages_match_the_committed_summaries():
     pages = [p for p in (REPO / "docs").glob("*.md") if "<!-- /table -->" in p.read_text()]
     assert pages, "no page keeps a generated table"
-    assert docs_tables.main(["--check", *map(str, pages)]) == 0, "docs tables are stale: run python scripts/docs_tables.py docs/*.md"
+    assert docs_tables.main(["--check", *map(str, pages)]) == 0, (
+        "docs tables are stale: run python scripts/docs_tables.py docs/*.md"
+    )
 
 
 def test_row_specs_in_braces_may_hold_separators(docs):
     rows = [{"dataset": "d", "method": "fuse:members=a|b,weights=1|2", "group": "all", "fail_rate": 0.5, "aurc": 0.0004}]
     (docs / "results" / "c.json").write_text(json.dumps(rows))
-    table = hooks.render("files=results/c.json | rows={fuse:members=a|b,weights=1|2 => fuse}=robust | columns=fail_rate,aurc", docs)
+    table = hooks.render(
+        "files=results/c.json | rows={fuse:members=a|b,weights=1|2 => fuse}=robust | columns=fail_rate,aurc", docs
+    )
     assert table.splitlines()[2] == "| `fuse` | robust | 50.0 | 0.04 |"
     table = hooks.render("files=results/c.json | columns=fail_rate", docs)
     assert "`fuse:members=a\\|b,weights=1\\|2`" in table  # the pipe must not end the Markdown cell
@@ -156,8 +218,14 @@ def test_the_site_builds_offline_with_strict_checks(tmp_path):
     pytest.importorskip("mkdocs", reason="the [docs] extra is not installed")
     pytest.importorskip("material", reason="mkdocs-material (the [docs] extra) is not installed")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1", "PYTHONPATH": str(REPO / "src")}
-    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
-                          cwd=REPO, capture_output=True, text=True, env=env, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     index = (tmp_path / "site" / "index.html").read_text()
     assert "fonts.googleapis.com" not in index  # theme.font: false

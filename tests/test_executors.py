@@ -46,8 +46,13 @@ def test_dask_local_cluster_equals_serial(serial_run, tmp_path, monkeypatch):
 
     # Two thread workers in this process: starts in a second, same code path as processes.
     original = executors.DaskExecutor.__init__
-    monkeypatch.setattr(executors.DaskExecutor, "__init__", lambda self, address, jobs=2, threads=1, processes=True:
-                        original(self, address, jobs=jobs, threads=threads, processes=False))
+    monkeypatch.setattr(
+        executors.DaskExecutor,
+        "__init__",
+        lambda self, address, jobs=2, threads=1, processes=True: original(
+            self, address, jobs=jobs, threads=threads, processes=False
+        ),
+    )
     report = evaluate([open_dataset(sample_path())], METHODS, tmp_path / "dask", jobs=2, dask="local")
     assert report.attempted == 20 and report.cache.images_prepared == 40
     assert _rows(tmp_path / "dask").equals(_rows(serial_run))
@@ -60,8 +65,13 @@ def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeyp
     from tralign.evaluation.cache import MemoryCache
 
     original = executors.DaskExecutor.__init__
-    monkeypatch.setattr(executors.DaskExecutor, "__init__", lambda self, address, jobs=2, threads=1, processes=True:
-                        original(self, address, jobs=jobs, threads=threads, processes=False))
+    monkeypatch.setattr(
+        executors.DaskExecutor,
+        "__init__",
+        lambda self, address, jobs=2, threads=1, processes=True: original(
+            self, address, jobs=jobs, threads=threads, processes=False
+        ),
+    )
     kept: list[object] = []
     put = MemoryCache.put
     monkeypatch.setattr(MemoryCache, "put", lambda self, key, value: kept.append(value) or put(self, key, value))
@@ -160,8 +170,9 @@ print(min(faults[2:]))
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 def test_keep_freed_memory_lets_a_process_reuse_large_blocks_without_faulting_them_in_again():
     def faults(mode: str) -> int:
-        out = subprocess.run([sys.executable, "-c", _FAULTS_OF_REUSED_BLOCKS, mode], capture_output=True, text=True,
-                             check=False, timeout=120)
+        out = subprocess.run(
+            [sys.executable, "-c", _FAULTS_OF_REUSED_BLOCKS, mode], capture_output=True, text=True, check=False, timeout=120
+        )
         assert out.returncode == 0, out.stderr[-2000:]
         return int(out.stdout.split()[-1])
 

@@ -26,11 +26,30 @@ def _write(tmp_path: Path, text: str, name: str = "exp.yaml") -> Path:
 
 
 def test_a_file_gives_the_same_experiment_as_the_flags(tmp_path):
-    config = _write(tmp_path, f"out: {tmp_path / 'a'}\ndatasets:\n  - path: {sample_path()}\n    protocol: all-pairs\n"
-                              "methods: [ncc, phase-correlation]\nlimit: 4\n")
+    config = _write(
+        tmp_path,
+        f"out: {tmp_path / 'a'}\ndatasets:\n  - path: {sample_path()}\n    protocol: all-pairs\n"
+        "methods: [ncc, phase-correlation]\nlimit: 4\n",
+    )
     by_file = runner.invoke(app, ["evaluate", "--config", str(config), "-q"])
-    by_flags = runner.invoke(app, ["evaluate", str(sample_path()), "--protocol", "all-pairs", "-m", "ncc", "-m", "phase-correlation",
-                                   "--limit", "4", "-o", str(tmp_path / "b"), "-q"])
+    by_flags = runner.invoke(
+        app,
+        [
+            "evaluate",
+            str(sample_path()),
+            "--protocol",
+            "all-pairs",
+            "-m",
+            "ncc",
+            "-m",
+            "phase-correlation",
+            "--limit",
+            "4",
+            "-o",
+            str(tmp_path / "b"),
+            "-q",
+        ],
+    )
     assert by_file.exit_code == 0 and by_flags.exit_code == 0, by_file.output + by_flags.output
     a, b = (load_results(tmp_path / r).sort_values(["method", "pair_id"]).reset_index(drop=True) for r in "ab")
     assert len(a) == 8 and a[["method", "pair_id", "estimate"]].equals(b[["method", "pair_id", "estimate"]])
@@ -51,8 +70,11 @@ def test_the_run_folder_keeps_an_experiment_file_that_recreates_it(tmp_path):
 
 
 def test_an_experiment_round_trips_through_its_yaml(tmp_path):
-    config = _write(tmp_path, "out: runs/x\ndatasets: [data/a, {path: data/b, loader: manifest}]\nmethods: sift\n"
-                              "conditions: night\nsample: 5\nseed: 3\n")
+    config = _write(
+        tmp_path,
+        "out: runs/x\ndatasets: [data/a, {path: data/b, loader: manifest}]\nmethods: sift\n"
+        "conditions: night\nsample: 5\nseed: 3\n",
+    )
     experiment = Experiment.from_file(config)
     assert experiment.methods == ["sift"] and experiment.conditions == ["night"] and experiment.datasets[1].loader == "manifest"
     again = Experiment.from_file(_write(tmp_path, experiment.to_yaml(), "again.yaml"))
@@ -99,13 +121,19 @@ def test_limit_and_sample_pick_a_few_pairs():
 
 
 def test_a_bad_method_fails_before_any_data_set_is_read(tmp_path):
-    result = runner.invoke(app, ["evaluate", str(tmp_path / "no-such-data"), "-m", "ncc", "-m", "nosuch", "-o", str(tmp_path / "r")])
+    result = runner.invoke(
+        app, ["evaluate", str(tmp_path / "no-such-data"), "-m", "ncc", "-m", "nosuch", "-o", str(tmp_path / "r")]
+    )
     assert result.exit_code != 0 and "unknown method 'nosuch'" in str(result.exception)
 
 
 def test_choices_are_refused_by_the_parser(tmp_path):
-    for args in (["nav", str(tmp_path), "--format", "xml"], ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--loader", "bogus"],
-                 ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--condition", "snow"], ["summary", str(tmp_path), "--by", "nope"]):
+    for args in (
+        ["nav", str(tmp_path), "--format", "xml"],
+        ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--loader", "bogus"],
+        ["evaluate", str(sample_path()), "-m", "ncc", "-o", "x", "--condition", "snow"],
+        ["summary", str(tmp_path), "--by", "nope"],
+    ):
         result = runner.invoke(app, args)
         assert result.exit_code == 2 and "Invalid value" in result.output, args
     from typing import get_args
@@ -113,8 +141,11 @@ def test_choices_are_refused_by_the_parser(tmp_path):
     from tralign.cli.common import LoaderName
     from tralign.registry import LOADERS
 
-    assert set(get_args(LoaderName)) == set(LOADERS.names()) >= {"bearnav", "consolidated", "grief-places", "grief-seasons",
-                                                                 "known-shift", "manifest"}
+    assert (
+        set(get_args(LoaderName))
+        == set(LOADERS.names())
+        >= {"bearnav", "consolidated", "grief-places", "grief-seasons", "known-shift", "manifest"}
+    )
 
 
 def test_config_and_data_set_flags_do_not_mix(tmp_path):
@@ -129,8 +160,11 @@ def test_run_checks_every_file_first_then_goes_on_after_a_failed_one(tmp_path):
     result = runner.invoke(app, ["run", str(good), str(typo)])
     assert result.exit_code != 0 and "unknown method 'ncx'" in str(result.exception)
     assert not (tmp_path / "good").exists()  # nothing ran
-    clash = _write(tmp_path, f"out: {tmp_path / 'good'}\ndatasets: [{{path: {sample_path()}, protocol: all-pairs}}]\nmethods: [ncc]\n",
-                   "clash.yaml")
+    clash = _write(
+        tmp_path,
+        f"out: {tmp_path / 'good'}\ndatasets: [{{path: {sample_path()}, protocol: all-pairs}}]\nmethods: [ncc]\n",
+        "clash.yaml",
+    )
     result = runner.invoke(app, ["run", str(good), str(clash), str(good), "-q"])
     assert result.exit_code == 1 and "1 of 3 experiment(s) failed" in result.output and "already in run folder" in result.output
     assert len(load_results(tmp_path / "good")) == 2
@@ -150,7 +184,9 @@ def test_each_method_is_built_once_per_run(tmp_path, monkeypatch, command):
 
     monkeypatch.setattr(methods, "make_method", counting)
     monkeypatch.setattr(runner_module, "make_method", counting)
-    config = _write(tmp_path, f"out: {tmp_path / 'run'}\ndatasets: [{sample_path()}]\nmethods: [ncc, phase-correlation]\nlimit: 2\n")
+    config = _write(
+        tmp_path, f"out: {tmp_path / 'run'}\ndatasets: [{sample_path()}]\nmethods: [ncc, phase-correlation]\nlimit: 2\n"
+    )
     args = ["evaluate", "--config", str(config), "-q"] if command == "evaluate" else ["run", str(config), "-q"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shifted_pair
 
+from conftest import shifted_pair
 from tralign.errors import ConfigError
 from tralign.methods import make_method
 from tralign.methods.features import FeatureConfig, extract_features, vote_histogram
@@ -129,8 +129,15 @@ def sample_images():
 # Float (SIFT) and binary (BRIEF, ORB, BRISK, AKAZE) descriptors, GRIEF's and the thesis's
 # matching rules, and the ratio / cross-check switches.
 MATCHING_SPECS = [
-    "grief-sift", "grief-star-brief", "sift", "orb", "brisk", "akaze",
-    "sift:ratio=0.8", "orb:ratio=0.8,cross_check=false", "star-brief:ratio=1.0",
+    "grief-sift",
+    "grief-star-brief",
+    "sift",
+    "orb",
+    "brisk",
+    "akaze",
+    "sift:ratio=0.8",
+    "orb:ratio=0.8,cross_check=false",
+    "star-brief:ratio=1.0",
 ]
 
 
@@ -188,7 +195,10 @@ def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
     a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
     assert _exact_distances(a, b, binary=False) is None  # noqa: not integral
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=1.0)
-    got, want = match_features(cfg, _features(a, False), _features(b, False)), _reference_match(cfg, _features(a, False), _features(b, False))
+    got, want = (
+        match_features(cfg, _features(a, False), _features(b, False)),
+        _reference_match(cfg, _features(a, False), _features(b, False)),
+    )
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 

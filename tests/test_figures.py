@@ -5,10 +5,10 @@ from __future__ import annotations
 import matplotlib.colors as mcolors
 import numpy as np
 import pytest
-from conftest import shifted_pair
-from test_stats import results_frame
 
 import tralign
+from conftest import shifted_pair
+from test_stats import results_frame
 from tralign.evaluation import stats
 from tralign.reporting import figures
 
@@ -20,9 +20,18 @@ def run_frame():
         for i in range(40):
             e = float(rng.exponential(scale))
             missing = method == "bad" and i % 10 == 0
-            rows.append({"method": method, "pair_id": f"p{i}", "position": i % 8, "sequence": f"t{i // 8}",
-                         "condition": ["day", "night"][i % 2], "abs_error": None if missing else e, "estimate": e,
-                         "status": "no-estimate" if missing else "ok"})
+            rows.append(
+                {
+                    "method": method,
+                    "pair_id": f"p{i}",
+                    "position": i % 8,
+                    "sequence": f"t{i // 8}",
+                    "condition": ["day", "night"][i % 2],
+                    "abs_error": None if missing else e,
+                    "estimate": e,
+                    "status": "no-estimate" if missing else "ok",
+                }
+            )
     return results_frame(rows)
 
 
@@ -63,7 +72,9 @@ def test_position_figure_heat_map_values():
     frame = run_frame()
     fig = figures.position_figure(frame, "d", threshold=35)
     image = fig.axes[1].images[0].get_array()
-    fails = frame.assign(f=stats.failures(frame, 35)).pivot_table(index="method", columns="position", values="f").loc[["good", "bad"]]
+    fails = (
+        frame.assign(f=stats.failures(frame, 35)).pivot_table(index="method", columns="position", values="f").loc[["good", "bad"]]
+    )
     assert np.allclose(np.asarray(image), 100 * fails.to_numpy())
 
 
@@ -96,9 +107,13 @@ def test_similarity_curve_with_transforms(texture, tmp_path):
     from tralign.nn.peaks import transform_curve
 
     shifts, sim = est.curve
-    fig = figures.similarity_curve_figure(shifts, sim, {"spline": transform_curve(shifts, sim, "spline"),
-                                                        "gauss": transform_curve(shifts, sim, "gauss")[1]},
-                                          gt=-12.5, estimate=est.shift)
+    fig = figures.similarity_curve_figure(
+        shifts,
+        sim,
+        {"spline": transform_curve(shifts, sim, "spline"), "gauss": transform_curve(shifts, sim, "gauss")[1]},
+        gt=-12.5,
+        estimate=est.shift,
+    )
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert {"similarity (raw)", "spline", "gauss"} <= set(labels)
     raw = fig.axes[0].get_lines()[0]
@@ -123,7 +138,9 @@ def test_save_lays_out_once_and_grows_the_file_only_for_text_wider_than_the_figu
     assert Image.open(png).size == (width, height) and fig.get_layout_engine() is None
     assert svg.read_text().count("<svg") == 1
     # a title far wider than the figure is kept whole, as bbox_inches="tight" kept it
-    wide = figures.threshold_curve_figure(frame.assign(dataset="a-very-long-data-set-name " * 6), "a-very-long-data-set-name " * 6)
+    wide = figures.threshold_curve_figure(
+        frame.assign(dataset="a-very-long-data-set-name " * 6), "a-very-long-data-set-name " * 6
+    )
     (png,) = figures.save(wide, tmp_path / "wide", formats=("png",))
     assert Image.open(png).size[0] > width * 1.5
 
@@ -137,7 +154,9 @@ def test_log_axes_label_plain_numbers_and_positions_bars_are_one_path():
     fig = figures.position_figure(frame, "d", threshold=35)
     (bars,) = fig.axes[0].patches
     heights = bars.get_path().vertices.reshape(-1, 5, 2)[:, 1, 1]  # each rectangle: 4 corners and its close
-    expected = 100 * frame.assign(f=stats.failures(frame, 35)).groupby(["method", "position"])["f"].mean().groupby("position").mean()
+    expected = (
+        100 * frame.assign(f=stats.failures(frame, 35)).groupby(["method", "position"])["f"].mean().groupby("position").mean()
+    )
     assert np.allclose(heights, expected.to_numpy())
 
 
@@ -147,4 +166,4 @@ def test_save_lays_out_in_one_pass_what_the_tight_engine_lays_out_in_two(tmp_pat
         engine_fig, saved_fig = make(frame, "d"), make(frame, "d")
         engine_fig.get_layout_engine().execute(engine_fig)
         figures.save(saved_fig, tmp_path / make.__name__, formats=("png",))
-        assert ([ax.get_position().bounds for ax in saved_fig.axes] == [ax.get_position().bounds for ax in engine_fig.axes])
+        assert [ax.get_position().bounds for ax in saved_fig.axes] == [ax.get_position().bounds for ax in engine_fig.axes]

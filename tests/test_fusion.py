@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shifted_pair
 
+from conftest import shifted_pair
 from tralign.datasets import open_dataset, sample_path
 from tralign.errors import ConfigError
 from tralign.methods import make_method

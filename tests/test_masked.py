@@ -28,7 +28,7 @@ def _top_masked(img: np.ndarray) -> np.ndarray:
     return heat
 
 
-def _wrap(spec: str, map_fn=_ones, **kwargs) -> MaskedAligner:  # noqa: ANN001
+def _wrap(spec: str, map_fn=_ones, **kwargs) -> MaskedAligner:
     return MaskedAligner(make_method(spec), "test", map_fn, {}, **kwargs)
 
 
@@ -42,7 +42,14 @@ def two_scene_pair() -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize(
     "spec,kwargs",
-    [("sift", {}), ("sift", {"mode": "weight"}), ("orb", {}), ("orb", {"mode": "weight"}), ("orb", {"stage": "features"}), ("orb", {"source": "live"})],
+    [
+        ("sift", {}),
+        ("sift", {"mode": "weight"}),
+        ("orb", {}),
+        ("orb", {"mode": "weight"}),
+        ("orb", {"stage": "features"}),
+        ("orb", {"source": "live"}),
+    ],
 )
 def test_a_map_of_ones_gives_the_plain_result(spec: str, kwargs: dict, texture: np.ndarray) -> None:
     map_img, live_img = shifted_pair(37, base=texture)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from conftest import shifted_pair
 
+from conftest import shifted_pair
 from tralign.registry import METHODS
 
 

@@ -16,14 +16,16 @@ def _frame(rows):
 
 
 def test_summary_matches_hand_computation():
-    frame = _frame([
-        {"pair_id": "a", "gt": 0.0, "estimate": 3.0, "abs_error": 3.0, "status": "ok"},
-        {"pair_id": "b", "gt": 0.0, "estimate": -4.0, "abs_error": 4.0, "status": "ok"},
-        {"pair_id": "c", "gt": 10.0, "estimate": 60.0, "abs_error": 50.0, "status": "ok", "condition": "night"},
-        {"pair_id": "d", "gt": 5.0, "estimate": None, "abs_error": None, "status": "no-estimate", "condition": "night"},
-        {"pair_id": "e", "gt": 5.0, "estimate": None, "abs_error": None, "status": "error", "runtime_ms": None},
-        {"pair_id": "f", "gt": None, "estimate": 7.0, "abs_error": None, "status": "ok"},
-    ])
+    frame = _frame(
+        [
+            {"pair_id": "a", "gt": 0.0, "estimate": 3.0, "abs_error": 3.0, "status": "ok"},
+            {"pair_id": "b", "gt": 0.0, "estimate": -4.0, "abs_error": 4.0, "status": "ok"},
+            {"pair_id": "c", "gt": 10.0, "estimate": 60.0, "abs_error": 50.0, "status": "ok", "condition": "night"},
+            {"pair_id": "d", "gt": 5.0, "estimate": None, "abs_error": None, "status": "no-estimate", "condition": "night"},
+            {"pair_id": "e", "gt": 5.0, "estimate": None, "abs_error": None, "status": "error", "runtime_ms": None},
+            {"pair_id": "f", "gt": None, "estimate": 7.0, "abs_error": None, "status": "ok"},
+        ]
+    )
     row = summarize(frame).iloc[0]
     errors = [3.0, 4.0, 50.0]
     assert row["n"] == 4 and row["n_estimated"] == 3 and row["n_input_errors"] == 1
@@ -37,10 +39,20 @@ def test_summary_matches_hand_computation():
 
 
 def test_threshold_and_grouping():
-    frame = _frame([
-        {"pair_id": "a", "gt": 0.0, "estimate": 20.0, "abs_error": 20.0, "status": "ok"},
-        {"pair_id": "b", "gt": 0.0, "estimate": 40.0, "abs_error": 40.0, "status": "ok", "condition": "night", "tags": "uncertain;blur"},
-    ])
+    frame = _frame(
+        [
+            {"pair_id": "a", "gt": 0.0, "estimate": 20.0, "abs_error": 20.0, "status": "ok"},
+            {
+                "pair_id": "b",
+                "gt": 0.0,
+                "estimate": 40.0,
+                "abs_error": 40.0,
+                "status": "ok",
+                "condition": "night",
+                "tags": "uncertain;blur",
+            },
+        ]
+    )
     table = summarize(frame, by="condition", threshold=10)
     assert table["group"].tolist() == ["all", "day", "night"]
     assert table.set_index("group").loc["all", "fail_rate"] == 1.0
@@ -59,9 +71,28 @@ def _toy_run():
     rows = []
     for i in range(10):
         e_quiet = 1.0 if i < 3 else None
-        rows.append({"method": "quiet", "pair_id": f"p{i}", "position": i, "gt": 0.0, "estimate": e_quiet, "abs_error": e_quiet,
-                     "status": "ok" if e_quiet is not None else "no-estimate"})
-        rows.append({"method": "steady", "pair_id": f"p{i}", "position": i, "gt": 0.0, "estimate": 8.0 + i, "abs_error": 8.0 + i, "status": "ok"})
+        rows.append(
+            {
+                "method": "quiet",
+                "pair_id": f"p{i}",
+                "position": i,
+                "gt": 0.0,
+                "estimate": e_quiet,
+                "abs_error": e_quiet,
+                "status": "ok" if e_quiet is not None else "no-estimate",
+            }
+        )
+        rows.append(
+            {
+                "method": "steady",
+                "pair_id": f"p{i}",
+                "position": i,
+                "gt": 0.0,
+                "estimate": 8.0 + i,
+                "abs_error": 8.0 + i,
+                "status": "ok",
+            }
+        )
     return _frame(rows)
 
 
@@ -78,8 +109,16 @@ def test_a_low_mean_low_coverage_method_is_not_ranked_first():
 def test_rank_breaks_failure_ties_by_median_then_coverage():
     from tralign.evaluation.metrics import rank_methods
 
-    summary = pd.DataFrame({"dataset": "d", "method": ["a", "b", "c"], "group": "all", "fail_rate": [0.1, 0.1, 0.1],
-                            "median": [5.0, 4.0, 4.0], "coverage": [1.0, 0.9, 1.0]})
+    summary = pd.DataFrame(
+        {
+            "dataset": "d",
+            "method": ["a", "b", "c"],
+            "group": "all",
+            "fail_rate": [0.1, 0.1, 0.1],
+            "median": [5.0, 4.0, 4.0],
+            "coverage": [1.0, 0.9, 1.0],
+        }
+    )
     assert rank_methods(summary).set_index("method")["rank"].to_dict() == {"a": 3, "b": 2, "c": 1}
 
 
@@ -95,7 +134,8 @@ def test_summary_intervals_contain_the_point_estimates():
     assert pd.isna(one_place.loc["quiet", "fail_rate_lo"])  # one place: nothing to resample
     independent = summarize(_toy_run().assign(position=1), ci=True, cluster="none", n_resamples=199).set_index("method")
     assert (independent.loc["quiet", "fail_rate_lo"], independent.loc["quiet", "fail_rate_hi"]) == pytest.approx(
-        (quiet["fail_rate_lo"], quiet["fail_rate_hi"]))
+        (quiet["fail_rate_lo"], quiet["fail_rate_hi"])
+    )
 
 
 def test_a_condition_called_all_is_not_merged_into_the_overall_row():

@@ -35,9 +35,16 @@ def test_small_errors_stay_within_the_corridor():
 
 
 def test_simulate_run_groups_traversals():
-    frame = pd.DataFrame({
-        "dataset": "d", "method": "m", "sequence": ["a"] * 3 + ["b"] * 3, "position": [2, 1, 3] * 2,
-        "status": "ok", "gt": 0.0, "estimate": [0.0, 0.0, 0.0, 300.0, 300.0, 300.0],
-    })
+    frame = pd.DataFrame(
+        {
+            "dataset": "d",
+            "method": "m",
+            "sequence": ["a"] * 3 + ["b"] * 3,
+            "position": [2, 1, 3] * 2,
+            "status": "ok",
+            "gt": 0.0,
+            "estimate": [0.0, 0.0, 0.0, 300.0, 300.0, 300.0],
+        }
+    )
     out = simulate_run(frame, SteeringModel(corridor_m=0.05)).set_index("sequence")
     assert not out.loc["a", "lost"] and out.loc["b", "lost"] and out.loc["a", "steps"] == 3

@@ -21,7 +21,9 @@ def test_train_help_lists_the_training_options():
 
 def test_train_with_zero_epochs_saves_an_untrained_model_and_says_so(tmp_path):
     data = write_shifted_seasons(tmp_path / "ds", [30, -40, 80])
-    result = runner.invoke(app, ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(tmp_path / "m")])
+    result = runner.invoke(
+        app, ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(tmp_path / "m")]
+    )
     assert result.exit_code == 0, result.output
     meta = json.loads((tmp_path / "m" / "training.json").read_text())
     assert meta["trained_on"].startswith("nothing") and meta["command"].startswith("tralign ")

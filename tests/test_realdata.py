@@ -26,7 +26,9 @@ def test_ground_truth_sign_on_michigan(data_root, tmp_path):
 def test_michigan_counts_match_the_grief_protocol(data_root):
     ds = open_dataset(data_root / "michigan", protocol="all-pairs")
     assert len(ds) == 330 and len({p.id for p in ds}) == 330
-    assert [str(p) for p in ds.problems] == [f"{data_root / 'michigan' / 'ground_truth' / 'angles.txt'}:2: warning: 13 values, using the first 12"]
+    assert [str(p) for p in ds.problems] == [
+        f"{data_root / 'michigan' / 'ground_truth' / 'angles.txt'}:2: warning: 13 values, using the first 12"
+    ]
     stromovka = open_dataset(data_root / "stromovka")
     assert len(stromovka) == 101 and not stromovka.problems
 

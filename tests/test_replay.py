@@ -7,18 +7,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from conftest import textured_image
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
-from bag_helpers import open_bag, write_events  # noqa: E402
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from tralign.api import Map  # noqa: E402
-from tralign.cli.main import app  # noqa: E402
-from tralign.datasets.rosbag import import_bag  # noqa: E402
-from tralign.errors import DataError  # noqa: E402
-from tralign.nav.replay import replay  # noqa: E402
+from bag_helpers import open_bag, write_events
+from tralign.api import Map
+from tralign.cli.main import app
+from tralign.datasets.rosbag import import_bag
+from tralign.errors import DataError
+from tralign.nav.replay import replay
 
 SEC = 1_000_000_000
 WORLD = textured_image(width=2400, height=200, seed=3)
@@ -43,20 +44,39 @@ def write_bag(path: Path, shifts: list[int], ros1: bool, odometry: bool = True, 
     for k, shift in enumerate(shifts):
         t = 10 * SEC + k * SEC // 2
         img = view(k // 2, shift)[:, :width]
-        msg = T["sensor_msgs/msg/Image"](header=header(t), height=img.shape[0], width=img.shape[1], encoding="mono8",
-                                         is_bigendian=0, step=img.shape[1], data=img.ravel())
+        msg = T["sensor_msgs/msg/Image"](
+            header=header(t),
+            height=img.shape[0],
+            width=img.shape[1],
+            encoding="mono8",
+            is_bigendian=0,
+            step=img.shape[1],
+            data=img.ravel(),
+        )
         events.append((t, "/cam", msg, "sensor_msgs/msg/Image"))
     if odometry:
         g = T
         for k in range(len(shifts) * 5 + 1):
             t = 10 * SEC + k * SEC // 10
             pose = g["geometry_msgs/msg/PoseWithCovariance"](
-                pose=g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](x=k / 10, y=0.0, z=0.0),
-                                                 orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
-                covariance=np.zeros(36))
+                pose=g["geometry_msgs/msg/Pose"](
+                    position=g["geometry_msgs/msg/Point"](x=k / 10, y=0.0, z=0.0),
+                    orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+                covariance=np.zeros(36),
+            )
             zero = g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-            twist = g["geometry_msgs/msg/TwistWithCovariance"](twist=g["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36))
-            events.append((t, "/odom", T["nav_msgs/msg/Odometry"](header=header(t), child_frame_id="base", pose=pose, twist=twist), "nav_msgs/msg/Odometry"))
+            twist = g["geometry_msgs/msg/TwistWithCovariance"](
+                twist=g["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)
+            )
+            events.append(
+                (
+                    t,
+                    "/odom",
+                    T["nav_msgs/msg/Odometry"](header=header(t), child_frame_id="base", pose=pose, twist=twist),
+                    "nav_msgs/msg/Odometry",
+                )
+            )
     write_events(writer, ts, serialize, events)
     return path
 

@@ -7,9 +7,9 @@ import re
 
 import numpy as np
 import pytest
-from test_stats import results_frame
 from typer.testing import CliRunner
 
+from test_stats import results_frame
 from tralign.cli.main import app
 from tralign.datasets import open_dataset, sample_path
 from tralign.evaluation.runner import evaluate
@@ -25,18 +25,51 @@ def write_run(tmp_path, n=24):
     for method, scale in (("ref", 30.0), (EVIL, 10.0), ("third", 20.0)):
         for i in range(n):
             e = float(rng.exponential(scale))
-            rows.append({"dataset": "set<1>", "method": method, "pair_id": f"p{i}", "position": i % 6, "sequence": f"t{i // 6}",
-                         "condition": ["day", "night", "transition"][i % 3], "tags": "uncertain;<b>bold</b>" if i % 4 == 0 else "",
-                         "abs_error": e, "estimate": e, "gt": 0.0, "status": "ok", "runtime_ms": 5.0})
+            rows.append(
+                {
+                    "dataset": "set<1>",
+                    "method": method,
+                    "pair_id": f"p{i}",
+                    "position": i % 6,
+                    "sequence": f"t{i // 6}",
+                    "condition": ["day", "night", "transition"][i % 3],
+                    "tags": "uncertain;<b>bold</b>" if i % 4 == 0 else "",
+                    "abs_error": e,
+                    "estimate": e,
+                    "gt": 0.0,
+                    "status": "ok",
+                    "runtime_ms": 5.0,
+                }
+            )
     run = tmp_path / "run"
     store = RunStore(run)
     store.append(results_frame(rows).to_dict(orient="records"))
-    store.write_meta({"created": "2026-01-01T00:00:00+00:00",
-                      "datasets": {"set<1>": {"root": "/data/<root>", "loader": "manifest", "options": {}, "pairs": n,
-                                              "sha256": "abc123", "problems": ["line 3: <bad>"]}},
-                      "invocations": [{"command": "tralign evaluate --method '<script>'", "git_commit": "deadbeef",
-                                       "versions": {"numpy": "2"}, "started": "2026-01-01", "threads": 1, "host": "h"}],
-                      "methods": {}})
+    store.write_meta(
+        {
+            "created": "2026-01-01T00:00:00+00:00",
+            "datasets": {
+                "set<1>": {
+                    "root": "/data/<root>",
+                    "loader": "manifest",
+                    "options": {},
+                    "pairs": n,
+                    "sha256": "abc123",
+                    "problems": ["line 3: <bad>"],
+                }
+            },
+            "invocations": [
+                {
+                    "command": "tralign evaluate --method '<script>'",
+                    "git_commit": "deadbeef",
+                    "versions": {"numpy": "2"},
+                    "started": "2026-01-01",
+                    "threads": 1,
+                    "host": "h",
+                }
+            ],
+            "methods": {},
+        }
+    )
     return run
 
 
@@ -60,8 +93,15 @@ def test_report_escapes_user_strings_and_embeds_figures(built):
     # four figures per data set, each embedded and saved as PNG and SVG
     assert len(re.findall(r'src="data:image/png;base64,[A-Za-z0-9+/=]{1000,}"', page)) == 4
     assert len(list((out / "figures").glob("*.svg"))) == 4
-    for heading in ("Summary", "Thesis layout by condition", "Breakdowns", "Distribution shape", "Paired tests",
-                    "Consecutive failures", "Run metadata"):
+    for heading in (
+        "Summary",
+        "Thesis layout by condition",
+        "Breakdowns",
+        "Distribution shape",
+        "Paired tests",
+        "Consecutive failures",
+        "Run metadata",
+    ):
         assert f">{heading}</h2>" in page
 
 
@@ -91,7 +131,8 @@ def test_report_numbers_match_summary(built):
 
 def test_latex_escape():
     assert report.latex_escape("a_b & 50% $x$ #1 {y} ~ ^ \\") == (
-        r"a\_b \& 50\% \$x\$ \#1 \{y\} \textasciitilde{} \textasciicircum{} \textbackslash{}")
+        r"a\_b \& 50\% \$x\$ \#1 \{y\} \textasciitilde{} \textasciicircum{} \textbackslash{}"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -125,8 +166,12 @@ def test_cli_compare_json(sample_run):
     assert rows and all({"n", "w", "p", "group", "dataset"} <= set(r) for r in rows)
     first = rows[0]
     assert first["group"] == "all" and first["n"] + first["only_baseline"] + first["only_method"] + first["neither"] == 10
-    flipped = json.loads(runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc",
-                                             "--alternative", "method-larger", "-f", "json"]).stdout)
+    flipped = json.loads(
+        runner.invoke(
+            app,
+            ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc", "--alternative", "method-larger", "-f", "json"],
+        ).stdout
+    )
     assert first["p"] is not None and first["p"] != flipped[0]["p"]
     table = runner.invoke(app, ["compare", str(sample_run), "--baseline", "orb", "--method", "ncc"])
     assert table.exit_code == 0 and "stromovka" in table.stdout
@@ -136,8 +181,11 @@ def test_cli_compare_json(sample_run):
 
 def test_cli_compare_shows_families_intervals_and_verdict(sample_run):
     runner = CliRunner()
-    rows = json.loads(runner.invoke(app, ["compare", str(sample_run), "-a", "orb", "-b", "ncc", "--by", "none",
-                                          "--resamples", "199", "-f", "json"]).stdout)
+    rows = json.loads(
+        runner.invoke(
+            app, ["compare", str(sample_run), "-a", "orb", "-b", "ncc", "--by", "none", "--resamples", "199", "-f", "json"]
+        ).stdout
+    )
     (row,) = rows
     assert row["family"] == "stromovka: all pairs" and row["p_holm"] == pytest.approx(row["p"])
     assert row["ci_clusters"] == "10 places" and row["verdict"]
@@ -152,11 +200,22 @@ def _abstainer_run(tmp_path):
     rows = []
     for i in range(30):
         e = 2.0 if i < 6 else None
-        rows.append({"dataset": "d", "method": "picky", "pair_id": f"p{i}", "position": i, "abs_error": e, "estimate": e,
-                     "status": "ok" if e is not None else "no-estimate"})
+        rows.append(
+            {
+                "dataset": "d",
+                "method": "picky",
+                "pair_id": f"p{i}",
+                "position": i,
+                "abs_error": e,
+                "estimate": e,
+                "status": "ok" if e is not None else "no-estimate",
+            }
+        )
         e2 = float(rng.uniform(10, 20))
         rows.append({"dataset": "d", "method": "solid", "pair_id": f"p{i}", "position": i, "abs_error": e2, "estimate": e2})
-        rows.append({"dataset": "d", "method": "third", "pair_id": f"p{i}", "position": i, "abs_error": e2 + 5, "estimate": e2 + 5})
+        rows.append(
+            {"dataset": "d", "method": "third", "pair_id": f"p{i}", "position": i, "abs_error": e2 + 5, "estimate": e2 + 5}
+        )
     run = tmp_path / "abstain"
     RunStore(run).append(results_frame(rows).to_dict(orient="records"))
     RunStore(run).write_meta({"datasets": {}, "invocations": [], "methods": {}})
@@ -181,7 +240,9 @@ def test_report_ranks_by_failures_and_takes_a_named_baseline(tmp_path):
 def test_report_progress_reaches_its_total(tmp_path):
     run = _abstainer_run(tmp_path)
     seen = []
-    report.build_report(run, tmp_path / "r", match_views=False, n_resamples=99, by=(), progress=lambda d, t, w: seen.append((d, t)))
+    report.build_report(
+        run, tmp_path / "r", match_views=False, n_resamples=99, by=(), progress=lambda d, t, w: seen.append((d, t))
+    )
     assert [d for d, _ in seen] == list(range(1, len(seen) + 1))
     assert {t for _, t in seen} == {len(seen)}  # the bar ends full, never beyond
 
@@ -207,9 +268,20 @@ def _confident_run(tmp_path):
         for method, scale in (("one", 5.0), ("two", 25.0), ("three", 60.0)):
             for i in range(40):
                 e = float(rng.exponential(scale))
-                rows.append({"dataset": dataset, "method": method, "pair_id": f"p{i}", "position": i % 10, "sequence": f"t{i // 10}",
-                             "condition": ["day", "night"][i % 2], "abs_error": e, "estimate": e,
-                             "confidence": float(np.exp(-e / 30)), "status": "ok"})
+                rows.append(
+                    {
+                        "dataset": dataset,
+                        "method": method,
+                        "pair_id": f"p{i}",
+                        "position": i % 10,
+                        "sequence": f"t{i // 10}",
+                        "condition": ["day", "night"][i % 2],
+                        "abs_error": e,
+                        "estimate": e,
+                        "confidence": float(np.exp(-e / 30)),
+                        "status": "ok",
+                    }
+                )
     run = tmp_path / "confident"
     RunStore(run).append(results_frame(rows).to_dict(orient="records"))
     RunStore(run).write_meta({"datasets": {}, "invocations": [], "methods": {}})
@@ -245,8 +317,9 @@ def test_figures_drawn_in_a_worker_are_the_same_files(tmp_path, started):
     report.build_report(run, tmp_path / "serial", match_views=False, n_resamples=99, jobs=1)
     assert started == []  # --jobs 1: everything in this process
     seen = []
-    report.build_report(run, tmp_path / "parallel", match_views=False, n_resamples=99, jobs=2,
-                        progress=lambda d, t, w: seen.append((d, t)))
+    report.build_report(
+        run, tmp_path / "parallel", match_views=False, n_resamples=99, jobs=2, progress=lambda d, t, w: seen.append((d, t))
+    )
     (worker,) = started
     assert worker is not None and worker.process.exitcode == 0  # drawn there, and reaped
     serial, parallel = _files(tmp_path / "serial"), _files(tmp_path / "parallel")
@@ -258,8 +331,9 @@ def test_figures_drawn_in_a_worker_are_the_same_files(tmp_path, started):
 
 def test_cli_report_jobs_1_draws_the_figures_in_process(tmp_path, started):
     run = _abstainer_run(tmp_path)
-    res = CliRunner().invoke(app, ["report", str(run), "-o", str(tmp_path / "out"), "--no-match-views", "--jobs", "1",
-                                   "--resamples", "99"])
+    res = CliRunner().invoke(
+        app, ["report", str(run), "-o", str(tmp_path / "out"), "--no-match-views", "--jobs", "1", "--resamples", "99"]
+    )
     assert res.exit_code == 0, res.output
     assert started == [] and len(list((tmp_path / "out" / "figures").glob("*.png"))) == 4
     assert "--jobs" in CliRunner().invoke(app, ["report", "--help"]).output

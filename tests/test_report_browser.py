@@ -13,21 +13,34 @@ from pathlib import Path
 
 import cv2
 import pytest
-from test_report import write_run
 
+from test_report import write_run
 from tralign.reporting import report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (run scripts/ensure-chromium.sh)")
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", "--no-first-run", "--enable-logging=stderr", "--v=0"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--enable-logging=stderr",
+    "--v=0",
+]
 
 
 def chromium(page: Path, profile: Path, *extra: str) -> subprocess.CompletedProcess:
     # a fresh profile per call: nothing from an earlier run (or the user's browser) leaks in
-    return subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *extra, page.resolve().as_uri()],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *extra, page.resolve().as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def page_problems(page: Path, profile: Path) -> tuple[str, list[str]]:
@@ -49,9 +62,11 @@ def page(tmp_path_factory) -> Path:
 
 def test_checker_sees_script_errors(tmp_path):
     bad = tmp_path / "bad.html"
-    bad.write_text("<html><body><p>x</p><script>"
-                   "window.addEventListener('error',function(e){document.body.setAttribute('data-js-error',e.message)});"
-                   "undefinedFunction();</script></body></html>")
+    bad.write_text(
+        "<html><body><p>x</p><script>"
+        "window.addEventListener('error',function(e){document.body.setAttribute('data-js-error',e.message)});"
+        "undefinedFunction();</script></body></html>"
+    )
     _, problems = page_problems(bad, tmp_path / "profile")
     assert any("undefinedFunction" in p for p in problems)
 

@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-from conftest import shifted_pair
 
 import tralign
+from conftest import shifted_pair
 from tralign.api import Map
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 from tralign.nav.ros2_node import RepeatNodeLogic
@@ -22,7 +22,9 @@ def image_msg(img: np.ndarray, pad: int = 0) -> SimpleNamespace:
     rows = np.zeros((img.shape[0], step), np.uint8)
     rows[:, : img.shape[1]] = img
     # rclpy hands uint8[] fields over as array('B')
-    return SimpleNamespace(height=img.shape[0], width=img.shape[1], encoding="mono8", is_bigendian=0, step=step, data=array("B", rows.tobytes()))
+    return SimpleNamespace(
+        height=img.shape[0], width=img.shape[1], encoding="mono8", is_bigendian=0, step=step, data=array("B", rows.tobytes())
+    )
 
 
 def odom_msg(x: float, y: float = 0.0) -> SimpleNamespace:
@@ -30,17 +32,21 @@ def odom_msg(x: float, y: float = 0.0) -> SimpleNamespace:
 
 
 @pytest.fixture
-def node(texture: np.ndarray):  # noqa: ANN201
+def node(texture: np.ndarray):
     near, _ = shifted_pair(0, base=texture)
     far, _ = shifted_pair(0, base=np.ascontiguousarray(texture[::-1]))
-    controller = RepeatController(tralign.load_method("star-brief"), Map.from_images([near, far], spacing_m=1.0),
-                                  TaughtProfile(np.array([[0.0, 0.4, 0.0], [0.75, 0.4, 0.2]])), ControllerConfig(pixel_turn_gain=0.001))
+    controller = RepeatController(
+        tralign.load_method("star-brief"),
+        Map.from_images([near, far], spacing_m=1.0),
+        TaughtProfile(np.array([[0.0, 0.4, 0.0], [0.75, 0.4, 0.2]])),
+        ControllerConfig(pixel_turn_gain=0.001),
+    )
     published: list[tuple[float, float]] = []
     return RepeatNodeLogic(controller, lambda f, a: published.append((f, a))), published
 
 
 @pytest.mark.parametrize("shift", [-50, 30])
-def test_image_then_twist_with_the_derived_sign(node, texture: np.ndarray, shift: int) -> None:  # noqa: ANN001
+def test_image_then_twist_with_the_derived_sign(node, texture: np.ndarray, shift: int) -> None:
     logic, published = node
     logic.on_odometry(odom_msg(0.0))
     logic.on_odometry(odom_msg(0.3, 0.4))  # 0.5 m of travel: still nearest the first place
@@ -51,7 +57,7 @@ def test_image_then_twist_with_the_derived_sign(node, texture: np.ndarray, shift
     assert published == [(0.4, pytest.approx(-0.001 * command.estimate.shift))]
 
 
-def test_taught_command_follows_odometry_and_bad_frames_are_dropped(node, texture: np.ndarray) -> None:  # noqa: ANN001
+def test_taught_command_follows_odometry_and_bad_frames_are_dropped(node, texture: np.ndarray) -> None:
     logic, published = node
     for x in (0.0, 0.5, 1.0):
         logic.on_odometry(odom_msg(x))

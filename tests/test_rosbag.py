@@ -7,17 +7,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from conftest import textured_image
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
-from bag_helpers import open_bag, write_events  # noqa: E402
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from tralign.cli.main import app  # noqa: E402
-from tralign.datasets import detect_loader, open_dataset  # noqa: E402
-from tralign.datasets.rosbag import import_bag, parse_every, read_frames  # noqa: E402
-from tralign.errors import ConfigError, DataError  # noqa: E402
+from bag_helpers import open_bag, write_events
+from tralign.cli.main import app
+from tralign.datasets import detect_loader, open_dataset
+from tralign.datasets.rosbag import import_bag, parse_every, read_frames
+from tralign.errors import ConfigError, DataError
 
 SEC = 1_000_000_000
 T0 = 1_700_000_000 * SEC
@@ -27,7 +28,7 @@ def frame(k: int) -> np.ndarray:
     return textured_image(width=64, height=40, seed=k)
 
 
-def _msgs(ts, ros1: bool):  # noqa: ANN001, ANN202
+def _msgs(ts, ros1: bool):
     T = ts.types
     Time = T["builtin_interfaces/msg/Time"]
 
@@ -42,7 +43,15 @@ def _msgs(ts, ros1: bool):  # noqa: ANN001, ANN202
         step = img.shape[1] * channels + pad
         rows = np.zeros((img.shape[0], step), np.uint8)
         rows[:, : img.shape[1] * channels] = img.reshape(img.shape[0], -1)
-        return T["sensor_msgs/msg/Image"](header=header(t), height=img.shape[0], width=img.shape[1], encoding=encoding, is_bigendian=0, step=step, data=rows.ravel())
+        return T["sensor_msgs/msg/Image"](
+            header=header(t),
+            height=img.shape[0],
+            width=img.shape[1],
+            encoding=encoding,
+            is_bigendian=0,
+            step=step,
+            data=rows.ravel(),
+        )
 
     def compressed(t: int, img: np.ndarray) -> object:
         ok, data = cv2.imencode(".png", img)
@@ -51,11 +60,17 @@ def _msgs(ts, ros1: bool):  # noqa: ANN001, ANN202
     def odom(t: int, x: float) -> object:
         g = T
         pose = g["geometry_msgs/msg/PoseWithCovariance"](
-            pose=g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0), orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+            pose=g["geometry_msgs/msg/Pose"](
+                position=g["geometry_msgs/msg/Point"](x=x, y=0.0, z=0.0),
+                orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
             covariance=np.zeros(36),
         )
         twist = g["geometry_msgs/msg/TwistWithCovariance"](
-            twist=g["geometry_msgs/msg/Twist"](linear=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0), angular=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+            twist=g["geometry_msgs/msg/Twist"](
+                linear=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                angular=g["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+            ),
             covariance=np.zeros(36),
         )
         return T["nav_msgs/msg/Odometry"](header=header(t), child_frame_id="base", pose=pose, twist=twist)
@@ -128,7 +143,9 @@ def test_import_makes_a_loadable_data_set(tmp_path: Path) -> None:
 
 def test_cli(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "run.bag", ros1=True, n=4)
-    result = CliRunner().invoke(app, ["import-bag", str(bag), "--topic", "/camera/color", "--every", "0.5s", "--out", str(tmp_path / "ds")])
+    result = CliRunner().invoke(
+        app, ["import-bag", str(bag), "--topic", "/camera/color", "--every", "0.5s", "--out", str(tmp_path / "ds")]
+    )
     assert result.exit_code == 0, result.output
     assert len(list((tmp_path / "ds" / "images" / "run").glob("*.png"))) == 4
 

@@ -44,8 +44,21 @@ def test_results_have_every_column_and_reuse_features(tmp_path, monkeypatch):
     frame = load_results(tmp_path / "run")
     assert len(frame) == 20 and set(frame["status"]) <= {"ok", "no-estimate"}
     row = frame.iloc[0]
-    for column in ("pair_id", "dataset", "method", "condition", "sequence", "position", "gt", "estimate", "abs_error",
-                   "status", "matches", "inliers", "runtime_ms"):
+    for column in (
+        "pair_id",
+        "dataset",
+        "method",
+        "condition",
+        "sequence",
+        "position",
+        "gt",
+        "estimate",
+        "abs_error",
+        "status",
+        "matches",
+        "inliers",
+        "runtime_ms",
+    ):
         assert column in frame.columns
     assert row["runtime_ms"] >= row["compare_ms"]
     ok = frame[frame["status"] == "ok"]
@@ -97,7 +110,20 @@ def test_interrupt_keeps_results_and_resumes(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_killed_cli_run_resumes(tmp_path, sig):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "--method", "orb", "--out", str(out), "-q", "--flush-seconds", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tralign.cli.main",
+        "evaluate",
+        str(sample_path()),
+        "--method",
+        "orb",
+        "--out",
+        str(out),
+        "-q",
+        "--flush-seconds",
+        "0",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
     parts_dir = RunStore(out).parts_dir
     deadline = time.time() + 120
@@ -137,7 +163,9 @@ def test_parallel_run_gives_the_serial_results(tmp_path):
     key = ["method", "pair_id"]
     serial = load_results(tmp_path / "serial").sort_values(key).reset_index(drop=True)
     parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
-    assert serial[key + ["estimate", "status", "matches", "inliers"]].equals(parallel[key + ["estimate", "status", "matches", "inliers"]])
+    assert serial[key + ["estimate", "status", "matches", "inliers"]].equals(
+        parallel[key + ["estimate", "status", "matches", "inliers"]]
+    )
     assert RunStore(tmp_path / "parallel").read_meta()["invocations"][0]["jobs"] == 2
 
 
@@ -194,8 +222,12 @@ def test_a_run_holds_a_few_blocks_of_a_generated_data_set_not_all_its_pairs(tmp_
     ds = known_shift_pairs(images, crop_width=0.4, pairs_per_image=40, name="lazy")
     counted = _CountedPairs(ds.pairs)
     held: list[int] = []
-    report = evaluate([replace(ds, pairs=counted)], ["phase-correlation"], tmp_path / "lazy",
-                      progress=lambda done, total, what: held.append(len(counted.alive)))
+    report = evaluate(
+        [replace(ds, pairs=counted)],
+        ["phase-correlation"],
+        tmp_path / "lazy",
+        progress=lambda done, total, what: held.append(len(counted.alive)),
+    )
     assert report.attempted == len(ds) == 800
     assert max(held) <= 4 * BLOCK_PAIRS, max(held)  # a list of pairs would hold all 800
     listed = evaluate([replace(ds, pairs=list(ds.pairs))], ["phase-correlation"], tmp_path / "listed")

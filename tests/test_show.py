@@ -17,7 +17,9 @@ def test_show_writes_overlays_and_matches(tmp_path, monkeypatch):
     monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path / "cache"))
     a = sample_path() / "season_00" / "000000050.jpg"
     b = sample_path() / "season_01" / "000000050.jpg"
-    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb+selsearch:width=128", "-o", str(tmp_path / "out"), "--width", "400"])
+    result = runner.invoke(
+        app, ["show", str(a), str(b), "-m", "orb+selsearch:width=128", "-o", str(tmp_path / "out"), "--width", "400"]
+    )
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
     assert names == [

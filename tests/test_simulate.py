@@ -27,10 +27,14 @@ def drive(error_px: float | None, y0: float = 0.0, phi0: float = 0.0, cfg: SimCo
     profile = turning_profile(cfg, 100.0)
     path = TaughtPath(profile, 100.0)
     blank = np.zeros((32, 32), np.uint8)
-    c = RepeatController(tralign.load_method("star-brief"), Map.from_images([blank]), profile,
-                         ControllerConfig(pixel_turn_gain=cfg.pixel_turn_gain))
+    c = RepeatController(
+        tralign.load_method("star-brief"),
+        Map.from_images([blank]),
+        profile,
+        ControllerConfig(pixel_turn_gain=cfg.pixel_turn_gain),
+    )
 
-    def observe(true_shift: float, place: int, odom: float, rng: np.random.Generator):  # noqa: ANN202
+    def observe(true_shift: float, place: int, odom: float, rng: np.random.Generator):
         est = Estimate.none("test") if error_px is None else Estimate(shift=true_shift + error_px)
         return c.command(est, odom)
 
@@ -98,8 +102,27 @@ def test_cli_on_the_sample(tmp_path: Path) -> None:
     from tralign.cli.main import app
 
     out = tmp_path / "sim"
-    result = CliRunner().invoke(app, ["simulate", str(sample_path()), "-m", "star-brief", "-k", "2", "--places-per-run", "4",
-                                      "--place-spacing-m", "2", "-c", "real", "-c", "night", "-o", str(out)])
+    result = CliRunner().invoke(
+        app,
+        [
+            "simulate",
+            str(sample_path()),
+            "-m",
+            "star-brief",
+            "-k",
+            "2",
+            "--places-per-run",
+            "4",
+            "--place-spacing-m",
+            "2",
+            "-c",
+            "real",
+            "-c",
+            "night",
+            "-o",
+            str(out),
+        ],
+    )
     assert result.exit_code == 0, result.output
     import json
 

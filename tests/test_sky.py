@@ -21,7 +21,9 @@ def _scene(horizon: np.ndarray, seed: int = 0, color: bool = False) -> tuple[np.
     true_sky = rows < horizon[None, :]
     img = np.where(true_sky, sky, ground).clip(0, 255).astype(np.uint8)
     if color:
-        img = cv2.merge([img, np.clip(img.astype(int) - 15, 0, 255).astype(np.uint8), np.clip(img.astype(int) - 40, 0, 255).astype(np.uint8)])
+        img = cv2.merge(
+            [img, np.clip(img.astype(int) - 15, 0, 255).astype(np.uint8), np.clip(img.astype(int) - 40, 0, 255).astype(np.uint8)]
+        )
     return img, true_sky
 
 

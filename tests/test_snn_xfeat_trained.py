@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 import pytest
-from nn_helpers import write_shifted_seasons
 
+from nn_helpers import write_shifted_seasons
 from tralign.errors import ConfigError
 
 torch = pytest.importorskip("torch")
@@ -65,7 +65,9 @@ def test_cached_features_are_the_frozen_backbone_on_the_standardised_image(seaso
     img, _ = bank.get(path)
     with torch.no_grad():
         plain = model.backbone.frozen_features(torch.from_numpy(standardize(img))[None, None])[0]
-        mirrored = model.backbone.frozen_features(torch.from_numpy(standardize(np.ascontiguousarray(img[:, ::-1])))[None, None])[0]
+        mirrored = model.backbone.frozen_features(torch.from_numpy(standardize(np.ascontiguousarray(img[:, ::-1])))[None, None])[
+            0
+        ]
     assert torch.allclose(cache[(path, 0, False)], plain)
     assert torch.allclose(cache[(path, 0, True)], mirrored)
     assert not torch.allclose(cache[(path, 1, False)], plain)  # the perturbed copy differs

@@ -32,8 +32,17 @@ def two_methods(e_a: list[float | None], e_b: list[float | None], **extra) -> pd
     rows = []
     for method, errs in (("A", e_a), ("B", e_b)):
         for i, e in enumerate(errs):
-            rows.append({"method": method, "pair_id": f"p{i}", "position": i, "abs_error": e, "estimate": e,
-                         "status": "ok" if e is not None else "no-estimate", **{k: v[i] for k, v in extra.items()}})
+            rows.append(
+                {
+                    "method": method,
+                    "pair_id": f"p{i}",
+                    "position": i,
+                    "abs_error": e,
+                    "estimate": e,
+                    "status": "ok" if e is not None else "no-estimate",
+                    **{k: v[i] for k, v in extra.items()},
+                }
+            )
     return results_frame(rows)
 
 
@@ -153,10 +162,13 @@ def test_compare_pair_ignores_input_errors_and_missing_gt():
 
 
 def test_select_best_and_best_vs_best():
-    frame = pd.concat([
-        two_methods([10, 12, 15, 20, 30, 8, 9, 40], [9, 10, 12, 16, 25, 2, 2, 32]),
-        two_methods([50] * 8, [1, 2, 3, 4, 5, 6, 7, 200]).replace({"method": {"A": "C", "B": "D"}}),
-    ], ignore_index=True)
+    frame = pd.concat(
+        [
+            two_methods([10, 12, 15, 20, 30, 8, 9, 40], [9, 10, 12, 16, 25, 2, 2, 32]),
+            two_methods([50] * 8, [1, 2, 3, 4, 5, 6, 7, 200]).replace({"method": {"A": "C", "B": "D"}}),
+        ],
+        ignore_index=True,
+    )
     assert stats.select_best(frame, ["A", "C"]) == {"d": "A"}
     assert stats.select_best(frame, ["B", "D"]) == {"d": "B"}  # mean 13.5 < 28.5
     assert stats.select_best(frame, ["B", "D"], statistic="median") == {"d": "D"}  # 4.5 < 11
@@ -175,10 +187,12 @@ def test_select_best_and_best_vs_best():
 
 
 def test_threshold_curve_counts_no_estimate_as_failure():
-    frame = results_frame([
-        {"method": "m", "pair_id": f"p{i}", "abs_error": e, "estimate": e, "status": "ok" if e is not None else "no-estimate"}
-        for i, e in enumerate([0.0, 5.0, 10.0, 50.0, None])
-    ])
+    frame = results_frame(
+        [
+            {"method": "m", "pair_id": f"p{i}", "abs_error": e, "estimate": e, "status": "ok" if e is not None else "no-estimate"}
+            for i, e in enumerate([0.0, 5.0, 10.0, 50.0, None])
+        ]
+    )
     curve = stats.threshold_curve(frame, [0, 4.9, 5, 10, 49, 200])
     assert curve["success"].tolist() == pytest.approx([0.2, 0.2, 0.4, 0.6, 0.6, 0.8])
     assert (curve["n"] == 5).all()
@@ -191,10 +205,22 @@ def test_longest_run_and_sequence_kpis():
     assert stats.longest_run([]) == 0
     # traversal s1 in shuffled row order: positions 0..5 fail at 1, 2, 3 (one by no estimate)
     errs = {0: 1.0, 1: 100.0, 2: None, 3: 36.0, 4: 2.0, 5: 50.0}
-    rows = [{"method": "m", "sequence": "s1", "pair_id": f"s1/{p}", "position": p, "abs_error": e, "estimate": e,
-             "status": "ok" if e is not None else "no-estimate"} for p, e in errs.items()]
-    rows += [{"method": "m", "sequence": "s2", "pair_id": f"s2/{p}", "position": p, "abs_error": e, "estimate": e}
-             for p, e in {0: 1.0, 1: 80.0, 2: 3.0}.items()]
+    rows = [
+        {
+            "method": "m",
+            "sequence": "s1",
+            "pair_id": f"s1/{p}",
+            "position": p,
+            "abs_error": e,
+            "estimate": e,
+            "status": "ok" if e is not None else "no-estimate",
+        }
+        for p, e in errs.items()
+    ]
+    rows += [
+        {"method": "m", "sequence": "s2", "pair_id": f"s2/{p}", "position": p, "abs_error": e, "estimate": e}
+        for p, e in {0: 1.0, 1: 80.0, 2: 3.0}.items()
+    ]
     frame = results_frame(rows).sample(frac=1.0, random_state=0)
     runs = stats.run_lengths(frame).set_index("sequence")
     assert runs.loc["s1", "longest_run"] == 3 and runs.loc["s1", "failures"] == 4
@@ -205,8 +231,12 @@ def test_longest_run_and_sequence_kpis():
 
 
 def test_iter_groups_sorts_positions_numerically_and_splits_tags():
-    frame = results_frame([{"method": "m", "pair_id": f"p{i}", "position": p, "tags": t, "abs_error": 1.0}
-                           for i, (p, t) in enumerate([(10, "a;b"), (9, ""), (2, "b")])])
+    frame = results_frame(
+        [
+            {"method": "m", "pair_id": f"p{i}", "position": p, "tags": t, "abs_error": 1.0}
+            for i, (p, t) in enumerate([(10, "a;b"), (9, ""), (2, "b")])
+        ]
+    )
     assert [g for g, _ in stats.iter_groups(frame, "position")] == ["all", "2", "9", "10"]
     assert [(g, len(f)) for g, f in stats.iter_groups(frame, "tag")] == [("all", 3), ("a", 1), ("b", 2)]
     with pytest.raises(ConfigError):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import textured_image
 
+from conftest import textured_image
 from tralign.datasets import open_dataset, sample_path
 from tralign.datasets.synthetic import known_shift_pairs
 from tralign.methods import make_method
@@ -53,7 +53,9 @@ def test_seeded_and_conditioned(texture_file) -> None:
     night = known_shift_pairs([texture_file], seed=4, condition="night", severity=0.3)
     assert all(p.condition == "night(synthetic)" for p in night)
     assert [p.gt_shift for p in night] == [p.gt_shift for p in a]
-    np.testing.assert_array_equal(night.pairs[0].load()[1], known_shift_pairs([texture_file], seed=4, condition="night", severity=0.3).pairs[0].load()[1])
+    np.testing.assert_array_equal(
+        night.pairs[0].load()[1], known_shift_pairs([texture_file], seed=4, condition="night", severity=0.3).pairs[0].load()[1]
+    )
 
 
 def test_problems_for_unusable_images(tmp_path, texture_file) -> None:

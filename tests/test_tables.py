@@ -11,7 +11,7 @@ import pytest
 from tralign.reporting import tables as T
 from tralign.reporting.tables import FORMATS, format_summary, markdown_table
 
-EVIL = '<b>x|y</b> & 50% $_'
+EVIL = "<b>x|y</b> & 50% $_"
 
 
 def _table() -> T.Table:
@@ -40,9 +40,21 @@ def test_interval_cells_format_and_sort_by_their_lower_end():
 
 
 def test_summary_table_shows_intervals_beside_their_statistic_and_unknown_columns():
-    summary = pd.DataFrame({"dataset": ["d"], "method": ["m"], "group": ["all"], "n": [10], "mean": [5.0], "mean_lo": [4.0],
-                            "mean_hi": [6.5], "fail_rate": [0.2], "fail_rate_lo": [0.1], "fail_rate_hi": [0.3],
-                            "extra_score": [0.0123]})
+    summary = pd.DataFrame(
+        {
+            "dataset": ["d"],
+            "method": ["m"],
+            "group": ["all"],
+            "n": [10],
+            "mean": [5.0],
+            "mean_lo": [4.0],
+            "mean_hi": [6.5],
+            "fail_rate": [0.2],
+            "fail_rate_lo": [0.1],
+            "fail_rate_hi": [0.3],
+            "extra_score": [0.0123],
+        }
+    )
     table = T.summary_table(summary, threshold=35)
     cols = list(table.frame.columns)
     assert cols == ["dataset", "method", "group", "N", "mean px", "mean 95% CI", "fail % (>35 px)", "fail 95% CI", "extra_score"]
@@ -69,12 +81,38 @@ def test_rows_are_formatted_once_per_frame():
 
 # --- summary formats (JSON keeps fractions, text shows percentages) ---
 
-SUMMARY = pd.DataFrame([
-    {"dataset": "d", "method": "sift", "group": "all", "n": 10, "n_estimated": 0, "mean": float("nan"), "median": float("nan"),
-     "rmse": float("nan"), "std": float("nan"), "fail_rate": 1.0, "coverage": 0.0, "ms_per_pair": 483.64},
-    {"dataset": "d", "method": "ncc", "group": "all", "n": 10, "n_estimated": 10, "mean": 1.26, "median": 1.0, "rmse": 2.0,
-     "std": 0.5, "fail_rate": 0.1, "coverage": 1.0, "ms_per_pair": 9.6},
-])
+SUMMARY = pd.DataFrame(
+    [
+        {
+            "dataset": "d",
+            "method": "sift",
+            "group": "all",
+            "n": 10,
+            "n_estimated": 0,
+            "mean": float("nan"),
+            "median": float("nan"),
+            "rmse": float("nan"),
+            "std": float("nan"),
+            "fail_rate": 1.0,
+            "coverage": 0.0,
+            "ms_per_pair": 483.64,
+        },
+        {
+            "dataset": "d",
+            "method": "ncc",
+            "group": "all",
+            "n": 10,
+            "n_estimated": 10,
+            "mean": 1.26,
+            "median": 1.0,
+            "rmse": 2.0,
+            "std": 0.5,
+            "fail_rate": 0.1,
+            "coverage": 1.0,
+            "ms_per_pair": 9.6,
+        },
+    ]
+)
 
 
 def test_json_keeps_fractions_and_turns_nan_into_null():
@@ -103,11 +141,17 @@ def test_markdown_table_right_aligns_numbers():
 
 def test_rows_of_arrow_backed_and_numpy_columns_are_the_cells_iteration_gives():
     # the rows are converted a column at a time; the cells must be what iterating the frame gives
-    frame = pd.DataFrame({
-        "text": pd.array(["a", None, "c<"], dtype="str"), "arrow": pd.array([1.5, None, 3.0], dtype="float64[pyarrow]"),
-        "ints": pd.array([1, None, 3], dtype="int64[pyarrow]"), "masked": pd.array([1, None, 3], dtype="Int64"),
-        "floats": [0.25, np.nan, 2.0], "objects": [T.Span(0.5, 1.0), None, "x"], "flags": [True, False, True],
-    })
+    frame = pd.DataFrame(
+        {
+            "text": pd.array(["a", None, "c<"], dtype="str"),
+            "arrow": pd.array([1.5, None, 3.0], dtype="float64[pyarrow]"),
+            "ints": pd.array([1, None, 3], dtype="int64[pyarrow]"),
+            "masked": pd.array([1, None, 3], dtype="Int64"),
+            "floats": [0.25, np.nan, 2.0],
+            "objects": [T.Span(0.5, 1.0), None, "x"],
+            "flags": [True, False, True],
+        }
+    )
     table = T.Table("", frame)
     expected = [[(T.default_format(v), v) for v in row] for row in frame.itertuples(index=False)]
     got = table.rows()

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import cv2
 import pytest
-from conftest import textured_image
 from typer.testing import CliRunner
 
+from conftest import textured_image
 from tralign.cli.main import app
 from tralign.cli.validate import validate_dataset
 from tralign.datasets import open_dataset, sample_path

@@ -12,12 +12,12 @@ import cv2
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from PIL import Image  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from PIL import Image
 
-from tralign.datasets import sample_path  # noqa: E402
-from tralign.datasets.conditions import CONDITIONS  # noqa: E402
+from tralign.datasets import sample_path
+from tralign.datasets.conditions import CONDITIONS
 
 OUT = Path(__file__).with_name("conditions-grid.png")
 

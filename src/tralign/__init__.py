@@ -30,14 +30,14 @@ __version__ = "0.1.0"
 
 
 @lru_cache(maxsize=16)
-def get_method(spec: str) -> "MethodAligner":
+def get_method(spec: str) -> MethodAligner:
     """The aligner named by ``spec`` (see ``tralign list``), built once and cached."""
     from tralign.methods import make_method
 
     return make_method(spec)
 
 
-def align(map_img: "np.ndarray", live_img: "np.ndarray", method: str = "sift") -> Estimate:
+def align(map_img: np.ndarray, live_img: np.ndarray, method: str = "sift") -> Estimate:
     """Estimate the shift ``x_live - x_map`` (pixels) between two images with one call.
 
     Both images must be uint8 grayscale or BGR of the same size (checked here, with a clear
@@ -51,4 +51,4 @@ def align(map_img: "np.ndarray", live_img: "np.ndarray", method: str = "sift") -
     return aligner.align(_for_method(map_img, aligner.color), _for_method(live_img, aligner.color))
 
 
-__all__ = ["Aligner", "Estimate", "ImageRef", "Map", "Pair", "align", "get_method", "load_method", "__version__"]
+__all__ = ["Aligner", "Estimate", "ImageRef", "Map", "Pair", "__version__", "align", "get_method", "load_method"]

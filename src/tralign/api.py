@@ -203,11 +203,11 @@ class Map:
         return after if after.distance - distance < distance - before.distance else before
 
     @classmethod
-    def from_images(cls, images: list[np.ndarray], spacing_m: float = 1.0) -> "Map":
+    def from_images(cls, images: list[np.ndarray], spacing_m: float = 1.0) -> Map:
         return cls([Place(k * spacing_m, image=img) for k, img in enumerate(images)])
 
     @classmethod
-    def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> "Map":
+    def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> Map:
         folder = Path(folder)
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
@@ -224,7 +224,7 @@ class Map:
         return cls._numbered(folder, spacing_m, index_names=False)
 
     @classmethod
-    def _from_consolidated(cls, folder: Path, traversal: str | None) -> "Map":
+    def _from_consolidated(cls, folder: Path, traversal: str | None) -> Map:
         csv_path = folder / "consolidated.csv"
         with csv_path.open(newline="") as f:
             rows = list(csv.DictReader(f))
@@ -238,14 +238,16 @@ class Map:
             try:
                 distance = float(row["distance_m"])
             except ValueError:
-                raise DataError(f"distance_m {row['distance_m']!r} is not a number (bag without odometry?)", path=csv_path, line=line) from None
+                raise DataError(
+                    f"distance_m {row['distance_m']!r} is not a number (bag without odometry?)", path=csv_path, line=line
+                ) from None
             places.append(Place(distance, path=folder / row["image"]))
         if not places:
             raise DataError(f"no rows of traversal {name!r}", path=csv_path)
         return cls(places)
 
     @classmethod
-    def _from_bearnav(cls, folder: Path, prefix: str | None) -> "Map":
+    def _from_bearnav(cls, folder: Path, prefix: str | None) -> Map:
         from tralign.datasets.bearnav import _map_files, read_map
 
         groups = _map_files(folder)
@@ -261,7 +263,7 @@ class Map:
         return cls(places)
 
     @classmethod
-    def _numbered(cls, folder: Path, spacing_m: float, index_names: bool) -> "Map":
+    def _numbered(cls, folder: Path, spacing_m: float, index_names: bool) -> Map:
         from tralign.images import IMAGE_EXTENSIONS
 
         if not folder.is_dir():

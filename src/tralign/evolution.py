@@ -260,7 +260,14 @@ def evolve(
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
     else:
         population = initial_population(cfg).tolist()
-        state = {"config": same, "training_set": fingerprint, "next_generation": 0, "population": population, "history": [], "best": None}
+        state = {
+            "config": same,
+            "training_set": fingerprint,
+            "next_generation": 0,
+            "population": population,
+            "history": [],
+            "best": None,
+        }
     started = time.time()
     population = np.array(state["population"], dtype=np.int32)
     for generation in range(state["next_generation"], cfg.generations + 1):

@@ -93,7 +93,9 @@ def check_filestorage(path: Path) -> None:
         block = max((len(m.group()) for m in _BLOCK_PREFIX.finditer(data)), default=0)
         depth = max(int(np.cumsum(flow).max(initial=0)), block)
     if depth > MAX_FILESTORAGE_NESTING:
-        raise DataError(f"OpenCV FileStorage file nests {depth} levels deep (limit {MAX_FILESTORAGE_NESTING}): refused unparsed", path=path)
+        raise DataError(
+            f"OpenCV FileStorage file nests {depth} levels deep (limit {MAX_FILESTORAGE_NESTING}): refused unparsed", path=path
+        )
 
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:

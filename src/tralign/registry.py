@@ -88,7 +88,7 @@ def _load_builtins() -> None:
     if _loaded:
         return
     _loaded = True
-    import tralign.datasets  # noqa: F401
+    import tralign.datasets
     import tralign.methods  # noqa: F401
 
     _load_plugins()

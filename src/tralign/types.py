@@ -112,5 +112,5 @@ class Estimate:
         return self.shift is not None
 
     @classmethod
-    def none(cls, reason: str, **kwargs: Any) -> "Estimate":
+    def none(cls, reason: str, **kwargs: Any) -> Estimate:
         return cls(shift=None, reason=reason, **kwargs)

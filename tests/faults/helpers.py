@@ -20,7 +20,9 @@ def sample_images(dest: Path, n: int = 2, scale: float = 1.0) -> list[tuple[str,
             (dest / season).mkdir(parents=True, exist_ok=True)
             source, target = sample_path() / season / f"{i * 10:09d}.jpg", dest / season / f"{i:09d}.png"
             img = cv2.imread(str(source))
-            cv2.imwrite(str(target), cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1 else img)
+            cv2.imwrite(
+                str(target), cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1 else img
+            )
         pairs.append((f"season_00/{i:09d}.png", f"season_01/{i:09d}.png"))
     return pairs
 

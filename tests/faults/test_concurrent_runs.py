@@ -29,8 +29,9 @@ def _env() -> dict[str, str]:
 def holder(tmp_path):
     """Another process holding the run folder until the test ends."""
     run = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True, env=_env())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(run)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=_env()
+    )
     assert proc.stdout.readline().strip() == "locked"
     yield run, proc
     proc.stdin.close()
@@ -55,8 +56,13 @@ def test_the_folder_is_free_again_when_the_holder_dies(holder, tmp_path):
 @pytest.mark.slow  # starts the whole CLI in a second process
 def test_cli_names_the_busy_folder_instead_of_an_unreadable_part(holder):
     run, proc = holder
-    done = subprocess.run([sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-m", "ncc", "-o", str(run), "-q"],
-                          capture_output=True, text=True, env=_env(), timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-m", "ncc", "-o", str(run), "-q"],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=120,
+    )
     assert done.returncode == 2
     assert f"is in use by process {proc.pid}" in done.stderr and "unreadable" not in done.stderr
 
@@ -65,8 +71,10 @@ def test_cli_names_the_busy_folder_instead_of_an_unreadable_part(holder):
 def test_two_racing_evaluations_keep_every_row_and_every_invocation(tmp_path):
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-o", str(run), "-q", "--flush-seconds", "0"]
-    procs = [subprocess.Popen(cmd + ["-m", method], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-             for method in ("ncc", "phase-correlation")]
+    procs = [
+        subprocess.Popen(cmd + ["-m", method], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+        for method in ("ncc", "phase-correlation")
+    ]
     outcomes = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
     finished = [m for m, (rc, _) in zip(("ncc", "phase-correlation"), outcomes) if rc == 0]
     for rc, err in outcomes:

@@ -53,10 +53,12 @@ def test_corrupt_meta_json(monkeypatch, capsys, manifest, tmp_path):
 
 @pytest.mark.parametrize(
     ("spec", "message"),
-    [("sift:n_features=abc", "parameter n_features must be an integer, not 'abc'"),
-     ("sift:ratio=abc", "parameter ratio must be a number or none"),
-     ("star-brif", "did you mean star-brief"),
-     ("sift+skyy", "did you mean sky")],
+    [
+        ("sift:n_features=abc", "parameter n_features must be an integer, not 'abc'"),
+        ("sift:ratio=abc", "parameter ratio must be a number or none"),
+        ("star-brif", "did you mean star-brief"),
+        ("sift+skyy", "did you mean sky"),
+    ],
 )
 def test_bad_method_specs(monkeypatch, capsys, manifest, tmp_path, spec, message):
     code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", spec, "-o", tmp_path / "run", "-q")
@@ -95,7 +97,9 @@ def _leftovers(run: Path) -> list[str]:
 def test_disk_full_is_an_error_line_and_leaves_no_temporary_files(monkeypatch, capsys, manifest, tmp_path):
     with small_filesystem(tmp_path / "small", "1m") as fs:
         _fill(fs)
-        code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", fs / "run", "-q", "--flush-seconds", "0")
+        code, err = tralign(
+            monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", fs / "run", "-q", "--flush-seconds", "0"
+        )
         assert code == 2 and "No space left on device" in err
         assert _leftovers(fs / "run") == [] if (fs / "run").exists() else True
         (fs / "ballast").unlink()
@@ -110,7 +114,9 @@ def test_read_only_run_folder_is_refused_before_any_work(monkeypatch, capsys, ma
         remount = subprocess.run(["mount", "-o", "remount,ro", str(fs)], capture_output=True)
         if remount.returncode != 0:
             pytest.skip(f"cannot remount read-only: {remount.stderr.decode().strip()}")
-        code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-m", "phase-correlation", "-o", fs / "run", "-q")
+        code, err = tralign(
+            monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-m", "phase-correlation", "-o", fs / "run", "-q"
+        )
         assert code == 2 and "\nerror: " in f"\n{err}" and "run" in err
         assert json.loads((fs / "run" / "meta.json").read_text())["methods"].keys() == {"ncc"}
 
@@ -128,6 +134,7 @@ def test_disk_full_mid_run_keeps_the_saved_parts_and_no_partial_file(manifest, t
     from tralign.evaluation.runner import evaluate
 
     with small_filesystem(tmp_path / "small", "2m") as fs:
+
         def fill_after_first(done: int, total: int, what: str) -> None:
             if done == 1:
                 _fill(fs)
@@ -147,7 +154,10 @@ def test_parameter_values_take_the_declared_type():
     config = make_method("sift:n_features=1e3,max_dy=50,upright=1").config()
     assert (config["n_features"], type(config["n_features"])) == (1000, int)
     assert (config["max_dy"], type(config["max_dy"])) == (50.0, float) and config["upright"] is True
-    for spec, message in (("sift:n_features=12.5", "n_features must be an integer"), ("ncc:strip_width=inf", "finite"),
-                          ("phase-correlation:window=maybe", "window must be true or false")):
+    for spec, message in (
+        ("sift:n_features=12.5", "n_features must be an integer"),
+        ("ncc:strip_width=inf", "finite"),
+        ("phase-correlation:window=maybe", "window must be true or false"),
+    ):
         with pytest.raises(ConfigError, match=message):
             make_method(spec)

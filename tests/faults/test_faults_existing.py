@@ -41,7 +41,20 @@ KEY = ["method", "pair_id"]
 def test_kill_9_then_resume_gives_the_uninterrupted_results(tmp_path):
     pairs = sample_images(tmp_path / "data", n=6, scale=0.5)
     manifest = write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0} for a, b in pairs])
-    cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(manifest), "-m", "orb", "-m", "phase-correlation", "-q", "--flush-seconds", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tralign.cli.main",
+        "evaluate",
+        str(manifest),
+        "-m",
+        "orb",
+        "-m",
+        "phase-correlation",
+        "-q",
+        "--flush-seconds",
+        "0",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     subprocess.run([*cmd, "-o", str(tmp_path / "whole")], check=True, capture_output=True, timeout=300, env=env)
     killed = tmp_path / "killed"
@@ -85,7 +98,9 @@ def test_a_pickle_payload_in_a_model_file_is_not_executed(tmp_path):
     import torch
 
     torch.save({"x": _Payload(str(marker))}, folder / "weights.pt")
-    assert pickle.loads(pickle.dumps(_Payload(str(tmp_path / "control")))) == 0 and (tmp_path / "control").exists()  # the payload is live
+    assert (
+        pickle.loads(pickle.dumps(_Payload(str(tmp_path / "control")))) == 0 and (tmp_path / "control").exists()
+    )  # the payload is live
     (a, b), _ = sample_images(tmp_path / "data", n=2, scale=0.25)
     ds = open_dataset(write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0}]))
     evaluate([ds], [f"snn:model={folder}"], tmp_path / "run")

@@ -54,7 +54,9 @@ def test_manifest_csv_gt(tmp_path, bad):
 
 def test_manifest_yaml_gt(tmp_path):
     (a, b), _ = sample_images(tmp_path, n=2)
-    (tmp_path / "m.yaml").write_text(f"- {{map: {a}, live: {b}, gt: .nan}}\n- {{map: {a}, live: {b}, gt: .inf}}\n- {{map: {a}, live: {b}, gt: 2}}\n")
+    (tmp_path / "m.yaml").write_text(
+        f"- {{map: {a}, live: {b}, gt: .nan}}\n- {{map: {a}, live: {b}, gt: .inf}}\n- {{map: {a}, live: {b}, gt: 2}}\n"
+    )
     ds = open_dataset(tmp_path / "m.yaml")
     assert [p.gt_shift for p in ds] == [2.0] and [p.line for p in ds.problems] == [1, 2]
 
@@ -66,9 +68,7 @@ def test_consolidated_displacement(tmp_path):
     for t in ("A000", "A001"):
         for pos in (0, 1):
             (tmp_path / "images" / t / f"{pos:03d}.png").write_bytes((tmp_path / "src" / a).read_bytes())
-    (tmp_path / "consolidated.csv").write_text(
-        "traversal,position,displacement\nA000,0,0\nA000,1,0\nA001,0,4\nA001,1,inf\n"
-    )
+    (tmp_path / "consolidated.csv").write_text("traversal,position,displacement\nA000,0,0\nA000,1,0\nA001,0,4\nA001,1,inf\n")
     ds = open_dataset(tmp_path)
     assert [p.gt_shift for p in ds] == [4.0] and [p.line for p in ds.problems] == [5]
 
@@ -93,7 +93,7 @@ def test_validate_fails_and_summary_json_stays_strict(tmp_path):
 
 _number_text = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
-    st.integers(-10**500, 10**500).map(str),
+    st.integers(-(10**500), 10**500).map(str),
     st.sampled_from(["nan", "inf", "-Infinity", "1e400", "abc", "0x10", "1,5", "", "١٢"]),
 )
 

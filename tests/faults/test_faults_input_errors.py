@@ -24,7 +24,13 @@ from tralign.methods.snn import SHIPPED
 @pytest.fixture
 def two_pairs(tmp_path):
     (a, b), (c, d) = sample_images(tmp_path, n=2, scale=0.5)
-    return tmp_path, write_csv(tmp_path / "m.csv", [{"id": "good", "map": a, "live": b, "gt": 0}, {"id": "bad", "map": c, "live": d, "gt": 0}]), d
+    return (
+        tmp_path,
+        write_csv(
+            tmp_path / "m.csv", [{"id": "good", "map": a, "live": b, "gt": 0}, {"id": "bad", "map": c, "live": d, "gt": 0}]
+        ),
+        d,
+    )
 
 
 def test_zero_byte_image_is_an_input_error_and_retried(two_pairs):

@@ -24,7 +24,9 @@ def images(tmp_path):
 
 def test_numeric_yaml_tags_are_words_and_evaluate_runs(images):
     root, ((a, b), _) = images
-    (root / "m.yaml").write_text(f"- {{map: {a}, live: {b}, gt: 0, tags: [1, 2]}}\n- {{map: {a}, live: {b}, gt: 0, tags: [[x]]}}\n")
+    (root / "m.yaml").write_text(
+        f"- {{map: {a}, live: {b}, gt: 0, tags: [1, 2]}}\n- {{map: {a}, live: {b}, gt: 0, tags: [[x]]}}\n"
+    )
     ds = open_dataset(root / "m.yaml")
     assert [p.tags for p in ds] == [("1", "2")]
     assert [(p.line, "tags must be text" in p.message) for p in ds.problems] == [(2, True)]
@@ -34,7 +36,9 @@ def test_numeric_yaml_tags_are_words_and_evaluate_runs(images):
 
 def test_non_text_fields_are_reported(images):
     root, ((a, b), _) = images
-    (root / "m.yaml").write_text(f"- {{map: {a}, live: {b}, id: {{x: 1}}}}\n- {{map: [{a}], live: {b}}}\n- {{map: {a}, live: {b}}}\n")
+    (root / "m.yaml").write_text(
+        f"- {{map: {a}, live: {b}, id: {{x: 1}}}}\n- {{map: [{a}], live: {b}}}\n- {{map: {a}, live: {b}}}\n"
+    )
     ds = open_dataset(root / "m.yaml")
     assert len(ds) == 1 and [p.line for p in ds.problems] == [1, 2]
 
@@ -89,7 +93,9 @@ def test_an_empty_frame_in_a_bag_is_skipped_and_the_csv_written(tmp_path):
     def image(t: int, width: int, height: int) -> object:
         header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t, nanosec=0), frame_id="cam")
         data = (np.arange(width * height) % 251).astype(np.uint8)
-        return T["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding="mono8", is_bigendian=0, step=width, data=data)
+        return T["sensor_msgs/msg/Image"](
+            header=header, height=height, width=width, encoding="mono8", is_bigendian=0, step=width, data=data
+        )
 
     bag = tmp_path / "run1"
     with Writer(bag, version=9) as writer:

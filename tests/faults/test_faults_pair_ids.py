@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import cv2
 import pytest
-from conftest import textured_image
 from helpers import sample_images, write_csv
 
+from conftest import textured_image
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import DataError
 from tralign.evaluation.runner import evaluate, load_results
@@ -44,4 +44,3 @@ def test_manifest_duplicates_name_their_lines(tmp_path):
     manifest = write_csv(tmp_path / "m.csv", [{"id": i, "map": a, "live": b} for i in ("x", "y", "x")])
     with pytest.raises(DataError, match="'x' on lines 2, 4"):
         open_dataset(manifest)
-

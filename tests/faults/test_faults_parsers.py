@@ -12,9 +12,9 @@ import sys
 
 import cv2
 import pytest
-from conftest import textured_image
 from helpers import sample_images
 
+from conftest import textured_image
 from tralign.datasets import open_dataset
 from tralign.datasets.base import load_yaml
 from tralign.errors import DataError
@@ -25,7 +25,9 @@ DEPTH = 50_000  # far past the depth at which OpenCV 4.x overflows its stack
 
 def _tralign(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, "-m", "tralign.cli.main", *args], capture_output=True, text=True, timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "tralign.cli.main", *args], capture_output=True, text=True, timeout=timeout, env=env
+    )
 
 
 HOSTILE = {
@@ -82,9 +84,11 @@ def test_evaluate_survives_a_hostile_image_in_a_manifest(tmp_path):
     assert "input error" in run.stderr and "bomb.yaml" in run.stderr
 
 
-LAUGHS = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
-    f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8)
-) + "pairs: *i\n"
+LAUGHS = (
+    "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
+    + "".join(f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
+    + "pairs: *i\n"
+)
 
 
 def test_billion_laughs_manifest_is_refused_quickly(tmp_path):

@@ -46,7 +46,7 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
                 child.kill()
 
 
-def _busy(process) -> bool:  # noqa: ANN001
+def _busy(process) -> bool:
     try:
         return process.cpu_percent(interval=0.2) > 20
     except psutil.NoSuchProcess:  # e.g. the git call that records the commit

@@ -21,7 +21,9 @@ BENCHMARKS = {
 def benchmarks_dir() -> Path:
     folder = Path(__file__).resolve().parents[3] / "benchmarks"
     if not (folder / "common.py").is_file():
-        raise ConfigError("tralign bench needs a source checkout (the benchmarks/ folder next to src/); it is not installed with the package")
+        raise ConfigError(
+            "tralign bench needs a source checkout (the benchmarks/ folder next to src/); it is not installed with the package"
+        )
     return folder
 
 

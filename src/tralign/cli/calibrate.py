@@ -45,7 +45,9 @@ def calibrate_command(
         if frame.empty:
             raise typer.BadParameter(f"no results of method {method!r} in {path}")
         raw, fitted = calibration_table(frame, threshold, None, bins), calibration_table(frame, threshold, cal, bins)
-        report["runs"].append({"role": label, "run": str(path), "n": int(raw.counts.sum()), "ece_raw": raw.ece, "ece_calibrated": fitted.ece})
+        report["runs"].append(
+            {"role": label, "run": str(path), "n": int(raw.counts.sum()), "ece_raw": raw.ece, "ece_calibrated": fitted.ece}
+        )
         # on the fitting run the isotonic map is calibrated by construction: only its raw curve is informative
         panels += [(f"{path.name} raw", frame, None)] + ([(f"{path.name} calibrated", frame, cal)] if label == "check" else [])
     if figure is not None:

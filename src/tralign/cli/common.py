@@ -24,8 +24,12 @@ CLUSTERS = ("auto", "none", "position", "sequence", "condition")
 
 
 # --cluster, --resamples and --seed as compare and report declare them (summary's speak of --ci)
-CLUSTER_OPTION = typer.Option("auto", "--cluster", help="What the bootstrap resamples: auto (places where the data set "
-                              "names them), none (independent pairs), position, sequence or condition.")
+CLUSTER_OPTION = typer.Option(
+    "auto",
+    "--cluster",
+    help="What the bootstrap resamples: auto (places where the data set "
+    "names them), none (independent pairs), position, sequence or condition.",
+)
 RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval.")
 SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
 

@@ -16,16 +16,33 @@ from tralign.reporting.tables import FORMATS, Table, render
 @app.command("compare")
 def compare_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
-    baseline: list[str] = typer.Option(..., "--baseline", "-a", help="Reference method; repeat for several: the best "
-                                       "of them by --select is used (the thesis's 'best reference')."),
-    method: list[str] = typer.Option(..., "--method", "-b", help="Method compared against the baseline; repeat for several "
-                                     "(each is compared, Holm-corrected within its family; with --best only the best one)."),
-    by: choices([*GROUPINGS, "none"]) = typer.Option("condition", "--by", help="Also test per group of these, or 'none'. "
-                           "The per-group tests form their own Holm family."),
-    alternative: Alternative = typer.Option("method-smaller", "--alternative", help="h1 about d = e_method - e_baseline: "
-                                    "method-smaller (default), method-larger or two-sided."),
-    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option("rank", "--select", help="What picks the best of several methods: rank (failure rate, "
-                               "then median error), or mean, median, rmse, std, fail_rate."),
+    baseline: list[str] = typer.Option(
+        ...,
+        "--baseline",
+        "-a",
+        help="Reference method; repeat for several: the best of them by --select is used (the thesis's 'best reference').",
+    ),
+    method: list[str] = typer.Option(
+        ...,
+        "--method",
+        "-b",
+        help="Method compared against the baseline; repeat for several "
+        "(each is compared, Holm-corrected within its family; with --best only the best one).",
+    ),
+    by: choices([*GROUPINGS, "none"]) = typer.Option(
+        "condition", "--by", help="Also test per group of these, or 'none'. The per-group tests form their own Holm family."
+    ),
+    alternative: Alternative = typer.Option(
+        "method-smaller",
+        "--alternative",
+        help="h1 about d = e_method - e_baseline: method-smaller (default), method-larger or two-sided.",
+    ),
+    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option(
+        "rank",
+        "--select",
+        help="What picks the best of several methods: rank (failure rate, "
+        "then median error), or mean, median, rmse, std, fail_rate.",
+    ),
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank)."),
     alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
@@ -50,9 +67,20 @@ def compare_command(
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
     results = load_results(run_dir)
-    rows = stats.compare_methods(results, baseline, method, by=group, alternative=alternative, select=select,
-                                 best_method_only=best, threshold=threshold, alpha=alpha, cluster=cluster,
-                                 n_resamples=resamples, seed=seed)
+    rows = stats.compare_methods(
+        results,
+        baseline,
+        method,
+        by=group,
+        alternative=alternative,
+        select=select,
+        best_method_only=best,
+        threshold=threshold,
+        alpha=alpha,
+        cluster=cluster,
+        n_resamples=resamples,
+        seed=seed,
+    )
     shown, fmts = paired_display(rows, wide=False)
     if "dataset" not in shown:
         shown.insert(0, "dataset", [r.dataset for r in rows])

@@ -15,10 +15,14 @@ from tralign.cli.common import command_line, console
 @app.command("evolve")
 def evolve_command(
     dataset: list[Path] = typer.Option(..., "--dataset", "-d", help="Annotated data set(s) to evolve on; repeat for several."),
-    out: Path = typer.Option(..., "--out", "-o", help="Folder: comparisons.txt (GRIEF format), training.json, fitness.csv, fitness.png, state.json."),
+    out: Path = typer.Option(
+        ..., "--out", "-o", help="Folder: comparisons.txt (GRIEF format), training.json, fitness.csv, fitness.png, state.json."
+    ),
     generations: int = typer.Option(50, min=0, help="Generations (each replaces the --replace lowest-rated comparisons)."),
     seed: int = typer.Option(0),
-    start: str = typer.Option("brief", help="First population: brief (OpenCV's BRIEF pattern, as GRIEF), random, or a comparisons file."),
+    start: str = typer.Option(
+        "brief", help="First population: brief (OpenCV's BRIEF pattern, as GRIEF), random, or a comparisons file."
+    ),
     protocol: str = typer.Option("all-pairs", help="Which pairs of the data set to use (loader protocol)."),
     replace: int = typer.Option(10, min=1, max=256, help="Comparisons replaced per generation."),
     n_features: int = typer.Option(600, min=10, help="STAR keypoints per training image (by response)."),
@@ -49,4 +53,6 @@ def evolve_command(
         f"{first['fitness']:.1f} -> {best['fitness']:.1f} correct matches per pair, "
         f"training failure rate {first['train_fail_rate']:.3f} -> {best['train_fail_rate']:.3f}"
     )
-    console.print(f"comparisons in {out / 'comparisons.txt'} (use star-grief:comparisons={out}); do not evaluate them on {info['trained_on']}: that is their training data")
+    console.print(
+        f"comparisons in {out / 'comparisons.txt'} (use star-grief:comparisons={out}); do not evaluate them on {info['trained_on']}: that is their training data"
+    )

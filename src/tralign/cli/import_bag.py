@@ -24,7 +24,9 @@ def import_bag_command(
     """Extract frames of TOPIC from BAG with timestamps and travelled distance; ground truth stays empty."""
     from tralign.datasets.rosbag import import_bag
 
-    info = import_bag(bag, topic, out, every=every, traversal=name, condition=condition, odom_topic=odom_topic, overwrite=overwrite)
+    info = import_bag(
+        bag, topic, out, every=every, traversal=name, condition=condition, odom_topic=odom_topic, overwrite=overwrite
+    )
     for problem in info["problems"]:
         console.print(f"[yellow]skipped frame:[/] {problem}", highlight=False)
     odometry = f"distance from {info['odometry']}" if info["odometry"] else "no odometry in the bag"

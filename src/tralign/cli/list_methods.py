@@ -18,9 +18,8 @@ def list_command(
     as_json: bool = typer.Option(False, "--json", help="Print methods and their parameters as JSON."),
 ) -> None:
     """List methods (with their parameters) and data-set loaders."""
-    from tralign.methods import MODIFIERS, make_method
-
     from tralign.cli.doctor import fix_for
+    from tralign.methods import MODIFIERS, make_method
 
     configs = {}
     for name in METHODS.names():
@@ -38,7 +37,9 @@ def list_command(
     table.add_column("parameters")
     for name, config in configs.items():
         if "unavailable" in config:
-            table.add_row(f"[red]{name} (unavailable)[/]", METHODS.doc(name), f"[red]{config['unavailable'][:120]}[/]; run: {config['fix']}")
+            table.add_row(
+                f"[red]{name} (unavailable)[/]", METHODS.doc(name), f"[red]{config['unavailable'][:120]}[/]; run: {config['fix']}"
+            )
             continue
         shown = {k: v for k, v in config.items() if k != "class"}
         text = ", ".join(f"{k}={v}" for k, v in shown.items())
@@ -48,7 +49,9 @@ def list_command(
     console.print(table)
     unavailable = [n for n, c in configs.items() if "unavailable" in c]
     if unavailable:
-        console.print(f"[red]{len(unavailable)} unavailable here[/] ({', '.join(unavailable)}): `tralign doctor` says what to install")
+        console.print(
+            f"[red]{len(unavailable)} unavailable here[/] ({', '.join(unavailable)}): `tralign doctor` says what to install"
+        )
     console.print("modifiers: " + (", ".join(MODIFIERS.names()) or "none"))
     for name in LOADERS.names():
         console.print(f"loader [bold]{name}[/]: {LOADERS.doc(name)}", highlight=False)

@@ -33,16 +33,26 @@ def nav_command(
     per_traversal = simulate_run(load_results(run_dir), model)
     table = (
         per_traversal.groupby(["dataset", "method"], sort=False)
-        .agg(traversals=("sequence", "size"), lost_share=("lost", "mean"), median_max_offset_m=("max_offset_m", "median"),
-             worst_offset_m=("max_offset_m", "max"))
+        .agg(
+            traversals=("sequence", "size"),
+            lost_share=("lost", "mean"),
+            median_max_offset_m=("max_offset_m", "median"),
+            worst_offset_m=("max_offset_m", "max"),
+        )
         .reset_index()
     )
     from tralign.reporting.tables import FORMATS, Table, fmt_2, fmt_int, fmt_pct, render
 
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
-    shown = table.rename(columns={"traversals": "traversals", "lost_share": "lost %", "median_max_offset_m": "median max offset m",
-                                  "worst_offset_m": "worst offset m"})
+    shown = table.rename(
+        columns={
+            "traversals": "traversals",
+            "lost_share": "lost %",
+            "median_max_offset_m": "median max offset m",
+            "worst_offset_m": "worst offset m",
+        }
+    )
     formats = {"traversals": fmt_int, "lost %": fmt_pct, "median max offset m": fmt_2, "worst offset m": fmt_2}
     note = f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal."
     print(render(Table("", shown, formats, note=note, n_text_columns=2), fmt, raw=table), end="" if fmt == "csv" else "\n")

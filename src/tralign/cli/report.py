@@ -26,25 +26,44 @@ from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 def report_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
     out: Path = typer.Option(None, "--out", "-o", help="Output folder (default RUN_DIR/report); index.html goes there."),
-    baseline: list[str] = typer.Option([], "--baseline", "-a", help="The report's reference method: every other method "
-                                       "(or each --method) is tested against it. Repeat for several: the best of them by "
-                                       "--select is used. Default: the best-ranked method vs each other one."),
+    baseline: list[str] = typer.Option(
+        [],
+        "--baseline",
+        "-a",
+        help="The report's reference method: every other method "
+        "(or each --method) is tested against it. Repeat for several: the best of them by "
+        "--select is used. Default: the best-ranked method vs each other one.",
+    ),
     method: list[str] = typer.Option([], "--method", "-b", help="Method(s) tested against the baseline (default: all others)."),
-    alternative: Alternative = typer.Option("method-smaller", "--alternative", help="With --baseline: method-smaller, "
-                                    "method-larger or two-sided."),
-    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option("rank", "--select", help="What picks the best method: rank (failure rate, then median "
-                               "error: counts missing estimates), or mean, median, rmse, std, fail_rate."),
+    alternative: Alternative = typer.Option(
+        "method-smaller", "--alternative", help="With --baseline: method-smaller, method-larger or two-sided."
+    ),
+    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option(
+        "rank",
+        "--select",
+        help="What picks the best method: rank (failure rate, then median "
+        "error: counts missing estimates), or mean, median, rmse, std, fail_rate.",
+    ),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,
-    match_views: bool = typer.Option(True, "--match-views/--no-match-views", help="Re-run the best feature matcher on two "
-                                     "pairs per data set to draw its matches (needs the images)."),
+    match_views: bool = typer.Option(
+        True,
+        "--match-views/--no-match-views",
+        help="Re-run the best feature matcher on two pairs per data set to draw its matches (needs the images).",
+    ),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures (most of the report's cost)."),
-    jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Processes: with 2 or more, one worker draws the figures "
-                             "while this process computes the tables (more than 2 are not used). Default: 2 where more "
-                             "than one core is free to use, else 1 (everything in this process). Same files either way."),
+    jobs: int = typer.Option(
+        None,
+        "--jobs",
+        "-j",
+        min=1,
+        help="Processes: with 2 or more, one worker draws the figures "
+        "while this process computes the tables (more than 2 are not used). Default: 2 where more "
+        "than one core is free to use, else 1 (everything in this process). Same files either way.",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
@@ -57,11 +76,24 @@ def report_command(
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     # a bar nobody sees (output to a file or pipe) still renders on every refresh: off there.
     # Refreshed by the report (throttled_progress), so that the figure worker can be forked.
-    with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True,
-                  auto_refresh=False) as bar:
+    with Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True, auto_refresh=False) as bar:
         task = bar.add_task("report", total=None)
-        index = build_report(run_dir, out, baselines=baseline, methods=method, alternative=alternative, select=select,
-                             threshold=threshold, match_views=match_views, figures_too=figures, alpha=alpha, n_resamples=resamples, seed=seed,
-                             cluster=cluster, progress=throttled_progress(bar, task, 0.25), jobs=jobs)
+        index = build_report(
+            run_dir,
+            out,
+            baselines=baseline,
+            methods=method,
+            alternative=alternative,
+            select=select,
+            threshold=threshold,
+            match_views=match_views,
+            figures_too=figures,
+            alpha=alpha,
+            n_resamples=resamples,
+            seed=seed,
+            cluster=cluster,
+            progress=throttled_progress(bar, task, 0.25),
+            jobs=jobs,
+        )
     console.print(f"report written to {index}")
     print(index)

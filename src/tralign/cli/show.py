@@ -41,8 +41,9 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return img
 
 
-def _match_canvas(top: np.ndarray, bottom: np.ndarray, map_xy: np.ndarray, live_xy: np.ndarray,
-                  matches: Iterable[tuple[int, int, bool]]) -> tuple[np.ndarray, int]:
+def _match_canvas(
+    top: np.ndarray, bottom: np.ndarray, map_xy: np.ndarray, live_xy: np.ndarray, matches: Iterable[tuple[int, int, bool]]
+) -> tuple[np.ndarray, int]:
     """Map image above the live image, one line per match ``(i_map, i_live, good)`` (green
     when good, red otherwise) in the order given; the canvas and the live image's row offset."""
     width = max(top.shape[1], bottom.shape[1])
@@ -123,8 +124,9 @@ def show_command(
     if not masked and not isinstance(aligner, FeatureAligner):
         raise ConfigError(f"show needs a feature method (e.g. orb, sift+sky), not {method!r}")
     if not masked and len(images) == 1:
-        raise ConfigError(f"{method!r} has no map modifier (+sky, +selsearch) to overlay: give a map and a live image "
-                          "to draw its matches")
+        raise ConfigError(
+            f"{method!r} has no map modifier (+sky, +selsearch) to overlay: give a map and a live image to draw its matches"
+        )
     out.mkdir(parents=True, exist_ok=True)
     loaded = []
     for path in images:
@@ -146,7 +148,9 @@ def show_command(
     for stem, (path, src, shown) in zip(stems, loaded):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
-        cv2.imwrite(str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), PNG_OPTIONS)
+        cv2.imwrite(
+            str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), PNG_OPTIONS
+        )
         console.print(f"wrote {target}")
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded

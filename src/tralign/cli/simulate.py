@@ -18,9 +18,13 @@ def simulate_command(
     methods: list[str] = typer.Option(["star-brief"], "--method", "-m", help="Method spec; repeat for several."),
     runs: int = typer.Option(5, "--runs", "-k", min=1, help="Monte-Carlo runs per method and condition."),
     seed: int = typer.Option(0, help="Seed of the initial poses and noise (shared by all methods)."),
-    conditions: list[str] = typer.Option(["real"], "--condition", "-c", help="real, or a synthetic condition (night...); repeatable."),
+    conditions: list[str] = typer.Option(
+        ["real"], "--condition", "-c", help="real, or a synthetic condition (night...); repeatable."
+    ),
     severity: float = typer.Option(0.6, help="Severity of the synthetic condition."),
-    min_confidence: list[float] = typer.Option([], "--min-confidence", help="Also run with estimates below this confidence ignored; repeatable."),
+    min_confidence: list[float] = typer.Option(
+        [], "--min-confidence", help="Also run with estimates below this confidence ignored; repeatable."
+    ),
     places_per_run: int = typer.Option(40, help="Places driven per run (from a random start place)."),
     place_spacing_m: float = typer.Option(1.0, help="Distance between the data set's places along the path (m)."),
     frame_step_m: float = typer.Option(0.5, help="Travel between camera frames (m)."),
@@ -37,7 +41,6 @@ def simulate_command(
     Writes frames.parquet, runs.csv, summary.json, trajectories.png and lateral.png to the run folder.
     """
     from tralign.nav.simulate import SimConfig, simulate_method, write_results
-
     from tralign.registry import TRANSFORMS
 
     for condition in conditions:
@@ -46,9 +49,18 @@ def simulate_command(
     ds = load_datasets([dataset], protocol="first-session")[0]
     out = out or Path("runs") / f"simulate-{ds.name}"
     frame_rows, run_rows = [], []
-    base = SimConfig(places_per_run=places_per_run, place_spacing_m=place_spacing_m, frame_step_m=frame_step_m,
-                     depth_m=depth_m, hfov_deg=hfov_deg, pixel_turn_gain=gain, odom_scale_sigma=odom_scale_sigma,
-                     odom_noise_m=odom_noise_m, angular_noise=angular_noise, severity=severity)
+    base = SimConfig(
+        places_per_run=places_per_run,
+        place_spacing_m=place_spacing_m,
+        frame_step_m=frame_step_m,
+        depth_m=depth_m,
+        hfov_deg=hfov_deg,
+        pixel_turn_gain=gain,
+        odom_scale_sigma=odom_scale_sigma,
+        odom_noise_m=odom_noise_m,
+        angular_noise=angular_noise,
+        severity=severity,
+    )
     for condition in conditions:
         for threshold in [None, *min_confidence]:
             cfg = replace(base, condition=condition, min_confidence=threshold)
@@ -57,8 +69,13 @@ def simulate_command(
                 frames, per_run = simulate_method(ds, method, cfg, runs, seed)
                 frame_rows += frames
                 run_rows += per_run
-    meta = {"command": command_line(), "dataset": str(dataset), "runs": runs, "seed": seed,
-            "config": {k: v for k, v in asdict(base).items() if k not in ("condition", "min_confidence")}}
+    meta = {
+        "command": command_line(),
+        "dataset": str(dataset),
+        "runs": runs,
+        "seed": seed,
+        "config": {k: v for k, v in asdict(base).items() if k not in ("condition", "min_confidence")},
+    }
     summary = write_results(out, frame_rows, run_rows, meta)
     print(json.dumps(summary["summary"], indent=2, default=str))
     console.print(f"results in {out}", highlight=False)

@@ -30,13 +30,21 @@ def summary_command(
     fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
-    cluster: choices(CLUSTERS) = typer.Option("auto", "--cluster", help="What --ci resamples: auto (places where the data set names "
-                                "them, else pairs), none (independent pairs), position, sequence or condition."),
+    cluster: choices(CLUSTERS) = typer.Option(
+        "auto",
+        "--cluster",
+        help="What --ci resamples: auto (places where the data set names "
+        "them, else pairs), none (independent pairs), position, sequence or condition.",
+    ),
     resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples for --ci."),
     seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
-    calibration: list[Path] = typer.Option([], "--calibration", help="Calibration file(s) from `tralign calibrate`, "
-                                           "applied to their method's confidence before AURC and ECE (a monotone map: the ranking is kept up to ties)."),
+    calibration: list[Path] = typer.Option(
+        [],
+        "--calibration",
+        help="Calibration file(s) from `tralign calibrate`, "
+        "applied to their method's confidence before AURC and ECE (a monotone map: the ranking is kept up to ties).",
+    ),
 ) -> None:
     """N, mean, median, RMSE, std of |error|, failure rate, coverage, ms per pair and the rank,
     and the confidence's AURC, failure rate at 90 % coverage and ECE (JSON/CSV).
@@ -55,11 +63,14 @@ def summary_command(
 
     results = load_results(run_dir)
     calibrations = {cal.method: cal for cal in map(Calibration.load, calibration)}
-    table = summarize(results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed,
-                      confidence=confidence)
+    table = summarize(
+        results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed, confidence=confidence
+    )
     table = with_rank(add_confidence_columns(table, results, by, threshold, calibrations))
     note = f"Rank: {RANKING_RULE}."
     if ci:
-        note += (f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "
-                 f"resampling {'independent pairs' if cluster == 'none' else 'clusters'} (count per row: ci_clusters).")
+        note += (
+            f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "
+            f"resampling {'independent pairs' if cluster == 'none' else 'clusters'} (count per row: ci_clusters)."
+        )
     print(format_summary(table, fmt, threshold=threshold, note=note))

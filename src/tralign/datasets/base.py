@@ -100,9 +100,7 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
             rows.append([])
             continue
         if max_columns is not None and len(values) > max_columns:
-            problems.append(
-                DataError(f"warning: {len(values)} values, using the first {max_columns}", path=path, line=number)
-            )
+            problems.append(DataError(f"warning: {len(values)} values, using the first {max_columns}", path=path, line=number))
             values = values[:max_columns]
         rows.append(values)
     return rows, problems

@@ -236,7 +236,11 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
                     position=j,
                 )
             )
-    return Dataset(name=name or path.name, root=path, pairs=pairs, loader="bearnav", options={"reference": ref}, problems=problems)
+    return Dataset(
+        name=name or path.name, root=path, pairs=pairs, loader="bearnav", options={"reference": ref}, problems=problems
+    )
 
 
-LOADERS.register("bearnav", (detect, load), doc="stroll_bearnav map folder: <prefix>_<distance>.yaml (Image, Keypoints, Descriptors)")
+LOADERS.register(
+    "bearnav", (detect, load), doc="stroll_bearnav map folder: <prefix>_<distance>.yaml (Image, Keypoints, Descriptors)"
+)

@@ -117,7 +117,11 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
             except StopIteration:
                 break
             except UnicodeDecodeError as err:
-                problems.append(DataError(f"not UTF-8 text: {err.reason}; the rest of the file is ignored", path=csv_path, line=reader.line_num + 1))
+                problems.append(
+                    DataError(
+                        f"not UTF-8 text: {err.reason}; the rest of the file is ignored", path=csv_path, line=reader.line_num + 1
+                    )
+                )
                 break
             except csv.Error as err:  # e.g. a field over csv's size limit: that row only
                 problems.append(DataError(f"unreadable row: {err}", path=csv_path, line=reader.line_num))
@@ -145,7 +149,11 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
                 else:
                     image = _image_for(root, traversal, position)
                     if image is None:
-                        raise DataError(f"no image for traversal {traversal} position {position} under images/{traversal}/", path=csv_path, line=line)
+                        raise DataError(
+                            f"no image for traversal {traversal} position {position} under images/{traversal}/",
+                            path=csv_path,
+                            line=line,
+                        )
             except DataError as err:
                 problems.append(err)
                 continue
@@ -157,7 +165,11 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
     for e in entries:
         key = (e.traversal, e.position)
         if key in seen:
-            problems.append(DataError(f"traversal {e.traversal} position {e.position} already given on line {seen[key]}", path=csv_path, line=e.line))
+            problems.append(
+                DataError(
+                    f"traversal {e.traversal} position {e.position} already given on line {seen[key]}", path=csv_path, line=e.line
+                )
+            )
             continue
         seen[key] = e.line
         unique.append(e)
@@ -192,7 +204,9 @@ def load(
             continue
         base = by_key.get((ref, e.position))
         if base is None:
-            problems.append(DataError(f"position {e.position} has no image in reference traversal {ref}", path=csv_path, line=e.line))
+            problems.append(
+                DataError(f"position {e.position} has no image in reference traversal {ref}", path=csv_path, line=e.line)
+            )
             continue
         uncertain = e.uncertain or base.uncertain
         if uncertain and not include_uncertain:

@@ -74,7 +74,9 @@ def load(path: Path, protocol: str = "all-pairs", name: str | None = None) -> Da
                     position=place,
                 )
             )
-    return Dataset(name=name or path.name, root=path, pairs=pairs, loader="grief-places", options={"protocol": protocol}, problems=problems)
+    return Dataset(
+        name=name or path.name, root=path, pairs=pairs, loader="grief-places", options={"protocol": protocol}, problems=problems
+    )
 
 
 LOADERS.register("grief-places", (detect, load), doc="GRIEF places x sessions: images/SSPP.<ext> + ground_truth/angles.txt")

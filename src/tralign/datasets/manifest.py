@@ -86,7 +86,10 @@ def _csv_rows(path: Path, opened: tuple[TextIO, Any, list[str]]) -> Iterator[Row
             except StopIteration:
                 return
             except UnicodeDecodeError as err:
-                yield reader.line_num + 1, DataError(f"not UTF-8 text: {err.reason}; the rest is ignored", path=path, line=reader.line_num + 1)
+                yield (
+                    reader.line_num + 1,
+                    DataError(f"not UTF-8 text: {err.reason}; the rest is ignored", path=path, line=reader.line_num + 1),
+                )
                 return  # the decoder cannot resynchronise
             except csv.Error as err:  # e.g. a field over csv's size limit: that row only
                 yield reader.line_num, DataError(f"unreadable row: {err}", path=path, line=reader.line_num)
@@ -94,7 +97,10 @@ def _csv_rows(path: Path, opened: tuple[TextIO, Any, list[str]]) -> Iterator[Row
             if not fields:
                 continue
             if len(fields) != len(header):
-                yield reader.line_num, DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num)
+                yield (
+                    reader.line_num,
+                    DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num),
+                )
                 continue
             yield reader.line_num, dict(zip(header, fields))
 

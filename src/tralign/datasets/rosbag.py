@@ -32,7 +32,19 @@ from tralign.errors import ConfigError, DataError
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 EVERY = re.compile(r"^\s*(?P<value>\d+(?:\.\d+)?)\s*(?P<unit>m|s)\s*$")
-CSV_COLUMNS = ["traversal", "position", "displacement", "condition", "uncertain", "image", "stamp_ns", "time_s", "distance_m", "topic", "bag"]
+CSV_COLUMNS = [
+    "traversal",
+    "position",
+    "displacement",
+    "condition",
+    "uncertain",
+    "image",
+    "stamp_ns",
+    "time_s",
+    "distance_m",
+    "topic",
+    "bag",
+]
 
 
 @dataclass(frozen=True)
@@ -85,7 +97,9 @@ def _decode(msg: object, msgtype: str) -> np.ndarray:
     row_bytes = msg.width * channels * dtype.itemsize
     data = np.asarray(msg.data, dtype=np.uint8)
     if msg.step < row_bytes or data.size < msg.step * msg.height:
-        raise DataError(f"image data of {data.size} bytes too short for {msg.width}x{msg.height} {msg.encoding} (step {msg.step})")
+        raise DataError(
+            f"image data of {data.size} bytes too short for {msg.width}x{msg.height} {msg.encoding} (step {msg.step})"
+        )
     # Rows may be padded to ``step`` bytes: cut the padding before reinterpreting.
     rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row_bytes]
     img = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width, channels)
@@ -106,7 +120,7 @@ def _stamp_ns(msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(nanos)
 
 
-def _reader(bag: Path):  # noqa: ANN202
+def _reader(bag: Path):
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -119,7 +133,9 @@ def _reader(bag: Path):  # noqa: ANN202
     return AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
-def read_frames(bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None) -> tuple[list[Frame], dict[str, object]]:
+def read_frames(
+    bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None
+) -> tuple[list[Frame], dict[str, object]]:
     """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
@@ -151,7 +167,7 @@ def read_frames(bag: str | Path, topic: str, every: str | None = None, odom_topi
     return frames, info
 
 
-def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
     times, points = [], []
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
         msg = reader.deserialize(raw, connection.msgtype)
@@ -166,7 +182,7 @@ def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN
     return np.asarray(times, np.int64)[order], np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):  # noqa: ANN001, ANN202
+def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):
     frames: list[Frame] = []
     problems: list[str] = []
     seen = 0

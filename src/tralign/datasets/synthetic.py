@@ -176,7 +176,9 @@ def load(
         images = sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS)
     if not images:
         raise DataError("no images found", path=path)
-    return known_shift_pairs(images, max_shift=max_shift, pairs_per_image=pairs_per_image, seed=seed, name=name or f"{path.stem}-known-shift")
+    return known_shift_pairs(
+        images, max_shift=max_shift, pairs_per_image=pairs_per_image, seed=seed, name=name or f"{path.stem}-known-shift"
+    )
 
 
 LOADERS.register("known-shift", (detect, load), doc="crops of any images at known horizontal offsets (never auto-detected)")

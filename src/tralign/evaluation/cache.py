@@ -190,8 +190,15 @@ class DiskCache:
                 config = json.loads((folder / "config.json").read_text())
             except (OSError, ValueError):
                 config = {}
-            rows.append({"config_hash": folder.name, "entries": len(files), "bytes": sum(f.stat().st_size for f in files),
-                         "class": config.get("class", "?"), "config": config})
+            rows.append(
+                {
+                    "config_hash": folder.name,
+                    "entries": len(files),
+                    "bytes": sum(f.stat().st_size for f in files),
+                    "class": config.get("class", "?"),
+                    "config": config,
+                }
+            )
         return rows
 
     def clear(self) -> int:

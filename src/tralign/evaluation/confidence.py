@@ -186,8 +186,12 @@ class Calibration:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "method": self.method, "threshold": self.threshold, "fitted_on": self.fitted_on, "n": self.n,
-            "x": [float(v) for v in self.x], "y": [float(v) for v in self.y],
+            "method": self.method,
+            "threshold": self.threshold,
+            "fitted_on": self.fitted_on,
+            "n": self.n,
+            "x": [float(v) for v in self.x],
+            "y": [float(v) for v in self.y],
         }
 
     def save(self, path: str | Path) -> None:
@@ -252,7 +256,9 @@ def fit_calibration(frame: pd.DataFrame, method: str, threshold: float, fitted_o
     return Calibration(method, threshold, x, y, fitted_on=fitted_on, n=len(conf))
 
 
-def calibration_table(frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None, n_bins: int = 10) -> ReliabilityBins:
+def calibration_table(
+    frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None, n_bins: int = 10
+) -> ReliabilityBins:
     conf, failed = _outcomes(frame, threshold)
     if calibration is not None:
         conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
@@ -260,7 +266,11 @@ def calibration_table(frame: pd.DataFrame, threshold: float, calibration: Calibr
 
 
 def add_confidence_columns(
-    summary: pd.DataFrame, results: pd.DataFrame, by: str | None, threshold: float, calibrations: dict[str, Calibration] | None = None
+    summary: pd.DataFrame,
+    results: pd.DataFrame,
+    by: str | None,
+    threshold: float,
+    calibrations: dict[str, Calibration] | None = None,
 ) -> pd.DataFrame:
     """``summary`` (from ``metrics.summarize``) with ``aurc``, ``fail_at_90`` and ``ece`` per row.
 

@@ -52,7 +52,7 @@ class Executor(ABC):
     def close(self) -> None:
         pass
 
-    def __enter__(self) -> "Executor":
+    def __enter__(self) -> Executor:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -68,7 +68,7 @@ class SerialExecutor(Executor):
         future: Future = Future()
         try:
             future.set_result(fn(*args))
-        except BaseException as err:  # noqa: BLE001 - delivered through the future, like the pools do
+        except BaseException as err:
             if isinstance(err, KeyboardInterrupt):
                 raise
             future.set_exception(err)
@@ -194,8 +194,13 @@ def start_method(threads: int = 1) -> str:
         if forced not in available:
             raise ConfigError(f"TRALIGN_START_METHOD={forced!r}: this platform offers {', '.join(available)}")
         return forced
-    if (sys.platform.startswith("linux") and "fork" in available and threads == 1
-            and threading.active_count() == 1 and "torch" not in sys.modules):
+    if (
+        sys.platform.startswith("linux")
+        and "fork" in available
+        and threads == 1
+        and threading.active_count() == 1
+        and "torch" not in sys.modules
+    ):
         return "fork"
     return "forkserver" if "forkserver" in available else "spawn"
 

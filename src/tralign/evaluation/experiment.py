@@ -46,7 +46,12 @@ class DatasetSpec:
     name: str | None = None
 
     def options(self) -> dict[str, Any]:
-        return {"protocol": self.protocol, "reference": self.reference, "include_uncertain": self.include_uncertain, "name": self.name}
+        return {
+            "protocol": self.protocol,
+            "reference": self.reference,
+            "include_uncertain": self.include_uncertain,
+            "name": self.name,
+        }
 
 
 @dataclass
@@ -67,7 +72,7 @@ class Experiment:
     flush_seconds: float = 2.0
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "Experiment":
+    def from_file(cls, path: str | Path) -> Experiment:
         path = Path(path)
         try:
             text = path.read_text()
@@ -82,7 +87,7 @@ class Experiment:
         return cls.from_dict(data, source=path, lines=_key_lines(text))
 
     @classmethod
-    def from_dict(cls, data: Any, source: str | Path = "<experiment>", lines: dict[str, int] | None = None) -> "Experiment":
+    def from_dict(cls, data: Any, source: str | Path = "<experiment>", lines: dict[str, int] | None = None) -> Experiment:
         lines = lines or {}
 
         def where(key: str) -> str:
@@ -106,7 +111,9 @@ class Experiment:
         rest = {k: v for k, v in data.items() if k not in ("datasets", "methods", "out")}
         if isinstance(rest.get("conditions"), str):
             rest["conditions"] = [rest["conditions"]]
-        experiment = cls(datasets=specs, methods=[str(m) for m in methods], out=Path(expand(str(data["out"]), where("out"))), **rest)
+        experiment = cls(
+            datasets=specs, methods=[str(m) for m in methods], out=Path(expand(str(data["out"]), where("out"))), **rest
+        )
         experiment.validate(str(source))
         return experiment
 
@@ -120,7 +127,7 @@ class Experiment:
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"{source}: a method is named twice in methods")
 
-    def with_overrides(self, **overrides: Any) -> "Experiment":
+    def with_overrides(self, **overrides: Any) -> Experiment:
         """This experiment with the command-line options that were given (not None) replacing its own."""
         given = {k: v for k, v in overrides.items() if v is not None}
         if "limit" in given:
@@ -146,7 +153,9 @@ class Experiment:
         if self.conditions:
             from tralign.datasets.conditions import apply_conditions
 
-            datasets = [apply_conditions(ds, self.conditions, severity=self.severity, seed=self.condition_seed) for ds in datasets]
+            datasets = [
+                apply_conditions(ds, self.conditions, severity=self.severity, seed=self.condition_seed) for ds in datasets
+            ]
         return datasets
 
     def subset(self, ds: Dataset) -> Dataset:
@@ -160,8 +169,10 @@ class Experiment:
     def to_dict(self) -> dict[str, Any]:
         """The plain form, as written to a file and to ``meta.json`` (defaults left out)."""
         out: dict[str, Any] = {
-            "datasets": [{k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items() if v not in (None, False)}
-                         for s in self.datasets],
+            "datasets": [
+                {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items() if v not in (None, False)}
+                for s in self.datasets
+            ],
             "methods": list(self.methods),
             "out": str(self.out),
         }

@@ -118,7 +118,9 @@ def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> 
         )
 
 
-def prepare_image(aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> ImageResult:
+def prepare_image(
+    aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
+) -> ImageResult:
     """Load, check and prepare one image; the image handed to the method is read-only."""
     try:
         img = ref.load(color=aligner.color)
@@ -193,7 +195,9 @@ def pair_row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
     }
 
 
-def compare_pair(aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair) -> dict[str, Any]:
+def compare_pair(
+    aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair
+) -> dict[str, Any]:
     row = pair_row(dataset_name, aligner.name, pair)
     for item in (map_item, live_item):
         if isinstance(item, FailedImage):
@@ -324,8 +328,11 @@ def graph_rows(
     # the bound. From 64-bit hashes of (spec, key), a few MB at 100,000 pairs where a Counter
     # of the key strings held ~40 MB; a collision could only drop an image early (it is then
     # prepared again) or leave it to the bound.
-    hashes = np.fromiter((hash((spec, ref.key)) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image)),
-                         dtype=np.int64, count=2 * len(todo))
+    hashes = np.fromiter(
+        (hash((spec, ref.key)) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image)),
+        dtype=np.int64,
+        count=2 * len(todo),
+    )
     _, last_from_end = np.unique(hashes[::-1], return_index=True)
     is_last = np.zeros(len(hashes), dtype=bool)
     is_last[len(hashes) - 1 - last_from_end] = True
@@ -385,8 +392,10 @@ def graph_rows(
             if not all(key in held for key in chunk.keys):
                 still.append(chunk)
                 continue
-            images = {key[1]: (held[key].batch, held[key].index) if isinstance(held[key], RemoteImage) else held[key]
-                      for key in chunk.keys}
+            images = {
+                key[1]: (held[key].batch, held[key].index) if isinstance(held[key], RemoteImage) else held[key]
+                for key in chunk.keys
+            }
             submit("compare", chunk, compare_task, chunk.spec, chunk.dataset, chunk.pairs, images)
             for key in chunk.keys:
                 needed_by[key] -= 1

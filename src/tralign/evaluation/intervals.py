@@ -131,11 +131,20 @@ def bootstrap_interval(
     return Interval(None, None, "bootstrap degenerate")
 
 
-def _scipy_bootstrap(data, statistic, n_resamples, batch, confidence, method, seed):  # noqa: ANN001, ANN202
+def _scipy_bootstrap(data, statistic, n_resamples, batch, confidence, method, seed):
     from scipy import stats as sps  # slow to import: only when intervals are asked for
 
-    return sps.bootstrap((data,), statistic, n_resamples=n_resamples, batch=batch, vectorized=True, axis=-1,
-                         confidence_level=confidence, method=method, rng=np.random.default_rng(seed))
+    return sps.bootstrap(
+        (data,),
+        statistic,
+        n_resamples=n_resamples,
+        batch=batch,
+        vectorized=True,
+        axis=-1,
+        confidence_level=confidence,
+        method=method,
+        rng=np.random.default_rng(seed),
+    )
 
 
 def cluster_labels(frame: pd.DataFrame, cluster: str | None = "auto") -> tuple[np.ndarray | None, str]:

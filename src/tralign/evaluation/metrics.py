@@ -28,8 +28,19 @@ from tralign.errors import ConfigError
 DEFAULT_THRESHOLD = 35.0
 GROUPINGS = ("condition", "sequence", "position", "tag")
 SUMMARY_COLUMNS = [
-    "dataset", "method", "group", "n", "n_estimated", "mean", "median", "rmse", "std",
-    "fail_rate", "coverage", "ms_per_pair", "n_input_errors",
+    "dataset",
+    "method",
+    "group",
+    "n",
+    "n_estimated",
+    "mean",
+    "median",
+    "rmse",
+    "std",
+    "fail_rate",
+    "coverage",
+    "ms_per_pair",
+    "n_input_errors",
 ]
 
 
@@ -105,17 +116,31 @@ def summarize(
     err = pd.to_numeric(long["abs_error"], errors="coerce")
     est = is_scored & (status == "ok") & err.notna()
     e = err.where(est)
-    cols = pd.DataFrame({
-        "dataset": long["dataset"], "method": long["method"], "group": long["group"].astype(str),
-        "scored": is_scored.astype(int), "est": est.astype(int), "e": e, "e2": e**2,
-        "fail": (is_scored & (~est | (e > threshold))).astype(int),
-        "ms": pd.to_numeric(long["runtime_ms"], errors="coerce").where(attempted),
-        "input_error": (status == "error").astype(int),
-    })
+    cols = pd.DataFrame(
+        {
+            "dataset": long["dataset"],
+            "method": long["method"],
+            "group": long["group"].astype(str),
+            "scored": is_scored.astype(int),
+            "est": est.astype(int),
+            "e": e,
+            "e2": e**2,
+            "fail": (is_scored & (~est | (e > threshold))).astype(int),
+            "ms": pd.to_numeric(long["runtime_ms"], errors="coerce").where(attempted),
+            "input_error": (status == "error").astype(int),
+        }
+    )
     grouped = cols.groupby(["dataset", "method", "group"], sort=False)
-    agg = grouped.agg(n=("scored", "sum"), n_estimated=("est", "sum"), mean=("e", "mean"), median=("e", "median"),
-                      ms_per_pair=("ms", "mean"), n_input_errors=("input_error", "sum"), failures=("fail", "sum"),
-                      mean_e2=("e2", "mean"))
+    agg = grouped.agg(
+        n=("scored", "sum"),
+        n_estimated=("est", "sum"),
+        mean=("e", "mean"),
+        median=("e", "median"),
+        ms_per_pair=("ms", "mean"),
+        n_input_errors=("input_error", "sum"),
+        failures=("fail", "sum"),
+        mean_e2=("e2", "mean"),
+    )
     agg["std"] = grouped["e"].std(ddof=0)
     agg = agg.reset_index()
     n = agg["n"].astype(float).where(agg["n"] > 0)
@@ -124,8 +149,9 @@ def summarize(
     agg["coverage"] = agg["n_estimated"] / n
     summary = in_report_order(agg, results)[SUMMARY_COLUMNS]
     if ci:
-        summary = add_intervals(summary, results, by, threshold, cluster=cluster, n_resamples=n_resamples, seed=seed,
-                                confidence=confidence)
+        summary = add_intervals(
+            summary, results, by, threshold, cluster=cluster, n_resamples=n_resamples, seed=seed, confidence=confidence
+        )
     return summary
 
 
@@ -169,8 +195,11 @@ def add_intervals(
         e = err.to_numpy(float)
         fail = (~has | (np.where(has, e, 0.0) > threshold)).astype(float)
         lab_est = None if labels is None else labels[has]
-        for stat, values, lab, what in (("fail_rate", fail, labels, "mean"), ("median", e[has], lab_est, "median"),
-                                        ("mean", e[has], lab_est, "mean")):
+        for stat, values, lab, what in (
+            ("fail_rate", fail, labels, "mean"),
+            ("median", e[has], lab_est, "median"),
+            ("mean", e[has], lab_est, "mean"),
+        ):
             interval = iv.bootstrap_interval(values, what, lab, confidence=confidence, n_resamples=reps, seed=seed)
             out[f"{stat}_lo"].append(interval.low)
             out[f"{stat}_hi"].append(interval.high)
@@ -180,9 +209,11 @@ def add_intervals(
 
 
 #: how :func:`rank_methods` orders methods, in words for every page that shows a ranking
-RANKING_RULE = ("methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
-                "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
-                "accurate on the few pairs it answers")
+RANKING_RULE = (
+    "methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
+    "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
+    "accurate on the few pairs it answers"
+)
 
 
 def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
@@ -226,4 +257,3 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
-

@@ -22,7 +22,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,7 @@ from tralign.datasets.base import check_unique_ids
 from tralign.errors import TralignError
 from tralign.evaluation import graph
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_indices
-from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process  # noqa: F401 - pin_threads: public here too
+from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
@@ -76,8 +76,6 @@ def git_commit() -> str | None:
         return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
-
-
 
 
 def evaluate(
@@ -142,7 +140,7 @@ def dataset_record(ds: Dataset) -> dict[str, Any]:
 def invocation_record(command: str | None, threads: int, jobs: int) -> dict[str, Any]:
     return {
         "command": command or " ".join(sys.argv),
-        "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "started": datetime.now(UTC).isoformat(timespec="seconds"),
         "pid": os.getpid(),
         "git_commit": git_commit(),
         "versions": package_versions(),
@@ -180,7 +178,9 @@ def _run(
     for spec in aligners:
         for ds, order in zip(datasets, orders):
             if done:
-                finished = np.fromiter(((ds.name, spec, ds.pairs[i].id) in done for i in order.tolist()), dtype=bool, count=len(order))
+                finished = np.fromiter(
+                    ((ds.name, spec, ds.pairs[i].id) in done for i in order.tolist()), dtype=bool, count=len(order)
+                )
                 report.skipped += int(finished.sum())
                 todo.add(spec, ds.name, ds.pairs, order[~finished])
             else:

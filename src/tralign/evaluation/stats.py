@@ -38,6 +38,7 @@ def _sps() -> Any:
 
     return sps
 
+
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
     "method-smaller": "less",  # the method (second) has smaller errors: the thesis's h1
@@ -146,8 +147,13 @@ def distribution_table(results: pd.DataFrame, by: str | None = None) -> pd.DataF
     keys = ["dataset", "method", "group"]
     dev = frame["e"] - frame.groupby(keys, sort=False)["e"].transform("mean")
     frame = frame.assign(d2=dev**2, d3=dev**3, d4=dev**4)
-    agg = frame.groupby(keys, sort=False).agg(n_estimated=("e", "count"), lo=("e", "min"), hi=("e", "max"),
-                                               m2=("d2", "mean"), m3=("d3", "mean"), m4=("d4", "mean")).reset_index()
+    agg = (
+        frame.groupby(keys, sort=False)
+        .agg(
+            n_estimated=("e", "count"), lo=("e", "min"), hi=("e", "max"), m2=("d2", "mean"), m3=("d3", "mean"), m4=("d4", "mean")
+        )
+        .reset_index()
+    )
     agg = in_report_order(agg, data)
     judged = []
     for n, lo, hi, m2, m3, m4 in zip(agg["n_estimated"], agg["lo"], agg["hi"], agg["m2"], agg["m3"], agg["m4"]):
@@ -253,11 +259,18 @@ def paired_test(e_baseline: np.ndarray, e_method: np.ndarray, alternative: str =
         raise ValueError("paired error vectors must have the same length")
     d = b - a
     out: dict[str, Any] = {
-        "n": int(len(d)), "n_zero": int(np.sum(d == 0)),
+        "n": len(d),
+        "n_zero": int(np.sum(d == 0)),
         "median_baseline": float(np.median(a)) if len(a) else None,
         "median_method": float(np.median(b)) if len(b) else None,
         "median_diff": float(np.median(d)) if len(d) else None,
-        "w": None, "p": None, "effect": rank_biserial(d), "t": None, "p_t": None, "cohen_dz": None, "note": "",
+        "w": None,
+        "p": None,
+        "effect": rank_biserial(d),
+        "t": None,
+        "p_t": None,
+        "cohen_dz": None,
+        "note": "",
     }
     norm = normality(d)
     out["diff_normal"], out["diff_verdict"] = norm.plausible, f"differences: {norm.verdict}"
@@ -375,9 +388,15 @@ def compare_pair(
             e_a, e_b = sub["abs_error"].to_numpy(float), m["abs_error"].to_numpy(float)
             res = paired_test(e_a[both], e_b[both], alternative)
             row = PairedResult(
-                dataset=str(dataset), group=group, baseline=baseline, method=method, alternative=alternative,
-                only_baseline=int(np.sum(has_a & ~has_b)), only_method=int(np.sum(has_b & ~has_a)),
-                neither=int(np.sum(~has_a & ~has_b)), **res,
+                dataset=str(dataset),
+                group=group,
+                baseline=baseline,
+                method=method,
+                alternative=alternative,
+                only_baseline=int(np.sum(has_a & ~has_b)),
+                only_method=int(np.sum(has_b & ~has_a)),
+                neither=int(np.sum(~has_a & ~has_b)),
+                **res,
             )
             row.family = f"{dataset}: all pairs" if group == "all" else f"{dataset}: by {by}"
             row.min_p = min_p_value(row.n - row.n_zero, alternative)
@@ -388,8 +407,14 @@ def compare_pair(
                 row.fail_baseline, row.fail_method = float(fail_a.mean()), float(fail_b.mean())
                 row.fail_diff = float(fail_d.mean())
             f_ci = iv.bootstrap_interval(fail_d, "mean", labels, confidence=confidence, n_resamples=reps, seed=seed)
-            d_ci = iv.bootstrap_interval(e_b[both] - e_a[both], "median", None if labels is None else labels[both],
-                                         confidence=confidence, n_resamples=reps, seed=seed)
+            d_ci = iv.bootstrap_interval(
+                e_b[both] - e_a[both],
+                "median",
+                None if labels is None else labels[both],
+                confidence=confidence,
+                n_resamples=reps,
+                seed=seed,
+            )
             row.fail_diff_lo, row.fail_diff_hi = f_ci.low, f_ci.high
             row.median_diff_lo, row.median_diff_hi = d_ci.low, d_ci.high
             n_clusters = len(sub) if labels is None else len(pd.unique(labels))
@@ -465,8 +490,19 @@ def compare_methods(
             continue
         chosen = [best_meth[str(dataset)]] if best_meth else [m for m in methods if m != base]
         for meth in chosen:
-            rows.extend(compare_pair(frame, base, meth, by=by, alternative=alternative, threshold=threshold,
-                                     cluster=cluster, n_resamples=n_resamples, seed=seed))
+            rows.extend(
+                compare_pair(
+                    frame,
+                    base,
+                    meth,
+                    by=by,
+                    alternative=alternative,
+                    threshold=threshold,
+                    cluster=cluster,
+                    n_resamples=n_resamples,
+                    seed=seed,
+                )
+            )
     adjust_families(rows, alpha)
     return rows
 
@@ -494,8 +530,11 @@ def threshold_curve(results: pd.DataFrame, thresholds: Sequence[float] | np.ndar
         if n == 0:
             continue
         success = np.searchsorted(np.sort(e), t, side="right") / n
-        rows.append(pd.DataFrame({"dataset": dataset, "method": method, "threshold": t, "success": success,
-                                  "fail_rate": 1 - success, "n": n}))
+        rows.append(
+            pd.DataFrame(
+                {"dataset": dataset, "method": method, "threshold": t, "success": success, "fail_rate": 1 - success, "n": n}
+            )
+        )
     if not rows:
         return pd.DataFrame(columns=["dataset", "method", "threshold", "success", "fail_rate", "n"])
     return pd.concat(rows, ignore_index=True)
@@ -521,20 +560,25 @@ def run_lengths(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> 
     if frame.empty:
         return pd.DataFrame(columns=columns)
     # one sort and a few grouped cumulative sums instead of a Python loop per traversal
-    frame = pd.DataFrame({
-        "dataset": frame["dataset"].to_numpy(), "method": frame["method"].to_numpy(),
-        "sequence": frame["sequence"].fillna("").astype(str).to_numpy(),
-        "_p": pd.to_numeric(frame["position"], errors="coerce").to_numpy(), "pair_id": frame["pair_id"].to_numpy(),
-        "fail": failures(frame, threshold),
-    })
+    frame = pd.DataFrame(
+        {
+            "dataset": frame["dataset"].to_numpy(),
+            "method": frame["method"].to_numpy(),
+            "sequence": frame["sequence"].fillna("").astype(str).to_numpy(),
+            "_p": pd.to_numeric(frame["position"], errors="coerce").to_numpy(),
+            "pair_id": frame["pair_id"].to_numpy(),
+            "fail": failures(frame, threshold),
+        }
+    )
     frame["_dm"] = frame.groupby(["dataset", "method"], sort=False, dropna=False).ngroup()  # first-appearance order
     frame = frame.sort_values(["_dm", "sequence", "_p", "pair_id"], kind="stable")
     keys = ["_dm", "sequence"]
     # a run is the failures after the last success: number the runs by counting successes
     frame["_run"] = (~frame["fail"]).astype(int).groupby([frame[k] for k in keys]).cumsum()
     lengths = frame[frame["fail"]].groupby([*keys, "_run"]).size().groupby(level=keys).max()
-    out = frame.groupby(keys, sort=True).agg(dataset=("dataset", "first"), method=("method", "first"), n=("fail", "size"),
-                                              failures=("fail", "sum"))
+    out = frame.groupby(keys, sort=True).agg(
+        dataset=("dataset", "first"), method=("method", "first"), n=("fail", "size"), failures=("fail", "sum")
+    )
     out["longest_run"] = lengths.reindex(out.index).fillna(0).astype(int)
     out = out.reset_index()
     out["sequence"] = out["sequence"].replace("", "(none)")
@@ -548,9 +592,13 @@ def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, k
     runs = run_lengths(results, threshold)
     rows = []
     for (dataset, method), frame in runs.groupby(["dataset", "method"], sort=False):
-        row: dict[str, Any] = {"dataset": dataset, "method": method, "traversals": len(frame),
-                               "max_run": int(frame["longest_run"].max()),
-                               "mean_longest_run": float(frame["longest_run"].mean())}
+        row: dict[str, Any] = {
+            "dataset": dataset,
+            "method": method,
+            "traversals": len(frame),
+            "max_run": int(frame["longest_run"].max()),
+            "mean_longest_run": float(frame["longest_run"].mean()),
+        }
         for k in ks:
             row[f"share_run_ge_{k}"] = float((frame["longest_run"] >= k).mean())
         rows.append(row)
@@ -572,10 +620,17 @@ def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float 
         # the overall row comes first from summarize; by position, since a condition may be called "all"
         groups = [*frame["group"].iloc[1:], "all"]
         frame = pd.concat([frame.iloc[1:], frame.iloc[:1]])
-        block = pd.DataFrame({
-            "N": frame["n"], "Mean": frame["mean"], "RMSE": frame["rmse"], "Std dev": frame["std"],
-            "Skew": frame["skew"], "Kurtosis": frame["kurtosis"], "Fail %": 100 * frame["fail_rate"].astype(float),
-        }).T
+        block = pd.DataFrame(
+            {
+                "N": frame["n"],
+                "Mean": frame["mean"],
+                "RMSE": frame["rmse"],
+                "Std dev": frame["std"],
+                "Skew": frame["skew"],
+                "Kurtosis": frame["kurtosis"],
+                "Fail %": 100 * frame["fail_rate"].astype(float),
+            }
+        ).T
         block.columns = [*groups[:-1], "All"]
         block.insert(0, "statistic", block.index)
         block.insert(0, "method", method)

@@ -14,8 +14,8 @@ of the first instead of racing it on ``meta.json`` and on the compaction of the 
 
 from __future__ import annotations
 
-import fcntl
 import contextlib
+import fcntl
 import json
 import os
 import time
@@ -31,16 +31,49 @@ import pandas as pd
 from tralign.errors import ConfigError, TralignError
 
 KEY = ["dataset", "method", "pair_id"]
-TEXT_COLUMNS = ["dataset", "method", "pair_id", "condition", "sequence", "tags", "status", "reason", "backend", "map_path", "live_path"]
+TEXT_COLUMNS = [
+    "dataset",
+    "method",
+    "pair_id",
+    "condition",
+    "sequence",
+    "tags",
+    "status",
+    "reason",
+    "backend",
+    "map_path",
+    "live_path",
+]
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
 FINISHED = ("ok", "no-estimate")
 
 COLUMNS = [
-    "dataset", "method", "pair_id", "condition", "sequence", "position", "tags", "gt", "estimate",
-    "abs_error", "status", "reason", "matches", "inliers", "score", "confidence", "runtime_ms", "prepare_map_ms",
-    "prepare_live_ms", "compare_ms", "backend", "map_path", "live_path", "finished_at",
+    "dataset",
+    "method",
+    "pair_id",
+    "condition",
+    "sequence",
+    "position",
+    "tags",
+    "gt",
+    "estimate",
+    "abs_error",
+    "status",
+    "reason",
+    "matches",
+    "inliers",
+    "score",
+    "confidence",
+    "runtime_ms",
+    "prepare_map_ms",
+    "prepare_live_ms",
+    "compare_ms",
+    "backend",
+    "map_path",
+    "live_path",
+    "finished_at",
 ]
 
 
@@ -134,11 +167,16 @@ class RunStore:
             previous = stored_sets.get(name)
             if previous is not None and "conditions" in {**previous.get("options", {}), **record["options"]}:
                 # an invocation without --condition evaluated the clean pairs
-                conditions = set(previous.get("options", {}).get("conditions", ["clean"])) | set(record["options"].get("conditions", ["clean"]))
+                conditions = set(previous.get("options", {}).get("conditions", ["clean"])) | set(
+                    record["options"].get("conditions", ["clean"])
+                )
                 merged["options"] = {**previous["options"], **record["options"], "conditions": sorted(conditions)}
             stored_sets[name] = merged
-        invocation = {**invocation, "datasets": {n: {"pairs": r.get("pairs"), "sha256": r.get("sha256")} for n, r in datasets.items()},
-                      "methods": sorted(methods)}
+        invocation = {
+            **invocation,
+            "datasets": {n: {"pairs": r.get("pairs"), "sha256": r.get("sha256")} for n, r in datasets.items()},
+            "methods": sorted(methods),
+        }
         meta.setdefault("invocations", []).append(invocation)
         self.write_meta(meta)
 
@@ -211,7 +249,9 @@ class RunStore:
             except FileNotFoundError:
                 continue
         else:
-            raise TralignError(f"{self.parts_dir}: result parts kept disappearing while reading; is another process compacting it?")
+            raise TralignError(
+                f"{self.parts_dir}: result parts kept disappearing while reading; is another process compacting it?"
+            )
         if not frames:
             return pd.DataFrame(columns=columns or COLUMNS)
         frame = pd.concat(frames, ignore_index=True)
@@ -289,7 +329,10 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
 def _identity(record: dict[str, Any]) -> dict[str, Any]:
     """What makes two loads of a data set the same pairs: its loader and options
     (protocol, reference, ...). Condition options are compared only when both runs name them."""
-    return {"loader": record.get("loader"), "options": {k: v for k, v in record.get("options", {}).items() if k not in CONDITION_OPTIONS}}
+    return {
+        "loader": record.get("loader"),
+        "options": {k: v for k, v in record.get("options", {}).items() if k not in CONDITION_OPTIONS},
+    }
 
 
 def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None, new: dict[str, Any]) -> None:
@@ -310,6 +353,8 @@ def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None,
 def _describe(identity: dict[str, Any]) -> str:
     options = ", ".join(f"{k}={v}" for k, v in sorted(identity["options"].items())) or "default options"
     return f"loader {identity['loader']} ({options})"
+
+
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
     """Write atomically; on failure (disk full, read-only) remove the partial file and say where."""
     tmp = path.with_name(f".{path.name}.tmp")

@@ -136,4 +136,4 @@ def make_method(spec: str) -> Aligner:
     return aligner
 
 
-__all__ = ["Aligner", "MODIFIERS", "make_method", "parse_params"]
+__all__ = ["MODIFIERS", "Aligner", "make_method", "parse_params"]

@@ -93,13 +93,12 @@ class Features:
     def __len__(self) -> int:
         return len(self.xy)
 
-    def subset(self, keep: np.ndarray) -> "Features":
-        return replace(
-            self, xy=self.xy[keep], response=self.response[keep], descriptors=self.descriptors[keep]
-        )
+    def subset(self, keep: np.ndarray) -> Features:
+        return replace(self, xy=self.xy[keep], response=self.response[keep], descriptors=self.descriptors[keep])
 
 
 # --- detection -------------------------------------------------------------------------
+
 
 # Each detector: a factory taking a threshold, the threshold that finds (nearly) everything,
 # the search interval, and whether a higher threshold means fewer keypoints.
@@ -534,12 +533,16 @@ class FeatureAligner(Aligner):
         info["inliers"] = vote.inliers
         hist = (vote.edges, vote.counts)
         if vote.shift is None or n_in < cfg.min_inliers:
-            return Estimate.none(f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
+            return Estimate.none(
+                f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
+            )
         score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
         # kept for fusion, which re-votes every member's displacements on one shift axis
         info["dx"], info["vote_weights"] = dx, weights
         confidence = vote_confidence(vote)
-        return Estimate(shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist)
+        return Estimate(
+            shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
+        )
 
 
 def vote_confidence(vote: Vote) -> float:

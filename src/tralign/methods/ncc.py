@@ -35,7 +35,12 @@ class CentreStripNCC(Aligner):
         self.min_score = min_score
 
     def config(self) -> dict[str, Any]:
-        return {"class": "CentreStripNCC", "strip_width": self.strip_width, "v_margin": self.v_margin, "min_score": self.min_score}
+        return {
+            "class": "CentreStripNCC",
+            "strip_width": self.strip_width,
+            "v_margin": self.v_margin,
+            "min_score": self.min_score,
+        }
 
     def prepare(self, img: np.ndarray) -> np.ndarray:
         return to_gray(img).astype(np.float32)

@@ -50,11 +50,11 @@ class TaughtProfile:
         self._distances = list(self.rows[:, 0])
 
     @classmethod
-    def constant(cls, forward: float, angular: float = 0.0) -> "TaughtProfile":
+    def constant(cls, forward: float, angular: float = 0.0) -> TaughtProfile:
         return cls(np.array([[0.0, forward, angular]]))
 
     @classmethod
-    def from_bearnav(cls, path: str | Path) -> "TaughtProfile":
+    def from_bearnav(cls, path: str | Path) -> TaughtProfile:
         from tralign.datasets.bearnav import read_path_profile
 
         return cls(read_path_profile(path))

@@ -22,8 +22,14 @@ from tralign.api import Map, Place, PreparedMap, load_method
 from tralign.errors import DataError
 
 
-def replay(teach_bag: str | Path, repeat_bag: str | Path, topic: str, method: str, repeat_topic: str | None = None,
-           odom_topic: str | None = None) -> tuple[Any, dict[str, Any]]:
+def replay(
+    teach_bag: str | Path,
+    repeat_bag: str | Path,
+    topic: str,
+    method: str,
+    repeat_topic: str | None = None,
+    odom_topic: str | None = None,
+) -> tuple[Any, dict[str, Any]]:
     """Per repeat frame: time, distance, taught frame's distance, shift, confidence, latency.
 
     Returns ``(frame table, summary)``.
@@ -53,21 +59,34 @@ def replay(teach_bag: str | Path, repeat_bag: str | Path, topic: str, method: st
             est = aligner.align(f.image)
         except DataError as err:
             raise DataError(f"repeat frame at {f.distance_m:.2f} m: {err}", path=repeat_bag) from None
-        rows.append({
-            "time_s": (f.bag_time_ns - repeat[0].bag_time_ns) / 1e9, "distance_m": f.distance_m,
-            "teach_distance_m": place.distance, "shift_px": est.shift, "confidence": est.confidence,
-            "n_inliers": est.n_inliers, "reason": est.reason, "latency_ms": (time.perf_counter() - start) * 1000,
-        })
+        rows.append(
+            {
+                "time_s": (f.bag_time_ns - repeat[0].bag_time_ns) / 1e9,
+                "distance_m": f.distance_m,
+                "teach_distance_m": place.distance,
+                "shift_px": est.shift,
+                "confidence": est.confidence,
+                "n_inliers": est.n_inliers,
+                "reason": est.reason,
+                "latency_ms": (time.perf_counter() - start) * 1000,
+            }
+        )
     table = pd.DataFrame(rows)
     period_ms = float(np.median(np.diff(table["time_s"])) * 1000) if len(table) > 1 else float("nan")
     shifts = table["shift_px"].dropna().astype(float)
     summary = {
-        "method": method, "teach_bag": str(teach_bag), "repeat_bag": str(repeat_bag), "topic": topic,
-        "teach_frames": len(teach), "repeat_frames": len(repeat), "skipped_frames": len(teach_info["problems"]) + len(repeat_info["problems"]),
+        "method": method,
+        "teach_bag": str(teach_bag),
+        "repeat_bag": str(repeat_bag),
+        "topic": topic,
+        "teach_frames": len(teach),
+        "repeat_frames": len(repeat),
+        "skipped_frames": len(teach_info["problems"]) + len(repeat_info["problems"]),
         "found_share": float(table["shift_px"].notna().mean()),
         "median_abs_shift_px": float(shifts.abs().median()) if len(shifts) else None,
         "max_abs_shift_px": float(shifts.abs().max()) if len(shifts) else None,
-        "median_latency_ms": float(table["latency_ms"].median()), "p95_latency_ms": float(table["latency_ms"].quantile(0.95)),
+        "median_latency_ms": float(table["latency_ms"].median()),
+        "p95_latency_ms": float(table["latency_ms"].quantile(0.95)),
         "frame_period_ms": period_ms,
         "keeps_up": bool(table["latency_ms"].quantile(0.95) < period_ms) if len(table) > 1 else None,
     }
@@ -101,4 +120,6 @@ def write_replay(out: Path, table: Any, summary: dict[str, Any]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "replay.csv", index=False)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    plot_shift(table, out / "shift.png", f"{summary['method']}: {Path(summary['repeat_bag']).name} vs {Path(summary['teach_bag']).name}")
+    plot_shift(
+        table, out / "shift.png", f"{summary['method']}: {Path(summary['repeat_bag']).name} vs {Path(summary['teach_bag']).name}"
+    )

@@ -88,14 +88,26 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - needs a R
 
     rclpy.init(args=argv)
     node = Node("tralign_repeat")
-    params = {"map": "", "method": "star-brief", "profile": "", "forward": 0.3, "gain": 0.001,
-              "image_topic": "/camera/image_raw", "odom_topic": "/odom", "cmd_topic": "/cmd_vel"}
+    params = {
+        "map": "",
+        "method": "star-brief",
+        "profile": "",
+        "forward": 0.3,
+        "gain": 0.001,
+        "image_topic": "/camera/image_raw",
+        "odom_topic": "/odom",
+        "cmd_topic": "/cmd_vel",
+    }
     for name, default in params.items():
         node.declare_parameter(name, default)
     value = {name: node.get_parameter(name).value for name in params}
     profile = TaughtProfile.from_bearnav(value["profile"]) if value["profile"] else TaughtProfile.constant(value["forward"])
-    controller = RepeatController(tralign.load_method(value["method"]), tralign.Map.from_folder(value["map"]), profile,
-                                  ControllerConfig(pixel_turn_gain=value["gain"]))
+    controller = RepeatController(
+        tralign.load_method(value["method"]),
+        tralign.Map.from_folder(value["map"]),
+        profile,
+        ControllerConfig(pixel_turn_gain=value["gain"]),
+    )
     cmd = node.create_publisher(Twist, value["cmd_topic"], 1)
 
     def publish(forward: float, angular: float) -> None:

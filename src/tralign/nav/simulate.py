@@ -151,7 +151,11 @@ def traversals(dataset: Dataset) -> list[Traversal]:
     result = []
     for name in sorted(groups):
         pairs = sorted(groups[name], key=lambda p: p.position)
-        result.append(Traversal(name, [p.map_image.path for p in pairs], [p.live_image.path for p in pairs], [float(p.gt_shift) for p in pairs]))
+        result.append(
+            Traversal(
+                name, [p.map_image.path for p in pairs], [p.live_image.path for p in pairs], [float(p.gt_shift) for p in pairs]
+            )
+        )
     if not result:
         raise DataError("no pairs with ground truth and position to lay along a path", path=dataset.root)
     return result
@@ -167,7 +171,9 @@ def shift_image(img: np.ndarray, shift_px: float) -> np.ndarray:
     return cv2.warpAffine(img, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border)
 
 
-def render_live(trav: Traversal, index: int, true_shift: float, cfg: SimConfig, color: bool, rng: np.random.Generator) -> np.ndarray:
+def render_live(
+    trav: Traversal, index: int, true_shift: float, cfg: SimConfig, color: bool, rng: np.random.Generator
+) -> np.ndarray:
     view = shift_image(trav.live(index, color), true_shift - trav.gt[index])
     if cfg.condition != "real":
         from tralign.registry import TRANSFORMS
@@ -217,7 +223,12 @@ def initial_conditions(cfg: SimConfig, n_places: int, rng: np.random.Generator) 
 
 
 def run_closed_loop(
-    path: TaughtPath, n_places: int, observe: Observe, cfg: SimConfig, rng: np.random.Generator, rad_per_px: float,
+    path: TaughtPath,
+    n_places: int,
+    observe: Observe,
+    cfg: SimConfig,
+    rng: np.random.Generator,
+    rad_per_px: float,
     start: dict[str, float] | None = None,
 ) -> RunResult:
     """Drive one run; ``observe`` turns the robot's true situation into a command."""
@@ -240,12 +251,26 @@ def run_closed_loop(
         cmd = observe(true_shift, place, odom, rng)
         est = cmd.estimate
         latency = est.info.get("latency_ms", (time.perf_counter() - t0) * 1000)
-        frames.append({
-            "frame": k, "s_m": s, "odom_m": odom, "x_m": x, "y_m": y, "lateral_m": lateral, "heading_rad": phi,
-            "place": place, "map_place": est.info.get("map_place"), "true_shift_px": true_shift,
-            "estimate": est.shift, "confidence": est.confidence, "error_px": None if est.shift is None else est.shift - true_shift,
-            "angular": cmd.angular, "latency_ms": latency, "cpu_ms": est.info.get("cpu_ms", float("nan")),
-        })
+        frames.append(
+            {
+                "frame": k,
+                "s_m": s,
+                "odom_m": odom,
+                "x_m": x,
+                "y_m": y,
+                "lateral_m": lateral,
+                "heading_rad": phi,
+                "place": place,
+                "map_place": est.info.get("map_place"),
+                "true_shift_px": true_shift,
+                "estimate": est.shift,
+                "confidence": est.confidence,
+                "error_px": None if est.shift is None else est.shift - true_shift,
+                "angular": cmd.angular,
+                "latency_ms": latency,
+                "cpu_ms": est.info.get("cpu_ms", float("nan")),
+            }
+        )
         if abs(lateral) > cfg.corridor_m:
             lost = True
             break
@@ -263,7 +288,9 @@ def run_closed_loop(
 # --- many runs, methods and conditions ----------------------------------------------------------
 
 
-def simulate_method(dataset: Dataset, method: str, cfg: SimConfig, runs: int, seed: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def simulate_method(
+    dataset: Dataset, method: str, cfg: SimConfig, runs: int, seed: int
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """``runs`` seeded closed-loop runs of ``method`` on ``dataset``: (per-frame rows, per-run rows)."""
     from tralign.api import load_method
 
@@ -287,13 +314,26 @@ def simulate_method(dataset: Dataset, method: str, cfg: SimConfig, runs: int, se
         rad_per_px = math.radians(cfg.hfov_deg) / width
         color = aligner.method.color
 
-        def observe(true_shift: float, place: int, odom: float, rng: np.random.Generator, trav: Traversal = trav,
-                    controller: RepeatController = controller) -> Command:
+        def observe(
+            true_shift: float,
+            place: int,
+            odom: float,
+            rng: np.random.Generator,
+            trav: Traversal = trav,
+            controller: RepeatController = controller,
+        ) -> Command:
             return controller.step(render_live(trav, place, true_shift, cfg, color, rng), odom)
 
         result = run_closed_loop(path, n_places, observe, cfg, rng, rad_per_px, start)
-        labels = {"dataset": dataset.name, "method": method, "condition": cfg.condition, "min_confidence": cfg.min_confidence,
-                  "run": run, "seed": seed, "traversal": trav.name}
+        labels = {
+            "dataset": dataset.name,
+            "method": method,
+            "condition": cfg.condition,
+            "min_confidence": cfg.min_confidence,
+            "run": run,
+            "seed": seed,
+            "traversal": trav.name,
+        }
         run_rows.append({**labels, **start, **result.summary()})
         frame_rows.extend({**labels, **f} for f in result.frames)
     return frame_rows, run_rows
@@ -312,24 +352,28 @@ def summarize(run_rows: list[dict[str, Any]], frame_rows: list[dict[str, Any]]) 
     for key, group in runs.groupby(keys, sort=False):
         f = frames.merge(group[keys + ["run"]], on=keys + ["run"])
         abs_err = f["error_px"].dropna().abs()
-        out.append({
-            **dict(zip(keys, key)),
-            "runs": int(len(group)),
-            "in_corridor_share": float((~group["lost"]).mean()),
-            "rms_lateral_m": float(np.sqrt(np.mean(f["lateral_m"] ** 2))),
-            "median_max_lateral_m": float(group["max_lateral_m"].median()),
-            "no_estimate_share": float(f["estimate"].isna().mean()),
-            "median_abs_error_px": float(abs_err.median()) if len(abs_err) else float("nan"),
-            "median_latency_ms": float(f["latency_ms"].median()),
-            "p95_latency_ms": float(f["latency_ms"].quantile(0.95)),
-            "median_cpu_ms": float(f["cpu_ms"].median()) if "cpu_ms" in f else float("nan"),
-            "frames": int(len(f)),
-            "has_confidence": bool(f["confidence"].notna().any()),
-        })
+        out.append(
+            {
+                **dict(zip(keys, key)),
+                "runs": len(group),
+                "in_corridor_share": float((~group["lost"]).mean()),
+                "rms_lateral_m": float(np.sqrt(np.mean(f["lateral_m"] ** 2))),
+                "median_max_lateral_m": float(group["max_lateral_m"].median()),
+                "no_estimate_share": float(f["estimate"].isna().mean()),
+                "median_abs_error_px": float(abs_err.median()) if len(abs_err) else float("nan"),
+                "median_latency_ms": float(f["latency_ms"].median()),
+                "p95_latency_ms": float(f["latency_ms"].quantile(0.95)),
+                "median_cpu_ms": float(f["cpu_ms"].median()) if "cpu_ms" in f else float("nan"),
+                "frames": len(f),
+                "has_confidence": bool(f["confidence"].notna().any()),
+            }
+        )
     return out
 
 
-def write_results(out: Path, frame_rows: list[dict[str, Any]], run_rows: list[dict[str, Any]], meta: dict[str, Any]) -> dict[str, Any]:
+def write_results(
+    out: Path, frame_rows: list[dict[str, Any]], run_rows: list[dict[str, Any]], meta: dict[str, Any]
+) -> dict[str, Any]:
     """frames.parquet (or .csv without pyarrow), runs.csv, summary.json and the two figures."""
     import json
 
@@ -352,11 +396,13 @@ def draw_figures(out: Path, frames: Any, meta: dict[str, Any]) -> None:
     """trajectories.png and lateral.png of a run folder (also to redraw them from frames.parquet)."""
     cfg = SimConfig(**{k: v for k, v in meta.get("config", {}).items() if k in SimConfig.__dataclass_fields__})
     length = float(frames["s_m"].max()) + 10
-    plot_trajectories(frames, out / "trajectories.png", TaughtPath(turning_profile(cfg, length), length), corridor_m=cfg.corridor_m)
+    plot_trajectories(
+        frames, out / "trajectories.png", TaughtPath(turning_profile(cfg, length), length), corridor_m=cfg.corridor_m
+    )
     plot_lateral(frames, out / "lateral.png", corridor_m=cfg.corridor_m)
 
 
-def _plt():  # noqa: ANN202
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -368,13 +414,17 @@ def _plt():  # noqa: ANN202
 def _panels(frames: Any) -> list[tuple[str, Any]]:
     """One panel per method, condition and confidence threshold, titled by them."""
     panels = []
-    for (method, condition, threshold), g in frames.groupby(["method", "condition", frames["min_confidence"].fillna(-1)], sort=False):
+    for (method, condition, threshold), g in frames.groupby(
+        ["method", "condition", frames["min_confidence"].fillna(-1)], sort=False
+    ):
         suffix = "" if threshold == -1 else f", conf >= {threshold:g}"
         panels.append((f"{method} / {condition}{suffix}", g))
     return panels
 
 
-def plot_trajectories(frames: Any, path: Path, taught: TaughtPath | None = None, max_runs: int = 6, corridor_m: float = 1.0) -> None:
+def plot_trajectories(
+    frames: Any, path: Path, taught: TaughtPath | None = None, max_runs: int = 6, corridor_m: float = 1.0
+) -> None:
     """Robot positions of the first runs, one panel per method and condition; taught path in grey,
     x where a run left the corridor."""
     plt = _plt()
@@ -382,7 +432,7 @@ def plot_trajectories(frames: Any, path: Path, taught: TaughtPath | None = None,
     ncols = min(4, len(panels))
     nrows = -(-len(panels) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 3.6 * nrows), squeeze=False)
-    for ax in axes.flat[len(panels):]:
+    for ax in axes.flat[len(panels) :]:
         ax.set_visible(False)
     for ax, (title, g) in zip(axes.flat, panels):
         if taught is not None:
@@ -422,15 +472,20 @@ def plot_lateral(frames: Any, path: Path, corridor_m: float = 1.0) -> None:
 
 def summary_table(rows: list[dict[str, Any]]) -> str:
     """The summary rows of a simulate run as a Markdown table."""
+
     def number(value: Any, fmt: str) -> str:
         return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, fmt)
 
-    lines = ["| data set | method | condition | min conf. | runs | in 1 m corridor | RMS lateral (m) | no estimate | median abs error (px) | latency ms (wall) | CPU ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| data set | method | condition | min conf. | runs | in 1 m corridor | RMS lateral (m) | no estimate | median abs error (px) | latency ms (wall) | CPU ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['dataset']} | {r['method']} | {r['condition']} | {r['min_confidence']} | {r['runs']} | "
-                     f"{r['in_corridor_share']:.0%} | {r['rms_lateral_m']:.2f} | {r['no_estimate_share']:.0%} | "
-                     f"{number(r['median_abs_error_px'], '.0f')} | {number(r['median_latency_ms'], '.0f')} | {number(r.get('median_cpu_ms'), '.0f')} |")
+        lines.append(
+            f"| {r['dataset']} | {r['method']} | {r['condition']} | {r['min_confidence']} | {r['runs']} | "
+            f"{r['in_corridor_share']:.0%} | {r['rms_lateral_m']:.2f} | {r['no_estimate_share']:.0%} | "
+            f"{number(r['median_abs_error_px'], '.0f')} | {number(r['median_latency_ms'], '.0f')} | {number(r.get('median_cpu_ms'), '.0f')} |"
+        )
     return "\n".join(lines)
 
 
@@ -449,5 +504,17 @@ def config_dict(cfg: SimConfig) -> dict[str, Any]:
     return asdict(cfg)
 
 
-__all__ = ["SimConfig", "TaughtPath", "Traversal", "render_live", "run_closed_loop", "shift_image", "simulate_method",
-           "simulate_section", "summarize", "traversals", "turning_profile", "write_results"]
+__all__ = [
+    "SimConfig",
+    "TaughtPath",
+    "Traversal",
+    "render_live",
+    "run_closed_loop",
+    "shift_image",
+    "simulate_method",
+    "simulate_section",
+    "summarize",
+    "traversals",
+    "turning_profile",
+    "write_results",
+]

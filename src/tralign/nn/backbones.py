@@ -167,7 +167,7 @@ class XFeatBackbone(Backbone):
             p.requires_grad_(False)
         self.project = nn.Conv2d(64, channels, 1) if channels else nn.Identity()
 
-    def train(self, mode: bool = True) -> "XFeatBackbone":
+    def train(self, mode: bool = True) -> XFeatBackbone:
         super().train(mode)
         self.xfeat.eval()  # frozen: keep its batch-norm statistics
         return self

@@ -86,7 +86,9 @@ def translate(img: np.ndarray, shift: float) -> np.ndarray:
     return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
 
-def synthetic_pair(img: np.ndarray, shift: float, rng: np.random.Generator, strength: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def synthetic_pair(
+    img: np.ndarray, shift: float, rng: np.random.Generator, strength: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """``(map, live)`` from one image with ``x_live - x_map == shift`` (in ``img`` px)."""
     return perturb(img, rng, strength), perturb(translate(img, shift), rng, strength)
 

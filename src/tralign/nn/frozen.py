@@ -27,7 +27,17 @@ import torch.nn.functional as F
 from tralign.errors import ConfigError
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
-from tralign.nn.train import TrainConfig, _batches, _plot_curves, _seed_everything, _split, _write_csv, evaluate_batches, save_with_info, train_epoch
+from tralign.nn.train import (
+    TrainConfig,
+    _batches,
+    _plot_curves,
+    _seed_everything,
+    _split,
+    _write_csv,
+    evaluate_batches,
+    save_with_info,
+    train_epoch,
+)
 
 #: (image path, copy index, mirrored)
 ViewKey = tuple[Path, int, bool]
@@ -63,7 +73,9 @@ def _embed(model: SiameseModel, feats: torch.Tensor) -> torch.Tensor:
     return F.normalize(model.backbone.project(feats), dim=1, eps=1e-6)
 
 
-def _head_batch(model: SiameseModel, batch: list[tuple[torch.Tensor, torch.Tensor, float, float, int]], cfg: TrainConfig) -> tuple[torch.Tensor, dict[str, Any]]:
+def _head_batch(
+    model: SiameseModel, batch: list[tuple[torch.Tensor, torch.Tensor, float, float, int]], cfg: TrainConfig
+) -> tuple[torch.Tensor, dict[str, Any]]:
     """Loss and stats of ``(map_feats, live_feats, gt_input_px, input_px_per_image_px, input_width)`` items."""
     map_f = _embed(model, torch.stack([b[0] for b in batch]))
     live_f = _embed(model, torch.stack([b[1] for b in batch]))
@@ -78,7 +90,9 @@ def _head_batch(model: SiameseModel, batch: list[tuple[torch.Tensor, torch.Tenso
     return loss, {"acc": acc, "n": len(batch), "errs": err.tolist()}
 
 
-def _items(pairs: list[TrainPair], bank: ImageBank, cache: dict[ViewKey, torch.Tensor], copies: int, rng: np.random.Generator | None) -> list[Any]:
+def _items(
+    pairs: list[TrainPair], bank: ImageBank, cache: dict[ViewKey, torch.Tensor], copies: int, rng: np.random.Generator | None
+) -> list[Any]:
     """Training items; ``rng`` None: the plain views (validation)."""
     out = []
     for p in pairs:
@@ -136,7 +150,9 @@ def train_head(
         batches = _same_shape_batches([items[i] for i in rng.permutation(len(items))], cfg.batch_size)
         train_loss, train_acc = train_epoch(model, batches, _head_batch, optim, cfg, epoch, progress)
         sched.step()
-        history.append({"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_items(model, val_items, cfg)})
+        history.append(
+            {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_items(model, val_items, cfg)}
+        )
         _write_csv(out, history)
     if history:
         _plot_curves(out, history)

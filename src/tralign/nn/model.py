@@ -127,7 +127,9 @@ class SiameseModel(nn.Module):
         positions = a.shape[-2] * a.shape[-1]
         return self.logit_from_meandot((a * b).sum(dim=(1, 2, 3)) / positions)
 
-    def dense_logits(self, map_feats: torch.Tensor, live_feats: torch.Tensor, input_width: int) -> tuple[torch.Tensor, np.ndarray]:
+    def dense_logits(
+        self, map_feats: torch.Tensor, live_feats: torch.Tensor, input_width: int
+    ) -> tuple[torch.Tensor, np.ndarray]:
         """Logits ``(B, K)`` of the map's centre window against the live image at every
         shift of one feature column, and the shifts ``(K,)`` in backbone-input px."""
         n = self.window_cols()
@@ -152,7 +154,7 @@ class SiameseModel(nn.Module):
         (folder / CONFIG_FILE).write_text(json.dumps({"model": asdict(self.config), **(extra or {})}, indent=2, default=str))
 
     @classmethod
-    def load(cls, folder: str | Path) -> "SiameseModel":
+    def load(cls, folder: str | Path) -> SiameseModel:
         """Load a model folder; weights are read with ``weights_only=True`` (no pickles)."""
         folder = Path(folder)
         for name in (CONFIG_FILE, WEIGHTS_FILE):
@@ -165,6 +167,8 @@ class SiameseModel(nn.Module):
         missing, unexpected = model.load_state_dict(state, strict=False)
         missing = [m for m in missing if not m.startswith("backbone.xfeat.")]
         if missing or unexpected:
-            raise ConfigError(f"{folder / WEIGHTS_FILE}: weights do not fit the model (missing {missing[:3]}, unexpected {unexpected[:3]})")
+            raise ConfigError(
+                f"{folder / WEIGHTS_FILE}: weights do not fit the model (missing {missing[:3]}, unexpected {unexpected[:3]})"
+            )
         model.eval()
         return model

@@ -148,7 +148,14 @@ def train(
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_samples(model, val_samples, cfg)}
         history.append(row)
         torch.save(
-            {"model": model.state_dict(), "optim": optim.state_dict(), "sched": sched.state_dict(), "epoch": epoch, "history": history, "config": asdict(cfg)},
+            {
+                "model": model.state_dict(),
+                "optim": optim.state_dict(),
+                "sched": sched.state_dict(),
+                "epoch": epoch,
+                "history": history,
+                "config": asdict(cfg),
+            },
             ckpt_path,
         )
         _write_csv(out, history)
@@ -174,7 +181,12 @@ def train(
 
 
 def train_epoch(
-    model: SiameseModel, batches: list[Any], run_batch: Callable[..., Any], optim: Any, cfg: TrainConfig, epoch: int,
+    model: SiameseModel,
+    batches: list[Any],
+    run_batch: Callable[..., Any],
+    optim: Any,
+    cfg: TrainConfig,
+    epoch: int,
     progress: Callable[[str, int, int], None] | None,
 ) -> tuple[float, float]:
     """One optimisation pass over ``batches``; returns the epoch's mean loss and label accuracy.

@@ -17,15 +17,22 @@ def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float =
     a pair without an estimate is a failure and the least confident. Methods without any
     confidence are left out."""
     data = results[results["dataset"] == dataset]
-    methods = [m for m in _methods(data) if pd.to_numeric(data.loc[data["method"] == m, "confidence"], errors="coerce").notna().any()]
+    methods = [
+        m for m in _methods(data) if pd.to_numeric(data.loc[data["method"] == m, "confidence"], errors="coerce").notna().any()
+    ]
     colors = _colors(methods)
     fig, ax = new_figure(figsize=(6.4, 4.0))
     for method in methods:
         rc = run_risk_coverage(data[data["method"] == method], threshold)
         if rc.n == 0:
             continue
-        ax.step(100 * rc.coverage, 100 * rc.risk, where="post", color=colors[method],
-                label=_label(f"{method} (AURC {100 * rc.aurc:.1f} %)"))
+        ax.step(
+            100 * rc.coverage,
+            100 * rc.risk,
+            where="post",
+            color=colors[method],
+            label=_label(f"{method} (AURC {100 * rc.aurc:.1f} %)"),
+        )
     ax.axvline(90, color="0.4", ls="--", lw=0.8)
     ax.set_xlim(0, 100)
     ax.set_ylim(0, None)
@@ -38,7 +45,9 @@ def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float =
 
 
 def reliability_figure(
-    frames: Sequence[tuple[str, pd.DataFrame, Calibration | None]], threshold: float = DEFAULT_THRESHOLD, n_bins: int = 10,
+    frames: Sequence[tuple[str, pd.DataFrame, Calibration | None]],
+    threshold: float = DEFAULT_THRESHOLD,
+    n_bins: int = 10,
     title: str = "reliability diagram",
 ) -> Figure:
     """Accuracy (|error| <= threshold) per confidence bin against the bin's mean confidence,
@@ -51,8 +60,14 @@ def reliability_figure(
         bins = calibration_table(frame, threshold, cal, n_bins)
         full = bins.counts > 0
         ece = bins.ece
-        ax.plot(bins.mean_confidence[full], bins.accuracy[full], "-o", color=cmap(k % 10), ms=3,
-                label=_label(f"{label} (ECE {ece:.3f})"))
+        ax.plot(
+            bins.mean_confidence[full],
+            bins.accuracy[full],
+            "-o",
+            color=cmap(k % 10),
+            ms=3,
+            label=_label(f"{label} (ECE {ece:.3f})"),
+        )
         ax.scatter(bins.mean_confidence[full], bins.accuracy[full], s=4 + 2 * bins.counts[full], color=cmap(k % 10), alpha=0.35)
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)

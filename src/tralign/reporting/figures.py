@@ -18,19 +18,19 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless: figures are files, never windows
 
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
-from matplotlib.patches import PathPatch, Rectangle  # noqa: E402
-from matplotlib.path import Path as MplPath  # noqa: E402
-from matplotlib.ticker import LogFormatter  # noqa: E402
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import TightLayoutEngine
+from matplotlib.patches import PathPatch, Rectangle
+from matplotlib.path import Path as MplPath
+from matplotlib.ticker import LogFormatter
 
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD  # noqa: E402
-from tralign.evaluation.stats import errors_of, failures, iter_groups, scored, threshold_curve  # noqa: E402
-from tralign.types import Estimate  # noqa: E402
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.stats import errors_of, failures, iter_groups, scored, threshold_curve
+from tralign.types import Estimate
 
 #: beyond this many conditions, box plots show only "all" (otherwise they are unreadable)
 MAX_BOX_GROUPS = 6
@@ -156,8 +156,9 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
     return fig
 
 
-def threshold_curve_figure(results: pd.DataFrame, dataset: str, max_threshold: float = 200.0,
-                           threshold: float = DEFAULT_THRESHOLD) -> Figure:
+def threshold_curve_figure(
+    results: pd.DataFrame, dataset: str, max_threshold: float = 200.0, threshold: float = DEFAULT_THRESHOLD
+) -> Figure:
     """Failure rate vs error threshold ``t = 0..max_threshold`` px per method (BearNav style)."""
     curve = threshold_curve(results[results["dataset"] == dataset], np.arange(0, max_threshold + 1, 1.0))
     methods = _methods(curve)
@@ -204,8 +205,15 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
         vals, where = [values[i] for i in keep], pos[keep]
         color = cmap(gi % cmap.N)
         if kind == "box":
-            art = ax.boxplot(vals, positions=where, widths=width * 0.85, patch_artist=True, showfliers=True,
-                             flierprops={"markersize": 2}, medianprops={"color": "black"})
+            art = ax.boxplot(
+                vals,
+                positions=where,
+                widths=width * 0.85,
+                patch_artist=True,
+                showfliers=True,
+                flierprops={"markersize": 2},
+                medianprops={"color": "black"},
+            )
             for patch in art["boxes"]:
                 patch.set_facecolor(color)
         else:
@@ -260,8 +268,15 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
     top.set_title(_label(f"{dataset}: failure rate per position (|error| > {threshold:g} px or no estimate)"))
     cmap = colormap("Reds").with_extremes(bad="0.8")  # grey: that method has no pair at that position
     # "none": the SVG embeds the methods x positions pixels as they are (the PNG is the same as with "nearest")
-    im = ax.imshow(np.ma.masked_invalid(100 * table.to_numpy(float)), aspect="auto", cmap=cmap, vmin=0, vmax=100, interpolation="none",
-                   extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5))
+    im = ax.imshow(
+        np.ma.masked_invalid(100 * table.to_numpy(float)),
+        aspect="auto",
+        cmap=cmap,
+        vmin=0,
+        vmax=100,
+        interpolation="none",
+        extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5),
+    )
     ax.set_yticks(np.arange(len(methods)), [_label(m) for m in methods], fontsize=8)
     step = max(1, len(positions) // 20)
     ax.set_xticks(x[::step], [f"{p:g}" for p in positions[::step]], fontsize=8)
@@ -300,7 +315,7 @@ def match_view_figure(
 
     canvas = np.full((h1 + gap + h2, canvas_w, 3), 255, np.uint8)
     canvas[:h1, :w1] = rgb(map_img)
-    canvas[h1 + gap:, :w2] = rgb(live_img)
+    canvas[h1 + gap :, :w2] = rgb(live_img)
     fig = blank_figure((8, 8 * (h1 + h2 + gap) / canvas_w * 0.75 + 2.4))
     grid = fig.add_gridspec(2, 1, height_ratios=[(h1 + h2 + gap) / canvas_w * 3, 1])
     ax = fig.add_subplot(grid[0])
@@ -321,8 +336,10 @@ def match_view_figure(
     ax.set_axis_off()
     shift = "no estimate" if estimate.shift is None else f"estimate {estimate.shift:+.1f} px"
     truth = "" if gt is None else f", gt {gt:+.1f} px"
-    ax.set_title(_label(title) + f"\nmap (top) / live (bottom): {int(inliers.sum())} inliers of {len(i_map)} matches; {shift}{truth}",
-                 fontsize=9)
+    ax.set_title(
+        _label(title) + f"\nmap (top) / live (bottom): {int(inliers.sum())} inliers of {len(i_map)} matches; {shift}{truth}",
+        fontsize=9,
+    )
     hx = fig.add_subplot(grid[1])
     if estimate.histogram is not None:
         edges, counts = (np.asarray(a, float) for a in estimate.histogram)

@@ -29,7 +29,7 @@ import signal
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -41,7 +41,7 @@ from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, RANKING_RULE
 from tralign.evaluation.runner import load_results
 from tralign.evaluation.store import RunStore
-from tralign.reporting.stats_tables import (  # noqa: F401  (re-exported: the report's tables)
+from tralign.reporting.stats_tables import (
     distribution_tables,
     kpi_tables,
     paired_tables,
@@ -174,8 +174,9 @@ def _pick_pairs(results: pd.DataFrame, method: str, dataset: str) -> list[pd.Ser
     return picks
 
 
-def dataset_figures(results: pd.DataFrame, datasets: Sequence[Any], fig_dir: Path, threshold: float,
-                    step: Callable[[str], None]) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
+def dataset_figures(
+    results: pd.DataFrame, datasets: Sequence[Any], fig_dir: Path, threshold: float, step: Callable[[str], None]
+) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
     """Draw and save the figures of each data set; return them by data set, and notes on those not drawn."""
     from tralign.reporting import confidence_figures, figures  # matplotlib is slow to import: a tables-only report skips it
 
@@ -189,14 +190,20 @@ def dataset_figures(results: pd.DataFrame, datasets: Sequence[Any], fig_dir: Pat
             ("cdf", figures.error_cdf_figure, "Share of pairs with |error| ≤ x; curves end at the method's coverage."),
             ("box", figures.condition_box_figure, "|error| per condition, pairs with an estimate."),
             ("positions", figures.position_figure, "Which places are hard: failure rate per position."),
-            ("risk-coverage", confidence_figures.risk_coverage_figure, "Failure rate among the pairs kept when the least "
-             "confident are dropped (no estimate = failure and least confident); AURC in the legend."),
+            (
+                "risk-coverage",
+                confidence_figures.risk_coverage_figure,
+                "Failure rate among the pairs kept when the least "
+                "confident are dropped (no estimate = failure and least confident); AURC in the legend.",
+            ),
         ):
             step(f"{dataset}: {name} figure")
             subset = results[results["dataset"] == dataset]
             if name == "positions" and pd.to_numeric(subset["position"], errors="coerce").isna().all():
                 continue  # the data set does not say where along the path its pairs are
-            if name == "risk-coverage" and ("confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()):
+            if name == "risk-coverage" and (
+                "confidence" not in subset or pd.to_numeric(subset["confidence"], errors="coerce").isna().all()
+            ):
                 continue  # no method of this run reports a confidence
             stem = fig_dir / f"{slug}-{name}"
             kwargs = {"threshold": threshold} if name != "box" else {}
@@ -232,18 +239,19 @@ class _WorkerTraceback(Exception):
         self.text = text
 
     def __str__(self) -> str:
-        return f"\n\"\"\"\n{self.text}\"\"\""
+        return f'\n"""\n{self.text}"""'
 
 
-def _draw_in_worker(conn: Any, parent_pid: int, results: pd.DataFrame, datasets: list[Any], fig_dir: Path,
-                    threshold: float) -> None:
+def _draw_in_worker(
+    conn: Any, parent_pid: int, results: pd.DataFrame, datasets: list[Any], fig_dir: Path, threshold: float
+) -> None:
     from tralign.evaluation.executors import init_worker
 
     try:
         init_worker(1, parent_pid)
         figs, notes = dataset_figures(results, datasets, fig_dir, threshold, lambda what: conn.send(("step", what)))
         conn.send(("done", figs, notes))
-    except BaseException as err:  # noqa: BLE001 - every failure goes to the parent, which raises it
+    except BaseException as err:
         conn.send(("error", f"{type(err).__name__}: {err}", traceback.format_exc()))
     finally:
         conn.close()
@@ -277,8 +285,12 @@ class FigureWorker:
             return None
         context = multiprocessing.get_context("fork")
         receiver, sender = context.Pipe(duplex=False)
-        process = context.Process(target=_draw_in_worker, args=(sender, os.getpid(), results, datasets, fig_dir, threshold),
-                                  name="tralign-report-figures", daemon=True)
+        process = context.Process(
+            target=_draw_in_worker,
+            args=(sender, os.getpid(), results, datasets, fig_dir, threshold),
+            name="tralign-report-figures",
+            daemon=True,
+        )
         try:
             process.start()
         except OSError:  # no process to be had (a limit on processes, or memory): draw them here
@@ -305,7 +317,8 @@ class FigureWorker:
                 self._died()
         if self._outcome[0] == "error":
             raise TralignError(f"drawing the figures failed in the worker process: {self._outcome[1]}") from _WorkerTraceback(
-                self._outcome[2])
+                self._outcome[2]
+            )
         return self._outcome[1], self._outcome[2]
 
     def close(self) -> None:
@@ -341,8 +354,10 @@ class FigureWorker:
                 how = f"was killed by signal {-code}"
         else:
             how = f"exited with status {code}"
-        raise TralignError(f"the figure worker process (pid {self.process.pid}) {how} before it finished the figures; "
-                           "--jobs 1 draws them in this process")
+        raise TralignError(
+            f"the figure worker process (pid {self.process.pid}) {how} before it finished the figures; "
+            "--jobs 1 draws them in this process"
+        )
 
 
 # --- the page ----------------------------------------------------------------------------
@@ -361,8 +376,12 @@ class ReportContent:
 def _template() -> Any:
     import jinja2
 
-    env = jinja2.Environment(loader=jinja2.PackageLoader("tralign.reporting", "templates"),
-                             autoescape=True, undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("tralign.reporting", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+    )
     return env.get_template("report.html.j2")
 
 
@@ -375,23 +394,55 @@ def render_html(content: ReportContent, out_dir: Path, tables: list[dict[str, An
     """The page from ``templates/report.html.j2``; Jinja2 autoescapes every value, the tables
     arrive escaped by :func:`table_html` (or as :func:`page_tables` of the content's sections)."""
     meta = content.meta
-    datasets = [{"name": name, "root": info.get("root", ""), "loader": info.get("loader", ""),
-                 "options": json.dumps(info.get("options", {})), "pairs": info.get("pairs", ""),
-                 "sha256": info.get("sha256", ""), "problems": "; ".join(map(str, info.get("problems") or [])) or "none"}
-                for name, info in meta.get("datasets", {}).items()]
-    invocations = [{"command": i.get("command", ""), "started": i.get("started", ""), "git_commit": i.get("git_commit"),
-                    "threads": i.get("threads", ""), "host": i.get("host", ""),
-                    "versions": ", ".join(f"{k} {v}" for k, v in (i.get("versions") or {}).items())}
-                   for i in meta.get("invocations", [])]
-    figs = [{"title": title, "figs": [{"title": it.title, "stem": it.stem, "caption": it.caption,
-                                         "data": base64.b64encode((out_dir / "figures" / f"{it.stem}.png").read_bytes()).decode("ascii")}
-                                        for it in items]}
-            for title, items in content.figures]
+    datasets = [
+        {
+            "name": name,
+            "root": info.get("root", ""),
+            "loader": info.get("loader", ""),
+            "options": json.dumps(info.get("options", {})),
+            "pairs": info.get("pairs", ""),
+            "sha256": info.get("sha256", ""),
+            "problems": "; ".join(map(str, info.get("problems") or [])) or "none",
+        }
+        for name, info in meta.get("datasets", {}).items()
+    ]
+    invocations = [
+        {
+            "command": i.get("command", ""),
+            "started": i.get("started", ""),
+            "git_commit": i.get("git_commit"),
+            "threads": i.get("threads", ""),
+            "host": i.get("host", ""),
+            "versions": ", ".join(f"{k} {v}" for k, v in (i.get("versions") or {}).items()),
+        }
+        for i in meta.get("invocations", [])
+    ]
+    figs = [
+        {
+            "title": title,
+            "figs": [
+                {
+                    "title": it.title,
+                    "stem": it.stem,
+                    "caption": it.caption,
+                    "data": base64.b64encode((out_dir / "figures" / f"{it.stem}.png").read_bytes()).decode("ascii"),
+                }
+                for it in items
+            ],
+        }
+        for title, items in content.figures
+    ]
     return _template().render(
-        run_name=content.run_dir.name, run_dir=str(content.run_dir), meta={"created": meta.get("created", "?")},
-        generated=datetime.now(timezone.utc).isoformat(timespec="seconds"), ranking=f"Ranking: {RANKING_RULE}.",
-        notes=content.notes, sections=tables if tables is not None else page_tables(content.sections),
-        figures=figs, datasets=datasets, invocations=invocations,
+        run_name=content.run_dir.name,
+        run_dir=str(content.run_dir),
+        meta={"created": meta.get("created", "?")},
+        generated=datetime.now(UTC).isoformat(timespec="seconds"),
+        ranking=f"Ranking: {RANKING_RULE}.",
+        notes=content.notes,
+        sections=tables if tables is not None else page_tables(content.sections),
+        figures=figs,
+        datasets=datasets,
+        invocations=invocations,
         methods=json.dumps(meta.get("methods", {}), indent=1) if meta.get("methods") else "",
     )
 
@@ -474,8 +525,21 @@ def build_report(
         step(what)
 
     try:
-        sections = _report_tables(results, baselines, methods, alternative, select, threshold, by, alpha, n_resamples, seed,
-                                  cluster, all_methods, own_step)
+        sections = _report_tables(
+            results,
+            baselines,
+            methods,
+            alternative,
+            select,
+            threshold,
+            by,
+            alpha,
+            n_resamples,
+            seed,
+            cluster,
+            all_methods,
+            own_step,
+        )
         # rendered now, while the worker may still be drawing: no table needs a figure
         tables_only = ReportContent(run_dir, meta, sections, [], [])
         html_tables, markdown, latex = page_tables(sections), render_markdown(tables_only), render_latex(tables_only)
@@ -483,8 +547,11 @@ def build_report(
         notes: list[str] = []
         if figures_too and worker is None:
             figs, notes = dataset_figures(results, datasets, fig_dir, threshold, step)
-        view_figs, view_notes = (_match_views(results, meta, datasets, all_methods, has_curves, select, threshold, fig_dir, own_step)
-                                 if match_views else ([], []))
+        view_figs, view_notes = (
+            _match_views(results, meta, datasets, all_methods, has_curves, select, threshold, fig_dir, own_step)
+            if match_views
+            else ([], [])
+        )
         if worker is not None:  # the page embeds the figures: they must all be there
             figs, notes = worker.result(step)
         content = ReportContent(run_dir, meta, sections, figs + view_figs, notes + view_notes)
@@ -498,12 +565,25 @@ def build_report(
     return out / "index.html"
 
 
-def _report_tables(results: pd.DataFrame, baselines: Sequence[str], methods: Sequence[str], alternative: str, select: str,
-                   threshold: float, by: Sequence[str], alpha: float, n_resamples: int, seed: int, cluster: str | None,
-                   all_methods: list[Any], step: Callable[[str], None]) -> list[tuple[str, list[Table]]]:
+def _report_tables(
+    results: pd.DataFrame,
+    baselines: Sequence[str],
+    methods: Sequence[str],
+    alternative: str,
+    select: str,
+    threshold: float,
+    by: Sequence[str],
+    alpha: float,
+    n_resamples: int,
+    seed: int,
+    cluster: str | None,
+    all_methods: list[Any],
+    step: Callable[[str], None],
+) -> list[tuple[str, list[Table]]]:
     """The report's sections of tables, in page order (empty sections left out)."""
     sections: list[tuple[str, list[Table]]] = [
-        ("Summary", summary_tables(results, None, threshold, ci=True, n_resamples=n_resamples, seed=seed, cluster=cluster))]
+        ("Summary", summary_tables(results, None, threshold, ci=True, n_resamples=n_resamples, seed=seed, cluster=cluster))
+    ]
     sections.append(("Thesis layout by condition", thesis_tables(results, "condition", threshold)))
     step("summary tables")
     breakdowns: list[Table] = []
@@ -516,8 +596,9 @@ def _report_tables(results: pd.DataFrame, baselines: Sequence[str], methods: Seq
     options = dict(alpha=alpha, cluster=cluster, n_resamples=n_resamples, seed=seed, threshold=threshold)
     if baselines:
         proposed = list(methods) or [m for m in all_methods if m not in baselines]
-        rows = stats.compare_methods(results, list(baselines), proposed, by="condition", alternative=alternative,
-                                     select=select, **options)
+        rows = stats.compare_methods(
+            results, list(baselines), proposed, by="condition", alternative=alternative, select=select, **options
+        )
         reference = "the named baseline" if len(baselines) == 1 else f"best of {', '.join(baselines)} by {select}"
         how = f"{reference} vs {', '.join(proposed)}"
         alt = alternative
@@ -537,9 +618,17 @@ def _report_tables(results: pd.DataFrame, baselines: Sequence[str], methods: Seq
     return [(t, tabs) for t, tabs in sections if tabs]
 
 
-def _match_views(results: pd.DataFrame, meta: dict[str, Any], datasets: list[Any], all_methods: list[Any], has_curves: list[Any],
-                 select: str, threshold: float, fig_dir: Path,
-                 step: Callable[[str], None]) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
+def _match_views(
+    results: pd.DataFrame,
+    meta: dict[str, Any],
+    datasets: list[Any],
+    all_methods: list[Any],
+    has_curves: list[Any],
+    select: str,
+    threshold: float,
+    fig_dir: Path,
+    step: Callable[[str], None],
+) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
     """Match views and similarity curves (methods re-run on their images), and notes on those not drawn."""
     notes: list[str] = []
     views: list[FigureItem] = []
@@ -568,8 +657,10 @@ def _match_views(results: pd.DataFrame, meta: dict[str, Any], datasets: list[Any
                     curves.append(item)
                 elif item:
                     notes.append(item)
-    return [("Match views (best-ranked feature matcher per data set: a typical pair and its worst one)", views),
-            ("Similarity curves", curves)], notes
+    return [
+        ("Match views (best-ranked feature matcher per data set: a typical pair and its worst one)", views),
+        ("Similarity curves", curves),
+    ], notes
 
 
 def _slug(text: str) -> str:

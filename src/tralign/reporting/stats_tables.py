@@ -13,7 +13,19 @@ import pandas as pd
 
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import RANKING_RULE, rank_methods, summarize
-from tralign.reporting.tables import Formatter, Span, Table, fmt_2, fmt_int, fmt_p, fmt_pct, fmt_px, fmt_span, fmt_w, summary_table
+from tralign.reporting.tables import (
+    Formatter,
+    Span,
+    Table,
+    fmt_2,
+    fmt_int,
+    fmt_p,
+    fmt_pct,
+    fmt_px,
+    fmt_span,
+    fmt_w,
+    summary_table,
+)
 
 ALTERNATIVE_WORDS = {
     "method-smaller": "h1: the method's errors are smaller than the baseline's",
@@ -25,17 +37,27 @@ ALTERNATIVE_WORDS = {
 
 
 def interval_note(confidence: float, n_resamples: int, seed: int, clusters: str) -> str:
-    return (f"{100 * confidence:g}% bootstrap intervals (BCa where it is defined, else percentile; {n_resamples} "
-            f"resamples, seed {seed}) resampling {clusters}: the pairs of a place are resampled together, since "
-            "they share images and scenery.")
+    return (
+        f"{100 * confidence:g}% bootstrap intervals (BCa where it is defined, else percentile; {n_resamples} "
+        f"resamples, seed {seed}) resampling {clusters}: the pairs of a place are resampled together, since "
+        "they share images and scenery."
+    )
 
 
-def summary_tables(results: pd.DataFrame, by: str | None, threshold: float, ci: bool = False,
-                   n_resamples: int = 999, seed: int = 0, cluster: str | None = "auto") -> list[Table]:
+def summary_tables(
+    results: pd.DataFrame,
+    by: str | None,
+    threshold: float,
+    ci: bool = False,
+    n_resamples: int = 999,
+    seed: int = 0,
+    cluster: str | None = "auto",
+) -> list[Table]:
     """One table per data set: overall (``by=None``, ranked, with intervals if ``ci``) or per group."""
     out = []
-    summary = summarize(results, by=by, threshold=threshold, ci=ci and by is None, cluster=cluster,
-                        n_resamples=n_resamples, seed=seed)
+    summary = summarize(
+        results, by=by, threshold=threshold, ci=ci and by is None, cluster=cluster, n_resamples=n_resamples, seed=seed
+    )
     if by is None:
         ranked = rank_methods(summary)
         order = {d: i for i, d in enumerate(results["dataset"].unique())}
@@ -83,9 +105,14 @@ def thesis_tables(results: pd.DataFrame, by: str, threshold: float) -> list[Tabl
         cells = wide.copy().astype(object)
         for col in wide.columns[2:]:
             cells[col] = [fmt_for(s)(v) for s, v in zip(wide["statistic"], wide[col])]
-        out.append(Table(f"{dataset}: thesis layout by {by} (|error| px over pairs with an estimate; "
-                         f"Kurtosis is excess kurtosis; Fail % at {threshold:g} px)", cells.reset_index(drop=True),
-                         ident=f"{dataset}-thesis"))
+        out.append(
+            Table(
+                f"{dataset}: thesis layout by {by} (|error| px over pairs with an estimate; "
+                f"Kurtosis is excess kurtosis; Fail % at {threshold:g} px)",
+                cells.reset_index(drop=True),
+                ident=f"{dataset}-thesis",
+            )
+        )
     return out
 
 
@@ -96,10 +123,16 @@ def distribution_tables(results: pd.DataFrame, by: str | None) -> list[Table]:
         if frame.loc[frame["group"] != "all", "group"].nunique() < 2:
             frame = frame[frame["group"] == "all"]  # one group only: its rows would repeat "all"
         frame = frame.drop(columns=["dataset"]).rename(columns={"n_estimated": "est.", "kurtosis": "excess kurtosis"})
-        out.append(Table(f"{dataset}: distribution shape of |error| (population moments)", frame.reset_index(drop=True),
-                         {"est.": fmt_int, "skew": fmt_2, "excess kurtosis": fmt_2},
-                         note="Normality is called plausible when |skew| < 0.5 and |excess kurtosis| < 1 (thesis §5.4 rule "
-                              "of thumb).", collapsed=len(frame) > 40, ident=f"{dataset}-shape"))
+        out.append(
+            Table(
+                f"{dataset}: distribution shape of |error| (population moments)",
+                frame.reset_index(drop=True),
+                {"est.": fmt_int, "skew": fmt_2, "excess kurtosis": fmt_2},
+                note="Normality is called plausible when |skew| < 0.5 and |excess kurtosis| < 1 (thesis §5.4 rule of thumb).",
+                collapsed=len(frame) > 40,
+                ident=f"{dataset}-shape",
+            )
+        )
     return out
 
 
@@ -107,43 +140,79 @@ def paired_display(rows: Sequence[stats.PairedResult], wide: bool = True) -> tup
     """Paired rows as a display frame: raw and Holm p, family, intervals and the verdict."""
     frame = stats.paired_frame(rows)
     data = {
-        "family": [f.split(": ", 1)[-1] for f in frame["family"]], "group": frame["group"],
-        "baseline": frame["baseline"], "method": frame["method"], "n (both)": frame["n"],
-        "only baseline": frame["only_baseline"], "only method": frame["only_method"], "neither": frame["neither"],
-        "median baseline px": frame["median_baseline"], "median method px": frame["median_method"],
+        "family": [f.split(": ", 1)[-1] for f in frame["family"]],
+        "group": frame["group"],
+        "baseline": frame["baseline"],
+        "method": frame["method"],
+        "n (both)": frame["n"],
+        "only baseline": frame["only_baseline"],
+        "only method": frame["only_method"],
+        "neither": frame["neither"],
+        "median baseline px": frame["median_baseline"],
+        "median method px": frame["median_method"],
         "median d px": frame["median_diff"],
         "median d 95% CI": [Span(a, b) for a, b in zip(frame["median_diff_lo"], frame["median_diff_hi"])],
         "Δ fail %": frame["fail_diff"],
         "Δ fail 95% CI": [Span(a, b) for a, b in zip(frame["fail_diff_lo"], frame["fail_diff_hi"])],
-        "W": frame["w"], "p": frame["p"], "p (Holm)": frame["p_holm"], "smallest possible p": frame["min_p"],
-        "rank-biserial r": frame["effect"], "t": frame["t"], "p (t-test)": frame["p_t"],
-        "verdict": frame["verdict"], "normality of differences": frame["diff_verdict"], "note": frame["note"],
+        "W": frame["w"],
+        "p": frame["p"],
+        "p (Holm)": frame["p_holm"],
+        "smallest possible p": frame["min_p"],
+        "rank-biserial r": frame["effect"],
+        "t": frame["t"],
+        "p (t-test)": frame["p_t"],
+        "verdict": frame["verdict"],
+        "normality of differences": frame["diff_verdict"],
+        "note": frame["note"],
     }
     if not wide:
-        for col in ("only baseline", "only method", "neither", "median baseline px", "median method px", "t",
-                    "normality of differences", "smallest possible p"):
+        for col in (
+            "only baseline",
+            "only method",
+            "neither",
+            "median baseline px",
+            "median method px",
+            "t",
+            "normality of differences",
+            "smallest possible p",
+        ):
             data.pop(col)
     shown = pd.DataFrame(data)
     if "dataset" in frame and frame["dataset"].nunique() > 1:
         shown.insert(0, "dataset", frame["dataset"])
     fmts: dict[str, Formatter] = {
-        "n (both)": fmt_int, "only baseline": fmt_int, "only method": fmt_int, "neither": fmt_int,
-        "median baseline px": fmt_px, "median method px": fmt_px, "median d px": fmt_px, "median d 95% CI": fmt_span(),
-        "Δ fail %": fmt_pct, "Δ fail 95% CI": fmt_span(100.0), "W": fmt_w, "p": fmt_p, "p (Holm)": fmt_p,
-        "smallest possible p": fmt_p, "rank-biserial r": fmt_2, "t": fmt_2, "p (t-test)": fmt_p,
+        "n (both)": fmt_int,
+        "only baseline": fmt_int,
+        "only method": fmt_int,
+        "neither": fmt_int,
+        "median baseline px": fmt_px,
+        "median method px": fmt_px,
+        "median d px": fmt_px,
+        "median d 95% CI": fmt_span(),
+        "Δ fail %": fmt_pct,
+        "Δ fail 95% CI": fmt_span(100.0),
+        "W": fmt_w,
+        "p": fmt_p,
+        "p (Holm)": fmt_p,
+        "smallest possible p": fmt_p,
+        "rank-biserial r": fmt_2,
+        "t": fmt_2,
+        "p (t-test)": fmt_p,
     }
     return shown, fmts
 
 
 def paired_note(alternative: str, alpha: float, how: str = "") -> str:
-    return (f"{how + '. ' if how else ''}One-sided Wilcoxon signed-rank test on the pairs where both methods have an "
-            f"estimate ({ALTERNATIVE_WORDS[alternative]}; d = e_method − e_baseline; W = sum of ranks of positive d for a "
-            "one-sided test); it assumes independent pairs. Holm correction within each family (one per data set and "
-            f"grouping: 'all pairs', 'by condition', ...), raw p shown beside it; a test whose smallest possible p at its n "
-            f"exceeds alpha = {alpha:g} is marked and left out of its family. Δ fail % = method − baseline on the pairs "
-            "both attempted (missing estimates are failures). The verdict claims a difference only where a paired "
-            "bootstrap interval excludes 0. Rank-biserial r < 0: the method's errors are smaller; the t-test is run "
-            "only where the differences look normal.")
+    return (
+        f"{how + '. ' if how else ''}One-sided Wilcoxon signed-rank test on the pairs where both methods have an "
+        f"estimate ({ALTERNATIVE_WORDS[alternative]}; d = e_method − e_baseline; W = sum of ranks of positive d for a "
+        "one-sided test); it assumes independent pairs. Holm correction within each family (one per data set and "
+        f"grouping: 'all pairs', 'by condition', ...), raw p shown beside it; a test whose smallest possible p at its n "
+        f"exceeds alpha = {alpha:g} is marked and left out of its family. Δ fail % = method − baseline on the pairs "
+        "both attempted (missing estimates are failures). The verdict claims a difference only where a paired "
+        "bootstrap interval excludes 0. Rank-biserial r < 0: the method's errors are smaller; the t-test is run "
+        "only where the differences look normal."
+    )
 
 
 def paired_tables(rows: Sequence[stats.PairedResult], alternative: str, how: str, alpha: float = 0.05) -> list[Table]:
@@ -152,8 +221,15 @@ def paired_tables(rows: Sequence[stats.PairedResult], alternative: str, how: str
     for dataset in frame["dataset"].unique():
         sub = [r for r in rows if r.dataset == dataset]
         shown, fmts = paired_display(sub)
-        out.append(Table(f"{dataset}: paired comparison ({how})", shown, fmts, note=paired_note(alternative, alpha),
-                         ident=f"{dataset}-paired"))
+        out.append(
+            Table(
+                f"{dataset}: paired comparison ({how})",
+                shown,
+                fmts,
+                note=paired_note(alternative, alpha),
+                ident=f"{dataset}-paired",
+            )
+        )
     return out
 
 
@@ -162,13 +238,20 @@ def kpi_tables(results: pd.DataFrame, threshold: float) -> list[Table]:
     out = []
     for dataset, frame in kpis.groupby("dataset", sort=False):
         frame = frame.drop(columns=["dataset"])
-        names = {"traversals": "traversals", "max_run": "longest failure run",
-                 "mean_longest_run": "mean longest run"}
-        names.update({c: f"% traversals with run ≥ {c.rsplit('_', 1)[1]}" for c in frame.columns if c.startswith("share_run_ge_")})
+        names = {"traversals": "traversals", "max_run": "longest failure run", "mean_longest_run": "mean longest run"}
+        names.update(
+            {c: f"% traversals with run ≥ {c.rsplit('_', 1)[1]}" for c in frame.columns if c.startswith("share_run_ge_")}
+        )
         fmts: dict[str, Formatter] = {"traversals": fmt_int, "longest failure run": fmt_int, "mean longest run": fmt_2}
         fmts.update({v: fmt_pct for k, v in names.items() if k.startswith("share_run_ge_")})
-        out.append(Table(f"{dataset}: consecutive failures per traversal", frame.rename(columns=names).reset_index(drop=True),
-                         fmts, note=f"A failure is no estimate or |error| > {threshold:g} px; a run is consecutive failures "
-                                    "along a traversal in position order (the robot gets lost after a few in a row).",
-                         ident=f"{dataset}-kpi"))
+        out.append(
+            Table(
+                f"{dataset}: consecutive failures per traversal",
+                frame.rename(columns=names).reset_index(drop=True),
+                fmts,
+                note=f"A failure is no estimate or |error| > {threshold:g} px; a run is consecutive failures "
+                "along a traversal in position order (the robot gets lost after a few in a row).",
+                ident=f"{dataset}-kpi",
+            )
+        )
     return out

@@ -234,15 +234,19 @@ def table_html(table: Table) -> str:
     numbers = table.sort_numbers()
     body = []
     for texts, nums in zip(table.row_texts(), zip(*numbers) if numbers else [()] * len(table.frame)):
-        cells = [f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
-                 for text, num in zip(texts, nums)]
+        cells = [
+            f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
+            for text, num in zip(texts, nums)
+        ]
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
     inner = f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
     ident = f' id="{esc(table.ident)}"' if table.ident else ""
     if table.collapsed:
-        return (f'<details{ident}><summary>{esc(table.title)} ({len(table.frame)} rows)</summary>{note}'
-                f'<div class="scroll">{inner}</div></details>')
+        return (
+            f"<details{ident}><summary>{esc(table.title)} ({len(table.frame)} rows)</summary>{note}"
+            f'<div class="scroll">{inner}</div></details>'
+        )
     return f'<section{ident}><h3>{esc(table.title)}</h3>{note}<div class="scroll">{inner}</div></section>'
 
 
@@ -265,8 +269,18 @@ def table_markdown(table: Table, heading: bool = True) -> str:
 
 
 _LATEX_SPECIAL = {
-    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "<": r"\textless{}", ">": r"\textgreater{}",
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
 }
 
 
@@ -281,10 +295,14 @@ def table_latex(table: Table) -> str:
     cols = list(table.frame.columns)
     spec = "".join("r" if n else "l" for n in table.numeric_columns())
     lines = [
-        "\\begin{table}[ht]", "\\centering", "\\small",
+        "\\begin{table}[ht]",
+        "\\centering",
+        "\\small",
         f"\\caption{{{latex_escape(table.title)}}}",
-        f"\\begin{{tabular}}{{{spec}}}", "\\hline",
-        " & ".join(latex_escape(str(c)) for c in cols) + " \\\\", "\\hline",
+        f"\\begin{{tabular}}{{{spec}}}",
+        "\\hline",
+        " & ".join(latex_escape(str(c)) for c in cols) + " \\\\",
+        "\\hline",
     ]
     lines += [" & ".join(map(latex_escape, texts)) + " \\\\" for texts in table.row_texts()]
     lines += ["\\hline", "\\end{tabular}", "\\end{table}"]
@@ -345,18 +363,41 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
 # --- the summary -------------------------------------------------------------------------
 
 SUMMARY_FORMATS: dict[str, Formatter] = {
-    "rank": fmt_int, "n": fmt_int, "n_estimated": fmt_int, "mean": fmt_px, "median": fmt_px, "rmse": fmt_px,
-    "std": fmt_px, "fail_rate": fmt_pct, "coverage": fmt_pct, "ms_per_pair": fmt_ms, "n_input_errors": fmt_int,
-    "aurc": fmt_pct, "fail_at_90": fmt_pct,
+    "rank": fmt_int,
+    "n": fmt_int,
+    "n_estimated": fmt_int,
+    "mean": fmt_px,
+    "median": fmt_px,
+    "rmse": fmt_px,
+    "std": fmt_px,
+    "fail_rate": fmt_pct,
+    "coverage": fmt_pct,
+    "ms_per_pair": fmt_ms,
+    "n_input_errors": fmt_int,
+    "aurc": fmt_pct,
+    "fail_at_90": fmt_pct,
 }
 SUMMARY_NAMES = {
-    "rank": "rank", "n": "N", "n_estimated": "est.", "mean": "mean px", "median": "median px", "rmse": "RMSE px",
-    "std": "std px", "fail_rate": "fail %", "coverage": "coverage %", "ms_per_pair": "ms/pair",
-    "n_input_errors": "input errors", "aurc": "AURC %", "fail_at_90": "fail@90 %",
+    "rank": "rank",
+    "n": "N",
+    "n_estimated": "est.",
+    "mean": "mean px",
+    "median": "median px",
+    "rmse": "RMSE px",
+    "std": "std px",
+    "fail_rate": "fail %",
+    "coverage": "coverage %",
+    "ms_per_pair": "ms/pair",
+    "n_input_errors": "input errors",
+    "aurc": "AURC %",
+    "fail_at_90": "fail@90 %",
 }
 #: interval columns of ``metrics.summarize(ci=True)``, shown as one ``[low, high]`` cell after their statistic
-INTERVALS = {"mean": ("mean_lo", "mean_hi", 1.0), "median": ("median_lo", "median_hi", 1.0),
-             "fail_rate": ("fail_rate_lo", "fail_rate_hi", 100.0)}
+INTERVALS = {
+    "mean": ("mean_lo", "mean_hi", 1.0),
+    "median": ("median_lo", "median_hi", 1.0),
+    "fail_rate": ("fail_rate_lo", "fail_rate_hi", 100.0),
+}
 
 
 def summary_table(
