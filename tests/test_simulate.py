@@ -130,7 +130,7 @@ def test_cli_on_the_sample(tmp_path: Path) -> None:
     assert [(r["condition"], r["runs"]) for r in summary] == [("real", 2), ("night", 2)]
     assert all(0 <= r["in_corridor_share"] <= 1 and r["median_latency_ms"] > 0 for r in summary)
     assert (out / "trajectories.png").stat().st_size > 1000 and (out / "frames.parquet").is_file()
-    from tralign.nav.simulate import simulate_section
+    from tralign.nav.simulate_results import simulate_section
 
     assert "| stromovka | star-brief | night |" in simulate_section(out)
 
