@@ -182,32 +182,102 @@ def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(times, np.int64)[order], np.concatenate([[0.0], np.cumsum(steps)])
 
 
+class EverySelector:
+    """Which frames to keep: every frame, one per ``step`` metres of travel or seconds of time.
+
+    ``position(time_ns, distance)`` is the kept frame's position (the index of its step along
+    the path or in time, or the frame's index without a step), or ``None`` to skip it. A kept
+    frame that then cannot be decoded still uses up its step. Shared by ``import_bag`` and the
+    ROS 2 teach node (``tralign.nav.teach``), so both keep the same frames of the same stream.
+    """
+
+    def __init__(self, step: tuple[float, str] | None):
+        self.step = step
+        self.seen = 0
+        self.start_ns: int | None = None
+        self.next_mark = 0.0
+
+    def position(self, time_ns: int, distance: float | None) -> int | None:
+        self.seen += 1
+        self.start_ns = time_ns if self.start_ns is None else self.start_ns
+        if self.step is None:
+            return self.seen - 1
+        value = distance if self.step[1] == "m" else (time_ns - self.start_ns) / 1e9
+        if value is None:
+            raise ConfigError("a frame spacing in metres needs odometry")
+        if value + 1e-9 < self.next_mark:
+            return None
+        position = int(np.floor(value / self.step[0] + 1e-9))
+        self.next_mark = (position + 1) * self.step[0]
+        return position
+
+
 def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):
     frames: list[Frame] = []
     problems: list[str] = []
-    seen = 0
-    start_ns: int | None = None
-    next_mark = 0.0
+    selector = EverySelector(step)
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
-        seen += 1
-        start_ns = t if start_ns is None else start_ns
         distance = float(np.interp(t, odo_t, odo_d)) if odo_t.size >= 2 else None
-        if step is None:
-            position = seen - 1
-        else:
-            value = distance if step[1] == "m" else (t - start_ns) / 1e9
-            if value + 1e-9 < next_mark:
-                continue
-            position = int(np.floor(value / step[0] + 1e-9))
-            next_mark = (position + 1) * step[0]
+        position = selector.position(t, distance)
+        if position is None:
+            continue
         try:
             msg = reader.deserialize(raw, connection.msgtype)
             image = decode_image(msg, connection.msgtype)
         except Exception as err:
-            problems.append(f"message {seen} at {t} ns: {err}")
+            problems.append(f"message {selector.seen} at {t} ns: {err}")
             continue
         frames.append(Frame(position, int(t), _stamp_ns(msg) or int(t), distance, image))
-    return frames, problems, seen
+    return frames, problems, selector.seen
+
+
+def csv_row(
+    frame: Frame, traversal: str, image: str, first_time_ns: int, condition: str, topic: str, source: str
+) -> dict[str, str]:
+    """The consolidated.csv row of a kept frame (``image`` relative to the data-set folder)."""
+    return {
+        "traversal": traversal,
+        "position": str(frame.position),
+        "displacement": "",
+        "condition": condition,
+        "uncertain": "0",
+        "image": image,
+        "stamp_ns": str(frame.stamp_ns),
+        "time_s": f"{(frame.bag_time_ns - first_time_ns) / 1e9:.6f}",
+        "distance_m": "" if frame.distance_m is None else f"{frame.distance_m:.4f}",
+        "topic": topic,
+        "bag": source,
+    }
+
+
+def other_traversals(
+    csv_path: Path, traversal: str, overwrite: bool, hint: str = "pass --overwrite or --name"
+) -> list[dict[str, str]]:
+    """The rows of ``csv_path`` (if any) of every traversal but ``traversal``; a DataError if
+    ``traversal`` is there already and ``overwrite`` is false."""
+    if not csv_path.is_file():
+        return []
+    with csv_path.open(newline="") as f:
+        existing = list(csv.DictReader(f))
+    if any(r.get("traversal") == traversal for r in existing) and not overwrite:
+        raise DataError(f"traversal {traversal!r} already imported here; {hint}", path=csv_path)
+    return [r for r in existing if r.get("traversal") != traversal]
+
+
+def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
+    """Write consolidated.csv atomically (a temporary file renamed over it): a reader or a crash
+    never sees half a file."""
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(csv_path)
+
+
+def check_traversal_name(traversal: str) -> None:
+    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
+        raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
 
 
 def import_bag(
@@ -226,19 +296,12 @@ def import_bag(
     bag, out = Path(bag), Path(out)
     if traversal is None:
         traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders
-    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
-        raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
+    check_traversal_name(traversal)
     frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic)
     if not frames:
         raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
     csv_path = out / "consolidated.csv"
-    kept_rows: list[dict[str, str]] = []
-    if csv_path.is_file():
-        with csv_path.open(newline="") as f:
-            existing = list(csv.DictReader(f))
-        if any(r.get("traversal") == traversal for r in existing) and not overwrite:
-            raise DataError(f"traversal {traversal!r} already imported here; pass --overwrite or --name", path=csv_path)
-        kept_rows = [r for r in existing if r.get("traversal") != traversal]
+    kept_rows = other_traversals(csv_path, traversal, overwrite)
     folder = out / "images" / traversal
     if folder.exists() and overwrite:
         for old in folder.glob("*.png"):
@@ -255,27 +318,8 @@ def import_bag(
         if not written:  # this frame only: the CSV still lists every frame that was written
             problems.append(f"frame at {frame.bag_time_ns} ns: cannot write {folder / name}")
             continue
-        rows.append(
-            {
-                "traversal": traversal,
-                "position": str(frame.position),
-                "displacement": "",
-                "condition": condition,
-                "uncertain": "0",
-                "image": f"images/{traversal}/{name}",
-                "stamp_ns": str(frame.stamp_ns),
-                "time_s": f"{(frame.bag_time_ns - frames[0].bag_time_ns) / 1e9:.6f}",
-                "distance_m": "" if frame.distance_m is None else f"{frame.distance_m:.4f}",
-                "topic": topic,
-                "bag": bag.name,
-            }
-        )
+        rows.append(csv_row(frame, traversal, f"images/{traversal}/{name}", frames[0].bag_time_ns, condition, topic, bag.name))
     if not rows:
         raise DataError(f"no frame could be written to {folder}", path=bag)
-    tmp = csv_path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows([*kept_rows, *rows])
-    tmp.replace(csv_path)
+    write_csv(csv_path, [*kept_rows, *rows])
     return {**info, "traversal": traversal, "csv": csv_path}
