@@ -1,7 +1,9 @@
 """Write requirements.lock: exact pins of every package in the given environment (default: this one).
 
-Left out: tralign itself (installed editable by `make`) and the scm-* wheels, which `make`
-installs with --no-deps because they declare opencv-python (see `tralign doctor`). Local
+Left out: tralign itself (installed editable by `make`), the scm-* wheels, which `make`
+installs with --no-deps because they declare opencv-python (see `tralign doctor`), and metadata
+that no installer wrote (the ROS 2 wheels ship their packages' own egg-info, e.g. ``rclpy`` inside
+``ros-rclpy``: those names are not the PyPI packages to install). Local
 version labels are dropped (torch 2.13.0+cpu -> torch==2.13.0) so that the lock agrees with
 constraints.txt; tests/test_packaging.py checks that it does.
 
@@ -25,7 +27,7 @@ def main() -> None:
     pins = {}
     for dist in metadata.distributions():
         name = dist.metadata["Name"]
-        if not name or canonical(name) in SKIP:
+        if not name or canonical(name) in SKIP or dist.read_text("INSTALLER") is None:
             continue
         pins[canonical(name)] = f"{canonical(name)}=={dist.version.split('+')[0]}"
     print("# Exact pins of the environment `make` installs (made by scripts/make_lock.py; use with -c constraints.txt).")

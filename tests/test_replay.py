@@ -119,3 +119,16 @@ def test_an_imported_bag_is_a_streaming_map(tmp_path: Path) -> None:
     m = Map.from_folder(tmp_path / "map")
     assert [p.distance for p in m.places] == pytest.approx([0.0, 1.0, 2.0, 3.0], abs=1e-3)
     assert m.at(2.2).load().shape == (200, 400)
+
+
+def test_with_the_taught_profile_replay_gives_the_repeat_commands(tmp_path: Path) -> None:
+    from tralign.nav.controller import ControllerConfig, TaughtProfile
+
+    teach = write_bag(tmp_path / "teach", [0] * 8, ros1=False)
+    repeat = write_bag(tmp_path / "repeat", REPEAT_SHIFTS, ros1=False)
+    profile = TaughtProfile(np.array([[0.0, 0.8, 0.0], [2.0, 0.6, 0.3]]))
+    table, _ = replay(teach, repeat, "/cam", "star-brief", profile=profile, config=ControllerConfig(pixel_turn_gain=0.002))
+    taught = np.where(table["distance_m"] >= 2.0, 0.3, 0.0)
+    assert table["angular"].to_numpy() == pytest.approx(taught - 0.002 * table["shift_px"].astype(float).to_numpy())
+    assert table["forward"].tolist() == [0.8 if d < 2.0 else 0.6 for d in table["distance_m"]]
+    assert table["stamp_ns"].tolist() == [10 * SEC + k * SEC // 2 for k in range(8)]

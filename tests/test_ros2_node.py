@@ -1,4 +1,4 @@
-"""The example ROS 2 node's logic, driven with fake messages (no rclpy needed)."""
+"""The repeat node's logic, driven with fake messages (no rclpy needed); tests/test_ros2.py runs it under rclpy."""
 
 from __future__ import annotations
 
@@ -68,9 +68,103 @@ def test_taught_command_follows_odometry_and_bad_frames_are_dropped(node, textur
     assert published[-1][1] == pytest.approx(0.2 - 0.001 * command.estimate.shift if command.estimate.found else 0.2)
     bad = image_msg(live)
     bad.encoding = "yuv422"
-    assert logic.on_image(bad) is None and logic.dropped == 1 and len(published) == 1
+    # a frame that cannot be decoded is "no estimate": counted, and the taught command keeps the robot going
+    command = logic.on_image(bad)
+    assert not command.estimate.found and "unsupported image encoding" in command.estimate.reason
+    assert logic.bad_frames == 1 and logic.dropped == 0 and published[-1] == (0.4, 0.2) and len(published) == 2
 
 
 def test_module_imports_without_rclpy() -> None:
     module = importlib.import_module("tralign.nav.ros2_node")
     assert hasattr(module, "main") and "rclpy" not in module.__dict__
+
+
+def stamped(msg: SimpleNamespace, t_ns: int) -> SimpleNamespace:
+    msg.header = SimpleNamespace(stamp=SimpleNamespace(sec=t_ns // 10**9, nanosec=t_ns % 10**9))
+    return msg
+
+
+def test_the_newest_frame_is_aligned_and_the_others_counted_as_dropped(node, texture: np.ndarray) -> None:
+    logic, published = node
+    frames = [shifted_pair(s, base=texture)[1] for s in (-40, 10, 25)]
+    for k, img in enumerate(frames):
+        logic.submit(stamped(image_msg(img), (k + 1) * 10**9))
+    command = logic.process_next(timeout=0.01)
+    assert command.estimate.shift == pytest.approx(25, abs=2) and logic.last_record.stamp_ns == 3 * 10**9
+    assert logic.received == 3 and logic.dropped == 2 and len(published) == 1
+    assert logic.process_next(timeout=0.01) is None
+
+
+def test_the_distance_is_interpolated_at_the_frame_stamp() -> None:
+    from tralign.nav.ros2_node import OdometryTrack
+
+    track = OdometryTrack()
+    track.add(stamped(odom_msg(0.0), 10**9))
+    track.add(stamped(odom_msg(1.0), 2 * 10**9))
+    assert track.at(1_500_000_000) == pytest.approx(0.5) and track.at(3 * 10**9) == 1.0 and track.at(None) == 1.0
+    assert not track.covers(3 * 10**9) and not track.wait_for(3 * 10**9, timeout=0.01)
+    import threading
+
+    threading.Timer(0.05, lambda: track.add(stamped(odom_msg(2.0), 3 * 10**9))).start()
+    assert track.wait_for(3 * 10**9, timeout=5) and track.at(2_500_000_000) == pytest.approx(1.5)
+
+
+def test_pause_start_stop_and_the_finished_hook(node, texture: np.ndarray) -> None:
+    logic, published = node
+    reports = []
+    logic.finished_hooks.append(reports.append)
+    _, live = shifted_pair(10, base=texture)
+    logic.on_image(image_msg(live))
+    assert logic.pause() == (True, "paused: zero command published") and published[-1] == (0.0, 0.0)
+    assert logic.on_image(image_msg(live)) is None and logic.ignored == 1 and len(published) == 2
+    assert logic.pause()[0] is False and logic.start()[0] and logic.state == "running"
+    logic.on_image(image_msg(live))
+    assert len(published) == 3 and published[-1] != (0.0, 0.0)
+    assert logic.stop()[0] and published[-1] == (0.0, 0.0) and logic.state == "stopped"
+    assert logic.stop()[0] is False and logic.start()[0] is False and logic.on_image(image_msg(live)) is None
+    assert len(reports) == 1 and reports[0].reason == "stop requested" and len(reports[0].frames) == 2
+
+
+def test_the_repeat_finishes_past_the_last_place(texture: np.ndarray) -> None:
+    near, live = shifted_pair(5, base=texture)
+    controller = RepeatController(tralign.load_method("star-brief"), Map.from_images([near, near]), TaughtProfile.constant(0.5))
+    published: list[tuple[float, float]] = []
+    logic = RepeatNodeLogic(controller, lambda f, a: published.append((f, a)), finish_margin_m=0.5)
+    reports = []
+    logic.finished_hooks.append(reports.append)
+    for x in (0.0, 1.2):
+        logic.on_odometry(odom_msg(x))
+    assert logic.on_image(image_msg(live)) is not None
+    logic.on_odometry(odom_msg(1.6))
+    assert logic.on_image(image_msg(live)) is None and logic.state == "finished" and published[-1] == (0.0, 0.0)
+    assert reports[0].reason.startswith("passed the map's end (1.50 m)")
+
+
+def test_an_aligner_failure_is_a_bad_frame_not_a_stopped_robot(node, texture: np.ndarray, monkeypatch) -> None:
+    logic, published = node
+    seen = []
+    logic.frame_hooks.append(lambda image, record, command: seen.append(record))
+
+    def broken(live):
+        raise RuntimeError("out of memory")
+
+    monkeypatch.setattr(logic.controller.aligner, "align", broken)
+    _, live = shifted_pair(0, base=texture)
+    command = logic.on_image(image_msg(live))
+    assert published == [(0.4, 0.0)] and command.estimate.reason == "bad frame: RuntimeError: out of memory"
+    assert logic.bad_frames == 1 and seen[0].reason == command.estimate.reason and not seen[0].used
+    status = logic.status()
+    assert status["frames_bad"] == 1 and status["last_no_estimate_reason"] == command.estimate.reason
+
+
+def test_the_watchdog_stops_the_robot_when_frames_stop(node, texture: np.ndarray) -> None:
+    logic, published = node
+    now = [10**12]
+    logic.clock = lambda: now[0]
+    assert not logic.watchdog(1.0)  # no frame yet: nothing to stop
+    _, live = shifted_pair(0, base=texture)
+    logic.on_image(image_msg(live))
+    now[0] += 500_000_000
+    assert not logic.watchdog(1.0)
+    now[0] += 600_000_000
+    assert logic.watchdog(1.0) and published[-1] == (0.0, 0.0) and "no image for 1 s" in logic.status()["last_no_estimate_reason"]

@@ -20,11 +20,26 @@ def replay_command(
     repeat_topic: str = typer.Option(None, help="Image topic of the repeat bag, if it differs."),
     odom_topic: str = typer.Option(None, help="nav_msgs/Odometry topic (default: the first in each bag)."),
     out: Path = typer.Option(Path("runs/replay"), "--out", "-o", help="Folder for replay.csv, summary.json, shift.png."),
+    profile: Path = typer.Option(
+        None, help="Taught profile (BearNav Path YAML, e.g. MAP/profiles/teach.yaml): adds the commands (forward, angular)."
+    ),
+    gain: float = typer.Option(0.001, help="pixel_turn_gain (rad/s per px) of those commands."),
 ) -> None:
     """Align every repeat frame against the taught frame nearest in odometry distance."""
+    from tralign.nav.controller import ControllerConfig, TaughtProfile
     from tralign.nav.replay import replay, write_replay
 
-    table, summary = replay(teach_bag, repeat_bag, topic, method, repeat_topic=repeat_topic, odom_topic=odom_topic)
+    taught = None if profile is None else TaughtProfile.from_bearnav(profile)
+    table, summary = replay(
+        teach_bag,
+        repeat_bag,
+        topic,
+        method,
+        repeat_topic=repeat_topic,
+        odom_topic=odom_topic,
+        profile=taught,
+        config=ControllerConfig(pixel_turn_gain=gain),
+    )
     write_replay(out, table, summary)
     print(json.dumps(summary, indent=2))
     console.print(f"shift over distance: {out / 'shift.png'}", highlight=False)

@@ -92,11 +92,15 @@ class RepeatController:
         self.config = config
         self._prepared: dict[int, PreparedMap] = {}
 
+    def prepared_place(self, index: int) -> PreparedMap:
+        """Map place ``index`` after the method's per-image work (done on first use, then kept)."""
+        if index not in self._prepared:
+            self._prepared[index] = self.aligner.prepare_map(self.map.places[index].load(color=self.aligner.method.color))
+        return self._prepared[index]
+
     def _use_place(self, distance: float) -> int:
         place = self.map.at(distance)
-        if place.index not in self._prepared:
-            self._prepared[place.index] = self.aligner.prepare_map(place.load(color=self.aligner.method.color))
-        self.aligner.use_map(self._prepared[place.index])
+        self.aligner.use_map(self.prepared_place(place.index))
         return place.index
 
     def _timed_align(self, live_image: np.ndarray) -> tuple[Estimate, float, float]:

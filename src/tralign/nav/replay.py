@@ -20,6 +20,7 @@ import numpy as np
 
 from tralign.api import Map, Place, PreparedMap, load_method
 from tralign.errors import DataError
+from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 
 
 def replay(
@@ -29,10 +30,14 @@ def replay(
     method: str,
     repeat_topic: str | None = None,
     odom_topic: str | None = None,
+    profile: TaughtProfile | None = None,
+    config: ControllerConfig | None = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """Per repeat frame: time, distance, taught frame's distance, shift, confidence, latency.
+    """Per repeat frame: time, stamp, distance, taught frame's distance, shift, confidence, latency.
 
-    Returns ``(frame table, summary)``.
+    With a taught ``profile`` also the command the repeat controller gives for the frame
+    (``forward``, ``angular``: :meth:`RepeatController.command` with ``config``), i.e. what
+    ``tralign ros2 repeat`` publishes for it. Returns ``(frame table, summary)``.
     """
     import pandas as pd
 
@@ -47,6 +52,7 @@ def replay(
             raise DataError("no nav_msgs/Odometry in this bag: replay pairs frames by distance", path=bag)
     map_ = Map([Place(f.distance_m, image=f.image) for f in teach])  # type: ignore[arg-type]
     aligner = load_method(method)
+    law = None if profile is None else RepeatController(aligner, map_, profile, config or ControllerConfig())
     prepared: dict[int, PreparedMap] = {}
     rows = []
     for f in repeat:
@@ -59,16 +65,19 @@ def replay(
             est = aligner.align(f.image)
         except DataError as err:
             raise DataError(f"repeat frame at {f.distance_m:.2f} m: {err}", path=repeat_bag) from None
+        latency_ms = (time.perf_counter() - start) * 1000
         rows.append(
             {
                 "time_s": (f.bag_time_ns - repeat[0].bag_time_ns) / 1e9,
+                "stamp_ns": f.stamp_ns,
                 "distance_m": f.distance_m,
                 "teach_distance_m": place.distance,
                 "shift_px": est.shift,
                 "confidence": est.confidence,
                 "n_inliers": est.n_inliers,
                 "reason": est.reason,
-                "latency_ms": (time.perf_counter() - start) * 1000,
+                "latency_ms": latency_ms,
+                **({} if law is None else dict(zip(("forward", "angular"), law.command(est, f.distance_m)[:2], strict=True))),
             }
         )
     table = pd.DataFrame(rows)

@@ -1,0 +1,343 @@
+"""The ROS 2 nodes ``tralign ros2 teach`` and ``tralign ros2 repeat``: thin rclpy glue.
+
+What the nodes do is in plain classes tested without ROS (:class:`tralign.nav.teach.TeachRecorder`,
+:class:`tralign.nav.ros2_node.RepeatNodeLogic`); here messages are moved in and out. rclpy is
+imported only when a node starts (the ``ros2`` extra: ``pip install "tralign[ros2]"``, or a
+sourced ROS 2 install). Parameters: :mod:`tralign.nav.ros2_params` (docs/robot.md lists them).
+
+**teach** subscribes to the camera, odometry and ``cmd_vel`` and writes the map as it goes;
+``~/stop`` (``std_srvs/Trigger``), Ctrl-C or SIGTERM finish it, complete on disk.
+
+**repeat** subscribes to the camera (queue depth 1: always the newest frame, drops counted) and
+odometry, and publishes per frame: ``cmd_vel`` (``geometry_msgs/Twist``), ``~/shift`` and
+``~/confidence`` (``std_msgs/Float32``, NaN for none), ``~/histogram``
+(``std_msgs/Float32MultiArray``, 2 x N: row 0 the shifts in px, row 1 the votes or similarity),
+``~/status`` (``diagnostic_msgs/DiagnosticArray`` stamped with the image's stamp: place, distance,
+shift, command, frames dropped, last "no estimate" reason...) and, with ``debug_image:=true``,
+``~/debug_image`` (``sensor_msgs/Image``, bgr8). The same status goes to ``/diagnostics`` once a
+second. Services ``~/start``, ``~/pause``, ``~/stop`` (``std_srvs/Trigger``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from tralign.errors import ConfigError, TralignError
+from tralign.nav.ros2_params import coerce, parameters_for
+
+
+def _import_rclpy() -> Any:
+    try:
+        import rclpy
+    except ImportError as err:
+        raise ConfigError(
+            f"the ROS 2 nodes need rclpy ({err}): pip install 'tralign[ros2]', or source a ROS 2 installation"
+        ) from None
+    return rclpy
+
+
+def read_parameters(node: Any, which: str) -> dict[str, Any]:
+    """Declare the node's parameters and read them (``-p name:=value`` overrides, typed)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    table = parameters_for(which)
+    values = {}
+    for p in table:
+        node.declare_parameter(p.name, p.default, ParameterDescriptor(description=p.doc, dynamic_typing=True))
+        values[p.name] = coerce(p, node.get_parameter(p.name).value)
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - {p.name for p in table} - {"use_sim_time"})
+    if unknown:
+        node.get_logger().warning(f"unknown parameters ignored: {', '.join(unknown)} (see `tralign ros2 {which} --help`)")
+    if not values["map"]:
+        raise ConfigError(f"parameter map is required: tralign ros2 {which} --ros-args -p map:=/path/to/map")
+    return values
+
+
+def _qos(reliable: bool, depth: int) -> Any:
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=reliability)
+
+
+def _image_type(compressed: bool) -> Any:
+    from sensor_msgs.msg import CompressedImage, Image
+
+    return CompressedImage if compressed else Image
+
+
+def _time(ns: int) -> Any:
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _text(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def diagnostics(name: str, status: dict[str, Any], stamp_ns: int, level: str, message: str) -> Any:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    entry = DiagnosticStatus(name=name, hardware_id="tralign", message=message)
+    entry.level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}.get(
+        level, DiagnosticStatus.STALE
+    )
+    entry.values = [KeyValue(key=k, value=_text(v)) for k, v in status.items()]
+    array = DiagnosticArray(status=[entry])
+    array.header.stamp = _time(stamp_ns)
+    return array
+
+
+def _init(rclpy: Any, argv: list[str] | None) -> threading.Event:
+    """rclpy without its own signal handlers: Ctrl-C and SIGTERM set the returned event, so that
+    the node can still publish (a zero command, the finished map) before ROS shuts down."""
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    return done
+
+
+def _spin(rclpy: Any, node: Any, done: threading.Event) -> None:
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok() and not done.is_set():
+            executor.spin_once(timeout_sec=0.1)
+        for _ in range(3):  # let a service's response leave before the node goes
+            executor.spin_once(timeout_sec=0.02)
+    except ExternalShutdownException:
+        pass
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def _trigger(fn: Any) -> Any:
+    def callback(request: Any, response: Any) -> Any:
+        response.success, response.message = fn()
+        return response
+
+    return callback
+
+
+# --- teach ------------------------------------------------------------------------------------
+
+
+def teach_main(argv: list[str] | None = None) -> int:
+    """``tralign ros2 teach --ros-args -p map:=DIR ...``: record a map until stopped."""
+    rclpy = _import_rclpy()
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from tralign.nav.teach import TeachRecorder
+
+    done = _init(rclpy, argv)
+    node = Node("tralign_teach")
+    log = node.get_logger()
+    try:
+        p = read_parameters(node, "teach")
+        topic = node.resolve_topic_name(p["image_topic"])
+        recorder = TeachRecorder(
+            p["map"],
+            p["traversal"] or "teach",
+            p["spacing"],
+            topic=topic,
+            condition=p["condition"],
+            overwrite=p["overwrite"],
+            velocity_source=p["velocity_source"],
+        )
+    except TralignError as err:
+        log.error(str(err))
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    compressed = p["compressed"]
+    node.create_subscription(
+        _image_type(compressed), p["image_topic"], lambda m: recorder.on_image(m, compressed), _qos(p["reliable"], 10)
+    )
+    node.create_subscription(Odometry, p["odom_topic"], recorder.on_odometry, _qos(p["reliable"], 100))
+    node.create_subscription(Twist, p["cmd_vel_topic"], recorder.on_cmd_vel, _qos(p["reliable"], 100))
+
+    def stop() -> tuple[bool, str]:
+        summary = recorder.finish()
+        done.set()
+        return True, f"map complete: {summary['frames_kept']} frames, {summary['distance_m']:.2f} m -> {summary['csv']}"
+
+    node.create_service(Trigger, "~/stop", _trigger(stop))
+    diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    node.create_timer(
+        1.0,
+        lambda: diag.publish(
+            diagnostics(
+                "tralign teach",
+                {k: v for k, v in recorder.summary().items() if k != "problems"},
+                time.time_ns(),
+                "ok",
+                "recording",
+            )
+        ),
+    )
+    log.info(f"teaching {p['map']} (traversal {recorder.traversal}) from {topic} and {p['odom_topic']}; stop: ~/stop or Ctrl-C")
+    try:
+        _spin(rclpy, node, done)
+    finally:
+        summary = recorder.finish()
+        print(
+            f"tralign teach: {summary['frames_kept']} of {summary['frames_seen']} kept over {summary['distance_m']:.2f} m, "
+            f"profile from {summary['velocity_source']} ({summary['profile_rows']} rows) -> {summary['csv']}",
+            flush=True,
+        )
+        for problem in summary["problems"]:
+            print(f"tralign teach: skipped: {problem}", flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+# --- repeat -----------------------------------------------------------------------------------
+
+
+def load_profile(p: dict[str, Any]) -> tuple[Any, str]:
+    """The taught profile the parameters name, or the map's own, or a constant speed; and where from."""
+    from tralign.datasets import bearnav
+    from tralign.nav.controller import TaughtProfile
+    from tralign.nav.teach import profile_path
+
+    folder = Path(p["map"])
+    if p["profile"]:
+        path = Path(p["profile"])
+    elif (folder / "consolidated.csv").is_file():
+        path = profile_path(folder, p["traversal"] or None)
+    elif bearnav.detect(folder):
+        path = folder / f"{p['traversal'] or sorted(bearnav._map_files(folder))[0]}.yaml"
+    else:
+        path = None
+    if path is not None and path.is_file():
+        return TaughtProfile.from_bearnav(path), str(path)
+    if p["profile"]:
+        raise ConfigError(f"profile {path} not found")
+    return TaughtProfile.constant(p["forward"]), f"constant {p['forward']} m/s (no profile in the map)"
+
+
+def build_logic(p: dict[str, Any], publish: Any) -> Any:
+    """The repeat logic the parameters describe (method loaded, first places prepared)."""
+    import tralign
+    from tralign.nav.controller import ControllerConfig, RepeatController
+    from tralign.nav.ros2_node import RepeatNodeLogic
+
+    if p["threads"] > 0:
+        from tralign.evaluation.executors import pin_threads
+
+        pin_threads(p["threads"])
+    map_ = tralign.Map.from_folder(p["map"], traversal=p["traversal"] or None)
+    profile, _ = load_profile(p)
+    config = ControllerConfig(
+        pixel_turn_gain=p["pixel_turn_gain"],
+        max_correction=p["max_correction"] or None,
+        min_confidence=p["min_confidence"] or None,
+    )
+    controller = RepeatController(tralign.load_method(p["method"]), map_, profile, config)
+    first = controller.prepared_place(0)  # warm-up: lazy model loading happens now, not on the first frame
+    controller.aligner.use_map(first)
+    controller.aligner.align(map_.places[0].load(color=getattr(controller.aligner.method, "color", False)))
+    finish = None if p["finish_margin"] < 0 else p["finish_margin"]
+    return RepeatNodeLogic(controller, publish, autostart=p["autostart"], finish_margin_m=finish, odom_wait_s=p["odom_wait"])
+
+
+def repeat_main(argv: list[str] | None = None) -> int:
+    """``tralign ros2 repeat --ros-args -p map:=DIR -p method:=SPEC ...``: follow a taught map."""
+    rclpy = _import_rclpy()
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from tralign.nav.ros2_outputs import FramePublisher
+
+    done = _init(rclpy, argv)
+    node = Node("tralign_repeat")
+    log = node.get_logger()
+    cmd_pub: Any = None
+
+    def publish(forward: float, angular: float) -> None:
+        twist = Twist()
+        twist.linear.x, twist.angular.z = float(forward), float(angular)
+        cmd_pub.publish(twist)
+
+    try:
+        p = read_parameters(node, "repeat")
+        logic = build_logic(p, publish)
+    except TralignError as err:
+        log.error(str(err))
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    cmd_pub = node.create_publisher(Twist, p["cmd_vel_topic"], 10)
+    outputs = FramePublisher(node, logic, debug=p["debug_image"])
+    logic.frame_hooks.append(outputs.on_frame)
+    logic.finished_hooks.append(lambda report: log.info(f"repeat {logic.state}: {report.reason}, {len(report.frames)} frames"))
+    compressed = p["compressed"]
+    node.create_subscription(
+        _image_type(compressed), p["image_topic"], lambda m: logic.submit(m, compressed), _qos(p["reliable"], 1)
+    )
+    node.create_subscription(Odometry, p["odom_topic"], logic.on_odometry, _qos(p["reliable"], 100))
+    for name in ("start", "pause", "stop"):
+        node.create_service(Trigger, f"~/{name}", _trigger(getattr(logic, name)))
+    diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+    def every_second() -> None:
+        if p["image_timeout"] > 0 and logic.watchdog(p["image_timeout"]):
+            log.warning(logic.last_no_estimate_reason)
+        diag.publish(diagnostics("tralign repeat", logic.status(), time.time_ns(), *outputs.level()))
+
+    node.create_timer(1.0, every_second)
+    stop_worker = threading.Event()
+
+    def work() -> None:
+        while not stop_worker.is_set():
+            try:
+                logic.process_next(timeout=0.1)
+            except Exception as err:  # the worker must survive anything a frame does
+                log.error(f"frame failed: {type(err).__name__}: {err}")
+
+    worker = threading.Thread(target=work, name="tralign-align", daemon=True)
+    worker.start()
+    _, profile_source = load_profile(p)
+    log.info(
+        f"repeating {p['map']} ({len(logic.controller.map)} places, profile {profile_source}) with {p['method']}; "
+        f"state {logic.state}; services ~/start ~/pause ~/stop"
+    )
+    try:
+        _spin(rclpy, node, done)
+    finally:
+        stop_worker.set()
+        worker.join(timeout=5)
+        logic.stop()  # the robot is left with a zero command (a no-op if the repeat already ended)
+        status = logic.status()
+        print(
+            f"tralign repeat: {status['frames_processed']} frames processed, {status['frames_dropped']} dropped, "
+            f"{status['frames_bad']} bad, {status['frames_no_estimate']} without estimate",
+            flush=True,
+        )
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,216 @@
+"""Teaching a map while the robot is driven: the teach node's logic, without ROS.
+
+:class:`TeachRecorder` takes camera frames (``sensor_msgs/Image`` or ``CompressedImage``),
+``nav_msgs/Odometry`` and, optionally, the operator's ``geometry_msgs/Twist`` commands, and
+writes the map folder that ``tralign import-bag`` writes and ``tralign.Map.from_folder`` reads::
+
+    MAP/images/<traversal>/<position:06d>.png     a frame every ``spacing_m`` of travel
+    MAP/consolidated.csv                          one row per kept frame (import-bag's columns)
+    MAP/profiles/<traversal>.yaml                 the taught velocity profile, BearNav's format
+                                                  (OpenCV YAML, ``Path``: distance, forward,
+                                                  angular, flipper per change of command)
+    MAP/profiles/<traversal>.json                 what was recorded (counts, problems, source)
+
+The frames kept are those ``import-bag --every <spacing>m`` keeps from the same stream (the
+same :class:`~tralign.datasets.rosbag.EverySelector`, the same distance: the path length of the
+odometry positions interpolated at the frame's stamp). To interpolate rather than guess, a
+frame waits until odometry at or after its stamp has arrived (at most ``max_pending`` frames
+wait; at :meth:`TeachRecorder.finish` the rest use the latest odometry, as import-bag clamps).
+
+Writes are atomic (a temporary file renamed over the target): each image, then the CSV and the
+profile after every kept frame, so the folder on disk is a complete map of the path so far
+whenever the node is stopped, by Ctrl-C, a service call or a crash.
+
+The profile comes from ``velocity_source``: ``cmd_vel`` (the commands the robot was driven
+with, as BearNav records them), ``odometry`` (the measured twist) or ``auto`` (the commands if
+any arrived, else the odometry).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from tralign.datasets.rosbag import (
+    EverySelector,
+    Frame,
+    check_traversal_name,
+    csv_row,
+    other_traversals,
+    write_csv,
+)
+from tralign.errors import ConfigError, DataError
+from tralign.nav.ros2_node import OdometryTrack, decode, stamp_ns
+
+VELOCITY_SOURCES = ("auto", "cmd_vel", "odometry")
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+def profile_yaml(rows: list[tuple[float, float, float]]) -> str:
+    """BearNav's path profile (``<prefix>.yaml``): ``Path`` = distance, forward, angular, flipper per row."""
+    values = ", ".join(f"{d:.9g}, {f:.9g}, {a:.9g}, 0." for d, f, a in rows)
+    return f"%YAML:1.0\n---\nPath: [ {values} ]\n"
+
+
+def profile_path(map_folder: str | Path, traversal: str | None = None) -> Path:
+    """Where the teach node put the profile of ``traversal`` (default: the map's first traversal)."""
+    folder = Path(map_folder)
+    if traversal is None:
+        import csv
+
+        with (folder / "consolidated.csv").open(newline="") as f:
+            first = next(csv.DictReader(f), None)
+        traversal = first["traversal"] if first else ""
+    return folder / "profiles" / f"{traversal}.yaml"
+
+
+class TeachRecorder:
+    """The teach node's callbacks (see the module docstring); :meth:`finish` once at the end."""
+
+    def __init__(
+        self,
+        out: str | Path,
+        traversal: str = "teach",
+        spacing_m: float = 0.5,
+        topic: str = "",
+        condition: str = "",
+        overwrite: bool = False,
+        velocity_source: str = "auto",
+        source: str = "ros2 teach",
+        max_pending: int = 30,
+    ):
+        check_traversal_name(traversal)
+        if velocity_source not in VELOCITY_SOURCES:
+            raise ConfigError(f"velocity_source must be one of {', '.join(VELOCITY_SOURCES)}, not {velocity_source!r}")
+        self.out, self.traversal, self.topic, self.condition, self.source = Path(out), traversal, topic, condition, source
+        self.spacing_m, self.velocity_source, self.max_pending = spacing_m, velocity_source, max_pending
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.csv_path = self.out / "consolidated.csv"
+        self.kept_rows = other_traversals(
+            self.csv_path, traversal, overwrite, hint="set -p overwrite:=true or another -p traversal:=NAME"
+        )
+        self.folder = self.out / "images" / traversal
+        if self.folder.exists() and overwrite:
+            for old in self.folder.glob("*.png"):
+                old.unlink()
+        self.folder.mkdir(parents=True, exist_ok=True)
+        (self.out / "profiles").mkdir(exist_ok=True)
+        self.selector = EverySelector((spacing_m, "m") if spacing_m > 0 else None)
+        self.odometry = OdometryTrack()
+        self.pending: deque[tuple[object, bool, int]] = deque()
+        self.rows: list[dict[str, str]] = []
+        self.first_time_ns: int | None = None
+        self.problems: list[str] = []
+        self.command_rows: list[tuple[float, float, float]] = []
+        self.odometry_rows: list[tuple[float, float, float]] = []
+        self.finished = False
+        self.started = time.time()
+
+    # --- callbacks --------------------------------------------------------------------------
+
+    def on_odometry(self, msg: object) -> None:
+        distance = self.odometry.add(msg)
+        if getattr(msg, "twist", None) is not None:
+            _append_change(self.odometry_rows, (distance, *self.odometry.twist))
+        self._drain()
+
+    def on_cmd_vel(self, msg: object) -> None:
+        _append_change(self.command_rows, (self.odometry.distance, float(msg.linear.x), float(msg.angular.z)))  # type: ignore[attr-defined]
+
+    def on_image(self, msg: object, compressed: bool = False, received_ns: int | None = None) -> None:
+        self.pending.append((msg, compressed, time.time_ns() if received_ns is None else received_ns))
+        while len(self.pending) > self.max_pending:  # odometry lags far behind: place the oldest by the latest
+            self._keep(*self.pending.popleft())
+        self._drain()
+
+    def _drain(self, force: bool = False) -> None:
+        while self.pending and (force or self._ready(self.pending[0][0])):
+            self._keep(*self.pending.popleft())
+
+    def _ready(self, msg: object) -> bool:
+        stamp = stamp_ns(msg)
+        return self.odometry.count > 0 and (stamp is None or self.odometry.covers(stamp))
+
+    def _keep(self, msg: object, compressed: bool, received_ns: int) -> None:
+        stamp = stamp_ns(msg)
+        t = received_ns if stamp is None else stamp
+        if self.odometry.count == 0 and self.spacing_m > 0:
+            self.problems.append(f"frame at {t} ns: no odometry yet, frame skipped")
+            return
+        distance = self.odometry.at(stamp) if self.odometry.count else None
+        position = self.selector.position(t, distance)
+        if position is None:
+            return
+        try:
+            image = decode(msg, compressed)
+            ok, png = cv2.imencode(".png", image)
+            if not ok:
+                raise DataError("PNG encoding failed")
+        except Exception as err:  # a bad frame is skipped (and listed), the recording goes on
+            self.problems.append(f"message {self.selector.seen} at {t} ns: {err}")
+            return
+        name = f"{position:06d}.png"
+        write_atomic(self.folder / name, png.tobytes())
+        self.first_time_ns = t if self.first_time_ns is None else self.first_time_ns
+        frame = Frame(position, t, t, distance, image)
+        image_path = f"images/{self.traversal}/{name}"
+        self.rows.append(csv_row(frame, self.traversal, image_path, self.first_time_ns, self.condition, self.topic, self.source))
+        self.save()
+
+    # --- files ------------------------------------------------------------------------------
+
+    def profile_rows(self) -> tuple[str, list[tuple[float, float, float]]]:
+        """``(source used, rows)`` of the taught profile."""
+        if self.velocity_source == "cmd_vel" or (self.velocity_source == "auto" and self.command_rows):
+            return "cmd_vel", self.command_rows
+        return "odometry", self.odometry_rows
+
+    def save(self) -> None:
+        """Write the CSV and the profile as they are now (atomically)."""
+        write_csv(self.csv_path, [*self.kept_rows, *self.rows])
+        _, rows = self.profile_rows()
+        if rows:
+            write_atomic(self.out / "profiles" / f"{self.traversal}.yaml", profile_yaml(rows).encode())
+
+    def finish(self) -> dict[str, Any]:
+        """Place the frames still waiting, write everything, and say what was recorded."""
+        if not self.finished:
+            self._drain(force=True)
+            self.finished = True
+            self.save()
+            write_atomic(self.out / "profiles" / f"{self.traversal}.json", json.dumps(self.summary(), indent=2).encode())
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        source, rows = self.profile_rows()
+        return {
+            "traversal": self.traversal,
+            "spacing_m": self.spacing_m,
+            "frames_seen": self.selector.seen,
+            "frames_kept": len(self.rows),
+            "frames_waiting": len(self.pending),
+            "distance_m": self.odometry.distance,
+            "odometry_messages": self.odometry.count,
+            "velocity_source": source,
+            "profile_rows": len(rows),
+            "problems": list(self.problems),
+            "csv": os.fspath(self.csv_path),
+            "seconds": time.time() - self.started,
+        }
+
+
+def _append_change(rows: list[tuple[float, float, float]], row: tuple[float, float, float]) -> None:
+    """Append a profile row when the command differs from the last one (as BearNav records)."""
+    if not rows or rows[-1][1:] != row[1:]:
+        rows.append(row)

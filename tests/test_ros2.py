@@ -1,0 +1,148 @@
+"""The ROS 2 nodes under real rclpy, over DDS, in a private network namespace with only loopback.
+
+A teach bag (images + odometry, written here with rosbags) is played to ``tralign ros2 teach``:
+the map it writes must equal ``tralign import-bag``'s on the same bag. A repeat bag (JPEG
+frames shifted by known amounts) is played to ``tralign ros2 repeat``: the commands it publishes
+must equal ``tralign replay``'s (with the map's taught profile) on the same bags.
+
+Timing tolerance: the repeat node steers with the odometry that has arrived when a frame is
+aligned, which may be one or two odometry messages (0.1-0.2 m at 1 m/s) older than the frame's
+own stamp (replay interpolates at the stamp). The bags are built so that a lag below 0.25 m
+changes neither the nearest map place (places every 0.5 m, frames at the places) nor the taught
+command (it changes midway between places); the test checks that the node's distance is within
+that lag, and then that its commands equal replay's exactly.
+
+Skipped, with the reason, where rclpy is not installed (the ``ros2`` extra) or network
+namespaces are not permitted. Bounded: the scenario has timeouts everywhere and the whole
+process group is killed if it overruns.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
+
+from bag_helpers import REPEAT_SHIFTS, TEACH_FRAMES, taught_angular, write_drive_bag
+
+NETNS = REPO / "scripts" / "netns-run"
+
+
+def netns_problem() -> str | None:
+    """Why the DDS test cannot run here, or None."""
+    if importlib.util.find_spec("rclpy") is None:
+        return "rclpy not installed (the ros2 extra: pip install 'tralign[ros2]')"
+    for tool in ("unshare", "ip"):
+        if shutil.which(tool) is None:
+            return f"{tool} not found: cannot make a private network namespace"
+    probe = subprocess.run([str(NETNS), "true"], capture_output=True, text=True, timeout=20)
+    if probe.returncode != 0:
+        return f"network namespaces not permitted here: {probe.stderr.strip()[:200]}"
+    return None
+
+
+def run_scenario(tmp_path: Path, teach_bag: Path, repeat_bag: Path) -> dict:
+    env = {
+        **os.environ,
+        "ROS_LOG_DIR": str(tmp_path / "ros-log"),
+        "ROS_HOME": str(tmp_path / "ros-home"),
+        "PYTHONUNBUFFERED": "1",
+    }
+    env.pop("ROS_DOMAIN_ID", None)
+    out = tmp_path / "scenario.json"
+    cmd = [str(NETNS), sys.executable, str(REPO / "tests" / "ros2_scenario.py")]
+    cmd += ["--map", str(tmp_path / "map"), "--teach-bag", str(teach_bag), "--repeat-bag", str(repeat_bag), "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        output, _ = proc.communicate(timeout=150)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the scenario and every node it started
+        output, _ = proc.communicate()
+        pytest.fail(f"the DDS scenario ran past 150 s:\n{output[-3000:]}")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    logs = "".join(f"\n--- {p.name}\n{p.read_text()[-2000:]}" for p in sorted(tmp_path.glob("*-node.log")))
+    assert proc.returncode == 0 and out.is_file(), f"scenario failed ({proc.returncode}):\n{output[-3000:]}{logs}"
+    return json.loads(out.read_text()) | {"logs": output[-3000:] + logs}
+
+
+def read_rows(csv_path: Path) -> list[dict[str, str]]:
+    with csv_path.open(newline="") as f:
+        return [{k: v for k, v in row.items() if k != "bag"} for row in csv.DictReader(f)]
+
+
+@pytest.mark.slow
+def test_teach_then_repeat_over_dds_equal_import_bag_and_replay(tmp_path: Path) -> None:
+    problem = netns_problem()
+    if problem:
+        pytest.skip(problem)
+    from tralign.datasets.rosbag import import_bag
+    from tralign.nav.controller import ControllerConfig, TaughtProfile
+    from tralign.nav.replay import replay
+
+    teach_bag = write_drive_bag(tmp_path / "teach", [0] * TEACH_FRAMES, compressed=False)
+    repeat_bag = write_drive_bag(tmp_path / "repeat", REPEAT_SHIFTS, compressed=True)
+    result = run_scenario(tmp_path, teach_bag, repeat_bag)
+    logs = result["logs"]
+
+    # teach: the same frames, rows and pixels as import-bag --every 0.5m
+    teach = result["teach"]
+    assert teach["stop"]["success"] and teach["rc"] == 0, logs
+    assert teach["published"]["/cam"] == TEACH_FRAMES
+    import_bag(teach_bag, "/cam", tmp_path / "imported", every="0.5m", traversal="teach")
+    ours, theirs = read_rows(tmp_path / "map" / "consolidated.csv"), read_rows(tmp_path / "imported" / "consolidated.csv")
+    assert len(ours) == TEACH_FRAMES and ours == theirs, logs
+    for row in ours:
+        a = cv2.imread(str(tmp_path / "map" / row["image"]), cv2.IMREAD_UNCHANGED)
+        b = cv2.imread(str(tmp_path / "imported" / row["image"]), cv2.IMREAD_UNCHANGED)
+        assert a is not None and np.array_equal(a, b), row["image"]
+    profile = TaughtProfile.from_bearnav(tmp_path / "map" / "profiles" / "teach.yaml")
+    assert profile.at(0.5) == pytest.approx((1.0, taught_angular(0.5))) and profile.at(1.0) == pytest.approx(
+        (1.0, taught_angular(1.0))
+    )
+
+    # repeat: every frame's command is replay's for that frame
+    rep = result["repeat"]
+    assert rep["rc"] == 0 and rep["pause"]["success"] and rep["stop"]["success"], logs
+    table, _ = replay(
+        teach_bag, repeat_bag, "/cam", "star-brief", repeat_topic="/cam/compressed", profile=profile, config=ControllerConfig()
+    )
+    expected = {int(r.stamp_ns): r for r in table.itertuples()}
+    statuses, commands = rep["statuses"], rep["commands"]
+    last = statuses[-1]
+    assert int(last["frames_processed"]) + int(last["frames_dropped"]) == len(REPEAT_SHIFTS), logs
+    assert int(last["frames_bad"]) == 0 and len(commands) == len(statuses) == int(last["frames_processed"])
+    assert len(statuses) >= len(REPEAT_SHIFTS) // 2, f"most frames should be aligned at this rate: {last}"
+    for status, (forward, angular) in zip(statuses, commands, strict=True):
+        row = expected[int(status["stamp_ns"])]
+        lag = row.distance_m - float(status["distance_m"])
+        assert -1e-6 <= lag < 0.25, f"odometry lag {lag:.3f} m is outside the stated tolerance"
+        found = row.shift_px == row.shift_px  # NaN: no estimate
+        assert status["shift_px"] == "" if not found else float(status["shift_px"]) == pytest.approx(row.shift_px, abs=1e-6)
+        assert (forward, angular) == (pytest.approx(row.forward, abs=1e-9), pytest.approx(row.angular, abs=1e-9))
+    assert rep["after_pause"] and rep["after_pause"][0] == [0.0, 0.0], "pausing publishes a zero command"
+    assert table["shift_px"].astype(float).to_numpy() == pytest.approx(REPEAT_SHIFTS, abs=3)
+
+
+def test_a_stray_argument_is_a_clear_error() -> None:
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    result = CliRunner().invoke(app, ["ros2", "teach", "map:=/tmp/x"])
+    assert result.exit_code != 0 and "parameters go after --ros-args" in str(result.exception)

@@ -1,0 +1,33 @@
+"""The nodes' parameter table: typed overrides, and the same table in docs/robot.md."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import REPO
+from tralign.errors import ConfigError
+from tralign.nav.ros2_params import PARAMETERS, coerce, parameter_table, parameters_for
+
+
+def param(name: str):
+    return next(p for p in PARAMETERS if p.name == name)
+
+
+def test_overrides_take_the_parameters_type() -> None:
+    assert coerce(param("spacing"), 1) == 1.0 and isinstance(coerce(param("spacing"), 1), float)  # -p spacing:=1
+    assert coerce(param("threads"), 2.0) == 2 and coerce(param("compressed"), "true") is True
+    assert coerce(param("map"), 7) == "7"
+    for name, value in (("threads", 1.5), ("compressed", 1), ("spacing", "far"), ("spacing", True)):
+        with pytest.raises(ConfigError, match=f"parameter {name} must be"):
+            coerce(param(name), value)
+
+
+def test_each_node_has_its_own_and_the_shared_parameters() -> None:
+    teach, repeat = {p.name for p in parameters_for("teach")}, {p.name for p in parameters_for("repeat")}
+    assert {"map", "image_topic", "odom_topic", "spacing", "velocity_source"} <= teach
+    assert {"map", "method", "pixel_turn_gain", "odom_wait", "debug_image"} <= repeat and "spacing" not in repeat
+    assert len({p.name for p in PARAMETERS}) == len(PARAMETERS)
+
+
+def test_the_docs_show_this_table() -> None:
+    assert parameter_table() in (REPO / "docs" / "robot.md").read_text(), "paste parameter_table() into docs/robot.md"

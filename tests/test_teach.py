@@ -1,0 +1,127 @@
+"""The teach node's recorder without ROS: the map it writes is import-bag's on the same stream."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
+
+from bag_helpers import TEACH_FRAMES, taught_angular, view, write_drive_bag
+from tralign.api import Map
+from tralign.datasets.rosbag import import_bag
+from tralign.errors import ConfigError, DataError
+from tralign.nav.controller import TaughtProfile
+from tralign.nav.teach import TeachRecorder, profile_path
+
+
+def bag_messages(bag: Path):
+    """The bag's messages in bag order, deserialized as the node would get them."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        for connection, _, raw in reader.messages():
+            yield connection.topic, reader.deserialize(raw, connection.msgtype)
+
+
+def rows(csv_path: Path) -> list[dict[str, str]]:
+    with csv_path.open(newline="") as f:
+        return [{k: v for k, v in r.items() if k != "bag"} for r in csv.DictReader(f)]
+
+
+def test_the_recorded_map_is_import_bags(tmp_path: Path) -> None:
+    bag = write_drive_bag(tmp_path / "teach", [0] * TEACH_FRAMES, compressed=False)
+    recorder = TeachRecorder(tmp_path / "map", "teach", spacing_m=1.0, topic="/cam")
+    for topic, msg in bag_messages(bag):
+        if topic == "/cam":
+            recorder.on_image(msg)
+        else:
+            recorder.on_odometry(msg)
+    summary = recorder.finish()
+    import_bag(bag, "/cam", tmp_path / "imported", every="1m", traversal="teach")
+    ours = rows(tmp_path / "map" / "consolidated.csv")
+    assert ours == rows(tmp_path / "imported" / "consolidated.csv") and len(ours) == TEACH_FRAMES // 2
+    for row in ours:
+        a, b = (cv2.imread(str(tmp_path / d / row["image"]), cv2.IMREAD_UNCHANGED) for d in ("map", "imported"))
+        assert np.array_equal(a, b)
+    assert summary["frames_seen"] == TEACH_FRAMES and summary["frames_kept"] == TEACH_FRAMES // 2
+    assert summary["velocity_source"] == "odometry" and not summary["problems"]
+    m = Map.from_folder(tmp_path / "map")
+    assert [p.distance for p in m.places] == pytest.approx([0, 1, 2, 3, 4, 5]) and m.at(2.2).load().shape == (200, 400)
+    profile = TaughtProfile.from_bearnav(profile_path(tmp_path / "map"))
+    for d in (0.0, 0.5, 1.0, 2.6, 5.9):
+        assert profile.at(d) == pytest.approx((1.0, taught_angular(d)))
+    assert not list((tmp_path / "map").rglob(".*.tmp")), "no temporary file is left behind"
+
+
+def header(t_s: float) -> SimpleNamespace:
+    ns = round((100 + t_s) * 1e9)  # a zero stamp would mean "no stamp"
+    return SimpleNamespace(stamp=SimpleNamespace(sec=ns // 10**9, nanosec=ns % 10**9))
+
+
+def odom(t_s: float, x: float, forward: float = 0.0) -> SimpleNamespace:
+    zero = SimpleNamespace(x=0.0, y=0.0, z=0.0)
+    return SimpleNamespace(
+        header=header(t_s),
+        pose=SimpleNamespace(pose=SimpleNamespace(position=SimpleNamespace(x=x, y=0.0, z=0.0))),
+        twist=SimpleNamespace(twist=SimpleNamespace(linear=SimpleNamespace(x=forward, y=0.0, z=0.0), angular=zero)),
+    )
+
+
+def frame(t_s: float, img: np.ndarray) -> SimpleNamespace:
+    _, png = cv2.imencode(".png", img)
+    return SimpleNamespace(header=header(t_s), format="png", data=png.tobytes())
+
+
+def test_a_frame_waits_for_odometry_at_its_stamp_then_is_placed_by_interpolation(tmp_path: Path) -> None:
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.5)
+    recorder.on_odometry(odom(0.0, 0.0))
+    recorder.on_image(frame(0.75, view(0, 0)), compressed=True)  # odometry has not reached 0.75 s yet
+    assert len(recorder.pending) == 1 and not recorder.rows
+    recorder.on_odometry(odom(1.0, 1.0))
+    assert not recorder.pending and recorder.rows[0]["distance_m"] == "0.7500" and recorder.rows[0]["position"] == "1"
+    recorder.on_image(frame(0.9, view(1, 0)), compressed=True)  # 0.9 m: the 0.5 m step is used up
+    recorder.on_image(frame(1.0, view(1, 0)), compressed=True)
+    assert [r["position"] for r in recorder.rows] == ["1", "2"]
+
+
+def test_commands_are_the_profile_when_they_came_and_bad_frames_are_listed(tmp_path: Path) -> None:
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.0)
+    recorder.on_odometry(odom(0.0, 0.0, forward=0.9))
+    recorder.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.5), angular=SimpleNamespace(z=0.1)))
+    recorder.on_odometry(odom(1.0, 1.0, forward=0.9))
+    recorder.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.5), angular=SimpleNamespace(z=0.1)))  # unchanged: no row
+    recorder.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.5), angular=SimpleNamespace(z=-0.2)))
+    recorder.on_image(SimpleNamespace(header=header(0.5), format="png", data=b"not a png"), compressed=True)
+    recorder.on_image(frame(1.0, view(0, 0)), compressed=True)
+    summary = recorder.finish()
+    assert summary["velocity_source"] == "cmd_vel" and summary["profile_rows"] == 2
+    assert TaughtProfile.from_bearnav(tmp_path / "profiles" / "t.yaml").rows.tolist() == [[0.0, 0.5, 0.1], [1.0, 0.5, -0.2]]
+    assert summary["frames_kept"] == 1 and "cannot decode" in summary["problems"][0]
+    assert recorder.finish() == {**summary, "seconds": pytest.approx(summary["seconds"], abs=5)}  # idempotent
+
+
+def test_an_existing_traversal_is_kept_unless_overwrite_and_names_are_checked(tmp_path: Path) -> None:
+    first = TeachRecorder(tmp_path, "run1", spacing_m=0.0)
+    first.on_odometry(odom(0.0, 0.0))
+    first.on_image(frame(0.0, view(0, 0)), compressed=True)
+    first.finish()
+    with pytest.raises(DataError, match="overwrite:=true"):
+        TeachRecorder(tmp_path, "run1")
+    second = TeachRecorder(tmp_path, "run2", spacing_m=0.0)
+    second.on_odometry(odom(0.0, 0.0))
+    second.on_image(frame(0.0, view(1, 0)), compressed=True)
+    second.finish()
+    assert {r["traversal"] for r in rows(tmp_path / "consolidated.csv")} == {"run1", "run2"}
+    TeachRecorder(tmp_path, "run1", overwrite=True).finish()
+    assert {r["traversal"] for r in rows(tmp_path / "consolidated.csv")} == {"run2"}
+    with pytest.raises(ConfigError, match="traversal name"):
+        TeachRecorder(tmp_path, "a/b")
+    with pytest.raises(ConfigError, match="velocity_source"):
+        TeachRecorder(tmp_path, "x", velocity_source="joystick")
