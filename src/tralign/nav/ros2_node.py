@@ -178,7 +178,9 @@ class FrameRecord:
     reason: str  # why there is no usable estimate ("" when used)
     forward: float
     angular: float
-    align_ms: float
+    align_ms: float  # decoding and aligning the frame (wall clock)
+    wait_ms: float = 0.0  # waiting for odometry at the frame's stamp
+    cpu_ms: float | None = None  # the alignment's own CPU time on its thread (what a free core would take)
 
     @property
     def stamp_age_ms(self) -> float | None:
@@ -254,8 +256,10 @@ class RepeatNodeLogic:
             self.ignored += 1
             return None
         stamp = stamp_ns(msg)
+        waited = time.perf_counter()
         if self.odom_wait_s > 0:
             self.odometry.wait_for(stamp, self.odom_wait_s)
+        wait_ms = (time.perf_counter() - waited) * 1000
         distance = self.odometry.at(stamp)
         if self.finish_at is not None and distance > self.finish_at:
             self._end("finished", f"passed the map's end ({self.finish_at:.2f} m)")
@@ -274,12 +278,14 @@ class RepeatNodeLogic:
                 self.ignored += 1
                 return None
             self.publish(command.forward, command.angular)
-            record = self._record(command, stamp, received_ns, distance, align_ms)
+            record = self._record(command, stamp, received_ns, distance, align_ms, wait_ms)
         for hook in self.frame_hooks:
             hook(image, record, command)
         return command
 
-    def _record(self, command: Command, stamp: int | None, received_ns: int, distance: float, align_ms: float) -> FrameRecord:
+    def _record(
+        self, command: Command, stamp: int | None, received_ns: int, distance: float, align_ms: float, wait_ms: float
+    ) -> FrameRecord:
         est = command.estimate
         place = self.controller.map.at(distance)
         used = self.controller.usable(est)
@@ -301,6 +307,8 @@ class RepeatNodeLogic:
             forward=command.forward,
             angular=command.angular,
             align_ms=align_ms,
+            wait_ms=wait_ms,
+            cpu_ms=est.info.get("cpu_ms"),
         )
         self.last, self.last_record = command, record
         self.records.append(record)
