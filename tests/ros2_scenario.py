@@ -144,7 +144,7 @@ def main() -> int:
     parser.add_argument("--teach-bag", type=Path, required=True)
     parser.add_argument("--repeat-bag", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--rate", type=float, default=4.0)
+    parser.add_argument("--rate", type=float, default=8.0)
     parser.add_argument("--startup", type=float, default=30.0, help="seconds a node may take to start")
     args = parser.parse_args()
     rclpy.init()
@@ -160,10 +160,13 @@ def main() -> int:
     spinner = threading.Thread(target=spin)
     spinner.start()
     result: dict[str, Any] = {}
+    started = time.monotonic()
     try:
         result["teach"] = teach(node, args)
+        result["teach"]["seconds"] = time.monotonic() - started
         if "error" not in result["teach"]:
             result["repeat"] = repeat(node, args)
+            result["repeat"]["seconds"] = time.monotonic() - started - result["teach"]["seconds"]
     finally:
         for proc in CHILDREN:
             if proc.poll() is None:

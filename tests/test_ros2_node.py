@@ -168,3 +168,5 @@ def test_the_watchdog_stops_the_robot_when_frames_stop(node, texture: np.ndarray
     assert not logic.watchdog(1.0)
     now[0] += 600_000_000
     assert logic.watchdog(1.0) and published[-1] == (0.0, 0.0) and "no image for 1 s" in logic.status()["last_no_estimate_reason"]
+    now[0] += 10**9
+    assert not logic.watchdog(1.0) and published[-2:] == [(0.0, 0.0)] * 2, "still zero, reported once"

@@ -62,6 +62,7 @@ def debug_image(
     if top.shape[1] != bottom.shape[1]:
         bottom = cv2.resize(bottom, (top.shape[1], round(bottom.shape[0] * top.shape[1] / bottom.shape[1])))
     canvas = np.vstack([top, bottom])
+    cv2.line(canvas, (0, top.shape[0]), (canvas.shape[1] - 1, top.shape[0]), (255, 255, 255), 1)  # map above, live below
     if matches is not None:
         map_xy, live_xy, kept = matches
         order = np.argsort(kept, kind="stable")  # kept matches drawn last, on top

@@ -296,8 +296,10 @@ def repeat_main(argv: list[str] | None = None) -> int:
     logic.frame_hooks.append(outputs.on_frame)
     logic.finished_hooks.append(lambda report: log.info(f"repeat {logic.state}: {report.reason}, {len(report.frames)} frames"))
     compressed = p["compressed"]
+    # DDS keeps a few frames so that the callback sees each one (and counts those it replaces);
+    # the logic keeps only the newest: queue depth 1 where it matters, in front of the aligner
     node.create_subscription(
-        _image_type(compressed), p["image_topic"], lambda m: logic.submit(m, compressed), _qos(p["reliable"], 1)
+        _image_type(compressed), p["image_topic"], lambda m: logic.submit(m, compressed), _qos(p["reliable"], 5)
     )
     node.create_subscription(Odometry, p["odom_topic"], logic.on_odometry, _qos(p["reliable"], 100))
     for name in ("start", "pause", "stop"):

@@ -224,6 +224,7 @@ class RepeatNodeLogic:
         self.frame_hooks: list[Callable[[np.ndarray | None, FrameRecord, Command], None]] = []
         self.finished_hooks: list[Callable[[RepeatReport], None]] = []
         self._slot = LatestSlot()
+        self._watchdog_fired_after: int | None = None  # the last frame before the camera went quiet
         self._lock = threading.RLock()  # state changes and publishing: no command after a pause
 
     @property
@@ -349,15 +350,17 @@ class RepeatNodeLogic:
         return True
 
     def watchdog(self, timeout_s: float) -> bool:
-        """Publish a zero command when running and no frame has arrived for ``timeout_s``
-        (the camera is gone); True if it did."""
+        """Publish a zero command when running and no frame has arrived for ``timeout_s`` (the
+        camera is gone), again at every call until frames come back; True at the first one."""
         last = self.last_record.received_ns if self.last_record else None
         if self.state != "running" or last is None or (self.clock() - last) / 1e9 < timeout_s:
             return False
         with self._lock:
             self.publish(0.0, 0.0)
+        first = last != self._watchdog_fired_after
+        self._watchdog_fired_after = last
         self.last_no_estimate_reason = f"no image for {timeout_s:g} s: zero command"
-        return True
+        return first
 
     def status(self) -> dict[str, Any]:
         """The node's state for the diagnostics (values are numbers, strings or None)."""
