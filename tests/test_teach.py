@@ -105,6 +105,9 @@ def test_commands_are_the_profile_when_they_came_and_bad_frames_are_listed(tmp_p
     assert TaughtProfile.from_bearnav(tmp_path / "profiles" / "t.yaml").rows.tolist() == [[0.0, 0.5, 0.1], [1.0, 0.5, -0.2]]
     assert summary["frames_kept"] == 1 and "cannot decode" in summary["problems"][0]
     assert recorder.finish() == {**summary, "seconds": pytest.approx(summary["seconds"], abs=5)}  # idempotent
+    recorder.on_odometry(odom(2.0, 2.0))
+    recorder.on_image(frame(2.0, view(1, 0)), compressed=True)
+    assert len(recorder.rows) == 1 and recorder.odometry.count == 2, "a finished map takes nothing more"
 
 
 def test_an_existing_traversal_is_kept_unless_overwrite_and_names_are_checked(tmp_path: Path) -> None:

@@ -127,6 +127,18 @@ def _spin(rclpy: Any, node: Any, done: threading.Event) -> None:
         executor.shutdown()
 
 
+def _guarded(log: Any, fn: Any) -> Any:
+    """A subscription callback that logs what goes wrong instead of ending the node."""
+
+    def callback(msg: Any) -> None:
+        try:
+            fn(msg)
+        except Exception as err:
+            log.error(f"{getattr(fn, '__name__', 'callback')}: {type(err).__name__}: {err}")
+
+    return callback
+
+
 def _trigger(fn: Any) -> Any:
     def callback(request: Any, response: Any) -> Any:
         response.success, response.message = fn()
@@ -170,11 +182,13 @@ def teach_main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 2
     compressed = p["compressed"]
-    node.create_subscription(
-        _image_type(compressed), p["image_topic"], lambda m: recorder.on_image(m, compressed), _qos(p["reliable"], 10)
-    )
-    node.create_subscription(Odometry, p["odom_topic"], recorder.on_odometry, _qos(p["reliable"], 100))
-    node.create_subscription(Twist, p["cmd_vel_topic"], recorder.on_cmd_vel, _qos(p["reliable"], 100))
+
+    def on_image(msg: Any) -> None:
+        recorder.on_image(msg, compressed)
+
+    node.create_subscription(_image_type(compressed), p["image_topic"], _guarded(log, on_image), _qos(p["reliable"], 10))
+    node.create_subscription(Odometry, p["odom_topic"], _guarded(log, recorder.on_odometry), _qos(p["reliable"], 100))
+    node.create_subscription(Twist, p["cmd_vel_topic"], _guarded(log, recorder.on_cmd_vel), _qos(p["reliable"], 100))
 
     def stop() -> tuple[bool, str]:
         summary = recorder.finish()
@@ -301,7 +315,7 @@ def repeat_main(argv: list[str] | None = None) -> int:
     node.create_subscription(
         _image_type(compressed), p["image_topic"], lambda m: logic.submit(m, compressed), _qos(p["reliable"], 5)
     )
-    node.create_subscription(Odometry, p["odom_topic"], logic.on_odometry, _qos(p["reliable"], 100))
+    node.create_subscription(Odometry, p["odom_topic"], _guarded(log, logic.on_odometry), _qos(p["reliable"], 100))
     for name in ("start", "pause", "stop"):
         node.create_service(Trigger, f"~/{name}", _trigger(getattr(logic, name)))
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)

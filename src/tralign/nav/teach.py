@@ -120,15 +120,21 @@ class TeachRecorder:
     # --- callbacks --------------------------------------------------------------------------
 
     def on_odometry(self, msg: object) -> None:
+        if self.finished:  # the map is closed: what still arrives is not part of it
+            return
         distance = self.odometry.add(msg)
         if getattr(msg, "twist", None) is not None:
             _append_change(self.odometry_rows, (distance, *self.odometry.twist))
         self._drain()
 
     def on_cmd_vel(self, msg: object) -> None:
+        if self.finished:
+            return
         _append_change(self.command_rows, (self.odometry.distance, float(msg.linear.x), float(msg.angular.z)))  # type: ignore[attr-defined]
 
     def on_image(self, msg: object, compressed: bool = False, received_ns: int | None = None) -> None:
+        if self.finished:
+            return
         self.pending.append((msg, compressed, time.time_ns() if received_ns is None else received_ns))
         while len(self.pending) > self.max_pending:  # odometry lags far behind: place the oldest by the latest
             self._keep(*self.pending.popleft())
