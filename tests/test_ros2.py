@@ -146,3 +146,15 @@ def test_a_stray_argument_is_a_clear_error() -> None:
 
     result = CliRunner().invoke(app, ["ros2", "teach", "map:=/tmp/x"])
     assert result.exit_code != 0 and "parameters go after --ros-args" in str(result.exception)
+
+
+def test_without_rclpy_the_package_imports_and_the_nodes_say_what_to_install() -> None:
+    code = (
+        "import sys\n"
+        "sys.modules['rclpy'] = None  # as if the ros2 extra were not installed\n"
+        "import tralign.cli.main, tralign.nav.ros2, tralign.nav.ros2_play, tralign.nav.ros2_outputs\n"
+        "sys.argv = ['tralign', 'ros2', 'teach', '--ros-args', '-p', 'map:=/tmp/x']\n"
+        "tralign.cli.main.main()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "pip install 'tralign[ros2]'" in result.stderr, result.stderr
