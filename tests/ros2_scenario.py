@@ -1,12 +1,13 @@
 """Teach, then repeat, over DDS: run by tests/test_ros2.py inside a private network namespace.
 
-    python tests/ros2_scenario.py --map MAP --teach-bag T --repeat-bag R --out result.json [--rate 4]
+    python tests/ros2_scenario.py --map MAP --teach-bag T --repeat-bag R --out result.json [--rate 8]
 
 1. starts ``tralign ros2 teach`` (map MAP, camera /cam, odometry /odom), plays bag T to it,
    calls ``/tralign_teach/stop`` and waits for the node to exit;
 2. starts ``tralign ros2 repeat`` on MAP (star-brief, camera /cam/compressed), records /cmd_vel
-   and ``/tralign_repeat/status`` while bag R plays, then calls ``~/pause`` and ``~/stop`` and
-   ends the node with SIGINT.
+   and ``/tralign_repeat/status`` while bag R plays in lock-step (each frame waits for the
+   previous one's status, so that no frame is dropped on a slow machine), then calls ``~/pause``
+   and ``~/stop`` and ends the node with SIGINT.
 
 Everything is bounded in time; every process started here is ended here (also on failure).
 The result JSON holds what was received; the test compares it with import-bag and replay.
@@ -112,13 +113,18 @@ def repeat(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     while time.monotonic() < deadline and not all(s.get_publisher_count() for s in recorders):
         time.sleep(0.02)
     time.sleep(0.5)  # the node's readers match the player's writers a moment after the player sees them
-    counts = player.play(args.rate)
-    deadline = time.monotonic() + 10  # until every frame's status is in (or the node is done with them)
-    while time.monotonic() < deadline:
-        last = statuses[-1] if statuses else {}
-        if int(last.get("frames_processed", 0)) + int(last.get("frames_dropped", 0)) >= counts["/cam/compressed"]:
-            break
-        time.sleep(0.05)
+    sent = [0]
+
+    def lock_step(topic: str) -> None:
+        """After each frame, wait for its status: every frame is aligned however slow this machine."""
+        if topic != "/cam/compressed":
+            return
+        sent[0] += 1
+        deadline = time.monotonic() + 20
+        while len(statuses) < sent[0] and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    counts = player.play(args.rate, after=lock_step)
     time.sleep(0.2)
     frames = len(commands)
     pause = call(node, "/tralign_repeat/pause")

@@ -2,8 +2,9 @@
 
 A teach bag (images + odometry, written here with rosbags) is played to ``tralign ros2 teach``:
 the map it writes must equal ``tralign import-bag``'s on the same bag. A repeat bag (JPEG
-frames shifted by known amounts) is played to ``tralign ros2 repeat``: the commands it publishes
-must equal ``tralign replay``'s (with the map's taught profile) on the same bags.
+frames shifted by known amounts) is played to ``tralign ros2 repeat`` in lock-step (each frame
+after the previous one's status, so that none is dropped however slow the machine): the commands
+it publishes must equal ``tralign replay``'s (with the map's taught profile) on the same bags.
 
 Timing tolerance: the repeat node steers with the odometry that has arrived when a frame is
 aligned, which may be one or two odometry messages (0.1-0.2 m at 1 m/s) older than the frame's
@@ -125,9 +126,9 @@ def test_teach_then_repeat_over_dds_equal_import_bag_and_replay(tmp_path: Path) 
     expected = {int(r.stamp_ns): r for r in table.itertuples()}
     statuses, commands = rep["statuses"], rep["commands"]
     last = statuses[-1]
-    assert int(last["frames_processed"]) + int(last["frames_dropped"]) == len(REPEAT_SHIFTS), logs
-    assert int(last["frames_bad"]) == 0 and len(commands) == len(statuses) == int(last["frames_processed"])
-    assert len(statuses) >= len(REPEAT_SHIFTS) // 2, f"most frames should be aligned at this rate: {last}"
+    # played in lock-step: every frame is aligned (the newest-frame queue and its drops: test_ros2_node.py)
+    assert int(last["frames_processed"]) == len(REPEAT_SHIFTS) and int(last["frames_dropped"]) == 0, logs
+    assert int(last["frames_bad"]) == 0 and len(commands) == len(statuses) == len(REPEAT_SHIFTS)
     for status, (forward, angular) in zip(statuses, commands, strict=True):
         row = expected[int(status["stamp_ns"])]
         lag = row.distance_m - float(status["distance_m"])

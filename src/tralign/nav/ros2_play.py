@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,8 +62,15 @@ class BagPlayer:
             time.sleep(0.02)
         return waiting
 
-    def play(self, rate: float = 1.0, restamp: bool = False, stop: threading.Event | None = None) -> dict[str, int]:
-        """Publish every message at its bag time / ``rate``; counts per topic."""
+    def play(
+        self,
+        rate: float = 1.0,
+        restamp: bool = False,
+        stop: threading.Event | None = None,
+        after: Callable[[str], None] | None = None,
+    ) -> dict[str, int]:
+        """Publish every message at its bag time / ``rate``; counts per topic. ``after(topic)`` is
+        called after each message (a test waits there for the node's answer: lock-step playing)."""
         from rclpy.serialization import deserialize_message
 
         if rate <= 0:
@@ -86,6 +94,9 @@ class BagPlayer:
             else:
                 self.publishers[topic].publish(bytes(raw))
             counts[topic] += 1
+            if after is not None:
+                after(topic)
+                start_wall = time.monotonic() - (t - start_bag) / 1e9 / rate  # the wait does not count as bag time
         return counts
 
     def close(self) -> None:
