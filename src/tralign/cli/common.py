@@ -99,6 +99,10 @@ LoaderName = choices(_loader_names())
 ConditionName = Enum("ConditionName", {name: name for name in _condition_names()}, type=str)
 #: every protocol of the built-in loaders; each loader says which of them it takes
 Protocol = Literal["all-pairs", "first-session", "reference"]
+#: evaluate also takes the tracks (tralign.datasets.tracks.TRACKS) and ``single`` (the loader's default pairs)
+EvaluateProtocol = Literal[
+    "all-pairs", "first-session", "reference", "single", "multi-experience", "multi-experience-all", "sequence"
+]
 OutputFormat = Literal["table", "json", "csv", "markdown"]
 Alternative = Literal["method-smaller", "method-larger", "two-sided"]
 Statistic = Literal["rank", "mean", "median", "rmse", "std", "fail_rate"]

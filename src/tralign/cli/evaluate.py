@@ -8,7 +8,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, throttled_progress
+from tralign.cli.common import ConditionName, EvaluateProtocol, LoaderName, command_line, console, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.runner import evaluate
@@ -68,8 +68,12 @@ def evaluate_command(
         help="Experiment file (YAML: datasets, methods, out, ...) instead of "
         "data sets, --method and loader options; see experiments/ and docs/experiments.md.",
     ),
-    protocol: Protocol = typer.Option(
-        None, help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs."
+    protocol: EvaluateProtocol = typer.Option(
+        None,
+        help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs. Tracks (own rows, "
+        "'METHOD [TRACK]'): multi-experience (places x sessions: the map holds the sessions before the live one), "
+        "multi-experience-all (upper bound: all other sessions), sequence (sequential maps: +-k neighbours); "
+        "single: the loader's default pairs. See docs/experiences.md.",
     ),
     loader: LoaderName = typer.Option(None, help="Data-set layout (default: detect)."),
     reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
@@ -153,7 +157,8 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
         for problem in ds.problems:
             console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
         protocol = ds.options.get("protocol")
-        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
+        track = f", {ds.track.name} track" if ds.track is not None else ""
+        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''}{track})")
     report = run_with_progress(
         loaded,
         experiment.methods,

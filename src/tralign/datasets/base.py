@@ -8,6 +8,7 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from tralign.errors import DataError
 from tralign.types import Pair
@@ -32,6 +33,8 @@ class Dataset:
     options: dict[str, object] = field(default_factory=dict)
     problems: list[DataError] = field(default_factory=list)
     color: bool = False
+    #: an evaluation track beyond single pairs (:mod:`tralign.datasets.tracks`); None: single pairs
+    track: Any = None
 
     def __iter__(self) -> Iterator[Pair]:
         return iter(self.pairs)

@@ -147,7 +147,7 @@ class Experiment:
 
     def load(self) -> list[Dataset]:
         """The data sets, cut to ``limit``/``sample`` pairs and rendered under ``conditions``."""
-        datasets = [open_dataset(spec.path, loader=spec.loader, **spec.options()) for spec in self.datasets]
+        datasets = [self.open(spec) for spec in self.datasets]
         unique_names(datasets, [spec.path for spec in self.datasets])
         datasets = [self.subset(ds) for ds in datasets]
         if self.conditions:
@@ -157,6 +157,16 @@ class Experiment:
                 apply_conditions(ds, self.conditions, severity=self.severity, seed=self.condition_seed) for ds in datasets
             ]
         return datasets
+
+    @staticmethod
+    def open(spec: DatasetSpec) -> Dataset:
+        """One data set; a track protocol (``multi-experience``, ``sequence``...) loads the
+        loader's own default pairs and attaches the track (before any ``limit`` cuts the pairs)."""
+        from tralign.datasets.tracks import split_protocol, with_track
+
+        protocol, track = split_protocol(spec.protocol)
+        ds = open_dataset(spec.path, loader=spec.loader, **{**spec.options(), "protocol": protocol})
+        return with_track(ds, track) if track else ds
 
     def subset(self, ds: Dataset) -> Dataset:
         if self.limit is not None:
@@ -187,10 +197,13 @@ class Experiment:
 
 
 def unique_names(datasets: list[Dataset], paths: list[Path]) -> None:
-    """Two folders with the same name would share result keys: name them by path instead."""
-    names = [d.name for d in datasets]
-    if len(set(names)) != len(names):
-        for ds, path in zip(datasets, paths):
+    """Two folders with the same name would share result keys: name them by path instead.
+    (One folder on two tracks keeps its name: a track's rows have their own method labels.)"""
+    folders: dict[str, set[str]] = {}
+    for ds, path in zip(datasets, paths, strict=True):
+        folders.setdefault(ds.name, set()).add(str(Path(path).resolve()))
+    if any(len(f) > 1 for f in folders.values()):
+        for ds, path in zip(datasets, paths, strict=True):
             ds.name = str(path)
 
 

@@ -20,7 +20,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import metadata
@@ -32,7 +32,7 @@ import numpy as np
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
 from tralign.errors import TralignError
-from tralign.evaluation import graph
+from tralign.evaluation import graph, tracks
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_indices
 from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.graph import GraphStats
@@ -112,17 +112,19 @@ def evaluate(
     check_unique_ids(datasets)
     set_up_evaluation_process(threads)  # the serial run prepares images in this process
     aligners = {spec: (built or {}).get(spec) or make_method(spec) for spec in methods}
+    # a data set on a track (multi-experience, sequence) is evaluated by tralign.evaluation.tracks
+    on_tracks = tracks.track_aligners(datasets, aligners)
     pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
     with store.locked():  # one writer per run folder: meta.json and the compaction are not shared
         store.begin(
             {ds.name: dataset_record(ds) for ds in datasets},
-            {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
+            {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in {**aligners, **on_tracks}.items()},
             {**invocation_record(command, threads, jobs), **(provenance or {})},
         )
         store.check_writable()  # fail now, not at the first flush with pairs computed and lost
         execution = _Execution(jobs, threads, dask, cache_dir, memory_bytes, max_pixels)
-        return _run(store, datasets, aligners, flush_seconds, progress, on_start, execution)
+        return _run(store, datasets, aligners, flush_seconds, progress, on_start, execution, on_tracks)
 
 
 def dataset_record(ds: Dataset) -> dict[str, Any]:
@@ -170,10 +172,13 @@ def _run(
     progress: Callable[[int, int, str], None] | None,
     on_start: Callable[[int], None] | None,
     execution: _Execution,
+    on_tracks: dict[str, Any] | None = None,
 ) -> RunReport:
     done = store.finished_keys()
     report = RunReport()
     todo = graph.WorkList()
+    track_work, report.skipped = tracks.track_jobs(datasets, list(aligners), done)
+    datasets = [ds for ds in datasets if ds.track is None]
     orders = [locality_indices(ds.pairs, key=lambda p: (p.map_image, p.live_image)) for ds in datasets]
     for spec in aligners:
         for ds, order in zip(datasets, orders):
@@ -185,8 +190,9 @@ def _run(
                 todo.add(spec, ds.name, ds.pairs, order[~finished])
             else:
                 todo.add(spec, ds.name, ds.pairs, order)
+    total = len(todo) + sum(len(job.pairs) for job in track_work)
     if on_start:
-        on_start(len(todo))
+        on_start(total)
 
     previous = signal.getsignal(signal.SIGTERM)
 
@@ -202,7 +208,10 @@ def _run(
     executor = make_executor(execution.jobs, execution.threads, execution.dask)
     graph.register_aligners(aligners)
     memory = MemoryCache(execution.memory_bytes, size_of=graph.held_bytes)
-    rows = graph.graph_rows(todo, executor, memory, execution.cache_dir, execution.max_pixels, report.cache)
+    rows = _rows(
+        graph.graph_rows(todo, executor, memory, execution.cache_dir, execution.max_pixels, report.cache),
+        tracks.track_rows(track_work, on_tracks or {}, execution.cache_dir, execution.max_pixels, report.cache),
+    )
     try:
         for index, row in enumerate(rows):
             if row["status"] == "error":
@@ -213,7 +222,7 @@ def _run(
                 store.append(buffer)
                 buffer, last_flush = [], time.monotonic()
             if progress:
-                progress(index + 1, len(todo), f"{row['method']} on {row['dataset']}")
+                progress(index + 1, total, f"{row['method']} on {row['dataset']}")
     except KeyboardInterrupt:
         report.interrupted = True
     finally:
@@ -225,6 +234,15 @@ def _run(
     if not report.interrupted:
         store.compact()
     return report
+
+
+def _rows(pairs: Iterator[dict[str, Any]], on_tracks: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+    """The single-pair rows, then the track rows; closing it closes the graph (its workers)."""
+    try:
+        yield from pairs
+    finally:
+        pairs.close()  # type: ignore[attr-defined]
+    yield from on_tracks
 
 
 def load_results(run_dir: str | Path):  # -> pandas.DataFrame

@@ -1,0 +1,222 @@
+"""Align with every view a robot has of a place: its experiences and its neighbours (issue 22).
+
+``multi:inner=fuse`` wraps any method. Given a plain prepared map image it *is* that method
+(a single pair). Given :class:`Views` (what :meth:`tralign.api.StreamingAligner.prepare_place`
+builds from a map, and what the ``multi-experience`` / ``sequence`` evaluation tracks build) it
+aligns the live image with each view and puts all the evidence on one shift axis.
+
+A view is an image of the place with its ``offset = x_view - x_taught`` in pixels: 0 for the
+taught image, the estimate tralign made when an experience was added (never ground truth), or
+the estimate of a neighbouring map frame against the taught frame. With ``s_v = x_live -
+x_view`` (the inner method's shift against view ``v``), the chained shift is::
+
+    x_live - x_taught = s_v + offset_v          (sign convention x_live - x_map throughout)
+
+Every member's evidence (votes, similarity curve) is moved by the view's offset and summed
+(:func:`tralign.methods.fusion.fuse_evidence`: the fusion engine's windows and refinement).
+A view weighs ``base`` (1 for the place's own images, ``neighbour_weight ** |j|`` for the
+neighbour ``j`` places away) times, with ``weighting=confidence``, the inner method's
+confidence against that view (a view it cannot align weighs nothing).
+
+``Estimate.confidence`` is the fused evidence's distinctness times the *agreement*: the share
+of the views' base weight whose own chained shift lies within ``agree_px`` of the fused
+shift (a view without an estimate does not agree). So five views that agree give the inner
+method's confidence; one experience of five with a wrong offset is out-voted and costs a fifth.
+``info["views"]`` lists each view's label, offset, chained shift, confidence and weight.
+
+With one view (``k=0`` and no experiences) the result is the inner method's own estimate,
+moved by that view's offset: nothing else changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tralign.errors import ConfigError
+from tralign.methods import METHODS
+from tralign.methods.base import Aligner
+from tralign.methods.fusion import FusedAligner, fuse_evidence, shifted_estimate
+from tralign.types import Estimate
+
+WEIGHTINGS = ("confidence", "equal")
+NEIGHBOUR_OFFSETS = ("aligned", "zero")
+
+
+@dataclass(frozen=True)
+class View:
+    """One image of a place, prepared by the inner method, and how it relates to the taught image.
+
+    ``offset`` is ``x_view - x_taught`` (px); ``base`` its weight before confidence; ``kind``
+    is ``taught``, ``experience`` or ``neighbour``; ``label`` names it in ``info``.
+    """
+
+    prepared: Any
+    offset: float = 0.0
+    base: float = 1.0
+    kind: str = "taught"
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Views:
+    """Every view of one place; a map "image" that only :class:`ExperienceAligner` compares."""
+
+    views: tuple[View, ...]
+
+    def __post_init__(self) -> None:
+        if not self.views:
+            raise ConfigError("a place needs at least one view (its taught image)")
+
+
+class ExperienceAligner(Aligner):
+    """The inner method against every view of a place, fused on one axis (module docstring)."""
+
+    def __init__(
+        self,
+        inner: Any = "grief-star-brief",
+        k: int = 1,
+        weighting: str = "confidence",
+        neighbour_weight: float = 0.5,
+        neighbour_offsets: str = "aligned",
+        agree_px: float = 35.0,
+    ):
+        from tralign.methods import make_method
+
+        if isinstance(inner, Aligner):
+            method, spec = inner, inner.name or type(inner).__name__
+        else:
+            spec = str(inner).replace(";", ",")
+            method = make_method(spec)
+        if isinstance(method, ExperienceAligner):
+            raise ConfigError("multi: the inner method cannot itself be multi")
+        if int(k) != k or k < 0:
+            raise ConfigError(f"multi: k must be a whole number >= 0, not {k!r}")
+        if weighting not in WEIGHTINGS:
+            raise ConfigError(f"multi: weighting must be one of {', '.join(WEIGHTINGS)}, not {weighting!r}")
+        if neighbour_offsets not in NEIGHBOUR_OFFSETS:
+            raise ConfigError(
+                f"multi: neighbour_offsets must be one of {', '.join(NEIGHBOUR_OFFSETS)}, not {neighbour_offsets!r}"
+            )
+        if not (0 <= float(neighbour_weight) <= 1) or not float(agree_px) > 0:
+            raise ConfigError("multi: neighbour_weight must be in [0, 1] and agree_px > 0")
+        self.inner_spec, self.inner = spec, method
+        # The engine whose axis every view's evidence goes on: the inner fusion itself, or a
+        # fusion of the inner method alone (same votes, same refinement).
+        if isinstance(method, FusedAligner):
+            self.engine = method
+        else:
+            self.engine = FusedAligner(members=[spec])  # builds the method once more: only its axis is kept
+            self.engine.members = [method]
+        self.k = int(k)
+        self.weighting = weighting
+        self.neighbour_weight = float(neighbour_weight)
+        self.neighbour_offsets = neighbour_offsets
+        self.agree_px = float(agree_px)
+        self.color = method.color
+        self.name = "multi"
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "class": "ExperienceAligner",
+            "inner": self.inner.config(),
+            "k": self.k,
+            "weighting": self.weighting,
+            "neighbour_weight": self.neighbour_weight,
+            "neighbour_offsets": self.neighbour_offsets,
+            "agree_px": self.agree_px,
+        }
+
+    def prepare(self, img: np.ndarray) -> Any:
+        return self.inner.prepare(img)
+
+    # -- one view ---------------------------------------------------------------------
+    def member_estimates(self, view_prepared: Any, live_prepared: Any) -> list[Estimate]:
+        """The engine members' estimates of ``x_live - x_view`` (one per member)."""
+        if self.engine is self.inner:
+            return [m.compare(a, b) for m, a, b in zip(self.engine.members, view_prepared, live_prepared, strict=True)]
+        return [self.inner.compare(view_prepared, live_prepared)]
+
+    def view_estimate(self, members: list[Estimate]) -> Estimate:
+        """The inner method's estimate from its members' (what ``inner.compare`` returns)."""
+        return self.engine.fuse(members) if self.engine is self.inner else members[0]
+
+    def compare(self, map_prepared: Any, live_prepared: Any) -> Estimate:
+        if not isinstance(map_prepared, Views):
+            return self.inner.compare(map_prepared, live_prepared)
+        views = map_prepared.views
+        return self.combine(views, [self.member_estimates(v.prepared, live_prepared) for v in views])
+
+    # -- all views --------------------------------------------------------------------
+    def view_weight(self, view: View, estimate: Estimate) -> float:
+        if not estimate.found:
+            return 0.0
+        if self.weighting == "equal":
+            return view.base
+        return view.base * (1.0 if estimate.confidence is None else float(estimate.confidence))
+
+    def combine(
+        self,
+        views: tuple[View, ...] | list[View],
+        members: list[list[Estimate]],
+        singles: list[Estimate] | None = None,
+    ) -> Estimate:
+        """The fused estimate from each view's member estimates (``members[v]``, engine order).
+
+        ``singles[v]`` is the inner method's estimate against view ``v`` (computed from
+        ``members[v]`` when not given). Evaluation passes estimates it keeps between pairs;
+        :meth:`compare` computes them: both give the same estimate for the same views.
+        """
+        if not views:
+            return Estimate.none("no view of the place could be compared")
+        singles = [self.view_estimate(m) for m in members] if singles is None else singles
+        chained = [shifted_estimate(est, v.offset) for est, v in zip(singles, views, strict=True)]
+        if len(views) == 1:
+            only = chained[0]
+            info = {**only.info, "views": [_view_info(views[0], only, 1.0)], "agreement": 1.0 if only.found else 0.0}
+            return dataclasses.replace(only, info=info)  # a copy: the estimate may be kept by the caller
+        weights = [self.view_weight(v, e) for v, e in zip(views, singles, strict=True)]
+        entries, entry_weights, offsets, labels = [], [], [], []
+        for v, w, ms in zip(views, weights, members, strict=True):
+            for member_weight, est, spec in zip(self.engine.weights, ms, self.engine.member_specs, strict=True):
+                entries.append(est)
+                entry_weights.append(w * float(member_weight))
+                offsets.append(v.offset)
+                labels.append(f"{v.label}/{spec}")
+        fused = fuse_evidence(self.engine, entries, entry_weights, offsets, labels)
+        view_info = [_view_info(v, c, w) for v, c, w in zip(views, chained, weights, strict=True)]
+        total = sum(v.base for v in views)
+        if not fused.found:
+            fused.info = {**fused.info, "views": view_info, "agreement": 0.0}
+            return fused
+        assert fused.shift is not None
+        agree = sum(
+            v.base for v, c in zip(views, chained, strict=True) if c.found and abs(float(c.shift) - fused.shift) <= self.agree_px
+        )  # type: ignore[arg-type]
+        agreement = agree / total if total > 0 else 0.0
+        fused.confidence = None if fused.confidence is None else float(fused.confidence) * agreement
+        fused.info = {**fused.info, "views": view_info, "agreement": agreement}
+        return fused
+
+
+def _view_info(view: View, chained: Estimate, weight: float) -> dict[str, Any]:
+    return {
+        "label": view.label,
+        "kind": view.kind,
+        "offset": view.offset,
+        "shift": chained.shift,
+        "confidence": chained.confidence,
+        "weight": weight,
+    }
+
+
+def multi_preset(**params: Any) -> ExperienceAligner:
+    """Any method (inner=SPEC, default grief-star-brief) against a place's taught image, experiences and +-k neighbours,
+    chained to the taught image and fused on one axis"""
+    return ExperienceAligner(**params)
+
+
+METHODS.register("multi", multi_preset)
