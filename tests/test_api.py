@@ -92,6 +92,31 @@ def test_map_at_picks_the_nearest_place() -> None:
     assert Map.from_folder(sample_path(), traversal="season_01").at(0).path.parent.name == "season_01"
 
 
+def test_map_at_with_k_gives_the_neighbourhood() -> None:
+    m = Map.from_folder(sample_path(), spacing_m=0.5)
+    plain = m.at(12)
+    assert plain is m.places[2] and plain.neighbours == ()  # current callers: the place itself
+    around = m.at(12, k=2)
+    assert around.index == 2 and around.distance == plain.distance and around.path == plain.path
+    assert [(s, p.index) for s, p in around.neighbours] == [(-1, 1), (1, 3), (-2, 0), (2, 4)]
+    assert [s for s, _ in m.at(0, k=2).neighbours] == [1, 2]  # the start has no places before it
+    assert m.at(12, k=2).experiences is plain.experiences  # one list: an experience added shows in both
+
+
+def test_a_neighbour_map_frame_chains_to_the_taught_one(texture: np.ndarray) -> None:
+    """Map frames 40 px apart along a panorama: each neighbour's offset is estimated against the taught frame."""
+    frames = [shifted_pair(-40 * i, base=texture)[1] for i in range(3)]  # x_frame_i - x_frame_0 = -40 i
+    m = Map.from_images(frames, spacing_m=1.0)
+    _, live = shifted_pair(-40 + 17, base=texture)  # 17 px right of frame 1
+    aligner = tralign.load_method("multi:inner=grief-star-brief,k=1")
+    aligner.use_map(aligner.prepare_place(m.at(1.0, k=1)))
+    est = aligner.align(live)
+    assert est.shift == pytest.approx(17, abs=1.5) and est.info["agreement"] == 1.0
+    views = {v["label"]: v for v in est.info["views"]}
+    assert views["-1"]["offset"] == pytest.approx(40, abs=1.5) and views["+1"]["offset"] == pytest.approx(-40, abs=1.5)
+    assert views["-1"]["weight"] < views["taught"]["weight"]  # a neighbour weighs neighbour_weight ** steps
+
+
 def test_map_from_distance_named_images(tmp_path: Path, texture: np.ndarray) -> None:
     for d in ("0.0", "2.5", "5.0"):
         cv2.imwrite(str(tmp_path / f"{d}.png"), texture[:64, :64])

@@ -27,14 +27,17 @@ import bisect
 import csv
 import re
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    from tralign.experiences import Experience
 
 MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
@@ -119,6 +122,23 @@ class Aligner:
         """Prepare ``map_img`` (features, embedding...) once; later frames are aligned to it."""
         self.use_map(self.prepare_map(map_img))
 
+    def prepare_place(self, place: Place) -> PreparedMap:
+        """A map place ready for :meth:`use_map`: for a method that takes several views
+        (``multi:inner=...``), its taught image, its experiences and its neighbours (what
+        :meth:`Map.at` gave it), each with its offset to the taught image; for any other
+        method, its taught image alone (as :meth:`prepare_map`)."""
+        taught = self.prepare_map(place.load(color=self.method.color))
+        if not hasattr(self.method, "combine"):
+            return taught
+        from tralign.methods.experience import place_views
+
+        def prepared(img: np.ndarray, what: str) -> Any:
+            img = check_image(img, what)
+            check_same_size(taught.shape, img.shape)
+            return self.method.prepare(_for_method(img, self.method.color))
+
+        return PreparedMap(taught.shape, place_views(self.method, taught.prepared, place, prepared))
+
     def align(self, live_img: np.ndarray) -> Estimate:
         """Align one live frame against the current map image."""
         with self._lock:
@@ -145,12 +165,19 @@ def load_method(spec: str) -> Aligner:
 
 @dataclass
 class Place:
-    """One map place: the distance along the taught path (m) and its image (loaded lazily)."""
+    """One map place: the distance along the taught path (m) and its image (loaded lazily).
+
+    ``experiences`` are later images of the place with their offsets to this (taught) image
+    (:meth:`Map.add_experience`); ``neighbours`` the places within +-k of it, as
+    ``(steps, place)`` with ``steps`` negative before it, filled by :meth:`Map.at` when asked.
+    """
 
     distance: float
     path: Path | None = None
     image: np.ndarray | None = field(default=None, repr=False)
     index: int = 0
+    experiences: list[Experience] = field(default_factory=list, repr=False)
+    neighbours: tuple[tuple[int, Place], ...] = field(default=(), repr=False)
 
     def load(self, color: bool = False) -> np.ndarray:
         if self.image is not None:
@@ -177,13 +204,15 @@ class Map:
     * any folder of images named by their distance in metres (``12.5.png``).
     """
 
-    def __init__(self, places: list[Place]):
+    def __init__(self, places: list[Place], traversal: str = "", folder: str | Path | None = None):
         if not places:
             raise DataError("a map needs at least one place")
         self.places = sorted(places, key=lambda p: p.distance)
         for i, place in enumerate(self.places):
             place.index = i
         self._distances = [p.distance for p in self.places]
+        self.traversal = traversal  # the taught traversal of a folder that holds several ("" if one)
+        self.folder = None if folder is None else Path(folder)  # where experiences are saved
 
     def __len__(self) -> int:
         return len(self.places)
@@ -192,15 +221,72 @@ class Map:
     def length_m(self) -> float:
         return self._distances[-1] - self._distances[0]
 
-    def at(self, distance: float) -> Place:
-        """The place nearest to ``distance`` (m); ties go to the earlier place."""
+    def at(self, distance: float, k: int = 0) -> Place:
+        """The place nearest to ``distance`` (m); ties go to the earlier place. With ``k > 0``
+        the place comes with its neighbourhood: ``neighbours`` holds the places within +-k."""
         i = bisect.bisect_left(self._distances, distance)
         if i == 0:
-            return self.places[0]
-        if i == len(self.places):
-            return self.places[-1]
-        before, after = self.places[i - 1], self.places[i]
-        return after if after.distance - distance < distance - before.distance else before
+            place = self.places[0]
+        elif i == len(self.places):
+            place = self.places[-1]
+        else:
+            before, after = self.places[i - 1], self.places[i]
+            place = after if after.distance - distance < distance - before.distance else before
+        return self.neighbourhood(place.index, k) if k else place
+
+    def neighbourhood(self, index: int, k: int) -> Place:
+        """Place ``index`` with the places within +-k steps as its ``neighbours`` (nearest first)."""
+        place = self.places[index]
+        if k <= 0:
+            return place
+        steps = [s for d in range(1, int(k) + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
+        return replace(place, neighbours=tuple((s, self.places[index + s]) for s in steps))
+
+    def add_experience(
+        self,
+        place: int | Place,
+        image: np.ndarray,
+        offset: float | None,
+        label: str,
+        confidence: float | None = None,
+        method: str = "",
+    ) -> Experience:
+        """Add a later image of map place ``place`` (its index, or the place) as an experience.
+
+        ``offset`` is ``x_image - x_taught`` in pixels *as tralign estimated it* when the image
+        was aligned (a repeat's estimate against this place): never ground truth. An estimate
+        without a shift cannot make an experience. :meth:`save_experiences` writes them.
+        """
+        from datetime import UTC, datetime
+
+        from tralign.experiences import Experience, check_label, check_offset
+
+        index = place.index if isinstance(place, Place) else int(place)
+        if not 0 <= index < len(self.places):
+            raise DataError(f"place {index} is not in the map ({len(self.places)} places)")
+        label = check_label(label)
+        if any(e.label == label for e in self.places[index].experiences):
+            raise DataError(f"place {index} already has an experience {label!r}")
+        exp = Experience(
+            label,
+            check_offset(offset),
+            image=check_image(image, f"experience {label}"),
+            confidence=None if confidence is None else float(confidence),
+            method=method,
+            added=datetime.now(UTC).isoformat(timespec="seconds"),
+        )
+        self.places[index].experiences.append(exp)
+        return exp
+
+    def save_experiences(self, folder: str | Path | None = None) -> Path:
+        """Write the experiences to ``folder`` (default: the folder the map was read from);
+        the index file's path. See :mod:`tralign.experiences` for the format."""
+        from tralign.experiences import save
+
+        target = Path(folder) if folder is not None else self.folder
+        if target is None:
+            raise ConfigError("this map was not read from a folder: name the folder to save its experiences in")
+        return save(self, target)
 
     @classmethod
     def from_images(cls, images: list[np.ndarray], spacing_m: float = 1.0) -> Map:
@@ -208,9 +294,20 @@ class Map:
 
     @classmethod
     def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> Map:
+        """The map in ``folder`` (layouts: see the class docstring), with the experiences of its
+        traversal that ``folder/experiences/`` holds (:mod:`tralign.experiences`), if any."""
         folder = Path(folder)
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
+        map_ = cls._read_folder(folder, traversal, spacing_m)
+        map_.folder = folder
+        from tralign.experiences import load
+
+        load(map_, folder)
+        return map_
+
+    @classmethod
+    def _read_folder(cls, folder: Path, traversal: str | None, spacing_m: float) -> Map:
         if (folder / "consolidated.csv").is_file():
             return cls._from_consolidated(folder, traversal)
         from tralign.datasets import bearnav
@@ -219,8 +316,10 @@ class Map:
             return cls._from_bearnav(folder, traversal)
         seasons = sorted(p for p in folder.iterdir() if p.is_dir() and re.fullmatch(r"season_\d+", p.name))
         if seasons:
-            season = folder / (traversal or seasons[0].name)
-            return cls._numbered(season, spacing_m, index_names=True)
+            season = traversal or seasons[0].name
+            map_ = cls._numbered(folder / season, spacing_m, index_names=True)
+            map_.traversal = season
+            return map_
         return cls._numbered(folder, spacing_m, index_names=False)
 
     @classmethod
@@ -244,7 +343,7 @@ class Map:
             places.append(Place(distance, path=folder / row["image"]))
         if not places:
             raise DataError(f"no rows of traversal {name!r}", path=csv_path)
-        return cls(places)
+        return cls(places, traversal=name)
 
     @classmethod
     def _from_bearnav(cls, folder: Path, prefix: str | None) -> Map:
@@ -260,7 +359,7 @@ class Map:
             if not m.has_image:
                 raise DataError("map file holds keypoints only, no image: the streaming API needs images", path=path)
             places.append(Place(m.distance, path=path))
-        return cls(places)
+        return cls(places, traversal=prefix)
 
     @classmethod
     def _numbered(cls, folder: Path, spacing_m: float, index_names: bool) -> Map:

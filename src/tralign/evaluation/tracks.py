@@ -275,7 +275,7 @@ class GroupRun:
                     if est is None or est.shift is None:
                         continue  # a neighbour the method cannot place is not used
                     offset = est.shift
-                base = self.aligner.neighbour_weight**step
+                base = self.aligner.neighbour_base(step)
                 plans.append(_ViewPlan(self.group.images[q], offset, base, "neighbour", f"{q - index:+d}"))
         return plans
 

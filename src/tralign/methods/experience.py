@@ -31,6 +31,7 @@ moved by that view's offset: nothing else changes.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,13 +85,10 @@ class ExperienceAligner(Aligner):
         neighbour_offsets: str = "aligned",
         agree_px: float = 35.0,
     ):
-        from tralign.methods import make_method
-
         if isinstance(inner, Aligner):
             method, spec = inner, inner.name or type(inner).__name__
         else:
-            spec = str(inner).replace(";", ",")
-            method = make_method(spec)
+            spec, method = _build_inner(str(inner))
         if isinstance(method, ExperienceAligner):
             raise ConfigError("multi: the inner method cannot itself be multi")
         if int(k) != k or k < 0:
@@ -200,6 +198,52 @@ class ExperienceAligner(Aligner):
         fused.confidence = None if fused.confidence is None else float(fused.confidence) * agreement
         fused.info = {**fused.info, "views": view_info, "agreement": agreement}
         return fused
+
+    # -- neighbours -------------------------------------------------------------------
+    def neighbour_base(self, steps: int) -> float:
+        """Base weight of the map frame ``steps`` places from the nominal one."""
+        return self.neighbour_weight ** abs(int(steps))
+
+    def neighbour_offset(self, taught_prepared: Any, neighbour_prepared: Any) -> float | None:
+        """``x_neighbour - x_taught`` (px): 0 with ``neighbour_offsets=zero``, else the inner
+        method's estimate of the neighbour frame against the taught frame (None: no estimate)."""
+        if self.neighbour_offsets == "zero":
+            return 0.0
+        return self.view_estimate(self.member_estimates(taught_prepared, neighbour_prepared)).shift
+
+
+def _build_inner(spec: str) -> tuple[str, Aligner]:
+    """The inner method of a ``multi:inner=SPEC`` spec, whose own parameters are written with
+    ``;`` (the outer spec splits on ``,``): ``inner=sift;n_features=800``. A fusion's members
+    already use ``;`` for theirs (``inner=fuse:members=sift;n_features=800|ncc``), so the spec is
+    tried as written first."""
+    from tralign.methods import make_method
+
+    try:
+        return spec, make_method(spec)
+    except ConfigError:
+        if ";" not in spec:
+            raise
+        spec = spec.replace(";", ",")
+        return spec, make_method(spec)
+
+
+def place_views(aligner: ExperienceAligner, taught: Any, place: Any, prepare: Callable[[np.ndarray, str], Any]) -> Views:
+    """The views of a :class:`tralign.api.Place`: its taught image (prepared: ``taught``), its
+    experiences and its neighbours within ``aligner.k`` (``prepare(img, what)`` prepares one).
+    A neighbour the method cannot place against the taught image is left out."""
+    views = [View(taught, 0.0, 1.0, "taught", "taught")]
+    for exp in place.experiences:
+        prepared = prepare(exp.load(color=aligner.color), f"experience {exp.label}")
+        views.append(View(prepared, float(exp.offset), 1.0, "experience", exp.label))
+    for steps, neighbour in place.neighbours:
+        if abs(steps) > aligner.k:
+            continue
+        prepared = prepare(neighbour.load(color=aligner.color), f"map place {neighbour.index}")
+        offset = aligner.neighbour_offset(taught, prepared)
+        if offset is not None:
+            views.append(View(prepared, offset, aligner.neighbour_base(steps), "neighbour", f"{steps:+d}"))
+    return Views(tuple(views))
 
 
 def _view_info(view: View, chained: Estimate, weight: float) -> dict[str, Any]:

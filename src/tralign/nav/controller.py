@@ -25,7 +25,7 @@ import bisect
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -85,17 +85,31 @@ class RepeatController:
     comparison.
     """
 
-    def __init__(self, aligner: Aligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()):
+    def __init__(
+        self,
+        aligner: Aligner,
+        map_: Map,
+        profile: TaughtProfile,
+        config: ControllerConfig = ControllerConfig(),
+        recorder: Any = None,
+    ):
         self.aligner = aligner
         self.map = map_
         self.profile = profile
         self.config = config
+        # a tralign.nav.experiences.ExperienceRecorder: the frames that steer are kept as an experience
+        self.recorder = recorder
         self._prepared: dict[int, PreparedMap] = {}
 
     def prepared_place(self, index: int) -> PreparedMap:
-        """Map place ``index`` after the method's per-image work (done on first use, then kept)."""
+        """Map place ``index`` after the method's per-image work (done on first use, then kept).
+
+        A method that takes several views (``multi:inner=...,k=K``) gets the place's
+        experiences and its neighbours within +-K as well (:meth:`tralign.api.Aligner.prepare_place`).
+        """
         if index not in self._prepared:
-            self._prepared[index] = self.aligner.prepare_map(self.map.places[index].load(color=self.aligner.method.color))
+            k = int(getattr(self.aligner.method, "k", 0)) if hasattr(self.aligner.method, "combine") else 0
+            self._prepared[index] = self.aligner.prepare_place(self.map.neighbourhood(index, k))
         return self._prepared[index]
 
     def _use_place(self, distance: float) -> int:
@@ -115,7 +129,10 @@ class RepeatController:
         # prepares the next place ahead of time).
         estimate, latency_ms, cpu_ms = self._timed_align(live_image)
         estimate.info.update(map_place=index, latency_ms=latency_ms, cpu_ms=cpu_ms)
-        return self.command(estimate, distance)
+        command = self.command(estimate, distance)
+        if self.recorder is not None and self.usable(estimate):
+            self.recorder.observe(live_image, distance, estimate)
+        return command
 
     def usable(self, estimate: Estimate) -> bool:
         """Whether the estimate steers the robot: found, and confident enough when asked.

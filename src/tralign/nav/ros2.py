@@ -273,7 +273,15 @@ def build_logic(p: dict[str, Any], publish: Any) -> Any:
     controller.aligner.use_map(first)
     controller.aligner.align(map_.places[0].load(color=getattr(controller.aligner.method, "color", False)))
     finish = None if p["finish_margin"] < 0 else p["finish_margin"]
-    return RepeatNodeLogic(controller, publish, autostart=p["autostart"], finish_margin_m=finish, odom_wait_s=p["odom_wait"])
+    logic = RepeatNodeLogic(controller, publish, autostart=p["autostart"], finish_margin_m=finish, odom_wait_s=p["odom_wait"])
+    if p.get("record_experience"):
+        from tralign.nav.experiences import ExperienceRecorder
+
+        recorder = ExperienceRecorder(map_, label=p.get("experience_label") or None, method=p["method"])
+        logic.frame_hooks.append(recorder.on_frame)
+        logic.finished_hooks.append(recorder.on_finished)
+        logic.recorder = recorder  # type: ignore[attr-defined]
+    return logic
 
 
 def repeat_main(argv: list[str] | None = None) -> int:
@@ -309,6 +317,11 @@ def repeat_main(argv: list[str] | None = None) -> int:
     outputs = FramePublisher(node, logic, debug=p["debug_image"])
     logic.frame_hooks.append(outputs.on_frame)
     logic.finished_hooks.append(lambda report: log.info(f"repeat {logic.state}: {report.reason}, {len(report.frames)} frames"))
+    recorder = getattr(logic, "recorder", None)
+    if recorder is not None:  # its hook ran first
+        logic.finished_hooks.append(
+            lambda _: log.info(f"experience {recorder.label}: {recorder.added} places, {recorder.saved_to}")
+        )
     compressed = p["compressed"]
     # DDS keeps a few frames so that the callback sees each one (and counts those it replaces);
     # the logic keeps only the newest: queue depth 1 where it matters, in front of the aligner

@@ -44,6 +44,8 @@ PARAMETERS = [
     Param("image_timeout", 1.0, "s without a frame before a zero command (0: off)", "repeat"),
     Param("debug_image", False, "publish `~/debug_image` (matches drawn) while someone subscribes", "repeat"),
     Param("threads", 1, "OpenCV/torch threads for the method (0: the libraries' default)", "repeat"),
+    Param("record_experience", False, "keep the finished repeat in the map as a new experience (`experiences/`)", "repeat"),
+    Param("experience_label", "", "its label (default `repeat-<UTC time>`)", "repeat"),
 ]
 
 

@@ -1,0 +1,206 @@
+"""Experiences of a map: later images of its places, each with tralign's offset to the taught image.
+
+A map folder (any layout :meth:`tralign.Map.from_folder` reads) may hold::
+
+    experiences/experiences.csv          one row per experience (the index; a human can read it)
+    experiences/<label>/<place>.png      its image (lossless), <place> = the place index, 6 digits
+
+with the columns
+
+==============  =====================================================================================
+traversal       the taught traversal the experience belongs to ("" for a layout with only one)
+place           index of the map place (0 = nearest the start)
+distance_m      that place's distance along the taught path (checked on reading)
+label           the experience's name (a repeat: ``repeat-20270102T1015Z``; letters, digits, ``._-``)
+offset_px       ``x_experience - x_taught`` in pixels: the estimate tralign made when it was added
+confidence      that estimate's confidence (empty: none)
+method          the method spec that made it
+image           the image file, relative to the map folder
+added           when (UTC, ISO 8601)
+==============  =====================================================================================
+
+``offset_px`` is never ground truth: :meth:`tralign.Map.add_experience` takes the shift a
+method estimated (a live image aligned against the taught image, or against the map with its
+experiences, which chains to the taught image). Writes are atomic (a temporary file renamed
+over the target): each image, then the index, so a reader or a crash never sees half a file,
+and an index never names an image that is not there yet.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tralign.errors import DataError
+
+if TYPE_CHECKING:
+    from tralign.api import Map
+
+FOLDER = "experiences"
+INDEX = "experiences.csv"
+COLUMNS = ["traversal", "place", "distance_m", "label", "offset_px", "confidence", "method", "image", "added"]
+LABEL = re.compile(r"^[A-Za-z0-9._-]{1,80}$")
+
+
+@dataclass
+class Experience:
+    """A later image of one map place and ``offset = x_experience - x_taught`` (px, tralign's estimate)."""
+
+    label: str
+    offset: float
+    path: Path | None = None
+    image: np.ndarray | None = field(default=None, repr=False)
+    confidence: float | None = None
+    method: str = ""
+    added: str = ""
+
+    def load(self, color: bool = False) -> np.ndarray:
+        from tralign.api import _for_method, check_image
+
+        if self.image is not None:
+            return _for_method(check_image(self.image, f"experience {self.label}"), color)
+        if self.path is None:
+            raise DataError(f"experience {self.label} has neither an image nor a path")
+        from tralign.images import load_image
+
+        return load_image(self.path, color=color)
+
+
+def check_label(label: str) -> str:
+    if not LABEL.fullmatch(label):
+        raise DataError(f"experience label {label!r}: use 1-80 letters, digits, '.', '_' or '-'")
+    return label
+
+
+def check_offset(offset: Any) -> float:
+    if offset is None or isinstance(offset, bool):
+        raise DataError("an experience needs the offset tralign estimated (the estimate had no shift)")
+    value = float(offset)
+    if not math.isfinite(value):
+        raise DataError(f"experience offset {offset!r} is not a finite number")
+    return value
+
+
+def now_label(prefix: str = "repeat") -> str:
+    return f"{prefix}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save(map_: Map, folder: Path) -> Path:
+    """Write every experience of ``map_`` under ``folder/experiences`` (images first, then the index).
+
+    Rows of other traversals already in the index are kept; this traversal's rows are replaced.
+    """
+    import cv2
+
+    root = Path(folder) / FOLDER
+    index = root / INDEX
+    kept = [row for row in _read_rows(index) if row["traversal"] != map_.traversal] if index.is_file() else []
+    rows = []
+    for place in map_.places:
+        for exp in place.experiences:
+            rel = Path(FOLDER) / exp.label / f"{place.index:06d}.png"
+            target = Path(folder) / rel
+            if exp.path is None or Path(exp.path).resolve() != target.resolve():
+                ok, png = cv2.imencode(".png", exp.load(color=True))
+                if not ok:
+                    raise DataError(f"experience {exp.label} at place {place.index}: cannot encode PNG", path=target)
+                _write_atomic(target, png.tobytes())
+                exp.path, exp.image = target, None
+            rows.append(
+                {
+                    "traversal": map_.traversal,
+                    "place": str(place.index),
+                    "distance_m": repr(float(place.distance)),
+                    "label": exp.label,
+                    "offset_px": repr(float(exp.offset)),
+                    "confidence": "" if exp.confidence is None else repr(float(exp.confidence)),
+                    "method": exp.method,
+                    "image": rel.as_posix(),
+                    "added": exp.added,
+                }
+            )
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(kept + rows)
+    _write_atomic(index, text.getvalue().encode())
+    return index
+
+
+def _read_rows(index: Path) -> list[dict[str, str]]:
+    from tralign.datasets.base import read_text
+
+    reader = csv.DictReader(io.StringIO(read_text(index)))
+    missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise DataError(f"missing column(s) {', '.join(missing)} (expected {', '.join(COLUMNS)})", path=index, line=1)
+    return list(reader)
+
+
+def load(map_: Map, folder: Path) -> int:
+    """Attach the experiences of ``map_``'s traversal found under ``folder``; how many. A bad row
+    is a :class:`DataError` with the index's path and line (nothing is guessed)."""
+    from tralign.datasets.base import finite_number
+
+    index = Path(folder) / FOLDER / INDEX
+    if not index.is_file():
+        return 0
+    count = 0
+    for line, row in enumerate(_read_rows(index), start=2):
+        if row["traversal"] != map_.traversal:
+            continue
+        try:
+            place = int(row["place"])
+        except ValueError:
+            raise DataError(f"place {row['place']!r} is not a whole number", path=index, line=line) from None
+        if not 0 <= place < len(map_.places):
+            raise DataError(f"place {place} is not in the map ({len(map_.places)} places)", path=index, line=line)
+        distance = finite_number(row["distance_m"], "distance_m", index, line)
+        if distance is None or abs(distance - map_.places[place].distance) > 1e-6 * max(1.0, abs(distance)):
+            raise DataError(
+                f"distance_m {row['distance_m']} does not match place {place} at {map_.places[place].distance} m "
+                "(the map changed since the experience was added?)",
+                path=index,
+                line=line,
+            )
+        offset = finite_number(row["offset_px"], "offset_px", index, line)
+        if offset is None:
+            raise DataError("offset_px is empty: an experience needs tralign's offset", path=index, line=line)
+        image = Path(folder) / row["image"]
+        if not image.is_file():
+            raise DataError(f"image {row['image']} not found", path=index, line=line)
+        try:
+            label = check_label(row["label"])
+        except DataError as err:
+            raise DataError(str(err), path=index, line=line) from None
+        map_.places[place].experiences.append(
+            Experience(
+                label,
+                offset,
+                path=image,
+                confidence=finite_number(row["confidence"], "confidence", index, line),
+                method=row["method"],
+                added=row["added"],
+            )
+        )
+        count += 1
+    return count
+
+
+__all__ = ["COLUMNS", "FOLDER", "INDEX", "Experience", "check_label", "check_offset", "load", "now_label", "save"]

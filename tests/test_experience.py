@@ -1,0 +1,114 @@
+"""The multi-view aligner: exact chaining both ways, an outlier out-voted, one view = the method itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import textured_image
+from tralign.errors import ConfigError
+from tralign.methods import make_method
+from tralign.methods.experience import ExperienceAligner, View, Views
+
+WIDTH = 900
+
+
+@pytest.fixture(scope="module")
+def wide() -> np.ndarray:
+    return textured_image(width=1500, height=300, seed=3)
+
+
+def crop(base: np.ndarray, x: int) -> np.ndarray:
+    """An image whose scene sits ``x`` px right of the taught image's: ``x_img - x_taught = x``."""
+    x0 = (base.shape[1] - WIDTH) // 2
+    return base[:, x0 - x : x0 - x + WIDTH].copy()
+
+
+def views_of(aligner: ExperienceAligner, base: np.ndarray, offsets: dict[str, tuple[int, float]], taught: bool = True) -> Views:
+    """Views at true positions ``x`` given with the offsets the map believes (label -> (x, offset))."""
+    views = [View(aligner.prepare(crop(base, 0)), 0.0, 1.0, "taught", "taught")] if taught else []
+    for label, (x, offset) in offsets.items():
+        views.append(View(aligner.prepare(crop(base, x)), offset, 1.0, "experience", label))
+    return Views(tuple(views))
+
+
+@pytest.mark.parametrize(("exp_x", "live_x"), [(60, -35), (-70, 45), (40, 90), (-50, -80)])
+def test_chaining_is_exact_both_ways(wide: np.ndarray, exp_x: int, live_x: int) -> None:
+    """x_live - x_taught = (x_live - x_exp) + (x_exp - x_taught), for either sign of each part."""
+    aligner = make_method("multi:inner=grief-star-brief")
+    assert isinstance(aligner, ExperienceAligner)
+    only_experience = views_of(aligner, wide, {"e": (exp_x, float(exp_x))}, taught=False)
+    est = aligner.compare(only_experience, aligner.prepare(crop(wide, live_x)))
+    assert est.shift == pytest.approx(live_x, abs=1.5)
+    assert est.info["views"][0]["offset"] == exp_x
+    # the same experience believed 10 px further right moves the answer by exactly 10 px
+    moved = views_of(aligner, wide, {"e": (exp_x, exp_x + 10.0)}, taught=False)
+    assert aligner.compare(moved, aligner.prepare(crop(wide, live_x))).shift == pytest.approx(est.shift + 10, abs=1e-9)
+
+
+@pytest.mark.parametrize("live_x", [-40, 25])
+def test_taught_and_experiences_agree_on_the_taught_frame(wide: np.ndarray, live_x: int) -> None:
+    aligner = make_method("multi:inner=star-brief")
+    views = views_of(aligner, wide, {"a": (50, 50.0), "b": (-60, -60.0), "c": (20, 20.0)})
+    est = aligner.compare(views, aligner.prepare(crop(wide, live_x)))
+    assert est.shift == pytest.approx(live_x, abs=1.5)
+    assert est.info["agreement"] == 1.0 and est.confidence > 0.5
+    assert [v["kind"] for v in est.info["views"]] == ["taught", "experience", "experience", "experience"]
+    assert all(v["shift"] == pytest.approx(live_x, abs=2) for v in est.info["views"])
+
+
+def test_an_experience_with_a_wrong_offset_is_out_voted(wide: np.ndarray) -> None:
+    aligner = make_method("multi:inner=grief-star-brief")
+    live = aligner.prepare(crop(wide, 30))
+    good = {"a": (50, 50.0), "b": (-60, -60.0), "c": (20, 20.0)}
+    clean = aligner.compare(views_of(aligner, wide, good), live)
+    outlier = aligner.compare(views_of(aligner, wide, {**good, "wrong": (-20, 100.0)}), live)  # believed 120 px off
+    assert outlier.shift == pytest.approx(30, abs=1.5) and outlier.shift == pytest.approx(clean.shift, abs=0.5)
+    assert outlier.info["agreement"] == pytest.approx(4 / 5)
+    assert outlier.confidence < clean.confidence
+    wrong = next(v for v in outlier.info["views"] if v["label"] == "wrong")
+    assert wrong["shift"] == pytest.approx(150, abs=2)  # its own chained answer, out-voted
+
+
+@pytest.mark.parametrize("inner", ["grief-star-brief", "ncc", "fuse:members=star-brief:n_features=500;ratio=0.9|ncc"])
+def test_one_view_is_the_inner_method_itself(wide: np.ndarray, inner: str) -> None:
+    single = make_method(inner)
+    multi = ExperienceAligner(inner=inner)
+    for x in (-45, 15):
+        m, live = crop(wide, 0), crop(wide, x)
+        expected = single.align(m, live)
+        plain = multi.align(m, live)  # a plain prepared image: a single pair
+        one_view = multi.compare(Views((View(multi.prepare(m)),)), multi.prepare(live))
+        for got in (plain, one_view):
+            assert got.shift == expected.shift and got.confidence == expected.confidence, inner
+        # one view with an offset: the method's answer moved by it, nothing else
+        shifted = multi.compare(Views((View(multi.prepare(m), offset=-7.5),)), multi.prepare(live))
+        assert shifted.shift == pytest.approx(expected.shift - 7.5, abs=1e-9)
+
+
+def test_fusion_inner_puts_every_member_of_every_view_on_the_axis(wide: np.ndarray) -> None:
+    multi = ExperienceAligner(inner="fuse:members=star-brief|ncc")
+    views = views_of(multi, wide, {"a": (40, 40.0)})
+    est = multi.compare(views, multi.prepare(crop(wide, -20)))
+    assert est.shift == pytest.approx(-20, abs=1.5)
+    assert sorted(est.info["members"]) == ["a/ncc", "a/star-brief", "taught/ncc", "taught/star-brief"]
+
+
+def test_a_view_the_method_cannot_align_weighs_nothing(wide: np.ndarray) -> None:
+    multi = ExperienceAligner(inner="grief-star-brief")
+    flat = np.full((300, WIDTH), 128, np.uint8)  # no features: no estimate against it
+    views = Views((View(multi.prepare(crop(wide, 0))), View(multi.prepare(flat), 500.0, label="blank")))
+    est = multi.compare(views, multi.prepare(crop(wide, 12)))
+    assert est.shift == pytest.approx(12, abs=1.5)
+    assert est.info["agreement"] == pytest.approx(0.5)  # the blank view did not agree
+    assert next(v for v in est.info["views"] if v["label"] == "blank")["weight"] == 0.0
+
+
+def test_bad_parameters_are_config_errors() -> None:
+    for spec in ("multi:k=-1", "multi:weighting=loud", "multi:neighbour_weight=2", "multi:neighbour_offsets=guess"):
+        with pytest.raises(ConfigError):
+            make_method(spec)
+    with pytest.raises(ConfigError, match="cannot itself be multi"):
+        make_method("multi:inner=multi")
+    with pytest.raises(ConfigError, match="at least one view"):
+        Views(())

@@ -1,0 +1,122 @@
+"""Experiences of a map on disk: round trip, what is refused, old maps unchanged, the robot API uses them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import tralign
+from conftest import shifted_pair
+from tralign.api import Map
+from tralign.errors import DataError
+from tralign.experiences import COLUMNS, INDEX
+
+
+def _season_map(tmp_path: Path, texture: np.ndarray, n: int = 3) -> Path:
+    root = tmp_path / "map"
+    (root / "season_00").mkdir(parents=True)
+    for i in range(n):
+        img, _ = shifted_pair(0, base=np.roll(texture, 200 * i, axis=1))
+        cv2.imwrite(str(root / "season_00" / f"{i:09d}.png"), img)
+    return root
+
+
+def test_a_map_with_experiences_round_trips_to_disk(tmp_path: Path, texture: np.ndarray) -> None:
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    assert map_.traversal == "season_00" and all(not p.experiences for p in map_.places)  # an old map: none
+    _, winter = shifted_pair(-31, base=texture)
+    map_.add_experience(0, winter, -30.6, "winter", confidence=0.8, method="grief-star-brief")
+    map_.add_experience(2, winter, 12.25, "winter")
+    map_.add_experience(0, winter, 5.0, "dusk")
+    index = map_.save_experiences()
+    assert index == folder / "experiences" / INDEX
+    text = index.read_text().splitlines()
+    assert text[0] == ",".join(COLUMNS) and len(text) == 4  # a header a human can read, one row each
+
+    again = Map.from_folder(folder)
+    got = {(p.index, e.label): e for p in again.places for e in p.experiences}
+    assert sorted(got) == [(0, "dusk"), (0, "winter"), (2, "winter")]
+    assert got[(0, "winter")].offset == -30.6 and got[(0, "winter")].confidence == 0.8
+    assert got[(0, "winter")].method == "grief-star-brief" and got[(2, "winter")].confidence is None
+    assert np.array_equal(got[(0, "winter")].load(), winter)  # PNG: lossless
+    assert (folder / "experiences" / "winter" / "000002.png").is_file()
+    # saving again (nothing new) rewrites the same index; another traversal's map sees none
+    again.save_experiences()
+    assert index.read_text().splitlines() == text
+    (folder / "season_01").mkdir()
+    cv2.imwrite(str(folder / "season_01" / "000000000.png"), winter)
+    assert not Map.from_folder(folder, traversal="season_01").places[0].experiences
+
+
+@pytest.mark.parametrize("offset", [None, float("nan"), float("inf")])
+def test_an_experience_needs_a_finite_estimate(tmp_path: Path, texture: np.ndarray, offset) -> None:
+    map_ = Map.from_folder(_season_map(tmp_path, texture))
+    with pytest.raises(DataError, match="offset"):
+        map_.add_experience(0, texture[:, :1024].copy(), offset, "x")
+
+
+def test_bad_labels_places_and_duplicates_are_refused(tmp_path: Path, texture: np.ndarray) -> None:
+    map_ = Map.from_folder(_season_map(tmp_path, texture))
+    img = texture[:, :1024].copy()
+    with pytest.raises(DataError, match="label"):
+        map_.add_experience(0, img, 1.0, "../escape")
+    with pytest.raises(DataError, match="not in the map"):
+        map_.add_experience(7, img, 1.0, "x")
+    map_.add_experience(1, img, 1.0, "x")
+    with pytest.raises(DataError, match="already has"):
+        map_.add_experience(1, img, 2.0, "x")
+    with pytest.raises(tralign.errors.ConfigError, match="name the folder"):
+        Map.from_images([img]).save_experiences()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda row: row.replace(",12.25,", ",twelve,"), "offset_px 'twelve' is not a number"),
+        (lambda row: row.replace(",12.25,", ",,"), "offset_px is empty"),
+        (lambda row: row.replace("season_00,2,2.0", "season_00,9,2.0"), "place 9 is not in the map"),
+        (lambda row: row.replace("season_00,2,2.0", "season_00,2,2.5"), "does not match place 2"),
+        (lambda row: row.replace("000002.png", "missing.png"), "not found"),
+    ],
+)
+def test_a_bad_index_row_names_the_file_and_line(tmp_path: Path, texture: np.ndarray, change, message: str) -> None:
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    map_.add_experience(2, texture[:, :1024].copy(), 12.25, "winter")
+    index = map_.save_experiences()
+    header, row = index.read_text().splitlines()
+    index.write_text(f"{header}\n{change(row)}\n")
+    with pytest.raises(DataError, match=message) as err:
+        Map.from_folder(folder)
+    assert f"{index}:2" in str(err.value)
+
+
+@pytest.mark.parametrize("live_shift", [-24, 37])
+def test_the_robot_api_aligns_with_the_experiences(tmp_path: Path, texture: np.ndarray, live_shift: int) -> None:
+    """A place whose experience is known to be 50 px right: the experience chains to the taught frame."""
+    folder = _season_map(tmp_path, texture, n=1)
+    map_ = Map.from_folder(folder)
+    _, exp = shifted_pair(50, base=texture)
+    map_.add_experience(0, exp, 50.0, "later")
+    _, live = shifted_pair(live_shift, base=texture)
+    aligner = tralign.load_method("multi:inner=grief-star-brief")
+    aligner.use_map(aligner.prepare_place(map_.at(0.0)))
+    est = aligner.align(live)
+    assert est.shift == pytest.approx(live_shift, abs=1.5)
+    assert [v["kind"] for v in est.info["views"]] == ["taught", "experience"]
+    # a plain method ignores experiences: its prepared place is the taught image alone
+    plain = tralign.load_method("grief-star-brief")
+    plain.use_map(plain.prepare_place(map_.at(0.0)))
+    assert plain.align(live).shift == pytest.approx(est.info["views"][0]["shift"], abs=1e-9)
+
+
+def test_an_experience_of_another_size_is_refused(tmp_path: Path, texture: np.ndarray) -> None:
+    map_ = Map.from_folder(_season_map(tmp_path, texture, n=1))
+    map_.add_experience(0, texture[:200, :600].copy(), 3.0, "small")
+    aligner = tralign.load_method("multi")
+    with pytest.raises(DataError, match="the map image is"):
+        aligner.prepare_place(map_.places[0])
