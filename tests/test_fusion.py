@@ -139,3 +139,14 @@ def test_fuse_evidence_with_no_weight_or_no_evidence_has_no_estimate(texture):
     assert fuse_evidence(fused, [], [], []).shift is None
     with pytest.raises(ValueError):
         fuse_evidence(fused, [est], [1.0, 1.0], [0.0])
+
+
+def test_a_curve_refines_inside_the_window_even_on_a_slope():
+    """At a window's edge on a rising slope the window's best sample is no peak: no parabola there."""
+    fused = FusedAligner(members="phase-correlation", bin_width=20, n_offsets=4, vote_range=200)
+    xs = np.arange(-200, 201, 8.0)
+    evidence = fused._curve_evidence(xs, np.exp(-0.5 * ((xs + 20) / 60) ** 2))  # broad, peak at -20
+    for lo in np.arange(-180.0, 140.0, 5.0):
+        got = evidence.refine(lo, lo + 20, lo + 10)
+        assert got is None or lo - 4 <= got <= lo + 20 + 4, lo  # within half a sample (8 px) of the window
+    assert evidence.refine(-30, -10, -20) == pytest.approx(-20, abs=1)  # at the peak the parabola still refines

@@ -177,8 +177,9 @@ class FusedAligner(Aligner):
                 return None
             j = int(inside[np.argmax(ys[inside])])
             best = float(xs[j])
-            # the parabola of tralign.nn.peaks.peak through the window's best sample
-            if 0 < j < len(ys) - 1:
+            # the parabola of tralign.nn.peaks.peak through the window's best sample, where that sample is a
+            # peak of the curve: at a window's edge on a rising slope the vertex lies anywhere (issue 22)
+            if 0 < j < len(ys) - 1 and ys[j] >= ys[j - 1] and ys[j] >= ys[j + 1]:
                 denom = ys[j - 1] - 2 * ys[j] + ys[j + 1]
                 if denom < 0:
                     best += float(0.5 * (ys[j - 1] - ys[j + 1]) / denom) * float(xs[j + 1] - xs[j])
