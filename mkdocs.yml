@@ -50,6 +50,7 @@ nav:
       - Heat maps: heatmaps.md
       - Siamese networks: snn.md
       - Fusion and confidence: fusion-confidence.md
+      - Experiences and neighbours: experiences.md
   - Evaluation:
       - Results: results.md
       - Statistics: statistics.md

@@ -32,6 +32,14 @@ writes (its ``rows`` and ``machine``):
 
 ``columns`` (default: every key of the first row) picks the row keys; a line naming the
 machine and its load average before and after follows the table.
+
+Paired comparisons have theirs, for the JSON that ``tralign compare RUN --format json`` writes
+(one row per compared method and group: failure rates, their paired difference and its
+cluster-bootstrap interval, the median difference and its interval, the verdict):
+
+    <!-- compare-table: files=results/a.json,results/b.json -->
+    ...
+    <!-- /compare-table -->
 """
 
 from __future__ import annotations
@@ -63,6 +71,12 @@ DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "c
 
 BENCH_MARKER = re.compile(
     r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M
+)
+
+
+COMPARE_MARKER = re.compile(
+    r"^<!-- compare-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- compare-table:).)*?)<!-- /compare-table -->\n?)?",
+    re.S | re.M,
 )
 
 
@@ -224,6 +238,46 @@ def render_bench(spec: str, docs: Path = DOCS) -> str:
     return "\n".join(lines) + "\n\n"
 
 
+def _interval(low: Any, high: Any, scale: float, digits: int) -> str:
+    if low is None or high is None:
+        return "–"
+    return f"[{scale * low:+.{digits}f}, {scale * high:+.{digits}f}]"
+
+
+def render_compare(spec: str, docs: Path = DOCS) -> str:
+    """The Markdown table of one ``compare-table`` marker (``files=`` paired-comparison JSON)."""
+    key, sep, value = spec.strip().partition("=")
+    if not sep or key.strip() != "files":
+        raise TableError(f"compare-table marker {spec!r}: expected files=...")
+    lines = [
+        "| data set | baseline | method | pairs | fail % baseline | fail % method | Δ fail % [95% CI] | "
+        "Δ median px [95% CI] | intervals over | verdict |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for name in (f.strip() for f in value.split(",")):
+        try:
+            rows = json.loads((docs / name).read_text())
+            for r in rows:
+                fail_d = "–" if r.get("fail_diff") is None else f"{100 * r['fail_diff']:+.1f}"
+                median_d = "–" if r.get("median_diff") is None else f"{r['median_diff']:+.1f}"
+                cells = [
+                    r["dataset"] + ("" if r.get("group", "all") == "all" else f" ({r['group']})"),
+                    f"`{r['baseline']}`",
+                    f"`{r['method']}`",
+                    str(r["n"]),
+                    _cell("fail_rate", r.get("fail_baseline")),
+                    _cell("fail_rate", r.get("fail_method")),
+                    f"{fail_d} {_interval(r.get('fail_diff_lo'), r.get('fail_diff_hi'), 100, 1)}",
+                    f"{median_d} {_interval(r.get('median_diff_lo'), r.get('median_diff_hi'), 1, 1)}",
+                    str(r.get("ci_clusters", "")),
+                    str(r.get("verdict", "")).replace("|", "\\|"),
+                ]
+                lines.append("| " + " | ".join(cells) + " |")
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise TableError(f"{docs / name}: not a comparison written by tralign compare --format json ({err})") from None
+    return "\n".join(lines) + "\n\n"
+
+
 def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = False) -> str:
     """Every marker followed by its generated table (and the end marker when ``keep_end_marker``)."""
 
@@ -237,7 +291,12 @@ def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = Fal
         end = "<!-- /bench-table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- bench-table: {match.group('spec')} -->\n{generated}{end}"
 
-    return BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown))
+    def compare_table(match: re.Match[str]) -> str:
+        generated = render_compare(match.group("spec"), docs)
+        end = "<!-- /compare-table -->\n" if keep_end_marker or match.group("body") is not None else ""
+        return f"<!-- compare-table: {match.group('spec')} -->\n{generated}{end}"
+
+    return COMPARE_MARKER.sub(compare_table, BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown)))
 
 
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:

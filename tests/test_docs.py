@@ -230,3 +230,16 @@ def test_the_site_builds_offline_with_strict_checks(tmp_path):
     index = (tmp_path / "site" / "index.html").read_text()
     assert "fonts.googleapis.com" not in index  # theme.font: false
     assert (tmp_path / "site" / "api" / "index.html").read_text().count("doc-object") > 5  # docstrings rendered
+
+
+def test_comparison_tables_come_from_the_compare_json(docs):
+    row = {"dataset": "d", "group": "all", "baseline": "fuse", "method": "fuse [multi-experience]", "n": 330}
+    row |= {"fail_baseline": 0.012, "fail_method": 0.003, "fail_diff": -0.009, "fail_diff_lo": -0.015, "fail_diff_hi": -0.003}
+    row |= {"median_diff": -0.31, "median_diff_lo": -1.1, "median_diff_hi": -0.2, "ci_clusters": "5 places", "verdict": "fewer"}
+    (docs / "results" / "cmp.json").write_text(json.dumps([row]))
+    text = hooks.replace_tables("<!-- compare-table: files=results/cmp.json -->\nold\n<!-- /compare-table -->\n", docs)
+    lines = text.splitlines()
+    assert lines[-1] == "<!-- /compare-table -->" and "old" not in text
+    assert "| d | `fuse` | `fuse [multi-experience]` | 330 | 1.2 | 0.3 | -0.9 [-1.5, -0.3] | -0.3 [-1.1, -0.2] | 5 places |" in text
+    with pytest.raises(hooks.TableError):
+        hooks.render_compare("files=results/a.json", docs)  # a summary, not a comparison
