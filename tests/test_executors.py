@@ -61,7 +61,7 @@ def test_dask_local_cluster_equals_serial(serial_run, tmp_path, monkeypatch):
 def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     import tralign.evaluation.executors as executors
-    from tralign.evaluation import graph
+    from tralign.evaluation import remote, tasks
     from tralign.evaluation.cache import MemoryCache
 
     original = executors.DaskExecutor.__init__
@@ -77,13 +77,13 @@ def test_dask_keeps_prepared_images_on_the_workers(serial_run, tmp_path, monkeyp
     monkeypatch.setattr(MemoryCache, "put", lambda self, key, value: kept.append(value) or put(self, key, value))
     report = evaluate([open_dataset(sample_path())], METHODS, tmp_path / "dask", jobs=2, dask="local")
     # the driver holds futures of prepared images (and failures, which are small), never their features
-    assert len(kept) >= 40 and all(isinstance(v, graph.RemoteImage | graph.FailedImage) for v in kept)
+    assert len(kept) >= 40 and all(isinstance(v, remote.RemoteImage | tasks.FailedImage) for v in kept)
     assert report.cache.images_prepared == 40
     assert _rows(tmp_path / "dask").equals(_rows(serial_run))
     # what the driver is told of a batch: no features, their size, failures as they are
-    failed = graph.FailedImage("error", "cannot read image")
-    described = graph.describe_batch([graph.PreparedImage(np.zeros((100, 32), np.uint8), 2.5), failed])
-    assert described == [(graph.PreparedImage(None, 2.5), 3200), (failed, 0)]
+    failed = tasks.FailedImage("error", "cannot read image")
+    described = remote.describe_batch([tasks.PreparedImage(np.zeros((100, 32), np.uint8), 2.5), failed])
+    assert described == [(tasks.PreparedImage(None, 2.5), 3200), (failed, 0)]
 
 
 @pytest.mark.slow  # starts a local cluster of two processes

@@ -9,8 +9,9 @@ import cv2
 import numpy as np
 
 from tralign.datasets import open_dataset, sample_path
-from tralign.evaluation.cache import MemoryCache, locality_indices
+from tralign.evaluation.cache import MemoryCache
 from tralign.evaluation.runner import evaluate, load_results
+from tralign.evaluation.worklist import locality_indices
 from tralign.methods import make_method
 
 COMPARED = ["pair_id", "status", "estimate", "matches", "inliers", "score"]

@@ -26,7 +26,7 @@ def calibrate_command(
     prints the ECE before and after, on the fitting run and on each --check run (one JSON object).
     Apply the file with `tralign summary RUN --calibration FILE`."""
     from tralign.evaluation.confidence import calibration_table, fit_calibration
-    from tralign.evaluation.runner import load_results
+    from tralign.evaluation.store import load_results
 
     def frame_of(path: Path, ds: str | None = None):
         frame = load_results(path)

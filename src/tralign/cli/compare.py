@@ -9,7 +9,7 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import CLUSTER_OPTION, CLUSTERS, RESAMPLES_OPTION, SEED_OPTION, Alternative, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
-from tralign.evaluation.runner import load_results
+from tralign.evaluation.store import load_results
 from tralign.reporting.tables import FORMATS, Table, render
 
 

@@ -8,11 +8,12 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import console, load_datasets
-from tralign.cli.evaluate import run_with_progress
+from tralign.cli.common import command_line, console, load_datasets
+from tralign.cli.evaluate import print_outcome, progress_bar
 from tralign.datasets import sample_path
 from tralign.evaluation.metrics import summarize
-from tralign.evaluation.runner import load_results
+from tralign.evaluation.runner import evaluate
+from tralign.evaluation.store import load_results
 from tralign.reporting.tables import format_summary
 
 DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
@@ -40,7 +41,9 @@ def demo_command(
     out = out or Path(tempfile.mkdtemp(prefix="tralign-demo-"))
     datasets = load_datasets([sample_path()])
     console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
-    run_with_progress(datasets, methods, out)
+    with progress_bar() as bar:
+        report = evaluate(datasets, methods, out, command=command_line(), progress=bar.progress, on_start=bar.start)
+    print_outcome(report, out)
     print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
     console.print("10 pairs only: these numbers illustrate the output; docs/results.md has the full-data results.")
     console.print(f"results: {out}  (try: tralign summary {out} --format markdown)")

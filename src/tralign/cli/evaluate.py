@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -11,41 +14,36 @@ from tralign.cli.app import app
 from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
-from tralign.evaluation.runner import evaluate
+from tralign.evaluation.options import ExecutionOptions
+from tralign.evaluation.runner import RunReport, evaluate
+
+if TYPE_CHECKING:
+    from tralign.methods.base import Aligner
 
 
-def run_with_progress(
-    datasets,
-    methods,
-    out: Path,
-    threads: int = 1,
-    quiet: bool = False,
-    flush_seconds: float = 2.0,
-    jobs: int = 1,
-    provenance: dict | None = None,
-    **execution,
-):
+class ProgressBar:
+    """The bar of ``tralign evaluate``, as :func:`~tralign.evaluation.runner.evaluate`'s
+    ``on_start`` and ``progress`` callbacks. Refreshed by the run (``throttled_progress``),
+    not by a thread of rich's, so that ``--jobs`` can fork its workers."""
+
+    def __init__(self, bar: Progress):
+        self._bar = bar
+        self._task = bar.add_task("evaluating", total=None)
+        self.progress = throttled_progress(bar, self._task, 0.1)
+
+    def start(self, total: int) -> None:
+        self._bar.update(self._task, total=total, refresh=True)
+
+
+@contextmanager
+def progress_bar(quiet: bool = False) -> Iterator[ProgressBar]:
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-    # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
-        task = bar.add_task("evaluating", total=None)
+        yield ProgressBar(bar)
 
-        def on_start(total: int) -> None:
-            bar.update(task, total=total, refresh=True)
 
-        report = evaluate(
-            datasets,
-            methods,
-            out,
-            command=command_line(),
-            threads=threads,
-            flush_seconds=flush_seconds,
-            progress=throttled_progress(bar, task, 0.1),
-            on_start=on_start,
-            jobs=jobs,
-            provenance=provenance,
-            **execution,
-        )
+def print_outcome(report: RunReport, out: Path) -> None:
+    """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
         console.print(f"skipped {report.skipped} pairs already finished in {out}")
     for line in report.errors:
@@ -53,7 +51,6 @@ def run_with_progress(
     if report.interrupted:
         console.print(f"[yellow]interrupted[/]: {report.attempted} pairs saved in {out}; run the same command again to resume")
         raise typer.Exit(130)
-    return report
 
 
 @app.command("evaluate")
@@ -137,14 +134,19 @@ def evaluate_command(
         out=out, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
-    execution = {"dask": dask, "cache_dir": cache, "memory_bytes": memory_mb << 20, "max_pixels": int(max_pixels) or None}
-    run_experiment(experiment, quiet=quiet, execution=execution)
+    options = experiment.execution(dask=dask, cache_dir=cache, memory_bytes=memory_mb << 20, max_pixels=int(max_pixels) or None)
+    run_experiment(experiment, options, quiet=quiet)
 
 
-def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict | None = None, built: dict | None = None):
+def run_experiment(
+    experiment: Experiment,
+    options: ExecutionOptions | None = None,
+    quiet: bool = False,
+    built: dict[str, Aligner] | None = None,
+) -> RunReport:
     """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read.
 
-    ``execution``: ``dask``, ``cache_dir``, ``memory_bytes``, ``max_pixels`` of :func:`~tralign.evaluation.runner.evaluate`.
+    ``options``: how to run (default: the experiment's jobs, threads and flush interval).
     ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
     """
     built = built or experiment.build_methods()
@@ -154,39 +156,22 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
             console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
         protocol = ds.options.get("protocol")
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
-    report = run_with_progress(
-        loaded,
-        experiment.methods,
-        experiment.out,
-        threads=experiment.threads,
-        quiet=quiet,
-        flush_seconds=experiment.flush_seconds,
-        jobs=experiment.jobs,
-        provenance={"experiment": experiment.to_dict()},
-        built=built,
-        **(execution or {}),
-    )
+    with progress_bar(quiet) as bar:
+        report = evaluate(
+            loaded,
+            experiment.methods,
+            experiment.out,
+            options or experiment.execution(),
+            command=command_line(),
+            progress=bar.progress,
+            on_start=bar.start,
+            provenance={"experiment": experiment.to_dict()},  # the store writes OUT/experiment.yaml from it
+            built=built,
+        )
+    print_outcome(report, experiment.out)
     stats = report.cache
     console.print(
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"
     )
-    save_folder_experiment(experiment)
     console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
     return report
-
-
-def save_folder_experiment(experiment: Experiment) -> Path:
-    """Write OUT/experiment.yaml: this experiment with the methods of every invocation in the
-    folder, so that ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
-    from dataclasses import replace
-
-    from tralign.evaluation.store import RunStore
-
-    store = RunStore(experiment.out)
-    methods: list[str] = []
-    for invocation in store.read_meta().get("invocations", []):
-        methods += [m for m in invocation.get("experiment", {}).get("methods", invocation.get("methods", [])) if m not in methods]
-    methods += [m for m in experiment.methods if m not in methods]
-    path = store.dir / "experiment.yaml"
-    store.write_text(path.name, replace(experiment, methods=methods).to_yaml())
-    return path

@@ -26,7 +26,7 @@ def nav_command(
     See tralign.nav.steering for the model and its assumptions. Per method: traversals,
     share of them that left the corridor, and the median and worst lateral offset.
     """
-    from tralign.evaluation.runner import load_results
+    from tralign.evaluation.store import load_results
     from tralign.nav.steering import SteeringModel, simulate_run
 
     model = SteeringModel(step_m=step_m, width_px=width_px, hfov_deg=hfov_deg, depth_m=depth_m, gain=gain, corridor_m=corridor_m)

@@ -10,7 +10,7 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import CLUSTERS, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
-from tralign.evaluation.runner import load_results
+from tralign.evaluation.store import load_results
 from tralign.reporting.tables import FORMATS, format_summary
 
 

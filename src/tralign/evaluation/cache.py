@@ -2,9 +2,10 @@
 optionally on disk, content-addressed.
 
 * :class:`MemoryCache` is an LRU bounded by the bytes of what it holds (``max_bytes``,
-  default :data:`DEFAULT_MEMORY_BYTES`), so that a run's memory stays flat however many
-  pairs it has; the runner orders pairs so that an image's pairs come together (see
-  :func:`locality_indices`), which keeps the hit rate high under that bound.
+  default :data:`~tralign.evaluation.options.DEFAULT_MEMORY_BYTES`), so that a run's memory
+  stays flat however many pairs it has; the work list orders pairs so that an image's pairs
+  come together (:func:`tralign.evaluation.worklist.locality_indices`), which keeps the hit
+  rate high under that bound.
 * :class:`DiskCache` (``tralign evaluate --cache DIR``) keeps what ``prepare`` returned under
   ``DIR/<config hash>/<pixel hash>.pkl``, keyed by the loaded pixels and the method's
   configuration, so another run, another method spelling or another data set that holds
@@ -23,19 +24,15 @@ import os
 import pickle
 import shutil
 import tempfile
-from array import array
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-#: Default bound of the in-memory cache: fits next to a run on an 8 GB laptop.
-DEFAULT_MEMORY_BYTES = 1 << 30
-#: Images with more pixels are refused (an 8000x6000 pair needed 11 GB with SIFT).
-DEFAULT_MAX_PIXELS = 24_000_000
+from tralign.evaluation.options import DEFAULT_MEMORY_BYTES
 
 _MAGIC = b"TRALIGN-PREPARED-1\n"
 
@@ -63,17 +60,11 @@ def nbytes(obj: Any, _depth: int = 0) -> int:
 
 @dataclass
 class CacheStats:
-    hits: int = 0
-    misses: int = 0
+    """What a :class:`MemoryCache` holds (``bytes``), held at most (``peak_bytes``) and dropped for room."""
+
     evictions: int = 0
     bytes: int = 0
     peak_bytes: int = 0
-    disk_hits: int = 0
-    disk_writes: int = 0
-    disk_corrupt: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return dataclasses.asdict(self)
 
 
 class MemoryCache:
@@ -99,10 +90,8 @@ class MemoryCache:
     def get(self, key: Hashable) -> Any | None:
         item = self._items.get(key)
         if item is None:
-            self.stats.misses += 1
             return None
         self._items.move_to_end(key)
-        self.stats.hits += 1
         return item[0]
 
     def discard(self, key: Hashable) -> None:
@@ -142,7 +131,6 @@ class DiskCache:
 
     def __init__(self, root: str | Path):
         self.root = Path(root).expanduser()
-        self.stats = CacheStats()
 
     def entry(self, config: dict[str, Any], img: np.ndarray) -> Path:
         key = pixel_hash(img)
@@ -163,9 +151,7 @@ class DiskCache:
                 except Exception:  # a checksum-valid payload from another version of the code
                     pass
                 else:
-                    self.stats.disk_hits += 1
                     return value
-        self.stats.disk_corrupt += 1
         path.unlink(missing_ok=True)
         return None
 
@@ -177,7 +163,6 @@ class DiskCache:
             if not described.exists():
                 _atomic_write(described, json.dumps(config, sort_keys=True, default=str, indent=1).encode())
             _atomic_write(path, _MAGIC + hashlib.sha256(payload).digest() + payload)
-            self.stats.disk_writes += 1
         except OSError:
             pass  # a full or read-only disk costs speed, not correctness
 
@@ -219,42 +204,3 @@ def _atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def locality_indices(pairs: Sequence[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> np.ndarray:
-    """Indices into ``pairs`` in an order where pairs sharing images are adjacent.
-
-    Pairs are grouped by connected component of the image graph (images are nodes, given by
-    ``key(pair) = (map node, live node)``; pairs are edges): all pairs of one place in an
-    all-pairs protocol come together, so a bounded cache sees each image while its pairs run
-    and then never again. Components come in the order of their first pair, and pairs keep
-    their order within a component; the order does not change results. Nodes are known by
-    their 64-bit hashes from the start, so 100,000 pairs cost a few MB here and no pair is
-    held (a generated data set makes each pair as it is read); a hash collision could only
-    join two components, which changes the order, never a result.
-    """
-    n = len(pairs)
-    hashes = np.empty(2 * n, dtype=np.int64)
-    for i in range(n):
-        a, b = key(pairs[i])
-        hashes[2 * i], hashes[2 * i + 1] = hash(a), hash(b)
-    ends = np.unique(hashes, return_inverse=True)[1].reshape(n, 2) if n else np.empty((0, 2), dtype=np.int64)
-    del hashes
-    parent = array("q", range(int(ends.max()) + 1 if n else 0))  # 8 bytes a node, not a list of ints
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for start in range(0, n, 4096):  # in slices: the whole table as Python ints would be ~15 MB at 100,000 pairs
-        for a, b in ends[start : start + 4096].tolist():
-            ra, rb = find(a), find(b)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-    roots = np.fromiter((find(a) for a in ends[:, 0]), dtype=np.int64, count=n)
-    index = np.arange(n)
-    first = np.full(len(parent), n, dtype=np.int64)
-    np.minimum.at(first, roots, index)
-    return np.lexsort((index, first[roots]))

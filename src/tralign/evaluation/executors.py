@@ -27,6 +27,7 @@ from typing import Any
 import cv2
 
 from tralign.errors import ConfigError
+from tralign.evaluation.options import ExecutionOptions
 
 _PR_SET_PDEATHSIG = 1
 
@@ -40,6 +41,8 @@ class Executor(ABC):
     #: a task's result can stay where it was computed, and a future of it be an argument of
     #: later tasks (Dask): prepared images then never pass through the driver
     keeps_results: bool = False
+    #: tasks run in this process, so they may be handed its objects (the methods it built)
+    runs_here: bool = False
 
     @abstractmethod
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -49,8 +52,8 @@ class Executor(ABC):
         """Call ``callback(future)`` once ``future`` is done (at once if it already is), from any thread."""
         future.add_done_callback(callback)
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None:  # noqa: B027 - not abstract: an executor without workers has nothing to stop
+        """Stop the workers, if any; tasks not started are dropped."""
 
     def __enter__(self) -> Executor:
         return self
@@ -63,9 +66,10 @@ class SerialExecutor(Executor):
     """Runs each task at once, in this process (the default: timings stay undisturbed)."""
 
     name = "serial"
+    runs_here = True
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
-        future: Future = Future()
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
+        future: Future[Any] = Future()
         try:
             future.set_result(fn(*args))
         except BaseException as err:
@@ -220,10 +224,10 @@ class PoolExecutor(Executor):
         self.method = method or start_method(threads)
         context = get_context(self.method)
         if self.method == "forkserver":
-            context.set_forkserver_preload(["__main__", "tralign.evaluation.graph"])
+            context.set_forkserver_preload(["__main__", "tralign.evaluation.tasks"])
         self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=init_worker, initargs=(threads, os.getpid()))
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         return self._pool.submit(fn, *args)
 
     def close(self) -> None:
@@ -287,9 +291,10 @@ class DaskExecutor(Executor):
             self._cluster.close()
 
 
-def make_executor(jobs: int = 1, threads: int = 1, dask: str | None = None) -> Executor:
-    if dask:
-        return DaskExecutor(dask, jobs=max(jobs, 1), threads=threads)
-    if jobs > 1:
-        return PoolExecutor(jobs, threads)
+def make_executor(options: ExecutionOptions) -> Executor:
+    """Dask where ``options.dask`` names a cluster, a pool of ``options.jobs`` workers, or this process."""
+    if options.dask:
+        return DaskExecutor(options.dask, jobs=max(options.jobs, 1), threads=options.threads)
+    if options.jobs > 1:
+        return PoolExecutor(options.jobs, options.threads)
     return SerialExecutor()

@@ -30,6 +30,7 @@ import yaml
 
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError
+from tralign.evaluation.options import ExecutionOptions
 
 DEFAULT_DATA = "../shared/data"
 
@@ -138,6 +139,13 @@ class Experiment:
         changed.validate()
         return changed
 
+    def execution(self, **settings: Any) -> ExecutionOptions:
+        """How to run this experiment: its ``jobs``, ``threads`` and ``flush_seconds``, with
+        ``settings`` (any other :class:`~tralign.evaluation.options.ExecutionOptions` field:
+        ``dask``, ``cache_dir``, ``memory_bytes``...) that the command line gave."""
+        own = ExecutionOptions(jobs=self.jobs, threads=self.threads, flush_seconds=self.flush_seconds)
+        return own.with_settings(**settings)
+
     def build_methods(self) -> dict[str, Any]:
         """Build every method once, so that a bad spec fails before any data set is read; the
         built methods, by spec, for :func:`~tralign.evaluation.runner.evaluate` to use as they are."""
@@ -183,14 +191,15 @@ class Experiment:
         return out
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+        text: str = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        return text
 
 
 def unique_names(datasets: list[Dataset], paths: list[Path]) -> None:
     """Two folders with the same name would share result keys: name them by path instead."""
     names = [d.name for d in datasets]
     if len(set(names)) != len(names):
-        for ds, path in zip(datasets, paths):
+        for ds, path in zip(datasets, paths, strict=False):
             ds.name = str(path)
 
 

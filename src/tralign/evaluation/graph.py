@@ -1,457 +1,235 @@
 """An evaluation as a two-stage task graph: prepare each image once, then compare pairs.
 
-For one method, pairs are taken in blocks (in :func:`~tralign.evaluation.cache.locality_indices`).
-Stage 1 prepares the block's images that are not in the driver's bounded memory cache
-(in parallel over images); stage 2 compares the block's pairs with those prepared images
-(in parallel over pairs, in chunks). The next block's images are submitted before this
-block's comparisons are collected, so the workers do not wait at block boundaries. Memory
-is bounded by the cache plus one block, not by the number of pairs, and an image leaves the
-cache as soon as no later pair of the run needs it.
+The work list (:mod:`tralign.evaluation.worklist`) is taken in blocks of ``block_pairs``.
+Opening a block submits the preparation of its images that are not in the driver's bounded
+memory cache (in parallel over images, :func:`~tralign.evaluation.tasks.prepare_batch`);
+a chunk of the block's pairs is compared (:func:`~tralign.evaluation.tasks.compare_chunk`)
+as soon as its own images are prepared. Up to ``lookahead_blocks`` blocks are open at once,
+so the workers do not wait at block boundaries. Memory is bounded by the cache plus the open
+blocks, not by the number of pairs, and an image leaves the cache as soon as no later pair
+of the run needs it.
 
-On an executor that keeps results where they were computed (Dask), the driver receives only
-a description of each prepared image (its size, or why it failed) and passes the image's
-future to the comparisons, so features go from worker to worker, not through the driver.
-
-Each pair's ``runtime_ms`` is still ``prepare(map) + prepare(live) + compare``, with the
-prepare times measured when the image was prepared (also when it came from the disk cache),
-so ``ms_per_pair`` stays what one standalone alignment costs.
+:class:`Scheduler` is that data flow; how prepared images reach the comparisons is its
+subclasses' part: :class:`LocalScheduler` (serial run, process pool) receives them in the
+driver, :class:`~tralign.evaluation.remote.RemoteScheduler` (Dask) leaves them on the workers.
 """
 
 from __future__ import annotations
 
-import json
 import queue
-import threading
-import time
-from bisect import bisect_right
+from abc import ABC, abstractmethod
 from collections import Counter
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, replace
-from pathlib import Path
+from collections.abc import Callable, Generator, Iterator, Sequence
+from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
-import numpy as np
-
-from tralign.errors import DataError
-from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache, nbytes
+from tralign.evaluation.cache import MemoryCache, nbytes
 from tralign.evaluation.executors import Executor
-from tralign.images import freeze_arrays
-from tralign.methods import make_method
-from tralign.methods.base import Aligner
+from tralign.evaluation.options import ExecutionOptions
+from tralign.evaluation.rows import ResultRow
+from tralign.evaluation.tasks import FailedImage, ImageResult, TaskSettings, Workbench, compare_chunk, prepare_batch
+from tralign.evaluation.worklist import WorkItem, last_uses
 from tralign.types import ImageRef, Pair
 
-#: pairs per block of the graph, per comparison task, and blocks open at once
-BLOCK_PAIRS = 32
-CHUNK_PAIRS = 8
-LOOKAHEAD_BLOCKS = 2
-
-
-@dataclass
-class PreparedImage:
-    """What ``Aligner.prepare`` returned for one image, how long it took, where it came from."""
-
-    value: Any
-    ms: float
-    source: str = "computed"  # "computed" | "disk"
-
-
-@dataclass(frozen=True)
-class FailedImage:
-    """An image that could not be prepared: bad input (``error``) or a method that raised (``no-estimate``)."""
-
-    status: str
-    reason: str
-
-
-ImageResult = PreparedImage | FailedImage
-
-# Aligners built in this process (a worker builds each spec once; the driver registers its own).
-_ALIGNERS: dict[str, Aligner] = {}
-_SAVED = threading.local()  # prepare time of base features read from disk, per thread
-
-
-def aligner_for(spec: str, cache_dir: str | None = None) -> Aligner:
-    if spec not in _ALIGNERS:
-        _ALIGNERS[spec] = make_method(spec)
-    aligner = _ALIGNERS[spec]
-    inner = getattr(aligner, "inner", None)
-    if cache_dir and isinstance(inner, Aligner) and not isinstance(inner, SharedBase):
-        # sift+sky, sift+selsearch... prepare the same base features as sift: share them on disk.
-        aligner.inner = SharedBase(inner, DiskCache(cache_dir))  # type: ignore[attr-defined]
-    return aligner
-
-
-class SharedBase:
-    """A wrapped method's base aligner whose ``prepare`` goes through the disk cache.
-
-    Entries are those ``sift`` itself writes (same key: pixels + the base configuration), so
-    ``sift``, ``sift+sky`` and ``sift+selsearch`` compute each image's features once. The
-    time the base features took when computed is added back to the pair's prepare time.
-    Everything else is the base aligner's own.
-    """
-
-    def __init__(self, base: Aligner, disk: DiskCache):
-        self._base, self._disk = base, disk
-
-    def prepare(self, img: np.ndarray) -> Any:
-        config = json.loads(json.dumps(self._base.config(), default=str))
-        entry = self._disk.entry(config, img)
-        stored = self._disk.load(entry)
-        if isinstance(stored, PreparedImage):
-            _SAVED.ms = getattr(_SAVED, "ms", 0.0) + stored.ms
-            return stored.value
-        start = time.perf_counter()
-        value = self._base.prepare(img)
-        self._disk.store(entry, PreparedImage(value, (time.perf_counter() - start) * 1000), config)
-        return value
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._base, name)
-
-
-def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> None:
-    if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
-        raise DataError(
-            f"image is {img.shape[1]}x{img.shape[0]} ({img.shape[0] * img.shape[1] / 1e6:.1f} MP), above the limit of "
-            f"{max_pixels / 1e6:.1f} MP; downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
-            path=ref.path,
-        )
-
-
-def prepare_image(
-    aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
-) -> ImageResult:
-    """Load, check and prepare one image; the image handed to the method is read-only."""
-    try:
-        img = ref.load(color=aligner.color)
-        check_image_size(img, ref, max_pixels)
-    except DataError as err:
-        return FailedImage("error", str(err))
-    img.setflags(write=False)  # every pair containing this image shares what is made from it
-    entry = config = None
-    if disk is not None:
-        config = json.loads(json.dumps(aligner.config(), default=str))
-        entry = disk.entry(config, img)
-        stored = disk.load(entry)
-        if isinstance(stored, PreparedImage):
-            return replace(stored, value=freeze_arrays(stored.value), source="disk")
-    _SAVED.ms = 0.0
-    start = time.perf_counter()
-    try:
-        value = freeze_arrays(aligner.prepare(img))  # shared by many pairs: no method may write to it
-    except DataError as err:  # bad input found by the method (e.g. its model file): retried by the next run
-        return FailedImage("error", str(err))
-    except Exception as err:  # a method that crashes on an image has failed on its pairs
-        return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
-    item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms)
-    if disk is not None and entry is not None:
-        disk.store(entry, item, config or {})
-    return item
-
-
-def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: int | None) -> ImageResult:
-    return prepare_image(aligner_for(spec, cache_dir), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
-
-
-def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, max_pixels: int | None) -> list[ImageResult]:
-    # Several images per task: a Dask task costs milliseconds of scheduling on a busy machine.
-    return [prepare_task(spec, ref, cache_dir, max_pixels) for ref in refs]
-
-
-@dataclass(frozen=True)
-class RemoteImage:
-    """A prepared image that stays on the worker that prepared it (Dask): item ``index`` of the
-    batch behind ``batch`` (a future). Comparisons receive the future, so the features travel
-    from worker to worker and never through the driver; ``nbytes`` is what the worker holds."""
-
-    batch: Any
-    index: int
-    nbytes: int
-
-
-def describe_batch(items: list[ImageResult]) -> list[tuple[ImageResult, int]]:
-    """What the driver needs to know of prepared images without receiving them: each one
-    without its value (failures as they are), and the bytes its value holds."""
-    return [(replace(item, value=None), nbytes(item.value)) if isinstance(item, PreparedImage) else (item, 0) for item in items]
-
-
-def held_bytes(item: Any) -> int:
-    """Bytes an entry of the graph's memory cache stands for (on a worker, for a remote image)."""
-    return item.nbytes if isinstance(item, RemoteImage) else nbytes(item)
-
-
-def pair_row(dataset_name: str, method: str, pair: Pair) -> dict[str, Any]:
-    return {
-        "dataset": dataset_name,
-        "method": method,
-        "pair_id": pair.id,
-        "condition": pair.condition,
-        "sequence": pair.sequence,
-        "position": pair.position,
-        "tags": ";".join(pair.tags),
-        "gt": pair.gt_shift,
-        "map_path": str(pair.map_image.key),
-        "live_path": str(pair.live_image.key),
-    }
-
-
-def compare_pair(
-    aligner: Aligner, map_item: ImageResult, live_item: ImageResult, dataset_name: str, pair: Pair
-) -> dict[str, Any]:
-    row = pair_row(dataset_name, aligner.name, pair)
-    for item in (map_item, live_item):
-        if isinstance(item, FailedImage):
-            row.update(status=item.status, reason=item.reason, finished_at=time.time())
-            return row
-    assert isinstance(map_item, PreparedImage) and isinstance(live_item, PreparedImage)
-    start = time.perf_counter()
-    try:
-        estimate = aligner.compare(map_item.value, live_item.value)
-    except Exception as err:
-        row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
-        return row
-    compare_ms = (time.perf_counter() - start) * 1000
-    error = None
-    if estimate.shift is not None and pair.gt_shift is not None:
-        error = abs(estimate.shift - pair.gt_shift)
-    row.update(
-        estimate=estimate.shift,
-        abs_error=error,
-        status="ok" if estimate.found else "no-estimate",
-        reason=estimate.reason,
-        matches=estimate.n_matches,
-        inliers=estimate.n_inliers,
-        score=estimate.score,
-        confidence=estimate.confidence,
-        runtime_ms=map_item.ms + live_item.ms + compare_ms,
-        prepare_map_ms=map_item.ms,
-        prepare_live_ms=live_item.ms,
-        compare_ms=compare_ms,
-        backend=str(estimate.info.get("backend", "")),
-        finished_at=time.time(),
-    )
-    return row
-
-
-def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, Any]) -> list[dict[str, Any]]:
-    """Compare ``pairs``; ``images`` by key: an ImageResult, or ``(batch, index)`` where Dask has
-    put the batch of a :class:`RemoteImage` in place of its future."""
-    aligner = aligner_for(spec)
-    items = {key: item[0][item[1]] if isinstance(item, tuple) else item for key, item in images.items()}
-    return [compare_pair(aligner, items[p.map_image.key], items[p.live_image.key], dataset_name, p) for p in pairs]
-
-
-class WorkList(Sequence[tuple[str, str, Pair]]):
-    """The run's ``(spec, data set name, pair)`` in the order to run, held as indices into each
-    data set's pairs: a data set that makes its pairs when asked for is never held whole."""
-
-    def __init__(self) -> None:
-        self._parts: list[tuple[str, str, Sequence[Pair], np.ndarray]] = []
-        self._ends: list[int] = []
-
-    def add(self, spec: str, dataset: str, pairs: Sequence[Pair], indices: np.ndarray) -> None:
-        if len(indices):
-            self._parts.append((spec, dataset, pairs, np.asarray(indices, dtype=np.int64)))
-            self._ends.append(len(self) + len(indices))
-
-    def __len__(self) -> int:
-        return self._ends[-1] if self._ends else 0
-
-    def __getitem__(self, index: int) -> tuple[str, str, Pair]:  # type: ignore[override]
-        if not 0 <= index < len(self):
-            raise IndexError(index)
-        part = bisect_right(self._ends, index)
-        spec, dataset, pairs, indices = self._parts[part]
-        return spec, dataset, pairs[int(indices[index - (self._ends[part - 1] if part else 0)])]
-
-    def __iter__(self) -> Iterator[tuple[str, str, Pair]]:
-        for spec, dataset, pairs, indices in self._parts:
-            for i in indices.tolist():
-                yield spec, dataset, pairs[i]
+#: an image of the graph: (method spec, image key); a method prepares each of its images once
+ImageKey = tuple[str, str]
 
 
 @dataclass
 class GraphStats:
+    """What the graph did with images, for the run's report."""
+
     images_prepared: int = 0
     images_from_disk: int = 0
     image_failures: int = 0
     memory_peak_bytes: int = 0  # of the in-memory cache of prepared images
     memory_evictions: int = 0
 
+    def count(self, item: ImageResult) -> None:
+        if isinstance(item, FailedImage):
+            self.image_failures += 1
+        elif item.source == "disk":
+            self.images_from_disk += 1
+        else:
+            self.images_prepared += 1
+
 
 @dataclass
-class _Chunk:
+class Chunk:
     """Pairs of one method and one data set compared in one task, and the images they need."""
 
     spec: str
     dataset: str
     pairs: list[Pair]
-    keys: set[tuple[str, str]]
-    indices: list[int]  # the pairs' places in the run's order
+    images: dict[ImageKey, ImageRef]  # in the order of the pairs, map image first
+    indices: list[int]  # the pairs' places in the work list
 
 
-def graph_rows(
-    todo: Sequence[tuple[str, str, Pair]],
-    executor: Executor,
-    memory: MemoryCache,
-    cache_dir: str | Path | None = None,
-    max_pixels: int | None = DEFAULT_MAX_PIXELS,
-    stats: GraphStats | None = None,
-    block_pairs: int = BLOCK_PAIRS,
-    lookahead_blocks: int = LOOKAHEAD_BLOCKS,
-) -> Iterator[dict[str, Any]]:
-    """Rows of ``todo`` (``(spec, dataset name, pair)``, in the order to run), as tasks finish.
+class Scheduler(ABC):
+    """Runs a work list on an executor as a data flow; :meth:`rows` yields the rows as tasks finish.
 
-    ``memory`` holds prepared images keyed by ``(spec, image key)``; it is shared by the
-    data sets of a run, so two protocols over the same images prepare each image once.
-
-    The graph runs as a data flow, not block by block: up to ``lookahead_blocks`` blocks are
-    open at once, and a comparison is submitted as soon as its own images are prepared. A
-    barrier per block would leave workers idle while the block's slowest image finishes,
-    which cost a quarter of a two-worker run with SIFT.
+    Its memory cache holds prepared images by :data:`ImageKey` up to ``options.memory_bytes``;
+    it is shared by the data sets of a run, so two protocols over the same images prepare each
+    image once. ``bench`` is what the tasks get as their first argument
+    (:func:`~tralign.evaluation.tasks.workbench_of`).
     """
-    stats = stats or GraphStats()
-    disk = str(cache_dir) if cache_dir else None
-    remote = executor.keeps_results
-    blocks = [range(i, min(i + block_pairs, len(todo))) for i in range(0, len(todo), block_pairs)]
-    chunk_size = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
-    finished: queue.SimpleQueue = queue.SimpleQueue()  # futures, as they finish (any thread)
-    kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("describe", (keys, batch)) | ("compare", chunk)
-    pending: set[tuple[str, str]] = set()  # keys being prepared
-    # Prepared images a waiting comparison needs, held here (not only in the bounded cache,
-    # which may evict them) until the last comparison needing them is submitted.
-    held: dict[tuple[str, str], ImageResult] = {}
-    needed_by = Counter[tuple[str, str]]()
-    waiting: list[_Chunk] = []
-    # The last use of each image in the run: an image no later pair needs leaves the cache at
-    # once, so a run whose images are all distinct (known-shift pairs) holds a few blocks, not
-    # the bound. From 64-bit hashes of (spec, key), a few MB at 100,000 pairs where a Counter
-    # of the key strings held ~40 MB; a collision could only drop an image early (it is then
-    # prepared again) or leave it to the bound.
-    hashes = np.fromiter(
-        (hash((spec, ref.key)) for spec, _, pair in todo for ref in (pair.map_image, pair.live_image)),
-        dtype=np.int64,
-        count=2 * len(todo),
-    )
-    _, last_from_end = np.unique(hashes[::-1], return_index=True)
-    is_last = np.zeros(len(hashes), dtype=bool)
-    is_last[len(hashes) - 1 - last_from_end] = True
-    del hashes, last_from_end
-    next_block, open_pairs = 0, 0
 
-    def submit(kind: str, payload: Any, fn: Any, *args: Any) -> None:
-        future = executor.submit(fn, *args)
-        kinds[future] = (kind, payload)
-        executor.when_done(future, finished.put)
+    #: the bytes an entry of the memory cache stands for
+    size_of: Callable[[Any], int] = staticmethod(nbytes)
 
-    def open_block(block: range) -> None:
-        wanted: dict[tuple[str, str], ImageRef] = {}
-        for start in range(block.start, block.stop, chunk_size):
-            # A chunk holds one method and one data set, so a worker builds one aligner for it.
-            groups: dict[tuple[str, str], list[int]] = {}
-            for index in range(start, min(start + chunk_size, block.stop)):
-                spec, name, _ = todo[index]
-                groups.setdefault((spec, name), []).append(index)
-            for (spec, name), indices in groups.items():
-                pairs = [todo[i][2] for i in indices]
-                refs = {(spec, ref.key): ref for p in pairs for ref in (p.map_image, p.live_image)}
-                for key, ref in refs.items():
-                    needed_by[key] += 1
-                    if key in held or key in pending or key in wanted:
-                        continue
-                    cached = memory.get(key) if key in memory else None
-                    if cached is not None:
-                        held[key] = cached
-                    else:
-                        wanted[key] = ref
-                waiting.append(_Chunk(spec, name, pairs, set(refs), indices))
+    def __init__(
+        self,
+        todo: Sequence[WorkItem],
+        executor: Executor,
+        bench: Workbench | TaskSettings,
+        options: ExecutionOptions,
+        stats: GraphStats | None = None,
+    ):
+        self.todo, self.executor, self.bench = todo, executor, bench
+        self.memory = MemoryCache(options.memory_bytes, size_of=self.size_of)
+        self.stats = stats if stats is not None else GraphStats()
+        size = options.block_pairs
+        self.blocks = [range(i, min(i + size, len(todo))) for i in range(0, len(todo), size)]
+        self.max_open_pairs = options.lookahead_blocks * size
+        self.chunk_pairs = max(1, min(options.chunk_pairs, size // max(1, 2 * executor.workers)))
+        self.is_last = last_uses(todo)
+        self.next_block = 0
+        self.open_pairs = 0  # pairs of the open blocks not compared yet
+        # Each submitted future and what to do with its result; futures as they finish (any thread).
+        self.handlers: dict[Any, Callable[[Any], list[ResultRow]]] = {}
+        self.finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        # Prepared images a waiting comparison needs, held here (not only in the bounded cache,
+        # which may evict them) until the last comparison needing them is submitted.
+        self.held: dict[ImageKey, Any] = {}
+        self.needed_by: Counter[ImageKey] = Counter()
+        self.waiting: list[Chunk] = []
+
+    def rows(self) -> Generator[ResultRow, None, None]:
+        """The rows of the whole work list, in the order their comparisons finish.
+
+        A data flow, not block by block: a barrier per block would leave workers idle while
+        the block's slowest image finishes, which cost a quarter of a two-worker run with SIFT.
+        """
+        while self.next_block < len(self.blocks) or self.handlers:
+            while self.next_block < len(self.blocks) and self.open_pairs < self.max_open_pairs:
+                self.open_block(self.blocks[self.next_block])
+                self.next_block += 1
+                self.submit_ready()  # images already in memory
+            if not self.handlers:  # a comparison waits for an image nobody prepares: a bug here, not a hang
+                raise RuntimeError(f"evaluation graph stalled with {len(self.waiting)} comparisons waiting")
+            future = self.finished.get()
+            yield from self.handlers.pop(future)(future.result())
+
+    def submit(self, handler: Callable[[Any], list[ResultRow]], fn: Callable[..., Any], *args: Any) -> Any:
+        future = self.executor.submit(fn, *args)
+        self.handlers[future] = handler
+        self.executor.when_done(future, self.finished.put)
+        return future
+
+    def open_block(self, block: range) -> None:
+        """Queue the block's comparisons and submit the preparation of the images they lack."""
+        self.open_pairs += len(block)
+        wanted: dict[ImageKey, ImageRef] = {}
+        for chunk in self.chunks(block):
+            for key, ref in chunk.images.items():
+                self.needed_by[key] += 1
+                if key in wanted or self.on_its_way(key):
+                    continue
+                cached = self.memory.get(key) if key in self.memory else None
+                if cached is not None:
+                    self.held[key] = cached
+                else:
+                    wanted[key] = ref
+            self.waiting.append(chunk)
         keys = list(wanted)
-        per_task = max(1, -(-len(keys) // (2 * executor.workers)))  # ~2 tasks per worker and block
+        per_task = max(1, -(-len(keys) // (2 * self.executor.workers)))  # ~2 tasks per worker and block
         for start in range(0, len(keys), per_task):
-            by_spec: dict[str, list[tuple[str, str]]] = {}
+            by_spec: dict[str, list[ImageKey]] = {}
             for key in keys[start : start + per_task]:
                 by_spec.setdefault(key[0], []).append(key)
             for spec, spec_keys in by_spec.items():
-                args = (spec, [wanted[k] for k in spec_keys], disk, max_pixels)
-                if remote:
-                    # The batch stays on its worker. Its comparisons are submitted at once with its
-                    # future (the cluster runs them when it is ready, near its data, with no round
-                    # trip through the driver); the driver learns sizes and failures from describe_batch.
-                    batch = executor.submit(prepare_batch_task, *args)
-                    for index, key in enumerate(spec_keys):
-                        held[key] = RemoteImage(batch, index, 0)  # its size comes with its description
-                        memory.put(key, held[key])
-                    submit("describe", (spec_keys, batch), describe_batch, batch)
-                else:
-                    pending.update(spec_keys)
-                    submit("prepare", spec_keys, prepare_batch_task, *args)
+                self.submit_prepare(spec, spec_keys, [wanted[k] for k in spec_keys])
 
-    def submit_ready() -> None:
+    def chunks(self, block: range) -> Iterator[Chunk]:
+        """The block's pairs in chunks of ``chunk_pairs``, each split by method and data set, so
+        that a worker builds one aligner for a chunk."""
+        for start in range(block.start, block.stop, self.chunk_pairs):
+            groups: dict[tuple[str, str], list[int]] = {}
+            for index in range(start, min(start + self.chunk_pairs, block.stop)):
+                spec, name, _ = self.todo[index]
+                groups.setdefault((spec, name), []).append(index)
+            for (spec, name), indices in groups.items():
+                pairs = [self.todo[i][2] for i in indices]
+                images = {(spec, ref.key): ref for p in pairs for ref in (p.map_image, p.live_image)}
+                yield Chunk(spec, name, pairs, images, indices)
+
+    def submit_ready(self) -> None:
+        """Submit every waiting comparison whose images are all at hand."""
         still = []
-        for chunk in waiting:
-            if not all(key in held for key in chunk.keys):
+        for chunk in self.waiting:
+            if not all(key in self.held for key in chunk.images):
                 still.append(chunk)
                 continue
-            images = {
-                key[1]: (held[key].batch, held[key].index) if isinstance(held[key], RemoteImage) else held[key]
-                for key in chunk.keys
-            }
-            submit("compare", chunk, compare_task, chunk.spec, chunk.dataset, chunk.pairs, images)
-            for key in chunk.keys:
-                needed_by[key] -= 1
-                if needed_by[key] == 0:
-                    del needed_by[key], held[key]
-            for index, pair in zip(chunk.indices, chunk.pairs):
+            images = {key[1]: self.task_argument(self.held[key]) for key in chunk.images}
+            self.submit(
+                partial(self.on_compared, chunk), compare_chunk, self.bench, chunk.spec, chunk.dataset, chunk.pairs, images
+            )
+            for key in chunk.images:
+                self.needed_by[key] -= 1
+                if self.needed_by[key] == 0:
+                    del self.needed_by[key], self.held[key]
+            for index, pair in zip(chunk.indices, chunk.pairs, strict=True):
                 for side, ref in enumerate((pair.map_image, pair.live_image)):
-                    if is_last[2 * index + side]:
-                        memory.discard((chunk.spec, ref.key))
-        waiting[:] = still
+                    if self.is_last[2 * index + side]:
+                        self.memory.discard((chunk.spec, ref.key))
+        self.waiting = still
 
-    def count(item: ImageResult) -> None:
-        if isinstance(item, FailedImage):
-            stats.image_failures += 1
-        elif item.source == "disk":
-            stats.images_from_disk += 1
-        else:
-            stats.images_prepared += 1
+    def on_compared(self, chunk: Chunk, rows: list[ResultRow]) -> list[ResultRow]:
+        self.open_pairs -= len(chunk.pairs)
+        return rows
 
-    def record_prepared(keys: list[tuple[str, str]], items: list[ImageResult]) -> None:
-        for key, item in zip(keys, items):
-            pending.discard(key)
-            count(item)
-            memory.put(key, item)
-            if needed_by[key] > 0:
-                held[key] = item
-        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+    def note_memory(self) -> None:
+        self.stats.memory_peak_bytes, self.stats.memory_evictions = self.memory.stats.peak_bytes, self.memory.stats.evictions
 
-    def record_described(keys: list[tuple[str, str]], batch: Any, described: list[tuple[ImageResult, int]]) -> None:
-        for index, (key, (item, size)) in enumerate(zip(keys, described)):
-            count(item)
-            if key in memory:  # now with the bytes it holds on its worker (a failure: the failure itself)
-                memory.put(key, item if isinstance(item, FailedImage) else RemoteImage(batch, index, size))
-        stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
+    @abstractmethod
+    def on_its_way(self, key: ImageKey) -> bool:
+        """Whether the image is at hand or being prepared (so that it is not submitted again)."""
 
-    while next_block < len(blocks) or kinds:
-        while next_block < len(blocks) and open_pairs < lookahead_blocks * block_pairs:
-            open_block(blocks[next_block])
-            open_pairs += len(blocks[next_block])
-            next_block += 1
-            submit_ready()  # images already in memory
-        if not kinds:  # a comparison waits for an image nobody prepares: a bug here, not a hang
-            raise RuntimeError(f"evaluation graph stalled with {len(waiting)} comparisons waiting")
-        future = finished.get()
-        kind, payload = kinds.pop(future)
-        if kind == "prepare":
-            record_prepared(payload, future.result())
-            submit_ready()
-        elif kind == "describe":
-            record_described(*payload, future.result())
-        else:
-            rows = future.result()
-            open_pairs -= len(payload.pairs)
-            yield from rows
+    @abstractmethod
+    def submit_prepare(self, spec: str, keys: list[ImageKey], refs: list[ImageRef]) -> None:
+        """Submit the preparation of ``refs`` (with ``keys``) by method ``spec``."""
+
+    @abstractmethod
+    def task_argument(self, held: Any) -> Any:
+        """What a comparison task is given for a held image."""
 
 
-def register_aligners(aligners: dict[str, Aligner]) -> None:
-    """Let this process's tasks use the driver's own aligner objects (a serial run builds none)."""
-    _ALIGNERS.update(aligners)
+class LocalScheduler(Scheduler):
+    """Prepared images come back to the driver (serial run, process pool), which hands them to
+    the comparisons and keeps them in its memory cache."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.pending: set[ImageKey] = set()  # images being prepared
+
+    def on_its_way(self, key: ImageKey) -> bool:
+        return key in self.held or key in self.pending
+
+    def submit_prepare(self, spec: str, keys: list[ImageKey], refs: list[ImageRef]) -> None:
+        self.pending.update(keys)
+        self.submit(partial(self.on_prepared, keys), prepare_batch, self.bench, spec, refs)
+
+    def on_prepared(self, keys: list[ImageKey], items: list[ImageResult]) -> list[ResultRow]:
+        for key, item in zip(keys, items, strict=True):
+            self.pending.discard(key)
+            self.stats.count(item)
+            self.memory.put(key, item)
+            if self.needed_by[key] > 0:
+                self.held[key] = item
+        self.note_memory()
+        self.submit_ready()
+        return []
+
+    def task_argument(self, held: Any) -> Any:
+        return held

@@ -1,4 +1,5 @@
-"""A run folder: per-pair results as Parquet parts plus a metadata file.
+"""A run folder: per-pair results as Parquet parts plus a metadata file. This module is the
+only one that reads or writes one (``meta.json``, ``results/``, ``lock``, ``experiment.yaml``).
 
 Results are appended as small Parquet files written atomically (temporary name, then
 ``os.replace``), so a crash or ``kill`` loses at most the rows since the last flush and
@@ -7,7 +8,8 @@ never leaves a half-written file. Reading merges all parts and keeps the newest 
 
 One run folder holds one experiment: ``meta.json`` records, per data set, the loader and
 its options (protocol, reference...), per method its configuration, and one record per
-invocation. A writer holds an exclusive lock on the folder (``lock``, ``fcntl.flock``) for
+invocation (the rules: :mod:`tralign.evaluation.meta`). The columns are
+:class:`~tralign.evaluation.rows.ResultRow`'s. A writer holds an exclusive lock on the folder (``lock``, ``fcntl.flock``) for
 its whole run, so a second ``evaluate`` on the same folder stops at once with the process id
 of the first instead of racing it on ``meta.json`` and on the compaction of the parts.
 """
@@ -20,61 +22,24 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+import yaml
 
-from tralign.errors import ConfigError, TralignError
+from tralign.errors import TralignError
+from tralign.evaluation.meta import folder_methods, with_invocation
+from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
 
 KEY = ["dataset", "method", "pair_id"]
-TEXT_COLUMNS = [
-    "dataset",
-    "method",
-    "pair_id",
-    "condition",
-    "sequence",
-    "tags",
-    "status",
-    "reason",
-    "backend",
-    "map_path",
-    "live_path",
-]
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
 FINISHED = ("ok", "no-estimate")
-
-COLUMNS = [
-    "dataset",
-    "method",
-    "pair_id",
-    "condition",
-    "sequence",
-    "position",
-    "tags",
-    "gt",
-    "estimate",
-    "abs_error",
-    "status",
-    "reason",
-    "matches",
-    "inliers",
-    "score",
-    "confidence",
-    "runtime_ms",
-    "prepare_map_ms",
-    "prepare_live_ms",
-    "compare_ms",
-    "backend",
-    "map_path",
-    "live_path",
-    "finished_at",
-]
 
 
 # Lock files this process holds. A forked pool worker inherits them; closing its copies keeps
@@ -144,41 +109,29 @@ class RunStore:
                 tmp.unlink()
 
     def begin(self, datasets: dict[str, dict[str, Any]], methods: dict[str, dict[str, Any]], invocation: dict[str, Any]) -> None:
-        """Check that this invocation belongs to the experiment in the folder, then record it.
+        """Check that this invocation belongs to the experiment in the folder, then record it
+        (:func:`tralign.evaluation.meta.with_invocation`). Call it holding :meth:`locked`."""
+        self.write_meta(with_invocation(self.read_meta(), self.dir, datasets, methods, invocation))
 
-        ``datasets`` maps a data-set name to its record (``loader``, ``options``, ``pairs``,
-        ``sha256``...), ``methods`` a spec to its configuration. Call it holding :meth:`locked`.
-        """
-        meta = self.read_meta()
-        for name, record in datasets.items():
-            _check_same_dataset(self.dir, name, meta.get("datasets", {}).get(name), record)
-        for spec, config in methods.items():
-            stored = meta.get("methods", {}).get(spec)
-            if stored is not None and stored != config:
-                raise ConfigError(
-                    f"method {spec!r} has a different configuration than the results already in {self.dir} "
-                    "(the code or its defaults changed); use a new --out folder"
-                )
-        meta.setdefault("created", invocation.get("started"))
-        meta.setdefault("methods", {}).update(methods)
-        stored_sets = meta.setdefault("datasets", {})
-        for name, record in datasets.items():
-            merged = dict(record)
-            previous = stored_sets.get(name)
-            if previous is not None and "conditions" in {**previous.get("options", {}), **record["options"]}:
-                # an invocation without --condition evaluated the clean pairs
-                conditions = set(previous.get("options", {}).get("conditions", ["clean"])) | set(
-                    record["options"].get("conditions", ["clean"])
-                )
-                merged["options"] = {**previous["options"], **record["options"], "conditions": sorted(conditions)}
-            stored_sets[name] = merged
-        invocation = {
-            **invocation,
-            "datasets": {n: {"pairs": r.get("pairs"), "sha256": r.get("sha256")} for n, r in datasets.items()},
-            "methods": sorted(methods),
-        }
-        meta.setdefault("invocations", []).append(invocation)
-        self.write_meta(meta)
+    @contextmanager
+    def writing(
+        self,
+        datasets: dict[str, dict[str, Any]],
+        methods: dict[str, dict[str, Any]],
+        invocation: dict[str, Any],
+        flush_seconds: float = 2.0,
+    ) -> Iterator[RunWriter]:
+        """The folder held for one run (:meth:`locked`), this invocation recorded (:meth:`begin`),
+        and the :class:`RunWriter` the run's rows go through; rows not yet written are written
+        on the way out, whatever ends the run."""
+        with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
+            self.begin(datasets, methods, invocation)
+            self.check_writable()  # fail now, not at the first flush with pairs computed and lost
+            writer = RunWriter(self, invocation, flush_seconds)
+            try:
+                yield writer
+            finally:
+                writer.flush()
 
     def exists(self) -> bool:
         return self.meta_path.is_file() or self.parts_dir.is_dir()
@@ -213,7 +166,8 @@ class RunStore:
         _atomic_write_bytes(self.dir / name, text.encode())
 
     # --- results ---
-    def append(self, rows: list[dict[str, Any]]) -> None:
+    def append(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Write ``rows`` (column -> value, e.g. :meth:`ResultRow.record`) as one new part."""
         if not rows:
             return
         self.parts_dir.mkdir(parents=True, exist_ok=True)
@@ -264,7 +218,7 @@ class RunStore:
     def finished_keys(self) -> set[tuple[str, str, str]]:
         frame = self.read(columns=["status"])
         done = frame[frame["status"].isin(FINISHED)]
-        return set(zip(done["dataset"], done["method"], done["pair_id"]))
+        return set(zip(done["dataset"], done["method"], done["pair_id"], strict=False))
 
     def compact(self) -> None:
         """Merge all parts into one (atomically), e.g. at the end of a run.
@@ -317,6 +271,48 @@ class RunStore:
             part.unlink(missing_ok=True)
 
 
+class RunWriter:
+    """One run's writes to its folder (see :meth:`RunStore.writing`): the pairs it finished
+    before, its rows, at least every ``flush_seconds`` (a kill loses at most that much), and
+    what a finished run leaves."""
+
+    def __init__(self, store: RunStore, invocation: dict[str, Any], flush_seconds: float):
+        self.store, self.invocation, self.flush_seconds = store, invocation, flush_seconds
+        #: ``(dataset, method, pair id)`` of the pairs finished by earlier runs: skipped
+        self.finished = store.finished_keys()
+        self._buffer: list[dict[str, Any]] = []
+        self._last_flush = time.monotonic()
+
+    def add(self, row: ResultRow) -> None:
+        self._buffer.append(row.record())
+        if time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        self.store.append(self._buffer)
+        self._buffer, self._last_flush = [], time.monotonic()
+
+    def complete(self) -> None:
+        """The run got through its work: one part instead of many, and, for an experiment,
+        ``experiment.yaml`` with the methods of every invocation in the folder, so that
+        ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
+        self.flush()
+        self.store.compact()
+        experiment = self.invocation.get("experiment")
+        if experiment is not None:
+            methods = folder_methods(self.store.read_meta())
+            methods += [m for m in experiment["methods"] if m not in methods]
+            self.store.write_text("experiment.yaml", yaml.safe_dump({**experiment, "methods": methods}, sort_keys=False))
+
+
+def load_results(run_dir: str | Path) -> pd.DataFrame:
+    """The results of a run folder, one row per (dataset, method, pair): see :meth:`RunStore.read`."""
+    store = RunStore(run_dir)
+    if not store.exists():
+        raise TralignError(f"{run_dir}: not a run folder (no meta.json or results/)")
+    return store.read()
+
+
 def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     try:
         return pd.read_parquet(part, columns=columns)
@@ -324,35 +320,6 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
         raise
     except Exception as err:  # a foreign or damaged file must not hide the rest
         raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
-
-
-def _identity(record: dict[str, Any]) -> dict[str, Any]:
-    """What makes two loads of a data set the same pairs: its loader and options
-    (protocol, reference, ...). Condition options are compared only when both runs name them."""
-    return {
-        "loader": record.get("loader"),
-        "options": {k: v for k, v in record.get("options", {}).items() if k not in CONDITION_OPTIONS},
-    }
-
-
-def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None, new: dict[str, Any]) -> None:
-    if stored is None:
-        return
-    old_id, new_id = _identity(stored), _identity(new)
-    for key in ("condition_seed", "condition_severity"):
-        a, b = stored.get("options", {}).get(key), new.get("options", {}).get(key)
-        if a is not None and b is not None and a != b:
-            old_id["options"][key], new_id["options"][key] = a, b
-    if old_id != new_id:
-        raise ConfigError(
-            f"data set {name!r} is already in run folder {run_dir} as {_describe(old_id)}; this command asks for "
-            f"{_describe(new_id)}. One run folder holds one experiment: use the same options or a new --out folder"
-        )
-
-
-def _describe(identity: dict[str, Any]) -> str:
-    options = ", ".join(f"{k}={v}" for k, v in sorted(identity["options"].items())) or "default options"
-    return f"loader {identity['loader']} ({options})"
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:

@@ -1,0 +1,159 @@
+"""What a run folder's ``meta.json`` keeps, and when a new invocation belongs in the folder.
+
+One run folder holds one experiment: per data set its loader and options (protocol,
+reference...), per method its configuration, and one record per invocation (command,
+versions, commit, host...). These are the rules on those records, without any file: the
+store (:mod:`tralign.evaluation.store`) reads and writes them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from tralign.errors import ConfigError
+
+if TYPE_CHECKING:  # reading a run folder needs no loader
+    from tralign.datasets import Dataset
+
+PACKAGES = ("tralign", "numpy", "scipy", "pandas", "pyarrow", "opencv-contrib-python-headless", "mahotas", "torch", "onnxruntime")
+#: options of a synthetic-condition run; another invocation may add conditions to a run folder
+CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if out.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=here, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def dataset_record(ds: Dataset) -> dict[str, Any]:
+    """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
+    return {
+        "root": str(ds.root),
+        "loader": ds.loader,
+        "options": json.loads(json.dumps(ds.options, default=str)),
+        "pairs": len(ds),
+        "sha256": ds.checksum(),
+        "problems": [str(p) for p in ds.problems],
+    }
+
+
+def invocation_record(command: str | None, threads: int, jobs: int) -> dict[str, Any]:
+    return {
+        "command": command or " ".join(sys.argv),
+        "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        "pid": os.getpid(),
+        "git_commit": git_commit(),
+        "versions": package_versions(),
+        "threads": threads,
+        "jobs": jobs,
+        "host": platform.node(),
+    }
+
+
+def with_invocation(
+    meta: dict[str, Any],
+    run_dir: Path,
+    datasets: dict[str, dict[str, Any]],
+    methods: dict[str, dict[str, Any]],
+    invocation: dict[str, Any],
+) -> dict[str, Any]:
+    """``meta`` (changed in place and returned) with this invocation recorded, after checking
+    that it belongs to the experiment in the folder (a ConfigError naming ``run_dir`` if not).
+
+    ``datasets`` maps a data-set name to its record (:func:`dataset_record`), ``methods`` a
+    spec to its configuration.
+    """
+    for name, record in datasets.items():
+        _check_same_dataset(run_dir, name, meta.get("datasets", {}).get(name), record)
+    for spec, config in methods.items():
+        stored = meta.get("methods", {}).get(spec)
+        if stored is not None and stored != config:
+            raise ConfigError(
+                f"method {spec!r} has a different configuration than the results already in {run_dir} "
+                "(the code or its defaults changed); use a new --out folder"
+            )
+    meta.setdefault("created", invocation.get("started"))
+    meta.setdefault("methods", {}).update(methods)
+    stored_sets = meta.setdefault("datasets", {})
+    for name, record in datasets.items():
+        stored_sets[name] = _merged_dataset(stored_sets.get(name), record)
+    invocation = {
+        **invocation,
+        "datasets": {n: {"pairs": r.get("pairs"), "sha256": r.get("sha256")} for n, r in datasets.items()},
+        "methods": sorted(methods),
+    }
+    meta.setdefault("invocations", []).append(invocation)
+    return meta
+
+
+def folder_methods(meta: dict[str, Any]) -> list[str]:
+    """The methods of every invocation in the folder, in the order they first came."""
+    methods: list[str] = []
+    for invocation in meta.get("invocations", []):
+        methods += [m for m in invocation.get("experiment", {}).get("methods", invocation.get("methods", [])) if m not in methods]
+    return methods
+
+
+def _merged_dataset(previous: dict[str, Any] | None, record: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(record)
+    if previous is not None and "conditions" in {**previous.get("options", {}), **record["options"]}:
+        # an invocation without --condition evaluated the clean pairs
+        conditions = set(previous.get("options", {}).get("conditions", ["clean"])) | set(
+            record["options"].get("conditions", ["clean"])
+        )
+        merged["options"] = {**previous["options"], **record["options"], "conditions": sorted(conditions)}
+    return merged
+
+
+def _identity(record: dict[str, Any]) -> dict[str, Any]:
+    """What makes two loads of a data set the same pairs: its loader and options
+    (protocol, reference, ...). Condition options are compared only when both runs name them."""
+    return {
+        "loader": record.get("loader"),
+        "options": {k: v for k, v in record.get("options", {}).items() if k not in CONDITION_OPTIONS},
+    }
+
+
+def _check_same_dataset(run_dir: Path, name: str, stored: dict[str, Any] | None, new: dict[str, Any]) -> None:
+    if stored is None:
+        return
+    old_id, new_id = _identity(stored), _identity(new)
+    for key in ("condition_seed", "condition_severity"):
+        a, b = stored.get("options", {}).get(key), new.get("options", {}).get(key)
+        if a is not None and b is not None and a != b:
+            old_id["options"][key], new_id["options"][key] = a, b
+    if old_id != new_id:
+        raise ConfigError(
+            f"data set {name!r} is already in run folder {run_dir} as {_describe(old_id)}; this command asks for "
+            f"{_describe(new_id)}. One run folder holds one experiment: use the same options or a new --out folder"
+        )
+
+
+def _describe(identity: dict[str, Any]) -> str:
+    options = ", ".join(f"{k}={v}" for k, v in sorted(identity["options"].items())) or "default options"
+    return f"loader {identity['loader']} ({options})"
