@@ -1,20 +1,10 @@
-"""Statistics the thesis judges methods by (§5.3–5.5), beyond the summary of ``metrics``.
+"""Paired comparison of methods on the same pairs (thesis §5.5).
 
-All errors are absolute errors ``e = |estimate - gt|`` in px, where estimates and ground
-truth are shifts ``x_live - x_map`` (tralign's sign convention). A pair with no estimate is a
-*failure*: it counts against every failure rate and threshold curve, but has no error, so it
-is left out of moments and of paired tests (which then report how many such pairs there were).
-
-* :func:`moments` / :func:`normality`: skewness and excess kurtosis with population moments
-  (the thesis's formulas), plus a plain-words verdict using the thesis's rule of thumb.
-* :func:`paired_test`, :func:`compare_methods`: one-sided Wilcoxon signed-rank test on the
-  pairs where both methods produced an estimate, a paired t-test only where the differences
-  look normal, the matched-pairs rank-biserial effect size, Holm correction per family, and
-  bootstrap intervals of the paired differences (``tralign.evaluation.intervals``).
-* :func:`select_best`: the best method of a set by the coverage-aware ranking (or a statistic).
-* :func:`adjust_families`: Holm within explicit families; tests that cannot reach alpha are marked.
-* :func:`threshold_curve`: share of pairs with ``e <= t`` for ``t = 0..200`` px.
-* :func:`run_lengths`: per traversal, the longest run of consecutive failures.
+One-sided Wilcoxon signed-rank test on the pairs where both methods produced an estimate
+(pairs where only one did are counted), a paired t-test only where the differences look
+normal, the matched-pairs rank-biserial effect size, Holm correction per family, and
+bootstrap intervals (:mod:`tralign.evaluation.intervals`) of the paired differences; the best
+method of a set by the coverage-aware ranking.
 """
 
 from __future__ import annotations
@@ -27,17 +17,9 @@ import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, in_report_order, iter_groups, long_groups, rank_methods, summarize
-
-
-def _sps() -> Any:
-    """``scipy.stats``, imported on first use: the import costs about 0.8 s (scipy parses its
-    docstrings), which the figures of a report (the grouping and error helpers of this module)
-    never need: a worker that draws them runs without it."""
-    from scipy import stats as sps
-
-    return sps
-
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, iter_groups, rank_methods, summarize
+from tralign.evaluation.stats.errors import failures, scored
+from tralign.evaluation.stats.shape import normality, scipy_stats
 
 #: ``alternative`` names accepted by :func:`paired_test`, in terms of ``d = e_method - e_baseline``
 ALTERNATIVES = {
@@ -47,128 +29,6 @@ ALTERNATIVES = {
     "greater": "greater",
     "two-sided": "two-sided",
 }
-#: thesis §5.4: |skew| > 1 is highly skewed, |skew| < 0.5 approximately symmetric
-SKEW_SYMMETRIC, SKEW_HIGH = 0.5, 1.0
-#: excess kurtosis beyond this is called heavy- (or light-) tailed
-KURTOSIS_NORMAL = 1.0
-
-
-# --- grouping ----------------------------------------------------------------------------
-
-
-def scored(results: pd.DataFrame) -> pd.DataFrame:
-    """Attempted pairs with ground truth: input errors are not attempts (as in ``metrics``)."""
-    return results[(results["status"] != "error") & results["gt"].notna()]
-
-
-def errors_of(frame: pd.DataFrame) -> np.ndarray:
-    """Absolute errors of the pairs with an estimate (failures by no-estimate are excluded)."""
-    ok = frame[(frame["status"] == "ok") & frame["abs_error"].notna()]
-    return ok["abs_error"].astype(float).to_numpy()
-
-
-def failures(frame: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
-    """Boolean per row: no estimate, or ``e > threshold`` (the ``metrics`` definition)."""
-    err = frame["abs_error"].astype(float).to_numpy()
-    has = (frame["status"] == "ok").to_numpy() & ~np.isnan(err)
-    return ~has | (np.where(has, err, 0.0) > threshold)
-
-
-# --- distribution shape ------------------------------------------------------------------
-
-
-def moments(x: Sequence[float] | np.ndarray) -> tuple[float | None, float | None]:
-    """Skewness and excess kurtosis with population moments (thesis §5.4).
-
-    ``skew = m3 / m2**1.5`` and ``kurtosis = m4 / m2**2 - 3`` with ``m_k = mean((x - mean)**k)``,
-    i.e. scipy's ``bias=True`` estimators. ``None`` for fewer than 3 values or constant data.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    if len(x) < 3 or np.ptp(x) == 0:
-        return None, None
-    return float(_sps().skew(x, bias=True)), float(_sps().kurtosis(x, fisher=True, bias=True))
-
-
-@dataclass
-class Normality:
-    n: int
-    skew: float | None
-    kurtosis: float | None
-    plausible: bool
-    verdict: str
-
-
-def normality(x: Sequence[float] | np.ndarray) -> Normality:
-    """Skewness, excess kurtosis and a plain-words verdict on normality.
-
-    Normality is called *plausible* when the distribution is approximately symmetric
-    (``|skew| < 0.5``, the thesis's rule) and its tails are close to a normal's
-    (``|excess kurtosis| < 1``). This is a rule of thumb for choosing a test, not a test.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    skew, kurt = moments(x)
-    return _judge(len(x), skew, kurt)
-
-
-def _judge(n: int, skew: float | None, kurt: float | None) -> Normality:
-    if skew is None or kurt is None:
-        return Normality(n, None, None, False, f"cannot judge: {n} values" + (" (all equal)" if n >= 3 else ""))
-    if abs(skew) > SKEW_HIGH:
-        shape = f"highly skewed ({'right' if skew > 0 else 'left'}, |skew| > {SKEW_HIGH:g})"
-    elif abs(skew) >= SKEW_SYMMETRIC:
-        shape = f"moderately skewed ({'right' if skew > 0 else 'left'})"
-    else:
-        shape = "approximately symmetric"
-    if kurt > KURTOSIS_NORMAL:
-        tails = "heavy tails"
-    elif kurt < -KURTOSIS_NORMAL:
-        tails = "light tails"
-    else:
-        tails = "normal-like tails"
-    plausible = abs(skew) < SKEW_SYMMETRIC and abs(kurt) < KURTOSIS_NORMAL
-    verdict = f"{shape}, {tails}: " + ("normality plausible" if plausible else "not normal")
-    return Normality(n, skew, kurt, plausible, verdict)
-
-
-def distribution_table(results: pd.DataFrame, by: str | None = None) -> pd.DataFrame:
-    """Per (dataset, method, group): number of errors, skewness, excess kurtosis, verdict.
-
-    Population central moments per group from one groupby (``m_k = mean((x - mean)**k)``),
-    the same estimators as :func:`moments`.
-    """
-    columns = ["dataset", "method", "group", "n_estimated", "skew", "kurtosis", "verdict"]
-    data = scored(results)
-    if data.empty:
-        return pd.DataFrame(columns=columns)
-    long = long_groups(data, by)
-    err = pd.to_numeric(long["abs_error"], errors="coerce")
-    e = err.where((long["status"].astype(str) == "ok") & err.notna())
-    frame = pd.DataFrame({"dataset": long["dataset"], "method": long["method"], "group": long["group"].astype(str), "e": e})
-    keys = ["dataset", "method", "group"]
-    dev = frame["e"] - frame.groupby(keys, sort=False)["e"].transform("mean")
-    frame = frame.assign(d2=dev**2, d3=dev**3, d4=dev**4)
-    agg = (
-        frame.groupby(keys, sort=False)
-        .agg(
-            n_estimated=("e", "count"), lo=("e", "min"), hi=("e", "max"), m2=("d2", "mean"), m3=("d3", "mean"), m4=("d4", "mean")
-        )
-        .reset_index()
-    )
-    agg = in_report_order(agg, data)
-    judged = []
-    for n, lo, hi, m2, m3, m4 in zip(agg["n_estimated"], agg["lo"], agg["hi"], agg["m2"], agg["m3"], agg["m4"]):
-        if n < 3 or hi == lo:  # as moments(): too few values, or all equal
-            judged.append(_judge(int(n), None, None))
-        else:
-            judged.append(_judge(int(n), float(m3 / m2**1.5), float(m4 / m2**2 - 3)))
-    agg["n_estimated"] = agg["n_estimated"].astype(int)
-    agg["skew"] = [j.skew for j in judged]
-    agg["kurtosis"] = [j.kurtosis for j in judged]
-    agg["verdict"] = [j.verdict for j in judged]
-    return agg[columns]
-
-
-# --- paired tests ------------------------------------------------------------------------
 
 
 @dataclass
@@ -238,7 +98,7 @@ def rank_biserial(d: np.ndarray) -> float | None:
     d = d[d != 0]
     if len(d) == 0:
         return None
-    ranks = _sps().rankdata(np.abs(d))
+    ranks = scipy_stats().rankdata(np.abs(d))
     r_plus, r_minus = ranks[d > 0].sum(), ranks[d < 0].sum()
     return float((r_plus - r_minus) / (r_plus + r_minus))
 
@@ -277,10 +137,10 @@ def paired_test(e_baseline: np.ndarray, e_method: np.ndarray, alternative: str =
     if np.count_nonzero(d) == 0:
         out["note"] = "no non-zero differences: Wilcoxon test not defined"
         return out
-    res = _sps().wilcoxon(b, a, zero_method="wilcox", alternative=alt)
+    res = scipy_stats().wilcoxon(b, a, zero_method="wilcox", alternative=alt)
     out["w"], out["p"] = float(res.statistic), float(res.pvalue)
     if norm.plausible and len(d) >= 3 and np.std(d) > 0:
-        t = _sps().ttest_rel(b, a, alternative=alt)
+        t = scipy_stats().ttest_rel(b, a, alternative=alt)
         out["t"], out["p_t"] = float(t.statistic), float(t.pvalue)
         out["cohen_dz"] = float(np.mean(d) / np.std(d, ddof=1))
     return out
@@ -324,7 +184,7 @@ def adjust_families(rows: Sequence[PairedResult], alpha: float = 0.05) -> None:
                 if row.min_p is not None:
                     reason = f"cannot reach alpha={alpha:g} with n={row.n - row.n_zero} (smallest possible p {row.min_p:.2g})"
                     row.note = f"{row.note}; {reason}" if row.note else reason
-        for row, adj in zip(testable, holm([r.p for r in testable])):
+        for row, adj in zip(testable, holm([r.p for r in testable]), strict=False):
             row.p_holm = adj
 
 
@@ -509,131 +369,3 @@ def compare_methods(
 
 def paired_frame(rows: Sequence[PairedResult]) -> pd.DataFrame:
     return pd.DataFrame([r.as_dict() for r in rows], columns=list(PairedResult.__dataclass_fields__))
-
-
-# --- curves and sequences ----------------------------------------------------------------
-
-DEFAULT_THRESHOLDS = np.arange(0, 201, 1.0)
-
-
-def threshold_curve(results: pd.DataFrame, thresholds: Sequence[float] | np.ndarray = DEFAULT_THRESHOLDS) -> pd.DataFrame:
-    """Per (dataset, method, threshold ``t``): share of pairs with an estimate and ``e <= t``.
-
-    ``fail_rate = 1 - success`` matches ``metrics``' failure at that threshold; pairs
-    without an estimate never succeed, so a curve may stay below 1 (BearNav's plots).
-    """
-    t = np.asarray(thresholds, dtype=np.float64)
-    rows = []
-    for (dataset, method), frame in scored(results).groupby(["dataset", "method"], sort=False):
-        e = errors_of(frame)
-        n = len(frame)
-        if n == 0:
-            continue
-        success = np.searchsorted(np.sort(e), t, side="right") / n
-        rows.append(
-            pd.DataFrame(
-                {"dataset": dataset, "method": method, "threshold": t, "success": success, "fail_rate": 1 - success, "n": n}
-            )
-        )
-    if not rows:
-        return pd.DataFrame(columns=["dataset", "method", "threshold", "success", "fail_rate", "n"])
-    return pd.concat(rows, ignore_index=True)
-
-
-def longest_run(flags: Sequence[bool] | np.ndarray) -> int:
-    """Length of the longest run of consecutive ``True`` values."""
-    best = cur = 0
-    for f in flags:
-        cur = cur + 1 if f else 0
-        best = max(best, cur)
-    return best
-
-
-def run_lengths(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
-    """Per (dataset, method, traversal): pairs, failures and the longest run of consecutive failures.
-
-    A traversal is a ``sequence``; its pairs are taken in ``position`` order (pair id when no
-    position is known). Failure is ``metrics``' definition: no estimate or ``e > threshold``.
-    """
-    frame = scored(results)
-    columns = ["dataset", "method", "sequence", "n", "failures", "longest_run"]
-    if frame.empty:
-        return pd.DataFrame(columns=columns)
-    # one sort and a few grouped cumulative sums instead of a Python loop per traversal
-    frame = pd.DataFrame(
-        {
-            "dataset": frame["dataset"].to_numpy(),
-            "method": frame["method"].to_numpy(),
-            "sequence": frame["sequence"].fillna("").astype(str).to_numpy(),
-            "_p": pd.to_numeric(frame["position"], errors="coerce").to_numpy(),
-            "pair_id": frame["pair_id"].to_numpy(),
-            "fail": failures(frame, threshold),
-        }
-    )
-    frame["_dm"] = frame.groupby(["dataset", "method"], sort=False, dropna=False).ngroup()  # first-appearance order
-    frame = frame.sort_values(["_dm", "sequence", "_p", "pair_id"], kind="stable")
-    keys = ["_dm", "sequence"]
-    # a run is the failures after the last success: number the runs by counting successes
-    frame["_run"] = (~frame["fail"]).astype(int).groupby([frame[k] for k in keys]).cumsum()
-    lengths = frame[frame["fail"]].groupby([*keys, "_run"]).size().groupby(level=keys).max()
-    out = frame.groupby(keys, sort=True).agg(
-        dataset=("dataset", "first"), method=("method", "first"), n=("fail", "size"), failures=("fail", "sum")
-    )
-    out["longest_run"] = lengths.reindex(out.index).fillna(0).astype(int)
-    out = out.reset_index()
-    out["sequence"] = out["sequence"].replace("", "(none)")
-    out["failures"] = out["failures"].astype(int)
-    return out[columns]
-
-
-def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, ks: Sequence[int] = (1, 2, 3, 5)) -> pd.DataFrame:
-    """Per (dataset, method): traversals, the longest failure run over all traversals and the
-    share of traversals with a run of at least ``k`` consecutive failures, for each ``k``."""
-    runs = run_lengths(results, threshold)
-    rows = []
-    for (dataset, method), frame in runs.groupby(["dataset", "method"], sort=False):
-        row: dict[str, Any] = {
-            "dataset": dataset,
-            "method": method,
-            "traversals": len(frame),
-            "max_run": int(frame["longest_run"].max()),
-            "mean_longest_run": float(frame["longest_run"].mean()),
-        }
-        for k in ks:
-            row[f"share_run_ge_{k}"] = float((frame["longest_run"] >= k).mean())
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
-    """The thesis's table layout: rows N, Mean, RMSE, Std dev, Skew, Kurtosis, Fail %; one
-    column per group of ``by`` plus ``All``; one block per (dataset, method)."""
-    summary = summarize(results, by=by, threshold=threshold)
-    dist = distribution_table(results, by=by)
-    # the k-th row of a (dataset, method, group) matches the k-th: a condition called "all" repeats the key
-    keys = ["dataset", "method", "group"]
-    summary = summary.assign(_k=summary.groupby(keys, sort=False).cumcount())
-    dist = dist.assign(_k=dist.groupby(keys, sort=False).cumcount())
-    merged = summary.merge(dist[[*keys, "_k", "skew", "kurtosis"]], on=[*keys, "_k"], how="left")
-    blocks = []
-    for (dataset, method), frame in merged.groupby(["dataset", "method"], sort=False):
-        # the overall row comes first from summarize; by position, since a condition may be called "all"
-        groups = [*frame["group"].iloc[1:], "all"]
-        frame = pd.concat([frame.iloc[1:], frame.iloc[:1]])
-        block = pd.DataFrame(
-            {
-                "N": frame["n"],
-                "Mean": frame["mean"],
-                "RMSE": frame["rmse"],
-                "Std dev": frame["std"],
-                "Skew": frame["skew"],
-                "Kurtosis": frame["kurtosis"],
-                "Fail %": 100 * frame["fail_rate"].astype(float),
-            }
-        ).T
-        block.columns = [*groups[:-1], "All"]
-        block.insert(0, "statistic", block.index)
-        block.insert(0, "method", method)
-        block.insert(0, "dataset", dataset)
-        blocks.append(block.reset_index(drop=True))
-    return pd.concat(blocks, ignore_index=True) if blocks else pd.DataFrame()
