@@ -17,8 +17,8 @@ import pytest
 
 from tralign.datasets import open_dataset, sample_path
 from tralign.datasets.synthetic import known_shift_pairs
-from tralign.evaluation.options import BLOCK_PAIRS
 from tralign.evaluation.metrics import summarize
+from tralign.evaluation.options import BLOCK_PAIRS
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method

@@ -20,7 +20,7 @@ def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
     out = summary.merge(ranked, on=["dataset", "method", "group"], how="left", sort=False)
     out["rank"] = out["rank"].astype("Int64")
     cols = list(summary.columns)
-    return out[cols[:3] + ["rank"] + cols[3:]]
+    return out[[*cols[:3], "rank", *cols[3:]]]
 
 
 @app.command("summary")

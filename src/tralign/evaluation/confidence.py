@@ -228,7 +228,7 @@ def isotonic_fit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     values: list[float] = []
     weights: list[float] = []
     sizes: list[int] = []
-    for s, c in zip(sums, counts):
+    for s, c in zip(sums, counts, strict=False):
         values.append(s / c)
         weights.append(c)
         sizes.append(1)
@@ -286,6 +286,7 @@ def add_confidence_columns(
     out = summary.copy()
     for column in ("aurc", "fail_at_90", "ece"):
         out[column] = [
-            values.get((str(d), str(m), str(g)), {}).get(column) for d, m, g in zip(out["dataset"], out["method"], out["group"])
+            values.get((str(d), str(m), str(g)), {}).get(column)
+            for d, m, g in zip(out["dataset"], out["method"], out["group"], strict=True)
         ]
     return out

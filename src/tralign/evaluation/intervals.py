@@ -15,8 +15,9 @@ falls back to the percentile interval where its jackknife is degenerate (few clu
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -89,7 +90,8 @@ def bootstrap_interval(
         block = (block_end < k[:, None]).sum(axis=1)  # the first block whose running weight reaches k
         before = np.where(block > 0, block_end[rows, np.maximum(block - 1, 0)], 0)
         inside = np.cumsum(weights[rows, block], axis=1, dtype=weight_type)
-        return block * _BLOCK + (inside < (k - before)[:, None]).sum(axis=1)
+        index: np.ndarray = block * _BLOCK + (inside < (k - before)[:, None]).sum(axis=1)
+        return index
 
     def weighted(idx: np.ndarray, axis: int = -1) -> np.ndarray:
         idx = np.moveaxis(np.asarray(idx), axis, -1)
@@ -131,7 +133,15 @@ def bootstrap_interval(
     return Interval(None, None, "bootstrap degenerate")
 
 
-def _scipy_bootstrap(data, statistic, n_resamples, batch, confidence, method, seed):
+def _scipy_bootstrap(
+    data: np.ndarray,
+    statistic: Callable[..., np.ndarray],
+    n_resamples: int,
+    batch: int,
+    confidence: float,
+    method: str,
+    seed: int,
+) -> Any:
     from scipy import stats as sps  # slow to import: only when intervals are asked for
 
     return sps.bootstrap(

@@ -19,6 +19,7 @@ they are counted in ``n_input_errors`` and left out of everything else.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -177,8 +178,8 @@ def add_intervals(
     long = _long_groups(results, by)
     long = long[(long["status"].astype(str) != "error") & long["gt"].notna()]
     parts = {k: f for k, f in long.groupby(["dataset", "method", "group"], sort=False)}
-    out: dict[str, list] = {c: [] for c in CI_COLUMNS}
-    seen: set[tuple] = set()
+    out: dict[str, list[Any]] = {c: [] for c in CI_COLUMNS}
+    seen: set[tuple[str, str]] = set()
     for row in summary.itertuples(index=False):
         # the first "all" row of a method is the overall one (a condition may be called "all" too)
         key = (row.dataset, row.method, str(row.group))
@@ -195,11 +196,12 @@ def add_intervals(
         e = err.to_numpy(float)
         fail = (~has | (np.where(has, e, 0.0) > threshold)).astype(float)
         lab_est = None if labels is None else labels[has]
-        for stat, values, lab, what in (
+        measured: tuple[tuple[str, np.ndarray, np.ndarray | None, iv.Statistic], ...] = (
             ("fail_rate", fail, labels, "mean"),
             ("median", e[has], lab_est, "median"),
             ("mean", e[has], lab_est, "mean"),
-        ):
+        )
+        for stat, values, lab, what in measured:
             interval = iv.bootstrap_interval(values, what, lab, confidence=confidence, n_resamples=reps, seed=seed)
             out[f"{stat}_lo"].append(interval.low)
             out[f"{stat}_hi"].append(interval.high)
