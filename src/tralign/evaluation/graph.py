@@ -121,11 +121,11 @@ class Scheduler(ABC):
             future = self.finished.get()
             yield from self.handlers.pop(future)(future.result())
 
-    def submit(self, handler: Callable[[Any], list[ResultRow]], fn: Callable[..., Any], *args: Any) -> Any:
+    def submit(self, handler: Callable[[Any], list[ResultRow]], fn: Callable[..., Any], *args: Any) -> None:
+        """Submit ``fn(*args)``; ``handler`` gets its result when the main loop takes it."""
         future = self.executor.submit(fn, *args)
         self.handlers[future] = handler
         self.executor.when_done(future, self.finished.put)
-        return future
 
     def open_block(self, block: range) -> None:
         """Queue the block's comparisons and submit the preparation of the images they lack."""

@@ -46,9 +46,6 @@ class Interval:
         return self.low is not None and self.high is not None and (self.high < value or self.low > value)
 
 
-NO_INTERVAL = Interval(None, None, "none")
-
-
 def bootstrap_interval(
     values: np.ndarray,
     statistic: Statistic = "mean",

@@ -90,8 +90,7 @@ def evaluate(
         report = RunReport(skipped=skipped)
         if on_start:
             on_start(len(todo))
-        with _sigterm_as_interrupt():
-            executor = make_executor(options)
+        with _sigterm_as_interrupt(), make_executor(options) as executor:  # closing it stops the workers
             # A task run in this process gets the methods built here; a worker builds its own.
             task_settings = TaskSettings.of(options)
             bench = Workbench(task_settings, aligners) if executor.runs_here else task_settings
@@ -111,7 +110,6 @@ def evaluate(
                 report.interrupted = True
             finally:
                 rows.close()
-                executor.close()  # stops the workers of a parallel run
         if not report.interrupted:
             writer.complete()
     return report
@@ -137,4 +135,5 @@ def _sigterm_as_interrupt() -> Iterator[None]:
             signal.signal(signal.SIGTERM, previous)
 
 
-__all__ = ["ExecutionOptions", "RunReport", "evaluate", "load_results"]
+# load_results lives in the store; reporting/, docs/ and scripts/ still import it from here.
+__all__ = ["RunReport", "evaluate", "load_results"]
