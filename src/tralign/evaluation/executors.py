@@ -1,8 +1,8 @@
 """Where an evaluation's tasks run: in this process, in a local process pool, or on Dask.
 
-The runner builds the same two-stage work for all three (prepare each image once, then
-compare pairs with the prepared images) and only submits tasks and waits for them here, so
-the results do not depend on the executor. Results always come back to the driver, which
+The task graph (:mod:`tralign.evaluation.graph`) is the same for all three (prepare each image
+once, then compare pairs with the prepared images) and only submits tasks and waits for them
+here, so the results do not depend on the executor. Results always come back to the driver, which
 is the only writer of the run folder; on Dask, prepared images do not: they stay on the
 worker that made them and go from worker to worker (see ``Executor.keeps_results``).
 
@@ -37,7 +37,6 @@ class Executor(ABC):
 
     #: how many tasks can run at once
     workers: int = 1
-    name: str = ""
     #: a task's result can stay where it was computed, and a future of it be an argument of
     #: later tasks (Dask): prepared images then never pass through the driver
     keeps_results: bool = False
@@ -65,7 +64,6 @@ class Executor(ABC):
 class SerialExecutor(Executor):
     """Runs each task at once, in this process (the default: timings stay undisturbed)."""
 
-    name = "serial"
     runs_here = True
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
@@ -212,8 +210,6 @@ def start_method(threads: int = 1) -> str:
 class PoolExecutor(Executor):
     """``jobs`` worker processes on this machine, started as :func:`start_method` says."""
 
-    name = "process-pool"
-
     def __init__(self, jobs: int, threads: int = 1, method: str | None = None):
         from multiprocessing import get_context
 
@@ -254,7 +250,6 @@ class DaskExecutor(Executor):
     worker must see the data at the paths the driver uses (a shared file system).
     """
 
-    name = "dask"
     keeps_results = True
 
     def __init__(self, address: str, jobs: int = 2, threads: int = 1, processes: bool = True):
@@ -280,7 +275,6 @@ class DaskExecutor(Executor):
             self._client = Client(address)
         self._client.run(set_up_evaluation_process, threads)
         self.workers = max(1, sum(self._client.nthreads().values()))
-        self.address = address
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
