@@ -20,7 +20,10 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-DATA = Path(os.environ.get("TRALIGN_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+from tralign.datasets.public import data_root  # noqa: E402  (after the thread settings: it imports numpy)
+
+# $TRALIGN_DATA, else ../shared/data beside the repository, else where `tralign data get` puts the sets (as the tests)
+DATA = data_root(shared=Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
 
 def machine() -> dict[str, Any]:

@@ -161,7 +161,7 @@ def main() -> None:
     args = parser.parse_args()
     pin_threads(1)
     from tralign.reporting.report import build_report
-    from tralign.reporting.tables import format_summary
+    from tralign.reporting.summary import format_summary
 
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"

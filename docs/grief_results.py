@@ -17,7 +17,8 @@ import sys
 
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import clean_value, format_summary
+from tralign.reporting.summary import format_summary
+from tralign.reporting.tables import clean_value
 
 
 def main() -> None:

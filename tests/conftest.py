@@ -1,17 +1,20 @@
-"""Shared fixtures. Real-data tests find the full sets through TRALIGN_DATA (default
-../shared/data next to the repository) and skip, with the reason shown, when absent."""
+"""Shared fixtures. Real-data tests find the full sets (michigan/ and stromovka/) in, in this order:
+``$TRALIGN_DATA`` if set; ``../shared/data`` next to the repository if it exists (CI); else the
+folder ``tralign data get`` writes to (``~/.local/share/tralign`` on Linux). They skip, with
+the reason shown, when the sets are not there."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from tralign.datasets.public import data_root
+
 REPO = Path(__file__).resolve().parents[1]
-DATA_ROOT = Path(os.environ.get("TRALIGN_DATA", REPO.parent / "shared" / "data"))
+DATA_ROOT = data_root(shared=REPO.parent / "shared" / "data")
 
 cv2.setNumThreads(1)
 
@@ -26,7 +29,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 @pytest.fixture(scope="session")
 def data_root() -> Path:
     if not (DATA_ROOT / "michigan").is_dir() or not (DATA_ROOT / "stromovka").is_dir():
-        pytest.skip(f"full data sets not found at {DATA_ROOT} (set TRALIGN_DATA)")
+        pytest.skip(f"full data sets not found at {DATA_ROOT} (`tralign data get michigan stromovka`, or set TRALIGN_DATA)")
     return DATA_ROOT
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from typer.testing import CliRunner
 
 from tralign.cli.main import app
 from tralign.datasets import open_dataset, sample_path
+from tralign.datasets.public import data_root
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import Experiment
 from tralign.evaluation.runner import load_results
@@ -105,7 +107,12 @@ def test_data_paths_expand_environment_variables(tmp_path, monkeypatch):
     experiment = Experiment.from_file(_write(tmp_path, "out: $HOME/r\ndatasets: ['${TRALIGN_DATA}/michigan']\nmethods: [sift]\n"))
     assert experiment.datasets[0].path == Path("/somewhere/michigan") and "$" not in str(experiment.out)
     monkeypatch.delenv("TRALIGN_DATA")
-    assert Experiment.from_file(tmp_path / "exp.yaml").datasets[0].path == Path("../shared/data/michigan")
+    # unset: where the tests look (../shared/data if it exists, else where `tralign data get` puts the sets)
+    assert Experiment.from_file(tmp_path / "exp.yaml").datasets[0].path == data_root() / "michigan"
+    monkeypatch.chdir(tmp_path)  # no ../shared/data here
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg"))
+    if sys.platform == "linux":
+        assert Experiment.from_file(tmp_path / "exp.yaml").datasets[0].path == tmp_path / "xdg" / "tralign" / "michigan"
     with pytest.raises(ConfigError, match="environment variable NOPE_NOT_SET is not set"):
         Experiment.from_file(_write(tmp_path, "out: x\ndatasets: [$NOPE_NOT_SET/m]\nmethods: [sift]\n"))
 

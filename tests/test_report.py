@@ -15,6 +15,8 @@ from tralign.datasets import open_dataset, sample_path
 from tralign.evaluation.runner import evaluate
 from tralign.evaluation.store import RunStore
 from tralign.reporting import report
+from tralign.reporting.stats_tables import summary_tables
+from tralign.reporting.tables import latex_escape
 
 EVIL = '<script>alert("x")</script>&amp $\\bad_1$'  # unescaped, "$\bad$" would crash matplotlib's mathtext
 
@@ -123,14 +125,14 @@ def test_report_numbers_match_summary(built):
     from tralign.evaluation.runner import load_results
 
     summary = summarize(load_results(run)).set_index("method")
-    (table,) = report.summary_tables(load_results(run), None, 35.0)
+    (table,) = summary_tables(load_results(run), None, 35.0)
     shown = table.frame.set_index("method")
     assert shown.loc["ref", "mean px"] == summary.loc["ref", "mean"]
     assert table.cell("mean px", shown.loc["ref", "mean px"]) == f"{summary.loc['ref', 'mean']:.1f}"
 
 
 def test_latex_escape():
-    assert report.latex_escape("a_b & 50% $x$ #1 {y} ~ ^ \\") == (
+    assert latex_escape("a_b & 50% $x$ #1 {y} ~ ^ \\") == (
         r"a\_b \& 50\% \$x\$ \#1 \{y\} \textasciitilde{} \textasciicircum{} \textbackslash{}"
     )
 
@@ -293,79 +295,3 @@ def _files(out):
     found = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
     found["index.html"] = re.sub(rb"Generated [0-9T:+-]+\.", b"Generated (time).", found["index.html"])
     return found
-
-
-@pytest.fixture
-def started(monkeypatch):
-    """Forking allowed even where earlier tests left torch imported (the worker never uses it);
-    the workers that FigureWorker.start returned are collected."""
-    monkeypatch.setenv("TRALIGN_START_METHOD", "fork")
-    workers = []
-    start = report.FigureWorker.start.__func__
-
-    def spy(cls, *args):
-        worker = start(cls, *args)
-        workers.append(worker)
-        return worker
-
-    monkeypatch.setattr(report.FigureWorker, "start", classmethod(spy))
-    return workers
-
-
-def test_figures_drawn_in_a_worker_are_the_same_files(tmp_path, started):
-    run = _confident_run(tmp_path)
-    report.build_report(run, tmp_path / "serial", match_views=False, n_resamples=99, jobs=1)
-    assert started == []  # --jobs 1: everything in this process
-    seen = []
-    report.build_report(
-        run, tmp_path / "parallel", match_views=False, n_resamples=99, jobs=2, progress=lambda d, t, w: seen.append((d, t))
-    )
-    (worker,) = started
-    assert worker is not None and worker.process.exitcode == 0  # drawn there, and reaped
-    serial, parallel = _files(tmp_path / "serial"), _files(tmp_path / "parallel")
-    assert sorted(serial) == sorted(parallel)
-    assert len([f for f in serial if f.endswith(".png")]) == len([f for f in serial if f.endswith(".svg")]) == 10
-    assert [f for f in serial if serial[f] != parallel[f]] == []  # PNG, SVG, page, Markdown and LaTeX byte for byte
-    assert [d for d, _ in seen] == list(range(1, len(seen) + 1)) and {t for _, t in seen} == {len(seen)}
-
-
-def test_cli_report_jobs_1_draws_the_figures_in_process(tmp_path, started):
-    run = _abstainer_run(tmp_path)
-    res = CliRunner().invoke(
-        app, ["report", str(run), "-o", str(tmp_path / "out"), "--no-match-views", "--jobs", "1", "--resamples", "99"]
-    )
-    assert res.exit_code == 0, res.output
-    assert started == [] and len(list((tmp_path / "out" / "figures").glob("*.png"))) == 4
-    assert "--jobs" in CliRunner().invoke(app, ["report", "--help"]).output
-
-
-def test_a_failing_figure_worker_raises_a_clear_error(tmp_path, started, monkeypatch):
-    run = _abstainer_run(tmp_path)
-
-    def no_fonts(*args):
-        raise RuntimeError("no fonts here")
-
-    monkeypatch.setattr(report, "dataset_figures", no_fonts)  # the forked worker calls it, not this process
-    with pytest.raises(report.TralignError, match="failed in the worker process: RuntimeError: no fonts here") as err:
-        report.build_report(run, tmp_path / "r", match_views=False, n_resamples=99, by=(), jobs=2)
-    assert "no_fonts" in str(err.value.__cause__)  # the worker's traceback
-    assert started[0] is not None and not started[0].process.is_alive()
-
-
-def test_a_killed_figure_worker_does_not_hang_the_report(tmp_path, started, monkeypatch):
-    import os
-    import signal
-
-    run = _abstainer_run(tmp_path)
-    monkeypatch.setattr(report, "dataset_figures", lambda *args: os.kill(os.getpid(), signal.SIGKILL))
-    with pytest.raises(report.TralignError, match=r"figure worker process \(pid \d+\) was killed by SIGKILL.*--jobs 1"):
-        report.build_report(run, tmp_path / "r", match_views=False, n_resamples=99, by=(), jobs=2)
-
-
-def test_report_jobs_default_follows_the_cores_this_process_may_use(monkeypatch):
-    monkeypatch.setattr(report.os, "sched_getaffinity", lambda pid: {0}, raising=False)
-    assert report.report_jobs() == 1
-    monkeypatch.setattr(report.os, "sched_getaffinity", lambda pid: {0, 3}, raising=False)
-    assert report.report_jobs() == 2 and report.report_jobs(1) == 1 and report.report_jobs(4) == 4
-    with pytest.raises(report.ConfigError):
-        report.report_jobs(0)

@@ -117,7 +117,7 @@ def test_markdown_tables_escape_pipes_and_newlines():
 
 
 def test_report_tables_md_escapes_pipes_and_newlines():
-    from tralign.reporting.report import Table, table_markdown
+    from tralign.reporting.tables import Table, table_markdown
 
     frame = pd.DataFrame({"method": ["a|b", "line\nbreak"], "condition|x": ["n|ight", "day"]})
     rows = [line for line in table_markdown(Table("t", frame)).splitlines() if line.startswith("|")]

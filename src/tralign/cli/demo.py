@@ -13,7 +13,7 @@ from tralign.cli.evaluate import run_with_progress
 from tralign.datasets import sample_path
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import format_summary
+from tralign.reporting.summary import format_summary
 
 DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
 #: added when present (they come from other modules that may be optional)

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import importlib.metadata as metadata
 import json
-import os
 import re
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import typer
 from rich.console import Console
@@ -161,14 +159,16 @@ def plugin_checks() -> list[Check]:
 
 
 def data_check() -> Check:
-    root = Path(os.environ.get("TRALIGN_DATA", "../shared/data"))
+    from tralign.datasets.public import data_root
+
+    root = data_root()
     found = (root / "michigan").is_dir() and (root / "stromovka").is_dir()
     return Check(
         "data",
         str(root),
         found,
         "full data sets found" if found else "not found: real-data tests skip",
-        "" if found else "export TRALIGN_DATA=/path/to/data (with michigan/ and stromovka/)",
+        "" if found else "tralign data get michigan stromovka (or export TRALIGN_DATA=/path/with/michigan/and/stromovka)",
     )
 
 

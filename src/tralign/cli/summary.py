@@ -11,7 +11,8 @@ from tralign.cli.app import app
 from tralign.cli.common import CLUSTERS, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import FORMATS, format_summary
+from tralign.reporting.summary import format_summary
+from tralign.reporting.tables import FORMATS
 
 
 def with_rank(summary: pd.DataFrame) -> pd.DataFrame:

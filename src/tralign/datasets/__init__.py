@@ -44,6 +44,8 @@ def open_dataset(path: str | Path, loader: str | None = None, **options: Any) ->
     dataset = load(path, **kwargs)
     if not isinstance(dataset, Dataset):
         raise ConfigError(f"loader {name!r} returned {type(dataset).__name__}, not Dataset")
+    if dataset.source is None:
+        dataset.source = path
     return dataset
 
 

@@ -32,6 +32,8 @@ class Dataset:
     options: dict[str, object] = field(default_factory=dict)
     problems: list[DataError] = field(default_factory=list)
     color: bool = False
+    #: the path it was opened from (a manifest file, or the folder given); ``root`` is the folder image paths start from
+    source: Path | None = None
 
     def __iter__(self) -> Iterator[Pair]:
         return iter(self.pairs)

@@ -13,6 +13,7 @@ tags       ``;``-separated flags, e.g. ``uncertain`` (annotator not confident)
 id         pair id (default ``row<N>``)
 =========  ===========================================================================
 
+A folder holding ``pairs.csv`` (or ``pairs.yaml`` / ``pairs.yml``) is read as that manifest.
 Paths may not leave the manifest's folder (or the ``root`` given). Pairs tagged
 ``uncertain`` are left out unless ``include_uncertain=True``, as the thesis did.
 A bad row is reported with the manifest's path and line and left out; the others load.
@@ -34,8 +35,22 @@ SUFFIXES = (".csv", ".yaml", ".yml")
 REQUIRED = ("map", "live")
 
 
+#: the manifest a folder may hold: ``tralign evaluate mydata`` reads ``mydata/pairs.csv``
+FOLDER_MANIFESTS = tuple(f"pairs{suffix}" for suffix in SUFFIXES)
+
+
 def detect(path: Path) -> bool:
+    if path.is_dir():
+        return any((path / name).is_file() for name in FOLDER_MANIFESTS)
     return path.is_file() and path.suffix.lower() in SUFFIXES
+
+
+def _folder_manifest(folder: Path) -> Path:
+    found = [folder / name for name in FOLDER_MANIFESTS if (folder / name).is_file()]
+    if len(found) != 1:
+        listing = " and ".join(p.name for p in found) or "no " + " or ".join(FOLDER_MANIFESTS)
+        raise DataError(f"a manifest folder needs exactly one of {', '.join(FOLDER_MANIFESTS)}; found {listing}", path=folder)
+    return found[0]
 
 
 Row = tuple[int, "dict[str, Any] | DataError"]
@@ -192,7 +207,12 @@ def _integer(value: Any) -> int:
 
 
 def load(path: Path, include_uncertain: bool = False, root: str | Path | None = None, name: str | None = None) -> Dataset:
+    """The pairs of manifest ``path``, or of ``path/pairs.csv`` (``.yaml``, ``.yml``) for a folder,
+    which then names the data set."""
     path = Path(path)
+    if path.is_dir():
+        name = name or path.name
+        path = _folder_manifest(path)
     base = Path(root) if root is not None else path.parent
     resolve = _Resolver(base)
     where = "row" if path.suffix.lower() == ".csv" else "entry"
@@ -225,6 +245,7 @@ def load(path: Path, include_uncertain: bool = False, root: str | Path | None = 
         loader="manifest",
         options={"include_uncertain": include_uncertain},
         problems=problems,
+        source=path,
     )
 
 

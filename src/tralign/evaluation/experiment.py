@@ -31,8 +31,6 @@ import yaml
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError
 
-DEFAULT_DATA = "../shared/data"
-
 
 @dataclass
 class DatasetSpec:
@@ -198,8 +196,11 @@ _VARIABLE = re.compile(r"\$(\w+)|\$\{(\w+)\}")
 
 
 def expand(text: str, where: str = "experiment") -> str:
-    """``$VAR``/``${VAR}`` from the environment; ``TRALIGN_DATA`` defaults to ../shared/data as in the tests."""
-    env = {"TRALIGN_DATA": DEFAULT_DATA, **os.environ}
+    """``$VAR``/``${VAR}`` from the environment; ``TRALIGN_DATA`` defaults to where the tests look
+    (:func:`tralign.datasets.public.data_root`: ../shared/data if it exists, else where ``tralign data get`` puts the sets)."""
+    from tralign.datasets.public import data_root
+
+    env = {"TRALIGN_DATA": str(data_root()), **os.environ}
 
     def value(match: re.Match[str]) -> str:
         name = match.group(1) or match.group(2)

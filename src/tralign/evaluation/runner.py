@@ -129,6 +129,8 @@ def dataset_record(ds: Dataset) -> dict[str, Any]:
     """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
     return {
         "root": str(ds.root),
+        # what the report reopens: for a manifest the file, not its folder (``root``)
+        "source": str(ds.source or ds.root),
         "loader": ds.loader,
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),

@@ -13,6 +13,7 @@ import pandas as pd
 
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import RANKING_RULE, rank_methods, summarize
+from tralign.reporting.summary import summary_table
 from tralign.reporting.tables import (
     Formatter,
     Span,
@@ -24,7 +25,6 @@ from tralign.reporting.tables import (
     fmt_px,
     fmt_span,
     fmt_w,
-    summary_table,
 )
 
 ALTERNATIVE_WORDS = {
@@ -52,12 +52,15 @@ def summary_tables(
     n_resamples: int = 999,
     seed: int = 0,
     cluster: str | None = "auto",
+    summary: pd.DataFrame | None = None,
 ) -> list[Table]:
-    """One table per data set: overall (``by=None``, ranked, with intervals if ``ci``) or per group."""
+    """One table per data set: overall (``by=None``, ranked, with intervals if ``ci``) or per group.
+    ``summary``: ``metrics.summarize`` of ``results`` with these options, when the caller has it already."""
     out = []
-    summary = summarize(
-        results, by=by, threshold=threshold, ci=ci and by is None, cluster=cluster, n_resamples=n_resamples, seed=seed
-    )
+    if summary is None:
+        summary = summarize(
+            results, by=by, threshold=threshold, ci=ci and by is None, cluster=cluster, n_resamples=n_resamples, seed=seed
+        )
     if by is None:
         ranked = rank_methods(summary)
         order = {d: i for i, d in enumerate(results["dataset"].unique())}
@@ -104,7 +107,7 @@ def thesis_tables(results: pd.DataFrame, by: str, threshold: float) -> list[Tabl
         # formats depend on the row (N vs mean...): pre-format the value columns to text
         cells = wide.copy().astype(object)
         for col in wide.columns[2:]:
-            cells[col] = [fmt_for(s)(v) for s, v in zip(wide["statistic"], wide[col])]
+            cells[col] = [fmt_for(s)(v) for s, v in zip(wide["statistic"], wide[col], strict=False)]
         out.append(
             Table(
                 f"{dataset}: thesis layout by {by} (|error| px over pairs with an estimate; "
@@ -151,9 +154,9 @@ def paired_display(rows: Sequence[stats.PairedResult], wide: bool = True) -> tup
         "median baseline px": frame["median_baseline"],
         "median method px": frame["median_method"],
         "median d px": frame["median_diff"],
-        "median d 95% CI": [Span(a, b) for a, b in zip(frame["median_diff_lo"], frame["median_diff_hi"])],
+        "median d 95% CI": [Span(a, b) for a, b in zip(frame["median_diff_lo"], frame["median_diff_hi"], strict=False)],
         "Δ fail %": frame["fail_diff"],
-        "Δ fail 95% CI": [Span(a, b) for a, b in zip(frame["fail_diff_lo"], frame["fail_diff_hi"])],
+        "Δ fail 95% CI": [Span(a, b) for a, b in zip(frame["fail_diff_lo"], frame["fail_diff_hi"], strict=False)],
         "W": frame["w"],
         "p": frame["p"],
         "p (Holm)": frame["p_holm"],

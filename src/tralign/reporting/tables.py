@@ -13,7 +13,7 @@ from __future__ import annotations
 import io
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,14 +156,14 @@ class Table:
         """(text, raw value) per cell; formatted once per frame, since a report renders each table three times."""
         cells = self._cells()
         if cells.rows is None:
-            raws = zip(*cells.raws) if cells.raws else [()] * len(self.frame)
-            cells.rows = [list(zip(t, r)) for t, r in zip(self.row_texts(), raws)]
+            raws = zip(*cells.raws, strict=False) if cells.raws else [()] * len(self.frame)
+            cells.rows = [list(zip(t, r, strict=False)) for t, r in zip(self.row_texts(), raws, strict=False)]
         return cells.rows
 
     def row_texts(self) -> list[tuple[str, ...]]:
         """The formatted cells, row by row."""
         texts = self._cells().texts
-        return list(zip(*texts)) if texts else [()] * len(self.frame)
+        return list(zip(*texts, strict=False)) if texts else [()] * len(self.frame)
 
     def sort_numbers(self) -> list[list[float | None]]:
         """Per column, the number each cell sorts by (see :func:`numeric`)."""
@@ -233,10 +233,10 @@ def table_html(table: Table) -> str:
     head = "".join(f"<th>{esc(str(c))}</th>" for c in table.frame.columns)
     numbers = table.sort_numbers()
     body = []
-    for texts, nums in zip(table.row_texts(), zip(*numbers) if numbers else [()] * len(table.frame)):
+    for texts, nums in zip(table.row_texts(), zip(*numbers, strict=False) if numbers else [()] * len(table.frame), strict=False):
         cells = [
             f'<td data-v="{num!r}" class="num">{esc(text)}</td>' if num is not None else f"<td>{esc(text)}</td>"
-            for text, num in zip(texts, nums)
+            for text, num in zip(texts, nums, strict=False)
         ]
         body.append("<tr>" + "".join(cells) + "</tr>")
     note = f'<p class="note">{esc(table.note)}</p>' if table.note else ""
@@ -309,27 +309,6 @@ def table_latex(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table_terminal(table: Table, width: int = 160) -> str:
-    from rich.console import Console
-    from rich.table import Table as RichTable
-    from rich.text import Text
-
-    shown = RichTable(title=table.title or None, caption=table.note or None, show_lines=False)
-    for column, is_num in zip(table.frame.columns, table.numeric_columns()):
-        shown.add_column(str(column), justify="right" if is_num else "left")
-    for row in table.rows():
-        shown.add_row(*[Text(text) for text, _ in row])  # Text: data never read as rich markup
-    # never cut a cell to "stro…": widen the console to the table's natural width (up to a cap)
-    natural = Console(width=10_000, file=io.StringIO()).measure(shown).maximum
-    console = Console(record=True, width=min(max(width, natural), 400), file=io.StringIO())
-    console.print(shown)
-    return console.export_text()
-
-
-def table_records(table: Table) -> list[dict[str, Any]]:
-    return records(table.frame)
-
-
 def render(table: Table, fmt: str, raw: pd.DataFrame | None = None) -> str:
     """``table`` as ``fmt`` (one of :data:`FORMATS`); JSON and CSV write ``raw`` (default: the
     table's own frame) so machines get unformatted numbers."""
@@ -343,6 +322,8 @@ def render(table: Table, fmt: str, raw: pd.DataFrame | None = None) -> str:
     if fmt == "markdown":
         return table_markdown(table, heading=False)
     if fmt == "table":
+        from tralign.reporting.terminal import table_terminal  # rich is only needed here
+
         return table_terminal(table)
     raise ValueError(f"format must be one of {', '.join(FORMATS)}")
 
@@ -358,88 +339,3 @@ def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: s
 
     table = Table("", frame, {c: text for c in frame.columns}, n_text_columns=n_text_columns)
     return table_markdown(table, heading=False).rstrip("\n")
-
-
-# --- the summary -------------------------------------------------------------------------
-
-SUMMARY_FORMATS: dict[str, Formatter] = {
-    "rank": fmt_int,
-    "n": fmt_int,
-    "n_estimated": fmt_int,
-    "mean": fmt_px,
-    "median": fmt_px,
-    "rmse": fmt_px,
-    "std": fmt_px,
-    "fail_rate": fmt_pct,
-    "coverage": fmt_pct,
-    "ms_per_pair": fmt_ms,
-    "n_input_errors": fmt_int,
-    "aurc": fmt_pct,
-    "fail_at_90": fmt_pct,
-}
-SUMMARY_NAMES = {
-    "rank": "rank",
-    "n": "N",
-    "n_estimated": "est.",
-    "mean": "mean px",
-    "median": "median px",
-    "rmse": "RMSE px",
-    "std": "std px",
-    "fail_rate": "fail %",
-    "coverage": "coverage %",
-    "ms_per_pair": "ms/pair",
-    "n_input_errors": "input errors",
-    "aurc": "AURC %",
-    "fail_at_90": "fail@90 %",
-}
-#: interval columns of ``metrics.summarize(ci=True)``, shown as one ``[low, high]`` cell after their statistic
-INTERVALS = {
-    "mean": ("mean_lo", "mean_hi", 1.0),
-    "median": ("median_lo", "median_hi", 1.0),
-    "fail_rate": ("fail_rate_lo", "fail_rate_hi", 100.0),
-}
-
-
-def summary_table(
-    summary: pd.DataFrame,
-    threshold: float | None = None,
-    title: str = "",
-    keep: Sequence[str] = ("dataset", "method", "group"),
-    rename_group: str | None = None,
-    confidence: float = 0.95,
-) -> Table:
-    """The summary of ``metrics.summarize`` as a :class:`Table`: known columns named and
-    formatted, intervals (when present) as ``[low, high]`` next to their statistic, and any
-    other column (e.g. one added by another module) shown as it is."""
-    hidden = {lo for lo, _, _ in INTERVALS.values()} | {hi for _, hi, _ in INTERVALS.values()} | {"dataset", "method", "group"}
-    columns: dict[str, Any] = {c: summary[c].to_numpy() for c in keep if c in summary}
-    formats: dict[str, Formatter] = {}
-    names = dict(SUMMARY_NAMES)
-    if threshold is not None:
-        names["fail_rate"] = f"fail % (>{threshold:g} px)"
-    level = f"{100 * confidence:g}% CI"
-    for col in summary.columns:
-        if col in hidden or col in keep:
-            continue
-        name = names.get(col, col)
-        columns[name] = summary[col].to_numpy()
-        formats[name] = SUMMARY_FORMATS.get(col, default_format)
-        if col in INTERVALS and INTERVALS[col][0] in summary:
-            lo, hi, scale = INTERVALS[col]
-            ci_name = f"{'fail' if col == 'fail_rate' else col} {level}"
-            columns[ci_name] = [Span(clean_value(a), clean_value(b)) for a, b in zip(summary[lo], summary[hi])]
-            formats[ci_name] = fmt_span(scale)
-    frame = pd.DataFrame(columns)
-    if rename_group and "group" in frame:
-        frame = frame.rename(columns={"group": rename_group})
-    n_text = len([c for c in keep if c in summary])
-    return Table(title, frame, formats, n_text_columns=n_text)
-
-
-def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None, note: str = "") -> str:
-    """``summary`` as text; JSON and CSV keep every raw column (intervals as ``*_lo`` / ``*_hi``)."""
-    if fmt not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}")
-    table = summary_table(summary, threshold)
-    table.note = note
-    return render(table, fmt, raw=summary)

@@ -1,0 +1,245 @@
+"""``tralign data get``: download a public set's files, each verified against the manifest.
+
+Each file is fetched from ``BASE/<path in the repository>`` (default: the repository's raw files
+at the manifest's commit, over HTTPS) into ``DEST/<set>/<path below the set's folder>.part``,
+and renamed to its final name only once its size and git blob SHA-1 match the manifest
+(:mod:`tralign.datasets.public`). So:
+
+* a finished file is always a verified one; files already there and verified are skipped;
+* an interrupted download resumes from its ``.part`` with an HTTP range request (a server that
+  ignores the range sends the whole file, which then replaces the part);
+* a file whose hash does not match (corrupt on the server, on the way or on disk) is deleted and
+  fetched again from scratch, up to ``attempts`` times; a server that sends more bytes than the
+  manifest's size is refused at once (nothing is written past that size);
+* one file that cannot be had does not stop the others: they are all listed in the error at the end.
+
+Only this module opens network connections, and only when ``tralign data get`` runs it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tralign.datasets.public import Manifest, RemoteFile
+from tralign.errors import ConfigError, TralignError
+
+CHUNK = 1 << 16
+TIMEOUT_S = 30.0
+
+#: called with the number of bytes just received or checked
+Advance = Callable[[int], None]
+
+
+class FetchError(TralignError):
+    """One file could not be fetched; ``retry`` says whether another attempt may help."""
+
+    def __init__(self, message: str, retry: bool = True):
+        super().__init__(message)
+        self.retry = retry
+
+
+@dataclass
+class FetchReport:
+    """What :func:`get_dataset` did: files fetched, resumed and skipped, and failures (path: why)."""
+
+    fetched: int = 0
+    resumed: int = 0
+    skipped: int = 0
+    refetched: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+
+
+def git_blob_sha1(path: Path, size: int) -> str:
+    """git's blob hash of the file, ``sha1(b"blob <size>\\0" + content)``, read in chunks."""
+    digest = hashlib.sha1(b"blob %d\0" % size)
+    with path.open("rb") as f:
+        while chunk := f.read(CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def is_verified(path: Path, remote: RemoteFile) -> bool:
+    """Whether ``path`` holds exactly the manifest's file (size first: cheap and catches truncation)."""
+    try:
+        if path.stat().st_size != remote.size:
+            return False
+        return git_blob_sha1(path, remote.size) == remote.sha1
+    except OSError:
+        return False
+
+
+def check_base_url(url: str) -> str:
+    if not re.match(r"^https?://[^/\s]+", url):
+        raise ConfigError(f"--base-url must be an http:// or https:// URL, not {url!r}")
+    return url.rstrip("/")
+
+
+def file_url(base_url: str, remote: RemoteFile) -> str:
+    from urllib.parse import quote
+
+    return f"{base_url}/{quote(remote.path)}"
+
+
+def _open(url: str, offset: int, timeout: float) -> Any:
+    from urllib.error import HTTPError, URLError
+    from urllib.request import Request, urlopen
+
+    from tralign import __version__
+
+    headers = {"User-Agent": f"tralign/{__version__}"}
+    if offset:
+        headers["Range"] = f"bytes={offset}-"
+    try:
+        return urlopen(Request(url, headers=headers), timeout=timeout)
+    except HTTPError as err:
+        # 4xx: the file is not there (or not for us); another try would get the same answer
+        raise FetchError(f"HTTP {err.code} {err.reason} from {url}", retry=err.code >= 500) from None
+    except URLError as err:
+        raise FetchError(f"cannot reach {url}: {err.reason}") from None
+
+
+def _start_offset(response: Any, offset: int, url: str) -> int:
+    """Where the body starts in the file: ``offset`` for a range answer, 0 for the whole file."""
+    if offset and response.status == 206:
+        found = re.match(r"bytes (\d+)-", response.headers.get("Content-Range", ""))
+        if not found or int(found.group(1)) != offset:
+            raise FetchError(f"{url}: range answer starts at {response.headers.get('Content-Range')!r}, asked for {offset}")
+        return offset
+    if response.status != 200:
+        raise FetchError(f"{url}: unexpected HTTP status {response.status}")
+    return 0
+
+
+def download(url: str, part: Path, remote: RemoteFile, advance: Advance, timeout: float = TIMEOUT_S) -> int:
+    """Append ``url``'s bytes to ``part`` (resuming from its size); return the bytes received.
+
+    Never writes beyond the manifest's size: a server that has more to send is refused."""
+    offset = part.stat().st_size if part.exists() else 0
+    received = 0
+    with _open(url, offset, timeout) as response:
+        start = _start_offset(response, offset, url)
+        length = response.headers.get("Content-Length")
+        if length is not None and length.isdigit() and start + int(length) > remote.size:
+            raise FetchError(
+                f"{url}: the server offers {start + int(length)} bytes, the manifest says {remote.size}", retry=False
+            )
+        remaining = remote.size - start
+        with part.open("r+b" if start else "wb") as f:
+            f.seek(start)
+            f.truncate()
+            while remaining > 0:
+                chunk = response.read(min(CHUNK, remaining))
+                if not chunk:
+                    break
+                f.write(chunk)
+                remaining -= len(chunk)
+                received += len(chunk)
+                advance(len(chunk))
+            if remaining == 0 and response.read(1):
+                raise FetchError(f"{url}: the server sent more than the manifest's {remote.size} bytes", retry=False)
+    return received
+
+
+def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance, attempts: int = 3) -> str:
+    """Make ``target`` the verified file; return ``"skipped"``, ``"fetched"``, ``"resumed"`` or
+    ``"refetched"`` (a corrupt copy was replaced). Raises :class:`FetchError` when it cannot."""
+    import http.client
+
+    if is_verified(target, remote):
+        advance(remote.size)
+        return "skipped"
+    outcome = "fetched"
+    if target.exists():
+        target.unlink()  # wrong size or hash: never trusted again
+        outcome = "refetched"
+    part = target.with_name(target.name + ".part")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    url = file_url(base_url, remote)
+    counted = 0  # this file's bytes shown by ``advance`` so far
+
+    def step(n: int) -> None:
+        nonlocal counted
+        counted += n
+        advance(n)
+
+    problem = "no attempt made"
+    for _ in range(attempts):
+        have = part.stat().st_size if part.exists() else 0
+        if have > remote.size:
+            part.unlink()
+            have = 0
+        if have and outcome == "fetched":
+            outcome = "resumed"
+        step(have - counted)
+        try:
+            if have < remote.size:  # a complete part (a run stopped before checking it) is checked below
+                download(url, part, remote, step)
+            problem = ""
+        except FetchError as err:
+            if not err.retry:
+                part.unlink(missing_ok=True)
+                raise FetchError(f"{remote.path}: {err}", retry=False) from None
+            problem = str(err)
+        except (http.client.HTTPException, OSError) as err:  # cut off, timed out: the next attempt resumes
+            problem = f"{url}: {type(err).__name__}: {err}"
+        done = part.stat().st_size if part.exists() else 0
+        if done == remote.size:
+            if git_blob_sha1(part, remote.size) == remote.sha1:
+                os.replace(part, target)
+                return outcome
+            part.unlink()  # complete but wrong: start over
+            step(-counted)
+            problem = f"{url}: checksum mismatch (its git blob SHA-1 is not the manifest's {remote.sha1})"
+            outcome = "refetched"
+        elif not problem:
+            problem = f"{url}: the connection closed after {done} of {remote.size} bytes"
+    raise FetchError(f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)")
+
+
+def get_dataset(
+    manifest: Manifest,
+    name: str,
+    dest: Path,
+    base_url: str | None = None,
+    advance: Advance | None = None,
+    on_file: Callable[[RemoteFile, str], None] | None = None,
+    attempts: int = 3,
+) -> FetchReport:
+    """Fetch every file of set ``name`` into ``dest/name/``; see the module's docstring.
+
+    ``advance(n)`` follows the bytes (verified files already there count at once),
+    ``on_file(file, outcome)`` each file's outcome (``failed: ...`` for a failure)."""
+    files = manifest.files_of(name)
+    base = check_base_url(base_url) if base_url else manifest.base_url()
+    root = Path(dest) / name
+    root.mkdir(parents=True, exist_ok=True)
+    needed = sum(f.size for f in files if not (root / f.local).is_file())
+    free = shutil.disk_usage(root).free
+    if needed > free:
+        raise TralignError(f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free")
+    report = FetchReport()
+    step = advance or (lambda n: None)
+    for remote in files:
+        try:
+            outcome = fetch_file(remote, root / remote.local, base, step, attempts)
+        except FetchError as err:
+            report.failed.append(str(err))
+            outcome = f"failed: {err}"
+        else:
+            if outcome == "skipped":
+                report.skipped += 1
+            else:
+                report.fetched += 1
+                report.resumed += outcome == "resumed"
+                if outcome == "refetched":
+                    report.refetched.append(remote.path)
+        if on_file is not None:
+            on_file(remote, outcome)
+    return report
