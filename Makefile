@@ -23,6 +23,7 @@ install: $(STAMP)
 
 demo: install
 	$(BIN)/tralign demo
+	@echo "tralign is installed in $(VENV): run '. $(VENV)/bin/activate' to type tralign, or call $(BIN)/tralign"
 
 test: install
 	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.

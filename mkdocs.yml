@@ -11,8 +11,10 @@ theme:
   features:
     - navigation.sections
     - content.code.copy
+extra_css:
+  - stylesheets/extra.css   # method names in tables never wrap mid-name
 hooks:
-  - docs/hooks.py      # result tables from docs/results/*.json
+  - docs/hooks.py      # result tables from docs/results/*.json; dead links in the built site fail --strict
 plugins:
   - search
   - mkdocstrings:
@@ -41,6 +43,7 @@ validation:
 nav:
   - Home: index.md
   - Getting started:
+      - The first hour: first-hour.md
       - Experiments and run folders: experiments.md
       - Data sets and formats: datasets.md
   - Methods:

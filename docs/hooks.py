@@ -37,9 +37,15 @@ machine and its load average before and after follows the table.
 from __future__ import annotations
 
 import json
+import logging
 import re
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote, urlsplit
+
+# a warning under mkdocs's logger fails `mkdocs build --strict`
+log = logging.getLogger("mkdocs.hooks.tralign")
 
 DOCS = Path(__file__).resolve().parent
 # The generated body (optional) runs to the end marker, never across the next table's marker.
@@ -247,3 +253,42 @@ def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:
         return replace_tables(markdown)
     except TableError as err:  # a clean build error naming the page, not a traceback
         raise PluginError(f"{page.file.src_path}: {err}") from None
+
+
+# --- dead links ----------------------------------------------------------------------------
+# mkdocs reports a link to a file that ``exclude_docs`` removes (results/*.json) only at INFO,
+# which --strict lets through: the built site is checked instead, every relative link of every page.
+
+
+class _Links(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.targets: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        for name, value in attrs:
+            if value and ((tag == "a" and name == "href") or (tag in ("img", "script") and name == "src")):
+                self.targets.append(value)
+
+
+def dead_links(site: Path) -> list[str]:
+    """``page: link`` for every relative link in the built ``site`` whose target is not there."""
+    dead = []
+    for page in sorted(site.rglob("*.html")):
+        parser = _Links()
+        parser.feed(page.read_text(encoding="utf-8", errors="replace"))
+        for link in parser.targets:
+            parts = urlsplit(link)
+            if parts.scheme or parts.netloc or not parts.path or parts.path.startswith("/"):
+                continue  # another site, an anchor on this page, or a path only the server resolves
+            target = (page.parent / unquote(parts.path)).resolve()
+            if target.is_dir():
+                target = target / "index.html"
+            if not target.exists():
+                dead.append(f"{page.relative_to(site).as_posix()}: {link}")
+    return dead
+
+
+def on_post_build(config: Any) -> None:
+    for line in dead_links(Path(config["site_dir"])):
+        log.warning(f"dead link in the built site: {line}")

@@ -81,6 +81,8 @@ def test_demo_runs_on_the_bundled_sample(tmp_path):
     result = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--method", "star-brief", "--method", "ncc"])
     assert result.exit_code == 0, result.output
     assert "star-brief" in result.output and "stromovka" in result.output
+    text = " ".join(result.output.split())
+    assert f"results are in {tmp_path / 'demo'}; next: tralign report {tmp_path / 'demo'}" in text
 
 
 def _stored_run(tmp_path):
@@ -118,3 +120,16 @@ def test_nav_prints_through_the_table_model(tmp_path):
     assert md.startswith("| dataset | method | traversals | lost % |")
     rows = json.loads(runner.invoke(app, ["nav", str(run), "-f", "json"]).output)
     assert {r["method"] for r in rows} == {"a", "b"} and "lost_share" in rows[0]
+
+
+def test_evaluate_counts_evaluations_names_every_method_and_skips_an_empty_bar(tmp_path):
+    args = ["evaluate", str(sample_path()), "-m", "ncc", "-m", "phase-correlation", "--limit", "3", "-o", str(tmp_path / "r")]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    text = " ".join(first.output.split())
+    assert "stromovka: 3 pairs" in text and "done: 6 evaluations (3 pairs × 2 methods)" in text
+    assert "evaluating ncc, phase-correlation" in text  # the bar names every method, not the last one
+    again = runner.invoke(app, args)
+    text = " ".join(again.output.split())
+    assert "skipped 6 evaluations" in text and "done: 0 of 6 evaluations" in text
+    assert "0/0" not in text

@@ -230,3 +230,16 @@ def test_the_site_builds_offline_with_strict_checks(tmp_path):
     index = (tmp_path / "site" / "index.html").read_text()
     assert "fonts.googleapis.com" not in index  # theme.font: false
     assert (tmp_path / "site" / "api" / "index.html").read_text().count("doc-object") > 5  # docstrings rendered
+
+
+def test_dead_links_in_the_built_site_are_found(tmp_path):
+    site = tmp_path / "site"
+    (site / "robot").mkdir(parents=True)
+    (site / "api").mkdir()
+    (site / "api" / "index.html").write_text("<p>api</p>")
+    (site / "robot" / "index.html").write_text(
+        '<a href="../results/robot.json">json</a> <a href="../api/">api</a> <a href="#top">top</a>'
+        ' <a href="https://example.org/x">out</a> <img src="../figures/gone.png"> <a href="/abs">abs</a>'
+    )
+    assert hooks.dead_links(site) == ["robot/index.html: ../results/robot.json", "robot/index.html: ../figures/gone.png"]
+    assert hooks.on_post_build.__module__ == hooks.__name__ and hooks.log.name.startswith("mkdocs.")  # --strict counts it

@@ -68,7 +68,7 @@ def test_the_run_folder_keeps_an_experiment_file_that_recreates_it(tmp_path):
     saved = Experiment.from_file(out / "experiment.yaml")
     assert saved.methods == ["ncc", "phase-correlation"] and saved.out == out and saved.limit == 2
     result = runner.invoke(app, ["evaluate", "--config", str(out / "experiment.yaml"), "-q"])
-    assert result.exit_code == 0 and "skipped 4 pairs" in result.output.replace("\n", " ")
+    assert result.exit_code == 0 and "skipped 4 evaluations" in result.output.replace("\n", " ")
 
 
 def test_an_experiment_round_trips_through_its_yaml(tmp_path):

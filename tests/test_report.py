@@ -107,6 +107,17 @@ def test_report_escapes_user_strings_and_embeds_figures(built):
         assert f">{heading}</h2>" in page
 
 
+def test_report_says_what_the_run_shows_first(built):
+    _, out = built
+    page = (out / "index.html").read_text()
+    shows = page.index(">What this run shows</h2>")
+    assert shows < page.index(">Summary</h2>") and shows < page.index("<ul>")
+    paragraph = page[shows : page.index("</section>", shows)]
+    assert "set&lt;1&gt;: 24 pairs, 3 methods." in paragraph and "fewest failures" in paragraph and "<script>" not in paragraph
+    assert "ci_clusters" not in page  # the resampled clusters are said in the table's note, not as a raw column
+    assert (out / "tables.md").read_text().split("\n")[2] == "## What this run shows"
+
+
 def test_report_tables_markdown_and_latex(built):
     _, out = built
     md = (out / "tables.md").read_text()

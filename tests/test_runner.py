@@ -139,7 +139,7 @@ def test_killed_cli_run_resumes(tmp_path, sig):
     frame = load_results(out)
     assert len(frame) == 10 and frame["pair_id"].is_unique
     if partial < 10:
-        assert f"skipped {partial} pairs" in done.stderr.replace("\n", " ")
+        assert f"skipped {partial} evaluations" in done.stderr.replace("\n", " ")
 
 
 def test_changed_method_config_is_refused(tmp_path):
@@ -235,3 +235,23 @@ def test_a_run_holds_a_few_blocks_of_a_generated_data_set_not_all_its_pairs(tmp_
     columns = ["pair_id", "estimate", "status", "gt"]
     lazy = load_results(tmp_path / "lazy").sort_values("pair_id")[columns].reset_index(drop=True)
     assert lazy.equals(load_results(tmp_path / "listed").sort_values("pair_id")[columns].reset_index(drop=True))
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git not installed")
+def test_the_commit_is_dirty_only_when_tracked_files_changed(tmp_path):
+    from tralign.evaluation.runner import git_commit
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", "code.py")
+    git("-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-qm", "one")
+    clean = git_commit(tmp_path)
+    assert clean is not None and len(clean) == 40
+    (tmp_path / "mydata").mkdir()
+    (tmp_path / "mydata" / "pairs.csv").write_text("map,live,gt\n")  # a user's data beside the code
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_commit(tmp_path) == clean + "-dirty"

@@ -66,6 +66,19 @@ def test_moments_match_scipy_biased_estimators_and_handle_degenerate_input():
     assert stats.moments([3.0, 3.0, 3.0]) == (None, None)
 
 
+def test_data_equal_up_to_rounding_has_no_moments_and_no_precision_warning():
+    import warnings
+
+    e = np.random.default_rng(2).uniform(10, 20, 30)
+    d = (e + 5.0) - e  # 5 up to rounding: what a paired test sees for a method offset by a constant
+    assert np.ptp(d) > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy's "catastrophic cancellation" warning would fail here
+        assert stats.moments(d) == (None, None)
+        assert stats.normality(d).skew is None
+        assert stats.moments(d + np.linspace(0, 1e-6, 30)) != (None, None)  # a real spread, however small, counts
+
+
 def test_normality_verdicts():
     symmetric = sps.norm.ppf(np.linspace(0.02, 0.98, 49))
     n = stats.normality(symmetric)
@@ -250,6 +263,7 @@ def test_thesis_table_agrees_with_summarize_and_moments():
     assert list(table.columns) == ["dataset", "method", "day", "night", "All"]
     assert table.loc["N", "All"] == 8 and table.loc["N", "night"] == 3
     assert table.loc["Mean", "day"] == pytest.approx(4.0)
+    assert table.loc["Median", "day"] == pytest.approx(3.0) and table.loc["Median", "All"] == pytest.approx(4.0)
     assert table.loc["Skew", "day"] == pytest.approx(36 / 10**1.5)
     assert table.loc["RMSE", "night"] == pytest.approx(math.sqrt((50**2 + 7**2) / 2))
     assert table.loc["Fail %", "night"] == pytest.approx(100 * 2 / 3)  # 50 px and the no-estimate

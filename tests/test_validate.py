@@ -66,3 +66,23 @@ def test_unloadable_is_an_error(tmp_path: Path) -> None:
     manifest.write_text("left,right\n")
     result = runner.invoke(app, ["validate", str(manifest)])
     assert result.exit_code == 1 and "lacks column" in result.output
+
+
+def _mydata(tmp_path: Path, name: str = "pairs.csv") -> Path:
+    """The README's "your own images" folder: images and a pairs.csv beside them."""
+    folder = tmp_path / "mydata"
+    shutil.copytree(sample_path(), folder / "images")
+    rows = [f"images/season_00/{i:09d}.jpg,images/season_01/{i:09d}.jpg,0,winter" for i in (0, 10, 20)]
+    (folder / name).write_text("map,live,gt,condition\n" + "\n".join(rows) + "\n")
+    return folder
+
+
+def test_a_folder_holding_pairs_csv_validates_as_its_manifest(tmp_path: Path) -> None:
+    folder = _mydata(tmp_path)
+    result = runner.invoke(app, ["validate", str(folder)])
+    assert result.exit_code == 0, result.output
+    ds = open_dataset(folder)
+    assert ds.loader == "manifest" and ds.name == "mydata" and len(ds) == 3 and ds.source == folder / "pairs.csv"
+    (folder / "pairs.yaml").write_text("[]\n")  # two manifests: which one is meant?
+    result = runner.invoke(app, ["validate", str(folder)])
+    assert result.exit_code == 1 and "exactly one of pairs.csv" in result.output

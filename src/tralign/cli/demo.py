@@ -37,10 +37,12 @@ def demo_command(
                 console.print(f"[yellow]skipping {spec}:[/] {err}", highlight=False)
             else:
                 methods.append(spec)
+    temporary = out is None
     out = out or Path(tempfile.mkdtemp(prefix="tralign-demo-"))
     datasets = load_datasets([sample_path()])
     console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
+    console.print(f"run folder: {out}" + (" (a temporary folder; --out DIR keeps the run elsewhere)" if temporary else ""))
     run_with_progress(datasets, methods, out)
     print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
     console.print("10 pairs only: these numbers illustrate the output; docs/results.md has the full-data results.")
-    console.print(f"results: {out}  (try: tralign summary {out} --format markdown)")
+    console.print(f"results are in {out}; next: tralign report {out}  (HTML report in {out / 'report'})", highlight=False)

@@ -26,12 +26,16 @@ def run_with_progress(
     **execution,
 ):
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+    # one label for the whole run: the pairs of all methods interleave, so "the current method" would flicker
+    label = f"evaluating {', '.join(methods)}"
     # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
-        task = bar.add_task("evaluating", total=None)
+        task = bar.add_task(label, total=None)
+        show = throttled_progress(bar, task, 0.1)
 
         def on_start(total: int) -> None:
-            bar.update(task, total=total, refresh=True)
+            # nothing left to do (a finished run re-run): no "0/0" bar
+            bar.update(task, total=total, visible=total > 0, refresh=True)
 
         report = evaluate(
             datasets,
@@ -40,14 +44,14 @@ def run_with_progress(
             command=command_line(),
             threads=threads,
             flush_seconds=flush_seconds,
-            progress=throttled_progress(bar, task, 0.1),
+            progress=lambda done, total, what: show(done, total, label),
             on_start=on_start,
             jobs=jobs,
             provenance=provenance,
             **execution,
         )
     if report.skipped:
-        console.print(f"skipped {report.skipped} pairs already finished in {out}")
+        console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}")
     for line in report.errors:
         console.print(f"[red]input error:[/] {line}", highlight=False)
     if report.interrupted:
@@ -171,8 +175,17 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"
     )
     save_folder_experiment(experiment)
-    console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
+    console.print(done_line(report.attempted, sum(len(ds) for ds in loaded), len(experiment.methods), experiment.out))
     return report
+
+
+def done_line(attempted: int, pairs: int, methods: int, out: Path) -> str:
+    """What a run did, counted as evaluations (one method on one pair), not as pairs."""
+    total = pairs * methods
+    what = f"{attempted} evaluations ({pairs} pairs × {methods} methods)" if attempted == total else f"{attempted} of {total}"
+    if attempted < total:
+        what += f" evaluations ({pairs} pairs × {methods} methods; the others were already done)"
+    return f"done: {what}, results in {out}"
 
 
 def save_folder_experiment(experiment: Experiment) -> Path:

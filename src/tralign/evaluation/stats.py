@@ -81,10 +81,15 @@ def moments(x: Sequence[float] | np.ndarray) -> tuple[float | None, float | None
     """Skewness and excess kurtosis with population moments (thesis §5.4).
 
     ``skew = m3 / m2**1.5`` and ``kurtosis = m4 / m2**2 - 3`` with ``m_k = mean((x - mean)**k)``,
-    i.e. scipy's ``bias=True`` estimators. ``None`` for fewer than 3 values or constant data.
+    i.e. scipy's ``bias=True`` estimators. ``None`` for fewer than 3 values or constant data,
+    which includes data equal up to floating-point rounding (e.g. differences ``(e + 5) - e``):
+    their moments would be rounding noise (scipy warns of "catastrophic cancellation" there).
     """
     x = np.asarray(x, dtype=np.float64)
-    if len(x) < 3 or np.ptp(x) == 0:
+    if len(x) < 3:
+        return None, None
+    spread = float(np.max(np.abs(x - x.mean())))
+    if spread <= 10 * np.finfo(np.float64).eps * abs(float(x.mean())) or spread == 0:  # scipy's own test, or constant
         return None, None
     return float(_sps().skew(x, bias=True)), float(_sps().kurtosis(x, fisher=True, bias=True))
 
@@ -606,7 +611,7 @@ def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, k
 
 
 def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float = DEFAULT_THRESHOLD) -> pd.DataFrame:
-    """The thesis's table layout: rows N, Mean, RMSE, Std dev, Skew, Kurtosis, Fail %; one
+    """The thesis's table layout: rows N, Mean, Median, RMSE, Std dev, Skew, Kurtosis, Fail %; one
     column per group of ``by`` plus ``All``; one block per (dataset, method)."""
     summary = summarize(results, by=by, threshold=threshold)
     dist = distribution_table(results, by=by)
@@ -624,6 +629,7 @@ def thesis_table(results: pd.DataFrame, by: str = "condition", threshold: float 
             {
                 "N": frame["n"],
                 "Mean": frame["mean"],
+                "Median": frame["median"],
                 "RMSE": frame["rmse"],
                 "Std dev": frame["std"],
                 "Skew": frame["skew"],

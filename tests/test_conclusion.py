@@ -1,0 +1,44 @@
+"""What a run shows, in words: ties stated as ties, differences only where the paired tests find them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from test_stats import two_methods
+from tralign.evaluation import stats
+from tralign.evaluation.metrics import rank_methods, summarize
+from tralign.reporting.conclusion import conclusion
+
+
+def _paragraph(frame):
+    ranked = rank_methods(summarize(frame, threshold=35, ci=True, n_resamples=199))
+    rows = stats.compare_methods(frame, ["A", "B"], ["A", "B"], alternative="method-larger", n_resamples=199)
+    (text,) = conclusion(ranked, rows, 35)
+    return text
+
+
+def test_two_methods_with_the_same_failure_rate_tie():
+    rng = np.random.default_rng(4)
+    a = [float(e) for e in rng.uniform(1, 30, 12)] + [100.0] * 6  # 6 of 18 fail: 33.3 %
+    b = [e + float(rng.normal(0, 1)) if e < 35 else 120.0 for e in a]
+    text = _paragraph(two_methods(a, b))
+    assert text.startswith("d: 18 pairs, 2 methods.")
+    tie = "tie for the fewest failures (no estimate or |error| > 35 px): 33.3 % each"
+    assert f"A and B {tie}" in text or f"B and A {tie}" in text
+    assert "cannot be told apart" in text and "rank" not in text
+
+
+def test_a_clear_winner_is_named_with_its_interval_and_the_difference_beyond_noise():
+    rng = np.random.default_rng(5)
+    a = [float(e) for e in rng.uniform(1, 10, 40)]
+    b = [e + 60.0 if i % 2 else e + 20.0 for i, e in enumerate(a)]  # half fail, all worse
+    text = _paragraph(two_methods(a, b))
+    assert "A has the fewest failures (no estimate or |error| > 35 px): 0.0 % (95 % CI" in text
+    assert "Paired tests against A, beyond noise: B has more failures and larger errors." in text
+
+
+def test_one_method_and_no_tests():
+    frame = two_methods([1.0, 2.0, 50.0, None], [1.0] * 4)
+    ranked = rank_methods(summarize(frame[frame["method"] == "A"], threshold=35))
+    (text,) = conclusion(ranked, [], 35)
+    assert text == "d: 4 pairs, 1 method. A fails on 50.0 %; median |error| 2.0 px."
