@@ -75,7 +75,7 @@ def get_command(
 
     Files already there and verified are skipped; partial files resume; a corrupt file is deleted
     and fetched again. The layout is the one `tralign evaluate` reads (GRIEF's)."""
-    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
+    from rich.progress import BarColumn, DownloadColumn, Progress, TaskID, TextColumn, TimeRemainingColumn, TransferSpeedColumn
 
     from tralign.datasets.fetch import get_dataset
     from tralign.datasets.public import PUBLIC_SETS, data_root, download_dir
@@ -88,7 +88,15 @@ def get_command(
     for name, members in files.items():
         with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
             task = bar.add_task(f"{name}: {len(members)} files", total=sum(f.size for f in members))
-            report = get_dataset(found, name, dest, base_url, advance=lambda n, task=task: bar.advance(task, n))
+
+            def advance(n: int, bar: Progress = bar, task: TaskID = task) -> None:
+                bar.advance(task, n)
+
+            try:
+                report = get_dataset(found, name, dest, base_url, advance=advance)
+            except KeyboardInterrupt:
+                console.print(f"[yellow]interrupted[/]: {name} stays partial in {dest / name}; the same command resumes")
+                raise typer.Exit(130) from None
         where = dest / name
         console.print(
             f"{name}: {report.fetched} fetched ({report.resumed} resumed), {report.skipped} already there and verified, "

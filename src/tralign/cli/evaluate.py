@@ -28,6 +28,8 @@ def run_with_progress(
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     # one label for the whole run: the pairs of all methods interleave, so "the current method" would flicker
     label = f"evaluating {', '.join(methods)}"
+    if len(label) > 60:  # a narrow terminal cuts the label: the count comes first
+        label = f"evaluating {len(methods)} methods: {', '.join(methods)}"
     # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
         task = bar.add_task(label, total=None)

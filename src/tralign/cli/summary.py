@@ -70,8 +70,10 @@ def summary_command(
     table = with_rank(add_confidence_columns(table, results, by, threshold, calibrations))
     note = f"Rank: {RANKING_RULE}."
     if ci:
+        resampled = ", ".join(dict.fromkeys(str(c) for c in table.get("ci_clusters", pd.Series(dtype=str)).dropna() if c))
         note += (
             f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "
-            f"resampling {'independent pairs' if cluster == 'none' else 'clusters'} (count per row: ci_clusters)."
+            f"resampling {'independent pairs' if cluster == 'none' else 'clusters'}"
+            f"{f' ({resampled})' if resampled else ''}."
         )
     print(format_summary(table, fmt, threshold=threshold, note=note))

@@ -76,7 +76,7 @@ def _rich_table(table: Table, columns: list[_Column], title: str, caption: str, 
     from rich.table import Table as RichTable
     from rich.text import Text
 
-    shown = RichTable(title=title or None, caption=caption or None, show_lines=False)
+    shown = RichTable(title=title or None, caption=caption or None, show_lines=False, caption_justify="left")
     numeric = table.numeric_columns()
     for c in columns:
         shown.add_column(

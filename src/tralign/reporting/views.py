@@ -90,9 +90,9 @@ def match_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureItem |
     if stored_cfg is not None and json.loads(json.dumps(aligner.config(), default=str)) != stored_cfg:
         changed = " (the method's configuration changed since the run: re-computed with the current one)"
     title = f"{row['method']} on {row['dataset']} {row['pair_id']}"
-    from tralign.reporting import figures  # matplotlib is slow to import: only when drawing
+    from tralign.reporting import figures, view_figures  # matplotlib is slow to import: only when drawing
 
-    fig = figures.match_view_figure(map_img, live_img, map_prep.xy, live_prep.xy, est, gt=pair.gt_shift, title=title)
+    fig = view_figures.match_view_figure(map_img, live_img, map_prep.xy, live_prep.xy, est, gt=pair.gt_shift, title=title)
     figures.save(fig, stem)
     stored = row.get("estimate")
     caption = f"Stored estimate {fmt_px(stored)} px, gt {fmt_px(pair.gt_shift)} px{changed}."
@@ -129,9 +129,9 @@ def similarity_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureI
     shifts, sim = est.curve
     extra = transform(shifts, sim) if transform else {}
     title = f"{row['method']} on {row['dataset']} {row['pair_id']}"
-    from tralign.reporting import figures
+    from tralign.reporting import figures, view_figures
 
-    fig = figures.similarity_curve_figure(shifts, sim, extra, gt=pair.gt_shift, estimate=est.shift, title=title, note=note)
+    fig = view_figures.similarity_curve_figure(shifts, sim, extra, gt=pair.gt_shift, estimate=est.shift, title=title, note=note)
     figures.save(fig, stem)
     return FigureItem(title, stem.name, note)
 
