@@ -243,3 +243,13 @@ def test_dead_links_in_the_built_site_are_found(tmp_path):
     )
     assert hooks.dead_links(site) == ["robot/index.html: ../results/robot.json", "robot/index.html: ../figures/gone.png"]
     assert hooks.on_post_build.__module__ == hooks.__name__ and hooks.log.name.startswith("mkdocs.")  # --strict counts it
+
+
+def test_a_newcomer_is_told_how_to_reach_tralign_and_the_data():
+    readme = (REPO / "README.md").read_text()
+    assert ". .venv/bin/activate" in readme and "tralign data get" in readme and "docs/first-hour.md" in readme
+    makefile = (REPO / "Makefile").read_text()
+    demo = makefile.split("\ndemo:", 1)[1].split("\n\n", 1)[0]
+    assert "activate" in demo  # `make demo` ends by saying how to type `tralign`
+    nav = (REPO / "mkdocs.yml").read_text()
+    assert "first-hour.md" in nav

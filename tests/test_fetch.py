@@ -106,8 +106,10 @@ def test_a_partial_file_restarts_when_the_server_ignores_ranges(served, tmp_path
         original(request)
 
     server.serve = whole_file
-    assert fetch_file(remote, target, server.url, lambda n: None) == "resumed"
+    seen = []
+    assert fetch_file(remote, target, server.url, seen.append) == "resumed"
     assert target.read_bytes() == FILES["sets/demo/images/0101.ppm"]
+    assert sum(seen) == remote.size  # the garbage part's bytes were not counted twice
 
 
 @pytest.mark.parametrize("how", ["too_long", "too_long_unannounced"])

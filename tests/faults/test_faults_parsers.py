@@ -71,7 +71,7 @@ def test_validate_and_evaluate_survive_a_hostile_bearnav_map(tmp_path):
     assert "b_2.000.yaml" in checked.stderr and "nests" in checked.stderr
     run = _tralign("evaluate", str(tmp_path), "-m", "ncc", "-o", str(tmp_path / "run"), "-q")
     assert run.returncode == 0, run.stderr
-    assert "done: 2 pairs evaluated" in run.stderr
+    assert "done: 2 evaluations (2 pairs × 1 method)" in " ".join(run.stderr.split())
 
 
 @pytest.mark.slow

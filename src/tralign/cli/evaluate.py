@@ -184,10 +184,10 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
 def done_line(attempted: int, pairs: int, methods: int, out: Path) -> str:
     """What a run did, counted as evaluations (one method on one pair), not as pairs."""
     total = pairs * methods
-    what = f"{attempted} evaluations ({pairs} pairs × {methods} methods)" if attempted == total else f"{attempted} of {total}"
-    if attempted < total:
-        what += f" evaluations ({pairs} pairs × {methods} methods; the others were already done)"
-    return f"done: {what}, results in {out}"
+    counts = f"{pairs} pair{'s' * (pairs != 1)} × {methods} method{'s' * (methods != 1)}"
+    if attempted == total:
+        return f"done: {attempted} evaluations ({counts}), results in {out}"
+    return f"done: {attempted} of {total} evaluations ({counts}; the others were already done), results in {out}"
 
 
 def save_folder_experiment(experiment: Experiment) -> Path:

@@ -125,6 +125,8 @@ def download(url: str, part: Path, remote: RemoteFile, advance: Advance, timeout
     received = 0
     with _open(url, offset, timeout) as response:
         start = _start_offset(response, offset, url)
+        if start < offset:
+            advance(start - offset)  # the whole file comes again: what the part held is counted anew
         length = response.headers.get("Content-Length")
         if length is not None and length.isdigit() and start + int(length) > remote.size:
             raise FetchError(
