@@ -26,26 +26,32 @@ class ProgressBar:
     ``on_start`` and ``progress`` callbacks. Refreshed by the run (``throttled_progress``),
     not by a thread of rich's, so that ``--jobs`` can fork its workers."""
 
-    def __init__(self, bar: Progress):
+    def __init__(self, bar: Progress, methods: list[str]):
+        # one label for the whole run: the pairs of all methods interleave, so "the current method" would flicker
+        label = f"evaluating {', '.join(methods)}"
+        if len(label) > 60:  # a narrow terminal cuts the label: the count comes first
+            label = f"evaluating {len(methods)} methods: {', '.join(methods)}"
         self._bar = bar
-        self._task = bar.add_task("evaluating", total=None)
-        self.progress = throttled_progress(bar, self._task, 0.1)
+        self._task = bar.add_task(label, total=None)
+        show = throttled_progress(bar, self._task, 0.1)
+        self.progress = lambda done, total, what: show(done, total, label)
 
     def start(self, total: int) -> None:
-        self._bar.update(self._task, total=total, refresh=True)
+        # nothing left to do (a finished run re-run): no "0/0" bar
+        self._bar.update(self._task, total=total, visible=total > 0, refresh=True)
 
 
 @contextmanager
-def progress_bar(quiet: bool = False) -> Iterator[ProgressBar]:
+def progress_bar(methods: list[str], quiet: bool = False) -> Iterator[ProgressBar]:
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
-        yield ProgressBar(bar)
+        yield ProgressBar(bar, methods)
 
 
 def print_outcome(report: RunReport, out: Path) -> None:
     """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
-        console.print(f"skipped {report.skipped} pairs already finished in {out}")
+        console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}")
     for line in report.errors:
         console.print(f"[red]input error:[/] {line}", highlight=False)
     if report.interrupted:
@@ -156,7 +162,7 @@ def run_experiment(
             console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
         protocol = ds.options.get("protocol")
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
-    with progress_bar(quiet) as bar:
+    with progress_bar(experiment.methods, quiet) as bar:
         report = evaluate(
             loaded,
             experiment.methods,
@@ -173,5 +179,14 @@ def run_experiment(
     console.print(
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"
     )
-    console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
+    console.print(done_line(report.attempted, sum(len(ds) for ds in loaded), len(experiment.methods), experiment.out))
     return report
+
+
+def done_line(attempted: int, pairs: int, methods: int, out: Path) -> str:
+    """What a run did, counted as evaluations (one method on one pair), not as pairs."""
+    total = pairs * methods
+    counts = f"{pairs} pair{'s' * (pairs != 1)} × {methods} method{'s' * (methods != 1)}"
+    if attempted == total:
+        return f"done: {attempted} evaluations ({counts}), results in {out}"
+    return f"done: {attempted} of {total} evaluations ({counts}; the others were already done), results in {out}"

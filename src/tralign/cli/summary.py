@@ -11,7 +11,8 @@ from tralign.cli.app import app
 from tralign.cli.common import CLUSTERS, check_cluster, choices
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.store import load_results
-from tralign.reporting.tables import FORMATS, format_summary
+from tralign.reporting.summary import format_summary
+from tralign.reporting.tables import FORMATS
 
 
 def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
@@ -69,8 +70,10 @@ def summary_command(
     table = with_rank(add_confidence_columns(table, results, by, threshold, calibrations))
     note = f"Rank: {RANKING_RULE}."
     if ci:
+        resampled = ", ".join(dict.fromkeys(str(c) for c in table.get("ci_clusters", pd.Series(dtype=str)).dropna() if c))
         note += (
             f" Intervals: {100 * confidence:g}% bootstrap (BCa where possible, {resamples} resamples, seed {seed}), "
-            f"resampling {'independent pairs' if cluster == 'none' else 'clusters'} (count per row: ci_clusters)."
+            f"resampling {'independent pairs' if cluster == 'none' else 'clusters'}"
+            f"{f' ({resampled})' if resampled else ''}."
         )
     print(format_summary(table, fmt, threshold=threshold, note=note))

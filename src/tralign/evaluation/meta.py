@@ -38,13 +38,16 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def git_commit() -> str | None:
+def git_commit(where: Path | None = None) -> str | None:
+    """The commit of the checkout holding tralign (or ``where``), ``-dirty`` when tracked files
+    changed: untracked files (a user's ``mydata/``, run folders) do not change the code."""
     try:
-        here = Path(__file__).resolve().parent
+        here = where or Path(__file__).resolve().parent
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
         if out.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=here, capture_output=True, text=True, timeout=5)
+        status = ["git", "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(status, cwd=here, capture_output=True, text=True, timeout=5)
         return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
@@ -54,6 +57,8 @@ def dataset_record(ds: Dataset) -> dict[str, Any]:
     """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
     return {
         "root": str(ds.root),
+        # what the report reopens: for a manifest the file, not its folder (``root``)
+        "source": str(ds.source or ds.root),
         "loader": ds.loader,
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),
