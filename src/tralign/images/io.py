@@ -1,4 +1,4 @@
-"""Image loading with errors that name the file."""
+"""Image files: loading with errors that name the file, and OpenCV FileStorage images."""
 
 from __future__ import annotations
 

@@ -1,0 +1,9 @@
+"""Pixels: reading image files (``io``) and rendering synthetic conditions (``conditions``).
+
+This package knows files and arrays only, not pairs or data sets, so every layer above it
+(``tralign.types``, data sets, methods) may use it.
+"""
+
+from tralign.images.io import IMAGE_EXTENSIONS, check_filestorage, find_image, freeze_arrays, load_image, to_gray
+
+__all__ = ["IMAGE_EXTENSIONS", "check_filestorage", "find_image", "freeze_arrays", "load_image", "to_gray"]
