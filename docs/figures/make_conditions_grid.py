@@ -17,7 +17,7 @@ import numpy as np
 from PIL import Image
 
 from tralign.datasets import sample_path
-from tralign.datasets.conditions import CONDITIONS
+from tralign.images.conditions import CONDITIONS
 
 OUT = Path(__file__).with_name("conditions-grid.png")
 

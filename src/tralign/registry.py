@@ -1,5 +1,5 @@
 """Name -> factory registries, so that a new method, data-set loader or transform is one
-file that calls ``register`` plus its test.
+file that calls ``register`` plus its test (image transforms: ``tralign.images.conditions.TRANSFORMS``).
 
 Other packages add methods and loaders through entry points, found on first use:
 
@@ -70,7 +70,6 @@ class Registry(Generic[T]):
 
 METHODS: Registry[Callable[..., Any]] = Registry("method")
 LOADERS: Registry[Any] = Registry("data-set loader")
-TRANSFORMS: Registry[Callable[..., Any]] = Registry("image transform")
 
 #: entry-point group -> the registry it fills
 PLUGIN_GROUPS = {"tralign.methods": METHODS, "tralign.loaders": LOADERS}

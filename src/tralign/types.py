@@ -24,7 +24,7 @@ class ImageRef:
 
     ``crop`` is ``(x, y, width, height)`` in source pixels, applied before ``transforms``.
     ``transforms`` is a tuple of ``(name, params)`` entries looked up in
-    ``tralign.registry.TRANSFORMS``; ``seed`` makes random transforms deterministic.
+    ``tralign.images.conditions.TRANSFORMS``; ``seed`` makes random transforms deterministic.
     The ``key`` identifies the loaded pixels, so caches can share work between pairs.
     """
 
@@ -52,7 +52,7 @@ class ImageRef:
                 raise DataError(f"crop {self.crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=self.path)
             img = img[y : y + h, x : x + w].copy()
         if self.transforms:
-            from tralign.registry import TRANSFORMS
+            from tralign.images.conditions import TRANSFORMS
 
             rng = np.random.default_rng(self.seed)
             for name, params in self.transforms:

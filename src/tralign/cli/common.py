@@ -88,7 +88,8 @@ def _loader_names() -> list[str]:
 
 
 def _condition_names() -> list[str]:
-    from tralign.datasets.conditions import CLEAN_NAMES, CONDITIONS
+    from tralign.datasets.conditions import CLEAN_NAMES
+    from tralign.images.conditions import CONDITIONS
 
     return [*CLEAN_NAMES, *CONDITIONS]
 

@@ -40,8 +40,8 @@ def simulate_command(
 
     Writes frames.parquet, runs.csv, summary.json, trajectories.png and lateral.png to the run folder.
     """
+    from tralign.images.conditions import TRANSFORMS
     from tralign.nav.simulate import SimConfig, simulate_method, write_results
-    from tralign.registry import TRANSFORMS
 
     for condition in conditions:
         if condition != "real":

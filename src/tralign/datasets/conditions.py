@@ -1,264 +1,24 @@
-"""Synthetic appearance conditions applied to real images: night, dusk, fog, blur, glare, JPEG.
-
-Each transform is registered in ``tralign.registry.TRANSFORMS`` with the signature
-``fn(img, rng, severity=..., **params) -> img``: uint8 in, uint8 out, same shape, grayscale
-``(H, W)`` or BGR ``(H, W, 3)``. ``severity`` is a float in ``[0, 1]`` (0 = almost no
-change, 1 = the hardest rendition); every random choice comes from ``rng``, so a seed gives
-the same pixels every time.
-
-The transforms only change intensities or blur with kernels symmetric about their centre,
-so they never move the scene: the ground truth ``x_live - x_map`` of a pair is unchanged.
-
-The renditions are physically motivated, not learned:
-
-* ``night``: an under-exposed scene lit by ambient light plus an on-board LED torch whose
-  irradiance falls off radially from a spot below the image centre; the camera raises gain,
-  so photon (Poisson) and read (Gaussian) noise grow; slight lens/motion blur.
-* ``transition`` (dusk): moderate exposure loss, warmer white balance (BGR), lower contrast,
-  mild sensor noise.
-* ``fog``: Koschmieder's law ``I = J t + A (1 - t)`` with transmission ``t = exp(-beta d)``;
-  without depth, the distance ``d`` grows towards the top of the image (the far field of a
-  forward-looking ground camera).
-* ``motion-blur``: a line kernel of random small angle around horizontal (a turning robot).
-* ``glare``: over-exposure with highlight clipping plus veiling glare around a bright source.
-* ``jpeg``: JPEG re-encoding at a quality that falls with severity.
+"""Data sets under synthetic appearance conditions (the renderers are in ``tralign.images.conditions``).
 
 ``with_condition(dataset, name)`` renders the live image of every pair under a condition and
 labels the pair ``<name>(synthetic)``; ``apply_conditions`` merges several such variants (and
-the clean pairs) into one data set with unique pair ids (``<id>@<name>``).
+the clean pairs) into one data set with unique pair ids (``<id>@<name>``). No condition moves
+the scene, so the ground truth ``x_live - x_map`` of every pair is kept.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import replace
 from typing import Any
 
-import cv2
-import numpy as np
-
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError
-from tralign.registry import TRANSFORMS
+from tralign.images.conditions import ALIASES, CONDITIONS, DEFAULT_SEVERITY
 from tralign.types import ImageRef, Pair
 
-DEFAULT_SEVERITY = 0.6
 CLEAN_NAMES = ("clean", "none")
-GAMMA = 2.2  # sRGB-like encoding: noise and light add in linear intensity, not in pixel values
-
-
-def _check(img: np.ndarray, severity: float) -> None:
-    if img.dtype != np.uint8 or img.ndim not in (2, 3):
-        raise ConfigError(f"condition transforms take uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
-    if not 0.0 <= float(severity) <= 1.0:
-        raise ConfigError(f"severity must be in [0, 1], not {severity}")
-
-
-def _to_linear(img: np.ndarray) -> np.ndarray:
-    return (img.astype(np.float32) / 255.0) ** GAMMA
-
-
-def _to_uint8(linear: np.ndarray) -> np.ndarray:
-    encoded = np.clip(linear, 0.0, 1.0) ** (1.0 / GAMMA)
-    return np.clip(np.rint(encoded * 255.0), 0, 255).astype(np.uint8)
-
-
-def _per_pixel(field: np.ndarray, img: np.ndarray) -> np.ndarray:
-    """Broadcast an (H, W) field over the channels of ``img``."""
-    return field[..., None] if img.ndim == 3 else field
-
-
-def _sensor_noise(linear: np.ndarray, rng: np.random.Generator, full_well: float, read_sigma: float) -> np.ndarray:
-    """Poisson photon noise for a sensor collecting ``full_well`` electrons at white, plus
-    Gaussian read noise (in units of white)."""
-    electrons = rng.poisson(np.clip(linear, 0.0, None) * full_well).astype(np.float32)
-    return electrons / full_well + rng.normal(0.0, read_sigma, size=linear.shape).astype(np.float32)
-
-
-def _gaussian_blur(linear: np.ndarray, sigma: float) -> np.ndarray:
-    if sigma < 0.05:
-        return linear
-    return cv2.GaussianBlur(linear, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
-
-
-def night(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-    torch: float = 1.0,
-    target_mean: float | None = None,
-) -> np.ndarray:
-    """Night with an on-board LED torch: dark, radial fall-off, gain noise, slight blur.
-
-    ``torch`` scales the LED's brightness (0 = no torch); ``target_mean`` is the mean encoded
-    brightness the camera's auto-gain aims for (default ``0.2 - 0.1 severity``); the gain is
-    what amplifies the noise.
-    """
-    _check(img, severity)
-    s = float(severity)
-    h, w = img.shape[:2]
-    linear = _to_linear(img)
-    if img.ndim == 3:
-        # Little light, little colour: the low-SNR chroma is what cameras suppress first.
-        gray = linear.mean(axis=2, keepdims=True)
-        linear = linear * (1.0 - 0.6 * s) + gray * (0.6 * s)
-    # The torch is mounted on the robot: its spot sits a little below the optical centre,
-    # and jitters from image to image as the robot pitches.
-    cx = w * (0.5 + rng.uniform(-0.05, 0.05))
-    cy = h * (0.6 + rng.uniform(-0.05, 0.05))
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    r = np.hypot(xx - cx, yy - cy) / (0.5 * np.hypot(w, h))
-    # Inverse-square-like fall-off of a wide LED beam, flattened near the spot centre.
-    beam = 1.0 / (1.0 + (r / (0.4 - 0.2 * s)) ** 2) ** 2
-    ambient = 0.03 * (1.0 - s) + 0.002
-    illumination = ambient + torch * beam
-    lit = linear * _per_pixel(illumination.astype(np.float32), img) * (0.3 - 0.25 * s)
-    # Few photons at night: the smaller the full well used, the stronger the shot noise.
-    full_well = 3000.0 * (1.0 - s) + 120.0
-    noisy = _sensor_noise(lit, rng, full_well=full_well, read_sigma=0.002 + 0.004 * s)
-    # Auto-gain: raise the (noisy) signal so its mean encoded brightness reaches the target.
-    target = 0.2 - 0.1 * s if target_mean is None else float(target_mean)
-    mean_encoded = float(np.mean(np.clip(noisy, 0, 1) ** (1 / GAMMA)))
-    gain = (target / max(mean_encoded, 1e-3)) ** GAMMA
-    out = _gaussian_blur(noisy * min(gain, 400.0), 0.5 + 1.0 * s)
-    return _to_uint8(out)
-
-
-def transition(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-    warmth: float = 1.0,
-) -> np.ndarray:
-    """Dusk/dawn: less light (so more gain noise), warmer colour (BGR), lower contrast."""
-    _check(img, severity)
-    s = float(severity)
-    linear = _to_linear(img)
-    mean_before = float(np.mean(img)) / 255.0
-    lit = linear * (1.0 - 0.9 * s)
-    if img.ndim == 3:
-        # Low sun: blue falls, red rises (channel order is BGR).
-        tint = np.array([1.0 - 0.5 * s * warmth, 1.0 - 0.1 * s * warmth, 1.0 + 0.3 * s * warmth], np.float32)
-        lit = lit * tint
-    # Scattered skylight lifts the shadows: contrast drops.
-    lit = lit * (1.0 - 0.3 * s) + 0.03 * s * float(np.mean(lit))
-    noisy = _sensor_noise(lit, rng, full_well=6000.0 * (1.0 - 0.8 * s) + 300.0, read_sigma=0.001 + 0.002 * s)
-    # Auto-exposure recovers part of the loss (and amplifies the noise with it).
-    target = mean_before * (1.0 - 0.45 * s)
-    mean_encoded = float(np.mean(np.clip(noisy, 0, 1) ** (1 / GAMMA)))
-    gain = (target / max(mean_encoded, 1e-3)) ** GAMMA
-    return _to_uint8(noisy * min(gain, 100.0))
-
-
-def fog(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-    airlight: float | None = None,
-) -> np.ndarray:
-    """Fog by Koschmieder's law, denser towards the top of the image (the far field)."""
-    _check(img, severity)
-    s = float(severity)
-    h, w = img.shape[:2]
-    a = float(airlight) if airlight is not None else float(rng.uniform(0.75, 0.9))
-    rows = np.linspace(1.0, 0.0, h, dtype=np.float32)  # 1 at the top row (far), 0 at the bottom (near)
-    distance = 0.35 + 0.65 * rows
-    beta = 0.4 + 3.0 * s
-    t = np.exp(-beta * distance)[:, None].repeat(w, axis=1)
-    clear = img.astype(np.float32) / 255.0  # fog mixes in display space well enough and keeps darks visible
-    foggy = clear * _per_pixel(t, img) + a * (1.0 - _per_pixel(t, img))
-    foggy = cv2.GaussianBlur(foggy, (0, 0), 0.3 + 0.7 * s)
-    foggy = foggy + rng.normal(0.0, 0.004, size=foggy.shape).astype(np.float32)
-    return np.clip(np.rint(foggy * 255.0), 0, 255).astype(np.uint8)
-
-
-def motion_blur(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-    length: float | None = None,
-    angle: float | None = None,
-) -> np.ndarray:
-    """Linear motion blur: a line kernel centred on the pixel, so the image does not move.
-
-    ``length`` in px (default ``3 + 30 severity``); ``angle`` in degrees from horizontal
-    (default random within +-10 degrees).
-    """
-    _check(img, severity)
-    s = float(severity)
-    length = float(length) if length is not None else 3.0 + 30.0 * s
-    angle = float(angle) if angle is not None else float(rng.uniform(-10.0, 10.0))
-    size = int(np.ceil(length)) | 1  # odd, so the kernel has a centre pixel
-    c = size // 2
-    theta = np.deg2rad(angle)
-    dx, dy = np.cos(theta) * (length - 1) / 2, np.sin(theta) * (length - 1) / 2
-    # Anti-aliased line drawn at 8x and averaged down, symmetric about the centre.
-    big = np.zeros((size * 8, size * 8), np.uint8)
-    p0 = (int(round((c - dx) * 8 + 4)), int(round((c - dy) * 8 + 4)))
-    p1 = (int(round((c + dx) * 8 + 4)), int(round((c + dy) * 8 + 4)))
-    cv2.line(big, p0, p1, 255, thickness=8, lineType=cv2.LINE_AA)
-    kernel = cv2.resize(big.astype(np.float32), (size, size), interpolation=cv2.INTER_AREA)
-    kernel = (kernel + kernel[::-1, ::-1]) / 2  # exact point symmetry: zero net displacement
-    kernel /= kernel.sum()
-    linear = _to_linear(img)
-    blurred = cv2.filter2D(linear, -1, kernel, borderType=cv2.BORDER_REFLECT)
-    return _to_uint8(blurred)
-
-
-def glare(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-) -> np.ndarray:
-    """Over-exposure: highlights clip, and a bright source (low sun) veils its surroundings."""
-    _check(img, severity)
-    s = float(severity)
-    h, w = img.shape[:2]
-    linear = _to_linear(img) * (1.3 + 4.0 * s)
-    cx, cy = rng.uniform(0.15, 0.85) * w, rng.uniform(0.0, 0.35) * h
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    r = np.hypot(xx - cx, yy - cy) / np.hypot(w, h)
-    veil = (0.9 * s) * np.exp(-((r / (0.12 + 0.2 * s)) ** 2)) + 0.05 * s
-    out = linear + _per_pixel(veil.astype(np.float32), img)
-    # Bloom: clipped light bleeds into neighbouring pixels.
-    excess = np.clip(out - 1.0, 0.0, None)
-    out = out + _gaussian_blur(excess, 6.0 + 10.0 * s) * 0.5
-    return _to_uint8(out)
-
-
-def jpeg(
-    img: np.ndarray,
-    rng: np.random.Generator,
-    severity: float = DEFAULT_SEVERITY,
-    quality: int | None = None,
-) -> np.ndarray:
-    """JPEG re-encoding; ``quality`` defaults to ``round(60 - 55 severity)`` (5..60)."""
-    _check(img, severity)
-    q = int(quality) if quality is not None else int(round(60 - 55 * float(severity)))
-    ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, max(1, min(100, q))])
-    if not ok:
-        raise ConfigError("JPEG encoding failed")
-    flag = cv2.IMREAD_COLOR if img.ndim == 3 else cv2.IMREAD_GRAYSCALE
-    return cv2.imdecode(data, flag)
-
-
-CONDITIONS: dict[str, Callable[..., np.ndarray]] = {
-    "night": night,
-    "transition": transition,
-    "fog": fog,
-    "motion-blur": motion_blur,
-    "glare": glare,
-    "jpeg": jpeg,
-}
-ALIASES = {"dusk": "transition", "blur": "motion-blur", "overexposure": "glare"}
-
-for _name, _fn in CONDITIONS.items():
-    TRANSFORMS.register(_name, _fn)
-
-
-def condition_names() -> list[str]:
-    return list(CONDITIONS)
 
 
 def _canonical(name: str) -> str:
@@ -348,17 +108,4 @@ def apply_conditions(
     return replace(dataset, pairs=pairs, options=options, problems=list(dataset.problems))
 
 
-__all__ = [
-    "CONDITIONS",
-    "apply_conditions",
-    "condition_label",
-    "condition_names",
-    "fog",
-    "glare",
-    "jpeg",
-    "motion_blur",
-    "night",
-    "pair_seed",
-    "transition",
-    "with_condition",
-]
+__all__ = ["CLEAN_NAMES", "apply_conditions", "condition_label", "pair_seed", "with_condition"]

@@ -176,7 +176,7 @@ def render_live(
 ) -> np.ndarray:
     view = shift_image(trav.live(index, color), true_shift - trav.gt[index])
     if cfg.condition != "real":
-        from tralign.registry import TRANSFORMS
+        from tralign.images.conditions import TRANSFORMS
 
         view = TRANSFORMS.get(cfg.condition)(view, rng=rng, severity=cfg.severity)
     return view
