@@ -28,7 +28,7 @@ import numpy as np
 from tralign.api import load_method
 from tralign.datasets import open_dataset, sample_path
 from tralign.evaluation.runner import pin_threads
-from tralign.registry import METHODS
+from tralign.methods import METHODS
 
 SIZE = (768, 480)  # width, height
 

@@ -20,8 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from tralign.datasets import open_dataset, sample_path
 from tralign.evaluation.runner import pin_threads
-from tralign.methods import make_method
-from tralign.registry import METHODS
+from tralign.methods import METHODS, make_method
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from tralign.cli import doctor
 from tralign.cli.main import app
-from tralign.registry import METHODS
+from tralign.methods import METHODS
 
 runner = CliRunner()
 REPO = Path(__file__).resolve().parents[1]

@@ -139,7 +139,7 @@ def test_choices_are_refused_by_the_parser(tmp_path):
     from typing import get_args
 
     from tralign.cli.common import LoaderName
-    from tralign.registry import LOADERS
+    from tralign.datasets import LOADERS
 
     assert (
         set(get_args(LoaderName))

@@ -101,7 +101,7 @@ def test_comparisons_change_the_descriptor():
 
 
 def test_presets_name_their_training_set():
-    from tralign.registry import METHODS
+    from tralign.methods import METHODS
 
     for name in ("star-grief", "grief-star-grief"):
         assert "evolved on Michigan only" in METHODS.doc(name)

@@ -12,8 +12,7 @@ import pytest
 
 from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
-from tralign.methods import make_method
-from tralign.registry import METHODS
+from tralign.methods import METHODS, make_method
 
 pytest.importorskip("torch")
 pytest.importorskip("kornia")

@@ -10,10 +10,9 @@ import pytest
 
 from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
-from tralign.methods import make_method
+from tralign.methods import METHODS, make_method
 from tralign.methods.features import FeatureAligner, vote_histogram
 from tralign.methods.masked import MaskedAligner, sample_map
-from tralign.registry import METHODS
 
 BAND = 280  # rows above it hold a distractor scene with another shift
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import shifted_pair
-from tralign.registry import METHODS
+from tralign.methods import METHODS
 
 
 def _case(name: str) -> object:

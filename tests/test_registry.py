@@ -7,9 +7,10 @@ import textwrap
 
 import pytest
 
-from tralign import registry
+from tralign.datasets import LOADERS
 from tralign.errors import ConfigError
-from tralign.registry import LOADERS, METHODS, PLUGIN_ERRORS, PLUGINS, Registry
+from tralign.methods import METHODS
+from tralign.registry import PLUGIN_ERRORS, PLUGINS, Registry
 
 
 def test_unknown_and_twice_registered_names_are_clear():
@@ -82,8 +83,10 @@ def plugin_dist(tmp_path, monkeypatch):
 def test_entry_points_add_methods_and_loaders_and_a_broken_one_is_kept_apart(plugin_dist):
     from tralign.methods import make_method
 
-    registry._load_builtins()
-    registry._load_plugins()  # the built-ins were loaded before the plug-in was on sys.path
+    METHODS.load()
+    LOADERS.load()
+    METHODS.load_plugins()  # the built-ins were loaded before the plug-in was on sys.path
+    LOADERS.load_plugins()
     assert "plug-seven" in METHODS and "plug-layout" in LOADERS
     assert make_method("plug-seven").align(None, None).shift == 7.0
     assert METHODS.doc("plug-seven").startswith("Always answers 7 px")
@@ -95,6 +98,8 @@ def test_entry_points_add_methods_and_loaders_and_a_broken_one_is_kept_apart(plu
 def test_doctor_reports_plugins(plugin_dist):
     from tralign.cli.doctor import plugin_checks
 
-    registry._load_plugins()
+    METHODS.load()
+    LOADERS.load()
+    METHODS.load_plugins()  # the built-ins were loaded before the plug-in was on sys.path
     checks = {c.name: c for c in plugin_checks()}
     assert checks["tralign.methods:plug-seven"].ok and not checks["tralign.methods:plug-broken"].ok

@@ -1,7 +1,16 @@
-"""Name -> factory registries, so that a new method, data-set loader or transform is one
-file that calls ``register`` plus its test (image transforms: ``tralign.images.conditions.TRANSFORMS``).
+"""Name -> item registries with "did you mean" errors, so that a new method, data-set loader or
+transform is one file that calls ``register`` plus its test.
 
-Other packages add methods and loaders through entry points, found on first use:
+This module knows no concrete package. Each registry is declared where its items live and names
+the package whose modules register the built-ins, and the entry-point group of the plug-ins:
+
+.. code-block:: python
+
+    METHODS = Registry("method", builtins="tralign.methods", plugins="tralign.methods")
+
+Both are loaded on first use (``get``, ``names``, ``in``): every module (not subpackage) of the
+``builtins`` package is imported, then the plug-ins. Other packages add methods and loaders
+through entry points:
 
 .. code-block:: toml
 
@@ -18,6 +27,8 @@ shows it); it never stops the built-in methods from working.
 from __future__ import annotations
 
 import difflib
+import importlib
+import pkgutil
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -25,26 +36,55 @@ from tralign.errors import ConfigError
 
 T = TypeVar("T")
 
+#: "group:name" -> why that plug-in could not be loaded
+PLUGIN_ERRORS: dict[str, str] = {}
+#: "group:name" -> the object path of each loaded plug-in
+PLUGINS: dict[str, str] = {}
+
+
+def first_doc_line(obj: object) -> str:
+    return ((getattr(obj, "__doc__", None) or "").strip().splitlines() or [""])[0]
+
 
 class Registry(Generic[T]):
-    def __init__(self, kind: str):
+    """Names -> items of one kind.
+
+    ``builtins``: the package whose modules register the built-in items when imported;
+    ``plugins``: the entry-point group of other packages' items; ``coerce(name, obj)`` turns
+    what is registered into an item (e.g. a bare factory into a method preset); ``describe(item)``
+    is the item's one-line description when ``register`` is given none.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        builtins: str | None = None,
+        plugins: str | None = None,
+        coerce: Callable[[str, Any], T] | None = None,
+        describe: Callable[[T], str] = first_doc_line,
+    ):
         self.kind = kind
+        self.builtins = builtins
+        self.plugins = plugins
+        self._coerce = coerce
+        self._describe = describe
         self._items: dict[str, T] = {}
         self._docs: dict[str, str] = {}
+        self._loaded = False
 
-    def register(self, name: str, item: T | None = None, doc: str = "") -> Any:
-        def add(obj: T) -> T:
+    def register(self, name: str, item: Any = None, doc: str = "") -> Any:
+        def add(obj: Any) -> Any:
             if name in self._items:
                 raise ConfigError(f"{self.kind} {name!r} registered twice")
-            self._items[name] = obj
-            first_doc_line = ((getattr(obj, "__doc__", None) or "").strip().splitlines() or [""])[0]
-            self._docs[name] = doc or first_doc_line
+            value: T = self._coerce(name, obj) if self._coerce is not None else obj
+            self._items[name] = value
+            self._docs[name] = doc or self._describe(value)
             return obj
 
         return add(item) if item is not None else add
 
     def get(self, name: str) -> T:
-        _load_builtins()
+        self.load()
         try:
             return self._items[name]
         except (KeyError, TypeError):  # TypeError: an unhashable name from a config file
@@ -57,53 +97,42 @@ class Registry(Generic[T]):
         return f"unknown {self.kind} {name!r}; known: {', '.join(sorted(self._items))}"
 
     def names(self) -> list[str]:
-        _load_builtins()
+        self.load()
         return sorted(self._items)
 
     def doc(self, name: str) -> str:
         return self._docs.get(name, "")
 
     def __contains__(self, name: str) -> bool:
-        _load_builtins()
+        self.load()
         return name in self._items
 
+    def load(self) -> None:
+        """Import the built-in modules, then the plug-ins, once; each registers itself on import."""
+        if self._loaded:
+            return
+        self._loaded = True  # first: a module that uses the registry while it is imported must not recurse
+        if self.builtins is not None:
+            package = importlib.import_module(self.builtins)
+            for module in pkgutil.iter_modules(package.__path__):
+                if not module.ispkg and not module.name.startswith("_"):
+                    importlib.import_module(f"{self.builtins}.{module.name}")
+        if self.plugins is not None:
+            self.load_plugins()
 
-METHODS: Registry[Callable[..., Any]] = Registry("method")
-LOADERS: Registry[Any] = Registry("data-set loader")
+    def load_plugins(self) -> None:
+        """Register the items of the installed packages' entry points (group ``plugins``)."""
+        from importlib.metadata import entry_points
+        from types import ModuleType
 
-#: entry-point group -> the registry it fills
-PLUGIN_GROUPS = {"tralign.methods": METHODS, "tralign.loaders": LOADERS}
-#: "group:name" -> why that plug-in could not be loaded
-PLUGIN_ERRORS: dict[str, str] = {}
-#: "group:name" -> the object path of each loaded plug-in
-PLUGINS: dict[str, str] = {}
-
-_loaded = False
-
-
-def _load_builtins() -> None:
-    """Import the built-in plug-in modules once; each registers itself on import."""
-    global _loaded
-    if _loaded:
-        return
-    _loaded = True
-    import tralign.datasets
-    import tralign.methods  # noqa: F401
-
-    _load_plugins()
-
-
-def _load_plugins() -> None:
-    from importlib.metadata import entry_points
-    from types import ModuleType
-
-    for group, registry in PLUGIN_GROUPS.items():
-        for entry in entry_points(group=group):
-            where = f"{group}:{entry.name}"
+        if self.plugins is None:
+            return
+        for entry in entry_points(group=self.plugins):
+            where = f"{self.plugins}:{entry.name}"
             try:
                 item = entry.load()
                 if not isinstance(item, ModuleType):  # a module registered its items on import
-                    registry.register(entry.name, item)
+                    self.register(entry.name, item)
                 PLUGINS[where] = entry.value
             except Exception as err:  # a broken third-party package must not break tralign
                 PLUGIN_ERRORS[where] = f"{type(err).__name__}: {err}"

@@ -71,8 +71,8 @@ def test_unknown_loader_suggests_the_closest(monkeypatch, capsys, manifest):
     flat = " ".join(err.replace("│", " ").split())
     assert code == 2 and "'manifets' is not one of" in flat and "'manifest'" in flat
     # Through the Python API the registry suggests the closest name.
+    from tralign.datasets import LOADERS
     from tralign.errors import ConfigError
-    from tralign.registry import LOADERS
 
     with pytest.raises(ConfigError, match="did you mean manifest"):
         LOADERS.get("manifets")

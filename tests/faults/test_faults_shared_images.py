@@ -13,9 +13,8 @@ from helpers import sample_images, write_csv
 
 from tralign.datasets import open_dataset
 from tralign.evaluation.runner import evaluate, load_results
-from tralign.methods import make_method
+from tralign.methods import METHODS, make_method
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 COLUMNS = ["pair_id", "estimate", "status", "matches", "inliers"]

@@ -82,7 +82,7 @@ def choices(values: Sequence[str]) -> Any:
 
 
 def _loader_names() -> list[str]:
-    from tralign.registry import LOADERS
+    from tralign.datasets import LOADERS
 
     return LOADERS.names()
 

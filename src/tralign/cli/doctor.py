@@ -75,8 +75,7 @@ def fix_for(err: BaseException) -> str:
 
 def method_checks() -> list[Check]:
     """Build every registered method once; one that cannot be built is unavailable here."""
-    from tralign.methods import make_method
-    from tralign.registry import METHODS
+    from tralign.methods import METHODS, make_method
 
     checks = []
     for name in METHODS.names():
@@ -151,9 +150,12 @@ def wheel_checks(installed: dict[str, str]) -> list[Check]:
 
 
 def plugin_checks() -> list[Check]:
-    from tralign.registry import PLUGIN_ERRORS, PLUGINS, _load_builtins
+    from tralign.datasets import LOADERS
+    from tralign.methods import METHODS
+    from tralign.registry import PLUGIN_ERRORS, PLUGINS
 
-    _load_builtins()
+    METHODS.load()
+    LOADERS.load()
     return [Check("plug-in", where, True, value) for where, value in sorted(PLUGINS.items())] + [
         Check("plug-in", where, False, error, "fix or uninstall the package that provides it")
         for where, error in sorted(PLUGIN_ERRORS.items())

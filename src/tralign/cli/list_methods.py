@@ -9,7 +9,8 @@ from rich.console import Console
 from rich.table import Table
 
 from tralign.cli.app import app
-from tralign.registry import LOADERS, METHODS
+from tralign.datasets import LOADERS
+from tralign.methods import METHODS
 
 
 @app.command("list")

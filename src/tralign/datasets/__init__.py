@@ -1,23 +1,22 @@
-"""Data-set loaders. Each file registers ``(detect, load)`` in ``tralign.registry.LOADERS``.
+"""Data-set loaders. Each module of this package registers ``(detect, load)`` in :data:`LOADERS`
+(imported on the registry's first use).
 
 Ground truth everywhere is ``x_live - x_map`` in pixels (see ``tralign.types``).
 """
 
 from __future__ import annotations
 
-import importlib
 import inspect
-import pkgutil
 from pathlib import Path
 from typing import Any
 
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError, DataError
-from tralign.registry import LOADERS
+from tralign.registry import Registry
 
-for _module in pkgutil.iter_modules(__path__):
-    if _module.name not in ("base",) and not _module.name.startswith("_"):
-        importlib.import_module(f"{__name__}.{_module.name}")
+#: Layout name -> ``(detect(path) -> bool, load(path, **options) -> Dataset)``; other packages add
+#: theirs under the entry-point group ``tralign.loaders``.
+LOADERS: Registry[Any] = Registry("data-set loader", builtins="tralign.datasets", plugins="tralign.loaders")
 
 
 def detect_loader(path: Path) -> str:
@@ -52,4 +51,4 @@ def sample_path() -> Path:
     return Path(__file__).parent / "sample" / "stromovka"
 
 
-__all__ = ["Dataset", "detect_loader", "open_dataset", "sample_path"]
+__all__ = ["LOADERS", "Dataset", "detect_loader", "open_dataset", "sample_path"]

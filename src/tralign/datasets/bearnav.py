@@ -37,10 +37,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
 from tralign.images import check_filestorage
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 MAP_FILE = re.compile(r"^(?:(?P<prefix>.*)_)?(?P<distance>-?\d+(?:\.\d+)?)\.ya?ml$")

@@ -37,10 +37,10 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, finite_number
 from tralign.errors import ConfigError, DataError
 from tralign.images import find_image
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 MARKER = "consolidated.csv"

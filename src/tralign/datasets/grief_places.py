@@ -19,10 +19,10 @@ import re
 from itertools import combinations
 from pathlib import Path
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
 from tralign.images import IMAGE_EXTENSIONS
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 IMAGE_NAME = re.compile(r"^(\d{2})(\d{2})$")

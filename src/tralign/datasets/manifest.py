@@ -25,9 +25,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, finite_number, load_yaml
 from tralign.errors import DataError
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 SUFFIXES = (".csv", ".yaml", ".yml")

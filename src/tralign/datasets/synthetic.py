@@ -23,10 +23,10 @@ from typing import overload
 import cv2
 import numpy as np
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError, DataError
 from tralign.images import IMAGE_EXTENSIONS
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 

@@ -1,4 +1,5 @@
-"""Alignment methods. Each file registers its presets in ``tralign.registry.METHODS``.
+"""Alignment methods. Each module of this package registers its presets in :data:`METHODS`
+(imported on the registry's first use); the engines behind them live in subpackages.
 
 A method is named by a *spec*: ``NAME`` or ``NAME:key=value,key=value`` to override preset
 parameters (``sift:n_features=1000,ratio=0.8``), optionally followed by modifiers joined
@@ -8,24 +9,20 @@ accepted by every method: below that confidence it returns "no estimate" (``+abs
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import math
-import pkgutil
 import types
 import typing
 from typing import Any
 
 from tralign.errors import ConfigError
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS, Registry
+from tralign.registry import Registry
 
+#: Method name -> factory of its aligner; other packages add theirs under the entry-point group ``tralign.methods``.
+METHODS: Registry[Any] = Registry("method", builtins="tralign.methods", plugins="tralign.methods")
 #: Wrappers that turn an aligner into another (``sift+sky``): ``modifier(aligner, **params)``.
-MODIFIERS: Registry[Any] = Registry("method modifier")
-
-for _module in pkgutil.iter_modules(__path__):
-    if _module.name not in ("base", "features"):
-        importlib.import_module(f"{__name__}.{_module.name}")
+MODIFIERS: Registry[Any] = Registry("method modifier", builtins="tralign.methods")
 
 
 def parse_value(text: str) -> Any:
@@ -136,4 +133,4 @@ def make_method(spec: str) -> Aligner:
     return aligner
 
 
-__all__ = ["MODIFIERS", "Aligner", "make_method", "parse_params"]
+__all__ = ["METHODS", "MODIFIERS", "Aligner", "make_method", "parse_params"]

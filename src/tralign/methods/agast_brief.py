@@ -6,8 +6,8 @@ inliers within 30 px of the peak, and no estimate below 3 inliers. BearNav repor
 ``x_map - x_live``; tralign returns ``x_live - x_map`` as everywhere else.
 """
 
+from tralign.methods import METHODS
 from tralign.methods.features import THESIS, feature_preset
-from tralign.registry import METHODS
 
 METHODS.register("agast-brief", feature_preset("agast-brief", detector="agast", descriptor="brief", **THESIS))
 METHODS.register(

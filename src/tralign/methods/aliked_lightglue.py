@@ -3,8 +3,8 @@ kornia's own ALIKED/LightGlue (no torchvision), then the classic |dy| gate and h
 shift = ``x_live - x_map`` in pixels of the images as given. ~1 s per image on one core.
 """
 
+from tralign.methods import METHODS
 from tralign.methods.learned import families, learned_preset
-from tralign.registry import METHODS
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "aliked", "matcher": "lightglue"}

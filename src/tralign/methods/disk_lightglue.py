@@ -3,8 +3,8 @@ through kornia's DISK/LightGlue, then the classic |dy| gate and histogram vote;
 shift = ``x_live - x_map`` in pixels of the images as given. ~3 s per image on one core.
 """
 
+from tralign.methods import METHODS
 from tralign.methods.learned import families, learned_preset
-from tralign.registry import METHODS
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "disk", "matcher": "lightglue"}

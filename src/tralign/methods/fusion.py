@@ -44,10 +44,9 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import ConfigError
-from tralign.methods import MODIFIERS
+from tralign.methods import METHODS, MODIFIERS
 from tralign.methods.base import Aligner
 from tralign.methods.features import FeatureAligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 

@@ -9,8 +9,8 @@ import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 

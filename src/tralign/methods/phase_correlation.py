@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 
 from tralign.images import to_gray
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 

@@ -26,8 +26,8 @@ import numpy as np
 
 from tralign.errors import ConfigError, DataError
 from tralign.images import to_gray
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"

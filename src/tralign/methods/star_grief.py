@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from tralign.methods import METHODS
 from tralign.methods.features import GRIEF, THESIS, FeatureAligner, feature_preset
 from tralign.methods.grief_descriptor import comparisons_info, load_comparisons
-from tralign.registry import METHODS
 
 DEFAULT_COMPARISONS = "grief-michigan"
 

@@ -6,8 +6,8 @@ protocol (top 1600, ties rejected, |dy| < 100, 20 offsets). ``scale=0.5`` runs t
 half-resolution copies (keypoints are mapped back to full-resolution pixels).
 """
 
+from tralign.methods import METHODS
 from tralign.methods.learned import families, learned_preset
-from tralign.registry import METHODS
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "xfeat", "matcher": "mnn"}

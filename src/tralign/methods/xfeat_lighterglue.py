@@ -4,8 +4,8 @@ images as given. LighterGlue's per-image work is XFeat's (``prepare``); the tran
 pair (``compare``), ~10x the cost of nearest-neighbour matching.
 """
 
+from tralign.methods import METHODS
 from tralign.methods.learned import families, learned_preset
-from tralign.registry import METHODS
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "xfeat", "matcher": "lightglue"}

@@ -8,8 +8,8 @@ The heads were trained from cached XFeat features (``tralign train --cache-featu
 
 from typing import Any
 
+from tralign.methods import METHODS
 from tralign.methods.snn import SNNAligner
-from tralign.registry import METHODS
 
 
 def _trained(model: str) -> Any:
