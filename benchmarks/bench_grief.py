@@ -33,7 +33,7 @@ from common import DATA, finish, machine, median, pin, table, timed
 from tralign.datasets import open_dataset
 from tralign.images import load_image
 from tralign.methods import make_method
-from tralign.methods.features import vote_histogram
+from tralign.methods.peaks import vote_histogram
 
 SPECS = {"sift": "grief-usift", "star-brief": "grief-star-brief"}
 

@@ -71,7 +71,7 @@ def figure(dataset: Path, out: Path, methods: list[str], n_pairs: int = 3) -> No
 
     from tralign.datasets import open_dataset
     from tralign.methods import make_method
-    from tralign.nn.peaks import PEAK_TRANSFORMS, transform_curve
+    from tralign.methods.peaks import PEAK_TRANSFORMS, transform_curve
 
     pairs = list(open_dataset(dataset))
     pick = [pairs[i] for i in np.linspace(0, len(pairs) - 1, n_pairs).astype(int)]

@@ -17,7 +17,6 @@ from tralign.evaluation.confidence import (
     expected_calibration_error,
     fit_calibration,
     isotonic_fit,
-    peak_distinctness,
     risk_coverage,
 )
 from tralign.evaluation.metrics import summarize
@@ -75,16 +74,6 @@ def test_calibration_round_trips_and_bad_files_name_their_path(tmp_path):
     (tmp_path / "bad.json").write_text("{nope")
     with pytest.raises(DataError, match="bad.json"):
         Calibration.load(tmp_path / "bad.json")
-
-
-def test_peak_distinctness_sees_a_competing_peak_and_ignores_the_background():
-    xs = np.arange(-100.0, 101.0)
-    one = 0.5 + np.exp(-0.5 * (xs / 5) ** 2)
-    two = one + 0.8 * np.exp(-0.5 * ((xs - 60) / 5) ** 2)
-    assert peak_distinctness(xs, one, 0.0) > 0.95
-    assert peak_distinctness(xs, two, 0.0) == pytest.approx(0.2, abs=0.02)
-    # votes: one vote alone is not certain
-    assert peak_distinctness(xs, (xs == 0).astype(float), 0.0, prior=1.0) == pytest.approx(0.5)
 
 
 def test_confidence_is_stored_and_summarised(tmp_path):

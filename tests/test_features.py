@@ -1,4 +1,4 @@
-"""The feature-matching engine: voting, matching, selection and "no estimate"."""
+"""The feature-matching engine: matching, selection and "no estimate" (the vote: tests/test_peaks.py)."""
 
 from __future__ import annotations
 
@@ -8,36 +8,7 @@ import pytest
 from conftest import shifted_pair
 from tralign.errors import ConfigError
 from tralign.methods import make_method
-from tralign.methods.features import FeatureConfig, extract_features, vote_histogram
-
-
-def test_vote_picks_the_mode_and_averages_its_bin():
-    dx = np.array([-300.0, 12.0, 14.0, 15.0, 17.0, 250.0, 251.0])
-    vote = vote_histogram(dx, bin_width=20, vote_range=1000)
-    # bins start at -1000, so [0, 20) holds 12, 14, 15, 17
-    assert vote.shift == pytest.approx(np.mean([12, 14, 15, 17]))
-    assert vote.inliers.sum() == 4
-
-
-def test_sub_bin_offsets_recover_a_cluster_split_by_an_edge():
-    dx = np.array([18.0, 19.0, 21.0, 22.0, 100.0, 101.0, 102.0])  # the 4 cluster straddles 20
-    plain = vote_histogram(dx, bin_width=20, vote_range=1000, n_offsets=1)
-    shifted = vote_histogram(dx, bin_width=20, vote_range=1000, n_offsets=20)
-    assert plain.shift == pytest.approx(101.0)  # the split cluster loses without offsets
-    assert shifted.shift == pytest.approx(20.0)
-
-
-def test_inlier_radius_takes_matches_around_the_peak_centre():
-    dx = np.array([0.0, 5.0, 9.0, 25.0, 38.0, 300.0])
-    vote = vote_histogram(dx, bin_width=20, vote_range=410, inlier_radius=30)
-    # winning bin: [-10, 10) centre 0 -> inliers within 30 px: 0, 5, 9, 25
-    assert vote.inliers.tolist() == [True, True, True, True, False, False]
-    assert vote.shift == pytest.approx(np.mean([0, 5, 9, 25]))
-
-
-def test_votes_outside_the_range_are_ignored():
-    vote = vote_histogram(np.array([5000.0, 6000.0]), bin_width=20, vote_range=1000)
-    assert vote.shift is None
+from tralign.methods.features import FeatureConfig, extract_features
 
 
 @pytest.mark.parametrize("selection", ["response", "threshold"])
@@ -215,9 +186,3 @@ def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_
         mf, lf = (aligner.prepare(img) for img in pair.load())
         got, want = match_features(aligner.feature_config, mf, lf), _reference_match(aligner.feature_config, mf, lf)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
-
-
-def test_a_vote_on_the_range_edge_is_counted_and_is_the_answer():
-    # np.histogram's last bin is closed: the vote it counts there must be the bin's inlier too
-    vote = vote_histogram(np.array([1000.0]), 5.0, 1000.0)
-    assert vote.shift == 1000.0 and vote.inliers.tolist() == [True]

@@ -104,7 +104,7 @@ def test_similarity_curve_with_transforms(texture, tmp_path):
     map_img, live_img = shifted_pair(-25, base=texture)
     est = tralign.get_method("ncc").align(map_img[:, ::2], live_img[:, ::2])
     assert est.curve is not None
-    from tralign.nn.peaks import transform_curve
+    from tralign.methods.peaks import transform_curve
 
     shifts, sim = est.curve
     fig = figures.similarity_curve_figure(

@@ -11,8 +11,9 @@ import pytest
 from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, make_method
-from tralign.methods.features import FeatureAligner, vote_histogram
+from tralign.methods.features import FeatureAligner
 from tralign.methods.masked import MaskedAligner, sample_map
+from tralign.methods.peaks import vote_histogram
 
 BAND = 280  # rows above it hold a distractor scene with another shift
 

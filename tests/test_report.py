@@ -155,7 +155,7 @@ def test_report_match_view_and_similarity_curve_on_sample(sample_report):
     assert {"stromovka-match-0.png", "stromovka-m1-curve.png"} <= figs and "stromovka-m0-curve.png" not in figs
     page = sample_report.read_text()
     assert page.count("Stored estimate") == len([f for f in figs if "-match-" in f])
-    assert "curve transforms unavailable" not in page  # tralign.nn.peaks is there: transforms drawn
+    assert "curve transforms unavailable" not in page  # tralign.methods.peaks is there: transforms drawn
 
 
 def test_cli_compare_json(sample_run):

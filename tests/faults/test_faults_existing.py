@@ -30,7 +30,7 @@ from tralign.datasets import open_dataset
 from tralign.errors import TralignError
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.store import RunStore
-from tralign.methods.features import vote_histogram
+from tralign.methods.peaks import vote_histogram
 from tralign.methods.snn import SHIPPED
 from tralign.reporting.tables import markdown_table
 

@@ -18,7 +18,7 @@ see ``docs/fusion-confidence.md``). An evaluation turns it into two questions:
   ``ECE = sum_b n_b / n * |accuracy_b - mean confidence_b|``. An isotonic (monotone) map
   fitted on one data set and applied to another makes confidences comparable probabilities.
 
-``peak_distinctness`` is the shared definition behind most methods' confidence.
+Most methods' confidence is ``tralign.methods.peaks.peak_distinctness``.
 """
 
 from __future__ import annotations
@@ -32,30 +32,6 @@ import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError, DataError
-
-#: a competing peak counts as "elsewhere" beyond this many px: the failure threshold, fixed a priori
-FAR_RADIUS = 35.0
-
-
-def peak_distinctness(xs: np.ndarray, ys: np.ndarray, peak_x: float, radius: float = FAR_RADIUS, prior: float = 0.0) -> float:
-    """``1 - (best evidence farther than radius from peak_x + prior) / (peak evidence + prior)``.
-
-    Evidence is ``ys`` minus its median, clipped at 0, so a curve's flat background counts
-    as nothing. ``prior`` (a pseudo-count, for vote histograms) keeps a winner of one or two
-    votes from looking certain. 0 when there is no positive evidence near the peak.
-    """
-    xs = np.asarray(xs, dtype=np.float64)
-    ys = np.asarray(ys, dtype=np.float64)
-    if len(ys) == 0:
-        return 0.0
-    evidence = np.clip(ys - np.median(ys), 0.0, None)
-    near = np.abs(xs - peak_x) <= radius
-    top = float(evidence[near].max()) if near.any() else 0.0
-    if top <= 0:
-        return 0.0
-    far = float(evidence[~near].max()) if (~near).any() else 0.0
-    return float(np.clip(1.0 - (far + prior) / (top + prior), 0.0, 1.0))
-
 
 # --- risk-coverage ------------------------------------------------------------------------
 

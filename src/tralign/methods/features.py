@@ -21,7 +21,7 @@ The pipeline for one pair is:
    votes in the winning bin, ``R`` those in the fullest bin whose centre is more than 35 px
    (the failure threshold) from the estimate, in the winning offset's histogram; the
    pseudo-count 1 keeps a one- or two-vote winner from looking certain
-   (``tralign.evaluation.confidence.peak_distinctness``).
+   (``tralign.methods.peaks.peak_distinctness``).
 
 The returned shift follows tralign's convention: ``x_live - x_map`` in pixels.
 """
@@ -38,6 +38,7 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods.base import Aligner
+from tralign.methods.peaks import vote_confidence, vote_histogram
 from tralign.types import Estimate
 
 BINARY_DESCRIPTORS = {"orb", "brisk", "brief", "akaze", "beblid", "teblid", "freak", "latch", "grief"}
@@ -428,66 +429,6 @@ def _match_features_opencv(cfg: FeatureConfig, map_feats: Features, live_feats: 
     return i_map_arr, i_live_arr
 
 
-@dataclass
-class Vote:
-    shift: float | None
-    inliers: np.ndarray  # boolean mask over the voted displacements
-    edges: np.ndarray
-    counts: np.ndarray
-
-
-def vote_histogram(
-    dx: np.ndarray,
-    bin_width: float,
-    vote_range: float,
-    n_offsets: int = 1,
-    inlier_radius: float | None = None,
-    weights: np.ndarray | None = None,
-) -> Vote:
-    """Histogram voting on horizontal displacements ``dx`` (``x_live - x_map``).
-
-    The histogram spans ``[-vote_range, vote_range]`` in ``bin_width`` bins; with
-    ``n_offsets > 1`` it is rebuilt with its edges moved by ``bin_width / n_offsets`` each
-    time, and the fullest bin over all offsets wins (the first one on ties). The estimate
-    is the mean of the winning bin's votes or, with ``inlier_radius``, of the votes within
-    that radius of the bin centre. Votes outside the range are ignored.
-
-    ``weights`` (optional, one per vote, >= 0) make each vote count by its weight in the
-    histogram and in the mean; votes of weight 0 are not inliers. Without weights the
-    result is exactly the unweighted vote.
-    """
-    dx = np.asarray(dx, dtype=np.float64)
-    if weights is not None:
-        weights = np.asarray(weights, dtype=np.float64)
-        if weights.shape != dx.shape:
-            raise ConfigError(f"vote weights have shape {weights.shape}, votes {dx.shape}")
-    n_bins = int(np.ceil(2 * vote_range / bin_width))
-    best_count, best_edges, best_counts, best_bin = -1, None, None, 0
-    for k in range(n_offsets):
-        start = -vote_range + k * bin_width / n_offsets
-        edges = start + bin_width * np.arange(n_bins + 1)
-        counts, _ = np.histogram(dx, edges, weights=weights)
-        i = int(np.argmax(counts)) if len(counts) else 0
-        if counts[i] > best_count:
-            best_count, best_edges, best_counts, best_bin = counts[i] if weights is not None else int(counts[i]), edges, counts, i
-    assert best_edges is not None and best_counts is not None
-    if best_count <= 0:
-        return Vote(None, np.zeros(len(dx), bool), best_edges, best_counts)
-    lo, hi = best_edges[best_bin], best_edges[best_bin + 1]
-    if inlier_radius is None:
-        inliers = (dx >= lo) & (dx < hi)
-        if best_bin == len(best_counts) - 1:  # np.histogram's last bin is closed: it counted dx == hi
-            inliers |= dx == hi
-    else:
-        inliers = np.abs(dx - (lo + hi) / 2) <= inlier_radius
-    if weights is not None:
-        inliers &= weights > 0
-        if not inliers.any():
-            return Vote(None, inliers, best_edges, best_counts)
-        return Vote(float(np.average(dx[inliers], weights=weights[inliers])), inliers, best_edges, best_counts)
-    return Vote(float(dx[inliers].mean()), inliers, best_edges, best_counts)
-
-
 class FeatureAligner(Aligner):
     """Feature matching + histogram voting. See the module docstring for the pipeline."""
 
@@ -543,15 +484,6 @@ class FeatureAligner(Aligner):
         return Estimate(
             shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
         )
-
-
-def vote_confidence(vote: Vote) -> float:
-    """Distinctness of the winning bin against the fullest bin far from it (module docstring, step 7)."""
-    from tralign.evaluation.confidence import peak_distinctness
-
-    assert vote.shift is not None
-    centres = (vote.edges[:-1] + vote.edges[1:]) / 2
-    return peak_distinctness(centres, vote.counts, vote.shift, prior=1.0)
 
 
 def feature_preset(name: str, **params: Any) -> Any:

@@ -175,7 +175,7 @@ class FusedAligner(Aligner):
                 return None
             j = int(inside[np.argmax(ys[inside])])
             best = float(xs[j])
-            # the parabola of tralign.nn.peaks.peak through the window's best sample
+            # the parabola of tralign.methods.peaks.peak through the window's best sample
             if 0 < j < len(ys) - 1:
                 denom = ys[j - 1] - 2 * ys[j] + ys[j + 1]
                 if denom < 0:
@@ -233,7 +233,7 @@ class FusedAligner(Aligner):
             return Estimate.none("no member evidence to refine the fused peak", n_matches=n_matches, info=info)
         mass = np.array([p for p, _ in parts])
         shift = float(np.sum(mass * np.array([r for _, r in parts])) / mass.sum())
-        from tralign.evaluation.confidence import peak_distinctness  # here: pandas stays out of a worker's start-up
+        from tralign.methods.peaks import peak_distinctness
 
         flat_x, flat_y = self._centres.ravel(), fused.ravel()
         confidence = peak_distinctness(flat_x, flat_y, shift)

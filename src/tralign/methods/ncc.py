@@ -64,7 +64,7 @@ class CentreStripNCC(Aligner):
             denom = left - 2 * centre + right
             if denom < 0:
                 offset = float(0.5 * (left - right) / denom)
-        from tralign.evaluation.confidence import peak_distinctness
+        from tralign.methods.peaks import peak_distinctness
 
         shifts = np.arange(len(column_score), dtype=float) - x0
         shift = float(best + offset - x0)

@@ -3,10 +3,10 @@ and ``snn-slide`` (the thesis's sliding window), plus one preset per shipped bac
 
 The shift is ``x_live - x_map`` in pixels of the images as given: the map's centre window
 is compared with live windows at every offset and the peak of the similarity curve (after
-the chosen transform, see ``tralign.nn.peaks``) is the estimate. ``Estimate.curve`` holds
+the chosen transform, see ``tralign.methods.peaks``) is the estimate. ``Estimate.curve`` holds
 the raw ``(shifts_px, similarity)`` curve for plotting. ``Estimate.confidence`` is the
 peak similarity of the raw curve (a sigmoid, in [0, 1]); it was chosen on Michigan over the
-peak's distinctness (``info["distinctness"]``, see ``tralign.evaluation.confidence``).
+peak's distinctness (``info["distinctness"]``, see ``tralign.methods.peaks``).
 
 The shipped models were trained on ONE data set (see ``trained_on`` in ``tralign list`` and
 in the model folder's ``training.json``): evaluating a model on its own training data says
@@ -109,7 +109,7 @@ class SNNAligner(Aligner):
         runtime: str = "torch",
         backbone: str = "small",
     ):
-        from tralign.nn.peaks import PEAK_TRANSFORMS
+        from tralign.methods.peaks import PEAK_TRANSFORMS
 
         if variant not in ("dense", "slide"):
             raise ConfigError(f"variant must be 'dense' or 'slide', not {variant!r}")
@@ -206,8 +206,7 @@ class SNNAligner(Aligner):
         return self._estimate(shifts, sim)
 
     def _estimate(self, shifts: np.ndarray, sim: np.ndarray) -> Estimate:
-        from tralign.evaluation.confidence import peak_distinctness
-        from tralign.nn.peaks import find_peak, transform_curve
+        from tralign.methods.peaks import find_peak, peak_distinctness, transform_curve
 
         shift, _ = find_peak(shifts, sim, self.transform, self.subpixel, self.sigma, self.tophat_size)
         best = float(np.max(sim))

@@ -127,9 +127,9 @@ def match_view(meta: dict[str, Any], row: pd.Series, stem: Path) -> FigureItem |
 
 def _peaks_transforms() -> tuple[Callable[[np.ndarray, np.ndarray], dict[str, tuple[np.ndarray, np.ndarray]]] | None, str]:
     """The thesis's curve transforms (spline, Gaussian, top-hat, top-hat + Gaussian) from
-    ``tralign.nn.peaks``; without that module only the raw curve is drawn, and the note says so."""
+    ``tralign.methods.peaks``; without that module only the raw curve is drawn, and the note says so."""
     try:
-        from tralign.nn.peaks import PEAK_TRANSFORMS, transform_curve
+        from tralign.methods.peaks import PEAK_TRANSFORMS, transform_curve
     except ImportError as err:
         return None, f"curve transforms unavailable ({err}): only the raw curve is drawn"
 

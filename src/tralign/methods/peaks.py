@@ -1,0 +1,163 @@
+"""Peaks of evidence over shift, shared by the methods and the evaluation: the histogram vote
+of the feature aligners, the peak of a similarity curve (Siamese nets, NCC; thesis §5.2.1,
+Figure 9), and how distinct a peak is (the confidence most methods report).
+
+Every shift is ``x_live - x_map`` in pixels.
+
+Vote: displacements ``dx`` go into ``bin_width``-px bins over ``[-vote_range, vote_range]``,
+tried at ``n_offsets`` sub-bin offsets; the fullest bin wins (:func:`vote_histogram`).
+
+Curve: ``(shifts, similarity)`` with evenly spaced shifts. Transforms: ``none``; ``spline``
+(cubic spline through the samples, evaluated on a 1-px grid); ``gauss`` (Gaussian blur,
+removes sudden changes); ``tophat`` (white top-hat: the curve minus its morphological
+opening, which removes a slowly varying background so a narrow true peak beats a broad
+hump); ``tophat-gauss`` (top-hat, then blur). Thesis Algorithm 2 takes ``argmax``; with
+``subpixel`` a parabola through the maximum and its two neighbours refines it.
+
+Distinctness: ``1 - (best evidence farther than 35 px + prior) / (peak evidence + prior)``
+(:func:`peak_distinctness`); 35 px is the failure threshold, fixed a priori.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import interpolate, ndimage
+
+from tralign.errors import ConfigError
+
+#: a competing peak counts as "elsewhere" beyond this many px: the failure threshold, fixed a priori
+FAR_RADIUS = 35.0
+
+
+def peak_distinctness(xs: np.ndarray, ys: np.ndarray, peak_x: float, radius: float = FAR_RADIUS, prior: float = 0.0) -> float:
+    """``1 - (best evidence farther than radius from peak_x + prior) / (peak evidence + prior)``.
+
+    Evidence is ``ys`` minus its median, clipped at 0, so a curve's flat background counts
+    as nothing. ``prior`` (a pseudo-count, for vote histograms) keeps a winner of one or two
+    votes from looking certain. 0 when there is no positive evidence near the peak.
+    """
+    xs = np.asarray(xs, dtype=np.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    if len(ys) == 0:
+        return 0.0
+    evidence = np.clip(ys - np.median(ys), 0.0, None)
+    near = np.abs(xs - peak_x) <= radius
+    top = float(evidence[near].max()) if near.any() else 0.0
+    if top <= 0:
+        return 0.0
+    far = float(evidence[~near].max()) if (~near).any() else 0.0
+    return float(np.clip(1.0 - (far + prior) / (top + prior), 0.0, 1.0))
+
+
+@dataclass
+class Vote:
+    shift: float | None
+    inliers: np.ndarray  # boolean mask over the voted displacements
+    edges: np.ndarray
+    counts: np.ndarray
+
+
+def vote_histogram(
+    dx: np.ndarray,
+    bin_width: float,
+    vote_range: float,
+    n_offsets: int = 1,
+    inlier_radius: float | None = None,
+    weights: np.ndarray | None = None,
+) -> Vote:
+    """Histogram voting on horizontal displacements ``dx`` (``x_live - x_map``).
+
+    The histogram spans ``[-vote_range, vote_range]`` in ``bin_width`` bins; with
+    ``n_offsets > 1`` it is rebuilt with its edges moved by ``bin_width / n_offsets`` each
+    time, and the fullest bin over all offsets wins (the first one on ties). The estimate
+    is the mean of the winning bin's votes or, with ``inlier_radius``, of the votes within
+    that radius of the bin centre. Votes outside the range are ignored.
+
+    ``weights`` (optional, one per vote, >= 0) make each vote count by its weight in the
+    histogram and in the mean; votes of weight 0 are not inliers. Without weights the
+    result is exactly the unweighted vote.
+    """
+    dx = np.asarray(dx, dtype=np.float64)
+    if weights is not None:
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.shape != dx.shape:
+            raise ConfigError(f"vote weights have shape {weights.shape}, votes {dx.shape}")
+    n_bins = int(np.ceil(2 * vote_range / bin_width))
+    best_count, best_edges, best_counts, best_bin = -1, None, None, 0
+    for k in range(n_offsets):
+        start = -vote_range + k * bin_width / n_offsets
+        edges = start + bin_width * np.arange(n_bins + 1)
+        counts, _ = np.histogram(dx, edges, weights=weights)
+        i = int(np.argmax(counts)) if len(counts) else 0
+        if counts[i] > best_count:
+            best_count, best_edges, best_counts, best_bin = counts[i] if weights is not None else int(counts[i]), edges, counts, i
+    assert best_edges is not None and best_counts is not None
+    if best_count <= 0:
+        return Vote(None, np.zeros(len(dx), bool), best_edges, best_counts)
+    lo, hi = best_edges[best_bin], best_edges[best_bin + 1]
+    if inlier_radius is None:
+        inliers = (dx >= lo) & (dx < hi)
+        if best_bin == len(best_counts) - 1:  # np.histogram's last bin is closed: it counted dx == hi
+            inliers |= dx == hi
+    else:
+        inliers = np.abs(dx - (lo + hi) / 2) <= inlier_radius
+    if weights is not None:
+        inliers &= weights > 0
+        if not inliers.any():
+            return Vote(None, inliers, best_edges, best_counts)
+        return Vote(float(np.average(dx[inliers], weights=weights[inliers])), inliers, best_edges, best_counts)
+    return Vote(float(dx[inliers].mean()), inliers, best_edges, best_counts)
+
+
+def vote_confidence(vote: Vote) -> float:
+    """Distinctness of the winning bin against the fullest bin far from it (``FeatureAligner``'s confidence)."""
+    assert vote.shift is not None
+    centres = (vote.edges[:-1] + vote.edges[1:]) / 2
+    return peak_distinctness(centres, vote.counts, vote.shift, prior=1.0)
+
+
+PEAK_TRANSFORMS = ("none", "spline", "gauss", "tophat", "tophat-gauss")
+
+
+def transform_curve(
+    shifts: np.ndarray, sim: np.ndarray, transform: str = "none", sigma: float = 2.0, tophat_size: int = 15
+) -> tuple[np.ndarray, np.ndarray]:
+    """The transformed curve; ``sigma`` and ``tophat_size`` are in curve samples."""
+    shifts = np.asarray(shifts, dtype=np.float64)
+    sim = np.asarray(sim, dtype=np.float64)
+    if transform not in PEAK_TRANSFORMS:
+        raise ConfigError(f"unknown peak transform {transform!r}; known: {', '.join(PEAK_TRANSFORMS)}")
+    if transform == "none" or len(sim) < 4:
+        return shifts, sim
+    if transform == "spline":
+        fine = np.arange(shifts[0], shifts[-1] + 1e-9, 1.0)
+        return fine, interpolate.CubicSpline(shifts, sim)(fine)
+    out = sim
+    if transform.startswith("tophat"):
+        out = ndimage.white_tophat(out, size=max(3, int(tophat_size)), mode="nearest")
+    if transform.endswith("gauss"):
+        out = ndimage.gaussian_filter1d(out, sigma, mode="nearest")
+    return shifts, out
+
+
+def peak(shifts: np.ndarray, values: np.ndarray, subpixel: bool = True) -> tuple[float, float]:
+    """``(shift, value)`` at the curve's maximum, parabola-refined between samples."""
+    i = int(np.argmax(values))
+    best = float(shifts[i])
+    if subpixel and 0 < i < len(values) - 1:
+        left, mid, right = values[i - 1], values[i], values[i + 1]
+        denom = left - 2 * mid + right
+        if denom < 0:
+            offset = 0.5 * (left - right) / denom  # in samples, within (-0.5, 0.5)
+            best += float(offset) * float(shifts[i + 1] - shifts[i])
+    return best, float(values[i])
+
+
+def find_peak(
+    shifts: np.ndarray, sim: np.ndarray, transform: str = "none", subpixel: bool = True, sigma: float = 2.0, tophat_size: int = 15
+) -> tuple[float, float]:
+    xs, ys = transform_curve(shifts, sim, transform, sigma=sigma, tophat_size=tophat_size)
+    # the spline is already on a 1-px grid: a parabola would only add noise
+    return peak(xs, ys, subpixel=subpixel and transform != "spline")
