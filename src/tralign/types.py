@@ -25,6 +25,7 @@ class ImageRef:
     ``crop`` is ``(x, y, width, height)`` in source pixels, applied before ``transforms``.
     ``transforms`` is a tuple of ``(name, params)`` entries looked up in
     ``tralign.images.conditions.TRANSFORMS``; ``seed`` makes random transforms deterministic.
+    ``load`` is :func:`tralign.images.io.load_view` of these fields.
     The ``key`` identifies the loaded pixels, so caches can share work between pairs.
     """
 
@@ -41,23 +42,9 @@ class ImageRef:
         return f"{self.path}#{hashlib.sha1(extra.encode()).hexdigest()[:12]}"
 
     def load(self, color: bool = False) -> np.ndarray:
-        from tralign.images import load_image  # local import keeps types.py dependency-light
+        from tralign.images import load_view  # on use: types.py stays dependency-light
 
-        img = load_image(self.path, color=color)
-        if self.crop is not None:
-            x, y, w, h = self.crop
-            if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
-                from tralign.errors import DataError
-
-                raise DataError(f"crop {self.crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=self.path)
-            img = img[y : y + h, x : x + w].copy()
-        if self.transforms:
-            from tralign.images.conditions import TRANSFORMS
-
-            rng = np.random.default_rng(self.seed)
-            for name, params in self.transforms:
-                img = TRANSFORMS.get(name)(img, rng=rng, **dict(params))
-        return img
+        return load_view(self.path, color, crop=self.crop, transforms=self.transforms, seed=self.seed)
 
 
 @dataclass(frozen=True, slots=True)  # slots: a 100,000-pair data set is held in memory

@@ -4,6 +4,6 @@ This package knows files and arrays only, not pairs or data sets, so every layer
 (``tralign.types``, data sets, methods) may use it.
 """
 
-from tralign.images.io import IMAGE_EXTENSIONS, check_filestorage, find_image, freeze_arrays, load_image, to_gray
+from tralign.images.io import IMAGE_EXTENSIONS, check_filestorage, find_image, freeze_arrays, load_image, load_view, to_gray
 
-__all__ = ["IMAGE_EXTENSIONS", "check_filestorage", "find_image", "freeze_arrays", "load_image", "to_gray"]
+__all__ = ["IMAGE_EXTENSIONS", "check_filestorage", "find_image", "freeze_arrays", "load_image", "load_view", "to_gray"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,32 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
         img = None
     if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
+    return img
+
+
+def load_view(
+    path: str | Path,
+    color: bool = False,
+    crop: tuple[int, int, int, int] | None = None,
+    transforms: Sequence[tuple[str, Sequence[tuple[str, Any]]]] = (),
+    seed: int = 0,
+) -> np.ndarray:
+    """The image at ``path`` as a pair sees it: cropped to ``crop`` (``x, y, width, height`` in
+    source pixels), then passed through ``transforms`` (``(name, params)`` entries of
+    ``tralign.images.conditions.TRANSFORMS``) in order, all drawing from one generator seeded
+    with ``seed``. This is ``tralign.types.ImageRef.load``."""
+    img = load_image(path, color=color)
+    if crop is not None:
+        x, y, w, h = crop
+        if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+            raise DataError(f"crop {crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=Path(path))
+        img = img[y : y + h, x : x + w].copy()
+    if transforms:
+        from tralign.images.conditions import TRANSFORMS
+
+        rng = np.random.default_rng(seed)
+        for name, params in transforms:
+            img = TRANSFORMS.get(name)(img, rng=rng, **dict(params))
     return img
 
 
