@@ -23,7 +23,7 @@ import cv2
 from tralign.datasets import sample_path
 from tralign.evaluation.runner import pin_threads
 from tralign.images import load_image
-from tralign.methods.grief_descriptor import GriefExtractor, load_comparisons
+from tralign.methods.features.grief import GriefExtractor, load_comparisons
 
 
 def main() -> None:

@@ -86,14 +86,14 @@ def test_cli_cache_info_and_clear(cached_runs):
 
 
 def test_nbytes_counts_arrays_inside_dataclasses():
-    from tralign.methods.features import Features
+    from tralign.methods.features.keypoints import Features
 
     feats = Features(np.zeros((10, 2)), np.zeros(10), np.zeros((10, 128), np.float32), False)
     assert nbytes(feats) >= 160 + 80 + 5120
 
 
 def test_a_wrapped_method_reuses_its_base_features_from_disk(cached_runs, monkeypatch, tmp_path):
-    from tralign.methods.features import FeatureAligner
+    from tralign.methods.features.aligner import FeatureAligner
 
     tmp, _, _ = cached_runs
     ds = open_dataset(sample_path())

@@ -8,7 +8,8 @@ import pytest
 from conftest import shifted_pair
 from tralign.errors import ConfigError
 from tralign.methods import make_method
-from tralign.methods.features import FeatureConfig, extract_features
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.keypoints import extract_features
 
 
 @pytest.mark.parametrize("selection", ["response", "threshold"])
@@ -114,7 +115,7 @@ MATCHING_SPECS = [
 
 @pytest.mark.parametrize("spec", MATCHING_SPECS)
 def test_single_matrix_matching_equals_two_pass_matching_on_real_pairs(spec, sample_images, monkeypatch):
-    import tralign.methods.features as features
+    import tralign.methods.features.matching as features
 
     def no_fallback(*args):
         raise AssertionError("took the two-pass fallback")
@@ -133,7 +134,7 @@ def test_single_matrix_matching_equals_two_pass_matching_on_real_pairs(spec, sam
 
 
 def _features(desc, binary):
-    from tralign.methods.features import Features
+    from tralign.methods.features.keypoints import Features
 
     n = len(desc)
     return Features(np.zeros((n, 2)), np.zeros(n), desc, binary)
@@ -150,7 +151,7 @@ def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
     else:
         a = rng.integers(0, 3, size=(60, 128)).astype(np.float32)
         b = np.vstack([a[::3], rng.integers(0, 3, size=(40, 128)).astype(np.float32)])
-    from tralign.methods.features import match_features
+    from tralign.methods.features.matching import match_features
 
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=ratio)
     fa, fb = _features(a, binary), _features(b, binary)
@@ -160,7 +161,7 @@ def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
 
 
 def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
-    from tralign.methods.features import _exact_distances, match_features
+    from tralign.methods.features.matching import _exact_distances, match_features
 
     rng = np.random.default_rng(0)
     a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
@@ -178,7 +179,7 @@ def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
 @pytest.mark.parametrize("spec", ["grief-sift", "grief-star-brief"])
 def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_root):
     from tralign.datasets import open_dataset
-    from tralign.methods.features import match_features
+    from tralign.methods.features.matching import match_features
 
     aligner = make_method(spec)
     pairs = open_dataset(data_root / "michigan").pairs[::40]

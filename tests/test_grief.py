@@ -1,4 +1,4 @@
-"""The GRIEF descriptor (methods/grief_descriptor.py), its presets (methods/star_grief.py)
+"""The GRIEF descriptor (methods/features/grief.py), its presets (methods/star_grief.py)
 and the evolution of its comparisons (evolution.py, ``tralign evolve``)."""
 
 from __future__ import annotations
@@ -15,14 +15,16 @@ from tralign.errors import ConfigError, DataError
 from tralign.evolution import EvolveConfig, evolve, hamming_matrix, mutual_matches, signed_bits, training_set_from_images
 from tralign.images import load_image
 from tralign.methods import make_method
-from tralign.methods.features import FeatureConfig, Features, match_features
-from tralign.methods.grief_descriptor import (
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import (
     GriefExtractor,
     brief_comparisons,
     read_comparisons,
     resolve_comparisons,
     write_comparisons,
 )
+from tralign.methods.features.keypoints import Features
+from tralign.methods.features.matching import match_features
 from tralign.nn.data import perturb
 
 

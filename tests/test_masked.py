@@ -11,7 +11,7 @@ import pytest
 from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, make_method
-from tralign.methods.features import FeatureAligner
+from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.masked import MaskedAligner, sample_map
 from tralign.methods.peaks import vote_histogram
 

@@ -40,8 +40,8 @@ import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import load_image
-from tralign.methods.features import FeatureConfig, _detect, _response_order
-from tralign.methods.grief_descriptor import (
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import (
     HALF_KERNEL,
     N_BITS,
     box_sums,
@@ -51,6 +51,7 @@ from tralign.methods.grief_descriptor import (
     load_comparisons,
     write_comparisons,
 )
+from tralign.methods.features.keypoints import _detect, _response_order
 
 STATE = "state.json"
 COMPARISONS = "comparisons.txt"

@@ -16,7 +16,7 @@ from tralign.cli.common import console
 from tralign.errors import ConfigError, DataError
 from tralign.images import load_image
 from tralign.methods import make_method
-from tralign.methods.features import FeatureAligner
+from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.masked import MaskedAligner
 
 

@@ -59,7 +59,7 @@ def _split_part(part: str) -> tuple[str, dict[str, Any]]:
 def _parameter_types(factory: Any) -> dict[str, Any]:
     """The declared type of each parameter of a method factory, where the code says it."""
     if hasattr(factory, "defaults"):  # a feature preset: its parameters are FeatureConfig's fields
-        from tralign.methods.features import FeatureConfig
+        from tralign.methods.features.config import FeatureConfig
 
         annotated: Any = FeatureConfig
     else:

@@ -46,7 +46,7 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.features import FeatureAligner
+from tralign.methods.features.aligner import FeatureAligner
 from tralign.types import Estimate
 
 

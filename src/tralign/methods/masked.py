@@ -37,7 +37,8 @@ from tralign.heatmaps.sky import SkyConfig, sky_mask
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.features import FeatureAligner, Features
+from tralign.methods.features.aligner import FeatureAligner
+from tralign.methods.features.keypoints import Features
 from tralign.types import Estimate
 
 MapFn = Callable[[np.ndarray], np.ndarray]

@@ -15,8 +15,9 @@ from __future__ import annotations
 from typing import Any
 
 from tralign.methods import METHODS
-from tralign.methods.features import GRIEF, THESIS, FeatureAligner, feature_preset
-from tralign.methods.grief_descriptor import comparisons_info, load_comparisons
+from tralign.methods.features.aligner import FeatureAligner
+from tralign.methods.features.config import GRIEF, THESIS, feature_preset
+from tralign.methods.features.grief import comparisons_info, load_comparisons
 
 DEFAULT_COMPARISONS = "grief-michigan"
 

@@ -30,7 +30,7 @@ KERNEL_SIZE = 9  # box-sum smoothing, as OpenCV's BRIEF
 HALF_KERNEL = KERNEL_SIZE // 2
 #: OpenCV's BRIEF drops keypoints closer than PATCH_SIZE/2 + KERNEL_SIZE/2 = 28 px to the border
 BRIEF_BORDER = 48 // 2 + HALF_KERNEL
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 
 # --- comparisons files -----------------------------------------------------------------

@@ -1,0 +1,75 @@
+"""The feature aligner: extract, match, gate by ``|dy|``, vote (the pipeline in ``tralign.methods.features``).
+
+The returned shift follows tralign's convention: ``x_live - x_map`` in pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from tralign.methods.base import Aligner
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.keypoints import Features, extract_features
+from tralign.methods.features.matching import match_features
+from tralign.methods.peaks import vote_confidence, vote_histogram
+from tralign.types import Estimate
+
+
+class FeatureAligner(Aligner):
+    """Feature matching + histogram voting. See the module docstring for the pipeline."""
+
+    def __init__(self, name: str, config: FeatureConfig):
+        self.name = name
+        self.feature_config = config
+
+    def config(self) -> dict[str, Any]:
+        return {"class": "FeatureAligner", **asdict(self.feature_config)}
+
+    def prepare(self, img: np.ndarray) -> Features:
+        return extract_features(self.feature_config, img)
+
+    def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
+        info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
+        dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
+        info["match_idx"] = (i_map, i_live)
+        return self.vote(dx, info)
+
+    def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
+        """``(i_map, i_live)`` of the accepted matches; learned matchers (LightGlue) override it."""
+        return match_features(self.feature_config, map_feats, live_feats)
+
+    def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map``."""
+        cfg = self.feature_config
+        i_map, i_live = self.match(map_feats, live_feats)
+        d = live_feats.xy[i_live] - map_feats.xy[i_map] if len(i_map) else np.zeros((0, 2))
+        gate = np.abs(d[:, 1]) < cfg.max_dy
+        return d[gate, 0], i_map[gate], i_live[gate]
+
+    def vote(self, dx: np.ndarray, info: dict[str, Any], weights: np.ndarray | None = None, after: str = "gating") -> Estimate:
+        """The histogram vote on gated displacements, or "no estimate" with the reason.
+
+        ``weights`` (one per vote) are used by heat-map modifiers; the score is then the
+        summed weight of the inliers instead of their count.
+        """
+        cfg = self.feature_config
+        if len(dx) < cfg.min_matches or len(dx) == 0:
+            return Estimate.none(f"{len(dx)} matches after {after} (< {max(cfg.min_matches, 1)})", n_matches=len(dx), info=info)
+        vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius, weights=weights)
+        n_in = int(vote.inliers.sum())
+        info["inliers"] = vote.inliers
+        hist = (vote.edges, vote.counts)
+        if vote.shift is None or n_in < cfg.min_inliers:
+            return Estimate.none(
+                f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
+            )
+        score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
+        # kept for fusion, which re-votes every member's displacements on one shift axis
+        info["dx"], info["vote_weights"] = dx, weights
+        confidence = vote_confidence(vote)
+        return Estimate(
+            shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
+        )

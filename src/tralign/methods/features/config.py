@@ -1,0 +1,74 @@
+"""The knobs of the feature-matching aligner (:class:`FeatureConfig`) and its preset families.
+
+A preset file states only what is specific to it: ``feature_preset("sift", detector="sift",
+descriptor="sift", **THESIS)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+from tralign.errors import ConfigError
+
+if TYPE_CHECKING:
+    from tralign.methods.features.aligner import FeatureAligner
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Every knob of the feature-matching aligner; presets are instances of this."""
+
+    detector: str
+    descriptor: str
+    n_features: int = 500
+    selection: str = "response"  # "response" | "threshold"
+    upright: bool = False
+    native_limit: bool = False  # let the detector pick its own n_features (ORB's per-level quota)
+    surf_backend: str = "auto"  # "auto" | "mahotas" | "opencv"
+    comparisons: str | None = None  # descriptor "grief": a comparisons file, a shipped name, or "brief"
+    # matching
+    cross_check: bool = True
+    ratio: float | None = None  # Lowe's ratio test on the 2 nearest neighbours; 1.0 rejects ties only
+    max_dy: float = 50.0  # matches with |dy| >= max_dy are dropped
+    # voting
+    bin_width: float = 20.0
+    vote_range: float = 1000.0
+    n_offsets: int = 1
+    inlier_radius: float | None = None
+    min_matches: int = 1  # fewer matches after gating -> no estimate
+    min_inliers: int = 1  # fewer votes for the winner -> no estimate
+
+    def __post_init__(self) -> None:
+        if self.selection not in ("response", "threshold"):
+            raise ConfigError(f"selection must be 'response' or 'threshold', not {self.selection!r}")
+        if self.n_features < 1:
+            raise ConfigError("n_features must be >= 1")
+        if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
+            raise ConfigError("bin_width and vote_range must be > 0 and n_offsets >= 1")
+        if self.ratio is not None and not 0 < self.ratio <= 1:
+            raise ConfigError("ratio must be in (0, 1]")
+
+
+def feature_preset(name: str, **params: Any) -> Any:
+    """A registry factory for a named preset; keyword overrides replace preset fields."""
+    base = FeatureConfig(**params)
+
+    def factory(**overrides: Any) -> FeatureAligner:
+        from tralign.methods.features.aligner import FeatureAligner  # cv2 is imported when a method is built
+
+        unknown = set(overrides) - set(asdict(base))
+        if unknown:
+            raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(asdict(base))}")
+        return FeatureAligner(name, replace(base, **overrides))
+
+    factory.__doc__ = f"{params['detector'].upper()}/{params['descriptor'].upper()} feature matching, N={base.n_features}"
+    factory.defaults = asdict(base)  # type: ignore[attr-defined]
+    return factory
+
+
+# Shared preset families, so each method file states only what is specific to it.
+THESIS = dict(n_features=500, cross_check=True, ratio=None, max_dy=50.0, bin_width=20.0, vote_range=1000.0, n_offsets=1)
+GRIEF = dict(
+    n_features=1600, upright=True, cross_check=True, ratio=1.0, max_dy=100.0, bin_width=20.0, vote_range=1000.0, n_offsets=20
+)
