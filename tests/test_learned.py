@@ -16,7 +16,7 @@ from tralign.methods import METHODS, make_method
 
 pytest.importorskip("torch")
 pytest.importorskip("kornia")
-learned = pytest.importorskip("tralign.methods.learned")
+learned = pytest.importorskip("tralign.methods.features.learned")
 
 LEARNED = [n for n in METHODS.names() if getattr(METHODS.get(n), "slow", None) is not None]
 FAST = [n for n in LEARNED if not METHODS.get(n).slow]
