@@ -51,7 +51,7 @@ from tralign.methods.features.grief import (
     load_comparisons,
     write_comparisons,
 )
-from tralign.methods.features.keypoints import _detect, _response_order
+from tralign.methods.features.keypoints import detect, response_order
 
 STATE = "state.json"
 COMPARISONS = "comparisons.txt"
@@ -97,8 +97,8 @@ class TrainingSet:
 def prepare_image(gray: np.ndarray, cfg: EvolveConfig) -> TrainingImage:
     """STAR keypoints (the strongest ``n_features`` that every comparison can describe)."""
     feature_cfg = FeatureConfig(detector="star", descriptor="brief", n_features=cfg.n_features)
-    kps, _ = _detect(feature_cfg, gray)
-    ranked = [kps[i] for i in _response_order(kps)]
+    kps, _ = detect(feature_cfg, gray)
+    ranked = [kps[i] for i in response_order(kps)]
     xy = cv2.KeyPoint_convert(ranked).astype(np.float64).reshape(-1, 2)
     border = max(cfg.window + HALF_KERNEL, 28)
     xy = xy[inside(xy, gray.shape[:2], border)][: cfg.n_features]

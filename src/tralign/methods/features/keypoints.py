@@ -1,9 +1,17 @@
 """Keypoints of one image: detect, keep the best ``n_features``, describe (steps 1-2 of the
-pipeline in ``tralign.methods.features``)."""
+pipeline in ``tralign.methods.features``).
+
+A detector is one entry of :data:`DETECTORS` (an OpenCV factory of one threshold and the
+interval to search it in), a descriptor one entry of :data:`DESCRIPTORS` (a factory given the
+config and the detector object, and whether it is binary); a detector that describes its own
+keypoints in one pass (SURF) is one entry of :data:`EXTRACTORS`. Another module may add
+entries before a method that names them is built.
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -13,8 +21,6 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods.features.config import FeatureConfig
-
-BINARY_DESCRIPTORS = {"orb", "brisk", "brief", "akaze", "beblid", "teblid", "freak", "latch", "grief"}
 
 
 @dataclass
@@ -36,88 +42,110 @@ class Features:
         return replace(self, xy=self.xy[keep], response=self.response[keep], descriptors=self.descriptors[keep])
 
 
-# Each detector: a factory taking a threshold, the threshold that finds (nearly) everything,
-# the search interval, and whether a higher threshold means fewer keypoints.
-def _sift(t: float) -> Any:
-    return cv2.SIFT_create(nfeatures=0, contrastThreshold=t)
+@dataclass(frozen=True)
+class Detector:
+    """An OpenCV keypoint detector made from one threshold; a higher threshold finds fewer keypoints."""
+
+    create: Callable[[float], Any]  # threshold -> detector with detect(gray, mask)
+    loosest: float  # the threshold that finds (nearly) everything: selection="response" ranks those
+    low: float  # selection="threshold" searches [low, high]
+    high: float
+    integer: bool  # OpenCV takes the threshold as an integer
+    capped: Callable[[int], Any] | None = None  # n -> a detector that keeps its own n best (native_limit)
 
 
-def _orb(t: float, cap: int = 20000) -> Any:
-    # ORB caps its output at nfeatures; the cap is lifted so selection is ours to do,
-    # unless native_limit asks for ORB's own per-pyramid-level quota (GRIEF's tool).
-    return cv2.ORB_create(nfeatures=cap, fastThreshold=int(round(t)))
+@dataclass(frozen=True)
+class Descriptor:
+    """A descriptor extractor with OpenCV's ``compute(gray, keypoints)``, made for a detector's keypoints."""
+
+    create: Callable[[FeatureConfig, Any], Any]  # (config, the detector object) -> extractor
+    binary: bool  # compared by Hamming distance (otherwise L2)
 
 
-def _kaze(t: float) -> Any:
-    return cv2.KAZE_create(threshold=t)
+# ORB caps its output at nfeatures; the cap is lifted so selection is ours to do, unless
+# native_limit asks for ORB's own per-pyramid-level quota (GRIEF's tool).
+_ORB_CAP = 20000
 
-
-def _akaze(t: float) -> Any:
-    return cv2.AKAZE_create(threshold=t)
-
-
-def _brisk(t: float) -> Any:
-    return cv2.BRISK_create(thresh=int(round(t)))
-
-
-def _star(t: float) -> Any:
-    return cv2.xfeatures2d.StarDetector_create(maxSize=45, responseThreshold=int(round(t)))
-
-
-def _agast(t: float) -> Any:
-    return cv2.AgastFeatureDetector_create(threshold=int(round(t)), nonmaxSuppression=True)
-
-
-DETECTORS: dict[str, tuple[Any, float, float, float, bool]] = {
-    # name: (factory, "find everything" threshold, search low, search high, integer)
-    "sift": (_sift, 1e-6, 1e-6, 0.3, False),
-    "orb": (_orb, 0, 0, 120, True),
-    "kaze": (_kaze, 1e-6, 1e-6, 0.05, False),
-    "akaze": (_akaze, 1e-6, 1e-6, 0.05, False),
-    "brisk": (_brisk, 0, 0, 200, True),
-    "star": (_star, 0, 0, 120, True),
-    "agast": (_agast, 0, 0, 120, True),
+DETECTORS: dict[str, Detector] = {
+    "sift": Detector(lambda t: cv2.SIFT_create(nfeatures=0, contrastThreshold=t), 1e-6, 1e-6, 0.3, False),
+    "orb": Detector(
+        lambda t: cv2.ORB_create(nfeatures=_ORB_CAP, fastThreshold=round(t)),
+        0,
+        0,
+        120,
+        True,
+        capped=lambda n: cv2.ORB_create(nfeatures=n, fastThreshold=0),
+    ),
+    "kaze": Detector(lambda t: cv2.KAZE_create(threshold=t), 1e-6, 1e-6, 0.05, False),
+    "akaze": Detector(lambda t: cv2.AKAZE_create(threshold=t), 1e-6, 1e-6, 0.05, False),
+    "brisk": Detector(lambda t: cv2.BRISK_create(thresh=round(t)), 0, 0, 200, True),
+    "star": Detector(lambda t: cv2.xfeatures2d.StarDetector_create(maxSize=45, responseThreshold=round(t)), 0, 0, 120, True),
+    "agast": Detector(lambda t: cv2.AgastFeatureDetector_create(threshold=round(t), nonmaxSuppression=True), 0, 0, 120, True),
 }
 
 
+def _own(upright: Callable[[], Any] | None = None) -> Callable[[FeatureConfig, Any], Any]:
+    """The detector's own descriptor: the detector object itself (its upright variant on request)."""
+
+    def create(cfg: FeatureConfig, detector: Any) -> Any:
+        if cfg.detector != cfg.descriptor:
+            raise ConfigError(f"descriptor {cfg.descriptor!r} cannot be combined with detector {cfg.detector!r}")
+        return upright() if upright is not None and cfg.upright else detector
+
+    return create
+
+
+def _learned_binary(cfg: FeatureConfig, detector: Any) -> Any:
+    # Scale factors from OpenCV's documentation: 1.0 suits ORB keypoints, 5.0 AGAST/BRISK/AKAZE.
+    scale = {"orb": 1.0, "sift": 6.75, "kaze": 6.25}.get(cfg.detector, 5.0)
+    create = cv2.xfeatures2d.BEBLID_create if cfg.descriptor == "beblid" else cv2.xfeatures2d.TEBLID_create
+    return create(scale)
+
+
+def _grief(cfg: FeatureConfig, detector: Any) -> Any:
+    from tralign.methods.features.grief import GriefExtractor, load_comparisons
+
+    if not cfg.comparisons:
+        raise ConfigError("descriptor 'grief' needs comparisons=FILE (x1 y1 x2 y2 per line), a shipped name or 'brief'")
+    return GriefExtractor(load_comparisons(cfg.comparisons)[0])
+
+
+DESCRIPTORS: dict[str, Descriptor] = {
+    "sift": Descriptor(lambda cfg, det: det if cfg.detector == "sift" else cv2.SIFT_create(), binary=False),
+    "orb": Descriptor(_own(), binary=True),
+    "kaze": Descriptor(_own(upright=lambda: cv2.KAZE_create(upright=True)), binary=False),
+    "akaze": Descriptor(_own(upright=lambda: cv2.AKAZE_create(descriptor_type=cv2.AKAZE_DESCRIPTOR_MLDB_UPRIGHT)), binary=True),
+    "brisk": Descriptor(_own(), binary=True),
+    "brief": Descriptor(lambda cfg, det: cv2.xfeatures2d.BriefDescriptorExtractor_create(32), binary=True),
+    "beblid": Descriptor(_learned_binary, binary=True),
+    "teblid": Descriptor(_learned_binary, binary=True),
+    "freak": Descriptor(lambda cfg, det: cv2.xfeatures2d.FREAK_create(), binary=True),
+    "grief": Descriptor(_grief, binary=True),
+}
+BINARY_DESCRIPTORS = {name for name, d in DESCRIPTORS.items() if d.binary}
+
+
 def _make_descriptor(cfg: FeatureConfig, detector: Any) -> Any:
-    name = cfg.descriptor
-    if name == cfg.detector and name in ("sift", "orb", "kaze", "akaze", "brisk"):
-        if name == "kaze" and cfg.upright:
-            return cv2.KAZE_create(upright=True)
-        if name == "akaze" and cfg.upright:
-            return cv2.AKAZE_create(descriptor_type=cv2.AKAZE_DESCRIPTOR_MLDB_UPRIGHT)
-        return detector
-    if name == "sift":
-        return cv2.SIFT_create()
-    if name == "brief":
-        return cv2.xfeatures2d.BriefDescriptorExtractor_create(32)
-    if name in ("beblid", "teblid"):
-        # Scale factors from OpenCV's documentation: 1.0 suits ORB keypoints, 5.0 AGAST/BRISK/AKAZE.
-        scale = {"orb": 1.0, "sift": 6.75, "kaze": 6.25}.get(cfg.detector, 5.0)
-        create = cv2.xfeatures2d.BEBLID_create if name == "beblid" else cv2.xfeatures2d.TEBLID_create
-        return create(scale)
-    if name == "freak":
-        return cv2.xfeatures2d.FREAK_create()
-    if name == "grief":
-        from tralign.methods.features.grief import GriefExtractor, load_comparisons
-
-        if not cfg.comparisons:
-            raise ConfigError("descriptor 'grief' needs comparisons=FILE (x1 y1 x2 y2 per line), a shipped name or 'brief'")
-        return GriefExtractor(load_comparisons(cfg.comparisons)[0])
-    raise ConfigError(f"descriptor {name!r} cannot be combined with detector {cfg.detector!r}")
+    if cfg.descriptor not in DESCRIPTORS:
+        raise ConfigError(f"descriptor {cfg.descriptor!r} cannot be combined with detector {cfg.detector!r}")
+    return DESCRIPTORS[cfg.descriptor].create(cfg, detector)
 
 
-def _response_order(kps: list[Any]) -> np.ndarray:
+def response_order(kps: list[Any]) -> np.ndarray:
+    """Indices of ``kps`` by falling detector response (stable: equal responses keep their order)."""
     return np.argsort([-kp.response for kp in kps], kind="stable")
 
 
-def _detect(cfg: FeatureConfig, gray: np.ndarray) -> tuple[list[Any], Any]:
-    factory, loosest, low, high, integer = DETECTORS[cfg.detector]
+def detect(cfg: FeatureConfig, gray: np.ndarray) -> tuple[list[Any], Any]:
+    """``(keypoints, the detector object)`` of ``cfg.detector`` on a grayscale image, before the
+    top-``n_features`` cut: all of them (``selection="response"``), those at the highest threshold
+    that still finds ``n_features`` (``"threshold"``), or the detector's own ``n_features`` (``native_limit``)."""
+    entry = DETECTORS[cfg.detector]
+    factory, loosest, low, high, integer = entry.create, entry.loosest, entry.low, entry.high, entry.integer
     if cfg.native_limit:
-        if cfg.detector != "orb":
+        if entry.capped is None:
             raise ConfigError("native_limit is only supported for the ORB detector")
-        detector = _orb(loosest, cap=cfg.n_features)
+        detector = entry.capped(cfg.n_features)
         return list(detector.detect(gray, None)), detector
     if cfg.selection == "response":
         detector = factory(loosest)
@@ -150,7 +178,7 @@ def _describe_top(cfg: FeatureConfig, gray: np.ndarray, kps: list[Any], detector
     yield fewer than ``n`` descriptors; the next strongest then fill in.
     """
     # ORB under its native quota keeps ORB's pyramid-level order, as GRIEF's tool does.
-    ranked = kps if cfg.native_limit else [kps[i] for i in _response_order(kps)]
+    ranked = kps if cfg.native_limit else [kps[i] for i in response_order(kps)]
     if cfg.upright:
         for kp in ranked:
             kp.angle = 0.0
@@ -166,7 +194,7 @@ def _describe_top(cfg: FeatureConfig, gray: np.ndarray, kps: list[Any], detector
     if desc is None:
         return [], None
     # compute() keeps input order for survivors, but re-rank in case an extractor reorders.
-    keep = np.arange(min(len(described), cfg.n_features)) if cfg.native_limit else _response_order(described)[: cfg.n_features]
+    keep = np.arange(min(len(described), cfg.n_features)) if cfg.native_limit else response_order(described)[: cfg.n_features]
     return [described[i] for i in keep], desc[keep]
 
 
@@ -214,9 +242,18 @@ def _extract_surf_mahotas(cfg: FeatureConfig, gray: np.ndarray) -> Features:
 def _extract_surf_opencv(cfg: FeatureConfig, gray: np.ndarray) -> Features:
     surf = cv2.xfeatures2d.SURF_create(hessianThreshold=0.0, upright=cfg.upright)
     kps = list(surf.detect(gray, None))
-    kps = [kps[i] for i in _response_order(kps)[: cfg.n_features]]
+    kps = [kps[i] for i in response_order(kps)[: cfg.n_features]]
     kps, desc = surf.compute(gray, kps)
     return _features_from_cv(kps, desc, binary=False, backend="opencv-nonfree")
+
+
+def _extract_surf(cfg: FeatureConfig, gray: np.ndarray) -> Features:
+    backend = _surf_backend(cfg.surf_backend)
+    return _extract_surf_mahotas(cfg, gray) if backend == "mahotas" else _extract_surf_opencv(cfg, gray)
+
+
+#: detectors that describe their own keypoints in one pass (the descriptor field is not used)
+EXTRACTORS: dict[str, Callable[[FeatureConfig, np.ndarray], Features]] = {"surf": _extract_surf}
 
 
 def _features_from_cv(kps: Any, desc: np.ndarray | None, binary: bool, backend: str = "opencv") -> Features:
@@ -233,13 +270,12 @@ def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
     """Detect, select and describe the ``n_features`` best keypoints of an image."""
     gray = to_gray(img)
     start = time.perf_counter()
-    if cfg.detector == "surf":
-        backend = _surf_backend(cfg.surf_backend)
-        feats = _extract_surf_mahotas(cfg, gray) if backend == "mahotas" else _extract_surf_opencv(cfg, gray)
+    if cfg.detector in EXTRACTORS:
+        feats = EXTRACTORS[cfg.detector](cfg, gray)
     else:
         if cfg.detector not in DETECTORS:
-            raise ConfigError(f"unknown detector {cfg.detector!r}; known: {', '.join(sorted(DETECTORS) + ['surf'])}")
-        kps, detector = _detect(cfg, gray)
+            raise ConfigError(f"unknown detector {cfg.detector!r}; known: {', '.join([*sorted(DETECTORS), *sorted(EXTRACTORS)])}")
+        kps, detector = detect(cfg, gray)
         kps, desc = _describe_top(cfg, gray, kps, detector)
         feats = _features_from_cv(kps, desc, binary=cfg.descriptor in BINARY_DESCRIPTORS)
     feats.extract_ms = (time.perf_counter() - start) * 1000
