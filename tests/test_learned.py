@@ -17,6 +17,7 @@ from tralign.methods import METHODS, make_method
 pytest.importorskip("torch")
 pytest.importorskip("kornia")
 learned = pytest.importorskip("tralign.methods.features.learned")
+networks = pytest.importorskip("tralign.methods.features.networks")
 
 LEARNED = [n for n in METHODS.names() if getattr(METHODS.get(n), "slow", None) is not None]
 FAST = [n for n in LEARNED if not METHODS.get(n).slow]
@@ -144,7 +145,7 @@ def test_tralign_list_shows_a_missing_package_as_unavailable(monkeypatch):
 @pytest.mark.parametrize("name", LEARNED)
 def test_no_weights_are_downloaded_at_run_time(name, monkeypatch):
     _available(name)
-    for cache in (learned._xfeat, learned._aliked, learned._disk, learned._lightglue):
+    for cache in (networks._xfeat, networks._aliked, networks._disk, networks._lightglue):
         cache.cache_clear()  # load the weights again, inside the test, with the network cut
 
     def no_network(*args, **kwargs):
@@ -158,5 +159,5 @@ def test_no_weights_are_downloaded_at_run_time(name, monkeypatch):
     est = aligner.align(*shifted_pair(-19, width=448, base=base))
     assert est.found, est.reason
     assert est.shift == pytest.approx(-19, abs=3)
-    for cache in (learned._xfeat, learned._aliked, learned._disk, learned._lightglue):
+    for cache in (networks._xfeat, networks._aliked, networks._disk, networks._lightglue):
         cache.cache_clear()  # do not leave networks built under the patch for later tests

@@ -4,7 +4,7 @@ shift = ``x_live - x_map`` in pixels of the images as given. ~1 s per image on o
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.learned import families, learned_preset
+from tralign.methods.features.config import families, learned_preset
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "aliked", "matcher": "lightglue"}

@@ -5,7 +5,7 @@ pair (``compare``), ~10x the cost of nearest-neighbour matching.
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.learned import families, learned_preset
+from tralign.methods.features.config import families, learned_preset
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "xfeat", "matcher": "lightglue"}

@@ -1,4 +1,5 @@
-"""The knobs of the feature-matching aligner (:class:`FeatureConfig`) and its preset families.
+"""The knobs of the feature-matching aligner (:class:`FeatureConfig`), what a learned one adds
+(:class:`LearnedOptions`), and the preset families.
 
 A preset file states only what is specific to it: ``feature_preset("sift", detector="sift",
 descriptor="sift", **THESIS)``.
@@ -6,13 +7,18 @@ descriptor="sift", **THESIS)``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
+from tralign.methods.features.networks import NETWORKS
 
 if TYPE_CHECKING:
     from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.features.learned import LearnedFeatureAligner
+
+ESTIMATORS = ("vote", "weighted", "median", "trimmed")
+MATCHERS = ("mnn", "lightglue")
 
 
 @dataclass(frozen=True)
@@ -72,3 +78,61 @@ THESIS = dict(n_features=500, cross_check=True, ratio=None, max_dy=50.0, bin_wid
 GRIEF = dict(
     n_features=1600, upright=True, cross_check=True, ratio=1.0, max_dy=100.0, bin_width=20.0, vote_range=1000.0, n_offsets=20
 )
+
+
+@dataclass(frozen=True)
+class LearnedOptions:
+    """What a learned aligner adds to :class:`FeatureConfig` (which holds top-N, gate and vote)."""
+
+    network: str = "xfeat"
+    matcher: str = "mnn"
+    scale: float = 1.0  # the network sees the image resized by this factor; keypoints map back
+    estimator: str = "vote"
+    filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
+    detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
+
+    def __post_init__(self) -> None:
+        if self.network not in NETWORKS:
+            raise ConfigError(f"network must be one of {', '.join(NETWORKS)}, not {self.network!r}")
+        if self.matcher not in MATCHERS:
+            raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, not {self.matcher!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
+        if not 0.05 <= self.scale <= 4:
+            raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
+        if not 0 <= self.filter_threshold < 1:
+            raise ConfigError("filter_threshold must be in [0, 1)")
+
+
+_OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
+
+
+def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Any:
+    """A registry factory; keyword overrides replace fields of the feature config or the options.
+    ``slow`` marks a network too slow on a CPU for the fast test suite (seconds per image)."""
+    base = FeatureConfig(detector=options["network"], descriptor=options["matcher"], **params)
+    base_options = LearnedOptions(**options)
+    known = (set(asdict(base)) - {"detector", "descriptor"}) | (_OPTION_NAMES - {"network", "matcher"})
+
+    def factory(**overrides: Any) -> LearnedFeatureAligner:
+        from tralign.methods.features.learned import LearnedFeatureAligner  # cv2 and the network on build
+
+        unknown = set(overrides) - known
+        if unknown:
+            raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+        cfg = replace(base, **{k: v for k, v in overrides.items() if k not in _OPTION_NAMES})
+        opts = replace(base_options, **{k: v for k, v in overrides.items() if k in _OPTION_NAMES})
+        return LearnedFeatureAligner(name, cfg, opts)
+
+    factory.__doc__ = doc
+    factory.defaults = {**asdict(base), **asdict(base_options)}  # type: ignore[attr-defined]
+    factory.slow = slow  # type: ignore[attr-defined]
+    return factory
+
+
+def families(top_n_grief: int = 1600, top_n_thesis: int = 500) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The classic preset families, with the learned descriptors' own needs: upright does not
+    apply, and the ratio test of GRIEF's family (1.0 = ties rejected) is kept."""
+    grief = {**GRIEF, "n_features": top_n_grief, "upright": False}
+    thesis = {**THESIS, "n_features": top_n_thesis}
+    return grief, thesis
