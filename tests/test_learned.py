@@ -19,7 +19,7 @@ pytest.importorskip("kornia")
 learned = pytest.importorskip("tralign.methods.features.learned")
 networks = pytest.importorskip("tralign.methods.features.networks")
 
-LEARNED = [n for n in METHODS.names() if getattr(METHODS.get(n), "slow", None) is not None]
+LEARNED = [n for n in METHODS.names() if METHODS.get(n).family == "learned"]
 FAST = [n for n in LEARNED if not METHODS.get(n).slow]
 
 

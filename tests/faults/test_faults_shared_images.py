@@ -13,7 +13,7 @@ from helpers import sample_images, write_csv
 
 from tralign.datasets import open_dataset
 from tralign.evaluation.runner import evaluate, load_results
-from tralign.methods import METHODS, make_method
+from tralign.methods import METHODS, Preset, make_method
 from tralign.methods.base import Aligner
 from tralign.types import Estimate
 
@@ -93,7 +93,7 @@ class _InPlaceWriter(Aligner):
 
 
 def test_the_runner_hands_out_read_only_images(repeated_pair_manifest, tmp_path, monkeypatch):
-    monkeypatch.setitem(METHODS._items, "writes-its-input", _InPlaceWriter)
+    monkeypatch.setitem(METHODS._items, "writes-its-input", Preset.of("writes-its-input", _InPlaceWriter))
     evaluate([open_dataset(repeated_pair_manifest)], ["writes-its-input"], tmp_path / "run")
     frame = load_results(tmp_path / "run")
     # the write fails loudly on every pair instead of silently changing later answers

@@ -1,8 +1,13 @@
-"""``tralign list``: the registered methods, loaders and modifiers with their parameters."""
+"""``tralign list``: the registered methods, loaders and modifiers with their parameters.
+
+Built-in methods are listed from their presets' metadata, without building them: listing
+imports neither torch nor OpenCV. A bare factory (a plug-in's) declares nothing, so it is built.
+"""
 
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -19,15 +24,9 @@ def list_command(
     as_json: bool = typer.Option(False, "--json", help="Print methods and their parameters as JSON."),
 ) -> None:
     """List methods (with their parameters) and data-set loaders."""
-    from tralign.cli.doctor import fix_for
-    from tralign.methods import MODIFIERS, make_method
+    from tralign.methods import MODIFIERS
 
-    configs = {}
-    for name in METHODS.names():
-        try:
-            configs[name] = make_method(name).config()
-        except Exception as err:  # an optional dependency may be missing
-            configs[name] = {"unavailable": str(err), "fix": fix_for(err) or "see `tralign doctor`"}
+    configs = {name: _parameters(name) for name in METHODS.names()}
     if as_json:
         print(json.dumps({"methods": configs, "loaders": LOADERS.names(), "modifiers": MODIFIERS.names()}, indent=2, default=str))
         return
@@ -56,3 +55,18 @@ def list_command(
     console.print("modifiers: " + (", ".join(MODIFIERS.names()) or "none"))
     for name in LOADERS.names():
         console.print(f"loader [bold]{name}[/]: {LOADERS.doc(name)}", highlight=False)
+
+
+def _parameters(name: str) -> dict[str, Any]:
+    """The parameters of method ``name`` and what its preset says beside them, or why it is unavailable here."""
+    from tralign.cli.doctor import fix_for
+    from tralign.methods import make_method
+
+    preset = METHODS.get(name)
+    try:
+        preset.available()
+        if preset.defaults is None:  # a bare factory: only building it tells its parameters
+            return make_method(name).config()
+        return {**preset.defaults, **(preset.info() if preset.info else {})}
+    except Exception as err:  # an optional dependency may be missing
+        return {"unavailable": str(err), "fix": fix_for(err) or "see `tralign doctor`"}

@@ -9,7 +9,6 @@ accepted by every method: below that confidence it returns "no estimate" (``+abs
 
 from __future__ import annotations
 
-import inspect
 import math
 import types
 import typing
@@ -17,10 +16,14 @@ from typing import Any
 
 from tralign.errors import ConfigError
 from tralign.methods.base import Aligner
+from tralign.methods.preset import Preset
 from tralign.registry import Registry
 
-#: Method name -> factory of its aligner; other packages add theirs under the entry-point group ``tralign.methods``.
-METHODS: Registry[Any] = Registry("method", builtins="tralign.methods", plugins="tralign.methods")
+#: Method name -> its :class:`~tralign.methods.preset.Preset`; other packages add theirs (or a bare aligner
+#: factory) under the entry-point group ``tralign.methods``.
+METHODS: Registry[Preset] = Registry(
+    "method", builtins="tralign.methods", plugins="tralign.methods", coerce=Preset.of, describe=lambda preset: preset.doc
+)
 #: Wrappers that turn an aligner into another (``sift+sky``): ``modifier(aligner, **params)``.
 MODIFIERS: Registry[Any] = Registry("method modifier", builtins="tralign.methods")
 
@@ -56,22 +59,6 @@ def _split_part(part: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), parse_params(params)
 
 
-def _parameter_types(factory: Any) -> dict[str, Any]:
-    """The declared type of each parameter of a method factory, where the code says it."""
-    if hasattr(factory, "defaults"):  # a feature preset: its parameters are FeatureConfig's fields
-        from tralign.methods.features.config import FeatureConfig
-
-        annotated: Any = FeatureConfig
-    else:
-        annotated = factory.__init__ if inspect.isclass(factory) else factory
-    try:
-        hints = typing.get_type_hints(annotated)
-    except Exception:  # unresolvable annotations: leave the values as parsed
-        return {}
-    hints.pop("return", None)
-    return hints
-
-
 _TYPE_WORDS = {bool: "true or false", int: "an integer", float: "a number", str: "text", type(None): "none"}
 
 
@@ -98,8 +85,8 @@ def coerce_param(method: str, key: str, value: Any, hint: Any) -> Any:
     raise ConfigError(f"{method}: parameter {key} must be {wanted}, not {value!r}")
 
 
-def _coerced(name: str, factory: Any, params: dict[str, Any]) -> dict[str, Any]:
-    hints = _parameter_types(factory)
+def _coerced(name: str, preset: Preset, params: dict[str, Any]) -> dict[str, Any]:
+    hints = preset.parameter_types()
     return {key: coerce_param(name, key, value, hints[key]) if key in hints else value for key, value in params.items()}
 
 
@@ -111,14 +98,14 @@ def make_method(spec: str) -> Aligner:
     """
     parts = spec.split("+")
     name, params = _split_part(parts[0])
-    factory = METHODS.get(name)
+    preset = METHODS.get(name)
     # every method may abstain below a confidence (tralign.methods.fusion.AbstainingAligner)
     min_confidence = params.pop("min_confidence", None)
     if min_confidence is not None:
         min_confidence = coerce_param(name, "min_confidence", min_confidence, float)
-    params = _coerced(name, factory, params)
+    params = _coerced(name, preset, params)
     try:
-        aligner = factory(**params)
+        aligner = preset.build(**params)
     except TypeError as err:
         raise ConfigError(f"{name}: {err}") from None
     for part in parts[1:]:
@@ -133,4 +120,4 @@ def make_method(spec: str) -> Aligner:
     return aligner
 
 
-__all__ = ["METHODS", "MODIFIERS", "Aligner", "make_method", "parse_params"]
+__all__ = ["METHODS", "MODIFIERS", "Aligner", "Preset", "make_method", "parse_params"]

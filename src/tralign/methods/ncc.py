@@ -11,6 +11,7 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
+from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
 
@@ -72,4 +73,4 @@ class CentreStripNCC(Aligner):
         return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score))
 
 
-METHODS.register("ncc", CentreStripNCC)
+METHODS.register("ncc", Preset.of("ncc", CentreStripNCC, family="correlation"))

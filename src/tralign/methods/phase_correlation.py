@@ -10,6 +10,7 @@ import numpy as np
 from tralign.images import to_gray
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
+from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
 
@@ -47,4 +48,4 @@ class PhaseCorrelation(Aligner):
         return Estimate(shift=float(dx), score=float(response), confidence=float(np.clip(response, 0.0, 1.0)))
 
 
-METHODS.register("phase-correlation", PhaseCorrelation)
+METHODS.register("phase-correlation", Preset.of("phase-correlation", PhaseCorrelation, family="correlation"))

@@ -12,34 +12,30 @@ takes any GRIEF-format file (``x1 y1 x2 y2`` per line, e.g. the published GRIEF 
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 from tralign.methods import METHODS
-from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.features.config import GRIEF, THESIS, feature_preset
-from tralign.methods.features.grief import comparisons_info, load_comparisons
+from tralign.methods.preset import Preset
+
+if TYPE_CHECKING:
+    from tralign.methods.features.grief import GriefAligner
 
 DEFAULT_COMPARISONS = "grief-michigan"
 
 
-class GriefAligner(FeatureAligner):
-    """A feature aligner whose config also names its comparisons' hash and training set."""
-
-    def config(self) -> dict[str, Any]:
-        return {**super().config(), **comparisons_info(self.feature_config.comparisons or "")}
-
-
-def _preset(name: str, family: dict[str, Any], doc: str) -> Any:
+def _preset(name: str, family: dict[str, Any], doc: str) -> Preset:
     base = feature_preset(name, detector="star", descriptor="grief", comparisons=DEFAULT_COMPARISONS, **family)
 
-    def factory(**overrides: Any) -> GriefAligner:
-        cfg = base(**overrides).feature_config
+    def build(**overrides: Any) -> GriefAligner:
+        from tralign.methods.features.grief import GriefAligner, load_comparisons
+
+        cfg = base.build(**overrides).feature_config
         load_comparisons(cfg.comparisons or "")  # a bad file fails now, not on every image
         return GriefAligner(name, cfg)
 
-    factory.__doc__ = doc
-    factory.defaults = base.defaults  # type: ignore[attr-defined]
-    return factory
+    return replace(base, build=build, doc=doc)
 
 
 _TRAINED = "comparisons evolved on Michigan only: do not report it on Michigan (there: comparisons=grief-stromovka)"

@@ -7,11 +7,13 @@ descriptor="sift", **THESIS)``.
 
 from __future__ import annotations
 
+import typing
 from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
-from tralign.methods.features.networks import NETWORKS
+from tralign.methods.features.networks import NETWORKS, check_available
+from tralign.methods.preset import Preset
 
 if TYPE_CHECKING:
     from tralign.methods.features.aligner import FeatureAligner
@@ -56,11 +58,16 @@ class FeatureConfig:
             raise ConfigError("ratio must be in (0, 1]")
 
 
-def feature_preset(name: str, **params: Any) -> Any:
-    """A registry factory for a named preset; keyword overrides replace preset fields."""
+#: FeatureConfig's field types: spec values for feature and learned presets are converted to them
+FEATURE_TYPES = typing.get_type_hints(FeatureConfig)
+
+
+def feature_preset(name: str, doc: str = "", **params: Any) -> Preset:
+    """The preset ``name`` of a feature aligner with these :class:`FeatureConfig` fields; a spec's
+    parameters replace fields (``sift:n_features=1000``)."""
     base = FeatureConfig(**params)
 
-    def factory(**overrides: Any) -> FeatureAligner:
+    def build(**overrides: Any) -> FeatureAligner:
         from tralign.methods.features.aligner import FeatureAligner  # cv2 is imported when a method is built
 
         unknown = set(overrides) - set(asdict(base))
@@ -68,9 +75,8 @@ def feature_preset(name: str, **params: Any) -> Any:
             raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(asdict(base))}")
         return FeatureAligner(name, replace(base, **overrides))
 
-    factory.__doc__ = f"{params['detector'].upper()}/{params['descriptor'].upper()} feature matching, N={base.n_features}"
-    factory.defaults = asdict(base)  # type: ignore[attr-defined]
-    return factory
+    doc = doc or f"{base.detector.upper()}/{base.descriptor.upper()} feature matching, N={base.n_features}"
+    return Preset(name, build, doc=doc, defaults=asdict(base), param_types=FEATURE_TYPES, family="features")
 
 
 # Shared preset families, so each method file states only what is specific to it.
@@ -107,14 +113,15 @@ class LearnedOptions:
 _OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
 
 
-def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Any:
-    """A registry factory; keyword overrides replace fields of the feature config or the options.
-    ``slow`` marks a network too slow on a CPU for the fast test suite (seconds per image)."""
+def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Preset:
+    """The preset ``name`` of a learned feature aligner; a spec's parameters replace fields of the
+    feature config or the options. ``slow`` marks a network too slow on a CPU for the fast test
+    suite (seconds per image)."""
     base = FeatureConfig(detector=options["network"], descriptor=options["matcher"], **params)
     base_options = LearnedOptions(**options)
     known = (set(asdict(base)) - {"detector", "descriptor"}) | (_OPTION_NAMES - {"network", "matcher"})
 
-    def factory(**overrides: Any) -> LearnedFeatureAligner:
+    def build(**overrides: Any) -> LearnedFeatureAligner:
         from tralign.methods.features.learned import LearnedFeatureAligner  # cv2 and the network on build
 
         unknown = set(overrides) - known
@@ -124,10 +131,16 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
         opts = replace(base_options, **{k: v for k, v in overrides.items() if k in _OPTION_NAMES})
         return LearnedFeatureAligner(name, cfg, opts)
 
-    factory.__doc__ = doc
-    factory.defaults = {**asdict(base), **asdict(base_options)}  # type: ignore[attr-defined]
-    factory.slow = slow  # type: ignore[attr-defined]
-    return factory
+    return Preset(
+        name,
+        build,
+        doc=doc,
+        defaults={**asdict(base), **asdict(base_options)},
+        param_types=FEATURE_TYPES,  # the options' own types are not declared for conversion (as before the Preset record)
+        check=lambda: check_available(base_options.network, base_options.matcher),
+        slow=slow,
+        family="learned",
+    )
 
 
 def families(top_n_grief: int = 1600, top_n_thesis: int = 500) -> tuple[dict[str, Any], dict[str, Any]]:
