@@ -118,3 +118,30 @@ def test_nav_prints_through_the_table_model(tmp_path):
     assert md.startswith("| dataset | method | traversals | lost % |")
     rows = json.loads(runner.invoke(app, ["nav", str(run), "-f", "json"]).output)
     assert {r["method"] for r in rows} == {"a", "b"} and "lost_share" in rows[0]
+
+
+_IMPORTED_BY = """
+import contextlib, io, json, sys
+from tralign.cli.main import main
+sys.argv = ["tralign", *sys.argv[1:]]
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main()
+    except SystemExit:
+        pass
+print(json.dumps(sorted(m for m in ("torch", "cv2", "pandas", "scipy", "kornia") if m in sys.modules)))
+"""
+
+
+def _heavy_imports(*args: str) -> list[str]:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _IMPORTED_BY, *args], capture_output=True, text=True, timeout=120, check=True)
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_list_and_help_import_no_heavy_package():
+    # names and parameters come from the presets' metadata: listing them imports no torch, OpenCV or pandas
+    assert _heavy_imports("list") == []
+    assert _heavy_imports("--help") == []

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD
 
 
 @app.command("calibrate")

@@ -8,9 +8,8 @@ import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import CLUSTER_OPTION, CLUSTERS, RESAMPLES_OPTION, SEED_OPTION, Alternative, check_cluster, choices
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
-from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import FORMATS, Table, render
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
+from tralign.reporting.formats import FORMATS
 
 
 @app.command("compare")
@@ -62,7 +61,9 @@ def compare_command(
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)} or none")
     check_cluster(cluster)
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
+    from tralign.evaluation.runner import load_results
     from tralign.reporting.stats_tables import paired_display, paired_note
+    from tralign.reporting.tables import Table, render
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")

@@ -11,9 +11,6 @@ from tralign.cli.app import app
 from tralign.cli.common import console, load_datasets
 from tralign.cli.evaluate import run_with_progress
 from tralign.datasets import sample_path
-from tralign.evaluation.metrics import summarize
-from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import format_summary
 
 DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
 #: added when present (they come from other modules that may be optional)
@@ -26,7 +23,10 @@ def demo_command(
     method: list[str] = typer.Option(None, "--method", "-m", help="Methods to run instead of the demo set."),
 ) -> None:
     """Evaluate a few aligners on the bundled Stromovka summer/winter sample."""
+    from tralign.evaluation.metrics import summarize
+    from tralign.evaluation.runner import load_results
     from tralign.methods import make_method
+    from tralign.reporting.tables import format_summary
 
     methods = list(method or DEMO_METHODS)
     if not method:

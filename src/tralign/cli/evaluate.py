@@ -11,7 +11,6 @@ from tralign.cli.app import app
 from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
-from tralign.evaluation.runner import evaluate
 
 
 def run_with_progress(
@@ -25,6 +24,8 @@ def run_with_progress(
     provenance: dict | None = None,
     **execution,
 ):
+    from tralign.evaluation.runner import evaluate  # on use: `tralign --help` imports no evaluation engine
+
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:

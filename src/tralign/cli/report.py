@@ -19,7 +19,7 @@ from tralign.cli.common import (
     console,
     throttled_progress,
 )
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD
 
 
 @app.command("report")

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 import typer
 
@@ -16,12 +16,16 @@ from tralign.cli.common import console
 from tralign.errors import ConfigError, DataError
 from tralign.images import load_image
 from tralign.methods import make_method
-from tralign.methods.features.aligner import FeatureAligner
-from tralign.methods.masked import MaskedAligner
+
+if TYPE_CHECKING:
+    from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.masked import MaskedAligner
 
 
 def overlay(img: np.ndarray, heat: np.ndarray, kind: str) -> np.ndarray:
     """BGR picture of ``img`` with its map: sky tinted red (thesis Fig. 3), density in JET (Fig. 2)."""
+    import cv2  # on use, here and below: `tralign --help` imports no OpenCV
+
     bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
     if kind == "sky":
         sky = heat < 0.5
@@ -36,6 +40,8 @@ def overlay(img: np.ndarray, heat: np.ndarray, kind: str) -> np.ndarray:
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
+    import cv2
+
     cv2.putText(img, text, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 4, cv2.LINE_AA)
     cv2.putText(img, text, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 1, cv2.LINE_AA)
     return img
@@ -46,6 +52,8 @@ def _match_canvas(
 ) -> tuple[np.ndarray, int]:
     """Map image above the live image, one line per match ``(i_map, i_live, good)`` (green
     when good, red otherwise) in the order given; the canvas and the live image's row offset."""
+    import cv2
+
     width = max(top.shape[1], bottom.shape[1])
     pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
     canvas = np.vstack([pad(top), pad(bottom)])
@@ -75,6 +83,8 @@ def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.nda
 
 def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
     """Map image above the live image; matches after the dy gate, inliers green, outliers red."""
+    import cv2
+
     map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
     est = aligner.compare(map_prep, live_prep)
     to_bgr = lambda im: cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) if im.ndim == 2 else im.copy()  # noqa: E731
@@ -91,10 +101,9 @@ def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_im
     return canvas, summary
 
 
-PNG_OPTIONS = [cv2.IMWRITE_PNG_COMPRESSION, 9]
-
-
 def _scaled(img: np.ndarray, width: int | None) -> np.ndarray:
+    import cv2
+
     if not width or img.shape[1] <= width:
         return img
     return cv2.resize(img, (width, int(round(img.shape[0] * width / img.shape[1]))), interpolation=cv2.INTER_AREA)
@@ -117,6 +126,12 @@ def show_command(
     A method with a map modifier (``+sky``, ``+selsearch``) draws overlays and kept/dropped
     matches; any other feature method draws its matches for MAP LIVE.
     """
+    import cv2
+
+    from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.masked import MaskedAligner
+
+    png_options = [cv2.IMWRITE_PNG_COMPRESSION, 9]
     aligner = make_method(method)
     if len(images) not in (1, 2):
         raise ConfigError("show takes one image, or a map image and a live image")
@@ -141,7 +156,7 @@ def show_command(
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = feature_matches_figure(aligner, map_src, live_src)  # type: ignore[arg-type]
         target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
-        if not cv2.imwrite(str(target), _scaled(canvas, width), PNG_OPTIONS):
+        if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")
         return
@@ -149,13 +164,13 @@ def show_command(
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
         cv2.imwrite(
-            str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), PNG_OPTIONS
+            str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), png_options
         )
         console.print(f"wrote {target}")
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = matches_figure(aligner, map_src, live_src)
         target = out / f"{stems[0]}-{stems[1]}-{aligner.kind}-matches.png"
-        if not cv2.imwrite(str(target), _scaled(canvas, width), PNG_OPTIONS):
+        if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")

@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import CLUSTERS, check_cluster, choices
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
-from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import FORMATS, format_summary
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
+from tralign.reporting.formats import FORMATS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
     """``summary`` with the coverage-aware ``rank`` (per data set, on the ``all`` rows) after ``group``."""
+    from tralign.evaluation.metrics import rank_methods
+
     ranked = rank_methods(summary)[["dataset", "method", "rank"]].assign(group="all")
     out = summary.merge(ranked, on=["dataset", "method", "group"], how="left", sort=False)
     out["rank"] = out["rank"].astype("Int64")
@@ -60,6 +64,9 @@ def summary_command(
     if not 0 < confidence < 1:
         raise typer.BadParameter("--confidence must be between 0 and 1")
     from tralign.evaluation.confidence import Calibration, add_confidence_columns
+    from tralign.evaluation.metrics import summarize
+    from tralign.evaluation.runner import load_results
+    from tralign.reporting.tables import format_summary
 
     results = load_results(run_dir)
     calibrations = {cal.method: cal for cal in map(Calibration.load, calibration)}

@@ -33,8 +33,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
 from tralign.datasets import LOADERS
@@ -42,6 +42,9 @@ from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
 from tralign.images import check_filestorage
 from tralign.types import ImageRef, Pair
+
+if TYPE_CHECKING:
+    import cv2
 
 MAP_FILE = re.compile(r"^(?:(?P<prefix>.*)_)?(?P<distance>-?\d+(?:\.\d+)?)\.ya?ml$")
 KEYPOINT_FIELDS = 7
@@ -67,6 +70,8 @@ def _parse_name(path: Path) -> tuple[str, float] | None:
 
 
 def _read_keypoints(node: cv2.FileNode, path: Path) -> list[cv2.KeyPoint]:
+    import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     if node.isNone() or node.empty():
         return []
     if not node.isSeq():
@@ -117,6 +122,8 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
 
 
 def _open(path: Path) -> cv2.FileStorage:
+    import cv2
+
     check_filestorage(path)  # a hostile file would crash OpenCV's parser, and the process with it
     try:
         return cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)

@@ -24,7 +24,6 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
@@ -80,6 +79,8 @@ def decode_image(msg: object, msgtype: str) -> np.ndarray:
 
 
 def _decode(msg: object, msgtype: str) -> np.ndarray:
+    import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     if msgtype.endswith("CompressedImage"):
         data = np.asarray(msg.data, dtype=np.uint8)
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
@@ -223,6 +224,8 @@ def import_bag(
     """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
     (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
     ``read_frames`` info plus ``traversal`` and ``csv``."""
+    import cv2
+
     bag, out = Path(bag), Path(out)
     if traversal is None:
         traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders

@@ -20,7 +20,6 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import overload
 
-import cv2
 import numpy as np
 
 from tralign.datasets import LOADERS
@@ -31,6 +30,8 @@ from tralign.types import ImageRef, Pair
 
 
 def _image_size(path: Path) -> tuple[int, int]:
+    import cv2  # on use: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise DataError("cannot read image (missing, corrupt or unsupported)", path=path)

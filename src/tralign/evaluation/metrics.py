@@ -24,9 +24,9 @@ import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS
+from tralign.evaluation.protocol import RANKING_RULE as RANKING_RULE  # (re-exported: pages name it beside rank_methods)
 
-DEFAULT_THRESHOLD = 35.0
-GROUPINGS = ("condition", "sequence", "position", "tag")
 SUMMARY_COLUMNS = [
     "dataset",
     "method",
@@ -206,14 +206,6 @@ def add_intervals(
         n_clusters = len(frame) if labels is None else len(pd.unique(labels))
         out["ci_clusters"].append(f"{n_clusters} {name.split(' ')[0]}")
     return summary.assign(**out)
-
-
-#: how :func:`rank_methods` orders methods, in words for every page that shows a ranking
-RANKING_RULE = (
-    "methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
-    "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
-    "accurate on the few pairs it answers"
-)
 
 
 def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
@@ -72,6 +71,8 @@ def _sensor_noise(linear: np.ndarray, rng: np.random.Generator, full_well: float
 
 
 def _gaussian_blur(linear: np.ndarray, sigma: float) -> np.ndarray:
+    import cv2  # on use: listing the conditions (the CLI's --condition choices) imports no OpenCV
+
     if sigma < 0.05:
         return linear
     return cv2.GaussianBlur(linear, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
@@ -153,6 +154,8 @@ def fog(
     airlight: float | None = None,
 ) -> np.ndarray:
     """Fog by Koschmieder's law, denser towards the top of the image (the far field)."""
+    import cv2
+
     _check(img, severity)
     s = float(severity)
     h, w = img.shape[:2]
@@ -180,6 +183,8 @@ def motion_blur(
     ``length`` in px (default ``3 + 30 severity``); ``angle`` in degrees from horizontal
     (default random within +-10 degrees).
     """
+    import cv2
+
     _check(img, severity)
     s = float(severity)
     length = float(length) if length is not None else 3.0 + 30.0 * s
@@ -229,6 +234,8 @@ def jpeg(
     quality: int | None = None,
 ) -> np.ndarray:
     """JPEG re-encoding; ``quality`` defaults to ``round(60 - 55 severity)`` (5..60)."""
+    import cv2
+
     _check(img, severity)
     q = int(quality) if quality is not None else int(round(60 - 55 * float(severity)))
     ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, max(1, min(100, q))])

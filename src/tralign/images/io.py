@@ -8,7 +8,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import DataError
@@ -18,6 +17,8 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".t
 
 def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     """Read an image as uint8 grayscale (H, W) or BGR colour (H, W, 3)."""
+    import cv2  # on use, here and below: data-set discovery and `tralign list` stay free of OpenCV
+
     path = Path(path)
     if not path.is_file():
         raise DataError("image file not found", path=path)
@@ -127,6 +128,8 @@ def check_filestorage(path: Path) -> None:
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
     """The ``Image`` matrix of an OpenCV FileStorage file (e.g. a stroll_bearnav map)."""
+    import cv2
+
     check_filestorage(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -152,6 +155,8 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
 
 def to_gray(img: np.ndarray) -> np.ndarray:
     if img.ndim == 3:
+        import cv2
+
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     return img
 

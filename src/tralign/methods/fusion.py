@@ -46,7 +46,6 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, MODIFIERS, make_method
 from tralign.methods.base import Aligner
-from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.types import Estimate
 
@@ -105,6 +104,8 @@ class FusedAligner(Aligner):
         if any(not np.isfinite(v) or v < 0 for v in w) or sum(w) <= 0:
             raise ConfigError(f"fuse: weights must be finite, >= 0 and not all 0, not {w}")
         self.weights = np.asarray(w, dtype=np.float64)
+        from tralign.methods.features.aligner import FeatureAligner  # the engines load with a method, not with the registry
+
         first = next((m.feature_config for m in self.members if isinstance(m, FeatureAligner)), None)
         self.bin_width = float(bin_width if bin_width is not None else (first.bin_width if first else 20.0))
         self.n_offsets = int(n_offsets if n_offsets is not None else (first.n_offsets if first else 20))

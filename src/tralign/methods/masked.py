@@ -27,19 +27,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tralign.errors import ConfigError
-from tralign.heatmaps.selective_search import SelectiveSearchConfig, selective_search_map
-from tralign.heatmaps.sky import SkyConfig, sky_mask
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.features.aligner import FeatureAligner
-from tralign.methods.features.keypoints import Features
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.features.keypoints import Features
 
 MapFn = Callable[[np.ndarray], np.ndarray]
 
@@ -81,6 +81,8 @@ class MaskedAligner(Aligner):
         stage: str = "matches",
         color: bool = False,
     ):
+        from tralign.methods.features.aligner import FeatureAligner  # the engines load with a method, not with the registry
+
         if not isinstance(inner, FeatureAligner):
             raise ConfigError(f"+{kind} needs a feature aligner (sift, orb, ...), not {inner.name!r}")
         if mode not in ("filter", "weight"):
@@ -175,6 +177,8 @@ def _reject_unknown(kind: str, params: dict[str, Any]) -> None:
 
 def sky_modifier(aligner: Aligner, **params: Any) -> MaskedAligner:
     """Drop matches on sky (Shen & Wang sky detector; 0 = sky, 1 = rest)."""
+    from tralign.heatmaps.sky import SkyConfig, sky_mask
+
     common = _common(params, threshold=0.5)
     sky_keys = {"refine", "work_width", "t_min", "t_max", "n_thresholds", "gamma"}
     sky_cfg = SkyConfig(**{k: params.pop(k) for k in list(params) if k in sky_keys})
@@ -184,6 +188,8 @@ def sky_modifier(aligner: Aligner, **params: Any) -> MaskedAligner:
 
 def selsearch_modifier(aligner: Aligner, **params: Any) -> MaskedAligner:
     """Drop matches where the Selective Search box density is low (below 0.25 of its range)."""
+    from tralign.heatmaps.selective_search import SelectiveSearchConfig, selective_search_map
+
     common = _common(params, threshold=0.25)
     blur = float(params.pop("blur", 10.0))
     use_cache = bool(params.pop("cache", True))

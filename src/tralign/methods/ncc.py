@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
@@ -53,6 +52,8 @@ class CentreStripNCC(Aligner):
         strip = map_img[margin : h - margin, x0 : x0 + sw]
         if live_img.shape[0] < strip.shape[0] or live_img.shape[1] < strip.shape[1]:
             return Estimate.none("live image smaller than the map strip")
+        import cv2  # on use: the registry imports this module to list the methods
+
         result = cv2.matchTemplate(live_img, strip, cv2.TM_CCOEFF_NORMED)
         column_score = result.max(axis=0)
         best = int(np.argmax(column_score))

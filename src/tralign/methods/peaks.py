@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import interpolate, ndimage
 
 from tralign.errors import ConfigError
 
@@ -125,6 +124,8 @@ def transform_curve(
     shifts: np.ndarray, sim: np.ndarray, transform: str = "none", sigma: float = 2.0, tophat_size: int = 15
 ) -> tuple[np.ndarray, np.ndarray]:
     """The transformed curve; ``sigma`` and ``tophat_size`` are in curve samples."""
+    from scipy import interpolate, ndimage  # on use: a vote needs none of scipy
+
     shifts = np.asarray(shifts, dtype=np.float64)
     sim = np.asarray(sim, dtype=np.float64)
     if transform not in PEAK_TRANSFORMS:

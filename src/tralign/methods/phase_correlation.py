@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.images import to_gray
@@ -34,6 +33,8 @@ class PhaseCorrelation(Aligner):
         return to_gray(img).astype(np.float32)
 
     def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
+        import cv2  # on use: the registry imports this module to list the methods
+
         if map_img.shape != live_img.shape:
             return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")
         if self.window:

@@ -21,7 +21,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
@@ -247,6 +246,7 @@ class SNNAligner(Aligner):
         return window, x0, starts
 
     def _slide_curve(self, map_prep: _Slide, live_prep: _Slide) -> tuple[np.ndarray, np.ndarray]:
+        import cv2
         import torch
 
         from tralign.nn.model import standardize

@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tralign.reporting.formats import FORMATS
+
 Formatter = Callable[[Any], str]
-FORMATS = ("table", "json", "csv", "markdown")
 
 
 # --- values ------------------------------------------------------------------------------

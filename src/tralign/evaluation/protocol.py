@@ -1,0 +1,14 @@
+"""The fixed definitions of an evaluation that commands declare as option defaults: the failure
+threshold, the groupings of a summary, and the ranking rule in words. Kept apart from
+``metrics`` (which needs pandas) so that ``tralign --help`` does not import pandas."""
+
+#: a pair fails when it has no estimate or ``|error|`` exceeds this many px (fixed a priori)
+DEFAULT_THRESHOLD = 35.0
+GROUPINGS = ("condition", "sequence", "position", "tag")
+
+#: how :func:`tralign.evaluation.metrics.rank_methods` orders methods, in words for every page that shows a ranking
+RANKING_RULE = (
+    "methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
+    "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
+    "accurate on the few pairs it answers"
+)
