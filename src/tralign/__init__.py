@@ -18,7 +18,7 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
-from tralign.api import Aligner, Map, load_method
+from tralign.api import Map, StreamingAligner, load_method
 from tralign.types import Estimate, ImageRef, Pair
 
 if TYPE_CHECKING:
@@ -51,4 +51,4 @@ def align(map_img: np.ndarray, live_img: np.ndarray, method: str = "sift") -> Es
     return aligner.align(_for_method(map_img, aligner.color), _for_method(live_img, aligner.color))
 
 
-__all__ = ["Aligner", "Estimate", "ImageRef", "Map", "Pair", "__version__", "align", "get_method", "load_method"]
+__all__ = ["Estimate", "ImageRef", "Map", "Pair", "StreamingAligner", "__version__", "align", "get_method", "load_method"]

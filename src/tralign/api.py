@@ -16,7 +16,7 @@ BGR (documented conversion, nothing is lost but alpha). Float images are rejecte
 image must have the size of the map image it is aligned against: the methods measure shifts in
 pixels of the images as given, so a different size would give a shift in other units.
 
-Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
+Thread safety: a :class:`StreamingAligner` is safe to share between threads (a lock serialises
 ``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
 not run in parallel. For parallel work use one ``load_method`` per thread.
 """
@@ -92,7 +92,7 @@ class PreparedMap:
     prepared: Any
 
 
-class Aligner:
+class StreamingAligner:
     """A method in a robot's loop: prepare the map image once, then align frame after frame.
 
     ``align(live)`` returns an :class:`~tralign.types.Estimate` with ``shift = x_live - x_map``
@@ -130,14 +130,14 @@ class Aligner:
             return self.method.compare(current.prepared, self.method.prepare(_for_method(img, self.method.color)))
 
     def __repr__(self) -> str:
-        return f"<tralign.Aligner {self.spec}>"
+        return f"<tralign.StreamingAligner {self.spec}>"
 
 
-def load_method(spec: str) -> Aligner:
-    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them)."""
+def load_method(spec: str) -> StreamingAligner:
+    """A fresh :class:`StreamingAligner` for a method spec (``tralign list`` shows them)."""
     from tralign.methods import make_method
 
-    return Aligner(make_method(spec), spec)
+    return StreamingAligner(make_method(spec), spec)
 
 
 # --- maps of many places ------------------------------------------------------------------
@@ -282,4 +282,4 @@ class Map:
         return cls(places)
 
 
-__all__ = ["Aligner", "Map", "Place", "PreparedMap", "check_image", "check_same_size", "load_method"]
+__all__ = ["Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tralign.api import Aligner, Map, PreparedMap
+from tralign.api import Map, PreparedMap, StreamingAligner
 from tralign.errors import DataError
 from tralign.types import Estimate
 
@@ -85,7 +85,9 @@ class RepeatController:
     comparison.
     """
 
-    def __init__(self, aligner: Aligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()):
+    def __init__(
+        self, aligner: StreamingAligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()
+    ):
         self.aligner = aligner
         self.map = map_
         self.profile = profile
