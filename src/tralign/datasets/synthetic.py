@@ -41,7 +41,7 @@ def _image_size(path: Path) -> tuple[int, int]:
 class KnownShiftPairs(Sequence[Pair]):
     """The pairs of :func:`known_shift_pairs`, made when asked for from one row of integers each.
 
-    A list of 100,000 ``Pair`` objects holds ~60 MB; these rows hold 24 bytes a pair, so the
+    A list of 100,000 ``Pair`` objects holds tens of MB (docs/speed.md); these rows hold 24 bytes a pair, so the
     memory of a run over known-shift pairs does not grow with their number (the runner and
     its graph take pairs by index, a block at a time). Equal pairs come back on every access.
     """

@@ -259,16 +259,11 @@ for _name, _fn in CONDITIONS.items():
     TRANSFORMS.register(_name, _fn)
 
 
-def condition_names() -> list[str]:
-    return list(CONDITIONS)
-
-
 __all__ = [
     "ALIASES",
     "CONDITIONS",
     "DEFAULT_SEVERITY",
     "TRANSFORMS",
-    "condition_names",
     "fog",
     "glare",
     "jpeg",

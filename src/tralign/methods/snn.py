@@ -221,7 +221,7 @@ class SNNAligner(Aligner):
             "distinctness": peak_distinctness(peak_curve[0], peak_curve[1], float(shift)),
         }
         # the peak similarity (a sigmoid, in [0, 1]) ranked the pairs better than the distinctness on
-        # Michigan (AURC 1.25 vs 1.53 %, benchmarks/fusion_choices.py), so it is the confidence
+        # Michigan (docs/fusion-confidence.md, from benchmarks/fusion_choices.py), so it is the confidence
         return Estimate(shift=float(shift), score=best, confidence=best, curve=curve, info=info)
 
     def _dense_curve(self, map_prep: _Dense, live_prep: _Dense) -> tuple[np.ndarray, np.ndarray]:

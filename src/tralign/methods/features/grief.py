@@ -133,7 +133,7 @@ def describe_sums(sums: np.ndarray, xy: np.ndarray, comparisons: np.ndarray) -> 
     second = (comparisons[:, 3] * w + comparisons[:, 2]).astype(index)
     bits = np.empty((len(centre), len(comparisons)), bool)
     # In chunks, so the temporaries stay under glibc's mmap threshold (128 KiB): larger ones
-    # are fresh mmaps, page-faulted on every call, which made this 1.4x slower.
+    # are fresh mmaps, page-faulted on every call (benchmarks/grief_speed.py measures the cost).
     step = max(1, 16384 // max(len(comparisons), 1))
     for start in range(0, len(centre), step):
         c = centre[start : start + step, None]

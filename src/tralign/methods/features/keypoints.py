@@ -10,7 +10,6 @@ entries before a method that names them is built.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -32,7 +31,6 @@ class Features:
     descriptors: np.ndarray
     binary: bool
     backend: str = "opencv"
-    extract_ms: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -269,7 +267,6 @@ def _features_from_cv(kps: Any, desc: np.ndarray | None, binary: bool, backend: 
 def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
     """Detect, select and describe the ``n_features`` best keypoints of an image."""
     gray = to_gray(img)
-    start = time.perf_counter()
     if cfg.detector in EXTRACTORS:
         feats = EXTRACTORS[cfg.detector](cfg, gray)
     else:
@@ -278,5 +275,4 @@ def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
         kps, detector = detect(cfg, gray)
         kps, desc = _describe_top(cfg, gray, kps, detector)
         feats = _features_from_cv(kps, desc, binary=cfg.descriptor in BINARY_DESCRIPTORS)
-    feats.extract_ms = (time.perf_counter() - start) * 1000
     return feats

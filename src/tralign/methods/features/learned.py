@@ -24,7 +24,6 @@ presets in ``tralign.methods.features.config``.
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import asdict
 from typing import Any
 
@@ -61,7 +60,6 @@ class LearnedFeatureAligner(FeatureAligner):
 
     def prepare(self, img: np.ndarray) -> Features:
         gray = to_gray(img)
-        start = time.perf_counter()
         small = gray
         if self.options.scale != 1.0:
             size = (max(32, round(gray.shape[1] * self.options.scale)), max(32, round(gray.shape[0] * self.options.scale)))
@@ -73,7 +71,6 @@ class LearnedFeatureAligner(FeatureAligner):
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
         # LightGlue sees the keypoints in the network's own image
         feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0])}
-        feats.extract_ms = (time.perf_counter() - start) * 1000
         return feats
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:

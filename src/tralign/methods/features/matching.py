@@ -39,7 +39,7 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
     i_map, i_live = rows[keep], best[keep]
     if cfg.cross_check and len(i_map):
         # Backward best match of each live descriptor, without argmin along axis 0 (a strided
-        # scan, ~50x slower than a min): i is j's match when it attains the column minimum
+        # scan, far slower than a min: docs/speed.md): i is j's match when it attains the column minimum
         # and, as BFMatcher keeps the lowest index among equals, no lower i' attains it too.
         is_min = dist == dist.min(axis=0)
         mutual = is_min[i_map, i_live]
