@@ -153,8 +153,9 @@ def read_path_profile(path: str | Path) -> np.ndarray:
 def _map_files(path: Path) -> dict[str, list[Path]]:
     groups: dict[str, list[Path]] = {}
     for p in sorted(path.iterdir()):
-        if p.is_file() and _parse_name(p) is not None:
-            groups.setdefault(_parse_name(p)[0], []).append(p)
+        parsed = _parse_name(p) if p.is_file() else None
+        if parsed is not None:
+            groups.setdefault(parsed[0], []).append(p)
     return groups
 
 
@@ -218,7 +219,9 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
         for j, live in enumerate(maps[prefix]):
             # The id carries the distance as written in the file name, not rounded: maps at
             # 1.0001 and 1.0004 m are two pairs and must not overwrite each other's results.
-            label = MAP_FILE.match(live.path.name).group("distance")
+            named = MAP_FILE.match(live.path.name)
+            assert named is not None  # the maps were chosen by this pattern (_map_files)
+            label = named.group("distance")
             if label in labels:
                 problems.append(DataError(f"same distance as {labels[label].name}: left out", path=live.path))
                 continue
@@ -230,8 +233,11 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
                 problems.append(DataError(f"map(s) {', '.join(missing)} hold keypoints only, no image: pair left out", path=path))
                 continue
             gt = None
-            if gts[ref] is not None and gts[prefix] is not None and gts[ref][i] is not None and gts[prefix][j] is not None:
-                gt = gts[prefix][j] - gts[ref][i]
+            ref_gt, live_gt = gts[ref], gts[prefix]
+            if ref_gt is not None and live_gt is not None:
+                at_ref, at_live = ref_gt[i], live_gt[j]
+                if at_ref is not None and at_live is not None:
+                    gt = at_live - at_ref
             pairs.append(
                 Pair(
                     id=f"{ref or 'map'}-{prefix}/{label}",

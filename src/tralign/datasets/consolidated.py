@@ -56,7 +56,7 @@ class Entry:
     displacement: float | None
     condition: str
     uncertain: bool
-    image: Path | None
+    image: Path
     line: int
 
 
@@ -147,13 +147,14 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
                     if not image.is_file():
                         raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
                 else:
-                    image = _image_for(root, traversal, position)
-                    if image is None:
+                    found = _image_for(root, traversal, position)
+                    if found is None:
                         raise DataError(
                             f"no image for traversal {traversal} position {position} under images/{traversal}/",
                             path=csv_path,
                             line=line,
                         )
+                    image = found
             except DataError as err:
                 problems.append(err)
                 continue

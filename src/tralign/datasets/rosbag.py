@@ -23,6 +23,7 @@ import csv
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,7 +71,7 @@ def parse_every(text: str | None) -> tuple[float, str] | None:
 _CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4, "rgba8": 4, "8uc4": 4, "mono16": 1, "16uc1": 1}
 
 
-def decode_image(msg: object, msgtype: str) -> np.ndarray:
+def decode_image(msg: Any, msgtype: str) -> np.ndarray:
     """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one)."""
     img = _decode(msg, msgtype)
     if img.size == 0:
@@ -78,7 +79,7 @@ def decode_image(msg: object, msgtype: str) -> np.ndarray:
     return img
 
 
-def _decode(msg: object, msgtype: str) -> np.ndarray:
+def _decode(msg: Any, msgtype: str) -> np.ndarray:
     import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
 
     if msgtype.endswith("CompressedImage"):
@@ -121,7 +122,7 @@ def _stamp_ns(msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(nanos)
 
 
-def _reader(bag: Path):
+def _reader(bag: Path) -> Any:
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -136,7 +137,7 @@ def _reader(bag: Path):
 
 def read_frames(
     bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None
-) -> tuple[list[Frame], dict[str, object]]:
+) -> tuple[list[Frame], dict[str, Any]]:
     """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
@@ -168,7 +169,7 @@ def read_frames(
     return frames, info
 
 
-def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def _odometry(reader: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
     times, points = [], []
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
         msg = reader.deserialize(raw, connection.msgtype)
@@ -183,7 +184,9 @@ def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(times, np.int64)[order], np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):
+def _select(
+    reader: Any, topic: str, step: tuple[float, str] | None, odo_t: np.ndarray, odo_d: np.ndarray
+) -> tuple[list[Frame], list[str], int]:
     frames: list[Frame] = []
     problems: list[str] = []
     seen = 0
@@ -197,6 +200,7 @@ def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):
             position = seen - 1
         else:
             value = distance if step[1] == "m" else (t - start_ns) / 1e9
+            assert value is not None  # read_frames refuses --every in metres without odometry
             if value + 1e-9 < next_mark:
                 continue
             position = int(np.floor(value / step[0] + 1e-9))
@@ -220,7 +224,7 @@ def import_bag(
     condition: str = "",
     odom_topic: str | None = None,
     overwrite: bool = False,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
     (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
     ``read_frames`` info plus ``traversal`` and ``csv``."""

@@ -259,7 +259,7 @@ class SNNAligner(Aligner):
         def crop(img: np.ndarray, x: float, stats: tuple[float, float]) -> np.ndarray:
             xi = int(np.floor(x))
             if x != xi:  # sub-pixel offset: shift by interpolation before cropping
-                m = np.float32([[1, 0, xi - x], [0, 1, 0]])
+                m = np.array([[1, 0, xi - x], [0, 1, 0]], dtype=np.float32)
                 img = cv2.warpAffine(
                     img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                 )

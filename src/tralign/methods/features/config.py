@@ -80,8 +80,10 @@ def feature_preset(name: str, doc: str = "", **params: Any) -> Preset:
 
 
 # Shared preset families, so each method file states only what is specific to it.
-THESIS = dict(n_features=500, cross_check=True, ratio=None, max_dy=50.0, bin_width=20.0, vote_range=1000.0, n_offsets=1)
-GRIEF = dict(
+THESIS: dict[str, Any] = dict(
+    n_features=500, cross_check=True, ratio=None, max_dy=50.0, bin_width=20.0, vote_range=1000.0, n_offsets=1
+)
+GRIEF: dict[str, Any] = dict(
     n_features=1600, upright=True, cross_check=True, ratio=1.0, max_dy=100.0, bin_width=20.0, vote_range=1000.0, n_offsets=20
 )
 
