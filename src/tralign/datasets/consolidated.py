@@ -90,6 +90,37 @@ def _image_for(root: Path, traversal: str, position: int) -> Path | None:
     return None
 
 
+def _entry(row: dict[str, str], line: int, csv_path: Path, root: Path) -> Entry:
+    """One row of ``consolidated.csv`` as an Entry, or the DataError of its first bad field."""
+    traversal = (row.get("traversal") or "").strip()
+    if not traversal:
+        raise DataError("empty traversal", path=csv_path, line=line)
+    try:
+        position = int((row.get("position") or "").strip())
+    except ValueError:
+        raise DataError(f"position {row.get('position')!r} is not an integer", path=csv_path, line=line) from None
+    displacement = finite_number(row.get("displacement"), "displacement", csv_path, line)
+    flag = (row.get("uncertain") or "").strip().lower()
+    if flag not in TRUE | FALSE:
+        raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)
+    image_text = (row.get("image") or "").strip()
+    if image_text:
+        image = (root / image_text).resolve()
+        if not image.is_relative_to(root.resolve()):
+            raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
+        if not image.is_file():
+            raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
+    else:
+        found = _image_for(root, traversal, position)
+        if found is None:
+            raise DataError(
+                f"no image for traversal {traversal} position {position} under images/{traversal}/", path=csv_path, line=line
+            )
+        image = found
+    condition = (row.get("condition") or "").strip() or "all"
+    return Entry(traversal, position, displacement, condition, flag in TRUE, image, line)
+
+
 def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataError]]:
     """Rows of ``consolidated.csv``; each bad row becomes a DataError with its line."""
     entries: list[Entry] = []
@@ -126,41 +157,10 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
             except csv.Error as err:  # e.g. a field over csv's size limit: that row only
                 problems.append(DataError(f"unreadable row: {err}", path=csv_path, line=reader.line_num))
                 continue
-            line = reader.line_num
             try:
-                traversal = (row.get("traversal") or "").strip()
-                if not traversal:
-                    raise DataError("empty traversal", path=csv_path, line=line)
-                try:
-                    position = int((row.get("position") or "").strip())
-                except ValueError:
-                    raise DataError(f"position {row.get('position')!r} is not an integer", path=csv_path, line=line) from None
-                displacement = finite_number(row.get("displacement"), "displacement", csv_path, line)
-                flag = (row.get("uncertain") or "").strip().lower()
-                if flag not in TRUE | FALSE:
-                    raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)
-                image_text = (row.get("image") or "").strip()
-                if image_text:
-                    image = (root / image_text).resolve()
-                    if not image.is_relative_to(root.resolve()):
-                        raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
-                    if not image.is_file():
-                        raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
-                else:
-                    found = _image_for(root, traversal, position)
-                    if found is None:
-                        raise DataError(
-                            f"no image for traversal {traversal} position {position} under images/{traversal}/",
-                            path=csv_path,
-                            line=line,
-                        )
-                    image = found
+                entries.append(_entry(row, reader.line_num, csv_path, root))
             except DataError as err:
                 problems.append(err)
-                continue
-            entries.append(
-                Entry(traversal, position, displacement, (row.get("condition") or "").strip() or "all", flag in TRUE, image, line)
-            )
     seen: dict[tuple[str, int], int] = {}
     unique: list[Entry] = []
     for e in entries:
@@ -237,5 +237,6 @@ def load(
 LOADERS.register(
     "consolidated",
     (detect, load),
-    doc="thesis layout: consolidated.csv (traversal, position, displacement, condition, uncertain) + images/<traversal>/<position>",
+    doc="thesis layout: consolidated.csv (traversal, position, displacement, condition, uncertain) "
+    "+ images/<traversal>/<position>",
 )
