@@ -82,13 +82,14 @@ def choices(values: Sequence[str]) -> Any:
 
 
 def _loader_names() -> list[str]:
-    from tralign.registry import LOADERS
+    from tralign.datasets import LOADERS
 
     return LOADERS.names()
 
 
 def _condition_names() -> list[str]:
-    from tralign.datasets.conditions import CLEAN_NAMES, CONDITIONS
+    from tralign.datasets.conditions import CLEAN_NAMES
+    from tralign.images.conditions import CONDITIONS
 
     return [*CLEAN_NAMES, *CONDITIONS]
 

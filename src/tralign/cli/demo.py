@@ -11,10 +11,6 @@ from tralign.cli.app import app
 from tralign.cli.common import command_line, console, load_datasets
 from tralign.cli.evaluate import print_outcome, progress_bar
 from tralign.datasets import sample_path
-from tralign.evaluation.metrics import summarize
-from tralign.evaluation.runner import evaluate
-from tralign.evaluation.store import load_results
-from tralign.reporting.summary import format_summary
 
 DEMO_METHODS = ["sift", "orb", "star-brief", "agast-brief", "bearnav", "phase-correlation", "ncc"]
 #: added when present (they come from other modules that may be optional)
@@ -27,7 +23,11 @@ def demo_command(
     method: list[str] = typer.Option(None, "--method", "-m", help="Methods to run instead of the demo set."),
 ) -> None:
     """Evaluate a few aligners on the bundled Stromovka summer/winter sample."""
+    from tralign.evaluation.metrics import summarize
+    from tralign.evaluation.runner import evaluate
+    from tralign.evaluation.store import load_results
     from tralign.methods import make_method
+    from tralign.reporting.summary import format_summary
 
     methods = list(method or DEMO_METHODS)
     if not method:

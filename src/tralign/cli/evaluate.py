@@ -15,9 +15,9 @@ from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.options import ExecutionOptions
-from tralign.evaluation.runner import RunReport, evaluate
 
 if TYPE_CHECKING:
+    from tralign.evaluation.runner import RunReport
     from tralign.methods.base import Aligner
 
 
@@ -155,6 +155,8 @@ def run_experiment(
     ``options``: how to run (default: the experiment's jobs, threads and flush interval).
     ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
     """
+    from tralign.evaluation.runner import evaluate  # on use: `tralign --help` imports no evaluation engine
+
     built = built or experiment.build_methods()
     loaded = experiment.load()
     for ds in loaded:

@@ -1,4 +1,8 @@
-"""``tralign list``: the registered methods, loaders and modifiers with their parameters."""
+"""``tralign list``: the registered methods, loaders and modifiers with their parameters.
+
+Built-in methods are listed from their presets' metadata, without building them: listing
+imports neither torch nor OpenCV. A bare factory (a plug-in's) declares nothing, so it is built.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +16,8 @@ from rich.table import Table
 from rich.text import Text
 
 from tralign.cli.app import app
-from tralign.registry import LOADERS, METHODS
+from tralign.datasets import LOADERS
+from tralign.methods import METHODS
 
 
 @app.command("list")
@@ -21,15 +26,9 @@ def list_command(
     as_json: bool = typer.Option(False, "--json", help="Print methods and their parameters as JSON."),
 ) -> None:
     """List methods (with their parameters) and data-set loaders."""
-    from tralign.cli.doctor import fix_for
-    from tralign.methods import MODIFIERS, make_method
+    from tralign.methods import MODIFIERS
 
-    configs = {}
-    for name in METHODS.names():
-        try:
-            configs[name] = make_method(name).config()
-        except Exception as err:  # an optional dependency may be missing
-            configs[name] = {"unavailable": str(err), "fix": fix_for(err) or "see `tralign doctor`"}
+    configs = {name: _parameters(name) for name in METHODS.names()}
     if as_json:
         print(json.dumps({"methods": configs, "loaders": LOADERS.names(), "modifiers": MODIFIERS.names()}, indent=2, default=str))
         return
@@ -124,3 +123,18 @@ def methods_table(configs: dict[str, dict[str, Any]], docs: dict[str, str], verb
             continue
         table.add_row(name, Text(descriptions[name]), Text(format_parameters(config, None if verbose else PARAMETERS_SHOWN)))
     return table
+
+
+def _parameters(name: str) -> dict[str, Any]:
+    """The parameters of method ``name`` and what its preset says beside them, or why it is unavailable here."""
+    from tralign.cli.doctor import fix_for
+    from tralign.methods import make_method
+
+    preset = METHODS.get(name)
+    try:
+        preset.available()
+        if preset.defaults is None:  # a bare factory: only building it tells its parameters
+            return make_method(name).config()
+        return {**preset.defaults, **(preset.info() if preset.info else {})}
+    except Exception as err:  # an optional dependency may be missing
+        return {"unavailable": str(err), "fix": fix_for(err) or "see `tralign doctor`"}

@@ -91,9 +91,13 @@ def _open(url: str, offset: int, timeout: float) -> Any:
     from urllib.error import HTTPError, URLError
     from urllib.request import Request, urlopen
 
-    from tralign import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
-    headers = {"User-Agent": f"tralign/{__version__}"}
+    try:  # the installed distribution's version: importing the facade from here would go up a layer
+        agent = f"tralign/{version('tralign')}"
+    except PackageNotFoundError:
+        agent = "tralign"
+    headers = {"User-Agent": agent}
     if offset:
         headers["Range"] = f"bytes={offset}-"
     try:

@@ -11,9 +11,10 @@ from __future__ import annotations
 import io
 import textwrap
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tralign.reporting.tables import Table
+if TYPE_CHECKING:  # pandas stays unimported for `tralign list`, which only asks the width
+    from tralign.reporting.tables import Table
 
 
 def output_width() -> int | None:

@@ -1,13 +1,13 @@
-"""Image loading with errors that name the file."""
+"""Image files: loading with errors that name the file, and OpenCV FileStorage images."""
 
 from __future__ import annotations
 
 import dataclasses
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import DataError
@@ -17,6 +17,8 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".t
 
 def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     """Read an image as uint8 grayscale (H, W) or BGR colour (H, W, 3)."""
+    import cv2  # on use, here and below: data-set discovery and `tralign list` stay free of OpenCV
+
     path = Path(path)
     if not path.is_file():
         raise DataError("image file not found", path=path)
@@ -34,6 +36,32 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
         img = None
     if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
+    return img
+
+
+def load_view(
+    path: str | Path,
+    color: bool = False,
+    crop: tuple[int, int, int, int] | None = None,
+    transforms: Sequence[tuple[str, Sequence[tuple[str, Any]]]] = (),
+    seed: int = 0,
+) -> np.ndarray:
+    """The image at ``path`` as a pair sees it: cropped to ``crop`` (``x, y, width, height`` in
+    source pixels), then passed through ``transforms`` (``(name, params)`` entries of
+    ``tralign.images.conditions.TRANSFORMS``) in order, all drawing from one generator seeded
+    with ``seed``. This is ``tralign.types.ImageRef.load``."""
+    img = load_image(path, color=color)
+    if crop is not None:
+        x, y, w, h = crop
+        if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+            raise DataError(f"crop {crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=Path(path))
+        img = img[y : y + h, x : x + w].copy()
+    if transforms:
+        from tralign.images.conditions import TRANSFORMS
+
+        rng = np.random.default_rng(seed)
+        for name, params in transforms:
+            img = TRANSFORMS.get(name)(img, rng=rng, **dict(params))
     return img
 
 
@@ -100,6 +128,8 @@ def check_filestorage(path: Path) -> None:
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
     """The ``Image`` matrix of an OpenCV FileStorage file (e.g. a stroll_bearnav map)."""
+    import cv2
+
     check_filestorage(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -125,6 +155,8 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
 
 def to_gray(img: np.ndarray) -> np.ndarray:
     if img.ndim == 3:
+        import cv2
+
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     return img
 

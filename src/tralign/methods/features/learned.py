@@ -1,0 +1,126 @@
+"""Shared code of the learned local-feature aligners (XFeat, ALIKED, DISK; mutual nearest
+neighbour or LightGlue), followed by the SAME ``|dy|`` gate and histogram vote as the classic
+aligners (:class:`~tralign.methods.features.aligner.FeatureAligner`, which this subclasses).
+
+Pipeline: ``prepare`` runs the network once per image (optionally on a copy reduced by
+``scale``) and keeps the ``n_features`` strongest keypoints, mapped back to pixels of the
+image as given; ``compare`` matches two prepared images (mutual nearest neighbour on the
+L2-normalised descriptors, or LightGlue), drops matches with ``|dy| >= max_dy`` and turns the
+displacements ``dx = x_live - x_map`` into one shift with the chosen ``estimator``:
+
+* ``vote``: the histogram vote of the classic aligners (fullest bin, mean of its matches);
+* ``weighted``: the same vote with each match counted by the matcher's confidence (LightGlue's
+  match probability; for nearest neighbours the descriptors' cosine similarity);
+* ``median`` / ``trimmed``: the median / 25 %-trimmed mean of all gated ``dx`` (a learned
+  matcher leaves few outliers, so a robust mean may beat a 20-px bin).
+
+Every estimator returns the vote histogram as well (other methods fuse histograms). The
+shift follows tralign's convention: ``x_live - x_map`` in pixels of the images as given.
+
+The networks and their weights are in ``tralign.methods.features.networks``; the options and
+presets in ``tralign.methods.features.config``.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import asdict
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tralign.images import to_gray
+from tralign.methods.features.aligner import FeatureAligner
+from tralign.methods.features.config import FeatureConfig, LearnedOptions
+from tralign.methods.features.keypoints import Features
+from tralign.methods.features.networks import NETWORKS, _lightglue, check_available, detect
+from tralign.types import Estimate
+
+
+class LearnedFeatureAligner(FeatureAligner):
+    """Learned keypoints + descriptors, matched by mutual nearest neighbour or LightGlue, then
+    the classic ``|dy|`` gate and histogram vote (see the module docstring).
+
+    Returns ``x_live - x_map`` in pixels of the images as given, also with ``scale < 1``.
+    """
+
+    def __init__(self, name: str, config: FeatureConfig, options: LearnedOptions):
+        check_available(options.network, options.matcher)
+        super().__init__(name, config)
+        self.options = options
+        self._local = threading.local()  # the matcher's confidences of the pair being compared
+
+    def config(self) -> dict[str, Any]:
+        network = NETWORKS[self.options.network]
+        files = [network.weights]
+        if self.options.matcher == "lightglue":
+            files.append(network.lightglue)
+        return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **asdict(self.options), "weights": files}
+
+    def prepare(self, img: np.ndarray) -> Features:
+        gray = to_gray(img)
+        small = gray
+        if self.options.scale != 1.0:
+            size = (max(32, round(gray.shape[1] * self.options.scale)), max(32, round(gray.shape[0] * self.options.scale)))
+            small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+        kpts, scores, desc = detect(self.options.network, self.options.detection_threshold, self.feature_config.n_features, small)
+        # back to pixels of the image as given (pixel centres: x_full + 0.5 = (x_small + 0.5) * ratio)
+        ratio = np.array([gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]])
+        xy = (kpts + 0.5) * ratio - 0.5 if len(kpts) else np.zeros((0, 2))
+        feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
+        # LightGlue sees the keypoints in the network's own image
+        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0])}
+        return feats
+
+    def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
+        if self.options.matcher == "mnn":
+            i_map, i_live = super().match(map_feats, live_feats)
+            # descriptors are L2-normalised: the dot product is the cosine similarity
+            conf = (
+                np.einsum("ij,ij->i", map_feats.descriptors[i_map], live_feats.descriptors[i_live]) if len(i_map) else np.zeros(0)
+            )
+        else:
+            i_map, i_live, conf = self._lightglue_match(map_feats, live_feats)
+        by_map = np.zeros(len(map_feats))
+        by_map[i_map] = np.clip(conf, 0.0, 1.0)
+        self._local.confidence_by_map = by_map  # one-to-one matches: a map keypoint has one confidence
+        return i_map, i_live
+
+    def _lightglue_match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        import torch
+
+        if len(map_feats) == 0 or len(live_feats) == 0:
+            return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+        glue = _lightglue(self.options.network)
+        glue.conf.filter_threshold = self.options.filter_threshold
+
+        def side(f: Features) -> dict[str, torch.Tensor]:
+            return {
+                "keypoints": torch.tensor(f.extra["kpts"])[None],
+                "descriptors": torch.tensor(f.descriptors)[None],
+                "image_size": torch.tensor([f.extra["size"]], dtype=torch.float32),
+            }
+
+        with torch.inference_mode():
+            out = glue({"image0": side(map_feats), "image1": side(live_feats)})
+        pairs = out["matches"][0].numpy().astype(int)
+        return pairs[:, 0], pairs[:, 1], out["scores"][0].double().numpy()
+
+    def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
+        info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
+        dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
+        info["match_idx"] = (i_map, i_live)
+        confidence = self._local.confidence_by_map[i_map]
+        estimator = self.options.estimator
+        est = self.vote(dx, info, weights=confidence if estimator == "weighted" else None)
+        if est.found and estimator in ("median", "trimmed"):
+            # the histogram (and its score) stay the vote's; only the point estimate changes
+            est.shift = float(np.median(dx)) if estimator == "median" else _trimmed_mean(dx, 0.25)
+        return est
+
+
+def _trimmed_mean(values: np.ndarray, cut: float) -> float:
+    v = np.sort(values)
+    k = int(len(v) * cut)
+    return float(v[k : len(v) - k].mean()) if len(v) > 2 * k else float(np.median(v))
