@@ -12,7 +12,7 @@ import tralign
 from conftest import shifted_pair
 from tralign.api import Map
 from tralign.errors import DataError
-from tralign.experiences import COLUMNS, INDEX
+from tralign.datasets.experiences import COLUMNS, INDEX
 
 
 def _season_map(tmp_path: Path, texture: np.ndarray, n: int = 3) -> Path:

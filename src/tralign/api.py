@@ -16,7 +16,7 @@ BGR (documented conversion, nothing is lost but alpha). Float images are rejecte
 image must have the size of the map image it is aligned against: the methods measure shifts in
 pixels of the images as given, so a different size would give a shift in other units.
 
-Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
+Thread safety: a :class:`StreamingAligner` is safe to share between threads (a lock serialises
 ``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
 not run in parallel. For parallel work use one ``load_method`` per thread.
 """
@@ -37,7 +37,7 @@ from tralign.errors import ConfigError, DataError
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
-    from tralign.experiences import Experience
+    from tralign.datasets.experiences import Experience
 
 MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
@@ -95,7 +95,7 @@ class PreparedMap:
     prepared: Any
 
 
-class Aligner:
+class StreamingAligner:
     """A method in a robot's loop: prepare the map image once, then align frame after frame.
 
     ``align(live)`` returns an :class:`~tralign.types.Estimate` with ``shift = x_live - x_map``
@@ -150,14 +150,14 @@ class Aligner:
             return self.method.compare(current.prepared, self.method.prepare(_for_method(img, self.method.color)))
 
     def __repr__(self) -> str:
-        return f"<tralign.Aligner {self.spec}>"
+        return f"<tralign.StreamingAligner {self.spec}>"
 
 
-def load_method(spec: str) -> Aligner:
-    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them)."""
+def load_method(spec: str) -> StreamingAligner:
+    """A fresh :class:`StreamingAligner` for a method spec (``tralign list`` shows them)."""
     from tralign.methods import make_method
 
-    return Aligner(make_method(spec), spec)
+    return StreamingAligner(make_method(spec), spec)
 
 
 # --- maps of many places ------------------------------------------------------------------
@@ -259,7 +259,7 @@ class Map:
         """
         from datetime import UTC, datetime
 
-        from tralign.experiences import Experience, check_label, check_offset
+        from tralign.datasets.experiences import Experience, check_label, check_offset
 
         index = place.index if isinstance(place, Place) else int(place)
         if not 0 <= index < len(self.places):
@@ -280,8 +280,8 @@ class Map:
 
     def save_experiences(self, folder: str | Path | None = None) -> Path:
         """Write the experiences to ``folder`` (default: the folder the map was read from);
-        the index file's path. See :mod:`tralign.experiences` for the format."""
-        from tralign.experiences import save
+        the index file's path. See :mod:`tralign.datasets.experiences` for the format."""
+        from tralign.datasets.experiences import save
 
         target = Path(folder) if folder is not None else self.folder
         if target is None:
@@ -295,13 +295,13 @@ class Map:
     @classmethod
     def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> Map:
         """The map in ``folder`` (layouts: see the class docstring), with the experiences of its
-        traversal that ``folder/experiences/`` holds (:mod:`tralign.experiences`), if any."""
+        traversal that ``folder/experiences/`` holds (:mod:`tralign.datasets.experiences`), if any."""
         folder = Path(folder)
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
         map_ = cls._read_folder(folder, traversal, spacing_m)
         map_.folder = folder
-        from tralign.experiences import load
+        from tralign.datasets.experiences import load
 
         load(map_, folder)
         return map_
@@ -381,4 +381,4 @@ class Map:
         return cls(places)
 
 
-__all__ = ["Aligner", "Map", "Place", "PreparedMap", "check_image", "check_same_size", "load_method"]
+__all__ = ["Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]

@@ -35,6 +35,8 @@ class Dataset:
     color: bool = False
     #: an evaluation track beyond single pairs (:mod:`tralign.datasets.tracks`); None: single pairs
     track: Any = None
+    #: the path it was opened from (a manifest file, or the folder given); ``root`` is the folder image paths start from
+    source: Path | None = None
 
     def __iter__(self) -> Iterator[Pair]:
         return iter(self.pairs)

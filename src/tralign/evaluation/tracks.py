@@ -36,14 +36,17 @@ prepared once per group (and shared through ``--cache`` with single-pair runs of
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from tralign.datasets import Dataset
 from tralign.datasets.tracks import Group, Track, file_digest
-from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache
-from tralign.evaluation.graph import FailedImage, GraphStats, ImageResult, PreparedImage, pair_row, prepare_image
+from tralign.evaluation.cache import DiskCache
+from tralign.evaluation.graph import GraphStats
+from tralign.evaluation.options import DEFAULT_MAX_PIXELS
+from tralign.evaluation.rows import ResultRow
+from tralign.evaluation.tasks import FailedImage, ImageResult, PreparedImage, prepare_image
 from tralign.methods.base import Aligner
 from tralign.methods.experience import ExperienceAligner, View
 from tralign.types import Estimate, ImageRef, Pair
@@ -82,7 +85,7 @@ class TrackJob:
     pairs: list[Pair]
 
 
-def track_jobs(datasets: list[Dataset], specs: list[str], done: set[tuple[str, str, str]]) -> tuple[list[TrackJob], int]:
+def track_jobs(datasets: list[Dataset], specs: list[str], done: Collection[tuple[str, str, str]]) -> tuple[list[TrackJob], int]:
     """The track work of a run and how many of its pairs are already finished in the folder."""
     jobs, skipped = [], 0
     for spec in specs:
@@ -103,7 +106,7 @@ def track_rows(
     cache_dir: Any = None,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
     stats: GraphStats | None = None,
-) -> Iterator[dict[str, Any]]:
+) -> Iterator[ResultRow]:
     """One result row per pair of ``jobs``, group after group (images counted in ``stats``)."""
     disk = DiskCache(cache_dir) if cache_dir else None
     for job in jobs:
@@ -153,12 +156,7 @@ class GroupRun:
     def image(self, ref: ImageRef) -> ImageResult:
         if ref.key not in self._images:
             item = self._images[ref.key] = prepare_image(self.aligner.inner, ref, self.disk, self.max_pixels)
-            if isinstance(item, FailedImage):
-                self.stats.image_failures += 1
-            elif item.source == "disk":
-                self.stats.images_from_disk += 1
-            else:
-                self.stats.images_prepared += 1
+            self.stats.count(item)
         return self._images[ref.key]
 
     def members(self, view: ImageRef, live: ImageRef) -> tuple[list[Estimate], Estimate, float] | FailedImage:
@@ -280,33 +278,16 @@ class GroupRun:
         return plans
 
     # -- the row ----------------------------------------------------------------------
-    def row(self, dataset: str, label: str, pair: Pair) -> dict[str, Any]:
-        row = pair_row(dataset, label, pair)
+    def row(self, dataset: str, label: str, pair: Pair) -> ResultRow:
+        row = ResultRow.of(dataset, label, pair)
         try:
             result = self.estimate(self.plans(pair), pair.live_image)
         except Exception as err:  # one pair's failure must not stop the run
-            row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
-            return row
+            return row.failed("no-estimate", f"method raised {type(err).__name__}: {err}")
         if isinstance(result, FailedImage):
-            row.update(status=result.status, reason=result.reason, finished_at=time.time())
-            return row
+            return row.failed(result.status, result.reason)
         est, ms = result
-        error = abs(est.shift - pair.gt_shift) if est.shift is not None and pair.gt_shift is not None else None
-        row.update(
-            estimate=est.shift,
-            abs_error=error,
-            status="ok" if est.found else "no-estimate",
-            reason=est.reason,
-            matches=est.n_matches,
-            inliers=est.n_inliers,
-            score=est.score,
-            confidence=est.confidence,
-            runtime_ms=ms["prepare_map_ms"] + ms["prepare_live_ms"] + ms["compare_ms"],
-            backend=str(est.info.get("backend", "")),
-            finished_at=time.time(),
-            **ms,
-        )
-        return row
+        return row.measured(est, ms["prepare_map_ms"], ms["prepare_live_ms"], ms["compare_ms"])
 
 
 __all__ = ["GroupRun", "TrackJob", "track_aligner", "track_aligners", "track_jobs", "track_label", "track_rows"]

@@ -41,6 +41,8 @@ from tralign.errors import ConfigError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.fusion import FusedAligner, fuse_evidence, shifted_estimate
+from tralign.methods.preset import Preset, signature_defaults
+from tralign.registry import first_doc_line
 from tralign.types import Estimate
 
 WEIGHTINGS = ("confidence", "equal")
@@ -263,4 +265,19 @@ def multi_preset(**params: Any) -> ExperienceAligner:
     return ExperienceAligner(**params)
 
 
-METHODS.register("multi", multi_preset)
+def _inner_available(inner: str = "grief-star-brief") -> None:
+    METHODS.get(str(inner).split(":")[0]).available()
+
+
+METHODS.register(
+    "multi",
+    Preset(
+        "multi",
+        multi_preset,
+        doc=first_doc_line(multi_preset),
+        defaults=signature_defaults(ExperienceAligner),
+        param_types={},  # values are passed as parsed (ExperienceAligner converts what it needs)
+        check=_inner_available,
+        family="fusion",
+    ),
+)

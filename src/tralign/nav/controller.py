@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tralign.api import Aligner, Map, PreparedMap
+from tralign.api import Map, PreparedMap, StreamingAligner
 from tralign.errors import DataError
 from tralign.types import Estimate
 
@@ -87,7 +87,7 @@ class RepeatController:
 
     def __init__(
         self,
-        aligner: Aligner,
+        aligner: StreamingAligner,
         map_: Map,
         profile: TaughtProfile,
         config: ControllerConfig = ControllerConfig(),

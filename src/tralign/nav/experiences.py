@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from tralign.api import Map
-from tralign.experiences import check_label, now_label
+from tralign.datasets.experiences import check_label, now_label
 from tralign.types import Estimate
 
 

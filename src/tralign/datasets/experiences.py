@@ -36,14 +36,14 @@ import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from tralign.errors import DataError
 
-if TYPE_CHECKING:
-    from tralign.api import Map
+#: a :class:`tralign.Map` (not imported: this format sits below the API, which reads it)
+Map = Any
 
 FOLDER = "experiences"
 INDEX = "experiences.csv"
@@ -64,15 +64,23 @@ class Experience:
     added: str = ""
 
     def load(self, color: bool = False) -> np.ndarray:
-        from tralign.api import _for_method, check_image
-
-        if self.image is not None:
-            return _for_method(check_image(self.image, f"experience {self.label}"), color)
+        if self.image is not None:  # checked by Map.add_experience
+            return _as_color(self.image, color)
         if self.path is None:
             raise DataError(f"experience {self.label} has neither an image nor a path")
         from tralign.images import load_image
 
         return load_image(self.path, color=color)
+
+
+def _as_color(img: np.ndarray, color: bool) -> np.ndarray:
+    import cv2  # on use: the data-set modules import nothing heavy at load time
+
+    if color and img.ndim == 2:
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if not color and img.ndim == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    return img
 
 
 def check_label(label: str) -> str:
