@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench docs lock clean
+.PHONY: install demo test lint bench docs lock clean
 
 $(STAMP): pyproject.toml constraints.txt requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,13 @@ test: install
 	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.
 	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
 	$(BIN)/python -m pytest -q
+
+# Format, lint (rules in pyproject.toml) and types of the core modules; .ci/run calls it before the tests.
+LINTED := src tests benchmarks scripts docs
+lint: install
+	$(BIN)/ruff format --check $(LINTED)
+	$(BIN)/ruff check $(LINTED)
+	$(BIN)/mypy
 
 # Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions.
 bench: install

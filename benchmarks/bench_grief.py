@@ -114,7 +114,7 @@ def run(quick: bool, n: int, repeat: int, places: list[int] | None = None) -> di
         variants = {
             "grief": (lambda g, k=kind: grief_prepare(k, g, n), lambda a, b, k=kind: grief_compare(k, a, b)),
             "bare": (lambda g, k=kind: bare_prepare(k, g, n), lambda a, b, k=kind: bare_compare(k, a, b)),
-            "tralign": (aligner.prepare, lambda a, b: aligner.compare(a, b).shift),
+            "tralign": (aligner.prepare, lambda a, b, al=aligner: al.compare(a, b).shift),
         }
         prep_ms: dict[str, list[float]] = {v: [] for v in variants}
         pair_ms: dict[str, list[float]] = {v: [] for v in variants}
@@ -123,11 +123,14 @@ def run(quick: bool, n: int, repeat: int, places: list[int] | None = None) -> di
         for rep in range(repeat):
             for path in images:
                 for v, (prep, _) in variants.items():
-                    prepared[v][path], ms = timed(lambda: prep(grays[path]))
+                    prepared[v][path], ms = timed(lambda prep=prep, path=path: prep(grays[path]))
                     prep_ms[v].append(ms)
             for pair in pairs:
                 for v, (_, comp) in variants.items():
-                    est, ms = timed(lambda: comp(prepared[v][pair.map_image.path], prepared[v][pair.live_image.path]))
+                    done = prepared[v]
+                    est, ms = timed(
+                        lambda comp=comp, done=done, pair=pair: comp(done[pair.map_image.path], done[pair.live_image.path])
+                    )
                     pair_ms[v].append(ms)
                     if rep == 0:
                         estimates[v].append(est)
@@ -137,7 +140,7 @@ def run(quick: bool, n: int, repeat: int, places: list[int] | None = None) -> di
             total_s = (len(images) * img + len(pairs) * pair) / 1000
             agree = sum(
                 1
-                for a, b in zip(estimates[v], estimates["tralign"])
+                for a, b in zip(estimates[v], estimates["tralign"], strict=False)
                 if a == b or (a is not None and b is not None and abs(a - b) < 1e-9)
             )
             rows.append(
@@ -178,7 +181,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         )
     )
     print(
-        f"{result['n_images']} images, {result['n_pairs']} pairs, medians of {args.repeat} repeats; load average {started['load_average']}"
+        f"{result['n_images']} images, {result['n_pairs']} pairs, medians of {args.repeat} repeats; "
+        f"load average {started['load_average']}"
     )
     return finish("grief", result, args.json, started)
 

@@ -20,7 +20,7 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from tralign.datasets.public import data_root  # noqa: E402  (after the thread settings: it imports numpy)
+from tralign.datasets.public import data_root
 
 # $TRALIGN_DATA, else ../shared/data beside the repository, else where `tralign data get` puts the sets (as the tests)
 DATA = data_root(shared=Path(__file__).resolve().parents[1].parent / "shared" / "data")
@@ -69,8 +69,8 @@ def table(rows: list[dict[str, Any]], columns: list[str]) -> str:
         return f"{v:.2f}" if isinstance(v, float) else str(v)
 
     widths = [max(len(c), *(len(fmt(r.get(c, ""))) for r in rows)) for c in columns]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
-    lines += ["  ".join(fmt(r.get(c, "")).ljust(w) for c, w in zip(columns, widths)) for r in rows]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=False))]
+    lines += ["  ".join(fmt(r.get(c, "")).ljust(w) for c, w in zip(columns, widths, strict=False)) for r in rows]
     return "\n".join(lines)
 
 

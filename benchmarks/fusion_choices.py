@@ -64,8 +64,8 @@ def main() -> None:
     fused_conf = {w: [] for w in weight_sets}
     for pair in pairs:
         a, b = prep(pair.map_image), prep(pair.live_image)
-        estimates = [member.compare(pa, pb) for member, pa, pb in zip(fused.members, a, b)]
-        for spec, e in zip(specs, estimates):
+        estimates = [member.compare(pa, pb) for member, pa, pb in zip(fused.members, a, b, strict=False)]
+        for spec, e in zip(specs, estimates, strict=False):
             err = abs(e.shift - pair.gt_shift) if e.found else np.inf
             share = e.n_inliers / e.n_matches if e.found and e.n_matches else (float(e.score) if e.found else -np.inf)
             member_rows[spec].append((err, e.confidence if e.found else -np.inf, share))

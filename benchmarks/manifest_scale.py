@@ -44,7 +44,8 @@ def write_manifest(folder: Path, rows: int, images: int) -> Path:
         for r in range(rows):
             place, traversal = r % images, r // images
             f.write(
-                f"t{traversal}/p{place},img/{place:06d}.png,img/{(place + 1) % images:06d}.png,{r % 7 - 3},day,t{traversal},{place},\n"
+                f"t{traversal}/p{place},img/{place:06d}.png,img/{(place + 1) % images:06d}.png,"
+                f"{r % 7 - 3},day,t{traversal},{place},\n"
             )
     return path
 

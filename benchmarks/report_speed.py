@@ -187,7 +187,7 @@ def main() -> None:
         out.update(cli_times(run, Path(tmp), args.repeat))
     out["load_average_after"] = os.getloadavg()
     timed = [k for k in ("summary_s", "summary_ci_s", "report_tables_s", "report_s") if out.get(k) is not None]
-    for key, cpu in zip(timed, CPU_TIMES.values()):
+    for key, cpu in zip(timed, CPU_TIMES.values(), strict=False):
         out[key.replace("_s", "_cpu_s")] = cpu
     for kind in ("_s", "_cpu_s"):
         base = out[f"summary{kind}"]

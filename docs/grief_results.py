@@ -43,7 +43,8 @@ def main() -> None:
             json.dump(records, fh, indent=2)
         for r in records:
             print(
-                f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}"
+                f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} "
+                f"W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}"
             )
 
 

@@ -33,7 +33,7 @@ def main(run_dirs: list[str]) -> None:
     datasets = list(dict.fromkeys(results["dataset"]))
     bases = [m for m in dict.fromkeys(results["method"]) if "+" not in m]
     for base in bases:
-        variants = [base] + sorted(m for m in set(results["method"]) if m.startswith(base + "+"))
+        variants = [base, *sorted(m for m in set(results["method"]) if m.startswith(base + "+"))]
         header = [f"{ds} {'plain' if v == base else '+' + v.split('+', 1)[1]}" for ds in datasets for v in variants]
         print(f"\n**{base}** (N = 500 features; errors in px; failure = no estimate or error > 35 px)\n")
         print("| | " + " | ".join(header) + " |")
@@ -64,7 +64,7 @@ def main(run_dirs: list[str]) -> None:
         for variant in sorted(m for m in set(results["method"]) if m.startswith(base + "+")):
             tests += [(base, variant, r) for r in compare_pair(results, base, variant, alternative="method-smaller")]
     adjusted = holm([r.p for _, _, r in tests])
-    for (base, variant, r), p_holm in zip(tests, adjusted):
+    for (base, variant, r), p_holm in zip(tests, adjusted, strict=False):
         print(
             f"| {r.dataset} | {base} | +{variant.split('+', 1)[1]} | {r.n} | {r.n_zero} | {r.only_baseline} | {r.only_method} | "
             f"{_fmt(r.median_diff)} | {_fmt(r.w)} | {'–' if r.p is None else f'{r.p:.3g}'} | "

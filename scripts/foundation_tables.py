@@ -39,7 +39,8 @@ def main() -> None:
     mich, strom = fail_rates(runs / "grief-michigan"), fail_rates(runs / "grief-stromovka")
     print(
         "| detector/descriptor | preset | paper, Michigan N=1600 | GRIEF tool, Michigan N=500 | **tralign, Michigan N=500** "
-        "| GRIEF tool, Michigan N=1600 | **tralign, Michigan N=1600** | GRIEF tool, Stromovka N=500 | **tralign, Stromovka N=500** "
+        "| GRIEF tool, Michigan N=1600 | **tralign, Michigan N=1600** "
+        "| GRIEF tool, Stromovka N=500 | **tralign, Stromovka N=500** "
         "| GRIEF tool, Stromovka N=1600 | **tralign, Stromovka N=1600** |"
     )
     print("|---|---|" + "---:|" * 9)

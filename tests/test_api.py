@@ -100,7 +100,7 @@ def test_map_from_distance_named_images(tmp_path: Path, texture: np.ndarray) -> 
     assert [p.distance for p in m.places] == [0.0, 2.5, 5.0] and m.at(3.0).distance == 2.5
     assert m.at(3.0).load().shape == (64, 64)
     cv2.imwrite(str(tmp_path / "start.png"), texture[:64, :64])
-    with pytest.raises(DataError, match="start.png: image name is not a distance"):
+    with pytest.raises(DataError, match=r"start.png: image name is not a distance"):
         Map.from_folder(tmp_path)
 
 

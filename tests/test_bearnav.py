@@ -75,7 +75,7 @@ def make_folder(root: Path, shifts: dict[str, list[int]], distances: dict[str, l
     root.mkdir(parents=True)
     base = textured_image(width=900, height=200, seed=9)
     for prefix, values in shifts.items():
-        for k, (shift, dist) in enumerate(zip(values, distances[prefix])):
+        for k, (shift, dist) in enumerate(zip(values, distances[prefix], strict=False)):
             # The reference traversal's crop is the "map"; others are shifted by `shift` px.
             _, live = shifted_pair(shift, width=640, base=np.roll(base, 150 * k, axis=1))
             write_map(root / f"{prefix}_{dist:.3f}.yaml", cv2.cvtColor(live, cv2.COLOR_GRAY2BGR), KPS)

@@ -63,7 +63,7 @@ def test_damaged_entries_are_recomputed_never_trusted(cached_runs, damage, tmp_p
 
 
 def test_usage_reports_sizes_and_clear_removes_only_entries(cached_runs, tmp_path):
-    tmp, _, _ = cached_runs
+    _tmp, _, _ = cached_runs
     cache = tmp_path / "cache"
     evaluate([open_dataset(sample_path())], ["star-brief"], tmp_path / "run", cache_dir=cache)
     (cache / "notes.txt").write_text("mine")

@@ -14,7 +14,7 @@ def test_with_condition_relabels_and_is_deterministic() -> None:
     ds = open_dataset(sample_path())
     night = with_condition(ds, "night", seed=3)
     assert len(night) == len(ds)
-    for old, new in zip(ds.pairs, night.pairs):
+    for old, new in zip(ds.pairs, night.pairs, strict=False):
         assert new.id == f"{old.id}@night"
         assert new.condition == "night(synthetic)"
         assert "synthetic" in new.tags and f"from:{old.condition}" in new.tags

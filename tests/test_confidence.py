@@ -72,7 +72,7 @@ def test_calibration_round_trips_and_bad_files_name_their_path(tmp_path):
     assert again.apply(np.array([0.2, 0.9])).tolist() == pytest.approx(cal.apply(np.array([0.2, 0.9])).tolist())
     assert again.apply(np.array([0.9]))[0] == pytest.approx(1.0) and again.apply(np.array([0.0]))[0] == pytest.approx(0.0)
     (tmp_path / "bad.json").write_text("{nope")
-    with pytest.raises(DataError, match="bad.json"):
+    with pytest.raises(DataError, match=r"bad.json"):
         Calibration.load(tmp_path / "bad.json")
 
 

@@ -58,7 +58,7 @@ def test_step_aligns_against_the_nearest_map_place(texture: np.ndarray, shift: i
     c = RepeatController(
         tralign.load_method("star-brief"), m, TaughtProfile.constant(1.0), ControllerConfig(pixel_turn_gain=0.001)
     )
-    forward, angular, est = c.step(live, distance=1.6)  # nearest place: the second, at 2 m
+    _forward, angular, est = c.step(live, distance=1.6)  # nearest place: the second, at 2 m
     assert est.info["map_place"] == 1 and est.shift == pytest.approx(shift, abs=2)
     assert angular == pytest.approx(-0.001 * est.shift)
     assert est.info["latency_ms"] > 0

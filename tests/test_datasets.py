@@ -139,7 +139,7 @@ def test_corrupt_image_error_names_the_file(tmp_path):
 
     bad = tmp_path / "bad.jpg"
     bad.write_bytes(b"not a jpeg")
-    with pytest.raises(DataError, match="bad.jpg: cannot decode"):
+    with pytest.raises(DataError, match=r"bad.jpg: cannot decode"):
         ImageRef(bad).load()
 
 

@@ -140,7 +140,10 @@ def test_benchmark_tables_come_from_the_benchmark_json(docs):
         },
     }
     (docs / "results" / "bench-x.json").write_text(json.dumps(result))
-    text = "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\nstale\n<!-- /bench-table -->\n"
+    text = (
+        "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\n"
+        "stale\n<!-- /bench-table -->\n"
+    )
     out = hooks.replace_tables(text, docs, keep_end_marker=True)
     assert "stale" not in out and "| jobs=1 | 5.00 | yes | 5.00, 5.25 |" in out and "| jobs=2 | 2.50 | no | 2.50 |" in out
     assert "load average 1.0, 1.0, 1.0 before / 2.0, 1.0, 1.0 after" in out

@@ -165,7 +165,7 @@ def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
 
     rng = np.random.default_rng(0)
     a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
-    assert _exact_distances(a, b, binary=False) is None  # noqa: not integral
+    assert _exact_distances(a, b, binary=False) is None  # not integral
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=1.0)
     got, want = (
         match_features(cfg, _features(a, False), _features(b, False)),

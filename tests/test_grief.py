@@ -68,7 +68,7 @@ def test_bad_comparisons_file_names_path_and_line(tmp_path):
         read_comparisons(path)
     with pytest.raises(ConfigError, match="no comparisons file"):
         resolve_comparisons(tmp_path / "missing.txt")
-    with pytest.raises(DataError, match="bad.txt"):
+    with pytest.raises(DataError, match=r"bad.txt"):
         make_method(f"star-grief:comparisons={path}")
 
 
@@ -126,7 +126,7 @@ def test_mutual_matches_are_match_features_with_ties_rejected():
     expected = match_features(FeatureConfig("star", "brief", cross_check=True, ratio=1.0), fa, fb)
     dist = hamming_matrix(signed_bits(np.unpackbits(a, axis=1).astype(bool)), signed_bits(np.unpackbits(b, axis=1).astype(bool)))
     got = mutual_matches(dist)
-    assert set(zip(*got)) == set(zip(*(e.tolist() for e in expected)))
+    assert set(zip(*got, strict=False)) == set(zip(*(e.tolist() for e in expected), strict=False))
 
 
 @pytest.fixture(scope="module")

@@ -93,7 +93,7 @@ def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch
             iv.bootstrap_interval(x, name, clusters)
         for draws in (rng.integers(0, n, (40, n)), np.array([np.delete(np.arange(n), k) for k in range(n)])):
             got = seen["statistic"](draws, axis=-1)
-            for row, value in zip(draws, got):
+            for row, value in zip(draws, got, strict=False):
                 drawn = np.concatenate([x[labels == c] for c in row])
                 if name == "median":
                     assert value == ref(drawn)

@@ -17,11 +17,11 @@ def test_translate_moves_content_right_by_the_shift():
 def test_synthetic_pair_is_a_shifted_perturbed_copy():
     rng = np.random.default_rng(0)
     img = rand_gray(96, 256)
-    m, l = synthetic_pair(img, -7.0, rng)
-    assert m.shape == l.shape == img.shape and m.dtype == np.uint8 and not np.array_equal(m, img)
-    m, l = synthetic_pair(img, -7.0, rng, strength=0.0)  # no appearance change: exact copies
+    m, lv = synthetic_pair(img, -7.0, rng)
+    assert m.shape == lv.shape == img.shape and m.dtype == np.uint8 and not np.array_equal(m, img)
+    m, lv = synthetic_pair(img, -7.0, rng, strength=0.0)  # no appearance change: exact copies
     # the best integer alignment of the two is the known shift
-    errs = {s: np.mean(np.abs(m[:, 40:-40].astype(float) - translate(l, -s)[:, 40:-40].astype(float))) for s in range(-12, 13)}
+    errs = {s: np.mean(np.abs(m[:, 40:-40].astype(float) - translate(lv, -s)[:, 40:-40].astype(float))) for s in range(-12, 13)}
     assert min(errs, key=errs.get) == -7
 
 

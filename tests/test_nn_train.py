@@ -36,7 +36,7 @@ def trained(seasons, tmp_path_factory):
 
 
 def test_training_writes_model_curves_and_metadata(trained):
-    out, info = trained
+    out, _info = trained
     for name in ("weights.pt", "config.json", "training.json", "history.csv", "curves.png", "checkpoint.pt"):
         assert (out / name).is_file(), name
     meta = json.loads((out / "training.json").read_text())

@@ -59,7 +59,7 @@ def test_the_lock_agrees_with_the_constraints_and_covers_every_dependency():
     assert all(re.fullmatch(r"[0-9][0-9A-Za-z.]*", v) for v in lock.values()), "every line of the lock is an exact pin"
     project = tomllib.loads((repo / "pyproject.toml").read_text())["project"]
     wanted = list(project["dependencies"])
-    for extra, requirements in project["optional-dependencies"].items():
+    for _extra, requirements in project["optional-dependencies"].items():
         wanted += [r for r in requirements if not r.startswith("tralign[")]
     for requirement in wanted:
         name = re.sub(r"[-_.]+", "-", re.match(r"[A-Za-z0-9_.\-]+", requirement).group(0)).lower()

@@ -43,7 +43,7 @@ def test_gauss_removes_a_single_sample_spike():
 
 
 def test_spline_is_on_a_one_px_grid():
-    xs, ys = transform_curve(SHIFTS, gaussian_curve(0.0), "spline")
+    xs, _ys = transform_curve(SHIFTS, gaussian_curve(0.0), "spline")
     assert np.allclose(np.diff(xs), 1.0) and len(xs) == 641
 
 

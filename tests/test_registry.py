@@ -18,7 +18,7 @@ def test_unknown_and_twice_registered_names_are_clear():
     reg.register("a", 1)
     with pytest.raises(ConfigError, match="widget 'a' registered twice"):
         reg.register("a", 2)
-    with pytest.raises(ConfigError, match="unknown widget 'b'; known: .*a"):
+    with pytest.raises(ConfigError, match=r"unknown widget 'b'; known: .*a"):
         reg.get("b")
 
 

@@ -109,7 +109,7 @@ def test_missing_odometry_and_size_mismatch_are_clear_errors(tmp_path: Path) -> 
     teach = write_bag(tmp_path / "teach.bag", [0] * 4, ros1=True)
     with pytest.raises(DataError, match="no nav_msgs/Odometry"):
         replay(teach, write_bag(tmp_path / "blind.bag", [0] * 4, ros1=True, odometry=False), "/cam", "star-brief")
-    with pytest.raises(DataError, match="repeat frame at 0.00 m: live image is 300x200 px but the map image is 400x200"):
+    with pytest.raises(DataError, match=r"repeat frame at 0.00 m: live image is 300x200 px but the map image is 400x200"):
         replay(teach, write_bag(tmp_path / "narrow.bag", [0] * 4, ros1=True, width=300), "/cam", "star-brief")
 
 

@@ -240,7 +240,7 @@ def test_report_ranks_by_failures_and_takes_a_named_baseline(tmp_path):
     report.build_report(run, tmp_path / "r1", match_views=False, n_resamples=99, by=())
     md = (tmp_path / "r1" / "tables.md").read_text()
     summary = md.split("### d: summary")[1]
-    first = [line for line in summary.splitlines() if line.startswith("| 1 |")][0]
+    first = next(line for line in summary.splitlines() if line.startswith("| 1 |"))
     assert "| solid |" in first  # not picky, whose mean error is lowest
     assert "Rank: methods are ranked by failure rate" in md
     paired = md.split("paired comparison")[1]

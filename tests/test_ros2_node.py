@@ -62,7 +62,7 @@ def test_taught_command_follows_odometry_and_bad_frames_are_dropped(node, textur
     for x in (0.0, 0.5, 1.0):
         logic.on_odometry(odom_msg(x))
     _, live = shifted_pair(0, base=texture)
-    ok, png = cv2.imencode(".png", live)
+    _ok, png = cv2.imencode(".png", live)
     command = logic.on_image(SimpleNamespace(format="png", data=png.tobytes()), compressed=True)
     assert command.estimate.info["map_place"] == 1 and published[-1][0] == 0.4
     assert published[-1][1] == pytest.approx(0.2 - 0.001 * command.estimate.shift if command.estimate.found else 0.2)

@@ -54,7 +54,7 @@ def _msgs(ts, ros1: bool):
         )
 
     def compressed(t: int, img: np.ndarray) -> object:
-        ok, data = cv2.imencode(".png", img)
+        _ok, data = cv2.imencode(".png", img)
         return T["sensor_msgs/msg/CompressedImage"](header=header(t), format="png", data=np.frombuffer(data.tobytes(), np.uint8))
 
     def odom(t: int, x: float) -> object:
@@ -156,10 +156,10 @@ def test_clear_errors(tmp_path: Path) -> None:
         read_frames(bag, "/nope")
     with pytest.raises(DataError, match="not an image topic"):
         read_frames(bag, "/odom")
-    with pytest.raises(ConfigError, match="0.5m or 2s"):
+    with pytest.raises(ConfigError, match=r"0.5m or 2s"):
         parse_every("5 furlongs")
     with pytest.raises(DataError, match="bag not found"):
         read_frames(tmp_path / "missing.bag", "/camera/image")
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n garbage")
-    with pytest.raises(DataError, match="junk.bag"):
+    with pytest.raises(DataError, match=r"junk.bag"):
         read_frames(tmp_path / "junk.bag", "/camera/image")

@@ -163,8 +163,8 @@ def test_parallel_run_gives_the_serial_results(tmp_path):
     key = ["method", "pair_id"]
     serial = load_results(tmp_path / "serial").sort_values(key).reset_index(drop=True)
     parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
-    assert serial[key + ["estimate", "status", "matches", "inliers"]].equals(
-        parallel[key + ["estimate", "status", "matches", "inliers"]]
+    assert serial[[*key, "estimate", "status", "matches", "inliers"]].equals(
+        parallel[[*key, "estimate", "status", "matches", "inliers"]]
     )
     assert RunStore(tmp_path / "parallel").read_meta()["invocations"][0]["jobs"] == 2
 

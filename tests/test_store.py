@@ -113,5 +113,5 @@ def test_a_damaged_part_is_named(tmp_path):
     store = RunStore(tmp_path)
     store.parts_dir.mkdir()
     (store.parts_dir / "part-1-x.parquet").write_bytes(b"not parquet")
-    with pytest.raises(TralignError, match="part-1-x.parquet: unreadable result part"):
+    with pytest.raises(TralignError, match=r"part-1-x.parquet: unreadable result part"):
         store.read()

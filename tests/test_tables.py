@@ -65,8 +65,8 @@ def test_rows_of_arrow_backed_and_numpy_columns_are_the_cells_iteration_gives():
     expected = [[(T.default_format(v), v) for v in row] for row in frame.itertuples(index=False)]
     got = table.rows()
     assert [[text for text, _ in row] for row in got] == [[text for text, _ in row] for row in expected]
-    for row, want in zip(got, expected):
-        for (_, raw), (_, ref) in zip(row, want):
+    for row, want in zip(got, expected, strict=False):
+        for (_, raw), (_, ref) in zip(row, want, strict=False):
             assert type(raw) is type(ref) and ((T._missing(raw) and T._missing(ref)) or raw == ref)
     numbers = [T.numeric(v) for row in frame.itertuples(index=False) for v in row]
     assert T.table_html(table).count('class="num"') == sum(n is not None for n in numbers) == 9

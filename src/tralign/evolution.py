@@ -176,13 +176,13 @@ def evaluate_population(ts: TrainingSet, comparisons: np.ndarray, cfg: EvolveCon
     rating = np.zeros(len(comparisons), np.int64)
     n_correct = n_matches = 0
     errors = []
-    for m, l, gt in ts.pairs:
-        i, j = mutual_matches(hamming_matrix(signed[m], signed[l]))
-        d = ts.images[l].xy[j] - ts.images[m].xy[i]
+    for m, lv, gt in ts.pairs:
+        i, j = mutual_matches(hamming_matrix(signed[m], signed[lv]))
+        d = ts.images[lv].xy[j] - ts.images[m].xy[i]
         gate = np.abs(d[:, 1]) < cfg.max_dy
         i, j, d = i[gate], j[gate], d[gate]
         correct = (np.abs(d[:, 0] - gt) < cfg.tolerance_px) & (np.abs(d[:, 1]) < cfg.correct_dy)
-        agree = bits[m][i] == bits[l][j]  # (n_matches, n_comparisons)
+        agree = bits[m][i] == bits[lv][j]  # (n_matches, n_comparisons)
         sign = np.where(correct, 1, -1)[:, None]
         rating += (sign * np.where(agree, 1, -1)).sum(axis=0)
         n_correct += int(correct.sum())
@@ -325,7 +325,7 @@ def _plot(out: Path, history: list[dict[str, float]], best_generation: int) -> N
         ("correct_share", "share of matches correct"),
         ("train_fail_rate", "training failure rate (>35 px)"),
     )
-    for ax, (key, title) in zip(axes, panels):
+    for ax, (key, title) in zip(axes, panels, strict=False):
         ax.plot(gens, [h[key] for h in history], marker=".", markersize=3)
         ax.axvline(best_generation, color="grey", linestyle=":", linewidth=1)
         ax.set_title(title, fontsize=9)

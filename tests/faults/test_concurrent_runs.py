@@ -72,11 +72,11 @@ def test_two_racing_evaluations_keep_every_row_and_every_invocation(tmp_path):
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-o", str(run), "-q", "--flush-seconds", "0"]
     procs = [
-        subprocess.Popen(cmd + ["-m", method], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+        subprocess.Popen([*cmd, "-m", method], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
         for method in ("ncc", "phase-correlation")
     ]
     outcomes = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
-    finished = [m for m, (rc, _) in zip(("ncc", "phase-correlation"), outcomes) if rc == 0]
+    finished = [m for m, (rc, _) in zip(("ncc", "phase-correlation"), outcomes, strict=False) if rc == 0]
     for rc, err in outcomes:
         assert rc == 0 or (rc == 2 and "is in use by process" in err), err
     assert finished, outcomes

@@ -65,7 +65,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_results(tmp_path):
     proc.send_signal(signal.SIGKILL)  # no handler runs: only what was flushed survives
     proc.wait(timeout=60)
     subprocess.run([*cmd, "-o", str(killed)], check=True, capture_output=True, timeout=300, env=env)
-    columns = KEY + ["estimate", "status", "matches", "inliers"]
+    columns = [*KEY, "estimate", "status", "matches", "inliers"]
     whole = load_results(tmp_path / "whole").sort_values(KEY).reset_index(drop=True)[columns]
     resumed = load_results(killed).sort_values(KEY).reset_index(drop=True)[columns]
     assert len(whole) == 12 and whole.equals(resumed)
@@ -77,7 +77,7 @@ def test_a_corrupt_parquet_part_is_named_not_skipped(tmp_path):
     evaluate([open_dataset(write_csv(tmp_path / "m.csv", [{"map": a, "live": b, "gt": 0}]))], ["ncc"], tmp_path / "run")
     bad = RunStore(tmp_path / "run").parts_dir / "part-0-0-bad.parquet"
     bad.write_bytes(b"PAR1 this is not parquet")
-    with pytest.raises(TralignError, match="part-0-0-bad.parquet: unreadable result part"):
+    with pytest.raises(TralignError, match=r"part-0-0-bad.parquet: unreadable result part"):
         load_results(tmp_path / "run")
 
 

@@ -100,5 +100,5 @@ def test_model_with_broken_weights_is_an_input_error_not_a_method_failure(two_pa
 def test_model_with_broken_config_is_a_clear_error(tmp_path):
     folder = _model_copy(tmp_path)
     (folder / "config.json").write_text("{not json")
-    with pytest.raises(ConfigError, match="config.json"):
+    with pytest.raises(ConfigError, match=r"config.json"):
         make_method(f"snn:model={folder}")

@@ -36,7 +36,7 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
         children = psutil.Process(parent.pid).children(recursive=True)
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)
-        gone, alive = psutil.wait_procs(children, timeout=10)
+        _gone, alive = psutil.wait_procs(children, timeout=10)
         assert not alive, f"still running after the parent was killed: {[(p.pid, p.cmdline()) for p in alive]}"
     finally:
         if parent.poll() is None:

@@ -43,7 +43,10 @@ def evolve_command(
         task = bar.add_task("preparing training images", total=None)
 
         def progress(generation: int, total: int, stats: dict[str, float]) -> None:
-            text = f"generation {generation}/{total}: {stats['fitness']:.1f} correct matches/pair, train fail {stats['train_fail_rate']:.3f}"
+            text = (
+                f"generation {generation}/{total}: {stats['fitness']:.1f} correct matches/pair, "
+                f"train fail {stats['train_fail_rate']:.3f}"
+            )
             bar.update(task, description=text, completed=generation + 1, total=total + 1)
 
         info = evolve(cfg, out, command=command_line(), progress=progress, resume=resume)
@@ -54,5 +57,6 @@ def evolve_command(
         f"training failure rate {first['train_fail_rate']:.3f} -> {best['train_fail_rate']:.3f}"
     )
     console.print(
-        f"comparisons in {out / 'comparisons.txt'} (use star-grief:comparisons={out}); do not evaluate them on {info['trained_on']}: that is their training data"
+        f"comparisons in {out / 'comparisons.txt'} (use star-grief:comparisons={out}); "
+        f"do not evaluate them on {info['trained_on']}: that is their training data"
     )

@@ -73,7 +73,7 @@ def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.nda
     bottom = overlay(live_img, aligner.heat_map(live_img), aligner.kind)
     i_all, l_all = est.info.get("match_idx_all", (np.zeros(0, int), np.zeros(0, int)))
     kept = est.info.get("kept", np.ones(len(i_all), bool))
-    canvas, dy = _match_canvas(top, bottom, map_prep.features.xy, live_prep.features.xy, zip(i_all, l_all, kept))
+    canvas, dy = _match_canvas(top, bottom, map_prep.features.xy, live_prep.features.xy, zip(i_all, l_all, kept, strict=False))
     shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
     summary = f"{aligner.name}: {int(kept.sum())} kept, {int((~kept).sum())} dropped, shift {shift}"
     _label(canvas, "map: " + summary)
@@ -92,7 +92,7 @@ def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_im
     i_map, i_live = est.info.get("match_idx", (np.zeros(0, int), np.zeros(0, int)))
     inliers = np.asarray(est.info.get("inliers", np.zeros(len(i_map), bool)), bool)
     # outliers first so that the inliers are drawn on top
-    matches = sorted(zip(i_map, i_live, inliers), key=lambda t: bool(t[2]))
+    matches = sorted(zip(i_map, i_live, inliers, strict=False), key=lambda t: bool(t[2]))
     canvas, dy = _match_canvas(top, bottom, np.asarray(map_prep.xy, float), np.asarray(live_prep.xy, float), matches)
     shift = f"{est.shift:+.1f} px" if est.found else f"no estimate ({est.reason})"
     summary = f"{aligner.name}: {int(inliers.sum())} inliers of {len(i_map)} matches, shift {shift}"
@@ -160,7 +160,7 @@ def show_command(
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")
         return
-    for stem, (path, src, shown) in zip(stems, loaded):
+    for stem, (path, src, shown) in zip(stems, loaded, strict=False):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
         cv2.imwrite(

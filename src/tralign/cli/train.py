@@ -72,6 +72,9 @@ def train_command(
         else:
             info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
     val = info["validation"]
-    console.print(f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "
-                  f"validation: fail rate {val.get('val_fail_rate', float('nan')):.3f}, median error {val.get('val_median_err_px', float('nan')):.1f} px")  # fmt: skip
+    console.print(
+        f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "
+        f"validation: fail rate {val.get('val_fail_rate', float('nan')):.3f}, "
+        f"median error {val.get('val_median_err_px', float('nan')):.1f} px"
+    )
     console.print(f"model in {out} (do not evaluate it on {info['trained_on']}: that is its training data)")

@@ -88,10 +88,9 @@ def file_url(base_url: str, remote: RemoteFile) -> str:
 
 
 def _open(url: str, offset: int, timeout: float) -> Any:
+    from importlib.metadata import PackageNotFoundError, version
     from urllib.error import HTTPError, URLError
     from urllib.request import Request, urlopen
-
-    from importlib.metadata import PackageNotFoundError, version
 
     try:  # the installed distribution's version: importing the facade from here would go up a layer
         agent = f"tralign/{version('tralign')}"

@@ -117,7 +117,7 @@ def _csv_rows(path: Path, opened: tuple[TextIO, Any, list[str]]) -> Iterator[Row
                     DataError(f"{len(fields)} columns, header has {len(header)}", path=path, line=reader.line_num),
                 )
                 continue
-            yield reader.line_num, dict(zip(header, fields))
+            yield reader.line_num, dict(zip(header, fields, strict=False))
 
 
 class _Resolver:

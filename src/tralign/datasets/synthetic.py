@@ -151,7 +151,7 @@ def known_shift_pairs(
 def _common_parts(paths: list[Path]) -> tuple[str, ...]:
     parts = [p.resolve().parent.parts for p in paths]
     common: list[str] = []
-    for level in zip(*parts):
+    for level in zip(*parts, strict=False):
         if len(set(level)) != 1:
             break
         common.append(level[0])

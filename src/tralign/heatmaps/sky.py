@@ -167,7 +167,7 @@ def _has_sky(border: np.ndarray, grad: np.ndarray, cfg: SkyConfig) -> tuple[bool
 
 
 def _refine(values: np.ndarray, border: np.ndarray, cfg: SkyConfig) -> np.ndarray:
-    h, w, c = values.shape
+    h, _w, _c = values.shape
     rows = np.arange(h)[:, None]
     sky_px = rows < border[None, :]
     sky = values[sky_px]

@@ -82,7 +82,7 @@ def _head_batch(
     logits, shifts = model.dense_logits(map_f, live_f, batch[0][4])
     scales = np.array([b[3] for b in batch])
     gts = np.array([b[2] for b in batch]) / scales
-    target = torch.from_numpy(np.stack([labels(shifts / s, g, cfg.threshold) for s, g in zip(scales, gts)]))
+    target = torch.from_numpy(np.stack([labels(shifts / s, g, cfg.threshold) for s, g in zip(scales, gts, strict=False)]))
     loss = F.binary_cross_entropy_with_logits(logits, target, pos_weight=torch.tensor(cfg.pos_weight))
     with torch.no_grad():
         acc = float(((logits > 0).float() == target).float().mean())

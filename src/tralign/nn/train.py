@@ -65,22 +65,22 @@ def _samples(
     out = []
     for p in pairs:
         m, scale = bank.get(p.map_path)
-        l, scale_l = bank.get(p.live_path)
-        if m.shape != l.shape:
+        lv, _scale_l = bank.get(p.live_path)
+        if m.shape != lv.shape:
             raise ConfigError(f"{p.map_path} and {p.live_path} differ in size")
         gt = p.gt_shift * scale
         if rng is not None:
-            m, l = perturb(m, rng, 0.5), perturb(l, rng, 0.5)
+            m, lv = perturb(m, rng, 0.5), perturb(lv, rng, 0.5)
             if rng.random() < 0.5:  # mirroring both images negates the shift
-                m, l, gt = m[:, ::-1].copy(), l[:, ::-1].copy(), -gt
-        out.append((m, l, gt, scale, False))
+                m, lv, gt = m[:, ::-1].copy(), lv[:, ::-1].copy(), -gt
+        out.append((m, lv, gt, scale, False))
     if rng is not None and cfg.synthetic_ratio > 0:
         images = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
         for _ in range(int(round(len(pairs) * cfg.synthetic_ratio))):
             img, scale = bank.get(images[int(rng.integers(len(images)))])
             shift = float(rng.uniform(-cfg.max_synthetic_shift, cfg.max_synthetic_shift)) * scale
-            m, l = synthetic_pair(img, shift, rng)
-            out.append((m, l, shift, scale, True))
+            m, lv = synthetic_pair(img, shift, rng)
+            out.append((m, lv, shift, scale, True))
     return out
 
 
@@ -263,7 +263,7 @@ def _plot_curves(out: Path, history: list[dict[str, float]]) -> None:
     for key in ("train_acc", "val_acc"):
         axes[1].plot(epochs, [h.get(key, math.nan) for h in history], marker=".", label=key)
     axes[2].plot(epochs, [h.get("val_fail_rate", math.nan) for h in history], marker=".", label="val failure rate (>35 px)")
-    for ax, title in zip(axes, ("BCE loss", "label accuracy", "peak failure rate")):
+    for ax, title in zip(axes, ("BCE loss", "label accuracy", "peak failure rate"), strict=False):
         ax.set_title(title)
         ax.set_xlabel("epoch")
         ax.legend(fontsize=7)
