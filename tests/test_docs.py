@@ -243,9 +243,12 @@ def test_comparison_tables_come_from_the_compare_json(docs):
     text = hooks.replace_tables("<!-- compare-table: files=results/cmp.json -->\nold\n<!-- /compare-table -->\n", docs)
     lines = text.splitlines()
     assert lines[-1] == "<!-- /compare-table -->" and "old" not in text
-    assert "| d | `fuse` | `fuse [multi-experience]` | 330 | 1.2 | 0.3 | -0.9 [-1.5, -0.3] | -0.3 [-1.1, -0.2] | 5 places |" in text
+    expected = "| d | `fuse` | `fuse [multi-experience]` | 330 | 1.2 | 0.3 | -0.9 [-1.5, -0.3] | -0.3 [-1.1, -0.2] | 5 places |"
+    assert expected in text
     with pytest.raises(hooks.TableError):
         hooks.render_compare("files=results/a.json", docs)  # a summary, not a comparison
+
+
 def test_dead_links_in_the_built_site_are_found(tmp_path):
     site = tmp_path / "site"
     (site / "robot").mkdir(parents=True)

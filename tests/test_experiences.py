@@ -11,8 +11,8 @@ import pytest
 import tralign
 from conftest import shifted_pair
 from tralign.api import Map
-from tralign.errors import DataError
 from tralign.datasets.experiences import COLUMNS, INDEX
+from tralign.errors import DataError
 
 
 def _season_map(tmp_path: Path, texture: np.ndarray, n: int = 3) -> Path:

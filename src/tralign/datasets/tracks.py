@@ -25,6 +25,7 @@ such duplicates: 1101 = 1201 and 1103 = 1203); digests make that test possible.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -129,10 +130,10 @@ def _place_groups(dataset: Dataset) -> dict[str, Group]:
     return groups
 
 
-def _sequence_groups(pairs: list[Pair] | tuple[Pair, ...] | object) -> dict[str, Group]:
+def _sequence_groups(pairs: Iterable[Pair]) -> dict[str, Group]:
     order: dict[str, dict[Path, tuple[float, str]]] = {}
     refs: dict[Path, ImageRef] = {}
-    for pair in pairs:  # type: ignore[attr-defined]
+    for pair in pairs:
         ref = pair.map_image
         seq = order.setdefault(str(ref.path.parent), {})
         rank = (float("inf") if pair.position is None else float(pair.position), ref.path.name)

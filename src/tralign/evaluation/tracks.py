@@ -147,7 +147,7 @@ class GroupRun:
         self.aligner, self.track, self.group = aligner, track, group
         self.disk, self.max_pixels, self.stats = disk, max_pixels, stats or GraphStats()
         self._images: dict[str, ImageResult] = {}
-        self._members: dict[tuple[str, str], tuple[list[Estimate], float] | FailedImage] = {}
+        self._members: dict[tuple[str, str], tuple[list[Estimate], Estimate, float] | FailedImage] = {}
         self._chains: dict[tuple[int, frozenset[int]], dict[int, float | None]] = {}
         self._digests: dict[str, str] = {}
         self._estimates: dict[tuple[Any, str], tuple[Estimate, dict[str, float]]] = {}

@@ -194,8 +194,10 @@ class ExperienceAligner(Aligner):
             return fused
         assert fused.shift is not None
         agree = sum(
-            v.base for v, c in zip(views, chained, strict=True) if c.found and abs(float(c.shift) - fused.shift) <= self.agree_px
-        )  # type: ignore[arg-type]
+            v.base
+            for v, c in zip(views, chained, strict=True)
+            if c.shift is not None and c.found and abs(float(c.shift) - fused.shift) <= self.agree_px
+        )
         agreement = agree / total if total > 0 else 0.0
         fused.confidence = None if fused.confidence is None else float(fused.confidence) * agreement
         fused.info = {**fused.info, "views": view_info, "agreement": agreement}
