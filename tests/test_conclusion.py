@@ -42,3 +42,13 @@ def test_one_method_and_no_tests():
     ranked = rank_methods(summarize(frame[frame["method"] == "A"], threshold=35))
     (text,) = conclusion(ranked, [], 35)
     assert text == "d: 4 pairs, 1 method. A fails on 50.0 %; median |error| 2.0 px."
+
+
+def test_a_track_has_its_own_paragraph_and_rank():
+    frame = two_methods([1.0, 2.0, 50.0, 60.0], [1.0] * 4)
+    frame["method"] = frame["method"].map({"A": "A", "B": "A [multi-experience]"})
+    ranked = rank_methods(summarize(frame, threshold=35))
+    assert ranked.set_index("method")["rank"].to_dict() == {"A": 1, "A [multi-experience]": 1}  # never ranked together
+    single, track = conclusion(ranked, [], 35)
+    assert single.startswith("d: 4 pairs, 1 method. A fails on 50.0 %")
+    assert track.startswith("d, multi-experience track: 4 pairs, 1 method. A [multi-experience] fails on 0.0 %")

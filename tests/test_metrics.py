@@ -145,3 +145,26 @@ def test_a_condition_called_all_is_not_merged_into_the_overall_row():
     steady = table[table["method"] == "steady"]
     assert steady["group"].tolist() == ["all", "all", "day"] and steady["n"].tolist() == [10, 5, 5]
     assert steady["fail_rate_lo"].notna().all()
+
+
+def test_a_track_is_ranked_among_its_own_rows():
+    from tralign.evaluation.metrics import rank_methods
+    from tralign.evaluation.protocol import track_of
+
+    assert [track_of(m) for m in ("fuse", "fuse [sequence]", "multi:inner=fuse [multi-experience]")] == [
+        "single",
+        "sequence",
+        "multi-experience",
+    ]
+    summary = pd.DataFrame(
+        {
+            "dataset": "d",
+            "method": ["a", "b", "a [sequence]", "b [sequence]"],
+            "group": "all",
+            "fail_rate": [0.2, 0.1, 0.05, 0.3],
+            "median": 4.0,
+            "coverage": 1.0,
+        }
+    )
+    ranks = rank_methods(summary).set_index("method")["rank"].to_dict()
+    assert ranks == {"a": 2, "b": 1, "a [sequence]": 1, "b [sequence]": 2}

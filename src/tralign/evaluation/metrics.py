@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError
-from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, track_of
 from tralign.evaluation.protocol import RANKING_RULE as RANKING_RULE  # (re-exported: pages name it beside rank_methods)
 
 SUMMARY_COLUMNS = [
@@ -214,7 +214,9 @@ def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
     """The ``group == "all"`` rows of a summary with a ``rank`` column (1 = best) per dataset.
 
     Coverage-aware: failure rate first (missing estimates count as failures), median |error|
-    second, higher coverage third, then the order the methods appear in.
+    second, higher coverage third, then the order the methods appear in. Methods of another
+    track (``fuse [multi-experience]``, :func:`~tralign.evaluation.protocol.track_of`) are ranked
+    among their track: a map with experiences is not the single pair's competitor.
     """
     rows = summary[summary["group"] == "all"].copy()
     rows["_o"] = np.arange(len(rows))
@@ -222,7 +224,7 @@ def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
     rows["_m"] = rows["median"].astype(float).fillna(np.inf)
     rows["_c"] = -rows["coverage"].astype(float).fillna(0.0)
     rows = rows.sort_values(["_f", "_m", "_c", "_o"], kind="stable")
-    rows["rank"] = rows.groupby("dataset", sort=False).cumcount() + 1
+    rows["rank"] = rows.groupby([rows["dataset"], rows["method"].map(track_of)], sort=False).cumcount() + 1
     return rows.sort_values("_o").drop(columns=["_o", "_f", "_m", "_c"]).reset_index(drop=True)
 
 

@@ -6,9 +6,22 @@ threshold, the groupings of a summary, and the ranking rule in words. Kept apart
 DEFAULT_THRESHOLD = 35.0
 GROUPINGS = ("condition", "sequence", "position", "tag")
 
+#: the track of a row whose method is labelled ``SPEC [TRACK]`` (issue 22); other rows are on this one
+SINGLE_TRACK = "single"
+
+
+def track_of(method: str) -> str:
+    """The evaluation track of a method label: ``fuse [multi-experience]`` -> ``multi-experience``,
+    ``fuse`` -> ``single``. Rows of different tracks are ranked apart, never against each other."""
+    label = str(method)
+    if label.endswith("]") and " [" in label:
+        return label[label.rindex(" [") + 2 : -1]
+    return SINGLE_TRACK
+
+
 #: how :func:`tralign.evaluation.metrics.rank_methods` orders methods, in words for every page that shows a ranking
 RANKING_RULE = (
     "methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
     "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
-    "accurate on the few pairs it answers"
+    "accurate on the few pairs it answers; rows of another track (METHOD [TRACK]) are ranked among their own track"
 )

@@ -105,7 +105,7 @@ class RepeatController:
         """Map place ``index`` after the method's per-image work (done on first use, then kept).
 
         A method that takes several views (``multi:inner=...,k=K``) gets the place's
-        experiences and its neighbours within +-K as well (:meth:`tralign.api.Aligner.prepare_place`).
+        experiences and its neighbours within +-K as well (:meth:`tralign.api.StreamingAligner.prepare_place`).
         """
         if index not in self._prepared:
             k = int(getattr(self.aligner.method, "k", 0)) if hasattr(self.aligner.method, "combine") else 0

@@ -16,6 +16,8 @@ from typing import Any
 
 import pandas as pd
 
+from tralign.evaluation.protocol import SINGLE_TRACK, track_of
+
 NO_DIFFERENCE = "no difference beyond noise"
 
 
@@ -73,13 +75,16 @@ def conclusion(ranked: pd.DataFrame, rows: Sequence[Any], threshold: float) -> l
     """One paragraph per data set from ``ranked`` (``metrics.rank_methods`` of the overall summary,
     with or without interval columns) and the report's paired tests ``rows`` (their ``all`` groups)."""
     paragraphs = []
-    for dataset, frame in ranked.groupby("dataset", sort=False):
+    tracks = ranked["method"].map(track_of)
+    for (dataset, track), frame in ranked.groupby([ranked["dataset"], tracks], sort=False):
         frame = frame[frame["fail_rate"].notna()].sort_values("rank", kind="stable")
         if frame.empty:
             continue
         n = int(frame["n"].max())
-        words = [f"{dataset}: {n} pairs, {len(frame)} method{'s' if len(frame) > 1 else ''}.", _leader_sentence(frame, threshold)]
-        overall = [r for r in rows if r.dataset == dataset and r.group == "all"]
+        name = dataset if track == SINGLE_TRACK else f"{dataset}, {track} track"
+        words = [f"{name}: {n} pairs, {len(frame)} method{'s' if len(frame) > 1 else ''}.", _leader_sentence(frame, threshold)]
+        members = set(frame["method"])
+        overall = [r for r in rows if r.dataset == dataset and r.group == "all" and r.method in members]
         words += _tests_sentences(overall)
         if len(frame) > 1 and not overall:
             words.append("No paired test was run.")
