@@ -66,6 +66,7 @@ HEADERS = {
     "rmse": "RMSE px",
     "std": "std px",
     "fail_rate": "fail % (>35 px)",
+    "fail_rate_ci": "fail % 95% CI",
     "coverage": "coverage %",
     "ms_per_pair": "ms/pair",
     "aurc": "AURC %",
@@ -151,6 +152,14 @@ def _cell(key: str, value: Any) -> str:
     return f"{value:.1f}"
 
 
+def _ci_cell(row: dict[str, Any]) -> str:
+    """The failure rate's interval of a summary made with ``--ci`` (``tralign summary --ci``)."""
+    low, high = row.get("fail_rate_lo"), row.get("fail_rate_hi")
+    if low is None or high is None or low != low or high != high:
+        return "–"
+    return f"[{100 * low:.1f}, {100 * high:.1f}]"
+
+
 def render(spec_text: str, docs: Path = DOCS) -> str:
     spec = parse_spec(spec_text)
     files = [f.strip() for f in spec["files"].split(",")]
@@ -192,7 +201,7 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         cells = [f"`{shown}`".replace("|", "\\|")] + ([label or ""] if labelled else [])
         for summary in summaries:
             row = summary.get(method, {})
-            cells += [_cell(c, row.get(c)) for c in columns]
+            cells += [_ci_cell(row) if c == "fail_rate_ci" else _cell(c, row.get(c)) for c in columns]
         if bench:
             times = bench["median_ms_per_pair"]
             ms, ref = times.get(method, times.get(shown)), times.get(bench["reference"])

@@ -270,3 +270,11 @@ def test_a_newcomer_is_told_how_to_reach_tralign_and_the_data():
     assert "activate" in demo  # `make demo` ends by saying how to type `tralign`
     nav = (REPO / "mkdocs.yml").read_text()
     assert "first-hour.md" in nav
+
+
+def test_the_failure_rate_interval_comes_from_a_summary_made_with_ci(docs):
+    rows = [{"dataset": "d", "method": "fuse", "group": "all", "fail_rate": 0.006, "fail_rate_lo": 0.0, "fail_rate_hi": 0.015}]
+    (docs / "results" / "ci.json").write_text(json.dumps([*rows, {"dataset": "d", "method": "ncc", "group": "all"}]))
+    lines = hooks.render("files=results/ci.json | rows=fuse,ncc | columns=fail_rate,fail_rate_ci", docs).splitlines()
+    assert lines[0] == "| method | fail % (>35 px) | fail % 95% CI |"
+    assert lines[2:] == ["| `fuse` | 0.6 | [0.0, 1.5] |", "| `ncc` | – | – |"]  # no interval: never invented
