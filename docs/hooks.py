@@ -260,23 +260,33 @@ def _interval(low: Any, high: Any, scale: float, digits: int) -> str:
 
 
 def render_compare(spec: str, docs: Path = DOCS) -> str:
-    """The Markdown table of one ``compare-table`` marker (``files=`` paired-comparison JSON)."""
-    key, sep, value = spec.strip().partition("=")
-    if not sep or key.strip() != "files":
+    """The Markdown table of one ``compare-table`` marker (``files=`` paired-comparison JSON;
+    ``names=`` labels each file's rows in the first column instead of their data set)."""
+    items = {}
+    for item in filter(None, (p.strip() for p in spec.split("|"))):
+        key, sep, value = (p.strip() for p in item.partition("="))
+        items[key] = value
+        if not sep or key not in ("files", "names"):
+            raise TableError(f"compare-table marker {spec!r}: expected files=... [| names=...]")
+    if "files" not in items:
         raise TableError(f"compare-table marker {spec!r}: expected files=...")
+    files = [f.strip() for f in items["files"].split(",")]
+    names = [n.strip() for n in items["names"].split(",")] if "names" in items else [None] * len(files)
+    if len(names) != len(files):
+        raise TableError(f"compare-table marker {spec!r}: {len(files)} files but {len(names)} names")
     lines = [
         "| data set | baseline | method | pairs | fail % baseline | fail % method | Δ fail % [95% CI] | "
         "Δ median px [95% CI] | intervals over | verdict |",
         "|---|---|---|---:|---:|---:|---:|---:|---|---|",
     ]
-    for name in (f.strip() for f in value.split(",")):
+    for name, shown in zip(files, names, strict=True):
         try:
             rows = json.loads((docs / name).read_text())
             for r in rows:
                 fail_d = "–" if r.get("fail_diff") is None else f"{100 * r['fail_diff']:+.1f}"
                 median_d = "–" if r.get("median_diff") is None else f"{r['median_diff']:+.1f}"
                 cells = [
-                    r["dataset"] + ("" if r.get("group", "all") == "all" else f" ({r['group']})"),
+                    (shown or r["dataset"]) + ("" if r.get("group", "all") == "all" else f" ({r['group']})"),
                     f"`{r['baseline']}`",
                     f"`{r['method']}`",
                     str(r["n"]),

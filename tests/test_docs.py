@@ -278,3 +278,16 @@ def test_the_failure_rate_interval_comes_from_a_summary_made_with_ci(docs):
     lines = hooks.render("files=results/ci.json | rows=fuse,ncc | columns=fail_rate,fail_rate_ci", docs).splitlines()
     assert lines[0] == "| method | fail % (>35 px) | fail % 95% CI |"
     assert lines[2:] == ["| `fuse` | 0.6 | [0.0, 1.5] |", "| `ncc` | – | – |"]  # no interval: never invented
+
+
+def test_comparison_rows_are_named_by_file(docs):
+    row = {"dataset": "d", "group": "all", "baseline": "fuse", "method": "fuse [multi-experience]", "n": 330, "verdict": "fewer"}
+    (docs / "results" / "cmp.json").write_text(json.dumps([row]))
+    (docs / "results" / "cmp2.json").write_text(json.dumps([row | {"method": "fuse [sequence]"}]))
+    named = hooks.render_compare("files=results/cmp.json,results/cmp2.json | names=Michigan,Stromovka night", docs)
+    assert (
+        "| Michigan | `fuse` | `fuse [multi-experience]` |" in named
+        and "| Stromovka night | `fuse` | `fuse [sequence]` |" in named
+    )
+    with pytest.raises(hooks.TableError):
+        hooks.render_compare("files=results/cmp.json | names=a,b", docs)
