@@ -120,3 +120,29 @@ def test_an_experience_of_another_size_is_refused(tmp_path: Path, texture: np.nd
     aligner = tralign.load_method("multi")
     with pytest.raises(DataError, match="the map image is"):
         aligner.prepare_place(map_.places[0])
+
+
+def test_a_save_that_fails_halfway_leaves_the_previous_index(tmp_path: Path, texture: np.ndarray, monkeypatch) -> None:
+    import tralign.datasets.experiences as store
+
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    _, winter = shifted_pair(-31, base=texture)
+    map_.add_experience(0, winter, -30.6, "winter")
+    index = map_.save_experiences()
+    before = index.read_bytes()
+    map_.add_experience(1, winter, 4.0, "dusk")
+    real_replace = store.os.replace
+
+    def crash_on_the_index(src, dst):
+        if Path(dst).name == INDEX:
+            raise OSError("disk full")  # the images are written, the index is not
+        real_replace(src, dst)
+
+    monkeypatch.setattr(store.os, "replace", crash_on_the_index)
+    with pytest.raises(OSError, match="disk full"):
+        map_.save_experiences()
+    assert index.read_bytes() == before  # never half a file: the old index, whole
+    assert (folder / "experiences" / "dusk" / "000001.png").is_file()  # an image no index names yet is harmless
+    again = Map.from_folder(folder)
+    assert [(p.index, e.label) for p in again.places for e in p.experiences] == [(0, "winter")]
