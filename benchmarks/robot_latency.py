@@ -1,15 +1,20 @@
 """Per-frame latency of every preset in a robot's loop: map prepared once, one live frame at a time.
 
-Usage: python benchmarks/robot_latency.py [--methods star-brief,...] [--frames 20] [--json out.json]
+Usage: python benchmarks/robot_latency.py [--methods star-brief,fuse,fuse@2,...] [--frames 40] [--json out.json]
 
 The bundled real sample (Stromovka summer = map, winter = live) is resized to 768x480 (the
-thesis's camera size; the aspect ratio changes, which does not matter for timing). For each
-method, each map image is prepared once outside the timing (``Aligner.set_map``); the timed
+thesis's camera size; the aspect ratio changes, which does not matter for timing). Each
+method's map images are prepared once outside the timing (``Aligner.prepare_map``); the timed
 part is ``Aligner.align(live)``: the live frame's preparation, the comparison and the input
-checks. One thread (OpenCV, torch, OMP). Printed: median and p95 ms per frame of wall-clock
-time and of this thread's CPU time (on a machine shared with other work the wall time includes
-waiting for a core; the CPU time is the frame's own cost on one core), and the ratio of the wall
-median to the reference method's, measured in the same run.
+checks. The methods are **interleaved per frame** (frame k of every method, in an order that
+rotates from frame to frame, then frame k + 1), so that a change in the machine's load hits
+them alike. One thread for OpenCV, torch and BLAS; ``METHOD@N`` is
+``load_method(METHOD, threads=N)``: the method may use N threads of its own for one frame
+(``fuse``'s stages). Printed: median and p95 ms per frame of wall-clock time and of the
+process's CPU time (on a machine shared with other work the wall time includes waiting for a
+core), and the ratio of each wall median and p95 to the reference method's median, measured in
+the same run. For ``fuse`` with a cascade, ``stopped_early`` is the share of frames answered
+after its first stage.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ SIZE = (768, 480)  # width, height
 
 def frames(color: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     pairs = []
-    for pair in open_dataset(sample_path()):
+    for pair in open_dataset(sample_path()).pairs:
         map_img, live_img = pair.load(color=color)
         pairs.append(
             (cv2.resize(map_img, SIZE, interpolation=cv2.INTER_AREA), cv2.resize(live_img, SIZE, interpolation=cv2.INTER_AREA))
@@ -43,26 +48,58 @@ def frames(color: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     return pairs
 
 
-def measure(spec: str, n_frames: int) -> dict[str, float]:
-    aligner = load_method(spec)
-    pairs = frames(aligner.method.color)
-    aligner.set_map(pairs[0][0])
-    aligner.align(pairs[0][1])  # warm-up: lazy initialisation, model loading
-    wall, cpu = [], []
+class Subject:
+    """One method (``SPEC`` or ``SPEC@THREADS``), its maps prepared, its frames timed."""
+
+    def __init__(self, name: str):
+        spec, _, threads = name.partition("@")
+        self.name = name
+        self.aligner = load_method(spec, threads=int(threads) if threads else None)
+        self.pairs = frames(self.aligner.method.color)
+        self.maps = [self.aligner.prepare_map(m) for m, _ in self.pairs]
+        self.aligner.use_map(self.maps[0])
+        self.aligner.align(self.pairs[0][1])  # warm-up: lazy initialisation, model loading
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+        self.stages: list[int] = []
+
+    def frame(self, k: int) -> None:
+        i = k % len(self.pairs)
+        self.aligner.use_map(self.maps[i])  # not timed: a robot prepares each map place once
+        start, start_cpu = time.perf_counter(), time.process_time()
+        est = self.aligner.align(self.pairs[i][1])
+        self.cpu.append((time.process_time() - start_cpu) * 1000)
+        self.wall.append((time.perf_counter() - start) * 1000)
+        if "cascade" in est.info:
+            self.stages.append(int(est.info["cascade"]["stage"]))
+
+    def result(self) -> dict[str, float]:
+        out = {
+            "median_ms": float(np.median(self.wall)),
+            "p95_ms": float(np.percentile(self.wall, 95)),
+            "cpu_median_ms": float(np.median(self.cpu)),
+            "cpu_p95_ms": float(np.percentile(self.cpu, 95)),
+            "frames": len(self.wall),
+        }
+        if self.stages:
+            out["stopped_early"] = float(np.mean(np.array(self.stages) == 1))
+        return out
+
+
+def run(names: list[str], n_frames: int) -> dict[str, dict[str, float | str]]:
+    subjects, results = [], {}
+    for name in names:
+        try:
+            subjects.append(Subject(name))
+        except Exception as err:  # a method whose optional dependency is missing is reported, not fatal
+            results[name] = {"error": f"{type(err).__name__}: {err}"}
     for k in range(n_frames):
-        map_img, live_img = pairs[k % len(pairs)]
-        aligner.set_map(map_img)  # not timed: a robot prepares each map place once
-        start, start_cpu = time.perf_counter(), time.thread_time()
-        aligner.align(live_img)
-        cpu.append((time.thread_time() - start_cpu) * 1000)
-        wall.append((time.perf_counter() - start) * 1000)
-    return {
-        "median_ms": float(np.median(wall)),
-        "p95_ms": float(np.percentile(wall, 95)),
-        "cpu_median_ms": float(np.median(cpu)),
-        "cpu_p95_ms": float(np.percentile(cpu, 95)),
-        "frames": n_frames,
-    }
+        shift = k % max(len(subjects), 1)
+        for subject in subjects[shift:] + subjects[:shift]:  # the order rotates: no method always runs first
+            subject.frame(k)
+    for subject in subjects:
+        results[subject.name] = subject.result()
+    return {name: results[name] for name in names}
 
 
 def main() -> None:
@@ -74,23 +111,26 @@ def main() -> None:
     args = parser.parse_args()
     pin_threads(1)
     started_load = list(os.getloadavg())
-    results = {}
-    for spec in args.methods.split(","):
-        try:
-            results[spec] = measure(spec, args.frames)
-        except Exception as err:  # a method whose optional dependency is missing is reported, not fatal
-            results[spec] = {"error": f"{type(err).__name__}: {err}"}
+    results = run(args.methods.split(","), args.frames)
     ref = results.get(args.reference, {}).get("median_ms")
-    print(f"{'method':20s} {'median ms':>10s} {'p95 ms':>8s} {'cpu median':>11s} {'cpu p95':>8s} {'x ' + args.reference:>14s}")
+    print(
+        f"{'method':28s} {'median ms':>10s} {'p95 ms':>8s} {'cpu median':>11s} {'cpu p95':>8s} "
+        f"{'median x ref':>13s} {'p95 x ref':>10s} {'early':>6s}"
+    )
     for spec, r in results.items():
         if "error" in r:
-            print(f"{spec:20s} {r['error']}")
+            print(f"{spec:28s} {r['error']}")
             continue
         r["ratio_to_reference"] = r["median_ms"] / ref if ref else None
+        r["p95_ratio_to_reference"] = r["p95_ms"] / ref if ref else None
         ratio = f"{r['ratio_to_reference']:.2f}" if ref else "-"
+        p95_ratio = f"{r['p95_ratio_to_reference']:.2f}" if ref else "-"
+        early = f"{r['stopped_early']:.2f}" if "stopped_early" in r else ""
         print(
-            f"{spec:20s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} {ratio:>14s}"
+            f"{spec:28s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} "
+            f"{ratio:>13s} {p95_ratio:>10s} {early:>6s}"
         )
+    print(f"load average {started_load} before, {list(os.getloadavg())} after")
     if args.json:
         import sys
         from pathlib import Path
@@ -99,12 +139,9 @@ def main() -> None:
         from common import machine
 
         # rows and machine as the other benchmarks write them, for the docs' bench-table marker
+        keys = ("median_ms", "p95_ms", "cpu_median_ms", "cpu_p95_ms", "ratio_to_reference", "p95_ratio_to_reference")
         rows = [
-            {
-                "method": spec,
-                **{k: r.get(k) for k in ("cpu_median_ms", "cpu_p95_ms", "median_ms", "p95_ms", "ratio_to_reference")},
-                "error": r.get("error", ""),
-            }
+            {"method": spec, **{k: r.get(k) for k in keys}, "stopped_early": r.get("stopped_early"), "error": r.get("error", "")}
             for spec, r in results.items()
         ]
         described = machine()
@@ -115,10 +152,10 @@ def main() -> None:
             + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),
             "size": f"{SIZE[0]}x{SIZE[1]}",
             "threads": 1,
+            "interleaved": "per frame",
             "cpu": platform.processor() or platform.machine(),
             "cv2": cv2.__version__,
             "reference": args.reference,
-            "load_average": os.getloadavg(),
         }
         with open(args.json, "w") as f:
             json.dump(

@@ -18,7 +18,8 @@ pixels of the images as given, so a different size would give a shift in other u
 
 Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
 ``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
-not run in parallel. For parallel work use one ``load_method`` per thread.
+not run in parallel. For parallel work use one ``load_method`` per thread; for one frame's
+work in several threads, ``load_method(spec, threads=N)`` (``fuse``'s members).
 """
 
 from __future__ import annotations
@@ -127,17 +128,35 @@ class Aligner:
                 raise ConfigError("no map image: call set_map(img) before align(live)")
             img = check_image(live_img, "live image")
             check_same_size(current.shape, img.shape)
-            return self.method.compare(current.prepared, self.method.prepare(_for_method(img, self.method.color)))
+            live = _for_method(img, self.method.color)
+            compare_live = getattr(self.method, "compare_live", None)  # fuse: the frame prepared as far as its cascade goes
+            if compare_live is not None:
+                return compare_live(current.prepared, live)
+            return self.method.compare(current.prepared, self.method.prepare(live))
 
     def __repr__(self) -> str:
         return f"<tralign.Aligner {self.spec}>"
 
 
-def load_method(spec: str) -> Aligner:
-    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them)."""
+def load_method(spec: str, threads: int | None = None) -> Aligner:
+    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them).
+
+    ``threads``: how many threads one frame may use for the parts of a method that run
+    independently (``fuse``'s stages, see ``tralign.methods.fuse_stages``); the answers do not
+    change. None or 1: one after another. The libraries' own threads (OpenCV, torch, BLAS) are
+    left as the process set them.
+    """
     from tralign.methods import make_method
 
-    return Aligner(make_method(spec), spec)
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ConfigError(f"threads must be a whole number >= 1, not {threads!r}")
+    method = make_method(spec)
+    inner = method
+    while inner is not None:  # through modifiers (fuse+abstain) to the method that runs stages
+        if threads is not None and hasattr(inner, "threads"):
+            inner.threads = threads
+        inner = getattr(inner, "inner", None)
+    return Aligner(method, spec)
 
 
 # --- maps of many places ------------------------------------------------------------------

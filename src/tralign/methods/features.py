@@ -319,7 +319,8 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
     Equal, index for index, to OpenCV's brute-force matcher run forward (2-NN and the ratio
     test, ties to the lower index) and backward (cross-check), but from one distance matrix
     per pair instead of two full passes: a GEMM that is exact for the descriptors of
-    :func:`_exact_distances` (see there). Other descriptors take OpenCV's two passes.
+    :func:`_exact_distances` (see there). Other float descriptors take a GEMM whose uncertain
+    decisions OpenCV redoes (:mod:`tralign.methods.float_matching`); the rest OpenCV's two passes.
     """
     empty = (np.zeros(0, int), np.zeros(0, int))
     if len(map_feats) == 0 or len(live_feats) == 0:
@@ -327,6 +328,12 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
     a, b = map_feats.descriptors, live_feats.descriptors
     exact = _exact_distances(a, b, map_feats.binary)
     if exact is None:
+        if not map_feats.binary:  # non-integer floats (XFeat, KAZE, SURF): one GEMM, unsure rows and columns by OpenCV
+            from tralign.methods.float_matching import match_float_descriptors
+
+            matched = match_float_descriptors(a, b, cfg.ratio, cfg.cross_check)
+            if matched is not None:
+                return matched
         return _match_features_opencv(cfg, map_feats, live_feats)
     dist, to_distance = exact
     rows = np.arange(len(a))
@@ -463,10 +470,18 @@ def vote_histogram(
             raise ConfigError(f"vote weights have shape {weights.shape}, votes {dx.shape}")
     n_bins = int(np.ceil(2 * vote_range / bin_width))
     best_count, best_edges, best_counts, best_bin = -1, None, None, 0
+    if weights is None:  # every offset's counts at once, the same integers (tralign.methods.vote_counts)
+        from tralign.methods.vote_counts import vote_offsets
+
+        all_edges, counter = vote_offsets(float(bin_width), float(vote_range), int(n_offsets))
+        all_counts = counter.counts(dx)
     for k in range(n_offsets):
-        start = -vote_range + k * bin_width / n_offsets
-        edges = start + bin_width * np.arange(n_bins + 1)
-        counts, _ = np.histogram(dx, edges, weights=weights)
+        if weights is None:
+            edges, counts = all_edges[k], all_counts[k]
+        else:
+            start = -vote_range + k * bin_width / n_offsets
+            edges = start + bin_width * np.arange(n_bins + 1)
+            counts, _ = np.histogram(dx, edges, weights=weights)
         i = int(np.argmax(counts)) if len(counts) else 0
         if counts[i] > best_count:
             best_count, best_edges, best_counts, best_bin = counts[i] if weights is not None else int(counts[i]), edges, counts, i

@@ -78,6 +78,8 @@ class FusedAligner(Aligner):
         vote_range: float | None = None,
         inlier_radius: float | None = None,
         normalise: str = "share",
+        share_xfeat: bool = True,
+        cascade: Any = None,
     ):
         specs = _split_list(members, "members")
         if len(specs) < 1:
@@ -117,12 +119,23 @@ class FusedAligner(Aligner):
         if normalise not in ("share", "peak"):
             raise ConfigError(f"fuse: normalise must be 'share' or 'peak', not {normalise!r}")
         self.normalise = normalise
+        from tralign.methods.xfeat_shared import SharedXFeat
+
+        self.shared_xfeat = SharedXFeat.plan(self.members) if share_xfeat else None  # one XFeat pass per image
+        from tralign.methods.fuse_stages import member_stages, parse_thresholds
+
+        self.stages = member_stages(len(self.members), self.shared_xfeat)  # cascade order (tralign.methods.fuse_stages)
+        self.cascade = parse_thresholds(cascade, len(self.stages))
+        self.threads = 1  # stages of one live frame at once (tralign.load_method(spec, threads=N))
         self.color = any(m.color for m in self.members)
         self.name = "fuse"
         n_bins = int(np.ceil(2 * self.vote_range / self.bin_width))
         starts = -self.vote_range + np.arange(self.n_offsets) * self.bin_width / self.n_offsets
         self._edges = starts[:, None] + self.bin_width * np.arange(n_bins + 1)[None, :]  # (offsets, bins + 1)
         self._centres = (self._edges[:, :-1] + self._edges[:, 1:]) / 2
+        from tralign.methods.vote_counts import OffsetHistogram
+
+        self._counter = OffsetHistogram(self._edges)
 
     def config(self) -> dict[str, Any]:
         return {
@@ -134,13 +147,18 @@ class FusedAligner(Aligner):
             "vote_range": self.vote_range,
             "inlier_radius": self.inlier_radius,
             "normalise": self.normalise,
+            "share_xfeat": self.shared_xfeat is not None,
+            "cascade": list(self.cascade) if self.cascade is not None else None,
         }
 
     def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
         # each member's own preparation; a member that wants gray gets gray
         from tralign.images import to_gray
 
-        return tuple(m.prepare(img if m.color or not self.color else to_gray(img)) for m in self.members)
+        images = [img if m.color or not self.color else to_gray(img) for m in self.members]
+        if self.shared_xfeat is not None:
+            return tuple(self.shared_xfeat.prepare(self.members, images))
+        return tuple(m.prepare(image) for m, image in zip(self.members, images, strict=True))
 
     # -- evidence per member ----------------------------------------------------------
     def _vote_evidence(self, dx: np.ndarray, weights: np.ndarray | None) -> _Evidence | None:
@@ -149,7 +167,10 @@ class FusedAligner(Aligner):
         total = float(w.sum())
         if len(dx) == 0 or total <= 0:
             return None
-        density = np.stack([np.histogram(dx, e, weights=w)[0] for e in self._edges]).astype(np.float64) / total
+        if weights is None:  # unit votes: integer counts, all offsets at once (the same numbers)
+            density = self._counter.counts(dx).astype(np.float64) / total
+        else:
+            density = np.stack([np.histogram(dx, e, weights=w)[0] for e in self._edges]).astype(np.float64) / total
 
         def refine(lo: float, hi: float, centre: float) -> float | None:
             sel = (dx >= lo) & (dx < hi) if self.inlier_radius is None else np.abs(dx - centre) <= self.inlier_radius
@@ -202,17 +223,34 @@ class FusedAligner(Aligner):
 
     # -- the pair ---------------------------------------------------------------------
     def compare(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
+        if self.cascade is not None:
+            from tralign.methods.fuse_stages import compare_prepared
+
+            return compare_prepared(self, map_prep, live_prep)
         return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)])
 
-    def fuse(self, estimates: list[Estimate]) -> Estimate:
-        """The fused estimate from the members' estimates of one pair (in member order)."""
+    def compare_live(self, map_prep: tuple[Any, ...], live_img: np.ndarray) -> Estimate:
+        """``compare(map_prep, prepare(live_img))`` with the same answer, preparing the live frame
+        only as far as the cascade runs and in ``threads`` threads (the streaming API's path)."""
+        from tralign.images import to_gray
+        from tralign.methods.fuse_stages import compare_live
+
+        images = [live_img if m.color or not self.color else to_gray(live_img) for m in self.members]
+        return compare_live(self, map_prep, images)
+
+    def fuse(self, estimates: list[Estimate], evidence: dict[int, Any] | None = None) -> Estimate:
+        """The fused estimate from the members' estimates of one pair (in member order).
+        ``evidence``: a dict that keeps each estimate's evidence between calls (the cascade's stages)."""
         info: dict[str, Any] = {
             "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates)}
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
         for weight, est in zip(self.weights, estimates):
-            ev = self._evidence(est)
+            kept = evidence.get(id(est)) if evidence is not None else None
+            ev = kept[1] if kept is not None and kept[0] is est else self._evidence(est)
+            if evidence is not None:
+                evidence[id(est)] = (est, ev)  # holding est: its id is not reused while the dict lives
             if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
                 # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
                 conf = 1.0 if est.confidence is None else float(est.confidence)

@@ -185,6 +185,23 @@ class SNNAligner(Aligner):
                 feats = self.model.embed(x)
         return _Dense(feats, x.shape[-1], scale, gray.shape)
 
+    def takes_xfeat_features(self) -> bool:
+        """Whether :meth:`prepare_from_xfeat` applies: dense, torch, on XFeat's frozen backbone."""
+        from tralign.nn.backbones import XFeatBackbone
+
+        return self.variant == "dense" and self.runtime == "torch" and isinstance(self.model.backbone, XFeatBackbone)
+
+    def prepare_from_xfeat(self, shape: tuple[int, int], feats: Any, input_hw: tuple[int, int]) -> _Dense:
+        """The dense preparation from XFeat's features of another member's forward pass
+        (``tralign.methods.xfeat_shared``): ``feats`` are XFeat's dense features of an
+        ``input_hw`` input made from the whole image of ``shape``."""
+        import torch
+        import torch.nn.functional as F
+
+        with torch.inference_mode():
+            embedded = F.normalize(self.model.backbone.project(feats), dim=1, eps=1e-6)  # as SiameseModel.embed
+        return _Dense(embedded, int(input_hw[1]), input_hw[1] / shape[1], tuple(shape))
+
     def _onnx_session(self) -> Any:
         if self._onnx is None:
             from tralign.nn.export import onnx_session

@@ -1,0 +1,119 @@
+"""``fuse`` in stages: a cascade that stops once the evidence so far is sure, members of one frame
+in parallel threads, and the live frame prepared only as far as the cascade goes.
+
+Stages: the members that share one XFeat pass (``tralign.methods.xfeat_shared``) are the
+first stage, since one network pass serves both; every other member is a stage of its own,
+in the order given. For the default members that is ``grief-xfeat:scale=0.5`` with
+``snn-xfeat``, then ``grief-star-brief``: also their cost order per frame (docs/robot.md).
+
+Cascade (``fuse:cascade=T``, one threshold, or ``T1|T2|...``, one per stage but the last):
+after each stage the members run so far are fused exactly as ``fuse`` fuses all of them
+(the others count as "no estimate"); when that partial fusion's confidence is at least the
+stage's threshold its answer is returned, otherwise the next stage runs. After the last
+stage the answer is the full fusion, so with every threshold above 1 (``cascade=none``, the
+default of ``fuse:members=...``) the cascade is plain ``fuse``. ``Estimate.info["cascade"]``
+says at which stage it stopped. The shipped thresholds and how they were fixed (on the other
+data set) are in docs/fusion-confidence.md ("Cascade").
+
+Threads (``tralign.load_method(spec, threads=N)``): the stages of a live frame run at once
+in ``N`` threads, each preparing its members' share of the frame and comparing; the cascade
+then picks the same answer it picks on one thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from tralign.errors import ConfigError
+from tralign.types import Estimate
+
+SKIPPED = "not run: the cascade stopped before this member"
+
+
+def parse_thresholds(value: Any, n_stages: int) -> tuple[float, ...] | None:
+    """The cascade's stop thresholds, one per stage but the last; None for no cascade."""
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "off", "false", "")):
+        return None
+    if isinstance(value, bool):
+        raise ConfigError("fuse: cascade takes a confidence threshold (cascade=0.8) or 'none', not a boolean")
+    items = value if isinstance(value, (list, tuple)) else str(value).split("|")
+    try:
+        thresholds = [float(v) for v in items]
+    except ValueError:
+        raise ConfigError(f"fuse: cascade must be a threshold or thresholds separated by '|', not {value!r}") from None
+    if len(thresholds) == 1:
+        thresholds *= max(n_stages - 1, 1)
+    if len(thresholds) != max(n_stages - 1, 1) or any(not np.isfinite(t) or t < 0 for t in thresholds):
+        raise ConfigError(
+            f"fuse: cascade needs {max(n_stages - 1, 1)} finite threshold(s) >= 0 for {n_stages} stages, not {value!r}"
+        )
+    return tuple(thresholds)
+
+
+def member_stages(n_members: int, shared: Any) -> list[tuple[int, ...]]:
+    """Member indices per stage: the XFeat-sharing members first, then each other member."""
+    first = tuple(sorted({shared.source, *shared.takers})) if shared is not None else ()
+    rest = [(i,) for i in range(n_members) if i not in first]
+    return ([first] if first else []) + rest
+
+
+def decide(
+    fuse: Callable[..., Estimate],
+    stages: list[tuple[int, ...]],
+    thresholds: tuple[float, ...] | None,
+    run_stage: Callable[[int], dict[int, Estimate]],
+    n_members: int,
+) -> Estimate:
+    """Run the stages in order (``run_stage(k)`` gives stage ``k``'s members' estimates) until
+    the partial fusion is sure or none is left."""
+    estimates = [Estimate.none(SKIPPED) for _ in range(n_members)]
+    evidence: dict[int, Any] = {}  # a member's evidence is computed once, not at every stage
+    for k in range(len(stages)):
+        for i, est in run_stage(k).items():
+            estimates[i] = est
+        last = k == len(stages) - 1
+        if thresholds is None:  # plain fuse: every stage, one fusion, as FusedAligner.compare
+            if last:
+                return fuse(estimates)
+            continue
+        fused = fuse(estimates, evidence)
+        if last or (fused.found and fused.confidence is not None and fused.confidence >= thresholds[k]):
+            fused.info["cascade"] = {"stage": k + 1, "stages": len(stages)}
+            return fused
+    raise AssertionError("no stages")
+
+
+def compare_prepared(aligner: Any, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
+    """The cascade on two prepared images (an evaluation's pairs)."""
+    members = aligner.members
+
+    def run_stage(k: int) -> dict[int, Estimate]:
+        return {i: members[i].compare(map_prep[i], live_prep[i]) for i in aligner.stages[k]}
+
+    return decide(aligner.fuse, aligner.stages, aligner.cascade, run_stage, len(members))
+
+
+def compare_live(aligner: Any, map_prep: tuple[Any, ...], images: list[np.ndarray]) -> Estimate:
+    """A live frame against a prepared map image, preparing each stage's members only when the
+    stage runs (``images[i]``: member ``i``'s view of the frame); stages in parallel threads
+    when ``aligner.threads > 1``."""
+    members, shared = aligner.members, aligner.shared_xfeat
+
+    def run_stage(k: int) -> dict[int, Estimate]:
+        stage = aligner.stages[k]
+        if shared is not None and shared.source in stage:
+            prepared = dict(enumerate(shared.prepare(members, images, only=stage)))
+        else:
+            prepared = {i: members[i].prepare(images[i]) for i in stage}
+        return {i: members[i].compare(map_prep[i], prepared[i]) for i in stage}
+
+    if aligner.threads <= 1 or len(aligner.stages) == 1:
+        return decide(aligner.fuse, aligner.stages, aligner.cascade, run_stage, len(members))
+    with ThreadPoolExecutor(min(aligner.threads, len(aligner.stages)), thread_name_prefix="tralign-fuse") as pool:
+        futures = [pool.submit(run_stage, k) for k in range(len(aligner.stages))]
+        done = [f.result() for f in futures]
+    return decide(aligner.fuse, aligner.stages, aligner.cascade, lambda k: done[k], len(members))
