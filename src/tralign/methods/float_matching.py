@@ -35,14 +35,23 @@ def match_float_descriptors(
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         return None
     na, nb = np.einsum("ij,ij->i", a, a, dtype=np.float64), np.einsum("ij,ij->i", b, b, dtype=np.float64)
-    # one GEMM gives q = |a|^2 + |b|^2 - 2 a.b: [a, |a|^2, 1] . [-2b, 1, |b|^2]
-    a_aug = np.hstack([a, na.astype(np.float32)[:, None], np.ones((len(a), 1), np.float32)])
-    b_aug = np.hstack([b * np.float32(-2), np.ones((len(b), 1), np.float32), nb.astype(np.float32)[:, None]])
-    q = a_aug @ b_aug.T
     big_a, big_b = float(np.sqrt(na.max())), float(np.sqrt(nb.max()))
     reach = (big_a + big_b) ** 2  # bounds every q and every sum of |terms| of a GEMM entry
-    err = _gamma(a.shape[1] + 2) * reach + _U * (big_a**2 + big_b**2)  # GEMM and rounded norms
-    err += _gamma(a.shape[1] + 2) * reach  # OpenCV's own float32 sum of squares
+    spread = (na.max() - na.min() + nb.max() - nb.min()) / 2
+    dim = a.shape[1]
+    if spread <= _gamma(dim) * reach:  # then it at most doubles the error bound
+        # (nearly) equal norms, as XFeat's unit descriptors: q = offset - 2 a.b to within spread, a
+        # GEMM of the descriptors themselves (the augmented one below is ~20 % slower)
+        q = a @ (b * np.float32(-2)).T
+        offset = float(na.max() + na.min() + nb.max() + nb.min()) / 2
+        err = _gamma(dim) * 2 * big_a * big_b + spread
+    else:
+        # one GEMM gives q = |a|^2 + |b|^2 - 2 a.b: [a, |a|^2, 1] . [-2b, 1, |b|^2]
+        a_aug = np.hstack([a, na.astype(np.float32)[:, None], np.ones((len(a), 1), np.float32)])
+        b_aug = np.hstack([b * np.float32(-2), np.ones((len(b), 1), np.float32), nb.astype(np.float32)[:, None]])
+        q, offset = a_aug @ b_aug.T, 0.0
+        err = _gamma(dim + 2) * reach + _U * (big_a**2 + big_b**2)  # GEMM and rounded norms
+    err += _gamma(dim + 2) * reach  # OpenCV's own float32 sum of squares
     tol = 2 * err + 4 * 2.0**-23 * reach  # two entries' errors, plus two ulps of the sqrt
     k = 2 if ratio is not None and len(b) > 1 else 1
     rows = np.arange(len(a))
@@ -50,10 +59,11 @@ def match_float_descriptors(
     first = q[rows, best].astype(np.float64)  # float64 from here: differences of float32 values are exact
     if len(b) > 1:
         q[rows, best] = np.inf
-        second = q.min(axis=1).astype(np.float64)
+        second = q.min(axis=1).astype(np.float64) + offset
         q[rows, best] = first
     else:
         second = np.full(len(a), np.inf)
+    first += offset
     unsure = second - first <= tol  # which neighbour is the best is not certain
     keep = np.ones(len(a), bool)
     if k == 2:

@@ -1,0 +1,125 @@
+"""Per-pair results of this checkout against another tralign (the base commit), method by method.
+
+    python benchmarks/fuse_equivalence.py --base /work/main/.venv/bin/tralign --json docs/results/speed-equivalence.json
+
+Runs ``tralign evaluate`` with each of the two installations (``--base``: the other one's
+``tralign``; this one: the ``tralign`` beside this interpreter) on Michigan (all pairs) and
+Stromovka, by day and under synthetic night (``--condition night --severity 0.9``), one
+thread, and compares the Parquet results pair by pair: status, estimate and confidence equal
+as floats (``identical``), else the largest difference and how many pairs changed between
+failure and success (``|error| > 35 px`` or no estimate). ``--methods 'NEW~BASE;...'`` compares
+this checkout's ``NEW`` with the base's ``BASE`` (``fuse:cascade=none~fuse``: the fusion
+without the cascade, against the base's default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import DATA, finish, machine, table
+
+DEFAULT_METHODS = [
+    "grief-star-brief",
+    "star-brief",
+    "sift",
+    "grief-xfeat:scale=0.5",
+    "xfeat",
+    "snn-xfeat",
+    "kaze",
+    "fuse:cascade=none,share_xfeat=false~fuse",
+    "fuse:cascade=none~fuse",
+]
+FAIL_PX = 35.0
+
+
+def evaluate(tralign: str, dataset: str, condition: str, method: str, out: Path) -> float:
+    cmd = [tralign, "evaluate", str(DATA / dataset), "-m", method, "-o", str(out), "--threads", "1"]
+    if condition == "night":
+        cmd += ["--condition", "night", "--severity", "0.9"]
+    start = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
+    return time.perf_counter() - start
+
+
+def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
+    import numpy as np
+
+    from tralign.evaluation.runner import load_results
+
+    cols = ["pair_id", "status", "estimate", "confidence", "abs_error"]
+    new = load_results(new_run)[cols].sort_values("pair_id").reset_index(drop=True)
+    base = load_results(base_run)[cols].sort_values("pair_id").reset_index(drop=True)
+    if list(new["pair_id"]) != list(base["pair_id"]):
+        raise SystemExit(f"{new_run} and {base_run} hold different pairs")
+
+    def failed(frame: Any) -> Any:
+        return (frame["status"] != "ok") | ~(frame["abs_error"].astype(float) <= FAIL_PX)
+
+    est_new, est_base = new["estimate"].astype(float).to_numpy(), base["estimate"].astype(float).to_numpy()
+    conf_new, conf_base = new["confidence"].astype(float).to_numpy(), base["confidence"].astype(float).to_numpy()
+    same_est = (est_new == est_base) | (np.isnan(est_new) & np.isnan(est_base))
+    same_conf = (conf_new == conf_base) | (np.isnan(conf_new) & np.isnan(conf_base))
+    same = same_est & same_conf & (new["status"] == base["status"]).to_numpy()
+    both = ~np.isnan(est_new) & ~np.isnan(est_base)
+    return {
+        "pairs": len(new),
+        "identical": int(same.sum()),
+        "max_abs_estimate_diff_px": float(np.max(np.abs(est_new - est_base)[both])) if both.any() else 0.0,
+        "max_abs_confidence_diff": float(np.nanmax(np.abs(conf_new - conf_base))) if both.any() else 0.0,
+        "status_changes": int((new["status"] != base["status"]).sum()),
+        "failure_changes": int((failed(new) != failed(base)).sum()),
+        "fail_rate_new": float(failed(new).mean()),
+        "fail_rate_base": float(failed(base).mean()),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--base", required=True, help="the other installation's tralign executable")
+    parser.add_argument("--methods", default=";".join(DEFAULT_METHODS), help="NEW or NEW~BASE, separated by ';'")
+    parser.add_argument("--datasets", default="michigan,stromovka")
+    parser.add_argument("--conditions", default="day,night")
+    parser.add_argument("--json")
+    parser.add_argument("--append", action="store_true", help="keep the rows already in --json and run only the others")
+    args = parser.parse_args()
+    this = str(Path(sys.executable).parent / "tralign")
+    started = machine()
+    rows: list[dict[str, Any]] = []
+    if args.append and args.json and Path(args.json).is_file():  # go on where an earlier run stopped
+        rows = json.loads(Path(args.json).read_text())["rows"]
+    done = {(r["dataset"], r["condition"], r["method"]) for r in rows}
+    with tempfile.TemporaryDirectory() as tmp:
+        for dataset in args.datasets.split(","):
+            for condition in args.conditions.split(","):
+                for entry in args.methods.split(";"):
+                    new_spec, _, base_spec = entry.partition("~")
+                    base_spec = base_spec or new_spec
+                    if (dataset, condition, new_spec) in done:
+                        continue
+                    runs = Path(tmp) / f"{dataset}-{condition}-{len(rows)}"
+                    base_s = evaluate(args.base, dataset, condition, base_spec, runs / "base")
+                    new_s = evaluate(this, dataset, condition, new_spec, runs / "new")
+                    row = {"dataset": dataset, "condition": condition, "method": new_spec, "base_method": base_spec}
+                    row.update(compare(runs / "new", runs / "base"))
+                    row.update({"new_s": new_s, "base_s": base_s})
+                    rows.append(row)
+                    print(table([row], list(row)), flush=True)
+                    finish("speed-equivalence", {"rows": rows, "base": args.base}, args.json, started)  # kept if stopped
+    columns = ["dataset", "condition", "method", "base_method", "pairs", "identical", "max_abs_estimate_diff_px"]
+    columns += ["max_abs_confidence_diff", "failure_changes", "fail_rate_new", "fail_rate_base"]
+    print(table(rows, columns))
+    finish("speed-equivalence", {"rows": rows, "base": args.base}, args.json, started)
+
+
+if __name__ == "__main__":
+    main()
