@@ -139,3 +139,15 @@ def test_same_matches_as_two_pass_matching_on_michigan_and_stromovka(data_root):
             mf, lf = (aligner.prepare(img) for img in pair.load())
             got, want = match_features(aligner.feature_config, mf, lf), _reference_match(aligner.feature_config, mf, lf)
             assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_exact_cross_check_keeps_opencvs_backward_ties(seed):
+    # few distinct integer distances: ties everywhere; the backward best is the lowest row at the minimum
+    rng = np.random.default_rng(seed)
+    dist = rng.integers(0, 4, size=(40, 30)).astype(np.float32)
+    i_map = rng.permutation(40)[:25]
+    i_live = rng.integers(0, 30, size=25)
+    want = np.array([np.argmin(dist[:, j]) == i for i, j in zip(i_map, i_live, strict=True)])  # argmin: first index
+    got = float_matching.mutual_exact(dist.copy(), i_map, i_live)
+    assert np.array_equal(got, want) and want.any() and not want.all()

@@ -347,17 +347,9 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
         keep = to_distance(best_value) < cfg.ratio * second  # ties fail with ratio 1.0, as in the two-pass matcher
     i_map, i_live = rows[keep], best[keep]
     if cfg.cross_check and len(i_map):
-        # Backward best match of each live descriptor, without argmin along axis 0 (a strided
-        # scan, ~50x slower than a min): i is j's match when it attains the column minimum
-        # and, as BFMatcher keeps the lowest index among equals, no lower i' attains it too.
-        is_min = dist == dist.min(axis=0)
-        mutual = is_min[i_map, i_live]
-        tied = np.flatnonzero(np.count_nonzero(is_min, axis=0) > 1)
-        if len(tied):
-            first = np.full(len(b), -1)
-            first[tied] = np.argmax(is_min[:, tied], axis=0)
-            in_tie = mutual & (first[i_live] >= 0)
-            mutual[in_tie] = first[i_live[in_tie]] == i_map[in_tie]
+        from tralign.methods.float_matching import mutual_exact
+
+        mutual = mutual_exact(dist, i_map, i_live)  # the backward best match, lowest index on ties
         i_map, i_live = i_map[mutual], i_live[mutual]
     return i_map.astype(int), i_live.astype(int)
 

@@ -132,3 +132,29 @@ def _cross_check(
         mutual[unsure] = back[col[unsure]] == i_map[order][unsure]
     keep = order[mutual]
     return i_map[keep], i_live[keep]
+
+
+def mutual_exact(dist: np.ndarray, i_map: np.ndarray, i_live: np.ndarray) -> np.ndarray:
+    """Which forward matches ``(i_map, i_live)`` are also the backward best match, on a matrix
+    whose values are OpenCV's distances exactly (``features._exact_distances``): the column's
+    minimum, the lowest row index among equal values, as ``cv2.BFMatcher`` decides.
+
+    The forward candidates are set to +inf in ``dist`` (it is not used afterwards) and one column
+    minimum of the other rows is taken; among a column's candidates only the smallest (the lowest
+    index among equals) can win, and it wins unless another row is smaller, or equal with a lower
+    index. One reduction instead of a full comparison and count (a strided argmin along columns
+    is ~50x slower than a min).
+    """
+    value = dist[i_map, i_live].copy()
+    dist[i_map, i_live] = np.inf
+    others = dist.min(axis=0)[i_live]
+    order = np.lexsort((i_map, value, i_live))  # by column, then value, then row
+    col, val, row, oth = i_live[order], value[order], i_map[order], others[order]
+    first = np.r_[True, col[1:] != col[:-1]]
+    mutual = first & (val < oth)
+    level = np.flatnonzero(first & (val == oth))  # a non-candidate row has the same distance: the lower index wins
+    for k in level:
+        mutual[k] = row[k] < int(np.argmax(dist[:, col[k]] == val[k]))
+    out = np.zeros(len(i_map), bool)
+    out[order] = mutual
+    return out
