@@ -148,6 +148,8 @@ def test_the_exact_cross_check_keeps_opencvs_backward_ties(seed):
     dist = rng.integers(0, 4, size=(40, 30)).astype(np.float32)
     i_map = rng.permutation(40)[:25]
     i_live = rng.integers(0, 30, size=25)
+    dist[i_map[:8], i_live[:8]] = -1  # planted minima, some in one column (a tie), some tied by a non-candidate
+    dist[rng.integers(0, 40, size=4), i_live[:4]] = -1
     want = np.array([np.argmin(dist[:, j]) == i for i, j in zip(i_map, i_live, strict=True)])  # argmin: first index
     got = float_matching.mutual_exact(dist.copy(), i_map, i_live)
     assert np.array_equal(got, want) and want.any() and not want.all()
