@@ -116,7 +116,7 @@ def test_same_matches_as_two_pass_matching_on_real_pairs(spec, redone):
     aligner = make_method(spec)
     cfg = aligner.feature_config
     compared, rows = 0, 0
-    pairs = open_dataset(sample_path()).pairs[:3]
+    pairs = open_dataset(sample_path()).pairs[: 3 if spec in LEARNED_SPECS else 1]  # KAZE and mahotas SURF are slow
     for pair in pairs:
         mf, lf = (aligner.prepare(img) for img in pair.load())
         got, want = match_features(cfg, mf, lf), _reference_match(cfg, mf, lf)
