@@ -151,7 +151,7 @@ def load_method(spec: str, threads: int | None = None) -> Aligner:
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ConfigError(f"threads must be a whole number >= 1, not {threads!r}")
     method = make_method(spec)
-    inner = method
+    inner: Any = method
     while inner is not None:  # through modifiers (fuse+abstain) to the method that runs stages
         if threads is not None and hasattr(inner, "threads"):
             inner.threads = threads
