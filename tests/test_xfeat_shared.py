@@ -94,3 +94,21 @@ def test_other_sizes_take_xfeats_grid(sample_images):
     prepared = fused.prepare(small)
     assert tuple(prepared[2].feats.shape[-2:]) == (224 // 8, 384 // 8)  # XFeat's 384x224 input, not 304x192
     assert prepared[2].scale == pytest.approx(384 / 768)
+
+
+def test_onnx_runtime_is_close_to_torch_and_shares_its_pass(sample_images):
+    pytest.importorskip("onnxruntime")
+    torch_aligner, onnx_aligner = make_method("grief-xfeat:scale=0.5"), make_method("grief-xfeat:scale=0.5,runtime=onnx")
+    assert "runtime" not in torch_aligner.config() and onnx_aligner.config()["runtime"] == "onnx"
+    a, b = torch_aligner.prepare(sample_images[0]), onnx_aligner.prepare(sample_images[0])
+    assert abs(len(a) - len(b)) <= 0.01 * len(a)
+    fused = make_method("fuse:xfeat_runtime=onnx")
+    assert fused.cascade is not None and fused.shared_xfeat is not None and "runtime=onnx" in fused.member_specs[1]
+    est = fused.compare(fused.prepare(sample_images[0]), fused.prepare(sample_images[1]))
+    plain = make_method("fuse")
+    want = plain.compare(plain.prepare(sample_images[0]), plain.prepare(sample_images[1]))
+    assert est.shift == pytest.approx(want.shift, abs=0.5)
+    from tralign.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="runtime"):
+        make_method("aliked-lightglue:runtime=onnx")  # only XFeat has an ONNX path

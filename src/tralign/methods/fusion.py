@@ -339,9 +339,12 @@ _CASCADE_FITTED_ON = {"members", "weights", "normalise", "bin_width", "n_offsets
 
 
 def _fuse_preset(members: str, doc: str) -> Any:
-    def factory(**params: Any) -> FusedAligner:
+    def factory(xfeat_runtime: str = "torch", **params: Any) -> FusedAligner:
         cascade = None if _CASCADE_FITTED_ON & set(params) else CASCADE
-        return FusedAligner(**{"members": members, "cascade": cascade, **params})
+        chosen = members
+        if xfeat_runtime != "torch":  # XFeat's network through onnxruntime (faster, not identical: docs/speed.md)
+            chosen = "|".join(m + f";runtime={xfeat_runtime}" if m.startswith("grief-xfeat") else m for m in members.split("|"))
+        return FusedAligner(**{"members": chosen, "cascade": cascade, **params})
 
     factory.__doc__ = doc
     return factory

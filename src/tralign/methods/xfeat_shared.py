@@ -111,3 +111,50 @@ class SharedXFeat:
             elif i != self.source:
                 prepared[i] = members[i].prepare(images[i])
         return prepared
+
+
+def onnx_xfeat_net(net: Any) -> Any:
+    """XFeat's network run by onnxruntime (``grief-xfeat:runtime=onnx``), a drop-in module for
+    ``XFeat.net``: same call, same three outputs as torch tensors, forward hooks as before.
+
+    The TorchScript exporter cannot export XFeat's ``unfold`` with a dynamic input size, so
+    the network is exported once per input size, in memory (no file is written; the weights
+    are the wheel's), and kept. One thread, every graph optimisation. About twice as fast
+    as torch eager on this CPU, not identical: outputs within ~2e-4, which changes XFeat's
+    keypoints on most images but, on the real pairs checked, no estimate (docs/speed.md, "XFeat's
+    network").
+    """
+    import io
+    import warnings
+
+    import onnxruntime as ort
+    import torch
+
+    class OnnxXFeatNet(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.torch_net = net
+            self.sessions: dict[tuple[int, ...], Any] = {}
+            self.lock = threading.Lock()
+
+        def session(self, shape: tuple[int, ...]) -> Any:
+            with self.lock:
+                if shape not in self.sessions:
+                    buffer = io.BytesIO()
+                    with warnings.catch_warnings(), torch.no_grad():
+                        warnings.simplefilter("ignore")
+                        torch.onnx.export(
+                            self.torch_net, (torch.zeros(shape),), buffer, input_names=["image"],  # type: ignore[arg-type]
+                            output_names=["feats", "keypoints", "heatmap"], opset_version=17, dynamo=False,
+                        )  # fmt: skip
+                    options = ort.SessionOptions()
+                    options.intra_op_num_threads = options.inter_op_num_threads = 1
+                    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+                    self.sessions[shape] = ort.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+                return self.sessions[shape]
+
+        def forward(self, x: Any) -> Any:
+            x = x.float().contiguous()
+            return tuple(torch.from_numpy(o) for o in self.session(tuple(x.shape)).run(None, {"image": x.numpy()}))
+
+    return OnnxXFeatNet().eval()
