@@ -131,20 +131,23 @@ def outcome(rows: list[dict[str, Any]], threshold: float) -> dict[str, Any]:
     fail_full = np.array([failed(r["full"], r["gt"]) for r in rows])
     fail_stage = np.array([failed(r["stage1"], r["gt"]) for r in rows])
     fail_cascade = np.where(stop, fail_stage, fail_full)
-    s1, s2 = np.array([r["stage1_ms"] for r in rows]), np.array([r["stage2_ms"] for r in rows])
+    s1, s2 = (np.array([r.get(k, np.nan) for r in rows], dtype=np.float64) for k in ("stage1_ms", "stage2_ms"))
     cost = s1 + np.where(stop, 0.0, s2)
+    timed = bool(np.isfinite(cost).all())  # stage data from another script may carry no timing
     return {
         "pairs": len(rows),
         "threshold": threshold,
         "stopped_early": float(stop.mean()),
         "fail_rate_fuse": float(fail_full.mean()),
         "fail_rate_cascade": float(fail_cascade.mean()),
+        "fail_pct_fuse": float(100 * fail_full.mean()),
+        "fail_pct_cascade": float(100 * fail_cascade.mean()),
         "lost": int((stop & fail_stage & ~fail_full).sum()),
         "gained": int((stop & ~fail_stage & fail_full).sum()),
-        "ms_fuse": float(np.mean(s1 + s2)),
-        "ms_cascade": float(np.mean(cost)),
-        "ms_median_fuse": float(np.median(s1 + s2)),
-        "ms_median_cascade": float(np.median(cost)),
+        "ms_fuse": float(np.mean(s1 + s2)) if timed else None,
+        "ms_cascade": float(np.mean(cost)) if timed else None,
+        "ms_median_fuse": float(np.median(s1 + s2)) if timed else None,
+        "ms_median_cascade": float(np.median(cost)) if timed else None,
     }
 
 
@@ -172,7 +175,7 @@ def main() -> None:
         for c in CONDITIONS:
             for rule, threshold in ((f"fitted on {other}", fits[other]["threshold"]), ("default", default)):
                 rows.append({"dataset": d, "condition": c, "threshold_from": rule, **outcome(data[f"{d}/{c}"], threshold)})
-    columns = ["dataset", "condition", "threshold_from", "threshold", "stopped_early", "fail_rate_fuse", "fail_rate_cascade"]
+    columns = ["dataset", "condition", "threshold_from", "threshold", "stopped_early", "fail_pct_fuse", "fail_pct_cascade"]
     columns += ["lost", "gained", "ms_fuse", "ms_cascade"]
     print(table(rows, columns))
     print("fits:", json.dumps(fits), "default:", default)

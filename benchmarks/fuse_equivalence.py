@@ -80,6 +80,9 @@ def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
         "failure_changes": int((failed(new) != failed(base)).sum()),
         "fail_rate_new": float(failed(new).mean()),
         "fail_rate_base": float(failed(base).mean()),
+        "max_estimate_diff_px": "",  # filled below, readable at any size
+        "fail_pct_new": float(100 * failed(new).mean()),
+        "fail_pct_base": float(100 * failed(base).mean()),
     }
 
 
@@ -111,6 +114,12 @@ def main() -> None:
                     new_s = evaluate(this, dataset, condition, new_spec, runs / "new")
                     row = {"dataset": dataset, "condition": condition, "method": new_spec, "base_method": base_spec}
                     row.update(compare(runs / "new", runs / "base"))
+                    row["max_estimate_diff_px"] = (
+                        f"{row['max_abs_estimate_diff_px']:.1e}" if row["max_abs_estimate_diff_px"] else "0"
+                    )
+                    row["max_confidence_diff"] = (
+                        f"{row['max_abs_confidence_diff']:.1e}" if row["max_abs_confidence_diff"] else "0"
+                    )
                     row.update({"new_s": new_s, "base_s": base_s})
                     rows.append(row)
                     print(table([row], list(row)), flush=True)
