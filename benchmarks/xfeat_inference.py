@@ -132,7 +132,7 @@ def _compile(net: Any) -> Any:
 def _onnx(net: Any) -> Any:
     """onnxruntime on the network exported once per input size: the TorchScript exporter cannot
     export XFeat's ``unfold`` with dynamic height and width (tralign's ``runtime=onnx`` does the same)."""
-    from tralign.methods.xfeat_shared import onnx_xfeat_net
+    from tralign.methods.features.networks import onnx_xfeat_net
 
     wrapped = onnx_xfeat_net(net)
 
@@ -162,7 +162,7 @@ def answers(forward: Any, n_pairs: int) -> dict[str, int]:
 
     from tralign.datasets import open_dataset
     from tralign.methods import make_method
-    from tralign.methods.learned import _xfeat
+    from tralign.methods.features.networks import _xfeat
 
     pairs = [p for name in ("michigan", "stromovka") for p in open_dataset(DATA / name).pairs]
     pairs = pairs[:: max(1, len(pairs) // n_pairs)][:n_pairs]
@@ -205,7 +205,7 @@ def main() -> None:
     started = machine()
     import torch
 
-    from tralign.methods.learned import _xfeat
+    from tralign.methods.features.networks import _xfeat
 
     net = _xfeat(0.05, "torch").net
     with tempfile.TemporaryDirectory() as tmp:

@@ -16,7 +16,7 @@ BGR (documented conversion, nothing is lost but alpha). Float images are rejecte
 image must have the size of the map image it is aligned against: the methods measure shifts in
 pixels of the images as given, so a different size would give a shift in other units.
 
-Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
+Thread safety: a :class:`StreamingAligner` is safe to share between threads (a lock serialises
 ``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
 not run in parallel. For parallel work use one ``load_method`` per thread; for one frame's
 work in several threads, ``load_method(spec, threads=N)`` (``fuse``'s members).
@@ -93,7 +93,7 @@ class PreparedMap:
     prepared: Any
 
 
-class Aligner:
+class StreamingAligner:
     """A method in a robot's loop: prepare the map image once, then align frame after frame.
 
     ``align(live)`` returns an :class:`~tralign.types.Estimate` with ``shift = x_live - x_map``
@@ -135,11 +135,11 @@ class Aligner:
             return self.method.compare(current.prepared, self.method.prepare(live))
 
     def __repr__(self) -> str:
-        return f"<tralign.Aligner {self.spec}>"
+        return f"<tralign.StreamingAligner {self.spec}>"
 
 
-def load_method(spec: str, threads: int | None = None) -> Aligner:
-    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them).
+def load_method(spec: str, threads: int | None = None) -> StreamingAligner:
+    """A fresh :class:`StreamingAligner` for a method spec (``tralign list`` shows them).
 
     ``threads``: how many threads one frame may use for the parts of a method that run
     independently (``fuse``'s stages, see ``tralign.methods.fuse_stages``); the answers do not
@@ -156,7 +156,7 @@ def load_method(spec: str, threads: int | None = None) -> Aligner:
         if threads is not None and hasattr(inner, "threads"):
             inner.threads = threads
         inner = getattr(inner, "inner", None)
-    return Aligner(method, spec)
+    return StreamingAligner(method, spec)
 
 
 # --- maps of many places ------------------------------------------------------------------
@@ -301,4 +301,4 @@ class Map:
         return cls(places)
 
 
-__all__ = ["Aligner", "Map", "Place", "PreparedMap", "check_image", "check_same_size", "load_method"]
+__all__ = ["Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]

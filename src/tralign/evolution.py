@@ -40,8 +40,8 @@ import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import load_image
-from tralign.methods.features import FeatureConfig, _detect, _response_order
-from tralign.methods.grief_descriptor import (
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import (
     HALF_KERNEL,
     N_BITS,
     box_sums,
@@ -51,6 +51,7 @@ from tralign.methods.grief_descriptor import (
     load_comparisons,
     write_comparisons,
 )
+from tralign.methods.features.keypoints import detect, response_order
 
 STATE = "state.json"
 COMPARISONS = "comparisons.txt"
@@ -96,8 +97,8 @@ class TrainingSet:
 def prepare_image(gray: np.ndarray, cfg: EvolveConfig) -> TrainingImage:
     """STAR keypoints (the strongest ``n_features`` that every comparison can describe)."""
     feature_cfg = FeatureConfig(detector="star", descriptor="brief", n_features=cfg.n_features)
-    kps, _ = _detect(feature_cfg, gray)
-    ranked = [kps[i] for i in _response_order(kps)]
+    kps, _ = detect(feature_cfg, gray)
+    ranked = [kps[i] for i in response_order(kps)]
     xy = cv2.KeyPoint_convert(ranked).astype(np.float64).reshape(-1, 2)
     border = max(cfg.window + HALF_KERNEL, 28)
     xy = xy[inside(xy, gray.shape[:2], border)][: cfg.n_features]

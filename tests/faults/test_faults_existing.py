@@ -30,7 +30,7 @@ from tralign.datasets import open_dataset
 from tralign.errors import TralignError
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.store import RunStore
-from tralign.methods.features import vote_histogram
+from tralign.methods.peaks import vote_histogram
 from tralign.methods.snn import SHIPPED
 from tralign.reporting.tables import markdown_table
 
@@ -117,7 +117,7 @@ def test_markdown_tables_escape_pipes_and_newlines():
 
 
 def test_report_tables_md_escapes_pipes_and_newlines():
-    from tralign.reporting.report import Table, table_markdown
+    from tralign.reporting.tables import Table, table_markdown
 
     frame = pd.DataFrame({"method": ["a|b", "line\nbreak"], "condition|x": ["n|ight", "day"]})
     rows = [line for line in table_markdown(Table("t", frame)).splitlines() if line.startswith("|")]

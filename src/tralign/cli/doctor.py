@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import importlib.metadata as metadata
 import json
-import os
 import re
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import typer
 from rich.console import Console
@@ -75,8 +73,7 @@ def fix_for(err: BaseException) -> str:
 
 def method_checks() -> list[Check]:
     """Build every registered method once; one that cannot be built is unavailable here."""
-    from tralign.methods import make_method
-    from tralign.registry import METHODS
+    from tralign.methods import METHODS, make_method
 
     checks = []
     for name in METHODS.names():
@@ -151,9 +148,12 @@ def wheel_checks(installed: dict[str, str]) -> list[Check]:
 
 
 def plugin_checks() -> list[Check]:
-    from tralign.registry import PLUGIN_ERRORS, PLUGINS, _load_builtins
+    from tralign.datasets import LOADERS
+    from tralign.methods import METHODS
+    from tralign.registry import PLUGIN_ERRORS, PLUGINS
 
-    _load_builtins()
+    METHODS.load()
+    LOADERS.load()
     return [Check("plug-in", where, True, value) for where, value in sorted(PLUGINS.items())] + [
         Check("plug-in", where, False, error, "fix or uninstall the package that provides it")
         for where, error in sorted(PLUGIN_ERRORS.items())
@@ -161,14 +161,16 @@ def plugin_checks() -> list[Check]:
 
 
 def data_check() -> Check:
-    root = Path(os.environ.get("TRALIGN_DATA", "../shared/data"))
+    from tralign.datasets.public import data_root
+
+    root = data_root()
     found = (root / "michigan").is_dir() and (root / "stromovka").is_dir()
     return Check(
         "data",
         str(root),
         found,
         "full data sets found" if found else "not found: real-data tests skip",
-        "" if found else "export TRALIGN_DATA=/path/to/data (with michigan/ and stromovka/)",
+        "" if found else "tralign data get michigan stromovka (or export TRALIGN_DATA=/path/with/michigan/and/stromovka)",
     )
 
 

@@ -1,7 +1,7 @@
 """``fuse`` in stages: a cascade that stops once the evidence so far is sure, members of one frame
 in parallel threads, and the live frame prepared only as far as the cascade goes.
 
-Stages: the members that share one XFeat pass (``tralign.methods.xfeat_shared``) are the
+Stages: the members that share one XFeat pass (:class:`SharedXFeat`) are the
 first stage, since one network pass serves both; every other member is a stage of its own,
 in the order given. For the default members that is ``grief-xfeat:scale=0.5`` with
 ``snn-xfeat``, then ``grief-star-brief``: also their cost order per frame (docs/robot.md).
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,39 @@ from tralign.errors import ConfigError
 from tralign.types import Estimate
 
 SKIPPED = "not run: the cascade stopped before this member"
+
+
+@dataclass(frozen=True)
+class SharedXFeat:
+    """Which member runs XFeat (``source``) and which take its features (``takers``)."""
+
+    source: int
+    takers: tuple[int, ...]
+
+    @classmethod
+    def plan(cls, members: list[Any]) -> SharedXFeat | None:
+        from tralign.methods.features.learned import LearnedFeatureAligner
+        from tralign.methods.snn import SNNAligner
+
+        sources = [i for i, m in enumerate(members) if isinstance(m, LearnedFeatureAligner) and m.options.network == "xfeat"]
+        takers = tuple(i for i, m in enumerate(members) if isinstance(m, SNNAligner) and m.takes_xfeat_features())
+        return cls(sources[0], takers) if sources and takers else None
+
+    def prepare(self, members: list[Any], images: list[np.ndarray], only: tuple[int, ...] | None = None) -> list[Any]:
+        """Every member's preparation of its image (``images[i]`` for member ``i``; with ``only``,
+        of those members only, the others None), XFeat once."""
+        wanted = range(len(members)) if only is None else only
+        prepared: list[Any] = [None] * len(members)
+        from tralign.methods.features.networks import capture
+
+        with capture() as box:
+            prepared[self.source] = members[self.source].prepare(images[self.source])
+        for i in wanted:
+            if i in self.takers and "feats" in box:
+                prepared[i] = members[i].prepare_from_xfeat(images[i].shape[:2], box["feats"], box["input_hw"])
+            elif i != self.source:
+                prepared[i] = members[i].prepare(images[i])
+        return prepared
 
 
 def parse_thresholds(value: Any, n_stages: int) -> tuple[float, ...] | None:
