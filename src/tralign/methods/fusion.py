@@ -138,7 +138,7 @@ class FusedAligner(Aligner):
     def config(self) -> dict[str, Any]:
         return {
             "class": "FusedAligner",
-            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members)},
+            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members, strict=False)},
             "weights": self.weights.tolist(),
             "bin_width": self.bin_width,
             "n_offsets": self.n_offsets,
@@ -225,7 +225,7 @@ class FusedAligner(Aligner):
             from tralign.methods.fuse_stages import compare_prepared
 
             return compare_prepared(self, map_prep, live_prep)
-        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)])
+        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep, strict=False)])
 
     def compare_live(self, map_prep: tuple[Any, ...], live_img: np.ndarray) -> Estimate:
         """``compare(map_prep, prepare(live_img))`` with the same answer, preparing the live frame
@@ -240,11 +240,11 @@ class FusedAligner(Aligner):
         """The fused estimate from the members' estimates of one pair (in member order).
         ``evidence``: a dict that keeps each estimate's evidence between calls (the cascade's stages)."""
         info: dict[str, Any] = {
-            "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates)}
+            "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates, strict=False)}
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
-        for weight, est in zip(self.weights, estimates):
+        for weight, est in zip(self.weights, estimates, strict=False):
             kept = evidence.get(id(est)) if evidence is not None else None
             ev = kept[1] if kept is not None and kept[0] is est else self._evidence(est)
             if evidence is not None:
@@ -259,7 +259,7 @@ class FusedAligner(Aligner):
         fused /= self.weights.sum()
         n_matches = sum(e.n_matches for e in estimates)
         if not used or fused.max() <= 0:
-            reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates))
+            reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates, strict=False))
             return Estimate.none(f"no member has evidence ({reasons})", n_matches=n_matches, info=info)
         # row-major argmax = first offset, then first bin: vote_histogram's tie order
         k, i = np.unravel_index(int(np.argmax(fused)), fused.shape)
