@@ -33,10 +33,12 @@ def main() -> None:
     parser.add_argument("--base", required=True, help="the other installation's tralign executable")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--dataset", default="michigan")
+    parser.add_argument("--skip", default="", help="comma-separated variants not to run (not 'base fuse')")
     parser.add_argument("--json")
     args = parser.parse_args()
     this = str(Path(sys.executable).parent / "tralign")
     variants = {"base fuse": (args.base, "fuse"), "fuse": (this, "fuse"), "fuse:cascade=none": (this, "fuse:cascade=none")}
+    variants = {k: v for k, v in variants.items() if k == "base fuse" or k not in args.skip.split(",")}
     started = machine()
     wall: dict[str, list[float]] = {v: [] for v in variants}
     cpu: dict[str, list[float]] = {v: [] for v in variants}

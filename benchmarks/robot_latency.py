@@ -12,9 +12,10 @@ them alike. One thread for OpenCV, torch and BLAS; ``METHOD@N`` is
 ``load_method(METHOD, threads=N)``: the method may use N threads of its own for one frame
 (``fuse``'s stages). Printed: median and p95 ms per frame of wall-clock time and of the
 process's CPU time (on a machine shared with other work the wall time includes waiting for a
-core), and the ratio of each wall median and p95 to the reference method's median, measured in
-the same run. For ``fuse`` with a cascade, ``stopped_early`` is the share of frames answered
-after its first stage.
+core), and the ratios to the reference method measured in the same run (:data:`RATIOS`: wall
+median and p95 over its median, p95 over its p95, and the same for CPU time). For ``fuse`` with
+a cascade, ``stopped_early`` is the share of frames answered after its first stage. The JSON
+keeps ``uptime``'s line before and after the run (the machine's load).
 """
 
 from __future__ import annotations
@@ -86,6 +87,49 @@ class Subject:
         return out
 
 
+#: each method's wall median and p95 over the reference's median, its p95 over the reference's p95, and
+#: the same for CPU time (the frame's own cost, apart from waiting for a core on a shared machine)
+RATIOS = (
+    "ratio_to_reference",
+    "p95_ratio_to_reference",
+    "p95_ratio_to_reference_p95",
+    "cpu_ratio_to_reference",
+    "cpu_p95_ratio_to_reference_p95",
+)
+
+
+def add_ratios(r: dict, ref: dict | None) -> None:
+    """The ratios of one method's result ``r`` to the reference method's result ``ref`` (same run)."""
+    pairs = {
+        "ratio_to_reference": ("median_ms", "median_ms"),
+        "p95_ratio_to_reference": ("p95_ms", "median_ms"),
+        "p95_ratio_to_reference_p95": ("p95_ms", "p95_ms"),
+        "cpu_ratio_to_reference": ("cpu_median_ms", "cpu_median_ms"),
+        "cpu_p95_ratio_to_reference_p95": ("cpu_p95_ms", "cpu_p95_ms"),
+    }
+    for key, (mine, theirs) in pairs.items():
+        r[key] = r[mine] / ref[theirs] if ref and ref.get(theirs) else None
+
+
+def rows_of(results: dict) -> list[dict]:
+    """The rows as the other benchmarks write them, for the docs' bench-table marker."""
+    keys = ("median_ms", "p95_ms", "cpu_median_ms", "cpu_p95_ms", *RATIOS)
+    return [
+        {"method": spec, **{k: r.get(k) for k in keys}, "stopped_early": r.get("stopped_early"), "error": r.get("error", "")}
+        for spec, r in results.items()
+    ]
+
+
+def uptime() -> str:
+    """``uptime``'s line (load averages over 1, 5, 15 min): the machine is shared, the times depend on it."""
+    import subprocess
+
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, check=False, timeout=10).stdout.strip()
+    except OSError:
+        return f"load average: {', '.join(f'{x:.2f}' for x in os.getloadavg())}"
+
+
 def run(names: list[str], n_frames: int) -> dict[str, dict[str, float | str]]:
     subjects, results = [], {}
     for name in names:
@@ -110,7 +154,7 @@ def main() -> None:
     parser.add_argument("--json")
     args = parser.parse_args()
     pin_threads(1)
-    started_load = list(os.getloadavg())
+    started_load, started_uptime = list(os.getloadavg()), uptime()
     results = run(args.methods.split(","), args.frames)
     ref = results.get(args.reference, {}).get("median_ms")
     print(
@@ -121,8 +165,7 @@ def main() -> None:
         if "error" in r:
             print(f"{spec:28s} {r['error']}")
             continue
-        r["ratio_to_reference"] = r["median_ms"] / ref if ref else None
-        r["p95_ratio_to_reference"] = r["p95_ms"] / ref if ref else None
+        add_ratios(r, results[args.reference] if ref else None)
         ratio = f"{r['ratio_to_reference']:.2f}" if ref else "-"
         p95_ratio = f"{r['p95_ratio_to_reference']:.2f}" if ref else "-"
         early = f"{r['stopped_early']:.2f}" if "stopped_early" in r else ""
@@ -130,7 +173,8 @@ def main() -> None:
             f"{spec:28s} {r['median_ms']:10.1f} {r['p95_ms']:8.1f} {r['cpu_median_ms']:11.1f} {r['cpu_p95_ms']:8.1f} "
             f"{ratio:>13s} {p95_ratio:>10s} {early:>6s}"
         )
-    print(f"load average {started_load} before, {list(os.getloadavg())} after")
+    ended_uptime = uptime()
+    print(f"uptime before: {started_uptime}\nuptime after:  {ended_uptime}")
     if args.json:
         import sys
         from pathlib import Path
@@ -138,15 +182,12 @@ def main() -> None:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from common import machine
 
-        # rows and machine as the other benchmarks write them, for the docs' bench-table marker
-        keys = ("median_ms", "p95_ms", "cpu_median_ms", "cpu_p95_ms", "ratio_to_reference", "p95_ratio_to_reference")
-        rows = [
-            {"method": spec, **{k: r.get(k) for k in keys}, "stopped_early": r.get("stopped_early"), "error": r.get("error", "")}
-            for spec, r in results.items()
-        ]
+        rows = rows_of(results)
         described = machine()
         described["load_average_after"] = list(os.getloadavg())
         described["load_average"] = started_load
+        described["uptime_before"] = started_uptime  # the machine's load, as `uptime` says
+        described["uptime_after"] = ended_uptime
         meta = {
             "command": "python benchmarks/robot_latency.py "
             + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),

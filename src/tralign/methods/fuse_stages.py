@@ -105,7 +105,6 @@ def decide(
     """Run the stages in order (``run_stage(k)`` gives stage ``k``'s members' estimates) until
     the partial fusion is sure or none is left."""
     estimates = [Estimate.none(SKIPPED) for _ in range(n_members)]
-    evidence: dict[int, Any] = {}  # a member's evidence is computed once, not at every stage
     for k in range(len(stages)):
         for i, est in run_stage(k).items():
             estimates[i] = est
@@ -114,7 +113,7 @@ def decide(
             if last:
                 return fuse(estimates)
             continue
-        fused = fuse(estimates, evidence)
+        fused = fuse(estimates)  # a member's evidence again at each stage: ~0.3 ms, kept out of FusedAligner.fuse
         if last or (fused.found and fused.confidence is not None and fused.confidence >= thresholds[k]):
             fused.info["cascade"] = {"stage": k + 1, "stages": len(stages)}
             return fused

@@ -236,19 +236,15 @@ class FusedAligner(Aligner):
         images = [live_img if m.color or not self.color else to_gray(live_img) for m in self.members]
         return compare_live(self, map_prep, images)
 
-    def fuse(self, estimates: list[Estimate], evidence: dict[int, Any] | None = None) -> Estimate:
-        """The fused estimate from the members' estimates of one pair (in member order).
-        ``evidence``: a dict that keeps each estimate's evidence between calls (the cascade's stages)."""
+    def fuse(self, estimates: list[Estimate]) -> Estimate:
+        """The fused estimate from the members' estimates of one pair (in member order)."""
         info: dict[str, Any] = {
             "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates, strict=False)}
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
         for weight, est in zip(self.weights, estimates, strict=False):
-            kept = evidence.get(id(est)) if evidence is not None else None
-            ev = kept[1] if kept is not None and kept[0] is est else self._evidence(est)
-            if evidence is not None:
-                evidence[id(est)] = (est, ev)  # holding est: its id is not reused while the dict lives
+            ev = self._evidence(est)
             if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
                 # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
                 conf = 1.0 if est.confidence is None else float(est.confidence)
