@@ -56,7 +56,10 @@ class LearnedFeatureAligner(FeatureAligner):
         files = [network.weights]
         if self.options.matcher == "lightglue":
             files.append(network.lightglue)
-        return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **asdict(self.options), "weights": files}
+        options = asdict(self.options)
+        if options["runtime"] == "torch":  # the default leaves the configuration (and cache keys) as they were
+            del options["runtime"]
+        return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
         gray = to_gray(img)
@@ -64,7 +67,8 @@ class LearnedFeatureAligner(FeatureAligner):
         if self.options.scale != 1.0:
             size = (max(32, round(gray.shape[1] * self.options.scale)), max(32, round(gray.shape[0] * self.options.scale)))
             small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
-        kpts, scores, desc = detect(self.options.network, self.options.detection_threshold, self.feature_config.n_features, small)
+        opts = self.options
+        kpts, scores, desc = detect(opts.network, opts.detection_threshold, self.feature_config.n_features, small, opts.runtime)
         # back to pixels of the image as given (pixel centres: x_full + 0.5 = (x_small + 0.5) * ratio)
         ratio = np.array([gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]])
         xy = (kpts + 0.5) * ratio - 0.5 if len(kpts) else np.zeros((0, 2))
