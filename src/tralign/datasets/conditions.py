@@ -39,6 +39,14 @@ import cv2
 import numpy as np
 
 from tralign.datasets.base import Dataset
+from tralign.datasets.condition_params import (
+    fog_params,
+    glare_params,
+    jpeg_quality,
+    motion_blur_params,
+    night_params,
+    transition_params,
+)
 from tralign.errors import ConfigError
 from tralign.registry import TRANSFORMS
 from tralign.types import ImageRef, Pair
@@ -96,13 +104,13 @@ def night(
     what amplifies the noise.
     """
     _check(img, severity)
-    s = float(severity)
+    p = night_params(severity, target_mean)
     h, w = img.shape[:2]
     linear = _to_linear(img)
     if img.ndim == 3:
         # Little light, little colour: the low-SNR chroma is what cameras suppress first.
         gray = linear.mean(axis=2, keepdims=True)
-        linear = linear * (1.0 - 0.6 * s) + gray * (0.6 * s)
+        linear = linear * (1.0 - p.desaturation) + gray * p.desaturation
     # The torch is mounted on the robot: its spot sits a little below the optical centre,
     # and jitters from image to image as the robot pitches.
     cx = w * (0.5 + rng.uniform(-0.05, 0.05))
@@ -110,18 +118,15 @@ def night(
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r = np.hypot(xx - cx, yy - cy) / (0.5 * np.hypot(w, h))
     # Inverse-square-like fall-off of a wide LED beam, flattened near the spot centre.
-    beam = 1.0 / (1.0 + (r / (0.4 - 0.2 * s)) ** 2) ** 2
-    ambient = 0.03 * (1.0 - s) + 0.002
-    illumination = ambient + torch * beam
-    lit = linear * _per_pixel(illumination.astype(np.float32), img) * (0.3 - 0.25 * s)
+    beam = 1.0 / (1.0 + (r / p.beam_radius) ** 2) ** 2
+    illumination = p.ambient + torch * beam
+    lit = linear * _per_pixel(illumination.astype(np.float32), img) * p.exposure
     # Few photons at night: the smaller the full well used, the stronger the shot noise.
-    full_well = 3000.0 * (1.0 - s) + 120.0
-    noisy = _sensor_noise(lit, rng, full_well=full_well, read_sigma=0.002 + 0.004 * s)
+    noisy = _sensor_noise(lit, rng, full_well=p.full_well, read_sigma=p.read_sigma)
     # Auto-gain: raise the (noisy) signal so its mean encoded brightness reaches the target.
-    target = 0.2 - 0.1 * s if target_mean is None else float(target_mean)
     mean_encoded = float(np.mean(np.clip(noisy, 0, 1) ** (1 / GAMMA)))
-    gain = (target / max(mean_encoded, 1e-3)) ** GAMMA
-    out = _gaussian_blur(noisy * min(gain, 400.0), 0.5 + 1.0 * s)
+    gain = (p.target_mean / max(mean_encoded, 1e-3)) ** GAMMA
+    out = _gaussian_blur(noisy * min(gain, p.max_gain), p.blur_sigma)
     return _to_uint8(out)
 
 
@@ -133,22 +138,21 @@ def transition(
 ) -> np.ndarray:
     """Dusk/dawn: less light (so more gain noise), warmer colour (BGR), lower contrast."""
     _check(img, severity)
-    s = float(severity)
+    p = transition_params(severity)
     linear = _to_linear(img)
     mean_before = float(np.mean(img)) / 255.0
-    lit = linear * (1.0 - 0.9 * s)
+    lit = linear * p.exposure
     if img.ndim == 3:
         # Low sun: blue falls, red rises (channel order is BGR).
-        tint = np.array([1.0 - 0.5 * s * warmth, 1.0 - 0.1 * s * warmth, 1.0 + 0.3 * s * warmth], np.float32)
-        lit = lit * tint
+        lit = lit * np.array(p.tint(warmth), np.float32)
     # Scattered skylight lifts the shadows: contrast drops.
-    lit = lit * (1.0 - 0.3 * s) + 0.03 * s * float(np.mean(lit))
-    noisy = _sensor_noise(lit, rng, full_well=6000.0 * (1.0 - 0.8 * s) + 300.0, read_sigma=0.001 + 0.002 * s)
+    lit = lit * p.contrast + p.lift * float(np.mean(lit))
+    noisy = _sensor_noise(lit, rng, full_well=p.full_well, read_sigma=p.read_sigma)
     # Auto-exposure recovers part of the loss (and amplifies the noise with it).
-    target = mean_before * (1.0 - 0.45 * s)
+    target = mean_before * p.target_ratio
     mean_encoded = float(np.mean(np.clip(noisy, 0, 1) ** (1 / GAMMA)))
     gain = (target / max(mean_encoded, 1e-3)) ** GAMMA
-    return _to_uint8(noisy * min(gain, 100.0))
+    return _to_uint8(noisy * min(gain, p.max_gain))
 
 
 def fog(
@@ -159,17 +163,16 @@ def fog(
 ) -> np.ndarray:
     """Fog by Koschmieder's law, denser towards the top of the image (the far field)."""
     _check(img, severity)
-    s = float(severity)
+    p = fog_params(severity)
     h, w = img.shape[:2]
-    a = float(airlight) if airlight is not None else float(rng.uniform(0.75, 0.9))
+    a = float(airlight) if airlight is not None else float(rng.uniform(*p.airlight))
     rows = np.linspace(1.0, 0.0, h, dtype=np.float32)  # 1 at the top row (far), 0 at the bottom (near)
-    distance = 0.35 + 0.65 * rows
-    beta = 0.4 + 3.0 * s
-    t = np.exp(-beta * distance)[:, None].repeat(w, axis=1)
+    distance = p.near_distance + (1.0 - p.near_distance) * rows
+    t = np.exp(-p.beta * distance)[:, None].repeat(w, axis=1)
     clear = img.astype(np.float32) / 255.0  # fog mixes in display space well enough and keeps darks visible
     foggy = clear * _per_pixel(t, img) + a * (1.0 - _per_pixel(t, img))
-    foggy = cv2.GaussianBlur(foggy, (0, 0), 0.3 + 0.7 * s)
-    foggy = foggy + rng.normal(0.0, 0.004, size=foggy.shape).astype(np.float32)
+    foggy = cv2.GaussianBlur(foggy, (0, 0), p.blur_sigma)
+    foggy = foggy + rng.normal(0.0, p.noise_sigma, size=foggy.shape).astype(np.float32)
     return np.clip(np.rint(foggy * 255.0), 0, 255).astype(np.uint8)
 
 
@@ -186,9 +189,9 @@ def motion_blur(
     (default random within +-10 degrees).
     """
     _check(img, severity)
-    s = float(severity)
-    length = float(length) if length is not None else 3.0 + 30.0 * s
-    angle = float(angle) if angle is not None else float(rng.uniform(-10.0, 10.0))
+    p = motion_blur_params(severity)
+    length = float(length) if length is not None else p.length
+    angle = float(angle) if angle is not None else float(rng.uniform(-p.max_angle, p.max_angle))
     size = int(np.ceil(length)) | 1  # odd, so the kernel has a centre pixel
     c = size // 2
     theta = np.deg2rad(angle)
@@ -213,17 +216,17 @@ def glare(
 ) -> np.ndarray:
     """Over-exposure: highlights clip, and a bright source (low sun) veils its surroundings."""
     _check(img, severity)
-    s = float(severity)
+    p = glare_params(severity)
     h, w = img.shape[:2]
-    linear = _to_linear(img) * (1.3 + 4.0 * s)
-    cx, cy = rng.uniform(0.15, 0.85) * w, rng.uniform(0.0, 0.35) * h
+    linear = _to_linear(img) * p.exposure
+    cx, cy = rng.uniform(*p.source_x) * w, rng.uniform(*p.source_y) * h
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r = np.hypot(xx - cx, yy - cy) / np.hypot(w, h)
-    veil = (0.9 * s) * np.exp(-((r / (0.12 + 0.2 * s)) ** 2)) + 0.05 * s
+    veil = p.veil_peak * np.exp(-((r / p.veil_radius) ** 2)) + p.veil_floor
     out = linear + _per_pixel(veil.astype(np.float32), img)
     # Bloom: clipped light bleeds into neighbouring pixels.
     excess = np.clip(out - 1.0, 0.0, None)
-    out = out + _gaussian_blur(excess, 6.0 + 10.0 * s) * 0.5
+    out = out + _gaussian_blur(excess, p.bloom_sigma) * p.bloom_strength
     return _to_uint8(out)
 
 
@@ -235,7 +238,7 @@ def jpeg(
 ) -> np.ndarray:
     """JPEG re-encoding; ``quality`` defaults to ``round(60 - 55 severity)`` (5..60)."""
     _check(img, severity)
-    q = int(quality) if quality is not None else int(round(60 - 55 * float(severity)))
+    q = int(quality) if quality is not None else jpeg_quality(severity)
     ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, max(1, min(100, q))])
     if not ok:
         raise ConfigError("JPEG encoding failed")

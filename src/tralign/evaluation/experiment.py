@@ -13,6 +13,9 @@ its invocation in the run folder's ``meta.json``.
     conditions: [clean, night]              # optional, as --condition
     limit: 20                               # optional: the first 20 pairs of each data set
 
+``severities: [0.3, 0.6, 0.9]`` makes it a robustness grid (:mod:`tralign.evaluation.robustness`):
+every condition named (default: all, and clean) at every severity.
+
 Relative paths are relative to the current folder, as on the command line.
 """
 
@@ -63,6 +66,7 @@ class Experiment:
     out: Path
     conditions: list[str] = field(default_factory=list)
     severity: float | None = None
+    severities: list[float] | None = None
     condition_seed: int = 0
     limit: int | None = None
     sample: int | None = None
@@ -126,6 +130,19 @@ class Experiment:
             raise ConfigError(f"{source}: give limit or sample, not both")
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"{source}: a method is named twice in methods")
+        if self.severities is not None:
+            if self.severity is not None:
+                raise ConfigError(f"{source}: give severity (one for every condition) or severities (a grid), not both")
+            from tralign.evaluation.robustness import Grid
+
+            Grid.of(self.conditions, self._severities(source), self.condition_seed)  # its errors, now
+
+    def _severities(self, source: str) -> list[float]:
+        values = self.severities if isinstance(self.severities, list) else [self.severities]
+        try:
+            return [float(s) for s in values]
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: severities must be numbers in (0, 1], not {self.severities!r}") from None
 
     def with_overrides(self, **overrides: Any) -> Experiment:
         """This experiment with the command-line options that were given (not None) replacing its own."""
@@ -150,6 +167,11 @@ class Experiment:
         datasets = [open_dataset(spec.path, loader=spec.loader, **spec.options()) for spec in self.datasets]
         unique_names(datasets, [spec.path for spec in self.datasets])
         datasets = [self.subset(ds) for ds in datasets]
+        if self.severities is not None:
+            from tralign.evaluation.robustness import Grid, grid_dataset
+
+            grid = Grid.of(self.conditions, self._severities("experiment"), self.condition_seed)
+            return [grid_dataset(ds, grid) for ds in datasets]
         if self.conditions:
             from tralign.datasets.conditions import apply_conditions
 

@@ -1,0 +1,143 @@
+"""``tralign robustness``: the robustness benchmark (every condition x severity x method), its
+summary and the physical meaning of each severity."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import typer
+
+from tralign.cli.app import app
+from tralign.cli.common import (
+    CLUSTER_OPTION,
+    CLUSTERS,
+    RESAMPLES_OPTION,
+    ConditionName,
+    LoaderName,
+    Protocol,
+    check_cluster,
+    choices,
+    console,
+)
+from tralign.cli.evaluate import run_experiment
+from tralign.errors import ConfigError
+from tralign.evaluation.experiment import DatasetSpec, Experiment
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.robustness import DEFAULT_SEVERITIES
+
+robustness_app = typer.Typer(
+    help="The robustness benchmark: every data set x synthetic condition x severity x method, one run folder per data set.",
+    no_args_is_help=True,
+)
+app.add_typer(robustness_app, name="robustness")
+
+SUMMARY_NAME = "robustness.json"
+
+
+def folder_name(spec: DatasetSpec) -> str:
+    """The run folder of one data set under the benchmark's --out: its name, or its path's last part."""
+    return spec.name or (spec.path.stem if spec.path.is_file() else spec.path.name) or "dataset"
+
+
+@robustness_app.command("run")
+def run_command(
+    datasets: list[Path] = typer.Argument(None, help="Data-set folders or manifest files."),
+    method: list[str] = typer.Option([], "--method", "-m", help="Method spec; repeat for several."),
+    out: Path = typer.Option(None, "--out", "-o", help="Folder of the run folders: OUT/<data set>/ (re-running resumes)."),
+    config: Path = typer.Option(
+        None, "--config", "-c", help="Experiment file with severities: (e.g. experiments/robustness.yaml) instead of the flags."
+    ),
+    condition: list[ConditionName] = typer.Option(
+        [], "--condition", help="Conditions of the grid; repeat (default: all six and clean; name clean to keep it)."
+    ),
+    severity: list[float] = typer.Option([], "--severity", help="Severities in (0, 1]; repeat (default 0.3, 0.6, 0.9)."),
+    condition_seed: int = typer.Option(None, help="Seed of the renditions (per pair, deterministic; default 0)."),
+    protocol: Protocol = typer.Option(
+        None, help="grief-places: all-pairs | first-session; grief-seasons: reference | all-pairs."
+    ),
+    loader: LoaderName = typer.Option(None, help="Data-set layout (default: detect)."),
+    limit: int = typer.Option(None, min=1, help="Only the first N pairs of each data set (their renditions in every cell)."),
+    threads: int = typer.Option(None, min=1, help="Threads per worker (default 1)."),
+    jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default 1)."),
+    cache: Path = typer.Option(None, "--cache", help="Keep prepared images in this folder (see tralign evaluate --cache)."),
+    summary: bool = typer.Option(True, "--summary/--no-summary", help=f"Write OUT/<data set>/{SUMMARY_NAME} at the end."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px (of the summary)."),
+    resamples: int = RESAMPLES_OPTION,
+    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Evaluate every METHOD on every DATASET under every condition x severity (and clean), one
+    resumable run folder per data set (OUT/<name>), then write each folder's robustness summary."""
+    check_cluster(cluster)
+    if config is not None:
+        if datasets or method or condition or severity or protocol or loader:
+            raise ConfigError("give data sets, methods, conditions and severities either in --config or as flags, not both")
+        experiment = Experiment.from_file(config)
+        if experiment.severities is None:  # a plain experiment file: the default grid
+            experiment = replace(experiment, severities=list(DEFAULT_SEVERITIES))
+    else:
+        if not datasets or not method or out is None:
+            raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
+        experiment = Experiment(
+            datasets=[DatasetSpec(path=p, loader=loader, protocol=protocol) for p in datasets],
+            methods=list(method),
+            out=out,
+            conditions=[c.value for c in condition],
+            severities=list(severity) or list(DEFAULT_SEVERITIES),
+            condition_seed=condition_seed or 0,
+        )
+    experiment = experiment.with_overrides(out=out, limit=limit, threads=threads, jobs=jobs)
+    experiment.validate("robustness")
+    built = experiment.build_methods()
+    execution = {"cache_dir": cache}
+    for spec in experiment.datasets:
+        one = replace(experiment, datasets=[spec], out=experiment.out / folder_name(spec))
+        console.rule(f"{spec.path} -> {one.out}")
+        run_experiment(one, quiet=quiet, execution=execution, built=built)
+        if summary:
+            write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
+
+
+def write_summary(run_dir: Path, threshold: float, n_resamples: int, cluster: str, to: Path | None = None) -> Path:
+    from tralign.evaluation.robustness import summarize_run
+
+    result = summarize_run(run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster)
+    path = to or run_dir / SUMMARY_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    console.print(f"robustness summary written to {path}")
+    return path
+
+
+@robustness_app.command("summary")
+def summary_command(
+    run_dir: Path = typer.Argument(..., help="A run folder of `tralign robustness run` (OUT/<data set>)."),
+    json_out: Path = typer.Option(None, "--json", help=f"Write the summary here (default RUN_DIR/{SUMMARY_NAME})."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    resamples: int = RESAMPLES_OPTION,
+    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+) -> None:
+    """The robustness table (fail %, median, AURC per cell, bootstrap intervals) and ratios of a run, as JSON."""
+    check_cluster(cluster)
+    path = write_summary(run_dir, threshold=threshold, n_resamples=resamples, cluster=cluster, to=json_out)
+    print(path)
+
+
+@robustness_app.command("parameters")
+def parameters_command(
+    severity: list[float] = typer.Option([], "--severity", help="Severities (default 0.3, 0.6, 0.9)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the table as JSON here (for docs/results/)."),
+) -> None:
+    """What each severity means physically (stops, electrons, px, visibility, JPEG quality), from the renderers' parameters."""
+    from tralign.datasets.condition_params import physical_table
+
+    rows = physical_table(severity or DEFAULT_SEVERITIES)
+    if json_out is not None:
+        json_out.write_text(json.dumps({"kind": "tralign-condition-parameters", "rows": rows}, indent=1) + "\n")
+        console.print(f"written to {json_out}")
+        return
+    for row in rows:
+        values = "  ".join(f"s={k}: {v:g}" for k, v in row["values"].items())
+        print(f"{row['condition']:12s} {row['quantity']} [{row['unit']}]  {values}")

@@ -1,0 +1,156 @@
+"""The robustness benchmark: every method on a data set under every synthetic condition at
+several severities, and what that costs each method.
+
+The *grid* is the clean pairs plus, for each condition of :mod:`tralign.datasets.conditions`
+and each severity, the live images of every pair rendered under it
+(:func:`~tralign.datasets.conditions.with_condition`, deterministic per pair, condition,
+severity and seed). One such data set is one ordinary run of the evaluation engine, so it is
+resumable like any run. A cell's pairs are labelled ``<condition>(synthetic, s=<severity>)``
+and tagged ``severity:<severity>``; their ground truth is the clean pair's (no condition moves
+the scene; shifts are ``x_live - x_map`` in px).
+
+Per (data set, method) and cell the summary has the failure rate (no estimate or
+``|error| > threshold``), median and mean ``|error|``, AURC, and the bootstrap intervals of
+:func:`tralign.evaluation.metrics.summarize` (resampling places where the data set names them).
+
+**Robustness ratio** of a method on a data set: the mean failure rate over the grid's cells
+(every synthetic condition x severity, clean excluded, each cell weighing the same) divided by
+its clean failure rate, ``R = mean_k(f_k / n_k) / (f_c / n_c)``. With no clean failure
+(``f_c = 0``) that ratio is undefined; it is then reported with one pseudo-failure added to the
+clean pairs and to every cell, ``R = mean_k((f_k + 1) / n_k) / (1 / n_c)``, and marked
+``smoothed`` (so a method that never fails anywhere has R = 1, not 0/0). Its interval is the
+percentile interval of the same statistic over a cluster bootstrap of places (the clean pairs
+and their renditions stay together), with the same rule in each resample.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from tralign.datasets.base import Dataset
+from tralign.datasets.conditions import CLEAN_NAMES, CONDITIONS, DEFAULT_SEVERITY, _canonical, with_condition
+from tralign.errors import ConfigError
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+
+DEFAULT_SEVERITIES = (0.3, 0.6, 0.9)
+CLEAN = "clean"
+#: a cell's label in the ``condition`` column: ``night(synthetic, s=0.9)``
+_LABEL = re.compile(r"^(?P<name>[a-z-]+)\(synthetic(?:, s=(?P<severity>[0-9.]+))?\)$")
+#: ``with_condition``'s id suffix: ``@night`` (default severity) or ``@night-s0.9``
+_SUFFIX = re.compile(r"@(?P<name>[a-z]+(?:-[a-z]+)*?)(?:-s(?P<severity>[0-9.]+))?$")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Which cells a robustness run evaluates: ``conditions`` x ``severities``, plus the clean pairs."""
+
+    conditions: tuple[str, ...] = tuple(CONDITIONS)
+    severities: tuple[float, ...] = DEFAULT_SEVERITIES
+    clean: bool = True
+    seed: int = 0
+
+    @classmethod
+    def of(cls, conditions: Iterable[str] = (), severities: Iterable[float] = (), seed: int = 0) -> Grid:
+        """A grid from names as a user gives them (``clean`` among them, aliases allowed;
+        none given: every condition and clean) and severities (none: 0.3, 0.6, 0.9)."""
+        names = list(conditions)
+        clean = not names or any(n in CLEAN_NAMES for n in names)
+        synthetic = [_canonical(n) for n in names if n not in CLEAN_NAMES] or ([] if names else list(CONDITIONS))
+        levels = [float(s) for s in severities] or list(DEFAULT_SEVERITIES)
+        for s in levels:
+            if not 0.0 < s <= 1.0:
+                raise ConfigError(f"a robustness severity must be in (0, 1], not {s:g} (the clean pairs are severity 0)")
+        if len(set(levels)) != len(levels):
+            raise ConfigError(f"a severity is given twice: {', '.join(f'{s:g}' for s in levels)}")
+        return cls(tuple(dict.fromkeys(synthetic)), tuple(sorted(levels)), clean, int(seed))
+
+    def cells(self) -> list[tuple[str, float]]:
+        """``(condition, severity)`` in table order; the clean cell is ``("clean", 0.0)``."""
+        return ([(CLEAN, 0.0)] if self.clean else []) + [(c, s) for c in self.conditions for s in self.severities]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"conditions": list(self.conditions), "severities": list(self.severities), "clean": self.clean, "seed": self.seed}
+
+
+def cell_label(condition: str, severity: float) -> str:
+    return f"{condition}(synthetic, s={severity:g})"
+
+
+def grid_dataset(dataset: Dataset, grid: Grid) -> Dataset:
+    """``dataset``'s clean pairs (if the grid has them) and their renditions in every cell, as one data set.
+
+    Pair ids are :func:`~tralign.datasets.conditions.with_condition`'s (``<id>@night-s0.9``),
+    so the cells of a grid, and a plain ``--condition night --severity 0.9`` run, share keys.
+    """
+    pairs = list(dataset.pairs) if grid.clean else []
+    for condition in grid.conditions:
+        for severity in grid.severities:
+            variant = with_condition(dataset, condition, severity=severity, seed=grid.seed)
+            label = cell_label(condition, severity)
+            pairs += [replace(p, condition=label, tags=(*p.tags, f"severity:{severity:g}")) for p in variant.pairs]
+    names = ([CLEAN] if grid.clean else []) + list(grid.conditions)
+    options = {**dataset.options, "conditions": sorted(names), "condition_seed": grid.seed}
+    return replace(dataset, pairs=pairs, options=options, problems=list(dataset.problems))
+
+
+def cell_of(condition: Any, pair_id: Any, tags: Any = "") -> tuple[str, float]:
+    """The ``(condition, severity)`` cell of a result row; a pair that is not synthetic is ``("clean", 0)``.
+
+    Reads the grid's label (``night(synthetic, s=0.9)``), else the plain label of a
+    ``--condition`` run (``night(synthetic)``) with the severity from a ``severity:`` tag or the
+    pair id's suffix (``@night-s0.9``; no suffix: the default severity).
+    """
+    match = _LABEL.match(str(condition))
+    if match is None:
+        return CLEAN, 0.0
+    name = match.group("name")
+    if match.group("severity") is not None:
+        return name, float(match.group("severity"))
+    for tag in str(tags or "").split(";"):
+        if tag.startswith("severity:"):
+            return name, float(tag.split(":", 1)[1])
+    suffix = _SUFFIX.search(str(pair_id))
+    if suffix is not None and suffix.group("severity") is not None:
+        return name, float(suffix.group("severity"))
+    return name, DEFAULT_SEVERITY
+
+
+def with_cells(results: pd.DataFrame) -> pd.DataFrame:
+    """``results`` with columns ``cell_condition`` and ``cell_severity`` (see :func:`cell_of`)."""
+    keys = results[["condition", "pair_id", "tags"]].astype(str).drop_duplicates()
+    cells = {(c, p, t): cell_of(c, p, t) for c, p, t in zip(keys["condition"], keys["pair_id"], keys["tags"], strict=True)}
+    looked = [
+        cells[(c, p, t)]
+        for c, p, t in zip(
+            results["condition"].astype(str), results["pair_id"].astype(str), results["tags"].astype(str), strict=True
+        )
+    ]
+    return results.assign(cell_condition=[c for c, _ in looked], cell_severity=np.array([s for _, s in looked], dtype=np.float64))
+
+
+@dataclass
+class RobustnessSummary:
+    """What a robustness run gives, as tables (see the module docstring)."""
+
+    cells: pd.DataFrame  # one row per (dataset, method, condition, severity)
+    ratios: pd.DataFrame  # one row per (dataset, method)
+    threshold: float = DEFAULT_THRESHOLD
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+__all__ = [
+    "CLEAN",
+    "DEFAULT_SEVERITIES",
+    "Grid",
+    "RobustnessSummary",
+    "cell_label",
+    "cell_of",
+    "grid_dataset",
+    "with_cells",
+]
