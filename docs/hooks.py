@@ -32,6 +32,20 @@ writes (its ``rows`` and ``machine``):
 
 ``columns`` (default: every key of the first row) picks the row keys; a line naming the
 machine and its load average before and after follows the table.
+
+The robustness benchmark has its own marker, for the JSON that ``tralign robustness summary RUN
+--json FILE`` writes (and for ``tralign robustness parameters --json FILE``):
+
+    <!-- robustness-table: files=results/robustness-michigan.json | view=cells | value=fail_rate -->
+    ...
+    <!-- /robustness-table -->
+
+``view=ratio``: a row per data set and method: clean and mean grid fail %, the robustness ratio,
+its interval and the ratio per condition. ``view=cells``: a row per (data set,) method and
+condition, a column per severity (clean first) holding ``value`` (``fail_rate``, ``median``,
+``aurc``), with its interval unless ``ci=no``. ``view=parameters``: the physical meaning of each
+severity. ``methods`` picks and orders methods (``{spec}`` in braces if it holds ``,``, ``=`` or
+``|``); ``names`` heads the data sets (default: the data set named in each file).
 """
 
 from __future__ import annotations
@@ -63,6 +77,13 @@ DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "c
 
 BENCH_MARKER = re.compile(
     r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M
+)
+
+
+ROBUSTNESS_MARKER = re.compile(
+    r"^<!-- robustness-table: (?P<spec>[^\n]*?) -->\n"
+    r"(?:(?P<body>(?:(?!<!-- robustness-table:).)*?)<!-- /robustness-table -->\n?)?",
+    re.S | re.M,
 )
 
 
@@ -237,7 +258,140 @@ def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = Fal
         end = "<!-- /bench-table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- bench-table: {match.group('spec')} -->\n{generated}{end}"
 
+    def robustness_table(match: re.Match[str]) -> str:
+        generated = render_robustness(match.group("spec"), docs)
+        end = "<!-- /robustness-table -->\n" if keep_end_marker or match.group("body") is not None else ""
+        return f"<!-- robustness-table: {match.group('spec')} -->\n{generated}{end}"
+
+    markdown = ROBUSTNESS_MARKER.sub(robustness_table, markdown)
     return BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown))
+
+
+# --- the robustness benchmark ---------------------------------------------------------------
+
+_VIEWS = ("ratio", "cells", "parameters")
+_VALUES = {"fail_rate": ("fail %", 100.0, 1), "median": ("median px", 1.0, 1), "aurc": ("AURC %", 100.0, 2)}
+
+
+def _number(value: Any, scale: float = 1.0, digits: int = 1) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return "–"
+    return f"{scale * float(value):.{digits}f}"
+
+
+def _robustness_options(spec: str) -> dict[str, str]:
+    options = {}
+    for item in filter(None, (p.strip() for p in _split_top(spec, "|"))):
+        key, sep, value = item.partition("=")
+        if not sep or key.strip() not in ("files", "view", "value", "ci", "methods", "names"):
+            raise TableError(f"robustness-table marker item {item!r}: expected files, view, value, ci, methods or names")
+        options[key.strip()] = value.strip()
+    if "files" not in options or options.get("view", "cells") not in _VIEWS:
+        raise TableError(f"robustness-table marker {spec!r}: needs files=... and view= one of {', '.join(_VIEWS)}")
+    return options
+
+
+def _load_json(docs: Path, name: str, kind: str) -> dict[str, Any]:
+    try:
+        data = json.loads((docs / name).read_text())
+    except (OSError, ValueError) as err:
+        raise TableError(f"{docs / name}: cannot read ({err})") from None
+    if not isinstance(data, dict) or data.get("kind") != kind:
+        raise TableError(f"{docs / name}: not a {kind} file")
+    return data
+
+
+def _parameters_table(data: dict[str, Any]) -> str:
+    rows = data["rows"]
+    severities = list(rows[0]["values"]) if rows else []
+    lines = ["| condition | quantity | unit | " + " | ".join(f"s = {s}" for s in severities) + " |"]
+    lines.append("|---|---|---|" + "---:|" * len(severities))
+    for row in rows:
+        values = [f"{row['values'][s]:.3g}" if abs(row["values"][s]) < 1000 else f"{row['values'][s]:.0f}" for s in severities]
+        lines.append(f"| {row['condition']} | {row['quantity']} | {row['unit']} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _ratio_rows(name: str, data: dict[str, Any], methods: list[tuple[str, str, str | None]]) -> list[str]:
+    ratios = {r["method"]: r for r in data["ratios"]}
+    conditions = list(dict.fromkeys(c["condition"] for c in data["cells"] if c["condition"] != "clean"))
+    out = []
+    for method, shown, _ in methods or [(m, m, None) for m in ratios]:
+        r = ratios.get(method, {})
+        ci = f"[{_number(r.get('ratio_lo'), 1, 2)}, {_number(r.get('ratio_hi'), 1, 2)}]" if r.get("ratio_lo") is not None else "–"
+        cells = [
+            name,
+            f"`{shown}`".replace("|", "\\|"),
+            _number(r.get("clean_fail_rate"), 100),
+            _number(r.get("grid_fail_rate"), 100),
+        ]
+        cells += [_number(r.get("ratio"), 1, 2) + (" (smoothed)" if r.get("smoothed") else ""), ci]
+        cells += [_number(r.get(f"ratio_{c}"), 1, 2) for c in conditions]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def _cell_rows(name: str, data: dict[str, Any], methods: list[tuple[str, str, str | None]], value: str, ci: bool) -> list[str]:
+    _, scale, digits = _VALUES[value]
+    cells: dict[tuple[str, str, float], dict[str, Any]] = {
+        (c["method"], c["condition"], float(c["severity"])): c for c in data["cells"]
+    }
+    conditions = list(dict.fromkeys(c["condition"] for c in data["cells"] if c["condition"] != "clean"))
+    severities = sorted({float(c["severity"]) for c in data["cells"] if c["condition"] != "clean"})
+    out = []
+    for method, shown, _ in methods or [(m, m, None) for m in dict.fromkeys(c["method"] for c in data["cells"])]:
+        clean = cells.get((method, "clean", 0.0), {})
+        for condition in conditions:
+            row = [name, f"`{shown}`".replace("|", "\\|"), condition]
+            for cell in [clean, *(cells.get((method, condition, s), {}) for s in severities)]:
+                text = _number(cell.get(value), scale, digits)
+                if ci and cell.get(f"{value}_lo") is not None:
+                    text += (
+                        f" [{_number(cell.get(f'{value}_lo'), scale, digits)}, {_number(cell.get(f'{value}_hi'), scale, digits)}]"
+                    )
+                row.append(text)
+            out.append("| " + " | ".join(row) + " |")
+    return out
+
+
+def render_robustness(spec: str, docs: Path = DOCS) -> str:
+    """The Markdown table of one ``robustness-table`` marker (see the module docstring)."""
+    options = _robustness_options(spec)
+    view = options.get("view", "cells")
+    files = [f.strip() for f in options["files"].split(",")]
+    if view == "parameters":
+        return _parameters_table(_load_json(docs, files[0], "tralign-condition-parameters")) + "\n"
+    loaded = [_load_json(docs, f, "tralign-robustness") for f in files]
+    names = [n.strip() for n in options["names"].split(",")] if "names" in options else [", ".join(d["datasets"]) for d in loaded]
+    if len(names) != len(files):
+        raise TableError(f"robustness-table marker {spec!r}: {len(files)} files but {len(names)} names")
+    methods = parse_rows(options["methods"]) if "methods" in options else []
+    if view == "ratio":
+        conditions = list(dict.fromkeys(c["condition"] for c in loaded[0]["cells"] if c["condition"] != "clean"))
+        head = [
+            "set",
+            "method",
+            "clean fail %",
+            "grid fail %",
+            "robustness ratio",
+            "95 % CI",
+            *(f"ratio {c}" for c in conditions),
+        ]
+        body = [line for name, data in zip(names, loaded, strict=True) for line in _ratio_rows(name, data, methods)]
+    else:
+        value = options.get("value", "fail_rate")
+        if value not in _VALUES:
+            raise TableError(f"robustness-table marker {spec!r}: value must be one of {', '.join(_VALUES)}")
+        ci = options.get("ci", "yes") != "no" and value != "aurc"
+        severities = sorted({float(c["severity"]) for c in loaded[0]["cells"] if c["condition"] != "clean"})
+        label = _VALUES[value][0]
+        head = ["set", "method", "condition", f"clean {label}", *(f"s = {s:g} {label}" for s in severities)]
+        body = [line for name, data in zip(names, loaded, strict=True) for line in _cell_rows(name, data, methods, value, ci)]
+    lines = [
+        "| " + " | ".join(head) + " |",
+        "|---|---|" + ("---|" if view == "cells" else "") + "---:|" * (len(head) - 2 - (view == "cells")),
+    ]
+    return "\n".join(lines + body) + "\n\n"
 
 
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:

@@ -101,7 +101,7 @@ def run_command(
 
 
 def write_summary(run_dir: Path, threshold: float, n_resamples: int, cluster: str, to: Path | None = None) -> Path:
-    from tralign.evaluation.robustness import summarize_run
+    from tralign.evaluation.robustness_summary import summarize_run
 
     result = summarize_run(run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster)
     path = to or run_dir / SUMMARY_NAME

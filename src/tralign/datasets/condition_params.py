@@ -19,6 +19,8 @@ from typing import Any
 
 #: Koschmieder: the meteorological visibility is the distance at which contrast falls to 2 %
 KOSCHMIEDER_CONTRAST = 0.02
+#: the encoding the renderers assume (``tralign.datasets.conditions.GAMMA``)
+GAMMA = 2.2
 
 
 @dataclass(frozen=True)
@@ -198,7 +200,7 @@ def _glare(s: float) -> list[tuple[str, str, float]]:
     p = glare_params(s)
     return [
         ("over-exposure", "stops", _stops(p.exposure)),
-        ("clipped: clean pixels brighter than", "% of white (linear)", 100 / p.exposure),
+        ("clipped: clean pixel values above (before the veil)", "grey level of 255", 255 * (1 / p.exposure) ** (1 / GAMMA)),
         ("veiling glare at the source", "% of white", 100 * (p.veil_peak + p.veil_floor)),
         ("veil radius", "% of diagonal", 100 * p.veil_radius),
         ("bloom (Gaussian sigma)", "px", p.bloom_sigma),

@@ -38,6 +38,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tralign.datasets import condition_params
 from tralign.datasets.base import Dataset
 from tralign.datasets.condition_params import (
     fog_params,
@@ -53,7 +54,7 @@ from tralign.types import ImageRef, Pair
 
 DEFAULT_SEVERITY = 0.6
 CLEAN_NAMES = ("clean", "none")
-GAMMA = 2.2  # sRGB-like encoding: noise and light add in linear intensity, not in pixel values
+GAMMA = condition_params.GAMMA  # sRGB-like encoding: noise and light add in linear intensity, not in pixel values
 
 
 def _check(img: np.ndarray, severity: float) -> None:

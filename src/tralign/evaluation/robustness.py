@@ -13,21 +13,14 @@ Per (data set, method) and cell the summary has the failure rate (no estimate or
 ``|error| > threshold``), median and mean ``|error|``, AURC, and the bootstrap intervals of
 :func:`tralign.evaluation.metrics.summarize` (resampling places where the data set names them).
 
-**Robustness ratio** of a method on a data set: the mean failure rate over the grid's cells
-(every synthetic condition x severity, clean excluded, each cell weighing the same) divided by
-its clean failure rate, ``R = mean_k(f_k / n_k) / (f_c / n_c)``. With no clean failure
-(``f_c = 0``) that ratio is undefined; it is then reported with one pseudo-failure added to the
-clean pairs and to every cell, ``R = mean_k((f_k + 1) / n_k) / (1 / n_c)``, and marked
-``smoothed`` (so a method that never fails anywhere has R = 1, not 0/0). Its interval is the
-percentile interval of the same statistic over a cluster bootstrap of places (the clean pairs
-and their renditions stay together), with the same rule in each resample.
+The robustness ratio and the JSON summary are in :mod:`tralign.evaluation.robustness_summary`.
 """
 
 from __future__ import annotations
 
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -134,23 +127,86 @@ def with_cells(results: pd.DataFrame) -> pd.DataFrame:
     return results.assign(cell_condition=[c for c, _ in looked], cell_severity=np.array([s for _, s in looked], dtype=np.float64))
 
 
-@dataclass
-class RobustnessSummary:
-    """What a robustness run gives, as tables (see the module docstring)."""
+# --- the summary ----------------------------------------------------------------------------
 
-    cells: pd.DataFrame  # one row per (dataset, method, condition, severity)
-    ratios: pd.DataFrame  # one row per (dataset, method)
-    threshold: float = DEFAULT_THRESHOLD
-    meta: dict[str, Any] = field(default_factory=dict)
+CELL_COLUMNS = [
+    "dataset",
+    "method",
+    "condition",
+    "severity",
+    "n",
+    "failures",
+    "fail_rate",
+    "fail_rate_lo",
+    "fail_rate_hi",
+    "median",
+    "median_lo",
+    "median_hi",
+    "mean",
+    "mean_lo",
+    "mean_hi",
+    "coverage",
+    "aurc",
+    "ci_clusters",
+]
+_KEY_SEP = "\x1f"
+
+
+def cell_table(
+    results: pd.DataFrame,
+    threshold: float = DEFAULT_THRESHOLD,
+    ci: bool = True,
+    n_resamples: int | None = None,
+    seed: int = 0,
+    cluster: str | None = "auto",
+) -> pd.DataFrame:
+    """One row per (dataset, method, cell) in grid order (clean first), from the statistics
+    the rest of tralign uses: :func:`~tralign.evaluation.metrics.summarize` (failure rate,
+    median, mean and, with ``ci``, their bootstrap intervals resampling ``cluster``) and
+    :func:`~tralign.evaluation.confidence.add_confidence_columns` (AURC)."""
+    from tralign.evaluation.confidence import add_confidence_columns
+    from tralign.evaluation.metrics import summarize
+
+    if results.empty:
+        return pd.DataFrame(columns=CELL_COLUMNS)
+    cells = with_cells(results)
+    # the cell as the grouping key, so one summarize() makes every row with its intervals
+    keyed = cells.assign(condition=cells["cell_condition"] + _KEY_SEP + cells["cell_severity"].map("{:g}".format))
+    summary = summarize(keyed, by="condition", threshold=threshold, ci=ci, cluster=cluster, n_resamples=n_resamples, seed=seed)
+    summary = add_confidence_columns(summary, keyed, by="condition", threshold=threshold)
+    summary = summary[summary["group"].astype(str).str.contains(_KEY_SEP)].copy()
+    split = summary["group"].astype(str).str.split(_KEY_SEP, expand=True)
+    summary["condition"], summary["severity"] = split[0], split[1].astype(float)
+    summary["failures"] = np.rint(summary["fail_rate"].astype(float) * summary["n"].astype(float)).astype(int)
+    for column in CELL_COLUMNS:
+        if column not in summary:
+            summary[column] = None
+    order = {name: i for i, name in enumerate([CLEAN, *CONDITIONS])}
+    first = {key: i for i, key in enumerate(dict.fromkeys(zip(results["dataset"], results["method"], strict=True)))}
+    summary = summary.assign(
+        _dm=[first[k] for k in zip(summary["dataset"], summary["method"], strict=True)],
+        _c=summary["condition"].map(lambda c: order.get(c, len(order))),
+    )
+    summary = summary.sort_values(["_dm", "_c", "condition", "severity"], kind="stable")
+    return summary[CELL_COLUMNS].reset_index(drop=True)
+
+
+def is_robustness_run(results: pd.DataFrame) -> bool:
+    """Whether the results hold clean pairs and synthetic pairs (what the robustness section needs)."""
+    if results.empty:
+        return False
+    synthetic = results["condition"].astype(str).str.contains(r"\(synthetic", regex=True)
+    return bool(synthetic.any() and (~synthetic).any())
 
 
 __all__ = [
     "CLEAN",
     "DEFAULT_SEVERITIES",
     "Grid",
-    "RobustnessSummary",
     "cell_label",
     "cell_of",
+    "cell_table",
     "grid_dataset",
+    "is_robustness_run",
     "with_cells",
 ]

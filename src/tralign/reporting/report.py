@@ -213,8 +213,22 @@ def dataset_figures(
                 notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
                 continue
             items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
+        items += _robustness_figures(results, str(dataset), fig_dir, slug, threshold, notes)
         figs.append((str(dataset), items))
     return figs, notes
+
+
+def _robustness_figures(
+    results: pd.DataFrame, dataset: str, fig_dir: Path, slug: str, threshold: float, notes: list[str]
+) -> list[FigureItem]:
+    """The robustness curves and per-method summaries of a run with clean and synthetic pairs."""
+    from tralign.reporting.robustness_report import robustness_figure_files
+
+    try:
+        return [FigureItem(*item) for item in robustness_figure_files(results, dataset, fig_dir, slug, threshold)]
+    except Exception as err:  # one odd figure must not cost the whole report
+        notes.append(f"{dataset}: robustness figures not drawn ({type(err).__name__}: {err})")
+        return []
 
 
 def report_jobs(jobs: int | None = None) -> int:
@@ -614,6 +628,9 @@ def _report_tables(
     if rows:
         sections.append(("Paired tests", paired_tables(rows, alt, how, alpha)))
     sections.append(("Consecutive failures", kpi_tables(results, threshold)))
+    from tralign.reporting.robustness_report import robustness_section
+
+    sections += robustness_section(results, threshold, n_resamples, seed, cluster)
     step("paired tests")
     return [(t, tabs) for t, tabs in sections if tabs]
 

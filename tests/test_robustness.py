@@ -1,0 +1,156 @@
+"""The robustness grid: its cells, its pairs, deterministic renditions, the cell table on known
+results, and a tiny run on the bundled sample that resumes with identical results."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from robustness_helpers import FAILURES, N_PAIRS, expected_median, toy_results
+from tralign.cli.main import app
+from tralign.datasets import open_dataset, sample_path
+from tralign.datasets.conditions import CONDITIONS, with_condition
+from tralign.errors import ConfigError
+from tralign.evaluation.experiment import DatasetSpec, Experiment
+from tralign.evaluation.robustness import (
+    CLEAN,
+    Grid,
+    cell_label,
+    cell_of,
+    cell_table,
+    grid_dataset,
+    is_robustness_run,
+    with_cells,
+)
+from tralign.evaluation.runner import evaluate, load_results
+
+runner = CliRunner()
+
+
+def test_grid_defaults_aliases_and_errors():
+    grid = Grid.of()
+    assert grid.conditions == tuple(CONDITIONS) and grid.severities == (0.3, 0.6, 0.9) and grid.clean
+    assert len(grid.cells()) == 1 + 6 * 3 and grid.cells()[0] == (CLEAN, 0.0)
+    named = Grid.of(["dusk", "blur"], [0.9, 0.3])
+    assert named.conditions == ("transition", "motion-blur") and named.severities == (0.3, 0.9) and not named.clean
+    assert Grid.of(["clean", "fog"]).clean
+    for bad, message in (([0.0], "in \\(0, 1\\]"), ([1.5], "in \\(0, 1\\]"), ([0.3, 0.3], "twice")):
+        with pytest.raises(ConfigError, match=message):
+            Grid.of([], bad)
+    with pytest.raises(ConfigError, match="unknown condition"):
+        Grid.of(["snow"])
+
+
+def test_grid_dataset_pairs_ids_labels_and_ground_truth():
+    ds = open_dataset(sample_path())
+    grid = Grid.of(["clean", "night", "jpeg"], [0.3, 0.6, 0.9])
+    out = grid_dataset(ds, grid)
+    assert len(out) == len(ds) * (1 + 2 * 3) and not out.duplicate_ids()
+    by_id = {p.id: p for p in out.pairs}
+    base = ds.pairs[0]
+    # the ids of a plain --condition run: the two kinds of run share store keys
+    assert f"{base.id}@night-s0.9" in by_id and f"{base.id}@night" in by_id
+    assert {p.id for p in with_condition(ds, "jpeg", severity=0.3).pairs} <= set(by_id)
+    night = by_id[f"{base.id}@night-s0.9"]
+    assert night.condition == cell_label("night", 0.9) == "night(synthetic, s=0.9)"
+    assert "severity:0.9" in night.tags and "synthetic" in night.tags
+    assert night.gt_shift == base.gt_shift and night.map_image == base.map_image
+    assert by_id[base.id].condition == base.condition  # clean pairs untouched
+    assert out.options["conditions"] == ["clean", "jpeg", "night"] and out.options["condition_seed"] == 0
+
+
+def test_renditions_are_deterministic_per_pair_and_seed():
+    ds = open_dataset(sample_path())
+    ds = replace(ds, pairs=ds.pairs[:2])
+    grid = Grid.of(["night", "glare"], [0.9])
+    first, again = grid_dataset(ds, grid), grid_dataset(ds, grid)
+    other_seed = grid_dataset(ds, Grid.of(["night", "glare"], [0.9], seed=1))
+    for a, b, c in zip(first.pairs, again.pairs, other_seed.pairs, strict=True):
+        live_a, live_b, live_c = a.load()[1], b.load()[1], c.load()[1]
+        assert np.array_equal(live_a, live_b)
+        assert not np.array_equal(live_a, live_c)
+    # two pairs under one cell get different noise, so a cell is not one rendition copied
+    assert first.pairs[0].live_image.seed != first.pairs[1].live_image.seed
+
+
+@pytest.mark.parametrize(
+    ("condition", "pair_id", "tags", "cell"),
+    [
+        ("night(synthetic, s=0.3)", "p@night-s0.3", "", ("night", 0.3)),
+        ("night(synthetic)", "p@night", "synthetic;severity:0.9", ("night", 0.9)),
+        ("motion-blur(synthetic)", "p@motion-blur-s0.3", "synthetic", ("motion-blur", 0.3)),
+        ("fog(synthetic)", "p@fog", "synthetic", ("fog", 0.6)),
+        ("day", "p", "", (CLEAN, 0.0)),
+        ("night", "p", "", (CLEAN, 0.0)),  # a real night is a clean pair
+    ],
+)
+def test_cell_of_reads_grid_and_plain_condition_runs(condition, pair_id, tags, cell):
+    assert cell_of(condition, pair_id, tags) == cell
+
+
+def test_cell_table_is_exact_on_known_results():
+    results = toy_results()
+    assert is_robustness_run(results) and not is_robustness_run(results[results["condition"] == "day"])
+    cells = with_cells(results)
+    assert set(zip(cells["cell_condition"], cells["cell_severity"], strict=True)) == set(FAILURES["A"])
+    table = cell_table(results, n_resamples=99)
+    assert len(table) == 2 * 5
+    assert list(table["condition"][:5]) == ["clean", "night", "night", "fog", "fog"]  # grid order, clean first
+    for row in table.itertuples():
+        f = FAILURES[row.method][(row.condition, row.severity)]
+        assert row.n == N_PAIRS and row.failures == f
+        assert row.fail_rate == pytest.approx(f / N_PAIRS)
+        assert row.median == pytest.approx(expected_median(f))
+        assert row.aurc == pytest.approx(f**2 / N_PAIRS**2)
+        assert row.fail_rate_lo <= row.fail_rate <= row.fail_rate_hi
+        assert row.ci_clusters == "5 places"
+
+
+def test_experiment_file_with_severities_is_a_grid(tmp_path):
+    config = tmp_path / "r.yaml"
+    config.write_text(f"out: {tmp_path / 'r'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nseverities: [0.3, 0.9]\nlimit: 1\n")
+    experiment = Experiment.from_file(config)
+    (ds,) = experiment.load()
+    assert len(ds) == 1 + 6 * 2
+    with pytest.raises(ConfigError, match="not both"):
+        Experiment(
+            datasets=[DatasetSpec(sample_path())], methods=["ncc"], out=tmp_path, severity=0.5, severities=[0.3]
+        ).validate()
+
+
+ARGS = ["--condition", "clean", "--condition", "night", "--condition", "jpeg", "--severity", "0.3", "--severity", "0.9"]
+
+
+def test_a_tiny_robustness_run_resumes_with_identical_results(tmp_path):
+    def run(out):
+        result = runner.invoke(app, ["robustness", "run", str(sample_path()), "-m", "ncc", "--limit", "2", "-o", str(out), *ARGS])
+        assert result.exit_code == 0, result.output
+        return result
+
+    whole = run(tmp_path / "whole")
+    assert (tmp_path / "whole" / "stromovka" / "robustness.json").is_file(), whole.output
+    # the same grid, interrupted after four pairs
+    experiment = Experiment(
+        datasets=[DatasetSpec(sample_path())],
+        methods=["ncc"],
+        out=tmp_path / "cut" / "stromovka",
+        conditions=["clean", "night", "jpeg"],
+        severities=[0.3, 0.9],
+        limit=2,
+    )
+    (ds,) = experiment.load()
+
+    def stop_after_four(done, total, what):
+        if done == 4:
+            raise KeyboardInterrupt
+
+    report = evaluate([ds], ["ncc"], tmp_path / "cut" / "stromovka", progress=stop_after_four)
+    assert report.interrupted and len(load_results(tmp_path / "cut" / "stromovka")) == 4
+    resumed = run(tmp_path / "cut")
+    assert "skipped 4 pairs" in resumed.output
+    a, b = (load_results(tmp_path / r / "stromovka").sort_values("pair_id").reset_index(drop=True) for r in ("whole", "cut"))
+    assert len(a) == 2 * (1 + 2 * 2) and list(a["pair_id"]) == list(b["pair_id"])
+    assert np.allclose(a["estimate"].astype(float), b["estimate"].astype(float), equal_nan=True)
