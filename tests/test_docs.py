@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -195,7 +196,7 @@ def test_every_result_file_is_named_with_the_command_that_wrote_it():
 
 
 def test_generated_tables_in_the_pages_match_the_committed_summaries():
-    pages = [p for p in (REPO / "docs").glob("*.md") if "<!-- /table -->" in p.read_text()]
+    pages = [p for p in (REPO / "docs").glob("*.md") if re.search(r"<!-- /(robustness-)?table -->", p.read_text())]
     assert pages, "no page keeps a generated table"
     assert docs_tables.main(["--check", *map(str, pages)]) == 0, (
         "docs tables are stale: run python scripts/docs_tables.py docs/*.md"
@@ -230,3 +231,49 @@ def test_the_site_builds_offline_with_strict_checks(tmp_path):
     index = (tmp_path / "site" / "index.html").read_text()
     assert "fonts.googleapis.com" not in index  # theme.font: false
     assert (tmp_path / "site" / "api" / "index.html").read_text().count("doc-object") > 5  # docstrings rendered
+
+
+def _robustness_json(docs, name="r.json"):
+    from robustness_helpers import toy_results
+    from tralign.evaluation.robustness_summary import robustness_summary, summary_record
+
+    record = summary_record(robustness_summary(toy_results(), n_resamples=99), {"datasets": {"toy": {"pairs": 50}}})
+    (docs / "results" / name).write_text(json.dumps(record))
+
+
+def test_robustness_marker_renders_ratios_cells_and_parameters(docs):
+    _robustness_json(docs)
+    ratio = hooks.render_robustness("files=results/r.json | view=ratio | methods=B,A", docs).splitlines()
+    assert ratio[0].startswith(
+        "| set | method | clean fail % | grid fail % | robustness ratio | 95 % CI | ratio night | ratio fog |"
+    )
+    assert ratio[2].startswith("| toy | `B` | 0.0 | 7.5 | 1.75 (smoothed) | [") and ratio[3].startswith(
+        "| toy | `A` | 10.0 | 27.5 | 2.75 | ["
+    )
+    cells = hooks.render_robustness("files=results/r.json,results/r.json | names=X,Y | view=cells | methods=A | ci=no", docs)
+    lines = cells.splitlines()
+    assert lines[0] == "| set | method | condition | clean fail % | s = 0.3 fail % | s = 0.9 fail % |"
+    assert "| X | `A` | night | 10.0 | 20.0 | 50.0 |" in lines and "| Y | `A` | fog | 10.0 | 10.0 | 30.0 |" in lines
+    medians = hooks.render_robustness("files=results/r.json | view=cells | value=median | methods=A", docs)
+    assert "| toy | `A` | night | 5.0 [" in medians
+    from tralign.datasets.condition_params import physical_table
+
+    (docs / "results" / "p.json").write_text(json.dumps({"kind": "tralign-condition-parameters", "rows": physical_table()}))
+    params = hooks.render_robustness("files=results/p.json | view=parameters", docs)
+    assert "| motion-blur | blur length | px | 12 | 21 | 30 |" in params
+
+
+def test_robustness_marker_is_replaced_in_place_and_rejects_bad_specs(docs):
+    _robustness_json(docs)
+    text = "x\n<!-- robustness-table: files=results/r.json | view=ratio -->\nold\n<!-- /robustness-table -->\ny\n"
+    out = hooks.replace_tables(text, docs, keep_end_marker=True)
+    assert "old" not in out and "| toy | `A` |" in out and hooks.replace_tables(out, docs, keep_end_marker=True) == out
+    for spec, message in (
+        ("view=ratio", "needs files"),
+        ("files=results/r.json | view=odd", "view="),
+        ("files=results/r.json | value=speed", "value must be"),
+        ("files=results/b.json | view=ratio", "not a tralign-robustness file"),
+        ("files=results/r.json | colour=red", "expected files"),
+    ):
+        with pytest.raises(hooks.TableError, match=message):
+            hooks.render_robustness(spec, docs)

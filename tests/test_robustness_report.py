@@ -1,0 +1,69 @@
+"""The robustness section of ``tralign report`` and its figures, on a toy run with known results."""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from robustness_helpers import RATIOS, toy_results
+from test_report import write_run
+from tralign.cli.main import app
+from tralign.evaluation.robustness_summary import robustness_summary
+from tralign.evaluation.store import RunStore
+from tralign.reporting.robustness_figures import method_summary_figure, robustness_curves_figure
+from tralign.reporting.robustness_report import ratio_tables, robustness_section
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("rob") / "run"
+    store = RunStore(run)
+    store.append(toy_results().to_dict(orient="records"))
+    store.write_meta({"created": "2026-01-01", "datasets": {"toy": {"root": "/nowhere", "pairs": 50}}, "invocations": []})
+    return run
+
+
+def test_report_of_a_robustness_run_has_its_section_and_figures(toy_run, tmp_path):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(
+        app, ["report", str(toy_run), "--out", str(out), "--no-match-views", "--resamples", "99", "-j", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    page = (out / "index.html").read_text()
+    md = (out / "tables.md").read_text()
+    assert ">Robustness</h2>" in page and "## Robustness" in md
+    assert "### toy: robustness ratio" in md and "### toy: robustness by condition and severity" in md
+    ratio_part = md.split("### toy: robustness ratio")[1].split("### toy: robustness by")[0]
+    ratio_rows = {line.split("|")[1].strip(): line for line in ratio_part.splitlines() if line.startswith(("| A |", "| B |"))}
+    assert f"| {RATIOS['A']:.2f} |" in ratio_rows["A"] and f"| {RATIOS['B']:.2f} |" in ratio_rows["B"]
+    assert re.search(r"\| A \| night \| 0\.9 \| 10 \| 50\.0 \|", md)
+    figures = {p.name for p in (out / "figures").glob("*robustness*.png")}
+    assert figures == {"toy-robustness-curves.png", "toy-robustness-m0.png", "toy-robustness-m1.png"}
+    assert "toy: robustness of B" in page
+
+
+def test_no_robustness_section_without_synthetic_pairs(tmp_path):
+    run = write_run(tmp_path)
+    assert robustness_section(pd.read_parquet(next((run / "results").glob("*.parquet"))), 35.0, 99, 0, "auto") == []
+
+
+def test_figures_have_a_panel_per_condition_and_a_cell_per_grid_point():
+    summary = robustness_summary(toy_results(), n_resamples=99)
+    curves = robustness_curves_figure(summary.cells, "toy")
+    panels = [ax for ax in curves.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["night", "fog"]
+    assert all(len(ax.lines) >= 2 for ax in panels)  # both methods on each panel
+    fig = method_summary_figure(summary.cells, summary.ratios, "A")
+    (grid_ax,) = [ax for ax in fig.axes if ax.get_title().startswith("toy")]
+    texts = [t.get_text() for t in grid_ax.texts]
+    assert len(texts) == 4 and "50.0%\n×5.0" in texts  # night 0.9: 5 failures of 10, clean 1 of 10
+    assert f"ratio {RATIOS['A']:.2f}" in grid_ax.get_title()
+
+
+def test_ratio_table_marks_smoothed_ratios():
+    (table,) = ratio_tables(robustness_summary(toy_results(), ci=False))
+    smoothed = dict(zip(table.frame["method"], table.frame["smoothed"], strict=True))
+    assert smoothed == {"A": False, "B": True}

@@ -1,0 +1,62 @@
+"""The robustness ratio and the summary JSON, exact on a toy run with known results."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from robustness_helpers import RATIOS, toy_results
+from tralign.evaluation.robustness_summary import ratio_table, robustness_ratio, robustness_summary, summary_record
+
+
+def test_ratio_is_the_mean_grid_rate_over_the_clean_rate():
+    assert robustness_ratio((2, 10), [(4, 10), (6, 10)]) == (pytest.approx(2.5), False)
+    # cells weigh the same whatever their size
+    assert robustness_ratio((1, 10), [(1, 2), (0, 8)])[0] == pytest.approx(0.25 / 0.1)
+
+
+def test_no_clean_failure_adds_one_pseudo_failure_everywhere():
+    ratio, smoothed = robustness_ratio((0, 10), [(1, 10), (3, 10)])
+    assert smoothed and ratio == pytest.approx(((2 / 10 + 4 / 10) / 2) / (1 / 10))  # 3.0
+    assert robustness_ratio((0, 10), [(0, 10), (0, 10)]) == (pytest.approx(1.0), True)  # never fails: 1, not 0/0
+    assert robustness_ratio((0, 0), [(1, 10)]) == (None, False)
+    assert robustness_ratio((1, 10), []) == (None, False)
+
+
+def test_ratio_table_on_a_toy_run():
+    summary = robustness_summary(toy_results(), n_resamples=199)
+    ratios = summary.ratios.set_index("method")
+    assert ratios.loc["A", "ratio"] == pytest.approx(RATIOS["A"]) and not ratios.loc["A", "smoothed"]
+    assert ratios.loc["B", "ratio"] == pytest.approx(RATIOS["B"]) and ratios.loc["B", "smoothed"]
+    assert ratios.loc["A", "clean_fail_rate"] == pytest.approx(0.1)
+    assert ratios.loc["A", "grid_fail_rate"] == pytest.approx(11 / 40)
+    assert (ratios.loc["A", "worst_condition"], ratios.loc["A", "worst_severity"]) == ("night", 0.9)
+    assert ratios.loc["A", "ratio_night"] == pytest.approx((0.2 + 0.5) / 2 / 0.1)
+    assert ratios.loc["B", "ratio_fog"] == pytest.approx(((0 + 1) / 10 + (2 + 1) / 10) / 2 / 0.1)
+    for method in "AB":
+        assert ratios.loc[method, "ratio_lo"] <= ratios.loc[method, "ratio"] <= ratios.loc[method, "ratio_hi"]
+    assert (ratios["cells"] == 4).all() and (ratios["cells_missing"] == 0).all()
+
+
+def test_a_method_with_cells_still_to_run_says_so():
+    results = toy_results()
+    partial = results[~((results["method"] == "B") & results["condition"].str.startswith("fog"))]
+    summary = robustness_summary(partial, ci=False)
+    row = summary.ratios.set_index("method").loc["B"]
+    assert row["cells"] == 2 and row["cells_missing"] == 2
+    assert ratio_table(summary.cells).set_index("method").loc["A", "cells_missing"] == 0
+
+
+def test_summary_record_is_json_with_cells_and_ratios():
+    record = summary_record(
+        robustness_summary(toy_results(), n_resamples=99),
+        {
+            "datasets": {"toy": {"pairs": 50, "root": "/x"}},
+            "invocations": [{"command": "c", "experiment": {"severities": [0.3, 0.9]}}],
+        },
+    )
+    text = json.dumps(record)
+    back = json.loads(text)
+    assert back["kind"] == "tralign-robustness" and back["severities"] == [0.3, 0.9] and back["commands"] == ["c"]
+    assert len(back["cells"]) == 10 and len(back["ratios"]) == 2 and back["threshold"] == 35.0
