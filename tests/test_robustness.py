@@ -154,3 +154,15 @@ def test_a_tiny_robustness_run_resumes_with_identical_results(tmp_path):
     a, b = (load_results(tmp_path / r / "stromovka").sort_values("pair_id").reset_index(drop=True) for r in ("whole", "cut"))
     assert len(a) == 2 * (1 + 2 * 2) and list(a["pair_id"]) == list(b["pair_id"])
     assert np.allclose(a["estimate"].astype(float), b["estimate"].astype(float), equal_nan=True)
+
+
+def test_tralign_run_of_a_grid_file_makes_one_folder_per_data_set(tmp_path):
+    config = tmp_path / "grid.yaml"
+    config.write_text(
+        f"out: {tmp_path / 'bench'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n"
+        "conditions: [clean, jpeg]\nseverities: [0.9]\nlimit: 1\n"
+    )
+    result = runner.invoke(app, ["run", str(config), "-q"])
+    assert result.exit_code == 0, result.output
+    folder = tmp_path / "bench" / "stromovka"
+    assert len(load_results(folder)) == 2 and (folder / "robustness.json").is_file()

@@ -90,8 +90,31 @@ def run_command(
         )
     experiment = experiment.with_overrides(out=out, limit=limit, threads=threads, jobs=jobs)
     experiment.validate("robustness")
-    built = experiment.build_methods()
-    execution = {"cache_dir": cache}
+    run_grid(
+        experiment,
+        quiet=quiet,
+        execution={"cache_dir": cache},
+        summary=summary,
+        threshold=threshold,
+        resamples=resamples,
+        cluster=cluster,
+    )
+
+
+def run_grid(
+    experiment: Experiment,
+    quiet: bool = False,
+    built: dict | None = None,
+    execution: dict | None = None,
+    summary: bool = True,
+    threshold: float = DEFAULT_THRESHOLD,
+    resamples: int = 999,
+    cluster: str = "auto",
+) -> None:
+    """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
+    folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
+    calls it for such an experiment file too."""
+    built = built or experiment.build_methods()
     for spec in experiment.datasets:
         one = replace(experiment, datasets=[spec], out=experiment.out / folder_name(spec))
         console.rule(f"{spec.path} -> {one.out}")

@@ -39,7 +39,12 @@ def run_command(
     for path, experiment, built in experiments:
         console.rule(f"{path} -> {experiment.out}")
         try:
-            run_experiment(experiment, quiet=quiet, built=built)
+            if experiment.severities is not None:  # a robustness grid: one run folder per data set
+                from tralign.cli.robustness import run_grid
+
+                run_grid(experiment, quiet=quiet, built=built)
+            else:
+                run_experiment(experiment, quiet=quiet, built=built)
         except TralignError as err:
             console.print(f"[red]error:[/] {path}: {err}", highlight=False)
             failed.append(str(path))
