@@ -52,6 +52,7 @@ nav:
       - Fusion and confidence: fusion-confidence.md
   - Evaluation:
       - Results: results.md
+      - Robustness: robustness.md
       - Statistics: statistics.md
       - Reports: reports.md
       - Speed: speed.md

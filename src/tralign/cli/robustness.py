@@ -123,10 +123,12 @@ def run_grid(
             write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
 
 
-def write_summary(run_dir: Path, threshold: float, n_resamples: int, cluster: str, to: Path | None = None) -> Path:
+def write_summary(
+    run_dir: Path, threshold: float, n_resamples: int, cluster: str, to: Path | None = None, methods: list[str] | None = None
+) -> Path:
     from tralign.evaluation.robustness_summary import summarize_run
 
-    result = summarize_run(run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster)
+    result = summarize_run(run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster, methods=methods or ())
     path = to or run_dir / SUMMARY_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n")
@@ -141,10 +143,11 @@ def summary_command(
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     resamples: int = RESAMPLES_OPTION,
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    method: list[str] = typer.Option([], "--method", "-m", help="Only these methods, in this order (default: all)."),
 ) -> None:
     """The robustness table (fail %, median, AURC per cell, bootstrap intervals) and ratios of a run, as JSON."""
     check_cluster(cluster)
-    path = write_summary(run_dir, threshold=threshold, n_resamples=resamples, cluster=cluster, to=json_out)
+    path = write_summary(run_dir, threshold=threshold, n_resamples=resamples, cluster=cluster, to=json_out, methods=method)
     print(path)
 
 

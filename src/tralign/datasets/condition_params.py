@@ -19,6 +19,8 @@ from typing import Any
 
 #: Koschmieder: the meteorological visibility is the distance at which contrast falls to 2 %
 KOSCHMIEDER_CONTRAST = 0.02
+#: a mid-grey surface reflects 18 % of what white does
+MID_GREY = 0.18
 #: the encoding the renderers assume (``tralign.datasets.conditions.GAMMA``)
 GAMMA = 2.2
 
@@ -140,6 +142,11 @@ def jpeg_quality(severity: float) -> int:
 # --- what the numbers mean -----------------------------------------------------------------
 
 
+def _snr(electrons: float, read_e: float) -> float:
+    """Signal over shot and read noise."""
+    return electrons / math.sqrt(electrons + read_e**2)
+
+
 def _stops(factor: float) -> float:
     return math.log2(factor) if factor > 0 else -math.inf
 
@@ -158,7 +165,8 @@ def _night(s: float) -> list[tuple[str, str, float]]:
         ("white surface in the spot", "photo-electrons", white_spot),
         ("white surface away from the torch", "photo-electrons", p.full_well * away),
         ("read noise", "electrons", read_e),
-        ("SNR of white in the spot", "", white_spot / math.sqrt(white_spot + read_e**2)),
+        ("SNR of white in the spot", "", _snr(white_spot, read_e)),
+        ("SNR of mid-grey (18 %) in the spot", "", _snr(MID_GREY * white_spot, read_e)),
         ("auto-gain target (mean brightness)", "% of white", 100 * p.target_mean),
         ("auto-gain limit", "stops", _stops(p.max_gain)),
         ("blur (Gaussian sigma)", "px", p.blur_sigma),

@@ -212,14 +212,26 @@ RATIO_RULE = (
 
 
 def summarize_run(
-    run_dir: Any, threshold: float = DEFAULT_THRESHOLD, n_resamples: int = 999, seed: int = 0, cluster: str | None = "auto"
+    run_dir: Any,
+    threshold: float = DEFAULT_THRESHOLD,
+    n_resamples: int = 999,
+    seed: int = 0,
+    cluster: str | None = "auto",
+    methods: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """:func:`summary_record` of a run folder."""
+    """:func:`summary_record` of a run folder (of ``methods`` only, in that order, if given)."""
     from tralign.errors import TralignError
     from tralign.evaluation.runner import load_results
     from tralign.evaluation.store import RunStore
 
     results = load_results(run_dir)
+    if methods:
+        missing = sorted(set(methods) - set(results["method"]))
+        if missing:
+            raise TralignError(f"{run_dir}: no results of {', '.join(missing)}")
+        order = {m: i for i, m in enumerate(methods)}
+        results = results[results["method"].isin(order)]
+        results = results.iloc[results["method"].map(order).argsort(kind="stable")]
     if not is_robustness_run(results):
         raise TralignError(f"{run_dir}: not a robustness run (it needs clean pairs and synthetic ones)")
     summary = robustness_summary(results, threshold, n_resamples, seed, cluster)

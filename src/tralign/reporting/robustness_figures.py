@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import TightLayoutEngine
 
 from tralign.evaluation.robustness import CLEAN
 from tralign.evaluation.robustness_summary import robustness_ratio
@@ -74,7 +75,9 @@ def robustness_curves_figure(cells: pd.DataFrame, dataset: str, methods: Sequenc
     handles, labels = axes.ravel()[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(methods), 3), fontsize=8, bbox_to_anchor=(0.5, 0.0))
     fig.suptitle(_label(f"{dataset}: failure rate against severity"), fontsize=11)
-    fig.get_layout_engine().set(rect=(0, 0.06 + 0.03 * math.ceil(len(methods) / 3), 1, 0.97))
+    engine = fig.get_layout_engine()
+    if isinstance(engine, TightLayoutEngine):  # leave the bottom to the legend
+        engine.set(rect=(0, 0.06 + 0.03 * math.ceil(len(methods) / 3), 1, 0.97))
     return fig
 
 
