@@ -22,7 +22,7 @@ from tralign.cli.common import (
     console,
 )
 from tralign.cli.evaluate import run_experiment
-from tralign.errors import ConfigError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 from tralign.evaluation.robustness import DEFAULT_SEVERITIES
@@ -114,13 +114,19 @@ def run_grid(
     """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
     calls it for such an experiment file too."""
+    names = [folder_name(spec) for spec in experiment.datasets]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
     built = built or experiment.build_methods()
-    for spec in experiment.datasets:
-        one = replace(experiment, datasets=[spec], out=experiment.out / folder_name(spec))
+    for spec, name in zip(experiment.datasets, names, strict=True):
+        one = replace(experiment, datasets=[spec], out=experiment.out / name)
         console.rule(f"{spec.path} -> {one.out}")
         run_experiment(one, quiet=quiet, execution=execution, built=built)
         if summary:
-            write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
+            try:
+                write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
+            except TralignError as err:  # e.g. a grid without clean pairs: the results are kept all the same
+                console.print(f"[yellow]no robustness summary:[/] {err}", highlight=False)
 
 
 def write_summary(
