@@ -77,7 +77,7 @@ def robustness_curves_figure(cells: pd.DataFrame, dataset: str, methods: Sequenc
     fig.suptitle(_label(f"{dataset}: failure rate against severity"), fontsize=11)
     engine = fig.get_layout_engine()
     if isinstance(engine, TightLayoutEngine):  # leave the bottom to the legend
-        engine.set(rect=(0, 0.06 + 0.03 * math.ceil(len(methods) / 3), 1, 0.97))
+        engine.set(rect=(0, 0.04 + 0.03 * math.ceil(len(methods) / 3), 1, 0.97))
     return fig
 
 
