@@ -138,8 +138,21 @@ def write_summary(
     path = to or run_dir / SUMMARY_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n")
+    _print_ratios(result)
     console.print(f"robustness summary written to {path}")
     return path
+
+
+def _print_ratios(result: dict) -> None:
+    import pandas as pd
+
+    from tralign.evaluation.robustness_summary import RobustnessSummary
+    from tralign.reporting.robustness_report import ratio_tables
+    from tralign.reporting.tables import render
+
+    summary = RobustnessSummary(pd.DataFrame(result["cells"]), pd.DataFrame(result["ratios"]), result["threshold"])
+    for table in ratio_tables(summary):
+        console.print(render(table, "table"))
 
 
 @robustness_app.command("summary")
