@@ -17,7 +17,8 @@ import sys
 
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
-from tralign.reporting.tables import clean_value, format_summary
+from tralign.reporting.summary import format_summary
+from tralign.reporting.tables import clean_value
 
 
 def main() -> None:
@@ -42,7 +43,8 @@ def main() -> None:
             json.dump(records, fh, indent=2)
         for r in records:
             print(
-                f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}"
+                f"{r['pairs']:6s} n={r['n']} median {r['median_baseline']:.1f} -> {r['median_method']:.1f} "
+                f"W={r['w']} p={r['p']:.3g} r={r['effect']:.2f}"
             )
 
 

@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from tralign.cli.main import app
-from tralign.datasets import condition_params as cp
-from tralign.datasets import conditions
+from tralign.images import condition_params as cp
+from tralign.images import conditions
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -141,7 +141,10 @@ def test_benchmark_tables_come_from_the_benchmark_json(docs):
         },
     }
     (docs / "results" / "bench-x.json").write_text(json.dumps(result))
-    text = "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\nstale\n<!-- /bench-table -->\n"
+    text = (
+        "<!-- bench-table: file=results/bench-x.json | columns=variant,median_s,same,samples_s -->\n"
+        "stale\n<!-- /bench-table -->\n"
+    )
     out = hooks.replace_tables(text, docs, keep_end_marker=True)
     assert "stale" not in out and "| jobs=1 | 5.00 | yes | 5.00, 5.25 |" in out and "| jobs=2 | 2.50 | no | 2.50 |" in out
     assert "load average 1.0, 1.0, 1.0 before / 2.0, 1.0, 1.0 after" in out
@@ -256,7 +259,7 @@ def test_robustness_marker_renders_ratios_cells_and_parameters(docs):
     assert "| X | `A` | night | 10.0 | 20.0 | 50.0 |" in lines and "| Y | `A` | fog | 10.0 | 10.0 | 30.0 |" in lines
     medians = hooks.render_robustness("files=results/r.json | view=cells | value=median | methods=A", docs)
     assert "| toy | `A` | night | 5.0 [" in medians
-    from tralign.datasets.condition_params import physical_table
+    from tralign.images.condition_params import physical_table
 
     (docs / "results" / "p.json").write_text(json.dumps({"kind": "tralign-condition-parameters", "rows": physical_table()}))
     params = hooks.render_robustness("files=results/p.json | view=parameters", docs)
@@ -277,3 +280,26 @@ def test_robustness_marker_is_replaced_in_place_and_rejects_bad_specs(docs):
     ):
         with pytest.raises(hooks.TableError, match=message):
             hooks.render_robustness(spec, docs)
+
+
+def test_dead_links_in_the_built_site_are_found(tmp_path):
+    site = tmp_path / "site"
+    (site / "robot").mkdir(parents=True)
+    (site / "api").mkdir()
+    (site / "api" / "index.html").write_text("<p>api</p>")
+    (site / "robot" / "index.html").write_text(
+        '<a href="../results/robot.json">json</a> <a href="../api/">api</a> <a href="#top">top</a>'
+        ' <a href="https://example.org/x">out</a> <img src="../figures/gone.png"> <a href="/abs">abs</a>'
+    )
+    assert hooks.dead_links(site) == ["robot/index.html: ../results/robot.json", "robot/index.html: ../figures/gone.png"]
+    assert hooks.on_post_build.__module__ == hooks.__name__ and hooks.log.name.startswith("mkdocs.")  # --strict counts it
+
+
+def test_a_newcomer_is_told_how_to_reach_tralign_and_the_data():
+    readme = (REPO / "README.md").read_text()
+    assert ". .venv/bin/activate" in readme and "tralign data get" in readme and "docs/first-hour.md" in readme
+    makefile = (REPO / "Makefile").read_text()
+    demo = makefile.split("\ndemo:", 1)[1].split("\n\n", 1)[0]
+    assert "activate" in demo  # `make demo` ends by saying how to type `tralign`
+    nav = (REPO / "mkdocs.yml").read_text()
+    assert "first-hour.md" in nav

@@ -1,4 +1,4 @@
-"""The feature-matching engine: voting, matching, selection and "no estimate"."""
+"""The feature-matching engine: matching, selection and "no estimate" (the vote: tests/test_peaks.py)."""
 
 from __future__ import annotations
 
@@ -8,36 +8,8 @@ import pytest
 from conftest import shifted_pair
 from tralign.errors import ConfigError
 from tralign.methods import make_method
-from tralign.methods.features import FeatureConfig, extract_features, vote_histogram
-
-
-def test_vote_picks_the_mode_and_averages_its_bin():
-    dx = np.array([-300.0, 12.0, 14.0, 15.0, 17.0, 250.0, 251.0])
-    vote = vote_histogram(dx, bin_width=20, vote_range=1000)
-    # bins start at -1000, so [0, 20) holds 12, 14, 15, 17
-    assert vote.shift == pytest.approx(np.mean([12, 14, 15, 17]))
-    assert vote.inliers.sum() == 4
-
-
-def test_sub_bin_offsets_recover_a_cluster_split_by_an_edge():
-    dx = np.array([18.0, 19.0, 21.0, 22.0, 100.0, 101.0, 102.0])  # the 4 cluster straddles 20
-    plain = vote_histogram(dx, bin_width=20, vote_range=1000, n_offsets=1)
-    shifted = vote_histogram(dx, bin_width=20, vote_range=1000, n_offsets=20)
-    assert plain.shift == pytest.approx(101.0)  # the split cluster loses without offsets
-    assert shifted.shift == pytest.approx(20.0)
-
-
-def test_inlier_radius_takes_matches_around_the_peak_centre():
-    dx = np.array([0.0, 5.0, 9.0, 25.0, 38.0, 300.0])
-    vote = vote_histogram(dx, bin_width=20, vote_range=410, inlier_radius=30)
-    # winning bin: [-10, 10) centre 0 -> inliers within 30 px: 0, 5, 9, 25
-    assert vote.inliers.tolist() == [True, True, True, True, False, False]
-    assert vote.shift == pytest.approx(np.mean([0, 5, 9, 25]))
-
-
-def test_votes_outside_the_range_are_ignored():
-    vote = vote_histogram(np.array([5000.0, 6000.0]), bin_width=20, vote_range=1000)
-    assert vote.shift is None
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.keypoints import extract_features
 
 
 @pytest.mark.parametrize("selection", ["response", "threshold"])
@@ -143,7 +115,7 @@ MATCHING_SPECS = [
 
 @pytest.mark.parametrize("spec", MATCHING_SPECS)
 def test_single_matrix_matching_equals_two_pass_matching_on_real_pairs(spec, sample_images, monkeypatch):
-    import tralign.methods.features as features
+    import tralign.methods.features.matching as features
 
     def no_fallback(*args):
         raise AssertionError("took the two-pass fallback")
@@ -162,7 +134,7 @@ def test_single_matrix_matching_equals_two_pass_matching_on_real_pairs(spec, sam
 
 
 def _features(desc, binary):
-    from tralign.methods.features import Features
+    from tralign.methods.features.keypoints import Features
 
     n = len(desc)
     return Features(np.zeros((n, 2)), np.zeros(n), desc, binary)
@@ -179,7 +151,7 @@ def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
     else:
         a = rng.integers(0, 3, size=(60, 128)).astype(np.float32)
         b = np.vstack([a[::3], rng.integers(0, 3, size=(40, 128)).astype(np.float32)])
-    from tralign.methods.features import match_features
+    from tralign.methods.features.matching import match_features
 
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=ratio)
     fa, fb = _features(a, binary), _features(b, binary)
@@ -189,11 +161,11 @@ def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
 
 
 def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
-    from tralign.methods.features import _exact_distances, match_features
+    from tralign.methods.features.matching import _exact_distances, match_features
 
     rng = np.random.default_rng(0)
     a, b = rng.random((50, 64), dtype=np.float32), rng.random((40, 64), dtype=np.float32)  # SURF-like, not integral
-    assert _exact_distances(a, b, binary=False) is None  # noqa: not integral
+    assert _exact_distances(a, b, binary=False) is None  # not integral
     cfg = FeatureConfig(detector="sift", descriptor="sift", ratio=1.0)
     got, want = (
         match_features(cfg, _features(a, False), _features(b, False)),
@@ -207,7 +179,7 @@ def test_descriptors_without_an_exact_matrix_fall_back_to_opencv():
 @pytest.mark.parametrize("spec", ["grief-sift", "grief-star-brief"])
 def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_root):
     from tralign.datasets import open_dataset
-    from tralign.methods.features import match_features
+    from tralign.methods.features.matching import match_features
 
     aligner = make_method(spec)
     pairs = open_dataset(data_root / "michigan").pairs[::40]
@@ -215,9 +187,3 @@ def test_single_matrix_matching_equals_two_pass_matching_on_michigan(spec, data_
         mf, lf = (aligner.prepare(img) for img in pair.load())
         got, want = match_features(aligner.feature_config, mf, lf), _reference_match(aligner.feature_config, mf, lf)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
-
-
-def test_a_vote_on_the_range_edge_is_counted_and_is_the_answer():
-    # np.histogram's last bin is closed: the vote it counts there must be the bin's inlier too
-    vote = vote_histogram(np.array([1000.0]), 5.0, 1000.0)
-    assert vote.shift == 1000.0 and vote.inliers.tolist() == [True]

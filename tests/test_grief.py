@@ -1,4 +1,4 @@
-"""The GRIEF descriptor (methods/grief_descriptor.py), its presets (methods/star_grief.py)
+"""The GRIEF descriptor (methods/features/grief.py), its presets (methods/star_grief.py)
 and the evolution of its comparisons (evolution.py, ``tralign evolve``)."""
 
 from __future__ import annotations
@@ -15,14 +15,16 @@ from tralign.errors import ConfigError, DataError
 from tralign.evolution import EvolveConfig, evolve, hamming_matrix, mutual_matches, signed_bits, training_set_from_images
 from tralign.images import load_image
 from tralign.methods import make_method
-from tralign.methods.features import FeatureConfig, Features, match_features
-from tralign.methods.grief_descriptor import (
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import (
     GriefExtractor,
     brief_comparisons,
     read_comparisons,
     resolve_comparisons,
     write_comparisons,
 )
+from tralign.methods.features.keypoints import Features
+from tralign.methods.features.matching import match_features
 from tralign.nn.data import perturb
 
 
@@ -66,7 +68,7 @@ def test_bad_comparisons_file_names_path_and_line(tmp_path):
         read_comparisons(path)
     with pytest.raises(ConfigError, match="no comparisons file"):
         resolve_comparisons(tmp_path / "missing.txt")
-    with pytest.raises(DataError, match="bad.txt"):
+    with pytest.raises(DataError, match=r"bad.txt"):
         make_method(f"star-grief:comparisons={path}")
 
 
@@ -101,7 +103,7 @@ def test_comparisons_change_the_descriptor():
 
 
 def test_presets_name_their_training_set():
-    from tralign.registry import METHODS
+    from tralign.methods import METHODS
 
     for name in ("star-grief", "grief-star-grief"):
         assert "evolved on Michigan only" in METHODS.doc(name)
@@ -124,7 +126,7 @@ def test_mutual_matches_are_match_features_with_ties_rejected():
     expected = match_features(FeatureConfig("star", "brief", cross_check=True, ratio=1.0), fa, fb)
     dist = hamming_matrix(signed_bits(np.unpackbits(a, axis=1).astype(bool)), signed_bits(np.unpackbits(b, axis=1).astype(bool)))
     got = mutual_matches(dist)
-    assert set(zip(*got)) == set(zip(*(e.tolist() for e in expected)))
+    assert set(zip(*got, strict=False)) == set(zip(*(e.tolist() for e in expected), strict=False))
 
 
 @pytest.fixture(scope="module")

@@ -150,7 +150,7 @@ def test_a_tiny_robustness_run_resumes_with_identical_results(tmp_path):
     report = evaluate([ds], ["ncc"], tmp_path / "cut" / "stromovka", progress=stop_after_four)
     assert report.interrupted and len(load_results(tmp_path / "cut" / "stromovka")) == 4
     resumed = run(tmp_path / "cut")
-    assert "skipped 4 pairs" in resumed.output
+    assert "skipped 4 evaluations" in " ".join(resumed.output.split())
     a, b = (load_results(tmp_path / r / "stromovka").sort_values("pair_id").reset_index(drop=True) for r in ("whole", "cut"))
     assert len(a) == 2 * (1 + 2 * 2) and list(a["pair_id"]) == list(b["pair_id"])
     assert np.allclose(a["estimate"].astype(float), b["estimate"].astype(float), equal_nan=True)

@@ -40,8 +40,8 @@ import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import load_image
-from tralign.methods.features import FeatureConfig, _detect, _response_order
-from tralign.methods.grief_descriptor import (
+from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import (
     HALF_KERNEL,
     N_BITS,
     box_sums,
@@ -51,6 +51,7 @@ from tralign.methods.grief_descriptor import (
     load_comparisons,
     write_comparisons,
 )
+from tralign.methods.features.keypoints import detect, response_order
 
 STATE = "state.json"
 COMPARISONS = "comparisons.txt"
@@ -96,8 +97,8 @@ class TrainingSet:
 def prepare_image(gray: np.ndarray, cfg: EvolveConfig) -> TrainingImage:
     """STAR keypoints (the strongest ``n_features`` that every comparison can describe)."""
     feature_cfg = FeatureConfig(detector="star", descriptor="brief", n_features=cfg.n_features)
-    kps, _ = _detect(feature_cfg, gray)
-    ranked = [kps[i] for i in _response_order(kps)]
+    kps, _ = detect(feature_cfg, gray)
+    ranked = [kps[i] for i in response_order(kps)]
     xy = cv2.KeyPoint_convert(ranked).astype(np.float64).reshape(-1, 2)
     border = max(cfg.window + HALF_KERNEL, 28)
     xy = xy[inside(xy, gray.shape[:2], border)][: cfg.n_features]
@@ -175,13 +176,13 @@ def evaluate_population(ts: TrainingSet, comparisons: np.ndarray, cfg: EvolveCon
     rating = np.zeros(len(comparisons), np.int64)
     n_correct = n_matches = 0
     errors = []
-    for m, l, gt in ts.pairs:
-        i, j = mutual_matches(hamming_matrix(signed[m], signed[l]))
-        d = ts.images[l].xy[j] - ts.images[m].xy[i]
+    for m, lv, gt in ts.pairs:
+        i, j = mutual_matches(hamming_matrix(signed[m], signed[lv]))
+        d = ts.images[lv].xy[j] - ts.images[m].xy[i]
         gate = np.abs(d[:, 1]) < cfg.max_dy
         i, j, d = i[gate], j[gate], d[gate]
         correct = (np.abs(d[:, 0] - gt) < cfg.tolerance_px) & (np.abs(d[:, 1]) < cfg.correct_dy)
-        agree = bits[m][i] == bits[l][j]  # (n_matches, n_comparisons)
+        agree = bits[m][i] == bits[lv][j]  # (n_matches, n_comparisons)
         sign = np.where(correct, 1, -1)[:, None]
         rating += (sign * np.where(agree, 1, -1)).sum(axis=0)
         n_correct += int(correct.sum())
@@ -324,7 +325,7 @@ def _plot(out: Path, history: list[dict[str, float]], best_generation: int) -> N
         ("correct_share", "share of matches correct"),
         ("train_fail_rate", "training failure rate (>35 px)"),
     )
-    for ax, (key, title) in zip(axes, panels):
+    for ax, (key, title) in zip(axes, panels, strict=False):
         ax.plot(gens, [h[key] for h in history], marker=".", markersize=3)
         ax.axvline(best_generation, color="grey", linestyle=":", linewidth=1)
         ax.set_title(title, fontsize=9)

@@ -24,8 +24,8 @@ from tralign.cli.common import (
 from tralign.cli.evaluate import run_experiment
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
-from tralign.evaluation.robustness import DEFAULT_SEVERITIES
+from tralign.evaluation.options import ExecutionOptions
+from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD
 
 robustness_app = typer.Typer(
     help="The robustness benchmark: every data set x synthetic condition x severity x method, one run folder per data set.",
@@ -59,6 +59,10 @@ def run_command(
     ),
     loader: LoaderName = typer.Option(None, help="Data-set layout (default: detect)."),
     limit: int = typer.Option(None, min=1, help="Only the first N pairs of each data set (their renditions in every cell)."),
+    sample: int = typer.Option(
+        None, min=1, help="Only N pairs of each data set drawn at random with --seed (their renditions in every cell)."
+    ),
+    seed: int = typer.Option(None, help="Seed of --sample (default 0)."),
     threads: int = typer.Option(None, min=1, help="Threads per worker (default 1)."),
     jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default 1)."),
     cache: Path = typer.Option(None, "--cache", help="Keep prepared images in this folder (see tralign evaluate --cache)."),
@@ -88,12 +92,12 @@ def run_command(
             severities=list(severity) or list(DEFAULT_SEVERITIES),
             condition_seed=condition_seed or 0,
         )
-    experiment = experiment.with_overrides(out=out, limit=limit, threads=threads, jobs=jobs)
+    experiment = experiment.with_overrides(out=out, limit=limit, sample=sample, seed=seed, threads=threads, jobs=jobs)
     experiment.validate("robustness")
     run_grid(
         experiment,
         quiet=quiet,
-        execution={"cache_dir": cache},
+        options=experiment.execution(cache_dir=cache),
         summary=summary,
         threshold=threshold,
         resamples=resamples,
@@ -105,7 +109,7 @@ def run_grid(
     experiment: Experiment,
     quiet: bool = False,
     built: dict | None = None,
-    execution: dict | None = None,
+    options: ExecutionOptions | None = None,
     summary: bool = True,
     threshold: float = DEFAULT_THRESHOLD,
     resamples: int = 999,
@@ -121,7 +125,7 @@ def run_grid(
     for spec, name in zip(experiment.datasets, names, strict=True):
         one = replace(experiment, datasets=[spec], out=experiment.out / name)
         console.rule(f"{spec.path} -> {one.out}")
-        run_experiment(one, quiet=quiet, execution=execution, built=built)
+        run_experiment(one, options, quiet=quiet, built=built)
         if summary:
             try:
                 write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
@@ -176,7 +180,7 @@ def parameters_command(
     json_out: Path = typer.Option(None, "--json", help="Write the table as JSON here (for docs/results/)."),
 ) -> None:
     """What each severity means physically (stops, electrons, px, visibility, JPEG quality), from the renderers' parameters."""
-    from tralign.datasets.condition_params import physical_table
+    from tralign.images.condition_params import physical_table
 
     rows = physical_table(severity or DEFAULT_SEVERITIES)
     if json_out is not None:

@@ -33,15 +33,18 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
 from tralign.images import check_filestorage
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
+
+if TYPE_CHECKING:
+    import cv2
 
 MAP_FILE = re.compile(r"^(?:(?P<prefix>.*)_)?(?P<distance>-?\d+(?:\.\d+)?)\.ya?ml$")
 KEYPOINT_FIELDS = 7
@@ -67,6 +70,8 @@ def _parse_name(path: Path) -> tuple[str, float] | None:
 
 
 def _read_keypoints(node: cv2.FileNode, path: Path) -> list[cv2.KeyPoint]:
+    import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     if node.isNone() or node.empty():
         return []
     if not node.isSeq():
@@ -117,6 +122,8 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
 
 
 def _open(path: Path) -> cv2.FileStorage:
+    import cv2
+
     check_filestorage(path)  # a hostile file would crash OpenCV's parser, and the process with it
     try:
         return cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -146,8 +153,9 @@ def read_path_profile(path: str | Path) -> np.ndarray:
 def _map_files(path: Path) -> dict[str, list[Path]]:
     groups: dict[str, list[Path]] = {}
     for p in sorted(path.iterdir()):
-        if p.is_file() and _parse_name(p) is not None:
-            groups.setdefault(_parse_name(p)[0], []).append(p)
+        parsed = _parse_name(p) if p.is_file() else None
+        if parsed is not None:
+            groups.setdefault(parsed[0], []).append(p)
     return groups
 
 
@@ -211,7 +219,9 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
         for j, live in enumerate(maps[prefix]):
             # The id carries the distance as written in the file name, not rounded: maps at
             # 1.0001 and 1.0004 m are two pairs and must not overwrite each other's results.
-            label = MAP_FILE.match(live.path.name).group("distance")
+            named = MAP_FILE.match(live.path.name)
+            assert named is not None  # the maps were chosen by this pattern (_map_files)
+            label = named.group("distance")
             if label in labels:
                 problems.append(DataError(f"same distance as {labels[label].name}: left out", path=live.path))
                 continue
@@ -223,8 +233,11 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
                 problems.append(DataError(f"map(s) {', '.join(missing)} hold keypoints only, no image: pair left out", path=path))
                 continue
             gt = None
-            if gts[ref] is not None and gts[prefix] is not None and gts[ref][i] is not None and gts[prefix][j] is not None:
-                gt = gts[prefix][j] - gts[ref][i]
+            ref_gt, live_gt = gts[ref], gts[prefix]
+            if ref_gt is not None and live_gt is not None:
+                at_ref, at_live = ref_gt[i], live_gt[j]
+                if at_ref is not None and at_live is not None:
+                    gt = at_live - at_ref
             pairs.append(
                 Pair(
                     id=f"{ref or 'map'}-{prefix}/{label}",

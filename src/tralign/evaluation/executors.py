@@ -1,8 +1,8 @@
 """Where an evaluation's tasks run: in this process, in a local process pool, or on Dask.
 
-The runner builds the same two-stage work for all three (prepare each image once, then
-compare pairs with the prepared images) and only submits tasks and waits for them here, so
-the results do not depend on the executor. Results always come back to the driver, which
+The task graph (:mod:`tralign.evaluation.graph`) is the same for all three (prepare each image
+once, then compare pairs with the prepared images) and only submits tasks and waits for them
+here, so the results do not depend on the executor. Results always come back to the driver, which
 is the only writer of the run folder; on Dask, prepared images do not: they stay on the
 worker that made them and go from worker to worker (see ``Executor.keeps_results``).
 
@@ -27,6 +27,7 @@ from typing import Any
 import cv2
 
 from tralign.errors import ConfigError
+from tralign.evaluation.options import ExecutionOptions
 
 _PR_SET_PDEATHSIG = 1
 
@@ -36,10 +37,11 @@ class Executor(ABC):
 
     #: how many tasks can run at once
     workers: int = 1
-    name: str = ""
     #: a task's result can stay where it was computed, and a future of it be an argument of
     #: later tasks (Dask): prepared images then never pass through the driver
     keeps_results: bool = False
+    #: tasks run in this process, so they may be handed its objects (the methods it built)
+    runs_here: bool = False
 
     @abstractmethod
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
@@ -49,8 +51,8 @@ class Executor(ABC):
         """Call ``callback(future)`` once ``future`` is done (at once if it already is), from any thread."""
         future.add_done_callback(callback)
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None:  # noqa: B027 - not abstract: an executor without workers has nothing to stop
+        """Stop the workers, if any; tasks not started are dropped."""
 
     def __enter__(self) -> Executor:
         return self
@@ -62,10 +64,10 @@ class Executor(ABC):
 class SerialExecutor(Executor):
     """Runs each task at once, in this process (the default: timings stay undisturbed)."""
 
-    name = "serial"
+    runs_here = True
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
-        future: Future = Future()
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
+        future: Future[Any] = Future()
         try:
             future.set_result(fn(*args))
         except BaseException as err:
@@ -208,8 +210,6 @@ def start_method(threads: int = 1) -> str:
 class PoolExecutor(Executor):
     """``jobs`` worker processes on this machine, started as :func:`start_method` says."""
 
-    name = "process-pool"
-
     def __init__(self, jobs: int, threads: int = 1, method: str | None = None):
         from multiprocessing import get_context
 
@@ -220,10 +220,10 @@ class PoolExecutor(Executor):
         self.method = method or start_method(threads)
         context = get_context(self.method)
         if self.method == "forkserver":
-            context.set_forkserver_preload(["__main__", "tralign.evaluation.graph"])
+            context.set_forkserver_preload(["__main__", "tralign.evaluation.tasks"])
         self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=init_worker, initargs=(threads, os.getpid()))
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         return self._pool.submit(fn, *args)
 
     def close(self) -> None:
@@ -250,7 +250,6 @@ class DaskExecutor(Executor):
     worker must see the data at the paths the driver uses (a shared file system).
     """
 
-    name = "dask"
     keeps_results = True
 
     def __init__(self, address: str, jobs: int = 2, threads: int = 1, processes: bool = True):
@@ -276,7 +275,6 @@ class DaskExecutor(Executor):
             self._client = Client(address)
         self._client.run(set_up_evaluation_process, threads)
         self.workers = max(1, sum(self._client.nthreads().values()))
-        self.address = address
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
@@ -287,9 +285,10 @@ class DaskExecutor(Executor):
             self._cluster.close()
 
 
-def make_executor(jobs: int = 1, threads: int = 1, dask: str | None = None) -> Executor:
-    if dask:
-        return DaskExecutor(dask, jobs=max(jobs, 1), threads=threads)
-    if jobs > 1:
-        return PoolExecutor(jobs, threads)
+def make_executor(options: ExecutionOptions) -> Executor:
+    """Dask where ``options.dask`` names a cluster, a pool of ``options.jobs`` workers, or this process."""
+    if options.dask:
+        return DaskExecutor(options.dask, jobs=max(options.jobs, 1), threads=options.threads)
+    if options.jobs > 1:
+        return PoolExecutor(options.jobs, options.threads)
     return SerialExecutor()

@@ -33,8 +33,7 @@ import yaml
 
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError
-
-DEFAULT_DATA = "../shared/data"
+from tralign.evaluation.options import ExecutionOptions
 
 
 @dataclass
@@ -138,7 +137,7 @@ class Experiment:
             Grid.of(self.conditions, self._severities(source), self.condition_seed)  # its errors, now
 
     def _severities(self, source: str) -> list[float]:
-        values = self.severities if isinstance(self.severities, list) else [self.severities]
+        values: list[Any] = self.severities if isinstance(self.severities, list) else [self.severities]
         try:
             return [float(s) for s in values]
         except (TypeError, ValueError):
@@ -154,6 +153,13 @@ class Experiment:
         changed = replace(self, **given)
         changed.validate()
         return changed
+
+    def execution(self, **settings: Any) -> ExecutionOptions:
+        """How to run this experiment: its ``jobs``, ``threads`` and ``flush_seconds``, with
+        ``settings`` (any other :class:`~tralign.evaluation.options.ExecutionOptions` field:
+        ``dask``, ``cache_dir``, ``memory_bytes``...) that the command line gave."""
+        own = ExecutionOptions(jobs=self.jobs, threads=self.threads, flush_seconds=self.flush_seconds)
+        return own.with_settings(**settings)
 
     def build_methods(self) -> dict[str, Any]:
         """Build every method once, so that a bad spec fails before any data set is read; the
@@ -205,14 +211,15 @@ class Experiment:
         return out
 
     def to_yaml(self) -> str:
-        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+        text: str = yaml.safe_dump(self.to_dict(), sort_keys=False)
+        return text
 
 
 def unique_names(datasets: list[Dataset], paths: list[Path]) -> None:
     """Two folders with the same name would share result keys: name them by path instead."""
     names = [d.name for d in datasets]
     if len(set(names)) != len(names):
-        for ds, path in zip(datasets, paths):
+        for ds, path in zip(datasets, paths, strict=False):
             ds.name = str(path)
 
 
@@ -220,8 +227,11 @@ _VARIABLE = re.compile(r"\$(\w+)|\$\{(\w+)\}")
 
 
 def expand(text: str, where: str = "experiment") -> str:
-    """``$VAR``/``${VAR}`` from the environment; ``TRALIGN_DATA`` defaults to ../shared/data as in the tests."""
-    env = {"TRALIGN_DATA": DEFAULT_DATA, **os.environ}
+    """``$VAR``/``${VAR}`` from the environment; ``TRALIGN_DATA`` defaults to where the tests look
+    (:func:`tralign.datasets.public.data_root`: ../shared/data if it exists, else where ``tralign data get`` puts the sets)."""
+    from tralign.datasets.public import data_root
+
+    env = {"TRALIGN_DATA": str(data_root()), **os.environ}
 
     def value(match: re.Match[str]) -> str:
         name = match.group(1) or match.group(2)

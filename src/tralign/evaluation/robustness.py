@@ -29,9 +29,8 @@ import pandas as pd
 from tralign.datasets.base import Dataset
 from tralign.datasets.conditions import CLEAN_NAMES, CONDITIONS, DEFAULT_SEVERITY, _canonical, with_condition
 from tralign.errors import ConfigError
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD
 
-DEFAULT_SEVERITIES = (0.3, 0.6, 0.9)
 CLEAN = "clean"
 #: a cell's label in the ``condition`` column: ``night(synthetic, s=0.9)``
 _LABEL = re.compile(r"^(?P<name>[a-z-]+)\(synthetic(?:, s=(?P<severity>[0-9.]+))?\)$")

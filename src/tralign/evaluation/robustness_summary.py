@@ -12,6 +12,7 @@ its renditions stay together), with the same rule in each resample.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD
 from tralign.evaluation.robustness import CLEAN, cell_table, is_robustness_run, with_cells
 
 
@@ -183,8 +184,6 @@ def robustness_summary(
 def summary_record(summary: RobustnessSummary, meta: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON form (``tralign robustness summary``; ``docs/hooks.py`` renders it): the cells and
     ratios as records, the threshold, and the run's commands and commit."""
-    from tralign.reporting.tables import records
-
     meta = meta or {}
     invocations = meta.get("invocations", [])
     grids = [i.get("experiment", {}) for i in invocations]
@@ -198,9 +197,22 @@ def summary_record(summary: RobustnessSummary, meta: dict[str, Any] | None = Non
         "severities": sorted({s for g in grids for s in (g.get("severities") or [])}),
         "commands": [i.get("command") for i in invocations],
         "git_commits": sorted({str(i.get("git_commit")) for i in invocations}),
-        "cells": records(summary.cells),
-        "ratios": records(summary.ratios),
+        "cells": _records(summary.cells),
+        "ratios": _records(summary.ratios),
     }
+
+
+def _plain(value: Any) -> Any:
+    """A JSON-friendly scalar: NaN and NA become None, numpy scalars plain numbers."""
+    if value is None or value is pd.NA:
+        return None
+    if hasattr(value, "item"):
+        value = value.item()
+    return None if isinstance(value, float) and math.isnan(value) else value
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    return [{k: _plain(v) for k, v in row.items()} for row in frame.to_dict(orient="records")]
 
 
 #: the robustness ratio in words, for every page that shows one

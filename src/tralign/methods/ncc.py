@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
+from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
 
@@ -52,6 +52,8 @@ class CentreStripNCC(Aligner):
         strip = map_img[margin : h - margin, x0 : x0 + sw]
         if live_img.shape[0] < strip.shape[0] or live_img.shape[1] < strip.shape[1]:
             return Estimate.none("live image smaller than the map strip")
+        import cv2  # on use: the registry imports this module to list the methods
+
         result = cv2.matchTemplate(live_img, strip, cv2.TM_CCOEFF_NORMED)
         column_score = result.max(axis=0)
         best = int(np.argmax(column_score))
@@ -64,7 +66,7 @@ class CentreStripNCC(Aligner):
             denom = left - 2 * centre + right
             if denom < 0:
                 offset = float(0.5 * (left - right) / denom)
-        from tralign.evaluation.confidence import peak_distinctness
+        from tralign.methods.peaks import peak_distinctness
 
         shifts = np.arange(len(column_score), dtype=float) - x0
         shift = float(best + offset - x0)
@@ -72,4 +74,4 @@ class CentreStripNCC(Aligner):
         return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score))
 
 
-METHODS.register("ncc", CentreStripNCC)
+METHODS.register("ncc", Preset.of("ncc", CentreStripNCC, family="correlation"))

@@ -15,7 +15,8 @@ import pandas as pd
 from tralign.evaluation.robustness import CLEAN, is_robustness_run
 from tralign.evaluation.robustness_summary import RATIO_RULE, RobustnessSummary, robustness_summary
 from tralign.reporting.stats_tables import interval_note
-from tralign.reporting.tables import Span, Table, clean_value, fmt_2, fmt_int, fmt_pct, fmt_span, fmt_text, summary_table
+from tralign.reporting.summary import summary_table
+from tralign.reporting.tables import Span, Table, clean_value, fmt_2, fmt_int, fmt_pct, fmt_span, fmt_text
 
 CELL_KEEP = ("method", "condition", "severity")
 CELL_SHOWN = ["n", "fail_rate", "fail_rate_lo", "fail_rate_hi", "median", "median_lo", "median_hi", "aurc", "ci_clusters"]

@@ -24,13 +24,14 @@ import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
+from tralign.methods.features.aligner import FeatureAligner
 
 N_BITS = 256
 KERNEL_SIZE = 9  # box-sum smoothing, as OpenCV's BRIEF
 HALF_KERNEL = KERNEL_SIZE // 2
 #: OpenCV's BRIEF drops keypoints closer than PATCH_SIZE/2 + KERNEL_SIZE/2 = 28 px to the border
 BRIEF_BORDER = 48 // 2 + HALF_KERNEL
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 
 # --- comparisons files -----------------------------------------------------------------
@@ -132,7 +133,7 @@ def describe_sums(sums: np.ndarray, xy: np.ndarray, comparisons: np.ndarray) -> 
     second = (comparisons[:, 3] * w + comparisons[:, 2]).astype(index)
     bits = np.empty((len(centre), len(comparisons)), bool)
     # In chunks, so the temporaries stay under glibc's mmap threshold (128 KiB): larger ones
-    # are fresh mmaps, page-faulted on every call, which made this 1.4x slower.
+    # are fresh mmaps, page-faulted on every call (benchmarks/grief_speed.py measures the cost).
     step = max(1, 16384 // max(len(comparisons), 1))
     for start in range(0, len(centre), step):
         c = centre[start : start + step, None]
@@ -245,3 +246,10 @@ def _box_centre(mine: np.ndarray, other: np.ndarray) -> int:
         return (lo + hi) // 2
     # a partial extent: the edge away from the other box is this box's own edge
     return hi - HALF_KERNEL if mine.mean() > other.mean() else lo + HALF_KERNEL
+
+
+class GriefAligner(FeatureAligner):
+    """A feature aligner whose config also names its comparisons' hash and training set."""
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), **comparisons_info(self.feature_config.comparisons or "")}

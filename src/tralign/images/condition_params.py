@@ -1,6 +1,6 @@
 """The parameters of each synthetic condition at a severity, and what they mean physically.
 
-Each ``*_params(severity)`` returns the numbers the renderer of :mod:`tralign.datasets.conditions`
+Each ``*_params(severity)`` returns the numbers the renderer of :mod:`tralign.images.conditions`
 uses (the renderer calls it, so the two cannot disagree); :func:`physical_table` turns them into
 quantities a reader can judge (exposure in stops, photo-electrons, blur in px, visibility...),
 and ``tralign robustness parameters --json`` writes that table for the docs, so the page is
@@ -21,7 +21,7 @@ from typing import Any
 KOSCHMIEDER_CONTRAST = 0.02
 #: a mid-grey surface reflects 18 % of what white does
 MID_GREY = 0.18
-#: the encoding the renderers assume (``tralign.datasets.conditions.GAMMA``)
+#: the encoding the renderers assume (``tralign.images.conditions.GAMMA``)
 GAMMA = 2.2
 
 
