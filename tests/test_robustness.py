@@ -3,6 +3,7 @@ results, and a tiny run on the bundled sample that resumes with identical result
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -166,3 +167,30 @@ def test_tralign_run_of_a_grid_file_makes_one_folder_per_data_set(tmp_path):
     assert result.exit_code == 0, result.output
     folder = tmp_path / "bench" / "stromovka"
     assert len(load_results(folder)) == 2 and (folder / "robustness.json").is_file()
+
+
+def test_a_sample_is_the_same_pairs_in_every_cell_and_paired_summaries_keep_the_common_ones(tmp_path):
+    grid = ["--condition", "clean", "--condition", "jpeg", "--severity", "0.9", "-o", str(tmp_path), "-q", "--no-summary"]
+    full = runner.invoke(app, ["robustness", "run", str(sample_path()), "-m", "ncc", *grid])
+    assert full.exit_code == 0, full.output
+    sampled = runner.invoke(
+        app, ["robustness", "run", str(sample_path()), "-m", "phase-correlation", "--sample", "3", "--seed", "5", *grid]
+    )
+    assert sampled.exit_code == 0, sampled.output
+    results = load_results(tmp_path / "stromovka")
+    ncc, phase = (set(results.loc[results["method"] == m, "pair_id"]) for m in ("ncc", "phase-correlation"))
+    assert len(ncc) == 2 * 10 and len(phase) == 2 * 3 and phase < ncc
+    clean = {p for p in phase if "@" not in p}
+    assert phase == clean | {f"{p}@jpeg-s0.9" for p in clean}  # the same three pairs in each cell
+    out = tmp_path / "paired.json"
+    result = runner.invoke(
+        app, ["robustness", "summary", str(tmp_path / "stromovka"), "--paired", "--json", str(out), "--resamples", "50"]
+    )
+    assert result.exit_code == 0, result.output
+    record = json.loads(out.read_text())
+    assert record["paired"] and record["pairs_per_method"] == {"ncc": 6, "phase-correlation": 6}
+    assert {(c["method"], c["condition"], c["n"]) for c in record["cells"]} == {
+        (m, c, 3) for m in ("ncc", "phase-correlation") for c in ("clean", "jpeg")
+    }
+    unpaired = runner.invoke(app, ["robustness", "summary", str(tmp_path / "stromovka"), "--json", str(out), "--resamples", "50"])
+    assert unpaired.exit_code == 0 and json.loads(out.read_text())["pairs_per_method"]["ncc"] == 20

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 
+import pandas as pd
 import pytest
 
 from robustness_helpers import RATIOS, toy_results
-from tralign.evaluation.robustness_summary import ratio_table, robustness_ratio, robustness_summary, summary_record
+from tralign.evaluation.robustness_summary import common_pairs, ratio_table, robustness_ratio, robustness_summary, summary_record
 
 
 def test_ratio_is_the_mean_grid_rate_over_the_clean_rate():
@@ -60,3 +61,14 @@ def test_summary_record_is_json_with_cells_and_ratios():
     back = json.loads(text)
     assert back["kind"] == "tralign-robustness" and back["severities"] == [0.3, 0.9] and back["commands"] == ["c"]
     assert len(back["cells"]) == 10 and len(back["ratios"]) == 2 and back["threshold"] == 35.0
+
+
+def test_common_pairs_keeps_the_pairs_every_method_has():
+    results = toy_results()
+    cut = results[~((results["method"] == "B") & results["pair_id"].str.startswith("p3"))]
+    kept = common_pairs(cut)
+    assert len(kept) == 2 * 5 * 9 and not kept["pair_id"].str.startswith("p3").any()
+    assert len(common_pairs(results)) == len(results)
+    other = toy_results("other")  # a pair id is a pair of its data set only
+    both = pd.concat([cut, other[other["method"] == "A"]])
+    assert set(common_pairs(both)["dataset"]) == {"toy"}

@@ -134,11 +134,19 @@ def run_grid(
 
 
 def write_summary(
-    run_dir: Path, threshold: float, n_resamples: int, cluster: str, to: Path | None = None, methods: list[str] | None = None
+    run_dir: Path,
+    threshold: float,
+    n_resamples: int,
+    cluster: str,
+    to: Path | None = None,
+    methods: list[str] | None = None,
+    paired: bool = False,
 ) -> Path:
     from tralign.evaluation.robustness_summary import summarize_run
 
-    result = summarize_run(run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster, methods=methods or ())
+    result = summarize_run(
+        run_dir, threshold=threshold, n_resamples=n_resamples, cluster=cluster, methods=methods or (), paired=paired
+    )
     path = to or run_dir / SUMMARY_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n")
@@ -167,10 +175,15 @@ def summary_command(
     resamples: int = RESAMPLES_OPTION,
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     method: list[str] = typer.Option([], "--method", "-m", help="Only these methods, in this order (default: all)."),
+    paired: bool = typer.Option(
+        False, "--paired", help="Only the pairs every method was evaluated on (a --sample run beside a full one)."
+    ),
 ) -> None:
     """The robustness table (fail %, median, AURC per cell, bootstrap intervals) and ratios of a run, as JSON."""
     check_cluster(cluster)
-    path = write_summary(run_dir, threshold=threshold, n_resamples=resamples, cluster=cluster, to=json_out, methods=method)
+    path = write_summary(
+        run_dir, threshold=threshold, n_resamples=resamples, cluster=cluster, to=json_out, methods=method, paired=paired
+    )
     print(path)
 
 

@@ -230,8 +230,10 @@ def summarize_run(
     seed: int = 0,
     cluster: str | None = "auto",
     methods: Sequence[str] = (),
+    paired: bool = False,
 ) -> dict[str, Any]:
-    """:func:`summary_record` of a run folder (of ``methods`` only, in that order, if given)."""
+    """:func:`summary_record` of a run folder (of ``methods`` only, in that order, if given;
+    with ``paired``, of the pairs every one of them was evaluated on: :func:`common_pairs`)."""
     from tralign.errors import TralignError
     from tralign.evaluation.runner import load_results
     from tralign.evaluation.store import RunStore
@@ -244,16 +246,31 @@ def summarize_run(
         order = {m: i for i, m in enumerate(methods)}
         results = results[results["method"].isin(order)]
         results = results.iloc[results["method"].map(order).argsort(kind="stable")]
+    if paired:
+        results = common_pairs(results)
     if not is_robustness_run(results):
         raise TralignError(f"{run_dir}: not a robustness run (it needs clean pairs and synthetic ones)")
     summary = robustness_summary(results, threshold, n_resamples, seed, cluster)
-    return summary_record(summary, RunStore(run_dir).read_meta())
+    record = summary_record(summary, RunStore(run_dir).read_meta())
+    record["paired"] = bool(paired)
+    record["pairs_per_method"] = {str(m): int(n) for m, n in results.groupby("method", sort=False)["pair_id"].nunique().items()}
+    return record
+
+
+def common_pairs(results: pd.DataFrame) -> pd.DataFrame:
+    """The rows of the (data set, pair) keys that every method of ``results`` has a row for: a
+    method run on a ``--sample`` beside one run on every pair is then compared on the same pairs
+    (the sample, in every cell)."""
+    keys = results[["dataset", "pair_id"]].astype(str)
+    per_key = results["method"].astype(str).groupby([keys["dataset"], keys["pair_id"]]).transform("nunique")
+    return results[(per_key == results["method"].nunique()).to_numpy()]
 
 
 __all__ = [
     "RATIO_COLUMNS",
     "RATIO_RULE",
     "RobustnessSummary",
+    "common_pairs",
     "ratio_table",
     "robustness_ratio",
     "robustness_summary",
