@@ -13,7 +13,7 @@ from test_report import write_run
 from tralign.cli.main import app
 from tralign.evaluation.robustness_summary import robustness_summary
 from tralign.evaluation.store import RunStore
-from tralign.reporting.robustness_figures import method_summary_figure, robustness_curves_figure
+from tralign.reporting.robustness_figures import method_summary_figure, ratio_figure, robustness_curves_figure
 from tralign.reporting.robustness_report import ratio_tables, robustness_section
 
 
@@ -41,7 +41,7 @@ def test_report_of_a_robustness_run_has_its_section_and_figures(toy_run, tmp_pat
     assert f"| {RATIOS['A']:.2f} |" in ratio_rows["A"] and f"| {RATIOS['B']:.2f} |" in ratio_rows["B"]
     assert re.search(r"\| A \| night \| 0\.9 \| 10 \| 50\.0 \|", md)
     figures = {p.name for p in (out / "figures").glob("*robustness*.png")}
-    assert figures == {"toy-robustness-curves.png", "toy-robustness-m0.png", "toy-robustness-m1.png"}
+    assert figures == {"toy-robustness-curves.png", "toy-robustness-ratio.png", "toy-robustness-m0.png", "toy-robustness-m1.png"}
     assert "toy: robustness of B" in page
 
 
@@ -61,6 +61,15 @@ def test_figures_have_a_panel_per_condition_and_a_cell_per_grid_point():
     texts = [t.get_text() for t in grid_ax.texts]
     assert len(texts) == 4 and "50.0%\n×5.0" in texts  # night 0.9: 5 failures of 10, clean 1 of 10
     assert f"ratio {RATIOS['A']:.2f}" in grid_ax.get_title()
+
+
+def test_ratio_figure_has_a_row_per_method_and_the_ratios_as_labels():
+    summary = robustness_summary(toy_results(), n_resamples=99)
+    (ax,) = ratio_figure(summary.ratios, methods=["B", "A"]).axes
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["B", "A"]
+    labels = {t.get_text() for t in ax.texts}
+    assert labels == {f"{RATIOS['A']:.2f}", f"{RATIOS['B']:.2f}*"}  # B has no clean failure: smoothed
+    assert ax.get_xscale() == "log"
 
 
 def test_ratio_table_marks_smoothed_ratios():

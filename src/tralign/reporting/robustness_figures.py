@@ -140,3 +140,35 @@ def _ratio_words(row: pd.DataFrame) -> str:
     if r.get("ratio_lo") is not None and not pd.isna(r.get("ratio_lo")):
         words += f" [{float(r['ratio_lo']):.2f}, {float(r['ratio_hi']):.2f}]"
     return words + (" (smoothed)" if bool(r.get("smoothed")) else "")
+
+
+def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> Figure:
+    """The robustness ratio of every method (a row each) on every data set (a colour each), with
+    its cluster-bootstrap interval; ratio 1 (the conditions cost nothing) is marked. Log scale."""
+    methods = list(methods) if methods is not None else list(dict.fromkeys(ratios["method"]))
+    datasets = list(dict.fromkeys(ratios["dataset"]))
+    colors = _colors(datasets)
+    fig, ax = new_figure(1, 1, figsize=(6.4, 0.9 + 0.45 * len(methods) * max(1, len(datasets)) ** 0.5))
+    for k, dataset in enumerate(datasets):
+        frame = ratios[ratios["dataset"] == dataset].set_index("method")
+        rows = [m for m in methods if m in frame.index and not pd.isna(frame.loc[m, "ratio"])]
+        if not rows:
+            continue
+        y = np.array([methods.index(m) for m in rows], float) + 0.18 * (k - (len(datasets) - 1) / 2)
+        x = frame.loc[rows, "ratio"].to_numpy(float)
+        lo = frame.loc[rows, "ratio_lo"].to_numpy(float) if "ratio_lo" in frame else np.full(len(rows), np.nan)
+        hi = frame.loc[rows, "ratio_hi"].to_numpy(float) if "ratio_hi" in frame else np.full(len(rows), np.nan)
+        bars = np.vstack([np.nan_to_num(x - lo), np.nan_to_num(hi - x)]).clip(0)
+        ax.errorbar(x, y, xerr=bars, fmt="o", ms=4.5, capsize=2.5, color=colors[dataset], label=_label(dataset))
+        for xi, yi, m in zip(x, y, rows, strict=True):
+            mark = "*" if bool(frame.loc[m, "smoothed"]) else ""
+            ax.annotate(f"{xi:.2f}{mark}", (xi, yi), xytext=(4, 3), textcoords="offset points", fontsize=7.5)
+    ax.axvline(1.0, color="0.4", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yticks(range(len(methods)), [_label(m) for m in methods])
+    ax.invert_yaxis()
+    ax.set_xlabel("robustness ratio (mean grid fail % / clean fail %), 95 % interval")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=8, loc="best")
+    fig.suptitle("Robustness ratio per method (* smoothed: no clean failure)", fontsize=10)
+    return fig

@@ -90,7 +90,7 @@ def robustness_figure_files(
 ) -> list[tuple[str, str, str]]:
     """Draw the robustness figures of one data set of a robustness run; ``(title, stem, caption)`` of each."""
     from tralign.reporting import figures
-    from tralign.reporting.robustness_figures import method_summary_figure, robustness_curves_figure
+    from tralign.reporting.robustness_figures import method_summary_figure, ratio_figure, robustness_curves_figure
 
     subset = results[results["dataset"] == dataset]
     if not is_robustness_run(subset):
@@ -106,6 +106,9 @@ def robustness_figure_files(
             "Fail % against severity per synthetic condition (severity 0: the clean pairs); bars: bootstrap intervals.",
         )
     )
+    stem = f"{slug}-robustness-ratio"
+    figures.save(ratio_figure(summary.ratios), fig_dir / stem)
+    items.append((f"{dataset}: robustness ratio", stem, f"The {RATIO_RULE}; bars: cluster-bootstrap intervals."))
     for k, method in enumerate(dict.fromkeys(summary.cells["method"])):
         stem = f"{slug}-robustness-m{k}"
         figures.save(method_summary_figure(summary.cells, summary.ratios, str(method)), fig_dir / stem)
