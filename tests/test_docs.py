@@ -303,3 +303,17 @@ def test_a_newcomer_is_told_how_to_reach_tralign_and_the_data():
     assert "activate" in demo  # `make demo` ends by saying how to type `tralign`
     nav = (REPO / "mkdocs.yml").read_text()
     assert "first-hour.md" in nav
+
+
+def test_the_robustness_page_shows_the_figures_of_every_method_in_its_summaries():
+    """The figures are drawn from the committed summaries (docs/figures/make_robustness_figures.py):
+    one per method, the curves of each set and the ratios, each on the page."""
+    figures = _load("tralign_robustness_figures", REPO / "docs" / "figures" / "make_robustness_figures.py")
+    cells, ratios = figures.load()
+    page = (REPO / "docs" / "robustness.md").read_text()
+    names = [f"robustness-{figures.slug(str(m))}" for m in dict.fromkeys(cells["method"])]
+    names += [f"robustness-curves-{stem}" for _, _, stem in figures.SETS] + ["robustness-ratios"]
+    assert len(set(cells["method"])) >= 4 and set(ratios["dataset"]) == {name for _, name, _ in figures.SETS}
+    for name in names:
+        assert (REPO / "docs" / "figures" / f"{name}.png").is_file(), f"{name}.png missing: run {figures.__file__}"
+        assert f"](figures/{name}.png)" in page, name

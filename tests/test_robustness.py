@@ -189,8 +189,11 @@ def test_a_sample_is_the_same_pairs_in_every_cell_and_paired_summaries_keep_the_
     assert result.exit_code == 0, result.output
     record = json.loads(out.read_text())
     assert record["paired"] and record["pairs_per_method"] == {"ncc": 6, "phase-correlation": 6}
+    assert record["datasets"]["stromovka"]["pairs"] == 6
     assert {(c["method"], c["condition"], c["n"]) for c in record["cells"]} == {
         (m, c, 3) for m in ("ncc", "phase-correlation") for c in ("clean", "jpeg")
     }
     unpaired = runner.invoke(app, ["robustness", "summary", str(tmp_path / "stromovka"), "--json", str(out), "--resamples", "50"])
-    assert unpaired.exit_code == 0 and json.loads(out.read_text())["pairs_per_method"]["ncc"] == 20
+    assert unpaired.exit_code == 0
+    record = json.loads(out.read_text())
+    assert record["pairs_per_method"]["ncc"] == 20 and record["datasets"]["stromovka"]["pairs"] == 20

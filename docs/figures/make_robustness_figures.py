@@ -4,7 +4,9 @@ functions as `tralign report`:
 
     .venv/bin/python docs/figures/make_robustness_figures.py
 
-writes docs/figures/robustness-curves-<data set>.png and docs/figures/robustness-<method>.png.
+writes, for the sets of SETS, docs/figures/robustness-curves-<set>.png (fail % against severity,
+every method), docs/figures/robustness-<method>.png (one summary per method) and
+docs/figures/robustness-ratios.png (every method's robustness ratio).
 """
 
 from __future__ import annotations
@@ -17,10 +19,15 @@ import pandas as pd
 from PIL import Image
 
 from tralign.reporting.figures import save
-from tralign.reporting.robustness_figures import method_summary_figure, robustness_curves_figure
+from tralign.reporting.robustness_figures import method_summary_figure, ratio_figure, robustness_curves_figure
 
 DOCS = Path(__file__).resolve().parents[1]
 OUT = DOCS / "figures"
+#: (summary file, name in the figures, file stem): the sets every method of the benchmark ran on
+SETS = (
+    ("robustness-michigan-sample.json", "Michigan (60-pair sample)", "michigan-sample"),
+    ("robustness-stromovka.json", "Stromovka", "stromovka"),
+)
 
 
 def _small(path: Path) -> None:
@@ -32,22 +39,33 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.-]+", "-", text).strip("-")
 
 
+def _write(fig, stem: str) -> None:
+    path = OUT / stem
+    save(fig, path, formats=("png",))
+    _small(path.with_suffix(".png"))
+    print(path.with_suffix(".png"))
+
+
+def load(sets=SETS) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The cells and ratios of every set, each set's data set renamed to its name in SETS."""
+    cells, ratios = [], []
+    for file, name, _ in sets:
+        record = json.loads((DOCS / "results" / file).read_text())
+        if record.get("kind") != "tralign-robustness":
+            raise SystemExit(f"{file}: not a tralign-robustness summary")
+        cells.append(pd.DataFrame(record["cells"]).assign(dataset=name))
+        ratios.append(pd.DataFrame(record["ratios"]).assign(dataset=name))
+    return pd.concat(cells, ignore_index=True), pd.concat(ratios, ignore_index=True)
+
+
 def main() -> None:
-    files = sorted((DOCS / "results").glob("robustness-*.json"))
-    loaded = [json.loads(f.read_text()) for f in files]
-    summaries = [d for d in loaded if d.get("kind") == "tralign-robustness"]
-    cells = pd.concat([pd.DataFrame(d["cells"]) for d in summaries], ignore_index=True)
-    ratios = pd.concat([pd.DataFrame(d["ratios"]) for d in summaries], ignore_index=True)
-    for dataset in dict.fromkeys(cells["dataset"]):
-        path = OUT / f"robustness-curves-{slug(str(dataset))}"
-        save(robustness_curves_figure(cells, str(dataset)), path, formats=("png",))
-        _small(path.with_suffix(".png"))
-        print(path.with_suffix(".png"))
-    for method in dict.fromkeys(cells["method"]):
-        path = OUT / f"robustness-{slug(str(method))}"
-        save(method_summary_figure(cells, ratios, str(method)), path, formats=("png",))
-        _small(path.with_suffix(".png"))
-        print(path.with_suffix(".png"))
+    cells, ratios = load()
+    methods = list(dict.fromkeys(cells["method"]))
+    for _, name, stem in SETS:
+        _write(robustness_curves_figure(cells, name, methods), f"robustness-curves-{stem}")
+    for method in methods:
+        _write(method_summary_figure(cells, ratios, str(method)), f"robustness-{slug(str(method))}")
+    _write(ratio_figure(ratios, methods), "robustness-ratios")
 
 
 if __name__ == "__main__":

@@ -252,6 +252,9 @@ def summarize_run(
         raise TralignError(f"{run_dir}: not a robustness run (it needs clean pairs and synthetic ones)")
     summary = robustness_summary(results, threshold, n_resamples, seed, cluster)
     record = summary_record(summary, RunStore(run_dir).read_meta())
+    # the pairs summarised (every cell's), not the last invocation's count in meta.json (a --sample run's)
+    for name, count in results.groupby("dataset", sort=False)["pair_id"].nunique().items():
+        record["datasets"].setdefault(str(name), {})["pairs"] = int(count)
     record["paired"] = bool(paired)
     record["pairs_per_method"] = {str(m): int(n) for m, n in results.groupby("method", sort=False)["pair_id"].nunique().items()}
     return record
