@@ -75,6 +75,11 @@ def test_renditions_are_deterministic_per_pair_and_seed():
         assert not np.array_equal(live_a, live_c)
     # two pairs under one cell get different noise, so a cell is not one rendition copied
     assert first.pairs[0].live_image.seed != first.pairs[1].live_image.seed
+    # a pair's rendition does not depend on which other pairs, or in which order, the grid holds
+    alone = {p.id: p for p in grid_dataset(replace(ds, pairs=ds.pairs[1:]), grid).pairs}
+    assert alone and all(np.array_equal(alone[a.id].load()[1], a.load()[1]) for a in first.pairs if a.id in alone)
+    flipped = {p.id: p for p in grid_dataset(replace(ds, pairs=ds.pairs[::-1]), grid).pairs}
+    assert all(np.array_equal(flipped[a.id].load()[1], a.load()[1]) for a in first.pairs)
 
 
 @pytest.mark.parametrize(
