@@ -36,7 +36,7 @@ def _small(path: Path) -> None:
 
 
 def slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.-]+", "-", text).strip("-")
+    return re.sub(r"[^A-Za-z0-9-]+", "-", text).strip("-")  # no ".": save() would take it for a suffix
 
 
 def _write(fig, stem: str) -> None:

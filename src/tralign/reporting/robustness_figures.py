@@ -16,6 +16,7 @@ import pandas as pd
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import TightLayoutEngine
+from matplotlib.ticker import NullFormatter
 
 from tralign.evaluation.robustness import CLEAN
 from tralign.evaluation.robustness_summary import robustness_ratio
@@ -165,6 +166,10 @@ def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> 
             ax.annotate(f"{xi:.2f}{mark}", (xi, yi), xytext=(4, 3), textcoords="offset points", fontsize=7.5)
     ax.axvline(1.0, color="0.4", lw=0.8, ls="--")
     ax.set_xscale("log")
+    low, high = ax.get_xlim()
+    ticks = [t for t in (0.25, 0.5, 0.75, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 32) if low <= t <= high]
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])  # plain numbers, not mathtext powers of ten
     ax.set_yticks(range(len(methods)), [_label(m) for m in methods])
     ax.invert_yaxis()
     ax.set_xlabel("robustness ratio (mean grid fail % / clean fail %), 95 % interval")
