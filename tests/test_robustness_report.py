@@ -76,3 +76,18 @@ def test_ratio_table_marks_smoothed_ratios():
     (table,) = ratio_tables(robustness_summary(toy_results(), ci=False))
     smoothed = dict(zip(table.frame["method"], table.frame["smoothed"], strict=True))
     assert smoothed == {"A": False, "B": True}
+
+
+def test_the_section_compares_methods_on_the_pairs_they_share():
+    results = toy_results()
+    cut = results[~((results["method"] == "B") & results["pair_id"].str.startswith(("p3", "p4")))]
+    other = toy_results("other")
+    sections = robustness_section(pd.concat([cut, other[other["method"] == "A"]]), 35.0, 99, 0, "auto")
+    (_, tables) = sections[0]
+    toy_cells = next(t for t in tables if t.title == "toy: robustness by condition and severity")
+    assert toy_cells.note.startswith("Compared on the 8 pairs (in every cell) that every method was evaluated on, of 10.")
+    assert set(toy_cells.frame["N"].astype(int)) == {8}
+    other_cells = next(t for t in tables if t.title == "other: robustness by condition and severity")
+    assert set(other_cells.frame["N"].astype(int)) == {10} and not other_cells.note.startswith("Compared")  # A alone
+    full = robustness_section(results, 35.0, 99, 0, "auto")[0][1]
+    assert not any(t.note.startswith("Compared on") for t in full)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from tralign.evaluation.robustness import CLEAN, is_robustness_run
-from tralign.evaluation.robustness_summary import RATIO_RULE, RobustnessSummary, robustness_summary
+from tralign.evaluation.robustness_summary import RATIO_RULE, RobustnessSummary, common_pairs, robustness_summary
 from tralign.reporting.stats_tables import interval_note
 from tralign.reporting.summary import summary_table
 from tralign.reporting.tables import Span, Table, clean_value, fmt_2, fmt_int, fmt_pct, fmt_span, fmt_text
@@ -81,8 +81,29 @@ def robustness_section(
     """``[("Robustness", tables)]`` for a robustness run, else nothing."""
     if not is_robustness_run(results):
         return []
-    summary = robustness_summary(results, threshold, n_resamples, seed, cluster)
-    return [("Robustness", [*ratio_tables(summary), *cell_tables(summary, n_resamples, seed)])]
+    paired, notes = _paired(results)
+    summary = robustness_summary(paired, threshold, n_resamples, seed, cluster)
+    tables = [*ratio_tables(summary), *cell_tables(summary, n_resamples, seed)]
+    for table in tables:
+        note = next((n for dataset, n in notes.items() if table.title.startswith(f"{dataset}: ")), "")
+        table.note = f"{note} {table.note or ''}".strip()
+    return [("Robustness", tables)]
+
+
+def _paired(results: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, str]]:
+    """The rows of the pairs every method of a data set has, and per data set where that drops
+    some (a method run on a ``--sample`` beside one run on every pair) a note saying so: the
+    section compares methods on the same pairs."""
+    kept, notes = [], {}
+    for dataset, frame in results.groupby("dataset", sort=False):
+        common = common_pairs(frame)
+        kept.append(common)
+        if len(common) < len(frame):
+            n_common, n_all = (f["pair_id"].astype(str).str.split("@").str[0].nunique() for f in (common, frame))
+            notes[str(dataset)] = (
+                f"Compared on the {n_common} pairs (in every cell) that every method was evaluated on, of {n_all}."
+            )
+    return pd.concat(kept), notes
 
 
 def robustness_figure_files(
@@ -95,7 +116,7 @@ def robustness_figure_files(
     subset = results[results["dataset"] == dataset]
     if not is_robustness_run(subset):
         return []
-    summary = robustness_summary(subset, threshold, n_resamples)
+    summary = robustness_summary(_paired(subset)[0], threshold, n_resamples)
     items = []
     stem = f"{slug}-robustness-curves"
     figures.save(robustness_curves_figure(summary.cells, dataset), fig_dir / stem)
