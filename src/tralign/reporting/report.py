@@ -185,6 +185,9 @@ def report_tables(
     if rows:
         sections.append(("Paired tests", paired_tables(rows, alt, how, o.alpha)))
     sections.append(("Consecutive failures", kpi_tables(results, o.threshold)))
+    from tralign.reporting.robustness_report import robustness_section
+
+    sections += robustness_section(results, o.threshold, o.n_resamples, o.seed, o.cluster)
     step("paired tests")
     return [(t, tabs) for t, tabs in sections if tabs], conclusion(rank_methods(overall), rows, o.threshold)
 

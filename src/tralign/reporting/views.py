@@ -187,8 +187,22 @@ def dataset_figures(
                 notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
                 continue
             items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
+        items += _robustness_figures(results, str(dataset), fig_dir, prefix, threshold, notes)
         figs.append((str(dataset), items))
     return figs, notes
+
+
+def _robustness_figures(
+    results: pd.DataFrame, dataset: str, fig_dir: Path, prefix: str, threshold: float, notes: list[str]
+) -> list[FigureItem]:
+    """The robustness curves and per-method summaries of a run with clean and synthetic pairs."""
+    from tralign.reporting.robustness_report import robustness_figure_files
+
+    try:
+        return [FigureItem(*item) for item in robustness_figure_files(results, dataset, fig_dir, prefix, threshold)]
+    except Exception as err:  # one odd figure must not cost the whole report
+        notes.append(f"{dataset}: robustness figures not drawn ({type(err).__name__}: {err})")
+        return []
 
 
 def match_views(
