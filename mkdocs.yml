@@ -56,6 +56,7 @@ nav:
       - Experiences and neighbours: experiences.md
   - Evaluation:
       - Results: results.md
+      - Robustness: robustness.md
       - Statistics: statistics.md
       - Reports: reports.md
       - Speed: speed.md

@@ -5,6 +5,8 @@ threshold, the groupings of a summary, and the ranking rule in words. Kept apart
 #: a pair fails when it has no estimate or ``|error|`` exceeds this many px (fixed a priori)
 DEFAULT_THRESHOLD = 35.0
 GROUPINGS = ("condition", "sequence", "position", "tag")
+#: the severities of the robustness benchmark's grid (:mod:`tralign.evaluation.robustness`)
+DEFAULT_SEVERITIES = (0.3, 0.6, 0.9)
 
 #: the track of a row whose method is labelled ``SPEC [TRACK]`` (issue 22); other rows are on this one
 SINGLE_TRACK = "single"
