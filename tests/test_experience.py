@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import textured_image
+from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
 from tralign.methods import make_method
-from tralign.methods.experience import ExperienceAligner, View, Views
+from tralign.methods.experience import ExperienceAligner, View, Views, fuse_evidence, shifted_estimate
+from tralign.methods.fusion import FusedAligner
 
 WIDTH = 900
 
@@ -112,3 +113,32 @@ def test_bad_parameters_are_config_errors() -> None:
         make_method("multi:inner=multi")
     with pytest.raises(ConfigError, match="at least one view"):
         Views(())
+
+
+# --- fuse_evidence / shifted_estimate: evidence moved by a view's offset -----------------------
+
+
+@pytest.mark.parametrize("offset", [-63.0, 41.5])
+def test_evidence_moved_by_an_offset_moves_the_fused_shift_by_it(offset: float, texture: np.ndarray) -> None:
+    fused = FusedAligner(members="star-brief|ncc")
+    map_img, live_img = shifted_pair(17, base=texture)
+    members = [m.compare(m.prepare(map_img), m.prepare(live_img)) for m in fused.members]
+    plain = fused.fuse(members)
+    moved = fuse_evidence(fused, members, [1.0, 1.0], [offset, offset])
+    # the windows stay where they are on the axis, so votes at a window's edge may regroup: 0.05 px
+    assert moved.shift == pytest.approx(plain.shift + offset, abs=0.05)
+    assert moved.confidence == pytest.approx(plain.confidence, abs=0.02)
+    for est in members:
+        s = shifted_estimate(est, offset)
+        assert s.shift == pytest.approx(est.shift + offset) and est.shift == pytest.approx(17, abs=2)  # the original is unchanged
+        if "dx" in est.info:
+            assert np.allclose(s.info["dx"], np.asarray(est.info["dx"]) + offset)
+
+
+def test_fuse_evidence_with_no_weight_or_no_evidence_has_no_estimate(texture: np.ndarray) -> None:
+    fused = FusedAligner(members="ncc")
+    est = fused.members[0].align(*shifted_pair(5, base=texture))
+    assert fuse_evidence(fused, [est], [0.0], [0.0]).shift is None
+    assert fuse_evidence(fused, [], [], []).shift is None
+    with pytest.raises(ValueError):
+        fuse_evidence(fused, [est], [1.0, 1.0], [0.0])

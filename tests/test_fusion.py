@@ -108,39 +108,6 @@ def test_every_feature_estimate_keeps_its_votes_for_fusion(texture):
     assert np.sum(np.abs(est.info["dx"] - est.shift) < 10) >= est.n_inliers * 0.9
 
 
-# --- fuse_evidence / shifted_estimate (issue 22) ------------------------------------------
-
-
-@pytest.mark.parametrize("offset", [-63.0, 41.5])
-def test_evidence_moved_by_an_offset_moves_the_fused_shift_by_it(offset, texture):
-    from tralign.methods.fusion import fuse_evidence, shifted_estimate
-
-    fused = FusedAligner(members="star-brief|ncc")
-    map_img, live_img = shifted_pair(17, base=texture)
-    members = [m.compare(m.prepare(map_img), m.prepare(live_img)) for m in fused.members]
-    plain = fused.fuse(members)
-    moved = fuse_evidence(fused, members, [1.0, 1.0], [offset, offset])
-    # the windows stay where they are on the axis, so votes at a window's edge may regroup: 0.05 px
-    assert moved.shift == pytest.approx(plain.shift + offset, abs=0.05)
-    assert moved.confidence == pytest.approx(plain.confidence, abs=0.02)
-    for est in members:
-        s = shifted_estimate(est, offset)
-        assert s.shift == pytest.approx(est.shift + offset) and est.shift == pytest.approx(17, abs=2)  # the original is unchanged
-        if "dx" in est.info:
-            assert np.allclose(s.info["dx"], np.asarray(est.info["dx"]) + offset)
-
-
-def test_fuse_evidence_with_no_weight_or_no_evidence_has_no_estimate(texture):
-    from tralign.methods.fusion import fuse_evidence
-
-    fused = FusedAligner(members="ncc")
-    est = fused.members[0].align(*shifted_pair(5, base=texture))
-    assert fuse_evidence(fused, [est], [0.0], [0.0]).shift is None
-    assert fuse_evidence(fused, [], [], []).shift is None
-    with pytest.raises(ValueError):
-        fuse_evidence(fused, [est], [1.0, 1.0], [0.0])
-
-
 def test_a_curve_refines_inside_the_window_even_on_a_slope():
     """At a window's edge on a rising slope the window's best sample is no peak: no parabola there."""
     fused = FusedAligner(members="phase-correlation", bin_width=20, n_offsets=4, vote_range=200)

@@ -13,7 +13,7 @@ x_view`` (the inner method's shift against view ``v``), the chained shift is::
     x_live - x_taught = s_v + offset_v          (sign convention x_live - x_map throughout)
 
 Every member's evidence (votes, similarity curve) is moved by the view's offset and summed
-(:func:`tralign.methods.fusion.fuse_evidence`: the fusion engine's windows and refinement).
+(:func:`fuse_evidence`: the fusion engine's windows and refinement).
 A view weighs ``base`` (1 for the place's own images, ``neighbour_weight ** |j|`` for the
 neighbour ``j`` places away) times, with ``weighting=confidence``, the inner method's
 confidence against that view (a view it cannot align weighs nothing).
@@ -30,6 +30,7 @@ moved by that view's offset: nothing else changes.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +41,7 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.methods.fusion import FusedAligner, fuse_evidence, shifted_estimate
+from tralign.methods.fusion import FusedAligner
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.registry import first_doc_line
 from tralign.types import Estimate
@@ -214,6 +215,65 @@ class ExperienceAligner(Aligner):
         if self.neighbour_offsets == "zero":
             return 0.0
         return self.view_estimate(self.member_estimates(taught_prepared, neighbour_prepared)).shift
+
+
+# --- evidence of several views on one axis: FusedAligner.fuse with offsets and weights per entry ---
+# Outside fusion.py, through FusedAligner's public fuse(), so that changes to the fusion apply here unchanged.
+
+
+def shifted_estimate(est: Estimate, offset: float) -> Estimate:
+    """``est`` with all its evidence moved by ``offset`` px: votes (``info["dx"]``), curve and shift.
+
+    Chaining: if ``est`` is ``x_live - x_view`` and ``offset`` is ``x_view - x_taught``, the
+    result is ``x_live - x_taught`` (tralign's sign convention, ``x_live - x_map``, on both).
+    """
+    if not est.found or offset == 0:
+        return est
+    assert est.shift is not None
+    info = dict(est.info)
+    if "dx" in info:
+        info["dx"] = np.asarray(info["dx"], dtype=np.float64) + offset
+    if info.get("peak_curve") is not None:
+        xs, ys = info["peak_curve"]
+        info["peak_curve"] = (np.asarray(xs, dtype=np.float64) + offset, ys)
+    curve = None if est.curve is None else (np.asarray(est.curve[0], dtype=np.float64) + offset, est.curve[1])
+    histogram = None if est.histogram is None else (np.asarray(est.histogram[0], dtype=np.float64) + offset, est.histogram[1])
+    return Estimate(
+        shift=est.shift + offset,
+        score=est.score,
+        confidence=est.confidence,
+        n_matches=est.n_matches,
+        n_inliers=est.n_inliers,
+        reason=est.reason,
+        info=info,
+        histogram=histogram,
+        curve=curve,
+    )
+
+
+def fuse_evidence(
+    engine: FusedAligner,
+    estimates: list[Estimate],
+    weights: list[float],
+    offsets: list[float],
+    labels: list[str] | None = None,
+) -> Estimate:
+    """Fuse any number of estimates on ``engine``'s shift axis, each moved by its offset first.
+
+    ``estimates[i]`` is ``x_live - x_view`` of some view, ``offsets[i]`` that view's
+    ``x_view - x_ref``: the result is ``x_live - x_ref``, fused as :meth:`FusedAligner.fuse`
+    fuses members (same windows, normalisation, refinement, confidence), with ``weights[i]``
+    in place of the member weights. All weights 0 (or no evidence): "no estimate".
+    """
+    if not len(estimates) == len(weights) == len(offsets):
+        raise ValueError(f"{len(estimates)} estimates, {len(weights)} weights, {len(offsets)} offsets")
+    w = np.asarray(weights, dtype=np.float64)
+    if len(w) == 0 or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        return Estimate.none("no view with a positive weight")
+    view = copy.copy(engine)  # the same axis and settings; only the entries differ
+    view.weights = w
+    view.member_specs = list(labels) if labels is not None else [f"view{i}" for i in range(len(estimates))]
+    return view.fuse([shifted_estimate(e, float(o)) for e, o in zip(estimates, offsets, strict=True)])
 
 
 def _build_inner(spec: str) -> tuple[str, Aligner]:
