@@ -276,26 +276,10 @@ class Map:
         was aligned (a repeat's estimate against this place): never ground truth. An estimate
         without a shift cannot make an experience. :meth:`save_experiences` writes them.
         """
-        from datetime import UTC, datetime
-
-        from tralign.datasets.experiences import Experience, check_label, check_offset
+        from tralign.datasets.experiences import add
 
         index = place.index if isinstance(place, Place) else int(place)
-        if not 0 <= index < len(self.places):
-            raise DataError(f"place {index} is not in the map ({len(self.places)} places)")
-        label = check_label(label)
-        if any(e.label == label for e in self.places[index].experiences):
-            raise DataError(f"place {index} already has an experience {label!r}")
-        exp = Experience(
-            label,
-            check_offset(offset),
-            image=check_image(image, f"experience {label}"),
-            confidence=None if confidence is None else float(confidence),
-            method=method,
-            added=datetime.now(UTC).isoformat(timespec="seconds"),
-        )
-        self.places[index].experiences.append(exp)
-        return exp
+        return add(self, index, check_image(image, f"experience {label}"), offset, label, confidence, method)
 
     def save_experiences(self, folder: str | Path | None = None) -> Path:
         """Write the experiences to ``folder`` (default: the folder the map was read from);

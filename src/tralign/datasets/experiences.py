@@ -102,6 +102,27 @@ def now_label(prefix: str = "repeat") -> str:
     return f"{prefix}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
 
 
+def add(
+    map_: Map, index: int, image: np.ndarray, offset: float | None, label: str, confidence: float | None, method: str
+) -> Experience:
+    """:meth:`tralign.Map.add_experience` once the image is checked: the experience, added to place ``index``."""
+    if not 0 <= index < len(map_.places):
+        raise DataError(f"place {index} is not in the map ({len(map_.places)} places)")
+    label = check_label(label)
+    if any(e.label == label for e in map_.places[index].experiences):
+        raise DataError(f"place {index} already has an experience {label!r}")
+    exp = Experience(
+        label,
+        check_offset(offset),
+        image=image,
+        confidence=None if confidence is None else float(confidence),
+        method=method,
+        added=datetime.now(UTC).isoformat(timespec="seconds"),
+    )
+    map_.places[index].experiences.append(exp)
+    return exp
+
+
 def _write_atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
