@@ -28,3 +28,38 @@ def test_every_method_recovers_a_known_shift(name, texture):
         # a method whose curve is quantised coarsely may declare a wider sub-pixel tolerance
         tolerance = getattr(METHODS.get(name), "shift_tolerance_px", 2.0)
         assert estimate.shift == pytest.approx(shift, abs=tolerance), f"{name}: {estimate.shift} for {shift}"
+
+
+def _dark_noisy(img):
+    """Dark and noisy (mean ~0.1, noise 8 grey levels): what the photometric modifiers act on."""
+    import numpy as np
+
+    noisy = img.astype(np.float32) * 0.2 + np.random.default_rng(0).normal(0.0, 8.0, img.shape)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def _modifier_names() -> list[str]:
+    from tralign.methods import MODIFIERS
+
+    return MODIFIERS.names()
+
+
+@pytest.mark.parametrize("modifier", _modifier_names())
+def test_every_modifier_keeps_the_sign_convention(modifier, texture):
+    """Each registered modifier on STAR/BRIEF recovers known shifts, on a clean and on a dark noisy
+    texture (colour, three differently structured channels, for a modifier that loads colour)."""
+    import cv2
+    import numpy as np
+
+    from tralign.methods import make_method
+
+    params = {"selsearch": ":cache=false"}.get(modifier, "")  # no box cache written by a test
+    aligner = make_method(f"star-brief+{modifier}{params}")
+    for base in (texture, _dark_noisy(texture)):
+        if aligner.color:
+            base = np.dstack([base, cv2.GaussianBlur(base, (0, 0), 3), 255 - base])
+        for shift in (-37, 23):
+            map_img, live_img = shifted_pair(shift, base=base)
+            estimate = aligner.align(map_img, live_img)
+            assert estimate.shift is not None, f"+{modifier}: no estimate ({estimate.reason})"
+            assert estimate.shift == pytest.approx(shift, abs=2.0), f"+{modifier}: {estimate.shift} for {shift}"

@@ -29,8 +29,9 @@ farther than 35 px from the estimate / the winning window), so a member that dis
 lowers it. Shifts are ``x_live - x_map`` in pixels, as everywhere.
 
 Members are written with ``|`` between them; a member's own parameters use ``;``
-(``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``); a member cannot carry
-``+`` modifiers (the spec parser splits on ``+``), the fused method can (``fuse+abstain``).
+(``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``) and ``&`` for the ``+`` of its
+modifiers (``members=grief-star-brief&denoise|snn-xfeat``: the spec parser splits the fused
+spec itself on ``+``, as in ``fuse+abstain``).
 
 ``+abstain:min_confidence=C`` (also written ``METHOD:min_confidence=C``) wraps any aligner
 and returns "no estimate" with the reason when its confidence is below ``C`` (or missing).
@@ -84,7 +85,8 @@ class FusedAligner(Aligner):
             raise ConfigError("fuse: give at least one member (members=a|b)")
         from tralign.methods import make_method  # the package imports this module while it loads
 
-        self.member_specs = [s.replace(";", ",") for s in specs]
+        # within a member, ";" stands for "," and "&" for "+" (the fused spec's own separators)
+        self.member_specs = [s.replace(";", ",").replace("&", "+") for s in specs]
         self.members: list[Aligner] = []
         for spec in self.member_specs:
             member = make_method(spec)

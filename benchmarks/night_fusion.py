@@ -1,0 +1,100 @@
+"""Fuse stored member estimates (from ``night_members.py``) under several rules, offline.
+
+    python benchmarks/night_fusion.py /work/runs/members-strom --members "grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat" \
+        --rule equal --rule peak
+
+prints the failure rate of each rule in each condition folder that holds every member.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tralign.methods.fusion import FusedAligner
+from tralign.types import Estimate
+
+THRESHOLD = 35.0
+
+
+def slug(spec: str) -> str:
+    import hashlib
+
+    return hashlib.sha1(spec.encode()).hexdigest()[:10]
+
+
+def to_estimate(row: dict[str, Any]) -> Estimate:
+    if row.get("shift") is None:
+        return Estimate.none(row.get("reason") or "no estimate")
+    info: dict[str, Any] = {}
+    if "dx" in row:
+        info["dx"] = np.asarray(row["dx"], np.float64)
+        info["vote_weights"] = None if row.get("vote_weights") is None else np.asarray(row["vote_weights"], np.float64)
+    elif "curve" in row:
+        info["peak_curve"] = row["curve"]
+    return Estimate(
+        shift=row["shift"],
+        confidence=row.get("confidence"),
+        info=info,
+        n_matches=row.get("n_matches", 0),
+        n_inliers=row.get("n_inliers", 0),
+    )
+
+
+def load_members(folder: Path, specs: list[str]) -> list[dict[str, Any]] | None:
+    out = []
+    for spec in specs:
+        path = folder / f"{slug(spec)}.pkl"
+        if not path.exists():
+            return None
+        out.append(pickle.loads(path.read_bytes())["rows"])
+    return out
+
+
+def fuse_all(fused: FusedAligner, members: list[dict[str, Any]], weight_fn: Any = None) -> dict[str, tuple[float | None, float]]:
+    """pair id -> (fused shift, gt)."""
+    out = {}
+    static = fused.weights.copy()
+    for pid in members[0]:
+        rows = [m[pid] for m in members]
+        ests = [to_estimate(r) for r in rows]
+        if weight_fn is not None:
+            fused.weights = np.asarray(weight_fn(ests), np.float64)
+            if fused.weights.sum() <= 0:
+                fused.weights = static.copy()
+        e = fused.fuse(ests)
+        fused.weights = static
+        out[pid] = (e.shift, rows[0]["gt"], e.confidence)
+    return out
+
+
+def fail(result: dict[str, Any]) -> float:
+    f = [s is None or abs(s - g) > THRESHOLD for s, g, _ in result.values()]
+    return 100.0 * float(np.mean(f))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("root", type=Path)
+    parser.add_argument("--members", required=True)
+    parser.add_argument("--weights", action="append", default=[])
+    parser.add_argument("--normalise", default="share")
+    args = parser.parse_args()
+    specs = args.members.split("|")
+    for folder in sorted(p for p in args.root.iterdir() if p.is_dir()):
+        members = load_members(folder, specs)
+        if members is None:
+            continue
+        line = [f"{folder.name:>16}"]
+        for w in args.weights or ["|".join(["1"] * len(specs))]:
+            fused = FusedAligner(members=args.members, weights=w, normalise=args.normalise)
+            line.append(f"w={w}: {fail(fuse_all(fused, members)):5.1f}")
+        print("  ".join(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()
