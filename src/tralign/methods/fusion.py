@@ -16,8 +16,10 @@ sums their *evidence*, not their answers, before taking one peak:
   the windows that contain its shift;
 * with ``normalise=peak`` (instead of the default ``share``) each member's evidence is
   rescaled so that its maximum equals the member's own confidence;
-* members are weighted (``weights``, default equal), summed and divided by the total
-  weight; a member with "no estimate" contributes nothing; all empty -> no estimate.
+* members are weighted (``weights``, default equal; with ``weighting=confidence`` or
+  ``confidence2`` each weight is also scaled by the member's confidence on the pair, see
+  ``tralign.methods.fusion_weighting``), summed and divided by the total weight; a member with
+  "no estimate" contributes nothing; all empty -> no estimate.
 
 The fused shift is the weighted mean, over the members with evidence at the winning window,
 of each member's refinement there: the mean ``dx`` of its votes in the window (or within
@@ -48,6 +50,7 @@ from tralign.errors import ConfigError
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
 from tralign.methods.features import FeatureAligner
+from tralign.methods.fusion_weighting import check_rule, member_weights
 from tralign.registry import METHODS
 from tralign.types import Estimate
 
@@ -79,6 +82,7 @@ class FusedAligner(Aligner):
         vote_range: float | None = None,
         inlier_radius: float | None = None,
         normalise: str = "share",
+        weighting: str = "fixed",
     ):
         specs = _split_list(members, "members")
         if len(specs) < 1:
@@ -119,6 +123,7 @@ class FusedAligner(Aligner):
         if normalise not in ("share", "peak"):
             raise ConfigError(f"fuse: normalise must be 'share' or 'peak', not {normalise!r}")
         self.normalise = normalise
+        self.weighting = check_rule(weighting)  # per-pair weights from the members' confidence
         self.color = any(m.color for m in self.members)
         self.name = "fuse"
         n_bins = int(np.ceil(2 * self.vote_range / self.bin_width))
@@ -127,7 +132,7 @@ class FusedAligner(Aligner):
         self._centres = (self._edges[:, :-1] + self._edges[:, 1:]) / 2
 
     def config(self) -> dict[str, Any]:
-        return {
+        cfg = {
             "class": "FusedAligner",
             "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members)},
             "weights": self.weights.tolist(),
@@ -137,6 +142,9 @@ class FusedAligner(Aligner):
             "inlier_radius": self.inlier_radius,
             "normalise": self.normalise,
         }
+        if self.weighting != "fixed":  # absent when unused: run folders and caches of fixed-weight fusions stay valid
+            cfg["weighting"] = self.weighting
+        return cfg
 
     def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
         # each member's own preparation; a member that wants gray gets gray
@@ -213,7 +221,8 @@ class FusedAligner(Aligner):
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
-        for weight, est in zip(self.weights, estimates):
+        weights = member_weights(self.weighting, self.weights, estimates)
+        for weight, est in zip(weights, estimates, strict=True):
             ev = self._evidence(est)
             if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
                 # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
@@ -222,7 +231,7 @@ class FusedAligner(Aligner):
             if ev is not None and weight > 0:
                 fused += weight * ev.density
                 used.append((float(weight), ev))
-        fused /= self.weights.sum()
+        fused /= weights.sum()
         n_matches = sum(e.n_matches for e in estimates)
         if not used or fused.max() <= 0:
             reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates))
