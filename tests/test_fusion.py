@@ -106,3 +106,17 @@ def test_every_feature_estimate_keeps_its_votes_for_fusion(texture):
     est = make_method("star-brief").align(*shifted_pair(-37, base=texture))
     assert len(est.info["dx"]) == est.n_matches
     assert np.sum(np.abs(est.info["dx"] - est.shift) < 10) >= est.n_inliers * 0.9
+
+
+def test_a_curve_member_refines_inside_the_fused_window_even_on_a_slope():
+    """The parabola is fitted only at a local maximum: on a slope its vertex can be far away."""
+
+    fused = make_method("fuse:members=ncc")
+    xs = np.arange(-496.0, 497.0, 16.0)
+    ys = 1.0 - 1e-6 * (xs - 1000.0) ** 2  # rises all the way: every window's best sample is on a slope
+    evidence = fused._curve_evidence(xs, ys)
+    for lo in (-100.0, 20.0, 300.0):
+        refined = evidence.refine(lo, lo + 20.0, lo + 10.0)
+        assert refined is not None and lo <= refined < lo + 20.0
+    peaked = fused._curve_evidence(xs, np.exp(-0.5 * ((xs - 37.0) / 30.0) ** 2))  # a true peak inside the window
+    assert peaked.refine(20.0, 60.0, 40.0) == pytest.approx(37.0, abs=3.0)

@@ -186,8 +186,10 @@ class FusedAligner(Aligner):
                 return None
             j = int(inside[np.argmax(ys[inside])])
             best = float(xs[j])
-            # the parabola of tralign.nn.peaks.peak through the window's best sample
-            if 0 < j < len(ys) - 1:
+            # the parabola of tralign.nn.peaks.peak through the window's best sample, only where that
+            # sample is a local maximum: on a slope (the curve's own peak lies outside the window) the
+            # vertex can be any distance away (it put fused shifts hundreds of px off at night)
+            if 0 < j < len(ys) - 1 and ys[j] >= ys[j - 1] and ys[j] >= ys[j + 1]:
                 denom = ys[j - 1] - 2 * ys[j] + ys[j + 1]
                 if denom < 0:
                     best += float(0.5 * (ys[j - 1] - ys[j + 1]) / denom) * float(xs[j + 1] - xs[j])
