@@ -16,6 +16,13 @@ well-exposed image has no patch that dark except deep shadow, so there it change
 nothing; a dark image keeps its N strongest keypoints *where there is signal*. Matching and
 voting are the wrapped aligner's own.
 
+On a Siamese aligner (``snn-xfeat+lit``) the same exposure map masks the dense correlation
+instead: the similarity of the map's centre window with the live window at each shift is the mean
+feature dot product over the positions exposed in *both* images (a masked, renormalised
+correlation; :func:`masked_dense_logits`), so speckle no longer adds noise to every shift. With
+no dark position the curve is exactly the aligner's own; fewer than ``min_share`` (10 %) of a
+window's positions exposed give that shift similarity 0.
+
 Keypoint positions are not changed, so the shift keeps tralign's convention: ``x_live - x_map``
 in pixels of the images as given.
 """
@@ -23,7 +30,7 @@ in pixels of the images as given.
 from __future__ import annotations
 
 import copy
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -84,8 +91,96 @@ class LitAligner(Aligner):
         return self.inner.compare(map_prepared, live_prepared)
 
 
-def lit_modifier(aligner: Aligner, level: float = 16.0, sigma: float = 16.0, oversample: int = 4) -> LitAligner:
-    """Keep the N strongest keypoints where the local exposure is at least level (16) grey levels."""
+@dataclass
+class MaskedDense:
+    """A Siamese aligner's dense features of one image plus its exposure mask on the feature grid."""
+
+    dense: Any  # tralign.methods.snn._Dense
+    mask: np.ndarray  # (h, w) float32 in {0, 1}, the feature grid
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.dense.shape
+
+
+def masked_dense_logits(model: Any, map_f: Any, live_f: Any, map_m: Any, live_m: Any, input_width: int, min_share: float) -> Any:
+    """Logits ``(K,)`` of the map's centre window against the live image at every shift, from the mean
+    dot product over the positions where both masks are 1, and the shifts in backbone-input px.
+    Equal to ``SiameseModel.dense_logits`` when both masks are all ones."""
+    import torch
+    import torch.nn.functional as F
+
+    n = model.window_cols()
+    c0 = model.map_window_start(input_width) // model.stride
+    _, channels, rows, cols = live_f.shape
+    mm = map_m[None, None, :, c0 : c0 + n]
+    weight = (map_f[..., c0 : c0 + n] * mm).reshape(1, channels * rows, n)
+    num = F.conv1d((live_f * live_m[None, None]).reshape(1, channels * rows, cols), weight)[0, 0]
+    den = F.conv1d(live_m.reshape(1, rows, cols), mm.reshape(1, rows, n))[0, 0]
+    mean_dot = torch.where(den >= min_share * rows * n, num / den.clamp(min=1.0), torch.zeros_like(num))
+    shifts = (np.arange(num.shape[-1]) - c0) * model.stride
+    return model.logit_from_meandot(mean_dot), shifts.astype(np.float64)
+
+
+class LitSNNAligner(Aligner):
+    """A dense Siamese aligner whose correlation skips the positions that are dark in either image."""
+
+    def __init__(self, inner: Aligner, level: float = 16.0, sigma: float = 16.0, min_share: float = 0.1):
+        from tralign.methods.snn import SNNAligner
+
+        if not isinstance(inner, SNNAligner) or inner.variant != "dense" or inner.runtime != "torch":
+            raise ConfigError("+lit on a Siamese aligner needs its dense variant on the torch runtime")
+        if not 0 <= level < 255 or sigma <= 0 or not 0 < min_share <= 1:
+            raise ConfigError(
+                f"+lit: level must be in [0, 255), sigma > 0, min_share in (0, 1]; not {level}, {sigma}, {min_share}"
+            )
+        self.inner = inner
+        self.level, self.sigma, self.min_share = float(level), float(sigma), float(min_share)
+        self.color = inner.color
+        self.name = f"{inner.name}+lit"
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "class": "LitSNNAligner",
+            "inner": self.inner.config(),
+            "level": self.level,
+            "sigma": self.sigma,
+            "min_share": self.min_share,
+        }
+
+    def prepare(self, img: np.ndarray) -> MaskedDense:
+        import torch
+
+        dense = self.inner.prepare(img)
+        h, w = dense.feats.shape[-2:]
+        exposure = cv2.resize(local_exposure(to_gray(img), self.sigma), (w, h), interpolation=cv2.INTER_AREA)
+        return MaskedDense(dense, torch.from_numpy((exposure >= self.level).astype(np.float32)))
+
+    def compare(self, map_prep: MaskedDense, live_prep: MaskedDense) -> Estimate:
+        import torch
+
+        if map_prep.shape != live_prep.shape:
+            return Estimate.none(f"image sizes differ: {map_prep.shape} vs {live_prep.shape}")
+        a, b = map_prep.dense, live_prep.dense
+        try:
+            with torch.inference_mode():
+                logits, shifts = masked_dense_logits(
+                    self.inner.model, a.feats, b.feats, map_prep.mask, live_prep.mask, a.input_width, self.min_share
+                )
+        except ConfigError as err:
+            return Estimate.none(str(err))
+        sim = torch.sigmoid(logits).numpy().astype(np.float64)
+        return self.inner._estimate(shifts / a.scale, sim)
+
+
+def lit_modifier(
+    aligner: Aligner, level: float = 16.0, sigma: float = 16.0, oversample: int = 4, min_share: float = 0.1
+) -> Aligner:
+    """The N strongest keypoints where the local exposure is >= level (16) grey levels (Siamese: a masked correlation)."""
+    from tralign.methods.snn import SNNAligner
+
+    if isinstance(aligner, SNNAligner):
+        return LitSNNAligner(aligner, level=level, sigma=sigma, min_share=min_share)
     return LitAligner(aligner, level=level, sigma=sigma, oversample=oversample)
 
 
