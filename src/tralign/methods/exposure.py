@@ -46,8 +46,16 @@ from tralign.types import Estimate
 
 
 def local_exposure(gray: np.ndarray, sigma: float) -> np.ndarray:
-    """Mean brightness of the patch around every pixel (Gaussian of ``sigma`` px), in grey levels."""
-    return cv2.GaussianBlur(gray.astype(np.float32), (0, 0), sigmaX=float(sigma), borderType=cv2.BORDER_REFLECT)
+    """Mean brightness of the patch around every pixel (about a Gaussian of ``sigma`` px), in grey levels.
+
+    Computed on a copy reduced by ``sigma / 4`` (area averaging) and blurred there, then enlarged:
+    a smooth field needs no full-resolution blur (a 97-px kernel took ~100x longer)."""
+    h, w = gray.shape[:2]
+    factor = max(1.0, float(sigma) / 4.0)
+    size = (max(1, round(w / factor)), max(1, round(h / factor)))
+    small = cv2.resize(gray.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigmaX=float(sigma) / factor, borderType=cv2.BORDER_REFLECT)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 class LitAligner(Aligner):
@@ -76,6 +84,7 @@ class LitAligner(Aligner):
             "level": self.level,
             "sigma": self.sigma,
             "oversample": self.oversample,
+            "exposure": "area-reduced",
         }
 
     def prepare(self, img: np.ndarray) -> Features:
@@ -146,6 +155,7 @@ class LitSNNAligner(Aligner):
             "level": self.level,
             "sigma": self.sigma,
             "min_share": self.min_share,
+            "exposure": "area-reduced",
         }
 
     def prepare(self, img: np.ndarray) -> MaskedDense:
