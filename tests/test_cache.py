@@ -118,3 +118,21 @@ def test_cli_evaluate_with_cache_reports_disk_hits(tmp_path):
     second = runner.invoke(app, [*args, "-o", str(tmp_path / "b")])
     assert first.exit_code == 0 and second.exit_code == 0, first.output + second.output
     assert "20 prepared" in first.output and "0 prepared, 20 from the disk cache" in second.output
+
+
+def test_a_fusion_reuses_its_members_entries_and_stores_no_tuple_of_them(cached_runs, monkeypatch, tmp_path):
+    from tralign.methods.features import FeatureAligner
+
+    tmp, _, _ = cached_runs
+    ds = open_dataset(sample_path())
+    spec = "fuse:members=star-brief|ncc"
+    plain = evaluate([ds], [spec], tmp_path / "plain")
+    calls = []
+    original = FeatureAligner.prepare
+    monkeypatch.setattr(FeatureAligner, "prepare", lambda self, img: calls.append(1) or original(self, img))
+    before = {p.name for p in (tmp / "cache").iterdir()}
+    shared = evaluate([ds], [spec], tmp_path / "shared", cache_dir=tmp / "cache")  # star-brief's entries
+    assert calls == [] and shared.attempted == plain.attempted == 10
+    assert _rows(tmp_path / "shared").equals(_rows(tmp_path / "plain"))
+    added = {p.name for p in (tmp / "cache").iterdir()} - before
+    assert len(added) == 1  # ncc's entries; none for the fused tuple

@@ -78,7 +78,16 @@ def aligner_for(spec: str, cache_dir: str | None = None) -> Aligner:
     if cache_dir and isinstance(inner, Aligner) and not isinstance(inner, SharedBase):
         # sift+sky, sift+selsearch... prepare the same base features as sift: share them on disk.
         aligner.inner = SharedBase(inner, DiskCache(cache_dir))  # type: ignore[attr-defined]
+    if cache_dir and _fused_members(aligner):
+        # a fusion's members are cached one by one, under the entries each member writes on its own,
+        # so fusions that share members (and the members run alone) prepare each image once
+        aligner.members = [m if isinstance(m, SharedBase) else SharedBase(m, DiskCache(cache_dir)) for m in aligner.members]  # type: ignore[attr-defined]
     return aligner
+
+
+def _fused_members(aligner: Aligner) -> bool:
+    members = getattr(aligner, "members", None)
+    return isinstance(members, list) and all(isinstance(m, (Aligner, SharedBase)) for m in members)
 
 
 class SharedBase:
@@ -150,7 +159,10 @@ def prepare_image(
 
 
 def prepare_task(spec: str, ref: ImageRef, cache_dir: str | None, max_pixels: int | None) -> ImageResult:
-    return prepare_image(aligner_for(spec, cache_dir), ref, DiskCache(cache_dir) if cache_dir else None, max_pixels)
+    aligner = aligner_for(spec, cache_dir)
+    # a fusion's members are on disk already (aligner_for): its tuple of them is not stored again
+    disk = DiskCache(cache_dir) if cache_dir and not _fused_members(aligner) else None
+    return prepare_image(aligner, ref, disk, max_pixels)
 
 
 def prepare_batch_task(spec: str, refs: list[ImageRef], cache_dir: str | None, max_pixels: int | None) -> list[ImageResult]:
