@@ -14,8 +14,8 @@ on what a dark or noisy image lacks:
   ``B`` (default 0.2, about 2.5 stops under mid-grey, fixed a priori) are changed, so a
   well-exposed image is left as it is. ``max_gain`` bounds the exponent.
 * ``+clahe:clip=C,tiles=N``: contrast-limited adaptive histogram equalisation (OpenCV's CLAHE,
-  ``N x N`` tiles); with ``below=T`` only images whose mean brightness is below ``T`` are
-  equalised (default 1.0: every image).
+  ``N x N`` tiles); only images whose mean brightness is in ``[above, below)`` are equalised
+  (defaults 0 and 1: every image; ``below=0.2``: dark images only, ``above=0.6``: over-exposed ones).
 * ``+denoise:method=M,strength=K``: the image's noise level ``sigma`` is *measured*
   (:func:`noise_sigma`, Immerkaer's Laplacian-difference estimate, in grey levels) and the image
   is smoothed only when ``sigma > floor`` (default 4 grey levels; the clean JPEG copies of the
@@ -122,13 +122,16 @@ def gamma_transform(target: float = 0.45, below: float = 0.2, max_gain: float = 
     return on_luminance(fn)
 
 
-def clahe_transform(clip: float = 2.0, tiles: int = 8, below: float = 1.0) -> Transform:
+def clahe_transform(clip: float = 2.0, tiles: int = 8, below: float = 1.0, above: float = 0.0) -> Transform:
     if clip <= 0 or tiles < 1:
         raise ConfigError(f"clahe: clip must be > 0 and tiles >= 1, not {clip}, {tiles}")
     below = _check_fraction("clahe: below", below)
+    if not 0.0 <= above < below:
+        raise ConfigError(f"clahe: above must be in [0, below), not {above}")
 
     def fn(gray: np.ndarray) -> np.ndarray:
-        if float(gray.mean()) / 255.0 >= below:
+        mean = float(gray.mean()) / 255.0
+        if not above <= mean < below:
             return gray
         return cv2.createCLAHE(clipLimit=float(clip), tileGridSize=(int(tiles), int(tiles))).apply(gray)
 
@@ -166,9 +169,13 @@ def gamma_modifier(aligner: Aligner, target: float = 0.45, below: float = 0.2, m
     return PreprocessedAligner(aligner, "gamma", gamma_transform(**params), params)
 
 
-def clahe_modifier(aligner: Aligner, clip: float = 2.0, tiles: int = 8, below: float = 1.0) -> PreprocessedAligner:
-    """CLAHE (clip limit 2, 8x8 tiles) before detection; below=T only for images darker than T."""
+def clahe_modifier(
+    aligner: Aligner, clip: float = 2.0, tiles: int = 8, below: float = 1.0, above: float = 0.0
+) -> PreprocessedAligner:
+    """CLAHE (clip limit 2, 8x8 tiles) before detection, on images whose mean brightness is in [above, below)."""
     params = {"clip": float(clip), "tiles": int(tiles), "below": float(below)}
+    if above:  # only when used: the configuration (and cache key) of the other spellings stays as it was
+        params["above"] = float(above)
     return PreprocessedAligner(aligner, "clahe", clahe_transform(**params), params)
 
 
