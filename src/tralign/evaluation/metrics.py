@@ -19,14 +19,15 @@ they are counted in ``n_input_errors`` and left out of everything else.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from tralign.errors import ConfigError
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS
+from tralign.evaluation.protocol import RANKING_RULE as RANKING_RULE  # (re-exported: pages name it beside rank_methods)
 
-DEFAULT_THRESHOLD = 35.0
-GROUPINGS = ("condition", "sequence", "position", "tag")
 SUMMARY_COLUMNS = [
     "dataset",
     "method",
@@ -177,8 +178,8 @@ def add_intervals(
     long = _long_groups(results, by)
     long = long[(long["status"].astype(str) != "error") & long["gt"].notna()]
     parts = {k: f for k, f in long.groupby(["dataset", "method", "group"], sort=False)}
-    out: dict[str, list] = {c: [] for c in CI_COLUMNS}
-    seen: set[tuple] = set()
+    out: dict[str, list[Any]] = {c: [] for c in CI_COLUMNS}
+    seen: set[tuple[str, str]] = set()
     for row in summary.itertuples(index=False):
         # the first "all" row of a method is the overall one (a condition may be called "all" too)
         key = (row.dataset, row.method, str(row.group))
@@ -195,25 +196,18 @@ def add_intervals(
         e = err.to_numpy(float)
         fail = (~has | (np.where(has, e, 0.0) > threshold)).astype(float)
         lab_est = None if labels is None else labels[has]
-        for stat, values, lab, what in (
+        measured: tuple[tuple[str, np.ndarray, np.ndarray | None, iv.Statistic], ...] = (
             ("fail_rate", fail, labels, "mean"),
             ("median", e[has], lab_est, "median"),
             ("mean", e[has], lab_est, "mean"),
-        ):
+        )
+        for stat, values, lab, what in measured:
             interval = iv.bootstrap_interval(values, what, lab, confidence=confidence, n_resamples=reps, seed=seed)
             out[f"{stat}_lo"].append(interval.low)
             out[f"{stat}_hi"].append(interval.high)
         n_clusters = len(frame) if labels is None else len(pd.unique(labels))
         out["ci_clusters"].append(f"{n_clusters} {name.split(' ')[0]}")
     return summary.assign(**out)
-
-
-#: how :func:`rank_methods` orders methods, in words for every page that shows a ranking
-RANKING_RULE = (
-    "methods are ranked by failure rate (no estimate or |error| > threshold, over all attempted pairs), "
-    "then by median |error|, then by coverage; a method that abstains cannot rank first by being "
-    "accurate on the few pairs it answers"
-)
 
 
 def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:

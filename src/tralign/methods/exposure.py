@@ -31,18 +31,20 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.features import FeatureAligner, Features
 from tralign.methods.masked import sample_map
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.features.keypoints import Features
 
 
 def local_exposure(gray: np.ndarray, sigma: float) -> np.ndarray:
@@ -50,6 +52,8 @@ def local_exposure(gray: np.ndarray, sigma: float) -> np.ndarray:
 
     Computed on a copy reduced by ``sigma / 4`` (area averaging) and blurred there, then enlarged:
     a smooth field needs no full-resolution blur (a 97-px kernel took ~100x longer)."""
+    import cv2
+
     h, w = gray.shape[:2]
     factor = max(1.0, float(sigma) / 4.0)
     size = (max(1, round(w / factor)), max(1, round(h / factor)))
@@ -62,6 +66,8 @@ class LitAligner(Aligner):
     """A feature aligner whose ``n_features`` are the strongest keypoints in exposed regions."""
 
     def __init__(self, inner: Aligner, level: float = 16.0, sigma: float = 16.0, oversample: int = 4):
+        from tralign.methods.features.aligner import FeatureAligner  # the engines load with a method, not with the registry
+
         if not isinstance(inner, FeatureAligner):
             raise ConfigError(f"+lit needs a feature aligner (grief-star-brief, grief-xfeat, ...), not {inner.name!r}")
         if not 0 <= level < 255 or sigma <= 0 or oversample < 1:
@@ -105,7 +111,7 @@ class MaskedDense:
     """A Siamese aligner's dense features of one image plus its exposure mask on the feature grid."""
 
     dense: Any  # tralign.methods.snn._Dense
-    mask: np.ndarray  # (h, w) float32 in {0, 1}, the feature grid
+    mask: Any  # torch.Tensor (h, w) float32 in {0, 1}, the feature grid
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -159,6 +165,7 @@ class LitSNNAligner(Aligner):
         }
 
     def prepare(self, img: np.ndarray) -> MaskedDense:
+        import cv2
         import torch
 
         dense = self.inner.prepare(img)

@@ -26,7 +26,6 @@ change, so the shift keeps tralign's convention ``x_live - x_map`` in pixels of 
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
@@ -52,6 +51,8 @@ def stretch(values: np.ndarray, low: float = 1.0, high: float = 99.0) -> np.ndar
 
 def illuminv_transform(a: float, mix: float) -> Transform:
     def fn(img: np.ndarray) -> np.ndarray:
+        import cv2
+
         if img.ndim == 2:
             raise ConfigError("+illuminv needs colour images; this image is grey")
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)

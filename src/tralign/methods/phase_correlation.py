@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.images import to_gray
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
+from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
 
@@ -33,6 +33,8 @@ class PhaseCorrelation(Aligner):
         return to_gray(img).astype(np.float32)
 
     def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
+        import cv2  # on use: the registry imports this module to list the methods
+
         if map_img.shape != live_img.shape:
             return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")
         if self.window:
@@ -47,4 +49,4 @@ class PhaseCorrelation(Aligner):
         return Estimate(shift=float(dx), score=float(response), confidence=float(np.clip(response, 0.0, 1.0)))
 
 
-METHODS.register("phase-correlation", PhaseCorrelation)
+METHODS.register("phase-correlation", Preset.of("phase-correlation", PhaseCorrelation, family="correlation"))

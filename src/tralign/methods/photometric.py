@@ -34,7 +34,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
@@ -60,6 +59,8 @@ class PreprocessedAligner(Aligner):
         return {"class": "PreprocessedAligner", "inner": self.inner.config(), "transform": self.kind, "params": self.params}
 
     def prepare(self, img: np.ndarray) -> Any:
+        import cv2
+
         out = self.transform(img)
         if out.ndim == 3 and not self.inner.color:
             out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
@@ -75,6 +76,8 @@ def on_luminance(fn: Transform) -> Transform:
     """Apply a grey-level transform to a grey image, or to the L channel of a BGR image."""
 
     def apply(img: np.ndarray) -> np.ndarray:
+        import cv2
+
         if img.ndim == 2:
             return fn(img)
         lab = cv2.cvtColor(img, cv2.COLOR_BGR2LAB)
@@ -89,6 +92,8 @@ def noise_sigma(gray: np.ndarray) -> float:
     estimation", CVIU 1996): the mean absolute response to a kernel that cancels locally linear
     image structure, ``sqrt(pi / 2) / (6 (W - 2) (H - 2)) sum |I * N|``. Texture adds to it, so a
     clean, detailed image measures 1-3 grey levels rather than 0."""
+    import cv2
+
     if gray.ndim != 2 or min(gray.shape) < 3:
         raise ConfigError(f"noise_sigma needs a 2-D image of at least 3x3 pixels, not shape {gray.shape}")
     kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
@@ -105,6 +110,8 @@ def _check_fraction(name: str, value: float) -> float:
 
 
 def gamma_transform(target: float = 0.45, below: float = 0.2, max_gain: float = 4.0) -> Transform:
+    import cv2
+
     target = _check_fraction("gamma: target", target)
     below = _check_fraction("gamma: below", below)
     if max_gain < 1.0:
@@ -123,6 +130,8 @@ def gamma_transform(target: float = 0.45, below: float = 0.2, max_gain: float = 
 
 
 def clahe_transform(clip: float = 2.0, tiles: int = 8, below: float = 1.0, above: float = 0.0) -> Transform:
+    import cv2
+
     if clip <= 0 or tiles < 1:
         raise ConfigError(f"clahe: clip must be > 0 and tiles >= 1, not {clip}, {tiles}")
     below = _check_fraction("clahe: below", below)
@@ -142,6 +151,8 @@ DENOISERS = ("nlm", "bilateral", "gaussian", "median")
 
 
 def denoise_transform(method: str = "nlm", strength: float = 1.0, floor: float = 4.0, sigma: float | None = None) -> Transform:
+    import cv2
+
     if method not in DENOISERS:
         raise ConfigError(f"denoise: method must be one of {', '.join(DENOISERS)}, not {method!r}")
     if strength <= 0 or floor < 0:
@@ -173,10 +184,11 @@ def clahe_modifier(
     aligner: Aligner, clip: float = 2.0, tiles: int = 8, below: float = 1.0, above: float = 0.0
 ) -> PreprocessedAligner:
     """CLAHE (clip limit 2, 8x8 tiles) before detection, on images whose mean brightness is in [above, below)."""
-    params = {"clip": float(clip), "tiles": int(tiles), "below": float(below)}
+    params: dict[str, Any] = {"clip": float(clip), "tiles": int(tiles), "below": float(below)}
     if above:  # only when used: the configuration (and cache key) of the other spellings stays as it was
         params["above"] = float(above)
-    return PreprocessedAligner(aligner, "clahe", clahe_transform(**params), params)
+    transform = clahe_transform(float(clip), int(tiles), float(below), float(above))
+    return PreprocessedAligner(aligner, "clahe", transform, params)
 
 
 def denoise_modifier(
@@ -184,7 +196,8 @@ def denoise_modifier(
 ) -> PreprocessedAligner:
     """Edge-preserving denoising with a strength set by the measured noise; no-op below 4 grey levels of noise."""
     params = {"method": str(method), "strength": float(strength), "floor": float(floor), "sigma": sigma}
-    return PreprocessedAligner(aligner, "denoise", denoise_transform(**params), params)
+    transform = denoise_transform(str(method), float(strength), float(floor), sigma)
+    return PreprocessedAligner(aligner, "denoise", transform, params)
 
 
 MODIFIERS.register("gamma", gamma_modifier)

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tralign.api import Aligner, Map, PreparedMap
+from tralign.api import Map, PreparedMap, StreamingAligner
 from tralign.errors import DataError
 from tralign.types import Estimate
 
@@ -85,18 +85,24 @@ class RepeatController:
     comparison.
     """
 
-    def __init__(self, aligner: Aligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()):
+    def __init__(
+        self, aligner: StreamingAligner, map_: Map, profile: TaughtProfile, config: ControllerConfig = ControllerConfig()
+    ):
         self.aligner = aligner
         self.map = map_
         self.profile = profile
         self.config = config
         self._prepared: dict[int, PreparedMap] = {}
 
+    def prepared_place(self, index: int) -> PreparedMap:
+        """Map place ``index`` after the method's per-image work (done on first use, then kept)."""
+        if index not in self._prepared:
+            self._prepared[index] = self.aligner.prepare_map(self.map.places[index].load(color=self.aligner.method.color))
+        return self._prepared[index]
+
     def _use_place(self, distance: float) -> int:
         place = self.map.at(distance)
-        if place.index not in self._prepared:
-            self._prepared[place.index] = self.aligner.prepare_map(place.load(color=self.aligner.method.color))
-        self.aligner.use_map(self._prepared[place.index])
+        self.aligner.use_map(self.prepared_place(place.index))
         return place.index
 
     def _timed_align(self, live_image: np.ndarray) -> tuple[Estimate, float, float]:
