@@ -133,7 +133,7 @@ class FusedAligner(Aligner):
     def config(self) -> dict[str, Any]:
         cfg = {
             "class": "FusedAligner",
-            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members)},
+            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members, strict=True)},
             "weights": self.weights.tolist(),
             "bin_width": self.bin_width,
             "n_offsets": self.n_offsets,
@@ -213,12 +213,12 @@ class FusedAligner(Aligner):
 
     # -- the pair ---------------------------------------------------------------------
     def compare(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
-        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep)])
+        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep, strict=False)])
 
     def fuse(self, estimates: list[Estimate]) -> Estimate:
         """The fused estimate from the members' estimates of one pair (in member order)."""
         info: dict[str, Any] = {
-            "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates)}
+            "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates, strict=False)}
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
@@ -235,7 +235,7 @@ class FusedAligner(Aligner):
         fused /= weights.sum()
         n_matches = sum(e.n_matches for e in estimates)
         if not used or fused.max() <= 0:
-            reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates))
+            reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates, strict=False))
             return Estimate.none(f"no member has evidence ({reasons})", n_matches=n_matches, info=info)
         # row-major argmax = first offset, then first bin: vote_histogram's tie order
         k, i = np.unravel_index(int(np.argmax(fused)), fused.shape)
