@@ -45,14 +45,38 @@ def to_estimate(row: dict[str, Any]) -> Estimate:
     )
 
 
+_LOADED: dict[Path, dict[str, Any]] = {}  # a member's stored rows, read once per process
+_ESTIMATES: dict[int, Estimate] = {}  # id(stored row) -> its Estimate; rows stay alive in _LOADED
+_EVIDENCE: dict[tuple[Any, ...], Any] = {}  # a member's evidence depends on the estimate and the bins only
+
+
 def load_members(folder: Path, specs: list[str]) -> list[dict[str, Any]] | None:
     out = []
     for spec in specs:
         path = folder / f"{slug(spec)}.pkl"
-        if not path.exists():
-            return None
-        out.append(pickle.loads(path.read_bytes())["rows"])
+        if path not in _LOADED:
+            if not path.exists():
+                return None
+            _LOADED[path] = pickle.loads(path.read_bytes())["rows"]
+        out.append(_LOADED[path])
     return out
+
+
+def estimate_of(row: dict[str, Any]) -> Estimate:
+    if id(row) not in _ESTIMATES:
+        _ESTIMATES[id(row)] = to_estimate(row)
+    return _ESTIMATES[id(row)]
+
+
+class MemoFusion(FusedAligner):
+    """``FusedAligner`` whose members' evidence is computed once per stored estimate and reused by
+    every candidate with the same bins (the evidence is a pure function of both); same results."""
+
+    def _evidence(self, est: Estimate) -> Any:
+        key = (id(est), self.bin_width, self.vote_range, self.inlier_radius, self._edges.shape)
+        if key not in _EVIDENCE:
+            _EVIDENCE[key] = super()._evidence(est)
+        return _EVIDENCE[key]
 
 
 def fuse_all(fused: FusedAligner, members: list[dict[str, Any]], weight_fn: Any = None) -> dict[str, tuple[float | None, float]]:
@@ -61,7 +85,7 @@ def fuse_all(fused: FusedAligner, members: list[dict[str, Any]], weight_fn: Any 
     static = fused.weights.copy()
     for pid in members[0]:
         rows = [m[pid] for m in members]
-        ests = [to_estimate(r) for r in rows]
+        ests = [estimate_of(r) for r in rows]
         if weight_fn is not None:
             fused.weights = np.asarray(weight_fn(ests), np.float64)
             if fused.weights.sum() <= 0:
@@ -91,7 +115,7 @@ def main() -> None:
             continue
         line = [f"{folder.name:>16}"]
         for w in args.weights or ["|".join(["1"] * len(specs))]:
-            fused = FusedAligner(members=args.members, weights=w, normalise=args.normalise)
+            fused = MemoFusion(members=args.members, weights=w, normalise=args.normalise)
             line.append(f"w={w}: {fail(fuse_all(fused, members)):5.1f}")
         print("  ".join(line), flush=True)
 

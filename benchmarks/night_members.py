@@ -9,7 +9,7 @@ resumes per method. ``summary`` prints failure rates; ``night_fusion.py`` fuses 
 members under other rules without recomputing them.
 
     python benchmarks/night_members.py ../shared/data/stromovka --condition clean --condition night \
-        --severity 0.9 -m grief-star-brief -m grief-star-brief+denoise --cache /work/runs/cache --out /work/runs/members-strom
+        --severity 0.9 -m grief-star-brief -m grief-star-brief+lit --cache /work/runs/cache --out /work/runs/members-strom
 """
 
 from __future__ import annotations

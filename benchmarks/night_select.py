@@ -13,12 +13,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from night_fusion import fail, fuse_all, load_members
-
-from tralign.methods.fusion import FusedAligner
+from night_fusion import MemoFusion, fail, fuse_all, load_members
 
 BASE = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
 CONDITIONS = ("clean", "night-0.9", "transition-0.9", "fog-0.9", "motion-blur-0.9", "glare-0.9", "jpeg-0.9")
@@ -36,33 +36,52 @@ def candidates() -> list[tuple[tuple[str, ...], str, str, int]]:
     return out
 
 
+def score_all(root: Path, wait: float = 0.0) -> list[dict[str, Any]]:
+    """Every candidate's failure rate (%) per condition and its score on the stored members under ``root``.
+    With ``wait`` > 0 a condition whose members are not stored yet is polled for every ``wait`` s
+    (scoring the conditions already stored while ``night_members.py`` computes the others)."""
+    cands = candidates()
+    rates: list[dict[str, float]] = [{} for _ in cands]
+    for cond in CONDITIONS:
+        for i, (members, weighting, normalise, _) in enumerate(cands):
+            stored = load_members(root / cond, list(members))
+            while stored is None and wait > 0:
+                time.sleep(wait)
+                stored = load_members(root / cond, list(members))
+            if stored is None:
+                raise SystemExit(f"{root / cond}: members of {'|'.join(members)} missing")
+            fused = MemoFusion(members="|".join(members), weighting=weighting, normalise=normalise)
+            rates[i][cond] = fail(fuse_all(fused, stored))
+        print(f"{root / cond}: scored", flush=True)
+    return [
+        {
+            "members": "|".join(members),
+            "weighting": weighting,
+            "normalise": normalise,
+            "fail_pct": r,
+            "score": float(np.mean(list(r.values()))),
+            "simplicity": simplicity,
+        }
+        for (members, weighting, normalise, simplicity), r in zip(cands, rates, strict=True)
+    ]
+
+
+def choose(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The rule: (the winner, the candidates allowed by the clean condition). ``rows[0]`` is today's fuse."""
+    today = rows[0]
+    allowed = [r for r in rows if r["fail_pct"]["clean"] <= today["fail_pct"]["clean"] + 1e-9]
+    return min(allowed, key=lambda r: (round(r["score"], 9), r["simplicity"])), allowed
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("root", type=Path)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--wait", type=float, default=0.0, help="poll every WAIT s for members not stored yet")
     args = parser.parse_args()
-    rows = []
-    for members, weighting, normalise, simplicity in candidates():
-        spec = "|".join(members)
-        rates = {}
-        for cond in CONDITIONS:
-            stored = load_members(args.root / cond, list(members))
-            if stored is None:
-                raise SystemExit(f"{args.root / cond}: members of {spec} missing")
-            rates[cond] = fail(fuse_all(FusedAligner(members=spec, weighting=weighting, normalise=normalise), stored))
-        rows.append(
-            {
-                "members": spec,
-                "weighting": weighting,
-                "normalise": normalise,
-                "fail_pct": rates,
-                "score": float(np.mean(list(rates.values()))),
-                "simplicity": simplicity,
-            }
-        )
+    rows = score_all(args.root, args.wait)
     today = rows[0]
-    allowed = [r for r in rows if r["fail_pct"]["clean"] <= today["fail_pct"]["clean"] + 1e-9]
-    best = min(allowed, key=lambda r: (round(r["score"], 9), r["simplicity"]))
+    best, allowed = choose(rows)
     for r in sorted(rows, key=lambda r: r["score"]):
         flag = "*" if r is best else ("x" if r not in allowed else " ")
         cells = " ".join(f"{r['fail_pct'][c]:5.1f}" for c in CONDITIONS)

@@ -20,9 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from night_fusion import fuse_all, load_members
-
-from tralign.methods.fusion import FusedAligner
+from night_fusion import MemoFusion, fuse_all, load_members
 
 THRESHOLD = 35.0
 
@@ -77,7 +75,7 @@ def main() -> None:
             members = load_members(folder, members_text.split("|"))
             if members is None:
                 continue
-            fused = fuse_all(FusedAligner(members=members_text, **options), members)
+            fused = fuse_all(MemoFusion(members=members_text, **options), members)
             ms = [sum(m[pid]["ms"] for m in members) for pid in members[0]]
             rows.append(summary_row(args.dataset, spec, [s for s, _, _ in fused.values()], [g for _, g, _ in fused.values()], ms))
         if rows:

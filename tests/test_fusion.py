@@ -89,6 +89,15 @@ def test_members_take_their_own_parameters_with_semicolons():
     assert fused.config()["weights"] == [1.0, 1.0]
 
 
+def test_a_member_takes_its_own_modifier_with_an_ampersand():
+    fused = make_method("fuse:members=grief-star-brief:n_features=300&lit:level=20|ncc")
+    assert fused.member_specs[0] == "grief-star-brief:n_features=300+lit:level=20"
+    from tralign.methods.exposure import LitAligner
+
+    assert isinstance(fused.members[0], LitAligner) and fused.members[0].level == 20.0
+    assert fused.members[0].inner.feature_config.n_features == 300
+
+
 def test_abstention_gives_no_estimate_with_a_reason(texture):
     pair = shifted_pair(23, base=texture)
     plain = make_method("ncc").align(*pair)

@@ -31,7 +31,7 @@ def test_every_method_recovers_a_known_shift(name, texture):
 
 
 def _dark_noisy(img):
-    """Dark and noisy (mean ~0.1, noise 8 grey levels): what the photometric modifiers act on."""
+    """Dark and noisy (mean ~0.1, noise 8 grey levels): what the night modifiers (+lit) act on."""
     import numpy as np
 
     noisy = img.astype(np.float32) * 0.2 + np.random.default_rng(0).normal(0.0, 8.0, img.shape)

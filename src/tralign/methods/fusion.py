@@ -32,7 +32,7 @@ lowers it. Shifts are ``x_live - x_map`` in pixels, as everywhere.
 
 Members are written with ``|`` between them; a member's own parameters use ``;``
 (``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``) and ``&`` for the ``+`` of its
-modifiers (``members=grief-star-brief&denoise|snn-xfeat``: the spec parser splits the fused
+modifiers (``members=grief-star-brief&lit|snn-xfeat``: the spec parser splits the fused
 spec itself on ``+``, as in ``fuse+abstain``).
 
 ``+abstain:min_confidence=C`` (also written ``METHOD:min_confidence=C``) wraps any aligner
