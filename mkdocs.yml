@@ -53,6 +53,7 @@ nav:
       - Heat maps: heatmaps.md
       - Siamese networks: snn.md
       - Fusion and confidence: fusion-confidence.md
+      - Night and bad light: night.md
   - Evaluation:
       - Results: results.md
       - Statistics: statistics.md
