@@ -35,6 +35,16 @@ def test_a_well_exposed_photo_keeps_the_same_keypoints():
     assert len(b) == len(a) and len(same) >= 0.97 * len(a)
 
 
+def test_without_a_dark_patch_lit_is_the_plain_aligner(texture):
+    """No patch below ``level``: the N strongest of 4N keypoints are the plain N strongest, so the estimate is the same."""
+    bright = (texture.astype(np.float32) * 0.5 + 100).astype(np.uint8)  # every pixel >= 100 grey levels
+    plain, lit = make_method("grief-star-brief"), make_method("grief-star-brief+lit")
+    a, b = plain.prepare(bright), lit.prepare(bright)
+    assert np.array_equal(a.xy, b.xy) and np.array_equal(a.descriptors, b.descriptors)
+    map_img, live_img = shifted_pair(23, base=bright)
+    assert lit.align(map_img, live_img).shift == plain.align(map_img, live_img).shift
+
+
 def test_a_half_dark_image_keeps_its_keypoints_in_the_lit_half(texture):
     img = half_dark(texture[:, :1024])
     plain = make_method("star-brief").prepare(img)
