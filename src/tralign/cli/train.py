@@ -40,10 +40,6 @@ def train_command(
     copies: int = typer.Option(
         2, min=1, help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored."
     ),
-    adapter: bool = typer.Option(False, help="xfeat: add a trained residual 3x3 adapter on the frozen features."),
-    augment_conditions: str = typer.Option(
-        "", help="--cache-features: render the extra copies under these synthetic conditions (comma-separated, e.g. night,fog)."
-    ),
 ) -> None:
     """Train a Siamese aligner on annotated pairs (plus synthetic shifted copies) into OUT."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
@@ -57,8 +53,6 @@ def train_command(
         args["weights"] = str(vgg16_weights.resolve())
     if channels:
         args["channels"] = channels
-    if adapter:
-        args["adapter"] = True
     cfg = TrainConfig(
         datasets=[str(d.resolve()) for d in dataset], protocol=protocol, backbone=backbone, backbone_args=args,
         epochs=epochs, batch_size=batch_size, lr=lr, val_split=val_split, seed=seed, threshold=threshold,
@@ -74,8 +68,7 @@ def train_command(
         if cache_features:
             from tralign.nn.frozen import train_head
 
-            conditions = tuple(c.strip() for c in augment_conditions.split(",") if c.strip())
-            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress, conditions=conditions)
+            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress)
         else:
             info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
     val = info["validation"]

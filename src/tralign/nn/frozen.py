@@ -20,7 +20,6 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -46,11 +45,10 @@ ViewKey = tuple[Path, int, bool]
 
 def cache_views(
     model: SiameseModel, bank: ImageBank, paths: list[Path], copies: int, seed: int,
-    progress: Callable[[str, int, int], None] | None = None, conditions: tuple[str, ...] = (),
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[ViewKey, torch.Tensor]:  # fmt: skip
     """Frozen features ``(C, h, w)`` of every view of every image: copy 0 is the image itself,
-    the others are perturbed as in ``tralign.nn.train`` (strength 0.5) or, with ``conditions``,
-    rendered under one of them (see :func:`condition_view`); each also mirrored."""
+    the others are perturbed as in ``tralign.nn.train`` (strength 0.5); each also mirrored."""
     frozen = getattr(model.backbone, "frozen_features", None)
     if frozen is None:
         raise ConfigError(f"backbone {model.config.backbone!r} is not frozen: its features cannot be cached")
@@ -59,10 +57,7 @@ def cache_views(
     for i, path in enumerate(paths):
         img, _ = bank.get(path)
         rng = np.random.default_rng([seed, i])  # per image: the cache does not depend on the order
-        if conditions:
-            views = [img] + [condition_view(path, img.shape, conditions, rng) for _ in range(copies - 1)]
-        else:
-            views = [img] + [perturb(img, rng, 0.5) for _ in range(copies - 1)]
+        views = [img] + [perturb(img, rng, 0.5) for _ in range(copies - 1)]
         with torch.inference_mode():
             for c, view in enumerate(views):
                 for mirrored in (False, True):
@@ -73,26 +68,9 @@ def cache_views(
     return cache
 
 
-#: severities of the condition-augmented views, drawn uniformly (the benchmark reports 0.3, 0.6, 0.9)
-CONDITION_SEVERITY = (0.2, 1.0)
-
-
-def condition_view(path: Path, shape: tuple[int, ...], conditions: tuple[str, ...], rng: np.random.Generator) -> np.ndarray:
-    """The image at ``path`` rendered under a random one of ``conditions`` (``tralign.datasets.conditions``)
-    at a random severity in :data:`CONDITION_SEVERITY`, at full resolution and in grey as the
-    evaluation renders it for a grey method, then resized to the network's input ``shape``."""
-    from tralign.datasets.conditions import CONDITIONS, _canonical
-    from tralign.images import load_image
-
-    name = _canonical(conditions[int(rng.integers(len(conditions)))])
-    severity = float(rng.uniform(*CONDITION_SEVERITY))
-    rendered = CONDITIONS[name](load_image(path), np.random.default_rng(rng.integers(2**63)), severity=severity)
-    return cv2.resize(rendered, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-
-
 def _embed(model: SiameseModel, feats: torch.Tensor) -> torch.Tensor:
     # what SiameseModel.embed does after the frozen part
-    return F.normalize(model.backbone.head(feats), dim=1, eps=1e-6)
+    return F.normalize(model.backbone.project(feats), dim=1, eps=1e-6)
 
 
 def _head_batch(
@@ -141,20 +119,11 @@ def evaluate_items(model: SiameseModel, items: list[Any], cfg: TrainConfig) -> d
 
 
 def train_head(
-    cfg: TrainConfig,
-    out: str | Path,
-    copies: int = 2,
-    command: str = "",
-    progress: Callable[[str, int, int], None] | None = None,
-    conditions: tuple[str, ...] = (),
+    cfg: TrainConfig, out: str | Path, copies: int = 2, command: str = "", progress: Callable[[str, int, int], None] | None = None
 ) -> dict[str, Any]:
-    """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``;
-    with ``conditions``, the ``copies - 1`` extra views of each training image are synthetic-condition
-    renditions of it (training images only: augmentation, never the evaluation's pairs)."""
+    """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``."""
     if copies < 1:
         raise ConfigError("copies must be >= 1")
-    if conditions and copies < 2:
-        raise ConfigError("condition augmentation needs copies >= 2 (copy 0 is the image itself)")
     cfg = replace(cfg, synthetic_ratio=0.0)  # not used here (see the module docstring): say so in training.json
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -171,7 +140,7 @@ def train_head(
     bank = ImageBank(model.input_height, model.stride)
     started = time.time()
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
-    cache = cache_views(model, bank, paths, copies, cfg.seed, progress, conditions=tuple(conditions))
+    cache = cache_views(model, bank, paths, copies, cfg.seed, progress)
     cache_seconds = time.time() - started
     val_items = _items(val_pairs, bank, cache, copies, None)
     history: list[dict[str, float]] = []
@@ -193,13 +162,7 @@ def train_head(
     info = {
         "command": command,
         "training": asdict(cfg),
-        "feature_cache": {
-            "copies": copies,
-            "mirrored": True,
-            "synthetic_pairs": 0,
-            "cache_seconds": round(cache_seconds, 1),
-            **({"conditions": list(conditions), "condition_severity": list(CONDITION_SEVERITY)} if conditions else {}),
-        },
+        "feature_cache": {"copies": copies, "mirrored": True, "synthetic_pairs": 0, "cache_seconds": round(cache_seconds, 1)},
         "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
