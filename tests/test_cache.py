@@ -136,3 +136,7 @@ def test_a_fusion_reuses_its_members_entries_and_stores_no_tuple_of_them(cached_
     assert _rows(tmp_path / "shared").equals(_rows(tmp_path / "plain"))
     added = {p.name for p in (tmp / "cache").iterdir()} - before
     assert len(added) == 1  # ncc's entries; none for the fused tuple
+    assert shared.cache.images_from_disk == 0  # ncc's part of every image was computed
+    again = evaluate([ds], [spec], tmp_path / "again", cache_dir=tmp / "cache")
+    assert again.cache.images_from_disk == 20 and again.cache.images_prepared == 0
+    assert _rows(tmp_path / "again").equals(_rows(tmp_path / "plain"))

@@ -107,12 +107,14 @@ class SharedBase:
     Entries are those the base method itself writes (same key: pixels + the base
     configuration), so ``sift``, ``sift+sky`` and ``sift+selsearch`` compute each image's
     features once. ``loaded_ms`` adds up what the features read from disk took when they were
-    computed, for the pair's prepare time. Everything else is the base aligner's own.
+    computed, for the pair's prepare time; ``computed`` says whether any were not on disk.
+    Everything else is the base aligner's own.
     """
 
     def __init__(self, base: Aligner, disk: DiskCache):
         self._base, self._disk = base, disk
         self.loaded_ms = 0.0
+        self.computed = False
 
     def prepare(self, img: np.ndarray) -> Any:
         config = plain_config(self._base)
@@ -121,6 +123,7 @@ class SharedBase:
         if isinstance(stored, PreparedImage):
             self.loaded_ms += stored.ms
             return stored.value
+        self.computed = True
         start = time.perf_counter()
         value = self._base.prepare(img)
         self._disk.store(entry, PreparedImage(value, (time.perf_counter() - start) * 1000), config)
@@ -189,7 +192,11 @@ def prepare_image(
     if disk is None:
         return _prepare(aligner, [], img)
     if fused_members(aligner):  # the members' own entries hold it all
-        return _prepare(*with_shared_base(aligner, disk), img)
+        view, parts = with_shared_base(aligner, disk)
+        item = _prepare(view, parts, img)
+        if isinstance(item, PreparedImage) and not any(part.computed for part in parts):
+            item = replace(item, source="disk")  # counted as a disk hit, like any other method's
+        return item
     config = plain_config(aligner)
     entry = disk.entry(config, img)
     stored = disk.load(entry)
