@@ -140,3 +140,20 @@ def test_a_fusion_reuses_its_members_entries_and_stores_no_tuple_of_them(cached_
     again = evaluate([ds], [spec], tmp_path / "again", cache_dir=tmp / "cache")
     assert again.cache.images_from_disk == 20 and again.cache.images_prepared == 0
     assert _rows(tmp_path / "again").equals(_rows(tmp_path / "plain"))
+
+
+def test_a_fusion_sharing_one_xfeat_pass_is_cached_whole_and_answers_as_uncached(tmp_path):
+    from tralign.evaluation.tasks import fused_members
+    from tralign.methods import make_method
+
+    fused = make_method("fuse:cascade=none")
+    if fused.shared_xfeat is None:
+        pytest.skip("the fuse preset shares no XFeat pass here")
+    assert fused_members(fused) == [] and len(fused_members(make_method("fuse:members=star-brief|ncc"))) == 2
+    ds = open_dataset(sample_path())
+    plain = evaluate([ds], ["fuse"], tmp_path / "plain")
+    first = evaluate([ds], ["fuse"], tmp_path / "first", cache_dir=tmp_path / "cache")
+    second = evaluate([ds], ["fuse"], tmp_path / "second", cache_dir=tmp_path / "cache")
+    assert second.cache.images_from_disk == 20 and plain.attempted == first.attempted == second.attempted
+    for run in ("first", "second"):
+        assert _rows(tmp_path / run).equals(_rows(tmp_path / "plain"))

@@ -157,7 +157,13 @@ def with_shared_base(aligner: Aligner, disk: DiskCache) -> tuple[Aligner, list[S
 
 
 def fused_members(aligner: Aligner) -> list[Aligner]:
-    """A fusion's members (each cached under its own entries, the fusion's tuple of them not again), else []."""
+    """A fusion's members (each cached under its own entries, the fusion's tuple of them not again), else [].
+
+    Not for a fusion whose members share one XFeat pass (``shared_xfeat``): a member prepared from
+    the shared features is not bit-identical to the member preparing alone, so such a fusion is
+    cached whole, as any method, and a cached run gives exactly the uncached run's answers."""
+    if getattr(aligner, "shared_xfeat", None) is not None:
+        return []
     members = getattr(aligner, "members", None)
     if isinstance(members, list) and members and all(isinstance(m, Aligner) for m in members):
         return members
