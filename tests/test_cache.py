@@ -118,3 +118,42 @@ def test_cli_evaluate_with_cache_reports_disk_hits(tmp_path):
     second = runner.invoke(app, [*args, "-o", str(tmp_path / "b")])
     assert first.exit_code == 0 and second.exit_code == 0, first.output + second.output
     assert "20 prepared" in first.output and "0 prepared, 20 from the disk cache" in second.output
+
+
+def test_a_fusion_reuses_its_members_entries_and_stores_no_tuple_of_them(cached_runs, monkeypatch, tmp_path):
+    from tralign.methods.features.aligner import FeatureAligner
+
+    tmp, _, _ = cached_runs
+    ds = open_dataset(sample_path())
+    spec = "fuse:members=star-brief|ncc"
+    plain = evaluate([ds], [spec], tmp_path / "plain")
+    calls = []
+    original = FeatureAligner.prepare
+    monkeypatch.setattr(FeatureAligner, "prepare", lambda self, img: calls.append(1) or original(self, img))
+    before = {p.name for p in (tmp / "cache").iterdir()}
+    shared = evaluate([ds], [spec], tmp_path / "shared", cache_dir=tmp / "cache")  # star-brief's entries
+    assert calls == [] and shared.attempted == plain.attempted == 10
+    assert _rows(tmp_path / "shared").equals(_rows(tmp_path / "plain"))
+    added = {p.name for p in (tmp / "cache").iterdir()} - before
+    assert len(added) == 1  # ncc's entries; none for the fused tuple
+    assert shared.cache.images_from_disk == 0  # ncc's part of every image was computed
+    again = evaluate([ds], [spec], tmp_path / "again", cache_dir=tmp / "cache")
+    assert again.cache.images_from_disk == 20 and again.cache.images_prepared == 0
+    assert _rows(tmp_path / "again").equals(_rows(tmp_path / "plain"))
+
+
+def test_a_fusion_sharing_one_xfeat_pass_is_cached_whole_and_answers_as_uncached(tmp_path):
+    from tralign.evaluation.tasks import fused_members
+    from tralign.methods import make_method
+
+    fused = make_method("fuse:cascade=none")
+    if fused.shared_xfeat is None:
+        pytest.skip("the fuse preset shares no XFeat pass here")
+    assert fused_members(fused) == [] and len(fused_members(make_method("fuse:members=star-brief|ncc"))) == 2
+    ds = open_dataset(sample_path())
+    plain = evaluate([ds], ["fuse"], tmp_path / "plain")
+    first = evaluate([ds], ["fuse"], tmp_path / "first", cache_dir=tmp_path / "cache")
+    second = evaluate([ds], ["fuse"], tmp_path / "second", cache_dir=tmp_path / "cache")
+    assert second.cache.images_from_disk == 20 and plain.attempted == first.attempted == second.attempted
+    for run in ("first", "second"):
+        assert _rows(tmp_path / run).equals(_rows(tmp_path / "plain"))
