@@ -54,6 +54,7 @@ nav:
       - Siamese networks: snn.md
       - Fusion and confidence: fusion-confidence.md
       - Experiences and neighbours: experiences.md
+      - Night and bad light: night.md
   - Evaluation:
       - Results: results.md
       - Robustness: robustness.md
