@@ -33,6 +33,14 @@ writes (its ``rows`` and ``machine``):
 ``columns`` (default: every key of the first row) picks the row keys; a line naming the
 machine and its load average before and after follows the table.
 
+Paired comparisons have theirs, for the JSON that ``tralign compare RUN --format json`` writes
+(one row per compared method and group: failure rates, their paired difference and its
+cluster-bootstrap interval, the median difference and its interval, the verdict):
+
+    <!-- compare-table: files=results/a.json,results/b.json -->
+    ...
+    <!-- /compare-table -->
+
 The robustness benchmark has its own marker, for the JSON that ``tralign robustness summary RUN
 --json FILE`` writes (and for ``tralign robustness parameters --json FILE``):
 
@@ -72,6 +80,7 @@ HEADERS = {
     "rmse": "RMSE px",
     "std": "std px",
     "fail_rate": "fail % (>35 px)",
+    "fail_rate_ci": "fail % 95% CI",
     "coverage": "coverage %",
     "ms_per_pair": "ms/pair",
     "aurc": "AURC %",
@@ -83,6 +92,12 @@ DEFAULT_COLUMNS = ["n", "n_estimated", "mean", "median", "rmse", "fail_rate", "c
 
 BENCH_MARKER = re.compile(
     r"^<!-- bench-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- bench-table:).)*?)<!-- /bench-table -->\n?)?", re.S | re.M
+)
+
+
+COMPARE_MARKER = re.compile(
+    r"^<!-- compare-table: (?P<spec>[^\n]*?) -->\n(?:(?P<body>(?:(?!<!-- compare-table:).)*?)<!-- /compare-table -->\n?)?",
+    re.S | re.M,
 )
 
 
@@ -158,6 +173,14 @@ def _cell(key: str, value: Any) -> str:
     return f"{value:.1f}"
 
 
+def _ci_cell(row: dict[str, Any]) -> str:
+    """The failure rate's interval of a summary made with ``--ci`` (``tralign summary --ci``)."""
+    low, high = row.get("fail_rate_lo"), row.get("fail_rate_hi")
+    if low is None or high is None or low != low or high != high:
+        return "–"
+    return f"[{100 * low:.1f}, {100 * high:.1f}]"
+
+
 def render(spec_text: str, docs: Path = DOCS) -> str:
     spec = parse_spec(spec_text)
     files = [f.strip() for f in spec["files"].split(",")]
@@ -199,7 +222,7 @@ def render(spec_text: str, docs: Path = DOCS) -> str:
         cells = [f"`{shown}`".replace("|", "\\|")] + ([label or ""] if labelled else [])
         for summary in summaries:
             row = summary.get(method, {})
-            cells += [_cell(c, row.get(c)) for c in columns]
+            cells += [_ci_cell(row) if c == "fail_rate_ci" else _cell(c, row.get(c)) for c in columns]
         if bench:
             times = bench["median_ms_per_pair"]
             ms, ref = times.get(method, times.get(shown)), times.get(bench["reference"])
@@ -251,6 +274,56 @@ def render_bench(spec: str, docs: Path = DOCS) -> str:
     return "\n".join(lines) + "\n\n"
 
 
+def _interval(low: Any, high: Any, scale: float, digits: int) -> str:
+    if low is None or high is None:
+        return "–"
+    return f"[{scale * low:+.{digits}f}, {scale * high:+.{digits}f}]"
+
+
+def render_compare(spec: str, docs: Path = DOCS) -> str:
+    """The Markdown table of one ``compare-table`` marker (``files=`` paired-comparison JSON;
+    ``names=`` labels each file's rows in the first column instead of their data set)."""
+    items = {}
+    for item in filter(None, (p.strip() for p in spec.split("|"))):
+        key, sep, value = (p.strip() for p in item.partition("="))
+        items[key] = value
+        if not sep or key not in ("files", "names"):
+            raise TableError(f"compare-table marker {spec!r}: expected files=... [| names=...]")
+    if "files" not in items:
+        raise TableError(f"compare-table marker {spec!r}: expected files=...")
+    files = [f.strip() for f in items["files"].split(",")]
+    names = [n.strip() for n in items["names"].split(",")] if "names" in items else [None] * len(files)
+    if len(names) != len(files):
+        raise TableError(f"compare-table marker {spec!r}: {len(files)} files but {len(names)} names")
+    lines = [
+        "| data set | baseline | method | pairs | fail % baseline | fail % method | Δ fail % [95% CI] | "
+        "Δ median px [95% CI] | intervals over | verdict |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for name, shown in zip(files, names, strict=True):
+        try:
+            rows = json.loads((docs / name).read_text())
+            for r in rows:
+                fail_d = "–" if r.get("fail_diff") is None else f"{100 * r['fail_diff']:+.1f}"
+                median_d = "–" if r.get("median_diff") is None else f"{r['median_diff']:+.1f}"
+                cells = [
+                    (shown or r["dataset"]) + ("" if r.get("group", "all") == "all" else f" ({r['group']})"),
+                    f"`{r['baseline']}`",
+                    f"`{r['method']}`",
+                    str(r["n"]),
+                    _cell("fail_rate", r.get("fail_baseline")),
+                    _cell("fail_rate", r.get("fail_method")),
+                    f"{fail_d} {_interval(r.get('fail_diff_lo'), r.get('fail_diff_hi'), 100, 1)}",
+                    f"{median_d} {_interval(r.get('median_diff_lo'), r.get('median_diff_hi'), 1, 1)}",
+                    str(r.get("ci_clusters", "")),
+                    str(r.get("verdict", "")).replace("|", "\\|"),
+                ]
+                lines.append("| " + " | ".join(cells) + " |")
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise TableError(f"{docs / name}: not a comparison written by tralign compare --format json ({err})") from None
+    return "\n".join(lines) + "\n\n"
+
+
 def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = False) -> str:
     """Every marker followed by its generated table (and the end marker when ``keep_end_marker``)."""
 
@@ -270,7 +343,13 @@ def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = Fal
         return f"<!-- robustness-table: {match.group('spec')} -->\n{generated}{end}"
 
     markdown = ROBUSTNESS_MARKER.sub(robustness_table, markdown)
-    return BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown))
+
+    def compare_table(match: re.Match[str]) -> str:
+        generated = render_compare(match.group("spec"), docs)
+        end = "<!-- /compare-table -->\n" if keep_end_marker or match.group("body") is not None else ""
+        return f"<!-- compare-table: {match.group('spec')} -->\n{generated}{end}"
+
+    return COMPARE_MARKER.sub(compare_table, BENCH_MARKER.sub(bench_table, MARKER.sub(table, markdown)))
 
 
 # --- the robustness benchmark ---------------------------------------------------------------

@@ -236,6 +236,20 @@ def test_the_site_builds_offline_with_strict_checks(tmp_path):
     assert (tmp_path / "site" / "api" / "index.html").read_text().count("doc-object") > 5  # docstrings rendered
 
 
+def test_comparison_tables_come_from_the_compare_json(docs):
+    row = {"dataset": "d", "group": "all", "baseline": "fuse", "method": "fuse [multi-experience]", "n": 330}
+    row |= {"fail_baseline": 0.012, "fail_method": 0.003, "fail_diff": -0.009, "fail_diff_lo": -0.015, "fail_diff_hi": -0.003}
+    row |= {"median_diff": -0.31, "median_diff_lo": -1.1, "median_diff_hi": -0.2, "ci_clusters": "5 places", "verdict": "fewer"}
+    (docs / "results" / "cmp.json").write_text(json.dumps([row]))
+    text = hooks.replace_tables("<!-- compare-table: files=results/cmp.json -->\nold\n<!-- /compare-table -->\n", docs)
+    lines = text.splitlines()
+    assert lines[-1] == "<!-- /compare-table -->" and "old" not in text
+    expected = "| d | `fuse` | `fuse [multi-experience]` | 330 | 1.2 | 0.3 | -0.9 [-1.5, -0.3] | -0.3 [-1.1, -0.2] | 5 places |"
+    assert expected in text
+    with pytest.raises(hooks.TableError):
+        hooks.render_compare("files=results/a.json", docs)  # a summary, not a comparison
+
+
 def _robustness_json(docs, name="r.json"):
     from robustness_helpers import toy_results
     from tralign.evaluation.robustness_summary import robustness_summary, summary_record
@@ -303,6 +317,27 @@ def test_a_newcomer_is_told_how_to_reach_tralign_and_the_data():
     assert "activate" in demo  # `make demo` ends by saying how to type `tralign`
     nav = (REPO / "mkdocs.yml").read_text()
     assert "first-hour.md" in nav
+
+
+def test_the_failure_rate_interval_comes_from_a_summary_made_with_ci(docs):
+    rows = [{"dataset": "d", "method": "fuse", "group": "all", "fail_rate": 0.006, "fail_rate_lo": 0.0, "fail_rate_hi": 0.015}]
+    (docs / "results" / "ci.json").write_text(json.dumps([*rows, {"dataset": "d", "method": "ncc", "group": "all"}]))
+    lines = hooks.render("files=results/ci.json | rows=fuse,ncc | columns=fail_rate,fail_rate_ci", docs).splitlines()
+    assert lines[0] == "| method | fail % (>35 px) | fail % 95% CI |"
+    assert lines[2:] == ["| `fuse` | 0.6 | [0.0, 1.5] |", "| `ncc` | – | – |"]  # no interval: never invented
+
+
+def test_comparison_rows_are_named_by_file(docs):
+    row = {"dataset": "d", "group": "all", "baseline": "fuse", "method": "fuse [multi-experience]", "n": 330, "verdict": "fewer"}
+    (docs / "results" / "cmp.json").write_text(json.dumps([row]))
+    (docs / "results" / "cmp2.json").write_text(json.dumps([row | {"method": "fuse [sequence]"}]))
+    named = hooks.render_compare("files=results/cmp.json,results/cmp2.json | names=Michigan,Stromovka night", docs)
+    assert (
+        "| Michigan | `fuse` | `fuse [multi-experience]` |" in named
+        and "| Stromovka night | `fuse` | `fuse [sequence]` |" in named
+    )
+    with pytest.raises(hooks.TableError):
+        hooks.render_compare("files=results/cmp.json | names=a,b", docs)
 
 
 def test_the_robustness_page_shows_the_figures_of_every_method_in_its_summaries():
