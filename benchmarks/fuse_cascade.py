@@ -14,9 +14,11 @@ no estimate) and the full fusion's does not. On the fitting set (both conditions
 model of the loss probability against the first stage's confidence is fitted (maximum
 likelihood); the threshold is the confidence where that probability falls to ``--risk``
 (1/1000, fixed before looking at the results). Each set's threshold is used on the other set
-(leave-one-data-set-out). The shipped default is the larger of the two, rounded up to two
+(leave-one-data-set-out). The fitted threshold is the larger of the two, rounded up to two
 decimals: a higher threshold stops on a subset of the frames a lower one stops on, so where
-the lower one lost no pair, the default cannot either. Cost per live frame: the first stage's
+the lower one lost no pair, it cannot either. It becomes fuse's default only if each set's
+threshold lost no pair on the other set; otherwise the default runs every member
+(``default_threshold`` null). Cost per live frame: the first stage's
 time, plus the second's on the frames that go on.
 """
 
@@ -173,13 +175,16 @@ def main() -> None:
     for d in SETS:
         other = next(s for s in SETS if s != d)
         for c in CONDITIONS:
-            for rule, threshold in ((f"fitted on {other}", fits[other]["threshold"]), ("default", default)):
+            for rule, threshold in ((f"fitted on {other}", fits[other]["threshold"]), ("larger fit", default)):
                 rows.append({"dataset": d, "condition": c, "threshold_from": rule, **outcome(data[f"{d}/{c}"], threshold)})
     columns = ["dataset", "condition", "threshold_from", "threshold", "stopped_early", "fail_pct_fuse", "fail_pct_cascade"]
     columns += ["lost", "gained", "ms_fuse", "ms_cascade"]
     print(table(rows, columns))
-    print("fits:", json.dumps(fits), "default:", default)
-    finish("fuse-cascade", {"risk": args.risk, "fits": fits, "default_threshold": default, "rows": rows}, args.json, started)
+    lodo_lost = sum(r["lost"] for r in rows if r["threshold_from"].startswith("fitted on"))
+    shipped = default if lodo_lost == 0 else None
+    print("fits:", json.dumps(fits), "larger fit:", default, "lost with the other set's threshold:", lodo_lost, "default:", shipped)
+    summary = {"risk": args.risk, "fits": fits, "fitted_threshold": default, "pairs_lost_leave_one_out": lodo_lost}
+    finish("fuse-cascade", {**summary, "default_threshold": shipped, "rows": rows}, args.json, started)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from tralign.api import load_method  # noqa: E402
 from tralign.errors import ConfigError  # noqa: E402
 from tralign.methods import make_method  # noqa: E402
 from tralign.methods.fuse_stages import SKIPPED, SharedXFeat, parse_thresholds  # noqa: E402
-from tralign.methods.fusion import CASCADE  # noqa: E402
+from tralign.methods.fusion import FITTED_CASCADE  # noqa: E402
 from tralign.types import Estimate  # noqa: E402
 
 
@@ -28,9 +28,10 @@ def _same(a: Estimate, b: Estimate) -> bool:
     return a.shift == b.shift and a.confidence == b.confidence and a.reason == b.reason
 
 
-def test_the_default_cascade_is_only_for_the_evidence_it_was_fitted_on():
-    assert make_method("fuse").cascade == (CASCADE,)
-    assert make_method("fuse:share_xfeat=false").cascade == (CASCADE,)
+def test_the_default_runs_every_member_and_the_fitted_cascade_is_asked_for():
+    # off by default: the threshold fitted on Michigan lost a Stromovka pair (docs/results/fuse-cascade.json)
+    assert make_method("fuse").cascade is None and make_method("fuse:share_xfeat=false").cascade is None
+    assert make_method(f"fuse:cascade={FITTED_CASCADE}").cascade == (FITTED_CASCADE,)
     assert make_method("fuse").stages == [(1, 2), (0,)]  # the XFeat pair, then STAR/BRIEF
     for spec in ("fuse:weights=1|1|2", "fuse:members=grief-star-brief|snn-xfeat", "fuse:normalise=peak", "fuse:cascade=none"):
         assert make_method(spec).cascade is None

@@ -98,8 +98,8 @@ def test_a_member_takes_its_own_modifier_with_an_ampersand():
     assert fused.members[0].inner.feature_config.n_features == 300
 
 
-def test_a_weighting_other_than_fixed_turns_the_fitted_cascade_off():
-    assert make_method("fuse").cascade is not None and make_method("fuse:weighting=fixed").cascade is None
+def test_a_weighting_other_than_fixed_runs_without_a_cascade():
+    assert make_method("fuse:weighting=fixed").cascade is None
     fused = make_method("fuse:weighting=confidence")
     assert fused.cascade is None and fused.weighting == "confidence"
 
