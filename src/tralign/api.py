@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import bisect
 import csv
+import math
+import numbers
 import re
 import threading
 from dataclasses import dataclass, field
@@ -162,6 +164,27 @@ class Place:
         return load_image(self.path, color=color)
 
 
+def check_distances(places: list[Place]) -> None:
+    """A DataError naming the place's file unless every distance is a finite number: a map
+    place at ``nan`` m (an image named ``nan.jpg``) sorts anywhere and makes :meth:`Map.at`
+    pick the wrong place."""
+    for place in places:
+        if not isinstance(place.distance, numbers.Real) or not math.isfinite(place.distance):
+            raise DataError(f"map place distance {place.distance!r} is not a finite number of metres", path=place.path)
+
+
+def _consolidated_rows(csv_path: Path) -> list[dict[str, Any]]:
+    """The rows of a map's ``consolidated.csv`` (a regular file, UTF-8), or a DataError naming it."""
+    import io
+
+    from tralign.files import read_text
+
+    try:
+        return list(csv.DictReader(io.StringIO(read_text(csv_path), newline="")))
+    except csv.Error as err:
+        raise DataError(f"unreadable CSV: {err}", path=csv_path) from None
+
+
 class Map:
     """Map places ordered by distance; :meth:`at` picks the nearest one (as BearNav's map
     preprocessor does).
@@ -180,6 +203,7 @@ class Map:
     def __init__(self, places: list[Place]):
         if not places:
             raise DataError("a map needs at least one place")
+        check_distances(places)
         self.places = sorted(places, key=lambda p: p.distance)
         for i, place in enumerate(self.places):
             place.index = i
@@ -209,6 +233,8 @@ class Map:
     @classmethod
     def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> Map:
         folder = Path(folder)
+        if not isinstance(spacing_m, numbers.Real) or not math.isfinite(spacing_m) or spacing_m <= 0:
+            raise ConfigError(f"spacing_m must be a finite number of metres > 0, not {spacing_m!r}")
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
         if (folder / "consolidated.csv").is_file():
@@ -226,15 +252,16 @@ class Map:
     @classmethod
     def _from_consolidated(cls, folder: Path, traversal: str | None) -> Map:
         csv_path = folder / "consolidated.csv"
-        with csv_path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-        if not rows or "distance_m" not in rows[0]:
-            raise DataError("no distance_m column (write the map with `tralign import-bag`)", path=csv_path)
+        rows = _consolidated_rows(csv_path)
+        if not rows or any(column not in rows[0] for column in ("distance_m", "traversal", "image")):
+            raise DataError("no distance_m, traversal or image column (write the map with `tralign import-bag`)", path=csv_path)
         name = traversal or rows[0]["traversal"]
         places = []
         for line, row in enumerate(rows, start=2):
             if row["traversal"] != name:
                 continue
+            if not isinstance(row["image"], str) or not isinstance(row["distance_m"], str):
+                raise DataError("row has fewer fields than the header", path=csv_path, line=line)
             try:
                 distance = float(row["distance_m"])
             except ValueError:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import stat
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -11,21 +14,28 @@ import cv2
 import numpy as np
 
 from tralign.errors import DataError
+from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
 
 
 def load_image(path: str | Path, color: bool = False) -> np.ndarray:
-    """Read an image as uint8 grayscale (H, W) or BGR colour (H, W, 3)."""
+    """Read an image as uint8 grayscale (H, W) or BGR colour (H, W, 3).
+
+    Only a regular file of at most :data:`~tralign.files.MAX_IMAGE_BYTES` is read (a FIFO, a
+    device or a huge sparse file is an input error, never a hang or a ``MemoryError``).
+    """
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path) or (path.is_symlink() and not path.exists()):
         raise DataError("image file not found", path=path)
     if path.suffix.lower() in FILESTORAGE_EXTENSIONS:
         return _load_filestorage_image(path, color)
     try:
-        data = np.fromfile(str(path), dtype=np.uint8)
+        data = np.fromfile(str(path), dtype=np.uint8) if _is_plain_file(path) else None
     except OSError as err:  # permissions, I/O errors: the input's fault, not the method's
         raise DataError(f"cannot read image: {err.strerror or err}", path=path) from None
+    if data is None:
+        data = np.frombuffer(read_bytes(path, MAX_IMAGE_BYTES, "image"), np.uint8)
     if data.size == 0:
         raise DataError("empty image file (0 bytes)", path=path)
     try:
@@ -35,6 +45,56 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
     return img
+
+
+def _is_plain_file(path: Path) -> bool:
+    """A regular file within the size limit, which ``np.fromfile`` may read whole; anything
+    else goes through :func:`~tralign.files.read_bytes`, which refuses it with the reason."""
+    try:
+        info = path.stat()
+    except OSError:
+        return False
+    return stat.S_ISREG(info.st_mode) and info.st_size <= MAX_IMAGE_BYTES
+
+
+def image_header_size(path: str | Path) -> tuple[int, int] | None:
+    """``(width, height)`` from an image file's header, without decoding its pixels; None when
+    the header cannot be read here (an unknown format, a FileStorage file, a file that is not
+    there: the decoder then says what is wrong)."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return None
+    try:
+        f = open_regular(path, MAX_IMAGE_BYTES, "image")
+    except DataError:
+        return None
+    with f, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Pillow's DecompressionBombWarning: the caller decides
+        try:
+            with Image.open(f) as im:
+                return int(im.size[0]), int(im.size[1])
+        except Image.DecompressionBombError as err:  # over twice Pillow's own bound: no size given
+            pixels = re.search(r"\((\d+) pixels\)", str(err))
+            return (int(pixels.group(1)), 1) if pixels else (1 << 40, 1)
+        except Exception:  # not a format Pillow knows, or a damaged header
+            return None
+
+
+def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
+    """A DataError naming ``path`` when its header says it has more than ``max_pixels`` pixels,
+    before it is decoded (a 0.9 MB 30000x30000 PNG decodes to 1.9 GB)."""
+    if not max_pixels:
+        return
+    size = image_header_size(path)
+    if size is None or size[0] * size[1] <= max_pixels:
+        return
+    shown = f"{size[0]}x{size[1]}" if size[1] > 1 else f"{size[0]} pixels"
+    raise DataError(
+        f"image is {shown} ({size[0] * size[1] / 1e6:.1f} MP, from its header), above the limit of {max_pixels / 1e6:.1f} MP; "
+        "downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
+        path=path,
+    )
 
 
 def freeze_arrays(value: Any) -> Any:
@@ -66,36 +126,57 @@ FILESTORAGE_EXTENSIONS = (".yaml", ".yml", ".xml")
 #: written by OpenCV nest a handful of levels, so anything deeper is refused unparsed.
 MAX_FILESTORAGE_NESTING = 200
 MAX_FILESTORAGE_BYTES = 1 << 30
-_BLOCK_PREFIX = re.compile(rb"^[ \t\-?:]*", re.MULTILINE)
+#: a line's block-nesting prefix (indentation, compact "- - -", "? :"), after a newline
+_BLOCK_PREFIX = re.compile(rb"(?<=\n)[ \t\-?:]+")
+_CHUNK_BYTES = 4 << 20
 
 
 def check_filestorage(path: Path) -> None:
     """Raise DataError when ``path`` is too large or nests too deeply to hand to OpenCV.
 
-    The depth is over-estimated (brackets inside quoted strings count too), which can only
-    refuse a strange file, never let a dangerous one through.
+    OpenCV chooses the parser (YAML, XML or JSON) from the file's first bytes, not from its
+    name, so the depth is measured the way each parser would nest, whatever the extension
+    says: XML elements, YAML/JSON flow brackets and YAML block indentation. The depth is
+    over-estimated (brackets inside quoted strings count too), which can only refuse a
+    strange file, never let a dangerous one through. The file is read in blocks of 4 MB: a
+    1 GB file costs tens of MB here, not ten times its size.
     """
     try:
-        size = path.stat().st_size
-        if size > MAX_FILESTORAGE_BYTES:
-            raise DataError(f"OpenCV FileStorage file of {size} bytes is over the {MAX_FILESTORAGE_BYTES}-byte limit", path=path)
-        data = path.read_bytes()
+        with open_regular(path, MAX_FILESTORAGE_BYTES, "OpenCV FileStorage file") as f:
+            depth = _filestorage_depth(f)
     except OSError as err:
         raise DataError(f"cannot read file: {err.strerror or err}", path=path) from None
-    raw = np.frombuffer(data, np.uint8)
-    if path.suffix.lower() == ".xml":
-        opens = (raw[:-1] == ord("<")) & ((raw[1:] != ord("/")) & (raw[1:] != ord("?")) & (raw[1:] != ord("!")))
-        closes = ((raw[:-1] == ord("<")) & (raw[1:] == ord("/"))) | ((raw[:-1] == ord("/")) & (raw[1:] == ord(">")))
-        depth = int(np.cumsum(opens.astype(np.int64) - closes).max(initial=0))
-    else:
-        flow = (raw == ord("[")).astype(np.int64) + (raw == ord("{")) - (raw == ord("]")) - (raw == ord("}"))
-        # block nesting (indentation, compact "- - -") is bounded by the prefix of the line
-        block = max((len(m.group()) for m in _BLOCK_PREFIX.finditer(data)), default=0)
-        depth = max(int(np.cumsum(flow).max(initial=0)), block)
     if depth > MAX_FILESTORAGE_NESTING:
         raise DataError(
             f"OpenCV FileStorage file nests {depth} levels deep (limit {MAX_FILESTORAGE_NESTING}): refused unparsed", path=path
         )
+
+
+def _filestorage_depth(f: Any) -> int:
+    """The deepest nesting any of OpenCV's three parsers would reach in the open file ``f``."""
+    xml = flow = 0  # running depths at the end of the blocks read so far
+    deepest = 0
+    before = b"\n"  # the byte before this block (a newline: the file starts a line)
+    overlap = b"\n"  # the end of the previous block, so a line prefix across blocks is seen whole
+    while True:
+        block = f.read(_CHUNK_BYTES)
+        if not block:
+            return deepest
+        raw = np.frombuffer(before + block, np.uint8)
+        first, second = raw[:-1], raw[1:]  # each byte pair ending in this block, once
+        opens = (first == ord("<")) & (second != ord("/")) & (second != ord("?")) & (second != ord("!"))
+        closes = ((first == ord("<")) & (second == ord("/"))) | ((first == ord("/")) & (second == ord(">")))
+        steps = opens.astype(np.int32) - closes
+        xml_depths = xml + np.cumsum(steps, dtype=np.int64)
+        byte = raw[1:]
+        flow_steps = (byte == ord("[")).astype(np.int32) + (byte == ord("{")) - (byte == ord("]")) - (byte == ord("}"))
+        flow_depths = flow + np.cumsum(flow_steps, dtype=np.int64)
+        deepest = max(deepest, int(xml_depths.max(initial=0)), int(flow_depths.max(initial=0)))
+        # A prefix longer than the overlap was already longer than the limit in the previous block.
+        text = overlap + block
+        deepest = max(deepest, max((m.end() - m.start() for m in _BLOCK_PREFIX.finditer(text)), default=0))
+        xml, flow = int(xml_depths[-1]), int(flow_depths[-1])
+        before, overlap = block[-1:], block[-(MAX_FILESTORAGE_NESTING + 2) :]
 
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
@@ -110,6 +191,8 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
         if not fs.isOpened():
             raise DataError("cannot open OpenCV FileStorage file", path=path)
         img = fs.getNode(node).mat()
+    except (cv2.error, SystemError) as err:  # e.g. an empty or scalar "Image:" node
+        raise DataError(f"no readable {node!r} matrix: {str(err).strip().splitlines()[-1]}", path=path) from None
     finally:
         fs.release()
     if img is None or img.size == 0:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import csv
+import os
+import resource
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -34,3 +38,28 @@ def write_csv(path: Path, rows: list[dict[str, object]], header: list[str] | Non
         writer.writeheader()
         writer.writerows(rows)
     return path
+
+
+def run_bounded(
+    args: list[str], memory_bytes: int = 3 << 30, timeout: float = 120, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """``python ARGS`` in a child process that can neither hang the test run (``timeout``) nor
+    take the machine down (its address space capped at ``memory_bytes`` with RLIMIT_AS): a
+    regression fails the test, it never reaches the OOM killer. A timeout is a failed test too."""
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+
+    # a wide console: rich would wrap a long path in the middle of a file name
+    environment = {**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "1000", **(env or {})}
+    try:
+        return subprocess.run(
+            [sys.executable, *args], capture_output=True, text=True, timeout=timeout, preexec_fn=limit, env=environment
+        )
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"still running after {timeout} s (a hang): {' '.join(args)[:200]}") from None
+
+
+def tralign_bounded(*args: object, memory_bytes: int = 3 << 30, timeout: float = 120) -> subprocess.CompletedProcess:
+    """The ``tralign`` command line, as :func:`run_bounded` runs it."""
+    return run_bounded(["-m", "tralign.cli.main", *map(str, args)], memory_bytes=memory_bytes, timeout=timeout)

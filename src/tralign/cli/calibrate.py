@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
+from tralign.cli.common import number_range
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 
 
@@ -19,8 +20,10 @@ def calibrate_command(
     check: list[Path] = typer.Option([], "--check", help="Run folder(s) of OTHER data to measure the calibration on."),
     dataset: str = typer.Option(None, "--dataset", help="Fit on this data set of the run only (default: all of it)."),
     figure: Path = typer.Option(None, "--figure", help="Write a reliability diagram (PNG + SVG, this path stem)."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Success means |error| <= threshold px."),
-    bins: int = typer.Option(10, help="Equal-width confidence bins of the diagram and the ECE."),
+    threshold: float = typer.Option(
+        DEFAULT_THRESHOLD, help="Success means |error| <= threshold px.", callback=number_range(0, low_open=True)
+    ),
+    bins: int = typer.Option(10, min=1, help="Equal-width confidence bins of the diagram and the ECE."),
 ) -> None:
     """Isotonic fit of METHOD's confidence to the probability that |error| <= threshold on RUN_DIR;
     prints the ECE before and after, on the fitting run and on each --check run (one JSON object).

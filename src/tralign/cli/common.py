@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -32,6 +33,33 @@ CLUSTER_OPTION = typer.Option(
 )
 RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval.")
 SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
+
+
+def number_range(low: float | None = None, high: float | None = None, low_open: bool = False, high_open: bool = False) -> Any:
+    """A typer option callback refusing a value (or any value of a list) that is not a finite
+    number in the range: click's own ``min``/``max`` let ``nan`` through, and ``inf`` or a
+    negative threshold would give a silently wrong number."""
+    shown = " and ".join(
+        part
+        for part in (
+            None if low is None else f"{'>' if low_open else '>='} {low:g}",
+            None if high is None else f"{'<' if high_open else '<='} {high:g}",
+        )
+        if part
+    )
+
+    def check(value: Any) -> Any:
+        for item in value if isinstance(value, (list, tuple)) else [value]:
+            if item is None:
+                continue
+            bad = not math.isfinite(item)
+            bad = bad or (low is not None and (item <= low if low_open else item < low))
+            bad = bad or (high is not None and (item >= high if high_open else item > high))
+            if bad:
+                raise typer.BadParameter(f"must be a finite number{' ' + shown if shown else ''}, not {item:g}")
+        return value
+
+    return check
 
 
 def check_cluster(cluster: str) -> None:

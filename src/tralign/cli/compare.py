@@ -7,7 +7,16 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import CLUSTER_OPTION, CLUSTERS, RESAMPLES_OPTION, SEED_OPTION, Alternative, check_cluster, choices
+from tralign.cli.common import (
+    CLUSTER_OPTION,
+    CLUSTERS,
+    RESAMPLES_OPTION,
+    SEED_OPTION,
+    Alternative,
+    check_cluster,
+    choices,
+    number_range,
+)
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, Table, render
@@ -44,8 +53,14 @@ def compare_command(
         "then median error), or mean, median, rmse, std, fail_rate.",
     ),
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank)."),
-    alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
+    threshold: float = typer.Option(
+        DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank).", callback=number_range(0, low_open=True)
+    ),
+    alpha: float = typer.Option(
+        0.05,
+        help="Significance level: tests that cannot reach it at their n are marked.",
+        callback=number_range(0, 1, low_open=True, high_open=True),
+    ),
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,

@@ -8,10 +8,11 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, throttled_progress
+from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, number_range, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.runner import evaluate
+from tralign.evaluation.store import check_run_folder
 
 
 def run_with_progress(
@@ -48,6 +49,12 @@ def run_with_progress(
         )
     if report.skipped:
         console.print(f"skipped {report.skipped} pairs already finished in {out}")
+    if report.rerun_changed:
+        console.print(
+            f"[yellow]data changed:[/] {report.rerun_changed} stored result(s) of changed pairs became input errors; "
+            "this run computes them again for its methods",
+            highlight=False,
+        )
     for line in report.errors:
         console.print(f"[red]input error:[/] {line}", highlight=False)
     if report.interrupted:
@@ -60,7 +67,7 @@ def run_with_progress(
 def evaluate_command(
     datasets: list[Path] = typer.Argument(None, help="Data-set folders or manifest files (layout detected unless --loader)."),
     method: list[str] = typer.Option([], "--method", "-m", help="Method spec; repeat for several (see `tralign list`)."),
-    out: Path = typer.Option(None, "--out", "-o", help="Run folder (created; re-running resumes)."),
+    out: str = typer.Option(None, "--out", "-o", help="Run folder (created; re-running resumes)."),
     config: Path = typer.Option(
         None,
         "--config",
@@ -95,11 +102,17 @@ def evaluate_command(
     ),
     memory_mb: int = typer.Option(1024, "--memory-mb", min=1, help="Bound of the in-memory cache of prepared images, in MB."),
     max_pixels: float = typer.Option(
-        24e6, "--max-pixels", min=0, help="Refuse larger images (width x height) as bad input; 0: no limit."
+        24e6,
+        "--max-pixels",
+        min=0,
+        callback=number_range(0),
+        help="Refuse larger images (width x height) as bad input; 0: no limit.",
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     flush_seconds: float = typer.Option(
-        None, help="Write results to disk at least this often (default 2 s; a kill loses at most this much)."
+        None,
+        callback=number_range(0),
+        help="Write results to disk at least this often (default 2 s; a kill loses at most this much).",
     ),
     condition: list[ConditionName] = typer.Option(
         [],
@@ -108,11 +121,22 @@ def evaluate_command(
         "Pairs are labelled e.g. night(synthetic).",
     ),
     severity: float = typer.Option(
-        None, min=0.0, max=1.0, help="Severity in [0, 1] of the --condition renditions (default 0.6)."
+        None,
+        min=0.0,
+        max=1.0,
+        callback=number_range(0, 1),
+        help="Severity in [0, 1] of the --condition renditions (default 0.6).",
     ),
     condition_seed: int = typer.Option(None, help="Seed of the --condition renditions (per pair, deterministic; default 0)."),
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since results in OUT were computed, compute those pairs again "
+        "(default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
+    out_folder = None if out is None else check_run_folder(out)  # as text: -o "" must not become "."
     if config is not None:
         if datasets or method or protocol or loader or reference or include_uncertain or condition:
             raise ConfigError(
@@ -121,23 +145,29 @@ def evaluate_command(
             )
         experiment = Experiment.from_file(config)
     else:
-        if not datasets or not method or out is None:
+        if not datasets or not method or out_folder is None:
             raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
         spec = {"loader": loader, "protocol": protocol, "reference": reference, "include_uncertain": include_uncertain}
         experiment = Experiment(
             datasets=[DatasetSpec(path=path, **spec) for path in datasets],
             methods=list(method),
-            out=out,
+            out=out_folder,
             conditions=[c.value for c in condition],
             severity=severity,
             condition_seed=condition_seed or 0,
         )
         experiment.validate("command line")
     experiment = experiment.with_overrides(
-        out=out, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
+        out=out_folder, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
-    execution = {"dask": dask, "cache_dir": cache, "memory_bytes": memory_mb << 20, "max_pixels": int(max_pixels) or None}
+    execution = {
+        "dask": dask,
+        "cache_dir": cache,
+        "memory_bytes": memory_mb << 20,
+        "max_pixels": int(max_pixels) or None,
+        "rerun_changed": rerun_changed,
+    }
     run_experiment(experiment, quiet=quiet, execution=execution)
 
 

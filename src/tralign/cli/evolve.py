@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console
+from tralign.cli.common import command_line, console, number_range
 
 
 @app.command("evolve")
@@ -26,9 +26,11 @@ def evolve_command(
     protocol: str = typer.Option("all-pairs", help="Which pairs of the data set to use (loader protocol)."),
     replace: int = typer.Option(10, min=1, max=256, help="Comparisons replaced per generation."),
     n_features: int = typer.Option(600, min=10, help="STAR keypoints per training image (by response)."),
-    tolerance: float = typer.Option(20.0, help="A match is correct when |dx - ground truth| < tolerance px."),
+    tolerance: float = typer.Option(
+        20.0, callback=number_range(0, low_open=True), help="A match is correct when |dx - ground truth| < tolerance px."
+    ),
     resume: bool = typer.Option(True, help="Continue from OUT/state.json when present."),
-    threads: int = typer.Option(1, help="BLAS threads for the Hamming products."),
+    threads: int = typer.Option(1, min=1, max=256, help="BLAS threads for the Hamming products."),
 ) -> None:
     """Evolve GRIEF's 256 pixel-pair comparisons on annotated pairs into OUT (resumable, deterministic per seed)."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))

@@ -17,6 +17,7 @@ from tralign.cli.common import (
     check_cluster,
     choices,
     console,
+    number_range,
     throttled_progress,
 )
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
@@ -44,8 +45,14 @@ def report_command(
         help="What picks the best method: rank (failure rate, then median "
         "error: counts missing estimates), or mean, median, rmse, std, fail_rate.",
     ),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
-    alpha: float = typer.Option(0.05, help="Significance level: tests that cannot reach it at their n are marked."),
+    threshold: float = typer.Option(
+        DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
+    ),
+    alpha: float = typer.Option(
+        0.05,
+        help="Significance level: tests that cannot reach it at their n are marked.",
+        callback=number_range(0, 1, low_open=True, high_open=True),
+    ),
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,

@@ -9,7 +9,9 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, load_datasets
+from tralign.cli.common import command_line, console, load_datasets, number_range
+
+_CONFIDENCES = number_range(0, 1)  # module level: ruff's B008 reads a call inside a list option's default as one
 
 
 @app.command("simulate")
@@ -21,9 +23,12 @@ def simulate_command(
     conditions: list[str] = typer.Option(
         ["real"], "--condition", "-c", help="real, or a synthetic condition (night...); repeatable."
     ),
-    severity: float = typer.Option(0.6, help="Severity of the synthetic condition."),
+    severity: float = typer.Option(0.6, callback=number_range(0, 1), help="Severity of the synthetic condition."),
     min_confidence: list[float] = typer.Option(
-        [], "--min-confidence", help="Also run with estimates below this confidence ignored; repeatable."
+        [],
+        "--min-confidence",
+        callback=_CONFIDENCES,
+        help="Also run with estimates below this confidence ignored; repeatable.",
     ),
     places_per_run: int = typer.Option(40, help="Places driven per run (from a random start place)."),
     place_spacing_m: float = typer.Option(1.0, help="Distance between the data set's places along the path (m)."),

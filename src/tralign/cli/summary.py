@@ -8,7 +8,7 @@ import pandas as pd
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import CLUSTERS, check_cluster, choices
+from tralign.cli.common import CLUSTERS, check_cluster, choices, number_range
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, format_summary
@@ -28,7 +28,9 @@ def summary_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
     by: choices(GROUPINGS) = typer.Option(None, "--by", help="Also break down by this."),
     fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    threshold: float = typer.Option(
+        DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
+    ),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
     cluster: choices(CLUSTERS) = typer.Option(
         "auto",

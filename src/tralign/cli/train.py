@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import Protocol, command_line, console
+from tralign.cli.common import Protocol, command_line, console, number_range
 
 
 @app.command("train")
@@ -26,13 +26,19 @@ def train_command(
     protocol: Protocol = typer.Option("all-pairs", help="Which pairs of the data set to use (loader protocol)."),
     epochs: int = typer.Option(10, min=0, help="0: save the initial model (e.g. a frozen pretrained backbone) without training."),
     batch_size: int = typer.Option(16, min=1),
-    lr: float = typer.Option(2e-3, help="Adam learning rate (cosine-annealed)."),
-    val_split: float = typer.Option(0.2, min=0.0, max=0.9, help="Share of image pairs held out for validation."),
+    lr: float = typer.Option(2e-3, callback=number_range(0, low_open=True), help="Adam learning rate (cosine-annealed)."),
+    val_split: float = typer.Option(
+        0.2, min=0.0, max=0.9, callback=number_range(0, 0.9), help="Share of image pairs held out for validation."
+    ),
     seed: int = typer.Option(0),
-    threshold: float = typer.Option(12.0, help="Label 1 when |gt - offset| < threshold (image px), thesis §3.3.2."),
-    synthetic_ratio: float = typer.Option(1.0, help="Exact-ground-truth shifted-copy pairs per annotated training pair."),
+    threshold: float = typer.Option(
+        12.0, callback=number_range(0, low_open=True), help="Label 1 when |gt - offset| < threshold (image px), thesis §3.3.2."
+    ),
+    synthetic_ratio: float = typer.Option(
+        1.0, callback=number_range(0), help="Exact-ground-truth shifted-copy pairs per annotated training pair."
+    ),
     resume: bool = typer.Option(True, help="Continue from OUT/checkpoint.pt when present."),
-    threads: int = typer.Option(1, help="torch threads."),
+    threads: int = typer.Option(1, min=1, max=256, help="torch threads."),
     channels: int = typer.Option(None, min=1, help="xfeat: add a trained 1x1 projection head to this many channels."),
     cache_features: bool = typer.Option(
         False, help="Frozen backbone (xfeat): cache its features per image and train only the head (minutes)."

@@ -9,7 +9,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tralign import files
 from tralign.errors import DataError
+from tralign.files import file_sha256
 from tralign.types import Pair
 
 
@@ -43,19 +45,27 @@ class Dataset:
         """Pair ids used more than once (results are stored by id, so they would overwrite)."""
         return sorted(i for i, n in Counter(p.id for p in self.pairs).items() if n > 1)
 
-    def checksum(self) -> str:
-        """SHA-256 over the ground truth and the bytes of every image file the pairs use."""
+    def checksum(self, file_sums: dict[str, str] | None = None) -> str:
+        """SHA-256 over the ground truth and the content of every image file the pairs use.
+
+        Files are hashed one at a time and streamed (:func:`~tralign.files.file_sha256`): a FIFO,
+        a device or an oversized file is never read, only marked. ``file_sums``: the result of
+        :meth:`file_checksums`, when the caller already has it.
+        """
+        sums = self.file_checksums() if file_sums is None else file_sums
         digest = hashlib.sha256()
-        paths: set[Path] = set()
+        paths: set[str] = set()
         for pair in self.pairs:
             digest.update(f"{pair.id}|{pair.gt_shift}|{pair.condition}|{pair.map_image.key}|{pair.live_image.key}\n".encode())
-            paths.update((pair.map_image.path, pair.live_image.path))
+            paths.update((str(pair.map_image.path), str(pair.live_image.path)))
         for path in sorted(paths):
-            try:
-                digest.update(Path(path).read_bytes())
-            except OSError:
-                digest.update(f"missing:{path}".encode())
+            digest.update(f"{path}:{sums.get(path) or file_sha256(path)}\n".encode())
         return digest.hexdigest()
+
+    def file_checksums(self) -> dict[str, str]:
+        """SHA-256 of each image file the pairs use, by path (see :func:`~tralign.files.file_sha256`)."""
+        paths = {str(ref.path) for pair in self.pairs for ref in (pair.map_image, pair.live_image)}
+        return {path: file_sha256(path) for path in sorted(paths)}
 
 
 def check_unique_ids(datasets: list[Dataset]) -> None:
@@ -75,7 +85,7 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
     as ``[]`` in their place so row numbers stay aligned); rows with more than
     ``max_columns`` values keep the first ``max_columns`` and are reported as a warning.
     """
-    if not path.is_file():
+    if not path.exists():
         raise DataError("ground-truth file not found", path=path)
     rows: list[list[float]] = []
     problems: list[DataError] = []
@@ -107,13 +117,9 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
 
 
 def read_text(path: Path) -> str:
-    """A text file as UTF-8 without its byte-order mark, or a DataError naming it."""
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise DataError(f"cannot read file: {err.strerror or err}", path=path) from None
-    except UnicodeDecodeError as err:
-        raise DataError(f"not UTF-8 text (byte {err.start})", path=path) from None
+    """A text file as UTF-8 without its byte-order mark, or a DataError naming it; a FIFO, a
+    device or a file over :data:`~tralign.files.MAX_TEXT_BYTES` is refused unread."""
+    return files.read_text(path)
 
 
 def finite_number(value: object, what: str, path: Path, line: int | None) -> float | None:
@@ -140,7 +146,13 @@ YAML_ALIAS_BUDGET = 100_000
 
 
 def load_yaml(path: Path) -> object:
-    """Parse a YAML file safely: plain data only, and no alias bombs.
+    """Parse a YAML file safely: plain data only, and no alias bombs (see :func:`parse_yaml`)."""
+    return parse_yaml(read_text(path), path)
+
+
+def parse_yaml(text: str, path: str | Path) -> object:
+    """Parse YAML ``text`` (read from ``path``, named in errors) safely: plain data only, and
+    no alias bombs.
 
     Aliases let a few hundred bytes stand for billions of nodes ("billion laughs");
     ``safe_load`` builds them as shared references, but anything that walks the data then
@@ -148,7 +160,7 @@ def load_yaml(path: Path) -> object:
     """
     import yaml
 
-    text = read_text(path)
+    path = Path(path)
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
@@ -161,7 +173,8 @@ def load_yaml(path: Path) -> object:
         return loader.construct_document(node) if node is not None else None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        raise DataError(f"invalid YAML: {err}", path=path, line=mark.line + 1 if mark else None) from None
+        problem = getattr(err, "problem", None) or err
+        raise DataError(f"invalid YAML ({problem})", path=path, line=mark.line + 1 if mark else None) from None
     except RecursionError:
         raise DataError("YAML nests too deeply", path=path) from None
     finally:

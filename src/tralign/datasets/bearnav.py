@@ -111,6 +111,8 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
                 raise DataError(f"{len(keypoints)} keypoints but {descriptors.shape[0]} descriptor rows", path=path)
         if not has_image and fs.getNode("Keypoints").isNone():
             raise DataError("neither 'Image' nor 'Keypoints' in this map file", path=path)
+    except (cv2.error, SystemError) as err:  # a node of another type than a map file's: OpenCV asserts
+        raise DataError(f"not a BearNav map file: {str(err).strip().splitlines()[-1]}", path=path) from None
     finally:
         fs.release()
     return BearnavMap(path, parsed[0], parsed[1], has_image, keypoints, descriptors)

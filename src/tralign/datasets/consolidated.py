@@ -39,6 +39,7 @@ from pathlib import Path
 
 from tralign.datasets.base import Dataset, finite_number
 from tralign.errors import ConfigError, DataError
+from tralign.files import open_text
 from tralign.images import find_image
 from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
@@ -65,7 +66,7 @@ def _csv_path(path: Path) -> Path:
 
 
 def _header(path: Path) -> list[str]:
-    with path.open(newline="", encoding="utf-8-sig") as f:
+    with open_text(path, what="ground-truth file") as f:
         return [c.strip() for c in (next(csv.reader(f), None) or [])]
 
 
@@ -75,7 +76,7 @@ def detect(path: Path) -> bool:
         return False
     try:
         header = _header(csv_path)
-    except (OSError, UnicodeDecodeError, csv.Error):
+    except (OSError, UnicodeDecodeError, csv.Error, DataError):
         return False
     # A generic manifest names map/live columns; this layout names traversal/position.
     return all(c in header for c in REQUIRED) and "map" not in header and "live" not in header
@@ -94,10 +95,7 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
     """Rows of ``consolidated.csv``; each bad row becomes a DataError with its line."""
     entries: list[Entry] = []
     problems: list[DataError] = []
-    try:
-        f = csv_path.open(newline="", encoding="utf-8-sig")  # a byte-order mark is not part of a column name
-    except OSError as err:
-        raise DataError(f"cannot read ground-truth file: {err.strerror or err}", path=csv_path) from None
+    f = open_text(csv_path, what="ground-truth file")  # a byte-order mark is not part of a column name
     with f:
         reader = csv.DictReader(f)
         try:

@@ -55,6 +55,9 @@ def load(path: Path, protocol: str = "all-pairs", name: str | None = None) -> Da
         raise ConfigError(f"grief-places protocol must be 'all-pairs' or 'first-session', not {protocol!r}")
     pairs: list[Pair] = []
     for place in places:
+        if place < 1:  # row p of angles.txt is place p, from 1: place 00 would read the last row (rows[-1])
+            problems.append(DataError(f"place {place:02d}: places are numbered from 01", path=path / "images"))
+            continue
         row = rows[place - 1] if place - 1 < len(rows) else []
         if not row:
             continue  # malformed or missing row: reported above

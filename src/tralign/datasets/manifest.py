@@ -27,6 +27,7 @@ from typing import Any, TextIO
 
 from tralign.datasets.base import Dataset, finite_number, load_yaml
 from tralign.errors import DataError
+from tralign.files import open_text
 from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
@@ -55,11 +56,9 @@ def _rows(path: Path) -> Iterator[Row]:
 
 def _open_csv(path: Path) -> tuple[TextIO, Any, list[str]]:
     """The open file, its reader past the header, and the header (checked)."""
-    try:
-        # utf-8-sig: a byte-order mark (Excel writes one) must not become part of the first column's name
-        f = path.open(newline="", encoding="utf-8-sig")
-    except OSError as err:
-        raise DataError(f"cannot read manifest: {err.strerror or err}", path=path) from None
+    # utf-8-sig: a byte-order mark (Excel writes one) must not become part of the first column's name;
+    # a FIFO or a device is refused, not read (open_text)
+    f = open_text(path, what="manifest")
     reader = csv.reader(f)
     try:
         header = [c.strip() for c in next(reader)]

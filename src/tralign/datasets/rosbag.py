@@ -156,9 +156,11 @@ def read_frames(
             elif topics.get(odom_topic) != ODOMETRY_TYPE:
                 raise DataError(f"odometry topic {odom_topic!r} is not nav_msgs/Odometry in this bag", path=bag)
             odo_t, odo_d = _odometry(reader, odom_topic) if odom_topic else (np.array([]), np.array([]))
+            odo_t, odo_d, odo_problems = finite_odometry(odo_t, odo_d)
             if step is not None and step[1] == "m" and odo_t.size < 2:
                 raise DataError("--every in metres needs nav_msgs/Odometry in the bag (none found)", path=bag)
             frames, problems, seen = _select(reader, topic, step, odo_t, odo_d)
+            problems = odo_problems + problems
     except DataError:
         raise
     except Exception as err:  # rosbags raises its own reader errors for corrupt or unknown files
@@ -178,8 +180,27 @@ def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
         return np.array([]), np.array([])
     order = np.argsort(times, kind="stable")
     xyz = np.asarray(points, float)[order]
-    steps = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
-    return np.asarray(times, np.int64)[order], np.concatenate([[0.0], np.cumsum(steps)])
+    # A non-finite position is left out of the path (finite_odometry reports it): one NaN step
+    # would make every later distance NaN.
+    finite = np.isfinite(xyz).all(axis=1)
+    steps = np.zeros(len(xyz))
+    kept = np.flatnonzero(finite)
+    if kept.size > 1:
+        steps[kept[1:]] = np.linalg.norm(np.diff(xyz[kept], axis=0), axis=1)
+    distance = np.cumsum(steps)
+    distance[~finite] = np.nan
+    return np.asarray(times, np.int64)[order], distance
+
+
+def finite_odometry(times: np.ndarray, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The odometry samples whose position was finite, and a problem line for the others
+    (NaN or inf in ``pose.pose.position``): they are left out, not interpolated through."""
+    bad = ~np.isfinite(distance)
+    if not bad.any():
+        return times, distance, []
+    shown = ", ".join(str(int(t)) for t in times[bad][:5]) + (" ..." if bad.sum() > 5 else "")
+    problem = f"{int(bad.sum())} odometry message(s) with a non-finite position left out (at {shown} ns)"
+    return times[~bad], distance[~bad], [problem]
 
 
 def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):

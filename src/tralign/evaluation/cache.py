@@ -11,26 +11,34 @@ optionally on disk, content-addressed.
   the same picture reuses it. Entries are pickles: **only point ``--cache`` at a folder you
   own**, never at files from elsewhere (unpickling runs code). Each entry carries a
   SHA-256 of its payload; a damaged or truncated entry is detected, recomputed and
-  rewritten, never trusted. Writes are atomic (temporary file + rename).
+  rewritten, never trusted. Writes are atomic (temporary file + rename). The key holds a
+  version of the code (:func:`code_version`), so an entry that an older tralign wrote (a
+  checksum-valid object of another shape) is never read. The folder is marked as tralign's
+  (:data:`MARKER`) when the first entry is written; ``tralign cache clear`` refuses a folder
+  without the mark and removes only files named as entries are, never anything else.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import pickle
-import shutil
+import re
 import tempfile
 from array import array
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tralign.errors import ConfigError
 
 #: Default bound of the in-memory cache: fits next to a run on an 8 GB laptop.
 DEFAULT_MEMORY_BYTES = 1 << 30
@@ -137,6 +145,38 @@ def config_hash(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
+#: The file that marks a folder as a tralign cache (the Cache Directory Tagging format, so
+#: backup tools skip it too); ``clear`` refuses a folder without it.
+MARKER = "CACHEDIR.TAG"
+_MARKER_TEXT = (
+    "Signature: 8a477f597d28d172789f06886806bc55\n"
+    "# This file marks a tralign cache folder (tralign evaluate --cache).\n"
+    "# 'tralign cache clear' removes only the entries tralign wrote here; other files are left alone.\n"
+)
+#: what tralign writes in a cache folder: <config hash>/<2 hex>/<pixel hash>.pkl|.npy (and
+#: their temporary files), <config hash>/config.json
+_CONFIG_DIR = re.compile(r"[0-9a-f]{20}")
+_SHARD_DIR = re.compile(r"[0-9a-f]{2}")
+_ENTRY = re.compile(r"\.?(?P<key>[0-9a-f]{64})\.(?:pkl|npy)(?:\.[^/]*\.tmp)?")
+_CONFIG_FILE = re.compile(r"\.?config\.json(?:\.[^/]*\.tmp)?")
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """A digest of tralign's source and of the libraries whose objects are cached: part of
+    every disk-cache key, so that a changed method never reads what an older one prepared."""
+    import cv2
+
+    import tralign
+
+    digest = hashlib.sha256(f"{_MAGIC!r}|{np.__version__}|{cv2.__version__}|".encode())
+    package = Path(tralign.__file__).resolve().parent
+    for path in sorted(package.rglob("*.py")):
+        digest.update(f"{path.relative_to(package)}\n".encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 class DiskCache:
     """Prepared images on disk under ``root``; see the module docstring for the trust model."""
 
@@ -144,12 +184,12 @@ class DiskCache:
         self.root = Path(root).expanduser()
         self.stats = CacheStats()
 
-    def entry(self, config: dict[str, Any], img: np.ndarray) -> Path:
+    def entry(self, config: dict[str, Any], img: np.ndarray, suffix: str = ".pkl") -> Path:
         key = pixel_hash(img)
-        return self.root / config_hash(config) / key[:2] / f"{key}.pkl"
+        return self.root / config_hash({"config": config, "code_version": code_version()}) / key[:2] / f"{key}{suffix}"
 
-    def load(self, path: Path) -> Any | None:
-        """The stored object, or None when absent or damaged (a damaged entry is removed)."""
+    def _payload(self, path: Path) -> bytes | None:
+        """The checked payload of an entry, or None when absent or damaged (a damaged entry is removed)."""
         try:
             data = path.read_bytes()
         except OSError:
@@ -158,20 +198,52 @@ class DiskCache:
         if len(data) >= header and data.startswith(_MAGIC):
             digest, payload = data[len(_MAGIC) : header], data[header:]
             if hashlib.sha256(payload).digest() == digest:
-                try:
-                    value = pickle.loads(payload)
-                except Exception:  # a checksum-valid payload from another version of the code
-                    pass
-                else:
-                    self.stats.disk_hits += 1
-                    return value
-        self.stats.disk_corrupt += 1
-        path.unlink(missing_ok=True)
+                return payload
+        self.discard(path)
         return None
 
-    def store(self, path: Path, value: Any, config: dict[str, Any]) -> None:
-        payload = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    def discard(self, path: Path) -> None:
+        """Forget an entry that cannot be used (damaged, or not what its reader expects)."""
+        self.stats.disk_corrupt += 1
+        path.unlink(missing_ok=True)
+
+    def load(self, path: Path) -> Any | None:
+        """The stored object, or None when absent or damaged (a damaged entry is removed)."""
+        payload = self._payload(path)
+        if payload is None:
+            return None
         try:
+            value = pickle.loads(payload)
+        except Exception:  # a checksum-valid payload from another version of the code
+            self.discard(path)
+            return None
+        self.stats.disk_hits += 1
+        return value
+
+    def load_array(self, path: Path) -> np.ndarray | None:
+        """An array stored by :meth:`store_array` (``.npy`` inside the checksummed entry, never a pickle)."""
+        payload = self._payload(path)
+        if payload is None:
+            return None
+        try:
+            value = np.load(io.BytesIO(payload), allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            self.discard(path)
+            return None
+        self.stats.disk_hits += 1
+        return value
+
+    def store(self, path: Path, value: Any, config: dict[str, Any]) -> None:
+        self._store_payload(path, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), config)
+
+    def store_array(self, path: Path, value: np.ndarray, config: dict[str, Any]) -> None:
+        buffer = io.BytesIO()
+        np.save(buffer, value, allow_pickle=False)
+        self._store_payload(path, buffer.getvalue(), config)
+
+    def _store_payload(self, path: Path, payload: bytes, config: dict[str, Any]) -> None:
+        try:
+            self.mark()
             path.parent.mkdir(parents=True, exist_ok=True)
             described = path.parent.parent / "config.json"
             if not described.exists():
@@ -181,19 +253,47 @@ class DiskCache:
         except OSError:
             pass  # a full or read-only disk costs speed, not correctness
 
+    def mark(self) -> None:
+        """Mark ``root`` as a tralign cache folder (once)."""
+        marker = self.root / MARKER
+        if not marker.is_file():
+            self.root.mkdir(parents=True, exist_ok=True)
+            _atomic_write(marker, _MARKER_TEXT.encode())
+
+    def is_marked(self) -> bool:
+        try:
+            return "tralign cache folder" in (self.root / MARKER).read_text(errors="replace")[:4096]
+        except OSError:
+            return False
+
+    def _config_dirs(self) -> list[Path]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p for p in self.root.iterdir() if _CONFIG_DIR.fullmatch(p.name) and p.is_dir() and not p.is_symlink())
+
+    @staticmethod
+    def _entries(folder: Path) -> list[Path]:
+        """The files in a configuration folder that are named as tralign names its entries."""
+        found = []
+        for shard in folder.iterdir():
+            if _SHARD_DIR.fullmatch(shard.name) and shard.is_dir() and not shard.is_symlink():
+                found += [f for f in shard.iterdir() if _ENTRY.fullmatch(f.name) and f.is_file() and not f.is_symlink()]
+        return found
+
     def usage(self) -> list[dict[str, Any]]:
         """Per configuration: entries, bytes and the method configuration that made them."""
         rows = []
-        for folder in sorted(p for p in self.root.glob("*") if p.is_dir()) if self.root.is_dir() else []:
-            files = list(folder.rglob("*.pkl"))
+        for folder in self._config_dirs():
+            files = self._entries(folder)
             try:
                 config = json.loads((folder / "config.json").read_text())
-            except (OSError, ValueError):
+            except (OSError, ValueError, RecursionError):
                 config = {}
+            config = config if isinstance(config, dict) else {}
             rows.append(
                 {
                     "config_hash": folder.name,
-                    "entries": len(files),
+                    "entries": sum(f.suffix in (".pkl", ".npy") and not f.name.startswith(".") for f in files),
                     "bytes": sum(f.stat().st_size for f in files),
                     "class": config.get("class", "?"),
                     "config": config,
@@ -202,12 +302,38 @@ class DiskCache:
         return rows
 
     def clear(self) -> int:
-        """Remove every entry; returns the bytes freed. Only tralign's own folders are touched."""
+        """Remove every entry; returns the bytes freed.
+
+        Only a folder marked as tralign's (:data:`MARKER`) is touched, and in it only the files
+        named as tralign names what it writes; folders are removed only once empty. Anything
+        else in the folder (a user's files, another tool's) is left alone.
+        """
+        if not self.root.is_dir():
+            return 0
+        if not self.is_marked():
+            raise ConfigError(
+                f"{self.root}: not a tralign cache folder (no {MARKER} that tralign wrote there); nothing removed. "
+                "Delete it yourself if it is one"
+            )
         freed = 0
-        for row in self.usage():
-            freed += row["bytes"]
-            shutil.rmtree(self.root / row["config_hash"], ignore_errors=True)
+        for folder in self._config_dirs():
+            for entry in self._entries(folder):
+                freed += entry.stat().st_size
+                entry.unlink(missing_ok=True)
+            for item in folder.iterdir():
+                if _CONFIG_FILE.fullmatch(item.name) and item.is_file() and not item.is_symlink():
+                    item.unlink(missing_ok=True)
+                elif _SHARD_DIR.fullmatch(item.name) and item.is_dir() and not item.is_symlink():
+                    _remove_if_empty(item)
+            _remove_if_empty(folder)
         return freed
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:  # not empty: something that is not tralign's is in it
+        pass
 
 
 def _atomic_write(path: Path, data: bytes) -> None:

@@ -75,6 +75,20 @@ class SerialExecutor(Executor):
         return future
 
 
+def max_workers() -> int:
+    """The most threads per worker, and worker processes, a run may ask for: 4 per CPU (at
+    least 16). More cannot be faster, and ``--threads 100000`` made OpenCV's pool hang."""
+    return max(16, 4 * (os.cpu_count() or 1))
+
+
+def check_parallelism(jobs: int, threads: int) -> None:
+    """A ConfigError unless ``jobs`` and ``threads`` are whole numbers in ``1..max_workers()``."""
+    limit = max_workers()
+    for name, value in (("jobs", jobs), ("threads", threads)):
+        if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= limit:
+            raise ConfigError(f"{name} must be a whole number from 1 to {limit} (4 per CPU here), not {value!r}")
+
+
 def pin_threads(threads: int) -> None:
     """Limit OpenCV (and torch, if a method has imported it) to ``threads`` threads in this process.
 
@@ -209,6 +223,8 @@ class PoolExecutor(Executor):
     """``jobs`` worker processes on this machine, started as :func:`start_method` says."""
 
     name = "process-pool"
+    #: a worker that dies (the OOM killer) breaks the pool; a new one is started for the next task
+    restartable = True
 
     def __init__(self, jobs: int, threads: int = 1, method: str | None = None):
         from multiprocessing import get_context
@@ -221,10 +237,23 @@ class PoolExecutor(Executor):
         context = get_context(self.method)
         if self.method == "forkserver":
             context.set_forkserver_preload(["__main__", "tralign.evaluation.graph"])
-        self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=init_worker, initargs=(threads, os.getpid()))
+        self._new_pool = lambda: ProcessPoolExecutor(
+            jobs, mp_context=context, initializer=init_worker, initargs=(threads, os.getpid())
+        )
+        self._pool = self._new_pool()
+        self.restarts = 0
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
-        return self._pool.submit(fn, *args)
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return self._pool.submit(fn, *args)
+        except BrokenProcessPool:  # a worker died: every task it had failed with this; start afresh
+            # wait=True: the broken pool's threads are gone before the new pool forks its workers
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = self._new_pool()
+            self.restarts += 1
+            return self._pool.submit(fn, *args)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -240,6 +269,17 @@ LOCAL_CONFIG = {
     "distributed.admin.tick.interval": "500ms",  # event-loop lag check, 50 times a second; it warns after 3 s
     "distributed.worker.memory.monitor-interval": "500ms",  # pause / spill / restart reacts within 0.5 s, not 0.1 s
 }
+
+
+def connect_dask(client_class: Any, address: str) -> Any:
+    """A Dask client of the scheduler at ``address``, or a ConfigError that names the address:
+    ``--dask nonsense`` (not an address) or a scheduler that does not answer."""
+    if not isinstance(address, str) or ("://" not in address and ":" not in address):
+        raise ConfigError(f"--dask {address!r}: give 'local' or a scheduler address such as tcp://host:8786")
+    try:
+        return client_class(address, timeout="20s")
+    except (OSError, ValueError, TypeError, TimeoutError) as err:
+        raise ConfigError(f"--dask {address!r}: cannot reach a Dask scheduler there ({type(err).__name__}: {err})") from None
 
 
 class DaskExecutor(Executor):
@@ -273,7 +313,7 @@ class DaskExecutor(Executor):
                 )
             self._client = Client(self._cluster)
         else:
-            self._client = Client(address)
+            self._client = connect_dask(Client, address)
         self._client.run(set_up_evaluation_process, threads)
         self.workers = max(1, sum(self._client.nthreads().values()))
         self.address = address

@@ -19,6 +19,7 @@ Relative paths are relative to the current folder, as on the command line.
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import random
 import re
@@ -29,7 +30,9 @@ from typing import Any
 import yaml
 
 from tralign.datasets import Dataset, open_dataset
-from tralign.errors import ConfigError
+from tralign.datasets.base import parse_yaml
+from tralign.errors import ConfigError, DataError
+from tralign.files import read_text
 
 DEFAULT_DATA = "../shared/data"
 
@@ -75,15 +78,14 @@ class Experiment:
     def from_file(cls, path: str | Path) -> Experiment:
         path = Path(path)
         try:
-            text = path.read_text()
-        except OSError as err:
-            raise ConfigError(f"{path}: cannot read the experiment file ({err.strerror})") from None
+            text = read_text(path, what="experiment file")
+        except DataError as err:
+            raise ConfigError(f"{path}: cannot read the experiment file ({err.message})") from None
         try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
-            raise ConfigError(f"{where}: not valid YAML ({getattr(err, 'problem', None) or err})") from None
+            data = parse_yaml(text, path)  # the manifests' guard: an alias bomb is refused before it is built
+        except DataError as err:
+            where = f"{path}:{err.line}" if err.line is not None else str(path)
+            raise ConfigError(f"{where}: not valid YAML ({err.message})") from None
         return cls.from_dict(data, source=path, lines=_key_lines(text))
 
     @classmethod
@@ -124,6 +126,7 @@ class Experiment:
                 raise ConfigError(f"{source}: {key} must be a whole number >= 1, not {value!r}")
         if self.limit is not None and self.sample is not None:
             raise ConfigError(f"{source}: give limit or sample, not both")
+        check_values(self, source)
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"{source}: a method is named twice in methods")
 
@@ -184,6 +187,41 @@ class Experiment:
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def check_values(experiment: Experiment, source: str) -> None:
+    """A ConfigError naming the key unless every value has the type and range it must have:
+    a file's ``conditions: [[night]]`` or ``severity: abc`` must not reach the code."""
+    from tralign.evaluation.executors import check_parallelism
+
+    def fail(key: str, wanted: str, value: Any) -> None:
+        raise ConfigError(f"{source}: {key} must be {wanted}, not {value!r}")
+
+    for key in ("seed", "condition_seed"):
+        value = getattr(experiment, key)
+        if not isinstance(value, int) or isinstance(value, bool):
+            fail(key, "a whole number", value)
+    conditions = experiment.conditions
+    if not isinstance(conditions, list) or not all(isinstance(c, str) for c in conditions):
+        fail("conditions", "a list of condition names", conditions)
+    if not all(isinstance(m, str) for m in experiment.methods):
+        fail("methods", "a list of method specs", experiment.methods)
+    severity = experiment.severity
+    if severity is not None and (not _is_number(severity) or not 0 <= severity <= 1):
+        fail("severity", "a number from 0 to 1", severity)
+    if not _is_number(experiment.flush_seconds) or not 0 <= experiment.flush_seconds < math.inf:
+        fail("flush_seconds", "a finite number of seconds >= 0", experiment.flush_seconds)
+    for spec in experiment.datasets:
+        for key in ("loader", "protocol", "reference", "name"):
+            if getattr(spec, key) is not None and not isinstance(getattr(spec, key), str):
+                fail(f"datasets.{key}", "text", getattr(spec, key))
+        if not isinstance(spec.include_uncertain, bool):
+            fail("datasets.include_uncertain", "true or false", spec.include_uncertain)
+    check_parallelism(experiment.jobs, experiment.threads)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
 
 
 def unique_names(datasets: list[Dataset], paths: list[Path]) -> None:

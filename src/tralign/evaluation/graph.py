@@ -24,7 +24,7 @@ import queue
 import threading
 import time
 from bisect import bisect_right
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,7 +35,7 @@ import numpy as np
 from tralign.errors import DataError
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DiskCache, MemoryCache, nbytes
 from tralign.evaluation.executors import Executor
-from tralign.images import freeze_arrays
+from tralign.images import check_header_pixels, freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import ImageRef, Pair
@@ -53,6 +53,7 @@ class PreparedImage:
     value: Any
     ms: float
     source: str = "computed"  # "computed" | "disk"
+    shape: tuple[int, int] | None = None  # (height, width) of the image it was made from
 
 
 @dataclass(frozen=True)
@@ -118,23 +119,50 @@ def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> 
         )
 
 
+def check_min_size(img: np.ndarray, ref: ImageRef) -> None:
+    """The API's lower bound (:data:`tralign.api.MIN_SIZE`): a 4x4 image is bad input, not a method failure."""
+    from tralign.api import MIN_SIZE
+
+    if img.shape[1] < MIN_SIZE[0] or img.shape[0] < MIN_SIZE[1]:
+        raise DataError(f"image is {img.shape[1]}x{img.shape[0]} px, smaller than {MIN_SIZE[0]}x{MIN_SIZE[1]}", path=ref.path)
+
+
+def check_pair_sizes(map_item: ImageResult, live_item: ImageResult, pair: Pair) -> str | None:
+    """Why a pair cannot be compared (map and live of different sizes: a shift would be in
+    other units), as :func:`tralign.api.check_same_size` says it; None when it can."""
+    from tralign.api import check_same_size
+
+    if not isinstance(map_item, PreparedImage) or not isinstance(live_item, PreparedImage):
+        return None
+    if map_item.shape is None or live_item.shape is None:
+        return None
+    try:
+        check_same_size(map_item.shape, live_item.shape)
+    except DataError as err:
+        return f"{pair.live_image.path}: {err}"
+    return None
+
+
 def prepare_image(
     aligner: Aligner, ref: ImageRef, disk: DiskCache | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
 ) -> ImageResult:
     """Load, check and prepare one image; the image handed to the method is read-only."""
     try:
+        check_header_pixels(ref.path, max_pixels)  # before decoding: a 30000x30000 PNG is 0.9 MB on disk
         img = ref.load(color=aligner.color)
         check_image_size(img, ref, max_pixels)
+        check_min_size(img, ref)
     except DataError as err:
         return FailedImage("error", str(err))
     img.setflags(write=False)  # every pair containing this image shares what is made from it
+    shape = (int(img.shape[0]), int(img.shape[1]))
     entry = config = None
     if disk is not None:
         config = json.loads(json.dumps(aligner.config(), default=str))
         entry = disk.entry(config, img)
         stored = disk.load(entry)
         if isinstance(stored, PreparedImage):
-            return replace(stored, value=freeze_arrays(stored.value), source="disk")
+            return replace(stored, value=freeze_arrays(stored.value), source="disk", shape=shape)
     _SAVED.ms = 0.0
     start = time.perf_counter()
     try:
@@ -143,7 +171,7 @@ def prepare_image(
         return FailedImage("error", str(err))
     except Exception as err:  # a method that crashes on an image has failed on its pairs
         return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
-    item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms)
+    item = PreparedImage(value, (time.perf_counter() - start) * 1000 + _SAVED.ms, shape=shape)
     if disk is not None and entry is not None:
         disk.store(entry, item, config or {})
     return item
@@ -203,6 +231,10 @@ def compare_pair(
         if isinstance(item, FailedImage):
             row.update(status=item.status, reason=item.reason, finished_at=time.time())
             return row
+    mismatch = check_pair_sizes(map_item, live_item, pair)
+    if mismatch:
+        row.update(status="error", reason=mismatch, finished_at=time.time())
+        return row
     assert isinstance(map_item, PreparedImage) and isinstance(live_item, PreparedImage)
     start = time.perf_counter()
     try:
@@ -317,6 +349,7 @@ def graph_rows(
     chunk_size = max(1, min(CHUNK_PAIRS, block_pairs // max(1, 2 * executor.workers)))
     finished: queue.SimpleQueue = queue.SimpleQueue()  # futures, as they finish (any thread)
     kinds: dict[Any, tuple[str, Any]] = {}  # future -> ("prepare", keys) | ("describe", (keys, batch)) | ("compare", chunk)
+    calls: dict[Any, tuple[Any, tuple[Any, ...], bool]] = {}  # future -> (fn, args, ran alone): to run it again
     pending: set[tuple[str, str]] = set()  # keys being prepared
     # Prepared images a waiting comparison needs, held here (not only in the bounded cache,
     # which may evict them) until the last comparison needing them is submitted.
@@ -339,10 +372,14 @@ def graph_rows(
     del hashes, last_from_end
     next_block, open_pairs = 0, 0
 
-    def submit(kind: str, payload: Any, fn: Any, *args: Any) -> None:
+    retries = _Retries(restartable=getattr(executor, "restartable", False))
+
+    def submit(kind: str, payload: Any, fn: Any, *args: Any, alone: bool = False) -> Any:
         future = executor.submit(fn, *args)
         kinds[future] = (kind, payload)
+        calls[future] = (fn, args, alone)
         executor.when_done(future, finished.put)
+        return future
 
     def open_block(block: range) -> None:
         wanted: dict[tuple[str, str], ImageRef] = {}
@@ -387,6 +424,8 @@ def graph_rows(
                     submit("prepare", spec_keys, prepare_batch_task, *args)
 
     def submit_ready() -> None:
+        if retries.active:  # tasks whose worker died run one at a time first, alone in the pool
+            return
         still = []
         for chunk in waiting:
             if not all(key in held for key in chunk.keys):
@@ -431,16 +470,47 @@ def graph_rows(
                 memory.put(key, item if isinstance(item, FailedImage) else RemoteImage(batch, index, size))
         stats.memory_peak_bytes, stats.memory_evictions = memory.stats.peak_bytes, memory.stats.evictions
 
-    while next_block < len(blocks) or kinds:
-        while next_block < len(blocks) and open_pairs < lookahead_blocks * block_pairs:
+    def after_worker_death(kind: str, payload: Any, call: tuple[Any, tuple[Any, ...], bool], error: BaseException) -> list[Any]:
+        """Queue a task whose worker process died to run again alone (split into single images
+        or pairs), or, when it already ran alone, record it failed; returns rows to yield."""
+        if retries.restartable and not call[2]:
+            retries.queue(kind, payload, call[:2])
+            return []
+        if kind == "prepare":
+            record_prepared(payload, [FailedImage("error", worker_death_reason(ref.path, error)) for ref in call[1][1]])
+            submit_ready()
+            return []
+        if kind == "describe":
+            record_described(
+                payload[0], payload[1], [(FailedImage("error", worker_death_reason(None, error)), 0)] * len(payload[0])
+            )
+            return []
+        return [worker_death_row(payload.dataset, payload.spec, pair, error) for pair in payload.pairs]
+
+    while next_block < len(blocks) or kinds or retries.active:
+        while not retries.active and next_block < len(blocks) and open_pairs < lookahead_blocks * block_pairs:
             open_block(blocks[next_block])
             open_pairs += len(blocks[next_block])
             next_block += 1
             submit_ready()  # images already in memory
+        if retries.waiting and retries.in_flight is None:
+            kind, payload, (fn, args) = retries.waiting.popleft()
+            retries.in_flight = submit(kind, payload, fn, *args, alone=True)
         if not kinds:  # a comparison waits for an image nobody prepares: a bug here, not a hang
             raise RuntimeError(f"evaluation graph stalled with {len(waiting)} comparisons waiting")
         future = finished.get()
         kind, payload = kinds.pop(future)
+        call = calls.pop(future)
+        if future is retries.in_flight:
+            retries.in_flight = None
+        error = future.exception()
+        if error is not None and worker_died(error):
+            rows = after_worker_death(kind, payload, call, error)
+            open_pairs -= len(rows)  # pairs queued to run again stay open
+            yield from rows
+            if not retries.active:
+                submit_ready()
+            continue
         if kind == "prepare":
             record_prepared(payload, future.result())
             submit_ready()
@@ -450,6 +520,63 @@ def graph_rows(
             rows = future.result()
             open_pairs -= len(payload.pairs)
             yield from rows
+
+
+def worker_died(error: BaseException) -> bool:
+    """Whether a task failed because its worker process died (the OOM killer, a crash in C
+    code), not because of what it computed: the pool's BrokenProcessPool, Dask's KilledWorker."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    return isinstance(error, BrokenProcessPool) or type(error).__name__ == "KilledWorker"
+
+
+def worker_death_reason(path: Path | None, error: BaseException) -> str:
+    where = f"{path}: " if path is not None else ""
+    return (
+        f"{where}the worker process died (killed, e.g. by the OOM killer, or crashed), also when this ran again "
+        f"alone ({type(error).__name__}); re-run to retry"
+    )
+
+
+def worker_death_row(dataset_name: str, spec: str, pair: Pair, error: BaseException) -> dict[str, Any]:
+    """The row of a pair whose comparison killed its worker twice: an input/worker error,
+    kept out of the statistics and retried by the next run, like any input error."""
+    row = pair_row(dataset_name, spec, pair)
+    row.update(status="error", reason=worker_death_reason(pair.live_image.path, error), finished_at=time.time())
+    return row
+
+
+class _Retries:
+    """Tasks of a process pool whose worker died, run again one at a time, each alone in the
+    (restarted) pool, as Dask re-runs the tasks of a killed worker: a task that kills its
+    worker again while alone is the culprit and is recorded as failed; the others just ran
+    late. A batch is split into single images and a chunk into single pairs, so only the
+    image or pair at fault is recorded."""
+
+    def __init__(self, restartable: bool):
+        self.restartable = restartable
+        self.waiting: deque[tuple[str, Any, tuple[Any, tuple[Any, ...]]]] = deque()
+        self.in_flight: Any = None
+
+    @property
+    def active(self) -> bool:
+        return bool(self.waiting) or self.in_flight is not None
+
+    def queue(self, kind: str, payload: Any, call: tuple[Any, tuple[Any, ...]]) -> None:
+        fn, args = call
+        if kind == "prepare":  # (spec, refs, cache_dir, max_pixels): one image each
+            spec, refs, *rest = args
+            for key, ref in zip(payload, refs, strict=True):
+                self.waiting.append((kind, [key], (fn, (spec, [ref], *rest))))
+        elif kind == "compare":  # (spec, dataset, pairs, images): one pair each
+            spec, dataset, pairs, images = args
+            for pair, index in zip(pairs, payload.indices, strict=True):
+                keys = {(spec, ref.key) for ref in (pair.map_image, pair.live_image)}
+                single = _Chunk(spec, dataset, [pair], keys, [index])
+                mine = {key[1]: images[key[1]] for key in keys}
+                self.waiting.append((kind, single, (fn, (spec, dataset, [pair], mine))))
+        else:
+            self.waiting.append((kind, payload, call))
 
 
 def register_aligners(aligners: dict[str, Aligner]) -> None:

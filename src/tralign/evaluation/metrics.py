@@ -18,6 +18,8 @@ they are counted in ``n_input_errors`` and left out of everything else.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Iterator
 
 import numpy as np
@@ -93,6 +95,13 @@ def in_report_order(agg: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
     return agg
 
 
+def check_threshold(threshold: float) -> None:
+    """A ConfigError unless the failure threshold is a finite number of px > 0: ``nan`` counted
+    only the pairs without an estimate as failures, ``-5`` all of them."""
+    if not isinstance(threshold, numbers.Real) or isinstance(threshold, bool) or not 0 < threshold < math.inf:
+        raise ConfigError(f"the failure threshold must be a finite number of px > 0, not {threshold!r}")
+
+
 def summarize(
     results: pd.DataFrame,
     by: str | None = None,
@@ -109,6 +118,7 @@ def summarize(
     of groups). With ``ci``, bootstrap intervals of the failure rate, median and mean are
     added per row (``*_lo`` / ``*_hi``, see :func:`add_intervals`).
     """
+    check_threshold(threshold)
     long = _long_groups(results, by)
     status = long["status"].astype(str)
     attempted = status != "error"

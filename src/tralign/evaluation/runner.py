@@ -34,9 +34,10 @@ from tralign.datasets.base import check_unique_ids
 from tralign.errors import TralignError
 from tralign.evaluation import graph
 from tralign.evaluation.cache import DEFAULT_MAX_PIXELS, DEFAULT_MEMORY_BYTES, MemoryCache, locality_indices
-from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process
+from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.graph import GraphStats
-from tralign.evaluation.store import RunStore
+from tralign.evaluation.inputs import commit_inputs, find_changes
+from tralign.evaluation.store import RunStore, check_run_folder
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 
@@ -50,6 +51,7 @@ class RunReport:
     errors: list[str] = field(default_factory=list)
     interrupted: bool = False
     cache: GraphStats = field(default_factory=GraphStats)
+    rerun_changed: int = 0  # stored results made input errors because their data changed (rerun_changed)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -94,6 +96,7 @@ def evaluate(
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
     provenance: dict[str, Any] | None = None,
     built: dict[str, Aligner] | None = None,
+    rerun_changed: bool = False,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
@@ -106,8 +109,12 @@ def evaluate(
     ``provenance`` (e.g. the experiment file's content) is kept with this invocation's record
     in ``meta.json``. ``built``: methods already built for some of the specs (e.g. by
     ``Experiment.build_methods``), used as they are instead of being built (and their weights
-    loaded) again.
+    loaded) again. When the data changed since results already in ``out`` were computed (an
+    image's content, a pair's ground truth), the run is refused naming what changed, unless
+    ``rerun_changed``: then those pairs are computed again (:mod:`tralign.evaluation.inputs`).
     """
+    out = check_run_folder(out)
+    check_parallelism(jobs, threads)
     datasets = list(datasets)
     check_unique_ids(datasets)
     set_up_evaluation_process(threads)  # the serial run prepares images in this process
@@ -115,24 +122,29 @@ def evaluate(
     pin_threads(threads)  # again: building a method may have imported torch
     store = RunStore(out)
     with store.locked():  # one writer per run folder: meta.json and the compaction are not shared
+        sums = {ds.name: ds.file_checksums() for ds in datasets}
+        inputs, changes = find_changes(store, datasets, sums, rerun_changed)  # data changed since the stored results?
         store.begin(
-            {ds.name: dataset_record(ds) for ds in datasets},
+            {ds.name: dataset_record(ds, sums[ds.name]) for ds in datasets},
             {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
             {**invocation_record(command, threads, jobs), **(provenance or {})},
         )
         store.check_writable()  # fail now, not at the first flush with pairs computed and lost
+        rerun = commit_inputs(store, inputs, changes)
         execution = _Execution(jobs, threads, dask, cache_dir, memory_bytes, max_pixels)
-        return _run(store, datasets, aligners, flush_seconds, progress, on_start, execution)
+        report = _run(store, datasets, aligners, flush_seconds, progress, on_start, execution)
+        report.rerun_changed = rerun
+        return report
 
 
-def dataset_record(ds: Dataset) -> dict[str, Any]:
+def dataset_record(ds: Dataset, file_sums: dict[str, str] | None = None) -> dict[str, Any]:
     """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
     return {
         "root": str(ds.root),
         "loader": ds.loader,
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),
-        "sha256": ds.checksum(),
+        "sha256": ds.checksum(file_sums),
         "problems": [str(p) for p in ds.problems],
     }
 

@@ -20,7 +20,7 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -97,6 +97,17 @@ class RunFolderBusy(TralignError):
     """Another process is writing to the run folder."""
 
 
+def check_run_folder(path: str | Path) -> Path:
+    """``path`` as a run folder, or a ConfigError: an empty name (which would put a run's files
+    in the current folder) or the root of a file system is refused."""
+    if not str(path).strip():
+        raise ConfigError("the run folder (--out) is empty: name a folder")
+    resolved = Path(path).expanduser().resolve()
+    if resolved == Path(resolved.anchor):
+        raise ConfigError(f"{path}: is the root of the file system, not a run folder; name a folder under it")
+    return Path(path)
+
+
 class RunStore:
     def __init__(self, run_dir: str | Path):
         self.dir = Path(run_dir)
@@ -126,8 +137,7 @@ class RunStore:
             ) from None
         _HELD_LOCKS.add(fd)
         try:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            self._write_pid(fd)
             self._remove_partial_writes()
             yield
         finally:
@@ -135,6 +145,15 @@ class RunStore:
             fcntl.flock(fd, fcntl.LOCK_UN)
             _HELD_LOCKS.discard(fd)
             os.close(fd)
+
+    def _write_pid(self, fd: int) -> None:
+        """The holder's pid in the lock file, for the message of a second writer; a full disk
+        says so with the lock file's path (``os.pwrite`` names no file)."""
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as err:  # the caller's clean-up releases the lock
+            raise TralignError(f"{self.lock_path}: cannot write results here ({err.strerror or err})") from None
 
     def _remove_partial_writes(self) -> None:
         """Temporary files left by a writer killed mid-write (kill -9 runs no clean-up). Only
@@ -191,8 +210,9 @@ class RunStore:
             meta = json.loads(self.meta_path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise TralignError(f"{self.meta_path}: unreadable run metadata ({err}); repair or move it away") from None
-        if not isinstance(meta, dict):
-            raise TralignError(f"{self.meta_path}: run metadata is not a JSON object; repair or move it away")
+        except RecursionError:
+            raise TralignError(f"{self.meta_path}: unreadable run metadata (nested too deeply); repair or move it away") from None
+        check_meta_shape(meta, self.meta_path)
         return meta
 
     def _ensure_dir(self) -> None:
@@ -319,11 +339,59 @@ class RunStore:
 
 def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     try:
-        return pd.read_parquet(part, columns=columns)
+        frame = pd.read_parquet(part, columns=columns)
     except FileNotFoundError:
         raise
     except Exception as err:  # a foreign or damaged file must not hide the rest
         raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
+    check_part_columns(frame, part, REQUIRED_COLUMNS if columns is None else [c for c in REQUIRED_COLUMNS if c in columns])
+    return frame
+
+
+#: columns every result part has: without them its rows cannot be told apart or ordered
+REQUIRED_COLUMNS = (*KEY, "status", "finished_at")
+
+
+def check_part_columns(frame: pd.DataFrame, part: Path, required: Sequence[str] = REQUIRED_COLUMNS) -> None:
+    """A TralignError naming ``part`` unless it has tralign's key columns and each of its
+    columns the type tralign writes (text or numbers): a foreign Parquet file in ``results/``
+    is refused by every reader, never skipped by one and refused by another."""
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise TralignError(f"{part}: unreadable result part (not tralign's: no column {missing[0]!r}); move it away and re-run")
+    for column in frame.columns:
+        if column in TEXT_COLUMNS:
+            ok = pd.api.types.infer_dtype(frame[column], skipna=True) in ("string", "empty")
+        elif column in COLUMNS:
+            ok = pd.api.types.is_numeric_dtype(frame[column]) or bool(frame[column].isna().all())
+        else:
+            continue  # a column a later tralign may add
+        if not ok:
+            raise TralignError(
+                f"{part}: unreadable result part (column {column!r} holds {frame[column].dtype} values of the wrong kind); "
+                "move it away and re-run"
+            )
+
+
+def check_meta_shape(meta: Any, path: Path) -> None:
+    """A TralignError naming ``path`` unless ``meta`` has the shape tralign writes (a mapping
+    with mappings ``datasets`` and ``methods`` and a list ``invocations`` of mappings)."""
+    problem = None
+    if not isinstance(meta, dict):
+        problem = "is not a JSON object"
+    else:
+        for key, kind in (("datasets", dict), ("methods", dict), ("invocations", list)):
+            value = meta.get(key, kind())
+            items = value.values() if isinstance(value, dict) else value
+            if not isinstance(value, kind) or (key != "methods" and not all(isinstance(v, dict) for v in items)):
+                problem = f"has a malformed {key!r} entry"
+                break
+        else:
+            for name, record in meta.get("datasets", {}).items():
+                if not isinstance(record.get("options", {}), dict):
+                    problem = f"has malformed options for data set {name!r}"
+    if problem:
+        raise TralignError(f"{path}: run metadata {problem}; repair or move it away")
 
 
 def _identity(record: dict[str, Any]) -> dict[str, Any]:

@@ -132,6 +132,11 @@ def density_map(boxes: np.ndarray, shape: tuple[int, int], blur_sigma: float = 0
     return ((count - lo) / (hi - lo)).astype(np.float32)
 
 
+def valid_boxes(boxes: np.ndarray) -> bool:
+    """Whether a cached array can be Selective Search boxes: ``(N, 4)``, finite, not negative in size."""
+    return boxes.ndim == 2 and boxes.shape[1] == 4 and bool(np.isfinite(boxes).all()) and bool((boxes[:, 2:] >= 0).all())
+
+
 def selective_search_map(
     img: np.ndarray,
     cfg: SelectiveSearchConfig | None = None,
@@ -143,6 +148,6 @@ def selective_search_map(
     if cache is False:
         boxes = selective_search_boxes(img, cfg)
     else:
-        store = ArrayCache("selsearch", cfg.as_dict(), root=None if cache is True else Path(cache))
+        store = ArrayCache("selsearch", cfg.as_dict(), root=None if cache is True else Path(cache), valid=valid_boxes)
         boxes = store.get_or_compute(img, lambda im: selective_search_boxes(im, cfg))
     return density_map(boxes, img.shape[:2], blur_sigma)

@@ -106,6 +106,17 @@ def _coerced(name: str, factory: Any, params: dict[str, Any]) -> dict[str, Any]:
     return {key: coerce_param(name, key, value, hints[key]) if key in hints else value for key, value in params.items()}
 
 
+#: More modifiers than any method needs; each wraps the one before, and 1,000 ``+abstain``
+#: overflowed Python's stack in the code that walks the wrappers.
+MAX_MODIFIERS = 16
+
+
+def check_modifier_count(spec: str, count: int) -> None:
+    if count > MAX_MODIFIERS:
+        shown = spec if len(spec) <= 60 else spec[:57] + "..."
+        raise ConfigError(f"method spec {shown!r} has {count} '+' modifiers; at most {MAX_MODIFIERS} are allowed")
+
+
 def make_method(spec: str) -> Aligner:
     """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``.
 
@@ -113,6 +124,7 @@ def make_method(spec: str) -> Aligner:
     the integer 1000); a value that does not fit is a ConfigError naming the parameter.
     """
     parts = spec.split("+")
+    check_modifier_count(spec, len(parts) - 1)
     name, params = _split_part(parts[0])
     factory = METHODS.get(name)
     # every method may abstain below a confidence (tralign.methods.fusion.AbstainingAligner)

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
+from tralign.files import read_json, read_text
 
 N_BITS = 256
 KERNEL_SIZE = 9  # box-sum smoothing, as OpenCV's BRIEF
@@ -39,10 +40,7 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 def read_comparisons(path: str | Path) -> np.ndarray:
     """An ``(n, 4)`` int array ``x1 y1 x2 y2`` from a GRIEF-format text file."""
     path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise DataError(f"cannot read comparisons file: {err.strerror or err}", path=path) from None
+    lines = read_text(path, what="comparisons file").splitlines()
     rows = []
     for number, line in enumerate(lines, start=1):
         text = line.split("#", 1)[0].strip()
@@ -55,10 +53,28 @@ def read_comparisons(path: str | Path) -> np.ndarray:
             raise DataError(f"expected 4 integers 'x1 y1 x2 y2', got {line.strip()!r}", path=path, line=number) from None
         if len(values) != 4:
             raise DataError(f"expected 4 integers 'x1 y1 x2 y2', got {len(values)}", path=path, line=number)
+        check_offsets(values, path, number)
         rows.append(values)
     if len(rows) < N_BITS:
         raise DataError(f"{len(rows)} comparisons; a GRIEF descriptor needs {N_BITS}", path=path)
     return np.asarray(rows, dtype=np.int32)
+
+
+#: The farthest a comparison may reach from its keypoint, in px. GRIEF's patch is 48x48 (and
+#: ``tralign evolve`` keeps within 25 px); keypoints closer to the border than the reach are
+#: dropped, so a 5000 px offset left no keypoint at all and made every pair "no estimate".
+MAX_OFFSET = 64
+
+
+def check_offsets(values: list[int], path: Path, line: int) -> None:
+    """A DataError with the line unless every offset lies within :data:`MAX_OFFSET` px."""
+    far = max(abs(v) for v in values)
+    if far > MAX_OFFSET:
+        raise DataError(
+            f"offset {far} px is beyond the {MAX_OFFSET} px a comparison may reach (GRIEF's patch is 48x48 px)",
+            path=path,
+            line=line,
+        )
 
 
 def write_comparisons(path: str | Path, comparisons: np.ndarray) -> None:
@@ -181,14 +197,13 @@ def load_comparisons(spec: str | Path) -> tuple[np.ndarray, Path | None]:
 
 def comparisons_info(spec: str | Path) -> dict[str, Any]:
     """What a run records about its comparisons: the file's hash and its training set."""
-    import json
-
     _, path = load_comparisons(spec)
     if path is None:
         return {"comparisons_sha256": "", "trained_on": "nothing (OpenCV's BRIEF pattern)"}
     meta = path.parent / "training.json"
-    trained_on = json.loads(meta.read_text()).get("trained_on", "unknown") if meta.is_file() else "unknown"
-    return {"comparisons_sha256": file_sha256(path), "trained_on": trained_on}
+    info = read_json(meta, what="training record") if meta.is_file() else {}
+    trained_on = info.get("trained_on", "unknown") if isinstance(info, dict) else "unknown"
+    return {"comparisons_sha256": file_sha256(path), "trained_on": str(trained_on)}
 
 
 # --- BRIEF's own pattern, read back from OpenCV -------------------------------------------

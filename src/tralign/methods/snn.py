@@ -15,7 +15,7 @@ nothing about how it generalises.
 
 from __future__ import annotations
 
-import json
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
+from tralign.files import read_json
 from tralign.images import to_gray
 from tralign.methods.base import Aligner
 from tralign.registry import METHODS
@@ -56,12 +57,26 @@ def model_info(folder: Path) -> dict[str, Any]:
 
 def _read_json(path: Path) -> dict[str, Any]:
     try:
-        value = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{path}: unreadable model file ({err})") from None
+        value = read_json(path, what="model file")
+    except DataError as err:
+        raise ConfigError(f"{path}: unreadable model file ({err.message})") from None
     if not isinstance(value, dict):
         raise ConfigError(f"{path}: not a JSON object")
     return value
+
+
+def check_snn_numbers(offset_size: Any, min_similarity: Any, sigma: Any, tophat_size: Any) -> None:
+    """A ConfigError unless the numbers are finite and in range: ``offset_size=nan`` placed no
+    window at all, so every pair was "no estimate"."""
+    checks = (
+        ("offset_size", offset_size, lambda v: v > 0, "> 0"),
+        ("min_similarity", min_similarity, lambda v: True, ""),
+        ("sigma", sigma, lambda v: v > 0, "> 0"),
+        ("tophat_size", tophat_size, lambda v: v >= 1, ">= 1"),
+    )
+    for name, value, in_range, wanted in checks:
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or not in_range(value):
+            raise ConfigError(f"{name} must be a finite number{' ' + wanted if wanted else ''}, not {value!r}")
 
 
 @dataclass
@@ -117,8 +132,7 @@ class SNNAligner(Aligner):
             raise ConfigError(f"transform must be one of {', '.join(PEAK_TRANSFORMS)}")
         if runtime not in ("torch", "onnx"):
             raise ConfigError("runtime must be 'torch' or 'onnx'")
-        if offset_size <= 0:
-            raise ConfigError("offset_size must be > 0")
+        check_snn_numbers(offset_size=offset_size, min_similarity=min_similarity, sigma=sigma, tophat_size=tophat_size)
         if model is None:
             if backbone not in SHIPPED:
                 raise ConfigError(f"no shipped model for backbone {backbone!r}: train one (tralign train) and pass model=FOLDER")
@@ -127,7 +141,10 @@ class SNNAligner(Aligner):
         self.model_dir = MODELS_DIR / model if "/" not in model and (MODELS_DIR / model).is_dir() else Path(model)
         if not (self.model_dir / "weights.pt").is_file():
             raise ConfigError(f"no trained model in {self.model_dir} (train one with `tralign train --out {self.model_dir}`)")
-        backbone_used = (_read_json(self.model_dir / "config.json").get("model") or {}).get("backbone")
+        entry = _read_json(self.model_dir / "config.json").get("model")
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{self.model_dir / 'config.json'}: model configuration has no 'model' mapping")
+        backbone_used = entry.get("backbone")
         if backbone_used == "xfeat":
             from tralign.nn.backbones import xfeat_weights_path
 

@@ -36,6 +36,7 @@ so differences between methods come from their estimates.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -47,7 +48,7 @@ import numpy as np
 
 from tralign.api import Map, Place
 from tralign.datasets.base import Dataset
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.nav.controller import Command, ControllerConfig, RepeatController, TaughtProfile
 
 
@@ -71,6 +72,48 @@ class SimConfig:
     min_confidence: float | None = None
     condition: str = "real"  # "real" or a registered transform (night, transition, fog...)
     severity: float = 0.6
+
+    def __post_init__(self) -> None:
+        check_sim_config(self)
+
+
+#: (field, lowest value, whether the lowest is excluded, highest value or None)
+_SIM_RANGES = (
+    ("place_spacing_m", 0.0, True, None),
+    ("places_per_run", 1, False, None),
+    ("frame_step_m", 0.0, True, None),
+    ("speed", 0.0, True, None),
+    ("turn_rate", -math.inf, False, None),
+    ("turn_period_m", 0.0, True, None),
+    ("hfov_deg", 0.0, True, 360.0),
+    ("depth_m", 0.0, True, None),
+    ("corridor_m", 0.0, True, None),
+    ("y0_m", 0.0, False, None),
+    ("phi0_deg", 0.0, False, 180.0),
+    ("odom_scale_sigma", 0.0, False, None),
+    ("odom_noise_m", 0.0, False, None),
+    ("angular_noise", 0.0, False, None),
+    ("pixel_turn_gain", 0.0, False, None),
+    ("severity", 0.0, False, 1.0),
+)
+
+
+def check_sim_config(cfg: SimConfig) -> None:
+    """A ConfigError naming the setting unless every number is finite and in its range: a zero
+    field of view wrote ``Infinity`` to summary.json, a zero frame step never ended a run."""
+    for name, low, open_low, high in _SIM_RANGES:
+        value = getattr(cfg, name)
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+        ok = ok and (value > low if open_low else value >= low) and (high is None or value <= high)
+        if name == "places_per_run":
+            ok = ok and isinstance(value, numbers.Integral)
+        if not ok:
+            wanted = f"{'>' if open_low else '>='} {low:g}" + (f" and <= {high:g}" if high is not None else "")
+            if low == -math.inf:
+                wanted = "finite"
+            raise ConfigError(f"simulation setting {name} must be a finite number {wanted}, not {value!r}")
+    if cfg.min_confidence is not None and not (isinstance(cfg.min_confidence, numbers.Real) and 0 <= cfg.min_confidence <= 1):
+        raise ConfigError(f"simulation setting min_confidence must be a number from 0 to 1, not {cfg.min_confidence!r}")
 
 
 # --- the taught path ----------------------------------------------------------------------------

@@ -23,9 +23,12 @@ thesis: "the robot gets lost after a few large errors in a row").
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
+
+from tralign.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -37,9 +40,29 @@ class SteeringModel:
     gain: float = 0.5
     corridor_m: float = 1.0  # |y| above this: the robot has left the path ("lost")
 
+    def __post_init__(self) -> None:
+        check_steering_model(self)
+
     @property
     def rad_per_px(self) -> float:
         return math.radians(self.hfov_deg) / self.width_px
+
+
+def check_steering_model(model: SteeringModel) -> None:
+    """A ConfigError naming the setting unless it is a finite number in its range (a zero
+    field of view or width divided by zero; a zero step reported no offsets at all)."""
+    checks = (
+        ("step_m", model.step_m > 0, "> 0"),
+        ("width_px", model.width_px >= 1, ">= 1"),
+        ("hfov_deg", 0 < model.hfov_deg <= 360, "> 0 and <= 360"),
+        ("depth_m", model.depth_m > 0, "> 0"),
+        ("gain", model.gain >= 0, ">= 0"),
+        ("corridor_m", model.corridor_m > 0, "> 0"),
+    )
+    for name, in_range, wanted in checks:
+        value = getattr(model, name)
+        if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(value) or not in_range:
+            raise ConfigError(f"steering model setting {name} must be a finite number {wanted}, not {value!r}")
 
 
 @dataclass

@@ -47,6 +47,38 @@ class ModelConfig:
     window: int | None = None
 
 
+def read_model_config(path: Path) -> ModelConfig:
+    """The ``model`` entry of a model folder's ``config.json`` as a :class:`ModelConfig`, or a
+    ConfigError naming the file: a nested, foreign or wrongly typed file must not reach the code."""
+    from dataclasses import fields
+
+    from tralign.errors import DataError
+    from tralign.files import read_json
+
+    try:
+        meta = read_json(path, what="model configuration")
+    except DataError as err:
+        raise ConfigError(str(err)) from None
+    entry = meta.get("model") if isinstance(meta, dict) else None
+    known = {f.name for f in fields(ModelConfig)}
+    problem = None
+    if not isinstance(entry, dict):
+        problem = "has no 'model' mapping"
+    elif set(entry) - known:
+        problem = f"has unknown model key(s) {sorted(set(entry) - known)}"
+    elif not isinstance(entry.get("backbone", "small"), str):
+        problem = "names no backbone"
+    elif not isinstance(entry.get("backbone_args", {}), dict):
+        problem = "has backbone_args that are not a mapping"
+    elif entry.get("window") is not None and (
+        not isinstance(entry["window"], int) or isinstance(entry["window"], bool) or not 0 < entry["window"] <= 4096
+    ):
+        problem = f"has a window of {entry['window']!r} px, not a whole number from 1 to 4096"
+    if problem:
+        raise ConfigError(f"{path}: model configuration {problem}")
+    return ModelConfig(**entry)
+
+
 def image_stats(small: np.ndarray) -> tuple[float, float]:
     """Mean and standard deviation (0..1 scale) of a resized uint8 image."""
     x = small.astype(np.float32) / 255.0
@@ -65,7 +97,10 @@ class SiameseModel(nn.Module):
     def __init__(self, config: ModelConfig | None = None):
         super().__init__()
         self.config = config or ModelConfig()
-        self.backbone: Backbone = build_backbone(self.config.backbone, **self.config.backbone_args)
+        try:
+            self.backbone: Backbone = build_backbone(self.config.backbone, **self.config.backbone_args)
+        except (TypeError, ValueError) as err:  # backbone_args from a config file that do not fit
+            raise ConfigError(f"backbone {self.config.backbone!r}: {err}") from None
         self.log_scale = nn.Parameter(torch.tensor(1.5))
         self.bias = nn.Parameter(torch.tensor(0.8))
         self._window_cols: int | None = None
@@ -160,9 +195,14 @@ class SiameseModel(nn.Module):
         for name in (CONFIG_FILE, WEIGHTS_FILE):
             if not (folder / name).is_file():
                 raise ConfigError(f"model folder {folder} has no {name}")
-        meta = json.loads((folder / CONFIG_FILE).read_text())
-        model = cls(ModelConfig(**meta["model"]))
-        state = torch.load(folder / WEIGHTS_FILE, map_location="cpu", weights_only=True)
+        model = cls(read_model_config(folder / CONFIG_FILE))
+        try:
+            state = torch.load(folder / WEIGHTS_FILE, map_location="cpu", weights_only=True)
+        except Exception as err:  # truncated, foreign, a pickle: say which file (torch may say only "Invalid argument")
+            first = str(err).splitlines()[0] if str(err) else ""
+            raise ConfigError(f"{folder / WEIGHTS_FILE}: cannot load the weights ({type(err).__name__}: {first})") from None
+        if not isinstance(state, dict):
+            raise ConfigError(f"{folder / WEIGHTS_FILE}: not a state dict of weights ({type(state).__name__})")
         # frozen pretrained parts (XFeat) come from their own package, not from our file
         missing, unexpected = model.load_state_dict(state, strict=False)
         missing = [m for m in missing if not m.startswith("backbone.xfeat.")]

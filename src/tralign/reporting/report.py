@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import base64
 import functools
+import hashlib
 import json
 import os
+import re
 import signal
 import traceback
 from collections.abc import Callable, Sequence
@@ -59,6 +61,7 @@ from tralign.reporting.tables import (  # noqa: F401  (re-exported for callers o
     fmt_text,
     fmt_w,
     latex_escape,
+    markdown_escape,
     table_html,
     table_latex,
     table_markdown,
@@ -448,9 +451,9 @@ def render_html(content: ReportContent, out_dir: Path, tables: list[dict[str, An
 
 
 def render_markdown(content: ReportContent) -> str:
-    lines = [f"# tralign report: {content.run_dir.name}", "", f"Ranking: {RANKING_RULE}.", ""]
+    lines = [f"# tralign report: {markdown_escape(content.run_dir.name)}", "", f"Ranking: {markdown_escape(RANKING_RULE)}.", ""]
     for title, tables in content.sections:
-        lines += [f"## {title}", ""]
+        lines += [f"## {markdown_escape(title)}", ""]
         lines += [table_markdown(t) for t in tables]
     return "\n".join(lines)
 
@@ -663,5 +666,14 @@ def _match_views(
     ], notes
 
 
+_DIGEST_END = re.compile(r"-[0-9a-f]{10}$")  # what _slug appends: a name that ends so gets its own digest too
+
+
 def _slug(text: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)[:60] or "x"
+    """A file-name-safe form of ``text`` that no other text shares: where characters had to be
+    replaced or the name cut (``set<1>`` and ``set_1_`` would both be ``set_1_``), a digest of
+    the original follows, so two data sets never draw into the same figure files."""
+    safe = "".join(ch if ch.isascii() and (ch.isalnum() or ch in "-_") else "_" for ch in text)
+    if safe == text and 0 < len(text) <= 60 and not _DIGEST_END.search(text):
+        return text
+    return f"{safe[:60]}-{hashlib.sha256(text.encode()).hexdigest()[:10]}"

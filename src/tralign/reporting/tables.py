@@ -5,7 +5,7 @@ per column (for people). The same table renders to the terminal (rich), Markdown
 HTML, so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
 Columns a table does not know (e.g. a new summary statistic) just appear, with the default
 formatter. Every string that comes from the user or the data is escaped by the renderer of
-its target (HTML entities, :func:`latex_escape`, ``|`` in Markdown).
+its target (HTML entities, :func:`latex_escape`, :func:`markdown_escape`).
 """
 
 from __future__ import annotations
@@ -250,8 +250,19 @@ def table_html(table: Table) -> str:
     return f'<section{ident}><h3>{esc(table.title)}</h3>{note}<div class="scroll">{inner}</div></section>'
 
 
+#: Markdown passes HTML through, so ``<script>`` in a name would run where tables.md is shown:
+#: ``<`` (which opens every tag) and ``&`` become entities (``>`` alone opens nothing and stays
+#: readable: "fail % (>5 px)"); ``|`` would split a cell, ``[ ] ` `` start links and code spans.
+_MD_ESCAPES = str.maketrans({"&": "&amp;", "<": "&lt;", "|": "\\|", "[": "\\[", "]": "\\]", "`": "\\`", "\n": " ", "\r": " "})
+
+
+def markdown_escape(text: str) -> str:
+    """``text`` shown as itself in Markdown: no HTML, no link, no table cell split, one line."""
+    return text.translate(_MD_ESCAPES)
+
+
 def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    return markdown_escape(text)
 
 
 def table_markdown(table: Table, heading: bool = True) -> str:
@@ -259,12 +270,12 @@ def table_markdown(table: Table, heading: bool = True) -> str:
     numeric_cols = table.numeric_columns()
     lines = [f"### {_md_cell(table.title)}", ""] if heading and table.title else []
     if table.note and heading:
-        lines += [table.note, ""]
+        lines += [markdown_escape(table.note), ""]
     lines.append("| " + " | ".join(_md_cell(str(c)) for c in cols) + " |")
     lines.append("|" + "|".join("---:" if n else "---" for n in numeric_cols) + "|")
     lines += ["| " + " | ".join(map(_md_cell, texts)) + " |" for texts in table.row_texts()]
     if table.note and not heading:
-        lines += ["", table.note]
+        lines += ["", markdown_escape(table.note)]
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,130 @@
+"""Reading input files without trusting what they are: regular files only, bounded in size.
+
+A data set comes from elsewhere, so any path in it may be a FIFO (``open`` blocks forever), a
+symlink to ``/dev/zero`` (a read never ends and grows until the OOM killer), a directory, or
+a sparse file of 64 GB (a read is a ``MemoryError``). Every reader of an input file goes
+through :func:`open_regular`, which opens without blocking, checks on the open descriptor
+(no race between the check and the read) that it is a regular file of at most ``limit``
+bytes, and reads at most that many bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import stat
+from pathlib import Path
+from typing import BinaryIO
+
+from tralign.errors import DataError
+
+#: the largest text input (manifest, ground truth, configuration) read whole: a 1,000,000-row
+#: manifest is about 60 MB
+MAX_TEXT_BYTES = 256 << 20
+#: the largest image file read (an uncompressed 16-bit 24 MP TIFF is 144 MB)
+MAX_IMAGE_BYTES = 1 << 30
+
+_KINDS = {
+    stat.S_IFDIR: "a folder",
+    stat.S_IFIFO: "a FIFO",
+    stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+    stat.S_IFSOCK: "a socket",
+}
+
+
+def open_regular(path: str | Path, limit: int, what: str = "file") -> BinaryIO:
+    """``path`` opened for binary reading, or a :class:`DataError` naming it when it is not a
+    regular file, is larger than ``limit`` bytes, or cannot be opened."""
+    path = Path(path)
+    try:
+        # O_NONBLOCK: opening a FIFO for reading would otherwise wait for a writer forever
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as err:
+        raise DataError(f"cannot read {what}: {err.strerror or err}", path=path) from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = _KINDS.get(stat.S_IFMT(info.st_mode), "not a regular file")
+            raise DataError(f"{what} is {kind}, not a regular file: refused", path=path)
+        if info.st_size > limit:
+            raise DataError(f"{what} of {info.st_size} bytes is over the {limit}-byte limit: refused", path=path)
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (see :func:`open_regular`)."""
+    path = Path(path)
+    with open_regular(path, limit, what) as f:
+        try:
+            data = f.read(limit + 1)
+        except OSError as err:
+            raise DataError(f"cannot read {what}: {err.strerror or err}", path=path) from None
+    if len(data) > limit:  # it grew after the check
+        raise DataError(f"{what} is over the {limit}-byte limit: refused", path=path)
+    return data
+
+
+def read_text(path: str | Path, limit: int = MAX_TEXT_BYTES, what: str = "file") -> str:
+    """A regular file as UTF-8 text without its byte-order mark, or a DataError naming it."""
+    data = read_bytes(path, limit, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise DataError(f"not UTF-8 text (byte {err.start})", path=Path(path)) from None
+
+
+def file_sha256(path: str | Path, limit: int = MAX_IMAGE_BYTES) -> str:
+    """SHA-256 of a regular file, streamed (never held whole); for anything that is not a
+    regular file of at most ``limit`` bytes, a marker that says what it is instead.
+
+    A data set's checksum must not read what a loader refuses to read: the marker keeps the
+    checksum defined (and different from any content) without touching such a file.
+    """
+    try:
+        f = open_regular(path, limit)
+    except DataError as err:
+        return f"unreadable:{err.message}"
+    digest = hashlib.sha256()
+    with f:
+        left = limit
+        try:
+            while left > 0:
+                block = f.read(min(1 << 20, left))
+                if not block:
+                    break
+                digest.update(block)
+                left -= len(block)
+        except OSError as err:
+            return f"unreadable:{err.strerror or err}"
+    return digest.hexdigest()
+
+
+def read_json(path: str | Path, limit: int = MAX_TEXT_BYTES, what: str = "JSON file") -> object:
+    """A JSON file's value, or a DataError naming it (unreadable, not UTF-8, not JSON, or
+    nested so deeply that the parser gives up)."""
+    import json
+
+    text = read_text(path, limit, what)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DataError(f"{what} is not valid JSON ({err.msg})", path=Path(path), line=err.lineno) from None
+    except RecursionError:
+        raise DataError(f"{what} nests too deeply", path=Path(path)) from None
+
+
+#: the largest CSV manifest or table streamed row by row (never held whole)
+MAX_CSV_BYTES = 4 << 30
+
+
+def open_text(path: str | Path, limit: int = MAX_CSV_BYTES, what: str = "file") -> io.TextIOWrapper:
+    """A regular file opened as UTF-8 text for ``csv`` (BOM dropped, newlines as written), or a
+    DataError naming it (see :func:`open_regular`)."""
+    return io.TextIOWrapper(open_regular(path, limit, what), encoding="utf-8-sig", newline="")

@@ -1,0 +1,173 @@
+"""Issue 25, items 2, 3, 4 and 11: hostile files are refused before they are parsed or read
+whole. Whatever could crash, hang or exhaust memory on a regression runs in a child process
+with a time limit and a capped address space (tests/faults/helpers.run_bounded)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import textwrap
+
+import cv2
+import numpy as np
+import pytest
+from helpers import run_bounded, sample_images, tralign_bounded, write_csv
+
+from tralign.datasets import sample_path
+from tralign.errors import ConfigError, DataError
+from tralign.evaluation.experiment import Experiment
+from tralign.images import check_filestorage
+
+DEEP = 200_000
+#: content that OpenCV parses as XML or JSON whatever the file is called
+XML_BOMB = '<?xml version="1.0"?>\n<opencv_storage>\n' + "<a>" * DEEP
+JSON_BOMB = '{"a": ' * DEEP
+
+
+# --- item 2: FileStorage depth by content --------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "text"), [("m.yaml", XML_BOMB), ("m.yml", XML_BOMB), ("m.xml", JSON_BOMB)])
+def test_filestorage_depth_is_measured_by_content_not_by_name(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(DataError, match="nests"):
+        check_filestorage(tmp_path / name)
+
+
+def _bearnav_folder(folder):
+    from conftest import textured_image
+
+    img = cv2.cvtColor(textured_image(width=96, height=48), cv2.COLOR_GRAY2BGR)
+    folder.mkdir()
+    for name in ("a_0.000.yaml", "a_1.000.yaml", "b_0.000.yaml"):
+        fs = cv2.FileStorage(str(folder / name), cv2.FILE_STORAGE_WRITE)
+        fs.write("Image", img)
+        fs.release()
+    (folder / "b_1.000.yaml").write_text(XML_BOMB)
+    return folder
+
+
+def test_xml_in_a_bearnav_map_file_is_refused_not_a_segfault(tmp_path):
+    folder = _bearnav_folder(tmp_path / "maps")
+    code = textwrap.dedent(
+        f"""
+        from tralign.api import Map
+        from tralign.datasets import open_dataset
+        from tralign.errors import DataError
+        ds = open_dataset({str(folder)!r})
+        print("problems:", [str(p) for p in ds.problems])
+        try:
+            Map.from_folder({str(folder)!r}, traversal="b")
+        except DataError as err:
+            print("refused:", err)
+        """
+    )
+    out = run_bounded(["-c", code], timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]  # -11 / 139 was OpenCV's stack overflow
+    assert "b_1.000.yaml" in out.stdout and "nests" in out.stdout and "refused:" in out.stdout
+
+
+def test_xml_in_a_yaml_image_is_an_input_error_in_evaluate(tmp_path):
+    (a, b), _ = sample_images(tmp_path, n=2, scale=0.25)
+    (tmp_path / "bomb.yaml").write_text(XML_BOMB)
+    write_csv(tmp_path / "m.csv", [{"map": a, "live": b, "gt": 0}, {"map": a, "live": "bomb.yaml", "gt": 0}])
+    run = tralign_bounded("evaluate", tmp_path / "m.csv", "-m", "ncc", "-o", tmp_path / "run", "-q")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "input error" in run.stderr and "bomb.yaml" in run.stderr and "nests" in run.stderr
+
+
+# --- item 3: special and huge files --------------------------------------------------------
+
+
+def _special(kind: str, path):
+    path.unlink()
+    if kind == "dev-zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    else:  # a 64 GB sparse file: no disk used, a MemoryError when read whole
+        with path.open("wb") as f:
+            f.truncate(64 << 30)
+
+
+@pytest.mark.parametrize("kind", ["dev-zero", "fifo", "sparse-64gb"])
+def test_special_and_huge_images_are_refused_unread(tmp_path, kind):
+    root = tmp_path / "sample"
+    shutil.copytree(sample_path(), root)
+    victim = root / "season_01" / "000000030.jpg"
+    _special(kind, victim)
+    # The checksum that every evaluate computes first, then validate and evaluate themselves:
+    # each read /dev/zero until the OOM killer, hung on the FIFO, or raised MemoryError.
+    code = f"from tralign.datasets import open_dataset\nprint(open_dataset({str(root)!r}).checksum())"
+    out = run_bounded(["-c", code], memory_bytes=2 << 30, timeout=60)
+    assert out.returncode == 0 and len(out.stdout.strip()) == 64, out.stderr[-2000:]
+    checked = tralign_bounded("validate", root, memory_bytes=2 << 30, timeout=60)
+    assert checked.returncode == 1 and "000000030.jpg" in checked.stderr and "refused" in checked.stderr, checked.stderr
+    run = tralign_bounded("evaluate", root, "-m", "ncc", "-o", tmp_path / "run", "-q", memory_bytes=2 << 30, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "input error" in run.stderr and "000000030.jpg" in run.stderr and "done: 10 pairs evaluated" in run.stderr
+
+
+def test_a_fifo_as_ground_truth_is_a_loader_problem_not_a_hang(tmp_path):
+    root = tmp_path / "sample"
+    shutil.copytree(sample_path(), root)
+    gt = root / "season_01" / "displacements.txt"
+    gt.unlink()
+    os.mkfifo(gt)
+    checked = tralign_bounded("validate", root, timeout=60)
+    assert checked.returncode == 1 and "displacements.txt" in checked.stderr and "FIFO" in checked.stderr
+
+
+# --- item 4: alias bombs in experiment files -----------------------------------------------
+
+LAUGHS = (
+    "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
+    + "".join(f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
+    + "datasets: [x]\nout: run\nmethods: *i\n"
+)
+
+
+def test_an_alias_bomb_in_an_experiment_file_is_refused_at_once(tmp_path):
+    (tmp_path / "exp.yaml").write_text(LAUGHS)
+    code = (
+        "from tralign.evaluation.experiment import Experiment\n"
+        "from tralign.errors import ConfigError\n"
+        f"try:\n    Experiment.from_file({str(tmp_path / 'exp.yaml')!r})\n"
+        "except ConfigError as err:\n    print('refused:', err)\n"
+    )
+    out = run_bounded(["-c", code], memory_bytes=2 << 30, timeout=30)  # was 53 s and 3.5 GB, one level more: all memory
+    assert out.returncode == 0 and "refused:" in out.stdout and "aliases expand" in out.stdout, out.stderr[-1000:]
+
+
+def test_experiment_files_keep_their_yaml_messages(tmp_path):
+    (tmp_path / "exp.yaml").write_text("datasets: [x]\nmethods: [sift\nout: run\n")
+    with pytest.raises(ConfigError, match=r"exp.yaml:\d+: not valid YAML"):
+        Experiment.from_file(tmp_path / "exp.yaml")
+    (tmp_path / "deep.yaml").write_text("methods: " + "[" * 20_000 + "]" * 20_000 + "\n")
+    with pytest.raises(ConfigError, match="nests too deeply"):
+        Experiment.from_file(tmp_path / "deep.yaml")
+
+
+# --- item 11: --max-pixels from the header -------------------------------------------------
+
+
+def test_max_pixels_is_checked_on_the_header_before_decoding(tmp_path, monkeypatch):
+    from tralign.evaluation.graph import FailedImage, prepare_image
+    from tralign.types import ImageRef
+
+    path = tmp_path / "big.png"
+    cv2.imwrite(str(path), np.zeros((5000, 6000), np.uint8))  # 30 MP; a 30000x30000 one is 0.9 MB and 1.9 GB decoded
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("decoded an image that its header already refuses")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decoding)
+    item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
+    assert isinstance(item, FailedImage) and item.status == "error"
+    assert "6000x5000" in item.reason and "from its header" in item.reason and "big.png" in item.reason
+
+
+def make_ncc():
+    from tralign.methods import make_method
+
+    return make_method("ncc")

@@ -1,0 +1,23 @@
+"""The fuzz suite: every test here is marked ``fuzz`` and shares one sandbox process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from fuzzing import Sandbox
+
+HERE = Path(__file__).parent
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if HERE in Path(str(item.fspath)).parents:
+            item.add_marker(pytest.mark.fuzz)
+
+
+@pytest.fixture(scope="session")
+def sandbox():
+    box = Sandbox()
+    yield box
+    box.close()
