@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench docs lock clean
+.PHONY: install demo test fuzz bench docs lock clean
 
 $(STAMP): pyproject.toml constraints.txt requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ test: install
 	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.
 	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
 	$(BIN)/python -m pytest -q
+
+# The fuzz suite's long profile (docs/reliability.md): 40x the examples of the one in `make test`, random.
+fuzz: install
+	TRALIGN_FUZZ=long $(BIN)/python -m pytest -q -m fuzz tests/fuzz
 
 # Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions.
 bench: install

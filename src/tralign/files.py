@@ -63,7 +63,14 @@ def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
     path = Path(path)
     with open_regular(path, limit, what) as f:
         try:
-            data = f.read(limit + 1)
+            # the size it has now, plus one byte to see it grew: reading `limit` bytes would
+            # allocate them first, 256 MB for every small text file
+            data = f.read(os.fstat(f.fileno()).st_size + 1)
+            while len(data) <= limit:
+                more = f.read(min(1 << 20, limit + 1 - len(data)))
+                if not more:
+                    break
+                data += more
         except OSError as err:
             raise DataError(f"cannot read {what}: {err.strerror or err}", path=path) from None
     if len(data) > limit:  # it grew after the check

@@ -72,6 +72,11 @@ def test_evaluate_refuses_pairs_of_different_sizes_and_tiny_images(tmp_path):
     assert "half.png" in frame.loc["half", "reason"]
     assert "smaller than 16x16" in frame.loc["tiny4", "reason"] and "tiny4.png" in frame.loc["tiny4", "reason"]
     assert len(report.errors) == 3
+    from tralign.cli.validate import validate_dataset  # validate says the same before a run
+
+    checked = validate_dataset(open_dataset(tmp_path / "m.csv"))
+    assert any("tiny1.png" in e and "smaller than 16x16" in e for e in checked.errors)
+    assert any("half" in e and "512x192" in e for e in checked.errors)
 
 
 # --- item 7: non-finite odometry and map distances ------------------------------------------
@@ -282,3 +287,11 @@ def test_a_nested_or_misshapen_meta_json_is_named(monkeypatch, capsys, small_run
     (run / "meta.json").write_text(meta)
     code, _, err = tralign(monkeypatch, capsys, "evaluate", sample_path(), "-m", "ncc", "-o", run, "-q", "--limit", "1")
     assert code == 2 and "meta.json" in err
+
+
+def test_simulate_refuses_a_frame_step_that_would_never_end_a_run(tmp_path):
+    from helpers import tralign_bounded
+
+    args = ["simulate", sample_path(), "-m", "phase-correlation", "--runs", "1", "--places-per-run", "3", "-o", tmp_path / "sim"]
+    run = tralign_bounded(*args, "--frame-step-m", "1e-9", timeout=60)  # 3e9 frames per run
+    assert run.returncode == 2 and "frame_step_m" in run.stderr and "Traceback" not in run.stderr

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from fuzzing import Sandbox
+from fuzzing import LONG, Sandbox
 
 HERE = Path(__file__).parent
 
@@ -14,6 +14,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if HERE in Path(str(item.fspath)).parents:
             item.add_marker(pytest.mark.fuzz)
+            if LONG:  # hundreds of examples, each bounded by the sandbox's own time limit
+                item.add_marker(pytest.mark.timeout(4 * 3600))
 
 
 @pytest.fixture(scope="session")

@@ -71,6 +71,7 @@ def run_method(spec: str) -> dict[str, Any]:
         "config": json.loads(json.dumps(aligner.config(), default=str)),
         "status": row["status"],
         "estimate": row.get("estimate"),
+        "reason": row.get("reason") or "",
     }
 
 
@@ -147,3 +148,9 @@ def import_bag(bag: str, out: str, every: str | None) -> dict[str, Any]:
 
 def load_model(folder: str) -> dict[str, Any]:
     return run_method(f"snn:model={folder}")
+
+
+def save_weights_of_another_shape(path: str) -> None:
+    import torch
+
+    torch.save({"log_scale": torch.zeros(3, 3)}, path)

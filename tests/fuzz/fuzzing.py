@@ -62,6 +62,9 @@ def _serve(conn: Any, memory_bytes: int) -> None:  # pragma: no cover - runs in 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ["COLUMNS"] = "1000"
     import resource
+    import tempfile
+
+    os.environ["TRALIGN_CACHE"] = tempfile.mkdtemp(prefix="tralign-fuzz-cache-")  # never the user's ~/.cache
 
     import fuzz_targets
 

@@ -212,7 +212,12 @@ def test_csv_manifests(sandbox, manifest):
                 source = [r for r in rows if len(r) == len(header) and r[header.index("id")] == pair_id]
                 if len(source) == 1:
                     text = source[0][header.index("gt")]
-                    assert (gt is None and not text.strip()) or _close(gt, parse_number(text) or math.nan), (pair_id, gt, text)
+                    expected = parse_number(text)
+                    assert (gt is None and not text.strip()) or (expected is not None and _close(gt, expected)), (
+                        pair_id,
+                        gt,
+                        text,
+                    )
 
 
 yaml_scalars = st.one_of(

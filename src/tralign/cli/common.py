@@ -31,7 +31,9 @@ CLUSTER_OPTION = typer.Option(
     help="What the bootstrap resamples: auto (places where the data set "
     "names them), none (independent pairs), position, sequence or condition.",
 )
-RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples per interval.")
+#: more bootstrap resamples change nothing a table shows, and 10**20 would never finish
+MAX_RESAMPLES = 100_000
+RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples per interval.")
 SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
 
 

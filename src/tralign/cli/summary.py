@@ -8,7 +8,7 @@ import pandas as pd
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import CLUSTERS, check_cluster, choices, number_range
+from tralign.cli.common import CLUSTERS, MAX_RESAMPLES, check_cluster, choices, number_range
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, rank_methods, summarize
 from tralign.evaluation.runner import load_results
 from tralign.reporting.tables import FORMATS, format_summary
@@ -38,7 +38,7 @@ def summary_command(
         help="What --ci resamples: auto (places where the data set names "
         "them, else pairs), none (independent pairs), position, sequence or condition.",
     ),
-    resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples for --ci."),
+    resamples: int = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples for --ci."),
     seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
     calibration: list[Path] = typer.Option(

@@ -20,6 +20,7 @@ from tralign.cli.app import app
 from tralign.cli.common import LoaderName, Protocol, console
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError, DataError
+from tralign.evaluation.graph import check_min_size
 from tralign.types import ImageRef
 
 
@@ -61,6 +62,7 @@ def validate_dataset(ds: Dataset, check_images: bool = True) -> Validation:
         if ref.key not in shapes:
             try:
                 img = ref.load()
+                check_min_size(img, ref)  # what evaluate refuses as input, validate reports
             except DataError as err:
                 report.unreadable.append(str(err))
                 shapes[ref.key] = None

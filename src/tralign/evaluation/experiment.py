@@ -217,7 +217,10 @@ def check_values(experiment: Experiment, source: str) -> None:
                 fail(f"datasets.{key}", "text", getattr(spec, key))
         if not isinstance(spec.include_uncertain, bool):
             fail("datasets.include_uncertain", "true or false", spec.include_uncertain)
-    check_parallelism(experiment.jobs, experiment.threads)
+    try:
+        check_parallelism(experiment.jobs, experiment.threads)
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from None
 
 
 def _is_number(value: Any) -> bool:

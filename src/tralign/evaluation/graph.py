@@ -38,7 +38,7 @@ from tralign.evaluation.executors import Executor
 from tralign.images import check_header_pixels, freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
-from tralign.types import ImageRef, Pair
+from tralign.types import Estimate, ImageRef, Pair
 
 #: pairs per block of the graph, per comparison task, and blocks open at once
 BLOCK_PAIRS = 32
@@ -243,6 +243,7 @@ def compare_pair(
         row.update(status="no-estimate", reason=f"method raised {type(err).__name__}: {err}", finished_at=time.time())
         return row
     compare_ms = (time.perf_counter() - start) * 1000
+    estimate = finite_estimate(estimate)
     error = None
     if estimate.shift is not None and pair.gt_shift is not None:
         error = abs(estimate.shift - pair.gt_shift)
@@ -263,6 +264,15 @@ def compare_pair(
         finished_at=time.time(),
     )
     return row
+
+
+def finite_estimate(estimate: Estimate) -> Estimate:
+    """``estimate``, or "no estimate" when its shift is NaN or infinite: a method's numeric
+    accident must count as its failure, not as an answer that breaks every statistic."""
+    shift = estimate.shift
+    if shift is None or (isinstance(shift, (int, float, np.floating, np.integer)) and np.isfinite(shift)):
+        return estimate
+    return replace(estimate, shift=None, reason=f"method returned a non-finite shift ({shift!r})")
 
 
 def compare_task(spec: str, dataset_name: str, pairs: list[Pair], images: dict[str, Any]) -> list[dict[str, Any]]:

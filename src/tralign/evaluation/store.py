@@ -348,6 +348,8 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     return frame
 
 
+#: shifts in px: missing (NaN) or finite, never infinite
+FINITE_COLUMNS = ("gt", "estimate", "abs_error")
 #: columns every result part has: without them its rows cannot be told apart or ordered
 REQUIRED_COLUMNS = (*KEY, "status", "finished_at")
 
@@ -364,6 +366,8 @@ def check_part_columns(frame: pd.DataFrame, part: Path, required: Sequence[str] 
             ok = pd.api.types.infer_dtype(frame[column], skipna=True) in ("string", "empty")
         elif column in COLUMNS:
             ok = pd.api.types.is_numeric_dtype(frame[column]) or bool(frame[column].isna().all())
+            if ok and column in FINITE_COLUMNS and pd.api.types.is_float_dtype(frame[column]):
+                ok = not bool(np.isinf(frame[column].to_numpy()).any())  # tralign never stores an infinite shift
         else:
             continue  # a column a later tralign may add
         if not ok:

@@ -77,6 +77,8 @@ class SimConfig:
         check_sim_config(self)
 
 
+#: camera frames a simulated run may take (places_per_run * place_spacing_m / frame_step_m)
+MAX_FRAMES_PER_RUN = 100_000
 #: (field, lowest value, whether the lowest is excluded, highest value or None)
 _SIM_RANGES = (
     ("place_spacing_m", 0.0, True, None),
@@ -112,6 +114,12 @@ def check_sim_config(cfg: SimConfig) -> None:
             if low == -math.inf:
                 wanted = "finite"
             raise ConfigError(f"simulation setting {name} must be a finite number {wanted}, not {value!r}")
+    frames = cfg.places_per_run * cfg.place_spacing_m / cfg.frame_step_m
+    if frames > MAX_FRAMES_PER_RUN:  # a frame step of 1e-9 m would never end a run
+        raise ConfigError(
+            f"a run of {cfg.places_per_run} places {cfg.place_spacing_m:g} m apart with a frame every {cfg.frame_step_m:g} m "
+            f"is {frames:.3g} frames; at most {MAX_FRAMES_PER_RUN} (raise frame_step_m)"
+        )
     if cfg.min_confidence is not None and not (isinstance(cfg.min_confidence, numbers.Real) and 0 <= cfg.min_confidence <= 1):
         raise ConfigError(f"simulation setting min_confidence must be a number from 0 to 1, not {cfg.min_confidence!r}")
 
