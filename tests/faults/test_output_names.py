@@ -5,6 +5,7 @@ file, and a run folder is never "" (the current folder) or "/"; ``--threads`` is
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -123,8 +124,24 @@ def test_summary_refuses_a_foreign_parquet_part_as_evaluate_does(monkeypatch, ca
 # --- item 17: --threads bound, -o "" and -o / ------------------------------------------------
 
 
+@pytest.fixture
+def never_the_root(monkeypatch):
+    """Run these tests safely on code without the fix too: a run folder at the file system's
+    root fails the test instead of writing meta.json, lock and results/ into "/"."""
+    from tralign.evaluation import store
+
+    real = store.RunStore.__init__
+
+    def guarded(self, run_dir):
+        if Path(run_dir).resolve() == Path("/"):
+            raise AssertionError("a run would have been written into /")
+        real(self, run_dir)
+
+    monkeypatch.setattr(store.RunStore, "__init__", guarded)
+
+
 @pytest.mark.parametrize("out", ["", "/", "   "])
-def test_run_folder_must_be_a_named_folder(monkeypatch, capsys, tmp_path, out):
+def test_run_folder_must_be_a_named_folder(monkeypatch, capsys, tmp_path, out, never_the_root):
     pairs = sample_images(tmp_path / "data", n=1, scale=0.25)
     manifest = write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0} for a, b in pairs])
     monkeypatch.chdir(tmp_path / "data")
@@ -133,9 +150,10 @@ def test_run_folder_must_be_a_named_folder(monkeypatch, capsys, tmp_path, out):
     assert not (tmp_path / "data" / "meta.json").exists() and not (tmp_path / "data" / "results").exists()
 
 
-def test_the_library_refuses_the_root_and_an_empty_name(tmp_path):
+def test_the_library_refuses_the_root_and_an_empty_name(tmp_path, monkeypatch, never_the_root):
     pairs = sample_images(tmp_path / "data", n=1, scale=0.25)
     ds = open_dataset(write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0} for a, b in pairs]))
+    monkeypatch.chdir(tmp_path)  # "" is the current folder: a temporary one here
     for out in ("", "/"):
         with pytest.raises(ConfigError, match=r"run folder|root"):
             evaluate([ds], ["ncc"], out)

@@ -24,7 +24,8 @@ from typing import Any
 from hypothesis import HealthCheck, settings
 
 LONG = os.environ.get("TRALIGN_FUZZ", "fast") == "long"
-MEMORY_BYTES = 3 << 30  # the child's whole address space: tralign and OpenCV take ~0.6 GB of it
+MEMORY_BYTES = 6 << 30  # the child's whole address space: tralign, OpenCV and torch take ~1.5 GB of it, and every thread
+# (OpenCV, OpenBLAS) reserves tens of MB it never uses; beyond this the child gets MemoryError, not the machine OOM
 TIMEOUT_S = 60.0 if LONG else 30.0  # per example; a busy 2-core CI machine is slow
 
 
@@ -103,7 +104,8 @@ class Sandbox:
 
     def _start(self) -> None:
         parent, child = self._context.Pipe()
-        self._process = self._context.Process(target=_serve, args=(child, self.memory_bytes), daemon=True)
+        # not a daemon: a target may start processes of its own (evaluate --jobs); they die with it
+        self._process = self._context.Process(target=_serve, args=(child, self.memory_bytes))
         self._process.start()
         child.close()
         self._conn = parent
@@ -119,8 +121,8 @@ class Sandbox:
             ready = self._conn.poll(limit)
             if ready:
                 return self._conn.recv()
-        except (EOFError, OSError):
-            pass
+        except (EOFError, OSError):  # the child closed its end: it is dying
+            self._process.join(10)
         if self._process.is_alive():
             self._process.kill()
             self._process.join(10)

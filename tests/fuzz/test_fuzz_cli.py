@@ -19,6 +19,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tralign.datasets import sample_path
+from tralign.evaluation.executors import max_workers
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
 
 numbers = st.one_of(
@@ -76,9 +77,21 @@ EVALUATE_OPTIONS = [
 ]
 
 
+#: --threads and --jobs: the bounds and beyond, but never more than 3 real workers (each
+#: forked one inherits the sandbox's memory cap: 16 of them could take the machine's memory)
+workers = st.sampled_from(
+    ["-1", "0", "1", "2", "3", str(max_workers() + 1), "100000", "99999999999999999999", "1e3", "abc", "", "nan", "1.5"]
+)
+
+
 @fuzz_settings(6)
-@given(st.sampled_from(EVALUATE_OPTIONS), numbers)
-def test_evaluate_options(sandbox, option, value):
+@given(
+    st.sampled_from(EVALUATE_OPTIONS).flatmap(
+        lambda option: st.tuples(st.just(option), workers if option in ("--threads", "--jobs") else numbers)
+    )
+)
+def test_evaluate_options(sandbox, option_value):
+    option, value = option_value
     with tempfile.TemporaryDirectory() as tmp:
         args = ["evaluate", str(sample_path()), "-m", "phase-correlation", "-o", f"{tmp}/run", "-q", option, value]
         if option != "--limit" and option != "--sample":
