@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from fuzzing import LONG, Sandbox
+
+from fuzz.fuzzing import LONG, Sandbox
 
 HERE = Path(__file__).parent
 

@@ -67,8 +67,7 @@ def _serve(conn: Any, memory_bytes: int) -> None:  # pragma: no cover - runs in 
 
     os.environ["TRALIGN_CACHE"] = tempfile.mkdtemp(prefix="tralign-fuzz-cache-")  # never the user's ~/.cache
 
-    import fuzz_targets
-
+    from fuzz import fuzz_targets  # imports tralign, OpenCV... before the cap
     from tralign.errors import TralignError
 
     resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fuzzing import fuzz_settings
 from hypothesis import given
 from hypothesis import strategies as st
+
+from fuzz.fuzzing import fuzz_settings
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 

@@ -14,10 +14,10 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from fuzzing import fuzz_settings
 from hypothesis import given
 from hypothesis import strategies as st
 
+from fuzz.fuzzing import fuzz_settings
 from tralign.datasets import sample_path
 from tralign.evaluation.executors import max_workers
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD

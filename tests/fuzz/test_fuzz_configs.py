@@ -18,11 +18,11 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from fuzzing import LONG, fuzz_settings
 from hypothesis import given
 from hypothesis import strategies as st
-from inputs import number_tokens
 
+from fuzz.fuzzing import LONG, fuzz_settings
+from fuzz.inputs import number_tokens
 from tralign.datasets import sample_path
 from tralign.methods import _parameter_types
 from tralign.methods.grief_descriptor import MAX_OFFSET

@@ -16,10 +16,11 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from fuzzing import fuzz_settings
 from hypothesis import given
 from hypothesis import strategies as st
-from inputs import (
+
+from fuzz.fuzzing import fuzz_settings
+from fuzz.inputs import (
     IMAGE_KINDS,
     SPECIAL_TEXT_KINDS,
     filestorage_text,
@@ -284,7 +285,8 @@ def bearnav_folders(draw):
 
 def _write_bearnav(root: Path, files) -> None:
     import cv2
-    from inputs import texture
+
+    from fuzz.inputs import texture
 
     root.mkdir(parents=True)
     for k, (name, (kind, text)) in enumerate(sorted(files.items())):

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from fuzzing import fuzz_settings
 from hypothesis import given
 from hypothesis import strategies as st
 
+from fuzz.fuzzing import fuzz_settings
 from tralign.evaluation.store import COLUMNS
 
 
