@@ -16,7 +16,7 @@ BGR (documented conversion, nothing is lost but alpha). Float images are rejecte
 image must have the size of the map image it is aligned against: the methods measure shifts in
 pixels of the images as given, so a different size would give a shift in other units.
 
-Thread safety: an :class:`Aligner` is safe to share between threads (a lock serialises
+Thread safety: a :class:`StreamingAligner` is safe to share between threads (a lock serialises
 ``set_map`` and ``align``; ``align`` uses the map that was set when it started), but calls do
 not run in parallel. For parallel work use one ``load_method`` per thread.
 """
@@ -36,9 +36,8 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
+from tralign.images.io import MIN_SIZE, check_same_size  # the API's checks are also the evaluation's
 from tralign.types import Estimate
-
-MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
 
 def check_image(img: Any, what: str = "image") -> np.ndarray:
@@ -66,16 +65,6 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
-    """A :class:`DataError` unless the two images (given by their shapes) have the same size."""
-    if tuple(map_shape[:2]) != tuple(live_shape[:2]):
-        (mh, mw), (lh, lw) = map_shape[:2], live_shape[:2]
-        raise DataError(
-            f"live image is {lw}x{lh} px but the map image is {mw}x{mh} px: shifts are measured in pixels of the "
-            "images as given, so resize one of them the way the map was taught"
-        )
-
-
 def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
     import cv2
 
@@ -94,7 +83,7 @@ class PreparedMap:
     prepared: Any
 
 
-class Aligner:
+class StreamingAligner:
     """A method in a robot's loop: prepare the map image once, then align frame after frame.
 
     ``align(live)`` returns an :class:`~tralign.types.Estimate` with ``shift = x_live - x_map``
@@ -132,14 +121,14 @@ class Aligner:
             return self.method.compare(current.prepared, self.method.prepare(_for_method(img, self.method.color)))
 
     def __repr__(self) -> str:
-        return f"<tralign.Aligner {self.spec}>"
+        return f"<tralign.StreamingAligner {self.spec}>"
 
 
-def load_method(spec: str) -> Aligner:
-    """A fresh streaming :class:`Aligner` for a method spec (``tralign list`` shows them)."""
+def load_method(spec: str) -> StreamingAligner:
+    """A fresh :class:`StreamingAligner` for a method spec (``tralign list`` shows them)."""
     from tralign.methods import make_method
 
-    return Aligner(make_method(spec), spec)
+    return StreamingAligner(make_method(spec), spec)
 
 
 # --- maps of many places ------------------------------------------------------------------
@@ -309,4 +298,4 @@ class Map:
         return cls(places)
 
 
-__all__ = ["Aligner", "Map", "Place", "PreparedMap", "check_image", "check_same_size", "load_method"]
+__all__ = ["MIN_SIZE", "Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]

@@ -14,6 +14,8 @@ import hashlib
 import io
 import os
 import stat
+import tempfile
+from functools import lru_cache
 from pathlib import Path
 from typing import BinaryIO
 
@@ -135,3 +137,56 @@ def open_text(path: str | Path, limit: int = MAX_CSV_BYTES, what: str = "file") 
     """A regular file opened as UTF-8 text for ``csv`` (BOM dropped, newlines as written), or a
     DataError naming it (see :func:`open_regular`)."""
     return io.TextIOWrapper(open_regular(path, limit, what), encoding="utf-8-sig", newline="")
+
+
+# --- checksummed cache entries ---------------------------------------------------------------
+
+#: the first bytes of a cache entry; a SHA-256 of the payload follows, then the payload
+ENTRY_MAGIC = b"TRALIGN-PREPARED-1\n"
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """``data`` in ``path`` whole or not at all (temporary file + rename)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_entry(path: Path, payload: bytes) -> None:
+    """A cache entry holding ``payload`` behind its SHA-256 (:func:`read_entry` checks it)."""
+    atomic_write(path, ENTRY_MAGIC + hashlib.sha256(payload).digest() + payload)
+
+
+def read_entry(path: Path) -> tuple[bytes | None, bool]:
+    """``(payload, damaged)`` of a cache entry: ``(None, False)`` when there is none, ``(None,
+    True)`` when it is damaged, truncated or empty (never trusted: the caller removes it)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None, False
+    header = len(ENTRY_MAGIC) + 32
+    if len(data) >= header and data.startswith(ENTRY_MAGIC):
+        digest, payload = data[len(ENTRY_MAGIC) : header], data[header:]
+        if hashlib.sha256(payload).digest() == digest:
+            return payload, False
+    return None, True
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """A digest of tralign's source and of the libraries whose objects are cached: part of
+    every cache key, so that a changed method never reads what an older one prepared."""
+    import cv2
+    import numpy as np
+
+    digest = hashlib.sha256(f"{ENTRY_MAGIC!r}|{np.__version__}|{cv2.__version__}|".encode())
+    package = Path(__file__).resolve().parent  # the tralign package
+    for path in sorted(package.rglob("*.py")):
+        digest.update(f"{path.relative_to(package)}\n".encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]

@@ -15,8 +15,8 @@ from conftest import textured_image
 from tralign.cli.main import main
 from tralign.datasets import open_dataset
 from tralign.evaluation.cache import DiskCache, config_hash, pixel_hash
-from tralign.evaluation.graph import PreparedImage
 from tralign.evaluation.runner import evaluate, load_results
+from tralign.evaluation.tasks import PreparedImage
 from tralign.heatmaps.selective_search import SelectiveSearchConfig, selective_search_boxes, selective_search_map
 from tralign.methods import make_method
 

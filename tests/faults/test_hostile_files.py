@@ -152,7 +152,7 @@ def test_experiment_files_keep_their_yaml_messages(tmp_path):
 
 
 def test_max_pixels_is_checked_on_the_header_before_decoding(tmp_path, monkeypatch):
-    from tralign.evaluation.graph import FailedImage, prepare_image
+    from tralign.evaluation.tasks import FailedImage, prepare_image
     from tralign.types import ImageRef
 
     path = tmp_path / "big.png"

@@ -64,7 +64,7 @@ def test_summary_markdown_and_tables_md_escape_names(monkeypatch, capsys, hostil
 
 
 def test_figure_names_of_two_data_sets_never_collide():
-    from tralign.reporting.report import _slug
+    from tralign.reporting.views import slug as _slug
 
     names = ["set<1>", "set_1_", "set 1 ", "a" * 61, "a" * 62, "set_1_-0123456789", "ünï", "x"]
     slugs = [_slug(n) for n in names]
@@ -74,7 +74,8 @@ def test_figure_names_of_two_data_sets_never_collide():
 
 
 def test_report_draws_each_data_set_into_its_own_figures(tmp_path):
-    from tralign.reporting.report import _slug, build_report
+    from tralign.reporting.report import build_report
+    from tralign.reporting.views import slug as _slug
 
     for name in ("set<1>", "set_1_"):
         pairs = sample_images(tmp_path / name.replace("<", "_").replace(">", "_") / "d", n=2, scale=0.25)

@@ -17,8 +17,8 @@ from helpers import sample_images, write_csv
 from tralign.datasets import open_dataset
 from tralign.evaluation.cache import pixel_hash
 from tralign.evaluation.runner import evaluate, load_results
+from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.registry import METHODS
 from tralign.types import Estimate
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers and SIGKILL: Linux")

@@ -26,17 +26,20 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
     parent = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "TRALIGN_START_METHOD": start})
     children: list = []
     try:
-        deadline = time.monotonic() + 60
-        busy: list = []
-        while time.monotonic() < deadline and len(busy) < 2:
+        # Progress, not a CPU share over a time window (which a loaded machine does not give):
+        # two worker processes each with some CPU time spent (numpy, OpenCV and tralign
+        # imported, the initializer run). The deadline only keeps a broken run from hanging.
+        deadline = time.monotonic() + 300
+        workers: list = []
+        while time.monotonic() < deadline and len(workers) < 2 and parent.poll() is None:
             children = psutil.Process(parent.pid).children(recursive=True)
-            # workers: descendants using CPU (not the fork server or the resource tracker, which wait)
-            busy = [c for c in children if _busy(c)]
-        assert len(busy) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
+            workers = [c for c in children if _is_worker(c, parent.pid) and _cpu_seconds(c) >= 0.3]
+            time.sleep(0.1)
+        assert len(workers) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
         children = psutil.Process(parent.pid).children(recursive=True)
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)
-        gone, alive = psutil.wait_procs(children, timeout=10)
+        _, alive = psutil.wait_procs(children, timeout=10)
         assert not alive, f"still running after the parent was killed: {[(p.pid, p.cmdline()) for p in alive]}"
     finally:
         if parent.poll() is None:
@@ -46,11 +49,25 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
                 child.kill()
 
 
-def _busy(process) -> bool:
+def _is_worker(process, run_pid: int) -> bool:
+    """A pool worker of the run: a Python descendant that is neither the resource tracker nor
+    the fork server (a child of the run itself; the workers are the fork server's children)."""
     try:
-        return process.cpu_percent(interval=0.2) > 20
-    except psutil.NoSuchProcess:  # e.g. the git call that records the commit
+        cmdline, ppid = process.cmdline(), process.ppid()
+    except psutil.Error:  # gone already, e.g. the git call that records the commit
         return False
+    command = " ".join(cmdline)
+    if not cmdline or not os.path.basename(cmdline[0]).startswith("python") or "resource_tracker" in command:
+        return False
+    return not ("forkserver" in command and ppid == run_pid)
+
+
+def _cpu_seconds(process) -> float:
+    try:
+        times = process.cpu_times()
+    except psutil.Error:
+        return 0.0
+    return times.user + times.system
 
 
 def test_die_with_parent_exits_when_the_parent_is_gone():

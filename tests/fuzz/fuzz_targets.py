@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from tralign.datasets import open_dataset
-from tralign.evaluation.graph import compare_pair, prepare_image
+from tralign.evaluation.tasks import TaskSettings, Workbench, compare_chunk, prepare_image
 from tralign.types import ImageRef, Pair
 
 
@@ -65,13 +65,13 @@ def run_method(spec: str) -> dict[str, Any]:
         for p, img in zip(paths, (map_img, live_img), strict=True):
             cv2.imwrite(str(p), img)
         pair = Pair("p", ImageRef(paths[0]), ImageRef(paths[1]), gt_shift=7.0)
-        items = [prepare_image(aligner, ImageRef(p)) for p in paths]
-        row = compare_pair(aligner, items[0], items[1], "fuzz", pair)
+        items = {ref.key: prepare_image(aligner, ref) for ref in (pair.map_image, pair.live_image)}
+        row = compare_chunk(Workbench(TaskSettings(), {spec: aligner}), spec, "fuzz", [pair], items)[0]
     return {
         "config": json.loads(json.dumps(aligner.config(), default=str)),
-        "status": row["status"],
-        "estimate": row.get("estimate"),
-        "reason": row.get("reason") or "",
+        "status": row.status,
+        "estimate": row.estimate,
+        "reason": row.reason or "",
     }
 
 
@@ -112,7 +112,7 @@ def read_run(run_dir: str) -> dict[str, Any]:
     from tralign.evaluation.metrics import summarize
     from tralign.evaluation.runner import load_results
     from tralign.evaluation.store import RunStore
-    from tralign.reporting.tables import format_summary
+    from tralign.reporting.summary import format_summary
 
     store = RunStore(run_dir)
     meta = store.read_meta()

@@ -24,10 +24,9 @@ from hypothesis import strategies as st
 from fuzz.fuzzing import LONG, fuzz_settings
 from fuzz.inputs import number_tokens
 from tralign.datasets import sample_path
-from tralign.methods import _parameter_types
-from tralign.methods.grief_descriptor import MAX_OFFSET
+from tralign.methods import METHODS
+from tralign.methods.features.grief import MAX_OFFSET
 from tralign.methods.snn import SHIPPED
-from tralign.registry import METHODS
 
 #: methods that build and run in well under a second (the fast profile); the long one takes all
 CHEAP = ["ncc", "phase-correlation", "orb", "sift", "star-brief", "star-grief", "akaze", "brisk", "grief-orb", "bearnav"]
@@ -36,7 +35,7 @@ NAMES = METHODS.names() if LONG else CHEAP
 
 def _parameters(name: str) -> list[str]:
     try:
-        return sorted(_parameter_types(METHODS.get(name))) or ["n_features"]
+        return sorted(METHODS.get(name).parameter_types()) or ["n_features"]
     except Exception:
         return ["n_features"]
 

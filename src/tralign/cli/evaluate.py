@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -11,44 +14,44 @@ from tralign.cli.app import app
 from tralign.cli.common import ConditionName, LoaderName, Protocol, command_line, console, number_range, throttled_progress
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
-from tralign.evaluation.runner import evaluate
-from tralign.evaluation.store import check_run_folder
+from tralign.evaluation.options import ExecutionOptions
+
+if TYPE_CHECKING:
+    from tralign.evaluation.runner import RunReport
+    from tralign.methods.base import Aligner
 
 
-def run_with_progress(
-    datasets,
-    methods,
-    out: Path,
-    threads: int = 1,
-    quiet: bool = False,
-    flush_seconds: float = 2.0,
-    jobs: int = 1,
-    provenance: dict | None = None,
-    **execution,
-):
+class ProgressBar:
+    """The bar of ``tralign evaluate``, as :func:`~tralign.evaluation.runner.evaluate`'s
+    ``on_start`` and ``progress`` callbacks. Refreshed by the run (``throttled_progress``),
+    not by a thread of rich's, so that ``--jobs`` can fork its workers."""
+
+    def __init__(self, bar: Progress, methods: list[str]):
+        # one label for the whole run: the pairs of all methods interleave, so "the current method" would flicker
+        label = f"evaluating {', '.join(methods)}"
+        if len(label) > 60:  # a narrow terminal cuts the label: the count comes first
+            label = f"evaluating {len(methods)} methods: {', '.join(methods)}"
+        self._bar = bar
+        self._task = bar.add_task(label, total=None)
+        show = throttled_progress(bar, self._task, 0.1)
+        self.progress = lambda done, total, what: show(done, total, label)
+
+    def start(self, total: int) -> None:
+        # nothing left to do (a finished run re-run): no "0/0" bar
+        self._bar.update(self._task, total=total, visible=total > 0, refresh=True)
+
+
+@contextmanager
+def progress_bar(methods: list[str], quiet: bool = False) -> Iterator[ProgressBar]:
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-    # refreshed by the run (throttled_progress), so that --jobs can fork its workers
     with Progress(*columns, console=console, disable=quiet, transient=False, auto_refresh=False) as bar:
-        task = bar.add_task("evaluating", total=None)
+        yield ProgressBar(bar, methods)
 
-        def on_start(total: int) -> None:
-            bar.update(task, total=total, refresh=True)
 
-        report = evaluate(
-            datasets,
-            methods,
-            out,
-            command=command_line(),
-            threads=threads,
-            flush_seconds=flush_seconds,
-            progress=throttled_progress(bar, task, 0.1),
-            on_start=on_start,
-            jobs=jobs,
-            provenance=provenance,
-            **execution,
-        )
+def print_outcome(report: RunReport, out: Path) -> None:
+    """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
-        console.print(f"skipped {report.skipped} pairs already finished in {out}")
+        console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}")
     if report.rerun_changed:
         console.print(
             f"[yellow]data changed:[/] {report.rerun_changed} stored result(s) of changed pairs became input errors; "
@@ -60,7 +63,6 @@ def run_with_progress(
     if report.interrupted:
         console.print(f"[yellow]interrupted[/]: {report.attempted} pairs saved in {out}; run the same command again to resume")
         raise typer.Exit(130)
-    return report
 
 
 @app.command("evaluate")
@@ -136,6 +138,8 @@ def evaluate_command(
     ),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
+    from tralign.evaluation.store import check_run_folder  # on use: pandas is slow to import
+
     out_folder = None if out is None else check_run_folder(out)  # as text: -o "" must not become "."
     if config is not None:
         if datasets or method or protocol or loader or reference or include_uncertain or condition:
@@ -161,22 +165,25 @@ def evaluate_command(
         out=out_folder, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
-    execution = {
-        "dask": dask,
-        "cache_dir": cache,
-        "memory_bytes": memory_mb << 20,
-        "max_pixels": int(max_pixels) or None,
-        "rerun_changed": rerun_changed,
-    }
-    run_experiment(experiment, quiet=quiet, execution=execution)
+    options = experiment.execution(dask=dask, cache_dir=cache, memory_bytes=memory_mb << 20, max_pixels=int(max_pixels) or None)
+    run_experiment(experiment, options, quiet=quiet, rerun_changed=rerun_changed)
 
 
-def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict | None = None, built: dict | None = None):
+def run_experiment(
+    experiment: Experiment,
+    options: ExecutionOptions | None = None,
+    quiet: bool = False,
+    built: dict[str, Aligner] | None = None,
+    rerun_changed: bool = False,
+) -> RunReport:
     """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read.
 
-    ``execution``: ``dask``, ``cache_dir``, ``memory_bytes``, ``max_pixels`` of :func:`~tralign.evaluation.runner.evaluate`.
+    ``options``: how to run (default: the experiment's jobs, threads and flush interval).
     ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
+    ``rerun_changed``: compute again the pairs whose data changed since OUT's results (else refused).
     """
+    from tralign.evaluation.runner import evaluate  # on use: `tralign --help` imports no evaluation engine
+
     built = built or experiment.build_methods()
     loaded = experiment.load()
     for ds in loaded:
@@ -184,39 +191,32 @@ def run_experiment(experiment: Experiment, quiet: bool = False, execution: dict 
             console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
         protocol = ds.options.get("protocol")
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''})")
-    report = run_with_progress(
-        loaded,
-        experiment.methods,
-        experiment.out,
-        threads=experiment.threads,
-        quiet=quiet,
-        flush_seconds=experiment.flush_seconds,
-        jobs=experiment.jobs,
-        provenance={"experiment": experiment.to_dict()},
-        built=built,
-        **(execution or {}),
-    )
+    with progress_bar(experiment.methods, quiet) as bar:
+        report = evaluate(
+            loaded,
+            experiment.methods,
+            experiment.out,
+            options or experiment.execution(),
+            command=command_line(),
+            progress=bar.progress,
+            on_start=bar.start,
+            provenance={"experiment": experiment.to_dict()},  # the store writes OUT/experiment.yaml from it
+            built=built,
+            rerun_changed=rerun_changed,
+        )
+    print_outcome(report, experiment.out)
     stats = report.cache
     console.print(
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"
     )
-    save_folder_experiment(experiment)
-    console.print(f"done: {report.attempted} pairs evaluated, results in {experiment.out}")
+    console.print(done_line(report.attempted, sum(len(ds) for ds in loaded), len(experiment.methods), experiment.out))
     return report
 
 
-def save_folder_experiment(experiment: Experiment) -> Path:
-    """Write OUT/experiment.yaml: this experiment with the methods of every invocation in the
-    folder, so that ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
-    from dataclasses import replace
-
-    from tralign.evaluation.store import RunStore
-
-    store = RunStore(experiment.out)
-    methods: list[str] = []
-    for invocation in store.read_meta().get("invocations", []):
-        methods += [m for m in invocation.get("experiment", {}).get("methods", invocation.get("methods", [])) if m not in methods]
-    methods += [m for m in experiment.methods if m not in methods]
-    path = store.dir / "experiment.yaml"
-    store.write_text(path.name, replace(experiment, methods=methods).to_yaml())
-    return path
+def done_line(attempted: int, pairs: int, methods: int, out: Path) -> str:
+    """What a run did, counted as evaluations (one method on one pair), not as pairs."""
+    total = pairs * methods
+    counts = f"{pairs} pair{'s' * (pairs != 1)} × {methods} method{'s' * (methods != 1)}"
+    if attempted == total:
+        return f"done: {attempted} evaluations ({counts}), results in {out}"
+    return f"done: {attempted} of {total} evaluations ({counts}; the others were already done), results in {out}"

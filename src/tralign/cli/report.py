@@ -20,7 +20,7 @@ from tralign.cli.common import (
     number_range,
     throttled_progress,
 )
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD
 
 
 @app.command("report")

@@ -45,8 +45,9 @@ def simulate_command(
 
     Writes frames.parquet, runs.csv, summary.json, trajectories.png and lateral.png to the run folder.
     """
-    from tralign.nav.simulate import SimConfig, simulate_method, write_results
-    from tralign.registry import TRANSFORMS
+    from tralign.images.conditions import TRANSFORMS
+    from tralign.nav.simulate import SimConfig, simulate_method
+    from tralign.nav.simulate_results import write_results
 
     for condition in conditions:
         if condition != "real":

@@ -9,9 +9,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tralign import files
 from tralign.errors import DataError
 from tralign.files import file_sha256
+from tralign.files import read_text as _read_text
 from tralign.types import Pair
 
 
@@ -34,6 +34,8 @@ class Dataset:
     options: dict[str, object] = field(default_factory=dict)
     problems: list[DataError] = field(default_factory=list)
     color: bool = False
+    #: the path it was opened from (a manifest file, or the folder given); ``root`` is the folder image paths start from
+    source: Path | None = None
 
     def __iter__(self) -> Iterator[Pair]:
         return iter(self.pairs)
@@ -119,7 +121,7 @@ def read_number_rows(path: Path, min_columns: int, max_columns: int | None = Non
 def read_text(path: Path) -> str:
     """A text file as UTF-8 without its byte-order mark, or a DataError naming it; a FIFO, a
     device or a file over :data:`~tralign.files.MAX_TEXT_BYTES` is refused unread."""
-    return files.read_text(path)
+    return _read_text(path)
 
 
 def finite_number(value: object, what: str, path: Path, line: int | None) -> float | None:

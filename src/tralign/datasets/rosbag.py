@@ -23,8 +23,8 @@ import csv
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
@@ -71,7 +71,7 @@ def parse_every(text: str | None) -> tuple[float, str] | None:
 _CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4, "rgba8": 4, "8uc4": 4, "mono16": 1, "16uc1": 1}
 
 
-def decode_image(msg: object, msgtype: str) -> np.ndarray:
+def decode_image(msg: Any, msgtype: str) -> np.ndarray:
     """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one)."""
     img = _decode(msg, msgtype)
     if img.size == 0:
@@ -79,7 +79,9 @@ def decode_image(msg: object, msgtype: str) -> np.ndarray:
     return img
 
 
-def _decode(msg: object, msgtype: str) -> np.ndarray:
+def _decode(msg: Any, msgtype: str) -> np.ndarray:
+    import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     if msgtype.endswith("CompressedImage"):
         data = np.asarray(msg.data, dtype=np.uint8)
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
@@ -120,7 +122,7 @@ def _stamp_ns(msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(nanos)
 
 
-def _reader(bag: Path):
+def _reader(bag: Path) -> Any:
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -135,7 +137,7 @@ def _reader(bag: Path):
 
 def read_frames(
     bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None
-) -> tuple[list[Frame], dict[str, object]]:
+) -> tuple[list[Frame], dict[str, Any]]:
     """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
@@ -169,7 +171,7 @@ def read_frames(
     return frames, info
 
 
-def _odometry(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def _odometry(reader: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
     times, points = [], []
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
         msg = reader.deserialize(raw, connection.msgtype)
@@ -203,32 +205,104 @@ def finite_odometry(times: np.ndarray, distance: np.ndarray) -> tuple[np.ndarray
     return times[~bad], distance[~bad], [problem]
 
 
-def _select(reader, topic: str, step, odo_t: np.ndarray, odo_d: np.ndarray):
+class EverySelector:
+    """Which frames to keep: every frame, one per ``step`` metres of travel or seconds of time.
+
+    ``position(time_ns, distance)`` is the kept frame's position (the index of its step along
+    the path or in time, or the frame's index without a step), or ``None`` to skip it. A kept
+    frame that then cannot be decoded still uses up its step. Shared by ``import_bag`` and the
+    ROS 2 teach node (``tralign.nav.teach``), so both keep the same frames of the same stream.
+    """
+
+    def __init__(self, step: tuple[float, str] | None):
+        self.step = step
+        self.seen = 0
+        self.start_ns: int | None = None
+        self.next_mark = 0.0
+
+    def position(self, time_ns: int, distance: float | None) -> int | None:
+        self.seen += 1
+        self.start_ns = time_ns if self.start_ns is None else self.start_ns
+        if self.step is None:
+            return self.seen - 1
+        value = distance if self.step[1] == "m" else (time_ns - self.start_ns) / 1e9
+        if value is None:
+            raise ConfigError("a frame spacing in metres needs odometry")
+        if value + 1e-9 < self.next_mark:
+            return None
+        position = int(np.floor(value / self.step[0] + 1e-9))
+        self.next_mark = (position + 1) * self.step[0]
+        return position
+
+
+def _select(
+    reader: Any, topic: str, step: tuple[float, str] | None, odo_t: np.ndarray, odo_d: np.ndarray
+) -> tuple[list[Frame], list[str], int]:
     frames: list[Frame] = []
     problems: list[str] = []
-    seen = 0
-    start_ns: int | None = None
-    next_mark = 0.0
+    selector = EverySelector(step)
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
-        seen += 1
-        start_ns = t if start_ns is None else start_ns
         distance = float(np.interp(t, odo_t, odo_d)) if odo_t.size >= 2 else None
-        if step is None:
-            position = seen - 1
-        else:
-            value = distance if step[1] == "m" else (t - start_ns) / 1e9
-            if value + 1e-9 < next_mark:
-                continue
-            position = int(np.floor(value / step[0] + 1e-9))
-            next_mark = (position + 1) * step[0]
+        position = selector.position(t, distance)
+        if position is None:
+            continue
         try:
             msg = reader.deserialize(raw, connection.msgtype)
             image = decode_image(msg, connection.msgtype)
         except Exception as err:
-            problems.append(f"message {seen} at {t} ns: {err}")
+            problems.append(f"message {selector.seen} at {t} ns: {err}")
             continue
         frames.append(Frame(position, int(t), _stamp_ns(msg) or int(t), distance, image))
-    return frames, problems, seen
+    return frames, problems, selector.seen
+
+
+def csv_row(
+    frame: Frame, traversal: str, image: str, first_time_ns: int, condition: str, topic: str, source: str
+) -> dict[str, str]:
+    """The consolidated.csv row of a kept frame (``image`` relative to the data-set folder)."""
+    return {
+        "traversal": traversal,
+        "position": str(frame.position),
+        "displacement": "",
+        "condition": condition,
+        "uncertain": "0",
+        "image": image,
+        "stamp_ns": str(frame.stamp_ns),
+        "time_s": f"{(frame.bag_time_ns - first_time_ns) / 1e9:.6f}",
+        "distance_m": "" if frame.distance_m is None else f"{frame.distance_m:.4f}",
+        "topic": topic,
+        "bag": source,
+    }
+
+
+def other_traversals(
+    csv_path: Path, traversal: str, overwrite: bool, hint: str = "pass --overwrite or --name"
+) -> list[dict[str, str]]:
+    """The rows of ``csv_path`` (if any) of every traversal but ``traversal``; a DataError if
+    ``traversal`` is there already and ``overwrite`` is false."""
+    if not csv_path.is_file():
+        return []
+    with csv_path.open(newline="") as f:
+        existing = list(csv.DictReader(f))
+    if any(r.get("traversal") == traversal for r in existing) and not overwrite:
+        raise DataError(f"traversal {traversal!r} already imported here; {hint}", path=csv_path)
+    return [r for r in existing if r.get("traversal") != traversal]
+
+
+def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
+    """Write consolidated.csv atomically (a temporary file renamed over it): a reader or a crash
+    never sees half a file."""
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(csv_path)
+
+
+def check_traversal_name(traversal: str) -> None:
+    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
+        raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
 
 
 def import_bag(
@@ -240,26 +314,21 @@ def import_bag(
     condition: str = "",
     odom_topic: str | None = None,
     overwrite: bool = False,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
     (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
     ``read_frames`` info plus ``traversal`` and ``csv``."""
+    import cv2
+
     bag, out = Path(bag), Path(out)
     if traversal is None:
         traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders
-    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
-        raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
+    check_traversal_name(traversal)
     frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic)
     if not frames:
         raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
     csv_path = out / "consolidated.csv"
-    kept_rows: list[dict[str, str]] = []
-    if csv_path.is_file():
-        with csv_path.open(newline="") as f:
-            existing = list(csv.DictReader(f))
-        if any(r.get("traversal") == traversal for r in existing) and not overwrite:
-            raise DataError(f"traversal {traversal!r} already imported here; pass --overwrite or --name", path=csv_path)
-        kept_rows = [r for r in existing if r.get("traversal") != traversal]
+    kept_rows = other_traversals(csv_path, traversal, overwrite)
     folder = out / "images" / traversal
     if folder.exists() and overwrite:
         for old in folder.glob("*.png"):
@@ -276,27 +345,8 @@ def import_bag(
         if not written:  # this frame only: the CSV still lists every frame that was written
             problems.append(f"frame at {frame.bag_time_ns} ns: cannot write {folder / name}")
             continue
-        rows.append(
-            {
-                "traversal": traversal,
-                "position": str(frame.position),
-                "displacement": "",
-                "condition": condition,
-                "uncertain": "0",
-                "image": f"images/{traversal}/{name}",
-                "stamp_ns": str(frame.stamp_ns),
-                "time_s": f"{(frame.bag_time_ns - frames[0].bag_time_ns) / 1e9:.6f}",
-                "distance_m": "" if frame.distance_m is None else f"{frame.distance_m:.4f}",
-                "topic": topic,
-                "bag": bag.name,
-            }
-        )
+        rows.append(csv_row(frame, traversal, f"images/{traversal}/{name}", frames[0].bag_time_ns, condition, topic, bag.name))
     if not rows:
         raise DataError(f"no frame could be written to {folder}", path=bag)
-    tmp = csv_path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows([*kept_rows, *rows])
-    tmp.replace(csv_path)
+    write_csv(csv_path, [*kept_rows, *rows])
     return {**info, "traversal": traversal, "csv": csv_path}

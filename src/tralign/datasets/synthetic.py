@@ -20,17 +20,18 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import overload
 
-import cv2
 import numpy as np
 
+from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError, DataError
 from tralign.images import IMAGE_EXTENSIONS
-from tralign.registry import LOADERS
 from tralign.types import ImageRef, Pair
 
 
 def _image_size(path: Path) -> tuple[int, int]:
+    import cv2  # on use: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise DataError("cannot read image (missing, corrupt or unsupported)", path=path)
@@ -40,7 +41,7 @@ def _image_size(path: Path) -> tuple[int, int]:
 class KnownShiftPairs(Sequence[Pair]):
     """The pairs of :func:`known_shift_pairs`, made when asked for from one row of integers each.
 
-    A list of 100,000 ``Pair`` objects holds ~60 MB; these rows hold 24 bytes a pair, so the
+    A list of 100,000 ``Pair`` objects holds tens of MB (docs/speed.md); these rows hold 24 bytes a pair, so the
     memory of a run over known-shift pairs does not grow with their number (the runner and
     its graph take pairs by index, a block at a time). Equal pairs come back on every access.
     """

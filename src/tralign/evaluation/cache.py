@@ -2,9 +2,10 @@
 optionally on disk, content-addressed.
 
 * :class:`MemoryCache` is an LRU bounded by the bytes of what it holds (``max_bytes``,
-  default :data:`DEFAULT_MEMORY_BYTES`), so that a run's memory stays flat however many
-  pairs it has; the runner orders pairs so that an image's pairs come together (see
-  :func:`locality_indices`), which keeps the hit rate high under that bound.
+  default :data:`~tralign.evaluation.options.DEFAULT_MEMORY_BYTES`), so that a run's memory
+  stays flat however many pairs it has; the work list orders pairs so that an image's pairs
+  come together (:func:`tralign.evaluation.worklist.locality_indices`), which keeps the hit
+  rate high under that bound.
 * :class:`DiskCache` (``tralign evaluate --cache DIR``) keeps what ``prepare`` returned under
   ``DIR/<config hash>/<pixel hash>.pkl``, keyed by the loaded pixels and the method's
   configuration, so another run, another method spelling or another data set that holds
@@ -22,30 +23,20 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
-import os
 import pickle
 import re
-import tempfile
-from array import array
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tralign.errors import ConfigError
-
-#: Default bound of the in-memory cache: fits next to a run on an 8 GB laptop.
-DEFAULT_MEMORY_BYTES = 1 << 30
-#: Images with more pixels are refused (an 8000x6000 pair needed 11 GB with SIFT).
-DEFAULT_MAX_PIXELS = 24_000_000
-
-_MAGIC = b"TRALIGN-PREPARED-1\n"
+from tralign.evaluation.options import DEFAULT_MEMORY_BYTES
+from tralign.files import atomic_write, code_version, read_entry, write_entry
 
 
 def nbytes(obj: Any, _depth: int = 0) -> int:
@@ -71,17 +62,11 @@ def nbytes(obj: Any, _depth: int = 0) -> int:
 
 @dataclass
 class CacheStats:
-    hits: int = 0
-    misses: int = 0
+    """What a :class:`MemoryCache` holds (``bytes``), held at most (``peak_bytes``) and dropped for room."""
+
     evictions: int = 0
     bytes: int = 0
     peak_bytes: int = 0
-    disk_hits: int = 0
-    disk_writes: int = 0
-    disk_corrupt: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return dataclasses.asdict(self)
 
 
 class MemoryCache:
@@ -107,10 +92,8 @@ class MemoryCache:
     def get(self, key: Hashable) -> Any | None:
         item = self._items.get(key)
         if item is None:
-            self.stats.misses += 1
             return None
         self._items.move_to_end(key)
-        self.stats.hits += 1
         return item[0]
 
     def discard(self, key: Hashable) -> None:
@@ -161,28 +144,11 @@ _ENTRY = re.compile(r"\.?(?P<key>[0-9a-f]{64})\.(?:pkl|npy)(?:\.[^/]*\.tmp)?")
 _CONFIG_FILE = re.compile(r"\.?config\.json(?:\.[^/]*\.tmp)?")
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """A digest of tralign's source and of the libraries whose objects are cached: part of
-    every disk-cache key, so that a changed method never reads what an older one prepared."""
-    import cv2
-
-    import tralign
-
-    digest = hashlib.sha256(f"{_MAGIC!r}|{np.__version__}|{cv2.__version__}|".encode())
-    package = Path(tralign.__file__).resolve().parent
-    for path in sorted(package.rglob("*.py")):
-        digest.update(f"{path.relative_to(package)}\n".encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
 class DiskCache:
     """Prepared images on disk under ``root``; see the module docstring for the trust model."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root).expanduser()
-        self.stats = CacheStats()
 
     def entry(self, config: dict[str, Any], img: np.ndarray, suffix: str = ".pkl") -> Path:
         key = pixel_hash(img)
@@ -190,21 +156,13 @@ class DiskCache:
 
     def _payload(self, path: Path) -> bytes | None:
         """The checked payload of an entry, or None when absent or damaged (a damaged entry is removed)."""
-        try:
-            data = path.read_bytes()
-        except OSError:
-            return None
-        header = len(_MAGIC) + 32
-        if len(data) >= header and data.startswith(_MAGIC):
-            digest, payload = data[len(_MAGIC) : header], data[header:]
-            if hashlib.sha256(payload).digest() == digest:
-                return payload
-        self.discard(path)
-        return None
+        payload, damaged = read_entry(path)
+        if damaged:
+            self.discard(path)
+        return payload
 
     def discard(self, path: Path) -> None:
         """Forget an entry that cannot be used (damaged, or not what its reader expects)."""
-        self.stats.disk_corrupt += 1
         path.unlink(missing_ok=True)
 
     def load(self, path: Path) -> Any | None:
@@ -217,29 +175,10 @@ class DiskCache:
         except Exception:  # a checksum-valid payload from another version of the code
             self.discard(path)
             return None
-        self.stats.disk_hits += 1
-        return value
-
-    def load_array(self, path: Path) -> np.ndarray | None:
-        """An array stored by :meth:`store_array` (``.npy`` inside the checksummed entry, never a pickle)."""
-        payload = self._payload(path)
-        if payload is None:
-            return None
-        try:
-            value = np.load(io.BytesIO(payload), allow_pickle=False)
-        except (OSError, ValueError, EOFError):
-            self.discard(path)
-            return None
-        self.stats.disk_hits += 1
         return value
 
     def store(self, path: Path, value: Any, config: dict[str, Any]) -> None:
         self._store_payload(path, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), config)
-
-    def store_array(self, path: Path, value: np.ndarray, config: dict[str, Any]) -> None:
-        buffer = io.BytesIO()
-        np.save(buffer, value, allow_pickle=False)
-        self._store_payload(path, buffer.getvalue(), config)
 
     def _store_payload(self, path: Path, payload: bytes, config: dict[str, Any]) -> None:
         try:
@@ -247,9 +186,8 @@ class DiskCache:
             path.parent.mkdir(parents=True, exist_ok=True)
             described = path.parent.parent / "config.json"
             if not described.exists():
-                _atomic_write(described, json.dumps(config, sort_keys=True, default=str, indent=1).encode())
-            _atomic_write(path, _MAGIC + hashlib.sha256(payload).digest() + payload)
-            self.stats.disk_writes += 1
+                atomic_write(described, json.dumps(config, sort_keys=True, default=str, indent=1).encode())
+            write_entry(path, payload)
         except OSError:
             pass  # a full or read-only disk costs speed, not correctness
 
@@ -258,7 +196,7 @@ class DiskCache:
         marker = self.root / MARKER
         if not marker.is_file():
             self.root.mkdir(parents=True, exist_ok=True)
-            _atomic_write(marker, _MARKER_TEXT.encode())
+            atomic_write(marker, _MARKER_TEXT.encode())
 
     def is_marked(self) -> bool:
         try:
@@ -334,53 +272,3 @@ def _remove_if_empty(folder: Path) -> None:
         folder.rmdir()
     except OSError:  # not empty: something that is not tralign's is in it
         pass
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def locality_indices(pairs: Sequence[Any], key: Callable[[Any], tuple[Hashable, Hashable]]) -> np.ndarray:
-    """Indices into ``pairs`` in an order where pairs sharing images are adjacent.
-
-    Pairs are grouped by connected component of the image graph (images are nodes, given by
-    ``key(pair) = (map node, live node)``; pairs are edges): all pairs of one place in an
-    all-pairs protocol come together, so a bounded cache sees each image while its pairs run
-    and then never again. Components come in the order of their first pair, and pairs keep
-    their order within a component; the order does not change results. Nodes are known by
-    their 64-bit hashes from the start, so 100,000 pairs cost a few MB here and no pair is
-    held (a generated data set makes each pair as it is read); a hash collision could only
-    join two components, which changes the order, never a result.
-    """
-    n = len(pairs)
-    hashes = np.empty(2 * n, dtype=np.int64)
-    for i in range(n):
-        a, b = key(pairs[i])
-        hashes[2 * i], hashes[2 * i + 1] = hash(a), hash(b)
-    ends = np.unique(hashes, return_inverse=True)[1].reshape(n, 2) if n else np.empty((0, 2), dtype=np.int64)
-    del hashes
-    parent = array("q", range(int(ends.max()) + 1 if n else 0))  # 8 bytes a node, not a list of ints
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for start in range(0, n, 4096):  # in slices: the whole table as Python ints would be ~15 MB at 100,000 pairs
-        for a, b in ends[start : start + 4096].tolist():
-            ra, rb = find(a), find(b)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-    roots = np.fromiter((find(a) for a in ends[:, 0]), dtype=np.int64, count=n)
-    index = np.arange(n)
-    first = np.full(len(parent), n, dtype=np.int64)
-    np.minimum.at(first, roots, index)
-    return np.lexsort((index, first[roots]))

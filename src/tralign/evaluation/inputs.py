@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ import pandas as pd
 
 from tralign.datasets import Dataset
 from tralign.errors import ConfigError, TralignError
+from tralign.evaluation.rows import ResultRow
 from tralign.evaluation.store import FINISHED
 from tralign.types import ImageRef, Pair
 
@@ -163,16 +163,13 @@ def refuse_changes(run_dir: Path, changes: list[Changes]) -> None:
 def stale_rows(stored: pd.DataFrame, changes: list[Changes], reason_of: Any) -> list[dict[str, Any]]:
     """Rows that replace every stored result (any method) of a changed pair: input errors,
     kept out of the statistics and computed again by the next run of that method."""
-    from tralign.evaluation.graph import pair_row
-
     rows = []
     for change in changes:
         ids = {pair.id: pair for pair in change.pairs}
         mine = stored[(stored["dataset"] == change.dataset) & stored["pair_id"].isin(list(ids)) & stored["status"].isin(FINISHED)]
         for method, pair_id in zip(mine["method"], mine["pair_id"], strict=True):
-            row = pair_row(change.dataset, method, ids[pair_id])
-            row.update(status="error", reason=reason_of(change, ids[pair_id]), finished_at=time.time())
-            rows.append(row)
+            row = ResultRow.of(change.dataset, method, ids[pair_id])
+            rows.append(row.failed("error", reason_of(change, ids[pair_id])).record())
     return rows
 
 

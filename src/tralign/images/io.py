@@ -1,4 +1,4 @@
-"""Image loading with errors that name the file."""
+"""Image files: loading with errors that name the file, and OpenCV FileStorage images."""
 
 from __future__ import annotations
 
@@ -7,16 +7,17 @@ import os
 import re
 import stat
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import DataError
 from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
+MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
 
 def load_image(path: str | Path, color: bool = False) -> np.ndarray:
@@ -25,6 +26,8 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     Only a regular file of at most :data:`~tralign.files.MAX_IMAGE_BYTES` is read (a FIFO, a
     device or a huge sparse file is an input error, never a hang or a ``MemoryError``).
     """
+    import cv2  # on use, here and below: data-set discovery and `tralign list` stay free of OpenCV
+
     path = Path(path)
     if not os.path.lexists(path) or (path.is_symlink() and not path.exists()):
         raise DataError("image file not found", path=path)
@@ -55,6 +58,23 @@ def _is_plain_file(path: Path) -> bool:
     except OSError:
         return False
     return stat.S_ISREG(info.st_mode) and info.st_size <= MAX_IMAGE_BYTES
+
+
+def check_min_size(img: np.ndarray, path: str | Path | None = None) -> None:
+    """A DataError naming ``path`` when ``img`` is below :data:`MIN_SIZE` (a 4x4 image is bad
+    input, not a method's failure): the API's bound, also in ``evaluate`` and ``validate``."""
+    if img.shape[1] < MIN_SIZE[0] or img.shape[0] < MIN_SIZE[1]:
+        raise DataError(f"image is {img.shape[1]}x{img.shape[0]} px, smaller than {MIN_SIZE[0]}x{MIN_SIZE[1]}", path=path)
+
+
+def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
+    """A :class:`DataError` unless the two images (given by their shapes) have the same size."""
+    if tuple(map_shape[:2]) != tuple(live_shape[:2]):
+        (mh, mw), (lh, lw) = map_shape[:2], live_shape[:2]
+        raise DataError(
+            f"live image is {lw}x{lh} px but the map image is {mw}x{mh} px: shifts are measured in pixels of the "
+            "images as given, so resize one of them the way the map was taught"
+        )
 
 
 def image_header_size(path: str | Path) -> tuple[int, int] | None:
@@ -95,6 +115,32 @@ def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
         "downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
         path=path,
     )
+
+
+def load_view(
+    path: str | Path,
+    color: bool = False,
+    crop: tuple[int, int, int, int] | None = None,
+    transforms: Sequence[tuple[str, Sequence[tuple[str, Any]]]] = (),
+    seed: int = 0,
+) -> np.ndarray:
+    """The image at ``path`` as a pair sees it: cropped to ``crop`` (``x, y, width, height`` in
+    source pixels), then passed through ``transforms`` (``(name, params)`` entries of
+    ``tralign.images.conditions.TRANSFORMS``) in order, all drawing from one generator seeded
+    with ``seed``. This is ``tralign.types.ImageRef.load``."""
+    img = load_image(path, color=color)
+    if crop is not None:
+        x, y, w, h = crop
+        if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+            raise DataError(f"crop {crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=Path(path))
+        img = img[y : y + h, x : x + w].copy()
+    if transforms:
+        from tralign.images.conditions import TRANSFORMS
+
+        rng = np.random.default_rng(seed)
+        for name, params in transforms:
+            img = TRANSFORMS.get(name)(img, rng=rng, **dict(params))
+    return img
 
 
 def freeze_arrays(value: Any) -> Any:
@@ -181,6 +227,8 @@ def _filestorage_depth(f: Any) -> int:
 
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
     """The ``Image`` matrix of an OpenCV FileStorage file (e.g. a stroll_bearnav map)."""
+    import cv2
+
     check_filestorage(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -208,6 +256,8 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
 
 def to_gray(img: np.ndarray) -> np.ndarray:
     if img.ndim == 3:
+        import cv2
+
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     return img
 

@@ -1,0 +1,153 @@
+"""The knobs of the feature-matching aligner (:class:`FeatureConfig`), what a learned one adds
+(:class:`LearnedOptions`), and the preset families.
+
+A preset file states only what is specific to it: ``feature_preset("sift", detector="sift",
+descriptor="sift", **THESIS)``.
+"""
+
+from __future__ import annotations
+
+import typing
+from dataclasses import asdict, dataclass, fields, replace
+from typing import TYPE_CHECKING, Any
+
+from tralign.errors import ConfigError
+from tralign.methods.features.networks import NETWORKS, check_available
+from tralign.methods.preset import Preset
+
+if TYPE_CHECKING:
+    from tralign.methods.features.aligner import FeatureAligner
+    from tralign.methods.features.learned import LearnedFeatureAligner
+
+ESTIMATORS = ("vote", "weighted", "median", "trimmed")
+MATCHERS = ("mnn", "lightglue")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Every knob of the feature-matching aligner; presets are instances of this."""
+
+    detector: str
+    descriptor: str
+    n_features: int = 500
+    selection: str = "response"  # "response" | "threshold"
+    upright: bool = False
+    native_limit: bool = False  # let the detector pick its own n_features (ORB's per-level quota)
+    surf_backend: str = "auto"  # "auto" | "mahotas" | "opencv"
+    comparisons: str | None = None  # descriptor "grief": a comparisons file, a shipped name, or "brief"
+    # matching
+    cross_check: bool = True
+    ratio: float | None = None  # Lowe's ratio test on the 2 nearest neighbours; 1.0 rejects ties only
+    max_dy: float = 50.0  # matches with |dy| >= max_dy are dropped
+    # voting
+    bin_width: float = 20.0
+    vote_range: float = 1000.0
+    n_offsets: int = 1
+    inlier_radius: float | None = None
+    min_matches: int = 1  # fewer matches after gating -> no estimate
+    min_inliers: int = 1  # fewer votes for the winner -> no estimate
+
+    def __post_init__(self) -> None:
+        if self.selection not in ("response", "threshold"):
+            raise ConfigError(f"selection must be 'response' or 'threshold', not {self.selection!r}")
+        if self.n_features < 1:
+            raise ConfigError("n_features must be >= 1")
+        if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
+            raise ConfigError("bin_width and vote_range must be > 0 and n_offsets >= 1")
+        if self.ratio is not None and not 0 < self.ratio <= 1:
+            raise ConfigError("ratio must be in (0, 1]")
+
+
+#: FeatureConfig's field types: spec values for feature and learned presets are converted to them
+FEATURE_TYPES = typing.get_type_hints(FeatureConfig)
+
+
+def feature_preset(name: str, doc: str = "", **params: Any) -> Preset:
+    """The preset ``name`` of a feature aligner with these :class:`FeatureConfig` fields; a spec's
+    parameters replace fields (``sift:n_features=1000``)."""
+    base = FeatureConfig(**params)
+
+    def build(**overrides: Any) -> FeatureAligner:
+        from tralign.methods.features.aligner import FeatureAligner  # cv2 is imported when a method is built
+
+        unknown = set(overrides) - set(asdict(base))
+        if unknown:
+            raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(asdict(base))}")
+        return FeatureAligner(name, replace(base, **overrides))
+
+    doc = doc or f"{base.detector.upper()}/{base.descriptor.upper()} feature matching, N={base.n_features}"
+    return Preset(name, build, doc=doc, defaults=asdict(base), param_types=FEATURE_TYPES, family="features")
+
+
+# Shared preset families, so each method file states only what is specific to it.
+THESIS: dict[str, Any] = dict(
+    n_features=500, cross_check=True, ratio=None, max_dy=50.0, bin_width=20.0, vote_range=1000.0, n_offsets=1
+)
+GRIEF: dict[str, Any] = dict(
+    n_features=1600, upright=True, cross_check=True, ratio=1.0, max_dy=100.0, bin_width=20.0, vote_range=1000.0, n_offsets=20
+)
+
+
+@dataclass(frozen=True)
+class LearnedOptions:
+    """What a learned aligner adds to :class:`FeatureConfig` (which holds top-N, gate and vote)."""
+
+    network: str = "xfeat"
+    matcher: str = "mnn"
+    scale: float = 1.0  # the network sees the image resized by this factor; keypoints map back
+    estimator: str = "vote"
+    filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
+    detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
+
+    def __post_init__(self) -> None:
+        if self.network not in NETWORKS:
+            raise ConfigError(f"network must be one of {', '.join(NETWORKS)}, not {self.network!r}")
+        if self.matcher not in MATCHERS:
+            raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, not {self.matcher!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
+        if not 0.05 <= self.scale <= 4:
+            raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
+        if not 0 <= self.filter_threshold < 1:
+            raise ConfigError("filter_threshold must be in [0, 1)")
+
+
+_OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
+
+
+def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Preset:
+    """The preset ``name`` of a learned feature aligner; a spec's parameters replace fields of the
+    feature config or the options. ``slow`` marks a network too slow on a CPU for the fast test
+    suite (seconds per image)."""
+    base = FeatureConfig(detector=options["network"], descriptor=options["matcher"], **params)
+    base_options = LearnedOptions(**options)
+    known = (set(asdict(base)) - {"detector", "descriptor"}) | (_OPTION_NAMES - {"network", "matcher"})
+
+    def build(**overrides: Any) -> LearnedFeatureAligner:
+        from tralign.methods.features.learned import LearnedFeatureAligner  # cv2 and the network on build
+
+        unknown = set(overrides) - known
+        if unknown:
+            raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+        cfg = replace(base, **{k: v for k, v in overrides.items() if k not in _OPTION_NAMES})
+        opts = replace(base_options, **{k: v for k, v in overrides.items() if k in _OPTION_NAMES})
+        return LearnedFeatureAligner(name, cfg, opts)
+
+    return Preset(
+        name,
+        build,
+        doc=doc,
+        defaults={**asdict(base), **asdict(base_options)},
+        param_types=FEATURE_TYPES,  # the options' own types are not declared for conversion (as before the Preset record)
+        check=lambda: check_available(base_options.network, base_options.matcher),
+        slow=slow,
+        family="learned",
+    )
+
+
+def families(top_n_grief: int = 1600, top_n_thesis: int = 500) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The classic preset families, with the learned descriptors' own needs: upright does not
+    apply, and the ratio test of GRIEF's family (1.0 = ties rejected) is kept."""
+    grief = {**GRIEF, "n_features": top_n_grief, "upright": False}
+    thesis = {**THESIS, "n_features": top_n_thesis}
+    return grief, thesis
