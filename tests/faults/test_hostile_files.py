@@ -105,7 +105,7 @@ def test_special_and_huge_images_are_refused_unread(tmp_path, kind):
     assert checked.returncode == 1 and "000000030.jpg" in checked.stderr and "refused" in checked.stderr, checked.stderr
     run = tralign_bounded("evaluate", root, "-m", "ncc", "-o", tmp_path / "run", "-q", memory_bytes=2 << 30, timeout=120)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "input error" in run.stderr and "000000030.jpg" in run.stderr and "done: 10 pairs evaluated" in run.stderr
+    assert "input error" in run.stderr and "000000030.jpg" in run.stderr and "done: 10 evaluations" in run.stderr
 
 
 def test_a_fifo_as_ground_truth_is_a_loader_problem_not_a_hang(tmp_path):

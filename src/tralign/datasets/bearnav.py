@@ -96,6 +96,8 @@ def _read_keypoints(node: cv2.FileNode, path: Path) -> list[cv2.KeyPoint]:
 def read_map(path: str | Path, features: bool = True) -> BearnavMap:
     """Read one ``<prefix>_<distance>.yaml`` map file (keypoints and descriptors unless
     ``features=False``; the image itself is loaded lazily through ``ImageRef``)."""
+    import cv2  # on use, as the rest of this module: data-set discovery stays free of OpenCV
+
     path = Path(path)
     parsed = _parse_name(path)
     if parsed is None:

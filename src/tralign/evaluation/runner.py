@@ -25,13 +25,13 @@ from typing import Any
 
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
-from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process
+from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.graph import GraphStats, LocalScheduler
 from tralign.evaluation.inputs import commit_inputs, find_changes
 from tralign.evaluation.meta import dataset_record, invocation_record
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.remote import RemoteScheduler
-from tralign.evaluation.store import RunStore, load_results
+from tralign.evaluation.store import RunStore, check_run_folder, load_results
 from tralign.evaluation.tasks import TaskSettings, Workbench
 from tralign.evaluation.worklist import make_worklist
 from tralign.methods import make_method
@@ -80,6 +80,8 @@ def evaluate(
     ``rerun_changed``: then those pairs are computed again (:mod:`tralign.evaluation.inputs`).
     """
     options = (options or ExecutionOptions()).with_settings(**settings)
+    out = check_run_folder(out)
+    check_parallelism(options.jobs, options.threads)
     datasets = list(datasets)
     check_unique_ids(datasets)
     set_up_evaluation_process(options.threads)  # the serial run prepares images in this process

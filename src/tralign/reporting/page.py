@@ -128,5 +128,7 @@ def render_latex(content: ReportContent) -> str:
 
 
 def _md_text(text: str) -> str:
-    """Plain text safe in Markdown: characters that would start markup are escaped."""
-    return "".join("\\" + ch if ch in "\\`*_[]<>|#" else ch for ch in text)
+    """Plain text safe in Markdown: characters that would start markup are escaped, and ``<``
+    and ``&`` become entities (not every Markdown renderer takes ``\\<`` as a plain ``<``)."""
+    escaped = text.replace("&", "&amp;").replace("<", "&lt;")
+    return "".join("\\" + ch if ch in "\\`*_[]>|#" else ch for ch in escaped)
