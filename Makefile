@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test fuzz bench docs lock clean
+.PHONY: install demo test lint fuzz bench docs lock clean
 
 $(STAMP): pyproject.toml constraints.txt requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,13 @@ test: install
 # The fuzz suite's long profile (docs/reliability.md): 40x the examples of the one in `make test`, random.
 fuzz: install
 	TRALIGN_FUZZ=long $(BIN)/python -m pytest -q -m fuzz tests/fuzz
+
+# Format, lint (rules in pyproject.toml) and types of the core modules; .ci/run calls it before the tests.
+LINTED := src tests benchmarks scripts docs
+lint: install
+	$(BIN)/ruff format --check $(LINTED)
+	$(BIN)/ruff check $(LINTED)
+	$(BIN)/mypy
 
 # Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions.
 bench: install

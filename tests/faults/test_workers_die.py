@@ -3,6 +3,7 @@ resource tracker) behind."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -71,19 +72,28 @@ def _cpu_seconds(process) -> float:
 
 
 def test_die_with_parent_exits_when_the_parent_is_gone():
-    # The portable fallback alone: a grandchild whose parent exits at once must exit by itself.
+    # The portable fallback alone: a grandchild whose parent exits must exit by itself. The
+    # parent hands it its own pid and exits only once the grandchild says it watches that pid
+    # (a grandchild that read os.getppid() after a slow import would watch init instead). The
+    # time limits are hang guards, never the property tested.
     code = (
-        "import os, subprocess, sys, time\n"
+        "import os, subprocess, sys\n"
         "child = subprocess.Popen([sys.executable, '-c', "
-        "'import os, time\\nfrom tralign.evaluation.executors import die_with_parent\\n"
-        "die_with_parent(os.getppid(), poll_seconds=0.1, use_prctl=False)\\ntime.sleep(30)'])\n"
+        "'import sys, time\\nfrom tralign.evaluation.executors import die_with_parent\\n"
+        'die_with_parent(int(sys.argv[1]), poll_seconds=0.1, use_prctl=False)\\nprint("armed", flush=True)\\ntime.sleep(300)\', '
+        "str(os.getpid())], stdout=subprocess.PIPE, text=True)\n"
+        "assert child.stdout.readline().strip() == 'armed'\n"
         "print(child.pid, flush=True)\n"
-        "time.sleep(1.5)\n"
         "os._exit(0)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30, env={**os.environ})
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180, env={**os.environ})
     pid = int(out.stdout.split()[0])
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-        time.sleep(0.1)
-    assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+            time.sleep(0.1)
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    finally:
+        if psutil.pid_exists(pid):  # a failing run must not leave the grandchild behind
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(pid).kill()
