@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,13 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 @pytest.fixture(scope="session")
-def sandbox():
-    box = Sandbox()
+def sandbox(tmp_path_factory):
+    """The sandbox, and this process's temporary files (the tests' ``TemporaryDirectory``) in
+    the session's temporary folder too, so that the suite writes nowhere else."""
+    scratch = tmp_path_factory.mktemp("fuzz")
+    (scratch / "tmp").mkdir()
+    old, tempfile.tempdir = tempfile.tempdir, str(scratch / "tmp")
+    box = Sandbox(str(scratch))
     yield box
     box.close()
+    tempfile.tempdir = old

@@ -59,13 +59,18 @@ class Outcome:
         return f"{self.kind}: {self.error} {self.message}\n{self.detail}"
 
 
-def _serve(conn: Any, memory_bytes: int) -> None:  # pragma: no cover - runs in the child
+def _serve(conn: Any, memory_bytes: int, scratch: str) -> None:  # pragma: no cover - runs in the child
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ["COLUMNS"] = "1000"
     import resource
     import tempfile
 
-    os.environ["TRALIGN_CACHE"] = tempfile.mkdtemp(prefix="tralign-fuzz-cache-")  # never the user's ~/.cache
+    # every file the targets write goes under the test session's temporary folder: never the
+    # user's ~/.cache (Selective Search boxes), nor files left in /tmp
+    os.makedirs(os.path.join(scratch, "cache"), exist_ok=True)
+    os.makedirs(os.path.join(scratch, "tmp"), exist_ok=True)
+    os.environ["TRALIGN_CACHE"] = os.path.join(scratch, "cache")
+    os.environ["TMPDIR"] = tempfile.tempdir = os.path.join(scratch, "tmp")
 
     from fuzz import fuzz_targets  # imports tralign, OpenCV... before the cap
     from tralign.errors import TralignError
@@ -92,7 +97,8 @@ def _serve(conn: Any, memory_bytes: int) -> None:  # pragma: no cover - runs in 
 class Sandbox:
     """A child process that runs targets under a memory cap and a time limit (see the module docstring)."""
 
-    def __init__(self, memory_bytes: int = MEMORY_BYTES, timeout_s: float = TIMEOUT_S):
+    def __init__(self, scratch: str, memory_bytes: int = MEMORY_BYTES, timeout_s: float = TIMEOUT_S):
+        self.scratch = scratch  # the child's TMPDIR and TRALIGN_CACHE live here
         self.memory_bytes = memory_bytes
         self.timeout_s = timeout_s
         self._context = multiprocessing.get_context("spawn")  # nothing of the test process's threads or state
@@ -104,7 +110,7 @@ class Sandbox:
     def _start(self) -> None:
         parent, child = self._context.Pipe()
         # not a daemon: a target may start processes of its own (evaluate --jobs); they die with it
-        self._process = self._context.Process(target=_serve, args=(child, self.memory_bytes))
+        self._process = self._context.Process(target=_serve, args=(child, self.memory_bytes, self.scratch))
         self._process.start()
         child.close()
         self._conn = parent
