@@ -42,8 +42,8 @@ def test_a_wrapped_method_shares_its_base_features_on_disk_and_is_left_as_built(
     assert isinstance(from_base, PreparedImage) and from_base.source == "disk"
     assert np.array_equal(from_base.value, first.value)
     # a wrapper whose own entry is gone reads the base's, and is charged the time it took to compute
-    for folder in tmp_path.iterdir():
-        if "AbstainingAligner" in (folder / "config.json").read_text():
+    for folder in tmp_path.iterdir():  # configuration folders (and the cache's CACHEDIR.TAG)
+        if folder.is_dir() and "AbstainingAligner" in (folder / "config.json").read_text():
             for entry in folder.rglob("*.pkl"):
                 entry.unlink()
     again = prepare_image(make_method(WRAPPED), ref, disk)
