@@ -138,7 +138,7 @@ def evaluate_command(
     ),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
-    from tralign.evaluation.store import check_run_folder  # on use: pandas is slow to import
+    from tralign.evaluation.folder_checks import check_run_folder  # on use: pandas is slow to import
 
     out_folder = None if out is None else check_run_folder(out)  # as text: -o "" must not become "."
     if config is not None:

@@ -26,12 +26,13 @@ from typing import Any
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
 from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
+from tralign.evaluation.folder_checks import check_run_folder
 from tralign.evaluation.graph import GraphStats, LocalScheduler
 from tralign.evaluation.inputs import commit_inputs, find_changes
 from tralign.evaluation.meta import dataset_record, invocation_record
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.remote import RemoteScheduler
-from tralign.evaluation.store import RunStore, check_run_folder, load_results
+from tralign.evaluation.store import RunStore, load_results
 from tralign.evaluation.tasks import TaskSettings, Workbench
 from tralign.evaluation.worklist import make_worklist
 from tralign.methods import make_method

@@ -31,11 +31,11 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from tralign.errors import ConfigError, TralignError
+from tralign.errors import TralignError
+from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
 from tralign.evaluation.meta import folder_methods, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
 
-KEY = ["dataset", "method", "pair_id"]
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
@@ -60,17 +60,6 @@ if hasattr(os, "register_at_fork"):
 
 class RunFolderBusy(TralignError):
     """Another process is writing to the run folder."""
-
-
-def check_run_folder(path: str | Path) -> Path:
-    """``path`` as a run folder, or a ConfigError: an empty name (which would put a run's files
-    in the current folder) or the root of a file system is refused."""
-    if not str(path).strip():
-        raise ConfigError("the run folder (--out) is empty: name a folder")
-    resolved = Path(path).expanduser().resolve()
-    if resolved == Path(resolved.anchor):
-        raise ConfigError(f"{path}: is the root of the file system, not a run folder; name a folder under it")
-    return Path(path)
 
 
 class RunStore:
@@ -351,56 +340,6 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
         raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
     check_part_columns(frame, part, REQUIRED_COLUMNS if columns is None else [c for c in REQUIRED_COLUMNS if c in columns])
     return frame
-
-
-#: shifts in px: missing (NaN) or finite, never infinite
-FINITE_COLUMNS = ("gt", "estimate", "abs_error")
-#: columns every result part has: without them its rows cannot be told apart or ordered
-REQUIRED_COLUMNS = (*KEY, "status", "finished_at")
-
-
-def check_part_columns(frame: pd.DataFrame, part: Path, required: Sequence[str] = REQUIRED_COLUMNS) -> None:
-    """A TralignError naming ``part`` unless it has tralign's key columns and each of its
-    columns the type tralign writes (text or numbers): a foreign Parquet file in ``results/``
-    is refused by every reader, never skipped by one and refused by another."""
-    missing = [c for c in required if c not in frame.columns]
-    if missing:
-        raise TralignError(f"{part}: unreadable result part (not tralign's: no column {missing[0]!r}); move it away and re-run")
-    for column in frame.columns:
-        if column in TEXT_COLUMNS:
-            ok = pd.api.types.infer_dtype(frame[column], skipna=True) in ("string", "empty")
-        elif column in COLUMNS:
-            ok = pd.api.types.is_numeric_dtype(frame[column]) or bool(frame[column].isna().all())
-            if ok and column in FINITE_COLUMNS and pd.api.types.is_float_dtype(frame[column]):
-                ok = not bool(np.isinf(frame[column].to_numpy()).any())  # tralign never stores an infinite shift
-        else:
-            continue  # a column a later tralign may add
-        if not ok:
-            raise TralignError(
-                f"{part}: unreadable result part (column {column!r} holds {frame[column].dtype} values of the wrong kind); "
-                "move it away and re-run"
-            )
-
-
-def check_meta_shape(meta: Any, path: Path) -> None:
-    """A TralignError naming ``path`` unless ``meta`` has the shape tralign writes (a mapping
-    with mappings ``datasets`` and ``methods`` and a list ``invocations`` of mappings)."""
-    problem = None
-    if not isinstance(meta, dict):
-        problem = "is not a JSON object"
-    else:
-        for key, kind in (("datasets", dict), ("methods", dict), ("invocations", list)):
-            value = meta.get(key, kind())
-            items = value.values() if isinstance(value, dict) else value
-            if not isinstance(value, kind) or (key != "methods" and not all(isinstance(v, dict) for v in items)):
-                problem = f"has a malformed {key!r} entry"
-                break
-        else:
-            for name, record in meta.get("datasets", {}).items():
-                if not isinstance(record.get("options", {}), dict):
-                    problem = f"has malformed options for data set {name!r}"
-    if problem:
-        raise TralignError(f"{path}: run metadata {problem}; repair or move it away")
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
