@@ -98,6 +98,7 @@ class LearnedOptions:
     estimator: str = "vote"
     filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
     detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
+    runtime: str = "torch"  # what runs the network: torch (eager) or, for XFeat, onnx (onnxruntime: ~2x faster, not identical)
 
     def __post_init__(self) -> None:
         if self.network not in NETWORKS:
@@ -110,6 +111,10 @@ class LearnedOptions:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
         if not 0 <= self.filter_threshold < 1:
             raise ConfigError("filter_threshold must be in [0, 1)")
+        if self.runtime not in NETWORKS[self.network].runtimes:
+            raise ConfigError(
+                f"runtime of {self.network} must be one of {', '.join(NETWORKS[self.network].runtimes)}, not {self.runtime!r}"
+            )
 
 
 _OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
