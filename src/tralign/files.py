@@ -17,7 +17,7 @@ import stat
 import tempfile
 from functools import lru_cache
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from tralign.errors import DataError
 
@@ -137,6 +137,17 @@ def open_text(path: str | Path, limit: int = MAX_CSV_BYTES, what: str = "file") 
     """A regular file opened as UTF-8 text for ``csv`` (BOM dropped, newlines as written), or a
     DataError naming it (see :func:`open_regular`)."""
     return io.TextIOWrapper(open_regular(path, limit, what), encoding="utf-8-sig", newline="")
+
+
+def read_csv_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a CSV file with a header (a regular file, UTF-8, bounded as text), or a
+    DataError naming it."""
+    import csv
+
+    try:
+        return list(csv.DictReader(io.StringIO(read_text(path), newline="")))
+    except csv.Error as err:
+        raise DataError(f"unreadable CSV: {err}", path=path) from None
 
 
 # --- checksummed cache entries ---------------------------------------------------------------

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import signal
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +25,7 @@ from typing import Any
 
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
+from tralign.evaluation import tracks
 from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.folder_checks import check_run_folder
 from tralign.evaluation.graph import GraphStats, LocalScheduler
@@ -32,6 +33,7 @@ from tralign.evaluation.inputs import commit_inputs, find_changes
 from tralign.evaluation.meta import dataset_record, invocation_record
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.remote import RemoteScheduler
+from tralign.evaluation.rows import ResultRow
 from tralign.evaluation.store import RunStore, load_results
 from tralign.evaluation.tasks import TaskSettings, Workbench
 from tralign.evaluation.worklist import make_worklist
@@ -87,11 +89,13 @@ def evaluate(
     check_unique_ids(datasets)
     set_up_evaluation_process(options.threads)  # the serial run prepares images in this process
     aligners = {spec: (built or {}).get(spec) or make_method(spec) for spec in methods}
+    # a data set on a track (multi-experience, sequence) is evaluated by tralign.evaluation.tracks
+    on_tracks = tracks.track_aligners(datasets, aligners)
     pin_threads(options.threads)  # again: building a method may have imported torch
     sums = {ds.name: ds.file_checksums() for ds in datasets}
     records = (
         {ds.name: dataset_record(ds, sums[ds.name]) for ds in datasets},
-        {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in aligners.items()},
+        {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in {**aligners, **on_tracks}.items()},
         {**invocation_record(command, options.threads, options.jobs), **(provenance or {})},
     )
     store = RunStore(out)
@@ -102,9 +106,12 @@ def evaluate(
         return lambda: setattr(report, "rerun_changed", commit_inputs(store, inputs, changes))
 
     with store.writing(*records, flush_seconds=options.flush_seconds, check_inputs=check_inputs) as writer:
-        todo, report.skipped = make_worklist(datasets, aligners, writer.finished)
+        track_work, track_skipped = tracks.track_jobs(datasets, list(aligners), writer.finished)
+        todo, skipped = make_worklist([ds for ds in datasets if ds.track is None], aligners, writer.finished)
+        report.skipped = skipped + track_skipped
+        total = len(todo) + sum(len(job.pairs) for job in track_work)
         if on_start:
-            on_start(len(todo))
+            on_start(total)
         with _sigterm_as_interrupt(), make_executor(options) as executor:  # closing it stops the workers
             # A task run in this process gets the methods built here; a worker builds its own.
             task_settings = TaskSettings.of(options)
@@ -112,7 +119,9 @@ def evaluate(
             scheduler = (RemoteScheduler if executor.keeps_results else LocalScheduler)(
                 todo, executor, bench, options, report.cache
             )
-            rows = scheduler.rows()
+            rows = _rows(
+                scheduler.rows(), tracks.track_rows(track_work, on_tracks, options.cache_dir, options.max_pixels, report.cache)
+            )
             try:
                 for row in rows:
                     if row.status == "error":
@@ -120,7 +129,7 @@ def evaluate(
                     writer.add(row)
                     report.attempted += 1
                     if progress:
-                        progress(report.attempted, len(todo), f"{row.method} on {row.dataset}")
+                        progress(report.attempted, total, f"{row.method} on {row.dataset}")
             except KeyboardInterrupt:
                 report.interrupted = True
             finally:
@@ -128,6 +137,15 @@ def evaluate(
         if not report.interrupted:
             writer.complete()
     return report
+
+
+def _rows(pairs: Generator[ResultRow, None, None], on_tracks: Iterator[ResultRow]) -> Generator[ResultRow, None, None]:
+    """The single-pair rows, then the track rows; closing it closes the graph (its workers)."""
+    try:
+        yield from pairs
+    finally:
+        pairs.close()
+    yield from on_tracks
 
 
 @contextmanager

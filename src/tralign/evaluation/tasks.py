@@ -21,6 +21,7 @@ import copy
 import json
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -107,12 +108,14 @@ class SharedBase:
     Entries are those the base method itself writes (same key: pixels + the base
     configuration), so ``sift``, ``sift+sky`` and ``sift+selsearch`` compute each image's
     features once. ``loaded_ms`` adds up what the features read from disk took when they were
-    computed, for the pair's prepare time. Everything else is the base aligner's own.
+    computed, for the pair's prepare time; ``computed`` says whether any were not on disk.
+    Everything else is the base aligner's own.
     """
 
     def __init__(self, base: Aligner, disk: DiskCache):
         self._base, self._disk = base, disk
         self.loaded_ms = 0.0
+        self.computed = False
 
     def prepare(self, img: np.ndarray) -> Any:
         config = plain_config(self._base)
@@ -121,6 +124,7 @@ class SharedBase:
         if isinstance(stored, PreparedImage):
             self.loaded_ms += stored.ms
             return stored.value
+        self.computed = True
         start = time.perf_counter()
         value = self._base.prepare(img)
         self._disk.store(entry, PreparedImage(value, (time.perf_counter() - start) * 1000), config)
@@ -130,22 +134,41 @@ class SharedBase:
         return getattr(self._base, name)
 
 
-def with_shared_base(aligner: Aligner, disk: DiskCache) -> tuple[Aligner, SharedBase | None]:
-    """For one image: ``aligner``, or where it wraps a base method (``inner``: sift+sky, sift+abstain...)
-    a shallow copy of it whose base prepares through the disk cache, and that base.
+def with_shared_base(aligner: Aligner, disk: DiskCache) -> tuple[Aligner, list[SharedBase]]:
+    """For one image: ``aligner``, or a shallow copy of it whose parts prepare through the disk
+    cache, and those parts: the base of a wrapped method (``inner``: sift+sky, sift+abstain...) or
+    each member of a fusion (``members``), so that fusions sharing a member, and the member run
+    alone, prepare each image once.
 
     A copy per image, not the method itself changed: the method stays as its owner built it
     (a robot's, another run's), and ``loaded_ms`` belongs to this image alone, whichever
-    thread prepares it. Wrappers keep no state of their own while preparing, so a copy
-    behaves as the method does.
+    thread prepares it. Wrappers and fusions keep no state of their own while preparing, so a
+    copy behaves as the method does.
     """
     inner = getattr(aligner, "inner", None)
-    if not isinstance(inner, Aligner):
-        return aligner, None
-    shared = SharedBase(inner, disk)
+    members = fused_members(aligner)
     view: Any = copy.copy(aligner)
-    view.inner = shared
-    return view, shared
+    if members:
+        view.members = [SharedBase(m, disk) for m in members]
+        return view, view.members
+    if isinstance(inner, Aligner):
+        view.inner = SharedBase(inner, disk)
+        return view, [view.inner]
+    return aligner, []
+
+
+def fused_members(aligner: Aligner) -> list[Aligner]:
+    """A fusion's members (each cached under its own entries, the fusion's tuple of them not again), else [].
+
+    Not for a fusion whose members share one XFeat pass (``shared_xfeat``): a member prepared from
+    the shared features is not bit-identical to the member preparing alone, so such a fusion is
+    cached whole, as any method, and a cached run gives exactly the uncached run's answers."""
+    if getattr(aligner, "shared_xfeat", None) is not None:
+        return []
+    members = getattr(aligner, "members", None)
+    if isinstance(members, list) and members and all(isinstance(m, Aligner) for m in members):
+        return members
+    return []
 
 
 def plain_config(aligner: Aligner) -> dict[str, Any]:
@@ -176,7 +199,13 @@ def prepare_image(
         return FailedImage("error", str(err))
     img.setflags(write=False)  # every pair containing this image shares what is made from it
     if disk is None:
-        return _prepare(aligner, None, img)
+        return _prepare(aligner, [], img)
+    if fused_members(aligner):  # the members' own entries hold it all
+        view, parts = with_shared_base(aligner, disk)
+        item = _prepare(view, parts, img)
+        if isinstance(item, PreparedImage) and not any(part.computed for part in parts):
+            item = replace(item, source="disk")  # counted as a disk hit, like any other method's
+        return item
     config = plain_config(aligner)
     entry = disk.entry(config, img)
     stored = disk.load(entry)
@@ -188,7 +217,7 @@ def prepare_image(
     return item
 
 
-def _prepare(aligner: Aligner, shared: SharedBase | None, img: np.ndarray) -> ImageResult:
+def _prepare(aligner: Aligner, shared: Sequence[SharedBase], img: np.ndarray) -> ImageResult:
     start = time.perf_counter()
     try:
         value = freeze_arrays(aligner.prepare(img))  # shared by many pairs: no method may write to it
@@ -196,7 +225,7 @@ def _prepare(aligner: Aligner, shared: SharedBase | None, img: np.ndarray) -> Im
         return FailedImage("error", str(err))
     except Exception as err:  # a method that crashes on an image has failed on its pairs
         return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
-    return PreparedImage(value, (time.perf_counter() - start) * 1000 + (shared.loaded_ms if shared else 0.0), shape=_shape(img))
+    return PreparedImage(value, (time.perf_counter() - start) * 1000 + sum(part.loaded_ms for part in shared), shape=_shape(img))
 
 
 def _shape(img: np.ndarray) -> tuple[int, int]:

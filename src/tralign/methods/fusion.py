@@ -16,8 +16,10 @@ sums their *evidence*, not their answers, before taking one peak:
   the windows that contain its shift;
 * with ``normalise=peak`` (instead of the default ``share``) each member's evidence is
   rescaled so that its maximum equals the member's own confidence;
-* members are weighted (``weights``, default equal), summed and divided by the total
-  weight; a member with "no estimate" contributes nothing; all empty -> no estimate.
+* members are weighted (``weights``, default equal; with ``weighting=confidence`` or
+  ``confidence2`` each weight is also scaled by the member's confidence on the pair, see
+  ``tralign.methods.fusion_weighting``), summed and divided by the total weight; a member with
+  "no estimate" contributes nothing; all empty -> no estimate.
 
 The fused shift is the weighted mean, over the members with evidence at the winning window,
 of each member's refinement there: the mean ``dx`` of its votes in the window (or within
@@ -29,8 +31,9 @@ farther than 35 px from the estimate / the winning window), so a member that dis
 lowers it. Shifts are ``x_live - x_map`` in pixels, as everywhere.
 
 Members are written with ``|`` between them; a member's own parameters use ``;``
-(``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``); a member cannot carry
-``+`` modifiers (the spec parser splits on ``+``), the fused method can (``fuse+abstain``).
+(``members=grief-star-brief:n_features=800;ratio=0.9|snn-xfeat``) and ``&`` for the ``+`` of its
+modifiers (``members=grief-star-brief&lit|snn-xfeat``: the spec parser splits the fused
+spec itself on ``+``, as in ``fuse+abstain``).
 
 ``+abstain:min_confidence=C`` (also written ``METHOD:min_confidence=C``) wraps any aligner
 and returns "no estimate" with the reason when its confidence is below ``C`` (or missing).
@@ -46,6 +49,7 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, MODIFIERS, make_method
 from tralign.methods.base import Aligner
+from tralign.methods.fusion_weighting import check_rule, member_weights
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.types import Estimate
 
@@ -77,13 +81,15 @@ class FusedAligner(Aligner):
         vote_range: float | None = None,
         inlier_radius: float | None = None,
         normalise: str = "share",
+        weighting: str = "fixed",
         share_xfeat: bool = True,
         cascade: Any = None,
     ):
         specs = _split_list(members, "members")
         if len(specs) < 1:
             raise ConfigError("fuse: give at least one member (members=a|b)")
-        self.member_specs = [s.replace(";", ",") for s in specs]
+        # within a member, ";" stands for "," and "&" for "+" (the fused spec's own separators)
+        self.member_specs = [s.replace(";", ",").replace("&", "+") for s in specs]
         self.members: list[Aligner] = []
         for spec in self.member_specs:
             member = make_method(spec)
@@ -118,6 +124,7 @@ class FusedAligner(Aligner):
         if normalise not in ("share", "peak"):
             raise ConfigError(f"fuse: normalise must be 'share' or 'peak', not {normalise!r}")
         self.normalise = normalise
+        self.weighting = check_rule(weighting)  # per-pair weights from the members' confidence
         from tralign.methods.fuse_stages import SharedXFeat, member_stages, parse_thresholds
 
         xfeat_members = SharedXFeat.plan(self.members)
@@ -136,9 +143,9 @@ class FusedAligner(Aligner):
         self._counter = OffsetHistogram(self._edges)
 
     def config(self) -> dict[str, Any]:
-        return {
+        cfg = {
             "class": "FusedAligner",
-            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members, strict=False)},
+            "members": {spec: m.config() for spec, m in zip(self.member_specs, self.members, strict=True)},
             "weights": self.weights.tolist(),
             "bin_width": self.bin_width,
             "n_offsets": self.n_offsets,
@@ -148,6 +155,9 @@ class FusedAligner(Aligner):
             "share_xfeat": self.shared_xfeat is not None,
             "cascade": list(self.cascade) if self.cascade is not None else None,
         }
+        if self.weighting != "fixed":  # absent when unused: run folders and caches of fixed-weight fusions stay valid
+            cfg["weighting"] = self.weighting
+        return cfg
 
     def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
         # each member's own preparation; a member that wants gray gets gray
@@ -195,8 +205,10 @@ class FusedAligner(Aligner):
                 return None
             j = int(inside[np.argmax(ys[inside])])
             best = float(xs[j])
-            # the parabola of tralign.methods.peaks.peak through the window's best sample
-            if 0 < j < len(ys) - 1:
+            # the parabola of tralign.methods.peaks.peak through the window's best sample, only where that
+            # sample is a local maximum: on a slope (the curve's own peak lies outside the window) the
+            # vertex can be any distance away (it put fused shifts hundreds of px off at night)
+            if 0 < j < len(ys) - 1 and ys[j] >= ys[j - 1] and ys[j] >= ys[j + 1]:
                 denom = ys[j - 1] - 2 * ys[j] + ys[j + 1]
                 if denom < 0:
                     best += float(0.5 * (ys[j - 1] - ys[j + 1]) / denom) * float(xs[j + 1] - xs[j])
@@ -243,7 +255,8 @@ class FusedAligner(Aligner):
         }
         fused = np.zeros_like(self._centres)
         used: list[tuple[float, _Evidence]] = []
-        for weight, est in zip(self.weights, estimates, strict=False):
+        weights = member_weights(self.weighting, self.weights, estimates)
+        for weight, est in zip(weights, estimates, strict=True):
             ev = self._evidence(est)
             if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
                 # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
@@ -252,7 +265,7 @@ class FusedAligner(Aligner):
             if ev is not None and weight > 0:
                 fused += weight * ev.density
                 used.append((float(weight), ev))
-        fused /= self.weights.sum()
+        fused /= weights.sum()
         n_matches = sum(e.n_matches for e in estimates)
         if not used or fused.max() <= 0:
             reasons = "; ".join(f"{s}: {e.reason or 'no evidence'}" for s, e in zip(self.member_specs, estimates, strict=False))
@@ -328,7 +341,7 @@ def abstain_modifier(aligner: Aligner, min_confidence: float = 0.5) -> Abstainin
 #: larger of the thresholds fitted on Michigan and on Stromovka, each of which lost no pair on the other set
 CASCADE = 0.55
 #: parameters that change the fused evidence the threshold was fixed on: given one, no cascade unless asked for
-_CASCADE_FITTED_ON = {"members", "weights", "normalise", "bin_width", "n_offsets", "vote_range", "inlier_radius"}
+_CASCADE_FITTED_ON = {"members", "weights", "weighting", "normalise", "bin_width", "n_offsets", "vote_range", "inlier_radius"}
 
 
 def _members_available(members: str) -> None:
