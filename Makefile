@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint bench docs lock clean
+.PHONY: install demo test lint fuzz bench docs lock clean
 
 $(STAMP): pyproject.toml constraints.txt requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ test: install
 	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.
 	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
 	$(BIN)/python -m pytest -q
+
+# The fuzz suite's long profile (docs/reliability.md): 40x the examples of the one in `make test`, random.
+fuzz: install
+	TRALIGN_FUZZ=long $(BIN)/python -m pytest -q -m fuzz tests/fuzz
 
 # Format, lint (rules in pyproject.toml) and types of the core modules; .ci/run calls it before the tests.
 LINTED := src tests benchmarks scripts docs

@@ -15,6 +15,7 @@ PACKAGE = SRC / "tralign"
 #: ``tralign`` is the package's own ``__init__``: the ``tralign.align`` facade over ``api``.
 LAYERS: list[set[str]] = [
     {"errors"},
+    {"files"},
     {"registry"},
     {"images"},
     {"types"},

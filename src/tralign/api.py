@@ -25,7 +25,8 @@ work in several threads, ``load_method(spec, threads=N)`` (``fuse``'s members).
 from __future__ import annotations
 
 import bisect
-import csv
+import math
+import numbers
 import re
 import threading
 from dataclasses import dataclass, field, replace
@@ -35,12 +36,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tralign.errors import ConfigError, DataError
+from tralign.files import read_csv_rows
+from tralign.images.io import MIN_SIZE, check_same_size  # the API's checks are also the evaluation's
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
     from tralign.datasets.experiences import Experience
-
-MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
 
 def check_image(img: Any, what: str = "image") -> np.ndarray:
@@ -66,16 +67,6 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
     if width < MIN_SIZE[0] or height < MIN_SIZE[1]:
         raise DataError(f"{what} is {width}x{height} px, smaller than {MIN_SIZE[0]}x{MIN_SIZE[1]}")
     return np.ascontiguousarray(img)
-
-
-def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
-    """A :class:`DataError` unless the two images (given by their shapes) have the same size."""
-    if tuple(map_shape[:2]) != tuple(live_shape[:2]):
-        (mh, mw), (lh, lw) = map_shape[:2], live_shape[:2]
-        raise DataError(
-            f"live image is {lw}x{lh} px but the map image is {mw}x{mh} px: shifts are measured in pixels of the "
-            "images as given, so resize one of them the way the map was taught"
-        )
 
 
 def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
@@ -208,6 +199,15 @@ class Place:
         return load_image(self.path, color=color)
 
 
+def check_distances(places: list[Place]) -> None:
+    """A DataError naming the place's file unless every distance is a finite number: a map
+    place at ``nan`` m (an image named ``nan.jpg``) sorts anywhere and makes :meth:`Map.at`
+    pick the wrong place."""
+    for place in places:
+        if not isinstance(place.distance, numbers.Real) or not math.isfinite(place.distance):
+            raise DataError(f"map place distance {place.distance!r} is not a finite number of metres", path=place.path)
+
+
 class Map:
     """Map places ordered by distance; :meth:`at` picks the nearest one (as BearNav's map
     preprocessor does).
@@ -226,6 +226,7 @@ class Map:
     def __init__(self, places: list[Place], traversal: str = "", folder: str | Path | None = None):
         if not places:
             raise DataError("a map needs at least one place")
+        check_distances(places)
         self.places = sorted(places, key=lambda p: p.distance)
         for i, place in enumerate(self.places):
             place.index = i
@@ -300,6 +301,8 @@ class Map:
         """The map in ``folder`` (layouts: see the class docstring), with the experiences of its
         traversal that ``folder/experiences/`` holds (:mod:`tralign.datasets.experiences`), if any."""
         folder = Path(folder)
+        if not isinstance(spacing_m, numbers.Real) or not math.isfinite(spacing_m) or spacing_m <= 0:
+            raise ConfigError(f"spacing_m must be a finite number of metres > 0, not {spacing_m!r}")
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
         map_ = cls._read_folder(folder, traversal, spacing_m)
@@ -328,15 +331,16 @@ class Map:
     @classmethod
     def _from_consolidated(cls, folder: Path, traversal: str | None) -> Map:
         csv_path = folder / "consolidated.csv"
-        with csv_path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-        if not rows or "distance_m" not in rows[0]:
-            raise DataError("no distance_m column (write the map with `tralign import-bag`)", path=csv_path)
+        rows = read_csv_rows(csv_path)  # a regular file, bounded, UTF-8
+        if not rows or any(column not in rows[0] for column in ("distance_m", "traversal", "image")):
+            raise DataError("no distance_m, traversal or image column (write the map with `tralign import-bag`)", path=csv_path)
         name = traversal or rows[0]["traversal"]
         places = []
         for line, row in enumerate(rows, start=2):
             if row["traversal"] != name:
                 continue
+            if not isinstance(row["image"], str) or not isinstance(row["distance_m"], str):
+                raise DataError("row has fewer fields than the header", path=csv_path, line=line)
             try:
                 distance = float(row["distance_m"])
             except ValueError:
@@ -384,4 +388,4 @@ class Map:
         return cls(places)
 
 
-__all__ = ["Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]
+__all__ = ["MIN_SIZE", "Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]

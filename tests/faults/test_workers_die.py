@@ -3,6 +3,7 @@ resource tracker) behind."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -26,17 +27,20 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
     parent = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "TRALIGN_START_METHOD": start})
     children: list = []
     try:
-        deadline = time.monotonic() + 60
-        busy: list = []
-        while time.monotonic() < deadline and len(busy) < 2:
+        # Progress, not a CPU share over a time window (which a loaded machine does not give):
+        # two worker processes each with some CPU time spent (numpy, OpenCV and tralign
+        # imported, the initializer run). The deadline only keeps a broken run from hanging.
+        deadline = time.monotonic() + 300
+        workers: list = []
+        while time.monotonic() < deadline and len(workers) < 2 and parent.poll() is None:
             children = psutil.Process(parent.pid).children(recursive=True)
-            # workers: descendants using CPU (not the fork server or the resource tracker, which wait)
-            busy = [c for c in children if _busy(c)]
-        assert len(busy) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
+            workers = [c for c in children if _is_worker(c, parent.pid) and _cpu_seconds(c) >= 0.3]
+            time.sleep(0.1)
+        assert len(workers) >= 2, f"workers did not start: {[c.cmdline() for c in children]}"
         children = psutil.Process(parent.pid).children(recursive=True)
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(10)
-        _gone, alive = psutil.wait_procs(children, timeout=10)
+        _, alive = psutil.wait_procs(children, timeout=10)
         assert not alive, f"still running after the parent was killed: {[(p.pid, p.cmdline()) for p in alive]}"
     finally:
         if parent.poll() is None:
@@ -46,27 +50,50 @@ def test_workers_die_with_a_killed_parent(tmp_path, start):
                 child.kill()
 
 
-def _busy(process) -> bool:
+def _is_worker(process, run_pid: int) -> bool:
+    """A pool worker of the run: a Python descendant that is neither the resource tracker nor
+    the fork server (a child of the run itself; the workers are the fork server's children)."""
     try:
-        return process.cpu_percent(interval=0.2) > 20
-    except psutil.NoSuchProcess:  # e.g. the git call that records the commit
+        cmdline, ppid = process.cmdline(), process.ppid()
+    except psutil.Error:  # gone already, e.g. the git call that records the commit
         return False
+    command = " ".join(cmdline)
+    if not cmdline or not os.path.basename(cmdline[0]).startswith("python") or "resource_tracker" in command:
+        return False
+    return not ("forkserver" in command and ppid == run_pid)
+
+
+def _cpu_seconds(process) -> float:
+    try:
+        times = process.cpu_times()
+    except psutil.Error:
+        return 0.0
+    return times.user + times.system
 
 
 def test_die_with_parent_exits_when_the_parent_is_gone():
-    # The portable fallback alone: a grandchild whose parent exits at once must exit by itself.
+    # The portable fallback alone: a grandchild whose parent exits must exit by itself. The
+    # parent hands it its own pid and exits only once the grandchild says it watches that pid
+    # (a grandchild that read os.getppid() after a slow import would watch init instead). The
+    # time limits are hang guards, never the property tested.
     code = (
-        "import os, subprocess, sys, time\n"
+        "import os, subprocess, sys\n"
         "child = subprocess.Popen([sys.executable, '-c', "
-        "'import os, time\\nfrom tralign.evaluation.executors import die_with_parent\\n"
-        "die_with_parent(os.getppid(), poll_seconds=0.1, use_prctl=False)\\ntime.sleep(30)'])\n"
+        "'import sys, time\\nfrom tralign.evaluation.executors import die_with_parent\\n"
+        'die_with_parent(int(sys.argv[1]), poll_seconds=0.1, use_prctl=False)\\nprint("armed", flush=True)\\ntime.sleep(300)\', '
+        "str(os.getpid())], stdout=subprocess.PIPE, text=True)\n"
+        "assert child.stdout.readline().strip() == 'armed'\n"
         "print(child.pid, flush=True)\n"
-        "time.sleep(1.5)\n"
         "os._exit(0)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30, env={**os.environ})
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180, env={**os.environ})
     pid = int(out.stdout.split()[0])
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-        time.sleep(0.1)
-    assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+            time.sleep(0.1)
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    finally:
+        if psutil.pid_exists(pid):  # a failing run must not leave the grandchild behind
+            with contextlib.suppress(psutil.Error):
+                psutil.Process(pid).kill()

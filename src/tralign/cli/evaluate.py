@@ -11,7 +11,15 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import ConditionName, EvaluateProtocol, LoaderName, command_line, console, throttled_progress
+from tralign.cli.common import (
+    ConditionName,
+    EvaluateProtocol,
+    LoaderName,
+    command_line,
+    console,
+    number_range,
+    throttled_progress,
+)
 from tralign.errors import ConfigError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.options import ExecutionOptions
@@ -52,6 +60,12 @@ def print_outcome(report: RunReport, out: Path) -> None:
     """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
         console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}")
+    if report.rerun_changed:
+        console.print(
+            f"[yellow]data changed:[/] {report.rerun_changed} stored result(s) of changed pairs became input errors; "
+            "this run computes them again for its methods",
+            highlight=False,
+        )
     for line in report.errors:
         console.print(f"[red]input error:[/] {line}", highlight=False)
     if report.interrupted:
@@ -63,7 +77,7 @@ def print_outcome(report: RunReport, out: Path) -> None:
 def evaluate_command(
     datasets: list[Path] = typer.Argument(None, help="Data-set folders or manifest files (layout detected unless --loader)."),
     method: list[str] = typer.Option([], "--method", "-m", help="Method spec; repeat for several (see `tralign list`)."),
-    out: Path = typer.Option(None, "--out", "-o", help="Run folder (created; re-running resumes)."),
+    out: str = typer.Option(None, "--out", "-o", help="Run folder (created; re-running resumes)."),
     config: Path = typer.Option(
         None,
         "--config",
@@ -102,11 +116,17 @@ def evaluate_command(
     ),
     memory_mb: int = typer.Option(1024, "--memory-mb", min=1, help="Bound of the in-memory cache of prepared images, in MB."),
     max_pixels: float = typer.Option(
-        24e6, "--max-pixels", min=0, help="Refuse larger images (width x height) as bad input; 0: no limit."
+        24e6,
+        "--max-pixels",
+        min=0,
+        callback=number_range(0),
+        help="Refuse larger images (width x height) as bad input; 0: no limit.",
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     flush_seconds: float = typer.Option(
-        None, help="Write results to disk at least this often (default 2 s; a kill loses at most this much)."
+        None,
+        callback=number_range(0),
+        help="Write results to disk at least this often (default 2 s; a kill loses at most this much).",
     ),
     condition: list[ConditionName] = typer.Option(
         [],
@@ -115,11 +135,24 @@ def evaluate_command(
         "Pairs are labelled e.g. night(synthetic).",
     ),
     severity: float = typer.Option(
-        None, min=0.0, max=1.0, help="Severity in [0, 1] of the --condition renditions (default 0.6)."
+        None,
+        min=0.0,
+        max=1.0,
+        callback=number_range(0, 1),
+        help="Severity in [0, 1] of the --condition renditions (default 0.6).",
     ),
     condition_seed: int = typer.Option(None, help="Seed of the --condition renditions (per pair, deterministic; default 0)."),
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since results in OUT were computed, compute those pairs again "
+        "(default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
+    from tralign.evaluation.folder_checks import check_run_folder  # on use: pandas is slow to import
+
+    out_folder = None if out is None else check_run_folder(out)  # as text: -o "" must not become "."
     if config is not None:
         if datasets or method or protocol or loader or reference or include_uncertain or condition:
             raise ConfigError(
@@ -128,24 +161,24 @@ def evaluate_command(
             )
         experiment = Experiment.from_file(config)
     else:
-        if not datasets or not method or out is None:
+        if not datasets or not method or out_folder is None:
             raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
         spec = {"loader": loader, "protocol": protocol, "reference": reference, "include_uncertain": include_uncertain}
         experiment = Experiment(
             datasets=[DatasetSpec(path=path, **spec) for path in datasets],
             methods=list(method),
-            out=out,
+            out=out_folder,
             conditions=[c.value for c in condition],
             severity=severity,
             condition_seed=condition_seed or 0,
         )
         experiment.validate("command line")
     experiment = experiment.with_overrides(
-        out=out, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
+        out=out_folder, limit=limit, sample=sample, seed=seed, jobs=jobs, threads=threads, flush_seconds=flush_seconds
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
     options = experiment.execution(dask=dask, cache_dir=cache, memory_bytes=memory_mb << 20, max_pixels=int(max_pixels) or None)
-    run_experiment(experiment, options, quiet=quiet)
+    run_experiment(experiment, options, quiet=quiet, rerun_changed=rerun_changed)
 
 
 def run_experiment(
@@ -153,11 +186,13 @@ def run_experiment(
     options: ExecutionOptions | None = None,
     quiet: bool = False,
     built: dict[str, Aligner] | None = None,
+    rerun_changed: bool = False,
 ) -> RunReport:
     """Build the methods, then load the data sets, then evaluate: a typo fails before any data is read.
 
     ``options``: how to run (default: the experiment's jobs, threads and flush interval).
     ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
+    ``rerun_changed``: compute again the pairs whose data changed since OUT's results (else refused).
     """
     from tralign.evaluation.runner import evaluate  # on use: `tralign --help` imports no evaluation engine
 
@@ -180,6 +215,7 @@ def run_experiment(
             on_start=bar.start,
             provenance={"experiment": experiment.to_dict()},  # the store writes OUT/experiment.yaml from it
             built=built,
+            rerun_changed=rerun_changed,
         )
     print_outcome(report, experiment.out)
     stats = report.cache

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import CLUSTERS, check_cluster, choices
+from tralign.cli.common import CLUSTERS, MAX_RESAMPLES, check_cluster, choices, number_range
 from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
 from tralign.reporting.formats import FORMATS
 
@@ -32,7 +32,9 @@ def summary_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
     by: choices(GROUPINGS) = typer.Option(None, "--by", help="Also break down by this."),
     fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    threshold: float = typer.Option(
+        DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
+    ),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
     cluster: choices(CLUSTERS) = typer.Option(
         "auto",
@@ -40,7 +42,7 @@ def summary_command(
         help="What --ci resamples: auto (places where the data set names "
         "them, else pairs), none (independent pairs), position, sequence or condition.",
     ),
-    resamples: int = typer.Option(999, "--resamples", min=1, help="Bootstrap resamples for --ci."),
+    resamples: int = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples for --ci."),
     seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
     calibration: list[Path] = typer.Option(

@@ -96,6 +96,8 @@ def _read_keypoints(node: cv2.FileNode, path: Path) -> list[cv2.KeyPoint]:
 def read_map(path: str | Path, features: bool = True) -> BearnavMap:
     """Read one ``<prefix>_<distance>.yaml`` map file (keypoints and descriptors unless
     ``features=False``; the image itself is loaded lazily through ``ImageRef``)."""
+    import cv2  # on use, as the rest of this module: data-set discovery stays free of OpenCV
+
     path = Path(path)
     parsed = _parse_name(path)
     if parsed is None:
@@ -116,6 +118,8 @@ def read_map(path: str | Path, features: bool = True) -> BearnavMap:
                 raise DataError(f"{len(keypoints)} keypoints but {descriptors.shape[0]} descriptor rows", path=path)
         if not has_image and fs.getNode("Keypoints").isNone():
             raise DataError("neither 'Image' nor 'Keypoints' in this map file", path=path)
+    except (cv2.error, SystemError) as err:  # a node of another type than a map file's: OpenCV asserts
+        raise DataError(f"not a BearNav map file: {str(err).strip().splitlines()[-1]}", path=path) from None
     finally:
         fs.release()
     return BearnavMap(path, parsed[0], parsed[1], has_image, keypoints, descriptors)

@@ -12,7 +12,11 @@ optionally on disk, content-addressed.
   the same picture reuses it. Entries are pickles: **only point ``--cache`` at a folder you
   own**, never at files from elsewhere (unpickling runs code). Each entry carries a
   SHA-256 of its payload; a damaged or truncated entry is detected, recomputed and
-  rewritten, never trusted. Writes are atomic (temporary file + rename).
+  rewritten, never trusted. Writes are atomic (temporary file + rename). The key holds a
+  version of the code (:func:`code_version`), so an entry that an older tralign wrote (a
+  checksum-valid object of another shape) is never read. The folder is marked as tralign's
+  (:data:`MARKER`) when the first entry is written; ``tralign cache clear`` refuses a folder
+  without the mark and removes only files named as entries are, never anything else.
 """
 
 from __future__ import annotations
@@ -20,10 +24,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import pickle
-import shutil
-import tempfile
+import re
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
@@ -32,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from tralign.errors import ConfigError
 from tralign.evaluation.options import DEFAULT_MEMORY_BYTES
-
-_MAGIC = b"TRALIGN-PREPARED-1\n"
+from tralign.files import atomic_write, code_version, read_entry, write_entry
 
 
 def nbytes(obj: Any, _depth: int = 0) -> int:
@@ -126,59 +128,110 @@ def config_hash(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
+#: The file that marks a folder as a tralign cache (the Cache Directory Tagging format, so
+#: backup tools skip it too); ``clear`` refuses a folder without it.
+MARKER = "CACHEDIR.TAG"
+_MARKER_TEXT = (
+    "Signature: 8a477f597d28d172789f06886806bc55\n"
+    "# This file marks a tralign cache folder (tralign evaluate --cache).\n"
+    "# 'tralign cache clear' removes only the entries tralign wrote here; other files are left alone.\n"
+)
+#: what tralign writes in a cache folder: <config hash>/<2 hex>/<pixel hash>.pkl|.npy (and
+#: their temporary files), <config hash>/config.json
+_CONFIG_DIR = re.compile(r"[0-9a-f]{20}")
+_SHARD_DIR = re.compile(r"[0-9a-f]{2}")
+_ENTRY = re.compile(r"\.?(?P<key>[0-9a-f]{64})\.(?:pkl|npy)(?:\.[^/]*\.tmp)?")
+_CONFIG_FILE = re.compile(r"\.?config\.json(?:\.[^/]*\.tmp)?")
+
+
 class DiskCache:
     """Prepared images on disk under ``root``; see the module docstring for the trust model."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root).expanduser()
 
-    def entry(self, config: dict[str, Any], img: np.ndarray) -> Path:
+    def entry(self, config: dict[str, Any], img: np.ndarray, suffix: str = ".pkl") -> Path:
         key = pixel_hash(img)
-        return self.root / config_hash(config) / key[:2] / f"{key}.pkl"
+        return self.root / config_hash({"config": config, "code_version": code_version()}) / key[:2] / f"{key}{suffix}"
+
+    def _payload(self, path: Path) -> bytes | None:
+        """The checked payload of an entry, or None when absent or damaged (a damaged entry is removed)."""
+        payload, damaged = read_entry(path)
+        if damaged:
+            self.discard(path)
+        return payload
+
+    def discard(self, path: Path) -> None:
+        """Forget an entry that cannot be used (damaged, or not what its reader expects)."""
+        path.unlink(missing_ok=True)
 
     def load(self, path: Path) -> Any | None:
         """The stored object, or None when absent or damaged (a damaged entry is removed)."""
-        try:
-            data = path.read_bytes()
-        except OSError:
+        payload = self._payload(path)
+        if payload is None:
             return None
-        header = len(_MAGIC) + 32
-        if len(data) >= header and data.startswith(_MAGIC):
-            digest, payload = data[len(_MAGIC) : header], data[header:]
-            if hashlib.sha256(payload).digest() == digest:
-                try:
-                    value = pickle.loads(payload)
-                except Exception:  # a checksum-valid payload from another version of the code
-                    pass
-                else:
-                    return value
-        path.unlink(missing_ok=True)
-        return None
+        try:
+            value = pickle.loads(payload)
+        except Exception:  # a checksum-valid payload from another version of the code
+            self.discard(path)
+            return None
+        return value
 
     def store(self, path: Path, value: Any, config: dict[str, Any]) -> None:
-        payload = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+        self._store_payload(path, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), config)
+
+    def _store_payload(self, path: Path, payload: bytes, config: dict[str, Any]) -> None:
         try:
+            self.mark()
             path.parent.mkdir(parents=True, exist_ok=True)
             described = path.parent.parent / "config.json"
             if not described.exists():
-                _atomic_write(described, json.dumps(config, sort_keys=True, default=str, indent=1).encode())
-            _atomic_write(path, _MAGIC + hashlib.sha256(payload).digest() + payload)
+                atomic_write(described, json.dumps(config, sort_keys=True, default=str, indent=1).encode())
+            write_entry(path, payload)
         except OSError:
             pass  # a full or read-only disk costs speed, not correctness
+
+    def mark(self) -> None:
+        """Mark ``root`` as a tralign cache folder (once)."""
+        marker = self.root / MARKER
+        if not marker.is_file():
+            self.root.mkdir(parents=True, exist_ok=True)
+            atomic_write(marker, _MARKER_TEXT.encode())
+
+    def is_marked(self) -> bool:
+        try:
+            return "tralign cache folder" in (self.root / MARKER).read_text(errors="replace")[:4096]
+        except OSError:
+            return False
+
+    def _config_dirs(self) -> list[Path]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p for p in self.root.iterdir() if _CONFIG_DIR.fullmatch(p.name) and p.is_dir() and not p.is_symlink())
+
+    @staticmethod
+    def _entries(folder: Path) -> list[Path]:
+        """The files in a configuration folder that are named as tralign names its entries."""
+        found = []
+        for shard in folder.iterdir():
+            if _SHARD_DIR.fullmatch(shard.name) and shard.is_dir() and not shard.is_symlink():
+                found += [f for f in shard.iterdir() if _ENTRY.fullmatch(f.name) and f.is_file() and not f.is_symlink()]
+        return found
 
     def usage(self) -> list[dict[str, Any]]:
         """Per configuration: entries, bytes and the method configuration that made them."""
         rows = []
-        for folder in sorted(p for p in self.root.glob("*") if p.is_dir()) if self.root.is_dir() else []:
-            files = list(folder.rglob("*.pkl"))
+        for folder in self._config_dirs():
+            files = self._entries(folder)
             try:
                 config = json.loads((folder / "config.json").read_text())
-            except (OSError, ValueError):
+            except (OSError, ValueError, RecursionError):
                 config = {}
+            config = config if isinstance(config, dict) else {}
             rows.append(
                 {
                     "config_hash": folder.name,
-                    "entries": len(files),
+                    "entries": sum(f.suffix in (".pkl", ".npy") and not f.name.startswith(".") for f in files),
                     "bytes": sum(f.stat().st_size for f in files),
                     "class": config.get("class", "?"),
                     "config": config,
@@ -187,20 +240,35 @@ class DiskCache:
         return rows
 
     def clear(self) -> int:
-        """Remove every entry; returns the bytes freed. Only tralign's own folders are touched."""
+        """Remove every entry; returns the bytes freed.
+
+        Only a folder marked as tralign's (:data:`MARKER`) is touched, and in it only the files
+        named as tralign names what it writes; folders are removed only once empty. Anything
+        else in the folder (a user's files, another tool's) is left alone.
+        """
+        if not self.root.is_dir():
+            return 0
+        if not self.is_marked():
+            raise ConfigError(
+                f"{self.root}: not a tralign cache folder (no {MARKER} that tralign wrote there); nothing removed. "
+                "Delete it yourself if it is one"
+            )
         freed = 0
-        for row in self.usage():
-            freed += row["bytes"]
-            shutil.rmtree(self.root / row["config_hash"], ignore_errors=True)
+        for folder in self._config_dirs():
+            for entry in self._entries(folder):
+                freed += entry.stat().st_size
+                entry.unlink(missing_ok=True)
+            for item in folder.iterdir():
+                if _CONFIG_FILE.fullmatch(item.name) and item.is_file() and not item.is_symlink():
+                    item.unlink(missing_ok=True)
+                elif _SHARD_DIR.fullmatch(item.name) and item.is_dir() and not item.is_symlink():
+                    _remove_if_empty(item)
+            _remove_if_empty(folder)
         return freed
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _remove_if_empty(folder: Path) -> None:
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        folder.rmdir()
+    except OSError:  # not empty: something that is not tralign's is in it
+        pass

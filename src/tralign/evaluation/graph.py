@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import queue
 from abc import ABC, abstractmethod
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -66,6 +66,23 @@ class Chunk:
     indices: list[int]  # the pairs' places in the work list
 
 
+@dataclass
+class Task:
+    """A submitted task: ``fn(*args)``, whose result goes to ``handler``.
+
+    ``lost(reason)`` is the result that stands for it when its worker process died (the OOM
+    killer, a crash in C code): failed images or input-error rows, never a traceback that ends
+    the run. ``parts()`` is the task as tasks of one image or one pair each, to run again one
+    by one where the executor can replace a dead worker (:attr:`Executor.restartable`).
+    """
+
+    handler: Callable[[Any], list[ResultRow]]
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    lost: Callable[[str], Any] | None = None
+    parts: Callable[[], list[Task]] | None = None
+
+
 class Scheduler(ABC):
     """Runs a work list on an executor as a data flow; :meth:`rows` yields the rows as tasks finish.
 
@@ -104,6 +121,12 @@ class Scheduler(ABC):
         self.held: dict[ImageKey, Any] = {}
         self.needed_by: Counter[ImageKey] = Counter()
         self.waiting: list[Chunk] = []
+        self.tasks: dict[Any, tuple[Task, bool]] = {}  # future -> (its task, whether it ran alone)
+        # Tasks whose worker died, to run again one at a time, each alone in the restarted
+        # pool, as Dask re-runs a killed worker's tasks: one that kills its worker again while
+        # alone is the culprit and is recorded as failed; the others just ran late.
+        self.retries: deque[Task] = deque()
+        self.retry_in_flight: Any = None
 
     def rows(self) -> Generator[ResultRow, None, None]:
         """The rows of the whole work list, in the order their comparisons finish.
@@ -111,21 +134,59 @@ class Scheduler(ABC):
         A data flow, not block by block: a barrier per block would leave workers idle while
         the block's slowest image finishes, which cost a quarter of a two-worker run with SIFT.
         """
-        while self.next_block < len(self.blocks) or self.handlers:
-            while self.next_block < len(self.blocks) and self.open_pairs < self.max_open_pairs:
+        while self.next_block < len(self.blocks) or self.handlers or self.retrying:
+            while not self.retrying and self.next_block < len(self.blocks) and self.open_pairs < self.max_open_pairs:
                 self.open_block(self.blocks[self.next_block])
                 self.next_block += 1
                 self.submit_ready()  # images already in memory
+            if self.retries and self.retry_in_flight is None:
+                self.retry_in_flight = self.submit_task(self.retries.popleft(), alone=True)
             if not self.handlers:  # a comparison waits for an image nobody prepares: a bug here, not a hang
                 raise RuntimeError(f"evaluation graph stalled with {len(self.waiting)} comparisons waiting")
             future = self.finished.get()
-            yield from self.handlers.pop(future)(future.result())
+            handler = self.handlers.pop(future)
+            task, alone = self.tasks.pop(future)
+            if future is self.retry_in_flight:
+                self.retry_in_flight = None
+            error = future.exception()
+            if error is not None and worker_died(error) and task.lost is not None:
+                yield from self.after_worker_death(task, alone, error)
+            else:
+                yield from handler(future.result())
+            if alone and not self.retrying:
+                self.submit_ready()  # what waited for the retries
 
-    def submit(self, handler: Callable[[Any], list[ResultRow]], fn: Callable[..., Any], *args: Any) -> None:
-        """Submit ``fn(*args)``; ``handler`` gets its result when the main loop takes it."""
-        future = self.executor.submit(fn, *args)
-        self.handlers[future] = handler
+    @property
+    def retrying(self) -> bool:
+        return bool(self.retries) or self.retry_in_flight is not None
+
+    def after_worker_death(self, task: Task, alone: bool, error: BaseException) -> list[ResultRow]:
+        """Queue a task whose worker died to run again (by parts, each alone), or where it ran
+        alone already, or cannot run again, hand its handler what stands for it (``lost``)."""
+        if self.executor.restartable and not alone:
+            self.retries.extend(task.parts() if task.parts is not None else [task])
+            return []
+        assert task.lost is not None
+        return task.handler(task.lost(worker_death_reason(error)))
+
+    def submit(
+        self,
+        handler: Callable[[Any], list[ResultRow]],
+        fn: Callable[..., Any],
+        *args: Any,
+        lost: Callable[[str], Any] | None = None,
+        parts: Callable[[], list[Task]] | None = None,
+    ) -> None:
+        """Submit ``fn(*args)``; ``handler`` gets its result when the main loop takes it (see
+        :class:`Task` for ``lost`` and ``parts``)."""
+        self.submit_task(Task(handler, fn, args, lost, parts))
+
+    def submit_task(self, task: Task, alone: bool = False) -> Any:
+        future = self.executor.submit(task.fn, *task.args)
+        self.handlers[future] = task.handler
+        self.tasks[future] = (task, alone)
         self.executor.when_done(future, self.finished.put)
+        return future
 
     def open_block(self, block: range) -> None:
         """Queue the block's comparisons and submit the preparation of the images they lack."""
@@ -165,16 +226,17 @@ class Scheduler(ABC):
                 yield Chunk(spec, name, pairs, images, indices)
 
     def submit_ready(self) -> None:
-        """Submit every waiting comparison whose images are all at hand."""
+        """Submit every waiting comparison whose images are all at hand (none while tasks whose
+        worker died run again: each runs alone)."""
+        if self.retrying:
+            return
         still = []
         for chunk in self.waiting:
             if not all(key in self.held for key in chunk.images):
                 still.append(chunk)
                 continue
             images = {key[1]: self.task_argument(self.held[key]) for key in chunk.images}
-            self.submit(
-                partial(self.on_compared, chunk), compare_chunk, self.bench, chunk.spec, chunk.dataset, chunk.pairs, images
-            )
+            self.submit_task(self.compare_task(chunk, images))
             for key in chunk.images:
                 self.needed_by[key] -= 1
                 if self.needed_by[key] == 0:
@@ -184,6 +246,25 @@ class Scheduler(ABC):
                     if self.is_last[2 * index + side]:
                         self.memory.discard((chunk.spec, ref.key))
         self.waiting = still
+
+    def compare_task(self, chunk: Chunk, images: dict[str, Any]) -> Task:
+        """The comparison of ``chunk``; its parts compare one pair each."""
+
+        def lost(reason: str) -> list[ResultRow]:
+            return [
+                ResultRow.of(chunk.dataset, chunk.spec, p).failed("error", f"{p.live_image.path}: {reason}") for p in chunk.pairs
+            ]
+
+        def parts() -> list[Task]:
+            singles = []
+            for pair, index in zip(chunk.pairs, chunk.indices, strict=True):
+                keys = {(chunk.spec, ref.key): ref for ref in (pair.map_image, pair.live_image)}
+                single = Chunk(chunk.spec, chunk.dataset, [pair], keys, [index])
+                singles.append(self.compare_task(single, {key[1]: images[key[1]] for key in keys}))
+            return singles
+
+        args = (self.bench, chunk.spec, chunk.dataset, chunk.pairs, images)
+        return Task(partial(self.on_compared, chunk), compare_chunk, args, lost, parts if len(chunk.pairs) > 1 else None)
 
     def on_compared(self, chunk: Chunk, rows: list[ResultRow]) -> list[ResultRow]:
         self.open_pairs -= len(chunk.pairs)
@@ -218,7 +299,19 @@ class LocalScheduler(Scheduler):
 
     def submit_prepare(self, spec: str, keys: list[ImageKey], refs: list[ImageRef]) -> None:
         self.pending.update(keys)
-        self.submit(partial(self.on_prepared, keys), prepare_batch, self.bench, spec, refs)
+        self.submit_task(self.prepare_task(spec, keys, refs))
+
+    def prepare_task(self, spec: str, keys: list[ImageKey], refs: list[ImageRef]) -> Task:
+        """The preparation of ``refs``; its parts prepare one image each."""
+
+        def lost(reason: str) -> list[ImageResult]:
+            return [FailedImage("error", f"{ref.path}: {reason}") for ref in refs]
+
+        def parts() -> list[Task]:
+            return [self.prepare_task(spec, [key], [ref]) for key, ref in zip(keys, refs, strict=True)]
+
+        args = (self.bench, spec, refs)
+        return Task(partial(self.on_prepared, keys), prepare_batch, args, lost, parts if len(refs) > 1 else None)
 
     def on_prepared(self, keys: list[ImageKey], items: list[ImageResult]) -> list[ResultRow]:
         for key, item in zip(keys, items, strict=True):
@@ -233,3 +326,18 @@ class LocalScheduler(Scheduler):
 
     def task_argument(self, held: Any) -> Any:
         return held
+
+
+def worker_died(error: BaseException) -> bool:
+    """Whether a task failed because its worker process died (the OOM killer, a crash in C
+    code), not because of what it computed: the pool's BrokenProcessPool, Dask's KilledWorker."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    return isinstance(error, BrokenProcessPool) or type(error).__name__ == "KilledWorker"
+
+
+def worker_death_reason(error: BaseException) -> str:
+    return (
+        "the worker process died (killed, e.g. by the OOM killer, or crashed), also when this ran again alone "
+        f"({type(error).__name__}); re-run to retry"
+    )

@@ -53,8 +53,9 @@ def git_commit(where: Path | None = None) -> str | None:
         return None
 
 
-def dataset_record(ds: Dataset) -> dict[str, Any]:
-    """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs."""
+def dataset_record(ds: Dataset, file_sums: dict[str, str] | None = None) -> dict[str, Any]:
+    """What ``meta.json`` keeps of a data set: enough to tell whether a later run loads the same pairs.
+    ``file_sums``: :meth:`Dataset.file_checksums`, when the caller already has it."""
     return {
         "root": str(ds.root),
         # what the report reopens: for a manifest the file, not its folder (``root``)
@@ -62,7 +63,7 @@ def dataset_record(ds: Dataset) -> dict[str, Any]:
         "loader": ds.loader,
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),
-        "sha256": ds.checksum(),
+        "sha256": ds.checksum(file_sums),
         "problems": [str(p) for p in ds.problems],
     }
 

@@ -40,6 +40,11 @@ def held_bytes(item: Any) -> int:
     return item.nbytes if isinstance(item, RemoteImage) else nbytes(item)
 
 
+def _lost_batch(size: int, reason: str) -> list[tuple[ImageResult, int]]:
+    """What stands for the description of a batch whose worker died (Dask's KilledWorker)."""
+    return [(FailedImage("error", reason), 0)] * size
+
+
 class RemoteScheduler(Scheduler):
     """Prepared images stay on the Dask workers; the driver's memory cache holds their futures."""
 
@@ -56,7 +61,7 @@ class RemoteScheduler(Scheduler):
         for index, key in enumerate(keys):
             self.held[key] = RemoteImage(batch, index, 0)  # its size comes with its description
             self.memory.put(key, self.held[key])
-        self.submit(partial(self.on_described, keys, batch), describe_batch, batch)
+        self.submit(partial(self.on_described, keys, batch), describe_batch, batch, lost=partial(_lost_batch, len(keys)))
 
     def on_described(self, keys: list[ImageKey], batch: Any, described: list[tuple[ImageResult, int]]) -> list[ResultRow]:
         for index, (key, (item, size)) in enumerate(zip(keys, described, strict=True)):

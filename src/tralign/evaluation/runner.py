@@ -26,8 +26,10 @@ from typing import Any
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
 from tralign.evaluation import tracks
-from tralign.evaluation.executors import make_executor, pin_threads, set_up_evaluation_process
+from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
+from tralign.evaluation.folder_checks import check_run_folder
 from tralign.evaluation.graph import GraphStats, LocalScheduler
+from tralign.evaluation.inputs import commit_inputs, find_changes
 from tralign.evaluation.meta import dataset_record, invocation_record
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.remote import RemoteScheduler
@@ -46,6 +48,7 @@ class RunReport:
     errors: list[str] = field(default_factory=list)
     interrupted: bool = False
     cache: GraphStats = field(default_factory=GraphStats)
+    rerun_changed: int = 0  # stored results made input errors because their data changed (rerun_changed)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -63,6 +66,7 @@ def evaluate(
     on_start: Callable[[int], None] | None = None,
     provenance: dict[str, Any] | None = None,
     built: dict[str, Aligner] | None = None,
+    rerun_changed: bool = False,
     **settings: Any,
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
@@ -74,9 +78,13 @@ def evaluate(
     Experiment.to_dict()}``) is kept with this invocation's record in ``meta.json``.
     ``built``: methods already built for some of the specs (e.g. by
     ``Experiment.build_methods``), used as they are instead of being built (and their weights
-    loaded) again.
+    loaded) again. When the data changed since results already in ``out`` were computed (an
+    image's content, a pair's ground truth), the run is refused naming what changed, unless
+    ``rerun_changed``: then those pairs are computed again (:mod:`tralign.evaluation.inputs`).
     """
     options = (options or ExecutionOptions()).with_settings(**settings)
+    out = check_run_folder(out)
+    check_parallelism(options.jobs, options.threads)
     datasets = list(datasets)
     check_unique_ids(datasets)
     set_up_evaluation_process(options.threads)  # the serial run prepares images in this process
@@ -84,15 +92,23 @@ def evaluate(
     # a data set on a track (multi-experience, sequence) is evaluated by tralign.evaluation.tracks
     on_tracks = tracks.track_aligners(datasets, aligners)
     pin_threads(options.threads)  # again: building a method may have imported torch
+    sums = {ds.name: ds.file_checksums() for ds in datasets}
     records = (
-        {ds.name: dataset_record(ds) for ds in datasets},
+        {ds.name: dataset_record(ds, sums[ds.name]) for ds in datasets},
         {spec: json.loads(json.dumps(a.config(), default=str)) for spec, a in {**aligners, **on_tracks}.items()},
         {**invocation_record(command, options.threads, options.jobs), **(provenance or {})},
     )
-    with RunStore(out).writing(*records, flush_seconds=options.flush_seconds) as writer:
+    store = RunStore(out)
+    report = RunReport()
+
+    def check_inputs() -> Callable[[], object]:  # data changed since the stored results? (holding the lock)
+        inputs, changes = find_changes(store, datasets, sums, rerun_changed)
+        return lambda: setattr(report, "rerun_changed", commit_inputs(store, inputs, changes))
+
+    with store.writing(*records, flush_seconds=options.flush_seconds, check_inputs=check_inputs) as writer:
         track_work, track_skipped = tracks.track_jobs(datasets, list(aligners), writer.finished)
         todo, skipped = make_worklist([ds for ds in datasets if ds.track is None], aligners, writer.finished)
-        report = RunReport(skipped=skipped + track_skipped)
+        report.skipped = skipped + track_skipped
         total = len(todo) + sum(len(job.pairs) for job in track_work)
         if on_start:
             on_start(total)

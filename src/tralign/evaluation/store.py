@@ -22,7 +22,7 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -32,10 +32,10 @@ import pandas as pd
 import yaml
 
 from tralign.errors import TralignError
+from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
 from tralign.evaluation.meta import folder_methods, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
 
-KEY = ["dataset", "method", "pair_id"]
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
@@ -91,8 +91,7 @@ class RunStore:
             ) from None
         _HELD_LOCKS.add(fd)
         try:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            self._write_pid(fd)
             self._remove_partial_writes()
             yield
         finally:
@@ -100,6 +99,15 @@ class RunStore:
             fcntl.flock(fd, fcntl.LOCK_UN)
             _HELD_LOCKS.discard(fd)
             os.close(fd)
+
+    def _write_pid(self, fd: int) -> None:
+        """The holder's pid in the lock file, for the message of a second writer; a full disk
+        says so with the lock file's path (``os.pwrite`` names no file)."""
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as err:  # the caller's clean-up releases the lock
+            raise TralignError(f"{self.lock_path}: cannot write results here ({err.strerror or err})") from None
 
     def _remove_partial_writes(self) -> None:
         """Temporary files left by a writer killed mid-write (kill -9 runs no clean-up). Only
@@ -120,13 +128,21 @@ class RunStore:
         methods: dict[str, dict[str, Any]],
         invocation: dict[str, Any],
         flush_seconds: float = 2.0,
+        check_inputs: Callable[[], Callable[[], object]] | None = None,
     ) -> Iterator[RunWriter]:
         """The folder held for one run (:meth:`locked`), this invocation recorded (:meth:`begin`),
         and the :class:`RunWriter` the run's rows go through; rows not yet written are written
-        on the way out, whatever ends the run."""
+        on the way out, whatever ends the run.
+
+        ``check_inputs`` runs holding the lock before anything is recorded (it may refuse the
+        run); what it returns runs once the folder is known to be writable, before the writer
+        reads which pairs are finished (:mod:`tralign.evaluation.inputs`)."""
         with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
+            commit = check_inputs() if check_inputs is not None else None
             self.begin(datasets, methods, invocation)
             self.check_writable()  # fail now, not at the first flush with pairs computed and lost
+            if commit is not None:
+                commit()
             writer = RunWriter(self, invocation, flush_seconds)
             try:
                 yield writer
@@ -144,9 +160,11 @@ class RunStore:
             meta = json.loads(self.meta_path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise TralignError(f"{self.meta_path}: unreadable run metadata ({err}); repair or move it away") from None
-        if not isinstance(meta, dict):
-            raise TralignError(f"{self.meta_path}: run metadata is not a JSON object; repair or move it away")
-        return meta
+        except RecursionError:
+            raise TralignError(f"{self.meta_path}: unreadable run metadata (nested too deeply); repair or move it away") from None
+        check_meta_shape(meta, self.meta_path)
+        checked: dict[str, Any] = meta
+        return checked
 
     def _ensure_dir(self) -> None:
         if self.dir.exists() and not self.dir.is_dir():
@@ -315,11 +333,13 @@ def load_results(run_dir: str | Path) -> pd.DataFrame:
 
 def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     try:
-        return pd.read_parquet(part, columns=columns)
+        frame = pd.read_parquet(part, columns=columns)
     except FileNotFoundError:
         raise
     except Exception as err:  # a foreign or damaged file must not hide the rest
         raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
+    check_part_columns(frame, part, REQUIRED_COLUMNS if columns is None else [c for c in REQUIRED_COLUMNS if c in columns])
+    return frame
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:

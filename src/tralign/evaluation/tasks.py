@@ -31,10 +31,10 @@ from tralign.errors import DataError
 from tralign.evaluation.cache import DiskCache
 from tralign.evaluation.options import DEFAULT_MAX_PIXELS, ExecutionOptions
 from tralign.evaluation.rows import ResultRow
-from tralign.images import freeze_arrays
+from tralign.images import check_header_pixels, check_min_size, check_same_size, freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
-from tralign.types import ImageRef, Pair
+from tralign.types import Estimate, ImageRef, Pair
 
 
 @dataclass
@@ -44,6 +44,7 @@ class PreparedImage:
     value: Any
     ms: float
     source: str = "computed"  # "computed" | "disk"
+    shape: tuple[int, int] | None = None  # (height, width) of the image it was made from
 
 
 @dataclass(frozen=True)
@@ -190,8 +191,10 @@ def prepare_image(
 ) -> ImageResult:
     """Load, check and prepare one image; the image handed to the method is read-only."""
     try:
+        check_header_pixels(ref.path, max_pixels)  # before decoding: a 30000x30000 PNG is 0.9 MB on disk
         img = ref.load(color=aligner.color)
         check_image_size(img, ref, max_pixels)
+        check_min_size(img, ref.path)
     except DataError as err:
         return FailedImage("error", str(err))
     img.setflags(write=False)  # every pair containing this image shares what is made from it
@@ -207,7 +210,7 @@ def prepare_image(
     entry = disk.entry(config, img)
     stored = disk.load(entry)
     if isinstance(stored, PreparedImage):
-        return replace(stored, value=freeze_arrays(stored.value), source="disk")
+        return replace(stored, value=freeze_arrays(stored.value), source="disk", shape=_shape(img))
     item = _prepare(*with_shared_base(aligner, disk), img)
     if isinstance(item, PreparedImage):
         disk.store(entry, item, config)
@@ -222,7 +225,11 @@ def _prepare(aligner: Aligner, shared: Sequence[SharedBase], img: np.ndarray) ->
         return FailedImage("error", str(err))
     except Exception as err:  # a method that crashes on an image has failed on its pairs
         return FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
-    return PreparedImage(value, (time.perf_counter() - start) * 1000 + sum(part.loaded_ms for part in shared))
+    return PreparedImage(value, (time.perf_counter() - start) * 1000 + sum(part.loaded_ms for part in shared), shape=_shape(img))
+
+
+def _shape(img: np.ndarray) -> tuple[int, int]:
+    return int(img.shape[0]), int(img.shape[1])
 
 
 def prepare_batch(bench: Workbench | TaskSettings, spec: str, refs: list[ImageRef]) -> list[ImageResult]:
@@ -251,11 +258,36 @@ def compare_chunk(
             failure = next(item for item in (map_item, live_item) if isinstance(item, FailedImage))
             rows.append(row.failed(failure.status, failure.reason))
             continue
+        mismatch = size_mismatch(map_item, live_item, pair)
+        if mismatch:
+            rows.append(row.failed("error", mismatch))
+            continue
         start = time.perf_counter()
         try:
             estimate = aligner.compare(map_item.value, live_item.value)
         except Exception as err:
             rows.append(row.failed("no-estimate", f"method raised {type(err).__name__}: {err}"))
             continue
-        rows.append(row.measured(estimate, map_item.ms, live_item.ms, (time.perf_counter() - start) * 1000))
+        rows.append(row.measured(finite_estimate(estimate), map_item.ms, live_item.ms, (time.perf_counter() - start) * 1000))
     return rows
+
+
+def size_mismatch(map_item: PreparedImage, live_item: PreparedImage, pair: Pair) -> str | None:
+    """Why a pair cannot be compared (map and live of different sizes: a shift would be in
+    other units), as the API says it (:func:`tralign.images.check_same_size`); None when it can."""
+    if map_item.shape is None or live_item.shape is None:
+        return None
+    try:
+        check_same_size(map_item.shape, live_item.shape)
+    except DataError as err:
+        return f"{pair.live_image.path}: {err}"
+    return None
+
+
+def finite_estimate(estimate: Estimate) -> Estimate:
+    """``estimate``, or "no estimate" when its shift is NaN or infinite: a method's numeric
+    accident must count as its failure, not as an answer that breaks every statistic."""
+    shift = estimate.shift
+    if shift is None or (isinstance(shift, (int, float, np.floating, np.integer)) and np.isfinite(shift)):
+        return estimate
+    return replace(estimate, shift=None, reason=f"method returned a non-finite shift ({shift!r})")

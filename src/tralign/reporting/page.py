@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from tralign.evaluation.metrics import RANKING_RULE
-from tralign.reporting.tables import Table, latex_escape, table_html, table_latex, table_markdown
+from tralign.reporting.tables import Table, latex_escape, markdown_escape, table_html, table_latex, table_markdown
 from tralign.reporting.views import FigureItem
 
 
@@ -108,12 +108,12 @@ def render_html(content: ReportContent, out_dir: Path, tables: list[dict[str, An
 
 
 def render_markdown(content: ReportContent) -> str:
-    lines = [f"# tralign report: {content.run_dir.name}", ""]
+    lines = [f"# tralign report: {markdown_escape(content.run_dir.name)}", ""]
     if content.conclusion:
         lines += ["## What this run shows", "", *[f"{_md_text(p)}\n" for p in content.conclusion]]
-    lines += [f"Ranking: {RANKING_RULE}.", ""]
+    lines += [f"Ranking: {markdown_escape(RANKING_RULE)}.", ""]
     for title, tables in content.sections:
-        lines += [f"## {title}", ""]
+        lines += [f"## {markdown_escape(title)}", ""]
         lines += [table_markdown(t) for t in tables]
     return "\n".join(lines)
 
@@ -128,5 +128,7 @@ def render_latex(content: ReportContent) -> str:
 
 
 def _md_text(text: str) -> str:
-    """Plain text safe in Markdown: characters that would start markup are escaped."""
-    return "".join("\\" + ch if ch in "\\`*_[]<>|#" else ch for ch in text)
+    """Plain text safe in Markdown: characters that would start markup are escaped, and ``<``
+    and ``&`` become entities (not every Markdown renderer takes ``\\<`` as a plain ``<``)."""
+    escaped = text.replace("&", "&amp;").replace("<", "&lt;")
+    return "".join("\\" + ch if ch in "\\`*_[]>|#" else ch for ch in escaped)

@@ -10,7 +10,9 @@ Errors are absolute errors of shifts ``x_live - x_map`` in px.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -250,5 +252,14 @@ def match_views(
     ], notes
 
 
+_DIGEST_END = re.compile(r"-[0-9a-f]{10}$")  # what slug appends: a name that ends so gets its own digest too
+
+
 def slug(text: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)[:60] or "x"
+    """A file-name-safe form of ``text`` that no other text shares: where characters had to be
+    replaced or the name cut (``set<1>`` and ``set_1_`` would both be ``set_1_``), a digest of
+    the original follows, so two data sets never draw into the same figure files."""
+    safe = "".join(ch if ch.isascii() and (ch.isalnum() or ch in "-_") else "_" for ch in text)
+    if safe == text and 0 < len(text) <= 60 and not _DIGEST_END.search(text):
+        return text
+    return f"{safe[:60]}-{hashlib.sha256(text.encode()).hexdigest()[:10]}"
