@@ -182,7 +182,8 @@ def main() -> None:
     print(table(rows, columns))
     lodo_lost = sum(r["lost"] for r in rows if r["threshold_from"].startswith("fitted on"))
     shipped = default if lodo_lost == 0 else None
-    print("fits:", json.dumps(fits), "larger fit:", default, "lost with the other set's threshold:", lodo_lost, "default:", shipped)
+    print("fits:", json.dumps(fits), "larger fit:", default)
+    print("pairs lost with the other set's threshold:", lodo_lost, "default:", shipped)
     summary = {"risk": args.risk, "fits": fits, "fitted_threshold": default, "pairs_lost_leave_one_out": lodo_lost}
     finish("fuse-cascade", {**summary, "default_threshold": shipped, "rows": rows}, args.json, started)
 

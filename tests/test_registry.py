@@ -7,6 +7,7 @@ import textwrap
 
 import pytest
 
+from tralign import registry
 from tralign.datasets import LOADERS
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
@@ -70,7 +71,9 @@ def plugin_dist(tmp_path, monkeypatch):
         "[tralign.loaders]\nplug-layout = tralign_test_plugin:LOADER\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
+    registry._entry_points.cache_clear()  # entry points are read once per process: read again with the plug-in
     yield
+    registry._entry_points.cache_clear()
     for reg, name in ((METHODS, "plug-seven"), (LOADERS, "plug-layout")):
         reg._items.pop(name, None)
         reg._docs.pop(name, None)

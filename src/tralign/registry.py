@@ -27,6 +27,7 @@ shows it); it never stops the built-in methods from working.
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib
 import pkgutil
 from collections.abc import Callable
@@ -122,12 +123,11 @@ class Registry(Generic[T]):
 
     def load_plugins(self) -> None:
         """Register the items of the installed packages' entry points (group ``plugins``)."""
-        from importlib.metadata import entry_points
         from types import ModuleType
 
         if self.plugins is None:
             return
-        for entry in entry_points(group=self.plugins):
+        for entry in _entry_points().select(group=self.plugins):
             where = f"{self.plugins}:{entry.name}"
             try:
                 item = entry.load()
@@ -136,3 +136,12 @@ class Registry(Generic[T]):
                 PLUGINS[where] = entry.value
             except Exception as err:  # a broken third-party package must not break tralign
                 PLUGIN_ERRORS[where] = f"{type(err).__name__}: {err}"
+
+
+@functools.lru_cache(maxsize=1)
+def _entry_points() -> Any:
+    """Every installed package's entry points, read once: each read walks the metadata of every
+    distribution in the environment (~40 ms here), and every registry asks for its group."""
+    from importlib.metadata import entry_points
+
+    return entry_points()
