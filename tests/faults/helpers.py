@@ -10,7 +10,9 @@ import sys
 from pathlib import Path
 
 import cv2
+import pytest
 
+from tralign.cli.main import main
 from tralign.datasets import sample_path
 
 
@@ -63,3 +65,13 @@ def run_bounded(
 def tralign_bounded(*args: object, memory_bytes: int = 3 << 30, timeout: float = 120) -> subprocess.CompletedProcess:
     """The ``tralign`` command line, as :func:`run_bounded` runs it."""
     return run_bounded(["-m", "tralign.cli.main", *map(str, args)], memory_bytes=memory_bytes, timeout=timeout)
+
+
+def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str, str]:
+    """Run the command line in this process: its exit status, stdout and stderr (never a traceback)."""
+    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return exit_info.value.code or 0, out, err

@@ -7,31 +7,20 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from helpers import sample_images, write_csv
+from helpers import sample_images, tralign, write_csv
 
-from tralign.cli.main import main
 from tralign.datasets import open_dataset, sample_path
 from tralign.errors import ConfigError, DataError, TralignError
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.store import RunStore
 from tralign.methods import make_method
 from tralign.methods.snn import SHIPPED
-
-
-def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return exit_info.value.code or 0, out, err
 
 
 @pytest.fixture(scope="module")

@@ -4,14 +4,12 @@ file, and a run folder is never "" (the current folder) or "/"; ``--threads`` is
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from helpers import sample_images, write_csv
+from helpers import sample_images, tralign, write_csv
 
-from tralign.cli.main import main
 from tralign.datasets import open_dataset
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.runner import evaluate, load_results
@@ -19,15 +17,6 @@ from tralign.evaluation.store import RunStore
 from tralign.reporting.tables import markdown_table
 
 SCRIPT = "<script>alert(1)</script>"
-
-
-def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return exit_info.value.code or 0, out, err
 
 
 @pytest.fixture
