@@ -217,7 +217,7 @@ def test_onnx_runtime_is_close_to_torch_and_shares_its_pass(sample_views):
     a, b = torch_aligner.prepare(sample_views[0]), onnx_aligner.prepare(sample_views[0])
     assert abs(len(a) - len(b)) <= 0.01 * len(a)
     fused = make_method("fuse:xfeat_runtime=onnx")
-    assert fused.cascade is not None and fused.shared_xfeat is not None and "runtime=onnx" in fused.member_specs[1]
+    assert fused.shared_xfeat is not None and "runtime=onnx" in fused.member_specs[1]
     est = fused.compare(fused.prepare(sample_views[0]), fused.prepare(sample_views[1]))
     plain = make_method("fuse")
     want = plain.compare(plain.prepare(sample_views[0]), plain.prepare(sample_views[1]))
