@@ -70,13 +70,9 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
 
 
 def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
-    import cv2
+    from tralign.images import as_channels
 
-    if color and img.ndim == 2:
-        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-    if not color and img.ndim == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    return img
+    return as_channels(img, color)
 
 
 @dataclass(frozen=True)

@@ -4,15 +4,14 @@ a damaged entry, and never read what another version of the code left."""
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from helpers import sample_images, write_csv
+from helpers import tralign as run_cli
 
 from conftest import textured_image
-from tralign.cli.main import main
 from tralign.datasets import open_dataset
 from tralign.evaluation.cache import DiskCache, config_hash, pixel_hash
 from tralign.evaluation.runner import evaluate, load_results
@@ -24,12 +23,8 @@ COMPARED = ["pair_id", "status", "estimate", "matches", "inliers"]
 
 
 def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str]:
-    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return exit_info.value.code, err
+    code, _, err = run_cli(monkeypatch, capsys, *args)
+    return code, err
 
 
 @pytest.fixture

@@ -7,13 +7,12 @@ from __future__ import annotations
 import contextlib
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from helpers import sample_images, write_csv
+from helpers import tralign as run_cli
 
-from tralign.cli.main import main
 from tralign.evaluation.runner import load_results
 
 
@@ -23,13 +22,9 @@ def manifest(tmp_path):
     return write_csv(tmp_path / "data" / "m.csv", [{"map": a, "live": b, "gt": 0} for a, b in pairs])
 
 
-def tralign(monkeypatch, capsys, *args: str) -> tuple[int, str]:
-    monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return exit_info.value.code, err
+def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str]:
+    code, _, err = run_cli(monkeypatch, capsys, *args)
+    return code, err
 
 
 def test_out_is_a_file(monkeypatch, capsys, manifest, tmp_path):

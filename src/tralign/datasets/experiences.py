@@ -65,22 +65,14 @@ class Experience:
 
     def load(self, color: bool = False) -> np.ndarray:
         if self.image is not None:  # checked by Map.add_experience
-            return _as_color(self.image, color)
+            from tralign.images import as_channels
+
+            return as_channels(self.image, color)
         if self.path is None:
             raise DataError(f"experience {self.label} has neither an image nor a path")
         from tralign.images import load_image
 
         return load_image(self.path, color=color)
-
-
-def _as_color(img: np.ndarray, color: bool) -> np.ndarray:
-    import cv2  # on use: the data-set modules import nothing heavy at load time
-
-    if color and img.ndim == 2:
-        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-    if not color and img.ndim == 3:
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    return img
 
 
 def check_label(label: str) -> str:

@@ -6,6 +6,7 @@ This package knows files and arrays only, not pairs or data sets, so every layer
 
 from tralign.images.io import (
     IMAGE_EXTENSIONS,
+    as_channels,
     check_filestorage,
     check_header_pixels,
     check_min_size,
@@ -19,6 +20,7 @@ from tralign.images.io import (
 
 __all__ = [
     "IMAGE_EXTENSIONS",
+    "as_channels",
     "check_filestorage",
     "check_header_pixels",
     "check_min_size",

@@ -247,6 +247,13 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
         raise DataError(f"no {node!r} matrix in this file", path=path)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise DataError(f"{node!r} is {img.dtype} with shape {img.shape}, not an 8-bit image", path=path)
+    return as_channels(img, color)
+
+
+def as_channels(img: np.ndarray, color: bool) -> np.ndarray:
+    """``img`` as BGR (``color``) or grayscale, converted only when it is the other kind."""
+    import cv2
+
     if color and img.ndim == 2:
         return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     if not color and img.ndim == 3:
