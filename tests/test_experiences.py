@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -123,8 +124,6 @@ def test_an_experience_of_another_size_is_refused(tmp_path: Path, texture: np.nd
 
 
 def test_a_save_that_fails_halfway_leaves_the_previous_index(tmp_path: Path, texture: np.ndarray, monkeypatch) -> None:
-    import tralign.datasets.experiences as store
-
     folder = _season_map(tmp_path, texture)
     map_ = Map.from_folder(folder)
     _, winter = shifted_pair(-31, base=texture)
@@ -132,14 +131,14 @@ def test_a_save_that_fails_halfway_leaves_the_previous_index(tmp_path: Path, tex
     index = map_.save_experiences()
     before = index.read_bytes()
     map_.add_experience(1, winter, 4.0, "dusk")
-    real_replace = store.os.replace
+    real_replace = os.replace  # the atomic writes rename with it
 
     def crash_on_the_index(src, dst):
         if Path(dst).name == INDEX:
             raise OSError("disk full")  # the images are written, the index is not
         real_replace(src, dst)
 
-    monkeypatch.setattr(store.os, "replace", crash_on_the_index)
+    monkeypatch.setattr(os, "replace", crash_on_the_index)
     with pytest.raises(OSError, match="disk full"):
         map_.save_experiences()
     assert index.read_bytes() == before  # never half a file: the old index, whole

@@ -31,7 +31,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import DataError
+from tralign.files import atomic_write
 
 #: a :class:`tralign.Map` (not imported: this format sits below the API, which reads it)
 Map = Any
@@ -117,9 +117,7 @@ def add(
 
 def _write_atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_write(path, data)  # a failed write leaves no temporary file behind
 
 
 def save(map_: Map, folder: Path) -> Path:
