@@ -8,14 +8,16 @@ import sys
 
 import tralign.cli
 from tralign.cli.app import app
+from tralign.cli.lifecycle import own_process
 from tralign.errors import TralignError
 
 for _module in pkgutil.iter_modules(tralign.cli.__path__):
-    if _module.name not in ("app", "main", "common"):
+    if _module.name not in ("app", "main", "common", "lifecycle"):
         importlib.import_module(f"tralign.cli.{_module.name}")
 
 
 def main() -> None:
+    own_process()  # this process is the command's: it may end without the interpreter's teardown
     try:
         app()
     except TralignError as err:

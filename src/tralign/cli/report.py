@@ -74,8 +74,11 @@ def report_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Write RUN_DIR's report: index.html (tables, figures, run metadata), tables.md, tables.tex, figures/."""
+    from tralign.cli.lifecycle import end_now, settle_imports
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
     from tralign.reporting.report import build_report
+
+    settle_imports()
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
@@ -104,3 +107,4 @@ def report_command(
         )
     console.print(f"report written to {index}")
     print(index)
+    end_now()

@@ -24,8 +24,6 @@ from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
-import cv2
-
 from tralign.errors import ConfigError
 from tralign.evaluation.options import ExecutionOptions
 
@@ -101,6 +99,8 @@ def pin_threads(threads: int) -> None:
     OpenCV-only methods never need. Methods that use torch call :func:`pin_torch_threads`
     when they import it (and ``OMP_NUM_THREADS``, set here, reaches it anyway).
     """
+    import cv2  # here, not at the top: a process that only forks workers (a report's) never needs it
+
     cv2.setNumThreads(threads)
     os.environ["OMP_NUM_THREADS"] = str(threads)
     try:  # numpy's BLAS (the matching GEMM): its pool is already started, so limit it in place

@@ -44,6 +44,12 @@ def _template() -> Any:
     return env.get_template("report.html.j2")
 
 
+def prepare_html() -> None:
+    """Import Jinja2 and compile the page's template now (once per process), e.g. while the
+    figure worker is still drawing, rather than in :func:`render_html` after it."""
+    _template()
+
+
 def page_tables(sections: list[tuple[str, list[Table]]]) -> list[dict[str, Any]]:
     """The page's sections of tables, each table as HTML (:func:`table_html` escapes it)."""
     return [{"title": t, "tables": [table_html(x) for x in tabs]} for t, tabs in sections]

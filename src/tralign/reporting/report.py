@@ -33,11 +33,10 @@ import pandas as pd
 from tralign.errors import TralignError
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, rank_methods, summarize
-from tralign.evaluation.runner import load_results
-from tralign.evaluation.store import RunStore
+from tralign.evaluation.store import RunStore, load_results
 from tralign.reporting import views
 from tralign.reporting.conclusion import conclusion
-from tralign.reporting.page import ReportContent, page_tables, render_html, render_latex, render_markdown
+from tralign.reporting.page import ReportContent, page_tables, prepare_html, render_html, render_latex, render_markdown
 from tralign.reporting.stats_tables import distribution_tables, kpi_tables, paired_tables, summary_tables, thesis_tables
 from tralign.reporting.tables import Table
 from tralign.reporting.views import FigureItem, dataset_figures
@@ -134,6 +133,7 @@ def build_report(
             else ([], [])
         )
         if worker is not None:  # the page embeds the figures: they must all be there
+            prepare_html()  # the template's import and compilation, while the worker draws
             figs, notes = worker.result(step)
         content = ReportContent(run_dir, meta, sections, figs + view_figs, notes + view_notes, paragraphs)
         (out / "index.html").write_text(render_html(content, out, html_tables), encoding="utf-8")

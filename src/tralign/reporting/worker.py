@@ -45,13 +45,29 @@ class _WorkerTraceback(Exception):
         return f'\n"""\n{self.text}"""'
 
 
+def _init_worker(parent_pid: int) -> None:
+    """What :func:`tralign.evaluation.executors.init_worker` does for an evaluation worker, less
+    OpenCV: die with the parent, leave Ctrl-C to it, one BLAS thread. Figures never use OpenCV,
+    and importing it here (to pin its threads) would cost the report's longer half ~40-90 ms."""
+    from tralign.evaluation.executors import die_with_parent
+
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker would inherit the parent's handler
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:  # numpy's BLAS pool, inherited from the parent: one thread, as in every worker
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:
+        threadpool_limits(1, user_api="blas")
+
+
 def _draw_in_worker(
     conn: Any, parent_pid: int, results: pd.DataFrame, datasets: list[Any], fig_dir: Path, threshold: float
 ) -> None:
-    from tralign.evaluation.executors import init_worker
-
     try:
-        init_worker(1, parent_pid)
+        _init_worker(parent_pid)
         figs, notes = dataset_figures(results, datasets, fig_dir, threshold, lambda what: conn.send(("step", what)))
         conn.send(("done", figs, notes))
     except BaseException as err:
