@@ -243,18 +243,27 @@ def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.D
     yield "all", frame
     if by is None:
         return
+    if by == "tag":
+        tags = frame["tags"].fillna("").astype(str).str.split(";")
+        for tag in group_names(frame, by):
+            yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
+        return
+    keys = frame[by].astype(str)
+    for value in group_names(frame, by):
+        yield value, frame[keys == value]
+
+
+def group_names(frame: pd.DataFrame, by: str | None) -> list[str]:
+    """The groups :func:`iter_groups` yields after ``all``, in its order, without their frames."""
+    if by is None:
+        return []
     if by not in GROUPINGS:
         raise ConfigError(f"cannot group by {by!r}; use one of {', '.join(GROUPINGS)}")
     if by == "tag":
         tags = frame["tags"].fillna("").astype(str).str.split(";")
-        for tag in sorted({t for ts in tags for t in ts if t}):
-            yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
-        return
-    keys = frame[by].astype(str)
+        return sorted({t for ts in tags for t in ts if t})
     # numeric positions sort as numbers, not as strings ("10" after "9")
-    values = sorted(keys.unique(), key=_sort_key)
-    for value in values:
-        yield value, frame[keys == value]
+    return sorted(frame[by].astype(str).unique(), key=_sort_key)
 
 
 def _is_number(text: str) -> bool:

@@ -27,7 +27,7 @@ from matplotlib.patches import PathPatch, Rectangle
 from matplotlib.path import Path as MplPath
 from matplotlib.ticker import LogFormatter
 
-from tralign.evaluation.metrics import DEFAULT_THRESHOLD
+from tralign.evaluation.metrics import DEFAULT_THRESHOLD, group_names
 from tralign.evaluation.stats import errors_of, failures, iter_groups, scored, threshold_curve
 
 #: beyond this many conditions, box plots show only "all" (otherwise they are unreadable)
@@ -181,14 +181,17 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
         raise ValueError("kind must be 'box' or 'violin'")
     data = scored(results[results["dataset"] == dataset])
     methods = _methods(data)
-    groups = [(g, f) for g, f in iter_groups(data, by)]
+    n_groups = len(group_names(data, by))
     what = f"per {by}"
-    if len(groups) - 1 > MAX_BOX_GROUPS:
-        # too many boxes to read: one box of all pairs per method, and the title says so
-        what = f"over all {by} values ({len(groups) - 1}: too many for one box each)"
-        groups = groups[:1]
-    elif len(groups) == 2:
-        groups = groups[1:]  # one group only: it is the same as "all"
+    if n_groups > MAX_BOX_GROUPS:
+        # too many boxes to read: one box of all pairs per method, and the title says so (the
+        # groups' frames, which would not be drawn, are not made)
+        what = f"over all {by} values ({n_groups}: too many for one box each)"
+        groups = [("all", data)]
+    else:
+        groups = list(iter_groups(data, by))
+        if len(groups) == 2:
+            groups = groups[1:]  # one group only: it is the same as "all"
     width = 0.8 / len(groups)
     cmap = colormap("Set2")
     fig, ax = new_figure(figsize=(max(6.4, 0.7 * len(methods) * len(groups) + 2), 4.2))
