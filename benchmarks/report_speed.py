@@ -194,9 +194,54 @@ def main() -> None:
         for name in ("report", "report_tables"):
             if out.get(f"{name}{kind}") is not None:
                 out[f"{name}_over_summary{kind.replace('_s', '')}"] = out[f"{name}{kind}"] / base
+    out["rows"] = rows_of(out)
+    out["machine"] = machine_of(out)
     print(json.dumps(out, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+
+
+#: the rows of the docs' table (``bench-table`` marker): the commands as a user runs them
+CLI_ROWS = (
+    ("tralign summary RUN", "cli_summary"),
+    ("tralign summary RUN --ci", "cli_summary_ci"),
+    ("tralign report RUN --no-match-views --no-figures", "cli_report_tables"),
+    ("tralign report RUN --no-match-views", "cli_report"),
+    ("tralign report RUN --no-match-views --jobs 1", "cli_report_jobs1"),
+)
+
+
+def rows_of(out: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per command: medians of wall and CPU seconds, and each over ``summary``'s."""
+    rows = []
+    for command, key in CLI_ROWS:
+        wall, cpu = out.get(f"{key}_s"), out.get(f"{key}_cpu_s")
+        base_wall, base_cpu = out.get("cli_summary_s"), out.get("cli_summary_cpu_s")
+        rows.append(
+            {
+                "command": f"`{command}`",
+                "wall_s": None if wall is None else round(wall, 2),
+                "cpu_s": None if cpu is None else round(cpu, 2),
+                "wall_over_summary": None if wall is None or not base_wall else round(wall / base_wall, 2),
+                "cpu_over_summary": None if cpu is None or not base_cpu else round(cpu / base_cpu, 2),
+            }
+        )
+    return rows
+
+
+def machine_of(out: dict[str, Any]) -> dict[str, Any]:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from common import machine
+
+    described = machine()
+    described["load_average"] = list(out["load_average_before"])
+    described["load_average_after"] = list(out["load_average_after"])
+    import tralign
+
+    described["tralign"] = str(Path(tralign.__file__).resolve().parent)
+    return described
 
 
 if __name__ == "__main__":

@@ -1,0 +1,91 @@
+"""tralign.cli.lifecycle: a command's own process may skip the teardown; any other process is left alone."""
+
+from __future__ import annotations
+
+import gc
+import subprocess
+import sys
+
+from tralign.cli import lifecycle
+
+
+def _run(code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)
+
+
+def test_nothing_changes_in_a_process_that_is_not_the_command_s():
+    # pytest's process never calls own_process (CliRunner does not go through main)
+    threshold, frozen = gc.get_threshold(), gc.get_freeze_count()
+    lifecycle.settle_imports()
+    lifecycle.end_now(3)  # would end pytest here if it did anything
+    assert gc.get_threshold() == threshold
+    assert gc.get_freeze_count() == frozen
+
+
+def test_end_now_runs_the_exit_handlers_flushes_and_exits_with_the_code():
+    done = _run(
+        "import atexit, sys\n"
+        "from tralign.cli import lifecycle\n"
+        "lifecycle.own_process()\n"
+        "atexit.register(lambda: print('handler ran'))\n"
+        "print('written before', end=' ')\n"
+        "sys.stderr.write('to stderr')\n"
+        "lifecycle.end_now(3)\n"
+        "print('never')\n"
+    )
+    assert done.returncode == 3
+    assert done.stdout == "written before handler ran\n"
+    assert done.stderr == "to stderr"
+
+
+def test_settle_imports_freezes_and_collects_less_often_in_the_command_s_process():
+    done = _run(
+        "import gc\n"
+        "from tralign.cli import lifecycle\n"
+        "lifecycle.own_process()\n"
+        "lifecycle.settle_imports()\n"
+        "print(gc.get_threshold()[0], gc.get_freeze_count() > 0, gc.isenabled())\n"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["20000", "True", "True"]
+
+
+def test_the_report_command_ends_through_main_with_its_files_written(tmp_path):
+    from tralign.evaluation.store import COLUMNS, RunStore
+
+    run = tmp_path / "run"
+    rows = [
+        {c: None for c in COLUMNS}
+        | {
+            "dataset": "d",
+            "method": m,
+            "pair_id": f"p{i}",
+            "condition": "c",
+            "sequence": "s",
+            "position": i,
+            "tags": "",
+            "gt": 0.0,
+            "estimate": float(i % 5),
+            "abs_error": float(i % 5),
+            "status": "ok",
+            "runtime_ms": 1.0,
+            "finished_at": float(i),
+        }
+        for m in ("a", "b")
+        for i in range(12)
+    ]
+    store = RunStore(run)
+    store.append(rows)
+    store.write_meta({"created": "test", "datasets": {}, "invocations": [], "methods": {}})
+    out = tmp_path / "report"
+    done = subprocess.run(
+        [sys.executable, "-m", "tralign.cli.main", "report", str(run), "-o", str(out), "--no-figures", "--resamples", "20"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(out / "index.html")  # flushed before the process ended
+    assert "</html>" in (out / "index.html").read_text(encoding="utf-8")
+    assert (out / "tables.md").read_text(encoding="utf-8").startswith("# tralign report")
