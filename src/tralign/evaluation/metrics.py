@@ -241,15 +241,16 @@ def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
 def iter_groups(frame: pd.DataFrame, by: str | None) -> Iterator[tuple[str, pd.DataFrame]]:
     """``("all", frame)`` then one sub-frame per value of ``by`` (numbers in numeric order)."""
     yield "all", frame
+    names = group_names(frame, by)  # checks ``by`` first
     if by is None:
         return
     if by == "tag":
         tags = frame["tags"].fillna("").astype(str).str.split(";")
-        for tag in group_names(frame, by):
+        for tag in names:
             yield tag, frame[tags.apply(lambda ts, tag=tag: tag in ts)]
         return
     keys = frame[by].astype(str)
-    for value in group_names(frame, by):
+    for value in names:
         yield value, frame[keys == value]
 
 
