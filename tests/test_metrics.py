@@ -168,3 +168,21 @@ def test_a_track_is_ranked_among_its_own_rows():
     )
     ranks = rank_methods(summary).set_index("method")["rank"].to_dict()
     assert ranks == {"a": 2, "b": 1, "a [sequence]": 1, "b [sequence]": 2}
+
+
+def test_group_names_are_the_groups_iter_groups_yields():
+    from tralign.errors import ConfigError
+    from tralign.evaluation.metrics import group_names, iter_groups
+
+    frame = _frame(
+        [
+            {"pair_id": f"p{i}", "position": p, "tags": t, "condition": c, "abs_error": 1.0, "status": "ok", "gt": 0.0}
+            for i, (p, t, c) in enumerate([(10, "a;b", "night"), (9, "", "day"), (2, "b", "dusk"), (9, "c", "day")])
+        ]
+    )
+    for by in ("position", "tag", "condition", None):
+        assert group_names(frame, by) == [g for g, _ in iter_groups(frame, by)][1:]
+    assert group_names(frame, "position") == ["2", "9", "10"]  # numbers in numeric order
+    assert group_names(frame, "tag") == ["a", "b", "c"]
+    with pytest.raises(ConfigError):
+        group_names(frame, "colour")
