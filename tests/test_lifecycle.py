@@ -50,10 +50,9 @@ def test_settle_imports_freezes_and_collects_less_often_in_the_command_s_process
     assert done.stdout.split() == ["20000", "True", "True"]
 
 
-def test_the_report_command_ends_through_main_with_its_files_written(tmp_path):
+def _small_run(run):
     from tralign.evaluation.store import COLUMNS, RunStore
 
-    run = tmp_path / "run"
     rows = [
         {c: None for c in COLUMNS}
         | {
@@ -77,6 +76,11 @@ def test_the_report_command_ends_through_main_with_its_files_written(tmp_path):
     store = RunStore(run)
     store.append(rows)
     store.write_meta({"created": "test", "datasets": {}, "invocations": [], "methods": {}})
+
+
+def test_the_report_command_ends_through_the_program_with_its_files_written(tmp_path):
+    run = tmp_path / "run"
+    _small_run(run)
     out = tmp_path / "report"
     done = subprocess.run(
         [sys.executable, "-m", "tralign.cli.main", "report", str(run), "-o", str(out), "--no-figures", "--resamples", "20"],
@@ -89,3 +93,21 @@ def test_the_report_command_ends_through_main_with_its_files_written(tmp_path):
     assert done.stdout.strip() == str(out / "index.html")  # flushed before the process ended
     assert "</html>" in (out / "index.html").read_text(encoding="utf-8")
     assert (out / "tables.md").read_text(encoding="utf-8").startswith("# tralign report")
+
+
+def test_main_called_inside_another_program_leaves_its_process_running(tmp_path):
+    # as the fault tests call it: main() in the caller's process must return (SystemExit), never end it
+    run = tmp_path / "run"
+    _small_run(run)
+    done = _run(
+        "import sys\n"
+        "from tralign.cli.main import main\n"
+        f"sys.argv = ['tralign', 'report', {str(run)!r}, '-o', {str(tmp_path / 'r')!r}, '--no-figures', '--resamples', '20']\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as done:\n"
+        "    print('returned', done.code)\n"
+        "print('still running')\n"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-2:] == ["returned 0", "still running"]

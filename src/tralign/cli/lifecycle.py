@@ -1,8 +1,9 @@
 """The life of a ``tralign`` process that runs one command and ends with it.
 
-``tralign.cli.main.main`` (the installed ``tralign`` program) calls :func:`own_process`; a test's
-``CliRunner`` never does, so the helpers below change nothing in a process that goes on after the
-command (pytest's). A short command that imports much (``tralign report``: pandas, scipy.stats,
+``tralign.cli.main.program`` (the installed ``tralign`` program, ``python -m tralign.cli.main``)
+calls :func:`own_process`; ``tralign.cli.main.main`` called inside another program (a test's
+``main()``, a ``CliRunner``) does not, so the helpers below change nothing in a process that goes
+on after the command (pytest's). A short command that imports much (``tralign report``: pandas, scipy.stats,
 Jinja2, and matplotlib in its figure worker) spends a noticeable part of its time in the cyclic
 garbage collector, which walks every object the imports left behind again and again, and in the
 interpreter's teardown, which frees those objects one by one just before the process ends.
@@ -19,7 +20,7 @@ _OWN = False
 
 
 def own_process() -> None:
-    """Declare that this process runs one command and then ends (only ``main`` does)."""
+    """Declare that this process runs one command and then ends (only ``program`` does)."""
     global _OWN
     _OWN = True
 

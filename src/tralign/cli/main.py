@@ -17,7 +17,7 @@ for _module in pkgutil.iter_modules(tralign.cli.__path__):
 
 
 def main() -> None:
-    own_process()  # this process is the command's: it may end without the interpreter's teardown
+    """Run the command line of ``sys.argv`` (errors as one line on stderr, exit status 2)."""
     try:
         app()
     except TralignError as err:
@@ -29,5 +29,14 @@ def main() -> None:
         sys.exit(2)
 
 
-if __name__ == "__main__":
+def program() -> None:
+    """The ``tralign`` program (its console script, ``python -m tralign.cli.main``): :func:`main`
+    in a process of its own, which a command may end without the interpreter's teardown
+    (:mod:`tralign.cli.lifecycle`). A caller of :func:`main` inside its own process (a test)
+    keeps that process as it is."""
+    own_process()
     main()
+
+
+if __name__ == "__main__":
+    program()
