@@ -15,16 +15,30 @@ In a robot's loop (map prepared once, one call per frame; see ``tralign.api``):
 
 from __future__ import annotations
 
+import importlib
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from tralign.api import Map, StreamingAligner, load_method
 from tralign.types import Estimate, ImageRef, Pair
 
 if TYPE_CHECKING:
     import numpy as np
 
+    from tralign.api import Map, StreamingAligner, load_method
     from tralign.methods.base import Aligner as MethodAligner
+
+#: imported on first use (PEP 562): ``tralign.api`` imports numpy, and ``tralign list`` or
+#: ``tralign --help`` (whose modules import ``tralign.*``, so this file) need none of it
+_FROM_API = ("Map", "StreamingAligner", "load_method")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _FROM_API:
+        return getattr(importlib.import_module("tralign.api"), name)
+    if name == "api":  # as before, when this file imported it
+        return importlib.import_module("tralign.api")
+    raise AttributeError(f"module 'tralign' has no attribute {name!r}")
+
 
 __version__ = "0.1.0"
 

@@ -13,9 +13,10 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # annotations only: the CLI's listing and help import these types, not numpy
+    import numpy as np
 
 
 @dataclass(frozen=True, slots=True)  # slots: a 100,000-pair data set is held in memory

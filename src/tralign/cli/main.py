@@ -5,6 +5,9 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import sys
+from typing import Any
+
+import typer
 
 import tralign.cli
 from tralign.cli.app import app
@@ -15,9 +18,24 @@ for _module in pkgutil.iter_modules(tralign.cli.__path__):
         importlib.import_module(f"tralign.cli.{_module.name}")
 
 
+def help_defaults(command: Any) -> dict[str, Any]:
+    """``--help`` off by default for ``command`` and each of its subcommands, as a click ``default_map``.
+
+    typer 0.29 converts an option left unset (``None``) with a pydantic adapter, and building the
+    first one imports pydantic (~0.15 s of every start); ``--help`` is the one option every command
+    has. A default of ``False`` is a bool already, which typer passes through unconverted.
+    """
+    defaults: dict[str, Any] = {"help": False}
+    for name, sub in getattr(command, "commands", {}).items():
+        defaults[name] = help_defaults(sub)
+    return defaults
+
+
 def main() -> None:
     try:
-        app()
+        # typer.main.get_command(app)(...) is what app() runs (app's pretty exceptions are off)
+        command = typer.main.get_command(app)
+        command(default_map=help_defaults(command))
     except TralignError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -8,7 +8,6 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
 
 from tralign.cli.app import app
@@ -18,6 +17,8 @@ from tralign.images import load_image
 from tralign.methods import make_method
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from tralign.methods.features.aligner import FeatureAligner
     from tralign.methods.masked import MaskedAligner
 
@@ -25,6 +26,7 @@ if TYPE_CHECKING:
 def overlay(img: np.ndarray, heat: np.ndarray, kind: str) -> np.ndarray:
     """BGR picture of ``img`` with its map: sky tinted red (thesis Fig. 3), density in JET (Fig. 2)."""
     import cv2  # on use, here and below: `tralign --help` imports no OpenCV
+    import numpy as np
 
     bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
     if kind == "sky":
@@ -53,6 +55,7 @@ def _match_canvas(
     """Map image above the live image, one line per match ``(i_map, i_live, good)`` (green
     when good, red otherwise) in the order given; the canvas and the live image's row offset."""
     import cv2
+    import numpy as np
 
     width = max(top.shape[1], bottom.shape[1])
     pad = lambda im: cv2.copyMakeBorder(im, 0, 0, 0, width - im.shape[1], cv2.BORDER_CONSTANT)  # noqa: E731
@@ -67,6 +70,8 @@ def _match_canvas(
 
 def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
     """Map image above the live image, both with their maps; kept matches green, dropped red."""
+    import numpy as np
+
     map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
     est = aligner.compare(map_prep, live_prep)
     top = overlay(map_img, aligner.heat_map(map_img), aligner.kind)
@@ -84,6 +89,7 @@ def matches_figure(aligner: MaskedAligner, map_img: np.ndarray, live_img: np.nda
 def feature_matches_figure(aligner: FeatureAligner, map_img: np.ndarray, live_img: np.ndarray) -> tuple[np.ndarray, str]:
     """Map image above the live image; matches after the dy gate, inliers green, outliers red."""
     import cv2
+    import numpy as np
 
     map_prep, live_prep = aligner.prepare(map_img), aligner.prepare(live_img)
     est = aligner.compare(map_prep, live_prep)

@@ -35,8 +35,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, read_number_rows
 from tralign.errors import ConfigError, DataError
@@ -45,6 +43,7 @@ from tralign.types import ImageRef, Pair
 
 if TYPE_CHECKING:
     import cv2
+    import numpy as np
 
 MAP_FILE = re.compile(r"^(?:(?P<prefix>.*)_)?(?P<distance>-?\d+(?:\.\d+)?)\.ya?ml$")
 KEYPOINT_FIELDS = 7
@@ -139,6 +138,8 @@ def _open(path: Path) -> cv2.FileStorage:
 
 def read_path_profile(path: str | Path) -> np.ndarray:
     """The ``Path`` node of ``<prefix>.yaml`` as rows ``distance, forward, angular, flipper``."""
+    import numpy as np
+
     path = Path(path)
     fs = _open(path)
     try:
@@ -192,6 +193,8 @@ def _ground_truth(path: Path, prefix: str, count: int, problems: list[DataError]
 
 
 def load(path: Path, reference: str | None = None, name: str | None = None) -> Dataset:
+    import numpy as np
+
     path = Path(path)
     groups = _map_files(path)
     if not groups:

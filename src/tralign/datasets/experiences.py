@@ -35,12 +35,13 @@ import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import DataError
 from tralign.files import atomic_write
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: a :class:`tralign.Map` (not imported: this format sits below the API, which reads it)
 Map = Any

@@ -23,11 +23,12 @@ import csv
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
@@ -81,6 +82,7 @@ def decode_image(msg: Any, msgtype: str) -> np.ndarray:
 
 def _decode(msg: Any, msgtype: str) -> np.ndarray:
     import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
+    import numpy as np
 
     if msgtype.endswith("CompressedImage"):
         data = np.asarray(msg.data, dtype=np.uint8)
@@ -142,6 +144,8 @@ def read_frames(
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
     """
+    import numpy as np
+
     bag = Path(bag)
     step = parse_every(every)
     try:
@@ -172,6 +176,8 @@ def read_frames(
 
 
 def _odometry(reader: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    import numpy as np
+
     times, points = [], []
     for connection, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
         msg = reader.deserialize(raw, connection.msgtype)
@@ -197,6 +203,8 @@ def _odometry(reader: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
 def finite_odometry(times: np.ndarray, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """The odometry samples whose position was finite, and a problem line for the others
     (NaN or inf in ``pose.pose.position``): they are left out, not interpolated through."""
+    import numpy as np
+
     bad = ~np.isfinite(distance)
     if not bad.any():
         return times, distance, []
@@ -221,6 +229,8 @@ class EverySelector:
         self.next_mark = 0.0
 
     def position(self, time_ns: int, distance: float | None) -> int | None:
+        import numpy as np
+
         self.seen += 1
         self.start_ns = time_ns if self.start_ns is None else self.start_ns
         if self.step is None:
@@ -238,6 +248,8 @@ class EverySelector:
 def _select(
     reader: Any, topic: str, step: tuple[float, str] | None, odo_t: np.ndarray, odo_d: np.ndarray
 ) -> tuple[list[Frame], list[str], int]:
+    import numpy as np
+
     frames: list[Frame] = []
     problems: list[str] = []
     selector = EverySelector(step)

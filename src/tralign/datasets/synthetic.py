@@ -18,15 +18,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import overload
-
-import numpy as np
+from typing import TYPE_CHECKING, overload
 
 from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError, DataError
 from tralign.images import IMAGE_EXTENSIONS
 from tralign.types import ImageRef, Pair
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -99,6 +100,8 @@ def known_shift_pairs(
     lower or higher (crops then lose ``max_dy`` rows; the ground truth stays horizontal).
     An image too narrow for a shift is reported in ``problems`` and skipped.
     """
+    import numpy as np
+
     rng = np.random.default_rng(seed)
     paths = [Path(p) for p in images]
     if not paths:

@@ -30,17 +30,20 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.evaluation.options import DEFAULT_MEMORY_BYTES
 from tralign.files import atomic_write, code_version, read_entry, write_entry
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 def nbytes(obj: Any, _depth: int = 0) -> int:
     """Approximate memory held by a prepared object: its arrays and tensors, recursively."""
+    import numpy as np
+
     if _depth > 6 or obj is None:
         return 0
     if isinstance(obj, np.ndarray):
@@ -119,6 +122,8 @@ class MemoryCache:
 
 def pixel_hash(img: np.ndarray) -> str:
     """SHA-256 of the pixels, shape and dtype: the same picture under any path is one entry."""
+    import numpy as np
+
     h = hashlib.sha256(f"{img.shape}|{img.dtype}|".encode())
     h.update(np.ascontiguousarray(img).data)
     return h.hexdigest()

@@ -30,8 +30,6 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from tralign.datasets import Dataset, open_dataset
 from tralign.datasets.base import parse_yaml
 from tralign.errors import ConfigError, DataError
@@ -224,6 +222,8 @@ class Experiment:
         return out
 
     def to_yaml(self) -> str:
+        import yaml
+
         text: str = yaml.safe_dump(self.to_dict(), sort_keys=False)
         return text
 
@@ -306,6 +306,8 @@ def _reject_unknown(data: dict[str, Any], known: set[str], where: Any, prefix: s
 
 def _key_lines(text: str) -> dict[str, int]:
     """1-based line of each top-level key and of each data-set key (``datasets.protocol``), for messages."""
+    import yaml
+
     try:
         root = yaml.compose(text)
     except yaml.YAMLError:

@@ -29,8 +29,7 @@ Pairs of a data set are given a condition by ``tralign.datasets.conditions``.
 from __future__ import annotations
 
 from collections.abc import Callable
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from tralign.errors import ConfigError
 from tralign.images import condition_params
@@ -44,6 +43,9 @@ from tralign.images.condition_params import (
 )
 from tralign.registry import Registry
 
+if TYPE_CHECKING:
+    import numpy as np
+
 DEFAULT_SEVERITY = 0.6
 GAMMA = condition_params.GAMMA  # sRGB-like encoding: noise and light add in linear intensity, not in pixel values
 
@@ -52,6 +54,8 @@ TRANSFORMS: Registry[Callable[..., np.ndarray]] = Registry("image transform")
 
 
 def _check(img: np.ndarray, severity: float) -> None:
+    import numpy as np
+
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ConfigError(f"condition transforms take uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
     if not 0.0 <= float(severity) <= 1.0:
@@ -59,10 +63,14 @@ def _check(img: np.ndarray, severity: float) -> None:
 
 
 def _to_linear(img: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     return (img.astype(np.float32) / 255.0) ** GAMMA
 
 
 def _to_uint8(linear: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     encoded = np.clip(linear, 0.0, 1.0) ** (1.0 / GAMMA)
     return np.clip(np.rint(encoded * 255.0), 0, 255).astype(np.uint8)
 
@@ -75,6 +83,8 @@ def _per_pixel(field: np.ndarray, img: np.ndarray) -> np.ndarray:
 def _sensor_noise(linear: np.ndarray, rng: np.random.Generator, full_well: float, read_sigma: float) -> np.ndarray:
     """Poisson photon noise for a sensor collecting ``full_well`` electrons at white, plus
     Gaussian read noise (in units of white)."""
+    import numpy as np
+
     electrons = rng.poisson(np.clip(linear, 0.0, None) * full_well).astype(np.float32)
     return electrons / full_well + rng.normal(0.0, read_sigma, size=linear.shape).astype(np.float32)
 
@@ -100,6 +110,8 @@ def night(
     brightness the camera's auto-gain aims for (default ``0.2 - 0.1 severity``); the gain is
     what amplifies the noise.
     """
+    import numpy as np
+
     _check(img, severity)
     p = night_params(severity, target_mean)
     h, w = img.shape[:2]
@@ -134,6 +146,8 @@ def transition(
     warmth: float = 1.0,
 ) -> np.ndarray:
     """Dusk/dawn: less light (so more gain noise), warmer colour (BGR), lower contrast."""
+    import numpy as np
+
     _check(img, severity)
     p = transition_params(severity)
     linear = _to_linear(img)
@@ -160,6 +174,7 @@ def fog(
 ) -> np.ndarray:
     """Fog by Koschmieder's law, denser towards the top of the image (the far field)."""
     import cv2
+    import numpy as np
 
     _check(img, severity)
     p = fog_params(severity)
@@ -188,6 +203,7 @@ def motion_blur(
     (default random within +-10 degrees).
     """
     import cv2
+    import numpy as np
 
     _check(img, severity)
     p = motion_blur_params(severity)
@@ -216,6 +232,8 @@ def glare(
     severity: float = DEFAULT_SEVERITY,
 ) -> np.ndarray:
     """Over-exposure: highlights clip, and a bright source (low sun) veils its surroundings."""
+    import numpy as np
+
     _check(img, severity)
     p = glare_params(severity)
     h, w = img.shape[:2]

@@ -9,12 +9,13 @@ import stat
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import DataError
 from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes
+
+if TYPE_CHECKING:
+    import numpy as np
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
 MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
@@ -27,6 +28,7 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     device or a huge sparse file is an input error, never a hang or a ``MemoryError``).
     """
     import cv2  # on use, here and below: data-set discovery and `tralign list` stay free of OpenCV
+    import numpy as np
 
     path = Path(path)
     if not os.path.lexists(path) or (path.is_symlink() and not path.exists()):
@@ -128,6 +130,8 @@ def load_view(
     source pixels), then passed through ``transforms`` (``(name, params)`` entries of
     ``tralign.images.conditions.TRANSFORMS``) in order, all drawing from one generator seeded
     with ``seed``. This is ``tralign.types.ImageRef.load``."""
+    import numpy as np
+
     img = load_image(path, color=color)
     if crop is not None:
         x, y, w, h = crop
@@ -152,6 +156,8 @@ def freeze_arrays(value: Any) -> Any:
     arrays, so a cv2 call that works in place (``phaseCorrelate`` with a window) must be
     avoided in the method itself; the every-method determinism test catches both.
     """
+    import numpy as np
+
     if isinstance(value, np.ndarray):
         value.setflags(write=False)
     elif isinstance(value, (tuple, list)):
@@ -200,6 +206,8 @@ def check_filestorage(path: Path) -> None:
 
 def _filestorage_depth(f: Any) -> int:
     """The deepest nesting any of OpenCV's three parsers would reach in the open file ``f``."""
+    import numpy as np
+
     xml = flow = 0  # running depths at the end of the blocks read so far
     deepest = 0
     before = b"\n"  # the byte before this block (a newline: the file starts a line)
@@ -228,6 +236,7 @@ def _filestorage_depth(f: Any) -> int:
 def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.ndarray:
     """The ``Image`` matrix of an OpenCV FileStorage file (e.g. a stroll_bearnav map)."""
     import cv2
+    import numpy as np
 
     check_filestorage(path)
     try:

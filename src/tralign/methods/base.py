@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class Aligner(ABC):

@@ -34,9 +34,7 @@ import copy
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
@@ -45,6 +43,9 @@ from tralign.methods.fusion import FusedAligner
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.registry import first_doc_line
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 WEIGHTINGS = ("confidence", "equal")
 NEIGHBOUR_OFFSETS = ("aligned", "zero")
@@ -227,6 +228,8 @@ def shifted_estimate(est: Estimate, offset: float) -> Estimate:
     Chaining: if ``est`` is ``x_live - x_view`` and ``offset`` is ``x_view - x_taught``, the
     result is ``x_live - x_taught`` (tralign's sign convention, ``x_live - x_map``, on both).
     """
+    import numpy as np
+
     if not est.found or offset == 0:
         return est
     assert est.shift is not None
@@ -265,6 +268,8 @@ def fuse_evidence(
     fuses members (same windows, normalisation, refinement, confidence), with ``weights[i]``
     in place of the member weights. All weights 0 (or no evidence): "no estimate".
     """
+    import numpy as np
+
     if not len(estimates) == len(weights) == len(offsets):
         raise ValueError(f"{len(estimates)} estimates, {len(weights)} weights, {len(offsets)} offsets")
     w = np.asarray(weights, dtype=np.float64)

@@ -33,8 +33,6 @@ import copy
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
@@ -43,6 +41,8 @@ from tralign.methods.masked import sample_map
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from tralign.methods.features.aligner import FeatureAligner
     from tralign.methods.features.keypoints import Features
 
@@ -53,6 +53,7 @@ def local_exposure(gray: np.ndarray, sigma: float) -> np.ndarray:
     Computed on a copy reduced by ``sigma / 4`` (area averaging) and blurred there, then enlarged:
     a smooth field needs no full-resolution blur (a 97-px kernel took ~100x longer)."""
     import cv2
+    import numpy as np
 
     h, w = gray.shape[:2]
     factor = max(1.0, float(sigma) / 4.0)
@@ -94,6 +95,8 @@ class LitAligner(Aligner):
         }
 
     def prepare(self, img: np.ndarray) -> Features:
+        import numpy as np
+
         feats = self.wide.prepare(img)
         exposure = sample_map(local_exposure(to_gray(img), self.sigma), feats.xy)
         # feature aligners return their keypoints strongest first: keep that order
@@ -122,6 +125,7 @@ def masked_dense_logits(model: Any, map_f: Any, live_f: Any, map_m: Any, live_m:
     """Logits ``(K,)`` of the map's centre window against the live image at every shift, from the mean
     dot product over the positions where both masks are 1, and the shifts in backbone-input px.
     Equal to ``SiameseModel.dense_logits`` when both masks are all ones."""
+    import numpy as np
     import torch
     import torch.nn.functional as F
 
@@ -166,6 +170,7 @@ class LitSNNAligner(Aligner):
 
     def prepare(self, img: np.ndarray) -> MaskedDense:
         import cv2
+        import numpy as np
         import torch
 
         dense = self.inner.prepare(img)
@@ -174,6 +179,7 @@ class LitSNNAligner(Aligner):
         return MaskedDense(dense, torch.from_numpy((exposure >= self.level).astype(np.float32)))
 
     def compare(self, map_prep: MaskedDense, live_prep: MaskedDense) -> Estimate:
+        import numpy as np
         import torch
 
         if map_prep.shape != live_prep.shape:

@@ -25,12 +25,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 SKIPPED = "not run: the cascade stopped before this member"
 
@@ -70,6 +71,8 @@ class SharedXFeat:
 
 def parse_thresholds(value: Any, n_stages: int) -> tuple[float, ...] | None:
     """The cascade's stop thresholds, one per stage but the last; None for no cascade."""
+    import numpy as np
+
     if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "off", "false", "")):
         return None
     if isinstance(value, bool):

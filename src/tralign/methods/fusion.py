@@ -42,9 +42,7 @@ and returns "no estimate" with the reason when its confidence is below ``C`` (or
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, MODIFIERS, make_method
@@ -52,6 +50,9 @@ from tralign.methods.base import Aligner
 from tralign.methods.fusion_weighting import check_rule, member_weights
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 @dataclass
@@ -85,6 +86,8 @@ class FusedAligner(Aligner):
         share_xfeat: bool = True,
         cascade: Any = None,
     ):
+        import numpy as np
+
         specs = _split_list(members, "members")
         if len(specs) < 1:
             raise ConfigError("fuse: give at least one member (members=a|b)")
@@ -170,6 +173,8 @@ class FusedAligner(Aligner):
 
     # -- evidence per member ----------------------------------------------------------
     def _vote_evidence(self, dx: np.ndarray, weights: np.ndarray | None) -> _Evidence | None:
+        import numpy as np
+
         dx = np.asarray(dx, dtype=np.float64)
         w = np.ones(len(dx)) if weights is None else np.asarray(weights, dtype=np.float64)
         total = float(w.sum())
@@ -188,6 +193,8 @@ class FusedAligner(Aligner):
         return _Evidence(density, refine)
 
     def _curve_evidence(self, xs: np.ndarray, ys: np.ndarray) -> _Evidence | None:
+        import numpy as np
+
         xs = np.asarray(xs, dtype=np.float64)
         ys = np.asarray(ys, dtype=np.float64)
         if len(xs) < 2:
@@ -250,6 +257,8 @@ class FusedAligner(Aligner):
 
     def fuse(self, estimates: list[Estimate]) -> Estimate:
         """The fused estimate from the members' estimates of one pair (in member order)."""
+        import numpy as np
+
         info: dict[str, Any] = {
             "members": {spec: (e.shift, e.confidence, e.reason) for spec, e in zip(self.member_specs, estimates, strict=False)}
         }

@@ -19,16 +19,25 @@ a preset uses is chosen on one data set and reported on the other (docs/night.md
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from tralign.errors import ConfigError
 from tralign.types import Estimate
 
-Rule = Callable[[np.ndarray], np.ndarray]
+if TYPE_CHECKING:
+    import numpy as np
+
+Rule = Callable[["np.ndarray"], "np.ndarray"]
+
+
+def _fixed(c: np.ndarray) -> np.ndarray:
+    import numpy as np
+
+    return np.ones_like(c)
+
 
 RULES: dict[str, Rule] = {
-    "fixed": lambda c: np.ones_like(c),
+    "fixed": _fixed,
     "confidence": lambda c: c,
     "confidence2": lambda c: c**2,
 }
@@ -42,6 +51,8 @@ def check_rule(name: str) -> str:
 
 def member_weights(rule: str, fixed: np.ndarray, estimates: Sequence[Estimate]) -> np.ndarray:
     """The weights of the members on one pair (see the module docstring)."""
+    import numpy as np
+
     if rule == "fixed":
         return fixed
     conf = np.array(

@@ -29,8 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
@@ -38,10 +36,12 @@ from tralign.methods.base import Aligner
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from tralign.methods.features.aligner import FeatureAligner
     from tralign.methods.features.keypoints import Features
 
-MapFn = Callable[[np.ndarray], np.ndarray]
+MapFn = Callable[["np.ndarray"], "np.ndarray"]
 
 
 @dataclass
@@ -58,6 +58,8 @@ class MappedFeatures:
 
 def sample_map(heat: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Map values at keypoint positions ``(x, y)`` (nearest pixel, clipped to the image)."""
+    import numpy as np
+
     if len(xy) == 0:
         return np.zeros(0, np.float64)
     h, w = heat.shape[:2]
@@ -132,6 +134,8 @@ class MaskedAligner(Aligner):
         return MappedFeatures(feats, values, info)
 
     def compare(self, map_prep: MappedFeatures, live_prep: MappedFeatures) -> Estimate:
+        import numpy as np
+
         mf, lf = map_prep.features, live_prep.features
         mv, lv = map_prep.values, live_prep.values
         if self.stage == "features" and self.source != "both":

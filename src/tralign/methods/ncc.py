@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
@@ -12,6 +10,9 @@ from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.preset import Preset
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class CentreStripNCC(Aligner):
@@ -43,9 +44,13 @@ class CentreStripNCC(Aligner):
         }
 
     def prepare(self, img: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         return to_gray(img).astype(np.float32)
 
     def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
+        import numpy as np
+
         h, w = map_img.shape
         sw, margin = int(round(w * self.strip_width)), int(round(h * self.v_margin))
         x0 = (w - sw) // 2

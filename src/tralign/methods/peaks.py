@@ -22,10 +22,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from tralign.errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: a competing peak counts as "elsewhere" beyond this many px: the failure threshold, fixed a priori
 FAR_RADIUS = 35.0
@@ -38,6 +40,8 @@ def peak_distinctness(xs: np.ndarray, ys: np.ndarray, peak_x: float, radius: flo
     as nothing. ``prior`` (a pseudo-count, for vote histograms) keeps a winner of one or two
     votes from looking certain. 0 when there is no positive evidence near the peak.
     """
+    import numpy as np
+
     xs = np.asarray(xs, dtype=np.float64)
     ys = np.asarray(ys, dtype=np.float64)
     if len(ys) == 0:
@@ -64,6 +68,8 @@ class OffsetHistogram:
     """Counts of values into each row of ``edges`` (``(n_offsets, n_bins + 1)``, each row increasing)."""
 
     def __init__(self, edges: np.ndarray):
+        import numpy as np
+
         edges = np.asarray(edges, dtype=np.float64)
         if edges.ndim != 2 or edges.shape[1] < 2 or np.any(np.diff(edges, axis=1) <= 0):
             raise ValueError("edges must be rows of increasing bin edges")
@@ -80,6 +86,8 @@ class OffsetHistogram:
 
     def counts(self, values: np.ndarray) -> np.ndarray:
         """``(n_offsets, n_bins)`` int64: row k is ``np.histogram(values, edges[k])[0]``."""
+        import numpy as np
+
         values = np.asarray(values, dtype=np.float64).ravel()
         place = np.searchsorted(self.sorted_edges, values, side="right")
         index = self.below[:, place] - 1  # the bin of each value in each offset (-1: below the first edge)
@@ -93,6 +101,8 @@ class OffsetHistogram:
 @lru_cache(maxsize=32)
 def vote_offsets(bin_width: float, vote_range: float, n_offsets: int) -> tuple[np.ndarray, OffsetHistogram]:
     """``vote_histogram``'s edges at each offset (computed as it computes them) and their counter."""
+    import numpy as np
+
     n_bins = int(np.ceil(2 * vote_range / bin_width))
     edges = np.stack([(-vote_range + k * bin_width / n_offsets) + bin_width * np.arange(n_bins + 1) for k in range(n_offsets)])
     edges.setflags(write=False)
@@ -127,6 +137,8 @@ def vote_histogram(
     histogram and in the mean; votes of weight 0 are not inliers. Without weights the
     result is exactly the unweighted vote.
     """
+    import numpy as np
+
     dx = np.asarray(dx, dtype=np.float64)
     if weights is not None:
         weights = np.asarray(weights, dtype=np.float64)
@@ -179,6 +191,7 @@ def transform_curve(
     shifts: np.ndarray, sim: np.ndarray, transform: str = "none", sigma: float = 2.0, tophat_size: int = 15
 ) -> tuple[np.ndarray, np.ndarray]:
     """The transformed curve; ``sigma`` and ``tophat_size`` are in curve samples."""
+    import numpy as np
     from scipy import interpolate, ndimage  # on use: a vote needs none of scipy
 
     shifts = np.asarray(shifts, dtype=np.float64)
@@ -200,6 +213,8 @@ def transform_curve(
 
 def peak(shifts: np.ndarray, values: np.ndarray, subpixel: bool = True) -> tuple[float, float]:
     """``(shift, value)`` at the curve's maximum, parabola-refined between samples."""
+    import numpy as np
+
     i = int(np.argmax(values))
     best = float(shifts[i])
     if subpixel and 0 < i < len(values) - 1:

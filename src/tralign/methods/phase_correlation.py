@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.images import to_gray
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.preset import Preset
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class PhaseCorrelation(Aligner):
@@ -30,10 +31,13 @@ class PhaseCorrelation(Aligner):
         return {"class": "PhaseCorrelation", "window": self.window, "min_response": self.min_response}
 
     def prepare(self, img: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         return to_gray(img).astype(np.float32)
 
     def compare(self, map_img: np.ndarray, live_img: np.ndarray) -> Estimate:
         import cv2  # on use: the registry imports this module to list the methods
+        import numpy as np
 
         if map_img.shape != live_img.shape:
             return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")

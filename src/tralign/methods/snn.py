@@ -19,9 +19,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
 from tralign.files import read_json
@@ -30,6 +28,9 @@ from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.types import Estimate
+
+if TYPE_CHECKING:
+    import numpy as np
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: shipped model folders per backbone preset
@@ -240,6 +241,8 @@ class SNNAligner(Aligner):
         return self._estimate(shifts, sim)
 
     def _estimate(self, shifts: np.ndarray, sim: np.ndarray) -> Estimate:
+        import numpy as np
+
         from tralign.methods.peaks import find_peak, peak_distinctness, transform_curve
 
         shift, _ = find_peak(shifts, sim, self.transform, self.subpixel, self.sigma, self.tophat_size)
@@ -259,6 +262,7 @@ class SNNAligner(Aligner):
         return Estimate(shift=float(shift), score=best, confidence=best, curve=curve, info=info)
 
     def _dense_curve(self, map_prep: _Dense, live_prep: _Dense) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np
         import torch
 
         with torch.inference_mode():
@@ -268,6 +272,8 @@ class SNNAligner(Aligner):
 
     def slide_windows(self, map_gray: np.ndarray) -> tuple[int, int, np.ndarray]:
         """``(window_px, x0, slice_starts)`` in image px for the sliding-window variant."""
+        import numpy as np
+
         model = self.model
         h, w = map_gray.shape
         scale = model.input_height / h
@@ -281,6 +287,7 @@ class SNNAligner(Aligner):
 
     def _slide_curve(self, map_prep: _Slide, live_prep: _Slide) -> tuple[np.ndarray, np.ndarray]:
         import cv2
+        import numpy as np
         import torch
 
         from tralign.nn.model import standardize
