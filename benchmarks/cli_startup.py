@@ -5,7 +5,10 @@ Usage: python benchmarks/cli_startup.py [--repeat 5] [--baseline OTHER_TRALIGN] 
 
 Each command runs as a user runs it, a fresh process of the ``tralign`` script beside this
 Python (imports included), one thread, output discarded. One untimed run of each command comes
-first (it writes the bytecode caches and, for the re-run, the results that make it a re-run).
+first (it writes the bytecode caches and, for the re-run, the results that make it a re-run);
+``PYTHONDONTWRITEBYTECODE`` is left out of the commands' environment so that it can, as it
+does for a user (the development sessions here set it, and each start then compiled every
+tralign module again).
 Medians of wall and CPU seconds over ``repeat`` runs are reported; CPU seconds are the steadier
 on a shared machine. ``--baseline`` names another installation's ``tralign`` (e.g. one built
 from an older commit): its commands run interleaved with these, and the ratios are this /
@@ -36,13 +39,15 @@ COMMANDS = {
 }
 
 
+#: as a user runs it: one thread, and bytecode caches written (and so read) as usual
+ENVIRONMENT = {**{k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}, "OMP_NUM_THREADS": "1"}
+
+
 def run_once(exe: str, args: list[str]) -> tuple[float, float]:
     """Wall and CPU seconds of one process (the CPU of its children included)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    done = subprocess.run(
-        [exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"}
-    )
+    done = subprocess.run([exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENVIRONMENT)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode not in (0, 1):
@@ -92,6 +97,7 @@ def main() -> None:
         "cli_startup",
         {
             "repeat": args.repeat,
+            "bytecode_cache": "written by the untimed first run (PYTHONDONTWRITEBYTECODE unset for the commands)",
             "baseline": args.baseline_label if args.baseline else None,
             "rows": rows,
             "samples": {f"{v}:{c}": s for (v, c), s in samples.items()},

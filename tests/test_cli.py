@@ -144,7 +144,7 @@ with contextlib.redirect_stdout(io.StringIO()):
         main()
     except SystemExit:
         pass
-print(json.dumps(sorted(m for m in ("torch", "cv2", "pandas", "scipy", "kornia") if m in sys.modules)))
+print(json.dumps(sorted(m for m in ("torch", "cv2", "pandas", "scipy", "kornia", "numpy", "pydantic", "yaml") if m in sys.modules)))
 """
 
 
@@ -157,6 +157,8 @@ def _heavy_imports(*args: str) -> list[str]:
 
 
 def test_list_and_help_import_no_heavy_package():
-    # names and parameters come from the presets' metadata: listing them imports no torch, OpenCV or pandas
+    # names and parameters come from the presets' metadata: listing them imports no torch, OpenCV or pandas;
+    # the modules they load import numpy and yaml where they use them, and main() keeps typer off pydantic
+    # (benchmarks/cli_startup.py times the start)
     assert _heavy_imports("list") == []
     assert _heavy_imports("--help") == []
