@@ -144,7 +144,8 @@ with contextlib.redirect_stdout(io.StringIO()):
         main()
     except SystemExit:
         pass
-print(json.dumps(sorted(m for m in ("torch", "cv2", "pandas", "scipy", "kornia", "numpy", "pydantic", "yaml") if m in sys.modules)))
+heavy = ("torch", "cv2", "pandas", "scipy", "kornia", "numpy", "pydantic", "yaml")
+print(json.dumps(sorted(m for m in heavy if m in sys.modules)))
 """
 
 
