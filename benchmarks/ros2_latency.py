@@ -17,8 +17,15 @@ method a fresh ``tralign ros2 repeat`` process (default parameters, ``threads:=1
   the driver, minus the stamp: one more DDS hop;
 * ``align`` (wall clock, and its CPU time on the worker thread: the cost on a free core) and
   ``odometry wait``: the node's own split of it;
-* ``dropped``: frames replaced by a newer one before the node took them (queue depth 1), as a
-  share of the frames published: a method slower than the frame period drops frames.
+* ``processed``: timed frames whose status reached the driver; ``received`` / ``dropped`` are the
+  node's own counters (``frames_received``: frames DDS delivered, warm-up included;
+  ``frames_dropped``: replaced by a newer one before the worker took them, queue depth 1) and
+  ``lost_in_transport``: the share of all published frames that DDS never delivered.
+
+Each method is measured with the node's subscriptions best effort (its default, what camera
+drivers' sensor-data QoS matches) and reliable (``--qos``): with best effort, Fast DDS over
+loopback UDP loses many of the 1.1 MB frames (whole samples whose fragments overflowed the
+socket buffer), which a reliable subscription to the driver's reliable publisher does not.
 
 Medians and p95 over the timed frames; the ratio of the latency median to the reference
 method's, measured in the same run. The machine is shared and noisy: read the ratios.
@@ -68,7 +75,7 @@ def pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-def measure(node, method: str, map_dir: Path, live: list, args, log_dir: Path) -> dict:
+def measure(node, method: str, reliable: bool, map_dir: Path, live: list, args, log_dir: Path) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Image
@@ -81,9 +88,10 @@ def measure(node, method: str, map_dir: Path, live: list, args, log_dir: Path) -
         "threads": 1,
         "finish_margin": -1.0,
         "image_timeout": 0.0,
+        "reliable": reliable,
     }.items():
         cmd += ["-p", f"{name}:={value}"]
-    log = (log_dir / f"{method}.log").open("w")
+    log = (log_dir / f"{method}-{reliable}.log").open("w")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
     image_pub = node.create_publisher(Image, "/cam", 10)
     odom_pub = node.create_publisher(Odometry, "/odom", 10)
@@ -146,13 +154,18 @@ def measure(node, method: str, map_dir: Path, live: list, args, log_dir: Path) -
         node.destroy_subscription(status_sub)
         log.close()
     timed = set(stamps[args.warmup :])
+    # the node's own counters in its last status tell frames DDS never delivered from frames the node replaced
+    counters = statuses[-1][1] if statuses else None
     rows = [(arrived, s) for arrived, s in statuses if s.get("stamp_ns") and int(s["stamp_ns"]) in timed]
     latency = [float(s["stamp_age_ms"]) for _, s in rows]
     return {
         "method": method,
+        "qos": "reliable" if reliable else "best effort",
         "frames": len(timed),
         "processed": len(rows),
-        "dropped_share": 1 - len(rows) / len(timed),
+        "received": int(counters["frames_received"]) if counters else None,
+        "dropped": int(counters["frames_dropped"]) if counters else None,
+        "lost_in_transport": 1 - int(counters["frames_received"]) / total if counters else None,
         "median_ms": pct(latency, 50),
         "p95_ms": pct(latency, 95),
         "subscriber_median_ms": pct([(arrived - int(s["stamp_ns"])) / 1e6 for arrived, s in rows], 50),
@@ -170,6 +183,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--fps", type=float, default=10.0)
+    parser.add_argument(
+        "--qos",
+        default="best-effort,reliable",
+        help="the node's subscriptions, each measured per method in turn: best-effort (the node's default) and/or reliable",
+    )
     parser.add_argument("--json")
     args = parser.parse_args()
     in_private_network()
@@ -199,17 +217,18 @@ def main() -> None:
         map_dir.mkdir()
         live = sample_map(map_dir)
         for method in args.methods.split(","):
-            try:
-                rows.append(measure(node, method, map_dir, live, args, Path(tmp)))
-            except Exception as err:  # a method whose optional dependency is missing is reported, not fatal
-                rows.append({"method": method, "error": f"{type(err).__name__}: {err}"})
-            print(json.dumps(rows[-1]), flush=True)
+            for qos in args.qos.split(","):
+                try:
+                    rows.append(measure(node, method, qos == "reliable", map_dir, live, args, Path(tmp)))
+                except Exception as err:  # a method whose optional dependency is missing is reported, not fatal
+                    rows.append({"method": method, "qos": qos, "error": f"{type(err).__name__}: {err}"})
+                print(json.dumps(rows[-1]), flush=True)
     spinning.set()
     spinner.join(2)
     node.destroy_node()
     rclpy.try_shutdown()
-    ref = next((r.get("median_ms") for r in rows if r["method"] == args.reference), None)
     for r in rows:
+        ref = next((x.get("median_ms") for x in rows if x["method"] == args.reference and x.get("qos") == r.get("qos")), None)
         r["ratio_to_reference"] = r["median_ms"] / ref if ref and r.get("median_ms") else None
     described["load_average_after"] = list(os.getloadavg())
     if args.json:

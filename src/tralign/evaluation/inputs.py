@@ -17,9 +17,7 @@ recorded from this run on.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +29,7 @@ import pandas as pd
 from tralign.datasets import Dataset
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.rows import ResultRow
-from tralign.evaluation.store import FINISHED
+from tralign.evaluation.store import FINISHED, write_atomically
 from tralign.types import ImageRef, Pair
 
 INPUTS_FILE = "inputs.parquet"
@@ -179,14 +177,7 @@ def write_inputs(run_dir: Path, new: pd.DataFrame) -> None:
     old = read_inputs(run_dir)
     table = new if old is None else pd.concat([old, new], ignore_index=True)
     table = table.drop_duplicates(["dataset", "pair_id"], keep="last").reset_index(drop=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        table.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise TralignError(f"{path}: cannot write ({err.strerror or err})") from None
+    write_atomically(path, table.to_parquet(index=False))
 
 
 def find_changes(

@@ -35,6 +35,7 @@ from tralign.errors import TralignError
 from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
 from tralign.evaluation.meta import folder_methods, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
+from tralign.files import atomic_write
 
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
@@ -176,12 +177,12 @@ class RunStore:
 
     def write_meta(self, meta: dict[str, Any]) -> None:
         self._ensure_dir()
-        _atomic_write_bytes(self.meta_path, json.dumps(meta, indent=2, default=str).encode())
+        write_atomically(self.meta_path, json.dumps(meta, indent=2, default=str).encode())
 
     def write_text(self, name: str, text: str) -> None:
         """A small file beside ``meta.json``, written atomically."""
         self.dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write_bytes(self.dir / name, text.encode())
+        write_atomically(self.dir / name, text.encode())
 
     # --- results ---
     def append(self, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -343,23 +344,16 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
-    """Write atomically; on failure (disk full, read-only) remove the partial file and say where."""
-    tmp = path.with_name(f".{path.name}.tmp")
+    """Write atomically; on failure (disk full, read-only) nothing partial is left, and the error says where."""
     try:
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
+        atomic_write(path, frame.to_parquet(index=False))
     except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise TralignError(f"{path.parent}: cannot write results ({err.strerror or err}); {len(frame)} rows not saved") from None
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def write_atomically(path: Path, data: bytes) -> None:
+    """``data`` in ``path`` whole or not at all; a failure (disk full, read-only) is a TralignError naming ``path``."""
     try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        atomic_write(path, data)
     except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise TralignError(f"{path}: cannot write ({err.strerror or err})") from None

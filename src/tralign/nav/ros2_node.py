@@ -373,6 +373,7 @@ class RepeatNodeLogic:
             "frames_received": self.received,
             "frames_processed": len(self.records),
             "frames_dropped": self.dropped,
+            "frames_ignored": self.ignored,
             "frames_bad": self.bad_frames,
             "frames_no_estimate": self.no_estimate,
             "last_no_estimate_reason": self.last_no_estimate_reason,
