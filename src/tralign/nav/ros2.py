@@ -323,6 +323,12 @@ def repeat_main(argv: list[str] | None = None) -> int:
             lambda _: log.info(f"experience {recorder.label}: {recorder.added} places, {recorder.saved_to}")
         )
     compressed = p["compressed"]
+    if not compressed and not p["reliable"]:
+        # measured (benchmarks/ros2_latency.py): best-effort Fast DDS over UDP lost 60-73 % of 1.1 MB frames
+        log.info(
+            "best-effort raw images: DDS may lose large frames in transport (frames_received in ~/status counts "
+            "what arrived); -p reliable:=true when the camera publishes reliably, or compressed:=true"
+        )
     # DDS keeps a few frames so that the callback sees each one (and counts those it replaces);
     # the logic keeps only the newest: queue depth 1 where it matters, in front of the aligner
     node.create_subscription(
