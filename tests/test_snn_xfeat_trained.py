@@ -92,3 +92,50 @@ def test_shipped_heads_name_their_training_set_and_stay_small(name, trained_on):
     assert sum(p.stat().st_size for p in folder.iterdir()) < 300_000
     cfg = make_method(name).config()
     assert cfg["model"] == name and cfg["trained_on"] == trained_on
+
+
+def test_condition_views_are_added_only_for_the_named_images_and_leave_the_plain_views_exact(seasons):
+    from tralign.images import load_image
+    from tralign.nn.augment import ConditionAugment, render
+    from tralign.nn.data import ImageBank
+    from tralign.nn.frozen import AUGMENT_STREAM
+    from tralign.nn.model import ModelConfig, SiameseModel, standardize
+
+    model = SiameseModel(ModelConfig(backbone="xfeat", backbone_args={"channels": 8}))
+    bank = ImageBank(model.input_height, model.stride)
+    paths = sorted((seasons / "season_00").glob("*.png"))[:2]
+    aug = ConditionAugment(("night", "fog"), (0.5, 1.0), copies=2)
+    plain = cache_views(model, bank, paths, copies=2, seed=3)
+    rendered: list = []
+    cache = cache_views(model, bank, paths, copies=2, seed=3, augment=aug, augment_paths=[paths[1]], rendered=rendered)
+    again = cache_views(model, bank, paths, copies=2, seed=3, augment=aug, augment_paths=[paths[1]])
+    assert set(cache) == set(plain) | {(paths[1], c, m) for c in (2, 3) for m in (False, True)}
+    assert all(torch.equal(cache[k], plain[k]) for k in plain)  # augmentation leaves the plain views exact
+    assert all(torch.equal(cache[k], again[k]) for k in cache)  # deterministic per seed
+    assert len(rendered) == 2 and all(n in ("night", "fog") and 0.5 <= s <= 1.0 for n, s in rendered)
+    # view 2 is the documented rendition: the full-size grey image under the first draw, then resized
+    img, _, _ = render(load_image(paths[1]), aug, np.random.default_rng([3, 1, AUGMENT_STREAM]))
+    x = bank.resize(img)
+    assert cache[(paths[1], 2, False)].shape == plain[(paths[1], 0, False)].shape
+    with torch.no_grad():
+        want = model.backbone.frozen_features(torch.from_numpy(standardize(x))[None, None])[0]
+    assert torch.allclose(cache[(paths[1], 2, False)], want)
+    assert not torch.allclose(cache[(paths[1], 2, False)], plain[(paths[1], 0, False)])
+
+
+def test_condition_augmented_training_renders_training_live_images_only_and_is_deterministic(seasons, tmp_path):
+    from tralign.nn.augment import ConditionAugment
+
+    cfg = TrainConfig(datasets=[str(seasons)], backbone="xfeat", backbone_args={"channels": 8}, epochs=1, lr=1e-2, val_split=0.25)
+    aug = ConditionAugment(("night", "glare"), (0.6, 0.9), copies=2)
+    a = train_head(cfg, tmp_path / "a", copies=1, command="test", augment=aug)
+    b = train_head(cfg, tmp_path / "b", copies=1, command="test", augment=aug)
+    plain = train_head(cfg, tmp_path / "p", copies=1, command="test")
+    meta = a["feature_cache"]["condition_augment"]
+    # 4 image pairs, one held out: its two images are not rendered; the other 6 are live in a training pair
+    assert a["n_pairs"] == {"train": 6, "val": 2}
+    assert meta["images"] == 6 and sum(meta["renditions"].values()) == 12
+    assert meta["conditions"] == ["night", "glare"] and meta["severity"] == [0.6, 0.9] and meta["copies"] == 2
+    assert a["weights_sha256"] == b["weights_sha256"]
+    assert a["weights_sha256"] != plain["weights_sha256"]
+    assert "condition_augment" not in plain["feature_cache"]

@@ -46,6 +46,15 @@ def train_command(
     copies: int = typer.Option(
         2, min=1, help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored."
     ),
+    condition_augment: str = typer.Option(
+        None,
+        help="--cache-features: also render the live image of each TRAINING pair under random synthetic conditions "
+        "(comma list of night,transition,fog,motion-blur,glare,jpeg, or 'all'); validation stays plain.",
+    ),
+    augment_severity: str = typer.Option("0.3:1.0", help="--condition-augment: severity drawn uniformly in LOW:HIGH."),
+    augment_copies: int = typer.Option(
+        2, min=1, help="--condition-augment: condition-rendered views per training live image (beside --copies plain ones)."
+    ),
 ) -> None:
     """Train a Siamese aligner on annotated pairs (plus synthetic shifted copies) into OUT."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
@@ -64,6 +73,13 @@ def train_command(
         epochs=epochs, batch_size=batch_size, lr=lr, val_split=val_split, seed=seed, threshold=threshold,
         synthetic_ratio=synthetic_ratio,
     )  # fmt: skip
+    augment = None
+    if condition_augment:
+        if not cache_features:
+            raise typer.BadParameter("needs --cache-features (a frozen backbone)", param_hint="--condition-augment")
+        from tralign.nn.augment import parse_augment
+
+        augment = parse_augment(condition_augment, augment_severity, augment_copies)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as bar:
         task = bar.add_task("training", total=None)
@@ -74,7 +90,7 @@ def train_command(
         if cache_features:
             from tralign.nn.frozen import train_head
 
-            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress)
+            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment)
         else:
             info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
     val = info["validation"]

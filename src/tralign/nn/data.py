@@ -61,11 +61,15 @@ class ImageBank:
     def get(self, path: Path) -> tuple[np.ndarray, float]:
         if path not in self.images:
             gray = load_image(path)
-            h, w = gray.shape
-            new_w = int(round(w * self.height / h / self.stride)) * self.stride
-            self.images[path] = cv2.resize(gray, (new_w, self.height), interpolation=cv2.INTER_AREA)
-            self.scale[path] = new_w / w
+            self.images[path] = self.resize(gray)
+            self.scale[path] = self.images[path].shape[1] / gray.shape[1]
         return self.images[path], self.scale[path]
+
+    def resize(self, gray: np.ndarray) -> np.ndarray:
+        """A full-size grey image at the network's input height (width a multiple of the stride)."""
+        h, w = gray.shape
+        new_w = int(round(w * self.height / h / self.stride)) * self.stride
+        return cv2.resize(gray, (new_w, self.height), interpolation=cv2.INTER_AREA)
 
 
 def perturb(img: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,8 @@ import torch
 import torch.nn.functional as F
 
 from tralign.errors import ConfigError
+from tralign.images import load_image
+from tralign.nn.augment import ConditionAugment, render
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
 from tralign.nn.train import (
@@ -41,23 +43,35 @@ from tralign.nn.train import (
 
 #: (image path, copy index, mirrored)
 ViewKey = tuple[Path, int, bool]
+#: the augmented views' generator is ``default_rng([seed, image index, AUGMENT_STREAM])``
+AUGMENT_STREAM = 1
 
 
 def cache_views(
     model: SiameseModel, bank: ImageBank, paths: list[Path], copies: int, seed: int,
     progress: Callable[[str, int, int], None] | None = None,
+    augment: ConditionAugment | None = None, augment_paths: Collection[Path] = (),
+    rendered: list[tuple[str, float]] | None = None,
 ) -> dict[ViewKey, torch.Tensor]:  # fmt: skip
     """Frozen features ``(C, h, w)`` of every view of every image: copy 0 is the image itself,
-    the others are perturbed as in ``tralign.nn.train`` (strength 0.5); each also mirrored."""
+    the others are perturbed as in ``tralign.nn.train`` (strength 0.5); each also mirrored.
+
+    With ``augment``, each image of ``augment_paths`` gets ``augment.copies`` more views (copies
+    ``copies ..``): the image under a random synthetic condition (``tralign.nn.augment``), from a
+    generator of its own, so the plain views are exactly those without augmentation. The
+    ``(condition, severity)`` of every rendition is appended to ``rendered`` when given."""
     frozen = getattr(model.backbone, "frozen_features", None)
     if frozen is None:
         raise ConfigError(f"backbone {model.config.backbone!r} is not frozen: its features cannot be cached")
     cache: dict[ViewKey, torch.Tensor] = {}
+    augment_paths = set(augment_paths)
     model.eval()
     for i, path in enumerate(paths):
         img, _ = bank.get(path)
         rng = np.random.default_rng([seed, i])  # per image: the cache does not depend on the order
         views = [img] + [perturb(img, rng, 0.5) for _ in range(copies - 1)]
+        if augment is not None and path in augment_paths:
+            views += _condition_views(bank, path, augment, np.random.default_rng([seed, i, AUGMENT_STREAM]), rendered)
         with torch.inference_mode():
             for c, view in enumerate(views):
                 for mirrored in (False, True):
@@ -66,6 +80,19 @@ def cache_views(
         if progress:
             progress("caching frozen features", i + 1, len(paths))
     return cache
+
+
+def _condition_views(
+    bank: ImageBank, path: Path, augment: ConditionAugment, rng: np.random.Generator, rendered: list[tuple[str, float]] | None
+) -> list[np.ndarray]:
+    gray = load_image(path)
+    views = []
+    for _ in range(augment.copies):
+        img, name, severity = render(gray, augment, rng)
+        views.append(bank.resize(img))
+        if rendered is not None:
+            rendered.append((name, round(severity, 4)))
+    return views
 
 
 def _embed(model: SiameseModel, feats: torch.Tensor) -> torch.Tensor:
@@ -91,20 +118,34 @@ def _head_batch(
 
 
 def _items(
-    pairs: list[TrainPair], bank: ImageBank, cache: dict[ViewKey, torch.Tensor], copies: int, rng: np.random.Generator | None
-) -> list[Any]:
-    """Training items; ``rng`` None: the plain views (validation)."""
+    pairs: list[TrainPair], bank: ImageBank, cache: dict[ViewKey, torch.Tensor], copies: int, rng: np.random.Generator | None,
+    live_copies: int | None = None,
+) -> list[Any]:  # fmt: skip
+    """Training items; ``rng`` None: the plain views (validation). The live image's view is drawn
+    from ``live_copies`` (default ``copies``: more when its condition-rendered views are cached)."""
     out = []
     for p in pairs:
         _, scale = bank.get(p.map_path)
         mirrored = bool(rng is not None and rng.random() < 0.5)  # mirroring both images negates the shift
-        c_map, c_live = (0, 0) if rng is None else (int(rng.integers(copies)), int(rng.integers(copies)))
+        n_live = live_copies or copies
+        c_map, c_live = (0, 0) if rng is None else (int(rng.integers(copies)), int(rng.integers(n_live)))
         m, live = cache[(p.map_path, c_map, mirrored)], cache[(p.live_path, c_live, mirrored)]
         if m.shape != live.shape:
             raise ConfigError(f"{p.map_path} and {p.live_path} differ in size")
         gt = p.gt_shift * scale * (-1 if mirrored else 1)
         out.append((m, live, gt, scale, bank.images[p.map_path].shape[1]))
     return out
+
+
+def _augment_info(augment: ConditionAugment, train_live: set[Path], rendered: list[tuple[str, float]]) -> dict[str, Any]:
+    counts = {name: sum(1 for n, _ in rendered if n == name) for name in augment.conditions}
+    severities = [s for _, s in rendered]
+    return {
+        **augment.as_dict(),
+        "images": len(train_live),  # the live images of the training pairs; validation pairs are not rendered
+        "renditions": counts,
+        "severity_mean": round(float(np.mean(severities)), 4) if severities else None,
+    }
 
 
 def _same_shape_batches(items: list[Any], size: int) -> list[list[Any]]:
@@ -119,9 +160,17 @@ def evaluate_items(model: SiameseModel, items: list[Any], cfg: TrainConfig) -> d
 
 
 def train_head(
-    cfg: TrainConfig, out: str | Path, copies: int = 2, command: str = "", progress: Callable[[str, int, int], None] | None = None
+    cfg: TrainConfig,
+    out: str | Path,
+    copies: int = 2,
+    command: str = "",
+    progress: Callable[[str, int, int], None] | None = None,
+    augment: ConditionAugment | None = None,
 ) -> dict[str, Any]:
-    """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``."""
+    """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``.
+
+    ``augment``: the live images of the *training* pairs also get condition-rendered views
+    (``cache_views``), drawn for the live side as often as each plain view; validation is unchanged."""
     if copies < 1:
         raise ConfigError("copies must be >= 1")
     cfg = replace(cfg, synthetic_ratio=0.0)  # not used here (see the module docstring): say so in training.json
@@ -140,13 +189,16 @@ def train_head(
     bank = ImageBank(model.input_height, model.stride)
     started = time.time()
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
-    cache = cache_views(model, bank, paths, copies, cfg.seed, progress)
+    rendered: list[tuple[str, float]] = []
+    train_live = {p.live_path for p in train_pairs} if augment is not None else set()
+    cache = cache_views(model, bank, paths, copies, cfg.seed, progress, augment, train_live, rendered)
     cache_seconds = time.time() - started
+    live_copies = copies + augment.copies if augment is not None else copies
     val_items = _items(val_pairs, bank, cache, copies, None)
     history: list[dict[str, float]] = []
     for epoch in range(cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])
-        items = _items(train_pairs, bank, cache, copies, rng)
+        items = _items(train_pairs, bank, cache, copies, rng, live_copies)
         batches = _same_shape_batches([items[i] for i in rng.permutation(len(items))], cfg.batch_size)
         train_loss, train_acc = train_epoch(model, batches, _head_batch, optim, cfg, epoch, progress)
         sched.step()
@@ -162,7 +214,13 @@ def train_head(
     info = {
         "command": command,
         "training": asdict(cfg),
-        "feature_cache": {"copies": copies, "mirrored": True, "synthetic_pairs": 0, "cache_seconds": round(cache_seconds, 1)},
+        "feature_cache": {
+            "copies": copies,
+            "mirrored": True,
+            "synthetic_pairs": 0,
+            "cache_seconds": round(cache_seconds, 1),
+            **({"condition_augment": _augment_info(augment, train_live, rendered)} if augment is not None else {}),
+        },
         "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
