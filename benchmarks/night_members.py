@@ -28,7 +28,7 @@ from tralign.datasets import open_dataset
 from tralign.datasets.conditions import with_condition
 from tralign.evaluation.cache import DiskCache
 from tralign.evaluation.executors import set_up_evaluation_process
-from tralign.evaluation.graph import PreparedImage
+from tralign.evaluation.tasks import PreparedImage
 from tralign.methods import make_method
 
 THRESHOLD = 35.0
