@@ -18,7 +18,12 @@ from tralign.methods.snn import MODELS_DIR  # noqa: E402 - after importorskip: t
 from tralign.nn.frozen import cache_views, train_head  # noqa: E402 - after importorskip: these import the optional package
 from tralign.nn.train import TrainConfig  # noqa: E402 - after importorskip: these import the optional package
 
-SHIPPED = {"snn-xfeat-michigan": "michigan", "snn-xfeat-stromovka": "stromovka"}
+SHIPPED = {
+    "snn-xfeat-michigan": "michigan",
+    "snn-xfeat-stromovka": "stromovka",
+    "snn-xfeat-michigan-aug": "michigan",
+    "snn-xfeat-stromovka-aug": "stromovka",
+}
 
 
 @pytest.fixture(scope="module")
