@@ -40,3 +40,17 @@ def test_train_on_a_missing_data_set_is_a_clear_error(tmp_path):
     result = runner.invoke(app, ["train", "--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "m")])
     assert result.exit_code != 0
     assert "nope" in (result.output + str(result.exception))
+
+
+def test_condition_augmentation_needs_cached_features_and_known_conditions(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [30, -40])
+    base = ["train", "--dataset", str(data), "--epochs", "0", "--out", str(tmp_path / "m")]
+    result = runner.invoke(app, [*base, "--condition-augment", "night"])
+    assert result.exit_code != 0 and "--cache-features" in result.output
+    result = runner.invoke(app, [*base, "--backbone", "xfeat", "--cache-features", "--condition-augment", "snow"])
+    assert result.exit_code != 0 and "snow" in (result.output + str(result.exception))
+    result = runner.invoke(
+        app, [*base, "--backbone", "xfeat", "--cache-features", "--condition-augment", "fog", "--augment-severity", "2"]
+    )
+    assert result.exit_code != 0 and "severity" in (result.output + str(result.exception))
+    assert not (tmp_path / "m").exists()  # refused before anything is written
