@@ -29,9 +29,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from night_fusion import load_members
 from night_lodo import compare, failures, write
 
 BASE = "grief-xfeat:scale=0.5"
+FINER = "grief-xfeat"  # scale 1
 SCALES = (0.4, 0.35, 0.3, 0.25)
 GATE_P = 0.10
 DARK_LEVEL = 2
@@ -66,12 +68,15 @@ def gate(root: Path) -> tuple[float | None, list[dict[str, Any]]]:
     rows, passed = [], []
     for cond in ("clean", "night-0.9"):
         base = failures(root, cond, [BASE], None)
+        if load_members(root / cond, [FINER]) is not None:  # the full resolution, for context (not in the gate)
+            row = compare(base, failures(root, cond, [FINER], None), ("scale=0.5", "other"))
+            rows.append({"scale": 1.0, "condition": cond, **row})
         for scale in SCALES:
-            row = compare(base, failures(root, cond, [f"grief-xfeat:scale={scale:g}"], None), ("scale=0.5", "coarser"))
+            row = compare(base, failures(root, cond, [f"grief-xfeat:scale={scale:g}"], None), ("scale=0.5", "other"))
             rows.append({"scale": scale, "condition": cond, **row})
             fixed, broken = (int(x) for x in row["fixed / broken"].split(" / "))
             if cond == "night-0.9" and fixed > broken and row["p (one-sided)"] < GATE_P:
-                passed.append((row["coarser fail %"], -scale))
+                passed.append((row["other fail %"], -scale))
     return (-min(passed)[1] if passed else None), rows
 
 
@@ -132,13 +137,14 @@ def main() -> None:
             continue
         spec = f"{BASE}+darkscale:scale={pick['scale']:g},dark={pick['dark']:g}"
         lodo = []
-        for cond in ("clean", "night-0.9"):
-            base = failures(roots[reported], cond, [BASE], None)
+        for on, cond in ((r, c) for r in (reported, tuned) for c in ("clean", "night-0.9")):
+            base = failures(roots[on], cond, [BASE], None)
             lodo.append(
                 {
+                    "reported on": on if on == reported else f"{on} (tuning set, in-sample)",
                     "condition": cond,
                     "member": spec,
-                    **compare(base, failures(roots[reported], cond, [spec], None), ("scale=0.5", "switch")),
+                    **compare(base, failures(roots[on], cond, [spec], None), ("scale=0.5", "switch")),
                 }
             )
             print(tuned, "->", reported, lodo[-1], flush=True)
