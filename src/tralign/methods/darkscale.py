@@ -12,9 +12,11 @@ image's *dark share*: the fraction of pixels of the grey image at or below ``lev
 (default 2 of 255). ``compare`` matches the coarse features of both images when the map's or the
 live image's dark share is at least ``dark``, and the aligner's own features otherwise. A
 well-exposed image has (almost) no pixel that dark (Michigan's clean images: at most 0.6 %), so
-there the result is exactly the wrapped aligner's (tested). ``scale`` and ``dark`` were chosen on
-one data set and reported on the other (docs/night.md, "A coarser XFeat scale at night"); the
-defaults are Michigan's choice.
+there the result is exactly the wrapped aligner's (tested), but backlit daytime views (black tree
+crowns under a white sky) can reach a dark share of 25 %. The defaults are Michigan's choice
+(``scale`` and ``dark`` by the rule of docs/night.md, "A coarser XFeat scale at night"); measured
+on Stromovka they *lose* at night (26.7 -> 41.6 % failures for ``grief-xfeat:scale=0.5``), so no
+default method uses this modifier: it is kept to reproduce that result and for data of one's own.
 
 Keypoints are mapped back to pixels of the images as given at either scale, so the shift keeps
 tralign's convention: ``x_live - x_map`` in pixels of the images as given.
