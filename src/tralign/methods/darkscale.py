@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, replace
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
@@ -36,9 +34,14 @@ from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
 from tralign.types import Estimate
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 def dark_share(gray: np.ndarray, level: float) -> float:
     """Fraction of the pixels of a grey image at or below ``level`` grey levels."""
+    import numpy as np  # not at import: ``tralign list`` loads every method module (tests/test_cli.py)
+
     return float(np.count_nonzero(gray <= level)) / max(1, gray.size)
 
 
