@@ -7,7 +7,8 @@
         --out docs/results/night-scale
 
 The member estimates come from ``night_members.py`` (``-m grief-xfeat:scale=S`` for every S of
-``SCALES``, clean and night 0.9; the switch as ``-m grief-xfeat:scale=0.5+darkscale:scale=S,dark=T``).
+``SCALES``, clean and night 0.9; the switch as ``-m grief-xfeat:scale=0.5+darkscale:scale=S,dark=T``,
+which exists at commit 7c54860 only: the modifier was removed after it lost out of sample).
 ``stats`` writes each image's dark share (the fraction of grey pixels at 0-2 grey levels) and mean
 grey level, clean (map and live images) and night 0.9 (the rendered live images).
 

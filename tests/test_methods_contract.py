@@ -54,11 +54,7 @@ def test_every_modifier_keeps_the_sign_convention(modifier, texture):
     from tralign.methods import make_method
 
     params = {"selsearch": ":cache=false"}.get(modifier, "")  # no box cache written by a test
-    inner = {"darkscale": "grief-xfeat:scale=0.5"}.get(modifier, "star-brief")  # +darkscale needs a learned aligner
-    try:
-        aligner = make_method(f"{inner}+{modifier}{params}")
-    except ImportError as err:  # the learned aligner's optional weights package
-        pytest.skip(f"+{modifier}: {err}")
+    aligner = make_method(f"star-brief+{modifier}{params}")
     for base in (texture, _dark_noisy(texture)):
         if aligner.color:
             base = np.dstack([base, cv2.GaussianBlur(base, (0, 0), 3), 255 - base])
