@@ -11,10 +11,11 @@ import typer
 
 import tralign.cli
 from tralign.cli.app import app
+from tralign.cli.lifecycle import own_process
 from tralign.errors import TralignError
 
 for _module in pkgutil.iter_modules(tralign.cli.__path__):
-    if _module.name not in ("app", "main", "common"):
+    if _module.name not in ("app", "main", "common", "lifecycle"):
         importlib.import_module(f"tralign.cli.{_module.name}")
 
 
@@ -32,6 +33,7 @@ def help_defaults(command: Any) -> dict[str, Any]:
 
 
 def main() -> None:
+    """Run the command line of ``sys.argv`` (errors as one line on stderr, exit status 2)."""
     try:
         # typer.main.get_command(app)(...) is what app() runs (app's pretty exceptions are off)
         command = typer.main.get_command(app)
@@ -45,5 +47,14 @@ def main() -> None:
         sys.exit(2)
 
 
-if __name__ == "__main__":
+def program() -> None:
+    """The ``tralign`` program (its console script, ``python -m tralign.cli.main``): :func:`main`
+    in a process of its own, which a command may end without the interpreter's teardown
+    (:mod:`tralign.cli.lifecycle`). A caller of :func:`main` inside its own process (a test)
+    keeps that process as it is."""
+    own_process()
     main()
+
+
+if __name__ == "__main__":
+    program()
