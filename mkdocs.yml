@@ -55,6 +55,7 @@ nav:
       - Fusion and confidence: fusion-confidence.md
       - Experiences and neighbours: experiences.md
       - Night and bad light: night.md
+      - Glare: glare.md
   - Evaluation:
       - Results: results.md
       - Robustness: robustness.md

@@ -28,7 +28,7 @@ from tralign.datasets import open_dataset
 from tralign.datasets.conditions import with_condition
 from tralign.evaluation.cache import DiskCache
 from tralign.evaluation.executors import set_up_evaluation_process
-from tralign.evaluation.graph import PreparedImage
+from tralign.evaluation.tasks import PreparedImage
 from tralign.methods import make_method
 
 THRESHOLD = 35.0
@@ -119,14 +119,16 @@ def main() -> None:
     parser.add_argument("--cache", default=None)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--limit", type=int, default=None)
+    parser.add_argument("--pairs", type=Path, default=None, help="JSON list of clean pair ids: only those (and their renditions)")
     args = parser.parse_args()
     set_up_evaluation_process(1)
     options = {"protocol": args.protocol} if args.protocol else {}
     base = open_dataset(args.dataset, **options)
     disk = DiskCache(args.cache) if args.cache else None
+    wanted = set(json.loads(args.pairs.read_text())) if args.pairs else None
     for cond in args.condition or ["clean"]:
         ds = base if cond == "clean" else with_condition(base, cond, severity=args.severity)
-        pairs = [p for p in ds.pairs if p.gt_shift is not None][: args.limit]
+        pairs = [p for p in ds.pairs if p.gt_shift is not None and (wanted is None or p.id.split("@")[0] in wanted)][: args.limit]
         folder = args.out / (cond if cond == "clean" else f"{cond}-{args.severity:g}")
         folder.mkdir(parents=True, exist_ok=True)
         images = Images()
