@@ -144,7 +144,8 @@ class _Params:
     def __init__(self, window: float, floor: float, sat: float, radius: float) -> None:
         if not 0 < window <= 1 or not 0 <= floor < 1 or not 0 < sat <= 255 or radius < 0:
             raise ConfigError(
-                f"+deglare: window in (0, 1], floor in [0, 1), sat in (0, 255], radius >= 0; not {window}, {floor}, {sat}, {radius}"
+                "+deglare: window in (0, 1], floor in [0, 1), sat in (0, 255], radius >= 0;"
+                f" not {window}, {floor}, {sat}, {radius}"
             )
         self.window, self.floor, self.sat, self.radius = float(window), float(floor), float(sat), float(radius)
 
