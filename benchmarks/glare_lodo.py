@@ -6,9 +6,9 @@
 
 The members were stored by ``night_members.py`` with the floor of the *other* set's rule (a set's
 ``floor_rule`` in ``--floors``: its largest clean-image floor, rounded up to 0.001). On each tuning
-set T the rule of docs/glare.md picks, per member, one of: plain, ``+deglare`` at window 1/16,
-1/8 or 1/4, ``+deglare:mask=true`` (1/8) by the mean failure rate over glare 0.9 and fog 0.9
-(ties to plain, then 1/8, 1/16, 1/4, mask). The pick is reported on the other set R against the
+set T the rule of docs/glare.md picks, per member, one of: plain, ``+deglare`` at window 1/32,
+1/16, 1/8 or 1/4, ``+deglare:mask=true`` (1/8) by the mean failure rate over glare 0.9 and fog 0.9
+(ties to plain, then 1/8, 1/16, 1/4, 1/32, mask). The pick is reported on the other set R against the
 plain member per condition (clean, night, transition, fog, glare at 0.9), and the fusion of R's
 members with T's picks against today's ``fuse`` on the same pairs. Failure: ``|error| > 35 px`` or
 no estimate; intervals and one-sided exact McNemar p as ``night_lodo.compare``.
