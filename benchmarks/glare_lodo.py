@@ -8,7 +8,8 @@ The members were stored by ``night_members.py`` with the floor of the *other* se
 ``floor_rule`` in ``--floors``: its largest clean-image floor, rounded up to 0.001). On each tuning
 set T the rule of docs/glare.md picks, per member, one of: plain, ``+deglare`` at window 1/32,
 1/16, 1/8 or 1/4, ``+deglare:mask=true`` (1/8) by the mean failure rate over glare 0.9 and fog 0.9
-(ties to plain, then 1/8, 1/16, 1/4, 1/32, mask). The pick is reported on the other set R against the
+(ties to plain, then 1/8, 1/16, 1/4, 1/32, mask; each window with ``clipped=0.01``, the gate that
+also needs 1 % clipped pixels, just after the same window without it). The pick is reported on the other set R against the
 plain member per condition (clean, night, transition, fog, glare at 0.9), and the fusion of R's
 members with T's picks against today's ``fuse`` on the same pairs. Failure: ``|error| > 35 px`` or
 no estimate; intervals and one-sided exact McNemar p as ``night_lodo.compare``.
@@ -99,83 +100,97 @@ def _label(suffix: str) -> str:
     return ":" + ",".join(options) if options else ""
 
 
+def paired(
+    root: Path, cond: str, plain_spec: str, spec: str, keep: set[str] | None, names: tuple[str, str]
+) -> dict[str, Any] | None:
+    """``compare`` of two stored members on the pairs both have (restricted to ``keep``), or None if one is missing."""
+    plain, mod = member_rows(root, cond, plain_spec), member_rows(root, cond, spec)
+    if plain is None or mod is None:
+        return None
+    a, b = failed(plain, keep), failed(mod, keep)
+    common = set(a) & set(b)
+    return compare({k: a[k] for k in common}, {k: b[k] for k in common}, names)
+
+
+def write_select(out: str, tuned: str, sel: dict[str, Any]) -> None:
+    rows = [
+        {
+            "member": m,
+            **{k: (round(v, 2) if isinstance(v, float) else v) for k, v in c.items() if k != "rank"},
+            "picked": c["candidate"] == s["pick"],
+        }
+        for m, s in sel.items()
+        for c in s["candidates"]
+    ]
+    write(f"{out}-select-{tuned}.json", rows, {"tuned_on": tuned, "scored": list(SCORED)})
+    print(tuned, {m: s["pick"] for m, s in sel.items()}, flush=True)
+
+
+def report(out: str, tuned: str, reported: str, pick: dict[str, Any], root: Path, floor: float, keep: set[str] | None) -> None:
+    """T's picks on R: each member against plain, and their fusion against today's fuse, per condition."""
+    members_out, fuse_out = [], []
+    chosen = [m + pick[m]["suffix"].format(f=floor) for m in BASE]
+    for cond in CONDITIONS:
+        for member, spec in zip(BASE, chosen, strict=True):
+            row = paired(root, cond, member, spec, keep, ("plain", "pick"))
+            if row is not None:
+                members_out.append({"member": member, "pick": pick[member]["pick"], "condition": cond, **row})
+        today, fused = fused_failures(root, cond, list(BASE), keep), fused_failures(root, cond, chosen, keep)
+        if today is not None and fused is not None and chosen != list(BASE):
+            common = set(today) & set(fused)
+            fuse_out.append(
+                {"condition": cond, **compare({k: today[k] for k in common}, {k: fused[k] for k in common}, ("fuse", "pick"))}
+            )
+    extra = {"tuned_on": tuned, "reported_on": reported, "members": chosen}
+    write(f"{out}-members-{tuned}-to-{reported}.json", members_out, extra)
+    write(f"{out}-fuse-{tuned}-to-{reported}.json", fuse_out, extra)
+    for row in members_out + fuse_out:
+        print(tuned, "->", reported, row, flush=True)
+
+
+def screen(out: str, name: str, root: Path, floor: float, keep: set[str] | None) -> None:
+    """Every candidate against the plain member on one set, every condition stored."""
+    rows = []
+    for member in BASE:
+        for suffix in CANDIDATES[1:]:
+            for cond in CONDITIONS:
+                row = paired(root, cond, member, member + suffix.format(f=floor), keep, ("plain", "modified"))
+                if row is not None:
+                    rows.append({"member": member, "modifier": "+deglare" + _label(suffix), "condition": cond, **row})
+    write(f"{out}-screen-{name}.json", rows, {"dataset": name, "floor": floor})
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("sets", nargs=2, help="NAME=ROOT of night_members.py output, twice")
     parser.add_argument("--floors", type=Path, required=True)
     parser.add_argument("--pairs", action="append", default=[], help="NAME=JSON list of clean pair ids to use")
     parser.add_argument("--out", required=True)
+    parser.add_argument(
+        "--report-on",
+        default=None,
+        help="NAME=ROOT: report only on NAME, from ROOT on all its pairs (the picks still come from the sets' own roots)",
+    )
     args = parser.parse_args()
     roots = {name: Path(root) for name, root in (s.split("=", 1) for s in args.sets)}
     ids = {name: set(json.loads(Path(p).read_text())) for name, p in (s.split("=", 1) for s in args.pairs)}
     rule = json.loads(args.floors.read_text())
     names = list(roots)
     other = {names[0]: names[1], names[1]: names[0]}
-    # a set's members ran with the other set's floor
-    ran_with = {name: rule[other[name]]["floor_rule"] for name in names}
-    picks = {}
-    for tuned in names:
-        sel = select(roots[tuned], ran_with[tuned], ids.get(tuned))
-        picks[tuned] = sel
-        write(
-            f"{args.out}-select-{tuned}.json",
-            [
-                {
-                    "member": m,
-                    **{k: (round(v, 2) if isinstance(v, float) else v) for k, v in c.items() if k != "rank"},
-                    "picked": c["candidate"] == s["pick"],
-                }
-                for m, s in sel.items()
-                for c in s["candidates"]
-            ],
-            {"tuned_on": tuned, "scored": list(SCORED)},
-        )
-        print(tuned, {m: s["pick"] for m, s in sel.items()}, flush=True)
-    for tuned in names:
-        reported = other[tuned]
-        root, f, keep = roots[reported], ran_with[reported], ids.get(reported)
-        members_out, fuse_out = [], []
-        chosen = [m + picks[tuned][m]["suffix"].format(f=f) for m in BASE]
-        for cond in CONDITIONS:
-            for member, spec in zip(BASE, chosen, strict=True):
-                plain, mod = member_rows(root, cond, member), member_rows(root, cond, spec)
-                if plain is None or mod is None:
-                    continue
-                a, b = failed(plain, keep), failed(mod, keep)
-                common = set(a) & set(b)
-                row = compare({k: a[k] for k in common}, {k: b[k] for k in common}, ("plain", "pick"))
-                members_out.append({"member": member, "pick": picks[tuned][member]["pick"], "condition": cond, **row})
-            today, pick = fused_failures(root, cond, list(BASE), keep), fused_failures(root, cond, chosen, keep)
-            if today is not None and pick is not None and chosen != list(BASE):
-                common = set(today) & set(pick)
-                fuse_out.append(
-                    {"condition": cond, **compare({k: today[k] for k in common}, {k: pick[k] for k in common}, ("fuse", "pick"))}
-                )
-        extra = {"tuned_on": tuned, "reported_on": reported, "members": chosen}
-        write(f"{args.out}-members-{tuned}-to-{reported}.json", members_out, extra)
-        write(f"{args.out}-fuse-{tuned}-to-{reported}.json", fuse_out, extra)
-        for row in members_out + fuse_out:
-            print(tuned, "->", reported, row, flush=True)
-    for name in names:
-        screen = []
-        for member in BASE:
-            for suffix in CANDIDATES[1:]:
-                spec = member + suffix.format(f=ran_with[name])
-                for cond in CONDITIONS:
-                    plain, mod = member_rows(roots[name], cond, member), member_rows(roots[name], cond, spec)
-                    if plain is None or mod is None:
-                        continue
-                    a, b = failed(plain, ids.get(name)), failed(mod, ids.get(name))
-                    common = set(a) & set(b)
-                    screen.append(
-                        {
-                            "member": member,
-                            "modifier": "+deglare" + _label(suffix),
-                            "condition": cond,
-                            **compare({k: a[k] for k in common}, {k: b[k] for k in common}, ("plain", "modified")),
-                        }
-                    )
-        write(f"{args.out}-screen-{name}.json", screen, {"dataset": name, "floor": ran_with[name]})
+    ran_with = {name: rule[other[name]]["floor_rule"] for name in names}  # a set's members ran with the other set's floor
+    picks = {tuned: select(roots[tuned], ran_with[tuned], ids.get(tuned)) for tuned in names}
+    reported_on = names
+    if args.report_on:
+        only, root = args.report_on.split("=", 1)
+        roots[only], reported_on = Path(root), [only]
+        ids.pop(only, None)
+    else:
+        for tuned in names:
+            write_select(args.out, tuned, picks[tuned])
+    for reported in reported_on:
+        tuned = other[reported]
+        report(args.out, tuned, reported, picks[tuned], roots[reported], ran_with[reported], ids.get(reported))
+        screen(args.out, reported, roots[reported], ran_with[reported], ids.get(reported))
 
 
 def write(path: str, rows: list[dict[str, Any]], extra: dict[str, Any]) -> None:

@@ -114,12 +114,23 @@ def _gray_uint8(img: np.ndarray) -> np.ndarray:
     return to_gray(img) if img.ndim == 3 else img
 
 
-def deglare_image(img: np.ndarray, window: float = 0.125, floor: float = 0.005, sat: float = 250.0) -> np.ndarray:
-    """``img`` with its veil subtracted in linear light (grey or BGR, uint8), or ``img`` itself when its floor is below ``floor``.
+def passes_gate(gray: np.ndarray, floor: float, sat: float = 250.0, clipped: float = 0.0) -> bool:
+    """Whether ``+deglare`` acts on an image: its floor is >= ``floor`` and at least ``clipped`` of its pixels are >= ``sat``."""
+    gray = _gray_uint8(gray)
+    if clipped > 0 and float(np.mean(gray >= sat)) < clipped:
+        return False
+    return glare_floor(gray, sat) >= floor
+
+
+def deglare_image(
+    img: np.ndarray, window: float = 0.125, floor: float = 0.005, sat: float = 250.0, clipped: float = 0.0
+) -> np.ndarray:
+    """``img`` with its veil subtracted in linear light (grey or BGR, uint8), or ``img`` itself when it does not pass the gate
+    (:func:`passes_gate`).
 
     The veil is spectrally neutral, so a colour image loses the same ``v`` in each channel."""
     gray = _gray_uint8(img)
-    if glare_floor(gray, sat) < floor:
+    if not passes_gate(gray, floor, sat, clipped):
         return img
     v = veil(gray, window, sat)
     lin = _DECODE[img]
@@ -141,22 +152,23 @@ def near_clipped(gray: np.ndarray, radius: float, sat: float) -> np.ndarray:
 
 
 class _Params:
-    def __init__(self, window: float, floor: float, sat: float, radius: float) -> None:
-        if not 0 < window <= 1 or not 0 <= floor < 1 or not 0 < sat <= 255 or radius < 0:
+    def __init__(self, window: float, floor: float, sat: float, radius: float, clipped: float) -> None:
+        if not 0 < window <= 1 or not 0 <= floor < 1 or not 0 < sat <= 255 or radius < 0 or not 0 <= clipped <= 1:
             raise ConfigError(
-                "+deglare: window in (0, 1], floor in [0, 1), sat in (0, 255], radius >= 0;"
-                f" not {window}, {floor}, {sat}, {radius}"
+                "+deglare: window in (0, 1], floor in [0, 1), sat in (0, 255], radius >= 0, clipped in [0, 1];"
+                f" not {window}, {floor}, {sat}, {radius}, {clipped}"
             )
-        self.window, self.floor, self.sat, self.radius = float(window), float(floor), float(sat), float(radius)
+        self.window, self.floor, self.sat = float(window), float(floor), float(sat)
+        self.radius, self.clipped = float(radius), float(clipped)
 
     def gated(self, img: np.ndarray) -> bool:
-        return glare_floor(_gray_uint8(img), self.sat) >= self.floor
+        return passes_gate(img, self.floor, self.sat, self.clipped)
 
     def apply(self, img: np.ndarray) -> np.ndarray:
-        return deglare_image(img, self.window, self.floor, self.sat)
+        return deglare_image(img, self.window, self.floor, self.sat, self.clipped)
 
     def config(self) -> dict[str, Any]:
-        return {"window": self.window, "floor": self.floor, "sat": self.sat}
+        return {"window": self.window, "floor": self.floor, "sat": self.sat, "clipped": self.clipped}
 
 
 class DeglareAligner(Aligner):
@@ -243,12 +255,13 @@ def deglare_modifier(
     sat: float = 250.0,
     mask: bool = False,
     radius: float = 4.0,
+    clipped: float = 0.0,
 ) -> Aligner:
     """Veiling glare (and fog's airlight) subtracted in linear light when the image has no black left (floor >= 0.005)."""
     from tralign.methods.features.aligner import FeatureAligner
     from tralign.methods.snn import SNNAligner
 
-    params = _Params(window, floor, sat, radius)
+    params = _Params(window, floor, sat, radius, clipped)
     if not mask:
         return DeglareAligner(aligner, params)
     if isinstance(aligner, SNNAligner):
