@@ -12,7 +12,7 @@ from tralign.errors import ConfigError
 from tralign.images import load_image
 from tralign.images.conditions import glare, night
 from tralign.methods import make_method
-from tralign.methods.glare import DeglareMaskedAligner, deglare_image, glare_floor, near_clipped, veil
+from tralign.methods.glare import DeglareMaskedAligner, deglare_image, glare_floor, near_clipped, passes_gate, veil
 
 SAMPLE = Path(__file__).resolve().parents[1] / "src" / "tralign" / "datasets" / "sample"
 
@@ -138,3 +138,17 @@ def test_bad_parameters_are_config_errors():
         make_method("ncc+deglare:mask=true")
     with pytest.raises(ConfigError, match="uint8"):
         deglare_image(np.zeros((8, 8), np.float32))
+
+
+def test_the_clipped_condition_shuts_the_gate_on_fog_but_not_on_glare():
+    from tralign.images.conditions import fog
+
+    scene = photo()
+    foggy = fog(scene, np.random.default_rng(0), severity=0.9)
+    bright = glared(scene, 0)
+    assert passes_gate(foggy, 0.005) and not passes_gate(foggy, 0.005, clipped=0.01)
+    assert deglare_image(foggy, clipped=0.01) is foggy and deglare_image(foggy) is not foggy
+    assert passes_gate(bright, 0.005, clipped=0.01)
+    assert np.array_equal(deglare_image(bright, clipped=0.01), deglare_image(bright))
+    with pytest.raises(ConfigError, match="clipped"):
+        make_method("star-brief+deglare:clipped=2")
