@@ -1,11 +1,11 @@
 """Leave-one-data-set-out measurement of ``+deglare`` (docs/glare.md), from stored member estimates.
 
     python benchmarks/glare_lodo.py stromovka=/work/runs/glare/mem-strom michigan=/work/runs/glare/mem-mich \
-        --floors /work/runs/glare/floor-rule.json --pairs michigan=/work/runs/glare/michigan-sample60.json \
+        --floors docs/results/glare-floor-rule.json --pairs michigan=/work/runs/glare/michigan-sample60.json \
         --out docs/results/glare
 
 The members were stored by ``night_members.py`` with the floor of the *other* set's rule (a set's
-``floor_rule`` in ``--floors``: its largest clean-image floor, rounded up to 0.001). On each tuning
+``floor_rule`` in ``--floors``, written by ``glare_floor.py``: its largest clean-image floor, rounded up to 0.001). On each tuning
 set T the rule of docs/glare.md picks, per member, one of: plain, ``+deglare`` at window 1/32,
 1/16, 1/8 or 1/4, ``+deglare:mask=true`` (1/8) by the mean failure rate over glare 0.9 and fog 0.9
 (ties to plain, then 1/8, 1/16, 1/4, 1/32, mask; each window with ``clipped=0.01``, the gate that
@@ -36,8 +36,13 @@ SCORED = ("glare-0.9", "fog-0.9")  # where the gate opens; clean and night are u
 CANDIDATES = (
     "",
     "+deglare:floor={f}",
+    "+deglare:floor={f},clipped=0.01",
     "+deglare:floor={f},window=0.0625",
+    "+deglare:floor={f},window=0.0625,clipped=0.01",
     "+deglare:floor={f},window=0.25",
+    "+deglare:floor={f},window=0.25,clipped=0.01",
+    "+deglare:floor={f},window=0.03125",
+    "+deglare:floor={f},window=0.03125,clipped=0.01",
     "+deglare:floor={f},mask=true",
 )
 
@@ -84,7 +89,7 @@ def select(root: Path, floor: float, ids: set[str] | None) -> dict[str, Any]:
             if len(rates) == len(SCORED):
                 rows.append(
                     {
-                        "candidate": suffix.split(":")[0] + _label(suffix),
+                        "candidate": (suffix.split(":")[0] + _label(suffix)) or "plain",
                         "rank": rank,
                         **rates,
                         "score": np.mean(list(rates.values())),
@@ -174,7 +179,7 @@ def main() -> None:
     args = parser.parse_args()
     roots = {name: Path(root) for name, root in (s.split("=", 1) for s in args.sets)}
     ids = {name: set(json.loads(Path(p).read_text())) for name, p in (s.split("=", 1) for s in args.pairs)}
-    rule = json.loads(args.floors.read_text())
+    rule = {row["data set"]: row for row in json.loads(args.floors.read_text())["rows"]}  # glare_floor.py
     names = list(roots)
     other = {names[0]: names[1], names[1]: names[0]}
     ran_with = {name: rule[other[name]]["floor_rule"] for name in names}  # a set's members ran with the other set's floor
