@@ -25,8 +25,9 @@ descriptors' normalisation do not mind.
    well-exposed image has black somewhere in it (floor 0-0.005 on every clean image of both data
    sets) and is returned unchanged, byte for byte; an image under veiling glare has no black left
    (floor >= 0.015 at glare severity 0.3), and nor has a foggy one (the airlight is an additive veil
-   too, floor 0.24-0.48 at fog 0.9), so fog is de-veiled as well. A dark night image (floor 0) is
-   returned unchanged;
+   too, floor 0.24-0.48 at fog 0.9), so fog is de-veiled as well unless ``clipped=C`` also asks for
+   at least ``C`` of the pixels to be clipped (a veil that lifts the floor comes from a source above
+   white, which clips; fog's airlight does not). A dark night image (floor 0) is returned unchanged;
 3. ``out = (lin - v) / max(lin - v)`` re-encoded: the clipped pixels keep the smallest value
    consistent with them, ``1 - v``, so no edge is drawn along the clip boundary.
 
@@ -42,6 +43,10 @@ over the *clean* images of the tuning set (so the modifier is a no-op on every c
 tuned on), rounded up to 0.001 — Michigan 0.005, Stromovka 0.004 (docs/glare.md). ``window``
 (1/8 of the width: larger than a tree or a window, smaller than the veil's 18-30 %-of-diagonal
 radius) and ``sat`` (250: JPEG ringing spreads a clipped 255 by a few levels) were set a priori.
+
+Measured leave-one-data-set-out in docs/glare.md: under glare it lowers the Siamese aligner's and
+STAR/BRIEF's failures on Stromovka and on all 330 Michigan pairs (not on the 60-pair sample), the
+XFeat votes' only on Stromovka; ``mask=true`` loses everywhere.
 
 Pixel values change, positions never: the shift keeps tralign's convention, ``x_live - x_map``
 in pixels of the images as given.
