@@ -54,9 +54,8 @@ in pixels of the images as given.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
@@ -67,20 +66,30 @@ from tralign.methods.masked import sample_map
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from tralign.methods.features.keypoints import Features
 
 GAMMA = 2.2
 REDUCE = 4  # the veil is smooth: estimated on the image reduced by 4
-_DECODE = ((np.arange(256, dtype=np.float64) / 255.0) ** GAMMA).astype(np.float32)
+
+
+@functools.cache
+def _decode() -> np.ndarray:
+    """Grey level -> linear light, a 256-entry table (numpy loads with the first image, not with ``tralign list``)."""
+    import numpy as np
+
+    return ((np.arange(256, dtype=np.float64) / 255.0) ** GAMMA).astype(np.float32)
 
 
 def _reduced(gray: np.ndarray, sat: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear image reduced by :data:`REDUCE` (area averaging), and the share of clipped pixels in each cell."""
     import cv2
+    import numpy as np
 
     h, w = gray.shape
     size = (max(1, w // REDUCE), max(1, h // REDUCE))
-    lin = cv2.resize(_DECODE[gray], size, interpolation=cv2.INTER_AREA)
+    lin = cv2.resize(_decode()[gray], size, interpolation=cv2.INTER_AREA)
     clipped = cv2.resize((gray >= sat).astype(np.float32), size, interpolation=cv2.INTER_AREA)
     return lin, clipped
 
@@ -89,6 +98,8 @@ def glare_floor(gray: np.ndarray, sat: float = 250.0) -> float:
     """The image's floor: the 1st percentile of its linear values (reduced by 4, clipped cells left out), units of white.
 
     Every clean image of both data sets has a floor below 0.005; veiling glare and fog lift it (>= 0.015)."""
+    import numpy as np
+
     lin, clipped = _reduced(_gray_uint8(gray), sat)
     usable = lin[clipped < 0.5]
     return float(np.percentile(usable, 1)) if usable.size else 1.0
@@ -97,6 +108,7 @@ def glare_floor(gray: np.ndarray, sat: float = 250.0) -> float:
 def veil(gray: np.ndarray, window: float = 0.125, sat: float = 250.0) -> np.ndarray:
     """The veil ``v`` (linear, units of white, full size): the smoothed lower envelope of the unclipped pixels."""
     import cv2
+    import numpy as np
 
     gray = _gray_uint8(gray)
     h, w = gray.shape
@@ -114,6 +126,8 @@ def veil(gray: np.ndarray, window: float = 0.125, sat: float = 250.0) -> np.ndar
 
 
 def _gray_uint8(img: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ConfigError(f"+deglare takes uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
     return to_gray(img) if img.ndim == 3 else img
@@ -121,6 +135,8 @@ def _gray_uint8(img: np.ndarray) -> np.ndarray:
 
 def passes_gate(gray: np.ndarray, floor: float, sat: float = 250.0, clipped: float = 0.0) -> bool:
     """Whether ``+deglare`` acts on an image: its floor is >= ``floor`` and at least ``clipped`` of its pixels are >= ``sat``."""
+    import numpy as np
+
     gray = _gray_uint8(gray)
     if clipped > 0 and float(np.mean(gray >= sat)) < clipped:
         return False
@@ -134,11 +150,13 @@ def deglare_image(
     (:func:`passes_gate`).
 
     The veil is spectrally neutral, so a colour image loses the same ``v`` in each channel."""
+    import numpy as np
+
     gray = _gray_uint8(img)
     if not passes_gate(gray, floor, sat, clipped):
         return img
     v = veil(gray, window, sat)
-    lin = _DECODE[img]
+    lin = _decode()[img]
     d = np.clip(lin - (v[..., None] if img.ndim == 3 else v), 0.0, None)
     d /= max(float(d.max()), 1e-6)
     return np.clip(np.rint(255.0 * d ** (1.0 / GAMMA)), 0, 255).astype(np.uint8)
@@ -147,6 +165,7 @@ def deglare_image(
 def near_clipped(gray: np.ndarray, radius: float, sat: float) -> np.ndarray:
     """Boolean map of the pixels within ``radius`` px of a clipped one (``>= sat``)."""
     import cv2
+    import numpy as np
 
     clipped = (gray >= sat).astype(np.uint8)
     r = max(0, int(round(radius)))
@@ -212,6 +231,8 @@ class DeglareMaskedAligner(LitAligner):
         }
 
     def prepare(self, img: np.ndarray) -> Features:
+        import numpy as np
+
         if not self.params.gated(img):
             return self.inner.prepare(img)
         feats = self.wide.prepare(self.params.apply(img))
@@ -241,6 +262,7 @@ class DeglareMaskedSNNAligner(LitSNNAligner):
 
     def prepare(self, img: np.ndarray) -> MaskedDense:
         import cv2
+        import numpy as np
         import torch
 
         gated = self.params.gated(img)
