@@ -142,3 +142,54 @@ def test_fuse_evidence_with_no_weight_or_no_evidence_has_no_estimate(texture: np
     assert fuse_evidence(fused, [], [], []).shift is None
     with pytest.raises(ValueError):
         fuse_evidence(fused, [est], [1.0, 1.0], [0.0])
+
+
+# --- select=M: the taught view and the M experiences most similar to the live image -----------
+
+
+def other_scene(x: int) -> np.ndarray:
+    """An experience of another appearance (a different scene): the least similar view."""
+    return crop(textured_image(width=1500, height=300, seed=11), x)
+
+
+def test_select_at_least_the_experiences_is_exactly_the_aligner_without_select(wide: np.ndarray) -> None:
+    every = make_method("multi:inner=star-brief")
+    offsets = {"a": (50, 50.0), "b": (-60, -60.0), "c": (20, 20.0)}
+    want = every.compare(views_of(every, wide, offsets), every.prepare(crop(wide, 25)))
+    for m in (3, 7):
+        chosen = make_method(f"multi:inner=star-brief,select={m}")
+        got = chosen.compare(views_of(chosen, wide, offsets), chosen.prepare(crop(wide, 25)))
+        assert (got.shift, got.confidence, got.info["agreement"]) == (want.shift, want.confidence, want.info["agreement"])
+        assert [v["label"] for v in got.info["views"]] == ["taught", "a", "b", "c"]
+
+
+@pytest.mark.parametrize("live_x", [-45, 35])
+def test_select_keeps_the_taught_view_and_the_most_similar_experiences_and_chains_them(wide: np.ndarray, live_x: int) -> None:
+    aligner = make_method("multi:inner=grief-star-brief,select=2")
+    assert isinstance(aligner, ExperienceAligner) and aligner.config()["select"] == 2
+    views = list(views_of(aligner, wide, {"a": (60, 60.0), "b": (-70, -70.0)}).views)
+    views.insert(1, View(aligner.prepare(other_scene(0)), 0.0, 1.0, "experience", "other"))
+    est = aligner.compare(Views(tuple(views)), aligner.prepare(crop(wide, live_x)))
+    assert [v["label"] for v in est.info["views"]] == ["taught", "a", "b"]  # "other" is the least similar
+    assert est.shift == pytest.approx(live_x, abs=1.5)  # x_live - x_taught through the chained experiences
+    assert all(v["shift"] == pytest.approx(live_x, abs=2) for v in est.info["views"])
+    # the taught view is kept even when it is the least similar to the live image
+    odd_taught = [View(aligner.prepare(other_scene(0)), 0.0, 1.0, "taught", "taught"), *views[1:]]
+    kept = aligner.compare(Views(tuple(odd_taught)), aligner.prepare(crop(wide, live_x)))
+    assert [v["label"] for v in kept.info["views"]] == ["taught", "a", "b"]
+
+
+def test_select_0_is_the_taught_view_alone_and_needs_views_it_prepared(wide: np.ndarray) -> None:
+    aligner = make_method("multi:inner=star-brief,select=0")
+    views = views_of(aligner, wide, {"a": (50, 50.0)})
+    live = aligner.prepare(crop(wide, 30))
+    est = aligner.compare(views, live)
+    single = make_method("star-brief")
+    assert est.shift == single.compare(single.prepare(crop(wide, 0)), single.prepare(crop(wide, 30))).shift
+    assert [v["label"] for v in est.info["views"]] == ["taught"]
+    plain = make_method("multi:inner=star-brief")
+    with pytest.raises(ConfigError, match="select"):
+        aligner.compare(views_of(plain, wide, {"a": (50, 50.0)}), live)
+    for bad in ("-1", "1.5", "x"):
+        with pytest.raises(ConfigError, match="select"):
+            make_method(f"multi:inner=star-brief,select={bad}")

@@ -149,3 +149,40 @@ def test_sequence_neighbours_chain_through_their_aligned_offsets(tmp_path: Path)
     plans = run.plans(ds.pairs[2])
     assert [p.label for p in plans] == [plans[0].label, "-1", "+1"]
     assert plans[1].offset == pytest.approx(40, abs=1.5) and plans[2].offset == pytest.approx(-40, abs=1.5)
+
+
+@pytest.mark.parametrize("track", ["multi-experience", "multi-experience-all"])
+def test_select_at_least_the_views_is_the_track_without_select_and_blind_to_ground_truth(tmp_path: Path, track: str) -> None:
+    ds = with_track(open_dataset(write_places(tmp_path / "places")), track)
+    blind = dataclasses.replace(ds, pairs=[dataclasses.replace(p, gt_shift=float("nan")) for p in ds.pairs])
+    evaluate(
+        [ds],
+        ["star-brief", "multi:inner=star-brief,select=3", "multi:inner=star-brief,select=1"],
+        tmp_path / "a",
+        flush_seconds=0,
+    )
+    evaluate([blind], ["multi:inner=star-brief,select=1"], tmp_path / "b", flush_seconds=0)
+    every, wide_select = (
+        rows(tmp_path / "a", f"star-brief [{track}]"),
+        rows(tmp_path / "a", f"multi:inner=star-brief,select=3 [{track}]"),
+    )
+    assert len(every) == 20 and np.array_equal(every["estimate"].to_numpy(), wide_select["estimate"].to_numpy())
+    assert np.array_equal(every["confidence"].to_numpy(), wide_select["confidence"].to_numpy())
+    one, one_blind = (
+        rows(tmp_path / "a", f"multi:inner=star-brief,select=1 [{track}]"),
+        rows(tmp_path / "b", f"multi:inner=star-brief,select=1 [{track}]"),
+    )
+    assert one_blind["gt"].isna().all() and np.array_equal(one["estimate"].to_numpy(), one_blind["estimate"].to_numpy())
+    assert (one["abs_error"] < 3).all()  # the synthetic shifts are recovered (x_live - x_map)
+
+
+def test_select_keeps_the_taught_view_and_at_most_m_experiences_in_a_track(tmp_path: Path) -> None:
+    ds = with_track(open_dataset(write_places(tmp_path / "places")), "multi-experience-all")
+    aligner = track_aligner(make_method("multi:inner=star-brief,select=1"))
+    run = GroupRun(aligner, ds.track, ds.track.groups["1"], None, None)
+    for pair in (p for p in ds.pairs if p.id.startswith("p01/")):
+        plans = run.plans(pair)
+        est, ms = run.estimate(plans, pair.live_image)
+        labels = [v["label"] for v in est.info["views"]]
+        assert labels[0] == plans[0].label and len(labels) == 2 and labels[1] in [p.label for p in plans[1:]]
+        assert ms["compare_ms"] > 0

@@ -151,6 +151,7 @@ class GroupRun:
         self._chains: dict[tuple[int, frozenset[int]], dict[int, float | None]] = {}
         self._digests: dict[str, str] = {}
         self._estimates: dict[tuple[Any, str], tuple[Estimate, dict[str, float]]] = {}
+        self._thumbs: dict[str, Any] = {}
 
     # -- images and comparisons -------------------------------------------------------
     def image(self, ref: ImageRef) -> ImageResult:
@@ -196,9 +197,10 @@ class GroupRun:
             return self._estimates[key]
         views, members, singles, map_ms, compare_ms = [], [], [], 0.0, 0.0
         live_digest = self.digest(live)
+        # the live image itself (a duplicated file) is never a view: a robot never has it in its map
+        plans = [plan for i, plan in enumerate(plans) if i == 0 or self.digest(plan.ref) != live_digest]
+        plans, map_ms, compare_ms = self.select(plans, live)
         for i, plan in enumerate(plans):
-            if i > 0 and self.digest(plan.ref) == live_digest:
-                continue  # the live image itself (a duplicated file): a robot never has it in its map
             result = self.members(plan.ref, live)
             if isinstance(result, FailedImage):
                 if i == 0:
@@ -218,6 +220,28 @@ class GroupRun:
         assert isinstance(live_item, PreparedImage)
         self._estimates[key] = est, {"prepare_map_ms": map_ms, "prepare_live_ms": live_item.ms, "compare_ms": compare_ms}
         return self._estimates[key]
+
+    def thumb(self, ref: ImageRef) -> tuple[Any, float]:
+        """The similarity thumbnail of ``ref`` (``multi``'s ``select``) and what it cost (ms, 0 once kept)."""
+        if ref.key in self._thumbs:
+            return self._thumbs[ref.key], 0.0
+        from tralign.methods.similarity import thumbnail
+
+        start = time.perf_counter()
+        self._thumbs[ref.key] = thumbnail(ref.load(color=self.aligner.color))
+        return self._thumbs[ref.key], (time.perf_counter() - start) * 1000
+
+    def select(self, plans: list[_ViewPlan], live: ImageRef) -> tuple[list[_ViewPlan], float, float]:
+        """The views ``multi``'s ``select`` keeps (all without it), the thumbnails' cost for the map
+        and for the live frame (its thumbnail and the ranking) in ms."""
+        kinds = [p.kind for p in plans]
+        if self.aligner.select is None or kinds.count("experience") <= self.aligner.select:
+            return plans, 0.0, 0.0
+        thumbs = [self.thumb(p.ref) for p in plans]
+        start = time.perf_counter()
+        live_thumb, _ = self.thumb(live)
+        keep = self.aligner.selected(kinds, [t for t, _ in thumbs], live_thumb)
+        return [plans[i] for i in keep], sum(ms for _, ms in thumbs), (time.perf_counter() - start) * 1000
 
     # -- the maps of each track -------------------------------------------------------
     def _taught(self, index: int) -> _ViewPlan:

@@ -26,6 +26,15 @@ method's confidence; one experience of five with a wrong offset is out-voted and
 
 With one view (``k=0`` and no experiences) the result is the inner method's own estimate,
 moved by that view's offset: nothing else changes.
+
+``select=M`` (default: none, every view is used) first ranks the place's experiences by a cheap
+whole-image similarity to the live image (:mod:`tralign.methods.similarity`: best normalised
+cross-correlation over horizontal shifts of small blurred grey thumbnails) and aligns only with
+the taught view (always kept: it is the reference frame) and the ``M`` most similar experiences
+(VT&R3's choice of experiences, Paton et al. IROS 2016). Neighbours are never dropped. With
+``M`` at least the number of experiences the result is exactly that of ``select`` unset. With
+``select`` set, :meth:`ExperienceAligner.prepare` keeps the image's thumbnail next to the inner
+method's preparation (:class:`Thumbed`).
 """
 
 from __future__ import annotations
@@ -77,6 +86,18 @@ class Views:
             raise ConfigError("a place needs at least one view (its taught image)")
 
 
+@dataclass(frozen=True)
+class Thumbed:
+    """An image prepared by the inner method together with its similarity thumbnail (``select``)."""
+
+    prepared: Any
+    thumb: Any
+
+
+def _unwrap(prepared: Any) -> Any:
+    return prepared.prepared if isinstance(prepared, Thumbed) else prepared
+
+
 class ExperienceAligner(Aligner):
     """The inner method against every view of a place, fused on one axis (module docstring)."""
 
@@ -88,6 +109,7 @@ class ExperienceAligner(Aligner):
         neighbour_weight: float = 0.5,
         neighbour_offsets: str = "aligned",
         agree_px: float = 35.0,
+        select: int | None = None,
     ):
         if isinstance(inner, Aligner):
             method, spec = inner, inner.name or type(inner).__name__
@@ -118,6 +140,7 @@ class ExperienceAligner(Aligner):
         self.neighbour_weight = float(neighbour_weight)
         self.neighbour_offsets = neighbour_offsets
         self.agree_px = float(agree_px)
+        self.select = _check_select(select)
         self.color = method.color
         self.name = "multi"
 
@@ -130,14 +153,31 @@ class ExperienceAligner(Aligner):
             "neighbour_weight": self.neighbour_weight,
             "neighbour_offsets": self.neighbour_offsets,
             "agree_px": self.agree_px,
-        }
+        } | ({} if self.select is None else {"select": self.select})  # unset: the config of runs made before select
 
     def prepare(self, img: np.ndarray) -> Any:
-        return self.inner.prepare(img)
+        if self.select is None:
+            return self.inner.prepare(img)
+        from tralign.methods.similarity import thumbnail
+
+        return Thumbed(self.inner.prepare(img), thumbnail(img))
+
+    def selected(self, kinds: list[str], thumbs: list[Any], live_thumb: Any) -> list[int]:
+        """Indices of the views to align with: all of them without ``select``; else every view that
+        is not an experience (the taught view, neighbours) and the ``select`` experiences whose
+        thumbnails are most similar to ``live_thumb`` (:func:`tralign.methods.similarity.rank`)."""
+        experiences = [i for i, kind in enumerate(kinds) if kind == "experience"]
+        if self.select is None or len(experiences) <= self.select:
+            return list(range(len(kinds)))
+        from tralign.methods.similarity import rank
+
+        chosen = {experiences[i] for i in rank(live_thumb, [thumbs[i] for i in experiences], self.select)}
+        return [i for i, kind in enumerate(kinds) if kind != "experience" or i in chosen]
 
     # -- one view ---------------------------------------------------------------------
     def member_estimates(self, view_prepared: Any, live_prepared: Any) -> list[Estimate]:
         """The engine members' estimates of ``x_live - x_view`` (one per member)."""
+        view_prepared, live_prepared = _unwrap(view_prepared), _unwrap(live_prepared)
         if self.engine is self.inner:
             return [m.compare(a, b) for m, a, b in zip(self.engine.members, view_prepared, live_prepared, strict=True)]
         return [self.inner.compare(view_prepared, live_prepared)]
@@ -148,8 +188,13 @@ class ExperienceAligner(Aligner):
 
     def compare(self, map_prepared: Any, live_prepared: Any) -> Estimate:
         if not isinstance(map_prepared, Views):
-            return self.inner.compare(map_prepared, live_prepared)
+            return self.inner.compare(_unwrap(map_prepared), _unwrap(live_prepared))
         views = map_prepared.views
+        if self.select is not None:
+            if not isinstance(live_prepared, Thumbed) or not all(isinstance(v.prepared, Thumbed) for v in views):
+                raise ConfigError("multi: with select, the views and the live image must be prepared by this aligner")
+            keep = self.selected([v.kind for v in views], [v.prepared.thumb for v in views], live_prepared.thumb)
+            views = tuple(views[i] for i in keep)
         return self.combine(views, [self.member_estimates(v.prepared, live_prepared) for v in views])
 
     # -- all views --------------------------------------------------------------------
@@ -279,6 +324,20 @@ def fuse_evidence(
     view.weights = w
     view.member_specs = list(labels) if labels is not None else [f"view{i}" for i in range(len(estimates))]
     return view.fuse([shifted_estimate(e, float(o)) for e, o in zip(estimates, offsets, strict=True)])
+
+
+def _check_select(select: Any) -> int | None:
+    """``select`` as a whole number >= 0 (None: every view)."""
+    if select is None:
+        return None
+    if not isinstance(select, bool) and isinstance(select, (int, float, str)):
+        try:
+            value = float(select)
+        except ValueError:
+            value = -1.0
+        if value >= 0 and value == int(value):
+            return int(value)
+    raise ConfigError(f"multi: select must be a whole number >= 0 (experiences kept besides the taught view), not {select!r}")
 
 
 def _build_inner(spec: str) -> tuple[str, Aligner]:

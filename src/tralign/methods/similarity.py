@@ -1,0 +1,73 @@
+"""A cheap whole-image similarity for choosing which experiences of a place to align with (issue 22).
+
+``multi:inner=SPEC,select=M`` (VT&R3-style, Paton et al. IROS 2016) aligns the live image only
+with the taught view and the ``M`` experiences most similar to it. The similarity is the best
+normalised cross-correlation over horizontal shifts of small blurred grey thumbnails:
+
+* :func:`thumbnail`: grey, Gaussian blur, area-resized to :data:`THUMB_WIDTH` px wide (height in
+  proportion), zero mean and unit variance;
+* :func:`similarity`: for every shift ``s`` of at most :data:`MAX_SHIFT_FRACTION` of the width, the
+  Pearson correlation of the overlapping columns; the best of them (in ``[-1, 1]``).
+
+Both are deterministic (no randomness, fixed sizes), and :func:`rank` breaks ties by the
+views' order. The shift search makes the score insensitive to the heading error that the inner
+method is there to measure; the blur and the small size make it a judge of appearance
+(lighting, season), not of detail. A few milliseconds per view.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
+THUMB_WIDTH = 64
+MAX_SHIFT_FRACTION = 0.25
+
+
+def thumbnail(img: np.ndarray) -> np.ndarray:
+    """``img`` (grey or BGR, any size) as a standardised ``THUMB_WIDTH``-wide float32 thumbnail."""
+    import cv2
+    import numpy as np
+
+    grey = img if img.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_BGR2GRAY)
+    grey = np.asarray(grey, dtype=np.float32)
+    h, w = grey.shape
+    height = max(2, round(h * THUMB_WIDTH / max(w, 1)))
+    blurred = cv2.GaussianBlur(grey, (0, 0), sigmaX=max(w / THUMB_WIDTH / 2, 0.5))
+    small = cv2.resize(blurred, (THUMB_WIDTH, height), interpolation=cv2.INTER_AREA).astype(np.float64)
+    small -= small.mean()
+    std = small.std()
+    return (small / std if std > 0 else small).astype(np.float32)
+
+
+def similarity(a: np.ndarray, b: np.ndarray) -> float:
+    """The best Pearson correlation of thumbnails ``a`` and ``b`` over horizontal shifts of at most
+    ``MAX_SHIFT_FRACTION`` of the width (``b`` moved by ``s`` columns); symmetric in ``a`` and ``b``."""
+    import numpy as np
+
+    if a.shape != b.shape:
+        raise ValueError(f"thumbnails of different shapes {a.shape} and {b.shape}")
+    w = a.shape[1]
+    best = -1.0
+    limit = int(w * MAX_SHIFT_FRACTION)
+    for s in range(-limit, limit + 1):
+        x = a[:, max(0, s) : w + min(0, s)].astype(np.float64).ravel()
+        y = b[:, max(0, -s) : w + min(0, -s)].astype(np.float64).ravel()
+        x = x - x.mean()
+        y = y - y.mean()
+        norm = float(np.sqrt((x * x).sum() * (y * y).sum()))
+        if norm > 0:
+            best = max(best, float((x * y).sum()) / norm)
+    return best
+
+
+def rank(live: np.ndarray, views: list[np.ndarray], keep: int) -> list[int]:
+    """Indices of the ``keep`` views most similar to ``live``, in the views' own order (ties: the earlier view)."""
+    scores = [similarity(live, v) for v in views]
+    order = sorted(range(len(views)), key=lambda i: (-scores[i], i))
+    return sorted(order[: max(int(keep), 0)])
+
+
+__all__ = ["MAX_SHIFT_FRACTION", "THUMB_WIDTH", "rank", "similarity", "thumbnail"]
