@@ -7,11 +7,15 @@ experiences, session 12 live), one thread, the variants interleaved frame by fra
 of ``--repeat`` frames each and the ratio to the single pair measured in the same run.
 
     python benchmarks/experience_cost.py --method fuse --views 1,3,6,11 --json docs/results/bench-experience-cost.json
+
+``--select 2`` adds ``multi:...,select=2`` on the largest place: the live frame's thumbnail, the
+ranking of the experiences and the comparisons with the taught view and the 2 chosen ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -25,6 +29,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--method", default="fuse")
     parser.add_argument("--views", default="1,3,6,11", help="views per place (1 = the taught image alone)")
+    parser.add_argument("--select", default="", help="also multi with select=M on the largest place (comma-separated M)")
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
@@ -33,7 +38,8 @@ def main(argv: list[str] | None = None) -> dict:
     from tralign.evaluation.executors import pin_threads
     from tralign.images import load_image
     from tralign.methods import make_method
-    from tralign.methods.experience import ExperienceAligner, View, Views
+    from tralign.methods.experience import ExperienceAligner, Thumbed, View, Views
+    from tralign.methods.similarity import thumbnail
 
     pin_threads(1)
     single = make_method(args.method)
@@ -48,16 +54,26 @@ def main(argv: list[str] | None = None) -> dict:
         for n in counts
     }
 
-    samples: dict[str, list[tuple[float, float]]] = {"single pair": []} | {f"multi, {n} views": [] for n in counts}
+    variants: dict[str, tuple[ExperienceAligner, Views]] = {f"multi, {n} views": (multi, places[n]) for n in counts}
+    top = max(counts)
+    for m in [int(v) for v in args.select.split(",") if v]:
+        thumbed = Views(
+            tuple(
+                dataclasses.replace(v, prepared=Thumbed(v.prepared, thumbnail(images[i])))
+                for i, v in enumerate(places[top].views)
+            )
+        )
+        variants[f"multi, {top} views, select={m}"] = (ExperienceAligner(inner=single, select=m), thumbed)
+    samples: dict[str, list[tuple[float, float]]] = {"single pair": []} | {name: [] for name in variants}
     single.compare(prepared[0], single.prepare(live_img))  # warm-up: lazy model loading is not a frame's cost
     for _ in range(args.repeat):  # interleaved: a load spike hits every variant
         for name in samples:
             start, cpu = time.perf_counter(), time.thread_time()
-            live = single.prepare(live_img)
             if name == "single pair":
-                single.compare(prepared[0], live)
+                single.compare(prepared[0], single.prepare(live_img))
             else:
-                multi.compare(places[int(name.split(", ")[1].split()[0])], live)
+                aligner, place = variants[name]
+                aligner.compare(place, aligner.prepare(live_img))
             samples[name].append(((time.perf_counter() - start) * 1000, (time.thread_time() - cpu) * 1000))
     base = median([ms for ms, _ in samples["single pair"]])
     rows = []

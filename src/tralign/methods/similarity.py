@@ -4,8 +4,8 @@
 with the taught view and the ``M`` experiences most similar to it. The similarity is the best
 normalised cross-correlation over horizontal shifts of small blurred grey thumbnails:
 
-* :func:`thumbnail`: grey, Gaussian blur, area-resized to :data:`THUMB_WIDTH` px wide (height in
-  proportion), zero mean and unit variance;
+* :func:`thumbnail`: grey, area-resized to :data:`THUMB_WIDTH` px wide (height in proportion),
+  Gaussian blur (sigma 1 thumbnail px), zero mean and unit variance;
 * :func:`similarity`: for every shift ``s`` of at most :data:`MAX_SHIFT_FRACTION` of the width, the
   Pearson correlation of the overlapping columns; the best of them (in ``[-1, 1]``).
 
@@ -35,8 +35,10 @@ def thumbnail(img: np.ndarray) -> np.ndarray:
     grey = np.asarray(grey, dtype=np.float32)
     h, w = grey.shape
     height = max(2, round(h * THUMB_WIDTH / max(w, 1)))
-    blurred = cv2.GaussianBlur(grey, (0, 0), sigmaX=max(w / THUMB_WIDTH / 2, 0.5))
-    small = cv2.resize(blurred, (THUMB_WIDTH, height), interpolation=cv2.INTER_AREA).astype(np.float64)
+    # area averaging is the anti-aliasing; the blur on the thumbnail (cheap: 64 px wide) smooths
+    # what is left of texture, so appearance (light, season) decides and not detail
+    small = cv2.resize(grey, (THUMB_WIDTH, height), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigmaX=1.0).astype(np.float64)
     small -= small.mean()
     std = small.std()
     return (small / std if std > 0 else small).astype(np.float32)
