@@ -193,3 +193,19 @@ def test_select_0_is_the_taught_view_alone_and_needs_views_it_prepared(wide: np.
     for bad in ("-1", "1.5", "x"):
         with pytest.raises(ConfigError, match="select"):
             make_method(f"multi:inner=star-brief,select={bad}")
+
+
+def test_select_by_recent_keeps_the_last_experiences_whatever_they_look_like(wide: np.ndarray) -> None:
+    aligner = make_method("multi:inner=grief-star-brief,select=1,select_by=recent")
+    views = list(views_of(aligner, wide, {"a": (60, 60.0)}).views)
+    views.append(View(aligner.prepare(other_scene(0)), 0.0, 1.0, "experience", "other"))
+    est = aligner.compare(Views(tuple(views)), aligner.prepare(crop(wide, 20)))
+    assert [v["label"] for v in est.info["views"]] == ["taught", "other"]  # the latest, though least similar
+    assert est.shift == pytest.approx(20, abs=1.5)  # the taught view still carries it
+    similar = make_method("multi:inner=grief-star-brief,select=1")
+    assert [v["label"] for v in similar.compare(Views(tuple(views)), similar.prepare(crop(wide, 20))).info["views"]] == [
+        "taught",
+        "a",
+    ]
+    with pytest.raises(ConfigError, match="select_by"):
+        make_method("multi:inner=star-brief,select=1,select_by=random")

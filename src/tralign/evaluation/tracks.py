@@ -237,6 +237,8 @@ class GroupRun:
         kinds = [p.kind for p in plans]
         if self.aligner.select is None or kinds.count("experience") <= self.aligner.select:
             return plans, 0.0, 0.0
+        if self.aligner.select_by == "recent":  # the control needs no thumbnails
+            return [plans[i] for i in self.aligner.selected(kinds, [None] * len(plans), None)], 0.0, 0.0
         thumbs = [self.thumb(p.ref) for p in plans]
         start = time.perf_counter()
         live_thumb, _ = self.thumb(live)

@@ -58,6 +58,8 @@ if TYPE_CHECKING:
 
 WEIGHTINGS = ("confidence", "equal")
 NEIGHBOUR_OFFSETS = ("aligned", "zero")
+#: how ``select`` ranks experiences: the similarity to the live image, or (a control) the most recent
+SELECT_BY = ("similarity", "recent")
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,7 @@ class ExperienceAligner(Aligner):
         neighbour_offsets: str = "aligned",
         agree_px: float = 35.0,
         select: int | None = None,
+        select_by: str = "similarity",
     ):
         if isinstance(inner, Aligner):
             method, spec = inner, inner.name or type(inner).__name__
@@ -141,6 +144,9 @@ class ExperienceAligner(Aligner):
         self.neighbour_offsets = neighbour_offsets
         self.agree_px = float(agree_px)
         self.select = _check_select(select)
+        if select_by not in SELECT_BY:
+            raise ConfigError(f"multi: select_by must be one of {', '.join(SELECT_BY)}, not {select_by!r}")
+        self.select_by = select_by
         self.color = method.color
         self.name = "multi"
 
@@ -153,7 +159,7 @@ class ExperienceAligner(Aligner):
             "neighbour_weight": self.neighbour_weight,
             "neighbour_offsets": self.neighbour_offsets,
             "agree_px": self.agree_px,
-        } | ({} if self.select is None else {"select": self.select})  # unset: the config of runs made before select
+        } | ({} if self.select is None else {"select": self.select, "select_by": self.select_by})  # unset: as before select
 
     def prepare(self, img: np.ndarray) -> Any:
         if self.select is None:
@@ -165,13 +171,17 @@ class ExperienceAligner(Aligner):
     def selected(self, kinds: list[str], thumbs: list[Any], live_thumb: Any) -> list[int]:
         """Indices of the views to align with: all of them without ``select``; else every view that
         is not an experience (the taught view, neighbours) and the ``select`` experiences whose
-        thumbnails are most similar to ``live_thumb`` (:func:`tralign.methods.similarity.rank`)."""
+        thumbnails are most similar to ``live_thumb`` (:func:`tralign.methods.similarity.rank`), or
+        with ``select_by=recent`` the last ``select`` experiences (views in time order; a control)."""
         experiences = [i for i, kind in enumerate(kinds) if kind == "experience"]
         if self.select is None or len(experiences) <= self.select:
             return list(range(len(kinds)))
         from tralign.methods.similarity import rank
 
-        chosen = {experiences[i] for i in rank(live_thumb, [thumbs[i] for i in experiences], self.select)}
+        if self.select_by == "recent":
+            chosen = set(experiences[len(experiences) - self.select :])
+        else:
+            chosen = {experiences[i] for i in rank(live_thumb, [thumbs[i] for i in experiences], self.select)}
         return [i for i, kind in enumerate(kinds) if kind != "experience" or i in chosen]
 
     # -- one view ---------------------------------------------------------------------
