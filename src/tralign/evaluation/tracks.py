@@ -22,6 +22,9 @@ the same traversal, each with ``neighbour_weight ** steps`` as its base weight a
 ``neighbour_offsets=aligned`` (default), its offset ``x_neighbour - x_taught`` estimated by
 aligning it against the taught image (map against map, as a robot can when it is taught).
 
+With ``multi``'s ``select=M`` every map above (and every map that builds an offset) keeps its
+taught view and the ``M`` experiences chosen by the aligner (``ExperienceAligner.selected``).
+
 In every track an image byte-identical to the live image is never a view. Ground truth is
 never read: the aligner sees images and offsets only, and ``gt`` enters each row after its
 estimate (tests/test_tracks.py replaces it by NaN and checks identical estimates).

@@ -31,7 +31,8 @@ moved by that view's offset: nothing else changes.
 whole-image similarity to the live image (:mod:`tralign.methods.similarity`: best normalised
 cross-correlation over horizontal shifts of small blurred grey thumbnails) and aligns only with
 the taught view (always kept: it is the reference frame) and the ``M`` most similar experiences
-(VT&R3's choice of experiences, Paton et al. IROS 2016). Neighbours are never dropped. With
+(VT&R3's choice of experiences, Paton et al. IROS 2016); ``select_by=recent`` keeps the
+``M`` latest experiences instead (a control). Neighbours are never dropped. With
 ``M`` at least the number of experiences the result is exactly that of ``select`` unset. With
 ``select`` set, :meth:`ExperienceAligner.prepare` keeps the image's thumbnail next to the inner
 method's preparation (:class:`Thumbed`).
@@ -50,6 +51,7 @@ from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.fusion import FusedAligner
 from tralign.methods.preset import Preset, signature_defaults
+from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
 from tralign.types import Estimate
 
@@ -58,8 +60,6 @@ if TYPE_CHECKING:
 
 WEIGHTINGS = ("confidence", "equal")
 NEIGHBOUR_OFFSETS = ("aligned", "zero")
-#: how ``select`` ranks experiences: the similarity to the live image, or (a control) the most recent
-SELECT_BY = ("similarity", "recent")
 
 
 @dataclass(frozen=True)
@@ -143,10 +143,7 @@ class ExperienceAligner(Aligner):
         self.neighbour_weight = float(neighbour_weight)
         self.neighbour_offsets = neighbour_offsets
         self.agree_px = float(agree_px)
-        self.select = _check_select(select)
-        if select_by not in SELECT_BY:
-            raise ConfigError(f"multi: select_by must be one of {', '.join(SELECT_BY)}, not {select_by!r}")
-        self.select_by = select_by
+        self.select, self.select_by = check_select(select, select_by)
         self.color = method.color
         self.name = "multi"
 
@@ -173,16 +170,7 @@ class ExperienceAligner(Aligner):
         is not an experience (the taught view, neighbours) and the ``select`` experiences whose
         thumbnails are most similar to ``live_thumb`` (:func:`tralign.methods.similarity.rank`), or
         with ``select_by=recent`` the last ``select`` experiences (views in time order; a control)."""
-        experiences = [i for i, kind in enumerate(kinds) if kind == "experience"]
-        if self.select is None or len(experiences) <= self.select:
-            return list(range(len(kinds)))
-        from tralign.methods.similarity import rank
-
-        if self.select_by == "recent":
-            chosen = set(experiences[len(experiences) - self.select :])
-        else:
-            chosen = {experiences[i] for i in rank(live_thumb, [thumbs[i] for i in experiences], self.select)}
-        return [i for i, kind in enumerate(kinds) if kind != "experience" or i in chosen]
+        return choose(kinds, thumbs, live_thumb, self.select, self.select_by)
 
     # -- one view ---------------------------------------------------------------------
     def member_estimates(self, view_prepared: Any, live_prepared: Any) -> list[Estimate]:
@@ -334,20 +322,6 @@ def fuse_evidence(
     view.weights = w
     view.member_specs = list(labels) if labels is not None else [f"view{i}" for i in range(len(estimates))]
     return view.fuse([shifted_estimate(e, float(o)) for e, o in zip(estimates, offsets, strict=True)])
-
-
-def _check_select(select: Any) -> int | None:
-    """``select`` as a whole number >= 0 (None: every view)."""
-    if select is None:
-        return None
-    if not isinstance(select, bool) and isinstance(select, (int, float, str)):
-        try:
-            value = float(select)
-        except ValueError:
-            value = -1.0
-        if value >= 0 and value == int(value):
-            return int(value)
-    raise ConfigError(f"multi: select must be a whole number >= 0 (experiences kept besides the taught view), not {select!r}")
 
 
 def _build_inner(spec: str) -> tuple[str, Aligner]:

@@ -17,13 +17,17 @@ method is there to measure; the blur and the small size make it a judge of appea
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+from tralign.errors import ConfigError
 
 if TYPE_CHECKING:
     import numpy as np
 
 THUMB_WIDTH = 64
 MAX_SHIFT_FRACTION = 0.25
+#: how ``select`` ranks experiences: the similarity to the live image, or (a control) the most recent
+SELECT_BY = ("similarity", "recent")
 
 
 def thumbnail(img: np.ndarray) -> np.ndarray:
@@ -72,4 +76,35 @@ def rank(live: np.ndarray, views: list[np.ndarray], keep: int) -> list[int]:
     return sorted(order[: max(int(keep), 0)])
 
 
-__all__ = ["MAX_SHIFT_FRACTION", "THUMB_WIDTH", "rank", "similarity", "thumbnail"]
+def choose(kinds: list[str], thumbs: list[Any], live_thumb: Any, keep: int | None, by: str = "similarity") -> list[int]:
+    """Indices of the views to align with, in their order: all of them when ``keep`` is None; else
+    every view that is not an ``experience`` (the taught view, neighbours) and the ``keep``
+    experiences whose thumbnails are most similar to ``live_thumb`` (:func:`rank`), or with
+    ``by="recent"`` the last ``keep`` experiences (views in time order; ``thumbs`` unused)."""
+    experiences = [i for i, kind in enumerate(kinds) if kind == "experience"]
+    if keep is None or len(experiences) <= keep:
+        return list(range(len(kinds)))
+    if by == "recent":
+        chosen = set(experiences[len(experiences) - keep :])
+    else:
+        chosen = {experiences[i] for i in rank(live_thumb, [thumbs[i] for i in experiences], keep)}
+    return [i for i, kind in enumerate(kinds) if kind != "experience" or i in chosen]
+
+
+def check_select(select: Any, by: str = "similarity") -> tuple[int | None, str]:
+    """``multi``'s ``select`` as a whole number >= 0 (None: every view) and a valid ``select_by``."""
+    if by not in SELECT_BY:
+        raise ConfigError(f"multi: select_by must be one of {', '.join(SELECT_BY)}, not {by!r}")
+    if select is None:
+        return None, by
+    if not isinstance(select, bool) and isinstance(select, (int, float, str)):
+        try:
+            value = float(select)
+        except ValueError:
+            value = -1.0
+        if value >= 0 and value == int(value):
+            return int(value), by
+    raise ConfigError(f"multi: select must be a whole number >= 0 (experiences kept besides the taught view), not {select!r}")
+
+
+__all__ = ["MAX_SHIFT_FRACTION", "SELECT_BY", "THUMB_WIDTH", "check_select", "choose", "rank", "similarity", "thumbnail"]
