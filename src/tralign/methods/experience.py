@@ -26,6 +26,16 @@ method's confidence; one experience of five with a wrong offset is out-voted and
 
 With one view (``k=0`` and no experiences) the result is the inner method's own estimate,
 moved by that view's offset: nothing else changes.
+
+``select=M`` (default: none, every view is used) first ranks the place's experiences by a cheap
+whole-image similarity to the live image (:mod:`tralign.methods.similarity`: best normalised
+cross-correlation over horizontal shifts of small blurred grey thumbnails) and aligns only with
+the taught view (always kept: it is the reference frame) and the ``M`` most similar experiences
+(VT&R3's choice of experiences, Paton et al. IROS 2016); ``select_by=recent`` keeps the
+``M`` latest experiences instead (a control). Neighbours are never dropped. With
+``M`` at least the number of experiences the result is exactly that of ``select`` unset. With
+``select`` set, :meth:`ExperienceAligner.prepare` keeps the image's thumbnail next to the inner
+method's preparation (:class:`Thumbed`).
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.fusion import FusedAligner
 from tralign.methods.preset import Preset, signature_defaults
+from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
 from tralign.types import Estimate
 
@@ -77,6 +88,18 @@ class Views:
             raise ConfigError("a place needs at least one view (its taught image)")
 
 
+@dataclass(frozen=True)
+class Thumbed:
+    """An image prepared by the inner method together with its similarity thumbnail (``select``)."""
+
+    prepared: Any
+    thumb: Any
+
+
+def _unwrap(prepared: Any) -> Any:
+    return prepared.prepared if isinstance(prepared, Thumbed) else prepared
+
+
 class ExperienceAligner(Aligner):
     """The inner method against every view of a place, fused on one axis (module docstring)."""
 
@@ -88,6 +111,8 @@ class ExperienceAligner(Aligner):
         neighbour_weight: float = 0.5,
         neighbour_offsets: str = "aligned",
         agree_px: float = 35.0,
+        select: int | None = None,
+        select_by: str = "similarity",
     ):
         if isinstance(inner, Aligner):
             method, spec = inner, inner.name or type(inner).__name__
@@ -118,6 +143,7 @@ class ExperienceAligner(Aligner):
         self.neighbour_weight = float(neighbour_weight)
         self.neighbour_offsets = neighbour_offsets
         self.agree_px = float(agree_px)
+        self.select, self.select_by = check_select(select, select_by)
         self.color = method.color
         self.name = "multi"
 
@@ -130,14 +156,26 @@ class ExperienceAligner(Aligner):
             "neighbour_weight": self.neighbour_weight,
             "neighbour_offsets": self.neighbour_offsets,
             "agree_px": self.agree_px,
-        }
+        } | ({} if self.select is None else {"select": self.select, "select_by": self.select_by})  # unset: as before select
 
     def prepare(self, img: np.ndarray) -> Any:
-        return self.inner.prepare(img)
+        if self.select is None:
+            return self.inner.prepare(img)
+        from tralign.methods.similarity import thumbnail
+
+        return Thumbed(self.inner.prepare(img), thumbnail(img))
+
+    def selected(self, kinds: list[str], thumbs: list[Any], live_thumb: Any) -> list[int]:
+        """Indices of the views to align with: all of them without ``select``; else every view that
+        is not an experience (the taught view, neighbours) and the ``select`` experiences whose
+        thumbnails are most similar to ``live_thumb`` (:func:`tralign.methods.similarity.rank`), or
+        with ``select_by=recent`` the last ``select`` experiences (views in time order; a control)."""
+        return choose(kinds, thumbs, live_thumb, self.select, self.select_by)
 
     # -- one view ---------------------------------------------------------------------
     def member_estimates(self, view_prepared: Any, live_prepared: Any) -> list[Estimate]:
         """The engine members' estimates of ``x_live - x_view`` (one per member)."""
+        view_prepared, live_prepared = _unwrap(view_prepared), _unwrap(live_prepared)
         if self.engine is self.inner:
             return [m.compare(a, b) for m, a, b in zip(self.engine.members, view_prepared, live_prepared, strict=True)]
         return [self.inner.compare(view_prepared, live_prepared)]
@@ -148,8 +186,13 @@ class ExperienceAligner(Aligner):
 
     def compare(self, map_prepared: Any, live_prepared: Any) -> Estimate:
         if not isinstance(map_prepared, Views):
-            return self.inner.compare(map_prepared, live_prepared)
+            return self.inner.compare(_unwrap(map_prepared), _unwrap(live_prepared))
         views = map_prepared.views
+        if self.select is not None:
+            if not isinstance(live_prepared, Thumbed) or not all(isinstance(v.prepared, Thumbed) for v in views):
+                raise ConfigError("multi: with select, the views and the live image must be prepared by this aligner")
+            keep = self.selected([v.kind for v in views], [v.prepared.thumb for v in views], live_prepared.thumb)
+            views = tuple(views[i] for i in keep)
         return self.combine(views, [self.member_estimates(v.prepared, live_prepared) for v in views])
 
     # -- all views --------------------------------------------------------------------
