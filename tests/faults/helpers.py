@@ -75,3 +75,13 @@ def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str, str]:
     out, err = capsys.readouterr()
     assert "Traceback" not in err
     return exit_info.value.code or 0, out, err
+
+
+def alias_bomb(tail: str) -> str:
+    """A YAML "billion laughs" document: nine levels of aliases, each repeating the one before nine
+    times (9**9 items once expanded), then ``tail`` pointing at the last level (``*i``)."""
+    return (
+        "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
+        + "".join(f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
+        + tail
+    )

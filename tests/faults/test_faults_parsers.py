@@ -12,7 +12,7 @@ import sys
 
 import cv2
 import pytest
-from helpers import sample_images
+from helpers import alias_bomb, sample_images
 
 from conftest import textured_image
 from tralign.datasets import open_dataset
@@ -84,11 +84,7 @@ def test_evaluate_survives_a_hostile_image_in_a_manifest(tmp_path):
     assert "input error" in run.stderr and "bomb.yaml" in run.stderr
 
 
-LAUGHS = (
-    "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
-    + "".join(f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
-    + "pairs: *i\n"
-)
+LAUGHS = alias_bomb("pairs: *i\n")
 
 
 def test_billion_laughs_manifest_is_refused_quickly(tmp_path):

@@ -11,7 +11,7 @@ import textwrap
 import cv2
 import numpy as np
 import pytest
-from helpers import run_bounded, sample_images, tralign_bounded, write_csv
+from helpers import alias_bomb, run_bounded, sample_images, tralign_bounded, write_csv
 
 from tralign.datasets import sample_path
 from tralign.errors import ConfigError, DataError
@@ -120,11 +120,7 @@ def test_a_fifo_as_ground_truth_is_a_loader_problem_not_a_hang(tmp_path):
 
 # --- item 4: alias bombs in experiment files -----------------------------------------------
 
-LAUGHS = (
-    "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
-    + "".join(f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n" for i in range(8))
-    + "datasets: [x]\nout: run\nmethods: *i\n"
-)
+LAUGHS = alias_bomb("datasets: [x]\nout: run\nmethods: *i\n")
 
 
 def test_an_alias_bomb_in_an_experiment_file_is_refused_at_once(tmp_path):

@@ -19,6 +19,7 @@ import multiprocessing
 import os
 import traceback
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from hypothesis import HealthCheck, settings
@@ -148,3 +149,15 @@ class Sandbox:
             if self._process.is_alive():
                 self._process.kill()
                 self._process.join(5)
+
+
+def sample_run(folder: Path, n_pairs: int, methods: list[str]) -> Path:
+    """A finished run of ``methods`` on the first ``n_pairs`` pairs of the bundled sample, in ``folder/run``."""
+    from dataclasses import replace
+
+    from tralign.datasets import open_dataset, sample_path
+    from tralign.evaluation.runner import evaluate
+
+    ds = open_dataset(sample_path())
+    evaluate([replace(ds, pairs=ds.pairs[:n_pairs])], methods, folder / "run")
+    return folder / "run"

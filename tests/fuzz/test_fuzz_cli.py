@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fuzz.fuzzing import fuzz_settings
+from fuzz.fuzzing import fuzz_settings, sample_run
 from tralign.datasets import sample_path
 from tralign.evaluation.executors import max_workers
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
@@ -33,15 +33,7 @@ numbers = st.one_of(
 
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory):
-    from dataclasses import replace
-
-    from tralign.datasets import open_dataset
-    from tralign.evaluation.runner import evaluate
-
-    tmp = tmp_path_factory.mktemp("fuzz-cli")
-    ds = open_dataset(sample_path())
-    evaluate([replace(ds, pairs=ds.pairs[:4])], ["phase-correlation", "orb"], tmp / "run")
-    return tmp / "run"
+    return sample_run(tmp_path_factory.mktemp("fuzz-cli"), 4, ["phase-correlation", "orb"])
 
 
 def _strict_json(text: str):

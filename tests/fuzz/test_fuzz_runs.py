@@ -18,21 +18,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fuzz.fuzzing import fuzz_settings
+from fuzz.fuzzing import fuzz_settings, sample_run
 from tralign.evaluation.store import COLUMNS
 
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
-    from tralign.datasets import open_dataset, sample_path
-    from tralign.evaluation.runner import evaluate
-
-    tmp = tmp_path_factory.mktemp("fuzz-run")
-    ds = open_dataset(sample_path())
-    from dataclasses import replace
-
-    evaluate([replace(ds, pairs=ds.pairs[:3])], ["orb", "phase-correlation"], tmp / "run")
-    return tmp / "run"
+    return sample_run(tmp_path_factory.mktemp("fuzz-run"), 3, ["orb", "phase-correlation"])
 
 
 column_values = st.one_of(
