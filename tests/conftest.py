@@ -5,6 +5,7 @@ the reason shown, when the sets are not there."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -17,6 +18,12 @@ REPO = Path(__file__).resolve().parents[1]
 DATA_ROOT = data_root(shared=REPO.parent / "shared" / "data")
 
 cv2.setNumThreads(1)
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # a pytest-xdist worker starts with COLUMNS=80 and LINES=24 set, which would fix the CLI's console
+    # at 80 columns for good (created at import); a serial run has neither: let both behave alike
+    for name in ("COLUMNS", "LINES"):
+        os.environ.pop(name, None)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from typer.testing import CliRunner
 
@@ -19,14 +20,15 @@ def test_train_help_lists_the_training_options():
         assert option in result.output
 
 
-def test_train_with_zero_epochs_saves_an_untrained_model_and_says_so(tmp_path):
+def test_train_with_zero_epochs_saves_an_untrained_model_and_says_so(tmp_path, monkeypatch):
     data = write_shifted_seasons(tmp_path / "ds", [30, -40, 80])
-    result = runner.invoke(
-        app, ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(tmp_path / "m")]
-    )
+    args = ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(tmp_path / "m")]
+    # the command line is read from sys.argv, which CliRunner leaves as pytest's (a pytest-xdist worker has none)
+    monkeypatch.setattr(sys, "argv", ["tralign", *args])
+    result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     meta = json.loads((tmp_path / "m" / "training.json").read_text())
-    assert meta["trained_on"].startswith("nothing") and meta["command"].startswith("tralign ")
+    assert meta["trained_on"].startswith("nothing") and meta["command"] == " ".join(["tralign", *args])
 
 
 def test_export_writes_onnx(tmp_path):

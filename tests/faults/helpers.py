@@ -70,6 +70,9 @@ def tralign_bounded(*args: object, memory_bytes: int = 3 << 30, timeout: float =
 def tralign(monkeypatch, capsys, *args: object) -> tuple[int, str, str]:
     """Run the command line in this process: its exit status, stdout and stderr (never a traceback)."""
     monkeypatch.setattr(sys, "argv", ["tralign", *map(str, args)])
+    # as run_bounded: messages are not wrapped at 80 columns, which would split a long temporary path
+    # (pytest-xdist's are longer) and the file name the test looks for
+    monkeypatch.setenv("COLUMNS", "1000")
     with pytest.raises(SystemExit) as exit_info:
         main()
     out, err = capsys.readouterr()

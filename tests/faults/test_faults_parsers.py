@@ -24,7 +24,7 @@ DEPTH = 50_000  # far past the depth at which OpenCV 4.x overflows its stack
 
 
 def _tralign(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "1000"}  # no wrapped path: see helpers.run_bounded
     return subprocess.run(
         [sys.executable, "-m", "tralign.cli.main", *args], capture_output=True, text=True, timeout=timeout, env=env
     )
