@@ -4,25 +4,37 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import shifted_pair
+from conftest import shifted_pair, textured_image
 from tralign.methods import METHODS
+
+
+def _slow(name: str) -> bool:
+    return getattr(METHODS.get(name), "slow", False)
 
 
 def _case(name: str) -> object:
     # methods whose networks take seconds per image on a CPU (ALIKED, DISK) run with -m slow
-    return pytest.param(name, marks=pytest.mark.slow) if getattr(METHODS.get(name), "slow", False) else name
+    return pytest.param(name, marks=pytest.mark.slow) if _slow(name) else name
+
+
+@pytest.fixture(scope="module")
+def small_texture():
+    """The texture at the same scale (same blob sizes), half its height: a slow network's pairs
+    are 512 x 192 crops instead of 1024 x 384, about 2x quicker; the shifts stay well inside."""
+    return textured_image(width=700, height=192)
 
 
 @pytest.mark.parametrize("name", [_case(name) for name in METHODS.names()])
-def test_every_method_recovers_a_known_shift(name, texture):
+def test_every_method_recovers_a_known_shift(name, texture, small_texture):
     from tralign.methods import make_method
 
     try:
         aligner = make_method(name)
     except ImportError as err:  # an optional dependency (e.g. a pretrained-weights package)
         pytest.skip(f"{name}: {err}")
+    base, width = (small_texture, 512) if _slow(name) else (texture, 1024)
     for shift in (-37, 23):
-        map_img, live_img = shifted_pair(shift, base=texture)
+        map_img, live_img = shifted_pair(shift, width=width, base=base)
         estimate = aligner.align(map_img, live_img)
         assert estimate.shift is not None, f"{name}: no estimate ({estimate.reason})"
         # a method whose curve is quantised coarsely may declare a wider sub-pixel tolerance

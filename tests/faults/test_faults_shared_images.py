@@ -31,22 +31,35 @@ def _available_methods() -> list[str]:
     return names
 
 
-@pytest.fixture
-def repeated_pair_manifest(tmp_path):
-    (a_map, a_live), (_, b_live) = sample_images(tmp_path, n=2, scale=0.5)
+def _repeated_pair_manifest(folder):
+    (a_map, a_live), (_, b_live) = sample_images(folder, n=2, scale=0.5)
     rows = [
         {"id": "first", "map": a_map, "live": a_live, "gt": 0},
         {"id": "reuse-map", "map": a_map, "live": b_live, "gt": 0},
         {"id": "again", "map": a_map, "live": a_live, "gt": 0},
     ]
-    return write_csv(tmp_path / "pairs.csv", rows)
+    return write_csv(folder / "pairs.csv", rows)
+
+
+@pytest.fixture
+def repeated_pair_manifest(tmp_path):
+    return _repeated_pair_manifest(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    """Every method on the repeated-pair manifest, serially: both slow tests below read this one run
+    (the same call each of them made before), its manifest and the methods it ran."""
+    folder = tmp_path_factory.mktemp("shared-images")
+    manifest, methods = _repeated_pair_manifest(folder), _available_methods()
+    evaluate([open_dataset(manifest)], methods, folder / "serial")
+    return manifest, methods, load_results(folder / "serial")
 
 
 @pytest.mark.slow
-def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(repeated_pair_manifest, tmp_path):
-    methods = _available_methods()
-    evaluate([open_dataset(repeated_pair_manifest)], methods, tmp_path / "run")
-    frame = load_results(tmp_path / "run").sort_values("method")
+def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(serial_run):
+    _, methods, frame = serial_run
+    frame = frame.sort_values("method")
     first = frame[frame["pair_id"] == "first"].set_index("method")[COLUMNS[1:]]
     again = frame[frame["pair_id"] == "again"].set_index("method")[COLUMNS[1:]]
     assert len(first) == len(methods)
@@ -55,13 +68,11 @@ def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(repeated_pair_
 
 
 @pytest.mark.slow
-def test_serial_and_two_jobs_agree_for_every_method(repeated_pair_manifest, tmp_path):
-    methods = _available_methods()
-    ds = open_dataset(repeated_pair_manifest)
-    evaluate([ds], methods, tmp_path / "serial")
-    evaluate([ds], methods, tmp_path / "parallel", jobs=2)
+def test_serial_and_two_jobs_agree_for_every_method(serial_run, tmp_path):
+    manifest, methods, serial = serial_run
+    evaluate([open_dataset(manifest)], methods, tmp_path / "parallel", jobs=2)
     key = ["method", "pair_id"]
-    serial = load_results(tmp_path / "serial").sort_values(key).reset_index(drop=True)
+    serial = serial.sort_values(key).reset_index(drop=True)
     parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
     assert serial[key + COLUMNS[1:]].equals(parallel[key + COLUMNS[1:]])
 
