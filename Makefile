@@ -25,10 +25,13 @@ demo: install
 	$(BIN)/tralign demo
 	@echo "tralign is installed in $(VENV): run '. $(VENV)/bin/activate' to type tralign, or call $(BIN)/tralign"
 
+# The suite runs on TEST_WORKERS pytest-xdist processes, a test file per worker at a time (module fixtures are made
+# once); TEST_WORKERS=0 runs it serially in this process, TEST_WORKERS=auto on every core (docs/development.md).
+TEST_WORKERS ?= 2
 test: install
 	@# Under CI the report's real-browser test needs Debian's chromium; elsewhere it skips if absent.
 	@if [ "$$CI" = "true" ]; then sh scripts/ensure-chromium.sh >/dev/null || echo "chromium unavailable: the browser test will skip"; fi
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The fuzz suite's long profile (docs/reliability.md): 40x the examples of the one in `make test`, random.
 fuzz: install

@@ -219,7 +219,8 @@ class _CountedPairs(Sequence):
 
 def test_a_run_holds_a_few_blocks_of_a_generated_data_set_not_all_its_pairs(tmp_path):
     images = sorted((sample_path()).rglob("*.jpg"))
-    ds = known_shift_pairs(images, crop_width=0.4, pairs_per_image=40, name="lazy")
+    # 400 pairs: three times the most a lazy run may hold (4 blocks of BLOCK_PAIRS = 32)
+    ds = known_shift_pairs(images, crop_width=0.4, pairs_per_image=20, name="lazy")
     counted = _CountedPairs(ds.pairs)
     held: list[int] = []
     report = evaluate(
@@ -228,10 +229,10 @@ def test_a_run_holds_a_few_blocks_of_a_generated_data_set_not_all_its_pairs(tmp_
         tmp_path / "lazy",
         progress=lambda done, total, what: held.append(len(counted.alive)),
     )
-    assert report.attempted == len(ds) == 800
-    assert max(held) <= 4 * BLOCK_PAIRS, max(held)  # a list of pairs would hold all 800
+    assert report.attempted == len(ds) == 400
+    assert max(held) <= 4 * BLOCK_PAIRS < len(ds), max(held)  # a list of pairs would hold all 400
     listed = evaluate([replace(ds, pairs=list(ds.pairs))], ["phase-correlation"], tmp_path / "listed")
-    assert listed.attempted == 800
+    assert listed.attempted == 400
     columns = ["pair_id", "estimate", "status", "gt"]
     lazy = load_results(tmp_path / "lazy").sort_values("pair_id")[columns].reset_index(drop=True)
     assert lazy.equals(load_results(tmp_path / "listed").sort_values("pair_id")[columns].reset_index(drop=True))

@@ -8,6 +8,7 @@ answer both times, serially and with two worker processes.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 from helpers import sample_images, write_csv
 
@@ -31,8 +32,8 @@ def _available_methods() -> list[str]:
     return names
 
 
-def _repeated_pair_manifest(folder):
-    (a_map, a_live), (_, b_live) = sample_images(folder, n=2, scale=0.5)
+def _repeated_pair_manifest(folder, scale=0.5):
+    (a_map, a_live), (_, b_live) = sample_images(folder, n=2, scale=scale)
     rows = [
         {"id": "first", "map": a_map, "live": a_live, "gt": 0},
         {"id": "reuse-map", "map": a_map, "live": b_live, "gt": 0},
@@ -47,34 +48,42 @@ def repeated_pair_manifest(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def serial_run(tmp_path_factory):
-    """Every method on the repeated-pair manifest, serially: both slow tests below read this one run
-    (the same call each of them made before), its manifest and the methods it ran."""
-    folder = tmp_path_factory.mktemp("shared-images")
-    manifest, methods = _repeated_pair_manifest(folder), _available_methods()
-    evaluate([open_dataset(manifest)], methods, folder / "serial")
-    return manifest, methods, load_results(folder / "serial")
+def serial_runs(tmp_path_factory):
+    """Every method on a repeated-pair manifest, serially, run once for both slow tests below:
+    (manifest, methods, results) per image scale. The networks that take seconds per image
+    (``Preset.slow``: ALIKED, DISK) see the sample at 0.35 (358 x 134 px), the others at 0.5,
+    a size where every method answers every pair (smaller, STAR finds no keypoints)."""
+    methods = _available_methods()
+    slow = [m for m in methods if getattr(METHODS.get(m), "slow", False)]
+    runs = []
+    for scale, chosen in ((0.5, [m for m in methods if m not in slow]), (0.35, slow)):
+        if chosen:
+            folder = tmp_path_factory.mktemp(f"shared-images-{scale}")
+            manifest = _repeated_pair_manifest(folder, scale)
+            evaluate([open_dataset(manifest)], chosen, folder / "serial")
+            runs.append((manifest, chosen, load_results(folder / "serial")))
+    return runs
 
 
 @pytest.mark.slow
-def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(serial_run):
-    _, methods, frame = serial_run
-    frame = frame.sort_values("method")
+def test_every_method_gives_the_same_answer_for_a_pair_seen_twice(serial_runs):
+    methods = [m for _, chosen, _ in serial_runs for m in chosen]
+    frame = pd.concat([frame for _, _, frame in serial_runs]).sort_values("method")
     first = frame[frame["pair_id"] == "first"].set_index("method")[COLUMNS[1:]]
     again = frame[frame["pair_id"] == "again"].set_index("method")[COLUMNS[1:]]
-    assert len(first) == len(methods)
+    assert len(first) == len(methods) == len(_available_methods())
     differ = first.index[~((first == again) | (first.isna() & again.isna())).all(axis=1)]
     assert differ.empty, f"a second look at the same pair changed the answer of {list(differ)}"
 
 
 @pytest.mark.slow
-def test_serial_and_two_jobs_agree_for_every_method(serial_run, tmp_path):
-    manifest, methods, serial = serial_run
-    evaluate([open_dataset(manifest)], methods, tmp_path / "parallel", jobs=2)
+def test_serial_and_two_jobs_agree_for_every_method(serial_runs, tmp_path):
     key = ["method", "pair_id"]
-    serial = serial.sort_values(key).reset_index(drop=True)
-    parallel = load_results(tmp_path / "parallel").sort_values(key).reset_index(drop=True)
-    assert serial[key + COLUMNS[1:]].equals(parallel[key + COLUMNS[1:]])
+    for i, (manifest, methods, serial) in enumerate(serial_runs):
+        evaluate([open_dataset(manifest)], methods, tmp_path / f"parallel-{i}", jobs=2)
+        serial = serial.sort_values(key).reset_index(drop=True)
+        parallel = load_results(tmp_path / f"parallel-{i}").sort_values(key).reset_index(drop=True)
+        assert serial[key + COLUMNS[1:]].equals(parallel[key + COLUMNS[1:]]), methods
 
 
 def test_phase_correlation_leaves_its_inputs_alone():
