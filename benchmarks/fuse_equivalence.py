@@ -9,13 +9,17 @@ thread, and compares the Parquet results pair by pair: status, estimate and conf
 as floats (``identical``), else the largest difference and how many pairs changed between
 failure and success (``|error| > 35 px`` or no estimate). ``--methods 'NEW~BASE;...'`` compares
 this checkout's ``NEW`` with the base's ``BASE`` (``fuse:cascade=none~fuse``: the fusion
-without the cascade, against the base's default).
+without the cascade, against the base's default). ``--base`` may be this checkout's own
+``tralign`` (``fuse:xfeat_runtime=onnx~fuse``: one option against the default); ``--runs DIR``
+keeps the run folders there instead of a temporary folder; with ``--recompare`` the rows of
+``--json`` are compared again from those folders, nothing is run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -71,11 +75,14 @@ def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
     same_conf = (conf_new == conf_base) | (np.isnan(conf_new) & np.isnan(conf_base))
     same = same_est & same_conf & (new["status"] == base["status"]).to_numpy()
     both = ~np.isnan(est_new) & ~np.isnan(est_base)
+    moved = np.abs(est_new - est_base)[both]
     return {
         "pairs": len(new),
         "identical": int(same.sum()),
         "max_abs_estimate_diff_px": float(np.max(np.abs(est_new - est_base)[both])) if both.any() else 0.0,
         "max_abs_confidence_diff": float(np.nanmax(np.abs(conf_new - conf_base))) if both.any() else 0.0,
+        "moved_over_0.001px": int((moved > 1e-3).sum()),
+        "moved_over_0.01px": int((moved > 1e-2).sum()),
         "status_changes": int((new["status"] != base["status"]).sum()),
         "failure_changes": int((failed(new) != failed(base)).sum()),
         "fail_rate_new": float(failed(new).mean()),
@@ -86,6 +93,22 @@ def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
     }
 
 
+def _readable(row: dict[str, Any]) -> None:
+    for key, short in (("max_abs_estimate_diff_px", "max_estimate_diff_px"), ("max_abs_confidence_diff", "max_confidence_diff")):
+        row[short] = f"{row[key]:.1e}" if row[key] else "0"
+
+
+def recompare(json_path: Path, runs: Path) -> None:
+    """The rows of an earlier run's JSON compared again from its kept run folders (new columns)."""
+    data = json.loads(json_path.read_text())
+    for row in data["rows"]:
+        folder = runs / f"{row['dataset']}-{row['condition']}-{re.sub(r'[^A-Za-z0-9.=]+', '_', row['method'])}"
+        row.update(compare(folder / "new", folder / "base"))
+        _readable(row)
+    json_path.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    print(table(data["rows"], [k for k in data["rows"][0] if not k.endswith("_s")]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", required=True, help="the other installation's tralign executable")
@@ -94,14 +117,20 @@ def main() -> None:
     parser.add_argument("--conditions", default="day,night")
     parser.add_argument("--json")
     parser.add_argument("--append", action="store_true", help="keep the rows already in --json and run only the others")
+    parser.add_argument("--runs", help="keep the run folders in this folder (default: a temporary one, removed)")
+    parser.add_argument("--recompare", action="store_true", help="compare the rows of --json again from --runs; run nothing")
     args = parser.parse_args()
+    if args.recompare:
+        recompare(Path(args.json), Path(args.runs))
+        return
     this = str(Path(sys.executable).parent / "tralign")
     started = machine()
     rows: list[dict[str, Any]] = []
     if args.append and args.json and Path(args.json).is_file():  # go on where an earlier run stopped
         rows = json.loads(Path(args.json).read_text())["rows"]
     done = {(r["dataset"], r["condition"], r["method"]) for r in rows}
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.runs or scratch
         for dataset in args.datasets.split(","):
             for condition in args.conditions.split(","):
                 for entry in args.methods.split(";"):
@@ -109,17 +138,12 @@ def main() -> None:
                     base_spec = base_spec or new_spec
                     if (dataset, condition, new_spec) in done:
                         continue
-                    runs = Path(tmp) / f"{dataset}-{condition}-{len(rows)}"
+                    runs = Path(tmp) / f"{dataset}-{condition}-{re.sub(r'[^A-Za-z0-9.=]+', '_', new_spec)}"
                     base_s = evaluate(args.base, dataset, condition, base_spec, runs / "base")
                     new_s = evaluate(this, dataset, condition, new_spec, runs / "new")
                     row = {"dataset": dataset, "condition": condition, "method": new_spec, "base_method": base_spec}
                     row.update(compare(runs / "new", runs / "base"))
-                    row["max_estimate_diff_px"] = (
-                        f"{row['max_abs_estimate_diff_px']:.1e}" if row["max_abs_estimate_diff_px"] else "0"
-                    )
-                    row["max_confidence_diff"] = (
-                        f"{row['max_abs_confidence_diff']:.1e}" if row["max_abs_confidence_diff"] else "0"
-                    )
+                    _readable(row)
                     row.update({"new_s": new_s, "base_s": base_s})
                     rows.append(row)
                     print(table([row], list(row)), flush=True)

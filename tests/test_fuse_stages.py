@@ -117,13 +117,16 @@ def sample_images():
     return [img for pair in open_dataset(sample_path()).pairs[:2] for img in pair.load()]
 
 
-def test_one_forward_pass_serves_both_members(sample_images):
+@pytest.mark.parametrize("runtime", ["onnx", "torch"])  # onnx: the default (docs/speed.md, "XFeat's network")
+def test_one_forward_pass_serves_both_members(runtime, sample_images):
     from tralign.methods.features.networks import _xfeat
 
-    fused = make_method("fuse:cascade=none")
+    if runtime == "onnx":
+        pytest.importorskip("onnxruntime")
+    fused = make_method("fuse:cascade=none" + (",xfeat_runtime=torch" if runtime == "torch" else ""))
     assert fused.shared_xfeat == SharedXFeat(source=1, takers=(2,))
     calls = []
-    handle = _xfeat(0.05, "torch").net.register_forward_hook(lambda *args: calls.append(1))
+    handle = _xfeat(0.05, runtime).net.register_forward_hook(lambda *args: calls.append(1))
     try:
         prepared = fused.prepare(sample_images[0])
     finally:

@@ -218,11 +218,68 @@ def test_onnx_runtime_is_close_to_torch_and_shares_its_pass(sample_views):
     assert abs(len(a) - len(b)) <= 0.01 * len(a)
     fused = make_method("fuse:xfeat_runtime=onnx")
     assert fused.shared_xfeat is not None and "runtime=onnx" in fused.member_specs[1]
-    est = fused.compare(fused.prepare(sample_views[0]), fused.prepare(sample_views[1]))
-    plain = make_method("fuse")
-    want = plain.compare(plain.prepare(sample_views[0]), plain.prepare(sample_views[1]))
-    assert est.shift == pytest.approx(want.shift, abs=0.5)
     from tralign.errors import ConfigError
 
     with pytest.raises(ConfigError, match="runtime"):
         make_method("aliked-lightglue:runtime=onnx")  # only XFeat has an ONNX path
+
+
+def test_fuse_runs_xfeat_through_onnxruntime_with_torchs_answers_on_real_pairs():
+    # docs/speed.md, "XFeat's network": on every pair of both data sets, day and night, fuse's estimate
+    # moved by < 0.05 px and no pair changed between failure and success; here the bundled real pairs
+    pytest.importorskip("onnxruntime")
+    from tralign.datasets import open_dataset, sample_path
+
+    fused, eager = make_method("fuse"), make_method("fuse:xfeat_runtime=torch")
+    assert "runtime=onnx" in fused.member_specs[1] and "runtime" not in eager.member_specs[1]
+    assert fused.config() != eager.config()  # their results are cached apart
+    assert "runtime" not in make_method("fuse:members=grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat").member_specs[1]
+    moved = []
+    for pair in open_dataset(sample_path()).pairs:
+        map_img, live_img = pair.load()
+        got = fused.compare(fused.prepare(map_img), fused.prepare(live_img))
+        want = eager.compare(eager.prepare(map_img), eager.prepare(live_img))
+        assert got.found == want.found and got.reason == want.reason
+        if want.found:
+            moved.append(abs(got.shift - want.shift))
+            assert got.confidence == pytest.approx(want.confidence, abs=5e-3)
+    assert moved and max(moved) < 0.05
+
+
+def test_the_onnx_export_is_cached_on_disk_and_is_the_export(tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    from tralign.methods.features import xfeat_onnx
+
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path))
+    net, shape = networks._xfeat(0.05, "torch").net, (1, 1, 64, 96)
+    model = xfeat_onnx.exported(net, shape)
+    entries = list((tmp_path / "xfeat-onnx").iterdir())
+    assert [e.name for e in entries] == [f"{xfeat_onnx.cache_key(shape)}.entry"]
+    assert xfeat_onnx.export(net, shape) == model  # deterministic: a cached model is what an export gives
+
+    def no_export(*args):
+        raise AssertionError("exported again")
+
+    monkeypatch.setattr(xfeat_onnx, "export", no_export)
+    assert xfeat_onnx.exported(net, shape) == model  # read back, not exported
+    assert xfeat_onnx.cache_key((1, 1, 64, 128)) != xfeat_onnx.cache_key(shape)
+    monkeypatch.setattr(xfeat_onnx, "EXPORT_VERSION", xfeat_onnx.EXPORT_VERSION + 1)
+    assert xfeat_onnx.cache_key((1, 1, 64, 96)) != entries[0].stem  # a changed export reads no old entry
+    monkeypatch.undo()
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path))
+    entries[0].write_bytes(entries[0].read_bytes()[:-10])  # damaged: removed and exported again
+    assert xfeat_onnx.exported(net, shape) == model
+    assert xfeat_onnx.exported(net, shape) == model and entries[0].stat().st_size > len(model)
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    monkeypatch.setenv("TRALIGN_CACHE", str(blocked))  # a cache that cannot be written costs only the export
+    assert xfeat_onnx.exported(net, shape) == model
+
+
+def test_the_onnx_runtime_needs_onnxruntime(monkeypatch):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # find_spec now reports it as not installed
+    with pytest.raises(ImportError, match="onnxruntime"):
+        make_method("grief-xfeat:runtime=onnx")
+    with pytest.raises(ImportError, match="onnxruntime"):
+        METHODS.get("fuse").available()
+    make_method("grief-xfeat")  # torch eager needs no onnxruntime

@@ -34,6 +34,10 @@ if TYPE_CHECKING:
     import numpy as np
 
 SKIPPED = "not run: the cascade stopped before this member"
+#: what runs XFeat in the default fuse's shared pass: onnxruntime, ~2x torch eager, estimates within 0.02 px of
+#: torch's on every pair of both sets, day and night (docs/speed.md, "XFeat's network"). ``fuse:xfeat_runtime=torch``:
+#: torch eager; ``fuse:members=...`` takes torch eager unless ``xfeat_runtime`` is given, so other fusions keep their answers.
+XFEAT_RUNTIME = "onnx"
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,26 @@ class SharedXFeat:
             elif i != self.source:
                 prepared[i] = members[i].prepare(images[i])
         return prepared
+
+
+def check_xfeat_runtime(runtime: str) -> None:
+    """Raise an ImportError naming the install command when ``runtime`` needs a missing package."""
+    if runtime == "onnx":
+        from tralign.methods.features.networks import require_onnx
+
+        require_onnx("fuse's XFeat pass (xfeat_runtime=onnx; xfeat_runtime=torch needs no onnxruntime)")
+
+
+def with_xfeat_runtime(members: list[str], runtime: str) -> str:
+    """The fused spec's ``members`` with ``runtime`` (what runs XFeat's network) given to each
+    ``grief-xfeat*`` member that does not set its own, so the shared pass runs on it."""
+    out = []
+    for member in members:
+        base, *modifiers = member.split("&")  # a member's modifiers keep their own parameters
+        if base.startswith("grief-xfeat") and "runtime=" not in base:
+            base += (";" if ":" in base else ":") + f"runtime={runtime}"
+        out.append("&".join([base, *modifiers]))
+    return "|".join(out)
 
 
 def parse_thresholds(value: Any, n_stages: int) -> tuple[float, ...] | None:

@@ -46,7 +46,7 @@ class LearnedFeatureAligner(FeatureAligner):
     """
 
     def __init__(self, name: str, config: FeatureConfig, options: LearnedOptions):
-        check_available(options.network, options.matcher)
+        check_available(options.network, options.matcher, options.runtime)
         super().__init__(name, config)
         self.options = options
         self._local = threading.local()  # the matcher's confidences of the pair being compared
