@@ -340,3 +340,32 @@ def test_the_exact_cross_check_keeps_opencvs_backward_ties(seed):
     want = np.array([np.argmin(dist[:, j]) == i for i, j in zip(i_map, i_live, strict=True)])  # argmin: first index
     got = matching.mutual_exact(dist.copy(), i_map, i_live)
     assert np.array_equal(got, want) and want.any() and not want.all()
+
+
+# --- keypoints to arrays without Python loops: the same values
+
+
+@pytest.mark.parametrize("spec", ["grief-star-brief", "star-brief", "orb", "sift"])
+def test_prepared_features_hold_the_keypoints_values_exactly(spec, sample_images):
+    from tralign.methods.features.keypoints import _describe_top, detect, response_order
+
+    aligner = make_method(spec)
+    cfg = aligner.feature_config
+    for img in sample_images[0]:
+        feats = aligner.prepare(img)
+        kps, detector = detect(cfg, img)
+        described, desc = _describe_top(cfg, img, kps, detector)
+        # what the loops gave: each keypoint's own (float32) position and response, strongest first
+        assert np.array_equal(feats.xy, np.array([kp.pt for kp in described], dtype=np.float64))
+        assert np.array_equal(feats.response, np.array([kp.response for kp in described], dtype=np.float64))
+        assert np.array_equal(feats.descriptors, desc) and len(feats) == min(cfg.n_features, len(kps)) > 100
+        assert np.array_equal(response_order(described), np.arange(len(described)))
+
+
+def test_bit_signs_are_the_bits_as_plus_minus_one():
+    from tralign.methods.features.matching import _bit_signs
+
+    x = np.random.default_rng(1).integers(0, 256, size=(7, 32), dtype=np.uint8)
+    bits = np.unpackbits(x, axis=1).astype(np.float32)
+    assert np.array_equal(_bit_signs(x, 2), bits * 2 - 1) and np.array_equal(_bit_signs(x, -2), 1 - bits * 2)
+    assert _bit_signs(x, 2).dtype == np.float32

@@ -193,6 +193,8 @@ def _describe_top(cfg: FeatureConfig, gray: np.ndarray, kps: list[Any], detector
         return [], None
     # compute() keeps input order for survivors, but re-rank in case an extractor reorders.
     keep = np.arange(min(len(described), cfg.n_features)) if cfg.native_limit else response_order(described)[: cfg.n_features]
+    if len(keep) == len(described) and np.array_equal(keep, np.arange(len(keep))):
+        return described, desc  # already in order, all kept (the usual case): no copies
     return [described[i] for i in keep], desc[keep]
 
 
@@ -259,7 +261,8 @@ def _features_from_cv(kps: Any, desc: np.ndarray | None, binary: bool, backend: 
     if desc is None or len(kps) == 0:
         width = 32 if binary else 128
         return Features(np.zeros((0, 2)), np.zeros(0), np.zeros((0, width), np.uint8 if binary else np.float32), binary, backend)
-    xy = np.array([kp.pt for kp in kps], dtype=np.float64)
+    # KeyPoint.pt is float32 in OpenCV: the converted array holds the same values as [kp.pt for kp in kps]
+    xy = cv2.KeyPoint_convert(kps).astype(np.float64).reshape(-1, 2)
     response = np.array([kp.response for kp in kps], dtype=np.float64)
     return Features(xy, response, desc, binary, backend)
 

@@ -69,9 +69,7 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.nda
         if a.dtype != np.uint8 or b.dtype != np.uint8 or a.shape[1] != b.shape[1]:
             return None
         n_bits = 8 * a.shape[1]
-        signs_a = np.unpackbits(a, axis=1).astype(np.float32) * 2 - 1
-        neg_signs_b = 1 - np.unpackbits(b, axis=1).astype(np.float32) * 2
-        return signs_a @ neg_signs_b.T, lambda m: (np.asarray(m, np.float64) + n_bits) / 2
+        return _bit_signs(a, 2) @ _bit_signs(b, -2).T, lambda m: (np.asarray(m, np.float64) + n_bits) / 2
     if a.dtype != np.float32 or b.dtype != np.float32 or a.shape[1] != b.shape[1]:
         return None
     if not (_is_integral(a) and _is_integral(b)):
@@ -88,6 +86,15 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.nda
     sq += np.einsum("ij,ij->i", b, b)[None, :]
     np.maximum(sq, 0, out=sq)
     return np.sqrt(sq, out=sq), lambda m: np.asarray(m, np.float64)
+
+
+def _bit_signs(x: np.ndarray, scale: int) -> np.ndarray:
+    """The bits of ``x`` as float32 ``scale * bit - scale / 2``: +-1 (bit 1 -> +1 for ``scale=2``, -1 for
+    ``-2``), computed in place (the two temporaries of ``bits * 2 - 1`` took ~1 ms of a 1,600-feature pair)."""
+    signs = np.unpackbits(x, axis=1).astype(np.float32)
+    signs *= scale
+    signs -= scale / 2
+    return signs
 
 
 def _is_integral(x: np.ndarray) -> bool:
