@@ -20,6 +20,11 @@ the lower one lost no pair, it cannot either. It becomes fuse's default only if 
 threshold lost no pair on the other set; otherwise the default runs every member
 (``default_threshold`` null). Cost per live frame: the first stage's
 time, plus the second's on the frames that go on.
+
+``--first snn``: the cheapest member alone first (``snn-xfeat`` on the dense features of XFeat's
+network; its stage's cost is the network plus the Siamese member's comparison), then the other
+two members (XFeat's keypoint step from the same pass, ``grief-star-brief``). Evaluated from
+the members' estimates exactly as the cascade would fuse them; not implemented as an option.
 """
 
 from __future__ import annotations
@@ -101,6 +106,86 @@ def stage_data(dataset: str, condition: str) -> list[dict[str, Any]]:
     return rows
 
 
+def stage_data_snn_first(dataset: str, condition: str) -> list[dict[str, Any]]:
+    """As :func:`stage_data`, with ``snn-xfeat`` alone as the first stage (``--first snn``)."""
+    import numpy as np
+
+    from tralign.datasets import open_dataset
+    from tralign.datasets.conditions import with_condition
+    from tralign.methods import make_method
+    from tralign.methods.features.networks import _xfeat
+    from tralign.methods.fuse_stages import SKIPPED
+    from tralign.types import Estimate
+
+    ds = open_dataset(DATA / dataset)
+    if condition == "night":
+        ds = with_condition(ds, "night", severity=0.9)
+    fuse = make_method("fuse:cascade=none")
+    shared, members = fuse.shared_xfeat, fuse.members
+    (snn,) = shared.takers
+    first = (snn,)
+    opts = members[shared.source].options
+    spent: dict[str, float] = {}
+
+    def timed(owner: Any, name: str, label: str) -> None:  # process CPU ms of one function, per call
+        inner = getattr(owner, name)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            start = time.process_time()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[label] = spent.get(label, 0.0) + (time.process_time() - start) * 1000
+
+        setattr(owner, name, wrapper)
+
+    timed(_xfeat(opts.detection_threshold, opts.runtime).net, "forward", "network")
+    timed(members[snn], "prepare_from_xfeat", "snn")
+    prepared: dict[str, tuple[Any, list[float]]] = {}
+
+    def prepare(ref: Any) -> tuple[Any, list[float]]:
+        if ref.key not in prepared:
+            img = ref.load()
+            spent.clear()
+            start = time.process_time()
+            part = shared.prepare(members, [img] * len(members), only=tuple(sorted({shared.source, snn})))
+            t1 = time.process_time()
+            rest = {i: members[i].prepare(img) for i in range(len(members)) if part[i] is None}
+            t2 = time.process_time()
+            prep = tuple(part[i] if part[i] is not None else rest[i] for i in range(len(members)))
+            mine = spent.get("network", 0.0) + spent.get("snn", 0.0)
+            prepared[ref.key] = (prep, [mine, (t1 - start) * 1000 - mine + (t2 - t1) * 1000])
+        return prepared[ref.key]
+
+    fuse.prepare(ds.pairs[0].map_image.load())  # warm-up outside the timing: the network's session, lazy set-up
+    rows = []
+    for pair in ds.pairs:
+        (pm, _), (pl, prep_ms) = prepare(pair.map_image), prepare(pair.live_image)
+        start = time.process_time()
+        ests = [members[i].compare(pm[i], pl[i]) if i in first else None for i in range(len(members))]
+        partial = fuse.fuse([e if e is not None else Estimate.none(SKIPPED) for e in ests])
+        t1 = time.process_time()
+        ests = [e if e is not None else members[i].compare(pm[i], pl[i]) for i, e in enumerate(ests)]
+        full = fuse.fuse(ests)
+        t2 = time.process_time()
+        rows.append(
+            {
+                "id": pair.id,
+                "gt": pair.gt_shift,
+                "stage1": [partial.shift, partial.confidence],
+                "full": [full.shift, full.confidence],
+                "stage1_ms": prep_ms[0] + (t1 - start) * 1000,
+                "stage2_ms": prep_ms[1] + (t2 - t1) * 1000,
+            }
+        )
+        if condition == "night":
+            prepared.pop(pair.live_image.key, None)
+    print(
+        f"{dataset} {condition}: {len(rows)} pairs, median stage-1 ms {np.median([r['stage1_ms'] for r in rows]):.1f}", flush=True
+    )
+    return rows
+
+
 def failed(answer: list[Any], gt: float) -> bool:
     return answer[0] is None or abs(answer[0] - gt) > FAIL_PX
 
@@ -157,6 +242,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--risk", type=float, default=1e-3)
     parser.add_argument("--stages-cache", help="JSON of the per-pair stage data: read if it exists, else written")
+    parser.add_argument(
+        "--first", choices=["xfeat", "snn"], default="xfeat", help="the first stage: the XFeat pair, or snn-xfeat"
+    )
     parser.add_argument("--json")
     args = parser.parse_args()
     pin()
@@ -165,7 +253,8 @@ def main() -> None:
     if cache is not None and cache.is_file():
         data = json.loads(cache.read_text())
     else:
-        data = {f"{d}/{c}": stage_data(d, c) for d in SETS for c in CONDITIONS}
+        stages = stage_data if args.first == "xfeat" else stage_data_snn_first
+        data = {f"{d}/{c}": stages(d, c) for d in SETS for c in CONDITIONS}
         if cache is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
             cache.write_text(json.dumps(data))
@@ -184,7 +273,13 @@ def main() -> None:
     shipped = default if lodo_lost == 0 else None
     print("fits:", json.dumps(fits), "larger fit:", default)
     print("pairs lost with the other set's threshold:", lodo_lost, "default:", shipped)
-    summary = {"risk": args.risk, "fits": fits, "fitted_threshold": default, "pairs_lost_leave_one_out": lodo_lost}
+    summary = {
+        "first": args.first,
+        "risk": args.risk,
+        "fits": fits,
+        "fitted_threshold": default,
+        "pairs_lost_leave_one_out": lodo_lost,
+    }
     finish("fuse-cascade", {**summary, "default_threshold": shipped, "rows": rows}, args.json, started)
 
 
