@@ -234,9 +234,12 @@ def test_fuse_runs_xfeat_through_onnxruntime_with_torchs_answers_on_real_pairs()
     assert "runtime=onnx" in fused.member_specs[1] and "runtime" not in eager.member_specs[1]
     assert fused.config() != eager.config()  # their results are cached apart
     assert "runtime" not in make_method("fuse:members=grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat").member_specs[1]
+    import cv2
+
     moved = []
-    for pair in open_dataset(sample_path()).pairs:
-        map_img, live_img = pair.load()
+    images = [pair.load() for pair in open_dataset(sample_path()).pairs]
+    robot = [tuple(cv2.resize(img, (768, 480), interpolation=cv2.INTER_AREA) for img in pair) for pair in images[:3]]
+    for map_img, live_img in images + robot:  # XFeat's inputs 512x192 and, a robot's camera, 384x224
         got = fused.compare(fused.prepare(map_img), fused.prepare(live_img))
         want = eager.compare(eager.prepare(map_img), eager.prepare(live_img))
         assert got.found == want.found and got.reason == want.reason
