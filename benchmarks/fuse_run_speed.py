@@ -5,8 +5,8 @@ against another installation (the base commit), interleaved.
 
 Each sample is the command as a user runs it (a fresh process, imports and model loading
 included, ``--threads 1 --jobs 1``, a new run folder), the variants in turn, ``--repeat``
-rounds: the base's ``fuse``, this checkout's ``fuse`` (with its cascade) and
-``fuse:cascade=none`` (all members on every pair). Wall and CPU seconds of the child
+rounds: the base's ``fuse``, this checkout's ``fuse``, ``fuse:cascade=none`` (all members on
+every pair) and ``fuse:xfeat_runtime=torch`` (XFeat in torch eager; ``--skip`` leaves any out). Wall and CPU seconds of the child
 (``RUSAGE_CHILDREN``), medians, and each variant's speed-up over the base from the same
 rounds. The load average before and after is recorded: on a shared machine read the CPU
 seconds and the ratios.
@@ -38,6 +38,7 @@ def main() -> None:
     args = parser.parse_args()
     this = str(Path(sys.executable).parent / "tralign")
     variants = {"base fuse": (args.base, "fuse"), "fuse": (this, "fuse"), "fuse:cascade=none": (this, "fuse:cascade=none")}
+    variants["fuse:xfeat_runtime=torch"] = (this, "fuse:xfeat_runtime=torch")  # this checkout, XFeat in torch eager
     variants = {k: v for k, v in variants.items() if k == "base fuse" or k not in args.skip.split(",")}
     started = machine()
     wall: dict[str, list[float]] = {v: [] for v in variants}
