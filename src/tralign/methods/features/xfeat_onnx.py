@@ -13,9 +13,9 @@ model is the model an export gives now. A damaged entry is removed and the netwo
 again; a cache folder that cannot be written costs only the export. Nothing is downloaded.
 
 onnxruntime's outputs differ from torch eager's by at most ~2e-4, which reorders near-equal
-keypoint scores; on every pair of Michigan and Stromovka (day and synthetic night) no
-estimate of ``fuse`` moved by more than a small fraction of a pixel and no pair changed
-between failure and success (docs/speed.md, "XFeat's network").
+keypoint scores; on every pair of Michigan and Stromovka (862, day and synthetic night) no
+estimate of ``fuse`` moved by more than 0.02 px and no pair changed between failure and
+success (docs/speed.md, "XFeat's network").
 """
 
 from __future__ import annotations
