@@ -127,8 +127,8 @@ def main() -> None:
             acted = sum(r["reblur_side"] is not None for r in reblur.values())
             extra = np.median([r["reblur_compare_ms"] - plain[k]["compare_ms"] + r["extra_prep_ms"] for k, r in reblur.items()])
             print(
-                f"{folder.name:>16} {member:<24} n={len(plain)} plain {fail_rate(plain):5.1f} % +reblur {fail_rate(reblur):5.1f} %"
-                f" acted {acted} extra {extra:6.0f} ms/pair (median)",
+                f"{folder.name:>16} {member:<24} n={len(plain)} plain {fail_rate(plain):5.1f} %"
+                f" +reblur {fail_rate(reblur):5.1f} % acted {acted} extra {extra:6.0f} ms/pair (median)",
                 flush=True,
             )
 

@@ -39,7 +39,9 @@ prepared inside ``compare``, for that pair alone: nothing made from one live ima
 next. Its cost lands in the pair's ``compare_ms``: one more ``prepare`` of the wrapped aligner
 when the gate opens.
 
-Parameters: ``min_length`` (px, default 8) is chosen leave-one-data-set-out in docs/reblur.md;
+Parameters: ``min_length`` (px, default 9) is set by a rule on each data set and reported on the other
+(docs/reblur.md): the largest length estimated on the set's clean pairs, rounded up (Michigan 9, Stromovka 5);
+the default is the larger, so that ``+reblur`` is an exact no-op on every clean pair of both sets;
 ``max_length`` (64 px, a sixteenth of a 1024-px image: beyond it nothing is left to match) and the
 reduction by 2 are fixed a priori.
 """
@@ -180,7 +182,7 @@ def relative_blur(map_small: np.ndarray, live_small: np.ndarray, max_length: flo
 class ReblurAligner(Aligner):
     """Any aligner whose sharper image of a pair is blurred horizontally to match the other's blur (module docstring)."""
 
-    def __init__(self, inner: Aligner, min_length: float = 8.0, max_length: float = 64.0) -> None:
+    def __init__(self, inner: Aligner, min_length: float = 9.0, max_length: float = 64.0) -> None:
         if not 0 <= min_length <= max_length or not 1 < max_length <= 1024:
             raise ConfigError(f"+reblur: 0 <= min_length <= max_length, 1 < max_length <= 1024; not {min_length}, {max_length}")
         self.inner = inner
@@ -219,7 +221,7 @@ class ReblurAligner(Aligner):
         return est
 
 
-def reblur_modifier(aligner: Aligner, min_length: float = 8.0, max_length: float = 64.0) -> ReblurAligner:
+def reblur_modifier(aligner: Aligner, min_length: float = 9.0, max_length: float = 64.0) -> ReblurAligner:
     """The sharper image of each pair blurred horizontally (in linear light) to match the other's blur, when >= min_length px."""
     return ReblurAligner(aligner, min_length=min_length, max_length=max_length)
 
