@@ -56,6 +56,7 @@ nav:
       - Experiences and neighbours: experiences.md
       - Night and bad light: night.md
       - Glare: glare.md
+      - Motion blur: reblur.md
   - Evaluation:
       - Results: results.md
       - Robustness: robustness.md

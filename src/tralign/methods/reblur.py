@@ -140,10 +140,11 @@ def anisotropy(lin_small: np.ndarray) -> float:
     return float(np.log(gx / gy))
 
 
-def match_length(sharp_small: np.ndarray, target: float, max_length: float) -> float:
+def match_length(sharp_small: np.ndarray, target: float, max_length: float, own: float | None = None) -> float:
     """The length (px of the full-size image) of the horizontal box that brings the anisotropy of ``sharp_small`` (a
-    reduced linear image) down to ``target``; ``max_length`` when even that is not enough, 0 when none is needed."""
-    if anisotropy(sharp_small) <= target:
+    reduced linear image; ``own``: its anisotropy, when known) down to ``target``; ``max_length`` when even that is not
+    enough, 0 when none is needed."""
+    if (anisotropy(sharp_small) if own is None else own) <= target:
         return 0.0
     if anisotropy(blur_linear(sharp_small, max_length / REDUCE)) > target:
         return float(max_length)
@@ -168,14 +169,20 @@ class ReblurPrepared:
     anisotropy: float
 
 
-def relative_blur(map_small: np.ndarray, live_small: np.ndarray, max_length: float = 64.0) -> tuple[str | None, float]:
+def relative_blur(
+    map_small: np.ndarray,
+    live_small: np.ndarray,
+    max_length: float = 64.0,
+    anisotropies: tuple[float, float] | None = None,
+) -> tuple[str | None, float]:
     """Which image is the sharper (``"map"``, ``"live"`` or None) and the horizontal box length (px) that, applied to it,
-    matches the other image's anisotropy (reduced linear images of :func:`reduced_linear`)."""
-    a_map, a_live = anisotropy(map_small), anisotropy(live_small)
+    matches the other image's anisotropy (reduced linear images of :func:`reduced_linear`; ``anisotropies``: theirs,
+    when already computed)."""
+    a_map, a_live = anisotropies if anisotropies is not None else (anisotropy(map_small), anisotropy(live_small))
     if a_map > a_live:
-        return "map", match_length(map_small, a_live, max_length)
+        return "map", match_length(map_small, a_live, max_length, own=a_map)
     if a_live > a_map:
-        return "live", match_length(live_small, a_map, max_length)
+        return "live", match_length(live_small, a_map, max_length, own=a_live)
     return None, 0.0
 
 
@@ -204,7 +211,8 @@ class ReblurAligner(Aligner):
 
     def decide(self, map_prep: ReblurPrepared, live_prep: ReblurPrepared) -> tuple[str | None, float]:
         """The image to blur (None: neither) and by how many px, for this pair."""
-        side, length = relative_blur(map_prep.small, live_prep.small, self.max_length)
+        pair = (map_prep.anisotropy, live_prep.anisotropy)
+        side, length = relative_blur(map_prep.small, live_prep.small, self.max_length, anisotropies=pair)
         if side is None or length < self.min_length or length <= 1.0:
             return None, length
         return side, length
