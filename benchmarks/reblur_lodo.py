@@ -103,7 +103,15 @@ def fuse_report(
         base = {pid: fuse_today[pid] for pid in variant}
         row = compare(base, variant, ("fuse", "variant"))
         row["offline plain fusion fail %"] = round(100 * float(np.mean(list(offline.values()))), 1)
-        out.append({"variant": label, "condition": cond, **row})
+        out.append(
+            {
+                "variant": label,
+                "members with +reblur": " and ".join(reblurred),
+                "min_length": min_length,
+                "condition": cond,
+                **row,
+            }
+        )
     return out
 
 
@@ -129,8 +137,8 @@ def cost(root: Path, ran_with: float, min_length: float) -> list[dict[str, Any]]
                     "min_length": min_length,
                     "gate open %": round(100 * len(opened) / len(reblur), 1),
                     "plain ms/frame": round(float(np.median(frame)), 1),
-                    "added ms, gate shut": _median([added[p] for p in shut]),
-                    "added ms, gate open": _median([added[p] for p in opened]),
+                    "added ms gate shut": _median([added[p] for p in shut]),
+                    "added ms gate open": _median([added[p] for p in opened]),
                 }
             )
     return out

@@ -66,14 +66,14 @@ def main() -> None:
                     "median px": round(float(q[1]), 1),
                     "5th pct px": round(float(q[0]), 1),
                     "95th pct px": round(float(q[2]), 1),
-                    "largest |L| px": round(float(np.max(np.abs(lengths))), 1),
+                    "largest length px": round(float(np.max(np.abs(lengths))), 1),
                     "ms per pair": round(ms, 1),
                 }
             )
             print(rows[-1], flush=True)
             if sev is None:
                 largest = float(np.max(np.abs(lengths)))
-                rule.append({"data set": name, "clean pairs": len(lengths), "largest |L| px": round(largest, 2),
+                rule.append({"data set": name, "clean pairs": len(lengths), "largest length px": round(largest, 2),
                              "min_length": math.ceil(largest)})  # fmt: skip
     for stem, data in (("estimate", rows), ("rule", rule)):
         Path(f"{args.out}-{stem}.json").write_text(json.dumps({"benchmark": f"reblur-{stem}", "rows": data}, indent=1) + "\n")
