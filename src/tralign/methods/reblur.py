@@ -21,8 +21,8 @@ edges again.
    same for the live image. Brightness and isotropic changes (exposure, a gain, a Gaussian lens
    blur) scale both energies alike and do not move ``a``;
 2. **the gate**: nothing is done when ``L < min_length`` px: then ``compare`` is the wrapped
-   aligner's own on the images as given, bit for bit (an exact no-op; so on a pair without relative
-   blur, up to the estimate's scatter on clean pairs, see docs/reblur.md);
+   aligner's own on the images as given, bit for bit (an exact no-op; on a pair without relative
+   blur the estimate is a few px, below ``min_length``: docs/reblur.md);
 3. **the blur**: otherwise the sharper image is blurred, in linear light, by the centred
    horizontal box of length ``L`` (fractional ends, point-symmetric) and prepared again by the
    wrapped aligner; the pair is compared with that.
