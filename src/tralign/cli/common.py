@@ -35,6 +35,17 @@ CLUSTER_OPTION = typer.Option(
 MAX_RESAMPLES = 100_000
 RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples per interval.")
 SEED_OPTION = typer.Option(0, "--seed", help="Seed of the bootstrap.")
+#: what --select of compare and report may pick the best method by
+SELECT_BY = ("rank", "mean", "median", "rmse", "std", "fail_rate")
+
+
+def alpha_option() -> Any:
+    """--alpha as compare and report declare it (a function: it needs :func:`number_range`)."""
+    return typer.Option(
+        0.05,
+        help="Significance level: tests that cannot reach it at their n are marked.",
+        callback=number_range(0, 1, low_open=True, high_open=True),
+    )
 
 
 def number_range(low: float | None = None, high: float | None = None, low_open: bool = False, high_open: bool = False) -> Any:

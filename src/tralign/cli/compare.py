@@ -12,7 +12,9 @@ from tralign.cli.common import (
     CLUSTERS,
     RESAMPLES_OPTION,
     SEED_OPTION,
+    SELECT_BY,
     Alternative,
+    alpha_option,
     check_cluster,
     choices,
     number_range,
@@ -45,7 +47,7 @@ def compare_command(
         "--alternative",
         help="h1 about d = e_method - e_baseline: method-smaller (default), method-larger or two-sided.",
     ),
-    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option(
+    select: choices(SELECT_BY) = typer.Option(
         "rank",
         "--select",
         help="What picks the best of several methods: rank (failure rate, "
@@ -55,11 +57,7 @@ def compare_command(
     threshold: float = typer.Option(
         DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank).", callback=number_range(0, low_open=True)
     ),
-    alpha: float = typer.Option(
-        0.05,
-        help="Significance level: tests that cannot reach it at their n are marked.",
-        callback=number_range(0, 1, low_open=True, high_open=True),
-    ),
+    alpha: float = alpha_option(),
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,

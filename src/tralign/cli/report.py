@@ -13,7 +13,9 @@ from tralign.cli.common import (
     CLUSTERS,
     RESAMPLES_OPTION,
     SEED_OPTION,
+    SELECT_BY,
     Alternative,
+    alpha_option,
     check_cluster,
     choices,
     console,
@@ -39,7 +41,7 @@ def report_command(
     alternative: Alternative = typer.Option(
         "method-smaller", "--alternative", help="With --baseline: method-smaller, method-larger or two-sided."
     ),
-    select: choices(["rank", "mean", "median", "rmse", "std", "fail_rate"]) = typer.Option(
+    select: choices(SELECT_BY) = typer.Option(
         "rank",
         "--select",
         help="What picks the best method: rank (failure rate, then median "
@@ -48,11 +50,7 @@ def report_command(
     threshold: float = typer.Option(
         DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
     ),
-    alpha: float = typer.Option(
-        0.05,
-        help="Significance level: tests that cannot reach it at their n are marked.",
-        callback=number_range(0, 1, low_open=True, high_open=True),
-    ),
+    alpha: float = alpha_option(),
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,
