@@ -12,8 +12,14 @@ on T with ``--condition-augment``) on the OTHER set, and writes per reported set
   augmented head as its Siamese member, fused offline from the stored members exactly as
   ``tralign evaluate`` fuses them (``FusedAligner.fuse``).
 
+With ``--variant night`` the three heads are ``snn-xfeat``, ``snn-xfeat-<T>-aug`` and the
+night-only augmented ``snn-xfeat-<T>-night`` (the last compared with the first two), and night at
+severities 0.3 and 0.6 is reported where stored (``ROOT/night-0.3``, ``ROOT/night-0.6``).
+
     python benchmarks/night_heads.py michigan:stromovka=/work/runs/nighthead/mem-strom \
         stromovka:michigan=/work/runs/nighthead/mem-mich --out docs/results/night-heads --fuse
+    python benchmarks/night_heads.py michigan:stromovka=/work/runs/nightaug/mem-strom \
+        stromovka:michigan=/work/runs/nightaug/mem-mich --variant night --out docs/results/night-heads-night
 """
 
 from __future__ import annotations
@@ -34,16 +40,25 @@ def wilson(k: int, n: int) -> str:
     return f"{100 * k / n:.1f} [{100 * ci.low:.1f}, {100 * ci.high:.1f}]"
 
 
-def heads(trained_on: str) -> tuple[str, str, str]:
+# night at the grid's lower severities after clean (only where stored; the -aug heads' roots have none)
+ALL_CONDITIONS = (CONDITIONS[0], "night-0.3", "night-0.6", *CONDITIONS[1:])
+NAMES = {"aug": "the augmented head", "night": "the night-augmented head"}
+
+
+def heads(trained_on: str, variant: str = "aug") -> tuple[str, str, str]:
+    """(baseline, second baseline, head): the untrained head, the one trained without (or with all-condition)
+    augmentation, and the augmented (or night-only augmented) one."""
+    if variant == "night":
+        return "snn-xfeat", f"snn-xfeat-{trained_on}-aug", f"snn-xfeat-{trained_on}-night"
     return "snn-xfeat", f"snn-xfeat-{trained_on}", f"snn-xfeat-{trained_on}-aug"
 
 
 def present(root: Path, specs: list[str]) -> list[str]:
-    return [c for c in CONDITIONS if load_members(root / c, specs) is not None]
+    return [c for c in ALL_CONDITIONS if load_members(root / c, specs) is not None]
 
 
-def rates(root: Path, trained_on: str) -> list[dict[str, Any]]:
-    specs = list(heads(trained_on))
+def rates(root: Path, trained_on: str, variant: str = "aug") -> list[dict[str, Any]]:
+    specs = list(heads(trained_on, variant))
     rows = []
     for cond in present(root, specs):
         fails = {spec: failures(root, cond, [spec], None) for spec in specs}
@@ -55,8 +70,8 @@ def rates(root: Path, trained_on: str) -> list[dict[str, Any]]:
     return rows
 
 
-def paired(root: Path, trained_on: str) -> list[dict[str, Any]]:
-    untrained, trained, aug = heads(trained_on)
+def paired(root: Path, trained_on: str, variant: str = "aug") -> list[dict[str, Any]]:
+    untrained, trained, aug = heads(trained_on, variant)
     rows = []
     for base, other in ((untrained, aug), (trained, aug), (untrained, trained)):
         for cond in present(root, [base, other]):
@@ -67,14 +82,14 @@ def paired(root: Path, trained_on: str) -> list[dict[str, Any]]:
     return rows
 
 
-def fused(root: Path, trained_on: str) -> list[dict[str, Any]]:
-    members = [*BASE[:2], heads(trained_on)[2]]
+def fused(root: Path, trained_on: str, variant: str = "aug") -> list[dict[str, Any]]:
+    members = [*BASE[:2], heads(trained_on, variant)[2]]
     rows = []
     for cond in present(root, [*BASE, members[2]]):
         today = failures(root, cond, list(BASE), "fixed")
         other = failures(root, cond, members, "fixed")
         spec = "fuse:members=" + "|".join(members)
-        rows.append({"condition": cond, "fusion": spec, **compare(today, other, ("fuse", "with the augmented head"))})
+        rows.append({"condition": cond, "fusion": spec, **compare(today, other, ("fuse", f"with {NAMES[variant]}"))})
     return rows
 
 
@@ -83,13 +98,14 @@ def main() -> None:
     parser.add_argument("sets", nargs="+", help="TRAINED:REPORTED=ROOT of night_members.py output")
     parser.add_argument("--out", required=True, help="file stem")
     parser.add_argument("--fuse", action="store_true", help="also the fusion with the augmented head as its Siamese member")
+    parser.add_argument("--variant", choices=sorted(NAMES), default="aug", help="aug: the -aug heads; night: the -night heads")
     args = parser.parse_args()
     for item in args.sets:
         names, root = item.split("=", 1)
         trained_on, reported = names.split(":")
         extra = {"trained_on": trained_on, "reported_on": reported, "threshold_px": 35.0}
         for kind, fn in (("", rates), ("paired-", paired), *((("fuse-", fused),) if args.fuse else ())):
-            rows = fn(Path(root), trained_on)
+            rows = fn(Path(root), trained_on, args.variant)
             write(f"{args.out}-{kind}{trained_on}-to-{reported}.json", rows, extra)
             for row in rows:
                 print(trained_on, "->", reported, row, flush=True)
