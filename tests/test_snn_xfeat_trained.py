@@ -23,8 +23,6 @@ SHIPPED = {
     "snn-xfeat-stromovka": "stromovka",
     "snn-xfeat-michigan-aug": "michigan",
     "snn-xfeat-stromovka-aug": "stromovka",
-    "snn-xfeat-michigan-night": "michigan",
-    "snn-xfeat-stromovka-night": "stromovka",
 }
 
 
