@@ -57,4 +57,4 @@ lock: install
 	$(BIN)/python scripts/make_lock.py > requirements.lock
 
 clean:
-	rm -rf $(VENV) build site *.egg-info src/*.egg-info
+	rm -rf $(VENV) build site .cache *.egg-info src/*.egg-info

@@ -19,6 +19,11 @@ DATA_ROOT = data_root(shared=REPO.parent / "shared" / "data")
 
 cv2.setNumThreads(1)
 
+# Caches the code keeps in the user's folder (exported ONNX models, heat maps) go to one folder of this
+# checkout instead, shared by the workers and by the CLI subprocesses the tests start: a test run leaves
+# nothing in ~/.cache, and a second run reuses the exports. A TRALIGN_CACHE set by the caller wins.
+os.environ.setdefault("TRALIGN_CACHE", str(REPO / ".cache" / "tests"))
+
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # a pytest-xdist worker starts with COLUMNS=80 and LINES=24 set, which would fix the CLI's console
     # at 80 columns for good (created at import); a serial run has neither: let both behave alike
