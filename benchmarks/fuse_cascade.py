@@ -47,16 +47,50 @@ CONDITIONS = ("day", "night")
 FAIL_PX = 35.0
 
 
+def _stage_rows(
+    ds: Any, fuse: Any, first: tuple[int, ...], prepare: Any, prepared: dict[str, Any], label: str, evict: bool
+) -> list[dict[str, Any]]:
+    """Each pair's first-stage and full fusion with the CPU ms of each stage's share of the live frame;
+    ``evict`` drops each live image's preparation after its pair (a night rendition is one pair's)."""
+    import numpy as np
+
+    from tralign.methods.fuse_stages import SKIPPED
+    from tralign.types import Estimate
+
+    members = fuse.members
+    rows = []
+    for pair in ds.pairs:
+        (pm, _), (pl, prep_ms) = prepare(pair.map_image), prepare(pair.live_image)
+        start = time.process_time()
+        ests = [members[i].compare(pm[i], pl[i]) if i in first else None for i in range(len(members))]
+        partial = fuse.fuse([e if e is not None else Estimate.none(SKIPPED) for e in ests])
+        t1 = time.process_time()
+        ests = [e if e is not None else members[i].compare(pm[i], pl[i]) for i, e in enumerate(ests)]
+        full = fuse.fuse(ests)
+        t2 = time.process_time()
+        rows.append(
+            {
+                "id": pair.id,
+                "gt": pair.gt_shift,
+                "stage1": [partial.shift, partial.confidence],
+                "full": [full.shift, full.confidence],
+                "stage1_ms": prep_ms[0] + (t1 - start) * 1000,
+                "stage2_ms": prep_ms[1] + (t2 - t1) * 1000,
+            }
+        )
+        if evict:
+            prepared.pop(pair.live_image.key, None)
+    print(f"{label}: {len(rows)} pairs, median stage-1 ms {np.median([r['stage1_ms'] for r in rows]):.1f}", flush=True)
+    return rows
+
+
 def stage_data(dataset: str, condition: str) -> list[dict[str, Any]]:
     """Per pair: ground truth, the first stage's and the full fusion's shift and confidence, and
     the CPU ms of each stage's share of the live frame."""
-    import numpy as np
 
     from tralign.datasets import open_dataset
     from tralign.datasets.conditions import with_condition
     from tralign.methods import make_method
-    from tralign.methods.fuse_stages import SKIPPED
-    from tralign.types import Estimate
 
     ds = open_dataset(DATA / dataset)
     if condition == "night":
@@ -78,44 +112,17 @@ def stage_data(dataset: str, condition: str) -> list[dict[str, Any]]:
             prepared[ref.key] = (prep, [(t1 - start) * 1000, (t2 - t1) * 1000])
         return prepared[ref.key]
 
-    rows = []
-    for pair in ds.pairs:
-        (pm, _), (pl, prep_ms) = prepare(pair.map_image), prepare(pair.live_image)
-        start = time.process_time()
-        ests = [fuse.members[i].compare(pm[i], pl[i]) if i in first else None for i in range(len(fuse.members))]
-        partial = fuse.fuse([e if e is not None else Estimate.none(SKIPPED) for e in ests])
-        t1 = time.process_time()
-        ests = [e if e is not None else fuse.members[i].compare(pm[i], pl[i]) for i, e in enumerate(ests)]
-        full = fuse.fuse(ests)
-        t2 = time.process_time()
-        rows.append(
-            {
-                "id": pair.id,
-                "gt": pair.gt_shift,
-                "stage1": [partial.shift, partial.confidence],
-                "full": [full.shift, full.confidence],
-                "stage1_ms": prep_ms[0] + (t1 - start) * 1000,
-                "stage2_ms": prep_ms[1] + (t2 - t1) * 1000,
-            }
-        )
-        if condition == "night":
-            prepared.pop(pair.live_image.key, None)  # each night rendition is one pair's
-    print(
-        f"{dataset} {condition}: {len(rows)} pairs, median stage ms {np.median([r['stage1_ms'] for r in rows]):.1f}", flush=True
-    )
+    rows = _stage_rows(ds, fuse, first, prepare, prepared, f"{dataset} {condition}", evict=condition == "night")
     return rows
 
 
 def stage_data_snn_first(dataset: str, condition: str) -> list[dict[str, Any]]:
     """As :func:`stage_data`, with ``snn-xfeat`` alone as the first stage (``--first snn``)."""
-    import numpy as np
 
     from tralign.datasets import open_dataset
     from tralign.datasets.conditions import with_condition
     from tralign.methods import make_method
     from tralign.methods.features.networks import _xfeat
-    from tralign.methods.fuse_stages import SKIPPED
-    from tralign.types import Estimate
 
     ds = open_dataset(DATA / dataset)
     if condition == "night":
@@ -158,31 +165,7 @@ def stage_data_snn_first(dataset: str, condition: str) -> list[dict[str, Any]]:
         return prepared[ref.key]
 
     fuse.prepare(ds.pairs[0].map_image.load())  # warm-up outside the timing: the network's session, lazy set-up
-    rows = []
-    for pair in ds.pairs:
-        (pm, _), (pl, prep_ms) = prepare(pair.map_image), prepare(pair.live_image)
-        start = time.process_time()
-        ests = [members[i].compare(pm[i], pl[i]) if i in first else None for i in range(len(members))]
-        partial = fuse.fuse([e if e is not None else Estimate.none(SKIPPED) for e in ests])
-        t1 = time.process_time()
-        ests = [e if e is not None else members[i].compare(pm[i], pl[i]) for i, e in enumerate(ests)]
-        full = fuse.fuse(ests)
-        t2 = time.process_time()
-        rows.append(
-            {
-                "id": pair.id,
-                "gt": pair.gt_shift,
-                "stage1": [partial.shift, partial.confidence],
-                "full": [full.shift, full.confidence],
-                "stage1_ms": prep_ms[0] + (t1 - start) * 1000,
-                "stage2_ms": prep_ms[1] + (t2 - t1) * 1000,
-            }
-        )
-        if condition == "night":
-            prepared.pop(pair.live_image.key, None)
-    print(
-        f"{dataset} {condition}: {len(rows)} pairs, median stage-1 ms {np.median([r['stage1_ms'] for r in rows]):.1f}", flush=True
-    )
+    rows = _stage_rows(ds, fuse, first, prepare, prepared, f"{dataset} {condition}", evict=condition == "night")
     return rows
 
 
