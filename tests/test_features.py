@@ -142,9 +142,19 @@ def _features(desc, binary):
     return Features(np.zeros((n, 2)), np.zeros(n), desc, binary)
 
 
+@pytest.fixture(params=["faiss", "gemm"])
+def hamming_kernel(request, monkeypatch):
+    """Binary matching through faiss's popcount kernel, and through the GEMM that replaces it without faiss."""
+    if request.param == "faiss":
+        pytest.importorskip("faiss")
+    else:
+        monkeypatch.setattr(matching, "_hamming_matrix", lambda a, b: None)
+    return request.param
+
+
 @pytest.mark.parametrize("binary", [False, True])
 @pytest.mark.parametrize("ratio", [None, 1.0, 0.9])
-def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio):
+def test_single_matrix_matching_breaks_ties_like_opencv(binary, ratio, hamming_kernel):
     # Few distinct values, many duplicate rows: exact ties everywhere, in both directions.
     rng = np.random.default_rng(3)
     if binary:
@@ -360,6 +370,37 @@ def test_prepared_features_hold_the_keypoints_values_exactly(spec, sample_images
         assert np.array_equal(feats.response, np.array([kp.response for kp in described], dtype=np.float64))
         assert np.array_equal(feats.descriptors, desc) and len(feats) == min(cfg.n_features, len(kps)) > 100
         assert np.array_equal(response_order(described), np.arange(len(described)))
+
+
+@pytest.mark.parametrize("n_bytes", [8, 32, 64, 61])
+def test_the_hamming_matrix_counts_the_differing_bits(n_bytes):
+    pytest.importorskip("faiss")
+    rng = np.random.default_rng(n_bytes)
+    a = rng.integers(0, 256, size=(37, n_bytes), dtype=np.uint8)
+    b = np.vstack([a[:5], ~a[5:7], rng.integers(0, 256, size=(20, n_bytes), dtype=np.uint8)])  # 0 and all bits apart
+    got = matching._hamming_matrix(a, b)
+    if n_bytes % 8:
+        assert got is None  # not whole 64-bit words: the GEMM takes them
+        return
+    want = np.unpackbits(a[:, None, :] ^ b[None, :, :], axis=2).sum(axis=2)
+    assert got is not None and got.dtype == np.uint16 and np.array_equal(got, want)
+    assert got[0, 0] == 0 and got[5, 5] == 8 * n_bytes
+
+
+@pytest.mark.parametrize("spec", ["grief-star-brief", "star-brief", "orb:ratio=0.8", "brisk"])
+def test_faiss_and_gemm_give_the_same_matches_on_real_pairs(spec, sample_images, monkeypatch):
+    pytest.importorskip("faiss")
+    aligner = make_method(spec)
+    cfg = aligner.feature_config
+    for map_img, live_img in sample_images[:2]:
+        mf, lf = aligner.prepare(map_img), aligner.prepare(live_img)
+        assert matching._hamming_matrix(mf.descriptors, lf.descriptors) is not None
+        with monkeypatch.context() as patched:
+            patched.setattr(matching, "_hamming_matrix", lambda a, b: None)
+            by_gemm = match_features(cfg, mf, lf)
+        by_faiss = match_features(cfg, mf, lf)
+        assert len(by_gemm[0]) > 0
+        assert np.array_equal(by_faiss[0], by_gemm[0]) and np.array_equal(by_faiss[1], by_gemm[1])
 
 
 def test_bit_signs_are_the_bits_as_plus_minus_one():

@@ -37,7 +37,7 @@ def match_features(cfg: FeatureConfig, map_feats: Features, live_feats: Features
     keep = np.ones(len(a), bool)
     if cfg.ratio is not None and len(b) > 1:
         best_value = dist[rows, best]
-        dist[rows, best] = np.inf  # the second neighbour is the row's minimum without the best
+        dist[rows, best] = _above_all(dist)  # the second neighbour is the row's minimum without the best
         second = to_distance(dist.min(axis=1))
         dist[rows, best] = best_value  # restore for the backward pass
         keep = to_distance(best_value) < cfg.ratio * second  # ties fail with ratio 1.0, as in the two-pass matcher
@@ -58,8 +58,10 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.nda
     ``cv2.BFMatcher``'s distances do, ties included, and the map from its values to those
     distances (as float64); None when no such exact matrix is available.
 
-    Binary descriptors: with bits as +-1, ``x.(-y) = 2 hamming - bits``, an exact integer
-    GEMM, increasing in the Hamming distance. Float descriptors qualify when they are
+    Binary descriptors: the Hamming distances themselves, by faiss's popcount kernel
+    (:func:`_hamming_matrix`, ~3x faster than the GEMM); without it, with bits as +-1,
+    ``x.(-y) = 2 hamming - bits``, an exact integer GEMM, increasing in the Hamming distance
+    (the same order, ties included). Float descriptors qualify when they are
     integer-valued and small enough that squared distances stay below 2**24 (SIFT's are:
     OpenCV rounds them to 0..255); the matrix is then ``float32(sqrt(d^2))`` with ``d^2``
     exact, which is what OpenCV computes too. Rounding the square root can make distinct
@@ -68,6 +70,9 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.nda
     if binary:
         if a.dtype != np.uint8 or b.dtype != np.uint8 or a.shape[1] != b.shape[1]:
             return None
+        hamming = _hamming_matrix(a, b)
+        if hamming is not None:
+            return hamming, lambda m: np.asarray(m, np.float64)
         n_bits = 8 * a.shape[1]
         return _bit_signs(a, 2) @ _bit_signs(b, -2).T, lambda m: (np.asarray(m, np.float64) + n_bits) / 2
     if a.dtype != np.float32 or b.dtype != np.float32 or a.shape[1] != b.shape[1]:
@@ -86,6 +91,28 @@ def _exact_distances(a: np.ndarray, b: np.ndarray, binary: bool) -> tuple[np.nda
     sq += np.einsum("ij,ij->i", b, b)[None, :]
     np.maximum(sq, 0, out=sq)
     return np.sqrt(sq, out=sq), lambda m: np.asarray(m, np.float64)
+
+
+def _hamming_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The ``len(a) x len(b)`` Hamming distances of packed binary codes as uint16 (at most 8 x bytes,
+    exact), computed by ``faiss.hammings`` on one thread; None when faiss is not installed or the
+    codes are not whole 64-bit words (AKAZE's 61 bytes), which the GEMM then takes."""
+    if a.shape[1] % 8 or len(a) * len(b) == 0:
+        return None
+    try:
+        import faiss
+    except ImportError:
+        return None
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    out = np.empty((len(a), len(b)), np.int32)
+    faiss.hammings(faiss.swig_ptr(a), faiss.swig_ptr(b), len(a), len(b), a.shape[1], faiss.swig_ptr(out))
+    # uint16 holds every distance of codes up to 8,191 bytes, and its reductions are ~2x faster than int32's
+    return out.astype(np.uint16) if a.shape[1] < 8192 else out
+
+
+def _above_all(dist: np.ndarray) -> float | int:
+    """A value above every distance of ``dist``: masks an entry out of a minimum."""
+    return np.inf if dist.dtype.kind == "f" else int(np.iinfo(dist.dtype).max)
 
 
 def _bit_signs(x: np.ndarray, scale: int) -> np.ndarray:
@@ -244,7 +271,7 @@ def mutual_exact(dist: np.ndarray, i_map: np.ndarray, i_live: np.ndarray) -> np.
     is ~50x slower than a min).
     """
     value = dist[i_map, i_live].copy()
-    dist[i_map, i_live] = np.inf
+    dist[i_map, i_live] = _above_all(dist)
     others = dist.min(axis=0)[i_live]
     order = np.lexsort((i_map, value, i_live))  # by column, then value, then row
     col, val, row, oth = i_live[order], value[order], i_map[order], others[order]
