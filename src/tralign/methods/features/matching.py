@@ -264,7 +264,7 @@ def mutual_exact(dist: np.ndarray, i_map: np.ndarray, i_live: np.ndarray) -> np.
     whose values are OpenCV's distances exactly (``features._exact_distances``): the column's
     minimum, the lowest row index among equal values, as ``cv2.BFMatcher`` decides.
 
-    The forward candidates are set to +inf in ``dist`` (it is not used afterwards) and one column
+    The forward candidates are set to a value above every distance in ``dist`` (it is not used afterwards) and one column
     minimum of the other rows is taken; among a column's candidates only the smallest (the lowest
     index among equals) can win, and it wins unless another row is smaller, or equal with a lower
     index. One reduction instead of a full comparison and count (a strided argmin along columns
