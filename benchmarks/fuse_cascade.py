@@ -25,6 +25,10 @@ time, plus the second's on the frames that go on.
 network; its stage's cost is the network plus the Siamese member's comparison), then the other
 two members (XFeat's keypoint step from the same pass, ``grief-star-brief``). Evaluated from
 the members' estimates exactly as the cascade would fuse them; not implemented as an option.
+
+``--first star``: ``grief-star-brief`` alone first (STAR + BRIEF + the Hamming matching, the
+cheapest member since the popcount kernel), then the XFeat pair; same rule, same risk, same
+leave-one-data-set-out test (fixed before this variant was run). Not implemented as an option.
 """
 
 from __future__ import annotations
@@ -112,6 +116,39 @@ def stage_data(dataset: str, condition: str) -> list[dict[str, Any]]:
             prepared[ref.key] = (prep, [(t1 - start) * 1000, (t2 - t1) * 1000])
         return prepared[ref.key]
 
+    rows = _stage_rows(ds, fuse, first, prepare, prepared, f"{dataset} {condition}", evict=condition == "night")
+    return rows
+
+
+def stage_data_star_first(dataset: str, condition: str) -> list[dict[str, Any]]:
+    """As :func:`stage_data`, with ``grief-star-brief`` alone as the first stage and the XFeat pair
+    (one shared XFeat pass) second (``--first star``)."""
+
+    from tralign.datasets import open_dataset
+    from tralign.datasets.conditions import with_condition
+    from tralign.methods import make_method
+
+    ds = open_dataset(DATA / dataset)
+    if condition == "night":
+        ds = with_condition(ds, "night", severity=0.9)
+    fuse = make_method("fuse:cascade=none")
+    xfeat_pair = fuse.stages[0]
+    first = tuple(i for i in range(len(fuse.members)) if i not in xfeat_pair)
+    prepared: dict[str, tuple[Any, list[float]]] = {}
+
+    def prepare(ref: Any) -> tuple[Any, list[float]]:
+        if ref.key not in prepared:
+            img = ref.load()
+            start = time.process_time()
+            mine = {i: fuse.members[i].prepare(img) for i in first}
+            t1 = time.process_time()
+            part = fuse.shared_xfeat.prepare(fuse.members, [img] * len(fuse.members), only=xfeat_pair)
+            t2 = time.process_time()
+            prep = tuple(mine[i] if i in first else part[i] for i in range(len(fuse.members)))
+            prepared[ref.key] = (prep, [(t1 - start) * 1000, (t2 - t1) * 1000])
+        return prepared[ref.key]
+
+    fuse.prepare(ds.pairs[0].map_image.load())  # warm-up outside the timing: the network's session, lazy set-up
     rows = _stage_rows(ds, fuse, first, prepare, prepared, f"{dataset} {condition}", evict=condition == "night")
     return rows
 
@@ -226,7 +263,10 @@ def main() -> None:
     parser.add_argument("--risk", type=float, default=1e-3)
     parser.add_argument("--stages-cache", help="JSON of the per-pair stage data: read if it exists, else written")
     parser.add_argument(
-        "--first", choices=["xfeat", "snn"], default="xfeat", help="the first stage: the XFeat pair, or snn-xfeat"
+        "--first",
+        choices=["xfeat", "snn", "star"],
+        default="xfeat",
+        help="the first stage: the XFeat pair, snn-xfeat, or grief-star-brief",
     )
     parser.add_argument("--json")
     args = parser.parse_args()
@@ -236,7 +276,7 @@ def main() -> None:
     if cache is not None and cache.is_file():
         data = json.loads(cache.read_text())
     else:
-        stages = stage_data if args.first == "xfeat" else stage_data_snn_first
+        stages = {"xfeat": stage_data, "snn": stage_data_snn_first, "star": stage_data_star_first}[args.first]
         data = {f"{d}/{c}": stages(d, c) for d in SETS for c in CONDITIONS}
         if cache is not None:
             cache.parent.mkdir(parents=True, exist_ok=True)
