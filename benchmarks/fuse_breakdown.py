@@ -94,7 +94,7 @@ def instrument(fuse) -> list[str]:
     for owner, name, label in (
         (keypoints, "detect", "STAR detection (in grief-star-brief prepare)"),
         (keypoints, "_describe_top", "BRIEF description of the strongest (in grief-star-brief prepare)"),
-        (matching, "_exact_distances", "binary distance matrix, one GEMM (in grief-star-brief compare)"),
+        (matching, "_exact_distances", "binary distance matrix, faiss popcount (in grief-star-brief compare)"),
         (matching, "match_float_descriptors", "float matching, GEMM + passes (in grief-xfeat compare)"),
     ):
         timed(owner, name, label)
