@@ -13,6 +13,9 @@ reads the shared XFeat pass, so at scale 0.4 it sees a smaller input). The rule
     # 3. fuse offline, apply the rule in both directions, write the tables' JSON
     python benchmarks/cheap_fuse.py screen michigan=/work/runs/cheapfuse/mem-mich stromovka=/work/runs/cheapfuse/mem-strom \
         --latency docs/results/cheap-fuse-latency.json --out docs/results/cheap-fuse
+    # 4. the offline fusion against a real `tralign evaluate` of the same candidates (RUN), every pair
+    python benchmarks/cheap_fuse.py check RUN /work/runs/cheapfuse/mem-strom --dataset stromovka --condition night-0.9 \
+        --json docs/results/cheap-fuse-check.json
 
 Members are evaluated as ``fuse`` runs them: ``grief-star-brief`` on its own (it takes no part in
 the shared pass), the XFeat pair through a two-member ``fuse`` (one XFeat pass through onnxruntime,
@@ -67,6 +70,15 @@ CANDIDATES = [(candidate_spec(s, sc, x), s, sc, x) for s in STAR_FEATURES for sc
 CANDIDATES.append((candidate_spec(800, 0.4, 800), 800, 0.4, 800))
 
 
+def config_label(n_star: int, scale: float, n_xfeat: int) -> str:
+    """A candidate's name in the tables (a spec's '|' would split a Markdown cell)."""
+    today = " (today's fuse)" if (n_star, scale, n_xfeat) == (1600, 0.5, 1600) else ""
+    return f"STAR/BRIEF {n_star}, XFeat scale {scale:g} / {n_xfeat}{today}"
+
+
+LABELS = {c[0]: config_label(*c[1:]) for c in CANDIDATES}
+
+
 def xfeat_key(scale: float, n: int) -> str:
     return f"xfeat-s{scale:g}-n{n}"
 
@@ -83,7 +95,7 @@ def latency(args: argparse.Namespace) -> None:
     from robot_latency import add_ratios, pin_threads, rows_of, run, uptime
 
     pin_threads(1)
-    names = ["star-brief"] + [c[0] for c in CANDIDATES]
+    names = ["star-brief"] + ([c[0] for c in CANDIDATES] if not args.only else [CANDIDATES[i][0] for i in args.only])
     before, load = uptime(), list(os.getloadavg())
     results = run(names, args.frames)
     after = uptime()
@@ -93,11 +105,14 @@ def latency(args: argparse.Namespace) -> None:
     label = {c[0]: (c[1], c[2], c[3]) for c in CANDIDATES}
     for row in rows:
         n_star, scale, n_xfeat = label.get(row["method"], (None, None, None))
-        row.update(star_n_features=n_star, xfeat_scale=scale, xfeat_n_features=n_xfeat)
+        row.update(
+            star_n_features=n_star, xfeat_scale=scale, xfeat_n_features=n_xfeat, config=LABELS.get(row["method"], row["method"])
+        )
         print(f"{row['method']:100s} {row['median_ms']:7.1f} ms  x{row['ratio_to_reference']:.2f}", flush=True)
     described = machine()
     described.update(load_average=load, load_average_after=list(os.getloadavg()), uptime_before=before, uptime_after=after)
-    meta = {"command": f"python benchmarks/cheap_fuse.py latency --frames {args.frames}", "size": "768x480", "threads": 1}
+    only = f" --only {' '.join(map(str, args.only))}" if args.only else ""
+    meta = {"command": f"python benchmarks/cheap_fuse.py latency --frames {args.frames}{only}", "size": "768x480", "threads": 1}
     Path(args.json).write_text(
         json.dumps(
             {"benchmark": "cheap-fuse-latency", "meta": meta, "results": results, "rows": rows, "machine": described}, indent=2
@@ -240,12 +255,20 @@ def screen(args: argparse.Namespace) -> None:
     screen_rows, lodo_rows = [], []
     counts = {n: {c[0]: {cond: sum(flags[n][cond][c[0]].values()) for cond in CONDITIONS} for c in CANDIDATES} for n in flags}
     for spec, n_star, scale, n_xfeat in CANDIDATES:
-        row: dict[str, Any] = {"candidate": spec, "star_n": n_star, "xfeat_scale": scale, "xfeat_n": n_xfeat}
+        row: dict[str, Any] = {
+            "candidate": spec,
+            "config": LABELS[spec],
+            "star_n": n_star,
+            "xfeat_scale": scale,
+            "xfeat_n": n_xfeat,
+        }
         row["ratio_to_star_brief"] = ratios[spec]
+        row["p95_ratio_to_star_brief_p95"] = latency_rows[spec]["p95_ratio_to_reference_p95"]
         for n in flags:
             for cond in CONDITIONS:
                 pairs = flags[n][cond][spec]
                 row[f"{n}_{cond}_fail_pct"] = 100.0 * counts[n][spec][cond] / len(pairs)
+            row[f"{n}_no_worse"] = all(counts[n][spec][cond] <= counts[n][TODAY][cond] for cond in CONDITIONS)
         screen_rows.append(row)
     for tune in flags:
         chosen = pick(counts[tune], ratios)
@@ -261,6 +284,7 @@ def screen(args: argparse.Namespace) -> None:
                         "reported_on": report,
                         "condition": cond,
                         "pick": chosen,
+                        "pick_config": LABELS[chosen],
                         "ratio_to_star_brief": ratios[chosen],
                         "n": len(ids),
                         "fail_pct_fuse": 100.0 * np.mean(base),
@@ -290,23 +314,30 @@ def check(args: argparse.Namespace) -> None:
         if method not in by_spec:
             continue
         offline = fused_failures(Path(args.members) / args.condition, *by_spec[method][1:])
-        diffs, missing, found_differs = [], 0, 0
-        for pid, est in zip(rows["pair_id"], rows["estimate"], strict=True):
+        diffs, missing, found_differs, real_fails = [], 0, 0, 0
+        for pid, est, gt in zip(rows["pair_id"], rows["estimate"], rows["gt"], strict=True):
             if pid not in offline:
                 missing += 1
                 continue
             shift = offline[pid][1]
             real = None if est is None or np.isnan(est) else float(est)
+            real_fails += real is None or abs(real - float(gt)) > THRESHOLD
             if (shift is None) != (real is None):
                 found_differs += 1
             elif shift is not None:
                 diffs.append(abs(shift - real))
-        row = {"method": method, "pairs": len(rows), "missing": missing, "found_differs": found_differs}
+        row = {"dataset": args.dataset, "condition": args.condition, "config": LABELS[str(method)], "method": method}
+        row.update(pairs=len(rows), missing=missing, found_differs=found_differs)
+        row["fail_pct_evaluate"] = 100.0 * real_fails / len(rows)
+        row["fail_pct_offline"] = 100.0 * float(np.mean([offline[pid][0] for pid in rows["pair_id"] if pid in offline]))
         row["max_abs_diff_px"] = float(max(diffs)) if diffs else 0.0
         report.append(row)
         print(row, flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps({"run": str(args.run), "condition": args.condition, "rows": report}, indent=2))
+    if args.json:  # one file for every set and condition: rows of other (dataset, condition) are kept
+        path = Path(args.json)
+        kept = json.loads(path.read_text())["rows"] if path.exists() else []
+        kept = [r for r in kept if (r["dataset"], r["condition"]) != (args.dataset, args.condition)]
+        path.write_text(json.dumps({"benchmark": "cheap-fuse-check", "rows": kept + report}, indent=2))
 
 
 def main() -> None:
@@ -315,6 +346,7 @@ def main() -> None:
     p = sub.add_parser("latency")
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--json", required=True)
+    p.add_argument("--only", type=int, nargs="*", help="indices into CANDIDATES (default: all)")
     p = sub.add_parser("members")
     p.add_argument("dataset", type=Path)
     p.add_argument("--protocol", default=None)
@@ -328,6 +360,7 @@ def main() -> None:
     p.add_argument("run", type=Path)
     p.add_argument("members", type=Path, help="the members root of the same data set")
     p.add_argument("--condition", default="clean", choices=CONDITIONS)
+    p.add_argument("--dataset", required=True, help="its name in the JSON")
     p.add_argument("--json")
     args = parser.parse_args()
     {"latency": latency, "members": members, "screen": screen, "check": check}[args.command](args)
