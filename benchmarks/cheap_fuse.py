@@ -243,7 +243,8 @@ def screen(args: argparse.Namespace) -> None:
     from common import machine
 
     roots = dict(item.split("=", 1) for item in args.sets)
-    latency_rows = {r["method"]: r for r in json.loads(Path(args.latency).read_text())["rows"]}
+    timing = json.loads(Path(args.latency).read_text())
+    latency_rows = {r["method"]: r for r in timing["rows"]}
     ratios = {c[0]: latency_rows[c[0]]["ratio_to_reference"] for c in CANDIDATES}
     flags: dict[str, dict[str, dict[str, dict[str, bool]]]] = {}  # set -> cond -> spec -> pair -> failed
     for name, root in roots.items():
@@ -296,7 +297,9 @@ def screen(args: argparse.Namespace) -> None:
                 )
     for suffix, rows in (("screen", screen_rows), ("lodo", lodo_rows)):
         path = Path(f"{args.out}-{suffix}.json")
-        path.write_text(json.dumps({"benchmark": f"cheap-fuse-{suffix}", "rows": rows, "machine": machine()}, indent=2))
+        # the machine line is the latency run's (its load is what the ratios depend on); the fusion's is kept too
+        result = {"benchmark": f"cheap-fuse-{suffix}", "rows": rows, "machine": timing["machine"], "screened_on": machine()}
+        path.write_text(json.dumps(result, indent=2))
         for r in rows:
             print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}, flush=True)
 
