@@ -99,6 +99,7 @@ class LearnedOptions:
     filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
     detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
     runtime: str = "torch"  # what runs the network: torch (eager) or, for XFeat, onnx (onnxruntime: ~2x faster, not identical)
+    adapter: str | None = None  # a residual linear map on the descriptors (methods/features/adapter.py); None: none
 
     def __post_init__(self) -> None:
         if self.network not in NETWORKS:
@@ -111,6 +112,8 @@ class LearnedOptions:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
         if not 0 <= self.filter_threshold < 1:
             raise ConfigError("filter_threshold must be in [0, 1)")
+        if self.adapter is not None and self.matcher != "mnn":
+            raise ConfigError("adapter= changes the descriptors nearest-neighbour matching compares; LightGlue takes its own")
         if self.runtime not in NETWORKS[self.network].runtimes:
             raise ConfigError(
                 f"runtime of {self.network} must be one of {', '.join(NETWORKS[self.network].runtimes)}, not {self.runtime!r}"

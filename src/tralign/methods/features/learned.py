@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from tralign.images import to_gray
+from tralign.methods.features.adapter import apply_adapter, load_adapter
 from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.features.config import FeatureConfig, LearnedOptions
 from tralign.methods.features.keypoints import Features
@@ -49,6 +50,7 @@ class LearnedFeatureAligner(FeatureAligner):
         check_available(options.network, options.matcher, options.runtime)
         super().__init__(name, config)
         self.options = options
+        self._adapter = None if options.adapter is None else load_adapter(options.adapter)
         self._local = threading.local()  # the matcher's confidences of the pair being compared
 
     def config(self) -> dict[str, Any]:
@@ -59,6 +61,10 @@ class LearnedFeatureAligner(FeatureAligner):
         options = asdict(self.options)
         if options["runtime"] == "torch":  # the default leaves the configuration (and cache keys) as they were
             del options["runtime"]
+        if self._adapter is None:  # likewise without an adapter
+            del options["adapter"]
+        else:
+            options["adapter_sha256"] = self._adapter[1]
         return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
@@ -72,6 +78,8 @@ class LearnedFeatureAligner(FeatureAligner):
         # back to pixels of the image as given (pixel centres: x_full + 0.5 = (x_small + 0.5) * ratio)
         ratio = np.array([gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]])
         xy = (kpts + 0.5) * ratio - 0.5 if len(kpts) else np.zeros((0, 2))
+        if self._adapter is not None:
+            desc = apply_adapter(desc, self._adapter[0])
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
         # LightGlue sees the keypoints in the network's own image
         feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0])}
