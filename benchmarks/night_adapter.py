@@ -9,7 +9,9 @@ night 0.9, of ``grief-xfeat:scale=0.5`` and ``grief-xfeat:scale=0.5,adapter=TRAI
 trained on the other set). For each direction it writes ``<out>-<TRAINED>-to-<REPORTED>.json``
 (the adapter against the plain member on the same pairs: failure rates, the 95 % paired-bootstrap
 interval of the difference, fixed / broken and the one-sided exact McNemar p, H1: the adapter fails
-less often, as ``night_lodo.compare``) and ``<out>-gate.json`` (the gate's verdict). With
+less often, as ``night_lodo.compare``) and ``<out>-gate.json`` (the gate's verdict); with
+``--in-sample NAME=ROOT`` also ``<out>-in-sample.json``, each adapter on its own training set (a
+diagnostic, no gate input). With
 ``--fuse``, also ``<out>-fuse-<TRAINED>-to-<REPORTED>.json``: the offline fusion of the stored
 members with the adapted member against today's members (``night_fusion``). Failure: ``|error| >
 35 px`` or no estimate.
@@ -58,7 +60,17 @@ def main() -> None:
     parser.add_argument("sets", nargs=2, help="TRAINED:REPORTED=ROOT, once per direction")
     parser.add_argument("--out", type=Path, required=True, help="file stem")
     parser.add_argument("--fuse", action="store_true", help="also the offline fusion with the adapted member")
+    parser.add_argument(
+        "--in-sample", action="append", default=[], help="NAME=ROOT: the adapter of NAME on NAME itself (diagnostic)"
+    )
     args = parser.parse_args()
+    in_sample = []
+    for name, root in (s.split("=", 1) for s in args.in_sample):
+        for cond in CONDITIONS:
+            base, other = failures(Path(root), cond, [BASE], None), failures(Path(root), cond, [adapted(name)], None)
+            in_sample.append({"trained and reported on": name, "condition": cond, **compare(base, other, ("plain", "adapter"))})
+    if in_sample:
+        write(f"{args.out}-in-sample.json", in_sample, {"benchmark": "night-adapter", "note": "in-sample: not a gate input"})
     directions = {tuple(key.split(":")): Path(root) for key, root in (s.split("=", 1) for s in args.sets)}
     by_direction: dict[str, dict[str, dict[str, Any]]] = {}
     for (trained, reported), root in directions.items():
@@ -67,7 +79,9 @@ def main() -> None:
         for cond in CONDITIONS:
             base = failures(root, cond, [BASE], None)
             other = failures(root, cond, [adapted(trained)], None)
-            rows.append({"trained on": trained, "reported on": reported, "condition": cond, **compare(base, other, ("plain", "adapter"))})
+            rows.append(
+                {"trained on": trained, "reported on": reported, "condition": cond, **compare(base, other, ("plain", "adapter"))}
+            )
             print(name, rows[-1], flush=True)
         by_direction[name] = {r["condition"]: r for r in rows}
         write(f"{args.out}-{name}.json", rows, {"benchmark": "night-adapter", "trained_on": trained, "reported_on": reported})
@@ -77,12 +91,27 @@ def main() -> None:
             for cond in CONDITIONS:
                 base = failures(root, cond, FUSE, "fixed")
                 other = failures(root, cond, members, "fixed")
-                fused.append({"trained on": trained, "reported on": reported, "condition": cond, **compare(base, other, ("fuse", "fuse with adapter"))})
+                fused.append(
+                    {
+                        "trained on": trained,
+                        "reported on": reported,
+                        "condition": cond,
+                        **compare(base, other, ("fuse", "fuse with adapter")),
+                    }
+                )
                 print(name, "fuse", fused[-1], flush=True)
             write(f"{args.out}-fuse-{name}.json", fused, {"trained_on": trained, "reported_on": reported, "members": members})
     verdict = gate(by_direction)
     print("gate:", verdict, flush=True)
-    write(f"{args.out}-gate.json", [{"direction": d, **{k: v[d] for k, v in verdict.items() if isinstance(v, dict)}} for d in by_direction], {"gate_p": GATE_P, **verdict})
+    rows = [
+        {
+            "direction": d,
+            "night fixed / broken": verdict["night fixed / broken"][d],
+            "clean fixed / broken": verdict["clean fixed / broken"][d],
+        }
+        for d in by_direction
+    ]
+    write(f"{args.out}-gate.json", rows, {"benchmark": "night-adapter", "gate_p": GATE_P, **verdict})
 
 
 if __name__ == "__main__":
