@@ -1,6 +1,6 @@
 """A residual linear adapter on learned descriptors: ``d' = normalize(d + W d)``.
 
-``W`` is a ``(D, D)`` matrix trained by :mod:`tralign.nn.adapter` (self-supervised, under
+``W`` is a ``(D, D)`` matrix trained by :mod:`tralign.methods.features.adapter_train` (self-supervised, under
 synthetic conditions, on one data set's images); with ``W = 0`` the adapter is the identity on
 L2-normalised descriptors. It is applied to the map's and the live image's descriptors alike,
 so it changes which keypoints match, never where they are: a shift stays ``x_live - x_map`` in

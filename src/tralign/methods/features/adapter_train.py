@@ -11,7 +11,7 @@ InfoNCE (dual-softmax) loss over the keypoints of one (image, view): positives a
 keypoint, negatives the other keypoints of the step. Every random choice comes from ``seed``,
 and training runs on one CPU thread, so a seed gives the same weights.
 
-Run it as ``python -m tralign.nn.adapter --dataset DIR --out FOLDER`` (``--help``); the folder
+Run it as ``python -m tralign.methods.features.adapter_train --dataset DIR --out FOLDER`` (``--help``); the folder
 (``weights.npy``, ``training.json``) is what ``grief-xfeat:adapter=FOLDER`` loads
 (:mod:`tralign.methods.features.adapter`). The recipe and results are in docs/night.md.
 """
@@ -243,7 +243,7 @@ def train_adapter(datasets: list[Path], out: Path, recipe: AdapterRecipe, comman
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tralign.nn.adapter", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m tralign.methods.features.adapter_train", description=__doc__.split("\n\n")[0])
     p.add_argument("--dataset", "-d", type=Path, action="append", required=True, help="training data set (repeat for several)")
     p.add_argument("--out", "-o", type=Path, required=True, help="folder for weights.npy and training.json")
     defaults = AdapterRecipe()
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         epochs=args.epochs,
         seed=args.seed,
     )
-    command = " ".join(["python -m tralign.nn.adapter", *(argv if argv is not None else sys.argv[1:])])
+    command = " ".join(["python -m tralign.methods.features.adapter_train", *(argv if argv is not None else sys.argv[1:])])
     info = train_adapter(args.dataset, args.out, recipe, command, log=lambda m: print(m, flush=True))
     print(json.dumps({k: info[k] for k in ("n_images", "n_views", "mnn_accuracy_train", "w_frobenius", "seconds")}))
     return 0
