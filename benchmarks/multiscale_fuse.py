@@ -16,7 +16,7 @@ have none. The candidates and the rule were written before any fused result was 
     python benchmarks/multiscale_fuse.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/cheapfuse/mem-mich
     python benchmarks/multiscale_fuse.py members ../shared/data/stromovka --out /work/runs/cheapfuse/mem-strom
     python benchmarks/multiscale_fuse.py screen michigan=/work/runs/cheapfuse/mem-mich stromovka=/work/runs/cheapfuse/mem-strom \
-        --json docs/results/multiscale-fuse.json
+        --json docs/results/multiscale-fuse.json   # and multiscale-fuse-screen.json beside it
 
 The member folders are those of ``benchmarks/cheap_fuse.py`` (today's members as ``fuse`` runs them,
 and ``grief-xfeat`` at scale 0.4); ``members`` adds the other scales there, computed the same way.
@@ -135,7 +135,9 @@ def screen(args: argparse.Namespace) -> None:
                 )
     for row in screen_rows + lodo_rows:
         print(row, flush=True)
-    finish("multiscale-fuse", {"screen": screen_rows, "rows": lodo_rows}, args.json, started)
+    finish("multiscale-fuse", {"rows": lodo_rows}, args.json, started)
+    if args.json:
+        finish("multiscale-fuse-screen", {"rows": screen_rows}, str(args.json).replace(".json", "-screen.json"), started)
 
 
 def main() -> None:
