@@ -11,7 +11,8 @@ trained on the other set). For each direction it writes ``<out>-<TRAINED>-to-<RE
 interval of the difference, fixed / broken and the one-sided exact McNemar p, H1: the adapter fails
 less often, as ``night_lodo.compare``) and ``<out>-gate.json`` (the gate's verdict); with
 ``--in-sample NAME=ROOT`` also ``<out>-in-sample.json``, each adapter on its own training set (a
-diagnostic, no gate input). With
+diagnostic, no gate input); with ``--versus NEW=OLD`` (e.g. ``michigan-v2=michigan``) also
+``<out>-versus.json``: adapter NEW against adapter OLD on NEW's reported set (no gate input). With
 ``--fuse``, also ``<out>-fuse-<TRAINED>-to-<REPORTED>.json``: the offline fusion of the stored
 members with the adapted member against today's members (``night_fusion``). Failure: ``|error| >
 35 px`` or no estimate.
@@ -63,6 +64,7 @@ def main() -> None:
     parser.add_argument(
         "--in-sample", action="append", default=[], help="NAME=ROOT: the adapter of NAME on NAME itself (diagnostic)"
     )
+    parser.add_argument("--versus", action="append", default=[], help="NEW=OLD: adapter NEW against adapter OLD (no gate input)")
     args = parser.parse_args()
     in_sample = []
     for name, root in (s.split("=", 1) for s in args.in_sample):
@@ -101,6 +103,15 @@ def main() -> None:
                 )
                 print(name, "fuse", fused[-1], flush=True)
             write(f"{args.out}-fuse-{name}.json", fused, {"trained_on": trained, "reported_on": reported, "members": members})
+    versus = []
+    for new, old in (s.split("=", 1) for s in args.versus):
+        (reported, root), *_ = [(r, root) for (t, r), root in directions.items() if t == new]
+        for cond in CONDITIONS:
+            base, other = failures(root, cond, [adapted(old)], None), failures(root, cond, [adapted(new)], None)
+            row = {"adapter": new, "against": old, "reported on": reported, "condition": cond}
+            versus.append({**row, **compare(base, other, ("old", "new"))})
+    if versus:
+        write(f"{args.out}-versus.json", versus, {"benchmark": "night-adapter", "note": "no gate input"})
     verdict = gate(by_direction)
     print("gate:", verdict, flush=True)
     rows = [
