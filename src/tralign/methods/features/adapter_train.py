@@ -32,7 +32,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
@@ -88,11 +87,10 @@ def training_images(datasets: list[Path]) -> list[Path]:
 
 
 def _small(gray: np.ndarray, scale: float) -> np.ndarray:
-    """The member's network input: the grey image resized as ``LearnedFeatureAligner.prepare`` does."""
-    if scale == 1.0:
-        return gray
-    size = (max(32, round(gray.shape[1] * scale)), max(32, round(gray.shape[0] * scale)))
-    return cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+    """The member's network input, as ``LearnedFeatureAligner.prepare`` makes it."""
+    from tralign.methods.features.learned import network_input
+
+    return network_input(gray, scale)
 
 
 def dense_descriptors(small: np.ndarray, recipe: AdapterRecipe) -> tuple[np.ndarray, np.ndarray, Any, tuple[int, int]]:
@@ -182,6 +180,7 @@ def build_real_pairs(datasets: list[Path], recipe: AdapterRecipe) -> list[RealPa
     ``datasets`` (all-pairs protocol, clean); pairs without a consistent keypoint are left out."""
     from tralign.datasets import open_dataset
     from tralign.images import load_image
+    from tralign.methods.features.learned import to_image_pixels
 
     cache: dict[Path, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -190,8 +189,7 @@ def build_real_pairs(datasets: list[Path], recipe: AdapterRecipe) -> list[RealPa
             gray = load_image(path)
             small = _small(gray, recipe.scale)
             kpts, desc, _, _ = dense_descriptors(small, recipe)
-            ratio = np.array([gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]])
-            cache[path] = ((kpts.reshape(-1, 2) + 0.5) * ratio - 0.5, desc)  # as the member maps them back
+            cache[path] = (to_image_pixels(kpts, gray.shape[:2], small.shape[:2]), desc)  # as the member maps them back
         return cache[path]
 
     out: list[RealPair] = []
@@ -255,31 +253,32 @@ def _cycle(pairs: list[RealPair], rng: np.random.Generator) -> Iterator[RealPair
 def consistent_mnn(w: np.ndarray, pairs: list[RealPair], recipe: AdapterRecipe) -> float:
     """The fraction of map keypoints whose mutual nearest neighbour in the live image is a
     consistent one (all keypoints of each real pair)."""
-    from tralign.methods.features.adapter import apply_adapter
-
     hits = total = 0
     for pair in pairs:
-        sim = apply_adapter(pair.map_desc, w) @ apply_adapter(pair.live_desc, w).T
-        fwd, back = sim.argmax(1), sim.argmax(0)
-        mutual = np.flatnonzero(back[fwd] == np.arange(len(fwd)))
-        hits += int(np.sum(consistent(pair.map_xy[mutual], pair.live_xy[fwd[mutual]], pair.gt, recipe)))
+        fwd, mutual = _mutual_nn(w, pair.map_desc, pair.live_desc)
+        kept = np.flatnonzero(mutual)
+        hits += int(np.sum(consistent(pair.map_xy[kept], pair.live_xy[fwd[kept]], pair.gt, recipe)))
         total += len(fwd)
     return hits / max(total, 1)
+
+
+def _mutual_nn(w: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each adapted row of ``a``'s nearest row of adapted ``b``, and whether that is mutual."""
+    from tralign.methods.features.adapter import apply_adapter
+
+    sim = apply_adapter(a, w) @ apply_adapter(b, w).T
+    fwd, back = sim.argmax(1), sim.argmax(0)
+    return fwd, back[fwd] == np.arange(len(fwd))
 
 
 def mnn_accuracy(w: np.ndarray, pairs: list[tuple[int, int]], descriptors: list[np.ndarray]) -> float:
     """The fraction of keypoints whose mutual nearest neighbour in the view is themselves (all
     keypoints of each image)."""
-    from tralign.methods.features.adapter import apply_adapter
-
     hits = total = 0
     for p, v in pairs:
-        a, b = apply_adapter(descriptors[p], w), apply_adapter(descriptors[v], w)
-        sim = a @ b.T
-        fwd, back = sim.argmax(1), sim.argmax(0)
-        idx = np.arange(len(a))
-        hits += int(np.sum((fwd == idx) & (back[fwd] == idx)))
-        total += len(a)
+        fwd, mutual = _mutual_nn(w, descriptors[p], descriptors[v])
+        hits += int(np.sum((fwd == np.arange(len(fwd))) & mutual))
+        total += len(fwd)
     return hits / max(total, 1)
 
 

@@ -39,6 +39,23 @@ from tralign.methods.features.networks import NETWORKS, _lightglue, check_availa
 from tralign.types import Estimate
 
 
+def network_input(gray: np.ndarray, scale: float) -> np.ndarray:
+    """The grey image at ``scale`` (INTER_AREA, at least 32 px a side): what the network sees."""
+    if scale == 1.0:
+        return gray
+    size = (max(32, round(gray.shape[1] * scale)), max(32, round(gray.shape[0] * scale)))
+    return cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+
+
+def to_image_pixels(kpts: np.ndarray, image_hw: tuple[int, ...], small_hw: tuple[int, ...]) -> np.ndarray:
+    """Keypoints ``(N, 2)`` found in the network's input of size ``small_hw`` in pixels of the image
+    as given (pixel centres: ``x_full + 0.5 = (x_small + 0.5) * ratio``)."""
+    if not len(kpts):
+        return np.zeros((0, 2))
+    ratio = np.array([image_hw[1] / small_hw[1], image_hw[0] / small_hw[0]])
+    return (np.asarray(kpts).reshape(-1, 2) + 0.5) * ratio - 0.5
+
+
 class LearnedFeatureAligner(FeatureAligner):
     """Learned keypoints + descriptors, matched by mutual nearest neighbour or LightGlue, then
     the classic ``|dy|`` gate and histogram vote (see the module docstring).
@@ -69,15 +86,10 @@ class LearnedFeatureAligner(FeatureAligner):
 
     def prepare(self, img: np.ndarray) -> Features:
         gray = to_gray(img)
-        small = gray
-        if self.options.scale != 1.0:
-            size = (max(32, round(gray.shape[1] * self.options.scale)), max(32, round(gray.shape[0] * self.options.scale)))
-            small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+        small = network_input(gray, self.options.scale)
         opts = self.options
         kpts, scores, desc = detect(opts.network, opts.detection_threshold, self.feature_config.n_features, small, opts.runtime)
-        # back to pixels of the image as given (pixel centres: x_full + 0.5 = (x_small + 0.5) * ratio)
-        ratio = np.array([gray.shape[1] / small.shape[1], gray.shape[0] / small.shape[0]])
-        xy = (kpts + 0.5) * ratio - 0.5 if len(kpts) else np.zeros((0, 2))
+        xy = to_image_pixels(kpts, gray.shape[:2], small.shape[:2])
         if self._adapter is not None:
             desc = apply_adapter(desc, self._adapter[0])
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
