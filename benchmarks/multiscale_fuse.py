@@ -35,7 +35,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from cheap_fuse import CONDITIONS, THRESHOLD, _store, load, xfeat_key, xfeat_pair_rows
+from cheap_fuse import CONDITIONS, THRESHOLD, _store, load, mcnemar_worse, xfeat_key, xfeat_pair_rows
 
 SCALES = (0.4, 0.35, 0.3, 0.25)
 TODAY = "grief-star-brief|grief-xfeat:scale=0.5;runtime=onnx|snn-xfeat"
@@ -85,12 +85,10 @@ def pick(counts: dict[float | None, dict[str, int]]) -> float | None:
 
 
 def mcnemar_better(base: list[bool], other: list[bool]) -> tuple[int, int, float]:
-    from scipy.stats import binomtest
-
-    a, b = np.array(base), np.array(other)
-    fixed, broken = int(np.sum(a & ~b)), int(np.sum(~a & b))
-    p = binomtest(fixed, fixed + broken, 0.5, alternative="greater").pvalue if fixed + broken else 1.0
-    return fixed, broken, float(p)
+    """Pairs fixed and broken by ``other`` and the one-sided exact McNemar p of H1: ``other`` fails
+    less often (cheap_fuse's test with the roles swapped)."""
+    broken, fixed, p = mcnemar_worse(other, base)
+    return fixed, broken, p
 
 
 def screen(args: argparse.Namespace) -> None:
