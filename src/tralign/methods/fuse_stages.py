@@ -23,7 +23,7 @@ then picks the same answer it picks on one thread.
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -173,7 +173,23 @@ def compare_live(aligner: Any, map_prep: tuple[Any, ...], images: list[np.ndarra
 
     if aligner.threads <= 1 or len(aligner.stages) == 1:
         return decide(aligner.fuse, aligner.stages, aligner.cascade, run_stage, len(members))
-    with ThreadPoolExecutor(min(aligner.threads, len(aligner.stages)), thread_name_prefix="tralign-fuse") as pool:
-        futures = [pool.submit(run_stage, k) for k in range(len(aligner.stages))]
-        done = [f.result() for f in futures]
+    with ThreadPoolExecutor(min(aligner.threads, len(members)), thread_name_prefix="tralign-fuse") as pool:
+
+        def run_stage_queued(k: int) -> dict[int, Estimate | Future[Estimate]]:
+            # The shared XFeat stage is the longest (network, then two comparisons): its takers'
+            # comparisons are queued for whichever thread is free first instead of waiting behind
+            # the source's own (docs/robot.md, "Two threads").
+            stage = aligner.stages[k]
+            if shared is not None and shared.source in stage:
+                prepared, inline = dict(enumerate(shared.prepare(members, images, only=stage))), shared.source
+            else:
+                prepared, inline = {i: members[i].prepare(images[i]) for i in stage}, stage[0]
+            queued: dict[int, Estimate | Future[Estimate]] = {
+                i: pool.submit(members[i].compare, map_prep[i], prepared[i]) for i in stage if i != inline
+            }
+            queued[inline] = members[inline].compare(map_prep[inline], prepared[inline])
+            return queued
+
+        futures = [pool.submit(run_stage_queued, k) for k in range(len(aligner.stages))]
+        done = [{i: v.result() if isinstance(v, Future) else v for i, v in f.result().items()} for f in futures]
     return decide(aligner.fuse, aligner.stages, aligner.cascade, lambda k: done[k], len(members))
