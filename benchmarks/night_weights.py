@@ -94,8 +94,8 @@ def main() -> None:
             {
                 "tuned_on": tune,
                 "reported_on": report,
-                "pick (star, xfeat, snn)": "none" if chosen is None else "/".join(f"{v:g}" for v in chosen),
-                "tuning failures, pick / equal": f"{tuned_count} / {sum(flags[tune][(1.0, 1.0, 1.0)].values())}",
+                "pick star/xfeat/snn": "none" if chosen is None else "/".join(f"{v:g}" for v in chosen),
+                "tuning failures pick/equal": f"{tuned_count} / {sum(flags[tune][(1.0, 1.0, 1.0)].values())}",
                 "n": len(ids),
                 "fail_pct_fuse": 100.0 * float(np.mean(base)),
                 "fail_pct_pick": 100.0 * float(np.mean(other)),
