@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cheap_fuse import CONDITIONS, THRESHOLD, load
-from multiscale_fuse import fused_failures, mcnemar_better
+from multiscale_fuse import fused_failures, paired
 from night_headroom import MEMBERS
 
 
@@ -96,15 +96,13 @@ def main() -> None:
         for cond in CONDITIONS:
             fuse = fused_failures(roots[report] / cond, None)
             chosen = selected_failures(roots[tune], roots[report], cond)
-            ids = sorted(fuse)
-            base, other = [fuse[i] for i in ids], [chosen[i] for i in ids]
-            fixed, broken, p = mcnemar_better(base, other)
+            base, other, fixed, broken, p = paired(fuse, chosen)
             rows.append(
                 {
                     "calibrated_on": tune,
                     "reported_on": report,
                     "condition": cond,
-                    "n": len(ids),
+                    "n": len(base),
                     "fuse_failures": int(sum(base)),
                     "selection_failures": int(sum(other)),
                     "fixed": fixed,

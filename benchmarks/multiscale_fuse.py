@@ -91,6 +91,14 @@ def mcnemar_better(base: list[bool], other: list[bool]) -> tuple[int, int, float
     return fixed, broken, p
 
 
+def paired(base: dict[str, bool], other: dict[str, bool]) -> tuple[list[bool], list[bool], int, int, float]:
+    """Two methods' failure flags (pair id -> failed) in one pair order, the pairs ``other`` fixes
+    and breaks, and the one-sided McNemar p of "``other`` fails less often"."""
+    ids = sorted(base)
+    b, o = [base[i] for i in ids], [other[i] for i in ids]
+    return b, o, *mcnemar_better(b, o)
+
+
 def screen(args: argparse.Namespace) -> None:
     from common import finish, machine
 
@@ -113,17 +121,15 @@ def screen(args: argparse.Namespace) -> None:
         chosen = pick(counts[tune])
         for report in (r for r in flags if r != tune):
             for c in CONDITIONS:
-                ids = sorted(flags[report][c][None])
-                base = [flags[report][c][None][i] for i in ids]
-                other = base if chosen is None else [flags[report][c][chosen][i] for i in ids]
-                fixed, broken, p = mcnemar_better(base, other)
+                today = flags[report][c][None]
+                base, other, fixed, broken, p = paired(today, today if chosen is None else flags[report][c][chosen])
                 lodo_rows.append(
                     {
                         "tuned_on": tune,
                         "reported_on": report,
                         "condition": c,
                         "pick": "none" if chosen is None else f"grief-xfeat:scale={chosen:g}",
-                        "n": len(ids),
+                        "n": len(base),
                         "fail_pct_fuse": 100.0 * float(np.mean(base)),
                         "fail_pct_pick": 100.0 * float(np.mean(other)),
                         "fixed": fixed,

@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cheap_fuse import THRESHOLD, load
-from multiscale_fuse import TODAY, mcnemar_better
+from multiscale_fuse import TODAY, paired
 
 KEYS = ("star-n1600", "xfeat-s0.5-n1600", "snn-xfeat-s0.5")  # today's members as fuse runs them
 GRID = [w for w in itertools.product((0.0, 0.5, 1.0, 2.0), repeat=3) if sum(w) > 0]
@@ -85,10 +85,8 @@ def main() -> None:
     rows = []
     for tune, report in itertools.permutations(flags):
         chosen = pick(flags[tune])
-        ids = sorted(flags[report][(1.0, 1.0, 1.0)])
-        base = [flags[report][(1.0, 1.0, 1.0)][i] for i in ids]
-        other = base if chosen is None else [flags[report][chosen][i] for i in ids]
-        fixed, broken, p = mcnemar_better(base, other)
+        equal = flags[report][(1.0, 1.0, 1.0)]
+        base, other, fixed, broken, p = paired(equal, equal if chosen is None else flags[report][chosen])
         tuned_count = sum(flags[tune][chosen or (1.0, 1.0, 1.0)].values())
         rows.append(
             {
@@ -96,7 +94,7 @@ def main() -> None:
                 "reported_on": report,
                 "pick star/xfeat/snn": "none" if chosen is None else "/".join(f"{v:g}" for v in chosen),
                 "tuning failures pick/equal": f"{tuned_count} / {sum(flags[tune][(1.0, 1.0, 1.0)].values())}",
-                "n": len(ids),
+                "n": len(base),
                 "fail_pct_fuse": 100.0 * float(np.mean(base)),
                 "fail_pct_pick": 100.0 * float(np.mean(other)),
                 "fixed": fixed,
