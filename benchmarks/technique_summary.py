@@ -1,0 +1,159 @@
+"""One table of what every technique tried for issue 21 did inside ``fuse``, leave-one-data-set-out.
+
+Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
+``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
+night-only weights, calibrated selection, the restoring network) and writes their rows in one shape:
+the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
+pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
+p of "fails less often" as each screen computed it. Nothing is recomputed. Techniques screened on
+the members only (``+lit`` alone, the coarser XFeat scale, the descriptor adapter) are in the pages
+that report them.
+
+    python benchmarks/technique_summary.py --json docs/results/night-techniques.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+OTHER = {"michigan": "stromovka", "stromovka": "michigan"}
+
+
+def _load(name: str) -> dict[str, Any]:
+    return json.loads((RESULTS / name).read_text())
+
+
+def _row(
+    technique: str, tuned: str, condition: str, n: int, base_pct: float, new_pct: float, fixed_broken: Any, p: float
+) -> dict:
+    if isinstance(fixed_broken, str):
+        fixed, broken = (int(v) for v in fixed_broken.split("/"))
+    else:
+        fixed, broken = fixed_broken
+    return {
+        "technique": technique,
+        "chosen on": tuned,
+        "reported on": OTHER[tuned],
+        "condition": condition,
+        "n": n,
+        "fuse failures": round(base_pct * n / 100),
+        "with it": round(new_pct * n / 100),
+        "fixed / broken": f"{fixed} / {broken}",
+        "p": round(float(p), 3),
+    }
+
+
+def _table_rows(technique: str, name: str, new_column: str, tuned_key: str = "tuned_on") -> list[dict]:
+    d = _load(name)
+    return [
+        _row(
+            technique,
+            d[tuned_key],
+            r["condition"],
+            r["n"],
+            r["fuse fail %"],
+            r[new_column],
+            r["fixed / broken"],
+            r["p (one-sided)"],
+        )
+        for r in d["rows"]
+    ]
+
+
+def rows() -> list[dict]:
+    out: list[dict] = []
+    for tuned in ("michigan", "stromovka"):
+        out += _table_rows(
+            "fusion rule (members with/without +lit, weighting, normalisation)",
+            f"night-lodo-{tuned}-to-{OTHER[tuned]}.json",
+            "pick fail %",
+        )
+    for tuned in ("michigan", "stromovka"):
+        out += _table_rows(
+            "Siamese head trained with condition augmentation",
+            f"night-heads-fuse-{tuned}-to-{OTHER[tuned]}.json",
+            "with the augmented head fail %",
+            "trained_on",
+        )
+    for tuned in ("michigan", "stromovka"):
+        out += _table_rows("+deglare on every member", f"glare-fuse-{tuned}-to-{OTHER[tuned]}.json", "pick fail %")
+    for tuned in ("michigan", "stromovka"):
+        out += _table_rows("+reblur on the gaining members", f"reblur-fuse-{tuned}-to-{OTHER[tuned]}.json", "variant fail %")
+    for r in _load("multiscale-fuse.json")["rows"]:
+        tech = f"fourth member, coarser XFeat scale (pick: {r['pick']})"
+        out.append(
+            _row(
+                tech,
+                r["tuned_on"],
+                r["condition"],
+                r["n"],
+                r["fail_pct_fuse"],
+                r["fail_pct_pick"],
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
+    for r in _load("night-weights.json")["rows"]:
+        tech = f"night-only member weights (pick: {r['pick star/xfeat/snn']})"
+        out.append(
+            _row(
+                tech,
+                r["tuned_on"],
+                "night-0.9",
+                r["n"],
+                r["fail_pct_fuse"],
+                r["fail_pct_pick"],
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
+    for r in _load("calibrated-select.json")["rows"]:
+        n = r["n"]
+        out.append(
+            _row(
+                "one member per pair by calibrated confidence",
+                r["calibrated_on"],
+                r["condition"],
+                n,
+                100 * r["fuse_failures"] / n,
+                100 * r["selection_failures"] / n,
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
+    for r in _load("night-denoise.json")["rows"]:
+        if r["method"] == "fuse":
+            n = r["n"]
+            tech = "restoring network before every member"
+            out.append(
+                _row(
+                    tech,
+                    r["trained_on"],
+                    "night-0.9",
+                    n,
+                    100 * r["failures_plain"] / n,
+                    100 * r["failures_restored"] / n,
+                    (r["fixed"], r["broken"]),
+                    r["p_better"],
+                )
+            )
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    table = rows()
+    for row in table:
+        print(row)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"benchmark": "night-techniques", "rows": table}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
