@@ -2,7 +2,8 @@
 
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
-night-only weights, calibrated selection, the restoring network) and writes their rows in one shape:
+night-only weights, calibrated selection, the restoring network, the augmented head where the live image
+is veiled) and writes their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
 p of "fails less often" as each screen computed it. Nothing is recomputed. Techniques screened on
@@ -141,6 +142,25 @@ def rows() -> list[dict]:
                     r["p_better"],
                 )
             )
+    for r in _load("veiled-head.json")["rows"]:
+        # Cells where the gate opened on a few pairs and changed none are in docs/night.md's own table.
+        if not (r["cell"].startswith(("glare", "fog")) or r["fixed"] or r["broken"]):
+            continue
+        n = r["n"]
+        cell = r["cell"].replace("-s", "-") if "-s" in r["cell"] else r["cell"]
+        cell = cell if cell == "clean" or cell[-1].isdigit() else f"{cell}-0.6"
+        out.append(
+            _row(
+                "augmented Siamese head where the live image is veiled (+deglare's gate)",
+                OTHER[r["reported_on"]],
+                cell,
+                n,
+                100 * r["fuse_failures"] / n,
+                100 * r["candidate_failures"] / n,
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
     return out
 
 
