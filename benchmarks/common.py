@@ -87,3 +87,16 @@ def pin() -> None:
     from tralign.evaluation.runner import pin_threads
 
     pin_threads(1)
+
+
+def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[str, bool]:
+    """pair id -> failed (no estimate or |error| > ``threshold`` px) of ``method`` in a run folder."""
+    import numpy as np
+
+    from tralign.evaluation.store import load_results
+
+    frame = load_results(run)
+    frame = frame[frame["method"] == method]
+    est, gt = frame["estimate"].to_numpy(float), frame["gt"].to_numpy(float)
+    bad = ~np.isfinite(est) | (np.abs(np.nan_to_num(est) - gt) > threshold)
+    return dict(zip(frame["pair_id"], bad.tolist(), strict=True))

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import run_failures
 from night_fusion import THRESHOLD, MemoFusion, fuse_all, load_members
 from night_lodo import compare
 from reblur_members import reblur_spec
@@ -57,17 +58,6 @@ def composed(root: Path, cond: str, member: str, ran_with: float, min_length: fl
 
 def failed(rows: dict[str, Any]) -> dict[str, bool]:
     return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in rows.items()}
-
-
-def today(run: Path) -> dict[str, bool]:
-    """pair id -> failed, of today's ``fuse`` in a robustness run folder (every condition: ids carry the condition)."""
-    import pandas as pd
-
-    frame = pd.concat(pd.read_parquet(p) for p in sorted((run / "results").glob("*.parquet")))
-    frame = frame[frame["method"] == "fuse"]
-    est, gt = frame["estimate"].to_numpy(float), frame["gt"].to_numpy(float)
-    bad = ~np.isfinite(est) | (np.abs(np.nan_to_num(est) - gt) > THRESHOLD)
-    return dict(zip(frame["pair_id"], bad.tolist(), strict=True))
 
 
 def members_report(root: Path, ran_with: float, min_length: float) -> list[dict[str, Any]]:
@@ -178,7 +168,8 @@ def main() -> None:
     for reported in names:
         tuned = other[reported]
         if reported in runs:
-            rows = fuse_report(roots[reported], args.ran_with, rule[tuned], gaining or list(BASE), today(runs[reported]))
+            today = run_failures(runs[reported], "fuse", THRESHOLD)
+            rows = fuse_report(roots[reported], args.ran_with, rule[tuned], gaining or list(BASE), today)
             extra = {"tuned_on": tuned, "reported_on": reported, "gaining": gaining}
             write(f"{args.out}-fuse-{tuned}-to-{reported}.json", rows, extra)
             for r in rows:

@@ -41,7 +41,6 @@ script's evaluations (severities 0.3 and 0.6 of the augmented-head ``fuse`` have
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import os
 import sys
@@ -88,33 +87,22 @@ def gates(args: argparse.Namespace) -> None:
     Path(args.json).write_text(json.dumps({"floor": args.floor, "gates": out, "opened_per_cell": opened}) + "\n")
 
 
-def _rows(folder: Path, method: str):
-    import pandas as pd
-
-    files = glob.glob(str(folder / "results" / "**" / "*.parquet"), recursive=True)
-    df = pd.concat([pd.read_parquet(f) for f in files])
-    return df[df["method"] == method].drop_duplicates("pair_id", keep="last").set_index("pair_id")
-
-
-def _failed(df) -> dict[str, bool]:
-    ok = (df["status"] == "ok") & (df["abs_error"] <= THRESHOLD)
-    return {str(k): not bool(v) for k, v in ok.items()}
-
-
 def screen(args: argparse.Namespace) -> None:
-    from common import finish, machine
+    from common import finish, machine, run_failures
     from multiscale_fuse import paired
 
     started = machine()
     rows = []
     for reported in ("stromovka", "michigan"):
         gate = json.loads((RUNS / f"gates-{reported}.json").read_text())["gates"]
-        today = _failed(_rows(GRID / reported, "fuse"))
-        aug = _failed(_rows(RUNS / reported, spec_for(reported)))
+        today = run_failures(GRID / reported, "fuse", THRESHOLD)
+        aug = run_failures(RUNS / reported, spec_for(reported), THRESHOLD)
         cells: dict[str, list[str]] = {}
         for pid in today:
             cells.setdefault(pid.split("@")[1] if "@" in pid else "clean", []).append(pid)
-        for cell, ids in cells.items():
+        grid_order = ["clean"] + [c if s == 0.6 else f"{c}-s{s}" for c in CONDITIONS for s in SEVERITIES]
+        for cell in sorted(cells, key=grid_order.index):
+            ids = cells[cell]
             opened = [i for i in ids if gate.get(i, False)]
             if not opened:
                 continue
