@@ -196,8 +196,13 @@ def load(path: Path) -> dict[str, Any]:
     return _LOADED[path]
 
 
+def failed(rows: dict[str, Any]) -> dict[str, bool]:
+    """pair id -> no estimate or |error| > THRESHOLD, of a member's stored rows."""
+    return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in rows.items()}
+
+
 def fail_pct(rows: dict[str, Any]) -> float:
-    return 100.0 * float(np.mean([r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for r in rows.values()]))
+    return 100.0 * float(np.mean(list(failed(rows).values())))
 
 
 # --- 3. offline fusion, the rule, the tables --------------------------------------------------------

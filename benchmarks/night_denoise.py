@@ -241,10 +241,27 @@ def members(args: argparse.Namespace) -> None:
     print(meta)
 
 
+def _screen_row(head: dict, method: str, plain: dict[str, bool], restored: dict[str, bool], gate: dict) -> dict:
+    from multiscale_fuse import paired
+
+    base, other, fixed, broken, p = paired(plain, restored)
+    return {
+        **head,
+        "method": method,
+        "n": len(base),
+        "failures_plain": int(sum(base)),
+        "failures_restored": int(sum(other)),
+        "fixed": fixed,
+        "broken": broken,
+        "p_better": p,
+        **gate,
+    }
+
+
 def screen(args: argparse.Namespace) -> None:
-    from cheap_fuse import THRESHOLD, load
+    from cheap_fuse import failed, load
     from common import finish, machine
-    from multiscale_fuse import fused_failures, paired
+    from multiscale_fuse import fused_failures
     from night_headroom import MEMBERS
 
     started = machine()
@@ -253,46 +270,14 @@ def screen(args: argparse.Namespace) -> None:
     for tune, report in (("michigan", "stromovka"), ("stromovka", "michigan")):
         restored = args.runs / f"{tune}-on-{report}"
         meta = json.loads((restored / "meta.json").read_text())
-        today = fused_failures(Path(roots[report]) / "night-0.9", None)
-        new = fused_failures(restored / "night-0.9", None)
-        base, other, fixed, broken, p = paired(today, new)
-        rows.append(
-            {
-                "trained_on": tune,
-                "reported_on": report,
-                "method": "fuse",
-                "n": len(base),
-                "failures_plain": int(sum(base)),
-                "failures_restored": int(sum(other)),
-                "fixed": fixed,
-                "broken": broken,
-                "p_better": p,
-                "theta": meta["theta"],
-                "clean_images_gated": meta["clean_images_gated"],
-            }
-        )
+
+        head = {"trained_on": tune, "reported_on": report}
+        gate = {"theta": meta["theta"], "clean_images_gated": meta["clean_images_gated"]}
+        today, new = fused_failures(Path(roots[report]) / "night-0.9", None), fused_failures(restored / "night-0.9", None)
+        rows.append(_screen_row(head, "fuse", today, new, gate))
         for spec, key in MEMBERS.items():
             plain, mine = load(Path(roots[report]) / "night-0.9" / f"{key}.pkl"), load(restored / "night-0.9" / f"{key}.pkl")
-
-            def failed(rows_: dict) -> dict[str, bool]:
-                return {i: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for i, r in rows_.items()}
-
-            base, other, fixed, broken, p = paired(failed(plain), failed(mine))
-            rows.append(
-                {
-                    "trained_on": tune,
-                    "reported_on": report,
-                    "method": spec,
-                    "n": len(base),
-                    "failures_plain": int(sum(base)),
-                    "failures_restored": int(sum(other)),
-                    "fixed": fixed,
-                    "broken": broken,
-                    "p_better": p,
-                    "theta": meta["theta"],
-                    "clean_images_gated": meta["clean_images_gated"],
-                }
-            )
+            rows.append(_screen_row(head, spec, failed(plain), failed(mine), gate))
     for row in rows:
         print(row)
     finish("night-denoise", {"rows": rows}, args.json, started)
