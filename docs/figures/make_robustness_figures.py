@@ -25,7 +25,7 @@ DOCS = Path(__file__).resolve().parents[1]
 OUT = DOCS / "figures"
 #: (summary file, name in the figures, file stem): the sets every method of the benchmark ran on
 SETS = (
-    ("robustness-michigan-sample.json", "Michigan (60-pair sample)", "michigan-sample"),
+    ("robustness-michigan.json", "Michigan", "michigan"),
     ("robustness-stromovka.json", "Stromovka", "stromovka"),
 )
 
