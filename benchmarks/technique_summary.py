@@ -2,8 +2,8 @@
 
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
-night-only weights, calibrated selection, the restoring network, the augmented head where the live image
-is veiled) and writes their rows in one shape:
+night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
+the live image is veiled) and writes their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
 p of "fails less often" as each screen computed it. Nothing is recomputed. Techniques screened on
@@ -138,6 +138,21 @@ def rows() -> list[dict]:
                     n,
                     100 * r["failures_plain"] / n,
                     100 * r["failures_restored"] / n,
+                    (r["fixed"], r["broken"]),
+                    r["p_better"],
+                )
+            )
+    for r in _load("glare-weights.json")["rows"]:
+        if r["cell"].startswith("glare-"):
+            n = r["n"]
+            out.append(
+                _row(
+                    f"glare-only member weights (pick: {r['pick star/xfeat/snn']})",
+                    r["tuned_on"],
+                    r["cell"],
+                    n,
+                    100 * r["fuse_failures"] / n,
+                    100 * r["pick_failures"] / n,
                     (r["fixed"], r["broken"]),
                     r["p_better"],
                 )
