@@ -92,22 +92,26 @@ def views(dataset: str, protocol: str | None) -> list[tuple[str, Any]]:
     return out
 
 
-def gates(args: argparse.Namespace) -> None:
+def write_gates(dataset: str, protocol: str | None, floor: float, clipped: float, json_path: str | Path) -> None:
+    """pair id (as the run folders name it) -> whether the live image passes ``+deglare``'s gate, every cell."""
     from tralign.images import to_gray
     from tralign.methods.glare import passes_gate
 
     out: dict[str, bool] = {}
     opened: dict[str, int] = {}
-    for cell, ds in views(args.dataset, args.protocol):
+    for cell, ds in views(dataset, protocol):
         for p in ds.pairs:
             img = p.live_image.load(color=False)
-            out[p.id] = bool(passes_gate(img if img.ndim == 2 else to_gray(img), args.floor, clipped=CLIPPED))
+            out[p.id] = bool(passes_gate(img if img.ndim == 2 else to_gray(img), floor, clipped=clipped))
             opened[cell] = opened.get(cell, 0) + int(out[p.id])
     print(json.dumps(opened, indent=1))
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(
-        json.dumps({"floor": args.floor, "clipped": CLIPPED, "gates": out, "opened_per_cell": opened}) + "\n"
-    )
+    Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+    record = {"floor": floor, "clipped": clipped, "gates": out, "opened_per_cell": opened}
+    Path(json_path).write_text(json.dumps(record) + "\n")
+
+
+def gates(args: argparse.Namespace) -> None:
+    write_gates(args.dataset, args.protocol, args.floor, CLIPPED, args.json)
 
 
 def members(args: argparse.Namespace) -> None:

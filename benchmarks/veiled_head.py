@@ -65,26 +65,10 @@ def spec_for(reported: str) -> str:
 
 
 def gates(args: argparse.Namespace) -> None:
-    """pair id (as the run folders name it) -> whether the live image passes the floor gate."""
-    from tralign.datasets import open_dataset
-    from tralign.datasets.conditions import with_condition
-    from tralign.images import to_gray
-    from tralign.methods.glare import passes_gate
+    """pair id -> whether the live image passes the floor gate (no clipped test), every cell."""
+    from glare_weights import write_gates
 
-    base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
-    out: dict[str, bool] = {}
-    views = [base] + [with_condition(base, c, severity=s) for c in CONDITIONS for s in SEVERITIES]
-    for ds in views:
-        for p in ds.pairs:
-            img = p.live_image.load(color=False)
-            out[p.id] = bool(passes_gate(img if img.ndim == 2 else to_gray(img), args.floor))
-    opened = {}
-    for pid, g in out.items():
-        cell = pid.split("@")[1] if "@" in pid else "clean"
-        opened[cell] = opened.get(cell, 0) + int(g)
-    print(json.dumps(opened, indent=1))
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps({"floor": args.floor, "gates": out, "opened_per_cell": opened}) + "\n")
+    write_gates(args.dataset, args.protocol, args.floor, 0.0, args.json)
 
 
 def screen(args: argparse.Namespace) -> None:
