@@ -91,3 +91,25 @@ def test_the_section_compares_methods_on_the_pairs_they_share():
     assert set(other_cells.frame["N"].astype(int)) == {10} and not other_cells.note.startswith("Compared")  # A alone
     full = robustness_section(results, 35.0, 99, 0, "auto")[0][1]
     assert not any(t.note.startswith("Compared on") for t in full)
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_the_figures_use_the_reports_resampling(toy_run, tmp_path, monkeypatch, jobs):
+    # the forked figure worker cannot hand back a list: every call leaves a line in a file instead
+    from tralign.reporting import robustness_report
+
+    calls = tmp_path / "calls.txt"
+    real = robustness_report.robustness_summary
+
+    def spy(results, threshold, *resampling, **kw):
+        with calls.open("a") as f:
+            f.write(repr(resampling) + "\n")
+        return real(results, threshold, *resampling, **kw)
+
+    monkeypatch.setattr(robustness_report, "robustness_summary", spy)
+    out = tmp_path / "out"
+    argv = ["report", str(toy_run), "--out", str(out), "--no-match-views", "--resamples", "49", "--seed", "3", "-j", jobs]
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 0, result.output
+    # one summary for the section's tables, one for the figures: the same bootstrap
+    assert calls.read_text().splitlines() == ["(49, 3, 'auto')"] * 2

@@ -111,7 +111,10 @@ def build_report(
     views_too = match_views and figures_too
     total = 4 + (5 * len(datasets) if figures_too else 0) + (len(datasets) * (1 + len(has_curves)) if views_too else 0)
     step = _Steps(total, progress)
-    worker = FigureWorker.start(results, datasets, fig_dir, threshold) if figures_too and jobs > 1 else None
+    from tralign.reporting.robustness_report import Resampling
+
+    resampling = Resampling(n_resamples, seed, cluster)
+    worker = FigureWorker.start(results, datasets, fig_dir, threshold, resampling) if figures_too and jobs > 1 else None
 
     def own_step(what: str) -> None:
         if worker is not None:  # the worker's progress first: it is older than this step
@@ -126,7 +129,7 @@ def build_report(
         figs: list[tuple[str, list[FigureItem]]] = []
         notes: list[str] = []
         if figures_too and worker is None:
-            figs, notes = dataset_figures(results, datasets, fig_dir, threshold, step)
+            figs, notes = dataset_figures(results, datasets, fig_dir, threshold, step, resampling)
         view_figs, view_notes = (
             views.match_views(results, meta, datasets, all_methods, has_curves, select, threshold, fig_dir, own_step)
             if views_too

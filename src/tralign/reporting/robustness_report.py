@@ -9,6 +9,7 @@ robustness ratios, the curves of fail % against severity and one summary figure 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import pandas as pd
 
@@ -18,6 +19,17 @@ from tralign.reporting.stats_tables import interval_note
 from tralign.reporting.summary import summary_table
 from tralign.reporting.tables import Span, Table, clean_value, fmt_2, fmt_int, fmt_pct, fmt_span, fmt_text
 
+
+class Resampling(NamedTuple):
+    """The bootstrap of a report's intervals: resamples, seed and what is resampled (``tralign report --resamples
+    --seed --cluster``), in :func:`robustness_summary`'s order."""
+
+    n_resamples: int = 999
+    seed: int = 0
+    cluster: str | None = "auto"
+
+
+DEFAULT_RESAMPLING = Resampling()
 CELL_KEEP = ("method", "condition", "severity")
 CELL_SHOWN = ["n", "fail_rate", "fail_rate_lo", "fail_rate_hi", "median", "median_lo", "median_hi", "aurc", "ci_clusters"]
 
@@ -107,16 +119,23 @@ def _paired(results: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, str]]:
 
 
 def robustness_figure_files(
-    results: pd.DataFrame, dataset: str, fig_dir: Path, slug: str, threshold: float, n_resamples: int = 999
+    results: pd.DataFrame,
+    dataset: str,
+    fig_dir: Path,
+    slug: str,
+    threshold: float,
+    resampling: Resampling = DEFAULT_RESAMPLING,
 ) -> list[tuple[str, str, str]]:
-    """Draw the robustness figures of one data set of a robustness run; ``(title, stem, caption)`` of each."""
+    """Draw the robustness figures of one data set of a robustness run; ``(title, stem, caption)`` of each.
+
+    ``resampling`` is the report's, so that the figures' bars are the intervals of its tables."""
     from tralign.reporting import figures
     from tralign.reporting.robustness_figures import method_summary_figure, ratio_figure, robustness_curves_figure
 
     subset = results[results["dataset"] == dataset]
     if not is_robustness_run(subset):
         return []
-    summary = robustness_summary(_paired(subset)[0], threshold, n_resamples)
+    summary = robustness_summary(_paired(subset)[0], threshold, *resampling)
     items = []
     stem = f"{slug}-robustness-curves"
     figures.save(robustness_curves_figure(summary.cells, dataset), fig_dir / stem)

@@ -16,7 +16,7 @@ import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -24,6 +24,9 @@ import pandas as pd
 from tralign.errors import TralignError
 from tralign.evaluation import stats
 from tralign.reporting.tables import fmt_px
+
+if TYPE_CHECKING:
+    from tralign.reporting.robustness_report import Resampling
 
 
 @dataclass
@@ -151,9 +154,15 @@ def pick_pairs(results: pd.DataFrame, method: str, dataset: str) -> list[pd.Seri
 
 
 def dataset_figures(
-    results: pd.DataFrame, datasets: Sequence[Any], fig_dir: Path, threshold: float, step: Callable[[str], None]
+    results: pd.DataFrame,
+    datasets: Sequence[Any],
+    fig_dir: Path,
+    threshold: float,
+    step: Callable[[str], None],
+    resampling: Resampling | None = None,
 ) -> tuple[list[tuple[str, list[FigureItem]]], list[str]]:
-    """Draw and save the figures of each data set; return them by data set, and notes on those not drawn."""
+    """Draw and save the figures of each data set; return them by data set, and notes on those not drawn.
+    ``resampling``: the bootstrap of the report's intervals, for the figures that draw them (None: 999, seed 0, auto)."""
     from tralign.reporting import confidence_figures, figures  # matplotlib is slow to import: a tables-only report skips it
 
     figs: list[tuple[str, list[FigureItem]]] = []
@@ -189,19 +198,26 @@ def dataset_figures(
                 notes.append(f"{dataset}: {name} figure not drawn ({type(err).__name__}: {err})")
                 continue
             items.append(FigureItem(f"{dataset}: {name}", stem.name, caption))
-        items += _robustness_figures(results, str(dataset), fig_dir, prefix, threshold, notes)
+        items += _robustness_figures(results, str(dataset), fig_dir, prefix, threshold, notes, resampling)
         figs.append((str(dataset), items))
     return figs, notes
 
 
 def _robustness_figures(
-    results: pd.DataFrame, dataset: str, fig_dir: Path, prefix: str, threshold: float, notes: list[str]
+    results: pd.DataFrame,
+    dataset: str,
+    fig_dir: Path,
+    prefix: str,
+    threshold: float,
+    notes: list[str],
+    resampling: Resampling | None = None,
 ) -> list[FigureItem]:
     """The robustness curves and per-method summaries of a run with clean and synthetic pairs."""
-    from tralign.reporting.robustness_report import robustness_figure_files
+    from tralign.reporting.robustness_report import DEFAULT_RESAMPLING, robustness_figure_files
 
     try:
-        return [FigureItem(*item) for item in robustness_figure_files(results, dataset, fig_dir, prefix, threshold)]
+        files = robustness_figure_files(results, dataset, fig_dir, prefix, threshold, resampling or DEFAULT_RESAMPLING)
+        return [FigureItem(*item) for item in files]
     except Exception as err:  # one odd figure must not cost the whole report
         notes.append(f"{dataset}: robustness figures not drawn ({type(err).__name__}: {err})")
         return []

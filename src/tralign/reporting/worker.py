@@ -12,12 +12,15 @@ import signal
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import pandas as pd
 
 from tralign.errors import ConfigError, TralignError
 from tralign.reporting.views import FigureItem, dataset_figures
+
+if TYPE_CHECKING:
+    from tralign.reporting.robustness_report import Resampling
 
 
 def report_jobs(jobs: int | None = None) -> int:
@@ -64,11 +67,17 @@ def _init_worker(parent_pid: int) -> None:
 
 
 def _draw_in_worker(
-    conn: Any, parent_pid: int, results: pd.DataFrame, datasets: list[Any], fig_dir: Path, threshold: float
+    conn: Any,
+    parent_pid: int,
+    results: pd.DataFrame,
+    datasets: list[Any],
+    fig_dir: Path,
+    threshold: float,
+    resampling: Resampling | None,
 ) -> None:
     try:
         _init_worker(parent_pid)
-        figs, notes = dataset_figures(results, datasets, fig_dir, threshold, lambda what: conn.send(("step", what)))
+        figs, notes = dataset_figures(results, datasets, fig_dir, threshold, lambda what: conn.send(("step", what)), resampling)
         conn.send(("done", figs, notes))
     except BaseException as err:
         conn.send(("error", f"{type(err).__name__}: {err}", traceback.format_exc()))
@@ -94,7 +103,14 @@ class FigureWorker:
         self._outcome: tuple[Any, ...] | None = None
 
     @classmethod
-    def start(cls, results: pd.DataFrame, datasets: list[Any], fig_dir: Path, threshold: float) -> FigureWorker | None:
+    def start(
+        cls,
+        results: pd.DataFrame,
+        datasets: list[Any],
+        fig_dir: Path,
+        threshold: float,
+        resampling: Resampling | None = None,
+    ) -> FigureWorker | None:
         """The running worker, or None where it cannot fork (the caller then draws the figures itself)."""
         import multiprocessing
 
@@ -106,7 +122,7 @@ class FigureWorker:
         receiver, sender = context.Pipe(duplex=False)
         process = context.Process(
             target=_draw_in_worker,
-            args=(sender, os.getpid(), results, datasets, fig_dir, threshold),
+            args=(sender, os.getpid(), results, datasets, fig_dir, threshold, resampling),
             name="tralign-report-figures",
             daemon=True,
         )
