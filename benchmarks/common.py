@@ -100,3 +100,9 @@ def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[
     est, gt = frame["estimate"].to_numpy(float), frame["gt"].to_numpy(float)
     bad = ~np.isfinite(est) | (np.abs(np.nan_to_num(est) - gt) > threshold)
     return dict(zip(frame["pair_id"], bad.tolist(), strict=True))
+
+
+def run_cell(pair_id: str) -> str:
+    """The robustness cell a run folder's pair id names: ``glare-s0.3`` for ``<id>@glare-s0.3``, ``glare`` (the
+    default severity, 0.6) for ``<id>@glare``, ``clean`` for a plain id."""
+    return pair_id.split("@", 1)[1] if "@" in pair_id else "clean"

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import finish, machine, run_failures
+from common import finish, machine, run_cell, run_failures
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
 CONDITIONS = ("night", "transition", "fog", "motion-blur", "glare", "jpeg")
@@ -26,15 +26,11 @@ GRID_ORDER = ["clean"] + [c if s == 0.6 else f"{c}-s{s}" for c in CONDITIONS for
 GOAL_RATIO = 1.5
 
 
-def _cell(pair_id: str) -> str:
-    return pair_id.split("@")[1] if "@" in pair_id else "clean"
-
-
 def rows_for(name: str, run: Path) -> list[dict]:
     failed = {m: run_failures(run, m) for m in ("fuse", *MEMBERS)}
     cells: dict[str, list[str]] = {}
     for pid in failed["fuse"]:
-        cells.setdefault(_cell(pid), []).append(pid)
+        cells.setdefault(run_cell(pid), []).append(pid)
     out = []
     for cell in sorted(cells, key=GRID_ORDER.index):
         ids = cells[cell]

@@ -72,7 +72,7 @@ def gates(args: argparse.Namespace) -> None:
 
 
 def screen(args: argparse.Namespace) -> None:
-    from common import finish, machine, run_failures
+    from common import finish, machine, run_cell, run_failures
     from multiscale_fuse import paired
 
     started = machine()
@@ -83,7 +83,7 @@ def screen(args: argparse.Namespace) -> None:
         aug = run_failures(RUNS / reported, spec_for(reported), THRESHOLD)
         cells: dict[str, list[str]] = {}
         for pid in today:
-            cells.setdefault(pid.split("@")[1] if "@" in pid else "clean", []).append(pid)
+            cells.setdefault(run_cell(pid), []).append(pid)
         grid_order = ["clean"] + [c if s == 0.6 else f"{c}-s{s}" for c in CONDITIONS for s in SEVERITIES]
         for cell in sorted(cells, key=grid_order.index):
             ids = cells[cell]
