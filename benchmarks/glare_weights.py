@@ -57,9 +57,9 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from night_weights import GRID, KEYS  # the 63 weights; today's members as fuse runs them
 
 RUNS = Path("/work/runs/glarew")
 FLOORS = {"michigan": 0.005, "stromovka": 0.004}  # each set's floor rule (docs/glare.md)
@@ -69,16 +69,16 @@ CLIPPED = 0.01
 CONDITIONS = ("night", "transition", "fog", "motion-blur", "glare", "jpeg")
 SEVERITIES = (0.3, 0.6, 0.9)
 GLARE_CELLS = ("glare-0.3", "glare-0.6", "glare-0.9")
-KEYS = ("star-n1600", "xfeat-s0.5-n1600", "snn-xfeat-s0.5")  # today's members as fuse runs them
-GRID = [w for w in itertools.product((0.0, 0.5, 1.0, 2.0), repeat=3) if sum(w) > 0]
 EQUAL = (1.0, 1.0, 1.0)
 
 
 def cell_of(pair_id: str) -> str:
     """``glare-0.3`` for ``<id>@glare-s0.3``, ``glare-0.6`` for ``<id>@glare`` (the default severity)."""
-    if "@" not in pair_id:
-        return "clean"
-    cell = pair_id.split("@")[1]
+    from common import run_cell
+
+    cell = run_cell(pair_id)
+    if cell == "clean":
+        return cell
     return cell.replace("-s", "-") if "-s" in cell else f"{cell}-0.6"
 
 
@@ -142,19 +142,13 @@ def members(args: argparse.Namespace) -> None:
 
 
 def fused_flags(folder: Path) -> dict[tuple[float, ...], dict[str, bool]]:
-    """weights -> pair id -> failed, every candidate, every stored cell of one set."""
-    from cheap_fuse import THRESHOLD, load
-    from multiscale_fuse import TODAY
-    from night_fusion import MemoFusion, fuse_all
+    """weights -> pair id -> failed, every candidate, every stored cell of one set (night_weights' fusion per cell)."""
+    from night_weights import failures
 
     out: dict[tuple[float, ...], dict[str, bool]] = {w: {} for w in GRID}
-    fused = MemoFusion(members=TODAY)
     for cell_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
-        stored = [load(cell_dir / f"{key}.pkl") for key in KEYS]
-        for w in GRID:
-            fused.weights = np.asarray(w, np.float64)
-            for pid, (s, g, _) in fuse_all(fused, stored).items():
-                out[w][pid] = s is None or abs(s - g) > THRESHOLD
+        for w, flags in failures(folder, cell_dir.name).items():
+            out[w].update(flags)
     return out
 
 

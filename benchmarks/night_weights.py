@@ -46,11 +46,11 @@ GRID = [w for w in itertools.product((0.0, 0.5, 1.0, 2.0), repeat=3) if sum(w) >
 CONDITION = "night-0.9"
 
 
-def failures(folder: Path) -> dict[tuple[float, ...], dict[str, bool]]:
-    """weights -> pair id -> failed, for every candidate, from the stored night members of one set."""
+def failures(folder: Path, condition: str = CONDITION) -> dict[tuple[float, ...], dict[str, bool]]:
+    """weights -> pair id -> failed, for every candidate, from the stored members of one set's ``condition``."""
     from night_fusion import MemoFusion, fuse_all
 
-    stored = [load(folder / CONDITION / f"{key}.pkl") for key in KEYS]
+    stored = [load(folder / condition / f"{key}.pkl") for key in KEYS]
     fused = MemoFusion(members=TODAY)
     out = {}
     for w in GRID:
