@@ -163,13 +163,17 @@ def compare_live(aligner: Any, map_prep: tuple[Any, ...], images: list[np.ndarra
     when ``aligner.threads > 1``."""
     members, shared = aligner.members, aligner.shared_xfeat
 
-    def run_stage(k: int) -> dict[int, Estimate]:
+    def prepare_stage(k: int) -> tuple[dict[int, Any], int]:
+        """Stage ``k``'s members' views of the frame, and the member compared in the stage's own thread
+        when stages run in parallel: the shared XFeat pass's source where the stage has it, else its first."""
         stage = aligner.stages[k]
         if shared is not None and shared.source in stage:
-            prepared = dict(enumerate(shared.prepare(members, images, only=stage)))
-        else:
-            prepared = {i: members[i].prepare(images[i]) for i in stage}
-        return {i: members[i].compare(map_prep[i], prepared[i]) for i in stage}
+            return dict(enumerate(shared.prepare(members, images, only=stage))), shared.source
+        return {i: members[i].prepare(images[i]) for i in stage}, stage[0]
+
+    def run_stage(k: int) -> dict[int, Estimate]:
+        prepared, _ = prepare_stage(k)
+        return {i: members[i].compare(map_prep[i], prepared[i]) for i in aligner.stages[k]}
 
     if aligner.threads <= 1 or len(aligner.stages) == 1:
         return decide(aligner.fuse, aligner.stages, aligner.cascade, run_stage, len(members))
@@ -179,13 +183,9 @@ def compare_live(aligner: Any, map_prep: tuple[Any, ...], images: list[np.ndarra
             # The shared XFeat stage is the longest (network, then two comparisons): its takers'
             # comparisons are queued for whichever thread is free first instead of waiting behind
             # the source's own (docs/robot.md, "Two threads").
-            stage = aligner.stages[k]
-            if shared is not None and shared.source in stage:
-                prepared, inline = dict(enumerate(shared.prepare(members, images, only=stage))), shared.source
-            else:
-                prepared, inline = {i: members[i].prepare(images[i]) for i in stage}, stage[0]
+            prepared, inline = prepare_stage(k)
             queued: dict[int, Estimate | Future[Estimate]] = {
-                i: pool.submit(members[i].compare, map_prep[i], prepared[i]) for i in stage if i != inline
+                i: pool.submit(members[i].compare, map_prep[i], prepared[i]) for i in aligner.stages[k] if i != inline
             }
             queued[inline] = members[inline].compare(map_prep[inline], prepared[inline])
             return queued
