@@ -1,0 +1,138 @@
+"""``+mimic`` (the map given the live image's tone curve) chosen on one set, reported on the other (issue 21).
+
+Glare is most of the robustness grid's headroom (docs/night.md, "Over the whole robustness grid"),
+and what a glared image keeps is its clip contours (docs/glare.md). ``+mimic``
+(``tralign.methods.mimic``) re-tones the map image onto the live image's histogram when the live
+image has at least 1 % of its grey pixels at 250 or above (``+deglare``'s clipped test, fixed
+before), so that the map clips where the live image does.
+
+The rule, written and committed before the grid runs of ``+mimic`` (seen before: every plain
+member's and ``fuse``'s failures per cell, docs/results/grid-headroom.json; a pilot of the
+*ungated* ``+mimic``, ``clipped=0``, on the three members at glare 0.9 on both sets and clean on
+Stromovka: glare 0.9 STAR/BRIEF 49 -> 56 / 82 -> 78 (Stromovka / Michigan), XFeat votes 58 -> 50 /
+49 -> 45, Siamese 69 -> 57 / 99 -> 52; Stromovka clean 19 -> 22, 10 -> 11, 12 -> 13 — so the
+screen uses the gated form only, whose gate was fixed in docs/glare.md):
+
+* members: ``grief-star-brief``, ``grief-xfeat:scale=0.5``, ``snn-xfeat`` (``fuse``'s), each plain
+  (the robustness grid's run) or with ``+mimic`` (default gate);
+* on the tuning set T, a member takes ``+mimic`` if, over T's 19 grid cells (clean and the six
+  conditions at 0.3, 0.6, 0.9), it fails on fewer renditions than the plain member, and its clean
+  failures are no more than the plain member's;
+* each pick is reported on the other set R, per cell: failures, renditions fixed / broken, one-sided
+  exact McNemar p (H1: fewer failures), and over the grid;
+* the fused candidate is ``fuse`` whose members carry ``&mimic`` where **both** sets picked it for
+  that member (none: nothing is built). It is run on both sets' grids and **replaces the default**
+  only if on both sets its clean failures are no more than today's ``fuse``'s, its grid failures are
+  fewer, no cell fails on more than one rendition more than ``fuse``, and on at least one set the
+  one-sided McNemar p over the grid's renditions is below 0.05 (renditions of one pair are not
+  independent; the report's cluster bootstrap is the interval to read).
+
+    B=/work/runs/robustness-full M=/work/runs/mimic/grid
+    tralign robustness run --threads 1 --jobs 2 -q -o $M ../shared/data/stromovka \\
+        -m grief-star-brief+mimic -m grief-xfeat:scale=0.5+mimic -m snn-xfeat+mimic [-m FUSED]
+    tralign robustness run ... ../shared/data/michigan --protocol all-pairs (the same methods)
+    python benchmarks/mimic_lodo.py michigan=$B/michigan,$M/michigan stromovka=$B/stromovka,$M/stromovka \\
+        --json docs/results/mimic-lodo.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import run_cell, run_failures
+from multiscale_fuse import paired
+
+MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
+
+
+def fused_spec(picked: set[str]) -> str:
+    """The ``fuse`` spec whose members in ``picked`` carry ``&mimic``."""
+    return "fuse:members=" + "|".join(f"{m}&mimic" if m in picked else m for m in MEMBERS)
+
+
+def by_cell(flags: dict[str, bool]) -> dict[str, dict[str, bool]]:
+    out: dict[str, dict[str, bool]] = {}
+    for pid, failed in flags.items():
+        out.setdefault(run_cell(pid), {})[pid] = failed
+    return out
+
+
+def compare(plain: dict[str, bool], other: dict[str, bool]) -> list[dict[str, Any]]:
+    """Per cell and over the grid: failures of both, renditions fixed / broken, one-sided McNemar p (the common ids)."""
+    common = sorted(set(plain) & set(other))
+    plain, other = {i: plain[i] for i in common}, {i: other[i] for i in common}
+    rows = []
+    cells = by_cell(plain)
+    for cell in [*sorted(cells, key=lambda c: (c != "clean", c)), "grid"]:
+        ids = common if cell == "grid" else sorted(cells[cell])
+        b, o, fixed, broken, p = paired({i: plain[i] for i in ids}, {i: other[i] for i in ids})
+        counts = {"renditions": len(ids), "plain": sum(b), "mimic": sum(o), "fixed": fixed, "broken": broken, "p": p}
+        rows.append({"cell": cell, **counts})
+    return rows
+
+
+def pick(rows: list[dict[str, Any]]) -> bool:
+    """The tuning rule: fewer grid failures, clean no worse."""
+    grid = next(r for r in rows if r["cell"] == "grid")
+    clean = next(r for r in rows if r["cell"] == "clean")
+    return grid["mimic"] < grid["plain"] and clean["mimic"] <= clean["plain"]
+
+
+def confirmed(rows_by_set: dict[str, list[dict[str, Any]]]) -> bool:
+    """The default rule for the fused candidate (module docstring)."""
+    ok, significant = True, False
+    for rows in rows_by_set.values():
+        cell = {r["cell"]: r for r in rows}
+        ok &= cell["clean"]["mimic"] <= cell["clean"]["plain"] and cell["grid"]["mimic"] < cell["grid"]["plain"]
+        ok &= all(r["mimic"] <= r["plain"] + 1 for r in rows if r["cell"] != "grid")
+        significant |= cell["grid"]["p"] < 0.05
+    return ok and significant
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sets", nargs=2, help="NAME=PLAIN_RUN,MIMIC_RUN (robustness run folders of one data set)")
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    from common import finish, machine
+
+    started = machine()
+    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    member_rows, picks = [], {}
+    for name, (plain_run, mimic_run) in folders.items():
+        picks[name] = set()
+        for member in MEMBERS:
+            rows = compare(run_failures(plain_run, member), run_failures(mimic_run, f"{member}+mimic"))
+            if pick(rows):
+                picks[name].add(member)
+            member_rows += [{"dataset": name, "member": member, **r} for r in rows]
+    both = set.intersection(*picks.values())
+    result: dict[str, Any] = {"picks": {n: sorted(p) for n, p in picks.items()}, "members": member_rows}
+    fused_rows: dict[str, list[dict[str, Any]]] = {}
+    if both:
+        spec = fused_spec(both)
+        result["fused"] = spec
+        for name, (plain_run, mimic_run) in folders.items():
+            try:
+                fused_rows[name] = compare(run_failures(plain_run, "fuse"), run_failures(mimic_run, spec))
+            except KeyError:
+                continue
+        result["fused_rows"] = [{"dataset": n, **r} for n, rows in fused_rows.items() for r in rows]
+        if len(fused_rows) == len(folders):
+            result["confirmed"] = confirmed(fused_rows)
+    for row in member_rows:
+        if row["cell"] in ("clean", "grid") or row["cell"].startswith("glare"):
+            print(
+                f"{row['dataset']:10s} {row['member']:24s} {row['cell']:16s} {row['plain']:4d} -> {row['mimic']:4d}"
+                f"  fixed {row['fixed']:3d} broken {row['broken']:3d}  p {row['p']:.3g}"
+            )
+    print("picks:", result["picks"], "fused:", result.get("fused"), "confirmed:", result.get("confirmed"))
+    finish("mimic_lodo", result, args.json, started)
+
+
+if __name__ == "__main__":
+    main()
