@@ -3,34 +3,40 @@
 Glare is most of the robustness grid's headroom (docs/night.md, "Over the whole robustness grid"),
 and what a glared image keeps is its clip contours (docs/glare.md). ``+mimic``
 (``tralign.methods.mimic``) re-tones the map image onto the live image's histogram when the live
-image has at least 1 % of its grey pixels at 250 or above (``+deglare``'s clipped test, fixed
-before), so that the map clips where the live image does.
+image is glared, so that the map clips where the live image does.
 
-The rule, written and committed before the grid runs of ``+mimic`` (seen before: every plain
-member's and ``fuse``'s failures per cell, docs/results/grid-headroom.json; a pilot of the
-*ungated* ``+mimic``, ``clipped=0``, on the three members at glare 0.9 on both sets and clean on
-Stromovka: glare 0.9 STAR/BRIEF 49 -> 56 / 82 -> 78 (Stromovka / Michigan), XFeat votes 58 -> 50 /
-49 -> 45, Siamese 69 -> 57 / 99 -> 52; Stromovka clean 19 -> 22, 10 -> 11, 12 -> 13 — so the
-screen uses the gated form only, whose gate was fixed in docs/glare.md):
+**Screen 1** (rule committed in 467cf03 before its grid runs; gate: the clipped test alone, at
+least 1 % of the live image's grey pixels at 250 or above). Seen before it: every plain member's and
+``fuse``'s failures per cell (docs/results/grid-headroom.json) and a pilot of the *ungated* form on
+the three members at glare 0.9 on both sets and clean on Stromovka (glare 0.9 STAR/BRIEF 49 -> 56 /
+82 -> 78, Stromovka / Michigan; XFeat votes 58 -> 50 / 49 -> 45; Siamese 69 -> 57 / 99 -> 52;
+Stromovka clean 19 -> 22, 10 -> 11, 12 -> 13). Outcome on Stromovka: the clipped test opens on clean
+winter images (snow, sky), every member loses clean pairs (STAR/BRIEF 19 -> 20, XFeat votes 10 -> 12,
+Siamese 12 -> 13), so by the rule Stromovka picks no member, the intersection is empty and nothing is
+built; its Michigan runs were stopped unfinished (they could not change the outcome).
+
+**Screen 2** (this rule, committed before any run of it; seen before it, in addition: screen 1's
+Stromovka results, members and the fused candidate with all three members): the gate is
+``+deglare``'s whole glare test, fixed in docs/glare.md before either screen: clipped share >= 1 %
+**and** floor >= ``floor``, with each set's floor rule (largest clean floor rounded up: Michigan
+0.005, Stromovka 0.004). Everything else as screen 1:
 
 * members: ``grief-star-brief``, ``grief-xfeat:scale=0.5``, ``snn-xfeat`` (``fuse``'s), each plain
-  (the robustness grid's run) or with ``+mimic`` (default gate);
+  (the robustness grid's run) or with ``+mimic:floor=F_T``, ``F_T`` the tuning set's floor;
 * on the tuning set T, a member takes ``+mimic`` if, over T's 19 grid cells (clean and the six
   conditions at 0.3, 0.6, 0.9), it fails on fewer renditions than the plain member, and its clean
   failures are no more than the plain member's;
-* each pick is reported on the other set R, per cell: failures, renditions fixed / broken, one-sided
-  exact McNemar p (H1: fewer failures), and over the grid;
+* each pick is reported on the other set R with ``F_T``, per cell: failures, renditions fixed /
+  broken, one-sided exact McNemar p (H1: fewer failures), and over the grid;
 * the fused candidate is ``fuse`` whose members carry ``&mimic`` where **both** sets picked it for
-  that member (none: nothing is built). It is run on both sets' grids and **replaces the default**
+  that member (none: nothing is built), reported on each R with ``F_T``. It **replaces the default**
   only if on both sets its clean failures are no more than today's ``fuse``'s, its grid failures are
   fewer, no cell fails on more than one rendition more than ``fuse``, and on at least one set the
   one-sided McNemar p over the grid's renditions is below 0.05 (renditions of one pair are not
-  independent; the report's cluster bootstrap is the interval to read).
+  independent; the report's cluster bootstrap is the interval to read). The default's floor would
+  then be 0.005, as ``+deglare``'s.
 
-    B=/work/runs/robustness-full M=/work/runs/mimic/grid
-    tralign robustness run --threads 1 --jobs 2 -q -o $M ../shared/data/stromovka \\
-        -m grief-star-brief+mimic -m grief-xfeat:scale=0.5+mimic -m snn-xfeat+mimic [-m FUSED]
-    tralign robustness run ... ../shared/data/michigan --protocol all-pairs (the same methods)
+    bash benchmarks/mimic_lodo.sh     # the grid runs: members with both floors, then the fused candidates
     python benchmarks/mimic_lodo.py michigan=$B/michigan,$M/michigan stromovka=$B/stromovka,$M/stromovka \\
         --json docs/results/mimic-lodo.json
 """
@@ -47,11 +53,20 @@ from common import run_cell, run_failures
 from multiscale_fuse import paired
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
+FLOOR = {"michigan": 0.005, "stromovka": 0.004}  # each set's floor rule, docs/glare.md
 
 
-def fused_spec(picked: set[str]) -> str:
-    """The ``fuse`` spec whose members in ``picked`` carry ``&mimic``."""
-    return "fuse:members=" + "|".join(f"{m}&mimic" if m in picked else m for m in MEMBERS)
+def modifier(tuning: str) -> str:
+    return f"mimic:floor={FLOOR[tuning]:g}"
+
+
+def other(name: str) -> str:
+    return next(n for n in FLOOR if n != name)
+
+
+def fused_spec(picked: set[str], tuning: str) -> str:
+    """The ``fuse`` spec whose members in ``picked`` carry ``&mimic`` with the tuning set's floor."""
+    return "fuse:members=" + "|".join(f"{m}&{modifier(tuning)}" if m in picked else m for m in MEMBERS)
 
 
 def by_cell(flags: dict[str, bool]) -> dict[str, dict[str, bool]]:
@@ -96,6 +111,7 @@ def confirmed(rows_by_set: dict[str, list[dict[str, Any]]]) -> bool:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sets", nargs=2, help="NAME=PLAIN_RUN,MIMIC_RUN (robustness run folders of one data set)")
+    parser.add_argument("--fused-specs", action="store_true", help="print the fused candidate to run on each set, and stop")
     parser.add_argument("--json")
     args = parser.parse_args()
     from common import finish, machine
@@ -103,34 +119,39 @@ def main() -> None:
     started = machine()
     folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
     member_rows, picks = [], {}
-    for name, (plain_run, mimic_run) in folders.items():
-        picks[name] = set()
-        for member in MEMBERS:
-            rows = compare(run_failures(plain_run, member), run_failures(mimic_run, f"{member}+mimic"))
-            if pick(rows):
-                picks[name].add(member)
-            member_rows += [{"dataset": name, "member": member, **r} for r in rows]
-    both = set.intersection(*picks.values())
-    result: dict[str, Any] = {"picks": {n: sorted(p) for n, p in picks.items()}, "members": member_rows}
-    fused_rows: dict[str, list[dict[str, Any]]] = {}
-    if both:
-        spec = fused_spec(both)
-        result["fused"] = spec
+    for tuning in folders:
+        picks[tuning] = set()
         for name, (plain_run, mimic_run) in folders.items():
-            try:
-                fused_rows[name] = compare(run_failures(plain_run, "fuse"), run_failures(mimic_run, spec))
-            except KeyError:
-                continue
-        result["fused_rows"] = [{"dataset": n, **r} for n, rows in fused_rows.items() for r in rows]
-        if len(fused_rows) == len(folders):
-            result["confirmed"] = confirmed(fused_rows)
+            for member in MEMBERS:
+                rows = compare(run_failures(plain_run, member), run_failures(mimic_run, f"{member}+{modifier(tuning)}"))
+                role = "tuning" if name == tuning else "reported"
+                if role == "tuning" and pick(rows):
+                    picks[tuning].add(member)
+                member_rows += [{"tuned_on": tuning, "dataset": name, "role": role, "member": member, **r} for r in rows]
+    both = set.intersection(*picks.values())
+    specs = {name: fused_spec(both, other(name)) for name in folders} if both else {}
+    if args.fused_specs:
+        for name, spec in specs.items():
+            print(f"{name} {spec}")
+        return
+    result: dict[str, Any] = {"picks": {n: sorted(p) for n, p in picks.items()}, "members": member_rows, "fused": specs}
+    fused_rows: dict[str, list[dict[str, Any]]] = {}
+    for name, spec in specs.items():
+        plain_run, mimic_run = folders[name]
+        try:
+            fused_rows[name] = compare(run_failures(plain_run, "fuse"), run_failures(mimic_run, spec))
+        except KeyError:
+            continue
+    result["fused_rows"] = [{"dataset": n, "method": specs[n], **r} for n, rows in fused_rows.items() for r in rows]
+    if specs and len(fused_rows) == len(folders):
+        result["confirmed"] = confirmed(fused_rows)
     for row in member_rows:
         if row["cell"] in ("clean", "grid") or row["cell"].startswith("glare"):
             print(
-                f"{row['dataset']:10s} {row['member']:24s} {row['cell']:16s} {row['plain']:4d} -> {row['mimic']:4d}"
-                f"  fixed {row['fixed']:3d} broken {row['broken']:3d}  p {row['p']:.3g}"
+                f"{row['tuned_on']:10s} {row['dataset']:10s} {row['member']:24s} {row['cell']:12s} {row['plain']:4d} -> "
+                f"{row['mimic']:4d}  fixed {row['fixed']:3d} broken {row['broken']:3d}  p {row['p']:.3g}"
             )
-    print("picks:", result["picks"], "fused:", result.get("fused"), "confirmed:", result.get("confirmed"))
+    print("picks:", result["picks"], "fused:", specs, "confirmed:", result.get("confirmed"))
     finish("mimic_lodo", result, args.json, started)
 
 

@@ -1,5 +1,5 @@
 """Tone matching: the modifier ``+mimic`` for any aligner (``grief-star-brief+mimic``,
-``snn-xfeat+mimic:clipped=0``; inside a fusion ``fuse:members=grief-star-brief&mimic|...``).
+``snn-xfeat+mimic:floor=0.004``; inside a fusion ``fuse:members=grief-star-brief&mimic|...``).
 
 A degraded live image has lost what its tone curve took away: under glare 40-60 % of it is clipped
 to white and the rest is squeezed towards it; in fog the shadows are lifted; at dusk the channels
@@ -19,12 +19,16 @@ synthetic night (a spatial fall-off) or noise. That is measured, not assumed (do
 
 ``+mimic`` does, pair by pair:
 
-1. **the gate**: nothing is done unless at least ``clipped`` of the live image's grey pixels are
-   at ``sat`` (250) or above: a tone range was lost. The default 1 % is ``+deglare``'s clipped test
-   (docs/glare.md), fixed there before this modifier existed: no fog image of either set has that
-   many, and a clean cross-season pair, whose tones differ because the scene does (snow), should be
-   left alone. ``clipped=0`` opens it on every pair. A shut gate makes ``compare`` the wrapped
-   aligner's own on the images as given, bit for bit;
+1. **the gate**: nothing is done unless the live image passes ``+deglare``'s glare test
+   (``tralign.methods.glare.passes_gate``, docs/glare.md, fixed there before this modifier
+   existed): at least ``clipped`` (1 %) of its grey pixels at ``sat`` (250) or above, a tone range
+   was lost, **and** a floor (1st percentile in linear light) of at least ``floor`` (0.005), no
+   black left: a veil. The clipped test alone opens on clean Stromovka winter images (snow and sky
+   at white), whose tones differ from the summer map's because the scene does, and re-toning them
+   loses pairs (docs/glare.md, "+mimic"); the floor shuts it on every clean and night image of both
+   sets but a handful of Michigan's. ``floor=0`` leaves the clipped test alone, ``floor=0,clipped=0``
+   opens the gate on every pair. A shut gate makes ``compare`` the wrapped aligner's own on the
+   images as given, bit for bit;
 2. **the tone curve**: each channel of the map (the grey image for a grey aligner) is mapped
    through ``T(m) = min{l : F_live(l) >= (F_map(m - 1) + F_map(m)) / 2}``, ``F`` the cumulative
    histograms: every map level goes to the live level at its mid-rank, so a tone the live image
@@ -51,6 +55,7 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
+from tralign.methods.glare import passes_gate
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -121,29 +126,41 @@ class MimicPrepared:
     image: np.ndarray
     hist: np.ndarray
     clipped: float
+    glared: bool
 
 
 class MimicAligner(Aligner):
     """Any aligner whose map image is given the live image's tone curve before the pair is compared (module docstring)."""
 
-    def __init__(self, inner: Aligner, clipped: float = 0.01, sat: int = 250) -> None:
-        if not 0.0 <= clipped <= 1.0 or not 0 < sat <= 255:
-            raise ConfigError(f"+mimic: clipped is a share in [0, 1] and sat a grey level in (0, 255]; not {clipped}, {sat}")
+    def __init__(self, inner: Aligner, clipped: float = 0.01, floor: float = 0.005, sat: int = 250) -> None:
+        if not 0.0 <= clipped <= 1.0 or not 0.0 <= floor <= 1.0 or not 0 < sat <= 255:
+            raise ConfigError(
+                f"+mimic: clipped and floor are in [0, 1], sat a grey level in (0, 255]; not {clipped}, {floor}, {sat}"
+            )
         self.inner = inner
-        self.clipped = float(clipped)
+        self.clipped, self.floor = float(clipped), float(floor)
         self.sat = int(sat)
         self.color = inner.color
         self.name = f"{inner.name}+mimic"
 
     def config(self) -> dict[str, Any]:
-        return {"class": "MimicAligner", "inner": self.inner.config(), "clipped": self.clipped, "sat": self.sat}
+        return {
+            "class": "MimicAligner",
+            "inner": self.inner.config(),
+            "clipped": self.clipped,
+            "floor": self.floor,
+            "sat": self.sat,
+        }
 
     def prepare(self, img: np.ndarray) -> MimicPrepared:
-        return MimicPrepared(self.inner.prepare(img), img, histograms(img), clipped_share(img, self.sat))
+        gray = to_gray(img) if img.ndim == 3 else img
+        glared = self.floor <= 0 or passes_gate(gray, self.floor, float(self.sat), self.clipped)
+        return MimicPrepared(self.inner.prepare(img), img, histograms(img), clipped_share(gray, self.sat), glared)
 
     def opens(self, live_prep: MimicPrepared) -> bool:
-        """Whether the map is re-toned for this live image: at least ``clipped`` of its grey pixels at ``sat`` or above."""
-        return live_prep.clipped >= self.clipped
+        """Whether the map is re-toned for this live image: at least ``clipped`` of its grey pixels at ``sat`` or above
+        and, unless ``floor`` is 0, a floor of at least ``floor`` (module docstring)."""
+        return live_prep.clipped >= self.clipped and live_prep.glared
 
     def compare(self, map_prep: MimicPrepared, live_prep: MimicPrepared) -> Estimate:
         opened = self.opens(live_prep)
@@ -155,10 +172,10 @@ class MimicAligner(Aligner):
         return est
 
 
-def mimic_modifier(aligner: Aligner, clipped: float = 0.01, sat: int = 250) -> MimicAligner:
-    """The map image given the live image's tone curve (histogram specification per channel), when the live image has
-    at least ``clipped`` of its grey pixels at ``sat`` or above."""
-    return MimicAligner(aligner, clipped=clipped, sat=sat)
+def mimic_modifier(aligner: Aligner, clipped: float = 0.01, floor: float = 0.005, sat: int = 250) -> MimicAligner:
+    """The map image given the live image's tone curve (histogram specification per channel), when the live image is
+    glared: at least ``clipped`` of its grey pixels at ``sat`` or above and a floor of at least ``floor``."""
+    return MimicAligner(aligner, clipped=clipped, floor=floor, sat=sat)
 
 
 MODIFIERS.register("mimic", mimic_modifier)
