@@ -53,6 +53,7 @@ from common import run_cell, run_failures
 from multiscale_fuse import paired
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
+GLARE = ("glare-s0.3", "glare", "glare-s0.9")
 FLOOR = {"michigan": 0.005, "stromovka": 0.004}  # each set's floor rule, docs/glare.md
 
 
@@ -90,6 +91,29 @@ def compare(plain: dict[str, bool], other: dict[str, bool]) -> list[dict[str, An
     return rows
 
 
+def table_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One docs-table row of a comparison: clean, the glare cells and the grid as ``plain -> mimic``, the other cells
+    that moved, the grid's fixed / broken and p."""
+    cell = {r["cell"]: r for r in rows}
+    moved = [
+        f"{c} {r['plain']} -> {r['mimic']}"
+        for c, r in cell.items()
+        if c not in (*GLARE, "clean", "grid") and r["plain"] != r["mimic"]
+    ]
+
+    def counts(c: str) -> str:
+        return f"{cell[c]['plain']} -> {cell[c]['mimic']}" if c in cell else "–"
+
+    return {
+        "clean": counts("clean"),
+        **{label: counts(c) for label, c in zip(("glare 0.3", "glare 0.6", "glare 0.9"), GLARE, strict=True)},
+        "other cells that moved": "; ".join(moved) or "none",
+        "grid (19 cells)": counts("grid"),
+        "fixed / broken": f"{cell['grid']['fixed']} / {cell['grid']['broken']}",
+        "p (grid)": f"{cell['grid']['p']:.2g}",
+    }
+
+
 def pick(rows: list[dict[str, Any]]) -> bool:
     """The tuning rule: fewer grid failures, clean no worse."""
     grid = next(r for r in rows if r["cell"] == "grid")
@@ -118,23 +142,31 @@ def main() -> None:
 
     started = machine()
     folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
-    member_rows, picks = [], {}
+    member_rows, picks, table = [], {}, []
     for tuning in folders:
         picks[tuning] = set()
         for name, (plain_run, mimic_run) in folders.items():
             for member in MEMBERS:
                 rows = compare(run_failures(plain_run, member), run_failures(mimic_run, f"{member}+{modifier(tuning)}"))
                 role = "tuning" if name == tuning else "reported"
-                if role == "tuning" and pick(rows):
+                picked = role == "tuning" and pick(rows)
+                if picked:
                     picks[tuning].add(member)
                 member_rows += [{"tuned_on": tuning, "dataset": name, "role": role, "member": member, **r} for r in rows]
+                label = {"tuned_on": tuning, "dataset": name, "role": role, "method": f"{member}+{modifier(tuning)}"}
+                table.append({**label, **table_row(rows), "picked": ("yes" if picked else "no") if role == "tuning" else "–"})
     both = set.intersection(*picks.values())
     specs = {name: fused_spec(both, other(name)) for name in folders} if both else {}
     if args.fused_specs:
         for name, spec in specs.items():
             print(f"{name} {spec}")
         return
-    result: dict[str, Any] = {"picks": {n: sorted(p) for n, p in picks.items()}, "members": member_rows, "fused": specs}
+    result: dict[str, Any] = {
+        "picks": {n: sorted(p) for n, p in picks.items()},
+        "members": member_rows,
+        "fused": specs,
+        "rows": table,
+    }
     fused_rows: dict[str, list[dict[str, Any]]] = {}
     for name, spec in specs.items():
         plain_run, mimic_run = folders[name]
@@ -143,6 +175,10 @@ def main() -> None:
         except KeyError:
             continue
     result["fused_rows"] = [{"dataset": n, "method": specs[n], **r} for n, rows in fused_rows.items() for r in rows]
+    for name, rows in fused_rows.items():
+        shown = specs[name].replace("|", " / ")  # a table cell cannot hold "|"
+        label = {"tuned_on": other(name), "dataset": name, "role": "fused, against fuse", "method": shown}
+        table.append({**label, **table_row(rows), "picked": "–"})
     if specs and len(fused_rows) == len(folders):
         result["confirmed"] = confirmed(fused_rows)
     for row in member_rows:

@@ -3,7 +3,7 @@
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
-the live image is veiled) and writes their rows in one shape:
+the live image is veiled, ``+mimic``) and writes their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
 p of "fails less often" as each screen computed it. Nothing is recomputed. Techniques screened on
@@ -63,6 +63,34 @@ def _table_rows(technique: str, name: str, new_column: str, tuned_key: str = "tu
         )
         for r in d["rows"]
     ]
+
+
+def _cell_label(cell: str) -> str:
+    """A robustness run's cell name in this table's form: ``glare-s0.3`` -> ``glare-0.3``, ``glare`` -> ``glare-0.6``."""
+    cell = cell.replace("-s", "-") if "-s" in cell else cell
+    return cell if cell == "clean" or cell[-1].isdigit() else f"{cell}-0.6"
+
+
+def _mimic_rows() -> list[dict]:
+    """The fused ``+mimic`` candidate's cells: clean, glare and every cell it moved (elsewhere the gate stays shut)."""
+    out = []
+    for r in _load("mimic-lodo.json").get("fused_rows", []):
+        if r["cell"] == "grid" or not (r["cell"] == "clean" or r["cell"].startswith("glare") or r["fixed"] or r["broken"]):
+            continue
+        n = r["renditions"]
+        out.append(
+            _row(
+                "+mimic on the members both sets picked (the map given the glared live image's tones)",
+                OTHER[r["dataset"]],
+                _cell_label(r["cell"]),
+                n,
+                100 * r["plain"] / n,
+                100 * r["mimic"] / n,
+                (r["fixed"], r["broken"]),
+                r["p"],
+            )
+        )
+    return out
 
 
 def rows() -> list[dict]:
@@ -162,13 +190,11 @@ def rows() -> list[dict]:
         if not (r["cell"].startswith(("glare", "fog")) or r["fixed"] or r["broken"]):
             continue
         n = r["n"]
-        cell = r["cell"].replace("-s", "-") if "-s" in r["cell"] else r["cell"]
-        cell = cell if cell == "clean" or cell[-1].isdigit() else f"{cell}-0.6"
         out.append(
             _row(
                 "augmented Siamese head where the live image is veiled (+deglare's gate)",
                 OTHER[r["reported_on"]],
-                cell,
+                _cell_label(r["cell"]),
                 n,
                 100 * r["fuse_failures"] / n,
                 100 * r["candidate_failures"] / n,
@@ -176,6 +202,7 @@ def rows() -> list[dict]:
                 r["p_better"],
             )
         )
+    out += _mimic_rows()
     return out
 
 

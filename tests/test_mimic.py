@@ -98,3 +98,53 @@ def test_bad_parameters_and_images_are_refused():
         histograms(np.zeros((4, 4), np.float32))
     with pytest.raises(ConfigError):
         retone(np.zeros((4, 4, 3), np.uint8), np.ones((2, 256), np.int64))
+
+
+# --- inside fuse: fuse:mimic=0|1|1 (the default fuse's), one XFeat pass for the re-toned map ---------------------------
+
+
+@pytest.fixture(scope="module")
+def glared_pair(texture):
+    map_img, live_img = shifted_pair(-41, base=texture)
+    bgr = lambda im: np.dstack([im, im, im])  # noqa: E731 - a colour pair, as fuse loads it
+    return bgr(map_img), bgr(glare(live_img, np.random.default_rng(0), severity=0.9))
+
+
+def test_fuse_mimics_the_members_it_names_exactly_as_the_modifier_does(glared_pair):
+    """Without the shared XFeat pass, fuse:mimic=0|1|1 and members wrapped in +mimic are the same computation: same
+    answer, bit for bit, and the gate is open on the glared pair."""
+    map_img, live_img = glared_pair
+    members = "grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat"
+    flagged = make_method(f"fuse:members={members},mimic=0|1|1,share_xfeat=false").align(map_img, live_img)
+    wrapped = "grief-star-brief|grief-xfeat:scale=0.5&mimic|snn-xfeat&mimic"
+    modified = make_method(f"fuse:members={wrapped},share_xfeat=false").align(map_img, live_img)
+    plain = make_method(f"fuse:members={members},share_xfeat=false").align(map_img, live_img)
+    assert flagged.shift == modified.shift and flagged.confidence == modified.confidence
+    answers = [list(e.info["members"].values()) for e in (flagged, modified, plain)]
+    assert answers[0] == answers[1] != answers[2]
+    assert flagged.shift == pytest.approx(-41, abs=2.0)
+
+
+def test_the_default_fuse_mimics_and_is_plain_fuse_where_the_gate_shuts(glared_pair, texture):
+    import pickle
+
+    fuse = make_method("fuse")
+    assert fuse.mimic == (1, 2) and fuse.config()["mimic"] == [1, 2]
+    assert "mimic" not in make_method("fuse:mimic=none").config()
+    map_img, live_img = glared_pair
+    glared = fuse.align(map_img, live_img)
+    assert glared.shift == pytest.approx(-41, abs=2.0)
+    assert fuse.compare_live(fuse.prepare(map_img), live_img).shift == glared.shift  # the robot's path
+    prepared = fuse.prepare(map_img)
+    again = pickle.loads(pickle.dumps(prepared))  # the disk cache's round trip
+    assert np.array_equal(again.image, prepared.image) and len(again) == len(prepared)
+    assert fuse.compare(again, fuse.prepare(live_img)).shift == glared.shift
+    clean_map, clean_live = (np.dstack([im] * 3) for im in shifted_pair(23, base=texture))
+    off = make_method("fuse:mimic=none")
+    assert fuse.align(clean_map, clean_live).info["members"] == off.align(clean_map, clean_live).info["members"]
+
+
+def test_fuse_refuses_a_malformed_mimic():
+    for bad in ("1|1", "0|2|1", "yes"):
+        with pytest.raises(ConfigError):
+            make_method(f"fuse:mimic={bad}")

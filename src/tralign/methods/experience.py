@@ -177,7 +177,7 @@ class ExperienceAligner(Aligner):
         """The engine members' estimates of ``x_live - x_view`` (one per member)."""
         view_prepared, live_prepared = _unwrap(view_prepared), _unwrap(live_prepared)
         if self.engine is self.inner:
-            return [m.compare(a, b) for m, a, b in zip(self.engine.members, view_prepared, live_prepared, strict=True)]
+            return self.engine.member_estimates(view_prepared, live_prepared)
         return [self.inner.compare(view_prepared, live_prepared)]
 
     def view_estimate(self, members: list[Estimate]) -> Estimate:

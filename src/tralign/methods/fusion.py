@@ -71,6 +71,31 @@ def _split_list(value: Any, what: str) -> list[str]:
     return items
 
 
+class MimicFusionPrepared(tuple[Any, ...]):
+    """A fusion's per-member preparations of one image (a tuple, as without ``mimic``) that also keep the image: the
+    map's is re-toned for a glared live image, the live image's decides the gate."""
+
+    image: np.ndarray
+
+    def __new__(cls, prepared: tuple[Any, ...], image: np.ndarray) -> MimicFusionPrepared:
+        obj = super().__new__(cls, prepared)
+        obj.image = image
+        return obj
+
+    def __getnewargs__(self) -> tuple[Any, ...]:
+        return (tuple(self), self.image)
+
+
+def _mimic_members(value: Any, n_members: int) -> tuple[int, ...]:
+    """The member indices that ``mimic`` flags (``0|1|1``: the second and third), () for none."""
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "off", "")):
+        return ()
+    flags = _split_list(value, "mimic") if not isinstance(value, (int, float)) else [str(value)]
+    if len(flags) != n_members or any(f not in ("0", "1") for f in flags):
+        raise ConfigError(f"fuse: mimic takes one 0 or 1 per member separated by '|' ({n_members} members), not {value!r}")
+    return tuple(i for i, f in enumerate(flags) if f == "1")
+
+
 class FusedAligner(Aligner):
     """Sum of several aligners' normalised evidence on one shift axis (module docstring)."""
 
@@ -86,6 +111,7 @@ class FusedAligner(Aligner):
         weighting: str = "fixed",
         share_xfeat: bool = True,
         cascade: Any = None,
+        mimic: Any = None,
     ):
         import numpy as np
 
@@ -116,6 +142,7 @@ class FusedAligner(Aligner):
         if any(not np.isfinite(v) or v < 0 for v in w) or sum(w) <= 0:
             raise ConfigError(f"fuse: weights must be finite, >= 0 and not all 0, not {w}")
         self.weights = np.asarray(w, dtype=np.float64)
+        self.mimic = _mimic_members(mimic, len(self.members))
         from tralign.methods.features.aligner import FeatureAligner  # the engines load with a method, not with the registry
 
         first = next((m.feature_config for m in self.members if isinstance(m, FeatureAligner)), None)
@@ -161,16 +188,44 @@ class FusedAligner(Aligner):
         }
         if self.weighting != "fixed":  # absent when unused: run folders and caches of fixed-weight fusions stay valid
             cfg["weighting"] = self.weighting
+        if self.mimic:  # likewise
+            cfg["mimic"] = list(self.mimic)
         return cfg
 
     def prepare(self, img: np.ndarray) -> tuple[Any, ...]:
-        # each member's own preparation; a member that wants gray gets gray
+        prepared = self.prepare_members(img)
+        return MimicFusionPrepared(prepared, img) if self.mimic else prepared
+
+    def prepare_members(self, img: np.ndarray, only: tuple[int, ...] | None = None) -> tuple[Any, ...]:
+        """Each member's preparation of ``img`` (a member that wants gray gets gray; ``only``: those members, the others
+        None), XFeat once where members share it."""
         from tralign.images import to_gray
 
         images = [img if m.color or not self.color else to_gray(img) for m in self.members]
-        if self.shared_xfeat is not None:
-            return tuple(self.shared_xfeat.prepare(self.members, images))
-        return tuple(m.prepare(image) for m, image in zip(self.members, images, strict=True))
+        if self.shared_xfeat is not None and (only is None or self.shared_xfeat.source in only):
+            return tuple(self.shared_xfeat.prepare(self.members, images, only=only))
+        wanted = range(len(self.members)) if only is None else only
+        return tuple(
+            m.prepare(image) if i in wanted else None for i, (m, image) in enumerate(zip(self.members, images, strict=True))
+        )
+
+    def retoned_map(self, map_prep: tuple[Any, ...], live_img: np.ndarray | None) -> tuple[Any, ...]:
+        """``map_prep`` with the ``mimic`` members prepared again on the map image given the live image's tones, when
+        the live image is glared (``tralign.methods.mimic``); ``map_prep`` itself otherwise."""
+        if not self.mimic or live_img is None or not isinstance(map_prep, MimicFusionPrepared):
+            return map_prep
+        from tralign.images import to_gray
+        from tralign.methods.mimic import glared, retoned_like
+
+        if not glared(to_gray(live_img) if live_img.ndim == 3 else live_img):
+            return map_prep
+        fresh = self.prepare_members(retoned_like(map_prep.image, live_img), only=self.mimic)
+        return tuple(fresh[i] if i in self.mimic else p for i, p in enumerate(map_prep))
+
+    def member_estimates(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> list[Estimate]:
+        """Every member's estimate of the pair (the ``mimic`` members on the re-toned map where the gate opens)."""
+        map_prep = self.retoned_map(map_prep, getattr(live_prep, "image", None))
+        return [m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep, strict=False)]
 
     # -- evidence per member ----------------------------------------------------------
     def _vote_evidence(self, dx: np.ndarray, weights: np.ndarray | None) -> _Evidence | None:
@@ -244,8 +299,8 @@ class FusedAligner(Aligner):
         if self.cascade is not None:
             from tralign.methods.fuse_stages import compare_prepared
 
-            return compare_prepared(self, map_prep, live_prep)
-        return self.fuse([m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep, strict=False)])
+            return compare_prepared(self, self.retoned_map(map_prep, getattr(live_prep, "image", None)), live_prep)
+        return self.fuse(self.member_estimates(map_prep, live_prep))
 
     def compare_live(self, map_prep: tuple[Any, ...], live_img: np.ndarray) -> Estimate:
         """``compare(map_prep, prepare(live_img))`` with the same answer, preparing the live frame
@@ -254,7 +309,7 @@ class FusedAligner(Aligner):
         from tralign.methods.fuse_stages import compare_live
 
         images = [live_img if m.color or not self.color else to_gray(live_img) for m in self.members]
-        return compare_live(self, map_prep, images)
+        return compare_live(self, self.retoned_map(map_prep, live_img), images)
 
     def fuse(self, estimates: list[Estimate]) -> Estimate:
         """The fused estimate from the members' estimates of one pair (in member order)."""
@@ -353,6 +408,10 @@ def abstain_modifier(aligner: Aligner, min_confidence: float = 0.5) -> Abstainin
 FITTED_CASCADE = 0.76
 #: fuse's default cascade: None, every member on every frame (``fuse:cascade=0.76`` asks for the fitted one)
 CASCADE: float | None = None
+#: the default fuse's members that see the map with a glared live image's tones (``+mimic``): the XFeat votes and the
+#: Siamese curve, the members both data sets picked, leave-one-out (docs/glare.md, "+mimic"); ``fuse:members=...``
+#: takes none unless ``mimic`` is given, so other fusions keep their answers.
+MIMIC = "0|1|1"
 #: parameters that change the fused evidence the threshold was fixed on: given one, no cascade unless asked for
 _CASCADE_FITTED_ON = {"members", "weights", "weighting", "normalise", "bin_width", "n_offsets", "vote_range", "inlier_radius"}
 
@@ -367,12 +426,13 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
     def build(xfeat_runtime: str | None = None, **params: Any) -> FusedAligner:
         cascade = None if _CASCADE_FITTED_ON & set(params) else CASCADE
         runtime = xfeat_runtime or ("torch" if "members" in params else XFEAT_RUNTIME)  # other fusions keep their answers
+        mimic = params.pop("mimic", None if "members" in params else MIMIC)  # likewise
         chosen = params.pop("members", members)
         if runtime != "torch":
             chosen = with_xfeat_runtime(_split_list(chosen, "members"), runtime)
-        return FusedAligner(**{"members": chosen, "cascade": cascade, **params})
+        return FusedAligner(**{"members": chosen, "cascade": cascade, "mimic": mimic, **params})
 
-    defaults = {"members": members, "cascade": CASCADE, "xfeat_runtime": XFEAT_RUNTIME}
+    defaults = {"members": members, "cascade": CASCADE, "xfeat_runtime": XFEAT_RUNTIME, "mimic": MIMIC}
     return Preset(
         name,
         build,

@@ -41,7 +41,7 @@ convention: ``x_live - x_map`` in pixels of the images as given. ``Estimate.info
 whether the map was re-toned and the live image's share of pixels at ``sat`` or above.
 
 **Per pair, not per image**, as ``+reblur``: ``prepare`` keeps only what is the image's own (the
-wrapped aligner's preparation of the image as given, the image, its histograms), and the re-toned
+wrapped aligner's preparation of the image as given, the image, its clipped share), and the re-toned
 map is prepared inside ``compare`` for that pair alone; its cost is one more ``prepare`` of the
 wrapped aligner per pair when the gate opens.
 """
@@ -71,11 +71,13 @@ def _check(img: np.ndarray) -> None:
 
 def histograms(img: np.ndarray) -> np.ndarray:
     """The 256-bin histogram of each channel, shape ``(channels, 256)`` (one row for a grey image), int64."""
+    import cv2
     import numpy as np
 
     _check(img)
-    planes = img[..., None] if img.ndim == 2 else img
-    return np.stack([np.bincount(planes[..., c].ravel(), minlength=256) for c in range(planes.shape[-1])])
+    channels = 1 if img.ndim == 2 else img.shape[2]
+    rows = [cv2.calcHist([img], [c], None, [256], [0, 256])[:, 0] for c in range(channels)]
+    return np.rint(np.stack(rows)).astype(np.int64)
 
 
 def tone_table(source_hist: np.ndarray, target_hist: np.ndarray) -> np.ndarray:
@@ -117,22 +119,38 @@ def clipped_share(img: np.ndarray, sat: int = 250) -> float:
     return float(np.count_nonzero(gray >= sat)) / max(1, gray.size)
 
 
+CLIPPED, FLOOR, SAT = 0.01, 0.005, 250  # the default gate: +deglare's glare test (docs/glare.md)
+
+
+def glared(gray: np.ndarray, clipped: float = CLIPPED, floor: float = FLOOR, sat: int = SAT, share: float | None = None) -> bool:
+    """The gate: at least ``clipped`` of the grey image's pixels at ``sat`` or above and, unless ``floor`` is 0, a floor
+    (``tralign.methods.glare.glare_floor``) of at least ``floor``. ``share``: the clipped share, when known."""
+    if (clipped_share(gray, sat) if share is None else share) < clipped:
+        return False
+    return floor <= 0 or passes_gate(gray, floor, float(sat), clipped)
+
+
+def retoned_like(map_img: np.ndarray, live_img: np.ndarray) -> np.ndarray:
+    """The map image with the live image's tones (each channel's histogram specified onto the live image's)."""
+    return retone(map_img, histograms(live_img))
+
+
 @dataclass
 class MimicPrepared:
-    """One image's part: the wrapped aligner's preparation of it as given, the image, its histograms and its clipped
-    share. Nothing here depends on the other image of a pair."""
+    """One image's part: the wrapped aligner's preparation of it as given, the image, its grey copy and its clipped
+    share. Nothing here depends on the other image of a pair; the floor and the histograms are computed in ``compare``,
+    only for a pair whose live image has clipped enough (most images never need them)."""
 
     inner: Any
     image: np.ndarray
-    hist: np.ndarray
+    gray: np.ndarray
     clipped: float
-    glared: bool
 
 
 class MimicAligner(Aligner):
     """Any aligner whose map image is given the live image's tone curve before the pair is compared (module docstring)."""
 
-    def __init__(self, inner: Aligner, clipped: float = 0.01, floor: float = 0.005, sat: int = 250) -> None:
+    def __init__(self, inner: Aligner, clipped: float = CLIPPED, floor: float = FLOOR, sat: int = SAT) -> None:
         if not 0.0 <= clipped <= 1.0 or not 0.0 <= floor <= 1.0 or not 0 < sat <= 255:
             raise ConfigError(
                 f"+mimic: clipped and floor are in [0, 1], sat a grey level in (0, 255]; not {clipped}, {floor}, {sat}"
@@ -153,26 +171,26 @@ class MimicAligner(Aligner):
         }
 
     def prepare(self, img: np.ndarray) -> MimicPrepared:
+        _check(img)
         gray = to_gray(img) if img.ndim == 3 else img
-        glared = self.floor <= 0 or passes_gate(gray, self.floor, float(self.sat), self.clipped)
-        return MimicPrepared(self.inner.prepare(img), img, histograms(img), clipped_share(gray, self.sat), glared)
+        return MimicPrepared(self.inner.prepare(img), img, gray, clipped_share(gray, self.sat))
 
     def opens(self, live_prep: MimicPrepared) -> bool:
         """Whether the map is re-toned for this live image: at least ``clipped`` of its grey pixels at ``sat`` or above
         and, unless ``floor`` is 0, a floor of at least ``floor`` (module docstring)."""
-        return live_prep.clipped >= self.clipped and live_prep.glared
+        return glared(live_prep.gray, self.clipped, self.floor, self.sat, share=live_prep.clipped)
 
     def compare(self, map_prep: MimicPrepared, live_prep: MimicPrepared) -> Estimate:
         opened = self.opens(live_prep)
         a = map_prep.inner
         if opened:
-            a = self.inner.prepare(retone(map_prep.image, live_prep.hist, own_hist=map_prep.hist))
+            a = self.inner.prepare(retoned_like(map_prep.image, live_prep.image))
         est = self.inner.compare(a, live_prep.inner)
         est.info["mimic"] = {"retoned": opened, "live_clipped": round(live_prep.clipped, 4)}
         return est
 
 
-def mimic_modifier(aligner: Aligner, clipped: float = 0.01, floor: float = 0.005, sat: int = 250) -> MimicAligner:
+def mimic_modifier(aligner: Aligner, clipped: float = CLIPPED, floor: float = FLOOR, sat: int = SAT) -> MimicAligner:
     """The map image given the live image's tone curve (histogram specification per channel), when the live image is
     glared: at least ``clipped`` of its grey pixels at ``sat`` or above and a floor of at least ``floor``."""
     return MimicAligner(aligner, clipped=clipped, floor=floor, sat=sat)
