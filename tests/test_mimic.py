@@ -133,7 +133,7 @@ def test_the_default_fuse_mimics_and_is_plain_fuse_where_the_gate_shuts(glared_p
     assert "mimic" not in make_method("fuse:mimic=none").config()
     map_img, live_img = glared_pair
     glared = fuse.align(map_img, live_img)
-    assert glared.shift == pytest.approx(-41, abs=2.0)
+    assert glared.shift == pytest.approx(-41, abs=2.0) and glared.info["mimic"] is True
     assert fuse.compare_live(fuse.prepare(map_img), live_img).shift == glared.shift  # the robot's path
     prepared = fuse.prepare(map_img)
     again = pickle.loads(pickle.dumps(prepared))  # the disk cache's round trip
@@ -141,7 +141,9 @@ def test_the_default_fuse_mimics_and_is_plain_fuse_where_the_gate_shuts(glared_p
     assert fuse.compare(again, fuse.prepare(live_img)).shift == glared.shift
     clean_map, clean_live = (np.dstack([im] * 3) for im in shifted_pair(23, base=texture))
     off = make_method("fuse:mimic=none")
-    assert fuse.align(clean_map, clean_live).info["members"] == off.align(clean_map, clean_live).info["members"]
+    day = fuse.align(clean_map, clean_live)
+    assert day.info["mimic"] is False and "mimic" not in off.align(clean_map, clean_live).info
+    assert day.info["members"] == off.align(clean_map, clean_live).info["members"]
 
 
 def test_fuse_refuses_a_malformed_mimic():

@@ -224,7 +224,9 @@ class FusedAligner(Aligner):
 
     def member_estimates(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> list[Estimate]:
         """Every member's estimate of the pair (the ``mimic`` members on the re-toned map where the gate opens)."""
-        map_prep = self.retoned_map(map_prep, getattr(live_prep, "image", None))
+        return self._compare_members(self.retoned_map(map_prep, getattr(live_prep, "image", None)), live_prep)
+
+    def _compare_members(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> list[Estimate]:
         return [m.compare(a, b) for m, a, b in zip(self.members, map_prep, live_prep, strict=False)]
 
     # -- evidence per member ----------------------------------------------------------
@@ -296,11 +298,13 @@ class FusedAligner(Aligner):
 
     # -- the pair ---------------------------------------------------------------------
     def compare(self, map_prep: tuple[Any, ...], live_prep: tuple[Any, ...]) -> Estimate:
+        live_img = getattr(live_prep, "image", None)
+        retoned = self.retoned_map(map_prep, live_img)
         if self.cascade is not None:
             from tralign.methods.fuse_stages import compare_prepared
 
-            return compare_prepared(self, self.retoned_map(map_prep, getattr(live_prep, "image", None)), live_prep)
-        return self.fuse(self.member_estimates(map_prep, live_prep))
+            return self._says_mimic(compare_prepared(self, retoned, live_prep), retoned is not map_prep)
+        return self._says_mimic(self.fuse(self._compare_members(retoned, live_prep)), retoned is not map_prep)
 
     def compare_live(self, map_prep: tuple[Any, ...], live_img: np.ndarray) -> Estimate:
         """``compare(map_prep, prepare(live_img))`` with the same answer, preparing the live frame
@@ -309,7 +313,14 @@ class FusedAligner(Aligner):
         from tralign.methods.fuse_stages import compare_live
 
         images = [live_img if m.color or not self.color else to_gray(live_img) for m in self.members]
-        return compare_live(self, self.retoned_map(map_prep, live_img), images)
+        retoned = self.retoned_map(map_prep, live_img)
+        return self._says_mimic(compare_live(self, retoned, images), retoned is not map_prep)
+
+    def _says_mimic(self, est: Estimate, retoned: bool) -> Estimate:
+        """``Estimate.info["mimic"]``: whether the ``mimic`` members saw the re-toned map (absent without ``mimic``)."""
+        if self.mimic:
+            est.info["mimic"] = retoned
+        return est
 
     def fuse(self, estimates: list[Estimate]) -> Estimate:
         """The fused estimate from the members' estimates of one pair (in member order)."""
