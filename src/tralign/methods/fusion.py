@@ -461,6 +461,7 @@ METHODS.register(
         "fuse",
         "grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat",
         "Fusion of STAR/BRIEF and half-resolution XFeat votes (GRIEF protocol) with the XFeat SNN curve, equal weights; "
+        "mimic=0|1|1: the two XFeat members see the map with a glared live image's tones (docs/glare.md; none: off); "
         "cascade=T: the XFeat pair alone when its fusion's confidence is >= T "
         f"(off by default; {FITTED_CASCADE} is the fitted one, docs/fusion-confidence.md); "
         "XFeat through onnxruntime (xfeat_runtime=torch: torch eager; within 0.02 px, docs/speed.md) "
