@@ -91,6 +91,11 @@ def compare(plain: dict[str, bool], other: dict[str, bool]) -> list[dict[str, An
     return rows
 
 
+def delta(plain: dict[str, bool], other: dict[str, bool]) -> dict[str, str]:
+    d, lo, hi = grid_interval(plain, other)
+    return {"grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]"}
+
+
 def table_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """One docs-table row of a comparison: clean, the glare cells and the grid as ``plain -> mimic``, the other cells
     that moved, the grid's fixed / broken and p."""
@@ -112,6 +117,23 @@ def table_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "fixed / broken": f"{cell['grid']['fixed']} / {cell['grid']['broken']}",
         "p (grid)": f"{cell['grid']['p']:.2g}",
     }
+
+
+def grid_interval(plain: dict[str, bool], other: dict[str, bool], resamples: int = 999, seed: int = 0) -> tuple[float, ...]:
+    """The grid's failure-rate difference (other - plain, percentage points) and its 95 % percentile interval, by a
+    bootstrap over pairs: every rendition of one pair (its cells) resampled together, since they are not independent."""
+    import numpy as np
+
+    common = sorted(set(plain) & set(other))
+    clusters: dict[str, list[str]] = {}
+    for pid in common:
+        clusters.setdefault(pid.split("@", 1)[0], []).append(pid)
+    diff = np.array([sum(other[i] - plain[i] for i in ids) for ids in clusters.values()], float)
+    size = np.array([len(ids) for ids in clusters.values()], float)
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, len(diff), size=(resamples, len(diff)))
+    boot = 100 * diff[draws].sum(axis=1) / size[draws].sum(axis=1)
+    return 100 * diff.sum() / size.sum(), float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))
 
 
 def pick(rows: list[dict[str, Any]]) -> bool:
@@ -147,14 +169,16 @@ def main() -> None:
         picks[tuning] = set()
         for name, (plain_run, mimic_run) in folders.items():
             for member in MEMBERS:
-                rows = compare(run_failures(plain_run, member), run_failures(mimic_run, f"{member}+{modifier(tuning)}"))
+                plain, modified = run_failures(plain_run, member), run_failures(mimic_run, f"{member}+{modifier(tuning)}")
+                rows = compare(plain, modified)
                 role = "tuning" if name == tuning else "reported"
                 picked = role == "tuning" and pick(rows)
                 if picked:
                     picks[tuning].add(member)
                 member_rows += [{"tuned_on": tuning, "dataset": name, "role": role, "member": member, **r} for r in rows]
                 label = {"tuned_on": tuning, "dataset": name, "role": role, "method": f"{member}+{modifier(tuning)}"}
-                table.append({**label, **table_row(rows), "picked": ("yes" if picked else "no") if role == "tuning" else "–"})
+                picked_cell = ("yes" if picked else "no") if role == "tuning" else "–"
+                table.append({**label, **table_row(rows), **delta(plain, modified), "picked": picked_cell})
     both = set.intersection(*picks.values())
     specs = {name: fused_spec(both, other(name)) for name in folders} if both else {}
     if args.fused_specs:
@@ -168,17 +192,19 @@ def main() -> None:
         "rows": table,
     }
     fused_rows: dict[str, list[dict[str, Any]]] = {}
+    fused_delta: dict[str, dict[str, str]] = {}
     for name, spec in specs.items():
         plain_run, mimic_run = folders[name]
         try:
-            fused_rows[name] = compare(run_failures(plain_run, "fuse"), run_failures(mimic_run, spec))
+            plain, modified = run_failures(plain_run, "fuse"), run_failures(mimic_run, spec)
         except KeyError:
             continue
+        fused_rows[name], fused_delta[name] = compare(plain, modified), delta(plain, modified)
     result["fused_rows"] = [{"dataset": n, "method": specs[n], **r} for n, rows in fused_rows.items() for r in rows]
     for name, rows in fused_rows.items():
         shown = specs[name].replace("|", " / ")  # a table cell cannot hold "|"
         label = {"tuned_on": other(name), "dataset": name, "role": "fused, against fuse", "method": shown}
-        table.append({**label, **table_row(rows), "picked": "–"})
+        table.append({**label, **table_row(rows), **fused_delta[name], "picked": "–"})
     if specs and len(fused_rows) == len(folders):
         result["confirmed"] = confirmed(fused_rows)
     for row in member_rows:
