@@ -105,9 +105,10 @@ def test_bad_parameters_and_images_are_refused():
 
 @pytest.fixture(scope="module")
 def glared_pair(texture):
+    """A colour pair, as fuse loads it: x_live - x_map = -41, the live crop under the grid's glare at 0.9."""
     map_img, live_img = shifted_pair(-41, base=texture)
-    bgr = lambda im: np.dstack([im, im, im])  # noqa: E731 - a colour pair, as fuse loads it
-    return bgr(map_img), bgr(glare(live_img, np.random.default_rng(0), severity=0.9))
+    live_img = glare(live_img, np.random.default_rng(0), severity=0.9)
+    return np.dstack([map_img] * 3), np.dstack([live_img] * 3)
 
 
 def test_fuse_mimics_the_members_it_names_exactly_as_the_modifier_does(glared_pair):

@@ -95,12 +95,12 @@ def tone_table(source_hist: np.ndarray, target_hist: np.ndarray) -> np.ndarray:
     return np.clip(table, 0, 255).astype(np.uint8)
 
 
-def retone(img: np.ndarray, target_hist: np.ndarray, own_hist: np.ndarray | None = None) -> np.ndarray:
+def retone(img: np.ndarray, target_hist: np.ndarray) -> np.ndarray:
     """``img`` (uint8, grey or BGR) with each channel's histogram specified onto ``target_hist``'s row of the same
     channel (``histograms`` of the target image; a grey target for a colour image is used for every channel)."""
     import numpy as np
 
-    own = histograms(img) if own_hist is None else own_hist
+    own = histograms(img)
     if target_hist.shape[0] not in (1, own.shape[0]):
         raise ConfigError(f"+mimic: {own.shape[0]}-channel image, {target_hist.shape[0]}-channel target")
     if img.ndim == 2:
