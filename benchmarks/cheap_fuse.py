@@ -130,13 +130,17 @@ def _store(path: Path, rows: dict[str, Any], seconds: float) -> None:
     tmp.replace(path)
 
 
-def xfeat_pair_rows(scale: float, n: int, pairs: list[Any], images: Any) -> tuple[dict[str, Any], dict[str, Any]]:
-    """grief-xfeat's and snn-xfeat's stored estimates, prepared as in ``fuse`` (one shared XFeat pass)."""
+def xfeat_pair_rows(
+    scale: float, n: int, pairs: list[Any], images: Any, mimic: bool = False
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """grief-xfeat's and snn-xfeat's stored estimates, prepared as in ``fuse`` (one shared XFeat pass); ``mimic``: both
+    compared with the map re-toned for a glared live image, as the default ``fuse`` does (``fuse:mimic=0|1|1``)."""
     from night_members import compact
 
     from tralign.methods import make_method
 
-    pair = make_method(f"fuse:xfeat_runtime=onnx,members={xfeat_member(scale, n)}|snn-xfeat")
+    flags = ",mimic=1|1" if mimic else ""
+    pair = make_method(f"fuse:xfeat_runtime=onnx,members={xfeat_member(scale, n)}|snn-xfeat{flags}")
     assert pair.shared_xfeat is not None
     prepared: dict[str, Any] = {}
 
@@ -147,9 +151,9 @@ def xfeat_pair_rows(scale: float, n: int, pairs: list[Any], images: Any) -> tupl
 
     out: tuple[dict[str, Any], dict[str, Any]] = ({}, {})
     for p in pairs:
-        a, b = prep(p.map_image), prep(p.live_image)
+        estimates = pair.member_estimates(prep(p.map_image), prep(p.live_image))
         for i, rows in enumerate(out):
-            row = compact(pair.members[i].compare(a[i], b[i]))
+            row = compact(estimates[i])
             row["gt"] = p.gt_shift
             rows[p.id] = row
     return out

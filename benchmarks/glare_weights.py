@@ -30,6 +30,20 @@ docs/results/grid-headroom.json, the veiled-head screen, night_weights.py's nega
   on more than one pair more than ``fuse``. Then it is built into ``fuse`` as an option and
   re-measured with ``tralign robustness run``; otherwise nothing is built.
 
+**Screen 2** (2026-12-18, this paragraph committed before its stores were made): the same rule,
+gate, candidates and confirmation, with the members as the default ``fuse`` now runs them: the
+XFeat votes and the Siamese curve compared with the map re-toned for a glared live image
+(``fuse:mimic=0|1|1``, docs/glare.md), STAR/BRIEF as before (its stored estimates are screen 1's).
+"Today's fuse" is then the new default. Seen before: screen 1's result and everything of
+docs/glare.md's ``+mimic`` section (the members' and the fusion's failures per cell with
+re-toning). Stores ``mem-mich-mimic`` / ``mem-strom-mimic``:
+
+    $G members ../shared/data/stromovka --gates $W/gates-stromovka*.json --out $W/mem-strom-mimic --mimic
+    $G members ../shared/data/michigan --protocol all-pairs --gates $W/gates-michigan*.json --out $W/mem-mich-mimic --mimic
+    python benchmarks/glare_weights.py screen --suffix -mimic --json docs/results/glare-weights-mimic.json
+
+(``members`` stores STAR/BRIEF too when it is missing; screen 2 links screen 1's copy instead.)
+
     # 1. which live images pass the gate, every cell (the floor of the other set)
     python benchmarks/glare_weights.py gates ../shared/data/stromovka --floor 0.005 --json /work/runs/glarew/gates-stromovka.json
     python benchmarks/glare_weights.py gates ../shared/data/michigan --protocol all-pairs --floor 0.004 \\
@@ -135,7 +149,7 @@ def members(args: argparse.Namespace) -> None:
         if not (folder / f"{KEYS[0]}.pkl").exists():
             _store(folder / f"{KEYS[0]}.pkl", run_one(star_member(1600), pairs, None, images)["rows"], time.time() - start)
         if not (folder / f"{KEYS[1]}.pkl").exists():
-            xfeat_rows, snn_rows = xfeat_pair_rows(0.5, 1600, pairs, images)
+            xfeat_rows, snn_rows = xfeat_pair_rows(0.5, 1600, pairs, images, mimic=args.mimic)
             _store(folder / f"{KEYS[2]}.pkl", snn_rows, time.time() - start)
             _store(folder / f"{KEYS[1]}.pkl", xfeat_rows, time.time() - start)
         print(f"{cell:>18} {len(pairs)} pairs stored in {time.time() - start:.0f} s", flush=True)
@@ -173,7 +187,8 @@ def screen(args: argparse.Namespace) -> None:
     from multiscale_fuse import paired
 
     started = machine()
-    flags = {name: fused_flags(RUNS / STORES[name]) for name in STORES}
+    stores = {name: f"{folder}{args.suffix}" for name, folder in STORES.items()}
+    flags = {name: fused_flags(RUNS / stores[name]) for name in stores}
     rows = []
     for tune, report in itertools.permutations(STORES):
         own_gate = json.loads((RUNS / f"gates-{tune}-own.json").read_text())["gates"]
@@ -221,7 +236,9 @@ def main() -> None:
     m.add_argument("--protocol")
     m.add_argument("--gates", nargs="+", default=[])
     m.add_argument("--out", type=Path, required=True)
+    m.add_argument("--mimic", action="store_true", help="the XFeat pair re-toned under glare, as the default fuse")
     s = sub.add_parser("screen")
+    s.add_argument("--suffix", default="", help="read the stores RUNS/mem-<set><suffix> (screen 2: -mimic)")
     s.add_argument("--json")
     args = parser.parse_args()
     {"gates": gates, "members": members, "screen": screen}[args.cmd](args)
