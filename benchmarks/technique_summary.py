@@ -71,6 +71,27 @@ def _cell_label(cell: str) -> str:
     return cell if cell == "clean" or cell[-1].isdigit() else f"{cell}-0.6"
 
 
+def _glare_weight_rows(name: str, label: str) -> list[dict]:
+    """A glare-weights screen's glare cells (its other gated cells moved by at most a pair: docs/night.md's table)."""
+    out = []
+    for r in _load(name)["rows"]:
+        if r["cell"].startswith("glare-"):
+            n = r["n"]
+            out.append(
+                _row(
+                    f"glare-only member weights{label} (pick: {r['pick star/xfeat/snn']})",
+                    r["tuned_on"],
+                    r["cell"],
+                    n,
+                    100 * r["fuse_failures"] / n,
+                    100 * r["pick_failures"] / n,
+                    (r["fixed"], r["broken"]),
+                    r["p_better"],
+                )
+            )
+    return out
+
+
 def _mimic_rows() -> list[dict]:
     """The fused ``+mimic`` candidate's cells: clean, glare and every cell it moved (elsewhere the gate stays shut)."""
     out = []
@@ -170,21 +191,8 @@ def rows() -> list[dict]:
                     r["p_better"],
                 )
             )
-    for r in _load("glare-weights.json")["rows"]:
-        if r["cell"].startswith("glare-"):
-            n = r["n"]
-            out.append(
-                _row(
-                    f"glare-only member weights (pick: {r['pick star/xfeat/snn']})",
-                    r["tuned_on"],
-                    r["cell"],
-                    n,
-                    100 * r["fuse_failures"] / n,
-                    100 * r["pick_failures"] / n,
-                    (r["fixed"], r["broken"]),
-                    r["p_better"],
-                )
-            )
+    for name, label in (("glare-weights.json", ""), ("glare-weights-mimic.json", ", re-toned members")):
+        out += _glare_weight_rows(name, label)
     for r in _load("veiled-head.json")["rows"]:
         # Cells where the gate opened on a few pairs and changed none are in docs/night.md's own table.
         if not (r["cell"].startswith(("glare", "fog")) or r["fixed"] or r["broken"]):
