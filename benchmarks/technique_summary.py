@@ -48,6 +48,13 @@ def _row(
     }
 
 
+def _count_row(
+    technique: str, tuned: str, condition: str, n: int, base_failures: int, new_failures: int, fixed_broken: Any, p: float
+) -> dict:
+    """:func:`_row` from failure counts instead of percentages."""
+    return _row(technique, tuned, condition, n, 100 * base_failures / n, 100 * new_failures / n, fixed_broken, p)
+
+
 def _table_rows(technique: str, name: str, new_column: str, tuned_key: str = "tuned_on") -> list[dict]:
     d = _load(name)
     return [
@@ -78,13 +85,13 @@ def _glare_weight_rows(name: str, label: str) -> list[dict]:
         if r["cell"].startswith("glare-"):
             n = r["n"]
             out.append(
-                _row(
+                _count_row(
                     f"glare-only member weights{label} (pick: {r['pick star/xfeat/snn']})",
                     r["tuned_on"],
                     r["cell"],
                     n,
-                    100 * r["fuse_failures"] / n,
-                    100 * r["pick_failures"] / n,
+                    r["fuse_failures"],
+                    r["pick_failures"],
                     (r["fixed"], r["broken"]),
                     r["p_better"],
                 )
@@ -100,13 +107,13 @@ def _mimic_rows() -> list[dict]:
             continue
         n = r["renditions"]
         out.append(
-            _row(
+            _count_row(
                 "+mimic on the members both sets picked (the map given the glared live image's tones)",
                 OTHER[r["dataset"]],
                 _cell_label(r["cell"]),
                 n,
-                100 * r["plain"] / n,
-                100 * r["mimic"] / n,
+                r["plain"],
+                r["mimic"],
                 (r["fixed"], r["broken"]),
                 r["p"],
             )
@@ -164,13 +171,13 @@ def rows() -> list[dict]:
     for r in _load("calibrated-select.json")["rows"]:
         n = r["n"]
         out.append(
-            _row(
+            _count_row(
                 "one member per pair by calibrated confidence",
                 r["calibrated_on"],
                 r["condition"],
                 n,
-                100 * r["fuse_failures"] / n,
-                100 * r["selection_failures"] / n,
+                r["fuse_failures"],
+                r["selection_failures"],
                 (r["fixed"], r["broken"]),
                 r["p_better"],
             )
@@ -180,13 +187,13 @@ def rows() -> list[dict]:
             n = r["n"]
             tech = "restoring network before every member"
             out.append(
-                _row(
+                _count_row(
                     tech,
                     r["trained_on"],
                     "night-0.9",
                     n,
-                    100 * r["failures_plain"] / n,
-                    100 * r["failures_restored"] / n,
+                    r["failures_plain"],
+                    r["failures_restored"],
                     (r["fixed"], r["broken"]),
                     r["p_better"],
                 )
@@ -199,13 +206,13 @@ def rows() -> list[dict]:
             continue
         n = r["n"]
         out.append(
-            _row(
+            _count_row(
                 "augmented Siamese head where the live image is veiled (+deglare's gate)",
                 OTHER[r["reported_on"]],
                 _cell_label(r["cell"]),
                 n,
-                100 * r["fuse_failures"] / n,
-                100 * r["candidate_failures"] / n,
+                r["fuse_failures"],
+                r["candidate_failures"],
                 (r["fixed"], r["broken"]),
                 r["p_better"],
             )
