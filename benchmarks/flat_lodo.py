@@ -6,7 +6,9 @@ plain members: STAR/BRIEF 19 -> 21 / 21 -> 24 / 42 -> 45, XFeat votes 10 -> 13 /
 Siamese curve 12 -> 12 / 20 -> 17 / 34 -> 28; and everything of the +mimic screens):
 
 * members: ``fuse``'s three, plain (the robustness grid's run of the default ``fuse``,
-  /work/runs/robustness-mimic) or with ``+flat`` (window 1/8, fixed a priori: ``+deglare``'s window);
+  /work/runs/robustness-mimic) or with ``+flat`` (window 1/8, fixed a priori: ``+deglare``'s window;
+  the illumination estimated on the image reduced by 8, changed after the first Stromovka grid run
+  proved too slow at full size: that run was stopped unfinished, unread, and restarted from empty);
 * on the tuning set T a member takes ``+flat`` if over T's 19 grid cells it fails on fewer renditions
   than the plain member with no more clean failures (``mimic_lodo.pick``); ``+flat`` has no parameter
   chosen on a set, so a member's rows on the other set are its report there;

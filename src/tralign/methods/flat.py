@@ -6,7 +6,8 @@ at severity 0.3 most of the frame lies outside it. A method that correlates whol
 aligner's dense feature correlation) then compares a bright centre and a dark rim in the live image with
 an evenly lit map. ``+flat`` divides each image, in linear light (gamma 2.2), by its own large-scale
 illumination (the grey image blurred by a Gaussian of ``window`` times the width, 1/8 by default, the
-window ``+deglare`` uses for its veil) and scales it back to its mean, so both images are evenly lit
+window ``+deglare`` uses for its veil; computed on the image reduced by 8) and scales it back to its mean,
+so both images are evenly lit
 before the wrapped aligner prepares them. Each image is flattened by itself (``prepare``), so it is
 per image, cached like any preparation, and applied to the map and the live image alike.
 
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
     import numpy as np
 
 GAMMA = 2.2
+REDUCE = 8  # the illumination is estimated on the image reduced by this (area averaging)
 
 
 @functools.cache
@@ -51,10 +53,14 @@ def flatten(img: np.ndarray, window: float = 0.125) -> np.ndarray:
         raise ConfigError(f"+flat takes uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
     gray = to_gray(img) if img.ndim == 3 else img
     lin = cv2.LUT(gray, _decode())
-    field = cv2.GaussianBlur(lin, (0, 0), window * img.shape[1], borderType=cv2.BORDER_REFLECT)
+    # the illumination is smooth: blurred on a copy reduced by REDUCE and brought back, ~100x cheaper than at full size
+    h, w = gray.shape
+    small = cv2.resize(lin, (max(1, w // REDUCE), max(1, h // REDUCE)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), window * w / REDUCE, borderType=cv2.BORDER_REFLECT)
+    field = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
     gain = float(lin.mean()) / np.maximum(field, 1e-4)
-    out = cv2.LUT(img, _decode()) * (gain[..., None] if img.ndim == 3 else gain)
-    return np.clip(np.rint(255.0 * np.clip(out, 0.0, 1.0) ** (1.0 / GAMMA)), 0, 255).astype(np.uint8)
+    out = np.clip(cv2.LUT(img, _decode()) * (gain[..., None] if img.ndim == 3 else gain), 0.0, 1.0)
+    return np.clip(np.rint(255.0 * cv2.pow(out, 1.0 / GAMMA)), 0, 255).astype(np.uint8)
 
 
 class FlatAligner(Aligner):
