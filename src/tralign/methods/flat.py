@@ -21,26 +21,18 @@ in pixels of the images as given.
 
 from __future__ import annotations
 
-import functools
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
+from tralign.methods.glare import GAMMA, _decode  # the same gamma-2.2 table as +deglare's
 
 if TYPE_CHECKING:
     import numpy as np
 
-GAMMA = 2.2
 REDUCE = 8  # the illumination is estimated on the image reduced by this (area averaging)
-
-
-@functools.cache
-def _decode() -> np.ndarray:
-    import numpy as np
-
-    return ((np.arange(256, dtype=np.float64) / 255.0) ** GAMMA).astype(np.float32)
 
 
 def flatten(img: np.ndarray, window: float = 0.125) -> np.ndarray:
