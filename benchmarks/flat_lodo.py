@@ -38,7 +38,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures
-from mimic_lodo import MEMBERS, compare, delta, grid_interval, pick, table_row
+from mimic_lodo import MEMBERS, compare, delta, grid_interval, no_loss, pick, table_row
 
 
 def fused_spec(picked: set[str]) -> str:
@@ -47,12 +47,7 @@ def fused_spec(picked: set[str]) -> str:
 
 
 def confirmed(rows: dict[str, list[dict[str, Any]]], intervals: dict[str, tuple[float, ...]]) -> bool:
-    ok = True
-    for cells in rows.values():
-        cell = {r["cell"]: r for r in cells}
-        ok &= cell["clean"]["mimic"] <= cell["clean"]["plain"] and cell["grid"]["mimic"] < cell["grid"]["plain"]
-        ok &= all(r["mimic"] <= r["plain"] + 1 for r in cells if r["cell"] != "grid")
-    return ok and any(hi < 0 for _, _, hi in intervals.values())
+    return all(no_loss(cells) for cells in rows.values()) and any(hi < 0 for _, _, hi in intervals.values())
 
 
 def main() -> None:

@@ -223,14 +223,19 @@ def screen(args: argparse.Namespace) -> None:
     finish("glare-weights", {"rows": rows}, args.json, started)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="cmd", required=True)
+def add_gates_parser(sub: Any) -> None:
+    """The ``gates`` subcommand's arguments (this screen's and veiled_head's)."""
     g = sub.add_parser("gates")
     g.add_argument("dataset")
     g.add_argument("--protocol")
     g.add_argument("--floor", type=float, required=True)
     g.add_argument("--json", required=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    add_gates_parser(sub)
     m = sub.add_parser("members")
     m.add_argument("dataset")
     m.add_argument("--protocol")

@@ -143,15 +143,17 @@ def pick(rows: list[dict[str, Any]]) -> bool:
     return grid["mimic"] < grid["plain"] and clean["mimic"] <= clean["plain"]
 
 
+def no_loss(rows: list[dict[str, Any]]) -> bool:
+    """One set's part of a fused candidate's rule: clean no worse, grid fewer, no cell worse by more than one."""
+    cell = {r["cell"]: r for r in rows}
+    ok = cell["clean"]["mimic"] <= cell["clean"]["plain"] and cell["grid"]["mimic"] < cell["grid"]["plain"]
+    return ok and all(r["mimic"] <= r["plain"] + 1 for r in rows if r["cell"] != "grid")
+
+
 def confirmed(rows_by_set: dict[str, list[dict[str, Any]]]) -> bool:
     """The default rule for the fused candidate (module docstring)."""
-    ok, significant = True, False
-    for rows in rows_by_set.values():
-        cell = {r["cell"]: r for r in rows}
-        ok &= cell["clean"]["mimic"] <= cell["clean"]["plain"] and cell["grid"]["mimic"] < cell["grid"]["plain"]
-        ok &= all(r["mimic"] <= r["plain"] + 1 for r in rows if r["cell"] != "grid")
-        significant |= cell["grid"]["p"] < 0.05
-    return ok and significant
+    significant = any(next(r for r in rows if r["cell"] == "grid")["p"] < 0.05 for rows in rows_by_set.values())
+    return all(no_loss(rows) for rows in rows_by_set.values()) and significant
 
 
 def main() -> None:

@@ -118,11 +118,9 @@ def screen(args: argparse.Namespace) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
-    g = sub.add_parser("gates")
-    g.add_argument("dataset")
-    g.add_argument("--protocol")
-    g.add_argument("--floor", type=float, required=True)
-    g.add_argument("--json", required=True)
+    from glare_weights import add_gates_parser
+
+    add_gates_parser(sub)
     s = sub.add_parser("screen")
     s.add_argument("--json")
     args = parser.parse_args()
