@@ -48,7 +48,6 @@ reduction by 2 are fixed a priori.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -56,23 +55,15 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
+from tralign.methods.glare import GAMMA, _decode  # the same gamma-2.2 table as +deglare's and +flat's
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
     import numpy as np
 
-GAMMA = 2.2
 REDUCE = 2  # the estimate is made on the images reduced by 2: half the noise, a quarter of the pixels
 BORDER = 4  # px of the reduced image left out of the gradient energies (the blur's reflected border)
 TOLERANCE = 0.25  # px: the bisection stops when the length is known to within this
-
-
-@functools.cache
-def _decode() -> np.ndarray:
-    """Grey level -> linear light, a 256-entry table."""
-    import numpy as np
-
-    return ((np.arange(256, dtype=np.float64) / 255.0) ** GAMMA).astype(np.float32)
 
 
 def _check(img: np.ndarray) -> None:
