@@ -121,32 +121,29 @@ def main() -> None:
     reported: dict[str, list[dict[str, Any]]] = {}
     rows = []
     for tuning, threshold in picks.items():
-        if threshold is None:
-            continue
         target = next(n for n in folders if n != tuning)
-        cells = compare(plain[target], candidates[target][threshold])
-        reported[target] = cells
-        d, lo, hi = grid_interval(plain[target], candidates[target][threshold])
+        chosen = plain[target] if threshold is None else candidates[target][threshold]
+        cells = compare(plain[target], chosen)
+        if threshold is not None:
+            reported[target] = cells
+        d, lo, hi = grid_interval(plain[target], chosen)
         cell = {r["cell"]: r for r in cells}
+        shown = (("clean", "clean"), ("night 0.9", "night-s0.9"), ("glare 0.9", "glare-s0.9"), ("grid", "grid"))
         rows.append(
             {
                 "tuned_on": tuning,
                 "reported_on": target,
-                "threshold": f"{threshold:.2f}",
-                **{
-                    c: f"{cell[k]['plain']} -> {cell[k]['mimic']}"
-                    for c, k in (("clean", "clean"), ("night 0.9", "night-s0.9"), ("glare 0.9", "glare-s0.9"), ("grid", "grid"))
-                },
+                "threshold": "none" if threshold is None else f"{threshold:.2f}",
+                **{c: f"{cell[k]['plain']} -> {cell[k]['mimic']}" for c, k in shown},
                 "fixed / broken": f"{cell['grid']['fixed']} / {cell['grid']['broken']}",
                 "p (grid)": f"{cell['grid']['p']:.2g}",
                 "grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]",
-                "no_loss": no_loss(cells),
-                "interval_below_0": hi < 0,
+                "no_loss": threshold is not None and no_loss(cells),
+                "interval_below_0": threshold is not None and hi < 0,
             }
         )
     built = (
         all(t is not None for t in picks.values())
-        and len(rows) == len(folders)
         and all(r["no_loss"] for r in rows)
         and any(r["interval_below_0"] for r in rows)
     )
@@ -163,6 +160,8 @@ def main() -> None:
         "confirmed": built,
     }
     finish("fallback_lodo", result, args.json, started)
+    if args.json:
+        finish("fallback_lodo_screen", {"rows": screen}, str(args.json).replace(".json", "-screen.json"), started)
 
 
 if __name__ == "__main__":
