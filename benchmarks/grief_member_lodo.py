@@ -1,0 +1,113 @@
+"""``fuse`` with STAR/GRIEF instead of STAR/BRIEF, the comparisons evolved on the other set (issues 21 and 22).
+
+``grief-star-grief`` (BRIEF's 256 comparisons evolved by GRIEF's algorithm, docs/grief.md) failed on
+10.9 % of Stromovka's pairs against ``grief-star-brief``'s 18.8 % with the comparisons evolved on
+Michigan, and at night 0.6 on 17.8 % against 30.7 %; on Michigan, evolved on Stromovka, 4.5 % against
+3.3 % by day and 7.3 % against 8.5 % at night. It was never measured inside ``fuse``
+(docs/fusion-confidence.md, "Not done"). Nothing is tuned here: the comparisons of each report are
+those evolved on the other set, and the rest of the fusion is today's default.
+
+**The rule** (written and committed before any run of the candidate; seen before it: the member's
+numbers above, and every default ``fuse`` and member result of the robustness grid):
+
+* the candidate on Stromovka is
+  ``fuse:members=grief-star-grief:comparisons=grief-michigan|grief-xfeat:scale=0.5|snn-xfeat,mimic=0|1|1,
+  xfeat_runtime=onnx`` (today's default with the first member replaced; the explicit ``mimic`` and
+  runtime make the other two members exactly the default's), on Michigan the same with
+  ``comparisons=grief-stromovka``; both run over the robustness grid (clean and the six conditions at
+  0.3, 0.6, 0.9, condition seed 0), against the default ``fuse`` of /work/runs/robustness-mimic;
+* it **replaces the default** only if on both sets it passes ``mimic_lodo.no_loss`` (clean failures
+  no more than ``fuse``'s, grid failures fewer, no cell worse by more than one rendition) and on at
+  least one set the pair-clustered bootstrap interval of the grid's failure-rate difference
+  (``mimic_lodo.grid_interval``) lies below zero. The default's comparisons would then be
+  ``grief-michigan`` (as ``grief-star-grief``'s and ``snn``'s defaults are trained on Michigan), and
+  Michigan's rows would be reported with the Stromovka-evolved stand-in, as they are here;
+* reported either way: per cell failures, renditions fixed / broken, one-sided exact McNemar p,
+  the grid interval, and the member alone against ``grief-star-brief`` in the same cells; and the
+  issue-22 consequence (Stromovka clean, the sequence track's single-pair floor).
+
+    tralign robustness run --threads 1 --jobs 2 -q --no-summary -o /work/runs/griefm ../shared/data/stromovka \\
+        -m "$(python benchmarks/grief_member_lodo.py --spec stromovka)" -m grief-star-grief
+    tralign robustness run --threads 1 --jobs 2 -q --no-summary -o /work/runs/griefm ../shared/data/michigan \\
+        --protocol all-pairs -m "$(python benchmarks/grief_member_lodo.py --spec michigan)" \\
+        -m grief-star-grief:comparisons=grief-stromovka
+    python benchmarks/grief_member_lodo.py michigan=/work/runs/robustness-mimic/michigan,/work/runs/griefm/michigan \\
+        stromovka=/work/runs/robustness-mimic/stromovka,/work/runs/griefm/stromovka --json docs/results/grief-member-lodo.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import run_failures
+from mimic_lodo import compare, grid_interval, no_loss, table_row
+
+#: the comparisons each set is reported with: those evolved on the other set
+COMPARISONS = {"michigan": "grief-stromovka", "stromovka": "grief-michigan"}
+
+
+def member(dataset: str) -> str:
+    return (
+        "grief-star-grief" if COMPARISONS[dataset] == "grief-michigan" else f"grief-star-grief:comparisons={COMPARISONS[dataset]}"
+    )
+
+
+def candidate(dataset: str) -> str:
+    return (
+        f"fuse:members=grief-star-grief:comparisons={COMPARISONS[dataset]}|grief-xfeat:scale=0.5|snn-xfeat,"
+        "mimic=0|1|1,xfeat_runtime=onnx"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sets", nargs="*", help="NAME=DEFAULT_RUN,CANDIDATE_RUN (robustness run folders of one data set)")
+    parser.add_argument("--spec", choices=sorted(COMPARISONS), help="print the candidate's spec for a data set, and stop")
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    if args.spec:
+        print(candidate(args.spec))
+        return
+    from common import finish, machine
+
+    started = machine()
+    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    table, cells, passes, below = [], [], {}, {}
+    for name, (default_run, candidate_run) in folders.items():
+        for role, plain, other in (
+            ("fused, against fuse", run_failures(default_run, "fuse"), run_failures(candidate_run, candidate(name))),
+            (
+                "member, against grief-star-brief",
+                run_failures(default_run, "grief-star-brief"),
+                run_failures(candidate_run, member(name)),
+            ),
+        ):
+            rows = compare(plain, other)
+            d, lo, hi = grid_interval(plain, other)
+            cells += [{"dataset": name, "role": role, **r} for r in rows]
+            if role.startswith("fused"):
+                passes[name], below[name] = no_loss(rows), hi < 0
+            shown = candidate(name) if role.startswith("fused") else member(name)
+            table.append(
+                {
+                    "dataset": name,
+                    "role": role,
+                    "method": shown.replace("|", " / "),  # a table cell cannot hold "|"
+                    **table_row(rows),
+                    "grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]",
+                }
+            )
+    confirmed = len(passes) == 2 and all(passes.values()) and any(below.values())
+    result: dict[str, Any] = {"rows": table, "cells": cells, "no_loss": passes, "interval_below_0": below, "confirmed": confirmed}
+    for row in table:
+        print(row)
+    print("no_loss:", passes, "interval below 0:", below, "replace the default:", confirmed)
+    finish("grief_member_lodo", result, args.json, started)
+
+
+if __name__ == "__main__":
+    main()
