@@ -33,6 +33,29 @@ numbers above, and every default ``fuse`` and member result of the robustness gr
         -m grief-star-grief:comparisons=grief-stromovka
     python benchmarks/grief_member_lodo.py michigan=/work/runs/robustness-mimic/michigan,/work/runs/griefm/michigan \\
         stromovka=/work/runs/robustness-mimic/stromovka,/work/runs/griefm/stromovka --json docs/results/grief-member-lodo.json
+
+Outcome of screen 1 (docs/night.md): Michigan passes, Stromovka fails ``no_loss`` by one cell (glare
+0.3: 11 -> 13 failures); not adopted.
+
+**Screen 2: comparisons evolved under synthetic conditions** (this rule committed before the
+evolutions ran; seen before it: screen 1's results). The issue asks for learned parts trained with
+synthetic-condition augmentation of the training set only; GRIEF's evolution is one. ``tralign
+evolve --condition-augment all`` adds, beside every training pair, two pairs whose live image is
+rendered under a random condition at a severity drawn in 0.3-1.0 (the settings the augmented
+Siamese head used, fixed before it; docs/night.md), everything else as the shipped comparisons
+(100 generations, seed 0, 600 keypoints): ``grief-michigan-aug`` (Michigan only) and
+``grief-stromovka-aug`` (Stromovka only), shipped either way. Then screen 1 exactly, with
+``--suffix=-aug`` (the comparisons ``grief-<other set>-aug``), against the same default ``fuse``
+and the same rule; the member rows compare with ``grief-star-brief`` as before.
+
+    tralign evolve --dataset ../shared/data/michigan --out src/tralign/models/grief-michigan-aug --generations 100 \\
+        --seed 0 --condition-augment all
+    tralign evolve --dataset ../shared/data/stromovka --out src/tralign/models/grief-stromovka-aug --generations 100 \\
+        --seed 0 --condition-augment all
+    # the two robustness runs above with --suffix=-aug in the spec and the member, into /work/runs/griefa
+    python benchmarks/grief_member_lodo.py --suffix=-aug \\
+        michigan=/work/runs/robustness-mimic/michigan,/work/runs/griefa/michigan \\
+        stromovka=/work/runs/robustness-mimic/stromovka,/work/runs/griefa/stromovka --json docs/results/grief-aug-lodo.json
 """
 
 from __future__ import annotations
@@ -50,15 +73,14 @@ from mimic_lodo import compare, grid_interval, no_loss, table_row
 COMPARISONS = {"michigan": "grief-stromovka", "stromovka": "grief-michigan"}
 
 
-def member(dataset: str) -> str:
-    return (
-        "grief-star-grief" if COMPARISONS[dataset] == "grief-michigan" else f"grief-star-grief:comparisons={COMPARISONS[dataset]}"
-    )
+def member(dataset: str, suffix: str = "") -> str:
+    comparisons = COMPARISONS[dataset] + suffix
+    return "grief-star-grief" if comparisons == "grief-michigan" else f"grief-star-grief:comparisons={comparisons}"
 
 
-def candidate(dataset: str) -> str:
+def candidate(dataset: str, suffix: str = "") -> str:
     return (
-        f"fuse:members=grief-star-grief:comparisons={COMPARISONS[dataset]}|grief-xfeat:scale=0.5|snn-xfeat,"
+        f"fuse:members=grief-star-grief:comparisons={COMPARISONS[dataset]}{suffix}|grief-xfeat:scale=0.5|snn-xfeat,"
         "mimic=0|1|1,xfeat_runtime=onnx"
     )
 
@@ -67,10 +89,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sets", nargs="*", help="NAME=DEFAULT_RUN,CANDIDATE_RUN (robustness run folders of one data set)")
     parser.add_argument("--spec", choices=sorted(COMPARISONS), help="print the candidate's spec for a data set, and stop")
+    parser.add_argument("--suffix", default="", help="of the comparisons' names (screen 2: -aug)")
     parser.add_argument("--json")
     args = parser.parse_args()
     if args.spec:
-        print(candidate(args.spec))
+        print(candidate(args.spec, args.suffix))
         return
     from common import finish, machine
 
@@ -79,11 +102,11 @@ def main() -> None:
     table, cells, passes, below = [], [], {}, {}
     for name, (default_run, candidate_run) in folders.items():
         for role, plain, other in (
-            ("fused, against fuse", run_failures(default_run, "fuse"), run_failures(candidate_run, candidate(name))),
+            ("fused, against fuse", run_failures(default_run, "fuse"), run_failures(candidate_run, candidate(name, args.suffix))),
             (
                 "member, against grief-star-brief",
                 run_failures(default_run, "grief-star-brief"),
-                run_failures(candidate_run, member(name)),
+                run_failures(candidate_run, member(name, args.suffix)),
             ),
         ):
             rows = compare(plain, other)
@@ -91,7 +114,7 @@ def main() -> None:
             cells += [{"dataset": name, "role": role, **r} for r in rows]
             if role.startswith("fused"):
                 passes[name], below[name] = no_loss(rows), hi < 0
-            shown = candidate(name) if role.startswith("fused") else member(name)
+            shown = candidate(name, args.suffix) if role.startswith("fused") else member(name, args.suffix)
             table.append(
                 {
                     "dataset": name,

@@ -71,6 +71,9 @@ class EvolveConfig:
     tolerance_px: float = 20.0  # a match is correct when |dx - gt| < tolerance_px ...
     correct_dy: float = 30.0  # ... and |dy| < correct_dy
     fail_px: float = 35.0  # training failure rate of the vote, GRIEF protocol
+    # synthetic-condition augmentation (``ConditionAugment.as_dict()``): beside every training pair, ``copies`` pairs
+    # whose live image is rendered under a random condition (issue 21); None: the plain pairs only, as GRIEF
+    augment: dict[str, Any] | None = None
 
 
 @dataclass
@@ -108,7 +111,32 @@ def prepare_image(gray: np.ndarray, cfg: EvolveConfig) -> TrainingImage:
 def training_set_from_images(
     grays: Sequence[np.ndarray], pairs: list[tuple[int, int, float]], cfg: EvolveConfig, source: str = ""
 ) -> TrainingSet:
-    return TrainingSet([prepare_image(g, cfg) for g in grays], [(int(a), int(b), float(s)) for a, b, s in pairs], source)
+    """The training set of ``pairs`` (map index, live index, ground truth ``x_live - x_map``) of ``grays``, with
+    ``cfg.augment``'s rendered pairs appended."""
+    grays, pairs = augmented(list(grays), [(int(a), int(b), float(s)) for a, b, s in pairs], cfg)
+    return TrainingSet([prepare_image(g, cfg) for g in grays], pairs, source)
+
+
+def augmented(
+    grays: list[np.ndarray], pairs: list[tuple[int, int, float]], cfg: EvolveConfig
+) -> tuple[list[np.ndarray], list[tuple[int, int, float]]]:
+    """``grays`` and ``pairs`` with, per pair, ``copies`` more whose live image is rendered under a random condition
+    of ``cfg.augment`` (the map stays as taught; a rendition moves no pixel, so the ground truth is the pair's). Pair
+    ``k``'s ``c``-th rendition draws from ``(seed, k, c)`` only: the same pixels every time."""
+    if not cfg.augment:
+        return grays, pairs
+    from tralign.nn.augment import ConditionAugment, render
+
+    spec = ConditionAugment(
+        tuple(cfg.augment["conditions"]), tuple(cfg.augment["severity"]), int(cfg.augment["copies"])
+    )  # fmt: skip
+    grays, out = list(grays), list(pairs)
+    for k, (map_index, live_index, gt) in enumerate(pairs):
+        for copy in range(spec.copies):
+            rendered, _, _ = render(grays[live_index], spec, np.random.default_rng([cfg.seed, k, copy]))
+            grays.append(rendered)
+            out.append((map_index, len(grays) - 1, gt))
+    return grays, out
 
 
 def training_set_from_datasets(cfg: EvolveConfig) -> TrainingSet:

@@ -31,14 +31,21 @@ def evolve_command(
     ),
     resume: bool = typer.Option(True, help="Continue from OUT/state.json when present."),
     threads: int = typer.Option(1, min=1, max=256, help="BLAS threads for the Hamming products."),
+    condition_augment: str = typer.Option(
+        "", help="Also train on each pair's live image rendered under these conditions (e.g. night,fog or all)."
+    ),
+    augment_severity: str = typer.Option("0.3:1.0", help="--condition-augment: severity drawn uniformly in LOW:HIGH."),
+    augment_copies: int = typer.Option(2, min=1, help="--condition-augment: rendered pairs beside each training pair."),
 ) -> None:
     """Evolve GRIEF's 256 pixel-pair comparisons on annotated pairs into OUT (resumable, deterministic per seed)."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     from tralign.evolution import EvolveConfig, evolve
+    from tralign.nn.augment import parse_augment
 
+    augment = parse_augment(condition_augment, augment_severity, augment_copies).as_dict() if condition_augment else None
     cfg = EvolveConfig(
         datasets=[str(d.resolve()) for d in dataset], protocol=protocol, generations=generations, seed=seed, start=start,
-        replace=replace, n_features=n_features, tolerance_px=tolerance,
+        replace=replace, n_features=n_features, tolerance_px=tolerance, augment=augment,
     )  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console) as bar:
