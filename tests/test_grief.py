@@ -12,7 +12,15 @@ from typer.testing import CliRunner
 
 from tralign.datasets import sample_path
 from tralign.errors import ConfigError, DataError
-from tralign.evolution import EvolveConfig, evolve, hamming_matrix, mutual_matches, signed_bits, training_set_from_images
+from tralign.evolution import (
+    EvolveConfig,
+    augmented,
+    evolve,
+    hamming_matrix,
+    mutual_matches,
+    signed_bits,
+    training_set_from_images,
+)
 from tralign.images import load_image
 from tralign.methods import make_method
 from tralign.methods.features.config import FeatureConfig
@@ -183,6 +191,21 @@ def test_resumed_evolution_repeats_an_uninterrupted_one(tmp_path, straight_run, 
         evolve(EvolveConfig(**{**cfg.__dict__, "replace": 5}), tmp_path / "resumed", training=ts, plot=False)
 
 
+def test_condition_augmentation_adds_rendered_live_images_with_the_pairs_ground_truth():
+    gray = np.ascontiguousarray(_sample_images()[0][:, :512])
+    grays, pairs = [gray, np.roll(gray, 30, axis=1)], [(0, 1, 30.0)]
+    cfg = EvolveConfig(augment={"conditions": ["night", "fog"], "severity": [0.5, 1.0], "copies": 2}, seed=2)
+    out_grays, out_pairs = augmented(grays, pairs, cfg)
+    assert out_pairs == [(0, 1, 30.0), (0, 2, 30.0), (0, 3, 30.0)]  # the map stays the taught image
+    assert len(out_grays) == 4 and all(g.shape == gray.shape and g.dtype == np.uint8 for g in out_grays)
+    assert not np.array_equal(out_grays[2], grays[1]) and not np.array_equal(out_grays[2], out_grays[3])
+    again, _ = augmented(grays, pairs, cfg)
+    assert all(np.array_equal(a, b) for a, b in zip(again, out_grays, strict=True))  # drawn from (seed, pair, copy)
+    other, _ = augmented(grays, pairs, EvolveConfig(**{**cfg.__dict__, "seed": 3}))
+    assert not np.array_equal(other[2], out_grays[2])
+    assert augmented(grays, pairs, EvolveConfig()) == (grays, pairs)  # no augmentation: the pairs as given
+
+
 @pytest.mark.slow
 def test_evolve_command_on_the_sample(tmp_path):
     from tralign.cli.main import app
@@ -198,6 +221,21 @@ def test_evolve_command_on_the_sample(tmp_path):
     assert (out / "fitness.png").stat().st_size > 1000 and (out / "fitness.csv").is_file()
     estimate = make_method(f"star-grief:comparisons={out}").align(*_pair_of_sample())
     assert estimate.shift is not None
+
+
+def test_evolve_command_records_its_condition_augmentation(tmp_path):
+    from tralign.cli.main import app
+
+    out = tmp_path / "evolved"
+    args = ["evolve", "--dataset", str(sample_path()), "--out", str(out), "--generations", "0", "--n-features", "100"]
+    result = CliRunner().invoke(app, [*args, "--condition-augment", "night", "--augment-copies", "1"])
+    assert result.exit_code == 0, result.output
+    info = json.loads((out / "training.json").read_text())
+    assert info["evolution"]["augment"] == {"conditions": ["night"], "severity": [0.3, 1.0], "copies": 1}
+    assert info["n_pairs"] == 2 * 10 and info["n_images"] == 20 + 10  # the sample's 10 pairs, each rendered once
+    bad = CliRunner().invoke(app, [*args[:4], str(tmp_path / "bad"), *args[5:], "--condition-augment", "rain"])
+    assert bad.exit_code != 0 and "unknown condition" in f"{bad.output}{bad.exception}"
+    assert not (tmp_path / "bad" / "comparisons.txt").exists()
 
 
 def _pair_of_sample() -> tuple[np.ndarray, np.ndarray]:
