@@ -3,7 +3,8 @@
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
-the live image is veiled, ``+mimic``) and writes their rows in one shape:
+the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF) and writes
+their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
 p of "fails less often" as each screen computed it. Nothing is recomputed. Techniques screened on
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -99,26 +101,27 @@ def _glare_weight_rows(name: str, label: str) -> list[dict]:
     return out
 
 
-def _mimic_rows() -> list[dict]:
-    """The fused ``+mimic`` candidate's cells: clean, glare and every cell it moved (elsewhere the gate stays shut)."""
+def _cell_rows(name: str, key: str, technique: str, keep: Callable[[dict], bool]) -> list[dict]:
+    """A grid screen's per-cell rows (``mimic_lodo.compare``'s shape, under ``key``, fused candidate against ``fuse``,
+    labelled by the set reported on) that ``keep`` selects; the whole grid as ``grid (19 cells)``."""
     out = []
-    for r in _load("mimic-lodo.json").get("fused_rows", []):
-        if r["cell"] == "grid" or not (r["cell"] == "clean" or r["cell"].startswith("glare") or r["fixed"] or r["broken"]):
-            continue
-        n = r["renditions"]
-        out.append(
-            _count_row(
-                "+mimic on the members both sets picked (the map given the glared live image's tones)",
-                OTHER[r["dataset"]],
-                _cell_label(r["cell"]),
-                n,
-                r["plain"],
-                r["mimic"],
-                (r["fixed"], r["broken"]),
-                r["p"],
-            )
-        )
+    for r in _load(name).get(key, []):
+        if r.get("role", "fused").startswith("fused") and keep(r):
+            n = r["renditions"]
+            cell = "grid (19 cells)" if r["cell"] == "grid" else _cell_label(r["cell"])
+            counts = (r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"])
+            out.append(_count_row(technique, OTHER[r["dataset"]], cell, n, *counts))
     return out
+
+
+def _mimic_moved(r: dict) -> bool:
+    """``+mimic``'s cells: clean, glare and every cell it moved (elsewhere the gate stays shut)."""
+    return r["cell"] != "grid" and (r["cell"] == "clean" or r["cell"].startswith("glare") or bool(r["fixed"] or r["broken"]))
+
+
+def _headline(r: dict) -> bool:
+    """A screen that moves every cell: clean, night and glare at 0.9, and the grid."""
+    return r["cell"] in ("clean", "night-s0.9", "glare-s0.9", "grid")
 
 
 def rows() -> list[dict]:
@@ -217,7 +220,15 @@ def rows() -> list[dict]:
                 r["p_better"],
             )
         )
-    out += _mimic_rows()
+    out += _cell_rows(
+        "mimic-lodo.json", "fused_rows", "+mimic on the members both sets picked (the map given the glared live image's tones)",
+        _mimic_moved,
+    )  # fmt: skip
+    out += _cell_rows("fallback-lodo.json", "cells", "ncc where fuse's confidence is below the pick", _headline)
+    out += _cell_rows("grief-member-lodo.json", "cells", "STAR/GRIEF (evolved on the other set) for STAR/BRIEF", _headline)
+    out += _cell_rows(
+        "grief-aug-lodo.json", "cells", "STAR/GRIEF evolved under synthetic conditions for STAR/BRIEF", _headline
+    )  # fmt: skip
     return out
 
 
