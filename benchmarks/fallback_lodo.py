@@ -45,7 +45,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_cell
-from mimic_lodo import compare, grid_interval, no_loss
+from mimic_lodo import compare, confirmed_by_interval, grid_interval, no_loss
 
 THRESHOLDS = (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
 FAIL_PX = 35.0
@@ -119,14 +119,15 @@ def main() -> None:
     ]
     picks = {name: pick(plain[name], candidates[name]) for name in folders}
     reported: dict[str, list[dict[str, Any]]] = {}
+    intervals: dict[str, tuple[float, ...]] = {}
     rows = []
     for tuning, threshold in picks.items():
         target = next(n for n in folders if n != tuning)
         chosen = plain[target] if threshold is None else candidates[target][threshold]
         cells = compare(plain[target], chosen)
-        if threshold is not None:
-            reported[target] = cells
         d, lo, hi = grid_interval(plain[target], chosen)
+        if threshold is not None:
+            reported[target], intervals[target] = cells, (d, lo, hi)
         cell = {r["cell"]: r for r in cells}
         shown = (("clean", "clean"), ("night 0.9", "night-s0.9"), ("glare 0.9", "glare-s0.9"), ("grid", "grid"))
         rows.append(
@@ -142,11 +143,7 @@ def main() -> None:
                 "interval_below_0": threshold is not None and hi < 0,
             }
         )
-    built = (
-        all(t is not None for t in picks.values())
-        and all(r["no_loss"] for r in rows)
-        and any(r["interval_below_0"] for r in rows)
-    )
+    built = all(t is not None for t in picks.values()) and confirmed_by_interval(reported, intervals)
     for row in screen:
         print(row)
     for row in rows:

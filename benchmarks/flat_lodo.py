@@ -38,16 +38,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures
-from mimic_lodo import MEMBERS, compare, delta, grid_interval, no_loss, pick, table_row
+from mimic_lodo import MEMBERS, compare, confirmed_by_interval, delta, grid_interval, pick, table_row
 
 
 def fused_spec(picked: set[str]) -> str:
     members = "|".join(f"{m}&flat" if m in picked else m for m in MEMBERS)
     return f"fuse:members={members},mimic=0|1|1,xfeat_runtime=onnx"
-
-
-def confirmed(rows: dict[str, list[dict[str, Any]]], intervals: dict[str, tuple[float, ...]]) -> bool:
-    return all(no_loss(cells) for cells in rows.values()) and any(hi < 0 for _, _, hi in intervals.values())
 
 
 def main() -> None:
@@ -84,7 +80,7 @@ def main() -> None:
             fused_rows[name], intervals[name] = compare(plain, fused), grid_interval(plain, fused)
             shown = spec.replace("|", " / ")  # a table cell cannot hold "|"
             table.append({"dataset": name, "method": shown, **table_row(fused_rows[name]), **delta(plain, fused), "picked": "–"})
-        result["confirmed"] = confirmed(fused_rows, intervals)
+        result["confirmed"] = confirmed_by_interval(fused_rows, intervals)
     for row in table:
         print(row)
     print("picks:", result["picks"], "fused:", spec, "confirmed:", result.get("confirmed"))

@@ -67,7 +67,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures
-from mimic_lodo import compare, grid_interval, no_loss, table_row
+from mimic_lodo import compare, confirmed_by_interval, grid_interval, no_loss, table_row
 
 #: the comparisons each set is reported with: those evolved on the other set
 COMPARISONS = {"michigan": "grief-stromovka", "stromovka": "grief-michigan"}
@@ -99,7 +99,7 @@ def main() -> None:
 
     started = machine()
     folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
-    table, cells, passes, below = [], [], {}, {}
+    table, cells, fused_rows, intervals = [], [], {}, {}
     for name, (default_run, candidate_run) in folders.items():
         for role, plain, other in (
             ("fused, against fuse", run_failures(default_run, "fuse"), run_failures(candidate_run, candidate(name, args.suffix))),
@@ -113,7 +113,7 @@ def main() -> None:
             d, lo, hi = grid_interval(plain, other)
             cells += [{"dataset": name, "role": role, **r} for r in rows]
             if role.startswith("fused"):
-                passes[name], below[name] = no_loss(rows), hi < 0
+                fused_rows[name], intervals[name] = rows, (d, lo, hi)
             shown = candidate(name, args.suffix) if role.startswith("fused") else member(name, args.suffix)
             table.append(
                 {
@@ -124,7 +124,9 @@ def main() -> None:
                     "grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]",
                 }
             )
-    confirmed = len(passes) == 2 and all(passes.values()) and any(below.values())
+    passes = {name: no_loss(rows) for name, rows in fused_rows.items()}
+    below = {name: hi < 0 for name, (_, _, hi) in intervals.items()}
+    confirmed = len(fused_rows) == 2 and confirmed_by_interval(fused_rows, intervals)
     result: dict[str, Any] = {"rows": table, "cells": cells, "no_loss": passes, "interval_below_0": below, "confirmed": confirmed}
     for row in table:
         print(row)

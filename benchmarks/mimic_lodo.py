@@ -150,6 +150,12 @@ def no_loss(rows: list[dict[str, Any]]) -> bool:
     return ok and all(r["mimic"] <= r["plain"] + 1 for r in rows if r["cell"] != "grid")
 
 
+def confirmed_by_interval(rows_by_set: dict[str, list[dict[str, Any]]], intervals: dict[str, tuple[float, ...]]) -> bool:
+    """The later screens' default rule: ``no_loss`` on every set and, on at least one, the upper end of the grid's
+    pair-clustered interval (``grid_interval``) below zero."""
+    return all(no_loss(rows) for rows in rows_by_set.values()) and any(hi < 0 for _, _, hi in intervals.values())
+
+
 def confirmed(rows_by_set: dict[str, list[dict[str, Any]]]) -> bool:
     """The default rule for the fused candidate (module docstring)."""
     significant = any(next(r for r in rows if r["cell"] == "grid")["p"] < 0.05 for rows in rows_by_set.values())

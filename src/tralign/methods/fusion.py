@@ -217,7 +217,7 @@ class FusedAligner(Aligner):
         from tralign.images import to_gray
         from tralign.methods.mimic import glared, retoned_like
 
-        if not glared(to_gray(live_img) if live_img.ndim == 3 else live_img):
+        if not glared(to_gray(live_img)):
             return map_prep
         fresh = self.prepare_members(retoned_like(map_prep.image, live_img), only=self.mimic)
         return tuple(fresh[i] if i in self.mimic else p for i, p in enumerate(map_prep))

@@ -55,7 +55,7 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.glare import passes_gate
+from tralign.methods.glare import glare_floor
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -127,7 +127,7 @@ def glared(gray: np.ndarray, clipped: float = CLIPPED, floor: float = FLOOR, sat
     (``tralign.methods.glare.glare_floor``) of at least ``floor``. ``share``: the clipped share, when known."""
     if (clipped_share(gray, sat) if share is None else share) < clipped:
         return False
-    return floor <= 0 or passes_gate(gray, floor, float(sat), clipped)
+    return floor <= 0 or glare_floor(gray, float(sat)) >= floor  # the clipped half of +deglare's test is done above
 
 
 def retoned_like(map_img: np.ndarray, live_img: np.ndarray) -> np.ndarray:
@@ -172,7 +172,7 @@ class MimicAligner(Aligner):
 
     def prepare(self, img: np.ndarray) -> MimicPrepared:
         _check(img)
-        gray = to_gray(img) if img.ndim == 3 else img
+        gray = to_gray(img)
         return MimicPrepared(self.inner.prepare(img), img, gray, clipped_share(gray, self.sat))
 
     def opens(self, live_prep: MimicPrepared) -> bool:
