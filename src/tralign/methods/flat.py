@@ -43,7 +43,7 @@ def flatten(img: np.ndarray, window: float = 0.125) -> np.ndarray:
 
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ConfigError(f"+flat takes uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
-    gray = to_gray(img) if img.ndim == 3 else img
+    gray = to_gray(img)
     lin = cv2.LUT(gray, _decode())
     # the illumination is smooth: blurred on a copy reduced by REDUCE and brought back, ~100x cheaper than at full size
     h, w = gray.shape

@@ -130,7 +130,7 @@ def _gray_uint8(img: np.ndarray) -> np.ndarray:
 
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ConfigError(f"+deglare takes uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
-    return to_gray(img) if img.ndim == 3 else img
+    return to_gray(img)
 
 
 def passes_gate(gray: np.ndarray, floor: float, sat: float = 250.0, clipped: float = 0.0) -> bool:

@@ -115,7 +115,7 @@ def clipped_share(img: np.ndarray, sat: int = 250) -> float:
     """The share of the image's grey pixels at ``sat`` or above."""
     import numpy as np
 
-    gray = to_gray(img) if img.ndim == 3 else img
+    gray = to_gray(img)
     return float(np.count_nonzero(gray >= sat)) / max(1, gray.size)
 
 

@@ -111,7 +111,7 @@ def reduced_linear(img: np.ndarray) -> np.ndarray:
     import cv2
 
     _check(img)
-    gray = to_gray(img) if img.ndim == 3 else img
+    gray = to_gray(img)
     h, w = gray.shape
     return cv2.resize(_decode()[gray], (max(1, w // REDUCE), max(1, h // REDUCE)), interpolation=cv2.INTER_AREA)
 
