@@ -45,7 +45,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_cell
-from mimic_lodo import compare, confirmed_by_interval, grid_interval, no_loss
+from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss
 
 THRESHOLDS = (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
 FAIL_PX = 35.0
@@ -125,9 +125,9 @@ def main() -> None:
         target = next(n for n in folders if n != tuning)
         chosen = plain[target] if threshold is None else candidates[target][threshold]
         cells = compare(plain[target], chosen)
-        d, lo, hi = grid_interval(plain[target], chosen)
+        interval = grid_interval(plain[target], chosen)
         if threshold is not None:
-            reported[target], intervals[target] = cells, (d, lo, hi)
+            reported[target], intervals[target] = cells, interval
         cell = {r["cell"]: r for r in cells}
         shown = (("clean", "clean"), ("night 0.9", "night-s0.9"), ("glare 0.9", "glare-s0.9"), ("grid", "grid"))
         rows.append(
@@ -138,9 +138,9 @@ def main() -> None:
                 **{c: f"{cell[k]['plain']} -> {cell[k]['mimic']}" for c, k in shown},
                 "fixed / broken": f"{cell['grid']['fixed']} / {cell['grid']['broken']}",
                 "p (grid)": f"{cell['grid']['p']:.2g}",
-                "grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]",
+                **interval_cell(interval),
                 "no_loss": threshold is not None and no_loss(cells),
-                "interval_below_0": threshold is not None and hi < 0,
+                "interval_below_0": threshold is not None and interval[2] < 0,
             }
         )
     built = all(t is not None for t in picks.values()) and confirmed_by_interval(reported, intervals)

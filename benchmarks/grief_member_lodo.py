@@ -67,7 +67,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures
-from mimic_lodo import compare, confirmed_by_interval, grid_interval, no_loss, table_row
+from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss, table_row
 
 #: the comparisons each set is reported with: those evolved on the other set
 COMPARISONS = {"michigan": "grief-stromovka", "stromovka": "grief-michigan"}
@@ -101,29 +101,17 @@ def main() -> None:
     folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
     table, cells, fused_rows, intervals = [], [], {}, {}
     for name, (default_run, candidate_run) in folders.items():
-        for role, plain, other in (
-            ("fused, against fuse", run_failures(default_run, "fuse"), run_failures(candidate_run, candidate(name, args.suffix))),
-            (
-                "member, against grief-star-brief",
-                run_failures(default_run, "grief-star-brief"),
-                run_failures(candidate_run, member(name, args.suffix)),
-            ),
+        for role, baseline, spec in (
+            ("fused, against fuse", "fuse", candidate(name, args.suffix)),
+            ("member, against grief-star-brief", "grief-star-brief", member(name, args.suffix)),
         ):
-            rows = compare(plain, other)
-            d, lo, hi = grid_interval(plain, other)
+            plain, other = run_failures(default_run, baseline), run_failures(candidate_run, spec)
+            rows, interval = compare(plain, other), grid_interval(plain, other)
             cells += [{"dataset": name, "role": role, **r} for r in rows]
             if role.startswith("fused"):
-                fused_rows[name], intervals[name] = rows, (d, lo, hi)
-            shown = candidate(name, args.suffix) if role.startswith("fused") else member(name, args.suffix)
-            table.append(
-                {
-                    "dataset": name,
-                    "role": role,
-                    "method": shown.replace("|", " / "),  # a table cell cannot hold "|"
-                    **table_row(rows),
-                    "grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]",
-                }
-            )
+                fused_rows[name], intervals[name] = rows, interval
+            shown = spec.replace("|", " / ")  # a table cell cannot hold "|"
+            table.append({"dataset": name, "role": role, "method": shown, **table_row(rows), **interval_cell(interval)})
     passes = {name: no_loss(rows) for name, rows in fused_rows.items()}
     below = {name: hi < 0 for name, (_, _, hi) in intervals.items()}
     confirmed = len(fused_rows) == 2 and confirmed_by_interval(fused_rows, intervals)

@@ -92,7 +92,12 @@ def compare(plain: dict[str, bool], other: dict[str, bool]) -> list[dict[str, An
 
 
 def delta(plain: dict[str, bool], other: dict[str, bool]) -> dict[str, str]:
-    d, lo, hi = grid_interval(plain, other)
+    return interval_cell(grid_interval(plain, other))
+
+
+def interval_cell(interval: tuple[float, ...]) -> dict[str, str]:
+    """A docs-table cell of ``grid_interval``'s difference and interval."""
+    d, lo, hi = interval
     return {"grid Δ fail % [95 % CI]": f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]"}
 
 
