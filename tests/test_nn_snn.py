@@ -32,7 +32,9 @@ def test_snn_reports_what_it_was_trained_on():
     assert make_method("snn-slide").config()["offset_size"] == 5.0
 
 
-@pytest.mark.parametrize("spec", ["snn", "snn-slide:offset_size=8", "snn:transform=tophat-gauss"])
+@pytest.mark.parametrize(
+    "spec", ["snn", "snn-slide:offset_size=8", "snn:transform=tophat-gauss", "snn:template=live", "snn:template=both"]
+)
 def test_snn_recovers_synthetic_shifts_with_the_right_sign(spec, texture):
     aligner = make_method(spec)
     for shift in (-120, 75):
@@ -75,7 +77,29 @@ def test_a_model_folder_brings_its_own_backbone(tmp_path, texture):
     assert est.shift is not None and len(est.curve[0]) > 10
 
 
+def test_the_live_template_is_the_map_template_of_the_swapped_pair(texture):
+    # sliding the live's window over the map is the default correlation with the roles swapped, so its curve
+    # is the default's curve of (live, map) mirrored onto x_live - x_map; `both` averages the two
+    map_img, live_img = shifted_pair(75, base=texture)
+    swapped = make_method("snn").align(live_img, map_img).curve
+    live = make_method("snn:template=live").align(map_img, live_img).curve
+    np.testing.assert_allclose(live[0], -swapped[0][::-1])
+    np.testing.assert_allclose(live[1], swapped[1][::-1])
+    plain = make_method("snn").align(map_img, live_img).curve
+    both = make_method("snn:template=both").align(map_img, live_img).curve
+    np.testing.assert_allclose(both[0], plain[0])  # this image's width gives the two axes the same shifts
+    np.testing.assert_allclose(both[1], 0.5 * (plain[1] + live[1]))
+    assert "template" not in make_method("snn").config() and make_method("snn:template=both").config()["template"] == "both"
+
+
 def test_bad_parameters_are_config_errors():
-    for spec in ("snn:variant=sparse", "snn:transform=median", "snn:runtime=tensorrt", "snn-slide:offset_size=0"):
+    for spec in (
+        "snn:variant=sparse",
+        "snn:transform=median",
+        "snn:runtime=tensorrt",
+        "snn-slide:offset_size=0",
+        "snn:template=sky",
+        "snn-slide:template=both",
+    ):
         with pytest.raises(ConfigError):
             make_method(spec)

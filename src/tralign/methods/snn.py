@@ -35,6 +35,8 @@ if TYPE_CHECKING:
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: shipped model folders per backbone preset
 SHIPPED = {"small": MODELS_DIR / "snn-small-michigan", "xfeat": MODELS_DIR / "snn-xfeat"}
+#: whose centre window the dense correlation slides over the other image (SNNAligner's ``template``)
+TEMPLATES = ("map", "live", "both")
 
 
 @lru_cache(maxsize=8)
@@ -124,6 +126,7 @@ class SNNAligner(Aligner):
         tophat_size: int = 15,
         runtime: str = "torch",
         backbone: str = "small",
+        template: str = "map",
     ):
         from tralign.methods.peaks import PEAK_TRANSFORMS
 
@@ -133,6 +136,10 @@ class SNNAligner(Aligner):
             raise ConfigError(f"transform must be one of {', '.join(PEAK_TRANSFORMS)}")
         if runtime not in ("torch", "onnx"):
             raise ConfigError("runtime must be 'torch' or 'onnx'")
+        if template not in TEMPLATES:
+            raise ConfigError(f"template must be one of {', '.join(TEMPLATES)}, not {template!r}")
+        if template != "map" and variant != "dense":
+            raise ConfigError("template=live|both needs the dense variant (the sliding window crops the live image)")
         check_snn_numbers(offset_size=offset_size, min_similarity=min_similarity, sigma=sigma, tophat_size=tophat_size)
         if model is None:
             if backbone not in SHIPPED:
@@ -159,6 +166,7 @@ class SNNAligner(Aligner):
         self.sigma = sigma
         self.tophat_size = tophat_size
         self.runtime = runtime
+        self.template = template
         self.info = model_info(self.model_dir)
         self._onnx = None
 
@@ -181,6 +189,8 @@ class SNNAligner(Aligner):
         }
         if self.variant == "slide":
             cfg["offset_size"] = self.offset_size
+        if self.template != "map":  # absent for the default: run folders made before the option stay comparable
+            cfg["template"] = self.template
         if self.transform != "none":
             cfg.update(sigma=self.sigma, tophat_size=self.tophat_size)
         return cfg
@@ -265,10 +275,23 @@ class SNNAligner(Aligner):
         import numpy as np
         import torch
 
+        curves = []
         with torch.inference_mode():
-            logits, shifts = self.model.dense_logits(map_prep.feats, live_prep.feats, map_prep.input_width)
+            if self.template in ("map", "both"):
+                logits, shifts = self.model.dense_logits(map_prep.feats, live_prep.feats, map_prep.input_width)
+                curves.append((shifts, torch.sigmoid(logits[0]).numpy().astype(np.float64)))
+            if self.template in ("live", "both"):
+                logits, shifts = self.model.dense_logits(live_prep.feats, map_prep.feats, live_prep.input_width)
+                # the live's centre window found at the map's column x0 + t: the scene moved by -t in the live image
+                curves.append((-shifts[::-1], torch.sigmoid(logits[0]).numpy().astype(np.float64)[::-1]))
+        shifts, sim = curves[0]
+        if len(curves) == 2:
+            # both axes are whole feature columns about the same centre, so their common shifts match exactly
+            back_shifts, back_sim = curves[1]
+            shifts, mine, theirs = np.intersect1d(shifts, back_shifts, assume_unique=True, return_indices=True)
+            sim = 0.5 * (sim[mine] + back_sim[theirs])
         # backbone-input px -> image px
-        return shifts / map_prep.scale, torch.sigmoid(logits[0]).numpy().astype(np.float64)
+        return shifts / map_prep.scale, sim
 
     def slide_windows(self, map_gray: np.ndarray) -> tuple[int, int, np.ndarray]:
         """``(window_px, x0, slice_starts)`` in image px for the sliding-window variant."""
