@@ -229,6 +229,9 @@ def rows() -> list[dict]:
     out += _cell_rows(
         "grief-aug-lodo.json", "cells", "STAR/GRIEF evolved under synthetic conditions for STAR/BRIEF", _headline
     )  # fmt: skip
+    out += _cell_rows(
+        "template-lodo.json", "cells", "Siamese member's curve from both images' windows (template=both)", _headline
+    )  # fmt: skip
     return out
 
 
