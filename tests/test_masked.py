@@ -85,6 +85,23 @@ def test_masked_region_is_ignored(kwargs: dict, two_scene_pair: tuple[np.ndarray
     assert np.all(live_prep.features.xy[i_live[voted], 1] >= BAND + 10 - 0.5)
 
 
+@pytest.mark.parametrize("kwargs", [{"stage": "features"}, {"stage": "features", "source": "live"}])
+def test_a_learned_matcher_sees_only_the_kept_keypoints(kwargs: dict, two_scene_pair: tuple[np.ndarray, np.ndarray]) -> None:
+    # LighterGlue reads its keypoints from Features.extra: dropping keypoints must drop those rows too
+    # (it once kept all of them and failed on mismatched tensor sizes)
+    pytest.importorskip("kornia")
+    try:
+        inner = make_method("xfeat-lighterglue")
+    except ImportError as err:
+        pytest.skip(f"xfeat-lighterglue: {err}")
+    map_img, live_img = two_scene_pair
+    aligner = MaskedAligner(inner, "test", _top_masked, {}, **kwargs)
+    map_prep = aligner.prepare(map_img)
+    assert len(map_prep.features.extra["kpts"]) == len(map_prep.features) == len(map_prep.features.descriptors)
+    est = aligner.compare(map_prep, aligner.prepare(live_img))
+    assert est.found and abs(est.shift + 40) < 3
+
+
 def test_one_sided_source_reads_only_that_image(two_scene_pair: tuple[np.ndarray, np.ndarray]) -> None:
     map_img, live_img = two_scene_pair
     # Only the map image's map matters with source=map: masking just the live image's map is a no-op.

@@ -101,9 +101,7 @@ class LitAligner(Aligner):
         exposure = sample_map(local_exposure(to_gray(img), self.sigma), feats.xy)
         # feature aligners return their keypoints strongest first: keep that order
         keep = np.flatnonzero(exposure >= self.level)[: self.inner.feature_config.n_features]
-        out = feats.subset(keep)
-        out.extra = {**feats.extra, **({"kpts": feats.extra["kpts"][keep]} if "kpts" in feats.extra else {})}
-        return out
+        return feats.subset(keep)
 
     def compare(self, map_prepared: Features, live_prepared: Features) -> Estimate:
         return self.inner.compare(map_prepared, live_prepared)

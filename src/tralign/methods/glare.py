@@ -238,9 +238,7 @@ class DeglareMaskedAligner(LitAligner):
         feats = self.wide.prepare(self.params.apply(img))
         bad = sample_map(near_clipped(_gray_uint8(img), self.params.radius, self.params.sat).astype(np.float32), feats.xy)
         keep = np.flatnonzero(bad < 0.5)[: self.inner.feature_config.n_features]
-        out = feats.subset(keep)
-        out.extra = {**feats.extra, **({"kpts": feats.extra["kpts"][keep]} if "kpts" in feats.extra else {})}
-        return out
+        return feats.subset(keep)
 
 
 class DeglareMaskedSNNAligner(LitSNNAligner):

@@ -21,6 +21,10 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods.features.config import FeatureConfig
 
+#: entries of ``Features.extra`` that hold one row per keypoint, in the keypoints' order (a learned matcher's
+#: keypoints on its own input scale): ``subset`` keeps them aligned with the descriptors
+PER_KEYPOINT_EXTRA = ("kpts",)
+
 
 @dataclass
 class Features:
@@ -37,7 +41,9 @@ class Features:
         return len(self.xy)
 
     def subset(self, keep: np.ndarray) -> Features:
-        return replace(self, xy=self.xy[keep], response=self.response[keep], descriptors=self.descriptors[keep])
+        """The keypoints ``keep`` selects (indices or a mask), with their per-keypoint ``extra`` entries."""
+        extra = {k: v[keep] if k in PER_KEYPOINT_EXTRA else v for k, v in self.extra.items()}
+        return replace(self, xy=self.xy[keep], response=self.response[keep], descriptors=self.descriptors[keep], extra=extra)
 
 
 @dataclass(frozen=True)
