@@ -75,3 +75,40 @@ def test_every_modifier_keeps_the_sign_convention(modifier, texture):
             estimate = aligner.align(map_img, live_img)
             assert estimate.shift is not None, f"+{modifier}: no estimate ({estimate.reason})"
             assert estimate.shift == pytest.approx(shift, abs=2.0), f"+{modifier}: {estimate.shift} for {shift}"
+
+
+#: (modifier, inner) pairs that refuse by design, with a ConfigError: +lit needs keypoints or a dense Siamese curve;
+#: the heat-map modifiers need keypoints
+NOT_APPLICABLE = {("lit", "ncc"), ("selsearch", "snn-xfeat"), ("selsearch", "ncc"), ("sky", "snn-xfeat"), ("sky", "ncc")}
+#: one method of each other family (STAR/BRIEF, the classic features, is the test above's); the heat-map modifiers
+#: also drop keypoints before matching, where a learned matcher reads its own copy of them
+INNERS = ("xfeat", "xfeat-lighterglue", "snn-xfeat", "ncc")
+EXTRA = {"selsearch": ":cache=false,stage=features", "sky": ":stage=features"}
+
+
+@pytest.mark.parametrize("inner", INNERS)
+@pytest.mark.parametrize("modifier", _modifier_names())
+def test_every_modifier_on_every_family_keeps_the_sign_convention(modifier, inner, texture):
+    import cv2
+    import numpy as np
+
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    spec = f"{inner}+{modifier}{EXTRA.get(modifier, '')}"
+    try:
+        aligner = make_method(spec)
+    except ImportError as err:
+        pytest.skip(f"{spec}: {err}")
+    except ConfigError:
+        assert (modifier, inner) in NOT_APPLICABLE, f"{spec} refused"
+        return
+    assert (modifier, inner) not in NOT_APPLICABLE, f"{spec} is built: take it out of NOT_APPLICABLE"
+    base = _dark_noisy(texture) if modifier == "lit" else texture
+    if aligner.color:
+        base = np.dstack([base, cv2.GaussianBlur(base, (0, 0), 3), 255 - base])
+    for shift in (-37, 23):
+        estimate = aligner.align(*shifted_pair(shift, base=base))
+        assert estimate.shift is not None, f"{spec}: no estimate ({estimate.reason})"
+        tolerance = getattr(METHODS.get(inner), "shift_tolerance_px", 2.0)
+        assert estimate.shift == pytest.approx(shift, abs=tolerance), f"{spec}: {estimate.shift} for {shift}"
