@@ -209,3 +209,20 @@ def test_select_by_recent_keeps_the_last_experiences_whatever_they_look_like(wid
     ]
     with pytest.raises(ConfigError, match="select_by"):
         make_method("multi:inner=star-brief,select=1,select_by=random")
+
+
+@pytest.mark.parametrize("modifier", ["mimic", "reblur", "lit", "deglare", "flat"])
+def test_a_modifier_goes_on_the_inner_method(wide: np.ndarray, modifier: str) -> None:
+    # after multi it would be handed a place's views instead of an image (+mimic and +reblur failed with an
+    # AttributeError at the first comparison): refused with the spelling that works
+    with pytest.raises(ConfigError, match=f"inner=METHOD&{modifier}"):
+        make_method(f"multi:inner=star-brief+{modifier}")
+    aligner = make_method(f"multi:inner=star-brief&{modifier}")
+    assert aligner.inner_spec == f"star-brief+{modifier}"
+    live = aligner.prepare(crop(wide, 45))
+    est = aligner.compare(views_of(aligner, wide, {"e": (-70, -70.0)}, taught=False), live)
+    assert est.shift == pytest.approx(45, abs=1.5)
+
+
+def test_multi_may_still_abstain() -> None:
+    assert make_method("multi:inner=star-brief+abstain:min_confidence=0.2").inner.name == "multi"

@@ -122,6 +122,11 @@ def make_method(spec: str) -> Aligner:
         raise ConfigError(f"{name}: {err}") from None
     for part in parts[1:]:
         mod_name, mod_params = _split_part(part)
+        if getattr(aligner, "takes_views", False) and mod_name != "abstain":
+            raise ConfigError(
+                f"+{mod_name} cannot wrap {name}, whose comparison takes a place's views: put it on the inner method "
+                f"({name}:inner=METHOD&{mod_name})"
+            )
         try:
             aligner = MODIFIERS.get(mod_name)(aligner, **mod_params)
         except TypeError as err:

@@ -103,6 +103,10 @@ def _unwrap(prepared: Any) -> Any:
 class ExperienceAligner(Aligner):
     """The inner method against every view of a place, fused on one axis (module docstring)."""
 
+    #: ``compare`` takes a place's :class:`Views`, not one prepared image: a modifier that reads or re-prepares the
+    #: map image cannot wrap it (``make_method`` says to put the modifier on the inner method instead)
+    takes_views = True
+
     def __init__(
         self,
         inner: Any = "grief-star-brief",
@@ -326,11 +330,13 @@ def fuse_evidence(
 
 def _build_inner(spec: str) -> tuple[str, Aligner]:
     """The inner method of a ``multi:inner=SPEC`` spec, whose own parameters are written with
-    ``;`` (the outer spec splits on ``,``): ``inner=sift;n_features=800``. A fusion's members
-    already use ``;`` for theirs (``inner=fuse:members=sift;n_features=800|ncc``), so the spec is
-    tried as written first."""
+    ``;`` (the outer spec splits on ``,``): ``inner=sift;n_features=800``, and its modifiers with
+    ``&`` (the outer spec splits on ``+``): ``inner=grief-xfeat&lit``, as a fusion's members are. A
+    fusion's members already use ``;`` for theirs (``inner=fuse:members=sift;n_features=800|ncc``),
+    so the spec is tried as written first."""
     from tralign.methods import make_method
 
+    spec = spec.replace("&", "+")
     try:
         return spec, make_method(spec)
     except ConfigError:
