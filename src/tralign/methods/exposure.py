@@ -177,21 +177,23 @@ class LitSNNAligner(Aligner):
         return MaskedDense(dense, torch.from_numpy((exposure >= self.level).astype(np.float32)))
 
     def compare(self, map_prep: MaskedDense, live_prep: MaskedDense) -> Estimate:
-        import numpy as np
         import torch
+
+        from tralign.methods.snn import windowed_curve
 
         if map_prep.shape != live_prep.shape:
             return Estimate.none(f"image sizes differ: {map_prep.shape} vs {live_prep.shape}")
-        a, b = map_prep.dense, live_prep.dense
+
+        def correlate(first: MaskedDense, second: MaskedDense) -> Any:
+            f, s = first.dense, second.dense
+            return masked_dense_logits(self.inner.model, f.feats, s.feats, first.mask, second.mask, f.input_width, self.min_share)
+
         try:
             with torch.inference_mode():
-                logits, shifts = masked_dense_logits(
-                    self.inner.model, a.feats, b.feats, map_prep.mask, live_prep.mask, a.input_width, self.min_share
-                )
+                shifts, sim = windowed_curve(self.inner.template, correlate, map_prep, live_prep)
         except ConfigError as err:
             return Estimate.none(str(err))
-        sim = torch.sigmoid(logits).numpy().astype(np.float64)
-        return self.inner._estimate(shifts / a.scale, sim)
+        return self.inner._estimate(shifts / map_prep.dense.scale, sim)
 
 
 def lit_modifier(

@@ -16,6 +16,7 @@ nothing about how it generalises.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -37,6 +38,32 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = {"small": MODELS_DIR / "snn-small-michigan", "xfeat": MODELS_DIR / "snn-xfeat"}
 #: whose centre window the dense correlation slides over the other image (SNNAligner's ``template``)
 TEMPLATES = ("map", "live", "both")
+
+
+def windowed_curve(
+    template: str, correlate: Callable[[Any, Any], tuple[Any, np.ndarray]], map_prep: Any, live_prep: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """The similarity curve over ``x_live - x_map`` (backbone-input px) with ``template``'s centre window (``map``,
+    ``live`` or ``both``, see :class:`SNNAligner`): ``correlate(a, b)`` gives the logits (a 1-D tensor) of ``a``'s
+    centre window at every shift over ``b``, and those shifts."""
+    import numpy as np
+    import torch
+
+    curves = []
+    if template in ("map", "both"):
+        logits, shifts = correlate(map_prep, live_prep)
+        curves.append((shifts, torch.sigmoid(logits).numpy().astype(np.float64)))
+    if template in ("live", "both"):
+        logits, shifts = correlate(live_prep, map_prep)
+        # the live's centre window found at the map's column x0 + t: the scene moved by -t in the live image
+        curves.append((-shifts[::-1], torch.sigmoid(logits).numpy().astype(np.float64)[::-1]))
+    shifts, sim = curves[0]
+    if len(curves) == 2:
+        # both axes are whole feature columns about the same centre, so their common shifts match exactly
+        back_shifts, back_sim = curves[1]
+        shifts, mine, theirs = np.intersect1d(shifts, back_shifts, assume_unique=True, return_indices=True)
+        sim = 0.5 * (sim[mine] + back_sim[theirs])
+    return shifts, sim
 
 
 @lru_cache(maxsize=8)
@@ -272,24 +299,14 @@ class SNNAligner(Aligner):
         return Estimate(shift=float(shift), score=best, confidence=best, curve=curve, info=info)
 
     def _dense_curve(self, map_prep: _Dense, live_prep: _Dense) -> tuple[np.ndarray, np.ndarray]:
-        import numpy as np
         import torch
 
-        curves = []
+        def correlate(first: _Dense, second: _Dense) -> tuple[Any, np.ndarray]:
+            logits, shifts = self.model.dense_logits(first.feats, second.feats, first.input_width)
+            return logits[0], shifts
+
         with torch.inference_mode():
-            if self.template in ("map", "both"):
-                logits, shifts = self.model.dense_logits(map_prep.feats, live_prep.feats, map_prep.input_width)
-                curves.append((shifts, torch.sigmoid(logits[0]).numpy().astype(np.float64)))
-            if self.template in ("live", "both"):
-                logits, shifts = self.model.dense_logits(live_prep.feats, map_prep.feats, live_prep.input_width)
-                # the live's centre window found at the map's column x0 + t: the scene moved by -t in the live image
-                curves.append((-shifts[::-1], torch.sigmoid(logits[0]).numpy().astype(np.float64)[::-1]))
-        shifts, sim = curves[0]
-        if len(curves) == 2:
-            # both axes are whole feature columns about the same centre, so their common shifts match exactly
-            back_shifts, back_sim = curves[1]
-            shifts, mine, theirs = np.intersect1d(shifts, back_shifts, assume_unique=True, return_indices=True)
-            sim = 0.5 * (sim[mine] + back_sim[theirs])
+            shifts, sim = windowed_curve(self.template, correlate, map_prep, live_prep)
         # backbone-input px -> image px
         return shifts / map_prep.scale, sim
 
