@@ -89,6 +89,11 @@ def pin() -> None:
     pin_threads(1)
 
 
+def run_folders(items: list[str]) -> dict[str, list[str]]:
+    """The screens' ``NAME=RUN[,RUN...]`` arguments as data set name -> its run folders, in order."""
+    return {name: runs.split(",") for name, runs in (item.split("=", 1) for item in items)}
+
+
 def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[str, bool]:
     """pair id -> failed (no estimate or |error| > ``threshold`` px) of ``method`` in a run folder."""
     import numpy as np

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_cell
+from common import run_cell, run_folders
 from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss
 
 THRESHOLDS = (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
@@ -99,7 +99,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    folders = run_folders(args.sets)
     plain, candidates = {}, {}
     for name, (fuse_run, ncc_run) in folders.items():
         fuse, ncc = answers(fuse_run, "fuse"), answers(ncc_run, "ncc")

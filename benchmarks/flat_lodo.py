@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_failures
+from common import run_failures, run_folders
 from mimic_lodo import MEMBERS, compare, confirmed_by_interval, delta, grid_interval, pick, table_row
 
 
@@ -55,7 +55,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    folders = run_folders(args.sets)
     picks: dict[str, set[str]] = {}
     table = []
     for name, (plain_run, flat_run) in folders.items():

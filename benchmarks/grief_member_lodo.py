@@ -66,7 +66,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_failures
+from common import run_failures, run_folders
 from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss, table_row
 
 #: the comparisons each set is reported with: those evolved on the other set
@@ -98,7 +98,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    folders = run_folders(args.sets)
     table, cells, fused_rows, intervals = [], [], {}, {}
     for name, (default_run, candidate_run) in folders.items():
         for role, baseline, spec in (

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_cell, run_failures
+from common import run_cell, run_failures, run_folders
 from multiscale_fuse import paired
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
@@ -176,7 +176,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    folders = run_folders(args.sets)
     member_rows, picks, table = [], {}, []
     for tuning in folders:
         picks[tuning] = set()

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import finish, machine, run_cell, run_failures
+from common import finish, machine, run_cell, run_failures, run_folders
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
 BOTH, NCC = "snn-xfeat:template=both", "ncc"
@@ -60,9 +60,8 @@ def main() -> None:
     args = parser.parse_args()
     started = machine()
     table = []
-    for item in args.sets:
-        name, runs = item.split("=", 1)
-        table += rows_for(name, *runs.split(","))
+    for name, runs in run_folders(args.sets).items():
+        table += rows_for(name, *runs)
     for row in table:
         print(row)
     finish("night_evidence", {"rows": table}, args.json, started)

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_failures
+from common import run_failures, run_folders
 from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss, table_row
 
 MEMBER = "snn-xfeat:template=both"
@@ -65,7 +65,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = {name: spec.split(",") for name, spec in (item.split("=", 1) for item in args.sets)}
+    folders = run_folders(args.sets)
     table, cells = [], []
     by_role: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {role: ({}, {}) for role, _, _ in ROLES}
     for name, (default_run, candidate_run) in folders.items():
