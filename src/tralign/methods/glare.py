@@ -82,6 +82,13 @@ def _decode() -> np.ndarray:
     return ((np.arange(256, dtype=np.float64) / 255.0) ** GAMMA).astype(np.float32)
 
 
+def _encode(linear: np.ndarray) -> np.ndarray:
+    """Linear light -> grey levels (uint8), clipped to [0, 1] first: the inverse of :func:`_decode`'s table."""
+    import numpy as np
+
+    return np.clip(np.rint(255.0 * np.clip(linear, 0.0, 1.0) ** (1.0 / GAMMA)), 0, 255).astype(np.uint8)
+
+
 def _reduced(gray: np.ndarray, sat: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear image reduced by :data:`REDUCE` (area averaging), and the share of clipped pixels in each cell."""
     import cv2
@@ -159,7 +166,7 @@ def deglare_image(
     lin = _decode()[img]
     d = np.clip(lin - (v[..., None] if img.ndim == 3 else v), 0.0, None)
     d /= max(float(d.max()), 1e-6)
-    return np.clip(np.rint(255.0 * d ** (1.0 / GAMMA)), 0, 255).astype(np.uint8)
+    return _encode(d)  # d is in [0, 1] already
 
 
 def near_clipped(gray: np.ndarray, radius: float, sat: float) -> np.ndarray:

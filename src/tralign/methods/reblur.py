@@ -55,7 +55,7 @@ from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import MODIFIERS
 from tralign.methods.base import Aligner
-from tralign.methods.glare import GAMMA, _decode  # the same gamma-2.2 table as +deglare's and +flat's
+from tralign.methods.glare import GAMMA, _decode, _encode  # the same gamma-2.2 table as +deglare's and +flat's
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -97,13 +97,12 @@ def blur_linear(lin: np.ndarray, length: float) -> np.ndarray:
 def horizontal_blur(img: np.ndarray, length: float) -> np.ndarray:
     """``img`` (uint8, grey or BGR) blurred horizontally by ``length`` px in linear light (gamma 2.2), re-encoded;
     ``img`` itself when ``length <= 1``."""
-    import numpy as np
 
     _check(img)
     if length <= 1.0:
         return img
     out = blur_linear(_decode()[img], length)
-    return np.clip(np.rint(255.0 * np.clip(out, 0.0, 1.0) ** (1.0 / GAMMA)), 0, 255).astype(np.uint8)
+    return _encode(out)
 
 
 def reduced_linear(img: np.ndarray) -> np.ndarray:
