@@ -121,3 +121,16 @@ def test_save_lays_out_in_one_pass_what_the_tight_engine_lays_out_in_two(tmp_pat
         engine_fig.get_layout_engine().execute(engine_fig)
         figures.save(saved_fig, tmp_path / make.__name__, formats=("png",))
         assert [ax.get_position().bounds for ax in saved_fig.axes] == [ax.get_position().bounds for ax in engine_fig.axes]
+
+
+def test_a_long_method_spec_is_labelled_whole_on_lines_of_about_the_label_width():
+    from tralign.reporting.figures import LABEL_WIDTH, method_label
+
+    assert method_label("grief-xfeat:scale=0.5") == "grief-xfeat:scale=0.5"
+    spec = "fuse:members=grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat:template=both,mimic=0|1|1,xfeat_runtime=onnx"
+    label = method_label(spec)
+    assert label.replace("\n", "") == spec and label.count("\n") >= 2
+    assert all(len(line) <= LABEL_WIDTH for line in label.splitlines())
+    assert all(line[-1] in "|,+" for line in label.splitlines()[:-1])  # broken only after a separator
+    assert method_label("x" * 60) == "x" * 60  # nothing to break at: one line
+    assert method_label("a$b") == r"a\$b"  # no mathtext

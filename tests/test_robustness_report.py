@@ -72,6 +72,19 @@ def test_ratio_figure_has_a_row_per_method_and_the_ratios_as_labels():
     assert ax.get_xscale() == "log"
 
 
+def test_a_long_fused_spec_gets_its_lines_room_in_both_figures():
+    summary = robustness_summary(toy_results(), n_resamples=99)
+    long = "fuse:members=grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat:template=both,mimic=0|1|1,xfeat_runtime=onnx"
+    renamed = {"cells": summary.cells.replace({"method": {"A": long}}), "ratios": summary.ratios.replace({"method": {"A": long}})}
+    short_fig, long_fig = ratio_figure(summary.ratios, methods=["B", "A"]), ratio_figure(renamed["ratios"], methods=["B", long])
+    assert long_fig.get_size_inches()[1] > short_fig.get_size_inches()[1]  # a taller row for the broken label
+    (ax,) = long_fig.axes
+    assert ax.get_yticklabels()[1].get_text().replace("\n", "") == long
+    curves = robustness_curves_figure(renamed["cells"], "toy")
+    (legend,) = curves.legends
+    assert {t.get_text().replace("\n", "") for t in legend.get_texts()} == {long, "B"}
+
+
 def test_ratio_table_marks_smoothed_ratios():
     (table,) = ratio_tables(robustness_summary(toy_results(), ci=False))
     smoothed = dict(zip(table.frame["method"], table.frame["smoothed"], strict=True))

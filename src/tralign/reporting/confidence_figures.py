@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 
 from tralign.evaluation.confidence import Calibration, calibration_table, run_risk_coverage
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD
-from tralign.reporting.figures import _colors, _label, _methods, colormap, new_figure
+from tralign.reporting.figures import _colors, _label, _methods, colormap, method_label, new_figure
 
 
 def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFAULT_THRESHOLD) -> Figure:
@@ -31,7 +31,7 @@ def risk_coverage_figure(results: pd.DataFrame, dataset: str, threshold: float =
             100 * rc.risk,
             where="post",
             color=colors[method],
-            label=_label(f"{method} (AURC {100 * rc.aurc:.1f} %)"),
+            label=f"{method_label(method)} (AURC {100 * rc.aurc:.1f} %)",
         )
     ax.axvline(90, color="0.4", ls="--", lw=0.8)
     ax.set_xlim(0, 100)

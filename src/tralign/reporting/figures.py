@@ -10,6 +10,7 @@ Every ``*_figure`` function returns a ``matplotlib.figure.Figure`` (made outside
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -116,6 +117,25 @@ def _label(text: object) -> str:
     return str(text).replace("$", r"\$")
 
 
+#: a method's spec longer than this many characters is broken into lines in tick labels and legends
+LABEL_WIDTH = 40
+
+
+def method_label(method: object, width: int = LABEL_WIDTH) -> str:
+    """A method's spec for a tick label or a legend: whole, broken after its own separators (``|``, ``,``, ``+``)
+    into lines of about ``width`` characters, so that a fused spec does not push the axes aside."""
+    text = _label(method)
+    if len(text) <= width:
+        return text
+    lines = [""]
+    for part in re.split(r"(?<=[|,+])", text):
+        if lines[-1] and len(lines[-1]) + len(part) > width:
+            lines.append(part)
+        else:
+            lines[-1] += part
+    return "\n".join(lines)
+
+
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
     cmap = colormap("tab10" if len(methods) <= 10 else "tab20")
     return {m: cmap(i % cmap.N) for i, m in enumerate(methods)}
@@ -138,7 +158,7 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
         if len(frame) == 0 or len(e) == 0:
             continue
         y = np.arange(1, len(e) + 1) / len(frame)
-        ax.step(np.maximum(e, 0.1), y, where="post", label=_label(method), color=colors[method])
+        ax.step(np.maximum(e, 0.1), y, where="post", label=method_label(method), color=colors[method])
     ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
     ax.text(threshold, 0.02, f" {threshold:g} px", color="0.3", fontsize=8)
     ax.set_xscale("log")
@@ -163,7 +183,7 @@ def threshold_curve_figure(
     fig, ax = new_figure(figsize=(6.4, 4.0))
     for method in methods:
         c = curve[curve["method"] == method]
-        ax.plot(c["threshold"], 100 * c["fail_rate"], label=_label(method), color=colors[method])
+        ax.plot(c["threshold"], 100 * c["fail_rate"], label=method_label(method), color=colors[method])
     ax.axvline(threshold, color="0.4", ls="--", lw=0.8)
     ax.set_xlim(0, max_threshold)
     ax.set_ylim(0, 100)
@@ -224,7 +244,7 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
         handles.append(Rectangle((0, 0), 1, 1, color=color, label=_label(group)))
     ax.set_yscale("symlog", linthresh=1.0)
     plain_log_labels(ax.yaxis, minor=False)  # symlog labels no minor ticks
-    ax.set_xticks(np.arange(len(methods)), [_label(m) for m in methods], rotation=30, ha="right")
+    ax.set_xticks(np.arange(len(methods)), [method_label(m) for m in methods], rotation=30, ha="right")
     ax.set_ylabel("|error| (px, symlog)")
     ax.set_title(_label(f"{dataset}: |error| {what}, pairs with an estimate"))
     ax.grid(axis="y", alpha=0.3)
@@ -277,7 +297,7 @@ def position_figure(results: pd.DataFrame, dataset: str, threshold: float = DEFA
         interpolation="none",
         extent=(-0.5, len(positions) - 0.5, len(methods) - 0.5, -0.5),
     )
-    ax.set_yticks(np.arange(len(methods)), [_label(m) for m in methods], fontsize=8)
+    ax.set_yticks(np.arange(len(methods)), [method_label(m) for m in methods], fontsize=8)
     step = max(1, len(positions) // 20)
     ax.set_xticks(x[::step], [f"{p:g}" for p in positions[::step]], fontsize=8)
     ax.set_xlabel("position along the path")

@@ -20,7 +20,7 @@ from matplotlib.ticker import NullFormatter
 
 from tralign.evaluation.robustness import CLEAN
 from tralign.evaluation.robustness_summary import robustness_ratio
-from tralign.reporting.figures import _colors, _label, colormap, new_figure
+from tralign.reporting.figures import _colors, _label, colormap, method_label, new_figure
 
 #: the ratio colour scale of the summary figure: 1/4 .. 16 times the clean rate
 RATIO_RANGE = (0.25, 16.0)
@@ -61,7 +61,7 @@ def robustness_curves_figure(cells: pd.DataFrame, dataset: str, methods: Sequenc
             x = frame["severity"].to_numpy(float) + 0.012 * (k - (len(methods) - 1) / 2)
             y = 100 * frame["fail_rate"].to_numpy(float)
             bars = _interval(frame)
-            ax.errorbar(x, y, yerr=bars, color=colors[method], marker="o", ms=3.5, lw=1.3, capsize=2, label=_label(method))
+            ax.errorbar(x, y, yerr=bars, color=colors[method], marker="o", ms=3.5, lw=1.3, capsize=2, label=method_label(method))
         ax.set_title(_label(condition), fontsize=10)
         ax.set_xlim(-0.06, 1.0)
         ax.set_ylim(0, min(100.0, max(10.0, 1.1 * top)))
@@ -74,11 +74,14 @@ def robustness_curves_figure(cells: pd.DataFrame, dataset: str, methods: Sequenc
     for ax in axes[-1, :]:
         ax.set_xlabel("severity (0 = clean)")
     handles, labels = axes.ravel()[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(methods), 3), fontsize=8, bbox_to_anchor=(0.5, 0.0))
+    ncol = min(len(methods), 3)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, bbox_to_anchor=(0.5, 0.0))
     fig.suptitle(_label(f"{dataset}: failure rate against severity"), fontsize=11)
     engine = fig.get_layout_engine()
-    if isinstance(engine, TightLayoutEngine):  # leave the bottom to the legend
-        engine.set(rect=(0, 0.04 + 0.03 * math.ceil(len(methods) / 3), 1, 0.97))
+    if isinstance(engine, TightLayoutEngine):  # leave the bottom to the legend: its rows are as tall as their longest label
+        rows = [labels[i : i + ncol] for i in range(0, len(labels), ncol)]
+        text_lines = sum(max(label.count("\n") + 1 for label in row) for row in rows)
+        engine.set(rect=(0, (0.25 + 0.14 * max(text_lines, 1)) / fig.get_size_inches()[1], 1, 0.97))
     return fig
 
 
@@ -149,7 +152,9 @@ def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> 
     methods = list(methods) if methods is not None else list(dict.fromkeys(ratios["method"]))
     datasets = list(dict.fromkeys(ratios["dataset"]))
     colors = _colors(datasets)
-    fig, ax = new_figure(1, 1, figsize=(6.4, 0.9 + 0.45 * len(methods) * max(1, len(datasets)) ** 0.5))
+    # a row as tall as its label: a long spec is broken into lines (method_label)
+    rows = sum(max(1.0, 0.5 * (method_label(m).count("\n") + 1)) for m in methods)
+    fig, ax = new_figure(1, 1, figsize=(6.4, 0.9 + 0.45 * rows * max(1, len(datasets)) ** 0.5))
     for k, dataset in enumerate(datasets):
         frame = ratios[ratios["dataset"] == dataset].set_index("method")
         rows = [m for m in methods if m in frame.index and not pd.isna(frame.loc[m, "ratio"])]
@@ -170,8 +175,11 @@ def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> 
     ticks = [t for t in (0.25, 0.5, 0.75, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 32) if low <= t <= high]
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(ticks, [f"{t:g}" for t in ticks])  # plain numbers, not mathtext powers of ten
-    ax.set_yticks(range(len(methods)), [_label(m) for m in methods])
-    ax.invert_yaxis()
+    labels = [method_label(m) for m in methods]
+    ax.set_yticks(range(len(methods)), labels)
+    # the first and last rows keep room for their labels' lines above and below (top to bottom after the inversion)
+    pad = [max(0.5, 0.22 * (labels[i].count("\n") + 1)) for i in (0, -1)] if labels else [0.5, 0.5]
+    ax.set_ylim(len(methods) - 1 + pad[1], -pad[0])
     ax.set_xlabel("robustness ratio (mean grid fail % / clean fail %), 95 % interval")
     ax.grid(alpha=0.3, axis="x")
     ax.legend(fontsize=8, loc="best")
