@@ -128,7 +128,7 @@ def method_summary_figure(cells: pd.DataFrame, ratios: pd.DataFrame, method: str
     if image is not None:
         bar = fig.colorbar(image, ax=list(axes[0]), fraction=0.05, pad=0.03)
         bar.set_label("fail rate / clean fail rate")
-    fig.suptitle(_label(f"{method}: robustness"), fontsize=11)
+    fig.suptitle(f"{method_label(method, width=70)}: robustness", fontsize=11)
     return fig
 
 
