@@ -152,9 +152,11 @@ def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> 
     methods = list(methods) if methods is not None else list(dict.fromkeys(ratios["method"]))
     datasets = list(dict.fromkeys(ratios["dataset"]))
     colors = _colors(datasets)
-    # a row as tall as its label: a long spec is broken into lines (method_label)
-    rows = sum(max(1.0, 0.5 * (method_label(m).count("\n") + 1)) for m in methods)
-    fig, ax = new_figure(1, 1, figsize=(6.4, 0.9 + 0.45 * rows * max(1, len(datasets)) ** 0.5))
+    labels = [method_label(m) for m in methods]  # a long spec is broken into lines
+    lines = [label.count("\n") + 1 for label in labels]
+    # a row as tall as its label
+    height = 0.45 * sum(max(1.0, 0.5 * n) for n in lines) * max(1, len(datasets)) ** 0.5
+    fig, ax = new_figure(1, 1, figsize=(6.4, 0.9 + height))
     for k, dataset in enumerate(datasets):
         frame = ratios[ratios["dataset"] == dataset].set_index("method")
         rows = [m for m in methods if m in frame.index and not pd.isna(frame.loc[m, "ratio"])]
@@ -175,10 +177,9 @@ def ratio_figure(ratios: pd.DataFrame, methods: Sequence[str] | None = None) -> 
     ticks = [t for t in (0.25, 0.5, 0.75, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 32) if low <= t <= high]
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(ticks, [f"{t:g}" for t in ticks])  # plain numbers, not mathtext powers of ten
-    labels = [method_label(m) for m in methods]
     ax.set_yticks(range(len(methods)), labels)
     # the first and last rows keep room for their labels' lines above and below (top to bottom after the inversion)
-    pad = [max(0.5, 0.22 * (labels[i].count("\n") + 1)) for i in (0, -1)] if labels else [0.5, 0.5]
+    pad = [max(0.5, 0.22 * lines[i]) for i in (0, -1)] if lines else [0.5, 0.5]
     ax.set_ylim(len(methods) - 1 + pad[1], -pad[0])
     ax.set_xlabel("robustness ratio (mean grid fail % / clean fail %), 95 % interval")
     ax.grid(alpha=0.3, axis="x")
