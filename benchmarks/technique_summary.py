@@ -3,7 +3,8 @@
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
-the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF) and writes
+the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
+the Siamese curve from both windows, two witnesses agreeing against ``fuse``) and writes
 their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
@@ -232,6 +233,15 @@ def rows() -> list[dict]:
     out += _cell_rows(
         "template-lodo.json", "cells", "Siamese member's curve from both images' windows (template=both)", _headline
     )  # fmt: skip
+    for r in _load("witness-lodo.json")["cells"]:
+        if _headline(r):
+            # No parameter: nothing was chosen on a set, each set reports itself.
+            row = _count_row(
+                "template=both and ncc agreeing against fuse take over", OTHER[r["dataset"]],
+                "grid (19 cells)" if r["cell"] == "grid" else _cell_label(r["cell"]), r["renditions"],
+                r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"],
+            )  # fmt: skip
+            out.append({**row, "chosen on": "none (no parameter)", "reported on": r["dataset"]})
     return out
 
 
