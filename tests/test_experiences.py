@@ -145,3 +145,26 @@ def test_a_save_that_fails_halfway_leaves_the_previous_index(tmp_path: Path, tex
     assert (folder / "experiences" / "dusk" / "000001.png").is_file()  # an image no index names yet is harmless
     again = Map.from_folder(folder)
     assert [(p.index, e.label) for p in again.places for e in p.experiences] == [(0, "winter")]
+
+
+def test_two_traversals_keep_their_own_image_of_one_label_and_place(tmp_path: Path) -> None:
+    """Before: both traversals' experience ``winter`` at place 1 was written to
+    experiences/winter/000001.png, so saving b's overwrote a's image (a's row then named b's)."""
+    folder = tmp_path / "map"
+    lines = ["traversal,position,image,distance_m"]
+    for traversal in ("a", "b"):
+        (folder / "images" / traversal).mkdir(parents=True)
+        for i in range(2):
+            cv2.imwrite(str(folder / "images" / traversal / f"{i}.png"), np.full((32, 48), 100, np.uint8))
+            lines.append(f"{traversal},{i},images/{traversal}/{i}.png,{i * 0.5}")
+    (folder / "consolidated.csv").write_text("\n".join(lines) + "\n")
+    for traversal, grey, offset in (("a", 10, 3.0), ("b", 200, -7.0)):
+        map_ = Map.from_folder(folder, traversal=traversal)
+        map_.add_experience(1, np.full((32, 48), grey, np.uint8), offset, "winter")
+        map_.save_experiences()
+    for _ in range(2):  # and again after saving each traversal once more (nothing moves)
+        for traversal, grey, offset in (("a", 10, 3.0), ("b", 200, -7.0)):
+            (exp,) = Map.from_folder(folder, traversal=traversal).places[1].experiences
+            assert exp.offset == offset and int(exp.load().mean()) == grey
+            Map.from_folder(folder, traversal=traversal).save_experiences()
+    assert (folder / "experiences" / "winter" / "000001.png").is_file()  # the first keeps the plain name

@@ -4,6 +4,8 @@ A map folder (any layout :meth:`tralign.Map.from_folder` reads) may hold::
 
     experiences/experiences.csv          one row per experience (the index; a human can read it)
     experiences/<label>/<place>.png      its image (lossless), <place> = the place index, 6 digits
+                                         (``<label>/<traversal>/<place>.png`` when another
+                                         traversal's experience of that label and place has it)
 
 with the columns
 
@@ -131,10 +133,14 @@ def save(map_: Map, folder: Path) -> Path:
     root = Path(folder) / FOLDER
     index = root / INDEX
     kept = [row for row in _read_rows(index) if row["traversal"] != map_.traversal] if index.is_file() else []
+    # Another traversal's experience of the same label and place index would otherwise share the
+    # image file, and this save would overwrite it (its row would then name this image).
+    claimed = {Path(row["image"]).as_posix() for row in kept}
     rows = []
     for place in map_.places:
         for exp in place.experiences:
-            rel = Path(FOLDER) / exp.label / f"{place.index:06d}.png"
+            rel = _image_path(map_.traversal, exp.label, place.index, claimed)
+            claimed.add(rel.as_posix())
             target = Path(folder) / rel
             if exp.path is None or Path(exp.path).resolve() != target.resolve():
                 ok, png = cv2.imencode(".png", exp.load(color=True))
@@ -161,6 +167,22 @@ def save(map_: Map, folder: Path) -> Path:
     writer.writerows(kept + rows)
     _write_atomic(index, text.getvalue().encode())
     return index
+
+
+def _image_path(traversal: str, label: str, place: int, claimed: set[str]) -> Path:
+    """``experiences/<label>/<place>.png``, or, when another traversal's row names that file,
+    ``experiences/<label>/<traversal>/<place>.png`` (the traversal made a safe file name)."""
+    name = f"{place:06d}.png"
+    rel = Path(FOLDER) / label / name
+    if rel.as_posix() not in claimed:
+        return rel
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", traversal).strip(".") or "_"
+    rel = Path(FOLDER) / label / safe / name
+    n = 1
+    while rel.as_posix() in claimed:
+        n += 1
+        rel = Path(FOLDER) / label / f"{safe}-{n}" / name
+    return rel
 
 
 def _read_rows(index: Path) -> list[dict[str, str]]:
