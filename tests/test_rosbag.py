@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import cv2
@@ -163,3 +164,19 @@ def test_clear_errors(tmp_path: Path) -> None:
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n garbage")
     with pytest.raises(DataError, match=r"junk.bag"):
         read_frames(tmp_path / "junk.bag", "/camera/image")
+
+
+def test_import_into_a_data_set_keeps_its_own_columns(tmp_path: Path) -> None:
+    """Before: consolidated.csv was rewritten with import-bag's columns only, so an existing data
+    set's extra columns (notes, annotator) vanished from its rows."""
+    out = tmp_path / "ds"
+    (out / "images" / "A000").mkdir(parents=True)
+    cv2.imwrite(str(out / "images" / "A000" / "000.png"), frame(0))
+    (out / "consolidated.csv").write_text(
+        "traversal,position,displacement,condition,uncertain,image,notes,annotator\n"
+        "A000,0,12.5,day,,images/A000/000.png,tree fell,anna\n"
+    )
+    import_bag(write_bag(tmp_path / "run.bag", ros1=True, n=2), "/camera/image", out)
+    rows = list(csv.DictReader((out / "consolidated.csv").open(newline="")))
+    assert rows[0]["notes"] == "tree fell" and rows[0]["annotator"] == "anna" and rows[0]["displacement"] == "12.5"
+    assert [r["traversal"] for r in rows] == ["A000", "run", "run"] and rows[1]["notes"] == ""

@@ -10,6 +10,8 @@ Consolidated layout (``tralign.datasets.consolidated``), one traversal per bag::
     OUT/consolidated.csv                          traversal, position, displacement (empty),
                                                   condition, uncertain, image, stamp_ns,
                                                   time_s, distance_m, topic, bag
+                                                  (and any other columns the file
+                                                  already had, kept as they were)
 
 With ``--every 0.5m`` the position is the index of the 0.5 m step along the path, so the
 traversals of several bags imported into one OUT line up by distance, and
@@ -304,9 +306,12 @@ def other_traversals(
 def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
     """Write consolidated.csv atomically (a temporary file renamed over it): a reader or a crash
     never sees half a file."""
+    # Columns of rows already in the file that are not ours (a data set's own notes, an
+    # annotator's) are kept, after ours: importing into a data set must not drop them.
+    extra = list(dict.fromkeys(k for row in rows for k in row if isinstance(k, str) and k not in CSV_COLUMNS))
     tmp = csv_path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS + extra, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
     tmp.replace(csv_path)
