@@ -13,6 +13,7 @@ import pytest
 import tralign
 from conftest import shifted_pair
 from tralign.api import Map
+from tralign.errors import DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 from tralign.nav.ros2_node import RepeatNodeLogic
 
@@ -170,3 +171,18 @@ def test_the_watchdog_stops_the_robot_when_frames_stop(node, texture: np.ndarray
     assert logic.watchdog(1.0) and published[-1] == (0.0, 0.0) and "no image for 1 s" in logic.status()["last_no_estimate_reason"]
     now[0] += 10**9
     assert not logic.watchdog(1.0) and published[-2:] == [(0.0, 0.0)] * 2, "still zero, reported once"
+
+
+def test_odometry_with_a_nan_position_is_refused_and_the_repeat_goes_on(node, texture: np.ndarray) -> None:
+    """Before: one NaN position made the distance NaN for good: every frame then used the first
+    map place and the profile's last row, and the repeat never finished."""
+    logic, _ = node
+    logic.on_odometry(odom_msg(0.0))
+    logic.on_odometry(odom_msg(1.0))
+    with pytest.raises(DataError, match="not finite"):  # the rclpy callback logs it and goes on
+        logic.on_odometry(odom_msg(float("nan")))
+    assert logic.distance == 1.0 and logic.odometry.count == 2
+    command = logic.on_image(image_msg(shifted_pair(0, base=texture)[1]))
+    assert command.estimate.info["map_place"] == 1 and logic.last_record.place == 1
+    with pytest.raises(DataError, match="not a finite number"):
+        logic.controller.map.at(float("nan"))

@@ -128,3 +128,18 @@ def test_an_existing_traversal_is_kept_unless_overwrite_and_names_are_checked(tm
         TeachRecorder(tmp_path, "a/b")
     with pytest.raises(ConfigError, match="velocity_source"):
         TeachRecorder(tmp_path, "x", velocity_source="joystick")
+
+
+def test_odometry_with_a_nan_position_is_left_out_as_import_bag_does(tmp_path: Path) -> None:
+    """Before: one NaN position made the distance NaN for good, and every later frame failed
+    (``int(nan)`` in the frame selector): the map stopped growing."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.5)
+    recorder.on_odometry(odom(0.0, 0.0))
+    recorder.on_odometry(odom(0.5, float("nan")))
+    recorder.on_odometry(odom(1.0, 1.0))
+    for t in (0.0, 0.5, 1.0):
+        recorder.on_image(frame(t, view(0, 0)), compressed=True)
+    summary = recorder.finish()
+    assert [r["distance_m"] for r in recorder.rows] == ["0.0000", "0.5000", "1.0000"]
+    assert summary["distance_m"] == 1.0 and summary["odometry_messages"] == 2
+    assert len(summary["problems"]) == 1 and "not finite" in summary["problems"][0]

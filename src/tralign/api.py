@@ -239,7 +239,11 @@ class Map:
 
     def at(self, distance: float, k: int = 0) -> Place:
         """The place nearest to ``distance`` (m); ties go to the earlier place. With ``k > 0``
-        the place comes with its neighbourhood: ``neighbours`` holds the places within +-k."""
+        the place comes with its neighbourhood: ``neighbours`` holds the places within +-k.
+        A distance before the first place or past the last gives that place; a non-finite one
+        is a :class:`DataError` (NaN compares with nothing, and used to give the first place)."""
+        if isinstance(distance, bool) or not isinstance(distance, numbers.Real) or not math.isfinite(distance):
+            raise DataError(f"map distance {distance!r} is not a finite number of metres")
         i = bisect.bisect_left(self._distances, distance)
         if i == 0:
             place = self.places[0]

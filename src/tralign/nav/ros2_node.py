@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from tralign.errors import DataError
 from tralign.nav.controller import Command, RepeatController
 from tralign.types import Estimate
 
@@ -90,8 +91,13 @@ class OdometryTrack:
         self.twist: tuple[float, float] = (0.0, 0.0)  # (forward, angular) of the latest message
 
     def add(self, msg: object) -> float:
+        """Add one ``nav_msgs/Odometry``; the distance so far. A message whose position is not
+        finite is left out (a :class:`DataError`), as ``tralign import-bag`` leaves it out: one
+        NaN step would make every later distance NaN."""
         p = msg.pose.pose.position  # type: ignore[attr-defined]
         xyz = (float(p.x), float(p.y), float(p.z))
+        if not all(math.isfinite(v) for v in xyz):
+            raise DataError(f"odometry position ({xyz[0]}, {xyz[1]}, {xyz[2]}) is not finite: message left out")
         twist = getattr(getattr(msg, "twist", None), "twist", None)
         with self._lock:
             if self._last_xyz is not None:

@@ -122,7 +122,11 @@ class TeachRecorder:
     def on_odometry(self, msg: object) -> None:
         if self.finished:  # the map is closed: what still arrives is not part of it
             return
-        distance = self.odometry.add(msg)
+        try:
+            distance = self.odometry.add(msg)
+        except DataError as err:  # as import-bag: the message is left out and listed
+            self.problems.append(f"odometry at {stamp_ns(msg)} ns: {err}")
+            return
         if getattr(msg, "twist", None) is not None:
             _append_change(self.odometry_rows, (distance, *self.odometry.twist))
         self._drain()
