@@ -12,6 +12,7 @@ import pytest
 import tralign
 from conftest import shifted_pair
 from tralign.api import Map
+from tralign.errors import DataError
 from tralign.nav.controller import RepeatController, TaughtProfile
 from tralign.nav.experiences import ExperienceRecorder
 from tralign.types import Estimate
@@ -77,3 +78,14 @@ def test_the_repeat_node_hooks_record_the_frames_that_steered(tmp_path: Path, te
     recorder.on_frame(img, SimpleNamespace(used=True, distance_m=1.0), SimpleNamespace(estimate=est))
     recorder.on_finished(SimpleNamespace(reason="finished"))
     assert [len(p.experiences) for p in Map.from_folder(folder).places] == [0, 1]
+
+
+def test_a_label_the_map_already_has_is_refused_before_the_repeat(tmp_path: Path, texture: np.ndarray) -> None:
+    """Before: the recorder took the label, the robot drove the whole repeat, and commit (at the
+    node's stop) raised "place 0 already has an experience": nothing of the repeat was kept."""
+    folder, bases = _map_folder(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    map_.add_experience(1, shifted_pair(5, base=bases[1])[1], 5.0, "winter")
+    with pytest.raises(DataError, match=r"already has experience 'winter'.*experience_label"):
+        ExperienceRecorder(map_, label="winter")
+    assert ExperienceRecorder(map_, label="spring").label == "spring"

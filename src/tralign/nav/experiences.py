@@ -26,6 +26,7 @@ import numpy as np
 
 from tralign.api import Map
 from tralign.datasets.experiences import check_label, now_label
+from tralign.errors import DataError
 from tralign.types import Estimate
 
 
@@ -50,6 +51,14 @@ class ExperienceRecorder:
     ):
         self.map = map_
         self.label = check_label(label or now_label())
+        # Refused now, before the repeat: at commit, add_experience would refuse the label at
+        # its first place and the whole repeat's experience would be lost at the end.
+        taken = [p.index for p in map_.places if any(e.label == self.label for e in p.experiences)]
+        if taken:
+            raise DataError(
+                f"the map already has experience {self.label!r} (at {len(taken)} place(s), first {taken[0]}): "
+                "choose another label (ros2 repeat: -p experience_label:=NAME)"
+            )
         self.method = method
         self.min_confidence = min_confidence
         self.folder = folder

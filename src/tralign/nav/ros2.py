@@ -366,7 +366,10 @@ def repeat_main(argv: list[str] | None = None) -> int:
     finally:
         stop_worker.set()
         worker.join(timeout=5)
-        logic.stop()  # the robot is left with a zero command (a no-op if the repeat already ended)
+        try:
+            logic.stop()  # the robot is left with a zero command (a no-op if the repeat already ended)
+        except Exception as err:  # a finished hook (saving the experience) failed: the node still shuts down
+            log.error(f"at stop: {type(err).__name__}: {err}")
         status = logic.status()
         print(
             f"tralign repeat: {status['frames_processed']} frames processed, {status['frames_dropped']} dropped, "
