@@ -168,3 +168,15 @@ def test_two_traversals_keep_their_own_image_of_one_label_and_place(tmp_path: Pa
             assert exp.offset == offset and int(exp.load().mean()) == grey
             Map.from_folder(folder, traversal=traversal).save_experiences()
     assert (folder / "experiences" / "winter" / "000001.png").is_file()  # the first keeps the plain name
+
+
+def test_an_experience_place_must_be_an_index_or_a_place(tmp_path: Path, texture: np.ndarray) -> None:
+    """Before: add_experience(1.7, ...) went to place 1 and add_experience(True, ...) to place 1, silently."""
+    map_ = Map.from_folder(_season_map(tmp_path, texture))
+    img = texture[:384, :1024].copy()
+    for place in (1.7, 2.0, True, "1"):
+        with pytest.raises(DataError, match="place index"):
+            map_.add_experience(place, img, 1.0, "x")
+    map_.add_experience(np.int64(1), img, 1.0, "x")
+    map_.add_experience(map_.at(2.2), img, 1.0, "x")
+    assert [len(p.experiences) for p in map_.places] == [0, 1, 1]

@@ -279,7 +279,12 @@ class Map:
         """
         from tralign.datasets.experiences import add
 
-        index = place.index if isinstance(place, Place) else int(place)
+        if isinstance(place, Place):
+            index = place.index
+        elif isinstance(place, numbers.Integral) and not isinstance(place, bool):
+            index = int(place)
+        else:  # int(12.3) would put it at place 12 silently: a distance is not an index
+            raise DataError(f"place must be a place index (int) or a Place, not {place!r}: use map.at(distance) for a distance")
         return add(self, index, check_image(image, f"experience {label}"), offset, label, confidence, method)
 
     def save_experiences(self, folder: str | Path | None = None) -> Path:
