@@ -8,7 +8,7 @@ import pytest
 import tralign
 from conftest import shifted_pair
 from tralign.api import Map
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 from tralign.types import Estimate
 
@@ -69,3 +69,22 @@ def test_taught_profile_is_piecewise_constant() -> None:
     assert p.at(-1.0) == (0.5, 0.0) and p.at(1.99) == (0.5, 0.0) and p.at(2.0) == (0.3, -0.1) and p.at(9.0) == (0.4, 0.2)
     with pytest.raises(DataError, match="rows of"):
         TaughtProfile(np.zeros((0, 3)))
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        {"max_correction": -0.1},
+        {"max_correction": float("inf")},
+        {"pixel_turn_gain": float("nan")},
+        {"min_confidence": float("nan")},
+    ],
+)
+def test_settings_that_would_steer_wrongly_are_refused(cfg: dict[str, float]) -> None:
+    """Before: max_correction=-0.1 gave a constant -0.1 rad/s turn for every shift (np.clip with
+    min > max), a NaN gain a NaN angular, a NaN min_confidence ignored every estimate."""
+    with pytest.raises(ConfigError, match=next(iter(cfg))):
+        ControllerConfig(**cfg)
+    law = controller(max_correction=0.1, min_confidence=0.5)
+    assert law.command(Estimate(50.0, confidence=0.9), 0.0)[:2] == (0.5, pytest.approx(0.1 - 0.05))
+    assert law.command(Estimate(-500.0, confidence=0.9), 0.0)[:2] == (0.5, pytest.approx(0.1 + 0.1))

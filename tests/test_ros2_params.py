@@ -31,3 +31,10 @@ def test_each_node_has_its_own_and_the_shared_parameters() -> None:
 
 def test_the_docs_show_this_table() -> None:
     assert parameter_table() in (REPO / "docs" / "robot.md").read_text(), "paste parameter_table() into docs/robot.md"
+
+
+@pytest.mark.parametrize("value", ["nan", float("nan"), float("inf"), "-inf"])
+def test_a_float_parameter_must_be_finite(value) -> None:
+    """Before: -p pixel_turn_gain:=nan was taken, and every published angular was NaN."""
+    with pytest.raises(ConfigError, match="pixel_turn_gain must be a finite float"):
+        coerce(param("pixel_turn_gain"), value)

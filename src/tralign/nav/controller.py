@@ -22,6 +22,8 @@ BearNav does when it has too few matches.
 from __future__ import annotations
 
 import bisect
+import math
+import numbers
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +32,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from tralign.api import Map, PreparedMap, StreamingAligner
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.types import Estimate
 
 
@@ -75,6 +77,20 @@ class ControllerConfig:
     pixel_turn_gain: float = 0.001  # rad/s per px of shift (BearNav's pixelTurnGain)
     max_correction: float | None = None  # rad/s: clamp of the correction term (None: none)
     min_confidence: float | None = None  # estimates below it are ignored (methods without confidence: not applied)
+
+    def __post_init__(self) -> None:
+        # Checked here, as a robot would otherwise be sent what they make: a NaN gain a NaN
+        # angular; a negative clamp (np.clip with min > max) a constant -|clamp| turn whatever
+        # the shift; a NaN min_confidence ignores every estimate.
+        def finite(value: Any) -> bool:
+            return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+        if not finite(self.pixel_turn_gain):
+            raise ConfigError(f"pixel_turn_gain must be a finite number (rad/s per px), not {self.pixel_turn_gain!r}")
+        if self.max_correction is not None and not (finite(self.max_correction) and self.max_correction > 0):
+            raise ConfigError(f"max_correction must be a finite number of rad/s > 0 (or none), not {self.max_correction!r}")
+        if self.min_confidence is not None and not finite(self.min_confidence):
+            raise ConfigError(f"min_confidence must be a finite number (or none), not {self.min_confidence!r}")
 
 
 class RepeatController:

@@ -6,6 +6,7 @@ No rclpy here, so the table can be shown and tested where ROS 2 is not installed
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,11 +80,15 @@ def coerce(param: Param, value: Any) -> Any:
                 return value
             raise ValueError
         if kind is float and not isinstance(value, bool):
-            return float(value)
+            number = float(value)
+            if not math.isfinite(number):  # no parameter means anything by NaN or inf (0 is "off")
+                raise ValueError
+            return number
         if kind is int and not isinstance(value, bool) and float(value) == int(value):
             return int(value)
         if kind is str:
             return str(value)
     except (TypeError, ValueError):
         pass
-    raise ConfigError(f"parameter {param.name} must be a {kind.__name__}, not {value!r}")
+    wanted = "finite float" if kind is float else kind.__name__
+    raise ConfigError(f"parameter {param.name} must be a {wanted}, not {value!r}")
