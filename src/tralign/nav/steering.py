@@ -13,7 +13,8 @@ comparison between methods, not a prediction for a particular robot:
   ``estimate - gt``); with no estimate the robot keeps its heading (BearNav repeats the
   taught command);
 * the heading is corrected by ``-gain * (s + e) * hfov_rad / width_px`` each step, as in
-  BearNav's ``angular = taught + pixelTurnGain * shift``, then the robot moves ``step_m``.
+  BearNav's ``angular = taught + pixelTurnGain * estimate`` (its estimate is ``x_map - x_live``,
+  the opposite of this shift), then the robot moves ``step_m``.
 
 Krajník et al. (2010) show that this loop converges to the path when the estimate is
 right; a burst of large errors turns the robot away and it can leave its corridor (the
