@@ -239,7 +239,11 @@ class Map:
 
     def at(self, distance: float, k: int = 0) -> Place:
         """The place nearest to ``distance`` (m); ties go to the earlier place. With ``k > 0``
-        the place comes with its neighbourhood: ``neighbours`` holds the places within +-k."""
+        the place comes with its neighbourhood: ``neighbours`` holds the places within +-k.
+        A distance before the first place or past the last gives that place; a non-finite one
+        is a :class:`DataError` (NaN compares with nothing, and used to give the first place)."""
+        if isinstance(distance, bool) or not isinstance(distance, numbers.Real) or not math.isfinite(distance):
+            raise DataError(f"map distance {distance!r} is not a finite number of metres")
         i = bisect.bisect_left(self._distances, distance)
         if i == 0:
             place = self.places[0]
@@ -275,7 +279,12 @@ class Map:
         """
         from tralign.datasets.experiences import add
 
-        index = place.index if isinstance(place, Place) else int(place)
+        if isinstance(place, Place):
+            index = place.index
+        elif isinstance(place, numbers.Integral) and not isinstance(place, bool):
+            index = int(place)
+        else:  # int(12.3) would put it at place 12 silently: a distance is not an index
+            raise DataError(f"place must be a place index (int) or a Place, not {place!r}: use map.at(distance) for a distance")
         return add(self, index, check_image(image, f"experience {label}"), offset, label, confidence, method)
 
     def save_experiences(self, folder: str | Path | None = None) -> Path:
