@@ -306,3 +306,31 @@ def _files(out):
     found = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
     found["index.html"] = re.sub(rb"Generated [0-9T:+-]+\.", b"Generated (time).", found["index.html"])
     return found
+
+
+def test_report_rerun_deletes_its_stale_figures_but_not_the_users_files(tmp_path, monkeypatch):
+    run = _abstainer_run(tmp_path)
+    out = tmp_path / "r"
+    drawn = ["a-threshold", "a-cdf", "b-threshold"]
+
+    def fake_figures(results, datasets, fig_dir, threshold, step, resampling=None):
+        for stem in drawn:
+            for fmt in ("png", "svg"):
+                (fig_dir / f"{stem}.{fmt}").write_bytes(b"\x89PNG")
+        return [("a", [report.FigureItem(s, s) for s in drawn])], []
+
+    monkeypatch.setattr(report, "dataset_figures", fake_figures)
+    monkeypatch.setattr(report, "render_html", lambda content, out, tables: "<html></html>")
+    report.build_report(run, out, match_views=False, n_resamples=9, by=(), jobs=1)
+    figures = out / "figures"
+    (figures / "mine.png").write_bytes(b"the user's")
+    assert {p.name for p in figures.glob("*.png")} == {"a-threshold.png", "a-cdf.png", "b-threshold.png", "mine.png"}
+    drawn = ["a-threshold"]  # a data set gone from the run, a figure not drawn this time
+    report.build_report(run, out, match_views=False, n_resamples=9, by=(), jobs=1)
+    assert sorted(p.name for p in figures.iterdir() if not p.name.startswith(".")) == [
+        "a-threshold.png",
+        "a-threshold.svg",
+        "mine.png",
+    ]
+    report.build_report(run, out, figures_too=False, n_resamples=9, by=(), jobs=1)
+    assert sorted(p.name for p in figures.iterdir() if not p.name.startswith(".")) == ["mine.png"]

@@ -142,11 +142,35 @@ def build_report(
         (out / "index.html").write_text(render_html(content, out, html_tables), encoding="utf-8")
         (out / "tables.md").write_text(markdown, encoding="utf-8")
         (out / "tables.tex").write_text(latex, encoding="utf-8")
+        _forget_stale_figures(fig_dir, [item for _, items in figs + view_figs for item in items])
     finally:
         if worker is not None:  # reaped after the page is written: its exit is no one's wait
             worker.close()
     step("page written")
     return out / "index.html"
+
+
+#: the figure files the last report wrote into its figures/ folder (one name a line)
+FIGURES_LIST = ".tralign-figures"
+
+
+def _forget_stale_figures(fig_dir: Path, items: Sequence[FigureItem]) -> None:
+    """Delete the figure files an earlier report wrote into ``fig_dir`` that this one did not
+    (a method or data set gone from the run, a figure not drawn this time, ``--no-figures``),
+    so that figures/ shows this report only; files the report never wrote are the user's and
+    stay. The names written now are kept in :data:`FIGURES_LIST` for the next report."""
+    written = sorted({f"{item.stem}.{fmt}" for item in items for fmt in ("png", "svg")})
+    listing = fig_dir / FIGURES_LIST
+    try:
+        earlier = listing.read_text(encoding="utf-8").splitlines()
+    except (FileNotFoundError, UnicodeDecodeError):
+        earlier = []
+    for name in set(earlier) - set(written):
+        path = fig_dir / name
+        # only plain names of this folder: the list is a file anyone could have edited
+        if name and Path(name).name == name and name not in (".", "..") and path.is_file() and not path.is_symlink():
+            path.unlink()
+    listing.write_text("".join(f"{name}\n" for name in written), encoding="utf-8")
 
 
 class _Steps:
