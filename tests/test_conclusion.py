@@ -52,3 +52,15 @@ def test_a_track_has_its_own_paragraph_and_rank():
     single, track = conclusion(ranked, [], 35)
     assert single.startswith("d: 4 pairs, 1 method. A fails on 50.0 %")
     assert track.startswith("d, multi-experience track: 4 pairs, 1 method. A [multi-experience] fails on 0.0 %")
+
+
+def test_methods_with_fewer_pairs_are_named():
+    # B stopped after 3 of 6 pairs (an interrupted run): its 0 % is not a failure rate over A's pairs
+    frame = two_methods([1.0, 2.0, 50.0, 60.0, 3.0, 4.0], [1.0] * 6)
+    frame = frame[(frame["method"] == "A") | frame["pair_id"].isin(frame["pair_id"].unique()[:3])]
+    ranked = rank_methods(summarize(frame, threshold=35))
+    (text,) = conclusion(ranked, [], 35)
+    assert "d: 6 pairs, 2 methods. B has the fewest failures" in text
+    assert "Not every method has all 6 pairs (B 3): each failure rate is over the method's own pairs" in text
+    (full,) = conclusion(rank_methods(summarize(two_methods([1.0, 50.0], [2.0, 3.0]), threshold=35)), [], 35)
+    assert "Not every method" not in full

@@ -71,6 +71,20 @@ def _tests_sentences(rows: Sequence[Any]) -> list[str]:
     return out
 
 
+def _fewer_pairs_sentence(frame: pd.DataFrame, n: int) -> list[str]:
+    """Where some methods have fewer pairs than the others (a run in progress or interrupted, a
+    method run with --limit or --sample beside a full run), say so: each failure rate is over the
+    method's own pairs, so the leader may have been measured on other, easier ones."""
+    fewer = frame[frame["n"].astype(int) < n]
+    if fewer.empty:
+        return []
+    counts = _and([f"{m} {int(k)}" for m, k in zip(fewer["method"], fewer["n"], strict=False)])
+    return [
+        f"Not every method has all {n} pairs ({counts}): each failure rate is over the method's own pairs; "
+        "the paired tests compare the pairs both have."
+    ]
+
+
 def conclusion(ranked: pd.DataFrame, rows: Sequence[Any], threshold: float) -> list[str]:
     """One paragraph per data set from ``ranked`` (``metrics.rank_methods`` of the overall summary,
     with or without interval columns) and the report's paired tests ``rows`` (their ``all`` groups)."""
@@ -83,6 +97,7 @@ def conclusion(ranked: pd.DataFrame, rows: Sequence[Any], threshold: float) -> l
         n = int(frame["n"].max())
         name = dataset if track == SINGLE_TRACK else f"{dataset}, {track} track"
         words = [f"{name}: {n} pairs, {len(frame)} method{'s' if len(frame) > 1 else ''}.", _leader_sentence(frame, threshold)]
+        words += _fewer_pairs_sentence(frame, n)
         members = set(frame["method"])
         overall = [r for r in rows if r.dataset == dataset and r.group == "all" and r.method in members]
         words += _tests_sentences(overall)
