@@ -126,3 +126,17 @@ def test_the_figures_use_the_reports_resampling(toy_run, tmp_path, monkeypatch, 
     assert result.exit_code == 0, result.output
     # one summary for the section's tables, one for the figures: the same bootstrap
     assert calls.read_text().splitlines() == ["(49, 3, 'auto')"] * 2
+
+
+def test_the_section_names_a_cell_not_every_method_has():
+    # B's fog 0.9 cell is missing (an interrupted grid): every pair is still in some cell of B,
+    # so the pair count alone ("the 10 pairs ... of 10") would say nothing was left out
+    results = toy_results()
+    cut = results[~((results["method"] == "B") & (results["condition"] == "fog(synthetic, s=0.9)"))]
+    (_, tables) = robustness_section(cut, 35.0, 99, 0, "auto")[0]
+    cells = next(t for t in tables if t.title == "toy: robustness by condition and severity")
+    assert cells.note.startswith(
+        "Compared on the 10 pairs (in every cell) that every method was evaluated on, of 10. "
+        "Left out: the cell fog 0.9, which not every method has."
+    )
+    assert "fog" not in set(cells.frame.loc[cells.frame["severity"].astype(str) == "0.9", "condition"])

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from tralign.evaluation.robustness import CLEAN, is_robustness_run
+from tralign.evaluation.robustness import CLEAN, is_robustness_run, with_cells
 from tralign.evaluation.robustness_summary import RATIO_RULE, RobustnessSummary, common_pairs, robustness_summary
 from tralign.reporting.stats_tables import interval_note
 from tralign.reporting.summary import summary_table
@@ -112,10 +112,21 @@ def _paired(results: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, str]]:
         kept.append(common)
         if len(common) < len(frame):
             n_common, n_all = (f["pair_id"].astype(str).str.split("@").str[0].nunique() for f in (common, frame))
-            notes[str(dataset)] = (
-                f"Compared on the {n_common} pairs (in every cell) that every method was evaluated on, of {n_all}."
-            )
+            note = f"Compared on the {n_common} pairs (in every cell) that every method was evaluated on, of {n_all}."
+            # a cell some method lacks (a grid interrupted, a cell never run) goes for every method
+            # with its pairs: the count of pairs alone then reads as if nothing were left out
+            dropped = _cells(frame) - _cells(common)
+            if dropped:
+                names = ", ".join(f"{c} {s:g}" for c, s in sorted(dropped))
+                note += f" Left out: the cell{'s' if len(dropped) > 1 else ''} {names}, which not every method has."
+            notes[str(dataset)] = note
     return pd.concat(kept), notes
+
+
+def _cells(frame: pd.DataFrame) -> set[tuple[str, float]]:
+    """The synthetic (condition, severity) cells ``frame`` has rows of."""
+    cells = with_cells(frame)
+    return {(str(c), float(v)) for c, v in zip(cells["cell_condition"], cells["cell_severity"], strict=True) if c != CLEAN}
 
 
 def robustness_figure_files(
