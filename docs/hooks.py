@@ -324,28 +324,57 @@ def render_compare(spec: str, docs: Path = DOCS) -> str:
     return "\n".join(lines) + "\n\n"
 
 
+#: a line that opens a marker of one of the four kinds, however it is spelt
+LOOSE_MARKER = re.compile(r"^<!--\s*(?P<kind>table|bench-table|compare-table|robustness-table)\s*:.*$", re.M)
+STRICT_MARKER = re.compile(r"<!-- (?:table|bench-table|compare-table|robustness-table): [^\n]*? -->")
+
+
+def _check_markers(markdown: str) -> None:
+    """A TableError naming the line of a marker the patterns would pass over without a word
+    (``<!--table: ...-->``, a marker whose ``-->`` is missing or not at the end of its line)."""
+    for match in LOOSE_MARKER.finditer(markdown):
+        if not STRICT_MARKER.fullmatch(match.group(0)):
+            kind = match.group("kind")
+            raise TableError(
+                f"line {markdown.count(chr(10), 0, match.start()) + 1}: malformed {kind} marker {match.group(0)!r}: "
+                f"expected '<!-- {kind}: key=value | ... -->' alone on its line"
+            )
+
+
+def _at_line(markdown: str, kind: str, spec: str, render_one: Any) -> str:
+    """``render_one(spec)``, its TableError prefixed with the marker's line in ``markdown``."""
+    try:
+        return str(render_one(spec))
+    except TableError as err:
+        start = markdown.find(f"<!-- {kind}: {spec} -->")
+        raise TableError(f"line {markdown.count(chr(10), 0, start) + 1}: {err}") from None
+
+
 def replace_tables(markdown: str, docs: Path = DOCS, keep_end_marker: bool = False) -> str:
-    """Every marker followed by its generated table (and the end marker when ``keep_end_marker``)."""
+    """Every marker followed by its generated table (and the end marker when ``keep_end_marker``).
+    A marker that cannot be rendered, or is malformed, raises a TableError naming its line."""
+    _check_markers(markdown)
+    original = markdown
 
     def table(match: re.Match[str]) -> str:
-        generated = render(match.group("spec"), docs)
+        generated = _at_line(original, "table", match.group("spec"), lambda spec: render(spec, docs))
         end = "<!-- /table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- table: {match.group('spec')} -->\n{generated}{end}"
 
     def bench_table(match: re.Match[str]) -> str:
-        generated = render_bench(match.group("spec"), docs)
+        generated = _at_line(original, "bench-table", match.group("spec"), lambda spec: render_bench(spec, docs))
         end = "<!-- /bench-table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- bench-table: {match.group('spec')} -->\n{generated}{end}"
 
     def robustness_table(match: re.Match[str]) -> str:
-        generated = render_robustness(match.group("spec"), docs)
+        generated = _at_line(original, "robustness-table", match.group("spec"), lambda spec: render_robustness(spec, docs))
         end = "<!-- /robustness-table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- robustness-table: {match.group('spec')} -->\n{generated}{end}"
 
     markdown = ROBUSTNESS_MARKER.sub(robustness_table, markdown)
 
     def compare_table(match: re.Match[str]) -> str:
-        generated = render_compare(match.group("spec"), docs)
+        generated = _at_line(original, "compare-table", match.group("spec"), lambda spec: render_compare(spec, docs))
         end = "<!-- /compare-table -->\n" if keep_end_marker or match.group("body") is not None else ""
         return f"<!-- compare-table: {match.group('spec')} -->\n{generated}{end}"
 

@@ -3,6 +3,7 @@ at build time from docs/hooks.py, with the same code).
 
     python scripts/docs_tables.py           # rewrite README.md's tables in place
     python scripts/docs_tables.py --check   # exit 1 if README.md is not what the JSON says
+    (a marker it cannot render, or a malformed one: the file and line on stderr, exit 2)
 """
 
 from __future__ import annotations
@@ -31,7 +32,11 @@ def main(argv: list[str] | None = None) -> int:
     stale = []
     for path in args.files:
         text = path.read_text()
-        updated = hooks.replace_tables(text, docs=REPO / "docs", keep_end_marker=True)
+        try:
+            updated = hooks.replace_tables(text, docs=REPO / "docs", keep_end_marker=True)
+        except hooks.TableError as err:  # the file and the marker's line, not a traceback
+            print(f"{path}: {err}", file=sys.stderr)
+            return 2
         if updated != text:
             stale.append(path)
             if not args.check:

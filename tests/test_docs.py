@@ -115,6 +115,25 @@ def test_bad_markers_are_errors(docs):
             hooks.render(spec, docs)
 
 
+def test_a_bad_or_malformed_marker_names_its_file_and_line(docs, tmp_path, capsys):
+    good = "<!-- table: files=results/a.json | columns=n -->\n"
+    for line, message in (
+        ("<!-- compare-table: files=results/none.json -->", "line 4: .*none.json: not a comparison"),
+        ("<!-- table: rows=sift -->", "line 4: table marker 'rows=sift': needs files"),
+        ("<!--table: files=results/a.json-->", "line 4: malformed table marker"),
+        ("<!-- robustness-table: files=results/r.json | view=ratio", "line 4: malformed robustness-table marker"),
+    ):
+        text = f"intro\n{good}<!-- /table -->\n{line}\n"
+        with pytest.raises(hooks.TableError, match=message):
+            hooks.replace_tables(text, docs)
+        page = tmp_path / "page.md"
+        page.write_text(f"intro\n\n\n{line}\n")  # scripts/docs_tables.py reads the repository's docs/
+        assert docs_tables.main(["--check", str(page)]) == 2  # an error, not "out of date" nor a traceback
+        assert capsys.readouterr().err.startswith(f"{page}: line 4: ")
+    indented = f"    <!-- table: rows=sift -->\n{good}"  # an example in a code block is no marker
+    assert hooks.replace_tables(indented, docs).startswith("    <!-- table: rows=sift -->")
+
+
 def test_markers_are_replaced_up_to_their_own_end_marker(docs):
     text = (
         "<!-- table: files=results/b.json | columns=n -->\nintro\n"
