@@ -65,3 +65,16 @@ def test_show_rejects_a_method_without_features(tmp_path):
     a = sample_path() / "season_00" / "000000050.jpg"
     result = runner.invoke(app, ["show", str(a), str(a), "-m", "ncc", "-o", str(tmp_path)])
     assert result.exit_code != 0 and "feature method" in str(result.exception)
+
+
+def test_show_keeps_both_overlays_when_the_folders_share_their_name_too(tmp_path):
+    # a/day/0.jpg and b/day/0.jpg: "day-0-sky.png" twice, the live overlay over the map's
+    for side, season in (("a", "season_00"), ("b", "season_01")):
+        (tmp_path / side / "day").mkdir(parents=True)
+        img = cv2.imread(str(sample_path() / season / "000000050.jpg"))
+        cv2.imwrite(str(tmp_path / side / "day" / "0.png"), cv2.resize(img, (256, 96)))
+    a, b = tmp_path / "a" / "day" / "0.png", tmp_path / "b" / "day" / "0.png"
+    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb+sky", "-o", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
+    assert names == ["live-day-0-sky.png", "map-day-0-live-day-0-sky-matches.png", "map-day-0-sky.png"]

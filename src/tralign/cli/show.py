@@ -158,6 +158,10 @@ def show_command(
     # folder in their file name so that one does not overwrite the other.
     clash = len(images) == 2 and images[0].stem == images[1].stem
     stems = [f"{p.parent.name}-{p.stem}" if clash else p.stem for p in images]
+    if len(stems) == 2 and stems[0] == stems[1]:
+        # the folders share their name too (a/day/0.jpg, b/day/0.jpg): the live overlay
+        # would overwrite the map's
+        stems = [f"map-{stems[0]}", f"live-{stems[1]}"]
     if not masked:
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = feature_matches_figure(aligner, map_src, live_src)  # type: ignore[arg-type]
