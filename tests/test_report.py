@@ -334,3 +334,19 @@ def test_report_rerun_deletes_its_stale_figures_but_not_the_users_files(tmp_path
     ]
     report.build_report(run, out, figures_too=False, n_resamples=9, by=(), jobs=1)
     assert sorted(p.name for p in figures.iterdir() if not p.name.startswith(".")) == ["mine.png"]
+
+
+def test_report_of_a_run_without_ground_truth(tmp_path):
+    # frames imported from a bag have no ground truth: nothing is scored, and the report said
+    # KeyError: 'dataset' (the consecutive-failure table of no rows) instead of being written
+    rows = [
+        {"method": m, "pair_id": f"p{i}", "position": i, "gt": None, "estimate": 3.0, "abs_error": None}
+        for m in ("a", "b")
+        for i in range(4)
+    ]
+    run = tmp_path / "nogt"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    RunStore(run).write_meta({"datasets": {}, "invocations": [], "methods": {}})
+    report.build_report(run, tmp_path / "r", figures_too=False, n_resamples=9, jobs=1)
+    md = (tmp_path / "r" / "tables.md").read_text()
+    assert "### d: summary" in md and "consecutive failures" not in md

@@ -101,4 +101,6 @@ def sequence_kpis(results: pd.DataFrame, threshold: float = DEFAULT_THRESHOLD, k
         for k in ks:
             row[f"share_run_ge_{k}"] = float((frame["longest_run"] >= k).mean())
         rows.append(row)
-    return pd.DataFrame(rows)
+    # no scored pair at all (a run without ground truth): no rows, but the columns all the same
+    columns = ["dataset", "method", "traversals", "max_run", "mean_longest_run", *(f"share_run_ge_{k}" for k in ks)]
+    return pd.DataFrame(rows, columns=columns)
