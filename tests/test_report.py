@@ -350,3 +350,21 @@ def test_report_of_a_run_without_ground_truth(tmp_path):
     report.build_report(run, tmp_path / "r", figures_too=False, n_resamples=9, jobs=1)
     md = (tmp_path / "r" / "tables.md").read_text()
     assert "### d: summary" in md and "consecutive failures" not in md
+
+
+def test_the_summary_note_says_what_its_intervals_resampled(tmp_path):
+    run = _abstainer_run(tmp_path)
+    from tralign.evaluation.store import load_results
+
+    results = load_results(run)
+    notes = {}
+    for cluster in ("auto", "none", "condition"):
+        (table,) = summary_tables(results, None, 35.0, ci=True, n_resamples=9, cluster=cluster)
+        notes[cluster] = table.note
+    assert "resampling 30 places: the pairs of a place are resampled together" in notes["auto"]
+    # before: "resampling 30 pairs: the pairs of a place are resampled together, since ..."
+    assert "resampling 30 pairs: each pair on its own, as if the pairs were independent." in notes["none"]
+    assert (
+        "resampling 1 conditions: the pairs of a condition are resampled together; a single one gives no" in (notes["condition"])
+    )
+    assert "place" not in notes["none"] + notes["condition"]

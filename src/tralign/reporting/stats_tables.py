@@ -36,12 +36,35 @@ ALTERNATIVE_WORDS = {
 }
 
 
-def interval_note(confidence: float, n_resamples: int, seed: int, clusters: str) -> str:
-    return (
-        f"{100 * confidence:g}% bootstrap intervals (BCa where it is defined, else percentile; {n_resamples} "
-        f"resamples, seed {seed}) resampling {clusters}: the pairs of a place are resampled together, since "
-        "they share images and scenery."
+#: why the pairs of one cluster go together, by what ``ci_clusters`` says was resampled
+_TOGETHER = {
+    "places": "the pairs of a place are resampled together, since they share images and scenery",
+    "traversals": "the pairs of a traversal are resampled together",
+    "conditions": "the pairs of a condition are resampled together",
+    "pairs": "each pair on its own, as if the pairs were independent",
+}
+
+
+def interval_note(confidence: float, n_resamples: int, seed: int, clusters: str | None) -> str:
+    """The sentence under a table of bootstrap intervals; ``clusters`` is a ``ci_clusters`` value
+    ("10 places", "40 pairs", ...; several joined by " or "), None where nothing was scored."""
+    how = (
+        f"{100 * confidence:g}% bootstrap intervals (BCa where it is defined, else percentile; "
+        f"{n_resamples} resamples, seed {seed})"
     )
+    if not clusters:
+        return f"{how}: none here, no pair has ground truth."
+    kind = clusters.split(" or ")[0].split(" ")[-1]
+    why = _TOGETHER.get(kind, f"the pairs of one of the {kind} are resampled together")
+    if any(part.split(" ")[0] in ("0", "1") for part in clusters.split(" or ")):
+        why += "; a single one gives no interval"
+    return f"{how} resampling {clusters}: {why}."
+
+
+def _clusters(frame: pd.DataFrame) -> str | None:
+    """The table's distinct ``ci_clusters`` values (methods run on other pairs resample other clusters)."""
+    values = [str(v) for v in dict.fromkeys(frame["ci_clusters"].dropna())]
+    return " or ".join(values) if values else None
 
 
 def summary_tables(
@@ -79,7 +102,7 @@ def summary_tables(
             table.title = f"{dataset}: summary"
             table.note = f"Rank: {RANKING_RULE}."
             if ci and "ci_clusters" in frame:
-                table.note += " " + interval_note(0.95, n_resamples, seed, str(frame["ci_clusters"].iloc[0]))
+                table.note += " " + interval_note(0.95, n_resamples, seed, _clusters(frame))
         else:
             table.title = f"{dataset}: by {by}"
         table.collapsed = by is not None and len(frame) > 40
