@@ -306,3 +306,65 @@ def _files(out):
     found = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
     found["index.html"] = re.sub(rb"Generated [0-9T:+-]+\.", b"Generated (time).", found["index.html"])
     return found
+
+
+def test_report_rerun_deletes_its_stale_figures_but_not_the_users_files(tmp_path, monkeypatch):
+    run = _abstainer_run(tmp_path)
+    out = tmp_path / "r"
+    drawn = ["a-threshold", "a-cdf", "b-threshold"]
+
+    def fake_figures(results, datasets, fig_dir, threshold, step, resampling=None):
+        for stem in drawn:
+            for fmt in ("png", "svg"):
+                (fig_dir / f"{stem}.{fmt}").write_bytes(b"\x89PNG")
+        return [("a", [report.FigureItem(s, s) for s in drawn])], []
+
+    monkeypatch.setattr(report, "dataset_figures", fake_figures)
+    monkeypatch.setattr(report, "render_html", lambda content, out, tables: "<html></html>")
+    report.build_report(run, out, match_views=False, n_resamples=9, by=(), jobs=1)
+    figures = out / "figures"
+    (figures / "mine.png").write_bytes(b"the user's")
+    assert {p.name for p in figures.glob("*.png")} == {"a-threshold.png", "a-cdf.png", "b-threshold.png", "mine.png"}
+    drawn = ["a-threshold"]  # a data set gone from the run, a figure not drawn this time
+    report.build_report(run, out, match_views=False, n_resamples=9, by=(), jobs=1)
+    assert sorted(p.name for p in figures.iterdir() if not p.name.startswith(".")) == [
+        "a-threshold.png",
+        "a-threshold.svg",
+        "mine.png",
+    ]
+    report.build_report(run, out, figures_too=False, n_resamples=9, by=(), jobs=1)
+    assert sorted(p.name for p in figures.iterdir() if not p.name.startswith(".")) == ["mine.png"]
+
+
+def test_report_of_a_run_without_ground_truth(tmp_path):
+    # frames imported from a bag have no ground truth: nothing is scored, and the report said
+    # KeyError: 'dataset' (the consecutive-failure table of no rows) instead of being written
+    rows = [
+        {"method": m, "pair_id": f"p{i}", "position": i, "gt": None, "estimate": 3.0, "abs_error": None}
+        for m in ("a", "b")
+        for i in range(4)
+    ]
+    run = tmp_path / "nogt"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    RunStore(run).write_meta({"datasets": {}, "invocations": [], "methods": {}})
+    report.build_report(run, tmp_path / "r", figures_too=False, n_resamples=9, jobs=1)
+    md = (tmp_path / "r" / "tables.md").read_text()
+    assert "### d: summary" in md and "consecutive failures" not in md
+
+
+def test_the_summary_note_says_what_its_intervals_resampled(tmp_path):
+    run = _abstainer_run(tmp_path)
+    from tralign.evaluation.store import load_results
+
+    results = load_results(run)
+    notes = {}
+    for cluster in ("auto", "none", "condition"):
+        (table,) = summary_tables(results, None, 35.0, ci=True, n_resamples=9, cluster=cluster)
+        notes[cluster] = table.note
+    assert "resampling 30 places: the pairs of a place are resampled together" in notes["auto"]
+    # before: "resampling 30 pairs: the pairs of a place are resampled together, since ..."
+    assert "resampling 30 pairs: each pair on its own, as if the pairs were independent." in notes["none"]
+    assert (
+        "resampling 1 conditions: the pairs of a condition are resampled together; a single one gives no" in (notes["condition"])
+    )
+    assert "place" not in notes["none"] + notes["condition"]
