@@ -112,3 +112,39 @@ def test_every_modifier_on_every_family_keeps_the_sign_convention(modifier, inne
         assert estimate.shift is not None, f"{spec}: no estimate ({estimate.reason})"
         tolerance = getattr(METHODS.get(inner), "shift_tolerance_px", 2.0)
         assert estimate.shift == pytest.approx(shift, abs=tolerance), f"{spec}: {estimate.shift} for {shift}"
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("star-brief+abstain:min_confidence=abc", "+abstain: parameter min_confidence must be a number, not 'abc'"),
+        ("star-brief+sky:threshold=abc", "+sky: parameter threshold must be a number, not 'abc'"),
+        ("star-brief+selsearch:cache=maybe", "+selsearch: parameter cache must be true or false, not 'maybe'"),
+        ("star-brief+selsearch:max_boxes=2.5", "+selsearch: parameter max_boxes must be an integer or none"),
+        ("star-brief+lit:level=abc", "+lit: parameter level must be a number, not 'abc'"),
+        ("star-brief+deglare:mask=maybe", "+deglare: parameter mask must be true or false, not 'maybe'"),
+        ("star-brief+mimic:sat=abc", "+mimic: parameter sat must be an integer, not 'abc'"),
+    ],
+)
+def test_a_modifiers_bad_value_is_a_config_error_naming_it(spec, message):
+    """A modifier's values are converted to its declared types, as a method's are: before, ``min_confidence=abc``
+    reached float() (a ValueError traceback), ``cache=maybe`` was kept as a truthy string and ``level=abc`` said
+    "'<=' not supported between instances of 'int' and 'str'"."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)
+
+
+def test_a_modifiers_spec_values_take_its_declared_types():
+    """``+sky:t_min=5`` is the default's 5.0, so the two record the same configuration (run metadata, caches)."""
+    import json
+
+    from tralign.methods import make_method
+
+    sky = make_method("star-brief+sky:threshold=1,work_width=none")
+    assert sky.threshold == 1.0 and sky.map_config["work_width"] is None
+    same = [json.dumps(make_method(spec).config(), sort_keys=True) for spec in ("star-brief+sky:t_min=5", "star-brief+sky")]
+    assert same[0] == same[1]

@@ -9,6 +9,7 @@ accepted by every method: below that confidence it returns "no estimate" (``+abs
 
 from __future__ import annotations
 
+import inspect
 import math
 import types
 import typing
@@ -90,6 +91,28 @@ def _coerced(name: str, preset: Preset, params: dict[str, Any]) -> dict[str, Any
     return {key: coerce_param(name, key, value, hints[key]) if key in hints else value for key, value in params.items()}
 
 
+def modifier_types(modifier: Any) -> dict[str, Any]:
+    """The declared type of each parameter of a modifier: its ``param_types`` (one that takes
+    ``**params``), else its signature's annotations; without them ``+abstain:min_confidence=abc``
+    reached ``float()`` as text and ``+selsearch:cache=maybe`` was the truthy string ``"maybe"``."""
+    declared = getattr(modifier, "param_types", None)
+    if declared is not None:
+        return dict(declared)
+    hints: dict[str, Any] = {}
+    # one by one, not typing.get_type_hints: the wrapped aligner's annotation is often an import for type checking
+    # only, which would leave every other parameter unconverted too
+    for key, param in list(inspect.signature(modifier).parameters.items())[1:]:
+        hint = param.annotation
+        if isinstance(hint, str):
+            try:
+                hint = eval(hint, getattr(modifier, "__globals__", {}))  # the module's own annotation, as get_type_hints does
+            except Exception:  # unresolvable: the value stays as parsed
+                continue
+        if hint is not inspect.Parameter.empty:
+            hints[key] = hint
+    return hints
+
+
 #: More modifiers than any method needs; each wraps the one before, and 1,000 ``+abstain``
 #: overflowed Python's stack in the code that walks the wrappers.
 MAX_MODIFIERS = 16
@@ -127,8 +150,11 @@ def make_method(spec: str) -> Aligner:
                 f"+{mod_name} cannot wrap {name}, whose comparison takes a place's views: put it on the inner method "
                 f"({name}:inner=METHOD&{mod_name})"
             )
+        modifier = MODIFIERS.get(mod_name)
+        hints = modifier_types(modifier)
+        mod_params = {k: coerce_param(f"+{mod_name}", k, v, hints[k]) if k in hints else v for k, v in mod_params.items()}
         try:
-            aligner = MODIFIERS.get(mod_name)(aligner, **mod_params)
+            aligner = modifier(aligner, **mod_params)
         except TypeError as err:
             raise ConfigError(f"+{mod_name}: {err}") from None
     if min_confidence is not None:

@@ -214,5 +214,35 @@ def selsearch_modifier(aligner: Aligner, **params: Any) -> MaskedAligner:
     return MaskedAligner(aligner, "selsearch", make_map, {**ss_cfg.as_dict(), "blur": blur}, **common)
 
 
+# what make_method converts these modifiers' spec values to (they take **params, so their signatures cannot say)
+_COMMON_TYPES = {"mode": str, "threshold": float, "source": str, "stage": str, "color": bool}
+setattr(  # noqa: B010 - a function attribute, which mypy would refuse as an assignment
+    sky_modifier,
+    "param_types",
+    {
+        **_COMMON_TYPES,
+        "refine": bool,
+        "work_width": int | None,
+        "t_min": float,
+        "t_max": float,
+        "n_thresholds": int,
+        "gamma": float,
+    },
+)
+setattr(  # noqa: B010
+    selsearch_modifier,
+    "param_types",
+    {
+        **_COMMON_TYPES,
+        "blur": float,
+        "cache": bool,
+        "ss_mode": str,
+        "width": int | None,
+        "k": float,
+        "sigma": float,
+        "max_boxes": int | None,
+        "strategies": str,
+    },
+)
 MODIFIERS.register("sky", sky_modifier)
 MODIFIERS.register("selsearch", selsearch_modifier)
