@@ -148,3 +148,25 @@ def test_a_modifiers_spec_values_take_its_declared_types():
     assert sky.threshold == 1.0 and sky.map_config["work_width"] is None
     same = [json.dumps(make_method(spec).config(), sort_keys=True) for spec in ("star-brief+sky:t_min=5", "star-brief+sky")]
     assert same[0] == same[1]
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("fuse:members=star-brief|ncc,bin_width=abc", "fuse: parameter bin_width must be a number or none, not 'abc'"),
+        ("fuse:members=star-brief|ncc,n_offsets=2.5", "fuse: parameter n_offsets must be an integer or none, not 2.5"),
+        ("fuse:members=star-brief|ncc,inlier_radius=abc", "fuse: parameter inlier_radius must be a number or none"),
+        ("fuse:members=star-brief|ncc,share_xfeat=maybe", "fuse: parameter share_xfeat must be true or false"),
+        ("multi:inner=star-brief,k=abc", "multi: parameter k must be an integer, not 'abc'"),
+        ("multi:inner=star-brief,neighbour_weight=abc", "multi: parameter neighbour_weight must be a number, not 'abc'"),
+    ],
+)
+def test_a_fusions_bad_scalar_is_a_config_error_naming_it(spec, message):
+    """fuse's and multi's scalars are converted as every method's are: before, bin_width=abc and k=abc were ValueError
+    tracebacks, n_offsets=2.5 silently became 2 and inlier_radius=abc or share_xfeat=maybe were kept as text."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.methods.fusion import FusedAligner
+from tralign.methods.fusion import FusedAligner, _init_types
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
@@ -392,7 +392,8 @@ METHODS.register(
         multi_preset,
         doc=first_doc_line(multi_preset),
         defaults=signature_defaults(ExperienceAligner),
-        param_types={},  # values are passed as parsed (ExperienceAligner converts what it needs)
+        # the scalars converted as every method's are (k=abc was a ValueError traceback); inner (Any) passes as parsed
+        param_types=_init_types(ExperienceAligner),
         check=_inner_available,
         family="fusion",
     ),

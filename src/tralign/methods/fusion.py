@@ -427,6 +427,15 @@ MIMIC = "0|1|1"
 _CASCADE_FITTED_ON = {"members", "weights", "weighting", "normalise", "bin_width", "n_offsets", "vote_range", "inlier_radius"}
 
 
+def _init_types(cls: type) -> dict[str, Any]:
+    """The declared types of ``cls``'s constructor parameters."""
+    import typing
+
+    hints = typing.get_type_hints(cls.__init__)  # type: ignore[misc]
+    hints.pop("return", None)
+    return hints
+
+
 def _members_available(members: str) -> None:
     for spec in _split_list(members, "members"):
         METHODS.get(spec.split(":")[0]).available()
@@ -449,7 +458,9 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
         build,
         doc=doc,
         defaults={**(signature_defaults(FusedAligner) or {}), **defaults},
-        param_types={},  # values are passed as parsed (FusedAligner converts what it needs)
+        # the scalars converted as every method's are (bin_width=abc was a ValueError traceback, n_offsets=2.5 became 2);
+        # members, weights, cascade and mimic (Any) pass as parsed: FusedAligner reads their '|' lists itself
+        param_types={**_init_types(FusedAligner), "xfeat_runtime": str | None},
         check=lambda: _members_available(members),
         family="fusion",
     )
