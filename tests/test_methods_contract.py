@@ -170,3 +170,20 @@ def test_a_fusions_bad_scalar_is_a_config_error_naming_it(spec, message):
     with pytest.raises(ConfigError) as err:
         make_method(spec)
     assert message in str(err.value)
+
+
+@pytest.mark.parametrize("spec", ["xfeat", "xfeat-lighterglue"])
+def test_xfeat_finds_a_shift_in_an_image_below_its_stride(spec, texture):
+    """A 24 px high strip passes the API's 16 x 16 bound; at scale 1 XFeat got it as given, rounded its height down
+    to a multiple of 32 px and divided by the 0 it got (ZeroDivisionError from tralign.align). It is now enlarged
+    to 32 px a side, as at any other scale."""
+    import tralign
+
+    try:
+        tralign.get_method(spec)
+    except ImportError as err:
+        pytest.skip(f"{spec}: {err}")
+    for shift in (-20, 20):
+        map_img, live_img = shifted_pair(shift, width=640, base=texture)
+        estimate = tralign.align(map_img[100:124].copy(), live_img[100:124].copy(), method=spec)
+        assert estimate.shift == pytest.approx(shift, abs=2.0), f"{spec}: {estimate.shift} ({estimate.reason}) for {shift}"

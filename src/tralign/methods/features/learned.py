@@ -41,7 +41,7 @@ from tralign.types import Estimate
 
 def network_input(gray: np.ndarray, scale: float) -> np.ndarray:
     """The grey image at ``scale`` (INTER_AREA, at least 32 px a side): what the network sees."""
-    if scale == 1.0:
+    if scale == 1.0 and min(gray.shape[:2]) >= 32:  # also at scale 1: XFeat rounds a side down to 32s (0 px: ZeroDivision)
         return gray
     size = (max(32, round(gray.shape[1] * scale)), max(32, round(gray.shape[0] * scale)))
     return cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
