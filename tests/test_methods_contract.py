@@ -187,3 +187,17 @@ def test_xfeat_finds_a_shift_in_an_image_below_its_stride(spec, texture):
         map_img, live_img = shifted_pair(shift, width=640, base=texture)
         estimate = tralign.align(map_img[100:124].copy(), live_img[100:124].copy(), method=spec)
         assert estimate.shift == pytest.approx(shift, abs=2.0), f"{spec}: {estimate.shift} ({estimate.reason}) for {shift}"
+
+
+@pytest.mark.parametrize("spec", ["snn", "snn+lit", "snn+deglare:mask=true"])
+def test_a_siamese_method_on_a_portrait_image_is_no_estimate(spec):
+    """A 240 x 32 image (portrait: 12 px wide at the network's 96 px height) passes the API's bound; the small
+    backbone's convolutions raised a RuntimeError ("Kernel size can't be greater than actual input size") before
+    compare could say that no window fits. Now prepare skips the embedding and compare says it."""
+    import numpy as np
+
+    import tralign
+
+    img = np.random.default_rng(0).integers(0, 256, (240, 32), dtype=np.uint8)
+    estimate = tralign.align(img, img, method=spec)
+    assert estimate.shift is None and "too narrow" in estimate.reason

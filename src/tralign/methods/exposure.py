@@ -172,6 +172,8 @@ class LitSNNAligner(Aligner):
         import torch
 
         dense = self.inner.prepare(img)
+        if dense.feats is None:  # too narrow for a window: compare says so
+            return MaskedDense(dense, None)
         h, w = dense.feats.shape[-2:]
         exposure = cv2.resize(local_exposure(to_gray(img), self.sigma), (w, h), interpolation=cv2.INTER_AREA)
         return MaskedDense(dense, torch.from_numpy((exposure >= self.level).astype(np.float32)))

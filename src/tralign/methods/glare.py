@@ -272,6 +272,8 @@ class DeglareMaskedSNNAligner(LitSNNAligner):
 
         gated = self.params.gated(img)
         dense = self.inner.prepare(self.params.apply(img) if gated else img)
+        if dense.feats is None:  # too narrow for a window: compare says so
+            return MaskedDense(dense, None)
         h, w = dense.feats.shape[-2:]
         if not gated:
             return MaskedDense(dense, torch.ones((h, w), dtype=torch.float32))

@@ -121,7 +121,7 @@ class _Slide:
 
 @dataclass
 class _Dense:
-    feats: Any  # torch tensor (1, C, h, w)
+    feats: Any  # torch tensor (1, C, h, w); None when the image is too narrow for a window
     input_width: int
     scale: float  # backbone-input px per image px
     shape: tuple[int, int]
@@ -233,6 +233,10 @@ class SNNAligner(Aligner):
             # crops are standardised with the whole (resized) image's statistics, as in dense
             return _Slide(gray, image_stats(self.model.resize(gray)))
         x, scale = self.model.preprocess(gray)
+        if x.shape[-1] < self.model.window + 2 * self.model.stride:
+            # no window fits: compare says so (map_window_start) before it reads the features, and the small
+            # backbone's convolutions fail on an input this narrow (under 40 px: a RuntimeError from torch)
+            return _Dense(None, x.shape[-1], scale, gray.shape)
         if self.runtime == "onnx":
             feats = torch.from_numpy(self._onnx_session().run(None, {"image": x.numpy()})[0])
         else:
