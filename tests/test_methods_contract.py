@@ -201,3 +201,25 @@ def test_a_siamese_method_on_a_portrait_image_is_no_estimate(spec):
     img = np.random.default_rng(0).integers(0, 256, (240, 32), dtype=np.uint8)
     estimate = tralign.align(img, img, method=spec)
     assert estimate.shift is None and "too narrow" in estimate.reason
+
+
+@pytest.mark.parametrize("spec", ["ncc", "phase-correlation", "snn", "snn-slide", "snn+lit", "snn-xfeat", "fuse"])
+@pytest.mark.parametrize("level", [0, 128, 255])
+def test_a_featureless_pair_is_no_estimate(spec, level):
+    """Two images of one grey level (a lens cap, a blank or saturated frame) hold no shift. Before: ncc answered
+    -x0 (the range's end) at score 1, phase-correlation 0 px at confidence 0.94 (grey) or half the width (black),
+    snn -200 px at confidence 0.99, and fuse its Siamese member's guess; every feature method already said none."""
+    import numpy as np
+
+    import tralign
+
+    try:
+        tralign.get_method(spec)
+    except ImportError as err:
+        pytest.skip(f"{spec}: {err}")
+    img = np.full((240, 320), level, np.uint8)
+    estimate = tralign.align(img, img, method=spec)
+    assert estimate.shift is None, f"{spec}: {estimate.shift} at confidence {estimate.confidence} on grey {level}"
+    # one featureless side is enough: the other's texture has nothing to be found in
+    textured = np.random.default_rng(0).integers(0, 256, img.shape, dtype=np.uint8)
+    assert tralign.align(textured, img, method=spec).shift is None

@@ -11,6 +11,16 @@ if TYPE_CHECKING:
     import numpy as np
 
 
+#: the reason of the "no estimate" of a method that measured nothing on an image of a single grey level
+FEATURELESS = "featureless image (a single grey level): no shift to measure"
+
+
+def featureless(img: np.ndarray) -> bool:
+    """Whether ``img`` has a single grey level (a lens cap, a blank or saturated frame): a correlation of such an
+    image has no peak, and its arg-max (an end of the search range, or 0) is no answer."""
+    return bool(img.size == 0 or img.min() == img.max())
+
+
 class Aligner(ABC):
     """Estimates the horizontal shift between a map image and a live image.
 

@@ -185,6 +185,10 @@ class LitSNNAligner(Aligner):
 
         if map_prep.shape != live_prep.shape:
             return Estimate.none(f"image sizes differ: {map_prep.shape} vs {live_prep.shape}")
+        if map_prep.dense.flat or live_prep.dense.flat:
+            from tralign.methods.base import FEATURELESS
+
+            return Estimate.none(FEATURELESS)
 
         def correlate(first: MaskedDense, second: MaskedDense) -> Any:
             f, s = first.dense, second.dense

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError
+from tralign.images import to_gray
+from tralign.methods.base import featureless
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -67,7 +69,8 @@ class SharedXFeat:
             prepared[self.source] = members[self.source].prepare(images[self.source])
         for i in wanted:
             if i in self.takers and "feats" in box:
-                prepared[i] = members[i].prepare_from_xfeat(images[i].shape[:2], box["feats"], box["input_hw"])
+                flat = featureless(to_gray(images[i]))
+                prepared[i] = members[i].prepare_from_xfeat(images[i].shape[:2], box["feats"], box["input_hw"], flat)
             elif i != self.source:
                 prepared[i] = members[i].prepare(images[i])
         return prepared

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods import METHODS
-from tralign.methods.base import Aligner
+from tralign.methods.base import FEATURELESS, Aligner, featureless
 from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
@@ -57,6 +57,8 @@ class CentreStripNCC(Aligner):
         strip = map_img[margin : h - margin, x0 : x0 + sw]
         if live_img.shape[0] < strip.shape[0] or live_img.shape[1] < strip.shape[1]:
             return Estimate.none("live image smaller than the map strip")
+        if featureless(strip) or featureless(live_img):  # TM_CCOEFF_NORMED is then 1 everywhere: shift -x0, score 1
+            return Estimate.none(FEATURELESS)
         import cv2  # on use: the registry imports this module to list the methods
 
         result = cv2.matchTemplate(live_img, strip, cv2.TM_CCOEFF_NORMED)

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 from tralign.images import to_gray
 from tralign.methods import METHODS
-from tralign.methods.base import Aligner
+from tralign.methods.base import FEATURELESS, Aligner, featureless
 from tralign.methods.preset import Preset
 from tralign.types import Estimate
 
@@ -41,6 +41,8 @@ class PhaseCorrelation(Aligner):
 
         if map_img.shape != live_img.shape:
             return Estimate.none(f"image sizes differ: {map_img.shape} vs {live_img.shape}")
+        if featureless(map_img) or featureless(live_img):  # black: half the width at response 0; grey: 0 at 0.94
+            return Estimate.none(FEATURELESS)
         if self.window:
             # Windowed here, not by phaseCorrelate's own window argument: OpenCV multiplies
             # its inputs by the window in place, and they are images shared between pairs.

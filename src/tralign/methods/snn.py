@@ -26,7 +26,7 @@ from tralign.errors import ConfigError, DataError
 from tralign.files import read_json
 from tralign.images import to_gray
 from tralign.methods import METHODS
-from tralign.methods.base import Aligner
+from tralign.methods.base import FEATURELESS, Aligner, featureless
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.types import Estimate
 
@@ -113,6 +113,7 @@ def check_snn_numbers(offset_size: Any, min_similarity: Any, sigma: Any, tophat_
 class _Slide:
     gray: np.ndarray
     stats: tuple[float, float]
+    flat: bool = False  # a single grey level (tralign.methods.base.featureless)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -125,6 +126,7 @@ class _Dense:
     input_width: int
     scale: float  # backbone-input px per image px
     shape: tuple[int, int]
+    flat: bool = False  # a single grey level (tralign.methods.base.featureless)
 
 
 class SNNAligner(Aligner):
@@ -231,7 +233,7 @@ class SNNAligner(Aligner):
             from tralign.nn.model import image_stats
 
             # crops are standardised with the whole (resized) image's statistics, as in dense
-            return _Slide(gray, image_stats(self.model.resize(gray)))
+            return _Slide(gray, image_stats(self.model.resize(gray)), featureless(gray))
         x, scale = self.model.preprocess(gray)
         if x.shape[-1] < self.model.window + 2 * self.model.stride:
             # no window fits: compare says so (map_window_start) before it reads the features, and the small
@@ -242,7 +244,7 @@ class SNNAligner(Aligner):
         else:
             with torch.inference_mode():
                 feats = self.model.embed(x)
-        return _Dense(feats, x.shape[-1], scale, gray.shape)
+        return _Dense(feats, x.shape[-1], scale, gray.shape, featureless(gray))
 
     def takes_xfeat_features(self) -> bool:
         """Whether :meth:`prepare_from_xfeat` applies: dense, torch, on XFeat's frozen backbone."""
@@ -250,16 +252,16 @@ class SNNAligner(Aligner):
 
         return self.variant == "dense" and self.runtime == "torch" and isinstance(self.model.backbone, XFeatBackbone)
 
-    def prepare_from_xfeat(self, shape: tuple[int, int], feats: Any, input_hw: tuple[int, int]) -> _Dense:
+    def prepare_from_xfeat(self, shape: tuple[int, int], feats: Any, input_hw: tuple[int, int], flat: bool = False) -> _Dense:
         """The dense preparation from XFeat's features of another member's forward pass
         (``tralign.methods.fuse_stages.SharedXFeat``): ``feats`` are XFeat's dense features of an
-        ``input_hw`` input made from the whole image of ``shape``."""
+        ``input_hw`` input made from the whole image of ``shape``; ``flat``: that image has a single grey level."""
         import torch
         import torch.nn.functional as F
 
         with torch.inference_mode():
             embedded = F.normalize(self.model.backbone.project(feats), dim=1, eps=1e-6)  # as SiameseModel.embed
-        return _Dense(embedded, int(input_hw[1]), input_hw[1] / shape[1], (int(shape[0]), int(shape[1])))
+        return _Dense(embedded, int(input_hw[1]), input_hw[1] / shape[1], (int(shape[0]), int(shape[1])), flat)
 
     def _onnx_session(self) -> Any:
         if self._onnx is None:
@@ -273,6 +275,8 @@ class SNNAligner(Aligner):
         map_shape = map_prep.shape
         if map_shape != live_prep.shape:
             return Estimate.none(f"image sizes differ: {map_shape} vs {live_prep.shape}")
+        if map_prep.flat or live_prep.flat:  # its curve still has a maximum: an end of the range at similarity 0.99
+            return Estimate.none(FEATURELESS)
         try:
             shifts, sim = (
                 self._dense_curve(map_prep, live_prep) if self.variant == "dense" else self._slide_curve(map_prep, live_prep)
