@@ -223,3 +223,20 @@ def test_a_featureless_pair_is_no_estimate(spec, level):
     # one featureless side is enough: the other's texture has nothing to be found in
     textured = np.random.default_rng(0).integers(0, 256, img.shape, dtype=np.uint8)
     assert tralign.align(textured, img, method=spec).shift is None
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "sift:n_features=800,n_features=500",
+        "star-brief+abstain:min_confidence=0.5,min_confidence=0.9",
+        "sift: ratio=0.8 ,ratio =0.7",
+    ],
+)
+def test_a_parameter_given_twice_is_a_config_error(spec):
+    """Before, the last value silently won (a user's first n_features was ignored)."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="given twice"):
+        make_method(spec)

@@ -51,7 +51,10 @@ def parse_params(text: str) -> dict[str, Any]:
         if "=" not in item:
             raise ConfigError(f"parameter {item!r} is not key=value")
         key, value = item.split("=", 1)
-        params[key.strip()] = parse_value(value)
+        key = key.strip()
+        if key in params:  # the last one silently won: sift:n_features=800,...,n_features=500 ran with 500
+            raise ConfigError(f"parameter {key!r} is given twice in {text.strip()!r}")
+        params[key] = parse_value(value)
     return params
 
 
