@@ -240,3 +240,14 @@ def test_a_parameter_given_twice_is_a_config_error(spec):
 
     with pytest.raises(ConfigError, match="given twice"):
         make_method(spec)
+
+
+def test_multis_inner_parameters_written_as_documented():
+    """docs/experiences.md: the inner method's parameters with ';' (``inner=sift;n_features=800``). It was read as
+    the method name 'sift,n_features=800' ("unknown method"); ``inner=sift:n_features=800;ratio=0.8`` worked."""
+    from tralign.methods import make_method
+
+    for spec in ("multi:inner=star-brief;n_features=800;ratio=0.8", "multi:inner=star-brief:n_features=800;ratio=0.8"):
+        inner = make_method(spec).inner.config()
+        assert (inner["n_features"], inner["ratio"]) == (800, 0.8), spec
+    assert make_method("multi:inner=star-brief;n_features=800&abstain").inner_spec == "star-brief:n_features=800+abstain"

@@ -332,7 +332,7 @@ def _build_inner(spec: str) -> tuple[str, Aligner]:
     """The inner method of a ``multi:inner=SPEC`` spec, whose own parameters are written with
     ``;`` (the outer spec splits on ``,``): ``inner=sift;n_features=800``, and its modifiers with
     ``&`` (the outer spec splits on ``+``): ``inner=grief-xfeat&lit``, as a fusion's members are. A
-    fusion's members already use ``;`` for theirs (``inner=fuse:members=sift;n_features=800|ncc``),
+    fusion's members already use ``;`` for theirs (``inner=fuse:members=sift:n_features=800;ratio=0.8|ncc``),
     so the spec is tried as written first."""
     from tralign.methods import make_method
 
@@ -343,6 +343,9 @@ def _build_inner(spec: str) -> tuple[str, Aligner]:
         if ";" not in spec:
             raise
         spec = spec.replace(";", ",")
+        head, plus, rest = spec.partition("+")
+        if ":" not in head:  # inner=sift;n_features=800: the first ';' opens the parameters (else 'sift,n_...' was a name)
+            spec = head.replace(",", ":", 1) + plus + rest
         return spec, make_method(spec)
 
 
