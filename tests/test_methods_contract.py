@@ -112,3 +112,142 @@ def test_every_modifier_on_every_family_keeps_the_sign_convention(modifier, inne
         assert estimate.shift is not None, f"{spec}: no estimate ({estimate.reason})"
         tolerance = getattr(METHODS.get(inner), "shift_tolerance_px", 2.0)
         assert estimate.shift == pytest.approx(shift, abs=tolerance), f"{spec}: {estimate.shift} for {shift}"
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("star-brief+abstain:min_confidence=abc", "+abstain: parameter min_confidence must be a number, not 'abc'"),
+        ("star-brief+sky:threshold=abc", "+sky: parameter threshold must be a number, not 'abc'"),
+        ("star-brief+selsearch:cache=maybe", "+selsearch: parameter cache must be true or false, not 'maybe'"),
+        ("star-brief+selsearch:max_boxes=2.5", "+selsearch: parameter max_boxes must be an integer or none"),
+        ("star-brief+lit:level=abc", "+lit: parameter level must be a number, not 'abc'"),
+        ("star-brief+deglare:mask=maybe", "+deglare: parameter mask must be true or false, not 'maybe'"),
+        ("star-brief+mimic:sat=abc", "+mimic: parameter sat must be an integer, not 'abc'"),
+    ],
+)
+def test_a_modifiers_bad_value_is_a_config_error_naming_it(spec, message):
+    """A modifier's values are converted to its declared types, as a method's are: before, ``min_confidence=abc``
+    reached float() (a ValueError traceback), ``cache=maybe`` was kept as a truthy string and ``level=abc`` said
+    "'<=' not supported between instances of 'int' and 'str'"."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)
+
+
+def test_a_modifiers_spec_values_take_its_declared_types():
+    """``+sky:t_min=5`` is the default's 5.0, so the two record the same configuration (run metadata, caches)."""
+    import json
+
+    from tralign.methods import make_method
+
+    sky = make_method("star-brief+sky:threshold=1,work_width=none")
+    assert sky.threshold == 1.0 and sky.map_config["work_width"] is None
+    same = [json.dumps(make_method(spec).config(), sort_keys=True) for spec in ("star-brief+sky:t_min=5", "star-brief+sky")]
+    assert same[0] == same[1]
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("fuse:members=star-brief|ncc,bin_width=abc", "fuse: parameter bin_width must be a number or none, not 'abc'"),
+        ("fuse:members=star-brief|ncc,n_offsets=2.5", "fuse: parameter n_offsets must be an integer or none, not 2.5"),
+        ("fuse:members=star-brief|ncc,inlier_radius=abc", "fuse: parameter inlier_radius must be a number or none"),
+        ("fuse:members=star-brief|ncc,share_xfeat=maybe", "fuse: parameter share_xfeat must be true or false"),
+        ("multi:inner=star-brief,k=abc", "multi: parameter k must be an integer, not 'abc'"),
+        ("multi:inner=star-brief,neighbour_weight=abc", "multi: parameter neighbour_weight must be a number, not 'abc'"),
+    ],
+)
+def test_a_fusions_bad_scalar_is_a_config_error_naming_it(spec, message):
+    """fuse's and multi's scalars are converted as every method's are: before, bin_width=abc and k=abc were ValueError
+    tracebacks, n_offsets=2.5 silently became 2 and inlier_radius=abc or share_xfeat=maybe were kept as text."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)
+
+
+@pytest.mark.parametrize("spec", ["xfeat", "xfeat-lighterglue"])
+def test_xfeat_finds_a_shift_in_an_image_below_its_stride(spec, texture):
+    """A 24 px high strip passes the API's 16 x 16 bound; at scale 1 XFeat got it as given, rounded its height down
+    to a multiple of 32 px and divided by the 0 it got (ZeroDivisionError from tralign.align). It is now enlarged
+    to 32 px a side, as at any other scale."""
+    import tralign
+
+    try:
+        tralign.get_method(spec)
+    except ImportError as err:
+        pytest.skip(f"{spec}: {err}")
+    for shift in (-20, 20):
+        map_img, live_img = shifted_pair(shift, width=640, base=texture)
+        estimate = tralign.align(map_img[100:124].copy(), live_img[100:124].copy(), method=spec)
+        assert estimate.shift == pytest.approx(shift, abs=2.0), f"{spec}: {estimate.shift} ({estimate.reason}) for {shift}"
+
+
+@pytest.mark.parametrize("spec", ["snn", "snn+lit", "snn+deglare:mask=true"])
+def test_a_siamese_method_on_a_portrait_image_is_no_estimate(spec):
+    """A 240 x 32 image (portrait: 12 px wide at the network's 96 px height) passes the API's bound; the small
+    backbone's convolutions raised a RuntimeError ("Kernel size can't be greater than actual input size") before
+    compare could say that no window fits. Now prepare skips the embedding and compare says it."""
+    import numpy as np
+
+    import tralign
+
+    img = np.random.default_rng(0).integers(0, 256, (240, 32), dtype=np.uint8)
+    estimate = tralign.align(img, img, method=spec)
+    assert estimate.shift is None and "too narrow" in estimate.reason
+
+
+@pytest.mark.parametrize("spec", ["ncc", "phase-correlation", "snn", "snn-slide", "snn+lit", "snn-xfeat", "fuse"])
+@pytest.mark.parametrize("level", [0, 128, 255])
+def test_a_featureless_pair_is_no_estimate(spec, level):
+    """Two images of one grey level (a lens cap, a blank or saturated frame) hold no shift. Before: ncc answered
+    -x0 (the range's end) at score 1, phase-correlation 0 px at confidence 0.94 (grey) or half the width (black),
+    snn -200 px at confidence 0.99, and fuse its Siamese member's guess; every feature method already said none."""
+    import numpy as np
+
+    import tralign
+
+    try:
+        tralign.get_method(spec)
+    except ImportError as err:
+        pytest.skip(f"{spec}: {err}")
+    img = np.full((240, 320), level, np.uint8)
+    estimate = tralign.align(img, img, method=spec)
+    assert estimate.shift is None, f"{spec}: {estimate.shift} at confidence {estimate.confidence} on grey {level}"
+    # one featureless side is enough: the other's texture has nothing to be found in
+    textured = np.random.default_rng(0).integers(0, 256, img.shape, dtype=np.uint8)
+    assert tralign.align(textured, img, method=spec).shift is None
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "sift:n_features=800,n_features=500",
+        "star-brief+abstain:min_confidence=0.5,min_confidence=0.9",
+        "sift: ratio=0.8 ,ratio =0.7",
+    ],
+)
+def test_a_parameter_given_twice_is_a_config_error(spec):
+    """Before, the last value silently won (a user's first n_features was ignored)."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="given twice"):
+        make_method(spec)
+
+
+def test_multis_inner_parameters_written_as_documented():
+    """docs/experiences.md: the inner method's parameters with ';' (``inner=sift;n_features=800``). It was read as
+    the method name 'sift,n_features=800' ("unknown method"); ``inner=sift:n_features=800;ratio=0.8`` worked."""
+    from tralign.methods import make_method
+
+    for spec in ("multi:inner=star-brief;n_features=800;ratio=0.8", "multi:inner=star-brief:n_features=800;ratio=0.8"):
+        inner = make_method(spec).inner.config()
+        assert (inner["n_features"], inner["ratio"]) == (800, 0.8), spec
+    assert make_method("multi:inner=star-brief;n_features=800&abstain").inner_spec == "star-brief:n_features=800+abstain"

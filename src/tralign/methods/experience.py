@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.methods.fusion import FusedAligner
+from tralign.methods.fusion import FusedAligner, _init_types
 from tralign.methods.preset import Preset, signature_defaults
 from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
@@ -332,7 +332,7 @@ def _build_inner(spec: str) -> tuple[str, Aligner]:
     """The inner method of a ``multi:inner=SPEC`` spec, whose own parameters are written with
     ``;`` (the outer spec splits on ``,``): ``inner=sift;n_features=800``, and its modifiers with
     ``&`` (the outer spec splits on ``+``): ``inner=grief-xfeat&lit``, as a fusion's members are. A
-    fusion's members already use ``;`` for theirs (``inner=fuse:members=sift;n_features=800|ncc``),
+    fusion's members already use ``;`` for theirs (``inner=fuse:members=sift:n_features=800;ratio=0.8|ncc``),
     so the spec is tried as written first."""
     from tralign.methods import make_method
 
@@ -343,6 +343,9 @@ def _build_inner(spec: str) -> tuple[str, Aligner]:
         if ";" not in spec:
             raise
         spec = spec.replace(";", ",")
+        head, plus, rest = spec.partition("+")
+        if ":" not in head:  # inner=sift;n_features=800: the first ';' opens the parameters (else 'sift,n_...' was a name)
+            spec = head.replace(",", ":", 1) + plus + rest
         return spec, make_method(spec)
 
 
@@ -392,7 +395,8 @@ METHODS.register(
         multi_preset,
         doc=first_doc_line(multi_preset),
         defaults=signature_defaults(ExperienceAligner),
-        param_types={},  # values are passed as parsed (ExperienceAligner converts what it needs)
+        # the scalars converted as every method's are (k=abc was a ValueError traceback); inner (Any) passes as parsed
+        param_types=_init_types(ExperienceAligner),
         check=_inner_available,
         family="fusion",
     ),

@@ -172,6 +172,8 @@ class LitSNNAligner(Aligner):
         import torch
 
         dense = self.inner.prepare(img)
+        if dense.feats is None:  # too narrow for a window: compare says so
+            return MaskedDense(dense, None)
         h, w = dense.feats.shape[-2:]
         exposure = cv2.resize(local_exposure(to_gray(img), self.sigma), (w, h), interpolation=cv2.INTER_AREA)
         return MaskedDense(dense, torch.from_numpy((exposure >= self.level).astype(np.float32)))
@@ -183,6 +185,10 @@ class LitSNNAligner(Aligner):
 
         if map_prep.shape != live_prep.shape:
             return Estimate.none(f"image sizes differ: {map_prep.shape} vs {live_prep.shape}")
+        if map_prep.dense.flat or live_prep.dense.flat:
+            from tralign.methods.base import FEATURELESS
+
+            return Estimate.none(FEATURELESS)
 
         def correlate(first: MaskedDense, second: MaskedDense) -> Any:
             f, s = first.dense, second.dense
