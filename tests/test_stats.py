@@ -328,3 +328,18 @@ def test_select_best_default_counts_missing_estimates():
     assert stats.select_best(frame, ["A", "B"]) == {"d": "A"}
     rows = stats.compare_methods(frame, ["A", "B"], ["A", "B"])
     assert [(r.baseline, r.method) for r in rows] == [("A", "B")]
+
+
+def test_an_interval_over_too_few_clusters_gives_no_verdict():
+    # B better by 3 px on every pair; with 5 places a percentile interval excludes 0 whenever the 5
+    # move one way, which happens by chance 0.5**5 = 3 % of the time on a side (> 2.5 %): no verdict
+    e_a = [10.0 + i for i in range(25)]
+    e_b = [e - 3.0 for e in e_a]
+    frame = two_methods(e_a, e_b, position=[i % 5 for i in range(25)])
+    (five,) = stats.compare_methods(frame, ["A"], ["B"], n_resamples=299)
+    assert five.ci_clusters == "5 places" and five.median_diff_hi < 0
+    assert five.verdict == "no verdict: 5 places are too few for a 95% interval"
+    frame = two_methods(e_a, e_b, position=[i % 6 for i in range(25)])
+    (six,) = stats.compare_methods(frame, ["A"], ["B"], n_resamples=299)
+    assert six.ci_clusters == "6 places" and six.verdict == "B: smaller errors"
+    assert stats.too_few_clusters(5) and not stats.too_few_clusters(6) and stats.too_few_clusters(6, 0.99)

@@ -19,6 +19,7 @@ import pandas as pd
 from tralign.evaluation.protocol import SINGLE_TRACK, track_of
 
 NO_DIFFERENCE = "no difference beyond noise"
+NO_VERDICT = "no verdict:"  # the start of the verdict of an interval over too few clusters
 
 
 def _and(items: Sequence[str]) -> str:
@@ -61,13 +62,17 @@ def _tests_sentences(rows: Sequence[Any]) -> list[str]:
     out = []
     for baseline in dict.fromkeys(r.baseline for r in rows):
         mine = [r for r in rows if r.baseline == baseline and r.method != baseline]
-        differ = [r for r in mine if r.verdict not in ("", NO_DIFFERENCE)]
+        undecided = [r for r in mine if r.verdict.startswith(NO_VERDICT)]
+        differ = [r for r in mine if r.verdict not in ("", NO_DIFFERENCE) and r not in undecided]
         same = [r.method for r in mine if r.verdict == NO_DIFFERENCE]
         if differ:
             how = "; ".join(f"{r.method} has {_and(r.verdict.split(': ', 1)[-1].split(', '))}" for r in differ)
             out.append(f"Paired tests against {baseline}, beyond noise: {how}.")
         if same:
             out.append(f"{_and(same)} cannot be told apart from {baseline} beyond noise (paired tests).")
+        if undecided:
+            why = undecided[0].verdict.removeprefix(NO_VERDICT).strip()
+            out.append(f"No verdict for {_and([r.method for r in undecided])} against {baseline}: {why}.")
     return out
 
 

@@ -236,8 +236,10 @@ def paired_note(alternative: str, alpha: float, how: str = "") -> str:
         f"grouping: 'all pairs', 'by condition', ...), raw p shown beside it; a test whose smallest possible p at its n "
         f"exceeds alpha = {alpha:g} is marked and left out of its family. Δ fail % = method − baseline on the pairs "
         "both attempted (missing estimates are failures). The verdict claims a difference only where a paired "
-        "bootstrap interval excludes 0. Rank-biserial r < 0: the method's errors are smaller; the t-test is run "
-        "only where the differences look normal."
+        "bootstrap interval excludes 0, and gives none where it resampled too few clusters for that to mean anything "
+        "(fewer than 6 at 95 %: all of 5 moving one way happens by chance 3 % of the time on each side). "
+        "Rank-biserial r < 0: the method's errors are smaller; the t-test is run only where the differences look "
+        "normal."
     )
 
 

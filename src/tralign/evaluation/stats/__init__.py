@@ -39,6 +39,7 @@ from tralign.evaluation.stats.paired import (
     paired_test,
     rank_biserial,
     select_best,
+    too_few_clusters,
 )
 from tralign.evaluation.stats.shape import (
     KURTOSIS_NORMAL,
@@ -80,4 +81,5 @@ __all__ = [
     "sequence_kpis",
     "thesis_table",
     "threshold_curve",
+    "too_few_clusters",
 ]

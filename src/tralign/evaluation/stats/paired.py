@@ -188,7 +188,20 @@ def adjust_families(rows: Sequence[PairedResult], alpha: float = 0.05) -> None:
             row.p_holm = adj
 
 
-def _verdict(row: PairedResult) -> str:
+def too_few_clusters(n_clusters: int, confidence: float = 0.95) -> bool:
+    """Whether an interval resampled over ``n_clusters`` clusters is too coarse for a verdict at
+    ``confidence``: a percentile interval excludes 0 whenever every cluster moves the same way,
+    which under no difference happens by chance with probability ``0.5**n`` on each side; above
+    the interval's own one-sided level ``(1 - confidence) / 2`` the interval cannot be trusted to
+    exclude 0 for a reason (5 clusters: 0.031 > 0.025; 6 clusters: 0.016)."""
+    return n_clusters < 1 or 0.5**n_clusters > (1 - confidence) / 2
+
+
+def _verdict(row: PairedResult, n_clusters: int | None = None, confidence: float = 0.95) -> str:
+    if n_clusters is not None and too_few_clusters(n_clusters, confidence):
+        # the cluster-level analogue of "cannot reach alpha" for the signed-rank test
+        unit = row.ci_clusters.split(" ", 1)[-1] if row.ci_clusters else "clusters"
+        return f"no verdict: {n_clusters} {unit} are too few for a {confidence:.0%} interval"
     said = []
     if row.fail_diff_hi is not None and row.fail_diff_hi < 0:
         said.append("fewer failures")
@@ -279,7 +292,7 @@ def compare_pair(
             row.median_diff_lo, row.median_diff_hi = d_ci.low, d_ci.high
             n_clusters = len(sub) if labels is None else len(pd.unique(labels))
             row.ci_clusters = f"{n_clusters} {name.split(' ')[0]}"
-            row.verdict = _verdict(row)
+            row.verdict = _verdict(row, n_clusters, confidence)
             out.append(row)
     return out
 
