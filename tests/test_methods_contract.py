@@ -251,3 +251,14 @@ def test_multis_inner_parameters_written_as_documented():
         inner = make_method(spec).inner.config()
         assert (inner["n_features"], inner["ratio"]) == (800, 0.8), spec
     assert make_method("multi:inner=star-brief;n_features=800&abstain").inner_spec == "star-brief:n_features=800+abstain"
+
+
+def test_a_methods_own_range_check_names_the_spec():
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    # with several -m, "n_features must be >= 1" alone does not say which method is wrong
+    with pytest.raises(ConfigError, match=r"^sift:n_features=0: n_features must be >= 1"):
+        make_method("sift:n_features=0")
+    with pytest.raises(ConfigError, match=r"^fuse:members=sift:n_features=0\|orb: sift:n_features=0: "):
+        make_method("fuse:members=sift:n_features=0|orb")

@@ -131,8 +131,19 @@ def make_method(spec: str) -> Aligner:
     """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``.
 
     Parameter values are converted to the types the method declares (``n_features=1e3`` is
-    the integer 1000); a value that does not fit is a ConfigError naming the parameter.
+    the integer 1000); a value that does not fit is a ConfigError naming the parameter. Every
+    ConfigError names the spec, so that with several ``-m`` the user knows which one is wrong.
     """
+    try:
+        return _make_method(spec)
+    except ConfigError as err:
+        message = str(err)
+        if spec in message or message.startswith(spec.split(":", 1)[0].split("+", 1)[0]):
+            raise
+        raise ConfigError(f"{spec}: {message}") from err
+
+
+def _make_method(spec: str) -> Aligner:
     parts = spec.split("+")
     check_modifier_count(spec, len(parts) - 1)
     name, params = _split_part(parts[0])
