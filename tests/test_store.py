@@ -115,3 +115,39 @@ def test_a_damaged_part_is_named(tmp_path):
     (store.parts_dir / "part-1-x.parquet").write_bytes(b"not parquet")
     with pytest.raises(TralignError, match=r"part-1-x.parquet: unreadable result part"):
         store.read()
+
+
+@pytest.mark.parametrize(
+    "name, content",
+    [("lock", "my notes\n"), ("meta.json", '{"title": "my notes"}'), ("experiment.yaml", "mine: 1\n"), ("inputs.parquet", "x")],
+)
+def test_a_folder_holding_a_users_file_under_a_run_files_name_is_refused_untouched(tmp_path, name, content):
+    (tmp_path / name).write_text(content)
+    with pytest.raises(TralignError, match=rf"holds {name} that is not a tralign run's"):
+        with RunStore(tmp_path).locked():
+            pass
+    assert (tmp_path / name).read_text() == content and not (tmp_path / "results").exists()
+
+
+def test_a_lock_that_links_elsewhere_is_refused_and_its_target_kept(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "lock").symlink_to(target)
+    with pytest.raises(TralignError, match="holds lock that is not"):
+        with RunStore(tmp_path / "run").locked():
+            pass
+    assert target.read_text() == "keep me"
+
+
+def test_a_run_folder_is_still_resumed_and_only_tralign_temporaries_are_removed(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"s": _record()}, {}, _inv("one"))
+    store.append([_row("a", 1.0)])
+    (tmp_path / "lock").write_text("12345\n")  # a killed writer's pid
+    (tmp_path / "results").joinpath(".notes.tmp").write_text("mine")
+    (tmp_path / "results").joinpath(".part-1-2-abc.parquet.x1y2.tmp").write_bytes(b"half")
+    with store.locked():
+        pass
+    assert sorted(p.name for p in (tmp_path / "results").iterdir() if p.name.startswith(".")) == [".notes.tmp"]
+    assert len(store.read()) == 1

@@ -29,10 +29,10 @@ import pandas as pd
 from tralign.datasets import Dataset
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.rows import ResultRow
-from tralign.evaluation.store import FINISHED, write_atomically
+from tralign.evaluation.store import FINISHED, INPUTS_NAME, write_atomically
 from tralign.types import ImageRef, Pair
 
-INPUTS_FILE = "inputs.parquet"
+INPUTS_FILE = INPUTS_NAME
 _COLUMNS = ["dataset", "pair_id", "labels", "map_sha", "live_sha"]
 
 

@@ -20,6 +20,8 @@ import contextlib
 import fcntl
 import json
 import os
+import re
+import stat
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -42,6 +44,10 @@ CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
 #: statuses of a finished pair; "error" (bad input) is retried by the next run
 FINISHED = ("ok", "no-estimate")
 
+
+#: files beside meta.json that a run writes (the inputs record: tralign.evaluation.inputs)
+INPUTS_NAME = "inputs.parquet"
+EXPERIMENT_NAME = "experiment.yaml"
 
 # Lock files this process holds. A forked pool worker inherits them; closing its copies keeps
 # the lock the driver's alone (closing one copy of an flock'ed descriptor does not unlock it).
@@ -78,8 +84,10 @@ class RunStore:
         stale lock behind; the pid in the file is only there for the message.
         """
         self._ensure_dir()
+        self._check_not_foreign()
         try:
-            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            # O_NOFOLLOW: a ``lock`` that is a link is refused above; this closes the race too
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
         except OSError as err:  # read-only folder: say so before any pair is computed
             raise TralignError(f"{self.dir}: cannot write results here ({err.strerror or err})") from None
         try:
@@ -101,6 +109,41 @@ class RunStore:
             _HELD_LOCKS.discard(fd)
             os.close(fd)
 
+    def _check_not_foreign(self) -> None:
+        """A TralignError naming the files when ``--out`` is a folder that holds, under the names
+        a run writes (``lock``, ``meta.json``, ``inputs.parquet``, ``experiment.yaml``), files
+        that are not a run's: a writer truncates ``lock`` and replaces the others, and a user's
+        own ``meta.json`` or ``experiment.yaml`` in a folder named by mistake must not be lost."""
+        foreign = []
+        try:
+            info = os.lstat(self.lock_path)
+        except FileNotFoundError:
+            pass
+        except OSError as err:
+            raise TralignError(f"{self.lock_path}: cannot use as a run folder's lock ({err.strerror or err})") from None
+        else:
+            # a run's lock is empty or holds its writer's pid
+            if not stat.S_ISREG(info.st_mode) or not re.fullmatch(rb"\d*\s*", _head(self.lock_path)):
+                foreign.append(self.lock_path.name)
+        if not self._is_run_meta():
+            foreign += [n for n in (self.meta_path.name, INPUTS_NAME, EXPERIMENT_NAME) if os.path.lexists(self.dir / n)]
+        if foreign:
+            raise TralignError(
+                f"{self.dir}: holds {', '.join(foreign)} that {'are' if len(foreign) > 1 else 'is'} not a tralign run's, "
+                "which a run would overwrite; name a new or empty --out folder, or move them away"
+            )
+
+    def _is_run_meta(self) -> bool:
+        """Whether ``meta.json`` is a run's (an object with its ``invocations`` list); a
+        missing one is not, an unreadable one is left to :meth:`read_meta` to name."""
+        if not self.meta_path.is_file():
+            return False
+        try:
+            meta = json.loads(self.meta_path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+            return True
+        return not isinstance(meta, dict) or isinstance(meta.get("invocations"), list)
+
     def _write_pid(self, fd: int) -> None:
         """The holder's pid in the lock file, for the message of a second writer; a full disk
         says so with the lock file's path (``os.pwrite`` names no file)."""
@@ -113,7 +156,10 @@ class RunStore:
     def _remove_partial_writes(self) -> None:
         """Temporary files left by a writer killed mid-write (kill -9 runs no clean-up). Only
         called holding the lock, so no live writer owns them."""
-        for tmp in list(self.parts_dir.glob(".*.tmp")) if self.parts_dir.is_dir() else []:
+        # only the names of tralign's temporary files (atomic_write's, check_writable's probe):
+        # another ``.*.tmp`` in results/ may be anyone's
+        found = [*self.parts_dir.glob(".part-*.tmp"), *self.parts_dir.glob(".probe-*.tmp")] if self.parts_dir.is_dir() else []
+        for tmp in found:
             with contextlib.suppress(OSError):
                 tmp.unlink()
 
@@ -321,7 +367,7 @@ class RunWriter:
         if experiment is not None:
             methods = folder_methods(self.store.read_meta())
             methods += [m for m in experiment["methods"] if m not in methods]
-            self.store.write_text("experiment.yaml", yaml.safe_dump({**experiment, "methods": methods}, sort_keys=False))
+            self.store.write_text(EXPERIMENT_NAME, yaml.safe_dump({**experiment, "methods": methods}, sort_keys=False))
 
 
 def load_results(run_dir: str | Path) -> pd.DataFrame:
@@ -330,6 +376,14 @@ def load_results(run_dir: str | Path) -> pd.DataFrame:
     if not store.exists():
         raise TralignError(f"{run_dir}: not a run folder (no meta.json or results/)")
     return store.read()
+
+
+def _head(path: Path, size: int = 64) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(size)
+    except OSError:
+        return b"?"
 
 
 def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
