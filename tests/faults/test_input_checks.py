@@ -121,6 +121,21 @@ def test_summary_at_a_valid_threshold_counts_every_failure(monkeypatch, capsys, 
     assert code == 0 and json.loads(out)[0]["fail_rate"] == pytest.approx(expected)
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("summary", "--ci", "--resamples", "9"),
+        ("compare", "-a", "ncc", "-b", "ncc", "--resamples", "9"),
+        ("report", "--no-figures", "--resamples", "9"),
+    ],
+)
+def test_a_negative_bootstrap_seed_gives_an_error_line(monkeypatch, capsys, small_run, tmp_path, command):
+    # numpy seeds a generator with a non-negative integer only: -1 was a ValueError traceback
+    extra = ("-o", str(tmp_path / "report")) if command[0] == "report" else ()
+    code, _, err = tralign(monkeypatch, capsys, command[0], small_run, *command[1:], *extra, "--seed", "-1")
+    assert code == 2 and "--seed" in err and "Traceback" not in err
+
+
 def test_simulate_refuses_a_zero_field_of_view(monkeypatch, capsys, tmp_path):
     args = ["simulate", sample_path(), "-m", "ncc", "--runs", "1", "--places-per-run", "2", "-o", tmp_path / "sim"]
     code, _, err = tralign(monkeypatch, capsys, *args, "--hfov-deg", "0")  # wrote Infinity to summary.json

@@ -43,7 +43,7 @@ def summary_command(
         "them, else pairs), none (independent pairs), position, sequence or condition.",
     ),
     resamples: int = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples for --ci."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the --ci bootstrap."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the --ci bootstrap."),
     confidence: float = typer.Option(0.95, "--confidence", help="Confidence level of --ci."),
     calibration: list[Path] = typer.Option(
         [],
