@@ -135,6 +135,18 @@ def test_missing_file_and_unreachable_server_say_where(served, tmp_path):
         fetch_file(remote, tmp_path / "x", "http://127.0.0.1:9", lambda n: None, attempts=1)
 
 
+def test_a_folder_where_a_file_goes_fails_that_file_only(served, tmp_path):
+    # it used to end the whole download with IsADirectoryError: the files after it were never fetched
+    server, manifest = served
+    root = tmp_path / "data" / "demo"
+    (root / "images" / "0101.ppm").mkdir(parents=True)
+    report = get_dataset(manifest, "demo", tmp_path / "data", server.url)
+    assert len(report.failed) == 1 and "images/0101.ppm" in report.failed[0] and "Is a directory" in report.failed[0]
+    assert report.fetched == 3
+    for path in ("images/0102.ppm", "images/0201.ppm"):
+        assert (root / path).read_bytes() == FILES["sets/demo/" + path]
+
+
 def test_progress_counts_every_byte_once(served, tmp_path):
     server, manifest = served
     server.behaviour = {TRUNCATED: "truncate_once"}

@@ -234,9 +234,16 @@ def get_dataset(
     for remote in files:
         try:
             outcome = fetch_file(remote, root / remote.local, base, step, attempts)
-        except FetchError as err:
-            report.failed.append(str(err))
-            outcome = f"failed: {err}"
+        except (FetchError, OSError) as err:
+            # OSError: the local copy cannot be replaced (a folder or an unwritable file in its
+            # place); like a file the server does not have, it must not stop the others
+            reason = (
+                str(err)
+                if isinstance(err, FetchError)
+                else f"{remote.path}: {err.filename or root / remote.local}: {err.strerror or err}"
+            )
+            report.failed.append(reason)
+            outcome = f"failed: {reason}"
         else:
             if outcome == "skipped":
                 report.skipped += 1
