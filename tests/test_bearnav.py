@@ -117,6 +117,21 @@ def test_problems_are_reported(tmp_path: Path) -> None:
     assert [p.id for p in ds] == ["a-b/0.000"]
 
 
+def test_an_unreadable_map_keeps_its_ground_truth_line(tmp_path: Path) -> None:
+    # the lines of <prefix>_gt.txt are the prefix's map files in distance order; an unreadable
+    # file used to drop out of that count, so every later map took the line before its own
+    root = make_folder(tmp_path / "maps", {"a": [0, 1, 2, 3], "b": [10, 20, 30, 40]}, {p: [0.0, 1.0, 2.0, 3.0] for p in "ab"})
+    for name in ("a_0.000.yaml", "b_1.000.yaml"):
+        (root / name).write_text("%YAML:1.0\n---\nImage: [unclosed\n")
+    ds = open_dataset(root)
+    assert [(p.id, p.map_image.path.name, p.gt_shift, p.position) for p in ds] == [
+        ("a-b/0.000", "a_1.000.yaml", 10 - 1, 0),  # the nearest readable reference map
+        ("a-b/2.000", "a_2.000.yaml", 30 - 2, 2),
+        ("a-b/3.000", "a_3.000.yaml", 40 - 3, 3),
+    ]
+    assert not any("ground-truth lines" in str(p) for p in ds.problems)
+
+
 def test_not_claiming_other_layouts(tmp_path: Path) -> None:
     assert detect_loader(sample_path()) == "grief-seasons"
     (tmp_path / "x").mkdir()

@@ -201,21 +201,29 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
         raise DataError("no <prefix>_<distance>.yaml map files", path=path)
     problems: list[DataError] = []
     maps: dict[str, list[BearnavMap]] = {}
+    # each readable map's place among all map files of its prefix, in distance order: the line of
+    # its ground truth. An unreadable file keeps its line, or every later map would take the
+    # ground truth of the one before it.
+    ranks: dict[str, list[int]] = {}
+    counts: dict[str, int] = {}
     for prefix, files in groups.items():
         read: list[BearnavMap] = []
-        for f in files:
+        ranks[prefix] = []
+        ordered = sorted(files, key=lambda f: (_parse_name(f) or ("", 0.0))[1])  # every file here has a map name
+        for rank, f in enumerate(ordered):
             try:
                 read.append(read_map(f, features=False))
+                ranks[prefix].append(rank)
             except DataError as err:
                 problems.append(err)
-        maps[prefix] = sorted(read, key=lambda m: m.distance)
+        maps[prefix], counts[prefix] = read, len(ordered)
     prefixes = sorted(p for p in maps if maps[p])
     if not prefixes:
         raise DataError("no readable map files", path=path)
     ref = reference if reference is not None else prefixes[0]
     if ref not in prefixes:
         raise ConfigError(f"reference map prefix {ref!r} not among {prefixes}")
-    gts = {p: _ground_truth(path, p, len(maps[p]), problems) for p in prefixes}
+    gts = {p: _ground_truth(path, p, counts[p], problems) for p in prefixes}
     ref_maps = maps[ref]
     ref_distances = np.array([m.distance for m in ref_maps])
     pairs: list[Pair] = []
@@ -223,7 +231,7 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
         if prefix == ref:
             continue
         labels: dict[str, Path] = {}
-        for j, live in enumerate(maps[prefix]):
+        for live, j in zip(maps[prefix], ranks[prefix], strict=True):
             # The id carries the distance as written in the file name, not rounded: maps at
             # 1.0001 and 1.0004 m are two pairs and must not overwrite each other's results.
             named = MAP_FILE.match(live.path.name)
@@ -242,7 +250,7 @@ def load(path: Path, reference: str | None = None, name: str | None = None) -> D
             gt = None
             ref_gt, live_gt = gts[ref], gts[prefix]
             if ref_gt is not None and live_gt is not None:
-                at_ref, at_live = ref_gt[i], live_gt[j]
+                at_ref, at_live = ref_gt[ranks[ref][i]], live_gt[j]
                 if at_ref is not None and at_live is not None:
                     gt = at_live - at_ref
             pairs.append(
