@@ -141,6 +141,31 @@ def test_import_makes_a_loadable_data_set(tmp_path: Path) -> None:
     assert len(open_dataset(out)) == 3  # positions 0..4 by time; 3 of them exist in "day"
 
 
+@pytest.mark.parametrize("encoding", ["utf-8", "utf-8-sig"])
+def test_a_second_import_keeps_the_users_annotations(tmp_path: Path, encoding: str) -> None:
+    # a spreadsheet's byte-order mark made every existing row's traversal read as missing (written
+    # back empty), and a column the user added was dropped
+    import csv
+
+    out = tmp_path / "ds"
+    import_bag(write_bag(tmp_path / "day.bag", ros1=True, n=4), "/camera/image", out, every="0.5m", condition="day")
+    path = out / "consolidated.csv"
+    with path.open(newline="") as f:
+        rows = [{**r, "displacement": "12.5", "notes": "checked"} for r in csv.DictReader(f)]
+    with path.open("w", newline="", encoding=encoding) as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    import_bag(write_bag(tmp_path / "night", ros1=False, n=4), "/camera/compressed", out, every="0.5m", condition="night")
+    with path.open(newline="") as f:
+        after = list(csv.DictReader(f))
+    assert [r for r in after if r["traversal"] == "day"] == rows
+    assert {r["traversal"] for r in after} == {"day", "night"} and all(
+        r["notes"] == "" for r in after if r["traversal"] == "night"
+    )
+    assert [p.gt_shift for p in open_dataset(out)] == [None] * len(open_dataset(out))
+
+
 def test_cli(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "run.bag", ros1=True, n=4)
     result = CliRunner().invoke(

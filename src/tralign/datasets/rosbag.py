@@ -292,10 +292,21 @@ def other_traversals(
 ) -> list[dict[str, str]]:
     """The rows of ``csv_path`` (if any) of every traversal but ``traversal``; a DataError if
     ``traversal`` is there already and ``overwrite`` is false."""
+    from tralign.files import open_text
+
     if not csv_path.is_file():
         return []
-    with csv_path.open(newline="") as f:
-        existing = list(csv.DictReader(f))
+    # as the consolidated loader reads it: a byte-order mark (a spreadsheet saved it) is not part
+    # of the first column's name, nor are spaces around a name; otherwise every row's traversal
+    # read as missing and was written back empty
+    with open_text(csv_path, what="ground-truth file") as f:
+        reader = csv.DictReader(f)
+        try:
+            if reader.fieldnames is not None:
+                reader.fieldnames = [c.strip() for c in reader.fieldnames]
+            existing = [{k: v for k, v in row.items() if k is not None} for row in reader]
+        except (csv.Error, UnicodeDecodeError) as err:
+            raise DataError(f"unreadable CSV ({err}); nothing imported", path=csv_path) from None
     if any(r.get("traversal") == traversal for r in existing) and not overwrite:
         raise DataError(f"traversal {traversal!r} already imported here; {hint}", path=csv_path)
     return [r for r in existing if r.get("traversal") != traversal]
@@ -303,10 +314,12 @@ def other_traversals(
 
 def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
     """Write consolidated.csv atomically (a temporary file renamed over it): a reader or a crash
-    never sees half a file."""
+    never sees half a file. Columns beyond :data:`CSV_COLUMNS` that rows already in the file
+    have (a user's annotations) are kept, after tralign's."""
+    extra = list(dict.fromkeys(k for row in rows for k in row if k not in CSV_COLUMNS))
     tmp = csv_path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=[*CSV_COLUMNS, *extra], restval="")
         writer.writeheader()
         writer.writerows(rows)
     tmp.replace(csv_path)
