@@ -72,6 +72,15 @@ def test_bad_rows_are_reported_with_lines(tmp_path: Path) -> None:
     assert len(ds) == 3  # the good pairs still load
 
 
+def test_a_position_too_large_to_store_is_a_bad_row(tmp_path: Path) -> None:
+    # it loaded, then writing the run's results failed with OverflowError
+    root = make_layout(tmp_path / "cons", ROWS)
+    with (root / "consolidated.csv").open("a") as f:
+        f.write(f"A001,{10**26},1,day,0,images/A001/000.jpg\n")
+    ds = open_dataset(root)
+    assert [(p.line, "too large" in p.message) for p in ds.problems] == [(8, True)] and len(ds) == 3
+
+
 def test_missing_columns_is_an_error(tmp_path: Path) -> None:
     root = tmp_path / "cons"
     root.mkdir()

@@ -43,6 +43,20 @@ def test_non_text_fields_are_reported(images):
     assert len(ds) == 1 and [p.line for p in ds.problems] == [1, 2]
 
 
+def test_a_position_too_large_to_store_rejects_only_its_row(images):
+    # 10**26 loaded, then writing the run's results raised OverflowError and lost every row
+    root, ((a, b), _) = images
+    (root / "m.csv").write_text(f"map,live,gt,position\n{a},{b},1,{10**26}\n{a},{b},2,{2**63 - 1}\n")
+    (root / "m.yaml").write_text(
+        f"- {{map: {a}, live: {b}, gt: 1, position: 1.0e+20}}\n- {{map: {a}, live: {b}, gt: 2, position: 3}}\n"
+    )
+    for name in ("m.csv", "m.yaml"):
+        ds = open_dataset(root / name)
+        assert len(ds) == 1 and [(p.line, "too large" in p.message) for p in ds.problems] == [(2 if name == "m.csv" else 1, True)]
+        evaluate([ds], ["ncc"], root / f"run-{name}")
+        assert load_results(root / f"run-{name}")["gt"].tolist() == [2.0]
+
+
 def test_one_extra_field_rejects_only_its_row(images):
     root, ((a, b), _) = images
     (root / "m.csv").write_text(f"map,live,gt\n{a},{b},1\n{a},{b},2,surprise\n{a},{b},3\n")

@@ -146,6 +146,18 @@ def finite_number(value: object, what: str, path: Path, line: int | None) -> flo
     return number
 
 
+#: the largest place index a pair may have: results store it as a 64-bit integer, and a larger
+#: one made writing the run's results fail, losing every row computed since the last write
+MAX_POSITION = 2**63 - 1
+
+
+def check_position(position: int, path: Path, line: int | None) -> int:
+    """``position`` unless it is beyond what a result can store (a DataError naming the line)."""
+    if abs(position) > MAX_POSITION:
+        raise DataError(f"position {position} is too large for a place index (at most {MAX_POSITION})", path=path, line=line)
+    return position
+
+
 #: nodes a YAML file may expand to through aliases, beyond the nodes written in it
 YAML_ALIAS_BUDGET = 100_000
 

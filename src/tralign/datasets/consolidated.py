@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tralign.datasets import LOADERS
-from tralign.datasets.base import Dataset, finite_number
+from tralign.datasets.base import Dataset, check_position, finite_number
 from tralign.errors import ConfigError, DataError
 from tralign.files import open_text
 from tralign.images import find_image
@@ -100,6 +100,7 @@ def _entry(row: dict[str, str], line: int, csv_path: Path, root: Path) -> Entry:
         position = int((row.get("position") or "").strip())
     except ValueError:
         raise DataError(f"position {row.get('position')!r} is not an integer", path=csv_path, line=line) from None
+    check_position(position, csv_path, line)
     displacement = finite_number(row.get("displacement"), "displacement", csv_path, line)
     flag = (row.get("uncertain") or "").strip().lower()
     if flag not in TRUE | FALSE:

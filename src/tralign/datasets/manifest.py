@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from tralign.datasets import LOADERS
-from tralign.datasets.base import Dataset, finite_number, load_yaml
+from tralign.datasets.base import Dataset, check_position, finite_number, load_yaml
 from tralign.errors import DataError
 from tralign.files import open_text
 from tralign.types import ImageRef, Pair
@@ -183,8 +183,10 @@ def _pair(row: Any, line: int, path: Path, resolve: _Resolver, where: str) -> Pa
     position_value = row.get("position")
     try:
         position = None if position_value is None or position_value == "" else _integer(position_value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise DataError(f"position {position_value!r} is not an integer", path=path, line=line) from None
+    if position is not None:
+        check_position(position, path, line)
     return Pair(
         id=texts["id"] or f"row{line}",
         map_image=resolve(texts["map"], path, line),
