@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,6 +56,32 @@ def test_a_position_too_large_to_store_rejects_only_its_row(images):
         assert len(ds) == 1 and [(p.line, "too large" in p.message) for p in ds.problems] == [(2 if name == "m.csv" else 1, True)]
         evaluate([ds], ["ncc"], root / f"run-{name}")
         assert load_results(root / f"run-{name}")["gt"].tolist() == [2.0]
+
+
+def test_names_that_are_not_utf8_are_input_errors_not_a_crash(images, tmp_path):
+    # a folder named in Latin-1 (b"caf\xe9") or a YAML "\udc80" escape reached the checksum of
+    # the pairs as a lone surrogate: UnicodeEncodeError, a traceback
+    import os
+
+    root, ((a, b), _) = images
+    latin = os.fsdecode(bytes(tmp_path) + b"/caf\xe9")
+    os.mkdir(latin)
+    os.mkdir(os.path.join(latin, "winter"))
+    (Path(latin) / "winter" / Path(b).name).write_bytes((root / b).read_bytes())
+    (root / "linked").symlink_to(latin)  # the manifest's folder is UTF-8, the image's resolved path is not
+    (root / "m.yaml").write_text(
+        f'- {{map: {a}, live: {b}, gt: 1, id: "x\\udc80"}}\n- {{map: {a}, live: linked/winter/{Path(b).name}, gt: 2}}\n'
+        f"- {{map: {a}, live: {b}, gt: 3}}\n"
+    )
+    ds = open_dataset(root / "m.yaml")
+    assert [p.gt_shift for p in ds] == [3.0]
+    assert [(p.line, "is not UTF-8 text" in p.message) for p in ds.problems] == [(1, True), (None, True)]
+    assert "live image path" in ds.problems[1].message
+    evaluate([ds], ["ncc"], root / "run")
+    assert load_results(root / "run")["gt"].tolist() == [3.0]
+    (root / "m.yaml").rename(os.path.join(latin, "pairs.yaml"))
+    with pytest.raises(DataError, match="folder or name is not UTF-8"):
+        open_dataset(latin)
 
 
 def test_one_extra_field_rejects_only_its_row(images):

@@ -10,7 +10,7 @@ import inspect
 from pathlib import Path
 from typing import Any
 
-from tralign.datasets.base import Dataset
+from tralign.datasets.base import Dataset, leave_out_unencodable
 from tralign.errors import ConfigError, DataError
 from tralign.registry import Registry
 
@@ -45,7 +45,7 @@ def open_dataset(path: str | Path, loader: str | None = None, **options: Any) ->
         raise ConfigError(f"loader {name!r} returned {type(dataset).__name__}, not Dataset")
     if dataset.source is None:
         dataset.source = path
-    return dataset
+    return leave_out_unencodable(dataset, dataset.source)
 
 
 def sample_path() -> Path:

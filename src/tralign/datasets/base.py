@@ -73,6 +73,50 @@ class Dataset:
         return {path: file_sha256(path) for path in sorted(paths)}
 
 
+def is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate: a file name's bytes that are not UTF-8, or a "\\udc80" escape
+        return False
+    return True
+
+
+def leave_out_unencodable(ds: Dataset, source: Path) -> Dataset:
+    """``ds`` without the pairs whose id, labels or image paths are not UTF-8 text, each
+    reported in ``problems``; a DataError naming ``source`` when its name or folder is not.
+
+    Every result row stores them as text (the Parquet parts, the checksum of the pairs): a file
+    named in another encoding (Latin-1 from an old disk) or a YAML ``"\\udc80"`` escape was a
+    traceback, and at a results flush it lost the rows computed since the last one.
+    """
+    if not is_utf8(ds.name) or not is_utf8(str(ds.root)):
+        raise DataError(
+            "the data set's folder or name is not UTF-8 text (a name written in another encoding); rename it", path=source
+        )
+
+    def fields(pair: Pair) -> list[tuple[str, str]]:
+        return [
+            ("id", pair.id),
+            ("condition", pair.condition),
+            ("sequence", pair.sequence),
+            ("tags", ";".join(pair.tags)),
+            ("map image path", str(pair.map_image.path)),
+            ("live image path", str(pair.live_image.path)),
+        ]
+
+    bad = [i for i, pair in enumerate(ds.pairs) if not is_utf8("|".join(v for _, v in fields(pair)))]
+    if not bad:
+        return ds
+    for i in bad:
+        pair = ds.pairs[i]
+        what = next(name for name, value in fields(pair) if not is_utf8(value))
+        shown = ascii(pair.id) if what != "id" else f"number {i + 1}"
+        ds.problems.append(DataError(f"pair {shown}: its {what} is not UTF-8 text; rename it: pair left out", path=source))
+    left_out = set(bad)
+    ds.pairs = [pair for i, pair in enumerate(ds.pairs) if i not in left_out]
+    return ds
+
+
 def check_unique_ids(datasets: list[Dataset]) -> None:
     """Refuse a data set whose pair ids repeat: results are stored per id, so one pair's
     result would silently replace another's."""

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from tralign.datasets import LOADERS
-from tralign.datasets.base import Dataset, check_position, finite_number, load_yaml
+from tralign.datasets.base import Dataset, check_position, finite_number, is_utf8, load_yaml
 from tralign.errors import DataError
 from tralign.files import open_text
 from tralign.types import ImageRef, Pair
@@ -178,6 +178,9 @@ def _pair(row: Any, line: int, path: Path, resolve: _Resolver, where: str) -> Pa
     for column in REQUIRED:
         if not texts[column]:
             raise DataError(f"empty {column!r}", path=path, line=line)
+    for column, text in texts.items():  # a YAML "\udc80" escape: no result could store it
+        if not is_utf8(text):
+            raise DataError(f"{column!r} {ascii(text)[:60]} is not UTF-8 text", path=path, line=line)
     gt_value = row.get("gt")
     gt = None if gt_value is None or gt_value == "" else finite_number(gt_value, "gt", path, line)
     position_value = row.get("position")
