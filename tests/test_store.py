@@ -151,3 +151,21 @@ def test_a_run_folder_is_still_resumed_and_only_tralign_temporaries_are_removed(
         pass
     assert sorted(p.name for p in (tmp_path / "results").iterdir() if p.name.startswith(".")) == [".notes.tmp"]
     assert len(store.read()) == 1
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_run_files_get_the_permissions_the_umask_gives(tmp_path, umask):
+    # mkstemp made meta.json and every result part 0600 whatever the umask, so a colleague could
+    # not read a shared run folder
+    import os
+    import stat
+
+    old = os.umask(umask)
+    try:
+        store = RunStore(tmp_path / "run")
+        store.begin({"s": _record()}, {}, _inv("one"))
+        store.append([_row("a", 1.0)])
+    finally:
+        os.umask(old)
+    files = [store.meta_path, *store.parts_dir.glob("part-*.parquet")]
+    assert len(files) == 2 and {stat.S_IMODE(f.stat().st_mode) for f in files} == {0o666 & ~umask}

@@ -156,10 +156,29 @@ def read_csv_rows(path: Path) -> list[dict[str, Any]]:
 ENTRY_MAGIC = b"TRALIGN-PREPARED-1\n"
 
 
+def _umask() -> int:
+    """This process's umask, read without changing it where Linux shows it (setting it to read
+    it back would race with other threads creating files)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: Path, data: bytes) -> None:
-    """``data`` in ``path`` whole or not at all (temporary file + rename)."""
+    """``data`` in ``path`` whole or not at all (temporary file + rename), with the permissions
+    ``open(path, "wb")`` would give it."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp makes the file 0600 whatever the umask: a run folder's meta.json and results
+        # were unreadable to the colleague reading a shared run (summary: PermissionError)
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
