@@ -91,6 +91,22 @@ def test_unknown_key_is_named_with_its_line_and_a_suggestion(tmp_path):
         Experiment.from_file(_write(tmp_path, "method: [sift]\nout: x\ndatasets: [d]\n"))
 
 
+def test_a_key_given_twice_is_named_with_its_lines(tmp_path):
+    # YAML keeps the last value silently: the first methods list was never run
+    with pytest.raises(ConfigError, match=r"exp.yaml:3: key 'methods' is given twice \(first on line 2\)"):
+        Experiment.from_file(_write(tmp_path, "out: x\nmethods: [sift]\nmethods: [orb]\ndatasets: [d]\n"))
+    with pytest.raises(ConfigError, match=r"exp.yaml:5: key 'datasets.protocol' is given twice \(first on line 4\)"):
+        Experiment.from_file(
+            _write(
+                tmp_path,
+                "out: x\nmethods: [sift]\ndatasets:\n  - {path: d, protocol: all-pairs,\n     protocol: first-session}\n",
+            )
+        )
+    # the same key in two data sets is no repetition
+    text = "out: x\nmethods: [sift]\ndatasets:\n  - {path: a, protocol: all-pairs}\n  - {path: b, protocol: all-pairs}\n"
+    assert [d.protocol for d in Experiment.from_file(_write(tmp_path, text)).datasets] == ["all-pairs", "all-pairs"]
+
+
 def test_bad_yaml_and_missing_keys_are_clear(tmp_path):
     with pytest.raises(ConfigError, match=r"exp.yaml:2: not valid YAML"):
         Experiment.from_file(_write(tmp_path, "out: x\nmethods: [sift]]\n"))

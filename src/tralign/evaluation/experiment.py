@@ -87,6 +87,10 @@ class Experiment:
         except DataError as err:
             where = f"{path}:{err.line}" if err.line is not None else str(path)
             raise ConfigError(f"{where}: not valid YAML ({err.message})") from None
+        twice = _duplicate_key(text)
+        if twice is not None:  # YAML keeps the last silently: `methods:` twice ran only the second list
+            key, line, first = twice
+            raise ConfigError(f"{path}:{line}: key {key!r} is given twice (first on line {first}); keep one")
         return cls.from_dict(data, source=path, lines=_key_lines(text))
 
     @classmethod
@@ -323,3 +327,28 @@ def _key_lines(text: str) -> dict[str, int]:
                     for sub, _ in item.value:
                         lines.setdefault(f"datasets.{sub.value}", sub.start_mark.line + 1)
     return lines
+
+
+def _duplicate_key(text: str) -> tuple[str, int, int] | None:
+    """``(key, line, first line)`` of the first top-level or data-set key given twice, or None."""
+    import yaml
+
+    try:
+        root = yaml.compose(text)
+    except yaml.YAMLError:
+        return None
+    mappings = [root] if isinstance(root, yaml.MappingNode) else []
+    for key, value in root.value if mappings else []:
+        if key.value == "datasets" and isinstance(value, yaml.SequenceNode):
+            mappings += [item for item in value.value if isinstance(item, yaml.MappingNode)]
+    for mapping in mappings:
+        seen: dict[str, int] = {}
+        for key, _ in mapping.value:
+            if not isinstance(key, yaml.ScalarNode):
+                continue
+            line = key.start_mark.line + 1
+            if key.value in seen:
+                prefix = "" if mapping is root else "datasets."
+                return prefix + str(key.value), line, seen[key.value]
+            seen[key.value] = line
+    return None
