@@ -138,7 +138,8 @@ def make_method(spec: str) -> Aligner:
         return _make_method(spec)
     except ConfigError as err:
         message = str(err)
-        if spec in message or message.startswith(spec.split(":", 1)[0].split("+", 1)[0]):
+        # a missing package (also an ImportError, which callers catch to skip) names its method already
+        if isinstance(err, ImportError) or spec in message or message.startswith(spec.split(":", 1)[0].split("+", 1)[0]):
             raise
         raise ConfigError(f"{spec}: {message}") from err
 
