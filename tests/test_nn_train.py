@@ -84,3 +84,34 @@ def test_resume_refuses_another_configuration(seasons, trained):
     out, _ = trained
     with pytest.raises(ConfigError, match="another training configuration"):
         train(config(seasons, lr=1e-2), out)
+
+
+def test_a_damaged_checkpoint_is_a_clear_error_naming_it(seasons, trained, tmp_path):
+    out, _ = trained
+    (tmp_path / "checkpoint.pt").write_bytes((out / "checkpoint.pt").read_bytes()[:5000])
+    with pytest.raises(ConfigError, match=r"checkpoint\.pt: cannot read the training checkpoint.*--no-resume"):
+        train(config(seasons), tmp_path)
+    torch.save({"epoch": 3}, tmp_path / "checkpoint.pt")  # another tool's file of the same name
+    with pytest.raises(ConfigError, match="not a tralign training checkpoint"):
+        train(config(seasons), tmp_path)
+
+
+def test_a_run_killed_while_saving_a_checkpoint_keeps_the_previous_one(seasons, tmp_path, monkeypatch):
+    import tralign.nn.train as nn_train
+
+    real_save, calls = torch.save, []
+
+    def save_then_die(obj, path, *args, **kwargs):
+        calls.append(path)
+        if len(calls) == 2:  # epoch 2's checkpoint: half written when the signal comes
+            with open(path, "wb") as fh:
+                fh.write(b"PK\x03\x04 half a zip")
+            raise KeyboardInterrupt
+        real_save(obj, path, *args, **kwargs)
+
+    monkeypatch.setattr(nn_train.torch, "save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(config(seasons), tmp_path)
+    monkeypatch.setattr(nn_train.torch, "save", real_save)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["epoch"] == 0
+    assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []

@@ -7,6 +7,7 @@ import csv
 import hashlib
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -123,7 +124,7 @@ def train(
     start_epoch = 0
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        ckpt = load_checkpoint(ckpt_path)
         if ckpt.get("config") != json.loads(json.dumps(asdict(cfg))):
             raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
         model.load_state_dict(ckpt["model"], strict=False)
@@ -147,7 +148,8 @@ def train(
         sched.step()
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_samples(model, val_samples, cfg)}
         history.append(row)
-        torch.save(
+        save_checkpoint(
+            ckpt_path,
             {
                 "model": model.state_dict(),
                 "optim": optim.state_dict(),
@@ -156,7 +158,6 @@ def train(
                 "history": history,
                 "config": asdict(cfg),
             },
-            ckpt_path,
         )
         _write_csv(out, history)
     if history:
@@ -178,6 +179,34 @@ def train(
     }
     save_with_info(model, out, extra_info)
     return extra_info
+
+
+#: what every checkpoint holds (``save_checkpoint``)
+CHECKPOINT_KEYS = ("model", "optim", "sched", "epoch", "history", "config")
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """``payload`` in ``path`` whole or not at all: a run killed while saving keeps the previous epoch's."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint written by ``save_checkpoint``, or a ConfigError naming the file (truncated, foreign, a pickle)."""
+    hint = "move it away, or pass --no-resume to start over"
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch says "failed finding central directory" or worse; the user needs the file
+        first = str(err).splitlines()[0] if str(err) else ""
+        raise ConfigError(f"{path}: cannot read the training checkpoint ({type(err).__name__}: {first}); {hint}") from None
+    if not isinstance(ckpt, dict) or any(k not in ckpt for k in CHECKPOINT_KEYS):
+        raise ConfigError(f"{path}: not a tralign training checkpoint; {hint}")
+    return ckpt
 
 
 def train_epoch(
