@@ -144,3 +144,27 @@ def test_condition_augmented_training_renders_training_live_images_only_and_is_d
     assert a["weights_sha256"] == b["weights_sha256"]
     assert a["weights_sha256"] != plain["weights_sha256"]
     assert "condition_augment" not in plain["feature_cache"]
+
+
+def test_interrupted_head_training_resumes_to_the_same_weights_and_says_so(head, seasons, tmp_path):
+    reference, info = head
+    cfg = TrainConfig(datasets=[str(seasons)], backbone="xfeat", backbone_args={"channels": 8}, epochs=4, lr=1e-2, val_split=0.25)
+
+    class Stop(Exception):
+        pass
+
+    def stop_in_epoch_3(what, done, total):
+        if what.startswith("epoch 3/"):
+            raise Stop
+
+    told: list[str] = []
+    with pytest.raises(Stop):
+        train_head(cfg, tmp_path, copies=1, progress=stop_in_epoch_3, notify=told.append)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["epoch"] == 1
+    assert "from the start" in told[-1]
+    resumed = train_head(cfg, tmp_path, copies=1, notify=told.append)
+    assert "resuming" in told[-1] and "2 of 4 epochs" in told[-1]
+    assert resumed["weights_sha256"] == info["weights_sha256"] and resumed["epochs_done"] == 4
+    assert (tmp_path / "history.csv").read_text() == (reference / "history.csv").read_text()
+    with pytest.raises(ConfigError, match="another training configuration"):
+        train_head(cfg, tmp_path, copies=2)  # other views: another training, not a resume

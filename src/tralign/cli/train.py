@@ -90,9 +90,12 @@ def train_command(
         if cache_features:
             from tralign.nn.frozen import train_head
 
-            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment)
+            info = train_head(
+                cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment, resume=resume,
+                notify=console.print,
+            )  # fmt: skip
         else:
-            info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
+            info = train(cfg, out, command=command_line(), progress=progress, resume=resume, notify=console.print)
     val = info["validation"]
     console.print(
         f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "

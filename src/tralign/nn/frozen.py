@@ -13,6 +13,7 @@ only the trained part, config.json, training.json, history.csv, curves.png).
 
 from __future__ import annotations
 
+import json
 import time
 from collections import defaultdict
 from collections.abc import Callable, Collection
@@ -30,6 +31,7 @@ from tralign.nn.augment import ConditionAugment, render
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
 from tralign.nn.train import (
+    CHECKPOINT,
     TrainConfig,
     _batches,
     _plot_curves,
@@ -37,7 +39,10 @@ from tralign.nn.train import (
     _split,
     _write_csv,
     evaluate_batches,
+    load_checkpoint,
+    save_checkpoint,
     save_with_info,
+    say_resumed,
     train_epoch,
 )
 
@@ -166,11 +171,16 @@ def train_head(
     command: str = "",
     progress: Callable[[str, int, int], None] | None = None,
     augment: ConditionAugment | None = None,
+    resume: bool = True,
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Train the projection head (and similarity scale/bias) of a frozen-backbone model into ``out``.
 
     ``augment``: the live images of the *training* pairs also get condition-rendered views
-    (``cache_views``), drawn for the live side as often as each plain view; validation is unchanged."""
+    (``cache_views``), drawn for the live side as often as each plain view; validation is unchanged.
+    A checkpoint (the trained part only) is written after every epoch; with ``resume``, one of the
+    same configuration in ``out`` is continued (the features are cached again: they are the same),
+    one of another is refused, as ``tralign.nn.train.train`` does."""
     if copies < 1:
         raise ConfigError("copies must be >= 1")
     cfg = replace(cfg, synthetic_ratio=0.0)  # not used here (see the module docstring): say so in training.json
@@ -183,6 +193,22 @@ def train_head(
         raise ConfigError("the model has no head to train: give the frozen backbone a projection (e.g. --channels 32)")
     optim = torch.optim.Adam(params, lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=max(1, cfg.epochs))
+    # the views and the augmentation decide the items: a checkpoint of other ones is another training
+    ckpt_config = {**asdict(cfg), "head_only": {"copies": copies, "augment": augment.as_dict() if augment else None}}
+    ckpt_config = json.loads(json.dumps(ckpt_config))
+    history: list[dict[str, float]] = []
+    start_epoch = 0
+    ckpt_path = out / CHECKPOINT
+    if resume and ckpt_path.is_file():
+        ckpt = load_checkpoint(ckpt_path)
+        if ckpt.get("config") != ckpt_config:
+            raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
+        model.load_state_dict(ckpt["model"], strict=False)  # the frozen part is not in it: it comes from the wheel
+        optim.load_state_dict(ckpt["optim"])
+        sched.load_state_dict(ckpt["sched"])
+        history = list(ckpt["history"])
+        start_epoch = int(ckpt["epoch"]) + 1
+    say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
     train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
@@ -195,8 +221,7 @@ def train_head(
     cache_seconds = time.time() - started
     live_copies = copies + augment.copies if augment is not None else copies
     val_items = _items(val_pairs, bank, cache, copies, None)
-    history: list[dict[str, float]] = []
-    for epoch in range(cfg.epochs):
+    for epoch in range(start_epoch, cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])
         items = _items(train_pairs, bank, cache, copies, rng, live_copies)
         batches = _same_shape_batches([items[i] for i in rng.permutation(len(items))], cfg.batch_size)
@@ -204,6 +229,18 @@ def train_head(
         sched.step()
         history.append(
             {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_items(model, val_items, cfg)}
+        )
+        trained = {k: v for k, v in model.state_dict().items() if not k.startswith("backbone.xfeat.")}
+        save_checkpoint(
+            ckpt_path,
+            {
+                "model": trained,
+                "optim": optim.state_dict(),
+                "sched": sched.state_dict(),
+                "epoch": epoch,
+                "history": history,
+                "config": ckpt_config,
+            },
         )
         _write_csv(out, history)
     if history:
@@ -225,6 +262,7 @@ def train_head(
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
         "epochs_done": len(history),
+        "resumed_after_epoch": start_epoch,
         "train_seconds_this_run": round(time.time() - started, 1),
         "torch": torch.__version__,
     }

@@ -109,8 +109,10 @@ def train(
     command: str = "",
     progress: Callable[[str, int, int], None] | None = None,
     resume: bool = True,
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Train into ``out``; an existing checkpoint there (same config) is resumed."""
+    """Train into ``out``; an existing checkpoint there (same config) is resumed. ``notify`` is told
+    whether the run resumes (and after which epoch) or starts afresh."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     # CPU kernels on one thread are deterministic; torch.use_deterministic_algorithms would
@@ -132,6 +134,7 @@ def train(
         sched.load_state_dict(ckpt["sched"])
         history = list(ckpt["history"])
         start_epoch = int(ckpt["epoch"]) + 1
+    say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
     train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
@@ -174,6 +177,7 @@ def train(
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
         "epochs_done": len(history),
+        "resumed_after_epoch": start_epoch,
         "train_seconds_this_run": round(time.time() - started, 1),
         "torch": torch.__version__,
     }
@@ -194,6 +198,15 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def say_resumed(notify: Callable[[str], None] | None, ckpt_path: Path, start_epoch: int, epochs: int) -> None:
+    if notify is None:
+        return
+    if start_epoch:
+        notify(f"resuming from {ckpt_path}: {start_epoch} of {epochs} epochs already done")
+    else:
+        notify(f"training from the start ({epochs} epochs; a checkpoint goes to {ckpt_path} after each)")
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
