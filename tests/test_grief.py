@@ -241,3 +241,16 @@ def test_evolve_command_records_its_condition_augmentation(tmp_path):
 def _pair_of_sample() -> tuple[np.ndarray, np.ndarray]:
     season_00, season_01 = (load_image(sample_path() / s / "000000040.jpg") for s in ("season_00", "season_01"))
     return season_00, season_01
+
+
+def test_evolving_into_a_folder_of_comparisons_it_cannot_resume_is_refused(tmp_path, synthetic_training):
+    cfg, ts = synthetic_training
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "comparisons.txt").write_text("my hand-made comparisons\n")
+    quick = EvolveConfig(**{**cfg.__dict__, "generations": 0})
+    with pytest.raises(ConfigError, match=r"already holds comparisons\.txt.*--no-resume"):
+        evolve(quick, mine, training=ts, plot=False)
+    assert (mine / "comparisons.txt").read_text() == "my hand-made comparisons\n"
+    evolve(quick, mine, training=ts, plot=False, resume=False)  # asked: replaced
+    assert (mine / "comparisons.txt").read_text() != "my hand-made comparisons\n"

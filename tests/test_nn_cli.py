@@ -56,3 +56,20 @@ def test_condition_augmentation_needs_cached_features_and_known_conditions(tmp_p
     )
     assert result.exit_code != 0 and "severity" in (result.output + str(result.exception))
     assert not (tmp_path / "m").exists()  # refused before anything is written
+
+
+def test_training_into_a_folder_holding_a_model_it_cannot_resume_is_refused(tmp_path, monkeypatch):
+    data = write_shifted_seasons(tmp_path / "ds", [30, -40, 80])
+    folder = tiny_model_dir(tmp_path / "m")  # a model without checkpoint.pt, e.g. a shipped one or epochs=0
+    (folder / "embed.onnx").write_bytes(b"exported earlier")
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    args = ["train", "--dataset", str(data), "--protocol", "reference", "--epochs", "0", "--out", str(folder)]
+    for extra in ([], ["--backbone", "xfeat", "--channels", "4", "--cache-features"]):
+        result = runner.invoke(app, [*args, *extra])
+        assert result.exit_code != 0
+        text = " ".join(f"{result.output}{result.exception}".split())
+        assert "already holds weights.pt, config.json" in text and "--no-resume" in text, text
+        assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    result = runner.invoke(app, [*args, "--no-resume"])  # asked: the folder is trained afresh
+    assert result.exit_code == 0, result.output
+    assert (folder / "training.json").is_file()

@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
+from tralign.files import refuse_to_replace
 from tralign.images import load_image
 from tralign.methods.features.config import FeatureConfig
 from tralign.methods.features.grief import (
@@ -276,6 +277,8 @@ def evolve(
     """Evolve into ``out``; a state there from the same configuration is continued
     (more ``generations`` than before extend it). ``plot=False`` skips fitness.png."""
     out = Path(out)
+    if resume and not (out / STATE).is_file():
+        refuse_to_replace(out, (COMPARISONS, "training.json", "fitness.csv", "fitness.png"), "comparisons")
     out.mkdir(parents=True, exist_ok=True)
     if cfg.replace < 1 or cfg.replace > N_BITS or cfg.generations < 0 or cfg.window < 1:
         raise ConfigError("need 1 <= replace <= 256, generations >= 0 and window >= 1")

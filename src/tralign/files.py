@@ -201,3 +201,16 @@ def code_version() -> str:
         digest.update(f"{path.relative_to(package)}\n".encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
+
+
+def refuse_to_replace(folder: Path, names: tuple[str, ...], what: str) -> None:
+    """A ConfigError when ``folder`` already holds any of ``names``: a fresh training there would
+    overwrite them (a model trained for hours, or a user's own files of the same names)."""
+    from tralign.errors import ConfigError
+
+    present = [name for name in names if (folder / name).exists()]
+    if present:
+        raise ConfigError(
+            f"{folder} already holds {', '.join(present)} ({what} this command cannot resume): "
+            "use a new --out, or --no-resume to replace them"
+        )

@@ -29,7 +29,9 @@ def evolve_command(
     tolerance: float = typer.Option(
         20.0, callback=number_range(0, low_open=True), help="A match is correct when |dx - ground truth| < tolerance px."
     ),
-    resume: bool = typer.Option(True, help="Continue from OUT/state.json when present."),
+    resume: bool = typer.Option(
+        True, help="Continue from OUT/state.json when present; --no-resume starts over, replacing comparisons in OUT."
+    ),
     threads: int = typer.Option(1, min=1, max=256, help="BLAS threads for the Hamming products."),
     condition_augment: str = typer.Option(
         "", help="Also train on each pair's live image rendered under these conditions (e.g. night,fog or all)."

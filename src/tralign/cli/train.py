@@ -37,7 +37,9 @@ def train_command(
     synthetic_ratio: float = typer.Option(
         1.0, callback=number_range(0), help="Exact-ground-truth shifted-copy pairs per annotated training pair."
     ),
-    resume: bool = typer.Option(True, help="Continue from OUT/checkpoint.pt when present."),
+    resume: bool = typer.Option(
+        True, help="Continue from OUT/checkpoint.pt when present; --no-resume starts over, replacing a model in OUT."
+    ),
     threads: int = typer.Option(1, min=1, max=256, help="torch threads."),
     channels: int = typer.Option(None, min=1, help="xfeat: add a trained 1x1 projection head to this many channels."),
     cache_features: bool = typer.Option(

@@ -26,12 +26,14 @@ import torch
 import torch.nn.functional as F
 
 from tralign.errors import ConfigError
+from tralign.files import refuse_to_replace
 from tralign.images import load_image
 from tralign.nn.augment import ConditionAugment, render
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
 from tralign.nn.train import (
     CHECKPOINT,
+    MODEL_FILES,
     TrainConfig,
     _batches,
     _plot_curves,
@@ -185,6 +187,8 @@ def train_head(
         raise ConfigError("copies must be >= 1")
     cfg = replace(cfg, synthetic_ratio=0.0)  # not used here (see the module docstring): say so in training.json
     out = Path(out)
+    if resume and not (out / CHECKPOINT).is_file():
+        refuse_to_replace(out, MODEL_FILES, "a model")
     out.mkdir(parents=True, exist_ok=True)
     _seed_everything(cfg.seed)
     model = SiameseModel(ModelConfig(backbone=cfg.backbone, backbone_args=cfg.backbone_args))

@@ -19,10 +19,13 @@ import torch
 import torch.nn.functional as F
 
 from tralign.errors import ConfigError
+from tralign.files import refuse_to_replace
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb, synthetic_pair
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
 
 CHECKPOINT = "checkpoint.pt"
+#: what a training writes besides the checkpoint (and what ``tralign export`` adds)
+MODEL_FILES = ("weights.pt", "config.json", "training.json", "history.csv", "curves.png", "embed.onnx")
 
 
 @dataclass
@@ -114,6 +117,8 @@ def train(
     """Train into ``out``; an existing checkpoint there (same config) is resumed. ``notify`` is told
     whether the run resumes (and after which epoch) or starts afresh."""
     out = Path(out)
+    if resume and not (out / CHECKPOINT).is_file():
+        refuse_to_replace(out, MODEL_FILES, "a model")
     out.mkdir(parents=True, exist_ok=True)
     # CPU kernels on one thread are deterministic; torch.use_deterministic_algorithms would
     # import the compiler stack (~20 s) for nothing. The resume test checks bit-identity.
