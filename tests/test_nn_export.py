@@ -47,3 +47,19 @@ def test_onnx_runtime_aligner_matches_torch(exported, texture):
 def test_missing_onnx_file_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="export"):
         onnx_session(tmp_path / "embed.onnx")
+
+
+def test_an_export_older_than_the_weights_is_refused_not_run(tmp_path, texture):
+    folder = tiny_model_dir(tmp_path / "m", seed=3)
+    export_onnx(folder)
+    tiny_model_dir(folder, seed=4)  # trained again into the same folder: embed.onnx is the old network
+    with pytest.raises(ConfigError, match=r"exported from other weights.*tralign export"):
+        SNNAligner(str(folder), runtime="onnx")
+    export_onnx(folder)
+    SNNAligner(str(folder), runtime="onnx").prepare(texture)
+
+
+def test_runtime_onnx_without_an_export_is_refused_when_the_method_is_made(tmp_path):
+    folder = tiny_model_dir(tmp_path / "m")
+    with pytest.raises(ConfigError, match=r"embed\.onnx not found.*tralign export"):
+        SNNAligner(str(folder), runtime="onnx")

@@ -198,6 +198,11 @@ class SNNAligner(Aligner):
         self.template = template
         self.info = model_info(self.model_dir)
         self._onnx = None
+        if runtime == "onnx":
+            from tralign.nn.export import onnx_session
+
+            # now, not in prepare: there a missing or stale embed.onnx became a "no estimate" on every pair
+            onnx_session(self.model_dir / "embed.onnx", self.model_dir / "weights.pt")
 
     @property
     def model(self) -> Any:
@@ -267,7 +272,7 @@ class SNNAligner(Aligner):
         if self._onnx is None:
             from tralign.nn.export import onnx_session
 
-            self._onnx = onnx_session(self.model_dir / "embed.onnx")
+            self._onnx = onnx_session(self.model_dir / "embed.onnx", self.model_dir / "weights.pt")
         return self._onnx
 
     # -- per pair ---------------------------------------------------------------------
