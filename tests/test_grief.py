@@ -4,6 +4,7 @@ and the evolution of its comparisons (evolution.py, ``tralign evolve``)."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -254,3 +255,17 @@ def test_evolving_into_a_folder_of_comparisons_it_cannot_resume_is_refused(tmp_p
     assert (mine / "comparisons.txt").read_text() == "my hand-made comparisons\n"
     evolve(quick, mine, training=ts, plot=False, resume=False)  # asked: replaced
     assert (mine / "comparisons.txt").read_text() != "my hand-made comparisons\n"
+
+
+def test_evolving_on_a_set_with_a_bad_ground_truth_line_reports_it(tmp_path):
+    data = tmp_path / "ds"
+    shutil.copytree(sample_path(), data)
+    gt = data / "season_01" / "displacements.txt"
+    lines = gt.read_text().splitlines(keepends=True)
+    lines[10] = "ten 5\n"  # image 000000010's line
+    gt.write_text("".join(lines))
+    told: list[str] = []
+    cfg = EvolveConfig(datasets=[str(data)], generations=0, n_features=60)
+    info = evolve(cfg, tmp_path / "out", plot=False, notify=told.append)
+    assert info["data_problems"] == [f"{gt}:11: non-numeric value 'ten'"] and info["n_pairs"] == 9
+    assert told == [f"data problem (left out of the training): {gt}:11: non-numeric value 'ten'"]

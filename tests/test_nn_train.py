@@ -115,3 +115,14 @@ def test_a_run_killed_while_saving_a_checkpoint_keeps_the_previous_one(seasons, 
     monkeypatch.setattr(nn_train.torch, "save", real_save)
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["epoch"] == 0
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+
+
+def test_a_bad_ground_truth_line_leaves_its_pair_out_and_is_reported_with_path_and_line(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [-150, -60, 45, 160])
+    gt = data / "season_01" / "displacements.txt"
+    gt.write_text(gt.read_text().replace("-60 0\n", "-6O 0\n"))  # a letter O for a zero
+    told: list[str] = []
+    info = train(config(data, epochs=0), tmp_path / "m", notify=told.append)
+    assert info["data_problems"] == [f"{gt}:2: non-numeric value '-6O'"]
+    assert any("left out" in line and f"{gt}:2" in line for line in told)
+    assert info["n_pairs"]["train"] + info["n_pairs"]["val"] == 2 * 3  # both directions of the 3 good pairs

@@ -140,10 +140,11 @@ def augmented(
     return grays, out
 
 
-def training_set_from_datasets(cfg: EvolveConfig) -> TrainingSet:
+def training_set_from_datasets(cfg: EvolveConfig, problems: list[str] | None = None) -> TrainingSet:
+    """``problems``: what the loaders left out (path and line) is appended to it."""
     from tralign.nn.data import pairs_from_datasets
 
-    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, both_directions=False)
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, both_directions=False, problems=problems)
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
     index = {p: i for i, p in enumerate(paths)}
     grays = [load_image(p) for p in paths]
@@ -273,16 +274,22 @@ def evolve(
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     resume: bool = True,
     plot: bool = True,
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Evolve into ``out``; a state there from the same configuration is continued
-    (more ``generations`` than before extend it). ``plot=False`` skips fitness.png."""
+    (more ``generations`` than before extend it). ``plot=False`` skips fitness.png. ``notify``
+    is told each data problem that left a pair out."""
     out = Path(out)
     if resume and not (out / STATE).is_file():
         refuse_to_replace(out, (COMPARISONS, "training.json", "fitness.csv", "fitness.png"), "comparisons")
     out.mkdir(parents=True, exist_ok=True)
     if cfg.replace < 1 or cfg.replace > N_BITS or cfg.generations < 0 or cfg.window < 1:
         raise ConfigError("need 1 <= replace <= 256, generations >= 0 and window >= 1")
-    ts = training if training is not None else training_set_from_datasets(cfg)
+    problems: list[str] = []
+    ts = training if training is not None else training_set_from_datasets(cfg, problems)
+    if notify is not None:
+        for problem in problems:
+            notify(f"data problem (left out of the training): {problem}")
     fingerprint = ts.fingerprint()
     same = {k: v for k, v in asdict(cfg).items() if k != "generations"}
     state_path = out / STATE
@@ -324,6 +331,7 @@ def evolve(
         "evolution": asdict(cfg),
         "trained_on": ts.source or "in-memory training set",
         "n_pairs": len(ts.pairs),
+        "data_problems": problems,
         "n_images": len(ts.images),
         "best_generation": best["generation"],
         "best": next(h for h in history if h["generation"] == best["generation"]),

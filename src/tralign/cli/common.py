@@ -113,6 +113,11 @@ def load_datasets(paths: list[Path], loader: str | None = None, **options: objec
     return datasets
 
 
+def say(text: str) -> None:
+    """A line for the user on stderr, verbatim: paths may hold rich markup such as ``[x]``."""
+    console.print(text, markup=False, highlight=False)
+
+
 def command_line() -> str:
     return " ".join(["tralign", *sys.argv[1:]])
 

@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, number_range
+from tralign.cli.common import command_line, console, number_range, say
 
 
 @app.command("evolve")
@@ -60,7 +60,7 @@ def evolve_command(
             )
             bar.update(task, description=text, completed=generation + 1, total=total + 1)
 
-        info = evolve(cfg, out, command=command_line(), progress=progress, resume=resume)
+        info = evolve(cfg, out, command=command_line(), progress=progress, resume=resume, notify=say)
     best, first = info["best"], info["first"]
     console.print(
         f"evolved on {info['trained_on']} ({info['n_pairs']} pairs): best generation {info['best_generation']}, "

@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import Protocol, command_line, console, number_range
+from tralign.cli.common import Protocol, command_line, console, number_range, say
 
 
 @app.command("train")
@@ -94,10 +94,10 @@ def train_command(
 
             info = train_head(
                 cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment, resume=resume,
-                notify=console.print,
+                notify=say,
             )  # fmt: skip
         else:
-            info = train(cfg, out, command=command_line(), progress=progress, resume=resume, notify=console.print)
+            info = train(cfg, out, command=command_line(), progress=progress, resume=resume, notify=say)
     val = info["validation"]
     console.print(
         f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "

@@ -30,14 +30,20 @@ class TrainPair:
     source: str = ""
 
 
-def pairs_from_datasets(paths: list[Path], protocol: str | None = "all-pairs", both_directions: bool = True) -> list[TrainPair]:
+def pairs_from_datasets(
+    paths: list[Path], protocol: str | None = "all-pairs", both_directions: bool = True, problems: list[str] | None = None
+) -> list[TrainPair]:
     """Annotated pairs of the named data sets (any tralign loader); with
-    ``both_directions`` each pair is also used swapped (live as map, ``-gt``)."""
+    ``both_directions`` each pair is also used swapped (live as map, ``-gt``). What the loaders
+    reported and left out (a malformed ground-truth line, a missing image: path and line) is
+    appended to ``problems``: a training must say which pairs it did not get."""
     from tralign.datasets import open_dataset
 
     out: list[TrainPair] = []
     for path in paths:
         ds = open_dataset(path, protocol=protocol)
+        if problems is not None:
+            problems += [str(problem) for problem in ds.problems]
         for pair in ds:
             if pair.gt_shift is None or pair.map_image.crop or pair.map_image.transforms or pair.live_image.transforms:
                 continue

@@ -44,6 +44,7 @@ from tralign.nn.train import (
     load_checkpoint,
     save_checkpoint,
     save_with_info,
+    say_problems,
     say_resumed,
     train_epoch,
 )
@@ -214,7 +215,9 @@ def train_head(
         start_epoch = int(ckpt["epoch"]) + 1
     say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
-    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
+    problems: list[str] = []
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
+    say_problems(notify, problems)
     train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
     bank = ImageBank(model.input_height, model.stride)
     started = time.time()
@@ -264,6 +267,7 @@ def train_head(
         },
         "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "data_problems": problems,
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
         "epochs_done": len(history),
         "resumed_after_epoch": start_epoch,

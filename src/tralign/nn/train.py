@@ -141,7 +141,9 @@ def train(
         start_epoch = int(ckpt["epoch"]) + 1
     say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
-    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
+    problems: list[str] = []
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
+    say_problems(notify, problems)
     train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
     bank = ImageBank(model.input_height, model.stride)
     val_samples = _samples(bank, val_pairs, cfg, None)
@@ -180,6 +182,7 @@ def train(
         "training": asdict(cfg),
         "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "data_problems": problems,
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
         "epochs_done": len(history),
         "resumed_after_epoch": start_epoch,
@@ -211,7 +214,15 @@ def say_resumed(notify: Callable[[str], None] | None, ckpt_path: Path, start_epo
     if start_epoch:
         notify(f"resuming from {ckpt_path}: {start_epoch} of {epochs} epochs already done")
     else:
-        notify(f"training from the start ({epochs} epochs; a checkpoint goes to {ckpt_path} after each)")
+        notify(
+            f"training from the start ({epochs} epoch{'' if epochs == 1 else 's'}; a checkpoint goes to {ckpt_path} after each)"
+        )
+
+
+def say_problems(notify: Callable[[str], None] | None, problems: list[str]) -> None:
+    if notify is not None:
+        for problem in problems:
+            notify(f"data problem (left out of the training): {problem}")
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
