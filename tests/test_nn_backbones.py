@@ -45,8 +45,15 @@ def test_vgg16_shape_and_weight_file_round_trip(tmp_path):
 def test_vgg16_rejects_a_file_that_is_not_vgg(tmp_path):
     path = tmp_path / "bad.pt"
     torch.save({"features.0.weight": torch.zeros(1)}, path)
-    with pytest.raises((ConfigError, RuntimeError)):
+    with pytest.raises(ConfigError, match=r"bad\.pt: not VGG16's weights.*size mismatch"):
         VGG16Backbone(weights=path)
+    path.write_bytes(path.read_bytes()[:300])  # truncated
+    with pytest.raises(ConfigError, match=r"bad\.pt: cannot load VGG16 weights"):
+        VGG16Backbone(weights=path)
+    for foreign in ([1, 2], {"features.x.weight": torch.zeros(1), 3: torch.zeros(1)}):
+        torch.save(foreign, path)
+        with pytest.raises(ConfigError, match=r"bad\.pt: not a VGG16 state dict"):
+            VGG16Backbone(weights=path)
     with pytest.raises(ConfigError, match="not found"):
         VGG16Backbone(weights=tmp_path / "missing.pt")
 

@@ -63,6 +63,12 @@ class SmallCNN(Backbone):
         return self.net(x)
 
 
+def _vgg_layer(key: object) -> int | None:
+    """N of a ``features.N.weight`` key; None for any other key (a foreign file may hold anything)."""
+    parts = key.split(".") if isinstance(key, str) else []
+    return int(parts[1]) if len(parts) > 2 and parts[0] == "features" and parts[1].isdigit() else None
+
+
 class VGG16Backbone(Backbone):
     """The thesis's VGG16 feature extractor, blocks 1-3 up to ``block3_pool`` (stride 8).
 
@@ -101,11 +107,20 @@ class VGG16Backbone(Backbone):
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"VGG16 weights file not found: {path}")
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # truncated, a pickle, another format: torch's own message does not name the file
+            first = str(err).splitlines()[0] if str(err) else ""
+            raise ConfigError(f"{path}: cannot load VGG16 weights ({type(err).__name__}: {first})") from None
         if isinstance(state, dict) and "state_dict" in state:
             state = state["state_dict"]
-        ours = {k: v for k, v in state.items() if k.startswith("features.") and int(k.split(".")[1]) < len(self.features)}
-        missing, _ = self.load_state_dict(ours, strict=False)
+        if not isinstance(state, dict):
+            raise ConfigError(f"{path}: not a VGG16 state dict (a {type(state).__name__}, not a mapping of weights)")
+        ours = {k: v for k, v in state.items() if (layer := _vgg_layer(k)) is not None and layer < len(self.features)}
+        try:
+            missing, _ = self.load_state_dict(ours, strict=False)
+        except RuntimeError as err:  # the names of VGG16's layers with other shapes: another network
+            raise ConfigError(f"{path}: not VGG16's weights ({str(err).splitlines()[-1].strip()})") from None
         missing = [m for m in missing if m.startswith("features.")]
         if missing:
             raise ConfigError(f"{path}: not a VGG16 state dict (missing {', '.join(missing[:4])}...)")
