@@ -73,3 +73,17 @@ def test_training_into_a_folder_holding_a_model_it_cannot_resume_is_refused(tmp_
     result = runner.invoke(app, [*args, "--no-resume"])  # asked: the folder is trained afresh
     assert result.exit_code == 0, result.output
     assert (folder / "training.json").is_file()
+
+
+def test_an_option_the_chosen_training_does_not_read_is_refused(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [30, -40])
+    base = ["train", "--dataset", str(data), "--epochs", "0", "--out", str(tmp_path / "m")]
+    weights = tmp_path / "vgg.pt"
+    weights.write_bytes(b"")
+    for extra, option in (
+        (["--vgg16-weights", str(weights)], "--vgg16-weights"),  # the small backbone would train from scratch
+        (["--copies", "4"], "--copies"),  # only the cached-feature training makes views
+    ):
+        result = runner.invoke(app, [*base, *extra])
+        assert result.exit_code != 0 and option in result.output, result.output
+        assert not (tmp_path / "m").exists()

@@ -46,7 +46,9 @@ def train_command(
         False, help="Frozen backbone (xfeat): cache its features per image and train only the head (minutes)."
     ),
     copies: int = typer.Option(
-        2, min=1, help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored."
+        None,
+        min=1,
+        help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored [default: 2].",
     ),
     condition_augment: str = typer.Option(
         None,
@@ -65,6 +67,11 @@ def train_command(
     from tralign.nn.train import TrainConfig, train
 
     torch.set_num_threads(threads)
+    # an option the chosen training does not read must not pass for one that did something
+    if vgg16_weights and backbone != "vgg16":
+        raise typer.BadParameter(f"only --backbone vgg16 reads it, not {backbone}", param_hint="--vgg16-weights")
+    if copies is not None and not cache_features:
+        raise typer.BadParameter("needs --cache-features (views of cached frozen features)", param_hint="--copies")
     args: dict[str, object] = {}
     if backbone == "vgg16" and vgg16_weights:
         args["weights"] = str(vgg16_weights.resolve())
@@ -93,7 +100,7 @@ def train_command(
             from tralign.nn.frozen import train_head
 
             info = train_head(
-                cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment, resume=resume,
+                cfg, out, copies=copies or 2, command=command_line(), progress=progress, augment=augment, resume=resume,
                 notify=say,
             )  # fmt: skip
         else:
