@@ -269,3 +269,16 @@ def test_evolving_on_a_set_with_a_bad_ground_truth_line_reports_it(tmp_path):
     info = evolve(cfg, tmp_path / "out", plot=False, notify=told.append)
     assert info["data_problems"] == [f"{gt}:11: non-numeric value 'ten'"] and info["n_pairs"] == 9
     assert told == [f"data problem (left out of the training): {gt}:11: non-numeric value 'ten'"]
+
+
+def test_a_damaged_or_foreign_state_is_a_clear_error_naming_it(tmp_path, synthetic_training):
+    cfg, ts = synthetic_training
+    quick = EvolveConfig(**{**cfg.__dict__, "generations": 0})
+    evolve(quick, tmp_path, training=ts, plot=False)
+    state = tmp_path / "state.json"
+    state.write_text(state.read_text()[:500])  # cut off
+    with pytest.raises(ConfigError, match=r"state\.json.*not valid JSON.*--no-resume"):
+        evolve(quick, tmp_path, training=ts, plot=False)
+    state.write_text('{"step": 3}')  # another tool's state.json
+    with pytest.raises(ConfigError, match="not a tralign evolve state"):
+        evolve(quick, tmp_path, training=ts, plot=False)

@@ -266,6 +266,22 @@ def _save_state(out: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, out / STATE)  # a run killed mid-write keeps the previous state
 
 
+def _load_state(path: Path) -> dict[str, Any]:
+    """The state ``_save_state`` wrote, or a ConfigError naming the file (damaged, edited, another tool's)."""
+    from tralign.errors import DataError
+    from tralign.files import read_json
+
+    hint = "move it away, or pass --no-resume to start over"
+    try:
+        state = read_json(path, what="evolution state")
+    except DataError as err:
+        raise ConfigError(f"{err}; {hint}") from None
+    keys = ("config", "training_set", "next_generation", "population", "history", "best")
+    if not isinstance(state, dict) or any(k not in state for k in keys):
+        raise ConfigError(f"{path}: not a tralign evolve state; {hint}")
+    return state
+
+
 def evolve(
     cfg: EvolveConfig,
     out: str | Path,
@@ -294,7 +310,7 @@ def evolve(
     same = {k: v for k, v in asdict(cfg).items() if k != "generations"}
     state_path = out / STATE
     if resume and state_path.is_file():
-        state = json.loads(state_path.read_text())
+        state = _load_state(state_path)
         if state["config"] != json.loads(json.dumps(same)) or state["training_set"] != fingerprint:
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
     else:
