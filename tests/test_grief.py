@@ -185,7 +185,9 @@ def test_resumed_evolution_repeats_an_uninterrupted_one(tmp_path, straight_run, 
     evolve(EvolveConfig(**{**cfg.__dict__, "generations": 2}), tmp_path / "resumed", training=ts, plot=False)
     state = json.loads((tmp_path / "resumed" / "state.json").read_text())
     assert state["next_generation"] == 3
-    resumed = evolve(cfg, tmp_path / "resumed", training=ts, plot=False)
+    told: list[str] = []
+    resumed = evolve(cfg, tmp_path / "resumed", training=ts, plot=False, notify=told.append)
+    assert told == [f"resuming from {tmp_path / 'resumed' / 'state.json'}: generations 0 to 2 already done"]
     assert (tmp_path / "resumed" / "fitness.csv").read_text() == (out / "fitness.csv").read_text()
     assert resumed["best"] == straight["best"]
     with pytest.raises(ConfigError, match="another configuration"):
@@ -268,7 +270,7 @@ def test_evolving_on_a_set_with_a_bad_ground_truth_line_reports_it(tmp_path):
     cfg = EvolveConfig(datasets=[str(data)], generations=0, n_features=60)
     info = evolve(cfg, tmp_path / "out", plot=False, notify=told.append)
     assert info["data_problems"] == [f"{gt}:11: non-numeric value 'ten'"] and info["n_pairs"] == 9
-    assert told == [f"data problem (left out of the training): {gt}:11: non-numeric value 'ten'"]
+    assert f"data problem (left out of the training): {gt}:11: non-numeric value 'ten'" in told
 
 
 def test_a_damaged_or_foreign_state_is_a_clear_error_naming_it(tmp_path, synthetic_training):

@@ -294,7 +294,7 @@ def evolve(
 ) -> dict[str, Any]:
     """Evolve into ``out``; a state there from the same configuration is continued
     (more ``generations`` than before extend it). ``plot=False`` skips fitness.png. ``notify``
-    is told each data problem that left a pair out."""
+    is told each data problem that left a pair out, and whether the run resumes or starts afresh."""
     out = Path(out)
     if resume and not (out / STATE).is_file():
         refuse_to_replace(out, (COMPARISONS, "training.json", "fitness.csv", "fitness.png"), "comparisons")
@@ -313,7 +313,11 @@ def evolve(
         state = _load_state(state_path)
         if state["config"] != json.loads(json.dumps(same)) or state["training_set"] != fingerprint:
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
+        if notify is not None:
+            notify(f"resuming from {state_path}: generations 0 to {state['next_generation'] - 1} already done")
     else:
+        if notify is not None:
+            notify(f"evolving from the start (a state goes to {state_path} after each generation)")
         population = initial_population(cfg).tolist()
         state = {
             "config": same,
