@@ -4,6 +4,7 @@ and the evolution of its comparisons (evolution.py, ``tralign evolve``)."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -184,7 +185,9 @@ def test_resumed_evolution_repeats_an_uninterrupted_one(tmp_path, straight_run, 
     evolve(EvolveConfig(**{**cfg.__dict__, "generations": 2}), tmp_path / "resumed", training=ts, plot=False)
     state = json.loads((tmp_path / "resumed" / "state.json").read_text())
     assert state["next_generation"] == 3
-    resumed = evolve(cfg, tmp_path / "resumed", training=ts, plot=False)
+    told: list[str] = []
+    resumed = evolve(cfg, tmp_path / "resumed", training=ts, plot=False, notify=told.append)
+    assert told == [f"resuming from {tmp_path / 'resumed' / 'state.json'}: generations 0 to 2 already done"]
     assert (tmp_path / "resumed" / "fitness.csv").read_text() == (out / "fitness.csv").read_text()
     assert resumed["best"] == straight["best"]
     with pytest.raises(ConfigError, match="another configuration"):
@@ -241,3 +244,43 @@ def test_evolve_command_records_its_condition_augmentation(tmp_path):
 def _pair_of_sample() -> tuple[np.ndarray, np.ndarray]:
     season_00, season_01 = (load_image(sample_path() / s / "000000040.jpg") for s in ("season_00", "season_01"))
     return season_00, season_01
+
+
+def test_evolving_into_a_folder_of_comparisons_it_cannot_resume_is_refused(tmp_path, synthetic_training):
+    cfg, ts = synthetic_training
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "comparisons.txt").write_text("my hand-made comparisons\n")
+    quick = EvolveConfig(**{**cfg.__dict__, "generations": 0})
+    with pytest.raises(ConfigError, match=r"already holds comparisons\.txt.*--no-resume"):
+        evolve(quick, mine, training=ts, plot=False)
+    assert (mine / "comparisons.txt").read_text() == "my hand-made comparisons\n"
+    evolve(quick, mine, training=ts, plot=False, resume=False)  # asked: replaced
+    assert (mine / "comparisons.txt").read_text() != "my hand-made comparisons\n"
+
+
+def test_evolving_on_a_set_with_a_bad_ground_truth_line_reports_it(tmp_path):
+    data = tmp_path / "ds"
+    shutil.copytree(sample_path(), data)
+    gt = data / "season_01" / "displacements.txt"
+    lines = gt.read_text().splitlines(keepends=True)
+    lines[10] = "ten 5\n"  # image 000000010's line
+    gt.write_text("".join(lines))
+    told: list[str] = []
+    cfg = EvolveConfig(datasets=[str(data)], generations=0, n_features=60)
+    info = evolve(cfg, tmp_path / "out", plot=False, notify=told.append)
+    assert info["data_problems"] == [f"{gt}:11: non-numeric value 'ten'"] and info["n_pairs"] == 9
+    assert f"data problem (left out of the training): {gt}:11: non-numeric value 'ten'" in told
+
+
+def test_a_damaged_or_foreign_state_is_a_clear_error_naming_it(tmp_path, synthetic_training):
+    cfg, ts = synthetic_training
+    quick = EvolveConfig(**{**cfg.__dict__, "generations": 0})
+    evolve(quick, tmp_path, training=ts, plot=False)
+    state = tmp_path / "state.json"
+    state.write_text(state.read_text()[:500])  # cut off
+    with pytest.raises(ConfigError, match=r"state\.json.*not valid JSON.*--no-resume"):
+        evolve(quick, tmp_path, training=ts, plot=False)
+    state.write_text('{"step": 3}')  # another tool's state.json
+    with pytest.raises(ConfigError, match="not a tralign evolve state"):
+        evolve(quick, tmp_path, training=ts, plot=False)

@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 
 from tralign.errors import ConfigError
+from tralign.files import refuse_to_replace
 from tralign.images import load_image
 from tralign.methods.features.config import FeatureConfig
 from tralign.methods.features.grief import (
@@ -139,10 +140,11 @@ def augmented(
     return grays, out
 
 
-def training_set_from_datasets(cfg: EvolveConfig) -> TrainingSet:
+def training_set_from_datasets(cfg: EvolveConfig, problems: list[str] | None = None) -> TrainingSet:
+    """``problems``: what the loaders left out (path and line) is appended to it."""
     from tralign.nn.data import pairs_from_datasets
 
-    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, both_directions=False)
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, both_directions=False, problems=problems)
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
     index = {p: i for i, p in enumerate(paths)}
     grays = [load_image(p) for p in paths]
@@ -264,6 +266,22 @@ def _save_state(out: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, out / STATE)  # a run killed mid-write keeps the previous state
 
 
+def _load_state(path: Path) -> dict[str, Any]:
+    """The state ``_save_state`` wrote, or a ConfigError naming the file (damaged, edited, another tool's)."""
+    from tralign.errors import DataError
+    from tralign.files import read_json
+
+    hint = "move it away, or pass --no-resume to start over"
+    try:
+        state = read_json(path, what="evolution state")
+    except DataError as err:
+        raise ConfigError(f"{err}; {hint}") from None
+    keys = ("config", "training_set", "next_generation", "population", "history", "best")
+    if not isinstance(state, dict) or any(k not in state for k in keys):
+        raise ConfigError(f"{path}: not a tralign evolve state; {hint}")
+    return state
+
+
 def evolve(
     cfg: EvolveConfig,
     out: str | Path,
@@ -272,22 +290,34 @@ def evolve(
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     resume: bool = True,
     plot: bool = True,
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Evolve into ``out``; a state there from the same configuration is continued
-    (more ``generations`` than before extend it). ``plot=False`` skips fitness.png."""
+    (more ``generations`` than before extend it). ``plot=False`` skips fitness.png. ``notify``
+    is told each data problem that left a pair out, and whether the run resumes or starts afresh."""
     out = Path(out)
+    if resume and not (out / STATE).is_file():
+        refuse_to_replace(out, (COMPARISONS, "training.json", "fitness.csv", "fitness.png"), "comparisons")
     out.mkdir(parents=True, exist_ok=True)
     if cfg.replace < 1 or cfg.replace > N_BITS or cfg.generations < 0 or cfg.window < 1:
         raise ConfigError("need 1 <= replace <= 256, generations >= 0 and window >= 1")
-    ts = training if training is not None else training_set_from_datasets(cfg)
+    problems: list[str] = []
+    ts = training if training is not None else training_set_from_datasets(cfg, problems)
+    if notify is not None:
+        for problem in problems:
+            notify(f"data problem (left out of the training): {problem}")
     fingerprint = ts.fingerprint()
     same = {k: v for k, v in asdict(cfg).items() if k != "generations"}
     state_path = out / STATE
     if resume and state_path.is_file():
-        state = json.loads(state_path.read_text())
+        state = _load_state(state_path)
         if state["config"] != json.loads(json.dumps(same)) or state["training_set"] != fingerprint:
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
+        if notify is not None:
+            notify(f"resuming from {state_path}: generations 0 to {state['next_generation'] - 1} already done")
     else:
+        if notify is not None:
+            notify(f"evolving from the start (a state goes to {state_path} after each generation)")
         population = initial_population(cfg).tolist()
         state = {
             "config": same,
@@ -321,6 +351,7 @@ def evolve(
         "evolution": asdict(cfg),
         "trained_on": ts.source or "in-memory training set",
         "n_pairs": len(ts.pairs),
+        "data_problems": problems,
         "n_images": len(ts.images),
         "best_generation": best["generation"],
         "best": next(h for h in history if h["generation"] == best["generation"]),

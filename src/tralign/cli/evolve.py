@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, number_range
+from tralign.cli.common import command_line, console, number_range, say
 
 
 @app.command("evolve")
@@ -29,7 +29,9 @@ def evolve_command(
     tolerance: float = typer.Option(
         20.0, callback=number_range(0, low_open=True), help="A match is correct when |dx - ground truth| < tolerance px."
     ),
-    resume: bool = typer.Option(True, help="Continue from OUT/state.json when present."),
+    resume: bool = typer.Option(
+        True, help="Continue from OUT/state.json when present; --no-resume starts over, replacing comparisons in OUT."
+    ),
     threads: int = typer.Option(1, min=1, max=256, help="BLAS threads for the Hamming products."),
     condition_augment: str = typer.Option(
         "", help="Also train on each pair's live image rendered under these conditions (e.g. night,fog or all)."
@@ -58,7 +60,7 @@ def evolve_command(
             )
             bar.update(task, description=text, completed=generation + 1, total=total + 1)
 
-        info = evolve(cfg, out, command=command_line(), progress=progress, resume=resume)
+        info = evolve(cfg, out, command=command_line(), progress=progress, resume=resume, notify=say)
     best, first = info["best"], info["first"]
     console.print(
         f"evolved on {info['trained_on']} ({info['n_pairs']} pairs): best generation {info['best_generation']}, "

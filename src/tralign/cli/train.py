@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import Protocol, command_line, console, number_range
+from tralign.cli.common import Protocol, command_line, console, number_range, say
 
 
 @app.command("train")
@@ -37,14 +37,18 @@ def train_command(
     synthetic_ratio: float = typer.Option(
         1.0, callback=number_range(0), help="Exact-ground-truth shifted-copy pairs per annotated training pair."
     ),
-    resume: bool = typer.Option(True, help="Continue from OUT/checkpoint.pt when present."),
+    resume: bool = typer.Option(
+        True, help="Continue from OUT/checkpoint.pt when present; --no-resume starts over, replacing a model in OUT."
+    ),
     threads: int = typer.Option(1, min=1, max=256, help="torch threads."),
     channels: int = typer.Option(None, min=1, help="xfeat: add a trained 1x1 projection head to this many channels."),
     cache_features: bool = typer.Option(
         False, help="Frozen backbone (xfeat): cache its features per image and train only the head (minutes)."
     ),
     copies: int = typer.Option(
-        2, min=1, help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored."
+        None,
+        min=1,
+        help="--cache-features: cached views per image (the image + perturbed copies), each also mirrored [default: 2].",
     ),
     condition_augment: str = typer.Option(
         None,
@@ -63,6 +67,11 @@ def train_command(
     from tralign.nn.train import TrainConfig, train
 
     torch.set_num_threads(threads)
+    # an option the chosen training does not read must not pass for one that did something
+    if vgg16_weights and backbone != "vgg16":
+        raise typer.BadParameter(f"only --backbone vgg16 reads it, not {backbone}", param_hint="--vgg16-weights")
+    if copies is not None and not cache_features:
+        raise typer.BadParameter("needs --cache-features (views of cached frozen features)", param_hint="--copies")
     args: dict[str, object] = {}
     if backbone == "vgg16" and vgg16_weights:
         args["weights"] = str(vgg16_weights.resolve())
@@ -90,9 +99,12 @@ def train_command(
         if cache_features:
             from tralign.nn.frozen import train_head
 
-            info = train_head(cfg, out, copies=copies, command=command_line(), progress=progress, augment=augment)
+            info = train_head(
+                cfg, out, copies=copies or 2, command=command_line(), progress=progress, augment=augment, resume=resume,
+                notify=say,
+            )  # fmt: skip
         else:
-            info = train(cfg, out, command=command_line(), progress=progress, resume=resume)
+            info = train(cfg, out, command=command_line(), progress=progress, resume=resume, notify=say)
     val = info["validation"]
     console.print(
         f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "

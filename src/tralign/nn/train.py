@@ -7,6 +7,7 @@ import csv
 import hashlib
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -18,10 +19,13 @@ import torch
 import torch.nn.functional as F
 
 from tralign.errors import ConfigError
+from tralign.files import refuse_to_replace
 from tralign.nn.data import ImageBank, TrainPair, labels, pairs_from_datasets, perturb, synthetic_pair
 from tralign.nn.model import ModelConfig, SiameseModel, standardize
 
 CHECKPOINT = "checkpoint.pt"
+#: what a training writes besides the checkpoint (and what ``tralign export`` adds)
+MODEL_FILES = ("weights.pt", "config.json", "training.json", "history.csv", "curves.png", "embed.onnx")
 
 
 @dataclass
@@ -108,9 +112,13 @@ def train(
     command: str = "",
     progress: Callable[[str, int, int], None] | None = None,
     resume: bool = True,
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Train into ``out``; an existing checkpoint there (same config) is resumed."""
+    """Train into ``out``; an existing checkpoint there (same config) is resumed. ``notify`` is told
+    whether the run resumes (and after which epoch) or starts afresh."""
     out = Path(out)
+    if resume and not (out / CHECKPOINT).is_file():
+        refuse_to_replace(out, MODEL_FILES, "a model")
     out.mkdir(parents=True, exist_ok=True)
     # CPU kernels on one thread are deterministic; torch.use_deterministic_algorithms would
     # import the compiler stack (~20 s) for nothing. The resume test checks bit-identity.
@@ -123,7 +131,7 @@ def train(
     start_epoch = 0
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        ckpt = load_checkpoint(ckpt_path)
         if ckpt.get("config") != json.loads(json.dumps(asdict(cfg))):
             raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
         model.load_state_dict(ckpt["model"], strict=False)
@@ -131,8 +139,11 @@ def train(
         sched.load_state_dict(ckpt["sched"])
         history = list(ckpt["history"])
         start_epoch = int(ckpt["epoch"]) + 1
+    say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
-    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol)
+    problems: list[str] = []
+    pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
+    say_problems(notify, problems)
     train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
     bank = ImageBank(model.input_height, model.stride)
     val_samples = _samples(bank, val_pairs, cfg, None)
@@ -147,7 +158,8 @@ def train(
         sched.step()
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_acc": train_acc, **evaluate_samples(model, val_samples, cfg)}
         history.append(row)
-        torch.save(
+        save_checkpoint(
+            ckpt_path,
             {
                 "model": model.state_dict(),
                 "optim": optim.state_dict(),
@@ -156,7 +168,6 @@ def train(
                 "history": history,
                 "config": asdict(cfg),
             },
-            ckpt_path,
         )
         _write_csv(out, history)
     if history:
@@ -171,13 +182,60 @@ def train(
         "training": asdict(cfg),
         "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
         "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "data_problems": problems,
         "validation": {k: v for k, v in final.items() if k.startswith("val")},
         "epochs_done": len(history),
+        "resumed_after_epoch": start_epoch,
         "train_seconds_this_run": round(time.time() - started, 1),
         "torch": torch.__version__,
     }
     save_with_info(model, out, extra_info)
     return extra_info
+
+
+#: what every checkpoint holds (``save_checkpoint``)
+CHECKPOINT_KEYS = ("model", "optim", "sched", "epoch", "history", "config")
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """``payload`` in ``path`` whole or not at all: a run killed while saving keeps the previous epoch's."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def say_resumed(notify: Callable[[str], None] | None, ckpt_path: Path, start_epoch: int, epochs: int) -> None:
+    if notify is None:
+        return
+    if start_epoch:
+        notify(f"resuming from {ckpt_path}: {start_epoch} of {epochs} epochs already done")
+    else:
+        notify(
+            f"training from the start ({epochs} epoch{'' if epochs == 1 else 's'}; a checkpoint goes to {ckpt_path} after each)"
+        )
+
+
+def say_problems(notify: Callable[[str], None] | None, problems: list[str]) -> None:
+    if notify is not None:
+        for problem in problems:
+            notify(f"data problem (left out of the training): {problem}")
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint written by ``save_checkpoint``, or a ConfigError naming the file (truncated, foreign, a pickle)."""
+    hint = "move it away, or pass --no-resume to start over"
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch says "failed finding central directory" or worse; the user needs the file
+        first = str(err).splitlines()[0] if str(err) else ""
+        raise ConfigError(f"{path}: cannot read the training checkpoint ({type(err).__name__}: {first}); {hint}") from None
+    if not isinstance(ckpt, dict) or any(k not in ckpt for k in CHECKPOINT_KEYS):
+        raise ConfigError(f"{path}: not a tralign training checkpoint; {hint}")
+    return ckpt
 
 
 def train_epoch(
