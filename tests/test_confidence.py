@@ -116,3 +116,49 @@ def test_confidence_is_stored_and_summarised(tmp_path):
     assert (tmp_path / "rel.png").is_file()
     out = runner.invoke(app, ["summary", str(tmp_path / "run"), "--calibration", str(cal), "--format", "json"])
     assert out.exit_code == 0, out.output
+
+
+def _ncc_run(tmp_path):
+    ds = open_dataset(sample_path())
+    evaluate([ds], ["ncc", "phase-correlation"], tmp_path / "run", flush_seconds=0)
+    return tmp_path / "run"
+
+
+def test_summary_refuses_a_calibration_it_would_misapply(tmp_path):
+    import typer
+
+    from tralign.cli.main import app
+    from tralign.cli.summary import checked_calibrations
+
+    run = _ncc_run(tmp_path)
+    cal = tmp_path / "cal.json"
+    fitted = CliRunner().invoke(app, ["calibrate", str(run), "-m", "ncc", "--out", str(cal)])
+    assert fitted.exit_code == 0, fitted.output
+    results = load_results(run)
+    assert list(checked_calibrations([cal], results, 35.0)) == ["ncc"]
+    with pytest.raises(typer.BadParameter, match=r"fitted for success at \|error\| <= 35 px, this summary's threshold is 20"):
+        checked_calibrations([cal], results, 20.0)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({**json.loads(cal.read_text()), "method": "sift"}))
+    with pytest.raises(typer.BadParameter, match="a calibration of 'sift', which this run does not hold"):
+        checked_calibrations([other], results, 35.0)
+    with pytest.raises(typer.BadParameter, match="a second calibration of 'ncc'"):
+        checked_calibrations([cal, cal], results, 35.0)
+    out = CliRunner().invoke(app, ["summary", str(run), "--calibration", str(cal), "--threshold", "20"])
+    assert out.exit_code == 2  # a usage error, not a traceback and not a silently misapplied map
+
+
+def test_calibrating_on_a_run_with_one_outcome_is_refused(tmp_path):
+    from tralign.cli.main import app
+
+    run = _ncc_run(tmp_path)
+    # within 1e-9 px no pair succeeds: the fit would map every confidence to 0
+    out = CliRunner().invoke(app, ["calibrate", str(run), "-m", "ncc", "--out", str(tmp_path / "c.json"),
+                                   "--threshold", "1e-9"])  # fmt: skip
+    assert out.exit_code == 2 and not (tmp_path / "c.json").exists()
+    import typer
+
+    from tralign.cli.calibrate import calibrate_command
+
+    with pytest.raises(typer.BadParameter, match=r"pairs of 'ncc' .* failed at 1e-09 px"):
+        calibrate_command(run, "ncc", tmp_path / "c.json", [], None, None, 1e-9, 10)

@@ -40,6 +40,14 @@ def calibrate_command(
     if train.empty:
         raise typer.BadParameter(f"no results of method {method!r}{' on ' + dataset if dataset else ''} in {run_dir}")
     cal = fit_calibration(train, method, threshold, fitted_on=f"{run_dir}{':' + dataset if dataset else ''}")
+    if len(set(cal.y.tolist())) == 1:
+        # every pair failed or every pair succeeded: the fit maps every confidence to one value,
+        # which ties the whole ranking (AURC then reads as if the confidence knew nothing)
+        outcome = "succeeded" if cal.y[0] == 1 else "failed"
+        raise typer.BadParameter(
+            f"every one of the {cal.n} pairs of {method!r} in {run_dir} {outcome} at {threshold:g} px: a calibration "
+            "fitted on it maps every confidence to one value; fit on a run with both successes and failures"
+        )
     cal.save(out)
     report = {"method": method, "threshold": threshold, "fitted_on": cal.fitted_on, "n_fit": cal.n, "file": str(out), "runs": []}
     panels = []

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
 
@@ -25,6 +25,28 @@ def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
     out["rank"] = out["rank"].astype("Int64")
     cols = list(summary.columns)
     return out[[*cols[:3], "rank", *cols[3:]]]
+
+
+def checked_calibrations(paths: list[Path], results: Any, threshold: float) -> dict[str, Any]:
+    """The ``--calibration`` files by method; a file for a method the run does not hold, fitted at
+    another failure threshold, or a second file for one method is an error naming the file (each
+    used to be skipped, applied, or to replace the first, silently)."""
+    from tralign.evaluation.confidence import Calibration
+
+    methods = set(results["method"].astype(str))
+    out: dict[str, Any] = {}
+    for path in paths:
+        cal = Calibration.load(path)
+        if cal.method not in methods:
+            raise typer.BadParameter(f"{path}: a calibration of {cal.method!r}, which this run does not hold")
+        if cal.threshold != threshold:
+            raise typer.BadParameter(
+                f"{path}: fitted for success at |error| <= {cal.threshold:g} px, this summary's threshold is {threshold:g} px"
+            )
+        if cal.method in out:
+            raise typer.BadParameter(f"{path}: a second calibration of {cal.method!r}")
+        out[cal.method] = cal
+    return out
 
 
 @app.command("summary")
@@ -67,13 +89,13 @@ def summary_command(
         raise typer.BadParameter("--confidence must be between 0 and 1")
     import pandas as pd
 
-    from tralign.evaluation.confidence import Calibration, add_confidence_columns
+    from tralign.evaluation.confidence import add_confidence_columns
     from tralign.evaluation.metrics import summarize
     from tralign.evaluation.store import load_results
     from tralign.reporting.summary import format_summary
 
     results = load_results(run_dir)
-    calibrations = {cal.method: cal for cal in map(Calibration.load, calibration)}
+    calibrations = checked_calibrations(calibration, results, threshold)
     table = summarize(
         results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed, confidence=confidence
     )
