@@ -15,6 +15,8 @@ from tralign.datasets.tracks import with_track
 from tralign.evaluation.runner import evaluate, load_results
 from tralign.evaluation.tracks import GroupRun, track_aligner
 from tralign.methods import make_method
+from tralign.methods.experience import ExperienceAligner
+from tralign.types import Estimate
 
 WIDTH = 700
 #: x_session - x_reference of each session (rows: places), as GRIEF's angles.txt holds them
@@ -186,3 +188,28 @@ def test_select_keeps_the_taught_view_and_at_most_m_experiences_in_a_track(tmp_p
         labels = [v["label"] for v in est.info["views"]]
         assert labels[0] == plans[0].label and len(labels) == 2 and labels[1] in [p.label for p in plans[1:]]
         assert ms["compare_ms"] > 0
+
+
+def _non_finite_for(aligner, bad_mean: float, shift: float):
+    """``aligner`` whose inner method answers ``shift`` for the live image of mean ``bad_mean``."""
+    inner = aligner.inner
+    prepare, compare = inner.prepare, inner.compare
+    inner.prepare = lambda img: (prepare(img), float(img.mean()))
+    inner.compare = lambda m, live: Estimate(shift=shift, confidence=0.9) if live[1] == bad_mean else compare(m[0], live[0])
+    return aligner
+
+
+@pytest.mark.parametrize("shift", [float("nan"), float("inf")])
+def test_a_non_finite_shift_on_a_track_is_no_estimate_and_never_an_offset(tmp_path: Path, shift: float) -> None:
+    """As for a single pair (tasks.finite_estimate): the row is a failure, the session never joins a map,
+    and the run folder stays readable (an infinite estimate made a part that load_results refused)."""
+    folder = write_places(tmp_path / "places")
+    ds = with_track(open_dataset(folder), "multi-experience")
+    bad = float(cv2.imread(str(folder / "images" / "0201.png"), cv2.IMREAD_GRAYSCALE).mean())
+    aligner = _non_finite_for(ExperienceAligner(inner="ncc"), bad, shift)
+    run = GroupRun(aligner, ds.track, ds.track.groups["1"], None, None)
+    assert [p.label for p in run.plans(next(p for p in ds.pairs if p.id == "p01/s01-s03"))] == ["0101"]
+    evaluate([ds], ["multi"], tmp_path / "run", built={"multi": aligner}, flush_seconds=0)
+    frame = rows(tmp_path / "run", "multi [multi-experience]")
+    assert frame.loc["p01/s01-s02", "status"] == "no-estimate" and np.isnan(frame.loc["p01/s01-s02", "estimate"])
+    assert frame.drop(index="p01/s01-s02")["estimate"].map(np.isfinite).all()

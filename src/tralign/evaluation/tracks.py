@@ -49,7 +49,7 @@ from tralign.evaluation.cache import DiskCache
 from tralign.evaluation.graph import GraphStats
 from tralign.evaluation.options import DEFAULT_MAX_PIXELS
 from tralign.evaluation.rows import ResultRow
-from tralign.evaluation.tasks import FailedImage, ImageResult, PreparedImage, prepare_image
+from tralign.evaluation.tasks import FailedImage, ImageResult, PreparedImage, finite_estimate, prepare_image
 from tralign.methods.base import Aligner
 from tralign.methods.experience import ExperienceAligner, View
 from tralign.types import Estimate, ImageRef, Pair
@@ -177,7 +177,9 @@ class GroupRun:
                 start = time.perf_counter()
                 try:
                     estimates = self.aligner.member_estimates(a.value, b.value)
-                    single = self.aligner.view_estimate(estimates)
+                    # a non-finite shift is "no estimate" here too, as for a single pair: it must
+                    # neither be a row's answer nor an experience's or neighbour's offset
+                    single = finite_estimate(self.aligner.view_estimate(estimates))
                 except Exception as err:  # a method that raises has failed on this comparison
                     self._members[key] = FailedImage("no-estimate", f"method raised {type(err).__name__}: {err}")
                 else:
@@ -217,7 +219,7 @@ class GroupRun:
             map_ms += prepared.ms
             compare_ms += result[2]
         start = time.perf_counter()
-        est = self.aligner.combine(views, members, singles)
+        est = finite_estimate(self.aligner.combine(views, members, singles))
         compare_ms += (time.perf_counter() - start) * 1000
         live_item = self.image(live)
         assert isinstance(live_item, PreparedImage)
