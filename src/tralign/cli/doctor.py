@@ -59,7 +59,8 @@ def _installed() -> dict[str, str]:
 def fix_for(err: BaseException) -> str:
     """The command that installs what ``err`` says is missing, or '' when it is not a missing package."""
     text = str(err)
-    command = re.search(r"pip install [^;)\n]+", text)
+    # up to an aside such as "(or `make install`)": the column is a command to paste into a shell
+    command = re.search(r"pip install [^;()\n]+", text)
     if command:
         return command.group(0).strip()
     module = getattr(err, "name", None) if isinstance(err, ImportError) else None
