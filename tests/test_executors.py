@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
 import platform
+import signal
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -179,3 +182,30 @@ def test_keep_freed_memory_lets_a_process_reuse_large_blocks_without_faulting_th
     pages = (40 << 20) // 4096
     assert faults("default") > pages // 2  # glibc maps a block this large anew at every allocation
     assert faults("tuned") < pages // 20  # kept in the heap and reused
+
+
+def _worker_state() -> tuple[int, int, bool]:
+    import cv2
+
+    return os.getpid(), cv2.getNumThreads(), "tralign_test_fork_marker" in sys.modules
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers and SIGKILL: Linux")
+def test_a_dask_worker_restarted_after_it_died_starts_as_the_first_one_did(monkeypatch):
+    """The nanny restarts a dead worker by the start method and settings in force at that time:
+    they were set only while the cluster started, so the new worker was spawned (without what
+    the driver registered: a plug-in's methods) with OpenCV on every core, whatever --threads."""
+    pytest.importorskip("distributed")
+    from tralign.evaluation.executors import DaskExecutor
+
+    monkeypatch.setenv("TRALIGN_START_METHOD", "fork")
+    monkeypatch.setitem(sys.modules, "tralign_test_fork_marker", types.ModuleType("tralign_test_fork_marker"))
+    executor = DaskExecutor("local", jobs=1, threads=1)
+    try:
+        first = executor.submit(_worker_state).result(timeout=60)
+        os.kill(first[0], signal.SIGKILL)
+        again = executor.submit(_worker_state).result(timeout=60)  # run by the restarted worker
+    finally:
+        executor.close()
+    assert first[1:] == (1, True)
+    assert again[0] != first[0] and again[1:] == (1, True)

@@ -302,6 +302,7 @@ class DaskExecutor(Executor):
         except ImportError:
             raise ConfigError("--dask needs the 'distributed' package: pip install 'tralign[cluster]'") from None
         self._cluster = None
+        self._config: Any = None
         self.method = ""
         if address == "local":
             import dask
@@ -310,23 +311,56 @@ class DaskExecutor(Executor):
             # ~0.1 s, a spawned one re-imports tralign and distributed (~1.5 s on two cores),
             # which was a fifth of a 330-pair run. Decided before the cluster starts its threads.
             self.method = start_method(threads) if processes else ""
-            with dask.config.set(LOCAL_CONFIG | {"distributed.worker.multiprocessing-method": self.method or "spawn"}):
+            # Set until close, not only while the cluster starts: a nanny reads both when it
+            # restarts a worker that died (which otherwise came back spawned, with the defaults).
+            self._config = dask.config.set(LOCAL_CONFIG | {"distributed.worker.multiprocessing-method": self.method or "spawn"})
+            try:
                 self._cluster = LocalCluster(
                     n_workers=jobs, threads_per_worker=1, processes=processes, dashboard_address=None, silence_logs=40
                 )
-            self._client = Client(self._cluster)
+                self._client = Client(self._cluster)
+            except BaseException:
+                self._config.__exit__(None, None, None)
+                raise
         else:
             self._client = connect_dask(Client, address)
-        self._client.run(set_up_evaluation_process, threads)
+        # a plug-in, not client.run: a worker started later (one its nanny restarted) runs it too
+        self._client.register_plugin(_set_up_plugin(threads), name=_SET_UP_PLUGIN)
         self.workers = max(1, sum(self._client.nthreads().values()))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
 
     def close(self) -> None:
+        if self._cluster is None:  # a cluster of others': its later workers are not ours to set up
+            try:
+                self._client.unregister_worker_plugin(_SET_UP_PLUGIN)
+            except Exception:  # the scheduler went away: nothing left to undo
+                pass
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+        if self._config is not None:
+            self._config.__exit__(None, None, None)  # the caller's Dask settings as they were
+            self._config = None
+
+
+_SET_UP_PLUGIN = "tralign-set-up-evaluation"
+
+
+def _set_up_plugin(threads: int) -> Any:
+    """A Dask worker plug-in that runs :func:`set_up_evaluation_process` on every worker of the
+    cluster, those that join or are restarted later included."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class SetUpEvaluation(WorkerPlugin):
+        def __init__(self, threads: int):
+            self.threads = threads
+
+        def setup(self, worker: Any) -> None:
+            set_up_evaluation_process(self.threads)
+
+    return SetUpEvaluation(threads)
 
 
 def make_executor(options: ExecutionOptions) -> Executor:
