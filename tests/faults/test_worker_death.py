@@ -114,3 +114,21 @@ def test_an_image_that_always_kills_its_worker_is_an_input_error_and_the_rest_go
     TARGET.clear()  # fixed: the next run retries the pair, as any input error
     again = evaluate([ds], [spec], tmp_path / "run", jobs=2)
     assert again.attempted == 1 and (load_results(tmp_path / "run")["status"] == "ok").all()
+
+
+@pytest.mark.parametrize(("stage", "chunk_pairs"), [("prepare", 8), ("compare", 8), ("prepare", 1)])
+def test_on_dask_only_the_pairs_of_the_image_that_kills_its_worker_fail(killer, data, tmp_path, stage, chunk_pairs):
+    """On Dask a batch of images (a chunk of pairs) was lost whole with its worker: the pairs of
+    the other images in it were input errors too, and again at every re-run. Now the lost
+    chunk's pairs run again one by one, each preparing its own images, as with the pool."""
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")
+    ds, target = data
+    TARGET.update(key=target)
+    spec = f"test-killer:stage={stage}"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # KilledWorker at the first death
+        report = evaluate([ds], [spec], tmp_path / "run", jobs=2, dask="local", chunk_pairs=chunk_pairs)
+    frame = load_results(tmp_path / "run").set_index("pair_id")
+    assert frame.loc["p2", "status"] == "error" and "worker process died" in frame.loc["p2", "reason"]
+    assert (frame.drop(index="p2")["status"] == "ok").all() and len(frame) == 6
+    assert len(report.errors) == 1 and "p2" in report.errors[0]

@@ -40,7 +40,7 @@ class Executor(ABC):
     keeps_results: bool = False
     #: tasks run in this process, so they may be handed its objects (the methods it built)
     runs_here: bool = False
-    #: a task whose worker process died can be submitted again (a restarted pool): see
+    #: a task whose worker process died can be submitted again (a restarted pool, a Dask worker its nanny restarted): see
     #: :class:`tralign.evaluation.graph.Scheduler`
     restartable: bool = False
 
@@ -295,6 +295,10 @@ class DaskExecutor(Executor):
     """
 
     keeps_results = True
+    #: a task whose worker died is re-run by Dask itself (``allowed-failures`` times) before it
+    #: is a KilledWorker; submitted again by parts, one at a time, the parts that do not kill a
+    #: worker succeed (a batch of images is lost whole with one bad image in it)
+    restartable = True
 
     def __init__(self, address: str, jobs: int = 2, threads: int = 1, processes: bool = True):
         try:

@@ -123,8 +123,9 @@ class Scheduler(ABC):
         self.waiting: list[Chunk] = []
         self.tasks: dict[Any, tuple[Task, bool]] = {}  # future -> (its task, whether it ran alone)
         # Tasks whose worker died, to run again one at a time, each alone in the restarted
-        # pool, as Dask re-runs a killed worker's tasks: one that kills its worker again while
-        # alone is the culprit and is recorded as failed; the others just ran late.
+        # pool (on Dask, after Dask's own re-runs: see RemoteScheduler.compare_part): one that
+        # kills its worker again while alone is the culprit and is recorded as failed; the
+        # others just ran late.
         self.retries: deque[Task] = deque()
         self.retry_in_flight: Any = None
 
@@ -248,23 +249,23 @@ class Scheduler(ABC):
         self.waiting = still
 
     def compare_task(self, chunk: Chunk, images: dict[str, Any]) -> Task:
-        """The comparison of ``chunk``; its parts compare one pair each."""
-
-        def lost(reason: str) -> list[ResultRow]:
-            return [
-                ResultRow.of(chunk.dataset, chunk.spec, p).failed("error", f"{p.live_image.path}: {reason}") for p in chunk.pairs
-            ]
+        """The comparison of ``chunk``; its parts compare one pair each (:meth:`compare_part`)."""
 
         def parts() -> list[Task]:
             singles = []
             for pair, index in zip(chunk.pairs, chunk.indices, strict=True):
                 keys = {(chunk.spec, ref.key): ref for ref in (pair.map_image, pair.live_image)}
                 single = Chunk(chunk.spec, chunk.dataset, [pair], keys, [index])
-                singles.append(self.compare_task(single, {key[1]: images[key[1]] for key in keys}))
+                singles.append(self.compare_part(single, {key[1]: images[key[1]] for key in keys}))
             return singles
 
         args = (self.bench, chunk.spec, chunk.dataset, chunk.pairs, images)
-        return Task(partial(self.on_compared, chunk), compare_chunk, args, lost, parts if len(chunk.pairs) > 1 else None)
+        # a chunk of one pair has its part too: on Dask that prepares the pair's images again
+        return Task(partial(self.on_compared, chunk), compare_chunk, args, partial(lost_rows, chunk), parts)
+
+    def compare_part(self, chunk: Chunk, images: dict[str, Any]) -> Task:
+        """The comparison of one pair of a chunk whose worker died, to run again alone."""
+        return self.compare_task(chunk, images)
 
     def on_compared(self, chunk: Chunk, rows: list[ResultRow]) -> list[ResultRow]:
         self.open_pairs -= len(chunk.pairs)
@@ -326,6 +327,11 @@ class LocalScheduler(Scheduler):
 
     def task_argument(self, held: Any) -> Any:
         return held
+
+
+def lost_rows(chunk: Chunk, reason: str) -> list[ResultRow]:
+    """The rows that stand for the pairs of ``chunk`` when their worker died."""
+    return [ResultRow.of(chunk.dataset, chunk.spec, p).failed("error", f"{p.live_image.path}: {reason}") for p in chunk.pairs]
 
 
 def worker_died(error: BaseException) -> bool:

@@ -12,9 +12,9 @@ from functools import partial
 from typing import Any
 
 from tralign.evaluation.cache import nbytes
-from tralign.evaluation.graph import ImageKey, Scheduler
+from tralign.evaluation.graph import Chunk, ImageKey, Scheduler, Task, lost_rows
 from tralign.evaluation.rows import ResultRow
-from tralign.evaluation.tasks import FailedImage, ImageResult, PreparedImage, prepare_batch
+from tralign.evaluation.tasks import FailedImage, ImageResult, PreparedImage, prepare_and_compare, prepare_batch
 from tralign.types import ImageRef
 
 
@@ -40,11 +40,6 @@ def held_bytes(item: Any) -> int:
     return item.nbytes if isinstance(item, RemoteImage) else nbytes(item)
 
 
-def _lost_batch(size: int, reason: str) -> list[tuple[ImageResult, int]]:
-    """What stands for the description of a batch whose worker died (Dask's KilledWorker)."""
-    return [(FailedImage("error", reason), 0)] * size
-
-
 class RemoteScheduler(Scheduler):
     """Prepared images stay on the Dask workers; the driver's memory cache holds their futures."""
 
@@ -61,15 +56,25 @@ class RemoteScheduler(Scheduler):
         for index, key in enumerate(keys):
             self.held[key] = RemoteImage(batch, index, 0)  # its size comes with its description
             self.memory.put(key, self.held[key])
-        self.submit(partial(self.on_described, keys, batch), describe_batch, batch, lost=partial(_lost_batch, len(keys)))
+        self.submit(partial(self.on_described, keys, batch), describe_batch, batch, lost=lambda reason: None)
 
-    def on_described(self, keys: list[ImageKey], batch: Any, described: list[tuple[ImageResult, int]]) -> list[ResultRow]:
+    def on_described(self, keys: list[ImageKey], batch: Any, described: list[tuple[ImageResult, int]] | None) -> list[ResultRow]:
+        if described is None:  # its worker died (KilledWorker): not failures of these images, which
+            for key in keys:  # a later block prepares again; this block's comparisons run again by pairs
+                self.memory.discard(key)
+            return []
         for index, (key, (item, size)) in enumerate(zip(keys, described, strict=True)):
             self.stats.count(item)
             if key in self.memory:  # now with the bytes it holds on its worker (a failure: the failure itself)
                 self.memory.put(key, item if isinstance(item, FailedImage) else RemoteImage(batch, index, size))
         self.note_memory()
         return []
+
+    def compare_part(self, chunk: Chunk, images: dict[str, Any]) -> Task:
+        # The batches the chunk's images came from may have died with their worker: the pair
+        # prepares its own images, so that only a pair whose images kill a worker fails.
+        args = (self.bench, chunk.spec, chunk.dataset, chunk.pairs)
+        return Task(partial(self.on_compared, chunk), prepare_and_compare, args, partial(lost_rows, chunk))
 
     def task_argument(self, held: Any) -> Any:
         # Dask puts the batch in place of the future inside the tuple: compare_chunk picks the item.

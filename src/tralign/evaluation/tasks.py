@@ -272,6 +272,18 @@ def compare_chunk(
     return rows
 
 
+def prepare_and_compare(bench: Workbench | TaskSettings, spec: str, dataset: str, pairs: list[Pair]) -> list[ResultRow]:
+    """Prepare the images of ``pairs`` and compare them, in one task: a pair run again after
+    its worker died on Dask, where the prepared images it had are lost with that worker."""
+    workbench = workbench_of(bench)
+    aligner = workbench.aligner(spec)
+    images: dict[str, ImageResult] = {}
+    for ref in (ref for pair in pairs for ref in (pair.map_image, pair.live_image)):
+        if ref.key not in images:
+            images[ref.key] = prepare_image(aligner, ref, workbench.disk, workbench.settings.max_pixels)
+    return compare_chunk(workbench, spec, dataset, pairs, images)
+
+
 def size_mismatch(map_item: PreparedImage, live_item: PreparedImage, pair: Pair) -> str | None:
     """Why a pair cannot be compared (map and live of different sizes: a shift would be in
     other units), as the API says it (:func:`tralign.images.check_same_size`); None when it can."""
