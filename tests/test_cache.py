@@ -157,3 +157,13 @@ def test_a_fusion_sharing_one_xfeat_pass_is_cached_whole_and_answers_as_uncached
     assert second.cache.images_from_disk == 20 and plain.attempted == first.attempted == second.attempted
     for run in ("first", "second"):
         assert _rows(tmp_path / run).equals(_rows(tmp_path / "plain"))
+
+
+def test_a_cache_that_is_a_file_is_refused_before_the_run(tmp_path):
+    """--cache FILE ran without ever storing an entry, and said nothing."""
+    from tralign.errors import ConfigError
+
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="not a folder"):
+        evaluate([open_dataset(sample_path())], ["ncc"], tmp_path / "run", cache_dir=tmp_path / "notes.txt")
+    assert (tmp_path / "notes.txt").read_text() == "mine" and not (tmp_path / "run").exists()

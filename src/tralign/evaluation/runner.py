@@ -25,6 +25,7 @@ from typing import Any
 
 from tralign.datasets import Dataset
 from tralign.datasets.base import check_unique_ids
+from tralign.errors import ConfigError
 from tralign.evaluation import tracks
 from tralign.evaluation.executors import check_parallelism, make_executor, pin_threads, set_up_evaluation_process
 from tralign.evaluation.folder_checks import check_run_folder
@@ -85,6 +86,7 @@ def evaluate(
     options = (options or ExecutionOptions()).with_settings(**settings)
     out = check_run_folder(out)
     check_parallelism(options.jobs, options.threads)
+    _check_cache_folder(options.cache_dir)
     datasets = list(datasets)
     check_unique_ids(datasets)
     set_up_evaluation_process(options.threads)  # the serial run prepares images in this process
@@ -146,6 +148,16 @@ def _rows(pairs: Generator[ResultRow, None, None], on_tracks: Iterator[ResultRow
     finally:
         pairs.close()
     yield from on_tracks
+
+
+def _check_cache_folder(cache_dir: str | Path | None) -> None:
+    """A ConfigError when ``--cache`` names something that is not a folder: a cache that cannot be
+    written costs only speed, but this one would never hold an entry and nothing would say so."""
+    if cache_dir is None:
+        return
+    path = Path(cache_dir).expanduser()
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--cache {cache_dir}: exists and is not a folder; name a folder for the prepared images")
 
 
 @contextmanager
