@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tralign.cli.main import app
+from tralign.errors import ConfigError
 from tralign.images import condition_params as cp
 from tralign.images import conditions
 
@@ -80,3 +81,13 @@ def test_cli_prints_and_writes_the_table(tmp_path):
     out = tmp_path / "p.json"
     assert runner.invoke(app, ["robustness", "parameters", "--json", str(out)]).exit_code == 0
     assert json.loads(out.read_text())["kind"] == "tralign-condition-parameters"
+
+
+@pytest.mark.parametrize("severity", ["1.5", "-0.1", "nan"])
+def test_a_severity_outside_the_renderers_range_is_refused(severity):
+    """1.5 printed a JPEG quality of -22 (a table of renditions no renderer makes); nan a traceback."""
+    with pytest.raises(ConfigError, match="severity must be in"):
+        cp.physical_table((0.3, float(severity)))
+    shown = CliRunner().invoke(app, ["robustness", "parameters", "--severity", severity])
+    assert shown.exit_code == 2 and "--severity" in shown.output  # a usage error, not a traceback
+    assert "JPEG quality" not in shown.output

@@ -20,6 +20,7 @@ from tralign.cli.common import (
     check_cluster,
     choices,
     console,
+    number_range,
 )
 from tralign.cli.evaluate import run_experiment
 from tralign.errors import ConfigError, TralignError
@@ -187,9 +188,15 @@ def summary_command(
     print(path)
 
 
+# module level: ruff's B008 reads a call inside a list option's default as one
+_UNIT_RANGE = number_range(0, 1)
+
+
 @robustness_app.command("parameters")
 def parameters_command(
-    severity: list[float] = typer.Option([], "--severity", help="Severities (default 0.3, 0.6, 0.9)."),
+    severity: list[float] = typer.Option(
+        [], "--severity", callback=_UNIT_RANGE, help="Severities in [0, 1] (default 0.3, 0.6, 0.9)."
+    ),
     json_out: Path = typer.Option(None, "--json", help="Write the table as JSON here (for docs/results/)."),
 ) -> None:
     """What each severity means physically (stops, electrons, px, visibility, JPEG quality), from the renderers' parameters."""

@@ -17,6 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from tralign.errors import ConfigError
+
 #: Koschmieder: the meteorological visibility is the distance at which contrast falls to 2 %
 KOSCHMIEDER_CONTRAST = 0.02
 #: a mid-grey surface reflects 18 % of what white does
@@ -228,6 +230,11 @@ def physical_table(severities: Sequence[float] = (0.3, 0.6, 0.9)) -> list[dict[s
     Values that hold for every image; what is drawn at random per image (torch jitter, fog
     airlight, blur angle, glare source) is a range stated in ``docs/robustness.md``.
     """
+    for s in severities:
+        # The formulas run on outside [0, 1] (a JPEG quality of -22 at 1.5) and NaN has no
+        # JPEG quality at all: a table of renditions the renderers refuse would be fiction.
+        if not 0.0 <= float(s) <= 1.0:
+            raise ConfigError(f"severity must be in [0, 1], not {s}")
     rows: list[dict[str, Any]] = []
     for condition, quantities in PHYSICAL.items():
         per_severity = [quantities(float(s)) for s in severities]
