@@ -59,6 +59,15 @@ def test_bad_input_is_a_clear_error(small: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("shape", [(20, 30, 1), (20, 30, 4), (20, 30, 2), (0, 30), (10, 0, 3)])
+def test_neither_grayscale_nor_bgr_is_refused(name: str, shape: tuple[int, ...]) -> None:
+    """(H, W, 1), BGRA or empty arrays came back reshaped ((H, W), (H, W, 3)) or as tracebacks."""
+    img = np.full(shape, 100, np.uint8)
+    with pytest.raises(ConfigError, match="grayscale or BGR"):
+        TRANSFORMS.get(name)(img, rng=np.random.default_rng(0), severity=0.5)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_geometry_preserved(name: str) -> None:
     """A shift estimated on the clean pair and on the pair with a transformed live image agree."""
     base = textured_image(width=900, height=240, seed=11)

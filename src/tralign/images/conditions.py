@@ -56,7 +56,9 @@ TRANSFORMS: Registry[Callable[..., np.ndarray]] = Registry("image transform")
 def _check(img: np.ndarray, severity: float) -> None:
     import numpy as np
 
-    if img.dtype != np.uint8 or img.ndim not in (2, 3):
+    # (H, W, 1), BGRA or an empty array got through before: glare turned (H, W, 1) into a
+    # broadcasting traceback, jpeg returned it as (H, W, 3), night as (H, W): never what came in.
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3) or img.size == 0:
         raise ConfigError(f"condition transforms take uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
     if not 0.0 <= float(severity) <= 1.0:
         raise ConfigError(f"severity must be in [0, 1], not {severity}")
