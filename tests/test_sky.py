@@ -87,3 +87,17 @@ def test_bad_input_is_a_clear_error() -> None:
         detect_sky(np.zeros((2, 2), np.uint8))
     with pytest.raises(ConfigError):
         SkyConfig(t_min=10, t_max=5)
+
+
+@pytest.mark.parametrize("work_width", [-5, 1])
+def test_a_working_width_below_two_columns_is_refused(work_width: int) -> None:
+    """-5 was an OpenCV assertion from cv2.resize (`sift+sky:work_width=-5`); 1 a one-column copy
+    that called half of a sky-less image sky."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="work_width"):
+        SkyConfig(work_width=work_width)
+    with pytest.raises(ConfigError, match="work_width"):
+        make_method(f"sift+sky:work_width={work_width}")
+    assert SkyConfig(work_width=0).work_width == 0 and SkyConfig(work_width=None).work_width is None

@@ -70,6 +70,10 @@ class SkyConfig:
             raise ConfigError("sky: need 0 <= t_min < t_max and n_thresholds >= 2")
         if self.gamma <= 0:
             raise ConfigError("sky: gamma must be > 0")
+        # A negative width reached cv2.resize as an assertion; one column is below what
+        # detect_sky itself accepts (2) and marked half of an image without sky as sky.
+        if self.work_width is not None and (self.work_width < 0 or self.work_width == 1):
+            raise ConfigError(f"sky: work_width must be 0 (full size) or at least 2 px, not {self.work_width}")
 
     def as_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
