@@ -94,3 +94,17 @@ def test_corrupt_cache_entry_is_recomputed(tmp_path: Path) -> None:
     store.path(img).write_bytes(b"not a numpy file")
     value = store.get_or_compute(img, lambda im: np.full(3, 7.0))
     assert np.array_equal(value, np.full(3, 7.0)) and store.misses == 2
+
+
+def test_negative_max_boxes_and_blur_are_refused() -> None:
+    """max_boxes=-5 kept all boxes but the last five (boxes[:-5]); blur=-3 was no blur; both silently."""
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="max_boxes"):
+        SelectiveSearchConfig(max_boxes=-5)
+    with pytest.raises(ConfigError, match="blur"):
+        density_map(np.zeros((0, 4), np.float32), (8, 8), blur_sigma=-3)
+    for spec in ("sift+selsearch:max_boxes=-5", "sift+selsearch:blur=-3"):
+        with pytest.raises(ConfigError, match=r"max_boxes|blur"):
+            make_method(spec)
+    assert SelectiveSearchConfig(max_boxes=0).max_boxes == 0

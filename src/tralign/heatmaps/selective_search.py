@@ -51,6 +51,9 @@ class SelectiveSearchConfig:
             raise ConfigError(f"selective search: strategies must be a non-empty subset of {', '.join(STRATEGIES)}")
         if self.width is not None and self.width < 0:
             raise ConfigError("selective search: width must be >= 0")
+        # A negative count went into boxes[:max_boxes] and silently dropped the *last* boxes.
+        if self.max_boxes is not None and self.max_boxes < 0:
+            raise ConfigError(f"selective search: max_boxes must be >= 0 (or None: all), not {self.max_boxes}")
 
     def as_dict(self) -> dict[str, object]:
         d = asdict(self)
@@ -111,6 +114,8 @@ def selective_search_boxes(img: np.ndarray, cfg: SelectiveSearchConfig | None = 
 
 def density_map(boxes: np.ndarray, shape: tuple[int, int], blur_sigma: float = 0.0) -> np.ndarray:
     """Per-pixel count of covering boxes, blurred (``blur_sigma`` px; 0: none), scaled to [0, 1]."""
+    if not blur_sigma >= 0:  # a negative sigma was read as 0 (no blur) without a word
+        raise ConfigError(f"selective search: blur must be >= 0 px (0: none), not {blur_sigma}")
     h, w = shape
     # A 2-D difference array makes the count O(boxes + pixels) instead of O(boxes * area).
     diff = np.zeros((h + 1, w + 1), np.float64)

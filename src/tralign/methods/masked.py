@@ -196,6 +196,8 @@ def selsearch_modifier(aligner: Aligner, **params: Any) -> MaskedAligner:
 
     common = _common(params, threshold=0.25)
     blur = float(params.pop("blur", 10.0))
+    if blur < 0:  # refused here, with the spec, rather than at the first image
+        raise ConfigError(f"+selsearch: blur must be >= 0 px (0: none), not {blur:g}")
     use_cache = bool(params.pop("cache", True))
     ss_params: dict[str, Any] = {}
     if "ss_mode" in params:
