@@ -108,3 +108,13 @@ def test_negative_max_boxes_and_blur_are_refused() -> None:
         with pytest.raises(ConfigError, match=r"max_boxes|blur"):
             make_method(spec)
     assert SelectiveSearchConfig(max_boxes=0).max_boxes == 0
+
+
+@pytest.mark.parametrize(
+    "dtype, shape", [(np.uint16, (24, 32)), (np.float64, (24, 32)), (np.uint8, (24, 32, 1)), (np.uint8, (0, 32))]
+)
+def test_an_image_that_is_not_uint8_gray_or_bgr_is_refused(dtype, shape, tmp_path: Path) -> None:
+    """uint16, float64 and (H, W, 1) were OpenCV assertions from cvtColor."""
+    img = np.full(shape, 7, dtype)
+    with pytest.raises(ConfigError, match="uint8 grayscale or BGR"):
+        selective_search_map(img, cache=tmp_path)

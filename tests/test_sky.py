@@ -101,3 +101,21 @@ def test_a_working_width_below_two_columns_is_refused(work_width: int) -> None:
     with pytest.raises(ConfigError, match="work_width"):
         make_method(f"sift+sky:work_width={work_width}")
     assert SkyConfig(work_width=0).work_width == 0 and SkyConfig(work_width=None).work_width is None
+
+
+@pytest.mark.parametrize("kind", ["float", "uint16", "hw1", "nan"])
+def test_an_image_that_is_not_uint8_gray_or_bgr_is_refused(kind: str) -> None:
+    """The thresholds are 8-bit gradients: the float copy of a scene with sky came back "no sky"
+    without a word, uint16 the same, NaN was an IndexError, (H, W, 1) an OpenCV channel error."""
+    from tralign.errors import ConfigError
+
+    img, _ = _scene(np.full(256, 120))
+    assert detect_sky(img).has_sky
+    bad = {
+        "float": img.astype(np.float32) / 255,
+        "uint16": img.astype(np.uint16) * 257,
+        "hw1": img[:, :, None],
+        "nan": np.full(img.shape, np.nan, np.float32),
+    }[kind]
+    with pytest.raises(ConfigError, match="uint8 grayscale or BGR"):
+        sky_mask(bad)

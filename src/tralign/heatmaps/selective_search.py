@@ -95,8 +95,11 @@ def _run(img: np.ndarray, cfg: SelectiveSearchConfig) -> np.ndarray:
 
 
 def selective_search_boxes(img: np.ndarray, cfg: SelectiveSearchConfig | None = None) -> np.ndarray:
-    """Boxes ``(N, 4)`` as ``x, y, w, h`` in the input image's pixels (float32)."""
+    """Boxes ``(N, 4)`` as ``x, y, w, h`` in the input image's pixels (float32), of a uint8 gray or BGR image."""
     cfg = cfg or SelectiveSearchConfig()
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3) or img.size == 0:
+        # OpenCV's own refusals (uint16, float64, (H, W, 1)) are unreadable assertions
+        raise ConfigError(f"selective search: expected a uint8 grayscale or BGR image, got {img.dtype} with shape {img.shape}")
     bgr = _as_bgr(img)
     h, w = bgr.shape[:2]
     scale = 1.0

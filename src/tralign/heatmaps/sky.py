@@ -207,9 +207,14 @@ def _refine(values: np.ndarray, border: np.ndarray, cfg: SkyConfig) -> np.ndarra
 
 
 def detect_sky(img: np.ndarray, cfg: SkyConfig | None = None) -> SkyResult:
-    """Find the sky of an image (gray ``(H, W)`` or BGR ``(H, W, 3)``); see the module docstring."""
+    """Find the sky of a uint8 image (gray ``(H, W)`` or BGR ``(H, W, 3)``); see the module docstring."""
     cfg = cfg or SkyConfig()
-    if img.ndim not in (2, 3) or img.shape[0] < 4 or img.shape[1] < 2:
+    # The thresholds are gradients of 8-bit pixels: a float image in [0, 1] never exceeded
+    # them and came back "no sky" without a word, uint16 exceeded all of them, and an
+    # (H, W, 1) image was an OpenCV channel error.
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
+        raise ConfigError(f"sky: expected a uint8 grayscale or BGR image, got {img.dtype} with shape {img.shape}")
+    if img.shape[0] < 4 or img.shape[1] < 2:
         raise ConfigError(f"sky: expected an image of at least 4x2 pixels, got shape {img.shape}")
     full_h, full_w = img.shape[:2]
     if cfg.work_width and cfg.work_width < full_w:
