@@ -118,3 +118,19 @@ def test_an_image_that_is_not_uint8_gray_or_bgr_is_refused(dtype, shape, tmp_pat
     img = np.full(shape, 7, dtype)
     with pytest.raises(ConfigError, match="uint8 grayscale or BGR"):
         selective_search_map(img, cache=tmp_path)
+
+
+def test_a_damaged_entry_in_a_read_only_cache_is_recomputed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Removing the damaged entry raised PermissionError out of get_or_compute, though a
+    read-only cache is meant to cost speed only (writes there are already ignored)."""
+    store = ArrayCache("demo", {"a": 1}, root=tmp_path)
+    img = np.arange(12, dtype=np.uint8).reshape(3, 4)
+    store.get_or_compute(img, lambda im: np.ones(3))
+    store.path(img).write_bytes(b"not a numpy file")
+
+    def refuse(self: Path, missing_ok: bool = False) -> None:
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    monkeypatch.setattr("tralign.heatmaps.cache.write_entry", lambda path, payload: refuse(path))
+    assert np.array_equal(store.get_or_compute(img, lambda im: np.full(3, 7.0)), np.full(3, 7.0))

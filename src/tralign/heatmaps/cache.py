@@ -68,7 +68,10 @@ class ArrayCache:
         if value is not None and self.valid is not None and not self.valid(value):
             value, damaged = None, True
         if damaged:
-            path.unlink(missing_ok=True)
+            try:
+                path.unlink(missing_ok=True)
+            except OSError:  # a read-only shared cache: recompute without removing, as writes do
+                pass
         return value
 
     def get_or_compute(self, img: np.ndarray, compute: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
