@@ -58,6 +58,24 @@ def test_real_filestorage_files_pass_the_check(tmp_path):
         assert (load_image(tmp_path / f"m{suffix}", color=True) == img).all()
 
 
+def test_filestorage_images_come_back_gray_or_bgr(tmp_path):
+    """A 4-channel Image came back (H, W, 4) from load_image(color=True), where BGR is promised;
+    a 2-channel one was an OpenCV channel error instead of a DataError naming the file."""
+    bgr = cv2.cvtColor(textured_image(width=64, height=32), cv2.COLOR_GRAY2BGR)
+    fs = cv2.FileStorage(str(tmp_path / "bgra.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("Image", cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA))
+    fs.release()
+    assert (load_image(tmp_path / "bgra.yaml", color=True) == bgr).all()
+    assert load_image(tmp_path / "bgra.yaml").shape == (32, 64)
+    fs = cv2.FileStorage(str(tmp_path / "two.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("Image", bgr[:, :, :2].copy())
+    fs.release()
+    for color in (False, True):
+        with pytest.raises(DataError, match="2 channels") as err:
+            load_image(tmp_path / "two.yaml", color=color)
+        assert "two.yaml" in str(err.value)
+
+
 @pytest.mark.slow
 def test_validate_and_evaluate_survive_a_hostile_bearnav_map(tmp_path):
     img = cv2.cvtColor(textured_image(width=96, height=48), cv2.COLOR_GRAY2BGR)

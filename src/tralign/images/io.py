@@ -256,6 +256,12 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
         raise DataError(f"no {node!r} matrix in this file", path=path)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise DataError(f"{node!r} is {img.dtype} with shape {img.shape}, not an 8-bit image", path=path)
+    # A 4-channel matrix came back BGRA where BGR was asked for, and a 2-channel one was an
+    # OpenCV channel error: only gray, BGR and BGRA (its alpha dropped) are images.
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    elif img.ndim == 3 and img.shape[2] != 3:
+        raise DataError(f"{node!r} has {img.shape[2]} channels, not 1 (gray), 3 (BGR) or 4 (BGRA)", path=path)
     return as_channels(img, color)
 
 
