@@ -82,3 +82,16 @@ def test_pairs_are_made_when_read_and_equal_on_every_read(texture_file) -> None:
     assert len({p.id for p in listed}) == 12
     with pytest.raises(IndexError):
         ds.pairs[12]
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"pairs_per_image": -1}, {"max_shift": -5}, {"max_dy": -3}, {"shifts": [3.7]}, {"pairs_per_image": 2.5}]
+)
+def test_bad_arguments_are_config_errors(texture_file, kwargs) -> None:
+    """-1 / -5 / -3 were numpy ValueErrors ("negative dimensions", "low >= high"); a shift of
+    3.7 px made pairs labelled 3."""
+    from tralign.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=next(iter(kwargs))):
+        known_shift_pairs([texture_file], **kwargs)
+    assert [p.gt_shift for p in known_shift_pairs([texture_file], shifts=[4.0, -2], pairs_per_image=2)] == [4, -2]

@@ -16,6 +16,7 @@ single image, and makes ``pairs_per_image`` pairs from each.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, overload
@@ -106,6 +107,13 @@ def known_shift_pairs(
     paths = [Path(p) for p in images]
     if not paths:
         raise ConfigError("known_shift_pairs needs at least one image")
+    # numpy's own refusals of these ("negative dimensions", "low >= high") named no argument
+    for arg, value in (("pairs_per_image", pairs_per_image), ("max_shift", max_shift), ("max_dy", max_dy)):
+        if not isinstance(value, numbers.Integral) or value < 0:
+            raise ConfigError(f"known_shift_pairs: {arg} must be an integer >= 0, not {value!r}")
+    # int() made a shift of 3.7 px a pair labelled 3: the ground truth is whole pixels only
+    if shifts and any(not float(v).is_integer() for v in shifts):
+        raise ConfigError(f"known_shift_pairs: shifts must be whole pixels, not {list(shifts)}")
     problems: list[DataError] = []
     # One row per pair: image, k, shift, x_map0, x_live0, dy (see KnownShiftPairs).
     table = np.empty((len(paths) * pairs_per_image, 6), dtype=np.int32)
