@@ -95,3 +95,14 @@ def test_bad_arguments_are_config_errors(texture_file, kwargs) -> None:
     with pytest.raises(ConfigError, match=next(iter(kwargs))):
         known_shift_pairs([texture_file], **kwargs)
     assert [p.gt_shift for p in known_shift_pairs([texture_file], shifts=[4.0, -2], pairs_per_image=2)] == [4, -2]
+
+
+def test_a_numpy_float_crop_width_is_a_fraction(texture_file) -> None:
+    """np.float32(0.6) was taken as a width in px (int: 0), so every image was 'a crop 0x260 that
+    does not fit' and the data set was empty."""
+    ds = known_shift_pairs([texture_file], crop_width=np.float32(0.6), shifts=[10], pairs_per_image=1)
+    assert not ds.problems and ds.pairs[0].map_image.crop[2] == 600
+    assert (
+        known_shift_pairs([texture_file], crop_width=np.int64(500), shifts=[10], pairs_per_image=1).pairs[0].map_image.crop[2]
+        == 500
+    )

@@ -125,7 +125,8 @@ def known_shift_pairs(
         except DataError as err:
             problems.append(err)
             continue
-        w = int(round(crop_width * width)) if isinstance(crop_width, float) else int(crop_width)
+        # Integral, not "not float": a numpy float (np.float32(0.7)) was int()-ed to a 0 px crop
+        w = int(crop_width) if isinstance(crop_width, numbers.Integral) else int(round(float(crop_width) * width))
         h = height - 2 * max_dy
         if w <= 0 or h <= 0 or w > width:
             problems.append(DataError(f"crop {w}x{h} does not fit an image of {width}x{height}", path=path))
