@@ -143,6 +143,19 @@ def test_corrupt_image_error_names_the_file(tmp_path):
         ImageRef(bad).load()
 
 
+@pytest.mark.parametrize("crop", [(0, 0, -5, 10), (0, 0, 0, 10), (4, 4, 8, -2)])
+def test_a_crop_of_no_or_negative_size_is_refused(tmp_path, crop):
+    """(0, 0, -5, 10) gave a 10x(W-5) image (numpy's negative slice), (0, 0, 0, 10) an empty one."""
+    from tralign.types import ImageRef
+
+    path = tmp_path / "img.png"
+    cv2.imwrite(str(path), np.full((20, 30), 9, np.uint8))
+    with pytest.raises(DataError, match="outside image") as err:
+        ImageRef(path, crop=crop).load()
+    assert "img.png" in str(err.value)
+    assert ImageRef(path, crop=(2, 3, 10, 5)).load().shape == (5, 10)
+
+
 def test_bundled_sample_is_small_and_real():
     ds = open_dataset(sample_path())
     assert len(ds) == 10 and not ds.problems

@@ -135,7 +135,8 @@ def load_view(
     img = load_image(path, color=color)
     if crop is not None:
         x, y, w, h = crop
-        if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+        # w, h <= 0 too: numpy read a width of -5 as "all but the last 5 columns"
+        if x < 0 or y < 0 or w <= 0 or h <= 0 or x + w > img.shape[1] or y + h > img.shape[0]:
             raise DataError(f"crop {crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=Path(path))
         img = img[y : y + h, x : x + w].copy()
     if transforms:
