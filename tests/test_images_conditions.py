@@ -67,6 +67,28 @@ def test_neither_grayscale_nor_bgr_is_refused(name: str, shape: tuple[int, ...])
         TRANSFORMS.get(name)(img, rng=np.random.default_rng(0), severity=0.5)
 
 
+@pytest.mark.parametrize(
+    "name, params",
+    [
+        ("motion-blur", {"length": -10}),
+        ("motion-blur", {"length": float("nan")}),
+        ("motion-blur", {"length": 1e6}),
+        ("motion-blur", {"angle": float("nan")}),
+        ("jpeg", {"quality": float("nan")}),
+        ("fog", {"airlight": float("nan")}),
+        ("night", {"target_mean": float("nan")}),
+        ("night", {"torch": -1}),
+        ("transition", {"warmth": float("nan")}),
+    ],
+)
+def test_a_bad_explicit_parameter_is_a_clear_error(name: str, params: dict, small: np.ndarray) -> None:
+    """length=-10 / NaN and NaN angles or qualities were numpy ValueErrors, length=1e6 a 58 TiB
+    allocation; a NaN airlight, target mean or warmth rendered an all-black image."""
+    bgr = np.dstack([small] * 3)
+    with pytest.raises(ConfigError, match=next(iter(params))):
+        TRANSFORMS.get(name)(bgr, rng=np.random.default_rng(0), **params)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_geometry_preserved(name: str) -> None:
     """A shift estimated on the clean pair and on the pair with a transformed live image agree."""

@@ -28,6 +28,7 @@ Pairs of a data set are given a condition by ``tralign.datasets.conditions``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -62,6 +63,14 @@ def _check(img: np.ndarray, severity: float) -> None:
         raise ConfigError(f"condition transforms take uint8 grayscale or BGR images, not {img.dtype} with shape {img.shape}")
     if not 0.0 <= float(severity) <= 1.0:
         raise ConfigError(f"severity must be in [0, 1], not {severity}")
+
+
+def _finite(name: str, value: float, low: float = -math.inf, high: float = math.inf) -> float:
+    """An explicit renderer parameter as a float in ``[low, high]``, else a ConfigError naming it."""
+    v = float(value)
+    if not (math.isfinite(v) and low <= v <= high):
+        raise ConfigError(f"{name} must be a finite number in [{low:g}, {high:g}], not {value}")
+    return v
 
 
 def _to_linear(img: np.ndarray) -> np.ndarray:
@@ -115,7 +124,8 @@ def night(
     import numpy as np
 
     _check(img, severity)
-    p = night_params(severity, target_mean)
+    torch = _finite("night: torch", torch, 0.0)
+    p = night_params(severity, None if target_mean is None else _finite("night: target_mean", target_mean, 0.0, 1.0))
     h, w = img.shape[:2]
     linear = _to_linear(img)
     if img.ndim == 3:
@@ -157,7 +167,7 @@ def transition(
     lit = linear * p.exposure
     if img.ndim == 3:
         # Low sun: blue falls, red rises (channel order is BGR).
-        lit = lit * np.array(p.tint(warmth), np.float32)
+        lit = lit * np.array(p.tint(_finite("transition: warmth", warmth)), np.float32)
     # Scattered skylight lifts the shadows: contrast drops.
     lit = lit * p.contrast + p.lift * float(np.mean(lit))
     noisy = _sensor_noise(lit, rng, full_well=p.full_well, read_sigma=p.read_sigma)
@@ -181,7 +191,7 @@ def fog(
     _check(img, severity)
     p = fog_params(severity)
     h, w = img.shape[:2]
-    a = float(airlight) if airlight is not None else float(rng.uniform(*p.airlight))
+    a = _finite("fog: airlight", airlight, 0.0, 1.0) if airlight is not None else float(rng.uniform(*p.airlight))
     rows = np.linspace(1.0, 0.0, h, dtype=np.float32)  # 1 at the top row (far), 0 at the bottom (near)
     distance = p.near_distance + (1.0 - p.near_distance) * rows
     t = np.exp(-p.beta * distance)[:, None].repeat(w, axis=1)
@@ -209,8 +219,10 @@ def motion_blur(
 
     _check(img, severity)
     p = motion_blur_params(severity)
-    length = float(length) if length is not None else p.length
-    angle = float(angle) if angle is not None else float(rng.uniform(-p.max_angle, p.max_angle))
+    # NaN or a negative length was a numpy ValueError, 1e6 px a 58 TiB kernel canvas: a streak
+    # longer than twice the image is all border reflection anyway
+    length = _finite("motion-blur: length", length, 0.0, 2.0 * max(img.shape[:2])) if length is not None else p.length
+    angle = _finite("motion-blur: angle", angle) if angle is not None else float(rng.uniform(-p.max_angle, p.max_angle))
     size = int(np.ceil(length)) | 1  # odd, so the kernel has a centre pixel
     c = size // 2
     theta = np.deg2rad(angle)
@@ -261,7 +273,7 @@ def jpeg(
     import cv2
 
     _check(img, severity)
-    q = int(quality) if quality is not None else jpeg_quality(severity)
+    q = int(_finite("jpeg: quality", quality)) if quality is not None else jpeg_quality(severity)
     ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, max(1, min(100, q))])
     if not ok:
         raise ConfigError("JPEG encoding failed")
