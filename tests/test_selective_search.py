@@ -94,3 +94,43 @@ def test_corrupt_cache_entry_is_recomputed(tmp_path: Path) -> None:
     store.path(img).write_bytes(b"not a numpy file")
     value = store.get_or_compute(img, lambda im: np.full(3, 7.0))
     assert np.array_equal(value, np.full(3, 7.0)) and store.misses == 2
+
+
+def test_negative_max_boxes_and_blur_are_refused() -> None:
+    """max_boxes=-5 kept all boxes but the last five (boxes[:-5]); blur=-3 was no blur; both silently."""
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="max_boxes"):
+        SelectiveSearchConfig(max_boxes=-5)
+    with pytest.raises(ConfigError, match="blur"):
+        density_map(np.zeros((0, 4), np.float32), (8, 8), blur_sigma=-3)
+    for spec in ("sift+selsearch:max_boxes=-5", "sift+selsearch:blur=-3"):
+        with pytest.raises(ConfigError, match=r"max_boxes|blur"):
+            make_method(spec)
+    assert SelectiveSearchConfig(max_boxes=0).max_boxes == 0
+
+
+@pytest.mark.parametrize(
+    "dtype, shape", [(np.uint16, (24, 32)), (np.float64, (24, 32)), (np.uint8, (24, 32, 1)), (np.uint8, (0, 32))]
+)
+def test_an_image_that_is_not_uint8_gray_or_bgr_is_refused(dtype, shape, tmp_path: Path) -> None:
+    """uint16, float64 and (H, W, 1) were OpenCV assertions from cvtColor."""
+    img = np.full(shape, 7, dtype)
+    with pytest.raises(ConfigError, match="uint8 grayscale or BGR"):
+        selective_search_map(img, cache=tmp_path)
+
+
+def test_a_damaged_entry_in_a_read_only_cache_is_recomputed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Removing the damaged entry raised PermissionError out of get_or_compute, though a
+    read-only cache is meant to cost speed only (writes there are already ignored)."""
+    store = ArrayCache("demo", {"a": 1}, root=tmp_path)
+    img = np.arange(12, dtype=np.uint8).reshape(3, 4)
+    store.get_or_compute(img, lambda im: np.ones(3))
+    store.path(img).write_bytes(b"not a numpy file")
+
+    def refuse(self: Path, missing_ok: bool = False) -> None:
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    monkeypatch.setattr("tralign.heatmaps.cache.write_entry", lambda path, payload: refuse(path))
+    assert np.array_equal(store.get_or_compute(img, lambda im: np.full(3, 7.0)), np.full(3, 7.0))

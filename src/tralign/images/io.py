@@ -135,7 +135,8 @@ def load_view(
     img = load_image(path, color=color)
     if crop is not None:
         x, y, w, h = crop
-        if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+        # w, h <= 0 too: numpy read a width of -5 as "all but the last 5 columns"
+        if x < 0 or y < 0 or w <= 0 or h <= 0 or x + w > img.shape[1] or y + h > img.shape[0]:
             raise DataError(f"crop {crop} outside image of size {img.shape[1]}x{img.shape[0]}", path=Path(path))
         img = img[y : y + h, x : x + w].copy()
     if transforms:
@@ -256,6 +257,12 @@ def _load_filestorage_image(path: Path, color: bool, node: str = "Image") -> np.
         raise DataError(f"no {node!r} matrix in this file", path=path)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise DataError(f"{node!r} is {img.dtype} with shape {img.shape}, not an 8-bit image", path=path)
+    # A 4-channel matrix came back BGRA where BGR was asked for, and a 2-channel one was an
+    # OpenCV channel error: only gray, BGR and BGRA (its alpha dropped) are images.
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    elif img.ndim == 3 and img.shape[2] != 3:
+        raise DataError(f"{node!r} has {img.shape[2]} channels, not 1 (gray), 3 (BGR) or 4 (BGRA)", path=path)
     return as_channels(img, color)
 
 
