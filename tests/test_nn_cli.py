@@ -29,6 +29,9 @@ def test_train_with_zero_epochs_saves_an_untrained_model_and_says_so(tmp_path, m
     assert result.exit_code == 0, result.output
     meta = json.loads((tmp_path / "m" / "training.json").read_text())
     assert meta["trained_on"].startswith("nothing") and meta["command"] == " ".join(["tralign", *args])
+    out = " ".join(result.output.split())
+    assert "not trained (epochs=0)" in out and "untrained, so no data set is its training data" in out
+    assert "evaluate it on nothing" not in out and "trained on nothing" not in out
 
 
 def test_export_writes_onnx(tmp_path):

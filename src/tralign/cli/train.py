@@ -106,9 +106,17 @@ def train_command(
         else:
             info = train(cfg, out, command=command_line(), progress=progress, resume=resume, notify=say)
     val = info["validation"]
-    console.print(
-        f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); "
+    scores = (
         f"validation: fail rate {val.get('val_fail_rate', float('nan')):.3f}, "
         f"median error {val.get('val_median_err_px', float('nan')):.1f} px"
+    )
+    if info.get("epochs_done", 1) == 0:
+        # trained_on reads "nothing (...)" here: "do not evaluate it on nothing" would warn of nothing,
+        # and the train-pair count would suggest pairs it learned from
+        console.print(f"not trained (epochs=0): the initial model, checked on {info['n_pairs']['val']} val pairs; {scores}")
+        console.print(f"model in {out} (untrained, so no data set is its training data)")
+        return
+    console.print(
+        f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); {scores}"
     )
     console.print(f"model in {out} (do not evaluate it on {info['trained_on']}: that is its training data)")
