@@ -371,3 +371,87 @@ def test_the_robustness_page_shows_the_figures_of_every_method_in_its_summaries(
     for name in names:
         assert (REPO / "docs" / "figures" / f"{name}.png").is_file(), f"{name}.png missing: run {figures.__file__}"
         assert f"](figures/{name}.png)" in page, name
+
+
+def _quoted_commands(text: str) -> list[str]:
+    """Every ``tralign ...`` command a page quotes (fenced, indented or inline code), one per shell command."""
+    prose = re.sub(r"```.*?```", "", text, flags=re.S)
+    blocks = [m.replace("\\\n", " ") for m in re.findall(r"```[^\n]*\n(.*?)```", text, re.S)]
+    blocks += re.findall(r"`([^`\n]+)`", prose) + [line for line in prose.splitlines() if line.startswith("    tralign ")]
+    commands = []
+    for line in "\n".join(blocks).splitlines():
+        line = re.sub(r"\s#\s.*$", "", line)
+        for part in re.split(r"\s*(?:;|&&|\|\||\||&(?!\w)|>)\s*", line):
+            part = re.sub(r"^(?:\(|sh -c '|scripts/netns-run sh -c '|[A-Z_]+=\S+\s+)+", "", part.strip())
+            if part.startswith("tralign "):
+                commands.append(part)
+    return commands
+
+
+def _command_problems(command: str, root) -> list[str]:
+    import shlex
+
+    try:
+        tokens = shlex.split(command)[1:]
+    except ValueError:  # an unbalanced quote of a shell loop: words are enough here
+        tokens = command.split()[1:]
+    if not tokens or tokens[0] not in root.commands:
+        return []  # prose such as "tralign: the facade", or a bare `tralign --help`
+    cmd, path = root, ["tralign"]
+    while hasattr(cmd, "commands") and tokens and not tokens[0].startswith("-"):
+        name = tokens.pop(0)
+        if name not in cmd.commands:
+            return [] if not re.match(r"^[a-z][-a-z0-9]*$", name) else [f"{' '.join(path)}: no command {name!r}"]
+        cmd, path = cmd.commands[name], [*path, name]
+    if hasattr(cmd, "commands") or cmd.context_settings.get("ignore_unknown_options"):
+        return []  # a group named alone, or `tralign bench NAME`, which hands its options to a script
+    options = {opt: p for p in cmd.params for opt in [*p.opts, *p.secondary_opts]}
+    problems, i = [], 0
+    while i < len(tokens):
+        token = tokens[i]
+        if token == "--ros-args":  # ROS parameters follow, not tralign options
+            break
+        if re.match(r"^-[-a-zA-Z]", token) and token.split("=")[0] != "--help":
+            param = options.get(token.split("=")[0])
+            if param is None:
+                problems.append(f"{' '.join(path)}: no option {token.split('=')[0]}")
+            elif not param.is_flag and "=" not in token and i + 1 < len(tokens):
+                i += 1
+                choices = getattr(getattr(param, "type_descriptor", None), "choices", None) or ()
+                if choices and tokens[i] not in choices and not re.match(r"^[$<{A-Z]", tokens[i]):
+                    problems.append(f"{' '.join(path)}: {token} {tokens[i]!r} is not one of {list(choices)}")
+        i += 1
+    return problems
+
+
+def test_every_command_the_docs_quote_uses_commands_and_options_that_exist():
+    """The research pages' commands take CPU hours and are never run by the tests: at least every
+    subcommand, option and choice they use must exist (an option renamed in the code shows here)."""
+    import typer
+
+    from tralign.cli.main import app
+
+    root = typer.main.get_command(app)
+    pages = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+    found = {
+        f"{page.name}: {problem}: {command[:120]}"
+        for page in pages
+        for command in _quoted_commands(page.read_text())
+        for problem in _command_problems(command, root)
+    }
+    assert not found, "\n".join(sorted(found))
+    assert len([c for p in pages for c in _quoted_commands(p.read_text())]) > 200  # the parser found the commands
+
+
+def test_the_command_check_finds_an_unknown_option_and_choice():
+    import typer
+
+    from tralign.cli.main import app
+
+    root = typer.main.get_command(app)
+    text = "```sh\ntralign evaluate DATA -m sift --protocl all-pairs -o runs/x  # typo\n```\n`tralign summary RUN -f yaml`"
+    problems = [p for c in _quoted_commands(text) for p in _command_problems(c, root)]
+    assert problems == [
+        "tralign evaluate: no option --protocl",
+        "tralign summary: -f 'yaml' is not one of ['table', 'json', 'csv', 'markdown']",
+    ]
