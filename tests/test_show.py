@@ -78,3 +78,12 @@ def test_show_keeps_both_overlays_when_the_folders_share_their_name_too(tmp_path
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
     assert names == ["live-day-0-sky.png", "map-day-0-live-day-0-sky-matches.png", "map-day-0-sky.png"]
+
+
+def test_show_refuses_a_negative_width(tmp_path):
+    # was a cv2.error traceback from cv2.resize once the images were loaded and matched
+    a = sample_path() / "season_00" / "000000050.jpg"
+    b = sample_path() / "season_01" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb", "-o", str(tmp_path / "out"), "--width", "-5"])
+    assert result.exit_code == 2, result.output
+    assert "--width" in result.output and not (tmp_path / "out").exists()

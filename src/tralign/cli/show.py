@@ -124,7 +124,8 @@ def show_command(
     images: list[Path] = typer.Argument(..., help="One image (map overlay) or MAP LIVE (overlays and matches)."),
     method: str = typer.Option("sift+sky", "--method", "-m", help="A masked method spec, e.g. sift+sky, orb+selsearch:blur=5."),
     out: Path = typer.Option(Path("."), "--out", "-o", help="Folder for the PNGs (created)."),
-    width: int = typer.Option(0, help="Scale the PNGs down to this width (0: as is)."),
+    # min=0: a negative width reached cv2.resize as a negative size (a cv2.error traceback)
+    width: int = typer.Option(0, min=0, help="Scale the PNGs down to this width (0: as is)."),
     color: bool = typer.Option(True, help="Draw on the colour image (the map itself uses what the method loads)."),
 ) -> None:
     """Write PNGs of an image with its heat map / sky mask, and of the matches kept and dropped.
