@@ -87,3 +87,13 @@ def test_show_refuses_a_negative_width(tmp_path):
     result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb", "-o", str(tmp_path / "out"), "--width", "-5"])
     assert result.exit_code == 2, result.output
     assert "--width" in result.output and not (tmp_path / "out").exists()
+
+
+def test_show_says_when_an_overlay_cannot_be_written(tmp_path, monkeypatch):
+    # a folder where the overlay PNG goes: cv2.imwrite returned False and show said "wrote" (exit 0)
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path / "cache"))
+    a = sample_path() / "season_00" / "000000050.jpg"
+    (tmp_path / "out" / "000000050-sky.png").mkdir(parents=True)
+    result = runner.invoke(app, ["show", str(a), "-m", "orb+sky", "-o", str(tmp_path / "out")])
+    assert result.exit_code != 0
+    assert "cannot write PNG" in str(result.exception) and "000000050-sky.png" in str(result.exception)

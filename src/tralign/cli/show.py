@@ -174,9 +174,10 @@ def show_command(
     for stem, (path, src, shown) in zip(stems, loaded, strict=False):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
-        cv2.imwrite(
-            str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), png_options
-        )
+        picture = _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width)
+        # cv2.imwrite says False, never raises (a folder of that name, a full disk): "wrote" would be untrue
+        if not cv2.imwrite(str(target), picture, png_options):
+            raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}")
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
