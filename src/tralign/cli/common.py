@@ -34,6 +34,8 @@ CLUSTER_OPTION = typer.Option(
 #: more bootstrap resamples change nothing a table shows, and 10**20 would never finish
 MAX_RESAMPLES = 100_000
 RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, help="Bootstrap resamples per interval.")
+#: the largest seed a run can keep: seeds are stored as int64 (Parquet columns, torch's generator)
+SEED_MAX = 2**63 - 1
 # min=0: numpy seeds a generator with a non-negative integer only (-1 was a traceback)
 SEED_OPTION = typer.Option(0, "--seed", min=0, help="Seed of the bootstrap.")
 #: what --select of compare and report may pick the best method by

@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, number_range, say
+from tralign.cli.common import SEED_MAX, command_line, console, number_range, say
 
 
 @app.command("evolve")
@@ -19,7 +19,7 @@ def evolve_command(
         ..., "--out", "-o", help="Folder: comparisons.txt (GRIEF format), training.json, fitness.csv, fitness.png, state.json."
     ),
     generations: int = typer.Option(50, min=0, help="Generations (each replaces the --replace lowest-rated comparisons)."),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, min=0, max=SEED_MAX),  # numpy refuses a negative seed (a traceback)
     start: str = typer.Option(
         "brief", help="First population: brief (OpenCV's BRIEF pattern, as GRIEF), random, or a comparisons file."
     ),

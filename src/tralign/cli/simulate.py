@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import command_line, console, load_datasets, number_range
+from tralign.cli.common import SEED_MAX, command_line, console, load_datasets, number_range
 
 _CONFIDENCES = number_range(0, 1)  # module level: ruff's B008 reads a call inside a list option's default as one
 
@@ -19,7 +19,8 @@ def simulate_command(
     dataset: Path = typer.Argument(..., help="Data set folder (e.g. stromovka, michigan)."),
     methods: list[str] = typer.Option(["star-brief"], "--method", "-m", help="Method spec; repeat for several."),
     runs: int = typer.Option(5, "--runs", "-k", min=1, help="Monte-Carlo runs per method and condition."),
-    seed: int = typer.Option(0, help="Seed of the initial poses and noise (shared by all methods)."),
+    # bounded: numpy refuses a negative seed and the frames table stores it as int64, both after every run was driven
+    seed: int = typer.Option(0, min=0, max=SEED_MAX, help="Seed of the initial poses and noise (shared by all methods)."),
     conditions: list[str] = typer.Option(
         ["real"], "--condition", "-c", help="real, or a synthetic condition (night...); repeatable."
     ),

@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from tralign.cli.app import app
-from tralign.cli.common import Protocol, command_line, console, number_range, say
+from tralign.cli.common import SEED_MAX, Protocol, command_line, console, number_range, say
 
 
 @app.command("train")
@@ -30,7 +30,7 @@ def train_command(
     val_split: float = typer.Option(
         0.2, min=0.0, max=0.9, callback=number_range(0, 0.9), help="Share of image pairs held out for validation."
     ),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, min=0, max=SEED_MAX),  # numpy refuses a negative seed, torch one past int64
     threshold: float = typer.Option(
         12.0, callback=number_range(0, low_open=True), help="Label 1 when |gt - offset| < threshold (image px), thesis §3.3.2."
     ),

@@ -1,0 +1,25 @@
+"""Options of the command line that are refused where they enter, before any work (no traceback)."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from tralign.cli.main import app
+from tralign.datasets import sample_path
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**63)])
+@pytest.mark.parametrize(
+    "command",
+    [["simulate", "{data}", "--runs", "1"], ["evolve", "-d", "{data}", "-o", "{out}"], ["train", "-d", "{data}", "-o", "{out}"]],
+)
+def test_a_seed_numpy_or_int64_cannot_hold_is_a_usage_error(tmp_path, command, seed):
+    # -1 was numpy's "expected non-negative integer" traceback (simulate: after every run was driven);
+    # 2**63 an OverflowError from torch or from writing the frames table
+    args = [a.format(data=sample_path(), out=tmp_path / "out") for a in command]
+    result = runner.invoke(app, [*args, "--seed", seed])
+    assert result.exit_code == 2, result.output
+    assert "--seed" in result.output and not (tmp_path / "out").exists()
