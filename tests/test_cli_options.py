@@ -23,3 +23,10 @@ def test_a_seed_numpy_or_int64_cannot_hold_is_a_usage_error(tmp_path, command, s
     result = runner.invoke(app, [*args, "--seed", seed])
     assert result.exit_code == 2, result.output
     assert "--seed" in result.output and not (tmp_path / "out").exists()
+
+
+def test_validate_max_lines_below_zero_is_a_usage_error(tmp_path):
+    # -1 sliced the problem list from the end: one of two errors shown, then "... and 3 more errors"
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["validate", str(tmp_path / "empty"), "--max-lines", "-1"])
+    assert result.exit_code == 2 and "--max-lines" in result.output, result.output

@@ -113,7 +113,8 @@ def validate_command(
     reference: str = typer.Option(None, help="Reference season/traversal/map prefix, as for evaluate."),
     include_uncertain: bool = typer.Option(False, help="Keep pairs tagged 'uncertain'."),
     images: bool = typer.Option(True, help="Decode every image (--no-images: only the layout and ground truth)."),
-    max_lines: int = typer.Option(20, help="Most problems printed per kind."),
+    # min=0: -1 printed all but the last problem, then "... and N+1 more" (and "1 more warnings" of none)
+    max_lines: int = typer.Option(20, min=0, help="Most problems printed per kind."),
 ) -> None:
     """Check that DATASET loads, its images are readable with consistent sizes and its ground truth is complete."""
     failed = False
