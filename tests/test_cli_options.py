@@ -30,3 +30,16 @@ def test_validate_max_lines_below_zero_is_a_usage_error(tmp_path):
     (tmp_path / "empty").mkdir()
     result = runner.invoke(app, ["validate", str(tmp_path / "empty"), "--max-lines", "-1"])
     assert result.exit_code == 2 and "--max-lines" in result.output, result.output
+
+
+@pytest.mark.parametrize("action", ["info", "clear"])
+@pytest.mark.parametrize("kind", ["missing", "file"])
+def test_cache_commands_refuse_a_path_that_is_not_a_folder(tmp_path, action, kind):
+    # a mistyped folder was "total: 0 entries, 0.0 MB" or "cleared 0.0 MB from ...", exit 0
+    path = tmp_path / "cahce"
+    if kind == "file":
+        path.write_text("mine")
+    result = runner.invoke(app, ["cache", action, str(path)])
+    assert result.exit_code != 0 and str(path) in str(result.exception)
+    assert "cleared" not in result.output and "total" not in result.output
+    assert kind == "missing" or path.read_text() == "mine"

@@ -8,10 +8,20 @@ import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import console
+from tralign.errors import ConfigError
 from tralign.evaluation.cache import DiskCache
 
 cache_app = typer.Typer(help="Inspect or clear a folder given to `tralign evaluate --cache`.", no_args_is_help=True)
 app.add_typer(cache_app, name="cache")
+
+
+def _folder(folder: Path) -> Path:
+    """``folder``, refused unless it is one: a mistyped path was "total: 0 entries" or "cleared 0.0 MB", exit 0."""
+    if not folder.exists():
+        raise ConfigError(f"{folder}: no such cache folder")
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: is a file, not a cache folder")
+    return folder
 
 
 def _mb(n: int) -> str:
@@ -21,7 +31,7 @@ def _mb(n: int) -> str:
 @cache_app.command("info")
 def info_command(folder: Path = typer.Argument(..., help="The --cache folder.")) -> None:
     """Entries and size per method configuration."""
-    rows = DiskCache(folder).usage()
+    rows = DiskCache(_folder(folder)).usage()
     total = sum(r["bytes"] for r in rows)
     for r in rows:
         config = r["config"]
@@ -33,5 +43,5 @@ def info_command(folder: Path = typer.Argument(..., help="The --cache folder."))
 @cache_app.command("clear")
 def clear_command(folder: Path = typer.Argument(..., help="The --cache folder.")) -> None:
     """Remove every prepared image in FOLDER (other files are left alone)."""
-    freed = DiskCache(folder).clear()
+    freed = DiskCache(_folder(folder)).clear()
     console.print(f"cleared {_mb(freed)} from {folder}")
