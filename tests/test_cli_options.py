@@ -43,3 +43,33 @@ def test_cache_commands_refuse_a_path_that_is_not_a_folder(tmp_path, action, kin
     assert result.exit_code != 0 and str(path) in str(result.exception)
     assert "cleared" not in result.output and "total" not in result.output
     assert kind == "missing" or path.read_text() == "mine"
+
+
+def test_output_in_a_legacy_encoding_gets_stand_ins_not_a_traceback(monkeypatch):
+    # under an ASCII or Latin-1 locale, printing a table raised UnicodeEncodeError at its first box character
+    import io
+    import sys
+
+    from tralign.cli.main import tolerant_output
+
+    for errors in ("strict", "surrogateescape"):  # surrogateescape: a C locale's stdout
+        raw = io.BytesIO()
+        monkeypatch.setattr(sys, "stdout", io.TextIOWrapper(raw, encoding="ascii", errors=errors))
+        tolerant_output()
+        print("┏━┳━┓ │ 10 pairs × 2 methods… Δ é " + chr(0xDCFF))
+        sys.stdout.flush()
+        # a file name's undecodable byte (a surrogate escape) is still written as that byte
+        assert raw.getvalue() == b"+-+-+ | 10 pairs x 2 methods... ? ? \xff\n"
+
+
+def test_help_under_an_ascii_locale(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LC_ALL": "C", "PYTHONUTF8": "0"}  # no UTF-8 mode: stdout is ASCII
+    done = subprocess.run(
+        [sys.executable, "-m", "tralign.cli.main", "evaluate", "--help"], capture_output=True, env=env, timeout=60
+    )
+    assert done.returncode == 0 and b"Traceback" not in done.stderr, done.stderr.decode(errors="replace")
+    assert b"--method" in done.stdout
