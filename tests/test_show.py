@@ -78,3 +78,22 @@ def test_show_keeps_both_overlays_when_the_folders_share_their_name_too(tmp_path
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
     assert names == ["live-day-0-sky.png", "map-day-0-live-day-0-sky-matches.png", "map-day-0-sky.png"]
+
+
+def test_show_refuses_a_negative_width(tmp_path):
+    # was a cv2.error traceback from cv2.resize once the images were loaded and matched
+    a = sample_path() / "season_00" / "000000050.jpg"
+    b = sample_path() / "season_01" / "000000050.jpg"
+    result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb", "-o", str(tmp_path / "out"), "--width", "-5"])
+    assert result.exit_code == 2, result.output
+    assert "--width" in result.output and not (tmp_path / "out").exists()
+
+
+def test_show_says_when_an_overlay_cannot_be_written(tmp_path, monkeypatch):
+    # a folder where the overlay PNG goes: cv2.imwrite returned False and show said "wrote" (exit 0)
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path / "cache"))
+    a = sample_path() / "season_00" / "000000050.jpg"
+    (tmp_path / "out" / "000000050-sky.png").mkdir(parents=True)
+    result = runner.invoke(app, ["show", str(a), "-m", "orb+sky", "-o", str(tmp_path / "out")])
+    assert result.exit_code != 0
+    assert "cannot write PNG" in str(result.exception) and "000000050-sky.png" in str(result.exception)

@@ -124,7 +124,8 @@ def show_command(
     images: list[Path] = typer.Argument(..., help="One image (map overlay) or MAP LIVE (overlays and matches)."),
     method: str = typer.Option("sift+sky", "--method", "-m", help="A masked method spec, e.g. sift+sky, orb+selsearch:blur=5."),
     out: Path = typer.Option(Path("."), "--out", "-o", help="Folder for the PNGs (created)."),
-    width: int = typer.Option(0, help="Scale the PNGs down to this width (0: as is)."),
+    # min=0: a negative width reached cv2.resize as a negative size (a cv2.error traceback)
+    width: int = typer.Option(0, min=0, help="Scale the PNGs down to this width (0: as is)."),
     color: bool = typer.Option(True, help="Draw on the colour image (the map itself uses what the method loads)."),
 ) -> None:
     """Write PNGs of an image with its heat map / sky mask, and of the matches kept and dropped.
@@ -173,9 +174,10 @@ def show_command(
     for stem, (path, src, shown) in zip(stems, loaded, strict=False):
         heat = aligner.heat_map(src)
         target = out / f"{stem}-{aligner.kind}.png"
-        cv2.imwrite(
-            str(target), _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width), png_options
-        )
+        picture = _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width)
+        # cv2.imwrite says False, never raises (a folder of that name, a full disk): "wrote" would be untrue
+        if not cv2.imwrite(str(target), picture, png_options):
+            raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}")
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
