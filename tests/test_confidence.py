@@ -162,3 +162,15 @@ def test_calibrating_on_a_run_with_one_outcome_is_refused(tmp_path):
 
     with pytest.raises(typer.BadParameter, match=r"pairs of 'ncc' .* failed at 1e-09 px"):
         calibrate_command(run, "ncc", tmp_path / "c.json", [], None, None, 1e-9, 10)
+
+
+def test_a_bad_check_run_leaves_an_existing_calibration_file_alone(tmp_path):
+    from tralign.cli.main import app
+
+    run = _ncc_run(tmp_path)
+    cal = tmp_path / "cal.json"
+    cal.write_text("mine\n")
+    empty = tmp_path / "other"
+    evaluate([open_dataset(sample_path())], ["phase-correlation"], empty, flush_seconds=0)
+    out = CliRunner().invoke(app, ["calibrate", str(run), "-m", "ncc", "--out", str(cal), "--check", str(empty)])
+    assert out.exit_code == 2 and cal.read_text() == "mine\n"

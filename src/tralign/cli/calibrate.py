@@ -48,13 +48,16 @@ def calibrate_command(
             f"every one of the {cal.n} pairs of {method!r} in {run_dir} {outcome} at {threshold:g} px: a calibration "
             "fitted on it maps every confidence to one value; fit on a run with both successes and failures"
         )
+    # every --check run read before the file is written: a bad one must not cost an existing file
+    checks = {p: frame_of(p) for p in check}
+    for path, frame in checks.items():
+        if frame.empty:
+            raise typer.BadParameter(f"no results of method {method!r} in {path}")
     cal.save(out)
     report = {"method": method, "threshold": threshold, "fitted_on": cal.fitted_on, "n_fit": cal.n, "file": str(out), "runs": []}
     panels = []
     for label, path in [("fit", run_dir), *[("check", p) for p in check]]:
-        frame = train if label == "fit" else frame_of(path)
-        if frame.empty:
-            raise typer.BadParameter(f"no results of method {method!r} in {path}")
+        frame = train if label == "fit" else checks[path]
         raw, fitted = calibration_table(frame, threshold, None, bins), calibration_table(frame, threshold, cal, bins)
         report["runs"].append(
             {"role": label, "run": str(path), "n": int(raw.counts.sum()), "ece_raw": raw.ece, "ece_calibrated": fitted.ece}
