@@ -167,3 +167,53 @@ def make_ncc():
     from tralign.methods import make_method
 
     return make_method("ncc")
+
+
+# The formats OpenCV decodes that Pillow cannot read a header of: a 9 MB run-length HDR file
+# of 12000x12000 decoded to 2.3 GB (32-bit floats) before its size was checked.
+OPENCV_ONLY_HEADERS = {
+    "hdr": b"#?RADIANCE\n# made by hand\nFORMAT=32-bit_rle_rgbe\n\n-Y 12000 +X 11000\n\x02\x02\x2a\xf8",
+    "pfm": b"PF\n11000 12000\n-1.0\n" + bytes(64),
+    "pam": b"P7\nWIDTH 11000\nHEIGHT 12000\nDEPTH 1\nMAXVAL 255\nTUPLTYPE GRAYSCALE\nENDHDR\n" + bytes(64),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(OPENCV_ONLY_HEADERS))
+def test_max_pixels_is_checked_on_headers_that_only_opencv_reads(tmp_path, monkeypatch, kind):
+    from tralign.evaluation.tasks import FailedImage, prepare_image
+    from tralign.types import ImageRef
+
+    path = tmp_path / "big.png"  # OpenCV goes by the content, not by the name
+    path.write_bytes(OPENCV_ONLY_HEADERS[kind])
+
+    def no_decoding(*args, **kwargs):  # so no regression can allocate what the header claims
+        raise AssertionError("decoded an image that its header already refuses")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decoding)
+    item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
+    assert isinstance(item, FailedImage) and item.status == "error"
+    assert "11000x12000" in item.reason and "from its header" in item.reason and "big.png" in item.reason
+
+
+@pytest.mark.parametrize("kind", sorted(OPENCV_ONLY_HEADERS))
+def test_small_opencv_only_images_still_load(tmp_path, kind):
+    from tralign.evaluation.tasks import PreparedImage, prepare_image
+    from tralign.images.io import image_header_size
+    from tralign.types import ImageRef
+
+    path = tmp_path / f"small.{kind}"
+    img = np.random.default_rng(0).random((40, 50, 3)).astype(np.float32)
+    assert cv2.imwrite(str(path), img if kind != "pam" else (img * 255).astype(np.uint8))
+    assert image_header_size(path) == (50, 40)
+    assert isinstance(prepare_image(make_ncc(), ImageRef(path)), PreparedImage)
+
+
+def test_an_hdr_header_padded_to_hide_its_size_is_refused(tmp_path, monkeypatch):
+    from tralign.evaluation.tasks import FailedImage, prepare_image
+    from tralign.types import ImageRef
+
+    path = tmp_path / "padded.hdr"
+    path.write_bytes(b"#?RADIANCE\n" + b"#\n" * 100_000 + b"FORMAT=32-bit_rle_rgbe\n\n-Y 30000 +X 30000\n")
+    monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: pytest.fail("decoded"))
+    item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
+    assert isinstance(item, FailedImage) and "from its header" in item.reason

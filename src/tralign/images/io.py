@@ -100,7 +100,40 @@ def image_header_size(path: str | Path) -> tuple[int, int] | None:
             pixels = re.search(r"\((\d+) pixels\)", str(err))
             return (int(pixels.group(1)), 1) if pixels else (1 << 40, 1)
         except Exception:  # not a format Pillow knows, or a damaged header
+            pass
+        try:
+            f.seek(0)
+            return _opencv_only_header_size(f.read(_HEADER_BYTES))
+        except OSError:
             return None
+
+
+#: how much of a file :func:`_opencv_only_header_size` reads: these headers are text lines
+_HEADER_BYTES = 64 << 10
+_HEADER_NUMBER = rb"(?:\s|#[^\n]*\n)+(\d+)"  # PAM/PFM: a number after whitespace and comments
+
+
+def _opencv_only_header_size(head: bytes) -> tuple[int, int] | None:
+    """``(width, height)`` from the header of the formats OpenCV decodes and Pillow does not
+    read: Radiance HDR, colour PFM, PAM. A 9 MB run-length HDR file of 12000x12000 is
+    decoded as 32-bit floats, 2.3 GB, before the decoded image can be refused, so the size
+    must come from the header as it does for the other formats."""
+    if head.startswith((b"#?RADIANCE", b"#?RGBE")):
+        # OpenCV reads "-Y height +X width" on the line after "FORMAT=...\n\n"
+        size = re.search(rb"\nFORMAT=[^\n]*\n\n\s*-Y\s+(\d+)\s+\+X\s+(\d+)", head)
+        if size is None:  # damaged (the decoder says so), or padded past what is read here to hide its size
+            return (1 << 40, 1) if len(head) >= _HEADER_BYTES else None
+        return int(size.group(2)), int(size.group(1))
+    if head[:2] in (b"PF", b"Pf"):
+        size = re.match(rb"P[Ff]" + _HEADER_NUMBER + _HEADER_NUMBER, head)
+        return (int(size.group(1)), int(size.group(2))) if size else None
+    if head.startswith(b"P7"):
+        end = head.find(b"ENDHDR")
+        fields = dict(re.findall(rb"^\s*(WIDTH|HEIGHT)\s+(\d+)", head[: end if end >= 0 else None], re.MULTILINE))
+        if b"WIDTH" in fields and b"HEIGHT" in fields:
+            return int(fields[b"WIDTH"]), int(fields[b"HEIGHT"])
+        return (1 << 40, 1) if end < 0 and len(head) >= _HEADER_BYTES else None
+    return None
 
 
 def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
