@@ -217,3 +217,28 @@ def test_an_hdr_header_padded_to_hide_its_size_is_refused(tmp_path, monkeypatch)
     monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: pytest.fail("decoded"))
     item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
     assert isinstance(item, FailedImage) and "from its header" in item.reason
+
+
+def png_header(width: int, height: int) -> bytes:
+    """A PNG that claims ``width`` x ``height`` and holds almost no data (never decoded here)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b"")
+
+
+def test_validate_refuses_what_evaluate_refuses_from_the_header(tmp_path, monkeypatch, capsys):
+    from helpers import tralign
+
+    (tmp_path / "big.png").write_bytes(png_header(6000, 5000))  # 30000x30000 like this: 0.9 MB, 900 MB decoded
+    write_csv(tmp_path / "pairs.csv", [{"id": "p0", "map": "big.png", "live": "big.png", "gt": 0}])
+    decoded = []
+    monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: decoded.append(1))  # never allocates what the header says
+    code, _, out = tralign(monkeypatch, capsys, "validate", tmp_path)
+    assert code == 1 and "big.png" in out and "6000x5000" in out and "from its header" in out and not decoded
+    code, _, out = tralign(monkeypatch, capsys, "validate", tmp_path, "--max-pixels", "0")  # no limit, as evaluate's
+    assert code == 1 and "from its header" not in out and "cannot decode" in out and decoded

@@ -17,10 +17,11 @@ import typer
 from rich.table import Table
 
 from tralign.cli.app import app
-from tralign.cli.common import LoaderName, Protocol, console
+from tralign.cli.common import LoaderName, Protocol, console, number_range
 from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError, DataError
-from tralign.images import check_min_size
+from tralign.evaluation.options import DEFAULT_MAX_PIXELS
+from tralign.images import check_header_pixels, check_min_size
 from tralign.types import ImageRef
 
 
@@ -41,7 +42,7 @@ class Validation:
         return not self.errors
 
 
-def validate_dataset(ds: Dataset, check_images: bool = True) -> Validation:
+def validate_dataset(ds: Dataset, check_images: bool = True, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Validation:
     report = Validation(ds)
     for problem in ds.problems:
         (report.warnings if problem.message.startswith("warning") else report.errors).append(str(problem))
@@ -61,8 +62,17 @@ def validate_dataset(ds: Dataset, check_images: bool = True) -> Validation:
     def shape_of(ref: ImageRef) -> tuple[int, int] | None:
         if ref.key not in shapes:
             try:
+                # what evaluate refuses as input, validate reports; from the header first, as
+                # evaluate does: a 0.9 MB PNG of 30000x30000 decodes to 900 MB
+                check_header_pixels(ref.path, max_pixels)
                 img = ref.load()
-                check_min_size(img, ref.path)  # what evaluate refuses as input, validate reports
+                check_min_size(img, ref.path)
+                if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
+                    raise DataError(
+                        f"image is {img.shape[1]}x{img.shape[0]}, above the limit of {max_pixels / 1e6:.1f} MP "
+                        "(evaluate --max-pixels)",
+                        path=ref.path,
+                    )
             except DataError as err:
                 report.unreadable.append(str(err))
                 shapes[ref.key] = None
@@ -114,6 +124,13 @@ def validate_command(
     include_uncertain: bool = typer.Option(False, help="Keep pairs tagged 'uncertain'."),
     images: bool = typer.Option(True, help="Decode every image (--no-images: only the layout and ground truth)."),
     max_lines: int = typer.Option(20, help="Most problems printed per kind."),
+    max_pixels: float = typer.Option(
+        24e6,
+        "--max-pixels",
+        min=0,
+        callback=number_range(0),
+        help="Report larger images (width x height), as evaluate with this --max-pixels refuses them; 0: no limit.",
+    ),
 ) -> None:
     """Check that DATASET loads, its images are readable with consistent sizes and its ground truth is complete."""
     failed = False
@@ -124,7 +141,7 @@ def validate_command(
             console.print(f"[red]error:[/] {err}", highlight=False)
             failed = True
             continue
-        report = validate_dataset(ds, check_images=images)
+        report = validate_dataset(ds, check_images=images, max_pixels=int(max_pixels) or None)
         print_report(report, max_lines=max_lines)
         failed |= not report.ok
     if failed:
