@@ -60,6 +60,29 @@ def open_regular(path: str | Path, limit: int, what: str = "file") -> BinaryIO:
         raise
 
 
+def resolve_path(path: Path) -> Path | str:
+    """``path.resolve()``, or why it has no resolved form: a path from a data set may run into
+    a symlink loop (a ``RuntimeError`` before Python 3.13, an ``OSError`` after) or hold a NUL
+    byte (``ValueError``), which must be that row's problem, not a traceback of the command."""
+    try:
+        return path.resolve()
+    except RuntimeError:
+        return "a symlink loop"
+    except OSError as err:
+        return err.strerror or str(err)
+    except ValueError as err:
+        return str(err)
+
+
+def is_file(path: Path) -> bool | str:
+    """``path.is_file()``, or why it cannot be told: a name over the system's limit is an
+    ``OSError`` that ``Path.is_file`` passes on."""
+    try:
+        return path.is_file()
+    except OSError as err:
+        return err.strerror or str(err)
+
+
 def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
     """The bytes of a regular file of at most ``limit`` bytes (see :func:`open_regular`)."""
     path = Path(path)

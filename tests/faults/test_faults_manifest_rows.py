@@ -175,3 +175,31 @@ def test_manifest_parser_never_raises_anything_but_data_errors(tmp_path, rows, b
     for pair in ds:
         assert pair.gt_shift is None or np.isfinite(pair.gt_shift)
         assert all(isinstance(t, str) for t in pair.tags)
+
+
+def test_symlink_loops_nul_bytes_and_overlong_paths_are_row_problems(images):
+    root, ((a, b), _) = images
+    (root / "loop1").symlink_to("loop2")
+    (root / "loop2").symlink_to("loop1")
+    long_path = "a/" * 3000 + "x.png"  # over PATH_MAX: an OSError that Path.is_file passes on
+    (root / "m.yaml").write_text(
+        f"- {{id: ok, map: {a}, live: {b}, gt: 0}}\n- {{id: loop, map: {a}, live: loop1, gt: 0}}\n"
+        f'- {{id: nul, map: {a}, live: "x\\0.png", gt: 0}}\n- {{id: long, map: {a}, live: {long_path}, gt: 0}}\n'
+    )
+    ds = open_dataset(root / "m.yaml")
+    assert [p.id for p in ds] == ["ok"]
+    assert [(p.line, p.message.split(":")[-1].strip()) for p in ds.problems] == [
+        (2, "a symlink loop"),
+        (3, "embedded null byte"),
+        (4, "File name too long"),
+    ]
+    cons = root / "cons"
+    (cons / "images" / "A000").mkdir(parents=True)
+    (cons / "images" / "A000" / "000.png").write_bytes((root / a).read_bytes())
+    (cons / "loop1").symlink_to("loop2")
+    (cons / "loop2").symlink_to("loop1")
+    (cons / "consolidated.csv").write_text(
+        f"traversal,position,displacement,image\nA000,0,0,\nA001,0,5,loop1\nA002,0,5,{long_path}\n"
+    )
+    problems = open_dataset(cons).problems
+    assert [(p.line, p.message.split(":")[-1].strip()) for p in problems] == [(3, "a symlink loop"), (4, "File name too long")]

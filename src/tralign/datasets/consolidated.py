@@ -40,7 +40,7 @@ from pathlib import Path
 from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, check_position, finite_number
 from tralign.errors import ConfigError, DataError
-from tralign.files import open_text
+from tralign.files import is_file, open_text, resolve_path
 from tralign.images import find_image
 from tralign.types import ImageRef, Pair
 
@@ -107,10 +107,15 @@ def _entry(row: dict[str, str], line: int, csv_path: Path, root: Path) -> Entry:
         raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)
     image_text = (row.get("image") or "").strip()
     if image_text:
-        image = (root / image_text).resolve()
+        resolved = resolve_path(root / image_text)
+        if isinstance(resolved, str):
+            raise DataError(f"image path {image_text!r} cannot be resolved: {resolved}", path=csv_path, line=line)
+        image = resolved
         if not image.is_relative_to(root.resolve()):
             raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
-        if not image.is_file():
+        if isinstance(exists := is_file(image), str):
+            raise DataError(f"image path {image_text!r} cannot be read: {exists}", path=csv_path, line=line)
+        if not exists:
             raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
     else:
         found = _image_for(root, traversal, position)

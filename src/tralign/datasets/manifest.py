@@ -29,7 +29,7 @@ from typing import Any, TextIO
 from tralign.datasets import LOADERS
 from tralign.datasets.base import Dataset, check_position, finite_number, is_utf8, load_yaml
 from tralign.errors import DataError
-from tralign.files import open_text
+from tralign.files import is_file, open_text, resolve_path
 from tralign.types import ImageRef, Pair
 
 SUFFIXES = (".csv", ".yaml", ".yml")
@@ -131,10 +131,14 @@ class _Resolver:
     def __call__(self, text: str, path: Path, line: int) -> ImageRef:
         found = self.known.get(text)
         if found is None:
-            candidate = (self.root / text).resolve()
-            if not candidate.is_relative_to(self.resolved_root):
+            candidate = resolve_path(self.root / text)
+            if isinstance(candidate, str):
+                found = f"image path {text!r} cannot be resolved: {candidate}"
+            elif not candidate.is_relative_to(self.resolved_root):
                 found = f"path {text!r} leaves the data-set root {self.root}"
-            elif not candidate.is_file():
+            elif isinstance(exists := is_file(candidate), str):
+                found = f"image path {text!r} cannot be read: {exists}"
+            elif not exists:
                 found = f"image {text!r} not found"
             else:
                 found = ImageRef(candidate)  # frozen: one instance can serve every row
