@@ -203,3 +203,17 @@ def test_symlink_loops_nul_bytes_and_overlong_paths_are_row_problems(images):
     )
     problems = open_dataset(cons).problems
     assert [(p.line, p.message.split(":")[-1].strip()) for p in problems] == [(3, "a symlink loop"), (4, "File name too long")]
+
+
+def test_a_consolidated_traversal_cannot_reach_images_outside_the_root(images, tmp_path):
+    root, ((a, _), _) = images
+    cons, outside = tmp_path / "cons", tmp_path / "outside"
+    for folder in (cons / "images" / "A000", cons / "images" / "A001", outside):
+        folder.mkdir(parents=True)
+    for image in (cons / "images" / "A000" / "000.png", cons / "images" / "A001" / "000.png", outside / "000.png"):
+        image.write_bytes((root / a).read_bytes())
+    (cons / "images" / "A002").symlink_to(outside)  # through a link, as a manifest path may not either
+    (cons / "consolidated.csv").write_text("traversal,position,displacement\nA000,0,0\nA001,0,5\n../../outside,0,5\nA002,0,5\n")
+    ds = open_dataset(cons)
+    assert {p.live_image.path.parent.name for p in ds} | {p.map_image.path.parent.name for p in ds} == {"A000", "A001"}
+    assert [(p.line, "leaves the data-set root" in p.message) for p in ds.problems] == [(4, True), (5, True)]

@@ -106,24 +106,25 @@ def _entry(row: dict[str, str], line: int, csv_path: Path, root: Path) -> Entry:
     if flag not in TRUE | FALSE:
         raise DataError(f"uncertain {flag!r} is not one of 0/1/true/false/yes/no", path=csv_path, line=line)
     image_text = (row.get("image") or "").strip()
-    if image_text:
-        resolved = resolve_path(root / image_text)
-        if isinstance(resolved, str):
-            raise DataError(f"image path {image_text!r} cannot be resolved: {resolved}", path=csv_path, line=line)
-        image = resolved
-        if not image.is_relative_to(root.resolve()):
-            raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
-        if isinstance(exists := is_file(image), str):
-            raise DataError(f"image path {image_text!r} cannot be read: {exists}", path=csv_path, line=line)
-        if not exists:
-            raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
-    else:
+    found: Path | None = None
+    if not image_text:
         found = _image_for(root, traversal, position)
         if found is None:
             raise DataError(
                 f"no image for traversal {traversal} position {position} under images/{traversal}/", path=csv_path, line=line
             )
-        image = found
+        # the traversal names a folder: 'A000', or '../../elsewhere', which must not leave the root either
+        image_text = found.relative_to(root).as_posix()
+    resolved = resolve_path(root / image_text)
+    if isinstance(resolved, str):
+        raise DataError(f"image path {image_text!r} cannot be resolved: {resolved}", path=csv_path, line=line)
+    image = found or resolved  # a found image keeps the path it has in the layout
+    if not resolved.is_relative_to(root.resolve()):
+        raise DataError(f"image path {image_text!r} leaves the data-set root", path=csv_path, line=line)
+    if isinstance(exists := is_file(resolved), str):
+        raise DataError(f"image path {image_text!r} cannot be read: {exists}", path=csv_path, line=line)
+    if not exists:
+        raise DataError(f"image {image_text!r} not found", path=csv_path, line=line)
     condition = (row.get("condition") or "").strip() or "all"
     return Entry(traversal, position, displacement, condition, flag in TRUE, image, line)
 
