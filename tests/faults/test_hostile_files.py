@@ -242,3 +242,19 @@ def test_validate_refuses_what_evaluate_refuses_from_the_header(tmp_path, monkey
     assert code == 1 and "big.png" in out and "6000x5000" in out and "from its header" in out and not decoded
     code, _, out = tralign(monkeypatch, capsys, "validate", tmp_path, "--max-pixels", "0")  # no limit, as evaluate's
     assert code == 1 and "from its header" not in out and "cannot decode" in out and decoded
+
+
+@pytest.mark.parametrize("kind", ["deep", "fifo", "dev-zero"])
+def test_a_hostile_calibration_file_is_an_error_naming_it(tmp_path, kind):
+    path = tmp_path / "cal.json"
+    if kind == "deep":
+        path.write_text("[" * 100_000 + "]" * 100_000)  # was a RecursionError traceback
+    else:
+        path.write_text("{}")
+        _special(kind, path)  # a hang, and a read of /dev/zero up to a MemoryError
+    code = (
+        "from tralign.errors import DataError\nfrom tralign.evaluation.confidence import Calibration\n"
+        f"try:\n    Calibration.load({str(path)!r})\nexcept DataError as err:\n    print(err)\n"
+    )
+    out = run_bounded(["-c", code], memory_bytes=2 << 30, timeout=30)
+    assert out.returncode == 0 and "cal.json" in out.stdout and "calibration file" in out.stdout, out.stderr[-2000:]

@@ -175,9 +175,13 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
+        from tralign.files import read_json
+
         path = Path(path)
+        # through read_json: a FIFO, /dev/zero or a file nested 100,000 levels deep is an
+        # error naming the file (were a hang, a MemoryError and a RecursionError traceback)
+        data: Any = read_json(path, what="calibration file")
         try:
-            data = json.loads(path.read_text())
             x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
             cal = cls(str(data["method"]), float(data["threshold"]), x, y, str(data.get("fitted_on", "")), int(data.get("n", 0)))
         except (OSError, ValueError, KeyError, TypeError) as err:
