@@ -162,3 +162,21 @@ def test_calibrating_on_a_run_with_one_outcome_is_refused(tmp_path):
 
     with pytest.raises(typer.BadParameter, match=r"pairs of 'ncc' .* failed at 1e-09 px"):
         calibrate_command(run, "ncc", tmp_path / "c.json", [], None, None, 1e-9, 10)
+
+
+@pytest.mark.parametrize(
+    ("points", "message"),
+    [
+        ({"x": [[0.1, 0.2]], "y": [[0.5, 0.6]]}, "lists of numbers"),  # was a ValueError traceback when applied
+        ({"x": [0.1, float("nan")], "y": [0.5, 0.6]}, "finite"),  # passed the ascending check
+        ({"x": [0.1, 0.2], "y": [5, -3]}, "probability"),  # a silently wrong ECE
+        ({"x": [0.1], "y": [0.5], "n": 1e400}, "OverflowError"),  # was a traceback
+        ({"x": [0.1], "y": [0.5], "threshold": float("nan")}, "threshold"),
+    ],
+)
+def test_a_calibration_file_with_impossible_points_names_the_file(tmp_path, points, message):
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps({"method": "m", "threshold": 35.0, **points}).replace("Infinity", "1e400"))
+    with pytest.raises(DataError, match=message) as info:
+        Calibration.load(path)
+    assert "cal.json" in str(info.value)

@@ -24,6 +24,7 @@ Most methods' confidence is ``tralign.methods.peaks.peak_distinctness``.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -184,10 +185,16 @@ class Calibration:
         try:
             x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
             cal = cls(str(data["method"]), float(data["threshold"]), x, y, str(data.get("fitted_on", "")), int(data.get("n", 0)))
-        except (OSError, ValueError, KeyError, TypeError) as err:
+        except (OSError, ValueError, KeyError, TypeError, OverflowError) as err:
             raise DataError(f"not a calibration file ({type(err).__name__}: {err})", path=path) from None
-        if len(x) == 0 or len(x) != len(y) or np.any(np.diff(x) < 0):
-            raise DataError("calibration points must be non-empty, of equal length, with ascending x", path=path)
+        if x.ndim != 1 or y.ndim != 1 or len(x) == 0 or len(x) != len(y) or np.any(np.diff(x) < 0):
+            raise DataError("calibration points must be non-empty lists of numbers, of equal length, with ascending x", path=path)
+        # what isotonic_fit writes: NaN slipped through the ascending check, and a "probability"
+        # of 5 or -3 gave a silently wrong ECE
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all((y >= 0) & (y <= 1))):
+            raise DataError("calibration points must be finite, with every y a probability in [0, 1]", path=path)
+        if not math.isfinite(cal.threshold) or cal.threshold <= 0:
+            raise DataError(f"calibration threshold {cal.threshold!r} is not a positive number of pixels", path=path)
         return cal
 
 
