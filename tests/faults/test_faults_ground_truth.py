@@ -109,3 +109,21 @@ def test_number_rows_are_finite_or_reported(tmp_path_factory, table):
         assert row == [] or (len(row) == 2 and all(math.isfinite(v) for v in row))
     # one entry per non-blank line, so row numbers stay aligned with the file
     assert len(rows) == sum(1 for line in path.read_text().splitlines() if line.replace(",", " ").split())
+
+
+def test_a_million_bad_lines_are_not_all_printed_nor_all_kept_in_meta(tmp_path, monkeypatch, capsys):
+    from helpers import tralign
+
+    MAX_PRINTED_PROBLEMS, MAX_RECORDED_PROBLEMS = 20, 1000  # tralign.cli.common's and evaluation.meta's
+    root = tmp_path / "data"
+    sample_images(root, n=2, scale=0.25)
+    (root / "season_00" / "displacements.txt").write_text("0 0\n0 0\n")
+    bad = MAX_RECORDED_PROBLEMS + 500  # a million printed for minutes and made a 100 MB meta.json
+    (root / "season_01" / "displacements.txt").write_text("5 0\n4 0\n" + "x y\n" * bad)
+    code, _, err = tralign(monkeypatch, capsys, "evaluate", root, "-m", "ncc", "-o", tmp_path / "run", "-q")
+    assert code == 0 and "done: 2 evaluations" in err
+    printed = [line for line in err.splitlines() if line.startswith("data problem:")]
+    assert len(printed) == MAX_PRINTED_PROBLEMS + 1 and f"and {bad - MAX_PRINTED_PROBLEMS} more" in printed[-1]
+    stored = json.loads((tmp_path / "run" / "meta.json").read_text())["datasets"]["data"]["problems"]
+    assert len(stored) == MAX_RECORDED_PROBLEMS + 1 and f"and {bad - MAX_RECORDED_PROBLEMS} more" in stored[-1]
+    assert stored[0].endswith("displacements.txt:3: non-numeric value 'x'")

@@ -101,12 +101,28 @@ def throttled_progress(bar: Progress, task: TaskID, every: float) -> Callable[[i
     return progress
 
 
+#: data problems printed per data set: a ground-truth file of a million bad lines printed a
+#: million lines (minutes of a scrolling terminal before the first pair)
+MAX_PRINTED_PROBLEMS = 20
+
+
+def print_problems(ds: Dataset, limit: int = MAX_PRINTED_PROBLEMS) -> None:
+    """The data set's loader problems, at most ``limit`` of them, then how many more there are."""
+    for problem in ds.problems[:limit]:
+        console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
+    if len(ds.problems) > limit:
+        more = len(ds.problems) - limit
+        console.print(
+            f"[yellow]data problem:[/] ... and {more} more in {ds.name} (`tralign validate --max-lines N` lists them)",
+            highlight=False,
+        )
+
+
 def load_datasets(paths: list[Path], loader: str | None = None, **options: object) -> list[Dataset]:
     datasets = []
     for path in paths:
         ds = open_dataset(path, loader=loader, **options)
-        for problem in ds.problems:
-            console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
+        print_problems(ds)
         datasets.append(ds)
     from tralign.evaluation.experiment import unique_names
 

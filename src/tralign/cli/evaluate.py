@@ -18,6 +18,7 @@ from tralign.cli.common import (
     command_line,
     console,
     number_range,
+    print_problems,
     throttled_progress,
 )
 from tralign.errors import ConfigError
@@ -199,8 +200,7 @@ def run_experiment(
     built = built or experiment.build_methods()
     loaded = experiment.load()
     for ds in loaded:
-        for problem in ds.problems:
-            console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
+        print_problems(ds)
         protocol = ds.options.get("protocol")
         track = f", {ds.track.name} track" if ds.track is not None else ""
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''}{track})")

@@ -64,8 +64,21 @@ def dataset_record(ds: Dataset, file_sums: dict[str, str] | None = None) -> dict
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),
         "sha256": ds.checksum(file_sums),
-        "problems": [str(p) for p in ds.problems],
+        "problems": recorded_problems(ds.problems),
     }
+
+
+#: loader problems kept in ``meta.json`` per data set: a ground-truth file of a million bad
+#: lines made a 100 MB meta.json, read and rewritten by every later command on the folder
+MAX_RECORDED_PROBLEMS = 1000
+
+
+def recorded_problems(problems: list[Any]) -> list[str]:
+    """The first :data:`MAX_RECORDED_PROBLEMS` problems as text, then how many more there were."""
+    kept = [str(p) for p in problems[:MAX_RECORDED_PROBLEMS]]
+    if len(problems) > MAX_RECORDED_PROBLEMS:
+        kept.append(f"... and {len(problems) - MAX_RECORDED_PROBLEMS} more (`tralign validate --max-lines N` lists them)")
+    return kept
 
 
 def invocation_record(command: str | None, threads: int, jobs: int) -> dict[str, Any]:
