@@ -258,3 +258,34 @@ def test_a_hostile_calibration_file_is_an_error_naming_it(tmp_path, kind):
     )
     out = run_bounded(["-c", code], memory_bytes=2 << 30, timeout=30)
     assert out.returncode == 0 and "cal.json" in out.stdout and "calibration file" in out.stdout, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("header", ["png", "hdr"])
+def test_a_compressed_bag_frame_is_checked_on_its_header_before_decoding(tmp_path, monkeypatch, header):
+    pytest.importorskip("rosbags", reason="rosbags not installed")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tralign.datasets.rosbag import import_bag
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    small = cv2.imencode(".png", np.random.default_rng(0).integers(0, 255, (24, 32), np.uint8))[1].ravel()
+    # 0.9 MB of PNG of 30000x30000 was decoded to 1.8 GB and written out; an HDR one to 10.8 GB
+    big = png_header(11000, 12000) if header == "png" else OPENCV_ONLY_HEADERS["hdr"]
+    bag = tmp_path / "run1"
+    with Writer(bag, version=9) as writer:
+        conn = writer.add_connection("/cam", "sensor_msgs/msg/CompressedImage", typestore=ts)
+        for k, data in enumerate([small, np.frombuffer(big, np.uint8), small]):
+            stamp = T["builtin_interfaces/msg/Time"](sec=k, nanosec=0)
+            msg = T["sensor_msgs/msg/CompressedImage"](
+                header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="cam"), format="png", data=np.asarray(data, np.uint8)
+            )
+            writer.write(conn, (k + 1) * 10**9, ts.serialize_cdr(msg, "sensor_msgs/msg/CompressedImage"))
+    decode = cv2.imdecode
+    monkeypatch.setattr(
+        cv2, "imdecode", lambda data, flags: decode(data, flags) if data.size == small.size else pytest.fail("decoded")
+    )
+    info = import_bag(bag, "/cam", tmp_path / "out")
+    assert info["kept"] == 2 and len(info["problems"]) == 1
+    assert "11000x12000 (from its header), above the limit of 24.0 MP" in info["problems"][0]

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import console
+from tralign.cli.common import console, number_range
 
 
 @app.command("import-bag")
@@ -20,12 +20,27 @@ def import_bag_command(
     condition: str = typer.Option("", help="Label of this traversal, e.g. day, transition, night."),
     odom_topic: str = typer.Option(None, help="nav_msgs/Odometry topic (default: the first one in the bag)."),
     overwrite: bool = typer.Option(False, help="Replace a traversal of the same name already in OUT."),
+    max_pixels: float = typer.Option(
+        24e6,
+        "--max-pixels",
+        min=0,
+        callback=number_range(0),
+        help="Skip compressed frames larger than this (width x height, from their header), as evaluate would; 0: no limit.",
+    ),
 ) -> None:
     """Extract frames of TOPIC from BAG with timestamps and travelled distance; ground truth stays empty."""
     from tralign.datasets.rosbag import import_bag
 
     info = import_bag(
-        bag, topic, out, every=every, traversal=name, condition=condition, odom_topic=odom_topic, overwrite=overwrite
+        bag,
+        topic,
+        out,
+        every=every,
+        traversal=name,
+        condition=condition,
+        odom_topic=odom_topic,
+        overwrite=overwrite,
+        max_pixels=int(max_pixels) or None,
     )
     for problem in info["problems"]:
         console.print(f"[yellow]skipped frame:[/] {problem}", highlight=False)

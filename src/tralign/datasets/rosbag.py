@@ -22,12 +22,15 @@ left empty (unknown) until someone annotates the ``displacement`` column.
 from __future__ import annotations
 
 import csv
+import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
+from tralign.evaluation.options import DEFAULT_MAX_PIXELS
+from tralign.images.io import encoded_header_size
 
 if TYPE_CHECKING:
     import numpy as np
@@ -74,20 +77,26 @@ def parse_every(text: str | None) -> tuple[float, str] | None:
 _CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4, "rgba8": 4, "8uc4": 4, "mono16": 1, "16uc1": 1}
 
 
-def decode_image(msg: Any, msgtype: str) -> np.ndarray:
-    """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one)."""
-    img = _decode(msg, msgtype)
+def decode_image(msg: Any, msgtype: str, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+    """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one, or
+    for a compressed one whose header claims more than ``max_pixels``)."""
+    img = _decode(msg, msgtype, max_pixels)
     if img.size == 0:
         raise DataError(f"empty {img.shape[1] if img.ndim > 1 else 0}x{img.shape[0]} image")
     return img
 
 
-def _decode(msg: Any, msgtype: str) -> np.ndarray:
+def _decode(msg: Any, msgtype: str, max_pixels: int | None) -> np.ndarray:
     import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
     import numpy as np
 
     if msgtype.endswith("CompressedImage"):
         data = np.asarray(msg.data, dtype=np.uint8)
+        # from the header, before decoding: a 0.9 MB PNG frame of 30000x30000 decoded to 1.8 GB
+        size = encoded_header_size(io.BytesIO(data.tobytes())) if max_pixels and data.size else None
+        if max_pixels and size is not None and size[0] * size[1] > max_pixels:
+            shown = f"{size[0]}x{size[1]}" if size[1] > 1 else f"{size[0]} pixels"
+            raise DataError(f"compressed image is {shown} (from its header), above the limit of {max_pixels / 1e6:.1f} MP")
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
         if img is None:
             raise DataError(f"cannot decode compressed image (format {msg.format!r})")
@@ -140,9 +149,14 @@ def _reader(bag: Path) -> Any:
 
 
 def read_frames(
-    bag: str | Path, topic: str, every: str | None = None, odom_topic: str | None = None
+    bag: str | Path,
+    topic: str,
+    every: str | None = None,
+    odom_topic: str | None = None,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> tuple[list[Frame], dict[str, Any]]:
     """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
+    A compressed frame whose header claims more than ``max_pixels`` is not decoded.
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
     """
@@ -167,7 +181,7 @@ def read_frames(
             odo_t, odo_d, odo_problems = finite_odometry(odo_t, odo_d)
             if step is not None and step[1] == "m" and odo_t.size < 2:
                 raise DataError("--every in metres needs nav_msgs/Odometry in the bag (none found)", path=bag)
-            frames, problems, seen = _select(reader, topic, step, odo_t, odo_d)
+            frames, problems, seen = _select(reader, topic, step, odo_t, odo_d, max_pixels)
             problems = odo_problems + problems
     except DataError:
         raise
@@ -248,7 +262,12 @@ class EverySelector:
 
 
 def _select(
-    reader: Any, topic: str, step: tuple[float, str] | None, odo_t: np.ndarray, odo_d: np.ndarray
+    reader: Any,
+    topic: str,
+    step: tuple[float, str] | None,
+    odo_t: np.ndarray,
+    odo_d: np.ndarray,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> tuple[list[Frame], list[str], int]:
     import numpy as np
 
@@ -262,7 +281,7 @@ def _select(
             continue
         try:
             msg = reader.deserialize(raw, connection.msgtype)
-            image = decode_image(msg, connection.msgtype)
+            image = decode_image(msg, connection.msgtype, max_pixels)
         except Exception as err:
             problems.append(f"message {selector.seen} at {t} ns: {err}")
             continue
@@ -342,6 +361,7 @@ def import_bag(
     condition: str = "",
     odom_topic: str | None = None,
     overwrite: bool = False,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> dict[str, Any]:
     """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
     (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
@@ -352,7 +372,7 @@ def import_bag(
     if traversal is None:
         traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders
     check_traversal_name(traversal)
-    frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic)
+    frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic, max_pixels=max_pixels)
     if not frames:
         raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
     csv_path = out / "consolidated.csv"

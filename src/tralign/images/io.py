@@ -9,7 +9,7 @@ import stat
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from tralign.errors import DataError
 from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes
@@ -84,14 +84,21 @@ def image_header_size(path: str | Path) -> tuple[int, int] | None:
     the header cannot be read here (an unknown format, a FileStorage file, a file that is not
     there: the decoder then says what is wrong)."""
     try:
-        from PIL import Image
-    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        return None
-    try:
         f = open_regular(path, MAX_IMAGE_BYTES, "image")
     except DataError:
         return None
-    with f, warnings.catch_warnings():
+    with f:
+        return encoded_header_size(f)
+
+
+def encoded_header_size(f: BinaryIO) -> tuple[int, int] | None:
+    """``(width, height)`` from the header of the encoded image in the seekable binary file
+    ``f`` (an open file, or ``io.BytesIO`` of a compressed ROS image), as :func:`image_header_size`."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return None
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Pillow's DecompressionBombWarning: the caller decides
         try:
             with Image.open(f) as im:
@@ -101,11 +108,11 @@ def image_header_size(path: str | Path) -> tuple[int, int] | None:
             return (int(pixels.group(1)), 1) if pixels else (1 << 40, 1)
         except Exception:  # not a format Pillow knows, or a damaged header
             pass
-        try:
-            f.seek(0)
-            return _opencv_only_header_size(f.read(_HEADER_BYTES))
-        except OSError:
-            return None
+    try:
+        f.seek(0)
+        return _opencv_only_header_size(f.read(_HEADER_BYTES))
+    except OSError:
+        return None
 
 
 #: how much of a file :func:`_opencv_only_header_size` reads: these headers are text lines
