@@ -175,3 +175,45 @@ def test_manifest_parser_never_raises_anything_but_data_errors(tmp_path, rows, b
     for pair in ds:
         assert pair.gt_shift is None or np.isfinite(pair.gt_shift)
         assert all(isinstance(t, str) for t in pair.tags)
+
+
+def test_symlink_loops_nul_bytes_and_overlong_paths_are_row_problems(images):
+    root, ((a, b), _) = images
+    (root / "loop1").symlink_to("loop2")
+    (root / "loop2").symlink_to("loop1")
+    long_path = "a/" * 3000 + "x.png"  # over PATH_MAX: an OSError that Path.is_file passes on
+    (root / "m.yaml").write_text(
+        f"- {{id: ok, map: {a}, live: {b}, gt: 0}}\n- {{id: loop, map: {a}, live: loop1, gt: 0}}\n"
+        f'- {{id: nul, map: {a}, live: "x\\0.png", gt: 0}}\n- {{id: long, map: {a}, live: {long_path}, gt: 0}}\n'
+    )
+    ds = open_dataset(root / "m.yaml")
+    assert [p.id for p in ds] == ["ok"]
+    assert [(p.line, p.message.split(":")[-1].strip()) for p in ds.problems] == [
+        (2, "a symlink loop"),
+        (3, "embedded null byte"),
+        (4, "File name too long"),
+    ]
+    cons = root / "cons"
+    (cons / "images" / "A000").mkdir(parents=True)
+    (cons / "images" / "A000" / "000.png").write_bytes((root / a).read_bytes())
+    (cons / "loop1").symlink_to("loop2")
+    (cons / "loop2").symlink_to("loop1")
+    (cons / "consolidated.csv").write_text(
+        f"traversal,position,displacement,image\nA000,0,0,\nA001,0,5,loop1\nA002,0,5,{long_path}\n"
+    )
+    problems = open_dataset(cons).problems
+    assert [(p.line, p.message.split(":")[-1].strip()) for p in problems] == [(3, "a symlink loop"), (4, "File name too long")]
+
+
+def test_a_consolidated_traversal_cannot_reach_images_outside_the_root(images, tmp_path):
+    root, ((a, _), _) = images
+    cons, outside = tmp_path / "cons", tmp_path / "outside"
+    for folder in (cons / "images" / "A000", cons / "images" / "A001", outside):
+        folder.mkdir(parents=True)
+    for image in (cons / "images" / "A000" / "000.png", cons / "images" / "A001" / "000.png", outside / "000.png"):
+        image.write_bytes((root / a).read_bytes())
+    (cons / "images" / "A002").symlink_to(outside)  # through a link, as a manifest path may not either
+    (cons / "consolidated.csv").write_text("traversal,position,displacement\nA000,0,0\nA001,0,5\n../../outside,0,5\nA002,0,5\n")
+    ds = open_dataset(cons)
+    assert {p.live_image.path.parent.name for p in ds} | {p.map_image.path.parent.name for p in ds} == {"A000", "A001"}
+    assert [(p.line, "leaves the data-set root" in p.message) for p in ds.problems] == [(4, True), (5, True)]

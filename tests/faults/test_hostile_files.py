@@ -167,3 +167,125 @@ def make_ncc():
     from tralign.methods import make_method
 
     return make_method("ncc")
+
+
+# The formats OpenCV decodes that Pillow cannot read a header of: a 9 MB run-length HDR file
+# of 12000x12000 decoded to 2.3 GB (32-bit floats) before its size was checked.
+OPENCV_ONLY_HEADERS = {
+    "hdr": b"#?RADIANCE\n# made by hand\nFORMAT=32-bit_rle_rgbe\n\n-Y 12000 +X 11000\n\x02\x02\x2a\xf8",
+    "pfm": b"PF\n11000 12000\n-1.0\n" + bytes(64),
+    "pam": b"P7\nWIDTH 11000\nHEIGHT 12000\nDEPTH 1\nMAXVAL 255\nTUPLTYPE GRAYSCALE\nENDHDR\n" + bytes(64),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(OPENCV_ONLY_HEADERS))
+def test_max_pixels_is_checked_on_headers_that_only_opencv_reads(tmp_path, monkeypatch, kind):
+    from tralign.evaluation.tasks import FailedImage, prepare_image
+    from tralign.types import ImageRef
+
+    path = tmp_path / "big.png"  # OpenCV goes by the content, not by the name
+    path.write_bytes(OPENCV_ONLY_HEADERS[kind])
+
+    def no_decoding(*args, **kwargs):  # so no regression can allocate what the header claims
+        raise AssertionError("decoded an image that its header already refuses")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decoding)
+    item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
+    assert isinstance(item, FailedImage) and item.status == "error"
+    assert "11000x12000" in item.reason and "from its header" in item.reason and "big.png" in item.reason
+
+
+@pytest.mark.parametrize("kind", sorted(OPENCV_ONLY_HEADERS))
+def test_small_opencv_only_images_still_load(tmp_path, kind):
+    from tralign.evaluation.tasks import PreparedImage, prepare_image
+    from tralign.images.io import image_header_size
+    from tralign.types import ImageRef
+
+    path = tmp_path / f"small.{kind}"
+    img = np.random.default_rng(0).random((40, 50, 3)).astype(np.float32)
+    assert cv2.imwrite(str(path), img if kind != "pam" else (img * 255).astype(np.uint8))
+    assert image_header_size(path) == (50, 40)
+    assert isinstance(prepare_image(make_ncc(), ImageRef(path)), PreparedImage)
+
+
+def test_an_hdr_header_padded_to_hide_its_size_is_refused(tmp_path, monkeypatch):
+    from tralign.evaluation.tasks import FailedImage, prepare_image
+    from tralign.types import ImageRef
+
+    path = tmp_path / "padded.hdr"
+    path.write_bytes(b"#?RADIANCE\n" + b"#\n" * 100_000 + b"FORMAT=32-bit_rle_rgbe\n\n-Y 30000 +X 30000\n")
+    monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: pytest.fail("decoded"))
+    item = prepare_image(make_ncc(), ImageRef(path), max_pixels=24_000_000)
+    assert isinstance(item, FailedImage) and "from its header" in item.reason
+
+
+def png_header(width: int, height: int) -> bytes:
+    """A PNG that claims ``width`` x ``height`` and holds almost no data (never decoded here)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b"")
+
+
+def test_validate_refuses_what_evaluate_refuses_from_the_header(tmp_path, monkeypatch, capsys):
+    from helpers import tralign
+
+    (tmp_path / "big.png").write_bytes(png_header(6000, 5000))  # 30000x30000 like this: 0.9 MB, 900 MB decoded
+    write_csv(tmp_path / "pairs.csv", [{"id": "p0", "map": "big.png", "live": "big.png", "gt": 0}])
+    decoded = []
+    monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: decoded.append(1))  # never allocates what the header says
+    code, _, out = tralign(monkeypatch, capsys, "validate", tmp_path)
+    assert code == 1 and "big.png" in out and "6000x5000" in out and "from its header" in out and not decoded
+    code, _, out = tralign(monkeypatch, capsys, "validate", tmp_path, "--max-pixels", "0")  # no limit, as evaluate's
+    assert code == 1 and "from its header" not in out and "cannot decode" in out and decoded
+
+
+@pytest.mark.parametrize("kind", ["deep", "fifo", "dev-zero"])
+def test_a_hostile_calibration_file_is_an_error_naming_it(tmp_path, kind):
+    path = tmp_path / "cal.json"
+    if kind == "deep":
+        path.write_text("[" * 100_000 + "]" * 100_000)  # was a RecursionError traceback
+    else:
+        path.write_text("{}")
+        _special(kind, path)  # a hang, and a read of /dev/zero up to a MemoryError
+    code = (
+        "from tralign.errors import DataError\nfrom tralign.evaluation.confidence import Calibration\n"
+        f"try:\n    Calibration.load({str(path)!r})\nexcept DataError as err:\n    print(err)\n"
+    )
+    out = run_bounded(["-c", code], memory_bytes=2 << 30, timeout=30)
+    assert out.returncode == 0 and "cal.json" in out.stdout and "calibration file" in out.stdout, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("header", ["png", "hdr"])
+def test_a_compressed_bag_frame_is_checked_on_its_header_before_decoding(tmp_path, monkeypatch, header):
+    pytest.importorskip("rosbags", reason="rosbags not installed")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tralign.datasets.rosbag import import_bag
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    small = cv2.imencode(".png", np.random.default_rng(0).integers(0, 255, (24, 32), np.uint8))[1].ravel()
+    # 0.9 MB of PNG of 30000x30000 was decoded to 1.8 GB and written out; an HDR one to 10.8 GB
+    big = png_header(11000, 12000) if header == "png" else OPENCV_ONLY_HEADERS["hdr"]
+    bag = tmp_path / "run1"
+    with Writer(bag, version=9) as writer:
+        conn = writer.add_connection("/cam", "sensor_msgs/msg/CompressedImage", typestore=ts)
+        for k, data in enumerate([small, np.frombuffer(big, np.uint8), small]):
+            stamp = T["builtin_interfaces/msg/Time"](sec=k, nanosec=0)
+            msg = T["sensor_msgs/msg/CompressedImage"](
+                header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="cam"), format="png", data=np.asarray(data, np.uint8)
+            )
+            writer.write(conn, (k + 1) * 10**9, ts.serialize_cdr(msg, "sensor_msgs/msg/CompressedImage"))
+    decode = cv2.imdecode
+    monkeypatch.setattr(
+        cv2, "imdecode", lambda data, flags: decode(data, flags) if data.size == small.size else pytest.fail("decoded")
+    )
+    info = import_bag(bag, "/cam", tmp_path / "out")
+    assert info["kept"] == 2 and len(info["problems"]) == 1
+    assert "11000x12000 (from its header), above the limit of 24.0 MP" in info["problems"][0]
