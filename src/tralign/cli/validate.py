@@ -123,11 +123,8 @@ def validate_command(
     reference: str = typer.Option(None, help="Reference season/traversal/map prefix, as for evaluate."),
     include_uncertain: bool = typer.Option(False, help="Keep pairs tagged 'uncertain'."),
     images: bool = typer.Option(True, help="Decode every image (--no-images: only the layout and ground truth)."),
-<<<<<<< HEAD
     # min=0: -1 printed all but the last problem, then "... and N+1 more" (and "1 more warnings" of none)
     max_lines: int = typer.Option(20, min=0, help="Most problems printed per kind."),
-=======
-    max_lines: int = typer.Option(20, help="Most problems printed per kind."),
     max_pixels: float = typer.Option(
         24e6,
         "--max-pixels",
@@ -135,7 +132,6 @@ def validate_command(
         callback=number_range(0),
         help="Report larger images (width x height), as evaluate with this --max-pixels refuses them; 0: no limit.",
     ),
->>>>>>> helper/hostile
 ) -> None:
     """Check that DATASET loads, its images are readable with consistent sizes and its ground truth is complete."""
     failed = False
