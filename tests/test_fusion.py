@@ -135,3 +135,22 @@ def test_a_curve_member_refines_inside_the_fused_window_even_on_a_slope():
         assert refined is not None and lo <= refined < lo + 20.0
     peaked = fused._curve_evidence(xs, np.exp(-0.5 * ((xs - 37.0) / 30.0) ** 2))  # a true peak inside the window
     assert peaked.refine(20.0, 60.0, 40.0) == pytest.approx(37.0, abs=3.0)
+
+
+@pytest.mark.parametrize("shift", [205.0, -205.0])
+def test_a_curve_whose_peak_is_past_the_axis_end_gives_no_estimate_not_a_clipped_one(shift):
+    """fuse:vote_range=200 answered 199.0 (confidence 0.93) for a curve peaked at 205: its flank where the axis ends."""
+    from tralign.types import Estimate
+
+    fused = make_method("fuse:members=ncc,vote_range=200,n_offsets=1")
+    xs = np.arange(-256.0, 257.0)
+    ys = np.exp(-0.5 * ((xs - shift) / 8.0) ** 2)
+    est = fused.fuse([Estimate(shift=shift, confidence=0.97, curve=(xs, ys))])
+    assert est.shift is None and "beyond vote_range" in est.reason
+    inside = fused.fuse([Estimate(shift=195.0, confidence=0.97, curve=(xs, np.exp(-0.5 * ((xs - 195.0) / 8.0) ** 2)))])
+    assert inside.shift == pytest.approx(195.0, abs=0.5) and inside.confidence > 0.9
+    # beside a vote that fills the last window, the cut curve is left out of the refinement, the vote answers
+    pair = make_method("fuse:members=ncc|ncc,vote_range=200,n_offsets=1")
+    near = 195.0 if shift > 0 else -195.0
+    votes = Estimate(shift=near, confidence=0.9, info={"dx": np.full(50, near)})
+    assert pair.fuse([votes, Estimate(shift=shift, confidence=0.97, curve=(xs, ys))]).shift == pytest.approx(near)

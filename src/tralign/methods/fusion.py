@@ -24,8 +24,10 @@ sums their *evidence*, not their answers, before taking one peak:
 The fused shift is the weighted mean, over the members with evidence at the winning window,
 of each member's refinement there: the mean ``dx`` of its votes in the window (or within
 ``inlier_radius`` of its centre, BearNav-style) or the sub-pixel peak of its curve inside
-the window. The ties of the peak are broken as ``vote_histogram`` breaks them (first
-offset, then first bin), so fusing a feature aligner with itself gives exactly its vote.
+the window (not a curve that still rises past an end of the axis there: its peak is beyond
+``vote_range``, and with no other member in the window the answer is "no estimate"). The ties
+of the peak are broken as ``vote_histogram`` breaks them (first offset, then first bin), so
+fusing a feature aligner with itself gives exactly its vote.
 ``Estimate.confidence`` is the distinctness of the fused evidence (1 - the best window
 farther than 35 px from the estimate / the winning window), so a member that disagrees
 lowers it. Shifts are ``x_live - x_map`` in pixels, as everywhere.
@@ -59,7 +61,7 @@ if TYPE_CHECKING:
 @dataclass
 class _Evidence:
     density: np.ndarray  # (n_offsets, n_bins) window shares
-    refine: Any  # callable(lo, hi, centre) -> float | None
+    refine: Any  # callable(lo, hi, centre) -> float | None (nan: a curve cut by the end of the axis)
 
 
 def _split_list(value: Any, what: str) -> list[str]:
@@ -263,12 +265,20 @@ class FusedAligner(Aligner):
         if not np.isfinite(total) or total <= 0:
             return None
         density = np.interp(self._centres, xs, mass / total, left=0.0, right=0.0) * self.bin_width
+        axis_lo, axis_hi = float(self._edges[:, 0].min()), float(self._edges[:, -1].max())
 
         def refine(lo: float, hi: float, centre: float) -> float | None:
             inside = np.flatnonzero((xs >= lo) & (xs < hi))
             if len(inside) == 0:
                 return None
             j = int(inside[np.argmax(ys[inside])])
+            # a flank that still rises past an end of the fused axis: the curve's peak is off the axis and this
+            # sample is only where the axis cuts it (fuse:vote_range=200 answered 199.0, confident, for a curve
+            # and a vote that both said 205); nan: no refinement, and fuse says why
+            if (j + 1 < len(ys) and xs[j + 1] >= axis_hi and ys[j + 1] > ys[j]) or (
+                j > 0 and xs[j - 1] < axis_lo and ys[j - 1] > ys[j]
+            ):
+                return float("nan")
             best = float(xs[j])
             # the parabola of tralign.methods.peaks.peak through the window's best sample, only where that
             # sample is a local maximum: on a slope (the curve's own peak lies outside the window) the
@@ -350,9 +360,16 @@ class FusedAligner(Aligner):
         k, i = np.unravel_index(int(np.argmax(fused)), fused.shape)
         lo, hi, centre = float(self._edges[k, i]), float(self._edges[k, i + 1]), float(self._centres[k, i])
         parts = [(w * ev.density[k, i], ev.refine(lo, hi, centre)) for w, ev in used]
-        parts = [(p, r) for p, r in parts if p > 0 and r is not None]
+        off_axis = any(p > 0 and r is not None and np.isnan(r) for p, r in parts)
+        parts = [(p, r) for p, r in parts if p > 0 and r is not None and not np.isnan(r)]
         if not parts:
-            return Estimate.none("no member evidence to refine the fused peak", n_matches=n_matches, info=info)
+            why = (
+                f" (a curve still rises past the end of the shift axis, {self._edges.min():g}..{self._edges.max():g} px:"
+                " its peak is beyond vote_range)"
+                if off_axis
+                else ""
+            )
+            return Estimate.none(f"no member evidence to refine the fused peak{why}", n_matches=n_matches, info=info)
         mass = np.array([p for p, _ in parts])
         shift = float(np.sum(mass * np.array([r for _, r in parts])) / mass.sum())
         from tralign.methods.peaks import peak_distinctness
