@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import shifted_pair
 from tralign.errors import ConfigError
+from tralign.methods import make_method
 from tralign.methods.peaks import (
     PEAK_TRANSFORMS,
     OffsetHistogram,
@@ -145,3 +147,15 @@ def test_the_edges_are_vote_histograms_own():
 def test_rows_must_increase():
     with pytest.raises(ValueError):
         OffsetHistogram(np.array([[0.0, 1.0, 1.0]]))
+
+
+def test_an_inlier_radius_that_holds_no_vote_gives_no_estimate_not_nan():
+    # the winning bin [0, 20) holds 1 and 2, none within 5 px of its centre 10: the mean of nothing was nan
+    for weights in (None, np.ones(3)):
+        vote = vote_histogram(np.array([1.0, 2.0, 50.0]), 20, 100, inlier_radius=5, weights=weights)
+        assert vote.shift is None and not vote.inliers.any()
+
+
+def test_a_feature_aligner_without_a_minimum_of_inliers_never_answers_nan(texture):
+    est = make_method("star-brief:inlier_radius=0.1,min_inliers=0").align(*shifted_pair(3, base=texture))
+    assert est.shift is None and est.reason == "0 inliers (< 1)"

@@ -131,7 +131,8 @@ def vote_histogram(
     ``n_offsets > 1`` it is rebuilt with its edges moved by ``bin_width / n_offsets`` each
     time, and the fullest bin over all offsets wins (the first one on ties). The estimate
     is the mean of the winning bin's votes or, with ``inlier_radius``, of the votes within
-    that radius of the bin centre. Votes outside the range are ignored.
+    that radius of the bin centre (no estimate, ``shift`` None, when none is that close). Votes
+    outside the range are ignored.
 
     ``weights`` (optional, one per vote, >= 0) make each vote count by its weight in the
     histogram and in the mean; votes of weight 0 are not inliers. Without weights the
@@ -171,8 +172,9 @@ def vote_histogram(
         inliers = np.abs(dx - (lo + hi) / 2) <= inlier_radius
     if weights is not None:
         inliers &= weights > 0
-        if not inliers.any():
-            return Vote(None, inliers, best_edges, best_counts)
+    if not inliers.any():  # an inlier_radius under half a bin can hold none of the bin's votes: the mean was nan
+        return Vote(None, inliers, best_edges, best_counts)
+    if weights is not None:
         return Vote(float(np.average(dx[inliers], weights=weights[inliers])), inliers, best_edges, best_counts)
     return Vote(float(dx[inliers].mean()), inliers, best_edges, best_counts)
 

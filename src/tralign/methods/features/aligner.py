@@ -64,7 +64,7 @@ class FeatureAligner(Aligner):
         hist = (vote.edges, vote.counts)
         if vote.shift is None or n_in < cfg.min_inliers:
             return Estimate.none(
-                f"{n_in} inliers (< {cfg.min_inliers})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
+                f"{n_in} inliers (< {max(cfg.min_inliers, 1)})", n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
             )
         score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
         # kept for fusion, which re-votes every member's displacements on one shift axis
