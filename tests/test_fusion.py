@@ -154,3 +154,18 @@ def test_a_curve_whose_peak_is_past_the_axis_end_gives_no_estimate_not_a_clipped
     near = 195.0 if shift > 0 else -195.0
     votes = Estimate(shift=near, confidence=0.9, info={"dx": np.full(50, near)})
     assert pair.fuse([votes, Estimate(shift=shift, confidence=0.97, curve=(xs, ys))]).shift == pytest.approx(near)
+
+
+@pytest.mark.parametrize("member", ["star-brief:bin_width=5", "grief-star-brief"])
+def test_votes_on_the_axis_end_refine_the_fused_peak_as_the_vote_counts_them(member):
+    """A row's last window is closed (np.histogram): votes at exactly +vote_range won it but were not averaged, so
+    fusing a member with itself gave "no member evidence" where the member answered 1000."""
+    from tralign.methods.peaks import vote_confidence, vote_histogram
+    from tralign.types import Estimate
+
+    fused = make_method(f"fuse:members={member}")
+    cfg = fused.members[0].feature_config
+    dx = np.array([1000.0] * 5 + [3.0, -40.0])
+    vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius)
+    est = fused.fuse([Estimate(shift=vote.shift, confidence=vote_confidence(vote), info={"dx": dx})])
+    assert vote.shift == 1000.0 and est.shift == 1000.0

@@ -245,8 +245,15 @@ class FusedAligner(Aligner):
         else:
             density = np.stack([np.histogram(dx, e, weights=w)[0] for e in self._edges]).astype(np.float64) / total
 
+        last_edges = self._edges[:, -1]
+
         def refine(lo: float, hi: float, centre: float) -> float | None:
-            sel = (dx >= lo) & (dx < hi) if self.inlier_radius is None else np.abs(dx - centre) <= self.inlier_radius
+            if self.inlier_radius is None:
+                sel = (dx >= lo) & (dx < hi)
+                if np.any(hi == last_edges):  # a row's last window is closed, as np.histogram counted it
+                    sel |= dx == hi
+            else:
+                sel = np.abs(dx - centre) <= self.inlier_radius
             sel &= w > 0
             return float(np.average(dx[sel], weights=w[sel])) if sel.any() else None
 
