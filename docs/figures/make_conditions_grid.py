@@ -1,11 +1,14 @@
 """Regenerate docs/figures/conditions-grid.png: one bundled sample image under every
 synthetic condition at the default severity (0.6) and at 0.9, seed 0.
 
-    .venv/bin/python docs/figures/make_conditions_grid.py
+    .venv/bin/python docs/figures/make_conditions_grid.py [--out FILE]
+
+FILE defaults to docs/figures/conditions-grid.png (the committed figure, replaced).
 """
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import cv2
@@ -22,7 +25,11 @@ from tralign.images.conditions import CONDITIONS
 OUT = Path(__file__).with_name("conditions-grid.png")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    # Parsed before anything is drawn: --help or a mistyped option must not replace the committed figure.
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=OUT, help=f"the PNG file to write (default: {OUT})")
+    path = parser.parse_args(argv).out
     img = cv2.imread(str(sample_path() / "season_00" / "000000070.jpg"))
     names = list(CONDITIONS)
     fig, axes = plt.subplots(len(names) + 1, 2, figsize=(8.0, 1.6 * (len(names) + 1)), dpi=95)
@@ -38,11 +45,12 @@ def main() -> None:
         ax.set_xticks([])
         ax.set_yticks([])
     fig.tight_layout(pad=0.3)
-    fig.savefig(OUT)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format="png")
     plt.close(fig)
-    # A 256-colour palette keeps the file small enough for the docs.
-    Image.open(OUT).convert("RGB").quantize(colors=192, method=Image.Quantize.MEDIANCUT).save(OUT, optimize=True)
-    print(f"{OUT}: {OUT.stat().st_size / 1024:.0f} KB")
+    # A 192-colour palette keeps the file small enough for the docs.
+    Image.open(path).convert("RGB").quantize(colors=192, method=Image.Quantize.MEDIANCUT).save(path, format="png", optimize=True)
+    print(f"{path}: {path.stat().st_size / 1024:.0f} KB")
 
 
 if __name__ == "__main__":

@@ -2,15 +2,16 @@
 (docs/results/robustness-*.json, written by `tralign robustness summary`), with the same
 functions as `tralign report`:
 
-    .venv/bin/python docs/figures/make_robustness_figures.py
+    .venv/bin/python docs/figures/make_robustness_figures.py [--out DIR]
 
-writes, for the sets of SETS, docs/figures/robustness-curves-<set>.png (fail % against severity,
-every method), docs/figures/robustness-<method>.png (one summary per method) and
-docs/figures/robustness-ratios.png (every method's robustness ratio).
+writes, for the sets of SETS, robustness-curves-<set>.png (fail % against severity, every
+method), robustness-<method>.png (one summary per method) and robustness-ratios.png (every
+method's robustness ratio) into DIR (default docs/figures, replacing the committed figures).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 from pathlib import Path
@@ -39,8 +40,8 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9-]+", "-", text).strip("-")  # no ".": save() would take it for a suffix
 
 
-def _write(fig, stem: str) -> None:
-    path = OUT / stem
+def _write(fig, stem: str, out: Path = OUT) -> None:
+    path = out / stem
     save(fig, path, formats=("png",))
     _small(path.with_suffix(".png"))
     print(path.with_suffix(".png"))
@@ -58,14 +59,19 @@ def load(sets=SETS) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.concat(cells, ignore_index=True), pd.concat(ratios, ignore_index=True)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    # Parsed before anything is drawn: --help or a mistyped option must not replace the committed figures.
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=OUT, help=f"folder for the PNG files (default: {OUT})")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
     cells, ratios = load()
     methods = list(dict.fromkeys(cells["method"]))
     for _, name, stem in SETS:
-        _write(robustness_curves_figure(cells, name, methods), f"robustness-curves-{stem}")
+        _write(robustness_curves_figure(cells, name, methods), f"robustness-curves-{stem}", args.out)
     for method in methods:
-        _write(method_summary_figure(cells, ratios, str(method)), f"robustness-{slug(str(method))}")
-    _write(ratio_figure(ratios, methods), "robustness-ratios")
+        _write(method_summary_figure(cells, ratios, str(method)), f"robustness-{slug(str(method))}", args.out)
+    _write(ratio_figure(ratios, methods), "robustness-ratios", args.out)
 
 
 if __name__ == "__main__":
