@@ -5,8 +5,8 @@ python benchmarks/fusion_tables.py docs/results/fusion-michigan.json [more.json 
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 
@@ -18,8 +18,12 @@ def px(v: float | None) -> str:
     return "–" if v is None else f"{v:.1f}"
 
 
-def main() -> None:
-    for path in map(Path, sys.argv[1:]):
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("files", nargs="+", type=Path, help="fusion summaries (tralign summary --format json)")
+    for path in parser.parse_args(argv).files:
+        if not path.is_file():
+            parser.error(f"{path}: no such file (docs/fusion-confidence.md lists the commands that write it)")
         rows = [r for r in json.loads(path.read_text()) if r["group"] == "all"]
         print(f"\n`{path}`\n")
         print("| method | N | fail % | median px | AURC % | fail % at 90 % coverage | ECE | ms/pair |")

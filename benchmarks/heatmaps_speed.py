@@ -9,13 +9,15 @@ ratios are comparable even on a loaded machine; the absolute numbers are not.
 
 from __future__ import annotations
 
+import argparse
 import glob
 import statistics
-import sys
 import time
+from pathlib import Path
 
 import cv2
 
+from tralign.datasets.public import data_root
 from tralign.heatmaps.selective_search import SelectiveSearchConfig, selective_search_boxes
 from tralign.heatmaps.sky import SkyConfig, detect_sky
 from tralign.images import load_image
@@ -32,9 +34,18 @@ def median_ms(fn, images) -> float:
     return statistics.median(times)
 
 
-def main(n: int) -> None:
-    files = sorted(glob.glob("/work/shared/data/stromovka/season_0*/*.jpg"))[:: 202 // max(n // 2, 1)][: n // 2]
-    files += sorted(glob.glob("/work/shared/data/michigan/images/*.jpg"))[:: 60 // max(n // 2, 1)][: n // 2]
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("n", nargs="?", type=int, default=10, metavar="N_IMAGES", help="images, half of each set (default 10)")
+    n = parser.parse_args(argv).n
+    if n < 2:
+        parser.error("N_IMAGES must be at least 2 (one image of each set)")
+    # $TRALIGN_DATA, else ../shared/data beside the repository, else where `tralign data get` puts the sets
+    data = data_root(shared=Path(__file__).resolve().parents[1].parent / "shared" / "data")
+    files = sorted(glob.glob(f"{data}/stromovka/season_0*/*.jpg"))[:: 202 // max(n // 2, 1)][: n // 2]
+    files += sorted(glob.glob(f"{data}/michigan/images/*.jpg"))[:: 60 // max(n // 2, 1)][: n // 2]
+    if not files:
+        raise SystemExit(f"no Stromovka or Michigan images under {data}: get them with `tralign data get` or set TRALIGN_DATA")
     gray = [load_image(f) for f in files]
     rows = {
         "sky, gray, work_width=512 (default)": median_ms(lambda im: detect_sky(im), gray),
@@ -53,4 +64,4 @@ def main(n: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)
+    main()

@@ -12,8 +12,9 @@ smaller) on all pairs, the real pairs and the synthetic ones.
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
+from pathlib import Path
 
 from tralign.evaluation.metrics import summarize
 from tralign.evaluation.runner import load_results
@@ -21,9 +22,19 @@ from tralign.reporting.summary import format_summary
 from tralign.reporting.tables import clean_value
 
 
-def main() -> None:
-    run, prefix = sys.argv[1], sys.argv[2]
-    results = load_results(run)
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=Path, help="a GRIEF run folder")
+    parser.add_argument("prefix", metavar="OUT_PREFIX")
+    parser.add_argument("baseline", nargs="?", metavar="BASELINE", help="with METHOD: also write OUT_PREFIX-compare.json")
+    parser.add_argument("method", nargs="?", metavar="METHOD")
+    args = parser.parse_args(argv)
+    if (args.baseline is None) != (args.method is None):
+        parser.error("give both BASELINE and METHOD, or neither")
+    if not args.run.exists():
+        raise SystemExit(f"missing run folder {args.run}: make it with the commands in docs/grief.md")
+    prefix = args.prefix
+    results = load_results(args.run)
     synthetic = results["tags"].fillna("").astype(str).str.split(";").apply(lambda tags: "synthetic" in tags)
     parts = {"all": results, "clean": results[~synthetic], "night": results[synthetic]}
     for name in ("clean", "night"):
@@ -31,10 +42,10 @@ def main() -> None:
         with open(f"{prefix}-{name}.json", "w") as fh:
             fh.write(format_summary(table, "json"))
         print(f"## {name}\n" + format_summary(table, "markdown"))
-    if len(sys.argv) == 5:
+    if args.method:
         from tralign.evaluation import stats
 
-        baseline, method = sys.argv[3], sys.argv[4]
+        baseline, method = args.baseline, args.method
         records = []
         for name, part in parts.items():
             for row in stats.compare_methods(part, [baseline], [method]):

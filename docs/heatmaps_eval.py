@@ -11,7 +11,8 @@ pairs where both have an estimate).
 
 from __future__ import annotations
 
-import sys
+import argparse
+from pathlib import Path
 
 import pandas as pd
 
@@ -93,8 +94,17 @@ def sky_stats(folders: list[str]) -> None:
         )
 
 
+def cli(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("folders", nargs="+", metavar="RUN_DIR", help="run folders (with --sky: data folders)")
+    parser.add_argument("--sky", action="store_true", help="how often the sky detector finds sky in the images of data folders")
+    args = parser.parse_args(argv)
+    for folder in args.folders:
+        if not Path(folder).is_dir():
+            how = "get the data with `tralign data get`" if args.sky else "make it with the commands in docs/heatmaps.md"
+            raise SystemExit(f"missing {'data' if args.sky else 'run'} folder {folder}: {how}")
+    (sky_stats if args.sky else main)(args.folders)
+
+
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--sky"]:
-        sky_stats(sys.argv[2:])
-    else:
-        main(sys.argv[1:])
+    cli()

@@ -5,7 +5,7 @@ Usage: python scripts/foundation_tables.py [RUNS_DIR]
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 from tralign.evaluation.metrics import summarize
@@ -34,8 +34,14 @@ def cell(value: float | None) -> str:
     return "–" if value is None else f"{value:.1f}"
 
 
-def main() -> None:
-    runs = Path(sys.argv[1] if len(sys.argv) > 1 else "runs")
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="?", type=Path, default=Path("runs"), metavar="RUNS_DIR", help="default: runs")
+    runs = parser.parse_args(argv).runs
+    if not any((runs / name).exists() for name in ("grief-michigan", "grief-stromovka")):
+        raise SystemExit(
+            f"missing run folders {runs}/grief-michigan and {runs}/grief-stromovka: make them with scripts/reproduce.sh"
+        )
     mich, strom = fail_rates(runs / "grief-michigan"), fail_rates(runs / "grief-stromovka")
     print(
         "| detector/descriptor | preset | paper, Michigan N=1600 | GRIEF tool, Michigan N=500 | **tralign, Michigan N=500** "

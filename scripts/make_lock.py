@@ -12,6 +12,7 @@ constraints.txt; tests/test_packaging.py checks that it does.
 
 from __future__ import annotations
 
+import argparse
 import importlib.metadata as metadata
 import re
 import sys
@@ -23,7 +24,8 @@ def canonical(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(argv)
     pins = {}
     for dist in metadata.distributions():
         name = dist.metadata["Name"]

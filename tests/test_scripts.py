@@ -35,3 +35,40 @@ def test_figure_scripts_answer_help_and_refuse_unknown_options_without_replacing
     with pytest.raises(SystemExit) as done:
         module.main(["--bogus"])
     assert done.value.code == 2 and "unrecognized arguments: --bogus" in capsys.readouterr().err
+
+
+# (script, its entry point, text that only its work prints)
+ARGV_SCRIPTS = [
+    ("benchmarks/fusion_tables.py", "main", "| method |"),
+    ("benchmarks/heatmaps_speed.py", "main", "ms/image"),
+    ("scripts/foundation_tables.py", "main", "| detector/descriptor |"),
+    ("scripts/make_lock.py", "main", "# Exact pins of the environment"),
+    ("docs/grief_results.py", "main", "## clean"),
+    ("docs/heatmaps_eval.py", "cli", "| data set |"),
+]
+
+
+@pytest.mark.parametrize(("path", "entry", "work"), ARGV_SCRIPTS)
+def test_scripts_answer_help_without_doing_their_work(path, entry, work, capsys):
+    """These read sys.argv by hand: --help was a file name (a traceback), a run folder (an empty table) or ignored
+    (make_lock.py printed the lock)."""
+    with pytest.raises(SystemExit) as done:
+        getattr(_load(REPO / path), entry)(["--help"])
+    out = capsys.readouterr().out
+    assert done.value.code == 0 and out.startswith("usage:") and work not in out
+
+
+@pytest.mark.parametrize(
+    ("path", "entry", "argv", "message"),
+    [
+        ("benchmarks/fusion_tables.py", "main", ["{missing}/fusion.json"], "no such file"),
+        ("scripts/foundation_tables.py", "main", ["{missing}"], "make them with scripts/reproduce.sh"),
+        ("docs/grief_results.py", "main", ["{missing}", "{missing}/out"], "missing run folder"),
+        ("docs/heatmaps_eval.py", "cli", ["{missing}"], "missing run folder"),
+        ("docs/heatmaps_eval.py", "cli", ["--sky", "{missing}"], "missing data folder"),
+    ],
+)
+def test_scripts_name_what_is_missing(path, entry, argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as done:
+        getattr(_load(REPO / path), entry)([a.format(missing=tmp_path / "none") for a in argv])
+    assert done.value.code != 0 and message in f"{done.value.code}{capsys.readouterr().err}"
