@@ -162,14 +162,19 @@ def run(quick: bool, n: int, repeat: int, places: list[int] | None = None) -> di
     return {"n_images": len(images), "n_pairs": len(pairs), "repeat": repeat, "quick": quick, "places": places, "rows": rows}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
+def make_parser() -> argparse.ArgumentParser:
+    """The options (``tralign bench all`` hands each script the ones it takes)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="place 1 only (20 pairs)")
     parser.add_argument("--n", type=int, default=1600)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--places", help="comma-separated Michigan places (default: all 5, 330 pairs)")
     parser.add_argument("--json")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = make_parser().parse_args(argv)
     pin()
     started = machine()
     places = [int(p) for p in args.places.split(",")] if args.places else None

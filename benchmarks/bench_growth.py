@@ -121,7 +121,8 @@ def run(sizes: list[int], method: str, memory_mb: int) -> dict[str, Any]:
     return {"method": method, "memory_mb": memory_mb, "rows": rows}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any] | None:
+def make_parser() -> argparse.ArgumentParser:
+    """The options (``tralign bench all`` hands each script the ones it takes)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--sizes", default="1000,10000")
@@ -130,7 +131,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     parser.add_argument("--json")
     parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any] | None:
+    args = make_parser().parse_args(argv)
     if args.child:
         child(args.child, args.method, args.out, args.memory_mb)
         return None

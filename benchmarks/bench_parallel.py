@@ -109,7 +109,8 @@ def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
     return {"method": method, "pairs": n_pairs, "repeat": repeat, "quick": quick, "rows": rows}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
+def make_parser() -> argparse.ArgumentParser:
+    """The options (``tralign bench all`` hands each script the ones it takes)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="Michigan places 1-2 (132 pairs)")
     parser.add_argument("--method", default="grief-star-brief")
@@ -117,7 +118,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--json")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = make_parser().parse_args(argv)
     if args.child:
         child(args.child, args.quick, args.method, args.out)
         return {}

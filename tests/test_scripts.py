@@ -4,6 +4,7 @@ inputs give a clear message instead of a traceback."""
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -72,3 +73,52 @@ def test_scripts_name_what_is_missing(path, entry, argv, message, tmp_path, caps
     with pytest.raises(SystemExit) as done:
         getattr(_load(REPO / path), entry)([a.format(missing=tmp_path / "none") for a in argv])
     assert done.value.code != 0 and message in f"{done.value.code}{capsys.readouterr().err}"
+
+
+FAKE_BENCHMARK = """
+import argparse, json, sys
+def make_parser():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--json")
+    for option in {options!r}:
+        parser.add_argument(option)
+    return parser
+if __name__ == "__main__":
+    make_parser().parse_args()
+    with open({log!r}, "a") as log:
+        log.write(json.dumps([{name!r}, sys.argv[1:]]) + "\\n")
+"""
+
+
+def test_bench_all_hands_each_script_only_the_options_it_takes(tmp_path, monkeypatch):
+    """`tralign bench all --sizes ...` stopped bench_grief.py (which has no --sizes) before anything ran, and an
+    option of grief's and parallel's alone (--repeat) stopped growth only after the other two had run."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli import bench
+    from tralign.cli.main import app
+
+    log = tmp_path / "log.jsonl"
+    options = {"grief": ["--places", "--repeat"], "parallel": ["--repeat", "--method"], "growth": ["--sizes", "--method"]}
+    for name, script in bench.BENCHMARKS.items():
+        (tmp_path / script).write_text(FAKE_BENCHMARK.format(options=options[name], log=str(log), name=name))
+    monkeypatch.setattr(bench, "benchmarks_dir", lambda: tmp_path)
+    monkeypatch.setattr(sys, "argv", list(sys.argv))  # the command sets it for each script
+    runner = CliRunner()
+    args = ["bench", "all", "--quick", "--sizes", "10,20", "--repeat=2", "--method", "orb", "--places", "1"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    ran = dict(json.loads(line) for line in log.read_text().splitlines())
+    assert ran == {
+        "grief": ["--quick", "--repeat=2", "--places", "1"],
+        "parallel": ["--quick", "--repeat=2", "--method", "orb"],
+        "growth": ["--quick", "--sizes", "10,20", "--method", "orb"],
+    }
+    log.unlink()
+    result = runner.invoke(app, ["bench", "all", "--sizes", "10", "--typo", "1"])
+    assert "takes '--typo'" in str(result.exception) and not log.exists()  # refused before any ran
+    result = runner.invoke(app, ["bench", "growth", "--sizes", "10"])  # one benchmark: everything to its script
+    assert result.exit_code == 0 and json.loads(log.read_text()) == ["growth", ["--sizes", "10"]]
