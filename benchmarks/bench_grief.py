@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, median, pin, table, timed
+from common import DATA, finish, machine, median, need_data, pin, table, timed
 
 from tralign.datasets import open_dataset
 from tralign.images import load_image
@@ -175,6 +175,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = make_parser().parse_args(argv)
+    need_data("michigan")
     pin()
     started = machine()
     places = [int(p) for p in args.places.split(",")] if args.places else None

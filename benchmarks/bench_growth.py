@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, pin, table
+from common import DATA, finish, machine, need_data, pin, table
 
 
 class Seeded(Sequence):
@@ -139,6 +139,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     if args.child:
         child(args.child, args.method, args.out, args.memory_mb)
         return None
+    need_data("michigan")
     started = machine()
     sizes = [200, 1000] if args.quick else [int(s) for s in args.sizes.split(",")]
     result = run(sizes, args.method, args.memory_mb)

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, median, pin, table
+from common import DATA, finish, machine, median, need_data, pin, table
 
 VARIANTS = {
     "jobs=1": {"jobs": 1},
@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.child:
         child(args.child, args.quick, args.method, args.out)
         return {}
+    need_data("michigan")
     pin()
     started = machine()
     result = run(args.quick, args.method, args.repeat)

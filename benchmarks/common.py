@@ -26,6 +26,16 @@ from tralign.datasets.public import data_root
 DATA = data_root(shared=Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
 
+def need_data(*names: str) -> None:
+    """Stop with what to do when a full data set the benchmark reads is not under DATA (a fresh clone has none)."""
+    for name in names:
+        if not (DATA / name).is_dir():
+            raise SystemExit(
+                f"missing data set {DATA / name}: get it with `tralign data get {name}`, "
+                "or set TRALIGN_DATA to the folder that holds it"
+            )
+
+
 def machine() -> dict[str, Any]:
     cpu = platform.processor() or ""
     try:

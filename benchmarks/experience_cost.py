@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import DATA, finish, machine, median, table
+from common import DATA, finish, machine, median, need_data, table
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -33,6 +33,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
+    need_data("michigan")
     started = machine()
 
     from tralign.evaluation.executors import pin_threads

@@ -37,7 +37,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, pin, table
+from common import DATA, finish, machine, need_data, pin, table
 
 SIZES = {"384x224": (224, 384), "512x192": (192, 512)}
 
@@ -201,6 +201,7 @@ def main() -> None:
     parser.add_argument("--only", help="comma-separated variants to run (the reference always runs)")
     parser.add_argument("--json")
     args = parser.parse_args()
+    need_data("michigan", "stromovka")
     pin()
     started = machine()
     import torch

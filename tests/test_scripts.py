@@ -122,3 +122,14 @@ def test_bench_all_hands_each_script_only_the_options_it_takes(tmp_path, monkeyp
     assert "takes '--typo'" in str(result.exception) and not log.exists()  # refused before any ran
     result = runner.invoke(app, ["bench", "growth", "--sizes", "10"])  # one benchmark: everything to its script
     assert result.exit_code == 0 and json.loads(log.read_text()) == ["growth", ["--sizes", "10"]]
+
+
+@pytest.mark.parametrize("script", ["bench_grief.py", "bench_parallel.py", "bench_growth.py"])
+def test_speed_benchmarks_without_the_data_say_how_to_get_it(script, tmp_path, monkeypatch):
+    """A fresh clone has no full data: bench_parallel.py printed its child's DataError traceback and
+    bench_growth.py its child's ZeroDivisionError (no images to divide the pairs among)."""
+    module = _load(REPO / "benchmarks" / script)
+    monkeypatch.setattr(sys.modules["common"], "DATA", tmp_path)
+    with pytest.raises(SystemExit) as done:
+        module.main(["--quick"])
+    assert f"missing data set {tmp_path / 'michigan'}: get it with `tralign data get michigan`" in str(done.value.code)
