@@ -44,10 +44,12 @@ lint: install
 	$(BIN)/ruff check $(LINTED)
 	$(BIN)/mypy
 
-# Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions.
+# Speed benchmarks (tables printed, JSON in docs/results/); QUICK=1 for the few-minutes versions, whose JSON goes
+# to build/bench-quick/ instead: a smoke run's numbers must not replace the published ones that docs/speed.md shows.
+BENCH_JSON ?= $(if $(QUICK),build/bench-quick,docs/results)
 bench: install
-	$(BIN)/python benchmarks/run.py
-	$(BIN)/tralign bench all --json-dir docs/results $(if $(QUICK),--quick,)
+	$(BIN)/python benchmarks/run.py $(if $(QUICK),--quick --json $(BENCH_JSON)/bench-run.json,)
+	$(BIN)/tralign bench all --json-dir $(BENCH_JSON) $(if $(QUICK),--quick,)
 
 docs: install
 	$(BIN)/mkdocs build --strict --site-dir site

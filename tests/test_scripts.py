@@ -133,3 +133,33 @@ def test_speed_benchmarks_without_the_data_say_how_to_get_it(script, tmp_path, m
     with pytest.raises(SystemExit) as done:
         module.main(["--quick"])
     assert f"missing data set {tmp_path / 'michigan'}: get it with `tralign data get michigan`" in str(done.value.code)
+
+
+class _Instant:
+    def align(self, map_img, live_img):
+        return None
+
+
+def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mode(tmp_path, monkeypatch):
+    """benchmarks/run.py (`make bench`) wrote JSON without the machine or its load, had no quick mode (QUICK=1 still
+    timed all 38 methods three times), and a mistyped method or --repeat 0 ended it with a traceback, the former
+    only after every method before it had been timed."""
+    import json
+
+    run = _load(REPO / "benchmarks" / "run.py")
+    made: list[str] = []
+    real = run.make_method
+    monkeypatch.setattr(run, "make_method", lambda spec: made.append(spec) or _Instant())
+    out = tmp_path / "quick.json"
+    record = run.main(["--quick", "--json", str(out)])
+    assert made == run.QUICK_METHODS.split(",") and record["repeat"] == 1 and record["quick"] is True
+    saved = json.loads(out.read_text())
+    assert set(saved["median_ms_per_pair"]) == set(made) and saved["reference"] == "sift" and saved["pairs"] == 10
+    assert saved["machine"]["cores"] and len(saved["machine"]["load_average"]) == 3
+    assert len(saved["machine"]["load_average_after"]) == 3
+    monkeypatch.setattr(run, "open_dataset", _no_work)
+    monkeypatch.setattr(run, "make_method", real)
+    for argv in (["--repeat", "0"], ["--methods", "ncc,no-such-method"]):
+        with pytest.raises(SystemExit) as done:
+            run.main(argv)
+        assert done.value.code == 2
