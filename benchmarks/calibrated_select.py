@@ -87,10 +87,10 @@ def main() -> None:
     parser.add_argument("sets", nargs=2, help="NAME=FOLDER of stored members (FOLDER/clean, FOLDER/night-0.9)")
     parser.add_argument("--json")
     args = parser.parse_args()
-    from common import finish, machine
+    from common import finish, machine, named_folders
 
     started = machine()
-    roots = {name: Path(folder) for name, folder in (item.split("=", 1) for item in args.sets)}
+    roots = named_folders(args.sets)
     rows = []
     for tune, report in itertools.permutations(roots):
         for cond in CONDITIONS:

@@ -249,9 +249,9 @@ def mcnemar_worse(base: list[bool], other: list[bool]) -> tuple[int, int, float]
 
 
 def screen(args: argparse.Namespace) -> None:
-    from common import machine
+    from common import machine, named_folders
 
-    roots = dict(item.split("=", 1) for item in args.sets)
+    roots = named_folders(args.sets)
     timing = json.loads(Path(args.latency).read_text())
     latency_rows = {r["method"]: r for r in timing["rows"]}
     ratios = {c[0]: latency_rows[c[0]]["ratio_to_reference"] for c in CANDIDATES}

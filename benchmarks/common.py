@@ -11,6 +11,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
@@ -99,9 +100,41 @@ def pin() -> None:
     pin_threads(1)
 
 
-def run_folders(items: list[str]) -> dict[str, list[str]]:
-    """The screens' ``NAME=RUN[,RUN...]`` arguments as data set name -> its run folders, in order."""
-    return {name: runs.split(",") for name, runs in (item.split("=", 1) for item in items)}
+def need_folder(folder: str | Path, what: str = "run folder") -> Path:
+    """``folder``, or a stop naming it and where it comes from: the screens read run folders under /work/runs
+    that a fresh clone does not have, and each screen's docstring lists the commands that make them."""
+    if not Path(folder).exists():
+        script = Path(sys.argv[0]).name or "this script"
+        how = "get it with `tralign data get`, see" if what == "data set" else "make it with the commands in"
+        raise SystemExit(f"missing {what} {folder}: {how} the docstring of benchmarks/{script}")
+    return Path(folder)
+
+
+def named_folders(items: list[str], what: str = "run folder") -> dict[str, Path]:
+    """``NAME=FOLDER`` arguments as name -> folder, each checked to exist (:func:`need_folder`)."""
+    folders = {}
+    for item in items:
+        name, sep, folder = item.partition("=")
+        if not (sep and name and folder):
+            raise SystemExit(f"{item!r}: expected NAME=FOLDER")
+        folders[name] = need_folder(folder, what)
+    return folders
+
+
+def run_folders(items: list[str], runs: int | None = None) -> dict[str, list[str]]:
+    """The screens' ``NAME=RUN[,RUN...]`` arguments as data set name -> its run folders, in order; with ``runs``,
+    each set must name that many. Every folder is checked to exist (:func:`need_folder`)."""
+    folders = {}
+    for item in items:
+        name, sep, listed = item.partition("=")
+        if not (sep and name and listed):
+            raise SystemExit(f"{item!r}: expected NAME=RUN[,RUN...]")
+        folders[name] = listed.split(",")
+        if runs is not None and len(folders[name]) != runs:
+            raise SystemExit(f"{item!r}: expected {runs} run folders after {name}=, got {len(folders[name])}")
+        for folder in folders[name]:
+            need_folder(folder)
+    return folders
 
 
 def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[str, bool]:

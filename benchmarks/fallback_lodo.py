@@ -99,7 +99,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = run_folders(args.sets)
+    folders = run_folders(args.sets, runs=2)
     plain, candidates = {}, {}
     for name, (fuse_run, ncc_run) in folders.items():
         fuse, ncc = answers(fuse_run, "fuse"), answers(ncc_run, "ncc")

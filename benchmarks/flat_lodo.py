@@ -55,7 +55,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = run_folders(args.sets)
+    folders = run_folders(args.sets, runs=2)
     picks: dict[str, set[str]] = {}
     table = []
     for name, (plain_run, flat_run) in folders.items():

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import named_folders
 from night_fusion import THRESHOLD, MemoFusion, fuse_all, load_members
 from night_lodo import compare
 from night_select import BASE
@@ -177,7 +178,7 @@ def main() -> None:
         help="NAME=ROOT: report only on NAME, from ROOT on all its pairs (the picks still come from the sets' own roots)",
     )
     args = parser.parse_args()
-    roots = {name: Path(root) for name, root in (s.split("=", 1) for s in args.sets)}
+    roots = named_folders(args.sets)
     ids = {name: set(json.loads(Path(p).read_text())) for name, p in (s.split("=", 1) for s in args.pairs)}
     rule = {row["data set"]: row for row in json.loads(args.floors.read_text())["rows"]}  # glare_floor.py
     names = list(roots)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common import finish, machine, run_cell, run_failures
+from common import finish, machine, named_folders, run_cell, run_failures
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
 CONDITIONS = ("night", "transition", "fog", "motion-blur", "glare", "jpeg")
@@ -62,9 +62,8 @@ def main() -> None:
     args = parser.parse_args()
     started = machine()
     rows = []
-    for item in args.runs:
-        name, folder = item.split("=", 1)
-        rows += rows_for(name, Path(folder))
+    for name, folder in named_folders(args.runs).items():
+        rows += rows_for(name, folder)
     for row in rows:
         print(row)
     finish("grid-headroom", {"rows": rows}, args.json, started)

@@ -98,7 +98,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = run_folders(args.sets)
+    folders = run_folders(args.sets, runs=2)
     table, cells, fused_rows, intervals = [], [], {}, {}
     for name, (default_run, candidate_run) in folders.items():
         for role, baseline, spec in (

@@ -176,7 +176,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = run_folders(args.sets)
+    folders = run_folders(args.sets, runs=2)
     member_rows, picks, table = [], {}, []
     for tuning in folders:
         picks[tuning] = set()

@@ -30,11 +30,11 @@ def main() -> None:
     parser.add_argument("sets", nargs="+", help="NAME=RUN_FOLDER")
     parser.add_argument("--json")
     args = parser.parse_args()
-    from common import finish, machine
+    from common import finish, machine, named_folders
 
     started = machine()
     rows = []
-    for name, folder in (item.split("=", 1) for item in args.sets):
+    for name, folder in named_folders(args.sets).items():
         plain, default = run_failures(folder, WITHOUT), run_failures(folder, DEFAULT)
         grid_delta = delta(plain, default)["grid Δ fail % [95 % CI]"]
         for r in compare(plain, default):

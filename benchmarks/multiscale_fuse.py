@@ -100,10 +100,10 @@ def paired(base: dict[str, bool], other: dict[str, bool]) -> tuple[list[bool], l
 
 
 def screen(args: argparse.Namespace) -> None:
-    from common import finish, machine
+    from common import finish, machine, named_folders
 
     started = machine()
-    roots = dict(item.split("=", 1) for item in args.sets)
+    roots = named_folders(args.sets)
     flags = {n: {c: {s: fused_failures(Path(r) / c, s) for s in (None, *SCALES)} for c in CONDITIONS} for n, r in roots.items()}
     counts = {n: {s: {c: sum(flags[n][c][s].values()) for c in CONDITIONS} for s in (None, *SCALES)} for n in flags}
     screen_rows = [

@@ -260,12 +260,12 @@ def _screen_row(head: dict, method: str, plain: dict[str, bool], restored: dict[
 
 def screen(args: argparse.Namespace) -> None:
     from cheap_fuse import failed, load
-    from common import finish, machine
+    from common import finish, machine, named_folders
     from multiscale_fuse import fused_failures
     from night_headroom import MEMBERS
 
     started = machine()
-    roots = dict(item.split("=", 1) for item in args.sets)
+    roots = named_folders(args.sets)
     rows = []
     for tune, report in (("michigan", "stromovka"), ("stromovka", "michigan")):
         restored = args.runs / f"{tune}-on-{report}"

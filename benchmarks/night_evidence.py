@@ -60,7 +60,7 @@ def main() -> None:
     args = parser.parse_args()
     started = machine()
     table = []
-    for name, runs in run_folders(args.sets).items():
+    for name, runs in run_folders(args.sets, runs=3).items():
         table += rows_for(name, *runs)
     for row in table:
         print(row)

@@ -81,8 +81,9 @@ def main() -> None:
 
 
 def _split(item: str) -> tuple[str, Path]:
-    name, _, folder = item.partition("=")
-    return name, Path(folder)
+    from common import named_folders
+
+    return next(iter(named_folders([item]).items()))
 
 
 if __name__ == "__main__":

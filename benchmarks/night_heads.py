@@ -28,6 +28,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from common import named_folders
 from night_fusion import load_members
 from night_lodo import compare, failures, write
 from night_select import BASE, CONDITIONS
@@ -100,8 +101,7 @@ def main() -> None:
     parser.add_argument("--fuse", action="store_true", help="also the fusion with the augmented head as its Siamese member")
     parser.add_argument("--variant", choices=sorted(NAMES), default="aug", help="aug: the -aug heads; night: the -night heads")
     args = parser.parse_args()
-    for item in args.sets:
-        names, root = item.split("=", 1)
+    for names, root in named_folders(args.sets).items():
         trained_on, reported = names.split(":")
         extra = {"trained_on": trained_on, "reported_on": reported, "threshold_px": 35.0}
         for kind, fn in (("", rates), ("paired-", paired), *((("fuse-", fused),) if args.fuse else ())):

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import named_folders
 from night_fusion import load_members
 from night_lodo import compare, failures, write
 
@@ -121,7 +122,7 @@ def main() -> None:
     if args.command == "stats":
         args.out.write_text(json.dumps(image_stats(args.dataset, args.protocol)) + "\n")
         return
-    roots = {name: Path(root) for name, root in (s.split("=", 1) for s in args.sets)}
+    roots = named_folders(args.sets)
     stats = {name: json.loads(Path(f).read_text()) for name, f in (s.split("=", 1) for s in args.stats)}
     chosen: dict[str, Any] = {}
     for name, root in roots.items():

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import run_failures
+from common import named_folders, run_failures
 from night_fusion import THRESHOLD, MemoFusion, fuse_all, load_members
 from night_lodo import compare
 from reblur_members import reblur_spec
@@ -146,8 +146,8 @@ def main() -> None:
     parser.add_argument("--fuse", action="append", default=[], help="NAME=robustness run folder with today's fuse rows")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
-    roots = {name: Path(root) for name, root in (s.split("=", 1) for s in args.sets)}
-    runs = {name: Path(run) for name, run in (s.split("=", 1) for s in args.fuse)}
+    roots = named_folders(args.sets)
+    runs = named_folders(args.fuse)
     rule = {row["data set"]: float(row["min_length"]) for row in json.loads(args.rule.read_text())["rows"]}
     names = list(roots)
     other = {names[0]: names[1], names[1]: names[0]}

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import named_folders
 
 from tralign.datasets import open_dataset
 from tralign.datasets.conditions import with_condition
@@ -49,7 +50,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="file stem")
     args = parser.parse_args()
     rows, rule = [], []
-    for name, path in (s.split("=", 1) for s in args.sets):
+    for name, path in named_folders(args.sets, "data set").items():
         base = open_dataset(Path(path), protocol="all-pairs") if name == "michigan" else open_dataset(Path(path))
         for cond, sev in CONDITIONS:
             ds = base if sev is None else with_condition(base, cond, severity=sev)

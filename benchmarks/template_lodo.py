@@ -65,7 +65,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    folders = run_folders(args.sets)
+    folders = run_folders(args.sets, runs=2)
     table, cells = [], []
     by_role: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {role: ({}, {}) for role, _, _ in ROLES}
     for name, (default_run, candidate_run) in folders.items():

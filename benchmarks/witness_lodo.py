@@ -104,7 +104,7 @@ def main() -> None:
     args = parser.parse_args()
     started = machine()
     rows_by_set, summaries = {}, []
-    for name, runs in run_folders(args.sets).items():
+    for name, runs in run_folders(args.sets, runs=3).items():
         rows_by_set[name], summary = screen(name, *runs)
         summaries.append(summary)
     intervals = {s["dataset"]: s.pop("_interval") for s in summaries}

@@ -163,3 +163,28 @@ def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mo
         with pytest.raises(SystemExit) as done:
             run.main(argv)
         assert done.value.code == 2
+
+
+@pytest.mark.parametrize(
+    ("script", "argv", "message"),
+    [
+        ("grid_headroom.py", ["michigan={missing}"], "missing run folder {missing}: make it with the commands in"),
+        ("calibrated_select.py", ["michigan={missing}", "stromovka={missing}"], "missing run folder {missing}"),
+        ("night_weights.py", ["michigan={missing}", "stromovka={missing}"], "missing run folder {missing}"),
+        ("fallback_lodo.py", ["michigan={here},{missing}", "stromovka={here},{here}"], "missing run folder {missing}"),
+        ("fallback_lodo.py", ["michigan={here}", "stromovka={here},{here}"], "expected 2 run folders after michigan="),
+        ("night_evidence.py", ["michigan={here}"], "expected 3 run folders after michigan="),
+        ("mimic_replicate.py", ["michigan"], "'michigan': expected NAME=FOLDER"),
+        ("reblur_rule.py", ["michigan={missing}", "--out", "{here}/x"], "missing data set {missing}: get it with"),
+    ],
+)
+def test_screens_name_a_missing_run_folder_instead_of_a_traceback(script, argv, message, tmp_path, monkeypatch):
+    """The issue-21 screens read run folders under /work/runs that a fresh clone lacks: they died with a
+    FileNotFoundError, TralignError, ValueError (unpacking) or TypeError (too few runs) traceback."""
+    paths = {"missing": tmp_path / "none", "here": tmp_path}
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))  # as running the script does: its folder on the path
+    module = _load(REPO / "benchmarks" / script)
+    monkeypatch.setattr(sys, "argv", [f"benchmarks/{script}", *(a.format(**paths) for a in argv)])
+    with pytest.raises(SystemExit) as done:
+        module.main()
+    assert message.format(**paths) in str(done.value.code)
