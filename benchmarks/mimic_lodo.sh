@@ -2,6 +2,12 @@
 # The grid runs of benchmarks/mimic_lodo.py (screen 2): the three members with +mimic at both sets' floors on both
 # sets, then the fused candidate the rule names for each set. Resumable (re-running resumes the run folders).
 set -euo pipefail
+# It takes no arguments (B and M in the environment): --help must not start the grid runs.
+case "$#:${1:-}" in
+    0:) ;;
+    *:-h | *:--help) sed -n '2,3s/^# \{0,1\}//p' "$0"; echo "usage: [B=DIR] [M=DIR] benchmarks/mimic_lodo.sh"; exit 0 ;;
+    *) echo "usage: [B=DIR] [M=DIR] benchmarks/mimic_lodo.sh  (no options)" >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 B=${B:-/work/runs/robustness-full} M=${M:-/work/runs/mimic/grid2}
 MICHIGAN=(../shared/data/michigan --protocol all-pairs) STROMOVKA=(../shared/data/stromovka)

@@ -4,6 +4,12 @@
 # ("measured 2026-12-13") tables, which are still flags rather than experiment files.
 # Takes about 30-60 min of one core; results land in runs/ and are resumable (re-run to continue).
 set -euo pipefail
+# It takes no arguments: --help (or anything else) must not start the runs that rewrite docs/results/*.json.
+case "$#:${1:-}" in
+    0:) ;;
+    *:-h | *:--help) sed -n '2,5s/^# \{0,1\}//p' "$0"; echo "usage: scripts/reproduce.sh  (no options; TRALIGN_DATA picks the data)"; exit 0 ;;
+    *) echo "usage: scripts/reproduce.sh  (no options; TRALIGN_DATA picks the data)" >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 DATA=${TRALIGN_DATA:-../shared/data}
 T=.venv/bin/tralign

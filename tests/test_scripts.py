@@ -188,3 +188,21 @@ def test_screens_name_a_missing_run_folder_instead_of_a_traceback(script, argv, 
     with pytest.raises(SystemExit) as done:
         module.main()
     assert message.format(**paths) in str(done.value.code)
+
+
+@pytest.mark.parametrize("script", ["scripts/reproduce.sh", "benchmarks/mimic_lodo.sh"])
+def test_shell_scripts_answer_help_without_starting_their_runs(script, tmp_path):
+    """Both ignored their arguments: `scripts/reproduce.sh --help` started the 30-60 min of runs that rewrite
+    docs/results/*.json, `benchmarks/mimic_lodo.sh --help` the robustness grid runs."""
+    import shutil
+    import subprocess
+
+    # A copy outside the repository, with no tralign on PATH: a script that ignores --help fails at once here.
+    copy = tmp_path / script
+    copy.parent.mkdir(parents=True)
+    shutil.copy(REPO / script, copy)
+    env = {"PATH": "/usr/bin:/bin"}
+    done = subprocess.run(["bash", str(copy), "--help"], capture_output=True, text=True, env=env, timeout=30)
+    assert done.returncode == 0 and "usage:" in done.stdout and not done.stderr
+    done = subprocess.run(["bash", str(copy), "--bogus"], capture_output=True, text=True, env=env, timeout=30)
+    assert done.returncode == 2 and "usage:" in done.stderr
