@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, median, pin, table
+from common import DATA, finish, machine, median, need_data, pin, table
 
 VARIANTS = {
     "jobs=1": {"jobs": 1},
@@ -109,7 +109,8 @@ def run(quick: bool, method: str, repeat: int) -> dict[str, Any]:
     return {"method": method, "pairs": n_pairs, "repeat": repeat, "quick": quick, "rows": rows}
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
+def make_parser() -> argparse.ArgumentParser:
+    """The options (``tralign bench all`` hands each script the ones it takes)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="Michigan places 1-2 (132 pairs)")
     parser.add_argument("--method", default="grief-star-brief")
@@ -117,10 +118,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--json")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = make_parser().parse_args(argv)
     if args.child:
         child(args.child, args.quick, args.method, args.out)
         return {}
+    need_data("michigan")
     pin()
     started = machine()
     result = run(args.quick, args.method, args.repeat)

@@ -1,0 +1,208 @@
+"""The scripts outside the package (benchmarks/, scripts/, docs/): --help answers without doing the work, and missing
+inputs give a clear message instead of a traceback."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(path: Path):
+    spec = importlib.util.spec_from_file_location(f"tralign_script_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _no_work(*args, **kwargs):
+    raise AssertionError("the script started its work")
+
+
+@pytest.mark.parametrize(
+    ("path", "work"),
+    [("docs/figures/make_robustness_figures.py", "load"), ("docs/figures/make_conditions_grid.py", "sample_path")],
+)
+def test_figure_scripts_answer_help_and_refuse_unknown_options_without_replacing_the_figures(path, work, monkeypatch, capsys):
+    module = _load(REPO / path)
+    monkeypatch.setattr(module, work, _no_work)
+    with pytest.raises(SystemExit) as done:
+        module.main(["--help"])
+    assert done.value.code == 0 and "--out" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as done:
+        module.main(["--bogus"])
+    assert done.value.code == 2 and "unrecognized arguments: --bogus" in capsys.readouterr().err
+
+
+# (script, its entry point, text that only its work prints)
+ARGV_SCRIPTS = [
+    ("benchmarks/fusion_tables.py", "main", "| method |"),
+    ("benchmarks/heatmaps_speed.py", "main", "ms/image"),
+    ("scripts/foundation_tables.py", "main", "| detector/descriptor |"),
+    ("scripts/make_lock.py", "main", "# Exact pins of the environment"),
+    ("docs/grief_results.py", "main", "## clean"),
+    ("docs/heatmaps_eval.py", "cli", "| data set |"),
+]
+
+
+@pytest.mark.parametrize(("path", "entry", "work"), ARGV_SCRIPTS)
+def test_scripts_answer_help_without_doing_their_work(path, entry, work, capsys):
+    """These read sys.argv by hand: --help was a file name (a traceback), a run folder (an empty table) or ignored
+    (make_lock.py printed the lock)."""
+    with pytest.raises(SystemExit) as done:
+        getattr(_load(REPO / path), entry)(["--help"])
+    out = capsys.readouterr().out
+    assert done.value.code == 0 and out.startswith("usage:") and work not in out
+
+
+@pytest.mark.parametrize(
+    ("path", "entry", "argv", "message"),
+    [
+        ("benchmarks/fusion_tables.py", "main", ["{missing}/fusion.json"], "no such file"),
+        ("scripts/foundation_tables.py", "main", ["{missing}"], "make them with scripts/reproduce.sh"),
+        ("docs/grief_results.py", "main", ["{missing}", "{missing}/out"], "missing run folder"),
+        ("docs/heatmaps_eval.py", "cli", ["{missing}"], "missing run folder"),
+        ("docs/heatmaps_eval.py", "cli", ["--sky", "{missing}"], "missing data folder"),
+    ],
+)
+def test_scripts_name_what_is_missing(path, entry, argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as done:
+        getattr(_load(REPO / path), entry)([a.format(missing=tmp_path / "none") for a in argv])
+    assert done.value.code != 0 and message in f"{done.value.code}{capsys.readouterr().err}"
+
+
+FAKE_BENCHMARK = """
+import argparse, json, sys
+def make_parser():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--json")
+    for option in {options!r}:
+        parser.add_argument(option)
+    return parser
+if __name__ == "__main__":
+    make_parser().parse_args()
+    with open({log!r}, "a") as log:
+        log.write(json.dumps([{name!r}, sys.argv[1:]]) + "\\n")
+"""
+
+
+def test_bench_all_hands_each_script_only_the_options_it_takes(tmp_path, monkeypatch):
+    """`tralign bench all --sizes ...` stopped bench_grief.py (which has no --sizes) before anything ran, and an
+    option of grief's and parallel's alone (--repeat) stopped growth only after the other two had run."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli import bench
+    from tralign.cli.main import app
+
+    log = tmp_path / "log.jsonl"
+    options = {"grief": ["--places", "--repeat"], "parallel": ["--repeat", "--method"], "growth": ["--sizes", "--method"]}
+    for name, script in bench.BENCHMARKS.items():
+        (tmp_path / script).write_text(FAKE_BENCHMARK.format(options=options[name], log=str(log), name=name))
+    monkeypatch.setattr(bench, "benchmarks_dir", lambda: tmp_path)
+    monkeypatch.setattr(sys, "argv", list(sys.argv))  # the command sets it for each script
+    runner = CliRunner()
+    args = ["bench", "all", "--quick", "--sizes", "10,20", "--repeat=2", "--method", "orb", "--places", "1"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    ran = dict(json.loads(line) for line in log.read_text().splitlines())
+    assert ran == {
+        "grief": ["--quick", "--repeat=2", "--places", "1"],
+        "parallel": ["--quick", "--repeat=2", "--method", "orb"],
+        "growth": ["--quick", "--sizes", "10,20", "--method", "orb"],
+    }
+    log.unlink()
+    result = runner.invoke(app, ["bench", "all", "--sizes", "10", "--typo", "1"])
+    assert "takes '--typo'" in str(result.exception) and not log.exists()  # refused before any ran
+    result = runner.invoke(app, ["bench", "growth", "--sizes", "10"])  # one benchmark: everything to its script
+    assert result.exit_code == 0 and json.loads(log.read_text()) == ["growth", ["--sizes", "10"]]
+
+
+@pytest.mark.parametrize("script", ["bench_grief.py", "bench_parallel.py", "bench_growth.py"])
+def test_speed_benchmarks_without_the_data_say_how_to_get_it(script, tmp_path, monkeypatch):
+    """A fresh clone has no full data: bench_parallel.py printed its child's DataError traceback and
+    bench_growth.py its child's ZeroDivisionError (no images to divide the pairs among)."""
+    module = _load(REPO / "benchmarks" / script)
+    monkeypatch.setattr(sys.modules["common"], "DATA", tmp_path)
+    with pytest.raises(SystemExit) as done:
+        module.main(["--quick"])
+    assert f"missing data set {tmp_path / 'michigan'}: get it with `tralign data get michigan`" in str(done.value.code)
+
+
+class _Instant:
+    def align(self, map_img, live_img):
+        return None
+
+
+def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mode(tmp_path, monkeypatch):
+    """benchmarks/run.py (`make bench`) wrote JSON without the machine or its load, had no quick mode (QUICK=1 still
+    timed all 38 methods three times), and a mistyped method or --repeat 0 ended it with a traceback, the former
+    only after every method before it had been timed."""
+    import json
+
+    run = _load(REPO / "benchmarks" / "run.py")
+    made: list[str] = []
+    real = run.make_method
+    monkeypatch.setattr(run, "make_method", lambda spec: made.append(spec) or _Instant())
+    out = tmp_path / "quick.json"
+    record = run.main(["--quick", "--json", str(out)])
+    assert made == run.QUICK_METHODS.split(",") and record["repeat"] == 1 and record["quick"] is True
+    saved = json.loads(out.read_text())
+    assert set(saved["median_ms_per_pair"]) == set(made) and saved["reference"] == "sift" and saved["pairs"] == 10
+    assert saved["machine"]["cores"] and len(saved["machine"]["load_average"]) == 3
+    assert len(saved["machine"]["load_average_after"]) == 3
+    monkeypatch.setattr(run, "open_dataset", _no_work)
+    monkeypatch.setattr(run, "make_method", real)
+    for argv in (["--repeat", "0"], ["--methods", "ncc,no-such-method"]):
+        with pytest.raises(SystemExit) as done:
+            run.main(argv)
+        assert done.value.code == 2
+
+
+@pytest.mark.parametrize(
+    ("script", "argv", "message"),
+    [
+        ("grid_headroom.py", ["michigan={missing}"], "missing run folder {missing}: make it with the commands in"),
+        ("calibrated_select.py", ["michigan={missing}", "stromovka={missing}"], "missing run folder {missing}"),
+        ("night_weights.py", ["michigan={missing}", "stromovka={missing}"], "missing run folder {missing}"),
+        ("fallback_lodo.py", ["michigan={here},{missing}", "stromovka={here},{here}"], "missing run folder {missing}"),
+        ("fallback_lodo.py", ["michigan={here}", "stromovka={here},{here}"], "expected 2 run folders after michigan="),
+        ("night_evidence.py", ["michigan={here}"], "expected 3 run folders after michigan="),
+        ("mimic_replicate.py", ["michigan"], "'michigan': expected NAME=FOLDER"),
+        ("reblur_rule.py", ["michigan={missing}", "--out", "{here}/x"], "missing data set {missing}: get it with"),
+    ],
+)
+def test_screens_name_a_missing_run_folder_instead_of_a_traceback(script, argv, message, tmp_path, monkeypatch):
+    """The issue-21 screens read run folders under /work/runs that a fresh clone lacks: they died with a
+    FileNotFoundError, TralignError, ValueError (unpacking) or TypeError (too few runs) traceback."""
+    paths = {"missing": tmp_path / "none", "here": tmp_path}
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))  # as running the script does: its folder on the path
+    module = _load(REPO / "benchmarks" / script)
+    monkeypatch.setattr(sys, "argv", [f"benchmarks/{script}", *(a.format(**paths) for a in argv)])
+    with pytest.raises(SystemExit) as done:
+        module.main()
+    assert message.format(**paths) in str(done.value.code)
+
+
+@pytest.mark.parametrize("script", ["scripts/reproduce.sh", "benchmarks/mimic_lodo.sh"])
+def test_shell_scripts_answer_help_without_starting_their_runs(script, tmp_path):
+    """Both ignored their arguments: `scripts/reproduce.sh --help` started the 30-60 min of runs that rewrite
+    docs/results/*.json, `benchmarks/mimic_lodo.sh --help` the robustness grid runs."""
+    import shutil
+    import subprocess
+
+    # A copy outside the repository, with no tralign on PATH: a script that ignores --help fails at once here.
+    copy = tmp_path / script
+    copy.parent.mkdir(parents=True)
+    shutil.copy(REPO / script, copy)
+    env = {"PATH": "/usr/bin:/bin"}
+    done = subprocess.run(["bash", str(copy), "--help"], capture_output=True, text=True, env=env, timeout=30)
+    assert done.returncode == 0 and "usage:" in done.stdout and not done.stderr
+    done = subprocess.run(["bash", str(copy), "--bogus"], capture_output=True, text=True, env=env, timeout=30)
+    assert done.returncode == 2 and "usage:" in done.stderr
