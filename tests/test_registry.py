@@ -106,3 +106,45 @@ def test_doctor_reports_plugins(plugin_dist):
     METHODS.load_plugins()  # the built-ins were loaded before the plug-in was on sys.path
     checks = {c.name: c for c in plugin_checks()}
     assert checks["tralign.methods:plug-seven"].ok and not checks["tralign.methods:plug-broken"].ok
+
+
+SLOW_BUILTIN = """
+import time
+from {package} import WIDGETS
+time.sleep(0.05)  # a heavy import (torch, cv2) gives another thread time to look the name up
+WIDGETS.register("slow", 1)
+"""
+
+
+def test_threads_that_look_up_at_once_wait_for_the_first_load(tmp_path, monkeypatch):
+    # A program whose threads each called tralign.align(..., method="fuse") at start-up got
+    # "unknown method 'fuse'; known: " in all but one: the registry was marked loaded before
+    # its modules were imported, so the others saw it empty.
+    import threading
+
+    package = "tralign_test_widgets"
+    (tmp_path / package).mkdir()
+    (tmp_path / package / "__init__.py").write_text(
+        f"from tralign.registry import Registry\nWIDGETS = Registry('widget', builtins={package!r})\n"
+    )
+    (tmp_path / package / "slow.py").write_text(SLOW_BUILTIN.format(package=package))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, package, raising=False)
+    monkeypatch.delitem(sys.modules, f"{package}.slow", raising=False)
+    import importlib
+
+    widgets = importlib.import_module(package).WIDGETS
+    found, errors = [], []
+
+    def look_up() -> None:
+        try:
+            found.append(widgets.get("slow"))
+        except ConfigError as err:
+            errors.append(str(err))
+
+    threads = [threading.Thread(target=look_up) for _ in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert errors == [] and found == [1, 1, 1, 1]

@@ -30,6 +30,7 @@ import difflib
 import functools
 import importlib
 import pkgutil
+import threading
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -72,6 +73,10 @@ class Registry(Generic[T]):
         self._items: dict[str, T] = {}
         self._docs: dict[str, str] = {}
         self._loaded = False
+        self._loading = False
+        # Reentrant: a module imported by load() may use the registry (same thread, returns at
+        # once); other threads wait for the load to end instead of seeing a half-filled registry.
+        self._lock = threading.RLock()
 
     def register(self, name: str, item: Any = None, doc: str = "") -> Any:
         def add(obj: Any) -> Any:
@@ -112,14 +117,22 @@ class Registry(Generic[T]):
         """Import the built-in modules, then the plug-ins, once; each registers itself on import."""
         if self._loaded:
             return
-        self._loaded = True  # first: a module that uses the registry while it is imported must not recurse
-        if self.builtins is not None:
-            package = importlib.import_module(self.builtins)
-            for module in pkgutil.iter_modules(package.__path__):
-                if not module.ispkg and not module.name.startswith("_"):
-                    importlib.import_module(f"{self.builtins}.{module.name}")
-        if self.plugins is not None:
-            self.load_plugins()
+        with self._lock:
+            if self._loaded or self._loading:  # loading: a module that uses the registry while it is imported
+                return
+            self._loading = True
+            try:
+                if self.builtins is not None:
+                    package = importlib.import_module(self.builtins)
+                    for module in pkgutil.iter_modules(package.__path__):
+                        if not module.ispkg and not module.name.startswith("_"):
+                            importlib.import_module(f"{self.builtins}.{module.name}")
+                if self.plugins is not None:
+                    self.load_plugins()
+            finally:
+                # as before, a failed import is not retried on every lookup
+                self._loading = False
+                self._loaded = True
 
     def load_plugins(self) -> None:
         """Register the items of the installed packages' entry points (group ``plugins``)."""
