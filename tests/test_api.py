@@ -62,6 +62,20 @@ def test_size_mismatch_is_an_error_not_a_wrong_shift(texture: np.ndarray) -> Non
         tralign.align(map_img, live[:, :900], method="star-brief")
 
 
+def test_a_map_prepared_by_another_method_is_refused(texture: np.ndarray) -> None:
+    # star-brief's features in a grief-star-brief aligner gave a shift from the wrong feature set
+    # (28.02 px instead of 27.52 on a sample pair); other pairs an AttributeError or OpenCV assertion
+    map_img, live = shifted_pair(10, base=texture)
+    fast, robust = tralign.load_method("star-brief"), tralign.load_method("grief-star-brief")
+    with pytest.raises(ConfigError, match="prepared by 'star-brief'; this aligner is 'grief-star-brief'"):
+        robust.use_map(fast.prepare_map(map_img))
+    with pytest.raises(ConfigError, match="takes a PreparedMap"):
+        robust.use_map(map_img)
+    other = tralign.load_method("star-brief")  # one aligner per thread may share the prepared places
+    other.use_map(fast.prepare_map(map_img))
+    assert other.align(live).shift == pytest.approx(10, abs=2)
+
+
 def test_single_channel_and_bgra_are_converted(texture: np.ndarray) -> None:
     img = texture[:, :200]
     assert check_image(img[:, :, None]).shape == img.shape

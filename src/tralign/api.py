@@ -77,10 +77,13 @@ def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PreparedMap:
-    """A map image after the method's per-image work, with the size live images must have."""
+    """A map image after the method's per-image work, with the size live images must have and
+    the spec of the method that prepared it (:meth:`StreamingAligner.use_map` takes it only into
+    an aligner of that spec; ``""``: not checked)."""
 
     shape: tuple[int, int]  # (height, width)
     prepared: Any
+    method: str = ""
 
 
 class StreamingAligner:
@@ -100,9 +103,19 @@ class StreamingAligner:
     def prepare_map(self, map_img: np.ndarray) -> PreparedMap:
         """The per-image work on a map image, to keep and reuse with :meth:`use_map`."""
         img = check_image(map_img, "map image")
-        return PreparedMap(img.shape[:2], self.method.prepare(_for_method(img, self.method.color)))
+        return PreparedMap(img.shape[:2], self.method.prepare(_for_method(img, self.method.color)), self.spec)
 
     def use_map(self, prepared: PreparedMap) -> None:
+        """Align the next frames against ``prepared`` (from :meth:`prepare_map` or
+        :meth:`prepare_place` of an aligner of the same spec, e.g. another thread's)."""
+        if not isinstance(prepared, PreparedMap):
+            raise ConfigError(f"use_map takes a PreparedMap (from prepare_map(img)), not {type(prepared).__name__}")
+        if prepared.method and prepared.method != self.spec:
+            # another method's features or embedding: an AttributeError or OpenCV assertion deep in
+            # the comparison, or, between related methods (star-brief, grief-star-brief), a wrong shift
+            raise ConfigError(
+                f"this map was prepared by {prepared.method!r}; this aligner is {self.spec!r}: prepare it with this aligner"
+            )
         with self._lock:
             self._map = prepared
 
@@ -125,7 +138,7 @@ class StreamingAligner:
             check_same_size(taught.shape, img.shape)
             return self.method.prepare(_for_method(img, self.method.color))
 
-        return PreparedMap(taught.shape, place_views(self.method, taught.prepared, place, prepared))
+        return PreparedMap(taught.shape, place_views(self.method, taught.prepared, place, prepared), self.spec)
 
     def align(self, live_img: np.ndarray) -> Estimate:
         """Align one live frame against the current map image."""
