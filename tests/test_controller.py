@@ -88,3 +88,19 @@ def test_settings_that_would_steer_wrongly_are_refused(cfg: dict[str, float]) ->
     law = controller(max_correction=0.1, min_confidence=0.5)
     assert law.command(Estimate(50.0, confidence=0.9), 0.0)[:2] == (0.5, pytest.approx(0.1 - 0.05))
     assert law.command(Estimate(-500.0, confidence=0.9), 0.0)[:2] == (0.5, pytest.approx(0.1 + 0.1))
+
+
+def test_multi_with_min_confidence_still_aligns_with_the_neighbours(texture: np.ndarray) -> None:
+    # multi:min_confidence=C is multi under +abstain: the controller and prepare_place looked for
+    # multi's views on the wrapper only, so the place was prepared as its taught image alone and
+    # the neighbours (and experiences) were silently left out of every frame
+    places = [shifted_pair(s, base=texture)[1] for s in (-40, 0, 40)]
+    live = shifted_pair(12, base=texture)[1]
+    plain = RepeatController(tralign.load_method("multi:k=1"), Map.from_images(places), TaughtProfile.constant(1.0))
+    wrapped = RepeatController(
+        tralign.load_method("multi:k=1,min_confidence=0.0"), Map.from_images(places), TaughtProfile.constant(1.0)
+    )
+    assert type(wrapped.prepared_place(1).prepared).__name__ == "Views"
+    assert len(wrapped.prepared_place(1).prepared.views) == 3
+    a, b = plain.step(live, 1.0).estimate, wrapped.step(live, 1.0).estimate
+    assert b.found and (b.shift, b.confidence) == (a.shift, a.confidence)

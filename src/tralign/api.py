@@ -69,6 +69,14 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
+def views_method(method: Any) -> Any:
+    """The method inside ``method`` that takes a place's views (``multi``), also under the
+    modifier that may wrap it (``multi:min_confidence=C``, ``multi+abstain``); None if there is none."""
+    while method is not None and not getattr(method, "takes_views", False):
+        method = getattr(method, "inner", None)
+    return method
+
+
 def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
     from tralign.images import as_channels
 
@@ -129,7 +137,8 @@ class StreamingAligner:
         :meth:`Map.at` gave it), each with its offset to the taught image; for any other
         method, its taught image alone (as :meth:`prepare_map`)."""
         taught = self.prepare_map(place.load(color=self.method.color))
-        if not hasattr(self.method, "combine"):
+        multi = views_method(self.method)
+        if multi is None:
             return taught
         from tralign.methods.experience import place_views
 
@@ -138,7 +147,7 @@ class StreamingAligner:
             check_same_size(taught.shape, img.shape)
             return self.method.prepare(_for_method(img, self.method.color))
 
-        return PreparedMap(taught.shape, place_views(self.method, taught.prepared, place, prepared), self.spec)
+        return PreparedMap(taught.shape, place_views(multi, taught.prepared, place, prepared), self.spec)
 
     def align(self, live_img: np.ndarray) -> Estimate:
         """Align one live frame against the current map image."""
@@ -406,4 +415,14 @@ class Map:
         return cls(places)
 
 
-__all__ = ["MIN_SIZE", "Map", "Place", "PreparedMap", "StreamingAligner", "check_image", "check_same_size", "load_method"]
+__all__ = [
+    "MIN_SIZE",
+    "Map",
+    "Place",
+    "PreparedMap",
+    "StreamingAligner",
+    "check_image",
+    "check_same_size",
+    "load_method",
+    "views_method",
+]

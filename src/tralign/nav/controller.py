@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tralign.api import Map, PreparedMap, StreamingAligner
+from tralign.api import Map, PreparedMap, StreamingAligner, views_method
 from tralign.errors import ConfigError, DataError
 from tralign.types import Estimate
 
@@ -124,7 +124,8 @@ class RepeatController:
         experiences and its neighbours within +-K as well (:meth:`tralign.api.StreamingAligner.prepare_place`).
         """
         if index not in self._prepared:
-            k = int(getattr(self.aligner.method, "k", 0)) if hasattr(self.aligner.method, "combine") else 0
+            multi = views_method(self.aligner.method)
+            k = 0 if multi is None else int(multi.k)
             self._prepared[index] = self.aligner.prepare_place(self.map.neighbourhood(index, k))
         return self._prepared[index]
 
