@@ -29,8 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
-from tralign.evaluation.options import DEFAULT_MAX_PIXELS
-from tralign.images.io import encoded_header_size
+from tralign.images.io import DEFAULT_MAX_PIXELS, encoded_header_size
 
 if TYPE_CHECKING:
     import numpy as np

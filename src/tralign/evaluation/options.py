@@ -12,10 +12,12 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+# defined in the image layer, where the loaders read it too; evaluate's options default to it
+from tralign.images.io import DEFAULT_MAX_PIXELS as DEFAULT_MAX_PIXELS
+
 #: Default bound of the in-memory cache of prepared images: fits next to a run on an 8 GB laptop.
 DEFAULT_MEMORY_BYTES = 1 << 30
-#: Images with more pixels are refused as bad input (an 8000x6000 pair needed 11 GB with SIFT).
-DEFAULT_MAX_PIXELS = 24_000_000
+
 #: pairs per block of the task graph, per comparison task, and blocks open at once
 BLOCK_PAIRS = 32
 CHUNK_PAIRS = 8

@@ -143,6 +143,10 @@ def _opencv_only_header_size(head: bytes) -> tuple[int, int] | None:
     return None
 
 
+#: Images with more pixels are refused as bad input (an 8000x6000 pair needed 11 GB with SIFT).
+DEFAULT_MAX_PIXELS = 24_000_000
+
+
 def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
     """A DataError naming ``path`` when its header says it has more than ``max_pixels`` pixels,
     before it is decoded (a 0.9 MB 30000x30000 PNG decodes to 1.9 GB)."""
