@@ -41,7 +41,7 @@ from tralign.nn.train import (
     _split,
     _write_csv,
     evaluate_batches,
-    load_checkpoint,
+    resume_from,
     save_checkpoint,
     save_with_info,
     say_problems,
@@ -201,18 +201,8 @@ def train_head(
     # the views and the augmentation decide the items: a checkpoint of other ones is another training
     ckpt_config = {**asdict(cfg), "head_only": {"copies": copies, "augment": augment.as_dict() if augment else None}}
     ckpt_config = json.loads(json.dumps(ckpt_config))
-    history: list[dict[str, float]] = []
-    start_epoch = 0
     ckpt_path = out / CHECKPOINT
-    if resume and ckpt_path.is_file():
-        ckpt = load_checkpoint(ckpt_path)
-        if ckpt.get("config") != ckpt_config:
-            raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
-        model.load_state_dict(ckpt["model"], strict=False)  # the frozen part is not in it: it comes from the wheel
-        optim.load_state_dict(ckpt["optim"])
-        sched.load_state_dict(ckpt["sched"])
-        history = list(ckpt["history"])
-        start_epoch = int(ckpt["epoch"]) + 1
+    history, start_epoch = resume_from(ckpt_path if resume else None, ckpt_config, model, optim, sched)
     say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
     problems: list[str] = []

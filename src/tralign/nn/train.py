@@ -127,18 +127,8 @@ def train(
     params = [p for p in model.parameters() if p.requires_grad]
     optim = torch.optim.Adam(params, lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, T_max=max(1, cfg.epochs))
-    history: list[dict[str, float]] = []
-    start_epoch = 0
     ckpt_path = out / CHECKPOINT
-    if resume and ckpt_path.is_file():
-        ckpt = load_checkpoint(ckpt_path)
-        if ckpt.get("config") != json.loads(json.dumps(asdict(cfg))):
-            raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
-        model.load_state_dict(ckpt["model"], strict=False)
-        optim.load_state_dict(ckpt["optim"])
-        sched.load_state_dict(ckpt["sched"])
-        history = list(ckpt["history"])
-        start_epoch = int(ckpt["epoch"]) + 1
+    history, start_epoch = resume_from(ckpt_path if resume else None, json.loads(json.dumps(asdict(cfg))), model, optim, sched)
     say_resumed(notify, ckpt_path, start_epoch, cfg.epochs)
 
     problems: list[str] = []
@@ -223,6 +213,23 @@ def say_problems(notify: Callable[[str], None] | None, problems: list[str]) -> N
     if notify is not None:
         for problem in problems:
             notify(f"data problem (left out of the training): {problem}")
+
+
+def resume_from(
+    ckpt_path: Path | None, config: dict[str, Any], model: SiameseModel, optim: Any, sched: Any
+) -> tuple[list[dict[str, float]], int]:
+    """The history so far and the first epoch to run: from the checkpoint at ``ckpt_path`` when there is one (its
+    model, optimiser and schedule loaded in place), else an empty history and epoch 0. A checkpoint made with another
+    ``config`` is a ConfigError."""
+    if ckpt_path is None or not ckpt_path.is_file():
+        return [], 0
+    ckpt = load_checkpoint(ckpt_path)
+    if ckpt.get("config") != config:
+        raise ConfigError(f"{ckpt_path} was made with another training configuration; use a new --out or --no-resume")
+    model.load_state_dict(ckpt["model"], strict=False)  # a frozen backbone is not in it: it comes from the wheel
+    optim.load_state_dict(ckpt["optim"])
+    sched.load_state_dict(ckpt["sched"])
+    return list(ckpt["history"]), int(ckpt["epoch"]) + 1
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
