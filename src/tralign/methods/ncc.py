@@ -21,7 +21,8 @@ class CentreStripNCC(Aligner):
     The strip is ``strip_width`` of the map's width wide and leaves ``v_margin`` of its
     height at top and bottom, so vertical misalignment up to that margin is searched too.
     The best column gives ``shift = x_live - x_map`` (refined to sub-pixel by a parabola);
-    shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found. No estimate when
+    shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found, so a best column at
+    either end of that range is "no estimate" (the peak may lie beyond it). No estimate when
     the peak correlation is below ``min_score``. ``confidence`` is the peak's distinctness on
     the column-score curve: ``1 - F / P``, ``P`` the peak and ``F`` the best score farther than
     35 px from the estimate, both above the curve's median.
@@ -67,6 +68,15 @@ class CentreStripNCC(Aligner):
         peak = float(column_score[best])
         if not np.isfinite(peak) or peak < self.min_score:
             return Estimate.none(f"peak correlation {peak:.3f} < {self.min_score}", score=peak)
+        shifts = np.arange(len(column_score), dtype=float) - x0
+        if best in (0, len(column_score) - 1):
+            # the strip's best column is an end of the searched range: the true peak may lie beyond it
+            return Estimate.none(
+                f"correlation peak at the end of the searched range ({shifts[best]:+.0f} px):"
+                " its maximum may lie beyond it",
+                score=peak,
+                curve=(shifts, column_score),
+            )
         offset = 0.0
         if 0 < best < len(column_score) - 1:
             left, centre, right = column_score[best - 1 : best + 2]
@@ -75,7 +85,6 @@ class CentreStripNCC(Aligner):
                 offset = float(0.5 * (left - right) / denom)
         from tralign.methods.peaks import peak_distinctness
 
-        shifts = np.arange(len(column_score), dtype=float) - x0
         shift = float(best + offset - x0)
         confidence = peak_distinctness(shifts, column_score, shift)
         return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score))

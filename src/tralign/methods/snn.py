@@ -138,7 +138,8 @@ class SNNAligner(Aligner):
     (crop the live image every ``offset_size`` px and embed each window, as the thesis).
     ``transform``: ``none | spline | gauss | tophat | tophat-gauss`` applied to the curve
     before the peak; ``subpixel`` refines the peak with a parabola. ``min_similarity``:
-    a lower peak gives no estimate. ``runtime``: ``torch`` or ``onnx`` (the dense
+    a lower peak gives no estimate, and so does a maximum at either end of the searched
+    shifts (the curve still rises there). ``runtime``: ``torch`` or ``onnx`` (the dense
     embedding runs through onnxruntime; the model folder must hold ``embed.onnx``,
     made by ``tralign export``).
     """
@@ -302,6 +303,16 @@ class SNNAligner(Aligner):
             return Estimate.none(f"peak similarity {best:.3f} < {self.min_similarity}", score=best, curve=curve)
         # the curve the peak was taken on: fusion uses it
         peak_curve = transform_curve(shifts, sim, self.transform, sigma=self.sigma, tophat_size=self.tophat_size)
+        at = int(np.argmax(peak_curve[1]))
+        if at in (0, len(peak_curve[1]) - 1):
+            # a curve still rising at an end of the searched range has its maximum beyond it: the end sample is
+            # not a located peak (a pair rolled by 350 px got 320.0 at similarity 0.53 on 1024-px images)
+            return Estimate.none(
+                f"similarity peak at the end of the searched range ({peak_curve[0][at]:+.0f} px):"
+                " its maximum may lie beyond it",
+                score=best,
+                curve=curve,
+            )
         info = {
             "transform": self.transform,
             "peak_curve": peak_curve,
