@@ -163,3 +163,49 @@ def test_list_and_help_import_no_heavy_package():
     # (benchmarks/cli_startup.py times the start)
     assert _heavy_imports("list") == []
     assert _heavy_imports("--help") == []
+
+
+def _sample_copy(tmp_path):
+    import shutil
+
+    data = tmp_path / "stromovka"
+    shutil.copytree(sample_path(), data)
+    return data
+
+
+def test_a_run_with_input_errors_exits_3_and_keeps_the_other_results(tmp_path):
+    data = _sample_copy(tmp_path)
+    (data / "season_01" / "000000030.jpg").write_bytes(b"not a jpeg")
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "-o", str(out), "-q"])
+    assert result.exit_code == 3, result.output
+    text = " ".join(result.output.split())
+    assert "000000030.jpg" in text and "incomplete: 1 input error; the other results are saved (exit status 3)" in text
+    rows = json.loads(runner.invoke(app, ["summary", str(out), "--format", "json"]).output)
+    assert rows[0]["n"] == 9 and rows[0]["n_input_errors"] == 1
+    (data / "season_01" / "000000030.jpg").write_bytes((sample_path() / "season_01" / "000000030.jpg").read_bytes())
+    again = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "-o", str(out), "-q"])
+    assert again.exit_code == 0, again.output  # the retried pair is read now: the run is complete
+
+
+def test_a_loader_problem_exits_3_after_the_run(tmp_path):
+    data = _sample_copy(tmp_path)
+    gt = data / "season_01" / "displacements.txt"
+    lines = gt.read_text().splitlines()
+    gt.write_text("\n".join(["oops", *lines[1:]]) + "\n")
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "-o", str(out), "-q"])
+    assert result.exit_code == 3, result.output
+    text = " ".join(result.output.split())
+    assert "displacements.txt:1" in text and "1 data problem (rows left out)" in text
+    assert "done: 9 evaluations" in text
+
+
+def test_a_loader_warning_alone_keeps_exit_status_0(tmp_path):
+    data = _sample_copy(tmp_path)
+    gt = data / "season_01" / "displacements.txt"
+    lines = gt.read_text().splitlines()
+    gt.write_text("\n".join([lines[0] + " 7", *lines[1:]]) + "\n")  # an extra value: used, nothing left out
+    result = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "-o", str(tmp_path / "run"), "-q"])
+    assert result.exit_code == 0, result.output
+    assert "warning" in result.output and "incomplete" not in result.output

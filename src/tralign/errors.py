@@ -18,6 +18,11 @@ class DataError(TralignError):
         self.line = line
         super().__init__(str(self))
 
+    @property
+    def is_warning(self) -> bool:
+        """A problem that left nothing out (e.g. extra values on a line, the first ones used)."""
+        return self.message.startswith("warning")
+
     def __str__(self) -> str:
         where = ""
         if self.path is not None:

@@ -57,6 +57,28 @@ def progress_bar(methods: list[str], quiet: bool = False) -> Iterator[ProgressBa
         yield ProgressBar(bar, methods)
 
 
+#: The exit status of a run that finished but could not use all of its input: some pairs were input errors
+#: (stored, retried by the next run) or a loader left rows out; the results of everything else are saved.
+EXIT_INCOMPLETE = 3
+
+
+def exit_if_incomplete(reports: list[RunReport]) -> None:
+    """Exit with :data:`EXIT_INCOMPLETE`, saying why, when any run had input errors or loader problems, so that a
+    script can tell a complete run from one that left data out (both keep every result they computed)."""
+    errors = sum(len(report.errors) for report in reports)
+    problems = sum(report.data_problems for report in reports)
+    if not errors and not problems:
+        return
+    parts = [f"{errors} input error{'s' * (errors != 1)}"] if errors else []
+    if problems:
+        parts.append(f"{problems} data problem{'s' * (problems != 1)} (rows left out)")
+    console.print(
+        f"[yellow]incomplete:[/] {' and '.join(parts)}; the other results are saved (exit status {EXIT_INCOMPLETE})",
+        highlight=False,
+    )
+    raise typer.Exit(EXIT_INCOMPLETE)
+
+
 def print_outcome(report: RunReport, out: Path) -> None:
     """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
@@ -179,7 +201,7 @@ def evaluate_command(
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
     options = experiment.execution(dask=dask, cache_dir=cache, memory_bytes=memory_mb << 20, max_pixels=int(max_pixels) or None)
-    run_experiment(experiment, options, quiet=quiet, rerun_changed=rerun_changed)
+    exit_if_incomplete([run_experiment(experiment, options, quiet=quiet, rerun_changed=rerun_changed)])
 
 
 def run_experiment(
@@ -217,6 +239,7 @@ def run_experiment(
             built=built,
             rerun_changed=rerun_changed,
         )
+    report.data_problems = sum(not problem.is_warning for ds in loaded for problem in ds.problems)
     print_outcome(report, experiment.out)
     stats = report.cache
     console.print(

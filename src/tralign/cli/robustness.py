@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -22,11 +23,14 @@ from tralign.cli.common import (
     console,
     number_range,
 )
-from tralign.cli.evaluate import run_experiment
+from tralign.cli.evaluate import exit_if_incomplete, run_experiment
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD
+
+if TYPE_CHECKING:
+    from tralign.evaluation.runner import RunReport
 
 robustness_app = typer.Typer(
     help="The robustness benchmark: every data set x synthetic condition x severity x method, one run folder per data set.",
@@ -95,7 +99,7 @@ def run_command(
         )
     experiment = experiment.with_overrides(out=out, limit=limit, sample=sample, seed=seed, threads=threads, jobs=jobs)
     experiment.validate("robustness")
-    run_grid(
+    reports = run_grid(
         experiment,
         quiet=quiet,
         options=experiment.execution(cache_dir=cache),
@@ -104,6 +108,7 @@ def run_command(
         resamples=resamples,
         cluster=cluster,
     )
+    exit_if_incomplete(reports)
 
 
 def run_grid(
@@ -115,23 +120,25 @@ def run_grid(
     threshold: float = DEFAULT_THRESHOLD,
     resamples: int = 999,
     cluster: str = "auto",
-) -> None:
+) -> list[RunReport]:
     """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
-    calls it for such an experiment file too."""
+    calls it for such an experiment file too. Returns each folder's run report."""
     names = [folder_name(spec) for spec in experiment.datasets]
     if len(set(names)) != len(names):
         raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
     built = built or experiment.build_methods()
+    reports = []
     for spec, name in zip(experiment.datasets, names, strict=True):
         one = replace(experiment, datasets=[spec], out=experiment.out / name)
         console.rule(f"{spec.path} -> {one.out}")
-        run_experiment(one, options, quiet=quiet, built=built)
+        reports.append(run_experiment(one, options, quiet=quiet, built=built))
         if summary:
             try:
                 write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
             except TralignError as err:  # e.g. a grid without clean pairs: the results are kept all the same
                 console.print(f"[yellow]no robustness summary:[/] {err}", highlight=False)
+    return reports
 
 
 def write_summary(

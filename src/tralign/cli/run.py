@@ -8,7 +8,7 @@ import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import console
-from tralign.cli.evaluate import run_experiment
+from tralign.cli.evaluate import exit_if_incomplete, run_experiment
 from tralign.errors import TralignError
 from tralign.evaluation.experiment import Experiment
 
@@ -23,7 +23,8 @@ def run_command(
     check: bool = typer.Option(False, "--check", help="Only read every file and build every method; run nothing."),
 ) -> None:
     """Run every experiment file in turn. All files and method specs are checked before the first run;
-    an input error in one run does not stop the others (the exit status is 1 if any failed)."""
+    an input error in one run does not stop the others. The exit status is 1 if any run failed, else 3 if any
+    pair was an input error or a loader left rows out (every result is saved all the same)."""
     experiments = []
     for path in configs:
         experiment = Experiment.from_file(path).with_overrides(limit=limit, sample=sample, seed=seed)
@@ -35,19 +36,20 @@ def run_command(
     if check:
         console.print(f"{len(experiments)} experiment file(s) OK")
         return
-    failed = []
+    failed, reports = [], []
     for path, experiment, built in experiments:
         console.rule(f"{path} -> {experiment.out}")
         try:
             if experiment.severities is not None:  # a robustness grid: one run folder per data set
                 from tralign.cli.robustness import run_grid
 
-                run_grid(experiment, quiet=quiet, built=built)
+                reports += run_grid(experiment, quiet=quiet, built=built)
             else:
-                run_experiment(experiment, quiet=quiet, built=built)
+                reports.append(run_experiment(experiment, quiet=quiet, built=built))
         except TralignError as err:
             console.print(f"[red]error:[/] {path}: {err}", highlight=False)
             failed.append(str(path))
     if failed:
         console.print(f"[red]{len(failed)} of {len(experiments)} experiment(s) failed:[/] {', '.join(failed)}")
         raise typer.Exit(1)
+    exit_if_incomplete(reports)

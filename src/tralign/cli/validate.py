@@ -45,7 +45,7 @@ class Validation:
 def validate_dataset(ds: Dataset, check_images: bool = True, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Validation:
     report = Validation(ds)
     for problem in ds.problems:
-        (report.warnings if problem.message.startswith("warning") else report.errors).append(str(problem))
+        (report.warnings if problem.is_warning else report.errors).append(str(problem))
     report.duplicate_ids = ds.duplicate_ids()
     report.errors += [f"duplicate pair id {i!r}" for i in report.duplicate_ids]
     if not ds.pairs:

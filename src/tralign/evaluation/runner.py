@@ -50,6 +50,7 @@ class RunReport:
     interrupted: bool = False
     cache: GraphStats = field(default_factory=GraphStats)
     rerun_changed: int = 0  # stored results made input errors because their data changed (rerun_changed)
+    data_problems: int = 0  # loader problems (rows left out of the data sets); set by the CLI, which loads them
 
 
 class _Terminated(KeyboardInterrupt):
