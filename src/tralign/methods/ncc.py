@@ -72,8 +72,7 @@ class CentreStripNCC(Aligner):
         if best in (0, len(column_score) - 1):
             # the strip's best column is an end of the searched range: the true peak may lie beyond it
             return Estimate.none(
-                f"correlation peak at the end of the searched range ({shifts[best]:+.0f} px):"
-                " its maximum may lie beyond it",
+                f"correlation peak at the end of the searched range ({shifts[best]:+.0f} px): its maximum may lie beyond it",
                 score=peak,
                 curve=(shifts, column_score),
             )

@@ -308,8 +308,7 @@ class SNNAligner(Aligner):
             # a curve still rising at an end of the searched range has its maximum beyond it: the end sample is
             # not a located peak (a pair rolled by 350 px got 320.0 at similarity 0.53 on 1024-px images)
             return Estimate.none(
-                f"similarity peak at the end of the searched range ({peak_curve[0][at]:+.0f} px):"
-                " its maximum may lie beyond it",
+                f"similarity peak at the end of the searched range ({peak_curve[0][at]:+.0f} px): its maximum may lie beyond it",
                 score=best,
                 curve=curve,
             )
