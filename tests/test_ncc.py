@@ -21,13 +21,12 @@ def test_shifts_inside_the_range_are_found_with_the_right_sign(wide, shift):
 
 
 @pytest.mark.parametrize("shift", [-270, -258, 258, 270])
-def test_a_best_column_at_an_end_of_the_range_is_no_estimate(wide, shift):
-    # strip_width 0.5 of 1024 px searches -256..+256; past that the best column is the end one (it was answered
-    # as +-256.0 at confidence 0.95)
+def test_a_shift_past_the_range_answers_its_end_and_says_so(wide, shift):
+    # strip_width 0.5 of 1024 px searches -256..+256: past that the best column is the end one
     est = make_method("ncc").align(*shifted_pair(shift, base=wide))
-    side = "+256" if shift > 0 else "-256"
-    assert est.shift is None and f"end of the searched range ({side} px)" in est.reason
-    assert est.curve is not None and len(est.curve[0]) == 513
+    assert est.shift == (256.0 if shift > 0 else -256.0) and est.info["at_range_end"]
+    inside = make_method("ncc").align(*shifted_pair(250 if shift > 0 else -250, base=wide))
+    assert not inside.info["at_range_end"]
 
 
 def test_bad_strip_settings_are_config_errors():

@@ -21,8 +21,11 @@ class CentreStripNCC(Aligner):
     The strip is ``strip_width`` of the map's width wide and leaves ``v_margin`` of its
     height at top and bottom, so vertical misalignment up to that margin is searched too.
     The best column gives ``shift = x_live - x_map`` (refined to sub-pixel by a parabola);
-    shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found, so a best column at
-    either end of that range is "no estimate" (the peak may lie beyond it). No estimate when
+    shifts beyond ``(1 - strip_width) / 2`` of the width cannot be found: such a pair's best column
+    is an end of the range, and the answer is that end, marked ``info["at_range_end"]`` (unlike
+    the Siamese curve, whose range covers every annotated shift, ``ncc``'s +-256 px on 1024-px
+    images is narrower than Stromovka's shifts of up to 297 px, so the end is often within the
+    failure threshold of the truth: 52 of its 140 end answers over the robustness grid). No estimate when
     the peak correlation is below ``min_score``. ``confidence`` is the peak's distinctness on
     the column-score curve: ``1 - F / P``, ``P`` the peak and ``F`` the best score farther than
     35 px from the estimate, both above the curve's median.
@@ -68,14 +71,6 @@ class CentreStripNCC(Aligner):
         peak = float(column_score[best])
         if not np.isfinite(peak) or peak < self.min_score:
             return Estimate.none(f"peak correlation {peak:.3f} < {self.min_score}", score=peak)
-        shifts = np.arange(len(column_score), dtype=float) - x0
-        if best in (0, len(column_score) - 1):
-            # the strip's best column is an end of the searched range: the true peak may lie beyond it
-            return Estimate.none(
-                f"correlation peak at the end of the searched range ({shifts[best]:+.0f} px): its maximum may lie beyond it",
-                score=peak,
-                curve=(shifts, column_score),
-            )
         offset = 0.0
         if 0 < best < len(column_score) - 1:
             left, centre, right = column_score[best - 1 : best + 2]
@@ -84,9 +79,11 @@ class CentreStripNCC(Aligner):
                 offset = float(0.5 * (left - right) / denom)
         from tralign.methods.peaks import peak_distinctness
 
+        shifts = np.arange(len(column_score), dtype=float) - x0
         shift = float(best + offset - x0)
         confidence = peak_distinctness(shifts, column_score, shift)
-        return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score))
+        info = {"at_range_end": best in (0, len(column_score) - 1)}
+        return Estimate(shift=shift, score=peak, confidence=confidence, curve=(shifts, column_score), info=info)
 
 
 METHODS.register("ncc", Preset.of("ncc", CentreStripNCC, family="correlation"))
