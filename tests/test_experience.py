@@ -226,3 +226,14 @@ def test_a_modifier_goes_on_the_inner_method(wide: np.ndarray, modifier: str) ->
 
 def test_multi_may_still_abstain() -> None:
     assert make_method("multi:inner=star-brief+abstain:min_confidence=0.2").inner.name == "multi"
+
+
+def test_an_evidence_only_estimate_is_chained_with_its_curve():
+    from tralign.methods.experience import shifted_estimate
+    from tralign.types import Estimate
+
+    xs = np.arange(-320.0, 321.0, 8.0)
+    est = Estimate.evidence_only("end of range", confidence=0.5, curve=(xs, xs * 0.0), info={"peak_curve": (xs, xs * 0.0)})
+    moved = shifted_estimate(est, 25.0)
+    assert moved.shift is None and moved.has_evidence and moved.evidence_confidence == 0.5
+    assert moved.curve[0][0] == -295.0 and moved.info["peak_curve"][0][-1] == 345.0

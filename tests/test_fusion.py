@@ -169,3 +169,22 @@ def test_votes_on_the_axis_end_refine_the_fused_peak_as_the_vote_counts_them(mem
     vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius)
     est = fused.fuse([Estimate(shift=vote.shift, confidence=vote_confidence(vote), info={"dx": dx})])
     assert vote.shift == 1000.0 and est.shift == 1000.0
+
+
+@pytest.mark.parametrize("spec", ["fuse:members=ncc|ncc", "fuse:members=ncc|ncc,weighting=confidence", "fuse:members=ncc|ncc,normalise=peak"])
+def test_an_evidence_only_member_sums_as_if_it_had_answered(spec):
+    """A Siamese curve whose maximum is at the end of its range is no answer alone, but fuse sums its curve (and
+    weighs it by its confidence) exactly as when that end sample was the answer."""
+    from tralign.types import Estimate
+
+    fused = make_method(spec)
+    xs = np.arange(-320.0, 321.0, 8.0)
+    ys = 0.2 + 0.5 * np.exp(-0.5 * ((xs - 40.0) / 12.0) ** 2) + 0.004 * np.clip(xs - 200.0, 0.0, None)  # ends high
+    votes = Estimate(shift=38.0, confidence=0.6, info={"dx": np.full(30, 38.0)})
+    answered = Estimate(shift=320.0, confidence=0.68, curve=(xs, ys))
+    silent = Estimate.evidence_only("similarity peak at the end of the searched range", confidence=0.68, curve=(xs, ys))
+    assert silent.shift is None and silent.has_evidence and not Estimate.none("x").has_evidence
+    before, after = fused.fuse([votes, answered]), fused.fuse([votes, silent])
+    assert after.shift == pytest.approx(before.shift) and after.confidence == pytest.approx(before.confidence)
+    nothing = fused.fuse([votes, Estimate.none("no curve", curve=(xs, ys))])
+    assert nothing.shift == pytest.approx(38.0)

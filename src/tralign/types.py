@@ -102,3 +102,22 @@ class Estimate:
     @classmethod
     def none(cls, reason: str, **kwargs: Any) -> Estimate:
         return cls(shift=None, reason=reason, **kwargs)
+
+    @classmethod
+    def evidence_only(cls, reason: str, confidence: float, **kwargs: Any) -> Estimate:
+        """No estimate, whose curve (or votes) a fusion still sums as evidence with ``confidence``: the method
+        has no answer of its own (its maximum lies at the end of its range), but its evidence on the rest of the
+        shift axis is what it was."""
+        est = cls.none(reason, **kwargs)
+        est.info.update(evidence_only=True, evidence_confidence=float(confidence))
+        return est
+
+    @property
+    def has_evidence(self) -> bool:
+        """Whether a fusion may use this estimate's evidence: it has an answer, or is :meth:`evidence_only`."""
+        return self.found or bool(self.info.get("evidence_only"))
+
+    @property
+    def evidence_confidence(self) -> float | None:
+        """The confidence a fusion weighs the evidence by (an :meth:`evidence_only` estimate keeps its own)."""
+        return self.confidence if self.found else self.info.get("evidence_confidence")

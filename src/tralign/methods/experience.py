@@ -201,11 +201,12 @@ class ExperienceAligner(Aligner):
 
     # -- all views --------------------------------------------------------------------
     def view_weight(self, view: View, estimate: Estimate) -> float:
-        if not estimate.found:
+        if not estimate.has_evidence:
             return 0.0
         if self.weighting == "equal":
             return view.base
-        return view.base * (1.0 if estimate.confidence is None else float(estimate.confidence))
+        confidence = estimate.evidence_confidence
+        return view.base * (1.0 if confidence is None else float(confidence))
 
     def combine(
         self,
@@ -277,9 +278,8 @@ def shifted_estimate(est: Estimate, offset: float) -> Estimate:
     """
     import numpy as np
 
-    if not est.found or offset == 0:
+    if not est.has_evidence or offset == 0:
         return est
-    assert est.shift is not None
     info = dict(est.info)
     if "dx" in info:
         info["dx"] = np.asarray(info["dx"], dtype=np.float64) + offset
@@ -289,7 +289,7 @@ def shifted_estimate(est: Estimate, offset: float) -> Estimate:
     curve = None if est.curve is None else (np.asarray(est.curve[0], dtype=np.float64) + offset, est.curve[1])
     histogram = None if est.histogram is None else (np.asarray(est.histogram[0], dtype=np.float64) + offset, est.histogram[1])
     return Estimate(
-        shift=est.shift + offset,
+        shift=None if est.shift is None else est.shift + offset,
         score=est.score,
         confidence=est.confidence,
         n_matches=est.n_matches,

@@ -19,7 +19,9 @@ sums their *evidence*, not their answers, before taking one peak:
 * members are weighted (``weights``, default equal; with ``weighting=confidence`` or
   ``confidence2`` each weight is also scaled by the member's confidence on the pair, see
   ``tralign.methods.fusion_weighting``), summed and divided by the total weight; a member with
-  "no estimate" contributes nothing; all empty -> no estimate.
+  "no estimate" contributes nothing (but an ``Estimate.evidence_only`` one: a Siamese curve whose
+  maximum is at an end of its range has no answer of its own, and its curve still sums); all
+  empty -> no estimate.
 
 The fused shift is the weighted mean, over the members with evidence at the winning window,
 of each member's refinement there: the mean ``dx`` of its votes in the window (or within
@@ -303,7 +305,7 @@ class FusedAligner(Aligner):
         return _Evidence(inside * float(confidence), lambda lo, hi, centre: shift)
 
     def _evidence(self, est: Estimate) -> _Evidence | None:
-        if not est.found:
+        if not est.has_evidence:
             return None
         if "dx" in est.info:
             return self._vote_evidence(est.info["dx"], est.info.get("vote_weights"))
@@ -353,7 +355,7 @@ class FusedAligner(Aligner):
             ev = self._evidence(est)
             if ev is not None and self.normalise == "peak" and ev.density.max() > 0:
                 # every member's evidence peaks at its own confidence: a sure member outweighs an unsure one
-                conf = 1.0 if est.confidence is None else float(est.confidence)
+                conf = 1.0 if est.evidence_confidence is None else float(est.evidence_confidence)
                 ev = _Evidence(ev.density / ev.density.max() * conf, ev.refine)
             if ev is not None and weight > 0:
                 fused += weight * ev.density

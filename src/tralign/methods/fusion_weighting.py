@@ -56,9 +56,10 @@ def member_weights(rule: str, fixed: np.ndarray, estimates: Sequence[Estimate]) 
     if rule == "fixed":
         return fixed
     conf = np.array(
-        [1.0 if e.confidence is None else float(np.clip(e.confidence, 0.0, 1.0)) for e in estimates], dtype=np.float64
+        [1.0 if e.evidence_confidence is None else float(np.clip(e.evidence_confidence, 0.0, 1.0)) for e in estimates],
+        dtype=np.float64,
     )
-    found = np.array([e.found for e in estimates])
+    found = np.array([e.has_evidence for e in estimates])
     weights = fixed * RULES[rule](conf)
     if not np.any(weights[found] > 0):
         return fixed

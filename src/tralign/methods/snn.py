@@ -307,10 +307,14 @@ class SNNAligner(Aligner):
         if at in (0, len(peak_curve[1]) - 1):
             # a curve still rising at an end of the searched range has its maximum beyond it: the end sample is
             # not a located peak (a pair rolled by 350 px got 320.0 at similarity 0.53 on 1024-px images)
-            return Estimate.none(
+            # Still evidence for fuse, as before this rule: leaving it out there cost a Michigan rendition over the
+            # robustness grid (114 -> 115 failures; Stromovka 242 -> 238), against a rule fixed before (docs/night.md)
+            return Estimate.evidence_only(
                 f"similarity peak at the end of the searched range ({peak_curve[0][at]:+.0f} px): its maximum may lie beyond it",
+                confidence=best,
                 score=best,
                 curve=curve,
+                info={"transform": self.transform, "peak_curve": peak_curve},
             )
         info = {
             "transform": self.transform,
