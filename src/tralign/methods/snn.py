@@ -67,11 +67,14 @@ def windowed_curve(
 
 
 @lru_cache(maxsize=8)
-def _load_model(folder: str) -> Any:
+def _load_model(folder: str, input_height: int | None = None) -> Any:
     from tralign.nn.model import SiameseModel
 
     try:
-        return SiameseModel.load(folder)
+        model = SiameseModel.load(folder)
+        if input_height is not None:
+            model.backbone.input_height = input_height  # XFeat's convolutions take any height; its window follows
+        return model
     except (ConfigError, DataError) as err:
         raise DataError(f"cannot load model: {err}", path=folder) from None
     except Exception as err:  # truncated or foreign weights: the model folder is bad input, not a method failure
@@ -141,7 +144,9 @@ class SNNAligner(Aligner):
     a lower peak gives no estimate, and so does a maximum at either end of the searched
     shifts (the curve still rises there). ``runtime``: ``torch`` or ``onnx`` (the dense
     embedding runs through onnxruntime; the model folder must hold ``embed.onnx``,
-    made by ``tralign export``).
+    made by ``tralign export``). ``input_height``: an XFeat model's input height in px
+    (default its own, 192: one feature column per 16 px of a 384-px-high image); the centre
+    window scales with it, so a lower height integrates the same part of the image coarser.
     """
 
     def __init__(
@@ -157,6 +162,7 @@ class SNNAligner(Aligner):
         runtime: str = "torch",
         backbone: str = "small",
         template: str = "map",
+        input_height: int | None = None,
     ):
         from tralign.methods.peaks import PEAK_TRANSFORMS
 
@@ -183,6 +189,9 @@ class SNNAligner(Aligner):
         if not isinstance(entry, dict):
             raise ConfigError(f"{self.model_dir / 'config.json'}: model configuration has no 'model' mapping")
         backbone_used = entry.get("backbone")
+        self.input_height = self._checked_height(input_height, backbone_used)
+        if self.input_height is not None and runtime == "onnx":
+            raise ConfigError("input_height needs runtime=torch (embed.onnx was exported at the model's own height)")
         if backbone_used == "xfeat":
             from tralign.nn.backbones import xfeat_weights_path
 
@@ -205,9 +214,24 @@ class SNNAligner(Aligner):
             # now, not in prepare: there a missing or stale embed.onnx became a "no estimate" on every pair
             onnx_session(self.model_dir / "embed.onnx", self.model_dir / "weights.pt")
 
+    @staticmethod
+    def _checked_height(value: Any, backbone: Any) -> int | None:
+        """``input_height``: XFeat's backbone only (the small CNN's geometry is fixed by its training)."""
+        if value is None:
+            return None
+        if backbone != "xfeat":
+            raise ConfigError(f"input_height applies to an XFeat model only, not to backbone {backbone!r}")
+        try:
+            height = float(value)
+        except (TypeError, ValueError):
+            height = float("nan")
+        if not height.is_integer() or height < 32 or height % 8:
+            raise ConfigError(f"input_height must be a multiple of 8 px, at least 32, not {value!r}")
+        return int(height)
+
     @property
     def model(self) -> Any:
-        return _load_model(str(self.model_dir))
+        return _load_model(str(self.model_dir), self.input_height)
 
     def config(self) -> dict[str, Any]:
         cfg = {
@@ -226,6 +250,8 @@ class SNNAligner(Aligner):
             cfg["offset_size"] = self.offset_size
         if self.template != "map":  # absent for the default: run folders made before the option stay comparable
             cfg["template"] = self.template
+        if self.input_height is not None:
+            cfg["input_height"] = self.input_height
         if self.transform != "none":
             cfg.update(sigma=self.sigma, tophat_size=self.tophat_size)
         return cfg
@@ -256,7 +282,9 @@ class SNNAligner(Aligner):
         """Whether :meth:`prepare_from_xfeat` applies: dense, torch, on XFeat's frozen backbone."""
         from tralign.nn.backbones import XFeatBackbone
 
-        return self.variant == "dense" and self.runtime == "torch" and isinstance(self.model.backbone, XFeatBackbone)
+        # another height than the model's own would take features made for another scale
+        own = self.input_height is None
+        return own and self.variant == "dense" and self.runtime == "torch" and isinstance(self.model.backbone, XFeatBackbone)
 
     def prepare_from_xfeat(self, shape: tuple[int, int], feats: Any, input_hw: tuple[int, int], flat: bool = False) -> _Dense:
         """The dense preparation from XFeat's features of another member's forward pass
