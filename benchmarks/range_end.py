@@ -56,7 +56,7 @@ def main() -> None:
     from common import finish, machine
 
     started = machine()
-    table, rule = [], {}
+    table, rule, cells = [], {}, []
     for name, (before_run, dropped_run, kept_run) in run_folders(args.sets, runs=3).items():
         n_end, n_right = end_answers(before_run)
         siamese = compare(run_failures(before_run, SIAMESE), run_failures(dropped_run, SIAMESE))
@@ -82,8 +82,9 @@ def main() -> None:
                 }
             )
         dropped = compare(base, run_failures(dropped_run, "fuse"))
+        cells += [{"dataset": name, **r} for r in dropped]
         rule[name] = all(cell(dropped, c)["mimic"] <= cell(dropped, c)["plain"] for c in ("grid", "clean", "night-s0.9"))
-    result = {"rows": table, "dropped_passes_rule": rule, "lands_for_fuse": all(rule.values())}
+    result = {"rows": table, "cells": cells, "dropped_passes_rule": rule, "lands_for_fuse": all(rule.values())}
     for row in table:
         print(row)
     print("the curve left out of fuse passes the rule:", rule)

@@ -242,6 +242,14 @@ def rows() -> list[dict]:
                 r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"],
             )  # fmt: skip
             out.append({**row, "chosen on": "none (no parameter)", "reported on": r["dataset"]})
+    for r in _load("range-end.json")["cells"]:
+        if _headline(r):
+            row = _count_row(
+                "Siamese curve left out where its maximum is at an end of its range", OTHER[r["dataset"]],
+                "grid (19 cells)" if r["cell"] == "grid" else _cell_label(r["cell"]), r["renditions"],
+                r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"],
+            )  # fmt: skip
+            out.append({**row, "chosen on": "none (no parameter)", "reported on": r["dataset"]})
     return out
 
 
