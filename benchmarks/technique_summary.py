@@ -233,19 +233,18 @@ def rows() -> list[dict]:
     out += _cell_rows(
         "template-lodo.json", "cells", "Siamese member's curve from both images' windows (template=both)", _headline
     )  # fmt: skip
-    for r in _load("witness-lodo.json")["cells"]:
+    out += _unfitted_rows("witness-lodo.json", "template=both and ncc agreeing against fuse take over")
+    out += _unfitted_rows("range-end.json", "Siamese curve left out where its maximum is at an end of its range")
+    return out
+
+
+def _unfitted_rows(name: str, technique: str) -> list[dict]:
+    """The headline cells of a screen with no parameter: nothing was chosen on a set, each set reports itself."""
+    out = []
+    for r in _load(name)["cells"]:
         if _headline(r):
-            # No parameter: nothing was chosen on a set, each set reports itself.
             row = _count_row(
-                "template=both and ncc agreeing against fuse take over", OTHER[r["dataset"]],
-                "grid (19 cells)" if r["cell"] == "grid" else _cell_label(r["cell"]), r["renditions"],
-                r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"],
-            )  # fmt: skip
-            out.append({**row, "chosen on": "none (no parameter)", "reported on": r["dataset"]})
-    for r in _load("range-end.json")["cells"]:
-        if _headline(r):
-            row = _count_row(
-                "Siamese curve left out where its maximum is at an end of its range", OTHER[r["dataset"]],
+                technique, OTHER[r["dataset"]],
                 "grid (19 cells)" if r["cell"] == "grid" else _cell_label(r["cell"]), r["renditions"],
                 r["plain"], r["mimic"], (r["fixed"], r["broken"]), r["p"],
             )  # fmt: skip
