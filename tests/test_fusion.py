@@ -171,7 +171,9 @@ def test_votes_on_the_axis_end_refine_the_fused_peak_as_the_vote_counts_them(mem
     assert vote.shift == 1000.0 and est.shift == 1000.0
 
 
-@pytest.mark.parametrize("spec", ["fuse:members=ncc|ncc", "fuse:members=ncc|ncc,weighting=confidence", "fuse:members=ncc|ncc,normalise=peak"])
+@pytest.mark.parametrize(
+    "spec", ["fuse:members=ncc|ncc", "fuse:members=ncc|ncc,weighting=confidence", "fuse:members=ncc|ncc,normalise=peak"]
+)
 def test_an_evidence_only_member_sums_as_if_it_had_answered(spec):
     """A Siamese curve whose maximum is at the end of its range is no answer alone, but fuse sums its curve (and
     weighs it by its confidence) exactly as when that end sample was the answer."""

@@ -79,7 +79,8 @@ def test_validate_fails_and_summary_json_stays_strict(tmp_path):
     runner = CliRunner()
     checked = runner.invoke(app, ["validate", str(manifest)])
     assert checked.exit_code == 1 and "m.csv:3" in checked.output and "finite" in checked.output
-    assert runner.invoke(app, ["evaluate", str(manifest), "-m", "ncc", "-o", str(tmp_path / "run"), "-q"]).exit_code == 0
+    # finished with a loader problem (the inf row left out): exit status 3
+    assert runner.invoke(app, ["evaluate", str(manifest), "-m", "ncc", "-o", str(tmp_path / "run"), "-q"]).exit_code == 3
     out = runner.invoke(app, ["summary", str(tmp_path / "run"), "--format", "json"])
 
     def refuse(constant: str) -> None:
@@ -121,7 +122,7 @@ def test_a_million_bad_lines_are_not_all_printed_nor_all_kept_in_meta(tmp_path, 
     bad = MAX_RECORDED_PROBLEMS + 500  # a million printed for minutes and made a 100 MB meta.json
     (root / "season_01" / "displacements.txt").write_text("5 0\n4 0\n" + "x y\n" * bad)
     code, _, err = tralign(monkeypatch, capsys, "evaluate", root, "-m", "ncc", "-o", tmp_path / "run", "-q")
-    assert code == 0 and "done: 2 evaluations" in err
+    assert code == 3 and "done: 2 evaluations" in err  # finished; the bad lines were left out
     printed = [line for line in err.splitlines() if line.startswith("data problem:")]
     assert len(printed) == MAX_PRINTED_PROBLEMS + 1 and f"and {bad - MAX_PRINTED_PROBLEMS} more" in printed[-1]
     stored = json.loads((tmp_path / "run" / "meta.json").read_text())["datasets"]["data"]["problems"]

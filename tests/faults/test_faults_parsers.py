@@ -88,7 +88,7 @@ def test_validate_and_evaluate_survive_a_hostile_bearnav_map(tmp_path):
     assert checked.returncode == 1, checked.stderr  # 139 was the segfault
     assert "b_2.000.yaml" in checked.stderr and "nests" in checked.stderr
     run = _tralign("evaluate", str(tmp_path), "-m", "ncc", "-o", str(tmp_path / "run"), "-q")
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 3, run.stderr
     assert "done: 2 evaluations (2 pairs × 1 method)" in " ".join(run.stderr.split())
 
 
@@ -98,7 +98,7 @@ def test_evaluate_survives_a_hostile_image_in_a_manifest(tmp_path):
     (tmp_path / "bomb.yaml").write_text(HOSTILE["compact.yaml"])
     (tmp_path / "m.csv").write_text(f"map,live,gt\n{a},{b},0\n{a},bomb.yaml,0\n")
     run = _tralign("evaluate", str(tmp_path / "m.csv"), "-m", "ncc", "-o", str(tmp_path / "run"), "-q")
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 3, run.stderr
     assert "input error" in run.stderr and "bomb.yaml" in run.stderr
 
 

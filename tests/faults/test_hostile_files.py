@@ -72,7 +72,7 @@ def test_xml_in_a_yaml_image_is_an_input_error_in_evaluate(tmp_path):
     (tmp_path / "bomb.yaml").write_text(XML_BOMB)
     write_csv(tmp_path / "m.csv", [{"map": a, "live": b, "gt": 0}, {"map": a, "live": "bomb.yaml", "gt": 0}])
     run = tralign_bounded("evaluate", tmp_path / "m.csv", "-m", "ncc", "-o", tmp_path / "run", "-q")
-    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.returncode == 3, run.stderr[-2000:]  # finished, with an input error
     assert "input error" in run.stderr and "bomb.yaml" in run.stderr and "nests" in run.stderr
 
 
@@ -104,7 +104,7 @@ def test_special_and_huge_images_are_refused_unread(tmp_path, kind):
     checked = tralign_bounded("validate", root, memory_bytes=2 << 30, timeout=60)
     assert checked.returncode == 1 and "000000030.jpg" in checked.stderr and "refused" in checked.stderr, checked.stderr
     run = tralign_bounded("evaluate", root, "-m", "ncc", "-o", tmp_path / "run", "-q", memory_bytes=2 << 30, timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.returncode == 3, run.stderr[-2000:]  # finished, with an input error
     assert "input error" in run.stderr and "000000030.jpg" in run.stderr and "done: 10 evaluations" in run.stderr
 
 

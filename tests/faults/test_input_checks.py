@@ -195,7 +195,7 @@ def test_a_malformed_model_config_is_named(monkeypatch, capsys, tmp_path, config
     folder = _model(tmp_path, config)
     args = ["evaluate", sample_path(), "-m", f"snn:model={folder}", "-o", tmp_path / "run", "-q", "--limit", "1"]
     code, _, err = tralign(monkeypatch, capsys, *args)
-    assert code in (0, 2) and "config.json" in err
+    assert code in (2, 3) and "config.json" in err  # refused up front, or every pair an input error
 
 
 def test_a_truncated_model_gives_its_path_on_export(monkeypatch, capsys, tmp_path):
