@@ -7,15 +7,20 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
+from robustness_helpers import toy_results
 from tralign.errors import ConfigError
 from tralign.evaluation import intervals as iv
+from tralign.evaluation.metrics import summarize
+from tralign.evaluation.robustness_summary import robustness_summary
+from tralign.evaluation.stats import compare_methods, paired_frame
 
 
 def test_independent_pairs_give_scipys_bca_interval():
     x = np.random.default_rng(4).exponential(20, 120)
     for name, fn in (("mean", np.mean), ("median", np.median)):
         ours = iv.bootstrap_interval(x, name, n_resamples=499, seed=3)
-        ref = sps.bootstrap((x,), fn, n_resamples=499, method="BCa", rng=np.random.default_rng(3)).confidence_interval
+        # the values in their canonical order (sorted: the interval must not depend on the rows' order)
+        ref = sps.bootstrap((np.sort(x),), fn, n_resamples=499, method="BCa", rng=np.random.default_rng(3)).confidence_interval
         assert ours.method == "BCa"
         assert (ours.low, ours.high) == pytest.approx((ref.low, ref.high))
 
@@ -86,7 +91,8 @@ def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch
         raise RuntimeError("captured")
 
     monkeypatch.setattr(iv, "_scipy_bootstrap", capture)
-    labels = pd.factorize(clusters)[0]
+    # the numbering bootstrap_interval gives the clusters (independent of the rows' order)
+    xs, labels = iv._canonical(x, np.unique(clusters.astype(str), return_inverse=True)[1])
     n = labels.max() + 1
     for name, ref in (("median", np.median), ("mean", np.mean)):
         with pytest.raises(RuntimeError, match="captured"):
@@ -94,8 +100,47 @@ def test_weighted_statistics_equal_the_statistic_of_the_drawn_values(monkeypatch
         for draws in (rng.integers(0, n, (40, n)), np.array([np.delete(np.arange(n), k) for k in range(n)])):
             got = seen["statistic"](draws, axis=-1)
             for row, value in zip(draws, got, strict=False):
-                drawn = np.concatenate([x[labels == c] for c in row])
+                drawn = np.concatenate([xs[labels == c] for c in row])
                 if name == "median":
                     assert value == ref(drawn)
                 else:
                     assert value == pytest.approx(ref(drawn), rel=1e-12)
+
+
+@pytest.mark.parametrize("statistic", ["mean", "median"])
+@pytest.mark.parametrize("clustered", [False, True])
+def test_the_interval_does_not_depend_on_the_order_of_the_rows(statistic, clustered):
+    # the same results written in another order gave [35.6, 55.4] and [35.6, 54.5] for one
+    # robustness cell with the same seed: the bootstrap numbered clusters by first appearance
+    rng = np.random.default_rng(5)
+    x = np.round(rng.exponential(10, 60), 1)
+    clusters = np.array([f"place{i}" for i in rng.integers(0, 15, 60)]) if clustered else None
+    first = iv.bootstrap_interval(x, statistic, clusters, n_resamples=199)
+    for rep in range(3):
+        order = np.random.default_rng(rep).permutation(len(x))
+        again = iv.bootstrap_interval(x[order], statistic, None if clusters is None else clusters[order], n_resamples=199)
+        assert (again.low, again.high, again.method) == (first.low, first.high, first.method)
+
+
+def test_summary_compare_and_robustness_intervals_do_not_depend_on_row_order():
+    results = toy_results()
+    results["abs_error"] = results["abs_error"] + np.where(results["method"] == "B", 0.5, 0.0) * np.arange(len(results)) % 7
+    shuffled = results.sample(frac=1, random_state=1).reset_index(drop=True)
+    for cluster in ("none", "auto"):
+        keys = ["dataset", "method", "group"]
+        a = summarize(results, by="condition", ci=True, cluster=cluster, n_resamples=199).sort_values(keys, kind="stable")
+        b = summarize(shuffled, by="condition", ci=True, cluster=cluster, n_resamples=199).sort_values(keys, kind="stable")
+        pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
+        ca = paired_frame(compare_methods(results, ["A"], ["B"], by="condition", cluster=cluster, n_resamples=199))
+        cb = paired_frame(compare_methods(shuffled, ["A"], ["B"], by="condition", cluster=cluster, n_resamples=199))
+        pd.testing.assert_frame_equal(
+            ca.sort_values("group").reset_index(drop=True), cb.sort_values("group").reset_index(drop=True)
+        )
+    ra, rb = robustness_summary(results, n_resamples=199), robustness_summary(shuffled, n_resamples=199)
+    cell_keys = ["dataset", "method", "condition", "severity"]
+    pd.testing.assert_frame_equal(
+        ra.cells.sort_values(cell_keys).reset_index(drop=True), rb.cells.sort_values(cell_keys).reset_index(drop=True)
+    )
+    pd.testing.assert_frame_equal(
+        ra.ratios.sort_values("method").reset_index(drop=True), rb.ratios.sort_values("method").reset_index(drop=True)
+    )

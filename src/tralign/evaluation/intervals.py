@@ -64,7 +64,11 @@ def bootstrap_interval(
     x = np.asarray(values, dtype=np.float64)
     keep = ~np.isnan(x)
     x = x[keep]
-    groups = np.arange(len(x)) if clusters is None else pd.factorize(np.asarray(clusters, dtype=object)[keep])[0]
+    if clusters is None:
+        groups = np.arange(len(x))
+    else:
+        groups = np.unique(np.asarray(clusters, dtype=object)[keep].astype(str), return_inverse=True)[1].reshape(-1)
+    x, groups = _canonical(x, groups)
     n_clusters = int(groups.max()) + 1 if len(groups) else 0
     if n_clusters < 2:
         return Interval(None, None, f"{n_clusters} cluster(s): no interval")
@@ -128,6 +132,27 @@ def bootstrap_interval(
         if np.isfinite(low) and np.isfinite(high):
             return Interval(low, high, how)
     return Interval(None, None, "bootstrap degenerate")
+
+
+def _canonical(x: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The values and cluster numbers in an order that does not depend on the order of the rows.
+
+    A seeded bootstrap draws cluster *numbers*: numbered by first appearance, the same results
+    written in another order gave another interval. Clusters are numbered by (sum, size, label
+    order) and rows sorted by (cluster, value), so one value per cluster is numbered exactly as
+    ``clusters=None`` numbers them (the ordinary bootstrap of the sorted values)."""
+    if len(x) == 0:
+        return x, groups
+    rows = np.lexsort((x, groups))
+    x, groups = x[rows], groups[rows]
+    n = int(groups.max()) + 1
+    sums = np.bincount(groups, weights=x, minlength=n)
+    sizes = np.bincount(groups, minlength=n)
+    rank = np.empty(n, dtype=np.intp)
+    rank[np.lexsort((np.arange(n), sizes, sums))] = np.arange(n)
+    groups = rank[groups]
+    rows = np.lexsort((x, groups))
+    return x[rows], groups[rows]
 
 
 def _scipy_bootstrap(
