@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from tralign.cli.main import app
@@ -209,3 +210,49 @@ def test_a_loader_warning_alone_keeps_exit_status_0(tmp_path):
     result = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "-o", str(tmp_path / "run"), "-q"])
     assert result.exit_code == 0, result.output
     assert "warning" in result.output and "incomplete" not in result.output
+
+
+def test_a_condition_called_all_keeps_the_overall_rank_aurc_and_holm_family(tmp_path):
+    # a condition named "all" with --by condition: its values replaced the overall row's AURC,
+    # every overall row came out twice with ranks 1-4 of 2 methods, and compare put its test
+    # into the overall Holm family
+    from test_stats import results_frame
+    from tralign.evaluation.store import RunStore
+
+    errors = {"a": [1, 50, None, 2, 3, 4, 1, 2], "b": [2, 3, 4, 5, 60, 70, 3, 2.5]}
+    confidences = {"a": [0.9, 0.1, None, 0.8, 0.7, 0.6, 0.95, 0.85], "b": [0.5] * 8}
+    rows = [
+        {
+            "method": m,
+            "pair_id": f"p{i}",
+            "position": i,
+            "condition": "all" if i < 3 else "x",
+            "abs_error": e,
+            "estimate": e,
+            "confidence": confidences[m][i],
+            "status": "ok" if e is not None else "no-estimate",
+        }
+        for m, errs in errors.items()
+        for i, e in enumerate(errs)
+    ]
+    run = tmp_path / "run"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    plain = json.loads(runner.invoke(app, ["summary", str(run), "-f", "json"]).output)
+    by = json.loads(runner.invoke(app, ["summary", str(run), "--by", "condition", "-f", "json"]).output)
+    assert [(r["method"], r["group"], r["rank"]) for r in by] == [
+        ("a", "all", 1),
+        ("a", "all", None),
+        ("a", "x", None),
+        ("b", "all", 2),
+        ("b", "all", None),
+        ("b", "x", None),
+    ]
+    for overall, row in zip(plain, [by[0], by[3]], strict=True):
+        for column in ("n", "fail_rate", "median", "aurc", "fail_at_90", "ece"):
+            assert row[column] == overall[column], column
+    # by hand: a's pairs by confidence 0.95 .. 0.6 succeed, then 0.1 (50 px) and no estimate fail
+    assert by[0]["aurc"] == pytest.approx((1 / 7 + 2 / 8) / 8)
+    compared = json.loads(
+        runner.invoke(app, ["compare", str(run), "-a", "a", "-b", "b", "--by", "condition", "-f", "json"]).output
+    )
+    assert [r["family"] for r in compared] == ["d: all pairs", "d: by condition", "d: by condition"]

@@ -18,13 +18,19 @@ if TYPE_CHECKING:
 
 def with_rank(summary: pd.DataFrame) -> pd.DataFrame:
     """``summary`` with the coverage-aware ``rank`` (per data set, on the ``all`` rows) after ``group``."""
-    from tralign.evaluation.metrics import rank_methods
+    import pandas as pd
 
-    ranked = rank_methods(summary)[["dataset", "method", "rank"]].assign(group="all")
-    out = summary.merge(ranked, on=["dataset", "method", "group"], how="left", sort=False)
-    out["rank"] = out["rank"].astype("Int64")
-    cols = list(summary.columns)
-    return out[[*cols[:3], "rank", *cols[3:]]]
+    from tralign.evaluation.metrics import overall_rows, rank_methods
+
+    # by position, not by merging on group "all": a condition called "all" doubled every overall
+    # row and got ranks of its own
+    ranked = rank_methods(summary)
+    overall = overall_rows(summary)
+    rank = pd.array([pd.NA] * len(summary), dtype="Int64")
+    rank[overall] = ranked["rank"].to_numpy()
+    out = summary.reset_index(drop=True)
+    out.insert(3, "rank", rank)
+    return out
 
 
 def checked_calibrations(paths: list[Path], results: Any, threshold: float) -> dict[str, Any]:

@@ -263,17 +263,20 @@ def add_confidence_columns(
 
     ``calibrations`` maps a method to the calibration applied to its confidence first.
     """
-    from tralign.evaluation.metrics import iter_groups
+    from tralign.evaluation.metrics import iter_groups, overall_rows
 
+    # the overall group is keyed apart: a condition may be called "all" too, and its values
+    # replaced the overall row's
+    overall_key = "\x00all"
     values: dict[tuple[str, str, str], dict[str, Any]] = {}
     for (dataset, method), frame in results.groupby(["dataset", "method"], sort=False):
         cal = (calibrations or {}).get(str(method))
-        for group, sub in iter_groups(frame, by):
-            values[(str(dataset), str(method), str(group))] = confidence_columns(sub, threshold, cal)
+        for k, (group, sub) in enumerate(iter_groups(frame, by)):
+            values[(str(dataset), str(method), overall_key if k == 0 else str(group))] = confidence_columns(sub, threshold, cal)
     out = summary.copy()
+    groups = [overall_key if o else str(g) for o, g in zip(overall_rows(out), out["group"], strict=True)]
     for column in ("aurc", "fail_at_90", "ece"):
         out[column] = [
-            values.get((str(d), str(m), str(g)), {}).get(column)
-            for d, m, g in zip(out["dataset"], out["method"], out["group"], strict=True)
+            values.get((str(d), str(m), g), {}).get(column) for d, m, g in zip(out["dataset"], out["method"], groups, strict=True)
         ]
     return out

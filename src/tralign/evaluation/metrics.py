@@ -220,15 +220,24 @@ def add_intervals(
     return summary.assign(**out)
 
 
+def overall_rows(summary: pd.DataFrame) -> np.ndarray:
+    """Whether each row of a summary is a method's overall row: its first ``group == "all"`` row
+    (a condition may be called "all" too; :func:`summarize` puts the overall row first)."""
+    is_all = (summary["group"].astype(str) == "all").to_numpy()
+    first = ~summary[["dataset", "method"]].assign(_a=is_all).duplicated(keep="first").to_numpy()
+    flags: np.ndarray = is_all & first
+    return flags
+
+
 def rank_methods(summary: pd.DataFrame) -> pd.DataFrame:
-    """The ``group == "all"`` rows of a summary with a ``rank`` column (1 = best) per dataset.
+    """The overall (``group == "all"``) rows of a summary with a ``rank`` column (1 = best) per dataset.
 
     Coverage-aware: failure rate first (missing estimates count as failures), median |error|
     second, higher coverage third, then the order the methods appear in. Methods of another
     track (``fuse [multi-experience]``, :func:`~tralign.evaluation.protocol.track_of`) are ranked
     among their track: a map with experiences is not the single pair's competitor.
     """
-    rows = summary[summary["group"] == "all"].copy()
+    rows = summary[overall_rows(summary)].copy()
     rows["_o"] = np.arange(len(rows))
     rows["_f"] = rows["fail_rate"].astype(float).fillna(np.inf)
     rows["_m"] = rows["median"].astype(float).fillna(np.inf)

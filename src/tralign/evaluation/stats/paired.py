@@ -253,7 +253,7 @@ def compare_pair(
         groups = list(iter_groups(base, by))
         if len(groups) == 2:
             groups = groups[:1]  # a single group is "all" again: testing it twice would only weaken Holm
-        for group, sub in groups:
+        for k, (group, sub) in enumerate(groups):
             m = meth_k.loc[sub["pair_id"]]
             has_a = (sub["status"] == "ok").to_numpy() & sub["abs_error"].notna().to_numpy()
             has_b = (m["status"] == "ok").to_numpy() & m["abs_error"].notna().to_numpy()
@@ -271,7 +271,8 @@ def compare_pair(
                 neither=int(np.sum(~has_a & ~has_b)),
                 **res,
             )
-            row.family = f"{dataset}: all pairs" if group == "all" else f"{dataset}: by {by}"
+            # by position: a condition called "all" is a group of its own family
+            row.family = f"{dataset}: all pairs" if k == 0 else f"{dataset}: by {by}"
             row.min_p = min_p_value(row.n - row.n_zero, alternative)
             labels, name = iv.cluster_labels(sub, cluster)
             fail_a, fail_b = failures(sub, threshold), failures(m, threshold)
