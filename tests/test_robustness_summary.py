@@ -72,3 +72,22 @@ def test_common_pairs_keeps_the_pairs_every_method_has():
     other = toy_results("other")  # a pair id is a pair of its data set only
     both = pd.concat([cut, other[other["method"] == "A"]])
     assert set(common_pairs(both)["dataset"]) == {"toy"}
+
+
+def test_the_ratio_interval_keeps_a_clean_pair_with_its_renditions_for_every_cluster():
+    # --cluster condition made every cell (labelled by its condition) a cluster of its own:
+    # one clean condition gave A [0, 4.0] (resamples without the clean cell counted as ratio 0)
+    # instead of no interval, five gave [0.69, 5.61] instead of the places' [1.17, 4.0]; a
+    # rendition now belongs to its clean pair's cluster
+    results = toy_results()
+    one_condition = robustness_summary(results, n_resamples=199, cluster="condition").ratios
+    assert one_condition["ratio_lo"].isna().all() and one_condition["ratio_hi"].isna().all()
+    clean = ~results["condition"].str.contains("synthetic")
+    results.loc[clean, "condition"] = "c" + results.loc[clean, "position"].astype(str)  # one condition per place
+    by_place = robustness_summary(results, n_resamples=199, cluster="position").ratios.set_index("method")
+    by_condition = robustness_summary(results, n_resamples=199, cluster="condition").ratios.set_index("method")
+    for method in "AB":
+        assert by_condition.loc[method, "ratio_lo"] <= by_condition.loc[method, "ratio"] <= by_condition.loc[method, "ratio_hi"]
+        assert (by_condition.loc[method, "ratio_lo"], by_condition.loc[method, "ratio_hi"]) == pytest.approx(
+            (by_place.loc[method, "ratio_lo"], by_place.loc[method, "ratio_hi"])
+        )

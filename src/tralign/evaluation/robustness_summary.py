@@ -64,8 +64,17 @@ def _ratio_interval(
     from tralign.evaluation.stats import failures
 
     labels, _ = iv.cluster_labels(frame, cluster)
+    clean = (frame["cell_condition"] == CLEAN).to_numpy()
+    ids = frame["pair_id"].astype(str)
+    # the clean pair a row renders (a clean row is its own): only a rendition's id has the suffix
+    source = np.where(clean, ids, ids.str.replace(r"@[^@]*$", "", regex=True))
     if labels is None:  # independent pairs: a pair and its renditions still share their images
-        labels = frame["pair_id"].astype(str).str.replace(r"@[^@]*$", "", regex=True).to_numpy()
+        labels = source
+    else:
+        # a rendition is in its clean pair's cluster: by condition, the cell's label had made every
+        # cell a cluster of its own, and resamples without the clean cell gave ratios of 0
+        of_clean = dict(zip(source[clean], labels[clean], strict=True))
+        labels = np.array([of_clean.get(s, label) for s, label in zip(source, labels, strict=True)], dtype=object)
     cluster_ids, inverse = np.unique(labels.astype(str), return_inverse=True)
     if len(cluster_ids) < 2:
         return None, None
@@ -88,7 +97,8 @@ def _ratio_interval(
         smoothed = np.where(n_w[:, 1:] > 0, (f_w[:, 1:] + 1) / n_w[:, 1:], np.nan)
         plain = np.nanmean(rates, axis=1) / (f_w[:, 0] / n_w[:, 0])
         pseudo = np.nanmean(smoothed, axis=1) * n_w[:, 0]
-    ratio = np.where(f_w[:, 0] > 0, plain, pseudo)
+    # a resample without clean pairs has no ratio (its pseudo-failure rule would say 0)
+    ratio = np.where(n_w[:, 0] > 0, np.where(f_w[:, 0] > 0, plain, pseudo), np.nan)
     ratio = ratio[np.isfinite(ratio)]
     if len(ratio) == 0:
         return None, None
