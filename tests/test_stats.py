@@ -343,3 +343,18 @@ def test_an_interval_over_too_few_clusters_gives_no_verdict():
     (six,) = stats.compare_methods(frame, ["A"], ["B"], n_resamples=299)
     assert six.ci_clusters == "6 places" and six.verdict == "B: smaller errors"
     assert stats.too_few_clusters(5) and not stats.too_few_clusters(6) and stats.too_few_clusters(6, 0.99)
+
+
+def test_smaller_errors_need_enough_pairs_that_both_methods_estimated():
+    # B answers 3 of 20 pairs, each 9 px better than A: the median difference's interval is over
+    # those 3 (0.5**3 by chance on a side), but the verdict said "B: more failures, smaller errors"
+    e_a = [10.0 + i % 5 for i in range(20)]
+    e_b = [1.0, 2.0, 3.0] + [None] * 17
+    for cluster in ("none", "auto"):
+        (row,) = stats.compare_methods(two_methods(e_a, e_b), ["A"], ["B"], cluster=cluster, n_resamples=299)
+        assert row.n == 3 and row.median_diff_hi < 0 and row.fail_diff_lo > 0
+        assert row.verdict == "B: more failures"
+    # with 6 pairs both estimated the errors speak again
+    e_b = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] + [None] * 14
+    (row,) = stats.compare_methods(two_methods(e_a, e_b), ["A"], ["B"], n_resamples=299)
+    assert row.n == 6 and row.verdict == "B: more failures, smaller errors"

@@ -197,20 +197,30 @@ def too_few_clusters(n_clusters: int, confidence: float = 0.95) -> bool:
     return n_clusters < 1 or 0.5**n_clusters > (1 - confidence) / 2
 
 
-def _verdict(row: PairedResult, n_clusters: int | None = None, confidence: float = 0.95) -> str:
+def _verdict(
+    row: PairedResult, n_clusters: int | None = None, confidence: float = 0.95, n_clusters_errors: int | None = None
+) -> str:
+    """``n_clusters``: what the failure-rate interval resampled (the pairs both attempted);
+    ``n_clusters_errors``: what the median-difference interval resampled (the pairs both
+    estimated, default the same). Each interval speaks only with enough clusters of its own."""
     if n_clusters is not None and too_few_clusters(n_clusters, confidence):
         # the cluster-level analogue of "cannot reach alpha" for the signed-rank test
         unit = row.ci_clusters.split(" ", 1)[-1] if row.ci_clusters else "clusters"
         return f"no verdict: {n_clusters} {unit} are too few for a {confidence:.0%} interval"
+    if n_clusters_errors is None:
+        n_clusters_errors = n_clusters
     said = []
     if row.fail_diff_hi is not None and row.fail_diff_hi < 0:
         said.append("fewer failures")
     elif row.fail_diff_lo is not None and row.fail_diff_lo > 0:
         said.append("more failures")
-    if row.median_diff_hi is not None and row.median_diff_hi < 0:
-        said.append("smaller errors")
-    elif row.median_diff_lo is not None and row.median_diff_lo > 0:
-        said.append("larger errors")
+    # the median difference is over the pairs both estimated: a method that answers 3 of 100
+    # pairs must not be said to have "smaller errors" from those 3
+    if n_clusters_errors is None or not too_few_clusters(n_clusters_errors, confidence):
+        if row.median_diff_hi is not None and row.median_diff_hi < 0:
+            said.append("smaller errors")
+        elif row.median_diff_lo is not None and row.median_diff_lo > 0:
+            said.append("larger errors")
     return f"{row.method}: " + ", ".join(said) if said else "no difference beyond noise"
 
 
@@ -292,8 +302,9 @@ def compare_pair(
             row.fail_diff_lo, row.fail_diff_hi = f_ci.low, f_ci.high
             row.median_diff_lo, row.median_diff_hi = d_ci.low, d_ci.high
             n_clusters = len(sub) if labels is None else len(pd.unique(labels))
+            n_clusters_errors = int(both.sum()) if labels is None else len(pd.unique(labels[both]))
             row.ci_clusters = f"{n_clusters} {name.split(' ')[0]}"
-            row.verdict = _verdict(row, n_clusters, confidence)
+            row.verdict = _verdict(row, n_clusters, confidence, n_clusters_errors)
             out.append(row)
     return out
 
