@@ -197,20 +197,30 @@ def too_few_clusters(n_clusters: int, confidence: float = 0.95) -> bool:
     return n_clusters < 1 or 0.5**n_clusters > (1 - confidence) / 2
 
 
-def _verdict(row: PairedResult, n_clusters: int | None = None, confidence: float = 0.95) -> str:
+def _verdict(
+    row: PairedResult, n_clusters: int | None = None, confidence: float = 0.95, n_clusters_errors: int | None = None
+) -> str:
+    """``n_clusters``: what the failure-rate interval resampled (the pairs both attempted);
+    ``n_clusters_errors``: what the median-difference interval resampled (the pairs both
+    estimated, default the same). Each interval speaks only with enough clusters of its own."""
     if n_clusters is not None and too_few_clusters(n_clusters, confidence):
         # the cluster-level analogue of "cannot reach alpha" for the signed-rank test
         unit = row.ci_clusters.split(" ", 1)[-1] if row.ci_clusters else "clusters"
         return f"no verdict: {n_clusters} {unit} are too few for a {confidence:.0%} interval"
+    if n_clusters_errors is None:
+        n_clusters_errors = n_clusters
     said = []
     if row.fail_diff_hi is not None and row.fail_diff_hi < 0:
         said.append("fewer failures")
     elif row.fail_diff_lo is not None and row.fail_diff_lo > 0:
         said.append("more failures")
-    if row.median_diff_hi is not None and row.median_diff_hi < 0:
-        said.append("smaller errors")
-    elif row.median_diff_lo is not None and row.median_diff_lo > 0:
-        said.append("larger errors")
+    # the median difference is over the pairs both estimated: a method that answers 3 of 100
+    # pairs must not be said to have "smaller errors" from those 3
+    if n_clusters_errors is None or not too_few_clusters(n_clusters_errors, confidence):
+        if row.median_diff_hi is not None and row.median_diff_hi < 0:
+            said.append("smaller errors")
+        elif row.median_diff_lo is not None and row.median_diff_lo > 0:
+            said.append("larger errors")
     return f"{row.method}: " + ", ".join(said) if said else "no difference beyond noise"
 
 
@@ -253,7 +263,7 @@ def compare_pair(
         groups = list(iter_groups(base, by))
         if len(groups) == 2:
             groups = groups[:1]  # a single group is "all" again: testing it twice would only weaken Holm
-        for group, sub in groups:
+        for k, (group, sub) in enumerate(groups):
             m = meth_k.loc[sub["pair_id"]]
             has_a = (sub["status"] == "ok").to_numpy() & sub["abs_error"].notna().to_numpy()
             has_b = (m["status"] == "ok").to_numpy() & m["abs_error"].notna().to_numpy()
@@ -271,7 +281,8 @@ def compare_pair(
                 neither=int(np.sum(~has_a & ~has_b)),
                 **res,
             )
-            row.family = f"{dataset}: all pairs" if group == "all" else f"{dataset}: by {by}"
+            # by position: a condition called "all" is a group of its own family
+            row.family = f"{dataset}: all pairs" if k == 0 else f"{dataset}: by {by}"
             row.min_p = min_p_value(row.n - row.n_zero, alternative)
             labels, name = iv.cluster_labels(sub, cluster)
             fail_a, fail_b = failures(sub, threshold), failures(m, threshold)
@@ -291,8 +302,9 @@ def compare_pair(
             row.fail_diff_lo, row.fail_diff_hi = f_ci.low, f_ci.high
             row.median_diff_lo, row.median_diff_hi = d_ci.low, d_ci.high
             n_clusters = len(sub) if labels is None else len(pd.unique(labels))
+            n_clusters_errors = int(both.sum()) if labels is None else len(pd.unique(labels[both]))
             row.ci_clusters = f"{n_clusters} {name.split(' ')[0]}"
-            row.verdict = _verdict(row, n_clusters, confidence)
+            row.verdict = _verdict(row, n_clusters, confidence, n_clusters_errors)
             out.append(row)
     return out
 
