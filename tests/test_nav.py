@@ -48,3 +48,43 @@ def test_simulate_run_groups_traversals():
     )
     out = simulate_run(frame, SteeringModel(corridor_m=0.05)).set_index("sequence")
     assert not out.loc["a", "lost"] and out.loc["b", "lost"] and out.loc["a", "steps"] == 3
+
+
+def _stored(tmp_path, rows):
+    from test_stats import results_frame
+    from tralign.evaluation.store import RunStore
+
+    run = tmp_path / "run"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    return run
+
+
+def test_a_synthetic_rendition_is_its_own_traversal(tmp_path):
+    # `evaluate --condition clean --condition night` stores a clean and a night pair of every
+    # place under one sequence: they used to be replayed as one traversal visiting each place
+    # twice, alternating the two renditions (6 steps here instead of 3 and 3).
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    clean = [{"pair_id": f"p{i}", "position": i, "condition": "season_01", "estimate": 0.0} for i in range(3)]
+    night = [
+        {"pair_id": f"p{i}@night", "position": i, "condition": "night(synthetic)", "tags": "synthetic", "estimate": 400.0}
+        for i in range(3)
+    ]
+    rows = [{"method": "m", "sequence": "season_01", "gt": 0.0, **r} for r in clean + night]
+    run = _stored(tmp_path, rows)
+    from tralign.evaluation.store import load_results
+
+    out = simulate_run(load_results(run), SteeringModel(corridor_m=0.05)).set_index("condition")
+    assert list(out["steps"]) == [3, 3]
+    assert not out.loc["clean", "lost"] and out.loc["night(synthetic, s=0.6)", "lost"]
+    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "--corridor-m", "0.05", "-f", "json"]).output)
+    assert [(r["condition"], r["traversals"], r["lost_share"]) for r in shown] == [
+        ("clean", 1, 0.0),
+        ("night(synthetic, s=0.6)", 1, 1.0),
+    ]
+    plain = _stored(tmp_path / "plain", rows[:3])
+    assert "condition" not in json.loads(CliRunner().invoke(app, ["nav", str(plain), "-f", "json"]).output)[0]

@@ -31,8 +31,10 @@ def nav_command(
 
     model = SteeringModel(step_m=step_m, width_px=width_px, hfov_deg=hfov_deg, depth_m=depth_m, gain=gain, corridor_m=corridor_m)
     per_traversal = simulate_run(load_results(run_dir), model)
+    # a run with synthetic renditions gets a row per condition; a plain run keeps its columns
+    by = ["dataset", "method", "condition"] if (per_traversal["condition"] != "clean").any() else ["dataset", "method"]
     table = (
-        per_traversal.groupby(["dataset", "method"], sort=False)
+        per_traversal.groupby(by, sort=False)
         .agg(
             traversals=("sequence", "size"),
             lost_share=("lost", "mean"),
@@ -55,4 +57,4 @@ def nav_command(
     )
     formats = {"traversals": fmt_int, "lost %": fmt_pct, "median max offset m": fmt_2, "worst offset m": fmt_2}
     note = f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal."
-    print(render(Table("", shown, formats, note=note, n_text_columns=2), fmt, raw=table), end="" if fmt == "csv" else "\n")
+    print(render(Table("", shown, formats, note=note, n_text_columns=len(by)), fmt, raw=table), end="" if fmt == "csv" else "\n")

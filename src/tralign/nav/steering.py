@@ -93,17 +93,41 @@ def simulate(errors_px: np.ndarray, model: SteeringModel = SteeringModel(), y0: 
     return Trajectory(np.array(ys), np.array(phis), lost_at)
 
 
+def renditions(results):  # results: pandas.DataFrame -> Series
+    """Which rendition of the places each row is: ``clean`` for the real images, else the
+    synthetic condition and severity (``night(synthetic, s=0.6)``), as the robustness summary
+    reads them. One ``--condition`` run holds a clean and a synthetic pair of every place under
+    the same sequence: they are two traversals, not one of twice the places."""
+    import pandas as pd
+
+    from tralign.evaluation.robustness import CLEAN, cell_label, with_cells
+
+    if "condition" not in results.columns:
+        return pd.Series(CLEAN, index=results.index, dtype=object)
+    labelled = with_cells(results.assign(**{c: results.get(c, "") for c in ("pair_id", "tags")}))
+    return pd.Series(
+        [
+            CLEAN if name == CLEAN else cell_label(name, severity)
+            for name, severity in zip(labelled["cell_condition"], labelled["cell_severity"], strict=True)
+        ],
+        index=results.index,
+        dtype=object,
+    )
+
+
 def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: pandas.DataFrame -> DataFrame
-    """One simulated repeat per (dataset, method, sequence), places in ``position`` order.
+    """One simulated repeat per (dataset, method, rendition, sequence), places in ``position`` order.
 
     Returns a frame with the maximum lateral offset, whether and where the robot left its
-    corridor, and the number of steps, per traversal.
+    corridor, and the number of steps, per traversal (``condition``: :func:`renditions`).
     """
     import pandas as pd
 
     rows = []
     scored = results[(results["status"] != "error") & results["gt"].notna()]
-    for (dataset, method, sequence), frame in scored.groupby(["dataset", "method", "sequence"], sort=True):
+    scored = scored.assign(rendition=renditions(scored))
+    keys = ["dataset", "method", "rendition", "sequence"]
+    for (dataset, method, rendition, sequence), frame in scored.groupby(keys, sort=True):
         frame = frame.sort_values("position", kind="stable")
         errors = (frame["estimate"].astype(float) - frame["gt"].astype(float)).to_numpy()
         traj = simulate(errors, model)
@@ -111,6 +135,7 @@ def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: p
             {
                 "dataset": dataset,
                 "method": method,
+                "condition": rendition,
                 "sequence": sequence,
                 "steps": len(errors),
                 "max_offset_m": traj.max_abs_offset_m,
