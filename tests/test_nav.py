@@ -88,3 +88,14 @@ def test_a_synthetic_rendition_is_its_own_traversal(tmp_path):
     ]
     plain = _stored(tmp_path / "plain", rows[:3])
     assert "condition" not in json.loads(CliRunner().invoke(app, ["nav", str(plain), "-f", "json"]).output)[0]
+
+
+def test_a_run_without_ground_truth_is_a_clear_error(tmp_path):
+    # used to end in pandas' KeyError: 'dataset' (simulate_run returned a frame without columns)
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    run = _stored(tmp_path, [{"method": "m", "pair_id": f"p{i}", "position": i, "gt": None, "estimate": 3.0} for i in range(3)])
+    result = CliRunner().invoke(app, ["nav", str(run)])
+    assert result.exit_code != 0 and "no pair with ground truth" in str(result.exception)

@@ -26,11 +26,14 @@ def nav_command(
     See tralign.nav.steering for the model and its assumptions. Per method: traversals,
     share of them that left the corridor, and the median and worst lateral offset.
     """
+    from tralign.errors import DataError
     from tralign.evaluation.store import load_results
     from tralign.nav.steering import SteeringModel, simulate_run
 
     model = SteeringModel(step_m=step_m, width_px=width_px, hfov_deg=hfov_deg, depth_m=depth_m, gain=gain, corridor_m=corridor_m)
     per_traversal = simulate_run(load_results(run_dir), model)
+    if per_traversal.empty:  # the replayed errors are estimate - gt: a run without gt has none
+        raise DataError("no pair with ground truth: nav replays each estimate's error (estimate - gt)", path=run_dir)
     # a run with synthetic renditions gets a row per condition; a plain run keeps its columns
     by = ["dataset", "method", "condition"] if (per_traversal["condition"] != "clean").any() else ["dataset", "method"]
     table = (

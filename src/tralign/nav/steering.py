@@ -143,4 +143,5 @@ def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: p
                 "lost_at_position": None if traj.lost_at is None else frame["position"].iloc[traj.lost_at],
             }
         )
-    return pd.DataFrame(rows)
+    columns = ["dataset", "method", "condition", "sequence", "steps", "max_offset_m", "lost", "lost_at_position"]
+    return pd.DataFrame(rows, columns=columns)
