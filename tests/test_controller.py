@@ -77,6 +77,8 @@ def test_taught_profile_is_piecewise_constant() -> None:
         {"max_correction": -0.1},
         {"max_correction": float("inf")},
         {"pixel_turn_gain": float("nan")},
+        {"pixel_turn_gain": 1e308},  # finite: a 10 px shift sent angular = -inf
+        {"pixel_turn_gain": -2.0},
         {"min_confidence": float("nan")},
     ],
 )

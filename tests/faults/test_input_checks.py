@@ -253,6 +253,7 @@ def test_nav_zero_field_of_view_and_width_give_an_error_line(monkeypatch, capsys
         ["--places-per-run", "0"],
         ["--frame-step-m", "0"],
         ["--gain", "inf"],
+        ["--gain", "1e308"],  # finite, but omega overflowed to inf: ValueError from math.cos
         ["--odom-noise-m", "-1"],
         ["--place-spacing-m", "nan"],
     ],

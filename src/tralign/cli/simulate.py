@@ -36,7 +36,7 @@ def simulate_command(
     frame_step_m: float = typer.Option(0.5, help="Travel between camera frames (m)."),
     depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m), for the lateral-offset shift."),
     hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
-    gain: float = typer.Option(0.001, help="pixelTurnGain: rad/s of correction per px of shift."),
+    gain: float = typer.Option(0.001, help="pixelTurnGain: rad/s of correction per px of shift (at most 1)."),
     odom_scale_sigma: float = typer.Option(0.02, help="Std of the per-run odometry scale error (0.02 = 2 %)."),
     odom_noise_m: float = typer.Option(0.02, help="Odometry random walk, m per sqrt(m) travelled."),
     angular_noise: float = typer.Option(0.01, help="Std of the actuation noise on the angular velocity (rad/s)."),

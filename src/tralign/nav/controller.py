@@ -72,6 +72,10 @@ class Command(NamedTuple):
     estimate: Estimate
 
 
+#: rad/s per px: the largest pixel_turn_gain taken (one pixel of shift turns the robot 1 rad/s)
+MAX_PIXEL_TURN_GAIN = 1.0
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     pixel_turn_gain: float = 0.001  # rad/s per px of shift (BearNav's pixelTurnGain)
@@ -85,8 +89,13 @@ class ControllerConfig:
         def finite(value: Any) -> bool:
             return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
-        if not finite(self.pixel_turn_gain):
-            raise ConfigError(f"pixel_turn_gain must be a finite number (rad/s per px), not {self.pixel_turn_gain!r}")
+        # Bounded as well: a finite gain of 1e308 sent angular = -inf for a 10 px shift. At the
+        # bound one pixel turns the robot by 1 rad/s, a thousand times BearNav's gain.
+        if not finite(self.pixel_turn_gain) or abs(self.pixel_turn_gain) > MAX_PIXEL_TURN_GAIN:
+            raise ConfigError(
+                f"pixel_turn_gain must be a finite number of rad/s per px from -{MAX_PIXEL_TURN_GAIN:g} to "
+                f"{MAX_PIXEL_TURN_GAIN:g} (BearNav's is 0.001), not {self.pixel_turn_gain!r}"
+            )
         if self.max_correction is not None and not (finite(self.max_correction) and self.max_correction > 0):
             raise ConfigError(f"max_correction must be a finite number of rad/s > 0 (or none), not {self.max_correction!r}")
         if self.min_confidence is not None and not finite(self.min_confidence):

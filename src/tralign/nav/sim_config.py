@@ -56,7 +56,7 @@ _SIM_RANGES = (
     ("odom_scale_sigma", 0.0, False, None),
     ("odom_noise_m", 0.0, False, None),
     ("angular_noise", 0.0, False, None),
-    ("pixel_turn_gain", 0.0, False, None),
+    ("pixel_turn_gain", 0.0, False, 1.0),  # tralign.nav.controller.MAX_PIXEL_TURN_GAIN
     ("severity", 0.0, False, 1.0),
 )
 
