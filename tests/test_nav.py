@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
+from tralign.errors import ConfigError
 from tralign.nav.steering import SteeringModel, simulate, simulate_run
 
 
@@ -99,3 +101,10 @@ def test_a_run_without_ground_truth_is_a_clear_error(tmp_path):
     run = _stored(tmp_path, [{"method": "m", "pair_id": f"p{i}", "position": i, "gt": None, "estimate": 3.0} for i in range(3)])
     result = CliRunner().invoke(app, ["nav", str(run)])
     assert result.exit_code != 0 and "no pair with ground truth" in str(result.exception)
+
+
+def test_a_gain_of_two_or_less_brings_a_robot_back_and_above_it_even_right_estimates_diverge():
+    for gain in (0.5, 1.0, 1.9):
+        assert abs(simulate(np.zeros(400), SteeringModel(gain=gain), y0=0.5).lateral_m[-1]) < 1e-3
+    with pytest.raises(ConfigError, match="gain"):
+        SteeringModel(gain=2.5)

@@ -242,6 +242,13 @@ def test_a_hundred_thousand_threads_are_refused_not_a_hang(tmp_path):
     assert run.returncode == 2 and "threads" in run.stderr and "Traceback" not in run.stderr
 
 
+@pytest.mark.parametrize("gain", ["1e308", "2.5"])
+def test_nav_refuses_a_gain_above_two(monkeypatch, capsys, small_run, gain):
+    # 1e308 ended in a ValueError from math.sin; above 2 even right estimates diverge
+    code, _, err = tralign(monkeypatch, capsys, "nav", small_run, "--gain", gain)
+    assert code == 2 and "gain" in err and "<= 2" in err
+
+
 def test_nav_zero_field_of_view_and_width_give_an_error_line(monkeypatch, capsys, small_run):
     code, _, err = tralign(monkeypatch, capsys, "nav", small_run, "--hfov-deg", "0", "--width-px", "0")
     assert code == 2 and ("hfov_deg" in err or "width_px" in err)

@@ -17,7 +17,7 @@ def nav_command(
     hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
     width_px: int = typer.Option(1024, help="Image width (px)."),
     depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m)."),
-    gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step."),
+    gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step (0 to 2)."),
     corridor_m: float = typer.Option(1.0, help="Lateral offset at which the robot counts as lost (m)."),
     fmt: OutputFormat = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:

@@ -57,7 +57,10 @@ def check_steering_model(model: SteeringModel) -> None:
         ("width_px", model.width_px >= 1, ">= 1"),
         ("hfov_deg", 0 < model.hfov_deg <= 360, "> 0 and <= 360"),
         ("depth_m", model.depth_m > 0, "> 0"),
-        ("gain", model.gain >= 0, ">= 0"),
+        # a share of the measured error corrected per step: above 2 each correction overshoots by
+        # more than the error, so even right estimates diverge (a gain of 1e308 ended in a
+        # ValueError from math.sin of an infinite heading)
+        ("gain", 0 <= model.gain <= 2, ">= 0 and <= 2"),
         ("corridor_m", model.corridor_m > 0, "> 0"),
     )
     for name, in_range, wanted in checks:
