@@ -132,3 +132,18 @@ def test_with_the_taught_profile_replay_gives_the_repeat_commands(tmp_path: Path
     assert table["angular"].to_numpy() == pytest.approx(taught - 0.002 * table["shift_px"].astype(float).to_numpy())
     assert table["forward"].tolist() == [0.8 if d < 2.0 else 0.6 for d in table["distance_m"]]
     assert table["stamp_ns"].tolist() == [10 * SEC + k * SEC // 2 for k in range(8)]
+
+
+def test_a_one_frame_repeat_writes_strict_json(tmp_path: Path) -> None:
+    # one frame has no frame period: summary.json said "frame_period_ms": NaN, which is not JSON
+    teach = write_bag(tmp_path / "teach.bag", [0] * 4, ros1=True)
+    repeat = write_bag(tmp_path / "repeat.bag", [10], ros1=True)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["replay", str(teach), str(repeat), "--topic", "/cam", "-m", "star-brief", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+
+    def refuse(constant: str) -> None:
+        raise ValueError(constant)
+
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+    assert summary["repeat_frames"] == 1 and summary["frame_period_ms"] is None and summary["keeps_up"] is None

@@ -141,3 +141,21 @@ def test_cli_rejects_an_unknown_condition_before_running(tmp_path: Path) -> None
     result = CliRunner().invoke(app, ["simulate", str(sample_path()), "-c", "moonlight", "-o", str(tmp_path / "sim")])
     assert result.exit_code != 0 and "moonlight" in str(result.exception or result.output)
     assert not (tmp_path / "sim").exists()
+
+
+def test_a_method_that_never_answers_writes_strict_json(tmp_path: Path) -> None:
+    # its median error over no estimates is NaN: summary.json said "median_abs_error_px": NaN
+    import json
+
+    from tralign.cli.main import app
+
+    out = tmp_path / "sim"
+    args = ["simulate", str(sample_path()), "-m", "ncc:min_confidence=1", "-k", "1", "--places-per-run", "1", "-o", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+
+    def refuse(constant: str) -> None:
+        raise ValueError(constant)
+
+    row = json.loads((out / "summary.json").read_text(), parse_constant=refuse)["summary"][0]
+    assert row["no_estimate_share"] == 1.0 and row["median_abs_error_px"] is None

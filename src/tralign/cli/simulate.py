@@ -84,5 +84,5 @@ def simulate_command(
         "config": {k: v for k, v in asdict(base).items() if k not in ("condition", "min_confidence")},
     }
     summary = write_results(out, frame_rows, run_rows, meta)
-    print(json.dumps(summary["summary"], indent=2, default=str))
+    print(json.dumps(summary["summary"], indent=2, default=str, allow_nan=False))
     console.print(f"results in {out}", highlight=False)

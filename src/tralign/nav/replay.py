@@ -99,7 +99,9 @@ def replay(
         "frame_period_ms": period_ms,
         "keeps_up": bool(table["latency_ms"].quantile(0.95) < period_ms) if len(table) > 1 else None,
     }
-    return table, summary
+    from tralign.nav.simulate_results import plain_json
+
+    return table, plain_json(summary)
 
 
 def plot_shift(table: Any, path: Path, title: str = "") -> None:
@@ -128,7 +130,7 @@ def plot_shift(table: Any, path: Path, title: str = "") -> None:
 def write_replay(out: Path, table: Any, summary: dict[str, Any]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "replay.csv", index=False)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
     plot_shift(
         table, out / "shift.png", f"{summary['method']}: {Path(summary['repeat_bag']).name} vs {Path(summary['teach_bag']).name}"
     )

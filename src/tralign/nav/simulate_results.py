@@ -15,6 +15,18 @@ import numpy as np
 from tralign.nav.simulate import SimConfig, TaughtPath, turning_profile
 
 
+def plain_json(value: Any) -> Any:
+    """``value`` with every NaN or infinite float as None (nested dicts and lists too): JSON output
+    is strict, and json.dumps wrote a method that never answered as ``"median_abs_error_px": NaN``."""
+    if isinstance(value, dict):
+        return {k: plain_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain_json(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, str | bytes):
+        value = value.item()
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
 def summarize(run_rows: list[dict[str, Any]], frame_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per (dataset, method, condition, min_confidence): share of runs in the corridor, RMS lateral
     error over all frames, latency per frame."""
@@ -44,7 +56,7 @@ def summarize(run_rows: list[dict[str, Any]], frame_rows: list[dict[str, Any]]) 
                 "has_confidence": bool(f["confidence"].notna().any()),
             }
         )
-    return out
+    return plain_json(out)
 
 
 def write_results(
@@ -63,7 +75,7 @@ def write_results(
         frames.to_csv(out / "frames.csv", index=False)
     pd.DataFrame(run_rows).to_csv(out / "runs.csv", index=False)
     summary = {"meta": meta, "summary": summarize(run_rows, frame_rows)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    (out / "summary.json").write_text(json.dumps(plain_json(summary), indent=2, default=str, allow_nan=False))
     draw_figures(out, frames, meta)
     return summary
 
@@ -178,4 +190,13 @@ def simulate_section(run_dir: str | Path) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["draw_figures", "plot_lateral", "plot_trajectories", "simulate_section", "summarize", "summary_table", "write_results"]
+__all__ = [
+    "draw_figures",
+    "plain_json",
+    "plot_lateral",
+    "plot_trajectories",
+    "simulate_section",
+    "summarize",
+    "summary_table",
+    "write_results",
+]
