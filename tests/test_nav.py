@@ -108,3 +108,26 @@ def test_a_gain_of_two_or_less_brings_a_robot_back_and_above_it_even_right_estim
         assert abs(simulate(np.zeros(400), SteeringModel(gain=gain), y0=0.5).lateral_m[-1]) < 1e-3
     with pytest.raises(ConfigError, match="gain"):
         SteeringModel(gain=2.5)
+
+
+def test_steps_without_an_estimate_are_counted(tmp_path):
+    # "no estimate" keeps the heading: it was not counted anywhere in nav's output, so a method
+    # that stays on the path by rarely answering looked like one that answers right
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    estimates = [0.0, None, None, 0.0]
+    rows = [
+        {"method": "m", "pair_id": f"p{i}", "position": i, "estimate": e, "status": "ok" if e is not None else "no-estimate"}
+        for i, e in enumerate(estimates)
+    ]
+    run = _stored(tmp_path, rows)
+    from tralign.evaluation.store import load_results
+
+    assert simulate_run(load_results(run))["held_steps"].tolist() == [2]
+    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "-f", "json"]).output)
+    assert shown[0]["no_estimate_share"] == 0.5
+    assert "| no estimate % |" in CliRunner().invoke(app, ["nav", str(run), "-f", "markdown"]).output

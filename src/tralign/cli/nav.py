@@ -43,9 +43,14 @@ def nav_command(
             lost_share=("lost", "mean"),
             median_max_offset_m=("max_offset_m", "median"),
             worst_offset_m=("max_offset_m", "max"),
+            steps=("steps", "sum"),
+            held_steps=("held_steps", "sum"),
         )
         .reset_index()
     )
+    # "no estimate" keeps the heading: counted, so that a method that stays on the path by
+    # rarely answering is told from one that answers right
+    table["no_estimate_share"] = table.pop("held_steps") / table.pop("steps")
     from tralign.reporting.tables import FORMATS, Table, fmt_2, fmt_int, fmt_pct, render
 
     if fmt not in FORMATS:
@@ -56,8 +61,18 @@ def nav_command(
             "lost_share": "lost %",
             "median_max_offset_m": "median max offset m",
             "worst_offset_m": "worst offset m",
+            "no_estimate_share": "no estimate %",
         }
     )
-    formats = {"traversals": fmt_int, "lost %": fmt_pct, "median max offset m": fmt_2, "worst offset m": fmt_2}
-    note = f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal."
+    formats = {
+        "traversals": fmt_int,
+        "lost %": fmt_pct,
+        "median max offset m": fmt_2,
+        "worst offset m": fmt_2,
+        "no estimate %": fmt_pct,
+    }
+    note = (
+        f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal. "
+        "No estimate: share of the steps without one, where the robot kept its heading."
+    )
     print(render(Table("", shown, formats, note=note, n_text_columns=len(by)), fmt, raw=table), end="" if fmt == "csv" else "\n")

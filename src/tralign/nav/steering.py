@@ -122,7 +122,8 @@ def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: p
     """One simulated repeat per (dataset, method, rendition, sequence), places in ``position`` order.
 
     Returns a frame with the maximum lateral offset, whether and where the robot left its
-    corridor, and the number of steps, per traversal (``condition``: :func:`renditions`).
+    corridor, the number of steps and of those without an estimate (``held_steps``: the
+    heading was kept), per traversal (``condition``: :func:`renditions`).
     """
     import pandas as pd
 
@@ -141,10 +142,11 @@ def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: p
                 "condition": rendition,
                 "sequence": sequence,
                 "steps": len(errors),
+                "held_steps": int(np.isnan(errors).sum()),  # no estimate: the heading was kept
                 "max_offset_m": traj.max_abs_offset_m,
                 "lost": traj.lost_at is not None,
                 "lost_at_position": None if traj.lost_at is None else frame["position"].iloc[traj.lost_at],
             }
         )
-    columns = ["dataset", "method", "condition", "sequence", "steps", "max_offset_m", "lost", "lost_at_position"]
+    columns = ["dataset", "method", "condition", "sequence", "steps", "held_steps", "max_offset_m", "lost", "lost_at_position"]
     return pd.DataFrame(rows, columns=columns)
