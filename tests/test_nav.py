@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
+from tralign.errors import ConfigError
 from tralign.nav.steering import SteeringModel, simulate, simulate_run
 
 
@@ -48,3 +50,84 @@ def test_simulate_run_groups_traversals():
     )
     out = simulate_run(frame, SteeringModel(corridor_m=0.05)).set_index("sequence")
     assert not out.loc["a", "lost"] and out.loc["b", "lost"] and out.loc["a", "steps"] == 3
+
+
+def _stored(tmp_path, rows):
+    from test_stats import results_frame
+    from tralign.evaluation.store import RunStore
+
+    run = tmp_path / "run"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    return run
+
+
+def test_a_synthetic_rendition_is_its_own_traversal(tmp_path):
+    # `evaluate --condition clean --condition night` stores a clean and a night pair of every
+    # place under one sequence: they used to be replayed as one traversal visiting each place
+    # twice, alternating the two renditions (6 steps here instead of 3 and 3).
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    clean = [{"pair_id": f"p{i}", "position": i, "condition": "season_01", "estimate": 0.0} for i in range(3)]
+    night = [
+        {"pair_id": f"p{i}@night", "position": i, "condition": "night(synthetic)", "tags": "synthetic", "estimate": 400.0}
+        for i in range(3)
+    ]
+    rows = [{"method": "m", "sequence": "season_01", "gt": 0.0, **r} for r in clean + night]
+    run = _stored(tmp_path, rows)
+    from tralign.evaluation.store import load_results
+
+    out = simulate_run(load_results(run), SteeringModel(corridor_m=0.05)).set_index("condition")
+    assert list(out["steps"]) == [3, 3]
+    assert not out.loc["clean", "lost"] and out.loc["night(synthetic, s=0.6)", "lost"]
+    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "--corridor-m", "0.05", "-f", "json"]).output)
+    assert [(r["condition"], r["traversals"], r["lost_share"]) for r in shown] == [
+        ("clean", 1, 0.0),
+        ("night(synthetic, s=0.6)", 1, 1.0),
+    ]
+    plain = _stored(tmp_path / "plain", rows[:3])
+    assert "condition" not in json.loads(CliRunner().invoke(app, ["nav", str(plain), "-f", "json"]).output)[0]
+
+
+def test_a_run_without_ground_truth_is_a_clear_error(tmp_path):
+    # used to end in pandas' KeyError: 'dataset' (simulate_run returned a frame without columns)
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    run = _stored(tmp_path, [{"method": "m", "pair_id": f"p{i}", "position": i, "gt": None, "estimate": 3.0} for i in range(3)])
+    result = CliRunner().invoke(app, ["nav", str(run)])
+    assert result.exit_code != 0 and "no pair with ground truth" in str(result.exception)
+
+
+def test_a_gain_of_two_or_less_brings_a_robot_back_and_above_it_even_right_estimates_diverge():
+    for gain in (0.5, 1.0, 1.9):
+        assert abs(simulate(np.zeros(400), SteeringModel(gain=gain), y0=0.5).lateral_m[-1]) < 1e-3
+    with pytest.raises(ConfigError, match="gain"):
+        SteeringModel(gain=2.5)
+
+
+def test_steps_without_an_estimate_are_counted(tmp_path):
+    # "no estimate" keeps the heading: it was not counted anywhere in nav's output, so a method
+    # that stays on the path by rarely answering looked like one that answers right
+    import json
+
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    estimates = [0.0, None, None, 0.0]
+    rows = [
+        {"method": "m", "pair_id": f"p{i}", "position": i, "estimate": e, "status": "ok" if e is not None else "no-estimate"}
+        for i, e in enumerate(estimates)
+    ]
+    run = _stored(tmp_path, rows)
+    from tralign.evaluation.store import load_results
+
+    assert simulate_run(load_results(run))["held_steps"].tolist() == [2]
+    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "-f", "json"]).output)
+    assert shown[0]["no_estimate_share"] == 0.5
+    assert "| no estimate % |" in CliRunner().invoke(app, ["nav", str(run), "-f", "markdown"]).output

@@ -17,7 +17,7 @@ def nav_command(
     hfov_deg: float = typer.Option(70.0, help="Camera horizontal field of view (deg)."),
     width_px: int = typer.Option(1024, help="Image width (px)."),
     depth_m: float = typer.Option(10.0, help="Typical distance of the scenery (m)."),
-    gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step."),
+    gain: float = typer.Option(0.5, help="Share of the measured heading error corrected per step (0 to 2)."),
     corridor_m: float = typer.Option(1.0, help="Lateral offset at which the robot counts as lost (m)."),
     fmt: OutputFormat = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:
@@ -26,21 +26,31 @@ def nav_command(
     See tralign.nav.steering for the model and its assumptions. Per method: traversals,
     share of them that left the corridor, and the median and worst lateral offset.
     """
+    from tralign.errors import DataError
     from tralign.evaluation.store import load_results
     from tralign.nav.steering import SteeringModel, simulate_run
 
     model = SteeringModel(step_m=step_m, width_px=width_px, hfov_deg=hfov_deg, depth_m=depth_m, gain=gain, corridor_m=corridor_m)
     per_traversal = simulate_run(load_results(run_dir), model)
+    if per_traversal.empty:  # the replayed errors are estimate - gt: a run without gt has none
+        raise DataError("no pair with ground truth: nav replays each estimate's error (estimate - gt)", path=run_dir)
+    # a run with synthetic renditions gets a row per condition; a plain run keeps its columns
+    by = ["dataset", "method", "condition"] if (per_traversal["condition"] != "clean").any() else ["dataset", "method"]
     table = (
-        per_traversal.groupby(["dataset", "method"], sort=False)
+        per_traversal.groupby(by, sort=False)
         .agg(
             traversals=("sequence", "size"),
             lost_share=("lost", "mean"),
             median_max_offset_m=("max_offset_m", "median"),
             worst_offset_m=("max_offset_m", "max"),
+            steps=("steps", "sum"),
+            held_steps=("held_steps", "sum"),
         )
         .reset_index()
     )
+    # "no estimate" keeps the heading: counted, so that a method that stays on the path by
+    # rarely answering is told from one that answers right
+    table["no_estimate_share"] = table.pop("held_steps") / table.pop("steps")
     from tralign.reporting.tables import FORMATS, Table, fmt_2, fmt_int, fmt_pct, render
 
     if fmt not in FORMATS:
@@ -51,8 +61,18 @@ def nav_command(
             "lost_share": "lost %",
             "median_max_offset_m": "median max offset m",
             "worst_offset_m": "worst offset m",
+            "no_estimate_share": "no estimate %",
         }
     )
-    formats = {"traversals": fmt_int, "lost %": fmt_pct, "median max offset m": fmt_2, "worst offset m": fmt_2}
-    note = f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal."
-    print(render(Table("", shown, formats, note=note, n_text_columns=2), fmt, raw=table), end="" if fmt == "csv" else "\n")
+    formats = {
+        "traversals": fmt_int,
+        "lost %": fmt_pct,
+        "median max offset m": fmt_2,
+        "worst offset m": fmt_2,
+        "no estimate %": fmt_pct,
+    }
+    note = (
+        f"Lost: the lateral offset left the ±{corridor_m:g} m corridor at some step of the traversal. "
+        "No estimate: share of the steps without one, where the robot kept its heading."
+    )
+    print(render(Table("", shown, formats, note=note, n_text_columns=len(by)), fmt, raw=table), end="" if fmt == "csv" else "\n")

@@ -57,7 +57,10 @@ def check_steering_model(model: SteeringModel) -> None:
         ("width_px", model.width_px >= 1, ">= 1"),
         ("hfov_deg", 0 < model.hfov_deg <= 360, "> 0 and <= 360"),
         ("depth_m", model.depth_m > 0, "> 0"),
-        ("gain", model.gain >= 0, ">= 0"),
+        # a share of the measured error corrected per step: above 2 each correction overshoots by
+        # more than the error, so even right estimates diverge (a gain of 1e308 ended in a
+        # ValueError from math.sin of an infinite heading)
+        ("gain", 0 <= model.gain <= 2, ">= 0 and <= 2"),
         ("corridor_m", model.corridor_m > 0, "> 0"),
     )
     for name, in_range, wanted in checks:
@@ -93,17 +96,42 @@ def simulate(errors_px: np.ndarray, model: SteeringModel = SteeringModel(), y0: 
     return Trajectory(np.array(ys), np.array(phis), lost_at)
 
 
+def renditions(results):  # results: pandas.DataFrame -> Series
+    """Which rendition of the places each row is: ``clean`` for the real images, else the
+    synthetic condition and severity (``night(synthetic, s=0.6)``), as the robustness summary
+    reads them. One ``--condition`` run holds a clean and a synthetic pair of every place under
+    the same sequence: they are two traversals, not one of twice the places."""
+    import pandas as pd
+
+    from tralign.evaluation.robustness import CLEAN, cell_label, with_cells
+
+    if "condition" not in results.columns:
+        return pd.Series(CLEAN, index=results.index, dtype=object)
+    labelled = with_cells(results.assign(**{c: results.get(c, "") for c in ("pair_id", "tags")}))
+    return pd.Series(
+        [
+            CLEAN if name == CLEAN else cell_label(name, severity)
+            for name, severity in zip(labelled["cell_condition"], labelled["cell_severity"], strict=True)
+        ],
+        index=results.index,
+        dtype=object,
+    )
+
+
 def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: pandas.DataFrame -> DataFrame
-    """One simulated repeat per (dataset, method, sequence), places in ``position`` order.
+    """One simulated repeat per (dataset, method, rendition, sequence), places in ``position`` order.
 
     Returns a frame with the maximum lateral offset, whether and where the robot left its
-    corridor, and the number of steps, per traversal.
+    corridor, the number of steps and of those without an estimate (``held_steps``: the
+    heading was kept), per traversal (``condition``: :func:`renditions`).
     """
     import pandas as pd
 
     rows = []
     scored = results[(results["status"] != "error") & results["gt"].notna()]
-    for (dataset, method, sequence), frame in scored.groupby(["dataset", "method", "sequence"], sort=True):
+    scored = scored.assign(rendition=renditions(scored))
+    keys = ["dataset", "method", "rendition", "sequence"]
+    for (dataset, method, rendition, sequence), frame in scored.groupby(keys, sort=True):
         frame = frame.sort_values("position", kind="stable")
         errors = (frame["estimate"].astype(float) - frame["gt"].astype(float)).to_numpy()
         traj = simulate(errors, model)
@@ -111,11 +139,14 @@ def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: p
             {
                 "dataset": dataset,
                 "method": method,
+                "condition": rendition,
                 "sequence": sequence,
                 "steps": len(errors),
+                "held_steps": int(np.isnan(errors).sum()),  # no estimate: the heading was kept
                 "max_offset_m": traj.max_abs_offset_m,
                 "lost": traj.lost_at is not None,
                 "lost_at_position": None if traj.lost_at is None else frame["position"].iloc[traj.lost_at],
             }
         )
-    return pd.DataFrame(rows)
+    columns = ["dataset", "method", "condition", "sequence", "steps", "held_steps", "max_offset_m", "lost", "lost_at_position"]
+    return pd.DataFrame(rows, columns=columns)
