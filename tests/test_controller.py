@@ -104,3 +104,17 @@ def test_multi_with_min_confidence_still_aligns_with_the_neighbours(texture: np.
     assert len(wrapped.prepared_place(1).prepared.views) == 3
     a, b = plain.step(live, 1.0).estimate, wrapped.step(live, 1.0).estimate
     assert b.found and (b.shift, b.confidence) == (a.shift, a.confidence)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_taught_profile_refuses_non_finite_rows(tmp_path, bad: float) -> None:
+    # a BearNav Path profile with .Nan/.Inf (or an array with a NaN) was accepted and the
+    # controller then sent forward=nan or angular=inf to the robot at that distance
+    with pytest.raises(DataError, match=r"row 2 .* not finite"):
+        TaughtProfile(np.array([[0.0, 0.3, 0.0], [1.0, bad, 0.1]]))
+    with pytest.raises(DataError, match="row 1"):
+        TaughtProfile.constant(bad)
+    yaml = tmp_path / "teach.yaml"
+    yaml.write_text("%YAML:1.0\nPath: [ 0., 0.3, 0., 0., 1.0, 0.3, .Nan, 0. ]\n")
+    with pytest.raises(DataError, match=r"teach\.yaml.*row 2"):
+        TaughtProfile.from_bearnav(yaml)

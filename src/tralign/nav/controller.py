@@ -43,10 +43,20 @@ class TaughtProfile:
     (``<prefix>.yaml``'s ``Path`` node, whose 4th column, the flipper, is ignored here).
     """
 
-    def __init__(self, rows: np.ndarray):
+    def __init__(self, rows: np.ndarray, path: str | Path | None = None):
         rows = np.asarray(rows, dtype=float)
         if rows.ndim != 2 or rows.shape[1] < 3 or len(rows) == 0:
-            raise DataError(f"a taught profile needs rows of (distance, forward, angular), not shape {rows.shape}")
+            raise DataError(f"a taught profile needs rows of (distance, forward, angular), not shape {rows.shape}", path=path)
+        # A NaN or inf here would go out as the robot's command (forward NaN m/s) at every
+        # distance its row covers; a NaN distance would sort anywhere and pick the wrong row.
+        bad = np.flatnonzero(~np.isfinite(rows[:, :3]).all(axis=1))
+        if bad.size:
+            row = rows[bad[0], :3]
+            raise DataError(
+                f"taught profile row {bad[0] + 1} (distance, forward, angular) = {tuple(float(v) for v in row)} "
+                f"is not finite ({bad.size} such row(s)): a robot would be sent it",
+                path=path,
+            )
         order = np.argsort(rows[:, 0], kind="stable")
         self.rows = rows[order, :3]
         self._distances = list(self.rows[:, 0])
@@ -59,7 +69,7 @@ class TaughtProfile:
     def from_bearnav(cls, path: str | Path) -> TaughtProfile:
         from tralign.datasets.bearnav import read_path_profile
 
-        return cls(read_path_profile(path))
+        return cls(read_path_profile(path), path=path)
 
     def at(self, distance: float) -> tuple[float, float]:
         i = max(0, bisect.bisect_right(self._distances, distance) - 1)
