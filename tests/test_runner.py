@@ -256,3 +256,18 @@ def test_the_commit_is_dirty_only_when_tracked_files_changed(tmp_path):
     assert git_commit(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
     assert git_commit(tmp_path) == clean + "-dirty"
+
+
+def test_one_data_set_or_one_spec_is_taken_as_one_and_other_arguments_are_refused(tmp_path):
+    # evaluate(ds, ...) failed with "'Pair' object has no attribute 'duplicate_ids'" (a Dataset
+    # iterates its pairs) and evaluate([ds], "ncc", ...) with "unknown method 'n'"
+    from tralign.errors import ConfigError
+
+    ds = open_dataset(sample_path())
+    report = evaluate(ds, "ncc", tmp_path / "one")
+    assert report.attempted == len(ds) and set(load_results(tmp_path / "one")["method"]) == {"ncc"}
+    with pytest.raises(ConfigError, match="method specs as strings"):
+        evaluate([ds], [make_method("ncc")], tmp_path / "bad")
+    with pytest.raises(ConfigError, match="takes data sets"):
+        evaluate([sample_path()], ["ncc"], tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()

@@ -57,9 +57,24 @@ class _Terminated(KeyboardInterrupt):
     """SIGTERM turned into an interrupt so the same flush-and-stop path runs."""
 
 
+def _as_lists(datasets: Dataset | Iterable[Dataset], methods: str | Iterable[str]) -> tuple[list[Dataset], list[str]]:
+    """The data sets and method specs as lists; one Dataset or one spec string is taken as
+    one. Otherwise a Dataset is iterated as its pairs (an AttributeError on ``Pair``) and a
+    string as its characters (``unknown method 's'``): neither said what was wrong."""
+    listed = [datasets] if isinstance(datasets, Dataset) else list(datasets)
+    for ds in listed:
+        if not isinstance(ds, Dataset):
+            raise ConfigError(f"evaluate takes data sets (tralign.datasets.open_dataset(path)), not {type(ds).__name__}")
+    specs = [methods] if isinstance(methods, str) else list(methods)
+    for spec in specs:
+        if not isinstance(spec, str):
+            raise ConfigError(f"evaluate takes method specs as strings (e.g. 'star-brief'), not {spec!r}")
+    return listed, specs
+
+
 def evaluate(
-    datasets: Iterable[Dataset],
-    methods: Iterable[str],
+    datasets: Dataset | Iterable[Dataset],
+    methods: str | Iterable[str],
     out: str | Path,
     options: ExecutionOptions | None = None,
     *,
@@ -73,6 +88,9 @@ def evaluate(
 ) -> RunReport:
     """Run every method on every pair of every data set, storing results under ``out``.
 
+    ``datasets``: data sets from :func:`tralign.datasets.open_dataset` (or one); ``methods``:
+    method specs (or one, ``"star-brief"``).
+
     How (workers, threads, caches, ...) is ``options``, with any of its fields also given as
     a keyword (``evaluate(ds, ["sift"], out, jobs=2)``); the results do not depend on it.
     ``progress(done, total, what)`` is called after each pair, ``on_start(total)`` once the
@@ -84,11 +102,11 @@ def evaluate(
     image's content, a pair's ground truth), the run is refused naming what changed, unless
     ``rerun_changed``: then those pairs are computed again (:mod:`tralign.evaluation.inputs`).
     """
+    datasets, methods = _as_lists(datasets, methods)
     options = (options or ExecutionOptions()).with_settings(**settings)
     out = check_run_folder(out)
     check_parallelism(options.jobs, options.threads)
     _check_cache_folder(options.cache_dir)
-    datasets = list(datasets)
     check_unique_ids(datasets)
     set_up_evaluation_process(options.threads)  # the serial run prepares images in this process
     aligners = {spec: (built or {}).get(spec) or make_method(spec) for spec in methods}
