@@ -150,3 +150,20 @@ def test_map_from_bearnav_folder(tmp_path: Path, texture: np.ndarray) -> None:
         fs.release()
     m = Map.from_folder(tmp_path)
     assert [p.distance for p in m.places] == [0.0, 1.5] and m.at(1.0).load().shape == (48, 64)
+
+
+def test_map_options_a_layout_does_not_use_are_refused(tmp_path: Path, texture: np.ndarray) -> None:
+    # a season folder given itself is read as images named by metres: spacing_m=0.5 was ignored and
+    # image 000000010 put at 10 m (5 m through its parent); traversal= was ignored too
+    with pytest.raises(ConfigError, match="spacing_m applies to a GRIEF season folder"):
+        Map.from_folder(sample_path() / "season_00", spacing_m=0.5)
+    for d in ("0.0", "2.5"):
+        cv2.imwrite(str(tmp_path / f"{d}.png"), texture[:64, :64])
+    with pytest.raises(ConfigError, match="traversal='winter' does not apply"):
+        Map.from_folder(tmp_path, traversal="winter")
+    assert [p.distance for p in Map.from_folder(tmp_path).places] == [0.0, 2.5]
+    assert Map.from_folder(sample_path(), spacing_m=0.5).at(12).path.name == "000000020.jpg"
+    # from_images: spacing 0 put every place at 0 m (at() always gave the first one)
+    for bad in (0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="spacing_m must be"):
+            Map.from_images([texture[:64, :64]] * 2, spacing_m=bad)

@@ -226,6 +226,11 @@ def check_distances(places: list[Place]) -> None:
             raise DataError(f"map place distance {place.distance!r} is not a finite number of metres", path=place.path)
 
 
+def check_spacing(spacing_m: Any) -> None:
+    if isinstance(spacing_m, bool) or not isinstance(spacing_m, numbers.Real) or not math.isfinite(spacing_m) or spacing_m <= 0:
+        raise ConfigError(f"spacing_m must be a finite number of metres > 0, not {spacing_m!r}")
+
+
 class Map:
     """Map places ordered by distance; :meth:`at` picks the nearest one (as BearNav's map
     preprocessor does).
@@ -321,15 +326,22 @@ class Map:
 
     @classmethod
     def from_images(cls, images: list[np.ndarray], spacing_m: float = 1.0) -> Map:
+        """Image ``k`` at ``k * spacing_m`` metres."""
+        check_spacing(spacing_m)  # 0 put every place at 0 m (at() always gave the first), < 0 reversed them
         return cls([Place(k * spacing_m, image=img) for k, img in enumerate(images)])
 
     @classmethod
-    def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float = 1.0) -> Map:
+    def from_folder(cls, folder: str | Path, traversal: str | None = None, spacing_m: float | None = None) -> Map:
         """The map in ``folder`` (layouts: see the class docstring), with the experiences of its
-        traversal that ``folder/experiences/`` holds (:mod:`tralign.datasets.experiences`), if any."""
+        traversal that ``folder/experiences/`` holds (:mod:`tralign.datasets.experiences`), if any.
+
+        ``spacing_m`` (default 1 m) is for a GRIEF season folder only, and ``traversal`` for the
+        layouts that hold several: given for a folder whose images carry their own distances,
+        either is a :class:`ConfigError` (it used to be ignored, e.g. a ``season_00`` folder given
+        itself with ``spacing_m=0.5`` put image 10 at 10 m)."""
         folder = Path(folder)
-        if not isinstance(spacing_m, numbers.Real) or not math.isfinite(spacing_m) or spacing_m <= 0:
-            raise ConfigError(f"spacing_m must be a finite number of metres > 0, not {spacing_m!r}")
+        if spacing_m is not None:
+            check_spacing(spacing_m)
         if not folder.is_dir():
             raise DataError("map folder not found", path=folder)
         map_ = cls._read_folder(folder, traversal, spacing_m)
@@ -340,20 +352,29 @@ class Map:
         return map_
 
     @classmethod
-    def _read_folder(cls, folder: Path, traversal: str | None, spacing_m: float) -> Map:
-        if (folder / "consolidated.csv").is_file():
-            return cls._from_consolidated(folder, traversal)
+    def _read_folder(cls, folder: Path, traversal: str | None, spacing_m: float | None) -> Map:
+        seasons = sorted(p for p in folder.iterdir() if p.is_dir() and re.fullmatch(r"season_\d+", p.name))
         from tralign.datasets import bearnav
 
+        if spacing_m is not None and (not seasons or (folder / "consolidated.csv").is_file() or bearnav.detect(folder)):
+            raise ConfigError(
+                f"spacing_m applies to a GRIEF season folder (season_00/000000000.jpg ...) only; the images of {folder} "
+                "carry their own distances (for a season folder itself, give the folder that holds it)"
+            )
+        if (folder / "consolidated.csv").is_file():
+            return cls._from_consolidated(folder, traversal)
         if bearnav.detect(folder):
             return cls._from_bearnav(folder, traversal)
-        seasons = sorted(p for p in folder.iterdir() if p.is_dir() and re.fullmatch(r"season_\d+", p.name))
         if seasons:
             season = traversal or seasons[0].name
-            map_ = cls._numbered(folder / season, spacing_m, index_names=True)
+            map_ = cls._numbered(folder / season, 1.0 if spacing_m is None else spacing_m, index_names=True)
             map_.traversal = season
             return map_
-        return cls._numbered(folder, spacing_m, index_names=False)
+        if traversal:
+            raise ConfigError(
+                f"{folder} holds one traversal (images named by their distance): traversal={traversal!r} does not apply"
+            )
+        return cls._numbered(folder, 1.0, index_names=False)
 
     @classmethod
     def _from_consolidated(cls, folder: Path, traversal: str | None) -> Map:
