@@ -180,3 +180,16 @@ def test_an_experience_place_must_be_an_index_or_a_place(tmp_path: Path, texture
     map_.add_experience(np.int64(1), img, 1.0, "x")
     map_.add_experience(map_.at(2.2), img, 1.0, "x")
     assert [len(p.experiences) for p in map_.places] == [0, 1, 1]
+
+
+def test_an_experience_keeps_the_frame_as_it_was_added(tmp_path: Path, texture: np.ndarray) -> None:
+    # the image was kept by reference: a camera loop writing its next frame into the same buffer
+    # before save_experiences() saved that frame (here: all zeros) under the first frame's offset
+    map_ = Map.from_folder(_season_map(tmp_path, texture))
+    _, frame = shifted_pair(-31, base=texture)
+    added = frame.copy()
+    map_.add_experience(1, frame, -30.6, "winter")
+    frame[:] = 0
+    map_.save_experiences()
+    (exp,) = Map.from_folder(tmp_path / "map").places[1].experiences
+    assert np.array_equal(exp.load(), added)

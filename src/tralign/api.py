@@ -312,7 +312,10 @@ class Map:
             index = int(place)
         else:  # int(12.3) would put it at place 12 silently: a distance is not an index
             raise DataError(f"place must be a place index (int) or a Place, not {place!r}: use map.at(distance) for a distance")
-        return add(self, index, check_image(image, f"experience {label}"), offset, label, confidence, method)
+        # a copy: a camera loop that reuses its frame buffer would otherwise change the experience
+        # (and save a later frame under this offset); ExperienceRecorder copies for the same reason
+        image = np.array(check_image(image, f"experience {label}"), copy=True)
+        return add(self, index, image, offset, label, confidence, method)
 
     def save_experiences(self, folder: str | Path | None = None) -> Path:
         """Write the experiences to ``folder`` (default: the folder the map was read from);
