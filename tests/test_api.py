@@ -167,3 +167,23 @@ def test_map_options_a_layout_does_not_use_are_refused(tmp_path: Path, texture: 
     for bad in (0, -1.0, float("nan"), True):
         with pytest.raises(ConfigError, match="spacing_m must be"):
             Map.from_images([texture[:64, :64]] * 2, spacing_m=bad)
+
+
+def test_reprs_of_the_public_objects_are_short_and_say_what_they_hold(texture: np.ndarray) -> None:
+    # print(est) was 13,000 characters for star-brief (every match index, inlier flag and vote
+    # offset), print(dataset) listed every pair (30 MB at 100,000 pairs), a PreparedMap all its
+    # features, and a Map was "<tralign.api.Map object at 0x...>"
+    from tralign.datasets import open_dataset
+
+    map_img, live = shifted_pair(40, base=texture)
+    for spec in ("star-brief", "ncc"):
+        est = tralign.align(map_img, live, method=spec)
+        text = repr(est)
+        assert len(text) < 600 and text.startswith(f"Estimate(shift={est.shift!r}, confidence={est.confidence!r}")
+        assert str(est) == text and "<array (" in text
+    assert len(est.curve[0]) > 100  # the fields still hold the full arrays
+    ds = open_dataset(sample_path())
+    assert repr(ds).startswith("Dataset(name='stromovka', loader='grief-seasons', pairs=10,") and len(repr(ds)) < 400
+    a = tralign.load_method("star-brief")
+    assert repr(a.prepare_map(map_img)) == "PreparedMap(shape=(384, 1024), method='star-brief')"
+    assert repr(Map.from_images([map_img, map_img], spacing_m=0.5)) == "<tralign.Map 2 places at 0..0.5 m, 0 experiences>"

@@ -90,7 +90,7 @@ class PreparedMap:
     an aligner of that spec; ``""``: not checked)."""
 
     shape: tuple[int, int]  # (height, width)
-    prepared: Any
+    prepared: Any = field(repr=False)  # features or an embedding: thousands of numbers in a repr
     method: str = ""
 
 
@@ -259,6 +259,15 @@ class Map:
 
     def __len__(self) -> int:
         return len(self.places)
+
+    def __repr__(self) -> str:
+        where = "" if self.folder is None else f" from {str(self.folder)!r}"
+        traversal = f" traversal {self.traversal!r}" if self.traversal else ""
+        n_exp = sum(len(p.experiences) for p in self.places)
+        return (
+            f"<tralign.Map {len(self.places)} places at {self._distances[0]:g}..{self._distances[-1]:g} m{traversal}"
+            f"{where}, {n_exp} experiences>"
+        )
 
     @property
     def length_m(self) -> float:

@@ -99,6 +99,16 @@ class Estimate:
     def found(self) -> bool:
         return self.shift is not None
 
+    def __repr__(self) -> str:
+        # The generated repr printed every array (a star-brief estimate: 13,000 characters of match
+        # indices, inlier flags and vote offsets; ncc's curve as many): print(est) buried the shift.
+        # Arrays show as their shape here; the fields themselves hold the full values.
+        fields = [f"shift={self.shift!r}", f"confidence={self.confidence!r}", f"score={self.score!r}"]
+        fields += [f"n_matches={self.n_matches}", f"n_inliers={self.n_inliers}", f"reason={self.reason!r}"]
+        fields.append("info={" + ", ".join(f"{k!r}: {_short(v)}" for k, v in self.info.items()) + "}")
+        fields += [f"histogram={_short(self.histogram)}", f"curve={_short(self.curve)}"]
+        return f"Estimate({', '.join(fields)})"
+
     @classmethod
     def none(cls, reason: str, **kwargs: Any) -> Estimate:
         return cls(shift=None, reason=reason, **kwargs)
@@ -121,3 +131,13 @@ class Estimate:
     def evidence_confidence(self) -> float | None:
         """The confidence a fusion weighs the evidence by (an :meth:`evidence_only` estimate keeps its own)."""
         return self.confidence if self.found else self.info.get("evidence_confidence")
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """``value`` for a repr: an array as its shape and type, anything else cut at ``limit`` characters."""
+    if hasattr(value, "shape") and hasattr(value, "dtype"):
+        return f"<array {tuple(value.shape)} {value.dtype}>"
+    if isinstance(value, tuple) and any(hasattr(v, "shape") for v in value):
+        return "(" + ", ".join(_short(v, limit) for v in value) + ")"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -46,6 +46,15 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.pairs)
 
+    def __repr__(self) -> str:
+        # The generated repr listed every pair: 30 MB for 100,000 pairs, a notebook's output flooded
+        # (a generated data set made every pair to print it). The pairs are in ``pairs``.
+        track = "" if self.track is None else f", track={self.track!r}"
+        return (
+            f"Dataset(name={self.name!r}, loader={self.loader!r}, pairs={len(self.pairs)}, root={str(self.root)!r}, "
+            f"options={self.options!r}, problems={len(self.problems)}, color={self.color}{track})"
+        )
+
     def duplicate_ids(self) -> list[str]:
         """Pair ids used more than once (results are stored by id, so they would overwrite)."""
         return sorted(i for i, n in Counter(p.id for p in self.pairs).items() if n > 1)
