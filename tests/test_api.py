@@ -150,3 +150,40 @@ def test_map_from_bearnav_folder(tmp_path: Path, texture: np.ndarray) -> None:
         fs.release()
     m = Map.from_folder(tmp_path)
     assert [p.distance for p in m.places] == [0.0, 1.5] and m.at(1.0).load().shape == (48, 64)
+
+
+def test_map_options_a_layout_does_not_use_are_refused(tmp_path: Path, texture: np.ndarray) -> None:
+    # a season folder given itself is read as images named by metres: spacing_m=0.5 was ignored and
+    # image 000000010 put at 10 m (5 m through its parent); traversal= was ignored too
+    with pytest.raises(ConfigError, match="spacing_m applies to a GRIEF season folder"):
+        Map.from_folder(sample_path() / "season_00", spacing_m=0.5)
+    for d in ("0.0", "2.5"):
+        cv2.imwrite(str(tmp_path / f"{d}.png"), texture[:64, :64])
+    with pytest.raises(ConfigError, match="traversal='winter' does not apply"):
+        Map.from_folder(tmp_path, traversal="winter")
+    assert [p.distance for p in Map.from_folder(tmp_path).places] == [0.0, 2.5]
+    assert Map.from_folder(sample_path(), spacing_m=0.5).at(12).path.name == "000000020.jpg"
+    # from_images: spacing 0 put every place at 0 m (at() always gave the first one)
+    for bad in (0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="spacing_m must be"):
+            Map.from_images([texture[:64, :64]] * 2, spacing_m=bad)
+
+
+def test_reprs_of_the_public_objects_are_short_and_say_what_they_hold(texture: np.ndarray) -> None:
+    # print(est) was 13,000 characters for star-brief (every match index, inlier flag and vote
+    # offset), print(dataset) listed every pair (30 MB at 100,000 pairs), a PreparedMap all its
+    # features, and a Map was "<tralign.api.Map object at 0x...>"
+    from tralign.datasets import open_dataset
+
+    map_img, live = shifted_pair(40, base=texture)
+    for spec in ("star-brief", "ncc"):
+        est = tralign.align(map_img, live, method=spec)
+        text = repr(est)
+        assert len(text) < 600 and text.startswith(f"Estimate(shift={est.shift!r}, confidence={est.confidence!r}")
+        assert str(est) == text and "<array (" in text
+    assert len(est.curve[0]) > 100  # the fields still hold the full arrays
+    ds = open_dataset(sample_path())
+    assert repr(ds).startswith("Dataset(name='stromovka', loader='grief-seasons', pairs=10,") and len(repr(ds)) < 400
+    a = tralign.load_method("star-brief")
+    assert repr(a.prepare_map(map_img)) == "PreparedMap(shape=(384, 1024), method='star-brief')"
+    assert repr(Map.from_images([map_img, map_img], spacing_m=0.5)) == "<tralign.Map 2 places at 0..0.5 m, 0 experiences>"
