@@ -36,7 +36,7 @@ PARAMETERS = [
     Param("method", "grief-star-brief", "method spec (`tralign list`)", "repeat"),
     Param("profile", "", "taught profile (BearNav `Path` YAML); default the map's `profiles/<traversal>.yaml`", "repeat"),
     Param("forward", 0.3, "m/s when the map has no profile (taught angular 0)", "repeat"),
-    Param("pixel_turn_gain", 0.001, "rad/s per px of shift (BearNav's pixelTurnGain)", "repeat"),
+    Param("pixel_turn_gain", 0.001, "rad/s per px of shift (BearNav's pixelTurnGain; from -1 to 1)", "repeat"),
     Param("max_correction", 0.0, "rad/s clamp of the correction (0: none)", "repeat"),
     Param("min_confidence", 0.0, "estimates below it steer like no estimate (0: off)", "repeat"),
     Param("autostart", True, "start repeating at once (else wait for `~/start`)", "repeat"),
