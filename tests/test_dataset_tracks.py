@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from conftest import textured_image
 from test_tracks import write_places, write_sequence
 from tralign.cli.main import app
 from tralign.datasets import open_dataset, sample_path
@@ -35,6 +36,37 @@ def test_places_are_groups_of_sessions_in_time_order(tmp_path: Path) -> None:
     assert night.track is ds.track
     assert night.track.locate(night.pairs[0])[1:] == ds.track.locate(ds.pairs[0])[1:]
     assert all(not ref.transforms for g in ds.track.groups.values() for ref in g.images)  # views as recorded
+
+
+def test_sessions_named_with_numbers_of_any_width_are_in_time_order(tmp_path: Path) -> None:
+    """s9 before s10 (string order put s10 and s11 before s2: the causal map of live s2 held them)."""
+    import cv2
+
+    from test_tracks import crop
+    from tralign.evaluation.tracks import GroupRun, track_aligner
+    from tralign.methods import make_method
+
+    base = textured_image(width=1200, height=260, seed=11)
+    sessions = [1, 2, 9, 10, 11]
+    for s in sessions:
+        (tmp_path / f"s{s}").mkdir()
+        cv2.imwrite(str(tmp_path / f"s{s}" / "p1.png"), crop(base, 3 * s))
+    rows = [f"s1/p1.png,s{s}/p1.png,1,s{s}" for s in sessions[1:]]
+    (tmp_path / "pairs.csv").write_text("map,live,position,sequence\n" + "\n".join(rows) + "\n")
+    ds = with_track(open_dataset(tmp_path), "multi-experience")
+    group = ds.track.groups["1"]
+    assert [ref.path.parent.name for ref in group.images] == [f"s{s}" for s in sessions]
+    run = GroupRun(track_aligner(make_method("star-brief")), ds.track, group, None, None)
+    live_s2 = next(p for p in ds.pairs if p.sequence == "s2")
+    assert [plan.ref.path.parent.name for plan in run.plans(live_s2)] == ["s1"]  # nothing recorded after s2
+    # a traversal without places is in file-name order, numbers compared as numbers
+    (tmp_path / "seq").mkdir()
+    for i in (8, 9, 10):
+        cv2.imwrite(str(tmp_path / "seq" / f"frame{i}.png"), crop(base, -20 * i))
+    seq_rows = [f"seq/frame{i}.png,s1/p1.png" for i in (10, 9, 8)]
+    (tmp_path / "seq.csv").write_text("map,live\n" + "\n".join(seq_rows) + "\n")
+    (seq,) = with_track(open_dataset(tmp_path / "seq.csv"), "sequence").track.groups.values()
+    assert seq.labels == ["frame8", "frame9", "frame10"]
 
 
 def test_a_sequence_is_one_map_traversal_in_place_order(tmp_path: Path) -> None:

@@ -5,8 +5,9 @@ the map of each pair holds. It is its own track: its rows are labelled ``SPEC [T
 never pooled with the single-pair rows of ``SPEC`` (:mod:`tralign.evaluation.tracks` runs it).
 
 ``multi-experience`` (places x sessions layouts such as GRIEF's Michigan)
-    A *group* is one place: every image of it, in time order (the order of the image paths:
-    Michigan's ``SSPP`` names put the session first). For the pair (taught A, live B) the map
+    A *group* is one place: every image of it, in time order (the order of the image paths,
+    numbers in them compared as numbers, so ``s9/`` comes before ``s10/``: Michigan's ``SSPP``
+    names put the session first). For the pair (taught A, live B) the map
     holds A plus the sessions recorded before B other than A, each with the offset tralign
     estimated for it (see :mod:`tralign.evaluation.tracks` for the exact rule).
 ``multi-experience-all``
@@ -14,8 +15,8 @@ never pooled with the single-pair rows of ``SPEC`` (:mod:`tralign.evaluation.tra
     (a robot never has the sessions after B).
 ``sequence`` (sequential layouts: GRIEF seasons, BearNav maps, bags, the thesis layout)
     A group is one map traversal (the folder of its images), its images in path order
-    (the order of the pairs' places). The map of a pair holds its map image and the map
-    images within +-k places.
+    (the order of the pairs' places; without them, of the file names, numbers compared as numbers).
+    The map of a pair holds its map image and the map images within +-k places.
 
 No ground truth is read here: groups are made of image references only. An image whose
 file is byte-identical to the live image is never a view of that pair (Michigan holds two
@@ -25,6 +26,7 @@ such duplicates: 1101 = 1201 and 1103 = 1203); digests make that test possible.
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -86,6 +88,16 @@ def split_protocol(protocol: str | None) -> tuple[str | None, str | None]:
     return protocol, None
 
 
+def path_order(path: Path | str) -> tuple[tuple[str | int, ...], str]:
+    """The key that sorts paths in time order: digit runs compared as numbers (``s9`` before
+    ``s10``, ``day2`` before ``day10``), the path itself breaking ties (``s01`` and ``s1``).
+    Plain string order put ``s10`` and ``s11`` before ``s2``: the causal track then gave the live
+    session 2 a map holding sessions recorded after it."""
+    text = str(path)
+    parts = re.split(r"(\d+)", text)  # str, digits, str, ...: the same types at the same places
+    return tuple(int(p) if i % 2 else p for i, p in enumerate(parts)), text
+
+
 def file_digest(path: Path) -> str:
     try:
         return hashlib.sha1(Path(path).read_bytes()).hexdigest()
@@ -124,19 +136,19 @@ def _place_groups(dataset: Dataset) -> dict[str, Group]:
         place = refs.setdefault(str(pair.position), {})
         for ref in (pair.map_image, pair.live_image):
             place.setdefault(ref.path, ref)
-    groups = {key: _group(key, [place[p] for p in sorted(place)]) for key, place in refs.items()}
+    groups = {key: _group(key, [place[p] for p in sorted(place, key=path_order)]) for key, place in refs.items()}
     if all(len(g.images) < 3 for g in groups.values()):
         raise ConfigError(f"{dataset.name}: no place has more than two sessions: nothing to add as an experience")
     return groups
 
 
 def _sequence_groups(pairs: Iterable[Pair]) -> dict[str, Group]:
-    order: dict[str, dict[Path, tuple[float, str]]] = {}
+    order: dict[str, dict[Path, tuple[float, tuple[tuple[str | int, ...], str]]]] = {}
     refs: dict[Path, ImageRef] = {}
     for pair in pairs:
         ref = pair.map_image
         seq = order.setdefault(str(ref.path.parent), {})
-        rank = (float("inf") if pair.position is None else float(pair.position), ref.path.name)
+        rank = (float("inf") if pair.position is None else float(pair.position), path_order(ref.path.name))
         seq[ref.path] = min(seq.get(ref.path, rank), rank)
         refs.setdefault(ref.path, ref)
     return {key: _group(key, [refs[p] for p in sorted(seq, key=seq.__getitem__)]) for key, seq in order.items()}
