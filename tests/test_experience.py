@@ -71,7 +71,16 @@ def test_an_experience_with_a_wrong_offset_is_out_voted(wide: np.ndarray) -> Non
     assert wrong["shift"] == pytest.approx(150, abs=2)  # its own chained answer, out-voted
 
 
-@pytest.mark.parametrize("inner", ["grief-star-brief", "ncc", "fuse:members=star-brief:n_features=500;ratio=0.9|ncc"])
+@pytest.mark.parametrize(
+    "inner",
+    [
+        "grief-star-brief",
+        "ncc",
+        "fuse:members=star-brief:n_features=500;ratio=0.9|ncc",
+        # a cascade answers at its first sure stage: the full fusion of every member was another answer
+        "fuse:members=star-brief|ncc,cascade=0.1",
+    ],
+)
 def test_one_view_is_the_inner_method_itself(wide: np.ndarray, inner: str) -> None:
     single = make_method(inner)
     multi = ExperienceAligner(inner=inner)
@@ -82,6 +91,7 @@ def test_one_view_is_the_inner_method_itself(wide: np.ndarray, inner: str) -> No
         one_view = multi.compare(Views((View(multi.prepare(m)),)), multi.prepare(live))
         for got in (plain, one_view):
             assert got.shift == expected.shift and got.confidence == expected.confidence, inner
+            assert got.info.get("cascade") == expected.info.get("cascade")
         # one view with an offset: the method's answer moved by it, nothing else
         shifted = multi.compare(Views((View(multi.prepare(m), offset=-7.5),)), multi.prepare(live))
         assert shifted.shift == pytest.approx(expected.shift - 7.5, abs=1e-9)

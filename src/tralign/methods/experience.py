@@ -186,7 +186,18 @@ class ExperienceAligner(Aligner):
 
     def view_estimate(self, members: list[Estimate]) -> Estimate:
         """The inner method's estimate from its members' (what ``inner.compare`` returns)."""
-        return self.engine.fuse(members) if self.engine is self.inner else members[0]
+        if self.engine is not self.inner:
+            return members[0]
+        if self.engine.cascade is not None:
+            # inner=fuse;cascade=T answers at the first stage whose partial fusion is sure: the full fusion
+            # differed from it (k=0 was not the inner method; offsets and weights came from another answer)
+            from tralign.methods.fuse_stages import decide
+
+            stages = self.engine.stages
+            return decide(
+                self.engine.fuse, stages, self.engine.cascade, lambda k: {i: members[i] for i in stages[k]}, len(members)
+            )
+        return self.engine.fuse(members)
 
     def compare(self, map_prepared: Any, live_prepared: Any) -> Estimate:
         if not isinstance(map_prepared, Views):
