@@ -82,6 +82,9 @@ def test_bad_labels_places_and_duplicates_are_refused(tmp_path: Path, texture: n
         (lambda row: row.replace("season_00,2,2.0", "season_00,9,2.0"), "place 9 is not in the map"),
         (lambda row: row.replace("season_00,2,2.0", "season_00,2,2.5"), "does not match place 2"),
         (lambda row: row.replace("000002.png", "missing.png"), "not found"),
+        # a cut or a longer row (the cut one was a TypeError traceback: int(None))
+        (lambda row: row.split(",")[0], "1 values where the header has 9"),
+        (lambda row: row + ",x", "10 values where the header has 9"),
     ],
 )
 def test_a_bad_index_row_names_the_file_and_line(tmp_path: Path, texture: np.ndarray, change, message: str) -> None:
@@ -94,6 +97,18 @@ def test_a_bad_index_row_names_the_file_and_line(tmp_path: Path, texture: np.nda
     with pytest.raises(DataError, match=message) as err:
         Map.from_folder(folder)
     assert f"{index}:2" in str(err.value)
+
+
+def test_a_bad_index_row_after_blank_lines_names_its_own_line(tmp_path: Path, texture: np.ndarray) -> None:
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    map_.add_experience(2, texture[:, :1024].copy(), 12.25, "winter")
+    index = map_.save_experiences()
+    header, row = index.read_text().splitlines()
+    index.write_text(f"{header}\n\n{row}\n\n{row.replace(',12.25,', ',twelve,')}\n")
+    with pytest.raises(DataError, match="twelve") as err:
+        Map.from_folder(folder)
+    assert f"{index}:5:" in str(err.value)  # was :3: (rows counted, blank lines not)
 
 
 @pytest.mark.parametrize("live_shift", [-24, 37])

@@ -132,7 +132,7 @@ def save(map_: Map, folder: Path) -> Path:
 
     root = Path(folder) / FOLDER
     index = root / INDEX
-    kept = [row for row in _read_rows(index) if row["traversal"] != map_.traversal] if index.is_file() else []
+    kept = [row for _, row in _read_rows(index) if row["traversal"] != map_.traversal] if index.is_file() else []
     # Another traversal's experience of the same label and place index would otherwise share the
     # image file, and this save would overwrite it (its row would then name this image).
     claimed = {Path(row["image"]).as_posix() for row in kept}
@@ -185,14 +185,26 @@ def _image_path(traversal: str, label: str, place: int, claimed: set[str]) -> Pa
     return rel
 
 
-def _read_rows(index: Path) -> list[dict[str, str]]:
+def _read_rows(index: Path) -> list[tuple[int, dict[str, str]]]:
+    """``(line, row)`` of every row of the index (a row with too few or too many values is a DataError)."""
     from tralign.datasets.base import read_text
 
-    reader = csv.DictReader(io.StringIO(read_text(index)))
-    missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+    reader = csv.reader(io.StringIO(read_text(index)))
+    header = next(reader, [])
+    missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise DataError(f"missing column(s) {', '.join(missing)} (expected {', '.join(COLUMNS)})", path=index, line=1)
-    return list(reader)
+    rows = []
+    for values in reader:
+        if not values:
+            continue  # a blank line
+        # the line the row ends on: counting rows put every row after a blank line at the wrong line
+        line = reader.line_num
+        if len(values) != len(header):
+            # a cut row (DictReader left its last columns None: int(None) was a TypeError traceback), or a longer one
+            raise DataError(f"{len(values)} values where the header has {len(header)}", path=index, line=line)
+        rows.append((line, dict(zip(header, values, strict=True))))
+    return rows
 
 
 def load(map_: Map, folder: Path) -> int:
@@ -204,7 +216,7 @@ def load(map_: Map, folder: Path) -> int:
     if not index.is_file():
         return 0
     count = 0
-    for line, row in enumerate(_read_rows(index), start=2):
+    for line, row in _read_rows(index):
         if row["traversal"] != map_.traversal:
             continue
         try:
