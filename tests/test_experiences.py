@@ -99,6 +99,18 @@ def test_a_bad_index_row_names_the_file_and_line(tmp_path: Path, texture: np.nda
     assert f"{index}:2" in str(err.value)
 
 
+def test_an_index_row_of_a_label_the_place_already_has_is_refused(tmp_path: Path, texture: np.ndarray) -> None:
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    map_.add_experience(2, texture[:, :1024].copy(), 12.25, "winter")
+    index = map_.save_experiences()
+    header, row = index.read_text().splitlines()
+    index.write_text(f"{header}\n{row}\n{row.replace(',12.25,', ',13.0,')}\n")  # loaded as two views before
+    with pytest.raises(DataError, match="place 2 already has an experience 'winter'") as err:
+        Map.from_folder(folder)
+    assert f"{index}:3:" in str(err.value)
+
+
 def test_a_bad_index_row_after_blank_lines_names_its_own_line(tmp_path: Path, texture: np.ndarray) -> None:
     folder = _season_map(tmp_path, texture)
     map_ = Map.from_folder(folder)

@@ -243,6 +243,10 @@ def load(map_: Map, folder: Path) -> int:
             label = check_label(row["label"])
         except DataError as err:
             raise DataError(str(err), path=index, line=line) from None
+        if any(e.label == label for e in map_.places[place].experiences):
+            # as add() refuses it: a row copied twice (two indexes merged) made the place's one image two views
+            # (twice its weight in every fusion), and the next save wrote a second copy of the image
+            raise DataError(f"place {place} already has an experience {label!r} (an earlier row)", path=index, line=line)
         map_.places[place].experiences.append(
             Experience(
                 label,
