@@ -90,16 +90,21 @@ def test_causal_track_maps_hold_only_earlier_sessions_and_build_offsets_in_time_
     assert [p.label for p in run_all.plans(upper)] == ["0201", "0101", "0301", "0501"]  # every session but the live one
 
 
-@pytest.mark.parametrize("track", ["multi-experience", "multi-experience-all"])
+@pytest.mark.parametrize("track", ["multi-experience", "multi-experience-all", "sequence"])
 def test_no_ground_truth_reaches_the_aligner(tmp_path: Path, track: str) -> None:
-    """The same run with every ground truth replaced by NaN gives the same estimates."""
-    ds = with_track(open_dataset(write_places(tmp_path / "places")), track)
-    blind = dataclasses.replace(ds, pairs=[dataclasses.replace(p, gt_shift=float("nan")) for p in ds.pairs])
+    """The same run with every ground truth replaced by NaN, the track's maps built from those
+    pairs, gives the same estimates (every track: the sequence one was not run here)."""
+    folder = write_sequence(tmp_path / "seq") if track == "sequence" else write_places(tmp_path / "places")
+    plain = open_dataset(folder)
+    ds = with_track(plain, track)
+    blind = with_track(
+        dataclasses.replace(plain, pairs=[dataclasses.replace(p, gt_shift=float("nan")) for p in plain.pairs]), track
+    )
     evaluate([ds], ["star-brief"], tmp_path / "a", flush_seconds=0)
     evaluate([blind], ["star-brief"], tmp_path / "b", flush_seconds=0)
     label = f"star-brief [{track}]"
     a, b = rows(tmp_path / "a", label), rows(tmp_path / "b", label)
-    assert len(a) == len(ds.pairs) == 20 and a["gt"].notna().all() and b["gt"].isna().all()
+    assert len(a) == len(ds.pairs) == (6 if track == "sequence" else 20) and a["gt"].notna().all() and b["gt"].isna().all()
     assert np.array_equal(a["estimate"].to_numpy(), b["estimate"].to_numpy())
     assert np.array_equal(a["confidence"].to_numpy(), b["confidence"].to_numpy())
     assert (a["abs_error"] < 3).all()  # and the synthetic shifts are recovered (x_live - x_map)
