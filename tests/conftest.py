@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tralign.datasets.public import data_root
+from tralign.datasets.public import data_root, missing_sets
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_ROOT = data_root(shared=REPO.parent / "shared" / "data")
@@ -40,8 +40,12 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @pytest.fixture(scope="session")
 def data_root() -> Path:
-    if not (DATA_ROOT / "michigan").is_dir() or not (DATA_ROOT / "stromovka").is_dir():
-        pytest.skip(f"full data sets not found at {DATA_ROOT} (`tralign data get michigan stromovka`, or set TRALIGN_DATA)")
+    # a folder left by an unfinished `tralign data get` is as good as none: the tests would fail on it, not skip
+    problems = missing_sets(DATA_ROOT)
+    if problems:
+        pytest.skip(
+            f"full data sets not usable: {'; '.join(problems)} (`tralign data get michigan stromovka`, or set TRALIGN_DATA)"
+        )
     return DATA_ROOT
 
 

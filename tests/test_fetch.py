@@ -207,3 +207,25 @@ def test_nothing_connects_at_import_or_evaluate_time(tmp_path):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_an_unfinished_download_is_not_taken_for_a_full_set(served, tmp_path, monkeypatch):
+    # a `data get michigan stromovka` that could not reach its server left both folders with the
+    # loaders' layout (empty): doctor said "full data sets found" and the real-data tests failed, not skipped
+    from tralign.cli.doctor import data_check
+    from tralign.datasets.public import missing_sets, set_problem
+
+    server, manifest = served
+    kept = server.files.pop(CORRUPT)
+    dest = tmp_path / "data"
+    report = get_dataset(manifest, "demo", dest, server.url)
+    assert len(report.failed) == 1
+    assert "incomplete" in (set_problem(dest / "demo") or "")
+    monkeypatch.setenv("TRALIGN_DATA", str(dest))
+    check = data_check()
+    assert not check.ok and f"{dest / 'michigan'} not found" in check.detail
+    (dest / "michigan").mkdir()
+    assert "holds no data-set layout" in missing_sets(dest, ["michigan"])[0]
+    server.files[CORRUPT] = kept
+    assert not get_dataset(manifest, "demo", dest, server.url).failed
+    assert set_problem(dest / "demo") is None  # the rerun completed it: a full set again

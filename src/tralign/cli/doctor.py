@@ -162,15 +162,16 @@ def plugin_checks() -> list[Check]:
 
 
 def data_check() -> Check:
-    from tralign.datasets.public import data_root
+    from tralign.datasets.public import data_root, missing_sets
 
     root = data_root()
-    found = (root / "michigan").is_dir() and (root / "stromovka").is_dir()
+    problems = missing_sets(root)
+    found = not problems
     return Check(
         "data",
         str(root),
         found,
-        "full data sets found" if found else "not found: real-data tests skip",
+        "full data sets found" if found else "; ".join(problems) + ": real-data tests skip",
         "" if found else "tralign data get michigan stromovka (or export TRALIGN_DATA=/path/with/michigan/and/stromovka)",
     )
 

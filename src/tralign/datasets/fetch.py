@@ -11,7 +11,10 @@ and renamed to its final name only once its size and git blob SHA-1 match the ma
 * a file whose hash does not match (corrupt on the server, on the way or on disk) is deleted and
   fetched again from scratch, up to ``attempts`` times; a server that sends more bytes than the
   manifest's size is refused at once (nothing is written past that size);
-* one file that cannot be had does not stop the others: they are all listed in the error at the end.
+* one file that cannot be had does not stop the others: they are all listed in the error at the end;
+* until every file of the set is there and verified, ``DEST/<set>/.tralign-incomplete`` says so
+  (:func:`tralign.datasets.public.set_problem`): the tests and ``tralign doctor`` do not take a
+  partial set for a full one.
 
 Only this module opens network connections, and only when ``tralign data get`` runs it.
 """
@@ -27,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tralign.datasets.public import Manifest, RemoteFile
+from tralign.datasets.public import INCOMPLETE_MARKER, Manifest, RemoteFile
 from tralign.errors import ConfigError, TralignError
 
 CHUNK = 1 << 16
@@ -229,6 +232,8 @@ def get_dataset(
     free = shutil.disk_usage(root).free
     if needed > free:
         raise TralignError(f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free")
+    marker = root / INCOMPLETE_MARKER
+    marker.write_text(f"tralign data get {name} has not finished filling this folder; run it again\n")
     report = FetchReport()
     step = advance or (lambda n: None)
     for remote in files:
@@ -254,4 +259,6 @@ def get_dataset(
                     report.refetched.append(remote.path)
         if on_file is not None:
             on_file(remote, outcome)
+    if not report.failed:
+        marker.unlink()
     return report

@@ -185,6 +185,36 @@ def download_dir() -> Path:
     return Path(env) if env else user_data_dir()
 
 
+#: written into a set's folder when ``tralign data get`` starts filling it and removed once every file
+#: is there and verified: the folder of an interrupted or failed download already has the loaders'
+#: layout (its ground truth comes first), so only this tells it from a full set
+INCOMPLETE_MARKER = ".tralign-incomplete"
+
+#: the sets the real-data tests, benchmarks and ``tralign doctor`` need
+FULL_SETS = ("michigan", "stromovka")
+
+
+def set_problem(folder: Path) -> str | None:
+    """Why ``folder`` is not a usable full set, or None when it is: missing, left partial by a
+    ``tralign data get`` that did not finish, or holding no layout a loader reads."""
+    if not folder.is_dir():
+        return f"{folder} not found"
+    if (folder / INCOMPLETE_MARKER).exists():
+        return f"{folder} is incomplete (`tralign data get {folder.name}` did not finish there; run it again)"
+    from tralign.datasets import detect_loader  # the package is the loaders' registry: imported with this module
+
+    try:
+        detect_loader(folder)
+    except DataError:
+        return f"{folder} holds no data-set layout tralign reads"
+    return None
+
+
+def missing_sets(root: Path, names: Iterable[str] = FULL_SETS) -> list[str]:
+    """:func:`set_problem` of each of ``names`` under ``root`` that is not usable."""
+    return [problem for name in names if (problem := set_problem(Path(root) / name)) is not None]
+
+
 def data_root(shared: str | Path = "../shared/data") -> Path:
     """Where the full annotated sets are looked for, in this order: ``$TRALIGN_DATA`` if set;
     ``shared`` (default ``../shared/data``, beside the repository in CI) if it exists; else
