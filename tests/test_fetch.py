@@ -3,6 +3,8 @@ resumed when cut off, refused when corrupt or too long, re-fetched when a local 
 
 from __future__ import annotations
 
+import errno
+import os
 import shutil
 import subprocess
 import sys
@@ -229,3 +231,30 @@ def test_an_unfinished_download_is_not_taken_for_a_full_set(served, tmp_path, mo
     server.files[CORRUPT] = kept
     assert not get_dataset(manifest, "demo", dest, server.url).failed
     assert set_problem(dest / "demo") is None  # the rerun completed it: a full set again
+
+
+@pytest.mark.parametrize(("code", "fix"), [(errno.ENOSPC, "free space there"), (errno.EROFS, "make it writable")])
+def test_a_full_or_read_only_destination_stops_at_once_naming_the_path(served, tmp_path, monkeypatch, code, fix):
+    # a disk that filled up during the download (or a read-only one) failed every remaining file three
+    # times, each line naming the URL and saying "the same command resumes", which it could not
+    from tralign.datasets import fetch
+
+    server, manifest = served
+    calls = []
+
+    def no_room(url, part, remote, advance, timeout=fetch.TIMEOUT_S):
+        calls.append(url)
+        with part.open("wb") as f:
+            f.write(b"x")
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(fetch, "download", no_room)
+    dest = tmp_path / "data"
+    with pytest.raises(TralignError) as raised:
+        get_dataset(manifest, "demo", dest, server.url)
+    part = dest / "demo" / "ground_truth" / "angles.txt.part"
+    assert str(raised.value).startswith(f"{part}: {os.strerror(code)}: {fix} or give --to another folder")
+    assert len(calls) == 1
+    monkeypatch.setattr(fetch.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(10**9, 10**9, 1000))
+    with pytest.raises(TralignError, match=r"demo: 1 MB needed, 0 MB free: free space there or give --to another folder"):
+        get_dataset(manifest, "demo", dest, server.url)

@@ -12,6 +12,7 @@ and renamed to its final name only once its size and git blob SHA-1 match the ma
   fetched again from scratch, up to ``attempts`` times; a server that sends more bytes than the
   manifest's size is refused at once (nothing is written past that size);
 * one file that cannot be had does not stop the others: they are all listed in the error at the end;
+  a destination that is full or read-only stops the set at once, with one error that says so;
 * until every file of the set is there and verified, ``DEST/<set>/.tralign-incomplete`` says so
   (:func:`tralign.datasets.public.set_problem`): the tests and ``tralign doctor`` do not take a
   partial set for a full one.
@@ -21,6 +22,7 @@ Only this module opens network connections, and only when ``tralign data get`` r
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
@@ -38,6 +40,23 @@ TIMEOUT_S = 30.0
 
 #: called with the number of bytes just received or checked
 Advance = Callable[[int], None]
+
+#: what the file system says when the whole destination folder, not one file, cannot take the set:
+#: every later file would fail the same way, three tries each
+FOLDER_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+
+def folder_error(err: OSError, where: Path) -> TralignError | None:
+    """The error that stops a download whose destination is full or read-only (None for any other
+    OSError): it names the path and says what to do, where a per-file line would promise that
+    running the same command again helps."""
+    if err.errno not in FOLDER_ERRNOS:
+        return None
+    fix = "make it writable" if err.errno == errno.EROFS else "free space there"
+    return TralignError(
+        f"{err.filename or where}: {err.strerror}: {fix} or give --to another folder, then run the same command "
+        "(the files verified so far are kept)"
+    )
 
 
 class FetchError(TralignError):
@@ -196,6 +215,9 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
                 raise FetchError(f"{remote.path}: {err}", retry=False) from None
             problem = str(err)
         except (http.client.HTTPException, OSError) as err:  # cut off, timed out: the next attempt resumes
+            if isinstance(err, OSError) and err.errno in FOLDER_ERRNOS:
+                # a write into the part (disk full) names no file: name it for folder_error
+                raise OSError(err.errno, err.strerror, err.filename or str(part)) from None
             problem = f"{url}: {type(err).__name__}: {err}"
         done = part.stat().st_size if part.exists() else 0
         if done == remote.size:
@@ -227,19 +249,28 @@ def get_dataset(
     files = manifest.files_of(name)
     base = check_base_url(base_url) if base_url else manifest.base_url()
     root = Path(dest) / name
-    root.mkdir(parents=True, exist_ok=True)
-    needed = sum(f.size for f in files if not (root / f.local).is_file())
-    free = shutil.disk_usage(root).free
-    if needed > free:
-        raise TralignError(f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free")
     marker = root / INCOMPLETE_MARKER
-    marker.write_text(f"tralign data get {name} has not finished filling this folder; run it again\n")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        needed = sum(f.size for f in files if not (root / f.local).is_file())
+        free = shutil.disk_usage(root).free
+        if needed > free:
+            raise TralignError(
+                f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free: free space there or give --to another folder"
+            )
+        marker.write_text(f"tralign data get {name} has not finished filling this folder; run it again\n")
+    except OSError as err:
+        raise folder_error(err, root) or TralignError(
+            f"{err.filename or root}: {err.strerror or err}: give --to a folder"
+        ) from None
     report = FetchReport()
     step = advance or (lambda n: None)
     for remote in files:
         try:
             outcome = fetch_file(remote, root / remote.local, base, step, attempts)
         except (FetchError, OSError) as err:
+            if isinstance(err, OSError) and (stop := folder_error(err, root / remote.local)) is not None:
+                raise stop from None
             # OSError: the local copy cannot be replaced (a folder or an unwritable file in its
             # place); like a file the server does not have, it must not stop the others
             reason = (
