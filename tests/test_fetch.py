@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from http_helpers import blob_sha1, file_server, write_manifest
 from tralign.cli.main import app
 from tralign.datasets.fetch import FetchError, fetch_file, get_dataset, git_blob_sha1
-from tralign.datasets.public import read_manifest
+from tralign.datasets.public import read_manifest, set_problem
 from tralign.errors import ConfigError, TralignError
 
 runner = CliRunner()
@@ -258,3 +258,24 @@ def test_a_full_or_read_only_destination_stops_at_once_naming_the_path(served, t
     monkeypatch.setattr(fetch.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(10**9, 10**9, 1000))
     with pytest.raises(TralignError, match=r"demo: 1 MB needed, 0 MB free: free space there or give --to another folder"):
         get_dataset(manifest, "demo", dest, server.url)
+
+
+def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, tmp_path):
+    # with the network down every file was tried three times and printed its own 4-line error (70 for
+    # Michigan, 205 for Stromovka); where packets are dropped that is 30 s a try, hours in all
+    from tralign.datasets.fetch import UNREACHABLE_FILES
+
+    server, manifest = served
+    dest = tmp_path / "data"
+    report = get_dataset(manifest, "demo", dest, "http://127.0.0.1:9")  # nothing listens there
+    assert len(report.failed) == UNREACHABLE_FILES and report.not_tried == len(FILES) - UNREACHABLE_FILES
+    assert report.stopped is not None and "check the network (or --base-url)" in report.stopped
+    assert "incomplete" in (set_problem(dest / "demo") or "")
+    res = runner.invoke(
+        app,
+        ["data", "get", "demo", "--manifest", str(manifest.source), "--to", str(dest), "--base-url", "http://127.0.0.1:9"],
+    )
+    assert f"{len(FILES)} file(s) not fetched" in str(res.exception) and "stopped:" in res.output
+    server.files.clear()  # a server that answers 404 for every file: each file is its own problem
+    report = get_dataset(manifest, "demo", dest, server.url)
+    assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None

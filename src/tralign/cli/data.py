@@ -84,6 +84,7 @@ def get_command(
     dest = to or download_dir()
     files = {name: found.files_of(name) for name in dict.fromkeys(names)}  # unknown names fail before any download
     failed: list[str] = []
+    untried = 0
     columns = (TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(), TimeRemainingColumn())
     for name, members in files.items():
         with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
@@ -100,18 +101,21 @@ def get_command(
         where = dest / name
         console.print(
             f"{name}: {report.fetched} fetched ({report.resumed} resumed), {report.skipped} already there and verified, "
-            f"{len(report.failed)} failed -> {where}",
+            f"{len(report.failed)} failed{f', {report.not_tried} not tried' if report.not_tried else ''} -> {where}",
             highlight=False,
         )
         for path in report.refetched:
             console.print(f"[yellow]replaced a corrupt or partial copy:[/] {path}", highlight=False)
         for line in report.failed:
             console.print(f"[red]not fetched:[/] {line}", highlight=False)
+        if report.stopped:
+            console.print(f"[red]stopped:[/] {report.stopped}", highlight=False)
         failed += report.failed
-        if not report.failed:
+        untried += report.not_tried
+        if not report.failed and not report.not_tried:
             options = PUBLIC_SETS[name].evaluate + " " if name in PUBLIC_SETS and PUBLIC_SETS[name].evaluate else ""
             console.print(f"  evaluate it: tralign evaluate {where} {options}-m grief-star-brief -o runs/{name}", highlight=False)
-    if failed:
-        raise TralignError(f"{len(failed)} file(s) not fetched (listed above); run the same command again to resume")
+    if failed or untried:
+        raise TralignError(f"{len(failed) + untried} file(s) not fetched (listed above); run the same command again to resume")
     if data_root().resolve() != dest.resolve():
         console.print(f"tests and experiment files (${{TRALIGN_DATA}}) find them with: export TRALIGN_DATA={dest.resolve()}")

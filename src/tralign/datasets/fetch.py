@@ -12,7 +12,8 @@ and renamed to its final name only once its size and git blob SHA-1 match the ma
   fetched again from scratch, up to ``attempts`` times; a server that sends more bytes than the
   manifest's size is refused at once (nothing is written past that size);
 * one file that cannot be had does not stop the others: they are all listed in the error at the end;
-  a destination that is full or read-only stops the set at once, with one error that says so;
+  a destination that is full or read-only stops the set at once, with one error that says so, and
+  a server that does not answer for ``UNREACHABLE_FILES`` files in a row stops it too;
 * until every file of the set is there and verified, ``DEST/<set>/.tralign-incomplete`` says so
   (:func:`tralign.datasets.public.set_problem`): the tests and ``tralign doctor`` do not take a
   partial set for a full one.
@@ -45,6 +46,9 @@ Advance = Callable[[int], None]
 #: every later file would fail the same way, three tries each
 FOLDER_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
+#: files in a row without any answer from the server after which the rest of the set is not tried
+UNREACHABLE_FILES = 3
+
 
 def folder_error(err: OSError, where: Path) -> TralignError | None:
     """The error that stops a download whose destination is full or read-only (None for any other
@@ -60,11 +64,13 @@ def folder_error(err: OSError, where: Path) -> TralignError | None:
 
 
 class FetchError(TralignError):
-    """One file could not be fetched; ``retry`` says whether another attempt may help."""
+    """One file could not be fetched; ``retry`` says whether another attempt may help, ``unreachable``
+    that no HTTP answer came at all (the server, not the file, is the problem)."""
 
-    def __init__(self, message: str, retry: bool = True):
+    def __init__(self, message: str, retry: bool = True, unreachable: bool = False):
         super().__init__(message)
         self.retry = retry
+        self.unreachable = unreachable
 
 
 @dataclass
@@ -76,6 +82,9 @@ class FetchReport:
     skipped: int = 0
     refetched: list[str] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
+    #: files left untried because the server did not answer (``stopped`` says so)
+    not_tried: int = 0
+    stopped: str | None = None
 
 
 def git_blob_sha1(path: Path, size: int) -> str:
@@ -127,7 +136,7 @@ def _open(url: str, offset: int, timeout: float) -> Any:
         # 4xx: the file is not there (or not for us); another try would get the same answer
         raise FetchError(f"HTTP {err.code} {err.reason} from {url}", retry=err.code >= 500) from None
     except URLError as err:
-        raise FetchError(f"cannot reach {url}: {err.reason}") from None
+        raise FetchError(f"cannot reach {url}: {err.reason}", unreachable=True) from None
 
 
 def _start_offset(response: Any, offset: int, url: str) -> int:
@@ -197,6 +206,7 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
         advance(n)
 
     problem = "no attempt made"
+    unreachable = False
     for _ in range(attempts):
         have = part.stat().st_size if part.exists() else 0
         if have > remote.size:
@@ -214,6 +224,7 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
                 part.unlink(missing_ok=True)
                 raise FetchError(f"{remote.path}: {err}", retry=False) from None
             problem = str(err)
+            unreachable = err.unreachable
         except (http.client.HTTPException, OSError) as err:  # cut off, timed out: the next attempt resumes
             if isinstance(err, OSError) and err.errno in FOLDER_ERRNOS:
                 # a write into the part (disk full) names no file: name it for folder_error
@@ -230,7 +241,9 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
             outcome = "refetched"
         elif not problem:
             problem = f"{url}: the connection closed after {done} of {remote.size} bytes"
-    raise FetchError(f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)")
+    raise FetchError(
+        f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)", unreachable=unreachable
+    )
 
 
 def get_dataset(
@@ -265,7 +278,17 @@ def get_dataset(
         ) from None
     report = FetchReport()
     step = advance or (lambda n: None)
-    for remote in files:
+    silent = 0  # files in a row that got no HTTP answer at all
+    for index, remote in enumerate(files):
+        if silent == UNREACHABLE_FILES:
+            # the server is down or the network is: every other file would wait for the same
+            # nothing, three times (30 s each where packets are dropped), and print the same line
+            report.not_tried = len(files) - index
+            report.stopped = (
+                f"{base} did not answer for {silent} files in a row, so the {report.not_tried} file(s) after them "
+                "were not tried: check the network (or --base-url), then run the same command"
+            )
+            break
         try:
             outcome = fetch_file(remote, root / remote.local, base, step, attempts)
         except (FetchError, OSError) as err:
@@ -280,7 +303,9 @@ def get_dataset(
             )
             report.failed.append(reason)
             outcome = f"failed: {reason}"
+            silent = silent + 1 if isinstance(err, FetchError) and err.unreachable else 0
         else:
+            silent = 0
             if outcome == "skipped":
                 report.skipped += 1
             else:
@@ -290,6 +315,6 @@ def get_dataset(
                     report.refetched.append(remote.path)
         if on_file is not None:
             on_file(remote, outcome)
-    if not report.failed:
+    if not report.failed and not report.not_tried:
         marker.unlink()
     return report
