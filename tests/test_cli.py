@@ -86,6 +86,15 @@ def test_demo_runs_on_the_bundled_sample(tmp_path):
     assert f"results are in {tmp_path / 'demo'}; next: tralign report {tmp_path / 'demo'}" in text
 
 
+def test_demo_with_a_bad_method_leaves_no_temporary_folder(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    result = runner.invoke(app, ["demo", "--method", "sift:n_features=abc"])
+    assert result.exit_code != 0 and "n_features" in str(result.exception)
+    assert list(tmp_path.iterdir()) == []
+
+
 def _stored_run(tmp_path):
     import numpy as np
 

@@ -43,8 +43,15 @@ def demo_command(
     datasets = load_datasets([sample_path()])
     console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
     console.print(f"run folder: {out}" + (" (a temporary folder; --out DIR keeps the run elsewhere)" if temporary else ""))
-    with progress_bar(methods) as bar:
-        report = evaluate(datasets, methods, out, command=command_line(), progress=bar.progress, on_start=bar.start)
+    try:
+        with progress_bar(methods) as bar:
+            report = evaluate(datasets, methods, out, command=command_line(), progress=bar.progress, on_start=bar.start)
+    except BaseException:
+        # a bad --method is refused before anything is written: the temporary folder made for the
+        # run would stay behind in /tmp, empty, at every such mistake
+        if temporary and not any(out.iterdir()):
+            out.rmdir()
+        raise
     print_outcome(report, out)
     print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
     console.print("10 pairs only: these numbers illustrate the output; docs/results.md has the full-data results.")
