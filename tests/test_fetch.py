@@ -3,6 +3,8 @@ resumed when cut off, refused when corrupt or too long, re-fetched when a local 
 
 from __future__ import annotations
 
+import errno
+import os
 import shutil
 import subprocess
 import sys
@@ -14,7 +16,7 @@ from typer.testing import CliRunner
 from http_helpers import blob_sha1, file_server, write_manifest
 from tralign.cli.main import app
 from tralign.datasets.fetch import FetchError, fetch_file, get_dataset, git_blob_sha1
-from tralign.datasets.public import read_manifest
+from tralign.datasets.public import read_manifest, set_problem
 from tralign.errors import ConfigError, TralignError
 
 runner = CliRunner()
@@ -207,3 +209,73 @@ def test_nothing_connects_at_import_or_evaluate_time(tmp_path):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_an_unfinished_download_is_not_taken_for_a_full_set(served, tmp_path, monkeypatch):
+    # a `data get michigan stromovka` that could not reach its server left both folders with the
+    # loaders' layout (empty): doctor said "full data sets found" and the real-data tests failed, not skipped
+    from tralign.cli.doctor import data_check
+    from tralign.datasets.public import missing_sets, set_problem
+
+    server, manifest = served
+    kept = server.files.pop(CORRUPT)
+    dest = tmp_path / "data"
+    report = get_dataset(manifest, "demo", dest, server.url)
+    assert len(report.failed) == 1
+    assert "incomplete" in (set_problem(dest / "demo") or "")
+    monkeypatch.setenv("TRALIGN_DATA", str(dest))
+    check = data_check()
+    assert not check.ok and f"{dest / 'michigan'} not found" in check.detail
+    (dest / "michigan").mkdir()
+    assert "holds no data-set layout" in missing_sets(dest, ["michigan"])[0]
+    server.files[CORRUPT] = kept
+    assert not get_dataset(manifest, "demo", dest, server.url).failed
+    assert set_problem(dest / "demo") is None  # the rerun completed it: a full set again
+
+
+@pytest.mark.parametrize(("code", "fix"), [(errno.ENOSPC, "free space there"), (errno.EROFS, "make it writable")])
+def test_a_full_or_read_only_destination_stops_at_once_naming_the_path(served, tmp_path, monkeypatch, code, fix):
+    # a disk that filled up during the download (or a read-only one) failed every remaining file three
+    # times, each line naming the URL and saying "the same command resumes", which it could not
+    from tralign.datasets import fetch
+
+    server, manifest = served
+    calls = []
+
+    def no_room(url, part, remote, advance, timeout=fetch.TIMEOUT_S):
+        calls.append(url)
+        with part.open("wb") as f:
+            f.write(b"x")
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(fetch, "download", no_room)
+    dest = tmp_path / "data"
+    with pytest.raises(TralignError) as raised:
+        get_dataset(manifest, "demo", dest, server.url)
+    part = dest / "demo" / "ground_truth" / "angles.txt.part"
+    assert str(raised.value).startswith(f"{part}: {os.strerror(code)}: {fix} or give --to another folder")
+    assert len(calls) == 1
+    monkeypatch.setattr(fetch.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(10**9, 10**9, 1000))
+    with pytest.raises(TralignError, match=r"demo: 1 MB needed, 0 MB free: free space there or give --to another folder"):
+        get_dataset(manifest, "demo", dest, server.url)
+
+
+def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, tmp_path):
+    # with the network down every file was tried three times and printed its own 4-line error (70 for
+    # Michigan, 205 for Stromovka); where packets are dropped that is 30 s a try, hours in all
+    from tralign.datasets.fetch import UNREACHABLE_FILES
+
+    server, manifest = served
+    dest = tmp_path / "data"
+    report = get_dataset(manifest, "demo", dest, "http://127.0.0.1:9")  # nothing listens there
+    assert len(report.failed) == UNREACHABLE_FILES and report.not_tried == len(FILES) - UNREACHABLE_FILES
+    assert report.stopped is not None and "check the network (or --base-url)" in report.stopped
+    assert "incomplete" in (set_problem(dest / "demo") or "")
+    res = runner.invoke(
+        app,
+        ["data", "get", "demo", "--manifest", str(manifest.source), "--to", str(dest), "--base-url", "http://127.0.0.1:9"],
+    )
+    assert f"{len(FILES)} file(s) not fetched" in str(res.exception) and "stopped:" in res.output
+    server.files.clear()  # a server that answers 404 for every file: each file is its own problem
+    report = get_dataset(manifest, "demo", dest, server.url)
+    assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None

@@ -11,13 +11,19 @@ and renamed to its final name only once its size and git blob SHA-1 match the ma
 * a file whose hash does not match (corrupt on the server, on the way or on disk) is deleted and
   fetched again from scratch, up to ``attempts`` times; a server that sends more bytes than the
   manifest's size is refused at once (nothing is written past that size);
-* one file that cannot be had does not stop the others: they are all listed in the error at the end.
+* one file that cannot be had does not stop the others: they are all listed in the error at the end;
+  a destination that is full or read-only stops the set at once, with one error that says so, and
+  a server that does not answer for ``UNREACHABLE_FILES`` files in a row stops it too;
+* until every file of the set is there and verified, ``DEST/<set>/.tralign-incomplete`` says so
+  (:func:`tralign.datasets.public.set_problem`): the tests and ``tralign doctor`` do not take a
+  partial set for a full one.
 
 Only this module opens network connections, and only when ``tralign data get`` runs it.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
@@ -27,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tralign.datasets.public import Manifest, RemoteFile
+from tralign.datasets.public import INCOMPLETE_MARKER, Manifest, RemoteFile
 from tralign.errors import ConfigError, TralignError
 
 CHUNK = 1 << 16
@@ -36,13 +42,35 @@ TIMEOUT_S = 30.0
 #: called with the number of bytes just received or checked
 Advance = Callable[[int], None]
 
+#: what the file system says when the whole destination folder, not one file, cannot take the set:
+#: every later file would fail the same way, three tries each
+FOLDER_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+#: files in a row without any answer from the server after which the rest of the set is not tried
+UNREACHABLE_FILES = 3
+
+
+def folder_error(err: OSError, where: Path) -> TralignError | None:
+    """The error that stops a download whose destination is full or read-only (None for any other
+    OSError): it names the path and says what to do, where a per-file line would promise that
+    running the same command again helps."""
+    if err.errno not in FOLDER_ERRNOS:
+        return None
+    fix = "make it writable" if err.errno == errno.EROFS else "free space there"
+    return TralignError(
+        f"{err.filename or where}: {err.strerror}: {fix} or give --to another folder, then run the same command "
+        "(the files verified so far are kept)"
+    )
+
 
 class FetchError(TralignError):
-    """One file could not be fetched; ``retry`` says whether another attempt may help."""
+    """One file could not be fetched; ``retry`` says whether another attempt may help, ``unreachable``
+    that no HTTP answer came at all (the server, not the file, is the problem)."""
 
-    def __init__(self, message: str, retry: bool = True):
+    def __init__(self, message: str, retry: bool = True, unreachable: bool = False):
         super().__init__(message)
         self.retry = retry
+        self.unreachable = unreachable
 
 
 @dataclass
@@ -54,6 +82,9 @@ class FetchReport:
     skipped: int = 0
     refetched: list[str] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
+    #: files left untried because the server did not answer (``stopped`` says so)
+    not_tried: int = 0
+    stopped: str | None = None
 
 
 def git_blob_sha1(path: Path, size: int) -> str:
@@ -105,7 +136,7 @@ def _open(url: str, offset: int, timeout: float) -> Any:
         # 4xx: the file is not there (or not for us); another try would get the same answer
         raise FetchError(f"HTTP {err.code} {err.reason} from {url}", retry=err.code >= 500) from None
     except URLError as err:
-        raise FetchError(f"cannot reach {url}: {err.reason}") from None
+        raise FetchError(f"cannot reach {url}: {err.reason}", unreachable=True) from None
 
 
 def _start_offset(response: Any, offset: int, url: str) -> int:
@@ -175,6 +206,7 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
         advance(n)
 
     problem = "no attempt made"
+    unreachable = False
     for _ in range(attempts):
         have = part.stat().st_size if part.exists() else 0
         if have > remote.size:
@@ -192,7 +224,11 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
                 part.unlink(missing_ok=True)
                 raise FetchError(f"{remote.path}: {err}", retry=False) from None
             problem = str(err)
+            unreachable = err.unreachable
         except (http.client.HTTPException, OSError) as err:  # cut off, timed out: the next attempt resumes
+            if isinstance(err, OSError) and err.errno in FOLDER_ERRNOS:
+                # a write into the part (disk full) names no file: name it for folder_error
+                raise OSError(err.errno, err.strerror, err.filename or str(part)) from None
             problem = f"{url}: {type(err).__name__}: {err}"
         done = part.stat().st_size if part.exists() else 0
         if done == remote.size:
@@ -205,7 +241,9 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
             outcome = "refetched"
         elif not problem:
             problem = f"{url}: the connection closed after {done} of {remote.size} bytes"
-    raise FetchError(f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)")
+    raise FetchError(
+        f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)", unreachable=unreachable
+    )
 
 
 def get_dataset(
@@ -224,17 +262,38 @@ def get_dataset(
     files = manifest.files_of(name)
     base = check_base_url(base_url) if base_url else manifest.base_url()
     root = Path(dest) / name
-    root.mkdir(parents=True, exist_ok=True)
-    needed = sum(f.size for f in files if not (root / f.local).is_file())
-    free = shutil.disk_usage(root).free
-    if needed > free:
-        raise TralignError(f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free")
+    marker = root / INCOMPLETE_MARKER
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        needed = sum(f.size for f in files if not (root / f.local).is_file())
+        free = shutil.disk_usage(root).free
+        if needed > free:
+            raise TralignError(
+                f"{root}: {needed / 1e6:.0f} MB needed, {free / 1e6:.0f} MB free: free space there or give --to another folder"
+            )
+        marker.write_text(f"tralign data get {name} has not finished filling this folder; run it again\n")
+    except OSError as err:
+        raise folder_error(err, root) or TralignError(
+            f"{err.filename or root}: {err.strerror or err}: give --to a folder"
+        ) from None
     report = FetchReport()
     step = advance or (lambda n: None)
-    for remote in files:
+    silent = 0  # files in a row that got no HTTP answer at all
+    for index, remote in enumerate(files):
+        if silent == UNREACHABLE_FILES:
+            # the server is down or the network is: every other file would wait for the same
+            # nothing, three times (30 s each where packets are dropped), and print the same line
+            report.not_tried = len(files) - index
+            report.stopped = (
+                f"{base} did not answer for {silent} files in a row, so the {report.not_tried} file(s) after them "
+                "were not tried: check the network (or --base-url), then run the same command"
+            )
+            break
         try:
             outcome = fetch_file(remote, root / remote.local, base, step, attempts)
         except (FetchError, OSError) as err:
+            if isinstance(err, OSError) and (stop := folder_error(err, root / remote.local)) is not None:
+                raise stop from None
             # OSError: the local copy cannot be replaced (a folder or an unwritable file in its
             # place); like a file the server does not have, it must not stop the others
             reason = (
@@ -244,7 +303,9 @@ def get_dataset(
             )
             report.failed.append(reason)
             outcome = f"failed: {reason}"
+            silent = silent + 1 if isinstance(err, FetchError) and err.unreachable else 0
         else:
+            silent = 0
             if outcome == "skipped":
                 report.skipped += 1
             else:
@@ -254,4 +315,6 @@ def get_dataset(
                     report.refetched.append(remote.path)
         if on_file is not None:
             on_file(remote, outcome)
+    if not report.failed and not report.not_tried:
+        marker.unlink()
     return report
