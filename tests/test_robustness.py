@@ -202,3 +202,25 @@ def test_a_sample_is_the_same_pairs_in_every_cell_and_paired_summaries_keep_the_
     assert unpaired.exit_code == 0
     record = json.loads(out.read_text())
     assert record["pairs_per_method"]["ncc"] == 20 and record["datasets"]["stromovka"]["pairs"] == 20
+
+
+def test_a_grid_file_with_one_bare_severity_runs_and_summarises(tmp_path):
+    # `severities: 0.9` ran, then the summary (and every later one of the folder) was a TypeError
+    # traceback: the bare number went to meta.json, which the summary iterated
+    config = tmp_path / "r.yaml"
+    base = f"out: {tmp_path / 'r'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nconditions: [clean, jpeg]\nlimit: 1\n"
+    config.write_text(base + "severities: 0.9\n")
+    assert Experiment.from_file(config).severities == [0.9]
+    result = runner.invoke(app, ["robustness", "run", "--config", str(config), "-q", "--resamples", "20"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "r" / "stromovka" / "robustness.json").read_text())
+    assert record["severities"] == [0.9]
+    for bad in ("[true]", "[.nan]", "abc", "{a: 1}"):
+        config.write_text(base + f"severities: {bad}\n")
+        with pytest.raises(ConfigError, match=r"r.yaml: severities must be a list of numbers"):
+            Experiment.from_file(config)
+    # a folder written before: its meta.json holds the bare number
+    from tralign.evaluation.robustness_summary import robustness_summary, summary_record
+
+    meta = {"invocations": [{"command": "c", "experiment": {"severities": 0.9}}]}
+    assert summary_record(robustness_summary(toy_results(), ci=False), meta)["severities"] == [0.9]

@@ -118,6 +118,8 @@ class Experiment:
         rest = {k: v for k, v in data.items() if k not in ("datasets", "methods", "out")}
         if isinstance(rest.get("conditions"), str):
             rest["conditions"] = [rest["conditions"]]
+        if _is_number(rest.get("severities")):  # `severities: 0.9`, a grid of one severity
+            rest["severities"] = [rest["severities"]]
         experiment = cls(
             datasets=specs, methods=[str(m) for m in methods], out=Path(expand(str(data["out"]), where("out"))), **rest
         )
@@ -139,14 +141,10 @@ class Experiment:
                 raise ConfigError(f"{source}: give severity (one for every condition) or severities (a grid), not both")
             from tralign.evaluation.robustness import Grid
 
-            Grid.of(self.conditions, self._severities(source), self.condition_seed)  # its errors, now
+            Grid.of(self.conditions, self._severities(), self.condition_seed)  # its errors, now
 
-    def _severities(self, source: str) -> list[float]:
-        values: list[Any] = self.severities if isinstance(self.severities, list) else [self.severities]
-        try:
-            return [float(s) for s in values]
-        except (TypeError, ValueError):
-            raise ConfigError(f"{source}: severities must be numbers in (0, 1], not {self.severities!r}") from None
+    def _severities(self) -> list[float]:
+        return [float(s) for s in self.severities or []]
 
     def with_overrides(self, **overrides: Any) -> Experiment:
         """This experiment with the command-line options that were given (not None) replacing its own."""
@@ -181,7 +179,7 @@ class Experiment:
         if self.severities is not None:
             from tralign.evaluation.robustness import Grid, grid_dataset
 
-            grid = Grid.of(self.conditions, self._severities("experiment"), self.condition_seed)
+            grid = Grid.of(self.conditions, self._severities(), self.condition_seed)
             return [grid_dataset(ds, grid) for ds in datasets]
         if self.conditions:
             from tralign.datasets.conditions import apply_conditions
@@ -249,6 +247,10 @@ def check_values(experiment: Experiment, source: str) -> None:
         fail("conditions", "a list of condition names", conditions)
     if not all(isinstance(m, str) for m in experiment.methods):
         fail("methods", "a list of method specs", experiment.methods)
+    severities = experiment.severities
+    if severities is not None and (not isinstance(severities, list) or not all(_is_number(s) for s in severities)):
+        # a scalar got through to meta.json, where every later summary of the folder tripped on it
+        fail("severities", "a list of numbers in (0, 1]", severities)
     severity = experiment.severity
     if severity is not None and (not _is_number(severity) or not 0 <= severity <= 1):
         fail("severity", "a number from 0 to 1", severity)

@@ -204,12 +204,20 @@ def summary_record(summary: RobustnessSummary, meta: dict[str, Any] | None = Non
         "datasets": {
             name: {"pairs": info.get("pairs"), "root": info.get("root")} for name, info in meta.get("datasets", {}).items()
         },
-        "severities": sorted({s for g in grids for s in (g.get("severities") or [])}),
+        "severities": sorted({float(s) for g in grids for s in _as_list(g.get("severities"))}),
         "commands": [i.get("command") for i in invocations],
         "git_commits": sorted({str(i.get("git_commit")) for i in invocations}),
         "cells": _records(summary.cells),
         "ratios": _records(summary.ratios),
     }
+
+
+def _as_list(value: Any) -> list[Any]:
+    """A stored experiment's ``severities``: a folder written before they were checked may hold a
+    bare ``0.9``, which made every summary of it a TypeError."""
+    if value is None:
+        return []
+    return list(value) if isinstance(value, (list, tuple)) else [value]
 
 
 def _plain(value: Any) -> Any:
