@@ -224,3 +224,22 @@ def test_shipped_experiment_files_are_valid():
         experiment.build_methods()
         assert str(experiment.out).startswith("runs/"), path
         json.dumps(experiment.to_dict())
+
+
+def test_condition_and_grid_errors_name_the_file_and_run_check_finds_them(tmp_path):
+    # `conditions: [nigth]` passed `tralign run --check` and failed only when its data set loaded (after
+    # the files before it had run), as `unknown condition 'nigth'` without the file; a grid's bad
+    # severity did not name the file either
+    base = f"out: {tmp_path / 'r'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n"
+    for extra, message in (
+        ("conditions: [nigth]\n", r"typo.yaml: unknown condition 'nigth'"),
+        ("conditions: [clean, nigth]\nseverities: [0.3]\n", r"typo.yaml: unknown condition 'nigth'"),
+        ("severities: [0, 0.5]\n", r"typo.yaml: a robustness severity must be in \(0, 1\]"),
+        ("severities: [0.3, 0.3]\n", r"typo.yaml: a severity is given twice"),
+    ):
+        config = _write(tmp_path, base + extra, "typo.yaml")
+        with pytest.raises(ConfigError, match=message):
+            Experiment.from_file(config)
+        result = runner.invoke(app, ["run", str(config), "--check"])
+        assert result.exit_code != 0 and "typo.yaml" in str(result.exception), extra
+    assert Experiment.from_file(_write(tmp_path, base + "conditions: [none, dusk, blur]\n", "ok.yaml")).conditions

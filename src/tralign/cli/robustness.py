@@ -89,6 +89,9 @@ def run_command(
     else:
         if not datasets or not method or out is None:
             raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
+        from tralign.evaluation.robustness import Grid
+
+        Grid.of([c.value for c in condition], severity)  # a flag's error as it is, before an experiment names its source
         experiment = Experiment(
             datasets=[DatasetSpec(path=p, loader=loader, protocol=protocol) for p in datasets],
             methods=list(method),

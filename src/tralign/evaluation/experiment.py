@@ -136,12 +136,22 @@ class Experiment:
         check_values(self, source)
         if len(set(self.methods)) != len(self.methods):
             raise ConfigError(f"{source}: a method is named twice in methods")
-        if self.severities is not None:
-            if self.severity is not None:
-                raise ConfigError(f"{source}: give severity (one for every condition) or severities (a grid), not both")
-            from tralign.evaluation.robustness import Grid
+        if self.severities is not None and self.severity is not None:
+            raise ConfigError(f"{source}: give severity (one for every condition) or severities (a grid), not both")
+        from tralign.datasets.conditions import CLEAN_NAMES, _canonical
 
-            Grid.of(self.conditions, self._severities(), self.condition_seed)  # its errors, now
+        # now, not when the data sets load: `tralign run --check` passed `conditions: [nigth]`, and the run
+        # failed after the files before it had run, with an error that did not say which file
+        try:
+            if self.severities is not None:
+                from tralign.evaluation.robustness import Grid  # pandas: only for a grid
+
+                Grid.of(self.conditions, self._severities(), self.condition_seed)
+            for name in self.conditions:
+                if name not in CLEAN_NAMES:
+                    _canonical(name)
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from None
 
     def _severities(self) -> list[float]:
         return [float(s) for s in self.severities or []]
