@@ -243,3 +243,19 @@ def test_condition_and_grid_errors_name_the_file_and_run_check_finds_them(tmp_pa
         result = runner.invoke(app, ["run", str(config), "--check"])
         assert result.exit_code != 0 and "typo.yaml" in str(result.exception), extra
     assert Experiment.from_file(_write(tmp_path, base + "conditions: [none, dusk, blur]\n", "ok.yaml")).conditions
+
+
+@pytest.mark.parametrize(
+    ("command", "flags"),
+    [
+        (["evaluate"], ["--condition-seed", "7"]),
+        (["evaluate"], ["--severity", "0.9"]),
+        (["robustness", "run"], ["--condition-seed", "7"]),
+    ],
+)
+def test_condition_flags_beside_a_file_are_refused_not_ignored(tmp_path, command, flags):
+    # they were silently dropped: the renditions were those of the file's seed and severity
+    config = _write(tmp_path, f"out: {tmp_path / 'a'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nconditions: [jpeg]\n")
+    result = runner.invoke(app, [*command, "--config", str(config), *flags, "--limit", "1", "-q"])
+    assert result.exit_code != 0 and "not both" in str(result.exception)
+    assert not (tmp_path / "a").exists()

@@ -177,7 +177,9 @@ def evaluate_command(
 
     out_folder = None if out is None else check_run_folder(out)  # as text: -o "" must not become "."
     if config is not None:
-        if datasets or method or protocol or loader or reference or include_uncertain or condition:
+        # --severity and --condition-seed too: with a file they were silently ignored
+        conditions_given = condition or severity is not None or condition_seed is not None
+        if datasets or method or protocol or loader or reference or include_uncertain or conditions_given:
             raise ConfigError(
                 "give data sets, methods and their options either in --config or on the command line, not both "
                 "(--out, --limit, --sample, --seed, --jobs, --threads, --flush-seconds may override the file)"

@@ -81,8 +81,11 @@ def run_command(
     resumable run folder per data set (OUT/<name>), then write each folder's robustness summary."""
     check_cluster(cluster)
     if config is not None:
-        if datasets or method or condition or severity or protocol or loader:
-            raise ConfigError("give data sets, methods, conditions and severities either in --config or as flags, not both")
+        # --condition-seed too: with a file it was silently ignored, the renditions those of the file's seed
+        if datasets or method or condition or severity or condition_seed is not None or protocol or loader:
+            raise ConfigError(
+                "give data sets, methods, conditions, severities and the condition seed either in --config or as flags, not both"
+            )
         experiment = Experiment.from_file(config)
         if experiment.severities is None:  # a plain experiment file: the default grid
             experiment = replace(experiment, severities=list(DEFAULT_SEVERITIES))
