@@ -224,3 +224,16 @@ def test_a_grid_file_with_one_bare_severity_runs_and_summarises(tmp_path):
 
     meta = {"invocations": [{"command": "c", "experiment": {"severities": 0.9}}]}
     assert summary_record(robustness_summary(toy_results(), ci=False), meta)["severities"] == [0.9]
+
+
+def test_another_condition_seed_in_a_grid_folder_is_refused_as_another_experiment(tmp_path):
+    # it was refused as "ground truth or labels of 1 pair(s) changed ... Re-run with --rerun-changed",
+    # and --rerun-changed then met the refusal below: the message now names the seeds at once
+    grid = [str(sample_path()), "-m", "ncc", "--limit", "1", "-o", str(tmp_path), "--condition", "jpeg", "--severity", "0.9"]
+    assert runner.invoke(app, ["robustness", "run", *grid, "-q", "--no-summary"]).exit_code == 0
+    before = load_results(tmp_path / "stromovka")
+    result = runner.invoke(app, ["robustness", "run", *grid, "--condition-seed", "1", "-q", "--no-summary"])
+    message = str(result.exception)
+    assert result.exit_code != 0 and "condition_seed=0" in message and "condition_seed=1" in message, message
+    assert "rerun-changed" not in message
+    assert load_results(tmp_path / "stromovka").equals(before)

@@ -17,6 +17,7 @@ of the first instead of racing it on ``meta.json`` and on the compaction of the 
 from __future__ import annotations
 
 import contextlib
+import copy
 import fcntl
 import json
 import os
@@ -185,6 +186,9 @@ class RunStore:
         run); what it returns runs once the folder is known to be writable, before the writer
         reads which pairs are finished (:mod:`tralign.evaluation.inputs`)."""
         with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
+            # another experiment first: a grid with another --condition-seed was refused as 'ground truth or
+            # labels changed, re-run with --rerun-changed', and that flag then met this refusal
+            with_invocation(copy.deepcopy(self.read_meta()), self.dir, datasets, methods, invocation)
             commit = check_inputs() if check_inputs is not None else None
             self.begin(datasets, methods, invocation)
             self.check_writable()  # fail now, not at the first flush with pairs computed and lost
