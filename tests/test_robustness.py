@@ -237,3 +237,26 @@ def test_another_condition_seed_in_a_grid_folder_is_refused_as_another_experimen
     assert result.exit_code != 0 and "condition_seed=0" in message and "condition_seed=1" in message, message
     assert "rerun-changed" not in message
     assert load_results(tmp_path / "stromovka").equals(before)
+
+
+@pytest.mark.parametrize("command", ["robustness", "run"])
+def test_a_grid_whose_data_changed_can_be_rerun_as_the_refusal_says(tmp_path, command):
+    # the refusal says "Re-run with --rerun-changed", which neither `robustness run` nor `run` had
+    import shutil
+
+    data = tmp_path / "stromovka"
+    shutil.copytree(sample_path(), data)
+    config = tmp_path / "grid.yaml"
+    config.write_text(
+        f"out: {tmp_path / 'out'}\ndatasets: [{data}]\nmethods: [ncc]\nconditions: [clean, jpeg]\nseverities: [0.9]\nlimit: 1\n"
+    )
+    args = ["robustness", "run", "--config", str(config), "--no-summary"] if command == "robustness" else ["run", str(config)]
+    assert runner.invoke(app, [*args, "-q"]).exit_code == 0
+    live = sorted((data / "season_01").glob("*.jpg"))
+    shutil.copyfile(live[-1], live[0])
+    refused = runner.invoke(app, [*args, "-q"])
+    assert refused.exit_code != 0 and "--rerun-changed" in str(refused.exception) + refused.output
+    rerun = runner.invoke(app, [*args, "-q", "--rerun-changed"])
+    assert rerun.exit_code == 0, rerun.output
+    results = load_results(tmp_path / "out" / "stromovka")
+    assert len(results) == 2 and (results["status"] != "error").all()

@@ -76,6 +76,12 @@ def run_command(
     resamples: int = RESAMPLES_OPTION,
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since results in OUT/<data set> were computed, compute those pairs "
+        "again (default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Evaluate every METHOD on every DATASET under every condition x severity (and clean), one
     resumable run folder per data set (OUT/<name>), then write each folder's robustness summary."""
@@ -113,6 +119,7 @@ def run_command(
         threshold=threshold,
         resamples=resamples,
         cluster=cluster,
+        rerun_changed=rerun_changed,
     )
     exit_if_incomplete(reports)
 
@@ -126,10 +133,12 @@ def run_grid(
     threshold: float = DEFAULT_THRESHOLD,
     resamples: int = 999,
     cluster: str = "auto",
+    rerun_changed: bool = False,
 ) -> list[RunReport]:
     """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
-    calls it for such an experiment file too. Returns each folder's run report."""
+    calls it for such an experiment file too. Returns each folder's run report. ``rerun_changed``:
+    as ``tralign evaluate --rerun-changed``."""
     names = [folder_name(spec) for spec in experiment.datasets]
     if len(set(names)) != len(names):
         raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
@@ -138,7 +147,7 @@ def run_grid(
     for spec, name in zip(experiment.datasets, names, strict=True):
         one = replace(experiment, datasets=[spec], out=experiment.out / name)
         console.rule(f"{spec.path} -> {one.out}")
-        reports.append(run_experiment(one, options, quiet=quiet, built=built))
+        reports.append(run_experiment(one, options, quiet=quiet, built=built, rerun_changed=rerun_changed))
         if summary:
             try:
                 write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)

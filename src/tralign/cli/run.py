@@ -21,6 +21,13 @@ def run_command(
     seed: int = typer.Option(None, help="Seed of --sample."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     check: bool = typer.Option(False, "--check", help="Only read every file and build every method; run nothing."),
+    # the refusal of a run whose data changed tells the user to add this flag: it has to exist here too
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since a run folder's results were computed, compute those pairs "
+        "again (default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Run every experiment file in turn. All files and method specs are checked before the first run;
     an input error in one run does not stop the others. The exit status is 1 if any run failed, else 3 if any
@@ -43,9 +50,9 @@ def run_command(
             if experiment.severities is not None:  # a robustness grid: one run folder per data set
                 from tralign.cli.robustness import run_grid
 
-                reports += run_grid(experiment, quiet=quiet, built=built)
+                reports += run_grid(experiment, quiet=quiet, built=built, rerun_changed=rerun_changed)
             else:
-                reports.append(run_experiment(experiment, quiet=quiet, built=built))
+                reports.append(run_experiment(experiment, quiet=quiet, built=built, rerun_changed=rerun_changed))
         except TralignError as err:
             console.print(f"[red]error:[/] {path}: {err}", highlight=False)
             failed.append(str(path))
