@@ -260,3 +260,20 @@ def test_a_grid_whose_data_changed_can_be_rerun_as_the_refusal_says(tmp_path, co
     assert rerun.exit_code == 0, rerun.output
     results = load_results(tmp_path / "out" / "stromovka")
     assert len(results) == 2 and (results["status"] != "error").all()
+
+
+def test_run_checks_a_grid_files_run_folders_before_the_first_run(tmp_path):
+    # two data sets named alike in a grid file passed `tralign run --check`, and `tralign run good.yaml
+    # clash.yaml` ran good.yaml to the end before clash.yaml failed
+    import shutil
+
+    shutil.copytree(sample_path(), tmp_path / "copy" / "stromovka")
+    grid = "methods: [ncc]\nconditions: [clean, jpeg]\nseverities: [0.9]\nlimit: 1\n"
+    clash = tmp_path / "clash.yaml"
+    clash.write_text(f"out: {tmp_path / 'c'}\ndatasets: [{sample_path()}, {tmp_path / 'copy' / 'stromovka'}]\n{grid}")
+    good = tmp_path / "good.yaml"
+    good.write_text(f"out: {tmp_path / 'g'}\ndatasets: [{sample_path()}]\n{grid}")
+    for args in (["--check"], ["-q"]):
+        result = runner.invoke(app, ["run", str(good), str(clash), *args])
+        assert result.exit_code != 0 and "clash.yaml: two data sets would share a run folder" in str(result.exception)
+    assert not (tmp_path / "g").exists() and not (tmp_path / "c").exists()

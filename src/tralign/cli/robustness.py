@@ -139,9 +139,7 @@ def run_grid(
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
     calls it for such an experiment file too. Returns each folder's run report. ``rerun_changed``:
     as ``tralign evaluate --rerun-changed``."""
-    names = [folder_name(spec) for spec in experiment.datasets]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
+    names = grid_folders(experiment)
     built = built or experiment.build_methods()
     reports = []
     for spec, name in zip(experiment.datasets, names, strict=True):
@@ -154,6 +152,14 @@ def run_grid(
             except TralignError as err:  # e.g. a grid without clean pairs: the results are kept all the same
                 console.print(f"[yellow]no robustness summary:[/] {err}", highlight=False)
     return reports
+
+
+def grid_folders(experiment: Experiment) -> list[str]:
+    """The run folder (under OUT) of each data set of a grid; a ConfigError when two would share one."""
+    names = [folder_name(spec) for spec in experiment.datasets]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
+    return names
 
 
 def write_summary(

@@ -9,7 +9,7 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import console
 from tralign.cli.evaluate import exit_if_incomplete, run_experiment
-from tralign.errors import TralignError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import Experiment
 
 
@@ -39,6 +39,13 @@ def run_command(
         missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
         if missing:
             raise TralignError(f"{path}: data set not found: {', '.join(missing)}")
+        if experiment.severities is not None:  # a grid's folders clashed only once the files before it had run
+            from tralign.cli.robustness import grid_folders
+
+            try:
+                grid_folders(experiment)
+            except ConfigError as err:
+                raise ConfigError(f"{path}: {err}") from None
         experiments.append((path, experiment, built))
     if check:
         console.print(f"{len(experiments)} experiment file(s) OK")
