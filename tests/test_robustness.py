@@ -277,3 +277,23 @@ def test_run_checks_a_grid_files_run_folders_before_the_first_run(tmp_path):
         result = runner.invoke(app, ["run", str(good), str(clash), *args])
         assert result.exit_code != 0 and "clash.yaml: two data sets would share a run folder" in str(result.exception)
     assert not (tmp_path / "g").exists() and not (tmp_path / "c").exists()
+
+
+def test_a_grid_folders_own_experiment_file_resumes_it_in_place(tmp_path):
+    # `tralign robustness run --config OUT/stromovka/experiment.yaml` (or `tralign run` of it) made
+    # OUT/stromovka/stromovka, a run folder inside the run folder, and computed everything again there
+    grid = ["-m", "ncc", "--limit", "1", "-o", str(tmp_path), "--condition", "clean", "--condition", "jpeg", "--severity", "0.9"]
+    assert runner.invoke(app, ["robustness", "run", str(sample_path()), *grid, "-q", "--no-summary"]).exit_code == 0
+    folder = tmp_path / "stromovka"
+    for args in (["robustness", "run", "--config"], ["run"]):
+        result = runner.invoke(app, [*args, str(folder / "experiment.yaml")])
+        assert result.exit_code == 0, result.output
+        assert "skipped 2 evaluations" in " ".join(result.output.split()) and not (folder / "stromovka").exists()
+    assert len(load_results(folder)) == 2 and (folder / "robustness.json").is_file()
+    config = tmp_path / "other.yaml"  # another data set into that folder: OUT/stromovka/other, refused
+    config.write_text(
+        f"out: {folder}\ndatasets: [{{path: {sample_path()}, name: other}}]\nmethods: [ncc]\nseverities: [0.9]\nlimit: 1\n"
+    )
+    other = runner.invoke(app, ["robustness", "run", "--config", str(config), "-q"])
+    assert other.exit_code != 0 and "is a run folder itself" in str(other.exception)
+    assert not (folder / "other").exists()

@@ -139,11 +139,11 @@ def run_grid(
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
     calls it for such an experiment file too. Returns each folder's run report. ``rerun_changed``:
     as ``tralign evaluate --rerun-changed``."""
-    names = grid_folders(experiment)
+    folders = grid_folders(experiment)
     built = built or experiment.build_methods()
     reports = []
-    for spec, name in zip(experiment.datasets, names, strict=True):
-        one = replace(experiment, datasets=[spec], out=experiment.out / name)
+    for spec, folder in zip(experiment.datasets, folders, strict=True):
+        one = replace(experiment, datasets=[spec], out=folder)
         console.rule(f"{spec.path} -> {one.out}")
         reports.append(run_experiment(one, options, quiet=quiet, built=built, rerun_changed=rerun_changed))
         if summary:
@@ -154,12 +154,24 @@ def run_grid(
     return reports
 
 
-def grid_folders(experiment: Experiment) -> list[str]:
-    """The run folder (under OUT) of each data set of a grid; a ConfigError when two would share one."""
+def grid_folders(experiment: Experiment) -> list[Path]:
+    """The run folder (OUT/<name>) of each data set of a grid; a ConfigError when two would share one.
+
+    An OUT that is a run folder itself is where the ``experiment.yaml`` of a grid's folder points
+    (``out: OUT/<name>``, that one data set): the folder is resumed in place. Any other grid into a
+    run folder is refused: it would nest run folders (everything computed again, one level down).
+    """
     names = [folder_name(spec) for spec in experiment.datasets]
     if len(set(names)) != len(names):
         raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
-    return names
+    if (experiment.out / "meta.json").is_file():
+        if names == [experiment.out.name]:
+            return [experiment.out]
+        raise ConfigError(
+            f"{experiment.out} is a run folder itself (it has meta.json): give the folder that holds the run folders "
+            "as --out (the benchmark writes OUT/<data set>)"
+        )
+    return [experiment.out / name for name in names]
 
 
 def write_summary(
