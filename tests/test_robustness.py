@@ -202,3 +202,98 @@ def test_a_sample_is_the_same_pairs_in_every_cell_and_paired_summaries_keep_the_
     assert unpaired.exit_code == 0
     record = json.loads(out.read_text())
     assert record["pairs_per_method"]["ncc"] == 20 and record["datasets"]["stromovka"]["pairs"] == 20
+
+
+def test_a_grid_file_with_one_bare_severity_runs_and_summarises(tmp_path):
+    # `severities: 0.9` ran, then the summary (and every later one of the folder) was a TypeError
+    # traceback: the bare number went to meta.json, which the summary iterated
+    config = tmp_path / "r.yaml"
+    base = f"out: {tmp_path / 'r'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nconditions: [clean, jpeg]\nlimit: 1\n"
+    config.write_text(base + "severities: 0.9\n")
+    assert Experiment.from_file(config).severities == [0.9]
+    result = runner.invoke(app, ["robustness", "run", "--config", str(config), "-q", "--resamples", "20"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "r" / "stromovka" / "robustness.json").read_text())
+    assert record["severities"] == [0.9]
+    for bad in ("[true]", "[.nan]", "abc", "{a: 1}"):
+        config.write_text(base + f"severities: {bad}\n")
+        with pytest.raises(ConfigError, match=r"r.yaml: severities must be a list of numbers"):
+            Experiment.from_file(config)
+    # a folder written before: its meta.json holds the bare number
+    from tralign.evaluation.robustness_summary import robustness_summary, summary_record
+
+    meta = {"invocations": [{"command": "c", "experiment": {"severities": 0.9}}]}
+    assert summary_record(robustness_summary(toy_results(), ci=False), meta)["severities"] == [0.9]
+
+
+def test_another_condition_seed_in_a_grid_folder_is_refused_as_another_experiment(tmp_path):
+    # it was refused as "ground truth or labels of 1 pair(s) changed ... Re-run with --rerun-changed",
+    # and --rerun-changed then met the refusal below: the message now names the seeds at once
+    grid = [str(sample_path()), "-m", "ncc", "--limit", "1", "-o", str(tmp_path), "--condition", "jpeg", "--severity", "0.9"]
+    assert runner.invoke(app, ["robustness", "run", *grid, "-q", "--no-summary"]).exit_code == 0
+    before = load_results(tmp_path / "stromovka")
+    result = runner.invoke(app, ["robustness", "run", *grid, "--condition-seed", "1", "-q", "--no-summary"])
+    message = str(result.exception)
+    assert result.exit_code != 0 and "condition_seed=0" in message and "condition_seed=1" in message, message
+    assert "rerun-changed" not in message
+    assert load_results(tmp_path / "stromovka").equals(before)
+
+
+@pytest.mark.parametrize("command", ["robustness", "run"])
+def test_a_grid_whose_data_changed_can_be_rerun_as_the_refusal_says(tmp_path, command):
+    # the refusal says "Re-run with --rerun-changed", which neither `robustness run` nor `run` had
+    import shutil
+
+    data = tmp_path / "stromovka"
+    shutil.copytree(sample_path(), data)
+    config = tmp_path / "grid.yaml"
+    config.write_text(
+        f"out: {tmp_path / 'out'}\ndatasets: [{data}]\nmethods: [ncc]\nconditions: [clean, jpeg]\nseverities: [0.9]\nlimit: 1\n"
+    )
+    args = ["robustness", "run", "--config", str(config), "--no-summary"] if command == "robustness" else ["run", str(config)]
+    assert runner.invoke(app, [*args, "-q"]).exit_code == 0
+    live = sorted((data / "season_01").glob("*.jpg"))
+    shutil.copyfile(live[-1], live[0])
+    refused = runner.invoke(app, [*args, "-q"])
+    assert refused.exit_code != 0 and "--rerun-changed" in str(refused.exception) + refused.output
+    rerun = runner.invoke(app, [*args, "-q", "--rerun-changed"])
+    assert rerun.exit_code == 0, rerun.output
+    results = load_results(tmp_path / "out" / "stromovka")
+    assert len(results) == 2 and (results["status"] != "error").all()
+
+
+def test_run_checks_a_grid_files_run_folders_before_the_first_run(tmp_path):
+    # two data sets named alike in a grid file passed `tralign run --check`, and `tralign run good.yaml
+    # clash.yaml` ran good.yaml to the end before clash.yaml failed
+    import shutil
+
+    shutil.copytree(sample_path(), tmp_path / "copy" / "stromovka")
+    grid = "methods: [ncc]\nconditions: [clean, jpeg]\nseverities: [0.9]\nlimit: 1\n"
+    clash = tmp_path / "clash.yaml"
+    clash.write_text(f"out: {tmp_path / 'c'}\ndatasets: [{sample_path()}, {tmp_path / 'copy' / 'stromovka'}]\n{grid}")
+    good = tmp_path / "good.yaml"
+    good.write_text(f"out: {tmp_path / 'g'}\ndatasets: [{sample_path()}]\n{grid}")
+    for args in (["--check"], ["-q"]):
+        result = runner.invoke(app, ["run", str(good), str(clash), *args])
+        assert result.exit_code != 0 and "clash.yaml: two data sets would share a run folder" in str(result.exception)
+    assert not (tmp_path / "g").exists() and not (tmp_path / "c").exists()
+
+
+def test_a_grid_folders_own_experiment_file_resumes_it_in_place(tmp_path):
+    # `tralign robustness run --config OUT/stromovka/experiment.yaml` (or `tralign run` of it) made
+    # OUT/stromovka/stromovka, a run folder inside the run folder, and computed everything again there
+    grid = ["-m", "ncc", "--limit", "1", "-o", str(tmp_path), "--condition", "clean", "--condition", "jpeg", "--severity", "0.9"]
+    assert runner.invoke(app, ["robustness", "run", str(sample_path()), *grid, "-q", "--no-summary"]).exit_code == 0
+    folder = tmp_path / "stromovka"
+    for args in (["robustness", "run", "--config"], ["run"]):
+        result = runner.invoke(app, [*args, str(folder / "experiment.yaml")])
+        assert result.exit_code == 0, result.output
+        assert "skipped 2 evaluations" in " ".join(result.output.split()) and not (folder / "stromovka").exists()
+    assert len(load_results(folder)) == 2 and (folder / "robustness.json").is_file()
+    config = tmp_path / "other.yaml"  # another data set into that folder: OUT/stromovka/other, refused
+    config.write_text(
+        f"out: {folder}\ndatasets: [{{path: {sample_path()}, name: other}}]\nmethods: [ncc]\nseverities: [0.9]\nlimit: 1\n"
+    )
+    other = runner.invoke(app, ["robustness", "run", "--config", str(config), "-q"])
+    assert other.exit_code != 0 and "is a run folder itself" in str(other.exception)
+    assert not (folder / "other").exists()

@@ -76,19 +76,31 @@ def run_command(
     resamples: int = RESAMPLES_OPTION,
     cluster: choices(CLUSTERS) = CLUSTER_OPTION,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since results in OUT/<data set> were computed, compute those pairs "
+        "again (default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Evaluate every METHOD on every DATASET under every condition x severity (and clean), one
     resumable run folder per data set (OUT/<name>), then write each folder's robustness summary."""
     check_cluster(cluster)
     if config is not None:
-        if datasets or method or condition or severity or protocol or loader:
-            raise ConfigError("give data sets, methods, conditions and severities either in --config or as flags, not both")
+        # --condition-seed too: with a file it was silently ignored, the renditions those of the file's seed
+        if datasets or method or condition or severity or condition_seed is not None or protocol or loader:
+            raise ConfigError(
+                "give data sets, methods, conditions, severities and the condition seed either in --config or as flags, not both"
+            )
         experiment = Experiment.from_file(config)
         if experiment.severities is None:  # a plain experiment file: the default grid
             experiment = replace(experiment, severities=list(DEFAULT_SEVERITIES))
     else:
         if not datasets or not method or out is None:
             raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
+        from tralign.evaluation.robustness import Grid
+
+        Grid.of([c.value for c in condition], severity)  # a flag's error as it is, before an experiment names its source
         experiment = Experiment(
             datasets=[DatasetSpec(path=p, loader=loader, protocol=protocol) for p in datasets],
             methods=list(method),
@@ -107,6 +119,7 @@ def run_command(
         threshold=threshold,
         resamples=resamples,
         cluster=cluster,
+        rerun_changed=rerun_changed,
     )
     exit_if_incomplete(reports)
 
@@ -120,25 +133,45 @@ def run_grid(
     threshold: float = DEFAULT_THRESHOLD,
     resamples: int = 999,
     cluster: str = "auto",
+    rerun_changed: bool = False,
 ) -> list[RunReport]:
     """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
-    calls it for such an experiment file too. Returns each folder's run report."""
-    names = [folder_name(spec) for spec in experiment.datasets]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
+    calls it for such an experiment file too. Returns each folder's run report. ``rerun_changed``:
+    as ``tralign evaluate --rerun-changed``."""
+    folders = grid_folders(experiment)
     built = built or experiment.build_methods()
     reports = []
-    for spec, name in zip(experiment.datasets, names, strict=True):
-        one = replace(experiment, datasets=[spec], out=experiment.out / name)
+    for spec, folder in zip(experiment.datasets, folders, strict=True):
+        one = replace(experiment, datasets=[spec], out=folder)
         console.rule(f"{spec.path} -> {one.out}")
-        reports.append(run_experiment(one, options, quiet=quiet, built=built))
+        reports.append(run_experiment(one, options, quiet=quiet, built=built, rerun_changed=rerun_changed))
         if summary:
             try:
                 write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
             except TralignError as err:  # e.g. a grid without clean pairs: the results are kept all the same
                 console.print(f"[yellow]no robustness summary:[/] {err}", highlight=False)
     return reports
+
+
+def grid_folders(experiment: Experiment) -> list[Path]:
+    """The run folder (OUT/<name>) of each data set of a grid; a ConfigError when two would share one.
+
+    An OUT that is a run folder itself is where the ``experiment.yaml`` of a grid's folder points
+    (``out: OUT/<name>``, that one data set): the folder is resumed in place. Any other grid into a
+    run folder is refused: it would nest run folders (everything computed again, one level down).
+    """
+    names = [folder_name(spec) for spec in experiment.datasets]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two data sets would share a run folder under {experiment.out}: name them (datasets: - name: ...)")
+    if (experiment.out / "meta.json").is_file():
+        if names == [experiment.out.name]:
+            return [experiment.out]
+        raise ConfigError(
+            f"{experiment.out} is a run folder itself (it has meta.json): give the folder that holds the run folders "
+            "as --out (the benchmark writes OUT/<data set>)"
+        )
+    return [experiment.out / name for name in names]
 
 
 def write_summary(

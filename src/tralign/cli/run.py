@@ -9,7 +9,7 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import console
 from tralign.cli.evaluate import exit_if_incomplete, run_experiment
-from tralign.errors import TralignError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import Experiment
 
 
@@ -21,6 +21,13 @@ def run_command(
     seed: int = typer.Option(None, help="Seed of --sample."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     check: bool = typer.Option(False, "--check", help="Only read every file and build every method; run nothing."),
+    # the refusal of a run whose data changed tells the user to add this flag: it has to exist here too
+    rerun_changed: bool = typer.Option(
+        False,
+        "--rerun-changed",
+        help="When images or ground truth changed since a run folder's results were computed, compute those pairs "
+        "again (default: refuse, naming the changed files).",
+    ),
 ) -> None:
     """Run every experiment file in turn. All files and method specs are checked before the first run;
     an input error in one run does not stop the others. The exit status is 1 if any run failed, else 3 if any
@@ -32,6 +39,13 @@ def run_command(
         missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
         if missing:
             raise TralignError(f"{path}: data set not found: {', '.join(missing)}")
+        if experiment.severities is not None:  # a grid's folders clashed only once the files before it had run
+            from tralign.cli.robustness import grid_folders
+
+            try:
+                grid_folders(experiment)
+            except ConfigError as err:
+                raise ConfigError(f"{path}: {err}") from None
         experiments.append((path, experiment, built))
     if check:
         console.print(f"{len(experiments)} experiment file(s) OK")
@@ -43,9 +57,9 @@ def run_command(
             if experiment.severities is not None:  # a robustness grid: one run folder per data set
                 from tralign.cli.robustness import run_grid
 
-                reports += run_grid(experiment, quiet=quiet, built=built)
+                reports += run_grid(experiment, quiet=quiet, built=built, rerun_changed=rerun_changed)
             else:
-                reports.append(run_experiment(experiment, quiet=quiet, built=built))
+                reports.append(run_experiment(experiment, quiet=quiet, built=built, rerun_changed=rerun_changed))
         except TralignError as err:
             console.print(f"[red]error:[/] {path}: {err}", highlight=False)
             failed.append(str(path))
