@@ -38,7 +38,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures, run_folders
-from mimic_lodo import MEMBERS, compare, confirmed_by_interval, delta, grid_interval, pick, table_row
+from mimic_lodo import MEMBERS, compare, delta, fused_candidate, pick, table_row
 
 
 def fused_spec(picked: set[str]) -> str:
@@ -74,13 +74,7 @@ def main() -> None:
         return
     result: dict[str, Any] = {"picks": {n: sorted(p) for n, p in picks.items()}, "fused": spec, "rows": table}
     if spec:
-        fused_rows, intervals = {}, {}
-        for name, (plain_run, flat_run) in folders.items():
-            plain, fused = run_failures(plain_run, "fuse"), run_failures(flat_run, spec)
-            fused_rows[name], intervals[name] = compare(plain, fused), grid_interval(plain, fused)
-            shown = spec.replace("|", " / ")  # a table cell cannot hold "|"
-            table.append({"dataset": name, "method": shown, **table_row(fused_rows[name]), **delta(plain, fused), "picked": "–"})
-        result["confirmed"] = confirmed_by_interval(fused_rows, intervals)
+        result["confirmed"] = fused_candidate(folders, spec, table)
     for row in table:
         print(row)
     print("picks:", result["picks"], "fused:", spec, "confirmed:", result.get("confirmed"))

@@ -161,6 +161,18 @@ def confirmed_by_interval(rows_by_set: dict[str, list[dict[str, Any]]], interval
     return all(no_loss(rows) for rows in rows_by_set.values()) and any(hi < 0 for _, _, hi in intervals.values())
 
 
+def fused_candidate(folders: dict[str, list[str]], spec: str, table: list[dict[str, Any]]) -> bool:
+    """A fused candidate ``spec`` (run into each set's second folder) against the default ``fuse`` (its first):
+    appends one table row per set and returns :func:`confirmed_by_interval`."""
+    fused_rows, intervals = {}, {}
+    for name, (plain_run, candidate_run) in folders.items():
+        plain, fused = run_failures(plain_run, "fuse"), run_failures(candidate_run, spec)
+        fused_rows[name], intervals[name] = compare(plain, fused), grid_interval(plain, fused)
+        shown = spec.replace("|", " / ")  # a table cell cannot hold "|"
+        table.append({"dataset": name, "method": shown, **table_row(fused_rows[name]), **delta(plain, fused), "picked": "–"})
+    return confirmed_by_interval(fused_rows, intervals)
+
+
 def confirmed(rows_by_set: dict[str, list[dict[str, Any]]]) -> bool:
     """The default rule for the fused candidate (module docstring)."""
     significant = any(next(r for r in rows if r["cell"] == "grid")["p"] < 0.05 for rows in rows_by_set.values())

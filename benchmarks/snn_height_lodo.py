@@ -38,7 +38,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import run_failures, run_folders
-from mimic_lodo import compare, confirmed_by_interval, delta, grid_interval, pick, table_row
+from mimic_lodo import compare, delta, fused_candidate, pick, table_row
 
 HEIGHTS = (96, 128)
 SIAMESE = "snn-xfeat"
@@ -94,13 +94,7 @@ def main() -> None:
         return
     result: dict[str, Any] = {"picks": picks, "fused": spec, "rows": table}
     if spec:
-        fused_rows, intervals = {}, {}
-        for name, (plain_run, height_run) in folders.items():
-            plain, fused = run_failures(plain_run, "fuse"), run_failures(height_run, spec)
-            fused_rows[name], intervals[name] = compare(plain, fused), grid_interval(plain, fused)
-            shown = spec.replace("|", " / ")  # a table cell cannot hold "|"
-            table.append({"dataset": name, "method": shown, **table_row(fused_rows[name]), **delta(plain, fused), "picked": "–"})
-        result["confirmed"] = confirmed_by_interval(fused_rows, intervals)
+        result["confirmed"] = fused_candidate(folders, spec, table)
     for row in table:
         print(row)
     print("picks:", picks, "fused:", spec, "confirmed:", result.get("confirmed"))
