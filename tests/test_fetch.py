@@ -279,3 +279,18 @@ def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, t
     server.files.clear()  # a server that answers 404 for every file: each file is its own problem
     report = get_dataset(manifest, "demo", dest, server.url)
     assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None
+
+
+def test_a_second_download_into_the_same_folder_is_refused_while_the_first_runs(served, tmp_path):
+    """Two `data get` of one set raced: each replaced the other's .part files and reported checksum mismatches."""
+    from tralign.datasets.fetch import _filling
+
+    server, manifest = served
+    dest = tmp_path / "data"
+    (dest / "demo").mkdir(parents=True)
+    with _filling(dest / "demo"):  # the first one, still running
+        with pytest.raises(TralignError, match=rf"another `tralign data get` \(process {os.getpid()}\) is filling"):
+            get_dataset(manifest, "demo", dest, server.url)
+    assert not list((dest / "demo").rglob("*.ppm"))  # the refused one wrote nothing
+    report = get_dataset(manifest, "demo", dest, server.url)  # once it has finished
+    assert not report.failed and report.fetched == len(FILES)

@@ -28,13 +28,17 @@ import hashlib
 import os
 import re
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tralign.datasets.public import INCOMPLETE_MARKER, Manifest, RemoteFile
 from tralign.errors import ConfigError, TralignError
+
+#: held (``flock``) by the ``data get`` filling a set's folder; its pid inside, for the message
+LOCK_NAME = ".tralign-lock"
 
 CHUNK = 1 << 16
 TIMEOUT_S = 30.0
@@ -262,9 +266,55 @@ def get_dataset(
     files = manifest.files_of(name)
     base = check_base_url(base_url) if base_url else manifest.base_url()
     root = Path(dest) / name
-    marker = root / INCOMPLETE_MARKER
     try:
         root.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise folder_error(err, root) or TralignError(
+            f"{err.filename or root}: {err.strerror or err}: give --to a folder"
+        ) from None
+    with _filling(root):
+        return _fill(files, name, root, base, advance, on_file, attempts)
+
+
+@contextmanager
+def _filling(root: Path) -> Iterator[None]:
+    """Hold ``root`` for one ``data get``: two at once replaced each other's ``.part`` files and reported checksum
+    mismatches. The kernel drops the ``flock`` when its holder dies, so a killed download leaves no stale lock."""
+    import fcntl
+
+    try:
+        fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except OSError as err:
+        raise folder_error(err, root) or TralignError(f"{root}: {err.strerror or err}: give --to a folder") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise TralignError(
+            f"{root}: another `tralign data get` (process {holder}) is filling this folder; wait for it to finish"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        yield
+    finally:
+        os.ftruncate(fd, 0)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _fill(
+    files: list[RemoteFile],
+    name: str,
+    root: Path,
+    base: str,
+    advance: Advance | None,
+    on_file: Callable[[RemoteFile, str], None] | None,
+    attempts: int,
+) -> FetchReport:
+    marker = root / INCOMPLETE_MARKER
+    try:
         needed = sum(f.size for f in files if not (root / f.local).is_file())
         free = shutil.disk_usage(root).free
         if needed > free:
