@@ -63,6 +63,8 @@ def test_get_writes_the_sets_layout_resumes_a_cut_off_file_and_refuses_a_corrupt
     assert len(server.gets(CORRUPT)) == 3 and not (root / "images" / "0201.ppm").exists()
     assert not list(root.rglob("*.part"))
     assert report.fetched == 3 and report.skipped == 0 and len(report.failed) == 1 and "checksum mismatch" in report.failed[0]
+    # the same command would fetch the same wrong file: the advice says where to look instead
+    assert "another file than the manifest names" in report.failed[0] and "the same command" not in report.failed[0]
 
     server.behaviour = {}  # the server is fixed: only the missing file is fetched, the others are verified and skipped
     server.requests.clear()

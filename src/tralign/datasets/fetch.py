@@ -210,7 +210,7 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
         advance(n)
 
     problem = "no attempt made"
-    unreachable = False
+    unreachable = mismatch = False
     for _ in range(attempts):
         have = part.stat().st_size if part.exists() else 0
         if have > remote.size:
@@ -243,11 +243,12 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
             step(-counted)
             problem = f"{url}: checksum mismatch (its git blob SHA-1 is not the manifest's {remote.sha1})"
             outcome = "refetched"
-        elif not problem:
+        mismatch = problem.endswith(f"manifest's {remote.sha1})")
+        if not problem:
             problem = f"{url}: the connection closed after {done} of {remote.size} bytes"
-    raise FetchError(
-        f"{remote.path}: {problem} (gave up after {attempts} attempts; the same command resumes)", unreachable=unreachable
-    )
+    # every attempt got the whole file and it was another file: running again would fetch it again
+    advice = "the server holds another file than the manifest names: check --base-url" if mismatch else "the same command resumes"
+    raise FetchError(f"{remote.path}: {problem} (gave up after {attempts} attempts; {advice})", unreachable=unreachable)
 
 
 def get_dataset(
