@@ -64,3 +64,17 @@ def test_methods_with_fewer_pairs_are_named():
     assert "Not every method has all 6 pairs (B 3): each failure rate is over the method's own pairs" in text
     (full,) = conclusion(rank_methods(summarize(two_methods([1.0, 50.0], [2.0, 3.0]), threshold=35)), [], 35)
     assert "Not every method" not in full
+
+
+def test_a_condition_called_all_is_not_read_as_the_overall_test():
+    # the overall test says B is worse; in the condition literally named "all" (half the pairs) B is not
+    a = [5.0] * 40
+    b = [5.0] * 20 + [90.0] * 20
+    frame = two_methods(a, b, condition=["all"] * 20 + ["x"] * 20)
+    ranked = rank_methods(summarize(frame, threshold=35, ci=True, n_resamples=199))
+    rows = stats.compare_methods(frame, ["A", "B"], ["A", "B"], by="condition", alternative="method-larger", n_resamples=199)
+    by_condition_all = [r for r in rows if r.group == "all" and r.family.endswith("by condition")]
+    assert by_condition_all, "the test needs a per-condition row named 'all'"
+    (text,) = conclusion(ranked, rows, 35)
+    # it also said "B cannot be told apart from A beyond noise", from the condition's row
+    assert "Paired tests against A, beyond noise: B has more failures." in text and "cannot be told apart" not in text

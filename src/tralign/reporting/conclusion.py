@@ -104,7 +104,8 @@ def conclusion(ranked: pd.DataFrame, rows: Sequence[Any], threshold: float) -> l
         words = [f"{name}: {n} pairs, {len(frame)} method{'s' if len(frame) > 1 else ''}.", _leader_sentence(frame, threshold)]
         words += _fewer_pairs_sentence(frame, n)
         members = set(frame["method"])
-        overall = [r for r in rows if r.dataset == dataset and r.group == "all" and r.method in members]
+        # the overall tests by their family: a condition may be called "all" too
+        overall = [r for r in rows if r.dataset == dataset and r.family == f"{dataset}: all pairs" and r.method in members]
         words += _tests_sentences(overall)
         if len(frame) > 1 and not overall:
             words.append("No paired test was run.")
