@@ -14,6 +14,8 @@ import typer
 from rich.console import Console
 
 from tralign.datasets import Dataset, open_dataset
+from tralign.evaluation.protocol import GROUPINGS
+from tralign.reporting.formats import FORMATS
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
@@ -143,7 +145,7 @@ def command_line() -> str:
 
 def choices(values: Sequence[str]) -> Any:
     """A ``Literal`` of ``values``: typer then lists them in ``--help`` and refuses anything else."""
-    return Literal[tuple(values)]  # type: ignore[valid-type]
+    return Literal[tuple(values)]
 
 
 def _loader_names() -> list[str]:
@@ -159,10 +161,31 @@ def _condition_names() -> list[str]:
     return [*CLEAN_NAMES, *CONDITIONS]
 
 
-#: every registered data-set layout (built-in and plug-ins), so ``--loader`` help cannot fall behind
-LoaderName = choices(_loader_names())
-#: an Enum, not a Literal: typer takes no list of Literal (``--condition`` repeats)
-ConditionName = Enum("ConditionName", {name: name for name in _condition_names()}, type=str)
+if TYPE_CHECKING:
+    # mypy reads neither a Literal built at run time nor a call in an annotation: to it an option
+    # of these choices is the str that typer passes on once it has checked the value
+    LoaderName = str
+    ClusterName = str
+    SelectBy = str
+    FormatName = str
+    Grouping = str
+    GroupingOrNone = str
+
+    # not StrEnum: the Enum(type=str) made below is this, and its str() is not its value
+    class ConditionName(str, Enum):  # noqa: UP042
+        """The members are made at run time, below."""
+
+else:
+    #: every registered data-set layout (built-in and plug-ins), so ``--loader`` help cannot fall behind
+    LoaderName = choices(_loader_names())
+    ClusterName = choices(CLUSTERS)
+    SelectBy = choices(SELECT_BY)
+    FormatName = choices(FORMATS)
+    Grouping = choices(GROUPINGS)
+    #: compare's --by, which "none" turns off
+    GroupingOrNone = choices([*GROUPINGS, "none"])
+    #: an Enum, not a Literal: typer takes no list of Literal (``--condition`` repeats)
+    ConditionName = Enum("ConditionName", {name: name for name in _condition_names()}, type=str)
 #: every protocol of the built-in loaders; each loader says which of them it takes
 Protocol = Literal["all-pairs", "first-session", "reference"]
 #: evaluate also takes the tracks (tralign.datasets.tracks.TRACKS) and ``single`` (the loader's default pairs)

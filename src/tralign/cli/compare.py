@@ -9,14 +9,15 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import (
     CLUSTER_OPTION,
-    CLUSTERS,
     RESAMPLES_OPTION,
     SEED_OPTION,
-    SELECT_BY,
     Alternative,
+    ClusterName,
+    FormatName,
+    GroupingOrNone,
+    SelectBy,
     alpha_option,
     check_cluster,
-    choices,
     number_range,
 )
 from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
@@ -39,7 +40,7 @@ def compare_command(
         help="Method compared against the baseline; repeat for several "
         "(each is compared, Holm-corrected within its family; with --best only the best one).",
     ),
-    by: choices([*GROUPINGS, "none"]) = typer.Option(
+    by: GroupingOrNone = typer.Option(
         "condition", "--by", help="Also test per group of these, or 'none'. The per-group tests form their own Holm family."
     ),
     alternative: Alternative = typer.Option(
@@ -47,7 +48,7 @@ def compare_command(
         "--alternative",
         help="h1 about d = e_method - e_baseline: method-smaller (default), method-larger or two-sided.",
     ),
-    select: choices(SELECT_BY) = typer.Option(
+    select: SelectBy = typer.Option(
         "rank",
         "--select",
         help="What picks the best of several methods: rank (failure rate, "
@@ -58,10 +59,10 @@ def compare_command(
         DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank).", callback=number_range(0, low_open=True)
     ),
     alpha: float = alpha_option(),
-    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    cluster: ClusterName = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,
-    fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
+    fmt: FormatName = typer.Option("table", "--format", "-f", help="Output format."),
 ) -> None:
     """One-sided Wilcoxon signed-rank test of METHOD against BASELINE on the pairs where both
     produced an estimate (pairs where only one did are counted), with W, raw and Holm p per

@@ -10,14 +10,13 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from tralign.cli.app import app
 from tralign.cli.common import (
     CLUSTER_OPTION,
-    CLUSTERS,
     RESAMPLES_OPTION,
     SEED_OPTION,
-    SELECT_BY,
     Alternative,
+    ClusterName,
+    SelectBy,
     alpha_option,
     check_cluster,
-    choices,
     console,
     number_range,
     throttled_progress,
@@ -41,7 +40,7 @@ def report_command(
     alternative: Alternative = typer.Option(
         "method-smaller", "--alternative", help="With --baseline: method-smaller, method-larger or two-sided."
     ),
-    select: choices(SELECT_BY) = typer.Option(
+    select: SelectBy = typer.Option(
         "rank",
         "--select",
         help="What picks the best method: rank (failure rate, then median "
@@ -51,7 +50,7 @@ def report_command(
         DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
     ),
     alpha: float = alpha_option(),
-    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    cluster: ClusterName = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,
     seed: int = SEED_OPTION,
     match_views: bool = typer.Option(

@@ -13,13 +13,12 @@ import typer
 from tralign.cli.app import app
 from tralign.cli.common import (
     CLUSTER_OPTION,
-    CLUSTERS,
     RESAMPLES_OPTION,
+    ClusterName,
     ConditionName,
     LoaderName,
     Protocol,
     check_cluster,
-    choices,
     console,
     number_range,
 )
@@ -74,7 +73,7 @@ def run_command(
     summary: bool = typer.Option(True, "--summary/--no-summary", help=f"Write OUT/<data set>/{SUMMARY_NAME} at the end."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px (of the summary)."),
     resamples: int = RESAMPLES_OPTION,
-    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    cluster: ClusterName = CLUSTER_OPTION,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     rerun_changed: bool = typer.Option(
         False,
@@ -214,7 +213,7 @@ def summary_command(
     json_out: Path = typer.Option(None, "--json", help=f"Write the summary here (default RUN_DIR/{SUMMARY_NAME})."),
     threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
     resamples: int = RESAMPLES_OPTION,
-    cluster: choices(CLUSTERS) = CLUSTER_OPTION,
+    cluster: ClusterName = CLUSTER_OPTION,
     method: list[str] = typer.Option([], "--method", "-m", help="Only these methods, in this order (default: all)."),
     paired: bool = typer.Option(
         False, "--paired", help="Only the pairs every method was evaluated on (a --sample run beside a full one)."

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import CLUSTERS, MAX_RESAMPLES, check_cluster, choices, number_range
+from tralign.cli.common import MAX_RESAMPLES, ClusterName, FormatName, Grouping, check_cluster, number_range
 from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
 from tralign.reporting.formats import FORMATS
 
@@ -58,13 +58,13 @@ def checked_calibrations(paths: list[Path], results: Any, threshold: float) -> d
 @app.command("summary")
 def summary_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
-    by: choices(GROUPINGS) = typer.Option(None, "--by", help="Also break down by this."),
-    fmt: choices(FORMATS) = typer.Option("table", "--format", "-f", help="Output format."),
+    by: Grouping = typer.Option(None, "--by", help="Also break down by this."),
+    fmt: FormatName = typer.Option("table", "--format", "-f", help="Output format."),
     threshold: float = typer.Option(
         DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
     ),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
-    cluster: choices(CLUSTERS) = typer.Option(
+    cluster: ClusterName = typer.Option(
         "auto",
         "--cluster",
         help="What --ci resamples: auto (places where the data set names "
