@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import number_range
 from tralign.evaluation.protocol import DEFAULT_THRESHOLD
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @app.command("calibrate")
@@ -31,7 +35,7 @@ def calibrate_command(
     from tralign.evaluation.confidence import calibration_table, fit_calibration
     from tralign.evaluation.store import load_results
 
-    def frame_of(path: Path, ds: str | None = None):
+    def frame_of(path: Path, ds: str | None = None) -> pd.DataFrame:
         frame = load_results(path)
         frame = frame[frame["method"] == method]
         return frame[frame["dataset"] == ds] if ds else frame
@@ -54,7 +58,14 @@ def calibrate_command(
         if frame.empty:
             raise typer.BadParameter(f"no results of method {method!r} in {path}")
     cal.save(out)
-    report = {"method": method, "threshold": threshold, "fitted_on": cal.fitted_on, "n_fit": cal.n, "file": str(out), "runs": []}
+    report: dict[str, Any] = {
+        "method": method,
+        "threshold": threshold,
+        "fitted_on": cal.fitted_on,
+        "n_fit": cal.n,
+        "file": str(out),
+        "runs": [],
+    }
     panels = []
     for label, path in [("fit", run_dir), *[("check", p) for p in check]]:
         frame = train if label == "fit" else checks[path]

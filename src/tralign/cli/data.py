@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import console
 from tralign.errors import TralignError
+
+if TYPE_CHECKING:
+    from tralign.datasets.public import Manifest, RemoteFile
 
 data_app = typer.Typer(
     help="The public GRIEF image sets (Michigan, Planetarium, Stromovka): list them, download and verify them.",
@@ -25,13 +30,13 @@ MANIFEST_OPTION = typer.Option(
 TO_OPTION = typer.Option(None, "--to", help="Folder the sets go to (default: $TRALIGN_DATA, else the user data folder).")
 
 
-def _manifest(path: Path | None):  # -> Manifest
+def _manifest(path: Path | None) -> Manifest:
     from tralign.datasets.public import GRIEF_MANIFEST, read_manifest
 
     return read_manifest(path or GRIEF_MANIFEST)
 
 
-def _state(files, root: Path) -> str:
+def _state(files: Sequence[RemoteFile], root: Path) -> str:
     present = sum((root / f.local).is_file() and (root / f.local).stat().st_size == f.size for f in files)
     if present == len(files):
         return "downloaded"

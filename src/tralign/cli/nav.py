@@ -51,7 +51,7 @@ def nav_command(
     # "no estimate" keeps the heading: counted, so that a method that stays on the path by
     # rarely answering is told from one that answers right
     table["no_estimate_share"] = table.pop("held_steps") / table.pop("steps")
-    from tralign.reporting.tables import FORMATS, Table, fmt_2, fmt_int, fmt_pct, render
+    from tralign.reporting.tables import FORMATS, Formatter, Table, fmt_2, fmt_int, fmt_pct, render
 
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")
@@ -64,7 +64,7 @@ def nav_command(
             "no_estimate_share": "no estimate %",
         }
     )
-    formats = {
+    formats: dict[str, Formatter] = {
         "traversals": fmt_int,
         "lost %": fmt_pct,
         "median max offset m": fmt_2,

@@ -142,10 +142,9 @@ def show_command(
     aligner = make_method(method)
     if len(images) not in (1, 2):
         raise ConfigError("show takes one image, or a map image and a live image")
-    masked = isinstance(aligner, MaskedAligner)
-    if not masked and not isinstance(aligner, FeatureAligner):
+    if not isinstance(aligner, (MaskedAligner, FeatureAligner)):
         raise ConfigError(f"show needs a feature method (e.g. orb, sift+sky), not {method!r}")
-    if not masked and len(images) == 1:
+    if not isinstance(aligner, MaskedAligner) and len(images) == 1:
         raise ConfigError(
             f"{method!r} has no map modifier (+sky, +selsearch) to overlay: give a map and a live image to draw its matches"
         )
@@ -163,9 +162,9 @@ def show_command(
         # the folders share their name too (a/day/0.jpg, b/day/0.jpg): the live overlay
         # would overwrite the map's
         stems = [f"map-{stems[0]}", f"live-{stems[1]}"]
-    if not masked:
+    if not isinstance(aligner, MaskedAligner):
         (_, map_src, _), (_, live_src, _) = loaded
-        canvas, summary = feature_matches_figure(aligner, map_src, live_src)  # type: ignore[arg-type]
+        canvas, summary = feature_matches_figure(aligner, map_src, live_src)
         target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
         if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
