@@ -7,6 +7,8 @@ Shifts are ``x_live - x_map`` in px. The figures are made and saved as in :mod:`
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
@@ -58,10 +60,11 @@ def match_view_figure(
         room = max(0, max_lines - len(in_idx))
         out_idx = out_idx[np.linspace(0, len(out_idx) - 1, room).astype(int)] if room and len(out_idx) else out_idx[:0]
 
-    def segments(idx: np.ndarray) -> np.ndarray:
+    def segments(idx: np.ndarray) -> list[np.ndarray]:
+        """One (2, 2) line per match: the list LineCollection documents (it iterates an array the same way)."""
         a = np.asarray(map_xy, float)[i_map[idx]]
         b = np.asarray(live_xy, float)[i_live[idx]] + [0.0, h1 + gap]
-        return np.stack([a, b], axis=1) if len(idx) else np.zeros((0, 2, 2))
+        return list(np.stack([a, b], axis=1)) if len(idx) else []
 
     # one collection per class (drawing hundreds of Line2D is slow); inliers on top
     ax.add_collection(LineCollection(segments(out_idx), colors=OUTLIER_COLOR, linewidths=0.4, alpha=0.5, label="outliers"))
@@ -97,7 +100,7 @@ def match_view_figure(
 def similarity_curve_figure(
     shifts: np.ndarray,
     similarity: np.ndarray,
-    transformed: dict[str, np.ndarray | tuple[np.ndarray, np.ndarray]] | None = None,
+    transformed: Mapping[str, np.ndarray | tuple[np.ndarray, np.ndarray]] | None = None,
     gt: float | None = None,
     estimate: float | None = None,
     title: str = "",

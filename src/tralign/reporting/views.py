@@ -191,7 +191,7 @@ def dataset_figures(
             ):
                 continue  # no method of this run reports a confidence
             stem = fig_dir / f"{prefix}-{name}"
-            kwargs = {"threshold": threshold} if name != "box" else {}
+            kwargs: dict[str, Any] = {"threshold": threshold} if name != "box" else {}
             try:
                 figures.save(make(results, dataset, **kwargs), stem)
             except Exception as err:  # one odd figure must not cost the whole report
