@@ -189,7 +189,8 @@ class RepeatController:
     def command(self, estimate: Estimate, distance: float) -> Command:
         """The control law alone (see the module docstring for the sign)."""
         forward, angular = self.profile.at(distance)
-        if self.usable(estimate):
+        # usable() means found, i.e. a shift: the second test never fails (mypy cannot see the first)
+        if self.usable(estimate) and estimate.shift is not None:
             correction = -self.config.pixel_turn_gain * float(estimate.shift)
             if self.config.max_correction is not None:
                 correction = float(np.clip(correction, -self.config.max_correction, self.config.max_correction))

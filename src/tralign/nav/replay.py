@@ -14,13 +14,26 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tralign.api import Map, Place, PreparedMap, load_method
 from tralign.errors import DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
+
+if TYPE_CHECKING:
+    from tralign.datasets.rosbag import Frame
+
+NO_ODOMETRY = "no nav_msgs/Odometry in this bag: replay pairs frames by distance"
+
+
+def _distance(frame: Frame, bag: str | Path) -> float:
+    """The frame's odometry distance. read_frames gives every frame of a bag one, or none
+    (no odometry), so past the check of the first frame this never raises."""
+    if frame.distance_m is None:
+        raise DataError(NO_ODOMETRY, path=bag)
+    return frame.distance_m
 
 
 def replay(
@@ -49,14 +62,15 @@ def replay(
         if not frames:
             raise DataError("no image frames on the topic", path=bag)
         if frames[0].distance_m is None:
-            raise DataError("no nav_msgs/Odometry in this bag: replay pairs frames by distance", path=bag)
-    map_ = Map([Place(f.distance_m, image=f.image) for f in teach])  # type: ignore[arg-type]
+            raise DataError(NO_ODOMETRY, path=bag)
+    map_ = Map([Place(_distance(f, teach_bag), image=f.image) for f in teach])
     aligner = load_method(method)
     law = None if profile is None else RepeatController(aligner, map_, profile, config or ControllerConfig())
     prepared: dict[int, PreparedMap] = {}
     rows = []
     for f in repeat:
-        place = map_.at(f.distance_m)  # type: ignore[arg-type]
+        distance = _distance(f, repeat_bag)
+        place = map_.at(distance)
         if place.index not in prepared:
             prepared[place.index] = aligner.prepare_map(place.load(color=aligner.method.color))
         aligner.use_map(prepared[place.index])
@@ -64,20 +78,20 @@ def replay(
         try:
             est = aligner.align(f.image)
         except DataError as err:
-            raise DataError(f"repeat frame at {f.distance_m:.2f} m: {err}", path=repeat_bag) from None
+            raise DataError(f"repeat frame at {distance:.2f} m: {err}", path=repeat_bag) from None
         latency_ms = (time.perf_counter() - start) * 1000
         rows.append(
             {
                 "time_s": (f.bag_time_ns - repeat[0].bag_time_ns) / 1e9,
                 "stamp_ns": f.stamp_ns,
-                "distance_m": f.distance_m,
+                "distance_m": distance,
                 "teach_distance_m": place.distance,
                 "shift_px": est.shift,
                 "confidence": est.confidence,
                 "n_inliers": est.n_inliers,
                 "reason": est.reason,
                 "latency_ms": latency_ms,
-                **({} if law is None else dict(zip(("forward", "angular"), law.command(est, f.distance_m)[:2], strict=True))),
+                **({} if law is None else dict(zip(("forward", "angular"), law.command(est, distance)[:2], strict=True))),
             }
         )
     table = pd.DataFrame(rows)

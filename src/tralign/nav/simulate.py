@@ -146,7 +146,7 @@ def shift_image(img: np.ndarray, shift_px: float) -> np.ndarray:
     h, w = img.shape[:2]
     fill = np.median(img.reshape(-1, img.shape[2] if img.ndim == 3 else 1), axis=0)
     border = tuple(float(v) for v in fill)
-    matrix = np.float32([[1, 0, shift_px], [0, 1, 0]])
+    matrix = np.array([[1, 0, shift_px], [0, 1, 0]], dtype=np.float32)
     return cv2.warpAffine(img, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border)
 
 
@@ -280,7 +280,8 @@ def simulate_method(
     profile = turning_profile(cfg, length)
     path = TaughtPath(profile, length)
     controllers: dict[str, RepeatController] = {}
-    frame_rows, run_rows = [], []
+    frame_rows: list[dict[str, Any]] = []
+    run_rows: list[dict[str, Any]] = []
     control = ControllerConfig(pixel_turn_gain=cfg.pixel_turn_gain, min_confidence=cfg.min_confidence)
     for run in range(runs):
         rng = np.random.default_rng([seed, run])

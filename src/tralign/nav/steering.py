@@ -26,10 +26,14 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tralign.errors import ConfigError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -96,7 +100,7 @@ def simulate(errors_px: np.ndarray, model: SteeringModel = SteeringModel(), y0: 
     return Trajectory(np.array(ys), np.array(phis), lost_at)
 
 
-def renditions(results):  # results: pandas.DataFrame -> Series
+def renditions(results: pd.DataFrame) -> pd.Series:
     """Which rendition of the places each row is: ``clean`` for the real images, else the
     synthetic condition and severity (``night(synthetic, s=0.6)``), as the robustness summary
     reads them. One ``--condition`` run holds a clean and a synthetic pair of every place under
@@ -118,7 +122,7 @@ def renditions(results):  # results: pandas.DataFrame -> Series
     )
 
 
-def simulate_run(results, model: SteeringModel = SteeringModel()):  # results: pandas.DataFrame -> DataFrame
+def simulate_run(results: pd.DataFrame, model: SteeringModel = SteeringModel()) -> pd.DataFrame:
     """One simulated repeat per (dataset, method, rendition, sequence), places in ``position`` order.
 
     Returns a frame with the maximum lateral offset, whether and where the robot left its
