@@ -85,6 +85,8 @@ class VGG16Backbone(Backbone):
 
     _CFG = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M")
     _MEAN_BGR = (103.939, 116.779, 123.68)
+    #: _MEAN_BGR as a (1, 3, 1, 1) buffer (registered in __init__): declared so mypy knows it a Tensor
+    mean: torch.Tensor
 
     def __init__(self, input_height: int = 96, weights: str | Path | None = None):
         super().__init__()

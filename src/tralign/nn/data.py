@@ -92,7 +92,7 @@ def perturb(img: np.ndarray, rng: np.random.Generator, strength: float = 1.0) ->
 
 def translate(img: np.ndarray, shift: float) -> np.ndarray:
     """The image moved right by ``shift`` px (so ``x_out = x_in + shift``), border reflected."""
-    m = np.float32([[1, 0, shift], [0, 1, 0]])
+    m = np.array([[1, 0, shift], [0, 1, 0]], dtype=np.float32)
     return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
 
 

@@ -19,7 +19,7 @@ from collections import defaultdict
 from collections.abc import Callable, Collection
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -104,8 +104,10 @@ def _condition_views(
 
 
 def _embed(model: SiameseModel, feats: torch.Tensor) -> torch.Tensor:
-    # what SiameseModel.embed does after the frozen part
-    return F.normalize(model.backbone.project(feats), dim=1, eps=1e-6)
+    # what SiameseModel.embed does after the frozen part; a frozen backbone (one with
+    # frozen_features, cache_views checks) has a projection module, which Backbone does not declare
+    project = cast(torch.nn.Module, model.backbone.project)
+    return F.normalize(project(feats), dim=1, eps=1e-6)
 
 
 def _head_batch(

@@ -74,7 +74,8 @@ def read_model_config(path: Path) -> ModelConfig:
         not isinstance(entry["window"], int) or isinstance(entry["window"], bool) or not 0 < entry["window"] <= 4096
     ):
         problem = f"has a window of {entry['window']!r} px, not a whole number from 1 to 4096"
-    if problem:
+    # the isinstance repeats the first test above (problem is set then) for mypy
+    if problem or not isinstance(entry, dict):
         raise ConfigError(f"{path}: model configuration {problem}")
     return ModelConfig(**entry)
 
