@@ -37,7 +37,7 @@ test: install
 fuzz: install
 	TRALIGN_FUZZ=long $(BIN)/python -m pytest -q -m fuzz tests/fuzz
 
-# Format, lint (rules in pyproject.toml) and types of the core modules; .ci/run calls it before the tests.
+# Format, lint (rules in pyproject.toml) and types of the whole package; .ci/run calls it before the tests.
 LINTED := src tests benchmarks scripts docs
 lint: install
 	$(BIN)/ruff format --check $(LINTED)
