@@ -172,6 +172,27 @@ def test_a_fusions_bad_scalar_is_a_config_error_naming_it(spec, message):
     assert message in str(err.value)
 
 
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("xfeat:detection_threshold=abc", "xfeat: parameter detection_threshold must be a number, not 'abc'"),
+        ("grief-xfeat:scale=abc", "grief-xfeat: parameter scale must be a number, not 'abc'"),
+        ("xfeat-lighterglue:filter_threshold=abc", "parameter filter_threshold must be a number, not 'abc'"),
+        ("xfeat:scale=inf", "xfeat: parameter scale must be a finite number, not inf"),
+    ],
+)
+def test_a_learned_options_bad_value_is_a_config_error_naming_it(spec, message):
+    """A learned preset's options (scale, thresholds...) are converted as its feature config's fields are: before,
+    detection_threshold=abc was kept as text and the first image failed with a numpy UFuncTypeError, and scale=abc
+    said "'<=' not supported between instances of 'float' and 'str'". No network is built: the check comes first."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)
+
+
 @pytest.mark.parametrize("spec", ["xfeat", "xfeat-lighterglue"])
 def test_xfeat_finds_a_shift_in_an_image_below_its_stride(spec, texture):
     """A 24 px high strip passes the API's 16 x 16 bound; at scale 1 XFeat got it as given, rounded its height down

@@ -121,6 +121,8 @@ class LearnedOptions:
 
 
 _OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
+#: what a learned preset's spec values are converted to: a feature config's fields and the options
+LEARNED_TYPES = {**FEATURE_TYPES, **typing.get_type_hints(LearnedOptions)}
 
 
 def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Preset:
@@ -146,7 +148,9 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
         build,
         doc=doc,
         defaults={**asdict(base), **asdict(base_options)},
-        param_types=FEATURE_TYPES,  # the options' own types are not declared for conversion (as before the Preset record)
+        # the options too: detection_threshold=abc was kept as text and failed at the first image (a numpy
+        # UFuncTypeError), scale=abc said "'<=' not supported between instances of 'float' and 'str'"
+        param_types=LEARNED_TYPES,
         check=lambda: check_available(base_options.network, base_options.matcher),
         slow=slow,
         family="learned",
