@@ -193,6 +193,18 @@ def test_a_learned_options_bad_value_is_a_config_error_naming_it(spec, message):
     assert message in str(err.value)
 
 
+@pytest.mark.parametrize(
+    "spec", ["sift:max_dy=", "ncc:strip_width=", "sift:min_confidence=", "star-brief+abstain:min_confidence="]
+)
+def test_a_huge_integer_for_a_number_is_a_config_error(spec):
+    """An integer of 400 digits given for a float parameter: float() raised OverflowError, a traceback."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError, match="must be a finite number, not an integer of 400 digits"):
+        make_method(spec + "9" * 400)
+
+
 @pytest.mark.parametrize("spec", ["xfeat", "xfeat-lighterglue"])
 def test_xfeat_finds_a_shift_in_an_image_below_its_stride(spec, texture):
     """A 24 px high strip passes the API's 16 x 16 bound; at scale 1 XFeat got it as given, rounded its height down

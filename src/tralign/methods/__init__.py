@@ -80,7 +80,12 @@ def coerce_param(method: str, key: str, value: Any, hint: Any) -> Any:
     if bool in allowed and type(value) is int and value in (0, 1):
         return bool(value)
     if float in allowed and type(value) is int:
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer of 309+ digits: the OverflowError was a traceback
+            raise ConfigError(
+                f"{method}: parameter {key} must be a finite number, not an integer of {len(str(value))} digits"
+            ) from None
     if int in allowed and type(value) is float and value.is_integer():
         return int(value)
     if str in allowed and value is not None:
