@@ -295,3 +295,22 @@ def test_a_methods_own_range_check_names_the_spec():
         make_method("sift:n_features=0")
     with pytest.raises(ConfigError, match=r"^fuse:members=sift:n_features=0\|orb: sift:n_features=0: "):
         make_method("fuse:members=sift:n_features=0|orb")
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("SIFT", "unknown method 'SIFT'; did you mean sift?"),
+        ("GRIEF-STAR-BRIEF", "did you mean grief-star-brief"),
+        ("star-brief+FLAT", "unknown method modifier 'FLAT'; did you mean flat?"),
+    ],
+)
+def test_a_name_in_upper_case_gets_a_suggestion(spec, message):
+    """'Sift' got "did you mean sift?" but 'SIFT' the list of all 38 methods: difflib compares characters as
+    they are, and no upper-case letter matches."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)

@@ -31,7 +31,7 @@ import functools
 import importlib
 import pkgutil
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, Generic, TypeVar
 
 from tralign.errors import ConfigError
@@ -42,6 +42,19 @@ T = TypeVar("T")
 PLUGIN_ERRORS: dict[str, str] = {}
 #: "group:name" -> the object path of each loaded plug-in
 PLUGINS: dict[str, str] = {}
+
+
+def close_names(name: object, known: Iterable[str]) -> list[str]:
+    """Up to three of ``known`` that ``name`` may have meant, also where only the case differs:
+    difflib compares characters as they are, so 'SIFT' got no suggestion ('Sift' did)."""
+    known = list(known)
+    close = difflib.get_close_matches(str(name), known, n=3, cutoff=0.6)
+    if close:
+        return close
+    folded: dict[str, str] = {}
+    for item in known:
+        folded.setdefault(item.lower(), item)
+    return [folded[m] for m in difflib.get_close_matches(str(name).lower(), folded, n=3, cutoff=0.6)]
 
 
 def first_doc_line(obj: object) -> str:
@@ -97,7 +110,7 @@ class Registry(Generic[T]):
             raise ConfigError(self._unknown_message(name)) from None
 
     def _unknown_message(self, name: object) -> str:
-        close = difflib.get_close_matches(str(name), self._items, n=3, cutoff=0.6)
+        close = close_names(name, self._items)
         if close:
             return f"unknown {self.kind} {name!r}; did you mean {' or '.join(close)}?"
         return f"unknown {self.kind} {name!r}; known: {', '.join(sorted(self._items))}"
