@@ -314,3 +314,59 @@ def test_a_name_in_upper_case_gets_a_suggestion(spec, message):
     with pytest.raises(ConfigError) as err:
         make_method(spec)
     assert message in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("ncc:strip_widht=0.3", "ncc: unknown parameter strip_widht (did you mean strip_width?); known: strip_width,"),
+        ("phase-correlation:foo=1", "phase-correlation: unknown parameter foo; known: window, min_response"),
+        ("snn:sigm=2", "snn: unknown parameter sigm (did you mean sigma?)"),
+        ("fuse:member=orb", "fuse: unknown parameter member (did you mean members?)"),
+        ("multi:iner=sift", "multi: unknown parameter iner (did you mean inner?)"),
+        ("sift:n_feature=100", "sift: unknown parameter n_feature (did you mean n_features?)"),
+        ("xfeat:scle=0.5", "xfeat: unknown parameter scle (did you mean scale?)"),
+        ("sift:min_confidnce=0.3", "(did you mean min_confidence?)"),
+        ("star-brief+flat:windw=0.1", "+flat: unknown parameter windw (did you mean window?); known: window"),
+        ("star-brief+abstain:min_conf=0.3", "+abstain: unknown parameter min_conf (did you mean min_confidence?)"),
+        ("star-brief+sky:thresh=0.3", "+sky: unknown parameter thresh (did you mean threshold or n_thresholds?)"),
+        ("sift:window=0.1", "sift: unknown parameter window (a parameter of +deglare, +flat)"),
+        ("star-brief+flat:n_features=3", "+flat: unknown parameter n_features (a parameter of star-brief)"),
+        ("sift:a=1,b=2,c=3,d=4,e=5,f=6,g=7", "sift: unknown parameters a, b, c, d, e and 2 more; known: detector,"),
+    ],
+)
+def test_an_unknown_parameter_names_what_is_known_and_what_was_meant(spec, message):
+    """Before, ncc, phase-correlation, the Siamese and fusion methods and every modifier said "__init__() got an
+    unexpected keyword argument 'foo'" (or flat_modifier()...), naming neither what they take nor the name meant,
+    and the feature presets listed theirs without a suggestion; a modifier's parameter given to the method (or
+    the reverse) was not said to be the other's."""
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    with pytest.raises(ConfigError) as err:
+        make_method(spec)
+    assert message in str(err.value)
+
+
+def test_a_parameter_without_a_name_is_a_config_error():
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    # it said "sift: unknown parameter(s) ; known: ..."
+    with pytest.raises(ConfigError, match=r"parameter '=3' has no name"):
+        make_method("sift:=3")
+
+
+def test_a_plugins_factory_with_kwargs_takes_any_parameter(monkeypatch):
+    """A bare factory that takes **kwargs declares no parameter list: the check must not refuse what it takes."""
+    from tralign.methods import METHODS, Preset, make_method
+    from tralign.methods.ncc import CentreStripNCC
+
+    def factory(strip_width: float = 0.5, **extra):
+        aligner = CentreStripNCC(strip_width=strip_width)
+        aligner.extra = extra
+        return aligner
+
+    METHODS.load()
+    monkeypatch.setitem(METHODS._items, "kwargs-plugin", Preset.of("kwargs-plugin", factory))
+    assert make_method("kwargs-plugin:strip_width=0.4,anything=1").extra == {"anything": 1}

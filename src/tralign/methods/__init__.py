@@ -13,12 +13,13 @@ import inspect
 import math
 import types
 import typing
+from collections.abc import Callable
 from typing import Any
 
 from tralign.errors import ConfigError
 from tralign.methods.base import Aligner
 from tralign.methods.preset import Preset
-from tralign.registry import Registry
+from tralign.registry import Registry, close_names
 
 #: Method name -> its :class:`~tralign.methods.preset.Preset`; other packages add theirs (or a bare aligner
 #: factory) under the entry-point group ``tralign.methods``.
@@ -52,6 +53,8 @@ def parse_params(text: str) -> dict[str, Any]:
             raise ConfigError(f"parameter {item!r} is not key=value")
         key, value = item.split("=", 1)
         key = key.strip()
+        if not key:  # sift:=3 said "unknown parameter(s) ; known: ..."
+            raise ConfigError(f"parameter {item!r} has no name (key=value)")
         if key in params:  # the last one silently won: sift:n_features=800,...,n_features=500 ran with 500
             raise ConfigError(f"parameter {key!r} is given twice in {text.strip()!r}")
         params[key] = parse_value(value)
@@ -121,6 +124,66 @@ def modifier_types(modifier: Any) -> dict[str, Any]:
     return hints
 
 
+def _named_parameters(factory: Any, skip: int = 0) -> list[str] | None:
+    """The keyword parameters of ``factory`` after its first ``skip``, or None when it takes ``**kwargs``."""
+    try:
+        params = list(inspect.signature(factory).parameters.values())[skip:]
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    return [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"]
+
+
+def method_parameters(preset: Preset) -> list[str] | None:
+    """The parameters a spec may give ``preset`` (its declared ``defaults``), or None where they cannot be told:
+    a plug-in's bare factory that takes ``**kwargs``, whose ``defaults`` are only the named ones."""
+    if preset.defaults is not None and preset.family != "plug-in":
+        return list(preset.defaults)
+    return _named_parameters(preset.build)
+
+
+def modifier_parameters(modifier: Any) -> list[str] | None:
+    """The parameters of a modifier (its ``param_types`` when it takes ``**params``), or None where unknown."""
+    declared = getattr(modifier, "param_types", None)
+    return list(declared) if declared is not None else _named_parameters(modifier, skip=1)
+
+
+def check_parameters(owner: str, given: dict[str, Any], known: list[str], elsewhere: Callable[[], dict[str, list[str]]]) -> None:
+    """A ConfigError for the names in ``given`` that ``owner`` does not take, with the names meant ("did you
+    mean") or, for a parameter of another part of the spec (``elsewhere()``: owner -> its names), whose it is.
+    Before, ncc, the Siamese and fusion methods and the modifiers said "__init__() got an unexpected keyword
+    argument" without naming what they take, and the feature presets listed theirs without a suggestion."""
+    unknown = [key for key in given if key not in known]
+    if not unknown:
+        return
+    others = elsewhere()
+    said, misplaced = [], False
+    for key in unknown[:5]:
+        close = close_names(key, known)
+        owners = [name for name, names in others.items() if key in names]
+        if close:
+            said.append(f"{key} (did you mean {' or '.join(close)}?)")
+        elif owners:
+            said.append(f"{key} (a parameter of {', '.join(owners)})")
+            misplaced = True
+        else:
+            said.append(key)
+    more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+    where = (
+        "; a method's parameters come before its modifiers (sift:n_features=800+flat), a modifier's after its name "
+        "(sift+flat:window=0.2)"
+        if misplaced
+        else ""
+    )
+    plural = "s" if len(unknown) > 1 else ""
+    raise ConfigError(f"{owner}: unknown parameter{plural} {', '.join(said)}{more}; known: {', '.join(known)}{where}")
+
+
+def _modifiers_parameters() -> dict[str, list[str]]:
+    return {f"+{name}": modifier_parameters(MODIFIERS.get(name)) or [] for name in MODIFIERS.names()}
+
+
 #: More modifiers than any method needs; each wraps the one before, and 1,000 ``+abstain``
 #: overflowed Python's stack in the code that walks the wrappers.
 MAX_MODIFIERS = 16
@@ -158,6 +221,9 @@ def _make_method(spec: str) -> Aligner:
     min_confidence = params.pop("min_confidence", None)
     if min_confidence is not None:
         min_confidence = coerce_param(name, "min_confidence", min_confidence, float)
+    known = method_parameters(preset)
+    if known is not None:  # min_confidence: every method's (above)
+        check_parameters(name, params, [*known, "min_confidence"], _modifiers_parameters)
     params = _coerced(name, preset, params)
     try:
         aligner = preset.build(**params)
@@ -171,6 +237,9 @@ def _make_method(spec: str) -> Aligner:
                 f"({name}:inner=METHOD&{mod_name})"
             )
         modifier = MODIFIERS.get(mod_name)
+        mod_known = modifier_parameters(modifier)
+        if mod_known is not None:
+            check_parameters(f"+{mod_name}", mod_params, mod_known, lambda: {name: [*(known or []), "min_confidence"]})
         hints = modifier_types(modifier)
         mod_params = {k: coerce_param(f"+{mod_name}", k, v, hints[k]) if k in hints else v for k, v in mod_params.items()}
         try:
