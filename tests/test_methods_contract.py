@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from conftest import shifted_pair, textured_image
@@ -370,3 +372,41 @@ def test_a_plugins_factory_with_kwargs_takes_any_parameter(monkeypatch):
     METHODS.load()
     monkeypatch.setitem(METHODS._items, "kwargs-plugin", Preset.of("kwargs-plugin", factory))
     assert make_method("kwargs-plugin:strip_width=0.4,anything=1").extra == {"anything": 1}
+
+
+def _methods_table() -> list[list[str]]:
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "methods.md").read_text(encoding="utf-8")
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    return [[cell.strip() for cell in re.split(r"(?<!\\)\|", row)[1:-1]] for row in rows]
+
+
+def test_the_methods_page_says_what_the_presets_use():
+    """docs/methods.md's table against each preset's defaults: N, the |dy| gate, the vote's range and offsets,
+    and which GRIEF presets are upright (it said grief-surf was not, whose preset has upright=True)."""
+    rows = _methods_table()
+    assert len(rows) >= 5
+    for preset_cell, features, n, _selection, _matching, gate, histogram, _estimate in rows:
+        names = re.findall(r"`([a-z0-9-]+)`", preset_cell)
+        assert names, preset_cell
+        for name in names:
+            defaults = METHODS.get(name).defaults
+            if n == "–":
+                assert "n_features" not in defaults, name
+                continue
+            assert defaults["n_features"] == int(n), name
+            assert defaults["max_dy"] == float(re.search(r"< (\d+)", gate).group(1)), name
+            bins = re.search(r"(\d+) × (\d+) px", histogram)  # count x width, over +-half their span
+            if bins:
+                assert defaults["bin_width"] == float(bins.group(2)), name
+                assert 2 * defaults["vote_range"] / defaults["bin_width"] == int(bins.group(1)), name
+            else:
+                assert defaults["bin_width"] == float(re.search(r"(\d+) px bins", histogram).group(1)), name
+                assert defaults["vote_range"] == float(re.search(r"±(\d+)", histogram).group(1)), name
+            offsets = re.search(r"at (\d+) sub-bin offsets", histogram)
+            assert defaults["n_offsets"] == (int(offsets.group(1)) if offsets else 1), name
+        if features.startswith("upright except"):
+            oriented = set(re.findall(r"`([a-z0-9-]+)`", features.split(";")[0]))
+            for name in names:
+                assert METHODS.get(name).defaults["upright"] is (name not in oriented), name
