@@ -233,6 +233,10 @@ def test_a_siamese_method_on_a_portrait_image_is_no_estimate(spec):
 
     import tralign
 
+    try:
+        tralign.get_method(spec)
+    except ImportError as err:  # torch is an extra
+        pytest.skip(f"{spec}: {err}")
     img = np.random.default_rng(0).integers(0, 256, (240, 32), dtype=np.uint8)
     estimate = tralign.align(img, img, method=spec)
     assert estimate.shift is None and "too narrow" in estimate.reason
@@ -343,8 +347,12 @@ def test_an_unknown_parameter_names_what_is_known_and_what_was_meant(spec, messa
     and the feature presets listed theirs without a suggestion; a modifier's parameter given to the method (or
     the reverse) was not said to be the other's."""
     from tralign.errors import ConfigError
-    from tralign.methods import make_method
+    from tralign.methods import METHODS, make_method
 
+    try:
+        METHODS.get(spec.split(":")[0].split("+")[0]).require_packages()
+    except ImportError as err:  # refused for that first (snn without torch)
+        pytest.skip(f"{spec}: {err}")
     with pytest.raises(ConfigError) as err:
         make_method(spec)
     assert message in str(err.value)
@@ -410,3 +418,22 @@ def test_the_methods_page_says_what_the_presets_use():
             oriented = set(re.findall(r"`([a-z0-9-]+)`", features.split(";")[0]))
             for name in names:
                 assert METHODS.get(name).defaults["upright"] is (name not in oriented), name
+
+
+@pytest.mark.parametrize("spec", ["snn", "snn-slide+lit", "snn:variant=dense"])
+def test_a_method_whose_package_is_missing_is_refused_when_built(monkeypatch, spec):
+    """snn and snn-slide import torch at their first image: without torch make_method built them, `tralign doctor`
+    said "ok", the contract test failed instead of skipping and every image of an evaluation failed. The preset's
+    ``requires`` are now checked first, with an error that is a ConfigError (one line on the command line) and an
+    ImportError naming the module (callers skip on it; doctor and list name the fix by it)."""
+    import importlib.util
+
+    from tralign.errors import ConfigError
+    from tralign.methods import make_method
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else real(name, *a))
+    with pytest.raises(ImportError) as err:
+        make_method(spec)
+    assert isinstance(err.value, ConfigError) and err.value.name == "torch"
+    assert "is unavailable here: No module named 'torch'" in str(err.value)

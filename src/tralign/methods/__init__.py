@@ -217,6 +217,9 @@ def _make_method(spec: str) -> Aligner:
     check_modifier_count(spec, len(parts) - 1)
     name, params = _split_part(parts[0])
     preset = METHODS.get(name)
+    # snn and snn-slide import torch at their first image only: without torch they were built, `tralign doctor`
+    # said "ok" and every image of an evaluation failed; the packages the preset declares are checked first
+    preset.require_packages()
     # every method may abstain below a confidence (tralign.methods.fusion.AbstainingAligner)
     min_confidence = params.pop("min_confidence", None)
     if min_confidence is not None:

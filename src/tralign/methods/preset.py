@@ -18,6 +18,11 @@ from tralign.errors import ConfigError
 from tralign.registry import first_doc_line
 
 
+class MethodUnavailable(ConfigError, ImportError):
+    """A package a method needs is missing here: a ConfigError (the command line says it in one line) that is
+    also an ImportError (which callers catch to skip the method)."""
+
+
 @dataclass(frozen=True)
 class Preset:
     """A registered method.
@@ -72,11 +77,20 @@ class Preset:
 
     def available(self) -> None:
         """Raise an ImportError (or the preset's own error) naming what is missing to build it here."""
-        for module in self.requires:
-            if importlib.util.find_spec(module) is None:
-                raise ModuleNotFoundError(f"No module named {module!r}", name=module)
+        self.require_packages()
         if self.check is not None:
             self.check()
+
+    def require_packages(self) -> None:
+        """Raise :class:`MethodUnavailable` when a package of ``requires`` is missing. Unlike ``check()``, which
+        may test the default parameters' needs (fuse's default members), this holds for any spec of the preset."""
+        for module in self.requires:
+            if importlib.util.find_spec(module) is None:
+                err = MethodUnavailable(
+                    f"{self.name} is unavailable here: No module named {module!r} (`tralign doctor` says what to install)"
+                )
+                err.name = module  # what `tralign doctor` and `tralign list` name the fix by
+                raise err
 
 
 def signature_defaults(factory: Callable[..., Any]) -> dict[str, Any] | None:
