@@ -194,11 +194,13 @@ def doctor_command(as_json: bool = typer.Option(False, "--json", help="Print the
         table = Table(title="tralign doctor")
         for column in ("kind", "name", "status", "what to run"):
             table.add_column(column)
+        from rich.markup import escape
+
         for check in checks:
             status = "[green]ok[/]" if check.ok else "[red]missing[/]"
-            table.add_row(
-                check.kind, check.name, status + (f" ({check.detail})" if check.detail and not check.ok else ""), check.fix
-            )
+            detail = f" ({escape(check.detail)})" if check.detail and not check.ok else ""
+            # escaped: rich took the "[nn]" of 'pip install "tralign[nn]"' for markup and printed "tralign"
+            table.add_row(escape(check.kind), escape(check.name), status + detail, escape(check.fix))
         console.print(table)
         missing = [c for c in checks if not c.ok and c.kind != "data"]
         console.print(f"{len(missing)} problem(s)" if missing else "everything shipped is usable here")
