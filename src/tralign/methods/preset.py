@@ -34,7 +34,7 @@ class Preset:
     names of optional packages it needs; ``check()`` raises, naming the fix, when it cannot be
     built here, without importing them. ``info()``: what ``tralign list`` shows beside the
     parameters (e.g. the training set of a shipped model). ``slow``: seconds per image on a CPU
-    (the contract test runs it with ``-m slow``); ``shift_tolerance_px``: how far from a known
+    (its contract tests carry the ``slow`` mark: ``-m "not slow"`` leaves them out); ``shift_tolerance_px``: how far from a known
     synthetic shift the contract test accepts (a method whose curve is coarsely quantised may
     need more than 2 px); ``family``: the engine behind it.
     """
