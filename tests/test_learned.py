@@ -286,3 +286,27 @@ def test_the_onnx_runtime_needs_onnxruntime(monkeypatch):
     with pytest.raises(ImportError, match="onnxruntime"):
         METHODS.get("fuse").available()
     make_method("grief-xfeat")  # torch eager needs no onnxruntime
+
+
+def test_aligners_with_other_filter_thresholds_share_lightglue_safely_across_threads(monkeypatch):
+    # every xfeat-lighterglue shares one LightGlue; each used to set its filter_threshold on it before the
+    # call, so an aligner whose call ran while another thread's set its own matched with the other threshold
+    _available("xfeat-lighterglue")
+    lo, hi = make_method("xfeat-lighterglue:filter_threshold=0"), make_method("xfeat-lighterglue:filter_threshold=0.95")
+    prepared = [lo.prepare(img) for img in shifted_pair(-19, width=448, base=textured_image(width=560, height=160, seed=3))]
+    want_lo, want_hi = lo.compare(*prepared).n_matches, hi.compare(*prepared).n_matches
+    assert want_lo > want_hi > 0
+    glue = networks._lightglue("xfeat")
+    forward = glue.forward
+    interleaved: list[int] = []
+    calls = []
+
+    def other_thread_runs_meanwhile(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:  # what a second thread does while this call is inside the matcher
+            interleaved.append(hi.compare(*prepared).n_matches)
+        return forward(*args, **kwargs)
+
+    monkeypatch.setattr(glue, "forward", other_thread_runs_meanwhile)
+    assert lo.compare(*prepared).n_matches == want_lo
+    assert interleaved == [want_hi]

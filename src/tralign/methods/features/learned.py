@@ -117,7 +117,6 @@ class LearnedFeatureAligner(FeatureAligner):
         if len(map_feats) == 0 or len(live_feats) == 0:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
         glue = _lightglue(self.options.network)
-        glue.conf.filter_threshold = self.options.filter_threshold
 
         def side(f: Features) -> dict[str, torch.Tensor]:
             return {
@@ -128,8 +127,11 @@ class LearnedFeatureAligner(FeatureAligner):
 
         with torch.inference_mode():
             out = glue({"image0": side(map_feats), "image1": side(live_feats)})
-        pairs = out["matches"][0].numpy().astype(int)
-        return pairs[:, 0], pairs[:, 1], out["scores"][0].double().numpy()
+        # LightGlue's own filter (score > threshold, compared in the scores' float32 as it does), here:
+        # setting the shared matcher's threshold per call let an aligner in another thread match with this one's
+        keep = out["scores"][0] > self.options.filter_threshold
+        pairs = out["matches"][0][keep].numpy().astype(int)
+        return pairs[:, 0], pairs[:, 1], out["scores"][0][keep].double().numpy()
 
     def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
         info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}

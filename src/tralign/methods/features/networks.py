@@ -244,6 +244,9 @@ def _lightglue(network: str) -> Any:
     learned_missing = [m for m in missing if m in dict(glue.named_parameters())]
     if learned_missing:
         raise ConfigError(f"{network} LightGlue weights do not fit (missing {learned_missing[:3]})")
+    # one matcher serves every aligner of this network, in any thread: each applies its own
+    # filter_threshold to the scores (learned.py), so the shared one keeps every mutual match
+    glue.conf.filter_threshold = 0.0
     return glue.eval()
 
 
