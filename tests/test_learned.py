@@ -310,3 +310,20 @@ def test_aligners_with_other_filter_thresholds_share_lightglue_safely_across_thr
     monkeypatch.setattr(glue, "forward", other_thread_runs_meanwhile)
     assert lo.compare(*prepared).n_matches == want_lo
     assert interleaved == [want_hi]
+
+
+@pytest.mark.parametrize("name", ["grief-xfeat", "xfeat-lighterglue", "disk-lightglue"])
+def test_a_featureless_image_gives_no_estimate_with_the_reason(name):
+    # DISK still ranks the maxima of a black frame's flat score map and LightGlue paired the identical
+    # descriptors in place: two black frames gave the shift 0.0
+    from tralign.methods.base import FEATURELESS
+
+    _available(name)
+    aligner = make_method(name)
+    textured = textured_image(width=160, height=64, seed=4)
+    black, white, seen = (aligner.prepare(img) for img in (np.zeros_like(textured), np.full_like(textured, 255), textured))
+    for flat in (black, white):
+        for map_feats, live_feats in ((flat, flat), (flat, seen), (seen, flat)):
+            est = aligner.compare(map_feats, live_feats)
+            assert not est.found and est.reason == FEATURELESS
+    assert aligner.compare(seen, seen).found

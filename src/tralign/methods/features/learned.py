@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from tralign.images import to_gray
+from tralign.methods.base import FEATURELESS, featureless
 from tralign.methods.features.adapter import apply_adapter, load_adapter
 from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.features.config import FeatureConfig, LearnedOptions
@@ -94,7 +95,7 @@ class LearnedFeatureAligner(FeatureAligner):
             desc = apply_adapter(desc, self._adapter[0])
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
         # LightGlue sees the keypoints in the network's own image
-        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0])}
+        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0]), "flat": featureless(gray)}
         return feats
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
@@ -135,6 +136,10 @@ class LearnedFeatureAligner(FeatureAligner):
 
     def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
         info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
+        if map_feats.extra.get("flat") or live_feats.extra.get("flat"):
+            # DISK still ranks the maxima of a flat score map and LightGlue pairs its identical
+            # descriptors in place: two black frames gave a shift of 0.0
+            return Estimate.none(FEATURELESS, info=info)
         dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
         info["match_idx"] = (i_map, i_live)
         confidence = self._local.confidence_by_map[i_map]
