@@ -327,3 +327,18 @@ def test_a_featureless_image_gives_no_estimate_with_the_reason(name):
             est = aligner.compare(map_feats, live_feats)
             assert not est.found and est.reason == FEATURELESS
     assert aligner.compare(seen, seen).found
+
+
+@pytest.mark.parametrize(
+    ("dtype", "hint"),
+    [(np.float32, r"\(img \* 255\)"), (np.float64, r"\(img \* 255\)"), (np.uint16, r"img >> 8"), (np.int32, "")],
+)
+def test_an_image_that_is_not_uint8_is_a_clear_error(dtype, hint):
+    # a float image in [0, 1] reached the networks divided by 255 again: ALIKED then saw a black frame
+    # and answered "0 matches after gating"; XFeat's right answer held only by its input normalisation
+    from tralign.errors import DataError
+
+    _available("xfeat")
+    img = textured_image(width=128, height=64, seed=5)
+    with pytest.raises(DataError, match=rf"xfeat takes uint8 .* not {np.dtype(dtype).name}.*{hint}"):
+        make_method("xfeat").prepare((img / 255.0).astype(dtype))

@@ -30,6 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tralign.errors import DataError
 from tralign.images import to_gray
 from tralign.methods.base import FEATURELESS, featureless
 from tralign.methods.features.adapter import apply_adapter, load_adapter
@@ -86,6 +87,13 @@ class LearnedFeatureAligner(FeatureAligner):
         return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
+        if img.dtype != np.uint8:
+            # the networks take uint8 / 255: a float image in [0, 1] reached ALIKED nearly black (no
+            # keypoints, "0 matches"), and XFeat's answer on 16-bit or float frames held only by its input norm
+            hint = " (16-bit: (img >> 8).astype(np.uint8))" if img.dtype == np.uint16 else ""
+            if np.issubdtype(img.dtype, np.floating):
+                hint = " (a float image in [0, 1]: (img * 255).round().astype(np.uint8))"
+            raise DataError(f"{self.name} takes uint8 grayscale or BGR images, not {img.dtype}{hint}")
         gray = to_gray(img)
         small = network_input(gray, self.options.scale)
         opts = self.options
