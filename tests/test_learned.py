@@ -104,7 +104,20 @@ def test_config_names_the_options_and_weight_files():
 
 
 @pytest.mark.parametrize(
-    "spec", ["xfeat:estimator=mode", "xfeat:scale=0", "xfeat:colour=1", "xfeat-lighterglue:filter_threshold=1"]
+    "spec",
+    [
+        "xfeat:estimator=mode",
+        "xfeat:scale=0",
+        "xfeat:colour=1",
+        "xfeat-lighterglue:filter_threshold=1",
+        # text reached XFeat's NMS (a UFuncTypeError at the first image), NaN or >= 1 found no keypoint
+        "xfeat:detection_threshold=abc",
+        "xfeat:detection_threshold=nan",
+        "xfeat:detection_threshold=1",
+        "xfeat:detection_threshold=-0.5",
+        "xfeat:scale=true",
+        "xfeat-lighterglue:filter_threshold=abc",
+    ],
 )
 def test_bad_options_are_config_errors(spec):
     _available("xfeat")

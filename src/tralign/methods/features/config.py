@@ -7,6 +7,7 @@ descriptor="sift", **THESIS)``.
 
 from __future__ import annotations
 
+import math
 import typing
 from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
@@ -108,10 +109,18 @@ class LearnedOptions:
             raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, not {self.matcher!r}")
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
+        for name in ("scale", "filter_threshold", "detection_threshold"):
+            value = getattr(self, name)
+            # not converted by the spec parser (that would turn scale=1 into 1.0, another cache key): text
+            # reached XFeat's NMS as a UFuncTypeError, NaN found no keypoint and said only "0 matches"
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{name} must be a finite number, not {value!r}")
         if not 0.05 <= self.scale <= 4:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
         if not 0 <= self.filter_threshold < 1:
             raise ConfigError("filter_threshold must be in [0, 1)")
+        if not 0 <= self.detection_threshold < 1:  # XFeat's keypoint heat map is in [0, 1]: 1 or more finds none
+            raise ConfigError(f"detection_threshold must be in [0, 1), not {self.detection_threshold}")
         if self.adapter is not None and self.matcher != "mnn":
             raise ConfigError("adapter= changes the descriptors nearest-neighbour matching compares; LightGlue takes its own")
         if self.runtime not in NETWORKS[self.network].runtimes:
