@@ -355,3 +355,22 @@ def test_an_image_that_is_not_uint8_is_a_clear_error(dtype, hint):
     img = textured_image(width=128, height=64, seed=5)
     with pytest.raises(DataError, match=rf"xfeat takes uint8 .* not {np.dtype(dtype).name}.*{hint}"):
         make_method("xfeat").prepare((img / 255.0).astype(dtype))
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "xfeat-lighterglue:ratio=0.5",  # LightGlue matches: no ratio test, no cross check
+        "grief-xfeat-lighterglue:cross_check=false",
+        "xfeat:filter_threshold=0.9",  # LightGlue's threshold, and xfeat matches by nearest neighbour
+        "aliked-lightglue:detection_threshold=0.9",  # XFeat's threshold; ALIKED keeps its n_features strongest
+        "grief-xfeat:upright=true",  # the classic detectors' and descriptors' fields
+        "xfeat:surf_backend=opencv",
+    ],
+)
+def test_an_option_that_would_change_nothing_is_a_config_error(spec):
+    # each was accepted and ran exactly as without it, under another name and cache key
+    with pytest.raises(ConfigError, match="would change nothing"):
+        make_method(spec)
+    listed = METHODS.get(spec.split(":")[0]).defaults
+    assert spec.split(":")[1].split("=")[0] not in listed and "n_features" in listed  # tralign list shows what applies

@@ -130,6 +130,20 @@ class LearnedOptions:
 
 
 _OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
+#: FeatureConfig fields of the classic detectors and descriptors, which a learned network replaces
+_CLASSIC_ONLY = {"detector", "descriptor", "upright", "selection", "native_limit", "surf_backend", "comparisons"}
+
+
+def not_applicable(network: str, matcher: str) -> set[str]:
+    """The parameters that would change nothing for this network and matcher (a spec may not set them)."""
+    skip = _CLASSIC_ONLY | {"network", "matcher"}
+    if matcher == "lightglue":
+        skip |= {"ratio", "cross_check"}  # nearest-neighbour matching's
+    else:
+        skip.add("filter_threshold")  # LightGlue's
+    if network != "xfeat":
+        skip.add("detection_threshold")  # ALIKED and DISK keep their n_features strongest
+    return skip
 
 
 def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Preset:
@@ -138,11 +152,19 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
     suite (seconds per image)."""
     base = FeatureConfig(detector=options["network"], descriptor=options["matcher"], **params)
     base_options = LearnedOptions(**options)
-    known = (set(asdict(base)) - {"detector", "descriptor"}) | (_OPTION_NAMES - {"network", "matcher"})
+    skip = not_applicable(base_options.network, base_options.matcher)
+    known = (set(asdict(base)) | _OPTION_NAMES) - skip
 
     def build(**overrides: Any) -> LearnedFeatureAligner:
         from tralign.methods.features.learned import LearnedFeatureAligner  # cv2 and the network on build
 
+        # accepted, these ran unchanged under another cache key (xfeat-lighterglue:ratio=0.5, aliked:detection_threshold=0.9)
+        ignored = set(overrides) & skip
+        if ignored:
+            raise ConfigError(
+                f"{name}: {', '.join(sorted(ignored))} would change nothing for {base_options.network} + "
+                f"{base_options.matcher}; its parameters: {', '.join(sorted(known))}"
+            )
         unknown = set(overrides) - known
         if unknown:
             raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
@@ -154,7 +176,7 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
         name,
         build,
         doc=doc,
-        defaults={**asdict(base), **asdict(base_options)},
+        defaults={k: v for k, v in {**asdict(base), **asdict(base_options)}.items() if k in known},
         param_types=FEATURE_TYPES,  # the options' own types are not declared for conversion (as before the Preset record)
         check=lambda: check_available(base_options.network, base_options.matcher),
         slow=slow,
