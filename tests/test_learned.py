@@ -374,3 +374,25 @@ def test_an_option_that_would_change_nothing_is_a_config_error(spec):
         make_method(spec)
     listed = METHODS.get(spec.split(":")[0]).defaults
     assert spec.split(":")[1].split("=")[0] not in listed and "n_features" in listed  # tralign list shows what applies
+
+
+def test_xfeat_runs_on_the_cpu_where_torch_has_cuda(monkeypatch):
+    # XFeat moves its network and every input to CUDA when torch.cuda.is_available(); tralign's NMS,
+    # detect() and onnxruntime take its outputs with .numpy(), which a CUDA tensor refuses. Simulated on a
+    # CPU build: CUDA "available", and the network's move to it a no-op, so that the inputs' move fails
+    _available("xfeat")
+    module_to = torch.nn.Module.to
+
+    def to(self, *args, **kwargs):
+        if args and str(args[0]).startswith("cuda"):
+            return self
+        return module_to(self, *args, **kwargs)
+
+    networks._xfeat.cache_clear()
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.nn.Module, "to", to)
+    try:
+        est = make_method("xfeat").align(*shifted_pair(-9, width=192, base=textured_image(width=256, height=96, seed=6)))
+        assert est.found and est.shift == pytest.approx(-9, abs=2)
+    finally:
+        networks._xfeat.cache_clear()  # no XFeat built under the patch for later tests

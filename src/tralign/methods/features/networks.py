@@ -66,6 +66,12 @@ def _xfeat(detection_threshold: float, runtime: str) -> Any:
 
     # a loaded state dict, not the path: XFeat would torch.load the path without weights_only
     xfeat = XFeat(weights=_torch_load(weights_file("xfeat")), detection_threshold=detection_threshold).eval()
+    # XFeat picks CUDA where torch has it; the rest of the pipeline (NMS, numpy, onnxruntime, the
+    # Siamese member's head on the shared pass, kornia's networks) runs on the CPU
+    import torch
+
+    xfeat.dev = torch.device("cpu")
+    xfeat.net.to(xfeat.dev)
     if runtime == "onnx":
         from tralign.methods.features.xfeat_onnx import onnx_xfeat_net
 
