@@ -104,7 +104,20 @@ def test_config_names_the_options_and_weight_files():
 
 
 @pytest.mark.parametrize(
-    "spec", ["xfeat:estimator=mode", "xfeat:scale=0", "xfeat:colour=1", "xfeat-lighterglue:filter_threshold=1"]
+    "spec",
+    [
+        "xfeat:estimator=mode",
+        "xfeat:scale=0",
+        "xfeat:colour=1",
+        "xfeat-lighterglue:filter_threshold=1",
+        # text reached XFeat's NMS (a UFuncTypeError at the first image), NaN or >= 1 found no keypoint
+        "xfeat:detection_threshold=abc",
+        "xfeat:detection_threshold=nan",
+        "xfeat:detection_threshold=1",
+        "xfeat:detection_threshold=-0.5",
+        "xfeat:scale=true",
+        "xfeat-lighterglue:filter_threshold=abc",
+    ],
 )
 def test_bad_options_are_config_errors(spec):
     _available("xfeat")
@@ -286,3 +299,104 @@ def test_the_onnx_runtime_needs_onnxruntime(monkeypatch):
     with pytest.raises(ImportError, match="onnxruntime"):
         METHODS.get("fuse").available()
     make_method("grief-xfeat")  # torch eager needs no onnxruntime
+
+
+def test_aligners_with_other_filter_thresholds_share_lightglue_safely_across_threads(monkeypatch):
+    # every xfeat-lighterglue shares one LightGlue; each used to set its filter_threshold on it before the
+    # call, so an aligner whose call ran while another thread's set its own matched with the other threshold
+    _available("xfeat-lighterglue")
+    lo, hi = make_method("xfeat-lighterglue:filter_threshold=0"), make_method("xfeat-lighterglue:filter_threshold=0.95")
+    prepared = [lo.prepare(img) for img in shifted_pair(-19, width=448, base=textured_image(width=560, height=160, seed=3))]
+    want_lo, want_hi = lo.compare(*prepared).n_matches, hi.compare(*prepared).n_matches
+    assert want_lo > want_hi > 0
+    glue = networks._lightglue("xfeat")
+    forward = glue.forward
+    interleaved: list[int] = []
+    calls = []
+
+    def other_thread_runs_meanwhile(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:  # what a second thread does while this call is inside the matcher
+            interleaved.append(hi.compare(*prepared).n_matches)
+        return forward(*args, **kwargs)
+
+    monkeypatch.setattr(glue, "forward", other_thread_runs_meanwhile)
+    assert lo.compare(*prepared).n_matches == want_lo
+    assert interleaved == [want_hi]
+
+
+@pytest.mark.parametrize("name", ["grief-xfeat", "xfeat-lighterglue", "disk-lightglue"])
+def test_a_featureless_image_gives_no_estimate_with_the_reason(name):
+    # DISK still ranks the maxima of a black frame's flat score map and LightGlue paired the identical
+    # descriptors in place: two black frames gave the shift 0.0
+    from tralign.methods.base import FEATURELESS
+
+    _available(name)
+    aligner = make_method(name)
+    textured = textured_image(width=160, height=64, seed=4)
+    black, white, seen = (aligner.prepare(img) for img in (np.zeros_like(textured), np.full_like(textured, 255), textured))
+    for flat in (black, white):
+        for map_feats, live_feats in ((flat, flat), (flat, seen), (seen, flat)):
+            est = aligner.compare(map_feats, live_feats)
+            assert not est.found and est.reason == FEATURELESS
+    assert aligner.compare(seen, seen).found
+
+
+@pytest.mark.parametrize(
+    ("dtype", "hint"),
+    [(np.float32, r"\(img \* 255\)"), (np.float64, r"\(img \* 255\)"), (np.uint16, r"img >> 8"), (np.int32, "")],
+)
+def test_an_image_that_is_not_uint8_is_a_clear_error(dtype, hint):
+    # a float image in [0, 1] reached the networks divided by 255 again: ALIKED then saw a black frame
+    # and answered "0 matches after gating"; XFeat's right answer held only by its input normalisation
+    from tralign.errors import DataError
+
+    _available("xfeat")
+    img = textured_image(width=128, height=64, seed=5)
+    with pytest.raises(DataError, match=rf"xfeat takes uint8 .* not {np.dtype(dtype).name}.*{hint}"):
+        make_method("xfeat").prepare((img / 255.0).astype(dtype))
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "xfeat-lighterglue:ratio=0.5",  # LightGlue matches: no ratio test, no cross check
+        "grief-xfeat-lighterglue:cross_check=false",
+        "xfeat:filter_threshold=0.9",  # LightGlue's threshold, and xfeat matches by nearest neighbour
+        "aliked-lightglue:detection_threshold=0.9",  # XFeat's threshold; ALIKED keeps its n_features strongest
+        "grief-xfeat:upright=true",  # the classic detectors' and descriptors' fields
+        "xfeat:surf_backend=opencv",
+    ],
+)
+def test_an_option_that_would_change_nothing_is_a_config_error(spec):
+    # each was accepted and ran exactly as without it, under another name and cache key; the spec's name check
+    # (make_method) refuses it before the preset's own "would change nothing" (which a direct build still says)
+    name, param = spec.split(":")[0], spec.split(":")[1].split("=")[0]
+    with pytest.raises(ConfigError, match=f"unknown parameter {param}( \\(did you mean [a-z_]+\\?\\))?; known: .*n_features"):
+        make_method(spec)
+    with pytest.raises(ConfigError, match="would change nothing"):
+        METHODS.get(name).build(**{param: 0.5})
+    listed = METHODS.get(spec.split(":")[0]).defaults
+    assert spec.split(":")[1].split("=")[0] not in listed and "n_features" in listed  # tralign list shows what applies
+
+
+def test_xfeat_runs_on_the_cpu_where_torch_has_cuda(monkeypatch):
+    # XFeat moves its network and every input to CUDA when torch.cuda.is_available(); tralign's NMS,
+    # detect() and onnxruntime take its outputs with .numpy(), which a CUDA tensor refuses. Simulated on a
+    # CPU build: CUDA "available", and the network's move to it a no-op, so that the inputs' move fails
+    _available("xfeat")
+    module_to = torch.nn.Module.to
+
+    def to(self, *args, **kwargs):
+        if args and str(args[0]).startswith("cuda"):
+            return self
+        return module_to(self, *args, **kwargs)
+
+    networks._xfeat.cache_clear()
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.nn.Module, "to", to)
+    try:
+        est = make_method("xfeat").align(*shifted_pair(-9, width=192, base=textured_image(width=256, height=96, seed=6)))
+        assert est.found and est.shift == pytest.approx(-9, abs=2)
+    finally:
+        networks._xfeat.cache_clear()  # no XFeat built under the patch for later tests

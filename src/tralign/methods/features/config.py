@@ -7,6 +7,7 @@ descriptor="sift", **THESIS)``.
 
 from __future__ import annotations
 
+import math
 import typing
 from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
@@ -108,10 +109,18 @@ class LearnedOptions:
             raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, not {self.matcher!r}")
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
+        for name in ("scale", "filter_threshold", "detection_threshold"):
+            value = getattr(self, name)
+            # not converted by the spec parser (that would turn scale=1 into 1.0, another cache key): text
+            # reached XFeat's NMS as a UFuncTypeError, NaN found no keypoint and said only "0 matches"
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{name} must be a finite number, not {value!r}")
         if not 0.05 <= self.scale <= 4:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
         if not 0 <= self.filter_threshold < 1:
             raise ConfigError("filter_threshold must be in [0, 1)")
+        if not 0 <= self.detection_threshold < 1:  # XFeat's keypoint heat map is in [0, 1]: 1 or more finds none
+            raise ConfigError(f"detection_threshold must be in [0, 1), not {self.detection_threshold}")
         if self.adapter is not None and self.matcher != "mnn":
             raise ConfigError("adapter= changes the descriptors nearest-neighbour matching compares; LightGlue takes its own")
         if self.runtime not in NETWORKS[self.network].runtimes:
@@ -123,6 +132,20 @@ class LearnedOptions:
 _OPTION_NAMES = {f.name for f in fields(LearnedOptions)}
 #: what a learned preset's spec values are converted to: a feature config's fields and the options
 LEARNED_TYPES = {**FEATURE_TYPES, **typing.get_type_hints(LearnedOptions)}
+#: FeatureConfig fields of the classic detectors and descriptors, which a learned network replaces
+_CLASSIC_ONLY = {"detector", "descriptor", "upright", "selection", "native_limit", "surf_backend", "comparisons"}
+
+
+def not_applicable(network: str, matcher: str) -> set[str]:
+    """The parameters that would change nothing for this network and matcher (a spec may not set them)."""
+    skip = _CLASSIC_ONLY | {"network", "matcher"}
+    if matcher == "lightglue":
+        skip |= {"ratio", "cross_check"}  # nearest-neighbour matching's
+    else:
+        skip.add("filter_threshold")  # LightGlue's
+    if network != "xfeat":
+        skip.add("detection_threshold")  # ALIKED and DISK keep their n_features strongest
+    return skip
 
 
 def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = False, **params: Any) -> Preset:
@@ -131,11 +154,19 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
     suite (seconds per image)."""
     base = FeatureConfig(detector=options["network"], descriptor=options["matcher"], **params)
     base_options = LearnedOptions(**options)
-    known = (set(asdict(base)) - {"detector", "descriptor"}) | (_OPTION_NAMES - {"network", "matcher"})
+    skip = not_applicable(base_options.network, base_options.matcher)
+    known = (set(asdict(base)) | _OPTION_NAMES) - skip
 
     def build(**overrides: Any) -> LearnedFeatureAligner:
         from tralign.methods.features.learned import LearnedFeatureAligner  # cv2 and the network on build
 
+        # accepted, these ran unchanged under another cache key (xfeat-lighterglue:ratio=0.5, aliked:detection_threshold=0.9)
+        ignored = set(overrides) & skip
+        if ignored:
+            raise ConfigError(
+                f"{name}: {', '.join(sorted(ignored))} would change nothing for {base_options.network} + "
+                f"{base_options.matcher}; its parameters: {', '.join(sorted(known))}"
+            )
         unknown = set(overrides) - known
         if unknown:
             raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
@@ -147,7 +178,7 @@ def learned_preset(name: str, doc: str, options: dict[str, Any], slow: bool = Fa
         name,
         build,
         doc=doc,
-        defaults={**asdict(base), **asdict(base_options)},
+        defaults={k: v for k, v in {**asdict(base), **asdict(base_options)}.items() if k in known},
         # the options too: detection_threshold=abc was kept as text and failed at the first image (a numpy
         # UFuncTypeError), scale=abc said "'<=' not supported between instances of 'float' and 'str'"
         param_types=LEARNED_TYPES,

@@ -30,7 +30,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tralign.errors import DataError
 from tralign.images import to_gray
+from tralign.methods.base import FEATURELESS, featureless
 from tralign.methods.features.adapter import apply_adapter, load_adapter
 from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.features.config import FeatureConfig, LearnedOptions
@@ -85,6 +87,13 @@ class LearnedFeatureAligner(FeatureAligner):
         return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
+        if img.dtype != np.uint8:
+            # the networks take uint8 / 255: a float image in [0, 1] reached ALIKED nearly black (no
+            # keypoints, "0 matches"), and XFeat's answer on 16-bit or float frames held only by its input norm
+            hint = " (16-bit: (img >> 8).astype(np.uint8))" if img.dtype == np.uint16 else ""
+            if np.issubdtype(img.dtype, np.floating):
+                hint = " (a float image in [0, 1]: (img * 255).round().astype(np.uint8))"
+            raise DataError(f"{self.name} takes uint8 grayscale or BGR images, not {img.dtype}{hint}")
         gray = to_gray(img)
         small = network_input(gray, self.options.scale)
         opts = self.options
@@ -94,7 +103,7 @@ class LearnedFeatureAligner(FeatureAligner):
             desc = apply_adapter(desc, self._adapter[0])
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
         # LightGlue sees the keypoints in the network's own image
-        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0])}
+        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0]), "flat": featureless(gray)}
         return feats
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +126,6 @@ class LearnedFeatureAligner(FeatureAligner):
         if len(map_feats) == 0 or len(live_feats) == 0:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
         glue = _lightglue(self.options.network)
-        glue.conf.filter_threshold = self.options.filter_threshold
 
         def side(f: Features) -> dict[str, torch.Tensor]:
             return {
@@ -128,11 +136,18 @@ class LearnedFeatureAligner(FeatureAligner):
 
         with torch.inference_mode():
             out = glue({"image0": side(map_feats), "image1": side(live_feats)})
-        pairs = out["matches"][0].numpy().astype(int)
-        return pairs[:, 0], pairs[:, 1], out["scores"][0].double().numpy()
+        # LightGlue's own filter (score > threshold, compared in the scores' float32 as it does), here:
+        # setting the shared matcher's threshold per call let an aligner in another thread match with this one's
+        keep = out["scores"][0] > self.options.filter_threshold
+        pairs = out["matches"][0][keep].numpy().astype(int)
+        return pairs[:, 0], pairs[:, 1], out["scores"][0][keep].double().numpy()
 
     def compare(self, map_feats: Features, live_feats: Features) -> Estimate:
         info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
+        if map_feats.extra.get("flat") or live_feats.extra.get("flat"):
+            # DISK still ranks the maxima of a flat score map and LightGlue pairs its identical
+            # descriptors in place: two black frames gave a shift of 0.0
+            return Estimate.none(FEATURELESS, info=info)
         dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
         info["match_idx"] = (i_map, i_live)
         confidence = self._local.confidence_by_map[i_map]

@@ -66,6 +66,12 @@ def _xfeat(detection_threshold: float, runtime: str) -> Any:
 
     # a loaded state dict, not the path: XFeat would torch.load the path without weights_only
     xfeat = XFeat(weights=_torch_load(weights_file("xfeat")), detection_threshold=detection_threshold).eval()
+    # XFeat picks CUDA where torch has it; the rest of the pipeline (NMS, numpy, onnxruntime, the
+    # Siamese member's head on the shared pass, kornia's networks) runs on the CPU
+    import torch
+
+    xfeat.dev = torch.device("cpu")
+    xfeat.net.to(xfeat.dev)
     if runtime == "onnx":
         from tralign.methods.features.xfeat_onnx import onnx_xfeat_net
 
@@ -244,6 +250,9 @@ def _lightglue(network: str) -> Any:
     learned_missing = [m for m in missing if m in dict(glue.named_parameters())]
     if learned_missing:
         raise ConfigError(f"{network} LightGlue weights do not fit (missing {learned_missing[:3]})")
+    # one matcher serves every aligner of this network, in any thread: each applies its own
+    # filter_threshold to the scores (learned.py), so the shared one keeps every mutual match
+    glue.conf.filter_threshold = 0.0
     return glue.eval()
 
 
