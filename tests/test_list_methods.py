@@ -45,6 +45,10 @@ def built_once(monkeypatch):
     """Each method built once for both widths (building all of them is most of `tralign list`'s time)."""
     import tralign.methods
 
+    # every method module imported first: one imported while the patch is on (fusion.py, by the registry's lazy
+    # load) binds `make_method` to the cache for the rest of the session, and a later test's fuse was built from
+    # members cached here (test_doctor's blocked onnxruntime then raised nothing)
+    tralign.methods.METHODS.load()
     make = tralign.methods.make_method
 
     def cached(spec):
