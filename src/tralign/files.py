@@ -256,3 +256,32 @@ def refuse_to_replace(folder: Path, names: tuple[str, ...], what: str) -> None:
             f"{folder} already holds {', '.join(present)} ({what} this command cannot resume): "
             "use a new --out, or --no-resume to replace them"
         )
+
+
+def try_lock(path: Path) -> tuple[int | None, str]:
+    """Open ``path`` (creating it, never through a link) and take an exclusive ``flock`` without waiting.
+
+    Returns ``(fd, "")`` when this process now holds it, or ``(None, holder)`` when another does, with the pid
+    the holder wrote into the file (``"unknown"`` if none). The kernel drops an ``flock`` when its holder dies,
+    so a killed process never leaves a stale lock; the pid is only there for the message. An ``OSError`` of the
+    open (a read-only folder, a link in the lock's place) is the caller's to word.
+    """
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        return None, holder
+    return fd, ""
+
+
+def release_lock(fd: int) -> None:
+    """Empty and release a lock taken by :func:`try_lock`."""
+    import fcntl
+
+    os.ftruncate(fd, 0)
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)

@@ -36,6 +36,7 @@ from typing import Any
 
 from tralign.datasets.public import INCOMPLETE_MARKER, Manifest, RemoteFile
 from tralign.errors import ConfigError, TralignError
+from tralign.files import release_lock, try_lock
 
 #: held (``flock``) by the ``data get`` filling a set's folder; its pid inside, for the message
 LOCK_NAME = ".tralign-lock"
@@ -280,29 +281,18 @@ def get_dataset(
 @contextmanager
 def _filling(root: Path) -> Iterator[None]:
     """Hold ``root`` for one ``data get``: two at once replaced each other's ``.part`` files and reported checksum
-    mismatches. The kernel drops the ``flock`` when its holder dies, so a killed download leaves no stale lock."""
-    import fcntl
-
+    mismatches. A killed download leaves no stale lock (:func:`~tralign.files.try_lock`)."""
     try:
-        fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        fd, holder = try_lock(root / LOCK_NAME)
     except OSError as err:
         raise folder_error(err, root) or TralignError(f"{root}: {err.strerror or err}: give --to a folder") from None
+    if fd is None:
+        raise TralignError(f"{root}: another `tralign data get` (process {holder}) is filling this folder; wait for it to finish")
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
-        os.close(fd)
-        raise TralignError(
-            f"{root}: another `tralign data get` (process {holder}) is filling this folder; wait for it to finish"
-        ) from None
-    try:
-        os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         yield
     finally:
-        os.ftruncate(fd, 0)
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+        release_lock(fd)
 
 
 def _fill(

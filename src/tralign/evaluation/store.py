@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import fcntl
 import json
 import os
 import re
@@ -38,7 +37,7 @@ from tralign.errors import TralignError
 from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
 from tralign.evaluation.meta import folder_methods, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
-from tralign.files import atomic_write
+from tralign.files import atomic_write, release_lock, try_lock
 
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
@@ -87,28 +86,22 @@ class RunStore:
         self._ensure_dir()
         self._check_not_foreign()
         try:
-            # O_NOFOLLOW: a ``lock`` that is a link is refused above; this closes the race too
-            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+            # never through a link: a ``lock`` that is a link is refused above; this closes the race too
+            fd, holder = try_lock(self.lock_path)
         except OSError as err:  # read-only folder: say so before any pair is computed
             raise TralignError(f"{self.dir}: cannot write results here ({err.strerror or err})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
+        if fd is None:
             raise RunFolderBusy(
                 f"run folder {self.dir} is in use by process {holder}; wait for it to finish or use another --out folder"
-            ) from None
+            )
         _HELD_LOCKS.add(fd)
         try:
             self._write_pid(fd)
             self._remove_partial_writes()
             yield
         finally:
-            os.ftruncate(fd, 0)
-            fcntl.flock(fd, fcntl.LOCK_UN)
             _HELD_LOCKS.discard(fd)
-            os.close(fd)
+            release_lock(fd)
 
     def _check_not_foreign(self) -> None:
         """A TralignError naming the files when ``--out`` is a folder that holds, under the names
