@@ -49,8 +49,8 @@ from typing import TYPE_CHECKING, Any
 from tralign.errors import ConfigError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
-from tralign.methods.fusion import FusedAligner, _init_types
-from tralign.methods.preset import Preset, signature_defaults
+from tralign.methods.fusion import FusedAligner
+from tralign.methods.preset import Preset, signature_defaults, signature_types
 from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
 from tralign.types import Estimate
@@ -407,7 +407,7 @@ METHODS.register(
         doc=first_doc_line(multi_preset),
         defaults=signature_defaults(ExperienceAligner),
         # the scalars converted as every method's are (k=abc was a ValueError traceback); inner (Any) passes as parsed
-        param_types=_init_types(ExperienceAligner),
+        param_types=signature_types(ExperienceAligner),
         check=_inner_available,
         family="fusion",
     ),

@@ -53,7 +53,7 @@ from tralign.methods import METHODS, MODIFIERS, make_method
 from tralign.methods.base import Aligner
 from tralign.methods.fuse_stages import XFEAT_RUNTIME, check_xfeat_runtime, with_xfeat_runtime
 from tralign.methods.fusion_weighting import check_rule, member_weights
-from tralign.methods.preset import Preset, signature_defaults
+from tralign.methods.preset import Preset, signature_defaults, signature_types
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -453,15 +453,6 @@ MIMIC = "0|1|1"
 _CASCADE_FITTED_ON = {"members", "weights", "weighting", "normalise", "bin_width", "n_offsets", "vote_range", "inlier_radius"}
 
 
-def _init_types(cls: type) -> dict[str, Any]:
-    """The declared types of ``cls``'s constructor parameters."""
-    import typing
-
-    hints = typing.get_type_hints(cls.__init__)  # type: ignore[misc]
-    hints.pop("return", None)
-    return hints
-
-
 def _members_available(members: str) -> None:
     for spec in _split_list(members, "members"):
         METHODS.get(spec.split(":")[0]).available()
@@ -486,7 +477,7 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
         defaults={**(signature_defaults(FusedAligner) or {}), **defaults},
         # the scalars converted as every method's are (bin_width=abc was a ValueError traceback, n_offsets=2.5 became 2);
         # members, weights, cascade and mimic (Any) pass as parsed: FusedAligner reads their '|' lists itself
-        param_types={**_init_types(FusedAligner), "xfeat_runtime": str | None},
+        param_types={**signature_types(FusedAligner), "xfeat_runtime": str | None},
         check=lambda: _members_available(members),
         family="fusion",
     )

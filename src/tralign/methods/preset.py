@@ -67,13 +67,7 @@ class Preset:
         """The declared type of each parameter, where the code says it (coercion of spec values)."""
         if self.param_types is not None:
             return dict(self.param_types)
-        annotated = self.build.__init__ if inspect.isclass(self.build) else self.build
-        try:
-            hints = typing.get_type_hints(annotated)
-        except Exception:  # unresolvable annotations: leave the values as parsed
-            return {}
-        hints.pop("return", None)
-        return hints
+        return signature_types(self.build)
 
     def available(self) -> None:
         """Raise an ImportError (or the preset's own error) naming what is missing to build it here."""
@@ -91,6 +85,18 @@ class Preset:
                 )
                 err.name = module  # what `tralign doctor` and `tralign list` name the fix by
                 raise err
+
+
+def signature_types(factory: Callable[..., Any]) -> dict[str, Any]:
+    """The annotated type of each parameter of ``factory`` (a class: of its ``__init__``); ``{}`` where the
+    annotations cannot be resolved, so that the values stay as parsed."""
+    annotated = factory.__init__ if inspect.isclass(factory) else factory
+    try:
+        hints = typing.get_type_hints(annotated)
+    except Exception:  # unresolvable annotations: leave the values as parsed
+        return {}
+    hints.pop("return", None)
+    return hints
 
 
 def signature_defaults(factory: Callable[..., Any]) -> dict[str, Any] | None:
