@@ -232,5 +232,10 @@ def find_peak(
     shifts: np.ndarray, sim: np.ndarray, transform: str = "none", subpixel: bool = True, sigma: float = 2.0, tophat_size: int = 15
 ) -> tuple[float, float]:
     xs, ys = transform_curve(shifts, sim, transform, sigma=sigma, tophat_size=tophat_size)
+    return transformed_peak(xs, ys, transform, subpixel)
+
+
+def transformed_peak(xs: np.ndarray, ys: np.ndarray, transform: str, subpixel: bool = True) -> tuple[float, float]:
+    """:func:`peak` of a curve already transformed by ``transform`` (:func:`transform_curve`)."""
     # the spline is already on a 1-px grid: a parabola would only add noise
     return peak(xs, ys, subpixel=subpixel and transform != "spline")

@@ -322,15 +322,15 @@ class SNNAligner(Aligner):
     def _estimate(self, shifts: np.ndarray, sim: np.ndarray) -> Estimate:
         import numpy as np
 
-        from tralign.methods.peaks import find_peak, peak_distinctness, transform_curve
+        from tralign.methods.peaks import peak_distinctness, transform_curve, transformed_peak
 
-        shift, _ = find_peak(shifts, sim, self.transform, self.subpixel, self.sigma, self.tophat_size)
         best = float(np.max(sim))
         curve = (shifts.astype(np.float32), sim.astype(np.float32))
         if best < self.min_similarity:
             return Estimate.none(f"peak similarity {best:.3f} < {self.min_similarity}", score=best, curve=curve)
-        # the curve the peak was taken on: fusion uses it
+        # the curve the peak is taken on (once: it was transformed twice per pair); fusion uses it
         peak_curve = transform_curve(shifts, sim, self.transform, sigma=self.sigma, tophat_size=self.tophat_size)
+        info: dict[str, Any] = {"transform": self.transform, "peak_curve": peak_curve}
         at = int(np.argmax(peak_curve[1]))
         if at in (0, len(peak_curve[1]) - 1):
             # a curve still rising at an end of the searched range has its maximum beyond it: the end sample is
@@ -342,13 +342,10 @@ class SNNAligner(Aligner):
                 confidence=best,
                 score=best,
                 curve=curve,
-                info={"transform": self.transform, "peak_curve": peak_curve},
+                info=info,
             )
-        info = {
-            "transform": self.transform,
-            "peak_curve": peak_curve,
-            "distinctness": peak_distinctness(peak_curve[0], peak_curve[1], float(shift)),
-        }
+        shift, _ = transformed_peak(*peak_curve, self.transform, self.subpixel)
+        info["distinctness"] = peak_distinctness(peak_curve[0], peak_curve[1], float(shift))
         # the peak similarity (a sigmoid, in [0, 1]) ranked the pairs better than the distinctness on
         # Michigan (docs/fusion-confidence.md, from benchmarks/fusion_choices.py), so it is the confidence
         return Estimate(shift=float(shift), score=best, confidence=best, curve=curve, info=info)
