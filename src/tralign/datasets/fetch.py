@@ -55,6 +55,12 @@ FOLDER_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 UNREACHABLE_FILES = 3
 
 
+def destination_error(err: OSError, root: Path) -> TralignError:
+    """The error of an OSError while preparing the set's folder ``root``: :func:`folder_error`'s where it
+    applies, else one naming the path."""
+    return folder_error(err, root) or TralignError(f"{err.filename or root}: {err.strerror or err}: give --to a folder")
+
+
 def folder_error(err: OSError, where: Path) -> TralignError | None:
     """The error that stops a download whose destination is full or read-only (None for any other
     OSError): it names the path and says what to do, where a per-file line would promise that
@@ -211,8 +217,9 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
         advance(n)
 
     problem = "no attempt made"
-    unreachable = mismatch = False
+    unreachable = False
     for _ in range(attempts):
+        mismatch = False  # this attempt got the whole file, and it was another file
         have = part.stat().st_size if part.exists() else 0
         if have > remote.size:
             part.unlink()
@@ -243,8 +250,8 @@ def fetch_file(remote: RemoteFile, target: Path, base_url: str, advance: Advance
             part.unlink()  # complete but wrong: start over
             step(-counted)
             problem = f"{url}: checksum mismatch (its git blob SHA-1 is not the manifest's {remote.sha1})"
+            mismatch = True
             outcome = "refetched"
-        mismatch = problem.endswith(f"manifest's {remote.sha1})")
         if not problem:
             problem = f"{url}: the connection closed after {done} of {remote.size} bytes"
     # every attempt got the whole file and it was another file: running again would fetch it again
@@ -271,9 +278,7 @@ def get_dataset(
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise folder_error(err, root) or TralignError(
-            f"{err.filename or root}: {err.strerror or err}: give --to a folder"
-        ) from None
+        raise destination_error(err, root) from None
     with _filling(root):
         return _fill(files, name, root, base, advance, on_file, attempts)
 
@@ -284,7 +289,7 @@ def _filling(root: Path) -> Iterator[None]:
     mismatches. A killed download leaves no stale lock (:func:`~tralign.files.try_lock`)."""
     try:
         fd, holder = try_lock(root / LOCK_NAME)
-    except OSError as err:
+    except OSError as err:  # the folder, not the lock file inside it, is what the user named
         raise folder_error(err, root) or TralignError(f"{root}: {err.strerror or err}: give --to a folder") from None
     if fd is None:
         raise TralignError(f"{root}: another `tralign data get` (process {holder}) is filling this folder; wait for it to finish")
@@ -314,9 +319,7 @@ def _fill(
             )
         marker.write_text(f"tralign data get {name} has not finished filling this folder; run it again\n")
     except OSError as err:
-        raise folder_error(err, root) or TralignError(
-            f"{err.filename or root}: {err.strerror or err}: give --to a folder"
-        ) from None
+        raise destination_error(err, root) from None
     report = FetchReport()
     step = advance or (lambda n: None)
     silent = 0  # files in a row that got no HTTP answer at all
