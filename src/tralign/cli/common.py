@@ -40,6 +40,18 @@ RESAMPLES_OPTION = typer.Option(999, "--resamples", min=1, max=MAX_RESAMPLES, he
 SEED_MAX = 2**63 - 1
 # min=0: numpy seeds a generator with a non-negative integer only (-1 was a traceback)
 SEED_OPTION = typer.Option(0, "--seed", min=0, help="Seed of the bootstrap.")
+
+
+def rerun_changed_option(results: str) -> Any:
+    """``--rerun-changed`` of a command that writes run folders; ``results``: where its results are, in words."""
+    return typer.Option(
+        False,
+        "--rerun-changed",
+        help=f"When images or ground truth changed since {results} were computed, compute those pairs again "
+        "(default: refuse, naming the changed files).",
+    )
+
+
 #: what --select of compare and report may pick the best method by
 SELECT_BY = ("rank", "mean", "median", "rmse", "std", "fail_rate")
 

@@ -19,6 +19,7 @@ from tralign.cli.common import (
     console,
     number_range,
     print_problems,
+    rerun_changed_option,
     throttled_progress,
 )
 from tralign.errors import ConfigError
@@ -165,12 +166,7 @@ def evaluate_command(
         help="Severity in [0, 1] of the --condition renditions (default 0.6).",
     ),
     condition_seed: int = typer.Option(None, help="Seed of the --condition renditions (per pair, deterministic; default 0)."),
-    rerun_changed: bool = typer.Option(
-        False,
-        "--rerun-changed",
-        help="When images or ground truth changed since results in OUT were computed, compute those pairs again "
-        "(default: refuse, naming the changed files).",
-    ),
+    rerun_changed: bool = rerun_changed_option("results in OUT"),
 ) -> None:
     """Evaluate every METHOD on every pair of every DATASET; results go to OUT as Parquet."""
     from tralign.evaluation.folder_checks import check_run_folder  # on use: pandas is slow to import

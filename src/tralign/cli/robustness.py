@@ -21,6 +21,7 @@ from tralign.cli.common import (
     check_cluster,
     console,
     number_range,
+    rerun_changed_option,
 )
 from tralign.cli.evaluate import exit_if_incomplete, run_experiment
 from tralign.errors import ConfigError, TralignError
@@ -75,12 +76,7 @@ def run_command(
     resamples: int = RESAMPLES_OPTION,
     cluster: ClusterName = CLUSTER_OPTION,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    rerun_changed: bool = typer.Option(
-        False,
-        "--rerun-changed",
-        help="When images or ground truth changed since results in OUT/<data set> were computed, compute those pairs "
-        "again (default: refuse, naming the changed files).",
-    ),
+    rerun_changed: bool = rerun_changed_option("results in OUT/<data set>"),
 ) -> None:
     """Evaluate every METHOD on every DATASET under every condition x severity (and clean), one
     resumable run folder per data set (OUT/<name>), then write each folder's robustness summary."""

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import console
+from tralign.cli.common import console, rerun_changed_option
 from tralign.cli.evaluate import exit_if_incomplete, run_experiment
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import Experiment
@@ -22,12 +22,7 @@ def run_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
     check: bool = typer.Option(False, "--check", help="Only read every file and build every method; run nothing."),
     # the refusal of a run whose data changed tells the user to add this flag: it has to exist here too
-    rerun_changed: bool = typer.Option(
-        False,
-        "--rerun-changed",
-        help="When images or ground truth changed since a run folder's results were computed, compute those pairs "
-        "again (default: refuse, naming the changed files).",
-    ),
+    rerun_changed: bool = rerun_changed_option("a run folder's results"),
 ) -> None:
     """Run every experiment file in turn. All files and method specs are checked before the first run;
     an input error in one run does not stop the others. The exit status is 1 if any run failed, else 3 if any
