@@ -37,7 +37,7 @@ import numpy as np
 
 from tralign.errors import ConfigError, DataError
 from tralign.files import read_csv_rows
-from tralign.images.io import MIN_SIZE, check_same_size  # the API's checks are also the evaluation's
+from tralign.images.io import MIN_SIZE, check_same_size, uint8_hint  # the API's checks are also the evaluation's
 from tralign.types import Estimate
 
 if TYPE_CHECKING:
@@ -49,12 +49,7 @@ def check_image(img: Any, what: str = "image") -> np.ndarray:
     if not isinstance(img, np.ndarray):
         raise DataError(f"{what} must be a numpy array, not {type(img).__name__}")
     if img.dtype != np.uint8:
-        hint = ""
-        if np.issubdtype(img.dtype, np.floating):
-            hint = " (for a float image in [0, 1] use (img * 255).round().astype(np.uint8))"
-        elif img.dtype == np.uint16:
-            hint = " (for 16-bit use (img >> 8).astype(np.uint8))"
-        raise DataError(f"{what} must be uint8, not {img.dtype}{hint}")
+        raise DataError(f"{what} must be uint8, not {img.dtype}{uint8_hint(img.dtype)}")
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
     if img.ndim == 3 and img.shape[2] == 4:

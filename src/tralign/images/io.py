@@ -69,6 +69,17 @@ def check_min_size(img: np.ndarray, path: str | Path | None = None) -> None:
         raise DataError(f"image is {img.shape[1]}x{img.shape[0]} px, smaller than {MIN_SIZE[0]}x{MIN_SIZE[1]}", path=path)
 
 
+def uint8_hint(dtype: Any) -> str:
+    """How to make an image of ``dtype`` the uint8 every method takes, as a parenthesis for an error ("" if unknown)."""
+    import numpy as np
+
+    if np.issubdtype(dtype, np.floating):
+        return " (for a float image in [0, 1] use (img * 255).round().astype(np.uint8))"
+    if dtype == np.uint16:
+        return " (for 16-bit use (img >> 8).astype(np.uint8))"
+    return ""
+
+
 def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
     """A :class:`DataError` unless the two images (given by their shapes) have the same size."""
     if tuple(map_shape[:2]) != tuple(live_shape[:2]):

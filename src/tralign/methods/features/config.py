@@ -111,8 +111,9 @@ class LearnedOptions:
             raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
         for name in ("scale", "filter_threshold", "detection_threshold"):
             value = getattr(self, name)
-            # not converted by the spec parser (that would turn scale=1 into 1.0, another cache key): text
-            # reached XFeat's NMS as a UFuncTypeError, NaN found no keypoint and said only "0 matches"
+            # a spec's text is converted (LEARNED_TYPES) but NaN, inf and a bool are numbers too, and LearnedOptions
+            # is built directly as well: text reached XFeat's NMS as a UFuncTypeError, NaN found no keypoint and
+            # said only "0 matches"
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ConfigError(f"{name} must be a finite number, not {value!r}")
         if not 0.05 <= self.scale <= 4:

@@ -32,6 +32,7 @@ import numpy as np
 
 from tralign.errors import DataError
 from tralign.images import to_gray
+from tralign.images.io import uint8_hint
 from tralign.methods.base import FEATURELESS, featureless
 from tralign.methods.features.adapter import apply_adapter, load_adapter
 from tralign.methods.features.aligner import FeatureAligner
@@ -90,10 +91,7 @@ class LearnedFeatureAligner(FeatureAligner):
         if img.dtype != np.uint8:
             # the networks take uint8 / 255: a float image in [0, 1] reached ALIKED nearly black (no
             # keypoints, "0 matches"), and XFeat's answer on 16-bit or float frames held only by its input norm
-            hint = " (16-bit: (img >> 8).astype(np.uint8))" if img.dtype == np.uint16 else ""
-            if np.issubdtype(img.dtype, np.floating):
-                hint = " (a float image in [0, 1]: (img * 255).round().astype(np.uint8))"
-            raise DataError(f"{self.name} takes uint8 grayscale or BGR images, not {img.dtype}{hint}")
+            raise DataError(f"{self.name} takes uint8 grayscale or BGR images, not {img.dtype}{uint8_hint(img.dtype)}")
         gray = to_gray(img)
         small = network_input(gray, self.options.scale)
         opts = self.options
