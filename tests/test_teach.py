@@ -143,3 +143,20 @@ def test_odometry_with_a_nan_position_is_left_out_as_import_bag_does(tmp_path: P
     assert [r["distance_m"] for r in recorder.rows] == ["0.0000", "0.5000", "1.0000"]
     assert summary["distance_m"] == 1.0 and summary["odometry_messages"] == 2
     assert len(summary["problems"]) == 1 and "not finite" in summary["problems"][0]
+
+
+def test_a_nan_twist_or_command_is_left_out_of_the_profile(tmp_path: Path) -> None:
+    """Before: the profile YAML got ``nan``, which OpenCV reads back as a string and as
+    1.8e308: the repeat node read a taught forward speed of 1.8e308 m/s there."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.0, velocity_source="odometry")
+    for t, (x, forward) in enumerate([(0.0, 0.5), (0.5, float("nan")), (1.0, 0.5)]):
+        recorder.on_odometry(odom(float(t), x, forward=forward))
+        recorder.on_image(frame(float(t), view(0, 0)), compressed=True)
+    summary = recorder.finish()
+    profile = TaughtProfile.from_bearnav(tmp_path / "profiles" / "t.yaml")
+    assert profile.rows.tolist() == [[0.0, 0.5, 0.0]] and profile.at(0.7) == (0.5, 0.0)
+    assert len(summary["problems"]) == 1 and "odometry twist" in summary["problems"][0]
+    commands = TeachRecorder(tmp_path, "c", spacing_m=0.0, velocity_source="cmd_vel")
+    commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.4), angular=SimpleNamespace(z=0.0)))
+    commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=float("inf")), angular=SimpleNamespace(z=0.0)))
+    assert commands.command_rows == [(0.0, 0.4, 0.0)] and "cmd_vel (inf, 0.0) is not finite" in commands.problems[0]

@@ -29,6 +29,7 @@ any arrived, else the odometry).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections import deque
@@ -128,13 +129,24 @@ class TeachRecorder:
             self.problems.append(f"odometry at {stamp_ns(msg)} ns: {err}")
             return
         if getattr(msg, "twist", None) is not None:
-            _append_change(self.odometry_rows, (distance, *self.odometry.twist))
+            self._add_velocity(self.odometry_rows, distance, self.odometry.twist, f"odometry twist at {stamp_ns(msg)} ns")
         self._drain()
 
     def on_cmd_vel(self, msg: object) -> None:
         if self.finished:
             return
-        _append_change(self.command_rows, (self.odometry.distance, float(msg.linear.x), float(msg.angular.z)))  # type: ignore[attr-defined]
+        command = (float(msg.linear.x), float(msg.angular.z))  # type: ignore[attr-defined]
+        self._add_velocity(self.command_rows, self.odometry.distance, command, "cmd_vel")
+
+    def _add_velocity(
+        self, rows: list[tuple[float, float, float]], distance: float, velocity: tuple[float, float], what: str
+    ) -> None:
+        # A NaN went into the YAML as `nan`, which OpenCV reads back as a string and real() as
+        # 1.8e308: the repeat would have sent that forward speed. Left out and listed instead.
+        if not all(math.isfinite(v) for v in velocity):
+            self.problems.append(f"{what} ({velocity[0]}, {velocity[1]}) is not finite: left out of the profile")
+            return
+        _append_change(rows, (distance, *velocity))
 
     def on_image(self, msg: object, compressed: bool = False, received_ns: int | None = None) -> None:
         if self.finished:
