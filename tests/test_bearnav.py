@@ -71,6 +71,22 @@ def test_path_profile(tmp_path: Path) -> None:
     np.testing.assert_allclose(read_path_profile(tmp_path / "route.yaml"), [[0, 0.2, 0, 0], [2.5, 0.3, 0.1, 0]], rtol=1e-6)
 
 
+@pytest.mark.parametrize(
+    ("path_node", "message"),
+    [
+        ("[ 0, 0.3, 0, 0, 1, nan, 0, 0 ]", "item 5 is not a number"),
+        ("5", "neither a sequence nor a matrix"),
+        ("{ a: 1 }", "neither"),
+    ],
+)
+def test_path_profile_that_is_not_numbers_is_refused(tmp_path: Path, path_node: str, message: str) -> None:
+    """Before: `nan` (OpenCV's NaN is `.nan`) read as a string whose real() is 1.8e308, a taught
+    forward speed the repeat node would have sent; a scalar Path was an OpenCV assertion."""
+    (tmp_path / "route.yaml").write_text(f"%YAML:1.0\n---\nPath: {path_node}\n")
+    with pytest.raises(DataError, match=message):
+        read_path_profile(tmp_path / "route.yaml")
+
+
 def make_folder(root: Path, shifts: dict[str, list[int]], distances: dict[str, list[float]], gt: bool = True) -> Path:
     root.mkdir(parents=True)
     base = textured_image(width=900, height=200, seed=9)

@@ -138,6 +138,7 @@ def _open(path: Path) -> cv2.FileStorage:
 
 def read_path_profile(path: str | Path) -> np.ndarray:
     """The ``Path`` node of ``<prefix>.yaml`` as rows ``distance, forward, angular, flipper``."""
+    import cv2
     import numpy as np
 
     path = Path(path)
@@ -147,7 +148,22 @@ def read_path_profile(path: str | Path) -> np.ndarray:
         if node.isNone():
             raise DataError("no 'Path' node", path=path)
         # C++ writes vector<float> as a sequence; a matrix is accepted too.
-        values = np.array([node.at(i).real() for i in range(node.size())] if node.isSeq() else node.mat().ravel(), dtype=float)
+        if node.isSeq():
+            items = [node.at(i) for i in range(node.size())]
+            # real() of a string item (`nan`, a typo: OpenCV's NaN is `.nan`) is DBL_MAX, which
+            # the profile's finite check passes: the repeat would have been sent 1.8e308 m/s
+            wrong = [i for i, item in enumerate(items) if not (item.isReal() or item.isInt())]
+            if wrong:
+                raise DataError(f"'Path' item {wrong[0]} is not a number ({len(wrong)} such item(s))", path=path)
+            values = np.array([item.real() for item in items], dtype=float)
+        else:
+            try:  # mat() of a scalar or of a map that is no opencv-matrix is an OpenCV assertion
+                matrix = node.mat() if node.isMap() else None
+            except cv2.error:
+                matrix = None
+            if matrix is None:
+                raise DataError("'Path' is neither a sequence nor a matrix of numbers", path=path)
+            values = np.asarray(matrix, dtype=float).ravel()
     finally:
         fs.release()
     if values.size % 4:
