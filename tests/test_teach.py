@@ -160,3 +160,21 @@ def test_a_nan_twist_or_command_is_left_out_of_the_profile(tmp_path: Path) -> No
     commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.4), angular=SimpleNamespace(z=0.0)))
     commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=float("inf")), angular=SimpleNamespace(z=0.0)))
     assert commands.command_rows == [(0.0, 0.4, 0.0)] and "cmd_vel (inf, 0.0) is not finite" in commands.problems[0]
+
+
+def test_overwrite_leaves_a_consistent_map_before_the_first_new_frame(tmp_path: Path) -> None:
+    """Before: the old traversal's PNGs were deleted at start but its CSV rows (and profile)
+    stayed until the first new frame was kept: a node killed in between left a map whose
+    places named missing images."""
+    first = TeachRecorder(tmp_path, "run1", spacing_m=0.0)
+    first.on_odometry(odom(0.0, 0.0, forward=0.5))
+    first.on_image(frame(0.0, view(0, 0)), compressed=True)
+    first.finish()
+    other = TeachRecorder(tmp_path, "run2", spacing_m=0.0)
+    other.on_odometry(odom(0.0, 0.0))
+    other.on_image(frame(0.0, view(1, 0)), compressed=True)
+    other.finish()
+    TeachRecorder(tmp_path, "run1", overwrite=True)  # restarted, then killed: no finish()
+    assert {r["traversal"] for r in rows(tmp_path / "consolidated.csv")} == {"run2"}
+    assert not (tmp_path / "profiles" / "run1.yaml").exists() and (tmp_path / "profiles" / "run2.yaml").exists()
+    assert Map.from_folder(tmp_path, traversal="run2").places[0].load().shape == (200, 400)

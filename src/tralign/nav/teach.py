@@ -102,11 +102,16 @@ class TeachRecorder:
             self.csv_path, traversal, overwrite, hint="set -p overwrite:=true or another -p traversal:=NAME"
         )
         self.folder = self.out / "images" / traversal
-        if self.folder.exists() and overwrite:
-            for old in self.folder.glob("*.png"):
-                old.unlink()
+        profiles = self.out / "profiles"
+        if overwrite:
+            # The CSV first: a node killed before its first kept frame left rows of the old
+            # traversal naming the images deleted here (a map that fails at its first place)
+            if self.csv_path.is_file():
+                write_csv(self.csv_path, self.kept_rows)
+            for old in [*self.folder.glob("*.png"), profiles / f"{traversal}.yaml", profiles / f"{traversal}.json"]:
+                old.unlink(missing_ok=True)  # the old profile too: a run without one would have kept it
         self.folder.mkdir(parents=True, exist_ok=True)
-        (self.out / "profiles").mkdir(exist_ok=True)
+        profiles.mkdir(exist_ok=True)
         self.selector = EverySelector((spacing_m, "m") if spacing_m > 0 else None)
         self.odometry = OdometryTrack()
         self.pending: deque[tuple[object, bool, int]] = deque()
