@@ -178,3 +178,13 @@ def test_overwrite_leaves_a_consistent_map_before_the_first_new_frame(tmp_path: 
     assert {r["traversal"] for r in rows(tmp_path / "consolidated.csv")} == {"run2"}
     assert not (tmp_path / "profiles" / "run1.yaml").exists() and (tmp_path / "profiles" / "run2.yaml").exists()
     assert Map.from_folder(tmp_path, traversal="run2").places[0].load().shape == (200, 400)
+
+
+def test_a_teach_that_kept_no_frame_says_so_when_the_map_is_read(tmp_path: Path) -> None:
+    """Before: the header-only CSV (a wrong image_topic) read as 'no distance_m, traversal or
+    image column (write the map with tralign import-bag)', though every column is there."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.5)
+    recorder.on_odometry(odom(0.0, 0.0))
+    assert recorder.finish()["frames_kept"] == 0
+    with pytest.raises(DataError, match="no map places: the file has no rows"):
+        Map.from_folder(tmp_path)

@@ -387,7 +387,12 @@ class Map:
     def _from_consolidated(cls, folder: Path, traversal: str | None) -> Map:
         csv_path = folder / "consolidated.csv"
         rows = read_csv_rows(csv_path)  # a regular file, bounded, UTF-8
-        if not rows or any(column not in rows[0] for column in ("distance_m", "traversal", "image")):
+        if not rows:  # the header alone: what a teach that kept no frame writes
+            raise DataError(
+                "no map places: the file has no rows (a teach or import that kept no frame: check the image and odometry topics)",
+                path=csv_path,
+            )
+        if any(column not in rows[0] for column in ("distance_m", "traversal", "image")):
             raise DataError("no distance_m, traversal or image column (write the map with `tralign import-bag`)", path=csv_path)
         name = traversal or rows[0]["traversal"]
         places = []
