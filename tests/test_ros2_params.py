@@ -38,3 +38,21 @@ def test_a_float_parameter_must_be_finite(value) -> None:
     """Before: -p pixel_turn_gain:=nan was taken, and every published angular was NaN."""
     with pytest.raises(ConfigError, match="pixel_turn_gain must be a finite float"):
         coerce(param("pixel_turn_gain"), value)
+
+
+@pytest.mark.parametrize("name", ["spacing", "odom_wait", "image_timeout", "threads"])
+def test_a_negative_number_is_refused_where_zero_means_off(name: str) -> None:
+    """Before: -p spacing:=-0.5 kept every frame and -p image_timeout:=-1 turned the camera
+    watchdog off, silently (a negative number read as the parameter's 0)."""
+    assert coerce(param(name), 0) == 0
+    with pytest.raises(ConfigError, match=f"parameter {name} must be at least 0"):
+        coerce(param(name), -1)
+
+
+def test_the_teach_recorder_refuses_a_negative_spacing(tmp_path) -> None:
+    from tralign.nav.teach import TeachRecorder
+
+    for spacing in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="spacing must be"):
+            TeachRecorder(tmp_path, "t", spacing_m=spacing)
+    assert TeachRecorder(tmp_path, "t", spacing_m=0).selector.step is None

@@ -19,6 +19,7 @@ class Param:
     default: Any  # its type is the parameter's type
     doc: str
     nodes: str = "teach, repeat"
+    minimum: float | None = None  # a number below it is refused (it would otherwise read as "off")
 
 
 PARAMETERS = [
@@ -29,7 +30,7 @@ PARAMETERS = [
     Param("odom_topic", "/odom", "`nav_msgs/Odometry` topic: distance = path length of its positions"),
     Param("cmd_vel_topic", "/cmd_vel", "`geometry_msgs/Twist` commands: recorded by teach, published by repeat"),
     Param("reliable", False, "subscribe RELIABLE (lossless from a reliable publisher); default BEST_EFFORT matches any"),
-    Param("spacing", 0.5, "metres of odometry between map images (0: every frame)", "teach"),
+    Param("spacing", 0.5, "metres of odometry between map images (0: every frame)", "teach", minimum=0),
     Param("velocity_source", "auto", "taught profile from `cmd_vel`, `odometry` (its twist) or `auto` (cmd_vel if any)", "teach"),
     Param("condition", "", "label of the traversal in consolidated.csv (day, night...)", "teach"),
     Param("overwrite", False, "replace a traversal of the same name already in the map", "teach"),
@@ -41,10 +42,10 @@ PARAMETERS = [
     Param("min_confidence", 0.0, "estimates below it steer like no estimate (0: off)", "repeat"),
     Param("autostart", True, "start repeating at once (else wait for `~/start`)", "repeat"),
     Param("finish_margin", 0.5, "m past the last map place where the repeat finishes (negative: never)", "repeat"),
-    Param("odom_wait", 0.1, "s a frame waits for odometry at its stamp before using the latest (0: never)", "repeat"),
-    Param("image_timeout", 1.0, "s without a frame before a zero command (0: off)", "repeat"),
+    Param("odom_wait", 0.1, "s a frame waits for odometry at its stamp before using the latest (0: never)", "repeat", minimum=0),
+    Param("image_timeout", 1.0, "s without a frame before a zero command (0: off)", "repeat", minimum=0),
     Param("debug_image", False, "publish `~/debug_image` (matches drawn) while someone subscribes", "repeat"),
-    Param("threads", 1, "OpenCV/torch threads for the method (0: the libraries' default)", "repeat"),
+    Param("threads", 1, "OpenCV/torch threads for the method (0: the libraries' default)", "repeat", minimum=0),
     Param("record_experience", False, "keep the finished repeat in the map as a new experience (`experiences/`)", "repeat"),
     Param("experience_label", "", "its label (default `repeat-<UTC time>`)", "repeat"),
 ]
@@ -71,6 +72,15 @@ def parameter_table() -> str:
 def coerce(param: Param, value: Any) -> Any:
     """A ``-p name:=value`` override as the parameter's type (ROS parses ``1`` as an integer,
     ``true`` as a bool); a ConfigError that names the parameter otherwise."""
+    value = _typed(param, value)
+    # -p spacing:=-0.5 kept every frame, -p image_timeout:=-1 turned the camera watchdog off:
+    # a negative number read as the parameter's "0: off"
+    if param.minimum is not None and value < param.minimum:
+        raise ConfigError(f"parameter {param.name} must be at least {param.minimum:g} ({param.doc}), not {value!r}")
+    return value
+
+
+def _typed(param: Param, value: Any) -> Any:
     kind = type(param.default)
     try:
         if kind is bool:

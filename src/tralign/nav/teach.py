@@ -92,6 +92,9 @@ class TeachRecorder:
         max_pending: int = 30,
     ):
         check_traversal_name(traversal)
+        number = isinstance(spacing_m, (int, float)) and not isinstance(spacing_m, bool)
+        if not (number and math.isfinite(spacing_m) and spacing_m >= 0):  # -0.5 or NaN kept every frame
+            raise ConfigError(f"spacing must be a finite number of metres >= 0 (0: every frame), not {spacing_m!r}")
         if velocity_source not in VELOCITY_SOURCES:
             raise ConfigError(f"velocity_source must be one of {', '.join(VELOCITY_SOURCES)}, not {velocity_source!r}")
         self.out, self.traversal, self.topic, self.condition, self.source = Path(out), traversal, topic, condition, source
