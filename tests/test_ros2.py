@@ -159,3 +159,19 @@ def test_without_rclpy_the_package_imports_and_the_nodes_say_what_to_install() -
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "pip install 'tralign[ros2]'" in result.stderr, result.stderr
+
+
+@pytest.mark.parametrize("rate", [0.0, -2.0, float("nan")])
+def test_play_refuses_a_bad_rate_before_it_starts_a_node(monkeypatch, tmp_path: Path, rate: float) -> None:
+    """Before: --rate 0 was refused only after the node had waited --wait (10) s for
+    subscribers, and --rate nan played the whole bag as fast as it could."""
+    import tralign.nav.ros2 as ros2
+    from tralign.errors import ConfigError
+    from tralign.nav.ros2_play import play_main
+
+    def no_rclpy() -> None:
+        raise AssertionError("the node was started")
+
+    monkeypatch.setattr(ros2, "_import_rclpy", no_rclpy)
+    with pytest.raises(ConfigError, match="rate must be a positive number"):
+        play_main(tmp_path, None, rate, False, 10.0, [])

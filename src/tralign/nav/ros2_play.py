@@ -10,6 +10,7 @@ ROS 1 bags: convert them first (``rosbags-convert --src run.bag --dst run``, fro
 from __future__ import annotations
 
 import importlib
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -17,6 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from tralign.errors import ConfigError, DataError
+
+
+def check_rate(rate: float) -> None:
+    # NaN passed `rate <= 0` and made every delay NaN: the bag went out as fast as it could
+    if not (math.isfinite(rate) and rate > 0):
+        raise ConfigError(f"rate must be a positive number, not {rate}")
 
 
 def message_class(msgtype: str) -> Any:
@@ -73,8 +80,7 @@ class BagPlayer:
         called after each message (a test waits there for the node's answer: lock-step playing)."""
         from rclpy.serialization import deserialize_message
 
-        if rate <= 0:
-            raise ConfigError(f"rate must be positive, not {rate}")
+        check_rate(rate)
         counts = dict.fromkeys(self.topics, 0)
         connections = [c for c in self._reader.connections if c.topic in self.topics]
         start_wall, start_bag = time.monotonic(), None
@@ -106,6 +112,7 @@ class BagPlayer:
 def play_main(bag: Path, topics: list[str] | None, rate: float, restamp: bool, wait: float, argv: list[str]) -> int:
     from tralign.nav.ros2 import _import_rclpy, _init
 
+    check_rate(rate)  # before the node starts and waits `wait` s for subscribers
     rclpy = _import_rclpy()
     from rclpy.node import Node
 
