@@ -175,3 +175,23 @@ def test_play_refuses_a_bad_rate_before_it_starts_a_node(monkeypatch, tmp_path: 
     monkeypatch.setattr(ros2, "_import_rclpy", no_rclpy)
     with pytest.raises(ConfigError, match="rate must be a positive number"):
         play_main(tmp_path, None, rate, False, 10.0, [])
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [("run_0.db3", "data file of a ROS 2 bag: give its folder"), ("run.bag", "ROS 1 bag"), ("map.csv", "not a ROS 2 bag folder")],
+)
+def test_play_given_a_file_says_what_to_give(monkeypatch, tmp_path: Path, name: str, message: str) -> None:
+    """Before: any file, a ROS 2 bag's own .db3 or .mcap too, was 'a ROS 1 bag: convert it with
+    rosbags-convert', said after the node had started."""
+    import tralign.nav.ros2 as ros2
+    from tralign.errors import ConfigError
+    from tralign.nav.ros2_play import play_main
+
+    def no_rclpy() -> None:
+        raise AssertionError("the node was started")
+
+    monkeypatch.setattr(ros2, "_import_rclpy", no_rclpy)
+    (tmp_path / name).write_bytes(b"x")
+    with pytest.raises(ConfigError, match=message):
+        play_main(tmp_path / name, None, 1.0, False, 10.0, [])

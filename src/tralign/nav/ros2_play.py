@@ -26,6 +26,18 @@ def check_rate(rate: float) -> None:
         raise ConfigError(f"rate must be a positive number, not {rate}")
 
 
+def check_bag(bag: Path) -> None:
+    """A ConfigError for a file where a ROS 2 bag folder is expected, saying what to give instead."""
+    if not bag.is_file():
+        return
+    if bag.suffix in (".db3", ".mcap"):
+        # every file used to be 'a ROS 1 bag: convert it with rosbags-convert', this one too
+        raise ConfigError(f"{bag} is the data file of a ROS 2 bag: give its folder ({bag.parent}, with metadata.yaml)")
+    if bag.suffix == ".bag":
+        raise ConfigError(f"{bag} looks like a ROS 1 bag: convert it with rosbags-convert --src {bag} --dst DIR")
+    raise ConfigError(f"{bag} is a file, not a ROS 2 bag folder (one with metadata.yaml)")
+
+
 def message_class(msgtype: str) -> Any:
     """``"sensor_msgs/msg/Image"`` -> ``sensor_msgs.msg.Image`` (the installed ROS 2 message)."""
     package, kind, name = msgtype.split("/")
@@ -43,8 +55,7 @@ class BagPlayer:
         from rosbags.rosbag2 import Reader
 
         self.bag = Path(bag)
-        if self.bag.is_file():
-            raise ConfigError(f"{self.bag} looks like a ROS 1 bag: convert it with rosbags-convert --src {self.bag} --dst DIR")
+        check_bag(self.bag)
         try:
             self._reader = Reader(self.bag)
             self._reader.open()
@@ -113,6 +124,7 @@ def play_main(bag: Path, topics: list[str] | None, rate: float, restamp: bool, w
     from tralign.nav.ros2 import _import_rclpy, _init
 
     check_rate(rate)  # before the node starts and waits `wait` s for subscribers
+    check_bag(bag)
     rclpy = _import_rclpy()
     from rclpy.node import Node
 
