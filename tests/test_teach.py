@@ -143,3 +143,48 @@ def test_odometry_with_a_nan_position_is_left_out_as_import_bag_does(tmp_path: P
     assert [r["distance_m"] for r in recorder.rows] == ["0.0000", "0.5000", "1.0000"]
     assert summary["distance_m"] == 1.0 and summary["odometry_messages"] == 2
     assert len(summary["problems"]) == 1 and "not finite" in summary["problems"][0]
+
+
+def test_a_nan_twist_or_command_is_left_out_of_the_profile(tmp_path: Path) -> None:
+    """Before: the profile YAML got ``nan``, which OpenCV reads back as a string and as
+    1.8e308: the repeat node read a taught forward speed of 1.8e308 m/s there."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.0, velocity_source="odometry")
+    for t, (x, forward) in enumerate([(0.0, 0.5), (0.5, float("nan")), (1.0, 0.5)]):
+        recorder.on_odometry(odom(float(t), x, forward=forward))
+        recorder.on_image(frame(float(t), view(0, 0)), compressed=True)
+    summary = recorder.finish()
+    profile = TaughtProfile.from_bearnav(tmp_path / "profiles" / "t.yaml")
+    assert profile.rows.tolist() == [[0.0, 0.5, 0.0]] and profile.at(0.7) == (0.5, 0.0)
+    assert len(summary["problems"]) == 1 and "odometry twist" in summary["problems"][0]
+    commands = TeachRecorder(tmp_path, "c", spacing_m=0.0, velocity_source="cmd_vel")
+    commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.4), angular=SimpleNamespace(z=0.0)))
+    commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=float("inf")), angular=SimpleNamespace(z=0.0)))
+    assert commands.command_rows == [(0.0, 0.4, 0.0)] and "cmd_vel (inf, 0.0) is not finite" in commands.problems[0]
+
+
+def test_overwrite_leaves_a_consistent_map_before_the_first_new_frame(tmp_path: Path) -> None:
+    """Before: the old traversal's PNGs were deleted at start but its CSV rows (and profile)
+    stayed until the first new frame was kept: a node killed in between left a map whose
+    places named missing images."""
+    first = TeachRecorder(tmp_path, "run1", spacing_m=0.0)
+    first.on_odometry(odom(0.0, 0.0, forward=0.5))
+    first.on_image(frame(0.0, view(0, 0)), compressed=True)
+    first.finish()
+    other = TeachRecorder(tmp_path, "run2", spacing_m=0.0)
+    other.on_odometry(odom(0.0, 0.0))
+    other.on_image(frame(0.0, view(1, 0)), compressed=True)
+    other.finish()
+    TeachRecorder(tmp_path, "run1", overwrite=True)  # restarted, then killed: no finish()
+    assert {r["traversal"] for r in rows(tmp_path / "consolidated.csv")} == {"run2"}
+    assert not (tmp_path / "profiles" / "run1.yaml").exists() and (tmp_path / "profiles" / "run2.yaml").exists()
+    assert Map.from_folder(tmp_path, traversal="run2").places[0].load().shape == (200, 400)
+
+
+def test_a_teach_that_kept_no_frame_says_so_when_the_map_is_read(tmp_path: Path) -> None:
+    """Before: the header-only CSV (a wrong image_topic) read as 'no distance_m, traversal or
+    image column (write the map with tralign import-bag)', though every column is there."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.5)
+    recorder.on_odometry(odom(0.0, 0.0))
+    assert recorder.finish()["frames_kept"] == 0
+    with pytest.raises(DataError, match="no map places: the file has no rows"):
+        Map.from_folder(tmp_path)

@@ -29,6 +29,7 @@ any arrived, else the odometry).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections import deque
@@ -91,6 +92,9 @@ class TeachRecorder:
         max_pending: int = 30,
     ):
         check_traversal_name(traversal)
+        number = isinstance(spacing_m, (int, float)) and not isinstance(spacing_m, bool)
+        if not (number and math.isfinite(spacing_m) and spacing_m >= 0):  # -0.5 or NaN kept every frame
+            raise ConfigError(f"spacing must be a finite number of metres >= 0 (0: every frame), not {spacing_m!r}")
         if velocity_source not in VELOCITY_SOURCES:
             raise ConfigError(f"velocity_source must be one of {', '.join(VELOCITY_SOURCES)}, not {velocity_source!r}")
         self.out, self.traversal, self.topic, self.condition, self.source = Path(out), traversal, topic, condition, source
@@ -101,11 +105,16 @@ class TeachRecorder:
             self.csv_path, traversal, overwrite, hint="set -p overwrite:=true or another -p traversal:=NAME"
         )
         self.folder = self.out / "images" / traversal
-        if self.folder.exists() and overwrite:
-            for old in self.folder.glob("*.png"):
-                old.unlink()
+        profiles = self.out / "profiles"
+        if overwrite:
+            # The CSV first: a node killed before its first kept frame left rows of the old
+            # traversal naming the images deleted here (a map that fails at its first place)
+            if self.csv_path.is_file():
+                write_csv(self.csv_path, self.kept_rows)
+            for old in [*self.folder.glob("*.png"), profiles / f"{traversal}.yaml", profiles / f"{traversal}.json"]:
+                old.unlink(missing_ok=True)  # the old profile too: a run without one would have kept it
         self.folder.mkdir(parents=True, exist_ok=True)
-        (self.out / "profiles").mkdir(exist_ok=True)
+        profiles.mkdir(exist_ok=True)
         self.selector = EverySelector((spacing_m, "m") if spacing_m > 0 else None)
         self.odometry = OdometryTrack()
         self.pending: deque[tuple[object, bool, int]] = deque()
@@ -128,13 +137,24 @@ class TeachRecorder:
             self.problems.append(f"odometry at {stamp_ns(msg)} ns: {err}")
             return
         if getattr(msg, "twist", None) is not None:
-            _append_change(self.odometry_rows, (distance, *self.odometry.twist))
+            self._add_velocity(self.odometry_rows, distance, self.odometry.twist, f"odometry twist at {stamp_ns(msg)} ns")
         self._drain()
 
     def on_cmd_vel(self, msg: object) -> None:
         if self.finished:
             return
-        _append_change(self.command_rows, (self.odometry.distance, float(msg.linear.x), float(msg.angular.z)))  # type: ignore[attr-defined]
+        command = (float(msg.linear.x), float(msg.angular.z))  # type: ignore[attr-defined]
+        self._add_velocity(self.command_rows, self.odometry.distance, command, "cmd_vel")
+
+    def _add_velocity(
+        self, rows: list[tuple[float, float, float]], distance: float, velocity: tuple[float, float], what: str
+    ) -> None:
+        # A NaN went into the YAML as `nan`, which OpenCV reads back as a string and real() as
+        # 1.8e308: the repeat would have sent that forward speed. Left out and listed instead.
+        if not all(math.isfinite(v) for v in velocity):
+            self.problems.append(f"{what} ({velocity[0]}, {velocity[1]}) is not finite: left out of the profile")
+            return
+        _append_change(rows, (distance, *velocity))
 
     def on_image(self, msg: object, compressed: bool = False, received_ns: int | None = None) -> None:
         if self.finished:
