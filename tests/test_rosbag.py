@@ -205,3 +205,17 @@ def test_import_into_a_data_set_keeps_its_own_columns(tmp_path: Path) -> None:
     rows = list(csv.DictReader((out / "consolidated.csv").open(newline="")))
     assert rows[0]["notes"] == "tree fell" and rows[0]["annotator"] == "anna" and rows[0]["displacement"] == "12.5"
     assert [r["traversal"] for r in rows] == ["A000", "run", "run"] and rows[1]["notes"] == ""
+
+
+@pytest.mark.parametrize("name", ["..", ".", "..."])
+def test_a_traversal_name_of_dots_is_refused(tmp_path: Path, name: str) -> None:
+    """Before: --name .. made OUT/images/.. (OUT itself) the traversal's folder, and a second
+    import with --overwrite deleted every PNG of the user's in OUT."""
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=2)
+    out = tmp_path / "ds"
+    out.mkdir()
+    cv2.imwrite(str(out / "mine.png"), frame(0))
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="traversal name"):
+            import_bag(bag, "/camera/image", out, traversal=name, overwrite=True)
+    assert sorted(p.name for p in out.rglob("*")) == ["mine.png"]

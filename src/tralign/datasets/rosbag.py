@@ -349,6 +349,10 @@ def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
 def check_traversal_name(traversal: str) -> None:
     if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
         raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
+    # the name is a folder under OUT/images: '..' was OUT itself, and --overwrite deleted the
+    # user's own PNGs there ('.' was OUT/images)
+    if not traversal.strip("."):
+        raise ConfigError(f"traversal name {traversal!r} needs a letter, digit, '_' or '-' (it names a folder under images/)")
 
 
 def import_bag(
