@@ -219,3 +219,21 @@ def test_a_traversal_name_of_dots_is_refused(tmp_path: Path, name: str) -> None:
         with pytest.raises(ConfigError, match="traversal name"):
             import_bag(bag, "/camera/image", out, traversal=name, overwrite=True)
     assert sorted(p.name for p in out.rglob("*")) == ["mine.png"]
+
+
+def test_no_frame_kept_says_why(tmp_path: Path) -> None:
+    """Before: a topic of frames that cannot be decoded (a Bayer camera) failed with 'no frames
+    kept from topic (3 messages)' only: the frames' problems were printed after a success."""
+    ts, writer, serialize = open_bag(tmp_path / "cam.bag", ros1=True)
+    T = ts.types
+    events = []
+    for k in range(3):
+        header = T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=k + 1, nanosec=0), frame_id="c")
+        data = np.zeros(64 * 40, np.uint8)
+        msg = T["sensor_msgs/msg/Image"](
+            header=header, height=40, width=64, encoding="bayer_rggb8", is_bigendian=0, step=64, data=data
+        )
+        events.append(((k + 1) * SEC, "/cam", msg, "sensor_msgs/msg/Image"))
+    write_events(writer, ts, serialize, events)
+    with pytest.raises(DataError, match=r"3 messages\); 3 skipped, the first: .*unsupported image encoding 'bayer_rggb8'"):
+        import_bag(tmp_path / "cam.bag", "/cam", tmp_path / "ds")

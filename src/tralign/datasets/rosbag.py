@@ -377,7 +377,11 @@ def import_bag(
     check_traversal_name(traversal)
     frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic, max_pixels=max_pixels)
     if not frames:
-        raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
+        # the CLI lists the skipped frames only after a successful import: without the reason here,
+        # a camera in an unsupported encoding (bayer_rggb8) read as an empty topic
+        skipped = info["problems"]
+        why = f"; {len(skipped)} skipped, the first: {skipped[0]}" if skipped else ""
+        raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages){why}", path=bag)
     csv_path = out / "consolidated.csv"
     kept_rows = other_traversals(csv_path, traversal, overwrite)
     folder = out / "images" / traversal
