@@ -138,3 +138,26 @@ def test_not_claiming_other_layouts(tmp_path: Path) -> None:
     (tmp_path / "x" / "config_1.0.yaml").write_text("key: value\n")  # plain YAML, not OpenCV's
     with pytest.raises(DataError):
         detect_loader(tmp_path / "x")
+
+
+def write_path_profile(path: Path) -> None:
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.startWriteStruct("Path", cv2.FileNode_SEQ | cv2.FileNode_FLOW)
+    for v in [0.0, 0.2, 0.0, 0.0]:
+        fs.write("", v)
+    fs.endWriteStruct()
+    fs.release()
+
+
+def test_the_path_profile_of_a_prefix_ending_in_a_number_is_no_map(tmp_path: Path) -> None:
+    """Before: run_1.yaml, the path profile of the maps run_1_<distance>.yaml, parsed as a map of
+    prefix 'run' at 1 m: "neither 'Image' nor 'Keypoints'" on every load (validate failed), and
+    with a prefix 'run' beside it the profile took a line of run's ground truth."""
+    root = make_folder(
+        tmp_path / "maps", {"run": [0, 5, 7], "run_1": [3, 8, 9]}, {"run": [0.0, 0.5, 1.5], "run_1": [0.0, 0.5, 1.5]}
+    )
+    for prefix in ("run", "run_1"):
+        write_path_profile(root / f"{prefix}.yaml")
+    ds = open_dataset(root)
+    assert ds.problems == []
+    assert [(p.id, p.gt_shift) for p in ds] == [("run-run_1/0.000", 3), ("run-run_1/0.500", 3), ("run-run_1/1.500", 2)]

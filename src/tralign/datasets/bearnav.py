@@ -156,11 +156,15 @@ def read_path_profile(path: str | Path) -> np.ndarray:
 
 
 def _map_files(path: Path) -> dict[str, list[Path]]:
+    named = {p: parsed for p in sorted(path.iterdir()) if p.is_file() and (parsed := _parse_name(p)) is not None}
+    prefixes = {prefix for prefix, _ in named.values()}
     groups: dict[str, list[Path]] = {}
-    for p in sorted(path.iterdir()):
-        parsed = _parse_name(p) if p.is_file() else None
-        if parsed is not None:
-            groups.setdefault(parsed[0], []).append(p)
+    for p, (prefix, _) in named.items():
+        # <prefix>.yaml is that prefix's path profile: for a prefix such as run_1 its name reads
+        # as a map of prefix 'run' at 1 m (an error in every load, and a ground-truth line taken)
+        if p.name.rsplit(".", 1)[0] in prefixes:
+            continue
+        groups.setdefault(prefix, []).append(p)
     return groups
 
 
