@@ -76,7 +76,7 @@ def test_a_position_too_large_to_store_is_a_bad_row(tmp_path: Path) -> None:
     # it loaded, then writing the run's results failed with OverflowError
     root = make_layout(tmp_path / "cons", ROWS)
     with (root / "consolidated.csv").open("a") as f:
-        f.write(f"A001,{10**26},1,day,0,images/A001/000.jpg\n")
+        f.write(f"A001,{10**26},1,day,0\n")
     ds = open_dataset(root)
     assert [(p.line, "too large" in p.message) for p in ds.problems] == [(8, True)] and len(ds) == 3
 
@@ -101,3 +101,14 @@ def test_does_not_claim_grief_folders_or_manifests(tmp_path: Path) -> None:
 def test_real_grief_folders_not_claimed(data_root: Path) -> None:
     assert detect_loader(data_root / "michigan") == "grief-places"
     assert detect_loader(data_root / "stromovka") == "grief-seasons"
+
+
+def test_a_row_with_more_values_than_the_header_is_a_bad_row(tmp_path: Path) -> None:
+    """Before: an unquoted decimal comma (A001,1,12,5) loaded as a displacement of 12, the 5
+    dropped without a word, and the pair's ground truth was off by half a pixel."""
+    root = make_layout(
+        tmp_path / "cons", ["A000,0,0", "A000,1,10", "A001,0,25", "A001,1,12,5"], header="traversal,position,displacement\n"
+    )
+    ds = open_dataset(root)
+    assert [(p.id, p.gt_shift) for p in ds] == [("A000-A001/000", 25)]
+    assert [(p.line, "4 values, the header has 3 columns" in p.message) for p in ds.problems] == [(5, True)]

@@ -162,6 +162,18 @@ def read_entries(csv_path: Path, root: Path) -> tuple[list[Entry], list[DataErro
             except csv.Error as err:  # e.g. a field over csv's size limit: that row only
                 problems.append(DataError(f"unreadable row: {err}", path=csv_path, line=reader.line_num))
                 continue
+            surplus = row.pop(None, None)  # csv.DictReader puts the cells past the header under None
+            if surplus:
+                # the cells were dropped unread: an unquoted decimal comma (12,5) made a displacement of 12
+                problems.append(
+                    DataError(
+                        f"{len(fields) + len(surplus)} values, the header has {len(fields)} columns "
+                        "(quote a value holding a comma; a decimal point, not a comma): row left out",
+                        path=csv_path,
+                        line=reader.line_num,
+                    )
+                )
+                continue
             try:
                 entries.append(_entry(row, reader.line_num, csv_path, root))
             except DataError as err:
