@@ -237,3 +237,17 @@ def test_no_frame_kept_says_why(tmp_path: Path) -> None:
     write_events(writer, ts, serialize, events)
     with pytest.raises(DataError, match=r"3 messages\); 3 skipped, the first: .*unsupported image encoding 'bayer_rggb8'"):
         import_bag(tmp_path / "cam.bag", "/cam", tmp_path / "ds")
+
+
+def test_a_row_longer_than_the_header_stops_the_import(tmp_path: Path) -> None:
+    """Before: the user's row A000,0,12,5,day,0,images/A000/000.png (a decimal comma) was
+    written back as A000,0,12,5,day,0 under the header's six columns: its image path, past
+    the header, was dropped for good, and the 5 became the condition."""
+    out = tmp_path / "ds"
+    (out / "images" / "A000").mkdir(parents=True)
+    cv2.imwrite(str(out / "images" / "A000" / "000.png"), frame(0))
+    text = "traversal,position,displacement,condition,uncertain,image\nA000,0,12,5,day,0,images/A000/000.png\n"
+    (out / "consolidated.csv").write_text(text)
+    with pytest.raises(DataError, match=r"consolidated.csv:2: a row has 7 values, the header 6 columns.*nothing imported"):
+        import_bag(write_bag(tmp_path / "run.bag", ros1=True, n=2), "/camera/image", out)
+    assert (out / "consolidated.csv").read_text() == text and not (out / "images" / "run").exists()

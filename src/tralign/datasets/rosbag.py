@@ -324,7 +324,18 @@ def other_traversals(
         try:
             if reader.fieldnames is not None:
                 reader.fieldnames = [c.strip() for c in reader.fieldnames]
-            existing = [{k: v for k, v in row.items() if k is not None} for row in reader]
+            existing = []
+            for row in reader:
+                # cells past the header (an unquoted decimal comma) have no column to be written
+                # back under: rewriting the file would drop them for good
+                if row.get(None):
+                    raise DataError(
+                        f"a row has {len(row) - 1 + len(row[None])} values, the header {len(row) - 1} columns "
+                        "(quote a value holding a comma); fix it first: nothing imported",
+                        path=csv_path,
+                        line=reader.line_num,
+                    )
+                existing.append(row)
         except (csv.Error, UnicodeDecodeError) as err:
             raise DataError(f"unreadable CSV ({err}); nothing imported", path=csv_path) from None
     if any(r.get("traversal") == traversal for r in existing) and not overwrite:
