@@ -86,3 +86,19 @@ def test_a_folder_holding_pairs_csv_validates_as_its_manifest(tmp_path: Path) ->
     (folder / "pairs.yaml").write_text("[]\n")  # two manifests: which one is meant?
     result = runner.invoke(app, ["validate", str(folder)])
     assert result.exit_code == 1 and "exactly one of pairs.csv" in result.output
+
+
+def test_a_pairs_csv_beside_another_layout_is_the_data_set(tmp_path: Path) -> None:
+    """Before: a Consolidated (or BearNav, GRIEF) folder in which the user wrote pairs.csv to
+    choose the pairs was read by that layout: every traversal against the reference, the
+    user's pairs and ground truth ignored, although a folder holding pairs.csv is read as it."""
+    folder = tmp_path / "cons"
+    for traversal in ("A000", "A001"):
+        (folder / "images" / traversal).mkdir(parents=True)
+        for position in (0, 1):
+            cv2.imwrite(str(folder / "images" / traversal / f"{position:03d}.png"), textured_image(width=64, height=40))
+    (folder / "consolidated.csv").write_text("traversal,position,displacement\nA000,0,0\nA000,1,0\nA001,0,3\nA001,1,4\n")
+    (folder / "pairs.csv").write_text("map,live,gt\nimages/A000/000.png,images/A001/001.png,7\n")
+    ds = open_dataset(folder)
+    assert ds.loader == "manifest" and [(p.id, p.gt_shift) for p in ds] == [("row2", 7)]
+    assert open_dataset(folder / "consolidated.csv").loader == "consolidated"  # the file named: that layout

@@ -20,6 +20,12 @@ LOADERS: Registry[Any] = Registry("data-set loader", builtins="tralign.datasets"
 
 
 def detect_loader(path: Path) -> str:
+    from tralign.datasets.manifest import FOLDER_MANIFESTS
+
+    # a pairs.csv the user wrote says which pairs they mean: it wins over the layout its images
+    # may also have (BearNav maps, a Consolidated or GRIEF folder), which was read instead
+    if path.is_dir() and "manifest" in LOADERS and any((path / name).is_file() for name in FOLDER_MANIFESTS):
+        return "manifest"
     for name in LOADERS.names():
         detect, _ = LOADERS.get(name)
         if detect(path):

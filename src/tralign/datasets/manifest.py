@@ -13,7 +13,8 @@ tags       ``;``-separated flags, e.g. ``uncertain`` (annotator not confident)
 id         pair id (default ``row<N>``)
 =========  ===========================================================================
 
-A folder holding ``pairs.csv`` (or ``pairs.yaml`` / ``pairs.yml``) is read as that manifest.
+A folder holding ``pairs.csv`` (or ``pairs.yaml`` / ``pairs.yml``) is read as that manifest, whatever
+other layout it also has.
 Paths may not leave the manifest's folder (or the ``root`` given). Pairs tagged
 ``uncertain`` are left out unless ``include_uncertain=True``, as the thesis did.
 A bad row is reported with the manifest's path and line and left out; the others load.
