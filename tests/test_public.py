@@ -87,3 +87,24 @@ def test_lookup_order_tralign_data_then_shared_then_the_download_folder(tmp_path
     assert download_dir() == user_data_dir()  # never the shared folder: it is read-only in CI
     if sys.platform == "linux":
         assert user_data_dir() == tmp_path / "xdg" / "tralign"
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux (/dev/zero, /proc)")
+def test_a_manifest_that_is_no_regular_file_is_refused_unread(tmp_path):
+    """Before: `tralign data list --manifest /dev/zero` read the device until a MemoryError
+    traceback, and a FIFO hung the command."""
+    import os
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    in_use = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    resource.setrlimit(resource.RLIMIT_AS, (in_use + (1 << 30), hard))  # the old read would have taken all there is
+    try:
+        with pytest.raises(DataError, match="character device, not a regular file") as err:
+            read_manifest("/dev/zero")
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+    assert err.value.path == Path("/dev/zero")
+    os.mkfifo(tmp_path / "fifo")
+    with pytest.raises(DataError, match="a FIFO"):
+        read_manifest(tmp_path / "fifo")

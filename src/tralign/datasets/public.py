@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tralign.errors import ConfigError, DataError
+from tralign.files import read_text
 
 #: the manifest shipped with tralign (a copy of ../shared/data/grief-files.tsv)
 GRIEF_MANIFEST = Path(__file__).with_name("grief-files.tsv")
@@ -125,10 +126,8 @@ def read_manifest(path: str | Path = GRIEF_MANIFEST) -> Manifest:
     ``set path size sha1`` and one tab-separated line per file. A malformed line stops the
     read with its path and line: a manifest is a promise about every file, not a best effort."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataError(f"cannot read the manifest: {err}", path=path) from None
+    # as every other input: --manifest /dev/zero was a MemoryError traceback, a FIFO a hang
+    text = read_text(path, what="checksum manifest")
     commit = None
     rows: list[tuple[str, str, int, str]] = []
     seen: dict[tuple[str, str], int] = {}
