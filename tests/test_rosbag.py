@@ -205,3 +205,49 @@ def test_import_into_a_data_set_keeps_its_own_columns(tmp_path: Path) -> None:
     rows = list(csv.DictReader((out / "consolidated.csv").open(newline="")))
     assert rows[0]["notes"] == "tree fell" and rows[0]["annotator"] == "anna" and rows[0]["displacement"] == "12.5"
     assert [r["traversal"] for r in rows] == ["A000", "run", "run"] and rows[1]["notes"] == ""
+
+
+@pytest.mark.parametrize("name", ["..", ".", "..."])
+def test_a_traversal_name_of_dots_is_refused(tmp_path: Path, name: str) -> None:
+    """Before: --name .. made OUT/images/.. (OUT itself) the traversal's folder, and a second
+    import with --overwrite deleted every PNG of the user's in OUT."""
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=2)
+    out = tmp_path / "ds"
+    out.mkdir()
+    cv2.imwrite(str(out / "mine.png"), frame(0))
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="traversal name"):
+            import_bag(bag, "/camera/image", out, traversal=name, overwrite=True)
+    assert sorted(p.name for p in out.rglob("*")) == ["mine.png"]
+
+
+def test_no_frame_kept_says_why(tmp_path: Path) -> None:
+    """Before: a topic of frames that cannot be decoded (a Bayer camera) failed with 'no frames
+    kept from topic (3 messages)' only: the frames' problems were printed after a success."""
+    ts, writer, serialize = open_bag(tmp_path / "cam.bag", ros1=True)
+    T = ts.types
+    events = []
+    for k in range(3):
+        header = T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=k + 1, nanosec=0), frame_id="c")
+        data = np.zeros(64 * 40, np.uint8)
+        msg = T["sensor_msgs/msg/Image"](
+            header=header, height=40, width=64, encoding="bayer_rggb8", is_bigendian=0, step=64, data=data
+        )
+        events.append(((k + 1) * SEC, "/cam", msg, "sensor_msgs/msg/Image"))
+    write_events(writer, ts, serialize, events)
+    with pytest.raises(DataError, match=r"3 messages\); 3 skipped, the first: .*unsupported image encoding 'bayer_rggb8'"):
+        import_bag(tmp_path / "cam.bag", "/cam", tmp_path / "ds")
+
+
+def test_a_row_longer_than_the_header_stops_the_import(tmp_path: Path) -> None:
+    """Before: the user's row A000,0,12,5,day,0,images/A000/000.png (a decimal comma) was
+    written back as A000,0,12,5,day,0 under the header's six columns: its image path, past
+    the header, was dropped for good, and the 5 became the condition."""
+    out = tmp_path / "ds"
+    (out / "images" / "A000").mkdir(parents=True)
+    cv2.imwrite(str(out / "images" / "A000" / "000.png"), frame(0))
+    text = "traversal,position,displacement,condition,uncertain,image\nA000,0,12,5,day,0,images/A000/000.png\n"
+    (out / "consolidated.csv").write_text(text)
+    with pytest.raises(DataError, match=r"consolidated.csv:2: a row has 7 values, the header 6 columns.*nothing imported"):
+        import_bag(write_bag(tmp_path / "run.bag", ros1=True, n=2), "/camera/image", out)
+    assert (out / "consolidated.csv").read_text() == text and not (out / "images" / "run").exists()

@@ -324,7 +324,18 @@ def other_traversals(
         try:
             if reader.fieldnames is not None:
                 reader.fieldnames = [c.strip() for c in reader.fieldnames]
-            existing = [{k: v for k, v in row.items() if k is not None} for row in reader]
+            existing = []
+            for row in reader:
+                # cells past the header (an unquoted decimal comma) have no column to be written
+                # back under: rewriting the file would drop them for good
+                if row.get(None):
+                    raise DataError(
+                        f"a row has {len(row) - 1 + len(row[None])} values, the header {len(row) - 1} columns "
+                        "(quote a value holding a comma); fix it first: nothing imported",
+                        path=csv_path,
+                        line=reader.line_num,
+                    )
+                existing.append(row)
         except (csv.Error, UnicodeDecodeError) as err:
             raise DataError(f"unreadable CSV ({err}); nothing imported", path=csv_path) from None
     if any(r.get("traversal") == traversal for r in existing) and not overwrite:
@@ -349,6 +360,10 @@ def write_csv(csv_path: Path, rows: list[dict[str, str]]) -> None:
 def check_traversal_name(traversal: str) -> None:
     if not re.fullmatch(r"[A-Za-z0-9_.\-]+", traversal):
         raise ConfigError(f"traversal name {traversal!r} may only use letters, digits, '_', '-', '.'")
+    # the name is a folder under OUT/images: '..' was OUT itself, and --overwrite deleted the
+    # user's own PNGs there ('.' was OUT/images)
+    if not traversal.strip("."):
+        raise ConfigError(f"traversal name {traversal!r} needs a letter, digit, '_' or '-' (it names a folder under images/)")
 
 
 def import_bag(
@@ -373,7 +388,11 @@ def import_bag(
     check_traversal_name(traversal)
     frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic, max_pixels=max_pixels)
     if not frames:
-        raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages)", path=bag)
+        # the CLI lists the skipped frames only after a successful import: without the reason here,
+        # a camera in an unsupported encoding (bayer_rggb8) read as an empty topic
+        skipped = info["problems"]
+        why = f"; {len(skipped)} skipped, the first: {skipped[0]}" if skipped else ""
+        raise DataError(f"no frames kept from topic {topic!r} ({info['messages']} messages){why}", path=bag)
     csv_path = out / "consolidated.csv"
     kept_rows = other_traversals(csv_path, traversal, overwrite)
     folder = out / "images" / traversal
