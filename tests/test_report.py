@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from test_stats import results_frame
 from tralign.cli.main import app
 from tralign.datasets import open_dataset, sample_path
+from tralign.errors import ConfigError
 from tralign.evaluation.runner import evaluate
 from tralign.evaluation.store import RunStore
 from tralign.reporting import report
@@ -248,6 +249,17 @@ def test_report_ranks_by_failures_and_takes_a_named_baseline(tmp_path):
     report.build_report(run, tmp_path / "r2", baselines=["third"], match_views=False, n_resamples=99, by=())
     paired = (tmp_path / "r2" / "tables.md").read_text().split("paired comparison")[1]
     assert "| third | solid |" in paired and "| third | picky |" in paired
+
+
+def test_report_method_without_baseline_narrows_the_tests(tmp_path):
+    """--method without --baseline: the best-ranked method against those named only (they were
+    ignored: every other method was tested), and a name the run lacks is an error."""
+    run = _abstainer_run(tmp_path)
+    report.build_report(run, tmp_path / "r", methods=["third"], figures_too=False, n_resamples=99, by=())
+    paired = (tmp_path / "r" / "tables.md").read_text().split("paired comparison")[1]
+    assert "vs third)" in paired and "| solid | third |" in paired and "| solid | picky |" not in paired
+    with pytest.raises(ConfigError, match="not in this run: nope"):
+        report.build_report(run, tmp_path / "r2", methods=["nope"], figures_too=False, n_resamples=99, by=())
 
 
 def test_report_progress_reaches_its_total(tmp_path):

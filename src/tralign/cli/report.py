@@ -36,7 +36,12 @@ def report_command(
         "(or each --method) is tested against it. Repeat for several: the best of them by "
         "--select is used. Default: the best-ranked method vs each other one.",
     ),
-    method: list[str] = typer.Option([], "--method", "-b", help="Method(s) tested against the baseline (default: all others)."),
+    method: list[str] = typer.Option(
+        [],
+        "--method",
+        "-b",
+        help="Method(s) tested against the baseline, or without --baseline against the best-ranked method (default: all others).",
+    ),
     alternative: Alternative = typer.Option(
         "method-smaller", "--alternative", help="With --baseline: method-smaller, method-larger or two-sided."
     ),

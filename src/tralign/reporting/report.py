@@ -30,7 +30,7 @@ from typing import Any
 
 import pandas as pd
 
-from tralign.errors import TralignError
+from tralign.errors import ConfigError, TralignError
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, rank_methods, summarize
 from tralign.evaluation.store import RunStore, load_results
@@ -231,9 +231,17 @@ def paired_rows(results: pd.DataFrame, o: TableOptions, all_methods: list[Any]) 
         )
         reference = "the named baseline" if len(o.baselines) == 1 else f"best of {', '.join(o.baselines)} by {o.select}"
         return rows, o.alternative, f"{reference} vs {', '.join(proposed)}"
+    # --method without --baseline narrows the methods tested against the best one (it was ignored)
+    wanted = list(o.methods)
+    missing = [m for m in wanted if m not in all_methods]
+    if missing:
+        known = ", ".join(sorted(map(str, all_methods)))
+        raise ConfigError(f"method(s) not in this run: {', '.join(missing)}; the run has: {known}")
     rows = []
     for _, frame in results.groupby("dataset", sort=False):
         ms = list(frame["method"].unique())
-        if len(ms) >= 2:
-            rows += stats.compare_methods(frame, ms, ms, by=None, alternative="method-larger", select=o.select, **options)
-    return rows, "method-larger", f"best method by {o.select} (baseline) vs each other method"
+        tested = [m for m in ms if m in wanted] if wanted else ms
+        if len(ms) >= 2 and tested:
+            rows += stats.compare_methods(frame, ms, tested, by=None, alternative="method-larger", select=o.select, **options)
+    others = ", ".join(wanted) if wanted else "each other method"
+    return rows, "method-larger", f"best method by {o.select} (baseline) vs {others}"
