@@ -122,6 +122,15 @@ def test_summary_ci_and_rank_in_every_format(tmp_path):
     assert bad.exit_code != 0
 
 
+def test_summary_ci_columns_name_the_confidence_asked_for(tmp_path):
+    """--confidence 0.8: the interval columns said "95% CI" while the note said 80 %."""
+    md = runner.invoke(
+        app, ["summary", str(_stored_run(tmp_path)), "--ci", "--confidence", "0.8", "--resamples", "49", "-f", "markdown"]
+    )
+    header = md.output.splitlines()[0]
+    assert "mean 80% CI" in header and "fail 80% CI" in header and "95%" not in header
+
+
 def test_nav_prints_through_the_table_model(tmp_path):
     run = _stored_run(tmp_path)
     table = runner.invoke(app, ["nav", str(run)])

@@ -114,4 +114,4 @@ def summary_command(
             f"resampling {'independent pairs' if cluster == 'none' else 'clusters'}"
             f"{f' ({resampled})' if resampled else ''}."
         )
-    print(format_summary(table, fmt, threshold=threshold, note=note))
+    print(format_summary(table, fmt, threshold=threshold, note=note, confidence=confidence))

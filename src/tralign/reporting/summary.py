@@ -101,10 +101,13 @@ def summary_table(
     return Table(title, frame, formats, n_text_columns=n_text)
 
 
-def format_summary(summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None, note: str = "") -> str:
-    """``summary`` as text; JSON and CSV keep every raw column (intervals as ``*_lo`` / ``*_hi``)."""
+def format_summary(
+    summary: pd.DataFrame, fmt: str = "table", threshold: float | None = None, note: str = "", confidence: float = 0.95
+) -> str:
+    """``summary`` as text; JSON and CSV keep every raw column (intervals as ``*_lo`` / ``*_hi``).
+    ``confidence``: the level the intervals were computed at, for their column names."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}")
-    table = summary_table(summary, threshold)
+    table = summary_table(summary, threshold, confidence=confidence)
     table.note = note
     return render(table, fmt, raw=summary)
