@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from test_validate import _mydata
 from tralign.datasets import open_dataset
+from tralign.evaluation.meta import dataset_record
 from tralign.evaluation.runner import evaluate
 from tralign.evaluation.store import RunStore
 from tralign.reporting.report import build_report
@@ -41,3 +44,17 @@ def test_a_run_recorded_before_the_source_finds_its_manifest_by_name(tmp_path):
     assert dataset_source("other", old) == str(folder)  # no such manifest: the folder (read as pairs.csv)
     assert dataset_source("x", {"root": "/r", "source": "/r/x.yaml", "loader": "manifest"}) == "/r/x.yaml"
     assert dataset_source("s", {"root": str(folder / "images"), "loader": "grief-seasons"}) == str(folder / "images")
+
+
+def test_a_data_set_given_by_a_relative_path_is_found_from_another_folder(tmp_path, monkeypatch):
+    """`tralign evaluate mydata -o runs/mine`, then `cd runs; tralign report mine`: the recorded
+    source was "mydata", relative to the folder evaluate ran in, so every match view and
+    similarity curve was "not drawn: mydata: data set not found"."""
+    folder = _mydata(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    record = dataset_record(open_dataset(Path(folder.name)))
+    monkeypatch.chdir(folder / "images")
+    source = dataset_source("mydata", record)
+    assert Path(source) == folder / "pairs.csv"
+    pairs = open_dataset(source, loader=record["loader"]).pairs
+    assert len(pairs) == 3 and pairs[0].load()[0].size

@@ -58,8 +58,9 @@ def dataset_record(ds: Dataset, file_sums: dict[str, str] | None = None) -> dict
     ``file_sums``: :meth:`Dataset.file_checksums`, when the caller already has it."""
     return {
         "root": str(ds.root),
-        # what the report reopens: for a manifest the file, not its folder (``root``)
-        "source": str(ds.source or ds.root),
+        # what the report reopens: for a manifest the file, not its folder (``root``); absolute,
+        # since a relative one is relative to where evaluate ran, not where the report runs
+        "source": str(Path(ds.source or ds.root).absolute()),
         "loader": ds.loader,
         "options": json.loads(json.dumps(ds.options, default=str)),
         "pairs": len(ds),
