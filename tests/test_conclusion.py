@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from test_stats import two_methods
 from tralign.evaluation import stats
@@ -64,6 +65,18 @@ def test_methods_with_fewer_pairs_are_named():
     assert "Not every method has all 6 pairs (B 3): each failure rate is over the method's own pairs" in text
     (full,) = conclusion(rank_methods(summarize(two_methods([1.0, 50.0], [2.0, 3.0]), threshold=35)), [], 35)
     assert "Not every method" not in full
+
+
+def test_a_method_with_no_pair_to_score_is_named_not_dropped():
+    # C could read none of its images: the paragraph said "2 methods" of a run of three
+    frame = two_methods([1.0, 2.0, 50.0], [1.0, 3.0, 4.0])
+    broken = frame[frame["method"] == "A"].assign(method="C", status="error", estimate=None, abs_error=None)
+    ranked = rank_methods(summarize(pd.concat([frame, broken], ignore_index=True), threshold=35))
+    (text,) = conclusion(ranked, [], 35)
+    assert "d: 3 pairs, 2 methods." in text
+    assert "C (3 input errors) has no pair to score (input errors or no ground truth): not counted above." in text
+    (full,) = conclusion(rank_methods(summarize(frame, threshold=35)), [], 35)
+    assert "no pair to score" not in full
 
 
 def test_a_condition_called_all_is_not_read_as_the_overall_test():

@@ -90,19 +90,37 @@ def _fewer_pairs_sentence(frame: pd.DataFrame, n: int) -> list[str]:
     ]
 
 
+def _unscored_sentence(frame: pd.DataFrame) -> list[str]:
+    """Methods with no pair to score (every pair an input error, or none with a ground truth):
+    the paragraph counted and ranked only the others without naming them, as if they had not run."""
+    if frame.empty:
+        return []
+    names = []
+    for _, row in frame.iterrows():
+        errors = row.get("n_input_errors")
+        names.append(
+            f"{row['method']} ({int(errors)} input errors)"
+            if errors is not None and not pd.isna(errors) and errors
+            else str(row["method"])
+        )
+    verb = "has" if len(names) == 1 else "have"
+    return [f"{_and(names)} {verb} no pair to score (input errors or no ground truth): not counted above."]
+
+
 def conclusion(ranked: pd.DataFrame, rows: Sequence[Any], threshold: float) -> list[str]:
     """One paragraph per data set from ``ranked`` (``metrics.rank_methods`` of the overall summary,
     with or without interval columns) and the report's paired tests ``rows`` (their ``all`` groups)."""
     paragraphs = []
     tracks = ranked["method"].map(track_of)
     for (dataset, track), frame in ranked.groupby([ranked["dataset"], tracks], sort=False):
+        unscored = frame[frame["fail_rate"].isna()]
         frame = frame[frame["fail_rate"].notna()].sort_values("rank", kind="stable")
         if frame.empty:
             continue
         n = int(frame["n"].max())
         name = dataset if track == SINGLE_TRACK else f"{dataset}, {track} track"
         words = [f"{name}: {n} pairs, {len(frame)} method{'s' if len(frame) > 1 else ''}.", _leader_sentence(frame, threshold)]
-        words += _fewer_pairs_sentence(frame, n)
+        words += _fewer_pairs_sentence(frame, n) + _unscored_sentence(unscored)
         members = set(frame["method"])
         # the overall tests by their family: a condition may be called "all" too
         overall = [r for r in rows if r.dataset == dataset and r.family == f"{dataset}: all pairs" and r.method in members]
