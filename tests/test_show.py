@@ -23,9 +23,9 @@ def test_show_writes_overlays_and_matches(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
     assert names == [
-        "season_00-000000050-season_01-000000050-selsearch-matches.png",
-        "season_00-000000050-selsearch.png",
-        "season_01-000000050-selsearch.png",
+        "season_00-000000050-season_01-000000050-orb_selsearch_width_128-matches.png",
+        "season_00-000000050-selsearch_width_128.png",
+        "season_01-000000050-selsearch_width_128.png",
     ]
     for path in (tmp_path / "out").glob("*.png"):
         img = cv2.imread(str(path))
@@ -77,7 +77,7 @@ def test_show_keeps_both_overlays_when_the_folders_share_their_name_too(tmp_path
     result = runner.invoke(app, ["show", str(a), str(b), "-m", "orb+sky", "-o", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
-    assert names == ["live-day-0-sky.png", "map-day-0-live-day-0-sky-matches.png", "map-day-0-sky.png"]
+    assert names == ["live-day-0-sky.png", "map-day-0-live-day-0-orb_sky-matches.png", "map-day-0-sky.png"]
 
 
 def test_show_refuses_a_negative_width(tmp_path):
@@ -97,3 +97,17 @@ def test_show_says_when_an_overlay_cannot_be_written(tmp_path, monkeypatch):
     result = runner.invoke(app, ["show", str(a), "-m", "orb+sky", "-o", str(tmp_path / "out")])
     assert result.exit_code != 0
     assert "cannot write PNG" in str(result.exception) and "000000050-sky.png" in str(result.exception)
+
+
+def test_show_of_two_masked_methods_into_one_folder_keeps_both(tmp_path, monkeypatch):
+    # the matches PNG was named by the mask's kind only: sift+sky overwrote orb+sky's, and
+    # +sky with other options overwrote the plain +sky overlay
+    monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path / "cache"))
+    a = sample_path() / "season_00" / "000000050.jpg"
+    b = sample_path() / "season_01" / "000000050.jpg"
+    for spec in ("orb+selsearch:width=128", "akaze+selsearch:width=128", "orb+selsearch:width=96"):
+        result = runner.invoke(app, ["show", str(a), str(b), "-m", spec, "-o", str(tmp_path / "out"), "--width", "300"])
+        assert result.exit_code == 0, result.output
+    matches = sorted(p.name for p in (tmp_path / "out").glob("*-matches.png"))
+    assert len(matches) == 3, matches
+    assert len(list((tmp_path / "out").glob("season_00-000000050-selsearch_width_*.png"))) == 2

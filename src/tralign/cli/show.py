@@ -170,9 +170,12 @@ def show_command(
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")
         return
+    # Named by the whole spec, not the mask's kind: orb+sky then sift+sky (or +sky with other
+    # options) into one folder overwrote each other's pictures
+    mask_spec = _slug(aligner.name.split("+", 1)[1]) if "+" in aligner.name else aligner.kind
     for stem, (path, src, shown) in zip(stems, loaded, strict=False):
         heat = aligner.heat_map(src)
-        target = out / f"{stem}-{aligner.kind}.png"
+        target = out / f"{stem}-{mask_spec}.png"
         picture = _scaled(_label(overlay(shown, heat, aligner.kind), f"{aligner.kind}: {path.name}"), width)
         # cv2.imwrite says False, never raises (a folder of that name, a full disk): "wrote" would be untrue
         if not cv2.imwrite(str(target), picture, png_options):
@@ -181,7 +184,7 @@ def show_command(
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = matches_figure(aligner, map_src, live_src)
-        target = out / f"{stems[0]}-{stems[1]}-{aligner.kind}-matches.png"
+        target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
         if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
         console.print(f"wrote {target}: {summary}")
