@@ -103,6 +103,15 @@ def test_cli_writes_table_summary_and_plot(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert json.loads((out / "summary.json").read_text())["repeat_frames"] == 8
     assert (out / "shift.png").stat().st_size > 1000 and len((out / "replay.csv").read_text().splitlines()) == 9
+    # a second replay into the same -o replaced these silently
+    again = CliRunner().invoke(app, ["replay", str(teach), str(repeat), "--topic", "/cam", "-o", str(out)])
+    assert again.exit_code != 0 and "--overwrite" in str(again.exception)
+    assert json.loads((out / "summary.json").read_text())["method"] == "star-brief"
+    again = CliRunner().invoke(
+        app, ["replay", str(teach), str(repeat), "--topic", "/cam", "-m", "orb", "-o", str(out), "--overwrite"]
+    )
+    assert again.exit_code == 0, again.output
+    assert json.loads((out / "summary.json").read_text())["method"] == "orb"
 
 
 def test_missing_odometry_and_size_mismatch_are_clear_errors(tmp_path: Path) -> None:

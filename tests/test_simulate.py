@@ -159,3 +159,20 @@ def test_a_method_that_never_answers_writes_strict_json(tmp_path: Path) -> None:
 
     row = json.loads((out / "summary.json").read_text(), parse_constant=refuse)["summary"][0]
     assert row["no_estimate_share"] == 1.0 and row["median_abs_error_px"] is None
+
+
+def test_an_earlier_simulation_in_out_is_kept_unless_overwrite(tmp_path: Path) -> None:
+    # simulate is not resumable and writes at its end: a second run into the same -o replaced the
+    # first one's results silently, after all its work
+    from tralign.cli.main import app
+
+    out = tmp_path / "sim"
+    out.mkdir()
+    (out / "summary.json").write_text('{"earlier": true}')
+    args = ["simulate", str(sample_path()), "-m", "ncc:min_confidence=1", "-k", "1", "--places-per-run", "1", "-o", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code != 0 and "--overwrite" in str(result.exception) and "summary.json" in str(result.exception)
+    assert (out / "summary.json").read_text() == '{"earlier": true}' and not (out / "runs.csv").exists()
+    result = CliRunner().invoke(app, [*args, "--overwrite"])
+    assert result.exit_code == 0, result.output
+    assert "earlier" not in (out / "summary.json").read_text()

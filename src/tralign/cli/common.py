@@ -42,6 +42,25 @@ SEED_MAX = 2**63 - 1
 SEED_OPTION = typer.Option(0, "--seed", min=0, help="Seed of the bootstrap.")
 
 
+def overwrite_option(what: str) -> Any:
+    """``--overwrite`` of a command that writes ``what`` into ``--out`` once, at its end (simulate, replay)."""
+    return typer.Option(False, "--overwrite", help=f"Replace the {what} of an earlier run in --out.")
+
+
+def refuse_earlier_results(out: Path, names: Sequence[str], overwrite: bool) -> None:
+    """Stop, before any work, when ``out`` holds one of ``names`` from an earlier run and ``overwrite`` is not set.
+
+    These commands are not resumable and write their results only at the end: the earlier results
+    would be replaced silently, after minutes of work, by a run the user may have meant elsewhere."""
+    from tralign.errors import ConfigError
+
+    found = [name for name in names if (out / name).exists()]
+    if found and not overwrite:
+        raise ConfigError(
+            f"{out} holds the results of an earlier run ({', '.join(found)}): give --overwrite to replace them, or another --out"
+        )
+
+
 def rerun_changed_option(results: str) -> Any:
     """``--rerun-changed`` of a command that writes run folders; ``results``: where its results are, in words."""
     return typer.Option(

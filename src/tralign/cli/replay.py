@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import console
+from tralign.cli.common import console, overwrite_option, refuse_earlier_results
 
 
 @app.command("replay")
@@ -24,8 +24,10 @@ def replay_command(
         None, help="Taught profile (BearNav Path YAML, e.g. MAP/profiles/teach.yaml): adds the commands (forward, angular)."
     ),
     gain: float = typer.Option(0.001, help="pixel_turn_gain (rad/s per px) of those commands."),
+    overwrite: bool = overwrite_option("replay.csv, summary.json and shift.png"),
 ) -> None:
     """Align every repeat frame against the taught frame nearest in odometry distance."""
+    refuse_earlier_results(out, ("replay.csv", "summary.json", "shift.png"), overwrite)
     from tralign.nav.controller import ControllerConfig, TaughtProfile
     from tralign.nav.replay import replay, write_replay
 

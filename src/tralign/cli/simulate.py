@@ -9,8 +9,18 @@ from pathlib import Path
 import typer
 
 from tralign.cli.app import app
-from tralign.cli.common import SEED_MAX, command_line, console, load_datasets, number_range
+from tralign.cli.common import (
+    SEED_MAX,
+    command_line,
+    console,
+    load_datasets,
+    number_range,
+    overwrite_option,
+    refuse_earlier_results,
+)
 
+#: what a simulation writes into its --out (tralign.nav.simulate_results.write_results)
+SIMULATE_OUTPUTS = ("frames.parquet", "frames.csv", "runs.csv", "summary.json", "trajectories.png", "lateral.png")
 _CONFIDENCES = number_range(0, 1)  # module level: ruff's B008 reads a call inside a list option's default as one
 
 
@@ -41,6 +51,7 @@ def simulate_command(
     odom_noise_m: float = typer.Option(0.02, help="Odometry random walk, m per sqrt(m) travelled."),
     angular_noise: float = typer.Option(0.01, help="Std of the actuation noise on the angular velocity (rad/s)."),
     out: Path = typer.Option(None, "--out", "-o", help="Run folder (default runs/simulate-<data set>)."),
+    overwrite: bool = overwrite_option("frames, runs, summary and figures"),
 ) -> None:
     """Repeat a taught path from perturbed starts, seeing real images shifted by the robot's pose.
 
@@ -55,6 +66,7 @@ def simulate_command(
             TRANSFORMS.get(condition)  # an unknown name fails here, naming the known ones, before any run
     ds = load_datasets([dataset], protocol="first-session")[0]
     out = out or Path("runs") / f"simulate-{ds.name}"
+    refuse_earlier_results(out, SIMULATE_OUTPUTS, overwrite)
     frame_rows, run_rows = [], []
     base = SimConfig(
         places_per_run=places_per_run,
