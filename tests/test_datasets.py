@@ -62,6 +62,16 @@ def test_grief_places_short_row_is_an_error(tmp_path):
     assert any(p.line == 1 and "expected 3 values" in p.message for p in ds.problems)
 
 
+def test_grief_places_column_is_the_session_number_when_a_session_is_missing(tmp_path):
+    root = _places(tmp_path / "m", "0 10 20 30\n0 -1 -2 -3\n", sessions=4)
+    for place in (1, 2):
+        (root / "images" / f"03{place:02d}.png").unlink()  # session 03 gone: its column stays in angles.txt
+    ds = open_dataset(root, protocol="all-pairs")
+    by_id = {p.id: p.gt_shift for p in ds}
+    assert by_id["p01/s01-s04"] == 30 and by_id["p01/s02-s04"] == 20 and by_id["p02/s01-s04"] == -3
+    assert not ds.problems
+
+
 def test_grief_seasons_reference_and_all_pairs(tmp_path):
     root = _seasons(
         tmp_path / "s", {"season_00": "0 0\n0 0\n0 0\n", "season_01": "5 1\n-7 0\n3 2\n", "season_02": "1 0\n2 0\n3 0\n"}

@@ -5,6 +5,8 @@
     ROOT/images/SSPP.<ext>           SS = session (01..), PP = place (01..)
     ROOT/ground_truth/angles.txt     row = place, column = session: offset of that
                                      session's image relative to a common reference
+                                     (row p is place p, column s session s, both from
+                                     01; sessions from 00 where a session 00 exists)
 
 The ground truth of a pair is ``gt = angle[live] - angle[map]`` (tralign's
 ``x_live - x_map``). Extra values at the end of a row are ignored with a warning (Michigan's
@@ -44,7 +46,11 @@ def load(path: Path, protocol: str = "all-pairs", name: str | None = None) -> Da
     sessions = sorted({s for s, _ in images})
     places = sorted({p for _, p in images})
     angles_path = path / "ground_truth" / "angles.txt"
-    rows, problems = read_number_rows(angles_path, min_columns=len(sessions), max_columns=len(sessions))
+    # Column c of angles.txt is session c + base by number, not the c-th session that has images: a session whose
+    # images are all gone would otherwise hand its column to the next session (a wrong ground truth, no error).
+    base = min(sessions[0], 1)  # sessions count from 01, as places do; from 00 where a session 00 exists
+    columns = sessions[-1] - base + 1
+    rows, problems = read_number_rows(angles_path, min_columns=columns, max_columns=columns)
     if len(rows) < len(places):
         problems.append(DataError(f"{len(rows)} rows for {len(places)} places", path=angles_path))
     if protocol == "all-pairs":
@@ -71,7 +77,7 @@ def load(path: Path, protocol: str = "all-pairs", name: str | None = None) -> Da
                     id=f"p{place:02d}/s{map_s:02d}-s{live_s:02d}",
                     map_image=ImageRef(images[(map_s, place)]),
                     live_image=ImageRef(images[(live_s, place)]),
-                    gt_shift=row[sessions.index(live_s)] - row[sessions.index(map_s)],
+                    gt_shift=row[live_s - base] - row[map_s - base],
                     condition=f"session_{live_s:02d}",
                     sequence=f"s{map_s:02d}-s{live_s:02d}",
                     position=place,
