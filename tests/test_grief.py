@@ -194,6 +194,16 @@ def test_resumed_evolution_repeats_an_uninterrupted_one(tmp_path, straight_run, 
         evolve(EvolveConfig(**{**cfg.__dict__, "replace": 5}), tmp_path / "resumed", training=ts, plot=False)
 
 
+def test_resuming_with_fewer_generations_than_done_is_refused(straight_run, synthetic_training):
+    cfg, ts = synthetic_training
+    out, _ = straight_run
+    before = (out / "comparisons.txt").read_text(), (out / "training.json").read_text()
+    fewer = EvolveConfig(**{**cfg.__dict__, "generations": cfg.generations - 2})
+    with pytest.raises(ConfigError, match=rf"generations 0 to {cfg.generations}, more than --generations {cfg.generations - 2}"):
+        evolve(fewer, out, training=ts, plot=False)
+    assert ((out / "comparisons.txt").read_text(), (out / "training.json").read_text()) == before
+
+
 def test_condition_augmentation_adds_rendered_live_images_with_the_pairs_ground_truth():
     gray = np.ascontiguousarray(_sample_images()[0][:, :512])
     grays, pairs = [gray, np.roll(gray, 30, axis=1)], [(0, 1, 30.0)]

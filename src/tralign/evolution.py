@@ -313,6 +313,14 @@ def evolve(
         state = _load_state(state_path)
         if state["config"] != json.loads(json.dumps(same)) or state["training_set"] != fingerprint:
             raise ConfigError(f"{state_path} was made with another configuration or training set; use a new --out or --no-resume")
+        done = int(state["next_generation"]) - 1
+        if done > cfg.generations:
+            # Its best may be a later generation than asked for, whose population the state no longer holds: writing
+            # it would record --generations G while shipping the best of more, unlike an uninterrupted run of G.
+            raise ConfigError(
+                f"{state_path} already holds generations 0 to {done}, more than --generations {cfg.generations}; "
+                f"give --generations {done} or more to finish it, or use a new --out or --no-resume"
+            )
         if notify is not None:
             notify(f"resuming from {state_path}: generations 0 to {state['next_generation'] - 1} already done")
     else:
