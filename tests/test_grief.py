@@ -121,6 +121,15 @@ def test_presets_name_their_training_set():
     assert make_method("star-grief:comparisons=grief-stromovka").config()["trained_on"] == "stromovka"
 
 
+@pytest.mark.parametrize(
+    "spec", ["grief-star-grief:vote_range=1e308", "grief-star-grief:bin_width=1e-9", "star-grief:n_offsets=100000000"]
+)
+def test_a_vote_too_large_to_build_is_refused_with_the_spec(spec):
+    # it was an OverflowError or a MemoryError on every pair, each recorded by evaluate as a "no estimate"
+    with pytest.raises(ConfigError, match=r"histogram bins, more than 1e\+06"):
+        make_method(spec)
+
+
 # --- evolution -------------------------------------------------------------------------
 
 

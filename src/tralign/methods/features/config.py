@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from tralign.methods.features.learned import LearnedFeatureAligner
 
 ESTIMATORS = ("vote", "weighted", "median", "trimmed")
+#: the most histogram bins (over all offsets) a vote may build; GRIEF's protocol uses 20 x 100
+MAX_VOTE_CELLS = 10**6
 MATCHERS = ("mnn", "lightglue")
 
 
@@ -55,6 +57,15 @@ class FeatureConfig:
             raise ConfigError("n_features must be >= 1")
         if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
             raise ConfigError("bin_width and vote_range must be > 0 and n_offsets >= 1")
+        # The vote builds every offset's histogram at once: vote_range=1e308 overflowed it (an OverflowError on every
+        # pair) and bin_width=1e-9 asked for 14.6 TiB (a MemoryError on every pair), which evaluate recorded as a
+        # "no estimate" per pair instead of refusing the spec.
+        cells = self.n_offsets * 2 * self.vote_range / self.bin_width
+        if not cells <= MAX_VOTE_CELLS:
+            raise ConfigError(
+                f"n_offsets * 2 * vote_range / bin_width is {cells:.3g} histogram bins, more than {MAX_VOTE_CELLS:.0e}: "
+                "widen bin_width or narrow vote_range or n_offsets"
+            )
         if self.ratio is not None and not 0 < self.ratio <= 1:
             raise ConfigError("ratio must be in (0, 1]")
 
