@@ -130,6 +130,13 @@ def test_a_vote_too_large_to_build_is_refused_with_the_spec(spec):
         make_method(spec)
 
 
+@pytest.mark.parametrize("spec", ["star-brief:comparisons=grief-michigan", "star-grief:descriptor=sift"])
+def test_comparisons_on_a_descriptor_that_ignores_them_are_refused(spec):
+    # star-brief:comparisons=... built and ran plain BRIEF; star-grief:descriptor=sift recorded michigan's comparisons
+    with pytest.raises(ConfigError, match="is read by descriptor=grief only"):
+        make_method(spec)
+
+
 # --- evolution -------------------------------------------------------------------------
 
 

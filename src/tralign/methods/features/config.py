@@ -68,6 +68,12 @@ class FeatureConfig:
             )
         if self.ratio is not None and not 0 < self.ratio <= 1:
             raise ConfigError("ratio must be in (0, 1]")
+        if self.comparisons is not None and self.descriptor != "grief":
+            # only the grief descriptor reads them: star-brief:comparisons=my-evolved ran plain BRIEF without a word
+            raise ConfigError(
+                f"comparisons={self.comparisons} is read by descriptor=grief only, not descriptor={self.descriptor} "
+                "(evolved comparisons run as star-grief:comparisons=... or grief-star-grief:comparisons=...)"
+            )
 
 
 #: FeatureConfig's field types: spec values for feature and learned presets are converted to them
