@@ -121,6 +121,22 @@ def test_presets_name_their_training_set():
     assert make_method("star-grief:comparisons=grief-stromovka").config()["trained_on"] == "stromovka"
 
 
+@pytest.mark.parametrize(
+    "spec", ["grief-star-grief:vote_range=1e308", "grief-star-grief:bin_width=1e-9", "star-grief:n_offsets=100000000"]
+)
+def test_a_vote_too_large_to_build_is_refused_with_the_spec(spec):
+    # it was an OverflowError or a MemoryError on every pair, each recorded by evaluate as a "no estimate"
+    with pytest.raises(ConfigError, match=r"histogram bins, more than 1e\+06"):
+        make_method(spec)
+
+
+@pytest.mark.parametrize("spec", ["star-brief:comparisons=grief-michigan", "star-grief:descriptor=sift"])
+def test_comparisons_on_a_descriptor_that_ignores_them_are_refused(spec):
+    # star-brief:comparisons=... built and ran plain BRIEF; star-grief:descriptor=sift recorded michigan's comparisons
+    with pytest.raises(ConfigError, match="is read by descriptor=grief only"):
+        make_method(spec)
+
+
 # --- evolution -------------------------------------------------------------------------
 
 
@@ -192,6 +208,16 @@ def test_resumed_evolution_repeats_an_uninterrupted_one(tmp_path, straight_run, 
     assert resumed["best"] == straight["best"]
     with pytest.raises(ConfigError, match="another configuration"):
         evolve(EvolveConfig(**{**cfg.__dict__, "replace": 5}), tmp_path / "resumed", training=ts, plot=False)
+
+
+def test_resuming_with_fewer_generations_than_done_is_refused(straight_run, synthetic_training):
+    cfg, ts = synthetic_training
+    out, _ = straight_run
+    before = (out / "comparisons.txt").read_text(), (out / "training.json").read_text()
+    fewer = EvolveConfig(**{**cfg.__dict__, "generations": cfg.generations - 2})
+    with pytest.raises(ConfigError, match=rf"generations 0 to {cfg.generations}, more than --generations {cfg.generations - 2}"):
+        evolve(fewer, out, training=ts, plot=False)
+    assert ((out / "comparisons.txt").read_text(), (out / "training.json").read_text()) == before
 
 
 def test_condition_augmentation_adds_rendered_live_images_with_the_pairs_ground_truth():
