@@ -190,3 +190,22 @@ def test_an_evidence_only_member_sums_as_if_it_had_answered(spec):
     assert after.shift == pytest.approx(before.shift) and after.confidence == pytest.approx(before.confidence)
     nothing = fused.fuse([votes, Estimate.none("no curve", curve=(xs, ys))])
     assert nothing.shift == pytest.approx(38.0)
+
+
+@pytest.mark.parametrize("spec", ["fuse:bin_width=1e-9", "fuse:vote_range=1e308", "fuse:n_offsets=100000000"])
+def test_a_shift_axis_too_large_to_build_is_refused_with_the_spec(spec):
+    # the axis is built with the method: a MemoryError (14.6 TiB) or an OverflowError traceback before
+    import os
+    import resource
+    from pathlib import Path
+
+    if not Path("/proc/self/statm").exists():
+        pytest.skip("needs Linux (/proc/self/statm) to cap the memory")
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    in_use = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    resource.setrlimit(resource.RLIMIT_AS, (in_use + (2 << 30), hard))  # the old build would have taken it all
+    try:
+        with pytest.raises(ConfigError, match="windows, more than"):
+            make_method(spec)
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))

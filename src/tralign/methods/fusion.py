@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING, Any
 from tralign.errors import ConfigError
 from tralign.methods import METHODS, MODIFIERS, make_method
 from tralign.methods.base import Aligner
+from tralign.methods.features.config import MAX_VOTE_CELLS
 from tralign.methods.fuse_stages import XFEAT_RUNTIME, check_xfeat_runtime, with_xfeat_runtime
 from tralign.methods.fusion_weighting import check_rule, member_weights
 from tralign.methods.preset import Preset, signature_defaults, signature_types
@@ -154,8 +155,16 @@ class FusedAligner(Aligner):
         self.n_offsets = int(n_offsets if n_offsets is not None else (first.n_offsets if first else 20))
         self.vote_range = float(vote_range if vote_range is not None else (first.vote_range if first else 1000.0))
         self.inlier_radius = inlier_radius if inlier_radius is not None else (first.inlier_radius if first else None)
-        if self.bin_width <= 0 or self.vote_range <= 0 or self.n_offsets < 1:
+        if not (self.bin_width > 0 and self.vote_range > 0 and self.n_offsets >= 1):  # "not >": NaN too
             raise ConfigError("fuse: bin_width and vote_range must be > 0 and n_offsets >= 1")
+        # the shift axis is built here, every offset's windows at once: bin_width=1e-9 asked for 14.6 TiB and
+        # vote_range=1e308 overflowed (a MemoryError / OverflowError traceback instead of a refused spec)
+        cells = self.n_offsets * 2 * self.vote_range / self.bin_width
+        if not cells <= MAX_VOTE_CELLS:
+            raise ConfigError(
+                f"fuse: n_offsets * 2 * vote_range / bin_width is {cells:.3g} windows, more than {MAX_VOTE_CELLS:.0e}: "
+                "widen bin_width or narrow vote_range or n_offsets"
+            )
         if normalise not in ("share", "peak"):
             raise ConfigError(f"fuse: normalise must be 'share' or 'peak', not {normalise!r}")
         self.normalise = normalise
