@@ -126,3 +126,11 @@ def test_a_bad_ground_truth_line_leaves_its_pair_out_and_is_reported_with_path_a
     assert info["data_problems"] == [f"{gt}:2: non-numeric value '-6O'"]
     assert any("left out" in line and f"{gt}:2" in line for line in told)
     assert info["n_pairs"]["train"] + info["n_pairs"]["val"] == 2 * 3  # both directions of the 3 good pairs
+
+
+def test_a_validation_split_that_leaves_no_training_pair_is_a_clear_error(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [45])  # one image pair: 0.9 of it rounds to all of it
+    with pytest.raises(ConfigError, match=r"no pairs left to train on.*val-split"):
+        train(config(data, val_split=0.9, epochs=1), tmp_path / "m")
+    info = train(config(data, val_split=0.9, epochs=0), tmp_path / "m0")  # validation only: nothing to train
+    assert info["n_pairs"] == {"train": 0, "val": 2}

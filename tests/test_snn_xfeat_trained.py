@@ -86,6 +86,13 @@ def test_a_frozen_backbone_without_a_head_is_refused(seasons, tmp_path):
         train_head(TrainConfig(datasets=[str(seasons)], backbone="small", epochs=1), tmp_path / "s")
 
 
+def test_head_training_with_no_pair_left_to_train_on_is_a_clear_error(tmp_path):
+    data = write_shifted_seasons(tmp_path / "ds", [45])
+    cfg = TrainConfig(datasets=[str(data)], backbone="xfeat", backbone_args={"channels": 4}, epochs=1, val_split=0.9)
+    with pytest.raises(ConfigError, match="no pairs left to train on"):
+        train_head(cfg, tmp_path / "m", copies=1)
+
+
 @pytest.mark.parametrize(("name", "trained_on"), SHIPPED.items())
 def test_shipped_heads_name_their_training_set_and_stay_small(name, trained_on):
     from tralign.methods import make_method

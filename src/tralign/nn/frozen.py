@@ -38,7 +38,6 @@ from tralign.nn.train import (
     _batches,
     _plot_curves,
     _seed_everything,
-    _split,
     _write_csv,
     evaluate_batches,
     resume_from,
@@ -46,6 +45,7 @@ from tralign.nn.train import (
     save_with_info,
     say_problems,
     say_resumed,
+    split_for_training,
     train_epoch,
 )
 
@@ -210,7 +210,7 @@ def train_head(
     problems: list[str] = []
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
     say_problems(notify, problems)
-    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    train_pairs, val_pairs = split_for_training(pairs, cfg)
     bank = ImageBank(model.input_height, model.stride)
     started = time.time()
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)

@@ -58,6 +58,18 @@ def _split(pairs: list[TrainPair], val_split: float, seed: int) -> tuple[list[Tr
     return train, val
 
 
+def split_for_training(pairs: list[TrainPair], cfg: TrainConfig) -> tuple[list[TrainPair], list[TrainPair]]:
+    """``_split``, or a ConfigError when epochs are asked for and the hold-out left no pair to train on."""
+    train, val = _split(pairs, cfg.val_split, cfg.seed)
+    # an empty training set ended the first epoch in a ZeroDivisionError
+    if cfg.epochs > 0 and not train:
+        raise ConfigError(
+            f"no pairs left to train on: --val-split {cfg.val_split:g} holds out all {len(val)} annotated pairs "
+            "for validation; lower it, or give more data"
+        )
+    return train, val
+
+
 def _batches(items: list[Any], size: int) -> list[list[Any]]:
     return [items[i : i + size] for i in range(0, len(items), size)]
 
@@ -134,7 +146,7 @@ def train(
     problems: list[str] = []
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
     say_problems(notify, problems)
-    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    train_pairs, val_pairs = split_for_training(pairs, cfg)
     bank = ImageBank(model.input_height, model.stride)
     val_samples = _samples(bank, val_pairs, cfg, None)
     started = time.time()
