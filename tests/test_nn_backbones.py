@@ -58,6 +58,23 @@ def test_vgg16_rejects_a_file_that_is_not_vgg(tmp_path):
         VGG16Backbone(weights=tmp_path / "missing.pt")
 
 
+def test_a_vgg16_model_folder_loads_without_the_initial_weights_file(tmp_path):
+    from tralign.nn.model import ModelConfig, SiameseModel
+
+    torch.manual_seed(0)
+    init = tmp_path / "imagenet.pt"
+    torch.save(VGG16Backbone().state_dict(), init)
+    trained = SiameseModel(ModelConfig(backbone="vgg16", backbone_args={"weights": str(init)}))
+    with torch.no_grad():
+        trained.backbone.features[0].bias.add_(1.0)  # what training changed: weights.pt must win over the file
+    trained.save(tmp_path / "model")
+    init.unlink()  # moved away, or the model folder copied to the robot without it
+    loaded = SiameseModel.load(tmp_path / "model")
+    assert loaded.config.backbone_args == {"weights": str(init)}  # the record of how it was made stays
+    a, b = trained.state_dict(), loaded.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_unknown_backbone():
     with pytest.raises(ConfigError, match="unknown backbone"):
         build_backbone("resnet")

@@ -29,6 +29,9 @@ class Backbone(nn.Module):
     #: image height the backbone is fed (images are resized to it, aspect kept)
     input_height: int = 96
     out_channels: int = 0
+    #: constructor arguments that only choose the initial weights: a saved state dict replaces
+    #: what they load, so a model folder is built without them (``SiameseModel.load``)
+    init_args: tuple[str, ...] = ()
 
     def spec(self) -> dict[str, Any]:
         return {"stride": self.stride, "exact": self.exact, "input_height": self.input_height, "out_channels": self.out_channels}
@@ -82,6 +85,7 @@ class VGG16Backbone(Backbone):
 
     stride = 8
     exact = False
+    init_args = ("weights",)
 
     _CFG = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M")
     _MEAN_BGR = (103.939, 116.779, 123.68)

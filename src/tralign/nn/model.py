@@ -21,7 +21,7 @@ two give the same numbers (tests check this).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from torch import nn
 
 from tralign.errors import ConfigError
 from tralign.images import to_gray
-from tralign.nn.backbones import Backbone, build_backbone
+from tralign.nn.backbones import BACKBONES, Backbone, build_backbone
 
 WEIGHTS_FILE = "weights.pt"
 CONFIG_FILE = "config.json"
@@ -196,7 +196,12 @@ class SiameseModel(nn.Module):
         for name in (CONFIG_FILE, WEIGHTS_FILE):
             if not (folder / name).is_file():
                 raise ConfigError(f"model folder {folder} has no {name}")
-        model = cls(read_model_config(folder / CONFIG_FILE))
+        config = read_model_config(folder / CONFIG_FILE)
+        # A VGG16 trained from an ImageNet file named that file in its config: loading the folder
+        # read it again (only to be overwritten by weights.pt), and failed once it was moved away.
+        skip = getattr(BACKBONES.get(config.backbone), "init_args", ())
+        model = cls(replace(config, backbone_args={k: v for k, v in config.backbone_args.items() if k not in skip}))
+        model.config = config  # the folder's record of how it was made, as written
         try:
             state = torch.load(folder / WEIGHTS_FILE, map_location="cpu", weights_only=True)
         except Exception as err:  # truncated, foreign, a pickle: say which file (torch may say only "Invalid argument")
