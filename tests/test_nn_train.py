@@ -134,3 +134,16 @@ def test_a_validation_split_that_leaves_no_training_pair_is_a_clear_error(tmp_pa
         train(config(data, val_split=0.9, epochs=1), tmp_path / "m")
     info = train(config(data, val_split=0.9, epochs=0), tmp_path / "m0")  # validation only: nothing to train
     assert info["n_pairs"] == {"train": 0, "val": 2}
+
+
+def test_no_resume_with_zero_epochs_over_a_trained_model_leaves_none_of_its_training_behind(seasons, trained, tmp_path):
+    import shutil
+
+    out, _ = trained
+    shutil.copytree(out, tmp_path / "m")
+    info = train(config(seasons, epochs=0), tmp_path / "m", resume=False)
+    assert info["epochs_done"] == 0
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["config.json", "training.json", "weights.pt"]
+    # the same command again is refused as any untrained folder is, not by the old training's checkpoint
+    with pytest.raises(ConfigError, match="cannot resume"):
+        train(config(seasons, epochs=0), tmp_path / "m")

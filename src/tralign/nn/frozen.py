@@ -36,10 +36,10 @@ from tralign.nn.train import (
     MODEL_FILES,
     TrainConfig,
     _batches,
-    _plot_curves,
     _seed_everything,
     _write_csv,
     evaluate_batches,
+    finish_curves,
     resume_from,
     save_checkpoint,
     save_with_info,
@@ -242,8 +242,7 @@ def train_head(
             },
         )
         _write_csv(out, history)
-    if history:
-        _plot_curves(out, history)
+    finish_curves(out, history)
     model.eval()
     final = history[-1] if history else evaluate_items(model, val_items, cfg)
     sources = ", ".join(sorted({p.source for p in pairs}))

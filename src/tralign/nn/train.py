@@ -172,8 +172,7 @@ def train(
             },
         )
         _write_csv(out, history)
-    if history:
-        _plot_curves(out, history)
+    finish_curves(out, history)
     model.eval()
     # epochs=0 saves the initial model (a frozen pretrained backbone needs no training);
     # its validation numbers are still measured
@@ -281,6 +280,18 @@ def train_epoch(
         if progress:
             progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
     return tot_loss / n, tot_acc / n
+
+
+def finish_curves(out: Path, history: list[dict[str, float]]) -> None:
+    """``curves.png`` of ``history``; without one (epochs=0), what an earlier training left in ``out``
+    is removed: --no-resume replaces a trained model, and its history.csv, curves.png and checkpoint.pt
+    stayed beside the untrained weights, telling of epochs this model never had (and a rerun then
+    resumed, or was refused by, the old training's checkpoint)."""
+    if history:
+        _plot_curves(out, history)
+        return
+    for name in (CHECKPOINT, "history.csv", "curves.png"):
+        (out / name).unlink(missing_ok=True)
 
 
 def save_with_info(model: SiameseModel, out: Path, info: dict[str, Any]) -> None:
