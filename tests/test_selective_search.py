@@ -134,3 +134,13 @@ def test_a_damaged_entry_in_a_read_only_cache_is_recomputed(tmp_path: Path, monk
     monkeypatch.setattr(Path, "unlink", refuse)
     monkeypatch.setattr("tralign.heatmaps.cache.write_entry", lambda path, payload: refuse(path))
     assert np.array_equal(store.get_or_compute(img, lambda im: np.full(3, 7.0)), np.full(3, 7.0))
+
+
+def test_the_first_max_boxes_are_the_same_on_every_call() -> None:
+    img = textured_image(width=256, height=96, seed=4)
+    assert len(selective_search_boxes(img)) > 20
+    cfg = SelectiveSearchConfig(max_boxes=8)
+    first = selective_search_boxes(img, cfg)
+    selective_search_boxes(textured_image(width=256, height=96, seed=5), cfg)  # draws from rand() in between
+    again = selective_search_boxes(img, cfg)
+    assert len(first) == 8 and np.array_equal(first, again)

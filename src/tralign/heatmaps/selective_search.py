@@ -15,6 +15,8 @@ the map is used can change without re-running the search.
 
 from __future__ import annotations
 
+import ctypes
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -34,7 +36,9 @@ class SelectiveSearchConfig:
     scales and strategy mixes), or ``single``: one graph segmentation (``k``, ``sigma``) of the
     BGR image merged with the equal-weight sum of ``strategies`` — the thesis's eq. 1.
     ``width``: the width Selective Search runs at (``None`` or 0: full size).
-    ``max_boxes``: keep only the first boxes OpenCV returns (``None``: all)."""
+    ``max_boxes``: keep only the first boxes OpenCV returns (``None``: all). OpenCV ranks them by
+    region level times a number from the C library's ``rand()``, which :func:`selective_search_boxes`
+    seeds before every search, so the same image and configuration give the same first boxes."""
 
     mode: str = "fast"
     width: int | None = 256
@@ -59,6 +63,17 @@ class SelectiveSearchConfig:
         d = asdict(self)
         d["strategies"] = list(self.strategies)
         return d
+
+
+#: one search at a time per process while the C library's rand() is seeded and drawn from
+_RAND_LOCK = threading.Lock()
+
+
+def _seed_c_rand() -> None:
+    try:
+        ctypes.CDLL(None).srand(0)
+    except (OSError, AttributeError, TypeError):  # no C library to reach (not POSIX): the order stays OpenCV's
+        pass
 
 
 def _as_bgr(img: np.ndarray) -> np.ndarray:
@@ -90,7 +105,11 @@ def _run(img: np.ndarray, cfg: SelectiveSearchConfig) -> np.ndarray:
         for part in parts:
             multiple.addStrategy(part, 1.0 / len(parts))
         ss.addStrategy(multiple)
-    boxes = ss.process()
+    # OpenCV ranks the regions by level * rand() (unseeded): the first max_boxes were a different
+    # random subset on every call, and the on-disk cache kept whichever draw came first.
+    with _RAND_LOCK:
+        _seed_c_rand()
+        boxes = ss.process()
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
 
 
