@@ -157,10 +157,10 @@ def test_bad_modifier_use_is_a_clear_error() -> None:
 
 
 def test_options_reach_the_map() -> None:
-    a = make_method("orb+selsearch:threshold=0.4,blur=0,width=128,ss_mode=quality,strategies=color/size")
+    a = make_method("orb+selsearch:threshold=0.4,blur=0,width=128,ss_mode=single,strategies=color/size")
     cfg = a.config()
     assert cfg["threshold"] == 0.4 and cfg["map_config"]["blur"] == 0.0
-    assert cfg["map_config"]["width"] == 128 and cfg["map_config"]["mode"] == "quality"
+    assert cfg["map_config"]["width"] == 128 and cfg["map_config"]["mode"] == "single"
     assert cfg["map_config"]["strategies"] == ["color", "size"]
 
 

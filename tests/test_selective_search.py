@@ -144,3 +144,19 @@ def test_the_first_max_boxes_are_the_same_on_every_call() -> None:
     selective_search_boxes(textured_image(width=256, height=96, seed=5), cfg)  # draws from rand() in between
     again = selective_search_boxes(img, cfg)
     assert len(first) == 8 and np.array_equal(first, again)
+
+
+def test_options_of_the_single_mode_are_refused_with_the_presets_that_ignore_them() -> None:
+    """ss_mode=quality,strategies=color/size (or k=, sigma= with fast) searched exactly as without them."""
+    from tralign.methods import make_method
+
+    for kw in ({"k": 300.0}, {"sigma": 2.0}, {"strategies": ("color", "size")}):
+        for mode in ("fast", "quality"):
+            with pytest.raises(ConfigError, match=r"read by mode single only \(ss_mode=single"):
+                SelectiveSearchConfig(mode=mode, **kw)
+        assert SelectiveSearchConfig(mode="single", **kw)
+    assert SelectiveSearchConfig(strategies=("fill", "size", "texture", "color"))  # all of them, in any order: the default
+    with pytest.raises(ConfigError, match="ss_mode=single"):
+        make_method("sift+selsearch:ss_mode=quality,strategies=color/size")
+    with pytest.raises(ConfigError, match="k and sigma must be >= 0"):
+        SelectiveSearchConfig(mode="single", sigma=-1.0)  # OpenCV took it for 0

@@ -34,7 +34,8 @@ STRATEGIES = ("color", "texture", "size", "fill")
 class SelectiveSearchConfig:
     """``mode``: OpenCV's ``fast`` or ``quality`` presets (several colour spaces, segmentation
     scales and strategy mixes), or ``single``: one graph segmentation (``k``, ``sigma``) of the
-    BGR image merged with the equal-weight sum of ``strategies`` — the thesis's eq. 1.
+    BGR image merged with the equal-weight sum of ``strategies`` — the thesis's eq. 1 (``k``,
+    ``sigma`` and ``strategies`` are refused with the presets, which do not read them).
     ``width``: the width Selective Search runs at (``None`` or 0: full size).
     ``max_boxes``: keep only the first boxes OpenCV returns (``None``: all). OpenCV ranks them by
     region level times a number from the C library's ``rand()``, which :func:`selective_search_boxes`
@@ -55,6 +56,20 @@ class SelectiveSearchConfig:
             raise ConfigError(f"selective search: strategies must be a non-empty subset of {', '.join(STRATEGIES)}")
         if self.width is not None and self.width < 0:
             raise ConfigError("selective search: width must be >= 0")
+        # OpenCV's fast and quality presets bring their own segmentations and strategies: these
+        # were accepted there (ss_mode=quality,strategies=color/size) and changed nothing.
+        if self.mode != "single":
+            default = SelectiveSearchConfig.__dataclass_fields__
+            given = [name for name in ("k", "sigma") if getattr(self, name) != default[name].default]
+            given += ["strategies"] if set(self.strategies) != set(STRATEGIES) else []
+            if given:
+                raise ConfigError(
+                    f"selective search: {', '.join(given)} {'is' if len(given) == 1 else 'are'} read by mode single "
+                    f"only (ss_mode=single in a method spec), not by OpenCV's {self.mode} preset"
+                )
+        # a negative sigma was taken for 0 (no smoothing) without a word
+        if not (self.k >= 0 and self.sigma >= 0):
+            raise ConfigError(f"selective search: k and sigma must be >= 0, not k={self.k}, sigma={self.sigma}")
         # A negative count went into boxes[:max_boxes] and silently dropped the *last* boxes.
         if self.max_boxes is not None and self.max_boxes < 0:
             raise ConfigError(f"selective search: max_boxes must be >= 0 (or None: all), not {self.max_boxes}")
