@@ -112,6 +112,15 @@ def test_one_sided_source_reads_only_that_image(two_scene_pair: tuple[np.ndarray
     assert abs(est.shift + 40) < 3
 
 
+def test_source_both_drops_a_match_masked_in_either_image(two_scene_pair: tuple[np.ndarray, np.ndarray]) -> None:
+    """docs/heatmaps.md said a match was dropped when its value was low "in both images"."""
+    map_img, live_img = two_scene_pair
+    for masked in (map_img, live_img):
+        one_side = lambda img, masked=masked: _top_masked(img) if img is masked else _ones(img)  # noqa: E731
+        est = _wrap("sift", one_side).align(map_img, live_img)  # source=both, mode=filter: the defaults
+        assert abs(est.shift + 40) < 3
+
+
 def test_vote_weights() -> None:
     dx = np.array([10.0, 11, 12, 13, 50, 51])
     plain = vote_histogram(dx, 20, 100)
