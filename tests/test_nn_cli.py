@@ -86,6 +86,8 @@ def test_an_option_the_chosen_training_does_not_read_is_refused(tmp_path):
     for extra, option in (
         (["--vgg16-weights", str(weights)], "--vgg16-weights"),  # the small backbone would train from scratch
         (["--copies", "4"], "--copies"),  # only the cached-feature training makes views
+        (["--augment-copies", "5"], "--augment-copies"),  # without --condition-augment nothing is rendered
+        (["--augment-severity", "0.9:1.0"], "--augment-severity"),
     ):
         result = runner.invoke(app, [*base, *extra])
         assert result.exit_code != 0 and option in result.output, result.output

@@ -15,6 +15,7 @@ from tralign.cli.common import SEED_MAX, Protocol, command_line, console, number
 
 @app.command("train")
 def train_command(
+    ctx: typer.Context,
     dataset: list[Path] = typer.Option(..., "--dataset", "-d", help="Annotated data set(s) to train on; repeat for several."),
     out: Path = typer.Option(
         ..., "--out", "-o", help="Model folder (weights.pt, config.json, training.json, history.csv, curves.png)."
@@ -83,6 +84,11 @@ def train_command(
         synthetic_ratio=synthetic_ratio,
     )  # fmt: skip
     augment = None
+    # they have defaults, so only the command line's source tells that they were given (and then read by nothing)
+    for name, flag in (("augment_severity", "--augment-severity"), ("augment_copies", "--augment-copies")):
+        source = ctx.get_parameter_source(name)  # typer's own copy of click's ParameterSource: compare its name
+        if not condition_augment and source is not None and source.name != "DEFAULT":
+            raise typer.BadParameter("needs --condition-augment (the views it renders)", param_hint=flag)
     if condition_augment:
         if not cache_features:
             raise typer.BadParameter("needs --cache-features (a frozen backbone)", param_hint="--condition-augment")
