@@ -15,6 +15,8 @@ the map is used can change without re-running the search.
 
 from __future__ import annotations
 
+import ctypes
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -32,9 +34,12 @@ STRATEGIES = ("color", "texture", "size", "fill")
 class SelectiveSearchConfig:
     """``mode``: OpenCV's ``fast`` or ``quality`` presets (several colour spaces, segmentation
     scales and strategy mixes), or ``single``: one graph segmentation (``k``, ``sigma``) of the
-    BGR image merged with the equal-weight sum of ``strategies`` — the thesis's eq. 1.
+    BGR image merged with the equal-weight sum of ``strategies`` — the thesis's eq. 1 (``k``,
+    ``sigma`` and ``strategies`` are refused with the presets, which do not read them).
     ``width``: the width Selective Search runs at (``None`` or 0: full size).
-    ``max_boxes``: keep only the first boxes OpenCV returns (``None``: all)."""
+    ``max_boxes``: keep only the first boxes OpenCV returns (``None``: all). OpenCV ranks them by
+    region level times a number from the C library's ``rand()``, which :func:`selective_search_boxes`
+    seeds before every search, so the same image and configuration give the same first boxes."""
 
     mode: str = "fast"
     width: int | None = 256
@@ -51,6 +56,20 @@ class SelectiveSearchConfig:
             raise ConfigError(f"selective search: strategies must be a non-empty subset of {', '.join(STRATEGIES)}")
         if self.width is not None and self.width < 0:
             raise ConfigError("selective search: width must be >= 0")
+        # OpenCV's fast and quality presets bring their own segmentations and strategies: these
+        # were accepted there (ss_mode=quality,strategies=color/size) and changed nothing.
+        if self.mode != "single":
+            default = SelectiveSearchConfig.__dataclass_fields__
+            given = [name for name in ("k", "sigma") if getattr(self, name) != default[name].default]
+            given += ["strategies"] if set(self.strategies) != set(STRATEGIES) else []
+            if given:
+                raise ConfigError(
+                    f"selective search: {', '.join(given)} {'is' if len(given) == 1 else 'are'} read by mode single "
+                    f"only (ss_mode=single in a method spec), not by OpenCV's {self.mode} preset"
+                )
+        # a negative sigma was taken for 0 (no smoothing) without a word
+        if not (self.k >= 0 and self.sigma >= 0):
+            raise ConfigError(f"selective search: k and sigma must be >= 0, not k={self.k}, sigma={self.sigma}")
         # A negative count went into boxes[:max_boxes] and silently dropped the *last* boxes.
         if self.max_boxes is not None and self.max_boxes < 0:
             raise ConfigError(f"selective search: max_boxes must be >= 0 (or None: all), not {self.max_boxes}")
@@ -59,6 +78,17 @@ class SelectiveSearchConfig:
         d = asdict(self)
         d["strategies"] = list(self.strategies)
         return d
+
+
+#: one search at a time per process while the C library's rand() is seeded and drawn from
+_RAND_LOCK = threading.Lock()
+
+
+def _seed_c_rand() -> None:
+    try:
+        ctypes.CDLL(None).srand(0)
+    except (OSError, AttributeError, TypeError):  # no C library to reach (not POSIX): the order stays OpenCV's
+        pass
 
 
 def _as_bgr(img: np.ndarray) -> np.ndarray:
@@ -90,7 +120,11 @@ def _run(img: np.ndarray, cfg: SelectiveSearchConfig) -> np.ndarray:
         for part in parts:
             multiple.addStrategy(part, 1.0 / len(parts))
         ss.addStrategy(multiple)
-    boxes = ss.process()
+    # OpenCV ranks the regions by level * rand() (unseeded): the first max_boxes were a different
+    # random subset on every call, and the on-disk cache kept whichever draw came first.
+    with _RAND_LOCK:
+        _seed_c_rand()
+        boxes = ss.process()
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
 
 

@@ -36,16 +36,16 @@ from tralign.nn.train import (
     MODEL_FILES,
     TrainConfig,
     _batches,
-    _plot_curves,
     _seed_everything,
-    _split,
     _write_csv,
     evaluate_batches,
+    finish_curves,
     resume_from,
     save_checkpoint,
     save_with_info,
     say_problems,
     say_resumed,
+    split_for_training,
     train_epoch,
 )
 
@@ -210,7 +210,7 @@ def train_head(
     problems: list[str] = []
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
     say_problems(notify, problems)
-    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    train_pairs, val_pairs = split_for_training(pairs, cfg)
     bank = ImageBank(model.input_height, model.stride)
     started = time.time()
     paths = sorted({p.map_path for p in pairs} | {p.live_path for p in pairs}, key=str)
@@ -242,8 +242,7 @@ def train_head(
             },
         )
         _write_csv(out, history)
-    if history:
-        _plot_curves(out, history)
+    finish_curves(out, history)
     model.eval()
     final = history[-1] if history else evaluate_items(model, val_items, cfg)
     sources = ", ".join(sorted({p.source for p in pairs}))

@@ -58,6 +58,18 @@ def _split(pairs: list[TrainPair], val_split: float, seed: int) -> tuple[list[Tr
     return train, val
 
 
+def split_for_training(pairs: list[TrainPair], cfg: TrainConfig) -> tuple[list[TrainPair], list[TrainPair]]:
+    """``_split``, or a ConfigError when epochs are asked for and the hold-out left no pair to train on."""
+    train, val = _split(pairs, cfg.val_split, cfg.seed)
+    # an empty training set ended the first epoch in a ZeroDivisionError
+    if cfg.epochs > 0 and not train:
+        raise ConfigError(
+            f"no pairs left to train on: --val-split {cfg.val_split:g} holds out all {len(val)} annotated pairs "
+            "for validation; lower it, or give more data"
+        )
+    return train, val
+
+
 def _batches(items: list[Any], size: int) -> list[list[Any]]:
     return [items[i : i + size] for i in range(0, len(items), size)]
 
@@ -134,7 +146,7 @@ def train(
     problems: list[str] = []
     pairs = pairs_from_datasets([Path(d) for d in cfg.datasets], protocol=cfg.protocol, problems=problems)
     say_problems(notify, problems)
-    train_pairs, val_pairs = _split(pairs, cfg.val_split, cfg.seed)
+    train_pairs, val_pairs = split_for_training(pairs, cfg)
     bank = ImageBank(model.input_height, model.stride)
     val_samples = _samples(bank, val_pairs, cfg, None)
     started = time.time()
@@ -160,8 +172,7 @@ def train(
             },
         )
         _write_csv(out, history)
-    if history:
-        _plot_curves(out, history)
+    finish_curves(out, history)
     model.eval()
     # epochs=0 saves the initial model (a frozen pretrained backbone needs no training);
     # its validation numbers are still measured
@@ -269,6 +280,18 @@ def train_epoch(
         if progress:
             progress(f"epoch {epoch + 1}/{cfg.epochs} loss {tot_loss / n:.4f}", i + 1, len(batches))
     return tot_loss / n, tot_acc / n
+
+
+def finish_curves(out: Path, history: list[dict[str, float]]) -> None:
+    """``curves.png`` of ``history``; without one (epochs=0), what an earlier training left in ``out``
+    is removed: --no-resume replaces a trained model, and its history.csv, curves.png and checkpoint.pt
+    stayed beside the untrained weights, telling of epochs this model never had (and a rerun then
+    resumed, or was refused by, the old training's checkpoint)."""
+    if history:
+        _plot_curves(out, history)
+        return
+    for name in (CHECKPOINT, "history.csv", "curves.png"):
+        (out / name).unlink(missing_ok=True)
 
 
 def save_with_info(model: SiameseModel, out: Path, info: dict[str, Any]) -> None:
