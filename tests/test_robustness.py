@@ -91,10 +91,21 @@ def test_renditions_are_deterministic_per_pair_and_seed():
         ("fog(synthetic)", "p@fog", "synthetic", ("fog", 0.6)),
         ("day", "p", "", (CLEAN, 0.0)),
         ("night", "p", "", (CLEAN, 0.0)),  # a real night is a clean pair
+        # below 1e-4 a severity is written 1e-05: the grid's cell was counted as clean, a plain run's as 0.6
+        ("night(synthetic, s=1e-05)", "p@night-s1e-05", "severity:1e-05", ("night", 1e-05)),
+        ("motion-blur(synthetic)", "p@motion-blur-s1e-05", "synthetic", ("motion-blur", 1e-05)),
     ],
 )
 def test_cell_of_reads_grid_and_plain_condition_runs(condition, pair_id, tags, cell):
     assert cell_of(condition, pair_id, tags) == cell
+
+
+def test_a_grid_cell_below_1e_4_is_its_own_cell_not_the_clean_one():
+    ds = open_dataset(sample_path())
+    ds = replace(ds, pairs=ds.pairs[:2])
+    out = grid_dataset(ds, Grid.of(["clean", "night"], [0.00001, 0.5]))
+    cells = [cell_of(p.condition, p.id, ";".join(p.tags)) for p in out.pairs]
+    assert cells == [(CLEAN, 0.0)] * 2 + [("night", 1e-05)] * 2 + [("night", 0.5)] * 2
 
 
 def test_cell_table_is_exact_on_known_results():

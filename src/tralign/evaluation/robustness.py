@@ -32,10 +32,13 @@ from tralign.errors import ConfigError
 from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD
 
 CLEAN = "clean"
+#: a severity as ``f"{s:g}"`` writes it: below 1e-4 that is ``1e-05``, whose cell read as clean (label) or as the
+#: default severity (id suffix) when the pattern knew only digits and dots
+_SEVERITY = r"(?P<severity>[0-9.]+(?:e[-+]?[0-9]+)?)"
 #: a cell's label in the ``condition`` column: ``night(synthetic, s=0.9)``
-_LABEL = re.compile(r"^(?P<name>[a-z-]+)\(synthetic(?:, s=(?P<severity>[0-9.]+))?\)$")
+_LABEL = re.compile(rf"^(?P<name>[a-z-]+)\(synthetic(?:, s={_SEVERITY})?\)$")
 #: ``with_condition``'s id suffix: ``@night`` (default severity) or ``@night-s0.9``
-_SUFFIX = re.compile(r"@(?P<name>[a-z]+(?:-[a-z]+)*?)(?:-s(?P<severity>[0-9.]+))?$")
+_SUFFIX = re.compile(rf"@(?P<name>[a-z]+(?:-[a-z]+)*?)(?:-s{_SEVERITY})?$")
 
 
 @dataclass(frozen=True)
