@@ -92,3 +92,13 @@ def test_siamese_lit_masks_the_correlation_and_is_the_plain_curve_when_nothing_i
         assert est.shift == pytest.approx(shift, abs=4.0)  # one feature column is 16 px
     with pytest.raises(ConfigError, match="dense"):
         make_method("snn-xfeat:variant=slide+lit")
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [("star-brief+lit:min_share=0.5", "min_share is for Siamese"), ("snn-xfeat+lit:oversample=8", "oversample is for feature")],
+)
+def test_a_lit_parameter_of_the_other_kind_of_aligner_is_refused(spec, message):
+    """Each kind used only its own parameter: star-brief+lit:min_share=5 was accepted and did nothing."""
+    with pytest.raises(ConfigError, match=message):
+        make_method(spec)

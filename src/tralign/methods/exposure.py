@@ -203,14 +203,24 @@ class LitSNNAligner(Aligner):
 
 
 def lit_modifier(
-    aligner: Aligner, level: float = 16.0, sigma: float = 16.0, oversample: int = 4, min_share: float = 0.1
+    aligner: Aligner,
+    level: float = 16.0,
+    sigma: float = 16.0,
+    oversample: int | None = None,
+    min_share: float | None = None,
 ) -> Aligner:
     """The N strongest keypoints where the local exposure is >= level (16) grey levels (Siamese: a masked correlation)."""
     from tralign.methods.snn import SNNAligner
 
+    # Each kind takes one of the two: grief-star-brief+lit:min_share=5 was accepted and did nothing (nor did
+    # snn-xfeat+lit:oversample=8), so a user believed a setting that never reached the aligner.
     if isinstance(aligner, SNNAligner):
-        return LitSNNAligner(aligner, level=level, sigma=sigma, min_share=min_share)
-    return LitAligner(aligner, level=level, sigma=sigma, oversample=oversample)
+        if oversample is not None:
+            raise ConfigError("+lit: oversample is for feature aligners; a Siamese aligner takes min_share")
+        return LitSNNAligner(aligner, level=level, sigma=sigma, min_share=0.1 if min_share is None else min_share)
+    if min_share is not None:
+        raise ConfigError(f"+lit: min_share is for Siamese aligners (snn-xfeat...); {aligner.name!r} takes oversample")
+    return LitAligner(aligner, level=level, sigma=sigma, oversample=4 if oversample is None else oversample)
 
 
 MODIFIERS.register("lit", lit_modifier)
