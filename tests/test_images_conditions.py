@@ -100,3 +100,12 @@ def test_geometry_preserved(name: str) -> None:
     hard = aligner.align(map_img, TRANSFORMS.get(name)(live_img, rng=np.random.default_rng(5), severity=0.4))
     assert hard.found, f"{name}: no estimate ({hard.reason})"
     assert abs(hard.shift - clean.shift) <= 3, f"{name} moved the scene: {clean.shift} -> {hard.shift}"
+
+
+def test_severity_zero_is_the_mildest_rendition_not_the_clean_image(small: np.ndarray) -> None:
+    """The module said 0 = almost no change; night at 0 is 1.7 stops under-exposed (docs/datasets.md says so now)."""
+    render = {name: TRANSFORMS.get(name)(small, rng=np.random.default_rng(0), severity=0.0) for name in NAMES}
+    assert render["night"].mean() < 0.6 * small.mean()
+    top = slice(0, 10)  # the far field, where fog keeps 67 %
+    assert abs(render["fog"][top].astype(float).std() - 0.67 * small[top].std()) < 0.1 * small[top].std()
+    assert np.abs(render["transition"].astype(int) - small).mean() < 3  # the one near no-op

@@ -2,9 +2,13 @@
 
 Each renderer is registered in :data:`TRANSFORMS` with the signature
 ``fn(img, rng, severity=..., **params) -> img``: uint8 in, uint8 out, same shape, grayscale
-``(H, W)`` or BGR ``(H, W, 3)``. ``severity`` is a float in ``[0, 1]`` (0 = almost no
-change, 1 = the hardest rendition); every random choice comes from ``rng``, so a seed gives
-the same pixels every time; ``tralign.types.ImageRef.transforms`` name them.
+``(H, W)`` or BGR ``(H, W, 3)``. ``severity`` is a float in ``[0, 1]`` (0 = the mildest
+rendition, 1 = the hardest). Severity 0 is not the clean image: night is still 1.7 stops
+under-exposed in the torch's spot (a photo's mean brightness falls by half), fog keeps 67 % of
+the far field, glare over-exposes by 0.4 stops, motion blur is a 3 px streak and JPEG has
+quality 60; only ``transition`` is then close to a no-op (sensor noise). Every random choice
+comes from ``rng``, so a seed gives the same pixels every time;
+``tralign.types.ImageRef.transforms`` name them.
 
 The transforms only change intensities or blur with kernels symmetric about their centre,
 so they never move the scene: the ground truth ``x_live - x_map`` of a pair is unchanged.
