@@ -127,7 +127,8 @@ def screen(args: argparse.Namespace) -> None:
     for row in table:
         print(row)
     print("confirmed" if verdict else "not confirmed")
-    finish("dark-height", {"candidate": CANDIDATE, "rows": table, "cells": rows_by_set, "confirmed": verdict}, args.json, started)
+    cells_out = [{"dataset": name, **row} for name, rows in rows_by_set.items() for row in rows]
+    finish("dark-height", {"candidate": CANDIDATE, "rows": table, "cells": cells_out, "confirmed": verdict}, args.json, started)
 
 
 def main() -> None:

@@ -4,7 +4,8 @@ Each screen wrote its own JSON (docs/results/) with its own columns; this reads 
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
 the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
-the Siamese curve from both windows, two witnesses agreeing against ``fuse``) and writes
+the Siamese curve from both windows, two witnesses agreeing against ``fuse``, the Siamese member at 96 px where
+the live image is dark) and writes
 their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
@@ -235,6 +236,9 @@ def rows() -> list[dict]:
     )  # fmt: skip
     out += _unfitted_rows("witness-lodo.json", "template=both and ncc agreeing against fuse take over")
     out += _unfitted_rows("range-end.json", "Siamese curve left out where its maximum is at an end of its range")
+    out += _cell_rows(
+        "dark-height.json", "cells", "Siamese member at 96 px where the live image's mean grey is below a threshold", _headline
+    )  # fmt: skip
     return out
 
 
