@@ -133,11 +133,11 @@ def test_summary_ci_columns_name_the_confidence_asked_for(tmp_path):
 
 def test_nav_prints_through_the_table_model(tmp_path):
     run = _stored_run(tmp_path)
-    table = runner.invoke(app, ["nav", str(run)])
+    table = runner.invoke(app, ["nav", str(run), "--width-px", "1024"])
     assert table.exit_code == 0 and "lost %" in table.output and "corridor" in table.output
-    md = runner.invoke(app, ["nav", str(run), "-f", "markdown"]).output
+    md = runner.invoke(app, ["nav", str(run), "-f", "markdown", "--width-px", "1024"]).output
     assert md.startswith("| dataset | method | traversals | lost % |")
-    rows = json.loads(runner.invoke(app, ["nav", str(run), "-f", "json"]).output)
+    rows = json.loads(runner.invoke(app, ["nav", str(run), "-f", "json", "--width-px", "1024"]).output)
     assert {r["method"] for r in rows} == {"a", "b"} and "lost_share" in rows[0]
 
 

@@ -83,13 +83,17 @@ def test_a_synthetic_rendition_is_its_own_traversal(tmp_path):
     out = simulate_run(load_results(run), SteeringModel(corridor_m=0.05)).set_index("condition")
     assert list(out["steps"]) == [3, 3]
     assert not out.loc["clean", "lost"] and out.loc["night(synthetic, s=0.6)", "lost"]
-    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "--corridor-m", "0.05", "-f", "json"]).output)
+    shown = json.loads(
+        CliRunner().invoke(app, ["nav", str(run), "--corridor-m", "0.05", "-f", "json", "--width-px", "1024"]).output
+    )
     assert [(r["condition"], r["traversals"], r["lost_share"]) for r in shown] == [
         ("clean", 1, 0.0),
         ("night(synthetic, s=0.6)", 1, 1.0),
     ]
     plain = _stored(tmp_path / "plain", rows[:3])
-    assert "condition" not in json.loads(CliRunner().invoke(app, ["nav", str(plain), "-f", "json"]).output)[0]
+    assert (
+        "condition" not in json.loads(CliRunner().invoke(app, ["nav", str(plain), "-f", "json", "--width-px", "1024"]).output)[0]
+    )
 
 
 def test_a_run_without_ground_truth_is_a_clear_error(tmp_path):
@@ -128,6 +132,35 @@ def test_steps_without_an_estimate_are_counted(tmp_path):
     from tralign.evaluation.store import load_results
 
     assert simulate_run(load_results(run))["held_steps"].tolist() == [2]
-    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "-f", "json"]).output)
+    shown = json.loads(CliRunner().invoke(app, ["nav", str(run), "-f", "json", "--width-px", "1024"]).output)
     assert shown[0]["no_estimate_share"] == 0.5
-    assert "| no estimate % |" in CliRunner().invoke(app, ["nav", str(run), "-f", "markdown"]).output
+    markdown = CliRunner().invoke(app, ["nav", str(run), "-f", "markdown", "--width-px", "1024"]).output
+    assert "| no estimate % |" in markdown
+
+
+def test_the_image_width_comes_from_the_runs_map_images(tmp_path):
+    # a fixed 1024 px made a 640-px camera's pixel errors 1.6x too small an angle, silently
+    import json
+
+    import cv2
+    from typer.testing import CliRunner
+
+    from tralign.cli.main import app
+
+    image = tmp_path / "map.png"
+    cv2.imwrite(str(image), np.zeros((48, 640), np.uint8))
+    rows = [
+        {"method": "m", "pair_id": f"p{i}", "position": i, "gt": 0.0, "estimate": e, "map_path": str(image)}
+        for i, e in enumerate([60.0, 60.0, 60.0, -10.0, 0.0, 30.0])
+    ]
+    run = _stored(tmp_path / "run", rows)
+
+    def offsets(*extra):
+        result = CliRunner().invoke(app, ["nav", str(run), "-f", "json", "--corridor-m", "50", *extra])
+        assert result.exit_code == 0, result.output
+        return json.loads(result.output)[0]["worst_offset_m"]
+
+    assert offsets() == offsets("--width-px", "640") != offsets("--width-px", "1024")
+    blind = _stored(tmp_path / "blind", [{**r, "map_path": str(tmp_path / "gone.png")} for r in rows])
+    result = CliRunner().invoke(app, ["nav", str(blind)])
+    assert result.exit_code != 0 and "--width-px" in str(result.exception) and "gone.png" in str(result.exception)
