@@ -267,6 +267,28 @@ def test_evolve_command_records_its_condition_augmentation(tmp_path):
     assert not (tmp_path / "bad" / "comparisons.txt").exists()
 
 
+def test_evolve_threads_win_over_the_environment(tmp_path, monkeypatch):
+    # os.environ.setdefault: with OMP_NUM_THREADS=1 already set, --threads 2 ran one BLAS thread
+    from threadpoolctl import threadpool_info
+
+    from tralign.cli.main import app
+    from tralign.evaluation.executors import pin_threads
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    pin_threads(1)  # as in a process started with OMP_NUM_THREADS=1
+    seen = []
+    monkeypatch.setattr(
+        "tralign.evolution.evolve",
+        lambda *a, **k: seen.append([p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]),
+    )
+    args = ["evolve", "--dataset", str(sample_path()), "--out", str(tmp_path / "e"), "--generations", "0", "--threads", "2"]
+    CliRunner().invoke(app, args)
+    try:
+        assert seen and all(n == 2 for n in seen[0])
+    finally:
+        pin_threads(1)
+
+
 def _pair_of_sample() -> tuple[np.ndarray, np.ndarray]:
     season_00, season_01 = (load_image(sample_path() / s / "000000040.jpg") for s in ("season_00", "season_01"))
     return season_00, season_01

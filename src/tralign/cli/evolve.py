@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import typer
@@ -40,7 +39,10 @@ def evolve_command(
     augment_copies: int = typer.Option(2, min=1, help="--condition-augment: rendered pairs beside each training pair."),
 ) -> None:
     """Evolve GRIEF's 256 pixel-pair comparisons on annotated pairs into OUT (resumable, deterministic per seed)."""
-    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    from tralign.evaluation.executors import pin_threads
+
+    # set, not setdefault: with OMP_NUM_THREADS=1 in the environment --threads 2 ran one BLAS thread
+    pin_threads(threads)
     from tralign.evolution import EvolveConfig, evolve
     from tralign.nn.augment import parse_augment
 
