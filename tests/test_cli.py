@@ -86,6 +86,29 @@ def test_demo_runs_on_the_bundled_sample(tmp_path):
     assert f"results are in {tmp_path / 'demo'}; next: tralign report {tmp_path / 'demo'}" in text
 
 
+def test_demo_prints_a_skipped_method_s_install_command_whole(tmp_path, monkeypatch):
+    """The skip line went through rich markup: "pip install 'tralign[learned]'" was printed as
+    "pip install 'tralign'", which installs nothing."""
+    from tralign.cli import demo
+    from tralign.errors import ConfigError
+    from tralign.methods import METHODS
+
+    def needs_learned(**params):
+        raise ConfigError("unavailable: xfeat needs kornia — install with: pip install 'tralign[learned]'")
+
+    METHODS.register("needs-learned", needs_learned)
+    monkeypatch.setattr(demo, "DEMO_METHODS", ["ncc"])
+    monkeypatch.setattr(demo, "OPTIONAL_DEMO_METHODS", ["needs-learned"])
+    try:
+        result = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo")])
+    finally:
+        METHODS._items.pop("needs-learned")
+        METHODS._docs.pop("needs-learned")
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "skipping needs-learned:" in text and "install with: pip install 'tralign[learned]'" in text
+
+
 def test_demo_with_a_bad_method_leaves_no_temporary_folder(tmp_path, monkeypatch):
     import tempfile
 
