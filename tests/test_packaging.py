@@ -64,3 +64,41 @@ def test_the_lock_agrees_with_the_constraints_and_covers_every_dependency():
     for requirement in wanted:
         name = re.sub(r"[-_.]+", "-", re.match(r"[A-Za-z0-9_.\-]+", requirement).group(0)).lower()
         assert name in lock, f"{requirement} (pyproject.toml) is not pinned in requirements.lock: run `make lock`"
+
+
+def test_the_wheel_leaves_out_the_resume_state_that_training_leaves_in_a_model_folder(tmp_path):
+    """docs/grief.md evolves into src/tralign/models/grief-*, docs/learned-features.md trains into
+    src/tralign/models/snn-*: their state.json and checkpoint.pt (optimizer state) went into every
+    wheel built from that checkout."""
+    import shutil
+    import subprocess
+    import sys
+    import tomllib
+    import zipfile
+    from pathlib import Path
+
+    from packaging.requirements import Requirement
+
+    repo = Path(__file__).resolve().parents[1]
+    backend = Requirement(tomllib.loads((repo / "pyproject.toml").read_text())["build-system"]["requires"][0])
+    try:
+        have = md.version(backend.name)
+    except md.PackageNotFoundError:
+        pytest.skip(f"{backend.name} is not installed: no wheel to build")
+    if not backend.specifier.contains(have):  # a venv's own setuptools may predate the one the build asks for
+        pytest.skip(f"{backend.name} {have} here; the build needs {backend}")
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy(repo / name, tmp_path / name)
+    package = tmp_path / "src" / "tralign"
+    shipped = ["models/grief-x/comparisons.txt", "models/snn-x/weights.pt", "models/snn-x/config.json"]
+    state = ["models/grief-x/state.json", "models/grief-x/state.json.tmp", "models/snn-x/checkpoint.pt"]
+    for name in ["__init__.py", *shipped, *state, "models/snn-x/.checkpoint.pt.tmp"]:
+        (package / name).parent.mkdir(parents=True, exist_ok=True)
+        (package / name).write_text("x")
+    build = "import sys; from setuptools import build_meta; print(build_meta.build_wheel(sys.argv[1]))"
+    wheel = subprocess.run(
+        [sys.executable, "-c", build, str(tmp_path / "dist")], cwd=tmp_path, capture_output=True, text=True, check=True
+    ).stdout.split()[-1]
+    names = set(zipfile.ZipFile(tmp_path / "dist" / wheel).namelist())
+    assert {f"tralign/{name}" for name in shipped} <= names
+    assert not {n for n in names if "state.json" in n or "checkpoint.pt" in n}, sorted(names)
