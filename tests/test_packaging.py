@@ -66,15 +66,10 @@ def test_the_lock_agrees_with_the_constraints_and_covers_every_dependency():
         assert name in lock, f"{requirement} (pyproject.toml) is not pinned in requirements.lock: run `make lock`"
 
 
-def test_the_wheel_leaves_out_the_resume_state_that_training_leaves_in_a_model_folder(tmp_path):
-    """docs/grief.md evolves into src/tralign/models/grief-*, docs/learned-features.md trains into
-    src/tralign/models/snn-*: their state.json and checkpoint.pt (optimizer state) went into every
-    wheel built from that checkout."""
+def _tiny_checkout(root, files):
+    """A checkout with the real pyproject.toml and MANIFEST.in around ``files`` (paths below it)."""
     import shutil
-    import subprocess
-    import sys
     import tomllib
-    import zipfile
     from pathlib import Path
 
     from packaging.requirements import Requirement
@@ -84,21 +79,49 @@ def test_the_wheel_leaves_out_the_resume_state_that_training_leaves_in_a_model_f
     try:
         have = md.version(backend.name)
     except md.PackageNotFoundError:
-        pytest.skip(f"{backend.name} is not installed: no wheel to build")
+        pytest.skip(f"{backend.name} is not installed: nothing to build with")
     if not backend.specifier.contains(have):  # a venv's own setuptools may predate the one the build asks for
         pytest.skip(f"{backend.name} {have} here; the build needs {backend}")
-    for name in ("pyproject.toml", "README.md", "LICENSE"):
-        shutil.copy(repo / name, tmp_path / name)
-    package = tmp_path / "src" / "tralign"
+    for name in ("pyproject.toml", "MANIFEST.in", "README.md", "LICENSE"):
+        shutil.copy(repo / name, root / name)
+    for name in ["src/tralign/__init__.py", *files]:
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        (root / name).write_text("x")
+
+
+def _build(root, kind):
+    """The names in the ``kind`` ("wheel" or "sdist") that setuptools builds of ``root``."""
+    import subprocess
+    import sys
+    import tarfile
+    import zipfile
+
+    build = f"import sys; from setuptools import build_meta; print(build_meta.build_{kind}(sys.argv[1]))"
+    made = subprocess.run(
+        [sys.executable, "-c", build, str(root / "dist")], cwd=root, capture_output=True, text=True, check=True
+    ).stdout.split()[-1]
+    if kind == "wheel":
+        return set(zipfile.ZipFile(root / "dist" / made).namelist())
+    with tarfile.open(root / "dist" / made) as archive:
+        return {name.partition("/")[2] for name in archive.getnames()}
+
+
+def test_the_wheel_leaves_out_the_resume_state_that_training_leaves_in_a_model_folder(tmp_path):
+    """docs/grief.md evolves into src/tralign/models/grief-*, docs/learned-features.md trains into
+    src/tralign/models/snn-*: their state.json and checkpoint.pt (optimizer state) went into every
+    wheel built from that checkout."""
     shipped = ["models/grief-x/comparisons.txt", "models/snn-x/weights.pt", "models/snn-x/config.json"]
     state = ["models/grief-x/state.json", "models/grief-x/state.json.tmp", "models/snn-x/checkpoint.pt"]
-    for name in ["__init__.py", *shipped, *state, "models/snn-x/.checkpoint.pt.tmp"]:
-        (package / name).parent.mkdir(parents=True, exist_ok=True)
-        (package / name).write_text("x")
-    build = "import sys; from setuptools import build_meta; print(build_meta.build_wheel(sys.argv[1]))"
-    wheel = subprocess.run(
-        [sys.executable, "-c", build, str(tmp_path / "dist")], cwd=tmp_path, capture_output=True, text=True, check=True
-    ).stdout.split()[-1]
-    names = set(zipfile.ZipFile(tmp_path / "dist" / wheel).namelist())
+    _tiny_checkout(tmp_path, [f"src/tralign/{name}" for name in [*shipped, *state, "models/snn-x/.checkpoint.pt.tmp"]])
+    names = _build(tmp_path, "wheel")
     assert {f"tralign/{name}" for name in shipped} <= names
     assert not {n for n in names if "state.json" in n or "checkpoint.pt" in n}, sorted(names)
+
+
+def test_the_sdist_ships_no_half_of_the_test_suite(tmp_path):
+    """setuptools' default took tests/test_*.py into the sdist (95 of 128 files) without conftest.py,
+    the helpers, faults/ or fuzz/: pytest in the unpacked sdist failed on fixtures it did not have."""
+    _tiny_checkout(tmp_path, ["tests/test_x.py", "tests/conftest.py", "tests/helpers.py"])
+    names = _build(tmp_path, "sdist")
+    assert "src/tralign/__init__.py" in names and "pyproject.toml" in names
+    assert not {n for n in names if n.startswith("tests")}, sorted(names)
