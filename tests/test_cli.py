@@ -297,3 +297,19 @@ def test_a_condition_called_all_keeps_the_overall_rank_aurc_and_holm_family(tmp_
         runner.invoke(app, ["compare", str(run), "-a", "a", "-b", "b", "--by", "condition", "-f", "json"]).output
     )
     assert [r["family"] for r in compared] == ["d: all pairs", "d: by condition", "d: by condition"]
+
+
+def test_paths_that_look_like_rich_markup_are_printed_as_they_are(tmp_path):
+    # rich read "[/b]" in a data set's folder as a closing tag: MarkupError traceback; "[night]" vanished
+    import shutil
+
+    data = tmp_path / "set[/b][night]"
+    shutil.copytree(sample_path(), data)
+    out = tmp_path / "runs[/i]"
+    result = runner.invoke(app, ["validate", str(data)])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    assert "[/b][night]" in result.output.replace("\n", "")
+    result = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "--limit", "2", "-o", str(out), "-q"])
+    assert result.exit_code == 0, (result.output, result.exception)
+    again = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "--limit", "2", "-o", str(out)])
+    assert again.exit_code == 0 and "runs[/i]" in again.output.replace("\n", "")

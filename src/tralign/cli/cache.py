@@ -44,4 +44,4 @@ def info_command(folder: Path = typer.Argument(..., help="The --cache folder."))
 def clear_command(folder: Path = typer.Argument(..., help="The --cache folder.")) -> None:
     """Remove every prepared image in FOLDER (other files are left alone)."""
     freed = DiskCache(_folder(folder)).clear()
-    console.print(f"cleared {_mb(freed)} from {folder}")
+    console.print(f"cleared {_mb(freed)} from {folder}", markup=False)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from tralign.datasets import Dataset, open_dataset
 from tralign.evaluation.protocol import GROUPINGS
@@ -144,7 +145,7 @@ MAX_PRINTED_PROBLEMS = 20
 def print_problems(ds: Dataset, limit: int = MAX_PRINTED_PROBLEMS) -> None:
     """The data set's loader problems, at most ``limit`` of them, then how many more there are."""
     for problem in ds.problems[:limit]:
-        console.print(f"[yellow]data problem:[/] {problem}", highlight=False)
+        console.print(f"[yellow]data problem:[/] {escape(str(problem))}", highlight=False)
     if len(ds.problems) > limit:
         more = len(ds.problems) - limit
         console.print(

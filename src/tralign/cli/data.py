@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
+from rich.markup import escape
 
 from tralign.cli.app import app
 from tralign.cli.common import console
@@ -52,7 +53,7 @@ def list_command(manifest: Path = MANIFEST_OPTION, to: Path = TO_OPTION) -> None
 
     found = _manifest(manifest)
     dest = to or download_dir()
-    table = Table(title=f"public data sets (gestom/GRIEF at {found.commit or 'no commit named'}) -> {dest}")
+    table = Table(title=escape(f"public data sets (gestom/GRIEF at {found.commit or 'no commit named'}) -> {dest}"))
     for column in ("name", "files", "MB", "in --to", "what"):
         table.add_column(column, justify="right" if column in ("files", "MB") else "left", overflow="fold")
     for name in found.names():
@@ -101,7 +102,8 @@ def get_command(
             try:
                 report = get_dataset(found, name, dest, base_url, advance=advance)
             except KeyboardInterrupt:
-                console.print(f"[yellow]interrupted[/]: {name} stays partial in {dest / name}; the same command resumes")
+                partial = escape(str(dest / name))
+                console.print(f"[yellow]interrupted[/]: {escape(name)} stays partial in {partial}; the same command resumes")
                 raise typer.Exit(130) from None
         where = dest / name
         console.print(
@@ -110,17 +112,23 @@ def get_command(
             highlight=False,
         )
         for path in report.refetched:
-            console.print(f"[yellow]replaced a corrupt or partial copy:[/] {path}", highlight=False)
+            console.print(f"[yellow]replaced a corrupt or partial copy:[/] {escape(str(path))}", highlight=False)
         for line in report.failed:
-            console.print(f"[red]not fetched:[/] {line}", highlight=False)
+            console.print(f"[red]not fetched:[/] {escape(str(line))}", highlight=False)
         if report.stopped:
-            console.print(f"[red]stopped:[/] {report.stopped}", highlight=False)
+            console.print(f"[red]stopped:[/] {escape(str(report.stopped))}", highlight=False)
         failed += report.failed
         untried += report.not_tried
         if not report.failed and not report.not_tried:
             options = PUBLIC_SETS[name].evaluate + " " if name in PUBLIC_SETS and PUBLIC_SETS[name].evaluate else ""
-            console.print(f"  evaluate it: tralign evaluate {where} {options}-m grief-star-brief -o runs/{name}", highlight=False)
+            console.print(
+                f"  evaluate it: tralign evaluate {where} {options}-m grief-star-brief -o runs/{name}",
+                highlight=False,
+                markup=False,
+            )
     if failed or untried:
         raise TralignError(f"{len(failed) + untried} file(s) not fetched (listed above); run the same command again to resume")
     if data_root().resolve() != dest.resolve():
-        console.print(f"tests and experiment files (${{TRALIGN_DATA}}) find them with: export TRALIGN_DATA={dest.resolve()}")
+        console.print(
+            f"tests and experiment files (${{TRALIGN_DATA}}) find them with: export TRALIGN_DATA={dest.resolve()}", markup=False
+        )

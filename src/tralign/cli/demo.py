@@ -44,8 +44,12 @@ def demo_command(
     temporary = out is None
     out = out or Path(tempfile.mkdtemp(prefix="tralign-demo-"))
     datasets = load_datasets([sample_path()])
-    console.print(f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}")
-    console.print(f"run folder: {out}" + (" (a temporary folder; --out DIR keeps the run elsewhere)" if temporary else ""))
+    console.print(
+        f"bundled sample: {len(datasets[0])} Stromovka summer→winter pairs; methods: {', '.join(methods)}", markup=False
+    )
+    console.print(
+        f"run folder: {out}" + (" (a temporary folder; --out DIR keeps the run elsewhere)" if temporary else ""), markup=False
+    )
     try:
         with progress_bar(methods) as bar:
             report = evaluate(datasets, methods, out, command=command_line(), progress=bar.progress, on_start=bar.start)
@@ -58,4 +62,6 @@ def demo_command(
     print_outcome(report, out)
     print(format_summary(summarize(load_results(out)), "table", threshold=35.0))
     console.print("10 pairs only: these numbers illustrate the output; docs/results.md has the full-data results.")
-    console.print(f"results are in {out}; next: tralign report {out}  (HTML report in {out / 'report'})", highlight=False)
+    console.print(
+        f"results are in {out}; next: tralign report {out}  (HTML report in {out / 'report'})", highlight=False, markup=False
+    )

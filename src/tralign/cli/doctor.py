@@ -217,6 +217,6 @@ def doctor_command(as_json: bool = typer.Option(False, "--json", help="Print the
             table.add_row(escape(check.kind), escape(check.name), status + detail, escape(check.fix))
         console.print(table)
         missing = [c for c in checks if not c.ok and c.kind != "data"]
-        console.print(f"{len(missing)} problem(s)" if missing else "everything shipped is usable here")
+        console.print(f"{len(missing)} problem(s)" if missing else "everything shipped is usable here", markup=False)
     if any(not c.ok and c.kind != "data" for c in checks):
         raise typer.Exit(1)

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from tralign.cli.app import app
@@ -83,7 +84,7 @@ def exit_if_incomplete(reports: list[RunReport]) -> None:
 def print_outcome(report: RunReport, out: Path) -> None:
     """What a run skipped and could not read; an interrupted run exits with status 130."""
     if report.skipped:
-        console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}")
+        console.print(f"skipped {report.skipped} evaluations (pair × method) already finished in {out}", markup=False)
     if report.rerun_changed:
         console.print(
             f"[yellow]data changed:[/] {report.rerun_changed} stored result(s) of changed pairs became input errors; "
@@ -91,9 +92,11 @@ def print_outcome(report: RunReport, out: Path) -> None:
             highlight=False,
         )
     for line in report.errors:
-        console.print(f"[red]input error:[/] {line}", highlight=False)
+        console.print(f"[red]input error:[/] {escape(str(line))}", highlight=False)
     if report.interrupted:
-        console.print(f"[yellow]interrupted[/]: {report.attempted} pairs saved in {out}; run the same command again to resume")
+        console.print(
+            f"[yellow]interrupted[/]: {report.attempted} pairs saved in {escape(str(out))}; run the same command again to resume"
+        )
         raise typer.Exit(130)
 
 
@@ -223,7 +226,7 @@ def run_experiment(
         print_problems(ds)
         protocol = ds.options.get("protocol")
         track = f", {ds.track.name} track" if ds.track is not None else ""
-        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''}{track})")
+        console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''}{track})", markup=False)
     with progress_bar(experiment.methods, quiet) as bar:
         report = evaluate(
             loaded,
@@ -243,7 +246,9 @@ def run_experiment(
     console.print(
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"
     )
-    console.print(done_line(report.attempted, sum(len(ds) for ds in loaded), len(experiment.methods), experiment.out))
+    console.print(
+        done_line(report.attempted, sum(len(ds) for ds in loaded), len(experiment.methods), experiment.out), markup=False
+    )
     return report
 
 

@@ -67,9 +67,11 @@ def evolve_command(
     console.print(
         f"evolved on {info['trained_on']} ({info['n_pairs']} pairs): best generation {info['best_generation']}, "
         f"{first['fitness']:.1f} -> {best['fitness']:.1f} correct matches per pair, "
-        f"training failure rate {first['train_fail_rate']:.3f} -> {best['train_fail_rate']:.3f}"
+        f"training failure rate {first['train_fail_rate']:.3f} -> {best['train_fail_rate']:.3f}",
+        markup=False,
     )
     console.print(
         f"comparisons in {out / 'comparisons.txt'} (use star-grief:comparisons={out}); "
-        f"do not evaluate them on {info['trained_on']}: that is their training data"
+        f"do not evaluate them on {info['trained_on']}: that is their training data",
+        markup=False,
     )

@@ -19,4 +19,4 @@ def export_command(
     from tralign.nn.export import export_onnx
 
     path = export_onnx(model_dir, out)
-    console.print(f"wrote {path}")
+    console.print(f"wrote {path}", markup=False)

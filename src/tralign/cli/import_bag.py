@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from tralign.cli.app import app
 from tralign.cli.common import console, number_range
@@ -43,9 +44,10 @@ def import_bag_command(
         max_pixels=int(max_pixels) or None,
     )
     for problem in info["problems"]:
-        console.print(f"[yellow]skipped frame:[/] {problem}", highlight=False)
+        console.print(f"[yellow]skipped frame:[/] {escape(str(problem))}", highlight=False)
     odometry = f"distance from {info['odometry']}" if info["odometry"] else "no odometry in the bag"
     console.print(
         f"{info['traversal']}: kept {info['kept']} of {info['messages']} frames from {topic} ({odometry}) -> {info['csv']}",
         highlight=False,
+        markup=False,
     )

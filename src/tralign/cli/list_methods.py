@@ -12,6 +12,7 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
@@ -44,9 +45,9 @@ def list_command(
             f"[red]{len(unavailable)} unavailable here[/] ({', '.join(unavailable)}): `tralign doctor` says what to install"
         )
     for name in MODIFIERS.names():
-        console.print(f"modifier [bold]+{name}[/]: {plain_doc(MODIFIERS.doc(name))}", highlight=False)
+        console.print(f"modifier [bold]+{escape(str(name))}[/]: {escape(str(plain_doc(MODIFIERS.doc(name))))}", highlight=False)
     for name in LOADERS.names():
-        console.print(f"loader [bold]{name}[/]: {plain_doc(LOADERS.doc(name))}", highlight=False)
+        console.print(f"loader [bold]{escape(str(name))}[/]: {escape(str(plain_doc(LOADERS.doc(name))))}", highlight=False)
 
 
 # --- rendering ---------------------------------------------------------------------------

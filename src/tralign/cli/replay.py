@@ -44,4 +44,4 @@ def replay_command(
     )
     write_replay(out, table, summary)
     print(json.dumps(summary, indent=2))
-    console.print(f"shift over distance: {out / 'shift.png'}", highlight=False)
+    console.print(f"shift over distance: {out / 'shift.png'}", highlight=False, markup=False)

@@ -107,6 +107,6 @@ def report_command(
             progress=throttled_progress(bar, task, 0.25),
             jobs=jobs,
         )
-    console.print(f"report written to {index}")
+    console.print(f"report written to {index}", markup=False)
     print(index)
     end_now()

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
+from rich.markup import escape
 
 from tralign.cli.app import app
 from tralign.cli.common import (
@@ -145,7 +146,7 @@ def run_grid(
             try:
                 write_summary(one.out, threshold=threshold, n_resamples=resamples, cluster=cluster)
             except TralignError as err:  # e.g. a grid without clean pairs: the results are kept all the same
-                console.print(f"[yellow]no robustness summary:[/] {err}", highlight=False)
+                console.print(f"[yellow]no robustness summary:[/] {escape(str(err))}", highlight=False)
     return reports
 
 
@@ -187,7 +188,7 @@ def write_summary(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n")
     _print_ratios(result)
-    console.print(f"robustness summary written to {path}")
+    console.print(f"robustness summary written to {path}", markup=False)
     return path
 
 
@@ -240,7 +241,7 @@ def parameters_command(
     rows = physical_table(severity or DEFAULT_SEVERITIES)
     if json_out is not None:
         json_out.write_text(json.dumps({"kind": "tralign-condition-parameters", "rows": rows}, indent=1) + "\n")
-        console.print(f"written to {json_out}")
+        console.print(f"written to {json_out}", markup=False)
         return
     for row in rows:
         values = "  ".join(f"s={k}: {v:g}" for k, v in row["values"].items())

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from tralign.cli.app import app
 from tralign.cli.common import console, rerun_changed_option
@@ -43,7 +44,7 @@ def run_command(
                 raise ConfigError(f"{path}: {err}") from None
         experiments.append((path, experiment, built))
     if check:
-        console.print(f"{len(experiments)} experiment file(s) OK")
+        console.print(f"{len(experiments)} experiment file(s) OK", markup=False)
         return
     failed, reports = [], []
     for path, experiment, built in experiments:
@@ -56,9 +57,9 @@ def run_command(
             else:
                 reports.append(run_experiment(experiment, quiet=quiet, built=built, rerun_changed=rerun_changed))
         except TralignError as err:
-            console.print(f"[red]error:[/] {path}: {err}", highlight=False)
+            console.print(f"[red]error:[/] {escape(str(path))}: {escape(str(err))}", highlight=False)
             failed.append(str(path))
     if failed:
-        console.print(f"[red]{len(failed)} of {len(experiments)} experiment(s) failed:[/] {', '.join(failed)}")
+        console.print(f"[red]{len(failed)} of {len(experiments)} experiment(s) failed:[/] {escape(str(', '.join(failed)))}")
         raise typer.Exit(1)
     exit_if_incomplete(reports)

@@ -168,7 +168,7 @@ def show_command(
         target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
         if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
-        console.print(f"wrote {target}: {summary}")
+        console.print(f"wrote {target}: {summary}", markup=False)
         return
     # Named by the whole spec, not the mask's kind: orb+sky then sift+sky (or +sky with other
     # options) into one folder overwrote each other's pictures
@@ -180,11 +180,11 @@ def show_command(
         # cv2.imwrite says False, never raises (a folder of that name, a full disk): "wrote" would be untrue
         if not cv2.imwrite(str(target), picture, png_options):
             raise DataError("cannot write PNG", path=target)
-        console.print(f"wrote {target}")
+        console.print(f"wrote {target}", markup=False)
     if len(loaded) == 2:
         (_, map_src, _), (_, live_src, _) = loaded
         canvas, summary = matches_figure(aligner, map_src, live_src)
         target = out / f"{stems[0]}-{stems[1]}-{_slug(aligner.name)}-matches.png"
         if not cv2.imwrite(str(target), _scaled(canvas, width), png_options):
             raise DataError("cannot write PNG", path=target)
-        console.print(f"wrote {target}: {summary}")
+        console.print(f"wrote {target}: {summary}", markup=False)

@@ -84,7 +84,9 @@ def simulate_command(
         for threshold in [None, *min_confidence]:
             cfg = replace(base, condition=condition, min_confidence=threshold)
             for method in methods:
-                console.print(f"{ds.name}: {method}, {condition}, min confidence {threshold}: {runs} runs", highlight=False)
+                console.print(
+                    f"{ds.name}: {method}, {condition}, min confidence {threshold}: {runs} runs", highlight=False, markup=False
+                )
                 frames, per_run = simulate_method(ds, method, cfg, runs, seed)
                 frame_rows += frames
                 run_rows += per_run
@@ -97,4 +99,4 @@ def simulate_command(
     }
     summary = write_results(out, frame_rows, run_rows, meta)
     print(json.dumps(summary["summary"], indent=2, default=str, allow_nan=False))
-    console.print(f"results in {out}", highlight=False)
+    console.print(f"results in {out}", highlight=False, markup=False)

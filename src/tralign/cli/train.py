@@ -119,10 +119,12 @@ def train_command(
     if info.get("epochs_done", 1) == 0:
         # trained_on reads "nothing (...)" here: "do not evaluate it on nothing" would warn of nothing,
         # and the train-pair count would suggest pairs it learned from
-        console.print(f"not trained (epochs=0): the initial model, checked on {info['n_pairs']['val']} val pairs; {scores}")
-        console.print(f"model in {out} (untrained, so no data set is its training data)")
+        console.print(
+            f"not trained (epochs=0): the initial model, checked on {info['n_pairs']['val']} val pairs; {scores}", markup=False
+        )
+        console.print(f"model in {out} (untrained, so no data set is its training data)", markup=False)
         return
     console.print(
         f"trained on {info['trained_on']} ({info['n_pairs']['train']} train / {info['n_pairs']['val']} val pairs); {scores}"
     )
-    console.print(f"model in {out} (do not evaluate it on {info['trained_on']}: that is its training data)")
+    console.print(f"model in {out} (do not evaluate it on {info['trained_on']}: that is its training data)", markup=False)

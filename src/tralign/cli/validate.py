@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from tralign.cli.app import app
@@ -96,9 +97,10 @@ def validate_dataset(ds: Dataset, check_images: bool = True, max_pixels: int | N
 
 def print_report(report: Validation, max_lines: int = 20) -> None:
     ds = report.dataset
-    table = Table(title=f"{ds.name} ({ds.loader}, {ds.root})", show_header=False)
+    table = Table(title=escape(f"{ds.name} ({ds.loader}, {ds.root})"), show_header=False)
     table.add_row("pairs", str(len(ds)))
-    table.add_row("conditions", ", ".join(f"{c} ({n})" for c, n in sorted(Counter(p.condition for p in ds).items())) or "-")
+    conditions = ", ".join(f"{c} ({n})" for c, n in sorted(Counter(p.condition for p in ds).items()))
+    table.add_row("conditions", escape(conditions) or "-")
     table.add_row("images checked", str(report.images))
     table.add_row("unreadable images", str(len(report.unreadable)))
     table.add_row("image sizes", ", ".join(f"{w}x{h} ({n})" for (w, h), n in report.sizes.most_common(5)) or "-")
@@ -108,11 +110,11 @@ def print_report(report: Validation, max_lines: int = 20) -> None:
     for kind, lines, style in (("error", report.errors, "red"), ("warning", report.warnings, "yellow")):
         for line in lines[:max_lines]:
             label = "" if f"{kind}:" in line else f"[{style}]{kind}:[/] "  # loader warnings already say so
-            console.print(f"{label}{line}", highlight=False)
+            console.print(f"{label}{escape(line)}", highlight=False)
         if len(lines) > max_lines:
             console.print(f"[{style}]... and {len(lines) - max_lines} more {kind}s[/]")
     verdict = "[green]OK[/]" if report.ok else f"[red]{len(report.errors)} error(s)[/]"
-    console.print(f"{ds.name}: {verdict}, {len(report.warnings)} warning(s)")
+    console.print(f"{escape(ds.name)}: {verdict}, {len(report.warnings)} warning(s)")
 
 
 @app.command("validate")
@@ -139,7 +141,7 @@ def validate_command(
         try:
             ds = open_dataset(path, loader=loader, protocol=protocol, reference=reference, include_uncertain=include_uncertain)
         except (DataError, ConfigError) as err:  # this data set is unusable; check the others
-            console.print(f"[red]error:[/] {err}", highlight=False)
+            console.print(f"[red]error:[/] {escape(str(err))}", highlight=False)
             failed = True
             continue
         report = validate_dataset(ds, check_images=images, max_pixels=int(max_pixels) or None)
