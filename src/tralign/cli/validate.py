@@ -121,7 +121,11 @@ def print_report(report: Validation, max_lines: int = 20) -> None:
 def validate_command(
     datasets: list[Path] = typer.Argument(..., help="Data-set folders or manifest files."),
     loader: LoaderName = typer.Option(None, help="Layout (default: detect)."),
-    protocol: Protocol = typer.Option(None, help="Pairing protocol, as for evaluate."),
+    protocol: Protocol = typer.Option(
+        None,
+        help="Pairing protocol: all-pairs, first-session or reference "
+        "(evaluate's tracks, multi-experience and sequence, read the same images).",
+    ),
     reference: str = typer.Option(None, help="Reference season/traversal/map prefix, as for evaluate."),
     include_uncertain: bool = typer.Option(False, help="Keep pairs tagged 'uncertain'."),
     images: bool = typer.Option(True, help="Decode every image (--no-images: only the layout and ground truth)."),
