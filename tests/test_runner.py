@@ -271,3 +271,32 @@ def test_one_data_set_or_one_spec_is_taken_as_one_and_other_arguments_are_refuse
     with pytest.raises(ConfigError, match="takes data sets"):
         evaluate([sample_path()], ["ncc"], tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
+
+
+def test_rows_are_written_while_the_next_images_are_prepared_not_only_when_the_next_row_comes(tmp_path):
+    # kill -9 during a block's image preparations lost the rows of the block before, finished
+    # long before: the buffer was written only when the next row came
+    images = sorted(sample_path().rglob("*.jpg"))[:2]
+    ds = known_shift_pairs(images, crop_width=0.3, pairs_per_image=4, name="slow")
+    ncc = make_method("ncc")
+    prepare, finished, on_disk = ncc.prepare, [], []
+
+    def slow_after_the_first_rows(img):
+        if finished and len(on_disk) < 4:
+            time.sleep(0.06)
+            on_disk.append((len(finished), len(load_results(tmp_path / "run")) if (tmp_path / "run" / "results").is_dir() else 0))
+        return prepare(img)
+
+    ncc.prepare = slow_after_the_first_rows
+    evaluate(
+        [ds],
+        ["ncc"],
+        tmp_path / "run",
+        built={"ncc": ncc},
+        flush_seconds=0.1,
+        block_pairs=4,
+        lookahead_blocks=1,
+        progress=lambda done, total, what: finished.append(done),
+    )
+    # 0.24 s of preparing images after the first rows came: they are on disk, not still in the buffer
+    assert len(on_disk) == 4 and on_disk[-1][0] >= 1 and on_disk[-1][0] == on_disk[-1][1], on_disk

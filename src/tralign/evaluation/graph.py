@@ -34,6 +34,8 @@ from tralign.types import ImageRef, Pair
 
 #: an image of the graph: (method spec, image key); a method prepares each of its images once
 ImageKey = tuple[str, str]
+#: how often a driver waiting for its workers calls the scheduler's ``tick``
+TICK_SECONDS = 0.5
 
 
 @dataclass
@@ -102,8 +104,14 @@ class Scheduler(ABC):
         bench: Workbench | TaskSettings,
         options: ExecutionOptions,
         stats: GraphStats | None = None,
+        tick: Callable[[], None] | None = None,
     ):
         self.todo, self.executor, self.bench = todo, executor, bench
+        # Called every TICK_SECONDS while the driver waits for its workers: the run's buffered rows
+        # are written then, not only when the next row comes, which may be a block of image
+        # preparations later (a kill -9 lost rows finished long before). A serial run's workbench
+        # ticks between its images instead (Workbench.tick).
+        self.tick = tick or (lambda: None)
         self.memory = MemoryCache(options.memory_bytes, size_of=self.size_of)
         self.stats = stats if stats is not None else GraphStats()
         size = options.block_pairs
@@ -144,7 +152,7 @@ class Scheduler(ABC):
                 self.retry_in_flight = self.submit_task(self.retries.popleft(), alone=True)
             if not self.handlers:  # a comparison waits for an image nobody prepares: a bug here, not a hang
                 raise RuntimeError(f"evaluation graph stalled with {len(self.waiting)} comparisons waiting")
-            future = self.finished.get()
+            future = self.next_finished()
             handler = self.handlers.pop(future)
             task, alone = self.tasks.pop(future)
             if future is self.retry_in_flight:
@@ -156,6 +164,14 @@ class Scheduler(ABC):
                 yield from handler(future.result())
             if alone and not self.retrying:
                 self.submit_ready()  # what waited for the retries
+
+    def next_finished(self) -> Any:
+        """The next finished future, calling :attr:`tick` while none is."""
+        while True:
+            try:
+                return self.finished.get(timeout=TICK_SECONDS)
+            except queue.Empty:
+                self.tick()
 
     @property
     def retrying(self) -> bool:

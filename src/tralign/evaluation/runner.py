@@ -136,9 +136,9 @@ def evaluate(
         with _sigterm_as_interrupt(), make_executor(options) as executor:  # closing it stops the workers
             # A task run in this process gets the methods built here; a worker builds its own.
             task_settings = TaskSettings.of(options)
-            bench = Workbench(task_settings, aligners) if executor.runs_here else task_settings
+            bench = Workbench(task_settings, aligners, tick=writer.flush_if_due) if executor.runs_here else task_settings
             scheduler = (RemoteScheduler if executor.keeps_results else LocalScheduler)(
-                todo, executor, bench, options, report.cache
+                todo, executor, bench, options, report.cache, tick=writer.flush_if_due
             )
             rows = _rows(
                 scheduler.rows(), tracks.track_rows(track_work, on_tracks, options.cache_dir, options.max_pixels, report.cache)

@@ -350,6 +350,12 @@ class RunWriter:
         if time.monotonic() - self._last_flush >= self.flush_seconds:
             self.flush()
 
+    def flush_if_due(self) -> None:
+        """Write the buffered rows if ``flush_seconds`` have passed since the last write: called
+        while the run computes without rows to add (:attr:`tralign.evaluation.graph.Scheduler.tick`)."""
+        if self._buffer and time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+
     def flush(self) -> None:
         self.store.append(self._buffer)
         self._buffer, self._last_flush = [], time.monotonic()

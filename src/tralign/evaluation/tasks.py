@@ -21,7 +21,7 @@ import copy
 import json
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -74,8 +74,14 @@ class Workbench:
     """The methods (built once each) and the disk cache (opened once) the tasks of a run use
     in one process. Dask's threads of one worker share it, hence the lock."""
 
-    def __init__(self, settings: TaskSettings, aligners: dict[str, Aligner] | None = None):
+    def __init__(
+        self, settings: TaskSettings, aligners: dict[str, Aligner] | None = None, tick: Callable[[], None] | None = None
+    ):
         self.settings = settings
+        #: called before each image a task prepares; the driver's workbench of a serial run writes
+        #: the rows it holds then (:meth:`tralign.evaluation.store.RunWriter.flush_if_due`), since
+        #: no row comes while it prepares a batch of images
+        self.tick = tick or (lambda: None)
         self.disk = DiskCache(settings.cache_dir) if settings.cache_dir else None
         self._aligners = dict(aligners or {})
         self._lock = threading.Lock()
@@ -237,7 +243,11 @@ def prepare_batch(bench: Workbench | TaskSettings, spec: str, refs: list[ImageRe
     milliseconds of scheduling on a busy machine."""
     bench = workbench_of(bench)
     aligner = bench.aligner(spec)
-    return [prepare_image(aligner, ref, bench.disk, bench.settings.max_pixels) for ref in refs]
+    items = []
+    for ref in refs:
+        bench.tick()
+        items.append(prepare_image(aligner, ref, bench.disk, bench.settings.max_pixels))
+    return items
 
 
 def compare_chunk(
