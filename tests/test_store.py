@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from tralign.errors import ConfigError, TralignError
-from tralign.evaluation.store import COLUMNS, RunStore
+from tralign.evaluation.store import COLUMNS, RunFolderBusy, RunStore
 
 
 def _record(**options):
@@ -169,3 +169,45 @@ def test_run_files_get_the_permissions_the_umask_gives(tmp_path, umask):
         os.umask(old)
     files = [store.meta_path, *store.parts_dir.glob("part-*.parquet")]
     assert len(files) == 2 and {stat.S_IMODE(f.stat().st_mode) for f in files} == {0o666 & ~umask}
+
+
+def test_the_lock_gets_the_umask_permissions_so_a_group_shared_run_can_be_resumed(tmp_path):
+    # the lock was created 0644 whatever the umask: in a folder shared with a group (umask 002)
+    # every file of the run was group-writable but the lock, and a colleague resuming the run
+    # was refused 'cannot write results here (Permission denied)'
+    import os
+    import stat
+
+    old = os.umask(0o002)
+    try:
+        store = RunStore(tmp_path / "run")
+        with store.locked():
+            pass
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(store.lock_path.stat().st_mode) == 0o664
+
+
+def test_a_lock_this_user_may_not_write_is_still_taken_and_held(tmp_path, monkeypatch):
+    # another user's 0644 lock (a run folder made before the fix above): flock needs only read access
+    import os
+
+    from tralign import files
+
+    store = RunStore(tmp_path / "run")
+    with store.locked():
+        pass
+    real_open = os.open
+
+    def open_as_another_user(path, flags, *args, **kwargs):
+        if os.fspath(path).endswith("/lock") and flags & os.O_ACCMODE != os.O_RDONLY:
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real_open(path, flags, *args, **kwargs)
+
+    monkeypatch.setattr(files.os, "open", open_as_another_user)
+    with store.locked():
+        with pytest.raises(RunFolderBusy, match="in use by process unknown"):
+            with RunStore(tmp_path / "run").locked():
+                pass
+    with store.locked():  # released
+        pass

@@ -265,10 +265,21 @@ def try_lock(path: Path) -> tuple[int | None, str]:
     the holder wrote into the file (``"unknown"`` if none). The kernel drops an ``flock`` when its holder dies,
     so a killed process never leaves a stale lock; the pid is only there for the message. An ``OSError`` of the
     open (a read-only folder, a link in the lock's place) is the caller's to word.
+
+    The file gets the permissions the umask gives, as every other file a run writes. A lock that this
+    user may not write (another user's, in a folder shared with a group) is opened for reading:
+    ``flock`` needs no more, and only the pid is not written (:func:`write_holder`).
     """
     import fcntl
 
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    nofollow = getattr(os, "O_NOFOLLOW", 0)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | nofollow, 0o666)
+    except PermissionError as err:
+        try:
+            fd = os.open(path, os.O_RDONLY | nofollow)
+        except OSError:
+            raise err from None  # a folder this user may not write to: that is what to say
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -278,10 +289,25 @@ def try_lock(path: Path) -> tuple[int | None, str]:
     return fd, ""
 
 
+def _writable(fd: int) -> bool:
+    import fcntl
+
+    return fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_ACCMODE != os.O_RDONLY
+
+
+def write_holder(fd: int) -> None:
+    """This process's pid in a lock taken by :func:`try_lock`, for the message of the next one
+    (nothing where the lock could only be opened for reading)."""
+    if _writable(fd):
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+
+
 def release_lock(fd: int) -> None:
     """Empty and release a lock taken by :func:`try_lock`."""
     import fcntl
 
-    os.ftruncate(fd, 0)
+    if _writable(fd):
+        os.ftruncate(fd, 0)
     fcntl.flock(fd, fcntl.LOCK_UN)
     os.close(fd)

@@ -36,7 +36,7 @@ from typing import Any
 
 from tralign.datasets.public import INCOMPLETE_MARKER, Manifest, RemoteFile
 from tralign.errors import ConfigError, TralignError
-from tralign.files import release_lock, try_lock
+from tralign.files import release_lock, try_lock, write_holder
 
 #: held (``flock``) by the ``data get`` filling a set's folder; its pid inside, for the message
 LOCK_NAME = ".tralign-lock"
@@ -294,7 +294,7 @@ def _filling(root: Path) -> Iterator[None]:
     if fd is None:
         raise TralignError(f"{root}: another `tralign data get` (process {holder}) is filling this folder; wait for it to finish")
     try:
-        os.write(fd, str(os.getpid()).encode())
+        write_holder(fd)
         yield
     finally:
         release_lock(fd)

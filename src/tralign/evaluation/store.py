@@ -37,7 +37,7 @@ from tralign.errors import TralignError
 from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
 from tralign.evaluation.meta import folder_methods, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
-from tralign.files import atomic_write, release_lock, try_lock
+from tralign.files import atomic_write, release_lock, try_lock, write_holder
 
 #: options of a synthetic-condition run; another invocation may add conditions to a run folder
 CONDITION_OPTIONS = ("conditions", "condition_seed", "condition_severity")
@@ -142,8 +142,7 @@ class RunStore:
         """The holder's pid in the lock file, for the message of a second writer; a full disk
         says so with the lock file's path (``os.pwrite`` names no file)."""
         try:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            write_holder(fd)
         except OSError as err:  # the caller's clean-up releases the lock
             raise TralignError(f"{self.lock_path}: cannot write results here ({err.strerror or err})") from None
 
