@@ -186,7 +186,10 @@ def write_summary(
     )
     path = to or run_dir / SUMMARY_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=1) + "\n")
+    from tralign.files import atomic_write
+
+    # whole or not at all: a kill while writing left a truncated summary that report then refused
+    atomic_write(path, (json.dumps(result, indent=1) + "\n").encode())
     _print_ratios(result)
     console.print(f"robustness summary written to {path}", markup=False)
     return path
