@@ -76,6 +76,22 @@ def test_a_map_prepared_by_another_method_is_refused(texture: np.ndarray) -> Non
     assert other.align(live).shift == pytest.approx(10, abs=2)
 
 
+def test_a_prepared_map_keeps_its_image_when_the_caller_reuses_the_buffer(texture: np.ndarray) -> None:
+    # +mimic (and the default fuse's XFeat members) keep the map image to re-tone it for a glared
+    # frame: a grey map buffer overwritten after prepare_map (a camera loop's reused frame) changed
+    # the kept PreparedMap, and the next glared frame got no estimate (40.0 px before the overwrite)
+    map_img, live = shifted_pair(40, base=texture)
+    glared = np.clip(live.astype(int) * 2 + 30, 0, 255).astype(np.uint8)
+    for spec in ("star-brief+mimic", "multi:inner=star-brief&mimic,k=0"):
+        a = tralign.load_method(spec)
+        buffer = map_img.copy()
+        a.use_map(a.prepare_map(buffer) if spec.startswith("star") else a.prepare_place(Map.from_images([buffer]).at(0)))
+        before = a.align(glared)
+        assert before.shift == pytest.approx(40, abs=2)
+        buffer[:] = 0
+        assert a.align(glared).shift == before.shift
+
+
 def test_single_channel_and_bgra_are_converted(texture: np.ndarray) -> None:
     img = texture[:, :200]
     assert check_image(img[:, :, None]).shape == img.shape

@@ -78,6 +78,16 @@ def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
     return as_channels(img, color)
 
 
+def _owned(img: np.ndarray, given: Any) -> np.ndarray:
+    """``img`` (the method's input made from the caller's array ``given``), copied if it is still
+    the caller's memory: a prepared map outlives the call, and some preparations keep the image
+    itself (``+mimic``, the default ``fuse``'s XFeat members, re-tone it for a glared frame), so a
+    camera loop that reuses its frame buffer would change the map under a kept PreparedMap."""
+    if isinstance(given, np.ndarray) and np.shares_memory(img, given):
+        return img.copy()
+    return img
+
+
 @dataclass(frozen=True)
 class PreparedMap:
     """A map image after the method's per-image work, with the size live images must have and
@@ -104,9 +114,11 @@ class StreamingAligner:
         self._lock = threading.Lock()
 
     def prepare_map(self, map_img: np.ndarray) -> PreparedMap:
-        """The per-image work on a map image, to keep and reuse with :meth:`use_map`."""
+        """The per-image work on a map image, to keep and reuse with :meth:`use_map` (it holds no
+        reference to ``map_img``: the caller may reuse that buffer)."""
         img = check_image(map_img, "map image")
-        return PreparedMap(img.shape[:2], self.method.prepare(_for_method(img, self.method.color)), self.spec)
+        own = _owned(_for_method(img, self.method.color), map_img)
+        return PreparedMap(img.shape[:2], self.method.prepare(own), self.spec)
 
     def use_map(self, prepared: PreparedMap) -> None:
         """Align the next frames against ``prepared`` (from :meth:`prepare_map` or
@@ -137,10 +149,10 @@ class StreamingAligner:
             return taught
         from tralign.methods.experience import place_views
 
-        def prepared(img: np.ndarray, what: str) -> Any:
-            img = check_image(img, what)
+        def prepared(given: np.ndarray, what: str) -> Any:
+            img = check_image(given, what)
             check_same_size(taught.shape, img.shape)
-            return self.method.prepare(_for_method(img, self.method.color))
+            return self.method.prepare(_owned(_for_method(img, self.method.color), given))
 
         return PreparedMap(taught.shape, place_views(multi, taught.prepared, place, prepared), self.spec)
 
