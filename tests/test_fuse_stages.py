@@ -97,6 +97,29 @@ def test_threads_reach_fuse_through_modifiers():
         load_method("fuse", threads=0)
 
 
+@pytest.mark.parametrize(
+    "spec", ["fuse:members=star-brief|ncc+abstain:min_confidence=0.2", "fuse:members=star-brief|ncc,min_confidence=0.2"]
+)
+def test_threads_under_abstain_run_the_stages_in_threads(spec, texture):
+    # the threads were set on the inner fuse but the streaming API compared through +abstain's
+    # compare, which never calls compare_live: every member ran in the caller's thread
+    import threading
+
+    map_img, live_img = shifted_pair(30, base=texture)
+    one, two = load_method(spec), load_method(spec, threads=2)
+    names: list[str] = []
+    for member in two.method.inner.members:
+        member.compare = lambda a, b, m=member: names.append(threading.current_thread().name) or type(m).compare(m, a, b)
+    one.set_map(map_img)
+    two.set_map(map_img)
+    a, b = one.align(live_img), two.align(live_img)
+    assert _same(a, b) and b.shift == pytest.approx(30, abs=2)
+    assert any(name.startswith("tralign-fuse") for name in names)
+    low = load_method(spec.replace("0.2", "1"), threads=2)  # the threshold still applies on this path
+    low.set_map(map_img)
+    assert low.align(live_img).shift is None and "abstained" in low.align(live_img).reason
+
+
 @pytest.mark.parametrize("shift", [-35, 50])
 def test_the_cascade_keeps_the_sign_convention(shift, texture):
     aligner = load_method("fuse")

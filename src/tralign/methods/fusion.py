@@ -45,6 +45,7 @@ and returns "no estimate" with the reason when its confidence is below ``C`` (or
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -425,7 +426,20 @@ class AbstainingAligner(Aligner):
         return self.inner.prepare(img)
 
     def compare(self, map_prep: Any, live_prep: Any) -> Estimate:
-        est = self.inner.compare(map_prep, live_prep)
+        return self._abstain(self.inner.compare(map_prep, live_prep))
+
+    @property
+    def compare_live(self) -> Callable[[Any, np.ndarray], Estimate] | None:
+        """The inner method's ``compare_live`` (``fuse``'s: its stages in ``threads`` threads, the frame
+        prepared only as far as the cascade goes), then the threshold; None when it has none. Without
+        it the streaming API compared through :meth:`compare`, and ``load_method("fuse+abstain",
+        threads=2)`` ran one thread (the threads were set on the inner ``fuse`` but never used)."""
+        inner_live = getattr(self.inner, "compare_live", None)
+        if inner_live is None:
+            return None
+        return lambda map_prep, live_img: self._abstain(inner_live(map_prep, live_img))
+
+    def _abstain(self, est: Estimate) -> Estimate:
         if not est.found:
             return est
         if est.confidence is None or est.confidence < self.min_confidence:
