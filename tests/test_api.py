@@ -52,6 +52,17 @@ def test_bad_images_get_clear_errors(texture: np.ndarray, bad, message: str) -> 
         tralign.align(map_img, bad(live), method="star-brief")
 
 
+@pytest.mark.parametrize("spec", [None, 12, ["sift"]])
+def test_a_spec_that_is_not_text_is_a_config_error(texture: np.ndarray, spec) -> None:
+    # load_method(None) (a config's missing key) was AttributeError: 'NoneType' object has no
+    # attribute 'split'; tralign.align(..., method=["sift"]) TypeError: unhashable type: 'list'
+    img = texture[:64, :64]
+    with pytest.raises(ConfigError, match="a method spec is text"):
+        tralign.load_method(spec)
+    with pytest.raises(ConfigError, match="a method spec is text"):
+        tralign.align(img, img, method=spec)
+
+
 def test_size_mismatch_is_an_error_not_a_wrong_shift(texture: np.ndarray) -> None:
     map_img, live = shifted_pair(10, base=texture)
     a = tralign.load_method("star-brief")

@@ -58,7 +58,9 @@ def align(map_img: np.ndarray, live_img: np.ndarray, method: str = "sift") -> Es
     :class:`~tralign.errors.DataError` otherwise; see ``tralign.api``).
     """
     from tralign.api import _for_method, check_image, check_same_size
+    from tralign.methods import check_spec
 
+    check_spec(method)  # before get_method's cache, which needs a hashable key
     map_img, live_img = check_image(map_img, "map image"), check_image(live_img, "live image")
     check_same_size(map_img.shape, live_img.shape)
     aligner = get_method(method)

@@ -195,6 +195,14 @@ def check_modifier_count(spec: str, count: int) -> None:
         raise ConfigError(f"method spec {shown!r} has {count} '+' modifiers; at most {MAX_MODIFIERS} are allowed")
 
 
+def check_spec(spec: Any) -> None:
+    """A ConfigError unless ``spec`` is text: ``load_method(None)`` (a config's missing key) ended in
+    ``AttributeError: 'NoneType' object has no attribute 'split'``, and ``tralign.align(..., method=["sift"])``
+    in ``TypeError: unhashable type: 'list'``."""
+    if not isinstance(spec, str):
+        raise ConfigError(f"a method spec is text such as 'star-brief' (see `tralign list`), not {spec!r}")
+
+
 def make_method(spec: str) -> Aligner:
     """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``.
 
@@ -202,6 +210,7 @@ def make_method(spec: str) -> Aligner:
     the integer 1000); a value that does not fit is a ConfigError naming the parameter. Every
     ConfigError names the spec, so that with several ``-m`` the user knows which one is wrong.
     """
+    check_spec(spec)
     try:
         return _make_method(spec)
     except ConfigError as err:
