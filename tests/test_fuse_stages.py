@@ -95,6 +95,10 @@ def test_threads_reach_fuse_through_modifiers():
     assert load_method("fuse+abstain:min_confidence=0.2", threads=3).method.inner.threads == 3
     with pytest.raises(ConfigError):
         load_method("fuse", threads=0)
+    assert load_method("fuse", threads=np.int64(2)).method.threads == 2  # was "must be a whole number, not np.int64(2)"
+    for bad in (2.0, True, "2"):
+        with pytest.raises(ConfigError, match="threads must be a whole number"):
+            load_method("fuse", threads=bad)
 
 
 @pytest.mark.parametrize(

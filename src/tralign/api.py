@@ -184,8 +184,10 @@ def load_method(spec: str, threads: int | None = None) -> StreamingAligner:
     """
     from tralign.methods import make_method
 
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+    # numbers.Integral: np.int64(2) is a whole number too (it was refused as "not np.int64(2)")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1):
         raise ConfigError(f"threads must be a whole number >= 1, not {threads!r}")
+    threads = None if threads is None else int(threads)
     method = make_method(spec)
     inner: Any = method
     while inner is not None:  # through modifiers (fuse+abstain) to the method that runs stages
