@@ -144,6 +144,17 @@ def test_map_at_with_k_gives_the_neighbourhood() -> None:
     assert m.at(12, k=2).experiences is plain.experiences  # one list: an experience added shows in both
 
 
+def test_neighbourhood_arguments_are_checked() -> None:
+    m = Map.from_folder(sample_path(), spacing_m=0.5)
+    # the last place came with place 0 (the start of the path) as its neighbour +1
+    with pytest.raises(DataError, match=r"place index -1 is not one of this map's 0..9"):
+        m.neighbourhood(-1, 1)
+    for bad in (1.7, -1, "2", float("inf"), True):  # 1.7 was taken as 1, -1 as 0, "2" a TypeError
+        with pytest.raises(ConfigError, match=r"k .* must be a whole number >= 0"):
+            m.at(12, k=bad)
+    assert [s for s, _ in m.at(12, k=np.int64(1)).neighbours] == [-1, 1] and m.at(12, k=0) is m.places[2]
+
+
 def test_a_neighbour_map_frame_chains_to_the_taught_one(texture: np.ndarray) -> None:
     """Map frames 40 px apart along a panorama: each neighbour's offset is estimated against the taught frame."""
     frames = [shifted_pair(-40 * i, base=texture)[1] for i in range(3)]  # x_frame_i - x_frame_0 = -40 i

@@ -301,10 +301,17 @@ class Map:
 
     def neighbourhood(self, index: int, k: int) -> Place:
         """Place ``index`` with the places within +-k steps as its ``neighbours`` (nearest first)."""
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
+            # k=1.7 was taken as 1 and k=-1 as 0 silently, k="2" a TypeError, k=inf an OverflowError
+            raise ConfigError(f"k (neighbours on each side) must be a whole number >= 0, not {k!r}")
+        if isinstance(index, bool) or not isinstance(index, numbers.Integral) or not 0 <= index < len(self.places):
+            # -1 gave the last place with place 0 (the start of the path) as its neighbour +1
+            raise DataError(f"place index {index!r} is not one of this map's 0..{len(self.places) - 1}")
+        index, k = int(index), int(k)
         place = self.places[index]
-        if k <= 0:
+        if k == 0:
             return place
-        steps = [s for d in range(1, int(k) + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
+        steps = [s for d in range(1, k + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
         return replace(place, neighbours=tuple((s, self.places[index + s]) for s in steps))
 
     def add_experience(
