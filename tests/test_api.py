@@ -52,6 +52,17 @@ def test_bad_images_get_clear_errors(texture: np.ndarray, bad, message: str) -> 
         tralign.align(map_img, bad(live), method="star-brief")
 
 
+@pytest.mark.parametrize("spec", [None, 12, ["sift"]])
+def test_a_spec_that_is_not_text_is_a_config_error(texture: np.ndarray, spec) -> None:
+    # load_method(None) (a config's missing key) was AttributeError: 'NoneType' object has no
+    # attribute 'split'; tralign.align(..., method=["sift"]) TypeError: unhashable type: 'list'
+    img = texture[:64, :64]
+    with pytest.raises(ConfigError, match="a method spec is text"):
+        tralign.load_method(spec)
+    with pytest.raises(ConfigError, match="a method spec is text"):
+        tralign.align(img, img, method=spec)
+
+
 def test_size_mismatch_is_an_error_not_a_wrong_shift(texture: np.ndarray) -> None:
     map_img, live = shifted_pair(10, base=texture)
     a = tralign.load_method("star-brief")
@@ -74,6 +85,22 @@ def test_a_map_prepared_by_another_method_is_refused(texture: np.ndarray) -> Non
     other = tralign.load_method("star-brief")  # one aligner per thread may share the prepared places
     other.use_map(fast.prepare_map(map_img))
     assert other.align(live).shift == pytest.approx(10, abs=2)
+
+
+def test_a_prepared_map_keeps_its_image_when_the_caller_reuses_the_buffer(texture: np.ndarray) -> None:
+    # +mimic (and the default fuse's XFeat members) keep the map image to re-tone it for a glared
+    # frame: a grey map buffer overwritten after prepare_map (a camera loop's reused frame) changed
+    # the kept PreparedMap, and the next glared frame got no estimate (40.0 px before the overwrite)
+    map_img, live = shifted_pair(40, base=texture)
+    glared = np.clip(live.astype(int) * 2 + 30, 0, 255).astype(np.uint8)
+    for spec in ("star-brief+mimic", "multi:inner=star-brief&mimic,k=0"):
+        a = tralign.load_method(spec)
+        buffer = map_img.copy()
+        a.use_map(a.prepare_map(buffer) if spec.startswith("star") else a.prepare_place(Map.from_images([buffer]).at(0)))
+        before = a.align(glared)
+        assert before.shift == pytest.approx(40, abs=2)
+        buffer[:] = 0
+        assert a.align(glared).shift == before.shift
 
 
 def test_single_channel_and_bgra_are_converted(texture: np.ndarray) -> None:
@@ -115,6 +142,17 @@ def test_map_at_with_k_gives_the_neighbourhood() -> None:
     assert [(s, p.index) for s, p in around.neighbours] == [(-1, 1), (1, 3), (-2, 0), (2, 4)]
     assert [s for s, _ in m.at(0, k=2).neighbours] == [1, 2]  # the start has no places before it
     assert m.at(12, k=2).experiences is plain.experiences  # one list: an experience added shows in both
+
+
+def test_neighbourhood_arguments_are_checked() -> None:
+    m = Map.from_folder(sample_path(), spacing_m=0.5)
+    # the last place came with place 0 (the start of the path) as its neighbour +1
+    with pytest.raises(DataError, match=r"place index -1 is not one of this map's 0..9"):
+        m.neighbourhood(-1, 1)
+    for bad in (1.7, -1, "2", float("inf"), True):  # 1.7 was taken as 1, -1 as 0, "2" a TypeError
+        with pytest.raises(ConfigError, match=r"k .* must be a whole number >= 0"):
+            m.at(12, k=bad)
+    assert [s for s, _ in m.at(12, k=np.int64(1)).neighbours] == [-1, 1] and m.at(12, k=0) is m.places[2]
 
 
 def test_a_neighbour_map_frame_chains_to_the_taught_one(texture: np.ndarray) -> None:

@@ -78,6 +78,16 @@ def _for_method(img: np.ndarray, color: bool) -> np.ndarray:
     return as_channels(img, color)
 
 
+def _owned(img: np.ndarray, given: Any) -> np.ndarray:
+    """``img`` (the method's input made from the caller's array ``given``), copied if it is still
+    the caller's memory: a prepared map outlives the call, and some preparations keep the image
+    itself (``+mimic``, the default ``fuse``'s XFeat members, re-tone it for a glared frame), so a
+    camera loop that reuses its frame buffer would change the map under a kept PreparedMap."""
+    if isinstance(given, np.ndarray) and np.shares_memory(img, given):
+        return img.copy()
+    return img
+
+
 @dataclass(frozen=True)
 class PreparedMap:
     """A map image after the method's per-image work, with the size live images must have and
@@ -104,9 +114,11 @@ class StreamingAligner:
         self._lock = threading.Lock()
 
     def prepare_map(self, map_img: np.ndarray) -> PreparedMap:
-        """The per-image work on a map image, to keep and reuse with :meth:`use_map`."""
+        """The per-image work on a map image, to keep and reuse with :meth:`use_map` (it holds no
+        reference to ``map_img``: the caller may reuse that buffer)."""
         img = check_image(map_img, "map image")
-        return PreparedMap(img.shape[:2], self.method.prepare(_for_method(img, self.method.color)), self.spec)
+        own = _owned(_for_method(img, self.method.color), map_img)
+        return PreparedMap(img.shape[:2], self.method.prepare(own), self.spec)
 
     def use_map(self, prepared: PreparedMap) -> None:
         """Align the next frames against ``prepared`` (from :meth:`prepare_map` or
@@ -137,10 +149,10 @@ class StreamingAligner:
             return taught
         from tralign.methods.experience import place_views
 
-        def prepared(img: np.ndarray, what: str) -> Any:
-            img = check_image(img, what)
+        def prepared(given: np.ndarray, what: str) -> Any:
+            img = check_image(given, what)
             check_same_size(taught.shape, img.shape)
-            return self.method.prepare(_for_method(img, self.method.color))
+            return self.method.prepare(_owned(_for_method(img, self.method.color), given))
 
         return PreparedMap(taught.shape, place_views(multi, taught.prepared, place, prepared), self.spec)
 
@@ -172,8 +184,10 @@ def load_method(spec: str, threads: int | None = None) -> StreamingAligner:
     """
     from tralign.methods import make_method
 
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+    # numbers.Integral: np.int64(2) is a whole number too (it was refused as "not np.int64(2)")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1):
         raise ConfigError(f"threads must be a whole number >= 1, not {threads!r}")
+    threads = None if threads is None else int(threads)
     method = make_method(spec)
     inner: Any = method
     while inner is not None:  # through modifiers (fuse+abstain) to the method that runs stages
@@ -287,10 +301,17 @@ class Map:
 
     def neighbourhood(self, index: int, k: int) -> Place:
         """Place ``index`` with the places within +-k steps as its ``neighbours`` (nearest first)."""
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
+            # k=1.7 was taken as 1 and k=-1 as 0 silently, k="2" a TypeError, k=inf an OverflowError
+            raise ConfigError(f"k (neighbours on each side) must be a whole number >= 0, not {k!r}")
+        if isinstance(index, bool) or not isinstance(index, numbers.Integral) or not 0 <= index < len(self.places):
+            # -1 gave the last place with place 0 (the start of the path) as its neighbour +1
+            raise DataError(f"place index {index!r} is not one of this map's 0..{len(self.places) - 1}")
+        index, k = int(index), int(k)
         place = self.places[index]
-        if k <= 0:
+        if k == 0:
             return place
-        steps = [s for d in range(1, int(k) + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
+        steps = [s for d in range(1, k + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
         return replace(place, neighbours=tuple((s, self.places[index + s]) for s in steps))
 
     def add_experience(
