@@ -71,6 +71,29 @@ def test_the_run_folder_keeps_an_experiment_file_that_recreates_it(tmp_path):
     assert result.exit_code == 0 and "skipped 4 evaluations" in result.output.replace("\n", " ")
 
 
+def test_the_experiment_file_keeps_the_data_sets_and_conditions_of_every_invocation(tmp_path):
+    # a data set, then synthetic night on fewer pairs, added to a folder: experiment.yaml named only the
+    # last invocation's data set, conditions and limit, so --config of it re-created a third of the folder
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    first = sorted((sample_path() / "season_00").glob("*.jpg"))[0]
+    (mine / "a.jpg").write_bytes(first.read_bytes())
+    (mine / "pairs.csv").write_text("map,live,gt\na.jpg,a.jpg,0\n")
+    out = tmp_path / "run"
+    for args in (
+        [str(sample_path()), "--limit", "2"],
+        [str(mine), "--limit", "2"],
+        [str(sample_path()), "--condition", "night", "--limit", "1"],
+    ):
+        result = runner.invoke(app, ["evaluate", *args, "-m", "ncc", "-o", str(out), "-q"])
+        assert result.exit_code == 0, result.output
+    saved = Experiment.from_file(out / "experiment.yaml")
+    assert [spec.path for spec in saved.datasets] == [sample_path(), mine]
+    assert saved.conditions == ["clean", "night"] and saved.limit == 2
+    result = runner.invoke(app, ["evaluate", "--config", str(out / "experiment.yaml"), "-q"])
+    assert result.exit_code == 0 and "skipped 4 evaluations" in result.output.replace("\n", " ")
+
+
 def test_an_experiment_round_trips_through_its_yaml(tmp_path):
     config = _write(
         tmp_path,

@@ -139,6 +139,54 @@ def folder_methods(meta: dict[str, Any]) -> list[str]:
     return methods
 
 
+def folder_experiment(meta: dict[str, Any], current: dict[str, Any]) -> dict[str, Any]:
+    """The experiment (plain form) that re-creates every pair of the folder: ``current`` with the
+    data sets, methods and synthetic conditions of every invocation recorded in ``meta``.
+
+    An invocation that added a data set or ``--condition night`` to a folder must not make its
+    ``experiment.yaml`` forget what the earlier ones ran. Where invocations cut the pairs
+    differently (``--limit``/``--sample``), the larger limit is kept, or none: a superset of the
+    folder's pairs, never a subset of them."""
+    experiments = [inv["experiment"] for inv in meta.get("invocations", []) if isinstance(inv.get("experiment"), dict)]
+    if not experiments or experiments[-1] != current:
+        experiments.append(current)
+    merged = dict(current)
+    datasets: dict[str, dict[str, Any]] = {}
+    for experiment in experiments:
+        for spec in experiment.get("datasets", []):
+            # one folder spelled `mydata` once and `./mydata` later is one data set
+            key = json.dumps({**spec, "path": os.path.abspath(str(spec.get("path")))}, sort_keys=True, default=str)
+            datasets.setdefault(key, spec)
+    merged["datasets"] = list(datasets.values())
+    merged["methods"] = folder_methods(meta) + [m for m in current.get("methods", []) if m not in folder_methods(meta)]
+    if not any("severities" in e for e in experiments):  # a robustness grid names its conditions itself
+        conditions: list[str] = []
+        for experiment in experiments:
+            # an invocation without conditions evaluated the clean pairs
+            for name in experiment.get("conditions") or ["clean"]:
+                name = "clean" if name == "none" else name
+                if name not in conditions:
+                    conditions.append(name)
+        merged.pop("conditions", None)
+        if conditions != ["clean"]:
+            merged["conditions"] = conditions
+            rendered = [e for e in experiments if any(c not in ("clean", "none") for c in e.get("conditions") or [])]
+            for key in ("severity", "condition_seed"):  # the folder refuses a second seed or severity
+                merged.pop(key, None)
+                if key in rendered[-1]:
+                    merged[key] = rendered[-1][key]
+    cuts = {(e.get("limit"), e.get("sample"), e.get("seed", 0) if e.get("sample") else None) for e in experiments}
+    for key in ("limit", "sample", "seed"):
+        merged.pop(key, None)
+    if all(limit is not None for limit, _, _ in cuts):
+        merged["limit"] = max(limit for limit, _, _ in cuts)
+    elif len(cuts) == 1 and next(iter(cuts))[1] is not None:
+        _, merged["sample"], seed = next(iter(cuts))
+        if seed:
+            merged["seed"] = seed
+    return merged
+
+
 def _merged_dataset(previous: dict[str, Any] | None, record: dict[str, Any]) -> dict[str, Any]:
     merged = dict(record)
     if previous is not None and "conditions" in {**previous.get("options", {}), **record["options"]}:

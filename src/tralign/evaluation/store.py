@@ -35,7 +35,7 @@ import yaml
 
 from tralign.errors import TralignError
 from tralign.evaluation.folder_checks import KEY, REQUIRED_COLUMNS, check_meta_shape, check_part_columns
-from tralign.evaluation.meta import folder_methods, with_invocation
+from tralign.evaluation.meta import folder_experiment, with_invocation
 from tralign.evaluation.rows import COLUMNS, TEXT_COLUMNS, ResultRow
 from tralign.files import atomic_write, release_lock, try_lock
 
@@ -356,15 +356,14 @@ class RunWriter:
 
     def complete(self) -> None:
         """The run got through its work: one part instead of many, and, for an experiment,
-        ``experiment.yaml`` with the methods of every invocation in the folder, so that
-        ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
+        ``experiment.yaml`` with the data sets, methods and conditions of every invocation in the
+        folder, so that ``tralign evaluate --config OUT/experiment.yaml`` re-creates the whole folder."""
         self.flush()
         self.store.compact()
         experiment = self.invocation.get("experiment")
         if experiment is not None:
-            methods = folder_methods(self.store.read_meta())
-            methods += [m for m in experiment["methods"] if m not in methods]
-            self.store.write_text(EXPERIMENT_NAME, yaml.safe_dump({**experiment, "methods": methods}, sort_keys=False))
+            merged = folder_experiment(self.store.read_meta(), experiment)
+            self.store.write_text(EXPERIMENT_NAME, yaml.safe_dump(merged, sort_keys=False))
 
 
 def load_results(run_dir: str | Path) -> pd.DataFrame:
