@@ -181,7 +181,8 @@ def test_cli_get_and_list(served, tmp_path):
     args = ["--manifest", str(manifest), "--to", str(dest)]
     res = runner.invoke(app, ["data", "list", *args])
     assert res.exit_code == 0, res.output
-    assert "demo" in res.output and "not downloaded" in res.output
+    # the listing went to stderr, so `tralign data list | grep demo` found nothing
+    assert "demo" in res.stdout and "not downloaded" in res.stdout and "demo" not in res.stderr
     res = runner.invoke(app, ["data", "get", "demo", *args, "--base-url", server.url + "/", "--quiet"])
     assert res.exit_code == 0, res.output
     assert "4 fetched" in res.output and f"-> {dest / 'demo'}" in res.output.replace("\n", "")

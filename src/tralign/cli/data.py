@@ -46,9 +46,11 @@ def _state(files: Sequence[RemoteFile], root: Path) -> str:
 @data_app.command("list")
 def list_command(manifest: Path = MANIFEST_OPTION, to: Path = TO_OPTION) -> None:
     """The sets that `tralign data get` fetches, their size and whether they are already in --to."""
+    from rich.console import Console
     from rich.table import Table
 
     from tralign.datasets.public import PUBLIC_SETS, download_dir
+    from tralign.reporting.terminal import output_width
 
     found = _manifest(manifest)
     dest = to or download_dir()
@@ -59,8 +61,10 @@ def list_command(manifest: Path = MANIFEST_OPTION, to: Path = TO_OPTION) -> None
         files = found.files_of(name)
         what = PUBLIC_SETS[name].what if name in PUBLIC_SETS else ""
         table.add_row(name, str(len(files)), f"{sum(f.size for f in files) / 1e6:.1f}", _state(files, dest / name), what)
-    console.print(table)
-    console.print("get one: tralign data get NAME  (files verified against their git blob SHA-1; re-running resumes)")
+    # the listing is this command's output, as `tralign list`'s is: on stdout, so that `| grep` sees it
+    out = Console(width=output_width() or 160)
+    out.print(table)
+    out.print("get one: tralign data get NAME  (files verified against their git blob SHA-1; re-running resumes)")
 
 
 @data_app.command("get")
