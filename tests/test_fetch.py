@@ -292,7 +292,7 @@ def test_a_second_download_into_the_same_folder_is_refused_while_the_first_runs(
     dest = tmp_path / "data"
     (dest / "demo").mkdir(parents=True)
     with _filling(dest / "demo"):  # the first one, still running
-        with pytest.raises(TralignError, match=rf"another `tralign data get` \(process {os.getpid()}\) is filling"):
+        with pytest.raises(TralignError, match=rf"another `tralign data get` \(process {os.getpid()} on [\w.-]+\) is filling"):
             get_dataset(manifest, "demo", dest, server.url)
     assert not list((dest / "demo").rglob("*.ppm"))  # the refused one wrote nothing
     report = get_dataset(manifest, "demo", dest, server.url)  # once it has finished

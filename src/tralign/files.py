@@ -261,10 +261,11 @@ def refuse_to_replace(folder: Path, names: tuple[str, ...], what: str) -> None:
 def try_lock(path: Path) -> tuple[int | None, str]:
     """Open ``path`` (creating it, never through a link) and take an exclusive ``flock`` without waiting.
 
-    Returns ``(fd, "")`` when this process now holds it, or ``(None, holder)`` when another does, with the pid
-    the holder wrote into the file (``"unknown"`` if none). The kernel drops an ``flock`` when its holder dies,
-    so a killed process never leaves a stale lock; the pid is only there for the message. An ``OSError`` of the
-    open (a read-only folder, a link in the lock's place) is the caller's to word.
+    Returns ``(fd, "")`` when this process now holds it, or ``(None, holder)`` when another does: the pid
+    the holder wrote into the file and, where it wrote one, its host (``"1234 on robot-2"``; a folder shared
+    over NFS can be held from another machine, where the pid alone names nothing), ``"unknown"`` if none. The
+    kernel drops an ``flock`` when its holder dies, so a killed process never leaves a stale lock; the pid is only
+    there for the message. An ``OSError`` of the open (a read-only folder, a link in the lock's place) is the caller's to word.
 
     The file gets the permissions the umask gives, as every other file a run writes. A lock that this
     user may not write (another user's, in a folder shared with a group) is opened for reading:
@@ -283,9 +284,9 @@ def try_lock(path: Path) -> tuple[int | None, str]:
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        written = os.read(fd, 320).decode(errors="replace").split()
         os.close(fd)
-        return None, holder
+        return None, " on ".join(written[:2]) or "unknown"
     return fd, ""
 
 
@@ -296,11 +297,15 @@ def _writable(fd: int) -> bool:
 
 
 def write_holder(fd: int) -> None:
-    """This process's pid in a lock taken by :func:`try_lock`, for the message of the next one
+    """This process's pid and host in a lock taken by :func:`try_lock`, for the message of the next one
     (nothing where the lock could only be opened for reading)."""
     if _writable(fd):
+        import socket
+
+        # short and plain, so that a run folder's check of its lock (64 bytes, digits and a name) still knows it
+        host = "".join(c for c in socket.gethostname() if c.isascii() and (c.isalnum() or c in "-._"))[:40]
         os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        os.pwrite(fd, f"{os.getpid()} {host}\n".encode(), 0)
 
 
 def release_lock(fd: int) -> None:

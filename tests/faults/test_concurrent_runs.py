@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -84,3 +85,13 @@ def test_two_racing_evaluations_keep_every_row_and_every_invocation(tmp_path):
     assert sorted(m for inv in meta["invocations"] for m in inv["methods"]) == sorted(finished)
     frame = load_results(run)
     assert sorted(frame["method"].unique()) == sorted(finished) and len(frame) == 10 * len(finished)
+
+
+def test_the_busy_message_names_the_holders_host(holder):
+    import socket
+
+    run, proc = holder
+    host = "".join(c for c in socket.gethostname() if c.isascii() and (c.isalnum() or c in "-._"))[:40]
+    with pytest.raises(RunFolderBusy, match=rf"in use by process {proc.pid} on {re.escape(host)};"):
+        with RunStore(run).locked():
+            pass

@@ -116,8 +116,8 @@ class RunStore:
         except OSError as err:
             raise TralignError(f"{self.lock_path}: cannot use as a run folder's lock ({err.strerror or err})") from None
         else:
-            # a run's lock is empty or holds its writer's pid
-            if not stat.S_ISREG(info.st_mode) or not re.fullmatch(rb"\d*\s*", _head(self.lock_path)):
+            # a run's lock is empty or holds its writer's pid (and host)
+            if not stat.S_ISREG(info.st_mode) or not re.fullmatch(rb"(\d+( [\w.-]+)?)?\s*", _head(self.lock_path)):
                 foreign.append(self.lock_path.name)
         if not self._is_run_meta():
             foreign += [n for n in (self.meta_path.name, INPUTS_NAME, EXPERIMENT_NAME) if os.path.lexists(self.dir / n)]
