@@ -178,9 +178,9 @@ def load_method(spec: str, threads: int | None = None) -> StreamingAligner:
     """A fresh :class:`StreamingAligner` for a method spec (``tralign list`` shows them).
 
     ``threads``: how many threads one frame may use for the parts of a method that run
-    independently (``fuse``'s stages, see ``tralign.methods.fuse_stages``); the answers do not
-    change. None or 1: one after another. The libraries' own threads (OpenCV, torch, BLAS) are
-    left as the process set them.
+    independently (``fuse``'s stages, see ``tralign.methods.fuse_stages``, also as ``multi``'s
+    inner method, there for every view of the place); the answers do not change. None or 1: one
+    after another. The libraries' own threads (OpenCV, torch, BLAS) are left as the process set them.
     """
     from tralign.methods import make_method
 

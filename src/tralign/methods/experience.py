@@ -210,6 +210,46 @@ class ExperienceAligner(Aligner):
             views = tuple(views[i] for i in keep)
         return self.combine(views, [self.member_estimates(v.prepared, live_prepared) for v in views])
 
+    def compare_live(self, map_prepared: Any, live_img: np.ndarray) -> Estimate:
+        """``compare(map_prepared, prepare(live_img))`` with the same answer, in the inner method's
+        ``threads`` (the streaming API's path, ``load_method(spec, threads=N)``). Without it the
+        streaming API compared through :meth:`compare`, and ``load_method("multi:inner=fuse",
+        threads=2)`` ran one thread (the threads were set on the inner ``fuse`` but never used).
+
+        One image: the inner method's own ``compare_live`` (``fuse``'s stages in threads, the frame
+        prepared as far as its cascade goes). A place's views with an inner ``fuse``: each stage
+        prepares its members' share of the frame and compares them with every view in a thread of
+        its own, so a member is never used by two threads at once, as in ``fuse`` itself. Any other
+        inner method compares view after view."""
+        if not isinstance(map_prepared, Views):
+            inner_live = getattr(self.inner, "compare_live", None)
+            if inner_live is not None:
+                return inner_live(_unwrap(map_prepared), live_img)
+            return self.inner.compare(_unwrap(map_prepared), self.inner.prepare(live_img))
+        fuse = self.engine
+        if fuse is not self.inner or fuse.threads <= 1 or len(fuse.stages) == 1:
+            return self.compare(map_prepared, self.prepare(live_img))
+        views = map_prepared.views
+        if self.select is not None:
+            from tralign.methods.similarity import thumbnail
+
+            if not all(isinstance(v.prepared, Thumbed) for v in views):
+                raise ConfigError("multi: with select, the views and the live image must be prepared by this aligner")
+            keep = self.selected([v.kind for v in views], [v.prepared.thumb for v in views], thumbnail(live_img))
+            views = tuple(views[i] for i in keep)
+        # the mimic members' re-toned maps first, in this thread: they prepare members the stages also use
+        maps = [fuse.retoned_map(_unwrap(v.prepared), live_img) for v in views]
+
+        def run_stage(stage: tuple[int, ...]) -> dict[int, list[Estimate]]:
+            live = fuse.prepare_members(live_img, only=stage)
+            return {i: [fuse.members[i].compare(m[i], live[i]) for m in maps] for i in stage}
+
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(fuse.threads, len(fuse.stages)), thread_name_prefix="tralign-multi") as pool:
+            by_member = {i: ests for part in pool.map(run_stage, fuse.stages) for i, ests in part.items()}
+        return self.combine(views, [[by_member[i][v] for i in range(len(fuse.members))] for v in range(len(views))])
+
     # -- all views --------------------------------------------------------------------
     def view_weight(self, view: View, estimate: Estimate) -> float:
         if not estimate.has_evidence:
