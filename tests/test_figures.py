@@ -63,6 +63,10 @@ def test_condition_box_and_violin():
     title = fig.axes[0].get_title()
     # one box per method over all pairs, and the title says exactly that (no "per condition")
     assert len(fig.axes[0].patches) == 2 and "over all condition values (9" in title and "per condition" not in title
+    named_all = frame.assign(condition=["all" if c == "night" else c for c in frame["condition"]])
+    legend = figures.condition_box_figure(named_all, "d").axes[0].get_legend()
+    # the overall box, then the condition called "all": two legend entries "all" before
+    assert [t.get_text() for t in legend.get_texts()] == ["all", "all (condition)", "day"]
 
 
 def test_position_figure_heat_map_values():

@@ -380,3 +380,24 @@ def test_the_summary_note_says_what_its_intervals_resampled(tmp_path):
         "resampling 1 conditions: the pairs of a condition are resampled together; a single one gives no" in (notes["condition"])
     )
     assert "place" not in notes["none"] + notes["condition"]
+
+
+def test_a_group_called_all_has_its_row_and_is_told_apart_from_the_overall_row():
+    # summary_tables dropped every group == "all" row (the condition with the overall row), so a run of
+    # conditions "all" and "day" lost its by-condition table; the shape table showed two rows "all"
+    from tralign.reporting.stats_tables import distribution_tables, thesis_tables
+
+    rows = []
+    for i in range(12):
+        condition = "all" if i % 3 else "day"
+        rows.append({"method": "m", "pair_id": f"p{i}", "position": i, "condition": condition, "abs_error": float(i)})
+    results = results_frame(rows)
+    (table,) = summary_tables(results, "condition", 35.0)
+    shown = table.frame.set_index("condition")
+    assert sorted(shown.index) == ["all (condition)", "day"]
+    assert shown.loc["all (condition)", "N"] == 8 and shown.loc["day", "N"] == 4
+    (shape,) = distribution_tables(results, "condition")
+    assert shape.frame["group"].tolist() == ["all", "all (condition)", "day"]
+    assert shape.frame["est."].tolist() == [12, 8, 4]
+    (thesis,) = thesis_tables(results, "condition", 35.0)
+    assert list(thesis.frame.columns) == ["method", "statistic", "all (condition)", "day", "All"]

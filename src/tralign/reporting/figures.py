@@ -241,7 +241,9 @@ def condition_box_figure(results: pd.DataFrame, dataset: str, by: str = "conditi
             for body in art["bodies"]:
                 body.set_facecolor(color)
                 body.set_alpha(0.7)
-        handles.append(Rectangle((0, 0), 1, 1, color=color, label=_label(group)))
+        # a group called "all" (a condition named so) apart from the overall box, which comes first
+        shown = f"{group} ({by})" if group == "all" and gi > 0 else group
+        handles.append(Rectangle((0, 0), 1, 1, color=color, label=_label(shown)))
     ax.set_yscale("symlog", linthresh=1.0)
     plain_log_labels(ax.yaxis, minor=False)  # symlog labels no minor ticks
     ax.set_xticks(np.arange(len(methods)), [method_label(m) for m in methods], rotation=30, ha="right")

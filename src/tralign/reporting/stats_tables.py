@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import pandas as pd
 
 from tralign.evaluation import stats
-from tralign.evaluation.metrics import RANKING_RULE, rank_methods, summarize
+from tralign.evaluation.metrics import RANKING_RULE, overall_rows, rank_methods, summarize
 from tralign.reporting.summary import summary_table
 from tralign.reporting.tables import (
     Formatter,
@@ -67,6 +67,20 @@ def _clusters(frame: pd.DataFrame) -> str | None:
     return " or ".join(values) if values else None
 
 
+def group_label(group: str, by: str) -> str:
+    """How a group of ``by`` is shown: a group literally called ``all`` (a condition named so) as
+    ``all (condition)``, so that it is not read as the overall row ``all`` over every pair."""
+    return f"{group} ({by})" if group == "all" else group
+
+
+def _shown_groups(frame: pd.DataFrame, by: str) -> pd.DataFrame:
+    """``frame`` (rows of ``dataset``, ``method``, ``group``; each method's overall row first) with its
+    groups called ``all`` relabelled by :func:`group_label`; the overall rows keep ``all``."""
+    overall = overall_rows(frame)
+    groups = [g if is_overall else group_label(str(g), by) for g, is_overall in zip(frame["group"], overall, strict=True)]
+    return frame.assign(group=groups)
+
+
 def summary_tables(
     results: pd.DataFrame,
     by: str | None,
@@ -90,7 +104,8 @@ def summary_tables(
         ranked = ranked.assign(_d=ranked["dataset"].map(order)).sort_values(["_d", "rank"], kind="stable")
         summary = ranked[["rank", *summary.columns]]
     else:
-        summary = summary[summary["group"] != "all"]
+        # the overall rows by position: a group == "all" test also dropped a condition called "all"
+        summary = _shown_groups(summary, by)[~overall_rows(summary)]
     for dataset, frame in summary.groupby("dataset", sort=False):
         if frame.empty:
             continue
@@ -120,7 +135,7 @@ def thesis_tables(results: pd.DataFrame, by: str, threshold: float) -> list[Tabl
         wide = stats.thesis_table(frame, by=by, threshold=threshold)
         if wide.empty:
             continue
-        wide = wide.drop(columns=["dataset"])
+        wide = wide.drop(columns=["dataset"]).rename(columns={"all": group_label("all", by)})  # the overall one is "All"
         if wide.shape[1] == 4:  # one group only, identical to All
             wide = wide.drop(columns=[wide.columns[2]])
 
@@ -146,8 +161,11 @@ def distribution_tables(results: pd.DataFrame, by: str | None) -> list[Table]:
     dist = stats.distribution_table(results, by=by)
     out = []
     for dataset, frame in dist.groupby("dataset", sort=False):
-        if frame.loc[frame["group"] != "all", "group"].nunique() < 2:
-            frame = frame[frame["group"] == "all"]  # one group only: its rows would repeat "all"
+        overall = overall_rows(frame)
+        if by is not None and frame.loc[~overall, "group"].nunique() < 2:
+            frame = frame[overall]  # one group only: its rows would repeat the overall ones
+        elif by is not None:
+            frame = _shown_groups(frame, by)
         frame = frame.drop(columns=["dataset"]).rename(columns={"n_estimated": "est.", "kurtosis": "excess kurtosis"})
         out.append(
             Table(
