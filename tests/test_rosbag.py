@@ -251,3 +251,48 @@ def test_a_row_longer_than_the_header_stops_the_import(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=r"consolidated.csv:2: a row has 7 values, the header 6 columns.*nothing imported"):
         import_bag(write_bag(tmp_path / "run.bag", ros1=True, n=2), "/camera/image", out)
     assert (out / "consolidated.csv").read_text() == text and not (out / "images" / "run").exists()
+
+
+@pytest.mark.parametrize("listed", [False, True])
+def test_pngs_the_manifest_does_not_list_are_not_overwritten_without_overwrite(tmp_path: Path, listed: bool) -> None:
+    """Before: a folder images/NAME holding PNGs that consolidated.csv does not list (an import
+    stopped before its CSV was written, the user's own frames, or no CSV at all) was written into
+    without --overwrite: same-named frames replaced, the others left among the new import's."""
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=4)
+    out = tmp_path / "ds"
+    if listed:  # another traversal in the manifest: its rows are kept, but they do not list images/run
+        import_bag(bag, "/camera/image", out, traversal="other")
+    folder = out / "images" / "run"
+    folder.mkdir(parents=True)
+    for name in ("000000.png", "000099.png"):
+        cv2.imwrite(str(folder / name), frame(7))
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    csv_before = (out / "consolidated.csv").read_bytes() if listed else None
+    with pytest.raises(DataError, match=r"images/run: already holds 2 PNG.*--overwrite") as err:
+        import_bag(bag, "/camera/image", out)
+    assert err.value.path == folder
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # nothing written or deleted
+    assert ((out / "consolidated.csv").read_bytes() if listed else None) == csv_before
+    info = import_bag(bag, "/camera/image", out, overwrite=True)
+    assert sorted(p.name for p in folder.iterdir()) == [f"{k:06d}.png" for k in range(info["kept"])]
+    rows = list(csv.DictReader((out / "consolidated.csv").open(newline="")))
+    assert [r["image"] for r in rows if r["traversal"] == "run"] == [f"images/run/{k:06d}.png" for k in range(info["kept"])]
+
+
+def test_pngs_of_another_traversal_are_never_deleted(tmp_path: Path) -> None:
+    """--overwrite replaces the traversal's own frames, not the files another traversal's rows list."""
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=3)
+    out = tmp_path / "ds"
+    import_bag(bag, "/camera/image", out, traversal="other")
+    rows = list(csv.DictReader((out / "consolidated.csv").open(newline="")))
+    (out / "images" / "run").mkdir()
+    moved = out / "images" / "run" / "000000.png"
+    (out / rows[0]["image"]).rename(moved)  # the user moved one of other's frames under images/run and said so
+    rows[0]["image"] = "images/run/000000.png"
+    with (out / "consolidated.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    with pytest.raises(DataError, match="other"):
+        import_bag(bag, "/camera/image", out, overwrite=True)
+    assert moved.is_file()

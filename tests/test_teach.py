@@ -188,3 +188,15 @@ def test_a_teach_that_kept_no_frame_says_so_when_the_map_is_read(tmp_path: Path)
     assert recorder.finish()["frames_kept"] == 0
     with pytest.raises(DataError, match="no map places: the file has no rows"):
         Map.from_folder(tmp_path)
+
+
+def test_pngs_the_manifest_does_not_list_are_refused_unless_overwrite(tmp_path: Path) -> None:
+    # as import-bag: frames already in images/run1 (a teach stopped before its CSV, or the user's) were written over
+    folder = tmp_path / "images" / "run1"
+    folder.mkdir(parents=True)
+    cv2.imwrite(str(folder / "000003.png"), view(0, 0))
+    with pytest.raises(DataError, match=r"images/run1: already holds 1 PNG.*overwrite:=true.*traversal:=NAME"):
+        TeachRecorder(tmp_path, "run1")
+    assert sorted(p.name for p in folder.iterdir()) == ["000003.png"]
+    TeachRecorder(tmp_path, "run1", overwrite=True).finish()
+    assert list(folder.glob("*.png")) == []

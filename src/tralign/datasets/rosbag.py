@@ -366,6 +366,45 @@ def check_traversal_name(traversal: str) -> None:
         raise ConfigError(f"traversal name {traversal!r} needs a letter, digit, '_' or '-' (it names a folder under images/)")
 
 
+def check_frames_folder(
+    folder: Path,
+    out: Path,
+    kept_rows: list[dict[str, str]],
+    overwrite: bool,
+    flags: tuple[str, str] = ("--overwrite", "--name NAME"),
+) -> None:
+    """A DataError naming ``folder`` (the new traversal's frames) if it holds PNG files the import
+    would mix its own with or delete: files that the manifest's other traversals (``kept_rows``)
+    list, always; without ``overwrite``, any PNG at all (the traversal is not in the manifest
+    then: an import that stopped before writing its CSV, or the user's own files). Before, those
+    were written over where the names met and kept beside the new frames where they did not.
+    ``flags``: how the user asks to overwrite and to name another traversal (the message says it)."""
+    overwrite_flag, name_flag = flags
+    pngs = sorted(folder.glob("*.png")) if folder.is_dir() else []
+    if not pngs:
+        return
+    listed = {(out / row["image"]).resolve(): row.get("traversal") or "?" for row in kept_rows if row.get("image")}
+    others = [png for png in pngs if png.resolve() in listed]
+    if others:
+        owners = ", ".join(sorted({listed[png.resolve()] for png in others}))
+        raise DataError(
+            f"holds {_png_files(len(others))} that consolidated.csv lists for traversal {owners} (the first: {others[0].name}); "
+            f"use another traversal name ({name_flag}): nothing imported",
+            path=folder,
+        )
+    if not overwrite:
+        raise DataError(
+            f"already holds {_png_files(len(pngs))} that consolidated.csv does not list (the first: {pngs[0].name}: an "
+            f"import that stopped before its CSV was written, or files of your own); {overwrite_flag} replaces them, "
+            f"{name_flag} imports into another folder: nothing imported",
+            path=folder,
+        )
+
+
+def _png_files(n: int) -> str:
+    return f"{n} PNG file{'' if n == 1 else 's'}"
+
+
 def import_bag(
     bag: str | Path,
     topic: str,
@@ -396,6 +435,7 @@ def import_bag(
     csv_path = out / "consolidated.csv"
     kept_rows = other_traversals(csv_path, traversal, overwrite)
     folder = out / "images" / traversal
+    check_frames_folder(folder, out, kept_rows, overwrite)
     if folder.exists() and overwrite:
         for old in folder.glob("*.png"):
             old.unlink()

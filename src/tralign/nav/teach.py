@@ -41,6 +41,7 @@ import cv2
 from tralign.datasets.rosbag import (
     EverySelector,
     Frame,
+    check_frames_folder,
     check_traversal_name,
     csv_row,
     other_traversals,
@@ -105,6 +106,7 @@ class TeachRecorder:
             self.csv_path, traversal, overwrite, hint="set -p overwrite:=true or another -p traversal:=NAME"
         )
         self.folder = self.out / "images" / traversal
+        check_frames_folder(self.folder, self.out, self.kept_rows, overwrite, ("-p overwrite:=true", "-p traversal:=NAME"))
         profiles = self.out / "profiles"
         if overwrite:
             # The CSV first: a node killed before its first kept frame left rows of the old
