@@ -20,7 +20,9 @@ def import_bag_command(
     name: str = typer.Option(None, help="Traversal name (default: the bag's name)."),
     condition: str = typer.Option("", help="Label of this traversal, e.g. day, transition, night."),
     odom_topic: str = typer.Option(None, help="nav_msgs/Odometry topic (default: the first one in the bag)."),
-    overwrite: bool = typer.Option(False, help="Replace a traversal of the same name already in OUT."),
+    overwrite: bool = typer.Option(
+        False, help="Replace a traversal of the same name already in OUT (or PNGs in its folder OUT's CSV does not list)."
+    ),
     max_pixels: float = typer.Option(
         24e6,
         "--max-pixels",

@@ -33,7 +33,12 @@ PARAMETERS = [
     Param("spacing", 0.5, "metres of odometry between map images (0: every frame)", "teach", minimum=0),
     Param("velocity_source", "auto", "taught profile from `cmd_vel`, `odometry` (its twist) or `auto` (cmd_vel if any)", "teach"),
     Param("condition", "", "label of the traversal in consolidated.csv (day, night...)", "teach"),
-    Param("overwrite", False, "replace a traversal of the same name already in the map", "teach"),
+    Param(
+        "overwrite",
+        False,
+        "replace a traversal of the same name already in the map (or PNGs in its folder the map does not list)",
+        "teach",
+    ),
     Param("method", "grief-star-brief", "method spec (`tralign list`)", "repeat"),
     Param("profile", "", "taught profile (BearNav `Path` YAML); default the map's `profiles/<traversal>.yaml`", "repeat"),
     Param("forward", 0.3, "m/s when the map has no profile (taught angular 0)", "repeat"),
