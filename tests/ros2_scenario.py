@@ -81,6 +81,26 @@ def teach(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     return {"published": counts, "stop": stop, "rc": wait_exit(proc, 15)}
 
 
+def wrong_odometry(node: Node, args: argparse.Namespace) -> dict[str, Any]:
+    """Teach listening to an odometry topic nobody publishes (``/odom`` is played, ``/odom_wrong``
+    subscribed): the node's log until it warns (at most 20 s), then ``~/stop``."""
+    params = {"map": str(args.map), "image_topic": "/cam", "odom_topic": "/odom_wrong", "reliable": "true", "odom_timeout": "1"}
+    log = args.map.parent / "wrong-odom-node.log"
+    player = BagPlayer(node, args.teach_bag, ["/cam", "/odom"])  # first: /odom is published when the node looks
+    proc = start_node("teach", params, log)
+    lonely = player.wait_for_subscribers(args.startup, ["/cam"])
+    if lonely:
+        return {"error": f"the teach node did not subscribe to {lonely} in {args.startup} s"}
+    time.sleep(0.5)
+    counts = player.play(args.rate)
+    deadline = time.monotonic() + 20
+    while "no odometry received" not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    stop = call(node, "/tralign_teach/stop")
+    rc = wait_exit(proc, 15)
+    return {"published": counts, "stop": stop, "rc": rc, "log": log.read_text()}
+
+
 def repeat(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     params = {
         "map": str(args.map),
@@ -148,7 +168,8 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--map", type=Path, required=True)
     parser.add_argument("--teach-bag", type=Path, required=True)
-    parser.add_argument("--repeat-bag", type=Path, required=True)
+    parser.add_argument("--repeat-bag", type=Path)
+    parser.add_argument("--wrong-odometry", action="store_true", help="only teach, on a topic without odometry")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--rate", type=float, default=8.0)
     parser.add_argument("--startup", type=float, default=30.0, help="seconds a node may take to start")
@@ -168,6 +189,9 @@ def main() -> int:
     result: dict[str, Any] = {}
     started = time.monotonic()
     try:
+        if args.wrong_odometry:
+            result["wrong_odometry"] = wrong_odometry(node, args)
+            return 0
         result["teach"] = teach(node, args)
         result["teach"]["seconds"] = time.monotonic() - started
         if "error" not in result["teach"]:

@@ -56,7 +56,7 @@ def netns_problem() -> str | None:
     return None
 
 
-def run_scenario(tmp_path: Path, teach_bag: Path, repeat_bag: Path) -> dict:
+def run_scenario(tmp_path: Path, teach_bag: Path, repeat_bag: Path | None, *extra: str) -> dict:
     env = {
         **os.environ,
         "ROS_LOG_DIR": str(tmp_path / "ros-log"),
@@ -66,7 +66,8 @@ def run_scenario(tmp_path: Path, teach_bag: Path, repeat_bag: Path) -> dict:
     env.pop("ROS_DOMAIN_ID", None)
     out = tmp_path / "scenario.json"
     cmd = [str(NETNS), sys.executable, str(REPO / "tests" / "ros2_scenario.py")]
-    cmd += ["--map", str(tmp_path / "map"), "--teach-bag", str(teach_bag), "--repeat-bag", str(repeat_bag), "--out", str(out)]
+    cmd += ["--map", str(tmp_path / "map"), "--teach-bag", str(teach_bag), "--out", str(out), *extra]
+    cmd += [] if repeat_bag is None else ["--repeat-bag", str(repeat_bag)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         output, _ = proc.communicate(timeout=150)
@@ -138,6 +139,24 @@ def test_teach_then_repeat_over_dds_equal_import_bag_and_replay(tmp_path: Path) 
         assert (forward, angular) == (pytest.approx(row.forward, abs=1e-9), pytest.approx(row.angular, abs=1e-9))
     assert rep["after_pause"] and rep["after_pause"][0] == [0.0, 0.0], "pausing publishes a zero command"
     assert table["shift_px"].astype(float).to_numpy() == pytest.approx(REPEAT_SHIFTS, abs=3)
+
+
+@pytest.mark.slow
+def test_teach_warns_when_no_odometry_arrives_on_its_topic(tmp_path: Path) -> None:
+    # a wrong odom_topic was silent: every frame waited for odometry, then was skipped
+    problem = netns_problem()
+    if problem:
+        pytest.skip(problem)
+    teach_bag = write_drive_bag(tmp_path / "teach", [0] * TEACH_FRAMES, compressed=False)
+    result = run_scenario(tmp_path, teach_bag, None, "--wrong-odometry")
+    wrong, logs = result["wrong_odometry"], result["logs"]
+    assert wrong["stop"]["success"] and wrong["rc"] == 0, logs
+    log = wrong["log"]
+    assert "[WARN]" in log and "no odometry received on /odom_wrong in" in log, logs  # while teaching
+    # said again at the end, after the bag's frames came: /odom (the bag's) is published, /odom_wrong only subscribed
+    end = log.split("tralign teach: warning: ", 1)[-1]
+    assert end.startswith("no odometry received on /odom_wrong in") and f"{TEACH_FRAMES} camera frames received" in end, logs
+    assert "nav_msgs/Odometry topics now: /odom;" in end and "odom_topic:=" in end, logs
 
 
 def test_a_stray_argument_is_a_clear_error() -> None:

@@ -200,3 +200,22 @@ def test_pngs_the_manifest_does_not_list_are_refused_unless_overwrite(tmp_path: 
     assert sorted(p.name for p in folder.iterdir()) == ["000003.png"]
     TeachRecorder(tmp_path, "run1", overwrite=True).finish()
     assert list(folder.glob("*.png")) == []
+
+
+def test_no_odometry_on_the_topic_is_said_with_the_topics_seen(tmp_path: Path) -> None:
+    # a wrong odom_topic was silent: frames waited for odometry, then were skipped one by one
+    recorder = TeachRecorder(tmp_path, "run1", spacing_m=0.5, max_pending=2)
+    for k in range(4):
+        recorder.on_image(frame(0.1 * k, view(k, 0)), compressed=True)
+    said = recorder.missing_odometry("/odom_wrong", 5.2, ["/odom", "/wheel/odom"])
+    assert said is not None and "no odometry received on /odom_wrong in 5 s" in said
+    assert "4 camera frames received" in said and "no map image is kept" in said
+    assert "nav_msgs/Odometry topics now: /odom, /wheel/odom" in said and "odom_topic:=" in said
+    assert "no publisher of nav_msgs/Odometry discovered" in recorder.missing_odometry("/odom_wrong", 5, [])
+    assert "topics now" not in recorder.missing_odometry("/odom_wrong", 5)  # not known: not guessed
+    bad = odom(0.5, float("nan"))
+    recorder.on_odometry(bad)
+    assert "1 odometry messages on /odom_wrong in 5 s, none usable (odometry at" in recorder.missing_odometry("/odom_wrong", 5)
+    recorder.on_odometry(odom(0.6, 0.0))
+    assert recorder.missing_odometry("/odom_wrong", 5) is None
+    assert recorder.summary()["frames_received"] == 4

@@ -149,6 +149,19 @@ def _trigger(fn: Any) -> Any:
 
 # --- teach ------------------------------------------------------------------------------------
 
+#: while no odometry arrives, the warning is repeated this often (s; odom_timeout if longer)
+ODOM_WARNING_EVERY_S = 30.0
+
+
+def odometry_topics(node: Any) -> list[str] | None:
+    """The ``nav_msgs/Odometry`` topics someone publishes, as the node's discovery knows them now
+    (not those only subscribed to: the node's own wrong topic was listed); None if it cannot say."""
+    try:
+        names = (name for name, types in node.get_topic_names_and_types() if "nav_msgs/msg/Odometry" in types)
+        return sorted(name for name in names if node.count_publishers(name) > 0)
+    except Exception:  # a warning's detail: never the reason the warning is not given
+        return None
+
 
 def teach_main(argv: list[str] | None = None) -> int:
     """``tralign ros2 teach --ros-args -p map:=DIR ...``: record a map until stopped."""
@@ -197,19 +210,30 @@ def teach_main(argv: list[str] | None = None) -> int:
 
     node.create_service(Trigger, "~/stop", _trigger(stop))
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-    node.create_timer(
-        1.0,
-        lambda: diag.publish(
+    odom_topic = node.resolve_topic_name(p["odom_topic"])
+    started = time.monotonic()
+    next_warning = [started + p["odom_timeout"]]
+
+    def every_second() -> None:
+        # a wrong odom_topic was silent: frames waited for odometry that never came, then were skipped
+        level, message = "ok", "recording"
+        now = time.monotonic()
+        if p["odom_timeout"] > 0 and now - started >= p["odom_timeout"]:
+            say = now >= next_warning[0]  # the status warns every second, the log every ODOM_WARNING_EVERY_S
+            missing = recorder.missing_odometry(odom_topic, now - started, odometry_topics(node) if say else None)
+            if missing is not None:
+                level, message = "warn", missing
+                if say:
+                    log.warning(missing)
+                    next_warning[0] = now + ODOM_WARNING_EVERY_S
+        diag.publish(
             diagnostics(
-                "tralign teach",
-                {k: v for k, v in recorder.summary().items() if k != "problems"},
-                time.time_ns(),
-                "ok",
-                "recording",
+                "tralign teach", {k: v for k, v in recorder.summary().items() if k != "problems"}, time.time_ns(), level, message
             )
-        ),
-    )
-    log.info(f"teaching {p['map']} (traversal {recorder.traversal}) from {topic} and {p['odom_topic']}; stop: ~/stop or Ctrl-C")
+        )
+
+    node.create_timer(1.0, every_second)
+    log.info(f"teaching {p['map']} (traversal {recorder.traversal}) from {topic} and {odom_topic}; stop: ~/stop or Ctrl-C")
     try:
         _spin(rclpy, node, done)
     finally:
@@ -221,6 +245,9 @@ def teach_main(argv: list[str] | None = None) -> int:
         )
         for problem in summary["problems"]:
             print(f"tralign teach: skipped: {problem}", flush=True)
+        missing = recorder.missing_odometry(odom_topic, time.monotonic() - started, odometry_topics(node))
+        if missing is not None:
+            print(f"tralign teach: warning: {missing}", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

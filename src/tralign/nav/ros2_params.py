@@ -28,6 +28,13 @@ PARAMETERS = [
     Param("image_topic", "/camera/image_raw", "camera topic"),
     Param("compressed", False, "the camera topic carries `sensor_msgs/CompressedImage` (else `sensor_msgs/Image`)"),
     Param("odom_topic", "/odom", "`nav_msgs/Odometry` topic: distance = path length of its positions"),
+    Param(
+        "odom_timeout",
+        5.0,
+        "s without odometry after which teach warns (naming the odometry topics it sees; 0: never)",
+        "teach",
+        minimum=0,
+    ),
     Param("cmd_vel_topic", "/cmd_vel", "`geometry_msgs/Twist` commands: recorded by teach, published by repeat"),
     Param("reliable", False, "subscribe RELIABLE (lossless from a reliable publisher); default BEST_EFFORT matches any"),
     Param("spacing", 0.5, "metres of odometry between map images (0: every frame)", "teach", minimum=0),

@@ -127,12 +127,15 @@ class TeachRecorder:
         self.odometry_rows: list[tuple[float, float, float]] = []
         self.finished = False
         self.started = time.time()
+        self.frames_received = 0  # camera messages, also those still waiting for odometry
+        self.odometry_received = 0  # odometry messages, also those left out (not finite)
 
     # --- callbacks --------------------------------------------------------------------------
 
     def on_odometry(self, msg: object) -> None:
         if self.finished:  # the map is closed: what still arrives is not part of it
             return
+        self.odometry_received += 1
         try:
             distance = self.odometry.add(msg)
         except DataError as err:  # as import-bag: the message is left out and listed
@@ -161,6 +164,7 @@ class TeachRecorder:
     def on_image(self, msg: object, compressed: bool = False, received_ns: int | None = None) -> None:
         if self.finished:
             return
+        self.frames_received += 1
         self.pending.append((msg, compressed, time.time_ns() if received_ns is None else received_ns))
         while len(self.pending) > self.max_pending:  # odometry lags far behind: place the oldest by the latest
             self._keep(*self.pending.popleft())
@@ -200,6 +204,29 @@ class TeachRecorder:
         self.rows.append(csv_row(frame, self.traversal, image_path, self.first_time_ns, self.condition, self.topic, self.source))
         self.save()
 
+    def missing_odometry(self, topic: str, waited_s: float, odometry_topics: list[str] | None = None) -> str | None:
+        """What to warn about when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
+        (None once some has): a wrong ``odom_topic`` was silent, frames waited for odometry that never
+        came and were then skipped. ``odometry_topics``: the ``nav_msgs/Odometry`` topics seen now
+        (None: not known)."""
+        if self.odometry.count > 0:
+            return None
+        if self.odometry_received:
+            got = f"{self.odometry_received} odometry messages on {topic} in {waited_s:.0f} s, none usable"
+            first = next((p for p in self.problems if p.startswith("odometry")), "")
+            got += f" ({first})" if first else ""
+        else:
+            got = f"no odometry received on {topic} in {waited_s:.0f} s"
+        frames = f"{self.frames_received} camera frames received"
+        frames += ", each waits for odometry or is skipped: no map image is kept" if self.spacing_m > 0 else ""
+        if odometry_topics is None:
+            seen = ""
+        elif odometry_topics:
+            seen = f"; nav_msgs/Odometry topics now: {', '.join(odometry_topics)}"
+        else:
+            seen = "; no publisher of nav_msgs/Odometry discovered (yet)"
+        return f"{got} ({frames}){seen}; set -p odom_topic:=TOPIC"
+
     # --- files ------------------------------------------------------------------------------
 
     def profile_rows(self) -> tuple[str, list[tuple[float, float, float]]]:
@@ -234,6 +261,7 @@ class TeachRecorder:
             "frames_waiting": len(self.pending),
             "distance_m": self.odometry.distance,
             "odometry_messages": self.odometry.count,
+            "frames_received": self.frames_received,
             "velocity_source": source,
             "profile_rows": len(rows),
             "problems": list(self.problems),
