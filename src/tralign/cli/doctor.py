@@ -37,7 +37,6 @@ EXTRA_OF_MODULE = {
     "rosbags": "bags",
     "dask": "cluster",
     "distributed": "cluster",
-    "duckdb": "query",
     "mkdocs": "docs",
 }
 
