@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from pathlib import Path
 
@@ -11,9 +12,11 @@ import pytest
 
 import tralign
 from conftest import shifted_pair
-from tralign.api import Map, check_image
+from tralign.api import Map, StreamingAligner, check_image
 from tralign.datasets import sample_path
 from tralign.errors import ConfigError, DataError
+from tralign.methods.base import Aligner
+from tralign.types import Estimate
 
 
 @pytest.mark.parametrize("shift", [-70, 35])
@@ -225,3 +228,33 @@ def test_reprs_of_the_public_objects_are_short_and_say_what_they_hold(texture: n
     a = tralign.load_method("star-brief")
     assert repr(a.prepare_map(map_img)) == "PreparedMap(shape=(384, 1024), method='star-brief')"
     assert repr(Map.from_images([map_img, map_img], spacing_m=0.5)) == "<tralign.Map 2 places at 0..0.5 m, 0 experiences>"
+
+
+class _Answering(Aligner):
+    """A method that answers ``shift`` on every pair (a method's numeric accident, when not finite)."""
+
+    name, color = "answering", False
+
+    def __init__(self, shift: float):
+        self.shift = shift
+
+    def config(self) -> dict[str, float]:
+        return {"shift": self.shift}
+
+    def prepare(self, img: np.ndarray) -> np.ndarray:
+        return img
+
+    def compare(self, map_prep: np.ndarray, live_prep: np.ndarray) -> Estimate:
+        return Estimate(shift=self.shift, confidence=0.9)
+
+
+@pytest.mark.parametrize("shift", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_shift_is_no_estimate(texture: np.ndarray, shift: float) -> None:
+    # align() handed the robot the NaN: found was True and RepeatController turned by a NaN command
+    a = StreamingAligner(_Answering(shift))
+    a.set_map(texture[:64, :64])
+    est = a.align(texture[:64, :64])
+    assert est.shift is None and not est.found and "non-finite shift" in est.reason
+    zero = StreamingAligner(_Answering(0.0))
+    zero.set_map(texture[:64, :64])
+    assert zero.align(texture[:64, :64]).found  # an exact 0 px is an answer, not "no estimate"

@@ -120,3 +120,11 @@ def test_taught_profile_refuses_non_finite_rows(tmp_path, bad: float) -> None:
     yaml.write_text("%YAML:1.0\nPath: [ 0., 0.3, 0., 0., 1.0, 0.3, .Nan, 0. ]\n")
     with pytest.raises(DataError, match=r"teach\.yaml.*row 2"):
         TaughtProfile.from_bearnav(yaml)
+
+
+@pytest.mark.parametrize("shift", [float("nan"), float("inf")])
+def test_a_non_finite_shift_keeps_taught_command(shift: float) -> None:
+    # it was "found": the robot was sent angular = NaN (or -inf), and the experience recorder kept the frame
+    command = controller(min_confidence=0.5).command(Estimate(shift=shift, confidence=0.9), 1.0)
+    assert command[:2] == (0.5, 0.1)
+    assert command.estimate.shift is None and "non-finite shift" in command.estimate.reason

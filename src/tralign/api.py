@@ -38,7 +38,7 @@ import numpy as np
 from tralign.errors import ConfigError, DataError
 from tralign.files import read_csv_rows
 from tralign.images.io import MIN_SIZE, check_same_size, uint8_hint  # the API's checks are also the evaluation's
-from tralign.types import Estimate
+from tralign.types import Estimate, finite_estimate
 
 if TYPE_CHECKING:
     from tralign.datasets.experiences import Experience
@@ -167,8 +167,11 @@ class StreamingAligner:
             live = _for_method(img, self.method.color)
             compare_live = getattr(self.method, "compare_live", None)  # fuse: the frame prepared as far as its cascade goes
             if compare_live is not None:
-                return compare_live(current.prepared, live)
-            return self.method.compare(current.prepared, self.method.prepare(live))
+                estimate = compare_live(current.prepared, live)
+            else:
+                estimate = self.method.compare(current.prepared, self.method.prepare(live))
+            # as in an evaluation: a NaN shift is "no estimate", or the controller sent the robot a NaN turn
+            return finite_estimate(estimate)
 
     def __repr__(self) -> str:
         return f"<tralign.StreamingAligner {self.spec}>"

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+import math
+import numbers
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -131,6 +133,16 @@ class Estimate:
     def evidence_confidence(self) -> float | None:
         """The confidence a fusion weighs the evidence by (an :meth:`evidence_only` estimate keeps its own)."""
         return self.confidence if self.found else self.info.get("evidence_confidence")
+
+
+def finite_estimate(estimate: Estimate) -> Estimate:
+    """``estimate``, or "no estimate" when its shift is NaN or infinite (or not a number at all): a
+    method's numeric accident must count as its failure, not as an answer that breaks every
+    statistic, nor as one a robot steers by (a NaN shift made a NaN turn command)."""
+    shift = estimate.shift
+    if shift is None or (isinstance(shift, numbers.Real) and math.isfinite(shift)):
+        return estimate
+    return replace(estimate, shift=None, reason=f"method returned a non-finite shift ({shift!r})")
 
 
 def _short(value: Any, limit: int = 80) -> str:

@@ -34,7 +34,7 @@ from tralign.evaluation.rows import ResultRow
 from tralign.images import check_header_pixels, check_min_size, check_same_size, freeze_arrays
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
-from tralign.types import Estimate, ImageRef, Pair
+from tralign.types import ImageRef, Pair, finite_estimate
 
 
 @dataclass
@@ -304,12 +304,3 @@ def size_mismatch(map_item: PreparedImage, live_item: PreparedImage, pair: Pair)
     except DataError as err:
         return f"{pair.live_image.path}: {err}"
     return None
-
-
-def finite_estimate(estimate: Estimate) -> Estimate:
-    """``estimate``, or "no estimate" when its shift is NaN or infinite: a method's numeric
-    accident must count as its failure, not as an answer that breaks every statistic."""
-    shift = estimate.shift
-    if shift is None or (isinstance(shift, (int, float, np.floating, np.integer)) and np.isfinite(shift)):
-        return estimate
-    return replace(estimate, shift=None, reason=f"method returned a non-finite shift ({shift!r})")

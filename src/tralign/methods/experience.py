@@ -53,7 +53,7 @@ from tralign.methods.fusion import FusedAligner
 from tralign.methods.preset import Preset, signature_defaults, signature_types
 from tralign.methods.similarity import check_select, choose
 from tralign.registry import first_doc_line
-from tralign.types import Estimate
+from tralign.types import Estimate, finite_estimate
 
 if TYPE_CHECKING:
     import numpy as np
@@ -274,7 +274,8 @@ class ExperienceAligner(Aligner):
         method's estimate of the neighbour frame against the taught frame (None: no estimate)."""
         if self.neighbour_offsets == "zero":
             return 0.0
-        return self.view_estimate(self.member_estimates(taught_prepared, neighbour_prepared)).shift
+        # a NaN offset made a view whose every chained shift was NaN (the evaluation's tracks drop it too)
+        return finite_estimate(self.view_estimate(self.member_estimates(taught_prepared, neighbour_prepared))).shift
 
 
 # --- evidence of several views on one axis: FusedAligner.fuse with offsets and weights per entry ---

@@ -33,7 +33,7 @@ import numpy as np
 
 from tralign.api import Map, PreparedMap, StreamingAligner, views_method
 from tralign.errors import ConfigError, DataError
-from tralign.types import Estimate
+from tralign.types import Estimate, finite_estimate
 
 
 class TaughtProfile:
@@ -166,8 +166,8 @@ class RepeatController:
         estimate, latency_ms, cpu_ms = self._timed_align(live_image)
         estimate.info.update(map_place=index, latency_ms=latency_ms, cpu_ms=cpu_ms)
         command = self.command(estimate, distance)
-        if self.recorder is not None and self.usable(estimate):
-            self.recorder.observe(live_image, distance, estimate)
+        if self.recorder is not None and self.usable(command.estimate):
+            self.recorder.observe(live_image, distance, command.estimate)
         return command
 
     def usable(self, estimate: Estimate) -> bool:
@@ -187,7 +187,9 @@ class RepeatController:
         return estimate.confidence >= threshold
 
     def command(self, estimate: Estimate, distance: float) -> Command:
-        """The control law alone (see the module docstring for the sign)."""
+        """The control law alone (see the module docstring for the sign). A NaN or infinite shift is
+        "no estimate" (``Command.estimate`` says so): it turned the robot by a NaN command."""
+        estimate = finite_estimate(estimate)
         forward, angular = self.profile.at(distance)
         # usable() means found, i.e. a shift: the second test never fails (mypy cannot see the first)
         if self.usable(estimate) and estimate.shift is not None:
