@@ -192,3 +192,33 @@ def test_a_calibration_file_with_impossible_points_names_the_file(tmp_path, poin
     with pytest.raises(DataError, match=message) as info:
         Calibration.load(path)
     assert "cal.json" in str(info.value)
+
+
+def test_a_condition_without_any_estimate_has_the_worst_aurc_not_none():
+    # night: every pair "no estimate" (so no confidence either); the method reports confidences by
+    # day. The night row had AURC and fail@90 "-" (as for a method without confidence), the robustness
+    # cell table too, where a grid cell it fails whole is the one to show.
+    rows = []
+    for i in range(4):
+        rows.append(("day", "ok", 2.0 + 20 * i, 0.9 - 0.2 * i))
+        rows.append(("night", "no-estimate", np.nan, np.nan))
+    frame = pd.DataFrame(
+        {
+            "dataset": "d",
+            "method": "m",
+            "pair_id": [f"p{i}" for i in range(len(rows))],
+            "condition": [r[0] for r in rows],
+            "status": [r[1] for r in rows],
+            "gt": 0.0,
+            "abs_error": [r[2] for r in rows],
+            "confidence": [r[3] for r in rows],
+            "runtime_ms": 1.0,
+        }
+    )
+    both = pd.concat([frame, frame.assign(method="no-confidence", confidence=np.nan)], ignore_index=True)
+    table = add_confidence_columns(summarize(both, by="condition"), both, "condition", 35.0).set_index(["method", "group"])
+    assert table.loc[("m", "night"), "aurc"] == pytest.approx(1.0)
+    assert table.loc[("m", "night"), "fail_at_90"] == pytest.approx(1.0)
+    assert table.loc[("m", "day"), "aurc"] < 1
+    # a method that reports no confidence anywhere still has none to rank by
+    assert table.loc["no-confidence", "aurc"].isna().all()

@@ -89,11 +89,24 @@ def run_risk_coverage(frame: pd.DataFrame, threshold: float) -> RiskCoverage:
     return risk_coverage(conf, failed)
 
 
-def confidence_columns(frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None) -> dict[str, Any]:
-    """The summary's ``aurc``, ``fail_at_90`` and ``ece`` for one group of a run (None when undefined)."""
+def reports_confidence(frame: pd.DataFrame) -> bool:
+    """Whether a method's rows carry a confidence anywhere (an abstaining method's "no estimate" rows
+    keep the confidence it abstained at)."""
+    return "confidence" in frame and bool(pd.to_numeric(frame["confidence"], errors="coerce").notna().any())
+
+
+def confidence_columns(
+    frame: pd.DataFrame, threshold: float, calibration: Calibration | None = None, reports: bool | None = None
+) -> dict[str, Any]:
+    """The summary's ``aurc``, ``fail_at_90`` and ``ece`` for one group of a run (None when undefined:
+    no scored pair, or a method that reports no confidence). ``reports``: whether the method reports
+    one (:func:`reports_confidence` of all its rows; default: of ``frame``'s). A group where such a
+    method has no estimate at all has the worst AURC and fail_at_90 (1), not none: its pairs are
+    failures like any other's."""
     conf, failed = _outcomes(frame, threshold)
-    has_conf = bool(np.isfinite(conf).any())
-    if not has_conf or len(conf) == 0:
+    if reports is None:
+        reports = reports_confidence(frame)
+    if not reports or len(conf) == 0:
         return {"aurc": None, "fail_at_90": None, "ece": None}
     if calibration is not None:
         conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
@@ -271,8 +284,12 @@ def add_confidence_columns(
     values: dict[tuple[str, str, str], dict[str, Any]] = {}
     for (dataset, method), frame in results.groupby(["dataset", "method"], sort=False):
         cal = (calibrations or {}).get(str(method))
+        # decided over the method's rows: a condition where it has no estimate at all (no confidence
+        # either) was left without an AURC, as if it did not report one, instead of AURC 100 %
+        reports = reports_confidence(frame)
         for k, (group, sub) in enumerate(iter_groups(frame, by)):
-            values[(str(dataset), str(method), overall_key if k == 0 else str(group))] = confidence_columns(sub, threshold, cal)
+            key = (str(dataset), str(method), overall_key if k == 0 else str(group))
+            values[key] = confidence_columns(sub, threshold, cal, reports)
     out = summary.copy()
     groups = [overall_key if o else str(g) for o, g in zip(overall_rows(out), out["group"], strict=True)]
     for column in ("aurc", "fail_at_90", "ece"):
