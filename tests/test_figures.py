@@ -134,3 +134,13 @@ def test_a_long_method_spec_is_labelled_whole_on_lines_of_about_the_label_width(
     assert all(line[-1] in "|,+" for line in label.splitlines()[:-1])  # broken only after a separator
     assert method_label("x" * 60) == "x" * 60  # nothing to break at: one line
     assert method_label("a$b") == r"a\$b"  # no mathtext
+
+
+def test_a_method_without_any_estimate_is_a_curve_at_0_in_the_error_cdf():
+    # it was left out of the figure, which then showed only the methods that answered
+    frame = run_frame()
+    silent = frame[frame["method"] == "good"].assign(method="silent", status="no-estimate", abs_error=np.nan)
+    fig = figures.error_cdf_figure(results_frame(list(frame.to_dict("records")) + list(silent.to_dict("records"))), "d")
+    lines = {ln.get_label(): ln.get_ydata() for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")}
+    assert set(lines) == {"good", "bad", "silent (no estimate)"}
+    assert np.all(np.asarray(lines["silent (no estimate)"]) == 0)

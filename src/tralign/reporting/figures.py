@@ -155,7 +155,11 @@ def error_cdf_figure(results: pd.DataFrame, dataset: str, threshold: float = DEF
     for method in methods:
         frame = data[data["method"] == method]
         e = np.sort(errors_of(frame))
-        if len(frame) == 0 or len(e) == 0:
+        if len(frame) == 0:
+            continue
+        if len(e) == 0:
+            # it failed every pair: a curve at 0, not a method missing from the figure
+            ax.axhline(0, label=f"{method_label(method)} (no estimate)", color=colors[method], lw=2.5)
             continue
         y = np.arange(1, len(e) + 1) / len(frame)
         ax.step(np.maximum(e, 0.1), y, where="post", label=method_label(method), color=colors[method])
