@@ -138,16 +138,15 @@ def run_folders(items: list[str], runs: int | None = None) -> dict[str, list[str
 
 
 def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[str, bool]:
-    """pair id -> failed (no estimate or |error| > ``threshold`` px) of ``method`` in a run folder."""
-    import numpy as np
-
+    """pair id -> failed (no estimate or |error| > ``threshold`` px) of ``method`` in a run folder, over the pairs
+    ``tralign summary`` scores (``tralign.evaluation.stats.failures``): an input error is not an attempt, and a pair
+    without ground truth cannot be scored (``|estimate - NaN| > threshold`` is False: it counted as a success)."""
+    from tralign.evaluation.stats import failures, scored
     from tralign.evaluation.store import load_results
 
     frame = load_results(run)
-    frame = frame[frame["method"] == method]
-    est, gt = frame["estimate"].to_numpy(float), frame["gt"].to_numpy(float)
-    bad = ~np.isfinite(est) | (np.abs(np.nan_to_num(est) - gt) > threshold)
-    return dict(zip(frame["pair_id"], bad.tolist(), strict=True))
+    frame = scored(frame[frame["method"] == method])
+    return dict(zip(frame["pair_id"], failures(frame, threshold).tolist(), strict=True))
 
 
 def run_cell(pair_id: str) -> str:

@@ -206,3 +206,32 @@ def test_shell_scripts_answer_help_without_starting_their_runs(script, tmp_path)
     assert done.returncode == 0 and "usage:" in done.stdout and not done.stderr
     done = subprocess.run(["bash", str(copy), "--bogus"], capture_output=True, text=True, env=env, timeout=30)
     assert done.returncode == 2 and "usage:" in done.stderr
+
+
+def test_benchmark_failures_are_the_summary_s(tmp_path, monkeypatch):
+    """benchmarks/common.run_failures counted a pair without ground truth as a success (|estimate - NaN| > t is
+    False) and an input error as a failure; `tralign summary` scores neither."""
+    from tralign.evaluation.rows import ResultRow
+    from tralign.evaluation.store import RunStore
+    from tralign.types import Estimate, ImageRef, Pair
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    common = _load(REPO / "benchmarks" / "common.py")
+
+    def row(pid: str, gt, estimate: Estimate | None) -> dict:
+        pair = Pair(pid, ImageRef(Path(f"{pid}-m.png")), ImageRef(Path(f"{pid}-l.png")), gt_shift=gt)
+        r = ResultRow.of("d", "m", pair)
+        r = r.failed("error", "unreadable") if estimate is None else r.measured(estimate, 1.0, 1.0, 1.0)
+        return r.record()
+
+    RunStore(tmp_path).append(
+        [
+            row("right", 10.0, Estimate(shift=12.0)),
+            row("zero", 0.0, Estimate(shift=0.0)),  # an exact 0 px answer, right
+            row("wrong", 10.0, Estimate(shift=90.0)),
+            row("none", 10.0, Estimate.none("no matches")),
+            row("no-gt", None, Estimate(shift=500.0)),
+            row("input-error", 10.0, None),
+        ]
+    )
+    assert common.run_failures(tmp_path, "m") == {"right": False, "zero": False, "wrong": True, "none": True}
