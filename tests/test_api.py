@@ -249,12 +249,14 @@ class _Answering(Aligner):
 
 
 @pytest.mark.parametrize("shift", [math.nan, math.inf, -math.inf])
-def test_a_non_finite_shift_is_no_estimate(texture: np.ndarray, shift: float) -> None:
+def test_a_non_finite_shift_is_no_estimate(texture: np.ndarray, shift: float, monkeypatch: pytest.MonkeyPatch) -> None:
     # align() handed the robot the NaN: found was True and RepeatController turned by a NaN command
     a = StreamingAligner(_Answering(shift))
     a.set_map(texture[:64, :64])
     est = a.align(texture[:64, :64])
     assert est.shift is None and not est.found and "non-finite shift" in est.reason
+    monkeypatch.setattr(tralign, "get_method", lambda spec: _Answering(shift))
+    assert tralign.align(texture[:64, :64], texture[:64, :64], "ncc").shift is None
     zero = StreamingAligner(_Answering(0.0))
     zero.set_map(texture[:64, :64])
     assert zero.align(texture[:64, :64]).found  # an exact 0 px is an answer, not "no estimate"

@@ -19,7 +19,7 @@ import importlib
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
-from tralign.types import Estimate, ImageRef, Pair
+from tralign.types import Estimate, ImageRef, Pair, finite_estimate
 
 if TYPE_CHECKING:
     import numpy as np
@@ -64,7 +64,8 @@ def align(map_img: np.ndarray, live_img: np.ndarray, method: str = "sift") -> Es
     map_img, live_img = check_image(map_img, "map image"), check_image(live_img, "live image")
     check_same_size(map_img.shape, live_img.shape)
     aligner = get_method(method)
-    return aligner.align(_for_method(map_img, aligner.color), _for_method(live_img, aligner.color))
+    # a NaN or infinite shift is "no estimate", as in an evaluation and in StreamingAligner.align
+    return finite_estimate(aligner.align(_for_method(map_img, aligner.color), _for_method(live_img, aligner.color)))
 
 
 __all__ = ["Estimate", "ImageRef", "Map", "Pair", "StreamingAligner", "__version__", "align", "get_method", "load_method"]
