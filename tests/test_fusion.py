@@ -209,3 +209,15 @@ def test_a_shift_axis_too_large_to_build_is_refused_with_the_spec(spec):
             make_method(spec)
     finally:
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+@pytest.mark.parametrize("confidence", [None, float("nan")])
+def test_abstention_with_an_unknown_confidence_is_no_estimate(confidence):
+    from tralign.methods.fusion import AbstainingAligner
+    from tralign.types import Estimate
+
+    inner = make_method("ncc")
+    abstaining = AbstainingAligner(inner, 0.5)
+    est = abstaining._abstain(Estimate(shift=12.0, confidence=confidence))
+    assert est.shift is None and "min_confidence" in est.reason  # a NaN confidence kept the answer
+    assert abstaining._abstain(Estimate(shift=0.0, confidence=0.7)).shift == 0.0  # an exact 0 px answer is kept

@@ -63,6 +63,7 @@ def test_frames_without_an_estimate_or_confidence_are_not_kept(texture: np.ndarr
     assert not recorder.observe(img, 0.0, Estimate.none("no matches"))
     assert not recorder.observe(img, 0.0, Estimate(4.0, confidence=0.2))
     assert not recorder.observe(None, 0.0, Estimate(4.0, confidence=0.9))
+    assert not recorder.observe(img, 0.0, Estimate(4.0, confidence=float("nan")))  # unknown, as None: was kept
     assert recorder.commit() == 0 and not map_.places[0].experiences
 
 

@@ -442,7 +442,8 @@ class AbstainingAligner(Aligner):
     def _abstain(self, est: Estimate) -> Estimate:
         if not est.found:
             return est
-        if est.confidence is None or est.confidence < self.min_confidence:
+        # not "< min_confidence": a NaN confidence (unknown, like None) passed that test and the answer was kept
+        if est.confidence is None or not est.confidence >= self.min_confidence:
             got = "none" if est.confidence is None else f"{est.confidence:.3f}"
             return Estimate.none(
                 f"confidence {got} < min_confidence {self.min_confidence} (abstained from shift {est.shift:.1f})",

@@ -72,7 +72,7 @@ class ExperienceRecorder:
         """Consider one frame (taken at ``distance`` m); True when it is now its place's best."""
         if image is None or not estimate.found or self._committed:
             return False
-        if self.min_confidence is not None and (estimate.confidence is None or estimate.confidence < self.min_confidence):
+        if self.min_confidence is not None and (estimate.confidence is None or not estimate.confidence >= self.min_confidence):
             return False
         place = self.map.at(distance)
         gap = abs(distance - place.distance)
