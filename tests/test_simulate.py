@@ -176,3 +176,31 @@ def test_an_earlier_simulation_in_out_is_kept_unless_overwrite(tmp_path: Path) -
     result = CliRunner().invoke(app, [*args, "--overwrite"])
     assert result.exit_code == 0, result.output
     assert "earlier" not in (out / "summary.json").read_text()
+
+
+def test_frames_below_min_confidence_are_held_and_counted_so() -> None:
+    # An answer below min_confidence keeps the taught command like "no estimate", but the run's rows
+    # counted it as steered: 'no estimate 0 %' was all the summary said of a robot that never corrected.
+    from tralign.nav.simulate_results import summarize, summary_table
+
+    profile = turning_profile(QUIET, 100.0)
+    c = RepeatController(
+        tralign.load_method("star-brief"),
+        Map.from_images([np.zeros((32, 32), np.uint8)]),
+        profile,
+        ControllerConfig(pixel_turn_gain=QUIET.pixel_turn_gain, min_confidence=0.5),
+    )
+
+    def observe(true_shift: float, place: int, odom: float, rng: np.random.Generator):
+        confidence = 0.2 if place % 2 else 0.9  # every other place too unsure to steer by
+        return c.command(Estimate(shift=true_shift, confidence=confidence), odom)
+
+    start = {"start_place": 0, "y0": 0.0, "phi0": 0.0, "odom_scale": 0.0}
+    result = run_closed_loop(TaughtPath(profile, 100.0), 81, observe, QUIET, np.random.default_rng(0), RAD_PER_PX, start)
+    held = [not f["steered"] for f in result.frames]
+    assert held == [f["place"] % 2 == 1 for f in result.frames] and any(held)
+    labels = {"dataset": "d", "method": "m", "condition": "real", "min_confidence": 0.5, "run": 0}
+    (row,) = summarize([{**labels, **result.summary()}], [{**labels, **f} for f in result.frames])
+    assert row["no_estimate_share"] == 0.0 and row["held_share"] == pytest.approx(np.mean(held))
+    assert result.summary()["held_share"] == pytest.approx(np.mean(held))
+    assert f"| {row['held_share']:.0%} |" in summary_table([row])

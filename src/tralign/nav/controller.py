@@ -192,7 +192,10 @@ class RepeatController:
         estimate = finite_estimate(estimate)
         forward, angular = self.profile.at(distance)
         # usable() means found, i.e. a shift: the second test never fails (mypy cannot see the first)
-        if self.usable(estimate) and estimate.shift is not None:
+        steered = self.usable(estimate) and estimate.shift is not None
+        # whether the shift turned the robot: a frame below min_confidence has an estimate but kept the taught command
+        estimate.info["steered"] = steered
+        if steered and estimate.shift is not None:
             correction = -self.config.pixel_turn_gain * float(estimate.shift)
             if self.config.max_correction is not None:
                 correction = float(np.clip(correction, -self.config.max_correction, self.config.max_correction))

@@ -176,6 +176,7 @@ class RunResult:
     def summary(self) -> dict[str, Any]:
         lateral = np.array([f["lateral_m"] for f in self.frames])
         found = np.array([f["estimate"] is not None for f in self.frames])
+        steered = np.array([f["steered"] for f in self.frames], dtype=bool)
         latency = np.array([f["latency_ms"] for f in self.frames])
         return {
             "frames": len(self.frames),
@@ -185,6 +186,7 @@ class RunResult:
             "max_lateral_m": float(np.max(np.abs(lateral))) if len(lateral) else float("nan"),
             "final_lateral_m": float(lateral[-1]) if len(lateral) else float("nan"),
             "no_estimate_share": float(1 - found.mean()) if len(found) else float("nan"),
+            "held_share": float(1 - steered.mean()) if len(steered) else float("nan"),
             "median_latency_ms": float(np.median(latency)) if len(latency) else float("nan"),
         }
 
@@ -245,6 +247,8 @@ def run_closed_loop(
                 "estimate": est.shift,
                 "confidence": est.confidence,
                 "error_px": None if est.shift is None else est.shift - true_shift,
+                # False where the taught command was kept: no estimate, or one below min_confidence
+                "steered": bool(est.info.get("steered", est.found)),
                 "angular": cmd.angular,
                 "latency_ms": latency,
                 "cpu_ms": est.info.get("cpu_ms", float("nan")),

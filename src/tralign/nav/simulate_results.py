@@ -48,6 +48,8 @@ def summarize(run_rows: list[dict[str, Any]], frame_rows: list[dict[str, Any]]) 
                 "rms_lateral_m": float(np.sqrt(np.mean(f["lateral_m"] ** 2))),
                 "median_max_lateral_m": float(group["max_lateral_m"].median()),
                 "no_estimate_share": float(f["estimate"].isna().mean()),
+                # the method's own "no estimate" plus the answers min_confidence ignored: the frames the robot held
+                "held_share": float(1 - f["steered"].astype(bool).mean()) if "steered" in f else float("nan"),
                 "median_abs_error_px": float(abs_err.median()) if len(abs_err) else float("nan"),
                 "median_latency_ms": float(f["latency_ms"].median()),
                 "p95_latency_ms": float(f["latency_ms"].quantile(0.95)),
@@ -166,13 +168,14 @@ def summary_table(rows: list[dict[str, Any]]) -> str:
 
     lines = [
         "| data set | method | condition | min conf. | runs | in 1 m corridor | RMS lateral (m) | no estimate "
-        "| median abs error (px) | latency ms (wall) | CPU ms |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| held | median abs error (px) | latency ms (wall) | CPU ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['dataset']} | {r['method']} | {r['condition']} | {r['min_confidence']} | {r['runs']} | "
             f"{r['in_corridor_share']:.0%} | {r['rms_lateral_m']:.2f} | {r['no_estimate_share']:.0%} | "
+            f"{number(r.get('held_share'), '.0%')} | "
             f"{number(r['median_abs_error_px'], '.0f')} | {number(r['median_latency_ms'], '.0f')} | "
             f"{number(r.get('median_cpu_ms'), '.0f')} |"
         )
