@@ -116,6 +116,16 @@ def test_a_view_the_method_cannot_align_weighs_nothing(wide: np.ndarray) -> None
     assert next(v for v in est.info["views"] if v["label"] == "blank")["weight"] == 0.0
 
 
+def test_a_neighbour_placed_at_a_non_finite_shift_is_left_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the streaming API's place_views kept it as a view with offset NaN: every chained shift of it NaN
+    aligner = ExperienceAligner(inner="ncc", k=1)
+    monkeypatch.setattr(aligner, "member_estimates", lambda taught, neighbour: [])
+    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=float("nan"), confidence=0.8))
+    assert aligner.neighbour_offset(None, None) is None
+    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=0.0, confidence=0.8))
+    assert aligner.neighbour_offset(None, None) == 0.0  # an exact 0 px offset is one
+
+
 def test_bad_parameters_are_config_errors() -> None:
     for spec in ("multi:k=-1", "multi:weighting=loud", "multi:neighbour_weight=2", "multi:neighbour_offsets=guess"):
         with pytest.raises(ConfigError):
@@ -248,13 +258,3 @@ def test_an_evidence_only_estimate_is_chained_with_its_curve():
     moved = shifted_estimate(est, 25.0)
     assert moved.shift is None and moved.has_evidence and moved.evidence_confidence == 0.5
     assert moved.curve[0][0] == -295.0 and moved.info["peak_curve"][0][-1] == 345.0
-
-
-def test_a_neighbour_placed_at_a_non_finite_shift_is_left_out(monkeypatch: pytest.MonkeyPatch) -> None:
-    # the streaming API's place_views kept it as a view with offset NaN: every chained shift of it NaN
-    aligner = ExperienceAligner(inner="ncc", k=1)
-    monkeypatch.setattr(aligner, "member_estimates", lambda taught, neighbour: [])
-    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=float("nan"), confidence=0.8))
-    assert aligner.neighbour_offset(None, None) is None
-    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=0.0, confidence=0.8))
-    assert aligner.neighbour_offset(None, None) == 0.0  # an exact 0 px offset is one
