@@ -10,6 +10,7 @@ from tralign.errors import ConfigError
 from tralign.methods import make_method
 from tralign.methods.experience import ExperienceAligner, View, Views, fuse_evidence, shifted_estimate
 from tralign.methods.fusion import FusedAligner
+from tralign.types import Estimate
 
 WIDTH = 900
 
@@ -113,6 +114,16 @@ def test_a_view_the_method_cannot_align_weighs_nothing(wide: np.ndarray) -> None
     assert est.shift == pytest.approx(12, abs=1.5)
     assert est.info["agreement"] == pytest.approx(0.5)  # the blank view did not agree
     assert next(v for v in est.info["views"] if v["label"] == "blank")["weight"] == 0.0
+
+
+def test_a_neighbour_placed_at_a_non_finite_shift_is_left_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the streaming API's place_views kept it as a view with offset NaN: every chained shift of it NaN
+    aligner = ExperienceAligner(inner="ncc", k=1)
+    monkeypatch.setattr(aligner, "member_estimates", lambda taught, neighbour: [])
+    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=float("nan"), confidence=0.8))
+    assert aligner.neighbour_offset(None, None) is None
+    monkeypatch.setattr(aligner, "view_estimate", lambda members: Estimate(shift=0.0, confidence=0.8))
+    assert aligner.neighbour_offset(None, None) == 0.0  # an exact 0 px offset is one
 
 
 def test_bad_parameters_are_config_errors() -> None:
