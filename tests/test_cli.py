@@ -313,3 +313,56 @@ def test_paths_that_look_like_rich_markup_are_printed_as_they_are(tmp_path):
     assert result.exit_code == 0, (result.output, result.exception)
     again = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "--limit", "2", "-o", str(out)])
     assert again.exit_code == 0 and "runs[/i]" in again.output.replace("\n", "")
+
+
+def _interrupt_at_the_third_row(monkeypatch):
+    """Ctrl-C while the third row is being written (held back until it is counted)."""
+    import signal
+
+    from tralign.evaluation.store import RunWriter
+
+    seen = []
+    original = RunWriter.add
+
+    def add(self, row):
+        seen.append(row)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+        original(self, row)
+
+    monkeypatch.setattr(RunWriter, "add", add)
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_an_interrupted_run_says_how_many_evaluations_it_saved_and_resumes(tmp_path, monkeypatch, command):
+    from tralign.evaluation.runner import load_results
+
+    out = tmp_path / "run"
+    if command == "evaluate":
+        args = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q"]
+    else:
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n")
+        args = ["run", str(config), "-q"]
+    _interrupt_at_the_third_row(monkeypatch)
+    result = runner.invoke(app, args)
+    monkeypatch.undo()
+    text = " ".join(result.output.split())
+    assert result.exit_code == 130, text
+    assert "interrupted: 3 evaluations of this run saved in" in text and "run the same command again to resume" in text
+    assert len(load_results(out)) == 3
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert "skipped 3 evaluations" in " ".join(again.output.split()) and len(load_results(out)) == 10
+
+
+def test_the_interrupted_message_counts_this_runs_rows_and_a_second_ctrl_c():
+    from pathlib import Path
+
+    from tralign.cli.evaluate import interrupted_line
+    from tralign.evaluation.runner import RunReport
+
+    line = interrupted_line(RunReport(attempted=1, skipped=4, interrupted=True, while_stopping=2), Path("out"))
+    assert line.startswith("1 evaluation of this run saved in out (besides the 4 finished before)")
+    assert "Ctrl-C again while stopping: the results were saved first" in line and line.endswith("again to resume")
+    assert "Ctrl-C" not in interrupted_line(RunReport(attempted=5, interrupted=True), Path("out"))

@@ -209,3 +209,35 @@ def test_a_dask_worker_restarted_after_it_died_starts_as_the_first_one_did(monke
         executor.close()
     assert first[1:] == (1, True)
     assert again[0] != first[0] and again[1:] == (1, True)
+
+
+def _sleep(seconds: float) -> float:
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+@pytest.mark.slow  # starts worker processes
+def test_stop_now_ends_the_workers_without_waiting_for_their_tasks():
+    # an interrupted run closed the pool without waiting, but the interpreter's exit then waited for
+    # every task in flight, and a Ctrl-C in that wait ended the process with a traceback
+    from tralign.evaluation.executors import PoolExecutor
+
+    executor = PoolExecutor(2)
+    futures = [executor.submit(_sleep, 60) for _ in range(3)]
+    processes = list(executor._pool._processes.values())
+    assert processes
+    executor.stop_now()
+    from multiprocessing.connection import wait
+
+    # a worker's sentinel is ready once it ended (is_alive() can say True when the pool's thread reaped it first)
+    assert len(wait([process.sentinel for process in processes], timeout=0)) == len(processes)
+    import time
+
+    # cancelled, or failed with the pool (set by its manager thread, soon): none is left waiting for a minute
+    deadline = time.monotonic() + 30
+    while not all(future.done() for future in futures) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(future.done() for future in futures)
+    executor.close()

@@ -308,3 +308,29 @@ def test_a_grid_folders_own_experiment_file_resumes_it_in_place(tmp_path):
     other = runner.invoke(app, ["robustness", "run", "--config", str(config), "-q"])
     assert other.exit_code != 0 and "is a run folder itself" in str(other.exception)
     assert not (folder / "other").exists()
+
+
+def test_an_interrupted_robustness_run_says_what_it_saved_and_resumes(tmp_path, monkeypatch):
+    import signal
+
+    from tralign.evaluation.store import RunWriter
+
+    seen = []
+    original = RunWriter.add
+
+    def add(self, row):  # Ctrl-C while the third row is written
+        seen.append(row)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+        original(self, row)
+
+    grid = ["robustness", "run", str(sample_path()), "-m", "ncc", "--limit", "2", "-o", str(tmp_path), *ARGS]
+    monkeypatch.setattr(RunWriter, "add", add)
+    result = runner.invoke(app, grid)
+    monkeypatch.undo()
+    text = " ".join(result.output.split())
+    assert result.exit_code == 130 and "interrupted: 3 evaluations of this run saved in" in text, text
+    assert len(load_results(tmp_path / "stromovka")) == 3
+    again = runner.invoke(app, grid)
+    assert again.exit_code == 0 and "skipped 3 evaluations" in " ".join(again.output.split()), again.output
+    assert len(load_results(tmp_path / "stromovka")) == 2 * (1 + 2 * 2)

@@ -300,3 +300,123 @@ def test_rows_are_written_while_the_next_images_are_prepared_not_only_when_the_n
     )
     # 0.24 s of preparing images after the first rows came: they are on disk, not still in the buffer
     assert len(on_disk) == 4 and on_disk[-1][0] >= 1 and on_disk[-1][0] == on_disk[-1][1], on_disk
+
+
+def _evaluate_or_fail(*args, **kwargs):
+    """evaluate(), failing the test (not ending pytest's session) when an interrupt escapes it."""
+    try:
+        return evaluate(*args, **kwargs)
+    except KeyboardInterrupt:
+        pytest.fail("the interrupt escaped evaluate(): no report, rows not accounted for")
+
+
+def _physical_rows(run: Path) -> int:
+    """Rows in the result parts as written, duplicates included (load_results keeps one per key)."""
+    import pandas as pd
+
+    return sum(len(pd.read_parquet(part)) for part in RunStore(run).parts_dir.glob("part-*.parquet"))
+
+
+@pytest.mark.parametrize("where", ["after the part is written", "after the row is buffered"])
+def test_an_interrupt_inside_the_row_writer_is_counted_with_its_row(tmp_path, monkeypatch, where):
+    # Ctrl-C landing in writer.add (mid-flush, or between buffering the row and counting it) printed one
+    # evaluation fewer than were on disk, and a flush cut short after its part was written wrote the rows again
+    from tralign.evaluation.store import RunWriter
+
+    ds = open_dataset(sample_path())
+    rows_seen: list[object] = []
+    signalled: list[bool] = []
+    if where == "after the part is written":
+        original = RunStore.append
+
+        def append(self, rows):
+            original(self, rows)
+            if len(rows_seen) == 3 and not signalled:
+                signalled.append(True)
+                signal.raise_signal(signal.SIGINT)
+
+        monkeypatch.setattr(RunStore, "append", append)
+        flush_seconds = 0.0
+    else:
+        flush_seconds = 60.0
+    original_add = RunWriter.add
+
+    def add(self, row):
+        rows_seen.append(row)
+        original_add(self, row)
+        if where == "after the row is buffered" and len(rows_seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(RunWriter, "add", add)
+    report = _evaluate_or_fail([ds], ["ncc"], tmp_path / "run", flush_seconds=flush_seconds)
+    monkeypatch.undo()
+    assert report.interrupted and report.attempted == 3
+    assert len(load_results(tmp_path / "run")) == 3 and _physical_rows(tmp_path / "run") == 3
+    resumed = evaluate([ds], ["ncc"], tmp_path / "run")
+    assert resumed.skipped == 3 and resumed.attempted == 7 and not resumed.interrupted
+    assert len(load_results(tmp_path / "run")) == 10 and load_results(tmp_path / "run")["pair_id"].is_unique
+
+
+@pytest.mark.parametrize("jobs", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_a_second_interrupt_while_the_run_stops_loses_no_row(tmp_path, monkeypatch, jobs):
+    # the second Ctrl-C landed in the shutdown (here: the last flush, which holds every row): the rows were lost,
+    # evaluate ended in a KeyboardInterrupt with no report, and a pool run could hang waiting for its workers
+    from tralign.evaluation.store import RunWriter
+
+    ds = open_dataset(sample_path())
+    original_flush = RunWriter.flush
+
+    def flush(self):
+        if self._buffer:
+            signal.raise_signal(signal.SIGINT)
+        original_flush(self)
+
+    def stop_after_three(done: int, total: int, what: str) -> None:
+        if done == 3:
+            monkeypatch.setattr(RunWriter, "flush", flush)
+            raise KeyboardInterrupt
+
+    report = _evaluate_or_fail([ds], ["ncc"], tmp_path / "run", progress=stop_after_three, jobs=jobs, flush_seconds=60)
+    monkeypatch.undo()
+    assert report.interrupted and report.attempted == 3 and report.while_stopping == 1
+    assert len(load_results(tmp_path / "run")) == 3
+    resumed = evaluate([ds], ["ncc"], tmp_path / "run")
+    assert resumed.skipped == 3 and resumed.attempted == 7
+
+
+@pytest.mark.slow  # two CLI processes with worker processes
+@pytest.mark.parametrize("gap", [0.0, 0.3])
+def test_ctrl_c_twice_in_a_parallel_cli_run_says_what_was_kept_and_resumes(tmp_path, gap):
+    # a second Ctrl-C while a --jobs 2 run shut down printed no message (or hung the driver, which
+    # waited for workers that nobody stopped); the count printed is the rows on disk
+    import re
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "tralign.cli.main", "evaluate", str(sample_path()), "-m", "orb", "-m", "ncc"]
+    cmd += ["--out", str(out), "-q", "--flush-seconds", "0", "-j", "2"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "200"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)
+    try:
+        parts_dir = RunStore(out).parts_dir
+        deadline = time.time() + 120
+        while proc.poll() is None and time.time() < deadline and not list(parts_dir.glob("part-*.parquet")):
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(gap)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:  # a hang: end it and its workers (its own process group)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    text = " ".join(stderr.decode().split())
+    # 130 from the run, or killed by the second SIGINT once the message was out (a shell shows 130 too)
+    assert proc.returncode in (130, -signal.SIGINT), text
+    kept = re.search(r"interrupted: (\d+) evaluations? of this run saved in", text)
+    assert kept, text
+    assert int(kept.group(1)) == len(load_results(out)) == _physical_rows(out)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr
+    frame = load_results(out)
+    assert len(frame) == 20 and not frame.duplicated(["method", "pair_id"]).any()

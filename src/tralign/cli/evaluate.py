@@ -94,10 +94,20 @@ def print_outcome(report: RunReport, out: Path) -> None:
     for line in report.errors:
         console.print(f"[red]input error:[/] {escape(str(line))}", highlight=False)
     if report.interrupted:
-        console.print(
-            f"[yellow]interrupted[/]: {report.attempted} pairs saved in {escape(str(out))}; run the same command again to resume"
-        )
+        console.print(f"[yellow]interrupted[/]: {interrupted_line(report, out)}", highlight=False)
         raise typer.Exit(130)
+
+
+def interrupted_line(report: RunReport, out: Path) -> str:
+    """What an interrupted run kept, counted as the rows it wrote to ``out``, and how to go on."""
+    n = report.attempted
+    kept = f"{n} evaluation{'s' * (n != 1)} of this run saved in {escape(str(out))}"
+    if report.skipped:
+        kept += f" (besides the {report.skipped} finished before)"
+    again = ""
+    if report.while_stopping:
+        again = " (Ctrl-C again while stopping: the results were saved first)"
+    return f"{kept}{again}; run the same command again to resume"
 
 
 @app.command("evaluate")
@@ -218,6 +228,7 @@ def run_experiment(
     ``built``: the experiment's methods, already built (by ``tralign run``'s check of every file).
     ``rerun_changed``: compute again the pairs whose data changed since OUT's results (else refused).
     """
+    from tralign.evaluation.interrupts import guarded
     from tralign.evaluation.runner import evaluate  # on use: `tralign --help` imports no evaluation engine
 
     built = built or experiment.build_methods()
@@ -227,21 +238,24 @@ def run_experiment(
         protocol = ds.options.get("protocol")
         track = f", {ds.track.name} track" if ds.track is not None else ""
         console.print(f"{ds.name}: {len(ds)} pairs ({ds.loader}{', ' + str(protocol) if protocol else ''}{track})", markup=False)
-    with progress_bar(experiment.methods, quiet) as bar:
-        report = evaluate(
-            loaded,
-            experiment.methods,
-            experiment.out,
-            options or experiment.execution(),
-            command=command_line(),
-            progress=bar.progress,
-            on_start=bar.start,
-            provenance={"experiment": experiment.to_dict()},  # the store writes OUT/experiment.yaml from it
-            built=built,
-            rerun_changed=rerun_changed,
-        )
-    report.data_problems = sum(not problem.is_warning for ds in loaded for problem in ds.problems)
-    print_outcome(report, experiment.out)
+    # the run's own guard, held until its outcome is printed: a Ctrl-C after an interrupted run
+    # returned (a second one) must not cut short the message that says what was kept
+    with guarded():
+        with progress_bar(experiment.methods, quiet) as bar:
+            report = evaluate(
+                loaded,
+                experiment.methods,
+                experiment.out,
+                options or experiment.execution(),
+                command=command_line(),
+                progress=bar.progress,
+                on_start=bar.start,
+                provenance={"experiment": experiment.to_dict()},  # the store writes OUT/experiment.yaml from it
+                built=built,
+                rerun_changed=rerun_changed,
+            )
+        report.data_problems = sum(not problem.is_warning for ds in loaded for problem in ds.problems)
+        print_outcome(report, experiment.out)
     stats = report.cache
     console.print(
         f"images: {stats.images_prepared} prepared, {stats.images_from_disk} from the disk cache, {stats.image_failures} failed"

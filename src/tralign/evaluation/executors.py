@@ -55,6 +55,11 @@ class Executor(ABC):
     def close(self) -> None:  # noqa: B027 - not abstract: an executor without workers has nothing to stop
         """Stop the workers, if any; tasks not started are dropped."""
 
+    def stop_now(self) -> None:
+        """Stop the workers without waiting for the tasks they run (an interrupted run throws their
+        results away); :meth:`close` may still be called after it."""
+        self.close()
+
     def __enter__(self) -> Executor:
         return self
 
@@ -261,6 +266,19 @@ class PoolExecutor(Executor):
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def stop_now(self) -> None:
+        # Without this the interpreter's exit waited for every task in flight (a chunk of large
+        # images: many seconds after "interrupted" was printed), and a Ctrl-C in that wait ended
+        # the process with a traceback. concurrent.futures lists its workers only in a private
+        # attribute (Python 3.14 adds terminate_workers()).
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if process.is_alive():
+                process.terminate()  # SIGTERM: a worker has the default handler (init_worker)
+        for process in processes:
+            process.join(timeout=10)
 
 
 #: Dask settings of the cluster that ``--dask local`` starts (a remote cluster keeps its own).

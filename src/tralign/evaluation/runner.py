@@ -16,9 +16,7 @@ submits the tasks (:mod:`~tralign.evaluation.tasks`) to an executor
 from __future__ import annotations
 
 import json
-import signal
 from collections.abc import Callable, Generator, Iterable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +29,7 @@ from tralign.evaluation.executors import check_parallelism, make_executor, pin_t
 from tralign.evaluation.folder_checks import check_run_folder
 from tralign.evaluation.graph import GraphStats, LocalScheduler
 from tralign.evaluation.inputs import commit_inputs, find_changes
+from tralign.evaluation.interrupts import guarded
 from tralign.evaluation.meta import dataset_record, invocation_record
 from tralign.evaluation.options import ExecutionOptions
 from tralign.evaluation.remote import RemoteScheduler
@@ -51,10 +50,7 @@ class RunReport:
     cache: GraphStats = field(default_factory=GraphStats)
     rerun_changed: int = 0  # stored results made input errors because their data changed (rerun_changed)
     data_problems: int = 0  # loader problems (rows left out of the data sets); set by the CLI, which loads them
-
-
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM turned into an interrupt so the same flush-and-stop path runs."""
+    while_stopping: int = 0  # Ctrl-C / SIGTERM that came while an interrupted run was saving its rows
 
 
 def _as_lists(datasets: Dataset | Iterable[Dataset], methods: str | Iterable[str]) -> tuple[list[Dataset], list[str]]:
@@ -126,37 +122,49 @@ def evaluate(
         inputs, changes = find_changes(store, datasets, sums, rerun_changed)
         return lambda: setattr(report, "rerun_changed", commit_inputs(store, inputs, changes))
 
-    with store.writing(*records, flush_seconds=options.flush_seconds, check_inputs=check_inputs) as writer:
-        track_work, track_skipped = tracks.track_jobs(datasets, list(aligners), writer.finished)
-        todo, skipped = make_worklist([ds for ds in datasets if ds.track is None], aligners, writer.finished)
-        report.skipped = skipped + track_skipped
-        total = len(todo) + sum(len(job.pairs) for job in track_work)
-        if on_start:
-            on_start(total)
-        with _sigterm_as_interrupt(), make_executor(options) as executor:  # closing it stops the workers
+    # Interrupts and the executor first: a bad --dask address or start method is refused before the run
+    # folder is created or an invocation recorded in it; a signal then never cuts a row's writing short
+    with guarded() as guard, make_executor(options) as executor:  # closing it stops the workers
+        with store.writing(*records, flush_seconds=options.flush_seconds, check_inputs=check_inputs) as writer:
+
+            def flush_if_due() -> None:  # between images and while waiting for workers
+                with guard.deferred():
+                    writer.flush_if_due()
+
+            track_work, track_skipped = tracks.track_jobs(datasets, list(aligners), writer.finished)
+            todo, skipped = make_worklist([ds for ds in datasets if ds.track is None], aligners, writer.finished)
+            report.skipped = skipped + track_skipped
+            total = len(todo) + sum(len(job.pairs) for job in track_work)
+            if on_start:
+                on_start(total)
             # A task run in this process gets the methods built here; a worker builds its own.
             task_settings = TaskSettings.of(options)
-            bench = Workbench(task_settings, aligners, tick=writer.flush_if_due) if executor.runs_here else task_settings
+            bench = Workbench(task_settings, aligners, tick=flush_if_due) if executor.runs_here else task_settings
             scheduler = (RemoteScheduler if executor.keeps_results else LocalScheduler)(
-                todo, executor, bench, options, report.cache, tick=writer.flush_if_due
+                todo, executor, bench, options, report.cache, tick=flush_if_due
             )
             rows = _rows(
                 scheduler.rows(), tracks.track_rows(track_work, on_tracks, options.cache_dir, options.max_pixels, report.cache)
             )
             try:
                 for row in rows:
-                    if row.status == "error":
-                        report.errors.append(f"{row.dataset} {row.pair_id}: {row.reason}")
-                    writer.add(row)
-                    report.attempted += 1
+                    with guard.deferred():  # a row is on its way to disk and counted, or neither
+                        writer.add(row)
+                        report.attempted += 1
+                        if row.status == "error":
+                            report.errors.append(f"{row.dataset} {row.pair_id}: {row.reason}")
                     if progress:
                         progress(report.attempted, total, f"{row.method} on {row.dataset}")
+                with guard.deferred():  # every row is in: a Ctrl-C now waits for the compaction
+                    writer.complete()
             except KeyboardInterrupt:
+                guard.stop()  # what follows keeps the rows: a second Ctrl-C must not cut it short
                 report.interrupted = True
             finally:
                 rows.close()
-        if not report.interrupted:
-            writer.complete()
+            if report.interrupted:
+                executor.stop_now()  # the tasks in flight would be thrown away: do not wait for them
+    report.while_stopping = guard.while_stopping
     return report
 
 
@@ -177,26 +185,6 @@ def _check_cache_folder(cache_dir: str | Path | None) -> None:
     path = Path(cache_dir).expanduser()
     if path.exists() and not path.is_dir():
         raise ConfigError(f"--cache {cache_dir}: exists and is not a folder; name a folder for the prepared images")
-
-
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the run as Ctrl-C does (results kept, the run resumable), where a handler
-    can be set (the main thread)."""
-
-    def on_term(signum: int, frame: Any) -> None:
-        raise _Terminated()
-
-    previous = signal.getsignal(signal.SIGTERM)
-    try:
-        signal.signal(signal.SIGTERM, on_term)
-    except ValueError:  # not in the main thread
-        previous = None
-    try:
-        yield
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
 # load_results lives in the store; reporting/, docs/ and scripts/ still import it from here.

@@ -1,0 +1,106 @@
+"""How a run takes Ctrl-C (SIGINT) and SIGTERM: :func:`guarded`.
+
+Python raises ``KeyboardInterrupt`` between any two bytecodes. Landing inside the few lines that
+hand a row to the writer and count it, the interrupt left a row on disk that the run had not
+counted (``interrupted: 2 pairs saved`` with 3 there), or, in the middle of a flush, rows written
+that the final flush wrote again. Landing in the shutdown of a ``--jobs`` run (a second Ctrl-C),
+it cut the pool's shutdown short and the driver waited forever for workers nobody stopped, with
+no message. So a run's signals go through one :class:`Interrupts`:
+
+* outside :meth:`Interrupts.deferred` sections, SIGINT raises ``KeyboardInterrupt`` and SIGTERM
+  :class:`Terminated` (one of them), as before: a long computation stops at once;
+* inside one (a row added and counted, a flush), the signal waits for the section's end;
+* once the run has begun to stop (:meth:`Interrupts.stop`), every later signal is only counted
+  (:attr:`Interrupts.while_stopping`): the shutdown, which writes the rows not yet written, ends
+  whatever the user presses, and the run's message says what was kept.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+#: the signals a run takes as an interrupt
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM turned into an interrupt so the same flush-and-stop path runs."""
+
+
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+class Interrupts:
+    """The signal state of one run (see the module's text); inactive where no handler can be
+    set (a thread other than the main one, which never receives a signal anyway)."""
+
+    def __init__(self, active: bool = False):
+        self.active = active
+        self.stopping = False
+        #: signals that came while the run was already stopping
+        self.while_stopping = 0
+        self._depth = 0
+        self._pending: int | None = None
+
+    def on_signal(self, signum: int, frame: Any) -> None:
+        if self.stopping:
+            self.while_stopping += 1
+        elif self._depth:
+            self._pending = self._pending or signum
+        else:
+            raise _interrupt(signum)
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """A section no signal cuts short; one that came meanwhile is raised at its end."""
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if not self._depth and self._pending is not None:
+            signum, self._pending = self._pending, None
+            if not self.stopping:
+                raise _interrupt(signum)
+
+    def stop(self) -> None:
+        """The run is stopping: from now on a signal is counted, never raised."""
+        self.stopping = True
+
+
+_current: Interrupts | None = None
+
+
+@contextmanager
+def guarded() -> Iterator[Interrupts]:
+    """This process's SIGINT and SIGTERM go to one :class:`Interrupts` while inside; nested, the
+    outer one's (the CLI's, around its run and its message) is used, so a signal after the run
+    stopped is still only counted. A signal the caller ignores (``SIG_IGN``, e.g. SIGINT of a
+    background job started by a non-interactive shell) stays ignored."""
+    global _current
+    if _current is not None:
+        yield _current
+        return
+    if threading.current_thread() is not threading.main_thread():
+        yield Interrupts()
+        return
+    guard = Interrupts(active=True)
+    previous = {sig: signal.getsignal(sig) for sig in SIGNALS}
+    installed = []
+    try:
+        for sig in SIGNALS:
+            if previous[sig] is not signal.SIG_IGN:
+                signal.signal(sig, guard.on_signal)
+                installed.append(sig)
+        _current = guard
+        yield guard
+    finally:
+        guard.stop()  # a signal while the handlers are put back must not cut that short
+        _current = None
+        for sig in installed:
+            signal.signal(sig, previous[sig])
