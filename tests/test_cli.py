@@ -366,3 +366,21 @@ def test_the_interrupted_message_counts_this_runs_rows_and_a_second_ctrl_c():
     assert line.startswith("1 evaluation of this run saved in out (besides the 4 finished before)")
     assert "Ctrl-C again while stopping: the results were saved first" in line and line.endswith("again to resume")
     assert "Ctrl-C" not in interrupted_line(RunReport(attempted=5, interrupted=True), Path("out"))
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_a_refused_option_leaves_the_file_system_as_it_was(tmp_path, monkeypatch, command):
+    out = tmp_path / "new" / "run"
+    monkeypatch.setenv("TRALIGN_START_METHOD", "bogus")
+    if command == "evaluate":
+        args = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "-j", "2"]
+    else:
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\njobs: 2\n")
+        args = ["run", str(config), "-q"]
+    result = runner.invoke(app, args)
+    assert result.exit_code != 0 and "TRALIGN_START_METHOD" in " ".join((result.output + str(result.exception)).split())
+    assert not (tmp_path / "new").exists()
+    if command == "evaluate":
+        dask = runner.invoke(app, ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "--dask", "nonsense"])
+        assert dask.exit_code != 0 and not (tmp_path / "new").exists()

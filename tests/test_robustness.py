@@ -334,3 +334,17 @@ def test_an_interrupted_robustness_run_says_what_it_saved_and_resumes(tmp_path, 
     again = runner.invoke(app, grid)
     assert again.exit_code == 0 and "skipped 3 evaluations" in " ".join(again.output.split()), again.output
     assert len(load_results(tmp_path / "stromovka")) == 2 * (1 + 2 * 2)
+
+
+def test_a_robustness_run_refused_before_it_began_leaves_nothing_behind(tmp_path, monkeypatch):
+    # a missing second data set was found only after the first's whole grid had run; a bad start method
+    # was refused after OUT/<data set> and its files were written
+    out = tmp_path / "bench"
+    missing = runner.invoke(
+        app, ["robustness", "run", str(sample_path()), str(tmp_path / "nowhere"), "-m", "ncc", "-o", str(out)]
+    )
+    assert missing.exit_code != 0 and "data set not found" in str(missing.exception)
+    monkeypatch.setenv("TRALIGN_START_METHOD", "bogus")
+    bad = runner.invoke(app, ["robustness", "run", str(sample_path()), "-m", "ncc", "-o", str(out), "-j", "2", *ARGS])
+    assert bad.exit_code != 0 and "TRALIGN_START_METHOD" in str(bad.exception)
+    assert not out.exists()

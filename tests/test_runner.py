@@ -384,6 +384,25 @@ def test_a_second_interrupt_while_the_run_stops_loses_no_row(tmp_path, monkeypat
     assert resumed.skipped == 3 and resumed.attempted == 7
 
 
+def test_a_refused_option_leaves_no_run_folder_behind(tmp_path, monkeypatch):
+    # a bad --dask address or start method was refused only after the run folder, its lock, meta.json (with
+    # this invocation recorded) and inputs.parquet were written
+    from tralign.errors import ConfigError
+
+    ds = open_dataset(sample_path())
+    with pytest.raises(ConfigError, match="--dask"):
+        evaluate([ds], ["ncc"], tmp_path / "new" / "run", dask="nonsense")
+    monkeypatch.setenv("TRALIGN_START_METHOD", "bogus")
+    with pytest.raises(ConfigError, match="TRALIGN_START_METHOD"):
+        evaluate([ds], ["ncc"], tmp_path / "new" / "run", jobs=2)
+    assert not (tmp_path / "new").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    with pytest.raises(ConfigError):
+        evaluate([ds], ["ncc"], mine, jobs=2)
+    assert mine.is_dir() and list(mine.iterdir()) == []  # the user's folder stays, as it was
+
+
 @pytest.mark.slow  # two CLI processes with worker processes
 @pytest.mark.parametrize("gap", [0.0, 0.3])
 def test_ctrl_c_twice_in_a_parallel_cli_run_says_what_was_kept_and_resumes(tmp_path, gap):

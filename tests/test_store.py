@@ -211,3 +211,27 @@ def test_a_lock_this_user_may_not_write_is_still_taken_and_held(tmp_path, monkey
                 pass
     with store.locked():  # released
         pass
+
+
+def test_a_run_refused_before_it_began_leaves_the_file_system_as_it_was(tmp_path):
+    # the folder (and its missing parents), lock, meta.json and results/ stayed behind a refusal
+    datasets, methods = {"michigan": _record()}, {"sift": {"n": 500}}
+
+    def refuse():
+        raise ConfigError("refused")
+
+    store = RunStore(tmp_path / "new" / "run")
+    with pytest.raises(ConfigError, match="refused"), store.writing(datasets, methods, _inv("x"), check_inputs=refuse):
+        pass
+    assert not (tmp_path / "new").exists()
+    # the user's own folder stays, with only what it held: here a file where the results would go
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "results").write_text("mine")
+    with pytest.raises(TralignError, match="cannot write results"), RunStore(mine).writing(datasets, methods, _inv("y")):
+        pass
+    assert sorted(p.name for p in mine.iterdir()) == ["results"] and (mine / "results").read_text() == "mine"
+    # a run that began keeps its folder, whatever ends it
+    with pytest.raises(RuntimeError), RunStore(tmp_path / "began").writing(datasets, methods, _inv("z")):
+        raise RuntimeError("a failure during the run")
+    assert RunStore(tmp_path / "began").read_meta()["invocations"][0]["command"] == "z"

@@ -137,6 +137,10 @@ def run_grid(
     as ``tralign evaluate --rerun-changed``."""
     folders = grid_folders(experiment)
     built = built or experiment.build_methods()
+    # every data set before the first runs: a missing second one was found only after the first's whole grid
+    missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
+    if missing:
+        raise TralignError(f"data set not found: {', '.join(missing)}")
     reports = []
     for spec, folder in zip(experiment.datasets, folders, strict=True):
         one = replace(experiment, datasets=[spec], out=folder)

@@ -177,20 +177,45 @@ class RunStore:
         ``check_inputs`` runs holding the lock before anything is recorded (it may refuse the
         run); what it returns runs once the folder is known to be writable, before the writer
         reads which pairs are finished (:mod:`tralign.evaluation.inputs`)."""
-        with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
-            # another experiment first: a grid with another --condition-seed was refused as 'ground truth or
-            # labels changed, re-run with --rerun-changed', and that flag then met this refusal
-            with_invocation(copy.deepcopy(self.read_meta()), self.dir, datasets, methods, invocation)
-            commit = check_inputs() if check_inputs is not None else None
-            self.begin(datasets, methods, invocation)
-            self.check_writable()  # fail now, not at the first flush with pairs computed and lost
-            if commit is not None:
-                commit()
-            writer = RunWriter(self, invocation, flush_seconds)
-            try:
-                yield writer
-            finally:
-                writer.flush()
+        made = self._not_there_yet()
+        writer = None
+        try:
+            with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
+                # another experiment first: a grid with another --condition-seed was refused as 'ground truth or
+                # labels changed, re-run with --rerun-changed', and that flag then met this refusal
+                with_invocation(copy.deepcopy(self.read_meta()), self.dir, datasets, methods, invocation)
+                commit = check_inputs() if check_inputs is not None else None
+                self.begin(datasets, methods, invocation)
+                self.check_writable()  # fail now, not at the first flush with pairs computed and lost
+                if commit is not None:
+                    commit()
+                writer = RunWriter(self, invocation, flush_seconds)
+                try:
+                    yield writer
+                finally:
+                    writer.flush()
+        except BaseException:
+            if writer is None:  # refused before the run began: the file system as it was
+                self._remove(made)
+            raise
+
+    def _not_there_yet(self) -> list[Path]:
+        """What a run may create that is not there now, the deepest first: its files, then the
+        folder and its parents (a folder the user made is never among them)."""
+        files = (self.lock_path, self.meta_path, self.dir / INPUTS_NAME, self.parts_dir)
+        folders = (self.dir, *self.dir.parents)
+        return [path for path in (*files, *folders) if not os.path.lexists(path)]
+
+    @staticmethod
+    def _remove(made: list[Path]) -> None:
+        """Remove what :meth:`_not_there_yet` listed; a folder only once empty (one that another
+        process wrote into meanwhile is left as it is)."""
+        for path in made:
+            with contextlib.suppress(OSError):
+                if path.is_dir() and not path.is_symlink():
+                    path.rmdir()
+                else:
+                    path.unlink()
 
     def exists(self) -> bool:
         return self.meta_path.is_file() or self.parts_dir.is_dir()
