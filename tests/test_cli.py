@@ -315,6 +315,20 @@ def test_paths_that_look_like_rich_markup_are_printed_as_they_are(tmp_path):
     assert again.exit_code == 0 and "runs[/i]" in again.output.replace("\n", "")
 
 
+def test_version_is_the_installed_packages():
+    from importlib import metadata
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0, result.output
+    try:
+        expected = metadata.version("tralign")
+    except metadata.PackageNotFoundError:  # a source tree on PYTHONPATH only: the version its code declares
+        import tralign
+
+        expected = tralign.__version__
+    assert result.output.split()[:2] == ["tralign", expected]
+
+
 def _interrupt_at_the_third_row(monkeypatch):
     """Ctrl-C while the third row is being written (held back until it is counted)."""
     import signal
