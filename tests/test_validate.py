@@ -102,3 +102,21 @@ def test_a_pairs_csv_beside_another_layout_is_the_data_set(tmp_path: Path) -> No
     ds = open_dataset(folder)
     assert ds.loader == "manifest" and [(p.id, p.gt_shift) for p in ds] == [("row2", 7)]
     assert open_dataset(folder / "consolidated.csv").loader == "consolidated"  # the file named: that layout
+
+
+def test_a_small_pixel_limit_and_small_images_are_told_in_meaningful_units() -> None:
+    # one decimal printed the limit of --max-pixels 5000 as "0.0 MP"
+    from tralign.images.io import megapixels
+
+    result = runner.invoke(app, ["validate", str(sample_path()), "--max-pixels", "5000"])
+    flat = " ".join(result.output.split())
+    assert result.exit_code == 1 and "0.0 MP" not in flat
+    assert "image is 1024x384 (0.393 MP, from its header), above the limit of 5000 pixels" in flat
+    assert [megapixels(n) for n in (24_000_000, 1_234_567, 150_000, 12_000, 9_999, 1)] == [
+        "24.0 MP",
+        "1.2 MP",
+        "0.15 MP",
+        "0.012 MP",
+        "9999 pixels",
+        "1 pixel",
+    ]

@@ -23,6 +23,7 @@ from tralign.datasets import Dataset, open_dataset
 from tralign.errors import ConfigError, DataError
 from tralign.evaluation.options import DEFAULT_MAX_PIXELS
 from tralign.images import check_header_pixels, check_min_size
+from tralign.images.io import megapixels
 from tralign.types import ImageRef
 
 
@@ -70,7 +71,8 @@ def validate_dataset(ds: Dataset, check_images: bool = True, max_pixels: int | N
                 check_min_size(img, ref.path)
                 if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
                     raise DataError(
-                        f"image is {img.shape[1]}x{img.shape[0]}, above the limit of {max_pixels / 1e6:.1f} MP "
+                        f"image is {img.shape[1]}x{img.shape[0]} ({megapixels(img.shape[0] * img.shape[1])}), "
+                        f"above the limit of {megapixels(max_pixels)} "
                         "(evaluate --max-pixels)",
                         path=ref.path,
                     )

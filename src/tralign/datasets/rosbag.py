@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
-from tralign.images.io import DEFAULT_MAX_PIXELS, encoded_header_size
+from tralign.images.io import DEFAULT_MAX_PIXELS, encoded_header_size, megapixels
 
 if TYPE_CHECKING:
     import numpy as np
@@ -95,7 +95,7 @@ def _decode(msg: Any, msgtype: str, max_pixels: int | None) -> np.ndarray:
         size = encoded_header_size(io.BytesIO(data.tobytes())) if max_pixels and data.size else None
         if max_pixels and size is not None and size[0] * size[1] > max_pixels:
             shown = f"{size[0]}x{size[1]}" if size[1] > 1 else f"{size[0]} pixels"
-            raise DataError(f"compressed image is {shown} (from its header), above the limit of {max_pixels / 1e6:.1f} MP")
+            raise DataError(f"compressed image is {shown} (from its header), above the limit of {megapixels(max_pixels)}")
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
         if img is None:
             raise DataError(f"cannot decode compressed image (format {msg.format!r})")

@@ -32,6 +32,7 @@ from tralign.evaluation.cache import DiskCache
 from tralign.evaluation.options import DEFAULT_MAX_PIXELS, ExecutionOptions
 from tralign.evaluation.rows import ResultRow
 from tralign.images import check_header_pixels, check_min_size, check_same_size, freeze_arrays
+from tralign.images.io import megapixels
 from tralign.methods import make_method
 from tralign.methods.base import Aligner
 from tralign.types import Estimate, ImageRef, Pair
@@ -186,8 +187,8 @@ def plain_config(aligner: Aligner) -> dict[str, Any]:
 def check_image_size(img: np.ndarray, ref: ImageRef, max_pixels: int | None) -> None:
     if max_pixels and img.shape[0] * img.shape[1] > max_pixels:
         raise DataError(
-            f"image is {img.shape[1]}x{img.shape[0]} ({img.shape[0] * img.shape[1] / 1e6:.1f} MP), above the limit of "
-            f"{max_pixels / 1e6:.1f} MP; downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
+            f"image is {img.shape[1]}x{img.shape[0]} ({megapixels(img.shape[0] * img.shape[1])}), above the limit of "
+            f"{megapixels(max_pixels)}; downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
             path=ref.path,
         )
 

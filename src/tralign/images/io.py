@@ -158,6 +158,14 @@ def _opencv_only_header_size(head: bytes) -> tuple[int, int] | None:
 DEFAULT_MAX_PIXELS = 24_000_000
 
 
+def megapixels(pixels: float) -> str:
+    """A number of pixels for a message: one decimal from 1 MP, three significant digits below,
+    plain pixels below 0.01 MP. One decimal throughout said "0.0 MP" for a --max-pixels of 5000."""
+    if pixels < 10_000:
+        return f"{pixels:.0f} pixel{'s' * (pixels != 1)}"
+    return f"{pixels / 1e6:.1f} MP" if pixels >= 1e6 else f"{pixels / 1e6:.3g} MP"
+
+
 def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
     """A DataError naming ``path`` when its header says it has more than ``max_pixels`` pixels,
     before it is decoded (a 0.9 MB 30000x30000 PNG decodes to 1.9 GB)."""
@@ -168,7 +176,7 @@ def check_header_pixels(path: str | Path, max_pixels: int | None) -> None:
         return
     shown = f"{size[0]}x{size[1]}" if size[1] > 1 else f"{size[0]} pixels"
     raise DataError(
-        f"image is {shown} ({size[0] * size[1] / 1e6:.1f} MP, from its header), above the limit of {max_pixels / 1e6:.1f} MP; "
+        f"image is {shown} ({megapixels(size[0] * size[1])}, from its header), above the limit of {megapixels(max_pixels)}; "
         "downscale it (shifts are in pixels of the image as given) or raise --max-pixels",
         path=path,
     )
