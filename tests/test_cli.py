@@ -398,3 +398,46 @@ def test_a_refused_option_leaves_the_file_system_as_it_was(tmp_path, monkeypatch
     if command == "evaluate":
         dask = runner.invoke(app, ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "--dask", "nonsense"])
         assert dask.exit_code != 0 and not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run", "robustness"])
+def test_ctrl_c_again_while_a_run_stops_is_said_and_loses_no_row(tmp_path, monkeypatch, command):
+    import signal
+
+    from tralign.evaluation import interrupts
+    from tralign.evaluation.runner import load_results
+    from tralign.evaluation.store import RunWriter
+
+    out = tmp_path / "run"
+    if command == "evaluate":
+        args, folder = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "--flush-seconds", "60"], out
+    elif command == "run":
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nflush_seconds: 60\n")
+        args, folder = ["run", str(config), "-q"], out
+    else:
+        grid = ["--condition", "clean", "--condition", "jpeg", "--severity", "0.9", "--no-summary", "-q"]
+        args, folder = ["robustness", "run", str(sample_path()), "-m", "ncc", "-o", str(out), *grid], out / "stromovka"
+    seen = []
+    original_add, original_flush = RunWriter.add, RunWriter.flush
+
+    def add(self, row):  # the first Ctrl-C while the third row is written
+        seen.append(row)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+        original_add(self, row)
+
+    def flush(self):  # the second one in the last flush, which holds the rows not written yet
+        guard = interrupts._current
+        if guard is not None and guard.stopping and not guard.while_stopping:
+            signal.raise_signal(signal.SIGINT)
+        original_flush(self)
+
+    monkeypatch.setattr(RunWriter, "add", add)
+    monkeypatch.setattr(RunWriter, "flush", flush)
+    result = runner.invoke(app, args)
+    monkeypatch.undo()
+    text = " ".join(result.output.split())
+    assert result.exit_code == 130, (text, result.exception)
+    assert "interrupted: 3 evaluations of this run saved in" in text and "Ctrl-C again while stopping" in text
+    assert len(load_results(folder)) == 3
