@@ -313,3 +313,131 @@ def test_paths_that_look_like_rich_markup_are_printed_as_they_are(tmp_path):
     assert result.exit_code == 0, (result.output, result.exception)
     again = runner.invoke(app, ["evaluate", str(data), "-m", "ncc", "--limit", "2", "-o", str(out)])
     assert again.exit_code == 0 and "runs[/i]" in again.output.replace("\n", "")
+
+
+def test_version_is_the_installed_packages():
+    from importlib import metadata
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0, result.output
+    try:
+        expected = metadata.version("tralign")
+    except metadata.PackageNotFoundError:  # a source tree on PYTHONPATH only: the version its code declares
+        import tralign
+
+        expected = tralign.__version__
+    assert result.output.split()[:2] == ["tralign", expected]
+
+
+def _interrupt_at_the_third_row(monkeypatch):
+    """Ctrl-C while the third row is being written (held back until it is counted)."""
+    import signal
+
+    from tralign.evaluation.store import RunWriter
+
+    seen = []
+    original = RunWriter.add
+
+    def add(self, row):
+        seen.append(row)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+        original(self, row)
+
+    monkeypatch.setattr(RunWriter, "add", add)
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_an_interrupted_run_says_how_many_evaluations_it_saved_and_resumes(tmp_path, monkeypatch, command):
+    from tralign.evaluation.runner import load_results
+
+    out = tmp_path / "run"
+    if command == "evaluate":
+        args = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q"]
+    else:
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n")
+        args = ["run", str(config), "-q"]
+    _interrupt_at_the_third_row(monkeypatch)
+    result = runner.invoke(app, args)
+    monkeypatch.undo()
+    text = " ".join(result.output.split())
+    assert result.exit_code == 130, text
+    assert "interrupted: 3 evaluations of this run saved in" in text and "run the same command again to resume" in text
+    assert len(load_results(out)) == 3
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert "skipped 3 evaluations" in " ".join(again.output.split()) and len(load_results(out)) == 10
+
+
+def test_the_interrupted_message_counts_this_runs_rows_and_a_second_ctrl_c():
+    from pathlib import Path
+
+    from tralign.cli.evaluate import interrupted_line
+    from tralign.evaluation.runner import RunReport
+
+    line = interrupted_line(RunReport(attempted=1, skipped=4, interrupted=True, while_stopping=2), Path("out"))
+    assert line.startswith("1 evaluation of this run saved in out (besides the 4 finished before)")
+    assert "Ctrl-C again while stopping: the results were saved first" in line and line.endswith("again to resume")
+    assert "Ctrl-C" not in interrupted_line(RunReport(attempted=5, interrupted=True), Path("out"))
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run"])
+def test_a_refused_option_leaves_the_file_system_as_it_was(tmp_path, monkeypatch, command):
+    out = tmp_path / "new" / "run"
+    monkeypatch.setenv("TRALIGN_START_METHOD", "bogus")
+    if command == "evaluate":
+        args = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "-j", "2"]
+    else:
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\njobs: 2\n")
+        args = ["run", str(config), "-q"]
+    result = runner.invoke(app, args)
+    assert result.exit_code != 0 and "TRALIGN_START_METHOD" in " ".join((result.output + str(result.exception)).split())
+    assert not (tmp_path / "new").exists()
+    if command == "evaluate":
+        dask = runner.invoke(app, ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "--dask", "nonsense"])
+        assert dask.exit_code != 0 and not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("command", ["evaluate", "run", "robustness"])
+def test_ctrl_c_again_while_a_run_stops_is_said_and_loses_no_row(tmp_path, monkeypatch, command):
+    import signal
+
+    from tralign.evaluation import interrupts
+    from tralign.evaluation.runner import load_results
+    from tralign.evaluation.store import RunWriter
+
+    out = tmp_path / "run"
+    if command == "evaluate":
+        args, folder = ["evaluate", str(sample_path()), "-m", "ncc", "-o", str(out), "-q", "--flush-seconds", "60"], out
+    elif command == "run":
+        config = tmp_path / "exp.yaml"
+        config.write_text(f"out: {out}\ndatasets: [{sample_path()}]\nmethods: [ncc]\nflush_seconds: 60\n")
+        args, folder = ["run", str(config), "-q"], out
+    else:
+        grid = ["--condition", "clean", "--condition", "jpeg", "--severity", "0.9", "--no-summary", "-q"]
+        args, folder = ["robustness", "run", str(sample_path()), "-m", "ncc", "-o", str(out), *grid], out / "stromovka"
+    seen = []
+    original_add, original_flush = RunWriter.add, RunWriter.flush
+
+    def add(self, row):  # the first Ctrl-C while the third row is written
+        seen.append(row)
+        if len(seen) == 3:
+            signal.raise_signal(signal.SIGINT)
+        original_add(self, row)
+
+    def flush(self):  # the second one in the last flush, which holds the rows not written yet
+        guard = interrupts._current
+        if guard is not None and guard.stopping and not guard.while_stopping:
+            signal.raise_signal(signal.SIGINT)
+        original_flush(self)
+
+    monkeypatch.setattr(RunWriter, "add", add)
+    monkeypatch.setattr(RunWriter, "flush", flush)
+    result = runner.invoke(app, args)
+    monkeypatch.undo()
+    text = " ".join(result.output.split())
+    assert result.exit_code == 130, (text, result.exception)
+    assert "interrupted: 3 evaluations of this run saved in" in text and "Ctrl-C again while stopping" in text
+    assert len(load_results(folder)) == 3
