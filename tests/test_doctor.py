@@ -147,3 +147,45 @@ def test_every_extra_doctor_counts_is_used_by_tralign():
         modules = [re.sub(r"^ros-|-cpu$", "", n).replace("-", "_").lower() for n in names]
         assert any(_imported_by_tralign(m) for m in modules), f"nothing in src/tralign imports the {extra} extra's {names}"
     assert set(doctor.EXTRA_OF_MODULE.values()) <= set(extras), "doctor names an extra pyproject.toml does not declare"
+
+
+def _declared_requirements() -> list[str]:
+    """pyproject.toml's extras as the installed package's metadata lists them (``req; extra == "x"``)."""
+    import tomllib
+
+    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    return [f'{req}; extra == "{extra}"' for extra, reqs in extras.items() for req in reqs]
+
+
+def test_the_documented_install_of_all_is_no_problem_and_the_other_extras_are_listed_as_optional(monkeypatch):
+    # after `pip install -e ".[all]"` doctor called the dev and ros2 extras missing and exited 1
+    lines = _declared_requirements()
+    members = re.search(r"tralign\[([^\]]+)\]; extra == \"all\"", "\n".join(lines)).group(1).split(",")
+    installed = {
+        doctor._canonical(re.match(r"[A-Za-z0-9_.\-]+", line).group(0)): "1"
+        for line in lines
+        if not line.startswith("tralign") and line.rsplit('"', 2)[-2] in members
+    }
+    monkeypatch.setattr(doctor.metadata, "requires", lambda name: lines)
+    monkeypatch.setattr(doctor, "_installed", lambda: installed)
+    for name in ("method_checks", "wheel_checks", "plugin_checks"):
+        monkeypatch.setattr(doctor, name, lambda *args: [])
+    checks = {c.name: c for c in doctor.extra_checks(installed)}
+    assert {"dev", "ros2"} <= set(checks) and all(checks[m].ok and checks[m].kind == "extra" for m in members)
+    for extra in ("dev", "ros2"):
+        assert checks[extra].kind == "optional" and not checks[extra].ok, checks[extra]
+        assert checks[extra].fix == f'pip install "tralign[{extra}]" -c {REPO / "constraints.txt"}'
+    assert "ROS 2 nodes" in checks["ros2"].detail and "pytest" in checks["dev"].detail
+    result = runner.invoke(app, ["doctor"])
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert "0 problem(s)" not in said and "optional" in said and "tralign ros2" in said
+    del installed[doctor._canonical("rosbags")]  # an extra of all missing is still a problem
+    assert runner.invoke(app, ["doctor"]).exit_code == 1
+
+
+def test_every_extra_outside_all_says_what_it_gives():
+    lines = _declared_requirements()
+    members = re.search(r"tralign\[([^\]]+)\]; extra == \"all\"", "\n".join(lines)).group(1).split(",")
+    outside = {line.rsplit('"', 2)[-2] for line in lines} - set(members) - {"all"}
+    assert outside and outside <= set(doctor.OPTIONAL_EXTRAS), outside - set(doctor.OPTIONAL_EXTRAS)

@@ -39,11 +39,17 @@ EXTRA_OF_MODULE = {
     "distributed": "cluster",
     "mkdocs": "docs",
 }
+#: the extras that the documented ``pip install -e ".[all]"`` leaves out, and what each gives:
+#: listed as optional, never counted as a problem (doctor exited 1 after the documented install)
+OPTIONAL_EXTRAS = {
+    "ros2": "the ROS 2 nodes, `tralign ros2 teach|repeat|play` (rclpy and messages, ~150 MB)",
+    "dev": "the test and lint tools (pytest, hypothesis, ruff, mypy)",
+}
 
 
 @dataclass
 class Check:
-    kind: str  # method | extra | wheel | opencv | plug-in | data
+    kind: str  # method | extra | optional (an extra outside `all`) | wheel | opencv | plug-in | data
     name: str
     ok: bool
     detail: str = ""
@@ -114,23 +120,27 @@ def extra_checks(installed: dict[str, str]) -> list[Check]:
             )
         ]
     missing: dict[str, list[str]] = {}
+    in_all: set[str] | None = None  # None: no `all` extra declared, every extra counts
     for line in requirements:
+        union = re.match(r"\s*tralign\[([^\]]*)\].*extra\s*==\s*\"all\"", line)
+        if union:
+            in_all = {name.strip() for name in union.group(1).split(",")}
         match = re.match(r"\s*([A-Za-z0-9_.\-]+).*extra\s*==\s*\"([^\"]+)\"", line)
         if not match or match.group(1) == "tralign":
             continue
         missing.setdefault(match.group(2), [])
         if _canonical(match.group(1)) not in installed:
             missing[match.group(2)].append(match.group(1))
-    return [
-        Check(
-            "extra",
-            extra,
-            not absent,
-            ("missing: " + ", ".join(absent)) if absent else "",
-            f'pip install "tralign[{extra}]"{constraints()}' if absent else "",
-        )
-        for extra, absent in sorted(missing.items())
-    ]
+    checks = []
+    for extra, absent in sorted(missing.items()):
+        optional = in_all is not None and extra not in in_all
+        detail = ("missing: " + ", ".join(absent)) if absent else ""
+        if optional:
+            gives = OPTIONAL_EXTRAS.get(extra, "not part of `all`")
+            detail = f"optional, not in `all`: {gives}" + (f"; not installed: {', '.join(absent)}" if absent else "")
+        fix = f'pip install "tralign[{extra}]"{constraints()}' if absent else ""
+        checks.append(Check("optional" if optional else "extra", extra, not absent, detail, fix))
+    return checks
 
 
 def wheel_checks(installed: dict[str, str]) -> list[Check]:
@@ -198,7 +208,8 @@ def all_checks() -> list[Check]:
 def doctor_command(as_json: bool = typer.Option(False, "--json", help="Print the checks as JSON.")) -> None:
     """Check which methods, extras and data are usable here and print the command that fixes each missing one.
 
-    Exit status 1 when a method, extra or wheel is missing (the data set is only reported)."""
+    Exit status 1 when a method, an extra of `all` or a wheel is missing (the data set and the
+    optional extras outside `all`, such as ros2 and dev, are only reported)."""
     checks = all_checks()
     if as_json:
         print(json.dumps([asdict(c) for c in checks], indent=2))
@@ -210,12 +221,20 @@ def doctor_command(as_json: bool = typer.Option(False, "--json", help="Print the
         from rich.markup import escape
 
         for check in checks:
-            status = "[green]ok[/]" if check.ok else "[red]missing[/]"
-            detail = f" ({escape(check.detail)})" if check.detail and not check.ok else ""
+            status = "[green]ok[/]" if check.ok else "[yellow]not installed[/]" if check.kind == "optional" else "[red]missing[/]"
+            detail = f" ({escape(check.detail)})" if check.detail and (not check.ok or check.kind == "optional") else ""
             # escaped: rich took the "[nn]" of 'pip install "tralign[nn]"' for markup and printed "tralign"
             table.add_row(escape(check.kind), escape(check.name), status + detail, escape(check.fix))
         console.print(table)
-        missing = [c for c in checks if not c.ok and c.kind != "data"]
-        console.print(f"{len(missing)} problem(s)" if missing else "everything shipped is usable here", markup=False)
-    if any(not c.ok and c.kind != "data" for c in checks):
+        missing = problems(checks)
+        optional = [c.name for c in checks if c.kind == "optional" and not c.ok]
+        said = f"{len(missing)} problem(s)" if missing else "everything shipped is usable here"
+        said += f"; optional extras not installed: {', '.join(optional)}" if optional else ""
+        console.print(said, markup=False)
+    if problems(checks):
         raise typer.Exit(1)
+
+
+def problems(checks: list[Check]) -> list[Check]:
+    """The checks that make doctor exit 1: the data sets and the optional extras are only reported."""
+    return [c for c in checks if not c.ok and c.kind not in ("data", "optional")]
