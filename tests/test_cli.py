@@ -253,6 +253,32 @@ def test_a_loader_warning_alone_keeps_exit_status_0(tmp_path):
     assert "warning" in result.output and "incomplete" not in result.output
 
 
+def test_summary_shows_a_condition_called_all_as_the_report_does(tmp_path):
+    # `summary --by condition` printed it as "all", told from the overall row only by its empty rank
+    from test_stats import results_frame
+    from tralign.evaluation.store import RunStore
+
+    rows = [
+        {"method": m, "pair_id": f"p{i}", "position": i, "condition": "all" if i < 3 else "x", "abs_error": float(i)}
+        | {"estimate": float(i), "status": "ok"}
+        for m in ("a", "b")
+        for i in range(6)
+    ]
+    run = tmp_path / "run"
+    RunStore(run).append(results_frame(rows).to_dict(orient="records"))
+    for fmt in ("table", "markdown"):
+        out = runner.invoke(app, ["summary", str(run), "--by", "condition", "-f", fmt, "--threshold", "3.5"]).output
+        groups = (
+            [line.split("|")[3].strip() for line in out.splitlines() if line.startswith("| d |")] if fmt == "markdown" else []
+        )
+        if fmt == "markdown":
+            assert groups == ["all", "all (condition)", "x"] * 2, out
+        else:
+            assert out.count("all (condition)") == 2 and " x " in out, out
+    raw = json.loads(runner.invoke(app, ["summary", str(run), "--by", "condition", "-f", "json"]).output)
+    assert [r["group"] for r in raw] == ["all", "all", "x"] * 2  # JSON keeps the raw values (and the rank tells them apart)
+
+
 def test_a_condition_called_all_keeps_the_overall_rank_aurc_and_holm_family(tmp_path):
     # a condition named "all" with --by condition: its values replaced the overall row's AURC,
     # every overall row came out twice with ranks 1-4 of 2 methods, and compare put its test

@@ -106,6 +106,12 @@ def summary_command(
         results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed, confidence=confidence
     )
     table = with_rank(add_confidence_columns(table, results, by, threshold, calibrations))
+    if by is not None and fmt in ("table", "markdown"):
+        from tralign.reporting.stats_tables import shown_groups
+
+        # a condition called "all" was printed as "all", told from the overall row only by its empty
+        # rank; shown as the report shows it. JSON and CSV keep the raw values (and the rank column)
+        table = shown_groups(table, by)
     note = f"Rank: {RANKING_RULE}."
     if ci:
         resampled = ", ".join(dict.fromkeys(str(c) for c in table.get("ci_clusters", pd.Series(dtype=str)).dropna() if c))

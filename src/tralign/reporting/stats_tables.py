@@ -73,7 +73,7 @@ def group_label(group: str, by: str) -> str:
     return f"{group} ({by})" if group == "all" else group
 
 
-def _shown_groups(frame: pd.DataFrame, by: str) -> pd.DataFrame:
+def shown_groups(frame: pd.DataFrame, by: str) -> pd.DataFrame:
     """``frame`` (rows of ``dataset``, ``method``, ``group``; each method's overall row first) with its
     groups called ``all`` relabelled by :func:`group_label`; the overall rows keep ``all``."""
     overall = overall_rows(frame)
@@ -105,7 +105,7 @@ def summary_tables(
         summary = ranked[["rank", *summary.columns]]
     else:
         # the overall rows by position: a group == "all" test also dropped a condition called "all"
-        summary = _shown_groups(summary, by)[~overall_rows(summary)]
+        summary = shown_groups(summary, by)[~overall_rows(summary)]
     for dataset, frame in summary.groupby("dataset", sort=False):
         if frame.empty:
             continue
@@ -165,7 +165,7 @@ def distribution_tables(results: pd.DataFrame, by: str | None) -> list[Table]:
         if by is not None and frame.loc[~overall, "group"].nunique() < 2:
             frame = frame[overall]  # one group only: its rows would repeat the overall ones
         elif by is not None:
-            frame = _shown_groups(frame, by)
+            frame = shown_groups(frame, by)
         frame = frame.drop(columns=["dataset"]).rename(columns={"n_estimated": "est.", "kurtosis": "excess kurtosis"})
         out.append(
             Table(
