@@ -219,3 +219,25 @@ def test_no_odometry_on_the_topic_is_said_with_the_topics_seen(tmp_path: Path) -
     recorder.on_odometry(odom(0.6, 0.0))
     assert recorder.missing_odometry("/odom_wrong", 5) is None
     assert recorder.summary()["frames_received"] == 4
+
+
+def test_the_summary_says_how_many_frames_were_skipped_and_why(tmp_path: Path) -> None:
+    # "1 of 1 kept" after 5 frames: the 4 skipped before any odometry arrived were counted nowhere
+    from tralign.nav.teach import summary_lines
+
+    recorder = TeachRecorder(tmp_path, "run1", spacing_m=0.5, max_pending=1)
+    for k in range(5):  # the oldest waiting frame is placed, without odometry: skipped
+        recorder.on_image(frame(0.1 * k, view(k, 0)), compressed=True)
+    recorder.on_odometry(odom(0.0, 0.0))
+    recorder.on_odometry(odom(1.0, 1.0))
+    bad = SimpleNamespace(header=header(1.0), format="png", data=b"not a png")
+    recorder.on_image(bad, compressed=True)
+    recorder.on_image(frame(1.0, view(5, 0)), compressed=True)
+    summary = recorder.finish()
+    assert summary["frames_received"] == 7 and summary["frames_kept"] == 1
+    assert summary["frames_without_odometry"] == 4 and summary["frames_unreadable"] == 1
+    first, *rest = summary_lines(summary)
+    assert first.startswith("tralign teach: 1 of 7 frames kept over 1.00 m") and "profile from odometry" in first, first
+    assert "4 skipped: no odometry had arrived yet" in first and "1 skipped: could not be read" in first, first
+    assert "1 left out by the 0.5 m spacing" in first, first
+    assert len(rest) == 1 and rest[0].startswith("tralign teach: skipped: message"), rest  # the unreadable one, once

@@ -172,7 +172,7 @@ def teach_main(argv: list[str] | None = None) -> int:
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
-    from tralign.nav.teach import TeachRecorder
+    from tralign.nav.teach import TeachRecorder, summary_lines
 
     done = _init(rclpy, argv)
     node = Node("tralign_teach")
@@ -237,14 +237,8 @@ def teach_main(argv: list[str] | None = None) -> int:
     try:
         _spin(rclpy, node, done)
     finally:
-        summary = recorder.finish()
-        print(
-            f"tralign teach: {summary['frames_kept']} of {summary['frames_seen']} kept over {summary['distance_m']:.2f} m, "
-            f"profile from {summary['velocity_source']} ({summary['profile_rows']} rows) -> {summary['csv']}",
-            flush=True,
-        )
-        for problem in summary["problems"]:
-            print(f"tralign teach: skipped: {problem}", flush=True)
+        for line in summary_lines(recorder.finish()):
+            print(line, flush=True)
         missing = recorder.missing_odometry(odom_topic, time.monotonic() - started, odometry_topics(node))
         if missing is not None:
             print(f"tralign teach: warning: {missing}", flush=True)

@@ -51,6 +51,7 @@ from tralign.errors import ConfigError, DataError
 from tralign.nav.ros2_node import OdometryTrack, decode, stamp_ns
 
 VELOCITY_SOURCES = ("auto", "cmd_vel", "odometry")
+NO_ODOMETRY_YET = "no odometry yet, frame skipped"
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -129,6 +130,9 @@ class TeachRecorder:
         self.started = time.time()
         self.frames_received = 0  # camera messages, also those still waiting for odometry
         self.odometry_received = 0  # odometry messages, also those left out (not finite)
+        # skipped frames, counted: "N of M kept" did not say that frames before any odometry were skipped
+        self.frames_without_odometry = 0
+        self.frames_unreadable = 0
 
     # --- callbacks --------------------------------------------------------------------------
 
@@ -182,7 +186,8 @@ class TeachRecorder:
         stamp = stamp_ns(msg)
         t = received_ns if stamp is None else stamp
         if self.odometry.count == 0 and self.spacing_m > 0:
-            self.problems.append(f"frame at {t} ns: no odometry yet, frame skipped")
+            self.frames_without_odometry += 1
+            self.problems.append(f"frame at {t} ns: {NO_ODOMETRY_YET}")
             return
         distance = self.odometry.at(stamp) if self.odometry.count else None
         position = self.selector.position(t, distance)
@@ -194,6 +199,7 @@ class TeachRecorder:
             if not ok:
                 raise DataError("PNG encoding failed")
         except Exception as err:  # a bad frame is skipped (and listed), the recording goes on
+            self.frames_unreadable += 1
             self.problems.append(f"message {self.selector.seen} at {t} ns: {err}")
             return
         name = f"{position:06d}.png"
@@ -262,12 +268,35 @@ class TeachRecorder:
             "distance_m": self.odometry.distance,
             "odometry_messages": self.odometry.count,
             "frames_received": self.frames_received,
+            "frames_without_odometry": self.frames_without_odometry,
+            "frames_unreadable": self.frames_unreadable,
             "velocity_source": source,
             "profile_rows": len(rows),
             "problems": list(self.problems),
             "csv": os.fspath(self.csv_path),
             "seconds": time.time() - self.started,
         }
+
+
+def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """What the teach node prints at its end (a :meth:`TeachRecorder.summary`): the frames kept of
+    those received, why the others were not, then each problem (the frames skipped for want of
+    odometry only as their count: one line each said the same thing)."""
+    left_out = summary["frames_seen"] - summary["frames_kept"] - summary["frames_unreadable"]
+    why = [
+        (summary["frames_without_odometry"], "skipped: no odometry had arrived yet"),
+        (summary["frames_unreadable"], "skipped: could not be read"),
+        (summary["frames_waiting"], "still waiting for odometry"),
+        (left_out, f"left out by the {summary['spacing_m']:g} m spacing"),
+    ]
+    reasons = "; ".join(f"{n} {what}" for n, what in why if n > 0)
+    first = (
+        f"tralign teach: {summary['frames_kept']} of {summary['frames_received']} frames kept over {summary['distance_m']:.2f} m"
+        f"{f' ({reasons})' if reasons else ''}, profile from {summary['velocity_source']} ({summary['profile_rows']} rows)"
+        f" -> {summary['csv']}"
+    )
+    problems = [p for p in summary["problems"] if not p.endswith(NO_ODOMETRY_YET)]
+    return [first, *(f"tralign teach: skipped: {problem}" for problem in problems)]
 
 
 def _append_change(rows: list[tuple[float, float, float]], row: tuple[float, float, float]) -> None:
