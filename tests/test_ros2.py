@@ -159,6 +159,45 @@ def test_teach_warns_when_no_odometry_arrives_on_its_topic(tmp_path: Path) -> No
     assert "nav_msgs/Odometry topics now: /odom;" in end and "odom_topic:=" in end, logs
 
 
+def repeat_parameters(**values) -> dict:
+    from tralign.datasets import sample_path
+    from tralign.nav.ros2_params import parameters_for
+
+    return {p.name: p.default for p in parameters_for("repeat")} | {"map": str(sample_path())} | values
+
+
+def stage_threads(method) -> list[int]:
+    """The ``threads`` of a method and of the methods inside it (``multi``'s inner ``fuse``)."""
+    found = []
+    while method is not None:
+        found += [method.threads] if hasattr(method, "threads") else []
+        method = getattr(method, "inner", None)
+    return found
+
+
+@pytest.mark.parametrize(
+    ("method", "threads", "stages", "pinned"),
+    [
+        pytest.param("multi:inner=fuse", 2, [2], [2, 1], marks=pytest.mark.slow),  # ~7 s: XFeat's models load
+        pytest.param("fuse", 0, [1], [], marks=pytest.mark.slow),
+        ("ncc", 3, [], [3]),
+        ("ncc", 0, [], []),
+    ],
+)
+def test_the_repeat_node_gives_the_method_its_threads(monkeypatch, method, threads, stages, pinned) -> None:
+    # -p threads:=2 pinned OpenCV/torch but never reached load_method: fuse's stages (also as
+    # multi's inner method) ran one after another on a robot. They run in the threads, each with one
+    # library thread (the configuration docs/robot.md measured as fuse@2); other methods get the
+    # library threads. Built as the node builds it, without DDS.
+    from tralign.evaluation import executors
+    from tralign.nav.ros2 import build_logic
+
+    calls: list[int] = []
+    monkeypatch.setattr(executors, "pin_threads", calls.append)  # not this test process's libraries
+    logic = build_logic(repeat_parameters(method=method, threads=threads), lambda forward, angular: None)
+    assert stage_threads(logic.controller.aligner.method) == stages and calls == pinned
+
+
 def test_a_stray_argument_is_a_clear_error() -> None:
     from typer.testing import CliRunner
 

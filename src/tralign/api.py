@@ -189,12 +189,22 @@ def load_method(spec: str, threads: int | None = None) -> StreamingAligner:
         raise ConfigError(f"threads must be a whole number >= 1, not {threads!r}")
     threads = None if threads is None else int(threads)
     method = make_method(spec)
-    inner: Any = method
-    while inner is not None:  # through modifiers (fuse+abstain) to the method that runs stages
-        if threads is not None and hasattr(inner, "threads"):
-            inner.threads = threads
-        inner = getattr(inner, "inner", None)
+    for part in threaded_parts(method):
+        if threads is not None:
+            part.threads = threads
     return StreamingAligner(method, spec)
+
+
+def threaded_parts(method: Any) -> list[Any]:
+    """``method`` and the methods inside it (through modifiers such as ``fuse+abstain`` and
+    ``multi``'s inner method) that run parts of one frame in threads of their own: those that
+    ``load_method(spec, threads=N)`` gives N threads. Empty for a method that has none."""
+    parts = []
+    while method is not None:
+        if hasattr(method, "threads"):
+            parts.append(method)
+        method = getattr(method, "inner", None)
+    return parts
 
 
 # --- maps of many places ------------------------------------------------------------------

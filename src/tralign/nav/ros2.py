@@ -275,13 +275,21 @@ def load_profile(p: dict[str, Any]) -> tuple[Any, str]:
 def build_logic(p: dict[str, Any], publish: Any) -> Any:
     """The repeat logic the parameters describe (method loaded, first places prepared)."""
     import tralign
+    from tralign.api import threaded_parts
+    from tralign.evaluation import executors
     from tralign.nav.controller import ControllerConfig, RepeatController
     from tralign.nav.ros2_node import RepeatNodeLogic
 
-    if p["threads"] > 0:
-        from tralign.evaluation.executors import pin_threads
-
-        pin_threads(p["threads"])
+    threads = p["threads"]
+    if threads > 0:  # before the method loads: what reads OMP_NUM_THREADS once reads it now
+        executors.pin_threads(threads)
+    # -p threads:=N never reached load_method: fuse's stages (also as multi's inner method) ran one
+    # after another on a robot
+    aligner = tralign.load_method(p["method"], threads=threads or None)
+    if threads > 1 and threaded_parts(aligner.method):
+        # its N threads run with one OpenCV/torch thread each, as docs/robot.md measured fuse@2: with two
+        # library threads each, fuse@2 took more CPU a frame in every probe (e.g. 97 vs 51 ms, 2 shared cores)
+        executors.pin_threads(1)
     map_ = tralign.Map.from_folder(p["map"], traversal=p["traversal"] or None)
     profile, _ = load_profile(p)
     config = ControllerConfig(
@@ -289,7 +297,7 @@ def build_logic(p: dict[str, Any], publish: Any) -> Any:
         max_correction=p["max_correction"] or None,
         min_confidence=p["min_confidence"] or None,
     )
-    controller = RepeatController(tralign.load_method(p["method"]), map_, profile, config)
+    controller = RepeatController(aligner, map_, profile, config)
     first = controller.prepared_place(0)  # warm-up: lazy model loading happens now, not on the first frame
     controller.aligner.use_map(first)
     controller.aligner.align(map_.places[0].load(color=getattr(controller.aligner.method, "color", False)))

@@ -57,7 +57,14 @@ PARAMETERS = [
     Param("odom_wait", 0.1, "s a frame waits for odometry at its stamp before using the latest (0: never)", "repeat", minimum=0),
     Param("image_timeout", 1.0, "s without a frame before a zero command (0: off)", "repeat", minimum=0),
     Param("debug_image", False, "publish `~/debug_image` (matches drawn) while someone subscribes", "repeat"),
-    Param("threads", 1, "OpenCV/torch threads for the method (0: the libraries' default)", "repeat", minimum=0),
+    Param(
+        "threads",
+        1,
+        "threads for the method: `fuse` (also as `multi`'s inner method) runs its stages in them, one OpenCV/torch "
+        "thread each; any other method gets them as OpenCV/torch threads (0: the libraries' default)",
+        "repeat",
+        minimum=0,
+    ),
     Param("record_experience", False, "keep the finished repeat in the map as a new experience (`experiences/`)", "repeat"),
     Param("experience_label", "", "its label (default `repeat-<UTC time>`)", "repeat"),
 ]
