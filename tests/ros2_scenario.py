@@ -101,6 +101,45 @@ def wrong_odometry(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     return {"published": counts, "stop": stop, "rc": rc, "log": log.read_text()}
 
 
+def wrong_odometry_repeat(node: Node, args: argparse.Namespace) -> dict[str, Any]:
+    """Repeat MAP (made beforehand) listening to an odometry topic nobody publishes: the node's log
+    and its /diagnostics until it warns (at most 20 s), then SIGINT."""
+    params = {
+        "map": str(args.map),
+        "method": "star-brief",
+        "image_topic": "/cam/compressed",
+        "compressed": "true",
+        "odom_topic": "/odom_wrong",
+        "reliable": "true",
+        "odom_timeout": "1",
+        "image_timeout": "60",
+    }
+    log = args.map.parent / "wrong-odom-repeat-node.log"
+    diagnostics: list[list[Any]] = []
+    node.create_subscription(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda m: diagnostics.extend(
+            [s.name, ord(s.level) if isinstance(s.level, bytes) else int(s.level), s.message] for s in m.status
+        ),
+        100,
+    )
+    player = BagPlayer(node, args.repeat_bag, ["/cam/compressed", "/odom"])
+    proc = start_node("repeat", params, log)
+    lonely = player.wait_for_subscribers(args.startup, ["/cam/compressed"])
+    if lonely:
+        return {"error": f"the repeat node did not subscribe to {lonely} in {args.startup} s"}
+    time.sleep(0.5)
+    counts = player.play(args.rate)
+    deadline = time.monotonic() + 20
+    while "no odometry received" not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.2)  # one more /diagnostics
+    proc.send_signal(signal.SIGINT)
+    rc = wait_exit(proc, 15)
+    return {"published": counts, "rc": rc, "log": log.read_text(), "diagnostics": diagnostics}
+
+
 def repeat(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     params = {
         "map": str(args.map),
@@ -170,6 +209,9 @@ def main() -> int:
     parser.add_argument("--teach-bag", type=Path, required=True)
     parser.add_argument("--repeat-bag", type=Path)
     parser.add_argument("--wrong-odometry", action="store_true", help="only teach, on a topic without odometry")
+    parser.add_argument(
+        "--wrong-odometry-repeat", action="store_true", help="only repeat the map there, on a topic without odometry"
+    )
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--rate", type=float, default=8.0)
     parser.add_argument("--startup", type=float, default=30.0, help="seconds a node may take to start")
@@ -191,6 +233,9 @@ def main() -> int:
     try:
         if args.wrong_odometry:
             result["wrong_odometry"] = wrong_odometry(node, args)
+            return 0
+        if args.wrong_odometry_repeat:
+            result["wrong_odometry_repeat"] = wrong_odometry_repeat(node, args)
             return 0
         result["teach"] = teach(node, args)
         result["teach"]["seconds"] = time.monotonic() - started

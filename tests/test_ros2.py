@@ -29,6 +29,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -157,6 +158,61 @@ def test_teach_warns_when_no_odometry_arrives_on_its_topic(tmp_path: Path) -> No
     end = log.split("tralign teach: warning: ", 1)[-1]
     assert end.startswith("no odometry received on /odom_wrong in") and f"{TEACH_FRAMES} camera frames received" in end, logs
     assert "nav_msgs/Odometry topics now: /odom;" in end and "odom_topic:=" in end, logs
+
+
+@pytest.mark.slow
+def test_repeat_warns_when_no_odometry_arrives_on_its_topic(tmp_path: Path) -> None:
+    # a wrong odom_topic was silent: the distance stayed 0 m, every frame was aligned with the first
+    # map place and the repeat never finished
+    problem = netns_problem()
+    if problem:
+        pytest.skip(problem)
+    from tralign.datasets.rosbag import import_bag
+
+    teach_bag = write_drive_bag(tmp_path / "teach", [0] * TEACH_FRAMES, compressed=False)
+    repeat_bag = write_drive_bag(tmp_path / "repeat", REPEAT_SHIFTS, compressed=True)
+    import_bag(teach_bag, "/cam", tmp_path / "map", every="0.5m", traversal="teach")
+    result = run_scenario(tmp_path, teach_bag, repeat_bag, "--wrong-odometry-repeat")
+    wrong, logs = result["wrong_odometry_repeat"], result["logs"]
+    assert wrong["rc"] == 0, logs
+    log = wrong["log"]
+    assert "[WARN]" in log and "no odometry received on /odom_wrong in" in log, logs  # while repeating
+    end = log.split("tralign repeat: warning: ", 1)[-1]
+    assert end.startswith("no odometry received on /odom_wrong in") and "first map place" in end, logs
+    assert "nav_msgs/Odometry topics now: /odom;" in end and "odom_topic:=" in end, logs
+    warned = [d for d in wrong["diagnostics"] if d[0] == "tralign repeat" and "no odometry received" in d[2]]
+    assert warned and all(level == 1 for _, level, _ in warned), wrong["diagnostics"][-5:]  # WARN
+
+
+def test_the_odometry_watch_warns_after_its_timeout_and_logs_every_30_s() -> None:
+    # shared by teach and repeat: the status warns each second, the log every ODOM_WARNING_EVERY_S
+    from tralign.nav.ros2 import ODOM_WARNING_EVERY_S, OdometryWatch
+
+    logged: list[str] = []
+    fake = SimpleNamespace(
+        get_logger=lambda: SimpleNamespace(warning=logged.append),
+        get_topic_names_and_types=lambda: [("/odom", ["nav_msgs/msg/Odometry"]), ("/cam", ["sensor_msgs/msg/Image"])],
+        count_publishers=lambda name: 1,
+    )
+    now = [100.0]
+    usable = [False]
+
+    def missing(topic, waited_s, topics):
+        return None if usable[0] else f"nothing on {topic} in {waited_s:.0f} s, topics {topics}"
+
+    watch = OdometryWatch(fake, "/odom_wrong", 2.0, missing, clock=lambda: now[0])
+    assert watch.check() is None and not logged  # within the timeout
+    now[0] += 2.0
+    first = "nothing on /odom_wrong in 2 s, topics ['/odom']"  # only the Odometry topic with a publisher
+    assert watch.check() == first and logged == [first]
+    now[0] += 1.0
+    assert watch.check() == "nothing on /odom_wrong in 3 s, topics None" and len(logged) == 1  # status only
+    now[0] += ODOM_WARNING_EVERY_S
+    assert watch.check() is not None and len(logged) == 2
+    assert watch.at_end() == f"nothing on /odom_wrong in {3 + ODOM_WARNING_EVERY_S:.0f} s, topics ['/odom']"
+    usable[0] = True
+    assert watch.check() is None and watch.at_end() is None
+    assert OdometryWatch(fake, "/odom_wrong", 0, missing, clock=lambda: now[0] + 1e6).check() is None  # 0: never
 
 
 def repeat_parameters(**values) -> dict:

@@ -186,3 +186,20 @@ def test_odometry_with_a_nan_position_is_refused_and_the_repeat_goes_on(node, te
     assert command.estimate.info["map_place"] == 1 and logic.last_record.place == 1
     with pytest.raises(DataError, match="not a finite number"):
         logic.controller.map.at(float("nan"))
+
+
+def test_no_odometry_on_the_topic_is_said_with_what_the_frames_do(node, texture: np.ndarray) -> None:
+    # a wrong odom_topic was silent: the distance stayed 0 m, every frame used the first map place
+    logic, _ = node
+    for _ in range(3):
+        logic.submit(image_msg(shifted_pair(0, base=texture)[1]))
+        logic.process_next(timeout=1)
+    said = logic.missing_odometry("/odom_wrong", 5.2, ["/odom"])
+    assert said is not None and said.startswith("no odometry received on /odom_wrong in 5 s (3 camera frames received")
+    assert "first map place" in said and "nav_msgs/Odometry topics now: /odom;" in said and "odom_topic:=" in said
+    assert logic.last_record.place == 0 and logic.status()["odometry_messages"] == 0
+    with pytest.raises(DataError):
+        logic.on_odometry(odom_msg(float("nan")))
+    assert "1 odometry messages on /odom_wrong in 5 s, none usable (odometry at" in logic.missing_odometry("/odom_wrong", 5)
+    logic.on_odometry(odom_msg(0.0))
+    assert logic.missing_odometry("/odom_wrong", 5) is None and logic.status()["odometry_messages"] == 1

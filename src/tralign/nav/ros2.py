@@ -147,9 +147,9 @@ def _trigger(fn: Any) -> Any:
     return callback
 
 
-# --- teach ------------------------------------------------------------------------------------
+# --- odometry that does not come (teach and repeat) ------------------------------------------
 
-#: while no odometry arrives, the warning is repeated this often (s; odom_timeout if longer)
+#: while no odometry arrives, the warning is repeated in the log this often (s)
 ODOM_WARNING_EVERY_S = 30.0
 
 
@@ -161,6 +161,37 @@ def odometry_topics(node: Any) -> list[str] | None:
         return sorted(name for name in names if node.count_publishers(name) > 0)
     except Exception:  # a warning's detail: never the reason the warning is not given
         return None
+
+
+class OdometryWatch:
+    """A wrong ``odom_topic`` was silent: teach's frames waited for odometry that never came, then
+    were skipped; repeat's distance stayed 0 m. :meth:`check` (once a second) gives the warning once
+    ``timeout_s`` has passed without usable odometry (0: never), for the node's /diagnostics status,
+    and logs it every :data:`ODOM_WARNING_EVERY_S`; :meth:`at_end` gives it once more at the end.
+    ``missing(topic, waited_s, odometry_topics)`` words it (the node's own ``missing_odometry``)."""
+
+    def __init__(self, node: Any, topic: str, timeout_s: float, missing: Any, clock: Any = time.monotonic):
+        self.node, self.topic, self.timeout_s, self.missing, self.clock = node, topic, timeout_s, missing, clock
+        self.started = clock()
+        self._next_log = self.started + timeout_s
+
+    def check(self) -> str | None:
+        now = self.clock()
+        if self.timeout_s <= 0 or now - self.started < self.timeout_s:
+            return None
+        say = now >= self._next_log  # the topics are looked up only for the log's line
+        message: str | None = self.missing(self.topic, now - self.started, odometry_topics(self.node) if say else None)
+        if message is not None and say:
+            self.node.get_logger().warning(message)
+            self._next_log = now + ODOM_WARNING_EVERY_S
+        return message
+
+    def at_end(self) -> str | None:
+        message: str | None = self.missing(self.topic, self.clock() - self.started, odometry_topics(self.node))
+        return message
+
+
+# --- teach ------------------------------------------------------------------------------------
 
 
 def teach_main(argv: list[str] | None = None) -> int:
@@ -211,21 +242,11 @@ def teach_main(argv: list[str] | None = None) -> int:
     node.create_service(Trigger, "~/stop", _trigger(stop))
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
     odom_topic = node.resolve_topic_name(p["odom_topic"])
-    started = time.monotonic()
-    next_warning = [started + p["odom_timeout"]]
+    watch = OdometryWatch(node, odom_topic, p["odom_timeout"], recorder.missing_odometry)
 
     def every_second() -> None:
-        # a wrong odom_topic was silent: frames waited for odometry that never came, then were skipped
-        level, message = "ok", "recording"
-        now = time.monotonic()
-        if p["odom_timeout"] > 0 and now - started >= p["odom_timeout"]:
-            say = now >= next_warning[0]  # the status warns every second, the log every ODOM_WARNING_EVERY_S
-            missing = recorder.missing_odometry(odom_topic, now - started, odometry_topics(node) if say else None)
-            if missing is not None:
-                level, message = "warn", missing
-                if say:
-                    log.warning(missing)
-                    next_warning[0] = now + ODOM_WARNING_EVERY_S
+        missing = watch.check()
+        level, message = ("warn", missing) if missing is not None else ("ok", "recording")
         diag.publish(
             diagnostics(
                 "tralign teach", {k: v for k, v in recorder.summary().items() if k != "problems"}, time.time_ns(), level, message
@@ -239,7 +260,7 @@ def teach_main(argv: list[str] | None = None) -> int:
     finally:
         for line in summary_lines(recorder.finish()):
             print(line, flush=True)
-        missing = recorder.missing_odometry(odom_topic, time.monotonic() - started, odometry_topics(node))
+        missing = watch.at_end()
         if missing is not None:
             print(f"tralign teach: warning: {missing}", flush=True)
         node.destroy_node()
@@ -367,11 +388,17 @@ def repeat_main(argv: list[str] | None = None) -> int:
     for name in ("start", "pause", "stop"):
         node.create_service(Trigger, f"~/{name}", _trigger(getattr(logic, name)))
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    odom_topic = node.resolve_topic_name(p["odom_topic"])
+    watch = OdometryWatch(node, odom_topic, p["odom_timeout"], logic.missing_odometry)
 
     def every_second() -> None:
         if p["image_timeout"] > 0 and logic.watchdog(p["image_timeout"]):
             log.warning(logic.last_no_estimate_reason)
-        diag.publish(diagnostics("tralign repeat", logic.status(), time.time_ns(), *outputs.level()))
+        level, message = outputs.level()
+        missing = watch.check()
+        if missing is not None:  # a bad frame's error stays an error, with the warning after it
+            level, message = ("error", f"{message}; {missing}") if level == "error" else ("warn", missing)
+        diag.publish(diagnostics("tralign repeat", logic.status(), time.time_ns(), level, message))
 
     node.create_timer(1.0, every_second)
     stop_worker = threading.Event()
@@ -387,7 +414,8 @@ def repeat_main(argv: list[str] | None = None) -> int:
     worker.start()
     _, profile_source = load_profile(p)
     log.info(
-        f"repeating {p['map']} ({len(logic.controller.map)} places, profile {profile_source}) with {p['method']}; "
+        f"repeating {p['map']} ({len(logic.controller.map)} places, profile {profile_source}) with {p['method']} "
+        f"by the odometry on {odom_topic}; "
         f"state {logic.state}; services ~/start ~/pause ~/stop"
     )
     try:
@@ -405,6 +433,9 @@ def repeat_main(argv: list[str] | None = None) -> int:
             f"{status['frames_bad']} bad, {status['frames_no_estimate']} without estimate",
             flush=True,
         )
+        missing = watch.at_end()
+        if missing is not None:
+            print(f"tralign repeat: warning: {missing}", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

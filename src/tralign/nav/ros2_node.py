@@ -88,16 +88,22 @@ class OdometryTrack:
         self._lock = threading.Condition()
         self.distance = 0.0
         self.count = 0
+        self.received = 0  # messages added, also those left out (not finite)
+        self.first_refusal = ""  # why the first message left out was
         self.twist: tuple[float, float] = (0.0, 0.0)  # (forward, angular) of the latest message
 
     def add(self, msg: object) -> float:
         """Add one ``nav_msgs/Odometry``; the distance so far. A message whose position is not
         finite is left out (a :class:`DataError`), as ``tralign import-bag`` leaves it out: one
         NaN step would make every later distance NaN."""
+        with self._lock:
+            self.received += 1
         p = msg.pose.pose.position  # type: ignore[attr-defined]
         xyz = (float(p.x), float(p.y), float(p.z))
         if not all(math.isfinite(v) for v in xyz):
-            raise DataError(f"odometry position ({xyz[0]}, {xyz[1]}, {xyz[2]}) is not finite: message left out")
+            err = DataError(f"odometry position ({xyz[0]}, {xyz[1]}, {xyz[2]}) is not finite: message left out")
+            self.first_refusal = self.first_refusal or f"odometry at {stamp_ns(msg)} ns: {err}"
+            raise err
         twist = getattr(getattr(msg, "twist", None), "twist", None)
         with self._lock:
             if self._last_xyz is not None:
@@ -139,6 +145,29 @@ class OdometryTrack:
             if stamp is None or not self._stamps:
                 return self.distance
             return float(np.interp(stamp, self._stamps, self._distances))
+
+
+def no_odometry_warning(
+    track: OdometryTrack, topic: str, waited_s: float, frames: str, odometry_topics: list[str] | None = None
+) -> str | None:
+    """What a node says when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
+    (None once some has): a wrong ``odom_topic`` was silent (teach: frames waited for odometry,
+    then were skipped; repeat: the distance stayed 0 m). ``frames``: what the node's frames do
+    meanwhile; ``odometry_topics``: the ``nav_msgs/Odometry`` topics seen now (None: not known)."""
+    if track.count > 0:
+        return None
+    if track.received:
+        got = f"{track.received} odometry messages on {topic} in {waited_s:.0f} s, none usable"
+        got += f" ({track.first_refusal})" if track.first_refusal else ""
+    else:
+        got = f"no odometry received on {topic} in {waited_s:.0f} s"
+    if odometry_topics is None:
+        seen = ""
+    elif odometry_topics:
+        seen = f"; nav_msgs/Odometry topics now: {', '.join(odometry_topics)}"
+    else:
+        seen = "; no publisher of nav_msgs/Odometry discovered (yet)"
+    return f"{got} ({frames}){seen}; set -p odom_topic:=TOPIC"
 
 
 class LatestSlot:
@@ -239,6 +268,14 @@ class RepeatNodeLogic:
 
     def on_odometry(self, msg: object) -> None:
         self.odometry.add(msg)
+
+    def missing_odometry(self, topic: str, waited_s: float, odometry_topics: list[str] | None = None) -> str | None:
+        """The warning when no usable odometry has arrived on ``topic`` (:func:`no_odometry_warning`)."""
+        frames = (
+            f"{self.received} camera frames received, each placed at 0 m: aligned with the first map place, "
+            "the repeat does not advance along the map"
+        )
+        return no_odometry_warning(self.odometry, topic, waited_s, frames, odometry_topics)
 
     # --- frames -----------------------------------------------------------------------------
 
@@ -375,6 +412,7 @@ class RepeatNodeLogic:
             "state": self.state,
             "method": getattr(self.controller.aligner, "spec", ""),
             "distance_m": self.distance,
+            "odometry_messages": self.odometry.count,
             "map_places": len(self.controller.map),
             "frames_received": self.received,
             "frames_processed": len(self.records),

@@ -31,8 +31,8 @@ PARAMETERS = [
     Param(
         "odom_timeout",
         5.0,
-        "s without odometry after which teach warns (naming the odometry topics it sees; 0: never)",
-        "teach",
+        "s without odometry after which the node warns (naming the odometry topics it sees; 0: never)",
+        "teach, repeat",
         minimum=0,
     ),
     Param("cmd_vel_topic", "/cmd_vel", "`geometry_msgs/Twist` commands: recorded by teach, published by repeat"),

@@ -48,7 +48,7 @@ from tralign.datasets.rosbag import (
     write_csv,
 )
 from tralign.errors import ConfigError, DataError
-from tralign.nav.ros2_node import OdometryTrack, decode, stamp_ns
+from tralign.nav.ros2_node import OdometryTrack, decode, no_odometry_warning, stamp_ns
 
 VELOCITY_SOURCES = ("auto", "cmd_vel", "odometry")
 NO_ODOMETRY_YET = "no odometry yet, frame skipped"
@@ -129,7 +129,6 @@ class TeachRecorder:
         self.finished = False
         self.started = time.time()
         self.frames_received = 0  # camera messages, also those still waiting for odometry
-        self.odometry_received = 0  # odometry messages, also those left out (not finite)
         # skipped frames, counted: "N of M kept" did not say that frames before any odometry were skipped
         self.frames_without_odometry = 0
         self.frames_unreadable = 0
@@ -139,7 +138,6 @@ class TeachRecorder:
     def on_odometry(self, msg: object) -> None:
         if self.finished:  # the map is closed: what still arrives is not part of it
             return
-        self.odometry_received += 1
         try:
             distance = self.odometry.add(msg)
         except DataError as err:  # as import-bag: the message is left out and listed
@@ -211,27 +209,11 @@ class TeachRecorder:
         self.save()
 
     def missing_odometry(self, topic: str, waited_s: float, odometry_topics: list[str] | None = None) -> str | None:
-        """What to warn about when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
-        (None once some has): a wrong ``odom_topic`` was silent, frames waited for odometry that never
-        came and were then skipped. ``odometry_topics``: the ``nav_msgs/Odometry`` topics seen now
-        (None: not known)."""
-        if self.odometry.count > 0:
-            return None
-        if self.odometry_received:
-            got = f"{self.odometry_received} odometry messages on {topic} in {waited_s:.0f} s, none usable"
-            first = next((p for p in self.problems if p.startswith("odometry")), "")
-            got += f" ({first})" if first else ""
-        else:
-            got = f"no odometry received on {topic} in {waited_s:.0f} s"
+        """The warning when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
+        (:func:`~tralign.nav.ros2_node.no_odometry_warning`; None once some has)."""
         frames = f"{self.frames_received} camera frames received"
         frames += ", each waits for odometry or is skipped: no map image is kept" if self.spacing_m > 0 else ""
-        if odometry_topics is None:
-            seen = ""
-        elif odometry_topics:
-            seen = f"; nav_msgs/Odometry topics now: {', '.join(odometry_topics)}"
-        else:
-            seen = "; no publisher of nav_msgs/Odometry discovered (yet)"
-        return f"{got} ({frames}){seen}; set -p odom_topic:=TOPIC"
+        return no_odometry_warning(self.odometry, topic, waited_s, frames, odometry_topics)
 
     # --- files ------------------------------------------------------------------------------
 
