@@ -48,9 +48,10 @@ from tralign.datasets.rosbag import (
     write_csv,
 )
 from tralign.errors import ConfigError, DataError
-from tralign.nav.ros2_node import OdometryTrack, decode, stamp_ns
+from tralign.nav.ros2_node import OdometryTrack, decode, no_odometry_warning, stamp_ns
 
 VELOCITY_SOURCES = ("auto", "cmd_vel", "odometry")
+NO_ODOMETRY_YET = "no odometry yet, frame skipped"
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -128,14 +129,15 @@ class TeachRecorder:
         self.finished = False
         self.started = time.time()
         self.frames_received = 0  # camera messages, also those still waiting for odometry
-        self.odometry_received = 0  # odometry messages, also those left out (not finite)
+        # skipped frames, counted: "N of M kept" did not say that frames before any odometry were skipped
+        self.frames_without_odometry = 0
+        self.frames_unreadable = 0
 
     # --- callbacks --------------------------------------------------------------------------
 
     def on_odometry(self, msg: object) -> None:
         if self.finished:  # the map is closed: what still arrives is not part of it
             return
-        self.odometry_received += 1
         try:
             distance = self.odometry.add(msg)
         except DataError as err:  # as import-bag: the message is left out and listed
@@ -182,7 +184,8 @@ class TeachRecorder:
         stamp = stamp_ns(msg)
         t = received_ns if stamp is None else stamp
         if self.odometry.count == 0 and self.spacing_m > 0:
-            self.problems.append(f"frame at {t} ns: no odometry yet, frame skipped")
+            self.frames_without_odometry += 1
+            self.problems.append(f"frame at {t} ns: {NO_ODOMETRY_YET}")
             return
         distance = self.odometry.at(stamp) if self.odometry.count else None
         position = self.selector.position(t, distance)
@@ -194,6 +197,7 @@ class TeachRecorder:
             if not ok:
                 raise DataError("PNG encoding failed")
         except Exception as err:  # a bad frame is skipped (and listed), the recording goes on
+            self.frames_unreadable += 1
             self.problems.append(f"message {self.selector.seen} at {t} ns: {err}")
             return
         name = f"{position:06d}.png"
@@ -205,27 +209,11 @@ class TeachRecorder:
         self.save()
 
     def missing_odometry(self, topic: str, waited_s: float, odometry_topics: list[str] | None = None) -> str | None:
-        """What to warn about when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
-        (None once some has): a wrong ``odom_topic`` was silent, frames waited for odometry that never
-        came and were then skipped. ``odometry_topics``: the ``nav_msgs/Odometry`` topics seen now
-        (None: not known)."""
-        if self.odometry.count > 0:
-            return None
-        if self.odometry_received:
-            got = f"{self.odometry_received} odometry messages on {topic} in {waited_s:.0f} s, none usable"
-            first = next((p for p in self.problems if p.startswith("odometry")), "")
-            got += f" ({first})" if first else ""
-        else:
-            got = f"no odometry received on {topic} in {waited_s:.0f} s"
+        """The warning when no usable odometry has arrived on ``topic`` in ``waited_s`` seconds
+        (:func:`~tralign.nav.ros2_node.no_odometry_warning`; None once some has)."""
         frames = f"{self.frames_received} camera frames received"
         frames += ", each waits for odometry or is skipped: no map image is kept" if self.spacing_m > 0 else ""
-        if odometry_topics is None:
-            seen = ""
-        elif odometry_topics:
-            seen = f"; nav_msgs/Odometry topics now: {', '.join(odometry_topics)}"
-        else:
-            seen = "; no publisher of nav_msgs/Odometry discovered (yet)"
-        return f"{got} ({frames}){seen}; set -p odom_topic:=TOPIC"
+        return no_odometry_warning(self.odometry, topic, waited_s, frames, odometry_topics)
 
     # --- files ------------------------------------------------------------------------------
 
@@ -262,12 +250,35 @@ class TeachRecorder:
             "distance_m": self.odometry.distance,
             "odometry_messages": self.odometry.count,
             "frames_received": self.frames_received,
+            "frames_without_odometry": self.frames_without_odometry,
+            "frames_unreadable": self.frames_unreadable,
             "velocity_source": source,
             "profile_rows": len(rows),
             "problems": list(self.problems),
             "csv": os.fspath(self.csv_path),
             "seconds": time.time() - self.started,
         }
+
+
+def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """What the teach node prints at its end (a :meth:`TeachRecorder.summary`): the frames kept of
+    those received, why the others were not, then each problem (the frames skipped for want of
+    odometry only as their count: one line each said the same thing)."""
+    left_out = summary["frames_seen"] - summary["frames_kept"] - summary["frames_unreadable"]
+    why = [
+        (summary["frames_without_odometry"], "skipped: no odometry had arrived yet"),
+        (summary["frames_unreadable"], "skipped: could not be read"),
+        (summary["frames_waiting"], "still waiting for odometry"),
+        (left_out, f"left out by the {summary['spacing_m']:g} m spacing"),
+    ]
+    reasons = "; ".join(f"{n} {what}" for n, what in why if n > 0)
+    first = (
+        f"tralign teach: {summary['frames_kept']} of {summary['frames_received']} frames kept over {summary['distance_m']:.2f} m"
+        f"{f' ({reasons})' if reasons else ''}, profile from {summary['velocity_source']} ({summary['profile_rows']} rows)"
+        f" -> {summary['csv']}"
+    )
+    problems = [p for p in summary["problems"] if not p.endswith(NO_ODOMETRY_YET)]
+    return [first, *(f"tralign teach: skipped: {problem}" for problem in problems)]
 
 
 def _append_change(rows: list[tuple[float, float, float]], row: tuple[float, float, float]) -> None:
