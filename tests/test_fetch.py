@@ -17,7 +17,7 @@ from http_helpers import blob_sha1, file_server, write_manifest
 from tralign.cli.main import app
 from tralign.datasets.fetch import FetchError, fetch_file, get_dataset, git_blob_sha1
 from tralign.datasets.public import read_manifest, set_problem
-from tralign.errors import ConfigError, TralignError
+from tralign.errors import ConfigError, DataError, TralignError
 
 runner = CliRunner()
 RNG = np.random.default_rng(3)
@@ -234,6 +234,30 @@ def test_an_unfinished_download_is_not_taken_for_a_full_set(served, tmp_path, mo
     server.files[CORRUPT] = kept
     assert not get_dataset(manifest, "demo", dest, server.url).failed
     assert set_problem(dest / "demo") is None  # the rerun completed it: a full set again
+
+
+def test_a_partial_set_is_refused_by_name_before_anything_reads_it(served, tmp_path, monkeypatch):
+    # a `data get` that could not finish leaves the loaders' layout: `tralign run --check` said "1 experiment
+    # file(s) OK", then the run stopped on "DEST/michigan/images: No such file or directory"
+    from tralign.datasets import open_dataset
+
+    monkeypatch.setenv("TRALIGN_DATA", str(tmp_path / "elsewhere"))
+    server, manifest = served
+    kept = server.files.pop(CORRUPT)
+    dest = tmp_path / "data"
+    assert len(get_dataset(manifest, "demo", dest, server.url).failed) == 1
+    experiment = tmp_path / "demo.yaml"
+    experiment.write_text(f"out: {tmp_path / 'run'}\ndatasets:\n  - path: {dest / 'demo'}\nmethods: [ncc]\n")
+    rerun = f"`tralign data get demo --to {dest}` did not finish here; run it again"
+    for args in (["run", "--check", str(experiment)], ["evaluate", str(dest / "demo"), "-m", "ncc", "-o", str(tmp_path / "r")]):
+        res = runner.invoke(app, args)
+        assert isinstance(res.exception, TralignError) and rerun in str(res.exception), res.output
+    assert not (tmp_path / "run").exists() and not (tmp_path / "r").exists()
+    with pytest.raises(DataError, match="incomplete download"):
+        open_dataset(dest / "demo")
+    server.files[CORRUPT] = kept
+    assert not get_dataset(manifest, "demo", dest, server.url).failed
+    assert len(open_dataset(dest / "demo")) > 0  # complete: read as it is
 
 
 @pytest.mark.parametrize(("code", "fix"), [(errno.ENOSPC, "free space there"), (errno.EROFS, "make it writable")])

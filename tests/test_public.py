@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from http_helpers import write_manifest
-from tralign.datasets.public import GRIEF_MANIFEST, data_root, download_dir, read_manifest, user_data_dir
+from tralign.datasets.public import GRIEF_MANIFEST, data_root, download_dir, path_problem, read_manifest, user_data_dir
 from tralign.errors import DataError
 
 SHARED_MANIFEST = Path(__file__).resolve().parents[2] / "shared" / "data" / "grief-files.tsv"
@@ -87,6 +87,21 @@ def test_lookup_order_tralign_data_then_shared_then_the_download_folder(tmp_path
     assert download_dir() == user_data_dir()  # never the shared folder: it is read-only in CI
     if sys.platform == "linux":
         assert user_data_dir() == tmp_path / "xdg" / "tralign"
+
+
+def test_a_missing_public_set_names_the_command_that_fetches_it(tmp_path, monkeypatch):
+    """A newcomer without ../shared/data got "data set not found" for ~/.local/share/tralign/michigan."""
+    from tralign.datasets import open_dataset
+
+    monkeypatch.setenv("TRALIGN_DATA", str(tmp_path))
+    fetch = "data set not found (a public set: `tralign data get michigan` fetches it)"
+    assert path_problem(tmp_path / "michigan") == fetch
+    with pytest.raises(DataError, match="tralign data get michigan"):
+        open_dataset(tmp_path / "michigan")
+    elsewhere = path_problem(tmp_path / "other" / "stromovka")  # not where `data get` writes by default
+    assert elsewhere is not None and f"`tralign data get stromovka --to {tmp_path / 'other'}`" in elsewhere
+    assert path_problem(tmp_path / "mydata") == "data set not found"  # no public set: no command to offer
+    assert path_problem(tmp_path) is None
 
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux (/dev/zero, /proc)")

@@ -28,13 +28,16 @@ def run_command(
     """Run every experiment file in turn. All files and method specs are checked before the first run;
     an input error in one run does not stop the others. The exit status is 1 if any run failed, else 3 if any
     pair was an input error or a loader left rows out (every result is saved all the same)."""
+    from tralign.datasets.public import path_problem
+
     experiments = []
     for path in configs:
         experiment = Experiment.from_file(path).with_overrides(limit=limit, sample=sample, seed=seed)
         built = experiment.build_methods()
-        missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
-        if missing:
-            raise TralignError(f"{path}: data set not found: {', '.join(missing)}")
+        # a set left partial by `tralign data get` passed --check and then failed on its first image
+        unusable = [f"{spec.path}: {problem}" for spec in experiment.datasets if (problem := path_problem(spec.path))]
+        if unusable:
+            raise TralignError(f"{path}: {'; '.join(unusable)}")
         if experiment.severities is not None:  # a grid's folders clashed only once the files before it had run
             from tralign.cli.robustness import grid_folders
 

@@ -39,9 +39,12 @@ def open_dataset(path: str | Path, loader: str | None = None, **options: Any) ->
     Options a loader does not take (e.g. ``protocol`` for a manifest) are ignored, so one
     command line can name several data sets of different layouts.
     """
+    from tralign.datasets.public import path_problem
+
     path = Path(path)
-    if not path.exists():
-        raise DataError("data set not found", path=path)
+    problem = path_problem(path)
+    if problem is not None:
+        raise DataError(problem, path=path)
     name = loader or detect_loader(path)
     _, load = LOADERS.get(name)
     accepted = inspect.signature(load).parameters

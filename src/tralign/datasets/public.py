@@ -193,6 +193,27 @@ INCOMPLETE_MARKER = ".tralign-incomplete"
 FULL_SETS = ("michigan", "stromovka")
 
 
+def get_command(folder: Path) -> str:
+    """The ``tralign data get`` that fills ``folder`` (``--to`` when it is not where the command writes
+    by default)."""
+    to = "" if folder.parent.resolve() == download_dir().resolve() else f" --to {folder.parent}"
+    return f"tralign data get {folder.name}{to}"
+
+
+def path_problem(folder: Path) -> str | None:
+    """Why ``folder`` cannot be read at all, said before a loader tries it, or None: missing (with the
+    command that fetches it, where its name is a public set's) or left partial by ``tralign data get``.
+
+    A partial set has the loaders' layout already (its ground truth comes first), so it loaded and
+    its missing images were reported one by one (or the folder of the first was, alone) instead."""
+    if not folder.exists():
+        fetch = f" (a public set: `{get_command(folder)}` fetches it)" if folder.name in PUBLIC_SETS else ""
+        return f"data set not found{fetch}"
+    if folder.is_dir() and (folder / INCOMPLETE_MARKER).exists():
+        return f"incomplete download: `{get_command(folder)}` did not finish here; run it again (it resumes)"
+    return None
+
+
 def set_problem(folder: Path) -> str | None:
     """Why ``folder`` is not a usable full set, or None when it is: missing, left partial by a
     ``tralign data get`` that did not finish, or holding no layout a loader reads."""
