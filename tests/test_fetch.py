@@ -186,6 +186,10 @@ def test_cli_get_and_list(served, tmp_path):
     res = runner.invoke(app, ["data", "get", "demo", *args, "--base-url", server.url + "/", "--quiet"])
     assert res.exit_code == 0, res.output
     assert "4 fetched" in res.output and f"-> {dest / 'demo'}" in res.output.replace("\n", "")
+    # not a terminal: Rich broke the printed command (and a URL, a path) at 80 columns, so that a copy
+    # of it from a log did not run; each is a line of its own now
+    evaluate = f"  evaluate it: tralign evaluate {dest / 'demo'} -m grief-star-brief -o runs/demo"
+    assert evaluate in res.output.splitlines(), res.output
     assert "downloaded" in runner.invoke(app, ["data", "list", *args]).output
     server.files[CORRUPT] = b"changed on the server"
     (dest / "demo" / "images" / "0201.ppm").unlink()
@@ -303,6 +307,8 @@ def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, t
         ["data", "get", "demo", "--manifest", str(manifest.source), "--to", str(dest), "--base-url", "http://127.0.0.1:9"],
     )
     assert f"{len(FILES)} file(s) not fetched" in str(res.exception) and "stopped:" in res.output
+    stopped = next(line for line in res.output.splitlines() if line.startswith("stopped:"))
+    assert "http://127.0.0.1:9 did not answer" in stopped and stopped.endswith("it verifies the copy without connecting")
     server.files.clear()  # a server that answers 404 for every file: each file is its own problem
     report = get_dataset(manifest, "demo", dest, server.url)
     assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None

@@ -107,20 +107,23 @@ def get_command(
                 report = get_dataset(found, name, dest, base_url, advance=advance)
             except KeyboardInterrupt:
                 partial = escape(str(dest / name))
-                console.print(f"[yellow]interrupted[/]: {escape(name)} stays partial in {partial}; the same command resumes")
+                console.print(
+                    f"[yellow]interrupted[/]: {escape(name)} stays partial in {partial}; the same command resumes", soft_wrap=True
+                )
                 raise typer.Exit(130) from None
         where = dest / name
         console.print(
             f"{name}: {report.fetched} fetched ({report.resumed} resumed), {report.skipped} already there and verified, "
             f"{len(report.failed)} failed{f', {report.not_tried} not tried' if report.not_tried else ''} -> {where}",
             highlight=False,
+            soft_wrap=True,
         )
         for path in report.refetched:
-            console.print(f"[yellow]replaced a corrupt or partial copy:[/] {escape(str(path))}", highlight=False)
+            console.print(f"[yellow]replaced a corrupt or partial copy:[/] {escape(str(path))}", highlight=False, soft_wrap=True)
         for line in report.failed:
-            console.print(f"[red]not fetched:[/] {escape(str(line))}", highlight=False)
+            console.print(f"[red]not fetched:[/] {escape(str(line))}", highlight=False, soft_wrap=True)
         if report.stopped:
-            console.print(f"[red]stopped:[/] {escape(str(report.stopped))}", highlight=False)
+            console.print(f"[red]stopped:[/] {escape(str(report.stopped))}", highlight=False, soft_wrap=True)
         failed += report.failed
         untried += report.not_tried
         if not report.failed and not report.not_tried:
@@ -128,11 +131,14 @@ def get_command(
             console.print(
                 f"  evaluate it: tralign evaluate {where} {options}-m grief-star-brief -o runs/{name}",
                 highlight=False,
+                soft_wrap=True,
                 markup=False,
             )
     if failed or untried:
         raise TralignError(f"{len(failed) + untried} file(s) not fetched (listed above); run the same command again to resume")
     if data_root().resolve() != dest.resolve():
         console.print(
-            f"tests and experiment files (${{TRALIGN_DATA}}) find them with: export TRALIGN_DATA={dest.resolve()}", markup=False
+            f"tests and experiment files (${{TRALIGN_DATA}}) find them with: export TRALIGN_DATA={dest.resolve()}",
+            markup=False,
+            soft_wrap=True,
         )

@@ -330,7 +330,9 @@ def _fill(
             report.not_tried = len(files) - index
             report.stopped = (
                 f"{base} did not answer for {silent} files in a row, so the {report.not_tried} file(s) after them "
-                "were not tried: check the network (or --base-url), then run the same command"
+                "were not tried: check the network (or --base-url), then run the same command; with no network "
+                f"here, run it where there is one (--to DIR), copy DIR/{name} to {root} and run it here again: it "
+                "verifies the copy without connecting"
             )
             break
         try:
