@@ -455,3 +455,65 @@ def test_the_command_check_finds_an_unknown_option_and_choice():
         "tralign evaluate: no option --protocl",
         "tralign summary: -f 'yaml' is not one of ['table', 'json', 'csv', 'markdown']",
     ]
+
+
+#: the pages a newcomer reads first: every Python sample in them must run when pasted
+SAMPLE_PAGES = ("README.md", "docs/index.md", "docs/api.md", "docs/datasets.md")
+
+#: README's robot loop calls a robot's own functions: the test gives it one that drives along the
+#: bundled sample's winter images (10 m apart, as the map's file names say) and a map folder that exists
+FAKE_ROBOT = """
+import cv2
+from tralign.datasets import sample_path
+
+class Robot:
+    def __init__(self):
+        self.frames, self.k = sorted((sample_path() / "season_01").glob("*.jpg")), -1
+        self.steered = []
+    def running(self):
+        self.k += 1
+        return self.k < len(self.frames)
+    def odometry_m(self):
+        return float(int(self.frames[self.k].stem))
+    def camera_frame(self):
+        return cv2.imread(str(self.frames[self.k]))
+    def steer_right(self, amount):
+        self.steered.append(amount)
+
+robot, gain = Robot(), 0.01
+"""
+
+
+def _python_samples() -> list[tuple[str, int, str]]:
+    samples = []
+    for page in SAMPLE_PAGES:
+        blocks = re.findall(r"^```python\n(.*?)^```", (REPO / page).read_text(), re.S | re.M)
+        samples += [(page, i, code) for i, code in enumerate(blocks)]
+    return samples
+
+
+def _sample_params() -> list:
+    # a sample that evaluates a run (api.md's experiment: 10 pairs, two methods) takes ~7 s on a loaded machine
+    return [
+        pytest.param(page, i, code, id=f"{page}-{i + 1}", marks=[pytest.mark.slow] if "evaluate(" in code else [])
+        for page, i, code in _python_samples()
+    ]
+
+
+@pytest.mark.parametrize(("page", "index", "code"), _sample_params())
+def test_the_python_samples_of_the_first_pages_run_as_pasted(page, index, code, tmp_path):
+    """Before, api.md's and index.md's first samples stopped on an undefined map_img, and datasets.md's
+    read ../shared/data/stromovka, which a clone does not have."""
+    if "robot." in code:
+        assert '"maps/route1"' in code, "the robot loop's map folder changed: update FAKE_ROBOT's stand-in"
+        code = FAKE_ROBOT + code.replace('"maps/route1"', "sample_path()") + "\nassert len(robot.steered) == 10\n"
+    for name in ("src", "experiments"):  # api.md's experiment names paths from the repository's root
+        (tmp_path / name).symlink_to(REPO / name)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "TRALIGN_DATA": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, f"{page}, Python sample {index + 1}:\n{code}\n{done.stderr[-3000:]}"
+
+
+def test_every_first_page_python_sample_is_found():
+    pages = {page for page, _, _ in _python_samples()}
+    assert pages == set(SAMPLE_PAGES) and len(_python_samples()) >= 6
