@@ -314,6 +314,24 @@ def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, t
     assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None
 
 
+@pytest.mark.timeout(60)  # before: 4 files x 3 tries x 30 s
+def test_a_server_that_accepts_but_never_answers_stops_the_set_too(served, tmp_path, monkeypatch):
+    # connected, but no status line ever came (a hung server or proxy): each try waited 30 s and did not
+    # count as silence, so every file was tried three times: 105 min for Michigan, 5 h for Stromovka
+    import socket
+
+    from tralign.datasets import fetch
+
+    _, manifest = served
+    monkeypatch.setattr(fetch, "TIMEOUT_S", 0.2)
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(64)  # never accepted: the kernel completes each connection and no answer follows
+        report = get_dataset(manifest, "demo", tmp_path / "data", f"http://127.0.0.1:{listener.getsockname()[1]}")
+    assert len(report.failed) == fetch.UNREACHABLE_FILES and report.not_tried == len(FILES) - fetch.UNREACHABLE_FILES
+    assert "no answer from" in report.failed[0] and "TimeoutError" in report.failed[0] and report.stopped is not None
+
+
 def test_a_second_download_into_the_same_folder_is_refused_while_the_first_runs(served, tmp_path):
     """Two `data get` of one set raced: each replaced the other's .part files and reported checksum mismatches."""
     from tralign.datasets.fetch import _filling

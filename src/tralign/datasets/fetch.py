@@ -130,6 +130,7 @@ def file_url(base_url: str, remote: RemoteFile) -> str:
 
 
 def _open(url: str, offset: int, timeout: float) -> Any:
+    import http.client
     from importlib.metadata import PackageNotFoundError, version
     from urllib.error import HTTPError, URLError
     from urllib.request import Request, urlopen
@@ -148,6 +149,10 @@ def _open(url: str, offset: int, timeout: float) -> Any:
         raise FetchError(f"HTTP {err.code} {err.reason} from {url}", retry=err.code >= 500) from None
     except URLError as err:
         raise FetchError(f"cannot reach {url}: {err.reason}", unreachable=True) from None
+    except (http.client.HTTPException, OSError) as err:
+        # connected, but no status line came: a server or proxy that hangs (30 s a try) or hangs up.
+        # Not counted as silence, it let every file of a set be tried three times: hours for Stromovka
+        raise FetchError(f"no answer from {url}: {type(err).__name__}: {err}", unreachable=True) from None
 
 
 def _start_offset(response: Any, offset: int, url: str) -> int:
@@ -162,13 +167,14 @@ def _start_offset(response: Any, offset: int, url: str) -> int:
     return 0
 
 
-def download(url: str, part: Path, remote: RemoteFile, advance: Advance, timeout: float = TIMEOUT_S) -> int:
+def download(url: str, part: Path, remote: RemoteFile, advance: Advance, timeout: float | None = None) -> int:
     """Append ``url``'s bytes to ``part`` (resuming from its size); return the bytes received.
 
-    Never writes beyond the manifest's size: a server that has more to send is refused."""
+    Never writes beyond the manifest's size: a server that has more to send is refused. ``timeout``
+    (default :data:`TIMEOUT_S`) bounds each wait for the server."""
     offset = part.stat().st_size if part.exists() else 0
     received = 0
-    with _open(url, offset, timeout) as response:
+    with _open(url, offset, TIMEOUT_S if timeout is None else timeout) as response:
         start = _start_offset(response, offset, url)
         if start < offset:
             advance(start - offset)  # the whole file comes again: what the part held is counted anew
