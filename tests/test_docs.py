@@ -458,7 +458,7 @@ def test_the_command_check_finds_an_unknown_option_and_choice():
 
 
 #: the pages a newcomer reads first: every Python sample in them must run when pasted
-SAMPLE_PAGES = ("README.md", "docs/index.md", "docs/api.md", "docs/datasets.md")
+SAMPLE_PAGES = ("README.md", "docs/first-hour.md", "docs/index.md", "docs/api.md", "docs/datasets.md")
 
 #: README's robot loop calls a robot's own functions: the test gives it one that drives along the
 #: bundled sample's winter images (10 m apart, as the map's file names say) and a map folder that exists
@@ -512,8 +512,13 @@ def test_the_python_samples_of_the_first_pages_run_as_pasted(page, index, code, 
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "TRALIGN_DATA": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, f"{page}, Python sample {index + 1}:\n{code}\n{done.stderr[-3000:]}"
+    if (tmp_path / "mydata").is_dir():  # first-hour's stand-in for the reader's own images: what step 6 reads
+        from tralign.datasets import open_dataset
+
+        mydata = open_dataset(tmp_path / "mydata")
+        assert len(mydata) == 10 and not mydata.problems and all(p.gt_shift is not None for p in mydata.pairs)
 
 
 def test_every_first_page_python_sample_is_found():
     pages = {page for page, _, _ in _python_samples()}
-    assert pages == set(SAMPLE_PAGES) and len(_python_samples()) >= 6
+    assert pages == set(SAMPLE_PAGES) and len(_python_samples()) >= 7
