@@ -17,7 +17,7 @@ from http_helpers import blob_sha1, file_server, write_manifest
 from tralign.cli.main import app
 from tralign.datasets.fetch import FetchError, fetch_file, get_dataset, git_blob_sha1
 from tralign.datasets.public import read_manifest, set_problem
-from tralign.errors import ConfigError, TralignError
+from tralign.errors import ConfigError, DataError, TralignError
 
 runner = CliRunner()
 RNG = np.random.default_rng(3)
@@ -186,6 +186,10 @@ def test_cli_get_and_list(served, tmp_path):
     res = runner.invoke(app, ["data", "get", "demo", *args, "--base-url", server.url + "/", "--quiet"])
     assert res.exit_code == 0, res.output
     assert "4 fetched" in res.output and f"-> {dest / 'demo'}" in res.output.replace("\n", "")
+    # not a terminal: Rich broke the printed command (and a URL, a path) at 80 columns, so that a copy
+    # of it from a log did not run; each is a line of its own now
+    evaluate = f"  evaluate it: tralign evaluate {dest / 'demo'} -m grief-star-brief -o runs/demo"
+    assert evaluate in res.output.splitlines(), res.output
     assert "downloaded" in runner.invoke(app, ["data", "list", *args]).output
     server.files[CORRUPT] = b"changed on the server"
     (dest / "demo" / "images" / "0201.ppm").unlink()
@@ -236,6 +240,30 @@ def test_an_unfinished_download_is_not_taken_for_a_full_set(served, tmp_path, mo
     assert set_problem(dest / "demo") is None  # the rerun completed it: a full set again
 
 
+def test_a_partial_set_is_refused_by_name_before_anything_reads_it(served, tmp_path, monkeypatch):
+    # a `data get` that could not finish leaves the loaders' layout: `tralign run --check` said "1 experiment
+    # file(s) OK", then the run stopped on "DEST/michigan/images: No such file or directory"
+    from tralign.datasets import open_dataset
+
+    monkeypatch.setenv("TRALIGN_DATA", str(tmp_path / "elsewhere"))
+    server, manifest = served
+    kept = server.files.pop(CORRUPT)
+    dest = tmp_path / "data"
+    assert len(get_dataset(manifest, "demo", dest, server.url).failed) == 1
+    experiment = tmp_path / "demo.yaml"
+    experiment.write_text(f"out: {tmp_path / 'run'}\ndatasets:\n  - path: {dest / 'demo'}\nmethods: [ncc]\n")
+    rerun = f"`tralign data get demo --to {dest}` did not finish here; run it again"
+    for args in (["run", "--check", str(experiment)], ["evaluate", str(dest / "demo"), "-m", "ncc", "-o", str(tmp_path / "r")]):
+        res = runner.invoke(app, args)
+        assert isinstance(res.exception, TralignError) and rerun in str(res.exception), res.output
+    assert not (tmp_path / "run").exists() and not (tmp_path / "r").exists()
+    with pytest.raises(DataError, match="incomplete download"):
+        open_dataset(dest / "demo")
+    server.files[CORRUPT] = kept
+    assert not get_dataset(manifest, "demo", dest, server.url).failed
+    assert len(open_dataset(dest / "demo")) > 0  # complete: read as it is
+
+
 @pytest.mark.parametrize(("code", "fix"), [(errno.ENOSPC, "free space there"), (errno.EROFS, "make it writable")])
 def test_a_full_or_read_only_destination_stops_at_once_naming_the_path(served, tmp_path, monkeypatch, code, fix):
     # a disk that filled up during the download (or a read-only one) failed every remaining file three
@@ -279,9 +307,29 @@ def test_a_server_that_does_not_answer_stops_the_set_after_a_few_files(served, t
         ["data", "get", "demo", "--manifest", str(manifest.source), "--to", str(dest), "--base-url", "http://127.0.0.1:9"],
     )
     assert f"{len(FILES)} file(s) not fetched" in str(res.exception) and "stopped:" in res.output
+    stopped = next(line for line in res.output.splitlines() if line.startswith("stopped:"))
+    assert "http://127.0.0.1:9 did not answer" in stopped and stopped.endswith("it verifies the copy without connecting")
     server.files.clear()  # a server that answers 404 for every file: each file is its own problem
     report = get_dataset(manifest, "demo", dest, server.url)
     assert len(report.failed) == len(FILES) and report.not_tried == 0 and report.stopped is None
+
+
+@pytest.mark.timeout(60)  # before: 4 files x 3 tries x 30 s
+def test_a_server_that_accepts_but_never_answers_stops_the_set_too(served, tmp_path, monkeypatch):
+    # connected, but no status line ever came (a hung server or proxy): each try waited 30 s and did not
+    # count as silence, so every file was tried three times: 105 min for Michigan, 5 h for Stromovka
+    import socket
+
+    from tralign.datasets import fetch
+
+    _, manifest = served
+    monkeypatch.setattr(fetch, "TIMEOUT_S", 0.2)
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(64)  # never accepted: the kernel completes each connection and no answer follows
+        report = get_dataset(manifest, "demo", tmp_path / "data", f"http://127.0.0.1:{listener.getsockname()[1]}")
+    assert len(report.failed) == fetch.UNREACHABLE_FILES and report.not_tried == len(FILES) - fetch.UNREACHABLE_FILES
+    assert "no answer from" in report.failed[0] and "TimeoutError" in report.failed[0] and report.stopped is not None
 
 
 def test_a_second_download_into_the_same_folder_is_refused_while_the_first_runs(served, tmp_path):
