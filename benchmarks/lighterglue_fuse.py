@@ -31,8 +31,13 @@ its own 512x192), a third change; without sharing it runs its own pass, as ``snn
     python benchmarks/lighterglue_fuse.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/lgfuse/mich
     python benchmarks/lighterglue_fuse.py screen michigan=/work/runs/lgfuse/mich stromovka=/work/runs/lgfuse/strom \
         --json docs/results/lighterglue-fuse.json   # and -screen.json, -cost.json beside it
-    # the offline fusion against a real `tralign evaluate` of the same specs (RUN: evaluate --limit 20 -m ...)
-    python benchmarks/lighterglue_fuse.py check RUN /work/runs/lgfuse/strom/clean --json docs/results/lighterglue-fuse-check.json
+    # the offline fusion against a real `tralign evaluate` of REAL's specs on 20 Stromovka pairs, clean and night 0.9
+    tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \
+        -m 'fuse:members=grief-star-brief|grief-xfeat-lighterglue|snn-xfeat,mimic=0|1|1,share_xfeat=false' \
+        -m 'fuse:members=grief-star-brief|grief-xfeat:scale=0.5;runtime=onnx|snn-xfeat|grief-xfeat-lighterglue,mimic=0|1|1|1' \
+        -o /work/runs/lgfuse/check-strom --threads 1 -q
+    python benchmarks/lighterglue_fuse.py check /work/runs/lgfuse/check-strom /work/runs/lgfuse/strom/clean \
+        /work/runs/lgfuse/strom/night-0.9 --json docs/results/lighterglue-fuse-check.json
 
 ``members`` computes, per condition (clean, night 0.9 with condition seed 0), the members as
 ``fuse`` runs them, interleaved pair by pair so their costs come from the same run:
@@ -303,7 +308,7 @@ def screen(args: argparse.Namespace) -> None:
     for n, root in roots.items():
         for c in CONDITIONS:
             stored = load(Path(root) / c)
-            for key, label in ((STAR, STAR), (XFEAT, "grief-xfeat:scale=0.5 + snn-xfeat (one XFeat pass)"), (LG, LG)):
+            for key, label in ((STAR, STAR), (XFEAT, "grief-xfeat:scale=0.5 (its XFeat pass feeds snn-xfeat too)"), (LG, LG)):
                 rows = stored["rows"][key]
                 cost_rows.append(
                     {
@@ -340,7 +345,8 @@ def screen(args: argparse.Namespace) -> None:
 
 
 def check(args: argparse.Namespace) -> None:
-    """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair."""
+    """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
+    per condition (each members folder: one condition; a pair of the run in none of them is counted missing)."""
     import json
 
     from common import need_folder
@@ -353,29 +359,34 @@ def check(args: argparse.Namespace) -> None:
     for method, rows in frame.groupby("method"):
         if method not in spec_of:
             continue
-        offline = fused(args.members, spec_of[str(method)])
-        diffs, missing, found_differs, fail_differs = [], 0, 0, 0
+        offline = {folder.name: fused(folder, spec_of[str(method)]) for folder in args.members}
+        tally: dict[str, dict[str, Any]] = {
+            c: {"pairs": 0, "found_differs": 0, "failure_differs": 0, "diffs": []} for c in offline
+        }
+        missing = 0
         for pid, est, gt in zip(rows["pair_id"], rows["estimate"], rows["gt"], strict=True):
-            if pid not in offline:
+            cond = next((c for c, shifts in offline.items() if pid in shifts), None)
+            if cond is None:
                 missing += 1
                 continue
-            shift = offline[pid][0]
+            shift, t = offline[cond][pid][0], tally[cond]
             real = None if est is None or not np.isfinite(est) else float(est)
+            t["pairs"] += 1
             if (shift is None) != (real is None):
-                found_differs += 1
+                t["found_differs"] += 1
             elif shift is not None and real is not None:
-                diffs.append(abs(shift - real))
-            fail_differs += (shift is None or abs(shift - gt) > THRESHOLD) != (real is None or abs(real - gt) > THRESHOLD)
-        row = {"candidate": LABELS[spec_of[str(method)]], "method": str(method), "pairs": len(rows), "missing": missing}
-        row.update(found_differs=found_differs, failure_differs=fail_differs)
-        row["max_abs_diff_px"] = float(max(diffs)) if diffs else 0.0
-        row["identical"] = int(sum(d == 0 for d in diffs))
-        report.append(row)
-        print(row, flush=True)
+                t["diffs"].append(abs(shift - real))
+            t["failure_differs"] += (shift is None or abs(shift - gt) > THRESHOLD) != (real is None or abs(real - gt) > THRESHOLD)
+        for cond, t in tally.items():
+            diffs = t.pop("diffs")
+            row = {"candidate": LABELS[spec_of[str(method)]], "method": str(method), "condition": cond, **t}
+            row.update(identical=int(sum(d == 0 for d in diffs)), max_abs_diff_px=float(max(diffs)) if diffs else 0.0)
+            row["not_in_members"] = missing
+            report.append(row)
+            print(row, flush=True)
     if args.json:
-        Path(args.json).write_text(
-            json.dumps({"benchmark": "lighterglue-fuse-check", "run": str(args.run), "rows": report}, indent=2) + "\n"
-        )
+        result = {"benchmark": "lighterglue-fuse-check", "run": str(args.run), "rows": report}
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
 
 
 def main() -> None:
@@ -391,7 +402,7 @@ def main() -> None:
     s.add_argument("--json")
     c = sub.add_parser("check")
     c.add_argument("run", help="a `tralign evaluate` run folder of REAL's specs")
-    c.add_argument("members", type=Path, help="the members folder of the same set and condition")
+    c.add_argument("members", type=Path, nargs="+", help="the members folders (one per condition) of the same set")
     c.add_argument("--json")
     args = parser.parse_args()
     {"members": members, "screen": screen, "check": check}[args.step](args)
