@@ -2,6 +2,7 @@
 
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
+LighterGlue in place of or beside the XFeat votes,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
 the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
 the Siamese curve from both windows, two witnesses agreeing against ``fuse``, the Siamese member at 96 px where
@@ -155,6 +156,20 @@ def rows() -> list[dict]:
                 r["n"],
                 r["fail_pct_fuse"],
                 r["fail_pct_pick"],
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
+    for r in _load("lighterglue-fuse.json")["rows"]:
+        tech = f"LighterGlue in place of (R) or beside (A) the XFeat votes (pick: {r['pick']})"
+        out.append(
+            _count_row(
+                tech,
+                r["tuned_on"],
+                r["condition"],
+                r["n"],
+                r["failures_fuse"],
+                r["failures_pick"],
                 (r["fixed"], r["broken"]),
                 r["p_better"],
             )
