@@ -176,6 +176,8 @@ def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mo
         ("night_evidence.py", ["michigan={here}"], "expected 3 run folders after michigan="),
         ("mimic_replicate.py", ["michigan"], "'michigan': expected NAME=FOLDER"),
         ("reblur_rule.py", ["michigan={missing}", "--out", "{here}/x"], "missing data set {missing}: get it with"),
+        ("lighterglue_fuse.py", ["screen", "michigan={missing}", "stromovka={here}"], "missing run folder {missing}"),
+        ("lighterglue_fuse.py", ["screen", "michigan={here}", "stromovka={here}"], "missing {here}/clean/members.pkl: make"),
     ],
 )
 def test_screens_name_a_missing_run_folder_instead_of_a_traceback(script, argv, message, tmp_path, monkeypatch):
@@ -206,3 +208,28 @@ def test_shell_scripts_answer_help_without_starting_their_runs(script, tmp_path)
     assert done.returncode == 0 and "usage:" in done.stdout and not done.stderr
     done = subprocess.run(["bash", str(copy), "--bogus"], capture_output=True, text=True, env=env, timeout=30)
     assert done.returncode == 2 and "usage:" in done.stderr
+
+
+def test_lighterglue_fuse_rule_drops_by_day_prefers_r_on_a_tie_and_needs_fewer_night_failures(monkeypatch):
+    """The rule committed before the screen (benchmarks/lighterglue_fuse.py): a variant that fails more by day on
+    the tuning set is dropped, a night tie goes to R, and a pick must fail strictly fewer than fuse at night."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    lg = _load(REPO / "benchmarks" / "lighterglue_fuse.py")
+
+    def counts(fuse, r, a):
+        return {k: {"clean": c, "night-0.9": n} for k, (c, n) in zip(("fuse", "R", "A"), (fuse, r, a), strict=True)}
+
+    assert lg.pick(counts((2, 12), (2, 10), (2, 10))) == "R"
+    assert lg.pick(counts((2, 12), (2, 11), (2, 9))) == "A"
+    assert lg.pick(counts((2, 12), (3, 5), (2, 11))) == "A"  # R dropped by day
+    assert lg.pick(counts((2, 12), (2, 12), (3, 1))) is None  # R not strictly fewer, A dropped
+    rows = [
+        {"tuned_on": t, "reported_on": s, "condition": c, "pick": "R", "failures_fuse": 5, "failures_pick": f, "p_better": p}
+        for t, s in (("michigan", "stromovka"), ("stromovka", "michigan"))
+        for c, f, p in (("clean", 5, 1.0), ("night-0.9", 2 if t == "michigan" else 5, 0.03 if t == "michigan" else 1.0))
+    ]
+    assert lg.qualifies(rows)[0]
+    rows[0]["failures_pick"] = 6  # worse by day on Stromovka
+    assert not lg.qualifies(rows)[0]
+    rows[0]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "A", "A"
+    assert "different variants" in lg.qualifies(rows)[1]
