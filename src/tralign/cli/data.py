@@ -46,7 +46,8 @@ def _state(files: Sequence[RemoteFile], root: Path) -> str:
 
 @data_app.command("list")
 def list_command(manifest: Path = MANIFEST_OPTION, to: Path = TO_OPTION) -> None:
-    """The sets that `tralign data get` fetches, their size and whether they are already in --to."""
+    """The sets that `tralign data get` fetches, their size and whether they are already in --to (or the
+    default folder, which the title names)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -56,7 +57,7 @@ def list_command(manifest: Path = MANIFEST_OPTION, to: Path = TO_OPTION) -> None
     found = _manifest(manifest)
     dest = to or download_dir()
     table = Table(title=escape(f"public data sets (gestom/GRIEF at {found.commit or 'no commit named'}) -> {dest}"))
-    for column in ("name", "files", "MB", "in --to", "what"):
+    for column in ("name", "files", "MB", "there", "what"):  # "there": in the folder of the title
         table.add_column(column, justify="right" if column in ("files", "MB") else "left", overflow="fold")
     for name in found.names():
         files = found.files_of(name)
