@@ -46,8 +46,8 @@ def to_estimate(row: dict[str, Any]) -> Estimate:
 
 
 _LOADED: dict[Path, dict[str, Any]] = {}  # a member's stored rows, read once per process
-_ESTIMATES: dict[int, Estimate] = {}  # id(stored row) -> its Estimate; rows stay alive in _LOADED
-_EVIDENCE: dict[tuple[Any, ...], Any] = {}  # a member's evidence depends on the estimate and the bins only
+_ESTIMATES: dict[int, tuple[dict[str, Any], Estimate]] = {}  # id(stored row) -> (the row, its Estimate)
+_EVIDENCE: dict[tuple[Any, ...], tuple[Estimate, Any]] = {}  # a member's evidence depends on the estimate and the bins only
 
 
 def load_members(folder: Path, specs: list[str]) -> list[dict[str, Any]] | None:
@@ -63,9 +63,12 @@ def load_members(folder: Path, specs: list[str]) -> list[dict[str, Any]] | None:
 
 
 def estimate_of(row: dict[str, Any]) -> Estimate:
-    if id(row) not in _ESTIMATES:
-        _ESTIMATES[id(row)] = to_estimate(row)
-    return _ESTIMATES[id(row)]
+    # keyed by id() for speed; the row is kept beside its estimate so that its id cannot be reused by
+    # another (a throw-away dict's id is, once it is collected: it then read a stale estimate)
+    cached = _ESTIMATES.get(id(row))
+    if cached is None or cached[0] is not row:
+        cached = _ESTIMATES[id(row)] = (row, to_estimate(row))
+    return cached[1]
 
 
 class MemoFusion(FusedAligner):
@@ -74,9 +77,10 @@ class MemoFusion(FusedAligner):
 
     def _evidence(self, est: Estimate) -> Any:
         key = (id(est), self.bin_width, self.vote_range, self.inlier_radius, self._edges.shape)
-        if key not in _EVIDENCE:
-            _EVIDENCE[key] = super()._evidence(est)
-        return _EVIDENCE[key]
+        cached = _EVIDENCE.get(key)
+        if cached is None or cached[0] is not est:  # the estimate kept alive with it, as in estimate_of
+            cached = _EVIDENCE[key] = (est, super()._evidence(est))
+        return cached[1]
 
 
 def fuse_all(fused: FusedAligner, members: list[dict[str, Any]], weight_fn: Any = None) -> dict[str, tuple[float | None, float]]:

@@ -262,3 +262,12 @@ def test_lighterglue_fuse_rule_drops_by_day_prefers_r_on_a_tie_and_needs_fewer_n
     assert not lg.qualifies(rows)[0]
     rows[0]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "A", "A"
     assert "different variants" in lg.qualifies(rows)[1]
+
+
+def test_night_fusion_estimates_of_throw_away_rows_are_their_own(monkeypatch):
+    """night_fusion.estimate_of cached by id(row): a row made and dropped in a loop got the id of the one
+    before it, and with it that row's estimate."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    night_fusion = _load(REPO / "benchmarks" / "night_fusion.py")
+    shifts = [night_fusion.estimate_of({"shift": float(s), "confidence": 1.0}).shift for s in range(50)]
+    assert shifts == [float(s) for s in range(50)]
