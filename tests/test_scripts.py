@@ -178,6 +178,8 @@ def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mo
         ("reblur_rule.py", ["michigan={missing}", "--out", "{here}/x"], "missing data set {missing}: get it with"),
         ("lighterglue_fuse.py", ["screen", "michigan={missing}", "stromovka={here}"], "missing run folder {missing}"),
         ("lighterglue_fuse.py", ["screen", "michigan={here}", "stromovka={here}"], "missing {here}/clean/members.pkl: make"),
+        ("arbiter_lodo.py", ["michigan={here},{missing}", "stromovka={here},{here}"], "missing run folder {missing}"),
+        ("arbiter_lodo.py", ["michigan={here}", "stromovka={here},{here}"], "expected NAME=MEMBERS_FOLDER,EVALUATE_RUN"),
     ],
 )
 def test_screens_name_a_missing_run_folder_instead_of_a_traceback(script, argv, message, tmp_path, monkeypatch):
@@ -262,3 +264,92 @@ def test_lighterglue_fuse_rule_drops_by_day_prefers_r_on_a_tie_and_needs_fewer_n
     assert not lg.qualifies(rows)[0]
     rows[0]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "A", "A"
     assert "different variants" in lg.qualifies(rows)[1]
+
+
+def _arbiter_module(monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    return _load(REPO / "benchmarks" / "arbiter_lodo.py")
+
+
+def test_arbiter_features_count_the_others_within_35_px_and_skip_candidates_without_an_estimate(monkeypatch):
+    ar = _arbiter_module(monkeypatch)
+    answers = {
+        "fuse": (10.0, 0.5),
+        "grief-star-brief": (40.0, None),  # 30 px from fuse, 35 px from ncc: both count
+        "grief-xfeat:scale=0.5": (None, 0.9),  # no estimate: not selectable, near nothing
+        "snn-xfeat": (-100.0, 0.2),
+        "snn-xfeat:template=both": (-64.0, 0.3),
+        "ncc": (75.0, 0.1),
+    }
+    feats = ar.features(answers)
+    assert list(feats) == ["fuse", "grief-star-brief", "snn-xfeat", "snn-xfeat:template=both", "ncc"]
+    onehot = slice(0, 6)
+    assert feats["grief-star-brief"][onehot].tolist() == [0, 1, 0, 0, 0, 0]
+    # confidence (None -> 0), others within 35 px, fuse's confidence
+    assert feats["grief-star-brief"][6:].tolist() == [0.0, 2.0, 0.5]
+    assert feats["fuse"][6:].tolist() == [0.5, 1.0, 0.5]
+    assert feats["snn-xfeat"][6:].tolist() == [0.2, 0.0, 0.5]  # 36 px from template=both: beyond 35
+    assert feats["ncc"][6:].tolist() == [0.1, 1.0, 0.5]
+
+
+def test_arbiter_answers_the_most_probable_candidate_ties_go_to_fuse_then_member_order_none_without_estimates(monkeypatch):
+    import numpy as np
+
+    ar = _arbiter_module(monkeypatch)
+    names = ar.CANDIDATES
+    flat = ar.Arbiter(np.zeros(9), np.ones(9), np.zeros(9), 0.0)  # every candidate equally probable
+
+    def answers(given):
+        return {c: given.get(c, (None, None)) for c in names}
+
+    all_there = answers({"fuse": (0.0, 0.1), "grief-star-brief": (100.0, 0.9), "ncc": (200.0, 0.8)})
+    assert flat.choose(all_there) == "fuse"
+    no_fuse = answers({"ncc": (50.0, 0.9), "grief-xfeat:scale=0.5": (5.0, 0.1)})
+    assert flat.choose(no_fuse) == "grief-xfeat:scale=0.5"  # fuse has none: the first member with one
+    assert flat.choose(answers({})) is None
+    assert ar.arbiter_failed(flat, answers({}), gt=0.0)  # no estimate counts as a failure
+    by_confidence = ar.Arbiter(np.zeros(9), np.ones(9), np.eye(9)[6], 0.0)
+    assert by_confidence.choose(all_there) == "grief-star-brief"
+    assert ar.arbiter_failed(by_confidence, all_there, gt=0.0)
+    assert not ar.arbiter_failed(by_confidence, all_there, gt=110.0)
+
+
+def test_arbiter_fit_learns_a_feature_that_marks_the_right_answer(monkeypatch):
+    """A small set where only the right candidate is confident: the fitted weight of confidence is positive and
+    the arbiter picks the right answer, though fuse is wrong on half the pairs."""
+    import numpy as np
+
+    ar = _arbiter_module(monkeypatch)
+    rng = np.random.default_rng(0)
+    pairs = []
+    for i in range(40):
+        gt = float(rng.uniform(-200, 200))
+        right = ar.CANDIDATES[0 if i % 2 == 0 else 1 + i % 5]  # fuse on even pairs, another candidate on odd ones
+        answers = {c: (gt + 100.0 + 50.0 * k, float(rng.uniform(0.0, 0.3))) for k, c in enumerate(ar.CANDIDATES)}
+        answers[right] = (gt + 1.0, float(rng.uniform(0.7, 1.0)))
+        pairs.append((answers, gt))
+    arbiter = ar.Arbiter.fit(pairs)
+    assert arbiter.coefficients()["standardised weights"]["confidence"] > 0
+    assert not any(ar.arbiter_failed(arbiter, a, gt) for a, gt in pairs)
+    assert sum(not ar.is_right(a["fuse"][0], gt) for a, gt in pairs) == 20
+
+
+def test_arbiter_qualifies_only_with_no_worse_days_fewer_night_failures_on_both_sets_and_one_p_below_005(monkeypatch):
+    ar = _arbiter_module(monkeypatch)
+
+    def rows(strom, mich):
+        """per set: (clean fuse, clean arbiter, night fuse, night arbiter, night p)"""
+        out = []
+        for name, (cf, ca, nf, na, p) in (("stromovka", strom), ("michigan", mich)):
+            out.append({"reported_on": name, "condition": "clean", "failures_fuse": cf, "failures_arbiter": ca, "p_better": 1.0})
+            out.append(
+                {"reported_on": name, "condition": "night-0.9", "failures_fuse": nf, "failures_arbiter": na, "p_better": p}
+            )
+        return out
+
+    assert ar.qualifies(rows((7, 7, 20, 12, 0.01), (2, 1, 12, 11, 0.5)))[0]
+    assert not ar.qualifies(rows((7, 8, 20, 12, 0.01), (2, 1, 12, 11, 0.5)))[0]  # worse by day on one set
+    ok, why = ar.qualifies(rows((7, 7, 20, 12, 0.01), (2, 2, 12, 12, 1.0)))
+    assert not ok and "not fewer night failures on michigan" in why
+    ok, why = ar.qualifies(rows((7, 7, 20, 18, 0.2), (2, 2, 12, 11, 0.5)))
+    assert not ok and "p < 0.05" in why
