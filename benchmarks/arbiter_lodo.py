@@ -37,12 +37,13 @@ Inputs: ``fuse``'s members from ``benchmarks/lighterglue_fuse.py members`` (fuse
 ``FusedAligner.fuse`` as that screen does; checked there against ``tralign evaluate``) and a
 ``tralign evaluate`` run of the two others, clean and night 0.9 (condition seed 0)::
 
-    for s in stromovka michigan; do  # Michigan with --protocol all-pairs
-      tralign evaluate ../shared/data/$s --condition clean --condition night --severity 0.9 \\
-          -m ncc -m snn-xfeat:template=both --threads 1 -q -o /work/runs/arbiter/$s
-    done
-    python benchmarks/arbiter_lodo.py michigan=/work/runs/lgfuse/mich,/work/runs/arbiter/michigan \\
-        stromovka=/work/runs/lgfuse/strom,/work/runs/arbiter/stromovka --json docs/results/arbiter-lodo.json
+    tralign evaluate ../shared/data/stromovka --condition clean --condition night --severity 0.9 \\
+        -m ncc -m snn-xfeat:template=both --threads 1 -q -o /work/runs/arbiter/strom
+    tralign evaluate ../shared/data/michigan --protocol all-pairs --condition clean --condition night --severity 0.9 \\
+        -m ncc -m snn-xfeat:template=both --threads 1 -q -o /work/runs/arbiter/mich
+    python benchmarks/arbiter_lodo.py michigan=/work/runs/lgfuse/mich,/work/runs/arbiter/mich \\
+        stromovka=/work/runs/lgfuse/strom,/work/runs/arbiter/strom --json docs/results/arbiter-lodo.json
+    # and -in-sample.json, -pool.json, -coefficients.json beside it
 
 Failure: ``|error| > 35 px`` or no estimate. The pair ids and truths of the two sources must agree.
 """
@@ -284,8 +285,32 @@ def pool_rows(name: str, data: dict[str, dict[str, tuple[Answers, float]]]) -> l
         for c in CANDIDATES:
             row[f"{c} failures"] = sum(not is_right(a[c][0], gt) for a, gt in table.values())
         row["no candidate right"] = sum(all(not is_right(a[c][0], gt) for c in CANDIDATES) for a, gt in table.values())
+        row.update(_missed_by_fuse(table))
         out.append(row)
     return out
+
+
+def _missed_by_fuse(table: dict[str, tuple[Answers, float]]) -> dict[str, int]:
+    """Of the pairs ``fuse`` fails on and some candidate gets right (what a choice could fix): on how many the
+    agreement feature points away from every right answer, and on how many one right answer leads both features."""
+    fixable = away = leads = 0
+    agree, conf = FEATURES.index("others within 35 px"), FEATURES.index("confidence")
+    for answers, gt in table.values():
+        feats = features(answers)
+        right = [c for c in feats if is_right(answers[c][0], gt)]
+        wrong = [c for c in feats if c not in right]
+        if is_right(answers[FUSE][0], gt) or not right:
+            continue
+        fixable += 1
+        top_wrong_agree = max((feats[c][agree] for c in wrong), default=-1.0)
+        top_wrong_conf = max((feats[c][conf] for c in wrong), default=-1.0)
+        away += int(top_wrong_agree > max(feats[c][agree] for c in right))
+        leads += int(any(feats[c][agree] > top_wrong_agree and feats[c][conf] > top_wrong_conf for c in right))
+    return {
+        "fuse wrong, another right": fixable,
+        "of them: a wrong answer more agreed-with than every right one": away,
+        "of them: a right answer more agreed-with and more confident than every wrong one": leads,
+    }
 
 
 def _pairs(data: dict[str, dict[str, tuple[Answers, float]]]) -> list[tuple[Answers, float]]:
@@ -323,15 +348,14 @@ def main() -> None:
     for row in pool + rows + in_sample + coefficient_rows:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     print(f"default candidate: {ok} ({why})")
-    result = {
-        "rows": rows,
-        "default_candidate": ok,
-        "why": why,
-        "in_sample_not_a_result": in_sample,
-        "pool": pool,
-        "coefficients": coefficient_rows,
-    }
-    finish("arbiter-lodo", result, args.json, started)
+    finish("arbiter-lodo", {"rows": rows, "default_candidate": ok, "why": why}, args.json, started)
+    if args.json:  # each table its own file: a bench-table marker reads a file's "rows"
+        for suffix, table in (("in-sample", in_sample), ("pool", pool), ("coefficients", coefficient_rows)):
+            label = "in-sample: fitted and applied on the same set, an upper bound, not a result" if suffix == "in-sample" else ""
+            extra = {"note": label} if label else {}
+            finish(
+                f"arbiter-lodo-{suffix}", {"rows": table, **extra}, str(args.json).replace(".json", f"-{suffix}.json"), started
+            )
 
 
 if __name__ == "__main__":
