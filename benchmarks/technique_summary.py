@@ -6,7 +6,7 @@ LighterGlue in place of or beside the XFeat votes,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
 the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
 the Siamese curve from both windows, two witnesses agreeing against ``fuse``, the Siamese member at 96 px where
-the live image is dark) and writes
+the live image is dark, a learned arbiter among six answers) and writes
 their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
@@ -170,6 +170,19 @@ def rows() -> list[dict]:
                 r["n"],
                 r["failures_fuse"],
                 r["failures_pick"],
+                (r["fixed"], r["broken"]),
+                r["p_better"],
+            )
+        )
+    for r in _load("arbiter-lodo.json")["rows"]:
+        out.append(
+            _count_row(
+                "learned arbiter: one of six answers per pair (logistic regression)",
+                r["tuned_on"],
+                r["condition"],
+                r["n"],
+                r["failures_fuse"],
+                r["failures_arbiter"],
                 (r["fixed"], r["broken"]),
                 r["p_better"],
             )
