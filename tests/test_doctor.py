@@ -179,7 +179,8 @@ def test_the_documented_install_of_all_is_no_problem_and_the_other_extras_are_li
     result = runner.invoke(app, ["doctor"])
     assert result.exit_code == 0, result.output
     said = " ".join(result.output.split())
-    assert "0 problem(s)" not in said and "optional" in said and "tralign ros2" in said
+    # the table's cells wrap with the length of the checkout's path: only the closing line is read whole
+    assert "problem(s)" not in said and "optional extras not installed: dev, ros2" in said
     del installed[doctor._canonical("rosbags")]  # an extra of all missing is still a problem
     assert runner.invoke(app, ["doctor"]).exit_code == 1
 
