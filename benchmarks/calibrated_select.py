@@ -44,7 +44,9 @@ from night_headroom import MEMBERS
 
 
 def _right(row: dict) -> bool:
-    return row["shift"] is not None and abs(row["shift"] - row["gt"]) <= THRESHOLD
+    from common import is_failure
+
+    return not is_failure(row["shift"], row["gt"], THRESHOLD)
 
 
 def calibration(folder: Path, key: str) -> tuple[np.ndarray, np.ndarray]:

@@ -202,7 +202,9 @@ def load(path: Path) -> dict[str, Any]:
 
 def failed(rows: dict[str, Any]) -> dict[str, bool]:
     """pair id -> no estimate or |error| > THRESHOLD, of a member's stored rows."""
-    return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in rows.items()}
+    from common import is_failure
+
+    return {pid: is_failure(r["shift"], r["gt"], THRESHOLD) for pid, r in rows.items()}
 
 
 def fail_pct(rows: dict[str, Any]) -> float:
@@ -217,6 +219,7 @@ _FUSIONS: dict[str, Any] = {}
 
 def fused_failures(folder: Path, n_star: int, scale: float, n_xfeat: int) -> dict[str, Any]:
     """pair id -> (failed, fused shift) for one candidate from the stored members of one condition."""
+    from common import is_failure
     from night_fusion import MemoFusion, fuse_all
 
     stored = [load(folder / f"star-n{n_star}.pkl"), load(folder / f"{xfeat_key(scale, n_xfeat)}.pkl")]
@@ -225,7 +228,7 @@ def fused_failures(folder: Path, n_star: int, scale: float, n_xfeat: int) -> dic
     if specs not in _FUSIONS:
         _FUSIONS[specs] = MemoFusion(members=specs)
     fused = fuse_all(_FUSIONS[specs], stored)
-    return {pid: (s is None or abs(s - g) > THRESHOLD, s) for pid, (s, g, _) in fused.items()}
+    return {pid: (is_failure(s, g, THRESHOLD), s) for pid, (s, g, _) in fused.items()}
 
 
 def pick(screen: dict[str, dict[str, int]], ratios: dict[str, float]) -> str:
@@ -315,6 +318,8 @@ def screen(args: argparse.Namespace) -> None:
 
 def check(args: argparse.Namespace) -> None:
     """Offline fusion against a real ``tralign evaluate`` of the same candidates: every pair's shift."""
+    from common import is_failure, no_estimate
+
     from tralign.evaluation.runner import load_results
 
     frame = load_results(args.run)
@@ -332,11 +337,11 @@ def check(args: argparse.Namespace) -> None:
                 missing += 1
                 continue
             shift = offline[pid][1]
-            real = None if est is None or np.isnan(est) else float(est)
-            real_fails += real is None or abs(real - float(gt)) > THRESHOLD
-            if (shift is None) != (real is None):
+            real = None if no_estimate(est) else float(est)
+            real_fails += is_failure(real, gt, THRESHOLD)
+            if no_estimate(shift) != (real is None):
                 found_differs += 1
-            elif shift is not None:
+            elif real is not None:
                 diffs.append(abs(shift - real))
         row = {"dataset": args.dataset, "condition": args.condition, "config": LABELS[str(method)], "method": method}
         row.update(pairs=len(rows), missing=missing, found_differs=found_differs)

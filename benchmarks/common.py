@@ -8,6 +8,8 @@ and records the machine (CPU, cores, load average before and after) next to its 
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import os
 import platform
 import statistics
@@ -135,6 +137,28 @@ def run_folders(items: list[str], runs: int | None = None) -> dict[str, list[str
         for folder in folders[name]:
             need_folder(folder)
     return folders
+
+
+def no_estimate(shift: Any) -> bool:
+    """Whether ``shift`` (straight from an aligner's ``compare``) is no answer: None, NaN, infinite or not a number.
+    The package turns such a shift into "no estimate" (``tralign.types.finite_estimate``) before it scores or steers;
+    a screen reading ``est.shift`` itself must too, or ``|NaN - gt| > t`` is False and the NaN counts as a success."""
+    return not (isinstance(shift, numbers.Real) and math.isfinite(shift))
+
+
+def error_or_inf(shift: Any, gt: Any) -> float:
+    """``|shift - gt|`` px, or infinity for no estimate (:func:`no_estimate`), so that ``error > t`` and medians
+    count it as the failure it is (a NaN shift gave a NaN error that ``> t`` passed over). A pair without ground
+    truth cannot be scored: a ValueError, not the success that ``|shift - NaN| > t`` made of it."""
+    if no_estimate(gt):
+        raise ValueError(f"a pair without ground truth (gt={gt!r}) cannot be scored")
+    return math.inf if no_estimate(shift) else abs(float(shift) - float(gt))
+
+
+def is_failure(shift: Any, gt: Any, threshold: float = 35.0) -> bool:
+    """A pair's failure as ``tralign summary`` counts it (``tralign.evaluation.stats.failures``): no estimate
+    (:func:`no_estimate`) or ``|shift - gt| > threshold`` px (:func:`error_or_inf`)."""
+    return error_or_inf(shift, gt) > threshold
 
 
 def run_failures(run: str | Path, method: str, threshold: float = 35.0) -> dict[str, bool]:

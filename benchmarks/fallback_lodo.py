@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import run_cell, run_folders
+from common import is_failure, run_cell, run_folders
 from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss
 
 THRESHOLDS = (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
@@ -62,7 +62,7 @@ def answers(run: str | Path, method: str) -> dict[str, tuple[float, float, float
 
 
 def failed(estimate: float, gt: float) -> bool:
-    return not estimate == estimate or abs(estimate - gt) > FAIL_PX
+    return is_failure(estimate, gt, FAIL_PX)
 
 
 def fallback_failures(

@@ -44,7 +44,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, pin, table
+from common import DATA, finish, is_failure, machine, pin, table
 
 SETS = ("michigan", "stromovka")
 CONDITIONS = ("day", "night")
@@ -207,7 +207,7 @@ def stage_data_snn_first(dataset: str, condition: str) -> list[dict[str, Any]]:
 
 
 def failed(answer: list[Any], gt: float) -> bool:
-    return answer[0] is None or abs(answer[0] - gt) > FAIL_PX
+    return is_failure(answer[0], gt, FAIL_PX)
 
 
 def fit_threshold(rows: list[dict[str, Any]], risk: float) -> dict[str, Any]:

@@ -59,6 +59,7 @@ def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
     import numpy as np
 
     from tralign.evaluation.runner import load_results
+    from tralign.evaluation.stats import failures
 
     cols = ["pair_id", "status", "estimate", "confidence", "abs_error"]
     new = load_results(new_run)[cols].sort_values("pair_id").reset_index(drop=True)
@@ -67,7 +68,8 @@ def compare(new_run: Path, base_run: Path) -> dict[str, Any]:
         raise SystemExit(f"{new_run} and {base_run} hold different pairs")
 
     def failed(frame: Any) -> Any:
-        return (frame["status"] != "ok") | ~(frame["abs_error"].astype(float) <= FAIL_PX)
+        # every pair of both runs, an input error included: the two runs are compared pair by pair
+        return failures(frame, FAIL_PX)
 
     est_new, est_base = new["estimate"].astype(float).to_numpy(), base["estimate"].astype(float).to_numpy()
     conf_new, conf_base = new["confidence"].astype(float).to_numpy(), base["confidence"].astype(float).to_numpy()

@@ -23,6 +23,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from common import error_or_inf, is_failure, no_estimate
 
 from tralign.datasets import open_dataset
 from tralign.evaluation.confidence import risk_coverage
@@ -66,15 +67,15 @@ def main() -> None:
         a, b = prep(pair.map_image), prep(pair.live_image)
         estimates = [member.compare(pa, pb) for member, pa, pb in zip(fused.members, a, b, strict=False)]
         for spec, e in zip(specs, estimates, strict=False):
-            err = abs(e.shift - pair.gt_shift) if e.found else np.inf
-            share = e.n_inliers / e.n_matches if e.found and e.n_matches else (float(e.score) if e.found else -np.inf)
-            member_rows[spec].append((err, e.confidence if e.found else -np.inf, share))
+            found = not no_estimate(e.shift)
+            share = e.n_inliers / e.n_matches if found and e.n_matches else (float(e.score) if found else -np.inf)
+            member_rows[spec].append((error_or_inf(e.shift, pair.gt_shift), e.confidence if found else -np.inf, share))
         for w in weight_sets:
             fused.weights = np.asarray(w, float)
             e = fused.fuse(estimates)
-            failed = not e.found or abs(e.shift - pair.gt_shift) > THRESHOLD
+            failed = is_failure(e.shift, pair.gt_shift, THRESHOLD)
             fused_fail[w] += failed
-            fused_conf[w].append((e.confidence if e.found else -np.inf, failed))
+            fused_conf[w].append((-np.inf if no_estimate(e.shift) else e.confidence, failed))
     result: dict = {"dataset": str(args.dataset), "n": len(pairs), "members": {}, "weights": []}
     for spec, rows in member_rows.items():
         err = np.array([r[0] for r in rows])

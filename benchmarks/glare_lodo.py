@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import named_folders
+from common import is_failure, named_folders
 from night_fusion import THRESHOLD, MemoFusion, fuse_all, load_members
 from night_lodo import compare
 from night_select import BASE
@@ -49,11 +49,7 @@ CANDIDATES = (
 
 
 def failed(rows: dict[str, Any], ids: set[str] | None) -> dict[str, bool]:
-    return {
-        pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD
-        for pid, r in rows.items()
-        if ids is None or pid.split("@")[0] in ids
-    }
+    return {pid: is_failure(r["shift"], r["gt"], THRESHOLD) for pid, r in rows.items() if ids is None or pid.split("@")[0] in ids}
 
 
 def member_rows(root: Path, cond: str, spec: str) -> dict[str, Any] | None:
@@ -72,7 +68,7 @@ def fused_failures(root: Path, cond: str, members: list[str], ids: set[str] | No
     keep = set.intersection(*(set(s) for s in stored if s is not None))
     keep = {pid for pid in keep if ids is None or pid.split("@")[0] in ids}
     fused = fuse_all(MemoFusion(members="|".join(members)), [restricted(s, keep) for s in stored if s is not None])
-    return {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in fused.items()}
+    return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in fused.items()}
 
 
 def select(root: Path, floor: float, ids: set[str] | None) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, pin, run_cell, run_failures
+from common import DATA, error_or_inf, finish, machine, pin, run_cell, run_failures
 
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5")
 PROTOCOL = {"michigan": "all-pairs", "stromovka": "reference"}
@@ -37,7 +37,6 @@ def lit(xy: Any, shape: tuple[int, ...], radius: float) -> Any:
 
 
 def failures(dataset: str, spec: str) -> dict[str, list[float]]:
-    import numpy as np
 
     from tralign.datasets import open_dataset
     from tralign.images.condition_params import night_params
@@ -55,7 +54,7 @@ def failures(dataset: str, spec: str) -> dict[str, list[float]]:
         inside_a, inside_b = lit(a.xy, map_img.shape, radius), lit(b.xy, live_img.shape, radius)
         for region, (ka, kb) in zip(REGIONS, ((None, None), (inside_a, inside_b), (~inside_a, ~inside_b)), strict=True):
             est = aligner.compare(a, b) if ka is None else aligner.compare(a.subset(ka), b.subset(kb))
-            errors[region].append(np.inf if est.shift is None else abs(est.shift - float(pair.gt_shift)))
+            errors[region].append(error_or_inf(est.shift, pair.gt_shift))
     return errors
 
 

@@ -68,13 +68,14 @@ def members(args: argparse.Namespace) -> None:
 
 
 def fused_failures(folder: Path, scale: float | None) -> dict[str, bool]:
+    from common import is_failure
     from night_fusion import MemoFusion, fuse_all
 
     stored = [load(folder / "star-n1600.pkl"), load(folder / f"{xfeat_key(0.5, 1600)}.pkl"), load(folder / "snn-xfeat-s0.5.pkl")]
     if scale is not None:
         stored.append(load(folder / f"{xfeat_key(scale, 1600)}.pkl"))
     fused = fuse_all(MemoFusion(members=spec_of(scale)), stored)
-    return {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in fused.items()}
+    return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in fused.items()}
 
 
 def pick(counts: dict[float | None, dict[str, int]]) -> float | None:

@@ -97,7 +97,9 @@ def fuse_all(fused: FusedAligner, members: list[dict[str, Any]], weight_fn: Any 
 
 
 def fail(result: dict[str, Any]) -> float:
-    f = [s is None or abs(s - g) > THRESHOLD for s, g, _ in result.values()]
+    from common import is_failure
+
+    f = [is_failure(s, g, THRESHOLD) for s, g, _ in result.values()]
     return 100.0 * float(np.mean(f))
 
 

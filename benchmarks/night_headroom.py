@@ -31,7 +31,9 @@ MEMBERS = {"grief-star-brief": "star-n1600", "grief-xfeat:scale=0.5": "xfeat-s0.
 
 
 def wrong(rows: dict, ids: list[str]) -> np.ndarray:
-    return np.array([rows[i]["shift"] is None or abs(rows[i]["shift"] - rows[i]["gt"]) > THRESHOLD for i in ids])
+    from common import is_failure
+
+    return np.array([is_failure(rows[i]["shift"], rows[i]["gt"], THRESHOLD) for i in ids])
 
 
 def rows_for(name: str, folder: Path) -> list[dict]:

@@ -32,13 +32,15 @@ SCREEN = ("+gamma", "+clahe", "+denoise:method=median,floor=0", "+denoise:method
 
 def failures(root: Path, cond: str, members: list[str], weighting: str | None, normalise: str = "share") -> dict[str, bool]:
     """pair id -> failed, for one member (``weighting=None``) or a fusion of stored members."""
+    from common import is_failure
+
     stored = load_members(root / cond, members)
     if stored is None:
         raise SystemExit(f"{root / cond}: {members} not stored")
     if weighting is None:
-        return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in stored[0].items()}
+        return {pid: is_failure(r["shift"], r["gt"], THRESHOLD) for pid, r in stored[0].items()}
     fused = fuse_all(MemoFusion(members="|".join(members), weighting=weighting, normalise=normalise), stored)
-    return {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in fused.items()}
+    return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in fused.items()}
 
 
 def compare(base: dict[str, bool], other: dict[str, bool], names: tuple[str, str], seed: int = 0) -> dict[str, Any]:

@@ -105,7 +105,9 @@ def run_one(spec: str, pairs: list[Any], disk: DiskCache | None, images: Images)
 
 
 def fail_rate(rows: dict[str, Any]) -> float:
-    fails = [r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for r in rows.values()]
+    from common import is_failure
+
+    fails = [is_failure(r["shift"], r["gt"], THRESHOLD) for r in rows.values()]
     return 100.0 * float(np.mean(fails))
 
 

@@ -26,9 +26,11 @@ THRESHOLD = 35.0
 
 
 def summary_row(dataset: str, method: str, shifts: list[float | None], gts: list[float], ms: list[float]) -> dict[str, Any]:
-    err = np.array([np.nan if s is None else abs(s - g) for s, g in zip(shifts, gts, strict=True)])
-    found = ~np.isnan(err)
-    fails = ~found | (np.nan_to_num(err, nan=np.inf) > THRESHOLD)
+    from common import error_or_inf
+
+    err = np.array([error_or_inf(s, g) for s, g in zip(shifts, gts, strict=True)])
+    found = np.isfinite(err)
+    fails = err > THRESHOLD
     return {
         "dataset": dataset,
         "method": method,

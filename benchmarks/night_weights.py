@@ -48,6 +48,7 @@ CONDITION = "night-0.9"
 
 def failures(folder: Path, condition: str = CONDITION) -> dict[tuple[float, ...], dict[str, bool]]:
     """weights -> pair id -> failed, for every candidate, from the stored members of one set's ``condition``."""
+    from common import is_failure
     from night_fusion import MemoFusion, fuse_all
 
     stored = [load(folder / condition / f"{key}.pkl") for key in KEYS]
@@ -56,7 +57,7 @@ def failures(folder: Path, condition: str = CONDITION) -> dict[tuple[float, ...]
     for w in GRID:
         fused.weights = np.asarray(w, np.float64)
         result = fuse_all(fused, stored)
-        out[w] = {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in result.items()}
+        out[w] = {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in result.items()}
     return out
 
 

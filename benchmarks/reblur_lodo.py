@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import named_folders, run_failures
+from common import is_failure, named_folders, run_failures
 from night_fusion import THRESHOLD, MemoFusion, fuse_all, load_members
 from night_lodo import compare
 from reblur_members import reblur_spec
@@ -57,7 +57,7 @@ def composed(root: Path, cond: str, member: str, ran_with: float, min_length: fl
 
 
 def failed(rows: dict[str, Any]) -> dict[str, bool]:
-    return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in rows.items()}
+    return {pid: is_failure(r["shift"], r["gt"], THRESHOLD) for pid, r in rows.items()}
 
 
 def members_report(root: Path, ran_with: float, min_length: float) -> list[dict[str, Any]]:
@@ -88,8 +88,8 @@ def fuse_report(
     for cond in CONDITIONS:
         plain = [composed(root, cond, m, ran_with, None) for m in BASE]
         mod = [composed(root, cond, m, ran_with, min_length if m in reblurred else None) for m in BASE]
-        offline = {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in fuse_all(fused, plain).items()}
-        variant = {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g, _) in fuse_all(fused, mod).items()}
+        offline = {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in fuse_all(fused, plain).items()}
+        variant = {pid: is_failure(s, g, THRESHOLD) for pid, (s, g, _) in fuse_all(fused, mod).items()}
         base = {pid: fuse_today[pid] for pid in variant}
         row = compare(base, variant, ("fuse", "variant"))
         row["offline plain fusion fail %"] = round(100 * float(np.mean(list(offline.values()))), 1)

@@ -86,7 +86,9 @@ def run_member(member: str, min_length: float, pairs: list[Any], images: Images)
 
 
 def fail_rate(rows: dict[str, Any]) -> float:
-    return 100.0 * float(np.mean([r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for r in rows.values()]))
+    from common import is_failure
+
+    return 100.0 * float(np.mean([is_failure(r["shift"], r["gt"], THRESHOLD) for r in rows.values()]))
 
 
 def save(path: Path, result: dict[str, Any]) -> None:

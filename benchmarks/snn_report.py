@@ -19,6 +19,7 @@ import pandas as pd
 from scipy import stats
 
 from tralign.evaluation.runner import load_results
+from tralign.evaluation.stats import failures
 
 FAIL_PX = 35.0
 
@@ -37,7 +38,7 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
                 "RMSE": float(np.sqrt(np.mean(signed**2))),
                 "std": signed.std(),
                 "median": np.median(ok),
-                "fail %": 100 * (1 - np.mean(g["abs_error"].fillna(np.inf) <= FAIL_PX)),
+                "fail %": 100 * float(np.mean(failures(g, FAIL_PX))),
                 "ms/pair": g["runtime_ms"].median(),
             }
         )

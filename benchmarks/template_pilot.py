@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA
+from common import DATA, is_failure
 
 TEMPLATES = ("map", "live", "both")
 
@@ -47,7 +47,7 @@ def main() -> None:
         live = prepare(live_img)
         for t, aligner in aligners.items():
             shift = aligner.compare(maps[pair.map_image.key], live).shift
-            failed[t].append(shift is None or abs(shift - float(pair.gt_shift)) > 35)
+            failed[t].append(is_failure(shift, pair.gt_shift, 35.0))
     base = np.array(failed["map"])
     for t in TEMPLATES:
         bad = np.array(failed[t])

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import finish, machine, run_folders
+from common import finish, is_failure, machine, run_folders
 from mimic_lodo import compare, confirmed_by_interval, grid_interval, interval_cell, no_loss
 
 W1, W2 = "snn-xfeat:template=both", "ncc"
@@ -64,7 +64,7 @@ def overrides(fused: float, first: float, second: float) -> bool:
 
 
 def failed(answer: float, truth: float) -> bool:
-    return bool(not np.isfinite(answer) or abs(answer - truth) > 35.0)
+    return is_failure(answer, truth, 35.0)
 
 
 def screen(name: str, default_run: str, template_run: str, ncc_run: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:

@@ -37,7 +37,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import DATA, finish, machine, need_data, pin, table
+from common import DATA, finish, is_failure, machine, need_data, pin, table
 
 SIZES = {"384x224": (224, 384), "512x192": (192, 512)}
 
@@ -191,7 +191,7 @@ def answers(forward: Any, n_pairs: int) -> dict[str, int]:
 
 
 def _fails(est: Any, gt: float) -> bool:
-    return est.shift is None or abs(est.shift - gt) > 35
+    return is_failure(est.shift, gt, 35.0)
 
 
 def main() -> None:

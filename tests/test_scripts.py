@@ -235,3 +235,69 @@ def test_benchmark_failures_are_the_summary_s(tmp_path, monkeypatch):
         ]
     )
     assert common.run_failures(tmp_path, "m") == {"right": False, "zero": False, "wrong": True, "none": True}
+
+
+def test_benchmark_failure_counts_a_non_finite_shift_as_no_estimate(monkeypatch):
+    """The screens read ``est.shift`` straight from ``make_method(...).compare`` and counted ``s is None or |s - g| > t``:
+    a NaN shift (a method's numeric accident) was a success there, a failure in ``tralign summary``."""
+    import numpy as np
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    common = _load(REPO / "benchmarks" / "common.py")
+    for shift in (None, float("nan"), np.float32("nan"), float("inf"), -np.inf, "12"):
+        assert common.no_estimate(shift) and common.is_failure(shift, 10.0) and common.error_or_inf(shift, 10.0) == np.inf
+    assert not common.is_failure(np.float32(12.0), 10.0) and not common.is_failure(0, 0.0)
+    assert common.is_failure(46.0, 10.0) and not common.is_failure(46.0, 10.0, threshold=40.0)
+    assert common.error_or_inf(-3.0, 10.0) == 13.0
+    for gt in (None, float("nan")):
+        with pytest.raises(ValueError, match="without ground truth"):
+            common.is_failure(12.0, gt)
+
+
+def _stored(shift) -> dict:
+    return {"p": {"shift": shift, "gt": 10.0}}
+
+
+def _estimate(shift):
+    from tralign.types import Estimate
+
+    return Estimate(shift=shift)
+
+
+@pytest.mark.parametrize(
+    ("script", "score"),
+    [
+        ("night_members", lambda m, s: m.fail_rate(_stored(s)) == 100.0),
+        ("reblur_members", lambda m, s: m.fail_rate(_stored(s)) == 100.0),
+        ("cheap_fuse", lambda m, s: m.failed(_stored(s)) == {"p": True}),
+        ("glare_lodo", lambda m, s: m.failed(_stored(s), None) == {"p": True}),
+        ("reblur_lodo", lambda m, s: m.failed(_stored(s)) == {"p": True}),
+        ("night_headroom", lambda m, s: m.wrong(_stored(s), ["p"]).tolist() == [True]),
+        ("calibrated_select", lambda m, s: not m._right(_stored(s)["p"])),
+        ("night_fusion", lambda m, s: m.fail({"p": (s, 10.0, 0.9)}) == 100.0),
+        ("night_summary", lambda m, s: m.summary_row("d", "m", [s], [10.0], [1.0])["fail_rate"] == 1.0),
+        ("fallback_lodo", lambda m, s: m.failed(s, 10.0)),
+        ("fuse_cascade", lambda m, s: m.failed([s], 10.0)),
+        ("witness_lodo", lambda m, s: m.failed(s, 10.0)),
+        ("xfeat_inference", lambda m, s: m._fails(_estimate(s), 10.0)),
+    ],
+)
+@pytest.mark.parametrize("shift", [float("nan"), float("inf")])
+def test_benchmark_screens_score_a_non_finite_shift_as_a_failure(script, score, shift, monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    assert score(_load(REPO / "benchmarks" / f"{script}.py"), shift)
+
+
+def test_no_benchmark_scores_a_pair_its_own_way():
+    """Every screen counts failures through common.is_failure / error_or_inf (or tralign's stats.failures): each of
+    the ~20 copies of ``s is None or abs(s - g) > T`` had to be found and fixed one by one."""
+    import re
+
+    own_way = re.compile(r"is None or abs\(|abs\([^()]*(shift|est|answer|real)[^()]*\)\s*(>|<=)\s*(THRESHOLD|FAIL_PX|35)")
+    found = [
+        f"{path.name}:{number}: {line.strip()}"
+        for path in sorted((REPO / "benchmarks").glob("*.py"))
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if own_way.search(line)
+    ]
+    assert found == []
