@@ -215,6 +215,50 @@ def test_the_odometry_watch_warns_after_its_timeout_and_logs_every_30_s() -> Non
     assert OdometryWatch(fake, "/odom_wrong", 0, missing, clock=lambda: now[0] + 1e6).check() is None  # 0: never
 
 
+def test_a_callback_s_errors_are_logged_once_then_counted() -> None:
+    """The repeat node logged an error for every non-finite odometry message: at 50 Hz, 50 lines a second.
+    The first is logged at once, then the count (and the latest) once every ERROR_SUMMARY_EVERY_S."""
+    from tralign.nav.ros2 import ERROR_SUMMARY_EVERY_S, GuardedCallback
+    from tralign.nav.ros2_node import OdometryTrack
+
+    def odometry(x: float) -> SimpleNamespace:
+        return SimpleNamespace(pose=SimpleNamespace(pose=SimpleNamespace(position=SimpleNamespace(x=x, y=0.0, z=0.0))))
+
+    logged: list[str] = []
+    now = [100.0]
+    track = OdometryTrack()
+    on_odometry = GuardedCallback(SimpleNamespace(error=logged.append), track.add, clock=lambda: now[0])
+    on_odometry(odometry(float("nan")))
+    assert len(logged) == 1 and logged[0].startswith("add: DataError: odometry position (nan, 0.0, 0.0) is not finite")
+    for _ in range(49):  # the rest of a second at 50 Hz
+        now[0] += 0.02
+        on_odometry(odometry(float("nan")))
+        on_odometry.flush()  # as the node's 1 Hz timer
+    assert len(logged) == 1
+    on_odometry(odometry(1.0))  # a good message between them is no error
+    now[0] = 100.0 + ERROR_SUMMARY_EVERY_S
+    on_odometry(odometry(float("inf")))
+    assert len(logged) == 2 and logged[1].startswith(
+        f"add: 50 more errors in the last {ERROR_SUMMARY_EVERY_S:.0f} s, the latest: DataError"
+    )
+    assert "(inf, 0.0, 0.0)" in logged[1] and on_odometry.errors == 51 and track.count == 1 and track.received == 52
+    now[0] += 1.0
+    on_odometry(odometry(float("nan")))
+    on_odometry.flush()
+    assert len(logged) == 2  # counted, not yet said
+    now[0] += ERROR_SUMMARY_EVERY_S
+    on_odometry.flush()  # the timer says it although no further message came
+    assert len(logged) == 3 and logged[2].startswith(f"add: 1 more error in the last {ERROR_SUMMARY_EVERY_S + 1:.0f} s")
+    now[0] += ERROR_SUMMARY_EVERY_S
+    on_odometry(odometry(float("nan")))  # after a quiet interval: at once
+    assert len(logged) == 4
+    on_odometry(odometry(float("nan")))
+    on_odometry.flush(final=True)  # the node's end: nothing counted stays unsaid
+    assert len(logged) == 5 and logged[4].startswith("add: 1 more error in the last 0 s")
+    on_odometry.flush(final=True)
+    assert len(logged) == 5
+
+
 def repeat_parameters(**values) -> dict:
     from tralign.datasets import sample_path
     from tralign.nav.ros2_params import parameters_for

@@ -127,16 +127,56 @@ def _spin(rclpy: Any, node: Any, done: threading.Event) -> None:
         executor.shutdown()
 
 
-def _guarded(log: Any, fn: Any) -> Any:
-    """A subscription callback that logs what goes wrong instead of ending the node."""
+#: after a callback's first error (logged at once), how often the count of its further errors is logged (s):
+#: each non-finite odometry message logged its own error, at odometry rate
+ERROR_SUMMARY_EVERY_S = 10.0
 
-    def callback(msg: Any) -> None:
+
+class GuardedCallback:
+    """A subscription callback that logs what goes wrong instead of ending the node. The first error is
+    logged at once; later ones are counted and logged as one line (how many, the latest) once
+    ``every_s`` has passed since the last line, at the next error or :meth:`flush` (the node's 1 Hz
+    timer), and whatever is still counted at the end (``flush(final=True)``)."""
+
+    def __init__(self, log: Any, fn: Any, every_s: float = ERROR_SUMMARY_EVERY_S, clock: Any = time.monotonic):
+        self.log, self.fn, self.every_s, self.clock = log, fn, every_s, clock
+        self.name = getattr(fn, "__name__", "callback")
+        self.errors = 0  # all of them, logged or counted
+        self._held = 0  # counted since the last line
+        self._latest = ""
+        self._last_line: float | None = None
+        self._lock = threading.Lock()  # callbacks and the timer may run on different executor threads
+
+    def __call__(self, msg: Any) -> None:
         try:
-            fn(msg)
+            self.fn(msg)
         except Exception as err:
-            log.error(f"{getattr(fn, '__name__', 'callback')}: {type(err).__name__}: {err}")
+            self._error(f"{type(err).__name__}: {err}")
 
-    return callback
+    def _error(self, text: str) -> None:
+        with self._lock:
+            self.errors += 1
+            if self._last_line is None:
+                self.log.error(f"{self.name}: {text}")
+                self._last_line = self.clock()
+                return
+            self._held += 1
+            self._latest = text
+        self.flush()
+
+    def flush(self, final: bool = False) -> None:
+        """Log the errors counted since the last line, if ``every_s`` has passed (or ``final``)."""
+        with self._lock:
+            now = self.clock()
+            if not self._held or self._last_line is None or (now - self._last_line < self.every_s and not final):
+                return
+            many = "1 more error" if self._held == 1 else f"{self._held} more errors"
+            self.log.error(f"{self.name}: {many} in the last {now - self._last_line:.0f} s, the latest: {self._latest}")
+            self._held, self._last_line = 0, now
+
+
+def _guarded(log: Any, fn: Any) -> GuardedCallback:
+    return GuardedCallback(log, fn)
 
 
 def _trigger(fn: Any) -> Any:
@@ -230,9 +270,10 @@ def teach_main(argv: list[str] | None = None) -> int:
     def on_image(msg: Any) -> None:
         recorder.on_image(msg, compressed)
 
-    node.create_subscription(_image_type(compressed), p["image_topic"], _guarded(log, on_image), _qos(p["reliable"], 10))
-    node.create_subscription(Odometry, p["odom_topic"], _guarded(log, recorder.on_odometry), _qos(p["reliable"], 100))
-    node.create_subscription(Twist, p["cmd_vel_topic"], _guarded(log, recorder.on_cmd_vel), _qos(p["reliable"], 100))
+    guarded = [_guarded(log, on_image), _guarded(log, recorder.on_odometry), _guarded(log, recorder.on_cmd_vel)]
+    node.create_subscription(_image_type(compressed), p["image_topic"], guarded[0], _qos(p["reliable"], 10))
+    node.create_subscription(Odometry, p["odom_topic"], guarded[1], _qos(p["reliable"], 100))
+    node.create_subscription(Twist, p["cmd_vel_topic"], guarded[2], _qos(p["reliable"], 100))
 
     def stop() -> tuple[bool, str]:
         summary = recorder.finish()
@@ -245,6 +286,8 @@ def teach_main(argv: list[str] | None = None) -> int:
     watch = OdometryWatch(node, odom_topic, p["odom_timeout"], recorder.missing_odometry)
 
     def every_second() -> None:
+        for callback in guarded:
+            callback.flush()
         missing = watch.check()
         level, message = ("warn", missing) if missing is not None else ("ok", "recording")
         diag.publish(
@@ -258,6 +301,8 @@ def teach_main(argv: list[str] | None = None) -> int:
     try:
         _spin(rclpy, node, done)
     finally:
+        for callback in guarded:
+            callback.flush(final=True)
         for line in summary_lines(recorder.finish()):
             print(line, flush=True)
         missing = watch.at_end()
@@ -384,7 +429,8 @@ def repeat_main(argv: list[str] | None = None) -> int:
     node.create_subscription(
         _image_type(compressed), p["image_topic"], lambda m: logic.submit(m, compressed), _qos(p["reliable"], 5)
     )
-    node.create_subscription(Odometry, p["odom_topic"], _guarded(log, logic.on_odometry), _qos(p["reliable"], 100))
+    on_odometry = _guarded(log, logic.on_odometry)  # a non-finite message raises: at odometry rate
+    node.create_subscription(Odometry, p["odom_topic"], on_odometry, _qos(p["reliable"], 100))
     for name in ("start", "pause", "stop"):
         node.create_service(Trigger, f"~/{name}", _trigger(getattr(logic, name)))
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -392,6 +438,7 @@ def repeat_main(argv: list[str] | None = None) -> int:
     watch = OdometryWatch(node, odom_topic, p["odom_timeout"], logic.missing_odometry)
 
     def every_second() -> None:
+        on_odometry.flush()
         if p["image_timeout"] > 0 and logic.watchdog(p["image_timeout"]):
             log.warning(logic.last_no_estimate_reason)
         level, message = outputs.level()
@@ -423,6 +470,7 @@ def repeat_main(argv: list[str] | None = None) -> int:
     finally:
         stop_worker.set()
         worker.join(timeout=5)
+        on_odometry.flush(final=True)
         try:
             logic.stop()  # the robot is left with a zero command (a no-op if the repeat already ended)
         except Exception as err:  # a finished hook (saving the experience) failed: the node still shuts down
