@@ -323,6 +323,17 @@ def test_a_condition_called_all_keeps_the_overall_rank_aurc_and_holm_family(tmp_
         runner.invoke(app, ["compare", str(run), "-a", "a", "-b", "b", "--by", "condition", "-f", "json"]).output
     )
     assert [r["family"] for r in compared] == ["d: all pairs", "d: by condition", "d: by condition"]
+    assert [r["group"] for r in compared] == ["all", "all", "x"]  # JSON keeps the raw values (the family tells them apart)
+    for fmt in ("table", "markdown"):
+        # compare printed the condition's test as "all" too, read as the overall one
+        out = runner.invoke(app, ["compare", str(run), "-a", "a", "-b", "b", "--by", "condition", "-f", fmt]).output
+        assert out.count("all (condition)") == 1, out
+        if fmt == "markdown":
+            assert [line.split("|")[3].strip() for line in out.splitlines() if line.startswith("| d |")] == [
+                "all",
+                "all (condition)",
+                "x",
+            ]
 
 
 def test_paths_that_look_like_rich_markup_are_printed_as_they_are(tmp_path):

@@ -180,12 +180,19 @@ def distribution_tables(results: pd.DataFrame, by: str | None) -> list[Table]:
     return out
 
 
+def _paired_group(group: str, family: str) -> str:
+    """A paired row's group as shown: in a family ``DATASET: by BY`` by :func:`group_label` (a condition
+    called ``all`` read as the overall test of the family ``DATASET: all pairs``)."""
+    _, by_family, by = family.rpartition(": by ")
+    return group_label(group, by) if by_family else group
+
+
 def paired_display(rows: Sequence[stats.PairedResult], wide: bool = True) -> tuple[pd.DataFrame, dict[str, Formatter]]:
     """Paired rows as a display frame: raw and Holm p, family, intervals and the verdict."""
     frame = stats.paired_frame(rows)
     data = {
         "family": [f.split(": ", 1)[-1] for f in frame["family"]],
-        "group": frame["group"],
+        "group": [_paired_group(str(g), str(f)) for g, f in zip(frame["group"], frame["family"], strict=True)],
         "baseline": frame["baseline"],
         "method": frame["method"],
         "n (both)": frame["n"],
