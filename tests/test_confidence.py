@@ -222,3 +222,19 @@ def test_a_condition_without_any_estimate_has_the_worst_aurc_not_none():
     assert table.loc[("m", "day"), "aurc"] < 1
     # a method that reports no confidence anywhere still has none to rank by
     assert table.loc["no-confidence", "aurc"].isna().all()
+    # its ECE was 0 ("perfectly calibrated"): every pair at confidence 0 and wrong, no gap; there is
+    # no confidence to calibrate there, as for the method without any
+    assert pd.isna(table.loc[("m", "night"), "ece"]) and table.loc["no-confidence", "ece"].isna().all()
+    assert table.loc[("m", "day"), "ece"] > 0 and table.loc[("m", "all"), "ece"] > 0
+
+
+def test_ece_without_any_estimate_is_undefined_and_with_one_it_counts_the_others_at_confidence_0():
+    none = np.full(5, -np.inf)
+    assert np.isnan(expected_calibration_error(none, np.zeros(5, bool)))
+    assert np.isnan(expected_calibration_error(np.full(5, np.nan), np.zeros(5, bool)))
+    assert np.isnan(expected_calibration_error(np.zeros(0), np.zeros(0, bool)))
+    # one estimate at 0.8, right: its bin's gap 0.2 over 5 pairs; the four without add none
+    one = np.array([0.8, -np.inf, -np.inf, -np.inf, -np.inf])
+    assert expected_calibration_error(one, np.array([True, False, False, False, False])) == pytest.approx(0.2 / 5)
+    # an estimate at confidence exactly 0 is a claim (of failure), calibrated when it failed
+    assert expected_calibration_error(np.zeros(3), np.zeros(3, bool)) == 0.0

@@ -15,8 +15,13 @@ see ``docs/fusion-confidence.md``). An evaluation turns it into two questions:
 * **fail_at_90**: the risk at the smallest block end with coverage >= 90 %.
 * **calibration**: ``confidence`` vs the probability that ``|error| <= threshold``:
   a reliability diagram (equal-width bins) and the expected calibration error
-  ``ECE = sum_b n_b / n * |accuracy_b - mean confidence_b|``. An isotonic (monotone) map
-  fitted on one data set and applied to another makes confidences comparable probabilities.
+  ``ECE = sum_b n_b / n * |accuracy_b - mean confidence_b|`` over the scored pairs, a pair
+  without an estimate at confidence 0 and incorrect (it claims nothing and is counted as the
+  failure it is: it adds no gap). A group where the method has no estimate at all has no ECE
+  (NaN, shown "–"): there is no confidence to calibrate, and the 0 the formula gives would read
+  as perfectly calibrated. Its AURC and fail_at_90 are 1: those measure failures, and every
+  pair failed. An isotonic (monotone) map fitted on one data set and applied to another makes
+  confidences comparable probabilities.
 
 Most methods' confidence is ``tralign.methods.peaks.peak_distinctness``.
 """
@@ -102,7 +107,7 @@ def confidence_columns(
     no scored pair, or a method that reports no confidence). ``reports``: whether the method reports
     one (:func:`reports_confidence` of all its rows; default: of ``frame``'s). A group where such a
     method has no estimate at all has the worst AURC and fail_at_90 (1), not none: its pairs are
-    failures like any other's."""
+    failures like any other's; its ECE is None (see the module docstring: nothing to calibrate)."""
     conf, failed = _outcomes(frame, threshold)
     if reports is None:
         reports = reports_confidence(frame)
@@ -111,7 +116,8 @@ def confidence_columns(
     if calibration is not None:
         conf = np.where(np.isfinite(conf), calibration.apply(conf), -np.inf)
     rc = risk_coverage(conf, failed)
-    return {"aurc": rc.aurc, "fail_at_90": rc.fail_at_90, "ece": expected_calibration_error(conf, ~failed)}
+    ece = expected_calibration_error(conf, ~failed)
+    return {"aurc": rc.aurc, "fail_at_90": rc.fail_at_90, "ece": ece if math.isfinite(ece) else None}
 
 
 # --- calibration --------------------------------------------------------------------------
@@ -123,12 +129,15 @@ class ReliabilityBins:
     mean_confidence: np.ndarray  # NaN for empty bins
     accuracy: np.ndarray
     counts: np.ndarray
+    estimated: int | None = None  # pairs with a confidence (an estimate); None: not known, as many as counted
 
     @property
     def ece(self) -> float:
-        """Expected calibration error: the count-weighted mean |accuracy - confidence| over the bins."""
+        """Expected calibration error: the count-weighted mean |accuracy - confidence| over the bins;
+        NaN without any pair, or without any estimate (only no-estimate pairs at confidence 0: nothing
+        to calibrate, and 0 would read as perfectly calibrated)."""
         n = self.counts.sum()
-        if n == 0:
+        if n == 0 or self.estimated == 0:
             return float("nan")
         full = self.counts > 0
         return float(np.sum(self.counts[full] * np.abs(self.accuracy[full] - self.mean_confidence[full])) / n)
@@ -139,6 +148,7 @@ def reliability_bins(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 
     if n_bins < 1:
         raise ConfigError("n_bins must be >= 1")
     conf = np.asarray(confidence, dtype=np.float64)
+    estimated = int(np.isfinite(conf).sum())
     conf = np.clip(np.where(np.isfinite(conf), conf, 0.0), 0.0, 1.0)
     correct = np.asarray(correct, dtype=np.float64)
     edges = np.linspace(0.0, 1.0, n_bins + 1)
@@ -147,7 +157,7 @@ def reliability_bins(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 
     with np.errstate(invalid="ignore"):
         mean_conf = np.bincount(idx, weights=conf, minlength=n_bins) / counts
         accuracy = np.bincount(idx, weights=correct, minlength=n_bins) / counts
-    return ReliabilityBins(edges, mean_conf, accuracy, counts)
+    return ReliabilityBins(edges, mean_conf, accuracy, counts, estimated)
 
 
 def expected_calibration_error(confidence: np.ndarray, correct: np.ndarray, n_bins: int = 10) -> float:

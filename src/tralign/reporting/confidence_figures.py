@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import pandas as pd
@@ -66,7 +67,7 @@ def reliability_figure(
             "-o",
             color=cmap(k % 10),
             ms=3,
-            label=_label(f"{label} (ECE {ece:.3f})"),
+            label=_label(f"{label} (ECE {ece:.3f})" if math.isfinite(ece) else f"{label} (ECE –, no estimate)"),
         )
         ax.scatter(bins.mean_confidence[full], bins.accuracy[full], s=4 + 2 * bins.counts[full], color=cmap(k % 10), alpha=0.35)
     ax.set_xlim(0, 1)
