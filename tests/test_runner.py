@@ -439,3 +439,60 @@ def test_ctrl_c_twice_in_a_parallel_cli_run_says_what_was_kept_and_resumes(tmp_p
     assert done.returncode == 0, done.stderr
     frame = load_results(out)
     assert len(frame) == 20 and not frame.duplicated(["method", "pair_id"]).any()
+
+
+_EVALUATE_WITH_A_STOP_THAT_HANGS = """
+import signal, sys, time
+from tralign.evaluation import interrupts
+from tralign.evaluation.store import RunWriter
+
+added, flush = [], RunWriter.flush
+
+def add(self, row, _add=RunWriter.add):
+    _add(self, row)
+    added.append(row)
+    if len(added) == 3:
+        signal.raise_signal(signal.SIGINT)
+
+def hanging_flush(self):
+    if interrupts._current is not None and interrupts._current.stopping:
+        print("stopping", flush=True)
+        time.sleep(120)
+    flush(self)
+
+RunWriter.add, RunWriter.flush = add, hanging_flush
+from tralign.cli.main import main
+sys.argv = ["tralign", *sys.argv[1:]]
+main()
+"""
+
+
+@pytest.mark.slow  # two CLI processes
+def test_a_third_ctrl_c_ends_a_hanging_stop_and_the_run_resumes(tmp_path):
+    # every Ctrl-C while a run stopped was ignored: a stop that hung needed kill -9. The third exits at once
+    # (130); the rows already written stay, the lock goes with the process, and the same command resumes
+    from tralign.evaluation.interrupts import FORCED_EXIT_MESSAGE
+
+    out = tmp_path / "run"
+    args = ["evaluate", str(sample_path()), "-m", "ncc", "--out", str(out), "-q", "--flush-seconds", "0"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-c", _EVALUATE_WITH_A_STOP_THAT_HANGS, *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        assert proc.stdout.readline() == "stopping\n"  # the first Ctrl-C (the third row) stopped it; now it hangs
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.5)
+        assert proc.poll() is None  # the second: counted, as before
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 130 and FORCED_EXIT_MESSAGE in " ".join(stderr.split()), stderr
+    kept = len(load_results(out))
+    assert 1 <= kept <= 3 and kept == _physical_rows(out)
+    done = subprocess.run([sys.executable, "-m", "tralign.cli.main", *args], capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr
+    frame = load_results(out)
+    assert len(frame) == 10 and frame["pair_id"].is_unique

@@ -10,13 +10,18 @@ no message. So a run's signals go through one :class:`Interrupts`:
 * outside :meth:`Interrupts.deferred` sections, SIGINT raises ``KeyboardInterrupt`` and SIGTERM
   :class:`Terminated` (one of them), as before: a long computation stops at once;
 * inside one (a row added and counted, a flush), the signal waits for the section's end;
-* once the run has begun to stop (:meth:`Interrupts.stop`), every later signal is only counted
+* once the run has begun to stop (:meth:`Interrupts.stop`), a later signal is only counted
   (:attr:`Interrupts.while_stopping`): the shutdown, which writes the rows not yet written, ends
-  whatever the user presses, and the run's message says what was kept.
+  whatever the user presses, and the run's message says what was kept;
+* except the third Ctrl-C (:data:`FORCED_EXIT_AT`) while the run stops: a stop that hangs could
+  only be ended by ``kill -9``. The process exits at once (status 130, no clean-up) with one line
+  saying so: what was written is kept (each part is written whole, then renamed; the lock is the
+  kernel's and goes with the process), the rows not yet written are computed again on resume.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from collections.abc import Iterator
@@ -25,6 +30,14 @@ from typing import Any
 
 #: the signals a run takes as an interrupt
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+#: the Ctrl-C (SIGINT) that ends a stopping run at once: the first stops it, the second is counted
+FORCED_EXIT_AT = 3
+
+FORCED_EXIT_MESSAGE = (
+    "tralign: third Ctrl-C: exiting at once without waiting for the run to stop; the results already written "
+    "are kept and the same command resumes the run (the rows not yet written are computed again)"
+)
 
 
 class Terminated(KeyboardInterrupt):
@@ -44,12 +57,18 @@ class Interrupts:
         self.stopping = False
         #: signals that came while the run was already stopping
         self.while_stopping = 0
+        #: Ctrl-Cs (SIGINT) received, the one that stopped the run included
+        self.ctrl_c = 0
         self._depth = 0
         self._pending: int | None = None
 
     def on_signal(self, signum: int, frame: Any) -> None:
+        if signum == signal.SIGINT:
+            self.ctrl_c += 1
         if self.stopping:
             self.while_stopping += 1
+            if signum == signal.SIGINT and self.ctrl_c >= FORCED_EXIT_AT:
+                _exit_at_once()
         elif self._depth:
             self._pending = self._pending or signum
         else:
@@ -71,6 +90,17 @@ class Interrupts:
     def stop(self) -> None:
         """The run is stopping: from now on a signal is counted, never raised."""
         self.stopping = True
+
+
+def _exit_at_once() -> None:
+    """End the process now, from the signal handler: nothing that may hang runs (no ``finally``, no
+    flush, no pool shutdown; the workers watch the driver and end with it). ``os.write``: the
+    interrupted code may hold the lock of a buffered stream."""
+    show_cursor = "\x1b[?25h" if os.isatty(2) else ""  # a progress bar hid it
+    try:
+        os.write(2, f"{show_cursor}\n{FORCED_EXIT_MESSAGE}\n".encode())
+    finally:
+        os._exit(130)
 
 
 _current: Interrupts | None = None
