@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import error_or_inf, is_failure, no_estimate
 
 THRESHOLD = 35.0
 C_PENALTY = 1.0
@@ -89,17 +90,22 @@ def features(answers: Answers) -> dict[str, np.ndarray]:
     out = {}
     for i, c in enumerate(CANDIDATES):
         shift, conf = answers[c]
-        if shift is None:
+        if no_estimate(shift):
             continue
-        near = sum(1 for o in CANDIDATES if o != c and answers[o][0] is not None and abs(answers[o][0] - shift) <= THRESHOLD)
+        near = sum(1 for o in CANDIDATES if o != c and not no_estimate(answers[o][0]) and agree(answers[o][0], shift))
         onehot = np.zeros(len(CANDIDATES))
         onehot[i] = 1.0
         out[c] = np.concatenate([onehot, [conf or 0.0, float(near), fuse_conf]])
     return out
 
 
+def agree(a: float, b: float) -> bool:
+    """Two answers within the failure threshold of each other (the "others within 35 px" feature)."""
+    return error_or_inf(a, b) <= THRESHOLD
+
+
 def is_right(shift: float | None, gt: float) -> bool:
-    return shift is not None and abs(shift - gt) <= THRESHOLD
+    return not is_failure(shift, gt, THRESHOLD)
 
 
 class Arbiter:

@@ -63,6 +63,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import is_failure
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
@@ -176,7 +177,7 @@ def members(args: argparse.Namespace) -> None:
 
 def failed(rows: dict[str, Any]) -> dict[str, bool]:
     """pair id -> no estimate or |error| > THRESHOLD, of a member's stored rows."""
-    return {pid: r["shift"] is None or abs(r["shift"] - r["gt"]) > THRESHOLD for pid, r in rows.items()}
+    return {pid: is_failure(r["shift"], r["gt"], THRESHOLD) for pid, r in rows.items()}
 
 
 def fail_pct(rows: dict[str, Any]) -> float:
@@ -217,7 +218,7 @@ def fused(folder: Path, candidate: str) -> dict[str, tuple[float | None, float]]
 
 
 def fused_failures(folder: Path, candidate: str) -> dict[str, bool]:
-    return {pid: s is None or abs(s - g) > THRESHOLD for pid, (s, g) in fused(folder, candidate).items()}
+    return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g) in fused(folder, candidate).items()}
 
 
 def pick(counts: dict[str, dict[str, int]]) -> str | None:
@@ -376,7 +377,7 @@ def check(args: argparse.Namespace) -> None:
                 t["found_differs"] += 1
             elif shift is not None and real is not None:
                 t["diffs"].append(abs(shift - real))
-            t["failure_differs"] += (shift is None or abs(shift - gt) > THRESHOLD) != (real is None or abs(real - gt) > THRESHOLD)
+            t["failure_differs"] += is_failure(shift, gt, THRESHOLD) != is_failure(real, gt, THRESHOLD)
         for cond, t in tally.items():
             diffs = t.pop("diffs")
             row = {"candidate": LABELS[spec_of[str(method)]], "method": str(method), "condition": cond, **t}
