@@ -176,6 +176,20 @@ def test_cli(tmp_path: Path) -> None:
     assert len(list((tmp_path / "ds" / "images" / "run").glob("*.png"))) == 4
 
 
+def test_cli_prints_a_bounded_number_of_skipped_frames(tmp_path: Path, monkeypatch) -> None:
+    """Before: every skipped frame of the bag had its own line (a bag of broken frames scrolled for minutes)."""
+    import tralign.datasets.rosbag as rosbag
+    from tralign.cli.common import MAX_PRINTED_PROBLEMS
+
+    info = {"problems": [f"message {i}: broken" for i in range(500)], "odometry": None, "traversal": "run"}
+    info |= {"kept": 0, "messages": 500, "csv": str(tmp_path / "ds" / "consolidated.csv")}
+    monkeypatch.setattr(rosbag, "import_bag", lambda *args, **kwargs: info)
+    result = CliRunner().invoke(app, ["import-bag", str(tmp_path / "run.bag"), "--topic", "/cam", "--out", str(tmp_path / "ds")])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("skipped frame:") == MAX_PRINTED_PROBLEMS + 1
+    assert f"... and {500 - MAX_PRINTED_PROBLEMS} more" in result.output
+
+
 def test_clear_errors(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "run.bag", ros1=True, n=2)
     with pytest.raises(DataError, match="image topics: /camera/image"):

@@ -145,6 +145,19 @@ def test_odometry_with_a_nan_position_is_left_out_as_import_bag_does(tmp_path: P
     assert len(summary["problems"]) == 1 and "not finite" in summary["problems"][0]
 
 
+def test_a_long_stream_of_bad_odometry_keeps_a_bounded_list_of_problems(tmp_path: Path) -> None:
+    """Before: one problem line per bad message, kept for the node's life (50 Hz for hours) and
+    each printed at its end."""
+    recorder = TeachRecorder(tmp_path, "t", spacing_m=0.5)
+    recorder.on_odometry(odom(0.0, 0.0))
+    for i in range(5000):
+        recorder.on_odometry(odom(0.01 * i, float("nan")))
+    problems = recorder.finish()["problems"]
+    assert len(recorder.problems) == 5000 and len(problems) == recorder.problems.keep + 1
+    assert problems[-1] == f"{5000 - recorder.problems.keep} more odometry messages left out"
+    assert all("not finite" in p for p in problems[:-1])
+
+
 def test_a_nan_twist_or_command_is_left_out_of_the_profile(tmp_path: Path) -> None:
     """Before: the profile YAML got ``nan``, which OpenCV reads back as a string and as
     1.8e308: the repeat node read a taught forward speed of 1.8e308 m/s there."""
@@ -159,7 +172,7 @@ def test_a_nan_twist_or_command_is_left_out_of_the_profile(tmp_path: Path) -> No
     commands = TeachRecorder(tmp_path, "c", spacing_m=0.0, velocity_source="cmd_vel")
     commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=0.4), angular=SimpleNamespace(z=0.0)))
     commands.on_cmd_vel(SimpleNamespace(linear=SimpleNamespace(x=float("inf")), angular=SimpleNamespace(z=0.0)))
-    assert commands.command_rows == [(0.0, 0.4, 0.0)] and "cmd_vel (inf, 0.0) is not finite" in commands.problems[0]
+    assert commands.command_rows == [(0.0, 0.4, 0.0)] and "cmd_vel (inf, 0.0) is not finite" in commands.problems.lines()[0]
 
 
 def test_overwrite_leaves_a_consistent_map_before_the_first_new_frame(tmp_path: Path) -> None:

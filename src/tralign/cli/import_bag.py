@@ -8,7 +8,7 @@ import typer
 from rich.markup import escape
 
 from tralign.cli.app import app
-from tralign.cli.common import console, number_range
+from tralign.cli.common import MAX_PRINTED_PROBLEMS, console, number_range
 
 
 @app.command("import-bag")
@@ -45,8 +45,12 @@ def import_bag_command(
         overwrite=overwrite,
         max_pixels=int(max_pixels) or None,
     )
-    for problem in info["problems"]:
+    # at most MAX_PRINTED_PROBLEMS, as for a data set's problems: a bag of 100,000 unreadable frames printed them all
+    for problem in info["problems"][:MAX_PRINTED_PROBLEMS]:
         console.print(f"[yellow]skipped frame:[/] {escape(str(problem))}", highlight=False)
+    if len(info["problems"]) > MAX_PRINTED_PROBLEMS:
+        more = len(info["problems"]) - MAX_PRINTED_PROBLEMS
+        console.print(f"[yellow]skipped frame:[/] ... and {more} more", highlight=False)
     odometry = f"distance from {info['odometry']}" if info["odometry"] else "no odometry in the bag"
     console.print(
         f"{info['traversal']}: kept {info['kept']} of {info['messages']} frames from {topic} ({odometry}) -> {info['csv']}",

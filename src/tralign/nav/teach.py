@@ -123,7 +123,7 @@ class TeachRecorder:
         self.pending: deque[tuple[object, bool, int]] = deque()
         self.rows: list[dict[str, str]] = []
         self.first_time_ns: int | None = None
-        self.problems: list[str] = []
+        self.problems = ProblemLog()
         self.command_rows: list[tuple[float, float, float]] = []
         self.odometry_rows: list[tuple[float, float, float]] = []
         self.finished = False
@@ -141,10 +141,10 @@ class TeachRecorder:
         try:
             distance = self.odometry.add(msg)
         except DataError as err:  # as import-bag: the message is left out and listed
-            self.problems.append(f"odometry at {stamp_ns(msg)} ns: {err}")
+            self.problems.add("odometry messages left out", f"odometry at {stamp_ns(msg)} ns: {err}")
             return
         if getattr(msg, "twist", None) is not None:
-            self._add_velocity(self.odometry_rows, distance, self.odometry.twist, f"odometry twist at {stamp_ns(msg)} ns")
+            self._add_velocity(self.odometry_rows, distance, self.odometry.twist, "odometry twist", f" at {stamp_ns(msg)} ns")
         self._drain()
 
     def on_cmd_vel(self, msg: object) -> None:
@@ -154,12 +154,15 @@ class TeachRecorder:
         self._add_velocity(self.command_rows, self.odometry.distance, command, "cmd_vel")
 
     def _add_velocity(
-        self, rows: list[tuple[float, float, float]], distance: float, velocity: tuple[float, float], what: str
+        self, rows: list[tuple[float, float, float]], distance: float, velocity: tuple[float, float], what: str, when: str = ""
     ) -> None:
         # A NaN went into the YAML as `nan`, which OpenCV reads back as a string and real() as
         # 1.8e308: the repeat would have sent that forward speed. Left out and listed instead.
         if not all(math.isfinite(v) for v in velocity):
-            self.problems.append(f"{what} ({velocity[0]}, {velocity[1]}) is not finite: left out of the profile")
+            self.problems.add(
+                f"{what} values not finite, left out of the profile",
+                f"{what}{when} ({velocity[0]}, {velocity[1]}) is not finite: left out of the profile",
+            )
             return
         _append_change(rows, (distance, *velocity))
 
@@ -185,7 +188,7 @@ class TeachRecorder:
         t = received_ns if stamp is None else stamp
         if self.odometry.count == 0 and self.spacing_m > 0:
             self.frames_without_odometry += 1
-            self.problems.append(f"frame at {t} ns: {NO_ODOMETRY_YET}")
+            self.problems.add(f"frames: {NO_ODOMETRY_YET}", f"frame at {t} ns: {NO_ODOMETRY_YET}")
             return
         distance = self.odometry.at(stamp) if self.odometry.count else None
         position = self.selector.position(t, distance)
@@ -198,7 +201,7 @@ class TeachRecorder:
                 raise DataError("PNG encoding failed")
         except Exception as err:  # a bad frame is skipped (and listed), the recording goes on
             self.frames_unreadable += 1
-            self.problems.append(f"message {self.selector.seen} at {t} ns: {err}")
+            self.problems.add("frames that could not be read", f"message {self.selector.seen} at {t} ns: {err}")
             return
         name = f"{position:06d}.png"
         write_atomic(self.folder / name, png.tobytes())
@@ -254,10 +257,36 @@ class TeachRecorder:
             "frames_unreadable": self.frames_unreadable,
             "velocity_source": source,
             "profile_rows": len(rows),
-            "problems": list(self.problems),
+            "problems": self.problems.lines(),
             "csv": os.fspath(self.csv_path),
             "seconds": time.time() - self.started,
         }
+
+
+class ProblemLog:
+    """The problems of a recording, bounded: the first :attr:`keep` of each kind word for word, the
+    others counted. A teach node lives for hours; odometry with a bad field at 50 Hz made one line
+    per message, a list that grew without end and a closing summary of thousands of alike lines."""
+
+    def __init__(self, keep: int = 10):
+        self.keep = keep
+        self.counts: dict[str, int] = {}
+        self.kept: list[str] = []
+
+    def add(self, kind: str, text: str) -> None:
+        seen = self.counts.get(kind, 0)
+        self.counts[kind] = seen + 1
+        if seen < self.keep:
+            self.kept.append(text)
+
+    def __len__(self) -> int:
+        return sum(self.counts.values())
+
+    def lines(self) -> list[str]:
+        """The problems kept, then one line per kind with more than :attr:`keep` (its count
+        beyond them; the line ends with the kind, so that a filter on the kind sees it too)."""
+        more = [f"{n - self.keep} more {kind}" for kind, n in self.counts.items() if n > self.keep]
+        return [*self.kept, *more]
 
 
 def summary_lines(summary: dict[str, Any]) -> list[str]:
