@@ -20,7 +20,7 @@ from tralign.cli.common import (
     check_cluster,
     number_range,
 )
-from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, THRESHOLD_HELP
 from tralign.reporting.formats import FORMATS
 
 
@@ -56,7 +56,7 @@ def compare_command(
     ),
     best: bool = typer.Option(False, "--best", help="Compare only the best --method (best proposed vs best reference)."),
     threshold: float = typer.Option(
-        DEFAULT_THRESHOLD, help="Failure threshold in px (failure rates and the rank).", callback=number_range(0, low_open=True)
+        DEFAULT_THRESHOLD, help=THRESHOLD_HELP + " Failure rates and the rank.", callback=number_range(0, low_open=True)
     ),
     alpha: float = alpha_option(),
     cluster: ClusterName = CLUSTER_OPTION,

@@ -21,7 +21,7 @@ from tralign.cli.common import (
     number_range,
     throttled_progress,
 )
-from tralign.evaluation.protocol import DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, THRESHOLD_HELP
 
 
 @app.command("report")
@@ -51,9 +51,7 @@ def report_command(
         help="What picks the best method: rank (failure rate, then median "
         "error: counts missing estimates), or mean, median, rmse, std, fail_rate.",
     ),
-    threshold: float = typer.Option(
-        DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
-    ),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help=THRESHOLD_HELP, callback=number_range(0, low_open=True)),
     alpha: float = alpha_option(),
     cluster: ClusterName = CLUSTER_OPTION,
     resamples: int = RESAMPLES_OPTION,

@@ -28,7 +28,7 @@ from tralign.cli.evaluate import exit_if_incomplete, run_experiment
 from tralign.errors import ConfigError, TralignError
 from tralign.evaluation.experiment import DatasetSpec, Experiment
 from tralign.evaluation.options import ExecutionOptions
-from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD
+from tralign.evaluation.protocol import DEFAULT_SEVERITIES, DEFAULT_THRESHOLD, THRESHOLD_HELP
 
 if TYPE_CHECKING:
     from tralign.evaluation.runner import RunReport
@@ -73,7 +73,7 @@ def run_command(
     jobs: int = typer.Option(None, "--jobs", "-j", min=1, help="Worker processes (default 1)."),
     cache: Path = typer.Option(None, "--cache", help="Keep prepared images in this folder (see tralign evaluate --cache)."),
     summary: bool = typer.Option(True, "--summary/--no-summary", help=f"Write OUT/<data set>/{SUMMARY_NAME} at the end."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px (of the summary)."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help=THRESHOLD_HELP + " Of the summary."),
     resamples: int = RESAMPLES_OPTION,
     cluster: ClusterName = CLUSTER_OPTION,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
@@ -215,7 +215,7 @@ def _print_ratios(result: dict) -> None:
 def summary_command(
     run_dir: Path = typer.Argument(..., help="A run folder of `tralign robustness run` (OUT/<data set>)."),
     json_out: Path = typer.Option(None, "--json", help=f"Write the summary here (default RUN_DIR/{SUMMARY_NAME})."),
-    threshold: float = typer.Option(DEFAULT_THRESHOLD, help="Failure threshold on |error| in px."),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help=THRESHOLD_HELP),
     resamples: int = RESAMPLES_OPTION,
     cluster: ClusterName = CLUSTER_OPTION,
     method: list[str] = typer.Option([], "--method", "-m", help="Only these methods, in this order (default: all)."),

@@ -9,7 +9,7 @@ import typer
 
 from tralign.cli.app import app
 from tralign.cli.common import MAX_RESAMPLES, ClusterName, FormatName, Grouping, check_cluster, number_range
-from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE
+from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, THRESHOLD_HELP
 from tralign.reporting.formats import FORMATS
 
 if TYPE_CHECKING:
@@ -60,9 +60,7 @@ def summary_command(
     run_dir: Path = typer.Argument(..., help="Run folder written by `tralign evaluate`."),
     by: Grouping = typer.Option(None, "--by", help="Also break down by this."),
     fmt: FormatName = typer.Option("table", "--format", "-f", help="Output format."),
-    threshold: float = typer.Option(
-        DEFAULT_THRESHOLD, help="Failure threshold on |error| in px.", callback=number_range(0, low_open=True)
-    ),
+    threshold: float = typer.Option(DEFAULT_THRESHOLD, help=THRESHOLD_HELP, callback=number_range(0, low_open=True)),
     ci: bool = typer.Option(False, "--ci", help="Add bootstrap intervals (BCa, seeded) of fail rate, median and mean per row."),
     cluster: ClusterName = typer.Option(
         "auto",

@@ -2,8 +2,11 @@
 threshold, the groupings of a summary, and the ranking rule in words. Kept apart from
 ``metrics`` (which needs pandas) so that ``tralign --help`` does not import pandas."""
 
-#: a pair fails when it has no estimate or ``|error|`` exceeds this many px (fixed a priori)
+#: a pair fails when it has no estimate or ``|error|`` exceeds this many px (fixed a priori): GRIEF's threshold for
+#: 1024 px wide images; for other widths scale it (``--threshold`` 35 x width / 1024, docs/fusion-confidence.md)
 DEFAULT_THRESHOLD = 35.0
+#: the ``--threshold`` options' help
+THRESHOLD_HELP = "Failure threshold on |error| in px (35: GRIEF's, for 1024 px wide images; scale it with the width)."
 GROUPINGS = ("condition", "sequence", "position", "tag")
 #: the severities of the robustness benchmark's grid (:mod:`tralign.evaluation.robustness`)
 DEFAULT_SEVERITIES = (0.3, 0.6, 0.9)
