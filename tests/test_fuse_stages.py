@@ -185,11 +185,26 @@ def test_shared_features_keep_the_sign_and_the_answer(texture):
         assert est.shift == pytest.approx(shift, abs=3)
 
 
-def test_other_sizes_take_xfeats_grid(sample_images):
+def test_other_sizes_give_the_siamese_member_its_own_pass(sample_images):
+    """Only a 384-px-high image makes grief-xfeat:scale=0.5's input the Siamese member's own 192-px-high grid;
+    elsewhere the shared features were another scale of the scene (fuse at 512 px wide: 25 Stromovka failures
+    instead of 13, docs/fusion-confidence.md), so the member runs its own pass, as alone."""
     import cv2
 
-    fused = make_method("fuse:cascade=none")
-    small = cv2.resize(sample_images[0], (768, 480), interpolation=cv2.INTER_AREA)
-    prepared = fused.prepare(small)
-    assert tuple(prepared[2].feats.shape[-2:]) == (224 // 8, 384 // 8)  # XFeat's 384x224 input, not 304x192
-    assert prepared[2].scale == pytest.approx(384 / 768)
+    from tralign.methods.features.networks import _xfeat
+
+    fused = make_method("fuse:cascade=none,xfeat_runtime=torch")
+    siamese = fused.members[2]
+    calls = []
+    handle = _xfeat(0.05, "torch").net.register_forward_hook(lambda *args: calls.append(1))
+    try:
+        for size in ((768, 480), (512, 192)):
+            small = cv2.resize(sample_images[0], size, interpolation=cv2.INTER_AREA)
+            prepared = fused.prepare(small)
+            own = siamese.prepare(small)
+            assert tuple(prepared[2].feats.shape[-2:]) == (192 // 8, own.input_width // 8)  # not XFeat's 384x224 / 256x96
+            assert torch.equal(prepared[2].feats, own.feats) and prepared[2].scale == own.scale
+    finally:
+        handle.remove()
+    assert len(calls) == 2  # the keypoint member's pass; the Siamese member's runs its own model, not this network
+    assert siamese.takes_xfeat_grid((384, 1024), (192, 512)) and not siamese.takes_xfeat_grid((192, 512), (96, 256))

@@ -60,7 +60,8 @@ class SharedXFeat:
 
     def prepare(self, members: list[Any], images: list[np.ndarray], only: tuple[int, ...] | None = None) -> list[Any]:
         """Every member's preparation of its image (``images[i]`` for member ``i``; with ``only``,
-        of those members only, the others None), XFeat once."""
+        of those members only, the others None), XFeat once where its input is the grid a taker would make itself
+        (1024x384 images through ``grief-xfeat:scale=0.5``: 512x192 both); a taker runs its own pass otherwise."""
         wanted = range(len(members)) if only is None else only
         prepared: list[Any] = [None] * len(members)
         from tralign.methods.features.networks import capture
@@ -68,7 +69,7 @@ class SharedXFeat:
         with capture() as box:
             prepared[self.source] = members[self.source].prepare(images[self.source])
         for i in wanted:
-            if i in self.takers and "feats" in box:
+            if i in self.takers and "feats" in box and members[i].takes_xfeat_grid(images[i].shape[:2], box["input_hw"]):
                 flat = featureless(to_gray(images[i]))
                 prepared[i] = members[i].prepare_from_xfeat(images[i].shape[:2], box["feats"], box["input_hw"], flat)
             elif i != self.source:

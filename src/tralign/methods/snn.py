@@ -286,6 +286,13 @@ class SNNAligner(Aligner):
         own = self.input_height is None
         return own and self.variant == "dense" and self.runtime == "torch" and isinstance(self.model.backbone, XFeatBackbone)
 
+    def takes_xfeat_grid(self, shape: tuple[int, ...], input_hw: tuple[int, ...]) -> bool:
+        """Whether an XFeat pass over an ``input_hw`` input made from an image of ``shape`` is the pass this
+        aligner would run itself (:meth:`prepare`): the same grid, so its features stand in for its own. Elsewhere
+        they are another scale of the scene (a 512x192 image gave a 256x96 grid through ``grief-xfeat:scale=0.5``,
+        and the fused Siamese member failed 45 Stromovka pairs instead of 12, docs/fusion-confidence.md)."""
+        return tuple(int(v) for v in input_hw) == self.model.input_hw((int(shape[0]), int(shape[1])))
+
     def prepare_from_xfeat(self, shape: tuple[int, int], feats: Any, input_hw: tuple[int, int], flat: bool = False) -> _Dense:
         """The dense preparation from XFeat's features of another member's forward pass
         (``tralign.methods.fuse_stages.SharedXFeat``): ``feats`` are XFeat's dense features of an

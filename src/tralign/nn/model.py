@@ -137,13 +137,17 @@ class SiameseModel(nn.Module):
         return ((width - self.window) // 2 // self.stride) * self.stride
 
     # -- preprocessing ----------------------------------------------------------------
+    def input_hw(self, image_hw: tuple[int, int]) -> tuple[int, int]:
+        """``(height, width)`` of the backbone's input made from an image of ``image_hw``: the input height, aspect
+        kept, width rounded to a multiple of the stride."""
+        h, w = image_hw
+        return self.input_height, max(self.stride, int(round(w * self.input_height / h / self.stride)) * self.stride)
+
     def resize(self, img: np.ndarray) -> np.ndarray:
-        """Grayscale uint8 resized to the backbone's input height (aspect kept, width
-        rounded to a multiple of the stride)."""
+        """Grayscale uint8 resized to the backbone's input (:meth:`input_hw`)."""
         gray = to_gray(img)
-        h, w = gray.shape
-        new_w = max(self.stride, int(round(w * self.input_height / h / self.stride)) * self.stride)
-        return cv2.resize(gray, (new_w, self.input_height), interpolation=cv2.INTER_AREA)
+        height, width = self.input_hw(gray.shape[:2])
+        return cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
 
     def preprocess(self, img: np.ndarray) -> tuple[torch.Tensor, float]:
         """Resized and standardised; returns ``(tensor (1, 1, h, w), input_px_per_image_px)``."""
