@@ -75,6 +75,28 @@ def test_reduced_resolution_maps_keypoints_back_to_full_resolution_pixels(textur
     assert len(full) == len(half) == 500
 
 
+def test_a_reference_width_keeps_the_networks_input_width_across_cameras(texture):
+    """scale=0.5,reference_width=1024: a 512 px wide network input from a 1024 px image (as scale=0.5 alone) and from
+    a 512 px one (scale 1 there); keypoints and shifts stay in pixels of the image as given, signs kept."""
+    import cv2
+
+    _available("grief-xfeat")
+    wide = textured_image(1024, 384, seed=3)
+    relative, absolute = make_method("grief-xfeat:scale=0.5,reference_width=1024"), make_method("grief-xfeat:scale=0.5")
+    assert relative.network_scale(1024) == 0.5 and relative.network_scale(512) == 1.0 and absolute.network_scale(512) == 0.5
+    same = relative.prepare(wide), absolute.prepare(wide)
+    assert np.array_equal(same[0].xy, same[1].xy) and np.array_equal(same[0].descriptors, same[1].descriptors)
+    narrow = cv2.resize(wide, (512, 192), interpolation=cv2.INTER_AREA)
+    prepared = relative.prepare(narrow)
+    assert prepared.extra["size"] == (512, 192) and absolute.prepare(narrow).extra["size"] == (256, 96)
+    assert prepared.xy[:, 0].max() <= 512
+    for shift in (-30, 20):
+        small_texture = cv2.resize(texture, (700, 192), interpolation=cv2.INTER_AREA)
+        est = relative.align(*shifted_pair(shift, width=512, base=small_texture))
+        assert est.found and est.shift == pytest.approx(shift, abs=2)
+    assert "reference_width" not in absolute.config() and relative.config()["reference_width"] == 1024
+
+
 def test_robust_estimators_use_all_gated_matches(texture):
     _available("xfeat")
     map_img, live_img = shifted_pair(17, base=texture)
@@ -117,6 +139,9 @@ def test_config_names_the_options_and_weight_files():
         "xfeat:detection_threshold=-0.5",
         "xfeat:scale=true",
         "xfeat-lighterglue:filter_threshold=abc",
+        "xfeat:reference_width=0",
+        "xfeat:reference_width=nan",
+        "xfeat:reference_width=abc",
     ],
 )
 def test_bad_options_are_config_errors(spec):

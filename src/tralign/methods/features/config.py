@@ -113,6 +113,9 @@ class LearnedOptions:
     network: str = "xfeat"
     matcher: str = "mnn"
     scale: float = 1.0  # the network sees the image resized by this factor; keypoints map back
+    # set: scale is for images this many px wide, and an image of another width is resized by scale x this / its width
+    # (the network's input keeps its width in px across cameras); None: scale as given
+    reference_width: float | None = None
     estimator: str = "vote"
     filter_threshold: float = 0.1  # LightGlue's filter threshold on match probability (min_confidence= is the generic abstention)
     detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
@@ -135,6 +138,9 @@ class LearnedOptions:
                 raise ConfigError(f"{name} must be a finite number, not {value!r}")
         if not 0.05 <= self.scale <= 4:
             raise ConfigError(f"scale must be in [0.05, 4], not {self.scale}")
+        ref = self.reference_width
+        if ref is not None and (isinstance(ref, bool) or not isinstance(ref, (int, float)) or not math.isfinite(ref) or ref < 32):
+            raise ConfigError(f"reference_width must be a finite number of px >= 32 (or none), not {ref!r}")
         if not 0 <= self.filter_threshold < 1:
             raise ConfigError("filter_threshold must be in [0, 1)")
         if not 0 <= self.detection_threshold < 1:  # XFeat's keypoint heat map is in [0, 1]: 1 or more finds none

@@ -85,6 +85,8 @@ class LearnedFeatureAligner(FeatureAligner):
             del options["adapter"]
         else:
             options["adapter_sha256"] = self._adapter[1]
+        if options["reference_width"] is None:  # likewise with scale as given
+            del options["reference_width"]
         return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
@@ -93,7 +95,7 @@ class LearnedFeatureAligner(FeatureAligner):
             # keypoints, "0 matches"), and XFeat's answer on 16-bit or float frames held only by its input norm
             raise DataError(f"{self.name} takes uint8 grayscale or BGR images, not {img.dtype}{uint8_hint(img.dtype)}")
         gray = to_gray(img)
-        small = network_input(gray, self.options.scale)
+        small = network_input(gray, self.network_scale(gray.shape[1]))
         opts = self.options
         kpts, scores, desc = detect(opts.network, opts.detection_threshold, self.feature_config.n_features, small, opts.runtime)
         xy = to_image_pixels(kpts, gray.shape[:2], small.shape[:2])
@@ -103,6 +105,13 @@ class LearnedFeatureAligner(FeatureAligner):
         # LightGlue sees the keypoints in the network's own image
         feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0]), "flat": featureless(gray)}
         return feats
+
+    def network_scale(self, width: int) -> float:
+        """The factor the network's input is resized by for an image ``width`` px wide: ``scale``, or with
+        ``reference_width`` ``scale x reference_width / width`` (``scale=0.5,reference_width=1024``: a 512 px wide
+        input from every camera, as from the 1024 px wide data sets)."""
+        ref = self.options.reference_width
+        return self.options.scale if ref is None else self.options.scale * float(ref) / width
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
         if self.options.matcher == "mnn":
