@@ -42,7 +42,6 @@ from tralign.methods import make_method
 THRESHOLD = 35.0  # px of the native (1024 px) width: GRIEF's protocol
 REFERENCE_WIDTH = 1024
 SETS = {"michigan": {"protocol": "all-pairs"}, "stromovka": {}}
-MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5", "snn-xfeat")
 
 
 def at_width(spec: str, width: int) -> str:
@@ -111,10 +110,11 @@ def score(answers: list[tuple[float | None, float, float]]) -> dict[str, Any]:
 def summarise(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
     rows = result["rows"].values()
     out = {result["spec"]: score([(r["shift"], r["gt"], r["factor"]) for r in rows])}
-    if result["spec"].startswith("fuse"):
-        # the members' specs as fuse builds them (grief-xfeat:scale=0.5,runtime=onnx), in MEMBERS' order
-        for i, member in enumerate(MEMBERS):
-            name = f"{member} (in {result['spec']})"
+    first = next(iter(result["rows"].values()), {})
+    if "members" in first:
+        # the members' specs as fuse builds them, without the runtime it adds (grief-xfeat:scale=0.5,runtime=onnx)
+        for i, member in enumerate(first["members"]):
+            name = f"{member.replace(',runtime=onnx', '')} (in {result['spec']})"
             out[name] = score([(list(r["members"].values())[i]["shift"], r["gt"], r["factor"]) for r in rows])
     return out
 
@@ -129,12 +129,14 @@ def main() -> None:
         default=None,
         help="default: fuse, ncc, snn-xfeat; {V*w}: V * width / 1024, {V/w}: V * 1024 / width",
     )
+    parser.add_argument("--label", action="append", default=None, help="a name for each --method in the tables, in order")
     parser.add_argument("--sets", nargs="+", default=list(SETS))
     parser.add_argument("--rows", type=Path, required=True, help="folder of per-pair answers (resumes)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--limit", type=int, default=None)
     args = parser.parse_args()
     methods = args.method or ["fuse", "ncc", "snn-xfeat"]
+    labels = dict(zip(methods, args.label or methods, strict=True))
     need_data(*args.sets)
     set_up_evaluation_process(1)
     args.rows.mkdir(parents=True, exist_ok=True)
@@ -153,7 +155,7 @@ def main() -> None:
                     tmp.write_text(json.dumps(result))
                     tmp.replace(path)
                 result = json.loads(path.read_text())
-                result["spec"] = spec
+                result["spec"] = labels[spec]
                 for method, numbers in summarise(result).items():
                     report["long"].append({"set": name, "width": width, "method": method, **numbers})
                     print(
@@ -162,6 +164,7 @@ def main() -> None:
                         flush=True,
                     )
     report["machine"]["load_average_after"] = machine()["load_average"]
+    report["methods"] = {label: spec for spec, label in labels.items()}
     report["rows"] = wide(report["long"])
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -186,25 +188,23 @@ def test_shared_features_keep_the_sign_and_the_answer(texture):
 
 
 def test_other_sizes_give_the_siamese_member_its_own_pass(sample_images):
-    """Only a 384-px-high image makes grief-xfeat:scale=0.5's input the Siamese member's own 192-px-high grid;
-    elsewhere the shared features were another scale of the scene (fuse at 512 px wide: 25 Stromovka failures
-    instead of 13, docs/fusion-confidence.md), so the member runs its own pass, as alone."""
+    """XFeat's pass is shared only where its input is the Siamese member's own 192-px-high grid: at 512x192 the
+    absolute grief-xfeat:scale=0.5 gave 256x96 (fuse at 512 px wide: 25 Stromovka failures instead of 13,
+    docs/fusion-confidence.md), so the member runs its own pass, as alone; the default's reference_width=1024 keeps
+    512x192 there, shared again; at 768x480 neither matches (512x320 vs 304x192)."""
     import cv2
 
-    from tralign.methods.features.networks import _xfeat
+    def prepared_at(spec: str, size: tuple[int, int]) -> tuple[Any, Any]:
+        fused = make_method(spec)
+        small = cv2.resize(sample_images[0], size, interpolation=cv2.INTER_AREA)
+        return fused.prepare(small)[2], fused.members[2].prepare(small)
 
-    fused = make_method("fuse:cascade=none,xfeat_runtime=torch")
-    siamese = fused.members[2]
-    calls = []
-    handle = _xfeat(0.05, "torch").net.register_forward_hook(lambda *args: calls.append(1))
-    try:
-        for size in ((768, 480), (512, 192)):
-            small = cv2.resize(sample_images[0], size, interpolation=cv2.INTER_AREA)
-            prepared = fused.prepare(small)
-            own = siamese.prepare(small)
-            assert tuple(prepared[2].feats.shape[-2:]) == (192 // 8, own.input_width // 8)  # not XFeat's 384x224 / 256x96
-            assert torch.equal(prepared[2].feats, own.feats) and prepared[2].scale == own.scale
-    finally:
-        handle.remove()
-    assert len(calls) == 2  # the keypoint member's pass; the Siamese member's runs its own model, not this network
+    absolute = "fuse:members=grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat,cascade=none"
+    for spec, size in ((absolute, (512, 192)), ("fuse:cascade=none", (768, 480))):
+        shared, own = prepared_at(spec, size)
+        assert tuple(shared.feats.shape[-2:]) == (192 // 8, own.input_width // 8)
+        assert torch.equal(shared.feats, own.feats) and shared.scale == own.scale
+    shared, own = prepared_at("fuse:cascade=none", (512, 192))  # the shared pass: XFeat's input, not standardised
+    assert shared.feats.shape == own.feats.shape and float((shared.feats - own.feats).abs().max()) < 1e-3
+    siamese = make_method("snn-xfeat")
     assert siamese.takes_xfeat_grid((384, 1024), (192, 512)) and not siamese.takes_xfeat_grid((192, 512), (96, 256))

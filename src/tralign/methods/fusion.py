@@ -107,7 +107,7 @@ class FusedAligner(Aligner):
 
     def __init__(
         self,
-        members: Any = "grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat",
+        members: Any = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat",
         weights: Any = None,
         bin_width: float | None = None,
         n_offsets: int | None = None,
@@ -507,12 +507,19 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
     )
 
 
+#: the default fuse's members; reference_width=1024: XFeat's keypoint pass sees a 512 px wide input from every camera,
+#: as from the 1024 px wide data sets (and so keeps the Siamese member's own grid, which it shares), not half the image:
+#: at 512 / 640 px wide it failed 8 / 4 Michigan and 14 / 15 Stromovka pairs instead of 13 / 14 and 23 / 21, and
+#: fuse 4 / 4 and 9 / 9 instead of 7 / 6 and 13 / 10; identical at 1024 px (docs/fusion-confidence.md, change B)
+MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat"
+
 METHODS.register(
     "fuse",
     _fuse_preset(
         "fuse",
-        "grief-star-brief|grief-xfeat:scale=0.5|snn-xfeat",
-        "Fusion of STAR/BRIEF and half-resolution XFeat votes (GRIEF protocol) with the XFeat SNN curve, equal weights; "
+        MEMBERS,
+        "Fusion of STAR/BRIEF and half-resolution XFeat votes (GRIEF protocol; XFeat's input 512 px wide at any width) "
+        "with the XFeat SNN curve, equal weights; "
         "mimic=0|1|1: the two XFeat members see the map with a glared live image's tones (docs/glare.md; none: off); "
         "cascade=T: the XFeat pair alone when its fusion's confidence is >= T "
         f"(off by default; {FITTED_CASCADE} is the fitted one, docs/fusion-confidence.md); "
