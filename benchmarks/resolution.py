@@ -33,7 +33,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-from common import DATA, machine, need_data
+from common import DATA, error_or_inf, machine, need_data, no_estimate
 
 from tralign.datasets import open_dataset
 from tralign.evaluation.executors import set_up_evaluation_process
@@ -96,13 +96,14 @@ def run_spec(spec: str, pairs: list[Any], width: int) -> dict[str, Any]:
 def score(answers: list[tuple[float | None, float, float]]) -> dict[str, Any]:
     """``(shift, scaled gt, factor)`` per pair -> failures (no estimate or > 35 native px) and the
     median |error| in native px over the pairs with an estimate."""
-    errors = [abs(s - gt) / f for s, gt, f in answers if s is not None]
-    fails = sum(1 for s, gt, f in answers if s is None or abs(s - gt) / f > THRESHOLD)
+    native = [error_or_inf(s, gt) / f for s, gt, f in answers]  # no estimate: inf, a failure
+    errors = [e for e in native if np.isfinite(e)]
+    fails = sum(1 for e in native if e > THRESHOLD)
     return {
         "n": len(answers),
         "fails": fails,
         "fail_pct": round(100.0 * fails / len(answers), 2),
-        "no_estimate": sum(1 for s, _, _ in answers if s is None),
+        "no_estimate": sum(1 for s, _, _ in answers if no_estimate(s)),
         "median_px": round(float(statistics.median(errors)), 2) if errors else None,
     }
 
