@@ -85,6 +85,15 @@ def test_bad_labels_places_and_duplicates_are_refused(tmp_path: Path, texture: n
         # a cut or a longer row (the cut one was a TypeError traceback: int(None))
         (lambda row: row.split(",")[0], "1 values where the header has 9"),
         (lambda row: row + ",x", "10 values where the header has 9"),
+        # an index pointing at a file anywhere else: the map read it, and a save re-encoded it
+        (lambda row: row.replace("experiences/winter/000002.png", "/etc/hostname"), "outside the map folder"),
+        (lambda row: row.replace("experiences/winter/000002.png", "../../map/experiences/winter/000002.png"), "outside"),
+        # int() took these as places 2, 20 and 2
+        (lambda row: row.replace("season_00,2,2.0", "season_00, 2,2.0"), "place ' 2' is not a whole number"),
+        (lambda row: row.replace("season_00,2,2.0", "season_00,2_0,2.0"), "place '2_0' is not a whole number"),
+        (lambda row: row.replace("season_00,2,2.0", "season_00,\u0662,2.0"), "is not a whole number"),
+        # over csv's field limit: a _csv.Error traceback before
+        (lambda row: row.replace(",winter,", f",winter-{'x' * 200_000},"), "not a CSV index: field larger"),
     ],
 )
 def test_a_bad_index_row_names_the_file_and_line(tmp_path: Path, texture: np.ndarray, change, message: str) -> None:
@@ -109,6 +118,40 @@ def test_an_index_row_of_a_label_the_place_already_has_is_refused(tmp_path: Path
     with pytest.raises(DataError, match="place 2 already has an experience 'winter'") as err:
         Map.from_folder(folder)
     assert f"{index}:3:" in str(err.value)
+
+
+@pytest.mark.parametrize("kind", ["folder", "fifo", "dangling link", "link to /dev/zero"])
+def test_an_index_that_is_not_a_file_is_refused_not_replaced(tmp_path: Path, texture: np.ndarray, kind: str) -> None:
+    """It read as "no experiences", and the next save replaced the user's entry with a new index."""
+    folder = _season_map(tmp_path, texture)
+    index = folder / "experiences" / INDEX
+    index.parent.mkdir()
+    {
+        "folder": lambda: index.mkdir(),
+        "fifo": lambda: os.mkfifo(index),
+        "dangling link": lambda: index.symlink_to(tmp_path / "nowhere.csv"),
+        "link to /dev/zero": lambda: index.symlink_to("/dev/zero"),
+    }[kind]()
+    with pytest.raises(DataError, match="not a regular file") as err:
+        Map.from_folder(folder)
+    assert str(index) in str(err.value)
+    map_ = Map.from_folder(folder / "season_00")  # the same images read as a map of their own: save into folder
+    map_.traversal = "season_00"
+    map_.add_experience(0, texture[:, :1024].copy(), 1.0, "x")
+    with pytest.raises(DataError, match="not a regular file"):
+        map_.save_experiences(folder)
+    assert os.path.lexists(index) and not index.is_file()  # still the user's entry
+
+
+def test_a_save_that_cannot_write_is_an_error_naming_the_path(tmp_path: Path, texture: np.ndarray) -> None:
+    folder = _season_map(tmp_path, texture)
+    map_ = Map.from_folder(folder)
+    map_.add_experience(0, texture[:, :1024].copy(), 1.0, "winter")
+    (folder / "experiences").write_text("a file of the user's")  # FileExistsError traceback before
+    with pytest.raises(DataError, match="cannot save the experiences") as err:
+        map_.save_experiences()
+    assert str(folder / "experiences") in str(err.value)
+    assert (folder / "experiences").read_text() == "a file of the user's"
 
 
 def test_a_bad_index_row_after_blank_lines_names_its_own_line(tmp_path: Path, texture: np.ndarray) -> None:
@@ -166,7 +209,7 @@ def test_a_save_that_fails_halfway_leaves_the_previous_index(tmp_path: Path, tex
         real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", crash_on_the_index)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(DataError, match="cannot save the experiences: disk full"):  # an error, not a traceback
         map_.save_experiences()
     assert index.read_bytes() == before  # never half a file: the old index, whole
     assert (folder / "experiences" / "dusk" / "000001.png").is_file()  # an image no index names yet is harmless

@@ -33,6 +33,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -123,16 +124,37 @@ def _write_atomic(path: Path, data: bytes) -> None:
     atomic_write(path, data)  # a failed write leaves no temporary file behind
 
 
+def _check_index(index: Path) -> bool:
+    """Whether the index exists; a DataError when something else than a file has its name (a
+    folder, a FIFO, a device, a dangling link): reading took it for no experiences, and saving
+    then replaced the user's entry with a new index."""
+    if not os.path.lexists(index):
+        return False
+    if not index.is_file():
+        raise DataError("the experiences index is not a regular file", path=index)
+    return True
+
+
 def save(map_: Map, folder: Path) -> Path:
     """Write every experience of ``map_`` under ``folder/experiences`` (images first, then the index).
 
     Rows of other traversals already in the index are kept; this traversal's rows are replaced.
     """
-    import cv2
-
     root = Path(folder) / FOLDER
     index = root / INDEX
-    kept = [row for _, row in _read_rows(index) if row["traversal"] != map_.traversal] if index.is_file() else []
+    kept = [row for _, row in _read_rows(index) if row["traversal"] != map_.traversal] if _check_index(index) else []
+    try:
+        return _save(map_, Path(folder), index, kept)
+    except OSError as err:  # a read-only folder, a full disk, a file where a label's folder goes
+        # a rename names the temporary file first and the target second: the target is the user's
+        named = getattr(err, "filename2", None) or err.filename
+        where = Path(named) if named else root
+        raise DataError(f"cannot save the experiences: {err.strerror or err}", path=where) from None
+
+
+def _save(map_: Map, folder: Path, index: Path, kept: list[dict[str, str]]) -> Path:
+    import cv2
+
     # Another traversal's experience of the same label and place index would otherwise share the
     # image file, and this save would overwrite it (its row would then name this image).
     claimed = {Path(row["image"]).as_posix() for row in kept}
@@ -190,6 +212,13 @@ def _read_rows(index: Path) -> list[tuple[int, dict[str, str]]]:
     from tralign.datasets.base import read_text
 
     reader = csv.reader(io.StringIO(read_text(index)))
+    try:
+        return _rows(reader, index)
+    except csv.Error as err:  # a field over csv's limit (128 KiB), a NUL: a traceback before
+        raise DataError(f"not a CSV index: {err}", path=index, line=reader.line_num) from None
+
+
+def _rows(reader: Any, index: Path) -> list[tuple[int, dict[str, str]]]:
     header = next(reader, [])
     missing = [c for c in COLUMNS if c not in header]
     if missing:
@@ -213,16 +242,16 @@ def load(map_: Map, folder: Path) -> int:
     from tralign.datasets.base import finite_number
 
     index = Path(folder) / FOLDER / INDEX
-    if not index.is_file():
+    if not _check_index(index):
         return 0
     count = 0
     for line, row in _read_rows(index):
         if row["traversal"] != map_.traversal:
             continue
-        try:
-            place = int(row["place"])
-        except ValueError:
-            raise DataError(f"place {row['place']!r} is not a whole number", path=index, line=line) from None
+        # ASCII digits only: int() also took " 1", "1_0" (10) and "١" (Arabic-Indic one)
+        if not re.fullmatch(r"[0-9]+", row["place"]):
+            raise DataError(f"place {row['place']!r} is not a whole number", path=index, line=line)
+        place = int(row["place"])
         if not 0 <= place < len(map_.places):
             raise DataError(f"place {place} is not in the map ({len(map_.places)} places)", path=index, line=line)
         distance = finite_number(row["distance_m"], "distance_m", index, line)
@@ -236,7 +265,13 @@ def load(map_: Map, folder: Path) -> int:
         offset = finite_number(row["offset_px"], "offset_px", index, line)
         if offset is None:
             raise DataError("offset_px is empty: an experience needs tralign's offset", path=index, line=line)
-        image = Path(folder) / row["image"]
+        relative = Path(row["image"])
+        if relative.is_absolute() or ".." in relative.parts:
+            # an index is data: it may not make the map read (or a save re-encode) a file of anywhere else
+            raise DataError(
+                f"image {row['image']!r} is outside the map folder (it must be a path inside it)", path=index, line=line
+            )
+        image = Path(folder) / relative
         if not image.is_file():
             raise DataError(f"image {row['image']} not found", path=index, line=line)
         try:
