@@ -66,6 +66,16 @@ def test_a_spec_that_is_not_text_is_a_config_error(texture: np.ndarray, spec) ->
         tralign.align(img, img, method=spec)
 
 
+@pytest.mark.parametrize("depth", [9, 5000])
+def test_a_spec_nested_too_deep_is_a_config_error_not_a_recursion_error(depth: int) -> None:
+    # each multi:inner= was built before its inner method was checked: RecursionError at ~300 levels
+    for spec in ("multi:inner=" * depth + "ncc", "multi:inner=fuse:members=" * depth + "ncc"):
+        with pytest.raises(ConfigError, match="nests methods more than 8 deep") as err:
+            tralign.load_method(spec)
+        assert len(str(err.value)) < 3000  # the spec is cut in the message, not repeated whole at every level
+    assert tralign.load_method("multi:inner=fuse:members=ncc|orb").method.name.startswith("multi")  # nesting in use builds
+
+
 def test_size_mismatch_is_an_error_not_a_wrong_shift(texture: np.ndarray) -> None:
     map_img, live = shifted_pair(10, base=texture)
     a = tralign.load_method("star-brief")
@@ -156,6 +166,14 @@ def test_neighbourhood_arguments_are_checked() -> None:
         with pytest.raises(ConfigError, match=r"k .* must be a whole number >= 0"):
             m.at(12, k=bad)
     assert [s for s, _ in m.at(12, k=np.int64(1)).neighbours] == [-1, 1] and m.at(12, k=0) is m.places[2]
+
+
+@pytest.mark.timeout(60)
+def test_a_huge_k_gives_every_place_at_once() -> None:
+    # a multi spec's k=1e18 (the controller passes it here) looped 2e18 times
+    m = Map.from_folder(sample_path(), spacing_m=0.5)
+    assert m.neighbourhood(2, 10**18).neighbours == m.neighbourhood(2, len(m.places)).neighbours
+    assert len(m.neighbourhood(2, 10**18).neighbours) == len(m.places) - 1
 
 
 def test_a_neighbour_map_frame_chains_to_the_taught_one(texture: np.ndarray) -> None:

@@ -71,6 +71,7 @@ def test_disagreeing_members_lower_the_confidence(texture):
         ("fuse:members=ncc|ncc,weights=1", "1 weight"),
         ("fuse:members=ncc|ncc,weights=1|-2", ">= 0"),
         ("fuse:members=ncc|ncc,weights=0|0", "not all 0"),
+        ("fuse:members=ncc|ncc,weights=1e308|1e308", "finite sum"),  # inf: every pair was "no estimate"
         ("fuse:members=ncc|ncc,weights=a|b", "numbers"),
         ("fuse:members=ncc||ncc", "empty entry"),
         ("fuse:members=ncc|nosuchmethod", "unknown method"),

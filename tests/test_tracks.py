@@ -135,6 +135,19 @@ def test_a_byte_identical_image_is_never_a_view_of_itself(tmp_path: Path) -> Non
     assert [v["label"] for v in views] == ["0101", "0201", "0301"]  # 0401 is the same file as 0501
 
 
+@pytest.mark.timeout(60)
+def test_a_huge_k_on_a_sequence_takes_every_neighbour_once(tmp_path: Path) -> None:
+    # multi:k=1e18 looped 1e18 steps past the sequence's ends (a hang, every pair)
+    ds = with_track(open_dataset(write_sequence(tmp_path / "seq")), "sequence")
+    group = next(iter(ds.track.groups.values()))
+
+    def labels(k: str) -> list[str]:
+        aligner = track_aligner(make_method(f"multi:inner=ncc,neighbour_offsets=zero,k={k}"))
+        return [p.label for p in GroupRun(aligner, ds.track, group, None, None).plans(ds.pairs[2])][1:]
+
+    assert labels("1e18") == labels("6") == ["-1", "+1", "-2", "+2", "+3"]
+
+
 def test_sequence_track_with_k0_is_the_single_pair_method(tmp_path: Path) -> None:
     folder = write_sequence(tmp_path / "seq")
     evaluate([open_dataset(folder)], ["star-brief"], tmp_path / "run", flush_seconds=0)

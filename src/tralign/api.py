@@ -324,7 +324,9 @@ class Map:
         place = self.places[index]
         if k == 0:
             return place
-        steps = [s for d in range(1, k + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
+        # no place is more than len(places) steps away: k=10**18 (a multi spec's k) looped that often
+        reach = min(k, len(self.places))
+        steps = [s for d in range(1, reach + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
         return replace(place, neighbours=tuple((s, self.places[index + s]) for s in steps))
 
     def add_experience(

@@ -293,7 +293,8 @@ class GroupRun:
     def _neighbours(self, index: int) -> list[_ViewPlan]:
         plans = [self._taught(index)]
         taught_ref = self.group.images[index]
-        for step in range(1, self.aligner.k + 1):
+        # no image is further than the group holds: multi:k=1e18 looped that often (a hang)
+        for step in range(1, min(self.aligner.k, len(self.group.images)) + 1):
             for q in (index - step, index + step):
                 if not 0 <= q < len(self.group.images):
                     continue

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import threading
 import types
 import typing
 from collections.abc import Callable
@@ -203,6 +204,12 @@ def check_spec(spec: Any) -> None:
         raise ConfigError(f"a method spec is text such as 'star-brief' (see `tralign list`), not {spec!r}")
 
 
+#: how deep specs may nest (``multi:inner=fuse:members=...``): a spec of 5000 nested ``multi:inner=``
+#: built each inner method before checking it and ended in a RecursionError traceback
+MAX_NESTING = 8
+_nesting = threading.local()
+
+
 def make_method(spec: str) -> Aligner:
     """Build an aligner from a spec such as ``sift``, ``grief-orb:n_features=800`` or ``sift+sky``.
 
@@ -211,6 +218,11 @@ def make_method(spec: str) -> Aligner:
     ConfigError names the spec, so that with several ``-m`` the user knows which one is wrong.
     """
     check_spec(spec)
+    depth = getattr(_nesting, "depth", 0)
+    if depth >= MAX_NESTING:
+        shown = spec if len(spec) <= 60 else spec[:57] + "..."
+        raise ConfigError(f"method spec {shown!r} nests methods more than {MAX_NESTING} deep")
+    _nesting.depth = depth + 1
     try:
         return _make_method(spec)
     except ConfigError as err:
@@ -218,7 +230,11 @@ def make_method(spec: str) -> Aligner:
         # a missing package (also an ImportError, which callers catch to skip) names its method already
         if isinstance(err, ImportError) or spec in message or message.startswith(spec.split(":", 1)[0].split("+", 1)[0]):
             raise
-        raise ConfigError(f"{spec}: {message}") from err
+        # cut: a spec of a megabyte (nested multi:inner=...) was repeated whole in the message
+        shown = spec if len(spec) <= 200 else spec[:197] + "..."
+        raise ConfigError(f"{shown}: {message}") from err
+    finally:
+        _nesting.depth = depth
 
 
 def _make_method(spec: str) -> Aligner:

@@ -45,6 +45,7 @@ and returns "no estimate" with the reason when its confidence is below ``C`` (or
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -145,8 +146,9 @@ class FusedAligner(Aligner):
                 raise ConfigError(f"fuse: weights must be numbers separated by '|', not {weights!r}") from None
         if len(w) != len(self.members):
             raise ConfigError(f"fuse: {len(w)} weight(s) for {len(self.members)} member(s)")
-        if any(not np.isfinite(v) or v < 0 for v in w) or sum(w) <= 0:
-            raise ConfigError(f"fuse: weights must be finite, >= 0 and not all 0, not {w}")
+        # the sum finite too: 1e308|1e308 overflowed to inf, and every pair was "no estimate" (NaN evidence)
+        if any(not np.isfinite(v) or v < 0 for v in w) or not 0 < sum(w) < math.inf:
+            raise ConfigError(f"fuse: weights must be finite, >= 0, not all 0 and of a finite sum, not {w}")
         self.weights = np.asarray(w, dtype=np.float64)
         self.mimic = _mimic_members(mimic, len(self.members))
         from tralign.methods.features.aligner import FeatureAligner  # the engines load with a method, not with the registry
