@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pandas as pd
 import pytest
 
@@ -115,6 +117,18 @@ def test_a_damaged_part_is_named(tmp_path):
     (store.parts_dir / "part-1-x.parquet").write_bytes(b"not parquet")
     with pytest.raises(TralignError, match=r"part-1-x.parquet: unreadable result part"):
         store.read()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "dangling link"])
+def test_a_part_that_is_not_a_file_is_named_not_blamed_on_compaction(tmp_path, kind):
+    # Arrow's FileNotFoundError for these made every read retry, then say "another process compacting it?"
+    store = RunStore(tmp_path)
+    store.append([_row("a", 1.0)])
+    part = store.parts_dir / "part-9-x.parquet"
+    {"fifo": lambda: os.mkfifo(part), "folder": part.mkdir, "dangling link": lambda: part.symlink_to(tmp_path / "gone")}[kind]()
+    with pytest.raises(TralignError, match=r"part-9-x.parquet: not a regular file") as err:
+        store.read()
+    assert "compacting" not in str(err.value)
 
 
 @pytest.mark.parametrize(

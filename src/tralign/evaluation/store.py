@@ -413,6 +413,10 @@ def _head(path: Path, size: int = 64) -> bytes:
 
 
 def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
+    if os.path.lexists(part) and not part.is_file():
+        # a FIFO, a folder or a dangling link: Arrow's FileNotFoundError made every read retry, then
+        # blame "another process compacting" the folder
+        raise TralignError(f"{part}: not a regular file (a result part is a Parquet file); move it away and re-run")
     try:
         frame = pd.read_parquet(part, columns=columns)
     except FileNotFoundError:
