@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -120,6 +122,23 @@ def test_taught_profile_refuses_non_finite_rows(tmp_path, bad: float) -> None:
     yaml.write_text("%YAML:1.0\nPath: [ 0., 0.3, 0., 0., 1.0, 0.3, .Nan, 0. ]\n")
     with pytest.raises(DataError, match=r"teach\.yaml.*row 2"):
         TaughtProfile.from_bearnav(yaml)
+
+
+@pytest.mark.parametrize(
+    ("row", "shown"),
+    [
+        ("1.0, 1e308, 0.1", "1e+308 m/s"),  # finite: it was sent as the robot's speed
+        ("1.0, 0.3, -1e300", "-1e+300 rad/s"),
+        ("1.0, 99999999999999999999999, 0.1", "9.22337e+18 m/s"),  # OpenCV saturates it to int64's largest
+    ],
+)
+def test_a_bearnav_profile_of_commands_no_robot_was_taught_is_refused(tmp_path, row: str, shown: str) -> None:
+    yaml = tmp_path / "teach.yaml"
+    yaml.write_text(f"%YAML:1.0\nPath: [ 0., 0.3, 0., 0., {row}, 0. ]\n")
+    with pytest.raises(DataError, match=rf"teach\.yaml: taught profile: .*{re.escape(shown)}.* at 1 m is beyond 100 m/s"):
+        TaughtProfile.from_bearnav(yaml)
+    yaml.write_text("%YAML:1.0\nPath: [ 0., 0.3, 0., 0., 1.0, -100.0, 100.0, 0. ]\n")  # at the bounds: taken
+    assert TaughtProfile.from_bearnav(yaml).at(2.0) == (-100.0, 100.0)
 
 
 @pytest.mark.parametrize("shift", [float("nan"), float("inf")])

@@ -35,6 +35,11 @@ from tralign.api import Map, PreparedMap, StreamingAligner, views_method
 from tralign.errors import ConfigError, DataError
 from tralign.types import Estimate, finite_estimate
 
+#: a taught command beyond these is no robot's (360 km/h, 16 turns a second): a corrupt profile
+#: file, refused before a robot is sent it (a sanity bound, not a tuned value)
+MAX_TAUGHT_FORWARD = 100.0  # m/s
+MAX_TAUGHT_ANGULAR = 100.0  # rad/s
+
 
 class TaughtProfile:
     """The taught commands over distance: from each row's distance on, ``(forward, angular)``.
@@ -67,9 +72,22 @@ class TaughtProfile:
 
     @classmethod
     def from_bearnav(cls, path: str | Path) -> TaughtProfile:
+        """The profile of a BearNav ``<prefix>.yaml``; a command no ground robot was taught with is
+        a DataError naming the row (finite is not enough: ``1e308`` m/s was sent as the robot's speed,
+        and OpenCV reads an integer past int64 as 9.2e18 without a word)."""
         from tralign.datasets.bearnav import read_path_profile
 
-        return cls(read_path_profile(path), path=path)
+        profile = cls(read_path_profile(path), path=path)
+        limits = np.array([MAX_TAUGHT_FORWARD, MAX_TAUGHT_ANGULAR])
+        bad = np.flatnonzero((np.abs(profile.rows[:, 1:3]) > limits).any(axis=1))
+        if bad.size:
+            row = profile.rows[bad[0]]
+            raise DataError(
+                f"taught profile: (forward, angular) = ({row[1]:g} m/s, {row[2]:g} rad/s) at {row[0]:g} m is beyond "
+                f"{MAX_TAUGHT_FORWARD:g} m/s or {MAX_TAUGHT_ANGULAR:g} rad/s ({bad.size} such row(s)): not a taught path",
+                path=path,
+            )
+        return profile
 
     def at(self, distance: float) -> tuple[float, float]:
         i = max(0, bisect.bisect_right(self._distances, distance) - 1)
