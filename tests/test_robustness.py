@@ -43,6 +43,10 @@ def test_grid_defaults_aliases_and_errors():
             Grid.of([], bad)
     with pytest.raises(ConfigError, match="unknown condition"):
         Grid.of(["snow"])
+    # the repeated ones, not the whole list (a file's 100,000 severities were all printed)
+    with pytest.raises(ConfigError, match=r"given twice: 0.5$") as err:
+        Grid.of([], [0.5] * 100_000 + [0.3])
+    assert len(str(err.value)) < 100
 
 
 def test_grid_dataset_pairs_ids_labels_and_ground_truth():
@@ -347,4 +351,16 @@ def test_a_robustness_run_refused_before_it_began_leaves_nothing_behind(tmp_path
     monkeypatch.setenv("TRALIGN_START_METHOD", "bogus")
     bad = runner.invoke(app, ["robustness", "run", str(sample_path()), "-m", "ncc", "-o", str(out), "-j", "2", *ARGS])
     assert bad.exit_code != 0 and "TRALIGN_START_METHOD" in str(bad.exception)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("threshold", ["nan", "-1", "inf"])
+def test_a_bad_summary_threshold_is_refused_before_the_grid_runs(tmp_path, threshold):
+    # it was found after the whole grid had run: "no robustness summary" and exit status 0
+    out = tmp_path / "bench"
+    result = runner.invoke(
+        app,
+        ["robustness", "run", str(sample_path()), "-m", "ncc", "--limit", "1", "-o", str(out), "--threshold", threshold, *ARGS],
+    )
+    assert result.exit_code != 0 and "failure threshold must be a finite number" in str(result.exception)
     assert not out.exists()

@@ -135,6 +135,10 @@ def run_grid(
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
     calls it for such an experiment file too. Returns each folder's run report. ``rerun_changed``:
     as ``tralign evaluate --rerun-changed``."""
+    if summary:  # checked once the grid had run: hours of CPU, then "no robustness summary" and exit 0
+        from tralign.evaluation.metrics import check_threshold
+
+        check_threshold(threshold)
     folders = grid_folders(experiment)
     built = built or experiment.build_methods()
     # every data set before the first runs: a missing second one was found only after the first's whole grid

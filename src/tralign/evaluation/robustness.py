@@ -19,6 +19,7 @@ The robustness ratio and the JSON summary are in :mod:`tralign.evaluation.robust
 from __future__ import annotations
 
 import re
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -62,7 +63,10 @@ class Grid:
             if not 0.0 < s <= 1.0:
                 raise ConfigError(f"a robustness severity must be in (0, 1], not {s:g} (the clean pairs are severity 0)")
         if len(set(levels)) != len(levels):
-            raise ConfigError(f"a severity is given twice: {', '.join(f'{s:g}' for s in levels)}")
+            # the repeated ones, a few: a file's list of 100,000 severities was printed whole
+            repeated = sorted(s for s, n in Counter(levels).items() if n > 1)
+            more = f" and {len(repeated) - 10} more" if len(repeated) > 10 else ""
+            raise ConfigError(f"a severity is given twice: {', '.join(f'{s:g}' for s in repeated[:10])}{more}")
         return cls(tuple(dict.fromkeys(synthetic)), tuple(sorted(levels)), clean, int(seed))
 
     def cells(self) -> list[tuple[str, float]]:
