@@ -154,3 +154,39 @@ def save_weights_of_another_shape(path: str) -> None:
     import torch
 
     torch.save({"log_scale": torch.zeros(3, 3)}, path)
+
+
+def map_experiences(folder: str) -> dict[str, Any]:
+    """Read a map folder with its experiences, use each as ``multi`` would (its image loaded) and save
+    them again, as a repeat that adds one does; the experiences read and every file's digest after."""
+    from tralign.api import Map
+
+    m = Map.from_folder(folder)
+    experiences = []
+    for place in m.places:
+        for exp in place.experiences:
+            shape = exp.load().shape
+            experiences.append(
+                {"place": place.index, "label": exp.label, "offset": exp.offset, "path": str(exp.path), "shape": shape}
+            )
+    m.save_experiences()
+    return {"experiences": experiences, "digests": digests(Path(folder))}
+
+
+def digests(root: Path) -> dict[str, str]:
+    """Each regular file under ``root``: its SHA-256, or its size for a large one (an 8 GB sparse
+    image is never read whole)."""
+    import hashlib
+
+    out = {}
+    for p in root.rglob("*"):
+        if p.is_file():
+            size = p.stat().st_size
+            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest() if size < 1 << 24 else f"size {size}"
+    return out
+
+
+def taught_profile(path: str) -> list[list[float]]:
+    from tralign.nav.controller import TaughtProfile
+
+    return TaughtProfile.from_bearnav(path).rows.tolist()
