@@ -219,7 +219,7 @@ def _read_rows(index: Path) -> list[tuple[int, dict[str, str]]]:
 
 
 def _rows(reader: Any, index: Path) -> list[tuple[int, dict[str, str]]]:
-    header = next(reader, [])
+    header: list[str] = next(reader, [])
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise DataError(f"missing column(s) {', '.join(missing)} (expected {', '.join(COLUMNS)})", path=index, line=1)
