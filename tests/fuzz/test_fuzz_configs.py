@@ -58,7 +58,11 @@ def specs(draw):
     )
     if draw(st.integers(0, 20)) == 0:
         mods = ["abstain"] * draw(st.integers(17, 1000))
-    return "+".join([spec, *mods])
+    spec = "+".join([spec, *mods])
+    if draw(st.integers(0, 2)) == 2:  # nested in multi / fuse, sometimes thousands deep (a RecursionError once)
+        wrapper = draw(st.sampled_from(["multi:inner=", "fuse:members=", "multi:inner=fuse:members=", "multi:k=1e18,inner="]))
+        spec = wrapper * draw(st.sampled_from([1, 9, 5000, 2])) + spec
+    return spec
 
 
 def _no_non_finite(value: object) -> bool:
