@@ -202,6 +202,15 @@ def test_map_from_distance_named_images(tmp_path: Path, texture: np.ndarray) -> 
         Map.from_folder(tmp_path)
 
 
+@pytest.mark.parametrize("distance", ["nan", "inf", "-1e400"])
+def test_a_consolidated_map_row_of_a_non_finite_distance_names_its_line(tmp_path: Path, texture: np.ndarray, distance) -> None:
+    # refused by Place, which named the image and not the file and line that hold the distance
+    cv2.imwrite(str(tmp_path / "a.png"), texture[:64, :64])
+    (tmp_path / "consolidated.csv").write_text(f"traversal,distance_m,image\nt,0,a.png\nt,{distance},a.png\n")
+    with pytest.raises(DataError, match=rf"consolidated.csv:3: distance_m '{distance}' is not a finite number"):
+        Map.from_folder(tmp_path)
+
+
 def test_map_from_bearnav_folder(tmp_path: Path, texture: np.ndarray) -> None:
     for d in (0.0, 1.5):
         fs = cv2.FileStorage(str(tmp_path / f"route_{d:.3f}.yaml"), cv2.FILE_STORAGE_WRITE)

@@ -443,6 +443,8 @@ class Map:
                 raise DataError(
                     f"distance_m {row['distance_m']!r} is not a number (bag without odometry?)", path=csv_path, line=line
                 ) from None
+            if not math.isfinite(distance):  # refused later by Place, naming the image and not this line
+                raise DataError(f"distance_m {row['distance_m']!r} is not a finite number", path=csv_path, line=line)
             places.append(Place(distance, path=folder / row["image"]))
         if not places:
             raise DataError(f"no rows of traversal {name!r}", path=csv_path)
