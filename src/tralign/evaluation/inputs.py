@@ -18,6 +18,7 @@ recorded from this run on.
 from __future__ import annotations
 
 import hashlib
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,6 +96,10 @@ def read_inputs(run_dir: Path) -> pd.DataFrame | None:
     """The stored table, or None for a run folder that has none (written before it existed)."""
     path = Path(run_dir) / INPUTS_FILE
     if not path.is_file():
+        if os.path.lexists(path):
+            # a FIFO, a folder or a dangling link read as "a run from before the record": the resume
+            # checked no pair for changed images, then replaced the entry (or failed writing into a folder)
+            raise TralignError(f"{path}: not a regular file (the record of the run's inputs is a Parquet file); move it away")
         return None
     try:
         frame = pd.read_parquet(path)
