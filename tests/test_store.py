@@ -119,6 +119,16 @@ def test_a_damaged_part_is_named(tmp_path):
         store.read()
 
 
+def test_a_foreign_parquet_part_read_for_some_columns_names_the_missing_one(tmp_path):
+    # the resume reads a few columns: Arrow's error was the foreign file's whole schema, a field a line
+    store = RunStore(tmp_path)
+    store.append([_row("a", 1.0)])
+    pd.DataFrame({"pair_id": ["x"], "labels": [1]}).to_parquet(store.parts_dir / "part-9-x.parquet")
+    with pytest.raises(TralignError, match=r"part-9-x.parquet: unreadable result part \(not tralign's: no column '\w+'\)") as err:
+        store.finished_keys()
+    assert "\n" not in str(err.value)
+
+
 @pytest.mark.parametrize("kind", ["fifo", "folder", "dangling link"])
 def test_a_part_that_is_not_a_file_is_named_not_blamed_on_compaction(tmp_path, kind):
     # Arrow's FileNotFoundError for these made every read retry, then say "another process compacting it?"

@@ -422,9 +422,25 @@ def _read_part(part: Path, columns: list[str] | None = None) -> pd.DataFrame:
     except FileNotFoundError:
         raise
     except Exception as err:  # a foreign or damaged file must not hide the rest
-        raise TralignError(f"{part}: unreadable result part ({err}); move it away and re-run") from None
+        missing = _missing_columns(part, columns)
+        # Arrow's error for a missing column of a foreign Parquet file is its whole schema, one field a line
+        detail = f"not tralign's: no column {missing[0]!r}" if missing else str(err)
+        raise TralignError(f"{part}: unreadable result part ({detail}); move it away and re-run") from None
     check_part_columns(frame, part, REQUIRED_COLUMNS if columns is None else [c for c in REQUIRED_COLUMNS if c in columns])
     return frame
+
+
+def _missing_columns(part: Path, columns: list[str] | None) -> list[str]:
+    """The ``columns`` a readable Parquet file lacks (none when it cannot be read at all)."""
+    if not columns:
+        return []
+    try:
+        import pyarrow.parquet as pq
+
+        names = set(pq.read_schema(part).names)
+    except Exception:
+        return []
+    return [c for c in columns if c not in names]
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
