@@ -324,7 +324,9 @@ class Map:
         place = self.places[index]
         if k == 0:
             return place
-        steps = [s for d in range(1, k + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
+        # no place is more than len(places) steps away: k=10**18 (a multi spec's k) looped that often
+        reach = min(k, len(self.places))
+        steps = [s for d in range(1, reach + 1) for s in (-d, d) if 0 <= index + s < len(self.places)]
         return replace(place, neighbours=tuple((s, self.places[index + s]) for s in steps))
 
     def add_experience(
@@ -441,6 +443,8 @@ class Map:
                 raise DataError(
                     f"distance_m {row['distance_m']!r} is not a number (bag without odometry?)", path=csv_path, line=line
                 ) from None
+            if not math.isfinite(distance):  # refused later by Place, naming the image and not this line
+                raise DataError(f"distance_m {row['distance_m']!r} is not a finite number", path=csv_path, line=line)
             places.append(Place(distance, path=folder / row["image"]))
         if not places:
             raise DataError(f"no rows of traversal {name!r}", path=csv_path)
