@@ -13,6 +13,20 @@ inside ``fuse`` the Siamese member takes the features of the keypoint member's X
 (``tralign.methods.fuse_stages.SharedXFeat``). ``snn-xfeat`` alone is measured too, to show what
 that sharing changes at other widths.
 
+Change C (written down and committed before the changed code ran on the sets; the diagnosis numbers in
+docs/fusion-confidence.md, ``grief-star-brief`` 11 -> 33 Michigan failures at 512 px, were known then): the
+feature aligners get the option ``reference_width`` (none by default: unchanged). With it set, the image is resized
+to ``reference_width`` px wide (``cv2.INTER_AREA`` down, ``cv2.INTER_LINEAR`` up, aspect kept) before detection and
+description; keypoints and the shift are mapped back to pixels of the image as given, and ``max_dy``, ``bin_width``
+and ``vote_range`` are in reference pixels. ``fuse``'s default first member would become
+``grief-star-brief:reference_width=1024``. Kept only if every estimate of ``fuse`` and its members is the same at
+1024 px on both sets (pair by pair, ``--identical``) and at 512 and at 640 px ``fuse`` fails no more often than
+the current default on both sets and less often on at least one; otherwise C stays an option only.
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/resolution.py --rows /tmp/res-c \
+        -m fuse --label "fuse (now)" -m "fuse:members=grief-star-brief;reference_width=1024|..." --label "fuse (C)" \
+        --identical "fuse (now)" "fuse (C)" --json docs/results/resolution-c.json
+
 Per-pair answers go to ``ROWS/<set>-<width>-<slug>.json`` (an existing file is kept, so a run
 resumes per set, width and method); the summary goes to ``--json``.
 
