@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import shifted_pair
+from conftest import shifted_pair, textured_image
 from tralign.errors import ConfigError
 from tralign.methods import make_method
 from tralign.methods.features import matching
@@ -410,3 +410,81 @@ def test_bit_signs_are_the_bits_as_plus_minus_one():
     bits = np.unpackbits(x, axis=1).astype(np.float32)
     assert np.array_equal(_bit_signs(x, 2), bits * 2 - 1) and np.array_equal(_bit_signs(x, -2), 1 - bits * 2)
     assert _bit_signs(x, 2).dtype == np.float32
+
+
+def _at_width(img: np.ndarray, width: int) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(img, (width, round(img.shape[0] * width / img.shape[1])), interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("width", [640, 1536])
+def test_a_reference_width_keeps_the_shift_in_pixels_of_the_image_as_given(texture, width):
+    """reference_width=1024 on 640 px (downscaled) and 1536 px (upscaled) images: the features are found on a
+    1024 px wide copy, but the keypoints and the shift are x_live - x_map in pixels of the images given."""
+    big = _at_width(textured_image(width=2100, height=576, seed=3), round(2100 * width / 1536))
+    aligner = make_method("grief-star-brief:reference_width=1024")
+    for shift in (-37, 23):
+        map_img, live_img = shifted_pair(shift, width=width, base=big)
+        map_feats, live_feats = aligner.prepare(map_img), aligner.prepare(live_img)
+        assert map_feats.extra["reference_scale"] == pytest.approx((1024 / width, 1024 / width), rel=0.01)
+        # keypoints lie inside the image as given, not the 1024 px copy
+        assert map_feats.xy[:, 0].max() < width - 1 and map_feats.xy[:, 0].max() > 0.9 * width - 48
+        estimate = aligner.compare(map_feats, live_feats)
+        assert estimate.shift == pytest.approx(shift, abs=1.5), f"{width} px: {estimate.shift} for {shift}"
+        lo, hi = estimate.histogram[0][0], estimate.histogram[0][-1]  # the vote's range, back in image px
+        assert lo == pytest.approx(-1000 * width / 1024, rel=0.01) and hi >= 1000 * width / 1024 - 1
+        assert estimate.info["dx"] == pytest.approx(
+            live_feats.xy[estimate.info["match_idx"][1], 0] - map_feats.xy[estimate.info["match_idx"][0], 0]
+        )
+
+
+def test_at_its_reference_width_an_image_gives_the_same_floats_as_without(texture):
+    """At the image's own width nothing is resized: the keypoints, descriptors and estimate are those of the aligner
+    without the option, and a spec without it keeps its configuration (and cache keys) as they were."""
+    map_img, live_img = shifted_pair(31, base=texture)
+    plain, ref = make_method("grief-star-brief"), make_method("grief-star-brief:reference_width=1024")
+    a, b = plain.prepare(map_img), ref.prepare(map_img)
+    assert np.array_equal(a.xy, b.xy) and np.array_equal(a.descriptors, b.descriptors) and "reference_scale" not in b.extra
+    e_plain, e_ref = plain.align(map_img, live_img), ref.align(map_img, live_img)
+    assert (e_plain.shift, e_plain.confidence, e_plain.n_inliers) == (e_ref.shift, e_ref.confidence, e_ref.n_inliers)
+    assert "reference_width" not in plain.config() and ref.config()["reference_width"] == 1024
+    assert {k: v for k, v in ref.config().items() if k != "reference_width"} == plain.config()
+
+
+def test_with_a_reference_width_the_gate_and_the_vote_are_in_reference_pixels():
+    """Features of a 512 px image found at reference_width=1024 (scale 2): |dy| = 30 px of the image is 60 reference
+    px, beyond max_dy=50; the vote's 20 px bins are 10 px of the image, and its shift is in image px."""
+    aligner = make_method("star-brief:reference_width=1024,max_dy=50,bin_width=20,vote_range=200")
+    desc = np.arange(12, dtype=np.uint8).repeat(32).reshape(12, 32) * 17
+    map_xy = np.column_stack([np.arange(12) * 30.0 + 50, np.full(12, 100.0)])
+    live_xy = map_xy + np.column_stack([[7.0] * 8 + [14.0] * 4, [5.0] * 8 + [30.0] * 4])  # the last 4: dy 30
+    scale = {"reference_scale": (2.0, 2.0)}
+    map_feats = Features(map_xy, np.ones(12), desc, binary=True, extra=dict(scale))
+    live_feats = Features(live_xy, np.ones(12), desc.copy(), binary=True, extra=dict(scale))
+    dx, i_map, _ = aligner.gated_matches(map_feats, live_feats)
+    assert sorted(i_map.tolist()) == list(range(8)) and dx == pytest.approx([7.0] * 8)
+    estimate = aligner.compare(map_feats, live_feats)
+    assert estimate.shift == pytest.approx(7.0) and estimate.n_inliers == 8
+    assert np.diff(estimate.histogram[0])[0] == pytest.approx(10.0)  # a 20 reference px bin
+    without = make_method("star-brief:max_dy=50,bin_width=20,vote_range=200")  # image px: dy 30 passes
+    assert (
+        len(without.gated_matches(Features(map_xy, np.ones(12), desc, True), Features(live_xy, np.ones(12), desc, True))[0]) == 12
+    )
+
+
+@pytest.mark.parametrize("value", ["0", "31", "nan", "inf", "abc", "-1024"])
+def test_a_bad_reference_width_is_refused(value):
+    with pytest.raises(ConfigError, match="reference_width"):
+        make_method(f"grief-star-brief:reference_width={value}")
+
+
+def test_reference_width_shrinks_with_inter_area_and_grows_with_inter_linear():
+    import cv2
+
+    from tralign.methods.features.keypoints import at_reference_width
+
+    img = textured_image(width=800, height=300, seed=1)
+    assert np.array_equal(at_reference_width(img, 400), cv2.resize(img, (400, 150), interpolation=cv2.INTER_AREA))
+    assert np.array_equal(at_reference_width(img, 1600), cv2.resize(img, (1600, 600), interpolation=cv2.INTER_LINEAR))
+    assert at_reference_width(img, 800) is img

@@ -136,6 +136,8 @@ class MaskedAligner(Aligner):
     def compare(self, map_prep: MappedFeatures, live_prep: MappedFeatures) -> Estimate:
         import numpy as np
 
+        from tralign.methods.features.keypoints import reference_scale
+
         mf, lf = map_prep.features, live_prep.features
         mv, lv = map_prep.values, live_prep.values
         if self.stage == "features" and self.source != "both":
@@ -166,7 +168,7 @@ class MaskedAligner(Aligner):
         if weights is not None:
             weights = weights[kept]
         info["match_idx"] = (i_map, i_live)
-        return self.inner.vote(dx, info, weights=weights, after=f"gating and {self.kind} map")
+        return self.inner.vote(dx, info, weights=weights, after=f"gating and {self.kind} map", scale=reference_scale(mf))
 
 
 def _common(params: dict[str, Any], threshold: float) -> dict[str, Any]:

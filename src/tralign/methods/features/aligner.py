@@ -1,18 +1,20 @@
 """The feature aligner: extract, match, gate by ``|dy|``, vote (the pipeline in ``tralign.methods.features``).
 
-The returned shift follows tralign's convention: ``x_live - x_map`` in pixels.
+The returned shift follows tralign's convention: ``x_live - x_map`` in pixels of the images as given, also with
+``reference_width`` (keypoints found on a resized copy are mapped back; the gate and the vote work in reference
+pixels and the shift is converted back).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
 
 from tralign.methods.base import Aligner
 from tralign.methods.features.config import FeatureConfig
-from tralign.methods.features.keypoints import Features, extract_features
+from tralign.methods.features.keypoints import Features, extract_features, reference_scale
 from tralign.methods.features.matching import match_features
 from tralign.methods.peaks import vote_confidence, vote_histogram
 from tralign.types import Estimate
@@ -26,7 +28,15 @@ class FeatureAligner(Aligner):
         self.feature_config = config
 
     def config(self) -> dict[str, Any]:
-        return {"class": "FeatureAligner", **asdict(self.feature_config)}
+        return {"class": "FeatureAligner", **self.feature_fields()}
+
+    def feature_fields(self) -> dict[str, Any]:
+        """The feature config as recorded; without ``reference_width`` when it is unset, so the configuration (and the
+        cache keys) of every method without it stay as they were."""
+        fields = asdict(self.feature_config)
+        if fields["reference_width"] is None:
+            del fields["reference_width"]
+        return fields
 
     def prepare(self, img: np.ndarray) -> Features:
         return extract_features(self.feature_config, img)
@@ -35,32 +45,50 @@ class FeatureAligner(Aligner):
         info: dict[str, Any] = {"backend": map_feats.backend, "n_map": len(map_feats), "n_live": len(live_feats)}
         dx, i_map, i_live = self.gated_matches(map_feats, live_feats)
         info["match_idx"] = (i_map, i_live)
-        return self.vote(dx, info)
+        return self.vote(dx, info, scale=reference_scale(map_feats))
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
         """``(i_map, i_live)`` of the accepted matches; learned matchers (LightGlue) override it."""
         return match_features(self.feature_config, map_feats, live_feats)
 
     def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map``."""
+        """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map`` in pixels of the
+        images as given (with ``reference_width`` ``|dy|`` is compared in reference pixels)."""
         cfg = self.feature_config
         i_map, i_live = self.match(map_feats, live_feats)
         d = live_feats.xy[i_live] - map_feats.xy[i_map] if len(i_map) else np.zeros((0, 2))
-        gate = np.abs(d[:, 1]) < cfg.max_dy
+        scale = reference_scale(map_feats)
+        dy = d[:, 1] if scale is None else d[:, 1] * scale[1]
+        gate = np.abs(dy) < cfg.max_dy
         return d[gate, 0], i_map[gate], i_live[gate]
 
-    def vote(self, dx: np.ndarray, info: dict[str, Any], weights: np.ndarray | None = None, after: str = "gating") -> Estimate:
+    def vote(
+        self,
+        dx: np.ndarray,
+        info: dict[str, Any],
+        weights: np.ndarray | None = None,
+        after: str = "gating",
+        scale: tuple[float, float] | None = None,
+    ) -> Estimate:
         """The histogram vote on gated displacements, or "no estimate" with the reason.
 
         ``weights`` (one per vote) are used by heat-map modifiers; the score is then the
-        summed weight of the inliers instead of their count.
+        summed weight of the inliers instead of their count. ``scale`` (the map's
+        :func:`reference_scale`): the vote is taken on ``dx`` in reference pixels, and its shift and histogram are
+        converted back to pixels of the images as given (``info["dx"]``, which fusion re-votes, stays in those).
         """
         cfg = self.feature_config
         if len(dx) < cfg.min_matches or len(dx) == 0:
             return Estimate.none(f"{len(dx)} matches after {after} (< {max(cfg.min_matches, 1)})", n_matches=len(dx), info=info)
-        vote = vote_histogram(dx, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius, weights=weights)
+        to_ref = 1.0 if scale is None else scale[0]
+        votes = dx if scale is None else dx * to_ref
+        vote = vote_histogram(votes, cfg.bin_width, cfg.vote_range, cfg.n_offsets, cfg.inlier_radius, weights=weights)
         n_in = int(vote.inliers.sum())
         info["inliers"] = vote.inliers
+        # in the vote's own pixels, reference ones with a scale (its 35 px "far" radius too)
+        confidence = vote_confidence(vote) if vote.shift is not None else 0.0
+        if scale is not None:
+            vote = replace(vote, edges=vote.edges / to_ref, shift=None if vote.shift is None else vote.shift / to_ref)
         hist = (vote.edges, vote.counts)
         if vote.shift is None or n_in < cfg.min_inliers:
             return Estimate.none(
@@ -69,7 +97,6 @@ class FeatureAligner(Aligner):
         score = float(n_in) if weights is None else float(weights[vote.inliers].sum())
         # kept for fusion, which re-votes every member's displacements on one shift axis
         info["dx"], info["vote_weights"] = dx, weights
-        confidence = vote_confidence(vote)
         return Estimate(
             shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
         )

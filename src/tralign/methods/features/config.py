@@ -38,6 +38,13 @@ class FeatureConfig:
     native_limit: bool = False  # let the detector pick its own n_features (ORB's per-level quota)
     surf_backend: str = "auto"  # "auto" | "mahotas" | "opencv"
     comparisons: str | None = None  # descriptor "grief": a comparisons file, a shipped name, or "brief"
+    # set: the image is resized to this many px wide (INTER_AREA down, INTER_LINEAR up) before detection and
+    # description, keypoints and the shift map back to pixels of the image as given, and max_dy, bin_width,
+    # vote_range (and inlier_radius) are in pixels of that reference width: STAR's 45 px detector and BRIEF's 48 px
+    # patch see the scene at one size from every camera. None: the image as given. (The learned aligners'
+    # reference_width is LearnedOptions', which resizes the network's input only: their gate and vote stay in
+    # pixels of the image as given.)
+    reference_width: float | None = None
     # matching
     cross_check: bool = True
     ratio: float | None = None  # Lowe's ratio test on the 2 nearest neighbours; 1.0 rejects ties only
@@ -68,6 +75,9 @@ class FeatureConfig:
             )
         if self.ratio is not None and not 0 < self.ratio <= 1:
             raise ConfigError("ratio must be in (0, 1]")
+        ref = self.reference_width
+        if ref is not None and (isinstance(ref, bool) or not isinstance(ref, (int, float)) or not math.isfinite(ref) or ref < 32):
+            raise ConfigError(f"reference_width must be a finite number of px >= 32 (or none), not {ref!r}")
         if self.comparisons is not None and self.descriptor != "grief":
             # only the grief descriptor reads them: star-brief:comparisons=my-evolved ran plain BRIEF without a word
             raise ConfigError(

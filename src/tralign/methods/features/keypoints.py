@@ -273,9 +273,47 @@ def _features_from_cv(kps: Any, desc: np.ndarray | None, binary: bool, backend: 
     return Features(xy, response, desc, binary, backend)
 
 
+def to_image_pixels(kpts: np.ndarray, image_hw: tuple[int, ...], small_hw: tuple[int, ...]) -> np.ndarray:
+    """Keypoints ``(N, 2)`` found in a resized copy of size ``small_hw`` in pixels of the image
+    as given (pixel centres: ``x_full + 0.5 = (x_small + 0.5) * ratio``)."""
+    if not len(kpts):
+        return np.zeros((0, 2))
+    ratio = np.array([image_hw[1] / small_hw[1], image_hw[0] / small_hw[0]])
+    return (np.asarray(kpts).reshape(-1, 2) + 0.5) * ratio - 0.5
+
+
+def at_reference_width(gray: np.ndarray, width: float) -> np.ndarray:
+    """``gray`` resized to ``width`` px wide, aspect kept (INTER_AREA down, INTER_LINEAR up); itself at that width."""
+    h, w = gray.shape[:2]
+    new_w = max(1, round(width))
+    if new_w == w:
+        return gray
+    size = (new_w, max(1, round(h * new_w / w)))
+    return cv2.resize(gray, size, interpolation=cv2.INTER_AREA if new_w < w else cv2.INTER_LINEAR)
+
+
+def reference_scale(feats: Features) -> tuple[float, float] | None:
+    """``(x, y)`` factors from pixels of the image as given to reference pixels, for features found at a
+    ``reference_width`` other than the image's; None otherwise (nothing is converted then)."""
+    scale = feats.extra.get("reference_scale")
+    return None if scale is None else (float(scale[0]), float(scale[1]))
+
+
 def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
-    """Detect, select and describe the ``n_features`` best keypoints of an image."""
+    """Detect, select and describe the ``n_features`` best keypoints of an image; with ``reference_width``
+    on a copy that wide, the keypoints mapped back to pixels of the image as given."""
     gray = to_gray(img)
+    if cfg.reference_width is not None:
+        small = at_reference_width(gray, cfg.reference_width)
+        if small is not gray:
+            feats = _extract(cfg, small)
+            feats.xy = to_image_pixels(feats.xy, gray.shape[:2], small.shape[:2])
+            feats.extra["reference_scale"] = (small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0])
+            return feats
+    return _extract(cfg, gray)
+
+
+def _extract(cfg: FeatureConfig, gray: np.ndarray) -> Features:
     if cfg.detector in EXTRACTORS:
         feats = EXTRACTORS[cfg.detector](cfg, gray)
     else:

@@ -37,7 +37,7 @@ from tralign.methods.base import FEATURELESS, featureless
 from tralign.methods.features.adapter import apply_adapter, load_adapter
 from tralign.methods.features.aligner import FeatureAligner
 from tralign.methods.features.config import FeatureConfig, LearnedOptions
-from tralign.methods.features.keypoints import Features
+from tralign.methods.features.keypoints import Features, to_image_pixels
 from tralign.methods.features.networks import NETWORKS, _lightglue, check_available, detect
 from tralign.types import Estimate
 
@@ -48,15 +48,6 @@ def network_input(gray: np.ndarray, scale: float) -> np.ndarray:
         return gray
     size = (max(32, round(gray.shape[1] * scale)), max(32, round(gray.shape[0] * scale)))
     return cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
-
-
-def to_image_pixels(kpts: np.ndarray, image_hw: tuple[int, ...], small_hw: tuple[int, ...]) -> np.ndarray:
-    """Keypoints ``(N, 2)`` found in the network's input of size ``small_hw`` in pixels of the image
-    as given (pixel centres: ``x_full + 0.5 = (x_small + 0.5) * ratio``)."""
-    if not len(kpts):
-        return np.zeros((0, 2))
-    ratio = np.array([image_hw[1] / small_hw[1], image_hw[0] / small_hw[0]])
-    return (np.asarray(kpts).reshape(-1, 2) + 0.5) * ratio - 0.5
 
 
 class LearnedFeatureAligner(FeatureAligner):
@@ -87,7 +78,8 @@ class LearnedFeatureAligner(FeatureAligner):
             options["adapter_sha256"] = self._adapter[1]
         if options["reference_width"] is None:  # likewise with scale as given
             del options["reference_width"]
-        return {"class": "LearnedFeatureAligner", **asdict(self.feature_config), **options, "weights": files}
+        # its reference_width is the options' (the feature config's stays unset)
+        return {"class": "LearnedFeatureAligner", **self.feature_fields(), **options, "weights": files}
 
     def prepare(self, img: np.ndarray) -> Features:
         if img.dtype != np.uint8:
