@@ -22,10 +22,13 @@ and ``vote_range`` are in reference pixels. ``fuse``'s default first member woul
 ``grief-star-brief:reference_width=1024``. Kept only if every estimate of ``fuse`` and its members is the same at
 1024 px on both sets (pair by pair, ``--identical``) and at 512 and at 640 px ``fuse`` fails no more often than
 the current default on both sets and less often on at least one; otherwise C stays an option only.
+Measured: identical at 1024 px on both sets; ``fuse`` failed 1 / 1 instead of 4 / 4 Michigan pairs at 512 / 640 px
+but 9 / 10 instead of 9 / 9 Stromovka pairs, so C is an option and the default is unchanged.
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/resolution.py --rows /tmp/res-c \
-        -m fuse --label "fuse (now)" -m "fuse:members=grief-star-brief;reference_width=1024|..." --label "fuse (C)" \
-        --identical "fuse (now)" "fuse (C)" --json docs/results/resolution-c.json
+        -m fuse --label "fuse (A+B)" --label "fuse (A+B+C)" --identical "fuse (A+B)" "fuse (A+B+C)" \
+        -m "fuse:members=grief-star-brief:reference_width=1024|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat,\
+mimic=0|1|1,xfeat_runtime=onnx" --json docs/results/resolution-c.json
 
 Per-pair answers go to ``ROWS/<set>-<width>-<slug>.json`` (an existing file is kept, so a run
 resumes per set, width and method); the summary goes to ``--json``.
@@ -144,6 +147,14 @@ def main() -> None:
         help="default: fuse, ncc, snn-xfeat; {V*w}: V * width / 1024, {V/w}: V * 1024 / width",
     )
     parser.add_argument("--label", action="append", default=None, help="a name for each --method in the tables, in order")
+    parser.add_argument(
+        "--identical",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("LABEL", "LABEL"),
+        help="compare two methods' estimates (and their members', in order) pair by pair at 1024 px",
+    )
     parser.add_argument("--sets", nargs="+", default=list(SETS))
     parser.add_argument("--rows", type=Path, required=True, help="folder of per-pair answers (resumes)")
     parser.add_argument("--json", type=Path, default=None)
@@ -155,6 +166,7 @@ def main() -> None:
     set_up_evaluation_process(1)
     args.rows.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "threshold_native_px": THRESHOLD, "widths": args.widths, "long": []}
+    results: dict[tuple[str, int, str], dict[str, Any]] = {}
     for name in args.sets:
         pairs = [p for p in open_dataset(DATA / name, **SETS[name]).pairs if p.gt_shift is not None][: args.limit]
         for width in args.widths:
@@ -170,6 +182,7 @@ def main() -> None:
                     tmp.replace(path)
                 result = json.loads(path.read_text())
                 result["spec"] = labels[spec]
+                results[name, width, labels[spec]] = result
                 for method, numbers in summarise(result).items():
                     report["long"].append({"set": name, "width": width, "method": method, **numbers})
                     print(
@@ -177,11 +190,32 @@ def main() -> None:
                         f"({numbers['fails']}/{numbers['n']}) median {numbers['median_px']} px",
                         flush=True,
                     )
+    report["identical_at_native"] = [
+        {"set": name, "methods": [a, b], **differences(results[name, REFERENCE_WIDTH, a], results[name, REFERENCE_WIDTH, b])}
+        for a, b in args.identical
+        for name in args.sets
+        if (name, REFERENCE_WIDTH, a) in results and (name, REFERENCE_WIDTH, b) in results
+    ]
+    for entry in report["identical_at_native"]:
+        print(f"{entry['set']:>9} 1024 {entry['methods']}: {entry['pairs']} pairs, {len(entry['differ'])} differ", flush=True)
     report["machine"]["load_average_after"] = machine()["load_average"]
     report["methods"] = {label: spec for spec, label in labels.items()}
     report["rows"] = wide(report["long"])
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def differences(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """The pairs where two runs' estimates differ (the method's, or a member's in order: the same float or both
+    none), so a change meant to be a no-op at the native width is checked pair by pair."""
+
+    def answers(row: dict[str, Any]) -> list[float | None]:
+        return [row["shift"], *(m["shift"] for m in row.get("members", {}).values())]
+
+    if a["rows"].keys() != b["rows"].keys():
+        raise SystemExit("--identical: the two runs hold different pairs")
+    differ = [pair for pair in a["rows"] if answers(a["rows"][pair]) != answers(b["rows"][pair])]
+    return {"pairs": len(a["rows"]), "differ": differ}
 
 
 def wide(long: list[dict[str, Any]]) -> list[dict[str, Any]]:
