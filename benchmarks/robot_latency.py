@@ -10,7 +10,8 @@ checks. The methods are **interleaved per frame** (frame k of every method, in a
 rotates from frame to frame, then frame k + 1), so that a change in the machine's load hits
 them alike. One thread for OpenCV, torch and BLAS; ``METHOD@N`` is
 ``load_method(METHOD, threads=N)``: the method may use N threads of its own for one frame
-(``fuse``'s stages). Printed: median and p95 ms per frame of wall-clock time and of the
+(``fuse``'s stages); ``METHOD#WxH`` runs it on frames resized to ``W x H`` instead (``fuse#640x240``: the same
+method at another camera size, timed in the same run). Printed: median and p95 ms per frame of wall-clock time and of the
 process's CPU time (on a machine shared with other work the wall time includes waiting for a
 core), and the ratios to the reference method measured in the same run (:data:`RATIOS`: wall
 median and p95 over its median, p95 over its p95, and the same for CPU time). For ``fuse`` with
@@ -39,24 +40,36 @@ from tralign.methods import METHODS
 SIZE = (768, 480)  # width, height
 
 
-def frames(color: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+def frames(color: bool, size: tuple[int, int] = SIZE) -> list[tuple[np.ndarray, np.ndarray]]:
     pairs = []
     for pair in open_dataset(sample_path()).pairs:
         map_img, live_img = pair.load(color=color)
         pairs.append(
-            (cv2.resize(map_img, SIZE, interpolation=cv2.INTER_AREA), cv2.resize(live_img, SIZE, interpolation=cv2.INTER_AREA))
+            (cv2.resize(map_img, size, interpolation=cv2.INTER_AREA), cv2.resize(live_img, size, interpolation=cv2.INTER_AREA))
         )
     return pairs
 
 
+def frame_size(text: str) -> tuple[int, int]:
+    """``"640x240"`` -> ``(640, 240)``; a clear error for anything else."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"frame size {text!r}: expected WIDTHxHEIGHT, e.g. 640x240") from None
+    if width < 32 or height < 32:
+        raise SystemExit(f"frame size {text!r}: both sides must be at least 32 px")
+    return width, height
+
+
 class Subject:
-    """One method (``SPEC`` or ``SPEC@THREADS``), its maps prepared, its frames timed."""
+    """One method (``SPEC``, ``SPEC@THREADS``, either with ``#WxH``), its maps prepared, its frames timed."""
 
     def __init__(self, name: str):
-        spec, _, threads = name.partition("@")
+        method, _, size = name.partition("#")
+        spec, _, threads = method.partition("@")
         self.name = name
         self.aligner = load_method(spec, threads=int(threads) if threads else None)
-        self.pairs = frames(self.aligner.method.color)
+        self.pairs = frames(self.aligner.method.color, frame_size(size) if size else SIZE)
         self.maps = [self.aligner.prepare_map(m) for m, _ in self.pairs]
         self.aligner.use_map(self.maps[0])
         self.aligner.align(self.pairs[0][1])  # warm-up: lazy initialisation, model loading
@@ -191,7 +204,7 @@ def main() -> None:
         meta = {
             "command": "python benchmarks/robot_latency.py "
             + " ".join(f"--{k} {v}" for k, v in vars(args).items() if v and k != "json"),
-            "size": f"{SIZE[0]}x{SIZE[1]}",
+            "size": f"{SIZE[0]}x{SIZE[1]} (METHOD#WxH: W x H)",
             "threads": 1,
             "interleaved": "per frame",
             "cpu": platform.processor() or platform.machine(),
