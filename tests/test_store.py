@@ -259,3 +259,34 @@ def test_a_run_refused_before_it_began_leaves_the_file_system_as_it_was(tmp_path
     with pytest.raises(RuntimeError), RunStore(tmp_path / "began").writing(datasets, methods, _inv("z")):
         raise RuntimeError("a failure during the run")
     assert RunStore(tmp_path / "began").read_meta()["invocations"][0]["command"] == "z"
+
+
+def test_a_refusal_never_removes_what_a_run_started_beside_it_wrote(tmp_path, monkeypatch):
+    # what was missing when this run looked may be written by another before this one takes the lock
+    datasets, methods = {"michigan": _record()}, {"sift": {"n": 500}}
+    run = tmp_path / "run"
+    real_locked = RunStore.locked
+
+    def another_run_first(self, busy: bool):
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.meta_path.write_text('{"invocations": []}')
+        (self.dir / "inputs.parquet").write_text("theirs")
+        if busy:
+            raise RunFolderBusy(f"run folder {self.dir} is in use by process 1")
+        return real_locked(self)
+
+    def refuse():
+        raise ConfigError("refused")
+
+    for busy in (True, False):
+        monkeypatch.setattr(RunStore, "locked", lambda self, busy=busy: another_run_first(self, busy))
+        with (
+            pytest.raises((RunFolderBusy, ConfigError)),
+            RunStore(run).writing(datasets, methods, _inv("x"), check_inputs=refuse),
+        ):
+            pass
+        assert run.joinpath("meta.json").is_file() and run.joinpath("inputs.parquet").read_text() == "theirs", busy
+        monkeypatch.undo()
+        for leftover in run.iterdir():
+            leftover.unlink() if leftover.is_file() else leftover.rmdir()
+        run.rmdir()

@@ -179,8 +179,13 @@ class RunStore:
         reads which pairs are finished (:mod:`tralign.evaluation.inputs`)."""
         made = self._not_there_yet()
         writer = None
+        held = False
         try:
             with self.locked():  # one writer per run folder: meta.json and the compaction are not shared
+                held = True
+                # a run that started beside this one may have written its files between the look above and this
+                # lock: they are its own, never this refusal's to remove (the lock file and folders locked() makes)
+                made = [p for p in made if p in self._made_by_locking() or not os.path.lexists(p)]
                 # another experiment first: a grid with another --condition-seed was refused as 'ground truth or
                 # labels changed, re-run with --rerun-changed', and that flag then met this refusal
                 with_invocation(copy.deepcopy(self.read_meta()), self.dir, datasets, methods, invocation)
@@ -196,8 +201,12 @@ class RunStore:
                     writer.flush()
         except BaseException:
             if writer is None:  # refused before the run began: the file system as it was
-                self._remove(made)
+                # not holding the lock (another run has it): only the empty folders this call made are this call's
+                self._remove(made if held else [p for p in made if p in (self.dir, *self.dir.parents)])
             raise
+
+    def _made_by_locking(self) -> tuple[Path, ...]:
+        return (self.lock_path, self.dir, *self.dir.parents)
 
     def _not_there_yet(self) -> list[Path]:
         """What a run may create that is not there now, the deepest first: its files, then the
