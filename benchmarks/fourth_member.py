@@ -59,7 +59,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import is_failure
-from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, fail_pct, mcnemar_better, median_ms, qualifies
+from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, fail_pct, failed, mcnemar_better, median_ms, qualifies
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
@@ -238,19 +238,15 @@ def screen(args: argparse.Namespace) -> None:
         for c in CONDITIONS:
             rows = rows_of(f, c)
             for k in (*TODAY, *FOURTHS):
-                timed = k in FOURTHS or k != SNN
-                member_rows.append(
-                    {
-                        "dataset": n,
-                        "condition": c,
-                        "member": k,
-                        "pairs": len(rows[k]),
-                        "member fail %": fail_pct(rows[k]),
-                        "ms per pair (median)": median_ms(rows[k]) if timed else None,
-                        "live image + compare ms (median)": median_ms(rows[k], "live_ms") if timed else None,
-                        "run": "fourth" if k in FOURTHS else "lgfuse (13:04-13:20 UTC)",
-                    }
-                )
+                row = {"dataset": n, "condition": c, "member": k, "pairs": len(rows[k]), "member fail %": fail_pct(rows[k])}
+                # how much the member could add: fuse's failures it alone gets right
+                alone = failed(rows[k])
+                row["fuse failures it gets right"] = sum(f and not alone[p] for p, f in flags[n][c]["fuse"].items())
+                if k != SNN:  # the Siamese member's time is in the XFeat pass that feeds it (lighterglue_fuse.py)
+                    row["ms per pair (median)"] = median_ms(rows[k])
+                    row["live image + compare ms (median)"] = median_ms(rows[k], "live_ms")
+                row["run"] = "this screen" if k in FOURTHS else "LighterGlue screen's"
+                member_rows.append(row)
     for row in screen_rows + lodo_rows + member_rows:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     print(f"tie-break costs (median ms per pair): {costs}")

@@ -178,6 +178,13 @@ def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mo
         ("reblur_rule.py", ["michigan={missing}", "--out", "{here}/x"], "missing data set {missing}: get it with"),
         ("lighterglue_fuse.py", ["screen", "michigan={missing}", "stromovka={here}"], "missing run folder {missing}"),
         ("lighterglue_fuse.py", ["screen", "michigan={here}", "stromovka={here}"], "missing {here}/clean/members.pkl: make"),
+        ("fourth_member.py", ["screen", "michigan={here}:{missing}", "stromovka={here}:{here}"], "missing run folder {missing}"),
+        ("fourth_member.py", ["screen", "michigan={here}", "stromovka={here}:{here}"], "expected NAME=TODAYS_MEMBERS_FOLDER:"),
+        (
+            "fourth_member.py",
+            ["screen", "michigan={here}:{here}", "stromovka={here}:{here}"],
+            "missing {here}/clean/members.pkl: make",
+        ),
         ("arbiter_lodo.py", ["michigan={here},{missing}", "stromovka={here},{here}"], "missing run folder {missing}"),
         ("arbiter_lodo.py", ["michigan={here}", "stromovka={here},{here}"], "expected NAME=MEMBERS_FOLDER,EVALUATE_RUN"),
     ],
@@ -264,6 +271,44 @@ def test_lighterglue_fuse_rule_drops_by_day_prefers_r_on_a_tie_and_needs_fewer_n
     assert not lg.qualifies(rows)[0]
     rows[0]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "A", "A"
     assert "different variants" in lg.qualifies(rows)[1]
+
+
+def test_fourth_member_rule_drops_by_day_breaks_a_tie_on_cost_and_needs_fewer_night_failures(monkeypatch):
+    """The rule committed before the screen (benchmarks/fourth_member.py): a candidate that fails more by day on
+    the tuning set is dropped, a night tie goes to the cheaper member, and a pick must fail strictly fewer than
+    fuse at night."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    fm = _load(REPO / "benchmarks" / "fourth_member.py")
+    assert fm.FOURTHS == ("grief-sift", "grief-surf", "grief-brisk", "grief-orb")
+
+    def counts(fuse, sift, surf, brisk, orb):
+        names = ("fuse", *fm.FOURTHS)
+        return {k: {"clean": c, "night-0.9": n} for k, (c, n) in zip(names, (fuse, sift, surf, brisk, orb), strict=True)}
+
+    cost = {"grief-sift": 400.0, "grief-surf": 450.0, "grief-brisk": 600.0, "grief-orb": 70.0}
+    assert fm.pick(counts((2, 12), (2, 10), (2, 11), (2, 11), (2, 11)), cost) == "grief-sift"
+    assert fm.pick(counts((2, 12), (2, 10), (2, 10), (2, 11), (2, 10)), cost) == "grief-orb"  # tie: the cheapest
+    assert fm.pick(counts((2, 12), (2, 10), (1, 10), (2, 11), (3, 10)), cost) == "grief-sift"  # orb dropped by day
+    assert fm.pick(counts((2, 12), (3, 1), (2, 12), (2, 13), (2, 12)), cost) is None  # none strictly fewer
+    assert fm.pick(counts((2, 12), (3, 1), (3, 1), (3, 1), (3, 1)), cost) is None  # all dropped by day
+    rows = [
+        {
+            "tuned_on": t,
+            "reported_on": s,
+            "condition": c,
+            "pick": "grief-orb",
+            "failures_fuse": 5,
+            "failures_pick": f,
+            "p_better": p,
+        }
+        for t, s in (("michigan", "stromovka"), ("stromovka", "michigan"))
+        for c, f, p in (("clean", 5, 1.0), ("night-0.9", 2 if t == "michigan" else 5, 0.03 if t == "michigan" else 1.0))
+    ]
+    assert fm.qualifies(rows)[0]
+    rows[3]["failures_pick"] = 6  # worse at night on Michigan
+    assert not fm.qualifies(rows)[0]
+    rows[3]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "grief-sift", "grief-sift"
+    assert not fm.qualifies(rows)[0]
 
 
 def test_night_fusion_estimates_of_throw_away_rows_are_their_own(monkeypatch):
