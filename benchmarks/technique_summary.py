@@ -2,7 +2,7 @@
 
 Each screen wrote its own JSON (docs/results/) with its own columns; this reads those measured inside
 ``fuse`` (the fusion rule, an augmented Siamese head, ``+deglare``, ``+reblur``, a fourth member,
-LighterGlue in place of or beside the XFeat votes,
+LighterGlue in place of or beside the XFeat votes, a fourth member from another keypoint family,
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
 the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
 the Siamese curve from both windows, two witnesses agreeing against ``fuse``, the Siamese member at 96 px where
@@ -127,6 +127,23 @@ def _headline(r: dict) -> bool:
     return r["cell"] in ("clean", "night-s0.9", "glare-s0.9", "grid")
 
 
+def _pick_rows(name: str, technique: str) -> list[dict]:
+    """The rows of a screen whose JSON counts failures of ``fuse`` and of the pick (``failures_fuse``/``_pick``)."""
+    return [
+        _count_row(
+            f"{technique} (pick: {r['pick']})",
+            r["tuned_on"],
+            r["condition"],
+            r["n"],
+            r["failures_fuse"],
+            r["failures_pick"],
+            (r["fixed"], r["broken"]),
+            r["p_better"],
+        )
+        for r in _load(name)["rows"]
+    ]
+
+
 def rows() -> list[dict]:
     out: list[dict] = []
     for tuned in ("michigan", "stromovka"):
@@ -160,20 +177,8 @@ def rows() -> list[dict]:
                 r["p_better"],
             )
         )
-    for r in _load("lighterglue-fuse.json")["rows"]:
-        tech = f"LighterGlue in place of (R) or beside (A) the XFeat votes (pick: {r['pick']})"
-        out.append(
-            _count_row(
-                tech,
-                r["tuned_on"],
-                r["condition"],
-                r["n"],
-                r["failures_fuse"],
-                r["failures_pick"],
-                (r["fixed"], r["broken"]),
-                r["p_better"],
-            )
-        )
+    out += _pick_rows("lighterglue-fuse.json", "LighterGlue in place of (R) or beside (A) the XFeat votes")
+    out += _pick_rows("fourth-member.json", "fourth member from another keypoint family: SIFT, SURF, BRISK or ORB")
     for r in _load("arbiter-lodo.json")["rows"]:
         out.append(
             _count_row(
