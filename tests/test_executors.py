@@ -228,12 +228,18 @@ def test_stop_now_ends_the_workers_without_waiting_for_their_tasks():
     futures = [executor.submit(_sleep, 60) for _ in range(3)]
     processes = list(executor._pool._processes.values())
     assert processes
+    import time
+
+    started = time.monotonic()
     executor.stop_now()
+    assert time.monotonic() - started < 30  # the tasks sleep 60 s: nothing waited for them
     from multiprocessing.connection import wait
 
-    # a worker's sentinel is ready once it ended (is_alive() can say True when the pool's thread reaped it first)
-    assert len(wait([process.sentinel for process in processes], timeout=0)) == len(processes)
-    import time
+    # A worker has ended when its sentinel is ready or its exit code is known: either alone is not enough,
+    # as the pool's own thread may reap a worker first (is_alive() then said True) and, in CI, one sentinel of
+    # two ended workers was not yet ready at timeout=0 while both showed exitcode=-SIGTERM.
+    ready = set(wait([process.sentinel for process in processes], timeout=5))
+    assert all(process.sentinel in ready or process.exitcode is not None for process in processes)
 
     # cancelled, or failed with the pool (set by its manager thread, soon): none is left waiting for a minute
     deadline = time.monotonic() + 30
