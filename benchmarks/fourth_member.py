@@ -59,7 +59,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import is_failure
-from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, fail_pct, failed, mcnemar_better, median_ms, qualifies
+from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, fail_pct, failed, median_ms, pick_reports, qualifies
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
@@ -206,32 +206,7 @@ def screen(args: argparse.Namespace) -> None:
         for n in flags
         for k in MEMBERS
     ]
-    lodo_rows = []
-    for tune in flags:
-        chosen = pick(counts[tune], costs[tune])
-        for report in (r for r in flags if r != tune):
-            for c in CONDITIONS:
-                today = flags[report][c]["fuse"]
-                other = today if chosen is None else flags[report][c][chosen]
-                ids = sorted(today)
-                base, new = [today[i] for i in ids], [other[i] for i in ids]
-                fixed, broken, p = mcnemar_better(base, new)
-                lodo_rows.append(
-                    {
-                        "tuned_on": tune,
-                        "reported_on": report,
-                        "condition": c,
-                        "pick": "none" if chosen is None else chosen,
-                        "n": len(ids),
-                        "failures_fuse": int(sum(base)),
-                        "failures_pick": int(sum(new)),
-                        "fail_pct_fuse": 100.0 * float(np.mean(base)),
-                        "fail_pct_pick": 100.0 * float(np.mean(new)),
-                        "fixed": fixed,
-                        "broken": broken,
-                        "p_better": p,
-                    }
-                )
+    lodo_rows = pick_reports(flags, lambda tune: pick(counts[tune], costs[tune]))
     ok, why = qualifies(lodo_rows)
     member_rows = []
     for n, f in sets.items():

@@ -240,6 +240,38 @@ def mcnemar_better(base: list[bool], other: list[bool]) -> tuple[int, int, float
     return fixed, broken, float(p)
 
 
+def pick_reports(flags: dict[str, dict[str, dict[str, dict[str, bool]]]], choose: Any) -> list[dict[str, Any]]:
+    """Each set's pick (``choose(tuning set)``, None: nothing) reported on the other sets, per condition:
+    failures of ``fuse`` and of the pick on the same pairs, pairs fixed / broken, one-sided McNemar."""
+    lodo_rows = []
+    for tune in flags:
+        chosen = choose(tune)
+        for report in (r for r in flags if r != tune):
+            for c in CONDITIONS:
+                today = flags[report][c]["fuse"]
+                other = today if chosen is None else flags[report][c][chosen]
+                ids = sorted(today)
+                base, new = [today[i] for i in ids], [other[i] for i in ids]
+                fixed, broken, p = mcnemar_better(base, new)
+                lodo_rows.append(
+                    {
+                        "tuned_on": tune,
+                        "reported_on": report,
+                        "condition": c,
+                        "pick": "none" if chosen is None else chosen,
+                        "n": len(ids),
+                        "failures_fuse": int(sum(base)),
+                        "failures_pick": int(sum(new)),
+                        "fail_pct_fuse": 100.0 * float(np.mean(base)),
+                        "fail_pct_pick": 100.0 * float(np.mean(new)),
+                        "fixed": fixed,
+                        "broken": broken,
+                        "p_better": p,
+                    }
+                )
+    return lodo_rows
+
+
 def qualifies(lodo_rows: list[dict[str, Any]]) -> tuple[bool, str]:
     """Whether the picks make a default candidate (the rule's last sentence), and why (not)."""
     picks = {r["tuned_on"]: r["pick"] for r in lodo_rows}
@@ -278,32 +310,7 @@ def screen(args: argparse.Namespace) -> None:
         for n in flags
         for k in MEMBERS
     ]
-    lodo_rows = []
-    for tune in flags:
-        chosen = pick(counts[tune])
-        for report in (r for r in flags if r != tune):
-            for c in CONDITIONS:
-                today = flags[report][c]["fuse"]
-                other = today if chosen is None else flags[report][c][chosen]
-                ids = sorted(today)
-                base, new = [today[i] for i in ids], [other[i] for i in ids]
-                fixed, broken, p = mcnemar_better(base, new)
-                lodo_rows.append(
-                    {
-                        "tuned_on": tune,
-                        "reported_on": report,
-                        "condition": c,
-                        "pick": "none" if chosen is None else chosen,
-                        "n": len(ids),
-                        "failures_fuse": int(sum(base)),
-                        "failures_pick": int(sum(new)),
-                        "fail_pct_fuse": 100.0 * float(np.mean(base)),
-                        "fail_pct_pick": 100.0 * float(np.mean(new)),
-                        "fixed": fixed,
-                        "broken": broken,
-                        "p_better": p,
-                    }
-                )
+    lodo_rows = pick_reports(flags, lambda tune: pick(counts[tune]))
     ok, why = qualifies(lodo_rows)
     cost_rows = []
     for n, root in roots.items():
