@@ -59,7 +59,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import is_failure
-from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, fail_pct, failed, median_ms, pick_reports, qualifies
+from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, against_real, fail_pct, failed, median_ms, pick_reports, qualifies
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
@@ -253,27 +253,9 @@ def check(args: argparse.Namespace) -> None:
         if method not in spec_of:
             continue
         offline = {c: fused(folders, c, spec_of[str(method)]) for c in CONDITIONS}
-        tally: dict[str, dict[str, Any]] = {
-            c: {"pairs": 0, "found_differs": 0, "failure_differs": 0, "diffs": []} for c in offline
-        }
-        missing = 0
-        for pid, est, gt in zip(rows["pair_id"], rows["estimate"], rows["gt"], strict=True):
-            cond = next((c for c, shifts in offline.items() if pid in shifts), None)
-            if cond is None:
-                missing += 1
-                continue
-            shift, t = offline[cond][pid][0], tally[cond]
-            real = None if est is None or not np.isfinite(est) else float(est)
-            t["pairs"] += 1
-            if (shift is None) != (real is None):
-                t["found_differs"] += 1
-            elif shift is not None and real is not None:
-                t["diffs"].append(abs(shift - real))
-            t["failure_differs"] += is_failure(shift, gt, THRESHOLD) != is_failure(real, gt, THRESHOLD)
+        tally, missing = against_real(rows, offline)
         for cond, t in tally.items():
-            diffs = t.pop("diffs")
             row = {"candidate": label(spec_of[str(method)]), "condition": cond, **t}
-            row.update(identical=int(sum(d == 0 for d in diffs)), max_abs_diff_px=float(max(diffs)) if diffs else 0.0)
             row["not_in_members"] = missing
             report.append(row)
             print(row, flush=True)

@@ -352,6 +352,32 @@ def screen(args: argparse.Namespace) -> None:
 # --- check -------------------------------------------------------------------------------------
 
 
+def against_real(rows: Any, offline: dict[str, dict[str, tuple[float | None, float]]]) -> tuple[dict[str, dict[str, Any]], int]:
+    """A real run's estimates of one method (``rows``: its ``pair_id``, ``estimate``, ``gt``) against the
+    offline fusion, per condition of ``offline`` (condition -> pair id -> (shift, gt)): pairs, those where
+    an estimate was found by one side only, those whose failure differs, those identical and the largest
+    |difference| in px; and the run's pairs in no condition's stored members."""
+    tally: dict[str, dict[str, Any]] = {c: {"pairs": 0, "found_differs": 0, "failure_differs": 0, "diffs": []} for c in offline}
+    missing = 0
+    for pid, est, gt in zip(rows["pair_id"], rows["estimate"], rows["gt"], strict=True):
+        cond = next((c for c, shifts in offline.items() if pid in shifts), None)
+        if cond is None:
+            missing += 1
+            continue
+        shift, t = offline[cond][pid][0], tally[cond]
+        real = None if est is None or not np.isfinite(est) else float(est)
+        t["pairs"] += 1
+        if (shift is None) != (real is None):
+            t["found_differs"] += 1
+        elif shift is not None and real is not None:
+            t["diffs"].append(abs(shift - real))
+        t["failure_differs"] += is_failure(shift, gt, THRESHOLD) != is_failure(real, gt, THRESHOLD)
+    for t in tally.values():
+        diffs = t.pop("diffs")
+        t.update(identical=int(sum(d == 0 for d in diffs)), max_abs_diff_px=float(max(diffs)) if diffs else 0.0)
+    return tally, missing
+
+
 def check(args: argparse.Namespace) -> None:
     """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
     per condition (each members folder: one condition; a pair of the run in none of them is counted missing)."""
@@ -368,27 +394,9 @@ def check(args: argparse.Namespace) -> None:
         if method not in spec_of:
             continue
         offline = {folder.name: fused(folder, spec_of[str(method)]) for folder in args.members}
-        tally: dict[str, dict[str, Any]] = {
-            c: {"pairs": 0, "found_differs": 0, "failure_differs": 0, "diffs": []} for c in offline
-        }
-        missing = 0
-        for pid, est, gt in zip(rows["pair_id"], rows["estimate"], rows["gt"], strict=True):
-            cond = next((c for c, shifts in offline.items() if pid in shifts), None)
-            if cond is None:
-                missing += 1
-                continue
-            shift, t = offline[cond][pid][0], tally[cond]
-            real = None if est is None or not np.isfinite(est) else float(est)
-            t["pairs"] += 1
-            if (shift is None) != (real is None):
-                t["found_differs"] += 1
-            elif shift is not None and real is not None:
-                t["diffs"].append(abs(shift - real))
-            t["failure_differs"] += is_failure(shift, gt, THRESHOLD) != is_failure(real, gt, THRESHOLD)
+        tally, missing = against_real(rows, offline)
         for cond, t in tally.items():
-            diffs = t.pop("diffs")
             row = {"candidate": LABELS[spec_of[str(method)]], "method": str(method), "condition": cond, **t}
-            row.update(identical=int(sum(d == 0 for d in diffs)), max_abs_diff_px=float(max(diffs)) if diffs else 0.0)
             row["not_in_members"] = missing
             report.append(row)
             print(row, flush=True)
