@@ -88,17 +88,28 @@ def wrong_odometry(node: Node, args: argparse.Namespace) -> dict[str, Any]:
     log = args.map.parent / "wrong-odom-node.log"
     player = BagPlayer(node, args.teach_bag, ["/cam", "/odom"])  # first: /odom is published when the node looks
     proc = start_node("teach", params, log)
-    lonely = player.wait_for_subscribers(args.startup, ["/cam"])
+    counts = _play_until_warned(player, args, ["/cam"], log, "teach")
+    if isinstance(counts, str):
+        return {"error": counts}
+    stop = call(node, "/tralign_teach/stop")
+    rc = wait_exit(proc, 15)
+    return {"published": counts, "stop": stop, "rc": rc, "log": log.read_text()}
+
+
+def _play_until_warned(
+    player: BagPlayer, args: argparse.Namespace, topics: list[str], log: Path, node_name: str
+) -> dict[str, int] | str:
+    """Once the node subscribed to ``topics``, the bag played; then the node's log watched until it warns
+    that no odometry arrived (at most 20 s). The messages published, or why the node never listened."""
+    lonely = player.wait_for_subscribers(args.startup, topics)
     if lonely:
-        return {"error": f"the teach node did not subscribe to {lonely} in {args.startup} s"}
+        return f"the {node_name} node did not subscribe to {lonely} in {args.startup} s"
     time.sleep(0.5)
     counts = player.play(args.rate)
     deadline = time.monotonic() + 20
     while "no odometry received" not in log.read_text() and time.monotonic() < deadline:
         time.sleep(0.1)
-    stop = call(node, "/tralign_teach/stop")
-    rc = wait_exit(proc, 15)
-    return {"published": counts, "stop": stop, "rc": rc, "log": log.read_text()}
+    return counts
 
 
 def wrong_odometry_repeat(node: Node, args: argparse.Namespace) -> dict[str, Any]:
@@ -126,14 +137,9 @@ def wrong_odometry_repeat(node: Node, args: argparse.Namespace) -> dict[str, Any
     )
     player = BagPlayer(node, args.repeat_bag, ["/cam/compressed", "/odom"])
     proc = start_node("repeat", params, log)
-    lonely = player.wait_for_subscribers(args.startup, ["/cam/compressed"])
-    if lonely:
-        return {"error": f"the repeat node did not subscribe to {lonely} in {args.startup} s"}
-    time.sleep(0.5)
-    counts = player.play(args.rate)
-    deadline = time.monotonic() + 20
-    while "no odometry received" not in log.read_text() and time.monotonic() < deadline:
-        time.sleep(0.1)
+    counts = _play_until_warned(player, args, ["/cam/compressed"], log, "repeat")
+    if isinstance(counts, str):
+        return {"error": counts}
     time.sleep(1.2)  # one more /diagnostics
     proc.send_signal(signal.SIGINT)
     rc = wait_exit(proc, 15)
