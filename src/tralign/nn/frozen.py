@@ -47,6 +47,7 @@ from tralign.nn.train import (
     say_resumed,
     split_for_training,
     train_epoch,
+    training_info,
 )
 
 #: (image path, copy index, mirrored)
@@ -245,25 +246,25 @@ def train_head(
     finish_curves(out, history)
     model.eval()
     final = history[-1] if history else evaluate_items(model, val_items, cfg)
-    sources = ", ".join(sorted({p.source for p in pairs}))
-    info = {
-        "command": command,
-        "training": asdict(cfg),
-        "feature_cache": {
-            "copies": copies,
-            "mirrored": True,
-            "synthetic_pairs": 0,
-            "cache_seconds": round(cache_seconds, 1),
-            **({"condition_augment": _augment_info(augment, train_live, rendered)} if augment is not None else {}),
-        },
-        "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
-        "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
-        "data_problems": problems,
-        "validation": {k: v for k, v in final.items() if k.startswith("val")},
-        "epochs_done": len(history),
-        "resumed_after_epoch": start_epoch,
-        "train_seconds_this_run": round(time.time() - started, 1),
-        "torch": torch.__version__,
+    feature_cache = {
+        "copies": copies,
+        "mirrored": True,
+        "synthetic_pairs": 0,
+        "cache_seconds": round(cache_seconds, 1),
+        **({"condition_augment": _augment_info(augment, train_live, rendered)} if augment is not None else {}),
     }
+    info = training_info(
+        command,
+        cfg,
+        pairs,
+        train_pairs,
+        val_pairs,
+        problems,
+        final,
+        history,
+        start_epoch,
+        started,
+        extra={"feature_cache": feature_cache},
+    )
     save_with_info(model, out, info)
     return info

@@ -177,21 +177,9 @@ def train(
     # epochs=0 saves the initial model (a frozen pretrained backbone needs no training);
     # its validation numbers are still measured
     final = history[-1] if history else evaluate_samples(model, val_samples, cfg)
-    sources = ", ".join(sorted({p.source for p in pairs}))
-    extra_info = {
-        "command": command,
-        "training": asdict(cfg),
-        "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
-        "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
-        "data_problems": problems,
-        "validation": {k: v for k, v in final.items() if k.startswith("val")},
-        "epochs_done": len(history),
-        "resumed_after_epoch": start_epoch,
-        "train_seconds_this_run": round(time.time() - started, 1),
-        "torch": torch.__version__,
-    }
-    save_with_info(model, out, extra_info)
-    return extra_info
+    info = training_info(command, cfg, pairs, train_pairs, val_pairs, problems, final, history, start_epoch, started)
+    save_with_info(model, out, info)
+    return info
 
 
 #: what every checkpoint holds (``save_checkpoint``)
@@ -292,6 +280,36 @@ def finish_curves(out: Path, history: list[dict[str, float]]) -> None:
         return
     for name in (CHECKPOINT, "history.csv", "curves.png"):
         (out / name).unlink(missing_ok=True)
+
+
+def training_info(
+    command: str,
+    cfg: TrainConfig,
+    pairs: list[TrainPair],
+    train_pairs: list[TrainPair],
+    val_pairs: list[TrainPair],
+    problems: list[str],
+    final: dict[str, float],
+    history: list[dict[str, float]],
+    start_epoch: int,
+    started: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """What ``training.json`` says of a training (``extra`` after the configuration), for both trainers."""
+    sources = ", ".join(sorted({p.source for p in pairs}))
+    return {
+        "command": command,
+        "training": asdict(cfg),
+        **(extra or {}),
+        "trained_on": sources if history else f"nothing (epochs=0; {sources} used for validation only)",
+        "n_pairs": {"train": len(train_pairs), "val": len(val_pairs)},
+        "data_problems": problems,
+        "validation": {k: v for k, v in final.items() if k.startswith("val")},
+        "epochs_done": len(history),
+        "resumed_after_epoch": start_epoch,
+        "train_seconds_this_run": round(time.time() - started, 1),
+        "torch": torch.__version__,
+    }
 
 
 def save_with_info(model: SiameseModel, out: Path, info: dict[str, Any]) -> None:
