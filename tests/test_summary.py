@@ -7,8 +7,8 @@ import json
 import pandas as pd
 import pytest
 
+from tralign.reporting.formats import FORMATS
 from tralign.reporting.summary import format_summary, summary_table
-from tralign.reporting.tables import FORMATS
 
 
 def test_summary_table_shows_intervals_beside_their_statistic_and_unknown_columns():

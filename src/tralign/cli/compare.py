@@ -76,8 +76,9 @@ def compare_command(
     check_cluster(cluster)
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
     from tralign.evaluation.store import load_results
+    from tralign.reporting.output import render
     from tralign.reporting.stats_tables import paired_display, paired_note
-    from tralign.reporting.tables import Table, render
+    from tralign.reporting.tables import Table
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")

@@ -95,7 +95,9 @@ def nav_command(
     # "no estimate" keeps the heading: counted, so that a method that stays on the path by
     # rarely answering is told from one that answers right
     table["no_estimate_share"] = table.pop("held_steps") / table.pop("steps")
-    from tralign.reporting.tables import FORMATS, Formatter, Table, fmt_2, fmt_int, fmt_pct, render
+    from tralign.reporting.formats import FORMATS
+    from tralign.reporting.output import render
+    from tralign.reporting.tables import Formatter, Table, fmt_2, fmt_int, fmt_pct
 
     if fmt not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}")

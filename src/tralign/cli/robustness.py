@@ -207,8 +207,8 @@ def _print_ratios(result: dict) -> None:
     import pandas as pd
 
     from tralign.evaluation.robustness_summary import RobustnessSummary
+    from tralign.reporting.output import render
     from tralign.reporting.robustness_report import ratio_tables
-    from tralign.reporting.tables import render
 
     summary = RobustnessSummary(pd.DataFrame(result["cells"]), pd.DataFrame(result["ratios"]), result["threshold"])
     for table in ratio_tables(summary):

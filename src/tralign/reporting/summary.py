@@ -11,8 +11,9 @@ from typing import Any
 
 import pandas as pd
 
+from tralign.reporting.formats import FORMATS
+from tralign.reporting.output import render
 from tralign.reporting.tables import (
-    FORMATS,
     Formatter,
     Span,
     Table,
@@ -23,7 +24,6 @@ from tralign.reporting.tables import (
     fmt_pct,
     fmt_px,
     fmt_span,
-    render,
 )
 
 SUMMARY_FORMATS: dict[str, Formatter] = {

@@ -1,8 +1,9 @@
 """One table model for every table tralign prints or writes, and its renderers.
 
 A :class:`Table` keeps the raw values of its cells (for sorting, JSON and CSV) and a formatter
-per column (for people). The same table renders to the terminal (rich), Markdown, LaTeX and
-HTML, so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
+per column (for people). The same table renders to the terminal (rich, in
+:mod:`tralign.reporting.terminal`), Markdown, LaTeX and HTML (:func:`tralign.reporting.output.render`
+picks one by ``--format``), so ``summary``, ``compare``, ``nav`` and the report agree on every number they show.
 Columns a table does not know (e.g. a new summary statistic) just appear, with the default
 formatter. Every string that comes from the user or the data is escaped by the renderer of
 its target (HTML entities, :func:`latex_escape`, :func:`markdown_escape`).
@@ -10,8 +11,6 @@ its target (HTML entities, :func:`latex_escape`, :func:`markdown_escape`).
 
 from __future__ import annotations
 
-import io
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,8 +18,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from tralign.reporting.formats import FORMATS
 
 Formatter = Callable[[Any], str]
 
@@ -319,25 +316,6 @@ def table_latex(table: Table) -> str:
     lines += [" & ".join(map(latex_escape, texts)) + " \\\\" for texts in table.row_texts()]
     lines += ["\\hline", "\\end{tabular}", "\\end{table}"]
     return "\n".join(lines) + "\n"
-
-
-def render(table: Table, fmt: str, raw: pd.DataFrame | None = None) -> str:
-    """``table`` as ``fmt`` (one of :data:`FORMATS`); JSON and CSV write ``raw`` (default: the
-    table's own frame) so machines get unformatted numbers."""
-    data = table.frame if raw is None else raw
-    if fmt == "json":
-        return json.dumps(records(data), indent=2, default=str)
-    if fmt == "csv":
-        buffer = io.StringIO()
-        data.to_csv(buffer, index=False)
-        return buffer.getvalue()
-    if fmt == "markdown":
-        return table_markdown(table, heading=False)
-    if fmt == "table":
-        from tralign.reporting.terminal import table_terminal  # rich is only needed here
-
-        return table_terminal(table)
-    raise ValueError(f"format must be one of {', '.join(FORMATS)}")
 
 
 def markdown_table(frame: pd.DataFrame, n_text_columns: int = 1, float_format: str = "{:.2f}") -> str:
