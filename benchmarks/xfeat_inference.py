@@ -132,9 +132,10 @@ def _compile(net: Any) -> Any:
 def _onnx(net: Any) -> Any:
     """onnxruntime on the network exported once per input size: the TorchScript exporter cannot
     export XFeat's ``unfold`` with dynamic height and width (tralign's ``runtime=onnx`` does the same)."""
+    from tralign.methods.features.networks import weights_file
     from tralign.methods.features.xfeat_onnx import onnx_xfeat_net
 
-    wrapped = onnx_xfeat_net(net)
+    wrapped = onnx_xfeat_net(net, weights_file("xfeat"))
 
     def run(x: Any) -> Any:
         return wrapped(x)

@@ -293,28 +293,29 @@ def test_the_onnx_export_is_cached_on_disk_and_is_the_export(tmp_path, monkeypat
 
     monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path))
     net, shape = networks._xfeat(0.05, "torch").net, (1, 1, 64, 96)
-    model = xfeat_onnx.exported(net, shape)
+    weights = networks.weights_file("xfeat")
+    model = xfeat_onnx.exported(net, shape, weights)
     entries = list((tmp_path / "xfeat-onnx").iterdir())
-    assert [e.name for e in entries] == [f"{xfeat_onnx.cache_key(shape)}.entry"]
+    assert [e.name for e in entries] == [f"{xfeat_onnx.cache_key(shape, weights)}.entry"]
     assert xfeat_onnx.export(net, shape) == model  # deterministic: a cached model is what an export gives
 
     def no_export(*args):
         raise AssertionError("exported again")
 
     monkeypatch.setattr(xfeat_onnx, "export", no_export)
-    assert xfeat_onnx.exported(net, shape) == model  # read back, not exported
-    assert xfeat_onnx.cache_key((1, 1, 64, 128)) != xfeat_onnx.cache_key(shape)
+    assert xfeat_onnx.exported(net, shape, weights) == model  # read back, not exported
+    assert xfeat_onnx.cache_key((1, 1, 64, 128), weights) != xfeat_onnx.cache_key(shape, weights)
     monkeypatch.setattr(xfeat_onnx, "EXPORT_VERSION", xfeat_onnx.EXPORT_VERSION + 1)
-    assert xfeat_onnx.cache_key((1, 1, 64, 96)) != entries[0].stem  # a changed export reads no old entry
+    assert xfeat_onnx.cache_key((1, 1, 64, 96), weights) != entries[0].stem  # a changed export reads no old entry
     monkeypatch.undo()
     monkeypatch.setenv("TRALIGN_CACHE", str(tmp_path))
     entries[0].write_bytes(entries[0].read_bytes()[:-10])  # damaged: removed and exported again
-    assert xfeat_onnx.exported(net, shape) == model
-    assert xfeat_onnx.exported(net, shape) == model and entries[0].stat().st_size > len(model)
+    assert xfeat_onnx.exported(net, shape, weights) == model
+    assert xfeat_onnx.exported(net, shape, weights) == model and entries[0].stat().st_size > len(model)
     blocked = tmp_path / "file"
     blocked.write_text("not a folder")
     monkeypatch.setenv("TRALIGN_CACHE", str(blocked))  # a cache that cannot be written costs only the export
-    assert xfeat_onnx.exported(net, shape) == model
+    assert xfeat_onnx.exported(net, shape, weights) == model
 
 
 def test_the_onnx_runtime_needs_onnxruntime(monkeypatch):

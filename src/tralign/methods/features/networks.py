@@ -75,7 +75,7 @@ def _xfeat(detection_threshold: float, runtime: str) -> Any:
     if runtime == "onnx":
         from tralign.methods.features.xfeat_onnx import onnx_xfeat_net
 
-        xfeat.net = onnx_xfeat_net(xfeat.net)
+        xfeat.net = onnx_xfeat_net(xfeat.net, weights_file("xfeat"))
     # the same NMS without torch's slow max_pool2d, and the hook that lets fuse share the pass (capture)
     xfeat.NMS = fast_nms
     xfeat.net.register_forward_hook(_record)
