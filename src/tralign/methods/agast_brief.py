@@ -7,7 +7,7 @@ inliers within 30 px of the peak, and no estimate below 3 inliers. BearNav repor
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import THESIS, feature_preset
+from tralign.methods.features.presets import THESIS, feature_preset
 
 METHODS.register("agast-brief", feature_preset("agast-brief", detector="agast", descriptor="brief", **THESIS))
 METHODS.register(

@@ -5,7 +5,7 @@ shift = ``x_live - x_map`` in pixels of the images as given. Seconds per image o
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import families, learned_preset
+from tralign.methods.features.presets import families, learned_preset
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "disk", "matcher": "lightglue"}

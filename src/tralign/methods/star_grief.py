@@ -16,11 +16,11 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import GRIEF, THESIS, feature_preset
+from tralign.methods.features.presets import GRIEF, THESIS, feature_preset
 from tralign.methods.preset import Preset
 
 if TYPE_CHECKING:
-    from tralign.methods.features.grief import GriefAligner
+    from tralign.methods.features.aligner import GriefAligner
 
 DEFAULT_COMPARISONS = "grief-michigan"
 
@@ -29,7 +29,8 @@ def _preset(name: str, family: dict[str, Any], doc: str) -> Preset:
     base = feature_preset(name, detector="star", descriptor="grief", comparisons=DEFAULT_COMPARISONS, **family)
 
     def build(**overrides: Any) -> GriefAligner:
-        from tralign.methods.features.grief import GriefAligner, load_comparisons
+        from tralign.methods.features.aligner import GriefAligner
+        from tralign.methods.features.grief import load_comparisons
 
         cfg = base.build(**overrides).feature_config
         load_comparisons(cfg.comparisons or "")  # a bad file fails now, not on every image

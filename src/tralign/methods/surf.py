@@ -3,7 +3,7 @@ nonfree SURF when the installed cv2 was built with it (``surf_backend=auto``). T
 estimate's ``info["backend"]`` says which one ran."""
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import GRIEF, THESIS, feature_preset
+from tralign.methods.features.presets import GRIEF, THESIS, feature_preset
 
 METHODS.register("surf", feature_preset("surf", detector="surf", descriptor="surf", **THESIS))
 # mahotas cannot compute upright descriptors, so the GRIEF preset is oriented there.

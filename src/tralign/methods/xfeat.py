@@ -7,7 +7,7 @@ half-resolution copies (keypoints are mapped back to full-resolution pixels).
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import families, learned_preset
+from tralign.methods.features.presets import families, learned_preset
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "xfeat", "matcher": "mnn"}

@@ -6,7 +6,7 @@ docs/learned-features.md).
 """
 
 from tralign.methods import METHODS
-from tralign.methods.features.config import families, learned_preset
+from tralign.methods.features.presets import families, learned_preset
 
 _GRIEF, _THESIS = families()
 _NET = {"network": "xfeat", "matcher": "lightglue"}

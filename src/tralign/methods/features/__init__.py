@@ -1,7 +1,7 @@
 """The feature-matching engine: alignment by keypoints and a histogram vote (thesis Algorithm 1,
 GRIEF, BearNav). ``keypoints`` detects, selects and describes (steps 1-2), ``matching`` matches
 (step 3), ``aligner`` gates and votes (steps 4-7, the vote itself in ``tralign.methods.peaks``);
-``config`` holds the knobs and the preset families, ``grief`` the GRIEF descriptor.
+``config`` holds the knobs, ``presets`` the preset builders and families, ``grief`` the GRIEF descriptor.
 
 The pipeline for one pair is:
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from tralign.methods.base import Aligner
 from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import comparisons_info
 from tralign.methods.features.keypoints import Features, extract_features, reference_scale
 from tralign.methods.features.matching import match_features
 from tralign.methods.peaks import vote_confidence, vote_histogram
@@ -100,3 +101,10 @@ class FeatureAligner(Aligner):
         return Estimate(
             shift=vote.shift, score=score, confidence=confidence, n_matches=len(dx), n_inliers=n_in, info=info, histogram=hist
         )
+
+
+class GriefAligner(FeatureAligner):
+    """A feature aligner whose config also names its comparisons' hash and training set."""
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), **comparisons_info(self.feature_config.comparisons or "")}

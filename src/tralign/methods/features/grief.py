@@ -25,7 +25,6 @@ import numpy as np
 
 from tralign.errors import ConfigError, DataError
 from tralign.files import read_json, read_text
-from tralign.methods.features.aligner import FeatureAligner
 
 N_BITS = 256
 KERNEL_SIZE = 9  # box-sum smoothing, as OpenCV's BRIEF
@@ -261,10 +260,3 @@ def _box_centre(mine: np.ndarray, other: np.ndarray) -> int:
         return (lo + hi) // 2
     # a partial extent: the edge away from the other box is this box's own edge
     return hi - HALF_KERNEL if mine.mean() > other.mean() else lo + HALF_KERNEL
-
-
-class GriefAligner(FeatureAligner):
-    """A feature aligner whose config also names its comparisons' hash and training set."""
-
-    def config(self) -> dict[str, Any]:
-        return {**super().config(), **comparisons_info(self.feature_config.comparisons or "")}

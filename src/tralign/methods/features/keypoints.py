@@ -20,6 +20,7 @@ import numpy as np
 from tralign.errors import ConfigError
 from tralign.images import to_gray
 from tralign.methods.features.config import FeatureConfig
+from tralign.methods.features.grief import GriefExtractor, load_comparisons
 
 #: entries of ``Features.extra`` that hold one row per keypoint, in the keypoints' order (a learned matcher's
 #: keypoints on its own input scale): ``subset`` keeps them aligned with the descriptors
@@ -107,8 +108,6 @@ def _learned_binary(cfg: FeatureConfig, detector: Any) -> Any:
 
 
 def _grief(cfg: FeatureConfig, detector: Any) -> Any:
-    from tralign.methods.features.grief import GriefExtractor, load_comparisons
-
     if not cfg.comparisons:
         raise ConfigError("descriptor 'grief' needs comparisons=FILE (x1 y1 x2 y2 per line), a shipped name or 'brief'")
     return GriefExtractor(load_comparisons(cfg.comparisons)[0])
