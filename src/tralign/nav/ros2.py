@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from tralign.errors import ConfigError, TralignError
+from tralign.nav.ros2_messages import diagnostics
 from tralign.nav.ros2_params import coerce, parameters_for
 
 
@@ -67,33 +68,6 @@ def _image_type(compressed: bool) -> Any:
     from sensor_msgs.msg import CompressedImage, Image
 
     return CompressedImage if compressed else Image
-
-
-def _time(ns: int) -> Any:
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _text(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(value) if isinstance(value, float) else str(value)
-
-
-def diagnostics(name: str, status: dict[str, Any], stamp_ns: int, level: str, message: str) -> Any:
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
-    entry = DiagnosticStatus(name=name, hardware_id="tralign", message=message)
-    entry.level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}.get(
-        level, DiagnosticStatus.STALE
-    )
-    entry.values = [KeyValue(key=k, value=_text(v)) for k, v in status.items()]
-    array = DiagnosticArray(status=[entry])
-    array.header.stamp = _time(stamp_ns)
-    return array
 
 
 def _init(rclpy: Any, argv: list[str] | None) -> threading.Event:

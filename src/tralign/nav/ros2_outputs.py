@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from tralign.nav.debug_view import debug_image, match_points, vote_curve
+from tralign.nav.ros2_messages import diagnostics, time_msg
 
 
 class FramePublisher:
@@ -45,8 +46,6 @@ class FramePublisher:
     def on_frame(self, image: np.ndarray | None, record: Any, command: Any) -> None:
         from std_msgs.msg import Float32
 
-        from tralign.nav.ros2 import diagnostics
-
         stamp = record.stamp_ns or record.received_ns
         self.status.publish(diagnostics("tralign repeat", self.logic.status(), stamp, *self.level()))
         self.shift.publish(Float32(data=math.nan if record.shift_px is None else float(record.shift_px)))
@@ -75,8 +74,6 @@ class FramePublisher:
     def _debug_msg(self, image: np.ndarray, record: Any, command: Any, stamp: int) -> Any:
         from sensor_msgs.msg import Image
 
-        from tralign.nav.ros2 import _time
-
         controller = self.logic.controller
         if self._map_image is None or self._map_image[0] != record.place:
             self._map_image = (record.place, controller.map.places[record.place].load(color=True))
@@ -90,6 +87,6 @@ class FramePublisher:
         )
         picture = debug_image(self._map_image[1], image, command.estimate, matches, caption)
         msg = Image(height=picture.shape[0], width=picture.shape[1], encoding="bgr8", is_bigendian=0, step=picture.shape[1] * 3)
-        msg.header.stamp = _time(stamp)
+        msg.header.stamp = time_msg(stamp)
         msg.data = picture.tobytes()
         return msg

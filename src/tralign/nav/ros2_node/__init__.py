@@ -426,14 +426,3 @@ class RepeatNodeLogic:
             status.update({k: v for k, v in asdict(record).items() if k not in ("received_ns", "published_ns")})
             status["stamp_age_ms"] = record.stamp_age_ms
         return status
-
-
-def main(argv: list[str] | None = None) -> None:  # pragma: no cover - the rclpy node, tested in tests/test_ros2.py
-    """``python -m tralign.nav.ros2_node`` (the old entry point) is ``tralign ros2 repeat``."""
-    from tralign.nav.ros2 import repeat_main
-
-    repeat_main(argv)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
