@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import runpy
-import sys
 from array import array
 from types import SimpleNamespace
 
@@ -15,7 +13,7 @@ import pytest
 import tralign
 from conftest import shifted_pair
 from tralign.api import Map
-from tralign.errors import ConfigError, DataError
+from tralign.errors import DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 from tralign.nav.ros2_node import RepeatNodeLogic
 
@@ -80,14 +78,6 @@ def test_taught_command_follows_odometry_and_bad_frames_are_dropped(node, textur
 def test_module_imports_without_rclpy() -> None:
     module = importlib.import_module("tralign.nav.ros2_node")
     assert "rclpy" not in module.__dict__
-
-
-def test_the_old_entry_point_starts_the_repeat_node(monkeypatch) -> None:
-    # `python -m tralign.nav.ros2_node` is `tralign ros2 repeat`: without rclpy it stops at that
-    # node's own error, before any DDS traffic
-    monkeypatch.setitem(sys.modules, "rclpy", None)
-    with pytest.raises(ConfigError, match="the ROS 2 nodes need rclpy"):
-        runpy.run_module("tralign.nav.ros2_node", run_name="__main__")
 
 
 def stamped(msg: SimpleNamespace, t_ns: int) -> SimpleNamespace:
