@@ -308,3 +308,15 @@ def test_threads_with_the_default_fuse_give_the_answers_of_one_thread(wide: np.n
     assert b.shift == pytest.approx(20, abs=1.5)
     assert a.shift == b.shift and a.confidence == b.confidence and a.info["views"] == b.info["views"]
     assert any(name.startswith("tralign-") for name in names)
+
+
+def test_an_experience_made_by_hand_with_an_offset_beyond_the_image_is_refused(wide: np.ndarray) -> None:
+    # an Experience built directly skips add_experience's check: the place's views check it again
+    from tralign.api import Place, load_method
+    from tralign.datasets.experiences import Experience
+    from tralign.errors import DataError
+
+    aligner = load_method("multi:inner=ncc")
+    taught = Place(0.0, image=crop(wide, 0), experiences=[Experience(image=crop(wide, 40), offset=1e308, label="far")])
+    with pytest.raises(DataError, match=r"experience far: offset 1e\+308 px has no column in common"):
+        aligner.prepare_place(taught)

@@ -60,6 +60,18 @@ def test_an_experience_needs_a_finite_estimate(tmp_path: Path, texture: np.ndarr
         map_.add_experience(0, texture[:, :1024].copy(), offset, "x")
 
 
+@pytest.mark.parametrize("offset", [1e308, -1e308, 1024.0, -1024.0, 5000.0])
+def test_an_offset_of_no_overlap_is_refused(tmp_path: Path, texture: np.ndarray, offset: float) -> None:
+    """|offset| >= the image width: the experience and the taught image share no column, so no
+    method aligned one against the other (1e308 was accepted, and its view's evidence fell off the
+    fused axis silently while its weight still halved every estimate's confidence)."""
+    map_ = Map.from_folder(_season_map(tmp_path, texture))
+    with pytest.raises(DataError, match=r"offset .* no column in common with the 1024 px wide"):
+        map_.add_experience(0, texture[:, :1024].copy(), offset, "x")
+    assert not map_.places[0].experiences
+    map_.add_experience(0, texture[:, :1024].copy(), -1023.5, "x")  # still one column in common
+
+
 def test_bad_labels_places_and_duplicates_are_refused(tmp_path: Path, texture: np.ndarray) -> None:
     map_ = Map.from_folder(_season_map(tmp_path, texture))
     img = texture[:, :1024].copy()
@@ -79,6 +91,9 @@ def test_bad_labels_places_and_duplicates_are_refused(tmp_path: Path, texture: n
     [
         (lambda row: row.replace(",12.25,", ",twelve,"), "offset_px 'twelve' is not a number"),
         (lambda row: row.replace(",12.25,", ",,"), "offset_px is empty"),
+        # finite but beyond the image: was accepted (a view whose evidence never reached the fused axis)
+        (lambda row: row.replace(",12.25,", ",1e308,"), "offset_px 1e308 .* no column in common with the 1024 px wide"),
+        (lambda row: row.replace(",12.25,", ",-1024,"), "offset_px -1024 .* no column in common"),
         (lambda row: row.replace("season_00,2,2.0", "season_00,9,2.0"), "place 9 is not in the map"),
         (lambda row: row.replace("season_00,2,2.0", "season_00,2,2.5"), "does not match place 2"),
         (lambda row: row.replace("000002.png", "missing.png"), "not found"),

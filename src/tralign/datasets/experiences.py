@@ -85,13 +85,32 @@ def check_label(label: str) -> str:
     return label
 
 
-def check_offset(offset: Any) -> float:
+def check_offset(offset: Any, width: int | None = None) -> float:
+    """``offset`` as a float: finite, and with ``width`` (the experience image's, px) within it (:func:`no_overlap`)."""
     if offset is None or isinstance(offset, bool):
         raise DataError("an experience needs the offset tralign estimated (the estimate had no shift)")
     value = float(offset)
     if not math.isfinite(value):
         raise DataError(f"experience offset {offset!r} is not a finite number")
+    if width is not None and (why := no_overlap(value, width)):
+        raise DataError(f"experience offset {offset!r} px {why}")
     return value
+
+
+def no_overlap(offset: float, width: int) -> str:
+    """Why ``offset`` cannot be an estimate between two images ``width`` px wide ("" when it can).
+
+    At ``|offset| >= width`` the experience and the taught image share no column: no method
+    aligned one against the other, so the number is not tralign's estimate. Such an offset
+    (1e308 was accepted) put its view's evidence off the fused shift axis, where ``multi``
+    dropped it silently while the view's weight still counted against the agreement (a
+    correct estimate's confidence halved)."""
+    if abs(offset) < width:
+        return ""
+    return (
+        f"has no column in common with the {width} px wide image (an estimate of one image against the "
+        f"other is within +-{width} px)"
+    )
 
 
 def now_label(prefix: str = "repeat") -> str:
@@ -109,7 +128,7 @@ def add(
         raise DataError(f"place {index} already has an experience {label!r}")
     exp = Experience(
         label,
-        check_offset(offset),
+        check_offset(offset, image.shape[1]),
         image=image,
         confidence=None if confidence is None else float(confidence),
         method=method,
@@ -236,6 +255,15 @@ def _rows(reader: Any, index: Path) -> list[tuple[int, dict[str, str]]]:
     return rows
 
 
+def _width(image: Path) -> int:
+    """The width of an experience's image: from its header, else decoded (a DataError naming it when it is no image)."""
+    from tralign.images import load_image
+    from tralign.images.io import image_header_size
+
+    size = image_header_size(image)
+    return size[0] if size is not None else int(load_image(image).shape[1])
+
+
 def load(map_: Map, folder: Path) -> int:
     """Attach the experiences of ``map_``'s traversal found under ``folder``; how many. A bad row
     is a :class:`DataError` with the index's path and line (nothing is guessed)."""
@@ -274,6 +302,8 @@ def load(map_: Map, folder: Path) -> int:
         image = Path(folder) / relative
         if not image.is_file():
             raise DataError(f"image {row['image']} not found", path=index, line=line)
+        if why := no_overlap(offset, _width(image)):
+            raise DataError(f"offset_px {row['offset_px']} px {why}", path=index, line=line)
         try:
             label = check_label(row["label"])
         except DataError as err:
@@ -296,4 +326,15 @@ def load(map_: Map, folder: Path) -> int:
     return count
 
 
-__all__ = ["COLUMNS", "FOLDER", "INDEX", "Experience", "check_label", "check_offset", "load", "now_label", "save"]
+__all__ = [
+    "COLUMNS",
+    "FOLDER",
+    "INDEX",
+    "Experience",
+    "check_label",
+    "check_offset",
+    "load",
+    "no_overlap",
+    "now_label",
+    "save",
+]

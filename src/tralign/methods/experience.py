@@ -46,7 +46,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from tralign.errors import ConfigError
+from tralign.errors import ConfigError, DataError
 from tralign.methods import METHODS
 from tralign.methods.base import Aligner
 from tralign.methods.fusion import FusedAligner
@@ -405,9 +405,15 @@ def place_views(aligner: ExperienceAligner, taught: Any, place: Any, prepare: Ca
     """The views of a :class:`tralign.api.Place`: its taught image (prepared: ``taught``), its
     experiences and its neighbours within ``aligner.k`` (``prepare(img, what)`` prepares one).
     A neighbour the method cannot place against the taught image is left out."""
+    from tralign.datasets.experiences import no_overlap
+
     views = [View(taught, 0.0, 1.0, "taught", "taught")]
     for exp in place.experiences:
-        prepared = prepare(exp.load(color=aligner.color), f"experience {exp.label}")
+        img = exp.load(color=aligner.color)
+        # add_experience and a map folder's index check it; an Experience built by hand comes here unchecked
+        if why := no_overlap(float(exp.offset), img.shape[1]):
+            raise DataError(f"experience {exp.label}: offset {exp.offset!r} px {why}", path=exp.path)
+        prepared = prepare(img, f"experience {exp.label}")
         views.append(View(prepared, float(exp.offset), 1.0, "experience", exp.label))
     for steps, neighbour in place.neighbours:
         if abs(steps) > aligner.k:
