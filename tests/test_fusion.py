@@ -83,6 +83,30 @@ def test_bad_fusion_specs_are_clear_errors(spec, message):
         make_method(spec)
 
 
+@pytest.mark.parametrize(
+    "spec, instead, members",
+    [
+        ("fuse:members=multi:inner=ncc|ncc", "multi:inner=fuse:members=ncc|ncc", ["ncc", "ncc"]),
+        (
+            "fuse:members=ncc:strip_width=0.4|multi&abstain",
+            "multi:inner=fuse:members=ncc:strip_width=0.4|grief-star-brief",
+            ["ncc:strip_width=0.4", "grief-star-brief"],
+        ),
+    ],
+)
+def test_a_multi_view_member_is_refused_with_the_spec_to_write_instead(spec: str, instead: str, members: list[str]):
+    # it built, and ran as its inner method alone: a fusion member is only ever given the taught image, so the
+    # place's experiences and neighbours were silently left out
+    from tralign.methods.experience import ExperienceAligner
+
+    with pytest.raises(ConfigError, match="aligns with a place's views") as err:
+        make_method(spec)
+    assert str(err.value).endswith(f"write {instead}")
+    suggested = make_method(instead)  # what the message says works, and is the fusion inside multi
+    assert isinstance(suggested, ExperienceAligner) and isinstance(suggested.inner, FusedAligner)
+    assert suggested.inner.member_specs == members
+
+
 def test_members_take_their_own_parameters_with_semicolons():
     fused = make_method("fuse:members=grief-star-brief:n_features=300;ratio=0.9|ncc:strip_width=0.4")
     assert fused.members[0].feature_config.n_features == 300 and fused.members[0].feature_config.ratio == 0.9

@@ -103,6 +103,35 @@ def _mimic_members(value: Any, n_members: int) -> tuple[int, ...]:
     return tuple(i for i, f in enumerate(flags) if f == "1")
 
 
+def _views_method(method: Any) -> Any:
+    """The method that takes a place's views (``multi``) in ``method``, under its modifiers; None if none."""
+    while method is not None and not getattr(method, "takes_views", False):
+        method = getattr(method, "inner", None)
+    return method
+
+
+def _refuse_views_members(specs: list[str], members: list[Aligner]) -> None:
+    """A ConfigError for a ``multi`` member (also under a modifier), with the spec to write instead.
+
+    A fusion gives each member the prepared taught image, never a place's views, so such a member
+    ran as its inner method alone: the experiences and neighbours it was written for were left out
+    without a word. ``multi:inner=fuse:members=...`` is that fusion given every view."""
+    multi = {i: found for i, m in enumerate(members) if (found := _views_method(m)) is not None}
+    if not multi:
+        return
+    if any(isinstance(m.inner, FusedAligner) for m in multi.values()):  # its inner fusion's members would go in the one
+        instead = "multi:inner=fuse:members=A|B (one fusion of all the members)"
+    else:
+        # the member syntax: ';' for a member's ',' and '&' for its '+'
+        parts = [multi[k].inner_spec if k in multi else spec for k, spec in enumerate(specs)]
+        instead = "multi:inner=fuse:members=" + "|".join(p.replace(",", ";").replace("+", "&") for p in parts)
+    raise ConfigError(
+        f"fuse: member {specs[min(multi)]!r} aligns with a place's views (its experiences and neighbours), which a fusion "
+        "member is never given: it would run as its inner method against the taught image alone. Put the fusion "
+        f"inside multi instead (multi's own parameters after it, as ,k=1): write {instead}"
+    )
+
+
 class FusedAligner(Aligner):
     """Sum of several aligners' normalised evidence on one shift axis (module docstring)."""
 
@@ -133,6 +162,7 @@ class FusedAligner(Aligner):
             if isinstance(member, FusedAligner):
                 raise ConfigError("fuse: a member cannot itself be a fusion")
             self.members.append(member)
+        _refuse_views_members(self.member_specs, self.members)
         if weights is None:
             w = [1.0] * len(self.members)
         else:
