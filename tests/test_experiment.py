@@ -141,6 +141,47 @@ def test_bad_yaml_and_missing_keys_are_clear(tmp_path):
         Experiment.from_file(tmp_path / "absent.yaml")
 
 
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        # `out: [a]` ran into a folder named "['a']", and YAML 1.1 reads 010 as 8: the run went to folder 8
+        ("out: [a]\ndatasets: [d]\nmethods: [ncc]\n", r"exp.yaml:1: out must be a path written as text, not \['a'\]"),
+        ("datasets: [d]\nmethods: [ncc]\nout: 010\n", r"exp.yaml:3: out must be a path written as text, not 8 \(YAML"),
+        (
+            "out: x\nmethods: [ncc]\ndatasets:\n  - path: [1, 2]\n",
+            r"exp.yaml:3: data set 1's path must be a path written as text, not \[1, 2\]",
+        ),
+        ("out: x\nmethods: [ncc]\ndatasets: [{path: true}]\n", r"data set 1's path must be a path written as text, not True"),
+        # `methods: [null]` was "unknown method 'None'", a mapping "parameter '1}' is not key=value", without the file
+        (
+            "out: x\ndatasets: [d]\nmethods: [ncc, 5]\n",
+            r"exp.yaml:3: methods entry 2 must be a method spec written as text, not 5",
+        ),
+        ("out: x\ndatasets: [d]\nmethods: [null]\n", r"exp.yaml:3: methods entry 1 must be a method spec .*, not None"),
+        ("out: x\ndatasets: [d]\nmethods: [{ncc: 1}]\n", r"methods entry 1 must be a method spec .*, not \{'ncc': 1\}"),
+        ("out: x\ndatasets: [d]\nmethods: [[ncc]]\n", r"methods entry 1 must be a method spec .*, not \['ncc'\]"),
+    ],
+)
+def test_paths_and_method_specs_must_be_written_as_text(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        Experiment.from_file(_write(tmp_path, text))
+
+
+def test_a_bad_method_spec_in_a_file_names_the_file(tmp_path):
+    # `tralign run a.yaml b.yaml` said "unknown method 'ncx'" without saying which file had it
+    good = _write(tmp_path, f"out: {tmp_path / 'good'}\ndatasets: [{sample_path()}]\nmethods: [ncc]\n", "good.yaml")
+    typo = _write(tmp_path, f"out: {tmp_path / 'typo'}\ndatasets: [{sample_path()}]\nmethods: [ncc, 'ncc:x=1']\n", "typo.yaml")
+    for args in (
+        ["run", str(good), str(typo), "--check"],
+        ["evaluate", "--config", str(typo)],
+        ["robustness", "run", "--config", str(typo)],
+    ):
+        result = runner.invoke(app, args)
+        assert result.exit_code != 0 and str(result.exception).startswith(f"{typo}: "), (args, str(result.exception))
+        assert "unknown parameter x" in str(result.exception)  # the method's own message follows
+    assert not (tmp_path / "typo").exists()
+
+
 def test_data_paths_expand_environment_variables(tmp_path, monkeypatch):
     monkeypatch.setenv("TRALIGN_DATA", "/somewhere")
     experiment = Experiment.from_file(_write(tmp_path, "out: $HOME/r\ndatasets: ['${TRALIGN_DATA}/michigan']\nmethods: [sift]\n"))

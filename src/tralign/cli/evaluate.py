@@ -212,7 +212,8 @@ def evaluate_command(
     )
     # Where and how to run, not what: not part of the experiment (its results do not depend on it).
     options = experiment.execution(dask=dask, cache_dir=cache, memory_bytes=memory_mb << 20, max_pixels=int(max_pixels) or None)
-    exit_if_incomplete([run_experiment(experiment, options, quiet=quiet, rerun_changed=rerun_changed)])
+    built = experiment.build_methods(config)  # a bad spec of a file names the file
+    exit_if_incomplete([run_experiment(experiment, options, quiet=quiet, built=built, rerun_changed=rerun_changed)])
 
 
 def run_experiment(

@@ -116,6 +116,7 @@ def run_command(
         resamples=resamples,
         cluster=cluster,
         rerun_changed=rerun_changed,
+        source=config,
     )
     exit_if_incomplete(reports)
 
@@ -130,6 +131,7 @@ def run_grid(
     resamples: int = 999,
     cluster: str = "auto",
     rerun_changed: bool = False,
+    source: Path | None = None,
 ) -> list[RunReport]:
     """Run an experiment with ``severities`` as the benchmark does: each data set in its own run
     folder OUT/<name>, then (with ``summary``) that folder's robustness summary. ``tralign run``
@@ -140,7 +142,7 @@ def run_grid(
 
         check_threshold(threshold)
     folders = grid_folders(experiment)
-    built = built or experiment.build_methods()
+    built = built or experiment.build_methods(source)  # source: the experiment file a bad spec came from
     # every data set before the first runs: a missing second one was found only after the first's whole grid
     missing = [str(spec.path) for spec in experiment.datasets if not spec.path.exists()]
     if missing:

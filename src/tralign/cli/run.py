@@ -33,7 +33,7 @@ def run_command(
     experiments = []
     for path in configs:
         experiment = Experiment.from_file(path).with_overrides(limit=limit, sample=sample, seed=seed)
-        built = experiment.build_methods()
+        built = experiment.build_methods(path)
         # a set left partial by `tralign data get` passed --check and then failed on its first image
         unusable = [f"{spec.path}: {problem}" for spec in experiment.datasets if (problem := path_problem(spec.path))]
         if unusable:

@@ -100,6 +100,15 @@ class Experiment:
         def where(key: str) -> str:
             return f"{source}:{lines[key]}" if key in lines else str(source)
 
+        def text(value: Any, what: str, key: str, kind: str = "a path") -> str:
+            # str() of anything else ran into a folder named "['a']", and YAML 1.1 reads an unquoted 010 as 8
+            if not isinstance(value, str):
+                raise ConfigError(
+                    f"{where(key)}: {what} must be {kind} written as text, not {value!r} "
+                    "(YAML reads some unquoted values as numbers, dates or lists: quote it)"
+                )
+            return value
+
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: an experiment is a mapping with keys datasets, methods, out, ...")
         _reject_unknown(data, {f.name for f in fields(cls)}, where, "")
@@ -113,15 +122,18 @@ class Experiment:
             if not isinstance(item, dict) or "path" not in item:
                 raise ConfigError(f"{where('datasets')}: data set {index + 1} needs a 'path'")
             _reject_unknown(item, {f.name for f in fields(DatasetSpec)}, where, "datasets.")
-            specs.append(DatasetSpec(**{**item, "path": Path(expand(str(item["path"]), where("datasets")))}))
+            path = text(item["path"], f"data set {index + 1}'s path", "datasets")
+            specs.append(DatasetSpec(**{**item, "path": Path(expand(path, where("datasets")))}))
         methods = data["methods"] if isinstance(data["methods"], list) else [data["methods"]]
+        for index, method in enumerate(methods):
+            text(method, f"methods entry {index + 1}", "methods", "a method spec")
         rest = {k: v for k, v in data.items() if k not in ("datasets", "methods", "out")}
         if isinstance(rest.get("conditions"), str):
             rest["conditions"] = [rest["conditions"]]
         if _is_number(rest.get("severities")):  # `severities: 0.9`, a grid of one severity
             rest["severities"] = [rest["severities"]]
         experiment = cls(
-            datasets=specs, methods=[str(m) for m in methods], out=Path(expand(str(data["out"]), where("out"))), **rest
+            datasets=specs, methods=list(methods), out=Path(expand(text(data["out"], "out", "out"), where("out"))), **rest
         )
         experiment.validate(str(source))
         return experiment
@@ -174,12 +186,19 @@ class Experiment:
         own = ExecutionOptions(jobs=self.jobs, threads=self.threads, flush_seconds=self.flush_seconds)
         return own.with_settings(**settings)
 
-    def build_methods(self) -> dict[str, Any]:
+    def build_methods(self, source: str | Path | None = None) -> dict[str, Any]:
         """Build every method once, so that a bad spec fails before any data set is read; the
-        built methods, by spec, for :func:`~tralign.evaluation.runner.evaluate` to use as they are."""
+        built methods, by spec, for :func:`~tralign.evaluation.runner.evaluate` to use as they are.
+        ``source``: the experiment file, named in a bad spec's error (``tralign run a.yaml b.yaml``
+        said "unknown method 'ncx'" without saying which file had it)."""
         from tralign.methods import make_method
 
-        return {spec: make_method(spec) for spec in self.methods}
+        try:
+            return {spec: make_method(spec) for spec in self.methods}
+        except ConfigError as err:
+            if source is None:
+                raise
+            raise ConfigError(f"{source}: {err}") from None
 
     def load(self) -> list[Dataset]:
         """The data sets, cut to ``limit``/``sample`` pairs and rendered under ``conditions``."""
