@@ -120,3 +120,21 @@ def test_a_small_pixel_limit_and_small_images_are_told_in_meaningful_units() -> 
         "9999 pixels",
         "1 pixel",
     ]
+
+
+def test_an_image_that_is_a_link_loop_or_a_dangling_link_is_told_as_such(tmp_path: Path) -> None:
+    # both were "image file not found", for a file that `ls` lists
+    root = tmp_path / "links"
+    shutil.copytree(sample_path(), root)
+    loop = root / "season_01" / "000000020.jpg"
+    loop.unlink()
+    loop.symlink_to(loop.name)
+    dangling = root / "season_01" / "000000050.jpg"
+    dangling.unlink()
+    dangling.symlink_to(tmp_path / "moved" / "000000050.jpg")
+    report = validate_dataset(open_dataset(root))
+    messages = "\n".join(str(e) for e in report.errors)
+    assert f"{loop}: image file not found: a symbolic link that loops" in messages
+    assert f"{dangling}: image file not found: a symbolic link to {tmp_path / 'moved' / '000000050.jpg'}, which is not there" in (
+        messages
+    )

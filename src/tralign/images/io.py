@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import os
 import re
 import stat
@@ -12,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO
 
 from tralign.errors import DataError
-from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes
+from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes, resolve_path
 
 if TYPE_CHECKING:
     import numpy as np
@@ -31,8 +32,10 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     import numpy as np
 
     path = Path(path)
-    if not os.path.lexists(path) or (path.is_symlink() and not path.exists()):
+    if not os.path.lexists(path):
         raise DataError("image file not found", path=path)
+    if path.is_symlink() and not path.exists():
+        raise DataError(f"image file not found: {_broken_link(path)}", path=path)
     if path.suffix.lower() in FILESTORAGE_EXTENSIONS:
         return _load_filestorage_image(path, color)
     try:
@@ -50,6 +53,18 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
     if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
     return img
+
+
+def _broken_link(path: Path) -> str:
+    """What is wrong with the symbolic link ``path`` that leads to no file: "image file not found"
+    alone named a file that ``ls`` lists."""
+    try:
+        os.stat(path)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            return "a symbolic link that loops"
+    target = resolve_path(path)
+    return f"a symbolic link to {target}, which is not there" if isinstance(target, Path) else f"a symbolic link ({target})"
 
 
 def _is_plain_file(path: Path) -> bool:
