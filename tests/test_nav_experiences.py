@@ -67,6 +67,18 @@ def test_frames_without_an_estimate_or_confidence_are_not_kept(texture: np.ndarr
     assert recorder.commit() == 0 and not map_.places[0].experiences
 
 
+def test_a_frame_whose_estimate_leaves_the_image_is_not_kept_and_the_others_are_added(texture: np.ndarray) -> None:
+    # add_experience refuses an offset of the image's width or more (no column in common): kept, such a frame
+    # made commit() fail at its place, and the places after it lost their experiences
+    map_ = Map.from_images([shifted_pair(0, base=texture)[0], shifted_pair(0, base=texture[:, ::-1].copy())[0]])
+    recorder = ExperienceRecorder(map_, label="r", save=False)
+    img = shifted_pair(4, base=texture)[1]  # 1024 px wide
+    assert not recorder.observe(img, 0.0, Estimate(1024.0, confidence=0.9))
+    assert not recorder.observe(img, 0.0, Estimate(-1500.0, confidence=0.9))
+    assert recorder.observe(img, 1.0, Estimate(4.0, confidence=0.9))
+    assert recorder.commit() == 1 and not map_.places[0].experiences and map_.places[1].experiences[0].offset == 4.0
+
+
 def test_the_repeat_node_hooks_record_the_frames_that_steered(tmp_path: Path, texture: np.ndarray) -> None:
     folder, bases = _map_folder(tmp_path, texture)
     map_ = Map.from_folder(folder)

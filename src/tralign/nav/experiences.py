@@ -7,8 +7,9 @@ the map folder, so that the next repeat (``multi:inner=...``) aligns with them t
 
 The offset of each experience is the shift tralign estimated for that frame, ``x_frame -
 x_taught`` (with a ``multi`` method, the estimate chained to the taught image): never ground
-truth, which a robot does not have. A frame without an estimate, or below ``min_confidence``,
-is not kept; a place no frame steered by gets no experience.
+truth, which a robot does not have. A frame without an estimate, below ``min_confidence``, or
+with a shift of the image's width or more (no column in common with the taught image) is not
+kept; a place no frame steered by gets no experience.
 
 Hooks: :meth:`ExperienceRecorder.observe` takes what :meth:`RepeatController.step` had
 (``RepeatController(..., recorder=r)`` calls it); :meth:`on_frame` and :meth:`on_finished` are
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from tralign.api import Map
-from tralign.datasets.experiences import check_label, now_label
+from tralign.datasets.experiences import check_label, no_overlap, now_label
 from tralign.errors import DataError
 from tralign.types import Estimate
 
@@ -73,6 +74,10 @@ class ExperienceRecorder:
         if image is None or not estimate.found or self._committed:
             return False
         if self.min_confidence is not None and (estimate.confidence is None or not estimate.confidence >= self.min_confidence):
+            return False
+        if estimate.shift is None or no_overlap(float(estimate.shift), np.shape(image)[1]):
+            # an estimate of no column in common with the taught image: add_experience refuses it, and at
+            # commit that refusal lost the experiences of every place after this one
             return False
         place = self.map.at(distance)
         gap = abs(distance - place.distance)
