@@ -50,7 +50,7 @@ def alignments(condition: str) -> dict[str, Any]:
 
     def shift(a: Any, b: Any) -> float | None:
         est = aligner.align(a, b)
-        return None if no_estimate(est.shift) else float(est.shift)
+        return None if est.shift is None or no_estimate(est.shift) else float(est.shift)
 
     n = len(pairs)
     # step[k] holds the alignments between places k and k + 1, both ways
@@ -68,7 +68,10 @@ def alignments(condition: str) -> dict[str, Any]:
             }
         )
     direct = [shift(m, live) for m, live in images]
-    return {"gt": [float(p.gt_shift) for p in pairs], "direct": direct, "step": step}
+    gt = [p.gt_shift for p in pairs]
+    if any(g is None for g in gt):
+        raise SystemExit("every Stromovka place needs its ground truth here")
+    return {"gt": [float(g) for g in gt if g is not None], "direct": direct, "step": step}
 
 
 def add(*terms: float | None) -> float | None:
@@ -92,13 +95,20 @@ def views(a: dict[str, Any], i: int) -> dict[str, float | None]:
     return out
 
 
+AGREE_PX = 35.0  # two views agree when within the failure radius of each other
+
+
+def agree(x: float | None, y: float | None) -> bool:
+    return x is not None and y is not None and abs(x - y) <= AGREE_PX
+
+
 def vote(v: dict[str, float | None]) -> float | None:
-    """The two live chains replace the direct answer when they agree with each other within
-    35 px and both disagree with it by more (or it has none)."""
+    """The two live chains replace the direct answer when they agree with each other within 35 px and both disagree
+    with it by more (or it has none)."""
     d, a, b = v["direct"], v.get("live chain i-1"), v.get("live chain i+1")
-    if a is None or b is None or abs(a - b) > 35:
+    if a is None or b is None or not agree(a, b):
         return d
-    if d is None or (abs(a - d) > 35 and abs(b - d) > 35):
+    if not agree(a, d) and not agree(b, d):
         return (a + b) / 2
     return d
 
