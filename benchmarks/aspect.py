@@ -1,0 +1,209 @@
+"""The default ``fuse`` and its members on 4:3 views of the two 8:3 (1024x384) data sets.
+
+No annotated 4:3 data exists, so each image (map and live alike) is cut to its centre 512x384 (columns
+256..767): a 4:3 view of the same scene at the same pixel scale, with half the horizontal field of view. The ground
+truth shift is unchanged in pixels, but a pair whose |gt| is large loses overlap (over 256 px, more than half of the
+crop); those pairs are counted like any other, and how many there are is reported (``wide_gt``). Views:
+
+* ``1024x384``: the image as given (the reference, as docs/results/resolution.json);
+* ``512x384``: the centre crop;
+* ``640x480``: the crop resized (``cv2.INTER_LINEAR``) by 1.25, a common robot camera's size;
+* ``1024x768``: the crop resized by 2: 4:3 at the data sets' width, so a parameter in absolute pixels or relative to
+  the width has its 1024 px value;
+* ``1024x384pad``: the crop in the middle of a black 1024x384 image: the crop's view at the data sets' size and
+  aspect, so what it loses against ``1024x384`` is the lost view alone (plus the black border's own edges).
+
+The ground truth and the failure threshold are scaled by the view's factor ``f`` (1, 1, 1.25, 2, 1); a pair fails
+with no estimate or ``|shift - f gt| > 35 f`` px; errors are reported in px of the native scale (divided by ``f``).
+With ``--condition`` the live image is rendered under it at its native size (``tralign.datasets.conditions``),
+then cut, as a camera's noise would be. Scoring, row files and tables are benchmarks/resolution.py's; per-pair
+answers go to ``ROWS/<set>[@<condition>]-<view>-<slug>.json`` (kept, so a run resumes).
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/aspect-rows --json docs/results/aspect-base.json
+
+Change D (written down and committed before the changed code ran on the sets; the diagnosis was known then: the
+default ``fuse``'s Siamese member fails 119 / 120 / 120 of 330 Michigan pairs at 512x384 / 640x480 / 1024x768 and
+71 of 101 Stromovka pairs at each, against 23 and 34 on the padded crop and 27 and 12 at 1024x384; ``fuse`` fails
+18 / 13 / 14 and 49 / 48 / 48, 9 and 44 padded). Cause: the map window is a square of the 192 px input height, so
+a 4:3 image's 256x192 input leaves 32 input px either side (+-64 px of a 512x384 image, 82 Michigan pairs have
+|gt| > 64) where an 8:3 one leaves 160 (+-320 of 1024). Fix: the Siamese aligner's option ``window_share`` (none by
+default: unchanged), the map window as a share of the input width, and ``fuse``'s default third member would become
+``snn-xfeat:window_share=0.375``: 192 / 512, the model's own window at the data sets' 8:3, so at 1024x384 nothing
+changes. Kept only if every estimate of ``fuse`` and of its members is the same at 1024x384 on both sets (pair by
+pair, ``--identical``) and at each 4:3 view (512x384, 640x480, 1024x768), clean, ``fuse`` fails no more often than
+the current default on both sets and less often on at least one; otherwise D stays an option and the default is
+unchanged. No value is chosen on the data (0.375 follows from the shipped model's window and the sets' size).
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/aspect-rows \
+        -m fuse --label "fuse" --label "fuse (D)" --identical fuse "fuse (D)" \
+        -m "fuse:members=grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375,\
+mimic=0|1|1,xfeat_runtime=onnx" --json docs/results/aspect-d.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from common import DATA, machine, need_data
+from resolution import SETS, differences, slug, summarise
+
+from tralign.datasets import open_dataset
+from tralign.datasets.conditions import with_condition
+from tralign.evaluation.executors import set_up_evaluation_process
+from tralign.methods import make_method
+
+NATIVE = (384, 1024)
+CROP = 512  # px: the centre 4:3 crop of a 384 px high image
+WIDE_GT = CROP // 2  # |gt| over this: less than half of the crop is seen in both images
+
+
+def crop(img: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    if (h, w) != NATIVE:
+        raise SystemExit(f"expected {NATIVE[1]}x{NATIVE[0]} images, got {w}x{h}")
+    left = (w - CROP) // 2
+    return img[:, left : left + CROP]
+
+
+def upscaled(factor: float) -> Callable[[np.ndarray], np.ndarray]:
+    def view(img: np.ndarray) -> np.ndarray:
+        c = crop(img)
+        size = (round(c.shape[1] * factor), round(c.shape[0] * factor))
+        return cv2.resize(c, size, interpolation=cv2.INTER_LINEAR)
+
+    return view
+
+
+def padded(img: np.ndarray) -> np.ndarray:
+    c = crop(img)
+    side = (NATIVE[1] - CROP) // 2
+    return cv2.copyMakeBorder(c, 0, 0, side, side, cv2.BORDER_CONSTANT, value=0)
+
+
+#: view name -> (image -> view, factor of the ground truth and the threshold)
+VIEWS: dict[str, tuple[Callable[[np.ndarray], np.ndarray], float]] = {
+    "1024x384": (lambda img: img, 1.0),
+    "512x384": (crop, 1.0),
+    "640x480": (upscaled(1.25), 1.25),
+    "1024x768": (upscaled(2.0), 2.0),
+    "1024x384pad": (padded, 1.0),
+}
+
+
+def run_view(spec: str, pairs: list[Any], view: str) -> dict[str, Any]:
+    aligner = make_method(spec)
+    transform, factor = VIEWS[view]
+    prepared: dict[str, Any] = {}
+
+    def prep(ref: Any) -> Any:
+        if ref.key not in prepared:
+            prepared[ref.key] = aligner.prepare(np.ascontiguousarray(transform(ref.load(color=aligner.color))))
+        return prepared[ref.key]
+
+    rows = {}
+    for pair in pairs:
+        est = aligner.compare(prep(pair.map_image), prep(pair.live_image))
+        row: dict[str, Any] = {"shift": est.shift, "reason": est.reason, "gt": pair.gt_shift * factor, "factor": factor}
+        if "members" in est.info:
+            row["members"] = {s: {"shift": m[0], "reason": m[2]} for s, m in est.info["members"].items()}
+        rows[pair.id] = row
+    return {"spec": spec, "view": view, "rows": rows}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--views", nargs="+", default=list(VIEWS), choices=list(VIEWS))
+    parser.add_argument("-m", "--method", action="append", default=None, help="default: fuse")
+    parser.add_argument("--label", action="append", default=None, help="a name for each --method in the tables, in order")
+    parser.add_argument(
+        "--identical",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("LABEL", "LABEL"),
+        help="compare two methods' estimates (and their members', in order) pair by pair at 1024x384",
+    )
+    parser.add_argument("--sets", nargs="+", default=list(SETS))
+    parser.add_argument("--condition", default=None, help="render the live images under it (night, ...)")
+    parser.add_argument("--severity", type=float, default=None)
+    parser.add_argument("--rows", type=Path, required=True, help="folder of per-pair answers (resumes)")
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--limit", type=int, default=None)
+    args = parser.parse_args()
+    methods = args.method or ["fuse"]
+    labels = dict(zip(methods, args.label or methods, strict=True))
+    need_data(*args.sets)
+    set_up_evaluation_process(1)
+    args.rows.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {
+        "machine": machine(),
+        "threshold_native_px": 35.0,
+        "views": {v: VIEWS[v][1] for v in args.views},
+        "condition": args.condition,
+        "severity": args.severity,
+        "wide_gt": {},
+        "long": [],
+    }
+    results: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for name in args.sets:
+        dataset = open_dataset(DATA / name, **SETS[name])
+        if args.condition:
+            dataset = with_condition(dataset, args.condition, severity=args.severity)
+        pairs = [p for p in dataset.pairs if p.gt_shift is not None][: args.limit]
+        tag = name + (f"@{args.condition}-s{args.severity:g}" if args.condition else "")
+        report["wide_gt"][name] = {"pairs": len(pairs), f"abs_gt_over_{WIDE_GT}": sum(abs(p.gt_shift) > WIDE_GT for p in pairs)}
+        for view in args.views:
+            for spec in methods:
+                path = args.rows / f"{tag}-{view}-{slug(spec)}.json"
+                if not path.exists():
+                    start = time.time()
+                    result = run_view(spec, pairs, view)
+                    result["seconds"] = round(time.time() - start, 1)
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(result))
+                    tmp.replace(path)
+                result = json.loads(path.read_text())
+                result["spec"] = labels[spec]
+                results[name, view, labels[spec]] = result
+                for method, numbers in summarise(result).items():
+                    report["long"].append({"set": name, "view": view, "method": method, **numbers})
+                    print(
+                        f"{name:>9} {view:>11} {method:<60} fail {numbers['fails']:>3}/{numbers['n']} "
+                        f"median {numbers['median_px']} px",
+                        flush=True,
+                    )
+    report["identical_at_native"] = [
+        {"set": name, "methods": [a, b], **differences(results[name, "1024x384", a], results[name, "1024x384", b])}
+        for a, b in args.identical
+        for name in args.sets
+        if (name, "1024x384", a) in results and (name, "1024x384", b) in results
+    ]
+    for entry in report["identical_at_native"]:
+        print(f"{entry['set']:>9} 1024x384 {entry['methods']}: {entry['pairs']} pairs, {len(entry['differ'])} differ")
+    report["machine"]["load_average_after"] = machine()["load_average"]
+    report["methods"] = {label: spec for spec, label in labels.items()}
+    report["rows"] = wide_by_view(report["long"])
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def wide_by_view(long: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per set and method: failures and median error (native px) per view."""
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for entry in long:
+        row = rows.setdefault((entry["set"], entry["method"]), {"set": entry["set"], "method": entry["method"]})
+        row["pairs"] = entry["n"]
+        v = entry["view"]
+        row[f"fails_{v}"], row[f"median_px_{v}"] = entry["fails"], entry["median_px"]
+    return list(rows.values())
+
+
+if __name__ == "__main__":
+    main()
