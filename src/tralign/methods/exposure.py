@@ -119,16 +119,25 @@ class MaskedDense:
         return self.dense.shape
 
 
-def masked_dense_logits(model: Any, map_f: Any, live_f: Any, map_m: Any, live_m: Any, input_width: int, min_share: float) -> Any:
-    """Logits ``(K,)`` of the map's centre window against the live image at every shift, from the mean
-    dot product over the positions where both masks are 1, and the shifts in backbone-input px.
-    Equal to ``SiameseModel.dense_logits`` when both masks are all ones."""
+def masked_dense_logits(
+    model: Any,
+    map_f: Any,
+    live_f: Any,
+    map_m: Any,
+    live_m: Any,
+    input_width: int,
+    min_share: float,
+    window_cols: int | None = None,
+) -> Any:
+    """Logits ``(K,)`` of the map's centre window (``window_cols`` feature columns; default the model's own) against
+    the live image at every shift, from the mean dot product over the positions where both masks are 1, and the
+    shifts in backbone-input px. Equal to ``SiameseModel.dense_logits`` when both masks are all ones."""
     import numpy as np
     import torch
     import torch.nn.functional as F
 
-    n = model.window_cols()
-    c0 = model.map_window_start(input_width) // model.stride
+    n = model.window_cols() if window_cols is None else window_cols
+    c0 = model.map_window_start(input_width, None if window_cols is None else n * model.stride) // model.stride
     _, channels, rows, cols = live_f.shape
     mm = map_m[None, None, :, c0 : c0 + n]
     weight = (map_f[..., c0 : c0 + n] * mm).reshape(1, channels * rows, n)
@@ -192,7 +201,16 @@ class LitSNNAligner(Aligner):
 
         def correlate(first: MaskedDense, second: MaskedDense) -> Any:
             f, s = first.dense, second.dense
-            return masked_dense_logits(self.inner.model, f.feats, s.feats, first.mask, second.mask, f.input_width, self.min_share)
+            return masked_dense_logits(
+                self.inner.model,
+                f.feats,
+                s.feats,
+                first.mask,
+                second.mask,
+                f.input_width,
+                self.min_share,
+                self.inner.window_cols(f.input_width),
+            )
 
         try:
             with torch.inference_mode():

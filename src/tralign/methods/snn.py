@@ -147,6 +147,11 @@ class SNNAligner(Aligner):
     made by ``tralign export``). ``input_height``: an XFeat model's input height in px
     (default its own, 192: one feature column per 16 px of a 384-px-high image); the centre
     window scales with it, so a lower height integrates the same part of the image coarser.
+    ``window_share`` (dense, XFeat models only): the map's centre window is this share of the input's width (whole
+    feature columns, at least one), not the model's own window, a square of the input height; the shifts searched are
+    then the same share of the width at every aspect ratio. The shipped XFeat window is 0.375 of a 1024x384 image's
+    512x192 input (192 px), the sets' 8:3; on a 4:3 image (a 256x192 input) the square window leaves only 32 input px
+    either side, +-64 px of a 512x384 image, where 0.375 leaves +-160 (docs/fusion-confidence.md, "4:3 cameras").
     """
 
     def __init__(
@@ -163,6 +168,7 @@ class SNNAligner(Aligner):
         backbone: str = "small",
         template: str = "map",
         input_height: int | None = None,
+        window_share: float | None = None,
     ):
         from tralign.methods.peaks import PEAK_TRANSFORMS
 
@@ -190,6 +196,7 @@ class SNNAligner(Aligner):
             raise ConfigError(f"{self.model_dir / 'config.json'}: model configuration has no 'model' mapping")
         backbone_used = entry.get("backbone")
         self.input_height = self._checked_height(input_height, backbone_used)
+        self.window_share = self._checked_share(window_share, backbone_used, variant)
         if self.input_height is not None and runtime == "onnx":
             raise ConfigError("input_height needs runtime=torch (embed.onnx was exported at the model's own height)")
         if backbone_used == "xfeat":
@@ -229,6 +236,28 @@ class SNNAligner(Aligner):
             raise ConfigError(f"input_height must be a multiple of 8 px, at least 32, not {value!r}")
         return int(height)
 
+    @staticmethod
+    def _checked_share(value: Any, backbone: Any, variant: str) -> float | None:
+        """``window_share``: a number in (0, 1), for the dense variant of an XFeat model (one feature column per
+        stride of input, so a window of ``n`` columns is ``n`` strides wide; the small CNN's columns are not)."""
+        if value is None:
+            return None
+        if backbone != "xfeat" or variant != "dense":
+            raise ConfigError(f"window_share applies to the dense variant of an XFeat model only, not {backbone!r} {variant}")
+        try:
+            share = float(value)
+        except (TypeError, ValueError):
+            share = float("nan")
+        if isinstance(value, bool) or not 0.0 < share < 1.0:
+            raise ConfigError(f"window_share must be a number between 0 and 1 (a share of the input's width), not {value!r}")
+        return share
+
+    def window_cols(self, input_width: int) -> int | None:
+        """Feature columns of the map's centre window in an input ``input_width`` px wide; None: the model's own."""
+        if self.window_share is None:
+            return None
+        return max(1, round(self.window_share * input_width / self.model.stride))
+
     @property
     def model(self) -> Any:
         return _load_model(str(self.model_dir), self.input_height)
@@ -252,6 +281,8 @@ class SNNAligner(Aligner):
             cfg["template"] = self.template
         if self.input_height is not None:
             cfg["input_height"] = self.input_height
+        if self.window_share is not None:  # absent when unset: run folders made before the option stay comparable
+            cfg["window_share"] = self.window_share
         if self.transform != "none":
             cfg.update(sigma=self.sigma, tophat_size=self.tophat_size)
         return cfg
@@ -267,7 +298,9 @@ class SNNAligner(Aligner):
             # crops are standardised with the whole (resized) image's statistics, as in dense
             return _Slide(gray, image_stats(self.model.resize(gray)), featureless(gray))
         x, scale = self.model.preprocess(gray)
-        if x.shape[-1] < self.model.window + 2 * self.model.stride:
+        own = self.window_cols(x.shape[-1])
+        window = self.model.window if own is None else own * self.model.stride
+        if x.shape[-1] < window + 2 * self.model.stride:
             # no window fits: compare says so (map_window_start) before it reads the features, and the small
             # backbone's convolutions fail on an input this narrow (under 40 px: a RuntimeError from torch)
             return _Dense(None, x.shape[-1], scale, gray.shape)
@@ -361,7 +394,9 @@ class SNNAligner(Aligner):
         import torch
 
         def correlate(first: _Dense, second: _Dense) -> tuple[Any, np.ndarray]:
-            logits, shifts = self.model.dense_logits(first.feats, second.feats, first.input_width)
+            logits, shifts = self.model.dense_logits(
+                first.feats, second.feats, first.input_width, self.window_cols(first.input_width)
+            )
             return logits[0], shifts
 
         with torch.inference_mode():

@@ -130,11 +130,13 @@ class SiameseModel(nn.Module):
                 self.train(was)
         return self._window_cols
 
-    def map_window_start(self, width: int) -> int:
-        """Left edge (input px, a multiple of the stride) of the map's centre window."""
-        if width < self.window + 2 * self.stride:
-            raise ConfigError(f"image {width} px wide is too narrow for a {self.window}-px window")
-        return ((width - self.window) // 2 // self.stride) * self.stride
+    def map_window_start(self, width: int, window: int | None = None) -> int:
+        """Left edge (input px, a multiple of the stride) of the map's centre window (``window`` input px wide;
+        default the model's own)."""
+        window = self.window if window is None else window
+        if width < window + 2 * self.stride:
+            raise ConfigError(f"image {width} px wide is too narrow for a {window}-px window")
+        return ((width - window) // 2 // self.stride) * self.stride
 
     # -- preprocessing ----------------------------------------------------------------
     def input_hw(self, image_hw: tuple[int, int]) -> tuple[int, int]:
@@ -168,12 +170,13 @@ class SiameseModel(nn.Module):
         return self.logit_from_meandot((a * b).sum(dim=(1, 2, 3)) / positions)
 
     def dense_logits(
-        self, map_feats: torch.Tensor, live_feats: torch.Tensor, input_width: int
+        self, map_feats: torch.Tensor, live_feats: torch.Tensor, input_width: int, window_cols: int | None = None
     ) -> tuple[torch.Tensor, np.ndarray]:
-        """Logits ``(B, K)`` of the map's centre window against the live image at every
-        shift of one feature column, and the shifts ``(K,)`` in backbone-input px."""
-        n = self.window_cols()
-        c0 = self.map_window_start(input_width) // self.stride
+        """Logits ``(B, K)`` of the map's centre window (``window_cols`` feature columns; default the model's own
+        window) against the live image at every shift of one feature column, and the shifts ``(K,)`` in
+        backbone-input px."""
+        n = self.window_cols() if window_cols is None else window_cols
+        c0 = self.map_window_start(input_width, None if window_cols is None else n * self.stride) // self.stride
         batch, channels, rows, cols = live_feats.shape
         weight = map_feats[..., c0 : c0 + n].reshape(batch, channels * rows, n)
         corr = F.conv1d(live_feats.reshape(1, batch * channels * rows, cols), weight, groups=batch)[0]
