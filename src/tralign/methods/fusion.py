@@ -108,7 +108,7 @@ class FusedAligner(Aligner):
 
     def __init__(
         self,
-        members: Any = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat",
+        members: Any = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375",
         weights: Any = None,
         bin_width: float | None = None,
         n_offsets: int | None = None,
@@ -512,8 +512,12 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
 #: the default fuse's members; reference_width=1024: XFeat's keypoint pass sees a 512 px wide input from every camera,
 #: as from the 1024 px wide data sets (and so keeps the Siamese member's own grid, which it shares), not half the image:
 #: at 512 / 640 px wide it failed 8 / 4 Michigan and 14 / 15 Stromovka pairs instead of 13 / 14 and 23 / 21, and
-#: fuse 4 / 4 and 9 / 9 instead of 7 / 6 and 13 / 10; identical at 1024 px (docs/fusion-confidence.md, change B)
-MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat"
+#: fuse 4 / 4 and 9 / 9 instead of 7 / 6 and 13 / 10; identical at 1024 px (docs/fusion-confidence.md, change B).
+#: window_share=0.375: the Siamese map window is the share of the input's width it is on the sets' 8:3 images (192 of
+#: 512 px) at every aspect, not a square of the input height, which on a 4:3 image's 256x192 input left +-32 input px
+#: of shifts: at 512x384 / 640x480 / 1024x768 fuse failed 0 / 1 / 9 Michigan and 24 / 24 / 23 Stromovka pairs instead
+#: of 18 / 13 / 14 and 49 / 48 / 48; identical at 1024x384 (docs/fusion-confidence.md, change D)
+MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375"
 
 METHODS.register(
     "fuse",
@@ -521,7 +525,7 @@ METHODS.register(
         "fuse",
         MEMBERS,
         "Fusion of STAR/BRIEF and half-resolution XFeat votes (GRIEF protocol; XFeat's input 512 px wide at any width) "
-        "with the XFeat SNN curve, equal weights; "
+        "with the XFeat SNN curve (its map window 0.375 of the width at any aspect), equal weights; "
         "mimic=0|1|1: the two XFeat members see the map with a glared live image's tones (docs/glare.md; none: off); "
         "cascade=T: the XFeat pair alone when its fusion's confidence is >= T "
         f"(off by default; {FITTED_CASCADE} is the fitted one, docs/fusion-confidence.md); "
