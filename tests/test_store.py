@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from tralign.errors import ConfigError, TralignError
-from tralign.evaluation.store import COLUMNS, RunFolderBusy, RunStore
+from tralign.evaluation.store import COLUMNS, RunFolderBusy, RunStore, require_results
 
 
 def _record(**options):
@@ -109,6 +109,14 @@ def test_a_part_removed_while_reading_is_not_reported_unreadable(tmp_path, monke
 
     monkeypatch.setattr(pd, "read_parquet", compacting_meanwhile)
     assert sorted(store.read()["pair_id"]) == ["a", "b"]
+
+
+def test_a_run_begun_but_without_results_is_refused_by_its_readers(tmp_path):
+    store = RunStore(tmp_path)
+    store.begin({"michigan": _record(protocol="first-session")}, {"sift": {"n": 500}}, _inv("one"))
+    store.parts_dir.mkdir()  # the results folder, still empty: the first flush had not come
+    with pytest.raises(TralignError, match=r"the run has no results yet"):
+        require_results(tmp_path)
 
 
 def test_a_damaged_part_is_named(tmp_path):

@@ -47,6 +47,34 @@ def test_corrupt_meta_json(monkeypatch, capsys, manifest, tmp_path):
 
 
 @pytest.mark.parametrize(
+    "command",
+    [
+        ["summary", "RUN"],
+        ["summary", "RUN", "--format", "json"],
+        ["report", "RUN"],
+        ["compare", "RUN", "-a", "ncc", "-b", "sift"],
+        ["calibrate", "RUN", "--method", "ncc", "--out", "CAL"],
+        ["nav", "RUN"],
+        ["robustness", "summary", "RUN"],
+    ],
+)
+def test_a_run_without_results_is_refused_by_every_reader_alike(monkeypatch, capsys, tmp_path, command):
+    """``summary`` printed an empty table (exit status 0) and ``compare`` said the run holds no
+    methods, where ``report`` refused the folder of a run stopped before its first pair."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "meta.json").write_text(json.dumps({"datasets": {}, "methods": {"ncc": {}}, "invocations": []}))
+    (run / "results").mkdir()
+    places = {"RUN": run, "CAL": tmp_path / "cal.json"}
+    code, out, err = run_cli(monkeypatch, capsys, *(places.get(word, word) for word in command))
+    assert (code, out) == (2, "") and f"error: {run}: the run has no results yet" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"] and sorted(p.name for p in run.iterdir()) == [
+        "meta.json",
+        "results",
+    ]
+
+
+@pytest.mark.parametrize(
     ("spec", "message"),
     [
         ("sift:n_features=abc", "parameter n_features must be an integer, not 'abc'"),

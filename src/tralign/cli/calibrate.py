@@ -33,10 +33,10 @@ def calibrate_command(
     prints the ECE before and after, on the fitting run and on each --check run (one JSON object).
     Apply the file with `tralign summary RUN --calibration FILE`."""
     from tralign.evaluation.confidence import calibration_table, fit_calibration
-    from tralign.evaluation.store import load_results
+    from tralign.evaluation.store import require_results
 
     def frame_of(path: Path, ds: str | None = None) -> pd.DataFrame:
-        frame = load_results(path)
+        frame = require_results(path)
         frame = frame[frame["method"] == method]
         return frame[frame["dataset"] == ds] if ds else frame
 

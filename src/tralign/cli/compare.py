@@ -75,14 +75,14 @@ def compare_command(
         raise typer.BadParameter(f"--by must be one of {', '.join(GROUPINGS)} or none")
     check_cluster(cluster)
     from tralign.evaluation import stats  # scipy.stats is slow to import: only when needed
-    from tralign.evaluation.store import load_results
+    from tralign.evaluation.store import require_results
     from tralign.reporting.output import render
     from tralign.reporting.stats_tables import paired_display, paired_note
     from tralign.reporting.tables import Table
 
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
-    results = load_results(run_dir)
+    results = require_results(run_dir)
     rows = stats.compare_methods(
         results,
         baseline,

@@ -55,10 +55,10 @@ def nav_command(
     import pandas as pd
 
     from tralign.errors import DataError
-    from tralign.evaluation.store import load_results
+    from tralign.evaluation.store import require_results
     from tralign.nav.steering import SteeringModel, simulate_run
 
-    results = load_results(run_dir)
+    results = require_results(run_dir)
     model = SteeringModel(
         step_m=step_m,
         width_px=1 if width_px is None else width_px,

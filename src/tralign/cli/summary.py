@@ -95,10 +95,10 @@ def summary_command(
 
     from tralign.evaluation.confidence import add_confidence_columns
     from tralign.evaluation.metrics import summarize
-    from tralign.evaluation.store import load_results
+    from tralign.evaluation.store import require_results
     from tralign.reporting.summary import format_summary
 
-    results = load_results(run_dir)
+    results = require_results(run_dir)
     calibrations = checked_calibrations(calibration, results, threshold)
     table = summarize(
         results, by=by, threshold=threshold, ci=ci, cluster=cluster, n_resamples=resamples, seed=seed, confidence=confidence

@@ -253,10 +253,9 @@ def summarize_run(
     """:func:`summary_record` of a run folder (of ``methods`` only, in that order, if given;
     with ``paired``, of the pairs every one of them was evaluated on: :func:`common_pairs`)."""
     from tralign.errors import TralignError
-    from tralign.evaluation.runner import load_results
-    from tralign.evaluation.store import RunStore
+    from tralign.evaluation.store import RunStore, require_results
 
-    results = load_results(run_dir)
+    results = require_results(run_dir)
     if methods:
         missing = sorted(set(methods) - set(results["method"]))
         if missing:

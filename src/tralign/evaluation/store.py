@@ -413,6 +413,18 @@ def load_results(run_dir: str | Path) -> pd.DataFrame:
     return store.read()
 
 
+def require_results(run_dir: str | Path) -> pd.DataFrame:
+    """:func:`load_results`, or a TralignError naming ``run_dir`` when the folder holds no results
+    yet (a ``meta.json`` of a run that was stopped before its first pair, or is still computing
+    it). Every command that reads a run's results refuses such a folder alike: ``summary`` printed
+    an empty table with exit status 0 and ``compare`` said the run has no methods, where
+    ``report`` refused it."""
+    results = load_results(run_dir)
+    if results.empty:
+        raise TralignError(f"{run_dir}: the run has no results yet")
+    return results
+
+
 def _head(path: Path, size: int = 64) -> bytes:
     try:
         with open(path, "rb") as f:

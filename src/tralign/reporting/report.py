@@ -30,10 +30,10 @@ from typing import Any
 
 import pandas as pd
 
-from tralign.errors import ConfigError, TralignError
+from tralign.errors import ConfigError
 from tralign.evaluation import stats
 from tralign.evaluation.metrics import DEFAULT_THRESHOLD, rank_methods, summarize
-from tralign.evaluation.store import RunStore, load_results
+from tralign.evaluation.store import RunStore, require_results
 from tralign.reporting import views
 from tralign.reporting.conclusion import conclusion
 from tralign.reporting.page import ReportContent, page_tables, prepare_html, render_html, render_latex, render_markdown
@@ -98,9 +98,7 @@ def build_report(
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / "report"
     jobs = report_jobs(jobs)
-    results = load_results(run_dir)
-    if results.empty:
-        raise TralignError(f"{run_dir}: the run has no results yet")
+    results = require_results(run_dir)
     meta = RunStore(run_dir).read_meta()
     views.reset_pair_cache()  # once per report: the data set may have changed since the last one
     fig_dir = out / "figures"
