@@ -182,7 +182,7 @@ def test_a_bad_check_run_leaves_an_existing_calibration_file_alone(tmp_path):
         ({"x": [[0.1, 0.2]], "y": [[0.5, 0.6]]}, "lists of numbers"),  # was a ValueError traceback when applied
         ({"x": [0.1, float("nan")], "y": [0.5, 0.6]}, "finite"),  # passed the ascending check
         ({"x": [0.1, 0.2], "y": [5, -3]}, "probability"),  # a silently wrong ECE
-        ({"x": [0.1], "y": [0.5], "n": 1e400}, "OverflowError"),  # was a traceback
+        ({"x": [0.1], "y": [0.5], "n": 1e400}, "'n' is inf, not a count of pairs"),  # was a traceback
         ({"x": [0.1], "y": [0.5], "threshold": float("nan")}, "threshold"),
     ],
 )
@@ -192,6 +192,35 @@ def test_a_calibration_file_with_impossible_points_names_the_file(tmp_path, poin
     with pytest.raises(DataError, match=message) as info:
         Calibration.load(path)
     assert "cal.json" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ([], "it holds a list, not an object"),
+        ("cal", "it holds a string, not an object"),
+        (None, "it holds null, not an object"),
+        (35, "it holds a number, not an object"),
+        ({"method": "m", "x": [0.1], "y": [0.5]}, "no 'threshold'"),
+        ({"method": 5, "threshold": 35, "x": [0.1], "y": [0.5]}, "'method' is a number"),
+        ({"method": "m", "threshold": "35", "x": [0.1], "y": [0.5]}, "'threshold' is a string"),  # was read as 35
+        ({"method": "m", "threshold": True, "x": [0.1], "y": [0.5]}, "'threshold' is true/false"),  # was 1 px
+        ({"method": "m", "threshold": 35, "x": {"0.1": 0.5}, "y": [0.5]}, "'x' is an object"),
+        ({"method": "m", "threshold": 35, "x": ["0.1"], "y": [0.5]}, "'x' holds a string"),  # was read as 0.1
+        ({"method": "m", "threshold": 35, "x": [0.1], "y": [None]}, "'y' holds null"),
+        ({"method": "m", "threshold": 35, "x": [0.1], "y": [0.5], "n": 2.5}, "'n' is 2.5"),  # was cut to 2
+        ({"method": "m", "threshold": 35, "x": [0.1], "y": [0.5], "fitted_on": ["a"]}, "'fitted_on' is a list"),
+    ],
+)
+def test_a_file_of_another_shape_is_told_what_a_calibration_file_holds(tmp_path, content, message):
+    """A list gave "not a calibration file (TypeError: list indices must be integers or slices,
+    not str)": Python's words, not what the file should hold."""
+    path = tmp_path / "cal.json"
+    path.write_text(json.dumps(content))
+    with pytest.raises(DataError) as info:
+        Calibration.load(path)
+    assert str(info.value).startswith(f"{path}: not a calibration file: {message}")
+    assert "Error" not in str(info.value) and "method, threshold, x and y" in str(info.value)
 
 
 def test_a_condition_without_any_estimate_has_the_worst_aurc_not_none():

@@ -152,6 +152,25 @@ def read_json(path: str | Path, limit: int = MAX_TEXT_BYTES, what: str = "JSON f
         raise DataError(f"{what} nests too deeply", path=Path(path)) from None
 
 
+def json_kind(value: object) -> str:
+    """What a JSON value is, in the words of a message ("a list", "null"...): a file of the
+    wrong shape is told what it holds, not Python's ``TypeError`` about indexing it."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true/false"
+    if isinstance(value, int | float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    return "a list" if isinstance(value, list) else "an object" if isinstance(value, dict) else type(value).__name__
+
+
+def is_json_number(value: object) -> bool:
+    """A JSON number (``true`` and ``false`` are not, though Python counts them as ints)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 #: the largest CSV manifest or table streamed row by row (never held whole)
 MAX_CSV_BYTES = 4 << 30
 

@@ -205,11 +205,16 @@ class Calibration:
         # through read_json: a FIFO, /dev/zero or a file nested 100,000 levels deep is an
         # error naming the file (were a hang, a MemoryError and a RecursionError traceback)
         data: Any = read_json(path, what="calibration file")
-        try:
-            x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
-            cal = cls(str(data["method"]), float(data["threshold"]), x, y, str(data.get("fitted_on", "")), int(data.get("n", 0)))
-        except (OSError, ValueError, KeyError, TypeError, OverflowError) as err:
-            raise DataError(f"not a calibration file ({type(err).__name__}: {err})", path=path) from None
+        problem = _calibration_shape_problem(data)
+        if problem:
+            # a list, a number or a mapping of other keys was "not a calibration file (TypeError: list
+            # indices must be integers...)", and a threshold "35" or x ["0.1"] was converted silently
+            raise DataError(
+                f"not a calibration file: {problem} (tralign calibrate writes an object with method, threshold, x and y)",
+                path=path,
+            )
+        x, y = np.asarray(data["x"], float), np.asarray(data["y"], float)
+        cal = cls(data["method"], float(data["threshold"]), x, y, data.get("fitted_on", ""), data.get("n", 0))
         if x.ndim != 1 or y.ndim != 1 or len(x) == 0 or len(x) != len(y) or np.any(np.diff(x) < 0):
             raise DataError("calibration points must be non-empty lists of numbers, of equal length, with ascending x", path=path)
         # what isotonic_fit writes: NaN slipped through the ascending check, and a "probability"
@@ -219,6 +224,35 @@ class Calibration:
         if not math.isfinite(cal.threshold) or cal.threshold <= 0:
             raise DataError(f"calibration threshold {cal.threshold!r} is not a positive number of pixels", path=path)
         return cal
+
+
+def _calibration_shape_problem(data: Any) -> str | None:
+    """What makes ``data`` (a parsed JSON file) other than what :meth:`Calibration.to_json`
+    writes, in words; None when it has that shape (its values are checked by :meth:`Calibration.load`)."""
+    from tralign.files import is_json_number, json_kind
+
+    if not isinstance(data, dict):
+        return f"it holds {json_kind(data)}, not an object"
+    missing = [key for key in ("method", "threshold", "x", "y") if key not in data]
+    if missing:
+        return f"no {', '.join(repr(k) for k in missing)}"
+    if not isinstance(data["method"], str) or not data["method"].strip():
+        return f"'method' is {json_kind(data['method']) if data['method'] != '' else 'empty'}, not a method's name"
+    if not is_json_number(data["threshold"]):
+        return f"'threshold' is {json_kind(data['threshold'])}, not a number of pixels"
+    for key in ("x", "y"):
+        value = data[key]
+        if not isinstance(value, list):
+            return f"{key!r} is {json_kind(value)}, not a list of numbers"
+        wrong = [v for v in value if not is_json_number(v)]
+        if wrong:
+            return f"{key!r} holds {json_kind(wrong[0])}, where calibration points are lists of numbers"
+    if not isinstance(data.get("fitted_on", ""), str):
+        return f"'fitted_on' is {json_kind(data['fitted_on'])}, not text"
+    n = data.get("n", 0)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        return f"'n' is {n!r}, not a count of pairs" if is_json_number(n) else f"'n' is {json_kind(n)}, not a count of pairs"
+    return None
 
 
 def isotonic_fit(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
