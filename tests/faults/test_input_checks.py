@@ -301,6 +301,38 @@ def test_a_nested_or_misshapen_meta_json_is_named(monkeypatch, capsys, small_run
     assert code == 2 and "meta.json" in err
 
 
+@pytest.mark.parametrize(
+    ("where", "value", "message"),
+    [
+        (("methods", "ncc"), "x", "malformed 'methods' entry"),  # report: AttributeError 'str' has no 'get'
+        (("datasets", "*", "problems"), 5, "problems for data set"),  # report: TypeError 'int' is not iterable
+        (("invocations", 0, "experiment"), [], "invocation (number 1) whose 'experiment' is a list"),  # evaluate: AttributeError
+        (("invocations", 0, "versions"), [], "invocation (number 1) whose 'versions' is a list"),
+        (("invocations", 0, "methods"), 5, "invocation (number 1) whose 'methods' is a number"),
+    ],
+)
+@pytest.mark.parametrize("command", ["report", "evaluate"])
+def test_a_meta_json_entry_of_the_wrong_type_is_named(monkeypatch, capsys, small_run, tmp_path, where, value, message, command):
+    run = _copy(small_run, tmp_path)
+    meta = json.loads((run / "meta.json").read_text())
+    inner = meta
+    for key in where[:-1]:
+        inner = inner[key] if key != "*" else next(iter(inner.values()))
+    inner[where[-1]] = value
+    (run / "meta.json").write_text(json.dumps(meta))
+    args = ["report", run, "--no-figures"] if command == "report" else ["evaluate", sample_path(), "-m", "ncc", "-o", run, "-q"]
+    code, _, err = tralign(monkeypatch, capsys, *args)
+    assert code == 2 and f"{run / 'meta.json'}: run metadata has" in err and message in err and not (run / "report").exists()
+
+
+def test_a_method_recorded_without_a_configuration_is_still_read(small_run, tmp_path):
+    run = _copy(small_run, tmp_path)
+    meta = json.loads((run / "meta.json").read_text())
+    meta["methods"]["ncc"] = None
+    (run / "meta.json").write_text(json.dumps(meta))
+    assert RunStore(run).read_meta()["methods"] == {"ncc": None}
+
+
 def test_simulate_refuses_a_frame_step_that_would_never_end_a_run(tmp_path):
     from helpers import tralign_bounded
 

@@ -61,20 +61,51 @@ def check_part_columns(frame: pd.DataFrame, part: Path, required: Sequence[str] 
 
 def check_meta_shape(meta: Any, path: Path) -> None:
     """A TralignError naming ``path`` unless ``meta`` has the shape tralign writes (a mapping
-    with mappings ``datasets`` and ``methods`` and a list ``invocations`` of mappings)."""
+    with mappings ``datasets`` and ``methods`` and a list ``invocations`` of mappings), down to
+    the entries its readers walk: each method's configuration a mapping (or null), each data set's
+    ``options`` a mapping and ``problems`` a list, each invocation's ``methods`` a list and its
+    ``versions`` and ``experiment`` mappings (the experiment's ``datasets`` a list of mappings).
+    A list or a string in one of those was an AttributeError or TypeError traceback in
+    ``report`` or in the next ``evaluate`` into the folder."""
+    from tralign.files import json_kind
+
     problem = None
     if not isinstance(meta, dict):
-        problem = "is not a JSON object"
+        problem = f"is {json_kind(meta)}, not a JSON object"
     else:
         for key, kind in (("datasets", dict), ("methods", dict), ("invocations", list)):
             value = meta.get(key, kind())
             items = value.values() if isinstance(value, dict) else value
-            if not isinstance(value, kind) or (key != "methods" and not all(isinstance(v, dict) for v in items)):
+            # a method recorded as null is read as one without a configuration, which every reader allows
+            if not isinstance(value, kind) or not all(isinstance(v, dict) or (key == "methods" and v is None) for v in items):
                 problem = f"has a malformed {key!r} entry"
                 break
         else:
-            for name, record in meta.get("datasets", {}).items():
-                if not isinstance(record.get("options", {}), dict):
-                    problem = f"has malformed options for data set {name!r}"
+            problem = _entry_problem(meta)
     if problem:
         raise TralignError(f"{path}: run metadata {problem}; repair or move it away")
+
+
+def _entry_problem(meta: dict[str, Any]) -> str | None:
+    """What is malformed inside the data set records and invocations of a ``meta.json`` of the
+    right outline, in words; None when nothing is."""
+    from tralign.files import json_kind
+
+    def wrong(record: dict[str, Any], key: str, kind: type) -> bool:
+        return key in record and not isinstance(record[key], kind)
+
+    for name, record in meta.get("datasets", {}).items():
+        for key, kind, what in (("options", dict, "an object"), ("problems", list, "a list")):
+            if wrong(record, key, kind):
+                return f"has {key} for data set {name!r} that are {json_kind(record[key])}, not {what}"
+    for number, invocation in enumerate(meta.get("invocations", []), 1):
+        for key, kind, what in (("methods", list, "a list"), ("versions", dict, "an object"), ("experiment", dict, "an object")):
+            if wrong(invocation, key, kind):
+                return f"has an invocation (number {number}) whose {key!r} is {json_kind(invocation[key])}, not {what}"
+        experiment = invocation.get("experiment", {})
+        for key in ("datasets", "methods"):
+            if wrong(experiment, key, list) or (
+                key == "datasets" and not all(isinstance(spec, dict) for spec in experiment.get(key, []))
+            ):
+                return f"has an invocation (number {number}) whose experiment has malformed {key!r}"
+    return None
