@@ -4,6 +4,7 @@ and the evolution of its comparisons (evolution.py, ``tralign evolve``)."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import cv2
@@ -332,3 +333,24 @@ def test_a_damaged_or_foreign_state_is_a_clear_error_naming_it(tmp_path, synthet
     state.write_text('{"step": 3}')  # another tool's state.json
     with pytest.raises(ConfigError, match="not a tralign evolve state"):
         evolve(quick, tmp_path, training=ts, plot=False)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("next_generation", "1", "'next_generation' is a string"),  # was a TypeError traceback in range()
+        ("population", [[1, 2], [3]], "'population' is not a table"),  # was a ValueError traceback in np.array
+        ("population", "abc", "'population' is not a table"),
+        ("history", {}, "'history' is an object"),
+        ("best", [], "'best' is a list"),
+    ],
+)
+def test_a_state_of_the_same_run_with_values_of_another_type_is_named(tmp_path, synthetic_training, key, value, message):
+    cfg, ts = synthetic_training
+    quick = EvolveConfig(**{**cfg.__dict__, "generations": 0})
+    evolve(quick, tmp_path, training=ts, plot=False)
+    state = tmp_path / "state.json"
+    edited = {**json.loads(state.read_text()), key: value}
+    state.write_text(json.dumps(edited))
+    with pytest.raises(ConfigError, match=rf"state\.json: not a tralign evolve state \({re.escape(message)}.*--no-resume"):
+        evolve(EvolveConfig(**{**cfg.__dict__, "generations": 1}), tmp_path, training=ts, plot=False)

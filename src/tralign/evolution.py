@@ -279,7 +279,47 @@ def _load_state(path: Path) -> dict[str, Any]:
     keys = ("config", "training_set", "next_generation", "population", "history", "best")
     if not isinstance(state, dict) or any(k not in state for k in keys):
         raise ConfigError(f"{path}: not a tralign evolve state; {hint}")
+    problem = _state_problem(state)
+    if problem:
+        # with the same configuration and training set, an edited "next_generation": "3" or a population that
+        # is not a table of numbers was a ValueError or TypeError traceback in the generation loop
+        raise ConfigError(f"{path}: not a tralign evolve state ({problem}); {hint}")
     return state
+
+
+def _state_problem(state: dict[str, Any]) -> str | None:
+    """What in ``state`` (with every key :func:`_save_state` writes) has another JSON type than it writes."""
+    from tralign.files import json_kind
+
+    def integer(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    def whole(value: Any) -> bool:
+        return integer(value) and value >= 0
+
+    def table(value: Any) -> bool:  # a population: rows of integers (pixel offsets, of either sign), all of one length
+        rows = value if isinstance(value, list) else None
+        return (
+            rows is not None
+            and all(isinstance(r, list) and all(integer(v) for v in r) for r in rows)
+            and len({len(r) for r in rows}) <= 1
+        )
+
+    if not whole(state["next_generation"]):
+        return f"'next_generation' is {json_kind(state['next_generation'])}, not a generation number"
+    if not table(state["population"]):
+        return "'population' is not a table of comparisons"
+    if not isinstance(state["history"], list) or not all(isinstance(row, dict) for row in state["history"]):
+        return f"'history' is {json_kind(state['history'])}, not a list of generations"
+    best = state["best"]
+    if best is not None and not (
+        isinstance(best, dict)
+        and whole(best.get("generation"))
+        and isinstance(best.get("fitness"), int | float)
+        and table(best.get("population"))
+    ):
+        return f"'best' is {json_kind(best)}, not a generation with its fitness and population"
+    return None
 
 
 def evolve(
