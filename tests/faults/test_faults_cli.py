@@ -10,7 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from helpers import sample_images, write_csv
+from helpers import sample_images, tralign_bounded, write_csv
 from helpers import tralign as run_cli
 
 from tralign.evaluation.runner import load_results
@@ -72,6 +72,22 @@ def test_a_run_without_results_is_refused_by_every_reader_alike(monkeypatch, cap
         "meta.json",
         "results",
     ]
+
+
+def test_a_baseline_the_run_lacks_and_a_truncated_result_part_are_error_lines(monkeypatch, capsys, manifest, tmp_path):
+    """Probes under RLIMIT_AS (tralign_bounded): compare with a --baseline the run does not hold
+    names the run's methods; report on a folder whose result part lost half its bytes names the
+    part, and leaves no report behind. Both held before this test; it keeps them so."""
+    run = tmp_path / "run"
+    assert run_cli(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", run, "-q")[0] == 0
+    compared = tralign_bounded("compare", run, "--baseline", "sift", "--method", "ncc")
+    assert compared.returncode == 2 and "Traceback" not in compared.stderr
+    assert "method(s) not in this run: sift; the run has: ncc" in compared.stderr
+    (part,) = (run / "results").glob("part-*.parquet")
+    part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
+    reported = tralign_bounded("report", run, "--no-figures")
+    assert reported.returncode == 2 and "Traceback" not in reported.stderr
+    assert f"error: {part}: unreadable result part" in reported.stderr and not (run / "report").exists()
 
 
 @pytest.mark.parametrize(
