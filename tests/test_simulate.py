@@ -3,6 +3,7 @@ with wrong or missing estimates (Krajník et al. 2010), and the image path on th
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -204,3 +205,43 @@ def test_frames_below_min_confidence_are_held_and_counted_so() -> None:
     assert row["no_estimate_share"] == 0.0 and row["held_share"] == pytest.approx(np.mean(held))
     assert result.summary()["held_share"] == pytest.approx(np.mean(held))
     assert f"| {row['held_share']:.0%} |" in summary_table([row])
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ([], "it holds a list, not an object with a 'summary' list"),  # was TypeError: list indices must be integers
+        ({"meta": {}}, "it holds an object, not an object with a 'summary' list"),  # was KeyError: 'summary'
+        ({"summary": [5]}, "summary row 1 is a number, not an object"),
+        ({"summary": [{"dataset": "d"}]}, "summary row 1 has no 'method'"),  # was KeyError: 'method'
+        (
+            {
+                "summary": [
+                    {
+                        **dict.fromkeys(("dataset", "method", "condition", "min_confidence", "runs"), "x"),
+                        "in_corridor_share": "all",
+                    }
+                ]
+            },
+            "summary row 1: 'in_corridor_share' is a string, not a number",  # was ValueError: Unknown format code '%'
+        ),
+    ],
+)
+def test_simulate_section_names_a_summary_of_another_shape(tmp_path: Path, content: object, message: str) -> None:
+    from tralign.errors import DataError
+    from tralign.nav.simulate_results import simulate_section
+
+    (tmp_path / "summary.json").write_text(json.dumps(content))
+    with pytest.raises(DataError) as info:
+        simulate_section(tmp_path)
+    assert str(info.value) == f"{tmp_path / 'summary.json'}: not a tralign simulate summary: {message}"
+
+
+def test_simulate_section_reads_a_summary_without_the_later_columns(tmp_path: Path) -> None:
+    from tralign.nav.simulate_results import simulate_section
+
+    row = {"dataset": "d", "method": "m", "condition": "real", "min_confidence": 0.0, "runs": 2}
+    row |= {"in_corridor_share": 0.5, "rms_lateral_m": 0.25, "no_estimate_share": 0.0}
+    row |= {"median_abs_error_px": None, "median_latency_ms": 12.0}
+    (tmp_path / "summary.json").write_text(json.dumps({"summary": [row]}))
+    assert "| d | m | real | 0.0 | 2 | 50% | 0.25 | 0% | – | – | 12 | – |" in simulate_section(tmp_path)

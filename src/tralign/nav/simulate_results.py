@@ -184,13 +184,45 @@ def summary_table(rows: list[dict[str, Any]]) -> str:
 
 def simulate_section(run_dir: str | Path) -> str:
     """A Markdown section (table + figures) for a ``tralign simulate`` run folder, for reports."""
-    import json
+    from tralign.errors import DataError
+    from tralign.files import read_json
 
-    run_dir = Path(run_dir)
-    data = json.loads((run_dir / "summary.json").read_text())
+    path = Path(run_dir) / "summary.json"
+    data: Any = read_json(path, what="simulate summary")
+    problem = _summary_problem(data)
+    if problem:
+        # a list, or rows with a text where a share is, were a KeyError/TypeError/ValueError traceback
+        raise DataError(f"not a tralign simulate summary: {problem}", path=path)
     lines = ["## Closed-loop repeat (tralign simulate)", "", summary_table(data["summary"])]
     lines += ["", "![trajectories](trajectories.png)", "", "![lateral error](lateral.png)", ""]
     return "\n".join(lines)
+
+
+#: the columns of a summary row that summary_table formats as numbers (None: shown as a dash)
+_NUMBER_COLUMNS = ("in_corridor_share", "rms_lateral_m", "no_estimate_share")
+_OPTIONAL_NUMBER_COLUMNS = ("held_share", "median_abs_error_px", "median_latency_ms", "median_cpu_ms")
+#: columns a summary of an older tralign lacks (summary_table shows a dash)
+_LATER_COLUMNS = ("held_share", "median_cpu_ms")
+
+
+def _summary_problem(data: Any) -> str | None:
+    """What makes ``data`` (a parsed summary.json) other than what :func:`write_results` writes; None if nothing."""
+    from tralign.files import is_json_number, json_kind
+
+    if not isinstance(data, dict) or not isinstance(data.get("summary"), list):
+        return f"it holds {json_kind(data)}, not an object with a 'summary' list"
+    for number, row in enumerate(data["summary"], 1):
+        if not isinstance(row, dict):
+            return f"summary row {number} is {json_kind(row)}, not an object"
+        for key in ("dataset", "method", "condition", "min_confidence", "runs", *_NUMBER_COLUMNS, *_OPTIONAL_NUMBER_COLUMNS):
+            if key not in row and key not in _LATER_COLUMNS:
+                return f"summary row {number} has no {key!r}"
+            value = row.get(key)
+            if key in _NUMBER_COLUMNS and not is_json_number(value):
+                return f"summary row {number}: {key!r} is {json_kind(value)}, not a number"
+            if key in _OPTIONAL_NUMBER_COLUMNS and value is not None and not is_json_number(value):
+                return f"summary row {number}: {key!r} is {json_kind(value)}, not a number or null"
+    return None
 
 
 __all__ = [
