@@ -10,7 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from helpers import sample_images, write_csv
+from helpers import sample_images, tralign_bounded, write_csv
 from helpers import tralign as run_cli
 
 from tralign.evaluation.runner import load_results
@@ -44,6 +44,50 @@ def test_corrupt_meta_json(monkeypatch, capsys, manifest, tmp_path):
     (tmp_path / "run" / "meta.json").write_text('{"methods": {')
     code, err = tralign(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", tmp_path / "run", "-q")
     assert code == 2 and "meta.json" in err and "unreadable run metadata" in err
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["summary", "RUN"],
+        ["summary", "RUN", "--format", "json"],
+        ["report", "RUN"],
+        ["compare", "RUN", "-a", "ncc", "-b", "sift"],
+        ["calibrate", "RUN", "--method", "ncc", "--out", "CAL"],
+        ["nav", "RUN"],
+        ["robustness", "summary", "RUN"],
+    ],
+)
+def test_a_run_without_results_is_refused_by_every_reader_alike(monkeypatch, capsys, tmp_path, command):
+    """``summary`` printed an empty table (exit status 0) and ``compare`` said the run holds no
+    methods, where ``report`` refused the folder of a run stopped before its first pair."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "meta.json").write_text(json.dumps({"datasets": {}, "methods": {"ncc": {}}, "invocations": []}))
+    (run / "results").mkdir()
+    places = {"RUN": run, "CAL": tmp_path / "cal.json"}
+    code, out, err = run_cli(monkeypatch, capsys, *(places.get(word, word) for word in command))
+    assert (code, out) == (2, "") and f"error: {run}: the run has no results yet" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"] and sorted(p.name for p in run.iterdir()) == [
+        "meta.json",
+        "results",
+    ]
+
+
+def test_a_baseline_the_run_lacks_and_a_truncated_result_part_are_error_lines(monkeypatch, capsys, manifest, tmp_path):
+    """Probes under RLIMIT_AS (tralign_bounded): compare with a --baseline the run does not hold
+    names the run's methods; report on a folder whose result part lost half its bytes names the
+    part, and leaves no report behind. Both held before this test; it keeps them so."""
+    run = tmp_path / "run"
+    assert run_cli(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", run, "-q")[0] == 0
+    compared = tralign_bounded("compare", run, "--baseline", "sift", "--method", "ncc")
+    assert compared.returncode == 2 and "Traceback" not in compared.stderr
+    assert "method(s) not in this run: sift; the run has: ncc" in compared.stderr
+    (part,) = (run / "results").glob("part-*.parquet")
+    part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
+    reported = tralign_bounded("report", run, "--no-figures")
+    assert reported.returncode == 2 and "Traceback" not in reported.stderr
+    assert f"error: {part}: unreadable result part" in reported.stderr and not (run / "report").exists()
 
 
 @pytest.mark.parametrize(
