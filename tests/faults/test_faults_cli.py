@@ -82,7 +82,7 @@ def test_a_baseline_the_run_lacks_and_a_truncated_result_part_are_error_lines(mo
     assert run_cli(monkeypatch, capsys, "evaluate", manifest, "-m", "ncc", "-o", run, "-q")[0] == 0
     compared = tralign_bounded("compare", run, "--baseline", "sift", "--method", "ncc")
     assert compared.returncode == 2 and "Traceback" not in compared.stderr
-    assert "method(s) not in this run: sift; the run has: ncc" in compared.stderr
+    assert f"{run}: method(s) not in this run: sift; the run has: ncc" in compared.stderr
     (part,) = (run / "results").glob("part-*.parquet")
     part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
     reported = tralign_bounded("report", run, "--no-figures")

@@ -20,6 +20,7 @@ from tralign.cli.common import (
     check_cluster,
     number_range,
 )
+from tralign.errors import ConfigError
 from tralign.evaluation.protocol import DEFAULT_THRESHOLD, GROUPINGS, RANKING_RULE, THRESHOLD_HELP
 from tralign.reporting.formats import FORMATS
 
@@ -83,20 +84,23 @@ def compare_command(
     if alternative not in stats.ALTERNATIVES:
         raise typer.BadParameter(f"--alternative must be one of {', '.join(stats.ALTERNATIVES)}")
     results = require_results(run_dir)
-    rows = stats.compare_methods(
-        results,
-        baseline,
-        method,
-        by=group,
-        alternative=alternative,
-        select=select,
-        best_method_only=best,
-        threshold=threshold,
-        alpha=alpha,
-        cluster=cluster,
-        n_resamples=resamples,
-        seed=seed,
-    )
+    try:
+        rows = stats.compare_methods(
+            results,
+            baseline,
+            method,
+            by=group,
+            alternative=alternative,
+            select=select,
+            best_method_only=best,
+            threshold=threshold,
+            alpha=alpha,
+            cluster=cluster,
+            n_resamples=resamples,
+            seed=seed,
+        )
+    except ConfigError as err:  # with several runs in a shell loop, which one lacked the method
+        raise ConfigError(f"{run_dir}: {err}") from None
     shown, fmts = paired_display(rows, wide=False)
     if "dataset" not in shown:
         shown.insert(0, "dataset", [r.dataset for r in rows])
