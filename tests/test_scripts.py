@@ -473,3 +473,53 @@ def test_no_benchmark_scores_a_pair_its_own_way():
         if own_way.search(line)
     ]
     assert found == []
+
+
+def test_sequence_views_chain_tralign_own_alignments_exactly(monkeypatch):
+    """benchmarks/sequence_views.py: with x positions known for every image of three places, every chained view is the
+    place's x_live - x_map exactly, and a missing alignment makes the view "no estimate", not a number."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    views_module = _load(REPO / "benchmarks" / "sequence_views.py")
+    x_map, x_live = [0.0, 40.0, -25.0], [12.0, 70.0, 5.0]
+
+    def align(a: float, b: float) -> float:
+        return b - a  # x_b - x_a, the convention align(map=a, live=b) returns
+
+    step = [
+        {
+            "M_k->M_k+1": align(x_map[k], x_map[k + 1]),
+            "M_k+1->M_k": align(x_map[k + 1], x_map[k]),
+            "L_k->L_k+1": align(x_live[k], x_live[k + 1]),
+            "L_k+1->L_k": align(x_live[k + 1], x_live[k]),
+            "M_k->L_k+1": align(x_map[k], x_live[k + 1]),
+            "M_k+1->L_k": align(x_map[k + 1], x_live[k]),
+        }
+        for k in range(2)
+    ]
+    truth = [live - m for m, live in zip(x_map, x_live, strict=True)]
+    a = {"gt": truth, "direct": list(truth), "step": step}
+    middle = views_module.views(a, 1)
+    assert set(middle) == {
+        "direct",
+        "map neighbour i-1",
+        "map neighbour i+1",
+        "live chain i-1",
+        "live chain i+1",
+        "live chain i-1, true neighbour",
+        "live chain i+1, true neighbour",
+    }
+    assert all(value == pytest.approx(truth[1]) for value in middle.values())
+    assert "map neighbour i-1" not in views_module.views(a, 0) and "live chain i+1" not in views_module.views(a, 2)
+    a["direct"][0] = None  # the neighbour had no estimate: the chain through it has none either
+    assert views_module.views(a, 1)["live chain i-1"] is None
+    assert views_module.views(a, 1)["map neighbour i-1"] == pytest.approx(truth[1])
+
+
+def test_sequence_views_vote_replaces_the_direct_answer_only_when_both_chains_agree_against_it(monkeypatch):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    vote = _load(REPO / "benchmarks" / "sequence_views.py").vote
+    assert vote({"direct": 100.0, "live chain i-1": 0.0, "live chain i+1": 10.0}) == 5.0
+    assert vote({"direct": None, "live chain i-1": 0.0, "live chain i+1": 10.0}) == 5.0
+    assert vote({"direct": 100.0, "live chain i-1": 0.0, "live chain i+1": 80.0}) == 100.0  # chains disagree
+    assert vote({"direct": 30.0, "live chain i-1": 0.0, "live chain i+1": 10.0}) == 30.0  # one chain agrees with it
+    assert vote({"direct": 100.0, "live chain i-1": 0.0}) == 100.0  # one chain only
