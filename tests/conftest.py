@@ -59,6 +59,13 @@ def textured_image(width: int = 1400, height: int = 384, seed: int = 0) -> np.nd
     return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
 
 
+def twelve_bit(img: np.ndarray, seed: int = 0) -> np.ndarray:
+    """``img`` (uint8) as a 12-bit camera's uint16 frame: values 0..4095 in the low bits, ``>> 4``
+    gives ``img`` back (random low bits, so a conversion that rounds or scales shows)."""
+    low = np.random.default_rng(seed).integers(0, 16, img.shape, dtype=np.uint16)
+    return (img.astype(np.uint16) << 4) | low
+
+
 def shifted_pair(shift: int, width: int = 1024, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Map and live crops of one texture such that x_live - x_map == shift."""
     base = textured_image() if base is None else base

@@ -287,3 +287,24 @@ def test_a_non_finite_shift_is_no_estimate(texture: np.ndarray, shift: float, mo
     zero = StreamingAligner(_Answering(0.0))
     zero.set_map(texture[:64, :64])
     assert zero.align(texture[:64, :64]).found  # an exact 0 px is an answer, not "no estimate"
+
+
+def test_a_16_bit_image_is_refused_with_the_shift_for_its_sensors_bits(texture: np.ndarray, tmp_path: Path) -> None:
+    """Before: the hint said ``img >> 8`` for every 16-bit image, which leaves a 12-bit camera's
+    0..4095 as 0..15 grey levels; it now names the shift for a sensor of ``bits`` bits. A 16-bit
+    image file is read as its top byte (``>> 8``, OpenCV's conversion), as docs/datasets.md says."""
+    from conftest import twelve_bit
+    from tralign.images.io import load_image
+
+    map_img, live = shifted_pair(25, base=texture)
+    sixteen = twelve_bit(live)
+    with pytest.raises(DataError, match=r"uint8, not uint16 \(.*img >> \(bits - 8\).*>> 4 for 12-bit data in a 16-bit container"):
+        tralign.align(map_img, sixteen, method="star-brief")
+    bits = 12
+    est = tralign.align(map_img, np.minimum(sixteen >> (bits - 8), 255).astype(np.uint8), method="star-brief")
+    assert est.found and est.shift == pytest.approx(25, abs=2)
+    cv2.imwrite(str(tmp_path / "twelve.png"), sixteen)
+    cv2.imwrite(str(tmp_path / "twelve.tif"), sixteen)
+    for name in ("twelve.png", "twelve.tif"):
+        np.testing.assert_array_equal(load_image(tmp_path / name), sixteen >> 8)
+        np.testing.assert_array_equal(load_image(tmp_path / name, color=True)[..., 1], sixteen >> 8)

@@ -370,7 +370,7 @@ def test_a_featureless_image_gives_no_estimate_with_the_reason(name):
 
 @pytest.mark.parametrize(
     ("dtype", "hint"),
-    [(np.float32, r"\(img \* 255\)"), (np.float64, r"\(img \* 255\)"), (np.uint16, r"img >> 8"), (np.int32, "")],
+    [(np.float32, r"\(img \* 255\)"), (np.float64, r"\(img \* 255\)"), (np.uint16, r"img >> \(bits - 8\)"), (np.int32, "")],
 )
 def test_an_image_that_is_not_uint8_is_a_clear_error(dtype, hint):
     # a float image in [0, 1] reached the networks divided by 255 again: ALIKED then saw a black frame

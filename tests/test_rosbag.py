@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
 
-from conftest import textured_image
+from conftest import textured_image, twelve_bit
 
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
@@ -18,7 +19,7 @@ from typer.testing import CliRunner
 from bag_helpers import open_bag, write_events
 from tralign.cli.main import app
 from tralign.datasets import detect_loader, open_dataset
-from tralign.datasets.rosbag import import_bag, parse_every, read_frames
+from tralign.datasets.rosbag import decode_image, import_bag, parse_every, read_frames
 from tralign.errors import ConfigError, DataError
 
 SEC = 1_000_000_000
@@ -310,3 +311,104 @@ def test_pngs_of_another_traversal_are_never_deleted(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="other"):
         import_bag(bag, "/camera/image", out, overwrite=True)
     assert moved.is_file()
+
+
+# --- 16-bit frames with fewer significant bits -------------------------------------------------
+
+
+def mono16_msg(img: np.ndarray, encoding: str = "mono16", bigendian: bool = False, pad: int = 0) -> SimpleNamespace:
+    data = img.astype(">u2" if bigendian else "<u2").tobytes()
+    step = img.shape[1] * 2 + pad
+    rows = np.zeros((img.shape[0], step), np.uint8)
+    rows[:, : img.shape[1] * 2] = np.frombuffer(data, np.uint8).reshape(img.shape[0], -1)
+    return SimpleNamespace(
+        height=img.shape[0], width=img.shape[1], encoding=encoding, is_bigendian=int(bigendian), step=step, data=rows.ravel()
+    )
+
+
+def png16_msg(img: np.ndarray) -> SimpleNamespace:
+    _ok, data = cv2.imencode(".png", img)
+    return SimpleNamespace(format="png", data=np.frombuffer(data.tobytes(), np.uint8))
+
+
+SIXTEEN_BIT_MESSAGES = {
+    "mono16": lambda img: (mono16_msg(img, pad=6), "sensor_msgs/msg/Image"),
+    "16UC1 big-endian": lambda img: (mono16_msg(img, "16UC1", bigendian=True), "sensor_msgs/msg/Image"),
+    "16-bit PNG": lambda img: (png16_msg(img), "sensor_msgs/msg/CompressedImage"),
+    "16-bit colour PNG": lambda img: (png16_msg(np.dstack([img] * 3)), "sensor_msgs/msg/CompressedImage"),
+}
+
+
+@pytest.mark.parametrize("kind", list(SIXTEEN_BIT_MESSAGES))
+def test_a_12_bit_frame_in_16_bits_keeps_its_grey_levels_with_image_bits_12(kind: str) -> None:
+    """Before: every 16-bit frame was ``>> 8``, so a 12-bit camera's 0..4095 became 0..15 (a black
+    frame); the default still does that, ``image_bits=12`` gives the full 0..255."""
+    scene = textured_image(width=64, height=40, seed=3)
+    assert scene.min() == 0 and scene.max() == 255
+    msg, msgtype = SIXTEEN_BIT_MESSAGES[kind](twelve_bit(scene))
+    default = decode_image(msg, msgtype)
+    twelve = decode_image(msg, msgtype, image_bits=12)
+    if default.ndim == 3:
+        assert np.array_equal(default[..., 0], default[..., 2]) and np.array_equal(twelve[..., 0], twelve[..., 2])
+        default, twelve = default[..., 0], twelve[..., 0]
+    assert default.dtype == twelve.dtype == np.uint8
+    np.testing.assert_array_equal(default, scene >> 4)  # the old result, unchanged: at most 16 grey levels
+    assert default.max() == 15
+    np.testing.assert_array_equal(twelve, scene)
+    assert twelve.min() == 0 and twelve.max() == 255
+
+
+def test_image_bits_clips_values_above_its_range_and_16_is_the_top_byte() -> None:
+    values = np.array([[0, 15, 16, 4095, 4096, 40000, 65535]] * 16, np.uint16)
+    msg = mono16_msg(values)
+    assert decode_image(msg, "sensor_msgs/msg/Image", image_bits=12)[0].tolist() == [0, 0, 1, 255, 255, 255, 255]
+    assert decode_image(msg, "sensor_msgs/msg/Image", image_bits=10)[0].tolist() == [0, 3, 4, 255, 255, 255, 255]
+    assert decode_image(msg, "sensor_msgs/msg/Image", image_bits=16)[0].tolist() == [0, 0, 0, 15, 16, 156, 255]
+
+
+@pytest.mark.parametrize("bits", [8, 17, 0, True, 12.0, "12"])
+def test_image_bits_outside_9_to_16_is_refused(tmp_path: Path, bits) -> None:
+    bag = write_bag(tmp_path / "run.bag", ros1=True, n=1)
+    with pytest.raises(ConfigError, match=r"image_bits must be a whole number of significant bits from 9 to 16"):
+        read_frames(bag, "/camera/image", image_bits=bits)
+    with pytest.raises(ConfigError, match=r"from 9 to 16"):
+        decode_image(mono16_msg(np.zeros((16, 16), np.uint16)), "sensor_msgs/msg/Image", image_bits=bits)
+
+
+def write_mono16_bag(path: Path, scenes: list[np.ndarray]) -> Path:
+    ts, writer, serialize = open_bag(path, ros1=False)
+    T = ts.types
+    events = []
+    for k, scene in enumerate(scenes):
+        t = T0 + k * SEC
+        msg = mono16_msg(twelve_bit(scene, seed=k))
+        header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t // SEC, nanosec=0), frame_id="cam")
+        image = T["sensor_msgs/msg/Image"](
+            header=header, height=msg.height, width=msg.width, encoding="mono16", is_bigendian=0, step=msg.step, data=msg.data
+        )
+        events.append((t, "/camera/mono16", image, "sensor_msgs/msg/Image"))
+    write_events(writer, ts, serialize, events)
+    return path
+
+
+def test_import_bag_and_its_cli_take_the_image_bits(tmp_path: Path) -> None:
+    scenes = [frame(k) for k in range(3)]
+    bag = write_mono16_bag(tmp_path / "night", scenes)
+    import_bag(bag, "/camera/mono16", tmp_path / "old", traversal="night")
+    result = CliRunner().invoke(
+        app, ["import-bag", str(bag), "--topic", "/camera/mono16", "--image-bits", "12", "--out", str(tmp_path / "new")]
+    )
+    assert result.exit_code == 0, result.output
+    for k, scene in enumerate(scenes):
+        old = cv2.imread(str(tmp_path / "old" / "images" / "night" / f"{k:06d}.png"), cv2.IMREAD_UNCHANGED)
+        new = cv2.imread(str(tmp_path / "new" / "images" / "night" / f"{k:06d}.png"), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(old, scene >> 4)
+        np.testing.assert_array_equal(new, scene)
+    assert new.dtype == np.uint8 and new.max() - new.min() > 200
+    refused = CliRunner().invoke(
+        app, ["import-bag", str(bag), "--topic", "/camera/mono16", "--image-bits", "8", "--out", str(tmp_path / "x")]
+    )
+    assert refused.exit_code == 2 and "--image-bits" in refused.output and "greater than or equal to 9" in refused.output, (
+        refused.output
+    )
+    assert not (tmp_path / "x").exists()

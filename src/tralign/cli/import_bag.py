@@ -30,6 +30,14 @@ def import_bag_command(
         callback=number_range(0),
         help="Skip compressed frames larger than this (width x height, from their header), as evaluate would; 0: no limit.",
     ),
+    image_bits: int = typer.Option(
+        16,
+        "--image-bits",
+        min=9,
+        max=16,
+        help="Significant bits of 16-bit frames (mono16, 16UC1, 16-bit PNG), 9 to 16: 12 for a 12-bit camera whose values "
+        "run 0..4095 (kept as value >> 4); the default 16 keeps the top byte (>> 8), which leaves such a camera black.",
+    ),
 ) -> None:
     """Extract frames of TOPIC from BAG with timestamps and travelled distance; ground truth stays empty."""
     from tralign.datasets.rosbag import import_bag
@@ -44,6 +52,7 @@ def import_bag_command(
         odom_topic=odom_topic,
         overwrite=overwrite,
         max_pixels=int(max_pixels) or None,
+        image_bits=image_bits,
     )
     # at most MAX_PRINTED_PROBLEMS, as for a data set's problems: a bag of 100,000 unreadable frames printed them all
     for problem in info["problems"][:MAX_PRINTED_PROBLEMS]:

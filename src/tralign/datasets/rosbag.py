@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tralign.errors import ConfigError, DataError
-from tralign.images.io import DEFAULT_MAX_PIXELS, encoded_header_size, megapixels
+from tralign.images.io import DEFAULT_MAX_PIXELS, check_image_bits, encoded_header_size, megapixels, sixteen_to_uint8
 
 if TYPE_CHECKING:
     import numpy as np
@@ -76,16 +76,17 @@ def parse_every(text: str | None) -> tuple[float, str] | None:
 _CHANNELS = {"mono8": 1, "8uc1": 1, "bgr8": 3, "rgb8": 3, "8uc3": 3, "bgra8": 4, "rgba8": 4, "8uc4": 4, "mono16": 1, "16uc1": 1}
 
 
-def decode_image(msg: Any, msgtype: str, max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def decode_image(msg: Any, msgtype: str, max_pixels: int | None = DEFAULT_MAX_PIXELS, image_bits: int = 16) -> np.ndarray:
     """A ROS image message as a uint8 grayscale or BGR array (a DataError for an empty one, or
-    for a compressed one whose header claims more than ``max_pixels``)."""
-    img = _decode(msg, msgtype, max_pixels)
+    for a compressed one whose header claims more than ``max_pixels``). A 16-bit image (mono16,
+    16UC1, a 16-bit PNG) has ``image_bits`` significant bits (:func:`~tralign.images.io.sixteen_to_uint8`)."""
+    img = _decode(msg, msgtype, max_pixels, image_bits)
     if img.size == 0:
         raise DataError(f"empty {img.shape[1] if img.ndim > 1 else 0}x{img.shape[0]} image")
     return img
 
 
-def _decode(msg: Any, msgtype: str, max_pixels: int | None) -> np.ndarray:
+def _decode(msg: Any, msgtype: str, max_pixels: int | None, image_bits: int) -> np.ndarray:
     import cv2  # on use, here and below: discovering the loaders (the CLI's --loader choices) imports no OpenCV
     import numpy as np
 
@@ -100,7 +101,7 @@ def _decode(msg: Any, msgtype: str, max_pixels: int | None) -> np.ndarray:
         if img is None:
             raise DataError(f"cannot decode compressed image (format {msg.format!r})")
         if img.dtype == np.uint16:
-            img = (img >> 8).astype(np.uint8)
+            img = sixteen_to_uint8(img, image_bits)
         return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR) if img.ndim == 3 and img.shape[2] == 4 else img
     encoding = msg.encoding.lower()
     if encoding not in _CHANNELS:
@@ -118,7 +119,7 @@ def _decode(msg: Any, msgtype: str, max_pixels: int | None) -> np.ndarray:
     rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row_bytes]
     img = np.ascontiguousarray(rows).view(dtype).reshape(msg.height, msg.width, channels)
     if sixteen:
-        img = (img.astype(np.uint16) >> 8).astype(np.uint8)
+        img = sixteen_to_uint8(img.astype(np.uint16), image_bits)
     if channels == 1:
         return img[:, :, 0].copy()
     if encoding.startswith("rgb"):
@@ -153,9 +154,11 @@ def read_frames(
     every: str | None = None,
     odom_topic: str | None = None,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    image_bits: int = 16,
 ) -> tuple[list[Frame], dict[str, Any]]:
     """The kept frames of ``topic`` and facts about the bag (topics, odometry used, counts).
-    A compressed frame whose header claims more than ``max_pixels`` is not decoded.
+    A compressed frame whose header claims more than ``max_pixels`` is not decoded; 16-bit
+    frames have ``image_bits`` significant bits (12: a 12-bit camera's 0..4095).
 
     Frames that cannot be decoded are skipped and listed in ``info["problems"]``.
     """
@@ -163,6 +166,7 @@ def read_frames(
 
     bag = Path(bag)
     step = parse_every(every)
+    check_image_bits(image_bits)  # before the bag is read: not one "skipped frame" per message
     try:
         reader_cm = _reader(bag)
         with reader_cm as reader:
@@ -180,7 +184,7 @@ def read_frames(
             odo_t, odo_d, odo_problems = finite_odometry(odo_t, odo_d)
             if step is not None and step[1] == "m" and odo_t.size < 2:
                 raise DataError("--every in metres needs nav_msgs/Odometry in the bag (none found)", path=bag)
-            frames, problems, seen = _select(reader, topic, step, odo_t, odo_d, max_pixels)
+            frames, problems, seen = _select(reader, topic, step, odo_t, odo_d, max_pixels, image_bits)
             problems = odo_problems + problems
     except DataError:
         raise
@@ -267,6 +271,7 @@ def _select(
     odo_t: np.ndarray,
     odo_d: np.ndarray,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    image_bits: int = 16,
 ) -> tuple[list[Frame], list[str], int]:
     import numpy as np
 
@@ -280,7 +285,7 @@ def _select(
             continue
         try:
             msg = reader.deserialize(raw, connection.msgtype)
-            image = decode_image(msg, connection.msgtype, max_pixels)
+            image = decode_image(msg, connection.msgtype, max_pixels, image_bits)
         except Exception as err:
             problems.append(f"message {selector.seen} at {t} ns: {err}")
             continue
@@ -415,17 +420,19 @@ def import_bag(
     odom_topic: str | None = None,
     overwrite: bool = False,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
+    image_bits: int = 16,
 ) -> dict[str, Any]:
     """Extract frames of ``topic`` into the data set folder ``out`` as traversal ``traversal``
-    (default: the bag's name). Other traversals already in ``out`` are kept. Returns the
-    ``read_frames`` info plus ``traversal`` and ``csv``."""
+    (default: the bag's name). Other traversals already in ``out`` are kept. 16-bit frames have
+    ``image_bits`` significant bits (see :func:`read_frames`). Returns the ``read_frames`` info
+    plus ``traversal`` and ``csv``."""
     import cv2
 
     bag, out = Path(bag), Path(out)
     if traversal is None:
         traversal = bag.stem if bag.is_file() else bag.name  # ROS 2 bags are folders
     check_traversal_name(traversal)
-    frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic, max_pixels=max_pixels)
+    frames, info = read_frames(bag, topic, every=every, odom_topic=odom_topic, max_pixels=max_pixels, image_bits=image_bits)
     if not frames:
         # the CLI lists the skipped frames only after a successful import: without the reason here,
         # a camera in an unsupported encoding (bayer_rggb8) read as an empty topic

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO
 
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.files import MAX_IMAGE_BYTES, open_regular, read_bytes, resolve_path
 
 if TYPE_CHECKING:
@@ -91,8 +91,40 @@ def uint8_hint(dtype: Any) -> str:
     if np.issubdtype(dtype, np.floating):
         return " (for a float image in [0, 1] use (img * 255).round().astype(np.uint8))"
     if dtype == np.uint16:
-        return " (for 16-bit use (img >> 8).astype(np.uint8))"
+        # ">> 8" alone left a 12-bit camera's 0..4095 (LSB-aligned in the 16-bit container) as 0..15: black
+        return (
+            " (for 16-bit use np.minimum(img >> (bits - 8), 255).astype(np.uint8) for a sensor of `bits` bits, "
+            "e.g. >> 4 for 12-bit data in a 16-bit container, >> 8 for full 16-bit data)"
+        )
     return ""
+
+
+#: the significant bits a 16-bit image may have: 16 (full range) down to 9 (8 would need no container)
+IMAGE_BITS = range(9, 17)
+
+
+def check_image_bits(bits: object, name: str = "image_bits") -> int:
+    """``bits`` if it is a number of significant bits of 16-bit images tralign converts (9..16),
+    else a ConfigError naming ``name`` (the option as the user spelled it)."""
+    if isinstance(bits, bool) or not isinstance(bits, int) or bits not in IMAGE_BITS:
+        raise ConfigError(
+            f"{name} must be a whole number of significant bits from {IMAGE_BITS[0]} to {IMAGE_BITS[-1]} "
+            f"(12 for a 12-bit camera whose 16-bit values run 0..4095; 16, the default, for the full range), not {bits!r}"
+        )
+    return bits
+
+
+def sixteen_to_uint8(img: np.ndarray, bits: int = 16) -> np.ndarray:
+    """A uint16 image of ``bits`` significant bits (values below ``2**bits``, in the low bits) as
+    uint8: its top 8 significant bits, values above ``2**bits - 1`` clipped to 255.
+
+    No image can say how many of its bits are significant (a 12-bit frame reads as a dark 16-bit
+    one), so the caller is told: with the default 16 this is ``img >> 8``, as before.
+    """
+    import numpy as np
+
+    shift = check_image_bits(bits) - 8
+    return np.minimum(img >> shift, 255).astype(np.uint8)
 
 
 def check_same_size(map_shape: tuple[int, ...], live_shape: tuple[int, ...]) -> None:
