@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import tralign
-from conftest import shifted_pair
+from conftest import shifted_pair, twelve_bit
 from tralign.api import Map
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.nav.controller import ControllerConfig, RepeatController, TaughtProfile
 from tralign.nav.ros2_node import RepeatNodeLogic
 
@@ -203,3 +203,36 @@ def test_no_odometry_on_the_topic_is_said_with_what_the_frames_do(node, texture:
     assert "1 odometry messages on /odom_wrong in 5 s, none usable (odometry at" in logic.missing_odometry("/odom_wrong", 5)
     logic.on_odometry(odom_msg(0.0))
     assert logic.missing_odometry("/odom_wrong", 5) is None and logic.status()["odometry_messages"] == 1
+
+
+def mono16_msg(img: np.ndarray) -> SimpleNamespace:
+    data = array("B", img.astype("<u2").tobytes())
+    return SimpleNamespace(
+        height=img.shape[0], width=img.shape[1], encoding="mono16", is_bigendian=0, step=2 * img.shape[1], data=data
+    )
+
+
+@pytest.mark.parametrize("shift", [-50, 30])
+def test_a_12_bit_camera_is_aligned_on_its_grey_levels_with_image_bits_12(texture: np.ndarray, shift: int) -> None:
+    """Before: mono16 frames of a 12-bit camera (0..4095) were aligned as ``>> 8``, 0..15 grey
+    levels (night turned black); the default still does, ``image_bits=12`` sees the full frame.
+    The shift keeps the sign of the mono8 test above."""
+    near, _ = shifted_pair(0, base=texture)
+    _, live = shifted_pair(shift, base=texture)
+    msg = mono16_msg(twelve_bit(live, seed=shift & 0xFF))
+    seen: dict[int, np.ndarray] = {}
+    published: list[tuple[float, float]] = []
+    for bits in (16, 12):
+        controller = RepeatController(
+            tralign.load_method("star-brief"), Map.from_images([near], spacing_m=1.0), TaughtProfile.constant(0.4)
+        )
+        logic = RepeatNodeLogic(controller, lambda f, a: published.append((f, a)), image_bits=bits)
+        logic.frame_hooks.append(lambda image, record, command, bits=bits: seen.setdefault(bits, image))
+        logic.on_odometry(odom_msg(0.0))
+        command = logic.on_image(msg)
+    np.testing.assert_array_equal(seen[16], live >> 4)
+    np.testing.assert_array_equal(seen[12], live)
+    assert command.estimate.found and command.estimate.shift == pytest.approx(shift, abs=2)
+    assert published[-1] == (0.4, pytest.approx(-0.001 * command.estimate.shift)) and logic.bad_frames == 0
+    with pytest.raises(ConfigError, match="image_bits must be a whole number of significant bits from 9 to 16"):
+        RepeatNodeLogic(controller, lambda f, a: None, image_bits=17)

@@ -56,3 +56,17 @@ def test_the_teach_recorder_refuses_a_negative_spacing(tmp_path) -> None:
         with pytest.raises(ConfigError, match="spacing must be"):
             TeachRecorder(tmp_path, "t", spacing_m=spacing)
     assert TeachRecorder(tmp_path, "t", spacing_m=0).selector.step is None
+
+
+def test_image_bits_is_a_whole_number_from_9_to_16() -> None:
+    """``-p image_bits:=12`` for a 12-bit camera; 8 or 17 would be a shift the decoder refuses on
+    every frame, so the node refuses them at start."""
+    bits = param("image_bits")
+    assert bits.default == 16 and bits.nodes == "teach, repeat"
+    assert coerce(bits, 12) == 12 and coerce(bits, 12.0) == 12 and coerce(bits, 16) == 16 and coerce(bits, 9) == 9
+    with pytest.raises(ConfigError, match="parameter image_bits must be at least 9"):
+        coerce(bits, 8)
+    with pytest.raises(ConfigError, match="parameter image_bits must be at most 16"):
+        coerce(bits, 17)
+    with pytest.raises(ConfigError, match="parameter image_bits must be a"):
+        coerce(bits, 12.5)

@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("rosbags", reason="rosbags not installed (pip install 'tralign[bags]')")
 
 from bag_helpers import TEACH_FRAMES, taught_angular, view, write_drive_bag
+from conftest import twelve_bit
 from tralign.api import Map
 from tralign.datasets.rosbag import import_bag
 from tralign.errors import ConfigError, DataError
@@ -254,3 +255,39 @@ def test_the_summary_says_how_many_frames_were_skipped_and_why(tmp_path: Path) -
     assert "4 skipped: no odometry had arrived yet" in first and "1 skipped: could not be read" in first, first
     assert "1 left out by the 0.5 m spacing" in first, first
     assert len(rest) == 1 and rest[0].startswith("tralign teach: skipped: message"), rest  # the unreadable one, once
+
+
+def mono16_frame(t_s: float, img: np.ndarray) -> SimpleNamespace:
+    data = img.astype("<u2").tobytes()
+    return SimpleNamespace(
+        header=header(t_s),
+        height=img.shape[0],
+        width=img.shape[1],
+        encoding="mono16",
+        is_bigendian=0,
+        step=2 * img.shape[1],
+        data=data,
+    )
+
+
+@pytest.mark.parametrize("compressed", [False, True])
+def test_a_12_bit_camera_is_taught_with_its_grey_levels_with_image_bits_12(tmp_path: Path, compressed: bool) -> None:
+    """Before: a 12-bit camera's mono16 frames (0..4095) were kept as ``>> 8``, 0..15: a black map;
+    the default still keeps them so, ``image_bits=12`` keeps the full range."""
+    scenes = [view(k, 0) for k in range(2)]
+    kept = {}
+    for bits in (16, 12):
+        recorder = TeachRecorder(tmp_path, f"bits{bits}", spacing_m=0.0, image_bits=bits)
+        recorder.on_odometry(odom(0.0, 0.0))
+        for k, scene in enumerate(scenes):
+            sixteen = twelve_bit(scene, seed=k)
+            recorder.on_image(frame(float(k), sixteen) if compressed else mono16_frame(float(k), sixteen), compressed=compressed)
+        summary = recorder.finish()
+        assert summary["frames_kept"] == 2 and not summary["problems"]
+        kept[bits] = [cv2.imread(str(tmp_path / r["image"]), cv2.IMREAD_UNCHANGED) for r in recorder.rows]
+    for scene, old, new in zip(scenes, kept[16], kept[12], strict=True):
+        np.testing.assert_array_equal(old, scene >> 4)
+        np.testing.assert_array_equal(new, scene)
+        assert old.max() <= 15 and new.max() - new.min() > 200
+    with pytest.raises(ConfigError, match="image_bits must be a whole number of significant bits from 9 to 16"):
+        TeachRecorder(tmp_path, "x", image_bits=8)

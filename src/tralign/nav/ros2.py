@@ -233,6 +233,7 @@ def teach_main(argv: list[str] | None = None) -> int:
             condition=p["condition"],
             overwrite=p["overwrite"],
             velocity_source=p["velocity_source"],
+            image_bits=p["image_bits"],
         )
     except TralignError as err:
         log.error(str(err))
@@ -342,7 +343,14 @@ def build_logic(p: dict[str, Any], publish: Any) -> Any:
     controller.aligner.use_map(first)
     controller.aligner.align(map_.places[0].load(color=getattr(controller.aligner.method, "color", False)))
     finish = None if p["finish_margin"] < 0 else p["finish_margin"]
-    logic = RepeatNodeLogic(controller, publish, autostart=p["autostart"], finish_margin_m=finish, odom_wait_s=p["odom_wait"])
+    logic = RepeatNodeLogic(
+        controller,
+        publish,
+        autostart=p["autostart"],
+        finish_margin_m=finish,
+        odom_wait_s=p["odom_wait"],
+        image_bits=p["image_bits"],
+    )
     if p.get("record_experience"):
         from tralign.nav.experiences import ExperienceRecorder
 

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from tralign.errors import DataError
+from tralign.images.io import DEFAULT_MAX_PIXELS, check_image_bits
 from tralign.nav.controller import Command, RepeatController
 from tralign.types import Estimate
 
@@ -69,10 +70,11 @@ class ArrayData:
         return getattr(self._msg, name)
 
 
-def decode(msg: object, compressed: bool) -> np.ndarray:
+def decode(msg: object, compressed: bool, image_bits: int = 16) -> np.ndarray:
+    """A camera message as uint8 (``image_bits``: significant bits of a 16-bit frame)."""
     from tralign.datasets.rosbag import decode_image
 
-    return decode_image(ArrayData(msg), COMPRESSED_TYPE if compressed else IMAGE_TYPE)
+    return decode_image(ArrayData(msg), COMPRESSED_TYPE if compressed else IMAGE_TYPE, DEFAULT_MAX_PIXELS, image_bits)
 
 
 class OdometryTrack:
@@ -243,7 +245,9 @@ class RepeatNodeLogic:
         finish_margin_m: float | None = None,
         odom_wait_s: float = 0.0,
         clock: Callable[[], int] = time.time_ns,
+        image_bits: int = 16,
     ):
+        self.image_bits = check_image_bits(image_bits)
         self.controller = controller
         self.odom_wait_s = odom_wait_s
         self.publish = publish
@@ -311,7 +315,7 @@ class RepeatNodeLogic:
         image: np.ndarray | None = None
         start = time.perf_counter()
         try:
-            image = decode(msg, compressed)
+            image = decode(msg, compressed, self.image_bits)
             command = self.controller.step(image, distance)
         except Exception as err:  # one frame must not stop the robot: it counts as "no estimate"
             self.bad_frames += 1

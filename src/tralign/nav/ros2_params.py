@@ -20,6 +20,7 @@ class Param:
     doc: str
     nodes: str = "teach, repeat"
     minimum: float | None = None  # a number below it is refused (it would otherwise read as "off")
+    maximum: float | None = None  # a number above it is refused
 
 
 PARAMETERS = [
@@ -36,6 +37,14 @@ PARAMETERS = [
         minimum=0,
     ),
     Param("cmd_vel_topic", "/cmd_vel", "`geometry_msgs/Twist` commands: recorded by teach, published by repeat"),
+    Param(
+        "image_bits",
+        16,
+        "significant bits of 16-bit frames (mono16, 16UC1, 16-bit PNG), 9 to 16: 12 for a 12-bit camera whose values run "
+        "0..4095 (the default 16 keeps the top byte, which leaves such a camera black)",
+        minimum=9,
+        maximum=16,
+    ),
     Param("reliable", False, "subscribe RELIABLE (lossless from a reliable publisher); default BEST_EFFORT matches any"),
     Param("spacing", 0.5, "metres of odometry between map images (0: every frame)", "teach", minimum=0),
     Param("velocity_source", "auto", "taught profile from `cmd_vel`, `odometry` (its twist) or `auto` (cmd_vel if any)", "teach"),
@@ -96,6 +105,8 @@ def coerce(param: Param, value: Any) -> Any:
     # a negative number read as the parameter's "0: off"
     if param.minimum is not None and value < param.minimum:
         raise ConfigError(f"parameter {param.name} must be at least {param.minimum:g} ({param.doc}), not {value!r}")
+    if param.maximum is not None and value > param.maximum:
+        raise ConfigError(f"parameter {param.name} must be at most {param.maximum:g} ({param.doc}), not {value!r}")
     return value
 
 

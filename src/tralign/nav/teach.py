@@ -48,6 +48,7 @@ from tralign.datasets.rosbag import (
     write_csv,
 )
 from tralign.errors import ConfigError, DataError
+from tralign.images.io import check_image_bits
 from tralign.nav.ros2_node import OdometryTrack, decode, no_odometry_warning, stamp_ns
 
 VELOCITY_SOURCES = ("auto", "cmd_vel", "odometry")
@@ -92,8 +93,10 @@ class TeachRecorder:
         velocity_source: str = "auto",
         source: str = "ros2 teach",
         max_pending: int = 30,
+        image_bits: int = 16,
     ):
         check_traversal_name(traversal)
+        self.image_bits = check_image_bits(image_bits)
         number = isinstance(spacing_m, (int, float)) and not isinstance(spacing_m, bool)
         if not (number and math.isfinite(spacing_m) and spacing_m >= 0):  # -0.5 or NaN kept every frame
             raise ConfigError(f"spacing must be a finite number of metres >= 0 (0: every frame), not {spacing_m!r}")
@@ -195,7 +198,7 @@ class TeachRecorder:
         if position is None:
             return
         try:
-            image = decode(msg, compressed)
+            image = decode(msg, compressed, self.image_bits)
             ok, png = cv2.imencode(".png", image)
             if not ok:
                 raise DataError("PNG encoding failed")
