@@ -31,8 +31,11 @@ def view(place: int, shift: int) -> np.ndarray:
     return WORLD[:, x0 - shift : x0 - shift + 400].copy()
 
 
-def write_bag(path: Path, shifts: list[int], ros1: bool, odometry: bool = True, width: int = 400) -> Path:
-    """One frame per 0.5 m at 2 fps (1 m/s) on /cam, odometry at 10 Hz."""
+def write_bag(
+    path: Path, shifts: list[int], ros1: bool, odometry: bool = True, width: int = 400, twelve_bit: bool = False
+) -> Path:
+    """One frame per 0.5 m at 2 fps (1 m/s) on /cam, odometry at 10 Hz; ``twelve_bit``: mono16 frames holding a
+    12-bit camera's values (the 8-bit view << 4, so 0..4080)."""
     ts, writer, serialize = open_bag(path, ros1)
     T = ts.types
 
@@ -44,14 +47,15 @@ def write_bag(path: Path, shifts: list[int], ros1: bool, odometry: bool = True, 
     for k, shift in enumerate(shifts):
         t = 10 * SEC + k * SEC // 2
         img = view(k // 2, shift)[:, :width]
+        wide = (img.astype("<u2") << 4) if twelve_bit else img
         msg = T["sensor_msgs/msg/Image"](
             header=header(t),
             height=img.shape[0],
             width=img.shape[1],
-            encoding="mono8",
+            encoding="mono16" if twelve_bit else "mono8",
             is_bigendian=0,
-            step=img.shape[1],
-            data=img.ravel(),
+            step=img.shape[1] * wide.itemsize,
+            data=np.ascontiguousarray(wide).view(np.uint8).ravel(),
         )
         events.append((t, "/cam", msg, "sensor_msgs/msg/Image"))
     if odometry:
@@ -156,3 +160,33 @@ def test_a_one_frame_repeat_writes_strict_json(tmp_path: Path) -> None:
 
     summary = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
     assert summary["repeat_frames"] == 1 and summary["frame_period_ms"] is None and summary["keeps_up"] is None
+
+
+def test_a_twelve_bit_camera_replays_with_image_bits(tmp_path: Path) -> None:
+    """mono16 frames of a 12-bit camera: the default keeps their top byte (0..15 grey levels), with image_bits=12
+    replay sees the camera's full range and the shifts come back with their sign."""
+    teach = write_bag(tmp_path / "teach", [0] * 8, ros1=False, twelve_bit=True)
+    repeat = write_bag(tmp_path / "repeat", REPEAT_SHIFTS, ros1=False, twelve_bit=True)
+    table, _ = replay(teach, repeat, "/cam", "star-brief", image_bits=12)
+    assert table["shift_px"].astype(float).to_numpy() == pytest.approx(REPEAT_SHIFTS, abs=2)
+    import tralign.datasets.rosbag as rosbag  # replay imports read_frames from here on use: spy on it there
+
+    seen: list[int] = []
+    original = rosbag.read_frames
+
+    def spy(*args, **kwargs):
+        frames, info = original(*args, **kwargs)
+        seen.extend(int(frame.image.max()) for frame in frames)
+        return frames, info
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(rosbag, "read_frames", spy)
+        replay(teach, repeat, "/cam", "star-brief")
+        assert max(seen) <= 15
+        seen.clear()
+        replay(teach, repeat, "/cam", "star-brief", image_bits=12)
+        assert max(seen) > 200
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["replay", str(teach), str(repeat), "-t", "/cam", "--image-bits", "12", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "summary.json").read_text())["found_share"] == 1.0

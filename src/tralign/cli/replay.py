@@ -24,6 +24,13 @@ def replay_command(
         None, help="Taught profile (BearNav Path YAML, e.g. MAP/profiles/teach.yaml): adds the commands (forward, angular)."
     ),
     gain: float = typer.Option(0.001, help="pixel_turn_gain (rad/s per px) of those commands."),
+    image_bits: int = typer.Option(
+        16,
+        "--image-bits",
+        min=9,
+        max=16,
+        help="Significant bits of 16-bit frames, as for import-bag: 12 for a 12-bit camera whose values run 0..4095.",
+    ),
     overwrite: bool = overwrite_option("replay.csv, summary.json and shift.png"),
 ) -> None:
     """Align every repeat frame against the taught frame nearest in odometry distance."""
@@ -41,6 +48,7 @@ def replay_command(
         odom_topic=odom_topic,
         profile=taught,
         config=ControllerConfig(pixel_turn_gain=gain),
+        image_bits=image_bits,
     )
     write_replay(out, table, summary)
     print(json.dumps(summary, indent=2))

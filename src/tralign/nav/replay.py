@@ -45,8 +45,12 @@ def replay(
     odom_topic: str | None = None,
     profile: TaughtProfile | None = None,
     config: ControllerConfig | None = None,
+    image_bits: int = 16,
 ) -> tuple[Any, dict[str, Any]]:
     """Per repeat frame: time, stamp, distance, taught frame's distance, shift, confidence, latency.
+
+    ``image_bits``: the significant bits of 16-bit frames (12 for a 12-bit camera's 0..4095), as for
+    ``tralign import-bag --image-bits``.
 
     With a taught ``profile`` also the command the repeat controller gives for the frame
     (``forward``, ``angular``: :meth:`RepeatController.command` with ``config``), i.e. what
@@ -56,8 +60,8 @@ def replay(
 
     from tralign.datasets.rosbag import read_frames
 
-    teach, teach_info = read_frames(teach_bag, topic, odom_topic=odom_topic)
-    repeat, repeat_info = read_frames(repeat_bag, repeat_topic or topic, odom_topic=odom_topic)
+    teach, teach_info = read_frames(teach_bag, topic, odom_topic=odom_topic, image_bits=image_bits)
+    repeat, repeat_info = read_frames(repeat_bag, repeat_topic or topic, odom_topic=odom_topic, image_bits=image_bits)
     for frames, bag in ((teach, teach_bag), (repeat, repeat_bag)):
         if not frames:
             raise DataError("no image frames on the topic", path=bag)
