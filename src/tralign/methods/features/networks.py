@@ -181,7 +181,9 @@ def _record(module: Any, inputs: Any, output: Any) -> None:
 @contextmanager
 def capture() -> Any:
     """A dict that receives ``feats`` (XFeat's dense features, ``(1, 64, H/8, W/8)``) and
-    ``input_hw`` of the XFeat forward pass run in this thread inside the block."""
+    ``input_hw`` of the XFeat forward pass run in this thread inside the block; a block inside another hands
+    what it receives to the enclosing one too (a member that keeps the dense features itself, ``grief-xfeat-guided``,
+    still feeds ``fuse``'s Siamese member)."""
     box: dict[str, Any] = {}
     previous = getattr(_CAPTURE, "box", None)
     _CAPTURE.box = box
@@ -189,6 +191,8 @@ def capture() -> Any:
         yield box
     finally:
         _CAPTURE.box = previous
+        if previous is not None and "feats" in box:
+            previous.update(box)
 
 
 # --- weights and availability -----------------------------------------------------------
