@@ -185,6 +185,13 @@ def test_run_py_records_the_machine_refuses_bad_options_first_and_has_a_quick_mo
             ["screen", "michigan={here}:{here}", "stromovka={here}:{here}"],
             "missing {here}/clean/members.pkl: make",
         ),
+        ("guided_member.py", ["screen", "michigan={here}:{missing}", "stromovka={here}:{here}"], "missing run folder {missing}"),
+        ("guided_member.py", ["screen", "michigan={here}", "stromovka={here}:{here}"], "expected NAME=TODAYS_MEMBERS_FOLDER:"),
+        (
+            "guided_member.py",
+            ["screen", "michigan={here}:{here}", "stromovka={here}:{here}"],
+            "missing {here}/clean/members.pkl: make",
+        ),
         ("arbiter_lodo.py", ["michigan={here},{missing}", "stromovka={here},{here}"], "missing run folder {missing}"),
         ("arbiter_lodo.py", ["michigan={here}", "stromovka={here},{here}"], "expected NAME=MEMBERS_FOLDER,EVALUATE_RUN"),
     ],
@@ -309,6 +316,24 @@ def test_fourth_member_rule_drops_by_day_breaks_a_tie_on_cost_and_needs_fewer_ni
     assert not fm.qualifies(rows)[0]
     rows[3]["failures_pick"], rows[2]["pick"], rows[3]["pick"] = 5, "grief-sift", "grief-sift"
     assert not fm.qualifies(rows)[0]
+
+
+def test_guided_member_keep_rule_needs_no_more_day_and_fewer_night_failures_on_both_sets(monkeypatch):
+    """The keep rule committed before the screen (tralign.methods.xfeat_guided): on every set clean failures
+    <= fuse's and night-0.9 failures strictly fewer."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    gm = _load(REPO / "benchmarks" / "guided_member.py")
+
+    def counts(mich, strom):
+        return {
+            name: {"fuse": {"clean": f[0], "night-0.9": f[1]}, "A": {"clean": a[0], "night-0.9": a[1]}}
+            for name, (f, a) in (("michigan", mich), ("stromovka", strom))
+        }
+
+    assert gm.keeps(counts(((2, 12), (2, 11)), ((7, 20), (7, 19))), "A")
+    assert not gm.keeps(counts(((2, 12), (2, 12)), ((7, 20), (5, 19))), "A")  # a night tie on one set
+    assert not gm.keeps(counts(((2, 12), (3, 1)), ((7, 20), (7, 19))), "A")  # worse by day on one set
+    assert not gm.keeps(counts(((2, 12), (2, 11)), ((7, 20), (7, 21))), "A")  # worse at night on the other
 
 
 def test_night_fusion_estimates_of_throw_away_rows_are_their_own(monkeypatch):

@@ -1,0 +1,305 @@
+"""Map-guided dense matching for the XFeat votes, alone and inside ``fuse`` (issue 21).
+
+``grief-xfeat-guided`` (``tralign.methods.xfeat_guided``) detects XFeat keypoints on the map image
+only and lets each find its match in the live image's dense XFeat descriptor map. The method and the
+keep rule were fixed in that module's docstring and committed (3f7fa84) before any run on the data
+sets; the rule, verbatim:
+
+    Measured on both sets, clean and night 0.9 (Michigan all-pairs 330, Stromovka reference 101),
+    (1) the member alone against ``grief-xfeat:scale=0.5,reference_width=1024`` alone; (2) inside
+    ``fuse``: R = this member in place of the XFeat votes, A = this member as a fourth member, equal
+    weight. A candidate would change the default only if on BOTH sets its clean failures are <=
+    ``fuse``'s (2 / 7) and its night-0.9 failures < ``fuse``'s (12 / 20); otherwise it stays an option
+    (this preset) and the docs say so. There is no parameter to choose, so both sets are report sets.
+    Reported: failures, pairs fixed / broken and the one-sided exact McNemar p against ``fuse``, per
+    set and condition.
+
+Today's members come from ``benchmarks/lighterglue_fuse.py members`` (stored as ``fuse`` runs them:
+``grief-xfeat:scale=0.5`` through onnxruntime, the same network input as ``reference_width=1024`` on
+these 1024 px wide images; ``snn-xfeat`` from its features, identical to ``window_share=0.375`` at
+1024x384, docs/fusion-confidence.md). ``members`` here adds the guided member, run as
+``fuse:members=GUIDED,mimic=1`` (a one-member fusion: the estimate ``fuse`` hands its fusion, mimic as
+the XFeat votes have it; its gate never opens on a clean or night image), same conditions (clean,
+night 0.9, condition seed 0), checkpointed every 10 pairs and resumed. ``screen`` fuses the stored
+estimates with ``night_fusion.MemoFusion`` (``FusedAligner.fuse``, STAR/BRIEF first so its bins, as
+today). Failure: ``|error| > 35 px`` or no estimate (``common.is_failure``).
+
+    python benchmarks/guided_member.py members ../shared/data/stromovka --out /work/runs/guided/strom
+    python benchmarks/guided_member.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/guided/mich
+    python benchmarks/guided_member.py screen michigan=/work/runs/lgfuse/mich:/work/runs/guided/mich \\
+        stromovka=/work/runs/lgfuse/strom:/work/runs/guided/strom --json docs/results/guided.json  # and -alone.json
+    # the offline fusion against a real `tralign evaluate` of REAL's specs on 20 Stromovka pairs
+    tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \\
+        -m "$(python benchmarks/guided_member.py specs R)" -m "$(python benchmarks/guided_member.py specs A)" \\
+        -o /work/runs/guided/check-strom --threads 1 -q
+    python benchmarks/guided_member.py check /work/runs/guided/check-strom /work/runs/lgfuse/strom:/work/runs/guided/strom \\
+        --json docs/results/guided-check.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import is_failure
+from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, against_real, fail_pct, failed, mcnemar_better, median_ms
+
+THRESHOLD = 35.0
+CONDITIONS = ("clean", "night-0.9")
+GUIDED = "grief-xfeat-guided:scale=0.5,reference_width=1024"
+#: how the stored guided member runs: as inside ``fuse`` (onnxruntime, which ``fuse`` gives every grief-xfeat* member)
+GUIDED_SPEC = "fuse:members=grief-xfeat-guided:scale=0.5;reference_width=1024;runtime=onnx,mimic=1"
+TODAY = (STAR, XFEAT, SNN)
+#: candidate -> its members (keys of the stored rows), in fusion order
+MEMBERS: dict[str, tuple[str, ...]] = {"fuse": TODAY, "R": (STAR, GUIDED, SNN), "A": (*TODAY, GUIDED)}
+_DEFAULT_MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375"
+_GUIDED_MEMBER = "grief-xfeat-guided:scale=0.5;reference_width=1024"
+#: candidate -> the spec a real ``tralign evaluate`` runs (``check``); fuse gives the grief-xfeat* members onnxruntime
+#: only as its default, so the others name it
+REAL = {
+    "fuse": "fuse",
+    "R": f"fuse:xfeat_runtime=onnx,members=grief-star-brief|{_GUIDED_MEMBER}|snn-xfeat:window_share=0.375,mimic=0|1|1",
+    "A": f"fuse:xfeat_runtime=onnx,members={_DEFAULT_MEMBERS}|{_GUIDED_MEMBER},mimic=0|1|1|1",
+}
+LABELS = {
+    "fuse": "today's fuse",
+    "R": "R: grief-xfeat replaced by grief-xfeat-guided",
+    "A": "A: fuse + grief-xfeat-guided",
+}
+
+
+def _fusion_member(key: str) -> str:
+    """A stored member's key as ``MemoFusion`` takes it (only the feature members' bins and classes matter there)."""
+    if key == XFEAT:
+        return "grief-xfeat:scale=0.5;runtime=onnx"
+    return key.replace(",", ";")
+
+
+# --- members -----------------------------------------------------------------------------------
+
+
+def members(args: argparse.Namespace) -> None:
+    from night_members import Images, compact
+
+    from tralign.datasets import open_dataset
+    from tralign.datasets.conditions import with_condition
+    from tralign.evaluation.executors import set_up_evaluation_process
+
+    set_up_evaluation_process(1)
+    base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
+    for cond in CONDITIONS:
+        ds = base if cond == "clean" else with_condition(base, "night", severity=0.9)
+        pairs = [p for p in ds.pairs if p.gt_shift is not None][: args.limit]
+        folder = args.out / cond
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / "members.pkl"
+        stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {}
+        rows: dict[str, Any] = stored.setdefault("rows", {}).setdefault(GUIDED, {})
+        todo = [p for p in pairs if p.id not in rows]
+        runner = _Timed(GUIDED_SPEC, Images())
+        started = time.time()
+        for i, pair in enumerate(todo, 1):
+            (est,), times = runner.run(pair)
+            row = compact(est)
+            row.update(gt=pair.gt_shift, **times)
+            rows[pair.id] = row
+            if i % 10 == 0 or i == len(todo):
+                _save(path, stored)
+                print(f"{cond:>10} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+        print(f"{cond:>10} {GUIDED} fail {fail_pct(rows):5.1f} %  median {median_ms(rows):7.0f} ms/pair", flush=True)
+
+
+# --- screen ------------------------------------------------------------------------------------
+
+_LOADED: dict[Path, dict[str, Any]] = {}
+_FUSIONS: dict[str, Any] = {}
+
+
+def _load_one(path: Path) -> dict[str, Any]:
+    if path not in _LOADED:
+        if not path.exists():
+            raise SystemExit(
+                f"missing {path}: make it with the `members` commands in the docstring of benchmarks/guided_member.py"
+            )
+        _LOADED[path] = pickle.loads(path.read_bytes())
+    return _LOADED[path]
+
+
+def rows_of(folders: tuple[Path, Path], cond: str) -> dict[str, dict[str, Any]]:
+    """member key -> pair id -> stored row: today's members (first folder) and the guided one (second)."""
+    today, guided = (_load_one(f / cond / "members.pkl")["rows"] for f in folders)
+    return {**{k: today[k] for k in TODAY}, GUIDED: guided[GUIDED]}
+
+
+def fused(folders: tuple[Path, Path], cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
+    """pair id -> (fused shift, gt) of ``candidate`` from the stored members of one condition."""
+    from night_fusion import MemoFusion, fuse_all
+
+    rows = rows_of(folders, cond)
+    common = set.intersection(*(set(rows[k]) for k in MEMBERS[candidate]))
+    stored = [{pid: rows[k][pid] for pid in sorted(common)} for k in MEMBERS[candidate]]
+    if candidate not in _FUSIONS:
+        _FUSIONS[candidate] = MemoFusion(members="|".join(_fusion_member(m) for m in MEMBERS[candidate]))
+    return {pid: (s, g) for pid, (s, g, _) in fuse_all(_FUSIONS[candidate], stored).items()}
+
+
+def fused_failures(folders: tuple[Path, Path], cond: str, candidate: str) -> dict[str, bool]:
+    return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g) in fused(folders, cond, candidate).items()}
+
+
+def keeps(counts: dict[str, dict[str, dict[str, int]]], candidate: str) -> bool:
+    """The keep rule (fixed before any run, module docstring): on every set clean failures <= fuse's and
+    night-0.9 failures < fuse's."""
+    return all(
+        c[candidate]["clean"] <= c["fuse"]["clean"] and c[candidate]["night-0.9"] < c["fuse"]["night-0.9"]
+        for c in counts.values()
+    )
+
+
+def parse_sets(items: list[str]) -> dict[str, tuple[Path, Path]]:
+    from common import need_folder
+
+    out = {}
+    for item in items:
+        name, sep, rest = item.partition("=")
+        today, colon, guided = rest.partition(":")
+        if not (sep and colon and name and today and guided):
+            raise SystemExit(f"{item!r}: expected NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER")
+        out[name] = (need_folder(today), need_folder(guided))
+    return out
+
+
+def compared(base: dict[str, bool], other: dict[str, bool]) -> dict[str, Any]:
+    """Failures of both on the pairs they share, pairs ``other`` fixes / breaks, one-sided exact McNemar p."""
+    ids = sorted(set(base) & set(other))
+    a, b = [base[i] for i in ids], [other[i] for i in ids]
+    fixed, broken, p = mcnemar_better(a, b)
+    return {"n": len(ids), "failures_base": int(sum(a)), "failures": int(sum(b)), "fixed": fixed, "broken": broken, "p_better": p}
+
+
+def screen(args: argparse.Namespace) -> None:
+    from common import finish, machine
+
+    started = machine()
+    sets = parse_sets(args.sets)
+    flags = {n: {c: {k: fused_failures(f, c, k) for k in MEMBERS} for c in CONDITIONS} for n, f in sets.items()}
+    counts = {n: {k: {c: sum(flags[n][c][k].values()) for c in CONDITIONS} for k in MEMBERS} for n in flags}
+    fused_rows = []
+    for n in flags:
+        for c in CONDITIONS:
+            for k in MEMBERS:
+                cmp = compared(flags[n][c]["fuse"], flags[n][c][k])
+                fused_rows.append(
+                    {
+                        "dataset": n,
+                        "condition": c,
+                        "candidate": LABELS[k],
+                        "n": cmp["n"],
+                        "failures": cmp["failures"],
+                        "fail_pct": 100.0 * cmp["failures"] / cmp["n"],
+                        "failures_fuse": cmp["failures_base"],
+                        "fixed": cmp["fixed"],
+                        "broken": cmp["broken"],
+                        "p_better": cmp["p_better"],
+                    }
+                )
+    alone_rows = []
+    for n, f in sets.items():
+        for c in CONDITIONS:
+            rows = rows_of(f, c)
+            base = failed(rows[XFEAT])
+            for k in (XFEAT, GUIDED):
+                cmp = compared(base, failed(rows[k]))
+                alone_rows.append(
+                    {
+                        "dataset": n,
+                        "condition": c,
+                        "member": "grief-xfeat:scale=0.5,reference_width=1024" if k == XFEAT else k,
+                        "n": cmp["n"],
+                        "failures": cmp["failures"],
+                        "fail_pct": 100.0 * cmp["failures"] / cmp["n"],
+                        "fixed vs grief-xfeat": cmp["fixed"],
+                        "broken vs grief-xfeat": cmp["broken"],
+                        "p_better vs grief-xfeat": cmp["p_better"],
+                        # the XFeat votes' rows are the LighterGlue screen's run, the guided member's this one: compare
+                        # times within a run only
+                        "ms per pair (median)": median_ms(rows[k]),
+                        "fuse failures it gets right": sum(
+                            v and not failed(rows[k])[p] for p, v in flags[n][c]["fuse"].items() if p in rows[k]
+                        ),
+                        "run": "LighterGlue screen's" if k == XFEAT else "this screen",
+                    }
+                )
+    verdict = {k: keeps(counts, k) for k in ("R", "A")}
+    for row in fused_rows + alone_rows:
+        print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    print(f"keep rule (changes the default): {verdict}")
+    finish("guided", {"rows": fused_rows, "changes_default": verdict}, args.json, started)
+    if args.json:
+        finish("guided-alone", {"rows": alone_rows}, str(args.json).replace(".json", "-alone.json"), started)
+
+
+# --- check -------------------------------------------------------------------------------------
+
+
+def check(args: argparse.Namespace) -> None:
+    """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
+    per condition (a pair of the run in neither condition's stored members is counted missing)."""
+    import json
+
+    from common import need_folder
+
+    from tralign.evaluation.store import load_results
+
+    frame = load_results(need_folder(args.run))
+    folders = parse_sets([f"set={args.members}"])["set"]
+    spec_of = {spec: k for k, spec in REAL.items()}
+    report = []
+    for method, rows in frame.groupby("method"):
+        if method not in spec_of:
+            continue
+        offline = {c: fused(folders, c, spec_of[str(method)]) for c in CONDITIONS}
+        tally, missing = against_real(rows, offline)
+        for cond, t in tally.items():
+            row = {"candidate": LABELS[spec_of[str(method)]], "condition": cond, **t, "not_in_members": missing}
+            report.append(row)
+            print(row, flush=True)
+    if args.json:
+        result = {"benchmark": "guided-check", "run": str(args.run), "rows": report}
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="step", required=True)
+    m = sub.add_parser("members")
+    m.add_argument("dataset")
+    m.add_argument("--protocol")
+    m.add_argument("--out", type=Path, required=True)
+    m.add_argument("--limit", type=int, default=None)
+    s = sub.add_parser("screen")
+    s.add_argument("sets", nargs=2, help="NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER for each data set")
+    s.add_argument("--json")
+    c = sub.add_parser("check")
+    c.add_argument("run", help="a `tralign evaluate` run folder of REAL's specs")
+    c.add_argument("members", help="TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER of the same set")
+    c.add_argument("--json")
+    p = sub.add_parser("specs", help="print a candidate's spec as `check` expects it in the run")
+    p.add_argument("candidate", choices=sorted(REAL))
+    args = parser.parse_args()
+    if args.step == "specs":
+        print(REAL[args.candidate])
+        return
+    {"members": members, "screen": screen, "check": check}[args.step](args)
+
+
+if __name__ == "__main__":
+    main()
