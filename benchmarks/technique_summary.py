@@ -6,7 +6,7 @@ LighterGlue in place of or beside the XFeat votes, a fourth member from another 
 night-only weights, calibrated selection, the restoring network, glare-only weights, the augmented head where
 the live image is veiled, ``+mimic``, ``ncc`` where ``fuse`` is unsure, STAR/GRIEF for STAR/BRIEF,
 the Siamese curve from both windows, two witnesses agreeing against ``fuse``, the Siamese member at 96 px where
-the live image is dark, a learned arbiter among six answers) and writes
+the live image is dark, a learned arbiter among six answers, map-guided dense XFeat matching) and writes
 their rows in one shape:
 the technique, the set it was chosen (or trained) on, the set it is reported on, the condition, the
 pairs, ``fuse``'s failures and the technique's, pairs fixed / broken, and the one-sided exact McNemar
@@ -272,6 +272,19 @@ def rows() -> list[dict]:
     out += _cell_rows(
         "dark-height.json", "cells", "Siamese member at 96 px where the live image's mean grey is below a threshold", _headline
     )  # fmt: skip
+    out += _guided_rows("guided.json")
+    return out
+
+
+def _guided_rows(name: str) -> list[dict]:
+    """Map-guided dense matching in place of (R) or beside (A) the XFeat votes: no parameter, each set reports itself."""
+    out = []
+    for r in _load(name)["rows"]:
+        if r["candidate"].startswith(("R:", "A:")):
+            technique = f"map-guided dense XFeat matching, {r['candidate']}"
+            counts = (r["n"], r["failures_fuse"], r["failures"], (r["fixed"], r["broken"]), r["p_better"])
+            row = _count_row(technique, OTHER[r["dataset"]], r["condition"], *counts)
+            out.append({**row, "chosen on": "none (no parameter)", "reported on": r["dataset"]})
     return out
 
 
