@@ -122,3 +122,19 @@ def test_a_fusion_with_it_in_place_of_the_xfeat_votes_shares_the_pass_and_keeps_
 def test_what_does_not_apply_is_refused(param):
     with pytest.raises(ConfigError, match="unknown parameter"):
         make_method(f"grief-xfeat-guided:{param}")
+
+
+@pytest.mark.parametrize("modifier", ["sky", "selsearch"])
+def test_modifiers_that_weigh_live_keypoints_refuse_it(modifier):
+    """+sky/+selsearch read the live image's keypoint values at the index gated_matches returns: here a cell's
+    index, so they read another keypoint's value (or past the end: an IndexError at scale 1)."""
+    _available(MEMBER)
+    with pytest.raises(ConfigError, match="dense map"):
+        make_method(f"grief-xfeat-guided+{modifier}")
+
+
+def test_lit_selects_the_map_keypoints_and_keeps_the_sign(texture):
+    _available(MEMBER)
+    aligner = make_method(f"{MEMBER}+lit")
+    est = aligner.align(*shifted_pair(-37, base=texture))
+    assert est.found and est.shift == pytest.approx(-37, abs=2)

@@ -142,7 +142,8 @@ def test_every_feature_aligner_takes_both_modifiers() -> None:
     names = []
     for name in METHODS.names():
         try:
-            if isinstance(make_method(name), FeatureAligner):
+            aligner = make_method(name)
+            if isinstance(aligner, FeatureAligner) and aligner.matches_live_keypoints:
                 names.append(name)
         except ConfigError:  # a method that needs a trained model is no feature aligner anyway
             continue

@@ -87,6 +87,12 @@ class MaskedAligner(Aligner):
 
         if not isinstance(inner, FeatureAligner):
             raise ConfigError(f"+{kind} needs a feature aligner (sift, orb, ...), not {inner.name!r}")
+        if not inner.matches_live_keypoints:
+            # its live "matches" are cells of a dense map: the live image's keypoint values would be read at cell indices
+            raise ConfigError(
+                f"+{kind} weighs each match by its keypoints in both images; {inner.name} matches the map image's keypoints "
+                "into the live image's dense map, which has no keypoints to weigh"
+            )
         if mode not in ("filter", "weight"):
             raise ConfigError(f"+{kind}: mode must be 'filter' or 'weight', not {mode!r}")
         if source not in ("map", "live", "both"):

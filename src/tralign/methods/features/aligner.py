@@ -24,6 +24,10 @@ from tralign.types import Estimate
 class FeatureAligner(Aligner):
     """Feature matching + histogram voting. See the module docstring for the pipeline."""
 
+    #: whether ``gated_matches``' third array indexes the live image's keypoints (what +sky and +selsearch weight a
+    #: match by); False where the live side is a dense map (grief-xfeat-guided: the index of a cell)
+    matches_live_keypoints = True
+
     def __init__(self, name: str, config: FeatureConfig):
         self.name = name
         self.feature_config = config

@@ -25,8 +25,12 @@ from tralign.types import Estimate
 class GuidedXFeatAligner(LearnedFeatureAligner):
     """Map keypoints against the live image's dense XFeat descriptors, then the GRIEF vote (module docstring).
 
-    Returns ``x_live - x_map`` in pixels of the images as given.
+    Returns ``x_live - x_map`` in pixels of the images as given. The modifiers that select keypoints (``+lit``,
+    ``+deglare:mask=true``) select the map image's only: the live image's dense map is used whole. ``+sky`` and
+    ``+selsearch``, which weigh a match by its keypoint in each image, refuse it.
     """
+
+    matches_live_keypoints = False
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "class": "GuidedXFeatAligner", "live": "dense"}
