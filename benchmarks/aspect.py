@@ -21,6 +21,40 @@ answers go to ``ROWS/<set>[@<condition>]-<view>-<slug>.json`` (kept, so a run re
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/aspect-rows --json docs/results/aspect-base.json
 
+16:9 views (``--views 1024x384 683x384 1280x720 1920x1080``; not in the default list): every image cut to its centre
+683x384 (columns 170..852, 16:9 at the sets' pixel scale, two thirds of the horizontal view), as ``683x384``, and
+that crop resized (``cv2.INTER_LINEAR``) to exactly 1280x720 and 1920x1080, the common HD camera sizes. Their
+factor is the horizontal one, 1280 / 683 and 1920 / 683 (1.8741, 2.8111; vertically 1.875 and 2.8125): a shift is
+horizontal. ``wide_gt`` counts the pairs with |gt| over half of the 683 px crop (341 px).
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/hd-rows \
+        --views 1024x384 683x384 1280x720 1920x1080 --json docs/results/hd-base.json
+
+Change E (written down and committed before the changed code ran on the sets; the diagnosis was known then: clean,
+``fuse`` fails 2 / 0 / 4 / 12 Michigan and 7 / 10 / 15 / 14 Stromovka pairs at 1024x384 / 683x384 / 1280x720 /
+1920x1080 (docs/results/hd-base.json); ``grief-xfeat:scale=0.5,reference_width=1024`` alone, whose network input is
+512x288 at all three 16:9 views, fails 0 / 16 Michigan and 13 / 16 Stromovka pairs at 683x384 / 1920x1080, and 0 and
+11 at 1920x1080 with ``max_dy=281.1`` (100 x 2.811); ``grief-star-brief`` 49 -> 33 and 59 -> 60 at 1920x1080 likewise).
+Cause: both keypoint members drop matches with ``|dy| >= max_dy`` = 100 px of the image as given, 26 % of the sets'
+384 px height but 9 % of 1080 (36 px of the scene at the sets' scale). Fix: the feature config's option
+``reference_height`` (none by default: unchanged): ``max_dy`` is in pixels of an image that many px high, the gate
+``|dy| < max_dy x height / reference_height`` px of the image as given (a vertical length follows the height; the
+vote's ``bin_width`` and ``vote_range`` are horizontal and stay as they are). Not combined with the feature config's
+own ``reference_width`` (change C, an option), whose gate is in its reference pixels. ``fuse``'s default members would
+become ``grief-star-brief:reference_height=384|grief-xfeat:scale=0.5;reference_width=1024;reference_height=384|
+snn-xfeat:window_share=0.375``: 384 is the sets' height, for which GRIEF's 100 px was set, so at 1024x384 (and at
+512x384) nothing changes. Kept only if every estimate of ``fuse`` and of its members is the same at 1024x384 on both
+sets (pair by pair, ``--identical``) and at 1280x720 and at 1920x1080, clean, ``fuse`` fails no more often than the
+current default on both sets and less often on at least one; otherwise E stays an option and the default is
+unchanged. No value is chosen on the data. Caveat (as for the crop): the crop keeps the sets' vertical view, so a
+height-relative gate is the scene's gate on these views by construction; a camera that keeps the sets' horizontal
+view instead would want it relative to the width, which no data here can tell.
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/hd-rows --views 1024x384 683x384 1280x720 \
+        1920x1080 -m "fuse:members=grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|\
+snn-xfeat:window_share=0.375,mimic=0|1|1,xfeat_runtime=onnx" --label "fuse (before E)" -m fuse --label "fuse" \
+        --identical "fuse (before E)" fuse --json docs/results/hd-e.json
+
 Change D (written down and committed before the changed code ran on the sets; the diagnosis was known then: the
 default ``fuse``'s Siamese member fails 119 / 120 / 120 of 330 Michigan pairs at 512x384 / 640x480 / 1024x768 and
 71 of 101 Stromovka pairs at each, against 23 and 34 on the padded crop and 27 and 12 at 1024x384; ``fuse`` fails
@@ -61,15 +95,20 @@ from tralign.methods import make_method
 
 NATIVE = (384, 1024)
 CROP = 512  # px: the centre 4:3 crop of a 384 px high image
-WIDE_GT = CROP // 2  # |gt| over this: less than half of the crop is seen in both images
+CROP_HD = 683  # px: the centre 16:9 crop of a 384 px high image (682.7 rounded)
+WIDE_GT = {CROP: CROP // 2, CROP_HD: CROP_HD // 2}  # |gt| over this: less than half of the crop is in both images
 
 
-def crop(img: np.ndarray) -> np.ndarray:
+def crop(img: np.ndarray, width: int = CROP) -> np.ndarray:
     h, w = img.shape[:2]
     if (h, w) != NATIVE:
         raise SystemExit(f"expected {NATIVE[1]}x{NATIVE[0]} images, got {w}x{h}")
-    left = (w - CROP) // 2
-    return img[:, left : left + CROP]
+    left = (w - width) // 2
+    return img[:, left : left + width]
+
+
+def crop_hd(img: np.ndarray) -> np.ndarray:
+    return crop(img, CROP_HD)
 
 
 def upscaled(factor: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -77,6 +116,15 @@ def upscaled(factor: float) -> Callable[[np.ndarray], np.ndarray]:
         c = crop(img)
         size = (round(c.shape[1] * factor), round(c.shape[0] * factor))
         return cv2.resize(c, size, interpolation=cv2.INTER_LINEAR)
+
+    return view
+
+
+def resized_hd(width: int, height: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The 16:9 crop resized to exactly ``width x height`` (a camera's size, not a rounded product)."""
+
+    def view(img: np.ndarray) -> np.ndarray:
+        return cv2.resize(crop_hd(img), (width, height), interpolation=cv2.INTER_LINEAR)
 
     return view
 
@@ -94,7 +142,13 @@ VIEWS: dict[str, tuple[Callable[[np.ndarray], np.ndarray], float]] = {
     "640x480": (upscaled(1.25), 1.25),
     "1024x768": (upscaled(2.0), 2.0),
     "1024x384pad": (padded, 1.0),
+    # 16:9: the horizontal factor is the one that scales a horizontal shift (1280 / 683 = 1.8741, 1920 / 683 =
+    # 2.8111; the vertical ones are 1.875 and 2.8125)
+    "683x384": (crop_hd, 1.0),
+    "1280x720": (resized_hd(1280, 720), 1280 / CROP_HD),
+    "1920x1080": (resized_hd(1920, 1080), 1920 / CROP_HD),
 }
+HD_VIEWS = ("683x384", "1280x720", "1920x1080")
 
 
 def run_view(spec: str, pairs: list[Any], view: str) -> dict[str, Any]:
@@ -119,7 +173,9 @@ def run_view(spec: str, pairs: list[Any], view: str) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--views", nargs="+", default=list(VIEWS), choices=list(VIEWS))
+    parser.add_argument(
+        "--views", nargs="+", default=[v for v in VIEWS if v not in HD_VIEWS], choices=list(VIEWS), help="default: the 4:3 ones"
+    )
     parser.add_argument("-m", "--method", action="append", default=None, help="default: fuse")
     parser.add_argument("--label", action="append", default=None, help="a name for each --method in the tables, in order")
     parser.add_argument(
@@ -158,7 +214,10 @@ def main() -> None:
             dataset = with_condition(dataset, args.condition, severity=args.severity)
         pairs = [p for p in dataset.pairs if p.gt_shift is not None][: args.limit]
         tag = name + (f"@{args.condition}-s{args.severity:g}" if args.condition else "")
-        report["wide_gt"][name] = {"pairs": len(pairs), f"abs_gt_over_{WIDE_GT}": sum(abs(p.gt_shift) > WIDE_GT for p in pairs)}
+        report["wide_gt"][name] = {"pairs": len(pairs)}
+        for width, wide in WIDE_GT.items():
+            if any((v in HD_VIEWS) == (width == CROP_HD) for v in args.views if v != "1024x384"):
+                report["wide_gt"][name][f"abs_gt_over_{wide}"] = sum(abs(p.gt_shift) > wide for p in pairs)
         for view in args.views:
             for spec in methods:
                 path = args.rows / f"{tag}-{view}-{slug(spec)}.json"
