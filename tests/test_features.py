@@ -488,3 +488,55 @@ def test_reference_width_shrinks_with_inter_area_and_grows_with_inter_linear():
     assert np.array_equal(at_reference_width(img, 400), cv2.resize(img, (400, 150), interpolation=cv2.INTER_AREA))
     assert np.array_equal(at_reference_width(img, 1600), cv2.resize(img, (1600, 600), interpolation=cv2.INTER_LINEAR))
     assert at_reference_width(img, 800) is img
+
+
+def test_with_a_reference_height_max_dy_is_a_share_of_the_image_height():
+    """max_dy=50 at reference_height=384: 140.6 px of a 1080 px high image (|dy| = 100 passes), 50 of a 384 px one
+    (it does not), and 50 px of any image without the option; the horizontal vote is not changed."""
+    desc = np.arange(12, dtype=np.uint8).repeat(32).reshape(12, 32) * 17
+    map_xy = np.column_stack([np.arange(12) * 30.0 + 50, np.full(12, 300.0)])
+    live_xy = map_xy + np.column_stack([[7.0] * 8 + [90.0] * 4, [-100.0] * 8 + [5.0] * 4])  # the first 8: dy -100
+
+    def feats(xy: np.ndarray, height: int) -> Features:
+        return Features(xy, np.ones(12), desc.copy(), binary=True, extra={"image_height": height})
+
+    relative = make_method("star-brief:reference_height=384,max_dy=50,bin_width=20,vote_range=200")
+    plain = make_method("star-brief:max_dy=50,bin_width=20,vote_range=200")
+    dx, i_map, _ = relative.gated_matches(feats(map_xy, 1080), feats(live_xy, 1080))
+    assert len(dx) == 12
+    estimate = relative.compare(feats(map_xy, 1080), feats(live_xy, 1080))
+    assert estimate.shift == pytest.approx(7.0) and estimate.n_inliers == 8
+    assert np.diff(estimate.histogram[0])[0] == pytest.approx(20.0)  # bins in px of the image as given
+    for aligner, height in ((relative, 384), (plain, 1080)):
+        dx, i_map, _ = aligner.gated_matches(feats(map_xy, height), feats(live_xy, height))
+        assert sorted(i_map.tolist()) == list(range(8, 12)) and dx == pytest.approx([90.0] * 4)
+
+
+def test_at_its_reference_height_an_image_gives_the_same_estimate_as_without(texture):
+    """A 384 px high image at reference_height=384: the gate is max_dy itself, the estimate that of the aligner
+    without the option, and a spec without it keeps its configuration (and cache keys) as they were."""
+    map_img, live_img = shifted_pair(31, base=texture)
+    plain, ref = make_method("grief-star-brief"), make_method("grief-star-brief:reference_height=384")
+    e_plain, e_ref = plain.align(map_img, live_img), ref.align(map_img, live_img)
+    assert (e_plain.shift, e_plain.confidence, e_plain.n_inliers) == (e_ref.shift, e_ref.confidence, e_ref.n_inliers)
+    assert "reference_height" not in plain.config() and ref.config()["reference_height"] == 384
+    assert {k: v for k, v in ref.config().items() if k != "reference_height"} == plain.config()
+
+
+def test_reference_height_needs_features_that_keep_the_image_height():
+    aligner = make_method("star-brief:reference_height=384")
+    desc = np.zeros((3, 32), np.uint8)
+    bare = Features(np.zeros((3, 2)), np.ones(3), desc, binary=True)
+    with pytest.raises(ConfigError, match="reference_height"):
+        aligner.gated_matches(bare, bare)
+
+
+@pytest.mark.parametrize("value", ["0", "31", "nan", "inf", "abc", "-384"])
+def test_a_bad_reference_height_is_refused(value):
+    with pytest.raises(ConfigError, match="reference_height"):
+        make_method(f"grief-star-brief:reference_height={value}")
+
+
+def test_reference_height_and_the_feature_reference_width_exclude_each_other():
+    with pytest.raises(ConfigError, match="reference_height and reference_width"):
+        make_method("grief-star-brief:reference_height=384,reference_width=1024")

@@ -75,8 +75,9 @@ def test_list_fits_the_terminal_and_cuts_no_word(width, monkeypatch, built_once)
     assert {"grief-xfeat-lighterglue", "snn-xfeat-stromovka", "grief-usift", "ncc"} <= set(names)  # names never break
     assert "…" not in out  # nothing cut short: "+N more" says what is left out
     assert "``" not in out and "{'" not in out  # no RST markup, no raw dict
-    assert "members=grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375" in "".join(
-        r[3].strip() for r in rows
+    assert (
+        "members=grief-star-brief:reference_height=384|grief-xfeat:scale=0.5;reference_width=1024;reference_height=384|snn-xfeat:window_share=0.375"
+        in "".join(r[3].strip() for r in rows)
     )
     descriptions = {}
     name = None

@@ -132,12 +132,28 @@ def _refuse_views_members(specs: list[str], members: list[Aligner]) -> None:
     )
 
 
+#: the default fuse's members; reference_width=1024: XFeat's keypoint pass sees a 512 px wide input from every camera,
+#: as from the 1024 px wide data sets (and so keeps the Siamese member's own grid, which it shares), not half the image:
+#: at 512 / 640 px wide it failed 8 / 4 Michigan and 14 / 15 Stromovka pairs instead of 13 / 14 and 23 / 21, and
+#: fuse 4 / 4 and 9 / 9 instead of 7 / 6 and 13 / 10; identical at 1024 px (docs/fusion-confidence.md, change B).
+#: window_share=0.375: the Siamese map window is the share of the input's width it is on the sets' 8:3 images (192 of
+#: 512 px) at every aspect, not a square of the input height, which on a 4:3 image's 256x192 input left +-32 input px
+#: of shifts: at 512x384 / 640x480 / 1024x768 fuse failed 0 / 1 / 9 Michigan and 24 / 24 / 23 Stromovka pairs instead
+#: of 18 / 13 / 14 and 49 / 48 / 48; identical at 1024x384 (docs/fusion-confidence.md, change D).
+#: reference_height=384: the keypoint members' max_dy gate (100 px) is a share of the height, as on the 384 px high
+#: sets, not 100 px of any image (36 px of the scene on a 1080 px high view of it; docs/fusion-confidence.md, change E)
+MEMBERS = (
+    "grief-star-brief:reference_height=384|grief-xfeat:scale=0.5;reference_width=1024;reference_height=384|"
+    "snn-xfeat:window_share=0.375"
+)
+
+
 class FusedAligner(Aligner):
     """Sum of several aligners' normalised evidence on one shift axis (module docstring)."""
 
     def __init__(
         self,
-        members: Any = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375",
+        members: Any = MEMBERS,
         weights: Any = None,
         bin_width: float | None = None,
         n_offsets: int | None = None,
@@ -538,16 +554,6 @@ def _fuse_preset(name: str, members: str, doc: str) -> Preset:
         family="fusion",
     )
 
-
-#: the default fuse's members; reference_width=1024: XFeat's keypoint pass sees a 512 px wide input from every camera,
-#: as from the 1024 px wide data sets (and so keeps the Siamese member's own grid, which it shares), not half the image:
-#: at 512 / 640 px wide it failed 8 / 4 Michigan and 14 / 15 Stromovka pairs instead of 13 / 14 and 23 / 21, and
-#: fuse 4 / 4 and 9 / 9 instead of 7 / 6 and 13 / 10; identical at 1024 px (docs/fusion-confidence.md, change B).
-#: window_share=0.375: the Siamese map window is the share of the input's width it is on the sets' 8:3 images (192 of
-#: 512 px) at every aspect, not a square of the input height, which on a 4:3 image's 256x192 input left +-32 input px
-#: of shifts: at 512x384 / 640x480 / 1024x768 fuse failed 0 / 1 / 9 Michigan and 24 / 24 / 23 Stromovka pairs instead
-#: of 18 / 13 / 14 and 49 / 48 / 48; identical at 1024x384 (docs/fusion-confidence.md, change D)
-MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375"
 
 METHODS.register(
     "fuse",

@@ -15,7 +15,7 @@ import numpy as np
 from tralign.methods.base import Aligner
 from tralign.methods.features.config import FeatureConfig
 from tralign.methods.features.grief import comparisons_info
-from tralign.methods.features.keypoints import Features, extract_features, reference_scale
+from tralign.methods.features.keypoints import Features, extract_features, image_height, reference_scale
 from tralign.methods.features.matching import match_features
 from tralign.methods.peaks import vote_confidence, vote_histogram
 from tralign.types import Estimate
@@ -32,11 +32,12 @@ class FeatureAligner(Aligner):
         return {"class": "FeatureAligner", **self.feature_fields()}
 
     def feature_fields(self) -> dict[str, Any]:
-        """The feature config as recorded; without ``reference_width`` when it is unset, so the configuration (and the
-        cache keys) of every method without it stay as they were."""
+        """The feature config as recorded; without ``reference_width`` / ``reference_height`` when unset, so the
+        configuration (and the cache keys) of every method without them stay as they were."""
         fields = asdict(self.feature_config)
-        if fields["reference_width"] is None:
-            del fields["reference_width"]
+        for name in ("reference_width", "reference_height"):
+            if fields[name] is None:
+                del fields[name]
         return fields
 
     def prepare(self, img: np.ndarray) -> Features:
@@ -54,13 +55,15 @@ class FeatureAligner(Aligner):
 
     def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(dx, i_map, i_live)`` of the matches with ``|dy| < max_dy``; ``dx = x_live - x_map`` in pixels of the
-        images as given (with ``reference_width`` ``|dy|`` is compared in reference pixels)."""
+        images as given (with ``reference_width`` ``|dy|`` is compared in reference pixels, with ``reference_height``
+        to ``max_dy x height / reference_height``)."""
         cfg = self.feature_config
         i_map, i_live = self.match(map_feats, live_feats)
         d = live_feats.xy[i_live] - map_feats.xy[i_map] if len(i_map) else np.zeros((0, 2))
         scale = reference_scale(map_feats)
         dy = d[:, 1] if scale is None else d[:, 1] * scale[1]
-        gate = np.abs(dy) < cfg.max_dy
+        limit = cfg.max_dy if cfg.reference_height is None else cfg.max_dy * image_height(map_feats) / cfg.reference_height
+        gate = np.abs(dy) < limit
         return d[gate, 0], i_map[gate], i_live[gate]
 
     def vote(

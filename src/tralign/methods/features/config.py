@@ -36,6 +36,11 @@ class FeatureConfig:
     # reference_width is LearnedOptions', which resizes the network's input only: their gate and vote stay in
     # pixels of the image as given.)
     reference_width: float | None = None
+    # set: max_dy is in pixels of an image this many px high, the gate |dy| < max_dy x height / reference_height in
+    # pixels of the image as given: a vertical length follows the height (GRIEF's 100 px was set for the 384 px high
+    # data sets, 36 px of their scene on a 1080 px high view of it). None: max_dy in pixels of the image as given.
+    # Horizontal lengths (bin_width, vote_range) are not changed by it.
+    reference_height: float | None = None
     # matching
     cross_check: bool = True
     ratio: float | None = None  # Lowe's ratio test on the 2 nearest neighbours; 1.0 rejects ties only
@@ -69,6 +74,14 @@ class FeatureConfig:
         ref = self.reference_width
         if ref is not None and (isinstance(ref, bool) or not isinstance(ref, (int, float)) or not math.isfinite(ref) or ref < 32):
             raise ConfigError(f"reference_width must be a finite number of px >= 32 (or none), not {ref!r}")
+        ref_h = self.reference_height
+        if ref_h is not None and (
+            isinstance(ref_h, bool) or not isinstance(ref_h, (int, float)) or not math.isfinite(ref_h) or ref_h < 32
+        ):
+            raise ConfigError(f"reference_height must be a finite number of px >= 32 (or none), not {ref_h!r}")
+        if ref_h is not None and ref is not None:
+            # with reference_width the gate is already in the resized copy's pixels: two scales for one length
+            raise ConfigError("reference_height and reference_width (the gate in the resized copy's pixels) exclude each other")
         if self.comparisons is not None and self.descriptor != "grief":
             # only the grief descriptor reads them: star-brief:comparisons=my-evolved ran plain BRIEF without a word
             raise ConfigError(

@@ -298,18 +298,30 @@ def reference_scale(feats: Features) -> tuple[float, float] | None:
     return None if scale is None else (float(scale[0]), float(scale[1]))
 
 
+def image_height(feats: Features) -> int:
+    """The height in px of the image the features were found on (as given, before any resizing)."""
+    height = feats.extra.get("image_height")
+    if height is None:
+        # features made before the height was kept (a cache, an outside extractor): a gate without it would guess
+        raise ConfigError("reference_height needs the image's height, which these features do not keep")
+    return int(height)
+
+
 def extract_features(cfg: FeatureConfig, img: np.ndarray) -> Features:
     """Detect, select and describe the ``n_features`` best keypoints of an image; with ``reference_width``
     on a copy that wide, the keypoints mapped back to pixels of the image as given."""
     gray = to_gray(img)
+    feats = None
     if cfg.reference_width is not None:
         small = at_reference_width(gray, cfg.reference_width)
         if small is not gray:
             feats = _extract(cfg, small)
             feats.xy = to_image_pixels(feats.xy, gray.shape[:2], small.shape[:2])
             feats.extra["reference_scale"] = (small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0])
-            return feats
-    return _extract(cfg, gray)
+    if feats is None:
+        feats = _extract(cfg, gray)
+    feats.extra["image_height"] = gray.shape[0]
+    return feats
 
 
 def _extract(cfg: FeatureConfig, gray: np.ndarray) -> Features:

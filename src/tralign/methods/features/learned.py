@@ -95,7 +95,12 @@ class LearnedFeatureAligner(FeatureAligner):
             desc = apply_adapter(desc, self._adapter[0])
         feats = Features(xy, scores, desc, binary=False, backend=self.options.network)
         # LightGlue sees the keypoints in the network's own image
-        feats.extra = {"kpts": kpts.astype(np.float32), "size": (small.shape[1], small.shape[0]), "flat": featureless(gray)}
+        feats.extra = {
+            "kpts": kpts.astype(np.float32),
+            "size": (small.shape[1], small.shape[0]),
+            "flat": featureless(gray),
+            "image_height": gray.shape[0],
+        }
         return feats
 
     def network_scale(self, width: int) -> float:
