@@ -25,7 +25,8 @@ answers go to ``ROWS/<set>[@<condition>]-<view>-<slug>.json`` (kept, so a run re
 683x384 (columns 170..852, 16:9 at the sets' pixel scale, two thirds of the horizontal view), as ``683x384``, and
 that crop resized (``cv2.INTER_LINEAR``) to exactly 1280x720 and 1920x1080, the common HD camera sizes. Their
 factor is the horizontal one, 1280 / 683 and 1920 / 683 (1.8741, 2.8111; vertically 1.875 and 2.8125): a shift is
-horizontal. ``wide_gt`` counts the pairs with |gt| over half of the 683 px crop (341 px).
+horizontal. ``wide_gt`` counts the pairs with |gt| over half of the 683 px crop (341 px). The default ``fuse`` before
+change E (main at 2603ae1):
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/hd-rows \
         --views 1024x384 683x384 1280x720 1920x1080 --json docs/results/hd-base.json
@@ -50,10 +51,15 @@ unchanged. No value is chosen on the data. Caveat (as for the crop): the crop ke
 height-relative gate is the scene's gate on these views by construction; a camera that keeps the sets' horizontal
 view instead would want it relative to the width, which no data here can tell.
 
-    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/hd-rows --views 1024x384 683x384 1280x720 \
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/aspect.py --rows /tmp/hd-e-rows --views 1024x384 683x384 1280x720 \
         1920x1080 -m "fuse:members=grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|\
 snn-xfeat:window_share=0.375,mimic=0|1|1,xfeat_runtime=onnx" --label "fuse (before E)" -m fuse --label "fuse" \
         --identical "fuse (before E)" fuse --json docs/results/hd-e.json
+
+(A fresh ``--rows`` folder: rows are keyed by the spec, and ``fuse``'s rows from before E would be read back.)
+Measured, kept: identical at 1024x384 (330 and 101 pairs, none differs, members included); at 1280x720 / 1920x1080
+``fuse`` fails 0 / 0 Michigan pairs instead of 4 / 12 and 10 / 10 Stromovka pairs instead of 15 / 14 (683x384, 384 px
+high, is unchanged: 0 and 10).
 
 Change D (written down and committed before the changed code ran on the sets; the diagnosis was known then: the
 default ``fuse``'s Siamese member fails 119 / 120 / 120 of 330 Michigan pairs at 512x384 / 640x480 / 1024x768 and
