@@ -33,6 +33,22 @@ default only if on BOTH sets its clean failures are <= ``fuse``'s (2 / 7) and it
 < ``fuse``'s (12 / 20); otherwise it stays an option (this preset) and the docs say so. There is no
 parameter to choose, so both sets are report sets. Reported: failures, pairs fixed / broken and the
 one-sided exact McNemar p against ``fuse``, per set and condition (``benchmarks/guided_member.py``).
+
+``mutual`` (issue 21, the SECOND variant of this method, defined after the first's results above were
+seen; default ``false``: the method as measured, unchanged). With ``mutual=true`` a map keypoint ``k``
+keeps its match to its best live cell ``c`` only if, among the map keypoints whose rows are within the
+gate's ``max_dy`` of ``c``'s row centre, ``k`` is the one most similar to ``c`` (the same dot products,
+ties to the lower index). No other change and no new number: it is the dense analogue of the
+mutual-nearest-neighbour check ``grief-xfeat``'s own matcher applies (every map keypoint votes
+without it, ~1600, where ``grief-xfeat`` keeps a median of 187-486 mutual matches).
+Its keep rule, fixed with this paragraph before any run of it on the data sets, is the first's:
+measured on both sets, clean and night 0.9, (1) the member alone against
+``grief-xfeat:scale=0.5,reference_width=1024``; (2) inside ``fuse``: R' = it in place of the XFeat
+votes, A' = it as a fourth member, equal weight. A candidate would change the default only if on BOTH
+sets its clean failures are <= ``fuse``'s (2 / 7) and its night-0.9 failures < ``fuse``'s (12 / 20);
+otherwise the option stays an option. Reported beside it, not part of the rule: each candidate's
+failures at severity 0.9 of the other four conditions (transition, fog, motion-blur, glare), as far
+as time allows, since a default would have to hold there too.
 """
 
 from __future__ import annotations
@@ -65,13 +81,15 @@ _NOT_HERE = {
 }
 #: the options kept: the network's input and its runtime (estimator, matcher, adapter: the method is fixed)
 _OPTIONS = {"scale", "reference_width", "detection_threshold", "runtime"}
+#: this method's own option (module docstring): the mutual check on the dense map
+_MUTUAL = "mutual"
 
 
 def guided_preset(name: str, doc: str) -> Preset:
     """The preset: ``grief-xfeat``'s feature config (GRIEF family) and network options, less what does not apply."""
     base = FeatureConfig(detector="xfeat", descriptor="dense", **_GRIEF)
     base_options = LearnedOptions(network="xfeat", matcher="mnn")
-    known = (set(asdict(base)) - _NOT_HERE) | _OPTIONS
+    known = (set(asdict(base)) - _NOT_HERE) | _OPTIONS | {_MUTUAL}
 
     def build(**overrides: Any) -> GuidedXFeatAligner:
         from tralign.methods.features.guided import GuidedXFeatAligner  # cv2 and the network on build
@@ -79,16 +97,17 @@ def guided_preset(name: str, doc: str) -> Preset:
         unknown = set(overrides) - known
         if unknown:
             raise ConfigError(f"{name}: unknown parameter(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+        mutual = bool(overrides.pop(_MUTUAL, False))
         cfg = replace(base, **{k: v for k, v in overrides.items() if k not in _OPTIONS})
         opts = replace(base_options, **{k: v for k, v in overrides.items() if k in _OPTIONS})
-        return GuidedXFeatAligner(name, cfg, opts)
+        return GuidedXFeatAligner(name, cfg, opts, mutual=mutual)
 
     return Preset(
         name,
         build,
         doc=doc,
-        defaults={k: v for k, v in {**asdict(base), **asdict(base_options)}.items() if k in known},
-        param_types=LEARNED_TYPES,
+        defaults={**{k: v for k, v in {**asdict(base), **asdict(base_options)}.items() if k in known}, _MUTUAL: False},
+        param_types={**LEARNED_TYPES, _MUTUAL: bool},
         check=lambda: check_available("xfeat", "mnn"),
         family="learned",
     )

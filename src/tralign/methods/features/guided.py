@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from tralign.methods.base import FEATURELESS
+from tralign.methods.features.config import FeatureConfig, LearnedOptions
 from tralign.methods.features.keypoints import Features
 from tralign.methods.features.learned import LearnedFeatureAligner
 from tralign.methods.features.networks import capture
@@ -32,8 +33,15 @@ class GuidedXFeatAligner(LearnedFeatureAligner):
 
     matches_live_keypoints = False
 
+    def __init__(self, name: str, config: FeatureConfig, options: LearnedOptions, mutual: bool = False):
+        super().__init__(name, config, options)
+        self.mutual = mutual
+
     def config(self) -> dict[str, Any]:
-        return {**super().config(), "class": "GuidedXFeatAligner", "live": "dense"}
+        out = {**super().config(), "class": "GuidedXFeatAligner", "live": "dense"}
+        if self.mutual:  # the default leaves the configuration (and cache keys) as measured
+            out["mutual"] = True
+        return out
 
     def prepare(self, img: np.ndarray) -> Features:
         with capture() as box:
@@ -54,7 +62,9 @@ class GuidedXFeatAligner(LearnedFeatureAligner):
         return feats
 
     def gated_matches(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(dx, i_map, best live cell)``: each map keypoint's best live cell among the rows within ``max_dy``."""
+        """``(dx, i_map, best live cell)``: each map keypoint's best live cell among the rows within ``max_dy``;
+        with ``mutual`` only the keypoints that are also their cell's best among the map keypoints it is in the
+        gate of (ties to the lower index, as ``argmax``)."""
         rows, cols = live_feats.extra["dense_hw"]
         cell_x, cell_y = live_feats.extra["cell_x"], live_feats.extra["cell_y"]
         dense = live_feats.extra["dense"]
@@ -68,6 +78,11 @@ class GuidedXFeatAligner(LearnedFeatureAligner):
         best = np.argmax(flat, axis=1)
         i_map = np.nonzero(has_band)[0]
         best = best[i_map]
+        if self.mutual:
+            # out-of-gate pairs are -inf, so a cell's argmax over the keypoints is taken among those in its gate
+            back = np.argmax(flat, axis=0)
+            keep = back[best] == i_map
+            i_map, best = i_map[keep], best[keep]
         r, c = np.divmod(best, cols)
         x_live = cell_x[c] + _parabola(sim[i_map, r], c) * _pitch(cell_x)
         return x_live - map_feats.xy[i_map, 0], i_map, best
