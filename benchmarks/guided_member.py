@@ -34,6 +34,28 @@ today). Failure: ``|error| > 35 px`` or no estimate (``common.is_failure``).
         -o /work/runs/guided/check-strom --threads 1 -q
     python benchmarks/guided_member.py check /work/runs/guided/check-strom /work/runs/lgfuse/strom:/work/runs/guided/strom \\
         --json docs/results/guided-check.json
+
+The second variant, ``mutual=true`` (the dense mutual check, defined with its keep rule, the first's, in
+``tralign.methods.xfeat_guided``'s docstring and committed, 11f2240, before any run of it): ``--variant mutual``
+stores it under :data:`GUIDED_M` and screens R' / A' (:data:`MEMBERS`). Beside the rule, not part of it,
+``--conditions`` with ``--today`` also stores today's members (as ``lighterglue_fuse.py members`` runs them) of the
+other four conditions at 0.9, and ``screen --beside`` reports each candidate's failures there.
+
+    python benchmarks/guided_member.py members ../shared/data/stromovka --variant mutual --out /work/runs/guided2/strom
+    python benchmarks/guided_member.py members ../shared/data/michigan --protocol all-pairs --variant mutual \\
+        --out /work/runs/guided2/mich
+    python benchmarks/guided_member.py screen --variant mutual \\
+        michigan=/work/runs/lgfuse/mich:/work/runs/guided/mich:/work/runs/guided2/mich \\
+        stromovka=/work/runs/lgfuse/strom:/work/runs/guided/strom:/work/runs/guided2/strom --json docs/results/guided-mutual.json
+    python benchmarks/guided_member.py members ../shared/data/stromovka --variant mutual --today \\
+        --conditions transition-0.9 fog-0.9 motion-blur-0.9 glare-0.9 --out /work/runs/guided2/strom  # and Michigan
+    python benchmarks/guided_member.py screen --variant mutual --beside transition-0.9 fog-0.9 motion-blur-0.9 glare-0.9 \\
+        michigan=/work/runs/guided2/mich:/work/runs/guided2/mich stromovka=... --json docs/results/guided-mutual-beside.json
+    tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \\
+        -m "$(python benchmarks/guided_member.py specs "R'")" -m "$(python benchmarks/guided_member.py specs "A'")" \\
+        -o /work/runs/guided2/check-strom --threads 1 -q
+    python benchmarks/guided_member.py check /work/runs/guided2/check-strom \\
+        /work/runs/lgfuse/strom:/work/runs/guided2/strom --json docs/results/guided-mutual-check.json
 """
 
 from __future__ import annotations
@@ -48,31 +70,62 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import is_failure
-from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, against_real, fail_pct, failed, mcnemar_better, median_ms
+from lighterglue_fuse import (
+    PAIR_SPEC,
+    SNN,
+    STAR,
+    XFEAT,
+    _save,
+    _Timed,
+    against_real,
+    fail_pct,
+    failed,
+    mcnemar_better,
+    median_ms,
+)
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
 GUIDED = "grief-xfeat-guided:scale=0.5,reference_width=1024"
 #: how the stored guided member runs: as inside ``fuse`` (onnxruntime, which ``fuse`` gives every grief-xfeat* member)
 GUIDED_SPEC = "fuse:members=grief-xfeat-guided:scale=0.5;reference_width=1024;runtime=onnx,mimic=1"
+#: the second variant (the dense mutual check), stored and run the same way
+GUIDED_M = f"{GUIDED},mutual=true"
+GUIDED_M_SPEC = "fuse:members=grief-xfeat-guided:scale=0.5;reference_width=1024;runtime=onnx;mutual=true,mimic=1"
+STORED = {"plain": (GUIDED, GUIDED_SPEC), "mutual": (GUIDED_M, GUIDED_M_SPEC)}
 TODAY = (STAR, XFEAT, SNN)
 #: candidate -> its members (keys of the stored rows), in fusion order
-MEMBERS: dict[str, tuple[str, ...]] = {"fuse": TODAY, "R": (STAR, GUIDED, SNN), "A": (*TODAY, GUIDED)}
+MEMBERS: dict[str, tuple[str, ...]] = {
+    "fuse": TODAY,
+    "R": (STAR, GUIDED, SNN),
+    "A": (*TODAY, GUIDED),
+    "R'": (STAR, GUIDED_M, SNN),
+    "A'": (*TODAY, GUIDED_M),
+}
+#: variant -> the candidates its screen fuses (today's fuse first: the base of every comparison)
+CANDIDATES = {"plain": ("fuse", "R", "A"), "mutual": ("fuse", "R'", "A'")}
 _DEFAULT_MEMBERS = "grief-star-brief|grief-xfeat:scale=0.5;reference_width=1024|snn-xfeat:window_share=0.375"
 _GUIDED_MEMBER = "grief-xfeat-guided:scale=0.5;reference_width=1024"
+_GUIDED_M_MEMBER = f"{_GUIDED_MEMBER};mutual=true"
 #: candidate -> the spec a real ``tralign evaluate`` runs (``check``); fuse gives the grief-xfeat* members onnxruntime
 #: only as its default, so the others name it
 REAL = {
     "fuse": "fuse",
     "R": f"fuse:xfeat_runtime=onnx,members=grief-star-brief|{_GUIDED_MEMBER}|snn-xfeat:window_share=0.375,mimic=0|1|1",
     "A": f"fuse:xfeat_runtime=onnx,members={_DEFAULT_MEMBERS}|{_GUIDED_MEMBER},mimic=0|1|1|1",
+    "R'": f"fuse:xfeat_runtime=onnx,members=grief-star-brief|{_GUIDED_M_MEMBER}|snn-xfeat:window_share=0.375,mimic=0|1|1",
+    "A'": f"fuse:xfeat_runtime=onnx,members={_DEFAULT_MEMBERS}|{_GUIDED_M_MEMBER},mimic=0|1|1|1",
 }
 LABELS = {
     "fuse": "today's fuse",
     "R": "R: grief-xfeat replaced by grief-xfeat-guided",
     "A": "A: fuse + grief-xfeat-guided",
+    "R'": "R': grief-xfeat replaced by grief-xfeat-guided:mutual=true",
+    "A'": "A': fuse + grief-xfeat-guided:mutual=true",
 }
 
 
@@ -95,26 +148,37 @@ def members(args: argparse.Namespace) -> None:
 
     set_up_evaluation_process(1)
     base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
-    for cond in CONDITIONS:
-        ds = base if cond == "clean" else with_condition(base, "night", severity=0.9)
+    key, spec = STORED[args.variant]
+    for cond in args.conditions:
+        name, _, severity = cond.rpartition("-")
+        ds = base if cond == "clean" else with_condition(base, name, severity=float(severity))
         pairs = [p for p in ds.pairs if p.gt_shift is not None][: args.limit]
         folder = args.out / cond
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / "members.pkl"
         stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {}
-        rows: dict[str, Any] = stored.setdefault("rows", {}).setdefault(GUIDED, {})
-        todo = [p for p in pairs if p.id not in rows]
-        runner = _Timed(GUIDED_SPEC, Images())
+        keys = (key, *TODAY) if args.today else (key,)
+        rows = {k: stored.setdefault("rows", {}).setdefault(k, {}) for k in keys}
+        todo = [p for p in pairs if not all(p.id in rows[k] for k in keys)]
+        images = Images()
+        # today's members as lighterglue_fuse.py members stores them: STAR/BRIEF alone, the XFeat pair as a fusion
+        runners = {
+            key: _Timed(spec, images),
+            **({STAR: _Timed(STAR, images), "pair": _Timed(PAIR_SPEC, images)} if args.today else {}),
+        }
         started = time.time()
         for i, pair in enumerate(todo, 1):
-            (est,), times = runner.run(pair)
-            row = compact(est)
-            row.update(gt=pair.gt_shift, **times)
-            rows[pair.id] = row
+            for runner_name, runner in runners.items():  # interleaved: a load spike hits every member
+                estimates, times = runner.run(pair)
+                for k, est in zip((XFEAT, SNN) if runner_name == "pair" else (runner_name,), estimates, strict=True):
+                    row = compact(est)
+                    row.update(gt=pair.gt_shift, **times)
+                    rows[k][pair.id] = row
             if i % 10 == 0 or i == len(todo):
                 _save(path, stored)
-                print(f"{cond:>10} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
-        print(f"{cond:>10} {GUIDED} fail {fail_pct(rows):5.1f} %  median {median_ms(rows):7.0f} ms/pair", flush=True)
+                print(f"{cond:>15} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+        for k in keys:
+            print(f"{cond:>15} {k} fail {fail_pct(rows[k]):5.1f} %  median {median_ms(rows[k]):7.0f} ms/pair", flush=True)
 
 
 # --- screen ------------------------------------------------------------------------------------
@@ -133,13 +197,17 @@ def _load_one(path: Path) -> dict[str, Any]:
     return _LOADED[path]
 
 
-def rows_of(folders: tuple[Path, Path], cond: str) -> dict[str, dict[str, Any]]:
-    """member key -> pair id -> stored row: today's members (first folder) and the guided one (second)."""
-    today, guided = (_load_one(f / cond / "members.pkl")["rows"] for f in folders)
-    return {**{k: today[k] for k in TODAY}, GUIDED: guided[GUIDED]}
+def rows_of(folders: tuple[Path, ...], cond: str) -> dict[str, dict[str, Any]]:
+    """member key -> pair id -> stored row: today's members from the first folder, the guided members from the
+    others (a later folder's key replaces an earlier one's)."""
+    today = _load_one(folders[0] / cond / "members.pkl")["rows"]
+    out = {k: today[k] for k in TODAY}
+    for folder in folders[1:]:
+        out.update(_load_one(folder / cond / "members.pkl")["rows"])
+    return out
 
 
-def fused(folders: tuple[Path, Path], cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
+def fused(folders: tuple[Path, ...], cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
     """pair id -> (fused shift, gt) of ``candidate`` from the stored members of one condition."""
     from night_fusion import MemoFusion, fuse_all
 
@@ -151,7 +219,7 @@ def fused(folders: tuple[Path, Path], cond: str, candidate: str) -> dict[str, tu
     return {pid: (s, g) for pid, (s, g, _) in fuse_all(_FUSIONS[candidate], stored).items()}
 
 
-def fused_failures(folders: tuple[Path, Path], cond: str, candidate: str) -> dict[str, bool]:
+def fused_failures(folders: tuple[Path, ...], cond: str, candidate: str) -> dict[str, bool]:
     return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g) in fused(folders, cond, candidate).items()}
 
 
@@ -164,16 +232,16 @@ def keeps(counts: dict[str, dict[str, dict[str, int]]], candidate: str) -> bool:
     )
 
 
-def parse_sets(items: list[str]) -> dict[str, tuple[Path, Path]]:
+def parse_sets(items: list[str]) -> dict[str, tuple[Path, ...]]:
     from common import need_folder
 
     out = {}
     for item in items:
         name, sep, rest = item.partition("=")
-        today, colon, guided = rest.partition(":")
-        if not (sep and colon and name and today and guided):
-            raise SystemExit(f"{item!r}: expected NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER")
-        out[name] = (need_folder(today), need_folder(guided))
+        folders = rest.split(":")
+        if not (sep and name and len(folders) >= 2 and all(folders)):
+            raise SystemExit(f"{item!r}: expected NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER[:MORE_GUIDED_FOLDERS]")
+        out[name] = tuple(need_folder(f) for f in folders)
     return out
 
 
@@ -185,38 +253,45 @@ def compared(base: dict[str, bool], other: dict[str, bool]) -> dict[str, Any]:
     return {"n": len(ids), "failures_base": int(sum(a)), "failures": int(sum(b)), "fixed": fixed, "broken": broken, "p_better": p}
 
 
+def _fused_row(name: str, cond: str, candidate: str, base: dict[str, bool], other: dict[str, bool]) -> dict[str, Any]:
+    cmp = compared(base, other)
+    return {
+        "dataset": name,
+        "condition": cond,
+        "candidate": LABELS[candidate],
+        "n": cmp["n"],
+        "failures": cmp["failures"],
+        "fail_pct": 100.0 * cmp["failures"] / cmp["n"],
+        "failures_fuse": cmp["failures_base"],
+        "fixed": cmp["fixed"],
+        "broken": cmp["broken"],
+        "p_better": cmp["p_better"],
+    }
+
+
+def _match_counts(rows: dict[str, Any]) -> float:
+    return float(np.median([r["n_matches"] or 0 for r in rows.values()])) if rows else float("nan")
+
+
 def screen(args: argparse.Namespace) -> None:
     from common import finish, machine
 
     started = machine()
     sets = parse_sets(args.sets)
-    flags = {n: {c: {k: fused_failures(f, c, k) for k in MEMBERS} for c in CONDITIONS} for n, f in sets.items()}
-    counts = {n: {k: {c: sum(flags[n][c][k].values()) for c in CONDITIONS} for k in MEMBERS} for n in flags}
-    fused_rows = []
-    for n in flags:
-        for c in CONDITIONS:
-            for k in MEMBERS:
-                cmp = compared(flags[n][c]["fuse"], flags[n][c][k])
-                fused_rows.append(
-                    {
-                        "dataset": n,
-                        "condition": c,
-                        "candidate": LABELS[k],
-                        "n": cmp["n"],
-                        "failures": cmp["failures"],
-                        "fail_pct": 100.0 * cmp["failures"] / cmp["n"],
-                        "failures_fuse": cmp["failures_base"],
-                        "fixed": cmp["fixed"],
-                        "broken": cmp["broken"],
-                        "p_better": cmp["p_better"],
-                    }
-                )
+    candidates = CANDIDATES[args.variant]
+    guided_key = STORED[args.variant][0]
+    if args.beside:
+        beside(args, sets, candidates, started)
+        return
+    flags = {n: {c: {k: fused_failures(f, c, k) for k in candidates} for c in CONDITIONS} for n, f in sets.items()}
+    counts = {n: {k: {c: sum(flags[n][c][k].values()) for c in CONDITIONS} for k in candidates} for n in flags}
+    fused_rows = [_fused_row(n, c, k, flags[n][c]["fuse"], flags[n][c][k]) for n in flags for c in CONDITIONS for k in candidates]
     alone_rows = []
     for n, f in sets.items():
         for c in CONDITIONS:
             rows = rows_of(f, c)
             base = failed(rows[XFEAT])
-            for k in (XFEAT, GUIDED):
+            for k in (XFEAT, GUIDED, guided_key) if guided_key != GUIDED else (XFEAT, GUIDED):
                 cmp = compared(base, failed(rows[k]))
                 alone_rows.append(
                     {
@@ -229,22 +304,58 @@ def screen(args: argparse.Namespace) -> None:
                         "fixed vs grief-xfeat": cmp["fixed"],
                         "broken vs grief-xfeat": cmp["broken"],
                         "p_better vs grief-xfeat": cmp["p_better"],
-                        # the XFeat votes' rows are the LighterGlue screen's run, the guided member's this one: compare
+                        "matches per pair (median)": _match_counts(rows[k]),
+                        # the XFeat votes' rows are the LighterGlue screen's run, each guided member's its own: compare
                         # times within a run only
                         "ms per pair (median)": median_ms(rows[k]),
                         "fuse failures it gets right": sum(
                             v and not failed(rows[k])[p] for p, v in flags[n][c]["fuse"].items() if p in rows[k]
                         ),
-                        "run": "LighterGlue screen's" if k == XFEAT else "this screen",
+                        "run": "LighterGlue screen's"
+                        if k == XFEAT
+                        else ("this screen" if k == guided_key else "first variant's"),
                     }
                 )
-    verdict = {k: keeps(counts, k) for k in ("R", "A")}
+    verdict = {k: keeps(counts, k) for k in candidates if k != "fuse"}
     for row in fused_rows + alone_rows:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     print(f"keep rule (changes the default): {verdict}")
-    finish("guided", {"rows": fused_rows, "changes_default": verdict}, args.json, started)
+    name = "guided" if args.variant == "plain" else f"guided-{args.variant}"
+    finish(name, {"rows": fused_rows, "changes_default": verdict}, args.json, started)
     if args.json:
-        finish("guided-alone", {"rows": alone_rows}, str(args.json).replace(".json", "-alone.json"), started)
+        finish(f"{name}-alone", {"rows": alone_rows}, str(args.json).replace(".json", "-alone.json"), started)
+
+
+def beside(args: argparse.Namespace, sets: dict[str, tuple[Path, ...]], candidates: tuple[str, ...], started: Any) -> None:
+    """Not part of the keep rule: each candidate's and each member's failures in the other conditions."""
+    from common import finish
+
+    guided_key = STORED[args.variant][0]
+    rows_out = []
+    for n, f in sets.items():
+        for c in args.beside:
+            flags = {k: fused_failures(f, c, k) for k in candidates}
+            rows_out += [_fused_row(n, c, k, flags["fuse"], flags[k]) for k in candidates]
+            rows = rows_of(f, c)
+            for k in (XFEAT, guided_key):
+                cmp = compared(failed(rows[XFEAT]), failed(rows[k]))
+                rows_out.append(
+                    {
+                        "dataset": n,
+                        "condition": c,
+                        "candidate": f"{'grief-xfeat:scale=0.5,reference_width=1024' if k == XFEAT else k} alone",
+                        "n": cmp["n"],
+                        "failures": cmp["failures"],
+                        "fail_pct": 100.0 * cmp["failures"] / cmp["n"],
+                        "failures_fuse": sum(flags["fuse"][p] for p in rows[k] if p in flags["fuse"]),
+                        "fixed": None,
+                        "broken": None,
+                        "p_better": None,
+                    }
+                )
+    for row in rows_out:
+        print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    finish(f"guided-{args.variant}-beside", {"rows": rows_out, "part_of_the_rule": False}, args.json, started)
 
 
 # --- check -------------------------------------------------------------------------------------
@@ -285,8 +396,13 @@ def main() -> None:
     m.add_argument("--protocol")
     m.add_argument("--out", type=Path, required=True)
     m.add_argument("--limit", type=int, default=None)
+    m.add_argument("--variant", choices=sorted(STORED), default="plain")
+    m.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="clean or NAME-SEVERITY, e.g. fog-0.9")
+    m.add_argument("--today", action="store_true", help="store today's members too (conditions the LighterGlue screen lacks)")
     s = sub.add_parser("screen")
-    s.add_argument("sets", nargs=2, help="NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER for each data set")
+    s.add_argument("sets", nargs=2, help="NAME=TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER[:MORE] for each data set")
+    s.add_argument("--variant", choices=sorted(STORED), default="plain")
+    s.add_argument("--beside", nargs="+", help="instead: the candidates' failures in these conditions (not the rule)")
     s.add_argument("--json")
     c = sub.add_parser("check")
     c.add_argument("run", help="a `tralign evaluate` run folder of REAL's specs")
