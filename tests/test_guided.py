@@ -138,3 +138,85 @@ def test_lit_selects_the_map_keypoints_and_keeps_the_sign(texture):
     aligner = make_method(f"{MEMBER}+lit")
     est = aligner.align(*shifted_pair(-37, base=texture))
     assert est.found and est.shift == pytest.approx(-37, abs=2)
+
+
+# --- mutual=true: the dense mutual check (the second variant) ----------------------------------
+
+
+def _unit(*values: float) -> np.ndarray:
+    v = np.asarray(values, np.float32)
+    return v / np.linalg.norm(v)
+
+
+def _synthetic(map_desc: list[np.ndarray], map_xy: list[tuple[float, float]], cells: np.ndarray, cell_y: list[float]):
+    """Map keypoints and a live dense map (``cells``: rows x cols x channels) without the network."""
+    from tralign.methods.features.keypoints import Features
+
+    rows, cols, _ = cells.shape
+    map_feats = Features(np.asarray(map_xy, float), np.ones(len(map_xy)), np.stack(map_desc), binary=False)
+    live = Features(np.zeros((0, 2)), np.zeros(0), np.zeros((0, cells.shape[2]), np.float32), binary=False)
+    live.extra = {
+        "dense": cells.reshape(rows * cols, -1),
+        "dense_hw": (rows, cols),
+        "cell_x": np.arange(cols) * 16.0 + 8.0,
+        "cell_y": np.asarray(cell_y, float),
+    }
+    return map_feats, live
+
+
+def test_mutual_keeps_only_one_of_two_map_keypoints_that_share_a_best_cell():
+    """A repeated texture: two map keypoints (on the same row) whose best live cell is the same one. Without the
+    check both vote; with it only the one most similar to the cell, or on a tie the lower index. A keypoint whose
+    row is outside that cell's gate does not compete for it."""
+    _available(MEMBER)
+    texture, other, far = _unit(1, 0, 0), _unit(0, 1, 0), _unit(0, 0, 1)
+    cells = np.tile(other, (2, 5, 1))
+    cells[0, 2] = texture  # the row at y=10: the texture's one cell
+    cells[1, 4] = texture  # the row at y=100: another copy, outside the first row's gate
+    cells[0, 0] = far
+    near_copy = _unit(1, 0.05, 0)  # a little less like the texture
+    cases = {
+        "tie": ([texture, texture, texture], [0]),
+        "second closer": ([near_copy, texture, texture], [1]),
+    }
+    for name, (descs, kept_on_row_0) in cases.items():
+        map_feats, live = _synthetic(descs, [(40.0, 10.0), (90.0, 12.0), (60.0, 100.0)], cells, [10.0, 100.0])
+        plain = make_method(f"{MEMBER},max_dy=20").gated_matches(map_feats, live)
+        mutual = make_method(f"{MEMBER},max_dy=20,mutual=true").gated_matches(map_feats, live)
+        assert list(plain[1]) == [0, 1, 2] and list(plain[2]) == [2, 2, 9], name  # both share cell (0, 2)
+        assert list(mutual[1]) == [*kept_on_row_0, 2], name  # keypoint 2's cell (1, 4) is its own
+        assert list(mutual[2]) == [2, 9], name
+        np.testing.assert_allclose(mutual[0], plain[0][mutual[1]])
+
+
+def test_mutual_keeps_a_subset_of_the_plain_matches(texture):
+    _available(MEMBER)
+    map_img, live_img = shifted_pair(23, base=texture)
+    plain, mutual = make_method(MEMBER), make_method(f"{MEMBER},mutual=true")
+    map_feats, live_feats = plain.prepare(map_img), plain.prepare(live_img)
+    dx_p, i_p, cells_p = plain.gated_matches(map_feats, live_feats)
+    dx_m, i_m, cells_m = mutual.gated_matches(map_feats, live_feats)
+    assert 0 < len(i_m) < len(i_p)
+    position = np.searchsorted(i_p, i_m)
+    np.testing.assert_array_equal(i_p[position], i_m)  # each kept keypoint was matched without the check ...
+    np.testing.assert_array_equal(cells_p[position], cells_m)  # ... to the same cell, at the same dx
+    np.testing.assert_array_equal(dx_p[position], dx_m)
+    assert len(np.unique(cells_m)) == len(cells_m)  # and no cell is any longer matched twice
+
+
+def test_mutual_keeps_the_sign_of_known_shifts(texture):
+    _available(MEMBER)
+    aligner = make_method(f"{MEMBER},mutual=true")
+    for shift in (-41, 29):
+        est = aligner.align(*shifted_pair(shift, base=texture))
+        assert est.found, est.reason
+        assert est.shift == pytest.approx(shift, abs=2)
+
+
+def test_mutual_is_off_by_default_and_named_in_the_configuration_only_when_on():
+    """Off, the configuration (and so the cache keys) is the method as first measured."""
+    _available(MEMBER)
+    assert make_method(MEMBER).mutual is False and "mutual" not in make_method(MEMBER).config()
+    assert make_method(f"{MEMBER},mutual=true").config()["mutual"] is True
+    with pytest.raises(ConfigError, match="mutual"):
+        make_method(f"{MEMBER},mutual=maybe")
