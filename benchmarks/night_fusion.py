@@ -28,14 +28,17 @@ def slug(spec: str) -> str:
 
 
 def to_estimate(row: dict[str, Any]) -> Estimate:
-    if row.get("shift") is None:
-        return Estimate.none(row.get("reason") or "no estimate")
     info: dict[str, Any] = {}
     if "dx" in row:
         info["dx"] = np.asarray(row["dx"], np.float64)
         info["vote_weights"] = None if row.get("vote_weights") is None else np.asarray(row["vote_weights"], np.float64)
     elif "curve" in row:
         info["peak_curve"] = row["curve"]
+    if row.get("shift") is None:
+        reason = row.get("reason") or "no estimate"
+        if row.get("evidence_only"):  # fuse sums its evidence all the same: dropping it changed fused answers
+            return Estimate.evidence_only(reason, row["evidence_confidence"], info=info, n_matches=row.get("n_matches", 0))
+        return Estimate.none(reason)
     return Estimate(
         shift=row["shift"],
         confidence=row.get("confidence"),

@@ -51,6 +51,9 @@ def compact(est: Any) -> dict[str, Any]:
         out["curve"] = (np.asarray(curve[0], np.float64), np.asarray(curve[1], np.float64))
     if "members" in info:
         out["members"] = info["members"]
+    if info.get("evidence_only"):  # no answer, but fuse still sums its curve (Estimate.evidence_only)
+        out["evidence_only"] = True
+        out["evidence_confidence"] = float(info["evidence_confidence"])
     return out
 
 

@@ -336,6 +336,26 @@ def test_guided_member_keep_rule_needs_no_more_day_and_fewer_night_failures_on_b
     assert not gm.keeps(counts(((2, 12), (2, 11)), ((7, 20), (7, 21))), "A")  # worse at night on the other
 
 
+def test_a_stored_evidence_only_estimate_still_sums_in_the_offline_fusion(monkeypatch):
+    """The Siamese member's "no estimate" with its maximum at the end of its range is Estimate.evidence_only: fuse sums
+    its curve all the same. night_members.compact dropped the flag and night_fusion.to_estimate made it a plain no
+    estimate, so the offline fusion left the curve out (Stromovka glare 0.9: fuse -320 px, offline +42 px)."""
+    import numpy as np
+
+    from tralign.types import Estimate
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    night_members = _load(REPO / "benchmarks" / "night_members.py")
+    night_fusion = _load(REPO / "benchmarks" / "night_fusion.py")
+    shifts = np.arange(-320.0, 321.0, 4.0)
+    curve = (shifts, np.exp(-(((shifts + 320.0) / 30.0) ** 2)))
+    real = Estimate.evidence_only("similarity peak at the end of the searched range", 0.4, info={"peak_curve": curve})
+    stored = night_fusion.to_estimate(night_members.compact(real))
+    assert stored.shift is None and stored.has_evidence and stored.evidence_confidence == pytest.approx(0.4)
+    np.testing.assert_array_equal(stored.info["peak_curve"][1], curve[1])
+    assert night_fusion.to_estimate(night_members.compact(Estimate.none("flat"))).has_evidence is False
+
+
 def test_night_fusion_estimates_of_throw_away_rows_are_their_own(monkeypatch):
     """night_fusion.estimate_of cached by id(row): a row made and dropped in a loop got the id of the one
     before it, and with it that row's estimate."""
