@@ -56,6 +56,13 @@ other four conditions at 0.9, and ``screen --beside`` reports each candidate's f
         -o /work/runs/guided2/check-strom --threads 1 -q
     python benchmarks/guided_member.py check /work/runs/guided2/check-strom \\
         /work/runs/lgfuse/strom:/work/runs/guided2/strom --json docs/results/guided-mutual-check.json
+    # the same check where mimic's gate opens (glare) and under motion blur, today's members from --today
+    tralign evaluate ../shared/data/stromovka --limit 20 --condition glare --condition motion-blur --severity 0.9 -m fuse \\
+        -m "$(python benchmarks/guided_member.py specs "R'")" -m "$(python benchmarks/guided_member.py specs "A'")" \\
+        -o /work/runs/guided2/check-beside-strom --threads 1 -q
+    python benchmarks/guided_member.py check /work/runs/guided2/check-beside-strom \\
+        /work/runs/guided2/strom:/work/runs/guided2/strom --conditions glare-0.9 motion-blur-0.9 \\
+        --json docs/results/guided-mutual-check-beside.json
 """
 
 from __future__ import annotations
@@ -207,6 +214,20 @@ def rows_of(folders: tuple[Path, ...], cond: str) -> dict[str, dict[str, Any]]:
     return out
 
 
+def sources(folders: tuple[Path, ...], cond: str) -> dict[str, Path]:
+    """member key -> the folder :func:`rows_of` takes its rows from."""
+    out = dict.fromkeys(TODAY, folders[0])
+    for folder in folders[1:]:
+        out.update(dict.fromkeys(_load_one(folder / cond / "members.pkl")["rows"], folder))
+    return out
+
+
+def _run_label(key: str, guided_key: str, source: Path, folders: tuple[Path, ...]) -> str:
+    if key == XFEAT:
+        return "LighterGlue screen's" if source == folders[0] else f"stored again ({source})"
+    return "this screen" if key == guided_key else "first variant's"
+
+
 def fused(folders: tuple[Path, ...], cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
     """pair id -> (fused shift, gt) of ``candidate`` from the stored members of one condition."""
     from night_fusion import MemoFusion, fuse_all
@@ -305,15 +326,13 @@ def screen(args: argparse.Namespace) -> None:
                         "broken vs grief-xfeat": cmp["broken"],
                         "p_better vs grief-xfeat": cmp["p_better"],
                         "matches per pair (median)": _match_counts(rows[k]),
-                        # the XFeat votes' rows are the LighterGlue screen's run, each guided member's its own: compare
-                        # times within a run only
+                        # the XFeat votes' rows are the LighterGlue screen's run (or stored again: ``run``), each guided
+                        # member's its own: compare times within a run only
                         "ms per pair (median)": median_ms(rows[k]),
                         "fuse failures it gets right": sum(
                             v and not failed(rows[k])[p] for p, v in flags[n][c]["fuse"].items() if p in rows[k]
                         ),
-                        "run": "LighterGlue screen's"
-                        if k == XFEAT
-                        else ("this screen" if k == guided_key else "first variant's"),
+                        "run": _run_label(k, guided_key, sources(f, c)[k], f),
                     }
                 )
     verdict = {k: keeps(counts, k) for k in candidates if k != "fuse"}
@@ -377,7 +396,7 @@ def check(args: argparse.Namespace) -> None:
     for method, rows in frame.groupby("method"):
         if method not in spec_of:
             continue
-        offline = {c: fused(folders, c, spec_of[str(method)]) for c in CONDITIONS}
+        offline = {c: fused(folders, c, spec_of[str(method)]) for c in args.conditions}
         tally, missing = against_real(rows, offline)
         for cond, t in tally.items():
             row = {"candidate": LABELS[spec_of[str(method)]], "condition": cond, **t, "not_in_members": missing}
@@ -407,6 +426,7 @@ def main() -> None:
     c = sub.add_parser("check")
     c.add_argument("run", help="a `tralign evaluate` run folder of REAL's specs")
     c.add_argument("members", help="TODAYS_MEMBERS_FOLDER:GUIDED_MEMBER_FOLDER of the same set")
+    c.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="the members folder's conditions to check")
     c.add_argument("--json")
     p = sub.add_parser("specs", help="print a candidate's spec as `check` expects it in the run")
     p.add_argument("candidate", choices=sorted(REAL))
