@@ -273,14 +273,16 @@ def rows() -> list[dict]:
         "dark-height.json", "cells", "Siamese member at 96 px where the live image's mean grey is below a threshold", _headline
     )  # fmt: skip
     out += _guided_rows("guided.json")
+    out += _guided_rows("guided-mutual.json")  # the second variant (mutual=true), under the first's rule
     return out
 
 
 def _guided_rows(name: str) -> list[dict]:
-    """Map-guided dense matching in place of (R) or beside (A) the XFeat votes: no parameter, each set reports itself."""
+    """Map-guided dense matching in place of (R, R') or beside (A, A') the XFeat votes: no parameter, each set reports
+    itself."""
     out = []
     for r in _load(name)["rows"]:
-        if r["candidate"].startswith(("R:", "A:")):
+        if r["candidate"].startswith(("R:", "A:", "R':", "A':")):
             technique = f"map-guided dense XFeat matching, {r['candidate']}"
             counts = (r["n"], r["failures_fuse"], r["failures"], (r["fixed"], r["broken"]), r["p_better"])
             row = _count_row(technique, OTHER[r["dataset"]], r["condition"], *counts)
