@@ -28,6 +28,8 @@ today). Failure: ``|error| > 35 px`` or no estimate (``common.is_failure``).
     python benchmarks/guided_member.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/guided/mich
     python benchmarks/guided_member.py screen michigan=/work/runs/lgfuse/mich:/work/runs/guided/mich \\
         stromovka=/work/runs/lgfuse/strom:/work/runs/guided/strom --json docs/results/guided.json  # and -alone.json
+    # (re-screened since with :/work/runs/guided2/mich and :/work/runs/guided2/strom appended to the two sets: Stromovka's
+    # night members stored again, below)
     # the offline fusion against a real `tralign evaluate` of REAL's specs on 20 Stromovka pairs
     tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \\
         -m "$(python benchmarks/guided_member.py specs R)" -m "$(python benchmarks/guided_member.py specs A)" \\
@@ -42,6 +44,10 @@ stores it under :data:`GUIDED_M` and screens R' / A' (:data:`MEMBERS`). Beside t
 other four conditions at 0.9, and ``screen --beside`` reports each candidate's failures there.
 
     python benchmarks/guided_member.py members ../shared/data/stromovka --variant mutual --out /work/runs/guided2/strom
+    # Stromovka's night members stored again with Estimate.evidence_only kept (night_members.compact before 856ad06
+    # dropped it; none of the other three stored conditions has such a row)
+    python benchmarks/guided_member.py members ../shared/data/stromovka --variant mutual --today --conditions night-0.9 \\
+        --out /work/runs/guided2/strom
     python benchmarks/guided_member.py members ../shared/data/michigan --protocol all-pairs --variant mutual \\
         --out /work/runs/guided2/mich
     python benchmarks/guided_member.py screen --variant mutual \\
@@ -49,8 +55,9 @@ other four conditions at 0.9, and ``screen --beside`` reports each candidate's f
         stromovka=/work/runs/lgfuse/strom:/work/runs/guided/strom:/work/runs/guided2/strom --json docs/results/guided-mutual.json
     python benchmarks/guided_member.py members ../shared/data/stromovka --variant mutual --today \\
         --conditions transition-0.9 fog-0.9 motion-blur-0.9 glare-0.9 --out /work/runs/guided2/strom  # and Michigan
-    python benchmarks/guided_member.py screen --variant mutual --beside transition-0.9 fog-0.9 motion-blur-0.9 glare-0.9 \\
-        michigan=/work/runs/guided2/mich:/work/runs/guided2/mich stromovka=... --json docs/results/guided-mutual-beside.json
+    python benchmarks/guided_member.py screen michigan=/work/runs/guided2/mich:/work/runs/guided2/mich \\
+        stromovka=/work/runs/guided2/strom:/work/runs/guided2/strom --variant mutual \\
+        --beside transition-0.9 fog-0.9 motion-blur-0.9 glare-0.9 --json docs/results/guided-mutual-beside.json
     tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \\
         -m "$(python benchmarks/guided_member.py specs "R'")" -m "$(python benchmarks/guided_member.py specs "A'")" \\
         -o /work/runs/guided2/check-strom --threads 1 -q
