@@ -84,15 +84,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 from common import DATA, machine, need_data
-from resolution import SETS, differences, slug, summarise
+from resolution import SETS, differences, slug, stored, summarise
 
 from tralign.datasets import open_dataset
 from tralign.datasets.conditions import with_condition
@@ -227,14 +227,7 @@ def main() -> None:
         for view in args.views:
             for spec in methods:
                 path = args.rows / f"{tag}-{view}-{slug(spec)}.json"
-                if not path.exists():
-                    start = time.time()
-                    result = run_view(spec, pairs, view)
-                    result["seconds"] = round(time.time() - start, 1)
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(result))
-                    tmp.replace(path)
-                result = json.loads(path.read_text())
+                result = stored(path, partial(run_view, spec, pairs, view))
                 result["spec"] = labels[spec]
                 results[name, view, labels[spec]] = result
                 for method, numbers in summarise(result).items():

@@ -45,6 +45,7 @@ import json
 import re
 import statistics
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,18 @@ def run_spec(spec: str, pairs: list[Any], width: int) -> dict[str, Any]:
             row["members"] = {s: {"shift": m[0], "reason": m[2]} for s, m in est.info["members"].items()}
         rows[pair.id] = row
     return {"spec": spec, "width": width, "rows": rows}
+
+
+def stored(path: Path, compute: Any) -> dict[str, Any]:
+    """The rows in ``path``, computed by ``compute()`` (timed, written atomically) the first time: a re-run resumes."""
+    if not path.exists():
+        start = time.time()
+        result = compute()
+        result["seconds"] = round(time.time() - start, 1)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(result))
+        tmp.replace(path)
+    return json.loads(path.read_text())
 
 
 def score(answers: list[tuple[float | None, float, float]]) -> dict[str, Any]:
@@ -174,14 +187,7 @@ def main() -> None:
             for spec in methods:
                 concrete = at_width(spec, width)
                 path = args.rows / f"{name}-{width}-{slug(concrete)}.json"
-                if not path.exists():
-                    start = time.time()
-                    result = run_spec(concrete, pairs, width)
-                    result["seconds"] = round(time.time() - start, 1)
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(result))
-                    tmp.replace(path)
-                result = json.loads(path.read_text())
+                result = stored(path, partial(run_spec, concrete, pairs, width))
                 result["spec"] = labels[spec]
                 results[name, width, labels[spec]] = result
                 for method, numbers in summarise(result).items():
