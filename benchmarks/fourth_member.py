@@ -49,7 +49,6 @@ import argparse
 import os
 import pickle
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +58,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import is_failure
-from lighterglue_fuse import SNN, STAR, XFEAT, _save, _Timed, against_real, fail_pct, failed, median_ms, pick_reports, qualifies
+from lighterglue_fuse import (
+    SNN,
+    STAR,
+    XFEAT,
+    _Timed,
+    against_real,
+    fail_pct,
+    failed,
+    load_stored,
+    median_ms,
+    pick_reports,
+    qualifies,
+    store_rows,
+)
 
 THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
@@ -86,7 +98,7 @@ def member_spec(x: str) -> str:
 
 
 def members(args: argparse.Namespace) -> None:
-    from night_members import Images, compact
+    from night_members import Images
 
     from tralign.datasets import open_dataset
     from tralign.datasets.conditions import with_condition
@@ -107,34 +119,18 @@ def members(args: argparse.Namespace) -> None:
         todo = [p for p in pairs if not all(p.id in rows[x] for x in FOURTHS)]
         images = Images()
         runners = {x: _Timed(member_spec(x), images) for x in FOURTHS}
-        started = time.time()
-        for i, pair in enumerate(todo, 1):
-            for x, runner in runners.items():  # interleaved: a load spike hits every candidate
-                (est,), times = runner.run(pair)
-                row = compact(est)
-                row.update(gt=pair.gt_shift, **times)
-                rows[x][pair.id] = row
-            if i % 10 == 0 or i == len(todo):
-                _save(path, stored)
-                print(f"{cond:>10} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+        store_rows(path, stored, todo, runners, cond)
         for x in FOURTHS:
             print(f"{cond:>10} {x:14s} fail {fail_pct(rows[x]):5.1f} %  median {median_ms(rows[x]):7.0f} ms/pair", flush=True)
 
 
 # --- screen ------------------------------------------------------------------------------------
 
-_LOADED: dict[Path, dict[str, Any]] = {}
 _FUSIONS: dict[str, Any] = {}
 
 
 def _load_one(path: Path) -> dict[str, Any]:
-    if path not in _LOADED:
-        if not path.exists():
-            raise SystemExit(
-                f"missing {path}: make it with the `members` commands in the docstring of benchmarks/fourth_member.py"
-            )
-        _LOADED[path] = pickle.loads(path.read_bytes())
-    return _LOADED[path]
+    return load_stored(path, "fourth_member.py")
 
 
 def rows_of(folders: tuple[Path, Path], cond: str) -> dict[str, dict[str, Any]]:

@@ -78,7 +78,6 @@ import argparse
 import os
 import pickle
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -93,13 +92,14 @@ from lighterglue_fuse import (
     SNN,
     STAR,
     XFEAT,
-    _save,
     _Timed,
     against_real,
     fail_pct,
     failed,
+    load_stored,
     mcnemar_better,
     median_ms,
+    store_rows,
 )
 
 THRESHOLD = 35.0
@@ -154,7 +154,7 @@ def _fusion_member(key: str) -> str:
 
 
 def members(args: argparse.Namespace) -> None:
-    from night_members import Images, compact
+    from night_members import Images
 
     from tralign.datasets import open_dataset
     from tralign.datasets.conditions import with_condition
@@ -180,35 +180,18 @@ def members(args: argparse.Namespace) -> None:
             key: _Timed(spec, images),
             **({STAR: _Timed(STAR, images), "pair": _Timed(PAIR_SPEC, images)} if args.today else {}),
         }
-        started = time.time()
-        for i, pair in enumerate(todo, 1):
-            for runner_name, runner in runners.items():  # interleaved: a load spike hits every member
-                estimates, times = runner.run(pair)
-                for k, est in zip((XFEAT, SNN) if runner_name == "pair" else (runner_name,), estimates, strict=True):
-                    row = compact(est)
-                    row.update(gt=pair.gt_shift, **times)
-                    rows[k][pair.id] = row
-            if i % 10 == 0 or i == len(todo):
-                _save(path, stored)
-                print(f"{cond:>15} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+        store_rows(path, stored, todo, runners, cond)
         for k in keys:
             print(f"{cond:>15} {k} fail {fail_pct(rows[k]):5.1f} %  median {median_ms(rows[k]):7.0f} ms/pair", flush=True)
 
 
 # --- screen ------------------------------------------------------------------------------------
 
-_LOADED: dict[Path, dict[str, Any]] = {}
 _FUSIONS: dict[str, Any] = {}
 
 
 def _load_one(path: Path) -> dict[str, Any]:
-    if path not in _LOADED:
-        if not path.exists():
-            raise SystemExit(
-                f"missing {path}: make it with the `members` commands in the docstring of benchmarks/guided_member.py"
-            )
-        _LOADED[path] = pickle.loads(path.read_bytes())
-    return _LOADED[path]
+    return load_stored(path, "guided_member.py")
 
 
 def rows_of(folders: tuple[Path, ...], cond: str) -> dict[str, dict[str, Any]]:

@@ -55,6 +55,7 @@ import os
 import pickle
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -132,8 +133,54 @@ def _save(path: Path, stored: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def member_keys(runner: str) -> tuple[str, ...]:
+    """The stored members a runner's estimates are: the XFeat pair is two (its votes and the Siamese curve)."""
+    return (XFEAT, SNN) if runner == "pair" else (runner,)
+
+
+def store_rows(
+    path: Path,
+    stored: dict[str, Any],
+    todo: list[Any],
+    runners: dict[str, Any],
+    cond: str,
+    after: Callable[[Any], None] | None = None,
+) -> None:
+    """Run every runner on every pair of ``todo``, interleaved (a load spike hits every member), into
+    ``stored["rows"][member][pair id]`` (:func:`night_members.compact` plus the gt and the runner's times, shared by
+    the XFeat pair's two members); ``after(pair)`` records more per pair; saved every 10 pairs, so a re-run resumes."""
+    from night_members import compact
+
+    rows = stored["rows"]
+    started = time.time()
+    for i, pair in enumerate(todo, 1):
+        for name, runner in runners.items():
+            estimates, times = runner.run(pair)
+            for key, est in zip(member_keys(name), estimates, strict=True):
+                row = compact(est)
+                row.update(gt=pair.gt_shift, **times)
+                rows[key][pair.id] = row
+        if after is not None:
+            after(pair)
+        if i % 10 == 0 or i == len(todo):
+            _save(path, stored)
+            print(f"{cond:>15} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+
+
+_LOADED: dict[Path, dict[str, Any]] = {}
+
+
+def load_stored(path: Path, script: str) -> dict[str, Any]:
+    """A ``members.pkl`` (read once per process), or a stop naming the ``members`` commands of ``script``'s docstring."""
+    if path not in _LOADED:
+        if not path.exists():
+            raise SystemExit(f"missing {path}: make it with the `members` commands in the docstring of benchmarks/{script}")
+        _LOADED[path] = pickle.loads(path.read_bytes())
+    return _LOADED[path]
+
+
 def members(args: argparse.Namespace) -> None:
-    from night_members import Images, compact
+    from night_members import Images
 
     from tralign.datasets import open_dataset
     from tralign.datasets.conditions import with_condition
@@ -155,20 +202,12 @@ def members(args: argparse.Namespace) -> None:
         todo = [p for p in pairs if not all(p.id in rows[k] for k in rows)]
         images = Images()
         runners = {STAR: _Timed(STAR, images), "pair": _Timed(PAIR_SPEC, images), LG: _Timed(LG_SPEC, images)}
-        started = time.time()
-        for i, pair in enumerate(todo, 1):
-            for name, runner in runners.items():  # interleaved: a load spike hits every member
-                estimates, times = runner.run(pair)
-                keys = (XFEAT, SNN) if name == "pair" else (name,)
-                for key, est in zip(keys, estimates, strict=True):
-                    row = compact(est)
-                    row.update(gt=pair.gt_shift, **times)  # the pair's times: shared by the XFeat pair's two members
-                    rows[key][pair.id] = row
+
+        def record_glare(pair: Any, images: Any = images, glared_live: dict[str, bool] = stored["glared_live"]) -> None:
             # mimic re-tones the map only for a glared live image: how often its gate opened here
-            stored["glared_live"][pair.id] = bool(glared(to_gray(images.get(pair.live_image, False))))
-            if i % 10 == 0 or i == len(todo):
-                _save(path, stored)
-                print(f"{cond:>10} {i}/{len(todo)} pairs, {time.time() - started:.0f} s", flush=True)
+            glared_live[pair.id] = bool(glared(to_gray(images.get(pair.live_image, False))))
+
+        store_rows(path, stored, todo, runners, cond, after=record_glare)
         for key in rows:
             print(
                 f"{cond:>10} {key:28s} fail {fail_pct(rows[key]):5.1f} %  median {median_ms(rows[key]):7.0f} ms/pair", flush=True
@@ -190,19 +229,11 @@ def median_ms(rows: dict[str, Any], key: str = "ms") -> float:
 
 # --- screen ------------------------------------------------------------------------------------
 
-_LOADED: dict[Path, dict[str, Any]] = {}
 _FUSIONS: dict[str, Any] = {}
 
 
 def load(folder: Path) -> dict[str, Any]:
-    path = folder / "members.pkl"
-    if path not in _LOADED:
-        if not path.exists():
-            raise SystemExit(
-                f"missing {path}: make it with the `members` command in the docstring of benchmarks/lighterglue_fuse.py"
-            )
-        _LOADED[path] = pickle.loads(path.read_bytes())
-    return _LOADED[path]
+    return load_stored(folder / "members.pkl", "lighterglue_fuse.py")
 
 
 def fused(folder: Path, candidate: str) -> dict[str, tuple[float | None, float]]:
