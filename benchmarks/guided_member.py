@@ -93,7 +93,7 @@ from lighterglue_fuse import (
     STAR,
     XFEAT,
     _Timed,
-    against_real,
+    check_against_run,
     fail_pct,
     failed,
     load_stored,
@@ -373,28 +373,16 @@ def beside(args: argparse.Namespace, sets: dict[str, tuple[Path, ...]], candidat
 def check(args: argparse.Namespace) -> None:
     """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
     per condition (a pair of the run in neither condition's stored members is counted missing)."""
-    import json
-
-    from common import need_folder
-
-    from tralign.evaluation.store import load_results
-
-    frame = load_results(need_folder(args.run))
     folders = parse_sets([f"set={args.members}"])["set"]
-    spec_of = {spec: k for k, spec in REAL.items()}
-    report = []
-    for method, rows in frame.groupby("method"):
-        if method not in spec_of:
-            continue
-        offline = {c: fused(folders, c, spec_of[str(method)]) for c in args.conditions}
-        tally, missing = against_real(rows, offline)
-        for cond, t in tally.items():
-            row = {"candidate": LABELS[spec_of[str(method)]], "condition": cond, **t, "not_in_members": missing}
-            report.append(row)
-            print(row, flush=True)
-    if args.json:
-        result = {"benchmark": "guided-check", "run": str(args.run), "rows": report}
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    check_against_run(
+        args.run,
+        REAL,
+        lambda key, cond: fused(folders, cond, key),
+        list(args.conditions),
+        LABELS.__getitem__,
+        "guided-check",
+        args.json,
+    )
 
 
 def main() -> None:

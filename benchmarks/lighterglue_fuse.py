@@ -409,31 +409,58 @@ def against_real(rows: Any, offline: dict[str, dict[str, tuple[float | None, flo
     return tally, missing
 
 
-def check(args: argparse.Namespace) -> None:
-    """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
-    per condition (each members folder: one condition; a pair of the run in none of them is counted missing)."""
+def check_against_run(
+    run: Path,
+    real: dict[str, str],
+    offline_of: Callable[[str, str], Any],
+    conditions: list[str],
+    label_of: Callable[[str], str],
+    benchmark: str,
+    json_path: str | None,
+    with_method: bool = False,
+) -> list[dict[str, Any]]:
+    """A screen's offline fusion against a real ``tralign evaluate`` run of its ``real`` specs (key -> spec), pair
+    by pair, per condition: ``offline_of(key, condition)`` is the stored fusion; a pair of the run in none of the
+    conditions' stored members is counted missing. Written to ``json_path`` as ``benchmark``."""
     import json
 
     from common import need_folder
 
     from tralign.evaluation.store import load_results
 
-    frame = load_results(need_folder(args.run))
-    spec_of = {spec: k for k, spec in REAL.items()}
+    frame = load_results(need_folder(run))
+    key_of = {spec: k for k, spec in real.items()}
     report = []
     for method, rows in frame.groupby("method"):
-        if method not in spec_of:
+        key = key_of.get(str(method))
+        if key is None:
             continue
-        offline = {folder.name: fused(folder, spec_of[str(method)]) for folder in args.members}
-        tally, missing = against_real(rows, offline)
+        tally, missing = against_real(rows, {c: offline_of(key, c) for c in conditions})
         for cond, t in tally.items():
-            row = {"candidate": LABELS[spec_of[str(method)]], "method": str(method), "condition": cond, **t}
+            row = {"candidate": label_of(key), **({"method": str(method)} if with_method else {}), "condition": cond, **t}
             row["not_in_members"] = missing
             report.append(row)
             print(row, flush=True)
-    if args.json:
-        result = {"benchmark": "lighterglue-fuse-check", "run": str(args.run), "rows": report}
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    if json_path:
+        result = {"benchmark": benchmark, "run": str(run), "rows": report}
+        Path(json_path).write_text(json.dumps(result, indent=2) + "\n")
+    return report
+
+
+def check(args: argparse.Namespace) -> None:
+    """The offline fusion against a real ``tralign evaluate`` run of the :data:`REAL` specs, pair by pair,
+    per condition (each members folder: one condition; a pair of the run in none of them is counted missing)."""
+    folder_of = {folder.name: folder for folder in args.members}
+    check_against_run(
+        args.run,
+        REAL,
+        lambda key, cond: fused(folder_of[cond], key),
+        list(folder_of),
+        LABELS.__getitem__,
+        "lighterglue-fuse-check",
+        args.json,
+        with_method=True,
+    )
 
 
 def main() -> None:
