@@ -160,19 +160,12 @@ def xfeat_pair_rows(
 
 
 def members(args: argparse.Namespace) -> None:
-    from night_members import Images, run_one
+    from night_members import Images, condition_pairs, run_one
 
-    from tralign.datasets import open_dataset
-    from tralign.datasets.conditions import with_condition
     from tralign.evaluation.executors import set_up_evaluation_process
 
     set_up_evaluation_process(1)
-    base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
-    for cond in CONDITIONS:
-        ds = base if cond == "clean" else with_condition(base, "night", severity=0.9)
-        pairs = [p for p in ds.pairs if p.gt_shift is not None][: args.limit]
-        folder = args.out / cond
-        folder.mkdir(parents=True, exist_ok=True)
+    for cond, pairs, folder in condition_pairs(args, CONDITIONS):
         images = Images()
         for n in STAR_FEATURES:
             path = folder / f"star-n{n}.pkl"

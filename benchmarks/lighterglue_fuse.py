@@ -180,21 +180,14 @@ def load_stored(path: Path, script: str) -> dict[str, Any]:
 
 
 def members(args: argparse.Namespace) -> None:
-    from night_members import Images
+    from night_members import Images, condition_pairs
 
-    from tralign.datasets import open_dataset
-    from tralign.datasets.conditions import with_condition
     from tralign.evaluation.executors import set_up_evaluation_process
     from tralign.images import to_gray
     from tralign.methods.mimic import glared
 
     set_up_evaluation_process(1)
-    base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
-    for cond in CONDITIONS:
-        ds = base if cond == "clean" else with_condition(base, "night", severity=0.9)
-        pairs = [p for p in ds.pairs if p.gt_shift is not None][: args.limit]
-        folder = args.out / cond
-        folder.mkdir(parents=True, exist_ok=True)
+    for cond, pairs, folder in condition_pairs(args, CONDITIONS):
         path = folder / "members.pkl"
         stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {}
         rows: dict[str, dict[str, Any]] = stored.setdefault("rows", {k: {} for k in (STAR, XFEAT, SNN, LG)})

@@ -72,6 +72,22 @@ class Images:
         return self.store[key]
 
 
+def condition_pairs(args: Any, conditions: Any) -> Any:
+    """Per condition (``clean`` or ``NAME-SEVERITY``, e.g. ``night-0.9``): the condition, the pairs of ``args.dataset``
+    (``args.protocol``) with ground truth rendered under it (live image only, condition seed 0), at most
+    ``args.limit``, and its folder under ``args.out`` (created): the ``members`` step of the screens."""
+    from tralign.datasets import open_dataset
+    from tralign.datasets.conditions import with_condition
+
+    base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
+    for cond in conditions:
+        name, _, severity = cond.rpartition("-")
+        dataset = base if cond == "clean" else with_condition(base, name, severity=float(severity))
+        folder = args.out / cond
+        folder.mkdir(parents=True, exist_ok=True)
+        yield cond, [p for p in dataset.pairs if p.gt_shift is not None][: args.limit], folder
+
+
 def run_one(spec: str, pairs: list[Any], disk: DiskCache | None, images: Images) -> dict[str, Any]:
     aligner = make_method(spec)
     config = json.loads(json.dumps(aligner.config(), default=str))
