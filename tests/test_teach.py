@@ -18,7 +18,7 @@ from tralign.api import Map
 from tralign.datasets.rosbag import import_bag
 from tralign.errors import ConfigError, DataError
 from tralign.nav.controller import TaughtProfile
-from tralign.nav.teach import TeachRecorder, profile_path
+from tralign.nav.teach import TeachRecorder, image_bits_warning, profile_path
 
 
 def bag_messages(bag: Path):
@@ -291,3 +291,17 @@ def test_a_12_bit_camera_is_taught_with_its_grey_levels_with_image_bits_12(tmp_p
         assert old.max() <= 15 and new.max() - new.min() > 200
     with pytest.raises(ConfigError, match="image_bits must be a whole number of significant bits from 9 to 16"):
         TeachRecorder(tmp_path, "x", image_bits=8)
+
+
+def test_the_taught_image_bits_are_recorded_and_a_repeat_with_others_is_warned(tmp_path: Path) -> None:
+    """The taught images are 8-bit already, so a repeat converts only its live frames, by its own image_bits: the
+    teach node records the bits it used, and a repeat with other bits gets a warning (none where they agree, and none
+    for a map the teach node did not make)."""
+    recorder = TeachRecorder(tmp_path, "run1", spacing_m=0.0, image_bits=12)
+    recorder.on_odometry(odom(0.0, 0.0))
+    recorder.on_image(mono16_frame(0.0, twelve_bit(view(0, 0), seed=0)), compressed=False)
+    assert recorder.finish()["image_bits"] == 12
+    warning = image_bits_warning(tmp_path, "run1", 16)
+    assert warning is not None and "image_bits=12" in warning and "-p image_bits:=12" in warning
+    assert image_bits_warning(tmp_path, "run1", 12) is None
+    assert image_bits_warning(tmp_path / "not-a-map", None, 16) is None

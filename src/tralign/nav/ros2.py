@@ -371,6 +371,7 @@ def repeat_main(argv: list[str] | None = None) -> int:
     from std_srvs.srv import Trigger
 
     from tralign.nav.ros2_outputs import FramePublisher
+    from tralign.nav.teach import image_bits_warning
 
     done = _init(rclpy, argv)
     node = Node("tralign_repeat")
@@ -390,6 +391,8 @@ def repeat_main(argv: list[str] | None = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    if warning := image_bits_warning(p["map"], p["traversal"] or None, p["image_bits"]):
+        log.warning(warning)
     cmd_pub = node.create_publisher(Twist, p["cmd_vel_topic"], 10)
     outputs = FramePublisher(node, logic, debug=p["debug_image"])
     logic.frame_hooks.append(outputs.on_frame)

@@ -260,6 +260,7 @@ class TeachRecorder:
             "frames_unreadable": self.frames_unreadable,
             "velocity_source": source,
             "profile_rows": len(rows),
+            "image_bits": self.image_bits,
             "problems": self.problems.lines(),
             "csv": os.fspath(self.csv_path),
             "seconds": time.time() - self.started,
@@ -290,6 +291,23 @@ class ProblemLog:
         beyond them; the line ends with the kind, so that a filter on the kind sees it too)."""
         more = [f"{n - self.keep} more {kind}" for kind, n in self.counts.items() if n > self.keep]
         return [*self.kept, *more]
+
+
+def image_bits_warning(map_folder: str | Path, traversal: str | None, image_bits: int) -> str | None:
+    """Why a repeat with ``image_bits`` may not see what was taught (None when it will, or when the map does not say):
+    the teach node recorded the bits it kept of 16-bit frames in ``profiles/<traversal>.json``, and the taught images
+    are 8-bit already, so only the live frames are converted by the repeat's own ``image_bits``."""
+    try:
+        record = json.loads(profile_path(map_folder, traversal).with_suffix(".json").read_text())
+    except (OSError, ValueError, TypeError, KeyError, StopIteration):
+        return None  # not a map the teach node made (BearNav, a folder of images): nothing recorded
+    taught = record.get("image_bits") if isinstance(record, dict) else None
+    if not isinstance(taught, int) or isinstance(taught, bool) or taught == image_bits:
+        return None
+    return (
+        f"the map was taught with image_bits={taught} and this repeat has image_bits={image_bits}: 16-bit live frames "
+        f"are converted otherwise than the taught ones were (-p image_bits:={taught} to match)"
+    )
 
 
 def summary_lines(summary: dict[str, Any]) -> list[str]:
