@@ -351,17 +351,15 @@ def check(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    from night_members import members_step
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("latency")
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--json", required=True)
     p.add_argument("--only", type=int, nargs="*", help="indices into CANDIDATES (default: all)")
-    p = sub.add_parser("members")
-    p.add_argument("dataset", type=Path)
-    p.add_argument("--protocol", default=None)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--limit", type=int, default=None)
+    members_step(sub)
     p = sub.add_parser("screen")
     p.add_argument("sets", nargs=2, help="NAME=MEMBERS_ROOT for each data set")
     p.add_argument("--latency", required=True)

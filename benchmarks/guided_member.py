@@ -378,13 +378,11 @@ def check(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    from night_members import members_step
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="step", required=True)
-    m = sub.add_parser("members")
-    m.add_argument("dataset")
-    m.add_argument("--protocol")
-    m.add_argument("--out", type=Path, required=True)
-    m.add_argument("--limit", type=int, default=None)
+    m = members_step(sub)
     m.add_argument("--variant", choices=sorted(STORED), default="plain")
     m.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="clean or NAME-SEVERITY, e.g. fog-0.9")
     m.add_argument("--today", action="store_true", help="store today's members too (conditions the LighterGlue screen lacks)")

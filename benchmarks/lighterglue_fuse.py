@@ -457,13 +457,11 @@ def check(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    from night_members import members_step
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="step", required=True)
-    m = sub.add_parser("members")
-    m.add_argument("dataset")
-    m.add_argument("--protocol")
-    m.add_argument("--out", type=Path, required=True)
-    m.add_argument("--limit", type=int, default=None)
+    members_step(sub)
     s = sub.add_parser("screen")
     s.add_argument("sets", nargs=2, help="NAME=MEMBER_FOLDER for each data set")
     s.add_argument("--json")

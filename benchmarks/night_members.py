@@ -88,6 +88,16 @@ def condition_pairs(args: Any, conditions: Any) -> Any:
         yield cond, [p for p in dataset.pairs if p.gt_shift is not None][: args.limit], folder
 
 
+def members_step(sub: Any) -> Any:
+    """The ``members`` step's parser, with the arguments :func:`condition_pairs` reads (a screen adds its own)."""
+    step = sub.add_parser("members")
+    step.add_argument("dataset", type=Path)
+    step.add_argument("--protocol", default=None)
+    step.add_argument("--out", type=Path, required=True)
+    step.add_argument("--limit", type=int, default=None)
+    return step
+
+
 def run_one(spec: str, pairs: list[Any], disk: DiskCache | None, images: Images) -> dict[str, Any]:
     aligner = make_method(spec)
     config = json.loads(json.dumps(aligner.config(), default=str))
