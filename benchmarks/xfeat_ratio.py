@@ -23,6 +23,18 @@ every variant alone failed both of its night pairs), verbatim:
 
 Also reported, not part of the rule: each candidate alone against the XFeat votes alone, and its matches per pair.
 
+Outcome of the first variant: negative (docs/night.md, "A stricter match filter for the XFeat votes"). OpenCV's ratio
+test kept a median of 4 (Michigan) and 6 (Stromovka) of ~200 matches per pair at night 0.9: XFeat's keypoints are
+dense and its descriptors are read off a 1/8 grid, so a match's second neighbour is mostly the live keypoint next to
+its best one. A pilot written after those results, on 10 clean and 10 night-0.9 Michigan pairs (every 33rd), counted
+the mutual matches within 20 px of the truth: with the second neighbour sought more than 16 network-input px (two
+cells) from the best, a test at 0.9 keeps 58 % of those and 26 % of the others at night (plainly: 7 % and 2 %),
+81 % / 60 % by day. That pilot chose the 16 px (over 8 and 24) on Michigan, so Michigan's rows of the second variant
+are not out of sample for the radius. The second variant (``--variant apart``, option ``ratio_apart``), its rule
+the first's verbatim with these candidates, in this order, fixed and committed before any run of them:
+
+      S1 ratio=0.95,ratio_apart=16;  S2 ratio=0.9,ratio_apart=16;  S3 ratio=0.85,ratio_apart=16.
+
 ``members`` stores, per condition (clean, night 0.9, condition seed 0), each candidate and today's XFeat votes
 (C0, a control: it must reproduce the LighterGlue screen's stored XFeat votes) as one-member fusions
 (``fuse:members=...;runtime=onnx,mimic=1``, as the guided screen stored its member), interleaved pair by pair and
@@ -39,6 +51,8 @@ checkpointed every 10 pairs. ``screen`` fuses them with today's stored STAR/BRIE
         -o /work/runs/ratio/check-strom --threads 1 -q
     python benchmarks/xfeat_ratio.py check /work/runs/ratio/check-strom /work/runs/lgfuse/strom:/work/runs/ratio/strom \\
         --json docs/results/xfeat-ratio-check.json
+    # the second variant: the same four steps with --variant apart (members into the same folders; screen JSON
+    # docs/results/xfeat-ratio-apart.json; its check run /work/runs/ratio/check-apart-strom of S1 S2 S3)
 """
 
 from __future__ import annotations
@@ -73,8 +87,18 @@ THRESHOLD = 35.0
 CONDITIONS = ("clean", "night-0.9")
 _BASE = "grief-xfeat:scale=0.5,reference_width=1024"
 #: candidate -> the options it adds to the XFeat votes (C0: today's, the control)
-OPTIONS = {"C0": "", "C1": "ratio=0.9", "C2": "ratio=0.8", "C3": "estimator=weighted", "C4": "ratio=0.9,estimator=weighted"}
-ORDER = ("C1", "C2", "C3", "C4")
+OPTIONS = {
+    "C0": "",
+    "C1": "ratio=0.9",
+    "C2": "ratio=0.8",
+    "C3": "estimator=weighted",
+    "C4": "ratio=0.9,estimator=weighted",
+    "S1": "ratio=0.95,ratio_apart=16",
+    "S2": "ratio=0.9,ratio_apart=16",
+    "S3": "ratio=0.85,ratio_apart=16",
+}
+#: variant -> its candidates in the rule's order (the control C0 is stored with the first)
+VARIANTS = {"first": ("C1", "C2", "C3", "C4"), "apart": ("S1", "S2", "S3")}
 #: candidate -> its stored member key
 KEYS = {c: _BASE + (f",{o}" if o else "") for c, o in OPTIONS.items()}
 _DEFAULT_MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5;reference_width=1024", "snn-xfeat:window_share=0.375")
@@ -115,10 +139,11 @@ def members(args: argparse.Namespace) -> None:
     for cond, pairs, folder in condition_pairs(args, CONDITIONS):
         path = folder / "members.pkl"
         stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {}
-        rows = {KEYS[c]: stored.setdefault("rows", {}).setdefault(KEYS[c], {}) for c in OPTIONS}
+        stored_now = ("C0", *VARIANTS["first"]) if args.variant == "first" else VARIANTS[args.variant]
+        rows = {KEYS[c]: stored.setdefault("rows", {}).setdefault(KEYS[c], {}) for c in stored_now}
         todo = [p for p in pairs if not all(p.id in r for r in rows.values())]
         images = Images()
-        store_rows(path, stored, todo, {KEYS[c]: _Timed(stored_spec(c), images) for c in OPTIONS}, cond)
+        store_rows(path, stored, todo, {KEYS[c]: _Timed(stored_spec(c), images) for c in stored_now}, cond)
         for key, r in rows.items():
             print(f"{cond:>10} {key:50s} fail {fail_pct(r):5.1f} %  median {median_ms(r):7.0f} ms/pair", flush=True)
 
@@ -145,11 +170,11 @@ def fused_failures(folders: tuple[Path, ...], cond: str, candidate: str) -> dict
     return {pid: is_failure(s, g, THRESHOLD) for pid, (s, g) in fused(folders, cond, candidate).items()}
 
 
-def pick(counts: dict[str, dict[str, int]]) -> str | None:
-    """The rule (module docstring): None when the set picks nothing."""
+def pick(counts: dict[str, dict[str, int]], order: tuple[str, ...]) -> str | None:
+    """The rule (module docstring) among ``order``: None when the set picks nothing."""
     today = counts["fuse"]
-    eligible = [c for c in ORDER if counts[c]["clean"] <= today["clean"]]
-    best = min(eligible, key=lambda c: (counts[c]["night-0.9"], ORDER.index(c)), default=None)
+    eligible = [c for c in order if counts[c]["clean"] <= today["clean"]]
+    best = min(eligible, key=lambda c: (counts[c]["night-0.9"], order.index(c)), default=None)
     return best if best is not None and counts[best]["night-0.9"] < today["night-0.9"] else None
 
 
@@ -158,7 +183,8 @@ def screen(args: argparse.Namespace) -> None:
 
     started = machine()
     sets = parse_sets(args.sets)
-    candidates = ("fuse", *ORDER)
+    order = VARIANTS[args.variant]
+    candidates = ("fuse", *order)
     flags = {n: {c: {k: fused_failures(f, c, k) for k in candidates} for c in CONDITIONS} for n, f in sets.items()}
     counts = {n: {k: {c: sum(flags[n][c][k].values()) for c in CONDITIONS} for k in candidates} for n in flags}
     screen_rows = []
@@ -180,7 +206,7 @@ def screen(args: argparse.Namespace) -> None:
                         "p_better": cmp["p_better"],
                     }
                 )
-    lodo_rows = pick_reports(flags, lambda tune: pick(counts[tune]))
+    lodo_rows = pick_reports(flags, lambda tune: pick(counts[tune], order))
     ok, why = qualifies(lodo_rows)
     alone_rows = []
     for n, f in sets.items():
@@ -189,7 +215,7 @@ def screen(args: argparse.Namespace) -> None:
             base = failed(rows[XFEAT])
             # the control: today's XFeat votes stored again must give the LighterGlue screen's shifts
             control = [pid for pid in rows[KEYS["C0"]] if rows[KEYS["C0"]][pid]["shift"] != rows[XFEAT][pid]["shift"]]
-            for k in ("C0", *ORDER):
+            for k in ("C0", *order):
                 r = rows[KEYS[k]]
                 cmp = compared(base, failed(r))
                 alone_rows.append(
@@ -211,10 +237,11 @@ def screen(args: argparse.Namespace) -> None:
     for row in screen_rows + lodo_rows + alone_rows:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     print(f"default candidate: {ok} ({why})")
-    finish("xfeat-ratio", {"rows": lodo_rows, "default_candidate": ok, "why": why}, args.json, started)
+    name = "xfeat-ratio" if args.variant == "first" else f"xfeat-ratio-{args.variant}"
+    finish(name, {"rows": lodo_rows, "default_candidate": ok, "why": why}, args.json, started)
     if args.json:
-        finish("xfeat-ratio-screen", {"rows": screen_rows}, str(args.json).replace(".json", "-screen.json"), started)
-        finish("xfeat-ratio-alone", {"rows": alone_rows}, str(args.json).replace(".json", "-alone.json"), started)
+        finish(f"{name}-screen", {"rows": screen_rows}, str(args.json).replace(".json", "-screen.json"), started)
+        finish(f"{name}-alone", {"rows": alone_rows}, str(args.json).replace(".json", "-alone.json"), started)
 
 
 def _median(values: list[float]) -> float:
@@ -229,14 +256,14 @@ def _median(values: list[float]) -> float:
 def check(args: argparse.Namespace) -> None:
     """The offline fusion against a real ``tralign evaluate`` run of :func:`real_spec`, pair by pair."""
     folders = parse_sets([f"set={args.members}"])["set"]
-    candidates = ("fuse", *ORDER)
+    candidates = ("fuse", *VARIANTS[args.variant])
     check_against_run(
         args.run,
         {k: real_spec(k) for k in candidates},
         lambda key, cond: fused(folders, cond, key),
         list(CONDITIONS),
         lambda k: "today's fuse" if k == "fuse" else f"{k}: {OPTIONS[k]}",
-        "xfeat-ratio-check",
+        "xfeat-ratio-check" if args.variant == "first" else f"xfeat-ratio-{args.variant}-check",
         args.json,
     )
 
@@ -246,7 +273,7 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="step", required=True)
-    members_step(sub)
+    m = members_step(sub)
     s = sub.add_parser("screen")
     s.add_argument("sets", nargs=2, help="NAME=TODAYS_MEMBERS_FOLDER:CANDIDATES_FOLDER for each data set")
     s.add_argument("--json")
@@ -255,7 +282,9 @@ def main() -> None:
     c.add_argument("members", help="TODAYS_MEMBERS_FOLDER:CANDIDATES_FOLDER of the same set")
     c.add_argument("--json")
     p = sub.add_parser("specs", help="print a candidate's spec as `check` expects it in the run")
-    p.add_argument("candidate", choices=["fuse", *ORDER])
+    p.add_argument("candidate", choices=["fuse", *OPTIONS])
+    for step in (m, s, c):
+        step.add_argument("--variant", choices=sorted(VARIANTS), default="first")
     args = parser.parse_args()
     if args.step == "specs":
         print(real_spec(args.candidate))

@@ -142,6 +142,9 @@ def test_config_names_the_options_and_weight_files():
         "xfeat:reference_width=0",
         "xfeat:reference_width=nan",
         "xfeat:reference_width=abc",
+        "xfeat:ratio_apart=16",  # the thesis family has no ratio test for it to change
+        "grief-xfeat:ratio_apart=-1",
+        "grief-xfeat:ratio_apart=nan",
     ],
 )
 def test_bad_options_are_config_errors(spec):
@@ -389,6 +392,7 @@ def test_an_image_that_is_not_uint8_is_a_clear_error(dtype, hint):
         "xfeat-lighterglue:ratio=0.5",  # LightGlue matches: no ratio test, no cross check
         "grief-xfeat-lighterglue:cross_check=false",
         "xfeat:filter_threshold=0.9",  # LightGlue's threshold, and xfeat matches by nearest neighbour
+        "grief-xfeat-lighterglue:ratio_apart=16",  # nearest-neighbour matching's
         "aliked-lightglue:detection_threshold=0.9",  # XFeat's threshold; ALIKED keeps its n_features strongest
         "grief-xfeat:upright=true",  # the classic detectors' and descriptors' fields
         "xfeat:surf_backend=opencv",
@@ -437,3 +441,53 @@ def test_learned_features_keep_the_image_height_for_reference_height():
     aligner = make_method("grief-xfeat:scale=0.5,reference_width=1024,reference_height=384")
     feats = aligner.prepare(textured_image(width=1280, height=720, seed=3))
     assert feats.extra["image_height"] == 720 and aligner.config()["reference_height"] == 384
+
+
+def test_ratio_apart_with_every_keypoint_apart_is_opencvs_ratio_test():
+    # with no two live keypoints within `apart` px, the second neighbour is sought among all others, as OpenCV does
+    from tralign.methods.features.matching import match_float_descriptors
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(300, 64)).astype(np.float32)
+    b = np.vstack([a[:200] + rng.normal(scale=0.4, size=(200, 64)), rng.normal(size=(250, 64))]).astype(np.float32)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    points = np.stack(np.meshgrid(np.arange(15) * 10.0, np.arange(30) * 10.0), -1).reshape(-1, 2)  # 10 px apart
+    for ratio in (0.8, 0.95, 1.0):
+        got = learned.apart_ratio_matches(a, b, points, ratio, apart=5.0, cross_check=True)
+        want = match_float_descriptors(a, b, ratio, True)
+        assert want is not None and 50 < len(want[0]) < 300
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+
+
+def test_ratio_apart_ignores_the_best_keypoints_own_neighbours():
+    # a map descriptor whose live match has a twin 3 px away (one patch, described twice): OpenCV's test compares the
+    # match with its twin and drops it; sought more than 8 px away, the second neighbour is a distinct descriptor
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(1, 64))
+    best = a + rng.normal(scale=0.03, size=(1, 64))
+    twin = best + rng.normal(scale=0.005, size=(1, 64))
+    b = np.vstack([best, twin, rng.normal(size=(1, 64))])
+    a, b = (x / np.linalg.norm(x, axis=1, keepdims=True) for x in (a, b))
+    points = np.array([[100.0, 50.0], [103.0, 50.0], [300.0, 50.0]])
+    plain = learned.apart_ratio_matches(a, b, points, 0.9, apart=0.0, cross_check=True)
+    apart = learned.apart_ratio_matches(a, b, points, 0.9, apart=8.0, cross_check=True)
+    assert len(plain[0]) == 0
+    assert apart[0].tolist() == [0] and apart[1].tolist()[0] in (0, 1)  # the patch, either of its two keypoints
+    # a match whose best is as near as the nearest distinct descriptor fails (a tie fails, as with ratio=1.0)
+    tie = learned.apart_ratio_matches(a, np.vstack([b[0], b[0]]), np.array([[0.0, 0.0], [50.0, 0.0]]), 1.0, 8.0, False)
+    assert len(tie[0]) == 0
+
+
+def test_ratio_apart_recovers_a_known_shift_in_both_directions(texture):
+    _available("grief-xfeat")
+    aligner = make_method("grief-xfeat:scale=0.5,ratio=0.9,ratio_apart=16")
+    plain = make_method("grief-xfeat:scale=0.5,ratio=0.9")
+    for shift in (-41, 29):
+        pair = shifted_pair(shift, base=texture)
+        est = aligner.align(*pair)
+        assert est.found, est.reason
+        assert est.shift == pytest.approx(shift, abs=2)
+        assert est.n_matches > plain.align(*pair).n_matches  # fewer matches judged against their own neighbour
+    assert aligner.config()["ratio_apart"] == 16 and "ratio_apart" not in make_method("grief-xfeat").config()

@@ -105,6 +105,11 @@ class LearnedOptions:
     detection_threshold: float = 0.05  # XFeat's keypoint threshold (its default)
     runtime: str = "torch"  # what runs the network: torch (eager) or, for XFeat, onnx (onnxruntime: ~2x faster, not identical)
     adapter: str | None = None  # a residual linear map on the descriptors (methods/features/adapter.py); None: none
+    # > 0, with the feature config's ratio: the ratio test's second neighbour is the nearest live keypoint more than this
+    # many network-input px from the best one. XFeat reads its descriptors off a 1/8 grid, so keypoints within a cell or
+    # two of each other describe one patch: OpenCV's test (0, any other keypoint) compares a match with its own
+    # neighbour and kept 4-6 of ~200 matches per pair at night (docs/night.md, "A stricter match filter").
+    ratio_apart: float = 0.0
 
     def __post_init__(self) -> None:
         if self.network not in NETWORKS:
@@ -113,7 +118,7 @@ class LearnedOptions:
             raise ConfigError(f"matcher must be one of {', '.join(MATCHERS)}, not {self.matcher!r}")
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"estimator must be one of {', '.join(ESTIMATORS)}, not {self.estimator!r}")
-        for name in ("scale", "filter_threshold", "detection_threshold"):
+        for name in ("scale", "filter_threshold", "detection_threshold", "ratio_apart"):
             value = getattr(self, name)
             # a spec's text is converted (LEARNED_TYPES) but NaN, inf and a bool are numbers too, and LearnedOptions
             # is built directly as well: text reached XFeat's NMS as a UFuncTypeError, NaN found no keypoint and
@@ -129,6 +134,10 @@ class LearnedOptions:
             raise ConfigError("filter_threshold must be in [0, 1)")
         if not 0 <= self.detection_threshold < 1:  # XFeat's keypoint heat map is in [0, 1]: 1 or more finds none
             raise ConfigError(f"detection_threshold must be in [0, 1), not {self.detection_threshold}")
+        if self.ratio_apart < 0:
+            raise ConfigError(f"ratio_apart must be >= 0 network-input px, not {self.ratio_apart}")
+        if self.ratio_apart > 0 and self.matcher != "mnn":
+            raise ConfigError("ratio_apart changes the nearest-neighbour ratio test; LightGlue has none")
         if self.adapter is not None and self.matcher != "mnn":
             raise ConfigError("adapter= changes the descriptors nearest-neighbour matching compares; LightGlue takes its own")
         if self.runtime not in NETWORKS[self.network].runtimes:

@@ -30,7 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 from tralign.images import to_gray
 from tralign.images.io import uint8_hint
 from tralign.methods.base import FEATURELESS, featureless
@@ -59,6 +59,8 @@ class LearnedFeatureAligner(FeatureAligner):
 
     def __init__(self, name: str, config: FeatureConfig, options: LearnedOptions):
         check_available(options.network, options.matcher, options.runtime)
+        if options.ratio_apart > 0 and config.ratio is None:
+            raise ConfigError("ratio_apart is where the ratio test seeks its second neighbour: give ratio= too")
         super().__init__(name, config)
         self.options = options
         self._adapter = None if options.adapter is None else load_adapter(options.adapter)
@@ -76,6 +78,8 @@ class LearnedFeatureAligner(FeatureAligner):
             del options["adapter"]
         else:
             options["adapter_sha256"] = self._adapter[1]
+        if not options["ratio_apart"]:  # likewise with OpenCV's ratio test
+            del options["ratio_apart"]
         if options["reference_width"] is None:  # likewise with scale as given
             del options["reference_width"]
         # its reference_width is the options' (the feature config's stays unset)
@@ -112,7 +116,17 @@ class LearnedFeatureAligner(FeatureAligner):
 
     def match(self, map_feats: Features, live_feats: Features) -> tuple[np.ndarray, np.ndarray]:
         if self.options.matcher == "mnn":
-            i_map, i_live = super().match(map_feats, live_feats)
+            if self.options.ratio_apart > 0:
+                i_map, i_live = apart_ratio_matches(
+                    map_feats.descriptors,
+                    live_feats.descriptors,
+                    live_feats.extra["kpts"],
+                    self.feature_config.ratio or 1.0,
+                    self.options.ratio_apart,
+                    self.feature_config.cross_check,
+                )
+            else:
+                i_map, i_live = super().match(map_feats, live_feats)
             # descriptors are L2-normalised: the dot product is the cosine similarity
             conf = (
                 np.einsum("ij,ij->i", map_feats.descriptors[i_map], live_feats.descriptors[i_live]) if len(i_map) else np.zeros(0)
@@ -161,6 +175,30 @@ class LearnedFeatureAligner(FeatureAligner):
             # the histogram (and its score) stay the vote's; only the point estimate changes
             est.shift = float(np.median(dx)) if estimator == "median" else _trimmed_mean(dx, 0.25)
         return est
+
+
+def apart_ratio_matches(
+    a: np.ndarray, b: np.ndarray, live_points: np.ndarray, ratio: float, apart: float, cross_check: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(i_map, i_live)``: each map descriptor's nearest live descriptor (L2), kept if it is nearer than ``ratio``
+    times the nearest live descriptor whose keypoint (``live_points``, network-input px) lies more than ``apart`` px
+    from the best one's (none that far: kept), and with ``cross_check`` if the map descriptor is that live
+    descriptor's nearest too. Ties go to the lower index, and an exact tie with the second fails the test."""
+    if not len(a) or not len(b):
+        return np.zeros(0, int), np.zeros(0, int)
+    a64, b64 = a.astype(np.float64), b.astype(np.float64)
+    d2 = np.einsum("ij,ij->i", a64, a64)[:, None] + np.einsum("ij,ij->i", b64, b64)[None] - 2 * (a64 @ b64.T)
+    np.maximum(d2, 0, out=d2)
+    rows = np.arange(len(a))
+    best = np.argmin(d2, axis=1)
+    pts = np.asarray(live_points, np.float64)
+    gap = pts[:, None, :] - pts[None, :, :]
+    far = np.einsum("ijk,ijk->ij", gap, gap) > apart * apart  # live keypoint j is far from live keypoint i
+    second = np.where(far[best], d2, np.inf).min(axis=1)
+    keep = np.sqrt(d2[rows, best]) < ratio * np.sqrt(second)
+    if cross_check:
+        keep &= np.argmin(d2, axis=0)[best] == rows
+    return rows[keep], best[keep]
 
 
 def _trimmed_mean(values: np.ndarray, cut: float) -> float:

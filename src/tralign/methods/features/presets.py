@@ -62,7 +62,7 @@ def not_applicable(network: str, matcher: str) -> set[str]:
     """The parameters that would change nothing for this network and matcher (a spec may not set them)."""
     skip = _CLASSIC_ONLY | {"network", "matcher"}
     if matcher == "lightglue":
-        skip |= {"ratio", "cross_check"}  # nearest-neighbour matching's
+        skip |= {"ratio", "cross_check", "ratio_apart"}  # nearest-neighbour matching's
     else:
         skip.add("filter_threshold")  # LightGlue's
     if network != "xfeat":
