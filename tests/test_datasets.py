@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tralign.datasets import detect_loader, open_dataset, sample_path
-from tralign.errors import DataError
+from tralign.errors import ConfigError, DataError
 
 
 def _img(path: Path, value: int = 100) -> None:
@@ -173,3 +173,57 @@ def test_bundled_sample_is_small_and_real():
     assert total < 5 * 2**20
     map_img, live_img = ds.pairs[0].load()
     assert map_img.shape == live_img.shape == (384, 1024)
+
+
+def _twelve_bit_pairs(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray]:
+    """A manifest of two 16-bit PNGs holding a 12-bit camera's frames of two textures (one colour)."""
+    from conftest import textured_image, twelve_bit
+
+    grey = textured_image(320, 96, seed=1)
+    colour = np.dstack([textured_image(320, 96, seed=s) for s in (2, 3, 4)])
+    assert cv2.imwrite(str(tmp_path / "a.png"), twelve_bit(grey))
+    assert cv2.imwrite(str(tmp_path / "b.png"), twelve_bit(colour, seed=1))
+    (tmp_path / "pairs.csv").write_text("map,live,gt\na.png,b.png,0\n")
+    return tmp_path / "pairs.csv", grey, colour
+
+
+def test_image_bits_read_a_twelve_bit_camera_from_sixteen_bit_files(tmp_path):
+    from tralign.images.io import load_image
+
+    manifest, grey, colour = _twelve_bit_pairs(tmp_path)
+    assert np.array_equal(load_image(tmp_path / "a.png", bits=12), grey)  # value >> 4: the camera's top 8 bits
+    assert np.array_equal(load_image(tmp_path / "b.png", color=True, bits=12), colour)
+    # the default keeps the top byte of 16: 0..15, an image that is black
+    assert load_image(tmp_path / "a.png").max() <= 15
+    ds = open_dataset(manifest, image_bits=12)
+    pair = ds.pairs[0]
+    assert np.array_equal(pair.map_image.load(), grey) and ds.options["image_bits"] == 12
+    assert pair.map_image.key != open_dataset(manifest).pairs[0].map_image.key  # other pixels, another cache key
+    assert open_dataset(manifest, image_bits=16).pairs[0].map_image.key == str(tmp_path / "a.png")  # keys as before
+
+
+def test_image_bits_leave_eight_bit_files_alone(tmp_path):
+    from conftest import textured_image
+    from tralign.images.io import load_image
+
+    colour = np.dstack([textured_image(64, 32, seed=s) for s in (2, 3, 4)])
+    assert cv2.imwrite(str(tmp_path / "a.png"), colour)
+    for color in (False, True):
+        assert np.array_equal(load_image(tmp_path / "a.png", color=color, bits=12), load_image(tmp_path / "a.png", color=color))
+    with pytest.raises(ConfigError, match="bits must be a whole number of significant bits from 9 to 16"):
+        load_image(tmp_path / "a.png", bits=8)
+
+
+def test_image_bits_survive_synthetic_conditions_and_tracks(tmp_path):
+    from tralign.datasets.conditions import with_condition
+    from tralign.datasets.tracks import with_track
+
+    manifest, grey, _ = _twelve_bit_pairs(tmp_path)
+    ds = open_dataset(manifest, image_bits=12)
+    night = with_condition(ds, "night", severity=0.9)
+    assert night.pairs[0].live_image.bits == 12 and night.pairs[0].map_image.bits == 12
+    (tmp_path / "pairs.csv").write_text("map,live,gt,position,sequence\na.png,a.png,0,0,t1\na.png,a.png,0,1,t1\n")
+    track = with_track(open_dataset(tmp_path / "pairs.csv", image_bits=12), "sequence").track
+    refs = [ref for group in track.groups.values() for ref in group.images]
+    assert refs and all(ref.bits == 12 for ref in refs)
+    assert np.array_equal(refs[0].load(), grey)

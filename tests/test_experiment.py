@@ -323,3 +323,45 @@ def test_condition_flags_beside_a_file_are_refused_not_ignored(tmp_path, command
     result = runner.invoke(app, [*command, "--config", str(config), *flags, "--limit", "1", "-q"])
     assert result.exit_code != 0 and "not both" in str(result.exception)
     assert not (tmp_path / "a").exists()
+
+
+def _twelve_bit_set(tmp_path: Path, shift: int = 23) -> Path:
+    """A manifest of one pair of 16-bit PNGs from a 12-bit camera, x_live - x_map == shift."""
+    import cv2
+
+    from conftest import shifted_pair, textured_image, twelve_bit
+
+    map_img, live_img = shifted_pair(shift, width=512, base=textured_image(800, 192))
+    folder = tmp_path / "cam12"
+    folder.mkdir()
+    assert cv2.imwrite(str(folder / "m.png"), twelve_bit(map_img))
+    assert cv2.imwrite(str(folder / "l.png"), twelve_bit(live_img, seed=1))
+    (folder / "pairs.csv").write_text(f"map,live,gt\nm.png,l.png,{shift}\n")
+    return folder
+
+
+def test_image_bits_in_a_file_and_on_the_command_line(tmp_path):
+    data = _twelve_bit_set(tmp_path)
+    config = _write(tmp_path, f"out: {tmp_path / 'a'}\ndatasets:\n  - path: {data}\n    image_bits: 12\nmethods: [ncc]\n")
+    experiment = Experiment.from_file(config)
+    assert experiment.load()[0].pairs[0].live_image.bits == 12
+    assert experiment.to_dict()["datasets"][0]["image_bits"] == 12
+    plain = Experiment.from_file(_write(tmp_path, f"out: {tmp_path / 'b'}\ndatasets: [{data}]\nmethods: [ncc]\n", "b.yaml"))
+    assert "image_bits" not in plain.to_dict()["datasets"][0]  # the default stays out of meta.json
+    bad = _write(tmp_path, f"out: {tmp_path / 'c'}\ndatasets:\n  - path: {data}\n    image_bits: 8\nmethods: [ncc]\n", "c.yaml")
+    with pytest.raises(ConfigError, match=r"c\.yaml: datasets\.image_bits must be a whole number of significant bits"):
+        Experiment.from_file(bad)
+    result = runner.invoke(app, ["evaluate", "--config", str(config), "--image-bits", "12"])
+    assert result.exit_code != 0 and "not both" in str(result.exception)
+
+
+def test_evaluate_with_image_bits_sees_the_camera_and_a_resume_with_other_bits_is_refused(tmp_path):
+    data, out = _twelve_bit_set(tmp_path), tmp_path / "run"
+    result = runner.invoke(app, ["evaluate", str(data), "-m", "star-brief", "--image-bits", "12", "-o", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    row = load_results(out).iloc[0]
+    assert row["status"] == "ok" and abs(row["estimate"] - 23) < 2  # x_live - x_map of the camera's frames
+    # the same folder read with the top byte is other pixels: refused, not mixed with the 12-bit results
+    again = runner.invoke(app, ["evaluate", str(data), "-m", "star-brief", "-o", str(out), "-q"])
+    assert again.exit_code != 0 and "already in run folder" in str(again.exception) and "image_bits=12" in str(again.exception)
+    assert load_results(out).iloc[0]["estimate"] == row["estimate"]

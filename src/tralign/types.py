@@ -28,6 +28,8 @@ class ImageRef:
     ``crop`` is ``(x, y, width, height)`` in source pixels, applied before ``transforms``.
     ``transforms`` is a tuple of ``(name, params)`` entries looked up in
     ``tralign.images.conditions.TRANSFORMS``; ``seed`` makes random transforms deterministic.
+    ``bits`` is the number of significant bits of a 16-bit file (12: a 12-bit camera's 0..4095; 16,
+    the default, keeps the top byte; :func:`tralign.images.io.load_image`).
     ``load`` is :func:`tralign.images.io.load_view` of these fields.
     The ``key`` identifies the loaded pixels, so caches can share work between pairs.
     """
@@ -36,18 +38,22 @@ class ImageRef:
     crop: tuple[int, int, int, int] | None = None
     transforms: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     seed: int = 0
+    bits: int = 16
 
     @property
     def key(self) -> str:
-        if self.crop is None and not self.transforms:
+        if self.crop is None and not self.transforms and self.bits == 16:
             return str(self.path)
-        extra = json.dumps([self.crop, self.transforms, self.seed], default=str)
+        fields = [self.crop, self.transforms, self.seed]
+        if self.bits != 16:  # the keys of every other view stay as they were
+            fields.append(self.bits)
+        extra = json.dumps(fields, default=str)
         return f"{self.path}#{hashlib.sha1(extra.encode()).hexdigest()[:12]}"
 
     def load(self, color: bool = False) -> np.ndarray:
         from tralign.images import load_view  # on use: types.py stays dependency-light
 
-        return load_view(self.path, color, crop=self.crop, transforms=self.transforms, seed=self.seed)
+        return load_view(self.path, color, crop=self.crop, transforms=self.transforms, seed=self.seed, bits=self.bits)
 
 
 @dataclass(frozen=True, slots=True)  # slots: a 100,000-pair data set is held in memory

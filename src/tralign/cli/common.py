@@ -154,7 +154,7 @@ def print_problems(ds: Dataset, limit: int = MAX_PRINTED_PROBLEMS) -> None:
         )
 
 
-def load_datasets(paths: list[Path], loader: str | None = None, **options: object) -> list[Dataset]:
+def load_datasets(paths: list[Path], loader: str | None = None, **options: Any) -> list[Dataset]:
     datasets = []
     for path in paths:
         ds = open_dataset(path, loader=loader, **options)

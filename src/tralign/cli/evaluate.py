@@ -132,6 +132,15 @@ def evaluate_command(
     loader: LoaderName = typer.Option(None, help="Data-set layout (default: detect)."),
     reference: str = typer.Option(None, help="grief-seasons: reference season folder (default: the first)."),
     include_uncertain: bool = typer.Option(False, help="manifest: keep pairs tagged 'uncertain'."),
+    image_bits: int = typer.Option(
+        None,
+        "--image-bits",
+        min=9,
+        max=16,
+        help="Significant bits of 16-bit image files (PNG, TIFF), 9 to 16: 12 for a 12-bit camera whose values run "
+        "0..4095 (kept as value >> 4); the default 16 keeps the top byte (>> 8), which leaves such a camera black. "
+        "8-bit files are read alike.",
+    ),
     limit: int = typer.Option(None, min=1, help="Only the first N pairs of each data set (try a method quickly)."),
     sample: int = typer.Option(None, min=1, help="Only N pairs of each data set drawn at random (with --seed)."),
     seed: int = typer.Option(None, help="Seed of --sample (default 0)."),
@@ -188,7 +197,7 @@ def evaluate_command(
     if config is not None:
         # --severity and --condition-seed too: with a file they were silently ignored
         conditions_given = condition or severity is not None or condition_seed is not None
-        if datasets or method or protocol or loader or reference or include_uncertain or conditions_given:
+        if datasets or method or protocol or loader or reference or include_uncertain or image_bits or conditions_given:
             raise ConfigError(
                 "give data sets, methods and their options either in --config or on the command line, not both "
                 "(--out, --limit, --sample, --seed, --jobs, --threads, --flush-seconds may override the file)"
@@ -197,7 +206,13 @@ def evaluate_command(
     else:
         if not datasets or not method or out_folder is None:
             raise typer.BadParameter("name data sets, at least one --method and --out (or an experiment file with --config)")
-        spec = {"loader": loader, "protocol": protocol, "reference": reference, "include_uncertain": include_uncertain}
+        spec = {
+            "loader": loader,
+            "protocol": protocol,
+            "reference": reference,
+            "include_uncertain": include_uncertain,
+            "image_bits": image_bits or 16,
+        }
         experiment = Experiment(
             datasets=[DatasetSpec(path=path, **spec) for path in datasets],
             methods=list(method),

@@ -10,7 +10,7 @@ import inspect
 from pathlib import Path
 from typing import Any
 
-from tralign.datasets.base import Dataset, leave_out_unencodable
+from tralign.datasets.base import Dataset, leave_out_unencodable, with_image_bits
 from tralign.errors import ConfigError, DataError
 from tralign.registry import Registry
 
@@ -33,11 +33,12 @@ def detect_loader(path: Path) -> str:
     raise DataError("cannot tell the data-set layout; name it with --loader (" + ", ".join(LOADERS.names()) + ")", path=path)
 
 
-def open_dataset(path: str | Path, loader: str | None = None, **options: Any) -> Dataset:
+def open_dataset(path: str | Path, loader: str | None = None, image_bits: int = 16, **options: Any) -> Dataset:
     """Load a data set, detecting its layout unless ``loader`` is named.
 
     Options a loader does not take (e.g. ``protocol`` for a manifest) are ignored, so one
-    command line can name several data sets of different layouts.
+    command line can name several data sets of different layouts. ``image_bits``: the significant
+    bits of its 16-bit image files, for every layout (:func:`~tralign.datasets.base.with_image_bits`).
     """
     from tralign.datasets.public import path_problem
 
@@ -54,7 +55,7 @@ def open_dataset(path: str | Path, loader: str | None = None, **options: Any) ->
         raise ConfigError(f"loader {name!r} returned {type(dataset).__name__}, not Dataset")
     if dataset.source is None:
         dataset.source = path
-    return leave_out_unencodable(dataset, dataset.source)
+    return with_image_bits(leave_out_unencodable(dataset, dataset.source), image_bits)
 
 
 def sample_path() -> Path:

@@ -6,7 +6,7 @@ import hashlib
 import math
 from collections import Counter
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -291,3 +291,17 @@ def _is_number(text: str) -> bool:
         return True
     except ValueError:
         return False
+
+
+def with_image_bits(dataset: Dataset, bits: int) -> Dataset:
+    """``dataset`` with every image read with ``bits`` significant bits of a 16-bit file (12: a 12-bit camera's
+    0..4095 in a 16-bit PNG or TIFF; 16, the default, keeps the top byte and returns ``dataset`` itself).
+    8-bit files are read alike whatever ``bits`` (:func:`tralign.images.io.load_image`)."""
+    from tralign.images.io import check_image_bits
+
+    if check_image_bits(bits) == 16:
+        return dataset
+    pairs = [
+        replace(p, map_image=replace(p.map_image, bits=bits), live_image=replace(p.live_image, bits=bits)) for p in dataset.pairs
+    ]
+    return replace(dataset, pairs=pairs, options={**dataset.options, "image_bits": bits})

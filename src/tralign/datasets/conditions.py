@@ -16,7 +16,7 @@ from typing import Any
 from tralign.datasets.base import Dataset
 from tralign.errors import ConfigError
 from tralign.images.conditions import ALIASES, CONDITIONS, DEFAULT_SEVERITY
-from tralign.types import ImageRef, Pair
+from tralign.types import Pair
 
 CLEAN_NAMES = ("clean", "none")
 
@@ -62,9 +62,8 @@ def with_condition(
     pairs: list[Pair] = []
     for pair in dataset.pairs:
         live = pair.live_image
-        new_live = ImageRef(
-            path=live.path,
-            crop=live.crop,
+        new_live = replace(  # path, crop and bits kept
+            live,
             transforms=(*live.transforms, entry),
             seed=pair_seed(pair.id, suffix, seed) if not live.transforms else live.seed,
         )

@@ -124,7 +124,7 @@ def with_track(dataset: Dataset, name: str) -> Dataset:
 
 
 def _group(key: str, refs: list[ImageRef]) -> Group:
-    clean = [ImageRef(ref.path, crop=ref.crop) for ref in refs]  # as recorded: no synthetic condition
+    clean = [ImageRef(ref.path, crop=ref.crop, bits=ref.bits) for ref in refs]  # as recorded: no synthetic condition
     return Group(key, tuple(clean), tuple(file_digest(ref.path) for ref in clean))
 
 

@@ -8,7 +8,8 @@ its invocation in the run folder's ``meta.json``.
     out: runs/n500-stromovka
     datasets:
       - path: ${TRALIGN_DATA}/stromovka     # $TRALIGN_DATA defaults to ../shared/data
-        protocol: reference                 # loader options: loader, protocol, reference, include_uncertain, name
+        protocol: reference                 # loader options: loader, protocol, reference, include_uncertain, name,
+                                            # image_bits (12: 16-bit files of a 12-bit camera)
     methods: [sift, star-brief, ncc]
     conditions: [clean, night]              # optional, as --condition
     limit: 20                               # optional: the first 20 pairs of each data set
@@ -35,6 +36,7 @@ from tralign.datasets.base import parse_yaml
 from tralign.errors import ConfigError, DataError
 from tralign.evaluation.options import ExecutionOptions
 from tralign.files import read_text
+from tralign.images.io import check_image_bits
 
 
 @dataclass
@@ -47,6 +49,8 @@ class DatasetSpec:
     reference: str | None = None
     include_uncertain: bool = False
     name: str | None = None
+    #: significant bits of its 16-bit image files (12: a 12-bit camera's 0..4095); 16 keeps the top byte
+    image_bits: int = 16
 
     def options(self) -> dict[str, Any]:
         return {
@@ -54,6 +58,7 @@ class DatasetSpec:
             "reference": self.reference,
             "include_uncertain": self.include_uncertain,
             "name": self.name,
+            "image_bits": self.image_bits,
         }
 
 
@@ -240,7 +245,11 @@ class Experiment:
         """The plain form, as written to a file and to ``meta.json`` (defaults left out)."""
         out: dict[str, Any] = {
             "datasets": [
-                {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items() if v not in (None, False)}
+                {
+                    k: str(v) if isinstance(v, Path) else v
+                    for k, v in asdict(s).items()
+                    if v not in (None, False) and not (k == "image_bits" and v == 16)
+                }
                 for s in self.datasets
             ],
             "methods": list(self.methods),
@@ -291,6 +300,10 @@ def check_values(experiment: Experiment, source: str) -> None:
                 fail(f"datasets.{key}", "text", getattr(spec, key))
         if not isinstance(spec.include_uncertain, bool):
             fail("datasets.include_uncertain", "true or false", spec.include_uncertain)
+        try:
+            check_image_bits(spec.image_bits, "datasets.image_bits")
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from None
     try:
         check_parallelism(experiment.jobs, experiment.threads)
     except ConfigError as err:

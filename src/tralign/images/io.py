@@ -22,12 +22,18 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".t
 MIN_SIZE = (16, 16)  # (width, height): below this no method has anything to work with
 
 
-def load_image(path: str | Path, color: bool = False) -> np.ndarray:
+def load_image(path: str | Path, color: bool = False, bits: int = 16) -> np.ndarray:
     """Read an image as uint8 grayscale (H, W) or BGR colour (H, W, 3).
+
+    A 16-bit file (PNG, TIFF) is read as its top byte (``>> 8``, as OpenCV converts it) unless
+    ``bits`` (9..16) says how many of its bits are significant: 12 for a 12-bit camera whose values
+    run 0..4095 keeps ``value >> 4`` (:func:`sixteen_to_uint8`). No file can tell 12 significant bits
+    from a dark 16-bit exposure, so the caller says; 8-bit files are read alike whatever ``bits``.
 
     Only a regular file of at most :data:`~tralign.files.MAX_IMAGE_BYTES` is read (a FIFO, a
     device or a huge sparse file is an input error, never a hang or a ``MemoryError``).
     """
+    bits = check_image_bits(bits, "bits")
     import cv2  # on use, here and below: data-set discovery and `tralign list` stay free of OpenCV
     import numpy as np
 
@@ -46,13 +52,26 @@ def load_image(path: str | Path, color: bool = False) -> np.ndarray:
         data = np.frombuffer(read_bytes(path, MAX_IMAGE_BYTES, "image"), np.uint8)
     if data.size == 0:
         raise DataError("empty image file (0 bytes)", path=path)
+    flags = cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE
     try:
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
+        img = cv2.imdecode(data, flags) if bits == 16 else _decode_sixteen(data, flags, bits)
     except cv2.error:
         img = None
     if img is None or img.size == 0:
         raise DataError("cannot decode image (corrupt or unsupported format)", path=path)
     return img
+
+
+def _decode_sixteen(data: np.ndarray, flags: int, bits: int) -> np.ndarray | None:
+    """``data`` decoded at its own depth, a 16-bit image converted by its ``bits`` significant bits; any other
+    depth (8-bit, float) decoded as with the default, so that ``bits`` changes 16-bit files only."""
+    import cv2
+    import numpy as np
+
+    img = cv2.imdecode(data, flags | cv2.IMREAD_ANYDEPTH)
+    if img is not None and img.dtype == np.uint16:
+        return sixteen_to_uint8(img, bits)
+    return img if img is None or img.dtype == np.uint8 else cv2.imdecode(data, flags)
 
 
 def _broken_link(path: Path) -> str:
@@ -235,14 +254,15 @@ def load_view(
     crop: tuple[int, int, int, int] | None = None,
     transforms: Sequence[tuple[str, Sequence[tuple[str, Any]]]] = (),
     seed: int = 0,
+    bits: int = 16,
 ) -> np.ndarray:
-    """The image at ``path`` as a pair sees it: cropped to ``crop`` (``x, y, width, height`` in
-    source pixels), then passed through ``transforms`` (``(name, params)`` entries of
-    ``tralign.images.conditions.TRANSFORMS``) in order, all drawing from one generator seeded
-    with ``seed``. This is ``tralign.types.ImageRef.load``."""
+    """The image at ``path`` as a pair sees it: read with ``bits`` significant bits of a 16-bit file
+    (:func:`load_image`), cropped to ``crop`` (``x, y, width, height`` in source pixels), then passed
+    through ``transforms`` (``(name, params)`` entries of ``tralign.images.conditions.TRANSFORMS``) in
+    order, all drawing from one generator seeded with ``seed``. This is ``tralign.types.ImageRef.load``."""
     import numpy as np
 
-    img = load_image(path, color=color)
+    img = load_image(path, color=color, bits=bits)
     if crop is not None:
         x, y, w, h = crop
         # w, h <= 0 too: numpy read a width of -5 as "all but the last 5 columns"
