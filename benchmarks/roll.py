@@ -1,0 +1,149 @@
+"""How much camera roll the default ``fuse`` and its members take (a robot on a side slope, a camera mounted askew).
+
+No synthetic condition of the robustness grid moves the scene; a repeating robot whose camera rolls about its optical
+axis sees the taught scene rotated. This rotates each live image about its centre by an angle (the sign alternating
+from pair to pair, so neither direction is favoured; bilinear, the border replicated) and runs ``fuse`` (the default
+spec) and its three members (``FusedAligner.member_estimates``, as ``fuse`` runs them) on every pair with ground truth.
+The map image is the image as given. Nothing is chosen here: one measurement per angle.
+
+A control row, ``resampled``, warps the live image by half a pixel right and down with no rotation (the bilinear
+resampling's blur at its largest; ``gt`` + 0.5 px), to tell roll from resampling. Beside each row, for ``fuse``: pairs
+fixed and broken against the unrotated images and the one-sided exact McNemar p that it fails more often.
+
+What the ground truth means then: the rotation keeps the centre row's horizontal shift, and moves a point ``y`` px
+above or below the centre by ``-y sin(angle)`` horizontally, so the true displacements across the image span
+``gt +- (height / 2) sin(angle)``: +-6.7 px at 2 degrees, +-26.8 px at 8 degrees on the 384 px high sets. A pair
+fails when the answer is more than 35 px from ``gt`` (the centre row's shift) or there is none.
+
+    python benchmarks/roll.py michigan stromovka --out /work/runs/roll --json docs/results/roll.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import DATA, finish, is_failure, machine, need_data
+from resolution import SETS
+
+THRESHOLD = 35.0
+ANGLES = (0.0, 2.0, 4.0, 6.0, 8.0)
+MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5 (votes)", "snn-xfeat (curve)")
+
+
+#: the control: no rotation, the live image resampled half a pixel right and down
+RESAMPLED = -1.0
+
+
+def rolled(img: np.ndarray, degrees: float) -> np.ndarray:
+    """``img`` rotated by ``degrees`` (counter-clockwise) about its centre, same size, border replicated
+    (:data:`RESAMPLED`: moved by half a pixel right and down instead)."""
+    import cv2
+
+    if degrees == 0:
+        return img
+    h, w = img.shape[:2]
+    if degrees == RESAMPLED:
+        matrix = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5]])
+    else:
+        matrix = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    return cv2.warpAffine(img, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def run_angle(name: str, angle: float, limit: int | None) -> list[dict[str, Any]]:
+    """One row per pair: gt, the fused shift and each member's, at ``angle`` (sign alternating by pair)."""
+    from tralign.datasets import open_dataset
+    from tralign.methods import make_method
+
+    fuse = make_method("fuse")
+    pairs = [p for p in open_dataset(DATA / name, **SETS[name]).pairs if p.gt_shift is not None][:limit]
+    maps: dict[str, Any] = {}
+    rows = []
+    for i, pair in enumerate(pairs):
+        if pair.map_image.key not in maps:
+            maps[pair.map_image.key] = fuse.prepare(pair.map_image.load(color=fuse.color))
+        degrees = angle if i % 2 == 0 or angle == RESAMPLED else -angle
+        live = fuse.prepare(rolled(pair.live_image.load(color=fuse.color), degrees))
+        members = fuse.member_estimates(maps[pair.map_image.key], live)
+        fused = fuse.fuse(members)
+        rows.append(
+            {
+                "pair": pair.id,
+                "degrees": degrees,
+                "gt": pair.gt_shift + (0.5 if angle == RESAMPLED else 0.0),  # the half pixel moves the scene right
+                "fuse": fused.shift,
+                **{m: e.shift for m, e in zip(MEMBERS, members, strict=True)},
+            }
+        )
+    return rows
+
+
+def summary_row(name: str, angle: float, rows: list[dict[str, Any]], plain: list[dict[str, Any]]) -> dict[str, Any]:
+    from lighterglue_fuse import mcnemar_better
+
+    label = "resampled, 0" if angle == RESAMPLED else f"{angle:g}"
+    out: dict[str, Any] = {"dataset": name, "roll (deg)": label, "pairs": len(rows)}
+    out["gt spread over the height (px)"] = 0.0 if angle == RESAMPLED else round(192 * math.sin(math.radians(angle)), 1)
+    for key in ("fuse", *MEMBERS):
+        fails = sum(is_failure(r[key], r["gt"], THRESHOLD) for r in rows)
+        out[f"{key} failures"] = fails
+        out[f"{key} fail %"] = 100.0 * fails / len(rows)
+    errors = [abs(r["fuse"] - r["gt"]) for r in rows if r["fuse"] is not None]
+    out["fuse median px"] = float(np.median(errors)) if errors else None
+    before = {r["pair"]: is_failure(r["fuse"], r["gt"], THRESHOLD) for r in plain}
+    now = {r["pair"]: is_failure(r["fuse"], r["gt"], THRESHOLD) for r in rows}
+    ids = sorted(set(before) & set(now))
+    # mcnemar_better(a, b) tests "b fails less often": the unrotated run fails less often than this one
+    broken, fixed, p = mcnemar_better([now[i] for i in ids], [before[i] for i in ids])
+    out["fuse fixed / broken vs 0 deg"] = f"{fixed} / {broken}"
+    out["p (fails more often)"] = p
+    return out
+
+
+def main() -> None:
+    from tralign.evaluation.executors import set_up_evaluation_process
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sets", nargs="+", choices=sorted(SETS))
+    parser.add_argument("--out", type=Path, required=True, help="per set and angle, the pairs' answers (resumes)")
+    parser.add_argument("--angles", type=float, nargs="+", default=[*ANGLES, RESAMPLED], help="degrees; -1: the control")
+    parser.add_argument("--limit", type=int, default=None)
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    need_data(*args.sets)
+    set_up_evaluation_process(1)
+    started = machine()
+    args.out.mkdir(parents=True, exist_ok=True)
+    table = []
+    if 0.0 not in args.angles:
+        raise SystemExit("--angles must include 0 (the rows compare with it)")
+    for name in args.sets:
+        stored: dict[float, list[dict[str, Any]]] = {}
+        for angle in sorted(args.angles, key=lambda a: (a != 0, a == RESAMPLED, a)):
+            path = args.out / f"{name}-{angle:g}{'' if args.limit is None else f'-limit{args.limit}'}.json"
+            if path.exists():
+                rows = json.loads(path.read_text())
+            else:
+                t0 = time.time()
+                rows = run_angle(name, angle, args.limit)
+                path.write_text(json.dumps(rows) + "\n")
+                print(f"{name} {angle:g} deg: {len(rows)} pairs in {time.time() - t0:.0f} s", flush=True)
+            stored[angle] = rows
+            table.append(summary_row(name, angle, rows, stored[0.0]))
+            print({k: round(v, 2) if isinstance(v, float) else v for k, v in table[-1].items()}, flush=True)
+    finish("roll", {"rows": table, "threshold_px": THRESHOLD}, args.json, started)
+
+
+if __name__ == "__main__":
+    main()
