@@ -1,0 +1,143 @@
+"""``fuse``'s evidence summed over three scales of the live image (issues 21 and 22: Stromovka's day failures).
+
+The robot that took a live image was rarely exactly where the map image was taken (GRIEF's Stromovka places are
+"sometimes more than 2 m apart"), so the scene is larger or smaller in one image; docs/robustness.md ("Off along the
+path") measured that 6 % of scale takes ``fuse`` from 7 to 13 Stromovka failures. A throw-away pilot there (the live
+image at five scales 1/1.1..1.1, the most confident answer kept) left Stromovka at 7 clean failures while an oracle
+over the five would fail on 3. This screen sums instead of choosing: each of ``fuse``'s three members is run on the
+live image at the scales 1/1.05, 1 and 1.05 (about its centre, bilinear, border replicated), and the nine estimates
+are fused on one shift axis with equal weights by ``fuse``'s own fusion (``FusedAligner.fuse``), so a scale whose
+matches agree adds a sharp peak and the others spread. The scales were fixed from the map spacing (a map image every
+metre keeps a robot within half a metre of one, about 5 % at 10 m), after the pilot above was seen.
+
+The rule, fixed and committed before any run on the sets (only a 3-pair smoke test of both steps had run): measured on both sets (Michigan all-pairs 330, Stromovka 101),
+clean and night 0.9 (condition seed 0). Nothing is chosen, so both sets are report sets. It becomes a candidate for
+the default only if on BOTH sets its clean failures are fewer than ``fuse``'s (2 / 7) and its night-0.9 failures are
+no more than ``fuse``'s (12 / 20); either way the docs report it, and a candidate would then still need the
+robustness grid and the latency benchmark (three live preparations a frame). Reported beside it, not part of the
+rule: the oracle over the three scales (the pairs no scale's fused answer gets right).
+
+    python benchmarks/scale_search.py members ../shared/data/stromovka --out /work/runs/scales/strom
+    python benchmarks/scale_search.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/scales/mich
+    python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich stromovka=/work/runs/scales/strom \\
+        --json docs/results/scale-search.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import sys
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import is_failure
+
+THRESHOLD = 35.0
+CONDITIONS = ("clean", "night-0.9")
+SCALES = (1 / 1.05, 1.0, 1.05)
+MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5;runtime=onnx", "snn-xfeat")
+
+
+def members(args: argparse.Namespace) -> None:
+    """Per condition and pair: ``fuse``'s member estimates with the live image at each scale (compact rows)."""
+    from geometry import warped
+    from lighterglue_fuse import _save
+    from night_members import Images, compact, condition_pairs
+
+    from tralign.evaluation.executors import set_up_evaluation_process
+    from tralign.methods import make_method
+
+    set_up_evaluation_process(1)
+    fuse = make_method("fuse")
+    for cond, pairs, folder in condition_pairs(args, CONDITIONS):
+        path = folder / "members.pkl"
+        stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {"rows": {}}
+        images, maps = Images(), {}
+        todo = [p for p in pairs if p.id not in stored["rows"]]
+        for i, pair in enumerate(todo, 1):
+            if pair.map_image.key not in maps:
+                maps[pair.map_image.key] = fuse.prepare(images.get(pair.map_image, fuse.color))
+            live = images.get(pair.live_image, fuse.color)
+            per_scale = []
+            for scale in SCALES:
+                ests = fuse.member_estimates(maps[pair.map_image.key], fuse.prepare(warped(live, "zoom", scale)))
+                per_scale.append([compact(e) for e in ests])
+            stored["rows"][pair.id] = {"gt": pair.gt_shift, "scales": per_scale}
+            if i % 10 == 0 or i == len(todo):
+                _save(path, stored)
+                print(f"{cond:>10} {i}/{len(todo)} pairs", flush=True)
+
+
+def fused_failures(folder: Path, cond: str) -> dict[str, dict[str, bool]]:
+    """candidate -> pair id -> failed: ``fuse`` (scale 1), each scale alone, and the nine estimates summed."""
+    from night_fusion import MemoFusion, to_estimate
+
+    rows = pickle.loads((folder / cond / "members.pkl").read_bytes())["rows"]
+    three = MemoFusion(members="|".join(MEMBERS))
+    nine = MemoFusion(members="|".join(MEMBERS * len(SCALES)))
+    out: dict[str, dict[str, bool]] = {f"scale {s:.3f} alone": {} for s in SCALES}
+    out["three scales summed"] = {}
+    for pid, row in rows.items():
+        ests = [[to_estimate(r) for r in scale] for scale in row["scales"]]
+        for s, scale_ests in zip(SCALES, ests, strict=True):
+            out[f"scale {s:.3f} alone"][pid] = is_failure(three.fuse(scale_ests).shift, row["gt"], THRESHOLD)
+        out["three scales summed"][pid] = is_failure(nine.fuse([e for scale in ests for e in scale]).shift, row["gt"], THRESHOLD)
+    return out
+
+
+def screen(args: argparse.Namespace) -> None:
+    from common import finish, machine, named_folders
+    from guided_member import compared
+
+    started = machine()
+    table, verdict = [], {}
+    for name, folder in named_folders(args.sets).items():
+        for cond in CONDITIONS:
+            flags = fused_failures(folder, cond)
+            base = flags["scale 1.000 alone"]  # today's fuse
+            oracle = sum(all(flags[f"scale {s:.3f} alone"][p] for s in SCALES) for p in base)
+            for candidate, fails in flags.items():
+                cmp = compared(base, fails)
+                table.append(
+                    {
+                        "dataset": name,
+                        "condition": cond,
+                        "candidate": "fuse (scale 1: today's)" if candidate == "scale 1.000 alone" else candidate,
+                        "n": cmp["n"],
+                        "failures": cmp["failures"],
+                        "failures_fuse": cmp["failures_base"],
+                        "fixed": cmp["fixed"],
+                        "broken": cmp["broken"],
+                        "p_better": cmp["p_better"],
+                        "no scale right (oracle)": oracle,
+                    }
+                )
+            summed = sum(flags["three scales summed"].values())
+            verdict[(name, cond)] = summed < sum(base.values()) if cond == "clean" else summed <= sum(base.values())
+    for row in table:
+        print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    candidate = all(verdict.values())
+    print(f"candidate for the default: {candidate}")
+    finish("scale-search", {"rows": table, "candidate_for_default": candidate}, args.json, started)
+
+
+def main() -> None:
+    from night_members import members_step
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="step", required=True)
+    members_step(sub)
+    s = sub.add_parser("screen")
+    s.add_argument("sets", nargs="+", help="NAME=FOLDER of the members step")
+    s.add_argument("--json")
+    args = parser.parse_args()
+    {"members": members, "screen": screen}[args.step](args)
+
+
+if __name__ == "__main__":
+    main()
