@@ -10,12 +10,13 @@ are fused on one shift axis with equal weights by ``fuse``'s own fusion (``Fused
 matches agree adds a sharp peak and the others spread. The scales were fixed from the map spacing (a map image every
 metre keeps a robot within half a metre of one, about 5 % at 10 m), after the pilot above was seen.
 
-The rule, fixed and committed before any run on the sets (only a 3-pair smoke test of both steps had run): measured on both sets (Michigan all-pairs 330, Stromovka 101),
-clean and night 0.9 (condition seed 0). Nothing is chosen, so both sets are report sets. It becomes a candidate for
-the default only if on BOTH sets its clean failures are fewer than ``fuse``'s (2 / 7) and its night-0.9 failures are
-no more than ``fuse``'s (12 / 20); either way the docs report it, and a candidate would then still need the
-robustness grid and the latency benchmark (three live preparations a frame). Reported beside it, not part of the
-rule: the oracle over the three scales (the pairs no scale's fused answer gets right).
+The rule, fixed and committed before any run on the sets (only a 3-pair smoke test of both steps had run): measured
+on both sets (Michigan all-pairs 330, Stromovka 101), clean and night 0.9 (condition seed 0). Nothing is chosen, so
+both sets are report sets. It becomes a candidate for the default only if on BOTH sets its clean failures are fewer
+than ``fuse``'s (2 / 7) and its night-0.9 failures are no more than ``fuse``'s (12 / 20); either way the docs report
+it, and a candidate would then still need the robustness grid and the latency benchmark (three live preparations a
+frame). Reported beside it, not part of the rule: the oracle over the three scales (the pairs no scale's fused
+answer gets right).
 
     python benchmarks/scale_search.py members ../shared/data/stromovka --out /work/runs/scales/strom
     python benchmarks/scale_search.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/scales/mich
