@@ -37,14 +37,9 @@ def agreement(rows: dict[str, dict[str, Any]], a: str, b: str) -> dict[str, Any]
     share with ``b``'s answers shuffled among the pairs where both answered."""
     both = [p for p in rows[a] if is_failure(rows[a][p]["shift"], rows[a][p]["gt"], THRESHOLD)]
     both = [p for p in both if is_failure(rows[b][p]["shift"], rows[b][p]["gt"], THRESHOLD)]
-    agree = [
-        p
-        for p in both
-        if rows[a][p]["shift"] is not None
-        and rows[b][p]["shift"] is not None
-        and abs(rows[a][p]["shift"] - rows[b][p]["shift"]) <= THRESHOLD
-    ]
     answered = [p for p in both if rows[a][p]["shift"] is not None and rows[b][p]["shift"] is not None]
+    # two answers agree when one, taken as the other's truth, is no failure
+    agree = [p for p in answered if not is_failure(rows[a][p]["shift"], rows[b][p]["shift"], THRESHOLD)]
     chance = None
     if len(answered) > 1:
         x = np.array([rows[a][p]["shift"] for p in answered])
