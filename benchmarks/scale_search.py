@@ -22,6 +22,9 @@ answer gets right).
     python benchmarks/scale_search.py members ../shared/data/michigan --protocol all-pairs --out /work/runs/scales/mich
     python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich stromovka=/work/runs/scales/strom \\
         --json docs/results/scale-search.json
+
+Beside the rule, not part of it: the robustness grid's other cells (``--conditions`` with every condition at 0.3,
+0.6 and 0.9 in the members step, then ``screen --beside`` those conditions --json docs/results/scale-search-grid.json).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def members(args: argparse.Namespace) -> None:
 
     set_up_evaluation_process(1)
     fuse = make_method("fuse")
-    for cond, pairs, folder in condition_pairs(args, CONDITIONS):
+    for cond, pairs, folder in condition_pairs(args, args.conditions):
         path = folder / "members.pkl"
         stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {"rows": {}}
         images, maps = Images(), {}
@@ -98,7 +101,7 @@ def screen(args: argparse.Namespace) -> None:
     started = machine()
     table, verdict = [], {}
     for name, folder in named_folders(args.sets).items():
-        for cond in CONDITIONS:
+        for cond in args.beside or CONDITIONS:
             flags = fused_failures(folder, cond)
             base = flags["scale 1.000 alone"]  # today's fuse
             oracle = sum(all(flags[f"scale {s:.3f} alone"][p] for s in SCALES) for p in base)
@@ -122,6 +125,9 @@ def screen(args: argparse.Namespace) -> None:
             verdict[(name, cond)] = summed < sum(base.values()) if cond == "clean" else summed <= sum(base.values())
     for row in table:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    if args.beside:
+        finish("scale-search-beside", {"rows": table, "part_of_the_rule": False}, args.json, started)
+        return
     candidate = all(verdict.values())
     print(f"candidate for the default: {candidate}")
     finish("scale-search", {"rows": table, "candidate_for_default": candidate}, args.json, started)
@@ -132,9 +138,11 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="step", required=True)
-    members_step(sub)
+    m = members_step(sub)
+    m.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="clean or NAME-SEVERITY, e.g. fog-0.9")
     s = sub.add_parser("screen")
     s.add_argument("sets", nargs="+", help="NAME=FOLDER of the members step")
+    s.add_argument("--beside", nargs="+", help="instead: these stored conditions, not part of the rule")
     s.add_argument("--json")
     args = parser.parse_args()
     {"members": members, "screen": screen}[args.step](args)
