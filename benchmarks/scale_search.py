@@ -100,9 +100,16 @@ def screen(args: argparse.Namespace) -> None:
 
     started = machine()
     table, verdict = [], {}
+    # set -> fuse's failures, the sum's and the pair each rendition is of, over every synthetic cell
+    grid: dict[str, tuple[list[bool], list[bool], list[str]]] = {}
     for name, folder in named_folders(args.sets).items():
         for cond in args.beside or CONDITIONS:
             flags = fused_failures(folder, cond)
+            if cond != "clean":
+                ids = sorted(flags["scale 1.000 alone"])
+                grid.setdefault(name, ([], [], []))[0].extend(flags["scale 1.000 alone"][p] for p in ids)
+                grid[name][1].extend(flags["three scales summed"][p] for p in ids)
+                grid[name][2].extend(p.split("@")[0] for p in ids)
             base = flags["scale 1.000 alone"]  # today's fuse
             oracle = sum(all(flags[f"scale {s:.3f} alone"][p] for s in SCALES) for p in base)
             for candidate, fails in flags.items():
@@ -126,11 +133,51 @@ def screen(args: argparse.Namespace) -> None:
     for row in table:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     if args.beside:
-        finish("scale-search-beside", {"rows": table, "part_of_the_rule": False}, args.json, started)
+        from lighterglue_fuse import mcnemar_better
+
+        rows = [r for r in table if r["candidate"] == "three scales summed"]
+        for name, (base, summed, pair_of) in grid.items():
+            fixed, broken, p = mcnemar_better(base, summed)
+            low, high = _pair_bootstrap(base, summed, pair_of)
+            rows.append(
+                {
+                    "dataset": name,
+                    "condition": "every synthetic cell (renditions)",
+                    "candidate": "three scales summed",
+                    "n": len(base),
+                    "failures": int(sum(summed)),
+                    "failures_fuse": int(sum(base)),
+                    "fixed": fixed,
+                    "broken": broken,
+                    "p_better": p,
+                    "no scale right (oracle)": None,
+                    "difference in points (95 % CI by pair)": (
+                        f"{100 * (sum(summed) - sum(base)) / len(base):+.2f} [{low:+.2f}, {high:+.2f}]"
+                    ),
+                }
+            )
+            print(rows[-1], flush=True)
+        finish("scale-search-grid", {"rows": rows, "part_of_the_rule": False}, args.json, started)
         return
     candidate = all(verdict.values())
     print(f"candidate for the default: {candidate}")
     finish("scale-search", {"rows": table, "candidate_for_default": candidate}, args.json, started)
+
+
+def _pair_bootstrap(base: list[bool], other: list[bool], pair_of: list[str], draws: int = 2000) -> tuple[float, float]:
+    """95 % interval of the failure-rate difference (other - base, in points) with the pairs resampled, each with all its
+    renditions: the cells of one pair are not independent (Michigan's 330 pairs share 60 images besides)."""
+    import numpy as np
+
+    pairs = sorted(set(pair_of))
+    index = {p: i for i, p in enumerate(pairs)}
+    diff = np.zeros(len(pairs))
+    for b, o, p in zip(base, other, pair_of, strict=True):
+        diff[index[p]] += int(o) - int(b)
+    rng = np.random.default_rng(0)
+    sums = np.array([diff[rng.integers(0, len(pairs), len(pairs))].sum() for _ in range(draws)])
+    low, high = np.percentile(100 * sums / len(base), [2.5, 97.5])
+    return float(low), float(high)
 
 
 def main() -> None:
