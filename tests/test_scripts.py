@@ -568,3 +568,58 @@ def test_sequence_views_vote_replaces_the_direct_answer_only_when_both_chains_ag
     assert vote({"direct": 100.0, "live chain i-1": 0.0, "live chain i+1": 80.0}) == 100.0  # chains disagree
     assert vote({"direct": 30.0, "live chain i-1": 0.0, "live chain i+1": 10.0}) == 30.0  # one chain agrees with it
     assert vote({"direct": 100.0, "live chain i-1": 0.0}) == 100.0  # one chain only
+
+
+def test_geometry_warps_keep_the_centre_and_move_the_rest_as_documented(monkeypatch):
+    """benchmarks/geometry.py: a zoom about the centre keeps the centre column where it was and moves a column x px from
+    it by (f - 1) x; a roll keeps the centre pixel and turns a horizontal line by the angle (counter-clockwise)."""
+    import numpy as np
+
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    geometry = _load(REPO / "benchmarks" / "geometry.py")
+    img = np.zeros((101, 201), np.uint8)
+    img[:, 100] = 255  # the centre column
+    img[:, 150] = 255  # 50 px right of it
+    zoomed = geometry.warped(img, "zoom", 1.1)
+    columns = np.flatnonzero(zoomed[50] > 127)
+    assert 100 in columns and 155 in columns and 150 not in columns
+    line = np.zeros((101, 201), np.uint8)
+    line[50, :] = 255
+    rolled = geometry.warped(line, "roll", 10.0)
+    assert rolled[50, 100] > 127  # the centre stays
+    x = 150
+    y = int(np.argmax(rolled[:, x]))  # counter-clockwise: right of the centre the line rises (smaller row)
+    assert abs((50 - y) - 50 * np.tan(np.radians(10))) <= 1.5
+    assert geometry.warped(img, "roll", 0.0) is img and geometry.warped(img, "zoom", 1.0) is img
+    shifted = geometry.warped(img, "roll", geometry.RESAMPLED)  # the control: half a pixel right and down
+    assert shifted[50, 100] < 255 and shifted[50, 101] > 0
+
+
+def test_wrong_agreement_counts_only_pairs_both_members_get_wrong():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        agreement = _load(REPO / "benchmarks" / "wrong_agreement.py").agreement
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    gt = {"p1": 0.0, "p2": 0.0, "p3": 0.0, "p4": 0.0}
+    a = {"p1": 100.0, "p2": 100.0, "p3": 5.0, "p4": None}
+    b = {"p1": 120.0, "p2": -200.0, "p3": 100.0, "p4": 90.0}
+    rows = {k: {p: {"shift": v[p], "gt": gt[p]} for p in gt} for k, v in (("a", a), ("b", b))}
+    counts = agreement(rows, "a", "b")
+    # p1 and p2: both wrong and answered, p1 within 35 px; p3: a is right; p4: a has no estimate (wrong, not answered)
+    assert counts["both wrong"] == 3 and counts["both answered"] == 2 and counts["agreeing (within 35 px)"] == 1
+    assert 0 <= counts["chance share (shuffled)"] <= 1
+
+
+def test_scale_search_bootstrap_is_zero_for_identical_answers_and_signed_for_fewer_failures():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        scale_search = _load(REPO / "benchmarks" / "scale_search.py")
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    base = [True, False, True, False] * 5
+    pairs = [f"p{i // 2}" for i in range(20)]
+    assert scale_search._pair_bootstrap(base, base, pairs) == (0.0, 0.0)
+    low, high = scale_search._pair_bootstrap(base, [False] * 20, pairs)
+    assert low < 0 and high <= 0  # fewer failures: a negative difference in points
+    assert scale_search.SCALES[1] == 1.0 and scale_search.SCALES[0] * scale_search.SCALES[2] == pytest.approx(1.0)
