@@ -74,7 +74,9 @@ def warped(img: np.ndarray, kind: str, value: float) -> np.ndarray:
     elif kind == "roll":
         matrix = cv2.getRotationMatrix2D(centre, value, 1.0)
     else:
-        matrix = cv2.getRotationMatrix2D(centre, 0.0, value)
+        from tralign.methods.fusion import zoomed  # what fuse:scales does to the live image
+
+        return zoomed(img, value)
     return cv2.warpAffine(img, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 

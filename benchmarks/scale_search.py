@@ -23,6 +23,14 @@ answer gets right).
     python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich stromovka=/work/runs/scales/strom \\
         --json docs/results/scale-search.json
 
+The option built since, ``fuse:scales=1.05`` (``tralign.methods.fusion``), against this offline sum on 20 Stromovka
+pairs, clean and night 0.9:
+
+    tralign evaluate ../shared/data/stromovka --limit 20 --condition clean --condition night --severity 0.9 -m fuse \\
+        -m fuse:scales=1.05 -o /work/runs/scales/check-strom --threads 1 -q
+    python benchmarks/scale_search.py check /work/runs/scales/check-strom /work/runs/scales/strom \\
+        --json docs/results/scale-search-check.json
+
 Beside the rule, not part of it: the robustness grid's other cells (``--conditions`` with every condition at 0.3,
 0.6 and 0.9 in the members step, then ``screen --beside`` those conditions --json docs/results/scale-search-grid.json).
 """
@@ -75,6 +83,35 @@ def members(args: argparse.Namespace) -> None:
             if i % 10 == 0 or i == len(todo):
                 _save(path, stored)
                 print(f"{cond:>10} {i}/{len(todo)} pairs", flush=True)
+
+
+def fused_shifts(folder: Path, cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
+    """pair id -> (fused shift, gt) of ``fuse`` (scale 1) or of the nine estimates summed (``summed``)."""
+    from night_fusion import MemoFusion, to_estimate
+
+    rows = pickle.loads((folder / cond / "members.pkl").read_bytes())["rows"]
+    fusion = MemoFusion(members="|".join(MEMBERS * (len(SCALES) if candidate == "summed" else 1)))
+    out = {}
+    for pid, row in rows.items():
+        ests = [[to_estimate(r) for r in scale] for scale in row["scales"]]
+        chosen = [e for scale in ests for e in scale] if candidate == "summed" else ests[SCALES.index(1.0)]
+        out[pid] = (fusion.fuse(chosen).shift, row["gt"])
+    return out
+
+
+def check(args: argparse.Namespace) -> None:
+    """The offline sum against a real ``tralign evaluate`` of ``fuse`` and ``fuse:scales=1.05``, pair by pair."""
+    from lighterglue_fuse import check_against_run
+
+    check_against_run(
+        args.run,
+        {"fuse": "fuse", "summed": "fuse:scales=1.05"},
+        lambda key, cond: fused_shifts(args.members, cond, key),
+        list(CONDITIONS),
+        {"fuse": "fuse", "summed": "fuse:scales=1.05 (three scales summed)"}.__getitem__,
+        "scale-search-check",
+        args.json,
+    )
 
 
 def fused_failures(folder: Path, cond: str) -> dict[str, dict[str, bool]]:
@@ -191,8 +228,12 @@ def main() -> None:
     s.add_argument("sets", nargs="+", help="NAME=FOLDER of the members step")
     s.add_argument("--beside", nargs="+", help="instead: these stored conditions, not part of the rule")
     s.add_argument("--json")
+    c = sub.add_parser("check", help="the offline sum against a real evaluate of fuse:scales=1.05")
+    c.add_argument("run", type=Path)
+    c.add_argument("members", type=Path, help="the members step's folder of the same set")
+    c.add_argument("--json")
     args = parser.parse_args()
-    {"members": members, "screen": screen}[args.step](args)
+    {"members": members, "screen": screen, "check": check}[args.step](args)
 
 
 if __name__ == "__main__":

@@ -284,3 +284,55 @@ def test_the_default_fuse_keeps_the_sign_on_a_1280x720_camera_with_the_view_tilt
         for spec in ("grief-star-brief:reference_height=384", "grief-xfeat:scale=0.5,reference_width=1024,reference_height=384"):
             (answer,) = [m for name, m in members.items() if name.startswith(spec)]
             assert answer[0] is not None and abs(answer[0] - shift) < 12, (spec, shift, answer)
+
+
+@pytest.mark.parametrize("shift", [-37, 23])
+def test_scales_recover_a_known_shift_both_ways(shift, texture):
+    est = make_method("fuse:members=star-brief|ncc,scales=1.05").align(*shifted_pair(shift, base=texture))
+    assert est.found and est.shift == pytest.approx(shift, abs=2)  # x_live - x_map, as without scales
+
+
+def test_scales_sum_every_member_at_each_scale_of_the_live_image():
+    from tralign.methods.fusion import zoomed
+
+    pair = open_dataset(sample_path()).pairs[0]
+    map_img, live_img = pair.load(color=True)
+    scaled = make_method("fuse:scales=1.05")
+    plain = make_method("fuse")
+    assert scaled.scales == (1 / 1.05, 1.0, 1.05)
+    map_prep = plain.prepare(map_img)
+    by_hand = [e for s in scaled.scales for e in plain.member_estimates(map_prep, plain.prepare(zoomed(live_img, s)))]
+    want = plain.fuse(by_hand)  # the members' weights repeated for every scale
+    got = scaled.compare(scaled.prepare(map_img), scaled.prepare(live_img))
+    assert got.shift == want.shift and got.confidence == want.confidence
+    assert len(scaled.member_estimates(scaled.prepare(map_img), scaled.prepare(live_img))) == 9
+    assert scaled.compare_live(scaled.prepare(map_img), live_img).shift == got.shift  # the streaming API's path
+    assert "scales" not in plain.config() and scaled.config()["scales"] == list(scaled.scales)
+    with pytest.raises(ValueError, match="4 estimates for 3 members"):
+        plain.fuse(by_hand[:4])
+
+
+def test_zoomed_keeps_the_centre_column():
+    from tralign.methods.fusion import zoomed
+
+    img = np.zeros((51, 101), np.uint8)
+    img[:, 50] = img[:, 80] = 255
+    out = zoomed(img, 1.1)
+    assert out[25, 50] == 255 and out[25, 83] > 127 and out[25, 80] < 128  # 30 px from the centre -> 33 px
+    assert zoomed(img, 1.0) is img
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("fuse:scales=1", r"scales must be a number in \(1, 2\]"),
+        ("fuse:scales=abc", "scales must be"),
+        ("fuse:scales=nan", "scales must be"),
+        ("fuse:scales=3", "scales must be"),
+        ("fuse:scales=1.05,cascade=0.7", "scales and cascade exclude each other"),
+        ("multi:inner=fuse;scales=1.05", "inner fuse with scales is not supported"),
+    ],
+)
+def test_bad_scales_are_clear_errors(spec, message):
+    with pytest.raises(ConfigError, match=message):
+        make_method(spec)

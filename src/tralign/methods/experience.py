@@ -138,6 +138,9 @@ class ExperienceAligner(Aligner):
         # The engine whose axis every view's evidence goes on: the inner fusion itself, or a
         # fusion of the inner method alone (same votes, same refinement).
         if isinstance(method, FusedAligner):
+            if method.scales is not None:
+                # its views' evidence is chained per member; a fusion with scales has every member three times
+                raise ConfigError("multi: an inner fuse with scales is not supported (use it alone)")
             self.engine = method
         else:
             self.engine = FusedAligner(members=[spec])  # builds the method once more: only its axis is kept
