@@ -82,7 +82,8 @@ def condition_pairs(args: Any, conditions: Any) -> Any:
     base = open_dataset(args.dataset, **({"protocol": args.protocol} if args.protocol else {}))
     for cond in conditions:
         name, _, severity = cond.rpartition("-")
-        dataset = base if cond == "clean" else with_condition(base, name, severity=float(severity))
+        seed = getattr(args, "condition_seed", 0)  # the screens' renditions are seed 0's unless a step asks
+        dataset = base if cond == "clean" else with_condition(base, name, severity=float(severity), seed=seed)
         folder = args.out / cond
         folder.mkdir(parents=True, exist_ok=True)
         yield cond, [p for p in dataset.pairs if p.gt_shift is not None][: args.limit], folder

@@ -23,6 +23,18 @@ answer gets right).
     python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich stromovka=/work/runs/scales/strom \\
         --json docs/results/scale-search.json
 
+Replication at condition seed 1, fixed and committed before any run at that seed (the seed-0 grid above had been
+seen): the grid's 18 cells rendered with ``--condition-seed 1`` (other noise, torch spots, blur directions, glare
+positions of the same pairs) on both sets. The sum replicates if, over the renditions of each set, it fails no more
+often than ``fuse`` and, on at least one set, less often with a one-sided exact McNemar p < 0.05 (renditions as the
+unit; the interval with the pairs resampled reported beside). Reported either way; no default change follows from it
+alone (three times the cost per frame).
+
+    python benchmarks/scale_search.py members ../shared/data/michigan --protocol all-pairs --condition-seed 1 \\
+        --conditions $C --out /work/runs/scales/mich-seed1      # and stromovka into /work/runs/scales/strom-seed1
+    python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich-seed1 stromovka=/work/runs/scales/strom-seed1 \\
+        --beside $C --json docs/results/scale-search-seed1.json
+
 The option built since, ``fuse:scales=1.05`` (``tralign.methods.fusion``), against this offline sum on 20 Stromovka
 pairs, clean and night 0.9:
 
@@ -224,6 +236,7 @@ def main() -> None:
     sub = parser.add_subparsers(dest="step", required=True)
     m = members_step(sub)
     m.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="clean or NAME-SEVERITY, e.g. fog-0.9")
+    m.add_argument("--condition-seed", type=int, default=0, help="seed of the renditions (the replication: 1)")
     s = sub.add_parser("screen")
     s.add_argument("sets", nargs="+", help="NAME=FOLDER of the members step")
     s.add_argument("--beside", nargs="+", help="instead: these stored conditions, not part of the rule")
