@@ -97,17 +97,24 @@ def members(args: argparse.Namespace) -> None:
                 print(f"{cond:>10} {i}/{len(todo)} pairs", flush=True)
 
 
-def fused_shifts(folder: Path, cond: str, candidate: str) -> dict[str, tuple[float | None, float]]:
-    """pair id -> (fused shift, gt) of ``fuse`` (scale 1) or of the nine estimates summed (``summed``)."""
+SUMMED = "three scales summed"
+
+
+def fused_answers(folder: Path, cond: str) -> dict[str, dict[str, tuple[float | None, float]]]:
+    """candidate -> pair id -> (fused shift, gt): each scale alone (``scale 1.000 alone`` is today's ``fuse``) and the
+    nine estimates summed (:data:`SUMMED`)."""
     from night_fusion import MemoFusion, to_estimate
 
     rows = pickle.loads((folder / cond / "members.pkl").read_bytes())["rows"]
-    fusion = MemoFusion(members="|".join(MEMBERS * (len(SCALES) if candidate == "summed" else 1)))
-    out = {}
+    three = MemoFusion(members="|".join(MEMBERS))
+    nine = MemoFusion(members="|".join(MEMBERS * len(SCALES)))
+    out: dict[str, dict[str, tuple[float | None, float]]] = {f"scale {s:.3f} alone": {} for s in SCALES}
+    out[SUMMED] = {}
     for pid, row in rows.items():
         ests = [[to_estimate(r) for r in scale] for scale in row["scales"]]
-        chosen = [e for scale in ests for e in scale] if candidate == "summed" else ests[SCALES.index(1.0)]
-        out[pid] = (fusion.fuse(chosen).shift, row["gt"])
+        for s, scale_ests in zip(SCALES, ests, strict=True):
+            out[f"scale {s:.3f} alone"][pid] = (three.fuse(scale_ests).shift, row["gt"])
+        out[SUMMED][pid] = (nine.fuse([e for scale in ests for e in scale]).shift, row["gt"])
     return out
 
 
@@ -118,7 +125,7 @@ def check(args: argparse.Namespace) -> None:
     check_against_run(
         args.run,
         {"fuse": "fuse", "summed": "fuse:scales=1.05"},
-        lambda key, cond: fused_shifts(args.members, cond, key),
+        lambda key, cond: fused_answers(args.members, cond)["scale 1.000 alone" if key == "fuse" else SUMMED],
         list(CONDITIONS),
         {"fuse": "fuse", "summed": "fuse:scales=1.05 (three scales summed)"}.__getitem__,
         "scale-search-check",
@@ -127,20 +134,8 @@ def check(args: argparse.Namespace) -> None:
 
 
 def fused_failures(folder: Path, cond: str) -> dict[str, dict[str, bool]]:
-    """candidate -> pair id -> failed: ``fuse`` (scale 1), each scale alone, and the nine estimates summed."""
-    from night_fusion import MemoFusion, to_estimate
-
-    rows = pickle.loads((folder / cond / "members.pkl").read_bytes())["rows"]
-    three = MemoFusion(members="|".join(MEMBERS))
-    nine = MemoFusion(members="|".join(MEMBERS * len(SCALES)))
-    out: dict[str, dict[str, bool]] = {f"scale {s:.3f} alone": {} for s in SCALES}
-    out["three scales summed"] = {}
-    for pid, row in rows.items():
-        ests = [[to_estimate(r) for r in scale] for scale in row["scales"]]
-        for s, scale_ests in zip(SCALES, ests, strict=True):
-            out[f"scale {s:.3f} alone"][pid] = is_failure(three.fuse(scale_ests).shift, row["gt"], THRESHOLD)
-        out["three scales summed"][pid] = is_failure(nine.fuse([e for scale in ests for e in scale]).shift, row["gt"], THRESHOLD)
-    return out
+    """candidate -> pair id -> failed (:func:`fused_answers`)."""
+    return {k: {p: is_failure(sh, g, THRESHOLD) for p, (sh, g) in v.items()} for k, v in fused_answers(folder, cond).items()}
 
 
 def screen(args: argparse.Namespace) -> None:
@@ -157,7 +152,7 @@ def screen(args: argparse.Namespace) -> None:
             if cond != "clean":
                 ids = sorted(flags["scale 1.000 alone"])
                 grid.setdefault(name, ([], [], []))[0].extend(flags["scale 1.000 alone"][p] for p in ids)
-                grid[name][1].extend(flags["three scales summed"][p] for p in ids)
+                grid[name][1].extend(flags[SUMMED][p] for p in ids)
                 grid[name][2].extend(p.split("@")[0] for p in ids)
             base = flags["scale 1.000 alone"]  # today's fuse
             oracle = sum(all(flags[f"scale {s:.3f} alone"][p] for s in SCALES) for p in base)
@@ -177,14 +172,14 @@ def screen(args: argparse.Namespace) -> None:
                         "no scale right (oracle)": oracle,
                     }
                 )
-            summed = sum(flags["three scales summed"].values())
+            summed = sum(flags[SUMMED].values())
             verdict[(name, cond)] = summed < sum(base.values()) if cond == "clean" else summed <= sum(base.values())
     for row in table:
         print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     if args.beside:
         from lighterglue_fuse import mcnemar_better
 
-        rows = [r for r in table if r["candidate"] == "three scales summed"]
+        rows = [r for r in table if r["candidate"] == SUMMED]
         for name, (base, summed, pair_of) in grid.items():
             fixed, broken, p = mcnemar_better(base, summed)
             low, high = _pair_bootstrap(base, summed, pair_of)
@@ -192,7 +187,7 @@ def screen(args: argparse.Namespace) -> None:
                 {
                     "dataset": name,
                     "condition": "every synthetic cell (renditions)",
-                    "candidate": "three scales summed",
+                    "candidate": SUMMED,
                     "n": len(base),
                     "failures": int(sum(summed)),
                     "failures_fuse": int(sum(base)),
