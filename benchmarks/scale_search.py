@@ -201,7 +201,11 @@ def screen(args: argparse.Namespace) -> None:
                 }
             )
             print(rows[-1], flush=True)
-        finish("scale-search-grid", {"rows": rows, "part_of_the_rule": False}, args.json, started)
+        totals = [r for r in rows if r["condition"] == "every synthetic cell (renditions)"]
+        # the seed-1 replication's rule (module docstring), read off the totals of whichever grid this is
+        met = all(r["failures"] <= r["failures_fuse"] for r in totals) and any(r["p_better"] < 0.05 for r in totals)
+        print(f"replication rule met over this grid: {met}")
+        finish("scale-search-grid", {"rows": rows, "part_of_the_rule": False, "replication_rule_met": met}, args.json, started)
         return
     candidate = all(verdict.values())
     print(f"candidate for the default: {candidate}")
