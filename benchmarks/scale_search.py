@@ -35,6 +35,15 @@ alone (three times the cost per frame).
     python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich-seed1 stromovka=/work/runs/scales/strom-seed1 \\
         --beside $C --json docs/results/scale-search-seed1.json
 
+A control, not part of any rule (after the replication): ``--views shift`` sums three copies of the live image at
+scale 1, two of them moved by half a pixel right-down and left-up (bilinear: the resampling and the ensemble without
+the scale; the truth moves by at most 0.5 px), on Michigan's clean pairs and the grid's cells where the sum gained most:
+
+    python benchmarks/scale_search.py members ../shared/data/michigan --protocol all-pairs --views shift \\
+        --conditions clean glare-0.9 glare-0.6 motion-blur-0.6 motion-blur-0.3 --out /work/runs/scales/mich-shift
+    python benchmarks/scale_search.py screen michigan=/work/runs/scales/mich-shift \\
+        --beside clean glare-0.9 glare-0.6 motion-blur-0.6 motion-blur-0.3 --json docs/results/scale-search-shift.json
+
 The option built since, ``fuse:scales=1.05`` (``tralign.methods.fusion``), against this offline sum on 20 Stromovka
 pairs, clean and night 0.9:
 
@@ -67,6 +76,22 @@ SCALES = (1 / 1.05, 1.0, 1.05)
 MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5;runtime=onnx", "snn-xfeat")
 
 
+#: the control's views (``--views shift``): no scale, the live image moved by these (x, y) px, bilinear, in
+#: :data:`SCALES`' places (the middle one the image as given), so the same screen sums three resampled copies
+SHIFTS = ((-0.5, -0.5), (0.0, 0.0), (0.5, 0.5))
+
+
+def shifted(img: Any, shift: tuple[float, float]) -> Any:
+    """``img`` moved by ``shift`` px (bilinear, border replicated); (0, 0): ``img`` itself."""
+    import cv2
+    import numpy as np
+
+    if shift == (0.0, 0.0):
+        return img
+    matrix = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
+    return cv2.warpAffine(img, matrix, img.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def members(args: argparse.Namespace) -> None:
     """Per condition and pair: ``fuse``'s member estimates with the live image at each scale (compact rows)."""
     from geometry import warped
@@ -88,8 +113,9 @@ def members(args: argparse.Namespace) -> None:
                 maps[pair.map_image.key] = fuse.prepare(images.get(pair.map_image, fuse.color))
             live = images.get(pair.live_image, fuse.color)
             per_scale = []
-            for scale in SCALES:
-                ests = fuse.member_estimates(maps[pair.map_image.key], fuse.prepare(warped(live, "zoom", scale)))
+            for scale, shift in zip(SCALES, SHIFTS, strict=True):
+                view = warped(live, "zoom", scale) if args.views == "zoom" else shifted(live, shift)
+                ests = fuse.member_estimates(maps[pair.map_image.key], fuse.prepare(view))
                 per_scale.append([compact(e) for e in ests])
             stored["rows"][pair.id] = {"gt": pair.gt_shift, "scales": per_scale}
             if i % 10 == 0 or i == len(todo):
@@ -236,6 +262,7 @@ def main() -> None:
     m = members_step(sub)
     m.add_argument("--conditions", nargs="+", default=list(CONDITIONS), help="clean or NAME-SEVERITY, e.g. fog-0.9")
     m.add_argument("--condition-seed", type=int, default=0, help="seed of the renditions (the replication: 1)")
+    m.add_argument("--views", choices=("zoom", "shift"), default="zoom", help="shift: the control, no scale (SHIFTS)")
     s = sub.add_parser("screen")
     s.add_argument("sets", nargs="+", help="NAME=FOLDER of the members step")
     s.add_argument("--beside", nargs="+", help="instead: these stored conditions, not part of the rule")
