@@ -105,7 +105,9 @@ def members(args: argparse.Namespace) -> None:
     fuse = make_method("fuse")
     for cond, pairs, folder in condition_pairs(args, args.conditions):
         path = folder / "members.pkl"
-        stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {"rows": {}}
+        stored: dict[str, Any] = pickle.loads(path.read_bytes()) if path.exists() else {"rows": {}, "views": args.views}
+        if stored.get("views", "zoom") != args.views:
+            raise SystemExit(f"{path} holds --views {stored.get('views', 'zoom')}, not {args.views}: use another --out")
         images, maps = Images(), {}
         todo = [p for p in pairs if p.id not in stored["rows"]]
         for i, pair in enumerate(todo, 1):
@@ -206,6 +208,13 @@ def screen(args: argparse.Namespace) -> None:
         from lighterglue_fuse import mcnemar_better
 
         rows = [r for r in table if r["candidate"] == SUMMED]
+        kinds = {
+            pickle.loads(p.read_bytes()).get("views", "zoom")
+            for f in named_folders(args.sets).values()
+            for p in f.glob("*/members.pkl")
+        }
+        if kinds == {"shift"}:  # the control: three copies at scale 1, not three scales
+            rows = [{**r, "candidate": "three half-pixel-moved copies summed (control)"} for r in rows]
         for name, (base, summed, pair_of) in grid.items():
             fixed, broken, p = mcnemar_better(base, summed)
             low, high = _pair_bootstrap(base, summed, pair_of)
@@ -213,7 +222,7 @@ def screen(args: argparse.Namespace) -> None:
                 {
                     "dataset": name,
                     "condition": "every synthetic cell (renditions)",
-                    "candidate": SUMMED,
+                    "candidate": rows[0]["candidate"] if rows else SUMMED,
                     "n": len(base),
                     "failures": int(sum(summed)),
                     "failures_fuse": int(sum(base)),
