@@ -92,7 +92,7 @@ from typing import Any
 import cv2
 import numpy as np
 from common import DATA, machine, need_data
-from resolution import SETS, differences, slug, stored, summarise
+from resolution import SETS, identical_at, slug, stored, summarise
 
 from tralign.datasets import open_dataset
 from tralign.datasets.conditions import with_condition
@@ -237,12 +237,7 @@ def main() -> None:
                         f"median {numbers['median_px']} px",
                         flush=True,
                     )
-    report["identical_at_native"] = [
-        {"set": name, "methods": [a, b], **differences(results[name, "1024x384", a], results[name, "1024x384", b])}
-        for a, b in args.identical
-        for name in args.sets
-        if (name, "1024x384", a) in results and (name, "1024x384", b) in results
-    ]
+    report["identical_at_native"] = identical_at(results, args.sets, "1024x384", args.identical)
     for entry in report["identical_at_native"]:
         print(f"{entry['set']:>9} 1024x384 {entry['methods']}: {entry['pairs']} pairs, {len(entry['differ'])} differ")
     report["machine"]["load_average_after"] = machine()["load_average"]

@@ -67,17 +67,25 @@ def warped(img: np.ndarray, kind: str, value: float) -> np.ndarray:
 
     if value == KINDS[kind][1]:
         return img
-    h, w = img.shape[:2]
-    centre = ((w - 1) / 2, (h - 1) / 2)
     if value == RESAMPLED:
-        matrix = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5]])
-    elif kind == "roll":
-        matrix = cv2.getRotationMatrix2D(centre, value, 1.0)
-    else:
+        return shifted(img, (0.5, 0.5))
+    if kind == "zoom":
         from tralign.methods.fusion import zoomed  # what fuse:scales does to the live image
 
         return zoomed(img, value)
+    h, w = img.shape[:2]
+    matrix = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), value, 1.0)
     return cv2.warpAffine(img, matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def shifted(img: np.ndarray, shift: tuple[float, float]) -> np.ndarray:
+    """``img`` moved by ``shift`` (x, y) px, same size (bilinear, border replicated); (0, 0): ``img`` itself."""
+    import cv2
+
+    if shift == (0.0, 0.0):
+        return img
+    matrix = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
+    return cv2.warpAffine(img, matrix, img.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def run_value(name: str, kind: str, value: float, limit: int | None) -> list[dict[str, Any]]:

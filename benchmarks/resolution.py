@@ -197,12 +197,7 @@ def main() -> None:
                         f"({numbers['fails']}/{numbers['n']}) median {numbers['median_px']} px",
                         flush=True,
                     )
-    report["identical_at_native"] = [
-        {"set": name, "methods": [a, b], **differences(results[name, REFERENCE_WIDTH, a], results[name, REFERENCE_WIDTH, b])}
-        for a, b in args.identical
-        for name in args.sets
-        if (name, REFERENCE_WIDTH, a) in results and (name, REFERENCE_WIDTH, b) in results
-    ]
+    report["identical_at_native"] = identical_at(results, args.sets, REFERENCE_WIDTH, args.identical)
     for entry in report["identical_at_native"]:
         print(f"{entry['set']:>9} 1024 {entry['methods']}: {entry['pairs']} pairs, {len(entry['differ'])} differ", flush=True)
     report["machine"]["load_average_after"] = machine()["load_average"]
@@ -210,6 +205,19 @@ def main() -> None:
     report["rows"] = wide(report["long"])
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def identical_at(
+    results: dict[tuple[Any, ...], dict[str, Any]], sets: list[str], view: Any, identical: Any
+) -> list[dict[str, Any]]:
+    """For each ``(a, b)`` of ``identical`` and each set with both at ``view``: :func:`differences` of their results
+    (``results[set, view, label]``), for the report's ``identical_at_native``."""
+    return [
+        {"set": name, "methods": [a, b], **differences(results[name, view, a], results[name, view, b])}
+        for a, b in identical
+        for name in sets
+        if (name, view, a) in results and (name, view, b) in results
+    ]
 
 
 def differences(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

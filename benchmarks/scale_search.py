@@ -81,20 +81,9 @@ MEMBERS = ("grief-star-brief", "grief-xfeat:scale=0.5;runtime=onnx", "snn-xfeat"
 SHIFTS = ((-0.5, -0.5), (0.0, 0.0), (0.5, 0.5))
 
 
-def shifted(img: Any, shift: tuple[float, float]) -> Any:
-    """``img`` moved by ``shift`` px (bilinear, border replicated); (0, 0): ``img`` itself."""
-    import cv2
-    import numpy as np
-
-    if shift == (0.0, 0.0):
-        return img
-    matrix = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
-    return cv2.warpAffine(img, matrix, img.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
 def members(args: argparse.Namespace) -> None:
     """Per condition and pair: ``fuse``'s member estimates with the live image at each scale (compact rows)."""
-    from geometry import warped
+    from geometry import shifted, warped
     from lighterglue_fuse import _save
     from night_members import Images, compact, condition_pairs
 
